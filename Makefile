@@ -1,0 +1,49 @@
+# flatuav — the two commands that matter: `make demo` and `make test`.
+# Both create .venv and install what they need (Debian packages too, when run as root).
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
+BENCH_STAMP := $(VENV)/.bench-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
+DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config chromium chromium-driver
+
+.PHONY: all test demo bench lint system-deps venv clean firmware
+
+all: test
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@rm -f $(VENV)/.installed-*
+	@touch $@
+
+venv: $(STAMP)
+
+system-deps:
+	@bash .ci/system-deps $(DEBIAN_PACKAGES)
+
+firmware: system-deps
+	$(MAKE) -C firmware_bridge/firmware
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: system-deps $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest
+
+demo: system-deps $(STAMP)
+	$(VENV)/bin/flatuav demo --out demo-out
+
+$(BENCH_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,bench]'
+	@rm -f $(VENV)/.bench-*
+	@touch $@
+
+bench: system-deps $(BENCH_STAMP)
+	$(PY) -m benchmarks.run --write BENCHMARKS.md
+
+clean:
+	rm -rf $(VENV) demo-out build *.egg-info

@@ -1,0 +1,3 @@
+from flatuav.cli import run
+
+run()
