@@ -1,0 +1,216 @@
+"""ROS 2 ``ros2msg`` schemas and fixed CDR layouts as numpy structured dtypes.
+
+A message whose fields are all primitives, fixed arrays of primitives or nested messages of those
+has one fixed CDR layout (XCDR1, little endian, the ROS 2 default): a 4-byte encapsulation header
+``00 01 00 00``, then every primitive aligned to its own size relative to the end of that header,
+arrays contiguous after aligning their first element. Such a layout is a numpy structured dtype with
+explicit offsets, so a whole topic encodes (``out[name] = column``) and decodes
+(``np.frombuffer``) in a few numpy calls. Fields are named pyulog-flat (``q[0]``, ``sp.x``).
+Strings and sequences make the layout variable: :func:`parse_schema` reports that and the reader
+falls back to a per-message decoder.
+
+The ``ros2msg`` text is the concatenated form ``ros2 bag record`` stores in MCAP: the top-level
+definition, then for each nested type a line of ``=`` and ``MSG: pkg/Type`` followed by its
+definition.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from logs.px4_topics import PX4_PACKAGE, ULOG_BASIC_TYPES, ULOG_TO_ROS2, Field, camel_case
+
+#: ROS 2 primitive -> numpy dtype (``char`` is int8 as in ULog and mcap_ros2; ``byte`` uint8).
+ROS2_NUMPY: dict[str, str] = {
+    "bool": "?", "byte": "u1", "char": "i1", "int8": "i1", "uint8": "u1", "int16": "<i2",
+    "uint16": "<u2", "int32": "<i4", "uint32": "<u4", "int64": "<i8", "uint64": "<u8",
+    "float32": "<f4", "float64": "<f8",
+}
+
+#: CDR encapsulation header: CDR_LE, options 0.
+CDR_HEADER = b"\x00\x01\x00\x00"
+
+SEPARATOR = "=" * 80
+
+
+def ros2msg_text(format_name: str, formats: dict[str, list[Field]]) -> str:
+    """ROS 2 ``.msg`` definition (nested types appended) of a ULog format, padding dropped.
+
+    Parameters
+    ----------
+    format_name:
+        ULog format (uORB message) name, e.g. ``vehicle_attitude``.
+    formats:
+        All ULog formats by name (to resolve nested types).
+    """
+    sections: list[str] = []
+    nested_seen: list[str] = []
+
+    def body(name: str) -> str:
+        lines = []
+        for ulog_type, array_size, field_name in formats[name]:
+            if field_name.startswith("_padding"):
+                continue
+            if ulog_type in ULOG_BASIC_TYPES:
+                type_text = ULOG_TO_ROS2[ulog_type]
+            else:
+                type_text = camel_case(ulog_type)
+                if ulog_type not in nested_seen:
+                    nested_seen.append(ulog_type)
+            suffix = f"[{array_size}]" if array_size > 0 else ""
+            lines.append(f"{type_text}{suffix} {field_name}")
+        return "\n".join(lines) + "\n"
+
+    sections.append(body(format_name))
+    done = 0
+    while done < len(nested_seen):
+        nested = nested_seen[done]
+        done += 1
+        sections.append(f"{SEPARATOR}\nMSG: {PX4_PACKAGE}/{camel_case(nested)}\n{body(nested)}")
+    return "".join(sections)
+
+
+@dataclass(frozen=True)
+class SchemaField:
+    """One field of a ros2msg definition: ``type_name`` is a primitive, ``string`` or ``pkg/Type``."""
+
+    type_name: str
+    name: str
+    array_size: int  # 0 scalar, >0 fixed array, -1 sequence (bounded or not)
+
+
+@dataclass(frozen=True)
+class ParsedSchema:
+    """A ros2msg schema: its flat fields and fixed dtype, or ``dtype is None`` if variable."""
+
+    name: str
+    dtype: np.dtype | None
+    flat_names: list[str]
+
+
+_FIELD_RE = re.compile(r"^\s*([A-Za-z0-9_/]+(?:<=\d+)?)(\[(<=)?(\d*)\])?\s+([A-Za-z0-9_]+)")
+
+
+def _parse_definitions(schema_name: str, text: str) -> dict[str, list[SchemaField]]:
+    """Split a concatenated ros2msg text into ``{full type name: fields}``."""
+    definitions: dict[str, list[SchemaField]] = {}
+    parts = re.split(r"^={3,}\s*$", text, flags=re.M)
+    for index, part in enumerate(parts):
+        match = re.search(r"^MSG:\s+(\S+)\s*$", part, flags=re.M)
+        if match:
+            name = match.group(1)
+            part = part[: match.start()] + part[match.end():]
+        elif index == 0:
+            name = schema_name
+        else:
+            continue
+        fields: list[SchemaField] = []
+        for raw_line in part.splitlines():
+            line = raw_line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            match = _FIELD_RE.match(line)
+            if not match:
+                continue
+            type_name, bracket, bounded, size, field_name = match.groups()
+            rest = line[match.end():].strip()
+            if rest.startswith("="):  # constant
+                continue
+            if bracket is None:
+                array_size = 0
+            elif bounded or not size:
+                array_size = -1
+            else:
+                array_size = int(size)
+            fields.append(SchemaField(type_name, field_name, array_size))
+        definitions[_normalise(name)] = fields
+    return definitions
+
+
+def _normalise(type_name: str) -> str:
+    """``pkg/msg/Type`` and ``pkg/Type`` -> ``pkg/Type``."""
+    parts = type_name.split("/")
+    return f"{parts[0]}/{parts[-1]}" if len(parts) >= 2 else type_name
+
+
+def _resolve(type_name: str, package: str, definitions: dict[str, list[SchemaField]]) -> str:
+    if "/" in type_name:
+        return _normalise(type_name)
+    return f"{package}/{type_name}"
+
+
+def parse_schema(schema_name: str, text: str) -> ParsedSchema:
+    """Parse a ros2msg schema into its fixed CDR dtype (or ``None`` if it has variable fields).
+
+    Parameters
+    ----------
+    schema_name:
+        e.g. ``px4_msgs/msg/VehicleAttitude``.
+    text:
+        The schema data (concatenated ros2msg).
+    """
+    definitions = _parse_definitions(_normalise(schema_name), text)
+    names: list[str] = []
+    formats: list[str] = []
+    offsets: list[int] = []
+    position = 0  # relative to the end of the encapsulation header
+    variable = False
+
+    def walk(type_key: str, prefix: str, depth: int) -> None:
+        nonlocal position, variable
+        if depth > 16 or type_key not in definitions:
+            variable = True
+            return
+        package = type_key.split("/")[0]
+        for field in definitions[type_key]:
+            base = field.type_name
+            if field.array_size < 0 or base.startswith(("string", "wstring")):
+                variable = True
+                return
+            count = max(field.array_size, 1)
+            element_names = ([f"{prefix}{field.name}[{i}]" for i in range(count)]
+                             if field.array_size > 0 else [prefix + field.name])
+            if base in ROS2_NUMPY:
+                np_type = ROS2_NUMPY[base]
+                size = np.dtype(np_type).itemsize
+                position = (position + size - 1) // size * size
+                for element in element_names:
+                    names.append(element)
+                    formats.append(np_type)
+                    offsets.append(4 + position)
+                    position += size
+            else:
+                nested = _resolve(base, package, definitions)
+                for element in element_names:
+                    walk(nested, element + ".", depth + 1)
+                    if variable:
+                        return
+
+    walk(_normalise(schema_name), "", 0)
+    if variable:
+        return ParsedSchema(schema_name, None, [])
+    dtype = np.dtype({"names": ["_cdr_header", *names], "formats": ["V4", *formats],
+                      "offsets": [0, *offsets], "itemsize": 4 + position})
+    return ParsedSchema(schema_name, dtype, names)
+
+
+def encode_fixed(dtype: np.dtype, columns: dict[str, np.ndarray], count: int) -> np.ndarray:
+    """Encode ``count`` messages into an array of the fixed CDR dtype (missing columns are zero).
+
+    Parameters
+    ----------
+    dtype:
+        From :func:`parse_schema`.
+    columns:
+        pyulog-flat name -> array of ``count`` values.
+    """
+    out = np.zeros(count, dtype=dtype)
+    out["_cdr_header"] = np.frombuffer(CDR_HEADER, dtype="V4")[0]
+    for name in dtype.names[1:]:
+        column = columns.get(name)
+        if column is not None:
+            out[name] = column
+    return out

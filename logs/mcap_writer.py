@@ -1,0 +1,479 @@
+"""Streaming MCAP writer with px4_msgs ``ros2msg`` schemas and numpy-vectorised CDR encoding.
+
+Records are those of the MCAP spec (serialised with the ``mcap`` library's record classes); only
+the message records inside chunks are built with numpy, a whole batch of a topic at once. Schemas
+and channels go to the data section as soon as a topic is registered and every chunk is written
+when full (or on :meth:`LogWriter.flush`), so a file whose writer died before :meth:`close` still
+holds every flushed chunk; :func:`logs.open_log` recovers such a file by scanning it.
+
+Time base: ``log_time`` and ``publish_time`` are the message's ``timestamp`` field (µs since PX4
+boot) times 1000, i.e. ns since boot, unless the caller passes its own ``log_time_ns``.
+
+Topics: :func:`logs.px4_topics.topic_name` (``/fmu/out/<uorb_name>``, instance ``n > 0`` appended
+as ``/fmu/out/<uorb_name><n>``); channel metadata ``px4.uorb_name``, ``px4.instance``,
+``px4.format``.
+"""
+
+from __future__ import annotations
+
+import io
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO
+
+import numpy as np
+
+try:
+    import zstandard
+except ImportError:  # pragma: no cover - mcap depends on it
+    zstandard = None
+
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from mcap.writer import MCAP0_MAGIC
+
+from logs.cdr import CDR_HEADER, encode_fixed, parse_schema, ros2msg_text
+from logs.px4_topics import PX4_FORMATS, Field, schema_name, topic_name
+
+LIBRARY = "flatuav.logs.mcap_writer"
+PROFILE = "ros2"
+
+#: Message record header: opcode, record length, channel id, sequence, log time, publish time.
+_RECORD_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"),
+                           ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")])
+_MESSAGE_OVERHEAD = 2 + 4 + 8 + 8  # record content before the payload
+
+
+@dataclass
+class TopicHandle:
+    """A registered channel: returned by :meth:`LogWriter.topic`, passed to ``write_batch``."""
+
+    channel_id: int
+    topic: str
+    schema_name: str
+    dtype: np.dtype | None
+    flat_names: list[str]
+    sequence: int = 0
+
+
+@dataclass
+class _Pending:
+    """Message records waiting for the next chunk (one batch of one channel)."""
+
+    channel_id: int
+    records: np.ndarray  # flat uint8, all records of the batch back to back
+    starts: np.ndarray  # record start offsets into ``records``
+    log_times: np.ndarray  # ns
+
+
+@dataclass
+class _ChunkStats:
+    message_count: int = 0
+    start: int | None = None
+    end: int = 0
+    per_channel: dict[int, int] = field(default_factory=dict)
+
+
+class LogWriter:
+    """Write an MCAP file of px4_msgs-style topics.
+
+    Parameters
+    ----------
+    path:
+        Output file (or a binary stream).
+    metadata:
+        Optional ``{name: {key: value}}`` MCAP metadata records written at once.
+    chunk_size:
+        Uncompressed bytes per chunk (default 1 MiB).
+    compression:
+        ``"zstd"`` (default) or ``""``.
+    buffer_size:
+        Pending message bytes that trigger a flush (records are time-sorted within a flush).
+
+    Examples
+    --------
+    >>> with LogWriter("/tmp/x.mcap") as log:                        # doctest: +SKIP
+    ...     att = log.topic("vehicle_attitude", PX4_FORMATS["vehicle_attitude"])
+    ...     log.write_batch(att, {"timestamp": t_us, "q[0]": qw, ...})
+    """
+
+    def __init__(self, path: str | Path | IO[bytes], metadata: dict[str, dict[str, str]] | None = None,
+                 chunk_size: int = 1 << 20, compression: str = "zstd",
+                 buffer_size: int = 8 << 20) -> None:
+        if isinstance(path, (str, Path)):
+            self._stream: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
+            self._owns_stream = True
+        else:
+            self._stream = path
+            self._owns_stream = False
+        self._chunk_size = int(chunk_size)
+        self._buffer_size = int(buffer_size)
+        self._compressor = None
+        self._compression = compression
+        if compression == "zstd":
+            if zstandard is None:
+                raise RuntimeError("zstandard is not installed")
+            self._compressor = zstandard.ZstdCompressor(level=1)
+        elif compression:
+            raise ValueError(f"unsupported compression {compression!r}")
+        self._schemas: dict[tuple[str, str, bytes], Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._topics: dict[str, TopicHandle] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._pending: list[_Pending] = []
+        self._pending_bytes = 0
+        self._stats = _ChunkStats()
+        self._metadata_count = 0
+        self._closed = False
+        self._offset = 0
+        self._write(MCAP0_MAGIC)
+        builder = RecordBuilder()
+        Header(profile=PROFILE, library=LIBRARY).write(builder)
+        self._write(builder.end())
+        for name, values in (metadata or {}).items():
+            self.metadata(name, values)
+
+    # -- context manager ---------------------------------------------------------------------
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- registration ------------------------------------------------------------------------
+    def _write(self, data: bytes | memoryview) -> None:
+        self._stream.write(data)
+        self._offset += len(data)
+
+    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
+        key = (name, encoding, data)
+        schema = self._schemas.get(key)
+        if schema is None:
+            schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+            self._schemas[key] = schema
+            builder = RecordBuilder()
+            schema.write(builder)
+            self._write(builder.end())
+        return schema.id
+
+    def _channel(self, topic: str, schema_id: int, encoding: str,
+                 metadata: dict[str, str]) -> int:
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=encoding,
+                          schema_id=schema_id, metadata=metadata)
+        self._channels[channel.id] = channel
+        builder = RecordBuilder()
+        channel.write(builder)
+        self._write(builder.end())
+        return channel.id
+
+    def topic(self, name: str, fields: list[Field], instance: int = 0,
+              schema_name: str | None = None,
+              formats: dict[str, list[Field]] | None = None) -> TopicHandle:
+        """Register a uORB topic instance; returns the handle for :meth:`write_batch`.
+
+        Parameters
+        ----------
+        name:
+            uORB name (``vehicle_attitude``); the MCAP topic is ``/fmu/out/<name>[<instance>]``.
+        fields:
+            ULog-style ``(ulog_type, array_size, field_name)`` list (see :mod:`logs.px4_topics`).
+        instance:
+            Multi-instance index (0 for the first).
+        schema_name:
+            ROS 2 type name; default ``px4_msgs/msg/<CamelCase of name>``.
+        formats:
+            Extra ULog formats to resolve nested types (default :data:`PX4_FORMATS`).
+        """
+        all_formats = dict(PX4_FORMATS)
+        if formats:
+            all_formats.update(formats)
+        all_formats[name] = list(fields)
+        full_schema = schema_name or _default_schema(name)
+        text = ros2msg_text(name, all_formats)
+        parsed = parse_schema(full_schema, text)
+        mcap_topic = topic_name(name, instance)
+        if mcap_topic in self._topics:
+            raise ValueError(f"topic {mcap_topic} registered twice")
+        schema_id = self._schema_id(full_schema, "ros2msg", text.encode())
+        channel_id = self._channel(mcap_topic, schema_id, "cdr",
+                                   {"px4.uorb_name": name, "px4.instance": str(instance),
+                                    "px4.format": name})
+        handle = TopicHandle(channel_id, mcap_topic, full_schema, parsed.dtype, parsed.flat_names)
+        self._topics[mcap_topic] = handle
+        return handle
+
+    def raw_topic(self, topic: str, encoding: str, schema_name: str = "",
+                  schema_encoding: str = "", schema_data: bytes = b"",
+                  metadata: dict[str, str] | None = None) -> TopicHandle:
+        """Register a channel of opaque payloads (e.g. raw MAVLink bytes, JSON)."""
+        if topic in self._topics:
+            return self._topics[topic]
+        schema_id = (self._schema_id(schema_name, schema_encoding, schema_data)
+                     if schema_name else 0)
+        channel_id = self._channel(topic, schema_id, encoding, dict(metadata or {}))
+        handle = TopicHandle(channel_id, topic, schema_name, None, [])
+        self._topics[topic] = handle
+        return handle
+
+    # -- writing -----------------------------------------------------------------------------
+    def write_batch(self, handle: TopicHandle, columns: dict[str, np.ndarray],
+                    log_time_ns: np.ndarray | None = None) -> int:
+        """Encode and queue a batch of messages of one topic; returns the number written.
+
+        Parameters
+        ----------
+        handle:
+            From :meth:`topic`.
+        columns:
+            pyulog-flat field name -> 1-D array (all the same length). ``timestamp`` (µs since
+            boot) is required unless ``log_time_ns`` is given; fields not given are written as 0.
+        log_time_ns:
+            Optional MCAP log/publish time per message (ns); default ``timestamp * 1000``.
+        """
+        if handle.dtype is None:
+            raise ValueError(f"{handle.topic}: schema has variable-size fields, use write_encoded")
+        lengths = {len(np.asarray(v).reshape(-1)) for v in columns.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"{handle.topic}: columns have different lengths {sorted(lengths)}")
+        count = lengths.pop() if lengths else 0
+        if count == 0:
+            return 0
+        unknown = set(columns) - set(handle.flat_names)
+        if unknown:
+            raise ValueError(f"{handle.topic}: unknown fields {sorted(unknown)[:5]}")
+        if log_time_ns is None:
+            if "timestamp" not in columns:
+                raise ValueError(f"{handle.topic}: need a timestamp column or log_time_ns")
+            log_time_ns = np.asarray(columns["timestamp"], dtype=np.uint64) * np.uint64(1000)
+        payload = encode_fixed(handle.dtype, columns, count)
+        self._queue_fixed(handle, payload.view(np.uint8).reshape(count, -1),
+                          np.asarray(log_time_ns, dtype=np.uint64))
+        return count
+
+    def _queue_fixed(self, handle: TopicHandle, payload: np.ndarray, log_times: np.ndarray) -> None:
+        count, size = payload.shape
+        record_dtype = np.dtype([("header", _RECORD_HEADER), ("data", "u1", (size,))])
+        records = np.empty(count, dtype=record_dtype)
+        header = records["header"]
+        header["opcode"] = int(Opcode.MESSAGE)
+        header["length"] = _MESSAGE_OVERHEAD + size
+        header["channel_id"] = handle.channel_id
+        header["sequence"] = np.arange(handle.sequence, handle.sequence + count, dtype=np.uint64
+                                       ).astype(np.uint32)
+        header["log_time"] = log_times
+        header["publish_time"] = log_times
+        records["data"] = payload
+        handle.sequence += count
+        starts = np.arange(count, dtype=np.int64) * record_dtype.itemsize
+        self._push(_Pending(handle.channel_id, records.view(np.uint8).reshape(-1), starts,
+                            log_times))
+
+    def write_encoded(self, handle: TopicHandle, payloads: list[bytes],
+                      log_time_ns: np.ndarray) -> int:
+        """Queue already-encoded payloads (any length) of one channel with their times (ns)."""
+        count = len(payloads)
+        if count == 0:
+            return 0
+        log_times = np.asarray(log_time_ns, dtype=np.uint64).reshape(-1)
+        if len(log_times) != count:
+            raise ValueError(f"{handle.topic}: {count} payloads but {len(log_times)} times")
+        sizes = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=count)
+        headers = np.empty(count, dtype=_RECORD_HEADER)
+        headers["opcode"] = int(Opcode.MESSAGE)
+        headers["length"] = _MESSAGE_OVERHEAD + sizes
+        headers["channel_id"] = handle.channel_id
+        headers["sequence"] = (np.arange(count, dtype=np.uint64) + handle.sequence).astype(np.uint32)
+        headers["log_time"] = log_times
+        headers["publish_time"] = log_times
+        handle.sequence += count
+        header_bytes = headers.tobytes()
+        hsize = _RECORD_HEADER.itemsize
+        parts = []
+        for index, payload in enumerate(payloads):
+            parts.append(header_bytes[index * hsize:(index + 1) * hsize])
+            parts.append(payload)
+        flat = np.frombuffer(b"".join(parts), dtype=np.uint8)
+        starts = np.zeros(count, dtype=np.int64)
+        np.cumsum(sizes[:-1] + hsize, out=starts[1:])
+        self._push(_Pending(handle.channel_id, flat, starts, log_times))
+        return count
+
+    def write_raw(self, topic: str, data: bytes, log_time_ns: int,
+                  encoding: str = "mavlink") -> None:
+        """Write one opaque message (e.g. a raw MAVLink packet) on a schemaless channel."""
+        handle = self._topics.get(topic) or self.raw_topic(topic, encoding)
+        self.write_encoded(handle, [bytes(data)], np.array([log_time_ns], dtype=np.uint64))
+
+    def metadata(self, name: str, values: dict[str, str]) -> None:
+        """Write an MCAP metadata record ``name`` with string keys and values."""
+        builder = RecordBuilder()
+        Metadata(name=name, metadata={str(k): str(v) for k, v in values.items()}).write(builder)
+        data = builder.end()
+        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(data),
+                                                    name=name))
+        self._metadata_count += 1
+        self._write(data)
+
+    def _push(self, pending: _Pending) -> None:
+        self._pending.append(pending)
+        self._pending_bytes += len(pending.records)
+        if self._pending_bytes >= self._buffer_size:
+            self.flush()
+
+    # -- chunks ------------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Write every queued message as time-sorted chunks and flush the stream."""
+        if not self._pending:
+            self._stream.flush()
+            return
+        pending, self._pending, self._pending_bytes = self._pending, [], 0
+        bases = np.cumsum([0] + [len(p.records) for p in pending[:-1]])
+        flat = np.concatenate([p.records for p in pending]) if len(pending) > 1 else pending[0].records
+        starts = np.concatenate([p.starts + base for p, base in zip(pending, bases, strict=True)])
+        ends = np.concatenate([np.append(p.starts[1:], len(p.records)) + base
+                               for p, base in zip(pending, bases, strict=True)])
+        times = np.concatenate([p.log_times for p in pending])
+        channels = np.concatenate([np.full(len(p.starts), p.channel_id, dtype=np.uint16)
+                                   for p in pending])
+        order = np.argsort(times, kind="stable")
+        sizes = (ends - starts)[order]
+        cumulative = np.cumsum(sizes)
+        chunk_end = 0
+        total = len(order)
+        while chunk_end < total:
+            chunk_start = chunk_end
+            limit = (cumulative[chunk_start - 1] if chunk_start else 0) + self._chunk_size
+            chunk_end = max(int(np.searchsorted(cumulative, limit, side="right")), chunk_start + 1)
+            chunk_end = min(chunk_end, total)
+            picked = order[chunk_start:chunk_end]
+            self._write_chunk(flat, starts[picked], sizes[chunk_start:chunk_end], times[picked],
+                              channels[picked])
+        self._stream.flush()
+
+    def _write_chunk(self, flat: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
+                     times: np.ndarray, channels: np.ndarray) -> None:
+        out_offsets = np.zeros(len(sizes), dtype=np.int64)
+        np.cumsum(sizes[:-1], out=out_offsets[1:])
+        total = int(out_offsets[-1] + sizes[-1])
+        if len(starts) > 1 and np.all(starts[1:] == starts[:-1] + sizes[:-1]):
+            data = flat[starts[0]:starts[0] + total].tobytes()
+        else:
+            gather = np.repeat(starts - out_offsets, sizes) + np.arange(total, dtype=np.int64)
+            data = flat[gather].tobytes()
+        compressed = self._compressor.compress(data) if self._compressor else data
+        start_time, end_time = int(times.min()), int(times.max())
+        chunk = Chunk(compression=self._compression, data=compressed,
+                      message_start_time=start_time, message_end_time=end_time,
+                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
+        builder = RecordBuilder()
+        chunk.write(builder)
+        chunk_bytes = builder.end()
+        chunk_offset = self._offset
+        self._write(chunk_bytes)
+        index_start = self._offset
+        index_offsets: dict[int, int] = {}
+        index_buffer = io.BytesIO()
+        order = np.argsort(channels, kind="stable")
+        sorted_channels = channels[order]
+        bounds = np.flatnonzero(np.diff(sorted_channels)) + 1
+        for group in np.split(order, bounds):
+            channel_id = int(channels[group[0]])
+            pairs = np.empty((len(group), 2), dtype="<u8")
+            pairs[:, 0] = times[group]
+            pairs[:, 1] = out_offsets[group]
+            body = pairs.tobytes()
+            index_offsets[channel_id] = index_start + index_buffer.tell()
+            index_buffer.write(bytes([int(Opcode.MESSAGE_INDEX)]))
+            index_buffer.write((2 + 4 + len(body)).to_bytes(8, "little"))
+            index_buffer.write(channel_id.to_bytes(2, "little"))
+            index_buffer.write(len(body).to_bytes(4, "little"))
+            index_buffer.write(body)
+            self._stats.per_channel[channel_id] = (self._stats.per_channel.get(channel_id, 0)
+                                                   + len(group))
+        index_bytes = index_buffer.getvalue()
+        self._write(index_bytes)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start_time, message_end_time=end_time,
+            chunk_start_offset=chunk_offset, chunk_length=len(chunk_bytes),
+            message_index_offsets=index_offsets, message_index_length=len(index_bytes),
+            compression=self._compression, compressed_size=len(compressed),
+            uncompressed_size=len(data)))
+        self._stats.message_count += len(sizes)
+        self._stats.start = start_time if self._stats.start is None else min(self._stats.start,
+                                                                             start_time)
+        self._stats.end = max(self._stats.end, end_time)
+
+    # -- summary -----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Flush, write the summary section and footer, close the file (idempotent)."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        builder = RecordBuilder()
+        DataEnd(data_section_crc=0).write(builder)
+        self._write(builder.end())
+        summary_start = self._offset
+        summary = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(opcode: Opcode, records: list) -> None:
+            if not records:
+                return
+            begin = summary.count
+            for record in records:
+                record.write(summary)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
+                                         group_length=summary.count - begin))
+
+        group(Opcode.SCHEMA, list(self._schemas.values()))
+        group(Opcode.CHANNEL, list(self._channels.values()))
+        group(Opcode.STATISTICS, [Statistics(
+            message_count=self._stats.message_count, schema_count=len(self._schemas),
+            channel_count=len(self._channels), attachment_count=0,
+            metadata_count=self._metadata_count, chunk_count=len(self._chunk_indexes),
+            message_start_time=self._stats.start or 0, message_end_time=self._stats.end,
+            channel_message_counts=dict(self._stats.per_channel))])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + summary.count
+        for offset in offsets:
+            offset.write(summary)
+        summary_data = summary.end()
+        self._write(summary_data)
+        footer_prefix = bytes([int(Opcode.FOOTER)]) + (20).to_bytes(8, "little")
+        footer_prefix += summary_start.to_bytes(8, "little")
+        footer_prefix += summary_offset_start.to_bytes(8, "little")
+        crc = zlib.crc32(footer_prefix, zlib.crc32(summary_data))
+        builder = RecordBuilder()
+        Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+               summary_crc=crc).write(builder)
+        self._write(builder.end())
+        self._write(MCAP0_MAGIC)
+        self._stream.flush()
+        if self._owns_stream:
+            self._stream.close()
+
+
+def _default_schema(name: str) -> str:
+    return schema_name(name)
+
+
+__all__ = ["CDR_HEADER", "LogWriter", "TopicHandle"]
