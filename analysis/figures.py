@@ -1,0 +1,275 @@
+"""The paper's Figures 16–19 (§5.2) from a flight, optionally against its plan (matplotlib, Agg).
+
+- Fig. 16 :func:`figure_attitude` — roll, pitch, yaw (deg) over time, with setpoints.
+- Fig. 17 :func:`figure_displacement` — x, y, z relative to the take-off point (m, NED).
+- Fig. 18 :func:`figure_speed` — vx, vy, vz (m/s, NED) with the plan's bounds.
+- Fig. 19 :func:`figure_trajectory` — planned vs flown path: top view (east right, north up) and
+  the vertical plane of the manoeuvre (distance along its horizontal direction vs height = −z),
+  with the grip point and obstacles.
+
+Time axes are seconds since boot, every one shaded by flight phase (vehicle_status). Missing data
+gives an axis with a note, never an exception. Long traces are decimated for drawing with a
+min/max envelope, so peaks survive.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Circle, Rectangle  # noqa: E402
+
+from analysis.attitude import wrap_pi  # noqa: E402
+from analysis.flight_data import FlightData  # noqa: E402
+from analysis.metrics_velocity import VelocityLimits  # noqa: E402
+from analysis.phases import armed_intervals, shade_phases  # noqa: E402
+from analysis.plan_align import AlignedPlan  # noqa: E402
+
+MAX_POINTS = 4000
+FLOWN, SETPOINT, PLAN = "#1f4e9c", "#d9480f", "#2b8a3e"
+
+
+def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Keep each bucket's min and max sample (in time order) so that at most ``max_points`` remain."""
+    n = len(t)
+    if n <= max_points:
+        return t, y
+    bucket = int(np.ceil(n / (max_points // 2)))
+    m = (n // bucket) * bucket
+    yb = y[:m].reshape(-1, bucket)
+    yb_safe = np.where(np.isfinite(yb), yb, 0.0)
+    base = np.arange(yb.shape[0]) * bucket
+    lo, hi = base + np.argmin(yb_safe, axis=1), base + np.argmax(yb_safe, axis=1)
+    idx = np.sort(np.concatenate([lo, hi, np.arange(m, n)]))
+    return t[idx], y[idx]
+
+
+def _note(ax, text: str) -> None:
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=9,
+            color="#a61e4d", wrap=True, bbox={"fc": "white", "ec": "#a61e4d", "alpha": 0.9})
+
+
+def _plot(ax, index, values, **kw) -> None:
+    t, y = decimate(np.asarray(index, dtype=float), np.asarray(values, dtype=float))
+    ax.plot(t, y, **kw)
+
+
+def _time_axes(n: int, title: str) -> tuple[Figure, np.ndarray]:
+    fig, axes = plt.subplots(n, 1, figsize=(10, 2.3 * n + 0.6), sharex=True, squeeze=False)
+    fig.suptitle(title, fontsize=11)
+    return fig, axes[:, 0]
+
+
+def _finish_time_axes(fig: Figure, axes, fd: FlightData, plan: AlignedPlan | None) -> None:
+    span = (fd.start_s, fd.end_s) if fd.end_s > fd.start_s else (0.0, 1.0)
+    for ax in axes:
+        ax.set_xlim(*span)
+        shade_phases(ax, fd.phases, label=ax is axes[0])
+        if plan is not None:
+            for edge in plan.window_s:
+                ax.axvline(edge, color=PLAN, lw=0.8, ls=":")
+        ax.grid(True, lw=0.3, alpha=0.6)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    axes[-1].set_xlabel("time since boot (s)")
+    fig.tight_layout()
+
+
+def figure_attitude(fd: FlightData, plan: AlignedPlan | None = None) -> Figure:
+    """Fig. 16: roll, pitch, yaw (deg) with the logged setpoints and the plan's attitude."""
+    fig, axes = _time_axes(3, "Fig. 16 — attitude angles (ZYX Euler, body FRD → NED)")
+    for ax, name in zip(axes, ("roll", "pitch", "yaw"), strict=True):
+        ax.set_ylabel(f"{name} (deg)")
+        if fd.attitude is None:
+            _note(ax, "no vehicle_attitude in this log")
+            continue
+        _plot(ax, fd.attitude.index, np.degrees(fd.attitude[name]), color=FLOWN, lw=0.8,
+              label=name)
+        if fd.attitude_sp is not None:
+            _plot(ax, fd.attitude_sp.index, np.degrees(fd.attitude_sp[name]), color=SETPOINT,
+                  lw=0.7, ls="--", label=f"{name} setpoint")
+        if plan is not None and name in plan.frame:
+            ax.plot(plan.frame.index, np.degrees(wrap_pi(plan.frame[name])), color=PLAN, lw=0.8,
+                    ls=":", label=f"{name} plan")
+    if fd.attitude is not None and fd.attitude_sp is None:
+        axes[0].text(0.01, 0.02, "no vehicle_attitude_setpoint: setpoints not drawn",
+                     transform=axes[0].transAxes, fontsize=7, color="#a61e4d")
+    _finish_time_axes(fig, axes, fd, plan)
+    return fig
+
+
+def takeoff_reference(fd: FlightData) -> np.ndarray | None:
+    """Position (NED m) at the first armed sample (else the first sample): the displacement origin."""
+    if fd.position is None:
+        return None
+    t = fd.position.index.to_numpy(float)
+    xyz = fd.position[["x", "y", "z"]].to_numpy(float)
+    armed = armed_intervals(fd.phases)
+    i = 0
+    if armed:
+        after = np.flatnonzero(t >= armed[0][0])
+        i = int(after[0]) if after.size else 0
+    return xyz[i]
+
+
+def figure_displacement(fd: FlightData, plan: AlignedPlan | None = None) -> Figure:
+    """Fig. 17: x, y, z (m, NED) relative to the take-off point, with the plan's on the same origin."""
+    fig, axes = _time_axes(3, "Fig. 17 — displacement relative to take-off (local NED)")
+    ref = takeoff_reference(fd)
+    for k, (ax, name) in enumerate(zip(axes, ("x (north)", "y (east)", "z (down)"), strict=True)):
+        ax.set_ylabel(f"{name} (m)")
+        if fd.position is None or ref is None:
+            _note(ax, "no vehicle_local_position in this log")
+            continue
+        col = "xyz"[k]
+        _plot(ax, fd.position.index, fd.position[col] - ref[k], color=FLOWN, lw=0.8, label="flown")
+        if fd.position_sp is not None:
+            _plot(ax, fd.position_sp.index, fd.position_sp[col] - ref[k], color=SETPOINT, lw=0.7,
+                  ls="--", label="setpoint")
+        if plan is not None:
+            ax.plot(plan.frame.index, plan.frame[col] - ref[k], color=PLAN, lw=1.0, ls=":",
+                    label="plan")
+    _finish_time_axes(fig, axes, fd, plan)
+    return fig
+
+
+def figure_speed(fd: FlightData, plan: AlignedPlan | None = None,
+                 limits: VelocityLimits | None = None) -> Figure:
+    """Fig. 18: vx, vy, vz (m/s, NED) with the plan's velocities and bounds."""
+    fig, axes = _time_axes(3, "Fig. 18 — velocity (local NED)")
+    for k, (ax, col) in enumerate(zip(axes, ("vx", "vy", "vz"), strict=True)):
+        ax.set_ylabel(f"{col} (m/s)")
+        if fd.position is None or col not in fd.position:
+            _note(ax, f"no vehicle_local_position.{col} in this log")
+            continue
+        _plot(ax, fd.position.index, fd.position[col], color=FLOWN, lw=0.8, label="flown")
+        if plan is not None:
+            ax.plot(plan.frame.index, plan.frame[col], color=PLAN, lw=1.0, ls=":", label="plan")
+        if limits is not None:
+            if k < 2 and limits.horizontal_axis_m_s is not None:
+                for sign in (-1, 1):
+                    ax.axhline(sign * limits.horizontal_axis_m_s, color="#868e96", lw=0.8,
+                               ls="-.", label="bound" if sign > 0 else None)
+            if k == 2 and limits.climb_m_s is not None:
+                ax.axhline(-limits.climb_m_s, color="#868e96", lw=0.8, ls="-.", label="climb bound")
+            if k == 2 and limits.descent_m_s is not None:
+                ax.axhline(limits.descent_m_s, color="#868e96", lw=0.8, ls="--",
+                           label="descent bound")
+    _finish_time_axes(fig, axes, fd, plan)
+    return fig
+
+
+def manoeuvre_direction(xy: np.ndarray) -> np.ndarray:
+    """Unit horizontal direction (north, east) of a path: start → end, else its principal axis."""
+    d = xy[-1] - xy[0]
+    if np.linalg.norm(d) > 1e-6 * max(1.0, float(np.ptp(xy))):
+        return d / np.linalg.norm(d)
+    centred = xy - xy.mean(axis=0)
+    if not np.any(centred):
+        return np.array([1.0, 0.0])
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    return vt[0]
+
+
+def figure_trajectory(fd: FlightData, plan: AlignedPlan | None = None) -> Figure:
+    """Fig. 19: planned vs flown path, top view and the manoeuvre's vertical plane."""
+    fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.8))
+    fig.suptitle("Fig. 19 — planned vs flown trajectory (local NED; height = −z)", fontsize=11)
+    top.set_xlabel("east y (m)")
+    top.set_ylabel("north x (m)")
+    side.set_ylabel("height −z (m)")
+    if fd.position is None:
+        for ax in (top, side):
+            _note(ax, "no vehicle_local_position in this log")
+        fig.tight_layout()
+        return fig
+    t = fd.position.index.to_numpy(float)
+    xyz = fd.position[["x", "y", "z"]].to_numpy(float)
+    armed = armed_intervals(fd.phases)
+    if armed:
+        sel = np.zeros(len(t), bool)
+        for a, b in armed:
+            sel |= (t >= a) & (t <= b)
+        if sel.sum() >= 2:
+            t, xyz = t[sel], xyz[sel]
+    if plan is not None:
+        ref_xy = plan.position_ned_m[:, :2]
+        origin = plan.position_ned_m[0]
+        w = (t >= plan.window_s[0]) & (t <= plan.window_s[1])
+    else:
+        ref_xy = xyz[:, :2]
+        origin = xyz[0]
+        w = np.ones(len(t), bool)
+    u = manoeuvre_direction(ref_xy)
+    side.set_xlabel(f"distance along manoeuvre, heading {np.degrees(np.arctan2(u[1], u[0])) % 360:.0f}° (m)")
+
+    def along(p: np.ndarray) -> np.ndarray:
+        return (p[..., :2] - origin[:2]) @ u
+
+    step = max(1, len(t) // MAX_POINTS)
+    faint = {"lw": 0.5, "alpha": 0.35} if plan is not None else {"lw": 1.0}
+    top.plot(xyz[::step, 1], xyz[::step, 0], color=FLOWN, label="flown (armed)", **faint)
+    side.plot(along(xyz[::step]), -xyz[::step, 2], color=FLOWN, **faint)
+    if plan is not None and w.any():
+        top.plot(xyz[w, 1], xyz[w, 0], color=FLOWN, lw=1.2, label="flown (plan window)")
+        side.plot(along(xyz[w]), -xyz[w, 2], color=FLOWN, lw=1.2)
+    top.plot(xyz[0, 1], xyz[0, 0], "o", color=FLOWN, ms=4)
+    if plan is not None:
+        p = plan.position_ned_m
+        top.plot(p[:, 1], p[:, 0], color=PLAN, lw=1.4, ls="--", label="plan")
+        side.plot(along(p), -p[:, 2], color=PLAN, lw=1.4, ls="--")
+        if plan.waypoints_ned_m is not None and len(plan.waypoints_ned_m):
+            wp = np.atleast_2d(plan.waypoints_ned_m)
+            top.plot(wp[:, 1], wp[:, 0], "s", color=PLAN, ms=4, mfc="none", label="waypoints")
+            side.plot(along(wp), -wp[:, 2], "s", color=PLAN, ms=4, mfc="none")
+        if plan.grip_point_ned_m is not None:
+            g = plan.grip_point_ned_m
+            top.plot(g[1], g[0], "*", color="#c92a2a", ms=12, label="grip point")
+            side.plot(along(g), -g[2], "*", color="#c92a2a", ms=12)
+        for ob in plan.obstacles:
+            c, r = np.asarray(ob["center"], float), float(ob.get("radius_m", 0.0))
+            style = {"fc": "#adb5bd", "ec": "#495057", "alpha": 0.5}
+            top.add_patch(Circle((c[1], c[0]), r, **style))
+            if ob.get("kind") == "cylinder":
+                z_lo = -float(ob.get("z_max", c[2]))
+                z_hi = -float(ob.get("z_min", c[2]))
+                side.add_patch(Rectangle((along(c) - r, z_lo), 2 * r, z_hi - z_lo, **style))
+            else:
+                side.add_patch(Circle((along(c), -c[2]), r, **style))
+    else:
+        side.text(0.01, 0.02, "no plan given: flown path only", transform=side.transAxes,
+                  fontsize=8, color="#a61e4d")
+    top.set_aspect("equal", adjustable="datalim")
+    side.set_aspect("equal", adjustable="datalim")
+    for ax in (top, side):
+        ax.grid(True, lw=0.3, alpha=0.6)
+    top.legend(loc="best", fontsize=7, framealpha=0.8)
+    fig.tight_layout()
+    return fig
+
+
+def render(fig: Figure, fmt: str = "png", dpi: int = 90) -> bytes:
+    """The figure as PNG or SVG bytes; the figure is closed afterwards."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def save_figure(fig: Figure, stem: str | Path, dpi: int = 110) -> list[Path]:
+    """Write ``stem.png`` and ``stem.svg``; returns the paths; the figure is closed."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for fmt in ("png", "svg"):
+        path = stem.with_suffix(f".{fmt}")
+        fig.savefig(path, format=fmt, dpi=dpi)
+        out.append(path)
+    plt.close(fig)
+    return out

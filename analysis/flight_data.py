@@ -1,0 +1,269 @@
+"""The frames a report needs, taken from one :class:`logs.FlightLog` (whatever its source format).
+
+:func:`extract_flight_data` asks the reader for the few uORB topics the analysis uses and turns
+them into small pandas frames with fixed column names. A topic or field the log lacks leaves the
+corresponding attribute ``None`` and adds a line to :attr:`FlightData.notes`; nothing here raises
+for a missing topic.
+
+Frames: positions and velocities in PX4 local NED (m, m/s) relative to the estimator's origin;
+attitude quaternions w-first, body FRD → NED; Euler angles ZYX in rad. Every frame is indexed by
+time in seconds since boot, as the reader gives it.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis.attitude import quaternion_to_euler, tilt_angle
+from analysis.phases import Phase, phases_from_status
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+
+#: Log level names by syslog number (PX4 ``ulog_message_logging``: '0'..'7').
+LEVEL_NAMES = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4: "WARNING", 5: "NOTICE",
+               6: "INFO", 7: "DEBUG"}  # fmt: skip
+
+
+@dataclass
+class LogMessage:
+    """One PX4 logged (console) message."""
+
+    t_s: float
+    level: int
+    text: str
+
+    @property
+    def level_name(self) -> str:
+        """Syslog level name (ERROR, WARNING, INFO, ...)."""
+        return LEVEL_NAMES.get(self.level, str(self.level))
+
+
+@dataclass
+class FlightData:
+    """What the analysis reads from a log, in fixed column names (see the module docstring)."""
+
+    source: str
+    start_s: float = 0.0
+    end_s: float = 0.0
+    position: pd.DataFrame | None = None  # x y z vx vy vz (NED, m, m/s)
+    attitude: pd.DataFrame | None = None  # roll pitch yaw tilt (rad)
+    attitude_sp: pd.DataFrame | None = None  # roll pitch yaw (rad), from q_d or *_body
+    position_sp: pd.DataFrame | None = None  # x y z (NED m) from trajectory_setpoint
+    status: pd.DataFrame | None = None  # nav_state arming_state
+    landed: pd.Series | None = None  # bool, vehicle_land_detected.landed
+    altitude_amsl: pd.Series | None = None  # vehicle_global_position.alt, m
+    local_origin: tuple[float, float, float] | None = None  # ref_lat deg, ref_lon deg, ref_alt m
+    phases: list[Phase] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+    parameters: dict[str, Any] = field(default_factory=dict)
+    default_parameters: dict[str, Any] | None = None
+    changed_parameters: list[tuple[float, str, Any]] = field(default_factory=list)
+    messages: list[LogMessage] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        """Span of the log, s."""
+        return max(0.0, self.end_s - self.start_s)
+
+
+def topic_names(log: Any) -> set[str]:
+    """Names of the topics the reader lists (entries may be objects, dicts, tuples or strings)."""
+    names: set[str] = set()
+    topics = getattr(log, "topics", None)
+    if topics is None:
+        return names
+    if isinstance(topics, pd.DataFrame):
+        col = "name" if "name" in topics else topics.columns[0]
+        return {str(v) for v in topics[col]}
+    if isinstance(topics, dict):
+        topics = list(topics.keys())
+    for entry in topics:
+        if isinstance(entry, str):
+            names.add(entry)
+        elif isinstance(entry, dict):
+            names.add(str(entry.get("name")))
+        elif isinstance(entry, tuple) and entry and isinstance(entry[0], str):
+            names.add(entry[0])
+        elif hasattr(entry, "name"):
+            names.add(str(entry.name))
+    return names
+
+
+def _frame(log: Any, topic: str, fields: list[str] | None, names: set[str]) -> pd.DataFrame | None:
+    """``log.frame(topic, 0, fields)``; the fields present if some are missing; None if absent."""
+    if names and topic not in names:
+        return None
+    try:
+        df = log.frame(topic, 0, fields=fields)
+    except Exception:  # noqa: BLE001 - a reader error for one topic degrades, never aborts
+        try:
+            df = log.frame(topic, 0)
+        except Exception:  # noqa: BLE001
+            return None
+    if df is None or len(df) == 0:
+        return None
+    df = df[~df.index.duplicated(keep="last")] if not df.index.is_monotonic_increasing else df
+    return df.sort_index() if not df.index.is_monotonic_increasing else df
+
+
+def _quaternion(df: pd.DataFrame, prefix: str) -> np.ndarray | None:
+    cols = [f"{prefix}[{i}]" for i in range(4)]
+    if not all(c in df for c in cols):
+        return None
+    return df[cols].to_numpy(dtype=float)
+
+
+def extract_flight_data(log: Any, source: str = "") -> FlightData:
+    """Collect the analysis frames from a reader object (``logs.open_log(path)``).
+
+    Parameters
+    ----------
+    log:
+        A :class:`logs.FlightLog`: ``.topics``, ``.frame(topic, instance=0, fields=None)``,
+        ``.parameters``, ``.messages``, ``.info``.
+    source:
+        File name, used in notes.
+    """
+    names = topic_names(log)
+    fd = FlightData(source=source)
+    spans: list[tuple[float, float]] = []
+
+    lpos = _frame(log, "vehicle_local_position", ["x", "y", "z", "vx", "vy", "vz", "ref_lat",
+                                                   "ref_lon", "ref_alt", "xy_global"], names)
+    if lpos is not None and all(c in lpos for c in ("x", "y", "z")):
+        cols = [c for c in ("x", "y", "z", "vx", "vy", "vz") if c in lpos]
+        fd.position = lpos[cols].astype(float)
+        spans.append((float(lpos.index[0]), float(lpos.index[-1])))
+        if all(c in lpos for c in ("ref_lat", "ref_lon", "ref_alt")):
+            ref = lpos[["ref_lat", "ref_lon", "ref_alt"]].iloc[-1].to_numpy(dtype=float)
+            if np.all(np.isfinite(ref)) and (ref[0] != 0 or ref[1] != 0):
+                fd.local_origin = (float(ref[0]), float(ref[1]), float(ref[2]))
+    else:
+        fd.notes.append("no vehicle_local_position (x, y, z): position, speed and tracking unavailable")
+
+    att = _frame(log, "vehicle_attitude", [f"q[{i}]" for i in range(4)], names)
+    q = _quaternion(att, "q") if att is not None else None
+    if q is not None:
+        rpy = quaternion_to_euler(q)
+        fd.attitude = pd.DataFrame({"roll": rpy[:, 0], "pitch": rpy[:, 1], "yaw": rpy[:, 2],
+                                    "tilt": tilt_angle(q)}, index=att.index)
+        spans.append((float(att.index[0]), float(att.index[-1])))
+    else:
+        fd.notes.append("no vehicle_attitude (q): attitude figure and verdicts unavailable")
+
+    sp = _frame(log, "vehicle_attitude_setpoint",
+                [f"q_d[{i}]" for i in range(4)] + ["roll_body", "pitch_body", "yaw_body"], names)
+    if sp is not None:
+        qd = _quaternion(sp, "q_d")
+        if qd is not None and np.any(np.abs(qd).sum(axis=1) > 0):
+            rpy = quaternion_to_euler(qd)
+            fd.attitude_sp = pd.DataFrame(rpy, index=sp.index, columns=["roll", "pitch", "yaw"])
+        elif all(c in sp for c in ("roll_body", "pitch_body", "yaw_body")):
+            fd.attitude_sp = sp[["roll_body", "pitch_body", "yaw_body"]].astype(float)
+            fd.attitude_sp.columns = ["roll", "pitch", "yaw"]
+    if fd.attitude_sp is None:
+        fd.notes.append("no vehicle_attitude_setpoint: attitude setpoints not drawn")
+
+    tsp = _frame(log, "trajectory_setpoint", [f"position[{i}]" for i in range(3)], names)
+    if tsp is not None and all(f"position[{i}]" in tsp for i in range(3)):
+        fd.position_sp = tsp[[f"position[{i}]" for i in range(3)]].astype(float)
+        fd.position_sp.columns = ["x", "y", "z"]
+    else:
+        lsp = _frame(log, "vehicle_local_position_setpoint", ["x", "y", "z"], names)
+        if lsp is not None and all(c in lsp for c in ("x", "y", "z")):
+            fd.position_sp = lsp[["x", "y", "z"]].astype(float)
+
+    status = _frame(log, "vehicle_status", ["nav_state", "arming_state"], names)
+    if status is not None and "nav_state" in status:
+        fd.status = status[[c for c in ("nav_state", "arming_state") if c in status]]
+        spans.append((float(status.index[0]), float(status.index[-1])))
+    else:
+        fd.notes.append("no vehicle_status: flight phases not shaded, manoeuvre start not detected")
+
+    land = _frame(log, "vehicle_land_detected", ["landed"], names)
+    if land is not None and "landed" in land:
+        fd.landed = land["landed"].astype(bool)
+    gpos = _frame(log, "vehicle_global_position", ["alt"], names)
+    if gpos is not None and "alt" in gpos:
+        fd.altitude_amsl = gpos["alt"].astype(float)
+
+    if spans:
+        fd.start_s = min(s for s, _ in spans)
+        fd.end_s = max(e for _, e in spans)
+    fd.phases = phases_from_status(fd.status, fd.end_s if spans else None)
+    fd.info = dict(getattr(log, "info", {}) or {})
+    fd.parameters = _as_dict(getattr(log, "parameters", {}))
+    defaults = getattr(log, "default_parameters", None)
+    fd.default_parameters = _as_dict(defaults) if defaults else None
+    fd.changed_parameters = list(getattr(log, "changed_parameters", []) or [])
+    fd.messages = normalise_messages(getattr(log, "messages", []))
+    return fd
+
+
+def _as_dict(params: Any) -> dict[str, Any]:
+    if params is None:
+        return {}
+    if isinstance(params, dict):
+        return dict(params)
+    if isinstance(params, pd.DataFrame) and {"name", "value"} <= set(params.columns):
+        return dict(zip(params["name"], params["value"], strict=True))
+    try:
+        return dict(params)
+    except (TypeError, ValueError):
+        return {}
+
+
+def _level_number(level: Any) -> int:
+    if isinstance(level, int | np.integer):
+        return int(level) & 0x7 if int(level) >= ord("0") else int(level)
+    text = str(level).strip().upper()
+    if len(text) == 1 and text.isdigit():
+        return int(text)
+    for number, name in LEVEL_NAMES.items():
+        if text.startswith(name[:4]):
+            return number
+    return 6
+
+
+def normalise_messages(raw: Any) -> list[LogMessage]:
+    """Turn the reader's logged messages into :class:`LogMessage` (ANSI colour codes removed).
+
+    Accepts a DataFrame (index or column time, columns level/message), or a list of objects, dicts
+    or (t, level, text) tuples; timestamps above 1e5 are taken as µs.
+    """
+    out: list[LogMessage] = []
+    if raw is None:
+        return out
+    rows: list[tuple[Any, Any, Any]] = []
+    if isinstance(raw, pd.DataFrame):
+        text_col = next((c for c in ("message", "text", "msg") if c in raw), None)
+        level_col = next((c for c in ("level", "log_level", "severity") if c in raw), None)
+        time_col = next((c for c in ("t_s", "time_s", "timestamp") if c in raw), None)
+        if text_col is None:
+            return out
+        times = raw[time_col] if time_col else raw.index
+        levels = raw[level_col] if level_col else [6] * len(raw)
+        rows = list(zip(times, levels, raw[text_col], strict=True))
+    else:
+        for m in raw:
+            if isinstance(m, dict):
+                rows.append((m.get("t_s", m.get("timestamp", 0)), m.get("level", 6),
+                             m.get("message", m.get("text", ""))))
+            elif isinstance(m, tuple | list) and len(m) >= 3:
+                rows.append((m[0], m[1], m[2]))
+            else:
+                t = getattr(m, "t_s", getattr(m, "timestamp", 0))
+                level = getattr(m, "level", getattr(m, "log_level", 6))
+                text = getattr(m, "message", getattr(m, "text", str(m)))
+                rows.append((t, level, text))
+    for t, level, text in rows:
+        t = float(t) if t is not None else 0.0
+        out.append(LogMessage(t / 1e6 if t > 1e5 else t, _level_number(level),
+                              _ANSI.sub("", str(text)).strip()))
+    return out

@@ -1,0 +1,124 @@
+"""Put a PLAN.json on the log's clock and in the log's local frame.
+
+Time: plan ``t`` (s from the manoeuvre start) + ``t0`` (log time of the start, s since boot).
+Frame: the plan is local NED at its ``task.home``; the log is local NED at the estimator origin
+(``vehicle_local_position.ref_lat/ref_lon/ref_alt``). When both are known and differ, the plan is
+shifted by the NED offset of its home in the log's frame (pymap3d, WGS-84). A plan in ENU is
+converted (x_ned = y_enu, y_ned = x_enu, z_ned = -z_enu); any other frame is not compared, with a
+note. Obstacles and the grip point get the same shift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from planning.plan_io import Plan
+
+
+@dataclass
+class AlignedPlan:
+    """A plan on the log clock: ``frame`` indexed by s since boot, columns x y z vx vy vz [...]."""
+
+    frame: pd.DataFrame
+    t0_s: float
+    t0_reason: str
+    shift_ned_m: np.ndarray
+    grip_point_ned_m: np.ndarray | None
+    grip_time_s: float | None  # log time of the grip
+    obstacles: list[dict[str, Any]]
+    waypoints_ned_m: np.ndarray | None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def window_s(self) -> tuple[float, float]:
+        """(start, end) of the plan in log time, s since boot."""
+        return float(self.frame.index[0]), float(self.frame.index[-1])
+
+    @property
+    def t_rel_s(self) -> np.ndarray:
+        """Plan times from manoeuvre start, s."""
+        return self.frame.index.to_numpy(float) - self.t0_s
+
+    @property
+    def position_ned_m(self) -> np.ndarray:
+        """(M, 3) planned positions in the log's local NED, m."""
+        return self.frame[["x", "y", "z"]].to_numpy(float)
+
+
+def _enu_to_ned(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+def home_shift_ned(plan_home: Any, log_origin: tuple[float, float, float] | None) -> np.ndarray | None:
+    """NED offset (m) of the plan's home in the log's local frame, or None if either is unknown."""
+    if log_origin is None or not isinstance(plan_home, dict):
+        return None
+    try:
+        lat, lon = float(plan_home["lat_deg"]), float(plan_home["lon_deg"])
+        alt = float(plan_home.get("alt_m", log_origin[2]))
+    except (KeyError, TypeError, ValueError):
+        return None
+    import pymap3d
+
+    n, e, d = pymap3d.geodetic2ned(lat, lon, alt, *log_origin)
+    return np.array([n, e, d], dtype=float)
+
+
+def align_plan(plan: Plan, t0_s: float, t0_reason: str,
+               log_origin: tuple[float, float, float] | None = None) -> AlignedPlan | None:
+    """The plan in log time and the log's frame; None (with no partial result) for unknown frames.
+
+    Parameters
+    ----------
+    plan:
+        From :func:`planning.plan_io.load_plan`.
+    t0_s:
+        Log time (s since boot) of plan t = 0.
+    log_origin:
+        (lat deg, lon deg, alt m) of the log's local NED origin, if known.
+    """
+    frame_name = str(plan.frame).upper()
+    if frame_name not in ("NED", "ENU"):
+        return None
+    notes: list[str] = []
+    s = plan.samples
+    pos = plan.position_ned_m
+    vel = plan.velocity_ned_m_s
+    conv = (lambda v: v) if frame_name == "NED" else _enu_to_ned
+    if frame_name == "ENU":
+        pos, vel = _enu_to_ned(pos), _enu_to_ned(vel)
+        notes.append("plan frame ENU converted to NED")
+    task = plan.task or {}
+    shift = home_shift_ned(task.get("home"), log_origin)
+    if shift is None:
+        shift = np.zeros(3)
+    elif np.linalg.norm(shift) > 1e-3:
+        notes.append("plan shifted by its home's offset in the log frame: "
+                     f"N {shift[0]:.2f} m, E {shift[1]:.2f} m, D {shift[2]:.2f} m")
+    t_log = np.asarray(s["t"], dtype=float) + t0_s
+    cols = {"x": pos[:, 0] + shift[0], "y": pos[:, 1] + shift[1], "z": pos[:, 2] + shift[2],
+            "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2]}
+    for name in ("roll", "pitch", "yaw", "gripper", "arm_angle"):
+        if name in s:
+            cols[name] = np.asarray(s[name], dtype=float)
+    df = pd.DataFrame(cols, index=pd.Index(t_log, name="t_s"))
+    grip = task.get("grip_point")
+    grip_ned = conv(np.asarray(grip, dtype=float)) + shift if grip is not None else None
+    grip_t = task.get("grip_time_s")
+    obstacles = []
+    for ob in task.get("obstacles", []) or []:
+        if not isinstance(ob, dict) or "center" not in ob:
+            continue
+        ob = dict(ob)
+        ob["center"] = (conv(np.asarray(ob["center"], dtype=float)) + shift).tolist()
+        obstacles.append(ob)
+    wps = task.get("waypoints")
+    wps_ned = conv(np.asarray(wps, dtype=float)) + shift if wps else None
+    return AlignedPlan(df, t0_s, t0_reason, shift, grip_ned,
+                       float(grip_t) + t0_s if grip_t is not None else None, obstacles, wps_ned,
+                       notes)
