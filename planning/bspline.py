@@ -260,9 +260,14 @@ class BSplineCurve:
     def is_clamped(self) -> bool:
         """True when both end knots have multiplicity ``degree + 1``."""
         p = self.degree
-        return bool(np.all(self.knots[: p + 1] == self.knots[0]) and np.all(self.knots[-p - 1 :] == self.knots[-1]))
+        return bool(
+            np.all(self.knots[: p + 1] == self.knots[0])
+            and np.all(self.knots[-p - 1 :] == self.knots[-1])
+        )
 
-    def basis_matrix(self, u: np.ndarray | Sequence[float] | float, derivative: int = 0) -> np.ndarray:
+    def basis_matrix(
+        self, u: np.ndarray | Sequence[float] | float, derivative: int = 0
+    ) -> np.ndarray:
         """``(len(u), n_ctrl)`` basis (derivative) matrix, see :func:`basis_matrix`."""
         return basis_matrix(self.knots, self.degree, u, derivative)
 

@@ -71,7 +71,9 @@ def test_interior_knot_of_multiplicity_degree_matches_scipy(degree: int) -> None
     u = _params(knots, degree, n_ctrl)
     ref = BSpline(knots, cp, degree, extrapolate=False)
     for k in range(degree + 1):
-        np.testing.assert_allclose(BSplineCurve(degree, knots, cp).evaluate(u, k), ref(u, nu=k), atol=1e-10)
+        np.testing.assert_allclose(
+            BSplineCurve(degree, knots, cp).evaluate(u, k), ref(u, nu=k), atol=1e-10
+        )
 
 
 @pytest.mark.parametrize("degree", [0, 1, 3, 5])
