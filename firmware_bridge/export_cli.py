@@ -1,0 +1,90 @@
+"""``flatuav export``: PLAN.json -> servo schedule, QGC .plan, WPL 110, offboard CSV, MISSION.json.
+
+Frames written: the QGC ``.plan`` and WPL files are WGS-84 with altitude relative to home
+(MAV_FRAME_GLOBAL_RELATIVE_ALT); the offboard CSV is PX4 local NED about ``task.home``; the servo
+schedule is pulse widths in µs at 50 Hz (:mod:`firmware_bridge.servo`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from firmware_bridge.mission import COMMAND_NAMES, MissionOptions, build_mission
+from firmware_bridge.mission_fence import fence_violation, load_fence
+from firmware_bridge.mission_io import write_mission_json
+from firmware_bridge.offboard import offboard_stream, write_offboard_csv
+from firmware_bridge.qgc import write_qgc_plan, write_wpl
+from flatuav.errors import InputError
+from planning.plan_io import load_plan
+
+
+def export(
+    plan_path: Path = typer.Argument(..., help="PLAN.json from `flatuav plan`."),
+    servo: Path | None = typer.Option(None, "--servo", help="Write the 3-channel servo pulse schedule CSV (µs, 50 Hz)."),
+    calibration: Path | None = typer.Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
+    mission: Path | None = typer.Option(None, "--mission", help="Write the QGroundControl .plan file."),
+    waypoints: Path | None = typer.Option(None, "--waypoints", help="Write the QGC WPL 110 text file."),
+    offboard: Path | None = typer.Option(None, "--offboard", help="Write the 50 Hz offboard setpoint CSV (local NED)."),
+    mission_json: Path | None = typer.Option(None, "--mission-json", help="Write the MAVSDK mission_raw items as JSON."),
+    fence: Path | None = typer.Option(None, "--fence", help="Geofence (.plan with geoFence): refuse a plan leaving it, and write it into the .plan."),
+    tolerance: float = typer.Option(0.10, "--tolerance", help="Waypoint decimation bound on cross-track deviation, m."),
+    acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
+    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO) or none."),
+    servo_number: int = typer.Option(9, "--servo-number", help="DO_SET_SERVO servo number for the gripper."),
+    end: str = typer.Option("land", "--end", help="land (NAV_LAND) or rtl (NAV_RETURN_TO_LAUNCH)."),
+    projection: str = typer.Option("pymap3d", "--projection", help="NED -> WGS-84: pymap3d (ellipsoidal) or px4 (PX4's spherical AEQD)."),
+) -> None:
+    """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
+    out = Console(highlight=False)
+    if not any((servo, mission, waypoints, offboard, mission_json)):
+        raise InputError("export: nothing to write (give --servo, --mission, --waypoints, --offboard or --mission-json)")
+    plan = load_plan(plan_path)
+    written: list[tuple[str, Path]] = []
+    if mission or waypoints or mission_json:
+        options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
+                                 gripper_action=gripper_action, servo_number=servo_number, end=end,
+                                 projection=projection)  # fmt: skip
+        build = build_mission(plan, options, str(plan_path))
+        geofence = load_fence(fence) if fence else None
+        if geofence is not None:
+            why = fence_violation(plan.samples["t"], plan.position_ned_m, geofence, build.home, projection)
+            if why:
+                raise InputError(f"{plan_path}: {why} (fence {fence})")
+        if mission:
+            written.append(("QGC .plan (WGS-84, alt rel. home)", write_qgc_plan(build, mission, geofence)))
+        if waypoints:
+            written.append(("QGC WPL 110 (WGS-84, alt rel. home)", write_wpl(build.items, waypoints)))
+        if mission_json:
+            written.append(("MISSION.json (mission_raw items)", write_mission_json(build, mission_json)))
+        counts: dict[str, int] = {}
+        for it in build.items:
+            name = COMMAND_NAMES.get(it.command, str(it.command))
+            counts[name] = counts.get(name, 0) + 1
+        table = Table(title=f"mission from {plan_path}", show_header=False)
+        table.add_row("items", f"{len(build.items)} (" + ", ".join(f"{n} {k}" for k, n in counts.items()) + ")")
+        table.add_row("waypoints kept", f"{len(build.waypoint_indices)} of {len(plan.samples['t'])} samples")
+        table.add_row("cross-track bound", f"{build.max_deviation_m * 100:.1f} cm measured (tolerance {tolerance * 100:.1f} cm)")
+        table.add_row("projection", f"{projection}; PX4 would place waypoints up to {build.projection_difference_m * 1000:.1f} mm off")
+        table.add_row("gripper events", ", ".join(f"t={plan.samples['t'][i]:.2f}s->{'grab' if s else 'release'}" for i, s in build.gripper_events) or "none")
+        out.print(table)
+    if offboard:
+        stream = offboard_stream(plan)
+        written.append((f"offboard CSV ({len(stream)} setpoints @ 50 Hz, local NED)", write_offboard_csv(stream, offboard)))
+    if servo:
+        try:
+            from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
+        except ImportError as exc:
+            raise InputError(f"export --servo: the servo schedule module is not available ({exc})") from None
+        schedule = servo_schedule(plan, load_calibration(calibration))
+        written.append((f"servo schedule ({len(schedule.t_s)} rows, µs @ 50 Hz)", write_schedule_csv(schedule, servo)))
+    for what, path in written:
+        out.print(f"wrote {path}  [dim]{what}[/]")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``flatuav export``."""
+    app.command("export")(export)

@@ -1,0 +1,159 @@
+"""Local NED <-> WGS-84 around a home position.
+
+Frames: local NED (x north, y east, z down, metres) with its origin at the plan's ``task.home``
+(lat_deg, lon_deg, alt_m AMSL); geodetic = WGS-84 latitude/longitude in degrees and altitude in
+metres (AMSL when ``home.alt_m`` is AMSL; the mission files use altitude relative to home).
+
+Two projections:
+
+- ``"pymap3d"`` (the default, what the exporter writes): the exact ellipsoidal local-tangent-plane
+  transform of pymap3d (``ned2geodetic`` / ``geodetic2ned``, WGS-84). Round trip error is below a
+  micrometre.
+- ``"px4"``: PX4's own map projection, the azimuthal equidistant projection on a sphere of radius
+  ``CONSTANTS_RADIUS_OF_EARTH`` = 6 371 000 m (PX4-Autopilot ``src/lib/geo/geo.cpp``,
+  ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), with
+  altitude = home altitude - down. PX4 turns a mission waypoint back into its local frame with
+  this projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
+  PX4; one written with ``"pymap3d"`` lands off by the difference of the two projections, which
+  :func:`projection_difference_m` measures: the sphere's radius is 0.3 % short of WGS-84's prime
+  vertical radius, so the offset grows to about 3 mm per metre east of home at 47 deg N (4.5 cm at
+  15 m east; 7 mm at 100 m north). The exporter reports it for every plan; ``--projection px4``
+  removes it for a PX4 vehicle. PX4 computes x/y in float32; this module stays in float64.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+from flatuav.errors import InputError
+
+#: PX4's CONSTANTS_RADIUS_OF_EARTH (src/lib/geo/geo.h), metres.
+PX4_EARTH_RADIUS_M = 6371000.0
+PROJECTIONS = ("pymap3d", "px4")
+
+
+@dataclass(frozen=True)
+class Home:
+    """Origin of the local NED frame: WGS-84 latitude/longitude (deg) and altitude (m AMSL)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+def home_from_task(task: dict[str, Any], source: str) -> Home:
+    """Read ``task.home`` = {lat_deg, lon_deg, alt_m} of a plan.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        ``home`` missing, a field missing or not a number, latitude outside [-90, 90] or longitude
+        outside [-180, 180].
+    """
+    home = task.get("home") if isinstance(task, dict) else None
+    if not isinstance(home, dict):
+        raise InputError(f"{source}: task.home missing (need lat_deg, lon_deg, alt_m of the NED origin)")
+    vals = {}
+    for key in ("lat_deg", "lon_deg", "alt_m"):
+        val = home.get(key)
+        if isinstance(val, bool) or not isinstance(val, int | float) or not np.isfinite(val):
+            raise InputError(f"{source}: task.home.{key} must be a finite number, got {val!r}")
+        vals[key] = float(val)
+    if not -90.0 <= vals["lat_deg"] <= 90.0:
+        raise InputError(f"{source}: task.home.lat_deg must be in [-90, 90], got {vals['lat_deg']}")
+    if not -180.0 <= vals["lon_deg"] <= 180.0:
+        raise InputError(f"{source}: task.home.lon_deg must be in [-180, 180], got {vals['lon_deg']}")
+    return Home(**vals)
+
+
+def ned_to_geodetic(
+    ned_m: np.ndarray, home: Home, projection: str = "pymap3d"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local NED points to WGS-84.
+
+    Parameters
+    ----------
+    ned_m:
+        (N, 3) or (3,) positions, metres, NED about ``home``.
+    home:
+        The NED origin.
+    projection:
+        ``"pymap3d"`` (ellipsoidal, exact) or ``"px4"`` (PX4's spherical azimuthal equidistant).
+
+    Returns
+    -------
+    lat_deg, lon_deg, alt_m:
+        Arrays of shape (N,) (or scalars for a (3,) input); ``alt_m`` AMSL like ``home.alt_m``.
+    """
+    ned = np.asarray(ned_m, dtype=float)
+    n, e, d = ned[..., 0], ned[..., 1], ned[..., 2]
+    if projection == "pymap3d":
+        lat, lon, alt = pymap3d.ned2geodetic(n, e, d, home.lat_deg, home.lon_deg, home.alt_m)
+        return np.asarray(lat), np.asarray(lon), np.asarray(alt)
+    if projection == "px4":
+        lat, lon = px4_reproject(n, e, home)
+        return lat, lon, home.alt_m - d
+    raise InputError(f"projection must be one of {', '.join(PROJECTIONS)}, got {projection!r}")
+
+
+def geodetic_to_ned(
+    lat_deg: np.ndarray, lon_deg: np.ndarray, alt_m: np.ndarray, home: Home, projection: str = "pymap3d"
+) -> np.ndarray:
+    """WGS-84 points to local NED about ``home``; returns (N, 3) metres (or (3,) for scalars)."""
+    if projection == "pymap3d":
+        n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, home.lat_deg, home.lon_deg, home.alt_m)
+    elif projection == "px4":
+        n, e = px4_project(lat_deg, lon_deg, home)
+        d = home.alt_m - np.asarray(alt_m, dtype=float)
+    else:
+        raise InputError(f"projection must be one of {', '.join(PROJECTIONS)}, got {projection!r}")
+    return np.stack([np.asarray(n, float), np.asarray(e, float), np.asarray(d, float)], axis=-1)
+
+
+def px4_project(lat_deg: np.ndarray, lon_deg: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray]:
+    """PX4 ``MapProjection::project``: WGS-84 lat/lon (deg) to local north/east (m), float64."""
+    lat = np.radians(np.asarray(lat_deg, dtype=float))
+    lon = np.radians(np.asarray(lon_deg, dtype=float))
+    ref_lat, ref_lon = np.radians(home.lat_deg), np.radians(home.lon_deg)
+    cos_d_lon = np.cos(lon - ref_lon)
+    arg = np.clip(np.sin(ref_lat) * np.sin(lat) + np.cos(ref_lat) * np.cos(lat) * cos_d_lon, -1.0, 1.0)
+    c = np.arccos(arg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.where(np.abs(c) > 0, c / np.sin(c), 1.0)
+    x = k * (np.cos(ref_lat) * np.sin(lat) - np.sin(ref_lat) * np.cos(lat) * cos_d_lon) * PX4_EARTH_RADIUS_M
+    y = k * np.cos(lat) * np.sin(lon - ref_lon) * PX4_EARTH_RADIUS_M
+    return x, y
+
+
+def px4_reproject(north_m: np.ndarray, east_m: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray]:
+    """PX4 ``MapProjection::reproject``: local north/east (m) to WGS-84 lat/lon (deg), float64."""
+    x_rad = np.asarray(north_m, dtype=float) / PX4_EARTH_RADIUS_M
+    y_rad = np.asarray(east_m, dtype=float) / PX4_EARTH_RADIUS_M
+    ref_lat, ref_lon = np.radians(home.lat_deg), np.radians(home.lon_deg)
+    c = np.hypot(x_rad, y_rad)
+    sin_c, cos_c = np.sin(c), np.cos(c)
+    safe_c = np.where(c > 0, c, 1.0)
+    arg = np.clip(cos_c * np.sin(ref_lat) + x_rad * sin_c * np.cos(ref_lat) / safe_c, -1.0, 1.0)
+    lat = np.where(c > 0, np.arcsin(arg), ref_lat)
+    lon = np.where(
+        c > 0,
+        ref_lon + np.arctan2(y_rad * sin_c, c * np.cos(ref_lat) * cos_c - x_rad * np.sin(ref_lat) * sin_c),
+        ref_lon,
+    )
+    return np.degrees(lat), np.degrees(lon)
+
+
+def projection_difference_m(ned_m: np.ndarray, home: Home) -> float:
+    """Largest horizontal distance (m) between where PX4 would place points written with pymap3d.
+
+    Each NED point is converted to WGS-84 with pymap3d and back to local north/east with PX4's
+    projection; the result is the largest horizontal offset from the original point.
+    """
+    ned = np.atleast_2d(np.asarray(ned_m, dtype=float))
+    lat, lon, _ = ned_to_geodetic(ned, home, "pymap3d")
+    n, e = px4_project(lat, lon, home)
+    return float(np.max(np.hypot(n - ned[:, 0], e - ned[:, 1]))) if len(ned) else 0.0

@@ -1,0 +1,353 @@
+"""PLAN.json -> MAVLink mission items (MISSION_ITEM_INT semantics, for MAVSDK ``mission_raw``).
+
+Frames: the plan is local NED about ``task.home``; the navigation items are written in
+``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3: latitude/longitude WGS-84 in degE7, altitude in metres above
+home, up positive), the DO_* items in ``MAV_FRAME_MISSION`` (2, no position) as QGroundControl and
+PX4 write them (PX4 ``src/modules/mavlink/mavlink_mission.cpp`` parses frame 2 for DO commands).
+
+The mission, in order:
+
+1. ``MAV_CMD_NAV_TAKEOFF`` (22) at the first sample's position, altitude = the first sample's
+   height (at least ``min_takeoff_alt_m``), yaw = its yaw (deg), the only item with current = 1;
+2. for each kept waypoint: ``MAV_CMD_DO_CHANGE_SPEED`` (178, ground speed) when the plan's mean
+   speed on the leg into it differs from the speed in force by more than ``speed_step_m_s`` (always
+   before the first leg), then ``MAV_CMD_NAV_WAYPOINT`` (16: p1 hold s, p2 acceptance radius m,
+   p3 0 = fly through, p4 yaw deg); a gripper change of the plan (or ``task.grip_time_s``) forces a
+   waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
+   1 grab) or ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number, p2 pulse µs);
+3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
+
+Waypoints come from :func:`firmware_bridge.decimate.rdp_indices`; the bound actually achieved
+(largest distance of any dense sample to the flown polyline, measured after rounding the waypoints
+to 1e-7 deg and float32 altitude) is reported in :class:`MissionBuild`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from firmware_bridge.decimate import max_deviation_m, rdp_indices
+from firmware_bridge.geodesy import (
+    PROJECTIONS,
+    Home,
+    geodetic_to_ned,
+    home_from_task,
+    ned_to_geodetic,
+    projection_difference_m,
+)
+from flatuav.errors import InputError
+from planning.plan_io import Plan
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_SERVO = 183
+MAV_CMD_DO_GRIPPER = 211
+NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF})
+COMMAND_NAMES = {
+    16: "NAV_WAYPOINT", 20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 22: "NAV_TAKEOFF",
+    178: "DO_CHANGE_SPEED", 183: "DO_SET_SERVO", 211: "DO_GRIPPER",
+}  # fmt: skip
+#: Frames that mean the same thing in MISSION_ITEM (float) and MISSION_ITEM_INT form.
+EQUIVALENT_FRAMES = {MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 3}
+
+
+@dataclass
+class MissionItem:
+    """One MISSION_ITEM_INT: ``x``/``y`` latitude/longitude in degE7 (0 without a position),
+    ``z`` altitude in metres (relative to home for frame 3), params as MAVLink defines them per
+    command (NaN = unset)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+
+    @property
+    def lat_deg(self) -> float:
+        """Latitude, degrees (``x`` / 1e7)."""
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        """Longitude, degrees (``y`` / 1e7)."""
+        return self.y / 1e7
+
+    @property
+    def has_position(self) -> bool:
+        """True for the navigation items (takeoff, waypoint, land)."""
+        return self.command in NAV_COMMANDS
+
+    @property
+    def params(self) -> tuple[float, float, float, float]:
+        """(param1, param2, param3, param4)."""
+        return (self.param1, self.param2, self.param3, self.param4)
+
+    def describe(self) -> str:
+        """One line: seq, command name, frame and the meaningful fields."""
+        name = COMMAND_NAMES.get(self.command, str(self.command))
+        pos = f" lat {self.lat_deg:.7f} lon {self.lon_deg:.7f} alt {self.z:.3f}" if self.has_position else ""
+        return f"{self.seq:3d} {name:<20} frame {self.frame} p {list(self.params)}{pos}"
+
+
+@dataclass
+class MissionOptions:
+    """How a plan becomes a mission (units in the names; see the module docstring)."""
+
+    tolerance_m: float = 0.10
+    acceptance_radius_m: float = 0.30
+    speed_step_m_s: float = 0.20
+    min_speed_m_s: float = 0.20
+    gripper_action: str = "gripper"  # "gripper" (DO_GRIPPER), "servo" (DO_SET_SERVO) or "none"
+    gripper_instance: int = 1
+    servo_number: int = 9
+    servo_closed_us: int = 1900
+    servo_open_us: int = 1100
+    end: str = "land"  # "land" or "rtl"
+    min_takeoff_alt_m: float = 1.0
+    grip_hold_s: float = 0.0
+    projection: str = "pymap3d"
+
+    def validate(self) -> None:
+        """Raise InputError naming the first bad option."""
+        if not self.tolerance_m >= 0.01:
+            raise InputError(
+                f"mission option tolerance_m must be >= 0.01 m (the 1e-7 deg grid of MISSION_ITEM_INT "
+                f"is ~1 cm), got {self.tolerance_m}"
+            )
+        if not self.acceptance_radius_m > 0:
+            raise InputError(f"mission option acceptance_radius_m must be > 0, got {self.acceptance_radius_m}")
+        if not self.min_speed_m_s > 0 or self.speed_step_m_s < 0:
+            raise InputError("mission options min_speed_m_s must be > 0 and speed_step_m_s >= 0")
+        if self.gripper_action not in ("gripper", "servo", "none"):
+            raise InputError(f"gripper action must be gripper, servo or none, got {self.gripper_action!r}")
+        if self.end not in ("land", "rtl"):
+            raise InputError(f"mission end must be land or rtl, got {self.end!r}")
+        for name in ("servo_closed_us", "servo_open_us"):
+            if not 500 <= getattr(self, name) <= 2500:
+                raise InputError(f"mission option {name} must be in [500, 2500] µs, got {getattr(self, name)}")
+        if self.projection not in PROJECTIONS:
+            raise InputError(f"projection must be one of {', '.join(PROJECTIONS)}, got {self.projection!r}")
+        if self.grip_hold_s < 0 or self.min_takeoff_alt_m < 0:
+            raise InputError("mission options grip_hold_s and min_takeoff_alt_m must be >= 0")
+
+
+@dataclass
+class MissionBuild:
+    """A built mission with the figures that describe how faithful it is.
+
+    ``waypoint_indices`` are the dense-sample indices of the polyline's vertices (the first is the
+    takeoff point); ``max_deviation_m`` is the measured bound (every dense sample lies within it of
+    the flown polyline, waypoints as written); ``projection_difference_m`` how far PX4's own
+    projection would move the written waypoints horizontally (0 with ``projection = "px4"``).
+    """
+
+    items: list[MissionItem]
+    home: Home
+    options: MissionOptions
+    waypoint_indices: np.ndarray
+    max_deviation_m: float
+    projection_difference_m: float
+    leg_speeds_m_s: np.ndarray
+    cruise_speed_m_s: float
+    gripper_events: list[tuple[int, int]] = field(default_factory=list)  # (sample index, state)
+
+    @property
+    def n_waypoints(self) -> int:
+        """Number of NAV_WAYPOINT items."""
+        return sum(1 for it in self.items if it.command == MAV_CMD_NAV_WAYPOINT)
+
+
+def gripper_events(plan: Plan) -> list[tuple[int, int]]:
+    """Samples where the plan's gripper changes: (index of the first sample in the new state, state).
+
+    Without any change in the ``gripper`` column but with ``task.grip_time_s``, one grab (state 1)
+    at the sample nearest that time.
+    """
+    state = (np.asarray(plan.samples["gripper"]) > 0.5).astype(int)
+    changes = np.flatnonzero(np.diff(state)) + 1
+    events = [(int(i), int(state[i])) for i in changes]
+    grip_time = plan.task.get("grip_time_s") if isinstance(plan.task, dict) else None
+    if not events and isinstance(grip_time, int | float) and math.isfinite(grip_time):
+        idx = int(np.argmin(np.abs(plan.samples["t"] - float(grip_time))))
+        events = [(idx, 1)]
+    return events
+
+
+def build_mission(plan: Plan, options: MissionOptions | None = None, source: str = "PLAN.json") -> MissionBuild:
+    """Turn a plan into mission items (see the module docstring for the layout).
+
+    Parameters
+    ----------
+    plan:
+        The plan (local NED about ``task.home``).
+    options:
+        Decimation tolerance, acceptance radius, speeds, gripper action, end item, projection.
+    source:
+        Name used in error messages.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        No ``task.home``, or a bad option.
+    """
+    opts = options or MissionOptions()
+    opts.validate()
+    home = home_from_task(plan.task, source)
+    pos = plan.position_ned_m
+    t = np.asarray(plan.samples["t"], dtype=float)
+    yaw_deg = np.degrees(np.arctan2(np.sin(plan.samples["yaw"]), np.cos(plan.samples["yaw"])))
+    events = gripper_events(plan)
+    # Decimate, then measure with the waypoints as the vehicle will receive them (1e-7 deg,
+    # float32 altitude); if rounding pushed the measured bound past the tolerance, tighten RDP's
+    # tolerance by the excess and decimate again, so the reported bound never exceeds tolerance_m.
+    rdp_tol = opts.tolerance_m
+    for _ in range(5):
+        kept = rdp_indices(pos, rdp_tol, keep=[i for i, _ in events])
+        x_e7, y_e7, rel_alt, rel_alt32, takeoff_alt, written = _quantised_vertices(pos[kept], home, opts)
+        deviation = max_deviation_m(pos, kept, written)
+        if deviation <= opts.tolerance_m:
+            break
+        rdp_tol = max(rdp_tol - (deviation - opts.tolerance_m) - 1e-4, 1e-4)
+
+    step_len = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+    cum_len = np.concatenate([[0.0], np.cumsum(step_len)])
+    leg_len = np.diff(cum_len[kept])
+    leg_dt = np.diff(t[kept])
+    leg_speed = np.maximum(leg_len / leg_dt, opts.min_speed_m_s)
+    total_speed = max(float(cum_len[-1] / (t[-1] - t[0])), opts.min_speed_m_s)
+
+    items: list[MissionItem] = []
+
+    def add(frame: int, command: int, p: tuple[float, float, float, float], x: int = 0, y: int = 0, z: float = 0.0) -> None:
+        items.append(MissionItem(len(items), frame, command, 0, 1, *map(float, p), int(x), int(y), float(z)))
+
+    add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, round(float(yaw_deg[kept[0]]), 3)),
+        x_e7[0], y_e7[0], takeoff_alt)  # fmt: skip
+    items[0].current = 1
+    event_at = dict(events)
+    if 0 in event_at:  # a change at the very first sample acts right after takeoff
+        _add_gripper(add, opts, event_at[0])
+    speed_now = math.nan
+    for k in range(1, len(kept)):
+        idx = int(kept[k])
+        speed = round(float(leg_speed[k - 1]), 2)
+        if not math.isfinite(speed_now) or abs(speed - speed_now) > opts.speed_step_m_s:
+            add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (1.0, speed, -1.0, 0.0))
+            speed_now = speed
+        hold = opts.grip_hold_s if idx in event_at else 0.0
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT,
+            (hold, opts.acceptance_radius_m, 0.0, round(float(yaw_deg[idx]), 3)),
+            x_e7[k], y_e7[k], rel_alt32[k])  # fmt: skip
+        if idx in event_at:
+            _add_gripper(add, opts, event_at[idx])
+    if opts.end == "land":
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan), x_e7[-1], y_e7[-1], 0.0)
+    else:
+        add(MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH, (0.0, 0.0, 0.0, 0.0))
+    for seq, item in enumerate(items):
+        item.seq = seq
+
+    return MissionBuild(
+        items=items,
+        home=home,
+        options=opts,
+        waypoint_indices=kept,
+        max_deviation_m=deviation,
+        projection_difference_m=0.0 if opts.projection == "px4" else projection_difference_m(pos[kept], home),
+        leg_speeds_m_s=leg_speed,
+        cruise_speed_m_s=total_speed,
+        gripper_events=events,
+    )
+
+
+def _quantised_vertices(
+    vertices_ned_m: np.ndarray, home: Home, opts: MissionOptions
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
+    """Waypoints as written: degE7 lat/lon, relative altitude (float64 and float32), takeoff
+    altitude, and the written positions converted back to local NED."""
+    lat, lon, alt = ned_to_geodetic(vertices_ned_m, home, opts.projection)
+    x_e7 = np.round(np.asarray(lat) * 1e7).astype(np.int64)
+    y_e7 = np.round(np.asarray(lon) * 1e7).astype(np.int64)
+    rel_alt = np.asarray(alt, dtype=float) - home.alt_m
+    rel_alt32 = rel_alt.astype(np.float32).astype(float)
+    takeoff_alt = float(np.float32(max(rel_alt[0], opts.min_takeoff_alt_m)))
+    written = geodetic_to_ned(x_e7 / 1e7, y_e7 / 1e7, rel_alt32 + home.alt_m, home, opts.projection)
+    written[0, 2] = -takeoff_alt
+    return x_e7, y_e7, rel_alt, rel_alt32, takeoff_alt, written
+
+
+def _add_gripper(add: Any, opts: MissionOptions, state: int) -> None:
+    if opts.gripper_action == "gripper":
+        add(MAV_FRAME_MISSION, MAV_CMD_DO_GRIPPER, (float(opts.gripper_instance), float(state), 0.0, 0.0))
+    elif opts.gripper_action == "servo":
+        pulse = opts.servo_closed_us if state else opts.servo_open_us
+        add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (float(opts.servo_number), float(pulse), 0.0, 0.0))
+
+
+def check_mission_items(items: list[MissionItem]) -> None:
+    """MAVSDK's mission_raw rules: contiguous seq from 0, exactly one item with current = 1.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        A rule is broken (names the item).
+    """
+    for i, item in enumerate(items):
+        if item.seq != i:
+            raise InputError(f"mission item {i}: seq is {item.seq}, must be {i} (contiguous from 0)")
+    current = [it.seq for it in items if it.current == 1]
+    if len(current) != 1:
+        raise InputError(f"mission must have exactly one item with current = 1, has {len(current)}")
+
+
+def items_match(
+    ours: list[MissionItem], theirs: list[MissionItem], alt_tol_m: float = 1e-3, param_tol: float = 1e-5
+) -> list[str]:
+    """Compare two item lists field by field; returns one line per difference (empty = equal).
+
+    Frames 5/6 (INT) equal 0/3; lat/lon must match exactly in degE7; altitude within
+    ``alt_tol_m``; params within ``param_tol`` relative (NaN equals NaN); ``current`` is not
+    compared (vehicles report the item they are on).
+    """
+    diffs: list[str] = []
+    if len(ours) != len(theirs):
+        diffs.append(f"item count {len(ours)} written, {len(theirs)} read back")
+    for a, b in zip(ours, theirs, strict=False):
+        where = f"item {a.seq}"
+        if a.seq != b.seq:
+            diffs.append(f"{where}: seq {a.seq} != {b.seq}")
+        if a.command != b.command:
+            diffs.append(f"{where}: command {a.command} != {b.command}")
+        if EQUIVALENT_FRAMES.get(a.frame, a.frame) != EQUIVALENT_FRAMES.get(b.frame, b.frame):
+            diffs.append(f"{where}: frame {a.frame} != {b.frame}")
+        if int(a.autocontinue) != int(b.autocontinue):
+            diffs.append(f"{where}: autocontinue {a.autocontinue} != {b.autocontinue}")
+        for k, (pa, pb) in enumerate(zip(a.params, b.params, strict=True), start=1):
+            if not (math.isnan(pa) and math.isnan(pb)) and not math.isclose(pa, pb, rel_tol=param_tol, abs_tol=param_tol):
+                diffs.append(f"{where}: param{k} {pa} != {pb}")
+        if a.has_position and (a.x != b.x or a.y != b.y):
+            diffs.append(f"{where}: lat/lon {a.x},{a.y} != {b.x},{b.y} (degE7)")
+        if a.has_position and not abs(a.z - b.z) <= alt_tol_m:
+            diffs.append(f"{where}: altitude {a.z} != {b.z}")
+    return diffs

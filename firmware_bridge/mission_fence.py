@@ -1,0 +1,181 @@
+"""Geofences: read them (QGC ``.plan`` geoFence, or a vehicle's fence items) and check a plan.
+
+Frames: zones are stored in WGS-84 (degrees); the check converts them to the plan's local NED
+about ``task.home`` (same projection as the mission) and tests every dense sample in the
+north/east plane.
+
+Semantics follow PX4's geofence (``src/modules/navigator/geofence.cpp``): when any inclusion zone
+exists the vehicle must be inside at least one of them, and it must be outside every exclusion
+zone. MAVLink fence items: ``MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (5001) /
+``_EXCLUSION`` (5002) with param1 = vertex count, ``MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION`` (5003) /
+``_EXCLUSION`` (5004) with param1 = radius m.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_bridge.geodesy import Home, geodetic_to_ned
+from flatuav.errors import InputError
+
+FENCE_POLYGON_INCLUSION = 5001
+FENCE_POLYGON_EXCLUSION = 5002
+FENCE_CIRCLE_INCLUSION = 5003
+FENCE_CIRCLE_EXCLUSION = 5004
+
+
+@dataclass
+class Polygon:
+    """A fence polygon: vertices as (lat_deg, lon_deg) pairs, inclusion or exclusion."""
+
+    vertices_deg: list[tuple[float, float]]
+    inclusion: bool = True
+
+
+@dataclass
+class Circle:
+    """A fence circle: centre (lat_deg, lon_deg), radius m, inclusion or exclusion."""
+
+    center_deg: tuple[float, float]
+    radius_m: float
+    inclusion: bool = True
+
+
+@dataclass
+class Fence:
+    """A set of fence zones (empty = no fence)."""
+
+    polygons: list[Polygon] = field(default_factory=list)
+    circles: list[Circle] = field(default_factory=list)
+
+    @property
+    def empty(self) -> bool:
+        """True when there is no zone."""
+        return not self.polygons and not self.circles
+
+    def to_qgc(self) -> dict[str, Any]:
+        """The QGroundControl ``geoFence`` object (version 2)."""
+        return {
+            "version": 2,
+            "polygons": [
+                {"inclusion": p.inclusion, "polygon": [list(v) for v in p.vertices_deg], "version": 1}
+                for p in self.polygons
+            ],
+            "circles": [
+                {"circle": {"center": list(c.center_deg), "radius": c.radius_m}, "inclusion": c.inclusion, "version": 1}
+                for c in self.circles
+            ],
+        }
+
+
+def load_fence(path: str | Path) -> Fence:
+    """Read the ``geoFence`` of a QGroundControl ``.plan`` (or a bare geoFence JSON object).
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        Not JSON, no geoFence, a polygon with fewer than 3 vertices, a non-positive radius.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such fence file")
+    try:
+        doc = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: fence file is not JSON ({exc})") from None
+    geo = doc.get("geoFence", doc) if isinstance(doc, dict) else None
+    if not isinstance(geo, dict) or not ({"polygons", "circles"} & set(geo)):
+        raise InputError(f"{path}: no geoFence object with polygons/circles")
+    fence = Fence()
+    try:
+        for k, poly in enumerate(geo.get("polygons", [])):
+            verts = [(float(a), float(b)) for a, b in poly["polygon"]]
+            if len(verts) < 3:
+                raise InputError(f"{path}: geoFence.polygons[{k}] needs >= 3 vertices, has {len(verts)}")
+            fence.polygons.append(Polygon(verts, bool(poly.get("inclusion", True))))
+        for k, circ in enumerate(geo.get("circles", [])):
+            lat, lon = (float(v) for v in circ["circle"]["center"])
+            radius = float(circ["circle"]["radius"])
+            if not radius > 0:
+                raise InputError(f"{path}: geoFence.circles[{k}].circle.radius must be > 0, got {radius}")
+            fence.circles.append(Circle((lat, lon), radius, bool(circ.get("inclusion", True))))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: malformed geoFence ({type(exc).__name__}: {exc})") from None
+    return fence
+
+
+def fence_from_items(items: list[Any]) -> Fence:
+    """Build a fence from MAVLink fence items (objects with command, param1, x, y in degE7)."""
+    fence = Fence()
+    i = 0
+    while i < len(items):
+        it = items[i]
+        if it.command in (FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION):
+            count = max(int(round(it.param1)), 1)
+            verts = [(v.x / 1e7, v.y / 1e7) for v in items[i : i + count]]
+            fence.polygons.append(Polygon(verts, it.command == FENCE_POLYGON_INCLUSION))
+            i += count
+            continue
+        if it.command in (FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION):
+            fence.circles.append(Circle((it.x / 1e7, it.y / 1e7), float(it.param1), it.command == FENCE_CIRCLE_INCLUSION))
+        i += 1
+    return fence
+
+
+def _inside_polygon(points_ne: np.ndarray, poly_ne: np.ndarray) -> np.ndarray:
+    """Even-odd rule, vectorised over points: (N, 2) north/east in the (M, 2) polygon."""
+    n, e = points_ne[:, 0][:, None], points_ne[:, 1][:, None]
+    a, b = poly_ne, np.roll(poly_ne, -1, axis=0)
+    crosses = (a[:, 1] > e) != (b[:, 1] > e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n_at = a[:, 0] + (e - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return np.count_nonzero(crosses & (n < n_at), axis=1) % 2 == 1
+
+
+def fence_violation(
+    t_s: np.ndarray, ned_m: np.ndarray, fence: Fence, home: Home, projection: str = "pymap3d"
+) -> str | None:
+    """First sample breaking the fence, as a message; None when the whole path respects it."""
+    if fence.empty:
+        return None
+    ne = np.asarray(ned_m, dtype=float)[:, :2]
+    bad = np.zeros(len(ne), dtype=bool)
+    why = np.full(len(ne), "", dtype=object)
+    inclusions = np.zeros(len(ne), dtype=bool)
+    any_inclusion = False
+
+    def to_ne(lat: list[float], lon: list[float]) -> np.ndarray:
+        return geodetic_to_ned(np.asarray(lat), np.asarray(lon), np.full(len(lat), home.alt_m), home, projection)[:, :2]
+
+    for k, poly in enumerate(fence.polygons):
+        verts = to_ne([v[0] for v in poly.vertices_deg], [v[1] for v in poly.vertices_deg])
+        inside = _inside_polygon(ne, verts)
+        if poly.inclusion:
+            any_inclusion = True
+            inclusions |= inside
+        else:
+            why[inside & ~bad] = f"inside exclusion polygon {k}"
+            bad |= inside
+    for k, circ in enumerate(fence.circles):
+        centre = to_ne([circ.center_deg[0]], [circ.center_deg[1]])[0]
+        inside = np.hypot(*(ne - centre).T) <= circ.radius_m
+        if circ.inclusion:
+            any_inclusion = True
+            inclusions |= inside
+        else:
+            why[inside & ~bad] = f"inside exclusion circle {k}"
+            bad |= inside
+    if any_inclusion:
+        outside = ~inclusions
+        why[outside & ~bad] = "outside every inclusion zone"
+        bad |= outside
+    if not bad.any():
+        return None
+    i = int(np.flatnonzero(bad)[0])
+    n, e, d = np.asarray(ned_m)[i]
+    return f"plan leaves the geofence at t = {t_s[i]:.2f} s (NED {n:.2f}, {e:.2f}, {d:.2f} m): {why[i]}"

@@ -1,0 +1,183 @@
+"""Offboard setpoint stream: the plan resampled at 50 Hz, as a CSV and as a timed runner.
+
+Frame: local NED (x north, y east, z down, metres) about the plan's ``task.home``; velocity m/s,
+acceleration m/s^2, yaw rad (north = 0, clockwise positive, as PX4's ``trajectory_setpoint``).
+MAVSDK 4.x streams these with ``Offboard.set_position_velocity_acceleration_ned(PositionNedYaw,
+VelocityNedYaw, AccelerationNed)`` (yaw in degrees there), which becomes
+SET_POSITION_TARGET_LOCAL_NED (frame 1, LOCAL_NED) with position, velocity, acceleration and yaw.
+
+The CSV has one header line of column names with units and a ``#`` comment line before it naming
+the frame: ``t_s, north_m, east_m, down_m, vn_m_s, ve_m_s, vd_m_s, an_m_s2, ae_m_s2, ad_m_s2,
+yaw_rad``.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flatuav.errors import InputError
+from planning.plan_io import Plan
+
+OFFBOARD_RATE_HZ = 50.0
+CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
+               "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_rad")  # fmt: skip
+CSV_COMMENT = "# flatuav offboard setpoints, frame: PX4 local NED about task.home (x north, y east, z down); yaw rad from north"
+
+
+@dataclass
+class OffboardStream:
+    """Setpoints at a fixed rate: ``t_s`` (N,), ``position_ned_m`` / ``velocity_ned_m_s`` /
+    ``acceleration_ned_m_s2`` (N, 3), ``yaw_rad`` (N,)."""
+
+    t_s: np.ndarray
+    position_ned_m: np.ndarray
+    velocity_ned_m_s: np.ndarray
+    acceleration_ned_m_s2: np.ndarray
+    yaw_rad: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def shifted(self, offset_ned_m: np.ndarray) -> OffboardStream:
+        """The same stream with ``offset_ned_m`` added to every position (origin change)."""
+        return OffboardStream(self.t_s, self.position_ned_m + np.asarray(offset_ned_m, float),
+                              self.velocity_ned_m_s, self.acceleration_ned_m_s2, self.yaw_rad)  # fmt: skip
+
+
+def offboard_stream(plan: Plan, rate_hz: float = OFFBOARD_RATE_HZ) -> OffboardStream:
+    """Resample the plan at ``rate_hz`` (linear interpolation; yaw unwrapped first)."""
+    if not rate_hz > 0:
+        raise InputError(f"offboard rate must be > 0 Hz, got {rate_hz}")
+    s = plan.samples
+    t = np.asarray(s["t"], dtype=float)
+    count = int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
+    tq = t[0] + np.arange(count) / rate_hz
+
+    def col(names: tuple[str, str, str]) -> np.ndarray:
+        return np.column_stack([np.interp(tq, t, s[n]) for n in names])
+
+    yaw = np.interp(tq, t, np.unwrap(s["yaw"]))
+    yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
+    return OffboardStream(tq - t[0], col(("x", "y", "z")), col(("vx", "vy", "vz")), col(("ax", "ay", "az")), yaw)
+
+
+def write_offboard_csv(stream: OffboardStream, path: str | Path) -> Path:
+    """Write the stream as CSV (see the module docstring for the columns)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = np.column_stack([stream.t_s, stream.position_ned_m, stream.velocity_ned_m_s,
+                            stream.acceleration_ned_m_s2, stream.yaw_rad])  # fmt: skip
+    with path.open("w", newline="") as fh:
+        fh.write(CSV_COMMENT + "\n")
+        writer = csv.writer(fh)
+        writer.writerow(CSV_COLUMNS)
+        writer.writerows([f"{v:.6f}" for v in row] for row in data)
+    return path
+
+
+def read_offboard_csv(path: str | Path) -> OffboardStream:
+    """Read a CSV written by :func:`write_offboard_csv`.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        Wrong header or a non-numeric cell.
+    """
+    path = Path(path)
+    lines = [ln for ln in path.read_text().splitlines() if ln and not ln.startswith("#")]
+    if not lines or tuple(lines[0].split(",")) != CSV_COLUMNS:
+        raise InputError(f"{path}: offboard CSV header must be {','.join(CSV_COLUMNS)}")
+    try:
+        data = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]], dtype=float).reshape(-1, len(CSV_COLUMNS))
+    except ValueError as exc:
+        raise InputError(f"{path}: offboard CSV has a non-numeric cell ({exc})") from None
+    return OffboardStream(data[:, 0], data[:, 1:4], data[:, 4:7], data[:, 7:10], data[:, 10])
+
+
+@dataclass
+class JitterStats:
+    """Timing of a stream run: send-time error against the schedule and the intervals, ms."""
+
+    count: int
+    period_ms: float
+    mean_interval_ms: float
+    max_late_ms: float
+    p99_late_ms: float
+    std_interval_ms: float
+
+    def summary(self) -> str:
+        """One line for the console."""
+        return (f"{self.count} setpoints at {1000 / self.period_ms:.1f} Hz: interval {self.mean_interval_ms:.3f} "
+                f"± {self.std_interval_ms:.3f} ms, lateness p99 {self.p99_late_ms:.3f} ms, max {self.max_late_ms:.3f} ms")  # fmt: skip
+
+
+def jitter_stats(send_times_s: np.ndarray, scheduled_s: np.ndarray, period_s: float) -> JitterStats:
+    """Jitter figures from measured send times and their scheduled times (both seconds)."""
+    sent = np.asarray(send_times_s, dtype=float)
+    late_ms = (sent - np.asarray(scheduled_s, dtype=float)) * 1e3
+    intervals = np.diff(sent) * 1e3 if len(sent) > 1 else np.array([period_s * 1e3])
+    return JitterStats(
+        count=len(sent),
+        period_ms=period_s * 1e3,
+        mean_interval_ms=float(np.mean(intervals)),
+        max_late_ms=float(np.max(late_ms)) if len(late_ms) else 0.0,
+        p99_late_ms=float(np.percentile(late_ms, 99)) if len(late_ms) else 0.0,
+        std_interval_ms=float(np.std(intervals)),
+    )
+
+
+def run_stream(
+    stream: OffboardStream,
+    send: Callable[[int], None],
+    time_scale: float = 1.0,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> JitterStats:
+    """Call ``send(i)`` for every setpoint on its schedule and measure the timing.
+
+    Parameters
+    ----------
+    stream:
+        The setpoints; ``send`` gets the index into it.
+    send:
+        Sends setpoint ``i`` (e.g. MAVSDK ``set_position_velocity_acceleration_ned``).
+    time_scale:
+        Speed-up of the receiving simulation: the wall-clock period is ``1 / (rate * time_scale)``.
+    progress:
+        Called as ``progress(i + 1, len(stream))`` after each send.
+    should_stop:
+        Polled before each send; True ends the run early.
+
+    Returns
+    -------
+    JitterStats
+        Lateness of each send against its schedule (absolute schedule, so errors do not add up)
+        and the spread of the intervals.
+    """
+    if not time_scale > 0:
+        raise InputError(f"time scale must be > 0, got {time_scale}")
+    period = (float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ) / time_scale
+    sent = np.zeros(len(stream))
+    start = time.perf_counter()
+    scheduled = start + stream.t_s / time_scale
+    done = 0
+    for i in range(len(stream)):
+        if should_stop is not None and should_stop():
+            break
+        delay = scheduled[i] - time.perf_counter()
+        if delay > 0.002:
+            time.sleep(delay - 0.0015)
+        while time.perf_counter() < scheduled[i]:
+            pass
+        sent[i] = time.perf_counter()
+        send(i)
+        done = i + 1
+        if progress is not None:
+            progress(done, len(stream))
+    return jitter_stats(sent[:done], scheduled[:done], period)
