@@ -1,0 +1,322 @@
+"""Mode (b): the path as a small nonlinear program (equation 18) solved with scipy SLSQP.
+
+Frame: PX4 local NED, metres; the curve parameter ``u`` runs over [0, 1].
+
+Decision variables: the free coefficients ``z`` of the control points left by the endpoint
+conditions (``P = P_p + N z``, Lambda of eqs. 15–17: position and rest at both ends), plus one curve
+parameter per point that must be passed (the grip point and every waypoint).
+
+Objective (eq. 18's penalty): the path length, summed over chords of a collocation grid, plus a
+small ``integral |C''(u)|^2 du`` term that keeps the parametrisation regular (the length alone does
+not change when control points slide along the path). Constraints, all with analytic gradients:
+
+* pass the grip point and every waypoint within its tolerance: ``|C(u_w) - w| <= tol``;
+* eq. 18 clearance on the collocation grid: distance from the vehicle centre to every obstacle's
+  surface ``> arm length + margin`` — the paper writes ``d_i < sqrt(...) + L``; we read it as
+  "distance to the obstacle exceeds its size plus the arm length" and add a user margin;
+* optionally a floor: height ``-z >= min_height_m``.
+
+The speed and acceleration bounds of eq. 18 are left to the timing (:mod:`planning.timing`), which
+makes any geometric path respect them. After each solve the clearance is checked on a dense grid
+(4001 points); places where the curve dips between collocation points are added to the grid and
+the NLP re-solved (at most 4 rounds).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from flatuav.errors import InputError
+from planning.bspline import BSplineCurve, basis_matrix, clamped_uniform_knots
+from planning.endpoint import rest_conditions, solve_endpoints
+from planning.paper_path import closest_parameter, curve_from_polygon
+from planning.profile import _smoothness_matrix
+from planning.spec import Obstacle, TaskSpec, n_control_points
+
+DENSE_SAMPLES = 4001
+MAX_ROUNDS = 4
+#: The NLP aims inside the user tolerance by this factor, so round-off never breaks it.
+TOLERANCE_SAFETY = 0.9
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    """Outcome of :func:`optimize_path`.
+
+    Attributes
+    ----------
+    curve:
+        Position B-spline (NED, m, 3 columns) over u in [0, 1].
+    u_grip:
+        Parameter of the point closest to the grip point.
+    grip_distance_m:
+        Closest distance from the curve to the grip point, m.
+    u_waypoints, waypoint_distances_m:
+        The same for each waypoint.
+    length_m:
+        Path length (dense polyline), m.
+    min_obstacle_gap_m:
+        Smallest (distance to an obstacle surface - required clearance) on the dense grid, m;
+        ``None`` without obstacles. Positive means eq. 18 holds.
+    iterations, rounds, solve_time_s:
+        SLSQP iterations (all rounds), NLP rounds, wall time of the solve.
+    """
+
+    curve: BSplineCurve
+    u_grip: float
+    grip_distance_m: float
+    u_waypoints: tuple[float, ...]
+    waypoint_distances_m: tuple[float, ...]
+    length_m: float
+    min_obstacle_gap_m: float | None
+    iterations: int
+    rounds: int
+    solve_time_s: float
+
+
+def _obstacle_distance_and_gradient(
+    obs: Obstacle, pts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance to the surface (negative inside) and its gradient w.r.t. the points, ``(m, 3)``."""
+    if obs.kind == "sphere":
+        diff = pts - np.asarray(obs.center_ned_m)
+        norm = np.maximum(np.linalg.norm(diff, axis=1), 1e-12)
+        return norm - obs.radius_m, diff / norm[:, None]
+    dxy = pts[:, :2] - np.asarray(obs.center_ned_m)
+    rho = np.maximum(np.linalg.norm(dxy, axis=1), 1e-12)
+    dr = rho - obs.radius_m
+    above, below = obs.z_min_m - pts[:, 2], pts[:, 2] - obs.z_max_m
+    dz = np.maximum(above, below)
+    sz = np.where(above >= below, -1.0, 1.0)  # d(dz)/dz
+    grad_r = np.column_stack([dxy / rho[:, None], np.zeros(len(pts))])
+    grad_z = np.column_stack([np.zeros((len(pts), 2)), sz])
+    pr, pz = np.maximum(dr, 0.0), np.maximum(dz, 0.0)
+    outside = (dr > 0) | (dz > 0)
+    out_dist = np.hypot(pr, pz)
+    safe = np.maximum(out_dist, 1e-12)
+    grad_out = (pr / safe)[:, None] * grad_r + (pz / safe)[:, None] * grad_z
+    grad_in = np.where((dr >= dz)[:, None], grad_r, grad_z)
+    dist = np.where(outside, out_dist, np.maximum(dr, dz))
+    grad = np.where(outside[:, None], grad_out, grad_in)
+    return dist, grad
+
+
+def _initial_polygon(spec: TaskSpec) -> np.ndarray:
+    if spec.path.control_points_ned_m:
+        return spec.control_polygon_ned_m()
+    return np.array([spec.start_ned_m, spec.grip_ned_m, spec.end_ned_m])
+
+
+def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
+    """Solve the path NLP of the task (mode 'optimize').
+
+    Parameters
+    ----------
+    spec:
+        The task (start, grip, end, waypoints, obstacles, ``[path]`` settings), NED metres.
+    clearance_m:
+        Eq. 18 clearance (arm length + margin), m.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        The requirements cannot all hold (the message names the violated one and by how much).
+    """
+    t_start = time.perf_counter()
+    src = spec.source
+    degree = spec.path.degree
+    n_ctrl = n_control_points(spec)
+    knots = (
+        np.asarray(spec.path.knots, dtype=float)
+        if spec.path.knots is not None
+        else clamped_uniform_knots(n_ctrl, degree)
+    )
+    # Initial guess: the given control polygon (e.g. the paper's) refitted on our basis.
+    poly = _initial_polygon(spec)
+    guess = curve_from_polygon(poly, min(degree, len(poly) - 1))
+    u_fit = np.linspace(0.0, 1.0, 200)
+    p_fit, *_ = np.linalg.lstsq(
+        basis_matrix(knots, degree, u_fit), guess.evaluate(u_fit), rcond=None
+    )
+    sol = solve_endpoints(
+        knots,
+        degree,
+        rest_conditions(spec.start_ned_m, spec.end_ned_m, max_order=spec.path.rest_derivatives),
+        reference=p_fit,
+        source=f"{src}: [path]",
+    )
+    nz = sol.n_free * 3
+    null = sol.null_space
+    targets = [(spec.grip_ned_m, spec.grip_tolerance_m, "[task].grip")]
+    targets += [
+        (w.position_ned_m, w.tolerance_m, f"[waypoints[{i}]] {w.name!r}")
+        for i, w in enumerate(spec.waypoints)
+    ]
+    guess_curve = BSplineCurve(degree, knots, sol.particular)
+    u_targets0 = [closest_parameter(guess_curve, np.asarray(p))[0] for p, _, _ in targets]
+    x0 = np.concatenate([np.zeros(nz), np.clip(u_targets0, 0.02, 0.98)])
+
+    m = spec.path.collocation_points
+    u_col = np.linspace(0.0, 1.0, m)
+    b_col = basis_matrix(knots, degree, u_col)
+    db = np.diff(b_col, axis=0)
+    db_n = db @ null
+    db_p = db @ sol.particular
+    q = _smoothness_matrix(knots, degree)
+    p0 = sol.particular
+    length0 = float(np.sum(np.linalg.norm(db_p, axis=1)))
+    energy0 = float(np.sum(p0 * (q @ p0)))
+    reg = 0.01 * length0 / max(energy0, 1e-9)
+
+    def control_points(x: np.ndarray) -> np.ndarray:
+        return sol.particular + null @ x[:nz].reshape(sol.n_free, 3)
+
+    def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
+        cp = control_points(x)
+        chords = db_p + db_n @ x[:nz].reshape(sol.n_free, 3)
+        lengths = np.maximum(np.linalg.norm(chords, axis=1), 1e-12)
+        unit = chords / lengths[:, None]
+        value = float(lengths.sum()) + reg * float(np.sum(cp * (q @ cp)))
+        grad_cp = 2.0 * reg * (q @ cp)
+        grad = np.zeros_like(x)
+        grad[:nz] = (db_n.T @ unit + null.T @ grad_cp).ravel()
+        return value, grad
+
+    def target_constraints(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cp = control_points(x)
+        vals = np.zeros(len(targets))
+        jac = np.zeros((len(targets), len(x)))
+        for k, (point, tol, _) in enumerate(targets):
+            u = x[nz + k]
+            b0 = basis_matrix(knots, degree, [u])[0]
+            b1 = basis_matrix(knots, degree, [u], 1)[0]
+            diff = b0 @ cp - np.asarray(point)
+            tol2 = (TOLERANCE_SAFETY * tol) ** 2
+            vals[k] = 1.0 - diff @ diff / tol2
+            jac[k, :nz] = (-2.0 / tol2 * np.outer(b0 @ null, diff)).ravel()
+            jac[k, nz + k] = -2.0 / tol2 * diff @ (b1 @ cp)
+        return vals, jac
+
+    path_u_sets = [np.linspace(0.0, 1.0, 2 * m) if spec.obstacles else u_col]
+
+    def build_path_constraints(u_obs: np.ndarray):
+        b_obs = basis_matrix(knots, degree, u_obs)
+        b_obs_n = b_obs @ null
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            pts = b_obs @ control_points(x)
+            out = [_obstacle_distance_and_gradient(o, pts)[0] - clearance_m for o in spec.obstacles]
+            if spec.min_height_m is not None:
+                out.append(-pts[:, 2] - spec.min_height_m)
+            return np.concatenate(out) if out else np.zeros(0)
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            pts = b_obs @ control_points(x)
+            rows = []
+            for o in spec.obstacles:
+                grad = _obstacle_distance_and_gradient(o, pts)[1]
+                rows.append(np.einsum("kf,kd->kfd", b_obs_n, grad).reshape(len(pts), -1))
+            if spec.min_height_m is not None:
+                g = np.zeros((len(pts), sol.n_free, 3))
+                g[:, :, 2] = -b_obs_n
+                rows.append(g.reshape(len(pts), -1))
+            full = np.vstack(rows) if rows else np.zeros((0, nz))
+            return np.hstack([full, np.zeros((full.shape[0], len(targets)))])
+
+        return fun, jac
+
+    bounds = [(None, None)] * nz + [(0.01, 0.99)] * len(targets)
+    x = x0
+    iterations = 0
+    rounds = 0
+    dense_u = np.linspace(0.0, 1.0, DENSE_SAMPLES)
+    b_dense = basis_matrix(knots, degree, dense_u)
+    for rounds in range(1, MAX_ROUNDS + 1):
+        constraints = [
+            {
+                "type": "ineq",
+                "fun": lambda x: target_constraints(x)[0],
+                "jac": lambda x: target_constraints(x)[1],
+            }
+        ]
+        path_u = np.concatenate(path_u_sets)
+        if spec.obstacles or spec.min_height_m is not None:
+            fun, jac = build_path_constraints(path_u)
+            constraints.append({"type": "ineq", "fun": fun, "jac": jac})
+        res = minimize(
+            objective,
+            x,
+            jac=True,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=constraints,
+            options={"maxiter": 300, "ftol": 1e-10},
+        )
+        iterations += int(res.nit)
+        x = res.x
+        pts = b_dense @ control_points(x)
+        worst_u = _dense_violations(spec, pts, dense_u, clearance_m)
+        if worst_u.size == 0 or rounds == MAX_ROUNDS:
+            break
+        path_u_sets.append(worst_u)
+
+    curve = BSplineCurve(degree, knots, control_points(x))
+    pts = b_dense @ curve.control_points
+    found = [closest_parameter(curve, np.asarray(p)) for p, _, _ in targets]
+    for (point, tol, name), (_, dist) in zip(targets, found, strict=True):
+        if dist > tol:
+            raise InputError(
+                f"{src}: {name} cannot be reached together with the other bounds: the best path "
+                f"passes {dist:.3f} m from {list(point)}, tolerance {tol:g} m ({res.message})"
+            )
+    gap = None
+    if spec.obstacles:
+        gaps = [o.distance_m(pts) - clearance_m for o in spec.obstacles]
+        gap = float(min(g.min() for g in gaps))
+        if gap <= 0:
+            k = int(np.argmin([g.min() for g in gaps]))
+            raise InputError(
+                f"{src}: [obstacles[{k}]] clearance (eq. 18, {clearance_m:.3g} m) cannot hold with "
+                f"the grip point and waypoints: the best path comes {-gap:.3f} m too close"
+            )
+    if spec.min_height_m is not None and np.min(-pts[:, 2]) < spec.min_height_m - 1e-3:
+        raise InputError(
+            f"{src}: [task].min_height_m = {spec.min_height_m:g} cannot hold: the best path goes "
+            f"down to height {np.min(-pts[:, 2]):.3f} m"
+        )
+    return OptimizeResult(
+        curve=curve,
+        u_grip=found[0][0],
+        grip_distance_m=found[0][1],
+        u_waypoints=tuple(f[0] for f in found[1:]),
+        waypoint_distances_m=tuple(f[1] for f in found[1:]),
+        length_m=float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))),
+        min_obstacle_gap_m=gap,
+        iterations=iterations,
+        rounds=rounds,
+        solve_time_s=time.perf_counter() - t_start,
+    )
+
+
+def _dense_violations(
+    spec: TaskSpec, pts: np.ndarray, dense_u: np.ndarray, clearance_m: float
+) -> np.ndarray:
+    """Parameters of local worst clearance violations on the dense grid (empty when all hold)."""
+    bad: list[float] = []
+    for obs in spec.obstacles:
+        gap = obs.distance_m(pts) - clearance_m
+        idx = np.flatnonzero(gap <= 1e-4)
+        if idx.size:
+            # one representative (the worst) per contiguous run
+            runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+            bad += [float(dense_u[r[np.argmin(gap[r])]]) for r in runs]
+    if spec.min_height_m is not None:
+        idx = np.flatnonzero(-pts[:, 2] < spec.min_height_m - 1e-4)
+        if idx.size:
+            runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+            bad += [float(dense_u[r[np.argmax(pts[r, 2])]]) for r in runs]
+    return np.array(sorted(bad))
