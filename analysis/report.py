@@ -1,0 +1,130 @@
+"""One flight → one report: read the log (through :func:`logs.open_log`, the one reader), run the
+metrics, draw Figures 16–19, write the HTML page, and optionally SUMMARY.json, a PDF and the
+figures as PNG + SVG files.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from analysis import figures as figs
+from analysis.analyse import Analysis, analyse, summary_json
+from analysis.flight_data import FlightData, extract_flight_data
+from analysis.report_html import render_html
+from flatuav.errors import InputError
+
+#: File suffixes ``flatuav report DIR/`` picks up.
+LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
+
+
+def load_flight(path: str | Path) -> FlightData:
+    """Open ``path`` with :func:`logs.open_log` and extract the analysis frames.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        The file does not exist or is not a log the reader understands.
+    """
+    from logs import open_log
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such log file")
+    try:
+        log = open_log(path)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the reader's own failure on a non-log file
+        raise InputError(f"{path}: not a flight log the reader understands ({exc})") from None
+    return extract_flight_data(log, path.name)
+
+
+def load_plan_file(path: str | Path | None):
+    """:func:`planning.plan_io.load_plan`, or None for no plan."""
+    if path is None:
+        return None
+    from planning.plan_io import load_plan
+
+    return load_plan(path)
+
+
+def figure_set(an: Analysis) -> list[tuple[str, str, Any]]:
+    """(name, caption, matplotlib Figure) for Figures 16–19."""
+    fd, plan = an.flight, an.plan
+    return [
+        ("fig16_attitude", "Fig. 16 — roll, pitch, yaw with setpoints (dashed) and plan (dotted); "
+         "shading: flight phase; green dotted lines: plan window.", figs.figure_attitude(fd, plan)),
+        ("fig17_displacement", "Fig. 17 — displacement from the take-off point, NED.",
+         figs.figure_displacement(fd, plan)),
+        ("fig18_speed", "Fig. 18 — velocity, NED, with the plan's bounds (dash-dot).",
+         figs.figure_speed(fd, plan, an.limits)),
+        ("fig19_trajectory", "Fig. 19 — planned vs flown trajectory: top view and the vertical "
+         "plane of the manoeuvre, with grip point and obstacles.", figs.figure_trajectory(fd, plan)),
+    ]
+
+
+@dataclass
+class ReportFiles:
+    """What :func:`make_report` wrote."""
+
+    html: Path
+    json: Path | None = None
+    pdf: Path | None = None
+    figures: list[Path] | None = None
+
+
+def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Path | None = None,
+                offset_s: float | None = None, json_path: str | Path | None = None,
+                pdf_path: str | Path | None = None, figures_dir: str | Path | None = None
+                ) -> tuple[Analysis, ReportFiles]:
+    """Write the report of ``log_path`` to ``out_html`` (and the optional outputs).
+
+    Parameters
+    ----------
+    offset_s:
+        Log time (s since boot) of plan t = 0; default: detected from vehicle_status.
+    figures_dir:
+        If given, Figures 16–19 are also written there as PNG and SVG.
+    """
+    fd = load_flight(log_path)
+    plan = load_plan_file(plan_path)
+    an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan")
+    return an, write_outputs(an, out_html, json_path, pdf_path, figures_dir)
+
+
+def write_outputs(an: Analysis, out_html: str | Path, json_path: str | Path | None = None,
+                  pdf_path: str | Path | None = None, figures_dir: str | Path | None = None
+                  ) -> ReportFiles:
+    """Render figures and page for an :class:`Analysis` and write the requested files."""
+    rendered = []
+    written: list[Path] = []
+    stem = Path(an.flight.source).stem or "flight"
+    fig_dir = Path(figures_dir) if figures_dir is not None else None
+    if fig_dir is not None:
+        fig_dir.mkdir(parents=True, exist_ok=True)
+    for name, caption, fig in figure_set(an):
+        if fig_dir is not None:
+            svg = fig_dir / f"{stem}_{name}.svg"
+            fig.savefig(svg, format="svg")
+            written.append(svg)
+        png = figs.render(fig, "png")
+        if fig_dir is not None:
+            (fig_dir / f"{stem}_{name}.png").write_bytes(png)
+            written.append(fig_dir / f"{stem}_{name}.png")
+        rendered.append((name, caption, png))
+    out_html = Path(out_html)
+    out_html.parent.mkdir(parents=True, exist_ok=True)
+    out_html.write_text(render_html(an, rendered), encoding="utf-8")
+    files = ReportFiles(out_html, figures=written or None)
+    if json_path is not None:
+        files.json = Path(json_path)
+        files.json.parent.mkdir(parents=True, exist_ok=True)
+        files.json.write_text(json.dumps(summary_json(an), indent=1))
+    if pdf_path is not None:
+        from analysis.browser import print_pdf
+
+        files.pdf = print_pdf(out_html, pdf_path)
+    return files

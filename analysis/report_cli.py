@@ -1,0 +1,146 @@
+"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel).
+
+``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
+[--offset S] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
+writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
+process pool, and ``OUT/index.html`` linking them.
+"""
+
+from __future__ import annotations
+
+import html
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from flatuav.errors import InputError
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``report`` command."""
+    app.command("report")(report)
+
+
+def report(
+    log: Path = typer.Argument(..., help="Flight log (.ulg, .mcap, .tlog) or a folder of logs."),
+    plan: Path | None = typer.Option(None, "--plan", help="PLAN.json to compare against."),
+    out: Path | None = typer.Option(None, "-o", "--out",
+                                    help="REPORT.html (folder mode: output folder)."),
+    pdf: Path | None = typer.Option(None, "--pdf", help="Also print the page to this PDF."),
+    json_out: Path | None = typer.Option(None, "--json", help="Also write SUMMARY.json here."),
+    offset: float | None = typer.Option(None, "--offset",
+                                        help="Log time (s since boot) of plan t = 0."),
+    figures: Path | None = typer.Option(None, "--figures",
+                                        help="Also write Figures 16-19 as PNG + SVG here."),
+    jobs: int = typer.Option(0, "--jobs", "-j", help="Folder mode: worker processes (0: CPUs)."),
+) -> None:
+    """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
+    console = Console(stderr=True, highlight=False)
+    if log.is_dir():
+        if pdf is not None or json_out is not None:
+            raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
+                             "<log>.html and <log>.json into -o")
+        report_folder(log, out or Path("reports"), plan, offset, jobs, console)
+        return
+    from analysis.report import make_report
+
+    out = out or Path(f"{log.stem}.html")
+    with console.status(f"reporting {log.name} ..."):
+        an, files = make_report(log, out, plan, offset, json_out, pdf, figures)
+    failed = [v for v in an.verdicts if v.passed is False]
+    console.print(f"wrote {files.html}" + (f", {files.json}" if files.json else "")
+                  + (f", {files.pdf}" if files.pdf else "")
+                  + f" — {len(an.verdicts)} verdicts, {len(failed)} failed, "
+                  f"{len(an.notes)} notes")
+
+
+def find_logs(folder: Path) -> list[Path]:
+    """Log files directly in ``folder`` (sorted)."""
+    from analysis.report import LOG_SUFFIXES
+
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in LOG_SUFFIXES)
+
+
+def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None) -> dict:
+    """Worker: one report; returns a row for the index (never raises)."""
+    from analysis.report import make_report
+
+    stem = Path(log).name.replace(".", "_")
+    html_path = Path(out_dir) / f"{stem}.html"
+    try:
+        an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json")
+    except InputError as exc:
+        return {"log": Path(log).name, "error": str(exc)}
+    except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
+        return {"log": Path(log).name, "error": f"{type(exc).__name__}: {exc}"}
+    s = an.summary
+    return {"log": Path(log).name, "html": html_path.name, "duration_s": s.duration_s,
+            "flight_time_s": s.flight_time_s, "max_tilt_deg": s.max_tilt_deg,
+            "vehicle": s.vehicle, "passed": sum(v.passed is True for v in an.verdicts),
+            "failed": sum(v.passed is False for v in an.verdicts), "notes": len(an.notes)}
+
+
+def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float | None,
+                  jobs: int, console: Console) -> list[dict]:
+    """Report every log of ``folder`` into ``out_dir`` in a process pool; write ``index.html``."""
+    logs = find_logs(folder)
+    if not logs:
+        raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog) in this folder")
+    if plan is not None:
+        from analysis.report import load_plan_file
+
+        load_plan_file(plan)  # a bad plan is one error up front, not one per log
+    out_dir.mkdir(parents=True, exist_ok=True)
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(logs)))
+    rows: list[dict] = []
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, Progress(
+        TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        TextColumn("{task.description}"), console=console, transient=False,
+    ) as progress:
+        task = progress.add_task("", total=len(logs))
+        futures = [pool.submit(_report_one, str(p), str(out_dir), str(plan) if plan else None,
+                               offset) for p in logs]
+        for fut in as_completed(futures):
+            row = fut.result()
+            rows.append(row)
+            progress.update(task, advance=1, description=row["log"])
+    rows.sort(key=lambda r: r["log"])
+    (out_dir / "index.html").write_text(index_html(folder, rows), encoding="utf-8")
+    n_bad = sum("error" in r for r in rows)
+    console.print(f"wrote {out_dir / 'index.html'}: {len(rows) - n_bad} reports, {n_bad} failed")
+    return rows
+
+
+def index_html(folder: Path, rows: list[dict]) -> str:
+    """The folder's index page (self-contained, no script)."""
+    from analysis.report_html import CSP, CSS
+
+    def cell(v) -> str:
+        if isinstance(v, float):
+            return f'<td class="num">{v:.1f}</td>'
+        return f"<td>{html.escape(str(v))}</td>"
+
+    body = []
+    for r in rows:
+        if "error" in r:
+            body.append(f"<tr><td>{html.escape(r['log'])}</td><td colspan=\"7\" class=\"FAIL\">"
+                        f"{html.escape(r['error'])}</td></tr>")
+            continue
+        link = f'<td><a href="{html.escape(r["html"])}">{html.escape(r["log"])}</a></td>'
+        body.append("<tr>" + link + "".join(cell(r[k]) for k in (
+            "vehicle", "duration_s", "flight_time_s", "max_tilt_deg", "passed", "failed",
+            "notes")) + "</tr>")
+    head = "".join(f"<th>{h}</th>" for h in ("log", "vehicle", "duration (s)", "flight time (s)",
+                                              "max tilt (deg)", "verdicts passed", "failed",
+                                              "notes"))
+    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><meta '
+            f'http-equiv="Content-Security-Policy" content="{CSP}"><title>flatuav reports — '
+            f"{html.escape(folder.name)}</title><style>{CSS}</style></head><body>"
+            f"<h1>flatuav reports — {html.escape(str(folder))}</h1><table><tr>{head}</tr>"
+            + "".join(body) + "</table></body></html>\n")

@@ -1,0 +1,232 @@
+"""The self-contained HTML report page: one file, images inline (base64 PNG), no script, no
+external resource of any kind (a Content-Security-Policy forbids every fetch but ``data:``
+images), so it opens offline and prints to PDF as is.
+
+Sections follow what PX4 Flight Review shows first (header table, plots, logged messages,
+parameters), plus what Flight Review cannot: the plan comparison and the §5.2 verdicts.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from typing import Any
+
+from analysis.analyse import Analysis
+from analysis.flight_data import LogMessage
+
+CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0 auto;max-width:1180px;
+padding:16px 24px;color:#212529;background:#fff}
+h1{font-size:1.5em;margin:.2em 0}h2{font-size:1.2em;border-bottom:1px solid #dee2e6;padding-bottom:3px;
+margin-top:1.6em}table{border-collapse:collapse;margin:.5em 0;font-size:.9em}
+td,th{border:1px solid #dee2e6;padding:3px 8px;text-align:left;vertical-align:top}
+th{background:#f1f3f5}td.num{text-align:right;font-variant-numeric:tabular-nums}
+.PASS{background:#d3f9d8;font-weight:600}.FAIL{background:#ffe3e3;font-weight:600}
+.na{background:#f1f3f5;color:#868e96}.notes li{color:#a61e4d}
+.lvl-ERROR,.lvl-CRITICAL,.lvl-ALERT,.lvl-EMERGENCY{color:#c92a2a;font-weight:600}
+.lvl-WARNING{color:#e67700;font-weight:600}figure{margin:1em 0}figure img{max-width:100%;
+border:1px solid #e9ecef}figcaption{font-size:.85em;color:#495057}.small{font-size:.85em;color:#495057}
+details summary{cursor:pointer;color:#1c7ed6}
+@media print{body{max-width:none}figure{page-break-inside:avoid}}
+"""
+
+CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
+
+
+def _e(value: Any) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}{(' ' + unit) if unit else ''}"
+    return f"{value}{(' ' + unit) if unit else ''}"
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "—"
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+def _table(rows: list[list[str]], header: list[str] | None = None, num_cols: set[int] = frozenset(),
+           raw: bool = False) -> str:
+    out = ["<table>"]
+    if header:
+        out.append("<tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>")
+    for row in rows:
+        cells = []
+        for i, cell in enumerate(row):
+            cls = ' class="num"' if i in num_cols else ""
+            cells.append(f"<td{cls}>{cell if raw else _e(cell)}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def img_tag(data: bytes, mime: str, alt: str) -> str:
+    """An <img> with the image inline as a base64 data: URI."""
+    return f'<img alt="{_e(alt)}" src="data:{mime};base64,{base64.b64encode(data).decode()}">'
+
+
+def _header(an: Analysis) -> str:
+    s = an.summary
+    rows = [
+        ["Log", an.flight.source], ["Vehicle", s.vehicle], ["Firmware", s.firmware],
+        ["Log duration", _duration(s.duration_s)],
+        ["Flight time", f"{_duration(s.flight_time_s)} ({s.flight_time_source})"],
+        ["Distance flown", _fmt(s.distance_m, "m", 1)],
+        ["Max speed (horizontal / 3-D)", f"{_fmt(s.max_horizontal_speed_m_s, 'm/s')} / "
+                                         f"{_fmt(s.max_speed_m_s, 'm/s')}"],
+        ["Max tilt", _fmt(s.max_tilt_deg, "°", 1)],
+        ["Max height above take-off", _fmt(s.max_height_m, "m", 1)],
+        ["Max altitude AMSL", _fmt(s.max_altitude_amsl_m, "m", 1)],
+    ]
+    return _table(rows)
+
+
+def _verdicts(an: Analysis) -> str:
+    parts = []
+    if an.window_s is not None:
+        parts.append(f'<p class="small">Checked over {an.window_s[0]:.2f}–{an.window_s[1]:.2f} s '
+                     f"since boot ({_e(an.window_reason)}).</p>")
+    if not an.verdicts:
+        return "".join(parts) + "<p>No verdict could be computed (see the notes).</p>"
+    rows = []
+    for v in an.verdicts:
+        cls = "na" if v.passed is None else v.label
+        rows.append([_e(v.name), _fmt(v.value, v.unit), f"≤ {_fmt(v.limit, v.unit)}",
+                     f'<span class="{cls}">&nbsp;{v.label}&nbsp;</span>', _e(v.source),
+                     _e(v.detail)])
+    parts.append(_table(rows, ["check", "measured (max)", "limit", "verdict", "limit from",
+                               "reference"], {1, 2}, raw=True))
+    return "".join(parts)
+
+
+def _tracking(an: Analysis) -> str:
+    if an.plan is None:
+        return "<p>No plan compared (run with <code>--plan PLAN.json</code>).</p>"
+    p = an.plan
+    head = (f'<p class="small">Plan t = 0 at {p.t0_s:.3f} s since boot ({_e(p.t0_reason)}); '
+            f"plan window {p.window_s[0]:.2f}–{p.window_s[1]:.2f} s.</p>")
+    tr = an.tracking
+    if tr is None:
+        return head + "<p>Tracking error not computed (see the notes).</p>"
+    rows = [["time-aligned |p − p_plan(t)|", _fmt(tr.time_aligned.rms_m, "m", 3),
+             _fmt(tr.time_aligned.max_m, "m", 3)],
+            ["cross-track (distance to planned path)", _fmt(tr.cross_track.rms_m, "m", 3),
+             _fmt(tr.cross_track.max_m, "m", 3)]]
+    out = head + _table(rows, ["error", "RMS", "max"], {1, 2})
+    out += '<p class="small">Per-axis RMS (N, E, D): ' + ", ".join(
+        _fmt(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {tr.time_aligned.samples} samples.</p>"
+    if tr.per_phase:
+        rows = [[n, _fmt(a.rms_m, "m", 3), _fmt(a.max_m, "m", 3), _fmt(c.rms_m, "m", 3),
+                 _fmt(c.max_m, "m", 3)] for n, a, c in tr.per_phase]
+        out += _table(rows, ["phase", "time-aligned RMS", "max", "cross-track RMS", "max"],
+                      {1, 2, 3, 4})
+    return out
+
+
+def _phases(an: Analysis) -> str:
+    if not an.flight.phases:
+        return "<p>No vehicle_status in this log.</p>"
+    rows = [[p.name, "armed" if p.armed else "disarmed", _fmt(p.start_s, "s"), _fmt(p.end_s, "s"),
+             _fmt(p.end_s - p.start_s, "s", 1)] for p in an.flight.phases]
+    return _table(rows, ["phase (nav_state)", "arming", "start", "end", "length"], {2, 3, 4})
+
+
+def sort_messages(messages: list[LogMessage]) -> list[LogMessage]:
+    """Errors and warnings first (most severe first), then the rest; by time within a level."""
+    return sorted(messages, key=lambda m: (m.level if m.level <= 4 else 99, m.t_s))
+
+
+def _messages(an: Analysis) -> str:
+    msgs = sort_messages(an.flight.messages)
+    if not msgs:
+        return "<p>No logged messages.</p>"
+    n_bad = sum(1 for m in msgs if m.level <= 4)
+    rows = [[_fmt(m.t_s, "s", 3), f'<span class="lvl-{m.level_name}">{m.level_name}</span>',
+             _e(m.text)] for m in msgs]
+    return (f'<p class="small">{len(msgs)} messages, {n_bad} warnings or worse (listed first).</p>'
+            + _table(rows, ["time", "level", "message"], {0}, raw=True))
+
+
+def changed_parameters(an: Analysis) -> tuple[list[list[str]], str]:
+    """Rows (name, value, default or first value) and what "changed" means for this log."""
+    fd = an.flight
+    if fd.default_parameters:
+        rows = [[k, _fmt(v, digits=4), _fmt(fd.default_parameters[k], digits=4)]
+                for k, v in sorted(fd.parameters.items())
+                if k in fd.default_parameters and _differs(v, fd.default_parameters[k])]
+        return rows, "differ from the firmware defaults logged in the file"
+    rows = []
+    for entry in fd.changed_parameters:
+        try:
+            t, name, value = entry
+        except (TypeError, ValueError):
+            continue
+        t = float(t) / 1e6 if float(t) > 1e5 else float(t)
+        rows.append([name, _fmt(value, digits=4), f"at {t:.2f} s (was {_fmt(fd.parameters.get(name), digits=4)})"])
+    return rows, "changed while logging (the log has no default values)"
+
+
+def _differs(a: Any, b: Any) -> bool:
+    try:
+        return not math.isclose(float(a), float(b), rel_tol=1e-6, abs_tol=1e-9)
+    except (TypeError, ValueError):
+        return a != b
+
+
+def _parameters(an: Analysis) -> str:
+    rows, meaning = changed_parameters(an)
+    out = f'<p class="small">{len(rows)} parameters {_e(meaning)}; {len(an.flight.parameters)} in the log.</p>'
+    if rows:
+        out += _table(rows, ["parameter", "value", "default / change"], {1})
+    if an.flight.parameters:
+        all_rows = [[k, _fmt(v, digits=4)] for k, v in sorted(an.flight.parameters.items())]
+        out += "<details><summary>All parameters</summary>" + _table(all_rows, ["parameter", "value"], {1}) + "</details>"
+    return out
+
+
+def render_html(an: Analysis, figures: list[tuple[str, str, bytes]]) -> str:
+    """The report page. ``figures``: (title, caption, PNG bytes) in order."""
+    notes = ""
+    if an.notes:
+        notes = ('<h2>Missing or skipped</h2><ul class="notes">'
+                 + "".join(f"<li>{_e(n)}</li>" for n in an.notes) + "</ul>")
+    figs = "".join(
+        f"<figure>{img_tag(png, 'image/png', title)}<figcaption>{_e(caption)}</figcaption></figure>"
+        for title, caption, png in figures)
+    title = f"flatuav report — {an.flight.source}"
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="{CSP}">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>{_e(title)}</title><style>{CSS}</style></head>
+<body>
+<h1>{_e(title)}</h1>
+<p class="small">Frames: PX4 local NED (x north, y east, z down, m); attitude ZYX Euler from the
+w-first quaternion (body FRD → NED). Times are seconds since boot.</p>
+{_header(an)}
+{notes}
+<h2>Verdicts (paper §5.2 and the plan's limits)</h2>
+{_verdicts(an)}
+<h2>Tracking against the plan</h2>
+{_tracking(an)}
+<h2>Flight phases</h2>
+{_phases(an)}
+<h2>Figures</h2>
+{figs}
+<h2>Logged messages</h2>
+{_messages(an)}
+<h2>Parameters</h2>
+{_parameters(an)}
+<p class="small">Made by flatuav report; self-contained, no network access needed.</p>
+</body></html>
+"""
