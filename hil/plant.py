@@ -1,0 +1,212 @@
+"""Open-loop plant: the quadrotor + arm stepped under given rotor forces and arm torque.
+
+This is what the PX4 HIL bridge drives (PX4 computes the motor commands; we integrate the
+physics and produce sensor values). Frames: world PX4 local NED, body FRD, quaternion w-first
+(Hamilton, body FRD -> NED). Physics: :mod:`hil.model` (reference) / :mod:`hil.fast_dynamics`
+(compiled, used here), fixed-step RK4 at ``physics_rate_hz`` (default 1 kHz), or scipy's
+adaptive ``solve_ivp`` (``integrator="scipy"``, for checking).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from flatuav.errors import InputError
+from hil import fast_dynamics as fd
+from hil import model as ref
+from planning.vehicle import VehicleParams, load_vehicle
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Plant state as the rest of flatuav sees it (NED, FRD, SI units)."""
+
+    t_s: float
+    position_ned_m: np.ndarray  # (3,) position of the centroid B
+    velocity_ned_m_s: np.ndarray  # (3,)
+    acceleration_ned_m_s2: np.ndarray  # (3,) kinematic acceleration of B
+    quaternion_wxyz: np.ndarray  # (4,) body FRD -> NED, Hamilton, w first
+    angular_velocity_frd_rad_s: np.ndarray  # (3,) body rates p, q, r
+    arm_angle_rad: float  # alpha, tilt of the arm from body z about body y
+    arm_rate_rad_s: float
+    rotor_forces_n: np.ndarray  # (4,) F1..F4 actually produced (after motor lag)
+
+    @property
+    def euler_rad(self) -> np.ndarray:
+        """(roll, pitch, yaw), ZYX, rad."""
+        return quaternion_to_euler(self.quaternion_wxyz)
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """ZYX Euler (rad) -> w-first Hamilton quaternion rotating body FRD into NED."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+def quaternion_to_euler(quat_wxyz: np.ndarray) -> np.ndarray:
+    """w-first quaternion -> (roll, pitch, yaw) ZYX, rad."""
+    w, x, y, z = quat_wxyz
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def initial_state(
+    mp: ref.ModelParams,
+    position_ned_m: Sequence[float] = (0.0, 0.0, 0.0),
+    yaw_rad: float = 0.0,
+    arm_angle_rad: float = 0.0,
+    rotors_spinning: bool = True,
+) -> np.ndarray:
+    """18-state at rest: level, arm at ``arm_angle_rad``, rotors at hover speed (or stopped)."""
+    state = ref.hover_state(mp, position_ned_m, yaw_rad)
+    state[6] = arm_angle_rad
+    if not rotors_spinning:
+        state[14:18] = 0.0
+    return state
+
+
+def state_to_vehicle_state(t_s: float, state: np.ndarray, pdot: np.ndarray, prm: np.ndarray) -> VehicleState:
+    """Convert an 18-state (and its pseudo-acceleration) into a :class:`VehicleState`."""
+    rot = ref.rotation_body_to_ned(state[0], state[1], state[2])
+    w, v = state[7:10], state[10:13]
+    acc_body = pdot[3:6] + np.cross(w, v)
+    return VehicleState(
+        t_s=float(t_s),
+        position_ned_m=state[3:6].copy(),
+        velocity_ned_m_s=rot @ v,
+        acceleration_ned_m_s2=rot @ acc_body,
+        quaternion_wxyz=euler_to_quaternion(state[0], state[1], state[2]),
+        angular_velocity_frd_rad_s=w.copy(),
+        arm_angle_rad=float(state[6]),
+        arm_rate_rad_s=float(state[13]),
+        rotor_forces_n=prm[8] * state[14:18] ** 2,
+    )
+
+
+def pseudo_acceleration(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float,
+                        prm: np.ndarray, ext: np.ndarray | None = None) -> np.ndarray:
+    """p' (7) at ``state`` under the held inputs (compiled model)."""
+    out = np.empty(18)
+    pdot = np.empty(7)
+    omega_cmd = np.empty(4)
+    fd.rotor_speed_command(np.asarray(force_cmd, dtype=float), prm, omega_cmd)
+    fd.derivative(state, omega_cmd, float(arm_torque), np.zeros(7) if ext is None else ext, prm, out, pdot)
+    return pdot
+
+
+def specific_force_frd(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float,
+                       prm: np.ndarray) -> np.ndarray:
+    """Accelerometer reading at B in body FRD, m/s^2 (``(0, 0, -g)`` at rest in hover)."""
+    pdot = pseudo_acceleration(state, force_cmd, arm_torque, prm)
+    g_b = ref.gravity_body(state[0], state[1], prm[10])
+    return pdot[3:6] + np.cross(state[7:10], state[10:13]) - g_b
+
+
+def integrate_scipy(state0: np.ndarray, force_cmd: np.ndarray, arm_torque: float, duration_s: float,
+                    mp: ref.ModelParams, rtol: float = 1e-10, atol: float = 1e-10) -> np.ndarray:
+    """Integrate the reference model with scipy's adaptive RK45 (DOP853) under held inputs."""
+    from scipy.integrate import solve_ivp
+
+    state0 = np.asarray(state0, dtype=float).copy()
+    if mp.tau_motor <= 0.0:
+        state0[14:18] = ref.rotor_speed_command(np.asarray(force_cmd, float), mp)
+    sol = solve_ivp(
+        lambda _t, y: ref.state_derivative(y, force_cmd, arm_torque, mp),
+        (0.0, duration_s), state0, method="DOP853", rtol=rtol, atol=atol,
+    )  # fmt: skip
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp failed: {sol.message}")
+    return sol.y[:, -1]
+
+
+class Plant:
+    """The open-loop plant for the HIL bridge: set rotor forces + arm torque, step, read state.
+
+    Parameters
+    ----------
+    vehicle : VehicleParams | None
+        Vehicle parameters (``None``: :func:`planning.vehicle.load_vehicle` default,
+        1.5 kg quadrotor + 0.2 kg arm).
+    physics_rate_hz : float
+        Fixed RK4 step rate (default 1 kHz).
+    integrator : {"rk4", "scipy"}
+        ``"scipy"`` uses adaptive ``solve_ivp`` on the reference model (slow; for checking).
+    """
+
+    def __init__(self, vehicle: VehicleParams | None = None, physics_rate_hz: float = 1000.0,
+                 integrator: str = "rk4") -> None:
+        if physics_rate_hz <= 0 or not math.isfinite(physics_rate_hz):
+            raise InputError(f"physics_rate_hz must be a positive number, got {physics_rate_hz}")
+        if integrator not in ("rk4", "scipy"):
+            raise InputError(f"integrator must be 'rk4' or 'scipy', got {integrator!r}")
+        self.vehicle = vehicle if vehicle is not None else load_vehicle()
+        self.model = ref.ModelParams.from_vehicle(self.vehicle)
+        self.prm = self.model.as_array()
+        self.dt = 1.0 / physics_rate_hz
+        self.integrator = integrator
+        self.t_s = 0.0
+        self.x = initial_state(self.model)
+        self.force_cmd = np.full(4, self.model.total_mass * self.model.g / 4.0)
+        self.arm_torque = 0.0
+        self.disturbance = np.zeros(7)
+
+    def reset(self, position_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
+              arm_angle_rad: float = 0.0, rotors_spinning: bool = True) -> VehicleState:
+        """Put the vehicle at rest (level; rotors at hover speed or stopped); t = 0."""
+        self.x = initial_state(self.model, position_ned_m, yaw_rad, arm_angle_rad, rotors_spinning)
+        self.t_s = 0.0
+        hover = self.model.total_mass * self.model.g / 4.0
+        self.force_cmd = np.full(4, hover if rotors_spinning else 0.0)
+        self.arm_torque = 0.0
+        return self.state
+
+    def step(self, rotor_forces_n: Sequence[float], arm_torque_n_m: float, duration_s: float,
+             disturbance: Sequence[float] | None = None) -> VehicleState:
+        """Hold commanded rotor forces F1..F4 (N, eq. 4 numbering) and arm torque T (N m) for
+        ``duration_s`` (rounded to whole physics steps, at least one); returns the new state.
+
+        ``disturbance`` is an optional external generalized force (7, see hil.fast_dynamics).
+        """
+        force = np.asarray(rotor_forces_n, dtype=float)
+        if force.shape != (4,) or not np.all(np.isfinite(force)):
+            raise InputError(f"rotor_forces_n must be 4 finite numbers, got {rotor_forces_n!r}")
+        if not math.isfinite(arm_torque_n_m):
+            raise InputError(f"arm_torque_n_m must be finite, got {arm_torque_n_m!r}")
+        self.force_cmd = force
+        self.arm_torque = float(arm_torque_n_m)
+        self.disturbance = np.zeros(7) if disturbance is None else np.asarray(disturbance, float)
+        n = max(1, int(round(duration_s / self.dt)))
+        if self.integrator == "scipy":
+            if np.any(self.disturbance):
+                raise InputError("the scipy integrator does not take a disturbance")
+            self.x = integrate_scipy(self.x, force, self.arm_torque, n * self.dt, self.model)
+        else:
+            for _ in range(n):
+                fd.rk4_step(self.x, force, self.arm_torque, self.disturbance, self.dt, self.prm, self.x)
+        self.t_s += n * self.dt
+        return self.state
+
+    @property
+    def state(self) -> VehicleState:
+        """The current :class:`VehicleState`."""
+        pdot = pseudo_acceleration(self.x, self.force_cmd, self.arm_torque, self.prm, self.disturbance)
+        return state_to_vehicle_state(self.t_s, self.x, pdot, self.prm)
+
+    def specific_force_frd(self) -> np.ndarray:
+        """Accelerometer reading at B, body FRD m/s^2, under the current inputs."""
+        return specific_force_frd(self.x, self.force_cmd, self.arm_torque, self.prm)
