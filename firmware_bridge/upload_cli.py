@@ -1,0 +1,60 @@
+"""``flatuav upload``: check a plan, upload it to a vehicle with MAVSDK, read it back, fly it.
+
+Exit codes: 0 done, 2 bad input or plan refused (limits/geofence; nothing sent), 3 vehicle refused,
+link lost or read-back mismatch (nothing started).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from firmware_bridge.mission import MissionOptions
+from firmware_bridge.mission_fence import load_fence
+from firmware_bridge.upload import fly_plan
+from planning.plan_io import load_plan
+from planning.vehicle import load_vehicle
+
+
+def upload(
+    plan_path: Path = typer.Argument(..., help="PLAN.json from `flatuav plan`."),
+    connect: str = typer.Option("udpin://0.0.0.0:14540", "--connect", help="MAVSDK connection URL."),
+    mode: str = typer.Option("mission", "--mode", help="mission (upload + read back) or offboard (50 Hz setpoints)."),
+    fly: bool = typer.Option(False, "--fly", help="Arm, take off, fly the plan and land."),
+    timeout: float = typer.Option(60.0, "--timeout", help="Wall-clock limit for upload/health and flight overrun, s."),
+    fence: Path | None = typer.Option(None, "--fence", help="Geofence (.plan with geoFence); default: the vehicle's own."),
+    vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML for the airframe limits (default: packaged)."),
+    speed: float = typer.Option(1.0, "--speed", help="Speed-up of the simulated vehicle (flatuav sim --speed N)."),
+    tolerance: float = typer.Option(0.10, "--tolerance", help="Waypoint decimation bound, m."),
+    acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
+    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper, servo or none."),
+    projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
+) -> None:
+    """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
+    out = Console(highlight=False)
+    plan = load_plan(plan_path)
+    options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
+                             gripper_action=gripper_action, projection=projection)  # fmt: skip
+    geofence = load_fence(fence) if fence else None
+    airframe = load_vehicle(vehicle)
+    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
+                  TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
+        tasks: dict[str, int] = {}
+
+        def progress(stage: str, done: float, total: float) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=max(total, 1))
+            bar.update(tasks[stage], completed=done, total=max(total, 1))
+
+        report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout, fence=geofence,
+                          vehicle_params=airframe, options=options, time_scale=speed)  # fmt: skip
+    for line in report.lines():
+        out.print(line)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``flatuav upload``."""
+    app.command("upload")(upload)

@@ -1,0 +1,76 @@
+"""`flatuav upload` refusals that need no vehicle: limits and geofence before anything is sent,
+no autopilot on the link."""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from export_plan_factory import HOME, grasp_plan  # noqa: E402
+
+from firmware_bridge.mission import build_mission  # noqa: E402
+from firmware_bridge.mission_fence import Circle, Fence  # noqa: E402
+from firmware_bridge.qgc import write_qgc_plan  # noqa: E402
+from firmware_bridge.upload import PlanRefused, UploadFailed, fly_plan  # noqa: E402
+from flatuav.cli import main  # noqa: E402
+from planning.plan_io import save_plan  # noqa: E402
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Listener:
+    """A UDP socket on the port the URL would send to: proves nothing was sent there."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+
+    def received(self) -> int:
+        count = 0
+        while True:
+            try:
+                self.sock.recv(4096)
+                count += 1
+            except BlockingIOError:
+                return count
+
+
+def test_plan_over_the_limits_is_refused_before_connecting() -> None:
+    listener = _Listener()
+    with pytest.raises(PlanRefused, match="nothing sent.*plan speed"):
+        fly_plan(grasp_plan(duration_s=3.0), f"udpout://127.0.0.1:{listener.port}", fly=True)
+    time.sleep(0.2)
+    assert listener.received() == 0
+    listener.sock.close()
+
+
+def test_plan_leaving_a_geofence_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fence = Fence(circles=[Circle((HOME["lat_deg"], HOME["lon_deg"]), 3.0)])
+    with pytest.raises(PlanRefused, match="outside every inclusion zone"):
+        fly_plan(grasp_plan(), "udpin://127.0.0.1:1", fence=fence)
+    plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
+    fence_file = write_qgc_plan(build_mission(grasp_plan()), tmp_path / "fence.plan", fence)
+    code = main(["upload", str(plan_path), "--connect", "udpin://127.0.0.1:1", "--fence", str(fence_file)])
+    assert code == 2
+    assert "leaves the geofence" in capsys.readouterr().err
+
+
+def test_no_autopilot_on_the_link_is_a_clear_error(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    port = _free_udp_port()
+    with pytest.raises(UploadFailed, match="no autopilot heard"):
+        fly_plan(grasp_plan(), f"udpin://127.0.0.1:{port}", connect_timeout_s=0.5)
+    plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
+    assert main(["upload", str(plan_path), "--connect", "bogus://x"]) == 2
+    assert "cannot open this connection" in capsys.readouterr().err
+    assert main(["upload", str(plan_path), "--mode", "teleport"]) == 2
