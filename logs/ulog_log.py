@@ -1,0 +1,68 @@
+"""FlightLog of a PX4 ULog file, on top of :class:`logs.ulog_file.UlogFile` (lazy decoding)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from logs.conventions import LOG_LEVELS
+from logs.reader import FlightLog, TopicInfo, rate_hz
+from logs.ulog_file import UlogFile
+
+
+class UlogFlightLog(FlightLog):
+    """A ULog opened for reading; ``ulog_file`` gives the raw index and pyulog object."""
+
+    ulog_file: UlogFile
+
+    @classmethod
+    def open(cls, path: Path) -> UlogFlightLog:
+        """Index the ULog (one pass over the message headers); decode nothing yet."""
+        ulog_file = UlogFile(path)
+        ulog = ulog_file.ulog
+        topics = []
+        first, last = [], []
+        for dataset in ulog_file.datasets:
+            stamps = dataset.timestamps
+            lo, hi = (float(stamps.min()), float(stamps.max())) if len(stamps) else (0.0, 0.0)
+            if len(stamps):
+                first.append(lo)
+                last.append(hi)
+            topics.append(TopicInfo(dataset.name, dataset.multi_id, dataset.count,
+                                    rate_hz(dataset.count, lo, hi),
+                                    dataset.name, dataset.name))
+        log = cls(path=Path(path), format="ulog", topics=topics)
+        log.ulog_file = ulog_file
+        log.parameters = dict(ulog.initial_parameters)
+        log.parameter_changes = pd.DataFrame({
+            "time_s": np.array([c[0] for c in ulog.changed_parameters], dtype=float) / 1e6,
+            "name": [c[1] for c in ulog.changed_parameters],
+            "value": [c[2] for c in ulog.changed_parameters]})
+        log.messages = ulog_messages_frame(ulog)
+        log.info = dict(ulog.msg_info_dict)
+        log.info["_start_timestamp_us"] = ulog.start_timestamp
+        log.info["_duration_s"] = (max(last) - min(first)) / 1e6 if first else 0.0
+        log.problems = [str(p) for p in ulog_file.problems]
+        return log
+
+    def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
+        dataset = self.ulog_file.dataset(topic, instance)
+        array = self.ulog_file.decode(dataset)
+        bools = {f.field_name for f in dataset.subscription.field_data if f.type_str == "bool"}
+        return {name: (array[name].astype(bool) if name in bools else array[name])
+                for name in array.dtype.names}
+
+
+def ulog_messages_frame(ulog) -> pd.DataFrame:
+    """Logged (``L``) and tagged (``C``) messages of a pyulog object, sorted by time."""
+    rows = [(m.timestamp, m.log_level, -1, m.message) for m in ulog.logged_messages]
+    for tag, items in ulog.logged_messages_tagged.items():
+        rows.extend((m.timestamp, m.log_level, int(tag), m.message) for m in items)
+    rows.sort(key=lambda r: r[0])
+    return pd.DataFrame({
+        "time_s": np.array([r[0] for r in rows], dtype=float) / 1e6,
+        "level": [LOG_LEVELS.get(r[1], "UNKNOWN") for r in rows],
+        "tag": np.array([r[2] for r in rows], dtype=int),
+        "text": [r[3] for r in rows]})
