@@ -1,0 +1,239 @@
+/* servo_pwm.c - Timer1 hardware PWM (channels 0, 1), software-timed gripper (channel 2),
+ * schedule ring buffer played one frame per 20 ms period.
+ *
+ * All pulse changes happen in the Timer1 overflow interrupt (start of a period): OCR1A/B are
+ * written there (on hardware they are double buffered and take effect at the next BOTTOM; in
+ * simavr 1.6 they act at once, so writing them anywhere else would give runt pulses there).
+ * The gripper pulse rises at the start of that interrupt (its Timer1 count is read right after),
+ * Timer2 (prescaler 256) wakes the CPU about 80 us before the end and the TIMER2_COMPA interrupt
+ * busy-waits on TCNT1 for the exact falling edge, so its width is exact to about one 0.5 us tick. */
+#include <avr/io.h>
+#include <avr/interrupt.h>
+#include <util/atomic.h>
+#include "servo_pwm.h"
+
+#define SLOTS FUAV_SCHED_CAPACITY
+#define SLOT_MASK (SLOTS - 1)
+#if (SLOTS & SLOT_MASK) != 0
+#error "FUAV_SCHED_CAPACITY must be a power of two"
+#endif
+#define TOP_TICKS ((uint16_t)(FUAV_PERIOD_US * 2u - 1u))
+#define GRIP_WAKE_MARGIN_US 80u
+
+static uint16_t slot_pulses[SLOTS][FUAV_N_CHANNELS];
+static uint32_t slot_frame[SLOTS];
+static volatile uint8_t slot_valid[SLOTS];
+
+static volatile uint16_t out_us[FUAV_N_CHANNELS];   /* being output this period */
+static volatile uint16_t next_us[FUAV_N_CHANNELS];  /* output from the next period on */
+static volatile uint16_t hold_us[FUAV_N_CHANNELS];  /* manual / safe target */
+static volatile uint8_t playing, safe_active, sched_done;
+static volatile uint32_t play_index, n_frames;
+static volatile uint16_t underruns;
+static volatile uint32_t periods;
+static volatile uint16_t grip_end_ticks;
+
+uint16_t pwm_clamp_us(uint16_t us)
+{
+	if (us < FUAV_PULSE_MIN_US)
+		return FUAV_PULSE_MIN_US;
+	if (us > FUAV_PULSE_MAX_US)
+		return FUAV_PULSE_MAX_US;
+	return us;
+}
+
+void pwm_init(const uint16_t *initial_us)
+{
+	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++) {
+		uint16_t us = pwm_clamp_us(initial_us[c]);
+		out_us[c] = next_us[c] = hold_us[c] = us;
+	}
+	safe_active = 1;
+	DDRB |= _BV(PB1) | _BV(PB2);
+	DDRD |= _BV(PD7) | _BV(PD4);
+	PORTD |= _BV(PD4);
+	/* Timer2: stopped; its compare A interrupt ends the gripper pulse. */
+	TCCR2A = 0;
+	TCCR2B = 0;
+	/* Timer1 mode 14: WGM13:0 = 1110, TOP = ICR1; non-inverting on OC1A/OC1B; prescaler 8. */
+	TCCR1A = _BV(COM1A1) | _BV(COM1B1) | _BV(WGM11);
+	ICR1 = TOP_TICKS;
+	OCR1A = out_us[0] * 2u - 1u;
+	OCR1B = out_us[1] * 2u - 1u;
+	TCNT1 = 0;
+	TIMSK1 = _BV(TOIE1);
+	TCCR1B = _BV(WGM13) | _BV(WGM12) | _BV(CS11);
+}
+
+static void next_from_hold(void)
+{
+	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+		next_us[c] = hold_us[c];
+}
+
+ISR(TIMER1_OVF_vect)
+{
+	/* 1. start this period's pulses from next_us (decided in the previous period) */
+	PORTD |= _BV(PD7);
+	uint16_t rise = TCNT1;
+	uint16_t g = next_us[2];
+	grip_end_ticks = rise + g * 2u;
+	TCNT2 = 0;
+	OCR2A = (uint8_t)((g - GRIP_WAKE_MARGIN_US) / 16u);
+	TIFR2 = _BV(OCF2A);
+	TIMSK2 = _BV(OCIE2A);
+	TCCR2B = _BV(CS22) | _BV(CS21); /* clk/256: 16 us */
+	OCR1A = next_us[0] * 2u - 1u; /* fast PWM: high for OCR1x + 1 ticks */
+	OCR1B = next_us[1] * 2u - 1u;
+	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+		out_us[c] = next_us[c];
+	periods++;
+
+	/* 2. decide the next period */
+	if (safe_active || !playing) {
+		next_from_hold();
+		return;
+	}
+	uint32_t idx = play_index;
+	uint8_t s = (uint8_t)(idx & SLOT_MASK);
+	if (slot_valid[s] && slot_frame[s] == idx) {
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			next_us[c] = slot_pulses[s][c];
+		slot_valid[s] = 0;
+	} else if (underruns != 0xFFFF) {
+		underruns++; /* no data in time: hold the previous pulses */
+	}
+	play_index = idx + 1;
+	if (play_index >= n_frames) {
+		playing = 0;
+		sched_done = 1;
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			hold_us[c] = next_us[c];
+	}
+}
+
+ISR(TIMER2_COMPA_vect)
+{
+	TCCR2B = 0;
+	TIMSK2 = 0;
+	uint16_t end = grip_end_ticks;
+	while ((int16_t)(TCNT1 - end) < 0)
+		;
+	PORTD &= ~_BV(PD7);
+}
+
+void pwm_set_manual(const uint16_t *pulses_us)
+{
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			hold_us[c] = pwm_clamp_us(pulses_us[c]);
+		playing = 0;
+		safe_active = 0;
+		next_from_hold();
+	}
+	PORTD &= ~_BV(PD4);
+}
+
+void pwm_enter_safe(const uint16_t *safe_us)
+{
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			hold_us[c] = pwm_clamp_us(safe_us[c]);
+		playing = 0;
+		safe_active = 1;
+		next_from_hold();
+	}
+	PORTD |= _BV(PD4);
+}
+
+uint8_t pwm_sched_store(uint32_t frame, const uint16_t *pulses_us)
+{
+	uint8_t err = 0;
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		uint32_t base = (playing || sched_done) ? play_index : 0;
+		if (frame < base) {
+			err = FUAV_ERR_LATE;
+		} else if (frame - base >= SLOTS) {
+			err = FUAV_ERR_FULL;
+		} else {
+			uint8_t s = (uint8_t)(frame & SLOT_MASK);
+			for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+				slot_pulses[s][c] = pwm_clamp_us(pulses_us[c]);
+			slot_frame[s] = frame;
+			slot_valid[s] = 1;
+		}
+	}
+	return err;
+}
+
+void pwm_sched_start(uint32_t frames)
+{
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		/* slots stored before START were for frames 0.. of this schedule */
+		play_index = 0;
+		n_frames = frames;
+		underruns = 0;
+		sched_done = 0;
+		safe_active = 0;
+		playing = frames > 0;
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			hold_us[c] = next_us[c];
+	}
+	PORTD &= ~_BV(PD4);
+}
+
+void pwm_sched_stop(void)
+{
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		playing = 0;
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			hold_us[c] = next_us[c];
+		for (uint8_t s = 0; s < SLOTS; s++)
+			slot_valid[s] = 0;
+	}
+}
+
+uint8_t pwm_sched_free_slots(void)
+{
+	uint8_t used = 0;
+	for (uint8_t s = 0; s < SLOTS; s++)
+		used += slot_valid[s] ? 1 : 0;
+	return (uint8_t)(SLOTS - used);
+}
+
+uint32_t pwm_play_index(void)
+{
+	uint32_t v;
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { v = (playing || sched_done) ? play_index : 0; }
+	return v;
+}
+
+void pwm_get_status(pwm_status_t *st)
+{
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+			st->pulses_us[c] = out_us[c];
+		st->flags = (playing ? FUAV_FLAG_PLAYING : 0) | (safe_active ? FUAV_FLAG_SAFE_POSE : 0)
+			| (sched_done ? FUAV_FLAG_SCHED_DONE : 0);
+		st->play_index = play_index;
+		st->n_frames = n_frames;
+		st->underruns = underruns;
+		st->periods = periods;
+	}
+	st->buffered = (uint8_t)(SLOTS - pwm_sched_free_slots());
+}
+
+uint32_t pwm_millis(void)
+{
+	uint32_t p;
+	uint16_t t;
+	uint8_t pending;
+	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+		p = periods;
+		t = TCNT1;
+		pending = (TIFR1 & _BV(TOV1)) != 0;
+		if (pending && t < TOP_TICKS / 2)
+			p++; /* overflow happened but its interrupt has not run yet */
+	}
+	return p * (FUAV_PERIOD_US / 1000u) + t / 2000u;
+}
