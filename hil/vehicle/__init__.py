@@ -1,0 +1,12 @@
+"""The built-in MAVLink vehicle (``flatuav sim``): our plant and controllers as a PX4 quadrotor.
+
+Public API: :class:`BuiltinVehicle`, :class:`VehicleConfig`, :func:`run_vehicle`,
+:class:`GeoReference`, :class:`FlightMode`.
+"""
+
+from hil.vehicle.config import VehicleConfig
+from hil.vehicle.core import BuiltinVehicle, run_vehicle
+from hil.vehicle.geo import GeoReference
+from hil.vehicle.px4_modes import FlightMode
+
+__all__ = ["BuiltinVehicle", "VehicleConfig", "run_vehicle", "GeoReference", "FlightMode"]

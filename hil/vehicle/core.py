@@ -1,0 +1,524 @@
+"""The built-in vehicle: our plant and controllers behind PX4's MAVLink interface.
+
+One loop (in the caller's thread or a background thread) owns everything: it reads both UDP links,
+answers the protocols (parameters, commands, missions, offboard setpoints, timesync), runs the
+commander/navigator, steps :class:`hil.closed_loop.ClosedLoop` by one control period
+(``1 / control_rate_hz`` of simulated time), sends the telemetry that is due and records the run.
+Pacing: simulated time advances ``speed`` times faster than wall time (``lockstep``: as fast as
+the CPU allows). While disarmed or landed the plant is held on the ground (z = 0, the home
+altitude); it is released when a takeoff climbs. Frames: local NED, home at the origin.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hil.closed_loop import ClosedLoop, Setpoint, VehicleState
+from hil.vehicle import telemetry as tm
+from hil.vehicle.commander import Commander
+from hil.vehicle.config import VehicleConfig
+from hil.vehicle.link import MavlinkLink
+from hil.vehicle.mission_protocol import MissionServer
+from hil.vehicle.navigator import GROUND_Z_M, NavEvents, Navigator, OffboardSetpoint
+from hil.vehicle.params import ParamStore
+from hil.vehicle.px4_modes import FlightMode
+from hil.vehicle.recorder import NAV_STATE, Recorder
+from hil.vehicle.status import ON_GROUND, Status, Target
+
+M = mavlink2
+BATTERY_CAPACITY_MAH = 5000.0
+BATTERY_CELLS = 4
+
+
+class BuiltinVehicle:
+    """A simulated PX4 quadrotor (system 1, autopilot component 1) on UDP.
+
+    Parameters
+    ----------
+    config:
+        :class:`~hil.vehicle.config.VehicleConfig` (ports, speed, home, recording ...).
+
+    Examples
+    --------
+    >>> with BuiltinVehicle(VehicleConfig(api_local_port=0, gcs_local_port=None,
+    ...                                   api_remote=("127.0.0.1", 14541), speed=5)) as v:
+    ...     v.start()                      # background thread  # doctest: +SKIP
+    ...     port = v.ports["api"]          # connect a client to udpout://127.0.0.1:<port>
+    """
+
+    def __init__(self, config: VehicleConfig | None = None) -> None:
+        self.config = config or VehicleConfig()
+        self.config.validate()
+        cfg = self.config
+        self.home = cfg.home
+        self.params = ParamStore()
+        self.status = Status()
+        self.t_s = 0.0
+        self.dt_s = 1.0 / cfg.control_rate_hz
+        self.plant = ClosedLoop(cfg.vehicle, cfg.gains, cfg.controller, cfg.physics_rate_hz,
+                                cfg.control_rate_hz)
+        self.plant.reset((0.0, 0.0, GROUND_Z_M))
+        self.state: VehicleState = self.plant.state
+        self._ground_state()
+        vp = self.plant.vehicle
+        self.recorder = Recorder(cfg.record, metadata=self._metadata()) if cfg.record else None
+        traffic = self._on_traffic if self.recorder is not None else None
+        self.links: list[MavlinkLink] = []
+        self.links.append(MavlinkLink("api", cfg.api_local_port, cfg.api_remote,
+                                      bind_host=cfg.bind_host, loss_fraction=cfg.loss_fraction,
+                                      seed=cfg.seed, on_traffic=traffic))
+        if cfg.gcs_local_port is not None:
+            self.links.append(MavlinkLink("gcs", cfg.gcs_local_port, cfg.gcs_remote,
+                                          bind_host=cfg.bind_host,
+                                          loss_fraction=cfg.loss_fraction, seed=cfg.seed + 1,
+                                          on_traffic=traffic))
+        self.schedules = {
+            link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
+                                         else tm.NORMAL_RATES_HZ)
+            for link in self.links
+        }
+        self.missions = MissionServer(
+            self._send, lambda link: link.mav, self._mission_changed,
+            protocol_timeout_s=cfg.mission_protocol_timeout_s,
+            retry_timeout_s=cfg.mission_retry_timeout_s, statustext=self.statustext,
+        )
+        self.missions.on_current_set = self._mission_current_set
+        self.navigator = Navigator(self.params, self.home, NavEvents(
+            item_reached=self._item_reached, current_changed=self._current_changed,
+            statustext=self.statustext, mission_finished=self._mission_finished,
+        ), (vp.arm_min_angle_rad, vp.arm_max_angle_rad))
+        self.navigator.enter(self.status.mode, self.status, self.state.position_ned_m, 0.0)
+        self.commander = Commander(self)
+        self.target = Target(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0)
+        self.battery_consumed_mah = 0.0
+        self.battery_current_a = 0.0
+        self._current_link: MavlinkLink | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        self.error: BaseException | None = None
+        self.events: list[str] = []  # statustexts, for tests and the CLI
+        self._last_wall_heartbeat = 0.0
+
+    # -- public API --------------------------------------------------------------------------
+    @property
+    def ports(self) -> dict[str, int]:
+        """Bound local UDP ports by link name (``api``, ``gcs``)."""
+        return {link.name: link.local_port for link in self.links}
+
+    def start(self) -> BuiltinVehicle:
+        """Run the loop in a daemon thread; returns self."""
+        self._thread = threading.Thread(target=self._thread_main, name="flatuav-vehicle",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the loop, close the sockets and the MCAP log."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        self.close()
+
+    def __enter__(self) -> BuiltinVehicle:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for link in self.links:
+            link.close()
+        if self.recorder is not None:
+            self.recorder.close()
+
+    def run(self, progress=None) -> None:
+        """Run in this thread until :meth:`stop` or ``duration_s``; ``progress(t_s)`` per tick."""
+        try:
+            self._loop(progress)
+        finally:
+            self.close()
+
+    def _thread_main(self) -> None:
+        try:
+            self._loop(None)
+        except BaseException as exc:  # surfaced to the owner through .error
+            self.error = exc
+        finally:
+            self.close()
+
+    # -- loop --------------------------------------------------------------------------------
+    def _loop(self, progress) -> None:
+        cfg = self.config
+        wall0 = time.monotonic()
+        sim0 = self.t_s
+        socks = [link.sock for link in self.links]
+        by_fd = {link.sock.fileno(): link for link in self.links}
+        while not self._stop.is_set():
+            if cfg.duration_s is not None and self.t_s >= cfg.duration_s - 1e-9:
+                break
+            if cfg.lockstep:
+                self._poll(socks, by_fd, 0.0)
+            else:
+                target_wall = wall0 + (self.t_s + self.dt_s - sim0) / cfg.speed
+                while not self._stop.is_set():
+                    remaining = target_wall - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    self._poll(socks, by_fd, remaining)
+                lag = time.monotonic() - target_wall
+                if lag > 0.5:  # cannot keep up: re-anchor rather than rush
+                    wall0 += lag
+                self._poll(socks, by_fd, 0.0)
+            self.tick()
+            if progress is not None:
+                progress(self.t_s)
+
+    def _poll(self, socks, by_fd, timeout_s: float) -> None:
+        try:
+            ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
+        except (OSError, ValueError):
+            self._stop.set()
+            return
+        for sock in ready:
+            link = by_fd[sock.fileno()]
+            for msg in link.receive():
+                self._dispatch(msg, link)
+
+    def tick(self) -> None:
+        """Advance one control period: failsafes, navigator, plant, telemetry, recording."""
+        st = self.status
+        dt = self.dt_s
+        self.missions.poll()
+        self._failsafes()
+        pos, vel = self.state.position_ned_m, self.state.velocity_ned_m_s
+        yaw = tm.quat_to_euler(self.state.quaternion_wxyz)[2]
+        self.target = self.navigator.update(self.t_s, dt, st, pos, vel, yaw)
+        if st.armed and st.landed_state != ON_GROUND:
+            tgt = self.target
+            sp = Setpoint(tuple(tgt.position_ned_m), tuple(tgt.velocity_ned_m_s),
+                          tuple(tgt.acceleration_ned_m_s2), float(tgt.yaw_rad),
+                          float(tgt.arm_angle_rad), float(tgt.gripper))
+            self.state = self.plant.step(sp, dt)
+            self._detect_landing()
+        else:
+            self._ground_state()
+        self.t_s += dt
+        self._battery(dt)
+        self._send_telemetry()
+        if self.recorder is not None:
+            self._record()
+            self.recorder.maybe_flush()
+
+    # -- plant helpers -----------------------------------------------------------------------
+    def _ground_state(self) -> None:
+        """Hold the vehicle at rest on the ground where it is (plant not stepped)."""
+        s = self.state
+        pos = np.array(s.position_ned_m, dtype=float)
+        pos[2] = GROUND_Z_M
+        yaw = tm.quat_to_euler(s.quaternion_wxyz)[2]
+        self.plant.reset(tuple(pos), yaw, float(self.status.arm_angle_setpoint_rad))
+        st = self.plant.state
+        self.state = VehicleState(self.t_s, st.position_ned_m, np.zeros(3), np.zeros(3),
+                                  st.quaternion_wxyz, np.zeros(3), st.arm_angle_rad, 0.0,
+                                  np.zeros(4))
+
+    def _detect_landing(self) -> None:
+        st = self.status
+        z = float(self.state.position_ned_m[2])
+        vz = float(self.state.velocity_ned_m_s[2])
+        descending_to_ground = self.target.position_ned_m[2] >= GROUND_Z_M - 0.05
+        if z >= GROUND_Z_M - 0.05 and (descending_to_ground or vz > 0.5) and st.landed_state != \
+                ON_GROUND and not (st.landed_state == 3 and vz < 0):
+            st.landed_state = ON_GROUND
+            st.landed_since_s = self.t_s
+            self._ground_state()
+            self.statustext("Landing detected", M.MAV_SEVERITY_INFO)
+
+    def position_yaw(self) -> tuple[np.ndarray, float]:
+        return (np.array(self.state.position_ned_m, dtype=float),
+                tm.quat_to_euler(self.state.quaternion_wxyz)[2])
+
+    def _battery(self, dt: float) -> None:
+        forces = np.asarray(self.state.rotor_forces_n)
+        self.battery_current_a = 0.4 + 1.1 * float(forces.sum())  # ~20 A in hover
+        self.battery_consumed_mah += self.battery_current_a * dt / 3.6
+
+    def _battery_fraction(self) -> float:
+        return max(0.0, 1.0 - self.battery_consumed_mah / BATTERY_CAPACITY_MAH)
+
+    # -- commander hooks ---------------------------------------------------------------------
+    def switch_mode(self, mode: FlightMode) -> None:
+        st = self.status
+        pos, yaw = self.position_yaw()
+        st.mode = mode
+        st.failsafe = ""
+        self.navigator.enter(mode, st, pos, yaw)
+        self._broadcast(tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, self.links[0].mav, self.snapshot()),
+                        M.MAVLINK_MSG_ID_HEARTBEAT)
+
+    def disarm_now(self, reason: str) -> None:
+        st = self.status
+        st.armed = False
+        if st.landed_state != ON_GROUND:
+            self.statustext("Disarmed in air", M.MAV_SEVERITY_CRITICAL)
+        st.landed_state = ON_GROUND
+        self._ground_state()
+        self.statustext(reason, M.MAV_SEVERITY_INFO)
+
+    def offboard_stream_ok(self) -> bool:
+        sp = self.navigator.offboard
+        return sp is not None and self.t_s - sp.received_s <= float(
+            self.params.get("COM_OF_LOSS_T"))
+
+    def _failsafes(self) -> None:
+        st = self.status
+        if st.mode == FlightMode.OFFBOARD and not self.offboard_stream_ok():
+            self.statustext("Failsafe activated: offboard signal lost, holding",
+                            M.MAV_SEVERITY_CRITICAL)
+            self.switch_mode(FlightMode.AUTO_LOITER)
+            st.failsafe = "offboard_lost"
+        if st.armed and st.landed_state == ON_GROUND:
+            if st.landed_since_s > st.armed_since_s:
+                if self.t_s - st.landed_since_s > float(self.params.get("COM_DISARM_LAND")):
+                    self.disarm_now("Disarmed: landed")
+            elif self.t_s - st.armed_since_s > 10.0 and st.mode not in (
+                    FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD):
+                self.disarm_now("Disarmed: no takeoff (COM_DISARM_PRFLT)")
+
+    def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        self.events.append(text)
+        for link in self.links:
+            self._send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
+
+    # -- mission hooks -----------------------------------------------------------------------
+    def _mission_changed(self, items) -> None:
+        self.navigator.set_mission(items, self.missions.current_seq)
+        self.status.mission_finished = False
+
+    def _mission_current_set(self, seq: int) -> None:
+        self.navigator.set_current(seq)
+        self.status.mission_finished = False
+
+    def _item_reached(self, seq: int) -> None:
+        self._broadcast_each(lambda link: link.mav.mission_item_reached_encode(seq))
+
+    def _current_changed(self, seq: int) -> None:
+        self.missions.current_seq = seq
+        self.broadcast_mission_current()
+
+    def _mission_finished(self) -> None:
+        self.statustext("Mission finished", M.MAV_SEVERITY_INFO)
+        self.broadcast_mission_current()
+
+    def broadcast_mission_current(self) -> None:
+        snap = self.snapshot()
+        self._broadcast_each(lambda link: tm.build(M.MAVLINK_MSG_ID_MISSION_CURRENT, link.mav,
+                                                   snap))
+
+    # -- MAVLink -----------------------------------------------------------------------------
+    def _send(self, link: MavlinkLink, msg) -> None:
+        if msg is not None and not self._closed:
+            link.send(msg)
+
+    def _broadcast(self, msg, msg_id: int) -> None:
+        for link in self.links:
+            self._send(link, msg)
+
+    def _broadcast_each(self, make) -> None:
+        for link in self.links:
+            self._send(link, make(link))
+
+    def _on_traffic(self, link: str, direction: str, data: bytes) -> None:
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.add_raw(link, direction, data, self.t_s)
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> bool:
+        link = self._current_link or self.links[0]
+        return self.schedules[link.name].set_interval(msg_id, interval_us)
+
+    def send_requested(self, msg_id: int, param2: float) -> bool:
+        link = self._current_link or self.links[0]
+        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            self.missions.send_current(link)
+            return True
+        msg = tm.build(msg_id, link.mav, self.snapshot())
+        if msg is None:
+            return False
+        self._send(link, msg)
+        return True
+
+    def _dispatch(self, msg, link: MavlinkLink) -> None:
+        self._current_link = link
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            result = self.commander.handle(msg)
+            if result is not None:
+                self._send(link, link.mav.command_ack_encode(
+                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif kind.startswith("PARAM_"):
+            if getattr(msg, "target_system", 1) in (0, 1):
+                for reply in self.params.handle(msg, link.mav):
+                    self._send(link, reply)
+        elif kind.startswith("MISSION_"):
+            self.missions.handle(msg, link)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._offboard_local(msg)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            self._offboard_global(msg)
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:
+                self._send(link, link.mav.timesync_encode(int(self.t_s * 1e9), msg.ts1))
+        elif kind == "PING":
+            if msg.target_system == 0:
+                self._send(link, link.mav.ping_encode(msg.time_usec, msg.seq,
+                                                      msg.get_srcSystem(),
+                                                      msg.get_srcComponent()))
+        self._current_link = None
+
+    def _offboard_local(self, msg) -> None:
+        if msg.target_system not in (0, 1):
+            return
+        mask = int(msg.type_mask)
+        vals = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz]
+        if not all(math.isfinite(v) for i, v in enumerate(vals) if not mask & (1 << i)):
+            return  # NaN in a used field: PX4 ignores the setpoint
+        frame = int(msg.coordinate_frame)
+        pos = None if mask & 0b111 else np.array(vals[0:3], dtype=float)
+        vel = None if mask & 0b111000 else np.array(vals[3:6], dtype=float)
+        acc = None if mask & 0b111000000 else np.array(vals[6:9], dtype=float)
+        yaw = None if mask & 1024 or not math.isfinite(msg.yaw) else float(msg.yaw)
+        yaw_rate = None if mask & 2048 or not math.isfinite(msg.yaw_rate) else float(msg.yaw_rate)
+        here, cur_yaw = self.position_yaw()
+        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD):
+            c, s = math.cos(cur_yaw), math.sin(cur_yaw)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            vel = rot @ vel if vel is not None else None
+            acc = rot @ acc if acc is not None else None
+            pos = here + rot @ pos if pos is not None else None
+        elif frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+            pos = here + pos if pos is not None else None
+        elif frame != M.MAV_FRAME_LOCAL_NED:
+            return
+        self.navigator.offboard = OffboardSetpoint(self.t_s, pos, vel, acc, yaw, yaw_rate)
+
+    def _offboard_global(self, msg) -> None:
+        if msg.target_system not in (0, 1):
+            return
+        mask = int(msg.type_mask)
+        pos = None
+        if not mask & 0b111:
+            north, east = self.home.to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7)
+            rel = msg.coordinate_frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                           M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            z = -msg.alt if rel else self.home.alt_amsl_m - msg.alt
+            pos = np.array([north, east, z])
+        vel = None if mask & 0b111000 else np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+        yaw = None if mask & 1024 else float(msg.yaw)
+        self.navigator.offboard = OffboardSetpoint(self.t_s, pos, vel, None, yaw, None)
+
+    # -- telemetry ---------------------------------------------------------------------------
+    def snapshot(self) -> tm.Snapshot:
+        s, st = self.state, self.status
+        vp = self.plant.vehicle
+        frac = self._battery_fraction()
+        cell_v = 3.5 + 0.7 * frac
+        thrust = float(np.sum(s.rotor_forces_n)) / (4.0 * vp.max_rotor_force_n)
+        return tm.Snapshot(
+            t_s=self.t_s, position_ned_m=s.position_ned_m, velocity_ned_m_s=s.velocity_ned_m_s,
+            quaternion_wxyz=s.quaternion_wxyz,
+            angular_velocity_frd_rad_s=s.angular_velocity_frd_rad_s, armed=st.armed,
+            mode=st.mode, landed_state=st.landed_state, failsafe=bool(st.failsafe),
+            battery_voltage_v=cell_v * BATTERY_CELLS, battery_current_a=self.battery_current_a,
+            battery_consumed_mah=self.battery_consumed_mah,
+            battery_remaining_pct=100.0 * frac, thrust_fraction=thrust,
+            mission_seq=self.missions.current_seq,
+            mission_total=len(self.missions.lists[0]), mission_finished=st.mission_finished,
+            servo_pulse_us=tuple(st.servo_pulse_us), home=self.home,
+        )
+
+    def _send_telemetry(self) -> None:
+        snap = None
+        now = time.monotonic()
+        wall_hb = now - self._last_wall_heartbeat > 1.0
+        for link in self.links:
+            due = self.schedules[link.name].due(self.t_s)
+            if wall_hb and M.MAVLINK_MSG_ID_HEARTBEAT not in due:
+                due.append(M.MAVLINK_MSG_ID_HEARTBEAT)  # MAVSDK drops a link after 3 s wall
+            if not due:
+                continue
+            snap = snap or self.snapshot()
+            for msg_id in due:
+                if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+                    self._last_wall_heartbeat = now
+                self._send(link, tm.build(msg_id, link.mav, snap))
+
+    def _record(self) -> None:
+        rec = self.recorder
+        assert rec is not None
+        s, st, tgt = self.state, self.status, self.target
+        t_us = int(round(self.t_s * 1e6))
+        q = s.quaternion_wxyz
+        rec.add("vehicle_attitude", {"timestamp": t_us, "timestamp_sample": t_us,
+                                     **{f"q[{i}]": float(q[i]) for i in range(4)}})
+        p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
+        yaw = tm.quat_to_euler(q)[2]
+        rec.add("vehicle_local_position", {
+            "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": self.home.lat_deg,
+            "ref_lon": self.home.lon_deg, "ref_alt": self.home.alt_amsl_m,
+            "x": p[0], "y": p[1], "z": p[2], "vx": v[0], "vy": v[1], "vz": v[2],
+            "ax": a[0], "ay": a[1], "az": a[2], "heading": yaw, "xy_valid": True,
+            "z_valid": True, "v_xy_valid": True, "v_z_valid": True, "xy_global": True,
+            "z_global": True})
+        w = s.angular_velocity_frd_rad_s
+        rec.add("vehicle_angular_velocity", {"timestamp": t_us, "timestamp_sample": t_us,
+                                             "xyz[0]": w[0], "xyz[1]": w[1], "xyz[2]": w[2]})
+        rec.add("trajectory_setpoint", {
+            "timestamp": t_us, **{f"position[{i}]": tgt.position_ned_m[i] for i in range(3)},
+            **{f"velocity[{i}]": tgt.velocity_ned_m_s[i] for i in range(3)},
+            **{f"acceleration[{i}]": tgt.acceleration_ned_m_s2[i] for i in range(3)},
+            "yaw": tgt.yaw_rad, "yawspeed": float("nan")})
+        rec.add("vehicle_status", {
+            "timestamp": t_us, "arming_state": 2 if st.armed else 1,
+            "nav_state": NAV_STATE.get(st.mode, 4), "vehicle_type": 1, "system_type": 2,
+            "system_id": 1, "component_id": 1, "failsafe": bool(st.failsafe),
+            "pre_flight_checks_pass": True})
+        fmax = self.plant.vehicle.max_rotor_force_n
+        rec.add("actuator_motors", {"timestamp": t_us, "timestamp_sample": t_us,
+                                    **{f"control[{i}]": float(s.rotor_forces_n[i]) / fmax
+                                       for i in range(4)}})
+        rec.add("arm_state", {
+            "timestamp": t_us, "alpha_rad": s.arm_angle_rad, "alpha_rate_rad_s": s.arm_rate_rad_s,
+            "alpha_setpoint_rad": tgt.arm_angle_rad, "gripper": tgt.gripper,
+            "torque_nm": float(self.plant.hold[4]) if st.flying else 0.0,
+            **{f"servo_pulse_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)},
+            **{f"servo_setpoint_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)}})
+
+    def _metadata(self) -> dict[str, str]:
+        cfg = self.config
+        return {"source": "flatuav sim (built-in vehicle)", "controller": cfg.controller,
+                "speed": "lockstep" if cfg.lockstep else str(cfg.speed),
+                "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_amsl_m}",
+                "vehicle": str(cfg.vehicle or "default"), "frame": "local NED, body FRD"}
+
+
+def run_vehicle(config: VehicleConfig | None = None, progress=None) -> BuiltinVehicle:
+    """Run a vehicle in this thread until its ``duration_s`` or Ctrl-C; returns it (closed)."""
+    vehicle = BuiltinVehicle(config)
+    try:
+        vehicle.run(progress)
+    except KeyboardInterrupt:
+        vehicle.close()
+    return vehicle
+
+
+__all__ = ["BuiltinVehicle", "VehicleConfig", "run_vehicle"]

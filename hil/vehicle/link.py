@@ -1,0 +1,162 @@
+"""One MAVLink 2 link over UDP, the way PX4's ``mavlink`` module runs it in SITL.
+
+PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
+offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
+to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
+last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
+
+Packet loss can be injected (both directions, seeded) to test the protocols' retries.
+"""
+
+from __future__ import annotations
+
+import random
+import socket
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+TrafficCallback = Callable[[str, str, bytes], None]  # (link name, "rx"|"tx", bytes)
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link."""
+
+    rx_datagrams: int = 0
+    rx_messages: int = 0
+    rx_bad_frames: int = 0
+    rx_dropped: int = 0
+    tx_messages: int = 0
+    tx_dropped: int = 0
+    unknown_messages: dict[int, int] = field(default_factory=dict)
+
+
+class MavlinkLink:
+    """A UDP MAVLink endpoint speaking as system ``system_id`` component ``component_id``.
+
+    Parameters
+    ----------
+    name:
+        ``"api"`` or ``"gcs"`` (used in logs).
+    local_port:
+        UDP port to bind (0: any free port; read :attr:`local_port` afterwards).
+    remote:
+        (host, port) to send to until a partner writes to us.
+    loss_fraction:
+        Fraction in [0, 1) of datagrams dropped in each direction (fault injection).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        local_port: int,
+        remote: tuple[str, int],
+        *,
+        bind_host: str = "127.0.0.1",
+        system_id: int = 1,
+        component_id: int = 1,
+        loss_fraction: float = 0.0,
+        seed: int = 0,
+        on_traffic: TrafficCallback | None = None,
+    ) -> None:
+        self.name = name
+        self.remote = remote
+        self.stats = LinkStats()
+        self.loss_fraction = loss_fraction
+        self._rng = random.Random(seed)
+        self._on_traffic = on_traffic
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.sock.bind((bind_host, local_port))
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(f"{name} link: cannot bind UDP {bind_host}:{local_port}: {exc}") from exc
+        self.sock.setblocking(False)
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.partner_seen = False
+
+    @property
+    def local_port(self) -> int:
+        """The bound UDP port."""
+        return int(self.sock.getsockname()[1])
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self) -> list[mavlink2.MAVLink_message]:
+        """Read every pending datagram; return the decoded messages (bad frames are counted)."""
+        out: list[mavlink2.MAVLink_message] = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # ICMP from an earlier send to a closed port
+                continue
+            except OSError:
+                break
+            self.stats.rx_datagrams += 1
+            if self.loss_fraction > 0.0 and self._rng.random() < self.loss_fraction:
+                self.stats.rx_dropped += 1
+                continue
+            self.remote = (addr[0], addr[1])
+            self.partner_seen = True
+            if self._on_traffic is not None:
+                self._on_traffic(self.name, "rx", data)
+            out.extend(self._decode(data))
+        return out
+
+    def _decode(self, data: bytes) -> list[mavlink2.MAVLink_message]:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some corruptions even in robust mode
+            self.stats.rx_bad_frames += 1
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            return []
+        good = []
+        for msg in msgs:
+            if isinstance(msg, mavlink2.MAVLink_bad_data):
+                if "unknown MAVLink message ID" in (getattr(msg, "reason", "") or ""):
+                    mid = _unknown_id(msg)
+                    self.stats.unknown_messages[mid] = self.stats.unknown_messages.get(mid, 0) + 1
+                else:
+                    self.stats.rx_bad_frames += 1
+                continue
+            if msg.get_type() == "BAD_DATA" or msg.get_type().startswith("UNKNOWN_"):
+                mid = msg.get_msgId()
+                self.stats.unknown_messages[mid] = self.stats.unknown_messages.get(mid, 0) + 1
+                continue
+            good.append(msg)
+        self.stats.rx_messages += len(good)
+        return good
+
+    def send(self, msg: mavlink2.MAVLink_message) -> None:
+        """Encode with this link's sequence number and send to the current remote."""
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.stats.tx_messages += 1
+        if self._on_traffic is not None:
+            self._on_traffic(self.name, "tx", bytes(buf))
+        if self.loss_fraction > 0.0 and self._rng.random() < self.loss_fraction:
+            self.stats.tx_dropped += 1
+            return
+        try:
+            self.sock.sendto(buf, self.remote)
+        except OSError:  # nobody listening yet (ECONNREFUSED) or buffer full: UDP semantics
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _unknown_id(msg: object) -> int:
+    data = bytes(getattr(msg, "data", b"") or b"")
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[7] | (data[8] << 8) | (data[9] << 16)
+    return -1
