@@ -1,0 +1,103 @@
+"""``flatuav sim``: run the built-in vehicle (our plant + controllers as a PX4 quadrotor on MAVLink).
+
+Connect MAVSDK to ``udpin://0.0.0.0:14540``, QGroundControl / MAVProxy to UDP 14550, as with PX4
+SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from flatuav.errors import InputError
+from hil.vehicle.config import VehicleConfig
+from hil.vehicle.core import BuiltinVehicle
+from hil.vehicle.geo import GeoReference
+
+
+def parse_host_port(text: str, option: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> (host, port); raises InputError naming the option."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise InputError(f"{option} must be HOST:PORT with a port 1..65535, got {text!r}")
+    return host, int(port)
+
+
+def parse_home(text: str) -> GeoReference:
+    """``LAT,LON,ALT`` (deg, deg, m AMSL) -> GeoReference."""
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(f"--home must be LAT,LON,ALT (deg, deg, m AMSL), got {text!r}") from None
+    return GeoReference(lat, lon, alt)
+
+
+def sim(
+    api_port: int = typer.Option(14580, help="local UDP port of the API link (PX4: 14580)"),
+    api_remote: str = typer.Option("127.0.0.1:14540", help="where the API link sends first"),
+    gcs_port: int = typer.Option(18570, help="local UDP port of the GCS link (PX4: 18570)"),
+    gcs_remote: str = typer.Option("127.0.0.1:14550", help="where the GCS link sends first"),
+    no_gcs: bool = typer.Option(False, "--no-gcs", help="run without the GCS link"),
+    speed: float = typer.Option(1.0, help="simulated seconds per wall second"),
+    lockstep: bool = typer.Option(False, help="step as fast as the CPU allows (tests)"),
+    duration: float | None = typer.Option(None, help="stop after this many simulated seconds"),
+    home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
+    vehicle: Path | None = typer.Option(None, help="vehicle TOML (default: planning's)"),
+    gains: Path | None = typer.Option(None, help="controller gains TOML"),
+    controller: str = typer.Option("smpid", help="smpid (the paper's) or pid"),
+    record: Path | None = typer.Option(None, "--record", "-o",
+                                       help="MCAP log path (default flatuav-sim-<time>.mcap)"),
+    loss: float = typer.Option(0.0, help="fraction of datagrams dropped each way (fault test)"),
+) -> None:
+    """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
+    console = Console(stderr=True, highlight=False)
+    out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
+    cfg = VehicleConfig(
+        api_local_port=api_port, api_remote=parse_host_port(api_remote, "--api-remote"),
+        gcs_local_port=None if no_gcs else gcs_port,
+        gcs_remote=parse_host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
+        duration_s=duration, home=parse_home(home), vehicle=vehicle, gains=gains,
+        controller=controller, record=out, loss_fraction=loss,
+    )
+    try:
+        v = BuiltinVehicle(cfg)
+    except OSError as exc:
+        raise InputError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
+            from None
+    ports = v.ports
+    console.print(f"flatuav sim: API link on UDP {ports['api']} -> {cfg.api_remote[0]}:"
+                  f"{cfg.api_remote[1]}" + (f", GCS link on UDP {ports['gcs']} -> "
+                                            f"{cfg.gcs_remote[0]}:{cfg.gcs_remote[1]}"
+                                            if 'gcs' in ports else "")
+                  + f"; speed {'lockstep' if lockstep else f'{speed:g}x'}; log {out}")
+    columns = [TextColumn("[bold]sim[/] t={task.fields[t]:7.1f} s {task.fields[mode]}"),
+               BarColumn() if duration else TextColumn(""), TimeElapsedColumn()]
+    interrupted = False
+    with Progress(*columns, console=console, transient=False) as progress:
+        task = progress.add_task("sim", total=duration or None, t=0.0, mode="")
+        last = [0.0]
+
+        def on_tick(t_s: float) -> None:
+            if t_s - last[0] >= 0.5:
+                last[0] = t_s
+                st = v.status
+                progress.update(task, completed=t_s, t=t_s,
+                                mode=f"{st.mode.px4_name} {'ARMED' if st.armed else 'disarmed'}")
+
+        try:
+            v.run(on_tick)
+        except KeyboardInterrupt:
+            interrupted = True
+            v.close()
+    console.print(f"{'interrupted' if interrupted else 'done'} at t={v.t_s:.1f} s simulated; "
+                  f"log written to {out}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``flatuav sim``."""
+    app.command("sim")(sim)
