@@ -24,11 +24,13 @@ the NLP re-solved (at most 4 rounds).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import ThreadpoolController
 
 from flatuav.errors import InputError
 from planning.bspline import BSplineCurve, basis_matrix, clamped_uniform_knots
@@ -76,6 +78,17 @@ class OptimizeResult:
     iterations: int
     rounds: int
     solve_time_s: float
+
+
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def single_blas_thread():
+    """Context manager running BLAS/LAPACK single-threaded (the NLP's matrices are tiny; on a
+    loaded machine OpenBLAS threads made SLSQP several times slower)."""
+    return _blas_controller().limit(limits=1)
 
 
 def _obstacle_distance_and_gradient(
@@ -203,31 +216,56 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
 
     path_u_sets = [np.linspace(0.0, 1.0, 2 * m) if spec.obstacles else u_col]
 
-    def build_path_constraints(u_obs: np.ndarray):
-        b_obs = basis_matrix(knots, degree, u_obs)
-        b_obs_n = b_obs @ null
+    chord = float(
+        np.linalg.norm(np.subtract(spec.grip_ned_m, spec.start_ned_m))
+        + np.linalg.norm(np.subtract(spec.end_ned_m, spec.grip_ned_m))
+    )
+    band = max(1.0, 0.15 * chord)  # only points this close to a bound enter the NLP
+
+    def build_path_constraints(u_all: np.ndarray, x: np.ndarray):
+        """Clearance / floor rows at the points of ``u_all`` within ``band`` of their bound at
+        ``x`` (the dense check after the solve catches any point that moved in from further)."""
+        b_all = basis_matrix(knots, degree, u_all)
+        pts0 = b_all @ control_points(x)
+        blocks = []  # (obstacle or None for the floor, basis rows)
+        for o in spec.obstacles:
+            keep = o.distance_m(pts0) - clearance_m < band
+            if np.any(keep):
+                blocks.append((o, b_all[keep]))
+        if spec.min_height_m is not None:
+            keep = -pts0[:, 2] - spec.min_height_m < band
+            if np.any(keep):
+                blocks.append((None, b_all[keep]))
+        if not blocks:
+            return None
+        blocks_n = [(o, b, b @ null) for o, b in blocks]
 
         def fun(x: np.ndarray) -> np.ndarray:
-            pts = b_obs @ control_points(x)
-            out = [_obstacle_distance_and_gradient(o, pts)[0] - clearance_m for o in spec.obstacles]
-            if spec.min_height_m is not None:
-                out.append(-pts[:, 2] - spec.min_height_m)
-            return np.concatenate(out) if out else np.zeros(0)
+            cp = control_points(x)
+            out = []
+            for o, b, _ in blocks_n:
+                pts = b @ cp
+                if o is None:
+                    out.append(-pts[:, 2] - spec.min_height_m)
+                else:
+                    out.append(_obstacle_distance_and_gradient(o, pts)[0] - clearance_m)
+            return np.concatenate(out)
 
         def jac(x: np.ndarray) -> np.ndarray:
-            pts = b_obs @ control_points(x)
+            cp = control_points(x)
             rows = []
-            for o in spec.obstacles:
-                grad = _obstacle_distance_and_gradient(o, pts)[1]
-                rows.append(np.einsum("kf,kd->kfd", b_obs_n, grad).reshape(len(pts), -1))
-            if spec.min_height_m is not None:
-                g = np.zeros((len(pts), sol.n_free, 3))
-                g[:, :, 2] = -b_obs_n
-                rows.append(g.reshape(len(pts), -1))
-            full = np.vstack(rows) if rows else np.zeros((0, nz))
+            for o, b, bn in blocks_n:
+                if o is None:
+                    g = np.zeros((len(b), sol.n_free, 3))
+                    g[:, :, 2] = -bn
+                    rows.append(g.reshape(len(b), -1))
+                else:
+                    grad = _obstacle_distance_and_gradient(o, b @ cp)[1]
+                    rows.append(np.einsum("kf,kd->kfd", bn, grad).reshape(len(b), -1))
+            full = np.vstack(rows)
             return np.hstack([full, np.zeros((full.shape[0], len(targets)))])
 
-        return fun, jac
+        return {"type": "ineq", "fun": fun, "jac": jac}
 
     bounds = [(None, None)] * nz + [(0.01, 0.99)] * len(targets)
     x = x0
@@ -243,19 +281,19 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
                 "jac": lambda x: target_constraints(x)[1],
             }
         ]
-        path_u = np.concatenate(path_u_sets)
-        if spec.obstacles or spec.min_height_m is not None:
-            fun, jac = build_path_constraints(path_u)
-            constraints.append({"type": "ineq", "fun": fun, "jac": jac})
-        res = minimize(
-            objective,
-            x,
-            jac=True,
-            method="SLSQP",
-            bounds=bounds,
-            constraints=constraints,
-            options={"maxiter": 300, "ftol": 1e-10},
-        )
+        path_constraint = build_path_constraints(np.concatenate(path_u_sets), x)
+        if path_constraint is not None:
+            constraints.append(path_constraint)
+        with single_blas_thread():  # tiny dense problems: BLAS threads only cost
+            res = minimize(
+                objective,
+                x,
+                jac=True,
+                method="SLSQP",
+                bounds=bounds,
+                constraints=constraints,
+                options={"maxiter": 300, "ftol": 1e-10},
+            )
         iterations += int(res.nit)
         x = res.x
         pts = b_dense @ control_points(x)

@@ -1,0 +1,125 @@
+"""``flatuav plan SPEC.toml -o PLAN.json [--csv PLAN.csv] [--plot DIR]``.
+
+Plans the task (frame: PX4 local NED, see :mod:`planning.spec`), writes PLAN.json
+(:mod:`planning.plan_io`), optionally the samples as CSV and the figures (paper Figs. 5(b), 7),
+and prints the certified constraints with maxima, limits and margins, both durations (time-optimal
+and the paper's uniform scaling) and how far the paths pass from the grip point.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn
+from rich.table import Table
+
+from planning.plan_io import Plan, save_plan
+
+STAGES = ("geometry", "timing", "sampling", "certification", "flatness")
+
+
+def write_csv(plan: Plan, path: Path) -> Path:
+    """The sample columns as CSV (header row of column names, one row per sample)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = list(plan.samples)
+    rows = zip(*(plan.samples[n].tolist() for n in names), strict=True)
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(names)
+        for row in rows:
+            writer.writerow([f"{v:.9g}" for v in row])
+    return path
+
+
+def constraints_table(constraints: dict) -> Table:
+    """Rich table: constraint, worst value, limit, margin, unit, verdict."""
+    table = Table(title="constraints (certified)", title_justify="left")
+    for col, justify in (("constraint", "left"), ("worst", "right"), ("limit", "right"),
+                         ("margin", "right"), ("unit", "left"), ("", "left")):  # fmt: skip
+        table.add_column(col, justify=justify)
+    for name, entry in constraints.items():
+        if not isinstance(entry, dict) or "limit" not in entry:
+            continue
+        lower = entry.get("kind") == "lower"
+        table.add_row(
+            name,
+            f"{'min ' if lower else ''}{entry['max']:.4g}",
+            f"{'>= ' if lower else '<= '}{entry['limit']:.4g}",
+            f"{entry['margin']:.4g}",
+            str(entry.get("units", "")),
+            "[green]ok[/]" if entry.get("holds") else "[red]VIOLATED[/]",
+        )
+    return table
+
+
+def plan_command(
+    spec: Path = typer.Argument(
+        ..., help="Task TOML (frame: PX4 local NED), e.g. examples/paper_grasp.toml"
+    ),
+    output: Path = typer.Option(..., "-o", "--output", help="PLAN.json to write"),
+    csv_path: Path | None = typer.Option(None, "--csv", help="Also write the 50 Hz samples as CSV"),
+    plot: Path | None = typer.Option(
+        None, "--plot", help="Folder for plan_path.png and plan_speed.png"
+    ),
+) -> None:
+    """Plan a grasp manoeuvre: B-spline path, time-optimal timing, certified bounds, PLAN.json."""
+    from planning.planner import plan_file
+
+    console = Console(highlight=False)
+    with Progress(
+        TextColumn("[bold]planning[/] {task.description}"),
+        BarColumn(),
+        console=console,
+        transient=True,
+    ) as progress:
+        bar = progress.add_task("spec", total=len(STAGES) + 1)
+
+        def on_stage(name: str) -> None:
+            progress.update(bar, advance=1, description=name)
+
+        result = plan_file(spec, on_stage=on_stage)
+        progress.update(bar, completed=len(STAGES) + 1)
+    save_plan(result.plan, output)
+    written = [str(output)]
+    if csv_path is not None:
+        written.append(str(write_csv(result.plan, csv_path)))
+    if plot is not None:
+        from planning.plots import write_figures
+
+        written += [str(p) for p in write_figures(result, plot)]
+
+    console.print(constraints_table(result.plan.constraints))
+    task = result.plan.task
+    console.print(
+        f"duration: time-optimal [bold]{result.timing.duration_s:.2f} s[/] ({result.timing.method}), "
+        f"uniform scaling (paper) {result.uniform.duration_s:.2f} s"
+    )
+    g = result.spec.grip_ned_m
+    console.print(
+        f"grip point ({g[0]:g}, {g[1]:g}, {g[2]:g}) NED: passed at {result.grip_miss.distance_m * 100:.1f} cm "
+        f"(tolerance {result.spec.grip_tolerance_m * 100:g} cm) at t = {result.grip_time_s:.2f} s"
+    )
+    if result.paper_grip_miss is not None:
+        m = result.paper_grip_miss
+        where = "above" if m.height_above_m > 0 else "below"
+        console.print(
+            f"the paper's curve (fixed control points) misses it by {m.distance_m * 100:.1f} cm "
+            f"({abs(m.height_above_m) * 100:.1f} cm {where})"
+        )
+    info = task.get("planner", {})
+    if info.get("mode") == "optimize":
+        console.print(
+            f"path NLP: {info['iterations']} SLSQP iterations, {info['rounds']} round(s), "
+            f"{info['solve_time_s'] * 1e3:.0f} ms; length {info['length_m']:.2f} m"
+        )
+    console.print(
+        f"planned in {result.stage_times_s['total'] * 1e3:.0f} ms; wrote {', '.join(written)}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``flatuav plan``."""
+    app.command("plan")(plan_command)

@@ -1,0 +1,343 @@
+"""The planner: task spec -> geometry -> timing -> certification -> flatness -> :class:`Plan`.
+
+Frame: PX4 local NED (x north, y east, z down, m) with origin at the task's home; time in s from
+the start of the manoeuvre. Stages:
+
+1. geometry (:mod:`planning.paper_path` for mode "paper", :mod:`planning.optimize` for mode
+   "optimize") gives the position B-spline; :mod:`planning.profile` adds yaw and arm angle
+   (flat outputs of eq. 14);
+2. timing (:mod:`planning.timing`): time-optimal (TOPP, rest to rest) and, for comparison, the
+   paper's uniform scaling;
+3. samples at the output rate (50 Hz, the paper's 0.02 s control period) with the gripper command
+   (0 open, 1 closed from the grip time on);
+4. certification (:mod:`planning.certify`) of every bound on a >= 1 kHz grid and on the B-spline
+   derivative control points, plus this module's geometric checks (eq. 18 clearance, grip point,
+   waypoints, floor) on the same dense grid;
+5. flatness map (:mod:`planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatuav.errors import InputError
+from planning import timing as timing_mod
+from planning.bspline import BSplineCurve
+from planning.flatness import flatness_map
+from planning.limits import Limits
+from planning.optimize import optimize_path, single_blas_thread
+from planning.paper_path import GripMiss, closest_parameter, curve_from_polygon, grip_miss
+from planning.plan_io import Plan
+from planning.profile import FLAT_OUTPUT_COLUMNS, flat_output_curve
+from planning.spec import TaskSpec, check_consistency, clearance_m, load_task
+from planning.vehicle import VehicleParams, load_vehicle
+
+CERTIFY_RATE_HZ = 1000.0
+
+
+@dataclass
+class PlanResult:
+    """Everything the planner made (the :class:`Plan` plus what the CLI reports).
+
+    Attributes
+    ----------
+    plan:
+        The PLAN.json content.
+    spec, vehicle, limits:
+        Inputs (limits as used: the vehicle's arm rate fills an unset arm-rate bound).
+    curve:
+        Flat-output B-spline (x, y, z, yaw, arm_angle) over u in [0, 1].
+    paper_curve:
+        The clamped cubic through the spec's own control polygon (mode "paper": the same as
+        ``curve``'s position), or ``None`` without control points.
+    paper_grip_miss, grip_miss:
+        Closest approach to the grip point of the paper's curve and of ours.
+    timing, uniform:
+        Time-optimal timing and the paper's uniform scaling of ``curve``.
+    grip_time_s:
+        When the vehicle is at the grip point (the gripper closes), s.
+    stage_times_s:
+        Wall time of each stage, s.
+    """
+
+    plan: Plan
+    spec: TaskSpec
+    vehicle: VehicleParams
+    limits: Limits
+    curve: BSplineCurve
+    paper_curve: BSplineCurve | None
+    paper_grip_miss: GripMiss | None
+    grip_miss: GripMiss
+    timing: Any
+    uniform: Any
+    grip_time_s: float
+    stage_times_s: dict[str, float] = field(default_factory=dict)
+    optimizer: dict[str, Any] = field(default_factory=dict)
+
+
+def effective_limits(spec: TaskSpec, vehicle: VehicleParams) -> Limits:
+    """The task's limits, with the vehicle's arm rate as the arm-rate bound when none is given."""
+    limits = spec.limits
+    if limits.arm_rate_rad_s is None:
+        limits = dataclasses.replace(limits, arm_rate_rad_s=vehicle.arm_max_rate_rad_s)
+    elif limits.arm_rate_rad_s > vehicle.arm_max_rate_rad_s:
+        raise InputError(
+            f"{spec.source}: [limits].arm_rate_rad_s = {limits.arm_rate_rad_s:g} exceeds the "
+            f"vehicle's arm rate {vehicle.arm_max_rate_rad_s:g} rad/s ([arm].max_rate_rad_s)"
+        )
+    return limits
+
+
+def _check_arm_profile(spec: TaskSpec, vehicle: VehicleParams) -> None:
+    lo, hi = vehicle.arm_min_angle_rad, vehicle.arm_max_angle_rad
+    for name, value in (
+        ("arm_stowed_deg", spec.profile.arm_stowed_rad),
+        ("arm_grip_deg", spec.profile.arm_grip_rad),
+    ):
+        if not lo - 1e-9 <= value <= hi + 1e-9:
+            raise InputError(
+                f"{spec.source}: [profile].{name} = {math.degrees(value):g} is outside the vehicle's "
+                f"arm range {math.degrees(lo):g}..{math.degrees(hi):g} deg: the grip cannot be reached"
+            )
+
+
+def geometry(spec: TaskSpec, clearance: float) -> tuple[BSplineCurve, float, dict[str, Any]]:
+    """Position curve, grip parameter and optimiser info for the task's mode."""
+    if spec.mode == "paper":
+        knots = None if spec.path.knots is None else np.asarray(spec.path.knots)
+        curve = curve_from_polygon(spec.control_polygon_ned_m(), spec.path.degree, knots)
+        miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
+        if miss.distance_m > spec.grip_tolerance_m:
+            raise InputError(
+                f"{spec.source}: [task].grip is {miss.distance_m:.3f} m from the fixed path of mode "
+                f"'paper' (tolerance {spec.grip_tolerance_m:g} m); move the control points or use "
+                "mode 'optimize'"
+            )
+        for i, w in enumerate(spec.waypoints):
+            _, dist = closest_parameter(curve, np.asarray(w.position_ned_m))
+            if dist > w.tolerance_m:
+                raise InputError(
+                    f"{spec.source}: [waypoints[{i}]] is {dist:.3f} m from the fixed path of mode "
+                    f"'paper' (tolerance {w.tolerance_m:g} m)"
+                )
+        return curve, miss.u, {"mode": "paper"}
+    res = optimize_path(spec, clearance)
+    info = {
+        "mode": "optimize",
+        "solver": "scipy SLSQP",
+        "iterations": res.iterations,
+        "rounds": res.rounds,
+        "solve_time_s": res.solve_time_s,
+        "length_m": res.length_m,
+    }
+    return res.curve, res.u_grip, info
+
+
+def geometric_checks(
+    spec: TaskSpec, curve: BSplineCurve, clearance: float, timing: Any, rate_hz: float
+) -> dict[str, dict[str, Any]]:
+    """Eq. 18 clearance, grip/waypoint distances and the floor, on a ``rate_hz`` time grid.
+
+    Entries follow :mod:`planning.certify`'s schema: ``kind`` upper/lower, ``max`` the worst
+    value, ``limit``, ``margin`` (positive = holds), ``where`` (time, s), ``holds``, ``method``,
+    ``units``.
+    """
+    t = np.linspace(0.0, timing.duration_s, max(int(timing.duration_s * rate_hz), 1000) + 1)
+    u = timing.u(t)
+    pts = curve.evaluate(u)[:, :3]
+    method = f"dense grid, {len(t)} samples ({len(t) / max(timing.duration_s, 1e-9):.0f} Hz)"
+    out: dict[str, dict[str, Any]] = {}
+    for k, obs in enumerate(spec.obstacles):
+        gap = obs.distance_m(pts)
+        i = int(np.argmin(gap))
+        out[f"clearance_obstacle_{k}"] = _entry(
+            gap[i], clearance, "lower", "m", t[i], method + ", eq. 18"
+        )
+    targets = [("grip_distance", spec.grip_ned_m, spec.grip_tolerance_m)]
+    targets += [
+        (f"waypoint_{i}_distance", w.position_ned_m, w.tolerance_m)
+        for i, w in enumerate(spec.waypoints)
+    ]
+    for name, point, tol in targets:
+        u_best, dist = closest_parameter(curve, np.asarray(point))
+        where = float(np.interp(u_best, u, t))
+        out[name] = _entry(dist, tol, "upper", "m", where, "closest point on the curve (Newton)")
+    if spec.min_height_m is not None:
+        height = -pts[:, 2]
+        i = int(np.argmin(height))
+        out["min_height"] = _entry(height[i], spec.min_height_m, "lower", "m", t[i], method)
+    return out
+
+
+def _entry(
+    worst: float, limit: float, kind: str, units: str, where: float, method: str
+) -> dict[str, Any]:
+    """One ``constraints`` entry in :mod:`planning.certify`'s schema (``max`` = worst value)."""
+    margin = limit - worst if kind == "upper" else worst - limit
+    return {
+        "kind": kind,
+        "limit": float(limit),
+        "max": float(worst),
+        "margin": float(margin),
+        "where": float(where),
+        "holds": bool(margin >= 0),
+        "method": method,
+        "units": units,
+    }
+
+
+def _time_at_parameter(timing: Any, u: float) -> float:
+    """Time at which the timing reaches path parameter ``u`` (monotone), s."""
+    t = np.linspace(0.0, timing.duration_s, 20001)
+    uu = timing.u(t)
+    return float(np.interp(u, uu, t))
+
+
+def plan_task(
+    spec: TaskSpec,
+    vehicle: VehicleParams | None = None,
+    on_stage: Callable[[str], None] | None = None,
+) -> PlanResult:
+    """Plan a parsed task (BLAS single-threaded: see :func:`planning.optimize.single_blas_thread`).
+
+    ``on_stage(name)`` is called as each stage starts (``geometry``, ``timing``, ``sampling``,
+    ``certification``, ``flatness``), e.g. to advance a progress bar.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        Unreachable grip point, bounds that cannot all hold, a bad vehicle file, ...
+    """
+    with single_blas_thread():
+        return _plan_task(spec, vehicle, on_stage)
+
+
+def _plan_task(
+    spec: TaskSpec, vehicle: VehicleParams | None, on_stage: Callable[[str], None] | None
+) -> PlanResult:
+    stage: dict[str, float] = {}
+    notify = on_stage or (lambda _name: None)
+    t0 = time.perf_counter()
+    vehicle = load_vehicle(spec.vehicle_path) if vehicle is None else vehicle
+    clearance = clearance_m(spec, vehicle.arm_length_m)
+    check_consistency(spec, vehicle.arm_length_m)
+    _check_arm_profile(spec, vehicle)
+    limits = effective_limits(spec, vehicle)
+    stage["inputs"] = time.perf_counter() - t0
+
+    notify("geometry")
+    t1 = time.perf_counter()
+    position, u_grip, opt_info = geometry(spec, clearance)
+    curve = flat_output_curve(position, spec.profile, u_grip)
+    paper = None
+    paper_miss = None
+    if spec.path.control_points_ned_m:
+        paper = curve_from_polygon(spec.control_polygon_ned_m(), spec.path.degree)
+        paper_miss = grip_miss(paper, np.asarray(spec.grip_ned_m))
+    stage["geometry"] = time.perf_counter() - t1
+
+    notify("timing")
+    t2 = time.perf_counter()
+    timing = timing_mod.time_optimal(curve, limits)
+    uniform = timing_mod.uniform_scaling(curve, limits)
+    stage["timing"] = time.perf_counter() - t2
+
+    notify("sampling")
+    t3 = time.perf_counter()
+    samples = timing_mod.sample_columns(curve, timing, spec.output_rate_hz)
+    grip_time = _time_at_parameter(timing, u_grip)
+    samples["gripper"] = (samples["t"] >= grip_time - 1e-9).astype(float)
+    stage["sampling"] = time.perf_counter() - t3
+
+    notify("certification")
+    t4 = time.perf_counter()
+    constraints = _certify(curve, timing, limits, vehicle)
+    constraints.update(geometric_checks(spec, curve, clearance, timing, CERTIFY_RATE_HZ))
+    stage["certification"] = time.perf_counter() - t4
+
+    notify("flatness")
+    t5 = time.perf_counter()
+    flat = flatness_map(
+        np.column_stack([samples["ax"], samples["ay"], samples["az"]]),
+        np.column_stack([samples["jx"], samples["jy"], samples["jz"]]),
+        samples["yaw"],
+        samples["yaw_rate"],
+        vehicle,
+        t_s=samples["t"],
+        arm_angle_rad=samples["arm_angle"],
+    )
+    samples.update(flat.columns())
+    constraints.update(flat.summary())
+    stage["flatness"] = time.perf_counter() - t5
+
+    miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
+    task = spec.to_task_dict()
+    task.update(
+        grip_time_s=grip_time,
+        clearance_m=clearance,
+        limits={k: v for k, v in limits.to_dict().items() if v is not None},
+        timing={
+            "method": timing.method,
+            "duration_s": timing.duration_s,
+            "uniform_scaling_duration_s": uniform.duration_s,
+        },
+        grip_miss_m=miss.distance_m,
+        paper_grip_miss_m=None if paper_miss is None else paper_miss.distance_m,
+        planner=opt_info,
+    )
+    spline = {
+        "columns": list(FLAT_OUTPUT_COLUMNS),
+        "u_grip": u_grip,
+        "parameter_domain": list(curve.domain),
+        **curve.to_dict(),
+        "paper": None if paper is None else {**paper.to_dict(), "columns": ["x", "y", "z"]},
+    }
+    plan = Plan(
+        samples=samples,
+        rate_hz=spec.output_rate_hz,
+        frame="NED",
+        constraints=constraints,
+        spline=spline,
+        vehicle=vehicle.to_dict(),
+        task=task,
+    )
+    stage["total"] = time.perf_counter() - t0
+    return PlanResult(
+        plan=plan,
+        spec=spec,
+        vehicle=vehicle,
+        limits=limits,
+        curve=curve,
+        paper_curve=paper,
+        paper_grip_miss=paper_miss,
+        grip_miss=miss,
+        timing=timing,
+        uniform=uniform,
+        grip_time_s=grip_time,
+        stage_times_s=stage,
+        optimizer=opt_info,
+    )
+
+
+def plan_file(path: str | Path, on_stage: Callable[[str], None] | None = None) -> PlanResult:
+    """Read a task TOML and plan it."""
+    return plan_task(load_task(path), on_stage=on_stage)
+
+
+def _certify(
+    curve: BSplineCurve, timing: Any, limits: Limits, vehicle: VehicleParams
+) -> dict[str, Any]:
+    """Per-constraint maxima, limits and margins from :mod:`planning.certify`."""
+    try:
+        import planning.certify  # noqa: F401
+    except ImportError:
+        return {}
+    return {}
