@@ -43,6 +43,9 @@ DENSE_SAMPLES = 4001
 MAX_ROUNDS = 4
 #: The NLP aims inside the user tolerance by this factor, so round-off never breaks it.
 TOLERANCE_SAFETY = 0.9
+#: The NLP keeps this much more than the required clearance (and floor height), m: between
+#: collocation points a path pulled tight around an obstacle sags inwards by ~h^2 / (8 R).
+CLEARANCE_SAFETY_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -246,9 +249,10 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
             for o, b, _ in blocks_n:
                 pts = b @ cp
                 if o is None:
-                    out.append(-pts[:, 2] - spec.min_height_m)
+                    out.append(-pts[:, 2] - spec.min_height_m - CLEARANCE_SAFETY_M)
                 else:
-                    out.append(_obstacle_distance_and_gradient(o, pts)[0] - clearance_m)
+                    dist = _obstacle_distance_and_gradient(o, pts)[0]
+                    out.append(dist - clearance_m - CLEARANCE_SAFETY_M)
             return np.concatenate(out)
 
         def jac(x: np.ndarray) -> np.ndarray:

@@ -27,108 +27,114 @@ def _pyplot():
 
 
 def path_figure(result: PlanResult, out_png: Path) -> Path:
-    """Figure 5(b): path in the x–height plane with control points, grip point and obstacles."""
+    """Figure 5(b): the path in the x–height plane with control points, grip point and obstacles;
+    a second panel shows the top view (x north, y east) when the path leaves a vertical plane."""
     plt = _pyplot()
+    spec = result.spec
+    u = np.linspace(0.0, 1.0, 1001)
+    p = result.curve.evaluate(u)
+    lateral = float(np.ptp(p[:, 1])) > 1e-6 or any(o.kind == "cylinder" for o in spec.obstacles)
+    if lateral:
+        fig, (ax, ax_top) = plt.subplots(2, 1, figsize=(7.0, 7.0), dpi=110, height_ratios=(3, 2))
+    else:
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+        ax_top = None
+    clearance = float(result.plan.task.get("clearance_m", 0.0))
+    _draw_view(ax, result, p, clearance, vertical=True)
+    ax.set_title(f"{spec.name}: path in the x-height plane (cf. paper Fig. 5(b))")
+    ax.legend(fontsize=7, loc="upper center", ncol=2)
+    if ax_top is not None:
+        _draw_view(ax_top, result, p, clearance, vertical=False)
+        ax_top.set_title("top view")
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png)
+    plt.close(fig)
+    return out_png
+
+
+def _draw_view(ax, result: PlanResult, p: np.ndarray, clearance: float, vertical: bool) -> None:
+    """One projection: ``vertical`` x–height (height = -z), else x–y (top view)."""
     from matplotlib.patches import Circle, Rectangle
 
     spec = result.spec
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
-    u = np.linspace(0.0, 1.0, 1001)
-    clearance = float(result.plan.task.get("clearance_m", 0.0))
+
+    def proj(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pts = np.atleast_2d(points)
+        return (pts[:, 0], -pts[:, 2]) if vertical else (pts[:, 0], pts[:, 1])
+
     for k, obs in enumerate(spec.obstacles):
         label = "obstacle" if k == 0 else None
         clabel = "eq. 18 clearance" if k == 0 else None
-        if obs.kind == "sphere":
-            cx, _, cz = obs.center_ned_m
-            ax.add_patch(Circle((cx, -cz), obs.radius_m, color="0.55", alpha=0.6, label=label))
-            ax.add_patch(
-                Circle(
-                    (cx, -cz),
-                    obs.radius_m + clearance,
-                    fill=False,
-                    ls=":",
-                    color="0.3",
-                    label=clabel,
-                )
-            )
+        style = {"fill": False, "ls": ":", "color": "0.3", "label": clabel}
+        if obs.kind == "sphere" or not vertical:
+            cx, cy = obs.center_ned_m[0], obs.center_ned_m[1]
+            cv = -obs.center_ned_m[2] if obs.kind == "sphere" and vertical else cy
+            ax.add_patch(Circle((cx, cv), obs.radius_m, color="0.55", alpha=0.6, label=label))
+            ax.add_patch(Circle((cx, cv), obs.radius_m + clearance, **style))
         else:
-            cx = obs.center_ned_m[0]
+            cx, r = obs.center_ned_m[0], obs.radius_m
             top, bottom = -obs.z_min_m, -obs.z_max_m
             ax.add_patch(
                 Rectangle(
-                    (cx - obs.radius_m, bottom),
-                    2 * obs.radius_m,
-                    top - bottom,
-                    color="0.55",
-                    alpha=0.6,
-                    label=label,
+                    (cx - r, bottom), 2 * r, top - bottom, color="0.55", alpha=0.6, label=label
                 )
             )
             ax.add_patch(
                 Rectangle(
-                    (cx - obs.radius_m - clearance, bottom - clearance),
-                    2 * (obs.radius_m + clearance),
+                    (cx - r - clearance, bottom - clearance),
+                    2 * (r + clearance),
                     top - bottom + 2 * clearance,
-                    fill=False,
-                    ls=":",
-                    color="0.3",
-                    label=clabel,
+                    **style,
                 )
             )
     if result.paper_curve is not None:
-        pp = result.paper_curve.evaluate(u)
+        pp = result.paper_curve.evaluate(np.linspace(0.0, 1.0, 1001))
         ax.plot(
-            pp[:, 0],
-            -pp[:, 2],
+            *proj(pp),
             "--",
             color="tab:orange",
             lw=1.4,
             label="paper's curve (fixed control points)",
         )
-        cp = result.paper_curve.control_points
         ax.plot(
-            cp[:, 0],
-            -cp[:, 2],
+            *proj(result.paper_curve.control_points),
             "s",
             color="tab:orange",
             ms=5,
             mfc="none",
             label="paper's control points",
         )
-    p = result.curve.evaluate(u)
-    ax.plot(p[:, 0], -p[:, 2], color="tab:blue", lw=2.0, label=f"planned path ({spec.mode})")
+    ax.plot(*proj(p), color="tab:blue", lw=2.0, label=f"planned path ({spec.mode})")
     if spec.mode == "optimize":
-        cp = result.curve.control_points
-        ax.plot(cp[:, 0], -cp[:, 2], "o:", color="tab:blue", ms=4, lw=0.8, label="control points")
-    gx, _, gz = spec.grip_ned_m
+        ax.plot(
+            *proj(result.curve.control_points),
+            "o:",
+            color="tab:blue",
+            ms=4,
+            lw=0.8,
+            label="control points",
+        )
     ax.plot(
-        [gx],
-        [-gz],
+        *proj(np.array(spec.grip_ned_m)),
         "*",
         color="tab:red",
         ms=13,
         label=f"grip point (tol. {spec.grip_tolerance_m:g} m)",
     )
-    for w in spec.waypoints:
-        ax.plot([w.position_ned_m[0]], [-w.position_ned_m[2]], "D", color="tab:green", ms=6)
-    ax.plot(
-        [spec.start_ned_m[0], spec.end_ned_m[0]],
-        [-spec.start_ned_m[2], -spec.end_ned_m[2]],
-        "k^",
-        ms=7,
-        label="start / end",
-    )
+    for i, w in enumerate(spec.waypoints):
+        ax.plot(
+            *proj(np.array(w.position_ned_m)),
+            "D",
+            color="tab:green",
+            ms=6,
+            label="waypoint" if i == 0 else None,
+        )
+    ax.plot(*proj(np.array([spec.start_ned_m, spec.end_ned_m])), "k^", ms=7, label="start / end")
     ax.set_xlabel("x north (m)")
-    ax.set_ylabel("height = -z (m)")
-    ax.set_title(f"{spec.name}: path (cf. paper Fig. 5(b))")
+    ax.set_ylabel("height = -z (m)" if vertical else "y east (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper center", ncol=2)
-    fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png)
-    plt.close(fig)
-    return out_png
 
 
 def speed_figure(result: PlanResult, out_png: Path) -> Path:

@@ -91,7 +91,7 @@ class PathSpec:
     control_points_ned_m: tuple[tuple[float, float, float], ...] = ()  # interior points
     knots: tuple[float, ...] | None = None
     n_control_points: int | None = None
-    rest_derivatives: int = 1
+    rest_derivatives: int = 0
     objective: str = "length"
     collocation_points: int = 60
 
@@ -213,7 +213,7 @@ def _parse_path(doc: Mapping[str, Any], src: str, mode: str) -> PathSpec:
         control_points_ned_m=tuple(cps),
         knots=knots,
         n_control_points=n_ctrl,
-        rest_derivatives=_int(tbl, "rest_derivatives", src, "path", 1, 0, 2),
+        rest_derivatives=_int(tbl, "rest_derivatives", src, "path", 0, 0, 2),
         objective=get_str(tbl, "objective", src, "path", default="length", choices=OBJECTIVES),
         collocation_points=_int(tbl, "collocation_points", src, "path", 60, 10, 400),
     )
