@@ -152,9 +152,10 @@ def figure_speed(fd: FlightData, plan: AlignedPlan | None = None,
         if plan is not None:
             ax.plot(plan.frame.index, plan.frame[col], color=PLAN, lw=1.0, ls=":", label="plan")
         if limits is not None:
-            if k < 2 and limits.horizontal_axis_m_s is not None:
+            axis_bound = (limits.vx_m_s, limits.vy_m_s, None)[k]
+            if axis_bound is not None:
                 for sign in (-1, 1):
-                    ax.axhline(sign * limits.horizontal_axis_m_s, color="#868e96", lw=0.8,
+                    ax.axhline(sign * axis_bound, color="#868e96", lw=0.8,
                                ls="-.", label="bound" if sign > 0 else None)
             if k == 2 and limits.climb_m_s is not None:
                 ax.axhline(-limits.climb_m_s, color="#868e96", lw=0.8, ls="-.", label="climb bound")

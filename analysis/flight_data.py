@@ -199,11 +199,36 @@ def extract_flight_data(log: Any, source: str = "") -> FlightData:
     fd.phases = phases_from_status(fd.status, fd.end_s if spans else None)
     fd.info = dict(getattr(log, "info", {}) or {})
     fd.parameters = _as_dict(getattr(log, "parameters", {}))
-    defaults = getattr(log, "default_parameters", None)
+    defaults = default_parameters(log)
     fd.default_parameters = _as_dict(defaults) if defaults else None
-    fd.changed_parameters = list(getattr(log, "changed_parameters", []) or [])
+    fd.changed_parameters = parameter_changes(log)
     fd.messages = normalise_messages(getattr(log, "messages", []))
     return fd
+
+
+def default_parameters(log: Any) -> dict[str, Any] | None:
+    """Firmware default values logged in the file (ULog 'Q' messages, system defaults), if any.
+
+    ``log.default_parameters`` when the reader has it; for a ULog the pyulog object the reader
+    keeps (``log.ulog_file.ulog``). PX4 logs defaults only for parameters whose default differs
+    from the value in use, so every entry is a changed parameter.
+    """
+    defaults = getattr(log, "default_parameters", None)
+    if defaults:
+        return dict(defaults)
+    ulog = getattr(getattr(log, "ulog_file", None), "ulog", None)
+    if ulog is not None and hasattr(ulog, "get_default_parameters"):
+        return dict(ulog.get_default_parameters(0)) or None
+    return None
+
+
+def parameter_changes(log: Any) -> list[tuple[float, str, Any]]:
+    """(time s since boot, name, new value) of parameter changes during the log."""
+    changes = getattr(log, "parameter_changes", None)
+    if isinstance(changes, pd.DataFrame) and {"time_s", "name", "value"} <= set(changes.columns):
+        return [(float(t), str(n), v) for t, n, v in
+                zip(changes["time_s"], changes["name"], changes["value"], strict=True)]
+    return [(float(t) / 1e6, str(n), v) for t, n, v in getattr(log, "changed_parameters", []) or []]
 
 
 def _as_dict(params: Any) -> dict[str, Any]:
@@ -234,8 +259,8 @@ def _level_number(level: Any) -> int:
 def normalise_messages(raw: Any) -> list[LogMessage]:
     """Turn the reader's logged messages into :class:`LogMessage` (ANSI colour codes removed).
 
-    Accepts a DataFrame (index or column time, columns level/message), or a list of objects, dicts
-    or (t, level, text) tuples; timestamps above 1e5 are taken as µs.
+    Accepts the reader's DataFrame (``time_s`` in s, ``level`` name, ``text``), or a list of
+    objects, dicts or (t, level, text) tuples with t in µs (pyulog's ``timestamp``).
     """
     out: list[LogMessage] = []
     if raw is None:
@@ -244,12 +269,18 @@ def normalise_messages(raw: Any) -> list[LogMessage]:
     if isinstance(raw, pd.DataFrame):
         text_col = next((c for c in ("message", "text", "msg") if c in raw), None)
         level_col = next((c for c in ("level", "log_level", "severity") if c in raw), None)
-        time_col = next((c for c in ("t_s", "time_s", "timestamp") if c in raw), None)
         if text_col is None:
             return out
-        times = raw[time_col] if time_col else raw.index
+        if "time_s" in raw or "t_s" in raw:
+            times = raw["time_s" if "time_s" in raw else "t_s"].to_numpy(float)
+        elif "timestamp" in raw:
+            times = raw["timestamp"].to_numpy(float) / 1e6
+        else:
+            times = raw.index.to_numpy(float)
         levels = raw[level_col] if level_col else [6] * len(raw)
-        rows = list(zip(times, levels, raw[text_col], strict=True))
+        for t, level, text in zip(times, levels, raw[text_col], strict=True):
+            out.append(LogMessage(float(t), _level_number(level), _ANSI.sub("", str(text)).strip()))
+        return out
     else:
         for m in raw:
             if isinstance(m, dict):
@@ -264,6 +295,6 @@ def normalise_messages(raw: Any) -> list[LogMessage]:
                 rows.append((t, level, text))
     for t, level, text in rows:
         t = float(t) if t is not None else 0.0
-        out.append(LogMessage(t / 1e6 if t > 1e5 else t, _level_number(level),
+        out.append(LogMessage(t / 1e6, _level_number(level),
                               _ANSI.sub("", str(text)).strip()))
     return out

@@ -2,18 +2,17 @@
 
 Frames: PX4 local NED, m/s; climb rate = -vz, descent rate = +vz.
 
-Limits: from the plan (``task.limits`` first, then ``constraints``; a constraint may be a number
-or a dict with ``limit``), matched by key name: a horizontal bound (``*horizontal*``, ``*xy*``
-or ``speed*``), ``*climb*``, ``*descent*``/``*descend*``. Without a plan horizontal speed is
-checked against the paper's §5.2 value, vx and vy within ±1.5 m/s. The paper also states "v_z
-within 3.5 m/s ~ 6 m/s", which cannot be a bound on a hovering grasp (it excludes zero); it is
-not checked, the plan's climb/descent limits are.
+Limits: from the plan's ``task.limits`` (written by ``planning.limits.Limits``: ``vx_max_m_s``,
+``vy_max_m_s`` per axis, ``speed_m_s`` on the 3-D norm, ``climb_rate_m_s``, ``descent_rate_m_s``),
+then ``constraints`` (a number or a dict with ``limit``). vx and vy are checked per axis against the
+plan's ``vx_max_m_s``/``vy_max_m_s`` when given, else against the paper's §5.2 value, ±1.5 m/s.
+The paper also states "v_z within 3.5 m/s ~ 6 m/s", which cannot be a bound on a hovering grasp
+(it excludes zero); it is not checked, the plan's climb/descent limits are.
 """
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -26,50 +25,48 @@ PAPER_VXY_M_S = 1.5
 
 @dataclass
 class VelocityLimits:
-    """Bounds in m/s (None: not given) and where they come from."""
+    """Bounds in m/s (None: not given) and where each comes from."""
 
-    horizontal_axis_m_s: float | None
-    climb_m_s: float | None
-    descent_m_s: float | None
-    source: str
+    vx_m_s: float | None = PAPER_VXY_M_S
+    vy_m_s: float | None = PAPER_VXY_M_S
+    speed_m_s: float | None = None
+    climb_m_s: float | None = None
+    descent_m_s: float | None = None
+    sources: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def horizontal_axis_m_s(self) -> float | None:
+        """The per-axis bound drawn on the vx/vy plots (the larger of the two)."""
+        vals = [v for v in (self.vx_m_s, self.vy_m_s) if v is not None]
+        return max(vals) if vals else None
 
 
 def _limit_value(value: Any) -> float | None:
     if isinstance(value, dict):
         value = value.get("limit", value.get("max"))
-    if isinstance(value, int | float) and np.isfinite(value) and value > 0:
+    if isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value) \
+            and value > 0:
         return float(value)
     return None
 
 
-def _find(tables: list[tuple[str, dict]], pattern: str, exclude: str | None = None
-          ) -> tuple[float | None, str]:
-    rx = re.compile(pattern, re.I)
-    ex = re.compile(exclude, re.I) if exclude else None
-    for where, table in tables:
-        for key, value in table.items():
-            if rx.search(str(key)) and not (ex and ex.search(str(key))):
-                v = _limit_value(value)
-                if v is not None:
-                    return v, f"PLAN.json {where}.{key}"
-    return None, ""
-
-
 def velocity_limits(task: dict | None = None, constraints: dict | None = None) -> VelocityLimits:
-    """The velocity bounds of a plan (see the module docstring for the key matching)."""
+    """The velocity bounds of a plan (see the module docstring); the paper's ±1.5 m/s default."""
     tables = []
     if task and isinstance(task.get("limits"), dict):
         tables.append(("task.limits", task["limits"]))
     if constraints and isinstance(constraints, dict):
         tables.append(("constraints", constraints))
-    vxy, src_xy = _find(tables, r"horizontal|v_?xy|speed_xy|^speed|^max_speed|^v_max",
-                        r"climb|descen|vert|angular|yaw|arm|accel|rotor")
-    climb, src_c = _find(tables, r"climb|ascen|v_?up")
-    descent, src_d = _find(tables, r"descen|v_?down|sink")
-    if vxy is None:
-        vxy, src_xy = PAPER_VXY_M_S, "paper §5.2 (±1.5 m/s)"
-    sources = "; ".join(s for s in (src_xy, src_c, src_d) if s)
-    return VelocityLimits(vxy, climb, descent, sources)
+    lim = VelocityLimits(sources={"vx": "paper §5.2", "vy": "paper §5.2"})
+    for attr, key in (("vx_m_s", "vx_max_m_s"), ("vy_m_s", "vy_max_m_s"), ("speed_m_s", "speed_m_s"),
+                      ("climb_m_s", "climb_rate_m_s"), ("descent_m_s", "descent_rate_m_s")):
+        for where, table in tables:
+            value = _limit_value(table.get(key))
+            if value is not None:
+                setattr(lim, attr, value)
+                lim.sources[attr.removesuffix("_m_s")] = f"PLAN.json {where}.{key}"
+                break
+    return lim
 
 
 @dataclass
@@ -102,17 +99,12 @@ def velocity_metrics(position: pd.DataFrame, window_s: tuple[float, float],
     climb = float(max(0.0, np.nanmax(-v[:, 2])))
     descent = float(max(0.0, np.nanmax(v[:, 2])))
     horiz = float(np.nanmax(np.hypot(v[:, 0], v[:, 1])))
-    verdicts = []
-    if limits.horizontal_axis_m_s is not None:
-        src = limits.source.split(";")[0] if limits.source else ""
-        verdicts += [
-            Verdict.at_most("|vx|", vx, limits.horizontal_axis_m_s, "m/s", src),
-            Verdict.at_most("|vy|", vy, limits.horizontal_axis_m_s, "m/s", src),
-        ]
-    if limits.climb_m_s is not None:
-        verdicts.append(Verdict.at_most("climb rate (-vz)", climb, limits.climb_m_s, "m/s",
-                                        "PLAN.json"))
-    if limits.descent_m_s is not None:
-        verdicts.append(Verdict.at_most("descent rate (vz)", descent, limits.descent_m_s, "m/s",
-                                        "PLAN.json"))
+    speed = float(np.nanmax(np.linalg.norm(v, axis=1)))
+    src = limits.sources
+    checks = [("|vx|", vx, limits.vx_m_s, "vx"), ("|vy|", vy, limits.vy_m_s, "vy"),
+              ("speed |v|", speed, limits.speed_m_s, "speed"),
+              ("climb rate (-vz)", climb, limits.climb_m_s, "climb"),
+              ("descent rate (vz)", descent, limits.descent_m_s, "descent")]
+    verdicts = [Verdict.at_most(name, value, limit, "m/s", src.get(key, ""))
+                for name, value, limit, key in checks if limit is not None]
     return VelocityResult(window_s, vx, vy, climb, descent, horiz, verdicts)

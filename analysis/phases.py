@@ -108,15 +108,22 @@ def shade_phases(ax, phases: list[Phase], label: bool = True) -> None:
     """
     if not phases:
         return
+    from matplotlib.collections import PolyCollection
+    from matplotlib.transforms import blended_transform_factory
+
     x0, x1 = ax.get_xlim()
     span = max(x1 - x0, 1e-9)
-    for p in phases:
-        if not p.armed:
-            continue
-        ax.axvspan(p.start_s, p.end_s, color=p.colour, alpha=0.6, lw=0, zorder=0)
-        if label and (p.end_s - p.start_s) / span > 0.06:
-            ax.text(
-                (p.start_s + p.end_s) / 2, 0.98, p.name, transform=ax.get_xaxis_transform(),
-                ha="center", va="top", fontsize=7, color="#555555", clip_on=True,
-            )
+    armed = [p for p in phases if p.armed]
+    if not armed:
+        return
+    # one collection for all phases (a long log has hundreds; one axvspan each is slow)
+    boxes = [[(p.start_s, 0.0), (p.end_s, 0.0), (p.end_s, 1.0), (p.start_s, 1.0)] for p in armed]
+    ax.add_collection(PolyCollection(
+        boxes, facecolors=[p.colour for p in armed], edgecolors="none", alpha=0.6, zorder=0,
+        transform=blended_transform_factory(ax.transData, ax.transAxes)), autolim=False)
+    if label:
+        for p in armed:
+            if (p.end_s - p.start_s) / span > 0.06:
+                ax.text((p.start_s + p.end_s) / 2, 0.98, p.name, transform=ax.get_xaxis_transform(),
+                        ha="center", va="top", fontsize=7, color="#555555", clip_on=True)
     ax.set_xlim(x0, x1)

@@ -138,7 +138,10 @@ def _phases(an: Analysis) -> str:
         return "<p>No vehicle_status in this log.</p>"
     rows = [[p.name, "armed" if p.armed else "disarmed", _fmt(p.start_s, "s"), _fmt(p.end_s, "s"),
              _fmt(p.end_s - p.start_s, "s", 1)] for p in an.flight.phases]
-    return _table(rows, ["phase (nav_state)", "arming", "start", "end", "length"], {2, 3, 4})
+    table = _table(rows, ["phase (nav_state)", "arming", "start", "end", "length"], {2, 3, 4})
+    if len(rows) > 30:
+        return f"<details><summary>{len(rows)} phases</summary>{table}</details>"
+    return table
 
 
 def sort_messages(messages: list[LogMessage]) -> list[LogMessage]:
@@ -171,8 +174,8 @@ def changed_parameters(an: Analysis) -> tuple[list[list[str]], str]:
             t, name, value = entry
         except (TypeError, ValueError):
             continue
-        t = float(t) / 1e6 if float(t) > 1e5 else float(t)
-        rows.append([name, _fmt(value, digits=4), f"at {t:.2f} s (was {_fmt(fd.parameters.get(name), digits=4)})"])
+        rows.append([name, _fmt(value, digits=4),
+                     f"at {float(t):.2f} s (was {_fmt(fd.parameters.get(name), digits=4)})"])
     return rows, "changed while logging (the log has no default values)"
 
 
