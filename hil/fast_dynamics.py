@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
+import hil.fast_cache  # noqa: F401  (drops stale numba caches before compiling)
 from hil.model_generated import mass_upper, rhs_terms
 
 

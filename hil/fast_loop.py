@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+import hil.fast_cache  # noqa: F401  (drops stale numba caches before compiling)
 from hil.controllers.core import INFO_SIZE, control_update
 from hil.fast_dynamics import rk4_step
 

@@ -12,9 +12,10 @@ to rotor force commands F1..F4 (N) and the arm torque T (N m):
      law ``s' = -epsilon sgn(s) - k s`` (eqs. 11 / 23; ``sgn`` or ``sat(s / Phi)``). Solving the
      reaching law for the error's second derivative gives the commanded acceleration
      ``e''_cmd = -(d e' + c e) - epsilon sgn(s) - k s``; the model's equivalent control turns it
-     into inputs: ``U1 = m (g - z''_cmd) / (cos phi cos theta)``, roll/yaw torques with the arm's
-     inertia and gravity torque (eq. 2/3 terms), pitch ``L U3 = I_y theta''_cmd + T`` (the exact
-     pitch row of the model: the arm torque reacts on the body, eq. 6 second line).
+     into inputs: ``U1 = m (g - z''_cmd) / (cos phi cos theta)``, roll/yaw torques with the
+     free-flying inertia ``I + m1 m2 R_a^2 / m (cos^2 alpha | sin^2 alpha)`` (eqs. 6-7), pitch
+     ``L U3 = I_y theta''_cmd + T`` (the exact pitch row of the model: the arm torque reacts on
+     the body, eq. 6 second line).
    * ``KIND_PID``: the same loops with ``e''_cmd = kp e + ki int(e) + kd e'``, hover-thrust
      feed-forward ``U1 = m (g - z''_cmd)`` and constant hover inertias, no model terms.
 3. Arm tilt, PID (eq. 20) in both controllers -> ``alpha''_cmd``;
@@ -31,6 +32,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+import hil.fast_cache  # noqa: F401  (drops stale numba caches before compiling)
 
 KIND_SMPID = 0
 KIND_PID = 1
@@ -204,9 +207,11 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
     # desired angle constant over the period: angle''_cmd = -e''_cmd
     phidd, thetadd, psidd = -err_r, -err_p, -err_y
     if kind == KIND_SMPID:
-        # roll/yaw: inertia of eq. 3 at the current alpha, minus the arm's gravity torque (eq. 2)
-        tau_x = (ix + m2 * ra * ra * ca * ca) * phidd + m2 * g * ra * ca * sf * ct
-        tau_z = (iz + m2 * ra * ra * sa * sa) * psidd - m2 * g * ra * sa * sf * ct
+        # roll/yaw: the free-flying inertia about the system's centre of mass at the current
+        # alpha (the m1 m2 R^2 / (m1 + m2) terms of eqs. 6-7); pitch: the exact pitch row.
+        red = m1 * m2 * ra * ra / mass
+        tau_x = (ix + red * ca * ca) * phidd
+        tau_z = (iz + red * sa * sa) * psidd
         tau_y = iy * thetadd + torque
     else:
         tau_x = (ix + m2 * ra * ra) * phidd
