@@ -9,6 +9,7 @@ and the paper's uniform scaling) and how far the paths pass from the grip point.
 from __future__ import annotations
 
 import csv
+import shutil
 from pathlib import Path
 
 import typer
@@ -16,6 +17,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
 
+from planning.certify import violations
 from planning.plan_io import Plan, save_plan
 
 STAGES = ("geometry", "timing", "sampling", "certification", "flatness")
@@ -35,10 +37,11 @@ def write_csv(plan: Plan, path: Path) -> Path:
 
 
 def constraints_table(constraints: dict) -> Table:
-    """Rich table: constraint, worst value, limit, margin, unit, verdict."""
+    """Rich table: constraint, worst value, limit, margin, convex-hull bound, unit, verdict."""
     table = Table(title="constraints (certified)", title_justify="left")
     for col, justify in (("constraint", "left"), ("worst", "right"), ("limit", "right"),
-                         ("margin", "right"), ("unit", "left"), ("", "left")):  # fmt: skip
+                         ("margin", "right"), ("hull bound", "right"), ("unit", "left"),
+                         ("", "left")):  # fmt: skip
         table.add_column(col, justify=justify)
     for name, entry in constraints.items():
         if not isinstance(entry, dict) or "limit" not in entry:
@@ -49,6 +52,7 @@ def constraints_table(constraints: dict) -> Table:
             f"{'min ' if lower else ''}{entry['max']:.4g}",
             f"{'>= ' if lower else '<= '}{entry['limit']:.4g}",
             f"{entry['margin']:.4g}",
+            "" if entry.get("hull_bound") is None else f"{entry['hull_bound']:.4g}",
             str(entry.get("units", "")),
             "[green]ok[/]" if entry.get("holds") else "[red]VIOLATED[/]",
         )
@@ -68,7 +72,7 @@ def plan_command(
     """Plan a grasp manoeuvre: B-spline path, time-optimal timing, certified bounds, PLAN.json."""
     from planning.planner import plan_file
 
-    console = Console(highlight=False)
+    console = Console(highlight=False, width=max(shutil.get_terminal_size((120, 40)).columns, 110))
     with Progress(
         TextColumn("[bold]planning[/] {task.description}"),
         BarColumn(),
@@ -92,6 +96,8 @@ def plan_command(
         written += [str(p) for p in write_figures(result, plot)]
 
     console.print(constraints_table(result.plan.constraints))
+    for line in violations(result.plan.constraints):
+        console.print(f"[yellow]warning:[/] {line}")
     task = result.plan.task
     console.print(
         f"duration: time-optimal [bold]{result.timing.duration_s:.2f} s[/] ({result.timing.method}), "

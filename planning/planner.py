@@ -31,6 +31,7 @@ import numpy as np
 from flatuav.errors import InputError
 from planning import timing as timing_mod
 from planning.bspline import BSplineCurve
+from planning.certify import certify_dynamics, certify_timing
 from planning.flatness import flatness_map
 from planning.limits import Limits
 from planning.optimize import optimize_path, single_blas_thread
@@ -144,7 +145,8 @@ def geometry(spec: TaskSpec, clearance: float) -> tuple[BSplineCurve, float, dic
 def geometric_checks(
     spec: TaskSpec, curve: BSplineCurve, clearance: float, timing: Any, rate_hz: float
 ) -> dict[str, dict[str, Any]]:
-    """Eq. 18 clearance, grip/waypoint distances and the floor, on a ``rate_hz`` time grid.
+    """Grip/waypoint distances and the floor on a ``rate_hz`` time grid (eq. 18 clearance is
+    certified by :func:`planning.certify.certify_timing`).
 
     Entries follow :mod:`planning.certify`'s schema: ``kind`` upper/lower, ``max`` the worst
     value, ``limit``, ``margin`` (positive = holds), ``where`` (time, s), ``holds``, ``method``,
@@ -155,12 +157,6 @@ def geometric_checks(
     pts = curve.evaluate(u)[:, :3]
     method = f"dense grid, {len(t)} samples ({len(t) / max(timing.duration_s, 1e-9):.0f} Hz)"
     out: dict[str, dict[str, Any]] = {}
-    for k, obs in enumerate(spec.obstacles):
-        gap = obs.distance_m(pts)
-        i = int(np.argmin(gap))
-        out[f"clearance_obstacle_{k}"] = _entry(
-            gap[i], clearance, "lower", "m", t[i], method + ", eq. 18"
-        )
     targets = [("grip_distance", spec.grip_ned_m, spec.grip_tolerance_m)]
     targets += [
         (f"waypoint_{i}_distance", w.position_ned_m, w.tolerance_m)
@@ -259,8 +255,16 @@ def _plan_task(
 
     notify("certification")
     t4 = time.perf_counter()
-    constraints = _certify(curve, timing, limits, vehicle)
+    constraints = certify_timing(
+        curve,
+        timing,
+        limits,
+        rate_hz=CERTIFY_RATE_HZ,
+        obstacles=spec.obstacles,
+        clearance_m=clearance,
+    )
     constraints.update(geometric_checks(spec, curve, clearance, timing, CERTIFY_RATE_HZ))
+    constraints.update(certify_dynamics(curve, timing, vehicle, rate_hz=CERTIFY_RATE_HZ))
     stage["certification"] = time.perf_counter() - t4
 
     notify("flatness")
@@ -275,7 +279,6 @@ def _plan_task(
         arm_angle_rad=samples["arm_angle"],
     )
     samples.update(flat.columns())
-    constraints.update(flat.summary())
     stage["flatness"] = time.perf_counter() - t5
 
     miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
@@ -330,14 +333,3 @@ def _plan_task(
 def plan_file(path: str | Path, on_stage: Callable[[str], None] | None = None) -> PlanResult:
     """Read a task TOML and plan it."""
     return plan_task(load_task(path), on_stage=on_stage)
-
-
-def _certify(
-    curve: BSplineCurve, timing: Any, limits: Limits, vehicle: VehicleParams
-) -> dict[str, Any]:
-    """Per-constraint maxima, limits and margins from :mod:`planning.certify`."""
-    try:
-        import planning.certify  # noqa: F401
-    except ImportError:
-        return {}
-    return {}
