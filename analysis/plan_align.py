@@ -5,7 +5,8 @@ Frame: the plan is local NED at its ``task.home``; the log is local NED at the e
 (``vehicle_local_position.ref_lat/ref_lon/ref_alt``). When both are known and differ, the plan is
 shifted by the NED offset of its home in the log's frame (pymap3d, WGS-84). A plan in ENU is
 converted (x_ned = y_enu, y_ned = x_enu, z_ned = -z_enu); any other frame is not compared, with a
-note. Obstacles and the grip point get the same shift.
+note. Obstacles and the grip point get the same shift. Homes more than 1 km apart mean another
+site (a SITL default origin, say): then no shift is applied and a note says so.
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import numpy as np
 import pandas as pd
 
 from planning.plan_io import Plan
+
+#: Beyond this the plan's home and the log's origin are taken as different sites (no shift), m.
+MAX_HOME_SHIFT_M = 1000.0
 
 
 @dataclass
@@ -95,6 +99,10 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         notes.append("plan frame ENU converted to NED")
     task = plan.task or {}
     shift = home_shift_ned(task.get("home"), log_origin)
+    if shift is not None and np.linalg.norm(shift) > MAX_HOME_SHIFT_M:
+        notes.append(f"plan home is {np.linalg.norm(shift) / 1000:.0f} km from the log's local "
+                     "origin (another site): compared as if both origins were the same point")
+        shift = None
     if shift is None:
         shift = np.zeros(3)
     elif np.linalg.norm(shift) > 1e-3:

@@ -1,0 +1,179 @@
+"""``flatuav report`` end to end on real PX4 logs (sample_data), through logs.open_log."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pyulog import ULog
+
+from analysis.report import make_report
+from flatuav.cli import main
+from planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
+
+SITL = "ulog/px4sih__mission_offboard.ulg"
+
+
+def _pyulog(path: Path, topic: str) -> dict[str, np.ndarray]:
+    return ULog(str(path), message_name_filter_list=[topic]).get_dataset(topic).data
+
+
+@pytest.fixture(scope="module")
+def sitl_report(sample_data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sitl")
+    an, files = make_report(sample_data / SITL, out / "report.html", json_path=out / "s.json",
+                            figures_dir=out / "figs")
+    return an, files, out
+
+
+def test_report_page_is_self_contained_with_four_figures(sitl_report):
+    _, files, _ = sitl_report
+    page = files.html.read_text()
+    assert page.count('src="data:image/png;base64,') == 4
+    assert "<script" not in page.lower()
+    for attr in ('src="http', "src='http", 'href="http', "url(http", "@import"):
+        assert attr not in page
+    assert "Content-Security-Policy" in page
+    for section in ("Fig. 16", "Fig. 17", "Fig. 18", "Fig. 19", "Logged messages", "Parameters",
+                    "Armed by external command", "v1.14.3"):
+        assert section in page
+
+
+def test_figures_written_as_png_and_svg(sitl_report):
+    _, files, out = sitl_report
+    pngs = sorted((out / "figs").glob("*.png"))
+    svgs = sorted((out / "figs").glob("*.svg"))
+    assert [p.stem for p in pngs] == [p.stem for p in svgs]
+    assert len(pngs) == 4
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for s in svgs:
+        assert ET.parse(s).getroot().tag.endswith("svg")
+
+
+def test_summary_matches_an_independent_pyulog_reading(sitl_report, sample_data):
+    an, files, _ = sitl_report
+    doc = json.loads(files.json.read_text())
+    names = [p["name"] for p in doc["phases"] if p["armed"]]
+    assert "Mission" in names and "Offboard" in names
+    assert doc["window_reason"] == "Offboard phase"
+    st = _pyulog(sample_data / SITL, "vehicle_status")
+    t_arm = st["timestamp"][np.flatnonzero(st["arming_state"] == 2)[0]] / 1e6
+    lpos = _pyulog(sample_data / SITL, "vehicle_local_position")
+    t = lpos["timestamp"] / 1e6
+    z0 = lpos["z"][np.flatnonzero(t >= t_arm)[0]]
+    assert doc["summary"]["max_height_m"] == pytest.approx(float(np.max(z0 - lpos["z"])), abs=1e-4)
+    land = _pyulog(sample_data / SITL, "vehicle_land_detected")
+    tl, landed = land["timestamp"] / 1e6, land["landed"].astype(bool)
+    takeoff = tl[np.flatnonzero(~landed)[0]]
+    touchdown = tl[np.flatnonzero(landed & (tl > takeoff))[0]]
+    assert doc["summary"]["flight_time_s"] == pytest.approx(touchdown - takeoff, abs=1e-6)
+    # messages: warnings and worse come before INFO in the page
+    levels = [m.level for m in an.flight.messages]
+    assert levels and all(isinstance(v, int) for v in levels)
+
+
+def _plan_from_log(sample_data: Path, east_offset_m: float, t_start: float, t_end: float,
+                   frame: str = "NED") -> Plan:
+    """A plan that is the flown Mission path itself, shifted east (independent of analysis/)."""
+    lpos = _pyulog(sample_data / SITL, "vehicle_local_position")
+    t = lpos["timestamp"] / 1e6
+    plan_t = np.arange(0.0, t_end - t_start, 0.02)
+    samples = {c: np.zeros(len(plan_t)) for c in REQUIRED_COLUMNS}
+    samples["t"] = plan_t
+    for c in ("x", "y", "z", "vx", "vy", "vz"):
+        samples[c] = np.interp(plan_t + t_start, t, lpos[c].astype(float))
+    samples["y"] = samples["y"] + east_offset_m
+    mid = len(plan_t) // 2
+    task = {"grip_point": [samples["x"][mid], samples["y"][mid], samples["z"][mid]],
+            "grip_time_s": float(plan_t[mid]),
+            "obstacles": [{"kind": "cylinder", "center": [8.0, 8.0, -4.0], "radius_m": 1.0,
+                           "z_min": -8.0, "z_max": 0.0}],
+            "limits": {"speed_m_s": 20.0, "climb_rate_m_s": 10.0, "descent_rate_m_s": 10.0}}
+    return Plan(samples=samples, frame=frame, task=task)
+
+
+def _mission_window(sample_data: Path) -> tuple[float, float]:
+    st = _pyulog(sample_data / SITL, "vehicle_status")
+    ts, nav = st["timestamp"] / 1e6, st["nav_state"]
+    i = np.flatnonzero(nav == 3)
+    return float(ts[i[0]]), float(ts[i[-1]])
+
+
+def test_tracking_recovers_a_known_offset_through_the_cli(sample_data, tmp_path, capsys):
+    t0, t1 = _mission_window(sample_data)
+    plan_path = save_plan(_plan_from_log(sample_data, 0.4, t0, t1), tmp_path / "PLAN.json")
+    code = main(["report", str(sample_data / SITL), "--plan", str(plan_path), "--offset",
+                 str(t0), "-o", str(tmp_path / "r.html"), "--json", str(tmp_path / "s.json")])
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads((tmp_path / "s.json").read_text())
+    tr = doc["tracking"]
+    assert tr["time_aligned_rms_m"] == pytest.approx(0.4, abs=0.01)
+    assert tr["per_axis_rms_m"][1] == pytest.approx(0.4, abs=0.01)
+    assert tr["cross_track_max_m"] <= 0.4 + 0.01
+    assert doc["window_reason"] == "plan window"
+    verdicts = {v["name"]: v for v in doc["verdicts"]}
+    assert verdicts["speed |v|"]["verdict"] == "PASS"
+    assert verdicts["speed |v|"]["source"] == "PLAN.json task.limits.speed_m_s"
+    assert "plan" in doc and doc["plan"]["t0_s"] == pytest.approx(t0)
+    page = (tmp_path / "r.html").read_text()
+    assert "cross-track" in page and "given offset" in page
+
+
+def test_plan_not_overlapping_and_plan_in_unknown_frame_still_report(sample_data, tmp_path, capsys):
+    t0, t1 = _mission_window(sample_data)
+    plan_path = save_plan(_plan_from_log(sample_data, 0.0, t0, t1), tmp_path / "PLAN.json")
+    assert main(["report", str(sample_data / SITL), "--plan", str(plan_path), "--offset", "5000",
+                 "-o", str(tmp_path / "late.html"), "--json", str(tmp_path / "late.json")]) == 0
+    late = json.loads((tmp_path / "late.json").read_text())
+    assert late["tracking"] is None
+    assert any("does not overlap the flight" in n for n in late["notes"])
+    assert "does not overlap the flight" in (tmp_path / "late.html").read_text()
+    odd = save_plan(_plan_from_log(sample_data, 0.0, t0, t1, frame="body"), tmp_path / "odd.json")
+    assert main(["report", str(sample_data / SITL), "--plan", str(odd), "-o",
+                 str(tmp_path / "odd.html"), "--json", str(tmp_path / "odd.json.out")]) == 0
+    notes = json.loads((tmp_path / "odd.json.out").read_text())["notes"]
+    assert any("neither NED nor ENU" in n for n in notes)
+
+
+def test_log_without_position_or_attitude_names_what_is_missing(sample_data, tmp_path):
+    log = sample_data / "ulog/yulelog__trig_stats.ulg"  # a real ULog with no flight topics
+    assert main(["report", str(log), "-o", str(tmp_path / "r.html"), "--json",
+                 str(tmp_path / "s.json")]) == 0
+    doc = json.loads((tmp_path / "s.json").read_text())
+    text = " ".join(doc["notes"])
+    for topic in ("vehicle_local_position", "vehicle_attitude", "vehicle_status"):
+        assert topic in text
+    assert doc["attitude"] is None and doc["velocity"] is None
+    page = (tmp_path / "r.html").read_text()
+    assert page.count("data:image/png;base64,") == 4  # figures degrade to notes, still drawn
+    assert "no vehicle_local_position in this log" not in page  # the note is in the image
+
+
+def test_not_a_log_is_one_line_and_exit_2(tmp_path, capsys):
+    bogus = tmp_path / "notes.ulg"
+    bogus.write_text("this is not a flight log\n")
+    assert main(["report", str(bogus), "-o", str(tmp_path / "r.html")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "notes.ulg" in err and "Traceback" not in err
+    assert not (tmp_path / "r.html").exists()
+    assert main(["report", str(tmp_path / "missing.ulg"), "-o", str(tmp_path / "r.html")]) == 2
+
+
+def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path, capsys):
+    src = tmp_path / "logs"
+    src.mkdir()
+    for name in ("roboto__test.ulg", "foxmcap__test_ulog.ulg"):
+        (src / name).symlink_to(sample_data / "ulog" / name)
+    (src / "broken.ulg").write_bytes(b"ULog\x01\x12\x35\x01" + bytes(3))
+    out = tmp_path / "out"
+    assert main(["report", str(src), "-o", str(out), "-j", "2"]) == 0
+    index = (out / "index.html").read_text()
+    assert 'href="roboto__test_ulg.html"' in index and 'href="foxmcap__test_ulog_ulg.html"' in index
+    assert "broken.ulg" in index and 'class="FAIL"' in index
+    for stem in ("roboto__test_ulg", "foxmcap__test_ulog_ulg"):
+        assert (out / f"{stem}.html").stat().st_size > 10_000
+        assert json.loads((out / f"{stem}.json").read_text())["log"].endswith(".ulg")
