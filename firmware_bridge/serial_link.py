@@ -2,7 +2,7 @@
 
 :class:`ServoLink` sends one request at a time and waits for the reply carrying the same sequence
 number (ACK, VERSION, STATUS or NAK); a request without a reply in ``reply_timeout_s``, or answered
-by a CRC/FRAMING NAK (it was corrupted on the way), is sent again with a new sequence number up to
+while CRC/FRAMING NAKs arrived (so it was probably corrupted on the way), is sent again with a new sequence number up to
 ``retries`` times. :meth:`ServoLink.stream_schedule` plays a :class:`~firmware_bridge.servo.ServoSchedule`
 on the MCU's 20 ms PWM clock: it pre-fills the MCU's ring buffer, starts the schedule and keeps
 ``lookahead_frames`` frames buffered ahead of the MCU's play position, reporting late, lost and
@@ -12,6 +12,7 @@ after the last valid frame (see ``firmware_bridge/PROTOCOL.md``).
 
 from __future__ import annotations
 
+import os
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -160,7 +161,8 @@ class ServoLink:
         try:
             self._ser = serial.Serial(port, baudrate=baud, timeout=0.005, write_timeout=1.0)
         except (serial.SerialException, OSError, ValueError) as exc:
-            reason = getattr(exc, "strerror", None) or str(exc).split(":")[-1].strip() or str(exc)
+            errno = getattr(exc, "errno", None)
+            reason = os.strerror(errno) if isinstance(errno, int) else str(exc)
             raise LinkError(f"serial port {port}: cannot open ({reason}); is the MCU plugged in?") from None
         self._ser.reset_input_buffer()
 
@@ -185,6 +187,14 @@ class ServoLink:
             self._ser.flush()
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"serial port {self.port}: link lost while writing ({exc})") from None
+
+    def read_frames(self, timeout_s: float) -> list[Frame]:
+        """Every frame the MCU sends within ``timeout_s`` (decode failures are counted, not raised)."""
+        end = time.monotonic() + timeout_s
+        frames: list[Frame] = []
+        while time.monotonic() < end:
+            frames += self._read_frames()
+        return frames
 
     def _read_frames(self) -> list[Frame]:
         try:
@@ -218,10 +228,10 @@ class ServoLink:
             self.send_raw(encode_frame(type_name, seq, **values))
             deadline = time.monotonic() + self.reply_timeout_s
             corrupted = False
-            while time.monotonic() < deadline and not corrupted:
+            while time.monotonic() < deadline:
                 for f in self._read_frames():
                     if f.type == "NAK" and error_name(f["error"]) in ("CRC", "FRAMING"):
-                        corrupted = True  # a frame was damaged on the way: send ours again
+                        corrupted = True  # some frame (maybe ours) was damaged on the way
                         continue
                     if f.seq != seq:
                         continue  # a late reply to an earlier attempt

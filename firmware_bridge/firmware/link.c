@@ -34,7 +34,7 @@ static uint8_t reset_flags_at_boot;
 static uint8_t tx_seq_echo;
 static uint8_t have_seq, expect_seq;
 static uint8_t link_armed;
-static uint32_t last_valid_ms;
+static uint32_t last_valid_us;
 static uint16_t frames_ok, frames_dropped, seq_gaps, watchdog_trips;
 static uint16_t safe_us[FUAV_N_CHANNELS] = {1500, 1500, 1500};
 
@@ -318,7 +318,7 @@ static void end_of_frame(void)
 		return;
 	}
 	/* a valid frame: feed the link watchdog, account for sequence gaps, act */
-	last_valid_ms = pwm_millis();
+	last_valid_us = pwm_micros();
 	link_armed = 1;
 	if (frames_ok != 0xFFFF)
 		frames_ok++;
@@ -356,7 +356,7 @@ void link_watchdog(void)
 {
 	if (!link_armed)
 		return;
-	if (pwm_millis() - last_valid_ms >= FUAV_LINK_TIMEOUT_MS) {
+	if (pwm_micros() - last_valid_us >= FUAV_LINK_TIMEOUT_MS * 1000UL) {
 		link_armed = 0;
 		if (watchdog_trips != 0xFFFF)
 			watchdog_trips++;

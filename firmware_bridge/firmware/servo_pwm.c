@@ -4,7 +4,8 @@
  * All pulse changes happen in the Timer1 overflow interrupt (start of a period): OCR1A/B are
  * written there (on hardware they are double buffered and take effect at the next BOTTOM; in
  * simavr 1.6 they act at once, so writing them anywhere else would give runt pulses there).
- * The gripper pulse rises at the start of that interrupt (its Timer1 count is read right after),
+ * The gripper pulse rises in that interrupt at Timer1 count 32 (16 us after OC1A/B; the count is
+ * read again right after),
  * Timer2 (prescaler 256) wakes the CPU about 80 us before the end and the TIMER2_COMPA interrupt
  * busy-waits on TCNT1 for the exact falling edge, so its width is exact to about one 0.5 us tick. */
 #include <avr/io.h>
@@ -19,6 +20,7 @@
 #endif
 #define TOP_TICKS ((uint16_t)(FUAV_PERIOD_US * 2u - 1u))
 #define GRIP_WAKE_MARGIN_US 80u
+#define GRIP_RISE_TICKS 32u /* the gripper pulse starts 16 us into the period */
 
 static uint16_t slot_pulses[SLOTS][FUAV_N_CHANNELS];
 static uint32_t slot_frame[SLOTS];
@@ -73,11 +75,15 @@ static void next_from_hold(void)
 
 ISR(TIMER1_OVF_vect)
 {
-	/* 1. start this period's pulses from next_us (decided in the previous period) */
+	/* 1. start this period's pulses from next_us (decided in the previous period). The gripper
+	 * rises at a fixed Timer1 count so its period does not jitter with the interrupt latency
+	 * (main-loop atomic blocks delay this interrupt by up to a few us). */
+	while (TCNT1 < GRIP_RISE_TICKS)
+		;
 	PORTD |= _BV(PD7);
 	uint16_t rise = TCNT1;
 	uint16_t g = next_us[2];
-	grip_end_ticks = rise + g * 2u;
+	grip_end_ticks = rise + g * 2u - 1u; /* -1: the busy-wait loop and the TCNT1 read after the rise each lag by part of a tick */
 	TCNT2 = 0;
 	OCR2A = (uint8_t)((g - GRIP_WAKE_MARGIN_US) / 16u);
 	TIFR2 = _BV(OCF2A);
@@ -223,17 +229,15 @@ void pwm_get_status(pwm_status_t *st)
 	st->buffered = (uint8_t)(SLOTS - pwm_sched_free_slots());
 }
 
-uint32_t pwm_millis(void)
+uint32_t pwm_micros(void)
 {
 	uint32_t p;
 	uint16_t t;
-	uint8_t pending;
 	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
 		p = periods;
 		t = TCNT1;
-		pending = (TIFR1 & _BV(TOV1)) != 0;
-		if (pending && t < TOP_TICKS / 2)
+		if ((TIFR1 & _BV(TOV1)) && t < TOP_TICKS / 2)
 			p++; /* overflow happened but its interrupt has not run yet */
 	}
-	return p * (FUAV_PERIOD_US / 1000u) + t / 2000u;
+	return p * FUAV_PERIOD_US + t / 2u;
 }

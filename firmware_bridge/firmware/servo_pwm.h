@@ -34,8 +34,9 @@ typedef struct {
 	uint32_t periods;
 } pwm_status_t;
 void pwm_get_status(pwm_status_t *st);
-/* Milliseconds since pwm_init (PWM periods x 20 + the current period's part). */
-uint32_t pwm_millis(void);
+/* Microseconds since pwm_init (PWM periods x 20000 + the current period's part; wraps after
+ * 71 minutes, so only differences are meaningful). */
+uint32_t pwm_micros(void);
 uint16_t pwm_clamp_us(uint16_t us);
 
 #endif

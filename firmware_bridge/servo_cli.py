@@ -1,0 +1,130 @@
+"""``flatuav servo``: stream a plan's servo schedule to the arm MCU, or set pulses for bench tests.
+
+::
+
+    flatuav servo PLAN.json --port /dev/ttyUSB0 [--baud 115200] [--calibration CAL.toml]
+    flatuav servo SCHEDULE.csv --port /dev/ttyUSB0          # a schedule from `flatuav export --servo`
+    flatuav servo --set 1500,1500,1000 --port /dev/ttyUSB0 [--hold 5]
+    flatuav servo --status --port /dev/ttyUSB0
+
+Exit codes: 0 the schedule played exactly (or the bench command succeeded), 1 it played but some
+frames were late, lost or NAKed (reported), 2 bad input or the link failed (one line on stderr).
+When the host stops talking, the MCU's link watchdog moves the servos to the calibration's safe pose
+250 ms after the last valid frame.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from firmware_bridge.serial_link import ServoLink, StreamReport, check_pulses
+from firmware_bridge.servo import (
+    ServoSchedule,
+    load_calibration,
+    read_schedule_csv,
+    servo_schedule,
+)
+from flatuav.errors import InputError
+
+
+def _parse_set(text: str) -> tuple[int, int, int]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--set: expected three pulse widths in us like 1500,1500,1000, got {text!r}") from None
+    return check_pulses(values, "--set")
+
+
+def _load_schedule(path: Path, calibration: Path | None) -> ServoSchedule:
+    if path.suffix.lower() == ".csv":
+        return read_schedule_csv(path)
+    from planning.plan_io import load_plan
+
+    return servo_schedule(load_plan(path), load_calibration(calibration))
+
+
+def _report_table(rep: StreamReport, source: str) -> Table:
+    table = Table(title=f"servo schedule {source}", show_header=False)
+    table.add_row("frames", f"{rep.n_frames} ({rep.n_frames * 0.02:.2f} s at 50 Hz), {rep.frames_sent} sent in {rep.chunks_sent} chunks")
+    table.add_row("late (skipped)", str(rep.late_frames))
+    table.add_row("lost / corrupted requests (retried)", f"{rep.lost_requests} / {rep.corrupted_requests}")
+    table.add_row("NAKs", ", ".join(f"{k} {v}" for k, v in rep.naks.items()) or "none")
+    if rep.min_lead_ms != float("inf"):
+        table.add_row("smallest lead before play time", f"{rep.min_lead_ms:.0f} ms")
+    if rep.mcu is not None:
+        m = rep.mcu
+        table.add_row("MCU underruns (held)", str(m.underruns))
+        table.add_row("MCU frames ok / dropped / seq gaps", f"{m.frames_ok} / {m.frames_dropped} / {m.seq_gaps}")
+        table.add_row("MCU watchdog trips", str(m.watchdog_trips))
+        table.add_row("MCU pulses now", ", ".join(f"{p} us" for p in m.pulses_us))
+    return table
+
+
+def servo(
+    schedule: Path | None = typer.Argument(None, help="PLAN.json (or a schedule CSV from `flatuav export --servo`) to stream."),
+    port: str = typer.Option(..., "--port", help="Serial port of the arm MCU, e.g. /dev/ttyUSB0."),
+    baud: int = typer.Option(115200, "--baud", help="Baud rate (the firmware is built for 115200)."),
+    calibration: Path | None = typer.Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
+    set_pulses: str | None = typer.Option(None, "--set", help="Bench test: hold tilt,yaw,gripper pulses in us, e.g. 1500,1500,1000."),
+    hold: float = typer.Option(0.0, "--hold", help="Keep the link alive this many seconds after --set or the schedule (else the MCU's watchdog moves to the safe pose 250 ms after we stop)."),
+    status: bool = typer.Option(False, "--status", help="Print the MCU's status and counters."),
+) -> None:
+    """Stream a plan's servo schedule to the arm MCU on time, or set pulses for bench tests."""
+    out = Console(highlight=False)
+    if (schedule is None) == (set_pulses is None) and not status:
+        raise InputError("servo: give either a PLAN.json / schedule CSV to stream or --set T,Y,G")
+    if schedule is not None and set_pulses is not None:
+        raise InputError("servo: give either a schedule or --set, not both")
+    if hold < 0 or hold != hold:
+        raise InputError(f"--hold must be >= 0 s, got {hold}")
+    cal = load_calibration(calibration)
+    pulses = _parse_set(set_pulses) if set_pulses is not None else None
+    sched = _load_schedule(schedule, calibration) if schedule is not None else None
+
+    with ServoLink(port, baud) as link:
+        info = link.hello()
+        out.print(f"MCU on {port}: protocol v{info.protocol}, firmware {info.firmware[0]}.{info.firmware[1]}"
+                  + (" (last reset by the AVR watchdog)" if info.watchdog_reset else ""))  # fmt: skip
+        link.set_safe_pose(cal.safe_pose_us)
+        exit_code = 0
+        if pulses is not None:
+            link.set_pulses(pulses)
+            out.print(f"holding {pulses[0]}, {pulses[1]}, {pulses[2]} us (tilt, yaw, gripper)")
+        if sched is not None:
+            with Progress(TextColumn("streaming"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"),
+                          TimeRemainingColumn(), console=out, transient=True) as progress:  # fmt: skip
+                task = progress.add_task("stream", total=len(sched))
+                rep = link.stream_schedule(
+                    sched.pulses_us.tolist(),
+                    on_progress=lambda done, total: progress.update(task, completed=done),
+                )
+            out.print(_report_table(rep, str(schedule)))
+            if not rep.clean:
+                exit_code = 1
+                out.print("[yellow]some frames did not play as scheduled (see above)[/]")
+        if hold > 0:
+            link.hold(hold)
+        if status:
+            st = link.status()
+            table = Table(title=f"MCU status on {port}", show_header=False)
+            table.add_row("pulses", ", ".join(f"{p} us" for p in st.pulses_us))
+            table.add_row("state", ", ".join(n for n, on in (("playing", st.playing), ("safe pose", st.safe_pose),
+                                                                 ("schedule done", st.schedule_done)) if on) or "holding")  # fmt: skip
+            table.add_row("frames ok / dropped / seq gaps", f"{st.frames_ok} / {st.frames_dropped} / {st.seq_gaps}")
+            table.add_row("underruns / watchdog trips", f"{st.underruns} / {st.watchdog_trips}")
+            table.add_row("uptime", f"{st.uptime_ms / 1000:.1f} s")
+            out.print(table)
+    out.print("link closed: the MCU moves to the safe pose "
+              f"{', '.join(str(p) for p in cal.safe_pose_us)} us 250 ms after the last frame")  # fmt: skip
+    if exit_code:
+        raise typer.Exit(exit_code)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``flatuav servo``."""
+    app.command("servo")(servo)
