@@ -104,6 +104,7 @@ class BuiltinVehicle:
         self._closed = False
         self.error: BaseException | None = None
         self.events: list[str] = []  # statustexts, for tests and the CLI
+        self.handler_errors: list[str] = []  # exceptions raised while handling a message
         self._last_wall_heartbeat = 0.0
 
     # -- public API --------------------------------------------------------------------------
@@ -192,7 +193,14 @@ class BuiltinVehicle:
         for sock in ready:
             link = by_fd[sock.fileno()]
             for msg in link.receive():
-                self._dispatch(msg, link)
+                try:
+                    self._dispatch(msg, link)
+                except Exception as exc:  # one bad message must not stop the vehicle
+                    self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
+                    if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                        self._send(link, link.mav.command_ack_encode(
+                            msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
+                            msg.get_srcComponent()))
 
     def tick(self) -> None:
         """Advance one control period: failsafes, navigator, plant, telemetry, recording."""

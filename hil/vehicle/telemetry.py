@@ -225,8 +225,6 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
         return mav.autopilot_version_encode(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11,
             0x464C4154, [0] * 18)
-    if msg_id == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-        return mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
     return None
 
 
