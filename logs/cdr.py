@@ -21,7 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from logs.px4_topics import PX4_PACKAGE, ULOG_BASIC_TYPES, ULOG_TO_ROS2, Field, camel_case
+from logs.px4_topics import (
+    PX4_PACKAGE,
+    ULOG_BASIC_TYPES,
+    ULOG_TO_ROS2,
+    Field,
+    camel_case,
+    ros2_field_name,
+)
 
 #: ROS 2 primitive -> numpy dtype (``char`` is int8 as in ULog and mcap_ros2; ``byte`` uint8).
 ROS2_NUMPY: dict[str, str] = {
@@ -51,9 +58,14 @@ def ros2msg_text(format_name: str, formats: dict[str, list[Field]]) -> str:
 
     def body(name: str) -> str:
         lines = []
-        for ulog_type, array_size, field_name in formats[name]:
-            if field_name.startswith("_padding"):
+        used: set[str] = set()
+        for ulog_type, array_size, ulog_name in formats[name]:
+            if ulog_name.startswith("_padding"):
                 continue
+            field_name = ros2_field_name(ulog_name)
+            while field_name in used:
+                field_name += "x"
+            used.add(field_name)
             if ulog_type in ULOG_BASIC_TYPES:
                 type_text = ULOG_TO_ROS2[ulog_type]
             else:
@@ -200,6 +212,8 @@ def parse_schema(schema_name: str, text: str) -> ParsedSchema:
 def encode_fixed(dtype: np.dtype, columns: dict[str, np.ndarray], count: int) -> np.ndarray:
     """Encode ``count`` messages into an array of the fixed CDR dtype (missing columns are zero).
 
+    One-byte ``bool`` columns are copied byte for byte (ULog bools are raw bytes).
+
     Parameters
     ----------
     dtype:
@@ -207,10 +221,27 @@ def encode_fixed(dtype: np.dtype, columns: dict[str, np.ndarray], count: int) ->
     columns:
         pyulog-flat name -> array of ``count`` values.
     """
-    out = np.zeros(count, dtype=dtype)
+    raw = _raw_bool_dtype(dtype)
+    out = np.zeros(count, dtype=raw)
     out["_cdr_header"] = np.frombuffer(CDR_HEADER, dtype="V4")[0]
     for name in dtype.names[1:]:
         column = columns.get(name)
-        if column is not None:
+        if column is None:
+            continue
+        if dtype.fields[name][0].kind == "b":
+            column = np.asarray(column)
+            # keep the logged byte as is (PX4 logs hold uninitialised bools such as 0x99)
+            out[name] = column.view(np.uint8) if column.dtype.itemsize == 1 else column != 0
+        else:
             out[name] = column
-    return out
+    return out.view(dtype)
+
+
+def _raw_bool_dtype(dtype: np.dtype) -> np.dtype:
+    """The same layout with bool fields as uint8, so bytes are copied, not canonicalised."""
+    if not any(dtype.fields[n][0].kind == "b" for n in dtype.names):
+        return dtype
+    formats = ["u1" if dtype.fields[n][0].kind == "b" else dtype.fields[n][0] for n in dtype.names]
+    return np.dtype({"names": list(dtype.names), "formats": formats,
+                     "offsets": [dtype.fields[n][1] for n in dtype.names],
+                     "itemsize": dtype.itemsize})

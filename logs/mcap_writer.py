@@ -17,6 +17,7 @@ as ``/fmu/out/<uorb_name><n>``); channel metadata ``px4.uorb_name``, ``px4.insta
 from __future__ import annotations
 
 import io
+import json
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,7 +49,7 @@ from mcap.records import (
 from mcap.writer import MCAP0_MAGIC
 
 from logs.cdr import CDR_HEADER, encode_fixed, parse_schema, ros2msg_text
-from logs.px4_topics import PX4_FORMATS, Field, schema_name, topic_name
+from logs.px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 
 LIBRARY = "flatuav.logs.mcap_writer"
 PROFILE = "ros2"
@@ -69,6 +70,8 @@ class TopicHandle:
     dtype: np.dtype | None
     flat_names: list[str]
     sequence: int = 0
+    #: pyulog-flat ULog name -> flat field name in the schema (differs only for renamed fields)
+    renames: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -211,11 +214,15 @@ class LogWriter:
         mcap_topic = topic_name(name, instance)
         if mcap_topic in self._topics:
             raise ValueError(f"topic {mcap_topic} registered twice")
+        ulog_flat = [n for n, _t in flat_field_names(all_formats[name], all_formats)]
+        renames = {u: r for u, r in zip(ulog_flat, parsed.flat_names, strict=False) if u != r}
         schema_id = self._schema_id(full_schema, "ros2msg", text.encode())
-        channel_id = self._channel(mcap_topic, schema_id, "cdr",
-                                   {"px4.uorb_name": name, "px4.instance": str(instance),
-                                    "px4.format": name})
-        handle = TopicHandle(channel_id, mcap_topic, full_schema, parsed.dtype, parsed.flat_names)
+        channel_meta = {"px4.uorb_name": name, "px4.instance": str(instance), "px4.format": name}
+        if renames:
+            channel_meta["px4.renamed_fields"] = json.dumps({r: u for u, r in renames.items()})
+        channel_id = self._channel(mcap_topic, schema_id, "cdr", channel_meta)
+        handle = TopicHandle(channel_id, mcap_topic, full_schema, parsed.dtype, parsed.flat_names,
+                             renames=renames)
         self._topics[mcap_topic] = handle
         return handle
 
@@ -255,6 +262,10 @@ class LogWriter:
         count = lengths.pop() if lengths else 0
         if count == 0:
             return 0
+        if handle.renames:
+            columns = {handle.renames.get(k, k): v for k, v in columns.items()}
+        if "timestamp" in columns and log_time_ns is None:
+            log_time_ns = np.asarray(columns["timestamp"], dtype=np.uint64) * np.uint64(1000)
         unknown = set(columns) - set(handle.flat_names)
         if unknown:
             raise ValueError(f"{handle.topic}: unknown fields {sorted(unknown)[:5]}")

@@ -473,6 +473,21 @@ def snake_case(camel_name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", camel_name).lower()
 
 
+def ros2_field_name(name: str) -> str:
+    """A valid ROS 2 field name for a ULog field name (``voltage5V_v`` -> ``voltage5v_v``).
+
+    ROS 2 requires ``^(?!.*__)(?!.*_$)[a-z][a-z0-9_]*$``; older PX4 logs have names such as
+    ``voltage5V_v``. Lowercase, other characters to ``_``, no double or trailing ``_``, a leading
+    ``f`` if the name does not start with a letter. The converter records every rename in the
+    channel metadata ``px4.renamed_fields`` so readers restore the ULog name.
+    """
+    out = re.sub(r"[^a-z0-9_]", "_", name.lower())
+    out = re.sub(r"_+", "_", out).rstrip("_") or "f"
+    if not out[0].isalpha():
+        out = "f" + out if out[0] != "_" else "f" + out
+    return out
+
+
 def schema_name(format_name: str) -> str:
     """ROS 2 type name of a ULog format: ``px4_msgs/msg/VehicleAttitude``."""
     if format_name in SCHEMA_OVERRIDES:
