@@ -296,14 +296,14 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
                 method="SLSQP",
                 bounds=bounds,
                 constraints=constraints,
-                options={"maxiter": 300, "ftol": 1e-10},
+                options={"maxiter": 150, "ftol": 1e-10},
             )
         iterations += int(res.nit)
         x = res.x
         pts = b_dense @ control_points(x)
         worst_u = _dense_violations(spec, pts, dense_u, clearance_m)
-        if worst_u.size == 0 or rounds == MAX_ROUNDS:
-            break
+        if worst_u.size == 0 or rounds == MAX_ROUNDS or not res.success:
+            break  # done, or the NLP itself failed: more collocation points will not help
         path_u_sets.append(worst_u)
 
     curve = BSplineCurve(degree, knots, control_points(x))
