@@ -1,0 +1,74 @@
+"""Write a batch simulation run as an MCAP log of PX4 uORB topics (``logs.px4_topics`` schemas).
+
+Topics (all at the 50 Hz control rate): ``vehicle_attitude`` (q, body FRD -> NED, w first),
+``vehicle_attitude_setpoint`` (roll/pitch/yaw_body, q_d, thrust_body[2] = -U1 / (4 F_max)),
+``vehicle_local_position`` (NED x..az, heading), ``trajectory_setpoint``, ``vehicle_angular_velocity``
+(FRD rates), ``actuator_motors`` (control[i] = F_i,cmd / F_max, **in eq. 4's rotor order 1..4**,
+not PX4's quad-+ motor order) and flatuav's ``arm_state``. Timestamps are µs since a virtual
+boot 1 s before the run starts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hil.controllers.core import SP_ACC, SP_ARM, SP_POS, SP_VEL, SP_YAW
+from hil.model import rotation_body_to_ned
+from hil.plant import euler_to_quaternion
+from logs.mcap_writer import LogWriter
+from logs.px4_topics import PX4_FORMATS
+
+BOOT_OFFSET_US = 1_000_000
+
+
+def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, str] | None = None) -> Path:
+    """Write ``run`` (:class:`hil.paper_sim.SimRun`) to ``path``; ``prm`` the model parameters."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = run.setpoints.shape[0]
+    x = run.states[:n]
+    t_us = (BOOT_OFFSET_US + np.round(run.t_s[:n] * 1e6)).astype(np.uint64)
+    quat = np.array([euler_to_quaternion(*s[0:3]) for s in x])
+    rot = [rotation_body_to_ned(*s[0:3]) for s in x]
+    vel = np.array([r @ s[10:13] for r, s in zip(rot, x, strict=True)])
+    acc = np.gradient(vel, run.t_s[:n], axis=0) if n > 1 else np.zeros_like(vel)
+    info = {name: run.info_column(name) for name in ("roll_d", "pitch_d", "yaw_d", "U1")}
+    q_d = np.array([euler_to_quaternion(r, p, y) for r, p, y in zip(info["roll_d"], info["pitch_d"], info["yaw_d"], strict=True)])
+    fmax = prm[8] * prm[12] ** 2
+    meta = {"source": "flatuav paper-sim", "controller": run.controller,
+            "actuator_motors_order": "eq. 4 rotors 1..4 (front, left, back, right)",
+            "frames": "NED world, FRD body"}  # fmt: skip
+    meta.update(metadata or {})
+    with LogWriter(path, metadata={"flatuav": meta}) as log:
+        def put(topic: str, cols: dict[str, np.ndarray]) -> None:
+            handle = log.topic(topic, PX4_FORMATS[topic])
+            log.write_batch(handle, {"timestamp": t_us, **cols})
+
+        put("vehicle_attitude", {"timestamp_sample": t_us, **{f"q[{i}]": quat[:, i] for i in range(4)}})
+        put("vehicle_attitude_setpoint", {
+            "roll_body": info["roll_d"], "pitch_body": info["pitch_d"], "yaw_body": info["yaw_d"],
+            **{f"q_d[{i}]": q_d[:, i] for i in range(4)}, "thrust_body[2]": -info["U1"] / (4 * fmax),
+        })  # fmt: skip
+        put("vehicle_local_position", {
+            "timestamp_sample": t_us, "x": x[:, 3], "y": x[:, 4], "z": x[:, 5],
+            "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2], "z_deriv": vel[:, 2],
+            "ax": acc[:, 0], "ay": acc[:, 1], "az": acc[:, 2], "heading": x[:, 2],
+            "xy_valid": np.ones(n), "z_valid": np.ones(n), "v_xy_valid": np.ones(n),
+            "v_z_valid": np.ones(n), "heading_good_for_control": np.ones(n),
+        })  # fmt: skip
+        sp = run.setpoints
+        put("trajectory_setpoint", {
+            **{f"position[{i}]": sp[:, SP_POS + i] for i in range(3)},
+            **{f"velocity[{i}]": sp[:, SP_VEL + i] for i in range(3)},
+            **{f"acceleration[{i}]": sp[:, SP_ACC + i] for i in range(3)},
+            "yaw": sp[:, SP_YAW],
+        })  # fmt: skip
+        put("vehicle_angular_velocity", {"timestamp_sample": t_us, **{f"xyz[{i}]": x[:, 7 + i] for i in range(3)}})
+        put("actuator_motors", {"timestamp_sample": t_us, **{f"control[{i}]": run.force_cmd[:, i] / fmax for i in range(4)}})
+        put("arm_state", {
+            "alpha_rad": x[:, 6], "alpha_rate_rad_s": x[:, 13], "alpha_setpoint_rad": sp[:, SP_ARM],
+            "torque_nm": run.arm_torque,
+        })  # fmt: skip
+    return path

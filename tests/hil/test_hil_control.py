@@ -1,0 +1,151 @@
+"""Controllers and closed loop (hil.controllers, hil.closed_loop, hil.paper_sim)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from flatuav.errors import InputError
+from hil import paper_sim as ps
+from hil.closed_loop import ClosedLoop, Setpoint
+from hil.controllers.gains import load_gains
+from hil.metrics_step import overshoot_pct, rise_time, settling_time
+
+
+@pytest.fixture(scope="module")
+def sim() -> ps.PaperSim:
+    return ps.PaperSim()
+
+
+@pytest.fixture(scope="module")
+def fig10(sim):
+    return ps.step_experiments(sim)
+
+
+@pytest.fixture(scope="module")
+def fig12(sim):
+    return ps.sine_experiments(sim, disturbed=True)
+
+
+@pytest.mark.parametrize("controller", ["smpid", "pid"])
+def test_closed_loop_reaches_position_yaw_and_arm(controller):
+    loop = ClosedLoop(controller=controller)
+    loop.reset((0.0, 0.0, -5.0))
+    target = Setpoint(position_ned_m=(2.0, -1.0, -6.0), yaw_rad=0.4, arm_angle_rad=0.3)
+    for _ in range(20):
+        state = loop.step(target, 1.0)
+    assert np.allclose(state.position_ned_m, [2.0, -1.0, -6.0], atol=0.1)
+    assert state.euler_rad[2] == pytest.approx(0.4, abs=0.01)
+    assert state.arm_angle_rad == pytest.approx(0.3, abs=0.01)
+    assert np.linalg.norm(state.velocity_ned_m_s) < 0.05
+    assert state.t_s == pytest.approx(20.0)
+    assert np.linalg.norm(state.quaternion_wxyz) == pytest.approx(1.0)
+
+
+def test_step_is_independent_of_how_time_is_sliced():
+    a, b = ClosedLoop(), ClosedLoop()
+    sp = Setpoint(position_ned_m=(1.0, 0.0, -1.0), arm_angle_rad=0.2)
+    for _ in range(50):
+        a.step(sp, 0.004)  # 250 Hz ticks of the vehicle
+    b.step(sp, 0.2)
+    assert np.array_equal(a.x, b.x)
+
+
+def test_hover_setpoint_holds_still():
+    loop = ClosedLoop()
+    loop.reset((3.0, 4.0, -10.0), yaw_rad=1.0)
+    state = loop.step(Setpoint(position_ned_m=(3.0, 4.0, -10.0), yaw_rad=1.0), 5.0)
+    assert np.allclose(state.position_ned_m, [3.0, 4.0, -10.0], atol=1e-6)
+    # SM-PID's epsilon sgn(s) term (epsilon = 0.01 m/s^2) keeps switching around s = 0
+    assert np.allclose(state.rotor_forces_n, loop.model.total_mass * loop.model.g / 4, rtol=2e-3)
+
+
+def test_tilt_clamp_stops_position_integral():
+    loop = ClosedLoop()
+    loop.step(Setpoint(position_ned_m=(500.0, 0.0, 0.0)), 2.0)
+    out = loop.output.values
+    assert abs(out["pitch_d"]) == pytest.approx(loop.gains.max_tilt_rad)
+    assert loop.cs[0] == 0.0  # x integral frozen while the tilt is clamped
+
+
+def test_arm_torque_respects_limit():
+    loop = ClosedLoop()
+    loop.step(Setpoint(arm_angle_rad=1.5), 0.1)
+    assert abs(loop.output.arm_torque_n_m) <= loop.vehicle.arm_max_torque_n_m + 1e-12
+
+
+def test_bad_inputs_raise_input_error(tmp_path):
+    with pytest.raises(InputError, match="controller"):
+        ClosedLoop(controller="lqr")
+    with pytest.raises(InputError, match="whole multiple"):
+        ClosedLoop(physics_rate_hz=1000, control_rate_hz=300)
+    bad = tmp_path / "g.toml"
+    bad.write_text("[position]\nkp = 'fast'\n")
+    with pytest.raises(InputError, match=r"\[position\]\.kp must be a number"):
+        load_gains(bad)
+
+
+def test_step_metrics_on_a_known_response():
+    t = np.linspace(0, 10, 10001)
+    zeta, wn = 0.5, 2.0
+    wd = wn * math.sqrt(1 - zeta**2)
+    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
+    assert overshoot_pct(y, 1.0) == pytest.approx(100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), rel=1e-3)
+    assert 3.0 < settling_time(t, y, 1.0) < 4.5  # 4 / (zeta wn) = 4 s is the classical estimate
+    assert 0.5 < rise_time(t, y, 1.0) < 1.0
+    assert math.isnan(settling_time(t[:100], y[:100], 1.0))
+
+
+def test_boundary_layer_option_changes_only_the_switching_term(sim):
+    sp, target = ps.step_setpoints("altitude")
+    sharp = sim.run("smpid", sp)
+    soft = ps.PaperSim(gains=sim.gains.with_changes(sm_phi=0.5)).run("smpid", sp)
+    diff = np.abs(sharp.column("altitude") - soft.column("altitude")).max()
+    assert 0 < diff < 0.01  # epsilon = 0.01: the switching term is tiny
+
+
+def test_paper_claims_on_our_plant(fig10, fig12):
+    """Section 5.1's claims, checked on our plant with the shipped gains (hil/MODEL.md).
+
+    Holds: SM-PID settles sooner in roll, pitch, yaw and altitude, and rejects the Figure 12
+    disturbance better (pitch and x fluctuation). Does NOT hold: "the overshoot of PID is much
+    larger" (roll and yaw overshoot more with SM-PID) and the arm tilt (same PID loop in both)
+    settles slightly sooner under PID.
+    """
+    _runs, table = fig10
+    for channel in ("roll", "pitch", "yaw", "altitude"):
+        assert table[channel]["smpid"]["settling_time_s"] < table[channel]["pid"]["settling_time_s"], channel
+    assert table["roll"]["smpid"]["overshoot_pct"] > table["roll"]["pid"]["overshoot_pct"]
+    assert table["arm"]["smpid"]["settling_time_s"] > table["arm"]["pid"]["settling_time_s"]
+    _runs12, t12 = fig12
+    for name in ("pitch", "x", "altitude"):
+        assert t12["smpid"][name]["rms"] < t12["pid"][name]["rms"], name
+
+
+def test_paper_sim_cli_writes_figures_summary_and_logs(tmp_path):
+    from flatuav.cli import main
+
+    out = tmp_path / "ps"
+    assert main(["paper-sim", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for name in ("fig10_steps.png", "fig11_arm_sine.png", "fig12_arm_sine_disturbed.png", "fig13_tracking.png"):
+        assert (out / name).stat().st_size > 10_000
+    row = summary["figure10"]["table"]["pitch"]["smpid"]
+    series = summary["figure10"]["series"]["pitch"]["smpid"]
+    assert row["settling_time_s"] == pytest.approx(settling_time(series["t_s"], series["pitch"], 0.2))
+    assert row["paper_settling_time_s"] == 3.2
+    assert len(summary["logs"]) == 22
+    from mcap.reader import make_reader
+
+    with open(out / summary["logs"][0], "rb") as fh:
+        reader = make_reader(fh)
+        counts: dict[str, int] = {}
+        for _schema, channel, _msg in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    want = {"vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_local_position", "trajectory_setpoint",
+            "vehicle_angular_velocity", "actuator_motors", "arm_state"}
+    assert {f"/fmu/out/{n}" for n in want} <= set(counts)
+    assert counts["/fmu/out/vehicle_local_position"] == len(series["t_s"]) - 1
