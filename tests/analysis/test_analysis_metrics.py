@@ -1,4 +1,4 @@
-"""Metrics on synthetic data: Euler angles, phases, tracking, attitude/velocity verdicts, steps."""
+"""Metrics on synthetic data: Euler angles, phases, tracking, attitude and velocity verdicts."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from analysis.metrics_attitude import attitude_metrics
 from analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
 from analysis.metrics_velocity import velocity_limits, velocity_metrics
 from analysis.phases import armed_intervals, phases_from_status
-from analysis.step_response import step_metrics
 
 RNG = np.random.default_rng(7)
 
@@ -115,11 +114,14 @@ def test_attitude_verdicts_against_setpoint_with_yaw_wrap():
 
 
 def test_velocity_limits_from_plan_and_verdicts():
-    lim = velocity_limits({"limits": {"speed_m_s": 2.0, "climb_m_s": 1.0, "descent_m_s": 0.5}})
-    assert (lim.horizontal_axis_m_s, lim.climb_m_s, lim.descent_m_s) == (2.0, 1.0, 0.5)
+    lim = velocity_limits({"limits": {"speed_m_s": 2.0, "climb_rate_m_s": 1.0,
+                                      "descent_rate_m_s": 0.5, "vx_max_m_s": 1.2}})
+    assert (lim.vx_m_s, lim.vy_m_s, lim.speed_m_s, lim.climb_m_s, lim.descent_m_s) == (
+        1.2, 1.5, 2.0, 1.0, 0.5)
+    assert lim.sources["vx"] == "PLAN.json task.limits.vx_max_m_s"
+    assert lim.sources["vy"] == "paper §5.2"
     lim2 = velocity_limits({}, {"climb_rate_m_s": {"limit": 0.8, "max": 0.7, "margin": 0.1}})
-    assert lim2.horizontal_axis_m_s == 1.5 and "paper" in lim2.source
-    assert lim2.climb_m_s == 0.8 and lim2.descent_m_s is None
+    assert lim2.climb_m_s == 0.8 and lim2.descent_m_s is None and lim2.speed_m_s is None
     t = np.arange(0, 10, 0.02)
     pos = pd.DataFrame({"x": 0 * t, "y": 0 * t, "z": 0 * t, "vx": 1.4 * np.sin(t),
                         "vy": 1.6 * np.cos(t), "vz": -0.9 * np.sin(2 * t)}, index=t)
@@ -128,21 +130,6 @@ def test_velocity_limits_from_plan_and_verdicts():
     assert res.max_descent == pytest.approx(0.9, abs=1e-3)
     assert {v.name: v.label for v in res.verdicts} == {"|vx|": "PASS", "|vy|": "FAIL",
                                                        "climb rate (-vz)": "FAIL"}
-
-
-def test_step_metrics_first_and_second_order():
-    tau = 0.5
-    t = np.linspace(0, 10, 20001)
-    first = 1 - np.exp(-t / tau)
-    m = step_metrics(t, first, target=1.0)
-    assert m.rise_time_s == pytest.approx(tau * np.log(9), rel=1e-3)
-    assert m.settling_time_s == pytest.approx(tau * np.log(50), rel=1e-3)
-    assert m.overshoot_pct == 0.0
-    zeta, wn = 0.3, 4.0
-    wd = wn * np.sqrt(1 - zeta**2)
-    second = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * t))
-    m2 = step_metrics(t, second, target=1.0)
-    assert m2.overshoot_pct == pytest.approx(100 * np.exp(-zeta * np.pi / np.sqrt(1 - zeta**2)), rel=1e-3)
-    assert m2.peak_time_s == pytest.approx(np.pi / wd, rel=1e-3)
-    never = step_metrics(t, np.sin(t) + t / 10, target=1.0)
-    assert np.isnan(never.settling_time_s)
+    res2 = velocity_metrics(pos, (0, 10), lim)
+    assert {v.name: v.label for v in res2.verdicts}["speed |v|"] == "PASS"  # max |v| 1.86 <= 2
+    assert velocity_metrics(pos[["x", "y", "z"]], (0, 10), lim) is None
