@@ -1,0 +1,361 @@
+"""FlightLog of an MCAP file: converted ULog, ``ros2 bag record`` of PX4 topics, flatuav sims.
+
+One code path for all: a channel is a uORB topic instance when its schema is ros2msg/CDR. The uORB
+name and instance come from the channel metadata ``px4.uorb_name`` / ``px4.instance`` when present
+(flatuav files), else from the topic name as PX4's uXRCE-DDS bridge builds it
+(``[/<namespace>]/fmu/out/<name>[<instance>][_v<version>]``, ``generate_dds_topics.py``), the
+instance being the digits after the snake_case of the schema type.
+
+Lazy decoding: the summary's chunk indexes and each chunk's message index locate the channel's
+messages, so :meth:`McapFlightLog.frame` decompresses only chunks holding that channel and gathers
+the payloads with numpy into the schema's fixed CDR dtype (:mod:`logs.cdr`). Variable-size schemas
+fall back to the mcap_ros2 per-message decoder. A file without summary (writer killed) is recovered
+by a linear scan up to the first unreadable record; that is reported in ``problems``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_ros2._dynamic import generate_dynamic
+
+from flatuav.errors import InputError
+from logs import conventions as cv
+from logs.cdr import ParsedSchema, parse_schema
+from logs.px4_topics import snake_case
+from logs.reader import FlightLog, TopicInfo, rate_hz
+from logs.ulog_scan import gather_rows, gather_u64
+
+try:
+    import zstandard
+except ImportError:  # pragma: no cover
+    zstandard = None
+try:
+    import lz4.frame as lz4_frame
+except ImportError:  # pragma: no cover
+    lz4_frame = None
+
+_TOPIC_RE = re.compile(r"^(?:/[^/]+)*?/fmu/(?:out|in)/(?P<base>[A-Za-z0-9_]+)$")
+_EXTRA_TOPICS = {cv.PARAMETER_CHANGES_TOPIC, cv.LOGGED_MESSAGES_TOPIC, cv.DROPOUTS_TOPIC}
+
+
+@dataclass
+class _ChannelData:
+    """Where a channel's messages are: (chunk offset, message offsets) pairs, or in memory."""
+
+    channel: Channel
+    schema: Schema | None
+    name: str
+    instance: int
+    count: int = 0
+    first_ns: int = 0
+    last_ns: int = 0
+    chunks: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    payloads: list[bytes] | None = None
+    log_times: list[int] | None = None
+
+
+def uorb_name_instance(topic: str, schema_name: str, metadata: dict[str, str]) -> tuple[str, int]:
+    """uORB name and instance of an MCAP channel (see module docstring)."""
+    if "px4.uorb_name" in metadata:
+        return metadata["px4.uorb_name"], int(metadata.get("px4.instance", "0") or 0)
+    match = _TOPIC_RE.match(topic)
+    if not match:
+        return topic, 0
+    base = re.sub(r"_v\d+$", "", match.group("base"))
+    type_snake = snake_case(schema_name.split("/")[-1]) if schema_name else ""
+    if type_snake and base != type_snake and base.startswith(type_snake):
+        rest = base[len(type_snake):]
+        if rest.isdigit():
+            return type_snake, int(rest)
+    return base, 0
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd" and zstandard is not None:
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4" and lz4_frame is not None:
+        return lz4_frame.decompress(data)
+    raise McapError(f"unsupported chunk compression {compression!r}")
+
+
+class McapFlightLog(FlightLog):
+    """An MCAP log opened for reading (lazy, index-driven)."""
+
+    _channels: dict[tuple[str, int], _ChannelData]
+    _parsed: dict[int, ParsedSchema]
+
+    @classmethod
+    def open(cls, path: Path) -> McapFlightLog:
+        """Read the summary and message indexes (no chunk is decompressed)."""
+        log = cls(path=Path(path), format="mcap")
+        log._parsed = {}
+        log._channels = {}
+        log._metadata = {}
+        try:
+            log._open_indexed()
+        except (McapError, ValueError, EOFError, OSError, StopIteration, KeyError) as exc:
+            log._channels = {}
+            log._recover(f"{type(exc).__name__}: {exc}")
+        log._finish()
+        return log
+
+    # -- opening -----------------------------------------------------------------------------
+    def _register(self, channel: Channel, schema: Schema | None) -> _ChannelData:
+        name, instance = uorb_name_instance(channel.topic, schema.name if schema else "",
+                                            channel.metadata)
+        key = (name, instance)
+        if key in self._channels and self._channels[key].channel.id != channel.id:
+            key = (channel.topic, 0)
+            name, instance = key
+        data = self._channels.get(key)
+        if data is None:
+            data = _ChannelData(channel, schema, name, instance)
+            self._channels[key] = data
+        return data
+
+    def _open_indexed(self) -> None:
+        with self.path.open("rb") as handle:
+            reader = make_reader(handle)
+            summary = reader.get_summary()
+            if summary is None:
+                raise McapError("no summary section")
+            by_id = {}
+            for channel in summary.channels.values():
+                by_id[channel.id] = self._register(channel, summary.schemas.get(channel.schema_id))
+            for meta in reader.iter_metadata():
+                self._metadata[meta.name] = meta.metadata
+            counts = summary.statistics.channel_message_counts if summary.statistics else {}
+            for index in summary.chunk_indexes:
+                for channel_id, offset in index.message_index_offsets.items():
+                    handle.seek(offset)
+                    head = handle.read(15)
+                    body_len = int.from_bytes(head[11:15], "little")
+                    pairs = np.frombuffer(handle.read(body_len), dtype="<u8").reshape(-1, 2)
+                    data = by_id[channel_id]
+                    if len(pairs) == 0:
+                        continue
+                    data.chunks.append((index.chunk_start_offset, pairs[:, 1].astype(np.int64)))
+                    times = pairs[:, 0]
+                    first, last = int(times.min()), int(times.max())
+                    data.first_ns = first if data.count == 0 else min(data.first_ns, first)
+                    data.last_ns = max(data.last_ns, last)
+                    data.count += len(pairs)
+            for data in by_id.values():
+                expected = counts.get(data.channel.id, data.count)
+                if data.count != expected:
+                    raise McapError(f"message index incomplete for {data.channel.topic}")
+
+    def _recover(self, reason: str) -> None:
+        """Linear scan of a file without (valid) summary, keeping every readable message."""
+        schemas: dict[int, Schema] = {}
+        by_id: dict[int, _ChannelData] = {}
+        recovered = 0
+        failure = ""
+        with self.path.open("rb") as handle:
+            try:
+                for record in StreamReader(handle, skip_magic=False, emit_chunks=True).records:
+                    records = [record]
+                    if isinstance(record, Chunk):
+                        records = breakup_chunk(record, validate_crc=True)
+                    for item in records:
+                        if isinstance(item, Schema):
+                            schemas[item.id] = item
+                        elif isinstance(item, Channel) and item.id not in by_id:
+                            by_id[item.id] = self._register(item, schemas.get(item.schema_id))
+                            by_id[item.id].payloads, by_id[item.id].log_times = [], []
+                        elif isinstance(item, Message) and item.channel_id in by_id:
+                            data = by_id[item.channel_id]
+                            data.payloads.append(item.data)
+                            data.log_times.append(item.log_time)
+                            recovered += 1
+                        elif isinstance(item, Metadata):
+                            self._metadata[item.name] = item.metadata
+            except Exception as exc:  # noqa: BLE001 - any damage ends the scan, data so far kept
+                failure = f"; scan stopped at byte {handle.tell()}: {type(exc).__name__}: {exc}"
+        if not by_id and not self._metadata:
+            raise InputError(f"{self.path}: unreadable MCAP file ({reason}{failure})")
+        for data in by_id.values():
+            data.count = len(data.payloads)
+            if data.count:
+                data.first_ns, data.last_ns = min(data.log_times), max(data.log_times)
+        self.problems.append(f"no usable summary/index ({reason}); recovered {recovered} messages "
+                             f"by a linear scan{failure}")
+
+    def _finish(self) -> None:
+        topics = []
+        spans = []
+        for (name, instance), data in sorted(self._channels.items()):
+            if data.channel.topic in _EXTRA_TOPICS or data.count == 0:
+                continue
+            topics.append(TopicInfo(name, instance, data.count,
+                                    rate_hz(data.count, data.first_ns / 1e3, data.last_ns / 1e3),
+                                    data.schema.name if data.schema else "", data.channel.topic))
+            spans += [data.first_ns, data.last_ns]
+        self.topics = topics
+        meta = self._metadata
+        self.info = {k: _typed(v, meta.get(cv.META_INFO_TYPES, {}).get(k, ""))
+                     for k, v in meta.get(cv.META_INFO, {}).items()}
+        self.info["_duration_s"] = (max(spans) - min(spans)) / 1e9 if spans else 0.0
+        types = meta.get(cv.META_PARAMETER_TYPES, {})
+        self.parameters = {k: _typed(v, types.get(k, "float"))
+                           for k, v in meta.get(cv.META_PARAMETERS, {}).items()}
+        problems = meta.get(cv.META_CONVERSION, {}).get("problems")
+        if problems:
+            self.problems = [*json.loads(problems), *self.problems]
+        self._load_extras()
+
+    def _load_extras(self) -> None:
+        changes = self._decoded_objects(cv.PARAMETER_CHANGES_TOPIC)
+        if changes:
+            self.parameter_changes = pd.DataFrame({
+                "time_s": np.array([m.timestamp for m in changes], dtype=float) / 1e6,
+                "name": [m.name for m in changes], "value": [
+                    int(m.value) if m.type == "int32_t" else m.value for m in changes]})
+        logged = self._decoded_objects(cv.LOGGED_MESSAGES_TOPIC)
+        if logged:
+            logged.sort(key=lambda m: m.timestamp)
+            self.messages = pd.DataFrame({
+                "time_s": np.array([m.timestamp for m in logged], dtype=float) / 1e6,
+                "level": [cv.LOG_LEVELS.get(m.level, "UNKNOWN") for m in logged],
+                "tag": np.array([m.tag if m.tagged else -1 for m in logged], dtype=int),
+                "text": [m.text for m in logged]})
+
+    # -- decoding ----------------------------------------------------------------------------
+    def _find(self, topic: str) -> _ChannelData | None:
+        for data in self._channels.values():
+            if data.channel.topic == topic:
+                return data
+        return None
+
+    def _payloads(self, data: _ChannelData) -> tuple[list[bytes] | np.ndarray, np.ndarray, int]:
+        """Payloads of a channel: (array (n, size) if all one size else list, log times, size)."""
+        if data.payloads is not None:
+            sizes = {len(p) for p in data.payloads}
+            times = np.array(data.log_times, dtype=np.uint64)
+            if len(sizes) == 1:
+                size = sizes.pop()
+                rows = np.frombuffer(b"".join(data.payloads), dtype=np.uint8).reshape(-1, size)
+                return rows, times, size
+            return data.payloads, times, -1
+        blocks, time_blocks, lists = [], [], []
+        size_seen: set[int] = set()
+        with self.path.open("rb") as handle:
+            for chunk_offset, offsets in data.chunks:
+                handle.seek(chunk_offset)
+                head = handle.read(9)
+                length = int.from_bytes(head[1:9], "little")
+                body = handle.read(length)
+                compression_len = int.from_bytes(body[28:32], "little")
+                compression = body[32:32 + compression_len].decode()
+                records_len = int.from_bytes(body[32 + compression_len:40 + compression_len],
+                                             "little")
+                raw = body[40 + compression_len:40 + compression_len + records_len]
+                records = np.frombuffer(_decompress(compression, raw,
+                                                    int.from_bytes(body[16:24], "little")),
+                                        dtype=np.uint8)
+                lengths = gather_u64(records, offsets + 1).astype(np.int64) - 22
+                times = gather_u64(records, offsets + 15)
+                size_seen.update(np.unique(lengths).tolist())
+                if len(size_seen) == 1:
+                    blocks.append(gather_rows(records, offsets + 31, int(lengths[0])))
+                else:
+                    lists.append([records[o + 31:o + 31 + n].tobytes()
+                                  for o, n in zip(offsets.tolist(), lengths.tolist(), strict=True)])
+                time_blocks.append(times)
+        times = np.concatenate(time_blocks) if time_blocks else np.zeros(0, dtype=np.uint64)
+        if len(size_seen) <= 1 and not lists:
+            size = size_seen.pop() if size_seen else 0
+            rows = np.concatenate(blocks) if blocks else np.zeros((0, size), dtype=np.uint8)
+            return rows, times, size
+        payloads = [bytes(r) for block in blocks for r in block]
+        for items in lists:
+            payloads.extend(items)
+        return payloads, times, -1
+
+    def _parsed_schema(self, data: _ChannelData) -> ParsedSchema | None:
+        schema = data.schema
+        if schema is None or schema.encoding != "ros2msg" or data.channel.message_encoding != "cdr":
+            return None
+        parsed = self._parsed.get(schema.id)
+        if parsed is None:
+            parsed = parse_schema(schema.name, schema.data.decode(errors="replace"))
+            self._parsed[schema.id] = parsed
+        return parsed
+
+    def _decoded_objects(self, topic: str) -> list:
+        data = self._find(topic)
+        if data is None or data.count == 0 or data.schema is None:
+            return []
+        payloads, _times, size = self._payloads(data)
+        decode = generate_dynamic(data.schema.name, data.schema.data.decode())[data.schema.name]
+        items = [bytes(p) for p in payloads] if size >= 0 else payloads
+        return [decode(p) for p in items]
+
+    def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
+        data = self._channels[(topic, instance)]
+        parsed = self._parsed_schema(data)
+        payloads, times, size = self._payloads(data)
+        order = np.argsort(times, kind="stable")
+        renames = json.loads(data.channel.metadata.get("px4.renamed_fields", "{}"))
+        if parsed is not None and parsed.dtype is not None and size == parsed.dtype.itemsize:
+            array = np.ascontiguousarray(payloads).view(parsed.dtype).reshape(-1)[order]
+            columns = {renames.get(n, n): array[n] for n in parsed.flat_names}
+        elif parsed is not None:
+            objects = self._decoded_objects(data.channel.topic)
+            columns = {renames.get(n, n): v[order] for n, v in flatten_messages(objects).items()}
+        else:
+            columns = {"log_time_ns": times[order]}
+            if size >= 0:
+                columns["data"] = np.array([bytes(r) for r in payloads[order]], dtype=object)
+            else:
+                columns["data"] = np.array([payloads[i] for i in order], dtype=object)
+        if "timestamp" not in columns:
+            columns = {"timestamp": (times[order] // np.uint64(1000)), **columns}
+        return columns
+
+
+def flatten_messages(messages: list, prefix: str = "") -> dict[str, np.ndarray]:
+    """Decoded ROS 2 message objects -> pyulog-flat columns (``q[0]``, ``sp.x``)."""
+    out: dict[str, np.ndarray] = {}
+    if not messages:
+        return out
+    for name in messages[0].__slots__:
+        values = [getattr(m, name) for m in messages]
+        first = values[0]
+        if hasattr(first, "__slots__"):
+            out.update(flatten_messages(values, f"{prefix}{name}."))
+        elif isinstance(first, (list, tuple)) and first and hasattr(first[0], "__slots__"):
+            for index in range(min(len(v) for v in values)):
+                out.update(flatten_messages([v[index] for v in values],
+                                            f"{prefix}{name}[{index}]."))
+        elif isinstance(first, (list, tuple, bytes)):
+            width = min(len(v) for v in values)
+            for index in range(width):
+                out[f"{prefix}{name}[{index}]"] = np.array([v[index] for v in values])
+        else:
+            out[prefix + name] = np.array(values)
+    return out
+
+
+def _typed(text: str, type_name: str) -> object:
+    """Metadata string back to a value of its ULog type."""
+    try:
+        if type_name.startswith(("int", "uint")) and not type_name.endswith("]"):
+            return int(text)
+        if type_name in ("float", "double"):
+            return float(text)
+    except ValueError:
+        return text
+    return text
