@@ -14,7 +14,9 @@ The mission, in order:
    before the first leg), then ``MAV_CMD_NAV_WAYPOINT`` (16: p1 hold s, p2 acceptance radius m,
    p3 0 = fly through, p4 yaw deg); a gripper change of the plan (or ``task.grip_time_s``) forces a
    waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
-   1 grab) or ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number, p2 pulse µs);
+   1 grab) or, with ``gripper_action = "servo"``, ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number,
+   p2 pulse µs) for the arm angle at that sample (servo ``arm_servo_number``, the built-in
+   vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo;
 3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
 
 Waypoints come from :func:`firmware_bridge.decimate.rdp_indices`; the bound actually achieved
@@ -120,7 +122,8 @@ class MissionOptions:
     min_speed_m_s: float = 0.20
     gripper_action: str = "gripper"  # "gripper" (DO_GRIPPER), "servo" (DO_SET_SERVO) or "none"
     gripper_instance: int = 1
-    servo_number: int = 9
+    servo_number: int = 3  # the built-in vehicle's FLAT_GRIP_SERVO
+    arm_servo_number: int = 1  # FLAT_ARM_SERVO: with gripper_action "servo", also set the arm angle
     servo_closed_us: int = 1900
     servo_open_us: int = 1100
     end: str = "land"  # "land" or "rtl"
@@ -220,7 +223,8 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     events = gripper_events(plan)
     # Decimate, then measure with the waypoints as the vehicle will receive them (1e-7 deg,
     # float32 altitude); if rounding pushed the measured bound past the tolerance, tighten RDP's
-    # tolerance by the excess and decimate again, so the reported bound never exceeds tolerance_m.
+    # tolerance by the excess and decimate again (up to 5 times; near the 1 cm floor of the degE7
+    # grid it can stay a fraction of a millimetre above). The measured figure is reported.
     rdp_tol = opts.tolerance_m
     for _ in range(5):
         kept = rdp_indices(pos, rdp_tol, keep=[i for i, _ in events])
@@ -247,7 +251,7 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     items[0].current = 1
     event_at = dict(events)
     if 0 in event_at:  # a change at the very first sample acts right after takeoff
-        _add_gripper(add, opts, event_at[0])
+        _add_gripper(add, opts, event_at[0], float(plan.samples["arm_angle"][0]))
     speed_now = math.nan
     for k in range(1, len(kept)):
         idx = int(kept[k])
@@ -260,7 +264,7 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
             (hold, opts.acceptance_radius_m, 0.0, round(float(yaw_deg[idx]), 3)),
             x_e7[k], y_e7[k], rel_alt32[k])  # fmt: skip
         if idx in event_at:
-            _add_gripper(add, opts, event_at[idx])
+            _add_gripper(add, opts, event_at[idx], float(plan.samples["arm_angle"][idx]))
     if opts.end == "land":
         add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan), x_e7[-1], y_e7[-1], 0.0)
     else:
@@ -297,10 +301,19 @@ def _quantised_vertices(
     return x_e7, y_e7, rel_alt, rel_alt32, takeoff_alt, written
 
 
-def _add_gripper(add: Any, opts: MissionOptions, state: int) -> None:
+def arm_angle_to_pulse_us(angle_rad: float) -> float:
+    """Arm angle -> DO_SET_SERVO pulse, the built-in vehicle's mapping (hil/vehicle/navigator.py):
+    1500 µs + angle / (pi/2) * 500 µs, i.e. 1000..2000 µs = -90..+90 deg, clipped to [1000, 2000]."""
+    return float(np.clip(1500.0 + angle_rad / (math.pi / 2) * 500.0, 1000.0, 2000.0))
+
+
+def _add_gripper(add: Any, opts: MissionOptions, state: int, arm_angle_rad: float) -> None:
     if opts.gripper_action == "gripper":
         add(MAV_FRAME_MISSION, MAV_CMD_DO_GRIPPER, (float(opts.gripper_instance), float(state), 0.0, 0.0))
     elif opts.gripper_action == "servo":
+        if opts.arm_servo_number > 0:
+            pulse_arm = round(arm_angle_to_pulse_us(arm_angle_rad), 1)
+            add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (float(opts.arm_servo_number), pulse_arm, 0.0, 0.0))
         pulse = opts.servo_closed_us if state else opts.servo_open_us
         add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (float(opts.servo_number), float(pulse), 0.0, 0.0))
 

@@ -23,7 +23,7 @@
    vehicle's local origin is taken to be its home). With ``fly``: set the takeoff altitude to the
    stream's first height, arm, take off, send the first setpoint for 0.5 s, ``Offboard.start``,
    stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured), then
-   land. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
+   ``Offboard.stop`` (MAVSDK switches to HOLD) and ``Action.land``. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
 
 The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
 ``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
@@ -59,6 +59,7 @@ from planning.vehicle import VehicleParams, load_vehicle
 #: progress(stage, completed, total): stages "connect", "health", "upload", "verify", "takeoff",
 #: "mission", "offboard", "land".
 ProgressFn = Callable[[str, float, float], None]
+LINK_GRACE_S = 2.0
 AUTOPILOT_LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TILTMAX_AIR")
 
 
@@ -128,6 +129,7 @@ class _Vehicle:
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 
         self.url = url
+        self._down_since: float | None = None
         self.sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         result = self.sdk.add_any_connection(url)
         if result != ConnectionResult.SUCCESS:
@@ -154,8 +156,19 @@ class _Vehicle:
     def close(self) -> None:
         self.sdk.destroy()
 
+    def link_lost(self) -> bool:
+        """True once MAVSDK has reported the system disconnected (no HEARTBEAT for 3 s) for
+        longer than ``LINK_GRACE_S`` more: a loaded machine can stall a heartbeat past MAVSDK's
+        3 s without the link being gone."""
+        if self.system.is_connected():
+            self._down_since = None
+            return False
+        now = time.monotonic()
+        self._down_since = self._down_since or now
+        return now - self._down_since > LINK_GRACE_S
+
     def require_link(self, doing: str) -> None:
-        if not self.system.is_connected():
+        if self.link_lost():
             raise UploadFailed(f"link to the vehicle at {self.url} lost while {doing}")
 
     def wait_health(self, timeout_s: float, progress: ProgressFn | None) -> None:
@@ -171,15 +184,15 @@ class _Vehicle:
         _progress(progress, "health", 1, 1)
 
     def autopilot_limits(self) -> dict[str, float]:
+        """The PX4 limit parameters the vehicle has (one PARAM_REQUEST_LIST; missing ones skipped)."""
         from mavsdk.plugins.param.param import ParamError
 
-        found = {}
-        for name in AUTOPILOT_LIMIT_PARAMS:
-            try:
-                found[name] = float(self.param.get_param_float(name))
-            except ParamError:
-                continue
-        return found
+        try:
+            every = self.param.get_all_params()
+        except ParamError:
+            return {}
+        values = {p.name: float(p.value) for p in every.float_params}
+        return {name: values[name] for name in AUTOPILOT_LIMIT_PARAMS if name in values}
 
     def vehicle_fence(self) -> Fence | None:
         from mavsdk.plugins.mission_raw.mission_raw import MissionRawError
@@ -456,7 +469,7 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
     lost = {"link": False}
 
     def should_stop() -> bool:
-        lost["link"] = not vehicle.system.is_connected()
+        lost["link"] = vehicle.link_lost()
         return lost["link"]
 
     report.jitter = run_stream(stream, send, time_scale,
@@ -469,14 +482,14 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
     while time.monotonic() < hold_until:
         send(len(stream) - 1)
         time.sleep(0.02 / time_scale)
+    try:  # MAVSDK's Offboard.stop() switches to HOLD, so it must come before the landing
+        vehicle.offboard.stop()
+    except OffboardError as exc:
+        report.notes.append(f"offboard stop: {exc.result.name}")
     try:
         vehicle.action.land()
     except ActionError as exc:
         raise UploadFailed(f"vehicle refused to land ({exc.result.name})") from None
-    try:
-        vehicle.offboard.stop()
-    except OffboardError:
-        pass  # landing already left offboard mode
     report.landed = _wait_landed(vehicle, time.monotonic() + (30.0 + 3.0 * first_alt) / time_scale + timeout_s, progress)
     report.flight_s = time.monotonic() - start
     final = np.asarray(stream.position_ned_m[-1])

@@ -68,3 +68,16 @@ def zigzag_plan(corners: int = 40, leg_m: float = 2.0, speed_m_s: float = 1.0, r
     plan = Plan(samples=_columns(t, pos, np.zeros_like(t), np.zeros_like(t)), rate_hz=rate_hz)
     plan.task = {"home": dict(HOME)}
     return plan
+
+
+def wiggle_plan(periods: int = 200, amplitude_m: float = 0.3, wavelength_m: float = 1.0,
+                speed_m_s: float = 0.5, rate_hz: float = 10.0) -> Plan:
+    """A long sinusoidal weave at 2 m height (gentle: |a| ~ 2 m/s^2) with many waypoints."""
+    length = periods * wavelength_m
+    t = np.arange(0.0, length / speed_m_s + 1e-9, 1.0 / rate_hz)
+    x = speed_m_s * t
+    y = amplitude_m * np.sin(2 * np.pi * x / wavelength_m)
+    pos = np.column_stack([x, y, np.full_like(t, -2.0)])
+    plan = Plan(samples=_columns(t, pos, np.zeros_like(t), np.zeros_like(t)), rate_hz=rate_hz)
+    plan.task = {"home": dict(HOME)}
+    return plan

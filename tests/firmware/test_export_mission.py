@@ -166,9 +166,14 @@ def test_speed_items_follow_the_plan_speed() -> None:
 
 
 def test_servo_action_and_rtl_end() -> None:
-    build = build_mission(grasp_plan(), MissionOptions(gripper_action="servo", servo_number=10, servo_closed_us=1850, end="rtl"))
+    plan = grasp_plan()
+    build = build_mission(plan, MissionOptions(gripper_action="servo", servo_number=10, servo_closed_us=1850, end="rtl"))
     servo = [it for it in build.items if it.command == MAV_CMD_DO_SET_SERVO]
-    assert [(it.param1, it.param2) for it in servo] == [(10.0, 1850.0)]
+    grip_idx = build.gripper_events[0][0]
+    arm_pulse = 1500 + plan.samples["arm_angle"][grip_idx] / (math.pi / 2) * 500
+    assert [it.param1 for it in servo] == [1.0, 10.0]
+    assert servo[0].param2 == pytest.approx(arm_pulse, abs=0.05) and servo[0].param2 > 1500
+    assert servo[1].param2 == 1850.0
     assert build.items[-1].command == MAV_CMD_NAV_RETURN_TO_LAUNCH
     none = build_mission(grasp_plan(), MissionOptions(gripper_action="none"))
     assert not any(it.command in (MAV_CMD_DO_SET_SERVO, MAV_CMD_DO_GRIPPER) for it in none.items)

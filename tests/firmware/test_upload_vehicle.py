@@ -1,0 +1,199 @@
+"""`flatuav upload` end to end: MAVSDK 4.x against the built-in vehicle (hil.vehicle, in-process,
+real UDP on 127.0.0.1) - upload, read back, fly a mission and an offboard stream at speed-up,
+a mission beyond the vehicle's capacity, and the link dropping mid-upload (through a UDP relay
+that stops forwarding)."""
+
+from __future__ import annotations
+
+import select
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+sys.path.insert(0, str(Path(__file__).parent))
+from export_plan_factory import HOME, grasp_plan, wiggle_plan  # noqa: E402
+
+from firmware_bridge.geodesy import Home, geodetic_to_ned  # noqa: E402
+from firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
+from firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
+from flatuav.cli import main  # noqa: E402
+from hil.vehicle import BuiltinVehicle, GeoReference, VehicleConfig  # noqa: E402
+from hil.vehicle.px4_modes import FlightMode  # noqa: E402
+from planning.plan_io import save_plan  # noqa: E402
+
+SPEED = 5.0
+pytestmark = pytest.mark.timeout(120)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _vehicle(client_port: int, **extra) -> BuiltinVehicle:
+    cfg = VehicleConfig(api_local_port=0, gcs_local_port=None, api_remote=("127.0.0.1", client_port),
+                        speed=SPEED, home=GeoReference(HOME["lat_deg"], HOME["lon_deg"], HOME["alt_m"]), **extra)  # fmt: skip
+    return BuiltinVehicle(cfg).start()
+
+
+@pytest.fixture
+def vehicle_and_url():
+    port = _free_udp_port()
+    vehicle = _vehicle(port)
+    yield vehicle, f"udpin://127.0.0.1:{port}"
+    vehicle.stop()
+    assert vehicle.error is None
+
+
+def _stored(vehicle: BuiltinVehicle) -> list:
+    return list(vehicle.missions.lists[mavlink2.MAV_MISSION_TYPE_MISSION])
+
+
+def test_mission_upload_is_read_back_identical_and_stored(vehicle_and_url) -> None:
+    vehicle, url = vehicle_and_url
+    stages: set[str] = set()
+    report = fly_plan(grasp_plan(), url, mode="mission", fly=False, progress=lambda s, a, b: stages.add(s), timeout_s=20)
+    build = build_mission(grasp_plan())
+    assert report.readback_matches and report.readback_differences == []
+    assert report.items == len(build.items) == len(_stored(vehicle))
+    assert {"connect", "health", "upload", "verify"} <= stages
+    stored = _stored(vehicle)
+    assert [(s.command, s.x, s.y) for s in stored] == [(b.command, b.x, b.y) for b in build.items]
+    assert not vehicle.status.armed  # not flown without --fly
+
+
+def test_fly_mission_passes_the_waypoints_closes_the_gripper_and_lands(vehicle_and_url) -> None:
+    vehicle, url = vehicle_and_url
+    plan = grasp_plan()
+    track: list[np.ndarray] = []
+
+    def progress(stage: str, done: float, total: float) -> None:
+        if stage == "mission":
+            track.append(np.array(vehicle.state.position_ned_m, dtype=float))
+
+    report = fly_plan(plan, url, mode="mission", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    assert report.flown and report.landed and report.readback_matches
+    assert vehicle.status.gripper == 1.0  # DO_GRIPPER grab executed at the grip point
+    assert not vehicle.status.armed
+    path = np.array(track)
+    build = build_mission(plan)
+    home = Home(**HOME)
+    for it in build.items:
+        if it.command == 16:  # each waypoint is passed within its acceptance radius (+ sampling slack)
+            wp = geodetic_to_ned(it.lat_deg, it.lon_deg, it.z + home.alt_m, home)
+            assert np.min(np.linalg.norm(path - wp, axis=1)) < it.param2 + 0.15
+
+
+def test_fly_offboard_stream_tracks_the_plan_with_measured_jitter(vehicle_and_url) -> None:
+    vehicle, url = vehicle_and_url
+    plan = grasp_plan()
+    seen: list[tuple[int, np.ndarray]] = []
+
+    def progress(stage: str, done: float, total: float) -> None:
+        if stage == "offboard":
+            seen.append((int(done), np.array(vehicle.state.position_ned_m, dtype=float)))
+
+    report = fly_plan(plan, url, mode="offboard", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    assert report.flown and report.landed and report.jitter is not None
+    assert report.setpoints == report.jitter.count == len(seen) == int(plan.duration_s * 50) + 1
+    assert report.jitter.period_ms == pytest.approx(20.0 / SPEED)
+    assert report.jitter.max_late_ms >= 0 and np.isfinite(report.jitter.p99_late_ms)
+    # the vehicle followed the stream: at the end it is at the plan's last point
+    np.testing.assert_allclose(seen[-1][1], plan.position_ned_m[-1], atol=0.3)
+    assert vehicle.status.mode != FlightMode.OFFBOARD
+
+
+def test_mission_beyond_capacity_is_refused_and_nothing_starts(vehicle_and_url, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    vehicle, url = vehicle_and_url
+    fly_plan(grasp_plan(), url, mode="mission", timeout_s=20)  # a first, good mission
+    before = _stored(vehicle)
+    plan = wiggle_plan(periods=150)
+    options = MissionOptions(tolerance_m=0.01)
+    assert len(build_mission(plan, options).items) > 2000
+    with pytest.raises(UploadFailed, match="exceed its mission capacity"):
+        fly_plan(plan, url, mode="mission", fly=True, timeout_s=20, options=options)
+    assert [it.x for it in _stored(vehicle)] == [it.x for it in before]
+    assert not vehicle.status.armed
+    plan_path = save_plan(plan, tmp_path / "LONG.json")
+    assert main(["upload", str(plan_path), "--connect", url, "--tolerance", "0.01", "--fly"]) == 3
+    assert "TOO_MANY_MISSION_ITEMS" in capsys.readouterr().err
+    assert not vehicle.status.armed
+
+
+class _Relay:
+    """UDP relay vehicle <-> MAVSDK that can stop forwarding after N MISSION_ITEM_INT."""
+
+    def __init__(self, client_port: int, cut_after_items: int | None = None) -> None:
+        self.client = ("127.0.0.1", client_port)
+        self.vside = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.vside.bind(("127.0.0.1", 0))
+        self.cside = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.cside.bind(("127.0.0.1", 0))
+        self.port = self.vside.getsockname()[1]
+        self.cut_after = cut_after_items
+        self.items_seen = 0
+        self.cut = threading.Event()
+        self.vehicle_addr = None
+        self._stop = threading.Event()
+        self._parser = mavlink2.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.vside, self.cside], [], [], 0.05)
+            for sock in ready:
+                data, addr = sock.recvfrom(65535)
+                if sock is self.vside:
+                    self.vehicle_addr = addr
+                    if not self.cut.is_set():
+                        self.cside.sendto(data, self.client)
+                    continue
+                for msg in self._parser.parse_buffer(data) or []:
+                    if msg.get_type() == "MISSION_ITEM_INT":
+                        self.items_seen += 1
+                        if self.cut_after is not None and self.items_seen >= self.cut_after:
+                            self.cut.set()
+                if not self.cut.is_set() and self.vehicle_addr is not None:
+                    self.vside.sendto(data, self.vehicle_addr)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.vside.close()
+        self.cside.close()
+
+
+def test_link_dropping_mid_upload_is_a_clear_error_and_keeps_the_old_mission() -> None:
+    client_port = _free_udp_port()
+    relay = _Relay(client_port)
+    vehicle = _vehicle(relay.port, mission_protocol_timeout_s=1.0)
+    try:
+        url = f"udpin://127.0.0.1:{client_port}"
+        fly_plan(grasp_plan(), url, mode="mission", timeout_s=20)
+        before = _stored(vehicle)
+        relay.cut_after = relay.items_seen + 5
+        plan = grasp_plan(duration_s=12.0, scale=1.3)
+        options = MissionOptions(tolerance_m=0.02)
+        start = time.monotonic()
+        with pytest.raises(UploadFailed, match="link to the vehicle lost during the mission upload"):
+            fly_plan(plan, url, mode="mission", fly=True, timeout_s=20, options=options)
+        assert time.monotonic() - start < 20
+        assert relay.cut.is_set()
+        time.sleep(1.5)  # past the vehicle's protocol timeout: the half transfer is dropped
+        assert [(it.command, it.x, it.y, it.z) for it in _stored(vehicle)] == [(it.command, it.x, it.y, it.z) for it in before]
+        assert vehicle.missions.transfer is None
+        assert not vehicle.status.armed
+    finally:
+        vehicle.stop()
+        relay.close()
+    assert vehicle.error is None
