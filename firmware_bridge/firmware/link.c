@@ -36,7 +36,35 @@ static uint8_t have_seq, expect_seq;
 static uint8_t link_armed;
 static uint32_t last_valid_us;
 static uint16_t frames_ok, frames_dropped, seq_gaps, watchdog_trips;
-static uint16_t safe_us[FUAV_N_CHANNELS] = {1500, 1500, 1500};
+static uint16_t safe_us[FUAV_N_CHANNELS];
+
+/* The configured safe pose survives a reset without power loss (AVR watchdog, brown-out, reset
+ * button): it is kept in .noinit RAM with a check word, so the MCU boots straight into it. */
+static struct {
+	uint16_t us[FUAV_N_CHANNELS];
+	uint16_t check;
+} kept_safe __attribute__((section(".noinit")));
+
+static uint16_t kept_check(void)
+{
+	uint16_t crc = FUAV_CRC_INIT;
+	const uint8_t *p = (const uint8_t *)kept_safe.us;
+	for (uint8_t i = 0; i < sizeof kept_safe.us; i++)
+		crc = _crc_xmodem_update(crc, p[i]);
+	return crc ^ 0x5AFE;
+}
+
+const uint16_t *link_boot_pose(void)
+{
+	uint8_t ok = kept_safe.check == kept_check();
+	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++) {
+		if (kept_safe.us[c] < FUAV_PULSE_MIN_US || kept_safe.us[c] > FUAV_PULSE_MAX_US)
+			ok = 0;
+	}
+	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+		safe_us[c] = ok ? kept_safe.us[c] : 1500;
+	return safe_us;
+}
 
 ISR(USART_RX_vect)
 {
@@ -187,6 +215,8 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len)
 			pwm_set_manual(pulses);
 		} else {
 			memcpy(safe_us, pulses, sizeof safe_us);
+			memcpy(kept_safe.us, pulses, sizeof kept_safe.us);
+			kept_safe.check = kept_check();
 		}
 		send_ack(seq, type);
 		return;
@@ -304,6 +334,11 @@ static void end_of_frame(void)
 		dropped(seq, 0, FUAV_ERR_CRC);
 		return;
 	}
+#ifdef FUAV_TEST_HOOKS
+	if (type == 0x7E)
+		for (;;) /* test build only: stall the main loop so the AVR watchdog must reset us */
+			;
+#endif
 	if (frame[0] != FUAV_PROTOCOL_VERSION) {
 		dropped(seq, type, FUAV_ERR_VERSION);
 		return;

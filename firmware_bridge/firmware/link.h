@@ -6,6 +6,8 @@
 #include <stdint.h>
 
 void link_init(uint8_t reset_flags);
+/* The pose to boot into: the last configured safe pose if it survived the reset, else 1500 us. */
+const uint16_t *link_boot_pose(void);
 /* Handle every received byte; call from the main loop as often as possible. */
 void link_poll(void);
 /* Link watchdog: moves to the safe pose after FUAV_LINK_TIMEOUT_MS without a valid frame. */

@@ -20,8 +20,7 @@ void early_init(void)
 
 int main(void)
 {
-	static const uint16_t boot_pose[FUAV_N_CHANNELS] = {1500, 1500, 1500};
-	pwm_init(boot_pose);
+	pwm_init(link_boot_pose());
 	link_init(mcusr_at_boot);
 	wdt_enable(WDTO_120MS);
 	sei();

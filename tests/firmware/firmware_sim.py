@@ -36,19 +36,31 @@ class Build:
     firmware_log: str
 
 
-@functools.lru_cache(maxsize=1)
-def build() -> Build:
-    """Build firmware and harness into a temporary directory (once per process)."""
-    out = Path(tempfile.mkdtemp(prefix="flatuav-fil-"))
-    fw = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={out / 'fw'}"],
-                        capture_output=True, text=True, timeout=120)  # fmt: skip
+_BUILD_ROOT: list[Path] = []
+
+
+@functools.lru_cache(maxsize=2)
+def build(test_hooks: bool = False) -> Build:
+    """Build firmware and harness into a temporary directory (once per process and variant).
+
+    ``test_hooks`` builds the firmware with ``-DFUAV_TEST_HOOKS`` (message type 0x7E stalls the
+    main loop, to check the AVR hardware watchdog).
+    """
+    if not _BUILD_ROOT:
+        _BUILD_ROOT.append(Path(tempfile.mkdtemp(prefix="flatuav-fil-")))
+    out = _BUILD_ROOT[0]
+    fw_dir = out / ("fw-test" if test_hooks else "fw")
+    cmd = ["make", "-C", str(FIRMWARE_DIR), f"BUILD={fw_dir}"]
+    if test_hooks:
+        cmd.append("EXTRA_CFLAGS=-DFUAV_TEST_HOOKS")
+    fw = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     if fw.returncode != 0:
         raise RuntimeError(f"firmware build failed:\n{fw.stdout}\n{fw.stderr}")
     hs = subprocess.run(["make", "-C", str(HARNESS_DIR), f"BUILD={out / 'harness'}"],
                         capture_output=True, text=True, timeout=120)  # fmt: skip
     if hs.returncode != 0:
         raise RuntimeError(f"harness build failed:\n{hs.stdout}\n{hs.stderr}")
-    return Build(out / "fw" / "flatuav_servo.elf", out / "fw" / "flatuav_servo.hex",
+    return Build(fw_dir / "flatuav_servo.elf", fw_dir / "flatuav_servo.hex",
                  out / "harness" / "fuav_harness", fw.stdout + fw.stderr)  # fmt: skip
 
 
@@ -99,8 +111,9 @@ def parse_trace(path: Path) -> Trace:
 class SimMcu:
     """The firmware running in simavr; ``pty`` is the serial device to open with pyserial."""
 
-    def __init__(self, workdir: Path, *, realtime: bool = True, timer_patch: bool = True) -> None:
-        b = build()
+    def __init__(self, workdir: Path, *, realtime: bool = True, timer_patch: bool = True,
+                 test_hooks: bool = False) -> None:
+        b = build(test_hooks)
         self.trace_path = workdir / f"trace-{os.getpid()}-{id(self)}.txt"
         args = [str(b.harness), str(b.elf), str(self.trace_path)]
         if realtime:

@@ -204,9 +204,9 @@ def test_seeded_fuzz_never_wedges_or_resets_the_mcu(fw, tmp_path) -> None:
                 data = bytes(rng.randrange(1, 256) for _ in range(rng.randrange(60, 300))) + b"\x00"
             link.send_raw(data)
             time.sleep(len(data) * 10 / 115200)  # no faster than the wire (simavr paces the UART)
-            if case % 25 == 24:
+            if case % 5 == 4:  # a valid frame at least every ~150 ms: the link watchdog stays fed
                 link.send_raw(b"\x00")  # end whatever frame the garbage left open
-                link.read_frames(0.02)
+                link.read_frames(0.005)
                 link.heartbeat()  # must be answered: the MCU still listens
         link.send_raw(b"\x00")
         link.read_frames(0.05)
@@ -214,13 +214,48 @@ def test_seeded_fuzz_never_wedges_or_resets_the_mcu(fw, tmp_path) -> None:
         info1 = link.hello()
         trace = mcu.stop()
     print(f"fuzz: {n_cases} cases, {len(trace.rx)} bytes, dropped {st1.frames_dropped - st0.frames_dropped}")
-    assert st1.pulses_us == st0.pulses_us == (1234, 1765, 1000)
+    assert st1.pulses_us == st0.pulses_us == (1234, 1765, 1000), (st0, st1)
     assert st1.frames_dropped > st0.frames_dropped + n_cases // 2
     assert st1.uptime_ms > st0.uptime_ms and st1.frames_ok > st0.frames_ok  # no reset in between
     assert info1.reset_flags == info0.reset_flags and not info1.watchdog_reset
     assert st1.watchdog_trips == 0
     tilt = trace.pulses(PINS["tilt"])
     assert np.all(np.abs(widths_us(tilt[-20:]) - 1234) <= 2.0)
+
+
+def test_avr_hardware_watchdog_resets_a_stalled_mcu_into_the_safe_pose(tmp_path) -> None:
+    """Test build only: message 0x7E stalls the main loop; the AVR watchdog (120 ms) must reset
+    the MCU, which boots into the configured safe pose (kept across the reset) and talks again."""
+    with SimMcu(tmp_path, test_hooks=True) as mcu, ServoLink(mcu.pty) as link:
+        assert not link.hello().watchdog_reset
+        link.set_safe_pose((1600, 1400, 2000))
+        link.set_pulses((1100, 1900, 1000))
+        link.read_frames(0.1)
+        from firmware_bridge.protocol import crc16_ccitt_false
+
+        body = bytes((1, 0x7E, 42))
+        link.send_raw(cobs_encode(body + crc16_ccitt_false(body).to_bytes(2, "big")) + b"\x00")
+        link.read_frames(0.3)
+        info = link.hello()
+        st = link.status()
+        trace = mcu.stop()
+    assert info.watchdog_reset
+    assert st.pulses_us == (1600, 1400, 2000) and st.safe_pose
+    stall, start = None, 0  # cycle at which the stall frame's delimiter reached the UART
+    for i, (cyc, b) in enumerate(trace.rx):
+        if b == 0:
+            frame = bytes(x for _, x in trace.rx[start:i])
+            start = i + 1
+            if frame and cobs_decode(frame)[1:2] == b"\x7e":
+                stall = cyc
+                break
+    assert stall is not None
+    reboot = trace.first_rise(PINS["safe"], after=stall)
+    reset_ms = (reboot - stall) / CYCLES_PER_US / 1000
+    print(f"AVR watchdog reset {reset_ms:.1f} ms after the stall")
+    assert 100.0 <= reset_ms <= 200.0
+    tilt = trace.pulses(PINS["tilt"])
+    assert np.all(np.abs(widths_us(tilt[tilt[:, 0] > reboot + 30000 * CYCLES_PER_US]) - 1600) <= 2.0)
 
 
 def test_unpatched_simavr_mode14_ignores_ocr_writes(fw, tmp_path) -> None:

@@ -1,0 +1,110 @@
+"""`flatuav servo` end to end against the firmware in simavr, and its one-line input errors."""
+
+from __future__ import annotations
+
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from firmware_sim import PINS, SimMcu, build, widths_us  # noqa: E402
+
+from firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E402
+from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
+from flatuav.cli import main  # noqa: E402
+from planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def fw():
+    return build()
+
+
+def _plan_file(tmp_path: Path, duration_s: float = 1.0) -> Path:
+    t = np.arange(0.0, duration_s + 1e-9, 0.02)
+    samples = {c: np.zeros_like(t) for c in REQUIRED_COLUMNS}
+    samples["t"] = t
+    samples["arm_angle"] = 0.8 * np.sin(2 * np.pi * t / duration_s)
+    samples["arm_rate"] = np.gradient(samples["arm_angle"], t)
+    samples["gripper"] = (t >= duration_s / 2).astype(float)
+    return save_plan(Plan(samples=samples), tmp_path / "PLAN.json")
+
+
+def test_servo_streams_a_plan_and_reports(fw, tmp_path, capsys) -> None:
+    plan_path = _plan_file(tmp_path)
+    from planning.plan_io import load_plan
+
+    expected = servo_schedule(load_plan(plan_path), load_calibration(None)).pulses_us
+    with SimMcu(tmp_path) as mcu:
+        code = main(["servo", str(plan_path), "--port", mcu.pty])
+        trace = mcu.stop()
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "late (skipped)" in out and "MCU underruns (held)" in out
+    tilt = widths_us(trace.pulses(PINS["tilt"]))
+    n = len(expected)
+    hits = [k for k in range(len(tilt) - n + 1) if np.all(np.abs(tilt[k : k + n] - expected[:, 0]) <= 2)]
+    assert hits, "the plan's tilt pulses appear on OC1A"
+
+
+def test_servo_streams_a_schedule_csv(fw, tmp_path, capsys) -> None:
+    from planning.plan_io import load_plan
+
+    sched = servo_schedule(load_plan(_plan_file(tmp_path, 0.4)), None)
+    csv_path = write_schedule_csv(sched, tmp_path / "s.csv")
+    with SimMcu(tmp_path) as mcu:
+        code = main(["servo", str(csv_path), "--port", mcu.pty, "--status"])
+        mcu.stop()
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "schedule done" in out
+
+
+def test_servo_set_holds_then_safe_pose(fw, tmp_path, capsys) -> None:
+    with SimMcu(tmp_path) as mcu:
+        code = main(["servo", "--set", "1200,1800,1000", "--port", mcu.pty, "--hold", "0.3"])
+        with ServoLink(mcu.pty) as link:
+            link.read_frames(0.4)  # silent: the watchdog trips 250 ms after the CLI's last frame
+            st = link.status()
+        trace = mcu.stop()
+    assert code == 0
+    assert "holding 1200, 1800, 1000 us" in capsys.readouterr().out
+    tilt = trace.pulses(PINS["tilt"])
+    w = widths_us(tilt)
+    assert np.sum(np.abs(w - 1200) <= 2) >= 15  # held through --hold 0.3 s
+    safe = load_calibration(None).safe_pose_us
+    assert st.safe_pose and st.pulses_us == safe and st.watchdog_trips == 1
+
+
+def test_link_lost_mid_stream_is_a_clear_error(fw, tmp_path) -> None:
+    with SimMcu(tmp_path) as mcu:
+        link = ServoLink(mcu.pty)
+        link.hello()
+        killer = threading.Timer(0.4, mcu.stop)
+        killer.start()
+        try:
+            with pytest.raises(LinkError, match="link lost|no reply"):
+                link.stream_schedule([(1500, 1500, 1000)] * 200)
+        finally:
+            killer.join()
+            link.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["servo", "--set", "1500,1500,1000", "--port", "/dev/ttyNOSUCH0"], "cannot open (No such file or directory)"),
+        (["servo", "--set", "1500,1500,2600", "--port", "/dev/ttyNOSUCH0"], "gripper 2600.0 us outside [500, 2500]"),
+        (["servo", "--set", "1500,abc", "--port", "/dev/ttyNOSUCH0"], "expected three pulse widths"),
+        (["servo", "--set", "1500,1500", "--port", "/dev/ttyNOSUCH0"], "need 3 pulse widths"),
+        (["servo", "--port", "/dev/ttyNOSUCH0"], "give either"),
+        (["servo", "nothere.json", "--port", "/dev/ttyNOSUCH0"], "no such plan file"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args, fragment, capsys) -> None:
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
