@@ -11,14 +11,18 @@ from __future__ import annotations
 import csv
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
+from rich.text import Text
 
-from planning.certify import violations
-from planning.plan_io import Plan, save_plan
+from flatuav.errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from planning.plan_io import Plan
 
 STAGES = ("geometry", "timing", "sampling", "certification", "flatness")
 
@@ -70,6 +74,19 @@ def plan_command(
     ),
 ) -> None:
     """Plan a grasp manoeuvre: B-spline path, time-optimal timing, certified bounds, PLAN.json."""
+    try:
+        _plan(spec, output, csv_path, plot)
+    except InputError as exc:
+        # Printed here as plain text: flatuav.cli renders the message as rich markup, which eats
+        # the "[table]" of "[task].grip ..." (reported to the lead); exit code 2 as there.
+        err = Console(stderr=True, highlight=False, soft_wrap=True)
+        err.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+        raise SystemExit(exc.exit_code) from None
+
+
+def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) -> None:
+    from planning.certify import violations
+    from planning.plan_io import save_plan
     from planning.planner import plan_file
 
     console = Console(highlight=False, width=max(shutil.get_terminal_size((120, 40)).columns, 110))

@@ -1,0 +1,187 @@
+"""``flatuav plan``: PLAN.json/CSV/PNG outputs of the paper example, and bad inputs -> exit 2."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatuav.cli import main
+from planning.plan_io import FLATNESS_COLUMNS, REQUIRED_COLUMNS, load_plan
+
+REPO = Path(__file__).resolve().parents[2]
+PAPER = REPO / "examples" / "paper_grasp.toml"
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plan")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(
+            [
+                "plan",
+                str(PAPER),
+                "-o",
+                str(out / "plan.json"),
+                "--csv",
+                str(out / "plan.csv"),
+                "--plot",
+                str(out / "fig"),
+            ]
+        )
+    return code, out, buf.getvalue()
+
+
+def test_plan_json_has_every_column_at_50_hz(planned) -> None:
+    code, out, _ = planned
+    assert code == 0
+    plan = load_plan(out / "plan.json")
+    assert set(REQUIRED_COLUMNS) | set(FLATNESS_COLUMNS) <= set(plan.samples)
+    assert plan.frame == "NED" and plan.rate_hz == 50.0
+    dt = np.diff(plan.samples["t"])
+    np.testing.assert_allclose(dt[:-1], 0.02, atol=1e-9)
+    assert 0 < dt[-1] <= 0.02 + 1e-9
+    start, end = plan.position_ned_m[[0, -1]]
+    np.testing.assert_allclose(start, plan.task["start"], atol=1e-6)
+    np.testing.assert_allclose(end, plan.task["end"], atol=1e-6)
+    np.testing.assert_allclose(plan.velocity_ned_m_s[[0, -1]], 0.0, atol=1e-6)  # rest to rest
+
+
+def test_gripper_closes_at_the_grip_point(planned) -> None:
+    _, out, _ = planned
+    plan = load_plan(out / "plan.json")
+    t, grip = plan.samples["t"], plan.samples["gripper"]
+    t_grip = plan.task["grip_time_s"]
+    assert set(np.unique(grip)) == {0.0, 1.0}
+    assert np.all(grip[t < t_grip - 1e-9] == 0) and np.all(grip[t >= t_grip] == 1)
+    first_closed = int(np.argmax(grip == 1))
+    pos = plan.position_ned_m[first_closed]
+    # at 50 Hz and the slow approach speed the first closed sample is within tolerance + one step
+    step = np.linalg.norm(plan.velocity_ned_m_s[first_closed]) * 0.02
+    assert np.linalg.norm(pos - plan.task["grip_point"]) <= plan.task["grip_tolerance_m"] + step
+
+
+def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
+    _, out, stdout = planned
+    plan = load_plan(out / "plan.json")
+    timing = plan.task["timing"]
+    assert (
+        timing["uniform_scaling_duration_s"]
+        > timing["duration_s"]
+        == pytest.approx(plan.duration_s)
+    )
+    assert plan.task["grip_miss_m"] <= 0.05 < plan.task["paper_grip_miss_m"]
+    assert f"{plan.duration_s:.2f} s" in stdout
+    assert f"{timing['uniform_scaling_duration_s']:.2f} s" in stdout
+    assert f"misses it by {plan.task['paper_grip_miss_m'] * 100:.1f} cm" in stdout
+    for name in (
+        "speed",
+        "climb_rate",
+        "descent_rate",
+        "accel",
+        "grip_distance",
+        "thrust_max",
+        "tilt",
+    ):
+        entry = plan.constraints[name]
+        assert {"max", "limit", "margin", "holds"} <= set(entry)
+        assert name in stdout
+    assert plan.spline["degree"] == 3 and plan.spline["paper"]["degree"] == 3
+    assert np.array(plan.spline["control_points"]).shape[1] == 5
+    assert plan.vehicle["arm_length_m"] > 0
+
+
+def test_csv_matches_the_plan(planned) -> None:
+    _, out, _ = planned
+    plan = load_plan(out / "plan.json")
+    with (out / "plan.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == list(plan.samples)
+    assert len(rows) - 1 == len(plan.samples["t"])
+    col = rows[0].index("z")
+    np.testing.assert_allclose(
+        [float(r[col]) for r in rows[1:]], plan.samples["z"], rtol=1e-8, atol=1e-8
+    )
+
+
+@pytest.mark.parametrize("name", ["plan_path.png", "plan_speed.png"])
+def test_plots_are_png_files(planned, name: str) -> None:
+    _, out, _ = planned
+    data = (out / "fig" / name).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+GOOD = PAPER.read_text()
+BAD = {
+    "malformed": GOOD.replace("[limits]", "[limits"),
+    "missing field": GOOD.replace("end = [14.0, 0.0, -10.0]\n", ""),
+    "nan": GOOD.replace("grip = [7.0, 0.0, -0.5]", "grip = [7.0, nan, -0.5]"),
+    "wrong type": GOOD.replace("accel_m_s2 = 5.0", 'accel_m_s2 = "fast"'),
+    "knots": GOOD.replace(
+        "n_control_points = 10", "n_control_points = 5\nknots = [0, 0, 0, 0, 0.7, 0.3, 1, 1, 1]"
+    ),
+    "coincident": GOOD.replace('mode = "optimize"', 'mode = "paper"')
+    .replace("n_control_points = 10\n", "")
+    .replace("[4.0, 0.0, -2.0]", "[2.0, 0.0, -5.3]"),
+    "paper misses grip": GOOD.replace('mode = "optimize"', 'mode = "paper"').replace(
+        "n_control_points = 10\n", ""
+    ),
+    "grip in clearance": GOOD
+    + '\n[[obstacles]]\nkind = "sphere"\ncenter = [7.0, 0.0, -1.2]\nradius_m = 0.4\n',
+    "arm out of range": GOOD.replace("arm_grip_deg = 0.0", "arm_grip_deg = 120.0"),
+    "arm rate above vehicle": GOOD.replace(
+        "accel_m_s2 = 5.0", "accel_m_s2 = 5.0\narm_rate_rad_s = 10.0"
+    ),
+}
+EXPECT = {
+    "malformed": "malformed TOML",
+    "missing field": "[task].end is missing",
+    "nan": "[task].grip[1] must be finite",
+    "wrong type": "[limits].accel_m_s2 must be a number",
+    "knots": "[path].knots: knots must be non-decreasing",
+    "coincident": "coincides with",
+    "paper misses grip": "from the fixed path of mode 'paper'",
+    "grip in clearance": "[task].grip is",
+    "arm out of range": "[profile].arm_grip_deg = 120",
+    "arm rate above vehicle": "[limits].arm_rate_rad_s = 10 exceeds",
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys, case: str) -> None:
+    spec = tmp_path / "task.toml"
+    spec.write_text(BAD[case])
+    code = main(["plan", str(spec), "-o", str(tmp_path / "plan.json")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert EXPECT[case] in err and str(spec) in err
+    assert not (tmp_path / "plan.json").exists()
+
+
+@pytest.mark.parametrize("target", ["missing.toml", "."])
+def test_missing_or_directory_spec(tmp_path: Path, capsys, target: str) -> None:
+    code = main(["plan", str(tmp_path / target), "-o", str(tmp_path / "p.json")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_console_script_reports_bad_input_in_one_line(tmp_path: Path) -> None:
+    spec = tmp_path / "bad.toml"
+    spec.write_text(BAD["nan"])
+    exe = Path(sys.executable).with_name("flatuav")
+    proc = subprocess.run(
+        [str(exe), "plan", str(spec), "-o", str(tmp_path / "p.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
