@@ -96,6 +96,8 @@ def test_committed_header_is_generated() -> None:
     assert committed == protocol_gen.generate_header(), (
         "firmware_bridge/firmware/protocol_gen.h is stale: run python -m firmware_bridge.protocol_gen"
     )
+    doc = protocol_gen.DOC_PATH.read_text()
+    assert doc == protocol_gen.render_doc(doc), "PROTOCOL.md's tables are stale: run protocol_gen"
     assert protocol_gen.main(["--check"]) == 0
 
 
