@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flatuav.errors import InputError
+from planning.topp_kernel import fast_evaluator
 
 if TYPE_CHECKING:
     from planning.timing import Timing
@@ -28,10 +29,8 @@ def flat_output_derivatives(path: Any, timing: Timing, t: np.ndarray) -> dict[st
     t = np.atleast_1d(np.asarray(t, dtype=float))
     u = timing.u(t)
     ud, udd, uddd = timing.u_dot(t), timing.u_ddot(t), timing.u_dddot(t)
-    q0 = np.asarray(path.evaluate(u, 0))
-    q1 = np.asarray(path.evaluate(u, 1))
-    q2 = np.asarray(path.evaluate(u, 2))
-    q3 = np.asarray(path.evaluate(u, 3))
+    evaluate = fast_evaluator(path)
+    q0, q1, q2, q3 = (evaluate(u, k) for k in range(4))
     c1, c2, c3 = ud[:, None], udd[:, None], uddd[:, None]
     return {
         "u": u,

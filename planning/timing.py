@@ -15,8 +15,12 @@ discriminant gives the acceleration limit curve ``x <= A |q'| / |q' x q''|``. A 
 rest at the end and a forward pass from rest at the start, each step keeping ``s`` admissible at
 both ends of the step (toppra's "interpolation" discretisation, in closed form), give the
 profile; ``u_ddot`` is constant on each grid segment (``x`` linear in ``u``). The profile is then
-checked on 4 sub-points per segment and, if the discretisation overshoots a bound, the internal
-bound is tightened by the overshoot and the passes rerun (at most 4 times).
+checked at both nodes and 3 interior points of every segment; where the discretisation overshoots
+a bound (the profile clipped to a sharp dip of the limit curve, curvature between nodes) the limit
+curve is lowered at that segment's nodes by the overshoot and the passes rerun (local repair, at
+most ``max_refinements`` rounds); whatever remains is removed exactly by scaling ``x`` by one
+factor ``k < 1`` (speeds scale by ``sqrt(k)``, accelerations by ``k``). The internal bounds are
+``1 - 3e-5`` of the limits so that the 1 kHz certification sees no rounding-level overshoot.
 
 With ``jerk_m_s3`` set the bang-bang profile (whose acceleration jumps) is smoothed: ``x(u)`` is
 replaced by a least-squares cubic B-spline fit (C2, so ``u_dddot`` is finite and continuous) and
@@ -41,10 +45,12 @@ from flatuav.errors import InputError
 from planning.limits import Limits
 from planning.sampling import flat_output_derivatives, sample_columns, sample_times
 from planning.topp_kernel import (
+    SUB_FRACTIONS,
     _accel_limit_curve,
-    _overshoot,
     _passes,
     _velocity_limit_curve,
+    fast_evaluator,
+    segment_ratios,
 )
 
 __all__ = [
@@ -59,7 +65,7 @@ __all__ = [
 ]
 
 DEFAULT_GRID_POINTS = 1000
-SAFETY = 1e-5
+SAFETY = 3e-5
 
 
 class FlatPath(Protocol):
@@ -142,12 +148,34 @@ def _check_path(path: FlatPath, name: str = "path") -> tuple[float, float]:
     return u0, u1
 
 
+def _grid(path: FlatPath, u0: float, u1: float, n_grid: int) -> np.ndarray:
+    """``n_grid`` uniform points plus the path's interior knots (if it has ``knots``).
+
+    At a knot of a cubic B-spline the third derivative jumps and the acceleration along the path
+    has a kink; putting the knot on the grid makes the bounds hold exactly there.
+    """
+    u = np.linspace(u0, u1, n_grid)
+    knots = getattr(path, "knots", None)
+    if knots is None:
+        return u
+    k = np.asarray(knots, dtype=float)
+    k = k[(k > u0) & (k < u1)]
+    if k.size == 0:
+        return u
+    u = np.union1d(u, k)
+    # drop grid points closer than 1e-3 of a step to a knot (keep the knot)
+    step = (u1 - u0) / (n_grid - 1)
+    near = np.min(np.abs(u[:, None] - k[None, :]), axis=1)
+    keep = (near == 0) | (near > 1e-3 * step)
+    return u[keep]
+
+
 def time_optimal(
     path: FlatPath,
     limits: Limits,
     n_grid: int = DEFAULT_GRID_POINTS,
     *,
-    max_refinements: int = 4,
+    max_refinements: int = 8,
 ) -> Timing:
     """Minimum-time rest-to-rest timing of ``path`` under ``limits`` (TOPP, see module docstring).
 
@@ -160,7 +188,8 @@ def time_optimal(
     n_grid:
         Number of grid points in ``u`` (uniform).
     max_refinements:
-        How often the internal bounds may be tightened after a sub-grid overshoot.
+        How many rounds of local repair (lowering the limit curve at the nodes of segments whose
+        check at 5 points overshoots) before the exact global fall-back ``x -> k x``.
 
     Returns
     -------
@@ -175,9 +204,11 @@ def time_optimal(
     if n_grid < 3:
         raise InputError(f"time_optimal: n_grid must be >= 3, got {n_grid}")
     u0, u1 = _check_path(path)
-    u = np.linspace(u0, u1, int(n_grid))
-    qd = np.asarray(path.evaluate(u, 1), dtype=float)
-    qdd = np.asarray(path.evaluate(u, 2), dtype=float)
+    u = _grid(path, u0, u1, int(n_grid))
+    evaluate = fast_evaluator(path)
+    u_sub = (u[:-1, None] + np.diff(u)[:, None] * SUB_FRACTIONS).ravel()
+    qd, qd_sub = np.split(evaluate(np.r_[u, u_sub], 1), [len(u)])
+    qdd, qdd_sub = np.split(evaluate(np.r_[u, u_sub], 2), [len(u)])
     if not (np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))):
         raise InputError("path: derivatives are not finite")
     p1 = np.ascontiguousarray(qd[:, :3])
@@ -188,36 +219,43 @@ def time_optimal(
             limits.ay_max_m_s2 if limits.ay_max_m_s2 is not None else 1e301,
         ]
     )
-    # internal bounds start a hair (1e-5) inside the limits so that the 1 kHz certification, which
-    # samples other points than the sub-grid check below, sees no rounding-level overshoot
-    vel_scale, acc_scale = 1.0 - SAFETY, 1.0 - SAFETY
-    refinements = 0
+    # internal bounds start a hair (3e-5) inside the limits so that the 1 kHz certification, which
+    # samples other points than the segment check below, sees no rounding-level overshoot
+    scale = 1.0 - SAFETY
+    acc = limits.accel_m_s2 * scale
+    axis_acc = np.where(axis_acc_true < 1e300, axis_acc_true * scale, 1e301)
+    mvc = np.minimum(
+        _velocity_limit_curve(qd, limits, scale), _accel_limit_curve(p1, p2, acc, axis_acc)
+    )
+    mvc = np.minimum(mvc, 1e30)
+    target, accept = 1.0 - 0.5 * SAFETY, 1.0 - 0.25 * SAFETY
+    repairs = 0
     while True:
-        acc = limits.accel_m_s2 * acc_scale
-        axis_acc = np.where(axis_acc_true < 1e300, axis_acc_true * acc_scale, 1e301)
-        mvc = np.minimum(
-            _velocity_limit_curve(qd, limits, vel_scale), _accel_limit_curve(p1, p2, acc, axis_acc)
-        )
-        mvc = np.minimum(mvc, 1e30)
         x = _passes(u, mvc, p1, p2, acc, axis_acc, 0.0, 0.0)
-        r_vel, r_acc = _overshoot(path, u, x, limits)
-        target = 1.0 - 0.5 * SAFETY
-        ok = 1.0 - 0.25 * SAFETY
-        if (r_vel <= ok and r_acc <= ok) or refinements >= max_refinements:
+        r_vel, r_acc = segment_ratios(u, x, limits, qd, qdd, qd_sub, qdd_sub)
+        factor = np.minimum(
+            np.where(r_acc > accept, target / np.maximum(r_acc, 1e-300), 1.0),
+            np.where(r_vel > accept, (target / np.maximum(r_vel, 1e-300)) ** 2, 1.0),
+        )
+        bad = np.flatnonzero(factor < 1.0)
+        if bad.size == 0 or repairs >= max_refinements:
             break
-        refinements += 1
-        if r_vel > target:
-            vel_scale *= target / r_vel
-        if r_acc > target:
-            acc_scale *= target / r_acc
+        # local repair: lower the limit curve at both nodes of each offending segment
+        repairs += 1
+        mvc[bad] = np.minimum(mvc[bad], x[bad] * factor[bad])
+        mvc[bad + 1] = np.minimum(mvc[bad + 1], x[bad + 1] * factor[bad])
+    global_factor = float(factor.min())
+    if global_factor < 1.0:
+        # last resort, exact: x -> k x scales every speed by sqrt(k) and acceleration by k
+        x = x * global_factor
+        r_vel, r_acc = segment_ratios(u, x, limits, qd, qdd, qd_sub, qdd_sub)
     timing = _timing_from_profile(u, x, "topp")
     timing.info.update(
         n_grid=int(n_grid),
-        refinements=refinements,
-        velocity_scale=vel_scale,
-        accel_scale=acc_scale,
-        subgrid_ratio_velocity=r_vel,
-        subgrid_ratio_accel=r_acc,
+        local_repairs=repairs,
+        global_factor=global_factor,
+        segment_ratio_velocity=float(r_vel.max()),
+        segment_ratio_accel=float(r_acc.max()),
     )
     if limits.jerk_m_s3 is not None:
         return _smoothed_for_jerk(path, timing, limits)
@@ -299,8 +337,36 @@ def _hermite_timing(u: np.ndarray, fit: BSpline) -> Timing:
     t = np.concatenate([[0.0], np.cumsum(dt)])
     sdd = 0.5 * fit.derivative(1)(u)
     sddd = 0.5 * fit.derivative(2)(u) * sd
-    poly = BPoly.from_derivatives(t, np.column_stack([u, sd, sdd, sddd]), orders=7)
+    poly = _hermite7(t, u, sd, sdd, sddd)
     return Timing(float(t[-1]), u, sd, t, "topp-smoothed", poly, {})
+
+
+def _hermite7(
+    t: np.ndarray, y: np.ndarray, d1: np.ndarray, d2: np.ndarray, d3: np.ndarray
+) -> BPoly:
+    """Degree-7 Hermite interpolant (value and 3 derivatives at every node), Bernstein form.
+
+    On ``[t_i, t_i + h]`` the Bernstein coefficients follow from ``B^(k)(0)`` and ``B^(k)(h)``
+    (the vectorised equivalent of ``BPoly.from_derivatives(..., orders=7)``).
+    """
+    h = np.diff(t)
+    y0, y1 = y[:-1], y[1:]
+    a1, b1 = d1[:-1] * h, d1[1:] * h
+    a2, b2 = d2[:-1] * h**2, d2[1:] * h**2
+    a3, b3 = d3[:-1] * h**3, d3[1:] * h**3
+    c = np.vstack(
+        [
+            y0,
+            y0 + a1 / 7,
+            y0 + 2 * a1 / 7 + a2 / 42,
+            y0 + 3 * a1 / 7 + a2 / 14 + a3 / 210,
+            y1 - 3 * b1 / 7 + b2 / 14 - b3 / 210,
+            y1 - 2 * b1 / 7 + b2 / 42,
+            y1 - b1 / 7,
+            y1,
+        ]
+    )
+    return BPoly(c, t)
 
 
 def _scaled(timing: Timing, factor: float) -> Timing:
@@ -327,8 +393,18 @@ def _scaled(timing: Timing, factor: float) -> Timing:
 def _slowdown_factor(
     path: FlatPath, timing: Timing, limits: Limits, rate_hz: float = 2000.0
 ) -> float:
-    """Smallest ``k >= 1`` making every bound hold on a dense grid once time is stretched by k."""
+    """Smallest ``k >= 1`` making every bound hold on a dense grid once time is stretched by k.
+
+    The grid is ``rate_hz`` plus both sides of every knot of the path (where a cubic's jerk
+    jumps, so its extreme one-sided values are sampled); ``k`` carries a 1e-4 margin.
+    """
     t = np.linspace(0.0, timing.duration_s, max(int(timing.duration_s * rate_hz), 200) + 1)
+    knots = np.asarray(getattr(path, "knots", []), dtype=float)
+    if knots.size:
+        u_t = timing.u(t)
+        t_knots = np.interp(knots[(knots > u_t[0]) & (knots < u_t[-1])], u_t, t)
+        eps = 1e-7 * timing.duration_s
+        t = np.sort(np.clip(np.r_[t, t_knots - eps, t_knots + eps], 0.0, timing.duration_s))
     d = flat_output_derivatives(path, timing, t)
     v, a, j = d["velocity"], d["acceleration"], d["jerk"]
     ratios = [
@@ -351,7 +427,7 @@ def _slowdown_factor(
     k = max(1.0, max(ratios), math.sqrt(max(acc_ratios)))
     if limits.jerk_m_s3 is not None:
         k = max(k, (np.linalg.norm(j[:, :3], axis=1).max() / limits.jerk_m_s3) ** (1.0 / 3.0))
-    return float(k * (1.0 + 1e-6)) if k > 1.0 else 1.0
+    return float(k * (1.0 + 1e-4)) if k > 1.0 else 1.0
 
 
 def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> Timing:

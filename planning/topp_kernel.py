@@ -240,21 +240,66 @@ def _interval_vec(a: np.ndarray, b: np.ndarray, lim: float) -> tuple[np.ndarray,
     return lo, hi
 
 
-def _overshoot(path: Any, u: np.ndarray, x: np.ndarray, limits: Limits) -> tuple[float, float]:
-    """Worst ratio (value / bound) of the velocity-type and acceleration bounds between nodes."""
-    frac = np.array([0.25, 0.5, 0.75, 1.0])
+SUB_FRACTIONS = np.array([0.25, 0.5, 0.75])
+
+
+def fast_evaluator(path: Any):
+    """``evaluate(u, k)`` for ``path``: scipy's compiled B-spline when the path is a B-spline
+    (``degree``, ``knots``, ``control_points``; the same curve to 1e-12), else ``path.evaluate``."""
+    try:
+        from scipy.interpolate import BSpline
+
+        spline = BSpline(
+            np.asarray(path.knots, float), np.asarray(path.control_points, float), int(path.degree)
+        )
+    except (AttributeError, TypeError, ValueError):
+        return lambda u, k: np.asarray(path.evaluate(u, k), dtype=float)
+    u0, u1 = (float(v) for v in path.domain)
+
+    def evaluate(u: np.ndarray, k: int) -> np.ndarray:
+        uu = np.clip(np.asarray(u, dtype=float), u0, u1)
+        return spline(uu, k) if k > 0 else spline(uu)
+
+    return evaluate
+
+
+def segment_ratios(
+    u: np.ndarray,
+    x: np.ndarray,
+    limits: Limits,
+    qd_nodes: np.ndarray,
+    qdd_nodes: np.ndarray,
+    qd_sub: np.ndarray,
+    qdd_sub: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Worst (value / bound) per grid segment, for the velocity-type and the acceleration bounds.
+
+    Checked at both nodes and the 3 interior points :data:`SUB_FRACTIONS` of every segment
+    (path derivatives there given as ``(n_seg * 3, dim)``), with ``u_ddot`` constant and ``x``
+    linear in ``u`` on the segment (the profile the passes produce).
+    """
     du = np.diff(u)
     sdd = np.diff(x) / (2.0 * du)
-    uu = (u[:-1, None] + du[:, None] * frac).ravel()
-    xx = np.maximum((x[:-1, None] + (2.0 * du * sdd)[:, None] * frac).ravel(), 0.0)
-    ss = np.repeat(sdd, len(frac))
-    qd = path.evaluate(uu, 1)
-    qdd = path.evaluate(uu, 2)
+    n_seg = len(du)
+    dim = qd_nodes.shape[1]
+    qd = np.empty((n_seg, 5, dim))
+    qdd = np.empty_like(qd)
+    qd[:, 1:4] = qd_sub.reshape(n_seg, 3, dim)
+    qdd[:, 1:4] = qdd_sub.reshape(n_seg, 3, dim)
+    qd[:, 0], qd[:, 4] = qd_nodes[:-1], qd_nodes[1:]
+    qdd[:, 0], qdd[:, 4] = qdd_nodes[:-1], qdd_nodes[1:]
+    allfrac = np.r_[0.0, SUB_FRACTIONS, 1.0]
+    xx = np.maximum(x[:-1, None] + (2.0 * du * sdd)[:, None] * allfrac, 0.0)
+    qd = qd.reshape(n_seg * 5, dim)
+    qdd = qdd.reshape(n_seg * 5, dim)
+    xx = xx.ravel()
+    ss = np.repeat(sdd, 5)
     with np.errstate(divide="ignore", invalid="ignore"):
-        vel_ratio = np.sqrt(xx / _velocity_limit_curve(qd, limits))
+        ratio_v = np.sqrt(xx / _velocity_limit_curve(qd, limits))
+    ratio_v = np.where(np.isfinite(ratio_v), ratio_v, 0.0)
     accel = qd[:, :3] * ss[:, None] + qdd[:, :3] * xx[:, None]
-    ratio_a = np.linalg.norm(accel, axis=1) / limits.accel_m_s2
+    ratio_a = np.sqrt(np.einsum("ij,ij->i", accel, accel)) / limits.accel_m_s2
     for k, lim in ((0, limits.ax_max_m_s2), (1, limits.ay_max_m_s2)):
         if lim is not None:
             ratio_a = np.maximum(ratio_a, np.abs(accel[:, k]) / lim)
-    return float(np.nanmax(vel_ratio)), float(np.max(ratio_a))
+    return ratio_v.reshape(n_seg, 5).max(axis=1), ratio_a.reshape(n_seg, 5).max(axis=1)

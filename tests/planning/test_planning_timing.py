@@ -72,7 +72,7 @@ def test_topp_on_a_straight_line_equals_the_bang_bang_time(
     path = line_path(np.array(direction, float), length, stations)
     timing = time_optimal(path, limits, n_grid=1500)
     expected = bang_bang_time(length, v_bound, 5.0)
-    # optimal up to the grid and the 1e-5 inner safety margin; never faster than the optimum
+    # optimal up to the grid and the 3e-5 inner safety margin; never faster than the optimum
     assert expected * (1 - 1e-6) <= timing.duration_s <= expected * 1.003
 
 
