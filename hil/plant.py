@@ -134,6 +134,14 @@ def integrate_scipy(state0: np.ndarray, force_cmd: np.ndarray, arm_torque: float
     return sol.y[:, -1]
 
 
+def _rk4_numpy(deriv, x: np.ndarray, force: np.ndarray, torque: float, dt: float, mp) -> np.ndarray:
+    k1 = deriv(x, force, torque, mp)
+    k2 = deriv(x + 0.5 * dt * k1, force, torque, mp)
+    k3 = deriv(x + 0.5 * dt * k2, force, torque, mp)
+    k4 = deriv(x + dt * k3, force, torque, mp)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 class Plant:
     """The open-loop plant for the HIL bridge: set rotor forces + arm torque, step, read state.
 
@@ -146,14 +154,20 @@ class Plant:
         Fixed RK4 step rate (default 1 kHz).
     integrator : {"rk4", "scipy"}
         ``"scipy"`` uses adaptive ``solve_ivp`` on the reference model (slow; for checking).
+    model : {"full", "simplified"}
+        ``"full"``: eq. 1 (compiled); ``"simplified"``: the paper's small-angle eqs. 5-7
+        (:mod:`hil.model_simplified`, numpy RK4, slow; for comparison near hover).
     """
 
     def __init__(self, vehicle: VehicleParams | None = None, physics_rate_hz: float = 1000.0,
-                 integrator: str = "rk4") -> None:
+                 integrator: str = "rk4", model: str = "full") -> None:
         if physics_rate_hz <= 0 or not math.isfinite(physics_rate_hz):
             raise InputError(f"physics_rate_hz must be a positive number, got {physics_rate_hz}")
         if integrator not in ("rk4", "scipy"):
             raise InputError(f"integrator must be 'rk4' or 'scipy', got {integrator!r}")
+        if model not in ("full", "simplified"):
+            raise InputError(f"model must be 'full' or 'simplified', got {model!r}")
+        self.model_kind = model
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
         self.model = ref.ModelParams.from_vehicle(self.vehicle)
         self.prm = self.model.as_array()
@@ -191,7 +205,12 @@ class Plant:
         self.arm_torque = float(arm_torque_n_m)
         self.disturbance = np.zeros(7) if disturbance is None else np.asarray(disturbance, float)
         n = max(1, int(round(duration_s / self.dt)))
-        if self.integrator == "scipy":
+        if self.model_kind == "simplified":
+            from hil.model_simplified import simplified_state_derivative
+
+            for _ in range(n):
+                self.x = _rk4_numpy(simplified_state_derivative, self.x, force, self.arm_torque, self.dt, self.model)
+        elif self.integrator == "scipy":
             if np.any(self.disturbance):
                 raise InputError("the scipy integrator does not take a disturbance")
             self.x = integrate_scipy(self.x, force, self.arm_torque, n * self.dt, self.model)

@@ -202,3 +202,45 @@ def test_generated_module_is_up_to_date():
     from hil import model_codegen
 
     assert model_codegen.generate() == model_codegen.OUT_PATH.read_text()
+
+
+def full_generalized_accelerations(state, u_inputs, torque, mp):
+    pdot = ref.pseudo_acceleration(state[0:7], state[7:14], u_inputs, torque, mp)
+    rot = ref.rotation_body_to_ned(*state[0:3])
+    acc = rot @ (pdot[3:6] + np.cross(state[7:10], state[10:13]))
+    return np.concatenate([pdot[0:3], acc, [pdot[6]]])
+
+
+# Iy != Iz so that the printed "I_x I_y" of A5 would be caught
+MP_ASYM = ref.ModelParams(**{**MP.__dict__, "Iy": 0.021, "Iz": 0.031})
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_simplified_eq6_agrees_with_full_model_near_hover(seed):
+    from hil.model_simplified import simplified_accelerations_ned
+
+    rng = np.random.default_rng(seed)
+    hover = MP_ASYM.total_mass * MP_ASYM.g
+    for _ in range(20):
+        state = ref.hover_state(MP_ASYM, yaw_rad=float(rng.uniform(-3, 3)))
+        state[0:2] = rng.uniform(-0.02, 0.02, 2)
+        state[6] = rng.uniform(-1.0, 1.0)
+        state[7:14] = rng.uniform(-0.02, 0.02, 7)
+        u = np.array([hover * rng.uniform(0.95, 1.05), *rng.uniform(-0.3, 0.3, 2), rng.uniform(-0.05, 0.05)])
+        torque = float(rng.uniform(-0.1, 0.1))
+        full = full_generalized_accelerations(state, u, torque, MP_ASYM)
+        simple = simplified_accelerations_ned(state, u, torque, MP_ASYM)
+        assert np.allclose(simple, full, rtol=0.02, atol=0.03), (full, simple)
+
+
+def test_simplified_plant_tracks_full_plant_for_a_short_hover_manoeuvre():
+    full, simple = Plant(), Plant(model="simplified")
+    for plant in (full, simple):
+        plant.reset((0, 0, -5), arm_angle_rad=0.2)
+    hover = MP.total_mass * MP.g / 4
+    cmd = [hover + 0.02, hover, hover - 0.02, hover]
+    a = full.step(cmd, 0.01, 0.3)
+    b = simple.step(cmd, 0.01, 0.3)
+    assert np.allclose(a.position_ned_m, b.position_ned_m, atol=2e-3)
+    assert np.allclose(a.euler_rad, b.euler_rad, atol=2e-3)
+    assert abs(a.euler_rad[1]) > 0.005  # something happened
