@@ -311,7 +311,12 @@ class McapFlightLog(FlightLog):
         renames = json.loads(data.channel.metadata.get("px4.renamed_fields", "{}"))
         if parsed is not None and parsed.dtype is not None and size == parsed.dtype.itemsize:
             array = np.ascontiguousarray(payloads).view(parsed.dtype).reshape(-1)[order]
-            columns = {renames.get(n, n): array[n] for n in parsed.flat_names}
+            columns = {}
+            for name in parsed.flat_names:
+                values = array[name]
+                if values.dtype.kind == "b":  # raw bytes (ULog bools may be e.g. 0x99)
+                    values = values.view(np.uint8) != 0
+                columns[renames.get(name, name)] = values
         elif parsed is not None:
             objects = self._decoded_objects(data.channel.topic)
             columns = {renames.get(n, n): v[order] for n, v in flatten_messages(objects).items()}

@@ -350,7 +350,7 @@ class LogWriter:
 
     # -- chunks ------------------------------------------------------------------------------
     def flush(self) -> None:
-        """Write every queued message as time-sorted chunks and flush the stream."""
+        """Write every queued message as chunks (one channel each, time-sorted) and flush."""
         if not self._pending:
             self._stream.flush()
             return
@@ -363,19 +363,24 @@ class LogWriter:
         times = np.concatenate([p.log_times for p in pending])
         channels = np.concatenate([np.full(len(p.starts), p.channel_id, dtype=np.uint16)
                                    for p in pending])
-        order = np.argsort(times, kind="stable")
+        # one channel per chunk (time-sorted inside), so a reader of one topic decompresses
+        # only that topic's chunks; chunks of a flush window cover the same time span
+        order = np.lexsort((times, channels))
         sizes = (ends - starts)[order]
+        sorted_channels = channels[order]
+        group_bounds = np.flatnonzero(np.diff(sorted_channels)) + 1
         cumulative = np.cumsum(sizes)
-        chunk_end = 0
-        total = len(order)
-        while chunk_end < total:
-            chunk_start = chunk_end
-            limit = (cumulative[chunk_start - 1] if chunk_start else 0) + self._chunk_size
-            chunk_end = max(int(np.searchsorted(cumulative, limit, side="right")), chunk_start + 1)
-            chunk_end = min(chunk_end, total)
-            picked = order[chunk_start:chunk_end]
-            self._write_chunk(flat, starts[picked], sizes[chunk_start:chunk_end], times[picked],
-                              channels[picked])
+        for group_start, group_end in zip(np.r_[0, group_bounds], np.r_[group_bounds, len(order)],
+                                          strict=True):
+            chunk_end = int(group_start)
+            while chunk_end < group_end:
+                chunk_start = chunk_end
+                limit = (cumulative[chunk_start - 1] if chunk_start else 0) + self._chunk_size
+                chunk_end = int(np.searchsorted(cumulative, limit, side="right"))
+                chunk_end = min(max(chunk_end, chunk_start + 1), int(group_end))
+                picked = order[chunk_start:chunk_end]
+                self._write_chunk(flat, starts[picked], sizes[chunk_start:chunk_end],
+                                  times[picked], channels[picked])
         self._stream.flush()
 
     def _write_chunk(self, flat: np.ndarray, starts: np.ndarray, sizes: np.ndarray,

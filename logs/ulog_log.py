@@ -36,11 +36,13 @@ class UlogFlightLog(FlightLog):
         log = cls(path=Path(path), format="ulog", topics=topics)
         log.ulog_file = ulog_file
         log.parameters = dict(ulog.initial_parameters)
-        log.parameter_changes = pd.DataFrame({
-            "time_s": np.array([c[0] for c in ulog.changed_parameters], dtype=float) / 1e6,
-            "name": [c[1] for c in ulog.changed_parameters],
-            "value": [c[2] for c in ulog.changed_parameters]})
-        log.messages = ulog_messages_frame(ulog)
+        if ulog.changed_parameters:
+            log.parameter_changes = pd.DataFrame({
+                "time_s": np.array([c[0] for c in ulog.changed_parameters], dtype=float) / 1e6,
+                "name": [c[1] for c in ulog.changed_parameters],
+                "value": [c[2] for c in ulog.changed_parameters]})
+        if ulog.logged_messages or ulog.logged_messages_tagged:
+            log.messages = ulog_messages_frame(ulog)
         log.info = dict(ulog.msg_info_dict)
         log.info["_start_timestamp_us"] = ulog.start_timestamp
         log.info["_duration_s"] = (max(last) - min(first)) / 1e6 if first else 0.0
