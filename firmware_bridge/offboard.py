@@ -51,13 +51,18 @@ class OffboardStream:
 
 
 def offboard_stream(plan: Plan, rate_hz: float = OFFBOARD_RATE_HZ) -> OffboardStream:
-    """Resample the plan at ``rate_hz`` (linear interpolation; yaw unwrapped first)."""
+    """Resample the plan at ``rate_hz`` (linear interpolation; yaw unwrapped first).
+
+    The last setpoint is the plan's last sample, one shorter step after the grid when the plan's
+    duration is not a multiple of the period."""
     if not rate_hz > 0:
         raise InputError(f"offboard rate must be > 0 Hz, got {rate_hz}")
     s = plan.samples
     t = np.asarray(s["t"], dtype=float)
     count = int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
     tq = t[0] + np.arange(count) / rate_hz
+    if tq[-1] < t[-1] - 1e-6:  # end exactly on the plan's last sample (one shorter final step)
+        tq = np.append(tq, t[-1])
 
     def col(names: tuple[str, str, str]) -> np.ndarray:
         return np.column_stack([np.interp(tq, t, s[n]) for n in names])

@@ -3,11 +3,13 @@
 :func:`fly_plan` is the one entry point (``flatuav upload`` and ``make demo`` call it):
 
 1. **Checks before anything is sent** — the plan against the airframe and its own limits
-   (:mod:`firmware_bridge.mission_limits`), then, once connected (reading only), against the
-   autopilot's limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
-   ``MPC_TILTMAX_AIR``, when the vehicle has them) and the geofence (``fence`` argument, else the
-   vehicle's own fence downloaded with ``MissionRaw.download_geofence``). Any failure raises
-   :class:`PlanRefused` and nothing is uploaded.
+   (:mod:`firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
+   (``fence`` argument, else the vehicle's own fence downloaded with
+   ``MissionRaw.download_geofence``). Any failure raises :class:`PlanRefused` and nothing is
+   uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
+   ``MPC_TILTMAX_AIR``, when it has them) are checked too: PX4 caps a faster plan itself, so by
+   default that is a warning in the report (the flight lags the plan's timing) and a refusal only
+   with ``strict_autopilot_limits``.
 2. **Connect** (``Mavsdk.add_any_connection``, ``first_autopilot``) and wait for
    ``Telemetry.health_all_ok``.
 3. **Mission mode**: ``MissionRaw.upload_mission_with_progress_async`` with the items of
@@ -271,6 +273,7 @@ def fly_plan(
     options: MissionOptions | None = None,
     time_scale: float = 1.0,
     connect_timeout_s: float = 10.0,
+    strict_autopilot_limits: bool = False,
 ) -> UploadReport:
     """Check, upload and optionally fly a plan (see the module docstring).
 
@@ -300,6 +303,9 @@ def fly_plan(
         The vehicle simulation's speed-up factor.
     connect_timeout_s:
         How long to wait for an autopilot heartbeat.
+    strict_autopilot_limits:
+        Refuse (instead of warn about) a plan faster than the autopilot's own speed/tilt
+        parameters; the autopilot caps such a plan itself, so by default it is flown, late.
 
     Returns
     -------
@@ -329,7 +335,14 @@ def fly_plan(
         vehicle_fence = fence if fence is not None else (vehicle.vehicle_fence() if use_vehicle_fence else None)
         if vehicle_fence is not None and fence is None:
             report.notes.append("checked against the vehicle's geofence")
-        refuse_if_unsafe(plan, airframe, vehicle_fence, home, opts.projection, vehicle.autopilot_limits())
+        refuse_if_unsafe(plan, airframe, vehicle_fence, home, opts.projection)
+        autopilot = vehicle.autopilot_limits()
+        capped = [str(v) for v in check_plan_limits(plan, None, autopilot) if "autopilot" in v.what]
+        if capped and strict_autopilot_limits:
+            raise PlanRefused("plan refused, nothing sent: " + "; ".join(capped))
+        if capped:
+            report.notes.append("warning: the autopilot will cap the plan here, so the flight will lag "
+                                "the plan's timing: " + "; ".join(capped))  # fmt: skip
         if build is not None:
             report.items = len(build.items)
             report.max_deviation_m = build.max_deviation_m

@@ -32,6 +32,7 @@ def upload(
     acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
     gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper, servo or none."),
     projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
+    strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
     out = Console(highlight=False)
@@ -50,7 +51,8 @@ def upload(
             bar.update(tasks[stage], completed=done, total=max(total, 1))
 
         report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout, fence=geofence,
-                          vehicle_params=airframe, options=options, time_scale=speed)  # fmt: skip
+                          vehicle_params=airframe, options=options, time_scale=speed,
+                          strict_autopilot_limits=strict)  # fmt: skip
     for line in report.lines():
         out.print(line)
 

@@ -165,3 +165,25 @@ def test_export_cli_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert code == 2
     assert "leaves the geofence" in capsys.readouterr().err
     assert not (tmp_path / "m.plan").exists()
+
+
+def test_export_of_a_real_planner_plan(tmp_path: Path) -> None:
+    repo = Path(__file__).resolve().parents[2]
+    plan_path = tmp_path / "PLAN.json"
+    assert main(["plan", str(repo / "examples" / "paper_grasp.toml"), "-o", str(plan_path)]) == 0
+    out = tmp_path / "out"
+    assert main(["export", str(plan_path), "--mission", str(out / "m.plan"), "--waypoints", str(out / "m.txt"),
+                 "--mission-json", str(out / "m.json"), "--offboard", str(out / "o.csv")]) == 0  # fmt: skip
+    written = read_mission_json(out / "m.json")
+    assert items_match(written, import_qgc_plan(out / "m.plan")[0]) == []
+    assert items_match(written, read_wpl(out / "m.txt")) == []
+    from planning.plan_io import load_plan
+
+    plan = load_plan(plan_path)
+    build = build_mission(plan)
+    assert build.max_deviation_m <= 0.10
+    grip = [k for k, it in enumerate(build.items) if it.command == 211]
+    assert len(grip) == 1  # the plan's gripper closes once, at the grip point
+    stream = read_offboard_csv(out / "o.csv")
+    np.testing.assert_allclose(stream.position_ned_m[-1], plan.position_ned_m[-1], atol=1e-5)
+    assert stream.t_s[-1] == pytest.approx(plan.duration_s - plan.samples["t"][0], abs=1e-5)

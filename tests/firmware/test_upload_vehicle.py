@@ -197,3 +197,31 @@ def test_link_dropping_mid_upload_is_a_clear_error_and_keeps_the_old_mission() -
         vehicle.stop()
         relay.close()
     assert vehicle.error is None
+
+
+def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+
+    from firmware_bridge.mission_fence import Circle, Fence
+    from firmware_bridge.qgc import write_qgc_plan
+    from firmware_bridge.qgc_mavsdk import import_qgc_plan, to_mavsdk_items
+    from firmware_bridge.upload import PlanRefused
+
+    vehicle, url = vehicle_and_url
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fence_file = write_qgc_plan(build_mission(grasp_plan()), Path(tmp) / "f.plan",
+                                    Fence(circles=[Circle((HOME["lat_deg"], HOME["lon_deg"]), 3.0)]))  # fmt: skip
+        _, fence_items = import_qgc_plan(fence_file)
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    sdk.add_any_connection(url)
+    system = sdk.first_autopilot(10.0)
+    assert system is not None
+    MissionRaw(system).upload_geofence(to_mavsdk_items(fence_items))
+    sdk.destroy()
+    assert len(vehicle.missions.lists[mavlink2.MAV_MISSION_TYPE_FENCE]) == 1
+    with pytest.raises(PlanRefused, match="outside every inclusion zone"):
+        fly_plan(grasp_plan(), url, mode="mission", fly=True, timeout_s=20)
+    assert _stored(vehicle) == [] and not vehicle.status.armed
