@@ -6,9 +6,12 @@ Decision variables: the free coefficients ``z`` of the control points left by th
 conditions (``P = P_p + N z``, Lambda of eqs. 15–17: position and rest at both ends), plus one curve
 parameter per point that must be passed (the grip point and every waypoint).
 
-Objective (eq. 18's penalty): the path length, summed over chords of a collocation grid, plus a
-small ``integral |C''(u)|^2 du`` term that keeps the parametrisation regular (the length alone does
-not change when control points slide along the path). Constraints, all with analytic gradients:
+Objective (eq. 18's penalty): the path length, summed over chords of a collocation grid, plus
+``smoothing`` times ``integral |C''(u)|^2 du`` scaled so that, at the initial guess, it equals
+the length. The second term keeps the parametrisation regular (the length alone does not change
+when control points slide along the path) and rounds the turn at the grip point, which the
+time-optimal timing rewards: on the paper's task smoothing 0.01 / 0.1 / 1 / 10 gives paths of
+23.54 / 23.55 / 23.86 / 24.21 m flown in 7.45 / 7.39 / 7.13 / 7.03 s (default 1). Constraints, all with analytic gradients:
 
 * pass the grip point and every waypoint within its tolerance: ``|C(u_w) - w| <= tol``;
 * eq. 18 clearance on the collocation grid: distance from the vehicle centre to every obstacle's
@@ -186,7 +189,7 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
     p0 = sol.particular
     length0 = float(np.sum(np.linalg.norm(db_p, axis=1)))
     energy0 = float(np.sum(p0 * (q @ p0)))
-    reg = 0.01 * length0 / max(energy0, 1e-9)
+    reg = spec.path.smoothing * length0 / max(energy0, 1e-9)
 
     def control_points(x: np.ndarray) -> np.ndarray:
         return sol.particular + null @ x[:nz].reshape(sol.n_free, 3)

@@ -94,6 +94,7 @@ class PathSpec:
     rest_derivatives: int = 0
     objective: str = "length"
     collocation_points: int = 60
+    smoothing: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -184,7 +185,7 @@ def _parse_path(doc: Mapping[str, Any], src: str, mode: str) -> PathSpec:
     _check_keys(
         tbl,
         {"degree", "control_points", "knots", "n_control_points", "rest_derivatives", "objective",
-         "collocation_points"},
+         "collocation_points", "smoothing"},
         src,
         "path",
     )  # fmt: skip
@@ -216,6 +217,7 @@ def _parse_path(doc: Mapping[str, Any], src: str, mode: str) -> PathSpec:
         rest_derivatives=_int(tbl, "rest_derivatives", src, "path", 0, 0, 2),
         objective=get_str(tbl, "objective", src, "path", default="length", choices=OBJECTIVES),
         collocation_points=_int(tbl, "collocation_points", src, "path", 60, 10, 400),
+        smoothing=get_float(tbl, "smoothing", src, "path", default=1.0, minimum=0.0, maximum=100.0),
     )
 
 
