@@ -252,9 +252,22 @@ class ServoLink:
         )
 
     # -- requests ---------------------------------------------------------------------------
-    def hello(self) -> VersionInfo:
-        """HELLO -> VERSION; checks the MCU speaks this protocol version."""
-        f = self.request("HELLO")
+    def hello(self, boot_wait_s: float = 0.0) -> VersionInfo:
+        """HELLO -> VERSION; checks the MCU speaks this protocol version.
+
+        ``boot_wait_s``: keep asking this long (an Arduino resets when its port is opened and its
+        bootloader listens for ~1-2 s before the firmware starts).
+        """
+        deadline = time.monotonic() + boot_wait_s
+        while True:
+            try:
+                f = self.request("HELLO")
+                break
+            except NakError:
+                raise
+            except LinkError:
+                if time.monotonic() >= deadline:
+                    raise
         if f.type != "VERSION":
             raise LinkError(f"serial port {self.port}: expected VERSION, got {f.type}")
         info = VersionInfo(f["protocol"], (f["fw_major"], f["fw_minor"]), f["n_channels"],
@@ -320,6 +333,13 @@ class ServoLink:
                     report.late_frames += min(skip_to, n) - first
                     return min(skip_to, n)
                 if exc.error == "FULL":
+                    st = self.status()
+                    if not st.playing and not st.schedule_done:
+                        raise LinkError(
+                            f"MCU on {self.port} stopped the schedule at frame {st.play_index} of "
+                            f"{n}" + (" (link watchdog tripped: servos in the safe pose)"
+                                      if st.safe_pose else "")
+                        ) from None  # fmt: skip
                     time.sleep(FRAME_S)
                     return first
                 raise

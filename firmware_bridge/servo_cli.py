@@ -69,6 +69,7 @@ def servo(
     schedule: Path | None = typer.Argument(None, help="PLAN.json (or a schedule CSV from `flatuav export --servo`) to stream."),
     port: str = typer.Option(..., "--port", help="Serial port of the arm MCU, e.g. /dev/ttyUSB0."),
     baud: int = typer.Option(115200, "--baud", help="Baud rate (the firmware is built for 115200)."),
+    boot_wait: float = typer.Option(2.5, "--boot-wait", help="Seconds to keep saying hello while the MCU boots (an Arduino resets when the port opens)."),
     calibration: Path | None = typer.Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
     set_pulses: str | None = typer.Option(None, "--set", help="Bench test: hold tilt,yaw,gripper pulses in us, e.g. 1500,1500,1000."),
     hold: float = typer.Option(0.0, "--hold", help="Keep the link alive this many seconds after --set or the schedule (else the MCU's watchdog moves to the safe pose 250 ms after we stop)."),
@@ -82,12 +83,14 @@ def servo(
         raise InputError("servo: give either a schedule or --set, not both")
     if hold < 0 or hold != hold:
         raise InputError(f"--hold must be >= 0 s, got {hold}")
+    if boot_wait < 0 or boot_wait != boot_wait:
+        raise InputError(f"--boot-wait must be >= 0 s, got {boot_wait}")
     cal = load_calibration(calibration)
     pulses = _parse_set(set_pulses) if set_pulses is not None else None
     sched = _load_schedule(schedule, calibration) if schedule is not None else None
 
     with ServoLink(port, baud) as link:
-        info = link.hello()
+        info = link.hello(boot_wait_s=boot_wait)
         out.print(f"MCU on {port}: protocol v{info.protocol}, firmware {info.firmware[0]}.{info.firmware[1]}"
                   + (" (last reset by the AVR watchdog)" if info.watchdog_reset else ""))  # fmt: skip
         link.set_safe_pose(cal.safe_pose_us)

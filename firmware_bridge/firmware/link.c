@@ -217,6 +217,8 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len)
 			memcpy(safe_us, pulses, sizeof safe_us);
 			memcpy(kept_safe.us, pulses, sizeof kept_safe.us);
 			kept_safe.check = kept_check();
+			if (pwm_in_safe_pose())
+				pwm_enter_safe(safe_us); /* already holding the safe pose: move to the new one */
 		}
 		send_ack(seq, type);
 		return;

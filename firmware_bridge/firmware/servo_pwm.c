@@ -152,6 +152,11 @@ void pwm_enter_safe(const uint16_t *safe_us)
 	PORTD |= _BV(PD4);
 }
 
+uint8_t pwm_in_safe_pose(void)
+{
+	return safe_active;
+}
+
 uint8_t pwm_sched_store(uint32_t frame, const uint16_t *pulses_us)
 {
 	uint8_t err = 0;

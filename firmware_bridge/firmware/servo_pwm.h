@@ -18,6 +18,7 @@ void pwm_init(const uint16_t *initial_us);
 void pwm_set_manual(const uint16_t *pulses_us);
 /* Move to and hold the safe pose (link watchdog), stopping a schedule. */
 void pwm_enter_safe(const uint16_t *safe_us);
+uint8_t pwm_in_safe_pose(void);
 /* Schedule ring: store one frame; returns 0 or a FUAV_ERR_* code (LATE, FULL). */
 uint8_t pwm_sched_store(uint32_t frame, const uint16_t *pulses_us);
 void pwm_sched_start(uint32_t n_frames);

@@ -85,7 +85,10 @@ def test_streamed_schedule_on_the_pins(fw, tmp_path) -> None:
 
 def test_set_pulses_out_of_range_and_corrupt_frames_change_nothing(fw, tmp_path) -> None:
     with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty) as link:
-        link.hello()
+        assert link.status().safe_pose  # boots into the safe pose
+        link.set_safe_pose(SAFE)  # while it is held, the servos move to the new safe pose
+        link.read_frames(0.05)
+        assert link.status().pulses_us == SAFE
         link.set_pulses((1100, 1900, 1000))
         link.read_frames(0.05)  # let the next PWM period start
         with pytest.raises(InputError, match="outside"):
@@ -286,3 +289,22 @@ def test_silent_port_times_out_with_clear_error(fw, tmp_path) -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_host_stall_mid_stream_trips_the_watchdog_and_is_reported(fw, tmp_path) -> None:
+    """A host that stalls longer than 250 ms: the MCU goes to the safe pose, the host says so."""
+    stalled = []
+
+    def stall_once(done: int, total: int) -> None:
+        if done >= 10 and not stalled:
+            stalled.append(done)
+            time.sleep(0.7)  # longer than the 16 buffered frames + the 250 ms watchdog
+
+    with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty) as link:
+        link.hello()
+        link.set_safe_pose(SAFE)
+        with pytest.raises(LinkError, match="link watchdog tripped: servos in the safe pose"):
+            link.stream_schedule([(1000, 1000, 1000)] * 150, on_progress=stall_once)
+        st = link.status()
+        mcu.stop()
+    assert st.safe_pose and st.pulses_us == SAFE and st.watchdog_trips == 1
