@@ -103,7 +103,10 @@ def summarise(fd: FlightData) -> FlightSummary:
     """Header numbers of a flight (NaN where the log lacks the data)."""
     nan = float("nan")
     air, air_source = in_air_intervals(fd)
-    flight_time = float(sum(b - a for a, b in air)) if air else 0.0
+    if air:
+        flight_time = float(sum(b - a for a, b in air))
+    else:  # no land detector and no arming: unknown (a simulator log), not zero
+        flight_time = 0.0 if fd.status is not None else nan
     distance = hspeed = speed = height = nan
     if fd.position is not None:
         t = fd.position.index.to_numpy(float)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import http.server
 import io
+import shutil
 import threading
 
 import numpy as np
@@ -14,14 +15,13 @@ import pytest
 from PIL import Image
 
 from analysis.browser import WebDriverSession, screenshot
-from analysis.report import make_report
 from flatuav.cli import main
 
 
 @pytest.fixture(scope="module")
-def served(sample_data, tmp_path_factory):
+def served(sitl_report, tmp_path_factory):
     root = tmp_path_factory.mktemp("served")
-    make_report(sample_data / "ulog/px4sih__mission_offboard.ulg", root / "report.html")
+    shutil.copy(sitl_report[1].html, root / "report.html")
     (root / "broken.html").write_text(
         '<!DOCTYPE html><html><head><meta charset="utf-8"></head><body><p>x</p>'
         "<script>console.error('deliberate failure')</script></body></html>")

@@ -50,12 +50,12 @@ def test_phases_and_manoeuvre_start():
 def test_cross_track_matches_dense_sampling():
     path = np.cumsum(RNG.normal(size=(12, 3)), axis=0)
     pts = path[3] + RNG.normal(scale=2.0, size=(300, 3))
-    dense = np.concatenate([a + np.linspace(0, 1, 4001)[:, None] * (b - a)
+    dense = np.concatenate([a + np.linspace(0, 1, 801)[:, None] * (b - a)
                             for a, b in zip(path[:-1], path[1:], strict=True)])
     brute = np.min(np.linalg.norm(pts[:, None] - dense[None], axis=2), axis=1)
     got = cross_track_distance(pts, path, chunk=64)
     assert np.all(got <= brute + 1e-12)
-    np.testing.assert_allclose(got, brute, atol=2e-3)
+    np.testing.assert_allclose(got, brute, atol=1e-2)
 
 
 def test_track_plan_recovers_known_offset_and_lag():

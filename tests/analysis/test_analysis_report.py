@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from pyulog import ULog
 
-from analysis.report import make_report
 from flatuav.cli import main
 from planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 
@@ -19,14 +18,6 @@ SITL = "ulog/px4sih__mission_offboard.ulg"
 
 def _pyulog(path: Path, topic: str) -> dict[str, np.ndarray]:
     return ULog(str(path), message_name_filter_list=[topic]).get_dataset(topic).data
-
-
-@pytest.fixture(scope="module")
-def sitl_report(sample_data, tmp_path_factory):
-    out = tmp_path_factory.mktemp("sitl")
-    an, files = make_report(sample_data / SITL, out / "report.html", json_path=out / "s.json",
-                            figures_dir=out / "figs")
-    return an, files, out
 
 
 def test_report_page_is_self_contained_with_four_figures(sitl_report):
