@@ -457,6 +457,7 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
         down = float(pv.position.down_m)
         _progress(progress, "takeoff", max(-down, 0.0), first_alt)
         if abs(down - stream.position_ned_m[0, 2]) < 0.3 and vehicle.telemetry.in_air():
+            _progress(progress, "takeoff", first_alt, first_alt)
             break
         if time.monotonic() > climb_deadline:
             raise UploadFailed(f"takeoff to {first_alt:.1f} m not reached within {climb_deadline - start:.0f} s")
