@@ -45,7 +45,7 @@ class VehicleConfig:
     loss_fraction: float = 0.0
     seed: int = 0
     mission_protocol_timeout_s: float = 5.0
-    mission_retry_timeout_s: float = 0.5
+    mission_retry_timeout_s: float = 0.25
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad option."""

@@ -103,7 +103,7 @@ class BuiltinVehicle:
         self._thread: threading.Thread | None = None
         self._closed = False
         self.error: BaseException | None = None
-        self.events: list[str] = []  # statustexts, for tests and the CLI
+        self.events: list[tuple[float, str]] = []  # (sim time s, statustext)
         self.handler_errors: list[str] = []  # exceptions raised while handling a message
         self._last_wall_heartbeat = 0.0
 
@@ -304,7 +304,7 @@ class BuiltinVehicle:
                 self.disarm_now("Disarmed: no takeoff (COM_DISARM_PRFLT)")
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        self.events.append(text)
+        self.events.append((self.t_s, text))
         for link in self.links:
             self._send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
 

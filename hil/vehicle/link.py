@@ -65,7 +65,8 @@ class MavlinkLink:
         self.remote = remote
         self.stats = LinkStats()
         self.loss_fraction = loss_fraction
-        self._rng = random.Random(seed)
+        self._rx_rng = random.Random(seed)  # separate streams: the rx drop pattern depends only
+        self._tx_rng = random.Random(seed + 1_000_003)  # on the seed and the datagram count
         self._on_traffic = on_traffic
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -100,7 +101,7 @@ class MavlinkLink:
             except OSError:
                 break
             self.stats.rx_datagrams += 1
-            if self.loss_fraction > 0.0 and self._rng.random() < self.loss_fraction:
+            if self.loss_fraction > 0.0 and self._rx_rng.random() < self.loss_fraction:
                 self.stats.rx_dropped += 1
                 continue
             self.remote = (addr[0], addr[1])
@@ -108,28 +109,33 @@ class MavlinkLink:
             if self._on_traffic is not None:
                 self._on_traffic(self.name, "rx", data)
             out.extend(self._decode(data))
+            if self.mav.buf_len() > 0:  # bytes left over: a truncated packet
+                self.stats.rx_bad_frames += 1
         return out
 
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
+
     def _decode(self, data: bytes) -> list[mavlink2.MAVLink_message]:
+        # A MAVLink packet never spans UDP datagrams: start each datagram with a clean parser so
+        # a truncated packet cannot swallow the next datagram's packets.
+        self._reset_parser()
         try:
             msgs = self.mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises on some corruptions even in robust mode
             self.stats.rx_bad_frames += 1
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
-            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            self._reset_parser()
             return []
         good = []
         for msg in msgs:
             if isinstance(msg, mavlink2.MAVLink_bad_data):
-                if "unknown MAVLink message ID" in (getattr(msg, "reason", "") or ""):
-                    mid = _unknown_id(msg)
-                    self.stats.unknown_messages[mid] = self.stats.unknown_messages.get(mid, 0) + 1
-                else:
-                    self.stats.rx_bad_frames += 1
+                self.stats.rx_bad_frames += 1  # bad prefix, CRC, length or flags
                 continue
-            if msg.get_type() == "BAD_DATA" or msg.get_type().startswith("UNKNOWN_"):
-                mid = msg.get_msgId()
+            if isinstance(msg, mavlink2.MAVLink_unknown):  # valid frame, id not in common
+                mid = int(msg.get_type().rsplit("_", 1)[1])
                 self.stats.unknown_messages[mid] = self.stats.unknown_messages.get(mid, 0) + 1
                 continue
             good.append(msg)
@@ -143,7 +149,7 @@ class MavlinkLink:
         self.stats.tx_messages += 1
         if self._on_traffic is not None:
             self._on_traffic(self.name, "tx", bytes(buf))
-        if self.loss_fraction > 0.0 and self._rng.random() < self.loss_fraction:
+        if self.loss_fraction > 0.0 and self._tx_rng.random() < self.loss_fraction:
             self.stats.tx_dropped += 1
             return
         try:
@@ -154,9 +160,3 @@ class MavlinkLink:
     def close(self) -> None:
         self.sock.close()
 
-
-def _unknown_id(msg: object) -> int:
-    data = bytes(getattr(msg, "data", b"") or b"")
-    if len(data) >= 10 and data[0] == 0xFD:
-        return data[7] | (data[8] << 8) | (data[9] << 16)
-    return -1

@@ -2,7 +2,7 @@
 
 Behaviour follows PX4's ``MavlinkMissionManager`` (``src/modules/mavlink/mavlink_mission.cpp`` and
 ``mavlink_mission.h``): one transfer at a time; an upload is driven by the vehicle sending
-MISSION_REQUEST_INT for each seq (re-sent after the retry timeout, 0.5 s) and is dropped after the
+MISSION_REQUEST_INT for each seq (re-sent after the retry timeout, 250 ms in v1.14) and is dropped after the
 protocol timeout (5 s) without traffic from the partner; a bad item ends the transfer with a
 MISSION_ACK carrying the MAV_MISSION_* error and keeps the old mission; a repeated last item after
 the final ACK (the ACK was lost) is answered with the ACK again. Protocol timing is in wall-clock
@@ -23,7 +23,7 @@ M = mavlink2
 SendFn = Callable[[object, mavlink2.MAVLink_message], None]  # (link, message)
 
 PROTOCOL_TIMEOUT_S = 5.0  # MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
-RETRY_TIMEOUT_S = 0.5  # MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT
+RETRY_TIMEOUT_S = 0.25  # MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT (v1.14; 0.5 s before)
 
 
 @dataclass

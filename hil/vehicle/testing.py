@@ -36,6 +36,7 @@ class RawClient:
 
     def __init__(self, vehicle_port: int, system_id: int = 255, component_id: int = 190) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.addr = ("127.0.0.1", vehicle_port)
@@ -87,6 +88,20 @@ class RawClient:
                 del self.backlog[:-2000]
         return None
 
+    def drain(self) -> None:
+        """Drop everything received so far (telemetry piles up while a test is not reading)."""
+        self.backlog.clear()
+        self.sock.setblocking(False)
+        try:
+            while True:
+                self.sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            pass
+        finally:
+            self.sock.settimeout(0.05)
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+
     def collect(self, duration_s: float) -> list:
         """Every message received during ``duration_s`` (the backlog is dropped)."""
         self.backlog.clear()
@@ -99,6 +114,7 @@ class RawClient:
     def command(self, command: int, *params: float, timeout_s: float = 2.0):
         """Send COMMAND_LONG (7 params, missing = 0) and return its COMMAND_ACK (or None)."""
         p = list(params) + [0.0] * (7 - len(params))
+        self.drain()
         self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
         return self.recv_match("COMMAND_ACK", timeout_s, lambda m: m.command == command)
 
@@ -110,6 +126,7 @@ def upload_items(client: RawClient, items: list, mission_type: int = 0,
                  timeout_s: float = 3.0) -> int | None:
     """Client side of a mission upload: MISSION_COUNT, answer each MISSION_REQUEST_INT with
     ``items[seq]`` (MISSION_ITEM_INT messages), return the MISSION_ACK type (None: no ACK)."""
+    client.drain()
     client.send(client.mav.mission_count_encode(1, 1, len(items), mission_type))
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -126,6 +143,7 @@ def upload_items(client: RawClient, items: list, mission_type: int = 0,
 def download_items(client: RawClient, mission_type: int = 0, use_int: bool = True,
                    timeout_s: float = 3.0) -> list:
     """Client side of a download; returns the received item messages in seq order."""
+    client.drain()
     client.send(client.mav.mission_request_list_encode(1, 1, mission_type))
     count = client.recv_match("MISSION_COUNT", timeout_s,
                               lambda m: m.mission_type == mission_type)
