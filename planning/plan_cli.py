@@ -117,9 +117,15 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
         console.print(f"[yellow]warning:[/] {line}")
     task = result.plan.task
     console.print(
-        f"duration: time-optimal [bold]{result.timing.duration_s:.2f} s[/] ({result.timing.method}), "
-        f"uniform scaling (paper) {result.uniform.duration_s:.2f} s"
+        f"duration of the planned path: time-optimal [bold]{result.timing.duration_s:.2f} s[/] "
+        f"({result.timing.method}); uniform scaling as in the paper {result.uniform.duration_s:.2f} s"
     )
+    paper_timing = task["timing"].get("paper_curve")
+    if paper_timing:
+        console.print(
+            f"the paper's curve (its fixed control points), same bounds: time-optimal "
+            f"{paper_timing['duration_s']:.2f} s, uniform scaling {paper_timing['uniform_scaling_duration_s']:.2f} s"
+        )
     g = result.spec.grip_ned_m
     console.print(
         f"grip point ({g[0]:g}, {g[1]:g}, {g[2]:g}) NED: passed at {result.grip_miss.distance_m * 100:.1f} cm "

@@ -244,6 +244,13 @@ def _plan_task(
     t2 = time.perf_counter()
     timing = timing_mod.time_optimal(curve, limits)
     uniform = timing_mod.uniform_scaling(curve, limits)
+    paper_timing = None
+    if paper is not None:
+        paper_flat = flat_output_curve(paper, spec.profile, paper_miss.u)
+        paper_timing = {
+            "duration_s": timing_mod.time_optimal(paper_flat, limits).duration_s,
+            "uniform_scaling_duration_s": timing_mod.uniform_scaling(paper_flat, limits).duration_s,
+        }
     stage["timing"] = time.perf_counter() - t2
 
     notify("sampling")
@@ -291,6 +298,7 @@ def _plan_task(
             "method": timing.method,
             "duration_s": timing.duration_s,
             "uniform_scaling_duration_s": uniform.duration_s,
+            "paper_curve": paper_timing,
         },
         grip_miss_m=miss.distance_m,
         paper_grip_miss_m=None if paper_miss is None else paper_miss.distance_m,

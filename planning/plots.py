@@ -35,9 +35,9 @@ def path_figure(result: PlanResult, out_png: Path) -> Path:
     p = result.curve.evaluate(u)
     lateral = float(np.ptp(p[:, 1])) > 1e-6 or any(o.kind == "cylinder" for o in spec.obstacles)
     if lateral:
-        fig, (ax, ax_top) = plt.subplots(2, 1, figsize=(7.0, 7.0), dpi=110, height_ratios=(3, 2))
+        fig, (ax, ax_top) = plt.subplots(2, 1, figsize=(7.0, 7.0), dpi=90, height_ratios=(3, 2))
     else:
-        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=110)
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=90)
         ax_top = None
     clearance = float(result.plan.task.get("clearance_m", 0.0))
     _draw_view(ax, result, p, clearance, vertical=True)
@@ -143,7 +143,7 @@ def speed_figure(result: PlanResult, out_png: Path) -> Path:
 
     plt = _pyplot()
     lim = result.limits
-    fig, (ax_v, ax_a) = plt.subplots(2, 1, figsize=(7.0, 5.2), dpi=110, sharex=False)
+    fig, (ax_v, ax_a) = plt.subplots(2, 1, figsize=(7.0, 5.2), dpi=90, sharex=False)
     for timing, style, name in (
         (result.timing, "-", "time-optimal"),
         (result.uniform, "--", "uniform scaling (paper)"),

@@ -78,6 +78,9 @@ def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
         == pytest.approx(plan.duration_s)
     )
     assert plan.task["grip_miss_m"] <= 0.05 < plan.task["paper_grip_miss_m"]
+    paper = timing["paper_curve"]  # the paper's own curve under the same bounds
+    assert paper["uniform_scaling_duration_s"] > paper["duration_s"] > 0
+    assert f"uniform scaling {paper['uniform_scaling_duration_s']:.2f} s" in stdout
     assert f"{plan.duration_s:.2f} s" in stdout
     assert f"{timing['uniform_scaling_duration_s']:.2f} s" in stdout
     assert f"misses it by {plan.task['paper_grip_miss_m'] * 100:.1f} cm" in stdout
