@@ -5,7 +5,8 @@
  * counted as dropped frames). A frame is the bytes up to a 0x00 delimiter; it is COBS-decoded,
  * its CRC, version, type and payload length checked, then acted on. Every request is answered
  * (ACK, VERSION, STATUS or NAK with the request's sequence number); a refused request changes
- * nothing. Transmit is blocking (replies are at most 37 bytes on the wire). */
+ * nothing. Transmit is blocking (replies are at most 37 bytes on the wire); NAKs of corrupt frames
+ * are rate limited (see dropped()). */
 #include <avr/io.h>
 #include <avr/interrupt.h>
 #include <util/atomic.h>
@@ -20,6 +21,7 @@
 #endif
 #define RX_RING 128u
 #define RX_MASK (RX_RING - 1u)
+#define RX_BUDGET 32u
 
 static volatile uint8_t rx_ring[RX_RING];
 static volatile uint8_t rx_head, rx_tail;
@@ -154,11 +156,21 @@ static void send_ack(uint8_t seq, uint8_t type)
 	send_frame(FUAV_MSG_ACK, seq, p, sizeof p);
 }
 
+/* A corrupt frame is counted and NAKed, but at most one such NAK per DROP_NAK_GAP_US: a NAK
+ * (11 bytes on the wire) is longer than the shortest corrupt frame (2 bytes), so NAKing every one
+ * of a stream of garbage would let the transmitter fall behind the receiver for good. */
+#define DROP_NAK_GAP_US 2000UL
+static uint32_t last_drop_nak_us;
+
 static void dropped(uint8_t seq, uint8_t type, uint8_t err)
 {
 	if (frames_dropped != 0xFFFF)
 		frames_dropped++;
-	send_nak(seq, type, err, 0);
+	uint32_t now = pwm_micros();
+	if (now - last_drop_nak_us >= DROP_NAK_GAP_US) {
+		last_drop_nak_us = now;
+		send_nak(seq, type, err, 0);
+	}
 }
 
 static uint8_t pulses_in_range(const uint8_t *p, uint16_t *out)
@@ -373,7 +385,9 @@ void link_poll(void)
 		ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { rx_overrun = 0; }
 		enc_overflow = 1; /* the current frame lost bytes: drop it at its delimiter */
 	}
-	while (rx_tail != rx_head) {
+	/* at most RX_BUDGET bytes per call, so the main loop (AVR watchdog reset, link watchdog)
+	 * keeps running even when replies take longer to send than the requests took to arrive */
+	for (uint8_t budget = RX_BUDGET; budget && rx_tail != rx_head; budget--) {
 		uint8_t b = rx_ring[rx_tail];
 		rx_tail = (uint8_t)((rx_tail + 1u) & RX_MASK);
 		if (b == 0) {

@@ -308,3 +308,25 @@ def test_host_stall_mid_stream_trips_the_watchdog_and_is_reported(fw, tmp_path) 
         st = link.status()
         mcu.stop()
     assert st.safe_pose and st.pulses_us == SAFE and st.watchdog_trips == 1
+
+
+def test_flood_of_tiny_corrupt_frames_neither_resets_nor_loses_count(fw, tmp_path) -> None:
+    """6000 two-byte corrupt frames at wire speed: each would earn an 11-byte NAK, more than the
+    line can carry back. The firmware rate-limits those NAKs and bounds the bytes handled per main
+    loop pass, so the AVR watchdog never fires and every frame is counted."""
+    with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty, reply_timeout_s=0.3) as link:
+        link.hello()
+        link.set_pulses((1234, 1765, 1000))
+        link.read_frames(0.05)
+        st0 = link.status()
+        for i in range(40):
+            link.send_raw(b"\x01\x00" * 150)  # 300 bytes, 26 ms on the wire
+            time.sleep(300 * 10 / 115200)
+            if i % 4 == 3:
+                link.heartbeat()
+        info = link.hello()
+        st1 = link.status()
+        mcu.stop()
+    assert not info.watchdog_reset and st1.uptime_ms > st0.uptime_ms
+    assert st1.frames_dropped - st0.frames_dropped == 6000
+    assert st1.pulses_us == (1234, 1765, 1000) and st1.watchdog_trips == 0
