@@ -31,7 +31,7 @@ from analysis.metrics_velocity import VelocityLimits  # noqa: E402
 from analysis.phases import armed_intervals, shade_phases  # noqa: E402
 from analysis.plan_align import AlignedPlan  # noqa: E402
 
-MAX_POINTS = 4000
+MAX_POINTS = 2400  # per trace; the PNG is ~900 px wide, the min/max envelope keeps peaks
 FLOWN, SETPOINT, PLAN = "#1f4e9c", "#d9480f", "#2b8a3e"
 
 
@@ -66,10 +66,20 @@ def _time_axes(n: int, title: str) -> tuple[Figure, np.ndarray]:
     return fig, axes[:, 0]
 
 
-def _finish_time_axes(fig: Figure, axes, fd: FlightData, plan: AlignedPlan | None) -> None:
+def _min_y_span(ax, span: float) -> None:
+    """Widen the y range to at least ``span`` so numerical noise does not fill the axis."""
+    lo, hi = ax.get_ylim()
+    if hi - lo < span:
+        mid = (lo + hi) / 2
+        ax.set_ylim(mid - span / 2, mid + span / 2)
+
+
+def _finish_time_axes(fig: Figure, axes, fd: FlightData, plan: AlignedPlan | None,
+                      min_span: float = 0.0) -> None:
     span = (fd.start_s, fd.end_s) if fd.end_s > fd.start_s else (0.0, 1.0)
     for ax in axes:
         ax.set_xlim(*span)
+        _min_y_span(ax, min_span)
         shade_phases(ax, fd.phases, label=ax is axes[0])
         if plan is not None:
             for edge in plan.window_s:
@@ -78,7 +88,9 @@ def _finish_time_axes(fig: Figure, axes, fd: FlightData, plan: AlignedPlan | Non
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
     axes[-1].set_xlabel("time since boot (s)")
-    fig.tight_layout()
+    # fixed margins: tight_layout costs more than drawing the traces
+    fig.subplots_adjust(left=0.085, right=0.985, top=1 - 0.45 / fig.get_figheight(),
+                        bottom=0.5 / fig.get_figheight(), hspace=0.12)
 
 
 def figure_attitude(fd: FlightData, plan: AlignedPlan | None = None) -> Figure:
@@ -100,7 +112,7 @@ def figure_attitude(fd: FlightData, plan: AlignedPlan | None = None) -> Figure:
     if fd.attitude is not None and fd.attitude_sp is None:
         axes[0].text(0.01, 0.02, "no vehicle_attitude_setpoint: setpoints not drawn",
                      transform=axes[0].transAxes, fontsize=7, color="#a61e4d")
-    _finish_time_axes(fig, axes, fd, plan)
+    _finish_time_axes(fig, axes, fd, plan, min_span=2.0)  # deg
     return fig
 
 
@@ -135,7 +147,7 @@ def figure_displacement(fd: FlightData, plan: AlignedPlan | None = None) -> Figu
         if plan is not None:
             ax.plot(plan.frame.index, plan.frame[col] - ref[k], color=PLAN, lw=1.0, ls=":",
                     label="plan")
-    _finish_time_axes(fig, axes, fd, plan)
+    _finish_time_axes(fig, axes, fd, plan, min_span=1.0)  # m
     return fig
 
 
@@ -162,7 +174,7 @@ def figure_speed(fd: FlightData, plan: AlignedPlan | None = None,
             if k == 2 and limits.descent_m_s is not None:
                 ax.axhline(limits.descent_m_s, color="#868e96", lw=0.8, ls="--",
                            label="descent bound")
-    _finish_time_axes(fig, axes, fd, plan)
+    _finish_time_axes(fig, axes, fd, plan, min_span=1.0)  # m/s
     return fig
 
 
@@ -188,7 +200,7 @@ def figure_trajectory(fd: FlightData, plan: AlignedPlan | None = None) -> Figure
     if fd.position is None:
         for ax in (top, side):
             _note(ax, "no vehicle_local_position in this log")
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.07, right=0.98, top=0.9, bottom=0.12, wspace=0.25)
         return fig
     t = fd.position.index.to_numpy(float)
     xyz = fd.position[["x", "y", "z"]].to_numpy(float)
@@ -251,14 +263,17 @@ def figure_trajectory(fd: FlightData, plan: AlignedPlan | None = None) -> Figure
     for ax in (top, side):
         ax.grid(True, lw=0.3, alpha=0.6)
     top.legend(loc="best", fontsize=7, framealpha=0.8)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.98, top=0.9, bottom=0.12, wspace=0.25)
     return fig
 
 
 def render(fig: Figure, fmt: str = "png", dpi: int = 90) -> bytes:
     """The figure as PNG or SVG bytes; the figure is closed afterwards."""
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None)
+    if fmt == "png":  # zlib level 3: a third of the encoding time of the default, ~10 % larger
+        fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 3})
+    else:
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None)
     plt.close(fig)
     return buf.getvalue()
 

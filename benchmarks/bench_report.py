@@ -11,6 +11,7 @@ and real dynamics, 52 flights back to back.
 
 from __future__ import annotations
 
+import os
 import struct
 import sys
 import tempfile
@@ -92,13 +93,15 @@ def write_synthetic_ulog(path: str | Path, duration_s: float = 3600.0,
     return Path(path)
 
 
-def _time(fn, repeat: int = 1) -> float:
-    best = float("inf")
+def _time(fn, repeat: int = 1) -> tuple[float, float]:
+    """Best wall time and best CPU time (this process) of ``repeat`` calls, s."""
+    best, best_cpu = float("inf"), float("inf")
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         best = min(best, time.perf_counter() - t)
-    return best
+        best_cpu = min(best_cpu, time.process_time() - c)
+    return best, best_cpu
 
 
 def run() -> str:
@@ -116,17 +119,21 @@ def run() -> str:
                                     SAMPLE, 5.0),
                                    (f"synthetic 1 h ULog ({hour.stat().st_size / 1e6:.0f} MB)",
                                     hour, 20.0)):
-            t_pyulog = _time(lambda log=log: ULog(str(log)), repeat=2)
-            t_report = _time(lambda log=log: make_report(log, tmp / "r.html", json_path=tmp / "r.json"),
-                             repeat=2)
+            t_pyulog, c_pyulog = _time(lambda log=log: ULog(str(log)), repeat=2)
+            t_report, c_report = _time(
+                lambda log=log: make_report(log, tmp / "r.html", json_path=tmp / "r.json"), 2)
             ok = "yes" if t_report <= target else "**no**"
-            rows.append(f"| {label} | {t_report:.2f} | {t_pyulog:.2f} | ≤ {target:.0f} | {ok} |")
+            rows.append(f"| {label} | {t_report:.2f} ({c_report:.2f}) | {t_pyulog:.2f} "
+                        f"({c_pyulog:.2f}) | ≤ {target:.0f} | {ok} |")
+        load = os.getloadavg()[0]
     return "\n".join([
         "`flatuav report LOG -o REPORT.html --json SUMMARY.json` (read through `logs.open_log`,",
         "metrics, four figures rendered to PNG, HTML written), best of 2, in-process; pyulog: ",
-        "`pyulog.ULog(path)` (all topics, the reference load), best of 2.",
+        "`pyulog.ULog(path)` (all topics, the reference load), best of 2. Wall time, CPU time of",
+        f"the process in brackets (the machine is shared: load average {load:.1f} on "
+        f"{os.cpu_count()} cores during the run).",
         "",
-        "| log | flatuav report (s) | pyulog load only (s) | target (s) | met |",
+        "| log | flatuav report, s (CPU s) | pyulog load only, s (CPU s) | target (s) | met |",
         "|---|---|---|---|---|",
         *rows,
     ])
