@@ -68,6 +68,8 @@ def ros2msg_text(format_name: str, formats: dict[str, list[Field]]) -> str:
             used.add(field_name)
             if ulog_type in ULOG_BASIC_TYPES:
                 type_text = ULOG_TO_ROS2[ulog_type]
+            elif ulog_type == "string":  # not a ULog type: for MAVLink char arrays
+                type_text = "string"
             else:
                 type_text = camel_case(ulog_type)
                 if ulog_type not in nested_seen:

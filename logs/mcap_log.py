@@ -203,6 +203,18 @@ class McapFlightLog(FlightLog):
                                     rate_hz(data.count, data.first_ns / 1e3, data.last_ns / 1e3),
                                     data.schema.name if data.schema else "", data.channel.topic))
             spans += [data.first_ns, data.last_ns]
+        self._derived: dict[tuple[str, int], tuple[str, object]] = {}
+        if any("mavlink.message" in d.channel.metadata for d in self._channels.values()):
+            from logs.tlog import UORB_FROM_MAVLINK
+
+            for uorb, (kind, mapping) in UORB_FROM_MAVLINK.items():
+                source = self._channels.get((kind, 0))
+                if source is not None and (uorb, 0) not in self._channels and source.count:
+                    self._derived[(uorb, 0)] = (kind, mapping)
+                    base = next(t for t in topics if t.name == kind)
+                    topics.append(TopicInfo(uorb, 0, base.count, base.rate_hz, base.schema,
+                                            base.source_topic))
+            topics.sort(key=lambda t: (t.name, t.instance))
         self.topics = topics
         meta = self._metadata
         self.info = {k: _typed(v, meta.get(cv.META_INFO_TYPES, {}).get(k, ""))
@@ -304,6 +316,9 @@ class McapFlightLog(FlightLog):
         return [decode(p) for p in items]
 
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
+        if (topic, instance) in self._derived:
+            kind, mapping = self._derived[(topic, instance)]
+            return mapping(self._columns(kind, 0))
         data = self._channels[(topic, instance)]
         parsed = self._parsed_schema(data)
         payloads, times, size = self._payloads(data)

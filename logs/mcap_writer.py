@@ -188,7 +188,8 @@ class LogWriter:
 
     def topic(self, name: str, fields: list[Field], instance: int = 0,
               schema_name: str | None = None,
-              formats: dict[str, list[Field]] | None = None) -> TopicHandle:
+              formats: dict[str, list[Field]] | None = None, mcap_topic: str | None = None,
+              channel_metadata: dict[str, str] | None = None) -> TopicHandle:
         """Register a uORB topic instance; returns the handle for :meth:`write_batch`.
 
         Parameters
@@ -203,6 +204,8 @@ class LogWriter:
             ROS 2 type name; default ``px4_msgs/msg/<CamelCase of name>``.
         formats:
             Extra ULog formats to resolve nested types (default :data:`PX4_FORMATS`).
+        mcap_topic, channel_metadata:
+            Override the topic name / add channel metadata (e.g. for MAVLink channels).
         """
         all_formats = dict(PX4_FORMATS)
         if formats:
@@ -211,13 +214,14 @@ class LogWriter:
         full_schema = schema_name or _default_schema(name)
         text = ros2msg_text(name, all_formats)
         parsed = parse_schema(full_schema, text)
-        mcap_topic = topic_name(name, instance)
+        mcap_topic = mcap_topic or topic_name(name, instance)
         if mcap_topic in self._topics:
             raise ValueError(f"topic {mcap_topic} registered twice")
-        ulog_flat = [n for n, _t in flat_field_names(all_formats[name], all_formats)]
+        ulog_flat = [n for n, t in flat_field_names(all_formats[name], all_formats) if t != "string"]
         renames = {u: r for u, r in zip(ulog_flat, parsed.flat_names, strict=False) if u != r}
         schema_id = self._schema_id(full_schema, "ros2msg", text.encode())
         channel_meta = {"px4.uorb_name": name, "px4.instance": str(instance), "px4.format": name}
+        channel_meta.update(channel_metadata or {})
         if renames:
             channel_meta["px4.renamed_fields"] = json.dumps({r: u for u, r in renames.items()})
         channel_id = self._channel(mcap_topic, schema_id, "cdr", channel_meta)

@@ -530,7 +530,7 @@ def flat_field_names(fields: list[Field], formats: dict[str, list[Field]] | None
             continue
         names = [f"{prefix}{name}[{i}]" for i in range(array_size)] if array_size else [prefix + name]
         for full in names:
-            if ulog_type in ULOG_BASIC_TYPES:
+            if ulog_type in ULOG_BASIC_TYPES or ulog_type == "string":
                 flat.append((full, ulog_type))
             else:
                 flat.extend(flat_field_names(formats[ulog_type], formats, full + ".", keep_padding))
