@@ -115,15 +115,15 @@ def test_mission_beyond_capacity_is_refused_and_nothing_starts(vehicle_and_url, 
     vehicle, url = vehicle_and_url
     fly_plan(grasp_plan(), url, mode="mission", timeout_s=20)  # a first, good mission
     before = _stored(vehicle)
-    plan = wiggle_plan(periods=150)
-    options = MissionOptions(tolerance_m=0.01)
+    plan = wiggle_plan(periods=220)
+    options = MissionOptions(tolerance_m=0.03)
     assert len(build_mission(plan, options).items) > 2000
     with pytest.raises(UploadFailed, match="exceed its mission capacity"):
         fly_plan(plan, url, mode="mission", fly=True, timeout_s=20, options=options)
     assert [it.x for it in _stored(vehicle)] == [it.x for it in before]
     assert not vehicle.status.armed
     plan_path = save_plan(plan, tmp_path / "LONG.json")
-    assert main(["upload", str(plan_path), "--connect", url, "--tolerance", "0.01", "--fly"]) == 3
+    assert main(["upload", str(plan_path), "--connect", url, "--tolerance", "0.03", "--fly"]) == 3
     assert "TOO_MANY_MISSION_ITEMS" in capsys.readouterr().err
     assert not vehicle.status.armed
 
