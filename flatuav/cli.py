@@ -13,6 +13,7 @@ import tomllib
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from flatuav.errors import InputError
 
@@ -52,23 +53,23 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return the process exit code."""
     _register_all()
     err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+    def fail(message: str, code: int = 2) -> int:
+        # The message is user data (file names, "[table].field"): never parse it as markup.
+        err.print(f"[bold red]error:[/] {escape(message)}")
+        return code
     try:
         app(args=argv, standalone_mode=False)
     except InputError as exc:
-        err.print(f"[bold red]error:[/] {exc}", markup=True)
-        return exc.exit_code
+        return fail(str(exc), exc.exit_code)
     except FileNotFoundError as exc:
-        err.print(f"[bold red]error:[/] file not found: {exc.filename or exc}")
-        return 2
+        return fail(f"file not found: {exc.filename or exc}")
     except IsADirectoryError as exc:
-        err.print(f"[bold red]error:[/] is a directory, expected a file: {exc.filename or exc}")
-        return 2
+        return fail(f"is a directory, expected a file: {exc.filename or exc}")
     except PermissionError as exc:
-        err.print(f"[bold red]error:[/] permission denied: {exc.filename or exc}")
-        return 2
+        return fail(f"permission denied: {exc.filename or exc}")
     except tomllib.TOMLDecodeError as exc:
-        err.print(f"[bold red]error:[/] malformed TOML: {exc}")
-        return 2
+        return fail(f"malformed TOML: {exc}")
     except KeyboardInterrupt:
         err.print("interrupted")
         return 130

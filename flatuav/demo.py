@@ -1,8 +1,30 @@
-"""``flatuav demo``: the whole chain on the embedded default (see README)."""
+"""``flatuav demo``: the whole chain on the embedded default, in one command.
+
+1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
+2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
+   mission, once offboard — with the arm servo schedule driving the arm in the plant;
+3. record each flight as MCAP (px4_msgs-shaped, local NED);
+4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
+   ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
+5. print where everything is and the three numbers that matter.
+
+Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
+reports progress. Any failing step stops the demo with a one-line error and exit code 2.
+"""
 
 from __future__ import annotations
 
+import json
+import time
+from pathlib import Path
+
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from flatuav import demo_steps as steps
+
+DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "examples" / "paper_grasp.toml"
 
 
 def register(app: typer.Typer) -> None:
@@ -10,8 +32,50 @@ def register(app: typer.Typer) -> None:
     app.command("demo")(demo)
 
 
-def demo(out: str = typer.Option("demo-out", "--out", help="Output folder.")) -> None:
+def demo(
+    out: Path = typer.Option(Path("demo-out"), "--out", help="Output folder (reused between runs)."),
+    spec: Path = typer.Option(DEFAULT_SPEC, "--spec", help="Task TOML to plan (NED)."),
+    speed: float = typer.Option(8.0, "--speed", help="Simulation speed-up of the built-in vehicle."),
+) -> None:
     """Plan the paper's grasp, fly it on the built-in vehicle through MAVSDK, log and report."""
-    from flatuav.errors import InputError
+    console = Console()
+    started = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict = {"out_dir": str(out.resolve())}
 
-    raise InputError("demo: not assembled yet (planner, vehicle and report land first)")
+    console.rule("[bold]1/5 plan the grasp")
+    planned = steps.plan(spec, out, console)
+    results["plan"] = planned
+
+    console.rule("[bold]2/5 arm servo schedule")
+    results["servo"] = steps.servo(out / "plan.json", out, console)
+
+    console.rule("[bold]3/5 fly it on the built-in vehicle through MAVSDK")
+    results["flights"] = {}
+    for mode in ("mission", "offboard"):
+        results["flights"][mode] = steps.fly(out / "plan.json", out, mode, speed, console)
+
+    console.rule("[bold]4/5 report, figures and Rerun recording")
+    results["reports"] = steps.reports(out, console)
+
+    console.rule("[bold]5/5 summary")
+    results["wall_time_s"] = round(time.perf_counter() - started, 2)
+    headline = steps.headline(results)
+    results["headline"] = headline
+    (out / "summary.json").write_text(json.dumps(results, indent=2, default=str))
+    _print_summary(console, out, results, headline)
+
+
+def _print_summary(console: Console, out: Path, results: dict, headline: dict) -> None:
+    table = Table(title="the three numbers that matter", title_justify="left")
+    table.add_column("what")
+    table.add_column("value", justify="right")
+    table.add_column("verdict")
+    for row in headline["rows"]:
+        table.add_row(row["what"], row["value"], row["verdict"])
+    console.print(table)
+    files = Table(title=f"outputs in {out}", title_justify="left", show_header=False)
+    for name in sorted(p.name for p in out.iterdir() if p.is_file()):
+        files.add_row(name)
+    console.print(files)
+    console.print(f"demo finished in {results['wall_time_s']:.1f} s")

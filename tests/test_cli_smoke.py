@@ -25,3 +25,14 @@ def test_console_script_runs_as_module():
     )
     assert proc.returncode == 0, proc.stderr
     assert "Usage" in proc.stdout
+
+
+def test_input_error_is_one_line_with_brackets_kept(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[task]\nmode = 3\n")
+    code = main(["plan", str(bad), "-o", str(tmp_path / "p.json")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1
+    assert "[" in err  # "[table].field" survives (not eaten as rich markup)

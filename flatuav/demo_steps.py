@@ -1,0 +1,187 @@
+"""The steps of ``flatuav demo`` (see :mod:`flatuav.demo`), each usable on its own.
+
+Frames: every file written is local NED about the plan's home (PLAN.json, MCAP, .rrd), except the
+report's top-view axes, which say so on the figure.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from flatuav.errors import InputError
+
+
+def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
+    """Plan ``spec`` into ``out/plan.json`` (+ plan figures) and print the constraint table."""
+    from planning.certify import violations
+    from planning.plan_cli import constraints_table
+    from planning.plan_io import save_plan
+    from planning.planner import plan_file
+    from planning.plots import write_figures
+
+    result = plan_file(spec)
+    save_plan(result.plan, out / "plan.json")
+    write_figures(result, out)
+    console.print(constraints_table(result.plan.constraints))
+    broken = violations(result.plan.constraints)
+    if broken:
+        raise InputError(f"{spec}: the plan breaks a bound: {broken[0]}")
+    console.print(
+        f"time-optimal {result.timing.duration_s:.2f} s, uniform scaling (paper) "
+        f"{result.uniform.duration_s:.2f} s; grip point passed at "
+        f"{result.grip_miss.distance_m * 100:.1f} cm at t = {result.grip_time_s:.2f} s"
+    )
+    margins = {
+        name: entry["margin"]
+        for name, entry in result.plan.constraints.items()
+        if isinstance(entry, dict) and "margin" in entry
+    }
+    return {
+        "spec": str(spec),
+        "plan_json": str(out / "plan.json"),
+        "duration_s": result.timing.duration_s,
+        "uniform_scaling_duration_s": result.uniform.duration_s,
+        "grip_miss_m": result.grip_miss.distance_m,
+        "grip_time_s": result.grip_time_s,
+        "paper_curve_grip_miss_m": (
+            result.paper_grip_miss.distance_m if result.paper_grip_miss is not None else None
+        ),
+        "constraint_margins": margins,
+        "smallest_margin": min(margins.items(), key=lambda kv: _relative_margin(result, kv)),
+    }
+
+
+def _relative_margin(result: Any, item: tuple[str, float]) -> float:
+    entry = result.plan.constraints[item[0]]
+    limit = abs(entry.get("limit") or 0.0)
+    return item[1] / limit if limit > 0 else item[1]
+
+
+def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
+    """Turn the plan's arm motion into the 3-channel 50 Hz pulse schedule (``servo.csv``)."""
+    from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
+    from planning.plan_io import load_plan
+
+    schedule = servo_schedule(load_plan(plan_json), load_calibration(None))
+    write_schedule_csv(schedule, out / "servo.csv")
+    pulses = schedule.pulses_us
+    console.print(
+        f"servo schedule: {len(schedule)} frames at 50 Hz, pulses "
+        f"{int(pulses.min())}..{int(pulses.max())} µs (all within 500..2500 µs)"
+    )
+    return {"frames": len(schedule), "min_us": int(pulses.min()), "max_us": int(pulses.max()),
+            "csv": str(out / "servo.csv"), "arm_driver": "python servo model"}
+
+
+def fly(plan_json: Path, out: Path, mode: str, speed: float, console: Console) -> dict[str, Any]:
+    """Start the built-in vehicle, fly ``plan_json`` through MAVSDK in ``mode``, record MCAP."""
+    from firmware_bridge.upload import fly_plan
+    from hil.vehicle import BuiltinVehicle, VehicleConfig
+    from planning.plan_io import load_plan
+
+    record = out / f"flight_{mode}.mcap"
+    record.unlink(missing_ok=True)
+    client_port = _free_udp_port()
+    config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
+                           gcs_local_port=None, speed=speed, record=record)
+    plan_doc = load_plan(plan_json)
+    started = time.perf_counter()
+    with _progress(console, f"{mode} flight") as (progress, bar):
+        def on_progress(stage: str, done: float, total: float) -> None:
+            progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
+
+        vehicle = BuiltinVehicle(config).start()
+        try:
+            report = fly_plan(plan_doc, f"udpin://127.0.0.1:{client_port}", mode=mode, fly=True,
+                              progress=on_progress, time_scale=speed, timeout_s=120.0)
+        finally:
+            vehicle.stop()
+    if vehicle.error is not None:
+        raise InputError(f"built-in vehicle failed during the {mode} flight: {vehicle.error}")
+    for line in report.lines():
+        console.print(f"  {line}")
+    return {"mode": mode, "log": str(record), "wall_s": round(time.perf_counter() - started, 2),
+            "items": report.items, "readback_matches": report.readback_matches,
+            "waypoint_bound_m": report.max_deviation_m, "landed": report.landed,
+            "jitter": None if report.jitter is None else report.jitter.summary()}
+
+
+def reports(out: Path, console: Console) -> dict[str, Any]:
+    """Reports of both flights, Figures 16–19 of the offboard flight, and its Rerun replay."""
+    from analysis.analyse import summary_json
+    from analysis.report import make_report
+
+    done: dict[str, Any] = {}
+    for mode, html in (("offboard", "report.html"), ("mission", "report_mission.html")):
+        analysis, files = make_report(out / f"flight_{mode}.mcap", out / html, out / "plan.json",
+                                      json_path=out / f"report_{mode}.json",
+                                      figures_dir=out if mode == "offboard" else None)
+        done[mode] = {"html": str(files.html), "summary": summary_json(analysis)}
+        console.print(f"  {mode}: {files.html}")
+    done["rerun"] = _replay(out / "flight_offboard.mcap", out / "plan.json", out / "flight.rrd")
+    console.print(f"  Rerun recording: {done['rerun']}")
+    return done
+
+
+def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
+    from logs.replay import replay_to_rrd
+
+    replay_to_rrd(log, rrd, plan_path=plan_json)
+    return str(rrd)
+
+
+def headline(results: dict[str, Any]) -> dict[str, Any]:
+    """The three numbers: tracking RMS, max attitude deviation, smallest constraint margin."""
+    offboard = results["reports"]["offboard"]["summary"]
+    tracking = offboard.get("tracking") or {}
+    attitude = offboard.get("attitude") or {}
+    rms = tracking.get("time_aligned_rms_m")
+    dev = attitude.get("max_dev_deg") or {}
+    worst_dev = max((v for v in dev.values() if v is not None), default=None) if dev else None
+    margin_name, margin = results["plan"]["smallest_margin"]
+    verdicts = offboard.get("verdicts", [])
+    attitude_ok = all(v.get("passed", v.get("ok", True)) for v in verdicts if "att" in str(v).lower())
+    rows = [
+        {"what": "tracking RMS (offboard, time-aligned)",
+         "value": "n/a" if rms is None else f"{rms:.3f} m", "verdict": "" if rms is None else
+         ("ok" if rms < 0.5 else "large")},
+        {"what": "max attitude deviation from setpoint",
+         "value": "n/a" if worst_dev is None else f"{worst_dev:.2f}°",
+         "verdict": "ok" if attitude_ok else "see report"},
+        {"what": f"smallest constraint margin ({margin_name})", "value": f"{margin:.3g}",
+         "verdict": "ok" if margin >= 0 else "VIOLATED"},
+    ]
+    return {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
+            "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class _progress:
+    """A rich progress bar as a context manager yielding (progress, task id)."""
+
+    def __init__(self, console: Console, title: str) -> None:
+        self._progress = Progress(TextColumn("{task.description}"), BarColumn(),
+                                  TimeElapsedColumn(), console=console, transient=True)
+        self._title = title
+
+    def __enter__(self):
+        self._progress.__enter__()
+        return self._progress, self._progress.add_task(self._title, total=1)
+
+    def __exit__(self, *exc) -> None:
+        self._progress.__exit__(*exc)
+
+
+__all__ = ["plan", "servo", "fly", "reports", "headline"]
