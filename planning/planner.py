@@ -242,13 +242,25 @@ def _plan_task(
 
     notify("timing")
     t2 = time.perf_counter()
-    timing = timing_mod.time_optimal(curve, limits)
-    uniform = timing_mod.uniform_scaling(curve, limits)
+    try:
+        with np.errstate(over="ignore"):  # inf bounds where the path's tangent vanishes are fine
+            timing = timing_mod.time_optimal(curve, limits)
+            uniform = timing_mod.uniform_scaling(curve, limits)
+    except InputError as exc:
+        hint = ""
+        if spec.mode == "optimize" and spec.path.rest_derivatives > 0:
+            hint = (
+                f" ([path].rest_derivatives = {spec.path.rest_derivatives} stops the path's tangent "
+                "at the ends; the time-optimal timing already starts and ends at rest, use 0)"
+            )
+        raise InputError(f"{spec.source}: timing failed: {exc}{hint}") from None
     paper_timing = None
     if paper is not None:
         paper_flat = flat_output_curve(paper, spec.profile, paper_miss.u)
+        with np.errstate(over="ignore"):
+            paper_topp = timing_mod.time_optimal(paper_flat, limits)
         paper_timing = {
-            "duration_s": timing_mod.time_optimal(paper_flat, limits).duration_s,
+            "duration_s": paper_topp.duration_s,
             "uniform_scaling_duration_s": timing_mod.uniform_scaling(paper_flat, limits).duration_s,
         }
     stage["timing"] = time.perf_counter() - t2

@@ -5,8 +5,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -142,6 +140,7 @@ BAD = {
     "arm rate above vehicle": GOOD.replace(
         "accel_m_s2 = 5.0", "accel_m_s2 = 5.0\narm_rate_rad_s = 10.0"
     ),
+    "rest stops the tangent": GOOD.replace("rest_derivatives = 0", "rest_derivatives = 1"),
 }
 EXPECT = {
     "malformed": "malformed TOML",
@@ -154,6 +153,7 @@ EXPECT = {
     "grip in clearance": "[task].grip is",
     "arm out of range": "[profile].arm_grip_deg = 120",
     "arm rate above vehicle": "[limits].arm_rate_rad_s = 10 exceeds",
+    "rest stops the tangent": "[path].rest_derivatives = 1 stops the path's tangent",
 }
 
 
@@ -176,15 +176,18 @@ def test_missing_or_directory_spec(tmp_path: Path, capsys, target: str) -> None:
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
-def test_console_script_reports_bad_input_in_one_line(tmp_path: Path) -> None:
-    spec = tmp_path / "bad.toml"
-    spec.write_text(BAD["nan"])
-    exe = Path(sys.executable).with_name("flatuav")
-    proc = subprocess.run(
-        [str(exe), "plan", str(spec), "-o", str(tmp_path / "p.json")],
-        capture_output=True,
-        text=True,
-        timeout=120,
+def test_paper_mode_keeps_the_papers_control_points(tmp_path: Path, capsys) -> None:
+    spec = tmp_path / "paper_mode.toml"
+    text = GOOD.replace('mode = "optimize"', 'mode = "paper"').replace(
+        "n_control_points = 10\n", ""
     )
-    assert proc.returncode == 2
-    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    spec.write_text(text.replace("grip_tolerance_m = 0.05", "grip_tolerance_m = 0.2"))
+    assert main(["plan", str(spec), "-o", str(tmp_path / "plan.json")]) == 0
+    plan = load_plan(tmp_path / "plan.json")
+    cps = np.array(plan.spline["control_points"])[:, :3]
+    np.testing.assert_allclose(cps, plan.spline["paper"]["control_points"])
+    assert plan.task["grip_miss_m"] == pytest.approx(plan.task["paper_grip_miss_m"])
+    assert plan.task["timing"]["duration_s"] == pytest.approx(
+        plan.task["timing"]["paper_curve"]["duration_s"]
+    )
+    assert "mode 'paper'" not in capsys.readouterr().err
