@@ -380,13 +380,22 @@ def _clear_quietly(vehicle: _Vehicle) -> None:
         pass
 
 
+def _action_failed(what: str, exc, started: bool = True) -> UploadFailed:
+    """An Action/Offboard error as UploadFailed: a timeout means the vehicle stopped answering."""
+    name = getattr(exc.result, "name", str(exc.result))
+    tail = "" if started else "; nothing started"
+    if name in ("TIMEOUT", "NO_SYSTEM", "CONNECTION_ERROR"):
+        return UploadFailed(f"link to the vehicle lost: no answer to {what} ({name}){tail}")
+    return UploadFailed(f"vehicle refused to {what} ({name}){tail}")
+
+
 def _arm(vehicle: _Vehicle) -> None:
     from mavsdk.plugins.action.action import ActionError
 
     try:
         vehicle.action.arm()
     except ActionError as exc:
-        raise UploadFailed(f"vehicle refused to arm ({exc.result.name}); nothing started") from None
+        raise _action_failed("arm", exc, started=False) from None
 
 
 def _wait_landed(vehicle: _Vehicle, deadline: float, progress: ProgressFn | None) -> bool:
@@ -408,7 +417,7 @@ def _fly_mission(vehicle: _Vehicle, plan: Plan, build: MissionBuild, report: Upl
     try:
         vehicle.mission.start_mission()
     except MissionRawError as exc:
-        raise UploadFailed(f"vehicle refused to start the mission ({exc.result.name})") from None
+        raise _action_failed("start the mission", exc, started=False) from None
     report.flown = True
     deadline = start + (plan.duration_s * 3.0 + 30.0) / time_scale + timeout_s
     total = len(build.items)
@@ -442,14 +451,14 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
     try:
         vehicle.action.set_takeoff_altitude(max(first_alt, 1.0))
     except ActionError as exc:
-        raise UploadFailed(f"vehicle refused the takeoff altitude ({exc.result.name}); nothing started") from None
+        raise _action_failed("set the takeoff altitude", exc, started=False) from None
     _arm(vehicle)
     start = time.monotonic()
     report.flown = True
     try:
         vehicle.action.takeoff()
     except ActionError as exc:
-        raise UploadFailed(f"vehicle refused to take off ({exc.result.name})") from None
+        raise _action_failed("take off", exc) from None
     climb_deadline = start + (30.0 + 3.0 * first_alt) / time_scale + timeout_s
     while True:
         vehicle.require_link("taking off")
@@ -479,7 +488,7 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
     try:
         vehicle.offboard.start()
     except OffboardError as exc:
-        raise UploadFailed(f"vehicle refused offboard mode ({exc.result.name})") from None
+        raise _action_failed("switch to offboard", exc) from None
     lost = {"link": False}
 
     def should_stop() -> bool:
@@ -503,7 +512,7 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
     try:
         vehicle.action.land()
     except ActionError as exc:
-        raise UploadFailed(f"vehicle refused to land ({exc.result.name})") from None
+        raise _action_failed("land", exc) from None
     report.landed = _wait_landed(vehicle, time.monotonic() + (30.0 + 3.0 * first_alt) / time_scale + timeout_s, progress)
     report.flight_s = time.monotonic() - start
     final = np.asarray(stream.position_ned_m[-1])

@@ -129,24 +129,44 @@ def test_mission_beyond_capacity_is_refused_and_nothing_starts(vehicle_and_url, 
 
 
 class _Relay:
-    """UDP relay vehicle <-> MAVSDK that can stop forwarding after N MISSION_ITEM_INT."""
+    """UDP relay vehicle <-> MAVSDK. It stops forwarding (the link drops) once ``cut_after`` client
+    messages of type ``cut_type`` went through, and with ``tamper`` set it shifts the latitude of
+    every MISSION_ITEM_INT the vehicle sends (re-packed with a valid CRC)."""
 
-    def __init__(self, client_port: int, cut_after_items: int | None = None) -> None:
+    def __init__(self, client_port: int, cut_type: str = "MISSION_ITEM_INT") -> None:
         self.client = ("127.0.0.1", client_port)
         self.vside = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.vside.bind(("127.0.0.1", 0))
         self.cside = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.cside.bind(("127.0.0.1", 0))
         self.port = self.vside.getsockname()[1]
-        self.cut_after = cut_after_items
-        self.items_seen = 0
+        self.cut_type = cut_type
+        self.cut_after: int | None = None
+        self.seen = 0
+        self.tamper = False
+        self.tampered = 0
         self.cut = threading.Event()
         self.vehicle_addr = None
         self._stop = threading.Event()
-        self._parser = mavlink2.MAVLink(None)
-        self._parser.robust_parsing = True
+        self._from_client = mavlink2.MAVLink(None)
+        self._from_client.robust_parsing = True
+        self._from_vehicle = mavlink2.MAVLink(None)
+        self._from_vehicle.robust_parsing = True
+        self._repack = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
+
+    def _vehicle_to_client(self, data: bytes) -> bytes:
+        if not self.tamper:
+            return data
+        out = b""
+        for msg in self._from_vehicle.parse_buffer(data) or []:
+            if msg.get_type() == "MISSION_ITEM_INT" and msg.command == 16:
+                msg.x += 50  # 5e-6 deg: 0.55 m north
+                self.tampered += 1
+            self._repack.seq = msg.get_seq()
+            out += msg.pack(self._repack, force_mavlink1=False)
+        return out
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -156,12 +176,12 @@ class _Relay:
                 if sock is self.vside:
                     self.vehicle_addr = addr
                     if not self.cut.is_set():
-                        self.cside.sendto(data, self.client)
+                        self.cside.sendto(self._vehicle_to_client(data), self.client)
                     continue
-                for msg in self._parser.parse_buffer(data) or []:
-                    if msg.get_type() == "MISSION_ITEM_INT":
-                        self.items_seen += 1
-                        if self.cut_after is not None and self.items_seen >= self.cut_after:
+                for msg in self._from_client.parse_buffer(data) or []:
+                    if msg.get_type() == self.cut_type:
+                        self.seen += 1
+                        if self.cut_after is not None and self.seen >= self.cut_after:
                             self.cut.set()
                 if not self.cut.is_set() and self.vehicle_addr is not None:
                     self.vside.sendto(data, self.vehicle_addr)
@@ -173,30 +193,56 @@ class _Relay:
         self.cside.close()
 
 
-def test_link_dropping_mid_upload_is_a_clear_error_and_keeps_the_old_mission() -> None:
+@pytest.fixture
+def relayed():
     client_port = _free_udp_port()
     relay = _Relay(client_port)
     vehicle = _vehicle(relay.port, mission_protocol_timeout_s=1.0)
-    try:
-        url = f"udpin://127.0.0.1:{client_port}"
-        fly_plan(grasp_plan(), url, mode="mission", timeout_s=20)
-        before = _stored(vehicle)
-        relay.cut_after = relay.items_seen + 5
-        plan = grasp_plan(duration_s=12.0, scale=1.3)
-        options = MissionOptions(tolerance_m=0.02)
-        start = time.monotonic()
-        with pytest.raises(UploadFailed, match="link to the vehicle lost during the mission upload"):
-            fly_plan(plan, url, mode="mission", fly=True, timeout_s=20, options=options)
-        assert time.monotonic() - start < 20
-        assert relay.cut.is_set()
-        time.sleep(1.5)  # past the vehicle's protocol timeout: the half transfer is dropped
-        assert [(it.command, it.x, it.y, it.z) for it in _stored(vehicle)] == [(it.command, it.x, it.y, it.z) for it in before]
-        assert vehicle.missions.transfer is None
-        assert not vehicle.status.armed
-    finally:
-        vehicle.stop()
-        relay.close()
+    yield vehicle, relay, f"udpin://127.0.0.1:{client_port}"
+    vehicle.stop()
+    relay.close()
     assert vehicle.error is None
+
+
+def test_link_dropping_mid_upload_is_a_clear_error_and_keeps_the_old_mission(relayed) -> None:
+    vehicle, relay, url = relayed
+    fly_plan(grasp_plan(), url, mode="mission", timeout_s=20)
+    before = _stored(vehicle)
+    relay.cut_after = relay.seen + 5
+    start = time.monotonic()
+    with pytest.raises(UploadFailed, match="link to the vehicle lost during the mission upload"):
+        fly_plan(grasp_plan(duration_s=12.0, scale=1.3), url, mode="mission", fly=True, timeout_s=20,
+                 options=MissionOptions(tolerance_m=0.02))  # fmt: skip
+    assert time.monotonic() - start < 20
+    assert relay.cut.is_set()
+    time.sleep(1.5)  # past the vehicle's protocol timeout: the half transfer is dropped
+    key = [(it.command, it.x, it.y, it.z) for it in before]
+    assert [(it.command, it.x, it.y, it.z) for it in _stored(vehicle)] == key
+    assert vehicle.missions.transfer is None
+    assert not vehicle.status.armed
+
+
+def test_readback_mismatch_clears_the_mission_and_does_not_fly(relayed) -> None:
+    vehicle, relay, url = relayed
+    relay.tamper = True
+    with pytest.raises(UploadFailed, match="differs, cleared and not started: item 2: lat/lon"):
+        fly_plan(grasp_plan(), url, mode="mission", fly=True, timeout_s=20)
+    assert relay.tampered > 0
+    assert _stored(vehicle) == []  # cleared
+    assert not vehicle.status.armed
+
+
+def test_link_dropping_mid_offboard_stream_is_a_clear_error(relayed) -> None:
+    vehicle, relay, url = relayed
+    relay.cut_type = "SET_POSITION_TARGET_LOCAL_NED"
+    relay.cut_after = 150  # 25 priming setpoints, then about 125 of the 401-point stream
+    # at 5x the rest of the stream outlasts MAVSDK's 3 s heartbeat timeout, so the loss is seen
+    # either during the stream or as the unanswered landing command
+    with pytest.raises(UploadFailed, match="link to the vehicle lost"):
+        fly_plan(grasp_plan(), url, mode="offboard", fly=True, timeout_s=20, time_scale=SPEED)
+    assert relay.cut.is_set()
+    time.sleep(1.5 / SPEED + 0.5)  # PX4's COM_OF_LOSS_T = 1 s of simulated time
+    assert vehicle.status.mode != FlightMode.OFFBOARD  # the vehicle's failsafe took over
 
 
 def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> None:
