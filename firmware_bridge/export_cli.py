@@ -16,10 +16,12 @@ from rich.table import Table
 from firmware_bridge.mission import COMMAND_NAMES, MissionOptions, build_mission
 from firmware_bridge.mission_fence import fence_violation, load_fence
 from firmware_bridge.mission_io import write_mission_json
+from firmware_bridge.mission_limits import check_plan_limits
 from firmware_bridge.offboard import offboard_stream, write_offboard_csv
 from firmware_bridge.qgc import write_qgc_plan, write_wpl
 from flatuav.errors import InputError
 from planning.plan_io import load_plan
+from planning.vehicle import load_vehicle
 
 
 def export(
@@ -37,6 +39,7 @@ def export(
     servo_number: int = typer.Option(3, "--servo-number", help="DO_SET_SERVO servo number of the gripper (built-in vehicle: FLAT_GRIP_SERVO = 3)."),
     end: str = typer.Option("land", "--end", help="land (NAV_LAND) or rtl (NAV_RETURN_TO_LAUNCH)."),
     projection: str = typer.Option("pymap3d", "--projection", help="NED -> WGS-84: pymap3d (ellipsoidal) or px4 (PX4's spherical AEQD)."),
+    vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML whose limits the plan is checked against (default: packaged)."),
 ) -> None:
     """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
     out = Console(highlight=False)
@@ -69,6 +72,9 @@ def export(
         table.add_row("waypoints kept", f"{len(build.waypoint_indices)} of {len(plan.samples['t'])} samples")
         table.add_row("cross-track bound", f"{build.max_deviation_m * 100:.1f} cm measured (tolerance {tolerance * 100:.1f} cm)")
         table.add_row("projection", f"{projection}; PX4 would place waypoints up to {build.projection_difference_m * 1000:.1f} mm off")
+        broken = check_plan_limits(plan, load_vehicle(vehicle))
+        table.add_row("limits", "within task.limits and the airframe" if not broken
+                      else "[red]" + "; ".join(str(v) for v in broken) + " (upload will refuse)[/]")  # fmt: skip
         table.add_row("gripper events", ", ".join(f"t={plan.samples['t'][i]:.2f}s->{'grab' if s else 'release'}" for i, s in build.gripper_events) or "none")
         out.print(table)
     if offboard:

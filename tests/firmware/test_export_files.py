@@ -147,6 +147,7 @@ def test_export_cli_writes_every_file(tmp_path: Path, capsys: pytest.CaptureFixt
     assert code == 0
     text = capsys.readouterr().out
     assert "cross-track bound" in text and "measured" in text
+    assert "within task.limits and the airframe" in text
     for name in ("s.csv", "m.plan", "m.txt", "o.csv", "m.json"):
         assert (out / name).stat().st_size > 0
     assert items_match(read_mission_json(out / "m.json"), import_qgc_plan(out / "m.plan")[0]) == []

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, zigzag_plan  # noqa: E402
@@ -228,3 +230,20 @@ def test_fence_check() -> None:
     assert hit and "exclusion circle 0" in hit
     first = float(hit.split("t = ")[1].split(" s")[0])
     assert first < plan.task["grip_time_s"]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(2, 300),
+    step=st.floats(0.001, 2.0),
+    tolerance=st.floats(0.001, 1.0),
+)
+def test_rdp_bound_holds_for_arbitrary_paths(seed: int, n: int, step: float, tolerance: float) -> None:
+    rng = np.random.default_rng(seed)
+    pts = np.cumsum(rng.normal(scale=step, size=(n, 3)), axis=0)
+    if n > 3:
+        pts[n // 2] = pts[n // 2 - 1]  # a repeated sample (zero-length segment)
+    kept = rdp_indices(pts, tolerance, keep=[n // 3])
+    assert kept[0] == 0 and kept[-1] == n - 1 and n // 3 in kept
+    assert max_deviation_m(pts, kept) <= tolerance + 1e-12
