@@ -1,0 +1,114 @@
+"""Every built-in vehicle run records MCAP in the shared schema (read back with logs.open_log),
+including the raw MAVLink traffic; a killed run leaves a readable file; the ``flatuav sim`` CLI."""
+
+from __future__ import annotations
+
+import math
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from mcap.reader import make_reader
+from pymavlink.dialects.v20 import common as M
+
+from flatuav.cli import main
+from hil.vehicle.testing import RawClient, free_udp_port, start_vehicle
+from logs import open_log
+
+FLATUAV = Path(sys.executable).parent / "flatuav"
+
+
+def raw_mavlink(path: Path) -> dict[str, list[str]]:
+    """Message types per raw MAVLink channel of an MCAP file."""
+    out: dict[str, list[str]] = {}
+    parser = M.MAVLink(None)
+    with path.open("rb") as fh:
+        for _schema, channel, message in make_reader(fh).iter_messages():
+            if channel.topic.startswith("/mavlink/"):
+                assert channel.message_encoding == "mavlink"
+                msgs = parser.parse_buffer(message.data) or []
+                out.setdefault(channel.topic, []).extend(m.get_type() for m in msgs)
+    return out
+
+
+def test_flight_is_recorded_with_raw_mavlink(tmp_path):
+    log_path = tmp_path / "flight.mcap"
+    client = RawClient(0)
+    vehicle = start_vehicle(client.port, speed=10.0, record=log_path)
+    client.addr = ("127.0.0.1", vehicle.ports["api"])
+    try:
+        assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        assert client.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == \
+            M.MAV_RESULT_ACCEPTED
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and vehicle.status.mode.name != "AUTO_LOITER":
+            time.sleep(0.05)
+        client.command(M.MAV_CMD_DO_SET_SERVO, 1, 2000)
+        time.sleep(0.3)
+    finally:
+        vehicle.stop()
+        client.close()
+    log = open_log(log_path)
+    names = {t.name for t in log.topics}
+    assert {"vehicle_attitude", "vehicle_local_position", "vehicle_status", "arm_state",
+            "trajectory_setpoint", "actuator_motors", "vehicle_angular_velocity"} <= names
+    pos = log.frame("vehicle_local_position")
+    assert pos["z"].min() < -2.0 and abs(pos["z"].iloc[0]) < 0.01  # took off from the ground
+    assert abs(pos.index[-1] - vehicle.t_s) < 0.05  # time base: simulated seconds since boot
+    status = log.frame("vehicle_status")
+    assert set(status["arming_state"]) == {1, 2} and 17 in set(status["nav_state"])  # TAKEOFF
+    arm = log.frame("arm_state")
+    assert arm["servo_pulse_us[0]"].iloc[-1] == 2000
+    assert arm["alpha_rad"].iloc[-1] > 1.0  # the arm swung towards +90 deg
+    q = log.frame("vehicle_attitude")[["q[0]", "q[1]", "q[2]", "q[3]"]].to_numpy()
+    assert abs((q**2).sum(axis=1) - 1.0).max() < 1e-5
+    raw = raw_mavlink(log_path)
+    assert "COMMAND_LONG" in raw["/mavlink/api/rx"]
+    assert {"HEARTBEAT", "COMMAND_ACK", "ATTITUDE", "GLOBAL_POSITION_INT"} <= set(
+        raw["/mavlink/api/tx"])
+
+
+def test_killed_sim_leaves_a_readable_log(tmp_path):
+    log_path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen(
+        [str(FLATUAV), "sim", "--api-port", "0", "--no-gcs", "--api-remote",
+         f"127.0.0.1:{free_udp_port()}", "--speed", "5", "-o", str(log_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and (not log_path.exists()
+                                               or log_path.stat().st_size < 20_000):
+            time.sleep(0.1)
+        time.sleep(1.2)  # at least one more flush (every second)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    log = open_log(log_path)
+    status = log.frame("vehicle_status")
+    assert len(status) > 100  # > 2 s of simulated time at 50 Hz
+    assert (status.index.to_series().diff().dropna() > 0).all()
+
+
+def test_sim_cli_runs_for_a_duration_and_records(tmp_path):
+    out = tmp_path / "cli.mcap"
+    code = main(["sim", "--duration", "2", "--lockstep", "--api-port", "0", "--no-gcs",
+                 "--api-remote", f"127.0.0.1:{free_udp_port()}", "-o", str(out)])
+    assert code == 0
+    status = open_log(out).frame("vehicle_status")
+    assert len(status) == 100 and abs(status.index[-1] - 2.0) < 1e-6
+
+
+def test_sim_cli_bad_input(tmp_path, capsys):
+    assert main(["sim", "--speed", "0", "-o", str(tmp_path / "a.mcap")]) == 2
+    assert "--speed" in capsys.readouterr().err
+    assert main(["sim", "--api-remote", "localhost", "-o", str(tmp_path / "b.mcap")]) == 2
+    assert "--api-remote" in capsys.readouterr().err
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        assert main(["sim", "--api-port", str(port), "--no-gcs", "--duration", "1",
+                     "-o", str(tmp_path / "c.mcap")]) == 2
+        assert "cannot bind" in capsys.readouterr().err
