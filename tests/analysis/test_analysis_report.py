@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -62,9 +63,6 @@ def test_summary_matches_an_independent_pyulog_reading(sitl_report, sample_data)
     takeoff = tl[np.flatnonzero(~landed)[0]]
     touchdown = tl[np.flatnonzero(landed & (tl > takeoff))[0]]
     assert doc["summary"]["flight_time_s"] == pytest.approx(touchdown - takeoff, abs=1e-6)
-    # messages: warnings and worse come before INFO in the page
-    levels = [m.level for m in an.flight.messages]
-    assert levels and all(isinstance(v, int) for v in levels)
 
 
 def _plan_from_log(sample_data: Path, east_offset_m: float, t_start: float, t_end: float,
@@ -168,3 +166,9 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
     for stem in ("roboto__test_ulg", "foxmcap__test_ulog_ulg"):
         assert (out / f"{stem}.html").stat().st_size > 10_000
         assert json.loads((out / f"{stem}.json").read_text())["log"].endswith(".ulg")
+    # roboto's log has 1 ERROR, 5 WARNING, 8 INFO messages: errors first, then warnings
+    page = (out / "roboto__test_ulg.html").read_text()
+    section = page[page.index("<h2>Logged messages</h2>"):page.index("<h2>Parameters</h2>")]
+    levels = re.findall(r'class="lvl-([A-Z]+)"', section)
+    assert levels == ["ERROR"] + ["WARNING"] * 5 + ["INFO"] * 8
+    assert "1 warnings or worse" not in section and "6 warnings or worse" in section
