@@ -35,7 +35,7 @@ def export(
     fence: Path | None = typer.Option(None, "--fence", help="Geofence (.plan with geoFence): refuse a plan leaving it, and write it into the .plan."),
     tolerance: float = typer.Option(0.10, "--tolerance", help="Waypoint decimation bound on cross-track deviation, m."),
     acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
-    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO) or none."),
+    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
     servo_number: int = typer.Option(3, "--servo-number", help="DO_SET_SERVO servo number of the gripper (built-in vehicle: FLAT_GRIP_SERVO = 3)."),
     end: str = typer.Option("land", "--end", help="land (NAV_LAND) or rtl (NAV_RETURN_TO_LAUNCH)."),
     projection: str = typer.Option("pymap3d", "--projection", help="NED -> WGS-84: pymap3d (ellipsoidal) or px4 (PX4's spherical AEQD)."),

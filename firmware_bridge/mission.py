@@ -16,7 +16,11 @@ The mission, in order:
    waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
    1 grab) or, with ``gripper_action = "servo"``, ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number,
    p2 pulse µs) for the arm angle at that sample (servo ``arm_servo_number``, the built-in
-   vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo;
+   vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo, or with
+   ``"actuator"`` one ``MAV_CMD_DO_SET_ACTUATOR`` (187: p1 arm angle / (pi/2), p3 gripper ±1).
+   Which one a vehicle takes: the built-in vehicle and ArduPilot take DO_SET_SERVO; PX4 v1.14
+   refuses DO_SET_SERVO in a mission (its ``mavlink_mission.cpp`` accepts DO_GRIPPER, DO_WINCH
+   and DO_SET_ACTUATOR among the frame-2 commands) and wants DO_GRIPPER or DO_SET_ACTUATOR;
 3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
 
 Waypoints come from :func:`firmware_bridge.decimate.rdp_indices`; the bound actually achieved
@@ -55,11 +59,12 @@ MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_DO_SET_SERVO = 183
+MAV_CMD_DO_SET_ACTUATOR = 187
 MAV_CMD_DO_GRIPPER = 211
 NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF})
 COMMAND_NAMES = {
     16: "NAV_WAYPOINT", 20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 22: "NAV_TAKEOFF",
-    178: "DO_CHANGE_SPEED", 183: "DO_SET_SERVO", 211: "DO_GRIPPER",
+    178: "DO_CHANGE_SPEED", 183: "DO_SET_SERVO", 187: "DO_SET_ACTUATOR", 211: "DO_GRIPPER",
 }  # fmt: skip
 #: Frames that mean the same thing in MISSION_ITEM (float) and MISSION_ITEM_INT form.
 EQUIVALENT_FRAMES = {MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 3}
@@ -120,7 +125,7 @@ class MissionOptions:
     acceptance_radius_m: float = 0.30
     speed_step_m_s: float = 0.20
     min_speed_m_s: float = 0.20
-    gripper_action: str = "gripper"  # "gripper" (DO_GRIPPER), "servo" (DO_SET_SERVO) or "none"
+    gripper_action: str = "gripper"  # "gripper" (DO_GRIPPER), "servo" (DO_SET_SERVO), "actuator" (DO_SET_ACTUATOR) or "none"
     gripper_instance: int = 1
     servo_number: int = 3  # the built-in vehicle's FLAT_GRIP_SERVO
     arm_servo_number: int = 1  # FLAT_ARM_SERVO: with gripper_action "servo", also set the arm angle
@@ -142,8 +147,8 @@ class MissionOptions:
             raise InputError(f"mission option acceptance_radius_m must be > 0, got {self.acceptance_radius_m}")
         if not self.min_speed_m_s > 0 or self.speed_step_m_s < 0:
             raise InputError("mission options min_speed_m_s must be > 0 and speed_step_m_s >= 0")
-        if self.gripper_action not in ("gripper", "servo", "none"):
-            raise InputError(f"gripper action must be gripper, servo or none, got {self.gripper_action!r}")
+        if self.gripper_action not in ("gripper", "servo", "actuator", "none"):
+            raise InputError(f"gripper action must be gripper, servo, actuator or none, got {self.gripper_action!r}")
         if self.end not in ("land", "rtl"):
             raise InputError(f"mission end must be land or rtl, got {self.end!r}")
         for name in ("servo_closed_us", "servo_open_us"):
@@ -316,6 +321,11 @@ def _add_gripper(add: Any, opts: MissionOptions, state: int, arm_angle_rad: floa
             add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (float(opts.arm_servo_number), pulse_arm, 0.0, 0.0))
         pulse = opts.servo_closed_us if state else opts.servo_open_us
         add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_SERVO, (float(opts.servo_number), float(pulse), 0.0, 0.0))
+    elif opts.gripper_action == "actuator":
+        # p1 actuator 1 = arm angle / (pi/2) in [-1, 1], p2 NaN (unchanged), p3 actuator 3 =
+        # gripper +1 closed / -1 open, p4 NaN; p7 (z) = 0: actuators 1-6 (MAVLink DO_SET_ACTUATOR).
+        arm = round(float(np.clip(arm_angle_rad / (math.pi / 2), -1.0, 1.0)), 4)
+        add(MAV_FRAME_MISSION, MAV_CMD_DO_SET_ACTUATOR, (arm, math.nan, 1.0 if state else -1.0, math.nan))
 
 
 def check_mission_items(items: list[MissionItem]) -> None:

@@ -30,7 +30,7 @@ def upload(
     speed: float = typer.Option(1.0, "--speed", help="Speed-up of the simulated vehicle (flatuav sim --speed N)."),
     tolerance: float = typer.Option(0.10, "--tolerance", help="Waypoint decimation bound, m."),
     acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
-    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper, servo or none."),
+    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
     projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
     strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
 ) -> None:

@@ -177,6 +177,9 @@ def test_servo_action_and_rtl_end() -> None:
     assert servo[0].param2 == pytest.approx(arm_pulse, abs=0.05) and servo[0].param2 > 1500
     assert servo[1].param2 == 1850.0
     assert build.items[-1].command == MAV_CMD_NAV_RETURN_TO_LAUNCH
+    act = [it for it in build_mission(plan, MissionOptions(gripper_action="actuator")).items if it.command == 187]
+    assert len(act) == 1 and act[0].param3 == 1.0 and math.isnan(act[0].param2)
+    assert act[0].param1 == pytest.approx(plan.samples["arm_angle"][grip_idx] / (math.pi / 2), abs=1e-4)
     none = build_mission(grasp_plan(), MissionOptions(gripper_action="none"))
     assert not any(it.command in (MAV_CMD_DO_SET_SERVO, MAV_CMD_DO_GRIPPER) for it in none.items)
 

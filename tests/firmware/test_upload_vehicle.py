@@ -271,3 +271,13 @@ def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> N
     with pytest.raises(PlanRefused, match="outside every inclusion zone"):
         fly_plan(grasp_plan(), url, mode="mission", fly=True, timeout_s=20)
     assert _stored(vehicle) == [] and not vehicle.status.armed
+
+
+def test_vehicle_refusing_an_item_gives_a_clear_error_and_nothing_starts(vehicle_and_url) -> None:
+    # The built-in vehicle, like PX4 for DO_SET_SERVO, answers an unsupported mission command
+    # (here DO_SET_ACTUATOR) with MAV_MISSION_UNSUPPORTED.
+    vehicle, url = vehicle_and_url
+    with pytest.raises(UploadFailed, match="vehicle refused the mission upload"):
+        fly_plan(grasp_plan(), url, mode="mission", fly=True, timeout_s=20,
+                 options=MissionOptions(gripper_action="actuator"))  # fmt: skip
+    assert _stored(vehicle) == [] and not vehicle.status.armed
