@@ -57,7 +57,7 @@ def derive() -> tuple[list, list, dict]:
         + sp.Rational(1, 2) * Jy * (qr + b) ** 2
     )
     kinetic = sp.expand(kinetic)
-    mass = sp.hessian(kinetic, list(pvec)).applyfunc(sp.simplify)
+    mass = sp.hessian(kinetic, list(pvec)).applyfunc(sp.expand)
 
     h = mass * pvec
     h_w, h_v = h[0:3, 0], h[3:6, 0]
@@ -93,9 +93,9 @@ def derive() -> tuple[list, list, dict]:
     arm_down = z + (rot * r_arm)[2]
     potential = -g * (m1 * z + m2 * arm_down)
     grad = sp.Matrix([sp.diff(potential, c) for c in coords])
-    q_gravity = (-(vmat.T * grad)).applyfunc(sp.simplify)
+    q_gravity = (-(vmat.T * grad)).applyfunc(lambda e: sp.factor_terms(sp.trigsimp(sp.expand(e.rewrite(sp.cos)))))
     q_inputs = sp.Matrix([L * U2, L * U3, U4, 0, 0, -U1, T])
-    rhs = (q_gravity + q_inputs - bias).applyfunc(sp.simplify)
+    rhs = (q_gravity + q_inputs - bias).applyfunc(sp.expand)
 
     symbols = dict(
         phi=phi, theta=theta, psi=psi, alpha=alpha, p=list(pvec), m1=m1, m2=m2, L=L, Ra=Ra,

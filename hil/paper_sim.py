@@ -17,7 +17,8 @@ What the paper leaves open and what we chose:
   1.7 t))`` about x and y, ``0.02 N m sin(2 pi 0.3 t)`` about z, and a 2 N gust along body x
   for 1 s at t = 4 s.
 - Figure 13: tracking of the planned grasp (PLAN.json or the paper's control points, see
-  :mod:`hil.paper_plan`) from initial heights offset by ``HEIGHT_OFFSETS_M`` from the plan start.
+  :mod:`hil.paper_plan`) from initial heights offset by ``HEIGHT_OFFSETS_M`` above the plan
+  start, holding the last point for ``TRACKING_HOLD_S`` after the plan ends.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from hil.controllers.core import (
     SP_YAW,
     initial_controller_state,
 )
-from hil.controllers.gains import Gains, load_gains
+from hil.controllers.gains import Gains, load_gains, matched_pid_gains
 from hil.fast_loop import run_closed_loop
 from hil.metrics_step import step_summary
 from hil.model import ModelParams
@@ -57,6 +58,7 @@ SINE_FREQ_RAD_S = 1.2 * math.pi
 SINE_AMPLITUDE_RAD = 1.0
 SETTLING_BAND = 0.02
 HEIGHT_OFFSETS_M = (0.0, 1.0, 2.0, 3.0)
+TRACKING_HOLD_S = 5.0  # Figure 13 runs hold the plan's last point this long after its end
 
 # The paper's settling ("adjustment") times, section 5.1, seconds.
 PAPER_SETTLING_S = {
@@ -64,7 +66,9 @@ PAPER_SETTLING_S = {
     "pid": {"roll": 6.0, "pitch": 6.0, "yaw": 6.4, "arm": 7.2, "altitude": 5.5},
 }
 STEP_SIZES = {"roll": 0.2, "pitch": 0.2, "yaw": 0.5, "arm": 0.5, "altitude": 1.0}
-CONTROLLERS = ("smpid", "pid")
+CONTROLLERS = ("smpid", "pid", "pid_matched")
+# "pid_matched": the PID baseline with the SM-PID's equivalent gains (hil.controllers.gains.
+# matched_pid_gains), separating what the gains do from what the sliding-mode/model terms do.
 
 
 @dataclass
@@ -105,13 +109,14 @@ class PaperSim:
             position_ned_m=(0.0, 0.0, HOVER_Z_NED_M), yaw_rad: float = 0.0) -> SimRun:
         """Closed-loop run over the given per-period setpoints (layout ``SP_*``)."""
         kind = 0 if controller == "smpid" else 1
+        gains = matched_pid_gains(self.gains) if controller == "pid_matched" else self.gains
         n = setpoints.shape[0]
         dist = np.zeros((n, 7)) if disturbance is None else disturbance
         x0 = initial_state(self.model, position_ned_m, yaw_rad)
         steps = int(round(PHYSICS_RATE_HZ / CONTROL_RATE_HZ))
         states, force, torque, info, _cs = run_closed_loop(
             kind, np.ascontiguousarray(setpoints), np.ascontiguousarray(dist), x0,
-            initial_controller_state(self.prm), self.gains.as_array(), self.prm,
+            initial_controller_state(self.prm), gains.as_array(), self.prm,
             1.0 / PHYSICS_RATE_HZ, steps,
         )  # fmt: skip
         t = np.arange(n + 1) / CONTROL_RATE_HZ
@@ -167,12 +172,13 @@ def disturbance_fig12(n: int) -> np.ndarray:
 
 
 def plan_setpoints(plan_samples: dict[str, np.ndarray], height_offset_m: float = 0.0,
-                   lead_in_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Setpoints from PLAN.json-style columns (resampled to 50 Hz, NED) and the start position
-    offset ``height_offset_m`` above the plan's first point."""
+                   hold_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Setpoints from PLAN.json-style columns (resampled to 50 Hz, NED), holding the last point
+    for ``hold_s`` more seconds, and the start position ``height_offset_m`` above the plan's
+    first point."""
     t = np.asarray(plan_samples["t"], float)
-    tc = np.arange(0.0, t[-1] + lead_in_s + 1e-9, 1.0 / CONTROL_RATE_HZ)
-    tp = np.clip(tc - lead_in_s, t[0], t[-1])
+    tc = np.arange(0.0, t[-1] + hold_s + 1e-9, 1.0 / CONTROL_RATE_HZ)
+    tp = np.clip(tc, t[0], t[-1])
     sp = np.zeros((tc.size, SETPOINT_SIZE))
     cols = {SP_POS: "x", SP_POS + 1: "y", SP_POS + 2: "z", SP_VEL: "vx", SP_VEL + 1: "vy",
             SP_VEL + 2: "vz", SP_ACC: "ax", SP_ACC + 1: "ay", SP_ACC + 2: "az", SP_YAW: "yaw",
@@ -180,6 +186,10 @@ def plan_setpoints(plan_samples: dict[str, np.ndarray], height_offset_m: float =
     for idx, name in cols.items():
         if name in plan_samples:
             sp[:, idx] = np.interp(tp, t, np.asarray(plan_samples[name], float))
+    after = tc > t[-1]
+    sp[after, SP_VEL : SP_VEL + 3] = 0.0
+    sp[after, SP_ACC : SP_ACC + 3] = 0.0
+    sp[after, SP_ARM_RATE] = 0.0
     start = np.array([plan_samples["x"][0], plan_samples["y"][0], plan_samples["z"][0] - height_offset_m])
     return sp, start
 
@@ -196,7 +206,7 @@ def step_experiments(sim: PaperSim) -> tuple[dict[str, dict[str, SimRun]], dict]
             run = sim.run(ctrl, sp)
             runs[channel][ctrl] = run
             metrics = step_summary(run.t_s, run.column(channel), target, SETTLING_BAND)
-            metrics["paper_settling_time_s"] = PAPER_SETTLING_S[ctrl][channel]
+            metrics["paper_settling_time_s"] = PAPER_SETTLING_S.get(ctrl, {}).get(channel)
             table[channel][ctrl] = metrics
     return runs, table
 
@@ -234,10 +244,10 @@ def tracking_experiments(sim: PaperSim, plan_samples: dict[str, np.ndarray]) -> 
     """Figure 13: runs[controller][offset] and RMS / final tracking errors."""
     runs: dict[str, dict[float, SimRun]] = {}
     table: dict[str, dict[str, dict[str, float]]] = {}
-    for ctrl in CONTROLLERS:
+    for ctrl in ("smpid", "pid"):
         runs[ctrl], table[ctrl] = {}, {}
         for off in HEIGHT_OFFSETS_M:
-            sp, start = plan_setpoints(plan_samples, off)
+            sp, start = plan_setpoints(plan_samples, off, TRACKING_HOLD_S)
             run = sim.run(ctrl, sp, position_ned_m=tuple(start), yaw_rad=float(sp[0, SP_YAW]))
             runs[ctrl][off] = run
             ref = np.vstack([sp[:, SP_POS : SP_POS + 3], sp[-1:, SP_POS : SP_POS + 3]])

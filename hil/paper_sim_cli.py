@@ -111,17 +111,19 @@ def settling_table(summary: dict) -> Table:
     """Rich table: measured settling time / overshoot beside the paper's settling time."""
     table = Table(title="Figure 10: settling time (2 % band) and overshoot")
     for col in ("channel", "SM-PID [s]", "paper SM-PID [s]", "PID [s]", "paper PID [s]",
-                "SM-PID overshoot", "PID overshoot"):  # fmt: skip
+                "PID, SM-PID's gains [s]", "SM-PID overshoot", "PID overshoot",
+                "PID, SM-PID's gains overshoot"):  # fmt: skip
         table.add_column(col)
     for ch, row in summary["figure10"]["table"].items():
-        sm, pid = row["smpid"], row["pid"]
+        sm, pid, matched = row["smpid"], row["pid"], row["pid_matched"]
 
         def fmt(v):
             return "never" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.2f}"
 
         table.add_row(ch, fmt(sm["settling_time_s"]), f"{sm['paper_settling_time_s']:g}",
                       fmt(pid["settling_time_s"]), f"{pid['paper_settling_time_s']:g}",
-                      f"{sm['overshoot_pct']:.1f} %", f"{pid['overshoot_pct']:.1f} %")  # fmt: skip
+                      fmt(matched["settling_time_s"]), f"{sm['overshoot_pct']:.1f} %",
+                      f"{pid['overshoot_pct']:.1f} %", f"{matched['overshoot_pct']:.1f} %")  # fmt: skip
     return table
 
 
@@ -142,7 +144,8 @@ def paper_sim(
     fig12 = summary["figure12"]["table"]
     console.print(
         f"Figure 12 pitch peak-to-peak after 5 s: SM-PID {fig12['smpid']['pitch']['peak_to_peak']:.3f} rad, "
-        f"PID {fig12['pid']['pitch']['peak_to_peak']:.3f} rad"
+        f"PID {fig12['pid']['pitch']['peak_to_peak']:.3f} rad, "
+        f"PID with SM-PID's gains {fig12['pid_matched']['pitch']['peak_to_peak']:.3f} rad"
     )
     console.print(f"wrote {out}/summary.json, 4 figures and {len(summary['logs'])} MCAP logs")
 

@@ -10,8 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-LABELS = {"smpid": "SM-PID", "pid": "PID"}
-STYLE = {"smpid": {"color": "tab:blue"}, "pid": {"color": "tab:red", "linestyle": "--"}}
+LABELS = {"smpid": "SM-PID", "pid": "PID", "pid_matched": "PID, SM-PID's gains"}
+STYLE = {"smpid": {"color": "tab:blue"}, "pid": {"color": "tab:red", "linestyle": "--"},
+         "pid_matched": {"color": "0.5", "linestyle": ":"}}
 UNITS = {"roll": "rad", "pitch": "rad", "yaw": "rad", "arm": "rad", "altitude": "m", "x": "m"}
 
 

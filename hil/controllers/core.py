@@ -221,12 +221,27 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
     u3 = tau_y / arm_len
     u4 = tau_z
 
-    # --- mixing (inverse of eq. 4) --------------------------------------------------------------
+    # --- mixing (inverse of eq. 4) with attitude priority ----------------------------------------
+    # F_i = U1/4 + delta_i. When the rotors would saturate, U1 gives way first (kept inside the
+    # band where every delta_i fits), then the deltas are scaled down: attitude before thrust.
     yaw_part = u4 / kyaw
-    force_cmd[0] = _clamp(0.25 * (u1 + yaw_part) + 0.5 * u3, fmin, fmax)
-    force_cmd[1] = _clamp(0.25 * (u1 - yaw_part) + 0.5 * u2, fmin, fmax)
-    force_cmd[2] = _clamp(0.25 * (u1 + yaw_part) - 0.5 * u3, fmin, fmax)
-    force_cmd[3] = _clamp(0.25 * (u1 - yaw_part) - 0.5 * u2, fmin, fmax)
+    delta = np.empty(4)
+    delta[0] = 0.25 * yaw_part + 0.5 * u3
+    delta[1] = -0.25 * yaw_part + 0.5 * u2
+    delta[2] = 0.25 * yaw_part - 0.5 * u3
+    delta[3] = -0.25 * yaw_part - 0.5 * u2
+    dmax, dmin = delta.max(), delta.min()
+    span = fmax - fmin
+    if dmax - dmin > span:
+        scale = span / (dmax - dmin)
+        for i in range(4):
+            delta[i] *= scale
+        dmax *= scale
+        dmin *= scale
+    base = _clamp(0.25 * u1, fmin - dmin, fmax - dmax)
+    u1 = 4.0 * base
+    for i in range(4):
+        force_cmd[i] = _clamp(base + delta[i], fmin, fmax)
     cs[7] = u1
     info[0], info[1], info[2] = roll_d, pitch_d, yaw_d
     info[3], info[4], info[5], info[6], info[7] = u1, u2, u3, u4, torque

@@ -125,3 +125,21 @@ def _parse(doc: dict, src: str) -> Gains:
         for g in ("kp", "ki", "kd"):
             values[f"pid_{short}_{g}"] = num(f"pid.{axis}", g)
     return Gains(**values)
+
+
+def matched_pid_gains(gains: Gains) -> Gains:
+    """PID gains equal to the SM-PID's equivalent PID on the error.
+
+    Eliminating s from ``s' = -k s`` (the reaching law without its epsilon term) with
+    ``s = e' + d e + c int(e)`` gives ``e'' = -(d + k) e' - (c + k d) e - k c int(e)``: a PID with
+    ``kp = c + k d``, ``ki = k c``, ``kd = d + k``. With these gains the PID baseline differs from
+    the SM-PID only by the epsilon sgn(s) term and the model terms of the equivalent control.
+    """
+    k = gains.sm_k
+    changes: dict[str, float] = {}
+    for axis in ("alt", "roll", "pitch", "yaw"):
+        d, c = getattr(gains, f"sm_{axis}_d"), getattr(gains, f"sm_{axis}_c")
+        changes[f"pid_{axis}_kp"] = c + k * d
+        changes[f"pid_{axis}_ki"] = k * c
+        changes[f"pid_{axis}_kd"] = d + k
+    return gains.with_changes(pid_i_max=gains.sm_i_max, **changes)

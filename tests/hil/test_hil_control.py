@@ -125,6 +125,19 @@ def test_paper_claims_on_our_plant(fig10, fig12):
         assert t12["smpid"][name]["rms"] < t12["pid"][name]["rms"], name
 
 
+def test_smpid_is_a_pid_with_matched_gains_except_for_model_terms(fig10, fig12):
+    """With the SM-PID's equivalent PID gains the step responses nearly coincide (the settling
+    advantage above comes from the gains), while the arm disturbance is still rejected far better
+    by the SM-PID (its equivalent control feeds the arm torque's reaction forward)."""
+    _runs, table = fig10
+    for channel in ("roll", "yaw", "altitude"):
+        sm, matched = table[channel]["smpid"], table[channel]["pid_matched"]
+        assert matched["settling_time_s"] == pytest.approx(sm["settling_time_s"], rel=0.05), channel
+        assert matched["overshoot_pct"] == pytest.approx(sm["overshoot_pct"], abs=1.0), channel
+    _runs12, t12 = fig12
+    assert t12["smpid"]["pitch"]["rms"] < 0.5 * t12["pid_matched"]["pitch"]["rms"]
+
+
 def test_paper_sim_cli_writes_figures_summary_and_logs(tmp_path):
     from flatuav.cli import main
 
@@ -137,7 +150,7 @@ def test_paper_sim_cli_writes_figures_summary_and_logs(tmp_path):
     series = summary["figure10"]["series"]["pitch"]["smpid"]
     assert row["settling_time_s"] == pytest.approx(settling_time(series["t_s"], series["pitch"], 0.2))
     assert row["paper_settling_time_s"] == 3.2
-    assert len(summary["logs"]) == 22
+    assert len(summary["logs"]) == 5 * 3 + 3 + 3 + 8
     from mcap.reader import make_reader
 
     with open(out / summary["logs"][0], "rb") as fh:
@@ -149,3 +162,24 @@ def test_paper_sim_cli_writes_figures_summary_and_logs(tmp_path):
             "vehicle_angular_velocity", "actuator_motors", "arm_state"}
     assert {f"/fmu/out/{n}" for n in want} <= set(counts)
     assert counts["/fmu/out/vehicle_local_position"] == len(series["t_s"]) - 1
+
+
+def test_attitude_keeps_priority_when_rotors_saturate():
+    loop = ClosedLoop()
+    loop.reset((0.0, 0.0, -5.0))
+    state = loop.step(Setpoint(position_ned_m=(0.0, 0.0, -60.0), yaw_rad=1.0), 1.0)
+    fmax = loop.vehicle.max_rotor_force_n
+    assert state.rotor_forces_n.max() > 0.99 * fmax  # full climb: saturated
+    assert state.euler_rad[2] == pytest.approx(1.0, abs=0.2)  # yet the yaw turn went through
+    assert np.all(np.abs(state.euler_rad[0:2]) < 0.01)
+
+
+def test_figure13_larger_initial_offset_takes_longer(sim):
+    from hil.paper_plan import paper_plan_samples
+
+    _runs, table = ps.tracking_experiments(sim, paper_plan_samples())
+    times = [table["smpid"][f"{off:g}"]["time_to_within_0.1m_s"] for off in ps.HEIGHT_OFFSETS_M]
+    assert times == sorted(times) and times[-1] > times[0]
+    for off in ps.HEIGHT_OFFSETS_M:
+        assert table["smpid"][f"{off:g}"]["final_error_m"] < 0.02
+        assert table["smpid"][f"{off:g}"]["rms_error_m"] < table["pid"][f"{off:g}"]["rms_error_m"]

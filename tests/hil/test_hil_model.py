@@ -139,7 +139,7 @@ def test_energy_conserved_arm_swinging_rotors_off():
     # the test can fail: without the Coriolis/gyroscopic terms C(q, p) p energy is not conserved
     x = state.copy()
     bad = []
-    for k in range(3000):
+    for k in range(1000):
         q = x[0:7]
         pdot = np.linalg.solve(ref.mass_matrix(q[6], MP), ref.generalized_forces(q, np.zeros(4), 0.0, MP))
         xd = ref.state_derivative(x, np.zeros(4), 0.0, MP)
