@@ -143,7 +143,12 @@ def geometry(spec: TaskSpec, clearance: float) -> tuple[BSplineCurve, float, dic
 
 
 def geometric_checks(
-    spec: TaskSpec, curve: BSplineCurve, clearance: float, timing: Any, rate_hz: float
+    spec: TaskSpec,
+    curve: BSplineCurve,
+    clearance: float,
+    timing: Any,
+    rate_hz: float,
+    vehicle: VehicleParams | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Grip/waypoint distances and the floor on a ``rate_hz`` time grid (eq. 18 clearance is
     certified by :func:`planning.certify.certify_timing`).
@@ -170,6 +175,15 @@ def geometric_checks(
         height = -pts[:, 2]
         i = int(np.argmin(height))
         out["min_height"] = _entry(height[i], spec.min_height_m, "lower", "m", t[i], method)
+    if vehicle is not None and curve.dim >= 5:
+        alpha = curve.evaluate(u)[:, 4]
+        hi, lo = int(np.argmax(alpha)), int(np.argmin(alpha))
+        out["arm_angle_max"] = _entry(
+            alpha[hi], vehicle.arm_max_angle_rad, "upper", "rad", t[hi], method
+        )
+        out["arm_angle_min"] = _entry(
+            alpha[lo], vehicle.arm_min_angle_rad, "lower", "rad", t[lo], method
+        )
     return out
 
 
@@ -282,7 +296,7 @@ def _plan_task(
         obstacles=spec.obstacles,
         clearance_m=clearance,
     )
-    constraints.update(geometric_checks(spec, curve, clearance, timing, CERTIFY_RATE_HZ))
+    constraints.update(geometric_checks(spec, curve, clearance, timing, CERTIFY_RATE_HZ, vehicle))
     constraints.update(certify_dynamics(curve, timing, vehicle, rate_hz=CERTIFY_RATE_HZ))
     stage["certification"] = time.perf_counter() - t4
 

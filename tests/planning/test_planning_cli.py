@@ -90,6 +90,7 @@ def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
         "grip_distance",
         "thrust_max",
         "tilt",
+        "arm_angle_max",
     ):
         entry = plan.constraints[name]
         assert {"max", "limit", "margin", "holds"} <= set(entry)
