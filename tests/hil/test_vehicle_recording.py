@@ -40,6 +40,7 @@ def test_flight_is_recorded_with_raw_mavlink(tmp_path):
     vehicle = start_vehicle(client.port, speed=10.0, record=log_path)
     client.addr = ("127.0.0.1", vehicle.ports["api"])
     try:
+        assert client.recv_match("HEARTBEAT", 3.0) is not None  # the vehicle is ticking
         assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         assert client.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == \
             M.MAV_RESULT_ACCEPTED
@@ -51,6 +52,7 @@ def test_flight_is_recorded_with_raw_mavlink(tmp_path):
     finally:
         vehicle.stop()
         client.close()
+    assert vehicle.error is None and vehicle.handler_errors == []
     log = open_log(log_path)
     names = {t.name for t in log.topics}
     assert {"vehicle_attitude", "vehicle_local_position", "vehicle_status", "arm_state",
