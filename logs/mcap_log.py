@@ -277,7 +277,14 @@ class McapFlightLog(FlightLog):
                 records = np.frombuffer(_decompress(compression, raw,
                                                     int.from_bytes(body[16:24], "little")),
                                         dtype=np.uint8)
+                if len(offsets) and (offsets.min() < 0 or offsets.max() + 31 > len(records)):
+                    raise InputError(f"{self.path}: damaged message index of chunk at byte "
+                                     f"{chunk_offset}")
                 lengths = gather_u64(records, offsets + 1).astype(np.int64) - 22
+                if len(offsets) and (lengths.min() < 0 or (offsets + 31 + lengths).max()
+                                     > len(records)):
+                    raise InputError(f"{self.path}: damaged message in chunk at byte "
+                                     f"{chunk_offset}")
                 times = gather_u64(records, offsets + 15)
                 size_seen.update(np.unique(lengths).tolist())
                 if len(size_seen) == 1:

@@ -464,8 +464,13 @@ TOPIC_TYPES: dict[str, str] = {
 
 
 def camel_case(snake_name: str) -> str:
-    """``vehicle_attitude`` -> ``VehicleAttitude`` (PX4's msg file naming)."""
-    return "".join(part[:1].upper() + part[1:] for part in snake_name.split("_") if part)
+    """``vehicle_attitude`` -> ``VehicleAttitude`` (PX4's msg file naming; other characters
+    dropped so the result is a valid ROS 2 type name)."""
+    parts = re.split(r"[^A-Za-z0-9]+", snake_name)
+    name = "".join(part[:1].upper() + part[1:] for part in parts if part)
+    if not name or not name[0].isalpha():
+        name = "T" + name
+    return name
 
 
 def snake_case(camel_name: str) -> str:

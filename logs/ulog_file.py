@@ -144,7 +144,7 @@ class UlogFile:
             self.ulog = ULog(stream, parse_header_only=True)
         except ULogException as exc:
             raise InputError(f"{self.path}: {exc}") from None
-        except (struct.error, IndexError, ValueError, KeyError) as exc:
+        except (struct.error, IndexError, ValueError, KeyError, RecursionError, TypeError) as exc:
             raise InputError(f"{self.path}: unreadable ULog definitions section ({exc})") from None
         self.data_start = stream.stopped_at
         if self.ulog.file_corruption:
@@ -270,7 +270,8 @@ class UlogFile:
                                              "later messages of the segment not read (as pyulog)"))
                 self._message_base = base + index
                 return index
-            except (IndexError, KeyError, ValueError, OverflowError, UnicodeDecodeError) as exc:
+            except (IndexError, KeyError, ValueError, OverflowError, UnicodeDecodeError,
+                    RecursionError, TypeError) as exc:
                 ulog._file_corrupt = True
                 self.problems.append(Problem(offset, f"undecodable '{chr(msg_type)}' message "
                                              "skipped", f"{type(exc).__name__}: {exc}"))
@@ -315,9 +316,10 @@ class UlogFile:
                     added.message_name, int(len(where))))
             good = np.flatnonzero(after & size_ok)
             accepted[good] = True
-            if len(good):
+            if len(good) and added.timestamp_offset + 8 <= itemsize:
                 stamps[good] = ulog_scan.gather_u64(
                     self.buf, data_offsets[good] + 5 + added.timestamp_offset)
+            if len(good):
                 self.datasets.append(Dataset(added.message_name, added.multi_id, added,
                                              data_offsets[good], stamps[good]))
         orphan = ~np.isin(msg_ids, list(last_add)) if len(msg_ids) else np.zeros(0, dtype=bool)

@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from mcap_ros2._dynamic import serialize_dynamic
@@ -114,7 +115,7 @@ def _metadata(log: UlogFile, source: Path, offset_us: int) -> dict[str, dict[str
     return meta
 
 
-def convert_ulog(source: str | Path, output: str | Path, utc: bool = False,
+def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = False,
                  progress: Callable[[int, int], None] | None = None) -> ConversionReport:
     """Convert a ULog to MCAP (px4_msgs ros2msg schemas, CDR) losing nothing.
 
@@ -123,7 +124,7 @@ def convert_ulog(source: str | Path, output: str | Path, utc: bool = False,
     source:
         ``.ulg`` file.
     output:
-        ``.mcap`` file to write.
+        ``.mcap`` file to write (or a binary stream).
     utc:
         Shift MCAP log_time to UTC using GPS time (see module docstring).
     progress:
@@ -135,7 +136,8 @@ def convert_ulog(source: str | Path, output: str | Path, utc: bool = False,
         Counts and every problem found (offset, topic).
     """
     started = time.perf_counter()
-    source, output = Path(source), Path(output)
+    source = Path(source)
+    output = Path(output) if isinstance(output, (str, Path)) else output
     log = UlogFile(source)
     report = ConversionReport(source, output, problems=list(log.problems))
     offset_us = 0
@@ -152,10 +154,17 @@ def convert_ulog(source: str | Path, output: str | Path, utc: bool = False,
         handles = []
         for dataset in log.datasets:
             type_name = TOPIC_TYPES.get(dataset.name, dataset.name)
-            handle = writer.topic(dataset.name, formats[dataset.name], dataset.multi_id,
-                                  schema_name(type_name), formats)
+            try:
+                handle = writer.topic(dataset.name, formats[dataset.name], dataset.multi_id,
+                                      schema_name(type_name), formats)
+            except (ValueError, KeyError, RecursionError) as exc:
+                report.problems.append(_unusable(dataset, exc))
+                continue
             known = set(handle.flat_names) | set(handle.renames)
             keep = [n for n in dataset.subscription.dtype.names if n in known]
+            if handle.dtype is None or not keep or "timestamp" not in dataset.subscription.dtype.names:
+                report.problems.append(_unusable(dataset, ValueError("no fixed CDR layout")))
+                continue
             handles.append((dataset, handle, keep))
         report.topics = len(handles)
         for window_start in range(0, max(total, 1), WINDOW_BYTES):
@@ -180,6 +189,12 @@ def convert_ulog(source: str | Path, output: str | Path, utc: bool = False,
             "notes": json.dumps(report.notes)})
     report.seconds = time.perf_counter() - started
     return report
+
+
+def _unusable(dataset, exc: Exception) -> Problem:
+    first = int(dataset.offsets[0]) if len(dataset.offsets) else 0
+    return Problem(first, "topic with an unusable (damaged) format not converted",
+                   f"{type(exc).__name__}: {exc}", dataset.name, dataset.count)
 
 
 def _write_extras(writer: LogWriter, log: UlogFile, offset_us: int) -> int:
