@@ -144,6 +144,11 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
             f"path NLP: {info['iterations']} SLSQP iterations, {info['rounds']} round(s), "
             f"{info['solve_time_s'] * 1e3:.0f} ms; length {info['length_m']:.2f} m"
         )
+        if info.get("objective") == "time":
+            tried = ", ".join(
+                f"{d['smoothing']:g}: {d['duration_s']:.2f} s" for d in info["smoothing_tried"]
+            )
+            console.print(f"objective time: smoothing {info['smoothing']:g} chosen ({tried})")
     console.print(
         f"planned in {result.stage_times_s['total'] * 1e3:.0f} ms; wrote {', '.join(written)}"
     )

@@ -110,8 +110,11 @@ def _check_arm_profile(spec: TaskSpec, vehicle: VehicleParams) -> None:
             )
 
 
-def geometry(spec: TaskSpec, clearance: float) -> tuple[BSplineCurve, float, dict[str, Any]]:
-    """Position curve, grip parameter and optimiser info for the task's mode."""
+def geometry(
+    spec: TaskSpec, clearance: float, limits: Limits | None = None
+) -> tuple[BSplineCurve, float, dict[str, Any]]:
+    """Position curve, grip parameter and optimiser info for the task's mode (``limits`` are
+    needed for objective "time")."""
     if spec.mode == "paper":
         knots = None if spec.path.knots is None else np.asarray(spec.path.knots)
         curve = curve_from_polygon(spec.control_polygon_ned_m(), spec.path.degree, knots)
@@ -130,13 +133,65 @@ def geometry(spec: TaskSpec, clearance: float) -> tuple[BSplineCurve, float, dic
                     f"'paper' (tolerance {w.tolerance_m:g} m)"
                 )
         return curve, miss.u, {"mode": "paper"}
+    if spec.path.objective == "time":
+        return _fastest_smoothing(spec, clearance, limits)
     res = optimize_path(spec, clearance)
     info = {
         "mode": "optimize",
+        "objective": "length",
+        "smoothing": spec.path.smoothing,
         "solver": "scipy SLSQP",
         "iterations": res.iterations,
         "rounds": res.rounds,
         "solve_time_s": res.solve_time_s,
+        "length_m": res.length_m,
+    }
+    return res.curve, res.u_grip, info
+
+
+#: Smoothing weights tried by objective "time" (log grid).
+TIME_OBJECTIVE_SMOOTHING = (0.3, 1.0, 3.0, 10.0, 30.0)
+
+
+def _fastest_smoothing(
+    spec: TaskSpec, clearance: float, limits: Limits
+) -> tuple[BSplineCurve, float, dict[str, Any]]:
+    """Objective "time": solve the path NLP for each smoothing weight of
+    :data:`TIME_OBJECTIVE_SMOOTHING` and keep the path whose time-optimal timing (coarse grid of
+    300 points) is shortest. A 1-D search over the one knob that trades length for roundness,
+    using the real timing rather than a proxy of it."""
+    t0 = time.perf_counter()
+    best = None
+    tried = []
+    last_error: InputError | None = None
+    iterations = 0
+    for weight in TIME_OBJECTIVE_SMOOTHING:
+        trial = dataclasses.replace(spec, path=dataclasses.replace(spec.path, smoothing=weight))
+        try:
+            res = optimize_path(trial, clearance)
+            flat = flat_output_curve(res.curve, spec.profile, res.u_grip)
+            with np.errstate(over="ignore"):
+                duration = timing_mod.time_optimal(flat, limits, n_grid=300).duration_s
+        except InputError as exc:
+            last_error = exc
+            continue
+        iterations += res.iterations
+        tried.append((weight, duration))
+        if best is None or duration < best[1]:
+            best = (weight, duration, res)
+    if best is None:
+        assert last_error is not None
+        raise last_error
+    weight, _, res = best
+    info = {
+        "mode": "optimize",
+        "objective": "time",
+        "smoothing": weight,
+        "smoothing_tried": [{"smoothing": w, "duration_s": d} for w, d in tried],
+        "solver": "scipy SLSQP + time-optimal timing per smoothing weight",
+        "iterations": iterations,
+        "rounds": res.rounds,
+        "solve_time_s": time.perf_counter() - t0,
         "length_m": res.length_m,
     }
     return res.curve, res.u_grip, info
@@ -245,7 +300,7 @@ def _plan_task(
 
     notify("geometry")
     t1 = time.perf_counter()
-    position, u_grip, opt_info = geometry(spec, clearance)
+    position, u_grip, opt_info = geometry(spec, clearance, limits)
     curve = flat_output_curve(position, spec.profile, u_grip)
     paper = None
     paper_miss = None

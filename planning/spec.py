@@ -24,7 +24,7 @@ from planning.bspline import validate_knots
 from planning.limits import Limits
 
 MODES = ("paper", "optimize")
-OBJECTIVES = ("length",)
+OBJECTIVES = ("length", "time")
 
 
 @dataclass(frozen=True)

@@ -92,6 +92,7 @@ def test_requirements_that_cannot_all_hold_raise_one_line(paper_spec) -> None:
         paper_spec,
         path=dataclasses.replace(paper_spec.path, n_control_points=4, control_points_ned_m=()),
         waypoints=tuple(Waypoint(p, 0.01, f"w{i}") for i, p in enumerate(far)),
+        min_height_m=None,
     )
     with pytest.raises(InputError, match="cannot be reached together with the other bounds") as err:
         optimize_path(spec, 0.4)
@@ -141,3 +142,16 @@ def test_arm_profile_reaches_the_grip_angle_at_rest_and_is_stowed_at_the_ends(pa
     np.testing.assert_allclose(
         curve.evaluate(np.linspace(0, 1, 50))[:, :3], paper_curve().evaluate(np.linspace(0, 1, 50))
     )
+
+
+def test_time_objective_is_no_slower_than_the_default_length_objective(paper_spec) -> None:
+    from planning.planner import plan_task
+
+    length = plan_task(paper_spec)
+    timed = plan_task(
+        dataclasses.replace(paper_spec, path=dataclasses.replace(paper_spec.path, objective="time"))
+    )
+    tried = timed.optimizer["smoothing_tried"]
+    assert len(tried) >= 3 and timed.optimizer["smoothing"] in [t["smoothing"] for t in tried]
+    assert timed.timing.duration_s <= length.timing.duration_s * 1.005
+    assert timed.grip_miss.distance_m <= paper_spec.grip_tolerance_m
