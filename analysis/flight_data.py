@@ -22,6 +22,9 @@ import pandas as pd
 from analysis.attitude import quaternion_to_euler, tilt_angle
 from analysis.phases import Phase, phases_from_status
 
+#: At most this many of the reader's "skipped bytes" problems become notes.
+MAX_PROBLEM_NOTES = 8
+
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 
 #: Log level names by syslog number (PX4 ``ulog_message_logging``: '0'..'7').
@@ -203,6 +206,11 @@ def extract_flight_data(log: Any, source: str = "") -> FlightData:
     fd.default_parameters = _as_dict(defaults) if defaults else None
     fd.changed_parameters = parameter_changes(log)
     fd.messages = normalise_messages(getattr(log, "messages", []))
+    problems = [str(p) for p in getattr(log, "problems", []) or []]
+    for text in problems[:MAX_PROBLEM_NOTES]:
+        fd.notes.append(f"reader: {text}")
+    if len(problems) > MAX_PROBLEM_NOTES:
+        fd.notes.append(f"reader: ... and {len(problems) - MAX_PROBLEM_NOTES} more problems")
     return fd
 
 

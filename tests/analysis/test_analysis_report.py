@@ -172,3 +172,14 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
     levels = re.findall(r'class="lvl-([A-Z]+)"', section)
     assert levels == ["ERROR"] + ["WARNING"] * 5 + ["INFO"] * 8
     assert "1 warnings or worse" not in section and "6 warnings or worse" in section
+
+
+def test_damaged_log_reports_what_the_reader_skipped(sample_data, tmp_path):
+    log = sample_data / "ulog/pxrs__corrupt_actuator_armed_wrong_size.ulg"  # corrupt at 751530
+    assert main(["report", str(log), "-o", str(tmp_path / "r.html"), "--json",
+                 str(tmp_path / "s.json")]) == 0
+    doc = json.loads((tmp_path / "s.json").read_text())
+    reader_notes = [n for n in doc["notes"] if n.startswith("reader: ")]
+    assert any("751530" in n for n in reader_notes)
+    assert doc["summary"]["duration_s"] > 10  # the intact part before the damage is reported
+    assert "751530" in (tmp_path / "r.html").read_text()
