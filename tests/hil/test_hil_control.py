@@ -183,3 +183,13 @@ def test_figure13_larger_initial_offset_takes_longer(sim):
     for off in ps.HEIGHT_OFFSETS_M:
         assert table["smpid"][f"{off:g}"]["final_error_m"] < 0.02
         assert table["smpid"][f"{off:g}"]["rms_error_m"] < table["pid"][f"{off:g}"]["rms_error_m"]
+
+
+def test_paper_sim_cli_bad_gains_file_is_one_line_error(tmp_path, capsys):
+    from flatuav.cli import main
+
+    bad = tmp_path / "gains.toml"
+    bad.write_text("[position]\nkp = 1.0\n")
+    assert main(["paper-sim", "--out", str(tmp_path / "o"), "--gains", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "gains.toml" in err and "ki" in err and "Traceback" not in err
