@@ -95,6 +95,7 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
         BarColumn(),
         console=console,
         transient=True,
+        disable=not console.is_terminal,
     ) as progress:
         bar = progress.add_task("spec", total=len(STAGES) + 1)
 
