@@ -307,80 +307,105 @@ class ServoLink:
         self,
         pulses_us: Sequence[Sequence[int]],
         on_progress: Callable[[int, int], None] | None = None,
-        lookahead_frames: int = 16,
+        lookahead_frames: int = SCHED_CAPACITY,
     ) -> StreamReport:
         """Play a (N, 3) pulse schedule (µs, one row per 20 ms frame) on the MCU.
 
-        Returns a :class:`StreamReport`; frames that could not reach the MCU before their play
-        time are skipped (``late_frames``; the MCU holds the previous pulses) and the stream goes on.
+        The stream is paced by the MCU's own PWM clock: every ACK reports the free slots of its
+        ring, and a chunk goes out as soon as it fits (at most ``lookahead_frames`` buffered). When
+        the ring is full the host waits a frame and polls with a HEARTBEAT (which also feeds the
+        link watchdog). Frames the MCU reports LATE are skipped (``late_frames``; it holds the
+        previous pulses) and the stream goes on; at the end it waits for the MCU to finish.
+
+        Raises
+        ------
+        LinkError
+            The link failed, or the MCU stopped the schedule (link watchdog tripped).
         """
         rows = [check_pulses(list(map(int, r)), f"schedule row {i}") for i, r in enumerate(pulses_us)]
         n = len(rows)
         report = StreamReport(n_frames=n)
-        lookahead = max(SCHED_CHUNK_MAX, min(lookahead_frames, SCHED_CAPACITY - SCHED_CHUNK_MAX))
+        capacity = max(SCHED_CHUNK_MAX, min(int(lookahead_frames), SCHED_CAPACITY))
         lost0, corrupt0 = self.lost, self.corrupted
-        self.request("SCHED_STOP")
-
-        def send_chunk(first: int, start_t: float | None) -> int:
-            """Send frames [first, first+k); return the next frame to send."""
-            k = min(SCHED_CHUNK_MAX, n - first)
-            try:
-                self.request("SCHED_CHUNK", first_frame=first, count=k, entries=rows[first : first + k])
-            except NakError as exc:
-                report.naks[exc.error] += 1
-                if exc.error == "LATE":
-                    skip_to = max(exc.detail, first + 1)
-                    report.late_frames += min(skip_to, n) - first
-                    return min(skip_to, n)
-                if exc.error == "FULL":
-                    st = self.status()
-                    if not st.playing and not st.schedule_done:
-                        raise LinkError(
-                            f"MCU on {self.port} stopped the schedule at frame {st.play_index} of "
-                            f"{n}" + (" (link watchdog tripped: servos in the safe pose)"
-                                      if st.safe_pose else "")
-                        ) from None  # fmt: skip
-                    time.sleep(FRAME_S)
-                    return first
-                raise
-            report.chunks_sent += 1
-            report.frames_sent += k
-            if start_t is not None:
-                # frame `first` plays one period after its period starts (see PROTOCOL.md)
-                lead = (start_t + (first + 1) * FRAME_S - time.monotonic()) * 1e3
-                report.min_lead_ms = min(report.min_lead_ms, lead)
-            return first + k
-
         t0 = time.monotonic()
+        free = int(self.request("SCHED_STOP")["free_slots"])
+        started = False
         sent = 0
-        while sent < min(n, lookahead):
-            sent = send_chunk(sent, None)
-        self.request("SCHED_START", n_frames=n)
-        start_t = time.monotonic()
-        last_tx = start_t
+
+        def buffered() -> int:
+            return SCHED_CAPACITY - free
+
+        def progress() -> None:
+            if on_progress:
+                on_progress(max(0, min(n, sent - buffered())) if started else 0, n)
+
+        def check_running() -> None:
+            st = self.status()
+            if started and not st.playing and not st.schedule_done:
+                raise LinkError(
+                    f"MCU on {self.port} stopped the schedule at frame {st.play_index} of {n}"
+                    + (" (link watchdog tripped: servos in the safe pose)" if st.safe_pose else "")
+                )
+
         while sent < n:
-            now = time.monotonic()
-            played = int((now - start_t) / FRAME_S)
-            if on_progress:
-                on_progress(min(played, n), n)
-            if sent < played + lookahead:
-                sent = send_chunk(sent, start_t)
-                last_tx = time.monotonic()
+            k = min(SCHED_CHUNK_MAX, n - sent)
+            if not started and (free < k or sent >= capacity):
+                self.request("SCHED_START", n_frames=n)
+                started = True
                 continue
-            if now - last_tx > 0.1:
-                self.heartbeat()
-                last_tx = time.monotonic()
-            wake = start_t + (sent - lookahead + 1) * FRAME_S
-            time.sleep(max(0.0, min(wake - time.monotonic(), 0.05)))
-        end_t = start_t + (n + 2) * FRAME_S
-        while time.monotonic() < end_t:
+            if free >= k and buffered() + k <= capacity:
+                try:
+                    ack = self.request("SCHED_CHUNK", first_frame=sent, count=k, entries=rows[sent : sent + k])
+                except NakError as exc:
+                    report.naks[exc.error] += 1
+                    if exc.error == "LATE":
+                        skip_to = min(max(exc.detail, sent + 1), n)
+                        report.late_frames += skip_to - sent
+                        sent = skip_to
+                        continue
+                    if exc.error == "FULL":
+                        free = 0
+                        check_running()
+                        continue
+                    raise
+                free = int(ack["free_slots"])
+                report.chunks_sent += 1
+                report.frames_sent += k
+                sent += k
+                if started:
+                    report.min_lead_ms = min(report.min_lead_ms, (buffered() - k) * FRAME_S * 1e3)
+                progress()
+                continue
+            # the ring is full: let the MCU play a frame or more, then ask how much room there is
+            need = k - free if free < k else buffered() + k - capacity
+            time.sleep(max(1, need) * FRAME_S)
+            before = free
+            free = int(self.request("HEARTBEAT")["free_slots"])
+            if free <= before and started:
+                check_running()
+            progress()
+        if not started:
+            self.request("SCHED_START", n_frames=n)
+            started = True
+        # wait for the MCU to play what it has buffered (heartbeats keep the link alive)
+        deadline = time.monotonic() + (buffered() + 10) * FRAME_S * 3
+        while True:
+            st = self.status()
+            free = SCHED_CAPACITY - st.buffered
             if on_progress:
-                on_progress(min(int((time.monotonic() - start_t) / FRAME_S), n), n)
-            self.heartbeat()
-            time.sleep(max(0.0, min(0.1, end_t - time.monotonic())))
-        if on_progress:
-            on_progress(n, n)
-        report.mcu = self.status()
+                on_progress(min(st.play_index, n), n)
+            if st.schedule_done or not st.playing:
+                if st.schedule_done:
+                    # the last frame is output in the period after it was taken: let it play
+                    time.sleep(2 * FRAME_S)
+                    st = self.status()
+                break
+            if time.monotonic() > deadline:
+                raise LinkError(f"MCU on {self.port} did not finish the schedule (at frame {st.play_index} of {n})")
+            time.sleep(max(FRAME_S, min(0.1, (n - st.play_index) * FRAME_S)))
+        report.mcu = st
+        if not st.schedule_done:
+            check_running()
         report.lost_requests = self.lost - lost0
         report.corrupted_requests = self.corrupted - corrupt0
         report.duration_s = time.monotonic() - t0

@@ -26,6 +26,11 @@ FIRMWARE_DIR = REPO / "firmware_bridge" / "firmware"
 HARNESS_DIR = Path(__file__).resolve().parent / "simavr_harness"
 CYCLES_PER_US = 16
 PINS = {"tilt": "B1", "yaw": "B2", "gripper": "D7", "safe": "D4"}
+#: Simulated time runs this many times slower than the wall clock (FLATUAV_SIM_SLOWDOWN): the
+#: firmware's 250 ms link watchdog then tolerates a test host starved of CPU for up to
+#: 250 ms x SLOWDOWN, as happens on a loaded shared machine. Timing results are measured in
+#: simulated cycles, so they do not depend on it.
+SLOWDOWN = float(os.environ.get("FLATUAV_SIM_SLOWDOWN", "2"))
 
 
 @dataclass(frozen=True)
@@ -116,8 +121,9 @@ class SimMcu:
         b = build(test_hooks)
         self.trace_path = workdir / f"trace-{os.getpid()}-{id(self)}.txt"
         args = [str(b.harness), str(b.elf), str(self.trace_path)]
+        self.slowdown = SLOWDOWN if realtime else 1.0
         if realtime:
-            args.append("--realtime")
+            args += ["--slowdown", f"{SLOWDOWN:g}"]
         if not timer_patch:
             args.append("--no-timer-patch")
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -128,6 +134,10 @@ class SimMcu:
             raise RuntimeError(f"harness did not print its pty: {line!r} {self.proc.stderr.read()}")
         self.pty = line.split()[1]
         self.trace: Trace | None = None
+
+    def wall(self, sim_seconds: float) -> float:
+        """Wall-clock seconds that ``sim_seconds`` of simulated time take."""
+        return sim_seconds * self.slowdown
 
     def kill(self) -> None:
         if self.proc.poll() is None:

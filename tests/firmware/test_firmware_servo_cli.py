@@ -65,9 +65,9 @@ def test_servo_streams_a_schedule_csv(fw, tmp_path, capsys) -> None:
 
 def test_servo_set_holds_then_safe_pose(fw, tmp_path, capsys) -> None:
     with SimMcu(tmp_path) as mcu:
-        code = main(["servo", "--set", "1200,1800,1000", "--port", mcu.pty, "--hold", "0.3"])
+        code = main(["servo", "--set", "1200,1800,1000", "--port", mcu.pty, "--hold", f"{mcu.wall(0.3):g}"])
         with ServoLink(mcu.pty) as link:
-            link.read_frames(0.4)  # silent: the watchdog trips 250 ms after the CLI's last frame
+            link.read_frames(mcu.wall(0.4))  # silent: the watchdog trips 250 ms after the CLI's last frame
             st = link.status()
         trace = mcu.stop()
     assert code == 0

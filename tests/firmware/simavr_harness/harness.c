@@ -1,7 +1,8 @@
 /* flatuav simavr harness: runs the real firmware ELF on a simulated ATmega328P at 16 MHz, bridges
  * USART0 to a pseudo-terminal (simavr's uart_pty part) and records the servo pins' edges.
  *
- *   fuav_harness FIRMWARE.elf TRACE_FILE [--realtime] [--max-seconds S] [--no-timer-patch]
+ *   fuav_harness FIRMWARE.elf TRACE_FILE [--realtime] [--slowdown F] [--max-seconds S]
+ *                [--no-timer-patch]
  *
  * Prints "PTY <path>" on stdout once the pty is open (the path to open with pyserial: uart_pty
  * also makes /tmp/simavr-uart0, which parallel runs would fight over), then runs until SIGTERM /
@@ -19,6 +20,9 @@
  *  - uart_pty_stop() can hang: we cancel and join the pty thread ourselves.
  *  - AVR_UART_FLAG_POLL_SLEEP makes a polling firmware 100x slower: cleared.
  *  - Without --realtime simulated time runs hundreds of times faster than the host.
+ *    --realtime paces it to the wall clock; --slowdown F (implies --realtime) makes simulated
+ *    time run F times slower than the wall clock, so a host that is starved of CPU for a while
+ *    (a loaded test machine) does not look like a dead link to the firmware's 250 ms watchdog.
  */
 #include <errno.h>
 #include <fcntl.h>
@@ -101,17 +105,24 @@ static double now_s(void)
 int main(int argc, char **argv)
 {
 	if (argc < 3) {
-		fprintf(stderr, "usage: %s FIRMWARE.elf TRACE_FILE [--realtime] [--max-seconds S] [--no-timer-patch]\n", argv[0]);
+		fprintf(stderr, "usage: %s FIRMWARE.elf TRACE_FILE [--realtime] [--slowdown F] [--max-seconds S] [--no-timer-patch]\n", argv[0]);
 		return 2;
 	}
 	int realtime = 0, timer_patch = 1;
-	double max_seconds = 0;
+	double max_seconds = 0, slowdown = 1.0;
 	for (int i = 3; i < argc; i++) {
 		if (!strcmp(argv[i], "--realtime"))
 			realtime = 1;
 		else if (!strcmp(argv[i], "--no-timer-patch"))
 			timer_patch = 0;
-		else if (!strcmp(argv[i], "--max-seconds") && i + 1 < argc)
+		else if (!strcmp(argv[i], "--slowdown") && i + 1 < argc) {
+			slowdown = atof(argv[++i]);
+			realtime = 1;
+			if (!(slowdown >= 1.0)) {
+				fprintf(stderr, "--slowdown must be >= 1\n");
+				return 2;
+			}
+		} else if (!strcmp(argv[i], "--max-seconds") && i + 1 < argc)
 			max_seconds = atof(argv[++i]);
 		else {
 			fprintf(stderr, "unknown argument %s\n", argv[i]);
@@ -177,7 +188,7 @@ int main(int argc, char **argv)
 	fflush(out);
 
 	const avr_cycle_count_t max_cycles = max_seconds > 0 ? (avr_cycle_count_t)(max_seconds * 16e6) : 0;
-	const double t0 = now_s();
+	double t0 = now_s();
 	avr_cycle_count_t next_sync = 16000;
 	int state = cpu_Running;
 	while (!stop_requested) {
@@ -188,10 +199,15 @@ int main(int argc, char **argv)
 			break;
 		if (realtime && avr->cycle >= next_sync) {
 			next_sync = avr->cycle + 16000; /* every simulated ms */
-			double ahead = avr->cycle / 16e6 - (now_s() - t0);
+			double now = now_s();
+			double ahead = avr->cycle / 16e6 * slowdown - (now - t0);
 			if (ahead > 0.0005) {
 				struct timespec ts = {0, (long)(ahead * 1e9)};
 				nanosleep(&ts, NULL);
+			} else if (ahead < -0.002) {
+				/* we were starved of CPU: do not race to catch up (the firmware would see a
+				 * burst of simulated time with no host bytes in it, i.e. a dead link) */
+				t0 = now - avr->cycle / 16e6 * slowdown - 0.002;
 			}
 		}
 	}
