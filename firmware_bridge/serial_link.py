@@ -4,8 +4,8 @@
 number (ACK, VERSION, STATUS or NAK); a request without a reply in ``reply_timeout_s``, or answered
 while CRC/FRAMING NAKs arrived (so it was probably corrupted on the way), is sent again with a new sequence number up to
 ``retries`` times. :meth:`ServoLink.stream_schedule` plays a :class:`~firmware_bridge.servo.ServoSchedule`
-on the MCU's 20 ms PWM clock: it pre-fills the MCU's ring buffer, starts the schedule and keeps
-``lookahead_frames`` frames buffered ahead of the MCU's play position, reporting late, lost and
+on the MCU's 20 ms PWM clock: it pre-fills the MCU's ring buffer, starts the schedule and refills
+the ring as the ACKs report free slots (the MCU's clock sets the pace), reporting late, lost and
 NAKed frames. Should the link drop, the MCU's link watchdog moves the servos to the safe pose 250 ms
 after the last valid frame (see ``firmware_bridge/PROTOCOL.md``).
 """
