@@ -9,14 +9,17 @@ and 1 otherwise — the cases are swapped. We implement the standard definition 
 span, 0 elsewhere), with the last non-empty span closed on the right so that the curve is defined
 at the end of its domain, as :class:`scipy.interpolate.BSpline` does.
 
-Everything is vectorised over the parameter values: the basis matrix for ``m`` parameters is one
-``(m, n_ctrl)`` array built degree by degree.
+Everything is vectorised over the parameter values: for ``m`` parameters the ``p + 1`` non-zero
+basis functions of each are built degree by degree as one ``(m, p + 1)`` array
+(:func:`local_basis`), then scattered into the ``(m, n_ctrl)`` basis matrix or contracted with the
+control points.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -25,6 +28,8 @@ from flatuav.errors import InputError
 __all__ = [
     "BSplineCurve",
     "basis_matrix",
+    "find_spans",
+    "local_basis",
     "clamped_uniform_knots",
     "clamped_knots",
     "validate_knots",
@@ -132,17 +137,68 @@ def _safe_inverse(den: np.ndarray) -> np.ndarray:
     return out
 
 
-def _span_indicator(knots: np.ndarray, degree: int, n_ctrl: int, u: np.ndarray) -> np.ndarray:
-    """Degree-0 basis ``(m, len(knots) - 1)``: 1 on the span holding each ``u`` (eq. 19, p = 0)."""
-    n_spans = len(knots) - 1
+def find_spans(knots: np.ndarray, degree: int, u: np.ndarray) -> np.ndarray:
+    """Index ``s`` of the knot span ``[u_s, u_{s+1})`` holding each ``u`` (``degree <= s <
+    n_ctrl``, non-empty; the right end of the domain belongs to the last non-empty span)."""
+    n_ctrl = len(knots) - degree - 1
     span = np.searchsorted(knots, u, side="right") - 1
-    # u at (or numerically past) the right end belongs to the last non-empty span.
-    last = int(np.flatnonzero(knots[: n_ctrl + 1][:-1] < knots[n_ctrl])[-1])
+    last = int(np.flatnonzero(knots[:n_ctrl] < knots[n_ctrl])[-1])
     first = int(np.flatnonzero(knots[degree:] > knots[degree])[0]) + degree - 1
-    span = np.clip(span, first, last)
-    out = np.zeros((len(u), n_spans))
-    out[np.arange(len(u)), span] = 1.0
-    return out
+    return np.clip(span, first, last)
+
+
+def _checked_parameters(knots: np.ndarray, degree: int, u: Any) -> np.ndarray:
+    uu = np.atleast_1d(np.asarray(u, dtype=float)).ravel()
+    n_ctrl = len(knots) - degree - 1
+    u0, u1 = knots[degree], knots[n_ctrl]
+    tol = 1e-12 * (u1 - u0)
+    if np.any(uu < u0 - tol) or np.any(uu > u1 + tol) or not np.all(np.isfinite(uu)):
+        raise ValueError(f"parameter values must lie in the domain [{u0:g}, {u1:g}]")
+    return np.clip(uu, u0, u1)
+
+
+def local_basis(
+    knots: np.ndarray, degree: int, u: np.ndarray | Sequence[float] | float, derivative: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``degree + 1`` basis functions (or derivatives) that are non-zero at each ``u``.
+
+    On span ``s`` only ``N_{s-p,p} .. N_{s,p}`` differ from zero. They are built from the
+    degree-0 indicator of the span by the Cox–de Boor recursion of equation 19,
+    ``N_{i,q} = (u - u_i) / (u_{i+q} - u_i) N_{i,q-1} + (u_{i+q+1} - u) / (u_{i+q+1} - u_{i+1})
+    N_{i+1,q-1}``, up to degree ``p - k``, then ``k`` times by the derivative recursion
+    ``N^{(k)}_{i,q} = q (N^{(k-1)}_{i,q-1} / (u_{i+q} - u_i) - N^{(k-1)}_{i+1,q-1} /
+    (u_{i+q+1} - u_{i+1}))`` (0/0 := 0 in both).
+
+    Returns
+    -------
+    spans, values:
+        ``(m,)`` span indices and ``(m, p + 1)`` values; column ``j`` belongs to basis function
+        ``spans - p + j``.
+    """
+    t = np.asarray(knots, dtype=float)
+    uu = _checked_parameters(t, degree, u)
+    if derivative < 0:
+        raise ValueError(f"derivative order must be >= 0, got {derivative}")
+    span = find_spans(t, degree, uu)
+    m = len(uu)
+    if derivative > degree:
+        return span, np.zeros((m, degree + 1))
+    col = uu[:, None]
+    vals = np.ones((m, 1))  # N_{s,0} = 1 on its span (eq. 19 with the cases the right way round)
+    for q in range(1, degree + 1):
+        i = span[:, None] - q + np.arange(q + 1)  # basis indices s-q .. s
+        lower = np.zeros((m, q + 1))  # N_{i,q-1}
+        lower[:, 1:] = vals
+        upper = np.zeros((m, q + 1))  # N_{i+1,q-1}
+        upper[:, :q] = vals
+        ti, tiq, ti1, tiq1 = t[i], t[i + q], t[i + 1], t[i + q + 1]
+        if q <= degree - derivative:
+            vals = (col - ti) * _safe_inverse(tiq - ti) * lower + (tiq1 - col) * _safe_inverse(
+                tiq1 - ti1
+            ) * upper
+        else:
+            vals = q * (_safe_inverse(tiq - ti) * lower - _safe_inverse(tiq1 - ti1) * upper)
+    return span, vals
 
 
 def basis_matrix(
@@ -150,9 +206,8 @@ def basis_matrix(
 ) -> np.ndarray:
     """Matrix of B-spline basis functions (or their derivatives) at many parameters.
 
-    Implements the Cox–de Boor recursion of equation 19 for ``N_{i,p}`` and, for derivatives,
-    ``N^{(k)}_{i,p} = p (N^{(k-1)}_{i,p-1} / (u_{i+p} - u_i) - N^{(k-1)}_{i+1,p-1} / (u_{i+p+1} -
-    u_{i+1}))`` applied ``k`` times on top of the degree ``p - k`` basis (0/0 := 0).
+    Equation 19 with analytic derivatives, see :func:`local_basis` (this scatters its
+    ``degree + 1`` non-zero values per row into the full matrix).
 
     Parameters
     ----------
@@ -172,31 +227,12 @@ def basis_matrix(
         ``(len(u), n_ctrl)``; row ``j`` holds ``N^{(k)}_{i,p}(u_j)`` for every ``i``.
     """
     t = np.asarray(knots, dtype=float)
-    uu = np.atleast_1d(np.asarray(u, dtype=float)).ravel()
+    span, vals = local_basis(t, degree, u, derivative)
     n_ctrl = len(t) - degree - 1
-    if derivative < 0:
-        raise ValueError(f"derivative order must be >= 0, got {derivative}")
-    u0, u1 = t[degree], t[n_ctrl]
-    tol = 1e-12 * (u1 - u0)
-    if np.any(uu < u0 - tol) or np.any(uu > u1 + tol) or not np.all(np.isfinite(uu)):
-        raise ValueError(f"parameter values must lie in the domain [{u0:g}, {u1:g}]")
-    uu = np.clip(uu, u0, u1)
-    if derivative > degree:
-        return np.zeros((len(uu), n_ctrl))
-    base = degree - derivative
-    col = uu[:, None]
-    n = _span_indicator(t, degree, n_ctrl, uu)  # degree 0, len(t) - 1 functions
-    for q in range(1, base + 1):
-        m = len(t) - q - 1
-        left = _safe_inverse(t[q : q + m] - t[:m])
-        right = _safe_inverse(t[q + 1 : q + 1 + m] - t[1 : 1 + m])
-        n = (col - t[:m]) * left * n[:, :m] + (t[q + 1 : q + 1 + m] - col) * right * n[:, 1 : m + 1]
-    for q in range(base + 1, degree + 1):
-        m = len(t) - q - 1
-        left = q * _safe_inverse(t[q : q + m] - t[:m])
-        right = q * _safe_inverse(t[q + 1 : q + 1 + m] - t[1 : 1 + m])
-        n = left * n[:, :m] - right * n[:, 1 : m + 1]
-    return n
+    out = np.zeros((len(span), n_ctrl))
+    cols = span[:, None] - degree + np.arange(degree + 1)
+    out[np.arange(len(span))[:, None], cols] = vals
+    return out
 
 
 @dataclass(frozen=True)
@@ -273,7 +309,9 @@ class BSplineCurve:
 
     def evaluate(self, u: np.ndarray | Sequence[float] | float, derivative: int = 0) -> np.ndarray:
         """Points (or ``derivative``-th derivatives w.r.t. ``u``) at ``u``: ``(len(u), dim)``."""
-        return self.basis_matrix(u, derivative) @ self.control_points
+        span, vals = local_basis(self.knots, self.degree, u, derivative)
+        idx = span[:, None] - self.degree + np.arange(self.degree + 1)
+        return np.einsum("mj,mjd->md", vals, self.control_points[idx])
 
     def derivative_curve(self, order: int = 1) -> BSplineCurve:
         """The derivative as a B-spline of degree ``p - order`` on the knots trimmed at both ends.
