@@ -197,6 +197,9 @@ void pwm_sched_stop(void)
 {
 	ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
 		playing = 0;
+		sched_done = 0; /* a new schedule counts its frames from 0 again */
+		play_index = 0;
+		n_frames = 0;
 		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
 			hold_us[c] = next_us[c];
 		for (uint8_t s = 0; s < SLOTS; s++)

@@ -57,10 +57,14 @@ def test_servo_streams_a_schedule_csv(fw, tmp_path, capsys) -> None:
     csv_path = write_schedule_csv(sched, tmp_path / "s.csv")
     with SimMcu(tmp_path) as mcu:
         code = main(["servo", str(csv_path), "--port", mcu.pty, "--status"])
+        out = capsys.readouterr().out
+        # a second stream after a finished one starts from frame 0 again
+        code2 = main(["servo", str(csv_path), "--port", mcu.pty, "--status"])
+        out2 = capsys.readouterr().out
         mcu.stop()
-    out = capsys.readouterr().out
     assert code == 0, out
-    assert "schedule done" in out
+    assert code2 == 0, out2
+    assert "schedule done" in out and "schedule done" in out2
 
 
 def test_servo_set_holds_then_safe_pose(fw, tmp_path, capsys) -> None:
