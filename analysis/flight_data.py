@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.attitude import quaternion_to_euler, tilt_angle
-from analysis.phases import Phase, phases_from_status
+from analysis.phases import Phase, nav_state_from_custom_mode, phases_from_status
 
 #: At most this many of the reader's "skipped bytes" problems become notes.
 MAX_PROBLEM_NOTES = 8
@@ -183,6 +183,9 @@ def extract_flight_data(log: Any, source: str = "") -> FlightData:
             fd.position_sp = lsp[["x", "y", "z"]].astype(float)
 
     status = _frame(log, "vehicle_status", ["nav_state", "arming_state"], names)
+    if status is not None and "nav_state" not in status and "custom_mode" in status:
+        status = status.assign(nav_state=nav_state_from_custom_mode(status["custom_mode"]))
+        fd.notes.append("flight phases from MAVLink HEARTBEAT custom_mode (PX4 modes)")
     if status is not None and "nav_state" in status:
         fd.status = status[[c for c in ("nav_state", "arming_state") if c in status]]
         spans.append((float(status.index[0]), float(status.index[-1])))

@@ -29,6 +29,25 @@ _PHASE_COLOURS: dict[int, str] = {
 }  # fmt: skip
 
 
+#: PX4 custom_mode (MAVLink HEARTBEAT) -> nav_state, from PX4's src/modules/commander/
+#: px4_custom_mode.h: custom_mode = main_mode << 16 | sub_mode << 24.
+_MAIN_MODE_NAV = {1: 0, 2: 1, 3: 2, 5: 10, 6: 14, 7: 15}  # MANUAL ALTCTL POSCTL ACRO OFFBOARD STAB
+_AUTO_SUB_NAV = {2: 17, 3: 4, 4: 3, 5: 5, 6: 18, 8: 19, 9: 20, 10: 22}  # TAKEOFF LOITER MISSION ...
+
+
+def nav_state_from_custom_mode(custom_mode: np.ndarray) -> np.ndarray:
+    """PX4 nav_state from MAVLink HEARTBEAT ``custom_mode`` (-1 where unknown)."""
+    cm = np.asarray(custom_mode, dtype=np.int64)
+    main, sub = (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
+    out = np.full(cm.shape, -1, dtype=np.int64)
+    for m, nav in _MAIN_MODE_NAV.items():
+        out[main == m] = nav
+    out[(main == 3) & (sub == 1)] = 21  # POSCTL_ORBIT
+    for sm, nav in _AUTO_SUB_NAV.items():
+        out[(main == 4) & (sub == sm)] = nav
+    return out
+
+
 @dataclass(frozen=True)
 class Phase:
     """One stretch of constant nav_state: [start_s, end_s) in seconds since boot."""

@@ -11,7 +11,7 @@ from analysis.attitude import euler_to_quaternion, quaternion_to_euler, tilt_ang
 from analysis.metrics_attitude import attitude_metrics
 from analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
 from analysis.metrics_velocity import velocity_limits, velocity_metrics
-from analysis.phases import armed_intervals, phases_from_status
+from analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
 
 RNG = np.random.default_rng(7)
 
@@ -133,3 +133,10 @@ def test_velocity_limits_from_plan_and_verdicts():
     res2 = velocity_metrics(pos, (0, 10), lim)
     assert {v.name: v.label for v in res2.verdicts}["speed |v|"] == "PASS"  # max |v| 1.86 <= 2
     assert velocity_metrics(pos[["x", "y", "z"]], (0, 10), lim) is None
+
+
+def test_nav_state_from_px4_custom_mode():
+    # px4_custom_mode.h: main_mode << 16 | sub_mode << 24
+    modes = [4 << 16 | 3 << 24, 4 << 16 | 4 << 24, 6 << 16, 4 << 16 | 6 << 24, 3 << 16,
+             3 << 16 | 1 << 24, 99 << 16]
+    assert nav_state_from_custom_mode(np.array(modes)).tolist() == [4, 3, 14, 18, 2, 21, -1]

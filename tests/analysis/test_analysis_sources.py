@@ -114,3 +114,14 @@ def test_simulator_mcap_of_a_flown_plan(tmp_path):
     assert names[:3] == ["roll deviation", "pitch deviation", "yaw deviation"]
     assert {"climb rate (-vz)", "descent rate (vz)", "speed |v|"} <= set(names)
     assert any("vehicle_status" in n for n in doc["notes"])
+
+
+def test_tlog_of_the_same_flight_gets_phases_from_heartbeat(sample_data, tmp_path, direct):
+    tlog = sample_data / "tlog/px4_sih_mission.tlog"  # PX4's GCS stream of the SITL flight
+    make_report(tlog, tmp_path / "r.html", json_path=tmp_path / "s.json")
+    doc = json.loads((tmp_path / "s.json").read_text())
+    armed = [p["name"] for p in doc["phases"] if p["armed"]]
+    assert armed == [p["name"] for p in direct["phases"] if p["armed"] and p["end_s"] - p["start_s"] > 1.0]  # heartbeats: 1 Hz
+    assert doc["window_reason"] == "Offboard phase"
+    assert doc["summary"]["max_height_m"] == pytest.approx(direct["summary"]["max_height_m"], abs=0.6)
+    assert any("HEARTBEAT" in n for n in doc["notes"])
