@@ -1,0 +1,330 @@
+"""The simulator side of PX4's ``simulator_mavlink``: TCP server, lockstep, plant, sensors.
+
+Protocol (PX4 v1.14/v1.15 ``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``):
+PX4 is the TCP *client* of 127.0.0.1:4560 + instance. On connecting it sends a HEARTBEAT and
+``COMMAND_LONG SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us)`` (ground truth at 200 Hz).
+Each HIL_SENSOR with id 0 sets PX4's lockstep clock to its ``time_usec``; PX4 answers with one
+HIL_ACTUATOR_CONTROLS per step once its outputs run (``mode`` = 1 | 128 when armed, ``flags`` bit 0
+= lockstep) and sends nothing while no HIL_SENSOR arrives. So the simulator owns time: until PX4's
+first HIL_ACTUATOR_CONTROLS it streams sensors paced by the wall clock; from then on each step is
+HIL_SENSOR(t) -> wait for HIL_ACTUATOR_CONTROLS -> step the plant by dt -> t += dt.
+
+The plant is :class:`hil.plant.Plant` (open loop, 1 kHz RK4) driven through
+:mod:`hil.bridge.motors` and :mod:`hil.bridge.geometry`; a flat ground at the home altitude holds
+it while the thrust is below its weight. The arm (which PX4 does not control) is held at
+``arm_angle_rad`` by a PD joint servo. Frames: local NED (home at the origin), body FRD.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from hil.bridge import geometry, motors
+from hil.bridge.px4_process import Px4Process, px4_binary
+from hil.bridge.recorder import BridgeRecorder
+from hil.bridge.sensors import GRAVITY, SensorConfig, SensorModel, rotation_ned_from_body
+from hil.plant import Plant, specific_force_frd
+from hil.vehicle.geo import GeoReference
+
+M = mavlink2
+DEFAULT_PORT = 4560
+
+
+class BridgeError(RuntimeError):
+    """PX4 did not connect, stopped answering or died; the message says which and when."""
+
+
+@dataclass
+class BridgeConfig:
+    """Options of ``flatuav hil`` (see :class:`HilBridge`)."""
+
+    host: str = "127.0.0.1"
+    port: int | None = None  # None: 4560 + instance; 0: any free port
+    instance: int = 0
+    px4_dir: Path | None = None
+    px4_autostart: int = 10016
+    connect_timeout_s: float = 60.0
+    step_timeout_s: float = 10.0
+    duration_s: float | None = None
+    speed: float = 1.0  # simulated s per wall s; 0 = as fast as PX4 answers
+    home: GeoReference = field(default_factory=GeoReference)
+    vehicle: str | Path | None = None
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    arm_angle_rad: float = 0.0
+    record: str | Path | None = None
+
+    @property
+    def tcp_port(self) -> int:
+        return DEFAULT_PORT + self.instance if self.port is None else self.port
+
+
+@dataclass
+class BridgeStats:
+    steps: int = 0
+    sensor_msgs: int = 0
+    gps_msgs: int = 0
+    state_msgs: int = 0
+    actuator_msgs: int = 0
+    armed_steps: int = 0
+    lockstep_started_s: float | None = None
+    state_interval_s: float | None = None
+
+
+class HilBridge:
+    """Serve one PX4 SITL instance over TCP and fly the plant with its motor outputs."""
+
+    def __init__(self, config: BridgeConfig | None = None) -> None:
+        self.cfg = config or BridgeConfig()
+        cfg = self.cfg
+        if cfg.px4_dir is not None:
+            px4_binary(cfg.px4_dir)  # PX4 not found -> InputError before anything starts
+        self.plant = Plant(None if cfg.vehicle is None else _load_vehicle(cfg.vehicle))
+        self.plant.reset((0.0, 0.0, 0.0), 0.0, cfg.arm_angle_rad, rotors_spinning=False)
+        vp = self.plant.vehicle
+        self.max_thrust_n = vp.max_rotor_force_n
+        self.f_limits = (vp.min_rotor_force_n, vp.max_rotor_force_n)
+        self.sensors = SensorModel(cfg.sensors, cfg.home)
+        self.dt_s = 1.0 / cfg.sensors.imu_rate_hz
+        self.t_s = 0.0
+        self.mav = M.MAVLink(None, srcSystem=1, srcComponent=51)  # a simulator, not an autopilot
+        self.mav.robust_parsing = True
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.listener.bind((cfg.host, cfg.tcp_port))
+        except OSError as exc:
+            self.listener.close()
+            raise BridgeError(f"cannot listen on TCP {cfg.host}:{cfg.tcp_port}: {exc} "
+                              f"(another simulator running? use --instance/--port)") from None
+        self.listener.listen(1)
+        self.conn: socket.socket | None = None
+        self.px4: Px4Process | None = None
+        self.controls = np.zeros(16)
+        self.armed = False
+        self.stats = BridgeStats()
+        self.recorder = BridgeRecorder(cfg.record, self._metadata()) if cfg.record else None
+        self._next_state_s = 0.0
+        self._closed = False
+
+    @property
+    def port(self) -> int:
+        return int(self.listener.getsockname()[1])
+
+    # -- connection --------------------------------------------------------------------------
+    def _accept(self) -> None:
+        cfg = self.cfg
+        if cfg.px4_dir is not None:
+            self.px4 = Px4Process(cfg.px4_dir, cfg.instance, self.port, cfg.px4_autostart)
+        deadline = time.monotonic() + cfg.connect_timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                where = f" (PX4 log: {self.px4.log_path})" if self.px4 else \
+                    " (start PX4 with PX4_SYS_AUTOSTART=10016, e.g. 'make px4_sitl none_iris')"
+                raise BridgeError(f"no PX4 connected to TCP {cfg.host}:{self.port} within "
+                                  f"{cfg.connect_timeout_s:g} s{where}")
+            if self.px4 is not None and self.px4.poll() is not None:
+                raise BridgeError(f"PX4 exited with code {self.px4.poll()} before connecting; "
+                                  f"last output:\n{self.px4.tail()}")
+            ready, _, _ = select.select([self.listener], [], [], min(0.2, remaining))
+            if ready:
+                self.conn, _ = self.listener.accept()
+                self.conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                return
+
+    def _send(self, msg) -> None:
+        assert self.conn is not None
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        if self.recorder is not None:
+            self.recorder.add_raw("tx", buf, self.t_s)
+        try:
+            self.conn.sendall(buf)
+        except OSError as exc:
+            raise self._died(f"sending failed ({exc})") from None
+
+    def _died(self, what: str) -> BridgeError:
+        code = self.px4.poll() if self.px4 is not None else None
+        extra = f"; PX4 exited with code {code}:\n{self.px4.tail()}" if code is not None else ""
+        return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated{extra}")
+
+    def _receive(self, timeout_s: float) -> bool:
+        """Read what is there (waiting up to ``timeout_s``); True if actuator controls came."""
+        assert self.conn is not None
+        got = False
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = max(0.0, deadline - time.monotonic())
+            ready, _, _ = select.select([self.conn], [], [], remaining)
+            if not ready:
+                return got
+            try:
+                data = self.conn.recv(65536)
+            except OSError as exc:
+                raise self._died(f"connection failed ({exc})") from None
+            if not data:
+                raise self._died("closed the connection (died mid-run?)")
+            if self.recorder is not None:
+                self.recorder.add_raw("rx", data, self.t_s)
+            for msg in self.mav.parse_buffer(data) or []:
+                got |= self._handle(msg)
+            if got:
+                return True
+
+    def _handle(self, msg) -> bool:
+        kind = msg.get_type()
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self.controls = np.array(msg.controls, dtype=float)
+            self.armed = bool(msg.mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.stats.actuator_msgs += 1
+            return True
+        if kind == "COMMAND_LONG" and msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if int(msg.param1) == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                self.stats.state_interval_s = None if msg.param2 < 0 else max(
+                    msg.param2 * 1e-6, self.dt_s)
+        return False
+
+    # -- physics -----------------------------------------------------------------------------
+    def _step_plant(self) -> None:
+        plant = self.plant
+        if self.armed:
+            thrusts = motors.command_to_thrust(self.controls[:4], self.max_thrust_n)
+        else:
+            thrusts = np.zeros(4)
+        wrench = geometry.iris_wrench(thrusts)
+        forces = geometry.plant_forces_for_wrench(wrench, plant.model, *self.f_limits) \
+            if self.armed else np.zeros(4)
+        x = plant.x
+        arm_err = self.cfg.arm_angle_rad - x[6]
+        torque = float(np.clip(2.0 * arm_err - 0.3 * x[13], -plant.vehicle.arm_max_torque_n_m,
+                               plant.vehicle.arm_max_torque_n_m))
+        self.last_thrusts = thrusts
+        plant.step(forces, torque, self.dt_s)
+        self._ground_contact()
+
+    def _ground_contact(self) -> None:
+        """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it."""
+        x = self.plant.x
+        if x[5] >= 0.0:
+            x[5] = 0.0
+            x[0] = x[1] = 0.0
+            x[7:13] = 0.0
+            x[13] = 0.0 if abs(x[13]) < 1e-3 else x[13]
+            self.on_ground = True
+        else:
+            self.on_ground = False
+
+    def _specific_force(self, state) -> np.ndarray:
+        plant = self.plant
+        if getattr(self, "on_ground", True):
+            rot = rotation_ned_from_body(state.quaternion_wxyz)
+            return rot.T @ np.array([0.0, 0.0, -GRAVITY])
+        return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm)
+
+    def _send_sensors(self) -> None:
+        st = self.plant.state
+        t = self.t_s
+        self._send(self.sensors.hil_sensor(self.mav, t, st.position_ned_m, st.quaternion_wxyz,
+                                           st.angular_velocity_frd_rad_s,
+                                           self._specific_force(st)))
+        self.stats.sensor_msgs += 1
+        if self.sensors.gps_due(t):
+            self._send(self.sensors.hil_gps(self.mav, t, st.position_ned_m, st.velocity_ned_m_s))
+            self.stats.gps_msgs += 1
+        interval = self.stats.state_interval_s
+        if interval is not None and t + 1e-9 >= self._next_state_s:
+            self._next_state_s = t + interval
+            self._send(self.sensors.hil_state_quaternion(
+                self.mav, t, st.position_ned_m, st.velocity_ned_m_s, st.quaternion_wxyz,
+                st.angular_velocity_frd_rad_s, st.acceleration_ned_m_s2))
+            self.stats.state_msgs += 1
+
+    # -- main loop ---------------------------------------------------------------------------
+    def run(self, progress: Callable[[float], None] | None = None) -> BridgeStats:
+        """Accept PX4, run until ``duration_s`` (or Ctrl-C / PX4 closing); returns statistics.
+
+        Raises :class:`BridgeError` (after closing the log) if PX4 does not connect in time,
+        stops answering or dies.
+        """
+        try:
+            self._accept()
+            self._loop(progress)
+        finally:
+            self.close()
+        return self.stats
+
+    def _loop(self, progress) -> None:
+        cfg = self.cfg
+        wall0 = time.monotonic()
+        lockstep = False
+        self.t_s = self.dt_s
+        self._ground_contact()
+        while cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9:
+            self._send_sensors()
+            if lockstep:
+                if not self._receive(cfg.step_timeout_s):
+                    raise self._died(f"sent no HIL_ACTUATOR_CONTROLS for {cfg.step_timeout_s:g} "
+                                     f"s (stalled)")
+            else:
+                if self._receive(0.0):
+                    lockstep = True
+                    self.stats.lockstep_started_s = self.t_s
+            self._step_plant()
+            self.stats.steps += 1
+            self.stats.armed_steps += int(self.armed)
+            if self.recorder is not None:
+                self.recorder.add_step(self)
+                self.recorder.maybe_flush()
+            if progress is not None:
+                progress(self.t_s)
+            self.t_s += self.dt_s
+            pace = cfg.speed if cfg.speed > 0 else (1.0 if not lockstep else 0.0)
+            if pace > 0:
+                ahead = wall0 + self.t_s / pace - time.monotonic()
+                if ahead > 0:
+                    time.sleep(ahead)
+                elif ahead < -0.5:
+                    wall0 -= ahead
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for sock in (self.conn, self.listener):
+            if sock is not None:
+                try:
+                    sock.close()
+                except OSError:
+                    pass
+        if self.px4 is not None:
+            self.px4.stop()
+        if self.recorder is not None:
+            self.recorder.close()
+
+    def _metadata(self) -> dict[str, str]:
+        cfg = self.cfg
+        return {"source": "flatuav hil (PX4 SITL bridge)", "airframe": "none_iris (10016)",
+                "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_amsl_m}",
+                "imu_rate_hz": str(cfg.sensors.imu_rate_hz), "frame": "local NED, body FRD"}
+
+
+def _load_vehicle(path):
+    from planning.vehicle import load_vehicle
+
+    return load_vehicle(path)
+
+
+def run_bridge(config: BridgeConfig, progress=None) -> BridgeStats:
+    """Build a :class:`HilBridge` and run it (blocking)."""
+    return HilBridge(config).run(progress)
+
+
+__all__ = ["BridgeConfig", "BridgeError", "BridgeStats", "HilBridge", "run_bridge"]

@@ -1,0 +1,111 @@
+"""``flatuav hil``: bridge PX4 SITL (simulator_mavlink, TCP 4560 + instance) to our plant.
+
+``flatuav hil --px4 ~/PX4-Autopilot`` starts ``build/px4_sitl_default/bin/px4`` (airframe 10016
+none_iris) in a fresh working folder; without ``--px4`` it waits for a PX4 you start yourself
+(``make px4_sitl none_iris`` or ``PX4_SYS_AUTOSTART=10016 build/px4_sitl_default/bin/px4``).
+Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from flatuav.errors import InputError
+from hil.bridge.sensors import SensorConfig
+from hil.bridge.server import BridgeConfig, BridgeError, HilBridge
+from hil.vehicle_cli import parse_home
+
+
+def _vector(text: str, option: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"{option} must be X,Y,Z (body FRD), got {text!r}") from None
+    return x, y, z
+
+
+def _positive(value: float, option: str) -> float:
+    if not value > 0:
+        raise InputError(f"{option} must be > 0, got {value}")
+    return value
+
+
+def hil(
+    px4: Path | None = typer.Option(None, "--px4", help="PX4-Autopilot tree to start (built "
+                                    "with make px4_sitl_default); default: wait for a PX4"),
+    instance: int = typer.Option(0, help="PX4 instance: TCP port 4560 + instance"),
+    port: int | None = typer.Option(None, help="TCP port (default 4560 + instance)"),
+    host: str = typer.Option("127.0.0.1", help="address to listen on"),
+    connect_timeout: float = typer.Option(60.0, help="seconds to wait for PX4 to connect"),
+    duration: float | None = typer.Option(None, help="stop after this many simulated seconds"),
+    speed: float = typer.Option(1.0, help="simulated s per wall s (0: as fast as PX4 answers)"),
+    home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
+    vehicle: Path | None = typer.Option(None, help="vehicle TOML (default: planning's)"),
+    arm_angle: float = typer.Option(0.0, help="arm angle held by the joint servo, rad"),
+    imu_rate: float = typer.Option(250.0, help="HIL_SENSOR rate, Hz (lockstep step)"),
+    gps_rate: float = typer.Option(10.0, help="HIL_GPS rate, Hz (>= 5 for PX4's EKF2)"),
+    accel_noise: float = typer.Option(0.02, help="accelerometer noise std, m/s^2"),
+    gyro_noise: float = typer.Option(0.002, help="gyro noise std, rad/s"),
+    accel_bias: str = typer.Option("0,0,0", help="accelerometer bias X,Y,Z, m/s^2 FRD"),
+    gyro_bias: str = typer.Option("0,0,0", help="gyro bias X,Y,Z, rad/s FRD"),
+    seed: int = typer.Option(0, help="noise seed"),
+    record: Path | None = typer.Option(None, "--record", "-o",
+                                       help="MCAP log (default flatuav-hil-<time>.mcap)"),
+) -> None:
+    """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
+    console = Console(stderr=True, highlight=False)
+    if speed < 0:
+        raise InputError(f"--speed must be >= 0, got {speed}")
+    if gps_rate < 5:
+        raise InputError(f"--gps-rate must be >= 5 Hz (PX4's EKF2 needs it), got {gps_rate}")
+    out = record or Path(time.strftime("flatuav-hil-%Y%m%d-%H%M%S.mcap"))
+    sensors = SensorConfig(
+        imu_rate_hz=_positive(imu_rate, "--imu-rate"), gps_rate_hz=gps_rate,
+        accel_noise_m_s2=accel_noise, gyro_noise_rad_s=gyro_noise,
+        accel_bias_m_s2=_vector(accel_bias, "--accel-bias"),
+        gyro_bias_rad_s=_vector(gyro_bias, "--gyro-bias"), seed=seed)
+    cfg = BridgeConfig(host=host, port=port, instance=instance, px4_dir=px4,
+                       connect_timeout_s=_positive(connect_timeout, "--connect-timeout"),
+                       duration_s=duration, speed=speed, home=parse_home(home), vehicle=vehicle,
+                       sensors=sensors, arm_angle_rad=arm_angle, record=out)
+    try:
+        bridge = HilBridge(cfg)
+    except BridgeError as exc:
+        console.print(f"[bold red]error:[/] {exc}")
+        raise SystemExit(1) from None
+    console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
+                  + (f" (starting {px4})" if px4 else "") + f"; log {out}")
+    with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
+                  BarColumn() if duration else TextColumn(""), TimeElapsedColumn(),
+                  console=console) as progress:
+        task = progress.add_task("hil", total=duration or None, t=0.0, armed="")
+        last = [0.0]
+
+        def on_step(t_s: float) -> None:
+            if t_s - last[0] >= 0.25:
+                last[0] = t_s
+                progress.update(task, completed=t_s, t=t_s,
+                                armed="ARMED" if bridge.armed else "disarmed")
+
+        try:
+            stats = bridge.run(on_step)
+        except BridgeError as exc:
+            progress.stop()
+            console.print(f"[bold red]error:[/] {exc}\nlog closed: {out}")
+            raise SystemExit(1) from None
+        except KeyboardInterrupt:
+            bridge.close()
+            console.print(f"interrupted at t={bridge.t_s:.2f} s; log {out}")
+            return
+    console.print(f"done: {stats.steps} lockstep steps ({bridge.t_s:.2f} s simulated), "
+                  f"{stats.actuator_msgs} HIL_ACTUATOR_CONTROLS; log {out}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``flatuav hil``."""
+    app.command("hil")(hil)
