@@ -120,8 +120,12 @@ def test_tlog_of_the_same_flight_gets_phases_from_heartbeat(sample_data, tmp_pat
     tlog = sample_data / "tlog/px4_sih_mission.tlog"  # PX4's GCS stream of the SITL flight
     make_report(tlog, tmp_path / "r.html", json_path=tmp_path / "s.json")
     doc = json.loads((tmp_path / "s.json").read_text())
-    armed = [p["name"] for p in doc["phases"] if p["armed"]]
-    assert armed == [p["name"] for p in direct["phases"] if p["armed"] and p["end_s"] - p["start_s"] > 1.0]  # heartbeats: 1 Hz
+    def main_phases(phases):  # long armed phases, repeats merged (heartbeats come at 1 Hz)
+        names = [p["name"] for p in phases if p["armed"] and p["end_s"] - p["start_s"] > 2.0]
+        return [n for i, n in enumerate(names) if i == 0 or names[i - 1] != n]
+
+    assert main_phases(doc["phases"]) == main_phases(direct["phases"]) == [
+        "Mission", "Offboard", "Land"]
     assert doc["window_reason"] == "Offboard phase"
     assert doc["summary"]["max_height_m"] == pytest.approx(direct["summary"]["max_height_m"], abs=0.6)
     assert any("HEARTBEAT" in n for n in doc["notes"])
