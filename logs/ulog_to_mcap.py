@@ -162,9 +162,13 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
                 continue
             known = set(handle.flat_names) | set(handle.renames)
             keep = [n for n in dataset.subscription.dtype.names if n in known]
-            if handle.dtype is None or not keep or "timestamp" not in dataset.subscription.dtype.names:
+            if handle.dtype is None or not keep:
                 report.problems.append(_unusable(dataset, ValueError("no fixed CDR layout")))
                 continue
+            if "timestamp" not in dataset.subscription.dtype.names:
+                report.problems.append(Problem(
+                    int(dataset.offsets[0]), "topic without timestamp field (damaged format?): "
+                    "log_time set to the log start", "", dataset.name, dataset.count))
             handles.append((dataset, handle, keep))
         report.topics = len(handles)
         for window_start in range(0, max(total, 1), WINDOW_BYTES):
@@ -175,7 +179,10 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
                     continue
                 array = log.decode(dataset, slice(int(lo), int(hi)))
                 columns = {name: array[name] for name in keep}
-                stamps = array["timestamp"].astype(np.int64) + offset_us
+                if "timestamp" in array.dtype.names:
+                    stamps = array["timestamp"].astype(np.int64) + offset_us
+                else:
+                    stamps = np.full(len(array), int(log.ulog.start_timestamp) + offset_us)
                 report.messages += writer.write_batch(
                     handle, columns, (np.maximum(stamps, 0).astype(np.uint64) * np.uint64(1000)))
             writer.flush()

@@ -67,7 +67,9 @@ def _convert(path) -> tuple[dict[tuple[str, int], int], list] | None:
     for channel in summary.channels.values():
         if channel.topic.startswith("/fmu/out/"):
             key = (channel.metadata["px4.uorb_name"], int(channel.metadata["px4.instance"]))
-            counts[key] = summary.statistics.channel_message_counts.get(channel.id, 0)
+            count = summary.statistics.channel_message_counts.get(channel.id, 0)
+            if count:
+                counts[key] = count
     return counts, report.problems
 
 
