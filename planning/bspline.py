@@ -28,6 +28,7 @@ from flatuav.errors import InputError
 __all__ = [
     "BSplineCurve",
     "basis_matrix",
+    "bending_energy_matrix",
     "find_spans",
     "local_basis",
     "clamped_uniform_knots",
@@ -233,6 +234,25 @@ def basis_matrix(
     cols = span[:, None] - degree + np.arange(degree + 1)
     out[np.arange(len(span))[:, None], cols] = vals
     return out
+
+
+def bending_energy_matrix(knots: np.ndarray, degree: int, order: int = 2) -> np.ndarray:
+    """Gram matrix ``Q`` with ``a^T Q a = integral (sum_i a_i N^{(order)}_{i,p}(u))^2 du``.
+
+    Exact: Gauss–Legendre quadrature with ``degree`` nodes on every non-empty knot span (the
+    integrand is a polynomial of degree ``2 (p - order)`` there). ``order`` is capped at ``p``.
+    """
+    t = np.asarray(knots, dtype=float)
+    order = min(order, degree)
+    nodes, weights = np.polynomial.legendre.leggauss(max(degree, 1))
+    lo, hi = t[:-1], t[1:]
+    n_ctrl = len(t) - degree - 1
+    keep = (hi > lo) & (np.arange(len(lo)) >= degree) & (np.arange(len(lo)) < n_ctrl)
+    lo, hi = lo[keep], hi[keep]
+    u = (0.5 * (hi - lo)[:, None] * (nodes[None, :] + 1.0) + lo[:, None]).ravel()
+    w = (0.5 * (hi - lo)[:, None] * weights[None, :]).ravel()
+    b = basis_matrix(t, degree, u, order)
+    return b.T @ (b * w[:, None])
 
 
 @dataclass(frozen=True)

@@ -36,10 +36,14 @@ from scipy.optimize import minimize
 from threadpoolctl import ThreadpoolController
 
 from flatuav.errors import InputError
-from planning.bspline import BSplineCurve, basis_matrix, clamped_uniform_knots
+from planning.bspline import (
+    BSplineCurve,
+    basis_matrix,
+    bending_energy_matrix,
+    clamped_uniform_knots,
+)
 from planning.endpoint import rest_conditions, solve_endpoints
 from planning.paper_path import closest_parameter, curve_from_polygon
-from planning.profile import _smoothness_matrix
 from planning.spec import Obstacle, TaskSpec, n_control_points
 
 DENSE_SAMPLES = 4001
@@ -185,7 +189,7 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
     db = np.diff(b_col, axis=0)
     db_n = db @ null
     db_p = db @ sol.particular
-    q = _smoothness_matrix(knots, degree)
+    q = bending_energy_matrix(knots, degree)
     p0 = sol.particular
     length0 = float(np.sum(np.linalg.norm(db_p, axis=1)))
     energy0 = float(np.sum(p0 * (q @ p0)))

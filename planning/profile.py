@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from flatuav.errors import InputError
-from planning.bspline import BSplineCurve, basis_matrix
+from planning.bspline import BSplineCurve, bending_energy_matrix
 from planning.endpoint import Condition, solve_endpoints
 from planning.spec import ProfileSpec
 
@@ -29,17 +29,6 @@ def greville_abscissae(knots: np.ndarray, degree: int) -> np.ndarray:
     if degree == 0:
         return 0.5 * (knots[:-1] + knots[1:])
     return np.array([knots[i + 1 : i + degree + 1].mean() for i in range(n_ctrl)])
-
-
-def _smoothness_matrix(knots: np.ndarray, degree: int, samples: int = 400) -> np.ndarray:
-    """``Q`` with ``a^T Q a ~ integral (sum a_i N''_i)^2 du`` (trapezoid on a dense grid)."""
-    u0, u1 = knots[degree], knots[len(knots) - degree - 1]
-    u = np.linspace(u0, u1, samples)
-    order = min(2, degree)
-    b = basis_matrix(knots, degree, u, order)
-    w = np.full(samples, (u1 - u0) / (samples - 1))
-    w[[0, -1]] *= 0.5
-    return b.T @ (b * w[:, None])
 
 
 def arm_angle_control_points(
@@ -58,7 +47,7 @@ def arm_angle_control_points(
         Condition("tf", 1, (0.0,)),
     ]
     at_grip = [Condition("grip", 0, (grip,), u=u_grip), Condition("grip", 1, (0.0,), u=u_grip)]
-    q = _smoothness_matrix(knots, degree)
+    q = bending_energy_matrix(knots, degree)
     for extra in (at_grip, at_grip[:1], []):
         try:
             sol = solve_endpoints(knots, degree, ends + extra, source="arm profile")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -119,7 +119,6 @@ class TaskSpec:
     vehicle_path: Path | None  # None: the shipped default vehicle
     home: dict[str, float]
     output_rate_hz: float = 50.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def control_polygon_ned_m(self) -> np.ndarray:
         """``(n, 3)``: start, the ``[path]`` control points, end."""

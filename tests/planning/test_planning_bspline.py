@@ -141,3 +141,22 @@ def test_evaluation_outside_the_domain_is_refused() -> None:
     curve = BSplineCurve.clamped(3, np.zeros((5, 2)))
     with pytest.raises(ValueError, match="domain"):
         curve.evaluate([1.1])
+
+
+@pytest.mark.parametrize("degree", [2, 3, 4])
+def test_bending_energy_matrix_integrates_the_squared_second_derivative(degree: int) -> None:
+    from scipy.integrate import quad
+
+    from planning.bspline import bending_energy_matrix
+
+    rng = np.random.default_rng(degree)
+    knots = _random_clamped(rng, degree, degree + 5)
+    coef = rng.normal(size=degree + 5)
+    ref = BSpline(knots, coef, degree).derivative(2)
+    breaks = np.unique(knots)
+    want = sum(
+        quad(lambda x: float(ref(x)) ** 2, a, b)[0]
+        for a, b in zip(breaks[:-1], breaks[1:], strict=True)
+    )
+    got = coef @ bending_energy_matrix(knots, degree) @ coef
+    assert got == pytest.approx(want, rel=1e-9)
