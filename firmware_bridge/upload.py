@@ -132,6 +132,7 @@ class _Vehicle:
 
         self.url = url
         self._down_since: float | None = None
+        self._params: dict[str, float] | None = None
         self.sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         result = self.sdk.add_any_connection(url)
         if result != ConnectionResult.SUCCESS:
@@ -185,15 +186,21 @@ class _Vehicle:
             time.sleep(0.1)
         _progress(progress, "health", 1, 1)
 
-    def autopilot_limits(self) -> dict[str, float]:
-        """The PX4 limit parameters the vehicle has (one PARAM_REQUEST_LIST; missing ones skipped)."""
+    def float_params(self) -> dict[str, float]:
+        """Every REAL32 parameter of the vehicle (one PARAM_REQUEST_LIST; {} when it fails)."""
         from mavsdk.plugins.param.param import ParamError
 
-        try:
-            every = self.param.get_all_params()
-        except ParamError:
-            return {}
-        values = {p.name: float(p.value) for p in every.float_params}
+        if self._params is None:
+            try:
+                every = self.param.get_all_params()
+                self._params = {p.name: float(p.value) for p in every.float_params}
+            except ParamError:
+                self._params = {}
+        return self._params
+
+    def autopilot_limits(self) -> dict[str, float]:
+        """The PX4 limit parameters the vehicle has (missing ones skipped)."""
+        values = self.float_params()
         return {name: values[name] for name in AUTOPILOT_LIMIT_PARAMS if name in values}
 
     def vehicle_fence(self) -> Fence | None:
@@ -352,6 +359,12 @@ def fly_plan(
                 _clear_quietly(vehicle)
                 raise UploadFailed("mission read back from the vehicle differs, cleared and not started: "
                                    + "; ".join(report.readback_differences[:5]))  # fmt: skip
+            alt_rad = vehicle.float_params().get("NAV_MC_ALT_RAD")
+            if alt_rad is not None and alt_rad > opts.acceptance_radius_m:
+                report.notes.append(
+                    f"note: the vehicle accepts a waypoint within NAV_MC_ALT_RAD = {alt_rad:.2f} m vertically "
+                    f"(PX4's altitude acceptance), so the grip height can be missed by that much; lower "
+                    f"NAV_MC_ALT_RAD or fly --mode offboard for the plan's own accuracy")  # fmt: skip
             if fly:
                 _fly_mission(vehicle, plan, build, report, progress, timeout_s, time_scale)
         elif fly:

@@ -73,12 +73,20 @@ def test_fly_mission_passes_the_waypoints_closes_the_gripper_and_lands(vehicle_a
     vehicle, url = vehicle_and_url
     plan = grasp_plan()
     track: list[np.ndarray] = []
+    done = threading.Event()
 
-    def progress(stage: str, done: float, total: float) -> None:
-        if stage == "mission":
+    def sample() -> None:  # the vehicle's position every ~2 ms wall (10 ms simulated at 5x)
+        while not done.is_set():
             track.append(np.array(vehicle.state.position_ned_m, dtype=float))
+            time.sleep(0.002)
 
-    report = fly_plan(plan, url, mode="mission", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    try:
+        report = fly_plan(plan, url, mode="mission", fly=True, timeout_s=20, time_scale=SPEED)
+    finally:
+        done.set()
+        sampler.join(2)
     assert report.flown and report.landed and report.readback_matches
     assert vehicle.status.gripper == 1.0  # DO_GRIPPER grab executed at the grip point
     assert not vehicle.status.armed
@@ -86,9 +94,15 @@ def test_fly_mission_passes_the_waypoints_closes_the_gripper_and_lands(vehicle_a
     build = build_mission(plan)
     home = Home(**HOME)
     for it in build.items:
-        if it.command == 16:  # each waypoint is passed within its acceptance radius (+ sampling slack)
+        if it.command == 16:
+            # PX4's acceptance (and the built-in vehicle's): within the item's radius horizontally
+            # and NAV_MC_ALT_RAD (0.8 m) vertically at the same moment, + 5 cm sampling slack
             wp = geodetic_to_ned(it.lat_deg, it.lon_deg, it.z + home.alt_m, home)
-            assert np.min(np.linalg.norm(path - wp, axis=1)) < it.param2 + 0.15
+            horizontal = np.linalg.norm(path[:, :2] - wp[:2], axis=1)
+            vertical = np.abs(path[:, 2] - wp[2])
+            inside = (horizontal < it.param2 + 0.05) & (vertical < 0.8 + 0.05)
+            assert inside.any(), f"waypoint {it.seq} never reached"
+    assert any("NAV_MC_ALT_RAD" in n for n in report.notes)
 
 
 def test_fly_offboard_stream_tracks_the_plan_with_measured_jitter(vehicle_and_url) -> None:
