@@ -191,6 +191,8 @@ def certify_timing(
         hull["accel"] = float(np.max(h1 * sdd_max + h2 * sd_max**2))
         hull["jerk"] = float(np.max(h1 * sddd_max + 3 * h2 * sd_max * sdd_max + h3 * sd_max**3))
         for name, col in (("yaw_rate", 3), ("arm_rate", 4), ("vx", 0), ("vy", 1)):
+            if col >= q1.shape[1]:
+                continue
             hull[name] = float(np.max(span(curves[0], np.abs(q1[:, col])) * sd_max))
         for name, col in (("ax", 0), ("ay", 1)):
             h1c = span(curves[0], np.abs(q1[:, col]))

@@ -19,18 +19,27 @@ if TYPE_CHECKING:
     from planning.timing import Timing
 
 
+def _five(q: np.ndarray) -> np.ndarray:
+    """Pad a position-only ``(n, 3)`` path with zero yaw and arm angle to ``(n, 5)``."""
+    q = np.asarray(q, dtype=float)
+    if q.shape[1] >= 5:
+        return q
+    return np.hstack([q, np.zeros((q.shape[0], 5 - q.shape[1]))])
+
+
 def flat_output_derivatives(path: Any, timing: Timing, t: np.ndarray) -> dict[str, np.ndarray]:
     """Flat outputs and their time derivatives at times ``t`` (s), each ``(len(t), 5)``.
 
     Keys ``position`` (x, y, z, yaw, arm), ``velocity``, ``acceleration``, ``jerk``, plus
-    ``u``, ``u_dot``, ``u_ddot``, ``u_dddot``. Inside plain-TOPP segments ``u_dddot = 0``; the
+    ``u``, ``u_dot``, ``u_ddot``, ``u_dddot``. A position-only path (3 columns) gets zero yaw and
+    arm angle. Inside plain-TOPP segments ``u_dddot = 0``; the
     jumps of ``u_ddot`` at the nodes (bang-bang switches) carry no jerk impulse here.
     """
     t = np.atleast_1d(np.asarray(t, dtype=float))
     u = timing.u(t)
     ud, udd, uddd = timing.u_dot(t), timing.u_ddot(t), timing.u_dddot(t)
     evaluate = fast_evaluator(path)
-    q0, q1, q2, q3 = (evaluate(u, k) for k in range(4))
+    q0, q1, q2, q3 = (_five(evaluate(u, k)) for k in range(4))
     c1, c2, c3 = ud[:, None], udd[:, None], uddd[:, None]
     return {
         "u": u,

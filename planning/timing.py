@@ -440,8 +440,9 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
     u0, u1 = _check_path(path)
     uu = np.linspace(u0, u1, int(n_samples))
     span = u1 - u0
-    qd = np.asarray(path.evaluate(uu, 1)) * span
-    qdd = np.asarray(path.evaluate(uu, 2)) * span**2
+    evaluate = fast_evaluator(path)
+    qd = evaluate(uu, 1) * span
+    qdd = evaluate(uu, 2) * span**2
     need = [
         np.linalg.norm(qd[:, :3], axis=1).max() / limits.speed_m_s,
         max(-qd[:, 2].min(), 0.0) / limits.climb_rate_m_s,
@@ -460,7 +461,7 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
         if lim is not None:
             need.append(math.sqrt(np.abs(qdd[:, col]).max() / lim))
     if limits.jerk_m_s3 is not None:
-        qddd = np.asarray(path.evaluate(uu, 3)) * span**3
+        qddd = evaluate(uu, 3) * span**3
         need.append((np.linalg.norm(qddd[:, :3], axis=1).max() / limits.jerk_m_s3) ** (1 / 3))
     duration = max(need) * (1.0 + 1e-9)
     if not (math.isfinite(duration) and duration > 0):
