@@ -24,7 +24,9 @@
    home to the vehicle's home (both WGS-84, :func:`firmware_bridge.geodesy.geodetic_to_ned`; the
    vehicle's local origin is taken to be its home). With ``fly``: set the takeoff altitude to the
    stream's first height, arm, take off, send the first setpoint for 0.5 s, ``Offboard.start``,
-   stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured), then
+   stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
+   gripper change of the plan a ``Gripper.grab/release`` command, MAV_CMD_DO_GRIPPER, is sent
+   without waiting for its ACK; the arm angle has no MAVLink offboard setpoint), then
    ``Offboard.stop`` (MAVSDK switches to HOLD) and ``Action.land``. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
 
 The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
@@ -49,6 +51,7 @@ from firmware_bridge.mission import (
     MissionOptions,
     build_mission,
     check_mission_items,
+    gripper_events,
     items_match,
 )
 from firmware_bridge.mission_fence import Fence, fence_from_items, fence_violation
@@ -485,7 +488,22 @@ def _fly_offboard(vehicle: _Vehicle, plan: Plan, stream: OffboardStream, report:
             raise UploadFailed(f"takeoff to {first_alt:.1f} m not reached within {climb_deadline - start:.0f} s")
         time.sleep(0.05)
 
+    from mavsdk.plugins.gripper.gripper import Gripper
+
+    gripper = Gripper(vehicle.system)
+    t0 = float(plan.samples["t"][0])
+    actions = {int(np.searchsorted(stream.t_s, float(plan.samples["t"][idx]) - t0 - 1e-9)): state
+               for idx, state in gripper_events(plan)}  # fmt: skip
+
+    def gripper_done(what: str):
+        return lambda result, _ud: report.notes.append(f"gripper {what} (MAV_CMD_DO_GRIPPER): {result.name}")
+
     def send(i: int) -> None:
+        if i in actions:  # asynchronous: the stream must not wait for the COMMAND_ACK
+            if actions.pop(i):
+                gripper.grab_async(1, gripper_done(f"grab at t = {stream.t_s[i]:.2f} s"))
+            else:
+                gripper.release_async(1, gripper_done(f"release at t = {stream.t_s[i]:.2f} s"))
         n, e, d = (float(v) for v in stream.position_ned_m[i])
         yaw_deg = math.degrees(float(stream.yaw_rad[i]))
         vn, ve, vd = (float(v) for v in stream.velocity_ned_m_s[i])

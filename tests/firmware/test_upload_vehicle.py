@@ -121,6 +121,8 @@ def test_fly_offboard_stream_tracks_the_plan_with_measured_jitter(vehicle_and_ur
     assert report.jitter.max_late_ms >= 0 and np.isfinite(report.jitter.p99_late_ms)
     # the vehicle followed the stream: at the end it is at the plan's last point
     np.testing.assert_allclose(seen[-1][1], plan.position_ned_m[-1], atol=0.3)
+    assert vehicle.status.gripper == 1.0  # the grab command sent at the grip time
+    assert any("gripper grab at t = 4.00 s (MAV_CMD_DO_GRIPPER): SUCCESS" in n for n in report.notes)
     assert vehicle.status.mode != FlightMode.OFFBOARD
 
 
