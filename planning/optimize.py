@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,22 +135,48 @@ def _initial_polygon(spec: TaskSpec) -> np.ndarray:
     return np.array([spec.start_ned_m, spec.grip_ned_m, spec.end_ned_m])
 
 
-def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
-    """Solve the path NLP of the task (mode 'optimize').
+@dataclass(frozen=True)
+class PathNLP:
+    """The path NLP of a task: decision vector ``x = (z, u_targets)`` and its functions.
 
-    Parameters
+    Attributes
     ----------
-    spec:
-        The task (start, grip, end, waypoints, obstacles, ``[path]`` settings), NED metres.
-    clearance_m:
-        Eq. 18 clearance (arm length + margin), m.
-
-    Raises
-    ------
-    flatuav.errors.InputError
-        The requirements cannot all hold (the message names the violated one and by how much).
+    knots, degree:
+        The basis of the position curve.
+    x0:
+        Initial decision vector (free coefficients ``z`` flattened, then one parameter per target).
+    n_coefficients:
+        Length of the ``z`` part of ``x``.
+    targets:
+        ``(point, tolerance, field name)`` for the grip point and each waypoint.
+    control_points:
+        ``x -> (n_ctrl, 3)`` control points (NED, m), meeting the Lambda conditions for every x.
+    objective:
+        ``x -> (value, gradient)``: length + smoothing x bending energy.
+    target_constraints:
+        ``x -> (values, jacobian)``, each value ``1 - |C(u_w) - w|^2 / (0.9 tol)^2 >= 0``.
+    path_constraints:
+        ``(u_points, x) -> scipy constraint dict`` for clearance and floor at the points of
+        ``u_points`` near their bound at ``x`` (or ``None``).
+    bounds:
+        SLSQP bounds of ``x``.
     """
-    t_start = time.perf_counter()
+
+    knots: np.ndarray
+    degree: int
+    x0: np.ndarray
+    n_coefficients: int
+    targets: list
+    control_points: Callable[[np.ndarray], np.ndarray]
+    objective: Callable[[np.ndarray], tuple[float, np.ndarray]]
+    target_constraints: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    path_constraints: Callable[[np.ndarray, np.ndarray], dict | None]
+    bounds: list
+    initial_u: np.ndarray
+
+
+def build_nlp(spec: TaskSpec, clearance_m: float) -> PathNLP:
+    """Set up the path NLP of the task (see the module docstring); :func:`optimize_path` solves it."""
     src = spec.source
     degree = spec.path.degree
     n_ctrl = n_control_points(spec)
@@ -224,8 +251,6 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
             jac[k, nz + k] = -2.0 / tol2 * diff @ (b1 @ cp)
         return vals, jac
 
-    path_u_sets = [np.linspace(0.0, 1.0, 2 * m) if spec.obstacles else u_col]
-
     chord = float(
         np.linalg.norm(np.subtract(spec.grip_ned_m, spec.start_ned_m))
         + np.linalg.norm(np.subtract(spec.end_ned_m, spec.grip_ned_m))
@@ -278,8 +303,49 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
 
         return {"type": "ineq", "fun": fun, "jac": jac}
 
-    bounds = [(None, None)] * nz + [(0.01, 0.99)] * len(targets)
-    x = x0
+    return PathNLP(
+        knots=knots,
+        degree=degree,
+        x0=x0,
+        n_coefficients=nz,
+        targets=targets,
+        control_points=control_points,
+        objective=objective,
+        target_constraints=target_constraints,
+        path_constraints=build_path_constraints,
+        bounds=[(None, None)] * nz + [(0.01, 0.99)] * len(targets),
+        initial_u=np.linspace(0.0, 1.0, 2 * m) if spec.obstacles else u_col,
+    )
+
+
+def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
+    """Solve the path NLP of the task (mode 'optimize').
+
+    Parameters
+    ----------
+    spec:
+        The task (start, grip, end, waypoints, obstacles, ``[path]`` settings), NED metres.
+    clearance_m:
+        Eq. 18 clearance (arm length + margin), m.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        The requirements cannot all hold (the message names the violated one and by how much).
+    """
+    t_start = time.perf_counter()
+    src = spec.source
+    nlp = build_nlp(spec, clearance_m)
+    knots, degree, targets = nlp.knots, nlp.degree, nlp.targets
+    control_points, objective, target_constraints = (
+        nlp.control_points,
+        nlp.objective,
+        nlp.target_constraints,
+    )
+    build_path_constraints = nlp.path_constraints
+    path_u_sets = [nlp.initial_u]
+    bounds = nlp.bounds
+    x = nlp.x0
     iterations = 0
     rounds = 0
     dense_u = np.linspace(0.0, 1.0, DENSE_SAMPLES)

@@ -155,3 +155,35 @@ def test_time_objective_is_no_slower_than_the_default_length_objective(paper_spe
     assert len(tried) >= 3 and timed.optimizer["smoothing"] in [t["smoothing"] for t in tried]
     assert timed.timing.duration_s <= length.timing.duration_s * 1.005
     assert timed.grip_miss.distance_m <= paper_spec.grip_tolerance_m
+
+
+@pytest.mark.parametrize("example", ["paper_grasp.toml", "obstacle_grasp.toml"])
+def test_nlp_gradients_match_finite_differences(example: str) -> None:
+    from planning.optimize import build_nlp
+
+    spec = load_task(REPO / "examples" / example)
+    nlp = build_nlp(spec, clearance_m(spec, ARM_M))
+    rng = np.random.default_rng(5)
+    x = (
+        nlp.x0
+        + np.r_[rng.normal(0, 0.3, nlp.n_coefficients), rng.normal(0, 0.01, len(nlp.targets))]
+    )
+    h = 1e-6
+
+    def fd(fun, x):
+        cols = []
+        for i in range(len(x)):
+            e = np.zeros_like(x)
+            e[i] = h
+            cols.append((np.atleast_1d(fun(x + e)) - np.atleast_1d(fun(x - e))) / (2 * h))
+        return np.array(cols).T
+
+    value, grad = nlp.objective(x)
+    np.testing.assert_allclose(grad, fd(lambda y: nlp.objective(y)[0], x)[0], rtol=1e-5, atol=1e-5)
+    vals, jac = nlp.target_constraints(x)
+    np.testing.assert_allclose(
+        jac, fd(lambda y: nlp.target_constraints(y)[0], x), rtol=1e-5, atol=1e-4
+    )
+    cons = nlp.path_constraints(nlp.initial_u, x)
+    assert cons is not None
+    np.testing.assert_allclose(cons["jac"](x), fd(cons["fun"], x), rtol=1e-5, atol=1e-5)
