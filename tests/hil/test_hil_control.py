@@ -193,3 +193,29 @@ def test_paper_sim_cli_bad_gains_file_is_one_line_error(tmp_path, capsys):
     assert main(["paper-sim", "--out", str(tmp_path / "o"), "--gains", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert "gains.toml" in err and "ki" in err and "Traceback" not in err
+
+
+def test_sim_log_fields_match_the_run(sim, tmp_path):
+    from hil.plant import euler_to_quaternion
+    from hil.sim_log import BOOT_OFFSET_US, write_run_mcap
+    from logs import open_log
+
+    sp, _target = ps.step_setpoints("pitch", duration_s=2.0)
+    run = sim.run("smpid", sp)
+    path = write_run_mcap(tmp_path / "run.mcap", run, sim.prm)
+    log = open_log(path)
+    pos = log.frame("vehicle_local_position")
+    assert np.allclose(pos["z"].to_numpy(), run.states[:-1, 5], atol=1e-5)
+    assert np.allclose(pos.index.to_numpy(), run.t_s[:-1] + BOOT_OFFSET_US * 1e-6)
+    att = log.frame("vehicle_attitude")
+    k = 40
+    want = euler_to_quaternion(*run.states[k, 0:3])
+    got = att[["q[0]", "q[1]", "q[2]", "q[3]"]].to_numpy()[k]
+    assert np.allclose(got, want, atol=1e-6)
+    sp_log = log.frame("vehicle_attitude_setpoint")
+    assert np.allclose(sp_log["pitch_body"].to_numpy(), 0.2, atol=1e-6)  # the commanded step
+    motors = log.frame("actuator_motors")
+    fmax = sim.vehicle.max_rotor_force_n
+    assert np.allclose(motors["control[0]"].to_numpy() * fmax, run.force_cmd[:, 0], rtol=1e-5)
+    arm = log.frame("arm_state")
+    assert np.allclose(arm["torque_nm"].to_numpy(), run.arm_torque, atol=1e-6)

@@ -166,6 +166,10 @@ def test_momentum_conserved_without_gravity():
     m0 = momentum(traj[0])
     for s in traj[::200]:
         assert np.allclose(momentum(s), m0, atol=1e-8)
+    # with the arm torque off as well (gravity balanced out), kinetic energy is conserved
+    free = fd.simulate_open_loop(state, np.zeros((2000, 4)), np.zeros(2000), 1e-3, prm0)
+    ke0 = ref.kinetic_energy(free[0], mp0)
+    assert max(abs(ref.kinetic_energy(s, mp0) - ke0) for s in free[::200]) < 1e-9
 
 
 def test_rotor_saturation_and_lag():
