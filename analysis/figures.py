@@ -84,6 +84,9 @@ def _finish_time_axes(fig: Figure, axes, fd: FlightData, plan: AlignedPlan | Non
         if plan is not None:
             for edge in plan.window_s:
                 ax.axvline(edge, color=PLAN, lw=0.8, ls=":")
+            if plan.grip_time_s is not None:
+                ax.axvline(plan.grip_time_s, color="#c92a2a", lw=0.8, ls="--",
+                           label="grip (plan)" if ax is axes[0] else None)
         ax.grid(True, lw=0.3, alpha=0.6)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
@@ -227,7 +230,8 @@ def figure_trajectory(fd: FlightData, plan: AlignedPlan | None = None) -> Figure
 
     step = max(1, len(t) // MAX_POINTS)
     faint = {"lw": 0.5, "alpha": 0.35} if plan is not None else {"lw": 1.0}
-    top.plot(xyz[::step, 1], xyz[::step, 0], color=FLOWN, label="flown (armed)", **faint)
+    top.plot(xyz[::step, 1], xyz[::step, 0], color=FLOWN,
+             label="flown (armed)" if armed else "flown", **faint)
     side.plot(along(xyz[::step]), -xyz[::step, 2], color=FLOWN, **faint)
     if plan is not None and w.any():
         top.plot(xyz[w, 1], xyz[w, 0], color=FLOWN, lw=1.2, label="flown (plan window)")

@@ -56,7 +56,7 @@ def figure_set(an: Analysis) -> list[tuple[str, str, Any]]:
     fd, plan = an.flight, an.plan
     return [
         ("fig16_attitude", "Fig. 16 — roll, pitch, yaw with setpoints (dashed) and plan (dotted); "
-         "shading: flight phase; green dotted lines: plan window.", figs.figure_attitude(fd, plan)),
+         "shading: flight phase; green dotted lines: plan window; red dashed: planned grip.", figs.figure_attitude(fd, plan)),
         ("fig17_displacement", "Fig. 17 — displacement from the take-off point, NED.",
          figs.figure_displacement(fd, plan)),
         ("fig18_speed", "Fig. 18 — velocity, NED, with the plan's bounds (dash-dot).",
