@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import select
 import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -113,6 +114,7 @@ class HilBridge:
         self.recorder = BridgeRecorder(cfg.record, self._metadata()) if cfg.record else None
         self._next_state_s = 0.0
         self._closed = False
+        self._stop = threading.Event()
 
     @property
     def port(self) -> int:
@@ -152,7 +154,12 @@ class HilBridge:
             raise self._died(f"sending failed ({exc})") from None
 
     def _died(self, what: str) -> BridgeError:
-        code = self.px4.poll() if self.px4 is not None else None
+        code = None
+        if self.px4 is not None:  # a closed socket usually means the process is exiting
+            try:
+                code = self.px4.proc.wait(2.0)
+            except Exception:
+                code = self.px4.poll()
         extra = f"; PX4 exited with code {code}:\n{self.px4.tail()}" if code is not None else ""
         return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated{extra}")
 
@@ -241,7 +248,7 @@ class HilBridge:
             self.stats.gps_msgs += 1
         interval = self.stats.state_interval_s
         if interval is not None and t + 1e-9 >= self._next_state_s:
-            self._next_state_s = t + interval
+            self._next_state_s = max(self._next_state_s + interval, t)  # average rate kept
             self._send(self.sensors.hil_state_quaternion(
                 self.mav, t, st.position_ned_m, st.velocity_ned_m_s, st.quaternion_wxyz,
                 st.angular_velocity_frd_rad_s, st.acceleration_ned_m_s2))
@@ -267,7 +274,8 @@ class HilBridge:
         lockstep = False
         self.t_s = self.dt_s
         self._ground_contact()
-        while cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9:
+        while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
+                not self._stop.is_set():
             self._send_sensors()
             if lockstep:
                 if not self._receive(cfg.step_timeout_s):
@@ -293,6 +301,10 @@ class HilBridge:
                     time.sleep(ahead)
                 elif ahead < -0.5:
                     wall0 -= ahead
+
+    def stop(self) -> None:
+        """Ask a running :meth:`run` (another thread) to finish after the current step."""
+        self._stop.set()
 
     def close(self) -> None:
         if self._closed:

@@ -1,0 +1,159 @@
+"""The PX4 SITL bridge against a PX4 stand-in built from our own autopilot, over real TCP and
+real MAVLink: lockstep timing, message rates, units, a hover flown through PX4's protocol, and
+what happens when PX4 does not come, dies, or is not there."""
+
+from __future__ import annotations
+
+import os
+import stat
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from pymavlink.dialects.v20 import common as M
+
+from flatuav.cli import main
+from flatuav.errors import InputError
+from hil.bridge import BridgeConfig, HilBridge
+from hil.bridge.server import BridgeError
+from hil.bridge.standin import Px4StandIn
+from logs import open_log
+
+
+def run_in_thread(bridge: HilBridge) -> tuple[threading.Thread, dict]:
+    result: dict = {}
+
+    def target() -> None:
+        try:
+            result["stats"] = bridge.run()
+        except BaseException as exc:  # handed to the test
+            result["error"] = exc
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread, result
+
+
+def test_hover_through_px4_protocol_in_lockstep(tmp_path):
+    log_path = tmp_path / "hil.mcap"
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, duration_s=6.0, connect_timeout_s=20,
+                                    record=log_path))
+    thread, result = run_in_thread(bridge)
+    standin = Px4StandIn("127.0.0.1", bridge.port, target_ned_m=(0.0, 0.0, -2.0))
+    standin.connect()
+    report = standin.run(60.0)
+    thread.join(30)
+    assert "error" not in result, result
+    stats = result["stats"]
+    # lockstep: one HIL_SENSOR per 4 ms step, one HIL_ACTUATOR_CONTROLS answer per step after
+    # PX4's outputs start (0.1 s), time strictly increasing in 4000 us steps
+    assert stats.sensor_msgs == report.sensors == stats.steps == 1500
+    assert report.min_dt_us == report.max_dt_us == 4000 and report.time_errors == 0
+    assert report.first_time_us == 4000 and report.last_time_us == 6_000_000
+    assert stats.actuator_msgs == report.actuator_sent == 1500 - 24
+    assert stats.lockstep_started_s == pytest.approx(0.1)
+    # message groups and rates
+    assert report.incomplete_groups == 0
+    assert set(report.groups_seen) == {"accel", "gyro", "mag", "baro"}
+    assert report.gps / 6.0 >= 5.0
+    assert stats.state_interval_s == pytest.approx(0.005)  # PX4 asked for 200 Hz ground truth
+    assert report.states / 6.0 == pytest.approx(200.0, rel=0.02)
+    assert report.rest_accel_z == pytest.approx(-9.81, abs=0.1)  # specific force at rest
+    # the stand-in's SM-PID flew the plant to 2 m through the iris motor outputs
+    z = bridge.plant.state.position_ned_m[2]
+    assert z == pytest.approx(-2.0, abs=0.1)
+    assert stats.armed_steps > 1000
+    log = open_log(log_path)
+    truth = log.frame("vehicle_local_position_groundtruth")
+    assert truth["z"].iloc[0] == 0.0 and truth["z"].iloc[-1] == pytest.approx(-2.0, abs=0.1)
+    outputs = log.frame("actuator_outputs_sim")
+    hover = outputs[outputs.index > 5.0][[f"output[{i}]" for i in range(4)]].to_numpy()
+    assert np.all((hover > 0.3) & (hover < 0.9))
+    raw_types = set()
+    parser = M.MAVLink(None)
+    with log_path.open("rb") as fh:
+        for _s, _channel, message in make_reader(fh).iter_messages(topics=["/mavlink/hil/tx"]):
+            raw_types |= {m.get_type() for m in parser.parse_buffer(message.data) or []}
+    assert {"HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION"} <= raw_types
+
+
+def test_px4_dying_mid_run_is_reported_and_log_closed(tmp_path):
+    log_path = tmp_path / "died.mcap"
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20, record=log_path))
+    thread, result = run_in_thread(bridge)
+    standin = Px4StandIn("127.0.0.1", bridge.port)
+    standin.connect()
+    standin.run(60.0, exit_after_s=1.0)
+    thread.join(30)
+    err = result.get("error")
+    assert isinstance(err, BridgeError) and "closed the connection" in str(err)
+    assert "t=1.0" in str(err)
+    log = open_log(log_path)
+    assert not log.problems
+    truth = log.frame("vehicle_attitude_groundtruth")
+    assert truth.index[-1] == pytest.approx(1.0, abs=0.01)
+
+
+def test_no_px4_within_timeout(tmp_path):
+    bridge = HilBridge(BridgeConfig(port=0, connect_timeout_s=0.3, record=tmp_path / "n.mcap"))
+    with pytest.raises(BridgeError, match="no PX4 connected .* within 0.3 s"):
+        bridge.run()
+    assert open_log(tmp_path / "n.mcap").topics == []  # a valid, empty log
+
+
+def test_px4_not_found(tmp_path):
+    with pytest.raises(InputError, match="PX4 not found"):
+        HilBridge(BridgeConfig(port=0, px4_dir=tmp_path / "nope"))
+    with pytest.raises(InputError, match="make px4_sitl_default"):
+        HilBridge(BridgeConfig(port=0, px4_dir=tmp_path))
+    assert main(["hil", "--px4", str(tmp_path / "nope"), "-o", str(tmp_path / "x.mcap")]) == 2
+
+
+def fake_px4_tree(root: Path, *standin_args: str) -> Path:
+    """A PX4-Autopilot tree whose SITL binary is our stand-in (PX4's flags are accepted)."""
+    bin_dir = root / "build" / "px4_sitl_default" / "bin"
+    bin_dir.mkdir(parents=True)
+    (root / "build" / "px4_sitl_default" / "etc").mkdir()
+    script = bin_dir / "px4"
+    script.write_text("#!/bin/sh\nexec " + sys.executable + " -m hil.bridge.standin "
+                      + " ".join(standin_args) + ' "$@"\n')
+    script.chmod(script.stat().st_mode | stat.S_IXUSR)
+    return root
+
+
+def test_px4_dir_starts_sitl_in_fresh_folder(tmp_path):
+    report = tmp_path / "report.json"
+    tree = fake_px4_tree(tmp_path / "PX4-Autopilot", "--report", str(report), "--duration", "99")
+    env_before = dict(os.environ)
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, duration_s=1.0, px4_dir=tree,
+                                    connect_timeout_s=30, record=tmp_path / "p.mcap"))
+    stats = bridge.run()
+    assert stats.steps == 250 and stats.actuator_msgs == 250 - 24
+    import json
+
+    rep = json.loads(report.read_text())
+    assert rep["env_autostart"] == "10016"
+    assert rep["argv"][-4:] == ["-i", "0", "-d",
+                                str(tree / "build" / "px4_sitl_default" / "etc")]
+    assert Path(rep["cwd"]).name.startswith("flatuav-px4-0-") and Path(rep["cwd"]) != Path.cwd()
+    assert dict(os.environ) == env_before
+
+
+def test_px4_exiting_mid_run(tmp_path):
+    tree = fake_px4_tree(tmp_path / "PX4-Autopilot", "--exit-after", "0.5")
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, px4_dir=tree, connect_timeout_s=30,
+                                    record=tmp_path / "d.mcap"))
+    with pytest.raises(BridgeError, match="PX4 exited with code 3"):
+        bridge.run()
+    assert open_log(tmp_path / "d.mcap").frame("arm_state").index[-1] == pytest.approx(0.5,
+                                                                                       abs=0.01)
+
+
+def test_hil_cli_reports_missing_px4_connection(tmp_path, capsys):
+    code = main(["hil", "--port", "0", "--connect-timeout", "0.3", "-o", str(tmp_path / "c.mcap")])
+    assert code == 1
+    assert "no PX4 connected" in capsys.readouterr().err
+    assert main(["hil", "--gps-rate", "2", "-o", str(tmp_path / "g.mcap")]) == 2
