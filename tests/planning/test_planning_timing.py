@@ -221,3 +221,59 @@ def test_limits_are_validated_with_the_field_named() -> None:
         Limits.from_table({"climb_rate_m_s": "fast"}, "task.toml")
     lim = Limits.from_table({"speed_m_s": 3, "jerk_m_s3": 9.0}, "task.toml")
     assert lim.speed_m_s == 3.0 and lim.jerk_m_s3 == 9.0 and lim.accel_m_s2 == 5.0
+
+
+def _lp_duration(
+    path: BSplineCurve, u: np.ndarray, limits: Limits, radius_factor: float, k: int
+) -> float:
+    """Independent reference: the maximal ``x = u_dot^2`` profile by linear programming (HiGHS).
+
+    The time-optimal profile is the pointwise-largest admissible one, so maximising ``sum x``
+    under the same "both ends of every segment" discretisation gives it. The acceleration disc of
+    the planar (x, z) path is replaced by a ``k``-gon whose facets lie at ``radius_factor * A``:
+    1 circumscribes the disc (looser: a lower bound on the duration), ``cos(pi/k)`` is inscribed
+    (stricter: an upper bound).
+    """
+    from scipy.optimize import linprog
+
+    q1 = path.evaluate(u, 1)[:, [0, 2]]
+    q2 = path.evaluate(u, 2)[:, [0, 2]]
+    n = len(u)
+    du = np.diff(u)
+    ang = 2 * np.pi * np.arange(k) / k
+    normals = np.column_stack([np.cos(ang), np.sin(ang)])
+    rows, rhs = [], []
+    for i in range(n - 1):
+        inv = 1.0 / (2.0 * du[i])
+        for end in (i, i + 1):  # a = q1 (x_{i+1} - x_i) / (2 du) + q2 x_end
+            a1 = normals @ q1[end] * inv
+            a2 = normals @ q2[end]
+            row = np.zeros((k, n))
+            row[:, i] -= a1
+            row[:, i + 1] += a1
+            row[:, end] += a2
+            rows.append(row)
+            rhs.append(np.full(k, radius_factor * limits.accel_m_s2))
+    speed_sq = np.sum(path.evaluate(u, 1)[:, :3] ** 2, axis=1)
+    descent = np.maximum(path.evaluate(u, 1)[:, 2], 1e-12)
+    x_max = np.minimum(limits.speed_m_s**2 / speed_sq, (limits.descent_rate_m_s / descent) ** 2)
+    bounds = [(0.0, float(v)) for v in x_max]
+    bounds[0] = bounds[-1] = (0.0, 0.0)
+    res = linprog(
+        -np.ones(n), A_ub=np.vstack(rows), b_ub=np.concatenate(rhs), bounds=bounds, method="highs"
+    )
+    assert res.status == 0
+    sd = np.sqrt(np.maximum(res.x, 0.0))
+    return float(np.sum(2.0 * du / (sd[:-1] + sd[1:])))
+
+
+def test_topp_duration_is_bracketed_by_independent_linear_programs() -> None:
+    path = paper_path()
+    limits = Limits(climb_rate_m_s=100.0)  # climb never binds: the LP omits it
+    timing = time_optimal(path, limits, n_grid=300)
+    u = timing.grid_u
+    k = 32
+    looser = _lp_duration(path, u, limits, 1.0, k)
+    stricter = _lp_duration(path, u, limits, math.cos(math.pi / k), k)
+    assert looser < stricter
+    assert looser * (1 - 1e-9) <= timing.duration_s <= stricter
