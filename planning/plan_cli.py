@@ -15,11 +15,9 @@ from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
-from rich.text import Text
-
-from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
     from planning.plan_io import Plan
@@ -74,14 +72,7 @@ def plan_command(
     ),
 ) -> None:
     """Plan a grasp manoeuvre: B-spline path, time-optimal timing, certified bounds, PLAN.json."""
-    try:
-        _plan(spec, output, csv_path, plot)
-    except InputError as exc:
-        # Printed here as plain text: flatuav.cli renders the message as rich markup, which eats
-        # the "[table]" of "[task].grip ..." (reported to the lead); exit code 2 as there.
-        err = Console(stderr=True, highlight=False, soft_wrap=True)
-        err.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
-        raise SystemExit(exc.exit_code) from None
+    _plan(spec, output, csv_path, plot)
 
 
 def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) -> None:
@@ -113,10 +104,25 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
 
         written += [str(p) for p in write_figures(result, plot)]
 
+    task = result.plan.task
     console.print(constraints_table(result.plan.constraints))
     for line in violations(result.plan.constraints):
-        console.print(f"[yellow]warning:[/] {line}")
-    task = result.plan.task
+        console.print(f"[yellow]warning:[/] {escape(line)}")
+    dyn = task.get("dynamics_1khz") or {}
+    broken = [name for name, entry in dyn.items() if not entry.get("holds")]
+    if broken:
+        worst = ", ".join(
+            f"{n} {dyn[n]['max']:.3g} {dyn[n].get('units', '')} (limit {dyn[n]['limit']:.3g}) at t = {dyn[n]['where']:.2f} s"
+            for n in broken
+        )
+        console.print(
+            escape(
+                f"note: the flatness map at 1 kHz: {worst} — the time-optimal timing switches its "
+                "acceleration instantly; set [limits].jerk_m_s3 for a plan that holds at 1 kHz too"
+            )
+        )
+    elif dyn:
+        console.print("flatness map at 1 kHz: thrust, rotor forces and tilt hold")
     console.print(
         f"duration of the planned path: time-optimal [bold]{result.timing.duration_s:.2f} s[/] "
         f"({result.timing.method}); uniform scaling as in the paper {result.uniform.duration_s:.2f} s"

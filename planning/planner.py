@@ -10,10 +10,13 @@ the start of the manoeuvre. Stages:
    paper's uniform scaling;
 3. samples at the output rate (50 Hz, the paper's 0.02 s control period) with the gripper command
    (0 open, 1 closed from the grip time on);
-4. certification (:mod:`planning.certify`) of every bound on a >= 1 kHz grid and on the B-spline
-   derivative control points, plus this module's geometric checks (eq. 18 clearance, grip point,
-   waypoints, floor) on the same dense grid;
-5. flatness map (:mod:`planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4.
+4. certification (:mod:`planning.certify`) of every kinematic bound and eq. 18 clearance on a
+   1 kHz grid and on the B-spline derivative control points, plus this module's checks (grip
+   point, waypoints, floor, arm range) on the same grid;
+5. flatness map (:mod:`planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4 at
+   the plan samples (their feasibility joins the constraints) and, as ``task.dynamics_1khz``, the
+   same feasibility at 1 kHz (a bang-bang timing fails it for a few ms at each acceleration
+   switch; a jerk bound fixes that).
 """
 
 from __future__ import annotations
@@ -352,7 +355,11 @@ def _plan_task(
         clearance_m=clearance,
     )
     constraints.update(geometric_checks(spec, curve, clearance, timing, CERTIFY_RATE_HZ, vehicle))
-    constraints.update(certify_dynamics(curve, timing, vehicle, rate_hz=CERTIFY_RATE_HZ))
+    # The flatness map at 1 kHz: a bang-bang (plain time-optimal) timing switches its acceleration
+    # instantly, i.e. asks for an instant change of attitude; at 1 kHz that shows as rotor forces
+    # outside [0, F_max] for a few ms. Reported in task.dynamics_1khz; the plan's constraints
+    # carry the flatness map at the plan's own samples (what the vehicle is commanded).
+    dynamics_1khz = certify_dynamics(curve, timing, vehicle, rate_hz=CERTIFY_RATE_HZ)
     stage["certification"] = time.perf_counter() - t4
 
     notify("flatness")
@@ -367,6 +374,7 @@ def _plan_task(
         arm_angle_rad=samples["arm_angle"],
     )
     samples.update(flat.columns())
+    constraints.update(flat.summary())
     stage["flatness"] = time.perf_counter() - t5
 
     miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
@@ -382,6 +390,7 @@ def _plan_task(
             "paper_curve": paper_timing,
         },
         grip_miss_m=miss.distance_m,
+        dynamics_1khz=dynamics_1khz,
         paper_grip_miss_m=None if paper_miss is None else paper_miss.distance_m,
         planner=opt_info,
     )

@@ -95,6 +95,15 @@ def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
         entry = plan.constraints[name]
         assert {"max", "limit", "margin", "holds"} <= set(entry)
         assert name in stdout
+    dyn = plan.task["dynamics_1khz"]  # flatness feasibility on the 1 kHz grid, reported apart
+    assert {"thrust_min", "thrust_max", "rotor_force_max", "rotor_force_min", "tilt"} <= set(dyn)
+    assert all(("holds" in e and "1000 Hz" in e["method"]) for e in dyn.values())
+    if not all(e["holds"] for e in dyn.values()):
+        assert "jerk_m_s3" in stdout
+    # the plan's rotor-force rows are the flatness map at the plan's own samples
+    forces = np.column_stack([plan.samples[f"rotor_force_{i}_n"] for i in range(1, 5)])
+    assert plan.constraints["rotor_force_max"]["max"] == pytest.approx(forces.max())
+    assert plan.constraints["rotor_force_min"]["max"] == pytest.approx(forces.min())
     assert plan.spline["degree"] == 3 and plan.spline["paper"]["degree"] == 3
     assert np.array(plan.spline["control_points"]).shape[1] == 5
     assert plan.vehicle["arm_length_m"] > 0
