@@ -129,9 +129,12 @@ def reports(out: Path, console: Console) -> dict[str, Any]:
 
 
 def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
-    from logs.replay import replay_to_rrd
+    from logs import open_log
+    from logs.replay import replay
+    from planning.plan_io import load_plan
 
-    replay_to_rrd(log, rrd, plan_path=plan_json)
+    rrd.unlink(missing_ok=True)
+    replay(open_log(log), save=rrd, plan=load_plan(plan_json))
     return str(rrd)
 
 
@@ -145,17 +148,21 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     worst_dev = max((v for v in dev.values() if v is not None), default=None) if dev else None
     margin_name, margin = results["plan"]["smallest_margin"]
     verdicts = offboard.get("verdicts", [])
-    attitude_ok = all(v.get("passed", v.get("ok", True)) for v in verdicts if "att" in str(v).lower())
+    attitude_verdicts = [v for v in verdicts if v.get("name", "").endswith("deviation")]
+    attitude_ok = bool(attitude_verdicts) and all(v.get("passed") for v in attitude_verdicts)
+    failed = [v["name"] for v in verdicts if not v.get("passed")]
     rows = [
-        {"what": "tracking RMS (offboard, time-aligned)",
-         "value": "n/a" if rms is None else f"{rms:.3f} m", "verdict": "" if rms is None else
-         ("ok" if rms < 0.5 else "large")},
-        {"what": "max attitude deviation from setpoint",
+        {"what": "tracking RMS (offboard, time-aligned to the plan)",
+         "value": "n/a" if rms is None else f"{rms:.3f} m", "verdict": ""},
+        {"what": "max attitude deviation from the plan (roll/pitch/yaw)",
          "value": "n/a" if worst_dev is None else f"{worst_dev:.2f}°",
-         "verdict": "ok" if attitude_ok else "see report"},
-        {"what": f"smallest constraint margin ({margin_name})", "value": f"{margin:.3g}",
+         "verdict": "within the paper's ±1°/±4°" if attitude_ok else "outside the paper's ±1°/±4°"},
+        {"what": f"smallest constraint margin of the plan ({margin_name})", "value": f"{margin:.3g}",
          "verdict": "ok" if margin >= 0 else "VIOLATED"},
     ]
+    if failed:
+        rows.append({"what": "report verdicts failed", "value": str(len(failed)),
+                     "verdict": ", ".join(failed)})
     return {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
             "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
 
