@@ -97,23 +97,32 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
         load_plan_file(plan)  # a bad plan is one error up front, not one per log
     out_dir.mkdir(parents=True, exist_ok=True)
     workers = max(1, min(jobs or os.cpu_count() or 1, len(logs)))
-    rows: list[dict] = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool, Progress(
-        TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        TextColumn("{task.description}"), console=console, transient=False,
-    ) as progress:
-        task = progress.add_task("", total=len(logs))
+    # fork (Linux): the workers inherit the imported modules instead of importing them again.
+    # With fork, the pool starts all workers at the first submit, before the executor's own
+    # thread and before the progress bar's refresh thread: no thread is running when it forks.
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = [pool.submit(_report_one, str(p), str(out_dir), str(plan) if plan else None,
                                offset) for p in logs]
-        for fut in as_completed(futures):
-            row = fut.result()
-            rows.append(row)
-            progress.update(task, advance=1, description=row["log"])
+        with Progress(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
+                      TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
+                      transient=False) as progress:
+            task = progress.add_task("", total=len(logs))
+            rows = _collect(futures, progress, task)
     rows.sort(key=lambda r: r["log"])
     (out_dir / "index.html").write_text(index_html(folder, rows), encoding="utf-8")
     n_bad = sum("error" in r for r in rows)
     console.print(f"wrote {out_dir / 'index.html'}: {len(rows) - n_bad} reports, {n_bad} failed")
+    return rows
+
+
+def _collect(futures, progress: Progress, task) -> list[dict]:
+    rows = []
+    for fut in as_completed(futures):
+        row = fut.result()
+        rows.append(row)
+        progress.update(task, advance=1, description=row["log"])
     return rows
 
 
