@@ -18,7 +18,7 @@ from hil.fast_dynamics import rk4_step
 @njit(cache=True)
 def run_closed_loop(kind: int, setpoints: np.ndarray, disturbance: np.ndarray, state0: np.ndarray,
                     cs0: np.ndarray, gains: np.ndarray, prm: np.ndarray, physics_dt: float,
-                    steps_per_control: int):
+                    steps_per_control: int, prm_plant: np.ndarray):
     """Simulate ``setpoints.shape[0]`` control periods.
 
     Parameters
@@ -31,6 +31,9 @@ def run_closed_loop(kind: int, setpoints: np.ndarray, disturbance: np.ndarray, s
         External generalized force per control period (see :func:`hil.fast_dynamics.derivative`).
     state0, cs0 : arrays
         Initial plant state (18) and controller memory (copied, not modified).
+    prm, prm_plant : arrays
+        Model parameters the controller assumes and those the plant integrates (pass the same
+        array twice for a matched model; different ones to test robustness to model errors).
 
     Returns
     -------
@@ -53,7 +56,7 @@ def run_closed_loop(kind: int, setpoints: np.ndarray, disturbance: np.ndarray, s
         torque = control_update(kind, setpoints[k], x, gains, prm, ctrl_dt, cs, force, info)
         ext = disturbance[k]
         for _ in range(steps_per_control):
-            rk4_step(x, force, torque, ext, physics_dt, prm, x)
+            rk4_step(x, force, torque, ext, physics_dt, prm_plant, x)
         states[k + 1] = x
         force_log[k] = force
         torque_log[k] = torque

@@ -106,18 +106,24 @@ class PaperSim:
         self.prm = self.model.as_array()
 
     def run(self, controller: str, setpoints: np.ndarray, disturbance: np.ndarray | None = None,
-            position_ned_m=(0.0, 0.0, HOVER_Z_NED_M), yaw_rad: float = 0.0) -> SimRun:
-        """Closed-loop run over the given per-period setpoints (layout ``SP_*``)."""
+            position_ned_m=(0.0, 0.0, HOVER_Z_NED_M), yaw_rad: float = 0.0,
+            plant_model: ModelParams | None = None) -> SimRun:
+        """Closed-loop run over the given per-period setpoints (layout ``SP_*``).
+
+        ``plant_model`` (default: the controller's own model) lets the plant differ from what the
+        controller assumes (robustness runs).
+        """
         kind = 0 if controller == "smpid" else 1
         gains = matched_pid_gains(self.gains) if controller == "pid_matched" else self.gains
         n = setpoints.shape[0]
         dist = np.zeros((n, 7)) if disturbance is None else disturbance
-        x0 = initial_state(self.model, position_ned_m, yaw_rad)
+        plant = self.model if plant_model is None else plant_model
+        x0 = initial_state(plant, position_ned_m, yaw_rad)
         steps = int(round(PHYSICS_RATE_HZ / CONTROL_RATE_HZ))
         states, force, torque, info, _cs = run_closed_loop(
             kind, np.ascontiguousarray(setpoints), np.ascontiguousarray(dist), x0,
             initial_controller_state(self.prm), gains.as_array(), self.prm,
-            1.0 / PHYSICS_RATE_HZ, steps,
+            1.0 / PHYSICS_RATE_HZ, steps, plant.as_array(),
         )  # fmt: skip
         t = np.arange(n + 1) / CONTROL_RATE_HZ
         return SimRun(controller, t, states, setpoints, force, torque, info, dist)
@@ -260,3 +266,34 @@ def tracking_experiments(sim: PaperSim, plan_samples: dict[str, np.ndarray]) -> 
                 "time_to_within_0.1m_s": float(run.t_s[within[-1] + 1]) if within.size and within[-1] + 1 < err.size else (0.0 if within.size == 0 else math.nan),
             }
     return runs, table
+
+
+# Robustness (the paper: "robust to external disturbance and parameters"): the plant's arm is
+# heavier and its pitch/roll inertia larger than the controllers assume.
+MISMATCH = {"m2": 1.5, "Ix": 1.3, "Iy": 1.3, "Jy": 1.5}
+
+
+def mismatched_model(model: ModelParams, factors: dict[str, float] = MISMATCH) -> ModelParams:
+    """``model`` with some parameters scaled (``factors``: name -> factor)."""
+    values = dict(model.__dict__)
+    for name, factor in factors.items():
+        values[name] = values[name] * factor
+    return ModelParams(**values)
+
+
+def robustness_experiments(sim: PaperSim) -> dict:
+    """Figure 10 steps and the Figure 12 run on the mismatched plant (:data:`MISMATCH`)."""
+    plant = mismatched_model(sim.model)
+    table: dict = {"factors": MISMATCH, "steps": {}, "figure12": {}}
+    for channel in STEP_SIZES:
+        sp, target = step_setpoints(channel)
+        table["steps"][channel] = {}
+        for ctrl in CONTROLLERS:
+            run = sim.run(ctrl, sp, plant_model=plant)
+            table["steps"][channel][ctrl] = step_summary(run.t_s, run.column(channel), target, SETTLING_BAND)
+    sp = sine_setpoints()
+    dist = disturbance_fig12(sp.shape[0])
+    for ctrl in CONTROLLERS:
+        run = sim.run(ctrl, sp, dist, plant_model=plant)
+        table["figure12"][ctrl] = {n: fluctuation(run, n) for n in ("pitch", "roll", "x")}
+    return table

@@ -2,7 +2,8 @@
 
 Writes ``fig10_steps.png``, ``fig11_arm_sine.png``, ``fig12_arm_sine_disturbed.png``,
 ``fig13_tracking.png``, ``summary.json`` (every plotted number: time series at 50 Hz, the
-settling-time table beside the paper's, fluctuation and tracking figures) and one MCAP log of
+settling-time table beside the paper's, fluctuation and tracking figures, the model-mismatch
+robustness runs) and one MCAP log of
 PX4 uORB topics per run under ``logs/``.
 """
 
@@ -56,7 +57,7 @@ def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: P
     else:
         plan = paper_plan_samples()
         plan_source = "paper control points (hil.paper_plan)"
-    task = progress.add_task("paper-sim", total=5) if progress else None
+    task = progress.add_task("paper-sim", total=6) if progress else None
 
     def tick():
         if progress:
@@ -74,6 +75,8 @@ def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: P
     tick()
     track_runs, track_table = ps.tracking_experiments(sim, plan)
     plots.figure13(track_runs, plan, out_dir / "fig13_tracking.png")
+    tick()
+    robustness = ps.robustness_experiments(sim)
     tick()
     logs = []
     if write_logs:
@@ -99,6 +102,7 @@ def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: P
         "figure13": {"table": track_table, "plan_source": plan_source,
                      "height_offsets_m": list(ps.HEIGHT_OFFSETS_M),
                      "series": {c: {f"{o:g}": _series(r) for o, r in rr.items()} for c, rr in track_runs.items()}},
+        "robustness": robustness,
         "logs": logs,
         "gains": sim.gains.to_dict(),
         "vehicle": sim.vehicle.to_dict(),
@@ -146,6 +150,13 @@ def paper_sim(
         f"Figure 12 pitch peak-to-peak after 5 s: SM-PID {fig12['smpid']['pitch']['peak_to_peak']:.3f} rad, "
         f"PID {fig12['pid']['pitch']['peak_to_peak']:.3f} rad, "
         f"PID with SM-PID's gains {fig12['pid_matched']['pitch']['peak_to_peak']:.3f} rad"
+    )
+    rob = summary["robustness"]
+    console.print(
+        f"Model mismatch {rob['factors']}: pitch step overshoot SM-PID "
+        f"{rob['steps']['pitch']['smpid']['overshoot_pct']:.1f} %, PID {rob['steps']['pitch']['pid']['overshoot_pct']:.1f} %; "
+        f"Figure 12 pitch RMS SM-PID {rob['figure12']['smpid']['pitch']['rms']:.3f} rad, "
+        f"PID {rob['figure12']['pid']['pitch']['rms']:.3f} rad"
     )
     console.print(f"wrote {out}/summary.json, 4 figures and {len(summary['logs'])} MCAP logs")
 

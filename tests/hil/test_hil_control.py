@@ -219,3 +219,18 @@ def test_sim_log_fields_match_the_run(sim, tmp_path):
     assert np.allclose(motors["control[0]"].to_numpy() * fmax, run.force_cmd[:, 0], rtol=1e-5)
     arm = log.frame("arm_state")
     assert np.allclose(arm["torque_nm"].to_numpy(), run.arm_torque, atol=1e-6)
+
+
+def test_robustness_to_model_mismatch(sim, fig10):
+    """The paper claims robustness to parameters: with a 50 % heavier arm and 30 % larger roll and
+    pitch inertia than the controllers assume, SM-PID's pitch step overshoot grows less than the
+    PID's, every loop still settles, and SM-PID still rejects the Figure 12 disturbance better."""
+    table = ps.robustness_experiments(sim)
+    _runs, nominal = fig10
+    grow = {c: table["steps"]["pitch"][c]["overshoot_pct"] - nominal["pitch"][c]["overshoot_pct"]
+            for c in ("smpid", "pid")}  # fmt: skip
+    assert grow["smpid"] < grow["pid"]
+    for channel, row in table["steps"].items():
+        for ctrl, metrics in row.items():
+            assert math.isfinite(metrics["settling_time_s"]), (channel, ctrl)
+    assert table["figure12"]["smpid"]["pitch"]["rms"] < 0.5 * table["figure12"]["pid"]["pitch"]["rms"]
