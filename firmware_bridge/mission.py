@@ -238,6 +238,13 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
         if deviation <= opts.tolerance_m:
             break
         rdp_tol = max(rdp_tol - (deviation - opts.tolerance_m) - 1e-4, 1e-4)
+    # A takeoff raised to min_takeoff_alt_m above a plan that starts lower is not on the plan's
+    # path at all: that part of the flight is reported in the bound, not decimated away.
+    takeoff_ned = written[0].copy()
+    takeoff_ned[2] = -takeoff_alt
+    with_takeoff = written.copy()
+    with_takeoff[0] = takeoff_ned
+    deviation = max(deviation, max_deviation_m(pos, kept, with_takeoff))
 
     step_len = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     cum_len = np.concatenate([[0.0], np.cumsum(step_len)])
@@ -294,7 +301,8 @@ def _quantised_vertices(
     vertices_ned_m: np.ndarray, home: Home, opts: MissionOptions
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
     """Waypoints as written: degE7 lat/lon, relative altitude (float64 and float32), takeoff
-    altitude, and the written positions converted back to local NED."""
+    altitude, and the written positions converted back to local NED (vertex 0 at the first
+    sample's own height, not the takeoff altitude)."""
     lat, lon, alt = ned_to_geodetic(vertices_ned_m, home, opts.projection)
     x_e7 = np.round(np.asarray(lat) * 1e7).astype(np.int64)
     y_e7 = np.round(np.asarray(lon) * 1e7).astype(np.int64)
@@ -302,7 +310,6 @@ def _quantised_vertices(
     rel_alt32 = rel_alt.astype(np.float32).astype(float)
     takeoff_alt = float(np.float32(max(rel_alt[0], opts.min_takeoff_alt_m)))
     written = geodetic_to_ned(x_e7 / 1e7, y_e7 / 1e7, rel_alt32 + home.alt_m, home, opts.projection)
-    written[0, 2] = -takeoff_alt
     return x_e7, y_e7, rel_alt, rel_alt32, takeoff_alt, written
 
 

@@ -250,3 +250,16 @@ def test_rdp_bound_holds_for_arbitrary_paths(seed: int, n: int, step: float, tol
     kept = rdp_indices(pts, tolerance, keep=[n // 3])
     assert kept[0] == 0 and kept[-1] == n - 1 and n // 3 in kept
     assert max_deviation_m(pts, kept) <= tolerance + 1e-12
+
+
+def test_plan_starting_on_the_ground_takes_off_to_the_minimum_height() -> None:
+    plan = grasp_plan()
+    plan.samples["z"] = plan.samples["z"] - plan.samples["z"][0]  # start at home height (z = 0)
+    plan.samples["z"] = np.minimum(plan.samples["z"], 0.0)
+    build = build_mission(plan, MissionOptions(min_takeoff_alt_m=1.5))
+    takeoff = build.items[0]
+    assert takeoff.command == MAV_CMD_NAV_TAKEOFF and takeoff.z == pytest.approx(1.5)
+    # decimation is unaffected (few waypoints), but the raised takeoff point is 1.5 m off the plan
+    # and the measured bound says so
+    assert len(build.waypoint_indices) < 30
+    assert 0.2 < build.max_deviation_m <= 1.5

@@ -297,3 +297,13 @@ def test_vehicle_refusing_an_item_gives_a_clear_error_and_nothing_starts(vehicle
         fly_plan(grasp_plan(), url, mode="mission", fly=True, timeout_s=20,
                  options=MissionOptions(gripper_action="actuator"))  # fmt: skip
     assert _stored(vehicle) == [] and not vehicle.status.armed
+
+
+def test_upload_cli_success_prints_the_comparison(vehicle_and_url, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    vehicle, url = vehicle_and_url
+    plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
+    assert main(["upload", str(plan_path), "--connect", url, "--tolerance", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "read back identical item by item" in out and "cross-track bound" in out
+    assert len(_stored(vehicle)) == len(build_mission(grasp_plan(), MissionOptions(tolerance_m=0.05)).items)
