@@ -20,6 +20,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import socket
 import sys
 import time
@@ -232,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--altitude", type=float, default=2.0)
     parser.add_argument("--report", type=Path, default=None)
     args, _unknown = parser.parse_known_args(argv)  # PX4's own -i/-d flags are accepted
+    # The bridge stops PX4 with SIGINT right after closing the socket; the stand-in finishes on
+    # the closed socket anyway, so it ignores SIGINT to get its report out.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     standin = Px4StandIn(args.host, args.port, (0.0, 0.0, -args.altitude))
     standin.connect()
     report = standin.run(args.duration, args.exit_after)
