@@ -374,18 +374,18 @@ def check_consistency(spec: TaskSpec, vehicle_arm_length_m: float = 0.0) -> None
     """
     src = spec.source
     poly = spec.control_polygon_ned_m()
+    steps = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    if spec.path.control_points_ned_m and np.any(steps < 1e-9):
+        i = int(np.flatnonzero(steps < 1e-9)[0])
+        names = [
+            "[task].start",
+            *[f"[path].control_points[{k}]" for k in range(len(poly) - 2)],
+            "[task].end",
+        ]
+        raise InputError(
+            f"{src}: {names[i + 1]} coincides with {names[i]} (control points must be distinct)"
+        )
     if spec.mode == "paper":
-        steps = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-        if np.any(steps < 1e-9):
-            i = int(np.flatnonzero(steps < 1e-9)[0])
-            names = [
-                "[task].start",
-                *[f"[path].control_points[{k}]" for k in range(len(poly) - 2)],
-                "[task].end",
-            ]
-            raise InputError(
-                f"{src}: {names[i + 1]} coincides with {names[i]} (control points must be distinct)"
-            )
         n_ctrl = len(poly)
         if n_ctrl <= spec.path.degree:
             raise InputError(
@@ -404,11 +404,6 @@ def check_consistency(spec: TaskSpec, vehicle_arm_length_m: float = 0.0) -> None
             )
         if spec.path.knots is not None:
             validate_knots(spec.path.knots, spec.path.degree, n_ctrl, f"{src}: [path].knots")
-        for i, cp in enumerate(spec.path.control_points_ned_m):
-            if np.allclose(cp, spec.start_ned_m) or np.allclose(cp, spec.end_ned_m):
-                raise InputError(
-                    f"{src}: [path].control_points[{i}] coincides with the start or end point"
-                )
     points = [
         ("[task].start", spec.start_ned_m),
         ("[task].grip", spec.grip_ned_m),

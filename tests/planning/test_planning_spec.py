@@ -172,6 +172,13 @@ BAD = [
         r"\[path\].n_control_points = 5 is too few",
     ),
     (
+        "coincident in optimize",
+        BASE.replace('mode = "paper"', 'mode = "optimize"').replace(
+            "[8.0, 0.0, -0.6]", "[6.0, 0.0, -0.6]"
+        ),
+        r"control_points\[3\] coincides with \[path\].control_points\[2\]",
+    ),
+    (
         "grip tolerance",
         BASE.replace("grip_tolerance_m = 0.2", "grip_tolerance_m = 0"),
         r"\[task\].grip_tolerance_m must be > 0",
