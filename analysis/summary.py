@@ -1,8 +1,9 @@
 """The report's header numbers (what PX4 Flight Review shows first), from :class:`FlightData`.
 
 Frames: local NED. Altitude is height above the take-off point (−z relative to the first armed
-sample), plus AMSL from ``vehicle_global_position`` when logged. Distance is the 3-D path length
-flown in the air. Times in s.
+sample), plus AMSL from ``vehicle_global_position`` when logged. Distance (3-D path length),
+max speeds and max tilt are taken in the air (``vehicle_land_detected``, else armed, else the whole
+log). Times in s.
 """
 
 from __future__ import annotations
