@@ -329,10 +329,10 @@ class McapFlightLog(FlightLog):
         data = self._channels[(topic, instance)]
         parsed = self._parsed_schema(data)
         payloads, times, size = self._payloads(data)
-        order = np.argsort(times, kind="stable")
+        order = np.arange(len(times))  # file (record) order, as the ULog reader keeps it
         renames = json.loads(data.channel.metadata.get("px4.renamed_fields", "{}"))
         if parsed is not None and parsed.dtype is not None and size == parsed.dtype.itemsize:
-            array = np.ascontiguousarray(payloads).view(parsed.dtype).reshape(-1)[order]
+            array = np.ascontiguousarray(payloads).view(parsed.dtype).reshape(-1)
             columns = {}
             for name in parsed.flat_names:
                 values = array[name]

@@ -354,7 +354,7 @@ class LogWriter:
 
     # -- chunks ------------------------------------------------------------------------------
     def flush(self) -> None:
-        """Write every queued message as chunks (one channel each, time-sorted) and flush."""
+        """Write every queued message as chunks (one channel each, write order) and flush."""
         if not self._pending:
             self._stream.flush()
             return
@@ -367,9 +367,10 @@ class LogWriter:
         times = np.concatenate([p.log_times for p in pending])
         channels = np.concatenate([np.full(len(p.starts), p.channel_id, dtype=np.uint16)
                                    for p in pending])
-        # one channel per chunk (time-sorted inside), so a reader of one topic decompresses
-        # only that topic's chunks; chunks of a flush window cover the same time span
-        order = np.lexsort((times, channels))
+        # one channel per chunk, messages in the order they were written (a ULog's file order,
+        # which is information too), so a reader of one topic decompresses only its chunks;
+        # chunks of a flush window cover the same time span
+        order = np.argsort(channels, kind="stable")
         sizes = (ends - starts)[order]
         sorted_channels = channels[order]
         group_bounds = np.flatnonzero(np.diff(sorted_channels)) + 1

@@ -296,25 +296,30 @@ class UlogFile:
                                              "(as pyulog)", added.message_name))
             last_add[added.msg_id] = (message_index, offset, added)
         self.datasets: list[Dataset] = []
+        # group the D messages by msg_id once (stable: file order kept inside a group)
+        by_id = np.argsort(msg_ids, kind="stable")
+        sorted_ids = msg_ids[by_id]
         for msg_id, (message_index, _offset, added) in last_add.items():
-            mine = msg_ids == msg_id
-            after = mine & (data_index > message_index)
-            before = int(np.count_nonzero(mine & ~after))
+            lo, hi = np.searchsorted(sorted_ids, [msg_id, msg_id + 1])
+            mine = by_id[lo:hi]  # indexes into data_* arrays, file order
+            after_mask = data_index[mine] > message_index
+            before = int(len(mine) - np.count_nonzero(after_mask))
             if before:
-                first = int(data_offsets[np.flatnonzero(mine & ~after)[0]])
+                first = int(data_offsets[mine[~after_mask][0]])
                 self.problems.append(Problem(first, "data before its subscription skipped",
                                              f"msg_id {msg_id}", added.message_name, before))
+            after = mine[after_mask]
             itemsize = added.dtype.itemsize
-            size_ok = (data_sizes >= itemsize) & (data_sizes <= added.max_data_size)
-            wrong = after & ~size_ok
-            if wrong.any():
-                where = np.flatnonzero(wrong)
+            sizes_after = data_sizes[after]
+            size_ok = (sizes_after >= itemsize) & (sizes_after <= added.max_data_size)
+            if not size_ok.all():
+                where = after[~size_ok]
                 seen = sorted(set(data_sizes[where].tolist()))[:5]
                 self.problems.append(Problem(
                     int(data_offsets[where[0]]), "data messages of the wrong size skipped",
                     f"format {itemsize}..{added.max_data_size} B, messages {seen} B",
                     added.message_name, int(len(where))))
-            good = np.flatnonzero(after & size_ok)
+            good = after[size_ok]
             accepted[good] = True
             if len(good) and added.timestamp_offset + 8 <= itemsize:
                 stamps[good] = ulog_scan.gather_u64(

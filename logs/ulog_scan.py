@@ -213,8 +213,7 @@ def gather_rows(buf, starts, width):  # pragma: no cover - compiled
     out = np.empty((starts.shape[0], width), dtype=np.uint8)
     for i in range(starts.shape[0]):
         s = starts[i]
-        for j in range(width):
-            out[i, j] = buf[s + j]
+        out[i, :] = buf[s:s + width]
     return out
 
 

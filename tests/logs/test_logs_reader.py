@@ -63,11 +63,11 @@ def test_converted_mcap_reads_back_like_the_ulog(sample_data, tmp_path) -> None:
         (t.name, t.instance, t.count) for t in ulog.topics]
     for topic in ulog.topics:
         a, b = ulog.frame(topic.name, topic.instance), mcap.frame(topic.name, topic.instance)
-        order = np.argsort(a["timestamp"].to_numpy(), kind="stable")
+        assert np.array_equal(a.index.to_numpy(), b.index.to_numpy())  # same (file) order
         for column in a.columns:
             if "_padding" in column:
                 continue
-            assert a[column].to_numpy()[order].tobytes() == b[column].to_numpy().tobytes(), (
+            assert a[column].to_numpy().tobytes() == b[column].to_numpy().tobytes(), (
                 topic.name, column)
     assert mcap.parameters == ulog.parameters
     assert mcap.messages.equals(ulog.messages)
