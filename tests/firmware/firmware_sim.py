@@ -117,7 +117,7 @@ class SimMcu:
     """The firmware running in simavr; ``pty`` is the serial device to open with pyserial."""
 
     def __init__(self, workdir: Path, *, realtime: bool = True, timer_patch: bool = True,
-                 test_hooks: bool = False) -> None:
+                 ocr_patch: bool = True, test_hooks: bool = False) -> None:
         b = build(test_hooks)
         self.trace_path = workdir / f"trace-{os.getpid()}-{id(self)}.txt"
         args = [str(b.harness), str(b.elf), str(self.trace_path)]
@@ -126,6 +126,8 @@ class SimMcu:
             args += ["--slowdown", f"{SLOWDOWN:g}"]
         if not timer_patch:
             args.append("--no-timer-patch")
+        if not ocr_patch:
+            args.append("--no-ocr-patch")
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready, _, _ = select.select([self.proc.stdout], [], [], 10.0)
         line = self.proc.stdout.readline() if ready else ""

@@ -24,6 +24,8 @@ from firmware_bridge.serial_link import LinkError, NakError, ServoLink  # noqa: 
 from flatuav.errors import InputError  # noqa: E402
 
 SAFE = (1500, 1500, 2000)
+#: 1091 us -> 2243 us is OCR1x 0x0885 -> 0x1185: only the high byte changes
+LOW_BYTE_TWINS = [(1091, 1091, 1000), (2243, 2243, 2000)]
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +55,7 @@ def test_streamed_schedule_on_the_pins(fw, tmp_path) -> None:
     ]).astype(int)  # fmt: skip
     sched[0] = (500, 2500, 1000)  # the range ends
     sched[1] = (2500, 500, 2000)
+    sched[2:4] = LOW_BYTE_TWINS  # OCR changes that keep the low byte (simavr 1.6 bug, patched)
     with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty) as link:
         link.hello()
         link.set_safe_pose(SAFE)
@@ -273,6 +276,18 @@ def test_unpatched_simavr_mode14_ignores_ocr_writes(fw, tmp_path) -> None:
         trace = mcu.stop()
     tilt = widths_us(trace.pulses(PINS["tilt"]))
     assert np.all(np.abs(tilt - 1500) <= 2.0), "simavr now honours mode 14: the harness patch can go"
+
+
+def test_unpatched_simavr_ignores_ocr_changes_that_keep_the_low_byte(fw, tmp_path) -> None:
+    """The second simavr 1.6 bug the harness works around (tests/firmware/simavr_harness)."""
+    sched = [(1500, 1500, 1000)] * 3 + [LOW_BYTE_TWINS[0]] * 3 + [LOW_BYTE_TWINS[1]] * 3
+    with SimMcu(tmp_path, ocr_patch=False) as mcu, ServoLink(mcu.pty) as link:
+        link.hello()
+        link.stream_schedule(sched)
+        trace = mcu.stop()
+    tilt = widths_us(trace.pulses(PINS["tilt"]))
+    assert np.any(np.abs(tilt - 1091) <= 2.0)
+    assert not np.any(np.abs(tilt - 2243) <= 2.0), "simavr now sees high-byte-only OCR changes"
 
 
 def test_unplugged_port_is_one_clear_error(tmp_path) -> None:

@@ -2,7 +2,7 @@
  * USART0 to a pseudo-terminal (simavr's uart_pty part) and records the servo pins' edges.
  *
  *   fuav_harness FIRMWARE.elf TRACE_FILE [--realtime] [--slowdown F] [--max-seconds S]
- *                [--no-timer-patch]
+ *                [--no-timer-patch] [--no-ocr-patch]
  *
  * Prints "PTY <path>" on stdout once the pty is open (the path to open with pyserial: uart_pty
  * also makes /tmp/simavr-uart0, which parallel runs would fight over), then runs until SIGTERM /
@@ -17,6 +17,8 @@
  *  - Timer1 mode 14 (fast PWM, TOP = ICR1) is declared as phase-correct PWM in the mega328
  *    core, so OCR1A/B writes after start are ignored: we patch wgm_op[14] to fast PWM (the
  *    simavr 1.8 definition) unless --no-timer-patch.
+ *  - An OCR1x change that keeps the low byte is ignored: see patch_ocr_writes() (--no-ocr-patch
+ *    shows the bug). Found here, not in the issue's list.
  *  - uart_pty_stop() can hang: we cancel and join the pty thread ourselves.
  *  - AVR_UART_FLAG_POLL_SLEEP makes a polling firmware 100x slower: cleared.
  *  - Without --realtime simulated time runs hundreds of times faster than the host.
@@ -95,6 +97,40 @@ static int patch_timer1(void)
 	return -1;
 }
 
+/* simavr 1.6 decides whether an OCR1x write changed anything by comparing the 16-bit value before
+ * and after the LOW-byte write; the high byte (written first, as the datasheet requires) is then
+ * already in place, so a change that keeps the low byte (1091 -> 2243 us: OCR 0x0885 -> 0x1185)
+ * looks like no change and is ignored. Wrap the low-byte handlers: hand simavr a different low
+ * byte first, then the real one, so every real change is seen. Both calls happen in the same
+ * cycle, so no pin event can fall between them. */
+typedef struct {
+	avr_io_write_t c;
+	void *param;
+} saved_write_t;
+static saved_write_t ocr_saved[2];
+
+static void ocr_low_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
+{
+	saved_write_t *s = (saved_write_t *)param;
+	s->c(a, addr, (uint8_t)(v ^ 0x01), s->param);
+	s->c(a, addr, v, s->param);
+}
+
+static int patch_ocr_writes(void)
+{
+	static const avr_io_addr_t ocr_low[2] = {0x88, 0x8A}; /* OCR1AL, OCR1BL (ATmega328P data space) */
+	for (int i = 0; i < 2; i++) {
+		int io = AVR_DATA_TO_IO(ocr_low[i]);
+		if (!avr->io[io].w.c)
+			return -1;
+		ocr_saved[i].c = avr->io[io].w.c;
+		ocr_saved[i].param = avr->io[io].w.param;
+		avr->io[io].w.c = ocr_low_write;
+		avr->io[io].w.param = &ocr_saved[i];
+	}
+	return 0;
+}
+
 static double now_s(void)
 {
 	struct timespec ts;
@@ -105,16 +141,18 @@ static double now_s(void)
 int main(int argc, char **argv)
 {
 	if (argc < 3) {
-		fprintf(stderr, "usage: %s FIRMWARE.elf TRACE_FILE [--realtime] [--slowdown F] [--max-seconds S] [--no-timer-patch]\n", argv[0]);
+		fprintf(stderr, "usage: %s FIRMWARE.elf TRACE_FILE [--realtime] [--slowdown F] [--max-seconds S] [--no-timer-patch] [--no-ocr-patch]\n", argv[0]);
 		return 2;
 	}
-	int realtime = 0, timer_patch = 1;
+	int realtime = 0, timer_patch = 1, ocr_patch = 1;
 	double max_seconds = 0, slowdown = 1.0;
 	for (int i = 3; i < argc; i++) {
 		if (!strcmp(argv[i], "--realtime"))
 			realtime = 1;
 		else if (!strcmp(argv[i], "--no-timer-patch"))
 			timer_patch = 0;
+		else if (!strcmp(argv[i], "--no-ocr-patch"))
+			ocr_patch = 0;
 		else if (!strcmp(argv[i], "--slowdown") && i + 1 < argc) {
 			slowdown = atof(argv[++i]);
 			realtime = 1;
@@ -162,6 +200,10 @@ int main(int argc, char **argv)
 	int kind_before = timer_patch ? patch_timer1() : -2;
 	fprintf(stderr, "timer1 wgm14 kind before patch: %d (pwm=%d, fast_pwm=%d)\n", kind_before,
 		avr_timer_wgm_pwm, avr_timer_wgm_fast_pwm);
+	if (ocr_patch && patch_ocr_writes() != 0) {
+		fprintf(stderr, "no OCR1xL write handlers to wrap\n");
+		return 2;
+	}
 
 	for (unsigned i = 0; i < sizeof pins / sizeof pins[0]; i++)
 		avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(pins[i].port), pins[i].bit),
