@@ -236,19 +236,28 @@ def build_nlp(spec: TaskSpec, clearance_m: float) -> PathNLP:
         grad[:nz] = (db_n.T @ unit + null.T @ grad_cp).ravel()
         return value, grad
 
+    target_points = np.array([p for p, _, _ in targets], dtype=float)
+    target_tol2 = np.array([(TOLERANCE_SAFETY * tol) ** 2 for _, tol, _ in targets])
+    rows = np.arange(len(targets))
+    cache: dict[str, tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]] = {}
+
     def target_constraints(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # SLSQP asks for the values and the jacobian at the same x one after the other
+        hit = cache.get("targets")
+        if hit is not None and np.array_equal(hit[0], x):
+            return hit[1]
         cp = control_points(x)
-        vals = np.zeros(len(targets))
+        u = x[nz:]
+        b0 = basis_matrix(knots, degree, u)
+        b1 = basis_matrix(knots, degree, u, 1)
+        diff = b0 @ cp - target_points  # (n_targets, 3)
+        vals = 1.0 - np.sum(diff * diff, axis=1) / target_tol2
         jac = np.zeros((len(targets), len(x)))
-        for k, (point, tol, _) in enumerate(targets):
-            u = x[nz + k]
-            b0 = basis_matrix(knots, degree, [u])[0]
-            b1 = basis_matrix(knots, degree, [u], 1)[0]
-            diff = b0 @ cp - np.asarray(point)
-            tol2 = (TOLERANCE_SAFETY * tol) ** 2
-            vals[k] = 1.0 - diff @ diff / tol2
-            jac[k, :nz] = (-2.0 / tol2 * np.outer(b0 @ null, diff)).ravel()
-            jac[k, nz + k] = -2.0 / tol2 * diff @ (b1 @ cp)
+        jac[:, :nz] = (
+            -2.0 / target_tol2[:, None, None] * np.einsum("kf,kd->kfd", b0 @ null, diff)
+        ).reshape(len(targets), -1)
+        jac[rows, nz + rows] = -2.0 / target_tol2 * np.sum(diff * (b1 @ cp), axis=1)
+        cache["targets"] = (x.copy(), (vals, jac))
         return vals, jac
 
     chord = float(
