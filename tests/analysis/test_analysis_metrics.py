@@ -140,3 +140,33 @@ def test_nav_state_from_px4_custom_mode():
     modes = [4 << 16 | 3 << 24, 4 << 16 | 4 << 24, 6 << 16, 4 << 16 | 6 << 24, 3 << 16,
              3 << 16 | 1 << 24, 99 << 16]
     assert nav_state_from_custom_mode(np.array(modes)).tolist() == [4, 3, 14, 18, 2, 21, -1]
+
+
+def _plan(frame="NED", home=None):
+    from planning.plan_io import REQUIRED_COLUMNS, Plan
+
+    t = np.linspace(0, 2, 11)
+    samples = {c: np.zeros(len(t)) for c in REQUIRED_COLUMNS}
+    samples.update(t=t, x=t, y=2 * t, z=-3 - t)
+    task = {"grip_point": [1.0, 2.0, -4.0], "home": home} if home else {"grip_point": [1.0, 2.0, -4.0]}
+    return Plan(samples=samples, frame=frame, task=task)
+
+
+def test_align_plan_frames_and_home_shift():
+    from analysis.plan_align import align_plan
+
+    ned = align_plan(_plan(), 10.0, "test")
+    assert ned.window_s == (10.0, 12.0)
+    np.testing.assert_allclose(ned.position_ned_m[-1], [2.0, 4.0, -5.0])
+    enu = align_plan(_plan("ENU"), 0.0, "test")  # x east, y north, z up
+    np.testing.assert_allclose(enu.position_ned_m[-1], [4.0, 2.0, 5.0])
+    np.testing.assert_allclose(enu.grip_point_ned_m, [2.0, 1.0, 4.0])
+    assert align_plan(_plan("FLU"), 0.0, "test") is None
+    origin = (47.0, 8.0, 500.0)
+    north_10m = {"lat_deg": 47.0 + 10.0 / 111_200.0, "lon_deg": 8.0, "alt_m": 498.0}
+    shifted = align_plan(_plan(home=north_10m), 0.0, "test", origin)
+    np.testing.assert_allclose(shifted.shift_ned_m, [10.0, 0.0, 2.0], atol=0.05)
+    np.testing.assert_allclose(shifted.position_ned_m[0], [10.0, 0.0, -1.0], atol=0.05)
+    far = {"lat_deg": 45.0, "lon_deg": -73.0, "alt_m": 30.0}
+    other_site = align_plan(_plan(home=far), 0.0, "test", origin)
+    assert np.all(other_site.shift_ned_m == 0) and "another site" in other_site.notes[0]
