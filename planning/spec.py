@@ -4,6 +4,11 @@ Frame: every position is PX4 local NED (x north, y east, z down, metres) with it
 task's ``[home]``; height is ``-z``. The paper's x–height plane (section 3.2) maps to x = the
 paper's x, y = 0, z = -height. Angles in the TOML are degrees (``*_deg``), stored here in radians.
 
+The grip point is the position of the vehicle (its centre, the flat output x, y, z) when the
+gripper closes: the paper calls (7, 0.5) the "gripping position" of the vehicle in the same plane
+as its start and end positions, so we read it that way (not as the gripper tip, which hangs an arm
+length below).
+
 Every bad input raises :class:`flatuav.errors.InputError` naming the file and the field. See the
 README (``flatuav plan``) for the complete format; ``examples/paper_grasp.toml`` is an instance.
 """
