@@ -1,5 +1,10 @@
 """Servo PWM schedule: from a plan's arm angle and gripper command to three 50 Hz servo channels.
 
+Paper section 2.3: three servos, rotating the arm about body y (forward/backward) and about body z,
+and a gripper; an MCU generates 0.5-2.5 ms pulses at 5 V. The paper also says "the time difference
+between adjacent pulses is 2 ms", which cannot be the period (a 2.5 ms pulse does not fit in 2 ms);
+we take the standard 20 ms servo period (50 Hz), as the task statement does.
+
 Channels (same order in the CSV, the serial protocol and the firmware):
 
 0. ``arm_tilt`` — alpha of PLAN.json (``arm_angle``, tilt of the arm from body z about body y, FRD).
