@@ -72,6 +72,9 @@ def export(
         table.add_row("waypoints kept", f"{len(build.waypoint_indices)} of {len(plan.samples['t'])} samples")
         table.add_row("cross-track bound", f"{build.max_deviation_m * 100:.1f} cm measured (tolerance {tolerance * 100:.1f} cm)")
         table.add_row("projection", f"{projection}; PX4 would place waypoints up to {build.projection_difference_m * 1000:.1f} mm off")
+        if build.plan_obstacle_distance_m < float("inf"):
+            table.add_row("obstacle clearance", f"plan {build.plan_obstacle_distance_m:.2f} m, mission legs "
+                          f"{build.legs_obstacle_distance_m:.2f} m (to the nearest surface)")  # fmt: skip
         broken = check_plan_limits(plan, load_vehicle(vehicle))
         table.add_row("limits", "within task.limits and the airframe" if not broken
                       else "[red]" + "; ".join(str(v) for v in broken) + " (upload will refuse)[/]")  # fmt: skip

@@ -45,6 +45,7 @@ from firmware_bridge.geodesy import (
     ned_to_geodetic,
     projection_difference_m,
 )
+from firmware_bridge.mission_fence import obstacle_distance_m, polyline_points
 from flatuav.errors import InputError
 from planning.plan_io import Plan
 
@@ -179,6 +180,8 @@ class MissionBuild:
     leg_speeds_m_s: np.ndarray
     cruise_speed_m_s: float
     gripper_events: list[tuple[int, int]] = field(default_factory=list)  # (sample index, state)
+    plan_obstacle_distance_m: float = math.inf  # closest approach of the dense plan to an obstacle surface
+    legs_obstacle_distance_m: float = math.inf  # the same for the straight legs between the waypoints
 
     @property
     def n_waypoints(self) -> int:
@@ -245,6 +248,7 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     with_takeoff = written.copy()
     with_takeoff[0] = takeoff_ned
     deviation = max(deviation, max_deviation_m(pos, kept, with_takeoff))
+    obstacles = plan.task.get("obstacles", []) if isinstance(plan.task.get("obstacles"), list) else []
 
     step_len = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     cum_len = np.concatenate([[0.0], np.cumsum(step_len)])
@@ -294,6 +298,8 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
         leg_speeds_m_s=leg_speed,
         cruise_speed_m_s=total_speed,
         gripper_events=events,
+        plan_obstacle_distance_m=obstacle_distance_m(pos, obstacles),
+        legs_obstacle_distance_m=obstacle_distance_m(polyline_points(with_takeoff), obstacles),
     )
 
 

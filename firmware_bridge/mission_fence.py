@@ -1,4 +1,5 @@
-"""Geofences: read them (QGC ``.plan`` geoFence, or a vehicle's fence items) and check a plan.
+"""Geofences and obstacles: read fences (QGC ``.plan`` geoFence, or a vehicle's fence items),
+check a plan against them, and measure how close the flown legs pass the plan's obstacles.
 
 Frames: zones are stored in WGS-84 (degrees); the check converts them to the plan's local NED
 about ``task.home`` (same projection as the mission) and tests every dense sample in the
@@ -14,6 +15,7 @@ zone. MAVLink fence items: ``MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (5001)
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -179,3 +181,39 @@ def fence_violation(
     i = int(np.flatnonzero(bad)[0])
     n, e, d = np.asarray(ned_m)[i]
     return f"plan leaves the geofence at t = {t_s[i]:.2f} s (NED {n:.2f}, {e:.2f}, {d:.2f} m): {why[i]}"
+
+
+def obstacle_distance_m(points_ned_m: np.ndarray, obstacles: list[dict[str, Any]]) -> float:
+    """Smallest distance (m, negative inside) from any point to the surface of any obstacle.
+
+    Obstacles as in PLAN.json ``task.obstacles``: ``{"kind": "sphere", "center": [x, y, z],
+    "radius_m"}`` or ``{"kind": "cylinder", "center": [x, y], "radius_m", "z_min", "z_max"}``
+    (vertical, NED, z_min < z_max). ``inf`` without obstacles.
+    """
+    pts = np.atleast_2d(np.asarray(points_ned_m, dtype=float))
+    best = math.inf
+    for obs in obstacles or []:
+        centre = np.asarray(obs.get("center", []), dtype=float)
+        radius = float(obs.get("radius_m", 0.0))
+        if obs.get("kind") == "sphere" and centre.size == 3:
+            dist = np.linalg.norm(pts - centre, axis=1) - radius
+        elif obs.get("kind") == "cylinder" and centre.size >= 2:
+            horiz = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - radius
+            z_min, z_max = float(obs.get("z_min", -math.inf)), float(obs.get("z_max", math.inf))
+            dz = np.maximum(np.maximum(z_min - pts[:, 2], pts[:, 2] - z_max), 0.0)
+            outside = np.hypot(np.maximum(horiz, 0.0), dz)
+            dist = np.where((horiz < 0) & (dz == 0), horiz, outside)
+        else:
+            continue
+        best = min(best, float(dist.min()))
+    return best
+
+
+def polyline_points(vertices_ned_m: np.ndarray, step_m: float = 0.02) -> np.ndarray:
+    """Points every ``step_m`` along the straight legs between vertices (the flown legs)."""
+    verts = np.asarray(vertices_ned_m, dtype=float)
+    out = [verts[:1]]
+    for a, b in zip(verts[:-1], verts[1:], strict=True):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / step_m)), 1)
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)

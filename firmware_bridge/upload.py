@@ -5,8 +5,9 @@
 1. **Checks before anything is sent** — the plan against the airframe and its own limits
    (:mod:`firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
    (``fence`` argument, else the vehicle's own fence downloaded with
-   ``MissionRaw.download_geofence``). Any failure raises :class:`PlanRefused` and nothing is
-   uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
+   ``MissionRaw.download_geofence``); in mission mode also the straight legs between the waypoints
+   against the plan's obstacles (closer than the arm length: refused; inside the plan's clearance
+   margin: a warning). Any failure raises :class:`PlanRefused` and nothing is uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
    ``MPC_TILTMAX_AIR``, when it has them) are checked too: PX4 caps a faster plan itself, so by
    default that is a warning in the report (the flight lags the plan's timing) and a refusal only
    with ``strict_autopilot_limits``.
@@ -339,6 +340,17 @@ def fly_plan(
     home = build.home if build is not None else _plan_home(plan)
     refuse_if_unsafe(plan, airframe, fence, home, opts.projection)
     report = UploadReport(mode=mode, connect_url=connect_url)
+    if build is not None and math.isfinite(build.legs_obstacle_distance_m):
+        margin = float(plan.task.get("clearance_margin_m", 0.0) or 0.0)
+        legs = build.legs_obstacle_distance_m
+        if legs < airframe.arm_length_m:
+            raise PlanRefused(
+                f"plan refused, nothing sent: the straight mission legs pass {legs:.2f} m from an obstacle, "
+                f"less than the arm length {airframe.arm_length_m:.2f} m (eq. 18); lower --tolerance "
+                f"(now {opts.tolerance_m} m) or fly --mode offboard")  # fmt: skip
+        if legs < airframe.arm_length_m + margin:
+            report.notes.append(f"warning: mission legs pass {legs:.2f} m from an obstacle, inside the "
+                                f"plan's clearance margin ({airframe.arm_length_m + margin:.2f} m)")  # fmt: skip
     vehicle = _Vehicle(connect_url, connect_timeout_s, progress)
     try:
         vehicle.wait_health(timeout_s, progress)

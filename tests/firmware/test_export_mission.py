@@ -263,3 +263,22 @@ def test_plan_starting_on_the_ground_takes_off_to_the_minimum_height() -> None:
     # and the measured bound says so
     assert len(build.waypoint_indices) < 30
     assert 0.2 < build.max_deviation_m <= 1.5
+
+
+def test_obstacle_distance_of_plan_and_mission_legs() -> None:
+    from firmware_bridge.mission_fence import obstacle_distance_m, polyline_points
+
+    sphere = {"kind": "sphere", "center": [0.0, 0.0, -2.0], "radius_m": 0.5}
+    cylinder = {"kind": "cylinder", "center": [3.0, 0.0], "radius_m": 0.2, "z_min": -5.0, "z_max": 0.0}
+    assert obstacle_distance_m(np.array([[2.0, 0.0, -2.0]]), [sphere]) == pytest.approx(1.5)
+    assert obstacle_distance_m(np.array([[3.0, 1.0, -2.0]]), [cylinder]) == pytest.approx(0.8)
+    assert obstacle_distance_m(np.array([[3.0, 0.0, -8.0]]), [cylinder]) == pytest.approx(3.0)  # below
+    assert obstacle_distance_m(np.array([[3.1, 0.0, -1.0]]), [cylinder]) < 0  # inside
+    legs = polyline_points(np.array([[0.0, -2.0, -2.0], [0.0, 2.0, -2.0]]), 0.01)
+    assert obstacle_distance_m(legs, [sphere]) == pytest.approx(-0.5, abs=1e-9)  # the leg goes through
+    plan = grasp_plan()
+    plan.task["obstacles"] = [{"kind": "sphere", "center": [1.5, 1.0, -2.05], "radius_m": 0.2}]  # inside the bend
+    tight, loose = (build_mission(plan, MissionOptions(tolerance_m=t)) for t in (0.02, 0.5))
+    assert tight.plan_obstacle_distance_m == loose.plan_obstacle_distance_m
+    assert abs(tight.legs_obstacle_distance_m - tight.plan_obstacle_distance_m) <= 0.02 + 1e-9
+    assert loose.legs_obstacle_distance_m < tight.legs_obstacle_distance_m

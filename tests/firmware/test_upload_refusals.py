@@ -74,3 +74,13 @@ def test_no_autopilot_on_the_link_is_a_clear_error(capsys: pytest.CaptureFixture
     assert main(["upload", str(plan_path), "--connect", "bogus://x"]) == 2
     assert "cannot open this connection" in capsys.readouterr().err
     assert main(["upload", str(plan_path), "--mode", "teleport"]) == 2
+
+
+def test_mission_legs_cutting_past_an_obstacle_are_refused() -> None:
+    from firmware_bridge.mission import MissionOptions
+
+    plan = grasp_plan()
+    # just outside the arm length (0.30 m) from the plan inside its bend; loose legs cut closer
+    plan.task["obstacles"] = [{"kind": "sphere", "center": [1.5, 1.0, -2.05], "radius_m": 0.0}]  # a point obstacle: plan 0.33 m, legs 0.28 m
+    with pytest.raises(PlanRefused, match="mission legs pass .* less than the arm length"):
+        fly_plan(plan, "udpin://127.0.0.1:1", options=MissionOptions(tolerance_m=0.5))
