@@ -106,7 +106,11 @@ def servo(
                     sched.pulses_us.tolist(),
                     on_progress=lambda done, total: progress.update(task, completed=done),
                 )
-            out.print(_report_table(rep, str(schedule)))
+            table = _report_table(rep, str(schedule))
+            if sched.limited:
+                table.add_row("samples limited by the calibration",
+                              ", ".join(f"{k} {v}" for k, v in sched.limited.items()))  # fmt: skip
+            out.print(table)
             if not rep.clean:
                 exit_code = 1
                 out.print("[yellow]some frames did not play as scheduled (see above)[/]")

@@ -43,7 +43,7 @@ def test_servo_streams_a_plan_and_reports(fw, tmp_path, capsys) -> None:
         trace = mcu.stop()
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "late (skipped)" in out and "MCU underruns (held)" in out
+    assert "late (skipped)" in out and "MCU underruns (held)" in out and "limited by the calibration" in out
     tilt = widths_us(trace.pulses(PINS["tilt"]))
     n = len(expected)
     hits = [k for k in range(len(tilt) - n + 1) if np.all(np.abs(tilt[k : k + n] - expected[:, 0]) <= 2)]
