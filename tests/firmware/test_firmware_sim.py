@@ -348,3 +348,58 @@ def test_flood_of_tiny_corrupt_frames_neither_resets_nor_loses_count(fw, tmp_pat
     assert not info.watchdog_reset and st1.uptime_ms > st0.uptime_ms
     assert st1.frames_dropped - st0.frames_dropped == 6000
     assert st1.pulses_us == (1234, 1765, 1000) and st1.watchdog_trips == 0, (st0, st1)
+
+
+def test_random_valid_and_refused_requests_match_a_model(fw, tmp_path) -> None:
+    """Seeded random request sequence against a model of the firmware's state: every reply, the
+    drop counter and the output pulses must be what the protocol says."""
+    from firmware_bridge.protocol import crc16_ccitt_false
+
+    rng = random.Random(4711)
+    model = {"hold": None, "safe": (1500, 1500, 1500), "safe_active": True, "dropped": 0}
+
+    def pulses() -> tuple[int, int, int]:
+        ok = rng.random() > 0.3
+        lo, hi = (500, 2500) if ok else rng.choice([(0, 499), (2501, 65535)])
+        p = [rng.randint(500, 2500) for _ in range(3)]
+        p[rng.randrange(3)] = rng.randint(lo, hi)
+        return tuple(p)  # type: ignore[return-value]
+
+    def in_range(p) -> bool:
+        return all(500 <= v <= 2500 for v in p)
+
+    with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty) as link:
+        link.hello()
+        for step in range(80):
+            kind = rng.choice(["set", "safe", "heartbeat", "status", "hello", "stop", "badlen", "badtype"])
+            if kind in ("set", "safe"):
+                p = pulses()
+                name = "SET_PULSES" if kind == "set" else "SET_SAFE_POSE"
+                try:
+                    reply = link.request(name, pulses_us=p)
+                    assert in_range(p) and reply.type == "ACK" and reply["acked_type"] == (2 if kind == "set" else 8)
+                    if kind == "set":
+                        model["hold"], model["safe_active"] = p, False
+                    else:
+                        model["safe"] = p
+                except NakError as nak:
+                    assert not in_range(p) and nak.error == "RANGE", (step, p, nak)
+            elif kind in ("badlen", "badtype"):
+                body = bytes((1, 0x02, 200)) + b"\x01\x02\x03" if kind == "badlen" else bytes((1, 0x31, 201))
+                link.send_raw(cobs_encode(body + crc16_ccitt_false(body).to_bytes(2, "big")) + b"\x00")
+                model["dropped"] += 1
+                link.read_frames(mcu.wall(0.005))
+            else:
+                name = {"heartbeat": "HEARTBEAT", "status": "GET_STATUS", "hello": "HELLO", "stop": "SCHED_STOP"}[kind]
+                reply = link.request(name)
+                assert reply.type == {"status": "STATUS", "hello": "VERSION"}.get(kind, "ACK")
+            if step % 8 == 7:
+                link.read_frames(mcu.wall(0.045))  # two PWM periods: the outputs follow
+                st = link.status()
+                want = model["safe"] if model["safe_active"] else model["hold"]
+                assert st.pulses_us == want and st.safe_pose == model["safe_active"], (step, st, model)
+                assert st.frames_dropped == model["dropped"] and st.watchdog_trips == 0
+        trace = mcu.stop()
+    want = model["safe"] if model["safe_active"] else model["hold"]
+    tilt, yaw = widths_us(trace.pulses(PINS["tilt"])[-3:]), widths_us(trace.pulses(PINS["yaw"])[-3:])
+    assert np.all(np.abs(tilt - want[0]) <= 2.0) and np.all(np.abs(yaw - want[1]) <= 2.0)
