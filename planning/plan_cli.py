@@ -3,7 +3,9 @@
 Plans the task (frame: PX4 local NED, see :mod:`planning.spec`), writes PLAN.json
 (:mod:`planning.plan_io`), optionally the samples as CSV and the figures (paper Figs. 5(b), 7),
 and prints the certified constraints with maxima, limits and margins, both durations (time-optimal
-and the paper's uniform scaling) and how far the paths pass from the grip point.
+and the paper's uniform scaling) and how far the paths pass from the grip point. A plan that breaks
+one of its constraints (e.g. the tilt the acceleration bound asks for) is bad input: the table is
+printed, nothing is written and the one-line error names the bound and when it breaks (exit 2).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn
 from rich.table import Table
+
+from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
     from planning.plan_io import Plan
@@ -95,6 +99,14 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
 
         result = plan_file(spec, on_stage=on_stage)
         progress.update(bar, completed=len(STAGES) + 1)
+    broken = violations(result.plan.constraints)
+    if broken:
+        console.print(constraints_table(result.plan.constraints))
+        raise InputError(
+            f"{spec}: the bounds cannot all hold, the plan breaks {broken[0]}"
+            + (f" (and {len(broken) - 1} more)" if len(broken) > 1 else "")
+            + "; nothing written"
+        )
     save_plan(result.plan, output)
     written = [str(output)]
     if csv_path is not None:
@@ -106,8 +118,6 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
 
     task = result.plan.task
     console.print(constraints_table(result.plan.constraints))
-    for line in violations(result.plan.constraints):
-        console.print(f"[yellow]warning:[/] {escape(line)}")
     dyn = task.get("dynamics_1khz") or {}
     broken = [name for name, entry in dyn.items() if not entry.get("holds")]
     if broken:

@@ -151,6 +151,7 @@ BAD = {
         "accel_m_s2 = 5.0", "accel_m_s2 = 5.0\narm_rate_rad_s = 10.0"
     ),
     "rest stops the tangent": GOOD.replace("rest_derivatives = 0", "rest_derivatives = 1"),
+    "tilt cannot hold": GOOD.replace("accel_m_s2 = 5.0", "accel_m_s2 = 8.0"),
 }
 EXPECT = {
     "malformed": "malformed TOML",
@@ -164,6 +165,7 @@ EXPECT = {
     "arm out of range": "[profile].arm_grip_deg = 120",
     "arm rate above vehicle": "[limits].arm_rate_rad_s = 10 exceeds",
     "rest stops the tangent": "[path].rest_derivatives = 1 stops the path's tangent",
+    "tilt cannot hold": "the bounds cannot all hold, the plan breaks tilt",
 }
 
 
