@@ -141,13 +141,16 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
     log = UlogFile(source)
     report = ConversionReport(source, output, problems=list(log.problems))
     offset_us = 0
+    time_base = "boot"
     if utc:
         found = _utc_offset_us(log)
         if found is None:
             report.notes.append("--utc: no GPS UTC time in the log; log_time kept as boot time")
         else:
-            offset_us = found
+            offset_us, time_base = found, "utc"
+            report.notes.append(f"--utc: log_time = boot time + {found} us (GPS time_utc_usec)")
     meta = _metadata(log, source, offset_us)
+    meta[cv.META_HEADER]["log_time_base"] = time_base
     formats = {name: fmt.fields for name, fmt in log.ulog.message_formats.items()}
     total = int(log.buf.size)
     with LogWriter(output, metadata=meta, buffer_size=64 << 20) as writer:

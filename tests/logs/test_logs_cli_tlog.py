@@ -41,6 +41,28 @@ def test_utc_option_shifts_log_time_or_says_why_not(sample_data, tmp_path, capsy
     assert "no GPS UTC time" in capsys.readouterr().out
 
 
+def test_utc_option_uses_gps_time(sample_data, tmp_path) -> None:
+    from mcap.reader import make_reader
+    from pyulog import ULog
+
+    source = sample_data / "ulog" / "foxmcap__test_ulog.ulg"
+    gps = ULog(str(source), message_name_filter_list=["vehicle_gps_position"]).data_list[0].data
+    valid = gps["time_utc_usec"] > 0
+    offset = int(np.median(gps["time_utc_usec"][valid].astype(np.int64)
+                           - gps["timestamp"][valid].astype(np.int64)))
+    out = tmp_path / "utc.mcap"
+    assert main(["convert", str(source), "-o", str(out), "--utc", "-q"]) == 0
+    with out.open("rb") as handle:
+        reader = make_reader(handle)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        _s, _c, message = next(reader.iter_messages(topics=["/fmu/out/vehicle_gps_position"]))
+    assert meta["ulog.header"]["log_time_base"] == "utc"
+    stamp = int.from_bytes(message.data[4:12], "little")  # first field: uint64 timestamp
+    assert message.log_time == (stamp + offset) * 1000
+    log = logs.open_log(out)  # frames stay indexed by boot time
+    assert log.frame("vehicle_gps_position").index[0] == stamp / 1e6
+
+
 def test_tlog_topics_frames_and_conversion(sample_data, tmp_path) -> None:
     path = sample_data / "tlog" / "px4_sih_mission.tlog"
     reference = mavutil.mavlink_connection(str(path), dialect="development")
