@@ -168,9 +168,9 @@ def calibration_from_dict(doc: dict, source: str = "<calibration>") -> ServoCali
     if unknown:
         raise InputError(f"{source}: unknown servo table(s) {', '.join('[servos.' + u + ']' for u in unknown)}")
     return ServoCalibration(
-        arm_tilt=_joint(get_table(servos, "arm_tilt", f"{source}: [servos]"), "arm_tilt", source),
-        arm_yaw=_joint(get_table(servos, "arm_yaw", f"{source}: [servos]"), "arm_yaw", source),
-        gripper=_gripper(get_table(servos, "gripper", f"{source}: [servos]"), source),
+        arm_tilt=_joint(get_table(doc, "servos.arm_tilt", source), "arm_tilt", source),
+        arm_yaw=_joint(get_table(doc, "servos.arm_yaw", source), "arm_yaw", source),
+        gripper=_gripper(get_table(doc, "servos.gripper", source), source),
         source=source,
     )
 

@@ -116,7 +116,7 @@ def test_bad_calibration_rejected(servo, key, value, fragment) -> None:
 def test_missing_servo_table_and_file(tmp_path) -> None:
     doc = _default_doc()
     del doc["servos"]["gripper"]
-    with pytest.raises(InputError, match="gripper"):
+    with pytest.raises(InputError, match=r"cal.toml: missing table \[servos.gripper\]"):
         calibration_from_dict(doc, "cal.toml")
     with pytest.raises(InputError, match="no such file"):
         load_calibration(tmp_path / "none.toml")
