@@ -16,7 +16,8 @@ Channels (same order in the CSV, the serial protocol and the firmware):
 Per sample, each joint angle is clamped to the servo's mechanical limits, then rate limited to
 ``max_slew_rad_s`` (the gripper to ``max_slew_us_s``), mapped through the calibration line, rounded
 to whole µs and finally clipped to [500, 2500] µs, so a pulse outside that range can never come out
-of this module whatever the input. Schedules are sampled at exactly 50 Hz (the firmware's 20 ms PWM
+of this module whatever the input. The first sample is commanded as planned (where the servo stands
+before the schedule is unknown); the slew limit applies from there on. Schedules are sampled at exactly 50 Hz (the firmware's 20 ms PWM
 period), from the plan's first to its last time stamp; joint angles are linearly interpolated.
 """
 
