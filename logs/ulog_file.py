@@ -107,8 +107,10 @@ class _Header:
 
 
 def read_ulog_bytes(path: Path) -> np.ndarray:
-    """Read the whole file as uint8, refusing empty and non-ULog files with an InputError."""
-    data = np.fromfile(path, dtype=np.uint8)
+    """Map the file as read-only uint8 (pages are read on demand), refusing empty and non-ULog
+    files with an InputError."""
+    size = Path(path).stat().st_size
+    data = (np.memmap(path, dtype=np.uint8, mode="r") if size else np.zeros(0, dtype=np.uint8))
     if data.size == 0:
         raise InputError(f"{path}: empty file, expected a ULog log")
     if data.size < 16 or data[:7].tobytes() != HEADER_MAGIC:
