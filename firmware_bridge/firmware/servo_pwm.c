@@ -5,9 +5,9 @@
  * written there (on hardware they are double buffered and take effect at the next BOTTOM; in
  * simavr 1.6 they act at once, so writing them anywhere else would give runt pulses there).
  * The gripper pulse rises in that interrupt at Timer1 count 32 (16 us after OC1A/B; the count is
- * read again right after),
- * Timer2 (prescaler 256) wakes the CPU about 80 us before the end and the TIMER2_COMPA interrupt
- * busy-waits on TCNT1 for the exact falling edge, so its width is exact to about one 0.5 us tick. */
+ * read again right after the rise), Timer2 (prescaler 256) wakes the CPU about 80 us before the end
+ * and the TIMER2_COMPA interrupt busy-waits on TCNT1 for the exact falling edge, so its width is
+ * exact to about one 0.5 us tick. */
 #include <avr/io.h>
 #include <avr/interrupt.h>
 #include <util/atomic.h>
