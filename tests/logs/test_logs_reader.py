@@ -133,3 +133,19 @@ def test_bad_files(tmp_path, name, content, message) -> None:
         logs.open_log(path)
     with pytest.raises(InputError, match="not found"):
         logs.open_log(tmp_path / "missing.ulg")
+
+
+@pytest.mark.parametrize("topic, schema, expected", [
+    ("/fmu/out/vehicle_attitude", "px4_msgs/msg/VehicleAttitude", ("vehicle_attitude", 0)),
+    ("/fmu/out/actuator_outputs1", "px4_msgs/msg/ActuatorOutputs", ("actuator_outputs", 1)),
+    ("/fmu/out/vehicle_status_v1", "px4_msgs/msg/VehicleStatus", ("vehicle_status", 0)),
+    ("/px4_1/fmu/out/vehicle_local_position", "px4_msgs/msg/VehicleLocalPosition",
+     ("vehicle_local_position", 0)),
+    ("/fmu/out/vehicle_gps_position", "px4_msgs/msg/SensorGps", ("vehicle_gps_position", 0)),
+    ("/fmu/in/trajectory_setpoint", "px4_msgs/msg/TrajectorySetpoint", ("trajectory_setpoint", 0)),
+    ("/rosout", "rcl_interfaces/msg/Log", ("/rosout", 0)),
+])
+def test_uorb_names_from_uxrce_dds_topics(topic, schema, expected) -> None:
+    assert mcap_log.uorb_name_instance(topic, schema, {}) == expected
+    assert mcap_log.uorb_name_instance(topic, schema, {"px4.uorb_name": "x",
+                                                       "px4.instance": "3"}) == ("x", 3)
