@@ -129,6 +129,33 @@ def _obstacle_distance_and_gradient(
     return dist, grad
 
 
+def _push_out_of_obstacles(cps: np.ndarray, spec: TaskSpec, clearance_m: float) -> np.ndarray:
+    """Move interior control points of the initial guess out of every obstacle's clearance zone,
+    sideways to the start-end chord. A guess straight through an obstacle's centre is a saddle
+    of the NLP (the clearance gradient points along the path), so the solver needs a side."""
+    out = np.array(cps, dtype=float)
+    chord = np.subtract(spec.end_ned_m, spec.start_ned_m)
+    for obs in spec.obstacles:
+        # spheres: work in 3-D; vertical cylinders: in the horizontal plane (z is kept)
+        dims = 3 if obs.kind == "sphere" else 2
+        along = chord[:dims] / max(float(np.linalg.norm(chord[:dims])), 1e-12)
+        side = np.cross(chord, [0.0, 0.0, 1.0])[:dims]
+        if np.linalg.norm(side) < 1e-9:  # vertical chord
+            side = np.array([0.0, 1.0, 0.0])[:dims]
+        side = side / np.linalg.norm(side)
+        centre = np.asarray(obs.center_ned_m, dtype=float)[:dims]
+        need = obs.radius_m + clearance_m + CLEARANCE_SAFETY_M
+        for i in range(1, len(out) - 1):
+            if obs.distance_m(out[i])[0] > clearance_m + CLEARANCE_SAFETY_M:
+                continue
+            d = out[i, :dims] - centre
+            perp = d - (d @ along) * along
+            norm = float(np.linalg.norm(perp))
+            direction = perp / norm if norm > 1e-6 else side
+            out[i, :dims] = centre + (d @ along) * along + direction * need
+    return out
+
+
 def _initial_polygon(spec: TaskSpec) -> np.ndarray:
     if spec.path.control_points_ned_m:
         return spec.control_polygon_ned_m()
@@ -192,6 +219,7 @@ def build_nlp(spec: TaskSpec, clearance_m: float) -> PathNLP:
     p_fit, *_ = np.linalg.lstsq(
         basis_matrix(knots, degree, u_fit), guess.evaluate(u_fit), rcond=None
     )
+    p_fit = _push_out_of_obstacles(p_fit, spec, clearance_m)
     sol = solve_endpoints(
         knots,
         degree,
@@ -220,7 +248,8 @@ def build_nlp(spec: TaskSpec, clearance_m: float) -> PathNLP:
     p0 = sol.particular
     length0 = float(np.sum(np.linalg.norm(db_p, axis=1)))
     energy0 = float(np.sum(p0 * (q @ p0)))
-    reg = spec.path.smoothing * length0 / max(energy0, 1e-9)
+    # (floor: a straight initial guess has no bending energy to scale by)
+    reg = spec.path.smoothing * length0 / max(energy0, 1e-3 * length0**2, 1e-9)
 
     def control_points(x: np.ndarray) -> np.ndarray:
         return sol.particular + null @ x[:nz].reshape(sol.n_free, 3)

@@ -187,3 +187,26 @@ def test_nlp_gradients_match_finite_differences(example: str) -> None:
     cons = nlp.path_constraints(nlp.initial_u, x)
     assert cons is not None
     np.testing.assert_allclose(cons["jac"](x), fd(cons["fun"], x), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "cylinder"])
+def test_obstacle_centred_on_a_straight_path_is_passed_on_one_side(
+    tmp_path: Path, kind: str
+) -> None:
+    # symmetric: the straight guess goes through the obstacle's centre (a saddle of the NLP)
+    obstacle = (
+        '[[obstacles]]\nkind = "sphere"\ncenter = [2.5, 0.0, -5.0]\nradius_m = 0.5\n'
+        if kind == "sphere"
+        else '[[obstacles]]\nkind = "cylinder"\ncenter = [2.5, 0.0]\nradius_m = 0.5\nz_min_m = -8.0\nz_max_m = 0.0\n'
+    )
+    path = tmp_path / "straight.toml"
+    path.write_text(
+        '[task]\nmode = "optimize"\nstart = [0.0, 0.0, -5.0]\ngrip = [5.0, 0.0, -5.0]\n'
+        "end = [10.0, 0.0, -5.0]\n" + obstacle
+    )
+    spec = load_task(path)
+    need = clearance_m(spec, ARM_M)
+    res = optimize_path(spec, need)
+    pts = res.curve.evaluate(np.linspace(0.0, 1.0, 20001))
+    assert np.min(spec.obstacles[0].distance_m(pts)) > need
+    assert res.grip_distance_m <= spec.grip_tolerance_m
