@@ -119,8 +119,12 @@ def test_fly_offboard_stream_tracks_the_plan_with_measured_jitter(vehicle_and_ur
     assert report.setpoints == report.jitter.count == len(seen) == int(plan.duration_s * 50) + 1
     assert report.jitter.period_ms == pytest.approx(20.0 / SPEED)
     assert report.jitter.max_late_ms >= 0 and np.isfinite(report.jitter.p99_late_ms)
-    # the vehicle followed the stream: at the end it is at the plan's last point
-    np.testing.assert_allclose(seen[-1][1], plan.position_ned_m[-1], atol=0.3)
+    # the vehicle followed the stream: it reached the plan's last point (held there, then landed)
+    assert not any("not within" in n for n in report.notes)
+    np.testing.assert_allclose(vehicle.state.position_ned_m[:2], plan.position_ned_m[-1][:2], atol=0.3)
+    # and it was on its way while streaming: at the grip time, near the grip point
+    grip_k = int(plan.task["grip_time_s"] * 50)
+    assert np.linalg.norm(seen[grip_k][1] - plan.task["grip_point"]) < 1.0
     assert vehicle.status.gripper == 1.0  # the grab command sent at the grip time
     assert any("gripper grab at t = 4.00 s (MAV_CMD_DO_GRIPPER): SUCCESS" in n for n in report.notes)
     assert vehicle.status.mode != FlightMode.OFFBOARD

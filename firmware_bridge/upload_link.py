@@ -1,0 +1,228 @@
+"""The MAVSDK side of an upload: connection, health, limits, the mission transfer, errors, report.
+
+Used by :mod:`firmware_bridge.upload` (see there for the sequence). MAVSDK-Python 4.x (the
+ctypes binding of the C++ library); all calls are the blocking ones except the upload, which
+uses ``upload_mission_with_progress_async`` to drive the progress bar.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from firmware_bridge.geodesy import Home
+from firmware_bridge.mission import MissionItem, check_mission_items, items_match
+from firmware_bridge.mission_fence import Fence, fence_from_items
+from firmware_bridge.offboard import JitterStats
+from flatuav.errors import InputError
+
+#: progress(stage, completed, total): stages "connect", "health", "upload", "verify", "takeoff",
+#: "mission", "offboard", "land".
+ProgressFn = Callable[[str, float, float], None]
+LINK_GRACE_S = 2.0
+AUTOPILOT_LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TILTMAX_AIR")
+
+
+class PlanRefused(InputError):
+    """The plan breaks a vehicle limit or a geofence; nothing was sent (exit code 2)."""
+
+
+class UploadFailed(InputError):
+    """The vehicle refused, the link failed or the read-back differs; nothing started (exit 3)."""
+
+    exit_code = 3
+
+
+@dataclass
+class UploadReport:
+    """What :func:`fly_plan` did and measured (times in s, wall clock)."""
+
+    mode: str
+    connect_url: str
+    items: int = 0
+    upload_s: float = math.nan
+    readback_matches: bool = False
+    readback_differences: list[str] = field(default_factory=list)
+    max_deviation_m: float = math.nan
+    setpoints: int = 0
+    jitter: JitterStats | None = None
+    flight_s: float = math.nan
+    flown: bool = False
+    landed: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    def lines(self) -> list[str]:
+        """Human-readable summary lines."""
+        out = [f"mode {self.mode}, vehicle at {self.connect_url}"]
+        if self.mode == "mission":
+            out.append(f"uploaded {self.items} items in {self.upload_s:.2f} s; read back "
+                       + ("identical item by item" if self.readback_matches else f"DIFFERENT ({len(self.readback_differences)})"))  # fmt: skip
+            out.append(f"waypoint cross-track bound {self.max_deviation_m * 100:.1f} cm (measured)")
+        if self.jitter is not None:
+            out.append("offboard " + self.jitter.summary())
+        if self.flown:
+            out.append(f"flight {self.flight_s:.1f} s wall clock, landed: {'yes' if self.landed else 'no'}")
+        return out + self.notes
+
+
+def report_progress(progress: ProgressFn | None, stage: str, done: float, total: float) -> None:
+    if progress is not None:
+        progress(stage, done, total)
+
+
+class VehicleLink:
+    """A MAVSDK connection and the plugins we use."""
+
+    def __init__(self, url: str, timeout_s: float, progress: ProgressFn | None) -> None:
+        from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+
+        self.url = url
+        self._down_since: float | None = None
+        self._params: dict[str, float] | None = None
+        self.sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        result = self.sdk.add_any_connection(url)
+        if result != ConnectionResult.SUCCESS:
+            self.sdk.destroy()
+            raise InputError(f"--connect {url}: MAVSDK cannot open this connection ({ConnectionResult(result).name})")
+        report_progress(progress, "connect", 0, 1)
+        self.system = self.sdk.first_autopilot(timeout_s)
+        if self.system is None:
+            self.sdk.destroy()
+            raise UploadFailed(f"no autopilot heard on {url} within {timeout_s:.0f} s")
+        report_progress(progress, "connect", 1, 1)
+        from mavsdk.plugins.action.action import Action
+        from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+        from mavsdk.plugins.offboard.offboard import Offboard
+        from mavsdk.plugins.param.param import Param
+        from mavsdk.plugins.telemetry.telemetry import Telemetry
+
+        self.telemetry = Telemetry(self.system)
+        self.mission = MissionRaw(self.system)
+        self.action = Action(self.system)
+        self.offboard = Offboard(self.system)
+        self.param = Param(self.system)
+
+    def close(self) -> None:
+        self.sdk.destroy()
+
+    def link_lost(self) -> bool:
+        """True once MAVSDK has reported the system disconnected (no HEARTBEAT for 3 s) for
+        longer than ``LINK_GRACE_S`` more: a loaded machine can stall a heartbeat past MAVSDK's
+        3 s without the link being gone."""
+        if self.system.is_connected():
+            self._down_since = None
+            return False
+        now = time.monotonic()
+        self._down_since = self._down_since or now
+        return now - self._down_since > LINK_GRACE_S
+
+    def require_link(self, doing: str) -> None:
+        if self.link_lost():
+            raise UploadFailed(f"link to the vehicle at {self.url} lost while {doing}")
+
+    def wait_health(self, timeout_s: float, progress: ProgressFn | None) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not self.telemetry.health_all_ok():
+            self.require_link("waiting for health")
+            if time.monotonic() > deadline:
+                health = self.telemetry.health()
+                bad = [k for k, v in vars(health).items() if k.startswith("is_") and not v]
+                raise UploadFailed(f"vehicle not healthy after {timeout_s:.0f} s: {', '.join(bad) or 'unknown'} false")
+            report_progress(progress, "health", 0, 1)
+            time.sleep(0.1)
+        report_progress(progress, "health", 1, 1)
+
+    def float_params(self) -> dict[str, float]:
+        """Every REAL32 parameter of the vehicle (one PARAM_REQUEST_LIST; {} when it fails)."""
+        from mavsdk.plugins.param.param import ParamError
+
+        if self._params is None:
+            try:
+                every = self.param.get_all_params()
+                self._params = {p.name: float(p.value) for p in every.float_params}
+            except ParamError:
+                self._params = {}
+        return self._params
+
+    def autopilot_limits(self) -> dict[str, float]:
+        """The PX4 limit parameters the vehicle has (missing ones skipped)."""
+        values = self.float_params()
+        return {name: values[name] for name in AUTOPILOT_LIMIT_PARAMS if name in values}
+
+    def vehicle_fence(self) -> Fence | None:
+        from mavsdk.plugins.mission_raw.mission_raw import MissionRawError
+
+        try:
+            items = self.mission.download_geofence()
+        except MissionRawError:
+            return None
+        fence = fence_from_items(list(items))
+        return None if fence.empty else fence
+
+    def home(self) -> Home:
+        h = self.telemetry.home()
+        return Home(float(h.latitude_deg), float(h.longitude_deg), float(h.absolute_altitude_m))
+
+
+def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: ProgressFn | None,
+                   timeout_s: float) -> tuple[float, list[str]]:  # fmt: skip
+    """Upload, download and compare; returns (upload seconds, differences). Raises UploadFailed."""
+    from mavsdk.plugins.mission_raw.mission_raw import (
+        MissionPlan,
+        MissionRawError,
+        MissionRawResult,
+    )
+
+    from firmware_bridge.qgc_mavsdk import from_mavsdk_item, to_mavsdk_items
+
+    check_mission_items(items)
+    done = threading.Event()
+    outcome: dict[str, MissionRawResult] = {}
+
+    def on_progress(result, data, _ud) -> None:
+        if result == MissionRawResult.NEXT:
+            report_progress(progress, "upload", float(data.progress) * len(items), len(items))
+            return
+        outcome["result"] = result
+        done.set()
+
+    start = time.monotonic()
+    vehicle.mission.upload_mission_with_progress_async(MissionPlan(to_mavsdk_items(items)), on_progress)
+    if not done.wait(timeout_s):
+        vehicle.mission.cancel_mission_upload()
+        raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; mission not started")
+    upload_s = time.monotonic() - start
+    result = outcome["result"]
+    if result != MissionRawResult.SUCCESS:
+        raise UploadFailed(_refusal_message(result, len(items)))
+    report_progress(progress, "upload", len(items), len(items))
+    try:
+        back = [from_mavsdk_item(i) for i in vehicle.mission.download_mission()]
+    except MissionRawError as exc:
+        raise UploadFailed(f"mission uploaded but reading it back failed ({exc.result.name}); mission not started") from None
+    report_progress(progress, "verify", 1, 1)
+    return upload_s, items_match(items, back)
+
+
+def _refusal_message(result, count: int) -> str:
+    name = getattr(result, "name", str(result))
+    if name == "TOO_MANY_MISSION_ITEMS":
+        return f"vehicle refused the mission: {count} items exceed its mission capacity (TOO_MANY_MISSION_ITEMS); nothing started"
+    if name in ("TIMEOUT", "TRANSFER_CANCELLED", "NO_SYSTEM"):
+        return f"link to the vehicle lost during the mission upload ({name}); nothing started, the vehicle keeps its previous mission"
+    return f"vehicle refused the mission upload ({name}); nothing started"
+
+
+
+
+def clear_quietly(vehicle: VehicleLink) -> None:
+    """Clear the vehicle's mission, ignoring a failure (used after a read-back mismatch)."""
+    from mavsdk.plugins.mission_raw.mission_raw import MissionRawError
+
+    try:
+        vehicle.mission.clear_mission()
+    except MissionRawError:
+        pass
