@@ -231,3 +231,33 @@ def test_sphere_distance_to_surface(point, expected) -> None:
 def test_vertical_cylinder_distance(point, expected) -> None:
     pole = Obstacle("cylinder", (0.0, 0.0), 0.5, z_min_m=-5.0, z_max_m=0.0)
     assert pole.distance_m(np.array(point))[0] == pytest.approx(expected)
+
+
+def _paths(node, prefix=()):
+    items = node.items() if isinstance(node, dict) else enumerate(node)
+    for key, value in items:
+        yield prefix + (key,)
+        if isinstance(value, dict | list):
+            yield from _paths(value, prefix + (key,))
+
+
+@pytest.mark.parametrize("example", ["paper_grasp.toml", "obstacle_grasp.toml"])
+def test_any_field_set_to_a_wrong_value_is_an_input_error_or_accepted(example: str) -> None:
+    import copy
+    import tomllib
+
+    from planning.spec import parse_task
+
+    base = tomllib.loads((REPO / "examples" / example).read_text())
+    wrong = ["x", -1, 0, float("nan"), float("inf"), [], [1, 2], True, {"a": 1}, 1e9, [[1, 2, 3]]]
+    for path in _paths(base):
+        for value in wrong:
+            doc = copy.deepcopy(base)
+            node = doc
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = value
+            try:
+                parse_task(doc, "fuzz.toml")
+            except InputError as exc:
+                assert str(exc).startswith("fuzz.toml") and "\n" not in str(exc)
