@@ -53,6 +53,7 @@ def sim(
     record: Path | None = typer.Option(None, "--record", "-o",
                                        help="MCAP log path (default flatuav-sim-<time>.mcap)"),
     loss: float = typer.Option(0.0, help="fraction of datagrams dropped each way (fault test)"),
+    loss_model: str = typer.Option("random", help="random (Bernoulli) or even (spread evenly)"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
     console = Console(stderr=True, highlight=False)
@@ -62,7 +63,7 @@ def sim(
         gcs_local_port=None if no_gcs else gcs_port,
         gcs_remote=parse_host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
         duration_s=duration, home=parse_home(home), vehicle=vehicle, gains=gains,
-        controller=controller, record=out, loss_fraction=loss,
+        controller=controller, record=out, loss_fraction=loss, loss_model=loss_model,
     )
     try:
         v = BuiltinVehicle(cfg)

@@ -43,6 +43,7 @@ class VehicleConfig:
     physics_rate_hz: float = 1000.0
     record: str | Path | None = None
     loss_fraction: float = 0.0
+    loss_model: str = "random"  # or "even" (reproducible: the same fraction, evenly spread)
     seed: int = 0
     mission_protocol_timeout_s: float = 5.0
     mission_retry_timeout_s: float = 0.25
@@ -67,5 +68,7 @@ class VehicleConfig:
         h = self.home
         if not (-90 <= h.lat_deg <= 90 and -180 <= h.lon_deg <= 180 and math.isfinite(h.alt_amsl_m)):
             raise InputError(f"--home must be LAT,LON,ALT with |lat|<=90, |lon|<=180, got {h}")
+        if self.loss_model not in ("random", "even"):
+            raise InputError(f"--loss-model must be random or even, got {self.loss_model!r}")
         if self.controller not in ("smpid", "pid"):
             raise InputError(f"--controller must be smpid or pid, got {self.controller!r}")

@@ -71,12 +71,12 @@ class BuiltinVehicle:
         traffic = self._on_traffic if self.recorder is not None else None
         self.links: list[MavlinkLink] = []
         self.links.append(MavlinkLink("api", cfg.api_local_port, cfg.api_remote,
-                                      bind_host=cfg.bind_host, loss_fraction=cfg.loss_fraction,
+                                      bind_host=cfg.bind_host, loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model,
                                       seed=cfg.seed, on_traffic=traffic))
         if cfg.gcs_local_port is not None:
             self.links.append(MavlinkLink("gcs", cfg.gcs_local_port, cfg.gcs_remote,
                                           bind_host=cfg.bind_host,
-                                          loss_fraction=cfg.loss_fraction, seed=cfg.seed + 1,
+                                          loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model, seed=cfg.seed + 1,
                                           on_traffic=traffic))
         self.schedules = {
             link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"

@@ -46,6 +46,8 @@ class MavlinkLink:
         (host, port) to send to until a partner writes to us.
     loss_fraction:
         Fraction in [0, 1) of datagrams dropped in each direction (fault injection).
+    loss_model:
+        ``"random"`` (independent drops) or ``"even"`` (the same fraction, evenly spread).
     """
 
     def __init__(
@@ -58,6 +60,7 @@ class MavlinkLink:
         system_id: int = 1,
         component_id: int = 1,
         loss_fraction: float = 0.0,
+        loss_model: str = "random",
         seed: int = 0,
         on_traffic: TrafficCallback | None = None,
     ) -> None:
@@ -65,6 +68,8 @@ class MavlinkLink:
         self.remote = remote
         self.stats = LinkStats()
         self.loss_fraction = loss_fraction
+        self.loss_model = loss_model
+        self._credit = {"rx": 0.0, "tx": 0.0}
         self._rx_rng = random.Random(seed)  # separate streams: the rx drop pattern depends only
         self._tx_rng = random.Random(seed + 1_000_003)  # on the seed and the datagram count
         self._on_traffic = on_traffic
@@ -101,7 +106,7 @@ class MavlinkLink:
             except OSError:
                 break
             self.stats.rx_datagrams += 1
-            if self.loss_fraction > 0.0 and self._rx_rng.random() < self.loss_fraction:
+            if self._drop("rx", self._rx_rng):
                 self.stats.rx_dropped += 1
                 continue
             self.remote = (addr[0], addr[1])
@@ -149,13 +154,27 @@ class MavlinkLink:
         self.stats.tx_messages += 1
         if self._on_traffic is not None:
             self._on_traffic(self.name, "tx", bytes(buf))
-        if self.loss_fraction > 0.0 and self._tx_rng.random() < self.loss_fraction:
+        if self._drop("tx", self._tx_rng):
             self.stats.tx_dropped += 1
             return
         try:
             self.sock.sendto(buf, self.remote)
         except OSError:  # nobody listening yet (ECONNREFUSED) or buffer full: UDP semantics
             pass
+
+    def _drop(self, direction: str, rng: random.Random) -> bool:
+        """Loss injection: "random" drops each datagram with probability ``loss_fraction``
+        (Bernoulli, seeded); "even" drops exactly that fraction spread evenly (error diffusion:
+        never two in a row below 50 %), for reproducible tests."""
+        if self.loss_fraction <= 0.0:
+            return False
+        if self.loss_model == "even":
+            self._credit[direction] += self.loss_fraction
+            if self._credit[direction] >= 1.0:
+                self._credit[direction] -= 1.0
+                return True
+            return False
+        return rng.random() < self.loss_fraction
 
     def close(self) -> None:
         self.sock.close()

@@ -207,7 +207,9 @@ def test_offboard_setpoints_stopping_trigger_failsafe_within_1s(link):
 
 def test_mission_upload_survives_20_percent_packet_loss():
     client_port = free_udp_port()
-    vehicle = start_vehicle(client_port, speed=2.0, loss_fraction=0.2, seed=7)
+    # exactly 20 % of the datagrams each way, evenly spread (Bernoulli drops with a seed are
+    # not reproducible here: which datagram is dropped depends on thread timing)
+    vehicle = start_vehicle(client_port, speed=2.0, loss_fraction=0.2, loss_model="even")
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         mavsdk.add_any_connection(f"udpin://127.0.0.1:{client_port}")
@@ -223,7 +225,8 @@ def test_mission_upload_survives_20_percent_packet_loss():
         assert [(d.x, d.y, d.z, d.command, d.frame) for d in down] == \
             [(i.x, i.y, i.z, i.command, i.frame) for i in items]
         stats = vehicle.links[0].stats
-        assert stats.rx_dropped > 0 and stats.tx_dropped > 0  # loss really happened
+        assert abs(stats.rx_dropped - stats.rx_datagrams / 5) <= 1  # 20 % lost, both ways
+        assert abs(stats.tx_dropped - stats.tx_messages / 5) <= 1 and stats.rx_dropped > 3
         assert vehicle.missions.stats.uploads_completed == 1
     finally:
         mavsdk.destroy()

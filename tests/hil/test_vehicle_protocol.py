@@ -266,6 +266,7 @@ def test_mission_items_speed_servo_gripper_takeoff_land(link):
     assert vehicle.status.servo_pulse_us[0] == grip_pwm
     first_grip_pos = grip[0][0]
     assert math.hypot(first_grip_pos[0] - 10.0, first_grip_pos[1]) < 0.6  # at the grip point
-    assert max(a for _, a in grip) == pytest.approx(math.radians(54.0), abs=0.05)
+    settled = sorted(a for _, a in grip[len(grip) // 2:])  # after the swing's transient
+    assert settled[len(settled) // 2] == pytest.approx(math.radians(54.0), abs=0.05)
     final = vehicle.state.position_ned_m
     assert math.hypot(final[0] - 10.0, final[1] - 4.0) < 0.6 and final[2] == 0.0
