@@ -39,7 +39,9 @@ from __future__ import annotations
 
 import math
 
-from firmware_bridge.geodesy import Home
+import numpy as np
+
+from firmware_bridge.geodesy import Home, geodetic_to_ned
 from firmware_bridge.mission import MissionBuild, MissionOptions, build_mission
 from firmware_bridge.mission_fence import Fence, fence_violation
 from firmware_bridge.mission_limits import check_plan_limits
@@ -57,6 +59,8 @@ from firmware_bridge.upload_link import (
 from flatuav.errors import InputError
 from planning.plan_io import Plan
 from planning.vehicle import VehicleParams, load_vehicle
+
+MAX_HOME_DISTANCE_M = 900.0
 
 __all__ = ["fly_plan", "refuse_if_unsafe", "PlanRefused", "UploadFailed", "UploadReport"]
 
@@ -87,6 +91,7 @@ def fly_plan(
     time_scale: float = 1.0,
     connect_timeout_s: float = 10.0,
     strict_autopilot_limits: bool = False,
+    max_home_distance_m: float = MAX_HOME_DISTANCE_M,
 ) -> UploadReport:
     """Check, upload and optionally fly a plan (see the module docstring).
 
@@ -116,6 +121,9 @@ def fly_plan(
         The vehicle simulation's speed-up factor.
     connect_timeout_s:
         How long to wait for an autopilot heartbeat.
+    max_home_distance_m:
+        Refuse a plan any point of which is farther than this from the vehicle's home (horizontal,
+        m): a plan made for another place (like PX4's former ``MIS_DIST_1WP``, 900 m).
     strict_autopilot_limits:
         Refuse (instead of warn about) a plan faster than the autopilot's own speed/tilt
         parameters; the autopilot caps such a plan itself, so by default it is flown, late.
@@ -156,6 +164,7 @@ def fly_plan(
     vehicle = VehicleLink(connect_url, connect_timeout_s, progress)
     try:
         vehicle.wait_health(timeout_s, progress)
+        _check_home_distance(plan, home, vehicle.home(), report, max_home_distance_m)
         vehicle_fence = fence if fence is not None else (vehicle.vehicle_fence() if use_vehicle_fence else None)
         if vehicle_fence is not None and fence is None:
             report.notes.append("checked against the vehicle's geofence")
@@ -193,3 +202,19 @@ def fly_plan(
     finally:
         vehicle.close()
     return report
+
+
+def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: UploadReport,
+                         max_distance_m: float) -> None:  # fmt: skip
+    """Refuse a plan far from the vehicle; note when the plan's home is not the vehicle's."""
+    if not (math.isfinite(vehicle_home.lat_deg) and math.isfinite(vehicle_home.lon_deg)):
+        report.notes.append("the vehicle reports no home position: plan home not compared")
+        return
+    offset = geodetic_to_ned(home.lat_deg, home.lon_deg, home.alt_m, vehicle_home, "px4")
+    farthest = float(np.max(np.hypot(plan.samples["x"] + offset[0], plan.samples["y"] + offset[1])))
+    if farthest > max_distance_m:
+        raise PlanRefused(f"plan refused, nothing sent: it reaches {farthest:.0f} m from the vehicle's home "
+                          f"(limit {max_distance_m:.0f} m); task.home is {np.hypot(*offset[:2]):.0f} m away")  # fmt: skip
+    if np.hypot(*offset[:2]) > 1.0 or abs(offset[2]) > 1.0:
+        report.notes.append(f"note: task.home is {np.round(offset, 2).tolist()} m (NED) from the vehicle's home")
+

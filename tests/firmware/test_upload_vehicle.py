@@ -311,3 +311,14 @@ def test_upload_cli_success_prints_the_comparison(vehicle_and_url, tmp_path: Pat
     out = capsys.readouterr().out
     assert "read back identical item by item" in out and "cross-track bound" in out
     assert len(_stored(vehicle)) == len(build_mission(grasp_plan(), MissionOptions(tolerance_m=0.05)).items)
+
+
+def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
+    from firmware_bridge.upload import PlanRefused
+
+    vehicle, url = vehicle_and_url
+    plan = grasp_plan()
+    plan.task["home"] = {"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"]}
+    with pytest.raises(PlanRefused, match="reaches 11.. m from the vehicle's home"):
+        fly_plan(plan, url, mode="mission", fly=True, timeout_s=20)
+    assert _stored(vehicle) == [] and not vehicle.status.armed
