@@ -1,9 +1,15 @@
 /* servo_pwm.c - Timer1 hardware PWM (channels 0, 1), software-timed gripper (channel 2),
  * schedule ring buffer played one frame per 20 ms period.
  *
- * All pulse changes happen in the Timer1 overflow interrupt (start of a period): OCR1A/B are
- * written there (on hardware they are double buffered and take effect at the next BOTTOM; in
- * simavr 1.6 they act at once, so writing them anywhere else would give runt pulses there).
+ * Timeline of period n (Timer1 counts 0..39999):
+ *   t = 0       TIMER1_OVF: output the frame latched in period n-1 (OC1A/B run on their own,
+ *               the gripper pulse is started here), decide the frame of period n+1, arm Timer0;
+ *   t = 2.6 ms  TIMER0_COMPA: every pulse of period n has ended (they are <= 2.5 ms), latch the
+ *               frame of period n+1 and write it to OCR1A/B.
+ * On hardware OCR1A/B are double buffered and take the written value at the next BOTTOM; simavr
+ * 1.6 applies OCR writes at once, but as the compare of period n has already passed there the
+ * value first acts in period n+1 too. So all three channels change in the same period on both,
+ * and no write can cut a pulse short (writing OCR1x in mid-pulse gives runt pulses in simavr).
  * The gripper pulse rises in that interrupt at Timer1 count 32 (16 us after OC1A/B; the count is
  * read again right after the rise), Timer2 (prescaler 256) wakes the CPU about 80 us before the end
  * and the TIMER2_COMPA interrupt busy-waits on TCNT1 for the exact falling edge, so its width is
@@ -21,13 +27,15 @@
 #define TOP_TICKS ((uint16_t)(FUAV_PERIOD_US * 2u - 1u))
 #define GRIP_WAKE_MARGIN_US 80u
 #define GRIP_RISE_TICKS 32u /* the gripper pulse starts 16 us into the period */
+#define LATCH_TIMER0_TICKS 163u /* 163 x 16 us = 2.608 ms: after the longest pulse (2.5 ms) */
 
 static uint16_t slot_pulses[SLOTS][FUAV_N_CHANNELS];
 static uint32_t slot_frame[SLOTS];
 static volatile uint8_t slot_valid[SLOTS];
 
 static volatile uint16_t out_us[FUAV_N_CHANNELS];   /* being output this period */
-static volatile uint16_t next_us[FUAV_N_CHANNELS];  /* output from the next period on */
+static volatile uint16_t latched_us[FUAV_N_CHANNELS]; /* committed for the next period */
+static volatile uint16_t next_us[FUAV_N_CHANNELS];  /* decided for the next period, latched at 2.6 ms */
 static volatile uint16_t hold_us[FUAV_N_CHANNELS];  /* manual / safe target */
 static volatile uint8_t playing, safe_active, sched_done;
 static volatile uint32_t play_index, n_frames;
@@ -48,15 +56,18 @@ void pwm_init(const uint16_t *initial_us)
 {
 	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++) {
 		uint16_t us = pwm_clamp_us(initial_us[c]);
-		out_us[c] = next_us[c] = hold_us[c] = us;
+		out_us[c] = latched_us[c] = next_us[c] = hold_us[c] = us;
 	}
 	safe_active = 1;
 	DDRB |= _BV(PB1) | _BV(PB2);
 	DDRD |= _BV(PD7) | _BV(PD4);
 	PORTD |= _BV(PD4);
-	/* Timer2: stopped; its compare A interrupt ends the gripper pulse. */
+	/* Timer2: stopped; its compare A interrupt ends the gripper pulse. Timer0: stopped; its
+	 * compare A interrupt latches the next frame 2.6 ms into each period. */
 	TCCR2A = 0;
 	TCCR2B = 0;
+	TCCR0A = 0;
+	TCCR0B = 0;
 	/* Timer1 mode 14: WGM13:0 = 1110, TOP = ICR1; non-inverting on OC1A/OC1B; prescaler 8. */
 	TCCR1A = _BV(COM1A1) | _BV(COM1B1) | _BV(WGM11);
 	ICR1 = TOP_TICKS;
@@ -82,17 +93,20 @@ ISR(TIMER1_OVF_vect)
 		;
 	PORTD |= _BV(PD7);
 	uint16_t rise = TCNT1;
-	uint16_t g = next_us[2];
+	uint16_t g = latched_us[2];
 	grip_end_ticks = rise + g * 2u - 1u; /* -1: the busy-wait loop and the TCNT1 read after the rise each lag by part of a tick */
 	TCNT2 = 0;
 	OCR2A = (uint8_t)((g - GRIP_WAKE_MARGIN_US) / 16u);
 	TIFR2 = _BV(OCF2A);
 	TIMSK2 = _BV(OCIE2A);
 	TCCR2B = _BV(CS22) | _BV(CS21); /* clk/256: 16 us */
-	OCR1A = next_us[0] * 2u - 1u; /* fast PWM: high for OCR1x + 1 ticks */
-	OCR1B = next_us[1] * 2u - 1u;
+	TCNT0 = 0;
+	OCR0A = LATCH_TIMER0_TICKS;
+	TIFR0 = _BV(OCF0A);
+	TIMSK0 = _BV(OCIE0A);
+	TCCR0B = _BV(CS02); /* clk/256: 16 us */
 	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
-		out_us[c] = next_us[c];
+		out_us[c] = latched_us[c];
 	periods++;
 
 	/* 2. decide the next period */
@@ -116,6 +130,16 @@ ISR(TIMER1_OVF_vect)
 		for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
 			hold_us[c] = next_us[c];
 	}
+}
+
+ISR(TIMER0_COMPA_vect)
+{
+	TCCR0B = 0;
+	TIMSK0 = 0;
+	for (uint8_t c = 0; c < FUAV_N_CHANNELS; c++)
+		latched_us[c] = next_us[c];
+	OCR1A = latched_us[0] * 2u - 1u; /* fast PWM: high for OCR1x + 1 ticks */
+	OCR1B = latched_us[1] * 2u - 1u;
 }
 
 ISR(TIMER2_COMPA_vect)
