@@ -37,6 +37,7 @@ faster in wall-clock time and flight timeouts shrink by N.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -192,10 +193,12 @@ def fly_plan(
                     f"(PX4's altitude acceptance), so the grip height can be missed by that much; lower "
                     f"NAV_MC_ALT_RAD or fly --mode offboard for the plan's own accuracy")  # fmt: skip
             if fly:
-                fly_mission(vehicle, plan, build, report, progress, timeout_s, time_scale)
+                with _land_on_interrupt(vehicle):
+                    fly_mission(vehicle, plan, build, report, progress, timeout_s, time_scale)
         elif fly:
             stream = offboard_stream(plan)
-            fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale)
+            with _land_on_interrupt(vehicle):
+                fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale)
         else:
             report.setpoints = len(offboard_stream(plan))
             report.notes.append("offboard mode without --fly: checks passed, nothing sent")
@@ -217,4 +220,19 @@ def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: Upl
                           f"(limit {max_distance_m:.0f} m); task.home is {np.hypot(*offset[:2]):.0f} m away")  # fmt: skip
     if np.hypot(*offset[:2]) > 1.0 or abs(offset[2]) > 1.0:
         report.notes.append(f"note: task.home is {np.round(offset, 2).tolist()} m (NED) from the vehicle's home")
+
+
+@contextlib.contextmanager
+def _land_on_interrupt(vehicle: VehicleLink):
+    """Ctrl-C during a flight: command a landing where the vehicle is, then re-raise."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        from mavsdk.plugins.action.action import ActionError
+
+        try:
+            vehicle.action.land()
+        except ActionError:
+            pass
+        raise
 

@@ -322,3 +322,18 @@ def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
     with pytest.raises(PlanRefused, match="reaches 11.. m from the vehicle's home"):
         fly_plan(plan, url, mode="mission", fly=True, timeout_s=20)
     assert _stored(vehicle) == [] and not vehicle.status.armed
+
+
+def test_interrupt_during_a_flight_lands_the_vehicle(vehicle_and_url) -> None:
+    vehicle, url = vehicle_and_url
+
+    def progress(stage: str, done: float, total: float) -> None:
+        if stage == "mission" and done >= 3:
+            raise KeyboardInterrupt  # what Ctrl-C raises in the CLI's thread
+
+    with pytest.raises(KeyboardInterrupt):
+        fly_plan(grasp_plan(), url, mode="mission", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    deadline = time.monotonic() + 3.0
+    while vehicle.status.mode != FlightMode.AUTO_LAND and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert vehicle.status.mode == FlightMode.AUTO_LAND
