@@ -180,7 +180,7 @@ class Commander:
         return ACCEPTED
 
     def _do(self, cmd: int, p) -> int:
-        ok = apply_do_command(cmd, (p[0], p[1], p[2], p[3]), self.v.status, self.v.params,
+        ok = apply_do_command(cmd, (p[0], p[1], p[2]), self.v.status, self.v.params,
                               self.v.navigator.arm_limits)
         return ACCEPTED if ok else DENIED
 
@@ -189,9 +189,6 @@ class Commander:
 
     def _cmd_183(self, p, msg) -> int:  # DO_SET_SERVO
         return self._do(M.MAV_CMD_DO_SET_SERVO, p)
-
-    def _cmd_187(self, p, msg) -> int:  # DO_SET_ACTUATOR
-        return self._do(M.MAV_CMD_DO_SET_ACTUATOR, p)
 
     def _cmd_211(self, p, msg) -> int:  # DO_GRIPPER
         return self._do(M.MAV_CMD_DO_GRIPPER, p)

@@ -49,7 +49,6 @@ MISSION_COMMANDS = NAV_POSITION_COMMANDS | frozenset(
         M.MAV_CMD_NAV_DELAY,
         M.MAV_CMD_DO_CHANGE_SPEED,
         M.MAV_CMD_DO_SET_SERVO,
-        M.MAV_CMD_DO_SET_ACTUATOR,
         M.MAV_CMD_DO_GRIPPER,
         M.MAV_CMD_DO_MOUNT_CONTROL,
         M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
@@ -173,13 +172,6 @@ def validate(item: StoredItem, mission_type: int) -> int:
             return M.MAV_MISSION_INVALID_PARAM1
         if not math.isfinite(item.param2) or not 0 <= item.param2 <= 3000:
             return M.MAV_MISSION_INVALID_PARAM2
-    elif cmd == M.MAV_CMD_DO_SET_ACTUATOR:
-        codes = (M.MAV_MISSION_INVALID_PARAM1, M.MAV_MISSION_INVALID_PARAM2,
-                 M.MAV_MISSION_INVALID_PARAM3, M.MAV_MISSION_INVALID_PARAM4)
-        for value, code in zip((item.param1, item.param2, item.param3, item.param4), codes,
-                               strict=True):
-            if math.isfinite(value) and abs(value) > 1.0:
-                return code
     elif cmd == M.MAV_CMD_DO_GRIPPER:
         if item.param2 not in (M.GRIPPER_ACTION_RELEASE, M.GRIPPER_ACTION_GRAB):
             return M.MAV_MISSION_INVALID_PARAM2

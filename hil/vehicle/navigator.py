@@ -330,19 +330,13 @@ class Navigator:
         self.events.current_changed(self.seq)
 
     def _do_item(self, item: mi.StoredItem, status: Status) -> None:
-        apply_do_command(item.command, (item.param1, item.param2, item.param3, item.param4),
-                         status,
+        apply_do_command(item.command, (item.param1, item.param2, item.param3), status,
                          self.params, self.arm_limits)
 
 
-def apply_do_command(command: int, p: tuple[float, ...], status: Status,
+def apply_do_command(command: int, p: tuple[float, float, float], status: Status,
                      params: ParamStore, arm_limits: tuple[float, float]) -> bool:
-    """DO_CHANGE_SPEED / DO_SET_SERVO / DO_SET_ACTUATOR / DO_GRIPPER (mission item or command).
-
-    DO_SET_ACTUATOR (PX4's way): p1..p4 = actuators 1..4 in [-1, 1] (NaN: unchanged); actuator n
-    is servo n, so actuator FLAT_ARM_SERVO sets the arm angle ``v * pi/2`` and actuator
-    FLAT_GRIP_SERVO closes the gripper for v > 0.
-    """
+    """DO_CHANGE_SPEED / DO_SET_SERVO / DO_GRIPPER from a mission item or a COMMAND_LONG."""
     if command == M.MAV_CMD_DO_CHANGE_SPEED:
         speed = p[1]
         if not math.isfinite(speed) or speed > 100.0:
@@ -359,20 +353,6 @@ def apply_do_command(command: int, p: tuple[float, ...], status: Status,
             status.arm_angle_setpoint_rad = pwm_to_arm_angle(pwm, *arm_limits)
         if instance == int(params.get("FLAT_GRIP_SERVO")):
             status.gripper = 1.0 if pwm >= 1500.0 else 0.0
-        return True
-    if command == M.MAV_CMD_DO_SET_ACTUATOR:
-        values = list(p[:4])
-        if any(math.isfinite(v) and abs(v) > 1.0 for v in values):
-            return False
-        for index, value in enumerate(values, start=1):
-            if not math.isfinite(value):
-                continue
-            if index <= 3:
-                status.servo_pulse_us[index - 1] = 1500.0 + 500.0 * value
-            if index == int(params.get("FLAT_ARM_SERVO")):
-                status.arm_angle_setpoint_rad = float(np.clip(value * math.pi / 2, *arm_limits))
-            if index == int(params.get("FLAT_GRIP_SERVO")):
-                status.gripper = 1.0 if value > 0 else 0.0
         return True
     if command == M.MAV_CMD_DO_GRIPPER:
         if p[1] == M.GRIPPER_ACTION_GRAB:

@@ -127,12 +127,10 @@ def test_nan_command_parameters(link):
             params=(1.0, 9999.0, 0.0, 0.0)), M.MAV_MISSION_INVALID_PARAM2),
         (wp(1, command=M.MAV_CMD_DO_GRIPPER, frame=M.MAV_FRAME_MISSION,
             params=(1.0, 7.0, 0.0, 0.0)), M.MAV_MISSION_INVALID_PARAM2),
-        (wp(1, command=M.MAV_CMD_DO_SET_ACTUATOR, frame=M.MAV_FRAME_MISSION,
-            params=(0.0, 0.0, -1.5, 0.0)), M.MAV_MISSION_INVALID_PARAM3),
         (wp(5), M.MAV_MISSION_INVALID_SEQUENCE),
     ],
     ids=["lat", "lon", "alt-nan", "frame", "command", "radius", "hold", "servo-pwm", "gripper",
-         "actuator", "seq"],
+         "seq"],
 )
 def test_out_of_range_mission_item_gets_its_mission_ack_error(link, item, error):
     vehicle, client = link

@@ -145,13 +145,6 @@ def test_command_acks(link):
     assert client.recv_match("HEARTBEAT", 2.0, lambda m: m.custom_mode == 3 << 16) is not None
     assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
     assert not vehicle.status.armed
-    # PX4's DO_SET_ACTUATOR: actuator 1 = arm angle / 90 deg, actuator 3 = gripper (+1 closed)
-    nan_ = math.nan
-    assert client.command(M.MAV_CMD_DO_SET_ACTUATOR, 0.5, nan_, 1.0, nan_, nan_, nan_, 0).result \
-        == M.MAV_RESULT_ACCEPTED
-    assert vehicle.status.arm_angle_setpoint_rad == pytest.approx(math.pi / 4)
-    assert vehicle.status.gripper == 1.0
-    assert client.command(M.MAV_CMD_DO_SET_ACTUATOR, 2.0).result == M.MAV_RESULT_DENIED
     # COMMAND_INT is handled like COMMAND_LONG
     client.send(client.mav.command_int_encode(1, 1, 0, M.MAV_CMD_REQUEST_MESSAGE, 0, 0,
                                               M.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0))
