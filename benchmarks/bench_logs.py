@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -51,6 +52,13 @@ _OPS = {
                + "replay(open_log({tiny!r}), save=__import__('pathlib').Path({tiny!r} + '.rrd'))",
                "replay(open_log({path!r}), save=__import__('pathlib').Path({out!r}))"),
 }
+
+
+def best_of(repeats: int, op: str, path: Path, out: Path, tiny: Path) -> dict[str, float]:
+    """Fastest of ``repeats`` fresh-interpreter runs (the machine is shared: take the minimum);
+    memory from the same run."""
+    runs = [measure(op, path, out, tiny) for _ in range(repeats)]
+    return min(runs, key=lambda r: r["seconds"])
 
 
 def measure(op: str, path: Path, out: Path, tiny: Path) -> dict[str, float]:
@@ -93,8 +101,9 @@ def run() -> str:
     csv_for = {"px4sih__mission_offboard.ulg", "pyulog__sample.ulg"}
     for path in [*logs, synthetic]:
         size = path.stat().st_size
-        parse = measure("pyulog", path, tmp / "unused", tiny)
-        ours = measure("flatuav", path, tmp / (path.stem + ".mcap"), tiny)
+        repeats = 1 if path == synthetic else 3
+        parse = best_of(repeats, "pyulog", path, tmp / "unused", tiny)
+        ours = best_of(repeats, "flatuav", path, tmp / (path.stem + ".mcap"), tiny)
         csv = None
         if path.name in csv_for or path == synthetic:
             csv_dir = tmp / (path.stem + "_csv")
@@ -111,7 +120,9 @@ def run() -> str:
     mcap_size = (tmp / "synthetic_1h.mcap").stat().st_size
     lines = [
         "ULog -> MCAP (`flatuav convert`) against pyulog 1.3.0 parsing alone (`ULog(path)`) and "
-        "pyulog's `ulog2csv`, each in a fresh interpreter, times of the operation only. Peak "
+        "pyulog's `ulog2csv`, each in a fresh interpreter, times of the operation only (best of 3 "
+        "runs for the sample logs, one run for the synthetic log and ulog2csv; the 2 cores are "
+        "shared with other jobs, so single runs vary by 2-10x). Peak "
         "memory: extra RSS over the interpreter after imports (and as a multiple of the log size); "
         "absolute peak RSS in the last column. Targets: convert <= 1.5x pyulog parse, extra "
         "memory <= 3x log size, one-hour replay <= 10 s.",
@@ -133,9 +144,7 @@ def run() -> str:
         f"| `flatuav replay LOG --save OUT.rrd` | {replay['seconds']:.2f} | "
         f"{max(replay['peak'] - replay['base'], 0) / 1e6:.0f} | {rrd_size / 1e6:.0f} | <= 10 s |",
     ]
-    for path in tmp.glob("**/*"):
-        if path.is_file():
-            path.unlink()
+    shutil.rmtree(tmp, ignore_errors=True)
     return "\n".join(lines)
 
 

@@ -105,6 +105,60 @@ class ParsedSchema:
     flat_names: list[str]
 
 
+#: ULog C type -> numpy dtype of its CDR encoding (``char`` int8, ``bool`` one byte).
+_ULOG_CDR_NUMPY = {u: ROS2_NUMPY[r] for u, r in ULOG_TO_ROS2.items()}
+
+
+def fixed_layout(format_name: str, formats: dict[str, list[Field]]) -> ParsedSchema:
+    """The CDR dtype of :func:`ros2msg_text`'s schema, computed from the ULog fields directly
+    (same walk as :func:`parse_schema` of that text, without parsing it)."""
+    names: list[str] = []
+    np_types: list[str] = []
+    offsets: list[int] = []
+    position = 0
+    variable = False
+
+    def walk(name: str, prefix: str, depth: int) -> None:
+        nonlocal position, variable
+        if depth > 16 or name not in formats:
+            variable = True
+            return
+        used: set[str] = set()
+        for ulog_type, array_size, ulog_name in formats[name]:
+            if ulog_name.startswith("_padding"):
+                continue
+            field_name = ros2_field_name(ulog_name)
+            while field_name in used:
+                field_name += "x"
+            used.add(field_name)
+            if ulog_type == "string":
+                variable = True
+                return
+            elements = ([f"{prefix}{field_name}[{i}]" for i in range(array_size)]
+                        if array_size > 0 else [prefix + field_name])
+            if ulog_type in _ULOG_CDR_NUMPY:
+                np_type = _ULOG_CDR_NUMPY[ulog_type]
+                size = np.dtype(np_type).itemsize
+                position = (position + size - 1) // size * size
+                for element in elements:
+                    names.append(element)
+                    np_types.append(np_type)
+                    offsets.append(4 + position)
+                    position += size
+            else:
+                for element in elements:
+                    walk(ulog_type, element + ".", depth + 1)
+                    if variable:
+                        return
+
+    walk(format_name, "", 0)
+    if variable:
+        return ParsedSchema(format_name, None, [])
+    dtype = np.dtype({"names": ["_cdr_header", *names], "formats": ["V4", *np_types],
+                      "offsets": [0, *offsets], "itemsize": 4 + position})
+    return ParsedSchema(format_name, dtype, names)
+
+
 _FIELD_RE = re.compile(r"^\s*([A-Za-z0-9_/]+(?:<=\d+)?)(\[(<=)?(\d*)\])?\s+([A-Za-z0-9_]+)")
 
 

@@ -40,7 +40,6 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
-    Metadata,
     MetadataIndex,
     Schema,
     Statistics,
@@ -48,7 +47,7 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
-from logs.cdr import CDR_HEADER, encode_fixed, parse_schema, ros2msg_text
+from logs.cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
 from logs.px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 
 LIBRARY = "flatuav.logs.mcap_writer"
@@ -213,7 +212,7 @@ class LogWriter:
         all_formats[name] = list(fields)
         full_schema = schema_name or _default_schema(name)
         text = ros2msg_text(name, all_formats)
-        parsed = parse_schema(full_schema, text)
+        parsed = fixed_layout(name, all_formats)
         mcap_topic = mcap_topic or topic_name(name, instance)
         if mcap_topic in self._topics:
             raise ValueError(f"topic {mcap_topic} registered twice")
@@ -338,9 +337,7 @@ class LogWriter:
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         """Write an MCAP metadata record ``name`` with string keys and values."""
-        builder = RecordBuilder()
-        Metadata(name=name, metadata={str(k): str(v) for k, v in values.items()}).write(builder)
-        data = builder.end()
+        data = _metadata_record(name, {str(k): str(v) for k, v in values.items()})
         self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(data),
                                                     name=name))
         self._metadata_count += 1
@@ -367,25 +364,44 @@ class LogWriter:
         times = np.concatenate([p.log_times for p in pending])
         channels = np.concatenate([np.full(len(p.starts), p.channel_id, dtype=np.uint16)
                                    for p in pending])
-        # one channel per chunk, messages in the order they were written (a ULog's file order,
-        # which is information too), so a reader of one topic decompresses only its chunks;
-        # chunks of a flush window cover the same time span
+        # one channel per chunk (channels with < chunk_size/4 bytes in this flush share one),
+        # messages in the order they were written (a ULog's file order, which is information
+        # too), so a reader of one topic decompresses only its chunks; chunks of a flush window
+        # cover the same time span
         order = np.argsort(channels, kind="stable")
         sizes = (ends - starts)[order]
         sorted_channels = channels[order]
         group_bounds = np.flatnonzero(np.diff(sorted_channels)) + 1
         cumulative = np.cumsum(sizes)
+        small: list[np.ndarray] = []  # positions in ``order`` of small groups sharing a chunk
+        small_bytes = 0
+
+        def write(positions: np.ndarray) -> None:
+            picked = order[positions]
+            self._write_chunk(flat, starts[picked], sizes[positions], times[picked],
+                              channels[picked])
+
         for group_start, group_end in zip(np.r_[0, group_bounds], np.r_[group_bounds, len(order)],
                                           strict=True):
+            group_bytes = int(cumulative[group_end - 1] - (cumulative[group_start - 1]
+                                                           if group_start else 0))
+            if group_bytes < self._chunk_size // 4:
+                # a channel with little data in this window shares a chunk with other such ones
+                small.append(np.arange(group_start, group_end))
+                small_bytes += group_bytes
+                if small_bytes >= self._chunk_size:
+                    write(np.concatenate(small))
+                    small, small_bytes = [], 0
+                continue
             chunk_end = int(group_start)
             while chunk_end < group_end:
                 chunk_start = chunk_end
                 limit = (cumulative[chunk_start - 1] if chunk_start else 0) + self._chunk_size
                 chunk_end = int(np.searchsorted(cumulative, limit, side="right"))
                 chunk_end = min(max(chunk_end, chunk_start + 1), int(group_end))
-                picked = order[chunk_start:chunk_end]
-                self._write_chunk(flat, starts[picked], sizes[chunk_start:chunk_end],
-                                  times[picked], channels[picked])
+                write(np.arange(chunk_start, chunk_end))
+        if small:
+            write(np.concatenate(small))
         self._stream.flush()
 
     def _write_chunk(self, flat: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
@@ -491,6 +507,19 @@ class LogWriter:
         self._stream.flush()
         if self._owns_stream:
             self._stream.close()
+
+
+def _prefixed(text: str) -> bytes:
+    raw = text.encode()
+    return len(raw).to_bytes(4, "little") + raw
+
+
+def _metadata_record(name: str, values: dict[str, str]) -> bytes:
+    """An MCAP Metadata record (opcode 0x0C: name, then a map of string pairs), in one join;
+    same bytes as ``mcap.records.Metadata.write`` without a struct call per string."""
+    pairs = b"".join(_prefixed(k) + _prefixed(v) for k, v in values.items())
+    body = _prefixed(name) + len(pairs).to_bytes(4, "little") + pairs
+    return bytes([int(Opcode.METADATA)]) + len(body).to_bytes(8, "little") + body
 
 
 def _default_schema(name: str) -> str:

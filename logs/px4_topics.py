@@ -21,6 +21,7 @@ body x (forward), ``alpha_rate_rad_s`` its rate, ``alpha_setpoint_rad`` the comm
 
 from __future__ import annotations
 
+import functools
 import re
 
 Field = tuple[str, int, str]
@@ -478,6 +479,7 @@ def snake_case(camel_name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", camel_name).lower()
 
 
+@functools.lru_cache(maxsize=8192)
 def ros2_field_name(name: str) -> str:
     """A valid ROS 2 field name for a ULog field name (``voltage5V_v`` -> ``voltage5v_v``).
 

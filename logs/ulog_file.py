@@ -16,6 +16,7 @@ undecodable strings or messages.
 
 from __future__ import annotations
 
+import copy
 import io
 import struct
 from dataclasses import dataclass, field
@@ -253,7 +254,7 @@ class UlogFile:
                 elif msg_type == ULog.MSG_TYPE_PARAMETER_DEFAULT:
                     ulog._add_parameter_default(ULog._MessageParameterDefault(data, header))
                 elif msg_type == ULog.MSG_TYPE_ADD_LOGGED_MSG:
-                    added = ULog._MessageAddLogged(data, header, ulog._message_formats)
+                    added = self._add_logged(data, header)
                     self._adds.append((base + index, offset, added))
                 elif msg_type == ULog.MSG_TYPE_LOGGING:
                     ulog._logged_messages.append(ULog.MessageLogging(data, header))
@@ -279,6 +280,22 @@ class UlogFile:
                                              "skipped", f"{type(exc).__name__}: {exc}"))
         self._message_base = base + len(offsets)
         return len(offsets)
+
+    def _add_logged(self, data: bytes, header: _Header):
+        """pyulog's ``_MessageAddLogged``; its flattening depends only on the topic name (formats
+        do not change in the data section), so instances after the first copy the first's."""
+        cache = self.__dict__.setdefault("_add_cache", {})
+        name = ULog.parse_string(data[3:])
+        template = cache.get(name)
+        if template is None:
+            template = ULog._MessageAddLogged(data, header, self.ulog._message_formats)
+            cache[name] = template
+            return template
+        added = copy.copy(template)
+        added.multi_id, = struct.unpack("<B", data[0:1])
+        added.msg_id, = struct.unpack("<H", data[1:3])
+        added.buffer = bytearray()
+        return added
 
     def _build_datasets(self, offsets: np.ndarray, types: np.ndarray, sizes: np.ndarray) -> None:
         ulog = self.ulog
