@@ -294,12 +294,19 @@ def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> N
 
 
 def test_vehicle_refusing_an_item_gives_a_clear_error_and_nothing_starts(vehicle_and_url) -> None:
-    # The built-in vehicle, like PX4 for DO_SET_SERVO, answers an unsupported mission command
-    # (here DO_SET_ACTUATOR) with MAV_MISSION_UNSUPPORTED.
+    # A command no PX4 (nor the built-in vehicle) knows: MAV_CMD_USER_1 (31000) is answered with
+    # MISSION_ACK MAV_MISSION_UNSUPPORTED; the upload API reports it and stores nothing.
+    from firmware_bridge.upload_link import VehicleLink, upload_mission
+
     vehicle, url = vehicle_and_url
-    with pytest.raises(UploadFailed, match="vehicle refused the mission upload"):
-        fly_plan(grasp_plan(), url, mode="mission", fly=True, timeout_s=20,
-                 options=MissionOptions(gripper_action="actuator"))  # fmt: skip
+    items = build_mission(grasp_plan()).items
+    items[3].command = 31000
+    link = VehicleLink(url, 10.0, None)
+    try:
+        with pytest.raises(UploadFailed, match=r"vehicle refused the mission upload \(UNSUPPORTED\); nothing started"):
+            upload_mission(link, items, None, 20.0)
+    finally:
+        link.close()
     assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
