@@ -151,7 +151,9 @@ BAD = {
         "accel_m_s2 = 5.0", "accel_m_s2 = 5.0\narm_rate_rad_s = 10.0"
     ),
     "rest stops the tangent": GOOD.replace("rest_derivatives = 0", "rest_derivatives = 1"),
-    "tilt cannot hold": GOOD.replace("accel_m_s2 = 5.0", "accel_m_s2 = 8.0"),
+    "tilt cannot hold": GOOD.replace("accel_m_s2 = 5.0", "accel_m_s2 = 8.0").replace(
+        "jerk_m_s3 = 30.0", "# no jerk bound"
+    ),
 }
 EXPECT = {
     "malformed": "malformed TOML",
@@ -203,3 +205,16 @@ def test_paper_mode_keeps_the_papers_control_points(tmp_path: Path, capsys) -> N
         plan.task["timing"]["paper_curve"]["duration_s"]
     )
     assert "mode 'paper'" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("example", ["paper_grasp.toml", "obstacle_grasp.toml"])
+def test_shipped_examples_hold_the_flatness_map_at_1khz(example: str) -> None:
+    """The examples are what `make demo` flies: thrust, rotor forces and tilt must hold on the
+    1 kHz grid too, not only at the 50 Hz plan samples (hence their jerk bound / quartic path)."""
+    from planning.planner import plan_file
+
+    result = plan_file(Path(__file__).resolve().parents[2] / "examples" / example)
+    dyn = result.plan.task["dynamics_1khz"]
+    assert {"rotor_force_max", "rotor_force_min", "thrust_max", "tilt"} <= set(dyn)
+    broken = {name: entry["max"] for name, entry in dyn.items() if not entry["holds"]}
+    assert not broken
