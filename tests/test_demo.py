@@ -1,0 +1,66 @@
+"""`flatuav demo`, end to end: plan -> servo -> MAVSDK mission and offboard flights on the built-in
+vehicle -> MCAP -> reports, figures, Rerun recording, summary. Run twice into the same folder (the
+second run must work without cleaning up)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+OUTPUTS = (
+    "plan.json", "servo.csv", "flight_mission.mcap", "flight_offboard.mcap", "report.html",
+    "report_mission.html", "flight.rrd", "summary.json",
+)  # fmt: skip
+FIGURES = ("fig16_attitude", "fig17_displacement", "fig18_speed", "fig19_trajectory")
+
+
+@pytest.fixture(scope="module")
+def demo_runs(tmp_path_factory) -> tuple[Path, list[subprocess.CompletedProcess]]:
+    out = tmp_path_factory.mktemp("demo") / "demo-out"
+    runs = []
+    for _ in range(2):
+        runs.append(
+            subprocess.run(
+                [sys.executable, "-m", "flatuav", "demo", "--out", str(out)],
+                capture_output=True, text=True, timeout=400,
+            )  # fmt: skip
+        )
+    return out, runs
+
+
+def test_demo_succeeds_twice_in_the_same_folder(demo_runs) -> None:
+    _, runs = demo_runs
+    for run in runs:
+        assert run.returncode == 0, run.stderr[-3000:]
+        assert "Traceback" not in run.stderr
+
+
+def test_demo_writes_every_output(demo_runs) -> None:
+    out, _ = demo_runs
+    for name in OUTPUTS:
+        assert (out / name).stat().st_size > 0, name
+    for fig in FIGURES:
+        assert (out / f"flight_offboard_{fig}.png").stat().st_size > 10_000, fig
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 4
+    assert "http://" not in html.replace("http://www.w3.org", "")
+
+
+def test_summary_has_the_three_numbers_and_they_are_measured(demo_runs) -> None:
+    out, runs = demo_runs
+    summary = json.loads((out / "summary.json").read_text())
+    head = summary["headline"]
+    assert 0 < head["tracking_rms_m"] < 1.0  # the vehicle flew the plan, not somewhere else
+    assert head["max_attitude_deviation_deg"] >= 0
+    assert head["smallest_margin"]["margin"] >= 0
+    flights = summary["flights"]
+    assert flights["mission"]["readback_matches"] and flights["mission"]["landed"]
+    assert flights["offboard"]["landed"] and flights["offboard"]["jitter"]
+    assert summary["servo"]["arm_driver"]
+    stdout = runs[-1].stdout
+    assert "the three numbers that matter" in stdout
+    assert f"{head['tracking_rms_m']:.3f} m" in stdout
