@@ -163,8 +163,10 @@ class HilBridge:
         extra = f"; PX4 exited with code {code}:\n{self.px4.tail()}" if code is not None else ""
         return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated{extra}")
 
-    def _receive(self, timeout_s: float) -> bool:
-        """Read what is there (waiting up to ``timeout_s``); True if actuator controls came."""
+    def _receive(self, timeout_s: float, min_time_us: int = 0) -> bool:
+        """Read what is there (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS
+        stamped ``>= min_time_us`` came (PX4 stamps them with the clock the last HIL_SENSOR
+        set, so this pairs each step with its own answer)."""
         assert self.conn is not None
         got = False
         deadline = time.monotonic() + timeout_s
@@ -182,7 +184,8 @@ class HilBridge:
             if self.recorder is not None:
                 self.recorder.add_raw("rx", data, self.t_s)
             for msg in self.mav.parse_buffer(data) or []:
-                got |= self._handle(msg)
+                if self._handle(msg) and msg.time_usec >= min_time_us:
+                    got = True
             if got:
                 return True
 
@@ -278,7 +281,7 @@ class HilBridge:
                 not self._stop.is_set():
             self._send_sensors()
             if lockstep:
-                if not self._receive(cfg.step_timeout_s):
+                if not self._receive(cfg.step_timeout_s, int(round(self.t_s * 1e6))):
                     raise self._died(f"sent no HIL_ACTUATOR_CONTROLS for {cfg.step_timeout_s:g} "
                                      f"s (stalled)")
             else:

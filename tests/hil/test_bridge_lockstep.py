@@ -54,7 +54,8 @@ def test_hover_through_px4_protocol_in_lockstep(tmp_path):
     assert report.min_dt_us == report.max_dt_us == 4000 and report.time_errors == 0
     assert report.first_time_us == 4000 and report.last_time_us == 6_000_000
     assert stats.actuator_msgs == report.actuator_sent == 1500 - 24
-    assert stats.lockstep_started_s == pytest.approx(0.1)
+    assert 0.1 <= stats.lockstep_started_s <= 0.12  # PX4 answers from ~0.1 s; until then the
+    # simulator does not wait, so the first answer may land a step or two later
     # message groups and rates
     assert report.incomplete_groups == 0
     assert set(report.groups_seen) == {"accel", "gyro", "mag", "baro"}
