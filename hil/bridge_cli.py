@@ -21,11 +21,12 @@ from hil.bridge.server import BridgeConfig, BridgeError, HilBridge
 from hil.vehicle_cli import parse_home
 
 
-def _vector(text: str, option: str) -> tuple[float, float, float]:
+def _vector(text: str, option: str, frame: str = "body FRD") -> tuple[float, float, float]:
     try:
         x, y, z = (float(v) for v in text.split(","))
     except ValueError:
-        raise InputError(f"{option} must be X,Y,Z (body FRD), got {text!r}") from None
+        raise InputError(f"{option} must be three numbers X,Y,Z ({frame}), got {text!r}") \
+            from None
     return x, y, z
 
 
@@ -53,6 +54,8 @@ def hil(
     gyro_noise: float = typer.Option(0.002, help="gyro noise std, rad/s"),
     accel_bias: str = typer.Option("0,0,0", help="accelerometer bias X,Y,Z, m/s^2 FRD"),
     gyro_bias: str = typer.Option("0,0,0", help="gyro bias X,Y,Z, rad/s FRD"),
+    mag: str | None = typer.Option(None, help="Earth magnetic field N,E,D in gauss (default: "
+                                   "PX4's default home, Zurich; give your home's WMM field)"),
     seed: int = typer.Option(0, help="noise seed"),
     record: Path | None = typer.Option(None, "--record", "-o",
                                        help="MCAP log (default flatuav-hil-<time>.mcap)"),
@@ -69,6 +72,8 @@ def hil(
         accel_noise_m_s2=accel_noise, gyro_noise_rad_s=gyro_noise,
         accel_bias_m_s2=_vector(accel_bias, "--accel-bias"),
         gyro_bias_rad_s=_vector(gyro_bias, "--gyro-bias"), seed=seed)
+    if mag is not None:
+        sensors.mag_ned_gauss = _vector(mag, "--mag", "NED gauss")
     cfg = BridgeConfig(host=host, port=port, instance=instance, px4_dir=px4,
                        connect_timeout_s=_positive(connect_timeout, "--connect-timeout"),
                        duration_s=duration, speed=speed, home=parse_home(home), vehicle=vehicle,

@@ -70,14 +70,22 @@ class BuiltinVehicle:
         self.recorder = Recorder(cfg.record, metadata=self._metadata()) if cfg.record else None
         traffic = self._on_traffic if self.recorder is not None else None
         self.links: list[MavlinkLink] = []
-        self.links.append(MavlinkLink("api", cfg.api_local_port, cfg.api_remote,
-                                      bind_host=cfg.bind_host, loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model,
-                                      seed=cfg.seed, on_traffic=traffic))
-        if cfg.gcs_local_port is not None:
-            self.links.append(MavlinkLink("gcs", cfg.gcs_local_port, cfg.gcs_remote,
-                                          bind_host=cfg.bind_host,
-                                          loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model, seed=cfg.seed + 1,
-                                          on_traffic=traffic))
+        try:
+            self.links.append(MavlinkLink(
+                "api", cfg.api_local_port, cfg.api_remote, bind_host=cfg.bind_host,
+                loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model, seed=cfg.seed,
+                on_traffic=traffic))
+            if cfg.gcs_local_port is not None:
+                self.links.append(MavlinkLink(
+                    "gcs", cfg.gcs_local_port, cfg.gcs_remote, bind_host=cfg.bind_host,
+                    loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model,
+                    seed=cfg.seed + 1, on_traffic=traffic))
+        except OSError:  # a port is taken: release what was opened, keep the log valid
+            for link in self.links:
+                link.close()
+            if self.recorder is not None:
+                self.recorder.close()
+            raise
         self.schedules = {
             link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
                                          else tm.NORMAL_RATES_HZ)
