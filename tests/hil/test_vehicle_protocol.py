@@ -270,3 +270,24 @@ def test_mission_items_speed_servo_gripper_takeoff_land(link):
     assert settled[len(settled) // 2] == pytest.approx(math.radians(54.0), abs=0.05)
     final = vehicle.state.position_ned_m
     assert math.hypot(final[0] - 10.0, final[1] - 4.0) < 0.6 and final[2] == 0.0
+
+
+def test_answers_whoever_writes_to_its_port():
+    from hil.vehicle import VehicleConfig
+    from hil.vehicle.testing import free_udp_port
+
+    defaults = VehicleConfig()  # PX4 SITL's ports (px4-rc.mavlink)
+    assert (defaults.api_local_port, defaults.api_remote[1]) == (14580, 14540)
+    assert (defaults.gcs_local_port, defaults.gcs_remote[1]) == (18570, 14550)
+    vehicle = start_vehicle(free_udp_port(), speed=10.0)  # configured remote: nobody listens
+    client = RawClient(vehicle.ports["api"])  # writes from another port
+    try:
+        assert client.recv_match("HEARTBEAT", 0.5) is None  # not ours until we write
+        client.send(client.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        assert client.recv_match("HEARTBEAT", 3.0) is not None
+        assert vehicle.links[0].remote == ("127.0.0.1", client.port)
+        ack = client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+    finally:
+        vehicle.stop()
+        client.close()
