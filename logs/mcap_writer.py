@@ -49,6 +49,7 @@ from mcap.writer import MCAP0_MAGIC
 
 from logs.cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
 from logs.px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
+from logs.ulog_scan import gather_segments
 
 LIBRARY = "flatuav.logs.mcap_writer"
 PROFILE = "ros2"
@@ -351,58 +352,59 @@ class LogWriter:
 
     # -- chunks ------------------------------------------------------------------------------
     def flush(self) -> None:
-        """Write every queued message as chunks (one channel each, write order) and flush."""
+        """Write every queued message as chunks and flush the stream.
+
+        One channel per chunk (channels with less than ``chunk_size / 4`` bytes queued share
+        one), messages in the order they were written (a ULog's file order, which is
+        information too), so a reader of one topic decompresses only its chunks; chunks of a
+        flush window cover the same time span. Chunk data are slices of the queued records: no
+        copy beyond joining a channel's batches.
+        """
         if not self._pending:
             self._stream.flush()
             return
         pending, self._pending, self._pending_bytes = self._pending, [], 0
-        bases = np.cumsum([0] + [len(p.records) for p in pending[:-1]])
-        flat = np.concatenate([p.records for p in pending]) if len(pending) > 1 else pending[0].records
-        starts = np.concatenate([p.starts + base for p, base in zip(pending, bases, strict=True)])
-        ends = np.concatenate([np.append(p.starts[1:], len(p.records)) + base
-                               for p, base in zip(pending, bases, strict=True)])
-        times = np.concatenate([p.log_times for p in pending])
-        channels = np.concatenate([np.full(len(p.starts), p.channel_id, dtype=np.uint16)
-                                   for p in pending])
-        # one channel per chunk (channels with < chunk_size/4 bytes in this flush share one),
-        # messages in the order they were written (a ULog's file order, which is information
-        # too), so a reader of one topic decompresses only its chunks; chunks of a flush window
-        # cover the same time span
-        order = np.argsort(channels, kind="stable")
-        sizes = (ends - starts)[order]
-        sorted_channels = channels[order]
-        group_bounds = np.flatnonzero(np.diff(sorted_channels)) + 1
-        cumulative = np.cumsum(sizes)
-        small: list[np.ndarray] = []  # positions in ``order`` of small groups sharing a chunk
+        by_channel: dict[int, list[_Pending]] = {}
+        for part in pending:
+            by_channel.setdefault(part.channel_id, []).append(part)
+        del pending
+        small: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = []
         small_bytes = 0
-
-        def write(positions: np.ndarray) -> None:
-            picked = order[positions]
-            self._write_chunk(flat, starts[picked], sizes[positions], times[picked],
-                              channels[picked])
-
-        for group_start, group_end in zip(np.r_[0, group_bounds], np.r_[group_bounds, len(order)],
-                                          strict=True):
-            group_bytes = int(cumulative[group_end - 1] - (cumulative[group_start - 1]
-                                                           if group_start else 0))
-            if group_bytes < self._chunk_size // 4:
-                # a channel with little data in this window shares a chunk with other such ones
-                small.append(np.arange(group_start, group_end))
-                small_bytes += group_bytes
+        for channel_id in list(by_channel):
+            records, starts, times = _join(by_channel.pop(channel_id))
+            sizes = np.diff(np.append(starts, len(records)))
+            if len(records) < self._chunk_size // 4:
+                small.append((records, starts, times, channel_id))
+                small_bytes += len(records)
                 if small_bytes >= self._chunk_size:
-                    write(np.concatenate(small))
+                    self._write_shared(small)
                     small, small_bytes = [], 0
                 continue
-            chunk_end = int(group_start)
-            while chunk_end < group_end:
+            cumulative = np.cumsum(sizes)
+            chunk_end = 0
+            while chunk_end < len(sizes):
                 chunk_start = chunk_end
                 limit = (cumulative[chunk_start - 1] if chunk_start else 0) + self._chunk_size
                 chunk_end = int(np.searchsorted(cumulative, limit, side="right"))
-                chunk_end = min(max(chunk_end, chunk_start + 1), int(group_end))
-                write(np.arange(chunk_start, chunk_end))
+                chunk_end = min(max(chunk_end, chunk_start + 1), len(sizes))
+                count = chunk_end - chunk_start
+                self._write_chunk(records, starts[chunk_start:chunk_end],
+                                  sizes[chunk_start:chunk_end], times[chunk_start:chunk_end],
+                                  np.full(count, channel_id, dtype=np.uint16))
         if small:
-            write(np.concatenate(small))
+            self._write_shared(small)
         self._stream.flush()
+
+    def _write_shared(self, small: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]) -> None:
+        """One chunk holding several small channels, each channel's records kept together."""
+        bases = np.cumsum([0] + [len(r) for r, _s, _t, _c in small[:-1]])
+        records = np.concatenate([r for r, _s, _t, _c in small])
+        starts = np.concatenate([s + base for (_r, s, _t, _c), base in zip(small, bases,
+                                                                           strict=True)])
+        times = np.concatenate([t for _r, _s, t, _c in small])
+        channels = np.concatenate([np.full(len(s), c, dtype=np.uint16) for _r, s, _t, c in small])
+        sizes = np.diff(np.append(starts, len(records)))
+        self._write_chunk(records, starts, sizes, times, channels)
 
     def _write_chunk(self, flat: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
                      times: np.ndarray, channels: np.ndarray) -> None:
@@ -412,8 +414,8 @@ class LogWriter:
         if len(starts) > 1 and np.all(starts[1:] == starts[:-1] + sizes[:-1]):
             data = flat[starts[0]:starts[0] + total].tobytes()
         else:
-            gather = np.repeat(starts - out_offsets, sizes) + np.arange(total, dtype=np.int64)
-            data = flat[gather].tobytes()
+            data = gather_segments(flat, starts.astype(np.int64), sizes.astype(np.int64),
+                                   total).tobytes()
         compressed = self._compressor.compress(data) if self._compressor else data
         start_time, end_time = int(times.min()), int(times.max())
         chunk = Chunk(compression=self._compression, data=compressed,
@@ -507,6 +509,16 @@ class LogWriter:
         self._stream.flush()
         if self._owns_stream:
             self._stream.close()
+
+
+def _join(parts: list[_Pending]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Records, record starts and log times of one channel's queued batches, in order."""
+    if len(parts) == 1:
+        return parts[0].records, parts[0].starts, parts[0].log_times
+    bases = np.cumsum([0] + [len(p.records) for p in parts[:-1]])
+    return (np.concatenate([p.records for p in parts]),
+            np.concatenate([p.starts + base for p, base in zip(parts, bases, strict=True)]),
+            np.concatenate([p.log_times for p in parts]))
 
 
 def _prefixed(text: str) -> bytes:

@@ -236,3 +236,15 @@ def gather_u64(buf, starts):  # pragma: no cover - compiled
             value |= np.uint64(buf[starts[i] + j]) << np.uint64(8 * j)
         out[i] = value
     return out
+
+
+@numba.njit(cache=True)
+def gather_segments(buf, starts, sizes, total):  # pragma: no cover - compiled
+    """Concatenate ``buf[starts[i]:starts[i] + sizes[i]]`` for all i (no per-byte index array)."""
+    out = np.empty(total, dtype=np.uint8)
+    position = 0
+    for i in range(starts.shape[0]):
+        size = sizes[i]
+        out[position:position + size] = buf[starts[i]:starts[i] + size]
+        position += size
+    return out
