@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from firmware_sim import PINS, SimMcu, build, widths_us  # noqa: E402
-
+from firmware_bridge.mcu_sim import PINS, SimMcu, build, widths_us  # noqa: E402
 from firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E402
 from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
 from flatuav.cli import main  # noqa: E402

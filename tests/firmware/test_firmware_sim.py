@@ -9,16 +9,12 @@ change nothing; seeded random corrupt bytes never wedge or reset the MCU.
 from __future__ import annotations
 
 import random
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from firmware_sim import CYCLES_PER_US, PINS, SimMcu, build, periods_us, widths_us  # noqa: E402
-
+from firmware_bridge.mcu_sim import CYCLES_PER_US, PINS, SimMcu, build, periods_us, widths_us  # noqa: E402
 from firmware_bridge.protocol import cobs_decode, cobs_encode, encode_frame, error_name  # noqa: E402
 from firmware_bridge.serial_link import LinkError, NakError, ServoLink  # noqa: E402
 from flatuav.errors import InputError  # noqa: E402

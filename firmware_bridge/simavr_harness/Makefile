@@ -1,5 +1,6 @@
-# simavr harness for the firmware-in-the-loop tests (tests/firmware/test_firmware_sim.py).
-# BUILD=<dir> puts the binary elsewhere (the tests use a temporary directory).
+# simavr harness: runs the firmware ELF in simavr behind a pty (firmware_bridge/mcu_sim.py builds it
+# into ~/.cache/flatuav/mcu-sim/; used by `flatuav servo --simulate`, `flatuav demo` and the tests).
+# BUILD=<dir> puts the binary elsewhere (mcu_sim always passes its cache directory).
 BUILD  ?= build
 CFLAGS  = -O2 -Wall -Wextra -Werror $(shell pkg-config --cflags simavr simavrparts)
 LDLIBS  = $(shell pkg-config --libs simavr simavrparts) -lelf -lpthread -lutil
