@@ -22,6 +22,7 @@ that frame's OC1A rising edge and frame 0's (16 MHz cycles); the plan's clock, n
 
 from __future__ import annotations
 
+import subprocess
 import tempfile
 import threading
 import time
@@ -191,7 +192,8 @@ def play_schedule_on_simulated_mcu(
         takes about ``slowdown x duration`` plus ~1 s. Results do not depend on it.
     timeout_s:
         Hard limit on the whole playback (default 2 x the expected wall time + 30 s): the simulator
-        is killed and the frames measured so far are returned with ``error`` set.
+        is stopped (SIGTERM, SIGKILL 3 s later) and the frames measured so far are returned with
+        ``error`` set.
 
     Returns
     -------
@@ -220,9 +222,15 @@ def play_schedule_on_simulated_mcu(
         limit = timeout_s if timeout_s is not None else 2 * mcu.wall(n / SERVO_RATE_HZ) + 30.0
 
         def hard_kill() -> None:
+            # SIGTERM first: the harness then flushes its trace (the frames so far are kept);
+            # SIGKILL if it does not exit (simavr 1.6's uart_pty thread can hang)
             timed_out.set()
             if mcu.proc.poll() is None:
-                mcu.proc.kill()
+                mcu.proc.terminate()
+                try:
+                    mcu.proc.wait(timeout=3)
+                except subprocess.TimeoutExpired:
+                    mcu.proc.kill()
 
         killer = threading.Timer(limit, hard_kill)
         killer.daemon = True

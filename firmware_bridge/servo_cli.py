@@ -6,24 +6,33 @@
     flatuav servo SCHEDULE.csv --port /dev/ttyUSB0          # a schedule from `flatuav export --servo`
     flatuav servo --set 1500,1500,1000 --port /dev/ttyUSB0 [--hold 5]
     flatuav servo --status --port /dev/ttyUSB0
+    flatuav servo PLAN.json --simulate                      # no hardware: the firmware in simavr
 
 Exit codes: 0 the schedule played exactly (or the bench command succeeded), 1 it played but some
 frames were late, lost or NAKed (reported), 2 bad input or the link failed (one line on stderr).
 When the host stops talking, the MCU's link watchdog moves the servos to the calibration's safe pose
 250 ms after the last valid frame.
+
+``--simulate`` plays the schedule on the real firmware ELF running in simavr (behind a
+pseudo-terminal, through the same serial link code) and prints how accurately each channel's
+pulses came out of the pins (exit 0 when every frame is within 2 µs and played on time, else 1;
+2 when the AVR tools are missing).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from firmware_bridge.mcu_playback import McuPlayback
 from firmware_bridge.serial_link import ServoLink, StreamReport, check_pulses
 from firmware_bridge.servo import (
+    CHANNEL_NAMES,
     ServoSchedule,
     load_calibration,
     read_schedule_csv,
@@ -67,16 +76,22 @@ def _report_table(rep: StreamReport, source: str) -> Table:
 
 def servo(
     schedule: Path | None = typer.Argument(None, help="PLAN.json (or a schedule CSV from `flatuav export --servo`) to stream."),
-    port: str = typer.Option(..., "--port", help="Serial port of the arm MCU, e.g. /dev/ttyUSB0."),
+    port: str | None = typer.Option(None, "--port", help="Serial port of the arm MCU, e.g. /dev/ttyUSB0."),
     baud: int = typer.Option(115200, "--baud", help="Baud rate (the firmware is built for 115200)."),
     boot_wait: float = typer.Option(2.5, "--boot-wait", help="Seconds to keep saying hello while the MCU boots (an Arduino resets when the port opens)."),
     calibration: Path | None = typer.Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
     set_pulses: str | None = typer.Option(None, "--set", help="Bench test: hold tilt,yaw,gripper pulses in us, e.g. 1500,1500,1000."),
     hold: float = typer.Option(0.0, "--hold", help="Keep the link alive this many seconds after --set or the schedule (else the MCU's watchdog moves to the safe pose 250 ms after we stop)."),
     status: bool = typer.Option(False, "--status", help="Print the MCU's status and counters."),
+    simulate: bool = typer.Option(False, "--simulate", help="No hardware: play the schedule on the firmware running in simavr and print the measured pulse accuracy."),
 ) -> None:
     """Stream a plan's servo schedule to the arm MCU on time, or set pulses for bench tests."""
     out = Console(highlight=False)
+    if simulate:
+        _simulate(out, schedule, port, set_pulses, status, hold, calibration)
+        return
+    if port is None:
+        raise InputError("servo: --port is required (the arm MCU's serial port), or --simulate to use the firmware in simavr")
     if (schedule is None) == (set_pulses is None) and not status:
         raise InputError("servo: give either a PLAN.json / schedule CSV to stream or --set T,Y,G")
     if schedule is not None and set_pulses is not None:
@@ -130,6 +145,63 @@ def servo(
               f"{', '.join(str(p) for p in cal.safe_pose_us)} us 250 ms after the last frame")  # fmt: skip
     if exit_code:
         raise typer.Exit(exit_code)
+
+
+def _accuracy_table(pb: McuPlayback, source: str) -> Table:
+    table = Table(title=f"pins of the simulated MCU, {source}")
+    table.add_column("channel")
+    table.add_column("scheduled range", justify="right")
+    table.add_column("max |measured - scheduled|", justify="right")
+    table.add_column("frames measured", justify="right")
+    for c, name in enumerate(CHANNEL_NAMES):
+        col = pb.scheduled_us[:, c]
+        rng = f"{col.min():.0f}-{col.max():.0f} us" if len(col) else "-"
+        table.add_row(name, rng, f"{pb.max_error_us[name]:.3f} us", f"{int(np.isfinite(pb.pulses_us[:, c]).sum())}/{len(col)}")
+    table.caption = (f"period: max |T - 20 ms| {pb.max_period_error_us:.3f} us; {pb.sim_time_s:.2f} s simulated "
+                     f"in {pb.wall_time_s:.1f} s wall clock")  # fmt: skip
+    return table
+
+
+def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses: str | None,
+              status: bool, hold: float, calibration: Path | None) -> None:  # fmt: skip
+    """``--simulate``: play the schedule on the firmware in simavr and print the accuracy."""
+    from firmware_bridge import mcu_sim
+
+    if port is not None:
+        raise InputError("servo: --simulate runs its own simulated MCU; leave out --port")
+    if set_pulses is not None or status or hold:
+        raise InputError("servo: --simulate plays a schedule; --set, --status and --hold need --port")
+    if schedule is None:
+        raise InputError("servo: --simulate needs a PLAN.json or schedule CSV to play")
+    cal = load_calibration(calibration)
+    sched = _load_schedule(schedule, calibration)
+    ok, why = mcu_sim.tools_available()
+    if not ok:
+        raise InputError(f"servo --simulate: cannot run the firmware in simavr: {why}")
+    with Progress(TextColumn("building firmware, then playing in simavr"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} frames"), TimeRemainingColumn(),
+                  console=out, transient=True) as progress:  # fmt: skip
+        task = progress.add_task("play", total=len(sched))
+        try:
+            pb = mcu_sim.play_schedule_on_simulated_mcu(
+                sched, cal, progress=lambda done, total: progress.update(task, completed=done)
+            )
+        except RuntimeError as exc:  # build or start of the simulator failed (make's output follows)
+            lines = str(exc).splitlines()
+            raise InputError(f"servo --simulate: {lines[0]} {' | '.join(lines[1:])[-300:]}") from None
+    out.print(f"simulated MCU: {pb.driver}")
+    if pb.report is not None:
+        table = _report_table(pb.report, str(schedule))
+        if sched.limited:
+            table.add_row("samples limited by the calibration", ", ".join(f"{k} {v}" for k, v in sched.limited.items()))
+        out.print(table)
+    out.print(_accuracy_table(pb, str(schedule)))
+    if pb.error:
+        out.print(f"[red]the stream stopped early: {pb.error}[/]")
+    clean = pb.report is not None and pb.report.clean
+    if not (clean and pb.matches_schedule(2.0)):
+        out.print("[yellow]some frames did not come out of the pins as scheduled (see above)[/]")
+        raise typer.Exit(1)
 
 
 def register(app: typer.Typer) -> None:
