@@ -11,7 +11,6 @@ altitude); it is released when a takeoff climbs. Frames: local NED, home at the 
 
 from __future__ import annotations
 
-import math
 import select
 import threading
 import time
@@ -25,10 +24,11 @@ from hil.vehicle.commander import Commander
 from hil.vehicle.config import VehicleConfig
 from hil.vehicle.link import MavlinkLink
 from hil.vehicle.mission_protocol import MissionServer
-from hil.vehicle.navigator import GROUND_Z_M, NavEvents, Navigator, OffboardSetpoint
+from hil.vehicle.navigator import GROUND_Z_M, NavEvents, Navigator
+from hil.vehicle.offboard import decode_global_int, decode_local_ned
 from hil.vehicle.params import ParamStore
 from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.recorder import NAV_STATE, Recorder
+from hil.vehicle.recorder import Recorder, record_tick
 from hil.vehicle.status import ON_GROUND, Status, Target
 
 M = mavlink2
@@ -232,7 +232,7 @@ class BuiltinVehicle:
         self._battery(dt)
         self._send_telemetry()
         if self.recorder is not None:
-            self._record()
+            record_tick(self.recorder, self)
             self.recorder.maybe_flush()
 
     # -- plant helpers -----------------------------------------------------------------------
@@ -387,10 +387,8 @@ class BuiltinVehicle:
                     self._send(link, reply)
         elif kind.startswith("MISSION_"):
             self.missions.handle(msg, link)
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            self._offboard_local(msg)
-        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
-            self._offboard_global(msg)
+        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            self._offboard(msg)
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 self._send(link, link.mav.timesync_encode(int(self.t_s * 1e9), msg.ts1))
@@ -401,47 +399,14 @@ class BuiltinVehicle:
                                                       msg.get_srcComponent()))
         self._current_link = None
 
-    def _offboard_local(self, msg) -> None:
-        if msg.target_system not in (0, 1):
-            return
-        mask = int(msg.type_mask)
-        vals = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy, msg.afz]
-        if not all(math.isfinite(v) for i, v in enumerate(vals) if not mask & (1 << i)):
-            return  # NaN in a used field: PX4 ignores the setpoint
-        frame = int(msg.coordinate_frame)
-        pos = None if mask & 0b111 else np.array(vals[0:3], dtype=float)
-        vel = None if mask & 0b111000 else np.array(vals[3:6], dtype=float)
-        acc = None if mask & 0b111000000 else np.array(vals[6:9], dtype=float)
-        yaw = None if mask & 1024 or not math.isfinite(msg.yaw) else float(msg.yaw)
-        yaw_rate = None if mask & 2048 or not math.isfinite(msg.yaw_rate) else float(msg.yaw_rate)
-        here, cur_yaw = self.position_yaw()
-        if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD):
-            c, s = math.cos(cur_yaw), math.sin(cur_yaw)
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            vel = rot @ vel if vel is not None else None
-            acc = rot @ acc if acc is not None else None
-            pos = here + rot @ pos if pos is not None else None
-        elif frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
-            pos = here + pos if pos is not None else None
-        elif frame != M.MAV_FRAME_LOCAL_NED:
-            return
-        self.navigator.offboard = OffboardSetpoint(self.t_s, pos, vel, acc, yaw, yaw_rate)
-
-    def _offboard_global(self, msg) -> None:
-        if msg.target_system not in (0, 1):
-            return
-        mask = int(msg.type_mask)
-        pos = None
-        if not mask & 0b111:
-            north, east = self.home.to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7)
-            rel = msg.coordinate_frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                           M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-            z = -msg.alt if rel else self.home.alt_amsl_m - msg.alt
-            pos = np.array([north, east, z])
-        vel = None if mask & 0b111000 else np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        yaw = None if mask & 1024 else float(msg.yaw)
-        self.navigator.offboard = OffboardSetpoint(self.t_s, pos, vel, None, yaw, None)
-
+    def _offboard(self, msg) -> None:
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            here, yaw = self.position_yaw()
+            sp = decode_local_ned(msg, self.t_s, here, yaw)
+        else:
+            sp = decode_global_int(msg, self.t_s, self.home)
+        if sp is not None:
+            self.navigator.offboard = sp
     # -- telemetry ---------------------------------------------------------------------------
     def snapshot(self) -> tm.Snapshot:
         s, st = self.state, self.status
@@ -478,46 +443,6 @@ class BuiltinVehicle:
                     self._last_wall_heartbeat = now
                 self._send(link, tm.build(msg_id, link.mav, snap))
 
-    def _record(self) -> None:
-        rec = self.recorder
-        assert rec is not None
-        s, st, tgt = self.state, self.status, self.target
-        t_us = int(round(self.t_s * 1e6))
-        q = s.quaternion_wxyz
-        rec.add("vehicle_attitude", {"timestamp": t_us, "timestamp_sample": t_us,
-                                     **{f"q[{i}]": float(q[i]) for i in range(4)}})
-        p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
-        yaw = tm.quat_to_euler(q)[2]
-        rec.add("vehicle_local_position", {
-            "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": self.home.lat_deg,
-            "ref_lon": self.home.lon_deg, "ref_alt": self.home.alt_amsl_m,
-            "x": p[0], "y": p[1], "z": p[2], "vx": v[0], "vy": v[1], "vz": v[2],
-            "ax": a[0], "ay": a[1], "az": a[2], "heading": yaw, "xy_valid": True,
-            "z_valid": True, "v_xy_valid": True, "v_z_valid": True, "xy_global": True,
-            "z_global": True})
-        w = s.angular_velocity_frd_rad_s
-        rec.add("vehicle_angular_velocity", {"timestamp": t_us, "timestamp_sample": t_us,
-                                             "xyz[0]": w[0], "xyz[1]": w[1], "xyz[2]": w[2]})
-        rec.add("trajectory_setpoint", {
-            "timestamp": t_us, **{f"position[{i}]": tgt.position_ned_m[i] for i in range(3)},
-            **{f"velocity[{i}]": tgt.velocity_ned_m_s[i] for i in range(3)},
-            **{f"acceleration[{i}]": tgt.acceleration_ned_m_s2[i] for i in range(3)},
-            "yaw": tgt.yaw_rad, "yawspeed": float("nan")})
-        rec.add("vehicle_status", {
-            "timestamp": t_us, "arming_state": 2 if st.armed else 1,
-            "nav_state": NAV_STATE.get(st.mode, 4), "vehicle_type": 1, "system_type": 2,
-            "system_id": 1, "component_id": 1, "failsafe": bool(st.failsafe),
-            "pre_flight_checks_pass": True})
-        fmax = self.plant.vehicle.max_rotor_force_n
-        rec.add("actuator_motors", {"timestamp": t_us, "timestamp_sample": t_us,
-                                    **{f"control[{i}]": float(s.rotor_forces_n[i]) / fmax
-                                       for i in range(4)}})
-        rec.add("arm_state", {
-            "timestamp": t_us, "alpha_rad": s.arm_angle_rad, "alpha_rate_rad_s": s.arm_rate_rad_s,
-            "alpha_setpoint_rad": tgt.arm_angle_rad, "gripper": tgt.gripper,
-            "torque_nm": float(self.plant.hold[4]) if st.flying else 0.0,
-            **{f"servo_pulse_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)},
-            **{f"servo_setpoint_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)}})
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.config

@@ -69,9 +69,9 @@ class MavlinkLink:
         self.stats = LinkStats()
         self.loss_fraction = loss_fraction
         self.loss_model = loss_model
+        self._seed = seed
+        self._streams: dict[tuple[str, int], random.Random] = {}
         self._credit = {"rx": 0.0, "tx": 0.0}
-        self._rx_rng = random.Random(seed)  # separate streams: the rx drop pattern depends only
-        self._tx_rng = random.Random(seed + 1_000_003)  # on the seed and the datagram count
         self._on_traffic = on_traffic
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -106,7 +106,7 @@ class MavlinkLink:
             except OSError:
                 break
             self.stats.rx_datagrams += 1
-            if self._drop("rx", self._rx_rng):
+            if self._drop("rx", _datagram_msgid(data)):
                 self.stats.rx_dropped += 1
                 continue
             self.remote = (addr[0], addr[1])
@@ -154,7 +154,7 @@ class MavlinkLink:
         self.stats.tx_messages += 1
         if self._on_traffic is not None:
             self._on_traffic(self.name, "tx", bytes(buf))
-        if self._drop("tx", self._tx_rng):
+        if self._drop("tx", msg.get_msgId()):
             self.stats.tx_dropped += 1
             return
         try:
@@ -162,10 +162,12 @@ class MavlinkLink:
         except OSError:  # nobody listening yet (ECONNREFUSED) or buffer full: UDP semantics
             pass
 
-    def _drop(self, direction: str, rng: random.Random) -> bool:
-        """Loss injection: "random" drops each datagram with probability ``loss_fraction``
-        (Bernoulli, seeded); "even" drops exactly that fraction spread evenly (error diffusion:
-        never two in a row below 50 %), for reproducible tests."""
+    def _drop(self, direction: str, msg_id: int) -> bool:
+        """Loss injection. ``"random"``: each datagram is dropped with probability
+        ``loss_fraction``, drawn from a seeded stream per (direction, message id), so the drops a
+        protocol exchange sees do not depend on how the unrelated telemetry interleaves with it
+        (reproducible under any thread timing). ``"even"``: exactly that fraction of all
+        datagrams, evenly spread."""
         if self.loss_fraction <= 0.0:
             return False
         if self.loss_model == "even":
@@ -174,8 +176,21 @@ class MavlinkLink:
                 self._credit[direction] -= 1.0
                 return True
             return False
-        return rng.random() < self.loss_fraction
+        key = (direction, msg_id)
+        stream = self._streams.get(key)
+        if stream is None:
+            stream = self._streams[key] = random.Random(
+                f"{self._seed}:{self.name}:{direction}:{msg_id}")
+        return stream.random() < self.loss_fraction
 
     def close(self) -> None:
         self.sock.close()
 
+
+def _datagram_msgid(data: bytes) -> int:
+    """Message id of the first MAVLink frame of a datagram (-1 if none)."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[7] | (data[8] << 8) | (data[9] << 16)
+    if len(data) >= 6 and data[0] == 0xFE:
+        return data[5]
+    return -1

@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hil.vehicle import mission_items as mi
 from hil.vehicle.geo import GeoReference
+from hil.vehicle.offboard import OffboardSetpoint
 from hil.vehicle.params import ParamStore
 from hil.vehicle.px4_modes import FlightMode
 from hil.vehicle.reference import ReferenceMover
@@ -42,18 +43,6 @@ class NavEvents:
     current_changed: Callable[[int], None]
     statustext: Callable[[str, int], None]
     mission_finished: Callable[[], None]
-
-
-@dataclass
-class OffboardSetpoint:
-    """The last SET_POSITION_TARGET_* decoded (local NED; None = not controlled)."""
-
-    received_s: float
-    position: np.ndarray | None
-    velocity: np.ndarray | None
-    acceleration: np.ndarray | None
-    yaw_rad: float | None
-    yaw_rate_rad_s: float | None
 
 
 def pwm_to_arm_angle(pwm_us: float, lo_rad: float, hi_rad: float) -> float:

@@ -89,3 +89,46 @@ class Recorder:
         self.flush()
         self.writer.close()
         self.closed = True
+
+
+def record_tick(rec: Recorder, vehicle) -> None:
+    """Append one control tick of a :class:`~hil.vehicle.core.BuiltinVehicle` to ``rec``."""
+    from hil.vehicle.telemetry import quat_to_euler
+
+    s, st, tgt = vehicle.state, vehicle.status, vehicle.target
+    t_us = int(round(vehicle.t_s * 1e6))
+    q = s.quaternion_wxyz
+    rec.add("vehicle_attitude", {"timestamp": t_us, "timestamp_sample": t_us,
+                                 **{f"q[{i}]": float(q[i]) for i in range(4)}})
+    p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
+    yaw = quat_to_euler(q)[2]
+    rec.add("vehicle_local_position", {
+        "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": vehicle.home.lat_deg,
+        "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_amsl_m,
+        "x": p[0], "y": p[1], "z": p[2], "vx": v[0], "vy": v[1], "vz": v[2],
+        "ax": a[0], "ay": a[1], "az": a[2], "heading": yaw, "xy_valid": True,
+        "z_valid": True, "v_xy_valid": True, "v_z_valid": True, "xy_global": True,
+        "z_global": True})
+    w = s.angular_velocity_frd_rad_s
+    rec.add("vehicle_angular_velocity", {"timestamp": t_us, "timestamp_sample": t_us,
+                                         "xyz[0]": w[0], "xyz[1]": w[1], "xyz[2]": w[2]})
+    rec.add("trajectory_setpoint", {
+        "timestamp": t_us, **{f"position[{i}]": tgt.position_ned_m[i] for i in range(3)},
+        **{f"velocity[{i}]": tgt.velocity_ned_m_s[i] for i in range(3)},
+        **{f"acceleration[{i}]": tgt.acceleration_ned_m_s2[i] for i in range(3)},
+        "yaw": tgt.yaw_rad, "yawspeed": float("nan")})
+    rec.add("vehicle_status", {
+        "timestamp": t_us, "arming_state": 2 if st.armed else 1,
+        "nav_state": NAV_STATE.get(st.mode, 4), "vehicle_type": 1, "system_type": 2,
+        "system_id": 1, "component_id": 1, "failsafe": bool(st.failsafe),
+        "pre_flight_checks_pass": True})
+    fmax = vehicle.plant.vehicle.max_rotor_force_n
+    rec.add("actuator_motors", {"timestamp": t_us, "timestamp_sample": t_us,
+                                **{f"control[{i}]": float(s.rotor_forces_n[i]) / fmax
+                                   for i in range(4)}})
+    rec.add("arm_state", {
+        "timestamp": t_us, "alpha_rad": s.arm_angle_rad, "alpha_rate_rad_s": s.arm_rate_rad_s,
+        "alpha_setpoint_rad": tgt.arm_angle_rad, "gripper": tgt.gripper,
+        "torque_nm": float(vehicle.plant.hold[4]) if st.flying else 0.0,
+        **{f"servo_pulse_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)},
+        **{f"servo_setpoint_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)}})
