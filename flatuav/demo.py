@@ -47,13 +47,16 @@ def demo(
     planned = steps.plan(spec, out, console)
     results["plan"] = planned
 
-    console.rule("[bold]2/5 arm servo schedule")
+    console.rule("[bold]2/5 arm servo schedule on the arm MCU")
     results["servo"] = steps.servo(out / "plan.json", out, console)
+    arm_trajectory = results["servo"].pop("_arm_trajectory")
 
     console.rule("[bold]3/5 fly it on the built-in vehicle through MAVSDK")
     results["flights"] = {}
     for mode in ("mission", "offboard"):
-        results["flights"][mode] = steps.fly(out / "plan.json", out, mode, speed, console)
+        results["flights"][mode] = steps.fly(
+            out / "plan.json", out, mode, speed, console, arm_trajectory
+        )
 
     console.rule("[bold]4/5 report, figures and Rerun recording")
     results["reports"] = steps.reports(out, console)

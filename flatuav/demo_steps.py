@@ -63,23 +63,60 @@ def _relative_margin(result: Any, item: tuple[str, float]) -> float:
 
 
 def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
-    """Turn the plan's arm motion into the 3-channel 50 Hz pulse schedule (``servo.csv``)."""
+    """Turn the plan's arm motion into the 3-channel 50 Hz pulse schedule (``servo.csv``) and play
+    it on the arm MCU: the real firmware ELF in simavr when the AVR tools are here, else the
+    Python servo model. Returns what was measured on the MCU's pins, and the arm trajectory
+    (``arm_t_s``, ``arm_angle_rad``, ``gripper``) those pulses give, which the plant's arm follows.
+    """
+    from firmware_bridge.mcu_sim import (
+        play_schedule_on_simulated_mcu,
+        pulses_to_arm,
+        python_servo_model,
+        tools_available,
+    )
     from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
     from planning.plan_io import load_plan
 
-    schedule = servo_schedule(load_plan(plan_json), load_calibration(None))
+    calibration = load_calibration(None)
+    schedule = servo_schedule(load_plan(plan_json), calibration)
     write_schedule_csv(schedule, out / "servo.csv")
-    pulses = schedule.pulses_us
+    available, reason = tools_available()
+    if available:
+        with _progress(console, "arm MCU (firmware in simavr)") as (progress, bar):
+            def on_progress(done: float, total: float, *_: Any) -> None:
+                progress.update(bar, completed=done, total=total or 1)
+
+            playback = play_schedule_on_simulated_mcu(schedule, calibration, progress=on_progress)
+        if playback.error:
+            raise InputError(f"arm MCU in simavr: {playback.error}")
+    else:
+        console.print(f"[yellow]AVR tools missing ({reason}); using the Python servo model[/]")
+        playback = python_servo_model(schedule, calibration)
+    t_s, arm_angle_rad, gripper = pulses_to_arm(playback, calibration)
+    errors = {name: float(e) for name, e in playback.max_error_us.items()}
     console.print(
-        f"servo schedule: {len(schedule)} frames at 50 Hz, pulses "
-        f"{int(pulses.min())}..{int(pulses.max())} µs (all within 500..2500 µs)"
+        f"servo schedule: {len(schedule)} frames at 50 Hz -> {playback.driver}; "
+        f"pins vs schedule max error {max(errors.values()):.2f} µs over {playback.frames_measured} frames"
     )
-    return {"frames": len(schedule), "min_us": int(pulses.min()), "max_us": int(pulses.max()),
-            "csv": str(out / "servo.csv"), "arm_driver": "python servo model"}
+    return {"frames": len(schedule), "csv": str(out / "servo.csv"), "arm_driver": playback.driver,
+            "frames_measured": int(playback.frames_measured), "max_error_us": errors,
+            "max_period_error_us": float(playback.max_period_error_us),
+            "wall_s": float(playback.wall_time_s),
+            "_arm_trajectory": (t_s, arm_angle_rad, gripper)}
 
 
-def fly(plan_json: Path, out: Path, mode: str, speed: float, console: Console) -> dict[str, Any]:
-    """Start the built-in vehicle, fly ``plan_json`` through MAVSDK in ``mode``, record MCAP."""
+def fly(
+    plan_json: Path,
+    out: Path,
+    mode: str,
+    speed: float,
+    console: Console,
+    arm_trajectory: tuple | None = None,
+) -> dict[str, Any]:
+    """Start the built-in vehicle, fly ``plan_json`` through MAVSDK in ``mode``, record MCAP.
+
+    ``arm_trajectory`` (t_s from the manoeuvre start, arm angle rad, gripper 0/1): what the arm
+    MCU output, which the plant's arm then follows (see :func:`servo`)."""
     from firmware_bridge.upload import fly_plan
     from hil.vehicle import BuiltinVehicle, VehicleConfig
     from planning.plan_io import load_plan
