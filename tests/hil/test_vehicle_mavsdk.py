@@ -11,7 +11,7 @@ import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action.action import Action
 from mavsdk.plugins.mission.mission import Mission, MissionItem, MissionPlan
-from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw
+from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
 
 from hil.vehicle.testing import free_udp_port, start_vehicle
@@ -114,6 +114,12 @@ def test_mavsdk_mission_offboard_and_landing(connected):
     target2 = (target[0] + 2.0, target[1], -4.0)
     offboard.set_position_ned(PositionNedYaw(*target2, 90.0))
     assert wait_until(lambda: near(target2), 8.0), tel.position_velocity_ned()
+    # velocity setpoints (type_mask ignores position): fly north at 2 m/s
+    offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 90.0))
+    assert wait_until(lambda: abs(tel.velocity_ned().north_m_s - 2.0) < 0.2, 4.0)
+    start_north = tel.position_velocity_ned().position.north_m
+    time.sleep(0.5)  # 2 s simulated
+    assert tel.position_velocity_ned().position.north_m - start_north > 3.0
     offboard.stop()
     assert wait_until(lambda: tel.flight_mode() == FlightMode.HOLD, 2.0)
 
