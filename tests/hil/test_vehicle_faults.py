@@ -176,8 +176,20 @@ def test_client_stopping_mid_upload_retries_then_times_out():
         client.close()
 
 
-def test_offboard_setpoints_stopping_trigger_failsafe_within_1s(link):
-    vehicle, client = link
+@pytest.fixture
+def slow_link():
+    """4x real time: a 1 s (simulated) setpoint gap is 0.25 s of wall time, safe under load."""
+    vehicle, client = open_link(speed=4.0)
+    try:
+        yield vehicle, client
+    finally:
+        vehicle.stop()
+        client.close()
+        assert vehicle.error is None and vehicle.handler_errors == []
+
+
+def test_offboard_setpoints_stopping_trigger_failsafe_within_1s(slow_link):
+    vehicle, client = slow_link
     nan = math.nan
     assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     assert client.command(M.MAV_CMD_NAV_TAKEOFF, *[nan] * 7).result == M.MAV_RESULT_ACCEPTED
@@ -191,7 +203,7 @@ def test_offboard_setpoints_stopping_trigger_failsafe_within_1s(link):
         setpoint()
         time.sleep(0.02)
     assert client.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == M.MAV_RESULT_ACCEPTED
-    for _ in range(40):  # 0.8 s wall = 8 s simulated at 10x, every 0.2 s simulated
+    for _ in range(60):  # 1.2 s wall = 4.8 s simulated, a setpoint every 0.08 s simulated
         setpoint()
         time.sleep(0.02)
     assert vehicle.status.mode == FlightMode.OFFBOARD
