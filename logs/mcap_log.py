@@ -219,7 +219,7 @@ class McapFlightLog(FlightLog):
         meta = self._metadata
         self.info = {k: _typed(v, meta.get(cv.META_INFO_TYPES, {}).get(k, ""))
                      for k, v in meta.get(cv.META_INFO, {}).items()}
-        self.info["_duration_s"] = (max(spans) - min(spans)) / 1e9 if spans else 0.0
+        self.duration_s = (max(spans) - min(spans)) / 1e9 if spans else 0.0
         types = meta.get(cv.META_PARAMETER_TYPES, {})
         self.parameters = {k: _typed(v, types.get(k, "float"))
                            for k, v in meta.get(cv.META_PARAMETERS, {}).items()}

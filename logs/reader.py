@@ -56,6 +56,8 @@ class FlightLog:
         Vehicle/system info (``sys_name``, ``ver_hw``, ``ver_sw_release`` ...).
     problems:
         What was skipped while reading, as text (empty for a clean log).
+    duration_s:
+        First to last message time over all topics (s), from the index.
     """
 
     path: Path
@@ -66,6 +68,7 @@ class FlightLog:
     messages: pd.DataFrame = field(default_factory=lambda: _empty_messages())
     info: dict[str, object] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    duration_s: float = 0.0
 
     def has(self, topic: str, instance: int = 0) -> bool:
         """Whether the log has this topic instance."""
@@ -108,10 +111,6 @@ class FlightLog:
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
-    @property
-    def duration_s(self) -> float:
-        """Time from the first to the last timestamp of any topic (s), from the topic index."""
-        return float(self.info.get("_duration_s", 0.0))
 
 
 def _empty_changes() -> pd.DataFrame:

@@ -311,8 +311,8 @@ class TlogFlightLog(FlightLog):
                 topics.append(TopicInfo(uorb, 0, source.count, source.rate_hz, source.schema,
                                         kind))
         log.topics = sorted(topics, key=lambda t: (t.name, t.instance))
-        log.info = {"_duration_s": (max(spans) - min(spans)) / 1e6 if spans else 0.0,
-                    "boot_offset_us": data.boot_offset_us}
+        log.duration_s = (max(spans) - min(spans)) / 1e6 if spans else 0.0
+        log.info = {"boot_offset_us": data.boot_offset_us}
         if "HEARTBEAT" in data.by_type:
             beat = data.by_type["HEARTBEAT"][1][0]
             log.info.update(mav_type=beat.type, mav_autopilot=beat.autopilot)

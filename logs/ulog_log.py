@@ -44,8 +44,8 @@ class UlogFlightLog(FlightLog):
         if ulog.logged_messages or ulog.logged_messages_tagged:
             log.messages = ulog_messages_frame(ulog)
         log.info = dict(ulog.msg_info_dict)
-        log.info["_start_timestamp_us"] = ulog.start_timestamp
-        log.info["_duration_s"] = (max(last) - min(first)) / 1e6 if first else 0.0
+        log.info["start_timestamp_us"] = ulog.start_timestamp
+        log.duration_s = (max(last) - min(first)) / 1e6 if first else 0.0
         log.problems = [str(p) for p in ulog_file.problems]
         return log
 

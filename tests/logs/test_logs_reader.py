@@ -43,6 +43,9 @@ def test_ulog_topics_and_frames_match_pyulog(sample_data) -> None:
     assert rate == pytest.approx((len(attitude["timestamp"]) - 1) / span)
     assert list(log.frame("vehicle_attitude", fields=["q[1]"]).columns) == ["timestamp", "q[1]"]
     assert log.parameters == reference.initial_parameters
+    stamps = [d.data["timestamp"] for d in reference.data_list]
+    assert log.duration_s == pytest.approx(
+        (max(int(t.max()) for t in stamps) - min(int(t.min()) for t in stamps)) / 1e6)
     tagged = sum(len(v) for v in reference.logged_messages_tagged.values())
     assert len(log.messages) == len(reference.logged_messages) + tagged
     assert (log.messages["tag"] >= 0).sum() == tagged
