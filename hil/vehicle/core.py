@@ -313,6 +313,8 @@ class BuiltinVehicle:
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         self.events.append((self.t_s, text))
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.add_text(self.t_s, severity, text)
         for link in self.links:
             self._send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
 
