@@ -67,7 +67,8 @@ class BuiltinVehicle:
         self.state: VehicleState = self.plant.state
         self._ground_state()
         vp = self.plant.vehicle
-        self.recorder = Recorder(cfg.record, metadata=self._metadata()) if cfg.record else None
+        self.recorder = Recorder(cfg.record, metadata=self._metadata(),
+                                 parameters=self.params.as_dict()) if cfg.record else None
         traffic = self._on_traffic if self.recorder is not None else None
         self.links: list[MavlinkLink] = []
         try:

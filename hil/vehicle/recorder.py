@@ -33,12 +33,21 @@ class Recorder:
     """Buffers per-tick rows and raw packets; writes them to an MCAP file."""
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
-                 flush_interval_s: float = 1.0) -> None:
+                 flush_interval_s: float = 1.0,
+                 parameters: dict[str, float | int] | None = None) -> None:
+        from logs import conventions as cv
         from logs.mcap_writer import LogWriter
         from logs.px4_topics import PX4_FORMATS, SCHEMA_OVERRIDES
 
         self.path = Path(path)
-        self.writer = LogWriter(self.path, metadata={"flatuav": dict(metadata or {})})
+        meta: dict[str, dict[str, str]] = {"flatuav": dict(metadata or {})}
+        if parameters:  # the vehicle's parameters at start, as a converted ULog stores them
+            meta[cv.META_PARAMETERS] = {k: repr(v) for k, v in parameters.items()}
+            meta[cv.META_PARAMETER_TYPES] = {
+                k: "int32_t" if isinstance(v, int) else "float" for k, v in parameters.items()}
+        meta[cv.META_INFO] = {"sys_name": "flatuav", "ver_sw_release": "flatuav sim",
+                              "sys_autostart": "builtin"}
+        self.writer = LogWriter(self.path, metadata=meta)
         self.handles = {
             name: self.writer.topic(name, PX4_FORMATS[name],
                                     schema_name=SCHEMA_OVERRIDES.get(name))

@@ -67,6 +67,7 @@ def test_flight_is_recorded_with_raw_mavlink(tmp_path):
     assert arm["alpha_rad"].iloc[-1] > 1.0  # the arm swung towards +90 deg
     q = log.frame("vehicle_attitude")[["q[0]", "q[1]", "q[2]", "q[3]"]].to_numpy()
     assert abs((q**2).sum(axis=1) - 1.0).max() < 1e-5
+    assert log.parameters["MIS_TAKEOFF_ALT"] == 2.5 and log.parameters["MAV_SYS_ID"] == 1
     texts = list(log.messages["text"])  # STATUSTEXTs, as PX4's logged messages
     assert "Armed by external command" in texts
     assert log.messages.set_index("text").loc["Armed by external command", "level"] == "INFO"
