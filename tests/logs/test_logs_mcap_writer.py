@@ -98,3 +98,24 @@ def test_file_not_closed_keeps_flushed_chunks() -> None:
         pass
     messages = [r for r in records if type(r).__name__ == "Message"]
     assert len(messages) == 100
+
+
+def test_many_small_batches_keep_write_order_and_share_chunks() -> None:
+    buffer = io.BytesIO()
+    writer = LogWriter(buffer)
+    arm = writer.topic("arm_state", PX4_FORMATS["arm_state"])
+    rates = writer.topic("vehicle_angular_velocity", PX4_FORMATS["vehicle_angular_velocity"])
+    stamps = []
+    for step in range(50):  # a simulator logging one step at a time
+        t = np.array([1000 + step * 20_000], dtype=np.uint64)
+        writer.write_batch(arm, {"timestamp": t, "alpha_rad": np.float32([step / 50])})
+        writer.write_batch(rates, {"timestamp": t, "xyz[2]": np.float32([step])})
+        stamps.append(int(t[0]))
+    writer.close()
+    got = _decoded(buffer.getvalue(), ["/fmu/out/arm_state"])
+    assert [d.timestamp for _t, _m, d in got] == stamps
+    assert [m.sequence for _t, m, _d in got] == list(range(50))
+    summary = make_reader(io.BytesIO(buffer.getvalue())).get_summary()
+    assert len(summary.chunk_indexes) == 1  # two small channels share one chunk
+    assert set(summary.chunk_indexes[0].message_index_offsets) == {arm.channel_id,
+                                                                   rates.channel_id}
