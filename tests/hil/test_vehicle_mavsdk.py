@@ -12,6 +12,7 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action.action import Action
 from mavsdk.plugins.mission.mission import Mission, MissionItem, MissionPlan
 from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw, VelocityNedYaw
+from mavsdk.plugins.param.param import Param
 from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
 
 from hil.vehicle.testing import free_udp_port, start_vehicle
@@ -61,6 +62,12 @@ def test_mavsdk_mission_offboard_and_landing(connected):
     action.set_takeoff_altitude(4.0)
     assert action.get_takeoff_altitude() == pytest.approx(4.0)
     assert vehicle.params.get("MIS_TAKEOFF_ALT") == pytest.approx(4.0)
+    param = Param(system)  # INT32 parameters travel bytewise, as with PX4
+    assert param.get_param_int("COM_OBL_RC_ACT") == 5
+    param.set_param_int("COM_OBL_RC_ACT", 3)
+    assert vehicle.params.get("COM_OBL_RC_ACT") == 3
+    every = param.get_all_params()
+    assert len(every.int_params) + len(every.float_params) == len(vehicle.params)
 
     home = tel.home()
     lat0, lon0 = home.latitude_deg, home.longitude_deg
