@@ -128,7 +128,8 @@ def fly(
                            gcs_local_port=None, speed=speed, record=record)
     plan_doc = load_plan(plan_json)
     started = time.perf_counter()
-    with _progress(console, f"{mode} flight") as (progress, bar):
+    mavsdk_log = out / f"mavsdk_{mode}.log"
+    with _progress(console, f"{mode} flight") as (progress, bar), _MavsdkLog(mavsdk_log, console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
 
@@ -210,6 +211,34 @@ def _free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
+
+
+class _MavsdkLog:
+    """Route MAVSDK's own log lines to a file (errors also to the console) during a flight."""
+
+    def __init__(self, path: Path, console: Console) -> None:
+        self._path, self._console = path, console
+        self._fh = None
+
+    def __enter__(self) -> _MavsdkLog:
+        from mavsdk.logging import LogLevel, log_subscribe
+
+        self._fh = self._path.open("w")
+
+        def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
+            self._fh.write(f"{level.name} {message} ({file}:{line})\n")
+            if level >= LogLevel.ERROR:
+                self._console.print(f"[red]MAVSDK: {message}[/]", markup=True, highlight=False)
+            return True  # handled: keep MAVSDK's coloured lines off the terminal
+
+        log_subscribe(handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        from mavsdk.logging import log_unsubscribe
+
+        log_unsubscribe()
+        self._fh.close()
 
 
 class _progress:
