@@ -58,14 +58,7 @@ def ros2msg_text(format_name: str, formats: dict[str, list[Field]]) -> str:
 
     def body(name: str) -> str:
         lines = []
-        used: set[str] = set()
-        for ulog_type, array_size, ulog_name in formats[name]:
-            if ulog_name.startswith("_padding"):
-                continue
-            field_name = ros2_field_name(ulog_name)
-            while field_name in used:
-                field_name += "x"
-            used.add(field_name)
+        for ulog_type, array_size, field_name in _ros2_fields(formats[name]):
             if ulog_type in ULOG_BASIC_TYPES:
                 type_text = ULOG_TO_ROS2[ulog_type]
             elif ulog_type == "string":  # not a ULog type: for MAVLink char arrays
@@ -105,6 +98,48 @@ class ParsedSchema:
     flat_names: list[str]
 
 
+def _ros2_fields(fields: list[Field]) -> list[Field]:
+    """ULog fields with padding dropped and ROS 2 field names, made unique by appending ``x``."""
+    out: list[Field] = []
+    used: set[str] = set()
+    for ulog_type, array_size, ulog_name in fields:
+        if ulog_name.startswith("_padding"):
+            continue
+        field_name = ros2_field_name(ulog_name)
+        while field_name in used:
+            field_name += "x"
+        used.add(field_name)
+        out.append((ulog_type, array_size, field_name))
+    return out
+
+
+class _Layout:
+    """Primitive fields placed one after another in CDR order, each aligned to its own size."""
+
+    def __init__(self) -> None:
+        self.names: list[str] = []
+        self.formats: list[str] = []
+        self.offsets: list[int] = []
+        self.position = 0  # relative to the end of the encapsulation header
+
+    def place(self, element_names: list[str], np_type: str) -> None:
+        """Append ``element_names`` (a scalar or a fixed array) of one primitive numpy type."""
+        size = np.dtype(np_type).itemsize
+        self.position = (self.position + size - 1) // size * size
+        for element in element_names:
+            self.names.append(element)
+            self.formats.append(np_type)
+            self.offsets.append(4 + self.position)
+            self.position += size
+
+    def schema(self, name: str) -> ParsedSchema:
+        """The fixed layout as a structured dtype behind the 4-byte encapsulation header."""
+        dtype = np.dtype({"names": ["_cdr_header", *self.names],
+                          "formats": ["V4", *self.formats],
+                          "offsets": [0, *self.offsets], "itemsize": 4 + self.position})
+        return ParsedSchema(name, dtype, self.names)
+
+
 #: ULog C type -> numpy dtype of its CDR encoding (``char`` int8, ``bool`` one byte).
 _ULOG_CDR_NUMPY = {u: ROS2_NUMPY[r] for u, r in ULOG_TO_ROS2.items()}
 
@@ -112,39 +147,22 @@ _ULOG_CDR_NUMPY = {u: ROS2_NUMPY[r] for u, r in ULOG_TO_ROS2.items()}
 def fixed_layout(format_name: str, formats: dict[str, list[Field]]) -> ParsedSchema:
     """The CDR dtype of :func:`ros2msg_text`'s schema, computed from the ULog fields directly
     (same walk as :func:`parse_schema` of that text, without parsing it)."""
-    names: list[str] = []
-    np_types: list[str] = []
-    offsets: list[int] = []
-    position = 0
+    layout = _Layout()
     variable = False
 
     def walk(name: str, prefix: str, depth: int) -> None:
-        nonlocal position, variable
+        nonlocal variable
         if depth > 16 or name not in formats:
             variable = True
             return
-        used: set[str] = set()
-        for ulog_type, array_size, ulog_name in formats[name]:
-            if ulog_name.startswith("_padding"):
-                continue
-            field_name = ros2_field_name(ulog_name)
-            while field_name in used:
-                field_name += "x"
-            used.add(field_name)
+        for ulog_type, array_size, field_name in _ros2_fields(formats[name]):
             if ulog_type == "string":
                 variable = True
                 return
             elements = ([f"{prefix}{field_name}[{i}]" for i in range(array_size)]
                         if array_size > 0 else [prefix + field_name])
             if ulog_type in _ULOG_CDR_NUMPY:
-                np_type = _ULOG_CDR_NUMPY[ulog_type]
-                size = np.dtype(np_type).itemsize
-                position = (position + size - 1) // size * size
-                for element in elements:
-                    names.append(element)
-                    np_types.append(np_type)
-                    offsets.append(4 + position)
-                    position += size
+                layout.place(elements, _ULOG_CDR_NUMPY[ulog_type])
             else:
                 for element in elements:
                     walk(ulog_type, element + ".", depth + 1)
@@ -154,9 +172,7 @@ def fixed_layout(format_name: str, formats: dict[str, list[Field]]) -> ParsedSch
     walk(format_name, "", 0)
     if variable:
         return ParsedSchema(format_name, None, [])
-    dtype = np.dtype({"names": ["_cdr_header", *names], "formats": ["V4", *np_types],
-                      "offsets": [0, *offsets], "itemsize": 4 + position})
-    return ParsedSchema(format_name, dtype, names)
+    return layout.schema(format_name)
 
 
 _FIELD_RE = re.compile(r"^\s*([A-Za-z0-9_/]+(?:<=\d+)?)(\[(<=)?(\d*)\])?\s+([A-Za-z0-9_]+)")
@@ -221,14 +237,11 @@ def parse_schema(schema_name: str, text: str) -> ParsedSchema:
         The schema data (concatenated ros2msg).
     """
     definitions = _parse_definitions(_normalise(schema_name), text)
-    names: list[str] = []
-    formats: list[str] = []
-    offsets: list[int] = []
-    position = 0  # relative to the end of the encapsulation header
+    layout = _Layout()
     variable = False
 
     def walk(type_key: str, prefix: str, depth: int) -> None:
-        nonlocal position, variable
+        nonlocal variable
         if depth > 16 or type_key not in definitions:
             variable = True
             return
@@ -242,14 +255,7 @@ def parse_schema(schema_name: str, text: str) -> ParsedSchema:
             element_names = ([f"{prefix}{field.name}[{i}]" for i in range(count)]
                              if field.array_size > 0 else [prefix + field.name])
             if base in ROS2_NUMPY:
-                np_type = ROS2_NUMPY[base]
-                size = np.dtype(np_type).itemsize
-                position = (position + size - 1) // size * size
-                for element in element_names:
-                    names.append(element)
-                    formats.append(np_type)
-                    offsets.append(4 + position)
-                    position += size
+                layout.place(element_names, ROS2_NUMPY[base])
             else:
                 nested = _resolve(base, package, definitions)
                 for element in element_names:
@@ -260,9 +266,7 @@ def parse_schema(schema_name: str, text: str) -> ParsedSchema:
     walk(_normalise(schema_name), "", 0)
     if variable:
         return ParsedSchema(schema_name, None, [])
-    dtype = np.dtype({"names": ["_cdr_header", *names], "formats": ["V4", *formats],
-                      "offsets": [0, *offsets], "itemsize": 4 + position})
-    return ParsedSchema(schema_name, dtype, names)
+    return layout.schema(schema_name)
 
 
 def encode_fixed(dtype: np.dtype, columns: dict[str, np.ndarray], count: int) -> np.ndarray:
