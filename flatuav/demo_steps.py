@@ -124,8 +124,15 @@ def fly(
     record = out / f"flight_{mode}.mcap"
     record.unlink(missing_ok=True)
     client_port = _free_udp_port()
+    # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
+    # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
+    arm = None
+    if mode == "offboard" and arm_trajectory is not None:
+        from hil.vehicle.arm_driver import ArmTrajectory
+
+        arm = ArmTrajectory(*arm_trajectory)
     config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
-                           gcs_local_port=None, speed=speed, record=record)
+                           gcs_local_port=None, speed=speed, record=record, arm_trajectory=arm)
     plan_doc = load_plan(plan_json)
     started = time.perf_counter()
     mavsdk_log = out / f"mavsdk_{mode}.log"
@@ -146,7 +153,9 @@ def fly(
     return {"mode": mode, "log": str(record), "wall_s": round(time.perf_counter() - started, 2),
             "items": report.items, "readback_matches": report.readback_matches,
             "waypoint_bound_m": report.max_deviation_m, "landed": report.landed,
-            "jitter": None if report.jitter is None else report.jitter.summary()}
+            "jitter": None if report.jitter is None else report.jitter.summary(),
+            "arm_driven_by": "arm MCU output (see servo)" if arm is not None
+            else "mission DO_GRIPPER / DO_SET_SERVO items"}
 
 
 def reports(out: Path, console: Console) -> dict[str, Any]:

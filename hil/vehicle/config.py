@@ -47,6 +47,9 @@ class VehicleConfig:
     seed: int = 0
     mission_protocol_timeout_s: float = 5.0
     mission_retry_timeout_s: float = 0.25
+    #: What the arm MCU outputs (``hil.vehicle.arm_driver.ArmTrajectory``), played from the first
+    #: OFFBOARD entry; None: the navigator's arm commands (DO_SET_SERVO / DO_GRIPPER) move the arm.
+    arm_trajectory: object | None = None
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad option."""

@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from hil.closed_loop import ClosedLoop, Setpoint, VehicleState
 from hil.vehicle import telemetry as tm
+from hil.vehicle.arm_driver import ArmDriver
 from hil.vehicle.commander import Commander
 from hil.vehicle.config import VehicleConfig
 from hil.vehicle.link import MavlinkLink
@@ -105,6 +106,7 @@ class BuiltinVehicle:
         self.navigator.enter(self.status.mode, self.status, self.state.position_ned_m, 0.0)
         self.commander = Commander(self)
         self.target = Target(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0)
+        self.arm_driver = ArmDriver(cfg.arm_trajectory) if cfg.arm_trajectory is not None else None
         self.battery_consumed_mah = 0.0
         self.battery_current_a = 0.0
         self._current_link: MavlinkLink | None = None
@@ -220,6 +222,8 @@ class BuiltinVehicle:
         pos, vel = self.state.position_ned_m, self.state.velocity_ned_m_s
         yaw = tm.quat_to_euler(self.state.quaternion_wxyz)[2]
         self.target = self.navigator.update(self.t_s, dt, st, pos, vel, yaw)
+        if self.arm_driver is not None:
+            self.target = self.arm_driver.apply(self.t_s, self.target)
         if st.armed and st.landed_state != ON_GROUND:
             tgt = self.target
             sp = Setpoint(tuple(tgt.position_ned_m), tuple(tgt.velocity_ned_m_s),
@@ -279,6 +283,8 @@ class BuiltinVehicle:
         pos, yaw = self.position_yaw()
         st.mode = mode
         st.failsafe = ""
+        if self.arm_driver is not None and mode == FlightMode.OFFBOARD and st.flying:
+            self.arm_driver.start(self.t_s)
         self.navigator.enter(mode, st, pos, yaw)
         self._broadcast(tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, self.links[0].mav, self.snapshot()),
                         M.MAVLINK_MSG_ID_HEARTBEAT)
