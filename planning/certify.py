@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from planning.constraints import worst_sample_entry
 from planning.limits import Limits
 from planning.sampling import flat_output_derivatives, sample_times
 from planning.timing import Timing
@@ -54,28 +55,15 @@ def _entry(
     method: str,
     hull_bound: float | None = None,
 ) -> dict[str, Any]:
-    values = np.asarray(values, dtype=float)
-    if kind == "upper":
-        i = int(np.argmax(values))
-        margin = float(limit - values[i])
-        hull_holds = None if hull_bound is None else bool(hull_bound <= limit)
+    """Dense entry (lower bounds strict: clearance must stay positive) plus the hull verdict."""
+    entry = worst_sample_entry(kind, limit, values, t, units, method, strict=kind != "upper")
+    if hull_bound is None:
+        hull_holds = None
     else:
-        i = int(np.argmin(values))
-        margin = float(values[i] - limit)
-        hull_holds = None if hull_bound is None else bool(hull_bound > limit)
-    holds = margin >= 0 if kind == "upper" else margin > 0
-    return {
-        "kind": kind,
-        "limit": float(limit),
-        "max": float(values[i]),
-        "margin": margin,
-        "where": float(t[i]),
-        "holds": bool(holds),
-        "method": method,
-        "units": units,
-        "hull_bound": None if hull_bound is None else float(hull_bound),
-        "hull_holds": hull_holds,
-    }
+        hull_holds = bool(hull_bound <= limit) if kind == "upper" else bool(hull_bound > limit)
+    entry["hull_bound"] = None if hull_bound is None else float(hull_bound)
+    entry["hull_holds"] = hull_holds
+    return entry
 
 
 def hull_span_bounds(

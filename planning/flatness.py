@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planning.constraints import worst_sample_entry
 from planning.vehicle import GRAVITY_M_S2, VehicleParams
 
 __all__ = [
@@ -161,45 +162,18 @@ class FlatnessResult:
         f = self.rotor_forces_n
         lim = self.limits
         method = f"flatness map at the {len(t)} plan samples"
+        entry = worst_sample_entry
         return {
-            "thrust_min": _entry("lower", 0.0, self.thrust_n, t, "N", method, strict=True),
-            "thrust_max": _entry("upper", lim["thrust_max_n"], self.thrust_n, t, "N", method),
-            "rotor_force_max": _entry(
+            "thrust_min": entry("lower", 0.0, self.thrust_n, t, "N", method, strict=True),
+            "thrust_max": entry("upper", lim["thrust_max_n"], self.thrust_n, t, "N", method),
+            "rotor_force_max": entry(
                 "upper", lim["rotor_force_max_n"], f.max(axis=1), t, "N", method
             ),
-            "rotor_force_min": _entry(
+            "rotor_force_min": entry(
                 "lower", lim["rotor_force_min_n"], f.min(axis=1), t, "N", method
             ),
-            "tilt": _entry("upper", lim["max_tilt_rad"], self.tilt_rad, t, "rad", method),
+            "tilt": entry("upper", lim["max_tilt_rad"], self.tilt_rad, t, "rad", method),
         }
-
-
-def _entry(
-    kind: str,
-    limit: float,
-    values: np.ndarray,
-    t: np.ndarray,
-    units: str,
-    method: str,
-    strict: bool = False,
-) -> dict:
-    if kind == "upper":
-        i = int(np.argmax(values))
-        margin = float(limit - values[i])
-    else:
-        i = int(np.argmin(values))
-        margin = float(values[i] - limit)
-    holds = margin > 0 if strict else margin >= 0
-    return {
-        "kind": kind,
-        "limit": float(limit),
-        "max": float(values[i]),
-        "margin": margin,
-        "where": float(t[i]),
-        "holds": bool(holds),
-        "method": method,
-        "units": units,
-    }
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

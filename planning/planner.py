@@ -35,6 +35,7 @@ from flatuav.errors import InputError
 from planning import timing as timing_mod
 from planning.bspline import BSplineCurve
 from planning.certify import certify_dynamics, certify_timing
+from planning.constraints import constraint_entry, worst_sample_entry
 from planning.flatness import flatness_map
 from planning.limits import Limits
 from planning.optimize import optimize_path, single_blas_thread
@@ -228,38 +229,22 @@ def geometric_checks(
     for name, point, tol in targets:
         u_best, dist = closest_parameter(curve, np.asarray(point))
         where = float(np.interp(u_best, u, t))
-        out[name] = _entry(dist, tol, "upper", "m", where, "closest point on the curve (Newton)")
+        out[name] = constraint_entry(
+            "upper", tol, dist, where, "m", "closest point on the curve (Newton)"
+        )
     if spec.min_height_m is not None:
-        height = -pts[:, 2]
-        i = int(np.argmin(height))
-        out["min_height"] = _entry(height[i], spec.min_height_m, "lower", "m", t[i], method)
+        out["min_height"] = worst_sample_entry(
+            "lower", spec.min_height_m, -pts[:, 2], t, "m", method
+        )
     if vehicle is not None and curve.dim >= 5:
         alpha = curve.evaluate(u)[:, 4]
-        hi, lo = int(np.argmax(alpha)), int(np.argmin(alpha))
-        out["arm_angle_max"] = _entry(
-            alpha[hi], vehicle.arm_max_angle_rad, "upper", "rad", t[hi], method
+        out["arm_angle_max"] = worst_sample_entry(
+            "upper", vehicle.arm_max_angle_rad, alpha, t, "rad", method
         )
-        out["arm_angle_min"] = _entry(
-            alpha[lo], vehicle.arm_min_angle_rad, "lower", "rad", t[lo], method
+        out["arm_angle_min"] = worst_sample_entry(
+            "lower", vehicle.arm_min_angle_rad, alpha, t, "rad", method
         )
     return out
-
-
-def _entry(
-    worst: float, limit: float, kind: str, units: str, where: float, method: str
-) -> dict[str, Any]:
-    """One ``constraints`` entry in :mod:`planning.certify`'s schema (``max`` = worst value)."""
-    margin = limit - worst if kind == "upper" else worst - limit
-    return {
-        "kind": kind,
-        "limit": float(limit),
-        "max": float(worst),
-        "margin": float(margin),
-        "where": float(where),
-        "holds": bool(margin >= 0),
-        "method": method,
-        "units": units,
-    }
 
 
 def _time_at_parameter(timing: Any, u: float) -> float:
