@@ -20,15 +20,6 @@ from planning.spec import Obstacle
 from planning.timing import Timing, flat_output_derivatives, time_optimal, uniform_scaling
 from planning.vehicle import load_vehicle
 
-PAPER_XH = [(0, 10), (2, 5.3), (4, 2), (6, 0.6), (7, 0.5), (8, 0.6), (10, 2), (12, 5.3), (14, 10)]
-
-
-def paper_path() -> BSplineCurve:
-    p = np.array(PAPER_XH, dtype=float)
-    n = len(p)
-    cp = np.column_stack([p[:, 0], np.zeros(n), -p[:, 1], np.zeros(n), np.zeros(n)])
-    return BSplineCurve.clamped(3, cp)
-
 
 def stretched(timing: Timing, factor: float) -> Timing:
     """Uniform timing ``factor`` times longer (``< 1``: faster than allowed)."""
@@ -49,11 +40,10 @@ def uniform_scaling_with_duration(duration: float) -> Timing:
     )
 
 
-def test_topp_plan_certifies_and_the_binding_bounds_have_no_slack() -> None:
-    path = paper_path()
+def test_topp_plan_certifies_and_the_binding_bounds_have_no_slack(paper_path: BSplineCurve) -> None:
     limits = Limits()
-    timing = time_optimal(path, limits)
-    c = certify_timing(path, timing, limits)
+    timing = time_optimal(paper_path, limits)
+    c = certify_timing(paper_path, timing, limits)
     assert set(c) == {"speed", "climb_rate", "descent_rate", "accel"}
     assert all_hold(c) and violations(c) == []
     for name in ("speed", "accel"):
@@ -66,14 +56,13 @@ def test_topp_plan_certifies_and_the_binding_bounds_have_no_slack() -> None:
         assert 0.0 <= entry["where"] <= timing.duration_s
 
 
-def test_uniform_timing_hull_bound_is_exact_in_time() -> None:
-    path = paper_path()
+def test_uniform_timing_hull_bound_is_exact_in_time(paper_path: BSplineCurve) -> None:
     limits = Limits()
-    timing = uniform_scaling(path, limits)
-    c = certify_timing(path, timing, limits)
+    timing = uniform_scaling(paper_path, limits)
+    c = certify_timing(paper_path, timing, limits)
     assert all_hold(c)
-    q1 = path.derivative_curve(1).control_points
-    q2 = path.derivative_curve(2).control_points
+    q1 = paper_path.derivative_curve(1).control_points
+    q2 = paper_path.derivative_curve(2).control_points
     T = timing.duration_s
     assert c["speed"]["hull_bound"] == pytest.approx(np.linalg.norm(q1[:, :3], axis=1).max() / T)
     assert c["accel"]["hull_bound"] == pytest.approx(np.linalg.norm(q2[:, :3], axis=1).max() / T**2)
@@ -82,11 +71,10 @@ def test_uniform_timing_hull_bound_is_exact_in_time() -> None:
     assert c["speed"]["hull_bound"] == pytest.approx(c["speed"]["max"], rel=1e-9)
 
 
-def test_too_fast_timing_is_reported_with_where_and_by_how_much() -> None:
-    path = paper_path()
+def test_too_fast_timing_is_reported_with_where_and_by_how_much(paper_path: BSplineCurve) -> None:
     limits = Limits()
-    fast = stretched(uniform_scaling(path, limits), 0.8)
-    c = certify_timing(path, fast, limits)
+    fast = stretched(uniform_scaling(paper_path, limits), 0.8)
+    c = certify_timing(paper_path, fast, limits)
     assert not c["speed"]["holds"]
     assert c["speed"]["max"] == pytest.approx(4.0 / 0.8, rel=1e-6)
     assert c["speed"]["margin"] == pytest.approx(4.0 - 5.0, rel=1e-5)
@@ -136,21 +124,19 @@ def test_obstacle_clearance_eq18() -> None:
     assert c["clearance_1"]["obstacle"]["kind"] == "cylinder"
 
 
-def test_jerk_entry_only_with_a_jerk_bound_and_the_rate_below_1khz_is_refused() -> None:
-    path = paper_path()
+def test_jerk_entry_only_with_a_jerk_bound_and_the_rate_below_1khz_is_refused(paper_path: BSplineCurve) -> None:
     limits = Limits(jerk_m_s3=25.0)
-    timing = time_optimal(path, limits, n_grid=400)
-    c = certify_timing(path, timing, limits)
+    timing = time_optimal(paper_path, limits, n_grid=400)
+    c = certify_timing(paper_path, timing, limits)
     assert c["jerk"]["holds"] and c["jerk"]["max"] <= 25.0
     assert "not rigorous" in c["jerk"]["method"]
     with pytest.raises(ValueError, match="1000 Hz"):
-        certify_timing(path, timing, limits, rate_hz=500.0)
+        certify_timing(paper_path, timing, limits, rate_hz=500.0)
 
 
-def test_dynamics_of_slow_uniform_plan_are_feasible() -> None:
-    path = paper_path()
-    timing = uniform_scaling(path, Limits())
-    dyn = certify_dynamics(path, timing, load_vehicle())
+def test_dynamics_of_slow_uniform_plan_are_feasible(paper_path: BSplineCurve) -> None:
+    timing = uniform_scaling(paper_path, Limits())
+    dyn = certify_dynamics(paper_path, timing, load_vehicle())
     assert set(dyn) == {"thrust_min", "thrust_max", "rotor_force_max", "rotor_force_min", "tilt"}
     assert all(e["holds"] for e in dyn.values())
     assert dyn["tilt"]["max"] < math.radians(5)

@@ -19,16 +19,6 @@ from planning.timing import (
 )
 from planning.topp_kernel import _passes, _passes_py
 
-PAPER_XH = [(0, 10), (2, 5.3), (4, 2), (6, 0.6), (7, 0.5), (8, 0.6), (10, 2), (12, 5.3), (14, 10)]
-
-
-def paper_path() -> BSplineCurve:
-    """Clamped cubic through the paper's control polygon (section 3.2), NED: z = -height."""
-    p = np.array(PAPER_XH, dtype=float)
-    n = len(p)
-    cp = np.column_stack([p[:, 0], np.zeros(n), -p[:, 1], np.zeros(n), np.zeros(n)])
-    return BSplineCurve.clamped(3, cp)
-
 
 def line_path(direction: np.ndarray, length: float, stations: list[float]) -> BSplineCurve:
     """A straight segment; ``stations`` (increasing fractions 0..1) set a non-uniform speed in u."""
@@ -76,11 +66,10 @@ def test_topp_on_a_straight_line_equals_the_bang_bang_time(
     assert expected * (1 - 1e-6) <= timing.duration_s <= expected * 1.003
 
 
-def test_numba_and_python_passes_agree() -> None:
-    path = paper_path()
+def test_numba_and_python_passes_agree(paper_path: BSplineCurve) -> None:
     u = np.linspace(0, 1, 300)
-    p1 = np.ascontiguousarray(path.evaluate(u, 1)[:, :3])
-    p2 = np.ascontiguousarray(path.evaluate(u, 2)[:, :3])
+    p1 = np.ascontiguousarray(paper_path.evaluate(u, 1)[:, :3])
+    p2 = np.ascontiguousarray(paper_path.evaluate(u, 2)[:, :3])
     mvc = 16.0 / np.sum(p1**2, axis=1)
     axis = np.array([1e301, 1e301])
     x_jit = _passes(u, mvc, p1, p2, 5.0, axis, 0.0, 0.0)
@@ -88,11 +77,10 @@ def test_numba_and_python_passes_agree() -> None:
     np.testing.assert_allclose(x_jit, x_py, rtol=1e-12, atol=1e-15)
 
 
-def test_paper_path_bounds_hold_on_a_1khz_grid_and_are_reached() -> None:
-    path = paper_path()
+def test_paper_path_bounds_hold_on_a_1khz_grid_and_are_reached(paper_path: BSplineCurve) -> None:
     limits = Limits()
-    timing = time_optimal(path, limits)
-    d = dense(path, timing)
+    timing = time_optimal(paper_path, limits)
+    d = dense(paper_path, timing)
     v, a = d["velocity"], d["acceleration"]
     speed = np.linalg.norm(v[:, :3], axis=1)
     accel = np.linalg.norm(a[:, :3], axis=1)
@@ -109,33 +97,30 @@ def test_paper_path_bounds_hold_on_a_1khz_grid_and_are_reached() -> None:
     assert d["u"][0] == 0.0 and d["u"][-1] == pytest.approx(1.0, abs=1e-12)
 
 
-def test_duration_is_monotone_in_the_bounds() -> None:
-    path = paper_path()
+def test_duration_is_monotone_in_the_bounds(paper_path: BSplineCurve) -> None:
     durations = [
-        time_optimal(path, Limits(accel_m_s2=acc), n_grid=400).duration_s for acc in (2, 3, 5, 8)
+        time_optimal(paper_path, Limits(accel_m_s2=acc), n_grid=400).duration_s for acc in (2, 3, 5, 8)
     ]
     assert all(b < a for a, b in zip(durations, durations[1:], strict=False))
     durations = [
-        time_optimal(path, Limits(speed_m_s=v), n_grid=400).duration_s for v in (2, 3, 4, 6)
+        time_optimal(paper_path, Limits(speed_m_s=v), n_grid=400).duration_s for v in (2, 3, 4, 6)
     ]
     assert all(b < a for a, b in zip(durations, durations[1:], strict=False))
 
 
-def test_finer_grids_converge() -> None:
-    path = paper_path()
-    d = [time_optimal(path, Limits(), n_grid=n).duration_s for n in (250, 500, 1000, 2000)]
+def test_finer_grids_converge(paper_path: BSplineCurve) -> None:
+    d = [time_optimal(paper_path, Limits(), n_grid=n).duration_s for n in (250, 500, 1000, 2000)]
     steps = np.abs(np.diff(d))
     assert steps[2] < steps[0]
     assert steps[2] < 2e-3 * d[-1]
 
 
-def test_uniform_scaling_is_slower_and_its_worst_bound_just_holds() -> None:
-    path = paper_path()
+def test_uniform_scaling_is_slower_and_its_worst_bound_just_holds(paper_path: BSplineCurve) -> None:
     limits = Limits()
-    uni = uniform_scaling(path, limits)
-    topp = time_optimal(path, limits)
+    uni = uniform_scaling(paper_path, limits)
+    topp = time_optimal(paper_path, limits)
     assert uni.duration_s > topp.duration_s
-    d = dense(path, uni)
+    d = dense(paper_path, uni)
     speed = np.linalg.norm(d["velocity"][:, :3], axis=1)
     assert speed.max() == pytest.approx(limits.speed_m_s, rel=1e-6)  # speed binds for this path
     assert speed.max() <= limits.speed_m_s
@@ -143,13 +128,12 @@ def test_uniform_scaling_is_slower_and_its_worst_bound_just_holds() -> None:
     np.testing.assert_allclose(d["u_ddot"], 0.0, atol=1e-15)
 
 
-def test_per_axis_and_rate_bounds_hold() -> None:
-    path = paper_path()
-    cp = path.control_points.copy()
+def test_per_axis_and_rate_bounds_hold(paper_path: BSplineCurve) -> None:
+    cp = paper_path.control_points.copy()
     cp[:, 1] = np.linspace(0, 3, len(cp))  # some east motion
     cp[:, 3] = np.linspace(0, 1.5, len(cp))  # yaw
     cp[:, 4] = np.sin(np.linspace(0, np.pi, len(cp)))  # arm
-    path = BSplineCurve(3, path.knots, cp)
+    path = BSplineCurve(3, paper_path.knots, cp)
     limits = Limits(
         vx_max_m_s=2.5,
         vy_max_m_s=0.5,
@@ -169,24 +153,23 @@ def test_per_axis_and_rate_bounds_hold() -> None:
     assert timing.duration_s > time_optimal(path, Limits(), n_grid=800).duration_s
 
 
-def test_jerk_limited_timing_keeps_every_bound_and_is_slower() -> None:
-    path = paper_path()
+def test_jerk_limited_timing_keeps_every_bound_and_is_slower(paper_path: BSplineCurve) -> None:
     limits = Limits(jerk_m_s3=20.0)
-    timing = time_optimal(path, limits, n_grid=500)
+    timing = time_optimal(paper_path, limits, n_grid=500)
     assert timing.method == "topp-smoothed"
-    d = dense(path, timing)
+    d = dense(paper_path, timing)
     assert np.linalg.norm(d["jerk"][:, :3], axis=1).max() <= 20.0
     assert np.linalg.norm(d["acceleration"][:, :3], axis=1).max() <= 5.0
     assert np.linalg.norm(d["velocity"][:, :3], axis=1).max() <= 4.0
-    assert timing.duration_s > time_optimal(path, Limits(), n_grid=500).duration_s
+    assert timing.duration_s > time_optimal(paper_path, Limits(), n_grid=500).duration_s
     # u(t) is C3: u_ddot moves no more between samples than its derivative u_dddot explains
     dt = np.diff(np.linspace(0.0, timing.duration_s, len(d["u"])))[0]
     assert np.abs(np.diff(d["u_ddot"])).max() <= 1.01 * np.abs(d["u_dddot"]).max() * dt
 
 
-def test_sampler_columns_are_consistent_derivatives() -> None:
+def test_sampler_columns_are_consistent_derivatives(paper_path: BSplineCurve) -> None:
     # quintic path: its jerk is continuous (a cubic's jumps at the knots)
-    path = BSplineCurve.clamped(5, paper_path().control_points)
+    path = BSplineCurve.clamped(5, paper_path.control_points)
     timing = time_optimal(path, Limits(jerk_m_s3=30.0), n_grid=400)
     cols = sample_columns(path, timing, rate_hz=50.0)
     t = cols["t"]
@@ -267,13 +250,12 @@ def _lp_duration(
     return float(np.sum(2.0 * du / (sd[:-1] + sd[1:])))
 
 
-def test_topp_duration_is_bracketed_by_independent_linear_programs() -> None:
-    path = paper_path()
+def test_topp_duration_is_bracketed_by_independent_linear_programs(paper_path: BSplineCurve) -> None:
     limits = Limits(climb_rate_m_s=100.0)  # climb never binds: the LP omits it
-    timing = time_optimal(path, limits, n_grid=300)
+    timing = time_optimal(paper_path, limits, n_grid=300)
     u = timing.grid_u
     k = 32
-    looser = _lp_duration(path, u, limits, 1.0, k)
-    stricter = _lp_duration(path, u, limits, math.cos(math.pi / k), k)
+    looser = _lp_duration(paper_path, u, limits, 1.0, k)
+    stricter = _lp_duration(paper_path, u, limits, math.cos(math.pi / k), k)
     assert looser < stricter
     assert looser * (1 - 1e-9) <= timing.duration_s <= stricter
