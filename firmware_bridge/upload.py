@@ -93,6 +93,7 @@ def fly_plan(
     connect_timeout_s: float = 10.0,
     strict_autopilot_limits: bool = False,
     max_home_distance_m: float = MAX_HOME_DISTANCE_M,
+    autopilot_params: dict[str, float] | None = None,
 ) -> UploadReport:
     """Check, upload and optionally fly a plan (see the module docstring).
 
@@ -128,6 +129,10 @@ def fly_plan(
     strict_autopilot_limits:
         Refuse (instead of warn about) a plan faster than the autopilot's own speed/tilt
         parameters; the autopilot caps such a plan itself, so by default it is flown, late.
+    autopilot_params:
+        REAL32 parameters to set on the vehicle (MAVSDK ``set_param_float``, PARAM_SET) once it
+        is healthy and before any check, e.g. ``{"MPC_Z_VEL_MAX_DN": 4.0}`` to give the autopilot
+        the plan's descent limit.
 
     Returns
     -------
@@ -165,6 +170,9 @@ def fly_plan(
     vehicle = VehicleLink(connect_url, connect_timeout_s, progress)
     try:
         vehicle.wait_health(timeout_s, progress)
+        for name, value in (autopilot_params or {}).items():
+            vehicle.set_float_param(name, value)
+            report.notes.append(f"set autopilot parameter {name} = {value:g}")
         _check_home_distance(plan, home, vehicle.home(), report, max_home_distance_m)
         vehicle_fence = fence if fence is not None else (vehicle.vehicle_fence() if use_vehicle_fence else None)
         if vehicle_fence is not None and fence is None:

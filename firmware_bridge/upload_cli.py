@@ -6,6 +6,7 @@ link lost or read-back mismatch (nothing started).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -15,6 +16,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from firmware_bridge.mission import MissionOptions
 from firmware_bridge.mission_fence import load_fence
 from firmware_bridge.upload import fly_plan
+from flatuav.errors import InputError
 from planning.plan_io import load_plan
 from planning.vehicle import load_vehicle
 
@@ -33,6 +35,7 @@ def upload(
     gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
     projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
     strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
+    param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
     out = Console(highlight=False)
@@ -41,6 +44,7 @@ def upload(
                              gripper_action=gripper_action, projection=projection)  # fmt: skip
     geofence = load_fence(fence) if fence else None
     airframe = load_vehicle(vehicle)
+    autopilot_params = parse_params(param)
     with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
                   TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
         tasks: dict[str, int] = {}
@@ -52,9 +56,24 @@ def upload(
 
         report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout, fence=geofence,
                           vehicle_params=airframe, options=options, time_scale=speed,
-                          strict_autopilot_limits=strict)  # fmt: skip
+                          strict_autopilot_limits=strict, autopilot_params=autopilot_params)  # fmt: skip
     for line in report.lines():
         out.print(line)
+
+
+def parse_params(pairs: list[str]) -> dict[str, float]:
+    """``["MPC_Z_VEL_MAX_DN=4", ...]`` -> ``{"MPC_Z_VEL_MAX_DN": 4.0}``; bad pairs: InputError."""
+    out: dict[str, float] = {}
+    for pair in pairs:
+        name, sep, raw = pair.partition("=")
+        try:
+            value = float(raw)
+        except ValueError:
+            value = math.nan
+        if not sep or not name.strip() or len(name.strip()) > 16 or not math.isfinite(value):
+            raise InputError(f"--param must be NAME=NUMBER with a PX4 name of at most 16 characters, got {pair!r}")
+        out[name.strip()] = value
+    return out
 
 
 def register(app: typer.Typer) -> None:

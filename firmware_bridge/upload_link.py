@@ -147,6 +147,16 @@ class VehicleLink:
                 self._params = {}
         return self._params
 
+    def set_float_param(self, name: str, value: float) -> None:
+        """PARAM_SET a REAL32 parameter (MAVSDK waits for the vehicle's PARAM_VALUE echo)."""
+        from mavsdk.plugins.param.param import ParamError
+
+        try:
+            self.param.set_param_float(name, float(value))
+        except ParamError as exc:
+            raise UploadFailed(f"vehicle refused parameter {name} = {value:g} ({exc}); nothing sent") from None
+        self._params = None  # re-read on the next check
+
     def autopilot_limits(self) -> dict[str, float]:
         """The PX4 limit parameters the vehicle has (missing ones skipped)."""
         values = self.float_params()

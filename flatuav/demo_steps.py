@@ -143,7 +143,8 @@ def fly(
         vehicle = BuiltinVehicle(config).start()
         try:
             report = fly_plan(plan_doc, f"udpin://127.0.0.1:{client_port}", mode=mode, fly=True,
-                              progress=on_progress, time_scale=speed, timeout_s=120.0)
+                              progress=on_progress, time_scale=speed, timeout_s=120.0,
+                              autopilot_params=autopilot_limits(plan_doc))
         finally:
             vehicle.stop()
     if vehicle.error is not None:
@@ -156,6 +157,17 @@ def fly(
             "jitter": None if report.jitter is None else report.jitter.summary(),
             "arm_driven_by": "arm MCU output (see servo)" if arm is not None
             else "mission DO_GRIPPER / DO_SET_SERVO items"}
+
+
+def autopilot_limits(plan_doc: Any) -> dict[str, float]:
+    """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
+    QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
+    limits = plan_doc.task.get("limits", {})
+    out = {"MPC_XY_VEL_MAX": max(float(limits.get("speed_m_s", 12.0)), 0.5)}
+    out["MPC_Z_VEL_MAX_UP"] = min(float(limits.get("climb_rate_m_s", 3.0)), 8.0)
+    out["MPC_Z_VEL_MAX_DN"] = min(float(limits.get("descent_rate_m_s", 1.5)), 4.0)
+    out["NAV_MC_ALT_RAD"] = 0.2  # accept a waypoint within 0.2 m vertically (PX4 default 0.8 m)
+    return out
 
 
 def reports(out: Path, console: Console) -> dict[str, Any]:

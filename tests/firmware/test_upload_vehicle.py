@@ -344,3 +344,30 @@ def test_interrupt_during_a_flight_lands_the_vehicle(vehicle_and_url) -> None:
     while vehicle.status.mode != FlightMode.AUTO_LAND and time.monotonic() < deadline:
         time.sleep(0.02)
     assert vehicle.status.mode == FlightMode.AUTO_LAND
+
+
+def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
+    from planning.planner import plan_file
+
+    vehicle, url = vehicle_and_url
+    plan = plan_file(Path(__file__).resolve().parents[2] / "examples" / "paper_grasp.toml").plan
+    before = fly_plan(plan, url, mode="mission", fly=False, timeout_s=20)
+    assert vehicle.params.get("MPC_Z_VEL_MAX_DN") == pytest.approx(1.5)  # PX4's default
+    limits = {"MPC_Z_VEL_MAX_DN": 4.0, "MPC_Z_VEL_MAX_UP": 8.0, "MPC_XY_VEL_MAX": 12.0}
+    after = fly_plan(plan, url, mode="mission", fly=False, timeout_s=20, autopilot_params=limits)
+    for name, value in limits.items():
+        assert vehicle.params.get(name) == pytest.approx(value)  # PARAM_SET reached the vehicle
+        assert f"set autopilot parameter {name} = {value:g}" in after.notes
+    assert [n for n in before.notes if "autopilot will cap" in n]  # descends at 3.2 m/s > 1.5
+    assert not [n for n in after.notes if "autopilot will cap" in n]
+    assert after.readback_matches
+
+
+@pytest.mark.parametrize("bad", ["MPC_Z_VEL_MAX_DN", "=4", "MPC_Z_VEL_MAX_DN=fast",
+                                 "MPC_Z_VEL_MAX_DN=nan", "A_NAME_LONGER_THAN_16=1"])  # fmt: skip
+def test_bad_param_option_is_one_line_exit_2(tmp_path: Path, capsys, bad: str) -> None:
+    save_plan(grasp_plan(), tmp_path / "plan.json")
+    code = main(["upload", str(tmp_path / "plan.json"), "--connect", "udpin://127.0.0.1:9",
+                 "--param", bad])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--param" in err
