@@ -102,6 +102,24 @@ class Limits:
                 )
         return cls(**values)
 
+    def velocity_column_bounds(self) -> list[tuple[int, float]]:
+        """The optional bounds on one flat-output velocity column that are set, as
+        ``(column, bound)``: columns of ``(x, y, z, yaw, arm angle)``, so 3 yaw rate (rad/s),
+        4 arm rate (rad/s), 0 ``|vx|`` and 1 ``|vy|`` (m/s)."""
+        pairs = (
+            (3, self.yaw_rate_rad_s),
+            (4, self.arm_rate_rad_s),
+            (0, self.vx_max_m_s),
+            (1, self.vy_max_m_s),
+        )
+        return [(column, bound) for column, bound in pairs if bound is not None]
+
+    def acceleration_column_bounds(self) -> list[tuple[int, float]]:
+        """The per-axis acceleration bounds that are set, as ``(column, bound)``: 0 ``|ax|``,
+        1 ``|ay|`` (m/s^2)."""
+        pairs = ((0, self.ax_max_m_s2), (1, self.ay_max_m_s2))
+        return [(column, bound) for column, bound in pairs if bound is not None]
+
     def to_dict(self) -> dict[str, float | None]:
         """Plain dict (for PLAN.json's ``task.limits``)."""
         return asdict(self)

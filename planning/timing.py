@@ -390,6 +390,27 @@ def _scaled(timing: Timing, factor: float) -> Timing:
     )
 
 
+def _velocity_ratios(velocity: np.ndarray, limits: Limits) -> list[float]:
+    """Largest value / bound of every velocity-type bound over ``(n, 5)`` flat-output velocities
+    (NED m/s, rad/s): speed, climb (``-vz``), descent (``+vz``), then the per-column bounds."""
+    ratios = [
+        np.linalg.norm(velocity[:, :3], axis=1).max() / limits.speed_m_s,
+        max(-velocity[:, 2].min(), 0.0) / limits.climb_rate_m_s,
+        max(velocity[:, 2].max(), 0.0) / limits.descent_rate_m_s,
+    ]
+    for col, lim in limits.velocity_column_bounds():
+        ratios.append(np.abs(velocity[:, col]).max() / lim)
+    return ratios
+
+
+def _acceleration_ratios(acceleration: np.ndarray, limits: Limits) -> list[float]:
+    """Largest value / bound of the acceleration norm and the per-axis bounds (NED m/s^2)."""
+    ratios = [np.linalg.norm(acceleration[:, :3], axis=1).max() / limits.accel_m_s2]
+    for col, lim in limits.acceleration_column_bounds():
+        ratios.append(np.abs(acceleration[:, col]).max() / lim)
+    return ratios
+
+
 def _slowdown_factor(
     path: FlatPath, timing: Timing, limits: Limits, rate_hz: float = 2000.0
 ) -> float:
@@ -407,24 +428,11 @@ def _slowdown_factor(
         t = np.sort(np.clip(np.r_[t, t_knots - eps, t_knots + eps], 0.0, timing.duration_s))
     d = flat_output_derivatives(path, timing, t)
     v, a, j = d["velocity"], d["acceleration"], d["jerk"]
-    ratios = [
-        np.linalg.norm(v[:, :3], axis=1).max() / limits.speed_m_s,
-        max(-v[:, 2].min(), 0.0) / limits.climb_rate_m_s,
-        max(v[:, 2].max(), 0.0) / limits.descent_rate_m_s,
-    ]
-    for col, lim in (
-        (3, limits.yaw_rate_rad_s),
-        (4, limits.arm_rate_rad_s),
-        (0, limits.vx_max_m_s),
-        (1, limits.vy_max_m_s),
-    ):
-        if lim is not None:
-            ratios.append(np.abs(v[:, col]).max() / lim)
-    acc_ratios = [np.linalg.norm(a[:, :3], axis=1).max() / limits.accel_m_s2]
-    for col, lim in ((0, limits.ax_max_m_s2), (1, limits.ay_max_m_s2)):
-        if lim is not None:
-            acc_ratios.append(np.abs(a[:, col]).max() / lim)
-    k = max(1.0, max(ratios), math.sqrt(max(acc_ratios)))
+    k = max(
+        1.0,
+        max(_velocity_ratios(v, limits)),
+        math.sqrt(max(_acceleration_ratios(a, limits))),
+    )
     if limits.jerk_m_s3 is not None:
         k = max(k, (np.linalg.norm(j[:, :3], axis=1).max() / limits.jerk_m_s3) ** (1.0 / 3.0))
     return float(k * (1.0 + 1e-4)) if k > 1.0 else 1.0
@@ -443,23 +451,8 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
     evaluate = fast_evaluator(path)
     qd = evaluate(uu, 1) * span
     qdd = evaluate(uu, 2) * span**2
-    need = [
-        np.linalg.norm(qd[:, :3], axis=1).max() / limits.speed_m_s,
-        max(-qd[:, 2].min(), 0.0) / limits.climb_rate_m_s,
-        max(qd[:, 2].max(), 0.0) / limits.descent_rate_m_s,
-        math.sqrt(np.linalg.norm(qdd[:, :3], axis=1).max() / limits.accel_m_s2),
-    ]
-    for col, lim in (
-        (3, limits.yaw_rate_rad_s),
-        (4, limits.arm_rate_rad_s),
-        (0, limits.vx_max_m_s),
-        (1, limits.vy_max_m_s),
-    ):
-        if lim is not None:
-            need.append(np.abs(qd[:, col]).max() / lim)
-    for col, lim in ((0, limits.ax_max_m_s2), (1, limits.ay_max_m_s2)):
-        if lim is not None:
-            need.append(math.sqrt(np.abs(qdd[:, col]).max() / lim))
+    need = _velocity_ratios(qd, limits)
+    need += [math.sqrt(ratio) for ratio in _acceleration_ratios(qdd, limits)]
     if limits.jerk_m_s3 is not None:
         qddd = evaluate(uu, 3) * span**3
         need.append((np.linalg.norm(qddd[:, :3], axis=1).max() / limits.jerk_m_s3) ** (1 / 3))

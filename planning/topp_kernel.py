@@ -175,14 +175,8 @@ def _velocity_limit_curve(qd: np.ndarray, limits: Limits, scale: float = 1.0) ->
             np.inf,
         )
         bounds += [climb, descent]
-        for col, lim in (
-            (3, limits.yaw_rate_rad_s),
-            (4, limits.arm_rate_rad_s),
-            (0, limits.vx_max_m_s),
-            (1, limits.vy_max_m_s),
-        ):
-            if lim is not None:
-                bounds.append((scale * lim / np.maximum(np.abs(qd[:, col]), _TINY)) ** 2)
+        for col, lim in limits.velocity_column_bounds():
+            bounds.append((scale * lim / np.maximum(np.abs(qd[:, col]), _TINY)) ** 2)
     return np.min(np.vstack(bounds), axis=0)
 
 
@@ -299,7 +293,6 @@ def segment_ratios(
     ratio_v = np.where(np.isfinite(ratio_v), ratio_v, 0.0)
     accel = qd[:, :3] * ss[:, None] + qdd[:, :3] * xx[:, None]
     ratio_a = np.sqrt(np.einsum("ij,ij->i", accel, accel)) / limits.accel_m_s2
-    for k, lim in ((0, limits.ax_max_m_s2), (1, limits.ay_max_m_s2)):
-        if lim is not None:
-            ratio_a = np.maximum(ratio_a, np.abs(accel[:, k]) / lim)
+    for k, lim in limits.acceleration_column_bounds():
+        ratio_a = np.maximum(ratio_a, np.abs(accel[:, k]) / lim)
     return ratio_v.reshape(n_seg, 5).max(axis=1), ratio_a.reshape(n_seg, 5).max(axis=1)
