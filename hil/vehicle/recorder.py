@@ -25,8 +25,9 @@ NAV_STATE = {
     FlightMode.AUTO_LAND: 18, FlightMode.AUTO_READY: 4,
 }
 
-TOPICS = ("vehicle_attitude", "vehicle_local_position", "vehicle_angular_velocity",
-          "trajectory_setpoint", "vehicle_status", "actuator_motors", "arm_state")
+TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_local_position",
+          "vehicle_angular_velocity", "trajectory_setpoint", "vehicle_status", "actuator_motors",
+          "arm_state")
 
 
 class Recorder:
@@ -129,6 +130,7 @@ class Recorder:
 
 def record_tick(rec: Recorder, vehicle) -> None:
     """Append one control tick of a :class:`~hil.vehicle.core.BuiltinVehicle` to ``rec``."""
+    from hil.plant import euler_to_quaternion
     from hil.vehicle.telemetry import quat_to_euler
 
     s, st, tgt = vehicle.state, vehicle.status, vehicle.target
@@ -136,6 +138,15 @@ def record_tick(rec: Recorder, vehicle) -> None:
     q = s.quaternion_wxyz
     rec.add("vehicle_attitude", {"timestamp": t_us, "timestamp_sample": t_us,
                                  **{f"q[{i}]": float(q[i]) for i in range(4)}})
+    fmax = vehicle.plant.vehicle.max_rotor_force_n
+    out = vehicle.plant.output.values if st.flying else {}
+    if out:  # the attitude loop's setpoint (SM-PID/PID), as PX4's position controller publishes it
+        roll_d, pitch_d, yaw_d = out["roll_d"], out["pitch_d"], out["yaw_d"]
+        q_d = euler_to_quaternion(roll_d, pitch_d, yaw_d)
+        rec.add("vehicle_attitude_setpoint", {
+            "timestamp": t_us, "roll_body": roll_d, "pitch_body": pitch_d, "yaw_body": yaw_d,
+            **{f"q_d[{i}]": float(q_d[i]) for i in range(4)},
+            "thrust_body[2]": -out["U1"] / (4 * fmax)})
     p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
     yaw = quat_to_euler(q)[2]
     rec.add("vehicle_local_position", {
@@ -158,7 +169,6 @@ def record_tick(rec: Recorder, vehicle) -> None:
         "nav_state": NAV_STATE.get(st.mode, 4), "vehicle_type": 1, "system_type": 2,
         "system_id": 1, "component_id": 1, "failsafe": bool(st.failsafe),
         "pre_flight_checks_pass": True})
-    fmax = vehicle.plant.vehicle.max_rotor_force_n
     rec.add("actuator_motors", {"timestamp": t_us, "timestamp_sample": t_us,
                                 **{f"control[{i}]": float(s.rotor_forces_n[i]) / fmax
                                    for i in range(4)}})

@@ -56,7 +56,12 @@ def test_flight_is_recorded_with_raw_mavlink(tmp_path):
     log = open_log(log_path)
     names = {t.name for t in log.topics}
     assert {"vehicle_attitude", "vehicle_local_position", "vehicle_status", "arm_state",
-            "trajectory_setpoint", "actuator_motors", "vehicle_angular_velocity"} <= names
+            "trajectory_setpoint", "actuator_motors", "vehicle_angular_velocity",
+            "vehicle_attitude_setpoint"} <= names
+    att_sp = log.frame("vehicle_attitude_setpoint")  # recorded while flying, from the controller
+    q_d = att_sp[["q_d[0]", "q_d[1]", "q_d[2]", "q_d[3]"]].to_numpy()
+    assert abs((q_d**2).sum(axis=1) - 1.0).max() < 1e-5
+    assert att_sp.index[0] > 0 and (att_sp["thrust_body[2]"] < 0).all()  # thrust points up (-z)
     pos = log.frame("vehicle_local_position")
     assert pos["z"].min() < -2.0 and abs(pos["z"].iloc[0]) < 0.01  # took off from the ground
     assert abs(pos.index[-1] - vehicle.t_s) < 0.05  # time base: simulated seconds since boot
