@@ -117,7 +117,11 @@ BAD = [
         BASE.replace("[4.0, 0.0, -2.0]", "[2.0, 0.0, -5.3]"),
         r"control_points\[1\] coincides with \[path\].control_points\[0\]",
     ),
-    ("knots decrease", BASE + "", None),  # replaced below
+    (
+        "knots decrease",
+        BASE.replace("degree = 3", "degree = 3\nknots = [0, 0, 0, 0, 0.6, 0.4, 0.7, 0.8, 1, 1, 1, 1]"),
+        r"\[path\].knots: knots must be non-decreasing, knot 5",
+    ),
     (
         "knots length",
         BASE.replace("degree = 3", "degree = 3\nknots = [0, 0, 0, 0, 0.5, 1, 1, 1, 1]"),
@@ -189,11 +193,6 @@ BAD = [
         r"\[task\].grip coincides with the start",
     ),
 ]
-BAD[12] = (
-    "knots decrease",
-    BASE.replace("degree = 3", "degree = 3\nknots = [0, 0, 0, 0, 0.6, 0.4, 0.7, 0.8, 1, 1, 1, 1]"),
-    r"\[path\].knots: knots must be non-decreasing, knot 5",
-)
 
 
 @pytest.mark.parametrize(("case", "text", "pattern"), BAD, ids=[b[0] for b in BAD])
