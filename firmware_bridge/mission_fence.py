@@ -154,23 +154,21 @@ def fence_violation(
     def to_ne(lat: list[float], lon: list[float]) -> np.ndarray:
         return geodetic_to_ned(np.asarray(lat), np.asarray(lon), np.full(len(lat), home.alt_m), home, projection)[:, :2]
 
+    # (zone name, inclusion, samples inside): polygons first, then circles (the reported reason
+    # is the first zone a sample breaks in this order)
+    zones: list[tuple[str, bool, np.ndarray]] = []
     for k, poly in enumerate(fence.polygons):
         verts = to_ne([v[0] for v in poly.vertices_deg], [v[1] for v in poly.vertices_deg])
-        inside = _inside_polygon(ne, verts)
-        if poly.inclusion:
-            any_inclusion = True
-            inclusions |= inside
-        else:
-            why[inside & ~bad] = f"inside exclusion polygon {k}"
-            bad |= inside
+        zones.append((f"polygon {k}", poly.inclusion, _inside_polygon(ne, verts)))
     for k, circ in enumerate(fence.circles):
         centre = to_ne([circ.center_deg[0]], [circ.center_deg[1]])[0]
-        inside = np.hypot(*(ne - centre).T) <= circ.radius_m
-        if circ.inclusion:
+        zones.append((f"circle {k}", circ.inclusion, np.hypot(*(ne - centre).T) <= circ.radius_m))
+    for name, inclusion, inside in zones:
+        if inclusion:
             any_inclusion = True
             inclusions |= inside
         else:
-            why[inside & ~bad] = f"inside exclusion circle {k}"
+            why[inside & ~bad] = f"inside exclusion {name}"
             bad |= inside
     if any_inclusion:
         outside = ~inclusions
