@@ -26,6 +26,15 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, out_png: Path) -> Path:
+    """Lay out, write ``out_png`` (creating its folder) and close the figure."""
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png)
+    plt.close(fig)
+    return out_png
+
+
 def path_figure(result: PlanResult, out_png: Path) -> Path:
     """Figure 5(b): the path in the x–height plane with control points, grip point and obstacles;
     a second panel shows the top view (x north, y east) when the path leaves a vertical plane."""
@@ -46,11 +55,7 @@ def path_figure(result: PlanResult, out_png: Path) -> Path:
     if ax_top is not None:
         _draw_view(ax_top, result, p, clearance, vertical=False)
         ax_top.set_title("top view")
-    fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png)
-    plt.close(fig)
-    return out_png
+    return _save(plt, fig, out_png)
 
 
 def _draw_view(ax, result: PlanResult, p: np.ndarray, clearance: float, vertical: bool) -> None:
@@ -186,11 +191,7 @@ def speed_figure(result: PlanResult, out_png: Path) -> Path:
     ax_a.set_ylabel("m/s²")
     ax_a.set_xlabel("t (s)")
     ax_a.set_title("(b) acceleration")
-    fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png)
-    plt.close(fig)
-    return out_png
+    return _save(plt, fig, out_png)
 
 
 def write_figures(result: PlanResult, out_dir: Path) -> list[Path]:
