@@ -288,34 +288,32 @@ def _control_legs(points: list[tuple[float, float]], limits: Limits) -> dict[str
 # ------------------------------------------------------------------------------------------ run
 
 
-def _ours(path: Any, limits: Limits) -> list[dict[str, Any]]:
-    rows = []
-    secs, timing = _median_time(lambda: time_optimal(path, limits, N_GRID))
+def _timing_row(
+    method: str, path: Any, limits: Limits, make_timing: Callable[[], Any]
+) -> tuple[dict[str, Any], Any]:
+    """Median compute time of ``make_timing`` and the certification of its timing, as a row."""
+    secs, timing = _median_time(make_timing)
     cert = certify_timing(path, timing, limits)
     worst = max(cert, key=lambda k: cert[k]["max"] / cert[k]["limit"])
-    rows.append(
-        {
-            "method": "flatuav TOPP",
-            "duration": timing.duration_s,
-            "secs": secs,
-            "holds": all(c["holds"] for c in cert.values()),
-            "worst": f"{worst} {cert[worst]['max'] / cert[worst]['limit']:.5f}",
-            "timing": timing,
-        }
+    row = {
+        "method": method,
+        "duration": timing.duration_s,
+        "secs": secs,
+        "holds": all(c["holds"] for c in cert.values()),
+        "worst": f"{worst} {cert[worst]['max'] / cert[worst]['limit']:.5f}",
+    }
+    return row, timing
+
+
+def _ours(path: Any, limits: Limits) -> list[dict[str, Any]]:
+    topp, timing = _timing_row(
+        "flatuav TOPP", path, limits, lambda: time_optimal(path, limits, N_GRID)
     )
-    secs, uni = _median_time(lambda: uniform_scaling(path, limits))
-    cert = certify_timing(path, uni, limits)
-    worst = max(cert, key=lambda k: cert[k]["max"] / cert[k]["limit"])
-    rows.append(
-        {
-            "method": "uniform scaling (the paper's)",
-            "duration": uni.duration_s,
-            "secs": secs,
-            "holds": all(c["holds"] for c in cert.values()),
-            "worst": f"{worst} {cert[worst]['max'] / cert[worst]['limit']:.5f}",
-        }
+    topp["timing"] = timing
+    uniform, _ = _timing_row(
+        "uniform scaling (the paper's)", path, limits, lambda: uniform_scaling(path, limits)
     )
-    return rows
+    return [topp, uniform]
 
 
 def _table(title: str, rows: list[dict[str, Any]], ref: dict[str, Any]) -> str:
