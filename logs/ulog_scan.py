@@ -66,6 +66,18 @@ def _find(buf: np.ndarray, start: int, stop: int, pattern: np.ndarray) -> int:
 
 
 @numba.njit(cache=True)
+def _add_event(events, n_events, kind, a, b, c):  # pragma: no cover - compiled
+    """Write event ``(kind, a, b, c)`` at row ``n_events`` if ``events`` has room; the new count."""
+    if n_events >= events.shape[0]:
+        return n_events
+    events[n_events, 0] = kind
+    events[n_events, 1] = a
+    events[n_events, 2] = b
+    events[n_events, 3] = c
+    return n_events + 1
+
+
+@numba.njit(cache=True)
 def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, sizes,
           events):  # pragma: no cover - compiled
     """Walk messages from ``start``; returns (count, n_events, end position, has_sync).
@@ -77,15 +89,10 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
     curr = start  # pyulog's curr_file_pos, which goes stale after a sync search
     count = 0
     n_events = 0
-    max_events = events.shape[0]
     while True:
         if pos + 3 > n:
-            if pos < n and n_events < max_events:
-                events[n_events, 0] = EV_TRUNCATED_HEADER
-                events[n_events, 1] = pos
-                events[n_events, 2] = n - pos
-                events[n_events, 3] = 3
-                n_events += 1
+            if pos < n:
+                n_events = _add_event(events, n_events, EV_TRUNCATED_HEADER, pos, n - pos, 3)
             break
         header_offset = pos
         size = np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8)
@@ -96,19 +103,11 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
         pos += available
         curr += available
         if available < size:
-            if n_events < max_events:
-                events[n_events, 0] = EV_TRUNCATED_MESSAGE
-                events[n_events, 1] = header_offset
-                events[n_events, 2] = available
-                events[n_events, 3] = size
-                n_events += 1
+            n_events = _add_event(events, n_events, EV_TRUNCATED_MESSAGE, header_offset,
+                                  available, size)
             break
         if curr > read_until:
-            if n_events < max_events:
-                events[n_events, 0] = EV_SEGMENT_END
-                events[n_events, 1] = header_offset
-                events[n_events, 2] = read_until
-                n_events += 1
+            n_events = _add_event(events, n_events, EV_SEGMENT_END, header_offset, read_until, 0)
             break
         if known[msg_type]:
             if fill:
@@ -130,44 +129,28 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
                         events[k, 3] += 1
                         merged = True
                     break
-            if not merged and n_events < max_events:
-                events[n_events, 0] = EV_CORRUPT_HEADER
-                events[n_events, 1] = header_offset
-                events[n_events, 2] = header_offset
-                events[n_events, 3] = 1
-                n_events += 1
+            if not merged:
+                n_events = _add_event(events, n_events, EV_CORRUPT_HEADER, header_offset,
+                                      header_offset, 1)
             pos = pos - 2 - size
             curr = pos
             if has_sync:
                 found = _find(buf, pos, n, sync)
                 if found >= 0:
-                    if n_events < max_events:
-                        events[n_events, 0] = EV_RESYNC
-                        events[n_events, 1] = pos
-                        events[n_events, 2] = found + sync.shape[0]
-                        n_events += 1
+                    n_events = _add_event(events, n_events, EV_RESYNC, pos,
+                                          found + sync.shape[0], 0)
                     pos = found + sync.shape[0]
                 else:
                     has_sync = False
-                    if n_events < max_events:
-                        events[n_events, 0] = EV_NO_SYNC
-                        events[n_events, 1] = pos
-                        n_events += 1
+                    n_events = _add_event(events, n_events, EV_NO_SYNC, pos, 0, 0)
         else:
-            if n_events < max_events:
-                events[n_events, 0] = EV_UNKNOWN_TYPE
-                events[n_events, 1] = header_offset
-                events[n_events, 2] = msg_type
-                events[n_events, 3] = size
-                n_events += 1
+            n_events = _add_event(events, n_events, EV_UNKNOWN_TYPE, header_offset, msg_type,
+                                  size)
             if has_sync:
                 found = _find(buf, pos - size, pos, sync)
                 if found >= 0:
-                    if n_events < max_events:
-                        events[n_events, 0] = EV_RESYNC
-                        events[n_events, 1] = pos - size
-                        events[n_events, 2] = found + sync.shape[0]
-                        n_events += 1
+                    n_events = _add_event(events, n_events, EV_RESYNC, pos - size,
+                                          found + sync.shape[0], 0)
                     pos = found + sync.shape[0]
     return count, n_events, pos, has_sync
 
