@@ -16,6 +16,15 @@ STYLE = {"smpid": {"color": "tab:blue"}, "pid": {"color": "tab:red", "linestyle"
 UNITS = {"roll": "rad", "pitch": "rad", "yaw": "rad", "arm": "rad", "altitude": "m", "x": "m"}
 
 
+def _save(fig, title: str, path: Path) -> Path:
+    """Title the figure, lay it out, write ``path`` (90 dpi) and close it."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def figure10(runs: dict, table: dict, targets: dict[str, float], path: Path) -> Path:
     """Step responses of roll, pitch, yaw, arm tilt and altitude, both controllers."""
     fig, axes = plt.subplots(5, 1, figsize=(7, 11), sharex=True)
@@ -28,11 +37,7 @@ def figure10(runs: dict, table: dict, targets: dict[str, float], path: Path) -> 
         ax.legend(fontsize=7, loc="lower right")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle("Figure 10: step responses (2 % settling band)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, "Figure 10: step responses (2 % settling band)", path)
 
 
 def figure_sine(runs: dict, title: str, path: Path) -> Path:
@@ -49,11 +54,7 @@ def figure_sine(runs: dict, title: str, path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, title, path)
 
 
 def figure13(runs: dict, plan: dict[str, np.ndarray], path: Path) -> Path:
@@ -68,8 +69,4 @@ def figure13(runs: dict, plan: dict[str, np.ndarray], path: Path) -> Path:
         ax.set_ylabel("height [m]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("Figure 13: tracking the planned grasp from different initial heights")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, "Figure 13: tracking the planned grasp from different initial heights", path)
