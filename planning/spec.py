@@ -397,8 +397,6 @@ def check_consistency(spec: TaskSpec, vehicle_arm_length_m: float = 0.0) -> None
                 f"{src}: [path].control_points: {n_ctrl} control points (with start and end) are too few "
                 f"for degree {spec.path.degree}, need {spec.path.degree + 1}"
             )
-        if spec.path.knots is not None:
-            validate_knots(spec.path.knots, spec.path.degree, n_ctrl, f"{src}: [path].knots")
     else:
         n_ctrl = n_control_points(spec)
         need = 2 * (1 + spec.path.rest_derivatives) + 1
@@ -407,8 +405,8 @@ def check_consistency(spec: TaskSpec, vehicle_arm_length_m: float = 0.0) -> None
                 f"{src}: [path].n_control_points = {n_ctrl} is too few: rest conditions of order "
                 f"{spec.path.rest_derivatives} at both ends plus the grip need at least {max(need, spec.path.degree + 1)}"
             )
-        if spec.path.knots is not None:
-            validate_knots(spec.path.knots, spec.path.degree, n_ctrl, f"{src}: [path].knots")
+    if spec.path.knots is not None:
+        validate_knots(spec.path.knots, spec.path.degree, n_ctrl, f"{src}: [path].knots")
     points = [
         ("[task].start", spec.start_ned_m),
         ("[task].grip", spec.grip_ned_m),
