@@ -38,9 +38,10 @@ def _columns(messages: list, prefix: str = "") -> dict[str, np.ndarray]:
     return out
 
 
-#: Messages decoded per log by mcap_ros2 (every field of every topic is still compared; in the
-#: big logs only every k-th message, counts and log times of all). FLATUAV_FULL_PROOF=1: all.
-DECODE_BUDGET = 10**9 if os.environ.get("FLATUAV_FULL_PROOF") else 25_000
+#: Messages decoded per log by mcap_ros2. Default: all of them, every message of every topic
+#: compared field by field (about 20 s for the 17 sample logs). FLATUAV_PROOF_BUDGET=N decodes
+#: only every k-th message of a log with more than N (counts and log times still of all).
+DECODE_BUDGET = int(os.environ.get("FLATUAV_PROOF_BUDGET", 10**9))
 
 
 def _read_back(path):
