@@ -24,6 +24,16 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def wait_until(pred: Callable[[], bool], timeout_s: float, period_s: float = 0.02) -> bool:
+    """Poll ``pred`` every ``period_s`` (wall clock) until it is true or ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(period_s)
+    return False
+
+
 def start_vehicle(client_port: int | None = None, **overrides) -> BuiltinVehicle:
     """Start a vehicle (API link on a free port, no GCS link) sending to ``client_port``."""
     cfg = VehicleConfig(api_local_port=0, gcs_local_port=None,

@@ -13,16 +13,7 @@ from flatuav.errors import InputError
 from hil.vehicle.arm_driver import ArmDriver, ArmTrajectory
 from hil.vehicle.px4_modes import FlightMode
 from hil.vehicle.status import Target
-from hil.vehicle.testing import RawClient, start_vehicle
-
-
-def wait_until(pred, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
+from hil.vehicle.testing import RawClient, start_vehicle, wait_until
 
 
 def test_trajectory_interpolates_holds_ends_and_fills_missing_frames() -> None:

@@ -21,18 +21,11 @@ from hil.vehicle.testing import (
     free_udp_port,
     start_vehicle,
     upload_items,
+    wait_until,
 )
 
 HOME = (47.397742, 8.545594, 488.0)
 
-
-def wait_until(pred, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def open_link(**overrides):

@@ -15,18 +15,10 @@ from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw, VelocityN
 from mavsdk.plugins.param.param import Param
 from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
 
-from hil.vehicle.testing import free_udp_port, start_vehicle
+from hil.vehicle.testing import free_udp_port, start_vehicle, wait_until
 
 SPEED = 4.0
 
-
-def wait_until(pred, timeout_s: float, period_s: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(period_s)
-    return False
 
 
 @pytest.fixture

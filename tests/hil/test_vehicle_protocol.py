@@ -12,7 +12,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.testing import RawClient, download_items, start_vehicle, upload_items
+from hil.vehicle.testing import RawClient, download_items, start_vehicle, upload_items, wait_until
 
 HOME = (47.397742, 8.545594, 488.0)
 
@@ -29,14 +29,6 @@ def link():
         client.close()
         assert vehicle.error is None and vehicle.handler_errors == []
 
-
-def wait_until(pred, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 def item_int(seq, command, lat=0.0, lon=0.0, alt=0.0, p=(0.0, 0.0, 0.0, math.nan),
