@@ -7,7 +7,7 @@ Paths (PX4 local NED, the paper's x-height plane, y = 0):
 * ``paper curve``: the clamped cubic through the paper's fixed control points (section 3.2).
 
 Bounds: the example's ``[limits]`` (speed 4 m/s, climb 10 m/s, descent 4 m/s, |a| 5 m/s^2, plus
-the vehicle's arm rate 3 rad/s on the example). How they are given to toppra (its constraints are
+the vehicle's arm rate 3 rad/s on the example) without its jerk bound, which toppra cannot take. How they are given to toppra (its constraints are
 linear in ``(u_ddot, u_dot^2)``):
 
 * speed ``|v| <= V``: exact, as the linear second-order row ``|q'|^2 u_dot^2 <= V^2``;
@@ -28,6 +28,7 @@ start -> grip -> end (stopping at the grip) on a ``BSplineFamily``, with the exa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 import time
@@ -338,7 +339,9 @@ def run() -> str:
     from planning.planner import plan_file
 
     result = plan_file(EXAMPLE)
-    limits = result.limits
+    # toppra has no jerk bound: compare both tools on the example's second-order bounds (the
+    # example's jerk_m_s3 only smooths the plan; the jerk-limited timing is not time-optimal).
+    limits = dataclasses.replace(result.limits, jerk_m_s3=None)
     paths = [("example `examples/paper_grasp.toml` (optimised flat outputs)", result.curve, limits)]
     paper_limits = Limits(
         speed_m_s=limits.speed_m_s,
