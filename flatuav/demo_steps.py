@@ -213,7 +213,7 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     rows = [
         {"what": "tracking RMS (offboard, time-aligned to the plan)",
          "value": "n/a" if rms is None else f"{rms:.3f} m", "verdict": ""},
-        {"what": "max attitude deviation from the plan (roll/pitch/yaw)",
+        {"what": f"max attitude deviation from the {attitude.get('reference', 'plan')}",
          "value": "n/a" if worst_dev is None else f"{worst_dev:.2f}°",
          "verdict": "within the paper's ±1°/±4°" if attitude_ok else "outside the paper's ±1°/±4°"},
         {"what": f"smallest constraint margin of the plan ({margin_name})", "value": f"{margin:.3g}",
