@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from logs.reader import FlightLog, open_log
 
@@ -38,13 +39,13 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
         for column in ("time s", "level", "text"):
             messages.add_column(column)
         for row in log.messages.tail(10).itertuples():
-            messages.add_row(f"{row.time_s:.3f}", row.level, str(row.text))
+            messages.add_row(f"{row.time_s:.3f}", Text(str(row.level)), Text(str(row.text)))
         tables.append(messages)
     if log.problems:
         problems = Table(title="skipped / damaged")
-        problems.add_column("what (@offset [topic])")
-        for text in log.problems[:50]:
-            problems.add_row(text)
+        problems.add_column(Text("what (@offset [topic])"))
+        for text in log.problems[:50]:  # plain Text: "[topic]" is not Rich markup
+            problems.add_row(Text(text))
         if len(log.problems) > 50:
             problems.add_row(f"... {len(log.problems) - 50} more")
         tables.append(problems)
