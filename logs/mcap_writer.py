@@ -9,6 +9,11 @@ holds every flushed chunk; :func:`logs.open_log` recovers such a file by scannin
 Time base: ``log_time`` and ``publish_time`` are the message's ``timestamp`` field (µs since PX4
 boot) times 1000, i.e. ns since boot, unless the caller passes its own ``log_time_ns``.
 
+This module registers schemas and channels and is the public face; the work is split into
+:mod:`logs.mcap_records` (a batch of messages -> Message records, numpy), :mod:`logs.mcap_chunks`
+(queue -> Chunk + MessageIndex records, the crash-safe flushing) and :mod:`logs.mcap_summary`
+(summary section and footer written by :meth:`LogWriter.close`).
+
 Topics: :func:`logs.px4_topics.topic_name` (``/fmu/out/<uorb_name>``, instance ``n > 0`` appended
 as ``/fmu/out/<uorb_name><n>``); channel metadata ``px4.uorb_name``, ``px4.instance``,
 ``px4.format``.
@@ -16,48 +21,25 @@ as ``/fmu/out/<uorb_name><n>``); channel metadata ``px4.uorb_name``, ``px4.insta
 
 from __future__ import annotations
 
-import io
 import json
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import IO
 
 import numpy as np
-
-try:
-    import zstandard
-except ImportError:  # pragma: no cover - mcap depends on it
-    zstandard = None
-
 from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (
-    Channel,
-    Chunk,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    MetadataIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
+from mcap.records import Channel, Header, MetadataIndex, Schema
 from mcap.writer import MCAP0_MAGIC
 
 from logs.cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
+from logs.mcap_chunks import ChunkQueue, RecordStream
+from logs.mcap_records import encoded_records, fixed_records, metadata_record
+from logs.mcap_summary import write_summary
 from logs.px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
-from logs.ulog_scan import gather_segments
 
 LIBRARY = "flatuav.logs.mcap_writer"
 PROFILE = "ros2"
-
-#: Message record header: opcode, record length, channel id, sequence, log time, publish time.
-_RECORD_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"),
-                           ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")])
-_MESSAGE_OVERHEAD = 2 + 4 + 8 + 8  # record content before the payload
 
 
 @dataclass
@@ -72,24 +54,6 @@ class TopicHandle:
     sequence: int = 0
     #: pyulog-flat ULog name -> flat field name in the schema (differs only for renamed fields)
     renames: dict[str, str] = field(default_factory=dict)
-
-
-@dataclass
-class _Pending:
-    """Message records waiting for the next chunk (one batch of one channel)."""
-
-    channel_id: int
-    records: np.ndarray  # flat uint8, all records of the batch back to back
-    starts: np.ndarray  # record start offsets into ``records``
-    log_times: np.ndarray  # ns
-
-
-@dataclass
-class _ChunkStats:
-    message_count: int = 0
-    start: int | None = None
-    end: int = 0
-    per_channel: dict[int, int] = field(default_factory=dict)
 
 
 class LogWriter:
@@ -124,27 +88,14 @@ class LogWriter:
         else:
             self._stream = path
             self._owns_stream = False
-        self._chunk_size = int(chunk_size)
-        self._buffer_size = int(buffer_size)
-        self._compressor = None
-        self._compression = compression
-        if compression == "zstd":
-            if zstandard is None:
-                raise RuntimeError("zstandard is not installed")
-            self._compressor = zstandard.ZstdCompressor(level=1)
-        elif compression:
-            raise ValueError(f"unsupported compression {compression!r}")
+        self._out = RecordStream(self._stream)
+        self._chunks = ChunkQueue(self._out, chunk_size, buffer_size, compression)
         self._schemas: dict[tuple[str, str, bytes], Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._topics: dict[str, TopicHandle] = {}
-        self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
-        self._pending: list[_Pending] = []
-        self._pending_bytes = 0
-        self._stats = _ChunkStats()
         self._metadata_count = 0
         self._closed = False
-        self._offset = 0
         self._write(MCAP0_MAGIC)
         builder = RecordBuilder()
         Header(profile=PROFILE, library=LIBRARY).write(builder)
@@ -162,8 +113,7 @@ class LogWriter:
 
     # -- registration ------------------------------------------------------------------------
     def _write(self, data: bytes | memoryview) -> None:
-        self._stream.write(data)
-        self._offset += len(data)
+        self._out.write(data)
 
     def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
         key = (name, encoding, data)
@@ -278,27 +228,12 @@ class LogWriter:
                 raise ValueError(f"{handle.topic}: need a timestamp column or log_time_ns")
             log_time_ns = np.asarray(columns["timestamp"], dtype=np.uint64) * np.uint64(1000)
         payload = encode_fixed(handle.dtype, columns, count)
-        self._queue_fixed(handle, payload.view(np.uint8).reshape(count, -1),
-                          np.asarray(log_time_ns, dtype=np.uint64))
-        return count
-
-    def _queue_fixed(self, handle: TopicHandle, payload: np.ndarray, log_times: np.ndarray) -> None:
-        count, size = payload.shape
-        record_dtype = np.dtype([("header", _RECORD_HEADER), ("data", "u1", (size,))])
-        records = np.empty(count, dtype=record_dtype)
-        header = records["header"]
-        header["opcode"] = int(Opcode.MESSAGE)
-        header["length"] = _MESSAGE_OVERHEAD + size
-        header["channel_id"] = handle.channel_id
-        header["sequence"] = np.arange(handle.sequence, handle.sequence + count, dtype=np.uint64
-                                       ).astype(np.uint32)
-        header["log_time"] = log_times
-        header["publish_time"] = log_times
-        records["data"] = payload
+        records = fixed_records(handle.channel_id, handle.sequence,
+                                payload.view(np.uint8).reshape(count, -1),
+                                np.asarray(log_time_ns, dtype=np.uint64))
         handle.sequence += count
-        starts = np.arange(count, dtype=np.int64) * record_dtype.itemsize
-        self._push(_Pending(handle.channel_id, records.view(np.uint8).reshape(-1), starts,
-                            log_times))
+        self._chunks.push(records)
+        return count
 
     def write_encoded(self, handle: TopicHandle, payloads: list[bytes],
                       log_time_ns: np.ndarray) -> int:
@@ -309,25 +244,9 @@ class LogWriter:
         log_times = np.asarray(log_time_ns, dtype=np.uint64).reshape(-1)
         if len(log_times) != count:
             raise ValueError(f"{handle.topic}: {count} payloads but {len(log_times)} times")
-        sizes = np.fromiter((len(p) for p in payloads), dtype=np.int64, count=count)
-        headers = np.empty(count, dtype=_RECORD_HEADER)
-        headers["opcode"] = int(Opcode.MESSAGE)
-        headers["length"] = _MESSAGE_OVERHEAD + sizes
-        headers["channel_id"] = handle.channel_id
-        headers["sequence"] = (np.arange(count, dtype=np.uint64) + handle.sequence).astype(np.uint32)
-        headers["log_time"] = log_times
-        headers["publish_time"] = log_times
+        records = encoded_records(handle.channel_id, handle.sequence, payloads, log_times)
         handle.sequence += count
-        header_bytes = headers.tobytes()
-        hsize = _RECORD_HEADER.itemsize
-        parts = []
-        for index, payload in enumerate(payloads):
-            parts.append(header_bytes[index * hsize:(index + 1) * hsize])
-            parts.append(payload)
-        flat = np.frombuffer(b"".join(parts), dtype=np.uint8)
-        starts = np.zeros(count, dtype=np.int64)
-        np.cumsum(sizes[:-1] + hsize, out=starts[1:])
-        self._push(_Pending(handle.channel_id, flat, starts, log_times))
+        self._chunks.push(records)
         return count
 
     def write_raw(self, topic: str, data: bytes, log_time_ns: int,
@@ -338,17 +257,11 @@ class LogWriter:
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         """Write an MCAP metadata record ``name`` with string keys and values."""
-        data = _metadata_record(name, {str(k): str(v) for k, v in values.items()})
-        self._metadata_indexes.append(MetadataIndex(offset=self._offset, length=len(data),
+        data = metadata_record(name, {str(k): str(v) for k, v in values.items()})
+        self._metadata_indexes.append(MetadataIndex(offset=self._out.offset, length=len(data),
                                                     name=name))
         self._metadata_count += 1
         self._write(data)
-
-    def _push(self, pending: _Pending) -> None:
-        self._pending.append(pending)
-        self._pending_bytes += len(pending.records)
-        if self._pending_bytes >= self._buffer_size:
-            self.flush()
 
     # -- chunks ------------------------------------------------------------------------------
     def flush(self) -> None:
@@ -358,106 +271,9 @@ class LogWriter:
         one), messages in the order they were written (a ULog's file order, which is
         information too), so a reader of one topic decompresses only its chunks; chunks of a
         flush window cover the same time span. Chunk data are slices of the queued records: no
-        copy beyond joining a channel's batches.
+        copy beyond joining a channel's batches (:meth:`logs.mcap_chunks.ChunkQueue.flush`).
         """
-        if not self._pending:
-            self._stream.flush()
-            return
-        pending, self._pending, self._pending_bytes = self._pending, [], 0
-        by_channel: dict[int, list[_Pending]] = {}
-        for part in pending:
-            by_channel.setdefault(part.channel_id, []).append(part)
-        del pending
-        small: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = []
-        small_bytes = 0
-        for channel_id in list(by_channel):
-            records, starts, times = _join(by_channel.pop(channel_id))
-            sizes = np.diff(np.append(starts, len(records)))
-            if len(records) < self._chunk_size // 4:
-                small.append((records, starts, times, channel_id))
-                small_bytes += len(records)
-                if small_bytes >= self._chunk_size:
-                    self._write_shared(small)
-                    small, small_bytes = [], 0
-                continue
-            cumulative = np.cumsum(sizes)
-            chunk_end = 0
-            while chunk_end < len(sizes):
-                chunk_start = chunk_end
-                limit = (cumulative[chunk_start - 1] if chunk_start else 0) + self._chunk_size
-                chunk_end = int(np.searchsorted(cumulative, limit, side="right"))
-                chunk_end = min(max(chunk_end, chunk_start + 1), len(sizes))
-                count = chunk_end - chunk_start
-                self._write_chunk(records, starts[chunk_start:chunk_end],
-                                  sizes[chunk_start:chunk_end], times[chunk_start:chunk_end],
-                                  np.full(count, channel_id, dtype=np.uint16))
-        if small:
-            self._write_shared(small)
-        self._stream.flush()
-
-    def _write_shared(self, small: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]) -> None:
-        """One chunk holding several small channels, each channel's records kept together."""
-        bases = np.cumsum([0] + [len(r) for r, _s, _t, _c in small[:-1]])
-        records = np.concatenate([r for r, _s, _t, _c in small])
-        starts = np.concatenate([s + base for (_r, s, _t, _c), base in zip(small, bases,
-                                                                           strict=True)])
-        times = np.concatenate([t for _r, _s, t, _c in small])
-        channels = np.concatenate([np.full(len(s), c, dtype=np.uint16) for _r, s, _t, c in small])
-        sizes = np.diff(np.append(starts, len(records)))
-        self._write_chunk(records, starts, sizes, times, channels)
-
-    def _write_chunk(self, flat: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
-                     times: np.ndarray, channels: np.ndarray) -> None:
-        out_offsets = np.zeros(len(sizes), dtype=np.int64)
-        np.cumsum(sizes[:-1], out=out_offsets[1:])
-        total = int(out_offsets[-1] + sizes[-1])
-        if len(starts) > 1 and np.all(starts[1:] == starts[:-1] + sizes[:-1]):
-            data = flat[starts[0]:starts[0] + total].tobytes()
-        else:
-            data = gather_segments(flat, starts.astype(np.int64), sizes.astype(np.int64),
-                                   total).tobytes()
-        compressed = self._compressor.compress(data) if self._compressor else data
-        start_time, end_time = int(times.min()), int(times.max())
-        chunk = Chunk(compression=self._compression, data=compressed,
-                      message_start_time=start_time, message_end_time=end_time,
-                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
-        builder = RecordBuilder()
-        chunk.write(builder)
-        chunk_bytes = builder.end()
-        chunk_offset = self._offset
-        self._write(chunk_bytes)
-        index_start = self._offset
-        index_offsets: dict[int, int] = {}
-        index_buffer = io.BytesIO()
-        order = np.argsort(channels, kind="stable")
-        sorted_channels = channels[order]
-        bounds = np.flatnonzero(np.diff(sorted_channels)) + 1
-        for group in np.split(order, bounds):
-            channel_id = int(channels[group[0]])
-            pairs = np.empty((len(group), 2), dtype="<u8")
-            pairs[:, 0] = times[group]
-            pairs[:, 1] = out_offsets[group]
-            body = pairs.tobytes()
-            index_offsets[channel_id] = index_start + index_buffer.tell()
-            index_buffer.write(bytes([int(Opcode.MESSAGE_INDEX)]))
-            index_buffer.write((2 + 4 + len(body)).to_bytes(8, "little"))
-            index_buffer.write(channel_id.to_bytes(2, "little"))
-            index_buffer.write(len(body).to_bytes(4, "little"))
-            index_buffer.write(body)
-            self._stats.per_channel[channel_id] = (self._stats.per_channel.get(channel_id, 0)
-                                                   + len(group))
-        index_bytes = index_buffer.getvalue()
-        self._write(index_bytes)
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start_time, message_end_time=end_time,
-            chunk_start_offset=chunk_offset, chunk_length=len(chunk_bytes),
-            message_index_offsets=index_offsets, message_index_length=len(index_bytes),
-            compression=self._compression, compressed_size=len(compressed),
-            uncompressed_size=len(data)))
-        self._stats.message_count += len(sizes)
-        self._stats.start = start_time if self._stats.start is None else min(self._stats.start,
-                                                                             start_time)
-        self._stats.end = max(self._stats.end, end_time)
+        self._chunks.flush()
 
     # -- summary -----------------------------------------------------------------------------
     def close(self) -> None:
@@ -466,72 +282,11 @@ class LogWriter:
             return
         self.flush()
         self._closed = True
-        builder = RecordBuilder()
-        DataEnd(data_section_crc=0).write(builder)
-        self._write(builder.end())
-        summary_start = self._offset
-        summary = RecordBuilder()
-        offsets: list[SummaryOffset] = []
-
-        def group(opcode: Opcode, records: list) -> None:
-            if not records:
-                return
-            begin = summary.count
-            for record in records:
-                record.write(summary)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
-                                         group_length=summary.count - begin))
-
-        group(Opcode.SCHEMA, list(self._schemas.values()))
-        group(Opcode.CHANNEL, list(self._channels.values()))
-        group(Opcode.STATISTICS, [Statistics(
-            message_count=self._stats.message_count, schema_count=len(self._schemas),
-            channel_count=len(self._channels), attachment_count=0,
-            metadata_count=self._metadata_count, chunk_count=len(self._chunk_indexes),
-            message_start_time=self._stats.start or 0, message_end_time=self._stats.end,
-            channel_message_counts=dict(self._stats.per_channel))])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.METADATA_INDEX, self._metadata_indexes)
-        summary_offset_start = summary_start + summary.count
-        for offset in offsets:
-            offset.write(summary)
-        summary_data = summary.end()
-        self._write(summary_data)
-        footer_prefix = bytes([int(Opcode.FOOTER)]) + (20).to_bytes(8, "little")
-        footer_prefix += summary_start.to_bytes(8, "little")
-        footer_prefix += summary_offset_start.to_bytes(8, "little")
-        crc = zlib.crc32(footer_prefix, zlib.crc32(summary_data))
-        builder = RecordBuilder()
-        Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-               summary_crc=crc).write(builder)
-        self._write(builder.end())
-        self._write(MCAP0_MAGIC)
-        self._stream.flush()
+        write_summary(self._out, list(self._schemas.values()), list(self._channels.values()),
+                      self._chunks.stats, self._chunks.chunk_indexes, self._metadata_indexes,
+                      self._metadata_count)
         if self._owns_stream:
             self._stream.close()
-
-
-def _join(parts: list[_Pending]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Records, record starts and log times of one channel's queued batches, in order."""
-    if len(parts) == 1:
-        return parts[0].records, parts[0].starts, parts[0].log_times
-    bases = np.cumsum([0] + [len(p.records) for p in parts[:-1]])
-    return (np.concatenate([p.records for p in parts]),
-            np.concatenate([p.starts + base for p, base in zip(parts, bases, strict=True)]),
-            np.concatenate([p.log_times for p in parts]))
-
-
-def _prefixed(text: str) -> bytes:
-    raw = text.encode()
-    return len(raw).to_bytes(4, "little") + raw
-
-
-def _metadata_record(name: str, values: dict[str, str]) -> bytes:
-    """An MCAP Metadata record (opcode 0x0C: name, then a map of string pairs), in one join;
-    same bytes as ``mcap.records.Metadata.write`` without a struct call per string."""
-    pairs = b"".join(_prefixed(k) + _prefixed(v) for k, v in values.items())
-    body = _prefixed(name) + len(pairs).to_bytes(4, "little") + pairs
-    return bytes([int(Opcode.METADATA)]) + len(body).to_bytes(8, "little") + body
 
 
 def _default_schema(name: str) -> str:
