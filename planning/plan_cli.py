@@ -125,12 +125,14 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
             f"{n} {dyn[n]['max']:.3g} {dyn[n].get('units', '')} (limit {dyn[n]['limit']:.3g}) at t = {dyn[n]['where']:.2f} s"
             for n in broken
         )
-        console.print(
-            escape(
-                f"note: the flatness map at 1 kHz: {worst} — the time-optimal timing switches its "
-                "acceleration instantly; set [limits].jerk_m_s3 for a plan that holds at 1 kHz too"
-            )
-        )
+        jerk_m_s3 = (task.get("limits") or {}).get("jerk_m_s3")
+        if jerk_m_s3:  # already jerk-limited: the bound is too loose, not missing
+            cause = (f"[limits].jerk_m_s3 = {jerk_m_s3:g} still allows attitude changes this fast; "
+                     "lower it for a plan that holds at 1 kHz too")
+        else:
+            cause = ("the time-optimal timing switches its acceleration instantly; "
+                     "set [limits].jerk_m_s3 for a plan that holds at 1 kHz too")
+        console.print(escape(f"note: the flatness map at 1 kHz: {worst} — {cause}"))
     elif dyn:
         console.print("flatness map at 1 kHz: thrust, rotor forces and tilt hold")
     console.print(
