@@ -7,6 +7,10 @@ commander/navigator, steps :class:`hil.closed_loop.ClosedLoop` by one control pe
 Pacing: simulated time advances ``speed`` times faster than wall time (``lockstep``: as fast as
 the CPU allows). While disarmed or landed the plant is held on the ground (z = 0, the home
 altitude); it is released when a takeoff climbs. Frames: local NED, home at the origin.
+
+This module holds the construction, the public API, the loop and the tick; the vehicle's other
+method groups are mixins sharing its state: :mod:`hil.vehicle.mavlink_io` (dispatch, sending,
+telemetry) and :mod:`hil.vehicle.flight_rules` (ground hold, landing, failsafes, battery).
 """
 
 from __future__ import annotations
@@ -23,21 +27,19 @@ from hil.vehicle import telemetry as tm
 from hil.vehicle.arm_driver import ArmDriver
 from hil.vehicle.commander import Commander
 from hil.vehicle.config import VehicleConfig
+from hil.vehicle.flight_rules import BATTERY_CAPACITY_MAH, BATTERY_CELLS, FlightRules  # noqa: F401 - kept here
 from hil.vehicle.link import MavlinkLink
+from hil.vehicle.mavlink_io import MavlinkEndpoint
 from hil.vehicle.mission_protocol import MissionServer
 from hil.vehicle.navigator import GROUND_Z_M, NavEvents, Navigator
-from hil.vehicle.offboard import decode_global_int, decode_local_ned
 from hil.vehicle.params import ParamStore
-from hil.vehicle.px4_modes import FlightMode
 from hil.vehicle.recorder import Recorder, record_tick
 from hil.vehicle.status import ON_GROUND, Status, Target
 
 M = mavlink2
-BATTERY_CAPACITY_MAH = 5000.0
-BATTERY_CELLS = 4
 
 
-class BuiltinVehicle:
+class BuiltinVehicle(MavlinkEndpoint, FlightRules):
     """A simulated PX4 quadrotor (system 1, autopilot component 1) on UDP.
 
     Parameters
@@ -240,91 +242,6 @@ class BuiltinVehicle:
             record_tick(self.recorder, self)
             self.recorder.maybe_flush()
 
-    # -- plant helpers -----------------------------------------------------------------------
-    def _ground_state(self) -> None:
-        """Hold the vehicle at rest on the ground where it is (plant not stepped)."""
-        s = self.state
-        pos = np.array(s.position_ned_m, dtype=float)
-        pos[2] = GROUND_Z_M
-        yaw = tm.quat_to_euler(s.quaternion_wxyz)[2]
-        self.plant.reset(tuple(pos), yaw, float(self.status.arm_angle_setpoint_rad))
-        st = self.plant.state
-        self.state = VehicleState(self.t_s, st.position_ned_m, np.zeros(3), np.zeros(3),
-                                  st.quaternion_wxyz, np.zeros(3), st.arm_angle_rad, 0.0,
-                                  np.zeros(4))
-
-    def _detect_landing(self) -> None:
-        st = self.status
-        z = float(self.state.position_ned_m[2])
-        vz = float(self.state.velocity_ned_m_s[2])
-        descending_to_ground = self.target.position_ned_m[2] >= GROUND_Z_M - 0.05
-        if z >= GROUND_Z_M - 0.05 and (descending_to_ground or vz > 0.5) and st.landed_state != \
-                ON_GROUND and not (st.landed_state == 3 and vz < 0):
-            st.landed_state = ON_GROUND
-            st.landed_since_s = self.t_s
-            self._ground_state()
-            self.statustext("Landing detected", M.MAV_SEVERITY_INFO)
-
-    def position_yaw(self) -> tuple[np.ndarray, float]:
-        return (np.array(self.state.position_ned_m, dtype=float),
-                tm.quat_to_euler(self.state.quaternion_wxyz)[2])
-
-    def _battery(self, dt: float) -> None:
-        forces = np.asarray(self.state.rotor_forces_n)
-        self.battery_current_a = 0.4 + 1.1 * float(forces.sum())  # ~20 A in hover
-        self.battery_consumed_mah += self.battery_current_a * dt / 3.6
-
-    def _battery_fraction(self) -> float:
-        return max(0.0, 1.0 - self.battery_consumed_mah / BATTERY_CAPACITY_MAH)
-
-    # -- commander hooks ---------------------------------------------------------------------
-    def switch_mode(self, mode: FlightMode) -> None:
-        st = self.status
-        pos, yaw = self.position_yaw()
-        st.mode = mode
-        st.failsafe = ""
-        if self.arm_driver is not None and mode == FlightMode.OFFBOARD and st.flying:
-            self.arm_driver.start(self.t_s)
-        self.navigator.enter(mode, st, pos, yaw)
-        self._broadcast(tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, self.links[0].mav, self.snapshot()),
-                        M.MAVLINK_MSG_ID_HEARTBEAT)
-
-    def disarm_now(self, reason: str) -> None:
-        st = self.status
-        st.armed = False
-        if st.landed_state != ON_GROUND:
-            self.statustext("Disarmed in air", M.MAV_SEVERITY_CRITICAL)
-        st.landed_state = ON_GROUND
-        self._ground_state()
-        self.statustext(reason, M.MAV_SEVERITY_INFO)
-
-    def offboard_stream_ok(self) -> bool:
-        sp = self.navigator.offboard
-        return sp is not None and self.t_s - sp.received_s <= float(
-            self.params.get("COM_OF_LOSS_T"))
-
-    def _failsafes(self) -> None:
-        st = self.status
-        if st.mode == FlightMode.OFFBOARD and not self.offboard_stream_ok():
-            self.statustext("Failsafe activated: offboard signal lost, holding",
-                            M.MAV_SEVERITY_CRITICAL)
-            self.switch_mode(FlightMode.AUTO_LOITER)
-            st.failsafe = "offboard_lost"
-        if st.armed and st.landed_state == ON_GROUND:
-            if st.landed_since_s > st.armed_since_s:
-                if self.t_s - st.landed_since_s > float(self.params.get("COM_DISARM_LAND")):
-                    self.disarm_now("Disarmed: landed")
-            elif self.t_s - st.armed_since_s > 10.0 and st.mode not in (
-                    FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD):
-                self.disarm_now("Disarmed: no takeoff (COM_DISARM_PRFLT)")
-
-    def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        self.events.append((self.t_s, text))
-        if self.recorder is not None and not self.recorder.closed:
-            self.recorder.add_text(self.t_s, severity, text)
-        for link in self.links:
-            self._send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
-
     # -- mission hooks -----------------------------------------------------------------------
     def _mission_changed(self, items) -> None:
         self.navigator.set_mission(items, self.missions.current_seq)
@@ -349,109 +266,6 @@ class BuiltinVehicle:
         snap = self.snapshot()
         self._broadcast_each(lambda link: tm.build(M.MAVLINK_MSG_ID_MISSION_CURRENT, link.mav,
                                                    snap))
-
-    # -- MAVLink -----------------------------------------------------------------------------
-    def _send(self, link: MavlinkLink, msg) -> None:
-        if msg is not None and not self._closed:
-            link.send(msg)
-
-    def _broadcast(self, msg, msg_id: int) -> None:
-        for link in self.links:
-            self._send(link, msg)
-
-    def _broadcast_each(self, make) -> None:
-        for link in self.links:
-            self._send(link, make(link))
-
-    def _on_traffic(self, link: str, direction: str, data: bytes) -> None:
-        if self.recorder is not None and not self.recorder.closed:
-            self.recorder.add_raw(link, direction, data, self.t_s)
-
-    def set_message_interval(self, msg_id: int, interval_us: float) -> bool:
-        link = self._current_link or self.links[0]
-        return self.schedules[link.name].set_interval(msg_id, interval_us)
-
-    def send_requested(self, msg_id: int, param2: float) -> bool:
-        link = self._current_link or self.links[0]
-        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            self.missions.send_current(link)
-            return True
-        msg = tm.build(msg_id, link.mav, self.snapshot())
-        if msg is None:
-            return False
-        self._send(link, msg)
-        return True
-
-    def _dispatch(self, msg, link: MavlinkLink) -> None:
-        self._current_link = link
-        kind = msg.get_type()
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            result = self.commander.handle(msg)
-            if result is not None:
-                self._send(link, link.mav.command_ack_encode(
-                    msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
-        elif kind.startswith("PARAM_"):
-            if getattr(msg, "target_system", 1) in (0, 1):
-                for reply in self.params.handle(msg, link.mav):
-                    self._send(link, reply)
-        elif kind.startswith("MISSION_"):
-            self.missions.handle(msg, link)
-        elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-            self._offboard(msg)
-        elif kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                self._send(link, link.mav.timesync_encode(int(self.t_s * 1e9), msg.ts1))
-        elif kind == "PING":
-            if msg.target_system == 0:
-                self._send(link, link.mav.ping_encode(msg.time_usec, msg.seq,
-                                                      msg.get_srcSystem(),
-                                                      msg.get_srcComponent()))
-        self._current_link = None
-
-    def _offboard(self, msg) -> None:
-        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-            here, yaw = self.position_yaw()
-            sp = decode_local_ned(msg, self.t_s, here, yaw)
-        else:
-            sp = decode_global_int(msg, self.t_s, self.home)
-        if sp is not None:
-            self.navigator.offboard = sp
-    # -- telemetry ---------------------------------------------------------------------------
-    def snapshot(self) -> tm.Snapshot:
-        s, st = self.state, self.status
-        vp = self.plant.vehicle
-        frac = self._battery_fraction()
-        cell_v = 3.5 + 0.7 * frac
-        thrust = float(np.sum(s.rotor_forces_n)) / (4.0 * vp.max_rotor_force_n)
-        return tm.Snapshot(
-            t_s=self.t_s, position_ned_m=s.position_ned_m, velocity_ned_m_s=s.velocity_ned_m_s,
-            quaternion_wxyz=s.quaternion_wxyz,
-            angular_velocity_frd_rad_s=s.angular_velocity_frd_rad_s, armed=st.armed,
-            mode=st.mode, landed_state=st.landed_state, failsafe=bool(st.failsafe),
-            battery_voltage_v=cell_v * BATTERY_CELLS, battery_current_a=self.battery_current_a,
-            battery_consumed_mah=self.battery_consumed_mah,
-            battery_remaining_pct=100.0 * frac, thrust_fraction=thrust,
-            mission_seq=self.missions.current_seq,
-            mission_total=len(self.missions.lists[0]), mission_finished=st.mission_finished,
-            servo_pulse_us=tuple(st.servo_pulse_us), home=self.home,
-        )
-
-    def _send_telemetry(self) -> None:
-        snap = None
-        now = time.monotonic()
-        wall_hb = now - self._last_wall_heartbeat > 1.0
-        for link in self.links:
-            due = self.schedules[link.name].due(self.t_s)
-            if wall_hb and M.MAVLINK_MSG_ID_HEARTBEAT not in due:
-                due.append(M.MAVLINK_MSG_ID_HEARTBEAT)  # MAVSDK drops a link after 3 s wall
-            if not due:
-                continue
-            snap = snap or self.snapshot()
-            for msg_id in due:
-                if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-                    self._last_wall_heartbeat = now
-                self._send(link, tm.build(msg_id, link.mav, snap))
-
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.config
