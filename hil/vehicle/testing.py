@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -39,6 +40,20 @@ def start_vehicle(client_port: int | None = None, **overrides) -> BuiltinVehicle
     cfg = VehicleConfig(api_local_port=0, gcs_local_port=None,
                         api_remote=("127.0.0.1", client_port or free_udp_port()), **overrides)
     return BuiltinVehicle(cfg).start()
+
+
+@contextmanager
+def connected_vehicle(**overrides) -> Iterator[tuple[BuiltinVehicle, RawClient]]:
+    """A started vehicle (``start_vehicle(**overrides)``) and a :class:`RawClient` linked to its
+    API port; both are stopped and closed on exit."""
+    client = RawClient(0)
+    vehicle = start_vehicle(client.port, **overrides)
+    client.addr = ("127.0.0.1", vehicle.ports["api"])
+    try:
+        yield vehicle, client
+    finally:
+        vehicle.stop()
+        client.close()
 
 
 class RawClient:

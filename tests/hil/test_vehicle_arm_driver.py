@@ -13,7 +13,7 @@ from flatuav.errors import InputError
 from hil.vehicle.arm_driver import ArmDriver, ArmTrajectory
 from hil.vehicle.px4_modes import FlightMode
 from hil.vehicle.status import Target
-from hil.vehicle.testing import RawClient, start_vehicle, wait_until
+from hil.vehicle.testing import connected_vehicle, wait_until
 
 
 def test_trajectory_interpolates_holds_ends_and_fills_missing_frames() -> None:
@@ -49,10 +49,7 @@ def test_plant_arm_follows_the_trajectory_after_offboard_entry() -> None:
     # arm swings from 0 to 0.8 rad over 2 s of plan time and the gripper closes at 1 s
     t = np.arange(0.0, 2.0 + 1e-9, 0.02)
     traj = ArmTrajectory(t, 0.4 * t, (t >= 1.0).astype(float))
-    client = RawClient(0)
-    vehicle = start_vehicle(client.port, speed=4.0, arm_trajectory=traj)
-    client.addr = ("127.0.0.1", vehicle.ports["api"])
-    try:
+    with connected_vehicle(speed=4.0, arm_trajectory=traj) as (vehicle, client):
         nan = math.nan
         assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         assert client.command(M.MAV_CMD_NAV_TAKEOFF, *[nan] * 7).result == M.MAV_RESULT_ACCEPTED
@@ -77,7 +74,4 @@ def test_plant_arm_follows_the_trajectory_after_offboard_entry() -> None:
         assert vehicle.target.gripper == 1.0
         assert vehicle.state.arm_angle_rad == pytest.approx(0.8, abs=0.05)  # the plant's arm
         assert abs(arm_before - 0.8) > 0.3
-    finally:
-        vehicle.stop()
-        client.close()
     assert vehicle.error is None and vehicle.handler_errors == []

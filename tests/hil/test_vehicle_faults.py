@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as M
 
 from hil.vehicle.px4_modes import FlightMode
 from hil.vehicle.testing import (
-    RawClient,
+    connected_vehicle,
     download_items,
     free_udp_port,
     start_vehicle,
@@ -28,22 +28,11 @@ HOME = (47.397742, 8.545594, 488.0)
 
 
 
-def open_link(**overrides):
-    client = RawClient(0)
-    vehicle = start_vehicle(client.port, **overrides)
-    client.addr = ("127.0.0.1", vehicle.ports["api"])
-    return vehicle, client
-
-
 @pytest.fixture
 def link():
-    vehicle, client = open_link(speed=10.0)
-    try:
+    with connected_vehicle(speed=10.0) as (vehicle, client):
         yield vehicle, client
-    finally:
-        vehicle.stop()
-        client.close()
-        assert vehicle.error is None and vehicle.handler_errors == []
+    assert vehicle.error is None and vehicle.handler_errors == []
 
 
 def wp(seq, lat=HOME[0], lon=HOME[1], alt=5.0, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -146,9 +135,8 @@ def test_too_many_items_no_space(link):
 
 
 def test_client_stopping_mid_upload_retries_then_times_out():
-    vehicle, client = open_link(speed=10.0, mission_retry_timeout_s=0.2,
-                                mission_protocol_timeout_s=1.2)
-    try:
+    with connected_vehicle(speed=10.0, mission_retry_timeout_s=0.2,
+                           mission_protocol_timeout_s=1.2) as (vehicle, client):
         assert upload_items(client, [wp(0, alt=3.0)]) == M.MAV_MISSION_ACCEPTED
         client.send(client.mav.mission_count_encode(1, 1, 3, 0))
         assert client.recv_match("MISSION_REQUEST_INT", 1.0, lambda m: m.seq == 0)
@@ -164,21 +152,14 @@ def test_client_stopping_mid_upload_retries_then_times_out():
         assert [i.z for i in download_items(client)] == [3.0]  # old mission intact
         assert upload_items(client, [wp(0, alt=7.0), wp(1, alt=9.0)]) == M.MAV_MISSION_ACCEPTED
         assert [i.z for i in download_items(client)] == [7.0, 9.0]
-    finally:
-        vehicle.stop()
-        client.close()
 
 
 @pytest.fixture
 def slow_link():
     """4x real time: a 1 s (simulated) setpoint gap is 0.25 s of wall time, safe under load."""
-    vehicle, client = open_link(speed=4.0)
-    try:
+    with connected_vehicle(speed=4.0) as (vehicle, client):
         yield vehicle, client
-    finally:
-        vehicle.stop()
-        client.close()
-        assert vehicle.error is None and vehicle.handler_errors == []
+    assert vehicle.error is None and vehicle.handler_errors == []
 
 
 def test_offboard_setpoints_stopping_trigger_failsafe_within_1s(slow_link):

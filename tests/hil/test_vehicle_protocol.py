@@ -12,22 +12,23 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.testing import RawClient, download_items, start_vehicle, upload_items, wait_until
+from hil.vehicle.testing import (
+    RawClient,
+    connected_vehicle,
+    download_items,
+    start_vehicle,
+    upload_items,
+    wait_until,
+)
 
 HOME = (47.397742, 8.545594, 488.0)
 
 
 @pytest.fixture
 def link():
-    client = RawClient(0)
-    vehicle = start_vehicle(client.port, speed=10.0)
-    client.addr = ("127.0.0.1", vehicle.ports["api"])
-    try:
+    with connected_vehicle(speed=10.0) as (vehicle, client):
         yield vehicle, client
-    finally:
-        vehicle.stop()
-        client.close()
-        assert vehicle.error is None and vehicle.handler_errors == []
+    assert vehicle.error is None and vehicle.handler_errors == []
 
 
 

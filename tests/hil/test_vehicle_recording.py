@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as M
 
 from flatuav.cli import main
-from hil.vehicle.testing import RawClient, free_udp_port, start_vehicle
+from hil.vehicle.testing import connected_vehicle, free_udp_port
 from logs import open_log
 
 FLATUAV = Path(sys.executable).parent / "flatuav"
@@ -36,10 +36,7 @@ def raw_mavlink(path: Path) -> dict[str, list[str]]:
 
 def test_flight_is_recorded_with_raw_mavlink(tmp_path):
     log_path = tmp_path / "flight.mcap"
-    client = RawClient(0)
-    vehicle = start_vehicle(client.port, speed=10.0, record=log_path)
-    client.addr = ("127.0.0.1", vehicle.ports["api"])
-    try:
+    with connected_vehicle(speed=10.0, record=log_path) as (vehicle, client):
         assert client.recv_match("HEARTBEAT", 3.0) is not None  # the vehicle is ticking
         assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         assert client.command(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7).result == \
@@ -49,9 +46,6 @@ def test_flight_is_recorded_with_raw_mavlink(tmp_path):
             time.sleep(0.05)
         client.command(M.MAV_CMD_DO_SET_SERVO, 1, 2000)
         time.sleep(0.3)
-    finally:
-        vehicle.stop()
-        client.close()
     assert vehicle.error is None and vehicle.handler_errors == []
     log = open_log(log_path)
     names = {t.name for t in log.topics}
