@@ -7,11 +7,14 @@ report's top-view axes, which say so on the figure.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.markup import escape
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
 
@@ -119,11 +122,12 @@ def fly(
     MCU output, which the plant's arm then follows (see :func:`servo`)."""
     from firmware_bridge.upload import fly_plan
     from hil.vehicle import BuiltinVehicle, VehicleConfig
+    from hil.vehicle.testing import free_udp_port
     from planning.plan_io import load_plan
 
     record = out / f"flight_{mode}.mcap"
     record.unlink(missing_ok=True)
-    client_port = _free_udp_port()
+    client_port = free_udp_port()
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
     arm = None
@@ -226,14 +230,6 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
             "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
 
 
-def _free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 class _MavsdkLog:
     """Route MAVSDK's own log lines to a file (errors also to the console) during a flight."""
 
@@ -249,7 +245,7 @@ class _MavsdkLog:
         def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
             self._fh.write(f"{level.name} {message} ({file}:{line})\n")
             if level >= LogLevel.ERROR:
-                self._console.print(f"[red]MAVSDK: {message}[/]", markup=True, highlight=False)
+                self._console.print(f"[red]MAVSDK: {escape(message)}[/]", highlight=False)
             return True  # handled: keep MAVSDK's coloured lines off the terminal
 
         log_subscribe(handler)
@@ -262,20 +258,12 @@ class _MavsdkLog:
         self._fh.close()
 
 
-class _progress:
-    """A rich progress bar as a context manager yielding (progress, task id)."""
-
-    def __init__(self, console: Console, title: str) -> None:
-        self._progress = Progress(TextColumn("{task.description}"), BarColumn(),
-                                  TimeElapsedColumn(), console=console, transient=True)
-        self._title = title
-
-    def __enter__(self):
-        self._progress.__enter__()
-        return self._progress, self._progress.add_task(self._title, total=1)
-
-    def __exit__(self, *exc) -> None:
-        self._progress.__exit__(*exc)
+@contextmanager
+def _progress(console: Console, title: str) -> Iterator[tuple[Progress, TaskID]]:
+    """A transient rich progress bar, yielding (progress, task id)."""
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  console=console, transient=True) as progress:
+        yield progress, progress.add_task(title, total=1)
 
 
 __all__ = ["plan", "servo", "fly", "reports", "headline"]
