@@ -2,14 +2,14 @@
 
 Public API:
 
-- :func:`analysis.report.make_report` (log, out_html, plan_path=None, offset_s=None,
+- :func:`flatuav.analysis.report.make_report` (log, out_html, plan_path=None, offset_s=None,
   json_path=None, pdf_path=None, figures_dir=None) -> (Analysis, ReportFiles);
-  :func:`analysis.report.load_flight` (path -> FlightData, through ``logs.open_log``).
-- :func:`analysis.analyse.analyse` (FlightData, Plan|None, offset_s) -> Analysis;
-  :func:`analysis.analyse.summary_json`.
-- metrics on plain frames/arrays: :mod:`analysis.metrics_tracking`,
-  :mod:`analysis.metrics_attitude`, :mod:`analysis.metrics_velocity`, :mod:`analysis.phases`,
-  :mod:`analysis.attitude`; figures: :mod:`analysis.figures`; Chromium: :mod:`analysis.browser`.
+  :func:`flatuav.analysis.report.load_flight` (path -> FlightData, through ``logs.open_log``).
+- :func:`flatuav.analysis.analyse.analyse` (FlightData, Plan|None, offset_s) -> Analysis;
+  :func:`flatuav.analysis.analyse.summary_json`.
+- metrics on plain frames/arrays: :mod:`flatuav.analysis.metrics_tracking`,
+  :mod:`flatuav.analysis.metrics_attitude`, :mod:`flatuav.analysis.metrics_velocity`, :mod:`flatuav.analysis.phases`,
+  :mod:`flatuav.analysis.attitude`; figures: :mod:`flatuav.analysis.figures`; Chromium: :mod:`flatuav.analysis.browser`.
 
 Frames: PX4 local NED (m, m/s), quaternions w-first body FRD → NED, time in s since boot.
 """

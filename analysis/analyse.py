@@ -1,6 +1,6 @@
 """Everything a report states about one flight: summary, plan alignment, tracking, attitude and
 velocity verdicts, with the notes on what could not be computed. Frames: local NED (see the
-metric modules). The figures are made from the same :class:`Analysis` by :mod:`analysis.report`.
+metric modules). The figures are made from the same :class:`Analysis` by :mod:`flatuav.analysis.report`.
 """
 
 from __future__ import annotations
@@ -9,20 +9,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from flatuav.planning.plan_io import Plan
 
-from analysis.flight_data import FlightData
-from analysis.metrics_attitude import AttitudeResult, attitude_metrics
-from analysis.metrics_tracking import TrackingResult, manoeuvre_start, track_plan
-from analysis.metrics_velocity import (
+from .flight_data import FlightData
+from .metrics_attitude import AttitudeResult, attitude_metrics
+from .metrics_tracking import TrackingResult, manoeuvre_start, track_plan
+from .metrics_velocity import (
     VelocityLimits,
     VelocityResult,
     velocity_limits,
     velocity_metrics,
 )
-from analysis.phases import NAV_STATE_MISSION, NAV_STATE_OFFBOARD
-from analysis.plan_align import AlignedPlan, align_plan
-from analysis.summary import FlightSummary, in_air_intervals, summarise
-from planning.plan_io import Plan
+from .phases import NAV_STATE_MISSION, NAV_STATE_OFFBOARD
+from .plan_align import AlignedPlan, align_plan
+from .summary import FlightSummary, in_air_intervals, summarise
 
 
 @dataclass

@@ -25,11 +25,11 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
-from analysis.attitude import wrap_pi  # noqa: E402
-from analysis.flight_data import FlightData  # noqa: E402
-from analysis.metrics_velocity import VelocityLimits  # noqa: E402
-from analysis.phases import armed_intervals, shade_phases  # noqa: E402
-from analysis.plan_align import AlignedPlan  # noqa: E402
+from .attitude import wrap_pi  # noqa: E402
+from .flight_data import FlightData  # noqa: E402
+from .metrics_velocity import VelocityLimits  # noqa: E402
+from .phases import armed_intervals, shade_phases  # noqa: E402
+from .plan_align import AlignedPlan  # noqa: E402
 
 MAX_POINTS = 2400  # per trace; the PNG is ~900 px wide, the min/max envelope keeps peaks
 FLOWN, SETPOINT, PLAN = "#1f4e9c", "#d9480f", "#2b8a3e"

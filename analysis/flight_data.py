@@ -1,4 +1,4 @@
-"""The frames a report needs, taken from one :class:`logs.FlightLog` (whatever its source format).
+"""The frames a report needs, taken from one :class:`flatuav.logs.FlightLog` (whatever its source format).
 
 :func:`extract_flight_data` asks the reader for the few uORB topics the analysis uses and turns
 them into small pandas frames with fixed column names. A topic or field the log lacks leaves the
@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.attitude import quaternion_to_euler, tilt_angle
-from analysis.phases import Phase, nav_state_from_custom_mode, phases_from_status
+from .attitude import quaternion_to_euler, tilt_angle
+from .phases import Phase, nav_state_from_custom_mode, phases_from_status
 
 #: At most this many of the reader's "skipped bytes" problems become notes.
 MAX_PROBLEM_NOTES = 8
@@ -128,7 +128,7 @@ def extract_flight_data(log: Any, source: str = "") -> FlightData:
     Parameters
     ----------
     log:
-        A :class:`logs.FlightLog`: ``.topics``, ``.frame(topic, instance=0, fields=None)``,
+        A :class:`flatuav.logs.FlightLog`: ``.topics``, ``.frame(topic, instance=0, fields=None)``,
         ``.parameters``, ``.messages``, ``.info``.
     source:
         File name, used in notes.

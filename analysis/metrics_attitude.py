@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from analysis.attitude import wrap_pi
-from analysis.verdicts import Verdict
+from .attitude import wrap_pi
+from .verdicts import Verdict
 
 #: The paper's §5.2 bounds, degrees.
 PAPER_ROLL_PITCH_DEG = 1.0

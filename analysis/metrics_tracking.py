@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from analysis.phases import (
+from .phases import (
     NAV_STATE_MISSION,
     NAV_STATE_OFFBOARD,
     Phase,

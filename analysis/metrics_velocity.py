@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.verdicts import Verdict
+from .verdicts import Verdict
 
 PAPER_VXY_M_S = 1.5
 

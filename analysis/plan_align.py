@@ -16,8 +16,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from planning.plan_io import Plan
+from flatuav.planning.plan_io import Plan
 
 #: Beyond this the plan's home and the log's origin are taken as different sites (no shift), m.
 MAX_HOME_SHIFT_M = 1000.0
@@ -80,7 +79,7 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
     Parameters
     ----------
     plan:
-        From :func:`planning.plan_io.load_plan`.
+        From :func:`flatuav.planning.plan_io.load_plan`.
     t0_s:
         Log time (s since boot) of plan t = 0.
     log_origin:

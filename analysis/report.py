@@ -1,4 +1,4 @@
-"""One flight → one report: read the log (through :func:`logs.open_log`, the one reader), run the
+"""One flight → one report: read the log (through :func:`flatuav.logs.open_log`, the one reader), run the
 metrics, draw Figures 16–19, write the HTML page, and optionally SUMMARY.json, a PDF and the
 figures as PNG + SVG files.
 """
@@ -10,25 +10,26 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from analysis import figures as figs
-from analysis.analyse import Analysis, analyse, summary_json
-from analysis.flight_data import FlightData, extract_flight_data
-from analysis.report_html import render_html
 from flatuav.errors import InputError
+
+from . import figures as figs
+from .analyse import Analysis, analyse, summary_json
+from .flight_data import FlightData, extract_flight_data
+from .report_html import render_html
 
 #: File suffixes ``flatuav report DIR/`` picks up.
 LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
 
 
 def load_flight(path: str | Path) -> FlightData:
-    """Open ``path`` with :func:`logs.open_log` and extract the analysis frames.
+    """Open ``path`` with :func:`flatuav.logs.open_log` and extract the analysis frames.
 
     Raises
     ------
     flatuav.errors.InputError
         The file does not exist or is not a log the reader understands.
     """
-    from logs import open_log
+    from flatuav.logs import open_log
 
     path = Path(path)
     if not path.is_file():
@@ -43,10 +44,10 @@ def load_flight(path: str | Path) -> FlightData:
 
 
 def load_plan_file(path: str | Path | None):
-    """:func:`planning.plan_io.load_plan`, or None for no plan."""
+    """:func:`flatuav.planning.plan_io.load_plan`, or None for no plan."""
     if path is None:
         return None
-    from planning.plan_io import load_plan
+    from flatuav.planning.plan_io import load_plan
 
     return load_plan(path)
 
@@ -124,7 +125,7 @@ def write_outputs(an: Analysis, out_html: str | Path, json_path: str | Path | No
         files.json.parent.mkdir(parents=True, exist_ok=True)
         files.json.write_text(json.dumps(summary_json(an), indent=1))
     if pdf_path is not None:
-        from analysis.browser import print_pdf
+        from .browser import print_pdf
 
         files.pdf = print_pdf(out_html, pdf_path)
     return files

@@ -47,7 +47,7 @@ def report(
                              "<log>.html and <log>.json into -o")
         report_folder(log, out or Path("reports"), plan, offset, jobs, console)
         return
-    from analysis.report import make_report
+    from .report import make_report
 
     out = out or Path(f"{log.stem}.html")
     with console.status(f"reporting {log.name} ..."):
@@ -61,14 +61,14 @@ def report(
 
 def find_logs(folder: Path) -> list[Path]:
     """Log files directly in ``folder`` (sorted)."""
-    from analysis.report import LOG_SUFFIXES
+    from .report import LOG_SUFFIXES
 
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in LOG_SUFFIXES)
 
 
 def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None) -> dict:
     """Worker: one report; returns a row for the index (never raises)."""
-    from analysis.report import make_report
+    from .report import make_report
 
     stem = Path(log).name.replace(".", "_")
     html_path = Path(out_dir) / f"{stem}.html"
@@ -92,7 +92,7 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     if not logs:
         raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog) in this folder")
     if plan is not None:
-        from analysis.report import load_plan_file
+        from .report import load_plan_file
 
         load_plan_file(plan)  # a bad plan is one error up front, not one per log
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -128,7 +128,7 @@ def _collect(futures, progress: Progress, task) -> list[dict]:
 
 def index_html(folder: Path, rows: list[dict]) -> str:
     """The folder's index page (self-contained, no script)."""
-    from analysis.report_html import CSP, CSS
+    from .report_html import CSP, CSS
 
     def cell(v) -> str:
         if isinstance(v, float):

@@ -13,8 +13,8 @@ import html
 import math
 from typing import Any
 
-from analysis.analyse import Analysis
-from analysis.flight_data import LogMessage
+from .analyse import Analysis
+from .flight_data import LogMessage
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,sans-serif;margin:0 auto;max-width:1180px;

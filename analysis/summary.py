@@ -12,8 +12,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from analysis.flight_data import FlightData
-from analysis.phases import armed_intervals
+from .flight_data import FlightData
+from .phases import armed_intervals
 
 #: MAV_TYPE names for SYS_AUTOSTART-less logs (MAVLink common.xml MAV_TYPE).
 _MAV_TYPES = {1: "fixed wing", 2: "quadrotor", 13: "hexarotor", 14: "octorotor",

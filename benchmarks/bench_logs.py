@@ -88,7 +88,7 @@ def run() -> str:
     tmp = Path(tempfile.mkdtemp(prefix="flatuav_bench_logs_"))
     tiny = tmp / "tiny.ulg"
     sys.path.insert(0, str(REPO))
-    from logs.ulog_writer import synthetic_flight
+    from flatuav.logs.ulog_writer import synthetic_flight
 
     synthetic_flight(tiny, 1.0)
     started = time.perf_counter()

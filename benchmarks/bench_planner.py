@@ -37,11 +37,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from planning.certify import certify_timing
-from planning.limits import Limits
-from planning.timing import time_optimal, uniform_scaling
-from planning.topp_kernel import fast_evaluator
+from flatuav.planning.certify import certify_timing
+from flatuav.planning.limits import Limits
+from flatuav.planning.timing import time_optimal, uniform_scaling
+from flatuav.planning.topp_kernel import fast_evaluator
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "paper_grasp.toml"
@@ -335,8 +334,8 @@ def _table(title: str, rows: list[dict[str, Any]], ref: dict[str, Any]) -> str:
 
 def run() -> str:
     """Markdown section: durations, compute times and 1 ms-grid checks for both paths."""
-    from planning.paper_path import paper_curve
-    from planning.planner import plan_file
+    from flatuav.planning.paper_path import paper_curve
+    from flatuav.planning.planner import plan_file
 
     result = plan_file(EXAMPLE)
     # toppra has no jerk bound: compare both tools on the example's second-order bounds (the

@@ -30,8 +30,8 @@ def _cpu(fn, repeats: int) -> float:
 
 def flatuav_batch() -> float:
     """CPU s of the compiled 20 s grasp run (after a warm-up compile)."""
-    from hil import paper_sim as ps
-    from hil.paper_plan import paper_plan_samples
+    from flatuav.hil import paper_sim as ps
+    from flatuav.hil.paper_plan import paper_plan_samples
 
     sim = ps.PaperSim()
     sp, start = ps.plan_setpoints(paper_plan_samples(DURATION_S))
@@ -41,9 +41,9 @@ def flatuav_batch() -> float:
 
 def flatuav_interactive() -> float:
     """CPU s of the same manoeuvre through ClosedLoop.step in 20 ms slices."""
-    from hil import paper_sim as ps
-    from hil.closed_loop import ClosedLoop, Setpoint
-    from hil.paper_plan import paper_plan_samples
+    from flatuav.hil import paper_sim as ps
+    from flatuav.hil.closed_loop import ClosedLoop, Setpoint
+    from flatuav.hil.paper_plan import paper_plan_samples
 
     sp, start = ps.plan_setpoints(paper_plan_samples(DURATION_S))
     setpoints = [
@@ -64,8 +64,8 @@ def flatuav_interactive() -> float:
 
 def reference_numpy(seconds: float = 1.0) -> float:
     """CPU s per simulated second of the numpy reference model (fixed inputs)."""
-    from hil import model as ref
-    from planning.vehicle import load_vehicle
+    from flatuav.hil import model as ref
+    from flatuav.planning.vehicle import load_vehicle
 
     mp = ref.ModelParams.from_vehicle(load_vehicle())
     cmd = np.full(4, mp.total_mass * mp.g / 4)

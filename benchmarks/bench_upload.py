@@ -3,7 +3,7 @@
 1. Upload + download of a mission of N items to the built-in vehicle (``hil.vehicle``, UDP on
    127.0.0.1, real time): flatuav's path (MAVSDK 4.x ``mission_raw``) against pymavlink driving
    the mission protocol by hand (MISSION_COUNT / REQUEST_INT / ITEM_INT / ACK, as MAVProxy does).
-2. A 50 Hz setpoint schedule held for 5 s: :func:`firmware_bridge.offboard.run_stream` (absolute
+2. A 50 Hz setpoint schedule held for 5 s: :func:`flatuav.firmware_bridge.offboard.run_stream` (absolute
    schedule, sleep then spin) against the usual ``time.sleep(1 / 50)`` loop of the MAVSDK
    examples; lateness against the ideal schedule and the achieved rate.
 
@@ -30,8 +30,7 @@ def _free_port() -> int:
 
 def _items(n: int):
     from export_plan_factory import HOME
-
-    from firmware_bridge.mission import MissionItem
+    from flatuav.firmware_bridge.mission import MissionItem
 
     lat0, lon0 = int(HOME["lat_deg"] * 1e7), int(HOME["lon_deg"] * 1e7)
     items = [MissionItem(0, 3, 22, 1, 1, 0, 0, 0, float("nan"), lat0, lon0, 2.0)]
@@ -41,10 +40,9 @@ def _items(n: int):
 
 
 def _mavsdk_round_trip(items, url: str) -> float:
+    from flatuav.firmware_bridge.qgc_mavsdk import to_mavsdk_items
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
-
-    from firmware_bridge.qgc_mavsdk import to_mavsdk_items
 
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     sdk.add_any_connection(url)
@@ -101,8 +99,8 @@ def _naive_stream(n: int, period: float) -> tuple[np.ndarray, np.ndarray]:
 
 def run() -> str:
     """The Markdown section for BENCHMARKS.md."""
-    from firmware_bridge.offboard import OffboardStream, jitter_stats, run_stream
-    from hil.vehicle import BuiltinVehicle, VehicleConfig
+    from flatuav.firmware_bridge.offboard import OffboardStream, jitter_stats, run_stream
+    from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
 
     rows = []
     for n in (20, 200, 1000):

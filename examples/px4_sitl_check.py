@@ -8,7 +8,7 @@ It starts the bridge with ``--px4`` (PX4 in a fresh working folder, TCP 4560, lo
 MAVSDK to PX4's API link (UDP 14540), waits for PX4's health (EKF2 on our HIL sensors), arms,
 takes off to 2.5 m, holds, lands and disarms, then checks the plant's ground truth in the MCAP
 log. Exit code 0 = pass. PX4 cannot be built on flatuav's CI machines, so CI runs the same
-bridge against :mod:`hil.bridge.standin` instead; this script is the check against the real one.
+bridge against :mod:`flatuav.hil.bridge.standin` instead; this script is the check against the real one.
 """
 
 from __future__ import annotations
@@ -32,12 +32,11 @@ def wait_until(pred, timeout_s: float, period_s: float = 0.2) -> bool:
 
 def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0) -> list[str]:
     """Fly PX4 SITL through the bridge; return the failures (empty = pass)."""
+    from flatuav.hil.bridge import BridgeConfig, HilBridge
+    from flatuav.logs import open_log
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action.action import Action
     from mavsdk.plugins.telemetry.telemetry import Telemetry
-
-    from hil.bridge import BridgeConfig, HilBridge
-    from logs import open_log
 
     failures: list[str] = []
     bridge = HilBridge(BridgeConfig(px4_dir=px4_dir, speed=1.0, record=log_path,

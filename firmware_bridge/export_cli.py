@@ -2,7 +2,7 @@
 
 Frames written: the QGC ``.plan`` and WPL files are WGS-84 with altitude relative to home
 (MAV_FRAME_GLOBAL_RELATIVE_ALT); the offboard CSV is PX4 local NED about ``task.home``; the servo
-schedule is pulse widths in µs at 50 Hz (:mod:`firmware_bridge.servo`).
+schedule is pulse widths in µs at 50 Hz (:mod:`flatuav.firmware_bridge.servo`).
 """
 
 from __future__ import annotations
@@ -10,18 +10,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from flatuav.planning.plan_io import load_plan
+from flatuav.planning.vehicle import load_vehicle
 from rich.console import Console
 from rich.table import Table
 
-from firmware_bridge.mission import COMMAND_NAMES, MissionOptions, build_mission
-from firmware_bridge.mission_fence import fence_violation, load_fence
-from firmware_bridge.mission_io import write_mission_json
-from firmware_bridge.mission_limits import check_plan_limits
-from firmware_bridge.offboard import offboard_stream, write_offboard_csv
-from firmware_bridge.qgc import write_qgc_plan, write_wpl
 from flatuav.errors import InputError
-from planning.plan_io import load_plan
-from planning.vehicle import load_vehicle
+
+from .mission import COMMAND_NAMES, MissionOptions, build_mission
+from .mission_fence import fence_violation, load_fence
+from .mission_io import write_mission_json
+from .mission_limits import check_plan_limits
+from .offboard import offboard_stream, write_offboard_csv
+from .qgc import write_qgc_plan, write_wpl
 
 
 def export(
@@ -85,7 +86,7 @@ def export(
         written.append((f"offboard CSV ({len(stream)} setpoints @ 50 Hz, local NED)", write_offboard_csv(stream, offboard)))
     if servo:
         try:
-            from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
+            from .servo import load_calibration, servo_schedule, write_schedule_csv
         except ImportError as exc:
             raise InputError(f"export --servo: the servo schedule module is not available ({exc})") from None
         schedule = servo_schedule(plan, load_calibration(calibration))

@@ -1,9 +1,9 @@
 """Play a servo schedule on the simulated arm MCU and measure the pins (or model it in Python).
 
-Public entry point: :mod:`firmware_bridge.mcu_sim` (which re-exports everything here).
+Public entry point: :mod:`flatuav.firmware_bridge.mcu_sim` (which re-exports everything here).
 
 :func:`play_schedule_on_simulated_mcu` starts the real firmware ELF in simavr behind a
-pseudo-terminal, connects :class:`~firmware_bridge.serial_link.ServoLink` over pyserial, says
+pseudo-terminal, connects :class:`~flatuav.firmware_bridge.serial_link.ServoLink` over pyserial, says
 hello, sends the calibration's safe pose, streams the schedule on the MCU's own 20 ms clock, stops
 the simulator and reads every frame's three pulse widths back from the recorded pin edges.
 
@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_bridge.serial_link import LinkError, StreamReport
-from firmware_bridge.servo import ServoCalibration, ServoSchedule, load_calibration
-from firmware_bridge.servo_calibration import CHANNEL_NAMES, SERVO_RATE_HZ
+from .serial_link import LinkError, StreamReport
+from .servo import ServoCalibration, ServoSchedule, load_calibration
+from .servo_calibration import CHANNEL_NAMES, SERVO_RATE_HZ
 
 PYTHON_DRIVER = "python servo model"
 _AMBIGUOUS_US = 100.0  # see the module docstring
@@ -129,7 +129,7 @@ def python_servo_model(schedule: ServoSchedule, calibration: ServoCalibration | 
 
 def _frames_from_trace(trace, scheduled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) measured pulses (µs, NaN if unseen) and (N,) OC1A rise cycles (-1 if unseen)."""
-    from firmware_bridge.mcu_sim import CYCLES_PER_US, PINS
+    from .mcu_sim import CYCLES_PER_US, PINS
 
     n = len(scheduled)
     nan = (np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64))
@@ -181,14 +181,14 @@ def play_schedule_on_simulated_mcu(
     Parameters
     ----------
     schedule:
-        The 50 Hz, 3-channel pulse schedule (:func:`firmware_bridge.servo.servo_schedule`).
+        The 50 Hz, 3-channel pulse schedule (:func:`flatuav.firmware_bridge.servo.servo_schedule`).
     calibration:
         Its servo calibration (``None``: the packaged default); its safe pose is sent first.
     progress:
         Called as ``progress(frames_played, n_frames)`` while streaming.
     slowdown:
         Simulated time runs this many times slower than the wall clock (default
-        :data:`firmware_bridge.mcu_sim.SLOWDOWN`, env ``FLATUAV_SIM_SLOWDOWN``, 2): a playback
+        :data:`flatuav.firmware_bridge.mcu_sim.SLOWDOWN`, env ``FLATUAV_SIM_SLOWDOWN``, 2): a playback
         takes about ``slowdown x duration`` plus ~1 s. Results do not depend on it.
     timeout_s:
         Hard limit on the whole playback (default 2 x the expected wall time + 30 s): the simulator
@@ -203,12 +203,12 @@ def play_schedule_on_simulated_mcu(
     Raises
     ------
     firmware_bridge.mcu_sim.McuSimUnavailable
-        No AVR tool chain / simavr here (see :func:`firmware_bridge.mcu_sim.tools_available`).
+        No AVR tool chain / simavr here (see :func:`flatuav.firmware_bridge.mcu_sim.tools_available`).
     RuntimeError
         The firmware or harness failed to build or start.
     """
-    from firmware_bridge import mcu_sim
-    from firmware_bridge.serial_link import ServoLink
+    from . import mcu_sim
+    from .serial_link import ServoLink
 
     cal = calibration if calibration is not None else load_calibration(None)
     scheduled = np.asarray(schedule.pulses_us, dtype=float).reshape(-1, 3)

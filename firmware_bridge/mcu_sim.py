@@ -6,13 +6,13 @@ source tree (``$FLATUAV_CACHE_DIR``, else ``$XDG_CACHE_HOME/flatuav``, else ``~/
 ``mcu-sim/<variant>-<hash of the sources>``), skipped when that build exists. The harness runs the
 ELF on a simulated 16 MHz ATmega328P, bridges USART0 to a pseudo-terminal (simavr's ``uart_pty``)
 and records the servo pins' edges with cycle stamps; the host library
-(:class:`firmware_bridge.serial_link.ServoLink`, pyserial) talks to it through the printed pty path
+(:class:`flatuav.firmware_bridge.serial_link.ServoLink`, pyserial) talks to it through the printed pty path
 exactly as it talks to a real MCU on ``/dev/ttyUSB0``.
 
 Runtime API (used by ``flatuav servo --simulate`` and ``flatuav demo``):
 
 - :func:`tools_available` -- can this machine build and run it (and why not)?
-- :func:`play_schedule_on_simulated_mcu` -- stream a :class:`~firmware_bridge.servo.ServoSchedule`
+- :func:`play_schedule_on_simulated_mcu` -- stream a :class:`~flatuav.firmware_bridge.servo.ServoSchedule`
   to the simulated MCU on time and measure what came out of the pins, frame by frame.
 - :func:`python_servo_model` -- the same result type without AVR tools (pulses as scheduled).
 - :func:`pulses_to_arm` -- invert the servo calibration: arm angle and gripper from the pulses.
@@ -311,7 +311,7 @@ def widths_us(pulses: np.ndarray) -> np.ndarray:
 
 
 # the playback API lives in its own module; re-exported here as the one entry point
-from firmware_bridge.mcu_playback import (  # noqa: E402
+from .mcu_playback import (  # noqa: E402
     McuPlayback,
     play_schedule_on_simulated_mcu,
     pulses_to_arm,

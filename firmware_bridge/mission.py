@@ -23,7 +23,7 @@ The mission, in order:
    and DO_SET_ACTUATOR among the frame-2 commands) and wants DO_GRIPPER or DO_SET_ACTUATOR;
 3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
 
-Waypoints come from :func:`firmware_bridge.decimate.rdp_indices`; the bound actually achieved
+Waypoints come from :func:`flatuav.firmware_bridge.decimate.rdp_indices`; the bound actually achieved
 (largest distance of any dense sample to the flown polyline, measured after rounding the waypoints
 to 1e-7 deg and float32 altitude) is reported in :class:`MissionBuild`.
 """
@@ -35,9 +35,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from flatuav.planning.plan_io import Plan
 
-from firmware_bridge.decimate import max_deviation_m, rdp_indices
-from firmware_bridge.geodesy import (
+from flatuav.errors import InputError
+
+from .decimate import max_deviation_m, rdp_indices
+from .geodesy import (
     PROJECTIONS,
     Home,
     geodetic_to_ned,
@@ -45,9 +48,7 @@ from firmware_bridge.geodesy import (
     ned_to_geodetic,
     projection_difference_m,
 )
-from firmware_bridge.mission_fence import obstacle_distance_m, polyline_points
-from flatuav.errors import InputError
-from planning.plan_io import Plan
+from .mission_fence import obstacle_distance_m, polyline_points
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2

@@ -13,8 +13,9 @@ import math
 from dataclasses import asdict
 from pathlib import Path
 
-from firmware_bridge.mission import MissionBuild, MissionItem
 from flatuav.errors import InputError
+
+from .mission import MissionBuild, MissionItem
 
 MISSION_FORMAT = "flatuav-mission"
 

@@ -2,10 +2,10 @@
 
 Frames: the plan's local NED (z down), body angles rad. Checked, sample by sample:
 
-- the plan's own kinematic bounds, ``task.limits`` (the :class:`planning.limits.Limits` fields
+- the plan's own kinematic bounds, ``task.limits`` (the :class:`flatuav.planning.limits.Limits` fields
   ``speed_m_s``, ``climb_rate_m_s`` (= -vz), ``descent_rate_m_s`` (= +vz), ``accel_m_s2`` (norm),
   optional ``vx_max_m_s``/``vy_max_m_s``/``ax_max_m_s2``/``ay_max_m_s2``/``arm_rate_rad_s``);
-- the airframe (:func:`planning.vehicle.load_vehicle`): tilt of the thrust vector
+- the airframe (:func:`flatuav.planning.vehicle.load_vehicle`): tilt of the thrust vector
   (``arccos`` of its down component; from ``roll``/``pitch`` when the plan has them, else from the
   acceleration: thrust direction ∝ g·e_z − a in NED) against ``max_tilt_rad``, collective thrust
   ``m (g e_z - a)`` against 4 × ``max_rotor_force_n`` and each ``rotor_force_i_n`` against the rotor
@@ -23,9 +23,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from planning.plan_io import Plan
-from planning.vehicle import VehicleParams
+from flatuav.planning.plan_io import Plan
+from flatuav.planning.vehicle import VehicleParams
 
 GRAVITY_M_S2 = 9.80665
 

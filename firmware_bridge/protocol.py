@@ -6,7 +6,7 @@ Wire format of one frame (see ``firmware_bridge/PROTOCOL.md``)::
 
 The CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final XOR; check value
 0x29B1 for ``b"123456789"``) over version..payload. Payload fields are little-endian, laid out by
-:mod:`firmware_bridge.protocol_defs`.
+:mod:`flatuav.firmware_bridge.protocol_defs`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import struct
 from dataclasses import dataclass
 from typing import Any
 
-from firmware_bridge.protocol_defs import (
+from .protocol_defs import (
     CRC_INIT,
     CRC_SIZE,
     ERROR_NAMES,

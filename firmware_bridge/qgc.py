@@ -1,6 +1,6 @@
 """Mission files: QGroundControl ``.plan`` (JSON) and QGC WPL 110 (text), plus readers.
 
-Frames: both files hold the mission items of :mod:`firmware_bridge.mission` unchanged: navigation
+Frames: both files hold the mission items of :mod:`flatuav.firmware_bridge.mission` unchanged: navigation
 items in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3; WGS-84 latitude/longitude in degrees, altitude in
 metres above the home position, up positive), DO_* items in ``MAV_FRAME_MISSION`` (2). The
 ``.plan`` file's ``plannedHomePosition`` is [lat deg, lon deg, alt m AMSL].
@@ -29,9 +29,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-from firmware_bridge.mission import MAV_FRAME_MISSION, MissionBuild, MissionItem
-from firmware_bridge.mission_fence import Fence
 from flatuav.errors import InputError
+
+from .mission import MAV_FRAME_MISSION, MissionBuild, MissionItem
+from .mission_fence import Fence
 
 QGC_FIRMWARE_PX4 = 12
 QGC_VEHICLE_QUADROTOR = 2

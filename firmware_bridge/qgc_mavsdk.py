@@ -15,8 +15,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from firmware_bridge.mission import MissionItem
 from flatuav.errors import InputError
+
+from .mission import MissionItem
 
 
 def _offline_system():
@@ -40,7 +41,7 @@ def _offline_system():
 
 
 def from_mavsdk_item(item) -> MissionItem:
-    """A MAVSDK ``mission_raw.MissionItem`` as our :class:`~firmware_bridge.mission.MissionItem`."""
+    """A MAVSDK ``mission_raw.MissionItem`` as our :class:`~flatuav.firmware_bridge.mission.MissionItem`."""
     return MissionItem(
         int(item.seq), int(item.frame), int(item.command), int(item.current), int(item.autocontinue),
         float(item.param1), float(item.param2), float(item.param3), float(item.param4),

@@ -3,7 +3,7 @@
 :class:`ServoLink` sends one request at a time and waits for the reply carrying the same sequence
 number (ACK, VERSION, STATUS or NAK); a request without a reply in ``reply_timeout_s``, or answered
 while CRC/FRAMING NAKs arrived (so it was probably corrupted on the way), is sent again with a new sequence number up to
-``retries`` times. :meth:`ServoLink.stream_schedule` plays a :class:`~firmware_bridge.servo.ServoSchedule`
+``retries`` times. :meth:`ServoLink.stream_schedule` plays a :class:`~flatuav.firmware_bridge.servo.ServoSchedule`
 on the MCU's 20 ms PWM clock: it pre-fills the MCU's ring buffer, starts the schedule and refills
 the ring as the ACKs report free slots (the MCU's clock sets the pace), reporting late, lost and
 NAKed frames. Should the link drop, the MCU's link watchdog moves the servos to the safe pose 250 ms
@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 
 import serial
 
-from firmware_bridge.protocol import Frame, FrameReader, ProtocolError, encode_frame, error_name
-from firmware_bridge.protocol_defs import (
+from flatuav.errors import InputError
+
+from .protocol import Frame, FrameReader, ProtocolError, encode_frame, error_name
+from .protocol_defs import (
     FLAGS,
     PERIOD_US,
     PROTOCOL_VERSION,
@@ -30,7 +32,6 @@ from firmware_bridge.protocol_defs import (
     SCHED_CAPACITY,
     SCHED_CHUNK_MAX,
 )
-from flatuav.errors import InputError
 
 FRAME_S = PERIOD_US * 1e-6
 

@@ -30,7 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from firmware_bridge.servo_calibration import (
+from flatuav.errors import InputError
+
+from .servo_calibration import (
     CHANNEL_NAMES,
     DEFAULT_CALIBRATION_PATH,
     PULSE_MAX_US,
@@ -42,7 +44,6 @@ from firmware_bridge.servo_calibration import (
     calibration_from_dict,
     load_calibration,
 )
-from flatuav.errors import InputError
 
 __all__ = [
     "CHANNEL_NAMES", "DEFAULT_CALIBRATION_PATH", "PULSE_MAX_US", "PULSE_MIN_US", "SERVO_RATE_HZ",
@@ -207,7 +208,7 @@ def servo_schedule(plan: Any, calibration: ServoCalibration | None = None) -> Se
     Parameters
     ----------
     plan:
-        A :class:`planning.plan_io.Plan` (uses ``samples['t']``, ``['arm_angle']`` (alpha, rad),
+        A :class:`flatuav.planning.plan_io.Plan` (uses ``samples['t']``, ``['arm_angle']`` (alpha, rad),
         ``['gripper']`` (0 open / 1 closed) and ``['arm_yaw']`` (rad) when present).
     calibration:
         Servo calibration (``None``: the packaged default).

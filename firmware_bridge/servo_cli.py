@@ -29,16 +29,17 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from firmware_bridge.mcu_playback import McuPlayback
-from firmware_bridge.serial_link import ServoLink, StreamReport, check_pulses
-from firmware_bridge.servo import (
+from flatuav.errors import InputError
+
+from .mcu_playback import McuPlayback
+from .serial_link import ServoLink, StreamReport, check_pulses
+from .servo import (
     CHANNEL_NAMES,
     ServoSchedule,
     load_calibration,
     read_schedule_csv,
     servo_schedule,
 )
-from flatuav.errors import InputError
 
 
 def _parse_set(text: str) -> tuple[int, int, int]:
@@ -52,7 +53,7 @@ def _parse_set(text: str) -> tuple[int, int, int]:
 def _load_schedule(path: Path, calibration: Path | None) -> ServoSchedule:
     if path.suffix.lower() == ".csv":
         return read_schedule_csv(path)
-    from planning.plan_io import load_plan
+    from flatuav.planning.plan_io import load_plan
 
     return servo_schedule(load_plan(path), load_calibration(calibration))
 
@@ -165,7 +166,7 @@ def _accuracy_table(pb: McuPlayback, source: str) -> Table:
 def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses: str | None,
               status: bool, hold: float, calibration: Path | None) -> None:  # fmt: skip
     """``--simulate``: play the schedule on the firmware in simavr and print the accuracy."""
-    from firmware_bridge import mcu_sim
+    from . import mcu_sim
 
     if port is not None:
         raise InputError("servo: --simulate runs its own simulated MCU; leave out --port")

@@ -3,7 +3,7 @@
 :func:`fly_plan` is the one entry point (``flatuav upload`` and ``make demo`` call it):
 
 1. **Checks before anything is sent** — the plan against the airframe and its own limits
-   (:mod:`firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
+   (:mod:`flatuav.firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
    (``fence`` argument, else the vehicle's own fence downloaded with
    ``MissionRaw.download_geofence``); in mission mode also the straight legs between the waypoints
    against the plan's obstacles (closer than the arm length: refused; inside the plan's clearance
@@ -14,15 +14,15 @@
 2. **Connect** (``Mavsdk.add_any_connection``, ``first_autopilot``) and wait for
    ``Telemetry.health_all_ok``.
 3. **Mission mode**: ``MissionRaw.upload_mission_with_progress_async`` with the items of
-   :func:`firmware_bridge.mission.build_mission`, ``download_mission``, item-by-item comparison
-   (:func:`firmware_bridge.mission.items_match`). A refusal (e.g. ``TOO_MANY_MISSION_ITEMS`` when
+   :func:`flatuav.firmware_bridge.mission.build_mission`, ``download_mission``, item-by-item comparison
+   (:func:`flatuav.firmware_bridge.mission.items_match`). A refusal (e.g. ``TOO_MANY_MISSION_ITEMS`` when
    the vehicle's capacity is exceeded), a timeout (link lost mid-way) or a mismatch raises
    :class:`UploadFailed`; the mission is never started then (PX4 keeps its previous mission on a
    failed transfer; after a mismatch the mission is cleared).
    With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
    vehicle has landed.
-4. **Offboard mode**: the 50 Hz stream of :mod:`firmware_bridge.offboard`, shifted from the plan's
-   home to the vehicle's home (both WGS-84, :func:`firmware_bridge.geodesy.geodetic_to_ned`; the
+4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the plan's
+   home to the vehicle's home (both WGS-84, :func:`flatuav.firmware_bridge.geodesy.geodetic_to_ned`; the
    vehicle's local origin is taken to be its home). With ``fly``: set the takeoff altitude to the
    stream's first height, arm, take off, send the first setpoint for 0.5 s, ``Offboard.start``,
    stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
@@ -41,14 +41,18 @@ import contextlib
 import math
 
 import numpy as np
+from flatuav.planning.plan_io import Plan
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
-from firmware_bridge.geodesy import Home, geodetic_to_ned
-from firmware_bridge.mission import MissionBuild, MissionOptions, build_mission
-from firmware_bridge.mission_fence import Fence, fence_violation
-from firmware_bridge.mission_limits import check_plan_limits
-from firmware_bridge.offboard import offboard_stream
-from firmware_bridge.upload_flight import fly_mission, fly_offboard, plan_home
-from firmware_bridge.upload_link import (
+from flatuav.errors import InputError
+
+from .geodesy import Home, geodetic_to_ned
+from .mission import MissionBuild, MissionOptions, build_mission
+from .mission_fence import Fence, fence_violation
+from .mission_limits import check_plan_limits
+from .offboard import offboard_stream
+from .upload_flight import fly_mission, fly_offboard, plan_home
+from .upload_link import (
     PlanRefused,
     ProgressFn,
     UploadFailed,
@@ -57,9 +61,6 @@ from firmware_bridge.upload_link import (
     clear_quietly,
     upload_mission,
 )
-from flatuav.errors import InputError
-from planning.plan_io import Plan
-from planning.vehicle import VehicleParams, load_vehicle
 
 MAX_HOME_DISTANCE_M = 900.0
 
@@ -116,7 +117,7 @@ def fly_plan(
     fence:
         Geofence to respect; ``None`` with ``use_vehicle_fence`` downloads the vehicle's.
     vehicle_params:
-        Airframe limits (default :func:`planning.vehicle.load_vehicle`).
+        Airframe limits (default :func:`flatuav.planning.vehicle.load_vehicle`).
     options:
         Mission building options.
     time_scale:

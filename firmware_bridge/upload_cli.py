@@ -10,15 +10,16 @@ import math
 from pathlib import Path
 
 import typer
+from flatuav.planning.plan_io import load_plan
+from flatuav.planning.vehicle import load_vehicle
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from firmware_bridge.mission import MissionOptions
-from firmware_bridge.mission_fence import load_fence
-from firmware_bridge.upload import fly_plan
 from flatuav.errors import InputError
-from planning.plan_io import load_plan
-from planning.vehicle import load_vehicle
+
+from .mission import MissionOptions
+from .mission_fence import load_fence
+from .upload import fly_plan
 
 
 def upload(

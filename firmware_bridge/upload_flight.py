@@ -1,7 +1,7 @@
 """Flying an uploaded plan: mission (``start_mission`` to landed) or offboard stream.
 
 Frames: offboard setpoints are local NED about the vehicle's home (the stream is shifted from the
-plan's home); see :mod:`firmware_bridge.upload` for the sequence.
+plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence.
 """
 
 from __future__ import annotations
@@ -10,18 +10,18 @@ import math
 import time
 
 import numpy as np
+from flatuav.planning.plan_io import Plan
 
-from firmware_bridge.geodesy import Home, geodetic_to_ned, home_from_task
-from firmware_bridge.mission import MissionBuild, gripper_events
-from firmware_bridge.offboard import OffboardStream, run_stream
-from firmware_bridge.upload_link import (
+from .geodesy import Home, geodetic_to_ned, home_from_task
+from .mission import MissionBuild, gripper_events
+from .offboard import OffboardStream, run_stream
+from .upload_link import (
     ProgressFn,
     UploadFailed,
     UploadReport,
     VehicleLink,
     report_progress,
 )
-from planning.plan_io import Plan
 
 HOLD_REACHED_M = 0.3
 

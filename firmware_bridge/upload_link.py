@@ -1,6 +1,6 @@
 """The MAVSDK side of an upload: connection, health, limits, the mission transfer, errors, report.
 
-Used by :mod:`firmware_bridge.upload` (see there for the sequence). MAVSDK-Python 4.x (the
+Used by :mod:`flatuav.firmware_bridge.upload` (see there for the sequence). MAVSDK-Python 4.x (the
 ctypes binding of the C++ library); all calls are the blocking ones except the upload, which
 uses ``upload_mission_with_progress_async`` to drive the progress bar.
 """
@@ -13,11 +13,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from firmware_bridge.geodesy import Home
-from firmware_bridge.mission import MissionItem, check_mission_items, items_match
-from firmware_bridge.mission_fence import Fence, fence_from_items
-from firmware_bridge.offboard import JitterStats
 from flatuav.errors import InputError
+
+from .geodesy import Home
+from .mission import MissionItem, check_mission_items, items_match
+from .mission_fence import Fence, fence_from_items
+from .offboard import JitterStats
 
 #: progress(stage, completed, total): stages "connect", "health", "upload", "verify", "takeoff",
 #: "mission", "offboard", "land".
@@ -186,7 +187,7 @@ def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: Pro
         MissionRawResult,
     )
 
-    from firmware_bridge.qgc_mavsdk import from_mavsdk_item, to_mavsdk_items
+    from .qgc_mavsdk import from_mavsdk_item, to_mavsdk_items
 
     check_mission_items(items)
     done = threading.Event()

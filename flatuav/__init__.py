@@ -4,7 +4,7 @@ The work lives in the sibling packages ``planning``, ``hil``, ``firmware_bridge`
 ``analysis``; each registers its own subcommands (see :mod:`flatuav.cli`).
 """
 
-from flatuav.errors import InputError
+from .errors import InputError
 
 __all__ = ["InputError"]
 __version__ = "0.1.0"

@@ -1,3 +1,3 @@
-from flatuav.cli import run
+from .cli import run
 
 run()

@@ -1,24 +1,24 @@
 """The ``flatuav`` console script: it assembles the subcommands each package registers.
 
-Each package exposes ``register(app: typer.Typer) -> None`` in its ``cli`` module; this module only
-collects them and maps :class:`flatuav.errors.InputError` (and the usual file errors) to a one-line
-message and exit code 2.
+Each package's ``cli.register(app)`` adds its commands; command modules import their heavy work
+only when the command runs. Errors map to one line on stderr and the exit codes in
+:mod:`flatuav.errors`.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
 import tomllib
 
 import typer
-from rich.console import Console
-from rich.markup import escape
 
-from flatuav.errors import InputError
-
-#: Packages whose ``cli.register`` adds subcommands, in help order.
-COMMAND_PACKAGES = ("planning", "hil", "firmware_bridge", "logs", "analysis", "flatuav.demo")
+from . import demo
+from .analysis import cli as analysis_cli
+from .errors import FlatuavError
+from .firmware_bridge import cli as firmware_bridge_cli
+from .hil import cli as hil_cli
+from .logs import cli as logs_cli
+from .planning import cli as planning_cli
 
 app = typer.Typer(
     name="flatuav",
@@ -29,65 +29,63 @@ app = typer.Typer(
 )
 
 
-
-
 @app.callback()
 def _root() -> None:
     """Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED)."""
 
 
-_registered = False
+#: Each package adds its own subcommands, in help order (the chain: plan, fly, log, analyse, demo).
+for _register in (
+    planning_cli.register,
+    hil_cli.register,
+    firmware_bridge_cli.register,
+    logs_cli.register,
+    analysis_cli.register,
+    demo.register,
+):
+    _register(app)
 
 
-def _register_all() -> None:
-    global _registered
-    if _registered:
-        return
-    _registered = True
-    for package in COMMAND_PACKAGES:
-        module = importlib.import_module(package if package.startswith("flatuav.") else f"{package}.cli")
-        module.register(app)
+def _fail(message: str, code: int) -> int:
+    """Print ``error: message`` on stderr as plain text (user data is never parsed as markup)."""
+    print(f"error: {message}", file=sys.stderr, flush=True)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; return the process exit code."""
-    _register_all()
-    err = Console(stderr=True, highlight=False, soft_wrap=True)
-
-    def fail(message: str, code: int = 2) -> int:
-        # The message is user data (file names, "[table].field"): never parse it as markup.
-        err.print(f"[bold red]error:[/] {escape(message)}")
-        return code
+    """Run the CLI; return the process exit code (see :mod:`flatuav.errors`)."""
     try:
-        app(args=argv, standalone_mode=False)
-    except InputError as exc:
-        return fail(str(exc), exc.exit_code)
+        result = app(args=argv, standalone_mode=False)
+    except FlatuavError as exc:
+        return _fail(str(exc), exc.exit_code)
     except FileNotFoundError as exc:
-        return fail(f"file not found: {exc.filename or exc}")
+        return _fail(f"file not found: {exc.filename or exc}", 2)
     except IsADirectoryError as exc:
-        return fail(f"is a directory, expected a file: {exc.filename or exc}")
+        return _fail(f"is a directory, expected a file: {exc.filename or exc}", 2)
+    except NotADirectoryError as exc:
+        return _fail(f"not a directory: {exc.filename or exc}", 2)
     except PermissionError as exc:
-        return fail(f"permission denied: {exc.filename or exc}")
+        return _fail(f"permission denied: {exc.filename or exc}", 2)
     except tomllib.TOMLDecodeError as exc:
-        return fail(f"malformed TOML: {exc}")
-    except KeyboardInterrupt:
-        err.print("interrupted")
+        return _fail(f"malformed TOML: {exc}", 2)
+    except (KeyboardInterrupt, typer.Abort):
+        print("interrupted", file=sys.stderr, flush=True)
         return 130
-    except SystemExit as exc:  # typer.Exit / click usage errors
+    except typer.Exit as exc:
+        return int(exc.exit_code)
+    except typer.TyperException as exc:  # click's usage errors (typer vendors click): usage + error
+        show = getattr(exc, "show", None)
+        if show is None:
+            return _fail(exc.format_message(), exc.exit_code)
+        show()
+        return exc.exit_code
+    except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
-    except Exception as exc:
-        # Usage errors of the (vendored) click inside typer: they know how to show themselves.
-        if hasattr(exc, "show") and isinstance(getattr(exc, "exit_code", None), int):
-            exc.show()
-            return exc.exit_code
-        if type(exc).__name__ == "Abort":
-            return 1
-        raise
-    return 0
+    return result if isinstance(result, int) else 0
 
 
 def run() -> None:
-    """Entry for ``python -m flatuav``."""
+    """Entry point of the ``flatuav`` console script and ``python -m flatuav``."""
     sys.exit(main())
 
 

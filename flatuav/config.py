@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from flatuav.errors import InputError
+from .errors import InputError
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:

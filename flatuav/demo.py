@@ -22,9 +22,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from flatuav import demo_steps as steps
-
-DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "examples" / "paper_grasp.toml"
+from .examples import example_path
 
 
 def register(app: typer.Typer) -> None:
@@ -34,7 +32,9 @@ def register(app: typer.Typer) -> None:
 
 def demo(
     out: Path = typer.Option(Path("demo-out"), "--out", help="Output folder (reused between runs)."),
-    spec: Path = typer.Option(DEFAULT_SPEC, "--spec", help="Task TOML to plan (NED)."),
+    spec: Path | None = typer.Option(
+        None, "--spec", help="Task TOML to plan (NED); default: the shipped paper_grasp example."
+    ),
     speed: float = typer.Option(8.0, "--speed", help="Simulation speed-up of the built-in vehicle."),
 ) -> None:
     """Plan the paper's grasp, fly it on the built-in vehicle through MAVSDK, log and report."""
@@ -43,6 +43,10 @@ def demo(
     out.mkdir(parents=True, exist_ok=True)
     results: dict = {"out_dir": str(out.resolve())}
 
+    from . import demo_steps as steps
+
+    if spec is None:
+        spec = example_path("paper_grasp")
     console.rule("[bold]1/5 plan the grasp")
     planned = steps.plan(spec, out, console)
     results["plan"] = planned

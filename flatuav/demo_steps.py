@@ -16,16 +16,16 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-from flatuav.errors import InputError
+from .errors import InputError
 
 
 def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
     """Plan ``spec`` into ``out/plan.json`` (+ plan figures) and print the constraint table."""
-    from planning.certify import violations
-    from planning.plan_cli import constraints_table
-    from planning.plan_io import save_plan
-    from planning.planner import plan_file
-    from planning.plots import write_figures
+    from flatuav.planning.certify import violations
+    from flatuav.planning.plan_cli import constraints_table
+    from flatuav.planning.plan_io import save_plan
+    from flatuav.planning.planner import plan_file
+    from flatuav.planning.plots import write_figures
 
     result = plan_file(spec)
     save_plan(result.plan, out / "plan.json")
@@ -71,14 +71,14 @@ def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
     Python servo model. Returns what was measured on the MCU's pins, and the arm trajectory
     (``arm_t_s``, ``arm_angle_rad``, ``gripper``) those pulses give, which the plant's arm follows.
     """
-    from firmware_bridge.mcu_sim import (
+    from flatuav.firmware_bridge.mcu_sim import (
         play_schedule_on_simulated_mcu,
         pulses_to_arm,
         python_servo_model,
         tools_available,
     )
-    from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
-    from planning.plan_io import load_plan
+    from flatuav.firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
+    from flatuav.planning.plan_io import load_plan
 
     calibration = load_calibration(None)
     schedule = servo_schedule(load_plan(plan_json), calibration)
@@ -120,10 +120,10 @@ def fly(
 
     ``arm_trajectory`` (t_s from the manoeuvre start, arm angle rad, gripper 0/1): what the arm
     MCU output, which the plant's arm then follows (see :func:`servo`)."""
-    from firmware_bridge.upload import fly_plan
-    from hil.vehicle import BuiltinVehicle, VehicleConfig
-    from hil.vehicle.testing import free_udp_port
-    from planning.plan_io import load_plan
+    from flatuav.firmware_bridge.upload import fly_plan
+    from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
+    from flatuav.hil.vehicle.testing import free_udp_port
+    from flatuav.planning.plan_io import load_plan
 
     record = out / f"flight_{mode}.mcap"
     record.unlink(missing_ok=True)
@@ -132,7 +132,7 @@ def fly(
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
     arm = None
     if mode == "offboard" and arm_trajectory is not None:
-        from hil.vehicle.arm_driver import ArmTrajectory
+        from flatuav.hil.vehicle.arm_driver import ArmTrajectory
 
         arm = ArmTrajectory(*arm_trajectory)
     config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
@@ -176,8 +176,8 @@ def autopilot_limits(plan_doc: Any) -> dict[str, float]:
 
 def reports(out: Path, console: Console) -> dict[str, Any]:
     """Reports of both flights, Figures 16–19 of the offboard flight, and its Rerun replay."""
-    from analysis.analyse import summary_json
-    from analysis.report import make_report
+    from flatuav.analysis.analyse import summary_json
+    from flatuav.analysis.report import make_report
 
     done: dict[str, Any] = {}
     for mode, html in (("offboard", "report.html"), ("mission", "report_mission.html")):
@@ -192,9 +192,9 @@ def reports(out: Path, console: Console) -> dict[str, Any]:
 
 
 def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
-    from logs import open_log
-    from logs.replay import replay
-    from planning.plan_io import load_plan
+    from flatuav.logs import open_log
+    from flatuav.logs.replay import replay
+    from flatuav.planning.plan_io import load_plan
 
     rrd.unlink(missing_ok=True)
     replay(open_log(log), save=rrd, plan=load_plan(plan_json))

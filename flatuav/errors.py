@@ -1,15 +1,27 @@
-"""The one exception type for bad user input.
+"""The error hierarchy of flatuav and the exit code each error gives the ``flatuav`` command.
 
-Every package raises :class:`InputError` (or a subclass) when a file, field or argument given by the
-user is wrong. The console entry point turns it into a single line on stderr and exit code 2, with no
-traceback. Anything else escaping a command is a bug and keeps its traceback.
+| exit | meaning |
+|------|---------|
+| 0    | everything asked for was done |
+| 1    | a bug: an unexpected exception (its traceback is printed) |
+| 2    | bad input (:class:`InputError`): a file, field or option is wrong; nothing was started |
+| 3    | the vehicle or autopilot failed (:class:`VehicleError`, :class:`UploadFailed`) |
+| 130  | interrupted (Ctrl-C) |
 """
 
 from __future__ import annotations
 
+__all__ = ["FlatuavError", "InputError", "UploadFailed", "VehicleError"]
 
-class InputError(ValueError):
-    """Bad user input: the message names what is wrong and where, in one line.
+
+class FlatuavError(Exception):
+    """Root of every error flatuav raises on purpose: one line, no traceback, ``exit_code``."""
+
+    exit_code: int = 1
+
+
+class InputError(FlatuavError, ValueError):
+    """Bad user input: the message names what is wrong and where, in one line (exit 2).
 
     Parameters
     ----------
@@ -18,3 +30,15 @@ class InputError(ValueError):
     """
 
     exit_code: int = 2
+
+
+class VehicleError(FlatuavError):
+    """The vehicle, autopilot or simulator link failed at run time (exit 3)."""
+
+    exit_code: int = 3
+
+
+class UploadFailed(VehicleError):
+    """A plan could not be uploaded to, or flown by, the vehicle (exit 3)."""
+
+    exit_code: int = 3

@@ -16,9 +16,10 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
-from hil.bridge.sensors import SensorConfig
-from hil.bridge.server import BridgeConfig, BridgeError, HilBridge
-from hil.vehicle_cli import parse_home
+
+from .bridge.sensors import SensorConfig
+from .bridge.server import BridgeConfig, BridgeError, HilBridge
+from .vehicle_cli import parse_home
 
 
 def _vector(text: str, option: str, frame: str = "body FRD") -> tuple[float, float, float]:

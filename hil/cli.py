@@ -1,17 +1,14 @@
-"""Subcommands of the ``hil`` package, assembled by :mod:`flatuav.cli`.
-
-Each module named here exposes ``register(app: typer.Typer)`` adding its commands.
-"""
+"""The ``flatuav`` subcommands of :mod:`flatuav.hil`, added by :func:`register`."""
 
 from __future__ import annotations
 
 import typer
 
-from flatuav.registry import register_modules
-
-COMMAND_MODULES: tuple[str, ...] = ("paper_sim_cli", "vehicle_cli", "bridge_cli")
+from . import bridge_cli, paper_sim_cli, vehicle_cli
 
 
 def register(app: typer.Typer) -> None:
-    """Add this package's subcommands to the ``flatuav`` app."""
-    register_modules(app, __package__, COMMAND_MODULES)
+    """Add this package's subcommands to the ``flatuav`` app, in help order."""
+    paper_sim_cli.register(app)
+    vehicle_cli.register(app)
+    bridge_cli.register(app)

@@ -13,9 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
-from hil.controllers.core import (
+
+from .controllers.core import (
     INFO_NAMES,
     INFO_SIZE,
     KIND_PID,
@@ -32,11 +34,10 @@ from hil.controllers.core import (
     SP_YAW,
     initial_controller_state,
 )
-from hil.controllers.gains import Gains, load_gains
-from hil.fast_loop import advance
-from hil.model import ModelParams
-from hil.plant import VehicleState, initial_state, pseudo_acceleration, state_to_vehicle_state
-from planning.vehicle import VehicleParams, load_vehicle
+from .controllers.gains import Gains, load_gains
+from .fast_loop import advance
+from .model import ModelParams
+from .plant import VehicleState, initial_state, pseudo_acceleration, state_to_vehicle_state
 
 __all__ = ["ClosedLoop", "Setpoint", "VehicleState", "CONTROLLER_KINDS", "setpoint_vector"]
 
@@ -182,6 +183,6 @@ class ClosedLoop:
 
     def specific_force_frd(self) -> np.ndarray:
         """Accelerometer reading at B (body FRD, m/s^2) under the held inputs."""
-        from hil.plant import specific_force_frd
+        from .plant import specific_force_frd
 
         return specific_force_frd(self.x, self.hold[0:4], self.hold[4], self.prm)

@@ -1,7 +1,7 @@
 """Keep numba's on-disk cache of the compiled plant/controller consistent with the sources.
 
 numba's ``cache=True`` checks only the timestamp of the file defining each function, so a cached
-:func:`hil.fast_loop.run_closed_loop` would keep an inlined, stale copy of the controller after
+:func:`flatuav.hil.fast_loop.run_closed_loop` would keep an inlined, stale copy of the controller after
 ``hil/controllers/core.py`` changed. :func:`invalidate_if_stale` hashes all the compiled sources
 and removes the cached objects of these modules when the hash differs from the last one seen.
 """

@@ -1,7 +1,7 @@
-"""Compiled (numba) plant dynamics: the closed-form terms of :mod:`hil.model_generated` + RK4.
+"""Compiled (numba) plant dynamics: the closed-form terms of :mod:`flatuav.hil.model_generated` + RK4.
 
-Same state layout, frames and conventions as the numpy reference :mod:`hil.model` (its test
-oracle). ``prm`` is :meth:`hil.model.ModelParams.as_array`.
+Same state layout, frames and conventions as the numpy reference :mod:`flatuav.hil.model` (its test
+oracle). ``prm`` is :meth:`flatuav.hil.model.ModelParams.as_array`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
-import hil.fast_cache  # noqa: F401  (drops stale numba caches before compiling)
-from hil.model_generated import mass_upper, rhs_terms
+from . import fast_cache  # noqa: F401  (drops stale numba caches before compiling)
+from .model_generated import mass_upper, rhs_terms
 
 
 @njit(cache=True)

@@ -1,6 +1,6 @@
 """Whole-run closed-loop simulation compiled with numba (batch runs: paper-sim, tests, benchmark).
 
-The controller (:func:`hil.controllers.core.control_update`) runs every ``steps_per_control``
+The controller (:func:`flatuav.hil.controllers.core.control_update`) runs every ``steps_per_control``
 physics steps (50 Hz with the default 1 kHz RK4 plant); its outputs are held in between
 (zero-order hold), as on a real flight controller.
 """
@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-import hil.fast_cache  # noqa: F401  (drops stale numba caches before compiling)
-from hil.controllers.core import INFO_SIZE, control_update
-from hil.fast_dynamics import rk4_step
+from . import fast_cache  # noqa: F401  (drops stale numba caches before compiling)
+from .controllers.core import INFO_SIZE, control_update
+from .fast_dynamics import rk4_step
 
 
 @njit(cache=True)
@@ -28,7 +28,7 @@ def run_closed_loop(kind: int, setpoints: np.ndarray, disturbance: np.ndarray, s
     setpoints : (n, SETPOINT_SIZE) array
         One setpoint per control period (layout ``hil.controllers.core.SP_*``).
     disturbance : (n, 7) array
-        External generalized force per control period (see :func:`hil.fast_dynamics.derivative`).
+        External generalized force per control period (see :func:`flatuav.hil.fast_dynamics.derivative`).
     state0, cs0 : arrays
         Initial plant state (18) and controller memory (copied, not modified).
     prm, prm_plant : arrays

@@ -1,6 +1,6 @@
 """Reference (readable numpy) model of the quadrotor with its one-joint arm (paper section 2.1).
 
-This is the test oracle for the compiled model in :mod:`hil.fast_dynamics`; it is written for
+This is the test oracle for the compiled model in :mod:`flatuav.hil.fast_dynamics`; it is written for
 clarity, not speed. See ``hil/MODEL.md`` for the derivation and every convention.
 
 Frames: world = PX4 local NED (x north, y east, z down); body = FRD (x forward, y right, z down)
@@ -34,8 +34,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from planning.vehicle import GRAVITY_M_S2, VehicleParams
+from flatuav.planning.vehicle import GRAVITY_M_S2, VehicleParams
 
 STATE_SIZE = 18
 IDX_EULER = slice(0, 3)
@@ -57,7 +56,7 @@ P_OMIN, P_OMAX, P_TAU, P_TMAX = range(11, 15)
 
 @dataclass(frozen=True)
 class ModelParams:
-    """The plant's physical constants (SI), taken from :class:`planning.vehicle.VehicleParams`."""
+    """The plant's physical constants (SI), taken from :class:`flatuav.planning.vehicle.VehicleParams`."""
 
     m1: float  # quadrotor mass, kg
     m2: float  # arm mass, kg
@@ -77,7 +76,7 @@ class ModelParams:
 
     @classmethod
     def from_vehicle(cls, vehicle: VehicleParams) -> ModelParams:
-        """Model constants of a vehicle TOML (:func:`planning.vehicle.load_vehicle`)."""
+        """Model constants of a vehicle TOML (:func:`flatuav.planning.vehicle.load_vehicle`)."""
         return cls(
             m1=vehicle.quadrotor_mass_kg,
             m2=vehicle.arm_mass_kg,

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from hil.model import ModelParams
+from .model import ModelParams
 
 
 def paper_frame_accelerations(phi: float, theta: float, alpha: float, alpha_rate: float,
@@ -62,7 +62,7 @@ def simplified_accelerations_ned(state: np.ndarray, u_inputs: np.ndarray, arm_to
                                  mp: ModelParams) -> np.ndarray:
     """Eq. 6 in our conventions: (phi'', theta'', psi'', x'', y'', z'' NED, alpha'').
 
-    ``state`` is the 18-state of :mod:`hil.model`; ``u_inputs`` (U1..U4) of eq. 4.
+    ``state`` is the 18-state of :mod:`flatuav.hil.model`; ``u_inputs`` (U1..U4) of eq. 4.
     """
     phi, theta, psi, alpha, b = state[0], state[1], state[2], state[6], state[13]
     u1, u2, u3, u4 = u_inputs
@@ -83,7 +83,7 @@ def simplified_state_derivative(state: np.ndarray, rotor_force_cmd_n: np.ndarray
     Eq. 5 takes body rates equal to Euler rates, so ``(p, q, r)' = (phi'', theta'', psi'')``;
     the body velocity follows ``v' = R^T x''_NED - w x v``. Rotors as in the full model.
     """
-    from hil.model import mixer, rotation_body_to_ned, rotor_speed_command
+    from .model import mixer, rotation_body_to_ned, rotor_speed_command
 
     torque = float(np.clip(arm_torque, -mp.arm_max_torque, mp.arm_max_torque))
     omega = state[14:18]

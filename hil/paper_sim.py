@@ -1,13 +1,13 @@
 """The paper's simulations of section 5.1 (Figures 10-13) on our plant, SM-PID vs PID.
 
 Every experiment starts hovering at rest at 5 m altitude (NED z = -5) and runs the compiled
-closed loop (:func:`hil.fast_loop.run_closed_loop`, plant 1 kHz RK4, controller 50 Hz).
+closed loop (:func:`flatuav.hil.fast_loop.run_closed_loop`, plant 1 kHz RK4, controller 50 Hz).
 What the paper leaves open and what we chose:
 
 - Figure 10 (step responses): one run per channel, each a step at t = 0 from hover: roll
   0.2 rad and pitch 0.2 rad (attitude commanded directly, horizontal loop off), yaw 0.5 rad,
   arm tilt 0.5 rad and altitude +1 m (NED z -5 -> -6), the others held. Settling time in the 2 %
-  band of the step (:mod:`hil.metrics_step`), overshoot in % of the step.
+  band of the step (:mod:`flatuav.hil.metrics_step`), overshoot in % of the step.
 - Figure 11: arm tilt reference ``alpha_d = A sin(1.2 pi t)`` with ``A = 1 rad`` (the paper says
   "amplitude of 1" without a unit; its peak rate 3.77 rad/s is above our arm's 3 rad/s planning
   limit, which the plant does not enforce), position and yaw held; we report the pitch (and x)
@@ -17,7 +17,7 @@ What the paper leaves open and what we chose:
   1.7 t))`` about x and y, ``0.02 N m sin(2 pi 0.3 t)`` about z, and a 2 N gust along body x
   for 1 s at t = 4 s.
 - Figure 13: tracking of the planned grasp (PLAN.json or the paper's control points, see
-  :mod:`hil.paper_plan`) from initial heights offset by ``HEIGHT_OFFSETS_M`` above the plan
+  :mod:`flatuav.hil.paper_plan`) from initial heights offset by ``HEIGHT_OFFSETS_M`` above the plan
   start, holding the last point for ``TRACKING_HOLD_S`` after the plan ends.
 """
 
@@ -27,8 +27,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
-from hil.controllers.core import (
+from .controllers.core import (
     INFO_NAMES,
     SETPOINT_SIZE,
     SP_ACC,
@@ -42,12 +43,11 @@ from hil.controllers.core import (
     SP_YAW,
     initial_controller_state,
 )
-from hil.controllers.gains import Gains, load_gains, matched_pid_gains
-from hil.fast_loop import run_closed_loop
-from hil.metrics_step import step_summary
-from hil.model import ModelParams
-from hil.plant import initial_state
-from planning.vehicle import VehicleParams, load_vehicle
+from .controllers.gains import Gains, load_gains, matched_pid_gains
+from .fast_loop import run_closed_loop
+from .metrics_step import step_summary
+from .model import ModelParams
+from .plant import initial_state
 
 CONTROL_RATE_HZ = 50.0
 PHYSICS_RATE_HZ = 1000.0
@@ -92,7 +92,7 @@ class SimRun:
         return self.states[:, idx[name]]
 
     def info_column(self, name: str) -> np.ndarray:
-        """A controller diagnostic (see :data:`hil.controllers.core.INFO_NAMES`)."""
+        """A controller diagnostic (see :data:`flatuav.hil.controllers.core.INFO_NAMES`)."""
         return self.info[:, INFO_NAMES.index(name)]
 
 

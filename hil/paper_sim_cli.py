@@ -22,7 +22,7 @@ from rich.table import Table
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # the simulation stack loads only when the command runs (fast `flatuav --help`)
-    from hil import paper_sim as ps
+    from . import paper_sim as ps
 
 
 def _series(run: ps.SimRun) -> dict:
@@ -45,17 +45,18 @@ def _clean(obj):
 def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: Path | None = None,
                   plan_path: Path | None = None, write_logs: bool = True, progress=None) -> dict:
     """Run every experiment, write figures, logs and ``summary.json``; returns the summary."""
-    from hil import paper_sim as ps
-    from hil import paper_sim_plots as plots
-    from hil.controllers.gains import load_gains
-    from hil.paper_plan import paper_plan_samples
-    from hil.sim_log import write_run_mcap
-    from planning.vehicle import load_vehicle
+    from flatuav.planning.vehicle import load_vehicle
+
+    from . import paper_sim as ps
+    from . import paper_sim_plots as plots
+    from .controllers.gains import load_gains
+    from .paper_plan import paper_plan_samples
+    from .sim_log import write_run_mcap
 
     out_dir.mkdir(parents=True, exist_ok=True)
     sim = ps.PaperSim(load_vehicle(vehicle_path), load_gains(gains_path))
     if plan_path is not None:
-        from planning.plan_io import load_plan
+        from flatuav.planning.plan_io import load_plan
 
         plan = load_plan(plan_path).samples
         plan_source = str(plan_path)

@@ -2,7 +2,7 @@
 
 This is what the PX4 HIL bridge drives (PX4 computes the motor commands; we integrate the
 physics and produce sensor values). Frames: world PX4 local NED, body FRD, quaternion w-first
-(Hamilton, body FRD -> NED). Physics: :mod:`hil.model` (reference) / :mod:`hil.fast_dynamics`
+(Hamilton, body FRD -> NED). Physics: :mod:`flatuav.hil.model` (reference) / :mod:`flatuav.hil.fast_dynamics`
 (compiled, used here), fixed-step RK4 at ``physics_rate_hz`` (default 1 kHz), or scipy's
 adaptive ``solve_ivp`` (``integrator="scipy"``, for checking).
 """
@@ -14,11 +14,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
-from hil import fast_dynamics as fd
-from hil import model as ref
-from planning.vehicle import VehicleParams, load_vehicle
+
+from . import fast_dynamics as fd
+from . import model as ref
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,7 @@ class Plant:
     Parameters
     ----------
     vehicle : VehicleParams | None
-        Vehicle parameters (``None``: :func:`planning.vehicle.load_vehicle` default,
+        Vehicle parameters (``None``: :func:`flatuav.planning.vehicle.load_vehicle` default,
         1.5 kg quadrotor + 0.2 kg arm).
     physics_rate_hz : float
         Fixed RK4 step rate (default 1 kHz).
@@ -156,7 +157,7 @@ class Plant:
         ``"scipy"`` uses adaptive ``solve_ivp`` on the reference model (slow; for checking).
     model : {"full", "simplified"}
         ``"full"``: eq. 1 (compiled); ``"simplified"``: the paper's small-angle eqs. 5-7
-        (:mod:`hil.model_simplified`, numpy RK4, slow; for comparison near hover).
+        (:mod:`flatuav.hil.model_simplified`, numpy RK4, slow; for comparison near hover).
     """
 
     def __init__(self, vehicle: VehicleParams | None = None, physics_rate_hz: float = 1000.0,
@@ -206,7 +207,7 @@ class Plant:
         self.disturbance = np.zeros(7) if disturbance is None else np.asarray(disturbance, float)
         n = max(1, int(round(duration_s / self.dt)))
         if self.model_kind == "simplified":
-            from hil.model_simplified import simplified_state_derivative
+            from .model_simplified import simplified_state_derivative
 
             for _ in range(n):
                 self.x = _rk4_numpy(simplified_state_derivative, self.x, force, self.arm_torque, self.dt, self.model)

@@ -13,18 +13,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from flatuav.logs.mcap_writer import LogWriter
+from flatuav.logs.px4_topics import PX4_FORMATS
 
-from hil.controllers.core import SP_ACC, SP_ARM, SP_POS, SP_VEL, SP_YAW
-from hil.model import rotation_body_to_ned
-from hil.plant import euler_to_quaternion
-from logs.mcap_writer import LogWriter
-from logs.px4_topics import PX4_FORMATS
+from .controllers.core import SP_ACC, SP_ARM, SP_POS, SP_VEL, SP_YAW
+from .model import rotation_body_to_ned
+from .plant import euler_to_quaternion
 
 BOOT_OFFSET_US = 1_000_000
 
 
 def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, str] | None = None) -> Path:
-    """Write ``run`` (:class:`hil.paper_sim.SimRun`) to ``path``; ``prm`` the model parameters."""
+    """Write ``run`` (:class:`flatuav.hil.paper_sim.SimRun`) to ``path``; ``prm`` the model parameters."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     n = run.setpoints.shape[0]

@@ -14,9 +14,10 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
-from hil.vehicle.config import VehicleConfig
-from hil.vehicle.core import BuiltinVehicle
-from hil.vehicle.geo import GeoReference
+
+from .vehicle.config import VehicleConfig
+from .vehicle.core import BuiltinVehicle
+from .vehicle.geo import GeoReference
 
 
 def parse_host_port(text: str, option: str) -> tuple[str, int]:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from logs.px4_topics import (
+from .px4_topics import (
     PX4_PACKAGE,
     ULOG_BASIC_TYPES,
     ULOG_TO_ROS2,

@@ -1,17 +1,14 @@
-"""Subcommands of the ``logs`` package, assembled by :mod:`flatuav.cli`.
-
-Each module named here exposes ``register(app: typer.Typer)`` adding its commands.
-"""
+"""The ``flatuav`` subcommands of :mod:`flatuav.logs`, added by :func:`register`."""
 
 from __future__ import annotations
 
 import typer
 
-from flatuav.registry import register_modules
-
-COMMAND_MODULES: tuple[str, ...] = ("convert_cli", "info_cli", "replay_cli")
+from . import convert_cli, info_cli, replay_cli
 
 
 def register(app: typer.Typer) -> None:
-    """Add this package's subcommands to the ``flatuav`` app."""
-    register_modules(app, __package__, COMMAND_MODULES)
+    """Add this package's subcommands to the ``flatuav`` app, in help order."""
+    convert_cli.register(app)
+    info_cli.register(app)
+    replay_cli.register(app)

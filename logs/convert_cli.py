@@ -35,11 +35,11 @@ def convert(
             bar.update(task, completed=done, total=max(total, 1))
 
         if log.suffix.lower() == ".tlog" and not head.startswith(b"ULog"):
-            from logs.tlog import convert_tlog
+            from .tlog import convert_tlog
 
             report = convert_tlog(log, output, progress=progress)
         else:
-            from logs.ulog_to_mcap import convert_ulog
+            from .ulog_to_mcap import convert_ulog
 
             report = convert_ulog(log, output, utc=utc, progress=progress)
     out = Console(highlight=False, soft_wrap=True)

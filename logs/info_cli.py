@@ -9,7 +9,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from logs.reader import FlightLog, open_log
+from .reader import FlightLog, open_log
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")

@@ -1,11 +1,11 @@
 """Crash-safe chunking of queued MCAP message records: the flushing half of the writer.
 
-:class:`ChunkQueue` holds the message records :class:`logs.mcap_writer.LogWriter` queues
-(:mod:`logs.mcap_records`) and writes them as Chunk records, each followed at once by its
+:class:`ChunkQueue` holds the message records :class:`flatuav.logs.mcap_writer.LogWriter` queues
+(:mod:`flatuav.logs.mcap_records`) and writes them as Chunk records, each followed at once by its
 MessageIndex records, when the queue reaches ``buffer_size`` or on :meth:`ChunkQueue.flush`. The
 stream is flushed after every flush window, so a file whose writer died before ``close`` still
-holds every flushed chunk whole (:func:`logs.open_log` recovers it by scanning). It keeps the
-ChunkIndex records and message statistics that the summary section (:mod:`logs.mcap_summary`)
+holds every flushed chunk whole (:func:`flatuav.logs.open_log` recovers it by scanning). It keeps the
+ChunkIndex records and message statistics that the summary section (:mod:`flatuav.logs.mcap_summary`)
 needs. Times are ns; no frame applies.
 """
 
@@ -27,8 +27,8 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Chunk, ChunkIndex
 
-from logs.mcap_records import PendingRecords, join_pending
-from logs.ulog_scan import gather_segments
+from .mcap_records import PendingRecords, join_pending
+from .ulog_scan import gather_segments
 
 
 class RecordStream:

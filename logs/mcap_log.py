@@ -8,7 +8,7 @@ instance being the digits after the snake_case of the schema type.
 
 Lazy decoding: the summary's chunk indexes and each chunk's message index locate the channel's
 messages, so :meth:`McapFlightLog.frame` decompresses only chunks holding that channel and gathers
-the payloads with numpy into the schema's fixed CDR dtype (:mod:`logs.cdr`). Variable-size schemas
+the payloads with numpy into the schema's fixed CDR dtype (:mod:`flatuav.logs.cdr`). Variable-size schemas
 fall back to the mcap_ros2 per-message decoder. A file without summary (writer killed) is recovered
 by a linear scan up to the first unreadable record; that is reported in ``problems``.
 """
@@ -29,11 +29,12 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2._dynamic import generate_dynamic
 
 from flatuav.errors import InputError
-from logs import conventions as cv
-from logs.cdr import ParsedSchema, parse_schema
-from logs.px4_topics import snake_case
-from logs.reader import FlightLog, TopicInfo, rate_hz
-from logs.ulog_scan import gather_rows, gather_u64
+
+from . import conventions as cv
+from .cdr import ParsedSchema, parse_schema
+from .px4_topics import snake_case
+from .reader import FlightLog, TopicInfo, rate_hz
+from .ulog_scan import gather_rows, gather_u64
 
 try:
     import zstandard
@@ -205,7 +206,7 @@ class McapFlightLog(FlightLog):
             spans += [data.first_ns, data.last_ns]
         self._derived: dict[tuple[str, int], tuple[str, object]] = {}
         if any("mavlink.message" in d.channel.metadata for d in self._channels.values()):
-            from logs.tlog import UORB_FROM_MAVLINK
+            from .tlog import UORB_FROM_MAVLINK
 
             for uorb, (kind, mapping) in UORB_FROM_MAVLINK.items():
                 source = self._channels.get((kind, 0))

@@ -1,9 +1,9 @@
 """MCAP Message and Metadata records built with numpy, a whole batch of one channel at once.
 
-This is the batch-encoding half of :class:`logs.mcap_writer.LogWriter`: it turns a batch of
-payloads (fixed-size CDR rows from :func:`logs.cdr.encode_fixed`, or opaque payloads of any
+This is the batch-encoding half of :class:`flatuav.logs.mcap_writer.LogWriter`: it turns a batch of
+payloads (fixed-size CDR rows from :func:`flatuav.logs.cdr.encode_fixed`, or opaque payloads of any
 length) into back-to-back Message records (opcode 0x05 of the MCAP spec: channel id, sequence,
-log time, publish time, data) waiting for the next chunk (:mod:`logs.mcap_chunks`). Times are ns;
+log time, publish time, data) waiting for the next chunk (:mod:`flatuav.logs.mcap_chunks`). Times are ns;
 no frame applies (bytes only).
 """
 

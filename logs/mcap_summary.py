@@ -1,6 +1,6 @@
 """The end of an MCAP file: DataEnd, the summary section, its offsets, the Footer and the magic.
 
-Written once by :meth:`logs.mcap_writer.LogWriter.close` after the last chunk. The summary
+Written once by :meth:`flatuav.logs.mcap_writer.LogWriter.close` after the last chunk. The summary
 repeats every Schema and Channel, then one Statistics record, the ChunkIndex and MetadataIndex
 records, and a SummaryOffset per group; the Footer's CRC covers the summary and the Footer's own
 leading fields (MCAP spec, "Footer"). Times are ns; no frame applies.
@@ -24,7 +24,7 @@ from mcap.records import (
 )
 from mcap.writer import MCAP0_MAGIC
 
-from logs.mcap_chunks import ChunkStats, RecordStream
+from .mcap_chunks import ChunkStats, RecordStream
 
 
 def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Channel],
@@ -39,7 +39,7 @@ def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Chann
     schemas, channels:
         Every Schema and Channel record written in the data section, in id order.
     stats:
-        Message statistics of all chunks (:class:`logs.mcap_chunks.ChunkStats`).
+        Message statistics of all chunks (:class:`flatuav.logs.mcap_chunks.ChunkStats`).
     chunk_indexes, metadata_indexes:
         One index record per chunk / metadata record written.
     metadata_count:

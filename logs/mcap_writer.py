@@ -4,17 +4,17 @@ Records are those of the MCAP spec (serialised with the ``mcap`` library's recor
 the message records inside chunks are built with numpy, a whole batch of a topic at once. Schemas
 and channels go to the data section as soon as a topic is registered and every chunk is written
 when full (or on :meth:`LogWriter.flush`), so a file whose writer died before :meth:`close` still
-holds every flushed chunk; :func:`logs.open_log` recovers such a file by scanning it.
+holds every flushed chunk; :func:`flatuav.logs.open_log` recovers such a file by scanning it.
 
 Time base: ``log_time`` and ``publish_time`` are the message's ``timestamp`` field (µs since PX4
 boot) times 1000, i.e. ns since boot, unless the caller passes its own ``log_time_ns``.
 
 This module registers schemas and channels and is the public face; the work is split into
-:mod:`logs.mcap_records` (a batch of messages -> Message records, numpy), :mod:`logs.mcap_chunks`
-(queue -> Chunk + MessageIndex records, the crash-safe flushing) and :mod:`logs.mcap_summary`
+:mod:`flatuav.logs.mcap_records` (a batch of messages -> Message records, numpy), :mod:`flatuav.logs.mcap_chunks`
+(queue -> Chunk + MessageIndex records, the crash-safe flushing) and :mod:`flatuav.logs.mcap_summary`
 (summary section and footer written by :meth:`LogWriter.close`).
 
-Topics: :func:`logs.px4_topics.topic_name` (``/fmu/out/<uorb_name>``, instance ``n > 0`` appended
+Topics: :func:`flatuav.logs.px4_topics.topic_name` (``/fmu/out/<uorb_name>``, instance ``n > 0`` appended
 as ``/fmu/out/<uorb_name><n>``); channel metadata ``px4.uorb_name``, ``px4.instance``,
 ``px4.format``.
 """
@@ -32,11 +32,11 @@ from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Header, MetadataIndex, Schema
 from mcap.writer import MCAP0_MAGIC
 
-from logs.cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
-from logs.mcap_chunks import ChunkQueue, RecordStream
-from logs.mcap_records import encoded_records, fixed_records, metadata_record
-from logs.mcap_summary import write_summary
-from logs.px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
+from .cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
+from .mcap_chunks import ChunkQueue, RecordStream
+from .mcap_records import encoded_records, fixed_records, metadata_record
+from .mcap_summary import write_summary
+from .px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 
 LIBRARY = "flatuav.logs.mcap_writer"
 PROFILE = "ros2"
@@ -147,7 +147,7 @@ class LogWriter:
         name:
             uORB name (``vehicle_attitude``); the MCAP topic is ``/fmu/out/<name>[<instance>]``.
         fields:
-            ULog-style ``(ulog_type, array_size, field_name)`` list (see :mod:`logs.px4_topics`).
+            ULog-style ``(ulog_type, array_size, field_name)`` list (see :mod:`flatuav.logs.px4_topics`).
         instance:
             Multi-instance index (0 for the first).
         schema_name:
@@ -271,7 +271,7 @@ class LogWriter:
         one), messages in the order they were written (a ULog's file order, which is
         information too), so a reader of one topic decompresses only its chunks; chunks of a
         flush window cover the same time span. Chunk data are slices of the queued records: no
-        copy beyond joining a channel's batches (:meth:`logs.mcap_chunks.ChunkQueue.flush`).
+        copy beyond joining a channel's batches (:meth:`flatuav.logs.mcap_chunks.ChunkQueue.flush`).
         """
         self._chunks.flush()
 

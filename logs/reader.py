@@ -155,16 +155,16 @@ def open_log(path: str | Path) -> FlightLog:
     if not head:
         raise InputError(f"{path}: empty file")
     if head.startswith(b"ULog"):
-        from logs.ulog_log import UlogFlightLog
+        from .ulog_log import UlogFlightLog
 
         return UlogFlightLog.open(path)
     if head.startswith(b"\x89MCAP"):
-        from logs.mcap_log import McapFlightLog
+        from .mcap_log import McapFlightLog
 
         return McapFlightLog.open(path)
     suffix = path.suffix.lower()
     if suffix == ".tlog":
-        from logs.tlog import TlogFlightLog
+        from .tlog import TlogFlightLog
 
         return TlogFlightLog.open(path)
     if suffix in (".ulg", ".ulog"):

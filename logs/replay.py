@@ -29,7 +29,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from logs.reader import FlightLog
+from .reader import FlightLog
 
 NAV_STATE_OFFBOARD = 14
 

@@ -24,13 +24,13 @@ def replay(
         raise InputError("replay: give exactly one of --save OUT.rrd or --spawn")
     if save is not None and save.suffix != ".rrd":
         raise InputError(f"{save}: --save expects a .rrd file name")
-    from logs.reader import open_log
-    from logs.replay import replay as run_replay
+    from .reader import open_log
+    from .replay import replay as run_replay
 
     flight = open_log(log)
     loaded_plan = None
     if plan is not None:
-        from planning.plan_io import load_plan
+        from flatuav.planning.plan_io import load_plan
 
         loaded_plan = load_plan(plan)
     console = Console(stderr=True, highlight=False)

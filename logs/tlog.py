@@ -28,12 +28,13 @@ from mcap_ros2._dynamic import serialize_dynamic
 from pymavlink import mavutil
 
 from flatuav.errors import InputError
-from logs import conventions as cv
-from logs.mcap_writer import LogWriter
-from logs.px4_topics import camel_case
-from logs.reader import FlightLog, TopicInfo, rate_hz
-from logs.ulog_file import Problem
-from logs.ulog_to_mcap import ConversionReport
+
+from . import conventions as cv
+from .mcap_writer import LogWriter
+from .px4_topics import camel_case
+from .reader import FlightLog, TopicInfo, rate_hz
+from .ulog_file import Problem
+from .ulog_to_mcap import ConversionReport
 
 MAVLINK_PACKAGE = "mavlink_msgs"
 

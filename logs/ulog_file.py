@@ -4,7 +4,7 @@ pyulog 1.3.0 is the reference parser: its own code parses the definitions sectio
 (``parse_header_only``) and every non-data message of the data section (info, multi-info,
 parameters, defaults, subscriptions, logged and tagged strings, dropouts), so those come out exactly
 as pyulog returns them. Only the data (``D``) messages are handled here: the numba walk of
-:mod:`logs.ulog_scan` finds them, and a topic is decoded by gathering its payloads into pyulog's
+:mod:`flatuav.logs.ulog_scan` finds them, and a topic is decoded by gathering its payloads into pyulog's
 own packed dtype (``_MessageAddLogged.dtype``) - the same bytes pyulog would ``np.frombuffer``.
 Opening a log therefore costs one pass over the headers; reading one topic touches only its bytes.
 
@@ -27,7 +27,8 @@ from pyulog import ULog
 from pyulog.core import ULogException
 
 from flatuav.errors import InputError
-from logs import ulog_scan
+
+from . import ulog_scan
 
 HEADER_MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
 _TYPE_D = ord("D")

@@ -1,4 +1,4 @@
-"""FlightLog of a PX4 ULog file, on top of :class:`logs.ulog_file.UlogFile` (lazy decoding)."""
+"""FlightLog of a PX4 ULog file, on top of :class:`flatuav.logs.ulog_file.UlogFile` (lazy decoding)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from logs.conventions import LOG_LEVELS
-from logs.reader import FlightLog, TopicInfo, rate_hz
-from logs.ulog_file import UlogFile
+from .conventions import LOG_LEVELS
+from .reader import FlightLog, TopicInfo, rate_hz
+from .ulog_file import UlogFile
 
 
 class UlogFlightLog(FlightLog):

@@ -1,10 +1,10 @@
 """ULog -> MCAP conversion: every topic, instance and field, plus everything else in the ULog.
 
-The ULog is indexed once (:class:`logs.ulog_file.UlogFile`, pyulog-exact), then the file is
+The ULog is indexed once (:class:`flatuav.logs.ulog_file.UlogFile`, pyulog-exact), then the file is
 processed in windows of file offsets: for each window and topic the data messages are decoded into
-pyulog's dtype and CDR-encoded as one numpy batch (:class:`logs.mcap_writer.LogWriter`), so memory
+pyulog's dtype and CDR-encoded as one numpy batch (:class:`flatuav.logs.mcap_writer.LogWriter`), so memory
 stays bounded and chunks are time-ordered within a window. Conventions (topic and schema names,
-metadata, extra channels, time base) are in :mod:`logs.conventions`.
+metadata, extra channels, time base) are in :mod:`flatuav.logs.conventions`.
 
 ``utc=True`` shifts MCAP log_time to UTC (ns since the Unix epoch) by the median of
 ``time_utc_usec - timestamp`` over valid GPS samples (``vehicle_gps_position`` or ``sensor_gps``);
@@ -24,10 +24,10 @@ from typing import BinaryIO
 import numpy as np
 from mcap_ros2._dynamic import serialize_dynamic
 
-from logs import conventions as cv
-from logs.mcap_writer import LogWriter
-from logs.px4_topics import TOPIC_TYPES, schema_name
-from logs.ulog_file import Problem, UlogFile
+from . import conventions as cv
+from .mcap_writer import LogWriter
+from .px4_topics import TOPIC_TYPES, schema_name
+from .ulog_file import Problem, UlogFile
 
 #: File bytes per conversion window.
 WINDOW_BYTES = 16 << 20

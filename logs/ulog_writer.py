@@ -3,7 +3,7 @@
 Writes the header, FLAG_BITS, ``F`` formats, ``I`` info, ``P`` parameters, ``A`` subscriptions,
 then data (``D``) messages of all topics merged in timestamp order, block by block with numpy, plus
 optional ``L`` logged strings. Used for synthetic logs (benchmarks, tests) and by simulators that
-want PX4-style ULog output. Field layouts come from :mod:`logs.px4_topics` (packed, as ULog is).
+want PX4-style ULog output. Field layouts come from :mod:`flatuav.logs.px4_topics` (packed, as ULog is).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from logs.px4_topics import PX4_FORMATS, Field, flat_field_names
+from .px4_topics import PX4_FORMATS, Field, flat_field_names
 
 MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
 _NUMPY = {"int8_t": "i1", "uint8_t": "u1", "int16_t": "<i2", "uint16_t": "<u2",

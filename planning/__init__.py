@@ -1,5 +1,5 @@
 """Constrained B-spline trajectory planning on the flat outputs (x, y, z, yaw, arm angle).
 
-Public entry points: :func:`planning.vehicle.load_vehicle`, :class:`planning.plan_io.Plan`,
-:func:`planning.plan_io.load_plan` / :func:`planning.plan_io.save_plan`.
+Public entry points: :func:`flatuav.planning.vehicle.load_vehicle`, :class:`flatuav.planning.plan_io.Plan`,
+:func:`flatuav.planning.plan_io.load_plan` / :func:`flatuav.planning.plan_io.save_plan`.
 """

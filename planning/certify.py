@@ -36,10 +36,10 @@ from typing import Any
 
 import numpy as np
 
-from planning.constraints import worst_sample_entry
-from planning.limits import Limits
-from planning.sampling import flat_output_derivatives, sample_times
-from planning.timing import Timing
+from .constraints import worst_sample_entry
+from .limits import Limits
+from .sampling import flat_output_derivatives, sample_times
+from .timing import Timing
 
 __all__ = ["all_hold", "certify_timing", "hull_span_bounds", "violations"]
 
@@ -133,14 +133,14 @@ def certify_timing(
     path:
         Flat-output path (``evaluate``, ``domain``; ``derivative_curve`` for the hull check).
     timing:
-        From :func:`planning.timing.time_optimal` or :func:`planning.timing.uniform_scaling`.
+        From :func:`flatuav.planning.timing.time_optimal` or :func:`flatuav.planning.timing.uniform_scaling`.
     limits:
         The bounds.
     rate_hz:
         Dense check rate, at least 1000 Hz.
     obstacles:
         Objects with ``distance_m(points_ned_m) -> distances to the surface`` (e.g.
-        :class:`planning.spec.Obstacle`).
+        :class:`flatuav.planning.spec.Obstacle`).
     clearance_m:
         Required distance from the vehicle centre to every obstacle surface (eq. 18: arm length
         + margin); ``None`` = 0.
@@ -258,13 +258,13 @@ def certify_dynamics(
 ) -> dict[str, dict[str, Any]]:
     """Thrust, rotor-force and tilt feasibility of the flatness map on a dense time grid.
 
-    Runs :func:`planning.flatness.flatness_map` at ``rate_hz`` (angular acceleration by numerical
+    Runs :func:`flatuav.planning.flatness.flatness_map` at ``rate_hz`` (angular acceleration by numerical
     differentiation of the body rates at that rate) and returns its per-constraint summary.
     A plain time-optimal timing switches its acceleration instantly (bang-bang), which asks for
     an instant change of attitude: expect ``rotor_force_*`` to fail there unless the timing was
     jerk-limited (``Limits.jerk_m_s3``).
     """
-    from planning.flatness import flatness_map
+    from .flatness import flatness_map
 
     t = sample_times(timing.duration_s, rate_hz)
     d = flat_output_derivatives(path, timing, t)

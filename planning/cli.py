@@ -1,17 +1,12 @@
-"""Subcommands of the ``planning`` package, assembled by :mod:`flatuav.cli`.
-
-Each module named here exposes ``register(app: typer.Typer)`` adding its commands.
-"""
+"""The ``flatuav`` subcommands of :mod:`flatuav.planning`, added by :func:`register`."""
 
 from __future__ import annotations
 
 import typer
 
-from flatuav.registry import register_modules
-
-COMMAND_MODULES: tuple[str, ...] = ("plan_cli",)
+from . import plan_cli
 
 
 def register(app: typer.Typer) -> None:
-    """Add this package's subcommands to the ``flatuav`` app."""
-    register_modules(app, __package__, COMMAND_MODULES)
+    """Add this package's subcommands to the ``flatuav`` app, in help order."""
+    plan_cli.register(app)

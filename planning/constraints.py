@@ -1,9 +1,9 @@
-"""One entry of a PLAN.json ``constraints`` block (the schema of :mod:`planning.certify`).
+"""One entry of a PLAN.json ``constraints`` block (the schema of :mod:`flatuav.planning.certify`).
 
 An entry is ``{"kind", "limit", "max", "margin", "where", "holds", "method", "units"}``: ``kind``
 ``"upper"`` or ``"lower"``, ``max`` the worst value (the minimum for a lower bound), ``margin`` how
 far inside the bound it stays (negative: violated), ``where`` the time of the worst value (s).
-:mod:`planning.certify`, :mod:`planning.flatness` and :mod:`planning.planner` all build them here.
+:mod:`flatuav.planning.certify`, :mod:`flatuav.planning.flatness` and :mod:`flatuav.planning.planner` all build them here.
 """
 
 from __future__ import annotations

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatuav.errors import InputError
-from planning.bspline import basis_matrix
+
+from .bspline import basis_matrix
 
 ORDER_NAMES = ("position", "velocity", "acceleration", "jerk", "snap")
 
@@ -95,7 +96,7 @@ def lambda_matrix(
     Parameters
     ----------
     knots, degree:
-        The B-spline basis (see :mod:`planning.bspline`).
+        The B-spline basis (see :mod:`flatuav.planning.bspline`).
     conditions:
         Rows in order.
     time_scale_s:

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.constraints import worst_sample_entry
-from planning.vehicle import GRAVITY_M_S2, VehicleParams
+from .constraints import worst_sample_entry
+from .vehicle import GRAVITY_M_S2, VehicleParams
 
 __all__ = [
     "FlatnessResult",
@@ -135,7 +135,7 @@ class FlatnessResult:
         return out
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The PLAN.json flatness columns (:data:`planning.plan_io.FLATNESS_COLUMNS`)."""
+        """The PLAN.json flatness columns (:data:`flatuav.planning.plan_io.FLATNESS_COLUMNS`)."""
         q = self.quaternion_wxyz
         w = self.body_rates_frd_rad_s
         out = {
@@ -156,7 +156,7 @@ class FlatnessResult:
 
     def summary(self) -> dict[str, dict]:
         """Per-constraint entries for PLAN.json ``constraints`` (same schema as
-        :func:`planning.certify.certify_timing`; ``max`` is the worst value, i.e. the minimum for
+        :func:`flatuav.planning.certify.certify_timing`; ``max`` is the worst value, i.e. the minimum for
         lower bounds)."""
         t = self.t_s
         f = self.rotor_forces_n
@@ -203,7 +203,7 @@ def flatness_map(
     yaw_rad, yaw_rate_rad_s:
         ``(n,)`` planned yaw (ZYX, from north, clockwise seen from above) and its rate.
     vehicle:
-        Masses, inertias, rotor geometry and limits (:func:`planning.vehicle.load_vehicle`).
+        Masses, inertias, rotor geometry and limits (:func:`flatuav.planning.vehicle.load_vehicle`).
     t_s:
         ``(n,)`` increasing sample times, s; needed for the angular acceleration (without it, or
         with fewer than 3 samples, ``dw/dt`` is taken as 0).

@@ -46,7 +46,7 @@ class Limits:
         Bound on the norm of the acceleration ``|a|`` (kinematic, gravity not included).
     jerk_m_s3:
         Optional bound on ``|j|``; when given the timing is smoothed (see
-        :func:`planning.timing.time_optimal`).
+        :func:`flatuav.planning.timing.time_optimal`).
     yaw_rate_rad_s, arm_rate_rad_s:
         Optional bounds on ``|d yaw/dt|`` and ``|d alpha/dt|``.
     vx_max_m_s, vy_max_m_s, ax_max_m_s2, ay_max_m_s2:

@@ -19,7 +19,7 @@ time-optimal timing rewards: on the paper's task smoothing 0.01 / 0.1 / 1 / 10 g
   "distance to the obstacle exceeds its size plus the arm length" and add a user margin;
 * optionally a floor: height ``-z >= min_height_m``.
 
-The speed and acceleration bounds of eq. 18 are left to the timing (:mod:`planning.timing`), which
+The speed and acceleration bounds of eq. 18 are left to the timing (:mod:`flatuav.planning.timing`), which
 makes any geometric path respect them. After each solve the clearance is checked on a dense grid
 (4001 points); places where the curve dips between collocation points are added to the grid and
 the NLP re-solved (at most 4 rounds).
@@ -37,15 +37,16 @@ from scipy.optimize import minimize
 from threadpoolctl import ThreadpoolController
 
 from flatuav.errors import InputError
-from planning.bspline import (
+
+from .bspline import (
     BSplineCurve,
     basis_matrix,
     bending_energy_matrix,
     clamped_uniform_knots,
 )
-from planning.endpoint import rest_conditions, solve_endpoints
-from planning.paper_path import closest_parameter, curve_from_polygon
-from planning.spec import Obstacle, TaskSpec, n_control_points
+from .endpoint import rest_conditions, solve_endpoints
+from .paper_path import closest_parameter, curve_from_polygon
+from .spec import Obstacle, TaskSpec, n_control_points
 
 DENSE_SAMPLES = 4001
 MAX_ROUNDS = 4

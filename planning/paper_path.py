@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.bspline import BSplineCurve, clamped_uniform_knots
+from .bspline import BSplineCurve, clamped_uniform_knots
 
 #: Section 3.2, in the paper's (x, height) plane, metres.
 PAPER_START_XH = (0.0, 10.0)

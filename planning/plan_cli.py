@@ -1,7 +1,7 @@
 """``flatuav plan SPEC.toml -o PLAN.json [--csv PLAN.csv] [--plot DIR]``.
 
-Plans the task (frame: PX4 local NED, see :mod:`planning.spec`), writes PLAN.json
-(:mod:`planning.plan_io`), optionally the samples as CSV and the figures (paper Figs. 5(b), 7),
+Plans the task (frame: PX4 local NED, see :mod:`flatuav.planning.spec`), writes PLAN.json
+(:mod:`flatuav.planning.plan_io`), optionally the samples as CSV and the figures (paper Figs. 5(b), 7),
 and prints the certified constraints with maxima, limits and margins, both durations (time-optimal
 and the paper's uniform scaling) and how far the paths pass from the grip point. A plan that breaks
 one of its constraints (e.g. the tilt the acceleration bound asks for) is bad input: the table is
@@ -24,7 +24,7 @@ from rich.table import Table
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from planning.plan_io import Plan
+    from .plan_io import Plan
 
 STAGES = ("geometry", "timing", "sampling", "certification", "flatness")
 
@@ -66,23 +66,30 @@ def constraints_table(constraints: dict) -> Table:
 
 
 def plan_command(
-    spec: Path = typer.Argument(
-        ..., help="Task TOML (frame: PX4 local NED), e.g. examples/paper_grasp.toml"
+    spec: Path | None = typer.Argument(
+        None, help="Task TOML (frame: PX4 local NED), e.g. examples/paper_grasp.toml"
     ),
     output: Path = typer.Option(..., "-o", "--output", help="PLAN.json to write"),
     csv_path: Path | None = typer.Option(None, "--csv", help="Also write the 50 Hz samples as CSV"),
     plot: Path | None = typer.Option(
         None, "--plot", help="Folder for plan_path.png and plan_speed.png"
     ),
+    example: str | None = typer.Option(
+        None, "--example", help="Plan a shipped example instead of SPEC: paper_grasp, obstacle_grasp"
+    ),
 ) -> None:
     """Plan a grasp manoeuvre: B-spline path, time-optimal timing, certified bounds, PLAN.json."""
-    _plan(spec, output, csv_path, plot)
+    from flatuav.examples import example_path
+
+    if (spec is None) == (example is None):
+        raise InputError("give a task TOML or --example NAME (exactly one)")
+    _plan(spec if spec is not None else example_path(example), output, csv_path, plot)
 
 
 def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) -> None:
-    from planning.certify import violations
-    from planning.plan_io import save_plan
-    from planning.planner import plan_file
+    from .certify import violations
+    from .plan_io import save_plan
+    from .planner import plan_file
 
     console = Console(highlight=False, width=max(shutil.get_terminal_size((120, 40)).columns, 110))
     with Progress(
@@ -112,7 +119,7 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
     if csv_path is not None:
         written.append(str(write_csv(result.plan, csv_path)))
     if plot is not None:
-        from planning.plots import write_figures
+        from .plots import write_figures
 
         written += [str(p) for p in write_figures(result, plot)]
 

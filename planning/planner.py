@@ -3,17 +3,17 @@
 Frame: PX4 local NED (x north, y east, z down, m) with origin at the task's home; time in s from
 the start of the manoeuvre. Stages:
 
-1. geometry (:mod:`planning.paper_path` for mode "paper", :mod:`planning.optimize` for mode
-   "optimize") gives the position B-spline; :mod:`planning.profile` adds yaw and arm angle
+1. geometry (:mod:`flatuav.planning.paper_path` for mode "paper", :mod:`flatuav.planning.optimize` for mode
+   "optimize") gives the position B-spline; :mod:`flatuav.planning.profile` adds yaw and arm angle
    (flat outputs of eq. 14);
-2. timing (:mod:`planning.timing`): time-optimal (TOPP, rest to rest) and, for comparison, the
+2. timing (:mod:`flatuav.planning.timing`): time-optimal (TOPP, rest to rest) and, for comparison, the
    paper's uniform scaling;
 3. samples at the output rate (50 Hz, the paper's 0.02 s control period) with the gripper command
    (0 open, 1 closed from the grip time on);
-4. certification (:mod:`planning.certify`) of every kinematic bound and eq. 18 clearance on a
+4. certification (:mod:`flatuav.planning.certify`) of every kinematic bound and eq. 18 clearance on a
    1 kHz grid and on the B-spline derivative control points, plus this module's checks (grip
    point, waypoints, floor, arm range) on the same grid;
-5. flatness map (:mod:`planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4 at
+5. flatness map (:mod:`flatuav.planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4 at
    the plan samples (their feasibility joins the constraints) and, as ``task.dynamics_1khz``, the
    same feasibility at 1 kHz (a bang-bang timing fails it for a few ms at each acceleration
    switch; a jerk bound fixes that).
@@ -32,18 +32,19 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
-from planning import timing as timing_mod
-from planning.bspline import BSplineCurve
-from planning.certify import certify_dynamics, certify_timing
-from planning.constraints import constraint_entry, worst_sample_entry
-from planning.flatness import flatness_map
-from planning.limits import Limits
-from planning.optimize import optimize_path, single_blas_thread
-from planning.paper_path import GripMiss, closest_parameter, curve_from_polygon, grip_miss
-from planning.plan_io import Plan
-from planning.profile import FLAT_OUTPUT_COLUMNS, flat_output_curve
-from planning.spec import TaskSpec, check_consistency, clearance_m, load_task
-from planning.vehicle import VehicleParams, load_vehicle
+
+from . import timing as timing_mod
+from .bspline import BSplineCurve
+from .certify import certify_dynamics, certify_timing
+from .constraints import constraint_entry, worst_sample_entry
+from .flatness import flatness_map
+from .limits import Limits
+from .optimize import optimize_path, single_blas_thread
+from .paper_path import GripMiss, closest_parameter, curve_from_polygon, grip_miss
+from .plan_io import Plan
+from .profile import FLAT_OUTPUT_COLUMNS, flat_output_curve
+from .spec import TaskSpec, check_consistency, clearance_m, load_task
+from .vehicle import VehicleParams, load_vehicle
 
 CERTIFY_RATE_HZ = 1000.0
 
@@ -210,9 +211,9 @@ def geometric_checks(
     vehicle: VehicleParams | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Grip/waypoint distances and the floor on a ``rate_hz`` time grid (eq. 18 clearance is
-    certified by :func:`planning.certify.certify_timing`).
+    certified by :func:`flatuav.planning.certify.certify_timing`).
 
-    Entries follow :mod:`planning.certify`'s schema: ``kind`` upper/lower, ``max`` the worst
+    Entries follow :mod:`flatuav.planning.certify`'s schema: ``kind`` upper/lower, ``max`` the worst
     value, ``limit``, ``margin`` (positive = holds), ``where`` (time, s), ``holds``, ``method``,
     ``units``.
     """
@@ -259,7 +260,7 @@ def plan_task(
     vehicle: VehicleParams | None = None,
     on_stage: Callable[[str], None] | None = None,
 ) -> PlanResult:
-    """Plan a parsed task (BLAS single-threaded: see :func:`planning.optimize.single_blas_thread`).
+    """Plan a parsed task (BLAS single-threaded: see :func:`flatuav.planning.optimize.single_blas_thread`).
 
     ``on_stage(name)`` is called as each stage starts (``geometry``, ``timing``, ``sampling``,
     ``certification``, ``flatness``), e.g. to advance a progress bar.

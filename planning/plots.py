@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from planning.planner import PlanResult
+    from .planner import PlanResult
 
 
 def _pyplot():
@@ -144,7 +144,7 @@ def _draw_view(ax, result: PlanResult, p: np.ndarray, clearance: float, vertical
 
 def speed_figure(result: PlanResult, out_png: Path) -> Path:
     """Figure 7: speed (with climb/descent) and acceleration over time, with limit lines."""
-    from planning.timing import flat_output_derivatives
+    from .timing import flat_output_derivatives
 
     plt = _pyplot()
     lim = result.limits

@@ -16,9 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 from flatuav.errors import InputError
-from planning.bspline import BSplineCurve, bending_energy_matrix
-from planning.endpoint import Condition, solve_endpoints
-from planning.spec import ProfileSpec
+
+from .bspline import BSplineCurve, bending_energy_matrix
+from .endpoint import Condition, solve_endpoints
+from .spec import ProfileSpec
 
 FLAT_OUTPUT_COLUMNS = ("x", "y", "z", "yaw", "arm_angle")
 

@@ -13,10 +13,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flatuav.errors import InputError
-from planning.topp_kernel import fast_evaluator
+
+from .topp_kernel import fast_evaluator
 
 if TYPE_CHECKING:
-    from planning.timing import Timing
+    from .timing import Timing
 
 
 def _five(q: np.ndarray) -> np.ndarray:
@@ -76,7 +77,7 @@ def sample_columns(
     """Plan columns at ``rate_hz`` (the paper's 0.02 s control period by default).
 
     Returns ``t, x, y, z, vx, vy, vz, ax, ay, az, jx, jy, jz, yaw, yaw_rate, arm_angle,
-    arm_rate`` (NED, SI; see :mod:`planning.plan_io`); ``gripper`` is the planner's job.
+    arm_rate`` (NED, SI; see :mod:`flatuav.planning.plan_io`); ``gripper`` is the planner's job.
     """
     t = sample_times(timing.duration_s, rate_hz) if times is None else np.asarray(times, float)
     d = flat_output_derivatives(path, timing, t)

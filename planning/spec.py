@@ -25,8 +25,9 @@ import numpy as np
 
 from flatuav.config import get_float, get_str, get_table, get_vector, load_toml
 from flatuav.errors import InputError
-from planning.bspline import validate_knots
-from planning.limits import Limits
+
+from .bspline import validate_knots
+from .limits import Limits
 
 MODES = ("paper", "optimize")
 OBJECTIVES = ("length", "time")

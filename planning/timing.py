@@ -2,7 +2,7 @@
 
 The path is any object with ``evaluate(u, derivative) -> (n, 5)`` flat outputs
 ``(x, y, z, yaw, arm_angle)`` in PX4 local NED (m, rad) and ``domain = (u0, u1)``, typically a
-:class:`planning.bspline.BSplineCurve`. A timing is a monotone map ``t -> u(t)`` from
+:class:`flatuav.planning.bspline.BSplineCurve`. A timing is a monotone map ``t -> u(t)`` from
 ``[0, duration_s]`` onto the domain; velocities follow from the chain rule,
 ``v = q' u_dot``, ``a = q' u_ddot + q'' u_dot^2``, ``j = q' u_dddot + 3 q'' u_dot u_ddot + q''' u_dot^3``.
 
@@ -31,19 +31,19 @@ Several smoothing widths are tried and the shortest feasible result kept.
 :func:`uniform_scaling` is the paper's approach (section 3.2): ``u = t / T`` with the smallest
 ``T`` for which the worst bound just holds.
 
-Layout: :mod:`planning.timing_types` (:class:`Timing`, :class:`FlatPath`),
-:mod:`planning.timing_topp` (:func:`time_optimal`), :mod:`planning.timing_jerk` (the smoothing
-for a jerk bound), :mod:`planning.timing_uniform` (:func:`uniform_scaling`, time stretching) and
-:mod:`planning.sampling` (chain rule); this module re-exports the public names.
+Layout: :mod:`flatuav.planning.timing_types` (:class:`Timing`, :class:`FlatPath`),
+:mod:`flatuav.planning.timing_topp` (:func:`time_optimal`), :mod:`flatuav.planning.timing_jerk` (the smoothing
+for a jerk bound), :mod:`flatuav.planning.timing_uniform` (:func:`uniform_scaling`, time stretching) and
+:mod:`flatuav.planning.sampling` (chain rule); this module re-exports the public names.
 """
 
 from __future__ import annotations
 
-from planning.limits import Limits
-from planning.sampling import flat_output_derivatives, sample_columns, sample_times
-from planning.timing_topp import DEFAULT_GRID_POINTS, SAFETY, time_optimal  # noqa: F401 - constants kept
-from planning.timing_types import FlatPath, Timing
-from planning.timing_uniform import uniform_scaling
+from .limits import Limits
+from .sampling import flat_output_derivatives, sample_columns, sample_times
+from .timing_topp import DEFAULT_GRID_POINTS, SAFETY, time_optimal  # noqa: F401 - constants kept
+from .timing_types import FlatPath, Timing
+from .timing_uniform import uniform_scaling
 
 __all__ = [
     "FlatPath",

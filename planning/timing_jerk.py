@@ -1,8 +1,8 @@
 """Jerk-bounded timing: the bang-bang TOPP profile smoothed to C2, then slowed until jerk holds.
 
-See :mod:`planning.timing` ("With ``jerk_m_s3`` set"): ``x(u) = u_dot^2`` is fitted by a
+See :mod:`flatuav.planning.timing` ("With ``jerk_m_s3`` set"): ``x(u) = u_dot^2`` is fitted by a
 least-squares cubic B-spline, turned into a C3 ``u(t)`` (degree-7 Hermite pieces) and stretched
-in time by the one factor of :func:`planning.timing_uniform._slowdown_factor`; several smoothing
+in time by the one factor of :func:`flatuav.planning.timing_uniform._slowdown_factor`; several smoothing
 widths are tried and the shortest kept. Frame: PX4 local NED (m, rad); time in s.
 """
 
@@ -12,9 +12,10 @@ import numpy as np
 from scipy.interpolate import BPoly, BSpline, make_lsq_spline
 
 from flatuav.errors import InputError
-from planning.limits import Limits
-from planning.timing_types import FlatPath, Timing
-from planning.timing_uniform import _scaled, _slowdown_factor
+
+from .limits import Limits
+from .timing_types import FlatPath, Timing
+from .timing_uniform import _scaled, _slowdown_factor
 
 
 def _smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing:

@@ -1,10 +1,10 @@
-"""Time-optimal rest-to-rest timing (TOPP) of a path, see :mod:`planning.timing` for the method.
+"""Time-optimal rest-to-rest timing (TOPP) of a path, see :mod:`flatuav.planning.timing` for the method.
 
 :func:`time_optimal` builds the grid, the limit curves and runs the backward/forward passes of
-:mod:`planning.topp_kernel`, checks the profile between nodes and repairs it (locally, then by one
-global factor), and turns the ``x = u_dot^2`` profile into a :class:`planning.timing_types.Timing`
+:mod:`flatuav.planning.topp_kernel`, checks the profile between nodes and repairs it (locally, then by one
+global factor), and turns the ``x = u_dot^2`` profile into a :class:`flatuav.planning.timing_types.Timing`
 with ``u_ddot`` constant per segment; with a jerk bound the result goes on to
-:mod:`planning.timing_jerk`. Frame: PX4 local NED (m, rad); time in s.
+:mod:`flatuav.planning.timing_jerk`. Frame: PX4 local NED (m, rad); time in s.
 """
 
 from __future__ import annotations
@@ -13,10 +13,11 @@ import numpy as np
 from scipy.interpolate import PPoly
 
 from flatuav.errors import InputError
-from planning.limits import Limits
-from planning.timing_jerk import _smoothed_for_jerk
-from planning.timing_types import FlatPath, Timing, _check_path
-from planning.topp_kernel import (
+
+from .limits import Limits
+from .timing_jerk import _smoothed_for_jerk
+from .timing_types import FlatPath, Timing, _check_path
+from .topp_kernel import (
     SUB_FRACTIONS,
     _accel_limit_curve,
     _passes,

@@ -1,10 +1,10 @@
 """The timing of a path: :class:`Timing` (``t -> u(t)``) and the :class:`FlatPath` it times.
 
-A :class:`Timing` is what :mod:`planning.timing_topp` and :mod:`planning.timing_uniform` build and
-what :mod:`planning.sampling` and :mod:`planning.certify` read: the nodes of the timing and a
+A :class:`Timing` is what :mod:`flatuav.planning.timing_topp` and :mod:`flatuav.planning.timing_uniform` build and
+what :mod:`flatuav.planning.sampling` and :mod:`flatuav.planning.certify` read: the nodes of the timing and a
 piecewise polynomial ``u(t)`` with its first three time derivatives. Paths are in PX4 local NED
 (x, y, z m; yaw, arm angle rad); time in s from the manoeuvre start. The method is described in
-:mod:`planning.timing`.
+:mod:`flatuav.planning.timing`.
 """
 
 from __future__ import annotations

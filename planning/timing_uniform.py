@@ -3,7 +3,7 @@
 :func:`uniform_scaling` is the paper's approach (section 3.2): ``u = t / T`` with the smallest
 ``T`` for which the worst bound just holds. :func:`_scaled` stretches any timing by a factor
 ``k`` (speeds ``1/k``, accelerations ``1/k^2``, jerk ``1/k^3``) and :func:`_slowdown_factor`
-finds the smallest ``k`` meeting every bound on a dense grid (used by :mod:`planning.timing_jerk`).
+finds the smallest ``k`` meeting every bound on a dense grid (used by :mod:`flatuav.planning.timing_jerk`).
 Frame: PX4 local NED (m, rad); time in s.
 """
 
@@ -15,10 +15,11 @@ import numpy as np
 from scipy.interpolate import BPoly, PPoly
 
 from flatuav.errors import InputError
-from planning.limits import Limits
-from planning.sampling import flat_output_derivatives
-from planning.timing_types import FlatPath, Timing, _check_path
-from planning.topp_kernel import fast_evaluator
+
+from .limits import Limits
+from .sampling import flat_output_derivatives
+from .timing_types import FlatPath, Timing, _check_path
+from .topp_kernel import fast_evaluator
 
 
 def _scaled(timing: Timing, factor: float) -> Timing:

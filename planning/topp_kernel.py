@@ -1,6 +1,6 @@
 """Kernel of the time-optimal parametrisation: bounds along the path and the two O(N) passes.
 
-See :mod:`planning.timing` for the method. Everything here works on ``x = u_dot^2`` at grid points
+See :mod:`flatuav.planning.timing` for the method. Everything here works on ``x = u_dot^2`` at grid points
 of the path parameter; positions/derivatives are NED (m, rad). The passes are plain Python over
 numpy arrays, compiled with numba (``cache=True``) when it imports; the bound curves are numpy
 vectorised over the grid.
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from planning.limits import Limits
+from .limits import Limits
 
 _TINY = 1e-300
 

@@ -88,7 +88,7 @@ def load_vehicle(path: str | Path | None = None) -> VehicleParams:
         A missing or wrong-typed field, NaN/inf, or a non-positive mass, length or inertia.
     """
     if path is None:
-        ref = resources.files("planning.data").joinpath(DEFAULT_VEHICLE_TOML)
+        ref = resources.files("flatuav.planning.data").joinpath(DEFAULT_VEHICLE_TOML)
         with resources.as_file(ref) as real:
             return _parse(load_toml(real), "default_vehicle.toml")
     return _parse(load_toml(path), str(path))

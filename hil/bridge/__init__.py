@@ -2,6 +2,6 @@
 flying our plant model. Public API: :class:`HilBridge`, :class:`BridgeConfig`, :func:`run_bridge`.
 """
 
-from hil.bridge.server import BridgeConfig, HilBridge, run_bridge
+from .server import BridgeConfig, HilBridge, run_bridge
 
 __all__ = ["BridgeConfig", "HilBridge", "run_bridge"]

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hil import model as ref
+from .. import model as ref
 
 #: (px, py, km) of PX4 rotors 0..3 (Motor1..4) for none_iris.
 IRIS_ROTORS = np.array([

@@ -1,6 +1,6 @@
 """MCAP log of a HIL run: plant ground truth, PX4's motor outputs, the arm, raw MAVLink.
 
-Topics (shared schema, :mod:`logs.px4_topics`): ``vehicle_local_position_groundtruth``,
+Topics (shared schema, :mod:`flatuav.logs.px4_topics`): ``vehicle_local_position_groundtruth``,
 ``vehicle_attitude_groundtruth``, ``vehicle_angular_velocity_groundtruth`` (the plant's state, as
 PX4 names its simulator ground truth), ``actuator_outputs_sim`` (HIL_ACTUATOR_CONTROLS controls),
 ``actuator_motors`` (iris rotor thrusts / max thrust) and ``arm_state``; raw MAVLink on
@@ -28,8 +28,8 @@ TOPICS = {
 class BridgeRecorder:
     def __init__(self, path: str | Path, metadata: dict[str, str],
                  flush_interval_s: float = 1.0) -> None:
-        from logs.mcap_writer import LogWriter
-        from logs.px4_topics import PX4_FORMATS, schema_name
+        from flatuav.logs.mcap_writer import LogWriter
+        from flatuav.logs.px4_topics import PX4_FORMATS, schema_name
 
         self.writer = LogWriter(Path(path), metadata={"flatuav": metadata})
         self.handles = {

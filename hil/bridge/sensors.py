@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle.geo import GeoReference
+from ..vehicle.geo import GeoReference
 
 ACCEL_BITS = 0x7
 GYRO_BITS = 0x38

@@ -9,8 +9,8 @@ HIL_ACTUATOR_CONTROLS per step once its outputs run (``mode`` = 1 | 128 when arm
 first HIL_ACTUATOR_CONTROLS it streams sensors paced by the wall clock; from then on each step is
 HIL_SENSOR(t) -> wait for HIL_ACTUATOR_CONTROLS -> step the plant by dt -> t += dt.
 
-The plant is :class:`hil.plant.Plant` (open loop, 1 kHz RK4) driven through
-:mod:`hil.bridge.motors` and :mod:`hil.bridge.geometry`; a flat ground at the home altitude holds
+The plant is :class:`flatuav.hil.plant.Plant` (open loop, 1 kHz RK4) driven through
+:mod:`flatuav.hil.bridge.motors` and :mod:`flatuav.hil.bridge.geometry`; a flat ground at the home altitude holds
 it while the thrust is below its weight. The arm (which PX4 does not control) is held at
 ``arm_angle_rad`` by a PD joint servo. Frames: local NED (home at the origin), body FRD.
 """
@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.bridge import geometry, motors
-from hil.bridge.px4_process import Px4Process, px4_binary
-from hil.bridge.recorder import BridgeRecorder
-from hil.bridge.sensors import GRAVITY, SensorConfig, SensorModel, rotation_ned_from_body
-from hil.plant import Plant, specific_force_frd
-from hil.vehicle.geo import GeoReference
+from ..plant import Plant, specific_force_frd
+from ..vehicle.geo import GeoReference
+from . import geometry, motors
+from .px4_process import Px4Process, px4_binary
+from .recorder import BridgeRecorder
+from .sensors import GRAVITY, SensorConfig, SensorModel, rotation_ned_from_body
 
 M = mavlink2
 DEFAULT_PORT = 4560
@@ -332,7 +332,7 @@ class HilBridge:
 
 
 def _load_vehicle(path):
-    from planning.vehicle import load_vehicle
+    from flatuav.planning.vehicle import load_vehicle
 
     return load_vehicle(path)
 

@@ -6,10 +6,10 @@ that behaves as PX4's ``SimulatorMavlink`` does (connect to 4560 + instance, HEA
 HIL_SENSOR, starting about 0.1 s into simulated time, ``mode`` 1 | 128 when armed, ``flags`` 1).
 Its "estimator" is the ground truth of HIL_STATE_QUATERNION (projected around its first fix, as
 PX4 does for ``*_groundtruth``); its controller is the paper's SM-PID
-(:func:`hil.controllers.core.control_update`, 50 Hz) whose "+"-layout rotor forces are turned
-into the none_iris motor commands PX4 would send (:mod:`hil.bridge.geometry`).
+(:func:`flatuav.hil.controllers.core.control_update`, 50 Hz) whose "+"-layout rotor forces are turned
+into the none_iris motor commands PX4 would send (:mod:`flatuav.hil.bridge.geometry`).
 
-Run ``python -m hil.bridge.standin --port 4560 --duration 10``. It also checks the simulator:
+Run ``python -m flatuav.hil.bridge.standin --port 4560 --duration 10``. It also checks the simulator:
 every HIL_SENSOR must advance ``time_usec``, carry complete ``fields_updated`` groups, and the
 counts of each message are reported (JSON with ``--report FILE``).
 """
@@ -28,11 +28,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from flatuav.planning.vehicle import load_vehicle
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.bridge import geometry, motors
-from hil.bridge.sensors import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS
-from hil.controllers.core import (
+from ..controllers.core import (
     INFO_SIZE,
     KIND_SMPID,
     SETPOINT_SIZE,
@@ -41,10 +40,11 @@ from hil.controllers.core import (
     control_update,
     initial_controller_state,
 )
-from hil.controllers.gains import load_gains
-from hil.model import ModelParams, rotation_body_to_ned
-from hil.vehicle.geo import GeoReference
-from planning.vehicle import load_vehicle
+from ..controllers.gains import load_gains
+from ..model import ModelParams, rotation_body_to_ned
+from ..vehicle.geo import GeoReference
+from . import geometry, motors
+from .sensors import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS
 
 M = mavlink2
 

@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-import hil.fast_cache  # noqa: F401  (drops stale numba caches before compiling)
+from .. import fast_cache  # noqa: F401  (drops stale numba caches before compiling)
 
 KIND_SMPID = 0
 KIND_PID = 1
@@ -102,7 +102,7 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
     """One controller period: writes ``force_cmd`` (4, N) and ``info``; returns the arm torque T.
 
     ``sp`` is the setpoint vector (layout ``SP_*``), ``state`` the plant's 18-state (hil.model),
-    ``gains`` :meth:`hil.controllers.gains.Gains.as_array`, ``prm`` the model parameter vector,
+    ``gains`` :meth:`flatuav.hil.controllers.gains.Gains.as_array`, ``prm`` the model parameter vector,
     ``cs`` the controller memory (updated in place).
     """
     m1, m2, arm_len, ra = prm[0], prm[1], prm[2], prm[3]

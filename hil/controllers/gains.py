@@ -1,6 +1,6 @@
 """Controller gains from TOML (``hil/data/default_gains.toml`` documents every default).
 
-The compiled controller (:mod:`hil.controllers.core`) takes the gains as one float64 vector in
+The compiled controller (:mod:`flatuav.hil.controllers.core`) takes the gains as one float64 vector in
 :data:`GAIN_NAMES` order; :class:`Gains` is the readable form.
 """
 
@@ -91,7 +91,7 @@ def load_gains(path: str | Path | None = None) -> Gains:
         A missing table or field, a non-number, or a negative gain (naming file and field).
     """
     if path is None:
-        ref = resources.files("hil.data").joinpath(DEFAULT_GAINS_TOML)
+        ref = resources.files("flatuav.hil.data").joinpath(DEFAULT_GAINS_TOML)
         with resources.as_file(ref) as real:
             return _parse(load_toml(real), DEFAULT_GAINS_TOML)
     return _parse(load_toml(path), str(path))

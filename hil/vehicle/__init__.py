@@ -4,9 +4,9 @@ Public API: :class:`BuiltinVehicle`, :class:`VehicleConfig`, :func:`run_vehicle`
 :class:`GeoReference`, :class:`FlightMode`.
 """
 
-from hil.vehicle.config import VehicleConfig
-from hil.vehicle.core import BuiltinVehicle, run_vehicle
-from hil.vehicle.geo import GeoReference
-from hil.vehicle.px4_modes import FlightMode
+from .config import VehicleConfig
+from .core import BuiltinVehicle, run_vehicle
+from .geo import GeoReference
+from .px4_modes import FlightMode
 
 __all__ = ["BuiltinVehicle", "VehicleConfig", "run_vehicle", "GeoReference", "FlightMode"]

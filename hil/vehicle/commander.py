@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle.navigator import apply_do_command
-from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.status import ON_GROUND
+from .navigator import apply_do_command
+from .px4_modes import FlightMode
+from .status import ON_GROUND
 
 if TYPE_CHECKING:
-    from hil.vehicle.core import BuiltinVehicle
+    from .core import BuiltinVehicle
 
 M = mavlink2
 ACCEPTED = M.MAV_RESULT_ACCEPTED
@@ -38,7 +38,7 @@ def _nan(x: float) -> bool:
 
 
 class Commander:
-    """Decides on commands and mode switches for a :class:`~hil.vehicle.core.BuiltinVehicle`."""
+    """Decides on commands and mode switches for a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle`."""
 
     def __init__(self, vehicle: BuiltinVehicle) -> None:
         self.v = vehicle

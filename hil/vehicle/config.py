@@ -1,4 +1,4 @@
-"""Options of the built-in vehicle (``flatuav sim`` and :class:`hil.vehicle.BuiltinVehicle`)."""
+"""Options of the built-in vehicle (``flatuav sim`` and :class:`flatuav.hil.vehicle.BuiltinVehicle`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flatuav.errors import InputError
-from hil.vehicle.geo import GeoReference
+
+from .geo import GeoReference
 
 #: PX4 SITL's UDP ports (``px4-rc.mavlink``): API link local 14580 -> remote 14540, GCS 18570 -> 14550.
 API_LOCAL_PORT = 14580

@@ -2,15 +2,15 @@
 
 One loop (in the caller's thread or a background thread) owns everything: it reads both UDP links,
 answers the protocols (parameters, commands, missions, offboard setpoints, timesync), runs the
-commander/navigator, steps :class:`hil.closed_loop.ClosedLoop` by one control period
+commander/navigator, steps :class:`flatuav.hil.closed_loop.ClosedLoop` by one control period
 (``1 / control_rate_hz`` of simulated time), sends the telemetry that is due and records the run.
 Pacing: simulated time advances ``speed`` times faster than wall time (``lockstep``: as fast as
 the CPU allows). While disarmed or landed the plant is held on the ground (z = 0, the home
 altitude); it is released when a takeoff climbs. Frames: local NED, home at the origin.
 
 This module holds the construction, the public API, the loop and the tick; the vehicle's other
-method groups are mixins sharing its state: :mod:`hil.vehicle.mavlink_io` (dispatch, sending,
-telemetry) and :mod:`hil.vehicle.flight_rules` (ground hold, landing, failsafes, battery).
+method groups are mixins sharing its state: :mod:`flatuav.hil.vehicle.mavlink_io` (dispatch, sending,
+telemetry) and :mod:`flatuav.hil.vehicle.flight_rules` (ground hold, landing, failsafes, battery).
 """
 
 from __future__ import annotations
@@ -22,19 +22,19 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.closed_loop import ClosedLoop, Setpoint, VehicleState
-from hil.vehicle import telemetry as tm
-from hil.vehicle.arm_driver import ArmDriver
-from hil.vehicle.commander import Commander
-from hil.vehicle.config import VehicleConfig
-from hil.vehicle.flight_rules import BATTERY_CAPACITY_MAH, BATTERY_CELLS, FlightRules  # noqa: F401 - kept here
-from hil.vehicle.link import MavlinkLink
-from hil.vehicle.mavlink_io import MavlinkEndpoint
-from hil.vehicle.mission_protocol import MissionServer
-from hil.vehicle.navigator import GROUND_Z_M, NavEvents, Navigator
-from hil.vehicle.params import ParamStore
-from hil.vehicle.recorder import Recorder, record_tick
-from hil.vehicle.status import ON_GROUND, Status, Target
+from ..closed_loop import ClosedLoop, Setpoint, VehicleState
+from . import telemetry as tm
+from .arm_driver import ArmDriver
+from .commander import Commander
+from .config import VehicleConfig
+from .flight_rules import BATTERY_CAPACITY_MAH, BATTERY_CELLS, FlightRules  # noqa: F401 - kept here
+from .link import MavlinkLink
+from .mavlink_io import MavlinkEndpoint
+from .mission_protocol import MissionServer
+from .navigator import GROUND_Z_M, NavEvents, Navigator
+from .params import ParamStore
+from .recorder import Recorder, record_tick
+from .status import ON_GROUND, Status, Target
 
 M = mavlink2
 
@@ -45,7 +45,7 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
     Parameters
     ----------
     config:
-        :class:`~hil.vehicle.config.VehicleConfig` (ports, speed, home, recording ...).
+        :class:`~flatuav.hil.vehicle.config.VehicleConfig` (ports, speed, home, recording ...).
 
     Examples
     --------

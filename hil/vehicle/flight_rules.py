@@ -1,6 +1,6 @@
 """Flight rules of the built-in vehicle: ground hold, landing detection, failsafes, battery.
 
-A mixin of :class:`hil.vehicle.core.BuiltinVehicle` (its methods share the vehicle's state, listed
+A mixin of :class:`flatuav.hil.vehicle.core.BuiltinVehicle` (its methods share the vehicle's state, listed
 below as annotations): holding the plant at rest on the ground while disarmed or landed, PX4-like
 landing detection, the failsafes checked every tick (offboard signal lost -> hold,
 ``COM_DISARM_LAND`` auto-disarm after landing, ``COM_DISARM_PRFLT`` disarm without takeoff), the
@@ -15,17 +15,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.closed_loop import ClosedLoop, VehicleState
-from hil.vehicle import telemetry as tm
-from hil.vehicle.navigator import GROUND_Z_M
-from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.status import ON_GROUND, Status, Target
+from ..closed_loop import ClosedLoop, VehicleState
+from . import telemetry as tm
+from .navigator import GROUND_Z_M
+from .px4_modes import FlightMode
+from .status import ON_GROUND, Status, Target
 
 if TYPE_CHECKING:
-    from hil.vehicle.arm_driver import ArmDriver
-    from hil.vehicle.link import MavlinkLink
-    from hil.vehicle.navigator import Navigator
-    from hil.vehicle.params import ParamStore
+    from .arm_driver import ArmDriver
+    from .link import MavlinkLink
+    from .navigator import Navigator
+    from .params import ParamStore
 
 M = mavlink2
 BATTERY_CAPACITY_MAH = 5000.0

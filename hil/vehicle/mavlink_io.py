@@ -1,9 +1,9 @@
 """The MAVLink side of the built-in vehicle: message dispatch, sending, telemetry streams.
 
-A mixin of :class:`hil.vehicle.core.BuiltinVehicle` (its methods share the vehicle's state, listed
+A mixin of :class:`flatuav.hil.vehicle.core.BuiltinVehicle` (its methods share the vehicle's state, listed
 below as annotations): routing each received message to the commander, parameter store, mission
 server, offboard decoder, TIMESYNC and PING answers; sending to one link or all of them (nothing
-once closed); the telemetry :class:`hil.vehicle.telemetry.Snapshot` of the vehicle and the
+once closed); the telemetry :class:`flatuav.hil.vehicle.telemetry.Snapshot` of the vehicle and the
 streams due on each link (plus a heartbeat every wall-clock second, which MAVSDK needs); and
 STATUSTEXT events. Frames: local NED, body FRD.
 """
@@ -16,20 +16,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle import telemetry as tm
-from hil.vehicle.flight_rules import BATTERY_CELLS
-from hil.vehicle.offboard import decode_global_int, decode_local_ned
+from . import telemetry as tm
+from .flight_rules import BATTERY_CELLS
+from .offboard import decode_global_int, decode_local_ned
 
 if TYPE_CHECKING:
-    from hil.closed_loop import ClosedLoop, VehicleState
-    from hil.vehicle.commander import Commander
-    from hil.vehicle.geo import GeoReference
-    from hil.vehicle.link import MavlinkLink
-    from hil.vehicle.mission_protocol import MissionServer
-    from hil.vehicle.navigator import Navigator
-    from hil.vehicle.params import ParamStore
-    from hil.vehicle.recorder import Recorder
-    from hil.vehicle.status import Status
+    from ..closed_loop import ClosedLoop, VehicleState
+    from .commander import Commander
+    from .geo import GeoReference
+    from .link import MavlinkLink
+    from .mission_protocol import MissionServer
+    from .navigator import Navigator
+    from .params import ParamStore
+    from .recorder import Recorder
+    from .status import Status
 
 M = mavlink2
 

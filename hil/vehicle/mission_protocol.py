@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle import mission_items as mi
+from . import mission_items as mi
 
 M = mavlink2
 SendFn = Callable[[object, mavlink2.MAVLink_message], None]  # (link, message)

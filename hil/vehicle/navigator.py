@@ -23,13 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle import mission_items as mi
-from hil.vehicle.geo import GeoReference
-from hil.vehicle.offboard import OffboardSetpoint
-from hil.vehicle.params import ParamStore
-from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.reference import ReferenceMover
-from hil.vehicle.status import IN_AIR, LANDING, ON_GROUND, TAKEOFF, Status, Target
+from . import mission_items as mi
+from .geo import GeoReference
+from .offboard import OffboardSetpoint
+from .params import ParamStore
+from .px4_modes import FlightMode
+from .reference import ReferenceMover
+from .status import IN_AIR, LANDING, ON_GROUND, TAKEOFF, Status, Target
 
 M = mavlink2
 GROUND_Z_M = 0.0  # the ground is the home altitude (flat field)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle.geo import GeoReference
+from .geo import GeoReference
 
 M = mavlink2
 

@@ -1,6 +1,6 @@
 """MCAP recording of a built-in vehicle run: uORB-shaped telemetry plus the raw MAVLink traffic.
 
-Topics use the shared schema of :mod:`logs.px4_topics` through :class:`logs.mcap_writer.LogWriter`
+Topics use the shared schema of :mod:`flatuav.logs.px4_topics` through :class:`flatuav.logs.mcap_writer.LogWriter`
 (``/fmu/out/vehicle_attitude`` ...; timestamps in µs of simulated time since boot). Raw MAVLink
 packets go to ``/mavlink/<link>/<rx|tx>`` (encoding ``mavlink``, one datagram per message, log time
 = simulated time). Rows are buffered and written in batches; the file is flushed every
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.vehicle.px4_modes import FlightMode
+from .px4_modes import FlightMode
 
 #: PX4 vehicle_status.nav_state values (msg/VehicleStatus.msg, v1.14).
 NAV_STATE = {
@@ -36,9 +36,9 @@ class Recorder:
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
                  flush_interval_s: float = 1.0,
                  parameters: dict[str, float | int] | None = None) -> None:
-        from logs import conventions as cv
-        from logs.mcap_writer import LogWriter
-        from logs.px4_topics import PX4_FORMATS, SCHEMA_OVERRIDES
+        from flatuav.logs import conventions as cv
+        from flatuav.logs.mcap_writer import LogWriter
+        from flatuav.logs.px4_topics import PX4_FORMATS, SCHEMA_OVERRIDES
 
         self.path = Path(path)
         meta: dict[str, dict[str, str]] = {"flatuav": dict(metadata or {})}
@@ -79,9 +79,8 @@ class Recorder:
         self.texts.append((int(round(t_s * 1e6)), int(severity), text))
 
     def _write_texts(self) -> None:
+        from flatuav.logs import conventions as cv
         from mcap_ros2._dynamic import serialize_dynamic
-
-        from logs import conventions as cv
 
         name = cv.LOGGED_MESSAGE_SCHEMA
         if self._text_encoder is None:
@@ -129,9 +128,9 @@ class Recorder:
 
 
 def record_tick(rec: Recorder, vehicle) -> None:
-    """Append one control tick of a :class:`~hil.vehicle.core.BuiltinVehicle` to ``rec``."""
-    from hil.plant import euler_to_quaternion
-    from hil.vehicle.telemetry import quat_to_euler
+    """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``."""
+    from ..plant import euler_to_quaternion
+    from .telemetry import quat_to_euler
 
     s, st, tgt = vehicle.state, vehicle.status, vehicle.target
     t_us = int(round(vehicle.t_s * 1e6))

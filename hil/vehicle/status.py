@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle.px4_modes import FlightMode
+from .px4_modes import FlightMode
 
 ON_GROUND = mavlink2.MAV_LANDED_STATE_ON_GROUND
 IN_AIR = mavlink2.MAV_LANDED_STATE_IN_AIR

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle.geo import GeoReference
-from hil.vehicle.px4_modes import FlightMode, base_mode
+from .geo import GeoReference
+from .px4_modes import FlightMode, base_mode
 
 M = mavlink2
 

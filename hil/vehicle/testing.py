@@ -1,4 +1,4 @@
-"""Helpers to talk to a :class:`~hil.vehicle.BuiltinVehicle` from tests and scripts.
+"""Helpers to talk to a :class:`~flatuav.hil.vehicle.BuiltinVehicle` from tests and scripts.
 
 :class:`RawClient` is a bare pymavlink endpoint (system 255, component 190, like a GCS) on its own
 UDP port: it writes to the vehicle's local port, so the vehicle answers it, and reads with
@@ -14,8 +14,8 @@ from contextlib import contextmanager
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from hil.vehicle.config import VehicleConfig
-from hil.vehicle.core import BuiltinVehicle
+from .config import VehicleConfig
+from .core import BuiltinVehicle
 
 
 def free_udp_port() -> int:

@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from flatuav.analysis.attitude import euler_to_quaternion, quaternion_to_euler, tilt_angle
+from flatuav.analysis.metrics_attitude import attitude_metrics
+from flatuav.analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
+from flatuav.analysis.metrics_velocity import velocity_limits, velocity_metrics
+from flatuav.analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
 from scipy.spatial.transform import Rotation
-
-from analysis.attitude import euler_to_quaternion, quaternion_to_euler, tilt_angle
-from analysis.metrics_attitude import attitude_metrics
-from analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
-from analysis.metrics_velocity import velocity_limits, velocity_metrics
-from analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
 
 RNG = np.random.default_rng(7)
 
@@ -143,7 +142,7 @@ def test_nav_state_from_px4_custom_mode():
 
 
 def _plan(frame="NED", home=None):
-    from planning.plan_io import REQUIRED_COLUMNS, Plan
+    from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan
 
     t = np.linspace(0, 2, 11)
     samples = {c: np.zeros(len(t)) for c in REQUIRED_COLUMNS}
@@ -153,7 +152,7 @@ def _plan(frame="NED", home=None):
 
 
 def test_align_plan_frames_and_home_shift():
-    from analysis.plan_align import align_plan
+    from flatuav.analysis.plan_align import align_plan
 
     ned = align_plan(_plan(), 10.0, "test")
     assert ned.window_s == (10.0, 12.0)

@@ -9,13 +9,12 @@ import json
 
 import numpy as np
 import pytest
+from flatuav.analysis.report import make_report
+from flatuav.logs.cdr import ros2msg_text
+from flatuav.logs.px4_topics import PX4_FORMATS, camel_case
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 from mcap_ros2.writer import Writer as Ros2Writer
 from pyulog import ULog
-
-from analysis.report import make_report
-from logs.cdr import ros2msg_text
-from logs.px4_topics import PX4_FORMATS, camel_case
-from planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 
 SITL = "ulog/px4sih__mission_offboard.ulg"
 
@@ -26,7 +25,7 @@ def direct(sitl_report):
 
 
 def test_converted_ulog_reports_the_same_numbers(sample_data, tmp_path, direct):
-    from logs.ulog_to_mcap import convert_ulog
+    from flatuav.logs.ulog_to_mcap import convert_ulog
 
     mcap = tmp_path / "flight.mcap"
     convert_ulog(sample_data / SITL, mcap)
@@ -83,8 +82,8 @@ def test_ros2_bag_mcap_of_px4_topics(sample_data, tmp_path, direct):
 
 
 def test_simulator_mcap_of_a_flown_plan(tmp_path):
-    from hil.paper_sim import PaperSim, plan_setpoints
-    from hil.sim_log import write_run_mcap
+    from flatuav.hil.paper_sim import PaperSim, plan_setpoints
+    from flatuav.hil.sim_log import write_run_mcap
 
     duration = 6.0
     t = np.arange(0.0, duration + 1e-9, 0.02)

@@ -13,12 +13,17 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan  # noqa: E402
-
-from firmware_bridge.geodesy import Home, ned_to_geodetic  # noqa: E402
-from firmware_bridge.mission import MissionOptions, build_mission, items_match  # noqa: E402
-from firmware_bridge.mission_fence import Circle, Fence, Polygon, fence_from_items, load_fence  # noqa: E402
-from firmware_bridge.mission_io import read_mission_json, write_mission_json  # noqa: E402
-from firmware_bridge.offboard import (  # noqa: E402
+from flatuav.firmware_bridge.geodesy import Home, ned_to_geodetic  # noqa: E402
+from flatuav.firmware_bridge.mission import MissionOptions, build_mission, items_match  # noqa: E402
+from flatuav.firmware_bridge.mission_fence import (  # noqa: E402
+    Circle,
+    Fence,
+    Polygon,
+    fence_from_items,
+    load_fence,
+)
+from flatuav.firmware_bridge.mission_io import read_mission_json, write_mission_json  # noqa: E402
+from flatuav.firmware_bridge.offboard import (  # noqa: E402
     CSV_COLUMNS,
     jitter_stats,
     offboard_stream,
@@ -26,11 +31,12 @@ from firmware_bridge.offboard import (  # noqa: E402
     run_stream,
     write_offboard_csv,
 )
-from firmware_bridge.qgc import read_wpl, write_qgc_plan, write_wpl  # noqa: E402
-from firmware_bridge.qgc_mavsdk import import_qgc_plan  # noqa: E402
+from flatuav.firmware_bridge.qgc import read_wpl, write_qgc_plan, write_wpl  # noqa: E402
+from flatuav.firmware_bridge.qgc_mavsdk import import_qgc_plan  # noqa: E402
+from flatuav.planning.plan_io import save_plan  # noqa: E402
+
 from flatuav.cli import main  # noqa: E402
 from flatuav.errors import InputError  # noqa: E402
-from planning.plan_io import save_plan  # noqa: E402
 
 H = Home(**HOME)
 
@@ -178,7 +184,7 @@ def test_export_of_a_real_planner_plan(tmp_path: Path) -> None:
     written = read_mission_json(out / "m.json")
     assert items_match(written, import_qgc_plan(out / "m.plan")[0]) == []
     assert items_match(written, read_wpl(out / "m.txt")) == []
-    from planning.plan_io import load_plan
+    from flatuav.planning.plan_io import load_plan
 
     plan = load_plan(plan_path)
     build = build_mission(plan)

@@ -13,9 +13,8 @@ from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, zigzag_plan  # noqa: E402
-
-from firmware_bridge.decimate import max_deviation_m, point_segment_distance_m, rdp_indices  # noqa: E402
-from firmware_bridge.geodesy import (  # noqa: E402
+from flatuav.firmware_bridge.decimate import max_deviation_m, point_segment_distance_m, rdp_indices  # noqa: E402
+from flatuav.firmware_bridge.geodesy import (  # noqa: E402
     PX4_EARTH_RADIUS_M,
     Home,
     geodetic_to_ned,
@@ -24,7 +23,7 @@ from firmware_bridge.geodesy import (  # noqa: E402
     projection_difference_m,
     px4_project,
 )
-from firmware_bridge.mission import (  # noqa: E402
+from flatuav.firmware_bridge.mission import (  # noqa: E402
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_DO_GRIPPER,
     MAV_CMD_DO_SET_SERVO,
@@ -37,10 +36,11 @@ from firmware_bridge.mission import (  # noqa: E402
     check_mission_items,
     items_match,
 )
-from firmware_bridge.mission_fence import Circle, Fence, Polygon, fence_violation  # noqa: E402
-from firmware_bridge.mission_limits import check_plan_limits  # noqa: E402
+from flatuav.firmware_bridge.mission_fence import Circle, Fence, Polygon, fence_violation  # noqa: E402
+from flatuav.firmware_bridge.mission_limits import check_plan_limits  # noqa: E402
+from flatuav.planning.vehicle import load_vehicle  # noqa: E402
+
 from flatuav.errors import InputError  # noqa: E402
-from planning.vehicle import load_vehicle  # noqa: E402
 
 H = Home(**HOME)
 
@@ -266,7 +266,7 @@ def test_plan_starting_on_the_ground_takes_off_to_the_minimum_height() -> None:
 
 
 def test_obstacle_distance_of_plan_and_mission_legs() -> None:
-    from firmware_bridge.mission_fence import obstacle_distance_m, polyline_points
+    from flatuav.firmware_bridge.mission_fence import obstacle_distance_m, polyline_points
 
     sphere = {"kind": "sphere", "center": [0.0, 0.0, -2.0], "radius_m": 0.5}
     cylinder = {"kind": "cylinder", "center": [3.0, 0.0], "radius_m": 0.2, "z_min": -5.0, "z_max": 0.0}

@@ -4,11 +4,8 @@ committed C header being the one generated from the Python definition."""
 from __future__ import annotations
 
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
-from firmware_bridge import protocol_gen
-from firmware_bridge.protocol import (
+from flatuav.firmware_bridge import protocol_gen
+from flatuav.firmware_bridge.protocol import (
     FrameReader,
     ProtocolError,
     cobs_decode,
@@ -17,7 +14,9 @@ from firmware_bridge.protocol import (
     decode_frame,
     encode_frame,
 )
-from firmware_bridge.protocol_defs import MAX_ENCODED, MAX_FRAME, MESSAGES, MSG_BY_NAME
+from flatuav.firmware_bridge.protocol_defs import MAX_ENCODED, MAX_FRAME, MESSAGES, MSG_BY_NAME
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def test_crc_is_ccitt_false() -> None:
@@ -94,7 +93,7 @@ def test_decoder_never_raises_anything_but_protocol_error(data: bytes) -> None:
 def test_committed_header_is_generated() -> None:
     committed = protocol_gen.HEADER_PATH.read_text()
     assert committed == protocol_gen.generate_header(), (
-        "firmware_bridge/firmware/protocol_gen.h is stale: run python -m firmware_bridge.protocol_gen"
+        "firmware_bridge/firmware/protocol_gen.h is stale: run python -m flatuav.firmware_bridge.protocol_gen"
     )
     doc = protocol_gen.DOC_PATH.read_text()
     assert doc == protocol_gen.render_doc(doc), "PROTOCOL.md's tables are stale: run protocol_gen"

@@ -7,11 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
-
-from firmware_bridge.servo import (
+from flatuav.firmware_bridge.servo import (
     DEFAULT_CALIBRATION_PATH,
     calibration_from_dict,
     load_calibration,
@@ -20,8 +16,12 @@ from firmware_bridge.servo import (
     servo_schedule,
     write_schedule_csv,
 )
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, load_plan, save_plan
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
 from flatuav.errors import InputError
-from planning.plan_io import REQUIRED_COLUMNS, Plan, load_plan, save_plan
 
 
 def _default_doc() -> dict:

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flatuav.firmware_bridge.mcu_sim import PINS, SimMcu, build, widths_us  # noqa: E402
+from flatuav.firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E402
+from flatuav.firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan  # noqa: E402
 
-from firmware_bridge.mcu_sim import PINS, SimMcu, build, widths_us  # noqa: E402
-from firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E402
-from firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
 from flatuav.cli import main  # noqa: E402
-from planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def _plan_file(tmp_path: Path, duration_s: float = 1.0) -> Path:
 
 def test_servo_streams_a_plan_and_reports(fw, tmp_path, capsys) -> None:
     plan_path = _plan_file(tmp_path)
-    from planning.plan_io import load_plan
+    from flatuav.planning.plan_io import load_plan
 
     expected = servo_schedule(load_plan(plan_path), load_calibration(None)).pulses_us
     with SimMcu(tmp_path) as mcu:
@@ -48,7 +48,7 @@ def test_servo_streams_a_plan_and_reports(fw, tmp_path, capsys) -> None:
 
 
 def test_servo_streams_a_schedule_csv(fw, tmp_path, capsys) -> None:
-    from planning.plan_io import load_plan
+    from flatuav.planning.plan_io import load_plan
 
     sched = servo_schedule(load_plan(_plan_file(tmp_path, 0.4)), None)
     csv_path = write_schedule_csv(sched, tmp_path / "s.csv")

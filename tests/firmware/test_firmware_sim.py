@@ -13,10 +13,17 @@ import time
 
 import numpy as np
 import pytest
+from flatuav.firmware_bridge.mcu_sim import (  # noqa: E402
+    CYCLES_PER_US,
+    PINS,
+    SimMcu,
+    build,
+    periods_us,
+    widths_us,
+)
+from flatuav.firmware_bridge.protocol import cobs_decode, cobs_encode, encode_frame, error_name  # noqa: E402
+from flatuav.firmware_bridge.serial_link import LinkError, NakError, ServoLink  # noqa: E402
 
-from firmware_bridge.mcu_sim import CYCLES_PER_US, PINS, SimMcu, build, periods_us, widths_us  # noqa: E402
-from firmware_bridge.protocol import cobs_decode, cobs_encode, encode_frame, error_name  # noqa: E402
-from firmware_bridge.serial_link import LinkError, NakError, ServoLink  # noqa: E402
 from flatuav.errors import InputError  # noqa: E402
 
 SAFE = (1500, 1500, 2000)
@@ -101,7 +108,7 @@ def test_set_pulses_out_of_range_and_corrupt_frames_change_nothing(fw, tmp_path)
         flipped = bytearray(body)
         flipped[4] ^= 0x01
         wrong_len = body[:3] + b"\x01\x02" + body[-2:]
-        from firmware_bridge.protocol import crc16_ccitt_false
+        from flatuav.firmware_bridge.protocol import crc16_ccitt_false
 
         wrong_len = wrong_len[:-2] + crc16_ccitt_false(wrong_len[:-2]).to_bytes(2, "big")
         unknown = bytes((1, 0x42, 78)) + b""
@@ -236,7 +243,7 @@ def test_avr_hardware_watchdog_resets_a_stalled_mcu_into_the_safe_pose(tmp_path)
         link.set_safe_pose((1600, 1400, 2000))
         link.set_pulses((1100, 1900, 1000))
         link.read_frames(mcu.wall(0.1))
-        from firmware_bridge.protocol import crc16_ccitt_false
+        from flatuav.firmware_bridge.protocol import crc16_ccitt_false
 
         body = bytes((1, 0x7E, 42))
         link.send_raw(cobs_encode(body + crc16_ccitt_false(body).to_bytes(2, "big")) + b"\x00")
@@ -349,7 +356,7 @@ def test_flood_of_tiny_corrupt_frames_neither_resets_nor_loses_count(fw, tmp_pat
 def test_random_valid_and_refused_requests_match_a_model(fw, tmp_path) -> None:
     """Seeded random request sequence against a model of the firmware's state: every reply, the
     drop counter and the output pulses must be what the protocol says."""
-    from firmware_bridge.protocol import crc16_ccitt_false
+    from flatuav.firmware_bridge.protocol import crc16_ccitt_false
 
     rng = random.Random(4711)
     model = {"hold": None, "safe": (1500, 1500, 1500), "safe_active": True, "dropped": 0}

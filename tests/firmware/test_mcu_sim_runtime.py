@@ -10,19 +10,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from firmware_bridge import mcu_sim
-from firmware_bridge.mcu_sim import (
+from flatuav.firmware_bridge import mcu_sim
+from flatuav.firmware_bridge.mcu_sim import (
     McuPlayback,
     play_schedule_on_simulated_mcu,
     pulses_to_arm,
     python_servo_model,
     tools_available,
 )
-from firmware_bridge.servo import ServoSchedule, load_calibration, servo_schedule
+from flatuav.firmware_bridge.servo import ServoSchedule, load_calibration, servo_schedule
+from flatuav.planning.plan_io import save_plan
+from flatuav.planning.planner import plan_file
+
 from flatuav.cli import main
-from planning.plan_io import save_plan
-from planning.planner import plan_file
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -96,7 +96,8 @@ def test_python_servo_model_is_the_schedule(grasp) -> None:
 
 
 def test_pulses_to_arm_follows_direction_and_holds_unmeasured_frames() -> None:
-    from firmware_bridge.servo import calibration_from_dict
+    from flatuav.firmware_bridge.servo import calibration_from_dict
+
     from flatuav.config import load_toml
 
     doc = load_toml(mcu_sim.PACKAGE_DIR / "data" / "servo_calibration.toml")

@@ -19,9 +19,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import grasp_plan  # noqa: E402
-
-from firmware_bridge.mission import MissionOptions  # noqa: E402
-from firmware_bridge.upload import fly_plan  # noqa: E402
+from flatuav.firmware_bridge.mission import MissionOptions  # noqa: E402
+from flatuav.firmware_bridge.upload import fly_plan  # noqa: E402
 
 URL = os.environ.get("FLATUAV_PX4_CONNECT")
 

@@ -12,13 +12,13 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan  # noqa: E402
+from flatuav.firmware_bridge.mission import build_mission  # noqa: E402
+from flatuav.firmware_bridge.mission_fence import Circle, Fence  # noqa: E402
+from flatuav.firmware_bridge.qgc import write_qgc_plan  # noqa: E402
+from flatuav.firmware_bridge.upload import PlanRefused, UploadFailed, fly_plan  # noqa: E402
+from flatuav.planning.plan_io import save_plan  # noqa: E402
 
-from firmware_bridge.mission import build_mission  # noqa: E402
-from firmware_bridge.mission_fence import Circle, Fence  # noqa: E402
-from firmware_bridge.qgc import write_qgc_plan  # noqa: E402
-from firmware_bridge.upload import PlanRefused, UploadFailed, fly_plan  # noqa: E402
 from flatuav.cli import main  # noqa: E402
-from planning.plan_io import save_plan  # noqa: E402
 
 
 def _free_udp_port() -> int:
@@ -77,7 +77,7 @@ def test_no_autopilot_on_the_link_is_a_clear_error(capsys: pytest.CaptureFixture
 
 
 def test_mission_legs_cutting_past_an_obstacle_are_refused() -> None:
-    from firmware_bridge.mission import MissionOptions
+    from flatuav.firmware_bridge.mission import MissionOptions
 
     plan = grasp_plan()
     # just outside the arm length (0.30 m) from the plan inside its bend; loose legs cut closer

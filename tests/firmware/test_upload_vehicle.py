@@ -18,14 +18,14 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, wiggle_plan  # noqa: E402
+from flatuav.firmware_bridge.geodesy import Home, geodetic_to_ned  # noqa: E402
+from flatuav.firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
+from flatuav.firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
+from flatuav.hil.vehicle import BuiltinVehicle, GeoReference, VehicleConfig  # noqa: E402
+from flatuav.hil.vehicle.px4_modes import FlightMode  # noqa: E402
+from flatuav.planning.plan_io import save_plan  # noqa: E402
 
-from firmware_bridge.geodesy import Home, geodetic_to_ned  # noqa: E402
-from firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
-from firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
 from flatuav.cli import main  # noqa: E402
-from hil.vehicle import BuiltinVehicle, GeoReference, VehicleConfig  # noqa: E402
-from hil.vehicle.px4_modes import FlightMode  # noqa: E402
-from planning.plan_io import save_plan  # noqa: E402
 
 SPEED = 5.0
 pytestmark = pytest.mark.timeout(120)
@@ -266,13 +266,12 @@ def test_link_dropping_mid_offboard_stream_is_a_clear_error(relayed) -> None:
 
 
 def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> None:
+    from flatuav.firmware_bridge.mission_fence import Circle, Fence
+    from flatuav.firmware_bridge.qgc import write_qgc_plan
+    from flatuav.firmware_bridge.qgc_mavsdk import import_qgc_plan, to_mavsdk_items
+    from flatuav.firmware_bridge.upload import PlanRefused
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
-
-    from firmware_bridge.mission_fence import Circle, Fence
-    from firmware_bridge.qgc import write_qgc_plan
-    from firmware_bridge.qgc_mavsdk import import_qgc_plan, to_mavsdk_items
-    from firmware_bridge.upload import PlanRefused
 
     vehicle, url = vehicle_and_url
     import tempfile
@@ -296,7 +295,7 @@ def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> N
 def test_vehicle_refusing_an_item_gives_a_clear_error_and_nothing_starts(vehicle_and_url) -> None:
     # A command no PX4 (nor the built-in vehicle) knows: MAV_CMD_USER_1 (31000) is answered with
     # MISSION_ACK MAV_MISSION_UNSUPPORTED; the upload API reports it and stores nothing.
-    from firmware_bridge.upload_link import VehicleLink, upload_mission
+    from flatuav.firmware_bridge.upload_link import VehicleLink, upload_mission
 
     vehicle, url = vehicle_and_url
     items = build_mission(grasp_plan()).items
@@ -321,7 +320,7 @@ def test_upload_cli_success_prints_the_comparison(vehicle_and_url, tmp_path: Pat
 
 
 def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
-    from firmware_bridge.upload import PlanRefused
+    from flatuav.firmware_bridge.upload import PlanRefused
 
     vehicle, url = vehicle_and_url
     plan = grasp_plan()
@@ -347,7 +346,7 @@ def test_interrupt_during_a_flight_lands_the_vehicle(vehicle_and_url) -> None:
 
 
 def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
-    from planning.planner import plan_file
+    from flatuav.planning.planner import plan_file
 
     vehicle, url = vehicle_and_url
     plan = plan_file(Path(__file__).resolve().parents[2] / "examples" / "paper_grasp.toml").plan

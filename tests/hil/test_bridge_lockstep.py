@@ -12,15 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flatuav.hil.bridge import BridgeConfig, HilBridge
+from flatuav.hil.bridge.server import BridgeError
+from flatuav.hil.bridge.standin import Px4StandIn
+from flatuav.logs import open_log
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as M
 
 from flatuav.cli import main
 from flatuav.errors import InputError
-from hil.bridge import BridgeConfig, HilBridge
-from hil.bridge.server import BridgeError
-from hil.bridge.standin import Px4StandIn
-from logs import open_log
 
 
 def run_in_thread(bridge: HilBridge) -> tuple[threading.Thread, dict]:
@@ -119,7 +119,7 @@ def fake_px4_tree(root: Path, *standin_args: str) -> Path:
     bin_dir.mkdir(parents=True)
     (root / "build" / "px4_sitl_default" / "etc").mkdir()
     script = bin_dir / "px4"
-    script.write_text("#!/bin/sh\nexec " + sys.executable + " -m hil.bridge.standin "
+    script.write_text("#!/bin/sh\nexec " + sys.executable + " -m flatuav.hil.bridge.standin "
                       + " ".join(standin_args) + ' "$@"\n')
     script.chmod(script.stat().st_mode | stat.S_IXUSR)
     return root

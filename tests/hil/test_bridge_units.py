@@ -6,10 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import common as M
-
-from hil.bridge import geometry, motors
-from hil.bridge.sensors import (
+from flatuav.hil.bridge import geometry, motors
+from flatuav.hil.bridge.sensors import (
     ACCEL_BITS,
     BARO_BITS,
     GYRO_BITS,
@@ -18,10 +16,11 @@ from hil.bridge.sensors import (
     SensorModel,
     isa_pressure_hpa,
 )
-from hil.model import ModelParams
-from hil.plant import euler_to_quaternion
-from hil.vehicle.geo import GeoReference
-from planning.vehicle import load_vehicle
+from flatuav.hil.model import ModelParams
+from flatuav.hil.plant import euler_to_quaternion
+from flatuav.hil.vehicle.geo import GeoReference
+from flatuav.planning.vehicle import load_vehicle
+from pymavlink.dialects.v20 import common as M
 
 HOME = GeoReference(47.397742, 8.545594, 488.0)
 

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from flatuav.hil import paper_sim as ps
+from flatuav.hil.closed_loop import ClosedLoop, Setpoint
+from flatuav.hil.controllers.gains import load_gains
+from flatuav.hil.metrics_step import overshoot_pct, rise_time, settling_time
 
 from flatuav.errors import InputError
-from hil import paper_sim as ps
-from hil.closed_loop import ClosedLoop, Setpoint
-from hil.controllers.gains import load_gains
-from hil.metrics_step import overshoot_pct, rise_time, settling_time
 
 
 @pytest.fixture(scope="module")
@@ -175,7 +175,7 @@ def test_attitude_keeps_priority_when_rotors_saturate():
 
 
 def test_figure13_larger_initial_offset_takes_longer(sim):
-    from hil.paper_plan import paper_plan_samples
+    from flatuav.hil.paper_plan import paper_plan_samples
 
     _runs, table = ps.tracking_experiments(sim, paper_plan_samples())
     times = [table["smpid"][f"{off:g}"]["time_to_within_0.1m_s"] for off in ps.HEIGHT_OFFSETS_M]
@@ -196,9 +196,9 @@ def test_paper_sim_cli_bad_gains_file_is_one_line_error(tmp_path, capsys):
 
 
 def test_sim_log_fields_match_the_run(sim, tmp_path):
-    from hil.plant import euler_to_quaternion
-    from hil.sim_log import BOOT_OFFSET_US, write_run_mcap
-    from logs import open_log
+    from flatuav.hil.plant import euler_to_quaternion
+    from flatuav.hil.sim_log import BOOT_OFFSET_US, write_run_mcap
+    from flatuav.logs import open_log
 
     sp, _target = ps.step_setpoints("pitch", duration_s=2.0)
     run = sim.run("smpid", sp)

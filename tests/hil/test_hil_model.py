@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
-
-from hil import fast_dynamics as fd
-from hil import model as ref
-from hil.plant import Plant, initial_state, integrate_scipy
-from planning.vehicle import load_vehicle
+from flatuav.hil import fast_dynamics as fd
+from flatuav.hil import model as ref
+from flatuav.hil.plant import Plant, initial_state, integrate_scipy
+from flatuav.planning.vehicle import load_vehicle
 
 MP = ref.ModelParams.from_vehicle(load_vehicle())
 PRM = MP.as_array()
@@ -48,7 +47,7 @@ def test_mass_matrix_symmetric_positive_definite(alpha):
     assert np.allclose(mass, mass.T, atol=0.0)
     assert np.linalg.eigvalsh(mass).min() > 1e-4
     upper = np.empty(28)
-    from hil.model_generated import mass_upper
+    from flatuav.hil.model_generated import mass_upper
 
     mass_upper(math.sin(alpha), math.cos(alpha), PRM, upper)
     iu = np.triu_indices(7)
@@ -203,7 +202,7 @@ def test_rk4_agrees_with_adaptive_scipy():
 
 def test_generated_module_is_up_to_date():
     pytest.importorskip("sympy")
-    from hil import model_codegen
+    from flatuav.hil import model_codegen
 
     assert model_codegen.generate() == model_codegen.OUT_PATH.read_text()
 
@@ -221,7 +220,7 @@ MP_ASYM = ref.ModelParams(**{**MP.__dict__, "Iy": 0.021, "Iz": 0.031})
 
 @pytest.mark.parametrize("seed", range(4))
 def test_simplified_eq6_agrees_with_full_model_near_hover(seed):
-    from hil.model_simplified import simplified_accelerations_ned
+    from flatuav.hil.model_simplified import simplified_accelerations_ned
 
     rng = np.random.default_rng(seed)
     hover = MP_ASYM.total_mass * MP_ASYM.g

@@ -9,13 +9,8 @@ import struct
 import time
 
 import pytest
-from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
-from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
-from pymavlink.dialects.v20 import common as M
-
-from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.testing import (
+from flatuav.hil.vehicle.px4_modes import FlightMode
+from flatuav.hil.vehicle.testing import (
     connected_vehicle,
     download_items,
     free_udp_port,
@@ -23,6 +18,10 @@ from hil.vehicle.testing import (
     upload_items,
     wait_until,
 )
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
+from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+from pymavlink.dialects.v20 import common as M
 
 HOME = (47.397742, 8.545594, 488.0)
 

@@ -9,10 +9,8 @@ import struct
 import time
 
 import pytest
-from pymavlink.dialects.v20 import common as M
-
-from hil.vehicle.px4_modes import FlightMode
-from hil.vehicle.testing import (
+from flatuav.hil.vehicle.px4_modes import FlightMode
+from flatuav.hil.vehicle.testing import (
     RawClient,
     connected_vehicle,
     download_items,
@@ -20,6 +18,7 @@ from hil.vehicle.testing import (
     upload_items,
     wait_until,
 )
+from pymavlink.dialects.v20 import common as M
 
 HOME = (47.397742, 8.545594, 488.0)
 
@@ -266,8 +265,8 @@ def test_mission_items_speed_servo_gripper_takeoff_land(link):
 
 
 def test_answers_whoever_writes_to_its_port():
-    from hil.vehicle import VehicleConfig
-    from hil.vehicle.testing import free_udp_port
+    from flatuav.hil.vehicle import VehicleConfig
+    from flatuav.hil.vehicle.testing import free_udp_port
 
     defaults = VehicleConfig()  # PX4 SITL's ports (px4-rc.mavlink)
     assert (defaults.api_local_port, defaults.api_remote[1]) == (14580, 14540)

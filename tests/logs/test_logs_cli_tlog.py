@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-import logs
+from flatuav import logs
 from flatuav.cli import main
 
 

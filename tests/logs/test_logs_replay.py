@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flatuav.logs.mcap_writer import LogWriter
+from flatuav.logs.px4_topics import PX4_FORMATS
+from flatuav.logs.replay import quaternion_to_euler_zyx
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 
 from flatuav.cli import main
-from logs.mcap_writer import LogWriter
-from logs.px4_topics import PX4_FORMATS
-from logs.replay import quaternion_to_euler_zyx
-from planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 N = 120
@@ -88,7 +88,7 @@ def test_replay_of_a_real_log_has_px4_messages(sample_data, tmp_path) -> None:
     rrd = tmp_path / "events.rrd"
     assert main(["replay", str(source), "--save", str(rrd)]) == 0
     rows, _text = _rrd_rows(rrd)
-    import logs
+    from flatuav import logs
 
     log = logs.open_log(source)
     assert rows["/log"]["TextLog:text"] == len(log.messages) > 0

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from planning.bspline import BSplineCurve
+from flatuav.planning.bspline import BSplineCurve
 
 #: The paper's control polygon (section 3.2) as (x, height) with the grip point (7, 0.5) included.
 PAPER_XH = [(0, 10), (2, 5.3), (4, 2), (6, 0.6), (7, 0.5), (8, 0.6), (10, 2), (12, 5.3), (14, 10)]

@@ -6,19 +6,18 @@ import math
 
 import numpy as np
 import pytest
-
-from planning.bspline import BSplineCurve
-from planning.certify import (
+from flatuav.planning.bspline import BSplineCurve
+from flatuav.planning.certify import (
     all_hold,
     certify_dynamics,
     certify_timing,
     hull_span_bounds,
     violations,
 )
-from planning.limits import Limits
-from planning.spec import Obstacle
-from planning.timing import Timing, flat_output_derivatives, time_optimal, uniform_scaling
-from planning.vehicle import load_vehicle
+from flatuav.planning.limits import Limits
+from flatuav.planning.spec import Obstacle
+from flatuav.planning.timing import Timing, flat_output_derivatives, time_optimal, uniform_scaling
+from flatuav.planning.vehicle import load_vehicle
 
 
 def stretched(timing: Timing, factor: float) -> Timing:

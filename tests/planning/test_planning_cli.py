@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flatuav.planning.plan_io import FLATNESS_COLUMNS, REQUIRED_COLUMNS, load_plan
 
 from flatuav.cli import main
-from planning.plan_io import FLATNESS_COLUMNS, REQUIRED_COLUMNS, load_plan
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "examples" / "paper_grasp.toml"
@@ -211,7 +211,7 @@ def test_paper_mode_keeps_the_papers_control_points(tmp_path: Path, capsys) -> N
 def test_shipped_examples_hold_the_flatness_map_at_1khz(example: str) -> None:
     """The examples are what `make demo` flies: thrust, rotor forces and tilt must hold on the
     1 kHz grid too, not only at the 50 Hz plan samples (hence their jerk bound / quartic path)."""
-    from planning.planner import plan_file
+    from flatuav.planning.planner import plan_file
 
     result = plan_file(Path(__file__).resolve().parents[2] / "examples" / example)
     dyn = result.plan.task["dynamics_1khz"]

@@ -7,9 +7,13 @@ import math
 
 import numpy as np
 import pytest
-
-from planning.flatness import flatness_map, mix_forces, quaternion_from_rotation, unmix_forces
-from planning.vehicle import GRAVITY_M_S2, load_vehicle
+from flatuav.planning.flatness import (
+    flatness_map,
+    mix_forces,
+    quaternion_from_rotation,
+    unmix_forces,
+)
+from flatuav.planning.vehicle import GRAVITY_M_S2, load_vehicle
 
 VEHICLE = load_vehicle()
 

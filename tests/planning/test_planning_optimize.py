@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flatuav.planning.optimize import _obstacle_distance_and_gradient, optimize_path
+from flatuav.planning.paper_path import grip_miss, paper_control_polygon_ned, paper_curve
+from flatuav.planning.planner import geometry
+from flatuav.planning.profile import flat_output_curve
+from flatuav.planning.spec import Obstacle, Waypoint, clearance_m, load_task
 from scipy.interpolate import BSpline
 
 from flatuav.errors import InputError
-from planning.optimize import _obstacle_distance_and_gradient, optimize_path
-from planning.paper_path import grip_miss, paper_control_polygon_ned, paper_curve
-from planning.planner import geometry
-from planning.profile import flat_output_curve
-from planning.spec import Obstacle, Waypoint, clearance_m, load_task
 
 REPO = Path(__file__).resolve().parents[2]
 ARM_M = 0.30  # default vehicle's arm length
@@ -145,7 +145,7 @@ def test_arm_profile_reaches_the_grip_angle_at_rest_and_is_stowed_at_the_ends(pa
 
 
 def test_time_objective_is_no_slower_than_the_default_length_objective(paper_spec) -> None:
-    from planning.planner import plan_task
+    from flatuav.planning.planner import plan_task
 
     length = plan_task(paper_spec)
     timed = plan_task(
@@ -159,7 +159,7 @@ def test_time_objective_is_no_slower_than_the_default_length_objective(paper_spe
 
 @pytest.mark.parametrize("example", ["paper_grasp.toml", "obstacle_grasp.toml"])
 def test_nlp_gradients_match_finite_differences(example: str) -> None:
-    from planning.optimize import build_nlp
+    from flatuav.planning.optimize import build_nlp
 
     spec = load_task(REPO / "examples" / example)
     nlp = build_nlp(spec, clearance_m(spec, ARM_M))

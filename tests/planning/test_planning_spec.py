@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flatuav.planning.spec import Obstacle, load_task
 
 from flatuav.errors import InputError
-from planning.spec import Obstacle, load_task
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -245,7 +245,7 @@ def test_any_field_set_to_a_wrong_value_is_an_input_error_or_accepted(example: s
     import copy
     import tomllib
 
-    from planning.spec import parse_task
+    from flatuav.planning.spec import parse_task
 
     base = tomllib.loads((REPO / "examples" / example).read_text())
     wrong = ["x", -1, 0, float("nan"), float("inf"), [], [1, 2], True, {"a": 1}, 1e9, [[1, 2, 3]]]

@@ -7,17 +7,17 @@ import math
 
 import numpy as np
 import pytest
-
-from flatuav.errors import InputError
-from planning.bspline import BSplineCurve
-from planning.limits import Limits
-from planning.timing import (
+from flatuav.planning.bspline import BSplineCurve
+from flatuav.planning.limits import Limits
+from flatuav.planning.timing import (
     flat_output_derivatives,
     sample_columns,
     time_optimal,
     uniform_scaling,
 )
-from planning.topp_kernel import _passes, _passes_py
+from flatuav.planning.topp_kernel import _passes, _passes_py
+
+from flatuav.errors import InputError
 
 
 def line_path(direction: np.ndarray, length: float, stations: list[float]) -> BSplineCurve:
