@@ -34,6 +34,8 @@ from .protocol_defs import (
 )
 
 FRAME_S = PERIOD_US * 1e-6
+#: The schedule playback fails when the MCU plays no frame for this many periods (1 s at 50 Hz).
+STALL_FRAMES = 50
 
 
 class LinkError(InputError):
@@ -388,10 +390,17 @@ class ServoLink:
         if not started:
             self.request("SCHED_START", n_frames=n)
             started = True
-        # wait for the MCU to play what it has buffered (heartbeats keep the link alive)
-        deadline = time.monotonic() + (buffered() + 10) * FRAME_S * 3
+        # wait for the MCU to play what it has buffered (heartbeats keep the link alive); a stall is
+        # the failure, not a slow MCU: the deadline moves on each time the MCU plays a frame (a
+        # simulated MCU under CPU load plays slower than real time, a real one at 50 Hz)
+        stall_s = STALL_FRAMES * FRAME_S
+        deadline = time.monotonic() + stall_s
+        last_index = -1
         while True:
             st = self.status()
+            if st.play_index != last_index:
+                last_index = st.play_index
+                deadline = time.monotonic() + stall_s
             free = SCHED_CAPACITY - st.buffered
             if on_progress:
                 on_progress(min(st.play_index, n), n)
@@ -402,7 +411,10 @@ class ServoLink:
                     st = self.status()
                 break
             if time.monotonic() > deadline:
-                raise LinkError(f"MCU on {self.port} did not finish the schedule (at frame {st.play_index} of {n})")
+                raise LinkError(
+                    f"MCU on {self.port} stalled at frame {st.play_index} of {n}: no frame played for "
+                    f"{stall_s:.1f} s"
+                )
             time.sleep(max(FRAME_S, min(0.1, (n - st.play_index) * FRAME_S)))
         report.mcu = st
         if not st.schedule_done:
