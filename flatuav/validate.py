@@ -1,0 +1,127 @@
+"""Validation of numeric options, spec fields and addresses, shared by every command and reader.
+
+Each check returns the clean value or raises :class:`flatuav.errors.InputError` with one line that
+names the option or field, the rule and the value. :data:`CEILINGS` are the documented resource
+bounds checked before any memory is allocated.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+from dataclasses import dataclass
+
+from .errors import InputError
+
+__all__ = [
+    "CEILINGS",
+    "Ceilings",
+    "check_ceiling",
+    "finite",
+    "geodetic_home",
+    "host_port",
+    "in_range",
+    "port",
+    "resolve_host",
+    "vector3",
+]
+
+
+@dataclass(frozen=True)
+class Ceilings:
+    """Resource ceilings: past one of them a command refuses its input before allocating memory."""
+
+    plan_duration_s: float = 3600.0
+    """Longest plan (1 h of flight)."""
+    plan_samples: int = 1_000_000
+    """Most samples in a PLAN.json (e.g. 1 h at 250 Hz is 900 000)."""
+    timing_grid_points: int = 2_000_000
+    """Most grid points of a time-optimal timing pass (1 kHz certification of 1 h is 3.6 M: refused)."""
+    mission_items: int = 2000
+    """Most mission items (PX4 v1.14 dataman: DM_KEY_WAYPOINTS_OFFBOARD_0_MAX = 2000)."""
+    polyline_points: int = 1_000_000
+    """Most points of a path polyline handled by the exporter or the analysis."""
+    leg_length_m: float = 10_000.0
+    """Longest distance of any planned point from the NED origin (PX4 refuses far missions too)."""
+
+
+CEILINGS = Ceilings()
+
+
+def check_ceiling(what: str, value: float, ceiling: float, unit: str = "") -> None:
+    """Refuse ``value`` above ``ceiling``, naming ``what`` and the documented ceiling."""
+    if not math.isfinite(value) or value > ceiling:
+        suffix = f" {unit}" if unit else ""
+        raise InputError(f"{what} is {value:.6g}{suffix}, above the ceiling of {ceiling:g}{suffix} "
+                         "(see README, Exit codes and guarantees)")
+
+
+def finite(value: float, option: str, unit: str = "") -> float:
+    """``value`` as a float when it is a finite number (not NaN or ±inf)."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{option} must be a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise InputError(f"{option} must be a finite number{_in(unit)}, got {value!r}")
+    return number
+
+
+def in_range(value: float, option: str, low: float | None = None, high: float | None = None,
+             unit: str = "", low_open: bool = False, high_open: bool = False) -> float:
+    """``value`` when finite and inside [low, high] (bounds open when ``*_open``; None: unbounded)."""
+    number = finite(value, option, unit)
+    too_low = low is not None and (number <= low if low_open else number < low)
+    too_high = high is not None and (number >= high if high_open else number > high)
+    if too_low or too_high:
+        lo = "" if low is None else f"{'>' if low_open else '>='} {low:g}"
+        hi = "" if high is None else f"{'<' if high_open else '<='} {high:g}"
+        rule = " and ".join(part for part in (lo, hi) if part)
+        raise InputError(f"{option} must be {rule}{_in(unit)}, got {number:g}")
+    return number
+
+
+def port(value: int, option: str) -> int:
+    """A UDP/TCP port number 1..65535."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 65535:
+        raise InputError(f"{option} must be a port number 1..65535, got {value!r}")
+    return value
+
+
+def resolve_host(host: str, option: str) -> str:
+    """Resolve ``host`` once, up front; return its IPv4 address (a typo fails here, clearly)."""
+    try:
+        infos = socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError):
+        raise InputError(f"{option}: host {host!r} not found (a typo? use an address such as "
+                         "127.0.0.1)") from None
+    return str(infos[0][4][0])
+
+
+def host_port(text: str, option: str) -> tuple[str, int]:
+    """``HOST:PORT`` → (resolved IPv4 address, port)."""
+    host, sep, number = text.rpartition(":")
+    if not sep or not host or not number.isdigit():
+        raise InputError(f"{option} must be HOST:PORT, got {text!r}")
+    return resolve_host(host, option), port(int(number), option)
+
+
+def vector3(text: str, option: str, unit: str, frame: str) -> tuple[float, float, float]:
+    """``X,Y,Z`` → three finite floats (the message names the unit and frame)."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise InputError(f"{option} must be three numbers X,Y,Z ({unit}, {frame}), got {text!r}")
+    x, y, z = (finite(p, option, unit) for p in parts)
+    return x, y, z
+
+
+def geodetic_home(lat_deg: float, lon_deg: float, alt_m: float,
+                  option: str = "home") -> tuple[float, float, float]:
+    """Check a WGS-84 home: latitude [-90, 90] deg, longitude [-180, 180] deg, altitude AMSL."""
+    return (in_range(lat_deg, f"{option} latitude", -90.0, 90.0, "deg"),
+            in_range(lon_deg, f"{option} longitude", -180.0, 180.0, "deg"),
+            in_range(alt_m, f"{option} altitude", -500.0, 12_000.0, "m AMSL"))
+
+
+def _in(unit: str) -> str:
+    return f" ({unit})" if unit else ""
