@@ -1,15 +1,14 @@
-"""Keep numba's on-disk cache of the compiled plant/controller consistent with the sources.
+"""Drop stale numba caches of the compiled plant/controller before they compile.
 
-numba's ``cache=True`` checks only the timestamp of the file defining each function, so a cached
-:func:`flatuav.hil.fast_loop.run_closed_loop` would keep an inlined, stale copy of the controller after
-``hil/controllers/core.py`` changed. :func:`invalidate_if_stale` hashes all the compiled sources
-and removes the cached objects of these modules when the hash differs from the last one seen.
+The closed loop (:mod:`flatuav.hil.fast_loop`) inlines the controller and the generated model, so
+each compiled module's cache depends on all of :data:`COMPILED_SOURCES`.
 """
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
+
+from flatuav.numba_cache import drop_stale_numba_cache
 
 HIL_DIR = Path(__file__).resolve().parent
 COMPILED_SOURCES = (
@@ -17,39 +16,14 @@ COMPILED_SOURCES = (
 )  # fmt: skip
 
 
-def sources_digest() -> str:
-    """SHA-256 over the compiled modules' sources."""
-    digest = hashlib.sha256()
-    for rel in COMPILED_SOURCES:
-        digest.update((HIL_DIR / rel).read_bytes())
-    return digest.hexdigest()
-
-
 def invalidate_if_stale() -> bool:
-    """Delete stale numba cache files (``*.nbi``/``*.nbc``) of the compiled modules.
-
-    Returns True when something was removed. Errors (read-only install) are ignored: numba then
-    recompiles in memory.
-    """
+    """Delete stale numba cache files of the compiled modules; True when something was removed."""
+    package = __name__.rpartition(".")[0]
+    sources = [HIL_DIR / rel for rel in COMPILED_SOURCES]
     removed = False
-    try:
-        digest = sources_digest()
-        for rel in COMPILED_SOURCES:
-            cache_dir = (HIL_DIR / rel).parent / "__pycache__"
-            stamp = cache_dir / "flatuav_numba_sources.sha256"
-            if stamp.exists() and stamp.read_text().strip() == digest:
-                continue
-            stem = Path(rel).stem
-            if cache_dir.is_dir():
-                for path in cache_dir.glob(f"{stem}.*.nb[ic]"):
-                    path.unlink(missing_ok=True)
-                    removed = True
-        for rel in COMPILED_SOURCES:
-            cache_dir = (HIL_DIR / rel).parent / "__pycache__"
-            cache_dir.mkdir(exist_ok=True)
-            (cache_dir / "flatuav_numba_sources.sha256").write_text(digest)
-    except OSError:
-        pass
+    for rel in COMPILED_SOURCES:
+        name = f"{package}.{rel.removesuffix('.py').replace('/', '.')}"
+        removed |= drop_stale_numba_cache(str(HIL_DIR / rel), name, sources)
     return removed
 
 

@@ -21,6 +21,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from flatuav.numba_cache import drop_stale_numba_cache
+
+drop_stale_numba_cache(__file__, __name__)
+
 SYNC_BYTES = np.frombuffer(b"\x2f\x73\x13\x20\x25\x0c\xbb\x12", dtype=np.uint8)
 
 #: Message types pyulog handles in the data section: I M P Q A L C D O S.

@@ -146,6 +146,10 @@ def _passes_py(
 try:  # numba turns the two O(N) scalar loops into machine code (cached on disk after first use)
     import numba as _numba
 
+    from flatuav.numba_cache import drop_stale_numba_cache
+
+    drop_stale_numba_cache(__file__, __name__)
+
     _interval_jit = _numba.njit(cache=True)(_interval)
     _axis_interval_jit = _numba.njit(cache=True)(_axis_interval)
     _g = dict(_passes_py.__globals__)
