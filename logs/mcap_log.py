@@ -24,14 +24,14 @@ import numpy as np
 import pandas as pd
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap_ros2._dynamic import generate_dynamic
 
 from flatuav.errors import InputError
 
 from . import conventions as cv
 from .cdr import ParsedSchema, parse_schema
+from .mcap_salvage import SalvageReport, salvage_records
 from .px4_topics import snake_case
 from .reader import FlightLog, TopicInfo, rate_hz
 from .ulog_scan import gather_rows, gather_u64
@@ -160,31 +160,30 @@ class McapFlightLog(FlightLog):
 
     def _recover(self, reason: str) -> None:
         """Linear scan of a file without (valid) summary, keeping every readable message."""
+        reason = reason[:200]  # a reader error may quote raw bytes: keep the report one short line
         schemas: dict[int, Schema] = {}
         by_id: dict[int, _ChannelData] = {}
         recovered = 0
         failure = ""
-        with self.path.open("rb") as handle:
-            try:
-                for record in StreamReader(handle, skip_magic=False, emit_chunks=True).records:
-                    records = [record]
-                    if isinstance(record, Chunk):
-                        records = breakup_chunk(record, validate_crc=True)
-                    for item in records:
-                        if isinstance(item, Schema):
-                            schemas[item.id] = item
-                        elif isinstance(item, Channel) and item.id not in by_id:
-                            by_id[item.id] = self._register(item, schemas.get(item.schema_id))
-                            by_id[item.id].payloads, by_id[item.id].log_times = [], []
-                        elif isinstance(item, Message) and item.channel_id in by_id:
-                            data = by_id[item.channel_id]
-                            data.payloads.append(item.data)
-                            data.log_times.append(item.log_time)
-                            recovered += 1
-                        elif isinstance(item, Metadata):
-                            self._metadata[item.name] = item.metadata
-            except Exception as exc:  # noqa: BLE001 - any damage ends the scan, data so far kept
-                failure = f"; scan stopped at byte {handle.tell()}: {type(exc).__name__}: {exc}"
+        salvage = SalvageReport()
+        try:
+            for _offset, item in salvage_records(self.path, salvage):
+                if isinstance(item, Schema):
+                    schemas[item.id] = item
+                elif isinstance(item, Channel) and item.id not in by_id:
+                    by_id[item.id] = self._register(item, schemas.get(item.schema_id))
+                    by_id[item.id].payloads, by_id[item.id].log_times = [], []
+                elif isinstance(item, Message) and item.channel_id in by_id:
+                    data = by_id[item.channel_id]
+                    data.payloads.append(item.data)
+                    data.log_times.append(item.log_time)
+                    recovered += 1
+                elif isinstance(item, Metadata):
+                    self._metadata[item.name] = item.metadata
+        except OSError as exc:
+            failure = f"; scan stopped: {exc.strerror}"
+        if salvage.skipped_ranges:
+            failure += f"; {salvage.summary()}"
         if not by_id and not self._metadata:
             raise InputError(f"{self.path}: unreadable MCAP file ({reason}{failure})")
         for data in by_id.values():

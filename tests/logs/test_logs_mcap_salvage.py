@@ -1,0 +1,107 @@
+"""A footer-less MCAP (its writer died) with damaged bytes keeps every message it still holds.
+
+The salvage scan skips a damaged record and resyncs on the next valid one; its report is one short
+line of offsets and counts, never raw bytes.
+"""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+from flatuav.logs import open_log
+from flatuav.logs.mcap_salvage import SalvageReport, salvage_records
+from flatuav.logs.ulog_to_mcap import convert_ulog
+from mcap.opcode import Opcode
+
+
+@pytest.fixture(scope="module")
+def footerless(sample_data: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    """A real converted ULog cut at its DataEnd record (summary and footer gone), and the number of
+    messages the intact file shows."""
+    folder = tmp_path_factory.mktemp("salvage")
+    whole = folder / "whole.mcap"
+    convert_ulog(sample_data / "ulog" / "pyulog__sample.ulg", whole)
+    total, _problems = _counts(whole)  # what the intact file shows a user
+    data = whole.read_bytes()
+    data_end = data.rfind(bytes([Opcode.DATA_END]) + (4).to_bytes(8, "little"))
+    assert data_end > 0
+    cut = folder / "footerless.mcap"
+    cut.write_bytes(data[:data_end])
+    return cut, total
+
+
+def _counts(path: Path) -> tuple[int, list[str]]:
+    log = open_log(path)
+    return sum(t.count for t in log.topics), list(log.problems)
+
+
+def _schema_offset(data: bytes) -> int:
+    pos = 8
+    while data[pos] != Opcode.SCHEMA:
+        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
+    return pos
+
+
+def test_footerless_file_keeps_every_message(footerless: tuple[Path, int]) -> None:
+    path, total = footerless
+    count, problems = _counts(path)
+    assert count == total
+    assert "no usable summary" in problems[-1] and "skipped" not in problems[-1]
+
+
+@pytest.mark.parametrize("byte", [1, 3, 8])  # the schema record's length field, low to high byte
+def test_one_bad_byte_in_a_schema_record_loses_only_that_record(footerless: tuple[Path, int],
+                                                               tmp_path: Path, byte: int) -> None:
+    path, total = footerless
+    data = bytearray(path.read_bytes())
+    at = _schema_offset(bytes(data))
+    data[at + byte] ^= 0x5A
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    count, problems = _counts(damaged)
+    assert count == total  # messages of the topic whose schema was lost are still there
+    line = problems[-1]
+    assert "skipped 1 damaged range(s)" in line and str(at) in line
+    assert len(line) < 600 and "\\x" not in line
+
+
+def _chunks(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) byte range of every chunk record of an intact file."""
+    out = []
+    pos = 8
+    while pos + 9 <= len(data):
+        length = int.from_bytes(data[pos + 1:pos + 9], "little")
+        if data[pos] == Opcode.CHUNK:
+            out.append((pos, pos + 9 + length))
+        pos += 9 + length
+    return out
+
+
+def test_damage_inside_chunks_loses_only_the_chunks_hit(footerless: tuple[Path, int],
+                                                        tmp_path: Path) -> None:
+    path, total = footerless
+    clean = path.read_bytes()
+    chunks = _chunks(clean)
+    per_chunk = {}
+    for offset, item in salvage_records(path, SalvageReport()):
+        per_chunk[offset] = per_chunk.get(offset, 0) + (type(item).__name__ == "Message")
+    assert len(chunks) >= 3
+    rng = random.Random(14)
+    for case in range(6):
+        data = bytearray(clean)
+        hit = set()
+        for _ in range(2):
+            start, end = chunks[rng.randrange(len(chunks))]
+            data[rng.randrange(start + 9, end)] ^= 1 + rng.randrange(255)
+            hit.add(start)
+        damaged = tmp_path / f"d{case}.mcap"
+        damaged.write_bytes(bytes(data))
+        report = SalvageReport()
+        list(salvage_records(damaged, report))
+        count, problems = _counts(damaged)
+        lost = sum(per_chunk.get(start, 0) for start in hit)
+        assert count >= total - lost  # everything outside the damaged chunks is still there
+        assert report.bad_chunks <= len(hit) and report.skipped_ranges <= 2 * len(hit)
+        assert len(problems[-1]) < 1000 and "\\x" not in problems[-1]
