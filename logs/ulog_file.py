@@ -47,7 +47,13 @@ class Problem:
     def __str__(self) -> str:
         where = f"@{self.offset}" + (f" [{self.topic}]" if self.topic else "")
         many = f" x{self.count}" if self.count > 1 else ""
-        return f"{where} {self.kind}{many}" + (f": {self.detail}" if self.detail else "")
+        return f"{where} {self.kind}{many}" + (f": {_bounded(self.detail)}" if self.detail else "")
+
+
+def _bounded(text: str, limit: int = 160) -> str:
+    """A detail fit for one report line: damaged bytes quoted by an error are cut, never dumped."""
+    printable = "".join(ch if ch.isprintable() else "?" for ch in text)
+    return printable if len(printable) <= limit else printable[:limit] + f"... ({len(text)} chars)"
 
 
 @dataclass

@@ -31,6 +31,8 @@ from .ulog_file import Problem, UlogFile
 
 #: File bytes per conversion window.
 WINDOW_BYTES = 16 << 20
+#: Timestamps more than this after the log start are damage (no real log comes near: 7 days, µs).
+PLAUSIBLE_SPAN_US = 7 * 86_400_000_000
 
 
 @dataclass
@@ -174,6 +176,9 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
                     "log_time set to the log start", "", dataset.name, dataset.count))
             handles.append((dataset, handle, keep))
         report.topics = len(handles)
+        start_us = int(log.ulog.start_timestamp)
+        carry: dict[tuple[str, int], int] = {}
+        implausible: dict[tuple[str, int], int] = {}
         for window_start in range(0, max(total, 1), WINDOW_BYTES):
             window_end = window_start + WINDOW_BYTES
             for dataset, handle, keep in handles:
@@ -183,15 +188,24 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
                 array = log.decode(dataset, slice(int(lo), int(hi)))
                 columns = {name: array[name] for name in keep}
                 if "timestamp" in array.dtype.names:
-                    stamps = array["timestamp"].astype(np.int64) + offset_us
+                    key = (dataset.name, dataset.multi_id)
+                    stamps, carry[key], fixed = plausible_stamps_us(
+                        array["timestamp"], start_us, carry.get(key, start_us))
+                    if fixed:
+                        implausible[key] = implausible.get(key, 0) + fixed
                 else:
-                    stamps = np.full(len(array), int(log.ulog.start_timestamp) + offset_us)
-                report.messages += writer.write_batch(
-                    handle, columns, (np.maximum(stamps, 0).astype(np.uint64) * np.uint64(1000)))
+                    stamps = np.full(len(array), start_us, dtype=np.uint64)
+                report.messages += writer.write_batch(handle, columns,
+                                                      _log_time_ns(stamps, offset_us))
             writer.flush()
             if progress:
                 progress(min(window_end, total), total)
-        report.extra_messages = _write_extras(writer, log, offset_us)
+        for (name, multi_id), count in sorted(implausible.items()):
+            report.problems.append(Problem(
+                int(log.dataset(name, multi_id).offsets[0]), "messages with an implausible "
+                f"timestamp (more than {PLAUSIBLE_SPAN_US // 86_400_000_000} days after the log "
+                "start) kept, log_time set to the topic's previous timestamp", "", name, count))
+        report.extra_messages = _write_extras(writer, log, offset_us, report)
         writer.metadata(cv.META_CONVERSION, {
             "source": str(source), "source_size": str(total), "tool": "flatuav convert",
             "topics": str(report.topics), "messages": str(report.messages),
@@ -207,16 +221,54 @@ def _unusable(dataset, exc: Exception) -> Problem:
                    f"{type(exc).__name__}: {exc}", dataset.name, dataset.count)
 
 
-def _write_extras(writer: LogWriter, log: UlogFile, offset_us: int) -> int:
+def plausible_stamps_us(stamps_us: np.ndarray, start_us: int,
+                        previous_us: int) -> tuple[np.ndarray, int, int]:
+    """Replace damaged timestamps (µs since boot) by the previous plausible one.
+
+    A timestamp more than :data:`PLAUSIBLE_SPAN_US` after the log start cannot be real (no sample
+    log comes near it; random bytes almost always do): the message is kept, its MCAP log_time is
+    the topic's previous plausible timestamp (``previous_us`` before the first).
+
+    Returns
+    -------
+    (stamps, last, fixed)
+        Cleaned uint64 stamps, the last plausible stamp (carry it to the next batch), how many
+        were replaced.
+    """
+    stamps = np.asarray(stamps_us, dtype=np.uint64)
+    bad = stamps > np.uint64(start_us + PLAUSIBLE_SPAN_US)
+    fixed = int(np.count_nonzero(bad))
+    if fixed:
+        index = np.where(~bad, np.arange(len(stamps)), -1)
+        np.maximum.accumulate(index, out=index)
+        stamps = np.where(index >= 0, stamps[np.maximum(index, 0)], np.uint64(previous_us))
+    last = int(stamps[-1]) if len(stamps) else previous_us
+    return stamps, last, fixed
+
+
+def _log_time_ns(stamps_us: np.ndarray, offset_us: int) -> np.ndarray:
+    """MCAP log_time (ns) from plausible µs stamps plus the UTC offset, never below 0."""
+    shifted = stamps_us.astype(np.int64) + np.int64(offset_us)
+    return np.maximum(shifted, 0).astype(np.uint64) * np.uint64(1000)
+
+
+def _write_extras(writer: LogWriter, log: UlogFile, offset_us: int,
+                  report: ConversionReport) -> int:
     ulog = log.ulog
     written = 0
+    start_us = int(ulog.start_timestamp)
 
     def channel(topic: str, name: str):
         return writer.raw_topic(topic, "cdr", name, "ros2msg", cv.EXTRA_SCHEMAS[name].encode())
 
-    def times(stamps: list[int]) -> np.ndarray:
-        return (np.maximum(np.array(stamps, dtype=np.int64) + offset_us, 0).astype(np.uint64)
-                * np.uint64(1000))
+    def times(stamps: list[int], what: str) -> np.ndarray:
+        limit = start_us + PLAUSIBLE_SPAN_US
+        clean = np.array([min(max(int(s), 0), limit + 1) for s in stamps], dtype=np.uint64)
+        fixed_stamps, _last, fixed = plausible_stamps_us(clean, start_us, start_us)
+        if fixed:
+            report.problems.append(Problem(0, f"{what} with an implausible timestamp kept, "
+                                              "log_time set to the previous one", "", "", fixed))
+        return _log_time_ns(fixed_stamps, offset_us)
 
     changes = ulog.changed_parameters
     if changes:
@@ -226,7 +278,7 @@ def _write_extras(writer: LogWriter, log: UlogFile, offset_us: int) -> int:
                             "value": float(v)}) for t, k, v in changes]
         written += writer.write_encoded(channel(cv.PARAMETER_CHANGES_TOPIC,
                                                 cv.PARAMETER_CHANGE_SCHEMA), payloads,
-                                        times([c[0] for c in changes]))
+                                        times([c[0] for c in changes], "parameter changes"))
     rows = [(m.timestamp, m.log_level, False, 0, m.message) for m in ulog.logged_messages]
     for tag, items in ulog.logged_messages_tagged.items():
         rows += [(m.timestamp, m.log_level, True, int(tag), m.message) for m in items]
@@ -236,11 +288,11 @@ def _write_extras(writer: LogWriter, log: UlogFile, offset_us: int) -> int:
                             "tag": tag, "text": text}) for t, level, tagged, tag, text in rows]
         written += writer.write_encoded(channel(cv.LOGGED_MESSAGES_TOPIC,
                                                 cv.LOGGED_MESSAGE_SCHEMA), payloads,
-                                        times([r[0] for r in rows]))
+                                        times([r[0] for r in rows], "logged messages"))
     if ulog.dropouts:
         encode = _encoder(cv.DROPOUT_SCHEMA)
         payloads = [encode({"timestamp": int(d.timestamp), "duration_ms": int(d.duration)})
                     for d in ulog.dropouts]
         written += writer.write_encoded(channel(cv.DROPOUTS_TOPIC, cv.DROPOUT_SCHEMA), payloads,
-                                        times([d.timestamp for d in ulog.dropouts]))
+                                        times([d.timestamp for d in ulog.dropouts], "dropouts"))
     return written

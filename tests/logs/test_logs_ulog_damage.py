@@ -1,0 +1,47 @@
+"""50 random bytes overwritten in a real ULog: the converter keeps going, times stay plausible.
+
+Before, such a log raised an OverflowError (a damaged parameter-change timestamp above 2^63) and
+left an MCAP whose duration was 16,717,361,816 s.
+"""
+
+from __future__ import annotations
+
+import io
+import random
+from pathlib import Path
+
+import numpy as np
+import pytest
+from flatuav.logs.ulog_to_mcap import PLAUSIBLE_SPAN_US, convert_ulog, plausible_stamps_us
+from mcap.reader import make_reader
+
+
+def test_plausible_stamps_keep_messages_and_carry_the_previous_time() -> None:
+    start = 1_000_000
+    wild = np.array([1_500_000, 2**63 + 5, 2**64 - 1, 2_000_000], dtype=np.uint64)
+    stamps, last, fixed = plausible_stamps_us(wild, start, previous_us=1_200_000)
+    assert stamps.tolist() == [1_500_000, 1_500_000, 1_500_000, 2_000_000]
+    assert (last, fixed) == (2_000_000, 2)
+    first_bad = np.array([2**62, 3_000_000], dtype=np.uint64)
+    assert plausible_stamps_us(first_bad, start, 1_200_000)[0].tolist() == [1_200_000, 3_000_000]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_random_overwrites_convert_with_plausible_times(sample_data: Path, tmp_path: Path,
+                                                       seed: int) -> None:
+    source = (sample_data / "ulog" / "pyulog__sample.ulg").read_bytes()
+    rng = random.Random(seed)
+    damaged = bytearray(source)
+    at = rng.randrange(2000, len(damaged) - 50)
+    damaged[at:at + 50] = bytes(rng.randrange(256) for _ in range(50))
+    path = tmp_path / "damaged.ulg"
+    path.write_bytes(bytes(damaged))
+    out = io.BytesIO()
+    report = convert_ulog(path, out)
+    reader = make_reader(io.BytesIO(out.getvalue()))
+    stats = reader.get_summary().statistics
+    start_ns = stats.message_start_time
+    assert stats.message_count > 60_000  # of 64,556 in the intact log
+    assert (stats.message_end_time - start_ns) / 1e9 < PLAUSIBLE_SPAN_US / 1e6
+    for problem in report.problems:  # offsets and counts, never a dump of the damaged bytes
+        assert len(str(problem)) < 300, str(problem)[:300]
