@@ -39,8 +39,7 @@ from typing import Any
 import numpy as np
 from flatuav.planning.certify import certify_timing
 from flatuav.planning.limits import Limits
-from flatuav.planning.timing import time_optimal, uniform_scaling
-from flatuav.planning.topp_kernel import fast_evaluator
+from flatuav.planning.timing import fast_evaluator, time_optimal, uniform_scaling
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "paper_grasp.toml"

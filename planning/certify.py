@@ -38,8 +38,7 @@ import numpy as np
 
 from .constraints import worst_sample_entry
 from .limits import Limits
-from .sampling import flat_output_derivatives, sample_times
-from .timing import Timing
+from .timing import Timing, flat_output_derivatives, sample_times
 
 __all__ = ["all_hold", "certify_timing", "hull_span_bounds", "violations"]
 

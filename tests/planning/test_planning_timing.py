@@ -15,7 +15,7 @@ from flatuav.planning.timing import (
     time_optimal,
     uniform_scaling,
 )
-from flatuav.planning.topp_kernel import _passes, _passes_py
+from flatuav.planning.timing.topp_kernel import passes, passes_py
 
 from flatuav.errors import InputError
 
@@ -72,8 +72,8 @@ def test_numba_and_python_passes_agree(paper_path: BSplineCurve) -> None:
     p2 = np.ascontiguousarray(paper_path.evaluate(u, 2)[:, :3])
     mvc = 16.0 / np.sum(p1**2, axis=1)
     axis = np.array([1e301, 1e301])
-    x_jit = _passes(u, mvc, p1, p2, 5.0, axis, 0.0, 0.0)
-    x_py = _passes_py(u, mvc, p1, p2, 5.0, axis, 0.0, 0.0)
+    x_jit = passes(u, mvc, p1, p2, 5.0, axis, 0.0, 0.0)
+    x_py = passes_py(u, mvc, p1, p2, 5.0, axis, 0.0, 0.0)
     np.testing.assert_allclose(x_jit, x_py, rtol=1e-12, atol=1e-15)
 
 

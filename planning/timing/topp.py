@@ -1,10 +1,6 @@
-"""Time-optimal rest-to-rest timing (TOPP) of a path, see :mod:`flatuav.planning.timing` for the method.
+"""Time-optimal rest-to-rest timing (TOPP) of a path; method in :func:`time_optimal`.
 
-:func:`time_optimal` builds the grid, the limit curves and runs the backward/forward passes of
-:mod:`flatuav.planning.topp_kernel`, checks the profile between nodes and repairs it (locally, then by one
-global factor), and turns the ``x = u_dot^2`` profile into a :class:`flatuav.planning.timing_types.Timing`
-with ``u_ddot`` constant per segment; with a jerk bound the result goes on to
-:mod:`flatuav.planning.timing_jerk`. Frame: PX4 local NED (m, rad); time in s.
+Frame: PX4 local NED (m, rad); time in s. With a jerk bound the result goes on to :mod:`.jerk`.
 """
 
 from __future__ import annotations
@@ -14,16 +10,15 @@ from scipy.interpolate import PPoly
 
 from flatuav.errors import InputError
 
-from .limits import Limits
-from .timing_jerk import _smoothed_for_jerk
-from .timing_types import FlatPath, Timing, _check_path
+from ..limits import Limits
+from .base import FlatPath, Timing, check_path, fast_evaluator
+from .jerk import smoothed_for_jerk
 from .topp_kernel import (
     SUB_FRACTIONS,
-    _accel_limit_curve,
-    _passes,
-    _velocity_limit_curve,
-    fast_evaluator,
+    accel_limit_curve,
+    passes,
     segment_ratios,
+    velocity_limit_curve,
 )
 
 DEFAULT_GRID_POINTS = 1000
@@ -59,7 +54,7 @@ def time_optimal(
     *,
     max_refinements: int = 8,
 ) -> Timing:
-    """Minimum-time rest-to-rest timing of ``path`` under ``limits`` (TOPP, see module docstring).
+    """Minimum-time rest-to-rest timing of ``path`` under ``limits`` (TOPP).
 
     Parameters
     ----------
@@ -82,10 +77,28 @@ def time_optimal(
     ------
     flatuav.errors.InputError
         A path that cannot be timed (stationary point with curvature, non-finite derivatives).
+
+    Notes
+    -----
+    The classic numerical-integration / reachability
+    method on ``x = u_dot^2`` over a grid of ``u``: every velocity bound is an upper bound on ``x``
+    at a grid point (speed ``|q'|^2 x <= V^2``, climb ``-q'_z sqrt(x) <= V_c``, descent, yaw and arm
+    rates, per-axis boxes); the acceleration norm ``|q' s + q'' x| <= A`` (``s = u_ddot``) is handled
+    exactly as the interval of admissible ``s`` for a given ``x`` (the roots of a quadratic), and its
+    discriminant gives the acceleration limit curve ``x <= A |q'| / |q' x q''|``. A backward pass from
+    rest at the end and a forward pass from rest at the start, each step keeping ``s`` admissible at
+    both ends of the step (toppra's "interpolation" discretisation, in closed form), give the
+    profile; ``u_ddot`` is constant on each grid segment (``x`` linear in ``u``). The profile is then
+    checked at both nodes and 3 interior points of every segment; where the discretisation overshoots
+    a bound (the profile clipped to a sharp dip of the limit curve, curvature between nodes) the limit
+    curve is lowered at that segment's nodes by the overshoot and the passes rerun (local repair, at
+    most ``max_refinements`` rounds); whatever remains is removed exactly by scaling ``x`` by one
+    factor ``k < 1`` (speeds scale by ``sqrt(k)``, accelerations by ``k``). The internal bounds are
+    ``1 - 3e-5`` of the limits so that the 1 kHz certification sees no rounding-level overshoot.
     """
     if n_grid < 3:
         raise InputError(f"time_optimal: n_grid must be >= 3, got {n_grid}")
-    u0, u1 = _check_path(path)
+    u0, u1 = check_path(path)
     u = _grid(path, u0, u1, int(n_grid))
     evaluate = fast_evaluator(path)
     u_sub = (u[:-1, None] + np.diff(u)[:, None] * SUB_FRACTIONS).ravel()
@@ -107,13 +120,13 @@ def time_optimal(
     acc = limits.accel_m_s2 * scale
     axis_acc = np.where(axis_acc_true < 1e300, axis_acc_true * scale, 1e301)
     mvc = np.minimum(
-        _velocity_limit_curve(qd, limits, scale), _accel_limit_curve(p1, p2, acc, axis_acc)
+        velocity_limit_curve(qd, limits, scale), accel_limit_curve(p1, p2, acc, axis_acc)
     )
     mvc = np.minimum(mvc, 1e30)
     target, accept = 1.0 - 0.5 * SAFETY, 1.0 - 0.25 * SAFETY
     repairs = 0
     while True:
-        x = _passes(u, mvc, p1, p2, acc, axis_acc, 0.0, 0.0)
+        x = passes(u, mvc, p1, p2, acc, axis_acc, 0.0, 0.0)
         r_vel, r_acc = segment_ratios(u, x, limits, qd, qdd, qd_sub, qdd_sub)
         factor = np.minimum(
             np.where(r_acc > accept, target / np.maximum(r_acc, 1e-300), 1.0),
@@ -140,7 +153,7 @@ def time_optimal(
         segment_ratio_accel=float(r_acc.max()),
     )
     if limits.jerk_m_s3 is not None:
-        return _smoothed_for_jerk(path, timing, limits)
+        return smoothed_for_jerk(path, timing, limits)
     return timing
 
 

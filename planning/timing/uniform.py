@@ -1,10 +1,8 @@
 """Uniform time scaling: the paper's timing and the stretch of a timing by one factor.
 
 :func:`uniform_scaling` is the paper's approach (section 3.2): ``u = t / T`` with the smallest
-``T`` for which the worst bound just holds. :func:`_scaled` stretches any timing by a factor
-``k`` (speeds ``1/k``, accelerations ``1/k^2``, jerk ``1/k^3``) and :func:`_slowdown_factor`
-finds the smallest ``k`` meeting every bound on a dense grid (used by :mod:`flatuav.planning.timing_jerk`).
-Frame: PX4 local NED (m, rad); time in s.
+``T`` for which the worst bound just holds; :func:`scaled` and :func:`slowdown_factor` stretch any
+timing by the one factor that meets every bound. Frame: PX4 local NED (m, rad); time in s.
 """
 
 from __future__ import annotations
@@ -16,14 +14,15 @@ from scipy.interpolate import BPoly, PPoly
 
 from flatuav.errors import InputError
 
-from .limits import Limits
-from .sampling import flat_output_derivatives
-from .timing_types import FlatPath, Timing, _check_path
-from .topp_kernel import fast_evaluator
+from ..limits import Limits
+from .base import FlatPath, Timing, check_path, fast_evaluator, flat_output_derivatives
 
 
-def _scaled(timing: Timing, factor: float) -> Timing:
-    """The same path, ``factor`` times slower (``u_k(t) = u(t / k)``)."""
+def scaled(timing: Timing, factor: float) -> Timing:
+    """The same path, ``factor`` times slower (``u_k(t) = u(t / k)``).
+
+    Speeds scale by ``1/k``, accelerations by ``1/k^2``, jerk by ``1/k^3``; ``info`` is copied.
+    """
     if factor == 1.0:
         return timing
     poly = timing.poly
@@ -64,7 +63,7 @@ def _acceleration_ratios(acceleration: np.ndarray, limits: Limits) -> list[float
     return ratios
 
 
-def _slowdown_factor(
+def slowdown_factor(
     path: FlatPath, timing: Timing, limits: Limits, rate_hz: float = 2000.0
 ) -> float:
     """Smallest ``k >= 1`` making every bound hold on a dense grid once time is stretched by k.
@@ -98,7 +97,7 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
     largest of ``max|q'|/V``, ``sqrt(max|q''|/A)``, ... over ``n_samples`` values of ``u``. The
     trajectory does not start or end at rest unless the path's derivative vanishes there.
     """
-    u0, u1 = _check_path(path)
+    u0, u1 = check_path(path)
     uu = np.linspace(u0, u1, int(n_samples))
     span = u1 - u0
     evaluate = fast_evaluator(path)

@@ -1,9 +1,6 @@
 """Jerk-bounded timing: the bang-bang TOPP profile smoothed to C2, then slowed until jerk holds.
 
-See :mod:`flatuav.planning.timing` ("With ``jerk_m_s3`` set"): ``x(u) = u_dot^2`` is fitted by a
-least-squares cubic B-spline, turned into a C3 ``u(t)`` (degree-7 Hermite pieces) and stretched
-in time by the one factor of :func:`flatuav.planning.timing_uniform._slowdown_factor`; several smoothing
-widths are tried and the shortest kept. Frame: PX4 local NED (m, rad); time in s.
+Method in :func:`smoothed_for_jerk`. Frame: PX4 local NED (m, rad); time in s.
 """
 
 from __future__ import annotations
@@ -13,13 +10,19 @@ from scipy.interpolate import BPoly, BSpline, make_lsq_spline
 
 from flatuav.errors import InputError
 
-from .limits import Limits
-from .timing_types import FlatPath, Timing
-from .timing_uniform import _scaled, _slowdown_factor
+from ..limits import Limits
+from .base import FlatPath, Timing
+from .uniform import scaled, slowdown_factor
 
 
-def _smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing:
-    """Smooth the TOPP profile to C2 and slow it uniformly until every bound, jerk too, holds."""
+def smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing:
+    """Smooth the TOPP profile ``timing`` to C2 and slow it uniformly until every bound holds.
+
+    ``x(u) = u_dot^2`` is fitted by a least-squares cubic B-spline (6..36 inner knots tried, the
+    shortest feasible kept), turned into a C3 ``u(t)`` (degree-7 Hermite pieces) and stretched in
+    time by :func:`.uniform.slowdown_factor` so that speed, acceleration and ``limits.jerk_m_s3``
+    hold. Returns ``method="topp-smoothed"``.
+    """
     u = timing.grid_u
     x = timing.sdot**2
     u0, u1 = u[0], u[-1]
@@ -39,8 +42,8 @@ def _smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing
         if np.any(fit(u[1:-1]) <= 0):
             continue
         cand = _hermite_timing(u, fit)
-        factor = _slowdown_factor(path, cand, limits)
-        cand = _scaled(cand, factor)
+        factor = slowdown_factor(path, cand, limits)
+        cand = scaled(cand, factor)
         if best is None or cand.duration_s < best.duration_s:
             cand.info.update(
                 smoothing_inner_knots=n_inner,

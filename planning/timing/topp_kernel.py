@@ -1,19 +1,15 @@
-"""Kernel of the time-optimal parametrisation: bounds along the path and the two O(N) passes.
-
-See :mod:`flatuav.planning.timing` for the method. Everything here works on ``x = u_dot^2`` at grid points
-of the path parameter; positions/derivatives are NED (m, rad). The passes are plain Python over
-numpy arrays, compiled with numba (``cache=True``) when it imports; the bound curves are numpy
-vectorised over the grid.
+"""Kernel of the time-optimal timing (:mod:`.topp`): limit curves on ``x = u_dot^2`` and the two
+O(N) passes (numba-compiled, with a plain-Python twin), NED (m, rad).
+Method in :func:`.topp.time_optimal`.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
-from .limits import Limits
+from ..limits import Limits
 
 _TINY = 1e-300
 
@@ -59,7 +55,7 @@ def _axis_interval(a: float, b: float, lim: float):
     return lo, hi
 
 
-def _passes_py(
+def passes_py(
     u: np.ndarray,
     mvc: np.ndarray,
     p1: np.ndarray,
@@ -148,18 +144,18 @@ try:  # numba turns the two O(N) scalar loops into machine code (cached on disk 
 
     _interval_jit = _numba.njit(cache=True)(_interval)
     _axis_interval_jit = _numba.njit(cache=True)(_axis_interval)
-    _g = dict(_passes_py.__globals__)
+    _g = dict(passes_py.__globals__)
     _g.update(_interval=_interval_jit, _axis_interval=_axis_interval_jit)
-    _passes = _numba.njit(cache=True)(type(_passes_py)(_passes_py.__code__, _g, "_passes"))
+    passes = _numba.njit(cache=True)(type(passes_py)(passes_py.__code__, _g, "passes"))
 except ImportError:  # pragma: no cover - numba is a declared dependency
-    _passes = _passes_py
+    passes = passes_py
 
 
 # ---------------------------------------------------------------------------------------------
 # Bounds along the path
 
 
-def _velocity_limit_curve(qd: np.ndarray, limits: Limits, scale: float = 1.0) -> np.ndarray:
+def velocity_limit_curve(qd: np.ndarray, limits: Limits, scale: float = 1.0) -> np.ndarray:
     """Upper bound on ``x = u_dot^2`` from every velocity-type bound, per grid point."""
     p1 = qd[:, :3]
     with np.errstate(divide="ignore", over="ignore"):
@@ -180,7 +176,7 @@ def _velocity_limit_curve(qd: np.ndarray, limits: Limits, scale: float = 1.0) ->
     return np.min(np.vstack(bounds), axis=0)
 
 
-def _accel_limit_curve(
+def accel_limit_curve(
     p1: np.ndarray, p2: np.ndarray, acc: float, axis_acc: np.ndarray
 ) -> np.ndarray:
     """Largest ``x`` for which some ``u_ddot`` keeps the acceleration bounds, per grid point."""
@@ -237,26 +233,6 @@ def _interval_vec(a: np.ndarray, b: np.ndarray, lim: float) -> tuple[np.ndarray,
 SUB_FRACTIONS = np.array([0.25, 0.5, 0.75])
 
 
-def fast_evaluator(path: Any):
-    """``evaluate(u, k)`` for ``path``: scipy's compiled B-spline when the path is a B-spline
-    (``degree``, ``knots``, ``control_points``; the same curve to 1e-12), else ``path.evaluate``."""
-    try:
-        from scipy.interpolate import BSpline
-
-        spline = BSpline(
-            np.asarray(path.knots, float), np.asarray(path.control_points, float), int(path.degree)
-        )
-    except (AttributeError, TypeError, ValueError):
-        return lambda u, k: np.asarray(path.evaluate(u, k), dtype=float)
-    u0, u1 = (float(v) for v in path.domain)
-
-    def evaluate(u: np.ndarray, k: int) -> np.ndarray:
-        uu = np.clip(np.asarray(u, dtype=float), u0, u1)
-        return spline(uu, k) if k > 0 else spline(uu)
-
-    return evaluate
-
-
 def segment_ratios(
     u: np.ndarray,
     x: np.ndarray,
@@ -289,7 +265,7 @@ def segment_ratios(
     xx = xx.ravel()
     ss = np.repeat(sdd, 5)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio_v = np.sqrt(xx / _velocity_limit_curve(qd, limits))
+        ratio_v = np.sqrt(xx / velocity_limit_curve(qd, limits))
     ratio_v = np.where(np.isfinite(ratio_v), ratio_v, 0.0)
     accel = qd[:, :3] * ss[:, None] + qdd[:, :3] * xx[:, None]
     ratio_a = np.sqrt(np.einsum("ij,ij->i", accel, accel)) / limits.accel_m_s2
