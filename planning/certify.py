@@ -31,12 +31,13 @@ Two methods:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from .constraints import worst_sample_entry
+from .constraints import ConstraintCheck, worst_sample_entry
 from .limits import Limits
 from .timing import Timing, flat_output_derivatives, sample_times
 
@@ -53,16 +54,16 @@ def _entry(
     units: str,
     method: str,
     hull_bound: float | None = None,
-) -> dict[str, Any]:
+) -> ConstraintCheck:
     """Dense entry (lower bounds strict: clearance must stay positive) plus the hull verdict."""
     entry = worst_sample_entry(kind, limit, values, t, units, method, strict=kind != "upper")
     if hull_bound is None:
         hull_holds = None
     else:
         hull_holds = bool(hull_bound <= limit) if kind == "upper" else bool(hull_bound > limit)
-    entry["hull_bound"] = None if hull_bound is None else float(hull_bound)
-    entry["hull_holds"] = hull_holds
-    return entry
+    return replace(
+        entry, hull_bound=None if hull_bound is None else float(hull_bound), hull_holds=hull_holds
+    )
 
 
 def hull_span_bounds(
@@ -124,7 +125,7 @@ def certify_timing(
     rate_hz: float = DEFAULT_RATE_HZ,
     obstacles: Sequence[Any] = (),
     clearance_m: float | None = None,
-) -> dict[str, dict[str, Any]]:
+) -> dict[str, ConstraintCheck]:
     """Check every bound of ``limits`` (and eq. 18 clearance) for ``path`` timed by ``timing``.
 
     Parameters
@@ -147,7 +148,7 @@ def certify_timing(
     Returns
     -------
     dict
-        ``{name: entry}`` (see the module docstring); names ``speed``, ``climb_rate``,
+        ``{name: ConstraintCheck}`` (see the module docstring); names ``speed``, ``climb_rate``,
         ``descent_rate``, ``accel``, optionally ``jerk``, ``yaw_rate``, ``arm_rate``, ``vx``,
         ``vy``, ``ax``, ``ay``, and ``clearance_<i>`` per obstacle.
     """
@@ -196,7 +197,7 @@ def certify_timing(
     else:
         method = dense_method + "; convex hull x sampled u_dot/u_ddot/u_dddot (not rigorous)"
 
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, ConstraintCheck] = {}
 
     def add(name: str, kind: str, limit: float | None, values: np.ndarray, units: str) -> None:
         if limit is not None:
@@ -227,34 +228,37 @@ def certify_timing(
             "m",
             dense_method + "; guaranteed min = sampled min - max speed x dt/2",
         )
-        entry["hull_bound"] = float(dist.min() - drift)
-        entry["hull_holds"] = bool(entry["hull_bound"] > need)
-        entry["obstacle"] = obs.to_dict() if hasattr(obs, "to_dict") else repr(obs)
-        out[f"clearance_{i}"] = entry
+        guaranteed = float(dist.min() - drift)
+        out[f"clearance_{i}"] = replace(
+            entry,
+            hull_bound=guaranteed,
+            hull_holds=bool(guaranteed > need),
+            obstacle=obs.to_dict() if hasattr(obs, "to_dict") else {"repr": repr(obs)},
+        )
     return out
 
 
-def all_hold(constraints: dict[str, dict[str, Any]]) -> bool:
+def all_hold(constraints: Mapping[str, ConstraintCheck]) -> bool:
     """True when every entry's dense verdict ``holds``."""
-    return all(bool(c.get("holds")) for c in constraints.values())
+    return all(c.holds for c in constraints.values())
 
 
-def violations(constraints: dict[str, dict[str, Any]]) -> list[str]:
+def violations(constraints: Mapping[str, ConstraintCheck]) -> list[str]:
     """One line per violated entry: name, worst value, limit and time."""
     lines = []
     for name, c in constraints.items():
-        if not c.get("holds"):
-            rel = "above" if c.get("kind") == "upper" else "below"
+        if not c.holds:
+            rel = "above" if c.kind == "upper" else "below"
             lines.append(
-                f"{name} = {c['max']:.4g} {c.get('units', '')} at t = {c['where']:.3f} s is "
-                f"{rel} its bound {c['limit']:.4g}"
+                f"{name} = {c.worst:.4g} {c.units} at t = {c.where_s:.3f} s is "
+                f"{rel} its bound {c.limit:.4g}"
             )
     return lines
 
 
 def certify_dynamics(
     path: Any, timing: Timing, vehicle: Any, *, rate_hz: float = DEFAULT_RATE_HZ
-) -> dict[str, dict[str, Any]]:
+) -> dict[str, ConstraintCheck]:
     """Thrust, rotor-force and tilt feasibility of the flatness map on a dense time grid.
 
     Runs :func:`flatuav.planning.flatness.flatness_map` at ``rate_hz`` (angular acceleration by numerical
@@ -276,7 +280,5 @@ def certify_dynamics(
         t_s=t,
         arm_angle_rad=d["position"][:, 4],
     )
-    summary = res.summary()
-    for entry in summary.values():
-        entry["method"] = f"flatness map, dense {rate_hz:g} Hz ({len(t)} samples)"
-    return summary
+    method = f"flatness map, dense {rate_hz:g} Hz ({len(t)} samples)"
+    return {name: replace(entry, method=method) for name, entry in res.summary().items()}

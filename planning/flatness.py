@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constraints import worst_sample_entry
+from .constraints import ConstraintCheck, worst_sample_entry
 from .vehicle import GRAVITY_M_S2, VehicleParams
 
 __all__ = [
@@ -154,7 +154,7 @@ class FlatnessResult:
             out[f"rotor_force_{i + 1}_n"] = self.rotor_forces_n[:, i]
         return out
 
-    def summary(self) -> dict[str, dict]:
+    def summary(self) -> dict[str, ConstraintCheck]:
         """Per-constraint entries for PLAN.json ``constraints`` (same schema as
         :func:`flatuav.planning.certify.certify_timing`; ``max`` is the worst value, i.e. the minimum for
         lower bounds)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -24,6 +25,7 @@ from rich.table import Table
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .constraints import ConstraintCheck
     from .plan_io import Plan
 
 STAGES = ("geometry", "timing", "sampling", "certification", "flatness")
@@ -42,7 +44,7 @@ def write_csv(plan: Plan, path: Path) -> Path:
     return path
 
 
-def constraints_table(constraints: dict) -> Table:
+def constraints_table(constraints: Mapping[str, ConstraintCheck]) -> Table:
     """Rich table: constraint, worst value, limit, margin, convex-hull bound, unit, verdict."""
     table = Table(title="constraints (certified)", title_justify="left")
     for col, justify in (("constraint", "left"), ("worst", "right"), ("limit", "right"),
@@ -50,17 +52,15 @@ def constraints_table(constraints: dict) -> Table:
                          ("", "left")):  # fmt: skip
         table.add_column(col, justify=justify)
     for name, entry in constraints.items():
-        if not isinstance(entry, dict) or "limit" not in entry:
-            continue
-        lower = entry.get("kind") == "lower"
+        lower = entry.kind == "lower"
         table.add_row(
             name,
-            f"{'min ' if lower else ''}{entry['max']:.4g}",
-            f"{'>= ' if lower else '<= '}{entry['limit']:.4g}",
-            f"{entry['margin']:.4g}",
-            "" if entry.get("hull_bound") is None else f"{entry['hull_bound']:.4g}",
-            str(entry.get("units", "")),
-            "[green]ok[/]" if entry.get("holds") else "[red]VIOLATED[/]",
+            f"{'min ' if lower else ''}{entry.worst:.4g}",
+            f"{'>= ' if lower else '<= '}{entry.limit:.4g}",
+            f"{entry.margin:.4g}",
+            "" if entry.hull_bound is None else f"{entry.hull_bound:.4g}",
+            entry.units,
+            "[green]ok[/]" if entry.holds else "[red]VIOLATED[/]",
         )
     return table
 
@@ -125,14 +125,14 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
 
     task = result.plan.task
     console.print(constraints_table(result.plan.constraints))
-    dyn = task.get("dynamics_1khz") or {}
-    broken = [name for name, entry in dyn.items() if not entry.get("holds")]
+    dyn = task.dynamics_1khz
+    broken = [name for name, entry in dyn.items() if not entry.holds]
     if broken:
         worst = ", ".join(
-            f"{n} {dyn[n]['max']:.3g} {dyn[n].get('units', '')} (limit {dyn[n]['limit']:.3g}) at t = {dyn[n]['where']:.2f} s"
+            f"{n} {dyn[n].worst:.3g} {dyn[n].units} (limit {dyn[n].limit:.3g}) at t = {dyn[n].where_s:.2f} s"
             for n in broken
         )
-        jerk_m_s3 = (task.get("limits") or {}).get("jerk_m_s3")
+        jerk_m_s3 = task.limits.jerk_m_s3
         if jerk_m_s3:  # already jerk-limited: the bound is too loose, not missing
             cause = (f"[limits].jerk_m_s3 = {jerk_m_s3:g} still allows attitude changes this fast; "
                      "lower it for a plan that holds at 1 kHz too")
@@ -146,11 +146,11 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
         f"duration of the planned path: time-optimal [bold]{result.timing.duration_s:.2f} s[/] "
         f"({result.timing.method}); uniform scaling as in the paper {result.uniform.duration_s:.2f} s"
     )
-    paper_timing = task["timing"].get("paper_curve")
-    if paper_timing:
+    if task.timing is not None and task.timing.paper_curve_duration_s is not None:
         console.print(
             f"the paper's curve (its fixed control points), same bounds: time-optimal "
-            f"{paper_timing['duration_s']:.2f} s, uniform scaling {paper_timing['uniform_scaling_duration_s']:.2f} s"
+            f"{task.timing.paper_curve_duration_s:.2f} s, uniform scaling "
+            f"{task.timing.paper_curve_uniform_scaling_duration_s:.2f} s"
         )
     g = result.spec.grip_ned_m
     console.print(
@@ -164,7 +164,7 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
             f"the paper's curve (fixed control points) misses it by {m.distance_m * 100:.1f} cm "
             f"({abs(m.height_above_m) * 100:.1f} cm {where})"
         )
-    info = task.get("planner", {})
+    info = task.planner
     if info.get("mode") == "optimize":
         console.print(
             f"path NLP: {info['iterations']} SLSQP iterations, {info['rounds']} round(s), "

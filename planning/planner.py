@@ -36,14 +36,15 @@ from flatuav.errors import InputError
 from . import timing as timing_mod
 from .bspline import BSplineCurve
 from .certify import certify_dynamics, certify_timing
-from .constraints import constraint_entry, worst_sample_entry
+from .constraints import ConstraintCheck, constraint_entry, worst_sample_entry
 from .flatness import flatness_map
 from .limits import Limits
 from .optimize import optimize_path, single_blas_thread
 from .paper_path import GripMiss, closest_parameter, curve_from_polygon, grip_miss
-from .plan_io import Plan
+from .plan_io import Plan, PlanLimits, PlanTiming, Task
 from .profile import FLAT_OUTPUT_COLUMNS, flat_output_curve
 from .spec import TaskSpec, check_consistency, clearance_m, load_task
+from .timing import Timing
 from .vehicle import VehicleParams, load_vehicle
 
 CERTIFY_RATE_HZ = 1000.0
@@ -82,8 +83,8 @@ class PlanResult:
     paper_curve: BSplineCurve | None
     paper_grip_miss: GripMiss | None
     grip_miss: GripMiss
-    timing: Any
-    uniform: Any
+    timing: Timing
+    uniform: Timing
     grip_time_s: float
     stage_times_s: dict[str, float] = field(default_factory=dict)
     optimizer: dict[str, Any] = field(default_factory=dict)
@@ -209,7 +210,7 @@ def geometric_checks(
     timing: Any,
     rate_hz: float,
     vehicle: VehicleParams | None = None,
-) -> dict[str, dict[str, Any]]:
+) -> dict[str, ConstraintCheck]:
     """Grip/waypoint distances and the floor on a ``rate_hz`` time grid (eq. 18 clearance is
     certified by :func:`flatuav.planning.certify.certify_timing`).
 
@@ -221,7 +222,7 @@ def geometric_checks(
     u = timing.u(t)
     pts = curve.evaluate(u)[:, :3]
     method = f"dense grid, {len(t)} samples ({len(t) / max(timing.duration_s, 1e-9):.0f} Hz)"
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, ConstraintCheck] = {}
     targets = [("grip_distance", spec.grip_ned_m, spec.grip_tolerance_m)]
     targets += [
         (f"waypoint_{i}_distance", w.position_ned_m, w.tolerance_m)
@@ -364,17 +365,31 @@ def _plan_task(
     stage["flatness"] = time.perf_counter() - t5
 
     miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
-    task = spec.to_task_dict()
-    task.update(
+    set_limits = {k: v for k, v in limits.to_dict().items() if v is not None}
+    task = Task(
+        name=spec.name,
+        mode=spec.mode,
+        start_ned_m=np.array(spec.start_ned_m, dtype=float),
+        grip_point_ned_m=np.array(spec.grip_ned_m, dtype=float),
+        grip_tolerance_m=spec.grip_tolerance_m,
+        end_ned_m=np.array(spec.end_ned_m, dtype=float),
+        waypoints_ned_m=np.array([w.position_ned_m for w in spec.waypoints], float).reshape(-1, 3),
+        waypoint_tolerances_m=tuple(w.tolerance_m for w in spec.waypoints),
+        obstacles=spec.obstacles,
+        clearance_margin_m=spec.clearance_margin_m,
+        home=dict(spec.home),
+        limits=PlanLimits(**set_limits),
         grip_time_s=grip_time,
         clearance_m=clearance,
-        limits={k: v for k, v in limits.to_dict().items() if v is not None},
-        timing={
-            "method": timing.method,
-            "duration_s": timing.duration_s,
-            "uniform_scaling_duration_s": uniform.duration_s,
-            "paper_curve": paper_timing,
-        },
+        timing=PlanTiming(
+            method=timing.method,
+            duration_s=timing.duration_s,
+            uniform_scaling_duration_s=uniform.duration_s,
+            paper_curve_duration_s=None if paper_timing is None else paper_timing["duration_s"],
+            paper_curve_uniform_scaling_duration_s=(
+                None if paper_timing is None else paper_timing["uniform_scaling_duration_s"]
+            ),
+        ),
         grip_miss_m=miss.distance_m,
         dynamics_1khz=dynamics_1khz,
         paper_grip_miss_m=None if paper_miss is None else paper_miss.distance_m,
@@ -393,7 +408,7 @@ def _plan_task(
         frame="NED",
         constraints=constraints,
         spline=spline,
-        vehicle=vehicle.to_dict(),
+        vehicle=vehicle,
         task=task,
     )
     stage["total"] = time.perf_counter() - t0

@@ -48,7 +48,7 @@ def path_figure(result: PlanResult, out_png: Path) -> Path:
     else:
         fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=90)
         ax_top = None
-    clearance = float(result.plan.task.get("clearance_m", 0.0))
+    clearance = result.plan.task.clearance_m or 0.0
     _draw_view(ax, result, p, clearance, vertical=True)
     ax.set_title(f"{spec.name}: path in the x-height plane (cf. paper Fig. 5(b))")
     ax.legend(fontsize=7, loc="upper center", ncol=2)

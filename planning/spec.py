@@ -130,23 +130,6 @@ class TaskSpec:
         """``(n, 3)``: start, the ``[path]`` control points, end."""
         return np.array([self.start_ned_m, *self.path.control_points_ned_m, self.end_ned_m])
 
-    def to_task_dict(self) -> dict[str, Any]:
-        """The ``task`` block of PLAN.json (without the timing-dependent ``grip_time_s``)."""
-        return {
-            "name": self.name,
-            "mode": self.mode,
-            "start": list(self.start_ned_m),
-            "grip_point": list(self.grip_ned_m),
-            "grip_tolerance_m": self.grip_tolerance_m,
-            "end": list(self.end_ned_m),
-            "waypoints": [list(w.position_ned_m) for w in self.waypoints],
-            "waypoint_tolerances_m": [w.tolerance_m for w in self.waypoints],
-            "obstacles": [o.to_dict() for o in self.obstacles],
-            "clearance_margin_m": self.clearance_margin_m,
-            "home": dict(self.home),
-            "limits": {k: v for k, v in self.limits.to_dict().items() if v is not None},
-        }
-
 
 def _int(
     tbl: Mapping[str, Any], key: str, src: str, table: str, default: int, lo: int, hi: int

@@ -46,13 +46,13 @@ def test_topp_plan_certifies_and_the_binding_bounds_have_no_slack(paper_path: BS
     assert set(c) == {"speed", "climb_rate", "descent_rate", "accel"}
     assert all_hold(c) and violations(c) == []
     for name in ("speed", "accel"):
-        assert 0 <= c[name]["margin"] < 1e-3 * c[name]["limit"]
-    assert c["descent_rate"]["margin"] > 0.1
+        assert 0 <= c[name].margin < 1e-3 * c[name].limit
+    assert c["descent_rate"].margin > 0.1
     for entry in c.values():
-        assert "1000 Hz" in entry["method"]
+        assert "1000 Hz" in entry.method
         # the hull bound is rigorous: never below the sampled maximum
-        assert entry["hull_bound"] >= entry["max"] - 1e-9
-        assert 0.0 <= entry["where"] <= timing.duration_s
+        assert entry.hull_bound >= entry.worst - 1e-9
+        assert 0.0 <= entry.where_s <= timing.duration_s
 
 
 def test_uniform_timing_hull_bound_is_exact_in_time(paper_path: BSplineCurve) -> None:
@@ -63,22 +63,22 @@ def test_uniform_timing_hull_bound_is_exact_in_time(paper_path: BSplineCurve) ->
     q1 = paper_path.derivative_curve(1).control_points
     q2 = paper_path.derivative_curve(2).control_points
     T = timing.duration_s
-    assert c["speed"]["hull_bound"] == pytest.approx(np.linalg.norm(q1[:, :3], axis=1).max() / T)
-    assert c["accel"]["hull_bound"] == pytest.approx(np.linalg.norm(q2[:, :3], axis=1).max() / T**2)
+    assert c["speed"].hull_bound == pytest.approx(np.linalg.norm(q1[:, :3], axis=1).max() / T)
+    assert c["accel"].hull_bound == pytest.approx(np.linalg.norm(q2[:, :3], axis=1).max() / T**2)
     # a clamped curve starts on its first derivative control point: the hull is tight there
-    assert c["speed"]["hull_holds"] is True
-    assert c["speed"]["hull_bound"] == pytest.approx(c["speed"]["max"], rel=1e-9)
+    assert c["speed"].hull_holds is True
+    assert c["speed"].hull_bound == pytest.approx(c["speed"].worst, rel=1e-9)
 
 
 def test_too_fast_timing_is_reported_with_where_and_by_how_much(paper_path: BSplineCurve) -> None:
     limits = Limits()
     fast = stretched(uniform_scaling(paper_path, limits), 0.8)
     c = certify_timing(paper_path, fast, limits)
-    assert not c["speed"]["holds"]
-    assert c["speed"]["max"] == pytest.approx(4.0 / 0.8, rel=1e-6)
-    assert c["speed"]["margin"] == pytest.approx(4.0 - 5.0, rel=1e-5)
-    assert c["speed"]["where"] in (0.0, fast.duration_s)
-    assert c["speed"]["hull_holds"] is False
+    assert not c["speed"].holds
+    assert c["speed"].worst == pytest.approx(4.0 / 0.8, rel=1e-6)
+    assert c["speed"].margin == pytest.approx(4.0 - 5.0, rel=1e-5)
+    assert c["speed"].where_s in (0.0, fast.duration_s)
+    assert c["speed"].hull_holds is False
     lines = violations(c)
     assert any(line.startswith("speed = 5") and "above its bound 4" in line for line in lines)
 
@@ -112,23 +112,23 @@ def test_obstacle_clearance_eq18() -> None:
     near = Obstacle("sphere", (5.0, 1.5, -2.0), 0.5)
     pole = Obstacle("cylinder", (8.0, -0.3, 0.0), 0.1, z_min_m=-5.0, z_max_m=0.0)
     c = certify_timing(path, timing, limits, obstacles=[near, pole], clearance_m=0.4)
-    assert c["clearance_0"]["max"] == pytest.approx(1.0, abs=1e-6)  # 1.5 - 0.5
-    assert c["clearance_0"]["holds"] and c["clearance_0"]["margin"] == pytest.approx(0.6, abs=1e-6)
-    assert c["clearance_0"]["hull_bound"] <= c["clearance_0"]["max"]
-    d = flat_output_derivatives(path, timing, np.array([c["clearance_0"]["where"]]))
+    assert c["clearance_0"].worst == pytest.approx(1.0, abs=1e-6)  # 1.5 - 0.5
+    assert c["clearance_0"].holds and c["clearance_0"].margin == pytest.approx(0.6, abs=1e-6)
+    assert c["clearance_0"].hull_bound <= c["clearance_0"].worst
+    d = flat_output_derivatives(path, timing, np.array([c["clearance_0"].where_s]))
     assert d["position"][0, 0] == pytest.approx(5.0, abs=0.01)
-    assert c["clearance_1"]["max"] == pytest.approx(0.2, abs=1e-5)
-    assert not c["clearance_1"]["holds"]
+    assert c["clearance_1"].worst == pytest.approx(0.2, abs=1e-5)
+    assert not c["clearance_1"].holds
     assert not all_hold(c)
-    assert c["clearance_1"]["obstacle"]["kind"] == "cylinder"
+    assert c["clearance_1"].obstacle["kind"] == "cylinder"
 
 
 def test_jerk_entry_only_with_a_jerk_bound_and_the_rate_below_1khz_is_refused(paper_path: BSplineCurve) -> None:
     limits = Limits(jerk_m_s3=25.0)
     timing = time_optimal(paper_path, limits, n_grid=400)
     c = certify_timing(paper_path, timing, limits)
-    assert c["jerk"]["holds"] and c["jerk"]["max"] <= 25.0
-    assert "not rigorous" in c["jerk"]["method"]
+    assert c["jerk"].holds and c["jerk"].worst <= 25.0
+    assert "not rigorous" in c["jerk"].method
     with pytest.raises(ValueError, match="1000 Hz"):
         certify_timing(paper_path, timing, limits, rate_hz=500.0)
 
@@ -137,5 +137,5 @@ def test_dynamics_of_slow_uniform_plan_are_feasible(paper_path: BSplineCurve) ->
     timing = uniform_scaling(paper_path, Limits())
     dyn = certify_dynamics(paper_path, timing, load_vehicle())
     assert set(dyn) == {"thrust_min", "thrust_max", "rotor_force_max", "rotor_force_min", "tilt"}
-    assert all(e["holds"] for e in dyn.values())
-    assert dyn["tilt"]["max"] < math.radians(5)
+    assert all(e.holds for e in dyn.values())
+    assert dyn["tilt"].worst < math.radians(5)

@@ -47,8 +47,8 @@ def test_plan_json_has_every_column_at_50_hz(planned) -> None:
     np.testing.assert_allclose(dt[:-1], 0.02, atol=1e-9)
     assert 0 < dt[-1] <= 0.02 + 1e-9
     start, end = plan.position_ned_m[[0, -1]]
-    np.testing.assert_allclose(start, plan.task["start"], atol=1e-6)
-    np.testing.assert_allclose(end, plan.task["end"], atol=1e-6)
+    np.testing.assert_allclose(start, plan.task.start_ned_m, atol=1e-6)
+    np.testing.assert_allclose(end, plan.task.end_ned_m, atol=1e-6)
     np.testing.assert_allclose(plan.velocity_ned_m_s[[0, -1]], 0.0, atol=1e-6)  # rest to rest
 
 
@@ -56,32 +56,33 @@ def test_gripper_closes_at_the_grip_point(planned) -> None:
     _, out, _ = planned
     plan = load_plan(out / "plan.json")
     t, grip = plan.samples["t"], plan.samples["gripper"]
-    t_grip = plan.task["grip_time_s"]
+    t_grip = plan.task.grip_time_s
     assert set(np.unique(grip)) == {0.0, 1.0}
     assert np.all(grip[t < t_grip - 1e-9] == 0) and np.all(grip[t >= t_grip] == 1)
     first_closed = int(np.argmax(grip == 1))
     pos = plan.position_ned_m[first_closed]
     # at 50 Hz and the slow approach speed the first closed sample is within tolerance + one step
     step = np.linalg.norm(plan.velocity_ned_m_s[first_closed]) * 0.02
-    assert np.linalg.norm(pos - plan.task["grip_point"]) <= plan.task["grip_tolerance_m"] + step
+    assert np.linalg.norm(pos - plan.task.grip_point_ned_m) <= plan.task.grip_tolerance_m + step
 
 
 def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
     _, out, stdout = planned
     plan = load_plan(out / "plan.json")
-    timing = plan.task["timing"]
+    timing = plan.task.timing
     assert (
-        timing["uniform_scaling_duration_s"]
-        > timing["duration_s"]
+        timing.uniform_scaling_duration_s
+        > timing.duration_s
         == pytest.approx(plan.duration_s)
     )
-    assert plan.task["grip_miss_m"] <= 0.05 < plan.task["paper_grip_miss_m"]
-    paper = timing["paper_curve"]  # the paper's own curve under the same bounds
-    assert paper["uniform_scaling_duration_s"] > paper["duration_s"] > 0
-    assert f"uniform scaling {paper['uniform_scaling_duration_s']:.2f} s" in stdout
+    assert plan.task.grip_miss_m <= 0.05 < plan.task.paper_grip_miss_m
+    # the paper's own curve under the same bounds
+    paper_uniform = timing.paper_curve_uniform_scaling_duration_s
+    assert paper_uniform > timing.paper_curve_duration_s > 0
+    assert f"uniform scaling {paper_uniform:.2f} s" in stdout
     assert f"{plan.duration_s:.2f} s" in stdout
-    assert f"{timing['uniform_scaling_duration_s']:.2f} s" in stdout
-    assert f"misses it by {plan.task['paper_grip_miss_m'] * 100:.1f} cm" in stdout
+    assert f"{timing.uniform_scaling_duration_s:.2f} s" in stdout
+    assert f"misses it by {plan.task.paper_grip_miss_m * 100:.1f} cm" in stdout
     for name in (
         "speed",
         "climb_rate",
@@ -93,20 +94,21 @@ def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
         "arm_angle_max",
     ):
         entry = plan.constraints[name]
-        assert {"max", "limit", "margin", "holds"} <= set(entry)
+        assert entry.worst <= entry.limit if entry.kind == "upper" else entry.worst >= entry.limit
+        assert entry.holds and entry.margin >= 0
         assert name in stdout
-    dyn = plan.task["dynamics_1khz"]  # flatness feasibility on the 1 kHz grid, reported apart
+    dyn = plan.task.dynamics_1khz  # flatness feasibility on the 1 kHz grid, reported apart
     assert {"thrust_min", "thrust_max", "rotor_force_max", "rotor_force_min", "tilt"} <= set(dyn)
-    assert all(("holds" in e and "1000 Hz" in e["method"]) for e in dyn.values())
-    if not all(e["holds"] for e in dyn.values()):
+    assert all("1000 Hz" in e.method for e in dyn.values())
+    if not all(e.holds for e in dyn.values()):
         assert "jerk_m_s3" in stdout
     # the plan's rotor-force rows are the flatness map at the plan's own samples
     forces = np.column_stack([plan.samples[f"rotor_force_{i}_n"] for i in range(1, 5)])
-    assert plan.constraints["rotor_force_max"]["max"] == pytest.approx(forces.max())
-    assert plan.constraints["rotor_force_min"]["max"] == pytest.approx(forces.min())
+    assert plan.constraints["rotor_force_max"].worst == pytest.approx(forces.max())
+    assert plan.constraints["rotor_force_min"].worst == pytest.approx(forces.min())
     assert plan.spline["degree"] == 3 and plan.spline["paper"]["degree"] == 3
     assert np.array(plan.spline["control_points"]).shape[1] == 5
-    assert plan.vehicle["arm_length_m"] > 0
+    assert plan.vehicle.arm_length_m > 0
 
 
 def test_csv_matches_the_plan(planned) -> None:
@@ -200,10 +202,8 @@ def test_paper_mode_keeps_the_papers_control_points(tmp_path: Path, capsys) -> N
     plan = load_plan(tmp_path / "plan.json")
     cps = np.array(plan.spline["control_points"])[:, :3]
     np.testing.assert_allclose(cps, plan.spline["paper"]["control_points"])
-    assert plan.task["grip_miss_m"] == pytest.approx(plan.task["paper_grip_miss_m"])
-    assert plan.task["timing"]["duration_s"] == pytest.approx(
-        plan.task["timing"]["paper_curve"]["duration_s"]
-    )
+    assert plan.task.grip_miss_m == pytest.approx(plan.task.paper_grip_miss_m)
+    assert plan.task.timing.duration_s == pytest.approx(plan.task.timing.paper_curve_duration_s)
     assert "mode 'paper'" not in capsys.readouterr().err
 
 
@@ -214,7 +214,7 @@ def test_shipped_examples_hold_the_flatness_map_at_1khz(example: str) -> None:
     from flatuav.planning.planner import plan_file
 
     result = plan_file(Path(__file__).resolve().parents[2] / "examples" / example)
-    dyn = result.plan.task["dynamics_1khz"]
+    dyn = result.plan.task.dynamics_1khz
     assert {"rotor_force_max", "rotor_force_min", "thrust_max", "tilt"} <= set(dyn)
-    broken = {name: entry["max"] for name, entry in dyn.items() if not entry["holds"]}
+    broken = {name: entry.worst for name, entry in dyn.items() if not entry.holds}
     assert not broken

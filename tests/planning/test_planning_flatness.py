@@ -179,5 +179,5 @@ def test_feasibility_flags_catch_tilt_and_thrust() -> None:
     assert res.flags["thrust_within"].tolist() == [True, True, False, True]
     assert res.flags["rotor_force_within"].tolist() == [True, True, False, True]
     summary = res.summary()
-    assert summary["tilt"]["holds"] is False and summary["tilt"]["where"] == 3.0
-    assert summary["thrust_max"]["holds"] is False
+    assert summary["tilt"].holds is False and summary["tilt"].where_s == 3.0
+    assert summary["thrust_max"].holds is False
