@@ -83,7 +83,7 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
     aligned = None
     limits = velocity_limits()
     if plan is not None:
-        limits = velocity_limits(plan.task, plan.constraints)
+        limits = velocity_limits(plan.task.limits, plan.constraints)
         t0, reason = manoeuvre_start(fd.phases, offset_s, fd.start_s)
         aligned = align_plan(plan, t0, reason, fd.local_origin)
         if aligned is None:

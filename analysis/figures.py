@@ -254,8 +254,8 @@ def figure_trajectory(fd: FlightData, plan: AlignedPlan | None = None) -> Figure
             style = {"fc": "#adb5bd", "ec": "#495057", "alpha": 0.5}
             top.add_patch(Circle((c[1], c[0]), r, **style))
             if ob.get("kind") == "cylinder":
-                z_lo = -float(ob.get("z_max", c[2]))
-                z_hi = -float(ob.get("z_min", c[2]))
+                z_lo = -float(ob["z_max"])  # a cylinder's center is (x, y); z_min < z_max
+                z_hi = -float(ob["z_min"])
                 side.add_patch(Rectangle((along(c) - r, z_lo), 2 * r, z_hi - z_lo, **style))
             else:
                 side.add_patch(Circle((along(c), -c[2]), r, **style))

@@ -4,7 +4,7 @@ Frames: PX4 local NED, m/s; climb rate = -vz, descent rate = +vz.
 
 Limits: from the plan's ``task.limits`` (written by ``planning.limits.Limits``: ``vx_max_m_s``,
 ``vy_max_m_s`` per axis, ``speed_m_s`` on the 3-D norm, ``climb_rate_m_s``, ``descent_rate_m_s``),
-then ``constraints`` (a number or a dict with ``limit``). vx and vy are checked per axis against the
+then a ``constraints`` entry of that name (its ``limit``). vx and vy are checked per axis against the
 plan's ``vx_max_m_s``/``vy_max_m_s`` when given, else against the paper's §5.2 value, ±1.5 m/s.
 The paper also states "v_z within 3.5 m/s ~ 6 m/s", which cannot be a bound on a hovering grasp
 (it excludes zero); it is not checked, the plan's climb/descent limits are.
@@ -12,11 +12,16 @@ The paper also states "v_z within 3.5 m/s ~ 6 m/s", which cannot be a bound on a
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
+
+if TYPE_CHECKING:  # pragma: no cover
+    from flatuav.planning.constraints import ConstraintCheck
+    from flatuav.planning.plan_io import PlanLimits
 
 from .verdicts import Verdict
 
@@ -41,28 +46,18 @@ class VelocityLimits:
         return max(vals) if vals else None
 
 
-def _limit_value(value: Any) -> float | None:
-    if isinstance(value, dict):
-        value = value.get("limit", value.get("max"))
-    if isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value) \
-            and value > 0:
-        return float(value)
-    return None
-
-
-def velocity_limits(task: dict | None = None, constraints: dict | None = None) -> VelocityLimits:
-    """The velocity bounds of a plan (see the module docstring); the paper's ±1.5 m/s default."""
-    tables = []
-    if task and isinstance(task.get("limits"), dict):
-        tables.append(("task.limits", task["limits"]))
-    if constraints and isinstance(constraints, dict):
-        tables.append(("constraints", constraints))
+def velocity_limits(limits: PlanLimits | None = None,
+                    constraints: Mapping[str, ConstraintCheck] | None = None) -> VelocityLimits:
+    """The velocity bounds of a plan (``task.limits``, then a constraint of the same name, see the
+    module docstring); the paper's ±1.5 m/s default."""
     lim = VelocityLimits(sources={"vx": "paper §5.2", "vy": "paper §5.2"})
     for attr, key in (("vx_m_s", "vx_max_m_s"), ("vy_m_s", "vy_max_m_s"), ("speed_m_s", "speed_m_s"),
                       ("climb_m_s", "climb_rate_m_s"), ("descent_m_s", "descent_rate_m_s")):
-        for where, table in tables:
-            value = _limit_value(table.get(key))
-            if value is not None:
+        check = (constraints or {}).get(key)
+        found = [("task.limits", None if limits is None else getattr(limits, key)),
+                 ("constraints", None if check is None else check.limit)]
+        for where, value in found:
+            if value is not None and np.isfinite(value) and value > 0:
                 setattr(lim, attr, value)
                 lim.sources[attr.removesuffix("_m_s")] = f"PLAN.json {where}.{key}"
                 break

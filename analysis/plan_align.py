@@ -96,8 +96,8 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
     if frame_name == "ENU":
         pos, vel = _enu_to_ned(pos), _enu_to_ned(vel)
         notes.append("plan frame ENU converted to NED")
-    task = plan.task or {}
-    shift = home_shift_ned(task.get("home"), log_origin)
+    task = plan.task
+    shift = home_shift_ned(task.home, log_origin)
     if shift is not None and np.linalg.norm(shift) > MAX_HOME_SHIFT_M:
         notes.append(f"plan home is {np.linalg.norm(shift) / 1000:.0f} km from the log's local "
                      "origin (another site): compared as if both origins were the same point")
@@ -114,18 +114,22 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         if name in s:
             cols[name] = np.asarray(s[name], dtype=float)
     df = pd.DataFrame(cols, index=pd.Index(t_log, name="t_s"))
-    grip = task.get("grip_point")
-    grip_ned = conv(np.asarray(grip, dtype=float)) + shift if grip is not None else None
-    grip_t = task.get("grip_time_s")
+    grip = task.grip_point_ned_m
+    grip_ned = conv(grip) + shift if grip is not None else None
+    grip_t = task.grip_time_s
     obstacles = []
-    for ob in task.get("obstacles", []) or []:
-        if not isinstance(ob, dict) or "center" not in ob:
-            continue
-        ob = dict(ob)
-        ob["center"] = (conv(np.asarray(ob["center"], dtype=float)) + shift).tolist()
+    for o in task.obstacles:
+        ob = o.to_dict()
+        n = len(o.center_ned_m)  # 2 for a vertical cylinder (x, y), 3 for a sphere
+        centre = np.zeros(3)
+        centre[:n] = o.center_ned_m
+        ob["center"] = (conv(centre) + shift)[:n].tolist()
+        if o.kind == "cylinder":
+            z_lo, z_hi = (-o.z_max_m, -o.z_min_m) if frame_name == "ENU" else (o.z_min_m, o.z_max_m)
+            ob["z_min"], ob["z_max"] = z_lo + shift[2], z_hi + shift[2]
         obstacles.append(ob)
-    wps = task.get("waypoints")
-    wps_ned = conv(np.asarray(wps, dtype=float)) + shift if wps else None
+    wps = task.waypoints_ned_m
+    wps_ned = conv(wps) + shift if len(wps) else None
     return AlignedPlan(df, t0_s, t0_reason, shift, grip_ned,
                        float(grip_t) + t0_s if grip_t is not None else None, obstacles, wps_ned,
                        notes)

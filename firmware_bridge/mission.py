@@ -199,8 +199,8 @@ def gripper_events(plan: Plan) -> list[tuple[int, int]]:
     state = (np.asarray(plan.samples["gripper"]) > 0.5).astype(int)
     changes = np.flatnonzero(np.diff(state)) + 1
     events = [(int(i), int(state[i])) for i in changes]
-    grip_time = plan.task.get("grip_time_s") if isinstance(plan.task, dict) else None
-    if not events and isinstance(grip_time, int | float) and math.isfinite(grip_time):
+    grip_time = plan.task.grip_time_s
+    if not events and grip_time is not None:
         idx = int(np.argmin(np.abs(plan.samples["t"] - float(grip_time))))
         events = [(idx, 1)]
     return events
@@ -225,7 +225,7 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     """
     opts = options or MissionOptions()
     opts.validate()
-    home = home_from_task(plan.task, source)
+    home = home_from_task({"home": plan.task.home}, source)
     pos = plan.position_ned_m
     t = np.asarray(plan.samples["t"], dtype=float)
     yaw_deg = np.degrees(np.arctan2(np.sin(plan.samples["yaw"]), np.cos(plan.samples["yaw"])))
@@ -249,7 +249,7 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     with_takeoff = written.copy()
     with_takeoff[0] = takeoff_ned
     deviation = max(deviation, max_deviation_m(pos, kept, with_takeoff))
-    obstacles = plan.task.get("obstacles", []) if isinstance(plan.task.get("obstacles"), list) else []
+    obstacles = [o.to_dict() for o in plan.task.obstacles]
 
     step_len = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     cum_len = np.concatenate([[0.0], np.cumsum(step_len)])

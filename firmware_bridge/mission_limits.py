@@ -66,12 +66,10 @@ def check_plan_limits(
     acc = np.column_stack([s["ax"], s["ay"], s["az"]])
     speed = np.linalg.norm(vel, axis=1)
     found: list[LimitViolation | None] = []
-    limits = plan.task.get("limits", {}) if isinstance(plan.task, dict) else {}
-    limits = limits if isinstance(limits, dict) else {}
+    limits = plan.task.limits
 
     def lim(key: str) -> float | None:
-        val = limits.get(key)
-        return float(val) if isinstance(val, int | float) and not isinstance(val, bool) else None
+        return getattr(limits, key)
 
     found += [
         _worst(speed, lim("speed_m_s"), "plan speed |v| (m/s, task.limits.speed_m_s)", t, slack),

@@ -158,7 +158,7 @@ def fly_plan(
     refuse_if_unsafe(plan, airframe, fence, home, opts.projection)
     report = UploadReport(mode=mode, connect_url=connect_url)
     if build is not None and math.isfinite(build.legs_obstacle_distance_m):
-        margin = float(plan.task.get("clearance_margin_m", 0.0) or 0.0)
+        margin = plan.task.clearance_margin_m or 0.0
         legs = build.legs_obstacle_distance_m
         if legs < airframe.arm_length_m:
             raise PlanRefused(

@@ -28,7 +28,7 @@ HOLD_REACHED_M = 0.3
 
 def plan_home(plan: Plan) -> Home:
     """The plan's ``task.home``."""
-    return home_from_task(plan.task, "plan")
+    return home_from_task({"home": plan.task.home}, "plan")
 
 
 def _action_failed(what: str, exc, started: bool = True) -> UploadFailed:

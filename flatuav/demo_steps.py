@@ -39,11 +39,7 @@ def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
         f"{result.uniform.duration_s:.2f} s; grip point passed at "
         f"{result.grip_miss.distance_m * 100:.1f} cm at t = {result.grip_time_s:.2f} s"
     )
-    margins = {
-        name: entry["margin"]
-        for name, entry in result.plan.constraints.items()
-        if isinstance(entry, dict) and "margin" in entry
-    }
+    margins = {name: entry.margin for name, entry in result.plan.constraints.items()}
     return {
         "spec": str(spec),
         "plan_json": str(out / "plan.json"),
@@ -61,7 +57,7 @@ def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
 
 def _relative_margin(result: Any, item: tuple[str, float]) -> float:
     entry = result.plan.constraints[item[0]]
-    limit = abs(entry.get("limit") or 0.0)
+    limit = abs(entry.limit)
     return item[1] / limit if limit > 0 else item[1]
 
 
@@ -166,10 +162,14 @@ def fly(
 def autopilot_limits(plan_doc: Any) -> dict[str, float]:
     """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
     QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
-    limits = plan_doc.task.get("limits", {})
-    out = {"MPC_XY_VEL_MAX": max(float(limits.get("speed_m_s", 12.0)), 0.5)}
-    out["MPC_Z_VEL_MAX_UP"] = min(float(limits.get("climb_rate_m_s", 3.0)), 8.0)
-    out["MPC_Z_VEL_MAX_DN"] = min(float(limits.get("descent_rate_m_s", 1.5)), 4.0)
+    limits = plan_doc.task.limits
+
+    def bound(value: float | None, default: float) -> float:
+        return default if value is None else value
+
+    out = {"MPC_XY_VEL_MAX": max(bound(limits.speed_m_s, 12.0), 0.5)}
+    out["MPC_Z_VEL_MAX_UP"] = min(bound(limits.climb_rate_m_s, 3.0), 8.0)
+    out["MPC_Z_VEL_MAX_DN"] = min(bound(limits.descent_rate_m_s, 1.5), 4.0)
     out["NAV_MC_ALT_RAD"] = 0.2  # accept a waypoint within 0.2 m vertically (PX4 default 0.8 m)
     return out
 

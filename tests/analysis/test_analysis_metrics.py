@@ -10,6 +10,8 @@ from flatuav.analysis.metrics_attitude import attitude_metrics
 from flatuav.analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
 from flatuav.analysis.metrics_velocity import velocity_limits, velocity_metrics
 from flatuav.analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
+from flatuav.planning.constraints import constraint_entry
+from flatuav.planning.plan_io import PlanLimits
 from scipy.spatial.transform import Rotation
 
 RNG = np.random.default_rng(7)
@@ -113,13 +115,13 @@ def test_attitude_verdicts_against_setpoint_with_yaw_wrap():
 
 
 def test_velocity_limits_from_plan_and_verdicts():
-    lim = velocity_limits({"limits": {"speed_m_s": 2.0, "climb_rate_m_s": 1.0,
-                                      "descent_rate_m_s": 0.5, "vx_max_m_s": 1.2}})
+    lim = velocity_limits(PlanLimits(speed_m_s=2.0, climb_rate_m_s=1.0, descent_rate_m_s=0.5,
+                                     vx_max_m_s=1.2))
     assert (lim.vx_m_s, lim.vy_m_s, lim.speed_m_s, lim.climb_m_s, lim.descent_m_s) == (
         1.2, 1.5, 2.0, 1.0, 0.5)
     assert lim.sources["vx"] == "PLAN.json task.limits.vx_max_m_s"
     assert lim.sources["vy"] == "paper §5.2"
-    lim2 = velocity_limits({}, {"climb_rate_m_s": {"limit": 0.8, "max": 0.7, "margin": 0.1}})
+    lim2 = velocity_limits(PlanLimits(), {"climb_rate_m_s": constraint_entry("upper", 0.8, 0.7, 1.0, "m/s", "test")})
     assert lim2.climb_m_s == 0.8 and lim2.descent_m_s is None and lim2.speed_m_s is None
     t = np.arange(0, 10, 0.02)
     pos = pd.DataFrame({"x": 0 * t, "y": 0 * t, "z": 0 * t, "vx": 1.4 * np.sin(t),

@@ -79,7 +79,7 @@ def _plan_from_log(sample_data: Path, east_offset_m: float, t_start: float, t_en
     mid = len(plan_t) // 2
     task = {"grip_point": [samples["x"][mid], samples["y"][mid], samples["z"][mid]],
             "grip_time_s": float(plan_t[mid]),
-            "obstacles": [{"kind": "cylinder", "center": [8.0, 8.0, -4.0], "radius_m": 1.0,
+            "obstacles": [{"kind": "cylinder", "center": [8.0, 8.0], "radius_m": 1.0,
                            "z_min": -8.0, "z_max": 0.0}],
             "limits": {"speed_m_s": 20.0, "climb_rate_m_s": 10.0, "descent_rate_m_s": 10.0}}
     return Plan(samples=samples, frame=frame, task=task)

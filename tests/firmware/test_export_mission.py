@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from flatuav.firmware_bridge.mission import (  # noqa: E402
 )
 from flatuav.firmware_bridge.mission_fence import Circle, Fence, Polygon, fence_violation  # noqa: E402
 from flatuav.firmware_bridge.mission_limits import check_plan_limits  # noqa: E402
+from flatuav.planning.spec import Obstacle  # noqa: E402
 from flatuav.planning.vehicle import load_vehicle  # noqa: E402
 
 from flatuav.errors import InputError  # noqa: E402
@@ -143,7 +145,7 @@ def test_mission_layout_of_a_grasp_plan() -> None:
     grip_wp = items[grip[0] - 1]
     assert grip_wp.command == MAV_CMD_NAV_WAYPOINT
     grip_ned = geodetic_to_ned(grip_wp.lat_deg, grip_wp.lon_deg, grip_wp.z + H.alt_m, H)
-    np.testing.assert_allclose(grip_ned, plan.task["grip_point"], atol=0.01)
+    np.testing.assert_allclose(grip_ned, plan.task.grip_point_ned_m, atol=0.01)
 
 
 def test_speed_items_follow_the_plan_speed() -> None:
@@ -190,7 +192,7 @@ def test_bad_options_are_input_errors() -> None:
         with pytest.raises(InputError):
             build_mission(grasp_plan(), opts)
     plan = grasp_plan()
-    plan.task.pop("home")
+    plan.task = replace(plan.task, home=None)
     with pytest.raises(InputError, match="task.home"):
         build_mission(plan)
 
@@ -228,11 +230,11 @@ def test_fence_check() -> None:
     small = fence_violation(t, pos, Fence(circles=[Circle((H.lat_deg, H.lon_deg), 3.0)]), H)
     assert small and "outside every inclusion zone" in small
     # an exclusion circle around the grip point
-    glat, glon, _ = ned_to_geodetic(np.array(plan.task["grip_point"]), H)
+    glat, glon, _ = ned_to_geodetic(np.array(plan.task.grip_point_ned_m), H)
     hit = fence_violation(t, pos, Fence(polygons=[box], circles=[Circle((float(glat), float(glon)), 0.5, inclusion=False)]), H)
     assert hit and "exclusion circle 0" in hit
     first = float(hit.split("t = ")[1].split(" s")[0])
-    assert first < plan.task["grip_time_s"]
+    assert first < plan.task.grip_time_s
 
 
 @settings(max_examples=60, deadline=None)
@@ -277,7 +279,7 @@ def test_obstacle_distance_of_plan_and_mission_legs() -> None:
     legs = polyline_points(np.array([[0.0, -2.0, -2.0], [0.0, 2.0, -2.0]]), 0.01)
     assert obstacle_distance_m(legs, [sphere]) == pytest.approx(-0.5, abs=1e-9)  # the leg goes through
     plan = grasp_plan()
-    plan.task["obstacles"] = [{"kind": "sphere", "center": [1.5, 1.0, -2.05], "radius_m": 0.2}]  # inside the bend
+    plan.task = replace(plan.task, obstacles=(Obstacle("sphere", (1.5, 1.0, -2.05), 0.2),))  # inside the bend
     tight, loose = (build_mission(plan, MissionOptions(tolerance_m=t)) for t in (0.02, 0.5))
     assert tight.plan_obstacle_distance_m == loose.plan_obstacle_distance_m
     assert abs(tight.legs_obstacle_distance_m - tight.plan_obstacle_distance_m) <= 0.02 + 1e-9

@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from flatuav.firmware_bridge.mission_fence import Circle, Fence  # noqa: E402
 from flatuav.firmware_bridge.qgc import write_qgc_plan  # noqa: E402
 from flatuav.firmware_bridge.upload import PlanRefused, UploadFailed, fly_plan  # noqa: E402
 from flatuav.planning.plan_io import save_plan  # noqa: E402
+from flatuav.planning.spec import Obstacle  # noqa: E402
 
 from flatuav.cli import main  # noqa: E402
 
@@ -81,6 +83,6 @@ def test_mission_legs_cutting_past_an_obstacle_are_refused() -> None:
 
     plan = grasp_plan()
     # just outside the arm length (0.30 m) from the plan inside its bend; loose legs cut closer
-    plan.task["obstacles"] = [{"kind": "sphere", "center": [1.5, 1.0, -2.05], "radius_m": 0.0}]  # a point obstacle: plan 0.33 m, legs 0.28 m
+    plan.task = replace(plan.task, obstacles=(Obstacle("sphere", (1.5, 1.0, -2.05), 0.0),))  # a point obstacle: plan 0.33 m, legs 0.28 m
     with pytest.raises(PlanRefused, match="mission legs pass .* less than the arm length"):
         fly_plan(plan, "udpin://127.0.0.1:1", options=MissionOptions(tolerance_m=0.5))

@@ -10,6 +10,7 @@ import socket
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -123,8 +124,8 @@ def test_fly_offboard_stream_tracks_the_plan_with_measured_jitter(vehicle_and_ur
     assert not any("not within" in n for n in report.notes)
     np.testing.assert_allclose(vehicle.state.position_ned_m[:2], plan.position_ned_m[-1][:2], atol=0.3)
     # and it was on its way while streaming: at the grip time, near the grip point
-    grip_k = int(plan.task["grip_time_s"] * 50)
-    assert np.linalg.norm(seen[grip_k][1] - plan.task["grip_point"]) < 1.0
+    grip_k = int(plan.task.grip_time_s * 50)
+    assert np.linalg.norm(seen[grip_k][1] - plan.task.grip_point_ned_m) < 1.0
     assert vehicle.status.gripper == 1.0  # the grab command sent at the grip time
     assert any("gripper grab at t = 4.00 s (MAV_CMD_DO_GRIPPER): SUCCESS" in n for n in report.notes)
     assert vehicle.status.mode != FlightMode.OFFBOARD
@@ -324,7 +325,7 @@ def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
 
     vehicle, url = vehicle_and_url
     plan = grasp_plan()
-    plan.task["home"] = {"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"]}
+    plan.task = replace(plan.task, home={"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"]})
     with pytest.raises(PlanRefused, match="reaches 11.. m from the vehicle's home"):
         fly_plan(plan, url, mode="mission", fly=True, timeout_s=20)
     assert _stored(vehicle) == [] and not vehicle.status.armed

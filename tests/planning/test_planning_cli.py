@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.planning.plan_io import FLATNESS_COLUMNS, REQUIRED_COLUMNS, load_plan
+from flatuav.planning.plan_io import FLATNESS_COLUMNS, PLANNER_COLUMNS, REQUIRED_COLUMNS, load_plan
 
 from flatuav.cli import main
 
@@ -41,7 +41,8 @@ def test_plan_json_has_every_column_at_50_hz(planned) -> None:
     code, out, _ = planned
     assert code == 0
     plan = load_plan(out / "plan.json")
-    assert set(REQUIRED_COLUMNS) | set(FLATNESS_COLUMNS) <= set(plan.samples)
+    assert list(plan.samples) == list(PLANNER_COLUMNS) and plan.derived_columns == ()
+    assert set(REQUIRED_COLUMNS) | set(FLATNESS_COLUMNS) <= set(PLANNER_COLUMNS)
     assert plan.frame == "NED" and plan.rate_hz == 50.0
     dt = np.diff(plan.samples["t"])
     np.testing.assert_allclose(dt[:-1], 0.02, atol=1e-9)
