@@ -1,9 +1,10 @@
-"""Flight logs: ULog and tlog to MCAP, one reader for every log, replay in Rerun.
+"""Flight logs: ULog and tlog to MCAP, one reader for every log, replay in Rerun (PX4 NED / FRD).
 
 Public API: :func:`open_log` (-> :class:`FlightLog`), :class:`flatuav.logs.mcap_writer.LogWriter`,
-:mod:`flatuav.logs.px4_topics`.
+:mod:`flatuav.logs.px4_topics`. Importing the package loads only the stdlib.
 """
 
-from .reader import FlightLog, TopicInfo, open_log
+from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo
+from .reader import open_log
 
-__all__ = ["FlightLog", "TopicInfo", "open_log"]
+__all__ = ["FlightLog", "LogMessage", "ParameterChange", "TopicInfo", "open_log"]

@@ -9,7 +9,8 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from .reader import FlightLog, open_log
+from .flight_log import FlightLog
+from .reader import open_log
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")
@@ -22,8 +23,8 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
     overview.add_row("topics", f"{len({t.name for t in log.topics})} "
                      f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)")
     overview.add_row("parameters", f"{len(log.parameters)} initial, "
-                     f"{len(log.parameter_changes)} changes")
-    overview.add_row("logged messages", str(len(log.messages)))
+                     f"{len(log.changed_parameters)} changes")
+    overview.add_row("logged messages", str(len(log.logged_messages)))
     for key in _INFO_KEYS:
         if key in log.info:
             overview.add_row(key, str(log.info[key]))
@@ -34,11 +35,11 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
         topics.add_row(topic.name, str(topic.instance), str(topic.count), f"{topic.rate_hz:.1f}",
                        topic.schema)
     tables = [overview, topics]
-    if len(log.messages):
+    if log.logged_messages:
         messages = Table(title="logged messages (last 10)")
         for column in ("time s", "level", "text"):
             messages.add_column(column)
-        for row in log.messages.tail(10).itertuples():
+        for row in log.logged_messages[-10:]:
             messages.add_row(f"{row.time_s:.3f}", Text(str(row.level)), Text(str(row.text)))
         tables.append(messages)
     if log.problems:

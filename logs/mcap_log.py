@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
@@ -32,8 +31,8 @@ from flatuav.errors import InputError
 
 from . import conventions as cv
 from .cdr import ParsedSchema, parse_schema
+from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo, rate_hz
 from .px4_topics import snake_case
-from .reader import FlightLog, TopicInfo, rate_hz
 from .ulog_scan import gather_rows, gather_u64
 
 try:
@@ -231,19 +230,14 @@ class McapFlightLog(FlightLog):
 
     def _load_extras(self) -> None:
         changes = self._decoded_objects(cv.PARAMETER_CHANGES_TOPIC)
-        if changes:
-            self.parameter_changes = pd.DataFrame({
-                "time_s": np.array([m.timestamp for m in changes], dtype=float) / 1e6,
-                "name": [m.name for m in changes], "value": [
-                    int(m.value) if m.type == "int32_t" else m.value for m in changes]})
+        self.changed_parameters = [
+            ParameterChange(float(m.timestamp) / 1e6, m.name,
+                            int(m.value) if m.type == "int32_t" else m.value) for m in changes]
         logged = self._decoded_objects(cv.LOGGED_MESSAGES_TOPIC)
-        if logged:
-            logged.sort(key=lambda m: m.timestamp)
-            self.messages = pd.DataFrame({
-                "time_s": np.array([m.timestamp for m in logged], dtype=float) / 1e6,
-                "level": [cv.LOG_LEVELS.get(m.level, "UNKNOWN") for m in logged],
-                "tag": np.array([m.tag if m.tagged else -1 for m in logged], dtype=int),
-                "text": [m.text for m in logged]})
+        logged.sort(key=lambda m: m.timestamp)
+        self.logged_messages = [
+            LogMessage(float(m.timestamp) / 1e6, cv.LOG_LEVELS.get(m.level, "UNKNOWN"),
+                       int(m.tag) if m.tagged else -1, m.text) for m in logged]
 
     # -- decoding ----------------------------------------------------------------------------
     def _find(self, topic: str) -> _ChannelData | None:

@@ -29,7 +29,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .reader import FlightLog
+from .flight_log import FlightLog
 
 NAV_STATE_OFFBOARD = 14
 

@@ -23,16 +23,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from mcap_ros2._dynamic import serialize_dynamic
 from pymavlink import mavutil
 
 from flatuav.errors import InputError
 
 from . import conventions as cv
+from .flight_log import FlightLog, LogMessage, TopicInfo, rate_hz
 from .mcap_writer import LogWriter
 from .px4_topics import camel_case
-from .reader import FlightLog, TopicInfo, rate_hz
 from .ulog_file import Problem
 from .ulog_to_mcap import ConversionReport
 
@@ -319,10 +318,10 @@ class TlogFlightLog(FlightLog):
             log.info.update(mav_type=beat.type, mav_autopilot=beat.autopilot)
         if "STATUSTEXT" in data.by_type:
             columns = data.columns("STATUSTEXT")
-            log.messages = pd.DataFrame({
-                "time_s": columns["timestamp"].astype(float) / 1e6,
-                "level": [cv.LOG_LEVELS.get(48 + int(s), "UNKNOWN") for s in columns["severity"]],
-                "tag": np.full(len(columns["timestamp"]), -1), "text": list(columns["text"])})
+            log.logged_messages = [
+                LogMessage(float(stamp) / 1e6, cv.LOG_LEVELS.get(48 + int(severity), "UNKNOWN"),
+                           -1, text) for stamp, severity, text in
+                zip(columns["timestamp"], columns["severity"], columns["text"], strict=True)]
         if "PARAM_VALUE" in data.by_type:
             for message in data.by_type["PARAM_VALUE"][1]:
                 value = message.param_value

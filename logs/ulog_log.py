@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from .conventions import LOG_LEVELS
-from .reader import FlightLog, TopicInfo, rate_hz
+from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo, rate_hz
 from .ulog_file import UlogFile
 
 
@@ -36,13 +35,9 @@ class UlogFlightLog(FlightLog):
         log = cls(path=Path(path), format="ulog", topics=topics)
         log.ulog_file = ulog_file
         log.parameters = dict(ulog.initial_parameters)
-        if ulog.changed_parameters:
-            log.parameter_changes = pd.DataFrame({
-                "time_s": np.array([c[0] for c in ulog.changed_parameters], dtype=float) / 1e6,
-                "name": [c[1] for c in ulog.changed_parameters],
-                "value": [c[2] for c in ulog.changed_parameters]})
-        if ulog.logged_messages or ulog.logged_messages_tagged:
-            log.messages = ulog_messages_frame(ulog)
+        log.changed_parameters = [ParameterChange(time_us / 1e6, name, value)
+                                  for time_us, name, value in ulog.changed_parameters]
+        log.logged_messages = ulog_logged_messages(ulog)
         log.info = dict(ulog.msg_info_dict)
         log.info["start_timestamp_us"] = ulog.start_timestamp
         log.duration_s = (max(last) - min(first)) / 1e6 if first else 0.0
@@ -57,14 +52,11 @@ class UlogFlightLog(FlightLog):
                 for name in array.dtype.names}
 
 
-def ulog_messages_frame(ulog) -> pd.DataFrame:
+def ulog_logged_messages(ulog) -> list[LogMessage]:
     """Logged (``L``) and tagged (``C``) messages of a pyulog object, sorted by time."""
     rows = [(m.timestamp, m.log_level, -1, m.message) for m in ulog.logged_messages]
     for tag, items in ulog.logged_messages_tagged.items():
         rows.extend((m.timestamp, m.log_level, int(tag), m.message) for m in items)
     rows.sort(key=lambda r: r[0])
-    return pd.DataFrame({
-        "time_s": np.array([r[0] for r in rows], dtype=float) / 1e6,
-        "level": [LOG_LEVELS.get(r[1], "UNKNOWN") for r in rows],
-        "tag": np.array([r[2] for r in rows], dtype=int),
-        "text": [r[3] for r in rows]})
+    return [LogMessage(float(time_us) / 1e6, LOG_LEVELS.get(level, "UNKNOWN"), tag, text)
+            for time_us, level, tag, text in rows]

@@ -1,0 +1,170 @@
+"""The log-facing contract: :class:`FlightLog`, one interface over ULog, MCAP and tlog files.
+
+Topics are uORB name + instance, read as DataFrames indexed by ``time_s`` (µs since PX4 boot / 1e6).
+Frames are PX4's: NED world, FRD body, quaternions w, x, y, z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
+
+from flatuav.errors import InputError
+
+if TYPE_CHECKING:  # numpy and pandas load when data is asked for: opening the package stays light
+    import numpy as np
+    import pandas as pd
+
+__all__ = ["FlightLog", "LogMessage", "ParameterChange", "TopicInfo", "rate_hz"]
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """A topic instance in a log: uORB name, instance, message count and mean rate (Hz)."""
+
+    name: str
+    instance: int
+    count: int
+    rate_hz: float
+    schema: str = ""
+    source_topic: str = ""
+
+
+class LogMessage(NamedTuple):
+    """A logged text message: time (s since boot), level name (``WARNING``), tag (-1: untagged)."""
+
+    time_s: float
+    level: str
+    tag: int
+    text: str
+
+
+class ParameterChange(NamedTuple):
+    """A parameter changed during the log: time (s since boot), name, new value."""
+
+    time_s: float
+    name: str
+    value: float | int
+
+
+@dataclass
+class FlightLog:
+    """Common interface of every log format (see :func:`flatuav.logs.open_log`).
+
+    Reading is lazy: opening indexes the file; :meth:`frame` decodes only that topic.
+
+    Attributes
+    ----------
+    path:
+        The file.
+    format:
+        ``"ulog"``, ``"mcap"`` or ``"tlog"``.
+    topics:
+        Topic instances, sorted by (name, instance).
+    parameters:
+        Parameter values at the start of the log (name -> int or float).
+    changed_parameters:
+        Parameter changes during the log, in time order (see :attr:`parameter_changes`).
+    logged_messages:
+        Logged text messages, in time order (see :attr:`messages`).
+    info:
+        Vehicle/system info (``sys_name``, ``ver_hw``, ``ver_sw_release`` ...).
+    problems:
+        What was skipped while reading, as text (empty for a clean log).
+    duration_s:
+        First to last message time over all topics (s), from the index.
+    """
+
+    path: Path
+    format: str
+    topics: list[TopicInfo] = field(default_factory=list)
+    parameters: dict[str, float | int] = field(default_factory=dict)
+    changed_parameters: list[ParameterChange] = field(default_factory=list)
+    logged_messages: list[LogMessage] = field(default_factory=list)
+    info: dict[str, object] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    duration_s: float = 0.0
+
+    @property
+    def parameter_changes(self) -> pd.DataFrame:
+        """DataFrame ``time_s, name, value`` of :attr:`changed_parameters`."""
+        import numpy as np
+        import pandas as pd
+
+        rows = self.changed_parameters
+        if not rows:
+            return pd.DataFrame({"time_s": pd.Series(dtype=float), "name": pd.Series(dtype=object),
+                                 "value": pd.Series(dtype=float)})
+        return pd.DataFrame({"time_s": np.array([r.time_s for r in rows], dtype=float),
+                             "name": [r.name for r in rows], "value": [r.value for r in rows]})
+
+    @property
+    def messages(self) -> pd.DataFrame:
+        """DataFrame ``time_s, level, tag, text`` of :attr:`logged_messages`."""
+        import numpy as np
+        import pandas as pd
+
+        rows = self.logged_messages
+        if not rows:
+            return pd.DataFrame({"time_s": pd.Series(dtype=float), "level": pd.Series(dtype=object),
+                                 "tag": pd.Series(dtype=int), "text": pd.Series(dtype=object)})
+        return pd.DataFrame({"time_s": np.array([r.time_s for r in rows], dtype=float),
+                             "level": [r.level for r in rows],
+                             "tag": np.array([r.tag for r in rows], dtype=int),
+                             "text": [r.text for r in rows]})
+
+    def has(self, topic: str, instance: int = 0) -> bool:
+        """Whether the log has this topic instance."""
+        return any(t.name == topic and t.instance == instance for t in self.topics)
+
+    def instances(self, topic: str) -> list[int]:
+        """Instances present of a topic."""
+        return sorted(t.instance for t in self.topics if t.name == topic)
+
+    def frame(self, topic: str, instance: int = 0, fields: list[str] | None = None) -> pd.DataFrame:
+        """One topic instance as a DataFrame indexed by ``time_s`` (s since boot).
+
+        Parameters
+        ----------
+        topic:
+            uORB name, e.g. ``vehicle_attitude``.
+        instance:
+            Multi-instance index.
+        fields:
+            Columns to keep (pyulog-flat names); default all. ``timestamp`` is always kept.
+
+        Raises
+        ------
+        InputError
+            If the log has no such topic instance or field.
+        """
+        import numpy as np
+        import pandas as pd
+
+        if not self.has(topic, instance):
+            have = sorted({t.name for t in self.topics})
+            raise InputError(f"{self.path}: no topic {topic!r} instance {instance} "
+                             f"(topics: {', '.join(have[:12])}{' ...' if len(have) > 12 else ''})")
+        columns = self._columns(topic, instance)
+        if fields is not None:
+            missing = [f for f in fields if f not in columns]
+            if missing:
+                raise InputError(f"{self.path}: topic {topic!r} has no field(s) {missing}")
+            keep = ["timestamp", *[f for f in fields if f != "timestamp"]]
+            columns = {k: columns[k] for k in keep if k in columns}
+        frame = pd.DataFrame(columns, copy=False)
+        if "timestamp" in columns:
+            frame.index = pd.Index(np.asarray(columns["timestamp"], dtype=np.float64) / 1e6,
+                                   name="time_s")
+        return frame
+
+    def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
+        """``{pyulog-flat field: array}`` of one topic instance (each format implements it)."""
+        raise NotImplementedError
+
+
+def rate_hz(count: int, first_us: float, last_us: float) -> float:
+    """Mean rate of ``count`` messages between two timestamps (µs); 0 when undefined."""
+    span = (last_us - first_us) / 1e6
+    return float((count - 1) / span) if count > 1 and span > 0 else 0.0
