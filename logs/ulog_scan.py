@@ -14,12 +14,23 @@ runs at memory speed. It reproduces ``ULog._read_file_data`` of pyulog 1.3.0
 
 Unlike pyulog, every such event is recorded with its file offset so the converter can report what
 it skipped and where.
+
+The kernels are plain Python. Inputs of at least :data:`JIT_MIN_BYTES`, and walks that need more
+than :data:`PLAIN_MAX_STEPS` steps (damage stepped through byte by byte), run them compiled by
+numba (machine code cached on disk); so reading a small clean log never imports numba (~1 s).
 """
 
 from __future__ import annotations
 
-import numba
+import functools
+from types import FunctionType, SimpleNamespace
+
 import numpy as np
+
+#: Inputs (bytes walked or gathered) from which the numba-compiled kernels are used.
+JIT_MIN_BYTES = 4 << 20
+#: Headers the plain-Python walk tries before it hands over to the compiled one (damaged data).
+PLAIN_MAX_STEPS = 100_000
 
 SYNC_BYTES = np.frombuffer(b"\x2f\x73\x13\x20\x25\x0c\xbb\x12", dtype=np.uint8)
 
@@ -48,9 +59,14 @@ EVENT_NAMES = {
 }
 
 
-@numba.njit(cache=True)
 def _find(buf: np.ndarray, start: int, stop: int, pattern: np.ndarray) -> int:
     """First index >= start where ``pattern`` fits entirely before ``stop``, or -1."""
+    found = buf[start:max(start, stop)].tobytes().find(pattern.tobytes())
+    return start + found if found >= 0 else -1
+
+
+def _find_loop(buf, start, stop, pattern):
+    """:func:`_find` as a loop, for numba."""
     m = pattern.shape[0]
     last = stop - m
     i = start
@@ -65,8 +81,7 @@ def _find(buf: np.ndarray, start: int, stop: int, pattern: np.ndarray) -> int:
     return -1
 
 
-@numba.njit(cache=True)
-def _add_event(events, n_events, kind, a, b, c):  # pragma: no cover - compiled
+def _add_event(events, n_events, kind, a, b, c):
     """Write event ``(kind, a, b, c)`` at row ``n_events`` if ``events`` has room; the new count."""
     if n_events >= events.shape[0]:
         return n_events
@@ -77,19 +92,23 @@ def _add_event(events, n_events, kind, a, b, c):  # pragma: no cover - compiled
     return n_events + 1
 
 
-@numba.njit(cache=True)
 def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, sizes,
-          events):  # pragma: no cover - compiled
+          events, max_steps):
     """Walk messages from ``start``; returns (count, n_events, end position, has_sync).
 
-    With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``.
+    With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``. After
+    ``max_steps`` headers tried (-1: no limit) it gives up and returns end position -1.
     """
     n = buf.shape[0]
     pos = start
     curr = start  # pyulog's curr_file_pos, which goes stale after a sync search
     count = 0
     n_events = 0
+    steps = 0
     while True:
+        steps += 1
+        if steps == max_steps:
+            return count, n_events, -1, has_sync
         if pos + 3 > n:
             if pos < n:
                 n_events = _add_event(events, n_events, EV_TRUNCATED_HEADER, pos, n - pos, 3)
@@ -180,18 +199,26 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
     dummy_u8 = np.zeros(0, dtype=np.uint8)
     dummy_u16 = np.zeros(0, dtype=np.uint16)
     events = np.zeros((4096, 4), dtype=np.int64)
-    count, _n_events, _end, _sync = _walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                          SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16, events)
+    end = -1
+    if buf.shape[0] - start < JIT_MIN_BYTES:  # plain Python, unless damage makes it step bytewise
+        walk, data = _walk, np.asarray(buf)
+        count, _n_events, end, _sync = walk(data, start, read_until, has_sync, KNOWN_DATA_TYPES,
+                                            SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16,
+                                            events, PLAIN_MAX_STEPS)
+    if end < 0:
+        walk, data = _compiled().walk, buf
+        count, _n_events, end, _sync = walk(data, start, read_until, has_sync, KNOWN_DATA_TYPES,
+                                            SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16,
+                                            events, -1)
     offsets = np.empty(count, dtype=np.int64)
     types = np.empty(count, dtype=np.uint8)
     sizes = np.empty(count, dtype=np.uint16)
-    count, n_events, end, sync_left = _walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                            SYNC_BYTES, True, offsets, types, sizes, events)
+    count, n_events, end, sync_left = walk(data, start, read_until, has_sync, KNOWN_DATA_TYPES,
+                                           SYNC_BYTES, True, offsets, types, sizes, events, -1)
     return offsets, types, sizes, events[:n_events].copy(), int(end), bool(sync_left)
 
 
-@numba.njit(cache=True)
-def gather_rows(buf, starts, width):  # pragma: no cover - compiled
+def _gather_rows(buf, starts, width):
     """Copy ``width`` bytes from each start offset into an (n, width) uint8 array."""
     out = np.empty((starts.shape[0], width), dtype=np.uint8)
     for i in range(starts.shape[0]):
@@ -200,8 +227,7 @@ def gather_rows(buf, starts, width):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
-def gather_u16(buf, starts):  # pragma: no cover - compiled
+def _gather_u16(buf, starts):
     """Little-endian uint16 at each offset."""
     out = np.empty(starts.shape[0], dtype=np.int64)
     for i in range(starts.shape[0]):
@@ -209,8 +235,7 @@ def gather_u16(buf, starts):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
-def gather_u64(buf, starts):  # pragma: no cover - compiled
+def _gather_u64(buf, starts):
     """Little-endian uint64 at each offset."""
     out = np.empty(starts.shape[0], dtype=np.uint64)
     for i in range(starts.shape[0]):
@@ -221,8 +246,7 @@ def gather_u64(buf, starts):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
-def gather_segments(buf, starts, sizes, total):  # pragma: no cover - compiled
+def _gather_segments(buf, starts, sizes, total):
     """Concatenate ``buf[starts[i]:starts[i] + sizes[i]]`` for all i (no per-byte index array)."""
     out = np.empty(total, dtype=np.uint8)
     position = 0
@@ -231,3 +255,52 @@ def gather_segments(buf, starts, sizes, total):  # pragma: no cover - compiled
         out[position:position + size] = buf[starts[i]:starts[i] + size]
         position += size
     return out
+
+
+def gather_rows(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """Copy ``width`` bytes from each start offset into an (n, width) uint8 array."""
+    if starts.shape[0] * width >= JIT_MIN_BYTES:
+        return _compiled().gather_rows(buf, starts, width)
+    return np.asarray(buf[starts[:, None] + np.arange(width)]).reshape(starts.shape[0], width)
+
+
+def gather_u16(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Little-endian uint16 at each offset, as int64."""
+    if starts.shape[0] * 2 >= JIT_MIN_BYTES:
+        return _compiled().gather_u16(buf, starts)
+    return np.asarray(buf[starts], dtype=np.int64) | (np.asarray(buf[starts + 1], dtype=np.int64) << 8)
+
+
+def gather_u64(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Little-endian uint64 at each offset."""
+    if starts.shape[0] * 8 >= JIT_MIN_BYTES:
+        return _compiled().gather_u64(buf, starts)
+    rows = np.ascontiguousarray(buf[starts[:, None] + np.arange(8)])
+    return rows.view("<u8").reshape(-1).astype(np.uint64)
+
+
+def gather_segments(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
+                    total: int) -> np.ndarray:
+    """Concatenate ``buf[starts[i]:starts[i] + sizes[i]]`` for all i."""
+    if total >= JIT_MIN_BYTES:
+        return _compiled().gather_segments(buf, starts, sizes, total)
+    if not starts.shape[0]:
+        return np.empty(0, dtype=np.uint8)
+    return np.concatenate([buf[s:s + n] for s, n in zip(starts.tolist(), sizes.tolist(),
+                                                         strict=True)])
+
+
+@functools.cache
+def _compiled() -> SimpleNamespace:
+    """The kernels compiled by numba (``cache=True``: later processes load the machine code)."""
+    import numba
+
+    jit = numba.njit(cache=True)
+    find, add_event = jit(_find_loop), jit(_add_event)
+    # _walk calls the helpers by global name: compile a copy whose globals name the compiled ones
+    walk_globals = {**_walk.__globals__, "_find": find, "_add_event": add_event}
+    walk = FunctionType(_walk.__code__, walk_globals, _walk.__name__, _walk.__defaults__)
+    walk.__qualname__ = _walk.__qualname__
+    return SimpleNamespace(walk=jit(walk), gather_rows=jit(_gather_rows),
+                                 gather_u16=jit(_gather_u16), gather_u64=jit(_gather_u64),
+                                 gather_segments=jit(_gather_segments))
