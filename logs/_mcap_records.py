@@ -1,10 +1,6 @@
-"""MCAP Message and Metadata records built with numpy, a whole batch of one channel at once.
+"""Byte encoding of MCAP Message, MessageIndex and Metadata records (MCAP spec), for the writer.
 
-This is the batch-encoding half of :class:`flatuav.logs.mcap_writer.LogWriter`: it turns a batch of
-payloads (fixed-size CDR rows from :func:`flatuav.logs.cdr.encode_fixed`, or opaque payloads of any
-length) into back-to-back Message records (opcode 0x05 of the MCAP spec: channel id, sequence,
-log time, publish time, data) waiting for the next chunk (:mod:`flatuav.logs.mcap_chunks`). Times are ns;
-no frame applies (bytes only).
+Message records of a batch of one channel are built with numpy at once. Times are ns; bytes only.
 """
 
 from __future__ import annotations
@@ -115,6 +111,16 @@ def join_pending(parts: list[PendingRecords]) -> tuple[np.ndarray, np.ndarray, n
     return (np.concatenate([p.records for p in parts]),
             np.concatenate([p.starts + base for p, base in zip(parts, bases, strict=True)]),
             np.concatenate([p.log_times for p in parts]))
+
+
+def message_index_record(channel_id: int, times: np.ndarray, offsets: np.ndarray) -> bytes:
+    """A MessageIndex record (opcode 0x07): channel id, then (log time, offset in chunk) pairs."""
+    pairs = np.empty((len(times), 2), dtype="<u8")
+    pairs[:, 0] = times
+    pairs[:, 1] = offsets
+    body = pairs.tobytes()
+    return (bytes([int(Opcode.MESSAGE_INDEX)]) + (2 + 4 + len(body)).to_bytes(8, "little")
+            + channel_id.to_bytes(2, "little") + len(body).to_bytes(4, "little") + body)
 
 
 def _prefixed(text: str) -> bytes:
