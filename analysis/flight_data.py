@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from .attitude import quaternion_to_euler, tilt_angle
 from .phases import Phase, nav_state_from_custom_mode, phases_from_status
+
+if TYPE_CHECKING:
+    from flatuav.logs import FlightLog
 
 #: At most this many of the reader's "skipped bytes" problems become notes.
 MAX_PROBLEM_NOTES = 8
@@ -75,30 +78,12 @@ class FlightData:
         return max(0.0, self.end_s - self.start_s)
 
 
-def topic_names(log: Any) -> set[str]:
-    """Names of the topics the reader lists (entries may be objects, dicts, tuples or strings)."""
-    names: set[str] = set()
-    topics = getattr(log, "topics", None)
-    if topics is None:
-        return names
-    if isinstance(topics, pd.DataFrame):
-        col = "name" if "name" in topics else topics.columns[0]
-        return {str(v) for v in topics[col]}
-    if isinstance(topics, dict):
-        topics = list(topics.keys())
-    for entry in topics:
-        if isinstance(entry, str):
-            names.add(entry)
-        elif isinstance(entry, dict):
-            names.add(str(entry.get("name")))
-        elif isinstance(entry, tuple) and entry and isinstance(entry[0], str):
-            names.add(entry[0])
-        elif hasattr(entry, "name"):
-            names.add(str(entry.name))
-    return names
+def topic_names(log: FlightLog) -> set[str]:
+    """Names of the topics the log lists."""
+    return {topic.name for topic in log.topics}
 
 
-def _frame(log: Any, topic: str, fields: list[str] | None, names: set[str]) -> pd.DataFrame | None:
+def _frame(log: FlightLog, topic: str, fields: list[str] | None, names: set[str]) -> pd.DataFrame | None:
     """``log.frame(topic, 0, fields)``; the fields present if some are missing; None if absent."""
     if names and topic not in names:
         return None
@@ -122,14 +107,13 @@ def _quaternion(df: pd.DataFrame, prefix: str) -> np.ndarray | None:
     return df[cols].to_numpy(dtype=float)
 
 
-def extract_flight_data(log: Any, source: str = "") -> FlightData:
-    """Collect the analysis frames from a reader object (``logs.open_log(path)``).
+def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
+    """Collect the analysis frames from a flight log (``flatuav.logs.open_log(path)``).
 
     Parameters
     ----------
     log:
-        A :class:`flatuav.logs.FlightLog`: ``.topics``, ``.frame(topic, instance=0, fields=None)``,
-        ``.parameters``, ``.messages``, ``.info``.
+        Any format's :class:`flatuav.logs.FlightLog`.
     source:
         File name, used in notes.
     """
@@ -217,7 +201,7 @@ def extract_flight_data(log: Any, source: str = "") -> FlightData:
     return fd
 
 
-def default_parameters(log: Any) -> dict[str, Any] | None:
+def default_parameters(log: FlightLog) -> dict[str, Any] | None:
     """Firmware default values logged in the file (ULog 'Q' messages, system defaults), if any.
 
     ``log.default_parameters`` when the reader has it; for a ULog the pyulog object the reader
@@ -233,7 +217,7 @@ def default_parameters(log: Any) -> dict[str, Any] | None:
     return None
 
 
-def parameter_changes(log: Any) -> list[tuple[float, str, Any]]:
+def parameter_changes(log: FlightLog) -> list[tuple[float, str, Any]]:
     """(time s since boot, name, new value) of parameter changes during the log."""
     changes = getattr(log, "parameter_changes", None)
     if isinstance(changes, pd.DataFrame) and {"time_s", "name", "value"} <= set(changes.columns):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flatuav.errors import InputError
 
@@ -17,20 +17,26 @@ from .analyse import Analysis, analyse, summary_json
 from .flight_data import FlightData, extract_flight_data
 from .report_html import render_html
 
+if TYPE_CHECKING:
+    from flatuav.logs import FlightLog
+
 #: File suffixes ``flatuav report DIR/`` picks up.
 LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
 
 
-def load_flight(path: str | Path) -> FlightData:
-    """Open ``path`` with :func:`flatuav.logs.open_log` and extract the analysis frames.
+def load_flight(path: str | Path | FlightLog) -> FlightData:
+    """The analysis frames of a :class:`flatuav.logs.FlightLog`, or of the log file at ``path``
+    (opened with :func:`flatuav.logs.open_log`).
 
     Raises
     ------
     flatuav.errors.InputError
         The file does not exist or is not a log the reader understands.
     """
-    from flatuav.logs import open_log
+    from flatuav.logs import FlightLog, open_log
 
+    if isinstance(path, FlightLog):
+        return extract_flight_data(path, path.path.name)
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such log file")
