@@ -1,0 +1,100 @@
+"""The logs package's shape: readers depend on the FlightLog leaf, never on the open_log factory;
+``flatuav info`` of a small ULog loads no pandas/numba; the plain-Python and numba-compiled ULog
+kernels find the same messages, events and bytes."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from flatuav.logs import ulog_scan
+from flatuav.logs.ulog_file import UlogFile
+
+LOGS_DIR = Path(__file__).resolve().parents[2] / "logs"
+READERS = ("ulog_log", "mcap_log", "tlog")
+
+
+def _local_imports(module: str) -> set[str]:
+    """Modules of flatuav.logs that ``logs/<module>.py`` imports (relative or absolute)."""
+    tree = ast.parse((LOGS_DIR / f"{module}.py").read_text(encoding="utf-8"))
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 1:
+                names = [node.module] if node.module else [a.name for a in node.names]
+                found.update(n.split(".")[0] for n in names)
+            elif node.module and node.module.startswith("flatuav.logs."):
+                found.add(node.module.split(".")[2])
+            elif node.module == "flatuav.logs":
+                found.add("__init__")
+        elif isinstance(node, ast.Import):
+            found.update(a.name.split(".")[2] for a in node.names
+                         if a.name.startswith("flatuav.logs."))
+    return {m for m in found if (LOGS_DIR / f"{m}.py").exists()}
+
+
+def test_readers_reach_the_leaf_not_the_factory() -> None:
+    for reader in READERS:
+        seen, todo = set(), [reader]
+        while todo:
+            module = todo.pop()
+            if module not in seen:
+                seen.add(module)
+                todo.extend(_local_imports(module))
+        assert "flight_log" in seen, reader
+        assert not {"reader", "__init__"} & seen, f"{reader} imports the factory: {sorted(seen)}"
+    assert set(READERS) <= _local_imports("reader")  # the factory imports the readers
+
+
+def test_info_of_a_small_ulog_loads_no_pandas_or_numba(sample_data) -> None:
+    log = sample_data / "ulog" / "foxmcap__test_ulog.ulg"
+    code = ("import contextlib, io, sys\nfrom pathlib import Path\n"
+            "from flatuav.logs.info_cli import info\n"
+            "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            f"    info(Path({str(log)!r}))\n"
+            "assert 'vehicle_attitude' in out.getvalue()\n"
+            "print(' '.join(m for m in ('pandas', 'numba', 'scipy', 'matplotlib') "
+            "if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == []
+
+
+def _index(path: Path) -> tuple:
+    log = UlogFile(path)
+    return ([(d.name, d.multi_id, d.offsets.tolist(), d.timestamps.tolist()) for d in log.datasets],
+            [str(p) for p in log.problems], log.ulog.changed_parameters)
+
+
+@pytest.mark.parametrize("name", ["foxmcap__test_ulog.ulg", "pyulog__sample_2016_orig.ulg",
+                                  "pyulog__sample_appended_multiple.ulg"])
+def test_plain_and_compiled_kernels_index_alike(sample_data, monkeypatch, name) -> None:
+    path = sample_data / "ulog" / name
+    plain = _index(path)
+    monkeypatch.setattr(ulog_scan, "JIT_MIN_BYTES", 0)
+    assert _index(path) == plain
+    monkeypatch.setattr(ulog_scan, "JIT_MIN_BYTES", 1 << 40)
+    monkeypatch.setattr(ulog_scan, "PLAIN_MAX_STEPS", 50)  # plain walk gives up -> compiled
+    assert _index(path) == plain
+
+
+def test_plain_and_compiled_gathers_agree(monkeypatch) -> None:
+    rng = np.random.default_rng(7)
+    buf = rng.integers(0, 256, 10_000, dtype=np.uint8)
+    starts = np.sort(rng.integers(0, 9_000, 300)).astype(np.int64)
+    sizes = rng.integers(0, 40, 300).astype(np.int64)
+    total = int(sizes.sum())
+
+    def gathers() -> list[np.ndarray]:
+        return [ulog_scan.gather_rows(buf, starts, 24), ulog_scan.gather_u16(buf, starts),
+                ulog_scan.gather_u64(buf, starts),
+                ulog_scan.gather_segments(buf, starts, sizes, total)]
+
+    plain = gathers()
+    monkeypatch.setattr(ulog_scan, "JIT_MIN_BYTES", 0)
+    for got, want in zip(gathers(), plain, strict=True):
+        assert got.dtype == want.dtype and np.array_equal(got, want)
