@@ -199,21 +199,26 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
     dummy_u8 = np.zeros(0, dtype=np.uint8)
     dummy_u16 = np.zeros(0, dtype=np.uint16)
     events = np.zeros((4096, 4), dtype=np.int64)
-    end = -1
-    if buf.shape[0] - start < JIT_MIN_BYTES:  # plain Python, unless damage makes it step bytewise
-        walk, data = _walk, np.asarray(buf)
-        count, _n_events, end, _sync = walk(data, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                            SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16,
-                                            events, PLAIN_MAX_STEPS)
-    if end < 0:
-        walk, data = _compiled().walk, buf
-        count, _n_events, end, _sync = walk(data, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                            SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16,
-                                            events, -1)
+    if buf.shape[0] - start < JIT_MIN_BYTES:  # plain Python, one pass into arrays of room enough
+        room = max(buf.shape[0] - start, 0) // 3 + 1
+        offsets = np.empty(room, dtype=np.int64)
+        types = np.empty(room, dtype=np.uint8)
+        sizes = np.empty(room, dtype=np.uint16)
+        count, n_events, end, sync_left = _walk(np.asarray(buf), start, read_until, has_sync,
+                                                KNOWN_DATA_TYPES, SYNC_BYTES, True, offsets,
+                                                types, sizes, events, PLAIN_MAX_STEPS)
+        if end >= 0:
+            return (offsets[:count].copy(), types[:count].copy(), sizes[:count].copy(),
+                    events[:n_events].copy(), int(end), bool(sync_left))
+        events[:] = 0  # damage stepped through byte by byte: the compiled walk does it all again
+    walk = _compiled().walk
+    count, _n_events, _end, _sync = walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
+                                         SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16, events,
+                                         -1)
     offsets = np.empty(count, dtype=np.int64)
     types = np.empty(count, dtype=np.uint8)
     sizes = np.empty(count, dtype=np.uint16)
-    count, n_events, end, sync_left = walk(data, start, read_until, has_sync, KNOWN_DATA_TYPES,
+    count, n_events, end, sync_left = walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
                                            SYNC_BYTES, True, offsets, types, sizes, events, -1)
     return offsets, types, sizes, events[:n_events].copy(), int(end), bool(sync_left)
 
