@@ -1,13 +1,6 @@
-"""The frames a report needs, taken from one :class:`flatuav.logs.FlightLog` (whatever its source format).
+"""The frames a report needs, taken from one :class:`flatuav.logs.FlightLog` (any source format).
 
-:func:`extract_flight_data` asks the reader for the few uORB topics the analysis uses and turns
-them into small pandas frames with fixed column names. A topic or field the log lacks leaves the
-corresponding attribute ``None`` and adds a line to :attr:`FlightData.notes`; nothing here raises
-for a missing topic.
-
-Frames: positions and velocities in PX4 local NED (m, m/s) relative to the estimator's origin;
-attitude quaternions w-first, body FRD → NED; Euler angles ZYX in rad. Every frame is indexed by
-time in seconds since boot, as the reader gives it.
+Frames: PX4 local NED (m, m/s), attitude body FRD -> NED (q w-first, Euler ZYX rad), time s since boot.
 """
 
 from __future__ import annotations
@@ -109,6 +102,15 @@ def _quaternion(df: pd.DataFrame, prefix: str) -> np.ndarray | None:
 
 def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     """Collect the analysis frames from a flight log (``flatuav.logs.open_log(path)``).
+
+    Asks the reader for the few uORB topics the analysis uses and turns
+    them into small pandas frames with fixed column names. A topic or field the log lacks leaves the
+    corresponding attribute ``None`` and adds a line to :attr:`FlightData.notes`; nothing here raises
+    for a missing topic.
+
+    Frames: positions and velocities in PX4 local NED (m, m/s) relative to the estimator's origin;
+    attitude quaternions w-first, body FRD → NED; Euler angles ZYX in rad. Every frame is indexed by
+    time in seconds since boot, as the reader gives it.
 
     Parameters
     ----------

@@ -38,17 +38,17 @@ peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps({{"seconds": seconds, "peak": peak, "base": base}}))
 """
 
-_WARM = ("from logs.ulog_writer import synthetic_flight\n"
+_WARM = ("from flatuav.logs.ulog_writer import synthetic_flight\n"
          "synthetic_flight({tiny!r}, 1.0)\n")
 
 _OPS = {
     "pyulog": ("from pyulog import ULog", "ULog({path!r})"),
-    "flatuav": ("from logs.ulog_to_mcap import convert_ulog\n" + _WARM
+    "flatuav": ("from flatuav.logs.ulog_to_mcap import convert_ulog\n" + _WARM
                 + "convert_ulog({tiny!r}, {tiny!r} + '.mcap')",
                 "convert_ulog({path!r}, {out!r})"),
     "ulog2csv": ("from pyulog.ulog2csv import convert_ulog2csv",
                  "convert_ulog2csv({path!r}, None, {out!r}, ',', None, None)"),
-    "replay": ("from logs.reader import open_log\nfrom logs.replay import replay\n" + _WARM
+    "replay": ("from flatuav.logs import open_log\nfrom flatuav.logs.replay import replay\n" + _WARM
                + "replay(open_log({tiny!r}), save=__import__('pathlib').Path({tiny!r} + '.rrd'))",
                "replay(open_log({path!r}), save=__import__('pathlib').Path({out!r}))"),
 }
@@ -136,7 +136,7 @@ def run() -> str:
         f"{totals['flatuav'] / totals['pyulog']:.2f}x | | | |",
         "",
         f"Synthetic log: {3600 * hours:.0f} s, 11 topics at PX4-like rates (592 msg/s), written "
-        f"in {write_s:.1f} s by `logs.ulog_writer.synthetic_flight`; its MCAP is "
+        f"in {write_s:.1f} s by `flatuav.logs.ulog_writer.synthetic_flight`; its MCAP is "
         f"{mcap_size / 1e6:.0f} MB.",
         "",
         "| replay (one-hour log -> .rrd) | s | extra peak MB | .rrd MB | target |",

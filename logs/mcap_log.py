@@ -1,16 +1,6 @@
 """FlightLog of an MCAP file: converted ULog, ``ros2 bag record`` of PX4 topics, flatuav sims.
 
-One code path for all: a channel is a uORB topic instance when its schema is ros2msg/CDR. The uORB
-name and instance come from the channel metadata ``px4.uorb_name`` / ``px4.instance`` when present
-(flatuav files), else from the topic name as PX4's uXRCE-DDS bridge builds it
-(``[/<namespace>]/fmu/out/<name>[<instance>][_v<version>]``, ``generate_dds_topics.py``), the
-instance being the digits after the snake_case of the schema type.
-
-Lazy decoding: the summary's chunk indexes and each chunk's message index locate the channel's
-messages, so :meth:`McapFlightLog.frame` decompresses only chunks holding that channel and gathers
-the payloads with numpy into the schema's fixed CDR dtype (:mod:`flatuav.logs.cdr`). Variable-size schemas
-fall back to the mcap_ros2 per-message decoder. A file without summary (writer killed) is recovered
-by a linear scan up to the first unreadable record; that is reported in ``problems``.
+Lazy: chunk and message indexes locate a topic's messages; frames are PX4's (NED, FRD).
 """
 
 from __future__ import annotations
@@ -91,7 +81,20 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
 
 class McapFlightLog(FlightLog):
-    """An MCAP log opened for reading (lazy, index-driven)."""
+    """An MCAP log opened for reading (lazy, index-driven).
+
+    One code path for all: a channel is a uORB topic instance when its schema is ros2msg/CDR. The uORB
+    name and instance come from the channel metadata ``px4.uorb_name`` / ``px4.instance`` when present
+    (flatuav files), else from the topic name as PX4's uXRCE-DDS bridge builds it
+    (``[/<namespace>]/fmu/out/<name>[<instance>][_v<version>]``, ``generate_dds_topics.py``), the
+    instance being the digits after the snake_case of the schema type.
+
+    Lazy decoding: the summary's chunk indexes and each chunk's message index locate the channel's
+    messages, so :meth:`McapFlightLog.frame` decompresses only chunks holding that channel and gathers
+    the payloads with numpy into the schema's fixed CDR dtype (:mod:`flatuav.logs.cdr`). Variable-size schemas
+    fall back to the mcap_ros2 per-message decoder. A file without summary (writer killed) is recovered
+    by a linear scan up to the first unreadable record; that is reported in ``problems``.
+    """
 
     _channels: dict[tuple[str, int], _ChannelData]
     _parsed: dict[int, ParsedSchema]

@@ -1,17 +1,6 @@
 """MAVLink telemetry logs (``.tlog``): parse with pymavlink, convert to MCAP, read as a FlightLog.
 
-A tlog is the GCS byte stream with an 8-byte big-endian µs UTC timestamp before each packet;
-pymavlink's ``mavlogfile`` (``mavutil.mavlink_connection``) reads it. Each message type becomes an
-MCAP channel ``/mavlink/<NAME>`` with a ros2msg schema ``mavlink_msgs/msg/<Name>`` generated from
-pymavlink's field definitions (char arrays as ``string``), CDR-encoded, plus a field ``timestamp``:
-µs since the vehicle's boot, from the message's ``time_boot_ms``/``time_usec`` when it has one, else
-the tlog time minus the median (tlog time - boot time) offset of the messages that do. Every raw
-packet (including ones pymavlink cannot decode) is kept byte for byte on ``/mavlink/raw``
-(message encoding ``mavlink``, no schema). log_time = tlog UTC time (ns).
-
-The FlightLog lists the MAVLink message names as topics and derives uORB-named topics from them
-(:data:`UORB_FROM_MAVLINK`): frames NED / FRD as in MAVLink ``LOCAL_POSITION_NED`` and
-``ATTITUDE_QUATERNION`` (q1..q4 = w, x, y, z).
+Frames NED / FRD as MAVLink's ``LOCAL_POSITION_NED`` and ``ATTITUDE_QUATERNION`` (q1..q4 = w, x, y, z).
 """
 
 from __future__ import annotations
@@ -162,7 +151,21 @@ def read_tlog(path: str | Path) -> TlogData:
 
 def convert_tlog(source: str | Path, output: str | Path,
                  progress: Callable[[int, int], None] | None = None) -> ConversionReport:
-    """Convert a MAVLink tlog to MCAP (one channel per message type + raw packets)."""
+    """Convert a MAVLink tlog to MCAP (one channel per message type + raw packets).
+
+    A tlog is the GCS byte stream with an 8-byte big-endian µs UTC timestamp before each packet;
+    pymavlink's ``mavlogfile`` (``mavutil.mavlink_connection``) reads it. Each message type becomes an
+    MCAP channel ``/mavlink/<NAME>`` with a ros2msg schema ``mavlink_msgs/msg/<Name>`` generated from
+    pymavlink's field definitions (char arrays as ``string``), CDR-encoded, plus a field ``timestamp``:
+    µs since the vehicle's boot, from the message's ``time_boot_ms``/``time_usec`` when it has one, else
+    the tlog time minus the median (tlog time - boot time) offset of the messages that do. Every raw
+    packet (including ones pymavlink cannot decode) is kept byte for byte on ``/mavlink/raw``
+    (message encoding ``mavlink``, no schema). log_time = tlog UTC time (ns).
+
+    The FlightLog lists the MAVLink message names as topics and derives uORB-named topics from them
+    (:data:`UORB_FROM_MAVLINK`): frames NED / FRD as in MAVLink ``LOCAL_POSITION_NED`` and
+    ``ATTITUDE_QUATERNION`` (q1..q4 = w, x, y, z).
+    """
     started = time.perf_counter()
     source, output = Path(source), Path(output)
     data = read_tlog(source)

@@ -1,23 +1,6 @@
-"""Walk the message stream of a ULog data section (numba), the way pyulog 1.3.0 does.
+"""Walk the message headers of a ULog data section exactly as pyulog 1.3.0 does, and gather bytes.
 
-The walk only looks at the 3-byte message headers (``uint16 msg_size, uint8 msg_type``), so it
-runs at memory speed. It reproduces ``ULog._read_file_data`` of pyulog 1.3.0
-(``pyulog/core.py``) step by step, so the messages it finds are exactly those pyulog would parse:
-
-* a message whose payload runs past the end of the file ends the walk (truncated log);
-* a message past ``read_until`` (the next appended-data offset) ends the segment;
-* an unknown type with ``msg_type == 0``, ``msg_size == 0`` or ``msg_size > 10000`` is corruption:
-  the walk steps one byte past the header start and searches the rest of the file for the sync
-  sequence (``ULog.SYNC_BYTES``); the first failed search disables later searches;
-* another unknown type (``R``, ``F`` or a future one) is skipped, and the sync sequence is searched
-  in its payload only.
-
-Unlike pyulog, every such event is recorded with its file offset so the converter can report what
-it skipped and where.
-
-The kernels are plain Python. Inputs of at least :data:`JIT_MIN_BYTES`, and walks that need more
-than :data:`PLAIN_MAX_STEPS` steps (damage stepped through byte by byte), run them compiled by
-numba (machine code cached on disk); so reading a small clean log never imports numba (~1 s).
+Kernels are plain Python, numba-compiled (cached) for inputs >= :data:`JIT_MIN_BYTES` or damage.
 """
 
 from __future__ import annotations
@@ -95,6 +78,21 @@ def _add_event(events, n_events, kind, a, b, c):
 def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, sizes,
           events, max_steps):
     """Walk messages from ``start``; returns (count, n_events, end position, has_sync).
+
+    Only the 3-byte headers (``uint16 msg_size, uint8 msg_type``) are read. The walk reproduces
+    ``ULog._read_file_data`` of pyulog 1.3.0 (``pyulog/core.py``) step by step, so the messages it
+    finds are exactly those pyulog would parse:
+
+    * a message whose payload runs past the end of the file ends the walk (truncated log);
+    * a message past ``read_until`` (the next appended-data offset) ends the segment;
+    * an unknown type with ``msg_type == 0``, ``msg_size == 0`` or ``msg_size > 10000`` is
+      corruption: the walk steps one byte past the header start and searches the rest of the file
+      for the sync sequence (``ULog.SYNC_BYTES``); the first failed search disables later ones;
+    * another unknown type (``R``, ``F`` or a future one) is skipped, and the sync sequence is
+      searched in its payload only.
+
+    Unlike pyulog, every such event is recorded in ``events`` with its file offset, so the
+    converter can report what it skipped and where.
 
     With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``. After
     ``max_steps`` headers tried (-1: no limit) it gives up and returns end position -1.
@@ -188,6 +186,10 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
         Stop at the first message ending past this offset (pyulog's ``read_until``).
     has_sync:
         Whether sync searches are still enabled.
+
+    Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
+    (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
+    log never imports numba (~1 s of start-up).
 
     Returns
     -------
