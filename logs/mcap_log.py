@@ -1,16 +1,6 @@
 """FlightLog of an MCAP file: converted ULog, ``ros2 bag record`` of PX4 topics, flatuav sims.
 
-One code path for all: a channel is a uORB topic instance when its schema is ros2msg/CDR. The uORB
-name and instance come from the channel metadata ``px4.uorb_name`` / ``px4.instance`` when present
-(flatuav files), else from the topic name as PX4's uXRCE-DDS bridge builds it
-(``[/<namespace>]/fmu/out/<name>[<instance>][_v<version>]``, ``generate_dds_topics.py``), the
-instance being the digits after the snake_case of the schema type.
-
-Lazy decoding: the summary's chunk indexes and each chunk's message index locate the channel's
-messages, so :meth:`McapFlightLog.frame` decompresses only chunks holding that channel and gathers
-the payloads with numpy into the schema's fixed CDR dtype (:mod:`flatuav.logs.cdr`). Variable-size schemas
-fall back to the mcap_ros2 per-message decoder. A file without summary (writer killed) is recovered
-by a linear scan up to the first unreadable record; that is reported in ``problems``.
+Lazy: chunk and message indexes locate a topic's messages; frames are PX4's (NED, FRD).
 """
 
 from __future__ import annotations
@@ -21,7 +11,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -31,9 +20,9 @@ from flatuav.errors import InputError
 
 from . import conventions as cv
 from .cdr import ParsedSchema, parse_schema
+from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo, rate_hz
 from .mcap_salvage import SalvageReport, salvage_records
 from .px4_topics import snake_case
-from .reader import FlightLog, TopicInfo, rate_hz
 from .ulog_scan import gather_rows, gather_u64
 
 try:
@@ -92,7 +81,20 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
 
 class McapFlightLog(FlightLog):
-    """An MCAP log opened for reading (lazy, index-driven)."""
+    """An MCAP log opened for reading (lazy, index-driven).
+
+    One code path for all: a channel is a uORB topic instance when its schema is ros2msg/CDR. The uORB
+    name and instance come from the channel metadata ``px4.uorb_name`` / ``px4.instance`` when present
+    (flatuav files), else from the topic name as PX4's uXRCE-DDS bridge builds it
+    (``[/<namespace>]/fmu/out/<name>[<instance>][_v<version>]``, ``generate_dds_topics.py``), the
+    instance being the digits after the snake_case of the schema type.
+
+    Lazy decoding: the summary's chunk indexes and each chunk's message index locate the channel's
+    messages, so :meth:`McapFlightLog.frame` decompresses only chunks holding that channel and gathers
+    the payloads with numpy into the schema's fixed CDR dtype (:mod:`flatuav.logs.cdr`). Variable-size schemas
+    fall back to the mcap_ros2 per-message decoder. A file without summary (writer killed) is recovered
+    by a linear scan up to the first unreadable record; that is reported in ``problems``.
+    """
 
     _channels: dict[tuple[str, int], _ChannelData]
     _parsed: dict[int, ParsedSchema]
@@ -230,19 +232,14 @@ class McapFlightLog(FlightLog):
 
     def _load_extras(self) -> None:
         changes = self._decoded_objects(cv.PARAMETER_CHANGES_TOPIC)
-        if changes:
-            self.parameter_changes = pd.DataFrame({
-                "time_s": np.array([m.timestamp for m in changes], dtype=float) / 1e6,
-                "name": [m.name for m in changes], "value": [
-                    int(m.value) if m.type == "int32_t" else m.value for m in changes]})
+        self.changed_parameters = [
+            ParameterChange(float(m.timestamp) / 1e6, m.name,
+                            int(m.value) if m.type == "int32_t" else m.value) for m in changes]
         logged = self._decoded_objects(cv.LOGGED_MESSAGES_TOPIC)
-        if logged:
-            logged.sort(key=lambda m: m.timestamp)
-            self.messages = pd.DataFrame({
-                "time_s": np.array([m.timestamp for m in logged], dtype=float) / 1e6,
-                "level": [cv.LOG_LEVELS.get(m.level, "UNKNOWN") for m in logged],
-                "tag": np.array([m.tag if m.tagged else -1 for m in logged], dtype=int),
-                "text": [m.text for m in logged]})
+        logged.sort(key=lambda m: m.timestamp)
+        self.logged_messages = [
+            LogMessage(float(m.timestamp) / 1e6, cv.LOG_LEVELS.get(m.level, "UNKNOWN"),
+                       int(m.tag) if m.tagged else -1, m.text) for m in logged]
 
     # -- decoding ----------------------------------------------------------------------------
     def _find(self, topic: str) -> _ChannelData | None:

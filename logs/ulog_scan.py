@@ -1,29 +1,19 @@
-"""Walk the message stream of a ULog data section (numba), the way pyulog 1.3.0 does.
+"""Walk the message headers of a ULog data section exactly as pyulog 1.3.0 does, and gather bytes.
 
-The walk only looks at the 3-byte message headers (``uint16 msg_size, uint8 msg_type``), so it
-runs at memory speed. It reproduces ``ULog._read_file_data`` of pyulog 1.3.0
-(``pyulog/core.py``) step by step, so the messages it finds are exactly those pyulog would parse:
-
-* a message whose payload runs past the end of the file ends the walk (truncated log);
-* a message past ``read_until`` (the next appended-data offset) ends the segment;
-* an unknown type with ``msg_type == 0``, ``msg_size == 0`` or ``msg_size > 10000`` is corruption:
-  the walk steps one byte past the header start and searches the rest of the file for the sync
-  sequence (``ULog.SYNC_BYTES``); the first failed search disables later searches;
-* another unknown type (``R``, ``F`` or a future one) is skipped, and the sync sequence is searched
-  in its payload only.
-
-Unlike pyulog, every such event is recorded with its file offset so the converter can report what
-it skipped and where.
+Kernels are plain Python, numba-compiled (cached) for inputs >= :data:`JIT_MIN_BYTES` or damage.
 """
 
 from __future__ import annotations
 
-import numba
+import functools
+from types import FunctionType, SimpleNamespace
+
 import numpy as np
 
-from flatuav.numba_cache import drop_stale_numba_cache
-
-drop_stale_numba_cache(__file__, __name__)
+#: Inputs (bytes walked or gathered) from which the numba-compiled kernels are used.
+JIT_MIN_BYTES = 4 << 20
+#: Headers the plain-Python walk tries before it hands over to the compiled one (damaged data).
+PLAIN_MAX_STEPS = 100_000
 
 SYNC_BYTES = np.frombuffer(b"\x2f\x73\x13\x20\x25\x0c\xbb\x12", dtype=np.uint8)
 
@@ -52,9 +42,14 @@ EVENT_NAMES = {
 }
 
 
-@numba.njit(cache=True)
 def _find(buf: np.ndarray, start: int, stop: int, pattern: np.ndarray) -> int:
     """First index >= start where ``pattern`` fits entirely before ``stop``, or -1."""
+    found = buf[start:max(start, stop)].tobytes().find(pattern.tobytes())
+    return start + found if found >= 0 else -1
+
+
+def _find_loop(buf, start, stop, pattern):
+    """:func:`_find` as a loop, for numba."""
     m = pattern.shape[0]
     last = stop - m
     i = start
@@ -69,8 +64,7 @@ def _find(buf: np.ndarray, start: int, stop: int, pattern: np.ndarray) -> int:
     return -1
 
 
-@numba.njit(cache=True)
-def _add_event(events, n_events, kind, a, b, c):  # pragma: no cover - compiled
+def _add_event(events, n_events, kind, a, b, c):
     """Write event ``(kind, a, b, c)`` at row ``n_events`` if ``events`` has room; the new count."""
     if n_events >= events.shape[0]:
         return n_events
@@ -81,19 +75,38 @@ def _add_event(events, n_events, kind, a, b, c):  # pragma: no cover - compiled
     return n_events + 1
 
 
-@numba.njit(cache=True)
 def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, sizes,
-          events):  # pragma: no cover - compiled
+          events, max_steps):
     """Walk messages from ``start``; returns (count, n_events, end position, has_sync).
 
-    With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``.
+    Only the 3-byte headers (``uint16 msg_size, uint8 msg_type``) are read. The walk reproduces
+    ``ULog._read_file_data`` of pyulog 1.3.0 (``pyulog/core.py``) step by step, so the messages it
+    finds are exactly those pyulog would parse:
+
+    * a message whose payload runs past the end of the file ends the walk (truncated log);
+    * a message past ``read_until`` (the next appended-data offset) ends the segment;
+    * an unknown type with ``msg_type == 0``, ``msg_size == 0`` or ``msg_size > 10000`` is
+      corruption: the walk steps one byte past the header start and searches the rest of the file
+      for the sync sequence (``ULog.SYNC_BYTES``); the first failed search disables later ones;
+    * another unknown type (``R``, ``F`` or a future one) is skipped, and the sync sequence is
+      searched in its payload only.
+
+    Unlike pyulog, every such event is recorded in ``events`` with its file offset, so the
+    converter can report what it skipped and where.
+
+    With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``. After
+    ``max_steps`` headers tried (-1: no limit) it gives up and returns end position -1.
     """
     n = buf.shape[0]
     pos = start
     curr = start  # pyulog's curr_file_pos, which goes stale after a sync search
     count = 0
     n_events = 0
+    steps = 0
     while True:
+        steps += 1
+        if steps == max_steps:
+            return count, n_events, -1, has_sync
         if pos + 3 > n:
             if pos < n:
                 n_events = _add_event(events, n_events, EV_TRUNCATED_HEADER, pos, n - pos, 3)
@@ -174,6 +187,10 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
     has_sync:
         Whether sync searches are still enabled.
 
+    Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
+    (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
+    log never imports numba (~1 s of start-up).
+
     Returns
     -------
     offsets, types, sizes, events, end_position, has_sync
@@ -184,18 +201,31 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
     dummy_u8 = np.zeros(0, dtype=np.uint8)
     dummy_u16 = np.zeros(0, dtype=np.uint16)
     events = np.zeros((4096, 4), dtype=np.int64)
-    count, _n_events, _end, _sync = _walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                          SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16, events)
+    if buf.shape[0] - start < JIT_MIN_BYTES:  # plain Python, one pass into arrays of room enough
+        room = max(buf.shape[0] - start, 0) // 3 + 1
+        offsets = np.empty(room, dtype=np.int64)
+        types = np.empty(room, dtype=np.uint8)
+        sizes = np.empty(room, dtype=np.uint16)
+        count, n_events, end, sync_left = _walk(np.asarray(buf), start, read_until, has_sync,
+                                                KNOWN_DATA_TYPES, SYNC_BYTES, True, offsets,
+                                                types, sizes, events, PLAIN_MAX_STEPS)
+        if end >= 0:
+            return (offsets[:count].copy(), types[:count].copy(), sizes[:count].copy(),
+                    events[:n_events].copy(), int(end), bool(sync_left))
+        events[:] = 0  # damage stepped through byte by byte: the compiled walk does it all again
+    walk = _compiled().walk
+    count, _n_events, _end, _sync = walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
+                                         SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16, events,
+                                         -1)
     offsets = np.empty(count, dtype=np.int64)
     types = np.empty(count, dtype=np.uint8)
     sizes = np.empty(count, dtype=np.uint16)
-    count, n_events, end, sync_left = _walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                            SYNC_BYTES, True, offsets, types, sizes, events)
+    count, n_events, end, sync_left = walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
+                                           SYNC_BYTES, True, offsets, types, sizes, events, -1)
     return offsets, types, sizes, events[:n_events].copy(), int(end), bool(sync_left)
 
 
-@numba.njit(cache=True)
-def gather_rows(buf, starts, width):  # pragma: no cover - compiled
+def _gather_rows(buf, starts, width):
     """Copy ``width`` bytes from each start offset into an (n, width) uint8 array."""
     out = np.empty((starts.shape[0], width), dtype=np.uint8)
     for i in range(starts.shape[0]):
@@ -204,8 +234,7 @@ def gather_rows(buf, starts, width):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
-def gather_u16(buf, starts):  # pragma: no cover - compiled
+def _gather_u16(buf, starts):
     """Little-endian uint16 at each offset."""
     out = np.empty(starts.shape[0], dtype=np.int64)
     for i in range(starts.shape[0]):
@@ -213,8 +242,7 @@ def gather_u16(buf, starts):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
-def gather_u64(buf, starts):  # pragma: no cover - compiled
+def _gather_u64(buf, starts):
     """Little-endian uint64 at each offset."""
     out = np.empty(starts.shape[0], dtype=np.uint64)
     for i in range(starts.shape[0]):
@@ -225,8 +253,7 @@ def gather_u64(buf, starts):  # pragma: no cover - compiled
     return out
 
 
-@numba.njit(cache=True)
-def gather_segments(buf, starts, sizes, total):  # pragma: no cover - compiled
+def _gather_segments(buf, starts, sizes, total):
     """Concatenate ``buf[starts[i]:starts[i] + sizes[i]]`` for all i (no per-byte index array)."""
     out = np.empty(total, dtype=np.uint8)
     position = 0
@@ -235,3 +262,56 @@ def gather_segments(buf, starts, sizes, total):  # pragma: no cover - compiled
         out[position:position + size] = buf[starts[i]:starts[i] + size]
         position += size
     return out
+
+
+def gather_rows(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """Copy ``width`` bytes from each start offset into an (n, width) uint8 array."""
+    if starts.shape[0] * width >= JIT_MIN_BYTES:
+        return _compiled().gather_rows(buf, starts, width)
+    return np.asarray(buf[starts[:, None] + np.arange(width)]).reshape(starts.shape[0], width)
+
+
+def gather_u16(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Little-endian uint16 at each offset, as int64."""
+    if starts.shape[0] * 2 >= JIT_MIN_BYTES:
+        return _compiled().gather_u16(buf, starts)
+    return np.asarray(buf[starts], dtype=np.int64) | (np.asarray(buf[starts + 1], dtype=np.int64) << 8)
+
+
+def gather_u64(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Little-endian uint64 at each offset."""
+    if starts.shape[0] * 8 >= JIT_MIN_BYTES:
+        return _compiled().gather_u64(buf, starts)
+    rows = np.ascontiguousarray(buf[starts[:, None] + np.arange(8)])
+    return rows.view("<u8").reshape(-1).astype(np.uint64)
+
+
+def gather_segments(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
+                    total: int) -> np.ndarray:
+    """Concatenate ``buf[starts[i]:starts[i] + sizes[i]]`` for all i."""
+    if total >= JIT_MIN_BYTES:
+        return _compiled().gather_segments(buf, starts, sizes, total)
+    if not starts.shape[0]:
+        return np.empty(0, dtype=np.uint8)
+    return np.concatenate([buf[s:s + n] for s, n in zip(starts.tolist(), sizes.tolist(),
+                                                         strict=True)])
+
+
+@functools.cache
+def _compiled() -> SimpleNamespace:
+    """The kernels compiled by numba (``cache=True``: later processes load the machine code)."""
+    import numba
+
+    from flatuav.numba_cache import drop_stale_numba_cache
+
+    drop_stale_numba_cache(__file__, __name__)
+
+    jit = numba.njit(cache=True)
+    find, add_event = jit(_find_loop), jit(_add_event)
+    # _walk calls the helpers by global name: compile a copy whose globals name the compiled ones
+    walk_globals = {**_walk.__globals__, "_find": find, "_add_event": add_event}
+    walk = FunctionType(_walk.__code__, walk_globals, _walk.__name__, _walk.__defaults__)
+    walk.__qualname__ = _walk.__qualname__
+    return SimpleNamespace(walk=jit(walk), gather_rows=jit(_gather_rows),
+                                 gather_u16=jit(_gather_u16), gather_u64=jit(_gather_u64),
+                                 gather_segments=jit(_gather_segments))
