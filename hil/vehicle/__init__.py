@@ -1,12 +1,10 @@
 """The built-in MAVLink vehicle (``flatuav sim``): our plant and controllers as a PX4 quadrotor.
 
-Public API: :class:`BuiltinVehicle`, :class:`VehicleConfig`, :func:`run_vehicle`,
-:class:`GeoReference`, :class:`FlightMode`.
+Frames: local NED about a :class:`flatuav.geodesy.Home`, body FRD.
 """
 
 from .config import VehicleConfig
 from .core import BuiltinVehicle, run_vehicle
-from .geo import GeoReference
 from .px4_modes import FlightMode
 
-__all__ = ["BuiltinVehicle", "VehicleConfig", "run_vehicle", "GeoReference", "FlightMode"]
+__all__ = ["BuiltinVehicle", "VehicleConfig", "run_vehicle", "FlightMode"]

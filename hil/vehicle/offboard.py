@@ -1,11 +1,5 @@
-"""Offboard setpoints: decoding SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT as PX4 does.
-
-PX4 (``src/modules/mavlink/mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned``)
-reads the type_mask bits: 0-2 ignore position x/y/z, 3-5 velocity, 6-8 acceleration, 10 yaw,
-11 yaw rate (MAVSDK's position + yaw setpoint is 0x09F8). A NaN in a field that is used makes the
-setpoint invalid (ignored). Frames: LOCAL_NED (1), LOCAL_OFFSET_NED (7, relative to the current
-position), BODY_NED / BODY_OFFSET_NED / BODY_FRD (8, 9, 12: rotated by the current yaw). Output
-in local NED (m, m/s, m/s^2, rad). The commander's loss timeout is COM_OF_LOSS_T (s).
+"""Offboard setpoints: decoding SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT as PX4 does, into
+local NED (m, m/s, m/s^2, rad).
 """
 
 from __future__ import annotations
@@ -16,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .geo import GeoReference
+from flatuav.geodesy import Home
 
 M = mavlink2
 
@@ -35,7 +29,15 @@ class OffboardSetpoint:
 
 def decode_local_ned(msg, t_s: float, here_ned_m: np.ndarray,
                      yaw_rad: float) -> OffboardSetpoint | None:
-    """SET_POSITION_TARGET_LOCAL_NED -> setpoint, or None if invalid / not for us."""
+    """SET_POSITION_TARGET_LOCAL_NED -> setpoint, or None if invalid / not for us.
+
+    PX4 (``src/modules/mavlink/mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned``)
+    reads the type_mask bits: 0-2 ignore position x/y/z, 3-5 velocity, 6-8 acceleration, 10 yaw,
+    11 yaw rate (MAVSDK's position + yaw setpoint is 0x09F8). A NaN in a field that is used makes the
+    setpoint invalid (ignored). Frames: LOCAL_NED (1), LOCAL_OFFSET_NED (7, relative to the current
+    position), BODY_NED / BODY_OFFSET_NED / BODY_FRD (8, 9, 12: rotated by the current yaw). Output
+    in local NED (m, m/s, m/s^2, rad). The commander's loss timeout is COM_OF_LOSS_T (s).
+    """
     if msg.target_system not in (0, 1):
         return None
     mask = int(msg.type_mask)
@@ -62,7 +64,7 @@ def decode_local_ned(msg, t_s: float, here_ned_m: np.ndarray,
     return OffboardSetpoint(t_s, pos, vel, acc, yaw, yaw_rate)
 
 
-def decode_global_int(msg, t_s: float, home: GeoReference) -> OffboardSetpoint | None:
+def decode_global_int(msg, t_s: float, home: Home) -> OffboardSetpoint | None:
     """SET_POSITION_TARGET_GLOBAL_INT (degE7, m AMSL or relative) -> local NED setpoint."""
     if msg.target_system not in (0, 1):
         return None
@@ -74,7 +76,7 @@ def decode_global_int(msg, t_s: float, home: GeoReference) -> OffboardSetpoint |
         north, east = home.to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7)
         rel = msg.coordinate_frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                                        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-        pos = np.array([north, east, -msg.alt if rel else home.alt_amsl_m - msg.alt])
+        pos = np.array([north, east, -msg.alt if rel else home.alt_m - msg.alt])
     vel = None if mask & 0b111000 else np.array([msg.vx, msg.vy, msg.vz], dtype=float)
     if vel is not None and not np.all(np.isfinite(vel)):
         return None

@@ -1,10 +1,6 @@
 """MCAP recording of a built-in vehicle run: uORB-shaped telemetry plus the raw MAVLink traffic.
 
-Topics use the shared schema of :mod:`flatuav.logs.px4_topics` through :class:`flatuav.logs.mcap_writer.LogWriter`
-(``/fmu/out/vehicle_attitude`` ...; timestamps in µs of simulated time since boot). Raw MAVLink
-packets go to ``/mavlink/<link>/<rx|tx>`` (encoding ``mavlink``, one datagram per message, log time
-= simulated time). Rows are buffered and written in batches; the file is flushed every
-``flush_interval_s`` of wall time so a killed run still leaves a readable log.
+Frames: local NED, body FRD; timestamps in µs of simulated time since boot.
 """
 
 from __future__ import annotations
@@ -31,7 +27,14 @@ TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_local_positi
 
 
 class Recorder:
-    """Buffers per-tick rows and raw packets; writes them to an MCAP file."""
+    """Buffers per-tick rows and raw packets; writes them to an MCAP file.
+
+    Topics use the shared schema of :mod:`flatuav.logs.px4_topics` through :class:`flatuav.logs.mcap_writer.LogWriter`
+    (``/fmu/out/vehicle_attitude`` ...; timestamps in µs of simulated time since boot). Raw MAVLink
+    packets go to ``/mavlink/<link>/<rx|tx>`` (encoding ``mavlink``, one datagram per message, log time
+    = simulated time). Rows are buffered and written in batches; the file is flushed every
+    ``flush_interval_s`` of wall time so a killed run still leaves a readable log.
+    """
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
                  flush_interval_s: float = 1.0,
@@ -128,9 +131,11 @@ class Recorder:
 
 
 def record_tick(rec: Recorder, vehicle) -> None:
-    """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``."""
-    from ..plant import euler_to_quaternion
-    from .telemetry import quat_to_euler
+    """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``.
+
+    Reads the vehicle's ``t_s``, ``state``, ``status``, ``target``, ``plant`` and ``home``.
+    """
+    from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 
     s, st, tgt = vehicle.state, vehicle.status, vehicle.target
     t_us = int(round(vehicle.t_s * 1e6))
@@ -147,10 +152,10 @@ def record_tick(rec: Recorder, vehicle) -> None:
             **{f"q_d[{i}]": float(q_d[i]) for i in range(4)},
             "thrust_body[2]": -out["U1"] / (4 * fmax)})
     p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
-    yaw = quat_to_euler(q)[2]
+    yaw = float(quaternion_to_euler(q)[2])
     rec.add("vehicle_local_position", {
         "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": vehicle.home.lat_deg,
-        "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_amsl_m,
+        "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_m,
         "x": p[0], "y": p[1], "z": p[2], "vx": v[0], "vy": v[1], "vz": v[2],
         "ax": a[0], "ay": a[1], "az": a[2], "heading": yaw, "xy_valid": True,
         "z_valid": True, "v_xy_valid": True, "v_z_valid": True, "xy_global": True,

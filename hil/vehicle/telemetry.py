@@ -1,23 +1,19 @@
-"""Telemetry streams: which messages go out at which rate, and how each is built.
-
-Default rates approximate PX4's stream configuration (``src/modules/mavlink/mavlink_main.cpp``,
-``Mavlink::configure_streams_to_default``): the API link runs PX4's "onboard" profile (fast
-attitude/position), the GCS link the "normal" profile. Rates are per second of simulated time
-(PX4 in lockstep runs its streams on the simulated clock); SET_MESSAGE_INTERVAL changes them per
-link (-1 disables, 0 restores the default).
-
-Units and frames are MAVLink's: local NED metres, body FRD rad/s, degE7, mm, cm/s, cdeg.
+"""Telemetry streams of the built-in vehicle: which messages go out at which rate, and how each is
+built. Units and frames are MAVLink's: local NED metres, body FRD rad/s, degE7, mm, cm/s, cdeg.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .geo import GeoReference
+from flatuav.frames import quaternion_to_euler
+from flatuav.geodesy import Home
+
 from .px4_modes import FlightMode, base_mode
 
 M = mavlink2
@@ -102,20 +98,31 @@ class Snapshot:
     mission_total: int
     mission_finished: bool
     servo_pulse_us: tuple[float, float, float]
-    home: GeoReference
+    home: Home
 
+    @cached_property
+    def euler_rad(self) -> tuple[float, float, float]:
+        """Roll, pitch, yaw (rad, ZYX) of the attitude."""
+        roll, pitch, yaw = quaternion_to_euler(self.quaternion_wxyz).tolist()
+        return roll, pitch, yaw
 
-def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad, PX4 ZYX) of a w-first Hamilton quaternion FRD -> NED."""
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    @cached_property
+    def lat_lon_deg(self) -> tuple[float, float]:
+        """WGS-84 latitude, longitude (deg) of the position, PX4's projection about ``home``."""
+        return self.home.to_lat_lon(float(self.position_ned_m[0]), float(self.position_ned_m[1]))
 
 
 class StreamSchedule:
-    """Per-link message intervals on the simulated clock."""
+    """Per-link message intervals on the simulated clock.
+
+    Default rates approximate PX4's stream configuration (``src/modules/mavlink/mavlink_main.cpp``,
+    ``Mavlink::configure_streams_to_default``): the API link runs PX4's "onboard" profile (fast
+    attitude/position), the GCS link the "normal" profile. Rates are per second of simulated time
+    (PX4 in lockstep runs its streams on the simulated clock); SET_MESSAGE_INTERVAL changes them per
+    link (-1 disables, 0 restores the default).
+
+    Units and frames are MAVLink's: local NED metres, body FRD rad/s, degE7, mm, cm/s, cdeg.
+    """
 
     def __init__(self, rates_hz: dict[int, float]) -> None:
         self.defaults = dict(rates_hz)
@@ -152,9 +159,9 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
     ms = int(s.t_s * 1000) & 0xFFFFFFFF
     us = int(s.t_s * 1e6)
     pos, vel = s.position_ned_m, s.velocity_ned_m_s
-    lat, lon = s.home.to_lat_lon(float(pos[0]), float(pos[1]))
-    alt_amsl = s.home.alt_amsl_m - float(pos[2])
-    roll, pitch, yaw = quat_to_euler(s.quaternion_wxyz)
+    lat, lon = s.lat_lon_deg
+    alt_amsl = s.home.alt_m - float(pos[2])
+    roll, pitch, yaw = s.euler_rad
     w = s.angular_velocity_frd_rad_s
     heading_deg = math.degrees(yaw) % 360.0
     ground_speed = math.hypot(float(vel[0]), float(vel[1]))
@@ -186,7 +193,7 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
     if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
         h = s.home
         return mav.home_position_encode(round(h.lat_deg * 1e7), round(h.lon_deg * 1e7),
-                                        round(h.alt_amsl_m * 1000), 0.0, 0.0, 0.0,
+                                        round(h.alt_m * 1000), 0.0, 0.0, 0.0,
                                         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
     if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
         return mav.gps_raw_int_encode(

@@ -1,39 +1,27 @@
-"""Local NED <-> WGS-84 around a home position.
+"""The geodetic home of the local NED frame, and local NED <-> WGS-84 around it.
 
-Frames: local NED (x north, y east, z down, metres) with its origin at the plan's ``task.home``
-(lat_deg, lon_deg, alt_m AMSL); geodetic = WGS-84 latitude/longitude in degrees and altitude in
-metres (AMSL when ``home.alt_m`` is AMSL; the mission files use altitude relative to home).
-
-Two projections:
-
-- ``"pymap3d"`` (the default, what the exporter writes): the exact ellipsoidal local-tangent-plane
-  transform of pymap3d (``ned2geodetic`` / ``geodetic2ned``, WGS-84). Round trip error is below a
-  micrometre.
-- ``"px4"``: PX4's own map projection, the azimuthal equidistant projection on a sphere of radius
-  ``CONSTANTS_RADIUS_OF_EARTH`` = 6 371 000 m (PX4-Autopilot ``src/lib/geo/geo.cpp``,
-  ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), with
-  altitude = home altitude - down. PX4 turns a mission waypoint back into its local frame with
-  this projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
-  PX4; one written with ``"pymap3d"`` lands off by the difference of the two projections, which
-  :func:`projection_difference_m` measures: the sphere's radius is 0.3 % short of WGS-84's prime
-  vertical radius, so the offset grows to about 3 mm per metre east of home at 47 deg N (4.5 cm at
-  15 m east; 7 mm at 100 m north). The exporter reports it for every plan; ``--projection px4``
-  removes it for a PX4 vehicle. PX4 computes x/y in float32; this module stays in float64.
+Frames: local NED (m) about a :class:`Home` (WGS-84 deg, altitude m AMSL = home altitude - down).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pymap3d
 
-from flatuav.errors import InputError
+from .errors import InputError
 
 #: PX4's CONSTANTS_RADIUS_OF_EARTH (src/lib/geo/geo.h), metres.
 PX4_EARTH_RADIUS_M = 6371000.0
 PROJECTIONS = ("pymap3d", "px4")
+
+__all__ = [
+    "PROJECTIONS", "PX4_EARTH_RADIUS_M", "PX4_SITL_HOME", "Home", "geodetic_to_ned", "home_from_task",
+    "ned_to_geodetic", "projection_difference_m", "px4_project", "px4_reproject",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -43,6 +31,20 @@ class Home:
     lat_deg: float
     lon_deg: float
     alt_m: float
+
+    def to_ned(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """North, east (m) of a point, PX4's projection (:func:`px4_project`)."""
+        north, east = px4_project(lat_deg, lon_deg, self)
+        return float(north), float(east)
+
+    def to_lat_lon(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """Latitude, longitude (deg) of a local NED point, PX4's projection (:func:`px4_reproject`)."""
+        lat, lon = px4_reproject(north_m, east_m, self)
+        return float(lat), float(lon)
+
+
+#: PX4 SITL's default home (``PX4_HOME_LAT``/``LON``/``ALT``: Zurich), the built-in vehicle's default.
+PX4_SITL_HOME = Home(47.397742, 8.545594, 488.0)
 
 
 def home_from_task(task: dict[str, Any], source: str) -> Home:
@@ -74,6 +76,25 @@ def ned_to_geodetic(
     ned_m: np.ndarray, home: Home, projection: str = "pymap3d"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Local NED points to WGS-84.
+
+    Frames: local NED (x north, y east, z down, metres) with its origin at a :class:`Home` (WGS-84
+    latitude/longitude in degrees, altitude in metres AMSL); altitude = home altitude - down.
+
+    Two projections:
+
+    - ``"pymap3d"`` (the default, what the exporter writes): the exact ellipsoidal local-tangent-plane
+      transform of pymap3d (``ned2geodetic`` / ``geodetic2ned``, WGS-84). Round trip error is below a
+      micrometre.
+    - ``"px4"``: PX4's own map projection, the azimuthal equidistant projection on a sphere of radius
+      ``CONSTANTS_RADIUS_OF_EARTH`` = 6 371 000 m (PX4-Autopilot ``src/lib/geo/geo.cpp``,
+      ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), which
+      the built-in vehicle and the HIL bridge use as PX4 does (:meth:`Home.to_ned`,
+      :meth:`Home.to_lat_lon`). PX4 turns a mission waypoint back into its local frame with this
+      projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
+      PX4; one written with ``"pymap3d"`` lands off by the difference of the two projections, which
+      :func:`projection_difference_m` measures: the sphere's radius is 0.3 % short of WGS-84's prime
+      vertical radius, so the offset grows to about 3 mm per metre east of home at 47 deg N (4.5 cm at
+      15 m east; 7 mm at 100 m north). PX4 computes x/y in float32; this module stays in float64.
 
     Parameters
     ----------
@@ -116,35 +137,55 @@ def geodetic_to_ned(
 
 def px4_project(lat_deg: np.ndarray, lon_deg: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray]:
     """PX4 ``MapProjection::project``: WGS-84 lat/lon (deg) to local north/east (m), float64."""
+    ref = (math.radians(home.lat_deg), math.radians(home.lon_deg))
+    if np.ndim(lat_deg) == 0 and np.ndim(lon_deg) == 0:  # one point (a vehicle's tick): floats
+        x, y = _project(math.radians(lat_deg), math.radians(lon_deg), *ref, math)
+        return np.float64(x), np.float64(y)
     lat = np.radians(np.asarray(lat_deg, dtype=float))
     lon = np.radians(np.asarray(lon_deg, dtype=float))
-    ref_lat, ref_lon = np.radians(home.lat_deg), np.radians(home.lon_deg)
-    cos_d_lon = np.cos(lon - ref_lon)
-    arg = np.clip(np.sin(ref_lat) * np.sin(lat) + np.cos(ref_lat) * np.cos(lat) * cos_d_lon, -1.0, 1.0)
-    c = np.arccos(arg)
     with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(np.abs(c) > 0, c / np.sin(c), 1.0)
-    x = k * (np.cos(ref_lat) * np.sin(lat) - np.sin(ref_lat) * np.cos(lat) * cos_d_lon) * PX4_EARTH_RADIUS_M
-    y = k * np.cos(lat) * np.sin(lon - ref_lon) * PX4_EARTH_RADIUS_M
-    return x, y
+        return _project(lat, lon, *ref, np)
 
 
 def px4_reproject(north_m: np.ndarray, east_m: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray]:
     """PX4 ``MapProjection::reproject``: local north/east (m) to WGS-84 lat/lon (deg), float64."""
+    ref = (math.radians(home.lat_deg), math.radians(home.lon_deg))
+    if np.ndim(north_m) == 0 and np.ndim(east_m) == 0:  # one point (a vehicle's tick): floats
+        lat, lon = _reproject(float(north_m) / PX4_EARTH_RADIUS_M, float(east_m) / PX4_EARTH_RADIUS_M,
+                              *ref, math)
+        return np.float64(math.degrees(lat)), np.float64(math.degrees(lon))
     x_rad = np.asarray(north_m, dtype=float) / PX4_EARTH_RADIUS_M
     y_rad = np.asarray(east_m, dtype=float) / PX4_EARTH_RADIUS_M
-    ref_lat, ref_lon = np.radians(home.lat_deg), np.radians(home.lon_deg)
-    c = np.hypot(x_rad, y_rad)
-    sin_c, cos_c = np.sin(c), np.cos(c)
-    safe_c = np.where(c > 0, c, 1.0)
-    arg = np.clip(cos_c * np.sin(ref_lat) + x_rad * sin_c * np.cos(ref_lat) / safe_c, -1.0, 1.0)
-    lat = np.where(c > 0, np.arcsin(arg), ref_lat)
-    lon = np.where(
-        c > 0,
-        ref_lon + np.arctan2(y_rad * sin_c, c * np.cos(ref_lat) * cos_c - x_rad * np.sin(ref_lat) * sin_c),
-        ref_lon,
-    )
+    lat, lon = _reproject(x_rad, y_rad, *ref, np)
     return np.degrees(lat), np.degrees(lon)
+
+
+def _project(lat, lon, ref_lat, ref_lon, xp):
+    """North, east (m) of lat/lon (rad) about ref (rad); ``xp`` = :mod:`math` (floats) or numpy."""
+    cos_d_lon = xp.cos(lon - ref_lon)
+    c = xp.acos(_clip_unit(xp.sin(ref_lat) * xp.sin(lat) + xp.cos(ref_lat) * xp.cos(lat) * cos_d_lon, xp))
+    k = np.where(np.abs(c) > 0, c / np.sin(c), 1.0) if xp is np else (c / math.sin(c) if c else 1.0)
+    x = k * (xp.cos(ref_lat) * xp.sin(lat) - xp.sin(ref_lat) * xp.cos(lat) * cos_d_lon) * PX4_EARTH_RADIUS_M
+    y = k * xp.cos(lat) * xp.sin(lon - ref_lon) * PX4_EARTH_RADIUS_M
+    return x, y
+
+
+def _reproject(x_rad, y_rad, ref_lat, ref_lon, xp):
+    """Latitude, longitude (rad) of north/east angles (rad) about ref (rad); ``xp`` as :func:`_project`."""
+    c = xp.hypot(x_rad, y_rad)
+    if xp is math and c == 0.0:
+        return ref_lat, ref_lon
+    sin_c, cos_c = xp.sin(c), xp.cos(c)
+    safe_c = np.where(c > 0, c, 1.0) if xp is np else c
+    lat = xp.asin(_clip_unit(cos_c * xp.sin(ref_lat) + x_rad * sin_c * xp.cos(ref_lat) / safe_c, xp))
+    lon = ref_lon + xp.atan2(y_rad * sin_c, c * xp.cos(ref_lat) * cos_c - x_rad * xp.sin(ref_lat) * sin_c)
+    if xp is np:
+        lat, lon = np.where(c > 0, lat, ref_lat), np.where(c > 0, lon, ref_lon)
+    return lat, lon
+
+
+def _clip_unit(v, xp):
+    return np.clip(v, -1.0, 1.0) if xp is np else max(-1.0, min(1.0, v))
 
 
 def projection_difference_m(ned_m: np.ndarray, home: Home) -> float:
