@@ -1,15 +1,15 @@
-"""analysis: post-flight metrics, the paper's Figures 16–19 and self-contained reports.
-
-Public API:
-
-- :func:`flatuav.analysis.report.make_report` (log, out_html, plan_path=None, offset_s=None,
-  json_path=None, pdf_path=None, figures_dir=None) -> (Analysis, ReportFiles);
-  :func:`flatuav.analysis.report.load_flight` (path -> FlightData, through ``logs.open_log``).
-- :func:`flatuav.analysis.analyse.analyse` (FlightData, Plan|None, offset_s) -> Analysis;
-  :func:`flatuav.analysis.analyse.summary_json`.
-- metrics on plain frames/arrays: :mod:`flatuav.analysis.metrics_tracking`,
-  :mod:`flatuav.analysis.metrics_attitude`, :mod:`flatuav.analysis.metrics_velocity`, :mod:`flatuav.analysis.phases`,
-  :mod:`flatuav.analysis.attitude`; figures: :mod:`flatuav.analysis.figures`; Chromium: :mod:`flatuav.analysis.browser`.
+"""Post-flight metrics, the paper's Figures 16–19 and self-contained reports.
 
 Frames: PX4 local NED (m, m/s), quaternions w-first body FRD → NED, time in s since boot.
 """
+
+from typing import TYPE_CHECKING
+
+from flatuav.lazy import attach
+
+__all__ = ["load_flight", "make_report", "summary_json"]
+__getattr__, __dir__ = attach(__name__, __file__)
+
+if TYPE_CHECKING:
+    from .analyse import summary_json
+    from .report import load_flight, make_report

@@ -9,9 +9,7 @@ process pool, and ``OUT/index.html`` linking them.
 from __future__ import annotations
 
 import html
-import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import typer
@@ -88,6 +86,9 @@ def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None) 
 def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float | None,
                   jobs: int, console: Console) -> list[dict]:
     """Report every log of ``folder`` into ``out_dir`` in a process pool; write ``index.html``."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     logs = find_logs(folder)
     if not logs:
         raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog) in this folder")
@@ -118,6 +119,8 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
 
 
 def _collect(futures, progress: Progress, task) -> list[dict]:
+    from concurrent.futures import as_completed
+
     rows = []
     for fut in as_completed(futures):
         row = fut.result()

@@ -10,19 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from flatuav.planning.plan_io import load_plan
-from flatuav.planning.vehicle import load_vehicle
 from rich.console import Console
 from rich.table import Table
 
 from flatuav.errors import InputError
-
-from .mission import COMMAND_NAMES, MissionOptions, build_mission
-from .mission_fence import fence_violation, load_fence
-from .mission_io import write_mission_json
-from .mission_limits import check_plan_limits
-from .offboard import offboard_stream, write_offboard_csv
-from .qgc import write_qgc_plan, write_wpl
 
 
 def export(
@@ -43,6 +34,16 @@ def export(
     vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML whose limits the plan is checked against (default: packaged)."),
 ) -> None:
     """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
+    from flatuav.planning.plan_io import load_plan
+    from flatuav.planning.vehicle import load_vehicle
+
+    from .mission import COMMAND_NAMES, MissionOptions, build_mission
+    from .mission_fence import fence_violation, load_fence
+    from .mission_io import write_mission_json
+    from .mission_limits import check_plan_limits
+    from .offboard import offboard_stream, write_offboard_csv
+    from .qgc import write_qgc_plan, write_wpl
+
     out = Console(highlight=False)
     if not any((servo, mission, waypoints, offboard, mission_json)):
         raise InputError("export: nothing to write (give --servo, --mission, --waypoints, --offboard or --mission-json)")

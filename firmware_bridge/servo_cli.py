@@ -22,8 +22,8 @@ pulses came out of the pins (exit 0 when every frame is within 2 µs and played 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -31,18 +31,15 @@ from rich.table import Table
 
 from flatuav.errors import InputError
 
-from .mcu_playback import McuPlayback
-from .serial_link import ServoLink, StreamReport, check_pulses
-from .servo import (
-    CHANNEL_NAMES,
-    ServoSchedule,
-    load_calibration,
-    read_schedule_csv,
-    servo_schedule,
-)
+if TYPE_CHECKING:
+    from .mcu_playback import McuPlayback
+    from .serial_link import StreamReport
+    from .servo import ServoSchedule
 
 
 def _parse_set(text: str) -> tuple[int, int, int]:
+    from .serial_link import check_pulses
+
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
@@ -51,6 +48,8 @@ def _parse_set(text: str) -> tuple[int, int, int]:
 
 
 def _load_schedule(path: Path, calibration: Path | None) -> ServoSchedule:
+    from .servo import load_calibration, read_schedule_csv, servo_schedule
+
     if path.suffix.lower() == ".csv":
         return read_schedule_csv(path)
     from flatuav.planning.plan_io import load_plan
@@ -87,6 +86,9 @@ def servo(
     simulate: bool = typer.Option(False, "--simulate", help="No hardware: play the schedule on the firmware running in simavr and print the measured pulse accuracy."),
 ) -> None:
     """Stream a plan's servo schedule to the arm MCU on time, or set pulses for bench tests."""
+    from .serial_link import ServoLink
+    from .servo import load_calibration
+
     out = Console(highlight=False)
     if simulate:
         _simulate(out, schedule, port, set_pulses, status, hold, calibration)
@@ -149,6 +151,10 @@ def servo(
 
 
 def _accuracy_table(pb: McuPlayback, source: str) -> Table:
+    import numpy as np
+
+    from .servo import CHANNEL_NAMES
+
     table = Table(title=f"pins of the simulated MCU, {source}")
     table.add_column("channel")
     table.add_column("scheduled range", justify="right")
@@ -167,6 +173,7 @@ def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses:
               status: bool, hold: float, calibration: Path | None) -> None:  # fmt: skip
     """``--simulate``: play the schedule on the firmware in simavr and print the accuracy."""
     from . import mcu_sim
+    from .servo import load_calibration
 
     if port is not None:
         raise InputError("servo: --simulate runs its own simulated MCU; leave out --port")

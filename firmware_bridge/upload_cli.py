@@ -10,16 +10,10 @@ import math
 from pathlib import Path
 
 import typer
-from flatuav.planning.plan_io import load_plan
-from flatuav.planning.vehicle import load_vehicle
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
-
-from .mission import MissionOptions
-from .mission_fence import load_fence
-from .upload import fly_plan
 
 
 def upload(
@@ -39,6 +33,13 @@ def upload(
     param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
+    from flatuav.planning.plan_io import load_plan
+    from flatuav.planning.vehicle import load_vehicle
+
+    from .mission import MissionOptions
+    from .mission_fence import load_fence
+    from .upload import fly_plan
+
     out = Console(highlight=False)
     plan = load_plan(plan_path)
     options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,

@@ -1,10 +1,10 @@
-"""flatuav: the umbrella package. It owns only the console entry point and the shared error type.
+"""flatuav: plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED).
 
-The work lives in the sibling packages ``planning``, ``hil``, ``firmware_bridge``, ``logs`` and
-``analysis``; each registers its own subcommands (see :mod:`flatuav.cli`).
+Subpackages: :mod:`flatuav.planning`, :mod:`flatuav.hil`, :mod:`flatuav.firmware_bridge`,
+:mod:`flatuav.logs`, :mod:`flatuav.analysis`; the ``flatuav`` command is :mod:`flatuav.cli`.
 """
 
-from .errors import InputError
+from .errors import FlatuavError, InputError, UploadFailed, VehicleError
 
-__all__ = ["InputError"]
+__all__ = ["FlatuavError", "InputError", "UploadFailed", "VehicleError"]
 __version__ = "0.1.0"

@@ -17,8 +17,6 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
 
-from .bridge.sensors import SensorConfig
-from .bridge.server import BridgeConfig, BridgeError, HilBridge
 from .vehicle_cli import parse_home
 
 
@@ -62,6 +60,9 @@ def hil(
                                        help="MCAP log (default flatuav-hil-<time>.mcap)"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
+    from .bridge.sensors import SensorConfig
+    from .bridge.server import BridgeConfig, BridgeError, HilBridge
+
     console = Console(stderr=True, highlight=False)
     if speed < 0:
         raise InputError(f"--speed must be >= 0, got {speed}")

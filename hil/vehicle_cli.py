@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -15,9 +16,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
 
-from .vehicle.config import VehicleConfig
-from .vehicle.core import BuiltinVehicle
-from .vehicle.geo import GeoReference
+if TYPE_CHECKING:
+    from .vehicle.geo import GeoReference
 
 
 def parse_host_port(text: str, option: str) -> tuple[str, int]:
@@ -30,6 +30,8 @@ def parse_host_port(text: str, option: str) -> tuple[str, int]:
 
 def parse_home(text: str) -> GeoReference:
     """``LAT,LON,ALT`` (deg, deg, m AMSL) -> GeoReference."""
+    from .vehicle.geo import GeoReference
+
     parts = text.split(",")
     try:
         lat, lon, alt = (float(p) for p in parts)
@@ -57,6 +59,9 @@ def sim(
     loss_model: str = typer.Option("random", help="random (Bernoulli) or even (spread evenly)"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
+    from .vehicle.config import VehicleConfig
+    from .vehicle.core import BuiltinVehicle
+
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
     cfg = VehicleConfig(

@@ -1,0 +1,3 @@
+"""Default controller gains (TOML) shipped with :mod:`flatuav.hil`."""
+
+__all__: list[str] = []

@@ -1,0 +1,60 @@
+"""Lazy re-exports for package ``__init__`` modules (PEP 562, as scientific-python's SPEC 1 /
+``lazy_loader.attach_stub``): a public name is imported from its submodule on first use."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from collections.abc import Callable
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+__all__ = ["attach"]
+
+
+def attach(package: str, init_file: str) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+    """Module-level ``__getattr__`` and ``__dir__`` for ``package``.
+
+    The names to re-export, and where from, are the relative imports in the package's
+    ``if TYPE_CHECKING:`` block, which type checkers and the import graph read as well; nothing
+    is imported until a name is used, so ``import flatuav.<pkg>`` stays cheap.
+
+    Parameters
+    ----------
+    package:
+        The package's ``__name__``.
+    init_file:
+        The package's ``__file__`` (its ``__init__.py``).
+
+    Returns
+    -------
+    (__getattr__, __dir__)
+        Assign them at the package's top level: ``__getattr__, __dir__ = attach(__name__, __file__)``.
+    """
+    where = _type_checking_imports(Path(init_file))
+
+    def __getattr__(name: str) -> Any:
+        module = where.get(name)
+        if module is None:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(import_module(module, package), name)
+        setattr(sys.modules[package], name, value)  # later look-ups skip __getattr__
+        return value
+
+    def __dir__() -> list[str]:
+        return sorted(set(vars(sys.modules[package])) | set(where))
+
+    return __getattr__, __dir__
+
+
+def _type_checking_imports(init_file: Path) -> dict[str, str]:
+    """Public name -> relative module (``".plan_io"``) from ``init_file``'s TYPE_CHECKING block."""
+    where: dict[str, str] = {}
+    for node in ast.parse(init_file.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
+            for stmt in node.body:
+                if isinstance(stmt, ast.ImportFrom) and stmt.level == 1 and stmt.module:
+                    where.update({alias.asname or alias.name: f".{stmt.module}"
+                                  for alias in stmt.names})
+    return where
