@@ -8,7 +8,6 @@ only when the command runs. Errors map to one line on stderr and the exit codes 
 from __future__ import annotations
 
 import sys
-import tomllib
 
 import typer
 
@@ -26,6 +25,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help: typer's rich help imports markdown-it + rich.traceback (~0.25 s)
 )
 
 
@@ -66,7 +66,10 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(f"not a directory: {exc.filename or exc}", 2)
     except PermissionError as exc:
         return _fail(f"permission denied: {exc.filename or exc}", 2)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # tomllib is imported only by the commands that read TOML
+        tomllib = sys.modules.get("tomllib")
+        if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
+            raise
         return _fail(f"malformed TOML: {exc}", 2)
     except (KeyboardInterrupt, typer.Abort):
         print("interrupted", file=sys.stderr, flush=True)
