@@ -16,7 +16,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-from .errors import InputError
+from .errors import InputError, VehicleError
 
 
 def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
@@ -91,7 +91,7 @@ def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
 
             playback = play_schedule_on_simulated_mcu(schedule, calibration, progress=on_progress)
         if playback.error:
-            raise InputError(f"arm MCU in simavr: {playback.error}")
+            raise VehicleError(f"arm MCU in simavr: {playback.error}")
     else:
         console.print(f"[yellow]AVR tools missing ({reason}); using the Python servo model[/]")
         playback = python_servo_model(schedule, calibration)
@@ -152,7 +152,7 @@ def fly(
         finally:
             vehicle.stop()
     if vehicle.error is not None:
-        raise InputError(f"built-in vehicle failed during the {mode} flight: {vehicle.error}")
+        raise VehicleError(f"built-in vehicle failed during the {mode} flight: {vehicle.error}")
     for line in report.lines():
         console.print(f"  {line}")
     return {"mode": mode, "log": str(record), "wall_s": round(time.perf_counter() - started, 2),

@@ -15,7 +15,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, VehicleError
 
 from .vehicle_cli import parse_home
 
@@ -80,11 +80,7 @@ def hil(
                        connect_timeout_s=_positive(connect_timeout, "--connect-timeout"),
                        duration_s=duration, speed=speed, home=parse_home(home), vehicle=vehicle,
                        sensors=sensors, arm_angle_rad=arm_angle, record=out)
-    try:
-        bridge = HilBridge(cfg)
-    except BridgeError as exc:
-        console.print(f"[bold red]error:[/] {exc}")
-        raise SystemExit(1) from None
+    bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
     with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
@@ -103,8 +99,7 @@ def hil(
             stats = bridge.run(on_step)
         except BridgeError as exc:
             progress.stop()
-            console.print(f"[bold red]error:[/] {exc}\nlog closed: {out}")
-            raise SystemExit(1) from None
+            raise VehicleError(f"{exc} (log closed: {out})") from None
         except KeyboardInterrupt:
             bridge.close()
             console.print(f"interrupted at t={bridge.t_s:.2f} s; log {out}")

@@ -137,6 +137,8 @@ class ClosedLoop:
         self.steps_per_control = int(round(ratio))
         self.disturbance = np.zeros(7)
         self.reset()
+        self.step(Setpoint(), 0.0)  # compile (or load) the loop now, not in a real-time caller's
+        # first step: compiling stalls the built-in vehicle's thread for seconds (link lost)
 
     def reset(self, position_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
               arm_angle_rad: float = 0.0) -> VehicleState:

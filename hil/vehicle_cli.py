@@ -14,7 +14,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, VehicleError
 
 if TYPE_CHECKING:
     from .vehicle.geo import GeoReference
@@ -74,7 +74,7 @@ def sim(
     try:
         v = BuiltinVehicle(cfg)
     except OSError as exc:
-        raise InputError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
+        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
             from None
     ports = v.ports
     console.print(f"flatuav sim: API link on UDP {ports['api']} -> {cfg.api_remote[0]}:"

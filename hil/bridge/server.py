@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.errors import VehicleError
+
 from ..plant import Plant, specific_force_frd
 from ..vehicle.geo import GeoReference
 from . import geometry, motors
@@ -39,7 +41,7 @@ M = mavlink2
 DEFAULT_PORT = 4560
 
 
-class BridgeError(RuntimeError):
+class BridgeError(VehicleError, RuntimeError):
     """PX4 did not connect, stopped answering or died; the message says which and when."""
 
 
