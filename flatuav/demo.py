@@ -9,7 +9,8 @@
 5. print where everything is and the three numbers that matter.
 
 Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
-reports progress. Any failing step stops the demo with a one-line error and exit code 2.
+reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
+3 when the vehicle or the arm MCU failed (see README, "Exit codes").
 """
 
 from __future__ import annotations
