@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
-import ast
 import sys
 from collections.abc import Callable
+from functools import cache
 from importlib import import_module
 from pathlib import Path
 from typing import Any
@@ -32,10 +32,10 @@ def attach(package: str, init_file: str) -> tuple[Callable[[str], Any], Callable
     (__getattr__, __dir__)
         Assign them at the package's top level: ``__getattr__, __dir__ = attach(__name__, __file__)``.
     """
-    where = _type_checking_imports(Path(init_file))
+    where = cache(lambda: _type_checking_imports(Path(init_file)))  # parsed on first use
 
     def __getattr__(name: str) -> Any:
-        module = where.get(name)
+        module = where().get(name)
         if module is None:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
         value = getattr(import_module(module, package), name)
@@ -43,13 +43,15 @@ def attach(package: str, init_file: str) -> tuple[Callable[[str], Any], Callable
         return value
 
     def __dir__() -> list[str]:
-        return sorted(set(vars(sys.modules[package])) | set(where))
+        return sorted(set(vars(sys.modules[package])) | set(where()))
 
     return __getattr__, __dir__
 
 
 def _type_checking_imports(init_file: Path) -> dict[str, str]:
     """Public name -> relative module (``".plan_io"``) from ``init_file``'s TYPE_CHECKING block."""
+    import ast
+
     where: dict[str, str] = {}
     for node in ast.parse(init_file.read_text(encoding="utf-8")).body:
         if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
