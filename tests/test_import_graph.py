@@ -2,8 +2,9 @@
 
 Layers, lowest first (a module may import its own layer and the ones it lists):
 
-- core: ``flatuav``, ``flatuav.errors``, ``flatuav.frames``, ``flatuav.geodesy``, ``flatuav.config``,
-  ``flatuav.lazy``, ``flatuav.examples`` (the example finder) — imports no flatuav package;
+- core: every module of ``flatuav/`` but the app (``flatuav``, ``flatuav.errors``, ``flatuav.frames``,
+  ``flatuav.geodesy``, ``flatuav.config``, ``flatuav.lazy``, ...) and ``flatuav.examples`` (the
+  example finder) — imports no flatuav package;
 - planning: core;
 - logs: core, planning (logs never import the vehicle or the uploader);
 - firmware_bridge: core, planning (it talks to any vehicle over MAVLink: never imports hil or logs);
