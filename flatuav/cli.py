@@ -24,6 +24,7 @@ app = typer.Typer(
     help="Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED).",
     no_args_is_help=True,
     add_completion=False,
+    context_settings={"max_content_width": 120},  # wide terminals show whole summaries
     pretty_exceptions_enable=False,
     rich_markup_mode=None,  # plain help: typer's rich help imports markdown-it + rich.traceback (~0.25 s)
 )
