@@ -155,6 +155,6 @@ def test_px4_exiting_mid_run(tmp_path):
 
 def test_hil_cli_reports_missing_px4_connection(tmp_path, capsys):
     code = main(["hil", "--port", "0", "--connect-timeout", "0.3", "-o", str(tmp_path / "c.mcap")])
-    assert code == 1
+    assert code == 3  # a run-time failure (VehicleError), not bad input
     assert "no PX4 connected" in capsys.readouterr().err
     assert main(["hil", "--gps-rate", "2", "-o", str(tmp_path / "g.mcap")]) == 2

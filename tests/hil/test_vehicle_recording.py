@@ -115,5 +115,5 @@ def test_sim_cli_bad_input(tmp_path, capsys):
         busy.bind(("127.0.0.1", 0))
         port = busy.getsockname()[1]
         assert main(["sim", "--api-port", str(port), "--no-gcs", "--duration", "1",
-                     "-o", str(tmp_path / "c.mcap")]) == 2
+                     "-o", str(tmp_path / "c.mcap")]) == 3  # run time (VehicleError)
         assert "cannot bind" in capsys.readouterr().err
