@@ -15,10 +15,8 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, VehicleError
 
-from .bridge.sensors import SensorConfig
-from .bridge.server import BridgeConfig, BridgeError, HilBridge
 from .vehicle_cli import parse_home
 
 
@@ -62,6 +60,9 @@ def hil(
                                        help="MCAP log (default flatuav-hil-<time>.mcap)"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
+    from .bridge.sensors import SensorConfig
+    from .bridge.server import BridgeConfig, BridgeError, HilBridge
+
     console = Console(stderr=True, highlight=False)
     if speed < 0:
         raise InputError(f"--speed must be >= 0, got {speed}")
@@ -79,11 +80,7 @@ def hil(
                        connect_timeout_s=_positive(connect_timeout, "--connect-timeout"),
                        duration_s=duration, speed=speed, home=parse_home(home), vehicle=vehicle,
                        sensors=sensors, arm_angle_rad=arm_angle, record=out)
-    try:
-        bridge = HilBridge(cfg)
-    except BridgeError as exc:
-        console.print(f"[bold red]error:[/] {exc}")
-        raise SystemExit(1) from None
+    bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
     with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
@@ -102,8 +99,7 @@ def hil(
             stats = bridge.run(on_step)
         except BridgeError as exc:
             progress.stop()
-            console.print(f"[bold red]error:[/] {exc}\nlog closed: {out}")
-            raise SystemExit(1) from None
+            raise VehicleError(f"{exc} (log closed: {out})") from None
         except KeyboardInterrupt:
             bridge.close()
             console.print(f"interrupted at t={bridge.t_s:.2f} s; log {out}")

@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from flatuav.errors import InputError
-from flatuav.geodesy import Home
+from flatuav.errors import InputError, VehicleError
 
-from .vehicle.config import VehicleConfig
-from .vehicle.core import BuiltinVehicle
+if TYPE_CHECKING:
+    from flatuav.geodesy import Home
 
 
 def parse_host_port(text: str, option: str) -> tuple[str, int]:
@@ -30,6 +30,8 @@ def parse_host_port(text: str, option: str) -> tuple[str, int]:
 
 def parse_home(text: str) -> Home:
     """``LAT,LON,ALT`` (deg, deg, m AMSL) -> Home."""
+    from flatuav.geodesy import Home
+
     parts = text.split(",")
     try:
         lat, lon, alt = (float(p) for p in parts)
@@ -57,6 +59,9 @@ def sim(
     loss_model: str = typer.Option("random", help="random (Bernoulli) or even (spread evenly)"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
+    from .vehicle.config import VehicleConfig
+    from .vehicle.core import BuiltinVehicle
+
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
     cfg = VehicleConfig(
@@ -69,7 +74,7 @@ def sim(
     try:
         v = BuiltinVehicle(cfg)
     except OSError as exc:
-        raise InputError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
+        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
             from None
     ports = v.ports
     console.print(f"flatuav sim: API link on UDP {ports['api']} -> {cfg.api_remote[0]}:"

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.errors import VehicleError
 from flatuav.frames import GRAVITY_M_S2
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
@@ -41,7 +42,7 @@ M = mavlink2
 DEFAULT_PORT = 4560
 
 
-class BridgeError(RuntimeError):
+class BridgeError(VehicleError, RuntimeError):
     """PX4 did not connect, stopped answering or died; the message says which and when."""
 
 
