@@ -406,9 +406,15 @@ class ServoLink:
                 on_progress(min(st.play_index, n), n)
             if st.schedule_done or not st.playing:
                 if st.schedule_done:
-                    # the last frame is output in the period after it was taken: let it play
-                    time.sleep(2 * FRAME_S)
-                    st = self.status()
+                    # the last frame is output in the period after it was taken: let it play, on
+                    # the MCU's own clock (a simulated MCU under load runs slower than the wall)
+                    done_ms = st.uptime_ms
+                    while st.uptime_ms - done_ms < 2 * FRAME_S * 1000:
+                        if time.monotonic() > deadline:
+                            raise LinkError(f"MCU on {self.port} stopped its clock after the "
+                                            "last frame")
+                        time.sleep(FRAME_S)
+                        st = self.status()
                 break
             if time.monotonic() > deadline:
                 raise LinkError(
