@@ -206,7 +206,8 @@ def gripper_events(plan: Plan) -> list[tuple[int, int]]:
     return events
 
 
-def build_mission(plan: Plan, options: MissionOptions | None = None, source: str = "PLAN.json") -> MissionBuild:
+def build_mission(plan: Plan, options: MissionOptions | None = None, source: str = "PLAN.json",
+                  home: Home | None = None) -> MissionBuild:  # fmt: skip
     """Turn a plan into mission items (see the module docstring for the layout).
 
     Parameters
@@ -217,6 +218,9 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
         Decimation tolerance, acceptance radius, speeds, gripper action, end item, projection.
     source:
         Name used in error messages.
+    home:
+        The WGS-84 point of the plan's NED origin; default ``task.home`` (``flatuav upload
+        --anchor vehicle`` passes the vehicle's home).
 
     Raises
     ------
@@ -225,7 +229,7 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     """
     opts = options or MissionOptions()
     opts.validate()
-    home = home_from_task(plan.task, source)
+    home = home if home is not None else home_from_task(plan.task, source)
     pos = plan.position_ned_m
     t = np.asarray(plan.samples["t"], dtype=float)
     yaw_deg = np.degrees(np.arctan2(np.sin(plan.samples["yaw"]), np.cos(plan.samples["yaw"])))

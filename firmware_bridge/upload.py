@@ -21,14 +21,23 @@
    failed transfer; after a mismatch the mission is cleared).
    With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
    vehicle has landed.
-4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the plan's
-   home to the vehicle's home (both WGS-84, :func:`flatuav.firmware_bridge.geodesy.geodetic_to_ned`; the
-   vehicle's local origin is taken to be its home). With ``fly``: set the takeoff altitude to the
-   stream's first height, arm, take off, send the first setpoint for 0.5 s, ``Offboard.start``,
+4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the
+   plan's NED origin (``task.home``, or the vehicle's home with ``anchor="vehicle"``) into the
+   vehicle's local frame, whose origin is PX4's EKF origin (GPS_GLOBAL_ORIGIN; both WGS-84,
+   :func:`flatuav.firmware_bridge.geodesy.geodetic_to_ned`). With ``fly``: set the takeoff altitude
+   to the first point's height above home, arm, take off and wait for PX4 to end its takeoff (its
+   NAV_MC_ALT_RAD acceptance, Hold, in air), go to the first point in Hold (DO_REPOSITION) and
+   wait until settled there, send the first setpoint for 0.5 s, ``Offboard.start`` (plan t = 0),
    stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
    gripper change of the plan a ``Gripper.grab/release`` command, MAV_CMD_DO_GRIPPER, is sent
    without waiting for its ACK; the arm angle has no MAVLink offboard setpoint), then
-   ``Offboard.stop`` (MAVSDK switches to HOLD) and ``Action.land``. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
+   ``Offboard.stop`` (MAVSDK switches to HOLD), ``Action.land`` and wait for PX4's land detector
+   and disarm. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
+
+**Anchor**: ``"plan"`` flies the plan where its ``task.home`` is (refused when that is farther than
+``max_home_distance_m`` from the vehicle); ``"vehicle"`` takes the vehicle's home as the plan's NED
+origin and runs every check on the plan so placed. Every wait has a timeout whose
+:class:`UploadFailed` (exit 3) says what was reached.
 
 The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
 ``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
@@ -39,6 +48,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable
 
 import numpy as np
 from flatuav.planning.plan_io import Plan
@@ -63,6 +73,7 @@ from .upload_link import (
 )
 
 MAX_HOME_DISTANCE_M = 900.0
+ANCHORS = ("plan", "vehicle")
 
 __all__ = ["fly_plan", "refuse_if_unsafe", "PlanRefused", "UploadFailed", "UploadReport"]
 
@@ -95,6 +106,8 @@ def fly_plan(
     strict_autopilot_limits: bool = False,
     max_home_distance_m: float = MAX_HOME_DISTANCE_M,
     autopilot_params: dict[str, float] | None = None,
+    anchor: str = "plan",
+    say: Callable[[str], None] | None = None,
 ) -> UploadReport:
     """Check, upload and optionally fly a plan (see the module docstring).
 
@@ -130,6 +143,13 @@ def fly_plan(
     strict_autopilot_limits:
         Refuse (instead of warn about) a plan faster than the autopilot's own speed/tilt
         parameters; the autopilot caps such a plan itself, so by default it is flown, late.
+    anchor:
+        ``"plan"``: the plan's NED origin is its ``task.home`` (a plan made for another place is
+        refused). ``"vehicle"``: it is the vehicle's home position (read once connected); the
+        shift is said (``say``) and every check (limits, fence, obstacles, distance) runs on the
+        plan so anchored.
+    say:
+        Called at once with lines the user should see before the flight (the anchor shift).
     autopilot_params:
         REAL32 parameters to set on the vehicle (MAVSDK ``set_param_float``, PARAM_SET) once it
         is healthy and before any check, e.g. ``{"MPC_Z_VEL_MAX_DN": 4.0}`` to give the autopilot
@@ -149,36 +169,41 @@ def fly_plan(
     """
     if mode not in ("mission", "offboard"):
         raise InputError(f"--mode must be mission or offboard, got {mode!r}")
+    if anchor not in ANCHORS:
+        raise InputError(f"--anchor must be plan or vehicle, got {anchor!r}")
     if not time_scale > 0:
         raise InputError(f"time scale must be > 0, got {time_scale}")
     opts = options or MissionOptions()
     airframe = vehicle_params if vehicle_params is not None else load_vehicle(None)
-    build: MissionBuild | None = build_mission(plan, opts) if mode == "mission" else None
-    home = build.home if build is not None else plan_home(plan)
-    refuse_if_unsafe(plan, airframe, fence, home, opts.projection)
-    report = UploadReport(mode=mode, connect_url=connect_url)
-    if build is not None and math.isfinite(build.legs_obstacle_distance_m):
-        margin = float(plan.task.get("clearance_margin_m", 0.0) or 0.0)
-        legs = build.legs_obstacle_distance_m
-        if legs < airframe.arm_length_m:
-            raise PlanRefused(
-                f"plan refused, nothing sent: the straight mission legs pass {legs:.2f} m from an obstacle, "
-                f"less than the arm length {airframe.arm_length_m:.2f} m (eq. 18); lower --tolerance "
-                f"(now {opts.tolerance_m} m) or fly --mode offboard")  # fmt: skip
-        if legs < airframe.arm_length_m + margin:
-            report.notes.append(f"warning: mission legs pass {legs:.2f} m from an obstacle, inside the "
-                                f"plan's clearance margin ({airframe.arm_length_m + margin:.2f} m)")  # fmt: skip
+    task_home = plan_home(plan) if anchor == "plan" or _has_home(plan) else None
+    # With --anchor plan everything is known before connecting; with --anchor vehicle the checks
+    # that depend on where the plan is (fence, distance, mission legs) wait for the vehicle's home.
+    build: MissionBuild | None = build_mission(plan, opts) if mode == "mission" and anchor == "plan" else None
+    if anchor == "plan":
+        refuse_if_unsafe(plan, airframe, fence, task_home, opts.projection)
+        _check_legs(build, plan, airframe, opts, None)
+    else:
+        refuse_if_unsafe(plan, airframe, None, Home(0.0, 0.0, 0.0), opts.projection)
+    report = UploadReport(mode=mode, connect_url=connect_url, anchor=anchor)
     vehicle = VehicleLink(connect_url, connect_timeout_s, progress)
     try:
         vehicle.wait_health(timeout_s, progress)
         for name, value in (autopilot_params or {}).items():
             vehicle.set_float_param(name, value)
             report.notes.append(f"set autopilot parameter {name} = {value:g}")
-        _check_home_distance(plan, home, vehicle.home(), report, max_home_distance_m)
+        vehicle_home = vehicle.home()
+        home = task_home
+        if anchor == "vehicle":
+            home = _anchor_at_vehicle(task_home, vehicle_home, report, say)
+            if mode == "mission":
+                build = build_mission(plan, opts, home=home)
+        assert home is not None
+        _check_home_distance(plan, home, vehicle_home, report, max_home_distance_m)
         vehicle_fence = fence if fence is not None else (vehicle.vehicle_fence() if use_vehicle_fence else None)
         if vehicle_fence is not None and fence is None:
             report.notes.append("checked against the vehicle's geofence")
         refuse_if_unsafe(plan, airframe, vehicle_fence, home, opts.projection)
+        _check_legs(build, plan, airframe, opts, report)
         autopilot = vehicle.autopilot_limits()
         capped = [str(v) for v in check_plan_limits(plan, None, autopilot) if "autopilot" in v.what]
         if capped and strict_autopilot_limits:
@@ -207,13 +232,58 @@ def fly_plan(
         elif fly:
             stream = offboard_stream(plan)
             with _land_on_interrupt(vehicle):
-                fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale)
+                fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale, plan_origin=home)
         else:
             report.setpoints = len(offboard_stream(plan))
             report.notes.append("offboard mode without --fly: checks passed, nothing sent")
     finally:
         vehicle.close()
     return report
+
+
+def _has_home(plan: Plan) -> bool:
+    try:
+        plan_home(plan)
+    except InputError:
+        return False
+    return True
+
+
+def _anchor_at_vehicle(task_home: Home | None, vehicle_home: Home, report: UploadReport,
+                       say: Callable[[str], None] | None) -> Home:  # fmt: skip
+    """``--anchor vehicle``: the plan's NED origin becomes the vehicle's home; say the shift."""
+    if not (math.isfinite(vehicle_home.lat_deg) and math.isfinite(vehicle_home.lon_deg)
+            and math.isfinite(vehicle_home.alt_m)):
+        raise UploadFailed("--anchor vehicle: the vehicle reports no home position (no GPS fix yet?); nothing sent")
+    where = f"vehicle's home {vehicle_home.lat_deg:.7f}, {vehicle_home.lon_deg:.7f}, {vehicle_home.alt_m:.2f} m"
+    if task_home is None:
+        line = f"anchor vehicle: the plan's NED origin is the {where} (the plan has no task.home)"
+    else:
+        shift = geodetic_to_ned(vehicle_home.lat_deg, vehicle_home.lon_deg, vehicle_home.alt_m, task_home, "pymap3d")
+        line = (f"anchor vehicle: plan shifted N {shift[0]:.1f} m, E {shift[1]:.1f} m, up {-shift[2]:.1f} m, "
+                f"from task.home {task_home.lat_deg:.7f}, {task_home.lon_deg:.7f}, {task_home.alt_m:.2f} m to the {where}")  # fmt: skip
+    report.notes.append(line)
+    if say is not None:
+        say(line)
+    return vehicle_home
+
+
+def _check_legs(build: MissionBuild | None, plan: Plan, airframe: VehicleParams, opts: MissionOptions,
+                report: UploadReport | None) -> None:  # fmt: skip
+    """Mission legs against the plan's obstacles: refused inside the arm length; warned inside
+    the clearance margin (only once a report exists, i.e. on the final check)."""
+    if build is None or not math.isfinite(build.legs_obstacle_distance_m):
+        return
+    margin = float(plan.task.get("clearance_margin_m", 0.0) or 0.0)
+    legs = build.legs_obstacle_distance_m
+    if legs < airframe.arm_length_m:
+        raise PlanRefused(
+            f"plan refused, nothing sent: the straight mission legs pass {legs:.2f} m from an obstacle, "
+            f"less than the arm length {airframe.arm_length_m:.2f} m (eq. 18); lower --tolerance "
+            f"(now {opts.tolerance_m} m) or fly --mode offboard")  # fmt: skip
+    if report is not None and legs < airframe.arm_length_m + margin:
+        report.notes.append(f"warning: mission legs pass {legs:.2f} m from an obstacle, inside the "
+                            f"plan's clearance margin ({airframe.arm_length_m + margin:.2f} m)")  # fmt: skip
 
 
 def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: UploadReport,
@@ -226,7 +296,8 @@ def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: Upl
     farthest = float(np.max(np.hypot(plan.samples["x"] + offset[0], plan.samples["y"] + offset[1])))
     if farthest > max_distance_m:
         raise PlanRefused(f"plan refused, nothing sent: it reaches {farthest:.0f} m from the vehicle's home "
-                          f"(limit {max_distance_m:.0f} m); task.home is {np.hypot(*offset[:2]):.0f} m away")  # fmt: skip
+                          f"(limit {max_distance_m:.0f} m); task.home is {np.hypot(*offset[:2]):.0f} m away "
+                          f"(--anchor vehicle flies the plan about the vehicle's home)")  # fmt: skip
     if np.hypot(*offset[:2]) > 1.0 or abs(offset[2]) > 1.0:
         report.notes.append(f"note: task.home is {np.round(offset, 2).tolist()} m (NED) from the vehicle's home")
 

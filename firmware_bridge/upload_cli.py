@@ -1,7 +1,8 @@
 """``flatuav upload``: check a plan, upload it to a vehicle with MAVSDK, read it back, fly it.
 
-Exit codes: 0 done, 2 bad input or plan refused (limits/geofence; nothing sent), 3 vehicle refused,
-link lost or read-back mismatch (nothing started).
+Exit codes: 0 done, 2 bad input or plan refused (limits/geofence/distance; nothing sent), 3 the
+vehicle refused, the link was lost, the read-back differs (nothing started) or a flight wait timed
+out (:class:`flatuav.errors.UploadFailed`).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ def upload(
     gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
     projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
     strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
+    anchor: str = typer.Option("plan", "--anchor", help="plan: the plan's NED origin is its task.home (refused far from the vehicle); vehicle: it is the vehicle's home (shift printed, every check on the shifted plan)."),
     param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
@@ -57,7 +59,8 @@ def upload(
 
         report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout, fence=geofence,
                           vehicle_params=airframe, options=options, time_scale=speed,
-                          strict_autopilot_limits=strict, autopilot_params=autopilot_params)  # fmt: skip
+                          strict_autopilot_limits=strict, autopilot_params=autopilot_params,
+                          anchor=anchor, say=bar.console.print)  # fmt: skip
     for line in report.lines():
         out.print(line)
 

@@ -12,7 +12,7 @@ import time
 import numpy as np
 from flatuav.planning.plan_io import Plan
 
-from .geodesy import Home, geodetic_to_ned, home_from_task
+from .geodesy import Home, geodetic_to_ned, home_from_task, ned_to_geodetic
 from .mission import MissionBuild, gripper_events
 from .offboard import OffboardStream, run_stream
 from .upload_link import (
@@ -24,6 +24,9 @@ from .upload_link import (
 )
 
 HOLD_REACHED_M = 0.3
+POINT_REACHED_M = 0.2  # the plan's first point: settled within this (m) ...
+SETTLED_M_S = 0.2  # ... and slower than this (m/s) ...
+SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
 
 
 def plan_home(plan: Plan) -> Home:
@@ -49,14 +52,96 @@ def _arm(vehicle: VehicleLink) -> None:
         raise _action_failed("arm", exc, started=False) from None
 
 
-def _wait_landed(vehicle: VehicleLink, deadline: float, progress: ProgressFn | None) -> bool:
-    while time.monotonic() < deadline:
+def _where(vehicle: VehicleLink) -> str:
+    """What PX4 reports now: height above home, flight mode, landed state (for timeout errors)."""
+    pos = vehicle.telemetry.position()
+    mode = getattr(vehicle.telemetry.flight_mode(), "name", "?")
+    landed = getattr(vehicle.telemetry.landed_state(), "name", "?")
+    armed = "armed" if vehicle.telemetry.armed() else "disarmed"
+    return f"at {float(pos.relative_altitude_m):.1f} m above home, flight mode {mode}, landed state {landed}, {armed}"
+
+
+def _wait_landed(vehicle: VehicleLink, timeout_s: float, progress: ProgressFn | None) -> float:
+    """Wait for PX4's land detector (EXTENDED_SYS_STATE landed state ON_GROUND, i.e.
+    src/modules/land_detector's ``landed``) and the disarm that follows it (COM_DISARM_LAND);
+    returns the seconds it took. UploadFailed naming where the vehicle is on timeout."""
+    from mavsdk.plugins.telemetry.telemetry import LandedState
+
+    start = time.monotonic()
+    while time.monotonic() - start < timeout_s:
         vehicle.require_link("landing")
-        if not vehicle.telemetry.in_air() and not vehicle.telemetry.armed():
+        if vehicle.telemetry.landed_state() == LandedState.ON_GROUND and not vehicle.telemetry.armed():
             report_progress(progress, "land", 1, 1)
-            return True
+            return time.monotonic() - start
         time.sleep(0.05)
-    return False
+    raise UploadFailed(f"landing not detected by the vehicle within {timeout_s:.0f} s: {_where(vehicle)}")
+
+
+def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progress: ProgressFn | None) -> float:
+    """Wait until PX4 itself ends the takeoff; returns the height above home reached (m).
+
+    PX4 v1.14 ends a multicopter takeoff once the altitude is within its altitude acceptance of
+    the target, ``alt > target - NAV_MC_ALT_RAD`` (halved for targets below it;
+    src/modules/navigator/mission_block.cpp ``is_mission_item_reached``), then holds where it is
+    (src/modules/navigator/takeoff.cpp ``on_active``: a loiter setpoint from the current one,
+    ``mode_completed`` -> commander switches to Hold). So the vehicle may stay up to
+    NAV_MC_ALT_RAD (0.8 m by default) below the target: the takeoff is done when PX4 has left
+    TAKEOFF for HOLD in the air (its land detector says IN_AIR), not when the height is exact.
+    """
+    from mavsdk.plugins.telemetry.telemetry import FlightMode, LandedState
+
+    acc = vehicle.float_params().get("NAV_MC_ALT_RAD", 0.8)
+    if 0 < target_m < acc:
+        acc = target_m / 2.0
+    start = time.monotonic()
+    seen_takeoff = False
+    height = math.nan
+    while True:
+        vehicle.require_link("taking off")
+        height = float(vehicle.telemetry.position().relative_altitude_m)
+        mode = vehicle.telemetry.flight_mode()
+        seen_takeoff = seen_takeoff or mode == FlightMode.TAKEOFF
+        report_progress(progress, "takeoff", min(max(height, 0.0), target_m), target_m)
+        in_air = vehicle.telemetry.landed_state() == LandedState.IN_AIR
+        if in_air and height > target_m - acc - 0.05 and (mode == FlightMode.HOLD or not seen_takeoff):
+            report_progress(progress, "takeoff", target_m, target_m)
+            return height
+        if time.monotonic() - start > timeout_s:
+            raise UploadFailed(f"takeoff to {target_m:.1f} m not completed by the vehicle within {timeout_s:.0f} s: "
+                               f"reached {height:.1f} m of {target_m:.1f} m (PX4 accepts within NAV_MC_ALT_RAD "
+                               f"= {acc:.2f} m); {_where(vehicle)}")  # fmt: skip
+        time.sleep(0.05)
+
+
+def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, settle_s: float,
+             progress: ProgressFn | None, stage: str) -> float:  # fmt: skip
+    """Wait until the vehicle's local position is within ``POINT_REACHED_M`` of ``target_ned_m``
+    (local NED, m) and slower than ``SETTLED_M_S`` for ``settle_s`` on end; returns the seconds it
+    took. UploadFailed naming the distance reached on timeout."""
+    start = time.monotonic()
+    inside_since: float | None = None
+    best = math.inf
+    dist = math.inf
+    while True:
+        vehicle.require_link(f"waiting at {stage}")
+        pv = vehicle.telemetry.position_velocity_ned()
+        pos = np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m], dtype=float)
+        vel = np.array([pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s], dtype=float)
+        dist = float(np.linalg.norm(pos - target_ned_m))
+        best = min(best, dist)
+        report_progress(progress, stage, 1.0 if dist < POINT_REACHED_M else 0.0, 1.0)
+        now = time.monotonic()
+        if dist < POINT_REACHED_M and float(np.linalg.norm(vel)) < SETTLED_M_S:
+            inside_since = inside_since if inside_since is not None else now
+            if now - inside_since >= settle_s:
+                return now - start
+        else:
+            inside_since = None
+        if now - start > timeout_s:
+            raise UploadFailed(f"{stage} not reached within {timeout_s:.0f} s: {dist:.2f} m away "
+                               f"(closest {best:.2f} m; need < {POINT_REACHED_M} m and < {SETTLED_M_S} m/s "
+                               f"for {settle_s:.1f} s); {_where(vehicle)}")  # fmt: skip
+        time.sleep(0.05)
 
 
 def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: UploadReport,
@@ -79,14 +164,28 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
         if vehicle.mission.is_mission_finished() and not vehicle.telemetry.in_air():
             break
         if time.monotonic() > deadline:
-            raise UploadFailed(f"mission not finished within {deadline - start:.0f} s (at item {prog.current} of {total})")
+            raise UploadFailed(f"mission not finished within {deadline - start:.0f} s: at item {prog.current} "
+                               f"of {total}, {_where(vehicle)}")  # fmt: skip
         time.sleep(0.05)
-    report.landed = _wait_landed(vehicle, deadline, progress)
+    _wait_landed(vehicle, max(deadline - time.monotonic(), 10.0 / time_scale), progress)
+    report.landed = True
     report.flight_s = time.monotonic() - start
 
 
 def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, report: UploadReport,
-                  progress: ProgressFn | None, timeout_s: float, time_scale: float) -> None:  # fmt: skip
+                  progress: ProgressFn | None, timeout_s: float, time_scale: float,
+                  plan_origin: Home | None = None) -> None:  # fmt: skip
+    """Take off, go to the plan's first point, stream the plan in OFFBOARD, land.
+
+    ``plan_origin`` is the WGS-84 point of the plan's NED origin (``task.home``, or the vehicle's
+    home with ``--anchor vehicle``). The stream is shifted into the vehicle's local frame, whose
+    origin is PX4's EKF origin (:meth:`VehicleLink.local_origin`), so every setpoint is where the
+    plan puts it. Waits use what PX4 reports: its takeoff acceptance (:func:`_wait_takeoff`), its
+    position and velocity at the first point, its land detector. The first point is reached in
+    Hold with MAV_CMD_DO_REPOSITION (``Action.goto_location``; navigator's loiter reposition), so
+    that OFFBOARD entry is the plan's t = 0 as ``flatuav report`` (its manoeuvre start) and the
+    built-in vehicle's arm clock take it.
+    """
     from mavsdk.plugins.action.action import ActionError
     from mavsdk.plugins.offboard.offboard import (
         AccelerationNed,
@@ -95,12 +194,20 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         VelocityNedYaw,
     )
 
-    origin = plan_home(plan)
-    offset = geodetic_to_ned(origin.lat_deg, origin.lon_deg, origin.alt_m, vehicle.home(), "px4")
+    origin, origin_src = vehicle.local_origin()
+    vehicle_home = vehicle.home()
+    anchor_at = plan_origin if plan_origin is not None else plan_home(plan)
+    offset = geodetic_to_ned(anchor_at.lat_deg, anchor_at.lon_deg, anchor_at.alt_m, origin, "px4")
+    home_local = geodetic_to_ned(vehicle_home.lat_deg, vehicle_home.lon_deg, vehicle_home.alt_m, origin, "px4")
     stream = stream.shifted(offset)
-    first_alt = float(-stream.position_ned_m[0, 2])
+    first = np.asarray(stream.position_ned_m[0], dtype=float)
+    first_alt = float(home_local[2] - first[2])  # height above home (PX4's takeoff altitude)
+    report.notes.append(f"offboard frame: local NED about the vehicle's {origin_src} "
+                        f"{origin.lat_deg:.7f}, {origin.lon_deg:.7f}, {origin.alt_m:.2f} m; home is at "
+                        f"{np.round(home_local, 2).tolist()} m in it; plan origin at {np.round(offset, 3).tolist()} m")  # fmt: skip
+    takeoff_alt = max(first_alt, 1.0)
     try:
-        vehicle.action.set_takeoff_altitude(max(first_alt, 1.0))
+        vehicle.action.set_takeoff_altitude(takeoff_alt)
     except ActionError as exc:
         raise _action_failed("set the takeoff altitude", exc, started=False) from None
     _arm(vehicle)
@@ -110,18 +217,20 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         vehicle.action.takeoff()
     except ActionError as exc:
         raise _action_failed("take off", exc) from None
-    climb_deadline = start + (30.0 + 3.0 * first_alt) / time_scale + timeout_s
-    while True:
-        vehicle.require_link("taking off")
-        pv = vehicle.telemetry.position_velocity_ned()
-        down = float(pv.position.down_m)
-        report_progress(progress, "takeoff", max(-down, 0.0), first_alt)
-        if abs(down - stream.position_ned_m[0, 2]) < 0.3 and vehicle.telemetry.in_air():
-            report_progress(progress, "takeoff", first_alt, first_alt)
-            break
-        if time.monotonic() > climb_deadline:
-            raise UploadFailed(f"takeoff to {first_alt:.1f} m not reached within {climb_deadline - start:.0f} s")
-        time.sleep(0.05)
+    reached = _wait_takeoff(vehicle, takeoff_alt, (30.0 + 3.0 * takeoff_alt) / time_scale + timeout_s, progress)
+    report.notes.append(f"takeoff: the vehicle ended it at {reached:.2f} m above home (target {takeoff_alt:.2f} m)")
+    lat, lon, alt = ned_to_geodetic(first[None, :], origin, "px4")
+    yaw0 = math.degrees(float(stream.yaw_rad[0]))
+    try:
+        vehicle.action.goto_location(float(lat[0]), float(lon[0]), float(alt[0]), yaw0)
+    except ActionError as exc:
+        raise _action_failed("go to the plan's first point", exc) from None
+    pv = vehicle.telemetry.position_velocity_ned().position
+    gap = math.dist((pv.north_m, pv.east_m, pv.down_m), first)
+    report.first_point_s = _wait_at(vehicle, first, (20.0 + 2.0 * gap) / time_scale + timeout_s, SETTLE_S / time_scale,
+                                    progress, "first point")  # fmt: skip
+    report.notes.append(f"first point {np.round(first, 2).tolist()} m (local NED) reached {gap:.2f} m away from the "
+                        f"takeoff end, settled in {report.first_point_s:.1f} s")  # fmt: skip
 
     from mavsdk.plugins.gripper.gripper import Gripper
 
@@ -186,7 +295,8 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         vehicle.action.land()
     except ActionError as exc:
         raise _action_failed("land", exc) from None
-    report.landed = _wait_landed(vehicle, time.monotonic() + (30.0 + 3.0 * first_alt) / time_scale + timeout_s, progress)
+    _wait_landed(vehicle, (30.0 + 3.0 * first_alt) / time_scale + timeout_s, progress)
+    report.landed = True
     report.flight_s = time.monotonic() - start
     final = np.asarray(stream.position_ned_m[-1])
-    report.notes.append(f"offboard origin shift plan home -> vehicle home: {np.round(offset, 3).tolist()} m NED; last setpoint {np.round(final, 2).tolist()}")
+    report.notes.append(f"last setpoint {np.round(final, 2).tolist()} m (local NED)")

@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, UploadFailed
 
 from .geodesy import Home
 from .mission import MissionItem, check_mission_items, items_match
@@ -31,10 +31,7 @@ class PlanRefused(InputError):
     """The plan breaks a vehicle limit or a geofence; nothing was sent (exit code 2)."""
 
 
-class UploadFailed(InputError):
-    """The vehicle refused, the link failed or the read-back differs; nothing started (exit 3)."""
-
-    exit_code = 3
+__all__ = ["PlanRefused", "UploadFailed", "UploadReport", "VehicleLink"]  # UploadFailed: flatuav.errors (exit 3)
 
 
 @dataclass
@@ -51,13 +48,15 @@ class UploadReport:
     setpoints: int = 0
     jitter: JitterStats | None = None
     flight_s: float = math.nan
+    first_point_s: float = math.nan
+    anchor: str = "plan"
     flown: bool = False
     landed: bool = False
     notes: list[str] = field(default_factory=list)
 
     def lines(self) -> list[str]:
         """Human-readable summary lines."""
-        out = [f"mode {self.mode}, vehicle at {self.connect_url}"]
+        out = [f"mode {self.mode}, vehicle at {self.connect_url}, anchor {self.anchor}"]
         if self.mode == "mission":
             out.append(f"uploaded {self.items} items in {self.upload_s:.2f} s; read back "
                        + ("identical item by item" if self.readback_matches else f"DIFFERENT ({len(self.readback_differences)})"))  # fmt: skip
@@ -176,6 +175,27 @@ class VehicleLink:
     def home(self) -> Home:
         h = self.telemetry.home()
         return Home(float(h.latitude_deg), float(h.longitude_deg), float(h.absolute_altitude_m))
+
+    def local_origin(self) -> tuple[Home, str]:
+        """The WGS-84 point of the vehicle's local NED origin and where it came from.
+
+        PX4's local frame (LOCAL_POSITION_NED, offboard setpoints) is about its EKF origin, which
+        EKF2 sets once at the first good GPS fix (src/modules/ekf2/EKF2.cpp, GPS_GLOBAL_ORIGIN);
+        the home position is set later by commander at arming/takeoff
+        (src/modules/commander/HomePosition.cpp) and can sit away from it. MAVSDK asks for
+        GPS_GLOBAL_ORIGIN with MAV_CMD_REQUEST_MESSAGE; a vehicle that does not answer (the
+        built-in vehicle, whose local origin is its home) gives its home instead.
+        """
+        from mavsdk.plugins.telemetry.telemetry import TelemetryError
+
+        try:
+            o = self.telemetry.get_gps_global_origin()
+            origin = Home(float(o.latitude_deg), float(o.longitude_deg), float(o.altitude_m))
+            if all(math.isfinite(v) for v in (origin.lat_deg, origin.lon_deg, origin.alt_m)):
+                return origin, "EKF origin (GPS_GLOBAL_ORIGIN)"
+        except TelemetryError:
+            pass
+        return self.home(), "home (the vehicle sent no GPS_GLOBAL_ORIGIN)"
 
 
 def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: ProgressFn | None,
