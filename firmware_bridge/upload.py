@@ -259,10 +259,13 @@ def _anchor_at_vehicle(task_home: Home | None, vehicle_home: Home, report: Uploa
     if task_home is None:
         line = f"anchor vehicle: the plan's NED origin is the {where} (the plan has no task.home)"
     else:
-        shift = geodetic_to_ned(vehicle_home.lat_deg, vehicle_home.lon_deg, vehicle_home.alt_m, task_home, "pymap3d")
+        # PX4's azimuthal projection (north/east along the ground) and the altitude difference:
+        # meaningful however far apart the two homes are, unlike a tangent-plane NED
+        shift = geodetic_to_ned(vehicle_home.lat_deg, vehicle_home.lon_deg, vehicle_home.alt_m, task_home, "px4")
         line = (f"anchor vehicle: plan shifted N {shift[0]:.1f} m, E {shift[1]:.1f} m, up {-shift[2]:.1f} m, "
                 f"from task.home {task_home.lat_deg:.7f}, {task_home.lon_deg:.7f}, {task_home.alt_m:.2f} m to the {where}")  # fmt: skip
     report.notes.append(line)
+    report.plan_origin = vehicle_home
     if say is not None:
         say(line)
     return vehicle_home

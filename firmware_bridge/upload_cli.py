@@ -7,6 +7,7 @@ out (:class:`flatuav.errors.UploadFailed`).
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
 
+from .geodesy import Home
 from .mission import MissionOptions
 from .mission_fence import load_fence
 from .upload import fly_plan
@@ -38,6 +40,7 @@ def upload(
     projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
     strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
     anchor: str = typer.Option("plan", "--anchor", help="plan: the plan's NED origin is its task.home (refused far from the vehicle); vehicle: it is the vehicle's home (shift printed, every check on the shifted plan)."),
+    anchored_plan: Path | None = typer.Option(None, "--anchored-plan", help="With --anchor vehicle: also write the plan as flown (task.home = the vehicle's home), for 'flatuav report LOG --plan'."),
     param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
@@ -48,6 +51,8 @@ def upload(
     geofence = load_fence(fence) if fence else None
     airframe = load_vehicle(vehicle)
     autopilot_params = parse_params(param)
+    if anchored_plan is not None and anchor != "vehicle":
+        raise InputError("--anchored-plan needs --anchor vehicle (with --anchor plan the plan file is already as flown)")
     with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
                   TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
         tasks: dict[str, int] = {}
@@ -63,6 +68,17 @@ def upload(
                           anchor=anchor, say=bar.console.print)  # fmt: skip
     for line in report.lines():
         out.print(line)
+    if anchored_plan is not None and report.plan_origin is not None:
+        write_anchored_plan(plan_path, anchored_plan, report.plan_origin)
+        out.print(f"wrote {anchored_plan} (task.home = the vehicle's home)")
+
+
+def write_anchored_plan(plan_path: Path, out_path: Path, home: Home) -> None:
+    """Copy PLAN.json with ``task.home`` replaced: the plan where ``--anchor vehicle`` flew it."""
+    doc = json.loads(plan_path.read_text())
+    doc["task"]["home"] = {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg, "alt_m": home.alt_m}
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(doc, separators=(",", ":")))
 
 
 def parse_params(pairs: list[str]) -> dict[str, float]:

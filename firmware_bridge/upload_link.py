@@ -50,6 +50,7 @@ class UploadReport:
     flight_s: float = math.nan
     first_point_s: float = math.nan
     anchor: str = "plan"
+    plan_origin: Home | None = None  # the WGS-84 point the plan's NED origin was put at (anchor vehicle)
     flown: bool = False
     landed: bool = False
     notes: list[str] = field(default_factory=list)
@@ -222,9 +223,15 @@ def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: Pro
 
     start = time.monotonic()
     vehicle.mission.upload_mission_with_progress_async(MissionPlan(to_mavsdk_items(items)), on_progress)
-    if not done.wait(timeout_s):
-        vehicle.mission.cancel_mission_upload()
-        raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; mission not started")
+    deadline = start + timeout_s
+    while not done.wait(0.1):
+        if vehicle.link_lost():
+            vehicle.mission.cancel_mission_upload()
+            raise UploadFailed(f"link to the vehicle at {vehicle.url} lost during the mission upload (no HEARTBEAT); "
+                               f"nothing started")  # fmt: skip
+        if time.monotonic() > deadline:
+            vehicle.mission.cancel_mission_upload()
+            raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; nothing started")
     upload_s = time.monotonic() - start
     result = outcome["result"]
     if result != MissionRawResult.SUCCESS:

@@ -1,36 +1,108 @@
-"""The same upload against a real PX4 (SITL or hardware), for users who have one.
+"""`flatuav upload` against real PX4 v1.14 SITL (SIH airframe 10040: PX4 simulates its own quadrotor).
 
-PX4 cannot be built on the project's machines, so this runs only when ``FLATUAV_PX4_CONNECT``
-names the MAVSDK URL of a running PX4, e.g. after ``make px4_sitl gz_x500`` in PX4-Autopilot::
-
-    FLATUAV_PX4_CONNECT=udpin://0.0.0.0:14540 .venv/bin/python -m pytest tests/firmware/test_upload_px4.py
-
-It uploads the test grasp plan as a mission (PX4's projection so waypoints land on the plan's
-local points), reads it back item by item and, with ``FLATUAV_PX4_FLY=1``, flies it.
+Runs wherever the PX4 build is (``FLATUAV_PX4_BUILD``, default ``../shared/px4/px4_sitl_default``;
+skipped only when it is absent). Each test starts its own PX4 instance (``-i N``, a temporary
+working folder, loopback only) through :class:`flatuav.hil.bridge.px4_process.Px4Process`, which
+always stops it. The example plan's ``[home]`` is PX4's Gazebo site, not SIH's, so it is flown
+with ``--anchor vehicle``.
 """
 
 from __future__ import annotations
 
-import os
-import sys
+import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from flatuav.firmware_bridge.upload import fly_plan
+from flatuav.hil.bridge.px4_process import Px4Process, free_instance
+from flatuav.planning.plan_io import load_plan
 
-sys.path.insert(0, str(Path(__file__).parent))
-from export_plan_factory import grasp_plan  # noqa: E402
-from flatuav.firmware_bridge.mission import MissionOptions  # noqa: E402
-from flatuav.firmware_bridge.upload import fly_plan  # noqa: E402
+from flatuav.cli import main
+from flatuav.errors import UploadFailed, VehicleError
 
-URL = os.environ.get("FLATUAV_PX4_CONNECT")
+SIH = 10040
+# The plan's own speed limits given to PX4 (as the demo does): PX4 caps a faster plan at its
+# defaults (MPC_Z_VEL_MAX_DN 1.5 m/s against the plan's 3.2 m/s descent) and the flight then lags.
+PLAN_LIMITS = ["--param", "MPC_XY_VEL_MAX=4", "--param", "MPC_Z_VEL_MAX_UP=8", "--param", "MPC_Z_VEL_MAX_DN=4"]
+# Offboard tracking on SIH, time-aligned RMS from `flatuav report` (plan t0 = OFFBOARD entry):
+# measured 1.04 m on this machine under load (along-track lag; SIH holds position only to
+# ~0.3 m); the bound leaves room for a busier machine and the streaming jitter that comes with it.
+TRACKING_RMS_BOUND_M = 1.6
 
 
-@pytest.mark.skipif(not URL, reason="no PX4 here: set FLATUAV_PX4_CONNECT=udpin://0.0.0.0:14540 with PX4 SITL running")
-@pytest.mark.timeout(600)
-def test_upload_to_px4() -> None:
-    fly = os.environ.get("FLATUAV_PX4_FLY") == "1"
-    report = fly_plan(grasp_plan(), URL, mode="mission", fly=fly, timeout_s=120,
-                      options=MissionOptions(projection="px4"))  # fmt: skip
-    assert report.readback_matches, report.readback_differences
-    if fly:
-        assert report.landed
+@pytest.fixture(scope="module")
+def example_plan(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("plan") / "plan.json"
+    assert main(["plan", "--example", "paper_grasp", "-o", str(path)]) == 0
+    return path
+
+
+@pytest.fixture
+def sih(px4_build: Path, tmp_path: Path):
+    with Px4Process(px4_build, free_instance(), autostart=SIH, workdir=tmp_path / "px4") as px4:
+        px4.wait_ready(90)
+        yield px4
+
+
+def _upload(plan: Path, px4: Px4Process, *args: str) -> int:
+    return main(["upload", str(plan), "--connect", px4.mavsdk_url, "--timeout", "90", *args])
+
+
+@pytest.mark.timeout(300)
+def test_mission_is_uploaded_read_back_flown_and_landed_on_sih(example_plan, sih, capsys) -> None:
+    code = _upload(example_plan, sih, "--mode", "mission", "--fly", "--anchor", "vehicle", *PLAN_LIMITS)
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "read back identical item by item" in out
+    assert "anchor vehicle: plan shifted" in out and "to the vehicle's home 45.46" in out
+    assert "landed: yes" in out
+    assert "Armed by external command" in sih.output() and "Disarmed by landing" in sih.output()
+
+
+@pytest.mark.timeout(400)
+def test_offboard_flight_takes_off_reaches_the_first_point_flies_lands_and_tracks(example_plan, sih, tmp_path,
+                                                                                   capsys) -> None:  # fmt: skip
+    anchored = tmp_path / "anchored.json"
+    code = _upload(example_plan, sih, "--mode", "offboard", "--fly", "--anchor", "vehicle",
+                   "--anchored-plan", str(anchored), *PLAN_LIMITS)  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0, out
+    flat = " ".join(out.split())
+    # PX4 ends its takeoff within NAV_MC_ALT_RAD (0.8 m) below the target and holds there
+    takeoff = float(flat.split("takeoff: the vehicle ended it at ")[1].split(" m")[0])
+    assert 9.0 < takeoff < 10.3
+    assert "first point" in flat and "settled in" in flat
+    assert "landed: yes" in flat
+    assert json.loads(anchored.read_text())["task"]["home"]["lat_deg"] == pytest.approx(45.467, abs=1e-3)
+    sih.stop()  # the logger closes the ULog
+    ulogs = sih.ulogs()
+    assert ulogs, f"no ULog under {sih.workdir / 'log'}"
+    summary = tmp_path / "summary.json"
+    assert main(["report", str(ulogs[-1]), "--plan", str(anchored), "-o", str(tmp_path / "r.html"),
+                 "--json", str(summary)]) == 0  # fmt: skip
+    doc = json.loads(summary.read_text())
+    assert doc["plan"]["t0_reason"].startswith("start of Offboard")
+    rms = doc["tracking"]["time_aligned_rms_m"]
+    assert np.isfinite(rms) and rms < TRACKING_RMS_BOUND_M, doc["tracking"]
+    assert doc["summary"]["max_height_m"] < 11.5  # it climbed to the plan's 10 m, no higher
+
+
+@pytest.mark.timeout(200)
+def test_px4_killed_mid_upload_is_a_one_line_error_and_nothing_starts(example_plan, sih) -> None:
+    killed: list[float] = []
+
+    def kill_mid_upload(stage: str, done: float, total: float) -> None:
+        if stage == "upload" and 0 < done < total and not killed:
+            killed.append(done)
+            sih.kill()
+
+    with pytest.raises(UploadFailed) as err:
+        fly_plan(load_plan(example_plan), sih.mavsdk_url, mode="mission", fly=True, anchor="vehicle",
+                 progress=kill_mid_upload, timeout_s=30)  # fmt: skip
+    assert killed, "the upload finished before PX4 could be killed"
+    message = str(err.value)
+    assert "\n" not in message and "nothing started" in message
+    assert "link to the vehicle lost" in message
+    assert isinstance(err.value, VehicleError) and err.value.exit_code == 3
+    assert "Armed" not in sih.output()  # PX4 was never armed
