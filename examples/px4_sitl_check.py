@@ -6,7 +6,7 @@ Needs a PX4-Autopilot tree built with ``make px4_sitl_default`` (PX4 v1.14 or v1
 
 It starts the bridge with ``--px4`` (PX4 in a fresh working folder, TCP 4560, lockstep), connects
 MAVSDK to PX4's API link (UDP 14540), waits for PX4's health (EKF2 on our HIL sensors), arms,
-takes off to 2.5 m, holds, lands and disarms, then checks the plant's ground truth in the MCAP
+takes off to 2.5 m (PX4 ends it within NAV_MC_ALT_RAD below), holds, lands and disarms, then checks the plant's ground truth in the MCAP
 log. Exit code 0 = pass. PX4 cannot be built on flatuav's CI machines, so CI runs the same
 bridge against :mod:`flatuav.hil.bridge.standin` instead; this script is the check against the real one.
 """
@@ -30,8 +30,9 @@ def wait_until(pred, timeout_s: float, period_s: float = 0.2) -> bool:
     return False
 
 
-def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0) -> list[str]:
-    """Fly PX4 SITL through the bridge; return the failures (empty = pass)."""
+def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0, instance: int = 0) -> list[str]:
+    """Fly PX4 SITL (instance ``-i N``: TCP 4560 + N, API link UDP 14540 + N) through the bridge;
+    return the failures (empty = pass). ``px4_dir``: a PX4-Autopilot tree or its px4_sitl_default."""
     from flatuav.hil.bridge import BridgeConfig, HilBridge
     from flatuav.logs import open_log
     from mavsdk import ComponentType, Configuration, Mavsdk
@@ -39,7 +40,7 @@ def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0) -> list[str]:
     from mavsdk.plugins.telemetry.telemetry import Telemetry
 
     failures: list[str] = []
-    bridge = HilBridge(BridgeConfig(px4_dir=px4_dir, speed=1.0, record=log_path,
+    bridge = HilBridge(BridgeConfig(px4_dir=px4_dir, instance=instance, speed=1.0, record=log_path,
                                     connect_timeout_s=60.0))
     errors: list[BaseException] = []
 
@@ -53,18 +54,24 @@ def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0) -> list[str]:
     thread.start()
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        mavsdk.add_any_connection("udpin://0.0.0.0:14540")
+        mavsdk.add_any_connection(f"udpin://127.0.0.1:{14540 + instance}")
         system = mavsdk.first_autopilot(60.0)
         if system is None:
-            return [f"PX4 never appeared on UDP 14540 (bridge errors: {errors})"]
+            return [f"PX4 never appeared on UDP {14540 + instance} (bridge errors: {errors})"]
         tel, action = Telemetry(system), Action(system)
         if not wait_until(tel.health_all_ok, timeout_s):
             return [f"PX4 health never all ok: {tel.health()}"]
         action.set_takeoff_altitude(2.5)
         action.arm()
         action.takeoff()
-        if not wait_until(lambda: tel.position().relative_altitude_m > 2.0, 30.0):
-            failures.append(f"no takeoff: {tel.position()}")
+        # PX4 ends a takeoff once within NAV_MC_ALT_RAD (0.8 m) below the target and holds where
+        # it is (navigator/mission_block.cpp, takeoff.cpp): done = Hold in the air, not 2.5 m exactly
+        from mavsdk.plugins.telemetry.telemetry import FlightMode, LandedState
+
+        time.sleep(1.0)
+        if not wait_until(lambda: tel.flight_mode() == FlightMode.HOLD
+                          and tel.landed_state() == LandedState.IN_AIR, 30.0):
+            failures.append(f"no takeoff: {tel.flight_mode()}, {tel.position()}")
         time.sleep(5.0)
         action.land()
         if not wait_until(lambda: not tel.armed(), 60.0):
@@ -76,8 +83,9 @@ def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0) -> list[str]:
     if errors:
         failures.append(f"bridge: {errors[0]}")
     truth = open_log(log_path).frame("vehicle_local_position_groundtruth")
-    if truth["z"].min() > -2.0:
-        failures.append(f"plant never climbed above 2 m (min z {truth['z'].min():.2f})")
+    if truth["z"].min() > -(2.5 - 0.8):
+        failures.append(f"plant never climbed within PX4's 0.8 m takeoff acceptance of 2.5 m "
+                        f"(min z {truth['z'].min():.2f})")
     return failures
 
 
