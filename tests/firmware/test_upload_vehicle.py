@@ -370,3 +370,54 @@ def test_bad_param_option_is_one_line_exit_2(tmp_path: Path, capsys, bad: str) -
                  "--param", bad])  # fmt: skip
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "--param" in err
+
+
+def _plan_made_elsewhere():
+    plan = grasp_plan()
+    plan.task["home"] = {"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"] + 5.0}
+    return plan
+
+
+def test_anchor_vehicle_flies_a_plan_made_elsewhere_at_the_vehicles_home(vehicle_and_url, tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    vehicle, url = vehicle_and_url
+    plan_path = save_plan(_plan_made_elsewhere(), tmp_path / "PLAN.json")
+    assert main(["upload", str(plan_path), "--connect", url]) == 2
+    err = capsys.readouterr().err
+    assert "reaches 11" in err and "--anchor vehicle" in err  # the refusal names the way out
+    assert _stored(vehicle) == []
+    anchored = tmp_path / "anchored.json"
+    assert main(["upload", str(plan_path), "--connect", url, "--anchor", "vehicle", "--anchored-plan", str(anchored)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    # 0.01 deg of latitude south (1111.9 m on PX4's sphere) and 5 m down, named with both homes
+    assert "anchor vehicle: plan shifted N -1111.9 m" in out and "E 0.0 m, up -5.0 m" in out
+    assert f"from task.home {HOME['lat_deg'] + 0.01:.7f}" in out and f"vehicle's home {HOME['lat_deg']:.7f}" in out
+    assert "read back identical item by item" in out
+    stored = _stored(vehicle)
+    expected = build_mission(grasp_plan()).items  # the same plan about the vehicle's home
+    assert [(s.command, s.x, s.y, round(s.z, 3)) for s in stored] == [(e.command, e.x, e.y, round(e.z, 3)) for e in expected]
+    import json
+
+    assert json.loads(anchored.read_text())["task"]["home"]["lat_deg"] == pytest.approx(HOME["lat_deg"], abs=1e-7)
+    assert not vehicle.status.armed
+
+
+def test_anchor_vehicle_runs_the_fence_check_on_the_anchored_plan(vehicle_and_url) -> None:
+    from flatuav.firmware_bridge.mission_fence import Circle, Fence
+    from flatuav.firmware_bridge.upload import PlanRefused
+
+    vehicle, url = vehicle_and_url
+    around_vehicle = Fence(circles=[Circle((HOME["lat_deg"], HOME["lon_deg"]), 3.0)])
+    said: list[str] = []
+    with pytest.raises(PlanRefused, match="outside every inclusion zone"):
+        fly_plan(_plan_made_elsewhere(), url, mode="offboard", fly=True, fence=around_vehicle, anchor="vehicle",
+                 timeout_s=20, say=said.append)  # fmt: skip
+    assert said and said[0].startswith("anchor vehicle: plan shifted")  # said before the checks ran
+    assert not vehicle.status.armed
+
+
+def test_bad_anchor_is_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
+    assert main(["upload", str(plan_path), "--anchor", "moon"]) == 2
+    assert "--anchor must be plan or vehicle" in capsys.readouterr().err
+    assert main(["upload", str(plan_path), "--anchored-plan", str(tmp_path / "a.json")]) == 2
