@@ -103,7 +103,7 @@ def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progr
         seen_takeoff = seen_takeoff or mode == FlightMode.TAKEOFF
         report_progress(progress, "takeoff", min(max(height, 0.0), target_m), target_m)
         in_air = vehicle.telemetry.landed_state() == LandedState.IN_AIR
-        if in_air and height > target_m - acc - 0.05 and (mode == FlightMode.HOLD or not seen_takeoff):
+        if in_air and height > target_m - acc - 0.2 and (mode == FlightMode.HOLD or not seen_takeoff):
             report_progress(progress, "takeoff", target_m, target_m)
             return height
         if time.monotonic() - start > timeout_s:
