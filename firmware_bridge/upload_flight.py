@@ -210,6 +210,10 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         vehicle.action.set_takeoff_altitude(takeoff_alt)
     except ActionError as exc:
         raise _action_failed("set the takeoff altitude", exc, started=False) from None
+    try:  # what the vehicle will use: MIS_TAKEOFF_ALT read back (PX4 may clamp it)
+        takeoff_alt = float(vehicle.action.get_takeoff_altitude())
+    except ActionError:
+        pass
     _arm(vehicle)
     start = time.monotonic()
     report.flown = True
