@@ -1,10 +1,6 @@
-"""Starting and stopping a PX4 SITL instance (``flatuav hil --px4``, the real-PX4 tests, the demo).
-
-As PX4's ``Tools/simulation/sitl_multiple_run.sh`` does: ``bin/px4 -w WORKDIR -i N -d etc`` with
-``PX4_SYS_AUTOSTART`` (10016 ``none_iris``: simulator_mavlink connects over TCP to 4560 + N; 10040
-``sihsim_quadx``: PX4 simulates itself). ``FLATUAV_HIL_PORT`` is exported too (ignored by PX4; used
-by stand-ins that replace the binary in tests). Every port is on 127.0.0.1 and shifted by N.
-"""
+"""Starting and stopping PX4 SITL (``flatuav hil --px4``, the real-PX4 tests, the demo): ``bin/px4 -w
+WORKDIR -i N -d etc`` as PX4's ``Tools/simulation/sitl_multiple_run.sh``, with ``PX4_SYS_AUTOSTART``
+(10016 none_iris: simulator_mavlink on TCP 4560 + N; 10040 SIH); every port on 127.0.0.1, + N."""
 
 from __future__ import annotations
 
