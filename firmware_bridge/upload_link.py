@@ -181,8 +181,9 @@ class VehicleLink:
         """The WGS-84 point of the vehicle's local NED origin and where it came from.
 
         PX4's local frame (LOCAL_POSITION_NED, offboard setpoints) is about its EKF origin, which
-        EKF2 sets once at the first good GPS fix (src/modules/ekf2/EKF2.cpp, GPS_GLOBAL_ORIGIN);
-        the home position is set later by commander at arming/takeoff
+        EKF2 (src/modules/ekf2) sets at its first good GPS fix and the MAVLink stream
+        src/modules/mavlink/streams/GPS_GLOBAL_ORIGIN.hpp reports; the home position is set by
+        commander when arming
         (src/modules/commander/HomePosition.cpp) and can sit away from it. MAVSDK asks for
         GPS_GLOBAL_ORIGIN with MAV_CMD_REQUEST_MESSAGE; a vehicle that does not answer (the
         built-in vehicle, whose local origin is its home) gives its home instead.
