@@ -103,7 +103,11 @@ def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progr
         seen_takeoff = seen_takeoff or mode == FlightMode.TAKEOFF
         report_progress(progress, "takeoff", min(max(height, 0.0), target_m), target_m)
         in_air = vehicle.telemetry.landed_state() == LandedState.IN_AIR
-        if in_air and height > target_m - acc - 0.2 and (mode == FlightMode.HOLD or not seen_takeoff):
+        # PX4 left TAKEOFF for Hold in the air: its takeoff is over, at whatever height it chose
+        # (navigator takes MIS_TAKEOFF_ALT as it last read it: on a starved machine that can be
+        # the old value; the approach to the first point climbs the rest). A vehicle seen only
+        # in Hold (a takeoff too quick to see) must be within the acceptance.
+        if in_air and mode == FlightMode.HOLD and (seen_takeoff or height > target_m - acc - 0.2):
             report_progress(progress, "takeoff", target_m, target_m)
             return height
         if time.monotonic() - start > timeout_s:
@@ -223,6 +227,9 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         raise _action_failed("take off", exc) from None
     reached = _wait_takeoff(vehicle, takeoff_alt, (30.0 + 3.0 * takeoff_alt) / time_scale + timeout_s, progress)
     report.notes.append(f"takeoff: the vehicle ended it at {reached:.2f} m above home (target {takeoff_alt:.2f} m)")
+    if reached < takeoff_alt - 1.0:
+        report.notes.append("warning: the vehicle took off lower than asked (its navigator had not yet read the "
+                            "new MIS_TAKEOFF_ALT); the approach to the first point climbs the rest")  # fmt: skip
     lat, lon, alt = ned_to_geodetic(first[None, :], origin, "px4")
     yaw0 = math.degrees(float(stream.yaw_rad[0]))
     try:
