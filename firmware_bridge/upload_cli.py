@@ -1,19 +1,25 @@
 """``flatuav upload``: check a plan, upload it to a vehicle with MAVSDK, read it back, fly it.
 
-Exit codes: 0 done, 2 bad input or plan refused (limits/geofence; nothing sent), 3 vehicle refused,
-link lost or read-back mismatch (nothing started).
+Exit codes: 0 done, 2 bad input or plan refused (limits/geofence/distance; nothing sent), 3 the
+vehicle refused, the link was lost, the read-back differs (nothing started) or a flight wait timed
+out (:class:`flatuav.errors.UploadFailed`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
+
+if TYPE_CHECKING:
+    from flatuav.geodesy import Home
 
 
 def upload(
@@ -30,6 +36,8 @@ def upload(
     gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
     projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
     strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
+    anchor: str = typer.Option("plan", "--anchor", help="plan: the plan's NED origin is its task.home (refused far from the vehicle); vehicle: it is the vehicle's home (shift printed, every check on the shifted plan)."),
+    anchored_plan: Path | None = typer.Option(None, "--anchored-plan", help="With --anchor vehicle: also write the plan as flown (task.home = the vehicle's home), for 'flatuav report LOG --plan'."),
     param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
@@ -47,6 +55,8 @@ def upload(
     geofence = load_fence(fence) if fence else None
     airframe = load_vehicle(vehicle)
     autopilot_params = parse_params(param)
+    if anchored_plan is not None and anchor != "vehicle":
+        raise InputError("--anchored-plan needs --anchor vehicle (with --anchor plan the plan file is already as flown)")
     with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
                   TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
         tasks: dict[str, int] = {}
@@ -58,9 +68,21 @@ def upload(
 
         report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout, fence=geofence,
                           vehicle_params=airframe, options=options, time_scale=speed,
-                          strict_autopilot_limits=strict, autopilot_params=autopilot_params)  # fmt: skip
+                          strict_autopilot_limits=strict, autopilot_params=autopilot_params,
+                          anchor=anchor, say=bar.console.print)  # fmt: skip
     for line in report.lines():
         out.print(line)
+    if anchored_plan is not None and report.plan_origin is not None:
+        write_anchored_plan(plan_path, anchored_plan, report.plan_origin)
+        out.print(f"wrote {anchored_plan} (task.home = the vehicle's home)")
+
+
+def write_anchored_plan(plan_path: Path, out_path: Path, home: Home) -> None:
+    """Copy PLAN.json with ``task.home`` replaced: the plan where ``--anchor vehicle`` flew it."""
+    doc = json.loads(plan_path.read_text())
+    doc["task"]["home"] = {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg, "alt_m": home.alt_m}
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(doc, separators=(",", ":")))
 
 
 def parse_params(pairs: list[str]) -> dict[str, float]:
