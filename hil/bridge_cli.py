@@ -19,7 +19,7 @@ from flatuav.errors import InputError
 
 from .bridge.sensors import SensorConfig
 from .bridge.server import BridgeConfig, BridgeError, HilBridge
-from .vehicle_cli import parse_home
+from .vehicle_cli import attach_live_replay, parse_home
 
 
 def _vector(text: str, option: str, frame: str = "body FRD") -> tuple[float, float, float]:
@@ -60,6 +60,11 @@ def hil(
     seed: int = typer.Option(0, help="noise seed"),
     record: Path | None = typer.Option(None, "--record", "-o",
                                        help="MCAP log (default flatuav-hil-<time>.mcap)"),
+    rerun: bool = typer.Option(False, "--rerun", help="stream the flight live to a Rerun "
+                               "viewer (with --spawn or --connect)"),
+    rerun_spawn: bool = typer.Option(False, "--spawn", help="with --rerun: start a viewer"),
+    rerun_connect: str | None = typer.Option(
+        None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
     console = Console(stderr=True, highlight=False)
@@ -84,6 +89,7 @@ def hil(
     except BridgeError as exc:
         console.print(f"[bold red]error:[/] {exc}")
         raise SystemExit(1) from None
+    live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
     with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
@@ -108,6 +114,8 @@ def hil(
             bridge.close()
             console.print(f"interrupted at t={bridge.t_s:.2f} s; log {out}")
             return
+    if live is not None:
+        live.close()
     console.print(f"done: {stats.steps} lockstep steps ({bridge.t_s:.2f} s simulated), "
                   f"{stats.actuator_msgs} HIL_ACTUATOR_CONTROLS; log {out}")
 

@@ -38,6 +38,23 @@ def parse_home(text: str) -> GeoReference:
     return GeoReference(lat, lon, alt)
 
 
+def attach_live_replay(recorder, rerun: bool, spawn: bool, connect: str | None):
+    """Hand a recorder's flushed batches to a live Rerun replay (``--rerun``); returns the sink."""
+    if not rerun:
+        if spawn or connect:
+            raise InputError("--spawn / --connect need --rerun")
+        return None
+    if spawn == bool(connect):
+        raise InputError("--rerun: give exactly one of --spawn or --connect URL")
+    if recorder is None:
+        raise InputError("--rerun needs the run to record (it streams what the recorder writes)")
+    from flatuav.logs.replay_live import live_sink
+
+    recorder.sink = live_sink(spawn=spawn, connect=connect)
+    recorder.flush_interval_s = min(recorder.flush_interval_s, 0.2)
+    return recorder.sink
+
+
 def sim(
     api_port: int = typer.Option(14580, help="local UDP port of the API link (PX4: 14580)"),
     api_remote: str = typer.Option("127.0.0.1:14540", help="where the API link sends first"),
@@ -55,6 +72,11 @@ def sim(
                                        help="MCAP log path (default flatuav-sim-<time>.mcap)"),
     loss: float = typer.Option(0.0, help="fraction of datagrams dropped each way (fault test)"),
     loss_model: str = typer.Option("random", help="random (Bernoulli) or even (spread evenly)"),
+    rerun: bool = typer.Option(False, "--rerun", help="stream the flight live to a Rerun "
+                               "viewer (with --spawn or --connect)"),
+    rerun_spawn: bool = typer.Option(False, "--spawn", help="with --rerun: start a viewer"),
+    rerun_connect: str | None = typer.Option(
+        None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
     console = Console(stderr=True, highlight=False)
@@ -71,6 +93,7 @@ def sim(
     except OSError as exc:
         raise InputError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
             from None
+    live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
     ports = v.ports
     console.print(f"flatuav sim: API link on UDP {ports['api']} -> {cfg.api_remote[0]}:"
                   f"{cfg.api_remote[1]}" + (f", GCS link on UDP {ports['gcs']} -> "
@@ -96,6 +119,8 @@ def sim(
         except KeyboardInterrupt:
             interrupted = True
             v.close()
+    if live is not None:
+        live.close()
     console.print(f"{'interrupted' if interrupted else 'done'} at t={v.t_s:.1f} s simulated; "
                   f"log written to {out}")
 

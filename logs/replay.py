@@ -2,17 +2,22 @@
 
 Entities (frames: world = PX4 local NED, ``rr.ViewCoordinates.RIGHT_HAND_Z_DOWN``; body FRD):
 
-* ``world/vehicle``: Transform3D, translation from ``vehicle_local_position`` (x, y, z m) and
-  rotation from ``vehicle_attitude.q`` (PX4 w, x, y, z reordered to Rerun's x, y, z, w), each at its
-  own timestamps; ``world/vehicle/body`` a box and the rotor arms, ``world/vehicle/arm`` the
-  manipulator (rotation about body y by ``arm_state.alpha_rad``, 0 = pointing down body z);
-* ``world/trail``: the flown path; ``world/plan/path`` and ``world/plan/position`` (over time) when
-  a PLAN.json is given;
-* ``plots/attitude/{roll,pitch,yaw}[_sp]`` (deg, ZYX Euler of q and of the setpoint q_d),
-  ``plots/velocity/{vx,vy,vz}`` (m/s NED), ``plots/tracking_error/{ex,ey,ez,norm}`` (m, flown minus
-  plan, else minus ``trajectory_setpoint``), ``plots/motors/m<i>`` (actuator_motors control, else
-  actuator_outputs), ``plots/arm/{alpha,alpha_sp}`` (deg);
-* ``log``: PX4's logged messages as a TextLog.
+* ``world/vehicle``: one Transform3D per time of the union of ``vehicle_local_position`` and
+  ``vehicle_attitude`` timestamps (``*_groundtruth`` when the log has only those, as a HIL log),
+  each row carrying both the translation (x, y, z m) and the rotation (``q``, PX4 w, x, y, z
+  reordered to Rerun's x, y, z, w), each held from its topic's latest sample at or before that
+  time: what a viewer resolves at time t is exactly the log's latest position and attitude at t (a
+  Transform3D write replaces the whole transform, so translation and rotation cannot go in
+  separate writes);
+* ``world/vehicle/body`` the frame (drawn enlarged by :attr:`SceneGeometry.body_scale`, with FRD
+  axes), ``world/vehicle/arm`` the manipulator: rotation about body y by **+alpha**
+  (``arm_state.alpha_rad``, the plant's convention, hil/MODEL.md and eq. 1: tip at
+  L (sin alpha, 0, cos alpha) in FRD, 0 = pointing down body z, > 0 swung forward),
+  ``world/vehicle/arm/tip`` the gripper tip;
+* ``world/trail`` the flown path, ``world/plan/*`` the plan (path, position over time, grip point,
+  obstacles with their eq. 18 clearance shells), ``world/grip/miss`` the line from the gripper tip
+  to the grip point with the distance (see :mod:`.replay_scene`);
+* ``plots/*`` time series (:mod:`.replay_plots`); ``log`` PX4's logged messages as a TextLog.
 
 Time: timeline ``time`` = seconds since boot (the log's timestamps). A plan's ``t`` (s from the
 start of the manoeuvre) is placed at ``plan_start_s``: given, else the first time the vehicle is in
@@ -27,46 +32,46 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from .reader import FlightLog
+from .replay_layout import replay_blueprint
+from .replay_plots import log_plots, log_series_styles
+from .replay_scene import (
+    PlanTask,
+    log_plan_scene,
+    log_vehicle_model,
+    plan_task,
+    pose_columns,
+    quaternion_to_euler_zyx,
+    tip_positions,
+)
+
+__all__ = ["ReplaySummary", "log_replay", "plan_start_time", "quaternion_to_euler_zyx", "replay"]
 
 NAV_STATE_OFFBOARD = 14
+TIMELINE = "time"
+
+#: Topics of the vehicle's pose, best first (a HIL log has only the simulator's ground truth).
+POSITION_TOPICS = ("vehicle_local_position", "vehicle_local_position_groundtruth")
+ATTITUDE_TOPICS = ("vehicle_attitude", "vehicle_attitude_groundtruth")
 
 
 @dataclass
 class ReplaySummary:
-    """What a replay logged: entity paths and sample counts."""
+    """What a replay logged: entity paths and sample counts, and the times that matter (s)."""
 
     entities: dict[str, int] = field(default_factory=dict)
     plan_start_s: float | None = None
+    grip_time_s: float | None = None
+    grip_miss_m: float | None = None
+    time_range_s: tuple[float, float] | None = None
+    has_arm: bool = False
+    has_plan: bool = False
 
 
-def quaternion_to_euler_zyx(q_wxyz: np.ndarray) -> np.ndarray:
-    """(N, 4) Hamilton quaternions w, x, y, z (body FRD -> NED) -> (N, 3) roll, pitch, yaw (rad)."""
-    w, x, y, z = q_wxyz.T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.column_stack([roll, pitch, yaw])
-
-
-def _times(frame) -> rr.TimeColumn:
-    return rr.TimeColumn("time", duration=frame.index.to_numpy(dtype=np.float64))
-
-
-def _scalars(rec: rr.RecordingStream, path: str, times: np.ndarray, values: np.ndarray,
-             summary: ReplaySummary) -> None:
-    good = np.isfinite(values)
-    if not good.any():
-        return
-    rec.send_columns(path, indexes=[rr.TimeColumn("time", duration=times[good])],
-                     columns=rr.Scalars.columns(scalars=values[good].astype(np.float64)))
-    summary.entities[path] = int(good.sum())
-
-
-def _columns(frame, names: list[str]) -> np.ndarray:
-    return frame[names].to_numpy(dtype=np.float64)
+def first_topic(log, names: tuple[str, ...]) -> str | None:
+    """The first of ``names`` the log has (instance 0), else None."""
+    return next((n for n in names if log.has(n)), None)
 
 
 def plan_start_time(log: FlightLog) -> float:
@@ -83,163 +88,164 @@ def plan_start_time(log: FlightLog) -> float:
     return float(starts[0]) if starts else 0.0
 
 
+def vehicle_pose(log) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None,
+                                np.ndarray | None]:
+    """(position times s, (N, 3) NED m, attitude times s, (M, 4) q w, x, y, z), finite rows only;
+    None for what the log lacks."""
+    pos_t = pos = att_t = att = None
+    topic = first_topic(log, POSITION_TOPICS)
+    if topic is not None:
+        frame = log.frame(topic, fields=["x", "y", "z"])
+        xyz = frame[["x", "y", "z"]].to_numpy(dtype=np.float64)
+        good = np.all(np.isfinite(xyz), axis=1)
+        pos_t, pos = frame.index.to_numpy(dtype=np.float64)[good], xyz[good]
+    topic = first_topic(log, ATTITUDE_TOPICS)
+    if topic is not None:
+        names = [f"q[{i}]" for i in range(4)]
+        frame = log.frame(topic, fields=names)
+        q = frame[names].to_numpy(dtype=np.float64)
+        good = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
+        att_t, att = frame.index.to_numpy(dtype=np.float64)[good], q[good]
+    return pos_t, pos, att_t, att
+
+
+def log_pose(rec: rr.RecordingStream, pos_t, pos, att_t, att, summary: ReplaySummary,
+             trail: bool = True) -> None:
+    """``world/vehicle`` transforms (translation and rotation in every row) and the (static)
+    trail."""
+    times, translation, quat_xyzw = pose_columns(pos_t, pos, att_t, att)
+    if not len(times):
+        return
+    columns = {"translation": translation} if translation is not None else {}
+    if quat_xyzw is not None:
+        columns["quaternion"] = quat_xyzw
+    rec.send_columns("world/vehicle", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                     columns=rr.Transform3D.columns(**columns))
+    summary.entities["world/vehicle"] = len(times)
+    if trail and pos is not None and len(pos):
+        rec.log("world/trail", rr.LineStrips3D([pos], colors=[[0, 200, 120]], radii=0.03,
+                                               labels=["flown"]), static=True)
+        summary.entities["world/trail"] = len(pos)
+
+
+def log_arm(rec: rr.RecordingStream, log, summary: ReplaySummary) -> tuple | None:
+    """``world/vehicle/arm`` rotation about body y by +alpha; returns (times s, alpha rad)."""
+    if not log.has("arm_state"):
+        return None
+    arm = log.frame("arm_state", fields=["alpha_rad"])
+    times = arm.index.to_numpy(dtype=np.float64)
+    alpha = arm["alpha_rad"].to_numpy(dtype=np.float64)
+    good = np.isfinite(alpha)
+    if not good.any():
+        return None
+    times, alpha = times[good], alpha[good]
+    rec.send_columns("world/vehicle/arm", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                     columns=rr.Transform3D.columns(rotation_axis_angle=[
+                         rr.RotationAxisAngle(axis=[0, 1, 0], radians=float(a)) for a in alpha]))
+    summary.entities["world/vehicle/arm"] = len(times)
+    summary.has_arm = True
+    return times, alpha
+
+
+def log_grip_miss(rec: rr.RecordingStream, task: PlanTask, plan_start: float, pose, arm,
+                  summary: ReplaySummary) -> None:
+    """The flown gripper tip's distance to where the plan puts the tip at the grip time (the
+    object): a line and a plot over the plan's span."""
+    pos_t, pos, att_t, att = pose
+    if task.grip_tip is None or pos is None or att is None or arm is None:
+        return
+    t0, t1 = plan_start, plan_start + (task.duration_s or 0.0)
+    times = np.union1d(pos_t, att_t)
+    times = times[(times >= max(t0, pos_t[0], att_t[0])) & (times <= t1)]
+    if not len(times):
+        return
+    tips = tip_positions(times, pos_t, pos, att_t, att, arm[0], arm[1], task.arm_length_m)
+    grip = np.asarray(task.grip_tip, dtype=np.float64)
+    dist = np.linalg.norm(tips - grip, axis=1)
+    strips = np.stack([tips, np.broadcast_to(grip, tips.shape)], axis=1)
+    rec.send_columns("world/grip/miss", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                     columns=rr.LineStrips3D.columns(strips=list(strips),
+                                                     labels=[f"{d * 100:.1f} cm" for d in dist]))
+    rec.send_columns("plots/grip/miss", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                     columns=rr.Scalars.columns(scalars=dist))
+    summary.entities["world/grip/miss"] = summary.entities["plots/grip/miss"] = len(times)
+    if task.grip_time_s is not None:
+        summary.grip_time_s = plan_start + task.grip_time_s
+        k = int(np.clip(np.searchsorted(times, summary.grip_time_s), 0, len(times) - 1))
+        summary.grip_miss_m = float(dist[k])
+
+
 def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
                plan_start_s: float | None = None) -> ReplaySummary:
     """Send a flight log (and plan) to a Rerun recording; returns what was logged."""
     summary = ReplaySummary()
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
-    rec.log("world/vehicle/body", rr.Boxes3D(half_sizes=[[0.12, 0.12, 0.04]],
-                                             colors=[[80, 160, 255]]), static=True)
-    arms = [[[0.0, 0.0, 0.0], [0.18 * np.cos(a), 0.18 * np.sin(a), 0.0]]
-            for a in np.deg2rad([0, 90, 180, 270])]
-    rec.log("world/vehicle/body/rotor_arms", rr.LineStrips3D(arms, colors=[[200, 200, 200]]),
-            static=True)
-    rec.log("world/vehicle/arm/link", rr.LineStrips3D([[[0, 0, 0], [0, 0, 0.3]]],
-                                                      colors=[[255, 140, 0]], radii=0.01),
-            static=True)
-    position = None
-    if log.has("vehicle_local_position"):
-        lpos = log.frame("vehicle_local_position", fields=["x", "y", "z", "vx", "vy", "vz"])
-        position = lpos
-        xyz = _columns(lpos, ["x", "y", "z"])
-        good = np.all(np.isfinite(xyz), axis=1)
-        rec.send_columns("world/vehicle", indexes=[rr.TimeColumn(
-            "time", duration=lpos.index.to_numpy()[good])],
-            columns=rr.Transform3D.columns(translation=xyz[good]))
-        summary.entities["world/vehicle:translation"] = int(good.sum())
-        rec.log("world/trail", rr.LineStrips3D([xyz[good]], colors=[[0, 200, 120]], radii=0.02),
-                static=True)
-        summary.entities["world/trail"] = int(good.sum())
-        times = lpos.index.to_numpy()
-        for axis in ("vx", "vy", "vz"):
-            _scalars(rec, f"plots/velocity/{axis}", times, lpos[axis].to_numpy(float), summary)
-    if log.has("vehicle_attitude"):
-        att = log.frame("vehicle_attitude", fields=[f"q[{i}]" for i in range(4)])
-        q = _columns(att, [f"q[{i}]" for i in range(4)])
-        good = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
-        rec.send_columns("world/vehicle", indexes=[rr.TimeColumn(
-            "time", duration=att.index.to_numpy()[good])],
-            columns=rr.Transform3D.columns(quaternion=q[good][:, [1, 2, 3, 0]]))  # -> x, y, z, w
-        summary.entities["world/vehicle:rotation"] = int(good.sum())
-        euler = np.rad2deg(quaternion_to_euler_zyx(q))
-        for index, name in enumerate(("roll", "pitch", "yaw")):
-            _scalars(rec, f"plots/attitude/{name}", att.index.to_numpy(), euler[:, index],
-                     summary)
-    if log.has("vehicle_attitude_setpoint"):
-        sp = log.frame("vehicle_attitude_setpoint")
-        if all(f"q_d[{i}]" in sp for i in range(4)):
-            euler = np.rad2deg(quaternion_to_euler_zyx(_columns(sp, [f"q_d[{i}]"
-                                                                     for i in range(4)])))
-            for index, name in enumerate(("roll", "pitch", "yaw")):
-                _scalars(rec, f"plots/attitude/{name}_sp", sp.index.to_numpy(), euler[:, index],
-                         summary)
-    _log_motors(log, rec, summary)
-    if log.has("arm_state"):
-        arm = log.frame("arm_state")
-        times = arm.index.to_numpy()
-        alpha = arm["alpha_rad"].to_numpy(float)
-        good = np.isfinite(alpha)
-        rec.send_columns("world/vehicle/arm", indexes=[rr.TimeColumn("time",
-                                                                     duration=times[good])],
-                         columns=rr.Transform3D.columns(rotation_axis_angle=[
-                             rr.RotationAxisAngle(axis=[0, 1, 0], radians=float(a))
-                             for a in -alpha[good]]))
-        summary.entities["world/vehicle/arm"] = int(good.sum())
-        _scalars(rec, "plots/arm/alpha", times, np.rad2deg(alpha), summary)
-        if "alpha_setpoint_rad" in arm:
-            _scalars(rec, "plots/arm/alpha_sp", times,
-                     np.rad2deg(arm["alpha_setpoint_rad"].to_numpy(float)), summary)
-    reference = _reference(log, plan, plan_start_s, rec, summary)
-    if reference is not None and position is not None:
-        ref_t, ref_xyz = reference
-        times = position.index.to_numpy()
-        inside = (times >= ref_t[0]) & (times <= ref_t[-1])
-        flown = _columns(position, ["x", "y", "z"])[inside]
-        wanted = np.column_stack([np.interp(times[inside], ref_t, ref_xyz[:, k])
-                                  for k in range(3)])
-        error = flown - wanted
-        for index, name in enumerate(("ex", "ey", "ez")):
-            _scalars(rec, f"plots/tracking_error/{name}", times[inside], error[:, index], summary)
-        _scalars(rec, "plots/tracking_error/norm", times[inside], np.linalg.norm(error, axis=1),
-                 summary)
+    task = plan_task(plan) if plan is not None else None
+    pose = vehicle_pose(log)
+    pos = pose[1]
+    log_vehicle_model(rec, task, pos if pos is not None else np.zeros((1, 3)),
+                      plan.position_ned_m if plan is not None else None)
+    log_pose(rec, *pose, summary)
+    arm = log_arm(rec, log, summary)
+    reference = None
+    if plan is not None:
+        start = plan_start_time(log) if plan_start_s is None else plan_start_s
+        summary.plan_start_s, summary.has_plan = start, True
+        log_plan_scene(rec, plan, task, start, summary.entities)
+        reference = (start + np.asarray(plan.samples["t"], dtype=float), plan)
+        log_grip_miss(rec, task, start, pose, arm, summary)
+        if task.grip_point is not None:
+            rec.log("world/plan/grip_point", rr.Points3D(
+                [task.grip_point], radii=0.07, colors=[[255, 220, 0]],
+                labels=["grip point (vehicle centre)"], show_labels=True), static=True)
+        if task.grip_tip is not None:
+            label = "object: planned gripper tip at t_grip" + (
+                f", flown tip {summary.grip_miss_m * 100:.1f} cm off"
+                if summary.grip_miss_m is not None else "")
+            rec.log("world/plan/grip_tip", rr.Points3D([task.grip_tip], radii=0.09,
+                                                       colors=[[255, 0, 220]], labels=[label],
+                                                       show_labels=True), static=True)
+    log_plots(rec, log, reference, summary.entities)
+    log_series_styles(rec, summary.entities)
+    _log_messages(rec, log, summary)
+    spans = [log.frame(t.name, t.instance).index for t in log.topics if t.count and
+             t.name in (*POSITION_TOPICS, *ATTITUDE_TOPICS, "vehicle_status")]
+    spans = [s for s in spans if len(s)]
+    if spans:
+        summary.time_range_s = (float(min(s[0] for s in spans)), float(max(s[-1] for s in spans)))
+    elif log.duration_s:
+        summary.time_range_s = (0.0, float(log.duration_s))
+    return summary
+
+
+def _log_messages(rec: rr.RecordingStream, log, summary: ReplaySummary) -> None:
     if len(log.messages):
         messages = log.messages
-        rec.send_columns("log", indexes=[rr.TimeColumn("time", duration=messages["time_s"]
+        rec.send_columns("log", indexes=[rr.TimeColumn(TIMELINE, duration=messages["time_s"]
                                                         .to_numpy(float))],
                          columns=rr.TextLog.columns(text=[str(t) for t in messages["text"]],
                                                     level=[str(v) for v in messages["level"]]))
         summary.entities["log"] = len(messages)
-    return summary
-
-
-def _log_motors(log: FlightLog, rec: rr.RecordingStream, summary: ReplaySummary) -> None:
-    for topic, prefix in (("actuator_motors", "control"), ("actuator_outputs", "output")):
-        if not log.has(topic):
-            continue
-        frame = log.frame(topic)
-        columns = [c for c in frame.columns if c.startswith(f"{prefix}[")][:8]
-        values = frame[columns].to_numpy(float)
-        used = [i for i in range(len(columns)) if np.isfinite(values[:, i]).any()
-                and np.nanmax(np.abs(values[:, i])) > 0]
-        for i in used[:8]:
-            _scalars(rec, f"plots/motors/m{i + 1}", frame.index.to_numpy(), values[:, i], summary)
-        if used:
-            return
-
-
-def _reference(log: FlightLog, plan, plan_start_s: float | None, rec: rr.RecordingStream,
-               summary: ReplaySummary) -> tuple[np.ndarray, np.ndarray] | None:
-    if plan is not None:
-        start = plan_start_time(log) if plan_start_s is None else plan_start_s
-        summary.plan_start_s = start
-        t = start + np.asarray(plan.samples["t"], dtype=float)
-        xyz = plan.position_ned_m.astype(float)
-        rec.log("world/plan/path", rr.LineStrips3D([xyz], colors=[[255, 60, 60]], radii=0.015),
-                static=True)
-        rec.send_columns("world/plan/position", indexes=[rr.TimeColumn("time", duration=t)],
-                         columns=rr.Points3D.columns(positions=xyz, radii=np.full(len(t), 0.05)))
-        summary.entities["world/plan/position"] = len(t)
-        return t, xyz
-    if log.has("trajectory_setpoint"):
-        sp = log.frame("trajectory_setpoint")
-        names = [f"position[{i}]" for i in range(3)]
-        if all(n in sp for n in names):
-            xyz = _columns(sp, names)
-            good = np.all(np.isfinite(xyz), axis=1)
-            if good.sum() >= 2:
-                return sp.index.to_numpy()[good], xyz[good]
-    return None
-
-
-def default_blueprint() -> rrb.Blueprint:
-    """3D NED view beside attitude/velocity/error/motor/arm plots, log below."""
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(name="world (NED)", origin="world"),
-                         rrb.TextLogView(name="PX4 log", origin="log"), row_shares=[3, 1]),
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="attitude (deg)", origin="plots/attitude"),
-                rrb.TimeSeriesView(name="velocity (m/s, NED)", origin="plots/velocity"),
-                rrb.TimeSeriesView(name="tracking error (m)", origin="plots/tracking_error"),
-                rrb.TimeSeriesView(name="motors", origin="plots/motors"),
-                rrb.TimeSeriesView(name="arm angle (deg)", origin="plots/arm"),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=False,
-    )
 
 
 def replay(log: FlightLog, save: Path | None = None, spawn: bool = False, plan=None,
-           plan_start_s: float | None = None) -> ReplaySummary:
-    """Replay to an ``.rrd`` file (``save``) or a spawned viewer (``spawn``)."""
+           plan_start_s: float | None = None, blueprint_out: Path | None = None,
+           follow: bool = False) -> ReplaySummary:
+    """Replay to an ``.rrd`` file (``save``) or a spawned viewer (``spawn``).
+
+    The layout (:func:`~.replay_layout.replay_blueprint`) is made from what the log holds, so it
+    is sent after the data: it goes into the ``.rrd`` (and to ``blueprint_out``, an ``.rbl``).
+    """
     rec = rr.RecordingStream("flatuav_replay")
-    blueprint = default_blueprint()
     if save is not None:
-        rec.save(str(save), default_blueprint=blueprint)
+        rec.save(str(save))
     elif spawn:
-        rec.spawn(default_blueprint=blueprint)
+        rec.spawn()
     summary = log_replay(log, rec, plan, plan_start_s)
+    blueprint = replay_blueprint(summary, follow=follow)
+    if save is not None or spawn:
+        rec.send_blueprint(blueprint, make_active=True, make_default=True)
+    if blueprint_out is not None:
+        blueprint.save("flatuav_replay", str(blueprint_out))
     rec.flush()
     rec.disconnect()
     return summary

@@ -18,12 +18,27 @@ def replay(
     plan_start: float | None = typer.Option(
         None, "--plan-start", help="Seconds since boot of the plan's t=0 (default: OFFBOARD "
         "start, else first trajectory_setpoint)."),
+    blueprint: Path | None = typer.Option(
+        None, "--blueprint", help="Also save the layout as a Rerun blueprint (.rbl) to edit and "
+        "reopen (rerun OUT.rrd LAYOUT.rbl)."),
+    screenshot_to: Path | None = typer.Option(
+        None, "--screenshot-to", help="Also render the replay in a headless viewer and save the "
+        "window as a PNG (needs --save; Xvfb + mesa-vulkan-drivers)."),
+    at: float | None = typer.Option(
+        None, "--at", help="Time of the screenshot, s since boot (default: the plan's grip time, "
+        "else mid-flight)."),
+    follow: bool = typer.Option(False, "--follow", help="Start with the 3D camera following "
+                                "the vehicle."),
 ) -> None:
     """Replay a flight log (and plan) in Rerun: NED 3D pose, trail, plots, PX4 messages."""
     if (save is None) == (not spawn):
         raise InputError("replay: give exactly one of --save OUT.rrd or --spawn")
     if save is not None and save.suffix != ".rrd":
         raise InputError(f"{save}: --save expects a .rrd file name")
+    if blueprint is not None and blueprint.suffix != ".rbl":
+        raise InputError(f"{blueprint}: --blueprint expects a .rbl file name")
+    if screenshot_to is not None and (save is None or screenshot_to.suffix.lower() != ".png"):
+        raise InputError("--screenshot-to expects a .png file name and --save OUT.rrd")
     from .reader import open_log
     from .replay import replay as run_replay
 
@@ -36,14 +51,29 @@ def replay(
     console = Console(stderr=True, highlight=False)
     with console.status(f"replaying {log.name} ..."):
         summary = run_replay(flight, save=save, spawn=spawn, plan=loaded_plan,
-                             plan_start_s=plan_start)
+                             plan_start_s=plan_start, blueprint_out=blueprint, follow=follow)
     out = Console(highlight=False, soft_wrap=True)
     for path, count in summary.entities.items():
         out.print(f"{path}: {count} samples", markup=False)
     if summary.plan_start_s is not None:
         out.print(f"plan t=0 at {summary.plan_start_s:.3f} s since boot", markup=False)
+    if summary.grip_time_s is not None and summary.grip_miss_m is not None:
+        out.print(f"grip at {summary.grip_time_s:.3f} s since boot: gripper tip "
+                  f"{summary.grip_miss_m * 100:.1f} cm from the grip point", markup=False)
     if save is not None:
         out.print(f"wrote {save} ({save.stat().st_size / 1e6:.2f} MB)", markup=False)
+    if blueprint is not None:
+        out.print(f"wrote {blueprint} (layout)", markup=False)
+    if screenshot_to is not None:
+        from .replay_viewer import screenshot
+
+        when = at if at is not None else summary.grip_time_s
+        if when is None and summary.time_range_s is not None:
+            when = sum(summary.time_range_s) / 2
+        with console.status("rendering in a headless viewer ..."):
+            screenshot(save, screenshot_to, when)
+        out.print(f"wrote {screenshot_to} (viewer at t = {when:.2f} s)" if when is not None
+                  else f"wrote {screenshot_to}", markup=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -42,6 +42,7 @@ class BridgeRecorder:
         self.flush_interval_s = flush_interval_s
         self._last = time.monotonic()
         self.closed = False
+        self.sink = None  # e.g. flatuav.logs.replay_live.LiveReplay: gets each flushed batch
 
     def _add(self, topic: str, values: dict) -> None:
         cols = self.rows[topic]
@@ -89,11 +90,14 @@ class BridgeRecorder:
     def flush(self) -> None:
         if self.closed:
             return
+        batches = {}
         for name, cols in self.rows.items():
             if cols.get("timestamp"):
-                self.writer.write_batch(self.handles[name],
-                                        {k: np.asarray(v) for k, v in cols.items()})
+                batches[name] = {k: np.asarray(v) for k, v in cols.items()}
+                self.writer.write_batch(self.handles[name], batches[name])
             self.rows[name] = defaultdict(list)
+        if self.sink is not None and batches:
+            self.sink.send(batches)
         for topic, (payloads, times) in self.raw.items():
             if payloads:
                 handle = self.writer.raw_topic(topic, "mavlink")

@@ -61,6 +61,7 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self.closed = False
+        self.sink = None  # e.g. flatuav.logs.replay_live.LiveReplay: gets each flushed batch
         self.messages_written = 0
 
     def add(self, topic: str, values: dict[str, float]) -> None:
@@ -103,11 +104,15 @@ class Recorder:
     def flush(self) -> None:
         if self.closed:
             return
+        batches = {}
         for name, cols in self.rows.items():
             if cols and cols.get("timestamp"):
-                batch = {k: np.asarray(v) for k, v in cols.items()}
-                self.messages_written += self.writer.write_batch(self.handles[name], batch)
+                batches[name] = {k: np.asarray(v) for k, v in cols.items()}
+                self.messages_written += self.writer.write_batch(self.handles[name],
+                                                                 batches[name])
             self.rows[name] = defaultdict(list)
+        if self.sink is not None and batches:
+            self.sink.send(batches)
         for topic, (payloads, times) in self.raw.items():
             if payloads:
                 handle = self.writer.raw_topic(topic, "mavlink")

@@ -67,15 +67,19 @@ def test_replay_with_plan_writes_expected_entities(tmp_path, capsys) -> None:
     assert main(["replay", str(flight), "--plan", str(plan), "--save", str(rrd)]) == 0
     assert "plan t=0 at 1.400 s" in capsys.readouterr().out  # first OFFBOARD vehicle_status
     rows, _text = _rrd_rows(rrd)
+    # translation and rotation in the same rows (one write per time: a Transform3D write
+    # replaces the whole transform)
     assert rows["/world/vehicle"]["Transform3D:translation"] == N
     assert rows["/world/vehicle"]["Transform3D:quaternion"] == N
     assert rows["/world/vehicle/arm"]["Transform3D:rotation_axis_angle"] == N
     assert rows["/world/plan/position"]["Points3D:positions"] == 101
     assert rows["/world/plan/path"]["LineStrips3D:strips"] == 1
     assert rows["/world/trail"]["LineStrips3D:strips"] == 1
-    for entity in ("/plots/attitude/yaw", "/plots/velocity/vx", "/plots/motors/m4",
-                   "/plots/arm/alpha", "/plots/tracking_error/norm"):
+    for entity in ("/plots/yaw/yaw", "/plots/position/x/flown", "/plots/position/x/plan",
+                   "/plots/velocity/x/flown", "/plots/motors/m4", "/plots/arm/angle/alpha",
+                   "/plots/tracking/norm", "/plots/mode/flight_mode"):
         assert sum(rows[entity].values()) > 0, entity
+    assert rows["/plots/mode/flight_mode"]["StateChange:state"] == 2  # LOITER, then OFFBOARD
     assert not rows["/plots/motors/m5"]
     assert rows["/world"]["ViewCoordinates:xyz"] == 1
     _rows, data = _rrd_rows(rrd, "-vvv")
@@ -92,7 +96,13 @@ def test_replay_of_a_real_log_has_px4_messages(sample_data, tmp_path) -> None:
 
     log = logs.open_log(source)
     assert rows["/log"]["TextLog:text"] == len(log.messages) > 0
-    assert rows["/world/vehicle"]["Transform3D:quaternion"] == len(log.frame("vehicle_attitude"))
+    # one transform per time of the union of position and attitude stamps
+    times = set(log.frame("vehicle_attitude").index) | set(
+        log.frame("vehicle_local_position").index)
+    start = max(log.frame("vehicle_attitude").index[0],
+                log.frame("vehicle_local_position").index[0])
+    assert rows["/world/vehicle"]["Transform3D:quaternion"] == len(
+        [t for t in times if t >= start])
 
 
 def test_euler_of_known_rotations() -> None:
@@ -105,6 +115,8 @@ def test_euler_of_known_rotations() -> None:
 
 
 @pytest.mark.parametrize("args, message", [
+    (["--save", "x.rrd", "--blueprint", "x.json"], "expects a .rbl"),
+    (["--spawn", "--screenshot-to", "x.png"], "--screenshot-to expects"),
     (["--spawn", "--save", "x.rrd"], "exactly one"),
     ([], "exactly one"),
     (["--save", "x.txt"], "expects a .rrd"),
