@@ -69,10 +69,11 @@ def _start_xvfb(width: int, height: int) -> tuple[subprocess.Popen, str]:
 
 
 @contextmanager
-def headless_viewer(rrd: Path, width: int = 1600, height: int = 1000,
+def headless_viewer(rrd: Path | None, width: int = 1600, height: int = 1000,
                     timeout_s: float = 90.0) -> Iterator:
     """A viewer showing ``rrd`` on a virtual display; yields a connected ``ViewerClient`` once the
-    recording has loaded. The viewer and Xvfb are stopped when the block exits."""
+    recording has loaded (``rrd`` None: once the viewer answers, waiting for a live stream to
+    ``client.url``). The viewer and Xvfb are stopped when the block exits."""
     from rerun.experimental import ViewerClient
 
     xvfb, display = _start_xvfb(width, height)
@@ -84,9 +85,9 @@ def headless_viewer(rrd: Path, width: int = 1600, height: int = 1000,
                    VK_ICD_FILENAMES=LAVAPIPE_ICD)
         env.pop("WAYLAND_DISPLAY", None)
         viewer = subprocess.Popen([str(viewer_executable()), "--bind", "127.0.0.1", "--port",
-                                   str(port), str(rrd)], env=env, stdout=log,
-                                  stderr=subprocess.STDOUT)
-        client = _wait_loaded(ViewerClient, port, viewer, timeout_s, log)
+                                   str(port), *([str(rrd)] if rrd is not None else [])],
+                                  env=env, stdout=log, stderr=subprocess.STDOUT)
+        client = _wait_loaded(ViewerClient, port, viewer, timeout_s, log, rrd is not None)
         yield client
     finally:
         _stop(viewer)
@@ -94,7 +95,8 @@ def headless_viewer(rrd: Path, width: int = 1600, height: int = 1000,
         log.close()
 
 
-def _wait_loaded(client_class, port: int, viewer: subprocess.Popen, timeout_s: float, log):
+def _wait_loaded(client_class, port: int, viewer: subprocess.Popen, timeout_s: float, log,
+                 want_recording: bool = True):
     deadline = time.monotonic() + timeout_s
     last_error: Exception | None = None
     client = None
@@ -106,6 +108,8 @@ def _wait_loaded(client_class, port: int, viewer: subprocess.Popen, timeout_s: f
         try:
             client = client or client_class(f"rerun+http://127.0.0.1:{port}/proxy")
             state = client.get_state()
+            if not want_recording:
+                return client
             if (state.recordings and not state.loading and state.views
                     and all(r.timelines for r in state.recordings)):
                 return client
@@ -130,6 +134,18 @@ def vehicle_transform(client, entity: str = "/world/vehicle",
         if time.monotonic() > deadline:
             return None
         time.sleep(0.5)
+
+
+def viewer_state(client, tries: int = 4):
+    """``client.get_state()`` with retries (a busy software-rendered viewer can miss the client's
+    15 s deadline)."""
+    for attempt in range(tries):
+        try:
+            return client.get_state()
+        except TimeoutError:
+            if attempt == tries - 1:
+                raise
+    return None
 
 
 def save_screenshot(client, path: Path, view_id: str | None = None, tries: int = 3) -> None:

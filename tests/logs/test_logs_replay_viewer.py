@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,12 @@ from flatuav.logs.mcap_writer import LogWriter
 from flatuav.logs.px4_topics import PX4_FORMATS
 from flatuav.logs.replay import replay, vehicle_pose
 from flatuav.logs.replay_scene import hold, rotation_matrices
-from flatuav.logs.replay_viewer import headless_viewer, save_screenshot, vehicle_transform
+from flatuav.logs.replay_viewer import (
+    headless_viewer,
+    save_screenshot,
+    vehicle_transform,
+    viewer_state,
+)
 from flatuav.planning.planner import plan_file
 from PIL import Image
 
@@ -85,7 +91,7 @@ def _check_poses(client, log, times: np.ndarray) -> None:
 
 
 def _no_view_errors(client) -> None:
-    state = client.get_state()
+    state = viewer_state(client)
     assert state.views
     errors = [(v.name, r.summary) for v in state.views for r in v.reports
               if r.severity == "error"]
@@ -93,7 +99,7 @@ def _no_view_errors(client) -> None:
 
 
 def _view_pixels(client, view_name_start: str, path: Path) -> np.ndarray:
-    view = next(v for v in client.get_state().views if v.name.startswith(view_name_start))
+    view = next(v for v in viewer_state(client).views if v.name.startswith(view_name_start))
     save_screenshot(client, path, view.view_id)
     return np.asarray(Image.open(path).convert("RGB"), dtype=np.int16)
 
@@ -125,7 +131,7 @@ def test_grasp_replay_in_the_viewer(tmp_path, grasp_plan) -> None:
         assert np.allclose(matrix[:3, :3] @ [0, 0, 1], [np.sin(alpha), 0, np.cos(alpha)],
                            atol=1e-5)
         _no_view_errors(client)
-        names = {v.name for v in client.get_state().views}
+        names = {v.name for v in viewer_state(client).views}
         assert any(n.startswith("arm angle") for n in names)
         assert any(n.startswith("x (m, NED)") for n in names)
         client.set_time("time", duration=1.5, play_state="paused")
@@ -158,7 +164,7 @@ def test_poses_of_real_logs_in_the_viewer(tmp_path, sample_data, source) -> None
     with headless_viewer(rrd) as client:
         _check_poses(client, log, samples)
         _no_view_errors(client)
-        names = {v.name for v in client.get_state().views}
+        names = {v.name for v in viewer_state(client).views}
     assert not any(n.startswith("arm") for n in names)  # no arm in these logs: no arm panels
     assert not summary.has_arm
     if pos is not None:  # the vehicle really moves in the viewer
@@ -176,3 +182,33 @@ def test_screenshot_to_gives_the_opening_view(tmp_path, capsys, sample_data) -> 
     assert image.shape[0] >= 600 and image.shape[1] >= 1000
     assert image.std() > 10
     assert blueprint.stat().st_size > 1000
+
+
+def test_sim_streams_live_to_the_viewer(tmp_path) -> None:
+    """``flatuav sim --rerun --connect URL``: while it runs, the viewer gets the same pose as the
+    MCAP log the run writes."""
+    from flatuav.hil.vehicle.testing import free_udp_port
+
+    out = tmp_path / "live.mcap"
+    with headless_viewer(None) as client:
+        assert main(["sim", "--duration", "3", "--lockstep", "--api-port", "0", "--no-gcs",
+                     "--api-remote", f"127.0.0.1:{free_udp_port()}", "-o", str(out),
+                     "--rerun", "--connect", client.url]) == 0
+        deadline = time.monotonic() + 60
+        while not any(r.timelines for r in viewer_state(client).recordings):
+            assert time.monotonic() < deadline, "no live recording arrived"
+            time.sleep(0.5)
+        log = open_log(out)
+        _check_poses(client, log, np.array([0.5, 1.2345, 2.9]))
+        _no_view_errors(client)
+        names = {v.name for v in viewer_state(client).views}
+    assert any(n.startswith("arm angle") for n in names)
+    assert any(n.startswith("flight mode") for n in names)
+
+
+def test_live_options_need_each_other(tmp_path, capsys) -> None:
+    assert main(["sim", "--duration", "1", "--lockstep", "--rerun", "-o",
+                 str(tmp_path / "x.mcap")]) == 2
+    assert "exactly one of --spawn or --connect" in capsys.readouterr().err
+    assert main(["sim", "--duration", "1", "--spawn", "-o", str(tmp_path / "y.mcap")]) == 2
+    assert "need --rerun" in capsys.readouterr().err
