@@ -140,8 +140,9 @@ def log_arm(rec: rr.RecordingStream, log, summary: ReplaySummary) -> tuple | Non
         return None
     times, alpha = times[good], alpha[good]
     rec.send_columns("world/vehicle/arm", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
-                     columns=rr.Transform3D.columns(rotation_axis_angle=[
-                         rr.RotationAxisAngle(axis=[0, 1, 0], radians=float(a)) for a in alpha]))
+                     columns=rr.Transform3D.columns(quaternion=np.column_stack([
+                         np.zeros_like(alpha), np.sin(alpha / 2), np.zeros_like(alpha),
+                         np.cos(alpha / 2)])))  # about body y by +alpha, Rerun x, y, z, w
     summary.entities["world/vehicle/arm"] = len(times)
     summary.has_arm = True
     return times, alpha

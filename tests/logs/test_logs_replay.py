@@ -71,7 +71,7 @@ def test_replay_with_plan_writes_expected_entities(tmp_path, capsys) -> None:
     # replaces the whole transform)
     assert rows["/world/vehicle"]["Transform3D:translation"] == N
     assert rows["/world/vehicle"]["Transform3D:quaternion"] == N
-    assert rows["/world/vehicle/arm"]["Transform3D:rotation_axis_angle"] == N
+    assert rows["/world/vehicle/arm"]["Transform3D:quaternion"] == N
     assert rows["/world/plan/position"]["Points3D:positions"] == 101
     assert rows["/world/plan/path"]["LineStrips3D:strips"] == 1
     assert rows["/world/trail"]["LineStrips3D:strips"] == 1

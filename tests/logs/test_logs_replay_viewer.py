@@ -158,8 +158,9 @@ def test_poses_of_real_logs_in_the_viewer(tmp_path, sample_data, source) -> None
     rrd = tmp_path / "real.rrd"
     summary = replay(log, save=rrd)
     pos_t, pos, att_t, att = vehicle_pose(log)
-    times = att_t if pos_t is None else pos_t
-    t0, t1 = times[0], times[-1]
+    # the pose starts once both topics have a sample (the ROS 2 bag has attitude only)
+    t0 = att_t[0] if pos_t is None else max(pos_t[0], att_t[0])
+    t1 = att_t[-1] if pos_t is None else pos_t[-1]
     samples = t0 + (t1 - t0) * np.array([0.02, 0.3, 0.55, 0.8, 0.99]) + 0.0007
     with headless_viewer(rrd) as client:
         _check_poses(client, log, samples)
