@@ -70,7 +70,7 @@ def run() -> str:
         f"`flatuav sim`, {DURATION_S:g} s simulated in lockstep (1 kHz physics, 50 Hz control and "
         "recording), CPU s of the sim process (best of "
         f"{REPEATS}); the live stream goes to `rerun --serve-grpc` on 127.0.0.1 (recorder batches "
-        "every 0.2 s wall).",
+        "every 0.5 s wall).",
         "",
         "| run | CPU s | real-time factor |",
         "|---|---:|---:|",

@@ -51,7 +51,7 @@ def attach_live_replay(recorder, rerun: bool, spawn: bool, connect: str | None):
     from flatuav.logs.replay_live import live_sink
 
     recorder.sink = live_sink(spawn=spawn, connect=connect)
-    recorder.flush_interval_s = min(recorder.flush_interval_s, 0.2)
+    recorder.flush_interval_s = min(recorder.flush_interval_s, 0.5)
     return recorder.sink
 
 
