@@ -67,6 +67,7 @@ class ReplaySummary:
     time_range_s: tuple[float, float] | None = None
     has_arm: bool = False
     has_plan: bool = False
+    scene_bounds: tuple[list[float], list[float]] | None = None
 
 
 def first_topic(log, names: tuple[str, ...]) -> str | None:
@@ -183,6 +184,10 @@ def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
     task = plan_task(plan) if plan is not None else None
     pose = vehicle_pose(log)
     pos = pose[1]
+    scene = pos if pos is not None and len(pos) else np.zeros((1, 3))
+    if plan is not None:
+        scene = np.vstack([scene, plan.position_ned_m.astype(float)])
+    summary.scene_bounds = (np.nanmin(scene, axis=0).tolist(), np.nanmax(scene, axis=0).tolist())
     log_vehicle_model(rec, task, pos if pos is not None else np.zeros((1, 3)),
                       plan.position_ned_m if plan is not None else None)
     log_pose(rec, *pose, summary)
@@ -197,11 +202,9 @@ def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
         if task.grip_point is not None:
             rec.log("world/plan/grip_point", rr.Points3D(
                 [task.grip_point], radii=0.07, colors=[[255, 220, 0]],
-                labels=["grip point (vehicle centre)"], show_labels=True), static=True)
+                labels=["grip point"], show_labels=True), static=True)
         if task.grip_tip is not None:
-            label = "object: planned gripper tip at t_grip" + (
-                f", flown tip {summary.grip_miss_m * 100:.1f} cm off"
-                if summary.grip_miss_m is not None else "")
+            label = "object (planned tip)"
             rec.log("world/plan/grip_tip", rr.Points3D([task.grip_tip], radii=0.09,
                                                        colors=[[255, 0, 220]], labels=[label],
                                                        show_labels=True), static=True)

@@ -7,6 +7,7 @@ global one and shows the whole log (absolute view range), so all panels show the
 
 from __future__ import annotations
 
+import numpy as np
 import rerun.blueprint as rrb
 from rerun.encodings import TimeRange, TimeRangeBoundary
 
@@ -62,6 +63,23 @@ def _panel_has_data(entities, origin: str, contents: str | None) -> bool:
     return any(_has(entities, p) for p in paths)
 
 
+def _opening_eye(bounds, follow: bool) -> rrb.EyeControls3D | None:
+    """Orbit camera looking at the middle of the flown path and plan from the side of its longer
+    horizontal span, above (NED: up is -z), far enough to see all of it; optionally tracking the
+    vehicle."""
+    if bounds is None:
+        return rrb.EyeControls3D(tracking_entity="world/vehicle") if follow else None
+    low, high = np.asarray(bounds[0], dtype=float), np.asarray(bounds[1], dtype=float)
+    centre = (low + high) / 2
+    extent = max(float(np.max(high - low)), 2.0)
+    span = high - low
+    side = [-0.35, -1.0, -0.45] if span[0] >= span[1] else [-1.0, 0.35, -0.45]
+    position = centre + extent * np.array(side)  # across the longer horizontal span
+    return rrb.EyeControls3D(kind="Orbital", position=position.tolist(),
+                             look_target=centre.tolist(), eye_up=[0.0, 0.0, -1.0],
+                             tracking_entity="world/vehicle" if follow else None)
+
+
 def replay_blueprint(summary, follow: bool = False) -> rrb.Blueprint:
     """The layout for what ``summary`` (a :class:`~.replay.ReplaySummary`) holds.
 
@@ -74,8 +92,10 @@ def replay_blueprint(summary, follow: bool = False) -> rrb.Blueprint:
     """
     entities = summary.entities
     axis = _time_axis(summary.time_range_s)
-    eye = rrb.EyeControls3D(tracking_entity="world/vehicle") if follow else None
-    scene = rrb.Spatial3DView(name="3D scene (NED, m): plan red, flown green, grip point yellow, object magenta",
+    eye = _opening_eye(summary.scene_bounds, follow)
+    title = ("3D scene (NED, m): plan red, flown green, grip point yellow, object magenta"
+             if summary.has_plan else "3D scene (NED, m): flown path green, vehicle FRD axes")
+    scene = rrb.Spatial3DView(name=title,
                               origin="world", eye_controls=eye)
     left: list = [scene]
     shares = [6.0]

@@ -142,8 +142,10 @@ def test_grasp_replay_in_the_viewer(tmp_path, grasp_plan) -> None:
         grip = _view_pixels(client, "3D scene", tmp_path / "grip.png")
         save_screenshot(client, tmp_path / "window.png")
     assert grip.std() > 10  # not a blank view
+    # the vehicle (frame drawn ~1.3 m wide, ~30 px here) left its launch place and is drawn at
+    # the grip point: both places change; a view that did not move the vehicle changes nothing
     changed = np.abs(grip - launch).max(axis=2) > 40
-    assert changed.mean() > 0.002, "the 3D view at the grip time looks like the launch frame"
+    assert changed.sum() > 400, "the 3D view at the grip time looks like the launch frame"
     if os.environ.get("FLATUAV_WRITE_DOC_IMAGES") == "1":
         (REPO / "docs" / "img").mkdir(parents=True, exist_ok=True)
         shutil.copy(tmp_path / "window.png", REPO / "docs" / "img" / "replay_grip.png")
