@@ -19,7 +19,7 @@ from flatuav.errors import InputError
 
 from .bridge.sensors import SensorConfig
 from .bridge.server import BridgeConfig, BridgeError, HilBridge
-from .vehicle_cli import attach_live_replay, parse_home
+from .vehicle_cli import attach_live_replay, check_live_options, parse_home
 
 
 def _vector(text: str, option: str, frame: str = "body FRD") -> tuple[float, float, float]:
@@ -67,6 +67,7 @@ def hil(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
+    check_live_options(rerun, rerun_spawn, rerun_connect)
     console = Console(stderr=True, highlight=False)
     if speed < 0:
         raise InputError(f"--speed must be >= 0, got {speed}")

@@ -38,14 +38,19 @@ def parse_home(text: str) -> GeoReference:
     return GeoReference(lat, lon, alt)
 
 
+def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
+    """Raise InputError for an inconsistent ``--rerun`` / ``--spawn`` / ``--connect``."""
+    if not rerun and (spawn or connect):
+        raise InputError("--spawn / --connect need --rerun")
+    if rerun and spawn == bool(connect):
+        raise InputError("--rerun: give exactly one of --spawn or --connect URL")
+
+
 def attach_live_replay(recorder, rerun: bool, spawn: bool, connect: str | None):
     """Hand a recorder's flushed batches to a live Rerun replay (``--rerun``); returns the sink."""
+    check_live_options(rerun, spawn, connect)
     if not rerun:
-        if spawn or connect:
-            raise InputError("--spawn / --connect need --rerun")
         return None
-    if spawn == bool(connect):
-        raise InputError("--rerun: give exactly one of --spawn or --connect URL")
     if recorder is None:
         raise InputError("--rerun needs the run to record (it streams what the recorder writes)")
     from flatuav.logs.replay_live import live_sink
@@ -79,6 +84,7 @@ def sim(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
+    check_live_options(rerun, rerun_spawn, rerun_connect)
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
     cfg = VehicleConfig(
