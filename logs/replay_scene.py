@@ -35,23 +35,17 @@ def plan_task(plan) -> PlanTask:
     """Read the grip point, obstacles and eq. 18 clearance of a plan (the one place that reads
     ``plan.task``; obstacles as dicts ``kind`` sphere|cylinder, ``center``, ``radius_m``,
     cylinders ``z_min``/``z_max``)."""
-    task = plan.task or {}
-    vehicle = plan.vehicle or {}
-
-    def as_dict(obstacle) -> dict:
-        return obstacle.to_dict() if hasattr(obstacle, "to_dict") else dict(obstacle)
-
-    grip = task.get("grip_point")
-    grip_time = task.get("grip_time_s")
-    arm_length = float(vehicle.get("arm_length_m", DEFAULT_ARM_LENGTH_M))
+    task = plan.task
+    arm_length = plan.vehicle.arm_length_m if plan.vehicle is not None else DEFAULT_ARM_LENGTH_M
+    grip, grip_time = task.grip_point_ned_m, task.grip_time_s
     return PlanTask(
         grip_point=None if grip is None else [float(v) for v in grip],
         grip_tip=None if grip_time is None else planned_tip(plan, float(grip_time), arm_length),
         grip_time_s=None if grip_time is None else float(grip_time),
         duration_s=float(plan.duration_s),
-        obstacles=[as_dict(o) for o in task.get("obstacles", []) or []],
-        clearance_m=float(task.get("clearance_m", 0.0) or 0.0),
-        arm_length_m=arm_length,
+        obstacles=[o.to_dict() for o in task.obstacles],
+        clearance_m=float(task.clearance_m or 0.0),
+        arm_length_m=float(arm_length),
     )
 
 

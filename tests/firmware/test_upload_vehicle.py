@@ -375,7 +375,8 @@ def test_bad_param_option_is_one_line_exit_2(tmp_path: Path, capsys, bad: str) -
 
 def _plan_made_elsewhere():
     plan = grasp_plan()
-    plan.task["home"] = {"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"] + 5.0}
+    plan.task = replace(plan.task, home={"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"],
+                                         "alt_m": HOME["alt_m"] + 5.0})
     return plan
 
 

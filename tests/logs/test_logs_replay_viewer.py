@@ -112,7 +112,7 @@ def test_grasp_replay_in_the_viewer(tmp_path, grasp_plan) -> None:
     summary = replay(log, save=rrd, plan=grasp_plan)
     assert summary.plan_start_s == pytest.approx(BOOT_S, abs=0.5)
     grip_s = summary.grip_time_s
-    assert grip_s == pytest.approx(summary.plan_start_s + grasp_plan.task["grip_time_s"])
+    assert grip_s == pytest.approx(summary.plan_start_s + grasp_plan.task.grip_time_s)
     # the flight trails the plan by 0.1 m in x, with the planned attitude and arm: its gripper
     # tip is 0.1 m from where the plan puts the tip at the grip time, plus what the vehicle
     # moves between 50 Hz position samples (held, as the viewer shows them)
