@@ -302,6 +302,9 @@ def _compiled() -> SimpleNamespace:
     """The kernels compiled by numba (``cache=True``: later processes load the machine code)."""
     import numba
 
+    from flatuav.numba_cache import drop_stale_numba_cache
+
+    drop_stale_numba_cache(__file__, __name__)
     jit = numba.njit(cache=True)
     find, add_event = jit(_find_loop), jit(_add_event)
     # _walk calls the helpers by global name: compile a copy whose globals name the compiled ones
