@@ -305,7 +305,6 @@ def _compiled() -> SimpleNamespace:
     from flatuav.numba_cache import drop_stale_numba_cache
 
     drop_stale_numba_cache(__file__, __name__)
-
     jit = numba.njit(cache=True)
     find, add_event = jit(_find_loop), jit(_add_event)
     # _walk calls the helpers by global name: compile a copy whose globals name the compiled ones
