@@ -38,9 +38,7 @@ import numpy as np
 from flatuav.planning.plan_io import Plan
 
 from flatuav.errors import InputError
-
-from .decimate import max_deviation_m, rdp_indices
-from .geodesy import (
+from flatuav.geodesy import (
     PROJECTIONS,
     Home,
     geodetic_to_ned,
@@ -48,6 +46,8 @@ from .geodesy import (
     ned_to_geodetic,
     projection_difference_m,
 )
+
+from .decimate import max_deviation_m, rdp_indices
 from .mission_fence import obstacle_distance_m, polyline_points
 
 MAV_FRAME_GLOBAL = 0

@@ -23,8 +23,7 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
-
-from .geodesy import Home, geodetic_to_ned
+from flatuav.geodesy import Home, geodetic_to_ned
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002

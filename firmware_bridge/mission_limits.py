@@ -26,7 +26,7 @@ import numpy as np
 from flatuav.planning.plan_io import Plan
 from flatuav.planning.vehicle import VehicleParams
 
-GRAVITY_M_S2 = 9.80665
+from flatuav.frames import GRAVITY_M_S2
 
 
 @dataclass

@@ -22,7 +22,7 @@
    With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
    vehicle has landed.
 4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the plan's
-   home to the vehicle's home (both WGS-84, :func:`flatuav.firmware_bridge.geodesy.geodetic_to_ned`; the
+   home to the vehicle's home (both WGS-84, :func:`flatuav.geodesy.geodetic_to_ned`; the
    vehicle's local origin is taken to be its home). With ``fly``: set the takeoff altitude to the
    stream's first height, arm, take off, send the first setpoint for 0.5 s, ``Offboard.start``,
    stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
@@ -45,8 +45,8 @@ from flatuav.planning.plan_io import Plan
 from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
+from flatuav.geodesy import Home, geodetic_to_ned
 
-from .geodesy import Home, geodetic_to_ned
 from .mission import MissionBuild, MissionOptions, build_mission
 from .mission_fence import Fence, fence_violation
 from .mission_limits import check_plan_limits

@@ -12,7 +12,8 @@ import time
 import numpy as np
 from flatuav.planning.plan_io import Plan
 
-from .geodesy import Home, geodetic_to_ned, home_from_task
+from flatuav.geodesy import Home, geodetic_to_ned, home_from_task
+
 from .mission import MissionBuild, gripper_events
 from .offboard import OffboardStream, run_stream
 from .upload_link import (

@@ -14,8 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from flatuav.errors import InputError
+from flatuav.geodesy import Home
 
-from .geodesy import Home
 from .mission import MissionItem, check_mission_items, items_match
 from .mission_fence import Fence, fence_from_items
 from .offboard import JitterStats

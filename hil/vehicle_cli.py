@@ -17,7 +17,7 @@ from flatuav.errors import InputError
 
 from .vehicle.config import VehicleConfig
 from .vehicle.core import BuiltinVehicle
-from .vehicle.geo import GeoReference
+from .vehicle.geo import Home
 
 
 def parse_host_port(text: str, option: str) -> tuple[str, int]:
@@ -28,14 +28,14 @@ def parse_host_port(text: str, option: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def parse_home(text: str) -> GeoReference:
-    """``LAT,LON,ALT`` (deg, deg, m AMSL) -> GeoReference."""
+def parse_home(text: str) -> Home:
+    """``LAT,LON,ALT`` (deg, deg, m AMSL) -> Home."""
     parts = text.split(",")
     try:
         lat, lon, alt = (float(p) for p in parts)
     except ValueError:
         raise InputError(f"--home must be LAT,LON,ALT (deg, deg, m AMSL), got {text!r}") from None
-    return GeoReference(lat, lon, alt)
+    return Home(lat, lon, alt)
 
 
 def sim(

@@ -33,8 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatuav.frames import GRAVITY_M_S2
+
 from .constraints import worst_sample_entry
-from .vehicle import GRAVITY_M_S2, VehicleParams
+from .vehicle import VehicleParams
 
 __all__ = [
     "FlatnessResult",

@@ -16,8 +16,6 @@ from pathlib import Path
 from flatuav.config import get_float, get_str, get_table, load_toml
 from flatuav.errors import InputError
 
-GRAVITY_M_S2 = 9.80665
-
 DEFAULT_VEHICLE_TOML = "default_vehicle.toml"
 
 

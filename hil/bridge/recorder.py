@@ -62,7 +62,7 @@ class BridgeRecorder:
             "vx": v[0], "vy": v[1], "vz": v[2], "ax": a[0], "ay": a[1], "az": a[2],
             "heading": float(st.euler_rad[2]), "xy_valid": True, "z_valid": True,
             "v_xy_valid": True, "v_z_valid": True, "ref_lat": bridge.cfg.home.lat_deg,
-            "ref_lon": bridge.cfg.home.lon_deg, "ref_alt": bridge.cfg.home.alt_amsl_m})
+            "ref_lon": bridge.cfg.home.lon_deg, "ref_alt": bridge.cfg.home.alt_m})
         q = st.quaternion_wxyz
         self._add("vehicle_attitude_groundtruth", {
             "timestamp": t_us, "timestamp_sample": t_us,

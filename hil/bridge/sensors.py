@@ -22,13 +22,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from ..vehicle.geo import GeoReference
+from flatuav.frames import GRAVITY_M_S2
+from flatuav.geodesy import Home
 
 ACCEL_BITS = 0x7
 GYRO_BITS = 0x38
 MAG_BITS = 0x1C0
 BARO_BITS = 0x1A00  # abs_pressure 0x200 | pressure_alt 0x800 | temperature 0x1000
-GRAVITY = 9.80665
 
 
 def default_mag_ned_gauss() -> tuple[float, float, float]:
@@ -78,7 +78,7 @@ def rotation_ned_from_body(q_wxyz: np.ndarray) -> np.ndarray:
 class SensorModel:
     """Turns plant states into the HIL messages PX4 reads."""
 
-    def __init__(self, config: SensorConfig, home: GeoReference) -> None:
+    def __init__(self, config: SensorConfig, home: Home) -> None:
         self.cfg = config
         self.home = home
         self.rng = np.random.default_rng(config.seed)
@@ -101,7 +101,7 @@ class SensorModel:
         if t_s + 1e-9 >= self._next_mag_s:
             bits |= MAG_BITS
             self._next_mag_s = t_s + 1.0 / cfg.mag_rate_hz
-        alt = self.home.alt_amsl_m - float(position_ned_m[2])
+        alt = self.home.alt_m - float(position_ned_m[2])
         pressure = isa_pressure_hpa(alt) + self.rng.normal(0.0, cfg.baro_noise_hpa)
         if t_s + 1e-9 >= self._next_baro_s:
             bits |= BARO_BITS
@@ -122,7 +122,7 @@ class SensorModel:
         noise = self.rng.normal(0.0, self.cfg.gps_noise_m, 3) if self.cfg.gps_noise_m else 0.0
         pos = np.asarray(position_ned_m, float) + noise
         lat, lon = self.home.to_lat_lon(float(pos[0]), float(pos[1]))
-        alt = self.home.alt_amsl_m - float(pos[2])
+        alt = self.home.alt_m - float(pos[2])
         vel = np.asarray(velocity_ned_m_s, float)
         ground = math.hypot(vel[0], vel[1])
         cog = 65535 if ground < 0.05 else round(math.degrees(math.atan2(vel[1], vel[0])) % 360
@@ -136,9 +136,9 @@ class SensorModel:
                              rates_frd_rad_s: np.ndarray, accel_ned_m_s2: np.ndarray):
         """Ground truth (PX4 publishes it as *_groundtruth topics only)."""
         lat, lon = self.home.to_lat_lon(float(position_ned_m[0]), float(position_ned_m[1]))
-        alt = self.home.alt_amsl_m - float(position_ned_m[2])
+        alt = self.home.alt_m - float(position_ned_m[2])
         vel = np.asarray(velocity_ned_m_s, float)
-        acc_mg = np.asarray(accel_ned_m_s2, float) / GRAVITY * 1000.0
+        acc_mg = np.asarray(accel_ned_m_s2, float) / GRAVITY_M_S2 * 1000.0
         speed = int(round(float(np.linalg.norm(vel)) * 100))
         return mav.hil_state_quaternion_encode(
             int(round(t_s * 1e6)), [float(v) for v in quaternion_wxyz],

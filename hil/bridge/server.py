@@ -28,12 +28,14 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.frames import GRAVITY_M_S2
+from flatuav.geodesy import PX4_SITL_HOME, Home
+
 from ..plant import Plant, specific_force_frd
-from ..vehicle.geo import GeoReference
 from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
 from .recorder import BridgeRecorder
-from .sensors import GRAVITY, SensorConfig, SensorModel, rotation_ned_from_body
+from .sensors import SensorConfig, SensorModel, rotation_ned_from_body
 
 M = mavlink2
 DEFAULT_PORT = 4560
@@ -56,7 +58,7 @@ class BridgeConfig:
     step_timeout_s: float = 10.0
     duration_s: float | None = None
     speed: float = 1.0  # simulated s per wall s; 0 = as fast as PX4 answers
-    home: GeoReference = field(default_factory=GeoReference)
+    home: Home = PX4_SITL_HOME
     vehicle: str | Path | None = None
     sensors: SensorConfig = field(default_factory=SensorConfig)
     arm_angle_rad: float = 0.0
@@ -236,7 +238,7 @@ class HilBridge:
         plant = self.plant
         if getattr(self, "on_ground", True):
             rot = rotation_ned_from_body(state.quaternion_wxyz)
-            return rot.T @ np.array([0.0, 0.0, -GRAVITY])
+            return rot.T @ np.array([0.0, 0.0, -GRAVITY_M_S2])
         return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm)
 
     def _send_sensors(self) -> None:
@@ -327,7 +329,7 @@ class HilBridge:
     def _metadata(self) -> dict[str, str]:
         cfg = self.cfg
         return {"source": "flatuav hil (PX4 SITL bridge)", "airframe": "none_iris (10016)",
-                "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_amsl_m}",
+                "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_m}",
                 "imu_rate_hz": str(cfg.sensors.imu_rate_hz), "frame": "local NED, body FRD"}
 
 

@@ -31,6 +31,8 @@ import numpy as np
 from flatuav.planning.vehicle import load_vehicle
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.geodesy import Home
+
 from ..controllers.core import (
     INFO_SIZE,
     KIND_SMPID,
@@ -42,7 +44,6 @@ from ..controllers.core import (
 )
 from ..controllers.gains import load_gains
 from ..model import ModelParams, rotation_body_to_ned
-from ..vehicle.geo import GeoReference
 from . import geometry, motors
 from .sensors import ACCEL_BITS, BARO_BITS, GYRO_BITS, MAG_BITS
 
@@ -95,7 +96,7 @@ class Px4StandIn:
         self.mav.robust_parsing = True
         self.report = StandInReport()
         self.state = np.zeros(18)
-        self.ref: GeoReference | None = None
+        self.ref: Home | None = None
         self.controls = np.zeros(16)
         self._next_ctrl_us = 0
         self.sock: socket.socket | None = None
@@ -192,7 +193,7 @@ class Px4StandIn:
     def _estimate(self, msg) -> None:
         lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
         if self.ref is None:
-            self.ref = GeoReference(lat, lon, alt)
+            self.ref = Home(lat, lon, alt)
         north, east = self.ref.to_ned(lat, lon)
         w, x, y, z = msg.attitude_quaternion
         roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -200,7 +201,7 @@ class Px4StandIn:
         yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         s = self.state
         s[0:3] = (roll, pitch, yaw)
-        s[3:6] = (north, east, self.ref.alt_amsl_m - alt)
+        s[3:6] = (north, east, self.ref.alt_m - alt)
         s[7:10] = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         rot = rotation_body_to_ned(roll, pitch, yaw)
         s[10:13] = rot.T @ (np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0)

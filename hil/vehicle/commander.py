@@ -130,7 +130,7 @@ class Commander:
         if st.flying:
             return REJECTED
         if not _nan(p[6]):
-            rel = p[6] - self.v.home.alt_amsl_m
+            rel = p[6] - self.v.home.alt_m
             if not 0.5 <= rel <= 1000.0:
                 return DENIED
             self.v.params.set("MIS_TAKEOFF_ALT", rel)
@@ -172,7 +172,7 @@ class Commander:
                 return DENIED
             target[0], target[1] = self.v.home.to_ned(p[4], p[5])
         if not _nan(p[6]):
-            target[2] = self.v.home.alt_amsl_m - p[6]
+            target[2] = self.v.home.alt_m - p[6]
         self.v.switch_mode(FlightMode.AUTO_LOITER)
         self.v.navigator.hold_target = target
         if not _nan(p[3]):

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from flatuav.errors import InputError
-
-from .geo import GeoReference
+from flatuav.geodesy import PX4_SITL_HOME, Home
 
 #: PX4 SITL's UDP ports (``px4-rc.mavlink``): API link local 14580 -> remote 14540, GCS 18570 -> 14550.
 API_LOCAL_PORT = 14580
@@ -36,7 +35,7 @@ class VehicleConfig:
     speed: float = 1.0
     lockstep: bool = False
     duration_s: float | None = None
-    home: GeoReference = field(default_factory=GeoReference)
+    home: Home = PX4_SITL_HOME
     vehicle: str | Path | None = None  # vehicle TOML (None: planning's default)
     gains: str | Path | None = None
     controller: str = "smpid"
@@ -70,7 +69,7 @@ class VehicleConfig:
             if not 1 <= int(port) <= 65535:
                 raise InputError(f"{name} port must be 1..65535, got {port}")
         h = self.home
-        if not (-90 <= h.lat_deg <= 90 and -180 <= h.lon_deg <= 180 and math.isfinite(h.alt_amsl_m)):
+        if not (-90 <= h.lat_deg <= 90 and -180 <= h.lon_deg <= 180 and math.isfinite(h.alt_m)):
             raise InputError(f"--home must be LAT,LON,ALT with |lat|<=90, |lon|<=180, got {h}")
         if self.loss_model not in ("random", "even"):
             raise InputError(f"--loss-model must be random or even, got {self.loss_model!r}")

@@ -271,7 +271,7 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
         cfg = self.config
         return {"source": "flatuav sim (built-in vehicle)", "controller": cfg.controller,
                 "speed": "lockstep" if cfg.lockstep else str(cfg.speed),
-                "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_amsl_m}",
+                "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_m}",
                 "vehicle": str(cfg.vehicle or "default"), "frame": "local NED, body FRD"}
 
 

@@ -21,9 +21,10 @@ from .flight_rules import BATTERY_CELLS
 from .offboard import decode_global_int, decode_local_ned
 
 if TYPE_CHECKING:
+    from flatuav.geodesy import Home
+
     from ..closed_loop import ClosedLoop, VehicleState
     from .commander import Commander
-    from .geo import GeoReference
     from .link import MavlinkLink
     from .mission_protocol import MissionServer
     from .navigator import Navigator
@@ -39,7 +40,7 @@ class MavlinkEndpoint:
 
     # state of the vehicle these methods read and write (set in BuiltinVehicle.__init__)
     t_s: float
-    home: GeoReference
+    home: Home
     state: VehicleState
     status: Status
     plant: ClosedLoop

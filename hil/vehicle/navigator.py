@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.geodesy import Home
+
 from . import mission_items as mi
-from .geo import GeoReference
 from .offboard import OffboardSetpoint
 from .params import ParamStore
 from .px4_modes import FlightMode
@@ -53,7 +54,7 @@ def pwm_to_arm_angle(pwm_us: float, lo_rad: float, hi_rad: float) -> float:
 class Navigator:
     """Per-mode setpoint generation and mission execution."""
 
-    def __init__(self, params: ParamStore, home: GeoReference, events: NavEvents,
+    def __init__(self, params: ParamStore, home: Home, events: NavEvents,
                  arm_limits_rad: tuple[float, float] = (-math.pi / 2, math.pi / 2)) -> None:
         self.params = params
         self.home = home
@@ -87,7 +88,7 @@ class Navigator:
             if item.frame in mi.RELATIVE_ALT_FRAMES:
                 target[2] = -item.z
             else:
-                target[2] = self.home.alt_amsl_m - item.z
+                target[2] = self.home.alt_m - item.z
         return target
 
     def set_mission(self, items: list[mi.StoredItem], current_seq: int) -> None:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .geo import GeoReference
+from flatuav.geodesy import Home
 
 M = mavlink2
 
@@ -62,7 +62,7 @@ def decode_local_ned(msg, t_s: float, here_ned_m: np.ndarray,
     return OffboardSetpoint(t_s, pos, vel, acc, yaw, yaw_rate)
 
 
-def decode_global_int(msg, t_s: float, home: GeoReference) -> OffboardSetpoint | None:
+def decode_global_int(msg, t_s: float, home: Home) -> OffboardSetpoint | None:
     """SET_POSITION_TARGET_GLOBAL_INT (degE7, m AMSL or relative) -> local NED setpoint."""
     if msg.target_system not in (0, 1):
         return None
@@ -74,7 +74,7 @@ def decode_global_int(msg, t_s: float, home: GeoReference) -> OffboardSetpoint |
         north, east = home.to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7)
         rel = msg.coordinate_frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                                        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-        pos = np.array([north, east, -msg.alt if rel else home.alt_amsl_m - msg.alt])
+        pos = np.array([north, east, -msg.alt if rel else home.alt_m - msg.alt])
     vel = None if mask & 0b111000 else np.array([msg.vx, msg.vy, msg.vz], dtype=float)
     if vel is not None and not np.all(np.isfinite(vel)):
         return None

@@ -150,7 +150,7 @@ def record_tick(rec: Recorder, vehicle) -> None:
     yaw = quat_to_euler(q)[2]
     rec.add("vehicle_local_position", {
         "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": vehicle.home.lat_deg,
-        "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_amsl_m,
+        "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_m,
         "x": p[0], "y": p[1], "z": p[2], "vx": v[0], "vy": v[1], "vz": v[2],
         "ax": a[0], "ay": a[1], "az": a[2], "heading": yaw, "xy_valid": True,
         "z_valid": True, "v_xy_valid": True, "v_z_valid": True, "xy_global": True,

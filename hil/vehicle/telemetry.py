@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .geo import GeoReference
+from flatuav.geodesy import Home
+
 from .px4_modes import FlightMode, base_mode
 
 M = mavlink2
@@ -102,7 +103,7 @@ class Snapshot:
     mission_total: int
     mission_finished: bool
     servo_pulse_us: tuple[float, float, float]
-    home: GeoReference
+    home: Home
 
 
 def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
@@ -153,7 +154,7 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
     us = int(s.t_s * 1e6)
     pos, vel = s.position_ned_m, s.velocity_ned_m_s
     lat, lon = s.home.to_lat_lon(float(pos[0]), float(pos[1]))
-    alt_amsl = s.home.alt_amsl_m - float(pos[2])
+    alt_amsl = s.home.alt_m - float(pos[2])
     roll, pitch, yaw = quat_to_euler(s.quaternion_wxyz)
     w = s.angular_velocity_frd_rad_s
     heading_deg = math.degrees(yaw) % 360.0
@@ -186,7 +187,7 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
     if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
         h = s.home
         return mav.home_position_encode(round(h.lat_deg * 1e7), round(h.lon_deg * 1e7),
-                                        round(h.alt_amsl_m * 1000), 0.0, 0.0, 0.0,
+                                        round(h.alt_m * 1000), 0.0, 0.0, 0.0,
                                         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
     if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
         return mav.gps_raw_int_encode(

@@ -14,15 +14,6 @@ from hypothesis import strategies as st
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, zigzag_plan  # noqa: E402
 from flatuav.firmware_bridge.decimate import max_deviation_m, point_segment_distance_m, rdp_indices  # noqa: E402
-from flatuav.firmware_bridge.geodesy import (  # noqa: E402
-    PX4_EARTH_RADIUS_M,
-    Home,
-    geodetic_to_ned,
-    home_from_task,
-    ned_to_geodetic,
-    projection_difference_m,
-    px4_project,
-)
 from flatuav.firmware_bridge.mission import (  # noqa: E402
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_DO_GRIPPER,
@@ -41,6 +32,15 @@ from flatuav.firmware_bridge.mission_limits import check_plan_limits  # noqa: E4
 from flatuav.planning.vehicle import load_vehicle  # noqa: E402
 
 from flatuav.errors import InputError  # noqa: E402
+from flatuav.geodesy import (  # noqa: E402
+    PX4_EARTH_RADIUS_M,
+    Home,
+    geodetic_to_ned,
+    home_from_task,
+    ned_to_geodetic,
+    projection_difference_m,
+    px4_project,
+)
 
 H = Home(**HOME)
 

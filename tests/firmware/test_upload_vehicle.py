@@ -18,14 +18,14 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, wiggle_plan  # noqa: E402
-from flatuav.firmware_bridge.geodesy import Home, geodetic_to_ned  # noqa: E402
 from flatuav.firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
 from flatuav.firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
-from flatuav.hil.vehicle import BuiltinVehicle, GeoReference, VehicleConfig  # noqa: E402
+from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig  # noqa: E402
 from flatuav.hil.vehicle.px4_modes import FlightMode  # noqa: E402
 from flatuav.planning.plan_io import save_plan  # noqa: E402
 
 from flatuav.cli import main  # noqa: E402
+from flatuav.geodesy import Home, geodetic_to_ned  # noqa: E402
 
 SPEED = 5.0
 pytestmark = pytest.mark.timeout(120)
@@ -39,7 +39,7 @@ def _free_udp_port() -> int:
 
 def _vehicle(client_port: int, **extra) -> BuiltinVehicle:
     cfg = VehicleConfig(api_local_port=0, gcs_local_port=None, api_remote=("127.0.0.1", client_port),
-                        speed=SPEED, home=GeoReference(HOME["lat_deg"], HOME["lon_deg"], HOME["alt_m"]), **extra)  # fmt: skip
+                        speed=SPEED, home=Home(HOME["lat_deg"], HOME["lon_deg"], HOME["alt_m"]), **extra)  # fmt: skip
     return BuiltinVehicle(cfg).start()
 
 

@@ -18,11 +18,12 @@ from flatuav.hil.bridge.sensors import (
 )
 from flatuav.hil.model import ModelParams
 from flatuav.hil.plant import euler_to_quaternion
-from flatuav.hil.vehicle.geo import GeoReference
 from flatuav.planning.vehicle import load_vehicle
 from pymavlink.dialects.v20 import common as M
 
-HOME = GeoReference(47.397742, 8.545594, 488.0)
+from flatuav.geodesy import Home
+
+HOME = Home(47.397742, 8.545594, 488.0)
 
 
 def quiet(**kw) -> SensorModel:

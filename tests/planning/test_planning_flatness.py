@@ -13,7 +13,9 @@ from flatuav.planning.flatness import (
     quaternion_from_rotation,
     unmix_forces,
 )
-from flatuav.planning.vehicle import GRAVITY_M_S2, load_vehicle
+from flatuav.planning.vehicle import load_vehicle
+
+from flatuav.frames import GRAVITY_M_S2
 
 VEHICLE = load_vehicle()
 

@@ -1,8 +1,7 @@
-"""Local NED <-> WGS-84 around a home position.
+"""The geodetic home of the local NED frame, and local NED <-> WGS-84 around it.
 
-Frames: local NED (x north, y east, z down, metres) with its origin at the plan's ``task.home``
-(lat_deg, lon_deg, alt_m AMSL); geodetic = WGS-84 latitude/longitude in degrees and altitude in
-metres (AMSL when ``home.alt_m`` is AMSL; the mission files use altitude relative to home).
+Frames: local NED (x north, y east, z down, metres) with its origin at a :class:`Home` (WGS-84
+latitude/longitude in degrees, altitude in metres AMSL); altitude = home altitude - down.
 
 Two projections:
 
@@ -11,14 +10,14 @@ Two projections:
   micrometre.
 - ``"px4"``: PX4's own map projection, the azimuthal equidistant projection on a sphere of radius
   ``CONSTANTS_RADIUS_OF_EARTH`` = 6 371 000 m (PX4-Autopilot ``src/lib/geo/geo.cpp``,
-  ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), with
-  altitude = home altitude - down. PX4 turns a mission waypoint back into its local frame with
-  this projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
+  ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), which
+  the built-in vehicle and the HIL bridge use as PX4 does (:meth:`Home.to_ned`,
+  :meth:`Home.to_lat_lon`). PX4 turns a mission waypoint back into its local frame with this
+  projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
   PX4; one written with ``"pymap3d"`` lands off by the difference of the two projections, which
   :func:`projection_difference_m` measures: the sphere's radius is 0.3 % short of WGS-84's prime
   vertical radius, so the offset grows to about 3 mm per metre east of home at 47 deg N (4.5 cm at
-  15 m east; 7 mm at 100 m north). The exporter reports it for every plan; ``--projection px4``
-  removes it for a PX4 vehicle. PX4 computes x/y in float32; this module stays in float64.
+  15 m east; 7 mm at 100 m north). PX4 computes x/y in float32; this module stays in float64.
 """
 
 from __future__ import annotations
@@ -29,11 +28,16 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from flatuav.errors import InputError
+from .errors import InputError
 
 #: PX4's CONSTANTS_RADIUS_OF_EARTH (src/lib/geo/geo.h), metres.
 PX4_EARTH_RADIUS_M = 6371000.0
 PROJECTIONS = ("pymap3d", "px4")
+
+__all__ = [
+    "PROJECTIONS", "PX4_EARTH_RADIUS_M", "PX4_SITL_HOME", "Home", "geodetic_to_ned", "home_from_task",
+    "ned_to_geodetic", "projection_difference_m", "px4_project", "px4_reproject",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,20 @@ class Home:
     lat_deg: float
     lon_deg: float
     alt_m: float
+
+    def to_ned(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """North, east (m) of a point, PX4's projection (:func:`px4_project`)."""
+        north, east = px4_project(lat_deg, lon_deg, self)
+        return float(north), float(east)
+
+    def to_lat_lon(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """Latitude, longitude (deg) of a local NED point, PX4's projection (:func:`px4_reproject`)."""
+        lat, lon = px4_reproject(north_m, east_m, self)
+        return float(lat), float(lon)
+
+
+#: PX4 SITL's default home (``PX4_HOME_LAT``/``LON``/``ALT``: Zurich), the built-in vehicle's default.
+PX4_SITL_HOME = Home(47.397742, 8.545594, 488.0)
 
 
 def home_from_task(task: dict[str, Any], source: str) -> Home:
