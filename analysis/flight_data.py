@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .attitude import quaternion_to_euler, tilt_angle
+from flatuav.frames import quaternion_to_euler
+
+from .attitude import tilt_angle
 from .phases import Phase, nav_state_from_custom_mode, phases_from_status
 
 #: At most this many of the reader's "skipped bytes" problems become notes.

@@ -1,8 +1,6 @@
 """Play a servo schedule on the simulated arm MCU and measure the pins (or model it in Python).
 
-Public entry point: :mod:`flatuav.firmware_bridge.mcu_sim` (which re-exports everything here).
-
-:func:`play_schedule_on_simulated_mcu` starts the real firmware ELF in simavr behind a
+Used by ``flatuav servo --simulate`` and ``flatuav demo``. :func:`play_schedule_on_simulated_mcu` starts the real firmware ELF in simavr behind a
 pseudo-terminal, connects :class:`~flatuav.firmware_bridge.serial_link.ServoLink` over pyserial, says
 hello, sends the calibration's safe pose, streams the schedule on the MCU's own 20 ms clock, stops
 the simulator and reads every frame's three pulse widths back from the recorded pin edges.
@@ -32,7 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .serial_link import LinkError, StreamReport
+from . import mcu_sim
+from .serial_link import LinkError, ServoLink, StreamReport
 from .servo import ServoCalibration, ServoSchedule, load_calibration
 from .servo_calibration import CHANNEL_NAMES, SERVO_RATE_HZ
 
@@ -129,12 +128,10 @@ def python_servo_model(schedule: ServoSchedule, calibration: ServoCalibration | 
 
 def _frames_from_trace(trace, scheduled: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) measured pulses (µs, NaN if unseen) and (N,) OC1A rise cycles (-1 if unseen)."""
-    from .mcu_sim import CYCLES_PER_US, PINS
-
     n = len(scheduled)
     nan = (np.full((n, 3), np.nan), np.full(n, -1, dtype=np.int64))
-    tilt = trace.pulses(PINS["tilt"])
-    safe = trace.edges.get(PINS["safe"], [])  # the first record is the level at reset
+    tilt = trace.pulses(mcu_sim.PINS["tilt"])
+    safe = trace.edges.get(mcu_sim.PINS["safe"], [])  # the first record is the level at reset
     falls = [c for (_, was), (c, level) in zip(safe, safe[1:], strict=False) if was == 1 and level == 0]
     if not falls or len(tilt) == 0:
         return nan
@@ -142,10 +139,10 @@ def _frames_from_trace(trace, scheduled: np.ndarray) -> tuple[np.ndarray, np.nda
     rises = tilt[:, 0]
     first = int(np.searchsorted(rises, start, side="right"))
     deciders = [first]
-    if first > 0 and start - rises[first - 1] < _AMBIGUOUS_US * CYCLES_PER_US:
+    if first > 0 and start - rises[first - 1] < _AMBIGUOUS_US * mcu_sim.CYCLES_PER_US:
         deciders.append(first - 1)
-    yaw = {int(r): int(w) for r, w in trace.pulses(PINS["yaw"])}
-    grip = trace.pulses(PINS["gripper"])
+    yaw = {int(r): int(w) for r, w in trace.pulses(mcu_sim.PINS["yaw"])}
+    grip = trace.pulses(mcu_sim.PINS["gripper"])
     best = nan
     best_err = np.inf
     for decider in deciders:
@@ -155,12 +152,12 @@ def _frames_from_trace(trace, scheduled: np.ndarray) -> tuple[np.ndarray, np.nda
         cyc = np.full(n, -1, dtype=np.int64)
         rows = tilt[idx[ok]]
         cyc[ok] = rows[:, 0]
-        meas[ok, 0] = rows[:, 1] / CYCLES_PER_US
-        meas[ok, 1] = [yaw.get(int(r), np.nan) / CYCLES_PER_US for r in rows[:, 0]]
+        meas[ok, 0] = rows[:, 1] / mcu_sim.CYCLES_PER_US
+        meas[ok, 1] = [yaw.get(int(r), np.nan) / mcu_sim.CYCLES_PER_US for r in rows[:, 0]]
         if len(grip):
             g = np.clip(np.searchsorted(grip[:, 0], rows[:, 0]), 0, len(grip) - 1)
-            near = (grip[g, 0] >= rows[:, 0]) & (grip[g, 0] - rows[:, 0] <= _GRIP_RISE_WINDOW_US * CYCLES_PER_US)
-            meas[ok, 2] = np.where(near, grip[g, 1] / CYCLES_PER_US, np.nan)
+            near = (grip[g, 0] >= rows[:, 0]) & (grip[g, 0] - rows[:, 0] <= _GRIP_RISE_WINDOW_US * mcu_sim.CYCLES_PER_US)
+            meas[ok, 2] = np.where(near, grip[g, 1] / mcu_sim.CYCLES_PER_US, np.nan)
         err = np.abs(meas - scheduled)
         score = np.nanmax(err) if np.isfinite(err).any() else np.inf
         if score < best_err:
@@ -207,9 +204,6 @@ def play_schedule_on_simulated_mcu(
     RuntimeError
         The firmware or harness failed to build or start.
     """
-    from . import mcu_sim
-    from .serial_link import ServoLink
-
     cal = calibration if calibration is not None else load_calibration(None)
     scheduled = np.asarray(schedule.pulses_us, dtype=float).reshape(-1, 3)
     n = len(scheduled)

@@ -9,13 +9,8 @@ and records the servo pins' edges with cycle stamps; the host library
 (:class:`flatuav.firmware_bridge.serial_link.ServoLink`, pyserial) talks to it through the printed pty path
 exactly as it talks to a real MCU on ``/dev/ttyUSB0``.
 
-Runtime API (used by ``flatuav servo --simulate`` and ``flatuav demo``):
-
-- :func:`tools_available` -- can this machine build and run it (and why not)?
-- :func:`play_schedule_on_simulated_mcu` -- stream a :class:`~flatuav.firmware_bridge.servo.ServoSchedule`
-  to the simulated MCU on time and measure what came out of the pins, frame by frame.
-- :func:`python_servo_model` -- the same result type without AVR tools (pulses as scheduled).
-- :func:`pulses_to_arm` -- invert the servo calibration: arm angle and gripper from the pulses.
+:func:`tools_available` says whether this machine can build and run it (and why not);
+:mod:`flatuav.firmware_bridge.mcu_playback` streams a schedule to it and measures the pins.
 
 Trace lines from the harness are ``<cycle> <what> <value>`` (16 cycles = 1 µs): pins B1 (OC1A,
 arm tilt), B2 (OC1B, arm yaw), D7 (gripper), D4 (safe-pose indicator) with levels 0/1, and RX/TX
@@ -310,16 +305,7 @@ def widths_us(pulses: np.ndarray) -> np.ndarray:
     return pulses[:, 1] / CYCLES_PER_US
 
 
-# the playback API lives in its own module; re-exported here as the one entry point
-from .mcu_playback import (  # noqa: E402
-    McuPlayback,
-    play_schedule_on_simulated_mcu,
-    pulses_to_arm,
-    python_servo_model,
-)
-
 __all__ = [
-    "CYCLES_PER_US", "F_CPU_HZ", "PINS", "SLOWDOWN", "Build", "McuPlayback", "McuSimUnavailable",
-    "SimMcu", "Trace", "build", "cache_root", "parse_trace", "periods_us", "play_schedule_on_simulated_mcu",
-    "pulses_to_arm", "python_servo_model", "tools_available", "widths_us",
+    "CYCLES_PER_US", "F_CPU_HZ", "PINS", "SLOWDOWN", "Build", "McuSimUnavailable", "SimMcu", "Trace", "build",
+    "cache_root", "parse_trace", "periods_us", "tools_available", "widths_us",
 ]  # fmt: skip

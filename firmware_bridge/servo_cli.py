@@ -166,7 +166,7 @@ def _accuracy_table(pb: McuPlayback, source: str) -> Table:
 def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses: str | None,
               status: bool, hold: float, calibration: Path | None) -> None:  # fmt: skip
     """``--simulate``: play the schedule on the firmware in simavr and print the accuracy."""
-    from . import mcu_sim
+    from . import mcu_playback, mcu_sim
 
     if port is not None:
         raise InputError("servo: --simulate runs its own simulated MCU; leave out --port")
@@ -184,7 +184,7 @@ def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses:
                   console=out, transient=True) as progress:  # fmt: skip
         task = progress.add_task("play", total=len(sched))
         try:
-            pb = mcu_sim.play_schedule_on_simulated_mcu(
+            pb = mcu_playback.play_schedule_on_simulated_mcu(
                 sched, cal, progress=lambda done, total: progress.update(task, completed=done)
             )
         except RuntimeError as exc:  # build or start of the simulator failed (make's output follows)

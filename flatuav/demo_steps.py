@@ -71,12 +71,12 @@ def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
     Python servo model. Returns what was measured on the MCU's pins, and the arm trajectory
     (``arm_t_s``, ``arm_angle_rad``, ``gripper``) those pulses give, which the plant's arm follows.
     """
-    from flatuav.firmware_bridge.mcu_sim import (
+    from flatuav.firmware_bridge.mcu_playback import (
         play_schedule_on_simulated_mcu,
         pulses_to_arm,
         python_servo_model,
-        tools_available,
     )
+    from flatuav.firmware_bridge.mcu_sim import tools_available
     from flatuav.firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv
     from flatuav.planning.plan_io import load_plan
 

@@ -6,6 +6,8 @@ angles are PX4's ZYX (``matrix::Eulerf``: yaw about NED z, then pitch, then roll
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -33,13 +35,23 @@ def quaternion_to_euler(q_wxyz: np.ndarray) -> np.ndarray:
         (the sine is clipped to [-1, 1] so a unit quaternion at gimbal lock gives +-pi/2).
     """
     q = np.asarray(q_wxyz, dtype=float)
+    if q.shape == (4,):  # one quaternion (a control loop's tick): floats, no array overhead
+        w, x, y, z = q.tolist()
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if norm == 0.0 or not math.isfinite(norm):
+            return np.full(3, np.nan)
+        return np.array(_zyx(w / norm, x / norm, y / norm, z / norm, math))
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     q = q / np.where(norm == 0.0, np.nan, norm)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=-1)
+    return np.stack(_zyx(q[..., 0], q[..., 1], q[..., 2], q[..., 3], np), axis=-1)
+
+
+def _zyx(w, x, y, z, xp):
+    """Roll, pitch, yaw of a unit quaternion with ``xp`` = :mod:`math` (floats) or numpy."""
+    sin_pitch = 2.0 * (w * y - z * x)
+    sin_pitch = np.clip(sin_pitch, -1.0, 1.0) if xp is np else max(-1.0, min(1.0, sin_pitch))
+    return (xp.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)), xp.asin(sin_pitch),
+            xp.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 def euler_to_quaternion(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
@@ -55,14 +67,19 @@ def euler_to_quaternion(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     numpy.ndarray
         (..., 4) unit quaternions w, x, y, z: (4,) for scalars, (N, 4) for (N,) angles.
     """
-    hr, hp, hy = (0.5 * np.asarray(a, dtype=float) for a in (roll_rad, pitch_rad, yaw_rad))
-    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
-    return np.stack([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ], axis=-1)  # fmt: skip
+    angles = [np.asarray(a, dtype=float) for a in (roll_rad, pitch_rad, yaw_rad)]
+    if all(a.ndim == 0 for a in angles):  # one attitude (a control loop's tick): floats
+        return np.array(_quaternion(*(0.5 * float(a) for a in angles), math))
+    return np.stack(_quaternion(*(0.5 * a for a in angles), np), axis=-1)
+
+
+def _quaternion(half_roll, half_pitch, half_yaw, xp):
+    """w, x, y, z of half ZYX angles with ``xp`` = :mod:`math` (floats) or numpy."""
+    cr, sr = xp.cos(half_roll), xp.sin(half_roll)
+    cp, sp = xp.cos(half_pitch), xp.sin(half_pitch)
+    cy, sy = xp.cos(half_yaw), xp.sin(half_yaw)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def quaternion_to_rotation(q_wxyz: np.ndarray) -> np.ndarray:

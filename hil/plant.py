@@ -17,6 +17,7 @@ import numpy as np
 from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
+from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 
 from . import fast_dynamics as fd
 from . import model as ref
@@ -40,30 +41,6 @@ class VehicleState:
     def euler_rad(self) -> np.ndarray:
         """(roll, pitch, yaw), ZYX, rad."""
         return quaternion_to_euler(self.quaternion_wxyz)
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """ZYX Euler (rad) -> w-first Hamilton quaternion rotating body FRD into NED."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return np.array(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
-    )
-
-
-def quaternion_to_euler(quat_wxyz: np.ndarray) -> np.ndarray:
-    """w-first quaternion -> (roll, pitch, yaw) ZYX, rad."""
-    w, x, y, z = quat_wxyz
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
 
 
 def initial_state(

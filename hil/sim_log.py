@@ -16,9 +16,10 @@ import numpy as np
 from flatuav.logs.mcap_writer import LogWriter
 from flatuav.logs.px4_topics import PX4_FORMATS
 
+from flatuav.frames import euler_to_quaternion
+
 from .controllers.core import SP_ACC, SP_ARM, SP_POS, SP_VEL, SP_YAW
 from .model import rotation_body_to_ned
-from .plant import euler_to_quaternion
 
 BOOT_OFFSET_US = 1_000_000
 
@@ -30,12 +31,12 @@ def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, s
     n = run.setpoints.shape[0]
     x = run.states[:n]
     t_us = (BOOT_OFFSET_US + np.round(run.t_s[:n] * 1e6)).astype(np.uint64)
-    quat = np.array([euler_to_quaternion(*s[0:3]) for s in x])
+    quat = euler_to_quaternion(x[:, 0], x[:, 1], x[:, 2]).reshape(-1, 4)
     rot = [rotation_body_to_ned(*s[0:3]) for s in x]
     vel = np.array([r @ s[10:13] for r, s in zip(rot, x, strict=True)])
     acc = np.gradient(vel, run.t_s[:n], axis=0) if n > 1 else np.zeros_like(vel)
     info = {name: run.info_column(name) for name in ("roll_d", "pitch_d", "yaw_d", "U1")}
-    q_d = np.array([euler_to_quaternion(r, p, y) for r, p, y in zip(info["roll_d"], info["pitch_d"], info["yaw_d"], strict=True)])
+    q_d = euler_to_quaternion(info["roll_d"], info["pitch_d"], info["yaw_d"]).reshape(-1, 4)
     fmax = prm[8] * prm[12] ** 2
     meta = {"source": "flatuav paper-sim", "controller": run.controller,
             "actuator_motors_order": "eq. 4 rotors 1..4 (front, left, back, right)",

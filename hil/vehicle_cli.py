@@ -14,10 +14,10 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
+from flatuav.geodesy import Home
 
 from .vehicle.config import VehicleConfig
 from .vehicle.core import BuiltinVehicle
-from .vehicle.geo import Home
 
 
 def parse_host_port(text: str, option: str) -> tuple[str, int]:

@@ -29,6 +29,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from flatuav.frames import quaternion_to_euler
+
 from .reader import FlightLog
 
 NAV_STATE_OFFBOARD = 14
@@ -40,15 +42,6 @@ class ReplaySummary:
 
     entities: dict[str, int] = field(default_factory=dict)
     plan_start_s: float | None = None
-
-
-def quaternion_to_euler_zyx(q_wxyz: np.ndarray) -> np.ndarray:
-    """(N, 4) Hamilton quaternions w, x, y, z (body FRD -> NED) -> (N, 3) roll, pitch, yaw (rad)."""
-    w, x, y, z = q_wxyz.T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.column_stack([roll, pitch, yaw])
 
 
 def _times(frame) -> rr.TimeColumn:
@@ -121,14 +114,14 @@ def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
             "time", duration=att.index.to_numpy()[good])],
             columns=rr.Transform3D.columns(quaternion=q[good][:, [1, 2, 3, 0]]))  # -> x, y, z, w
         summary.entities["world/vehicle:rotation"] = int(good.sum())
-        euler = np.rad2deg(quaternion_to_euler_zyx(q))
+        euler = np.rad2deg(quaternion_to_euler(q))
         for index, name in enumerate(("roll", "pitch", "yaw")):
             _scalars(rec, f"plots/attitude/{name}", att.index.to_numpy(), euler[:, index],
                      summary)
     if log.has("vehicle_attitude_setpoint"):
         sp = log.frame("vehicle_attitude_setpoint")
         if all(f"q_d[{i}]" in sp for i in range(4)):
-            euler = np.rad2deg(quaternion_to_euler_zyx(_columns(sp, [f"q_d[{i}]"
+            euler = np.rad2deg(quaternion_to_euler(_columns(sp, [f"q_d[{i}]"
                                                                      for i in range(4)])))
             for index, name in enumerate(("roll", "pitch", "yaw")):
                 _scalars(rec, f"plots/attitude/{name}_sp", sp.index.to_numpy(), euler[:, index],

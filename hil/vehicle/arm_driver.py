@@ -3,7 +3,7 @@
 On the real aircraft the arm is not the autopilot's: a companion computer streams the servo
 schedule to the arm MCU (``flatuav servo``), whose pulses move the servos. In the built-in vehicle
 an :class:`ArmTrajectory` stands for what that MCU output (e.g. measured on the pins of the
-firmware running in simavr, :func:`flatuav.firmware_bridge.mcu_sim.pulses_to_arm`), and overrides the arm
+firmware running in simavr, :func:`flatuav.firmware_bridge.mcu_playback.pulses_to_arm`), and overrides the arm
 angle and gripper the navigator would command. Its clock starts (plan t = 0) when the vehicle
 enters OFFBOARD armed and in the air, which is when an offboard plan stream starts.
 """

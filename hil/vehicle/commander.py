@@ -1,29 +1,19 @@
 """Arming, mode switching and the MAVLink command protocol (COMMAND_LONG / COMMAND_INT).
 
-Follows PX4's commander (``src/modules/commander/Commander.cpp``, ``handle_command``): every command
-addressed to us (system 1 or 0, component 1 or 0) gets one COMMAND_ACK with the command id; an
-unknown command is MAV_RESULT_UNSUPPORTED, a parameter that must be set but is NaN gives
-MAV_RESULT_DENIED, a mode change the state forbids gives MAV_RESULT_TEMPORARILY_REJECTED (as
-PX4's ``main_state_transition`` denial). Takeoff (22) and land (21) arrive with all-NaN params from
-MAVSDK; the takeoff altitude then comes from MIS_TAKEOFF_ALT. Modes change through DO_SET_MODE
-(176: p1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2 main, p3 sub). OFFBOARD is refused unless
-setpoints already stream (younger than COM_OF_LOSS_T).
+Follows PX4's commander (``src/modules/commander/Commander.cpp``, ``handle_command``); acts on the
+vehicle only through :class:`~flatuav.hil.vehicle.control.VehicleControl`. Frame: local NED.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .navigator import apply_do_command
+from .control import VehicleControl
 from .px4_modes import FlightMode
 from .status import ON_GROUND
-
-if TYPE_CHECKING:
-    from .core import BuiltinVehicle
 
 M = mavlink2
 ACCEPTED = M.MAV_RESULT_ACCEPTED
@@ -37,10 +27,40 @@ def _nan(x: float) -> bool:
     return not math.isfinite(x)
 
 
-class Commander:
-    """Decides on commands and mode switches for a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle`."""
+def addressed_to_us(msg: mavlink2.MAVLink_message) -> bool:
+    """A COMMAND_LONG/COMMAND_INT for system 1 (or 0, broadcast), component 1 (or 0)."""
+    return msg.target_system in (0, 1) and msg.target_component in (0, 1)
 
-    def __init__(self, vehicle: BuiltinVehicle) -> None:
+
+def command_params(msg: mavlink2.MAVLink_message) -> list[float]:
+    """params 1-7 of a COMMAND_LONG, or of a COMMAND_INT (x, y in deg for a global frame)."""
+    p = [msg.param1, msg.param2, msg.param3, msg.param4]
+    if msg.get_type() == "COMMAND_INT":
+        glob = msg.frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
+                             M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                             M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+        p += [msg.x * 1e-7 if glob else float(msg.x),
+              msg.y * 1e-7 if glob else float(msg.y), msg.z]
+    else:
+        p += [msg.param5, msg.param6, msg.param7]
+    return [float(x) for x in p]
+
+
+class Commander:
+    """Decides on commands and mode switches; the vehicle applies them.
+
+    Every command addressed to us (system 1 or 0, component 1 or 0) gets one MAV_RESULT: an
+    unknown command is MAV_RESULT_UNSUPPORTED, a parameter that must be set but is NaN gives
+    MAV_RESULT_DENIED, a mode change the state forbids gives MAV_RESULT_TEMPORARILY_REJECTED (as
+    PX4's ``main_state_transition`` denial). Takeoff (22) and land (21) arrive with all-NaN params
+    from MAVSDK; the takeoff altitude then comes from MIS_TAKEOFF_ALT. Modes change through
+    DO_SET_MODE (176: p1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, p2 main, p3 sub). OFFBOARD is
+    refused unless setpoints already stream (younger than COM_OF_LOSS_T). The stream commands
+    (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE) belong to the MAVLink endpoint, as in PX4's mavlink
+    module.
+    """
+
+    def __init__(self, vehicle: VehicleControl) -> None:
         self.v = vehicle
 
     # -- arming and modes ------------------------------------------------------------------
@@ -53,12 +73,7 @@ class Commander:
             return REJECTED
         if st.landed_state != ON_GROUND:
             return REJECTED
-        st.armed = True
-        st.armed_since_s = self.v.t_s
-        st.failsafe = ""
-        pos, yaw = self.v.position_yaw()
-        self.v.navigator.enter(st.mode, st, pos, yaw)
-        self.v.statustext("Armed by external command", M.MAV_SEVERITY_INFO)
+        self.v.arm()
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> int:
@@ -68,7 +83,7 @@ class Commander:
         if st.landed_state != ON_GROUND and not force:
             self.v.statustext("Disarming denied: not landed", M.MAV_SEVERITY_CRITICAL)
             return REJECTED
-        self.v.disarm_now("Disarmed by external command")
+        self.v.disarm("Disarmed by external command")
         return ACCEPTED
 
     def set_mode(self, mode: FlightMode) -> int:
@@ -77,34 +92,24 @@ class Commander:
             self.v.statustext("Switching to Offboard is currently not available",
                               M.MAV_SEVERITY_CRITICAL)
             return REJECTED
-        if mode == FlightMode.AUTO_MISSION and not self.v.missions.lists[0]:
+        if mode == FlightMode.AUTO_MISSION and not self.v.mission_count():
             self.v.statustext("Mission rejected: no mission", M.MAV_SEVERITY_CRITICAL)
             return REJECTED
         if mode in (FlightMode.AUTO_RTL, FlightMode.AUTO_LAND) and st.landed_state == ON_GROUND \
                 and not st.armed:
             return REJECTED
         if mode == FlightMode.AUTO_MISSION and st.mission_finished:
-            self.v.missions.set_current(0)
-            self.v.navigator.set_current(0)
+            self.v.set_mission_current(0)
         self.v.switch_mode(mode)
         return ACCEPTED
 
     # -- commands --------------------------------------------------------------------------
     def handle(self, msg: mavlink2.MAVLink_message) -> int | None:
         """The MAV_RESULT for a COMMAND_LONG/COMMAND_INT, or None if not addressed to us."""
-        if msg.target_system not in (0, 1) or msg.target_component not in (0, 1):
+        if not addressed_to_us(msg):
             return None
         cmd = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        if msg.get_type() == "COMMAND_INT":
-            glob = msg.frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT,
-                                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-            p += [msg.x * 1e-7 if glob else float(msg.x),
-                  msg.y * 1e-7 if glob else float(msg.y), msg.z]
-        else:
-            p += [msg.param5, msg.param6, msg.param7]
-        p = [float(x) for x in p]
+        p = command_params(msg)
         handler = getattr(self, f"_cmd_{cmd}", None)
         if handler is None:
             return UNSUPPORTED
@@ -133,7 +138,7 @@ class Commander:
             rel = p[6] - self.v.home.alt_m
             if not 0.5 <= rel <= 1000.0:
                 return DENIED
-            self.v.params.set("MIS_TAKEOFF_ALT", rel)
+            self.v.set_takeoff_altitude(rel)
         self.v.switch_mode(FlightMode.AUTO_TAKEOFF)
         return ACCEPTED
 
@@ -148,17 +153,13 @@ class Commander:
 
     def _cmd_300(self, p, msg) -> int:  # MISSION_START
         if not _nan(p[0]) and p[0] >= 0:
-            if not self.v.missions.set_current(int(p[0])):
+            if not self.v.set_mission_current(int(p[0])):
                 return DENIED
-            self.v.navigator.set_current(int(p[0]))
         return self.set_mode(FlightMode.AUTO_MISSION)
 
     def _cmd_224(self, p, msg) -> int:  # DO_SET_MISSION_CURRENT
-        if _nan(p[0]) or not self.v.missions.set_current(int(p[0])):
+        if _nan(p[0]) or not self.v.jump_to_mission_item(int(p[0])):
             return DENIED
-        self.v.navigator.set_current(int(p[0]))
-        self.v.status.mission_finished = False
-        self.v.broadcast_mission_current()
         return ACCEPTED
 
     def _cmd_192(self, p, msg) -> int:  # DO_REPOSITION (lat p5, lon p6, AMSL alt p7, yaw p4)
@@ -173,16 +174,11 @@ class Commander:
             target[0], target[1] = self.v.home.to_ned(p[4], p[5])
         if not _nan(p[6]):
             target[2] = self.v.home.alt_m - p[6]
-        self.v.switch_mode(FlightMode.AUTO_LOITER)
-        self.v.navigator.hold_target = target
-        if not _nan(p[3]):
-            self.v.navigator.yaw_target = math.radians(p[3])
+        self.v.reposition(target, None if _nan(p[3]) else math.radians(p[3]))
         return ACCEPTED
 
     def _do(self, cmd: int, p) -> int:
-        ok = apply_do_command(cmd, (p[0], p[1], p[2]), self.v.status, self.v.params,
-                              self.v.navigator.arm_limits)
-        return ACCEPTED if ok else DENIED
+        return ACCEPTED if self.v.apply_do_command(cmd, (p[0], p[1], p[2])) else DENIED
 
     def _cmd_178(self, p, msg) -> int:  # DO_CHANGE_SPEED
         return self._do(M.MAV_CMD_DO_CHANGE_SPEED, p)
@@ -192,17 +188,3 @@ class Commander:
 
     def _cmd_211(self, p, msg) -> int:  # DO_GRIPPER
         return self._do(M.MAV_CMD_DO_GRIPPER, p)
-
-    def _cmd_511(self, p, msg) -> int:  # SET_MESSAGE_INTERVAL (p1 id, p2 us; -1 off, 0 default)
-        if _nan(p[0]) or _nan(p[1]):
-            return DENIED
-        return ACCEPTED if self.v.set_message_interval(int(p[0]), p[1]) else UNSUPPORTED
-
-    def _cmd_512(self, p, msg) -> int:  # REQUEST_MESSAGE (p1 id)
-        if _nan(p[0]):
-            return DENIED
-        return ACCEPTED if self.v.send_requested(int(p[0]), p[1]) else UNSUPPORTED
-
-    def _cmd_520(self, p, msg) -> int:  # REQUEST_AUTOPILOT_CAPABILITIES
-        self.v.send_requested(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, float("nan"))
-        return ACCEPTED

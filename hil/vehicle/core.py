@@ -1,46 +1,52 @@
 """The built-in vehicle: our plant and controllers behind PX4's MAVLink interface.
 
-One loop (in the caller's thread or a background thread) owns everything: it reads both UDP links,
-answers the protocols (parameters, commands, missions, offboard setpoints, timesync), runs the
-commander/navigator, steps :class:`flatuav.hil.closed_loop.ClosedLoop` by one control period
-(``1 / control_rate_hz`` of simulated time), sends the telemetry that is due and records the run.
-Pacing: simulated time advances ``speed`` times faster than wall time (``lockstep``: as fast as
-the CPU allows). While disarmed or landed the plant is held on the ground (z = 0, the home
-altitude); it is released when a takeoff climbs. Frames: local NED, home at the origin.
-
-This module holds the construction, the public API, the loop and the tick; the vehicle's other
-method groups are mixins sharing its state: :mod:`flatuav.hil.vehicle.mavlink_io` (dispatch, sending,
-telemetry) and :mod:`flatuav.hil.vehicle.flight_rules` (ground hold, landing, failsafes, battery).
+Frames: local NED with home at the origin, body FRD.
 """
 
 from __future__ import annotations
 
-import select
 import threading
 import time
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.frames import quaternion_to_euler
+from flatuav.geodesy import Home
+
 from ..closed_loop import ClosedLoop, Setpoint, VehicleState
+from . import flight_rules as rules
 from . import telemetry as tm
 from .arm_driver import ArmDriver
 from .commander import Commander
 from .config import VehicleConfig
-from .flight_rules import BATTERY_CAPACITY_MAH, BATTERY_CELLS, FlightRules  # noqa: F401 - kept here
 from .link import MavlinkLink
-from .mavlink_io import MavlinkEndpoint
+from .mavlink_io import MavlinkEndpoint, open_links
 from .mission_protocol import MissionServer
-from .navigator import GROUND_Z_M, NavEvents, Navigator
+from .navigator import GROUND_Z_M, NavEvents, Navigator, apply_do_command
+from .offboard import OffboardSetpoint
 from .params import ParamStore
+from .px4_modes import FlightMode
 from .recorder import Recorder, record_tick
 from .status import ON_GROUND, Status, Target
 
 M = mavlink2
 
 
-class BuiltinVehicle(MavlinkEndpoint, FlightRules):
+class BuiltinVehicle:
     """A simulated PX4 quadrotor (system 1, autopilot component 1) on UDP.
+
+    The vehicle owns the state (status, plant state, navigator, mission store, parameters,
+    battery) and the loop. One loop (in the caller's thread or a background thread) reads both UDP
+    links through its :class:`~flatuav.hil.vehicle.mavlink_io.MavlinkEndpoint`, which answers the
+    protocols and hands commands to the :class:`~flatuav.hil.vehicle.commander.Commander`; both act
+    on the vehicle only through :class:`~flatuav.hil.vehicle.control.VehicleControl`. Each tick
+    applies the :mod:`~flatuav.hil.vehicle.flight_rules` events, runs the navigator, steps
+    :class:`flatuav.hil.closed_loop.ClosedLoop` by one control period (``1 / control_rate_hz`` of
+    simulated time), sends the telemetry that is due and records the run. Pacing: simulated time
+    advances ``speed`` times faster than wall time (``lockstep``: as fast as the CPU allows).
+    While disarmed or landed the plant is held on the ground (z = 0, the home altitude); it is
+    released when a takeoff climbs.
 
     Parameters
     ----------
@@ -59,7 +65,7 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
         self.config = config or VehicleConfig()
         self.config.validate()
         cfg = self.config
-        self.home = cfg.home
+        self.home: Home = cfg.home
         self.params = ParamStore()
         self.status = Status()
         self.t_s = 0.0
@@ -68,33 +74,20 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
                                 cfg.control_rate_hz)
         self.plant.reset((0.0, 0.0, GROUND_Z_M))
         self.state: VehicleState = self.plant.state
-        self._ground_state()
+        self._hold_on_ground()
         vp = self.plant.vehicle
+        self.battery = rules.Battery()
+        self.events: list[tuple[float, str]] = []  # (sim time s, statustext)
+        self.error: BaseException | None = None
         self.recorder = Recorder(cfg.record, metadata=self._metadata(),
                                  parameters=self.params.as_dict()) if cfg.record else None
-        traffic = self._on_traffic if self.recorder is not None else None
-        self.links: list[MavlinkLink] = []
         try:
-            self.links.append(MavlinkLink(
-                "api", cfg.api_local_port, cfg.api_remote, bind_host=cfg.bind_host,
-                loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model, seed=cfg.seed,
-                on_traffic=traffic))
-            if cfg.gcs_local_port is not None:
-                self.links.append(MavlinkLink(
-                    "gcs", cfg.gcs_local_port, cfg.gcs_remote, bind_host=cfg.bind_host,
-                    loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model,
-                    seed=cfg.seed + 1, on_traffic=traffic))
-        except OSError:  # a port is taken: release what was opened, keep the log valid
-            for link in self.links:
-                link.close()
+            self.links: list[MavlinkLink] = open_links(
+                cfg, self._on_traffic if self.recorder is not None else None)
+        except OSError:  # a port is taken: keep the log valid
             if self.recorder is not None:
                 self.recorder.close()
             raise
-        self.schedules = {
-            link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
-                                         else tm.NORMAL_RATES_HZ)
-            for link in self.links
-        }
         self.missions = MissionServer(
             self._send, lambda link: link.mav, self._mission_changed,
             protocol_timeout_s=cfg.mission_protocol_timeout_s,
@@ -107,24 +100,24 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
         ), (vp.arm_min_angle_rad, vp.arm_max_angle_rad))
         self.navigator.enter(self.status.mode, self.status, self.state.position_ned_m, 0.0)
         self.commander = Commander(self)
+        self.endpoint = MavlinkEndpoint(self.links, self, self.commander, self.params,
+                                        self.missions)
         self.target = Target(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0)
         self.arm_driver = ArmDriver(cfg.arm_trajectory) if cfg.arm_trajectory is not None else None
-        self.battery_consumed_mah = 0.0
-        self.battery_current_a = 0.0
-        self._current_link: MavlinkLink | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
-        self.error: BaseException | None = None
-        self.events: list[tuple[float, str]] = []  # (sim time s, statustext)
-        self.handler_errors: list[str] = []  # exceptions raised while handling a message
-        self._last_wall_heartbeat = 0.0
 
     # -- public API --------------------------------------------------------------------------
     @property
     def ports(self) -> dict[str, int]:
         """Bound local UDP ports by link name (``api``, ``gcs``)."""
         return {link.name: link.local_port for link in self.links}
+
+    @property
+    def handler_errors(self) -> list[str]:
+        """Exceptions raised while handling a received message (``TYPE: repr``)."""
+        return self.endpoint.handler_errors
 
     def start(self) -> BuiltinVehicle:
         """Run the loop in a daemon thread; returns self."""
@@ -150,8 +143,7 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
         if self._closed:
             return
         self._closed = True
-        for link in self.links:
-            link.close()
+        self.endpoint.close()
         if self.recorder is not None:
             self.recorder.close()
 
@@ -175,55 +167,40 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
         cfg = self.config
         wall0 = time.monotonic()
         sim0 = self.t_s
-        socks = [link.sock for link in self.links]
-        by_fd = {link.sock.fileno(): link for link in self.links}
         while not self._stop.is_set():
             if cfg.duration_s is not None and self.t_s >= cfg.duration_s - 1e-9:
                 break
             if cfg.lockstep:
-                self._poll(socks, by_fd, 0.0)
+                self._poll(0.0)
             else:
                 target_wall = wall0 + (self.t_s + self.dt_s - sim0) / cfg.speed
                 while not self._stop.is_set():
                     remaining = target_wall - time.monotonic()
                     if remaining <= 0:
                         break
-                    self._poll(socks, by_fd, remaining)
+                    self._poll(remaining)
                 lag = time.monotonic() - target_wall
                 if lag > 0.5:  # cannot keep up: re-anchor rather than rush
                     wall0 += lag
-                self._poll(socks, by_fd, 0.0)
+                self._poll(0.0)
             self.tick()
             if progress is not None:
                 progress(self.t_s)
 
-    def _poll(self, socks, by_fd, timeout_s: float) -> None:
-        try:
-            ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
-        except (OSError, ValueError):
+    def _poll(self, timeout_s: float) -> None:
+        if not self.endpoint.poll(timeout_s):
             self._stop.set()
-            return
-        for sock in ready:
-            link = by_fd[sock.fileno()]
-            for msg in link.receive():
-                try:
-                    self._dispatch(msg, link)
-                except Exception as exc:  # one bad message must not stop the vehicle
-                    self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
-                    if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
-                        self._send(link, link.mav.command_ack_encode(
-                            msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
-                            msg.get_srcComponent()))
 
     def tick(self) -> None:
         """Advance one control period: failsafes, navigator, plant, telemetry, recording."""
         st = self.status
         dt = self.dt_s
         self.missions.poll()
-        self._failsafes()
-        pos, vel = self.state.position_ned_m, self.state.velocity_ned_m_s
-        yaw = tm.quat_to_euler(self.state.quaternion_wxyz)[2]
-        self.target = self.navigator.update(self.t_s, dt, st, pos, vel, yaw)
+        self._apply(rules.failsafe_events(st, self.t_s, self.offboard_stream_ok(),
+                                          float(self.params.get("COM_DISARM_LAND"))))
+        pos, yaw = self.position_yaw()
+        self.target = self.navigator.update(self.t_s, dt, st, pos, self.state.velocity_ned_m_s,
+                                            yaw)
         if self.arm_driver is not None:
             self.target = self.arm_driver.apply(self.t_s, self.target)
         if st.armed and st.landed_state != ON_GROUND:
@@ -232,17 +209,155 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
                           tuple(tgt.acceleration_ned_m_s2), float(tgt.yaw_rad),
                           float(tgt.arm_angle_rad), float(tgt.gripper))
             self.state = self.plant.step(sp, dt)
-            self._detect_landing()
+            self._apply(rules.landing_events(st, self.state, float(tgt.position_ned_m[2]),
+                                             self.t_s))
         else:
-            self._ground_state()
+            self._hold_on_ground()
         self.t_s += dt
-        self._battery(dt)
-        self._send_telemetry()
+        self.battery = rules.drain(self.battery, self.state.rotor_forces_n, dt)
+        self.endpoint.send_telemetry()
         if self.recorder is not None:
             record_tick(self.recorder, self)
             self.recorder.maybe_flush()
 
-    # -- mission hooks -----------------------------------------------------------------------
+    def _apply(self, events: list[rules.FlightEvent]) -> None:
+        for event in events:
+            match event:
+                case rules.Failsafe(mode=mode, reason=reason, text=text):
+                    self.statustext(text, M.MAV_SEVERITY_CRITICAL)
+                    self.switch_mode(mode)
+                    self.status.failsafe = reason
+                case rules.Disarm(reason=reason):
+                    self.disarm(reason)
+                case rules.Landed(t_s=t_s):
+                    self.status.landed_state = ON_GROUND
+                    self.status.landed_since_s = t_s
+                    self._hold_on_ground()
+                    self.statustext("Landing detected", M.MAV_SEVERITY_INFO)
+
+    def _hold_on_ground(self) -> None:
+        """Hold the vehicle at rest on the ground where it is (plant not stepped)."""
+        s = self.state
+        pos = np.array(s.position_ned_m, dtype=float)
+        pos[2] = GROUND_Z_M
+        yaw = float(quaternion_to_euler(s.quaternion_wxyz)[2])
+        self.plant.reset(tuple(pos), yaw, float(self.status.arm_angle_setpoint_rad))
+        st = self.plant.state
+        self.state = VehicleState(self.t_s, st.position_ned_m, np.zeros(3), np.zeros(3),
+                                  st.quaternion_wxyz, np.zeros(3), st.arm_angle_rad, 0.0,
+                                  np.zeros(4))
+
+    # -- VehicleControl: what the commander and the endpoint ask of the vehicle --------------
+    def snapshot(self) -> tm.Snapshot:
+        """Everything telemetry sends, now (SI units, local NED, body FRD)."""
+        s, st = self.state, self.status
+        vp = self.plant.vehicle
+        thrust = float(np.sum(s.rotor_forces_n)) / (4.0 * vp.max_rotor_force_n)
+        return tm.Snapshot(
+            t_s=self.t_s, position_ned_m=s.position_ned_m, velocity_ned_m_s=s.velocity_ned_m_s,
+            quaternion_wxyz=s.quaternion_wxyz,
+            angular_velocity_frd_rad_s=s.angular_velocity_frd_rad_s, armed=st.armed,
+            mode=st.mode, landed_state=st.landed_state, failsafe=bool(st.failsafe),
+            battery_voltage_v=self.battery.voltage_v, battery_current_a=self.battery.current_a,
+            battery_consumed_mah=self.battery.consumed_mah,
+            battery_remaining_pct=100.0 * self.battery.fraction, thrust_fraction=thrust,
+            mission_seq=self.missions.current_seq,
+            mission_total=len(self.missions.lists[0]), mission_finished=st.mission_finished,
+            servo_pulse_us=tuple(st.servo_pulse_us), home=self.home,
+        )
+
+    def position_yaw(self) -> tuple[np.ndarray, float]:
+        """(3,) position NED (m) and yaw (rad, ZYX) now."""
+        return (np.array(self.state.position_ned_m, dtype=float),
+                float(quaternion_to_euler(self.state.quaternion_wxyz)[2]))
+
+    def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        """Record an event, log it and send it as STATUSTEXT on every link."""
+        self.events.append((self.t_s, text))
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.add_text(self.t_s, severity, text)
+        self.endpoint.send_statustext(text, severity)
+
+    def arm(self) -> None:
+        st = self.status
+        st.armed = True
+        st.armed_since_s = self.t_s
+        st.failsafe = ""
+        pos, yaw = self.position_yaw()
+        self.navigator.enter(st.mode, st, pos, yaw)
+        self.statustext("Armed by external command", M.MAV_SEVERITY_INFO)
+
+    def disarm(self, reason: str) -> None:
+        st = self.status
+        st.armed = False
+        if st.landed_state != ON_GROUND:
+            self.statustext("Disarmed in air", M.MAV_SEVERITY_CRITICAL)
+        st.landed_state = ON_GROUND
+        self._hold_on_ground()
+        self.statustext(reason, M.MAV_SEVERITY_INFO)
+
+    def switch_mode(self, mode: FlightMode) -> None:
+        st = self.status
+        pos, yaw = self.position_yaw()
+        st.mode = mode
+        st.failsafe = ""
+        if self.arm_driver is not None and mode == FlightMode.OFFBOARD and st.flying:
+            self.arm_driver.start(self.t_s)
+        self.navigator.enter(mode, st, pos, yaw)
+        self.endpoint.broadcast(tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, self.links[0].mav,
+                                         self.snapshot()))
+
+    def set_takeoff_altitude(self, altitude_m: float) -> None:
+        self.params.set("MIS_TAKEOFF_ALT", altitude_m)
+
+    def offboard_stream_ok(self) -> bool:
+        sp = self.navigator.offboard
+        return sp is not None and self.t_s - sp.received_s <= float(
+            self.params.get("COM_OF_LOSS_T"))
+
+    def set_offboard_setpoint(self, setpoint: OffboardSetpoint) -> None:
+        self.navigator.offboard = setpoint
+
+    def reposition(self, target_ned_m: np.ndarray, yaw_rad: float | None) -> None:
+        self.switch_mode(FlightMode.AUTO_LOITER)
+        self.navigator.hold_target = target_ned_m
+        if yaw_rad is not None:
+            self.navigator.yaw_target = yaw_rad
+
+    def apply_do_command(self, command: int, params: tuple[float, float, float]) -> bool:
+        return apply_do_command(command, params, self.status, self.params,
+                                self.navigator.arm_limits)
+
+    def mission_count(self) -> int:
+        return len(self.missions.lists[M.MAV_MISSION_TYPE_MISSION])
+
+    def set_mission_current(self, seq: int) -> bool:
+        if not self.missions.set_current(seq):
+            return False
+        self.navigator.set_current(seq)
+        return True
+
+    def jump_to_mission_item(self, seq: int) -> bool:
+        if not self.set_mission_current(seq):
+            return False
+        self.status.mission_finished = False
+        self.broadcast_mission_current()
+        return True
+
+    def broadcast_mission_current(self) -> None:
+        """MISSION_CURRENT on every link now."""
+        snap = self.snapshot()
+        self.endpoint.broadcast_each(
+            lambda link: tm.build(M.MAVLINK_MSG_ID_MISSION_CURRENT, link.mav, snap))
+
+    # -- hooks of the links, the mission server and the navigator ----------------------------
+    def _send(self, link: MavlinkLink, msg) -> None:
+        self.endpoint.send(link, msg)
+
+    def _on_traffic(self, link: str, direction: str, data: bytes) -> None:
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.add_raw(link, direction, data, self.t_s)
+
     def _mission_changed(self, items) -> None:
         self.navigator.set_mission(items, self.missions.current_seq)
         self.status.mission_finished = False
@@ -252,7 +367,7 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
         self.status.mission_finished = False
 
     def _item_reached(self, seq: int) -> None:
-        self._broadcast_each(lambda link: link.mav.mission_item_reached_encode(seq))
+        self.endpoint.broadcast_each(lambda link: link.mav.mission_item_reached_encode(seq))
 
     def _current_changed(self, seq: int) -> None:
         self.missions.current_seq = seq
@@ -261,11 +376,6 @@ class BuiltinVehicle(MavlinkEndpoint, FlightRules):
     def _mission_finished(self) -> None:
         self.statustext("Mission finished", M.MAV_SEVERITY_INFO)
         self.broadcast_mission_current()
-
-    def broadcast_mission_current(self) -> None:
-        snap = self.snapshot()
-        self._broadcast_each(lambda link: tm.build(M.MAVLINK_MSG_ID_MISSION_CURRENT, link.mav,
-                                                   snap))
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.config

@@ -1,170 +1,214 @@
-"""The MAVLink side of the built-in vehicle: message dispatch, sending, telemetry streams.
-
-A mixin of :class:`flatuav.hil.vehicle.core.BuiltinVehicle` (its methods share the vehicle's state, listed
-below as annotations): routing each received message to the commander, parameter store, mission
-server, offboard decoder, TIMESYNC and PING answers; sending to one link or all of them (nothing
-once closed); the telemetry :class:`flatuav.hil.vehicle.telemetry.Snapshot` of the vehicle and the
-streams due on each link (plus a heartbeat every wall-clock second, which MAVSDK needs); and
-STATUSTEXT events. Frames: local NED, body FRD.
-"""
+"""The built-in vehicle's MAVLink endpoint: its UDP links, routing of received messages, telemetry
+streams and STATUSTEXT. Units and frames are MAVLink's (local NED, body FRD)."""
 
 from __future__ import annotations
 
+import math
+import select
 import time
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import telemetry as tm
-from .flight_rules import BATTERY_CELLS
+from .commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, addressed_to_us, command_params
+from .config import VehicleConfig
+from .control import VehicleControl
+from .link import MavlinkLink
+from .mission_protocol import MissionServer
 from .offboard import decode_global_int, decode_local_ned
-
-if TYPE_CHECKING:
-    from flatuav.geodesy import Home
-
-    from ..closed_loop import ClosedLoop, VehicleState
-    from .commander import Commander
-    from .link import MavlinkLink
-    from .mission_protocol import MissionServer
-    from .navigator import Navigator
-    from .params import ParamStore
-    from .recorder import Recorder
-    from .status import Status
+from .params import ParamStore
 
 M = mavlink2
+#: Commands the endpoint answers itself (PX4: ``MavlinkReceiver``, not the commander).
+STREAM_COMMANDS = (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
+                   M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
+
+
+def open_links(cfg: VehicleConfig,
+               on_traffic: Callable[[str, str, bytes], None] | None) -> list[MavlinkLink]:
+    """The ``api`` link and, if configured, the ``gcs`` link; none left open if a port is taken.
+
+    Raises
+    ------
+    OSError
+        A local port cannot be bound.
+    """
+    links: list[MavlinkLink] = []
+    try:
+        links.append(MavlinkLink(
+            "api", cfg.api_local_port, cfg.api_remote, bind_host=cfg.bind_host,
+            loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model, seed=cfg.seed,
+            on_traffic=on_traffic))
+        if cfg.gcs_local_port is not None:
+            links.append(MavlinkLink(
+                "gcs", cfg.gcs_local_port, cfg.gcs_remote, bind_host=cfg.bind_host,
+                loss_fraction=cfg.loss_fraction, loss_model=cfg.loss_model,
+                seed=cfg.seed + 1, on_traffic=on_traffic))
+    except OSError:
+        for link in links:
+            link.close()
+        raise
+    return links
 
 
 class MavlinkEndpoint:
-    """Dispatch of received MAVLink messages, sending, telemetry and STATUSTEXT (mixin)."""
+    """Receives on the vehicle's links, answers or routes each message, sends its telemetry.
 
-    # state of the vehicle these methods read and write (set in BuiltinVehicle.__init__)
-    t_s: float
-    home: Home
-    state: VehicleState
-    status: Status
-    plant: ClosedLoop
-    params: ParamStore
-    navigator: Navigator
-    commander: Commander
-    missions: MissionServer
-    recorder: Recorder | None
-    links: list[MavlinkLink]
-    schedules: dict[str, tm.StreamSchedule]
-    events: list[tuple[float, str]]
-    battery_consumed_mah: float
-    battery_current_a: float
-    _current_link: MavlinkLink | None
-    _closed: bool
-    _last_wall_heartbeat: float
-    # and position_yaw, _battery_fraction of hil.vehicle.flight_rules.FlightRules
+    Routing: commands to the :class:`~flatuav.hil.vehicle.commander.Commander` (stream commands
+    answered here), PARAM_* to the parameter store, MISSION_* to the mission server, offboard
+    setpoints (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the vehicle; TIMESYNC and PING are
+    answered here. Telemetry: the streams due on each link's schedule (simulated clock) plus a
+    heartbeat every wall-clock second, which MAVSDK needs. Nothing is sent once closed.
+    """
 
-    # -- MAVLink -----------------------------------------------------------------------------
-    def _send(self, link: MavlinkLink, msg) -> None:
-        if msg is not None and not self._closed:
+    def __init__(self, links: list[MavlinkLink], vehicle: VehicleControl, commander: Commander,
+                 params: ParamStore, missions: MissionServer) -> None:
+        self.links = links
+        self.vehicle = vehicle
+        self.commander = commander
+        self.params = params
+        self.missions = missions
+        self.schedules = {
+            link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
+                                         else tm.NORMAL_RATES_HZ)
+            for link in links
+        }
+        self.handler_errors: list[str] = []  # exceptions raised while handling a message
+        self.closed = False
+        self._socks = [link.sock for link in links]
+        self._by_fd = {link.sock.fileno(): link for link in links}
+        self._last_wall_heartbeat = 0.0
+
+    # -- sending -----------------------------------------------------------------------------
+    def send(self, link: MavlinkLink, msg) -> None:
+        """Send ``msg`` (None: nothing) on ``link`` unless closed."""
+        if msg is not None and not self.closed:
             link.send(msg)
 
-    def _broadcast(self, msg, msg_id: int) -> None:
+    def broadcast(self, msg) -> None:
+        """Send the same message on every link."""
         for link in self.links:
-            self._send(link, msg)
+            self.send(link, msg)
 
-    def _broadcast_each(self, make) -> None:
+    def broadcast_each(self, make: Callable[[MavlinkLink], object]) -> None:
+        """Send ``make(link)`` (encoded with that link's sequence numbers) on every link."""
         for link in self.links:
-            self._send(link, make(link))
+            self.send(link, make(link))
 
-    def _on_traffic(self, link: str, direction: str, data: bytes) -> None:
-        if self.recorder is not None and not self.recorder.closed:
-            self.recorder.add_raw(link, direction, data, self.t_s)
+    def send_statustext(self, text: str, severity: int) -> None:
+        """A STATUSTEXT (text cut to 50 bytes) on every link."""
+        for link in self.links:
+            self.send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
 
-    def set_message_interval(self, msg_id: int, interval_us: float) -> bool:
-        link = self._current_link or self.links[0]
-        return self.schedules[link.name].set_interval(msg_id, interval_us)
+    def close(self) -> None:
+        """Stop sending and close the sockets."""
+        self.closed = True
+        for link in self.links:
+            link.close()
 
-    def send_requested(self, msg_id: int, param2: float) -> bool:
-        link = self._current_link or self.links[0]
-        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            self.missions.send_current(link)
-            return True
-        msg = tm.build(msg_id, link.mav, self.snapshot())
-        if msg is None:
+    # -- receiving ---------------------------------------------------------------------------
+    def poll(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for datagrams and handle them; False if the sockets failed.
+
+        A message whose handling raises is recorded in :attr:`handler_errors` (a command is then
+        answered MAV_RESULT_FAILED); one bad message does not stop the vehicle.
+        """
+        try:
+            ready, _, _ = select.select(self._socks, [], [], max(0.0, timeout_s))
+        except (OSError, ValueError):
             return False
-        self._send(link, msg)
+        for sock in ready:
+            link = self._by_fd[sock.fileno()]
+            for msg in link.receive():
+                try:
+                    self.dispatch(msg, link)
+                except Exception as exc:  # one bad message must not stop the vehicle
+                    self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
+                    if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                        self.send(link, link.mav.command_ack_encode(
+                            msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
+                            msg.get_srcComponent()))
         return True
 
-    def _dispatch(self, msg, link: MavlinkLink) -> None:
-        self._current_link = link
+    def dispatch(self, msg, link: MavlinkLink) -> None:
+        """Answer or route one received message (see the class docstring)."""
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            result = self.commander.handle(msg)
+            result = self._command(msg, link)
             if result is not None:
-                self._send(link, link.mav.command_ack_encode(
+                self.send(link, link.mav.command_ack_encode(
                     msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         elif kind.startswith("PARAM_"):
             if getattr(msg, "target_system", 1) in (0, 1):
                 for reply in self.params.handle(msg, link.mav):
-                    self._send(link, reply)
+                    self.send(link, reply)
         elif kind.startswith("MISSION_"):
             self.missions.handle(msg, link)
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._offboard(msg)
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
-                self._send(link, link.mav.timesync_encode(int(self.t_s * 1e9), msg.ts1))
+                self.send(link, link.mav.timesync_encode(int(self.vehicle.t_s * 1e9), msg.ts1))
         elif kind == "PING":
             if msg.target_system == 0:
-                self._send(link, link.mav.ping_encode(msg.time_usec, msg.seq,
-                                                      msg.get_srcSystem(),
-                                                      msg.get_srcComponent()))
-        self._current_link = None
+                self.send(link, link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                                     msg.get_srcComponent()))
+
+    def _command(self, msg, link: MavlinkLink) -> int | None:
+        if not addressed_to_us(msg):
+            return None
+        cmd = int(msg.command)
+        if cmd not in STREAM_COMMANDS:
+            return self.commander.handle(msg)
+        p = command_params(msg)
+        if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:  # p1 id, p2 us; -1 off, 0 default
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                return DENIED
+            ok = self.schedules[link.name].set_interval(int(p[0]), p[1])
+            return ACCEPTED if ok else UNSUPPORTED
+        if cmd == M.MAV_CMD_REQUEST_MESSAGE:  # p1 id
+            if not math.isfinite(p[0]):
+                return DENIED
+            return ACCEPTED if self._send_requested(link, int(p[0])) else UNSUPPORTED
+        self._send_requested(link, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        return ACCEPTED
+
+    def _send_requested(self, link: MavlinkLink, msg_id: int) -> bool:
+        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            self.missions.send_current(link)
+            return True
+        msg = tm.build(msg_id, link.mav, self.vehicle.snapshot())
+        if msg is None:
+            return False
+        self.send(link, msg)
+        return True
 
     def _offboard(self, msg) -> None:
+        v = self.vehicle
         if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-            here, yaw = self.position_yaw()
-            sp = decode_local_ned(msg, self.t_s, here, yaw)
+            here, yaw = v.position_yaw()
+            sp = decode_local_ned(msg, v.t_s, here, yaw)
         else:
-            sp = decode_global_int(msg, self.t_s, self.home)
+            sp = decode_global_int(msg, v.t_s, v.home)
         if sp is not None:
-            self.navigator.offboard = sp
+            v.set_offboard_setpoint(sp)
 
     # -- telemetry ---------------------------------------------------------------------------
-    def snapshot(self) -> tm.Snapshot:
-        s, st = self.state, self.status
-        vp = self.plant.vehicle
-        frac = self._battery_fraction()
-        cell_v = 3.5 + 0.7 * frac
-        thrust = float(np.sum(s.rotor_forces_n)) / (4.0 * vp.max_rotor_force_n)
-        return tm.Snapshot(
-            t_s=self.t_s, position_ned_m=s.position_ned_m, velocity_ned_m_s=s.velocity_ned_m_s,
-            quaternion_wxyz=s.quaternion_wxyz,
-            angular_velocity_frd_rad_s=s.angular_velocity_frd_rad_s, armed=st.armed,
-            mode=st.mode, landed_state=st.landed_state, failsafe=bool(st.failsafe),
-            battery_voltage_v=cell_v * BATTERY_CELLS, battery_current_a=self.battery_current_a,
-            battery_consumed_mah=self.battery_consumed_mah,
-            battery_remaining_pct=100.0 * frac, thrust_fraction=thrust,
-            mission_seq=self.missions.current_seq,
-            mission_total=len(self.missions.lists[0]), mission_finished=st.mission_finished,
-            servo_pulse_us=tuple(st.servo_pulse_us), home=self.home,
-        )
-
-    def _send_telemetry(self) -> None:
+    def send_telemetry(self) -> None:
+        """The streams due now on each link (one snapshot shared by all of them)."""
         snap = None
         now = time.monotonic()
         wall_hb = now - self._last_wall_heartbeat > 1.0
+        t_s = self.vehicle.t_s
         for link in self.links:
-            due = self.schedules[link.name].due(self.t_s)
+            due = self.schedules[link.name].due(t_s)
             if wall_hb and M.MAVLINK_MSG_ID_HEARTBEAT not in due:
                 due.append(M.MAVLINK_MSG_ID_HEARTBEAT)  # MAVSDK drops a link after 3 s wall
             if not due:
                 continue
-            snap = snap or self.snapshot()
+            snap = snap or self.vehicle.snapshot()
             for msg_id in due:
                 if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._last_wall_heartbeat = now
-                self._send(link, tm.build(msg_id, link.mav, snap))
-
-    def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
-        self.events.append((self.t_s, text))
-        if self.recorder is not None and not self.recorder.closed:
-            self.recorder.add_text(self.t_s, severity, text)
-        for link in self.links:
-            self._send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
+                self.send(link, tm.build(msg_id, link.mav, snap))

@@ -128,9 +128,11 @@ class Recorder:
 
 
 def record_tick(rec: Recorder, vehicle) -> None:
-    """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``."""
-    from ..plant import euler_to_quaternion
-    from .telemetry import quat_to_euler
+    """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``.
+
+    Reads the vehicle's ``t_s``, ``state``, ``status``, ``target``, ``plant`` and ``home``.
+    """
+    from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 
     s, st, tgt = vehicle.state, vehicle.status, vehicle.target
     t_us = int(round(vehicle.t_s * 1e6))
@@ -147,7 +149,7 @@ def record_tick(rec: Recorder, vehicle) -> None:
             **{f"q_d[{i}]": float(q_d[i]) for i in range(4)},
             "thrust_body[2]": -out["U1"] / (4 * fmax)})
     p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
-    yaw = quat_to_euler(q)[2]
+    yaw = float(quaternion_to_euler(q)[2])
     rec.add("vehicle_local_position", {
         "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": vehicle.home.lat_deg,
         "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_m,

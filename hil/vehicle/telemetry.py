@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.frames import quaternion_to_euler
 from flatuav.geodesy import Home
 
 from .px4_modes import FlightMode, base_mode
@@ -105,14 +107,16 @@ class Snapshot:
     servo_pulse_us: tuple[float, float, float]
     home: Home
 
+    @cached_property
+    def euler_rad(self) -> tuple[float, float, float]:
+        """Roll, pitch, yaw (rad, ZYX) of the attitude."""
+        roll, pitch, yaw = quaternion_to_euler(self.quaternion_wxyz).tolist()
+        return roll, pitch, yaw
 
-def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad, PX4 ZYX) of a w-first Hamilton quaternion FRD -> NED."""
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    @cached_property
+    def lat_lon_deg(self) -> tuple[float, float]:
+        """WGS-84 latitude, longitude (deg) of the position, PX4's projection about ``home``."""
+        return self.home.to_lat_lon(float(self.position_ned_m[0]), float(self.position_ned_m[1]))
 
 
 class StreamSchedule:
@@ -153,9 +157,9 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
     ms = int(s.t_s * 1000) & 0xFFFFFFFF
     us = int(s.t_s * 1e6)
     pos, vel = s.position_ned_m, s.velocity_ned_m_s
-    lat, lon = s.home.to_lat_lon(float(pos[0]), float(pos[1]))
+    lat, lon = s.lat_lon_deg
     alt_amsl = s.home.alt_m - float(pos[2])
-    roll, pitch, yaw = quat_to_euler(s.quaternion_wxyz)
+    roll, pitch, yaw = s.euler_rad
     w = s.angular_velocity_frd_rad_s
     heading_deg = math.degrees(yaw) % 360.0
     ground_speed = math.hypot(float(vel[0]), float(vel[1]))

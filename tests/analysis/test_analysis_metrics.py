@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from flatuav.analysis.attitude import euler_to_quaternion, quaternion_to_euler, tilt_angle
+from flatuav.analysis.attitude import tilt_angle
 from flatuav.analysis.metrics_attitude import attitude_metrics
 from flatuav.analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
 from flatuav.analysis.metrics_velocity import velocity_limits, velocity_metrics
 from flatuav.analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
 from scipy.spatial.transform import Rotation
+
+from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 
 RNG = np.random.default_rng(7)
 

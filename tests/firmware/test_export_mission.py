@@ -1,4 +1,4 @@
-"""Mission building, decimation bound, geodesy and limit/fence checks of the exporter."""
+"""Mission building, decimation bound, projection difference and limit/fence checks of the exporter."""
 
 from __future__ import annotations
 
@@ -32,39 +32,9 @@ from flatuav.firmware_bridge.mission_limits import check_plan_limits  # noqa: E4
 from flatuav.planning.vehicle import load_vehicle  # noqa: E402
 
 from flatuav.errors import InputError  # noqa: E402
-from flatuav.geodesy import (  # noqa: E402
-    PX4_EARTH_RADIUS_M,
-    Home,
-    geodetic_to_ned,
-    home_from_task,
-    ned_to_geodetic,
-    projection_difference_m,
-    px4_project,
-)
+from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic, projection_difference_m  # noqa: E402
 
 H = Home(**HOME)
-
-
-def test_pymap3d_round_trip_is_below_a_millimetre() -> None:
-    rng = np.random.default_rng(1)
-    ned = rng.uniform(-200, 200, size=(500, 3))
-    for projection in ("pymap3d", "px4"):
-        lat, lon, alt = ned_to_geodetic(ned, H, projection)
-        back = geodetic_to_ned(lat, lon, alt, H, projection)
-        assert np.max(np.abs(back - ned)) < 1e-6, projection
-
-
-def test_px4_projection_is_equidistant_on_its_sphere() -> None:
-    # Azimuthal equidistant: the projected distance from home equals the great-circle distance.
-    lat = np.array([47.40, 47.39, 47.3978, 47.45])
-    lon = np.array([8.55, 8.54, 8.5600, 8.50])
-    x, y = px4_project(lat, lon, H)
-    p1, p2 = np.radians(H.lat_deg), np.radians(lat)
-    dlon = np.radians(lon - H.lon_deg)
-    hav = np.sin((p2 - p1) / 2) ** 2 + np.cos(p1) * np.cos(p2) * np.sin(dlon / 2) ** 2
-    great_circle = 2 * PX4_EARTH_RADIUS_M * np.arcsin(np.sqrt(hav))
-    np.testing.assert_allclose(np.hypot(x, y), great_circle, rtol=1e-9)
-    assert np.all(np.sign(x) == np.sign(lat - H.lat_deg)) and np.all(np.sign(y) == np.sign(lon - H.lon_deg))
 
 
 def test_difference_to_px4_projection_at_plan_scale() -> None:
@@ -76,15 +46,6 @@ def test_difference_to_px4_projection_at_plan_scale() -> None:
     assert projection_difference_m(np.array([[0.0, 100.0, 0.0]]), H) > projection_difference_m(np.array([[0.0, 10.0, 0.0]]), H)
     build = build_mission(plan, MissionOptions(projection="px4"))
     assert build.projection_difference_m == 0.0
-
-
-def test_home_from_task_names_bad_field() -> None:
-    with pytest.raises(InputError, match="task.home missing"):
-        home_from_task({}, "p.json")
-    with pytest.raises(InputError, match="task.home.lat_deg"):
-        home_from_task({"home": {"lat_deg": 95.0, "lon_deg": 0.0, "alt_m": 0.0}}, "p.json")
-    with pytest.raises(InputError, match="task.home.alt_m"):
-        home_from_task({"home": {"lat_deg": 1.0, "lon_deg": 0.0, "alt_m": "x"}}, "p.json")
 
 
 def _brute_force_deviation(points: np.ndarray, vertices: np.ndarray) -> float:

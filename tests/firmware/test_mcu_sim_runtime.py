@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from flatuav.firmware_bridge import mcu_sim
-from flatuav.firmware_bridge.mcu_sim import (
+from flatuav.firmware_bridge.mcu_playback import (
     McuPlayback,
     play_schedule_on_simulated_mcu,
     pulses_to_arm,
     python_servo_model,
-    tools_available,
 )
+from flatuav.firmware_bridge.mcu_sim import tools_available
 from flatuav.firmware_bridge.servo import ServoSchedule, load_calibration, servo_schedule
 from flatuav.planning.plan_io import save_plan
 from flatuav.planning.planner import plan_file

@@ -17,10 +17,10 @@ from flatuav.hil.bridge.sensors import (
     isa_pressure_hpa,
 )
 from flatuav.hil.model import ModelParams
-from flatuav.hil.plant import euler_to_quaternion
 from flatuav.planning.vehicle import load_vehicle
 from pymavlink.dialects.v20 import common as M
 
+from flatuav.frames import euler_to_quaternion
 from flatuav.geodesy import Home
 
 HOME = Home(47.397742, 8.545594, 488.0)

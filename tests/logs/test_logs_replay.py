@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from flatuav.logs.mcap_writer import LogWriter
 from flatuav.logs.px4_topics import PX4_FORMATS
-from flatuav.logs.replay import quaternion_to_euler_zyx
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 
 from flatuav.cli import main
@@ -93,15 +92,6 @@ def test_replay_of_a_real_log_has_px4_messages(sample_data, tmp_path) -> None:
     log = logs.open_log(source)
     assert rows["/log"]["TextLog:text"] == len(log.messages) > 0
     assert rows["/world/vehicle"]["Transform3D:quaternion"] == len(log.frame("vehicle_attitude"))
-
-
-def test_euler_of_known_rotations() -> None:
-    half = np.deg2rad([10.0, -20.0, 30.0]) / 2
-    roll = np.array([np.cos(half[0]), np.sin(half[0]), 0, 0])
-    pitch = np.array([np.cos(half[1]), 0, np.sin(half[1]), 0])
-    yaw = np.array([np.cos(half[2]), 0, 0, np.sin(half[2])])
-    assert np.allclose(np.rad2deg(quaternion_to_euler_zyx(np.array([roll, pitch, yaw]))),
-                       [[10, 0, 0], [0, -20, 0], [0, 0, 30]])
 
 
 @pytest.mark.parametrize("args, message", [
