@@ -1,21 +1,6 @@
 """Play a servo schedule on the simulated arm MCU and measure the pins (or model it in Python).
 
-Used by ``flatuav servo --simulate`` and ``flatuav demo``. :func:`play_schedule_on_simulated_mcu` starts the real firmware ELF in simavr behind a
-pseudo-terminal, connects :class:`~flatuav.firmware_bridge.serial_link.ServoLink` over pyserial, says
-hello, sends the calibration's safe pose, streams the schedule on the MCU's own 20 ms clock, stops
-the simulator and reads every frame's three pulse widths back from the recorded pin edges.
-
-Which pin period carries schedule frame 0: the firmware clears PD4 (the safe-pose indicator) in
-``pwm_sched_start()``, right after setting ``playing`` (the MCU boots in the safe pose, so that is
-PD4's first falling edge). The first Timer1 overflow (= OC1A rising edge) serviced after that
-decides frame 0, which the pins output one period later (``servo_pwm.c``: decided at overflow n,
-latched 2.6 ms in, output from overflow n + 1). An overflow that fell inside the start's atomic
-block is serviced just before PD4 falls, so when a rising edge lies less than 100 µs before the
-PD4 edge both readings are measured and the one closer to the schedule is kept (the only place a
-choice is made; a one-frame shift of a moving schedule is thousands of µs off, not a few).
-
-Time: ``t_s`` of a measured frame is the schedule's first time plus the simulated time between
-that frame's OC1A rising edge and frame 0's (16 MHz cycles); the plan's clock, not the host's.
+Time: the plan's clock, measured in the MCU's simulated cycles.
 """
 
 from __future__ import annotations
@@ -174,6 +159,23 @@ def play_schedule_on_simulated_mcu(
     timeout_s: float | None = None,
 ) -> McuPlayback:
     """Stream a schedule to the real firmware running in simavr and measure the pins.
+
+    Used by ``flatuav servo --simulate`` and ``flatuav demo``. :func:`play_schedule_on_simulated_mcu` starts the real firmware ELF in simavr behind a
+    pseudo-terminal, connects :class:`~flatuav.firmware_bridge.serial_link.ServoLink` over pyserial, says
+    hello, sends the calibration's safe pose, streams the schedule on the MCU's own 20 ms clock, stops
+    the simulator and reads every frame's three pulse widths back from the recorded pin edges.
+
+    Which pin period carries schedule frame 0: the firmware clears PD4 (the safe-pose indicator) in
+    ``pwm_sched_start()``, right after setting ``playing`` (the MCU boots in the safe pose, so that is
+    PD4's first falling edge). The first Timer1 overflow (= OC1A rising edge) serviced after that
+    decides frame 0, which the pins output one period later (``servo_pwm.c``: decided at overflow n,
+    latched 2.6 ms in, output from overflow n + 1). An overflow that fell inside the start's atomic
+    block is serviced just before PD4 falls, so when a rising edge lies less than 100 µs before the
+    PD4 edge both readings are measured and the one closer to the schedule is kept (the only place a
+    choice is made; a one-frame shift of a moving schedule is thousands of µs off, not a few).
+
+    Time: ``t_s`` of a measured frame is the schedule's first time plus the simulated time between
+    that frame's OC1A rising edge and frame 0's (16 MHz cycles); the plan's clock, not the host's.
 
     Parameters
     ----------

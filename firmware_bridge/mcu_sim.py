@@ -1,22 +1,6 @@
-"""Firmware in the loop: the real arm-MCU firmware (ATmega328P ELF) running in simavr.
+"""Firmware in the loop: the real arm-MCU firmware (ATmega328P ELF) built and run in simavr.
 
-The firmware of ``firmware_bridge/firmware/`` and the small C harness of
-``firmware_bridge/simavr_harness/`` are built with avr-gcc / cc into a cache directory outside the
-source tree (``$FLATUAV_CACHE_DIR``, else ``$XDG_CACHE_HOME/flatuav``, else ``~/.cache/flatuav``;
-``mcu-sim/<variant>-<hash of the sources>``), skipped when that build exists. The harness runs the
-ELF on a simulated 16 MHz ATmega328P, bridges USART0 to a pseudo-terminal (simavr's ``uart_pty``)
-and records the servo pins' edges with cycle stamps; the host library
-(:class:`flatuav.firmware_bridge.serial_link.ServoLink`, pyserial) talks to it through the printed pty path
-exactly as it talks to a real MCU on ``/dev/ttyUSB0``.
-
-:func:`tools_available` says whether this machine can build and run it (and why not);
-:mod:`flatuav.firmware_bridge.mcu_playback` streams a schedule to it and measures the pins.
-
-Trace lines from the harness are ``<cycle> <what> <value>`` (16 cycles = 1 µs): pins B1 (OC1A,
-arm tilt), B2 (OC1B, arm yaw), D7 (gripper), D4 (safe-pose indicator) with levels 0/1, and RX/TX
-bytes on the UART. The harness runs in real-time mode (optionally slowed down) so the host's
-streaming and the firmware's 250 ms link watchdog see the same clock as the MCU; durations are
-measured in simulated cycles from the trace, so they do not depend on the slowdown.
+Clock: 16 MHz simulated cycles (16 per µs).
 """
 
 from __future__ import annotations
@@ -232,6 +216,24 @@ def parse_trace(path: Path) -> Trace:
 
 class SimMcu:
     """The firmware running in simavr; ``pty`` is the serial device to open with pyserial.
+
+    The firmware of ``firmware_bridge/firmware/`` and the small C harness of
+    ``firmware_bridge/simavr_harness/`` are built with avr-gcc / cc into a cache directory outside the
+    source tree (``$FLATUAV_CACHE_DIR``, else ``$XDG_CACHE_HOME/flatuav``, else ``~/.cache/flatuav``;
+    ``mcu-sim/<variant>-<hash of the sources>``), skipped when that build exists. The harness runs the
+    ELF on a simulated 16 MHz ATmega328P, bridges USART0 to a pseudo-terminal (simavr's ``uart_pty``)
+    and records the servo pins' edges with cycle stamps; the host library
+    (:class:`flatuav.firmware_bridge.serial_link.ServoLink`, pyserial) talks to it through the printed pty path
+    exactly as it talks to a real MCU on ``/dev/ttyUSB0``.
+
+    :func:`tools_available` says whether this machine can build and run it (and why not);
+    :mod:`flatuav.firmware_bridge.mcu_playback` streams a schedule to it and measures the pins.
+
+    Trace lines from the harness are ``<cycle> <what> <value>`` (16 cycles = 1 µs): pins B1 (OC1A,
+    arm tilt), B2 (OC1B, arm yaw), D7 (gripper), D4 (safe-pose indicator) with levels 0/1, and RX/TX
+    bytes on the UART. The harness runs in real-time mode (optionally slowed down) so the host's
+    streaming and the firmware's 250 ms link watchdog see the same clock as the MCU; durations are
+    measured in simulated cycles from the trace, so they do not depend on the slowdown.
 
     ``slowdown`` (>= 1, default :data:`SLOWDOWN`): simulated time runs that many times slower than
     the wall clock in real-time mode.

@@ -1,23 +1,6 @@
 """The geodetic home of the local NED frame, and local NED <-> WGS-84 around it.
 
-Frames: local NED (x north, y east, z down, metres) with its origin at a :class:`Home` (WGS-84
-latitude/longitude in degrees, altitude in metres AMSL); altitude = home altitude - down.
-
-Two projections:
-
-- ``"pymap3d"`` (the default, what the exporter writes): the exact ellipsoidal local-tangent-plane
-  transform of pymap3d (``ned2geodetic`` / ``geodetic2ned``, WGS-84). Round trip error is below a
-  micrometre.
-- ``"px4"``: PX4's own map projection, the azimuthal equidistant projection on a sphere of radius
-  ``CONSTANTS_RADIUS_OF_EARTH`` = 6 371 000 m (PX4-Autopilot ``src/lib/geo/geo.cpp``,
-  ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), which
-  the built-in vehicle and the HIL bridge use as PX4 does (:meth:`Home.to_ned`,
-  :meth:`Home.to_lat_lon`). PX4 turns a mission waypoint back into its local frame with this
-  projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
-  PX4; one written with ``"pymap3d"`` lands off by the difference of the two projections, which
-  :func:`projection_difference_m` measures: the sphere's radius is 0.3 % short of WGS-84's prime
-  vertical radius, so the offset grows to about 3 mm per metre east of home at 47 deg N (4.5 cm at
-  15 m east; 7 mm at 100 m north). PX4 computes x/y in float32; this module stays in float64.
+Frames: local NED (m) about a :class:`Home` (WGS-84 deg, altitude m AMSL = home altitude - down).
 """
 
 from __future__ import annotations
@@ -92,6 +75,25 @@ def ned_to_geodetic(
     ned_m: np.ndarray, home: Home, projection: str = "pymap3d"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Local NED points to WGS-84.
+
+    Frames: local NED (x north, y east, z down, metres) with its origin at a :class:`Home` (WGS-84
+    latitude/longitude in degrees, altitude in metres AMSL); altitude = home altitude - down.
+
+    Two projections:
+
+    - ``"pymap3d"`` (the default, what the exporter writes): the exact ellipsoidal local-tangent-plane
+      transform of pymap3d (``ned2geodetic`` / ``geodetic2ned``, WGS-84). Round trip error is below a
+      micrometre.
+    - ``"px4"``: PX4's own map projection, the azimuthal equidistant projection on a sphere of radius
+      ``CONSTANTS_RADIUS_OF_EARTH`` = 6 371 000 m (PX4-Autopilot ``src/lib/geo/geo.cpp``,
+      ``MapProjection::project`` / ``MapProjection::reproject``; radius in ``src/lib/geo/geo.h``), which
+      the built-in vehicle and the HIL bridge use as PX4 does (:meth:`Home.to_ned`,
+      :meth:`Home.to_lat_lon`). PX4 turns a mission waypoint back into its local frame with this
+      projection, so a point written with ``"px4"`` lands exactly on the plan's local position in
+      PX4; one written with ``"pymap3d"`` lands off by the difference of the two projections, which
+      :func:`projection_difference_m` measures: the sphere's radius is 0.3 % short of WGS-84's prime
+      vertical radius, so the offset grows to about 3 mm per metre east of home at 47 deg N (4.5 cm at
+      15 m east; 7 mm at 100 m north). PX4 computes x/y in float32; this module stays in float64.
 
     Parameters
     ----------

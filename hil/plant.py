@@ -1,10 +1,6 @@
 """Open-loop plant: the quadrotor + arm stepped under given rotor forces and arm torque.
 
-This is what the PX4 HIL bridge drives (PX4 computes the motor commands; we integrate the
-physics and produce sensor values). Frames: world PX4 local NED, body FRD, quaternion w-first
-(Hamilton, body FRD -> NED). Physics: :mod:`flatuav.hil.model` (reference) / :mod:`flatuav.hil.fast_dynamics`
-(compiled, used here), fixed-step RK4 at ``physics_rate_hz`` (default 1 kHz), or scipy's
-adaptive ``solve_ivp`` (``integrator="scipy"``, for checking).
+Frames: world PX4 local NED, body FRD, quaternion w-first (Hamilton, body FRD -> NED).
 """
 
 from __future__ import annotations
@@ -122,6 +118,12 @@ def _rk4_numpy(deriv, x: np.ndarray, force: np.ndarray, torque: float, dt: float
 
 class Plant:
     """The open-loop plant for the HIL bridge: set rotor forces + arm torque, step, read state.
+
+    This is what the PX4 HIL bridge drives (PX4 computes the motor commands; we integrate the
+    physics and produce sensor values). Frames: world PX4 local NED, body FRD, quaternion w-first
+    (Hamilton, body FRD -> NED). Physics: :mod:`flatuav.hil.model` (reference) / :mod:`flatuav.hil.fast_dynamics`
+    (compiled, used here), fixed-step RK4 at ``physics_rate_hz`` (default 1 kHz), or scipy's
+    adaptive ``solve_ivp`` (``integrator="scipy"``, for checking).
 
     Parameters
     ----------

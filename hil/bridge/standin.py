@@ -31,6 +31,7 @@ import numpy as np
 from flatuav.planning.vehicle import load_vehicle
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flatuav.frames import quaternion_to_euler
 from flatuav.geodesy import Home
 
 from ..controllers.core import (
@@ -195,10 +196,7 @@ class Px4StandIn:
         if self.ref is None:
             self.ref = Home(lat, lon, alt)
         north, east = self.ref.to_ned(lat, lon)
-        w, x, y, z = msg.attitude_quaternion
-        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-        yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        roll, pitch, yaw = quaternion_to_euler(np.asarray(msg.attitude_quaternion)).tolist()
         s = self.state
         s[0:3] = (roll, pitch, yaw)
         s[3:6] = (north, east, self.ref.alt_m - alt)

@@ -1,7 +1,6 @@
 """The built-in MAVLink vehicle (``flatuav sim``): our plant and controllers as a PX4 quadrotor.
 
-Public API: :class:`BuiltinVehicle`, :class:`VehicleConfig`, :func:`run_vehicle`,
-:class:`FlightMode` (the home point is :class:`flatuav.geodesy.Home`).
+Frames: local NED about a :class:`flatuav.geodesy.Home`, body FRD.
 """
 
 from .config import VehicleConfig

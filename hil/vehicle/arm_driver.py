@@ -1,11 +1,6 @@
 """The arm as the arm MCU drives it: a trajectory played on the manoeuvre's clock.
 
-On the real aircraft the arm is not the autopilot's: a companion computer streams the servo
-schedule to the arm MCU (``flatuav servo``), whose pulses move the servos. In the built-in vehicle
-an :class:`ArmTrajectory` stands for what that MCU output (e.g. measured on the pins of the
-firmware running in simavr, :func:`flatuav.firmware_bridge.mcu_playback.pulses_to_arm`), and overrides the arm
-angle and gripper the navigator would command. Its clock starts (plan t = 0) when the vehicle
-enters OFFBOARD armed and in the air, which is when an offboard plan stream starts.
+Frame: arm angle alpha about body y (FRD), 0 = along body z.
 """
 
 from __future__ import annotations
@@ -60,7 +55,15 @@ def _hold_nan(values: np.ndarray) -> np.ndarray:
 
 
 class ArmDriver:
-    """Plays an :class:`ArmTrajectory` from the first OFFBOARD entry (armed, in the air)."""
+    """Plays an :class:`ArmTrajectory` from the first OFFBOARD entry (armed, in the air).
+
+    On the real aircraft the arm is not the autopilot's: a companion computer streams the servo
+    schedule to the arm MCU (``flatuav servo``), whose pulses move the servos. In the built-in vehicle
+    an :class:`ArmTrajectory` stands for what that MCU output (e.g. measured on the pins of the
+    firmware running in simavr, :func:`flatuav.firmware_bridge.mcu_playback.pulses_to_arm`), and overrides the arm
+    angle and gripper the navigator would command. Its clock starts (plan t = 0) when the vehicle
+    enters OFFBOARD armed and in the air, which is when an offboard plan stream starts.
+    """
 
     def __init__(self, trajectory: ArmTrajectory) -> None:
         self.trajectory = trajectory

@@ -1,7 +1,5 @@
-"""Arming, mode switching and the MAVLink command protocol (COMMAND_LONG / COMMAND_INT).
-
-Follows PX4's commander (``src/modules/commander/Commander.cpp``, ``handle_command``); acts on the
-vehicle only through :class:`~flatuav.hil.vehicle.control.VehicleControl`. Frame: local NED.
+"""Arming, mode switching and the MAVLink command protocol (COMMAND_LONG / COMMAND_INT), as PX4's
+commander (``src/modules/commander/Commander.cpp``, ``handle_command``). Frame: local NED.
 """
 
 from __future__ import annotations

@@ -1,17 +1,6 @@
 """What the vehicle flies in each mode: takeoff, hold, mission, RTL, land, offboard.
 
-PX4's navigator (``src/modules/navigator``) runs the AUTO modes; this is a compact equivalent for
-a multicopter. Mission items are executed in order from the current seq: NAV items set a target
-(reached within the acceptance radius, param2 or NAV_ACC_RAD, and NAV_MC_ALT_RAD vertically, then
-held for param1 seconds), DO items act at once (DO_CHANGE_SPEED: param2 m/s, -1 = default;
-DO_SET_SERVO / DO_GRIPPER move the arm and gripper of the plant). A mission started on the ground
-without a takeoff item first climbs to MIS_TAKEOFF_ALT, as PX4 does. Frame: local NED with home at
-the origin; AMSL altitude = home altitude - z.
-
-Arm mapping (flatuav): DO_SET_SERVO on instance FLAT_ARM_SERVO sets the arm angle
-``alpha = (pwm - 1500) / 500 * pi/2`` rad (1000..2000 us = -90..+90 deg, clipped to the vehicle's
-arm limits); on FLAT_GRIP_SERVO, pwm >= 1500 closes the gripper. DO_GRIPPER grab/release closes
-or opens it.
+Frame: local NED with home at the origin; AMSL altitude = home altitude - z.
 """
 
 from __future__ import annotations
@@ -52,7 +41,21 @@ def pwm_to_arm_angle(pwm_us: float, lo_rad: float, hi_rad: float) -> float:
 
 
 class Navigator:
-    """Per-mode setpoint generation and mission execution."""
+    """Per-mode setpoint generation and mission execution.
+
+    PX4's navigator (``src/modules/navigator``) runs the AUTO modes; this is a compact equivalent for
+    a multicopter. Mission items are executed in order from the current seq: NAV items set a target
+    (reached within the acceptance radius, param2 or NAV_ACC_RAD, and NAV_MC_ALT_RAD vertically, then
+    held for param1 seconds), DO items act at once (DO_CHANGE_SPEED: param2 m/s, -1 = default;
+    DO_SET_SERVO / DO_GRIPPER move the arm and gripper of the plant). A mission started on the ground
+    without a takeoff item first climbs to MIS_TAKEOFF_ALT, as PX4 does. Frame: local NED with home at
+    the origin; AMSL altitude = home altitude - z.
+
+    Arm mapping (flatuav): DO_SET_SERVO on instance FLAT_ARM_SERVO sets the arm angle
+    ``alpha = (pwm - 1500) / 500 * pi/2`` rad (1000..2000 us = -90..+90 deg, clipped to the vehicle's
+    arm limits); on FLAT_GRIP_SERVO, pwm >= 1500 closes the gripper. DO_GRIPPER grab/release closes
+    or opens it.
+    """
 
     def __init__(self, params: ParamStore, home: Home, events: NavEvents,
                  arm_limits_rad: tuple[float, float] = (-math.pi / 2, math.pi / 2)) -> None:

@@ -1,11 +1,5 @@
-"""Offboard setpoints: decoding SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT as PX4 does.
-
-PX4 (``src/modules/mavlink/mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned``)
-reads the type_mask bits: 0-2 ignore position x/y/z, 3-5 velocity, 6-8 acceleration, 10 yaw,
-11 yaw rate (MAVSDK's position + yaw setpoint is 0x09F8). A NaN in a field that is used makes the
-setpoint invalid (ignored). Frames: LOCAL_NED (1), LOCAL_OFFSET_NED (7, relative to the current
-position), BODY_NED / BODY_OFFSET_NED / BODY_FRD (8, 9, 12: rotated by the current yaw). Output
-in local NED (m, m/s, m/s^2, rad). The commander's loss timeout is COM_OF_LOSS_T (s).
+"""Offboard setpoints: decoding SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT as PX4 does, into
+local NED (m, m/s, m/s^2, rad).
 """
 
 from __future__ import annotations
@@ -35,7 +29,15 @@ class OffboardSetpoint:
 
 def decode_local_ned(msg, t_s: float, here_ned_m: np.ndarray,
                      yaw_rad: float) -> OffboardSetpoint | None:
-    """SET_POSITION_TARGET_LOCAL_NED -> setpoint, or None if invalid / not for us."""
+    """SET_POSITION_TARGET_LOCAL_NED -> setpoint, or None if invalid / not for us.
+
+    PX4 (``src/modules/mavlink/mavlink_receiver.cpp``, ``handle_message_set_position_target_local_ned``)
+    reads the type_mask bits: 0-2 ignore position x/y/z, 3-5 velocity, 6-8 acceleration, 10 yaw,
+    11 yaw rate (MAVSDK's position + yaw setpoint is 0x09F8). A NaN in a field that is used makes the
+    setpoint invalid (ignored). Frames: LOCAL_NED (1), LOCAL_OFFSET_NED (7, relative to the current
+    position), BODY_NED / BODY_OFFSET_NED / BODY_FRD (8, 9, 12: rotated by the current yaw). Output
+    in local NED (m, m/s, m/s^2, rad). The commander's loss timeout is COM_OF_LOSS_T (s).
+    """
     if msg.target_system not in (0, 1):
         return None
     mask = int(msg.type_mask)

@@ -1,10 +1,6 @@
 """MCAP recording of a built-in vehicle run: uORB-shaped telemetry plus the raw MAVLink traffic.
 
-Topics use the shared schema of :mod:`flatuav.logs.px4_topics` through :class:`flatuav.logs.mcap_writer.LogWriter`
-(``/fmu/out/vehicle_attitude`` ...; timestamps in µs of simulated time since boot). Raw MAVLink
-packets go to ``/mavlink/<link>/<rx|tx>`` (encoding ``mavlink``, one datagram per message, log time
-= simulated time). Rows are buffered and written in batches; the file is flushed every
-``flush_interval_s`` of wall time so a killed run still leaves a readable log.
+Frames: local NED, body FRD; timestamps in µs of simulated time since boot.
 """
 
 from __future__ import annotations
@@ -31,7 +27,14 @@ TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_local_positi
 
 
 class Recorder:
-    """Buffers per-tick rows and raw packets; writes them to an MCAP file."""
+    """Buffers per-tick rows and raw packets; writes them to an MCAP file.
+
+    Topics use the shared schema of :mod:`flatuav.logs.px4_topics` through :class:`flatuav.logs.mcap_writer.LogWriter`
+    (``/fmu/out/vehicle_attitude`` ...; timestamps in µs of simulated time since boot). Raw MAVLink
+    packets go to ``/mavlink/<link>/<rx|tx>`` (encoding ``mavlink``, one datagram per message, log time
+    = simulated time). Rows are buffered and written in batches; the file is flushed every
+    ``flush_interval_s`` of wall time so a killed run still leaves a readable log.
+    """
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
                  flush_interval_s: float = 1.0,

@@ -1,12 +1,5 @@
-"""Telemetry streams: which messages go out at which rate, and how each is built.
-
-Default rates approximate PX4's stream configuration (``src/modules/mavlink/mavlink_main.cpp``,
-``Mavlink::configure_streams_to_default``): the API link runs PX4's "onboard" profile (fast
-attitude/position), the GCS link the "normal" profile. Rates are per second of simulated time
-(PX4 in lockstep runs its streams on the simulated clock); SET_MESSAGE_INTERVAL changes them per
-link (-1 disables, 0 restores the default).
-
-Units and frames are MAVLink's: local NED metres, body FRD rad/s, degE7, mm, cm/s, cdeg.
+"""Telemetry streams of the built-in vehicle: which messages go out at which rate, and how each is
+built. Units and frames are MAVLink's: local NED metres, body FRD rad/s, degE7, mm, cm/s, cdeg.
 """
 
 from __future__ import annotations
@@ -120,7 +113,16 @@ class Snapshot:
 
 
 class StreamSchedule:
-    """Per-link message intervals on the simulated clock."""
+    """Per-link message intervals on the simulated clock.
+
+    Default rates approximate PX4's stream configuration (``src/modules/mavlink/mavlink_main.cpp``,
+    ``Mavlink::configure_streams_to_default``): the API link runs PX4's "onboard" profile (fast
+    attitude/position), the GCS link the "normal" profile. Rates are per second of simulated time
+    (PX4 in lockstep runs its streams on the simulated clock); SET_MESSAGE_INTERVAL changes them per
+    link (-1 disables, 0 restores the default).
+
+    Units and frames are MAVLink's: local NED metres, body FRD rad/s, degE7, mm, cm/s, cdeg.
+    """
 
     def __init__(self, rates_hz: dict[int, float]) -> None:
         self.defaults = dict(rates_hz)
