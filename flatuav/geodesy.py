@@ -5,6 +5,7 @@ Frames: local NED (m) about a :class:`Home` (WGS-84 deg, altitude m AMSL = home 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -136,35 +137,55 @@ def geodetic_to_ned(
 
 def px4_project(lat_deg: np.ndarray, lon_deg: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray]:
     """PX4 ``MapProjection::project``: WGS-84 lat/lon (deg) to local north/east (m), float64."""
+    ref = (math.radians(home.lat_deg), math.radians(home.lon_deg))
+    if np.ndim(lat_deg) == 0 and np.ndim(lon_deg) == 0:  # one point (a vehicle's tick): floats
+        x, y = _project(math.radians(lat_deg), math.radians(lon_deg), *ref, math)
+        return np.float64(x), np.float64(y)
     lat = np.radians(np.asarray(lat_deg, dtype=float))
     lon = np.radians(np.asarray(lon_deg, dtype=float))
-    ref_lat, ref_lon = np.radians(home.lat_deg), np.radians(home.lon_deg)
-    cos_d_lon = np.cos(lon - ref_lon)
-    arg = np.clip(np.sin(ref_lat) * np.sin(lat) + np.cos(ref_lat) * np.cos(lat) * cos_d_lon, -1.0, 1.0)
-    c = np.arccos(arg)
     with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(np.abs(c) > 0, c / np.sin(c), 1.0)
-    x = k * (np.cos(ref_lat) * np.sin(lat) - np.sin(ref_lat) * np.cos(lat) * cos_d_lon) * PX4_EARTH_RADIUS_M
-    y = k * np.cos(lat) * np.sin(lon - ref_lon) * PX4_EARTH_RADIUS_M
-    return x, y
+        return _project(lat, lon, *ref, np)
 
 
 def px4_reproject(north_m: np.ndarray, east_m: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray]:
     """PX4 ``MapProjection::reproject``: local north/east (m) to WGS-84 lat/lon (deg), float64."""
+    ref = (math.radians(home.lat_deg), math.radians(home.lon_deg))
+    if np.ndim(north_m) == 0 and np.ndim(east_m) == 0:  # one point (a vehicle's tick): floats
+        lat, lon = _reproject(float(north_m) / PX4_EARTH_RADIUS_M, float(east_m) / PX4_EARTH_RADIUS_M,
+                              *ref, math)
+        return np.float64(math.degrees(lat)), np.float64(math.degrees(lon))
     x_rad = np.asarray(north_m, dtype=float) / PX4_EARTH_RADIUS_M
     y_rad = np.asarray(east_m, dtype=float) / PX4_EARTH_RADIUS_M
-    ref_lat, ref_lon = np.radians(home.lat_deg), np.radians(home.lon_deg)
-    c = np.hypot(x_rad, y_rad)
-    sin_c, cos_c = np.sin(c), np.cos(c)
-    safe_c = np.where(c > 0, c, 1.0)
-    arg = np.clip(cos_c * np.sin(ref_lat) + x_rad * sin_c * np.cos(ref_lat) / safe_c, -1.0, 1.0)
-    lat = np.where(c > 0, np.arcsin(arg), ref_lat)
-    lon = np.where(
-        c > 0,
-        ref_lon + np.arctan2(y_rad * sin_c, c * np.cos(ref_lat) * cos_c - x_rad * np.sin(ref_lat) * sin_c),
-        ref_lon,
-    )
+    lat, lon = _reproject(x_rad, y_rad, *ref, np)
     return np.degrees(lat), np.degrees(lon)
+
+
+def _project(lat, lon, ref_lat, ref_lon, xp):
+    """North, east (m) of lat/lon (rad) about ref (rad); ``xp`` = :mod:`math` (floats) or numpy."""
+    cos_d_lon = xp.cos(lon - ref_lon)
+    c = xp.acos(_clip_unit(xp.sin(ref_lat) * xp.sin(lat) + xp.cos(ref_lat) * xp.cos(lat) * cos_d_lon, xp))
+    k = np.where(np.abs(c) > 0, c / np.sin(c), 1.0) if xp is np else (c / math.sin(c) if c else 1.0)
+    x = k * (xp.cos(ref_lat) * xp.sin(lat) - xp.sin(ref_lat) * xp.cos(lat) * cos_d_lon) * PX4_EARTH_RADIUS_M
+    y = k * xp.cos(lat) * xp.sin(lon - ref_lon) * PX4_EARTH_RADIUS_M
+    return x, y
+
+
+def _reproject(x_rad, y_rad, ref_lat, ref_lon, xp):
+    """Latitude, longitude (rad) of north/east angles (rad) about ref (rad); ``xp`` as :func:`_project`."""
+    c = xp.hypot(x_rad, y_rad)
+    if xp is math and c == 0.0:
+        return ref_lat, ref_lon
+    sin_c, cos_c = xp.sin(c), xp.cos(c)
+    safe_c = np.where(c > 0, c, 1.0) if xp is np else c
+    lat = xp.asin(_clip_unit(cos_c * xp.sin(ref_lat) + x_rad * sin_c * xp.cos(ref_lat) / safe_c, xp))
+    lon = ref_lon + xp.atan2(y_rad * sin_c, c * xp.cos(ref_lat) * cos_c - x_rad * xp.sin(ref_lat) * sin_c)
+    if xp is np:
+        lat, lon = np.where(c > 0, lat, ref_lat), np.where(c > 0, lon, ref_lon)
+    return lat, lon
+
+
+def _clip_unit(v, xp):
+    return np.clip(v, -1.0, 1.0) if xp is np else max(-1.0, min(1.0, v))
 
 
 def projection_difference_m(ned_m: np.ndarray, home: Home) -> float:

@@ -94,3 +94,15 @@ def test_east_of_home_the_projections_differ_by_about_3_mm_per_metre() -> None:
 def test_unknown_projection_is_refused() -> None:
     with pytest.raises(InputError, match="projection must be one of pymap3d, px4"):
         ned_to_geodetic(np.zeros(3), H, "utm")
+
+
+def test_one_point_and_many_give_the_same_projection() -> None:
+    ned = np.random.default_rng(3).uniform(-300, 300, size=(50, 2))
+    ned[0] = 0.0
+    lat, lon = px4_reproject(ned[:, 0], ned[:, 1], H)
+    one = np.array([px4_reproject(n, e, H) for n, e in ned])
+    np.testing.assert_allclose(one, np.column_stack([lat, lon]), rtol=0, atol=1e-12)
+    x, y = px4_project(lat, lon, H)
+    one_back = np.array([px4_project(a, b, H) for a, b in zip(lat, lon, strict=True)])
+    np.testing.assert_allclose(one_back, np.column_stack([x, y]), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(np.column_stack([x, y]), ned, atol=1e-7)
