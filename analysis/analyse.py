@@ -12,8 +12,10 @@ import numpy as np
 from flatuav.planning.plan_io import Plan
 
 from .flight_data import FlightData
+from .manoeuvre import Alignment, choose_alignment
 from .metrics_attitude import AttitudeResult, attitude_metrics
-from .metrics_tracking import TrackingResult, manoeuvre_start, track_plan
+from .metrics_grasp import GraspOutcome, LowestHeight, grasp_outcome, lowest_height
+from .metrics_tracking import TrackingResult, track_geometry, track_plan
 from .metrics_velocity import (
     VelocityLimits,
     VelocityResult,
@@ -22,6 +24,7 @@ from .metrics_velocity import (
 )
 from .phases import NAV_STATE_MISSION, NAV_STATE_OFFBOARD
 from .plan_align import AlignedPlan, align_plan
+from .plan_facts import grasp_facts
 from .summary import FlightSummary, in_air_intervals, summarise
 
 
@@ -39,15 +42,22 @@ class Analysis:
     attitude: AttitudeResult | None = None
     velocity: VelocityResult | None = None
     notes: list[str] = field(default_factory=list)
+    alignment: Alignment | None = None
+    grasp: GraspOutcome | None = None
+    lowest: LowestHeight | None = None
 
     @property
     def verdicts(self):
-        """All verdicts: attitude then velocity."""
+        """All verdicts: attitude, velocity, then the grasp and the plan's floor."""
         out = []
         if self.attitude is not None:
             out += self.attitude.verdicts
         if self.velocity is not None:
             out += self.velocity.verdicts
+        if self.grasp is not None:
+            out += self.grasp.verdicts
+        if self.lowest is not None and self.lowest.verdict is not None:
+            out.append(self.lowest.verdict)
         return out
 
 
@@ -71,21 +81,32 @@ def grasp_window(fd: FlightData, plan: AlignedPlan | None) -> tuple[tuple[float,
 
 
 def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = None,
-            plan_name: str = "plan") -> Analysis:
+            plan_name: str = "plan", align: str | None = None) -> Analysis:
     """Run every metric on ``fd`` (and ``plan``); never raises for missing data.
 
     Parameters
     ----------
     offset_s:
-        Log time (s since boot) of plan t = 0; default: detected (:func:`manoeuvre_start`).
+        Log time (s since boot) of plan t = 0; default: detected
+        (:func:`flatuav.analysis.manoeuvre.choose_alignment`).
+    align:
+        "time", "geometry" or None (decided from the log's flight modes).
     """
     notes = list(fd.notes)
     aligned = None
+    alignment = None
     limits = velocity_limits()
     if plan is not None:
         limits = velocity_limits(plan.task, plan.constraints)
-        t0, reason = manoeuvre_start(fd.phases, offset_s, fd.start_s)
-        aligned = align_plan(plan, t0, reason, fd.local_origin)
+        aligned = align_plan(plan, 0.0, "", fd.local_origin)  # the plan in the log's frame
+        if aligned is not None:
+            alignment = choose_alignment(fd, aligned.position_ned_m, offset_s, align)
+            notes += [f"{plan_name}: {n}" for n in alignment.notes]
+            scale = 1.0
+            m = alignment.manoeuvre
+            if alignment.mode == "geometry" and m is not None and plan.duration_s > 0:
+                scale = max(m.duration_s, 1e-6) / (plan.duration_s - float(plan.samples["t"][0]))
+            aligned = align_plan(plan, alignment.t0_s, alignment.t0_reason, fd.local_origin, scale)
         if aligned is None:
             notes.append(f"{plan_name}: frame {plan.frame!r} is neither NED nor ENU; plan not "
                          "compared (tracking, plan overlays skipped)")
@@ -93,20 +114,37 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
             notes += [f"{plan_name}: {n}" for n in aligned.notes]
             a, b = aligned.window_s
             if b < fd.start_s or a > fd.end_s:
-                notes.append(f"{plan_name}: plan window {a:.1f}–{b:.1f} s (t0 from {reason}) does "
+                notes.append(f"{plan_name}: plan window {a:.1f}–{b:.1f} s (t0 from {aligned.t0_reason}) does "
                              f"not overlap the flight ({fd.start_s:.1f}–{fd.end_s:.1f} s); "
                              "tracking not computed")
     window, window_reason = grasp_window(fd, aligned)
-    result = Analysis(fd, summarise(fd), aligned, window, window_reason, limits, notes=notes)
+    geometry = alignment is not None and alignment.mode == "geometry"
+    if geometry:
+        window_reason = "flown manoeuvre (geometry alignment)"
+    result = Analysis(fd, summarise(fd), aligned, window, window_reason, limits, notes=notes,
+                      alignment=alignment)
     if aligned is not None and fd.position is not None:
-        result.tracking = track_plan(fd.position, aligned.t_rel_s, aligned.position_ned_m,
-                                     aligned.t0_s, aligned.t0_reason, fd.phases)
+        if geometry:
+            result.tracking = track_geometry(fd.position, aligned.t_rel_s, aligned.position_ned_m,
+                                             aligned.window_s, aligned.t0_reason, fd.phases)
+        else:
+            result.tracking = track_plan(fd.position, aligned.t_rel_s, aligned.position_ned_m,
+                                         aligned.t0_s, aligned.t0_reason, fd.phases)
         if result.tracking is None and not any("does not overlap" in n for n in notes):
             notes.append(f"{plan_name}: no position sample inside the plan window; tracking not "
                          "computed")
+    if plan is not None and aligned is not None and window is not None and result.tracking:
+        facts = grasp_facts(plan)
+        result.grasp, grasp_notes = grasp_outcome(fd, aligned, facts, window,
+                                                  alignment.mode if alignment else "time")
+        notes += [f"{plan_name}: {n}" for n in grasp_notes]
+        result.lowest = lowest_height(fd.position, window, float(aligned.shift_ned_m[2]),
+                                      facts.floor_m, aligned.grip_point_ned_m)
     if window is not None and fd.attitude is not None:
         plan_rpy = None
-        if aligned is not None and all(c in aligned.frame for c in ("roll", "pitch", "yaw")):
+        if geometry:
+            pass  # the plan's attitude on a stretched clock is no reference for a mission flight
+        elif aligned is not None and all(c in aligned.frame for c in ("roll", "pitch", "yaw")):
             plan_rpy = aligned.frame[["roll", "pitch", "yaw"]]
         result.attitude = attitude_metrics(fd.attitude, window, fd.attitude_sp, plan_rpy)
     if window is not None and fd.position is not None:
@@ -139,13 +177,31 @@ def summary_json(an: Analysis) -> dict[str, Any]:
     }
     if an.plan is not None:
         doc["plan"] = {"t0_s": an.plan.t0_s, "t0_reason": an.plan.t0_reason,
-                       "window_s": list(an.plan.window_s), "shift_ned_m": an.plan.shift_ned_m.tolist()}
+                       "window_s": list(an.plan.window_s), "shift_ned_m": an.plan.shift_ned_m.tolist(),
+                       "time_scale": an.plan.time_scale}
+    al = an.alignment
+    doc["alignment"] = None if al is None else {
+        "mode": al.mode, "reason": al.reason, "t0_s": al.t0_s, "t0_reason": al.t0_reason,
+        "manoeuvre": None if al.manoeuvre is None else {
+            "start_s": al.manoeuvre.start_s, "end_s": al.manoeuvre.end_s,
+            "duration_s": al.manoeuvre.duration_s, "source": al.manoeuvre.source,
+            "phase": al.manoeuvre.phase}}
+    doc["grasp"] = grasp_json(an)
+    lo = an.lowest
+    doc["lowest_height"] = None if lo is None else {
+        "frame": "height = -z above the plan's origin, local NED, m",
+        "height_m": lo.height_m, "t_s": lo.t_s, "position_ned_m": lo.position_ned_m.tolist(),
+        "floor_m": lo.floor_m, "grip_horizontal_distance_m": lo.grip_horizontal_distance_m,
+        "verdict": None if lo.verdict is None else lo.verdict.label}
     tr = an.tracking
     if tr is not None:
         doc["tracking"] = {
             "time_aligned_rms_m": tr.time_aligned.rms_m, "time_aligned_max_m": tr.time_aligned.max_m,
             "cross_track_rms_m": tr.cross_track.rms_m, "cross_track_max_m": tr.cross_track.max_m,
-            "per_axis_rms_m": list(tr.per_axis_rms_m), "samples": tr.time_aligned.samples,
+            "per_axis_rms_m": list(tr.per_axis_rms_m), "samples": len(tr.t_s),
+            "alignment": tr.alignment, "window_s": list(tr.window_s),
+            "planned_duration_s": tr.planned_duration_s, "flown_duration_s": tr.flown_duration_s,
+            "time_stretch": tr.time_stretch,
             "per_phase": [{"phase": n, "time_aligned_rms_m": a.rms_m, "time_aligned_max_m": a.max_m,
                            "cross_track_rms_m": c.rms_m, "cross_track_max_m": c.max_m}
                           for n, a, c in tr.per_phase],
@@ -161,3 +217,26 @@ def summary_json(an: Analysis) -> dict[str, Any]:
                            "max_climb_m_s": v.max_climb, "max_descent_m_s": v.max_descent,
                            "max_horizontal_m_s": v.max_horizontal}
     return _clean(doc)
+
+
+def grasp_json(an: Analysis) -> dict[str, Any] | None:
+    """The grasp's outcome for SUMMARY.json (local NED, m; times s since boot), or None."""
+    g = an.grasp
+    if g is None:
+        return None
+
+    def approach(a) -> dict[str, Any] | None:
+        return None if a is None else {"distance_m": a.distance_m, "t_s": a.t_s,
+                                       "position_ned_m": a.position_ned_m.tolist()}
+
+    return {
+        "frame": "PX4 local NED, m; times s since boot",
+        "grip_point_ned_m": g.grip_point_ned_m.tolist(), "object_ned_m": g.object_ned_m.tolist(),
+        "tolerance_m": g.tolerance_m, "arm_length_m": g.arm_length_m,
+        "arm_length_source": g.arm_length_source, "arm_source": g.arm_source,
+        "window_s": list(g.window_s),
+        "centre_closest": approach(g.centre), "gripper_closest": approach(g.tip),
+        "grip_time_s": g.grip_time_s, "grip_time_how": g.grip_time_how,
+        "centre_at_grip_time_m": g.centre_at_grip_m, "gripper_at_grip_time_m": g.tip_at_grip_m,
+        "verdict": "n/a" if g.passed is None else ("PASS" if g.passed else "FAIL"),
+    }

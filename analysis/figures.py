@@ -293,3 +293,89 @@ def save_figure(fig: Figure, stem: str | Path, dpi: int = 110) -> list[Path]:
         out.append(path)
     plt.close(fig)
     return out
+
+
+def path_direction_at(path_ned: np.ndarray, point: np.ndarray, span_m: float = 1.0) -> np.ndarray:
+    """Unit horizontal direction (north, east) of ``path_ned`` near its closest sample to ``point``
+    (over about ``span_m`` of path either side); the whole path's direction if that is vertical."""
+    xy = np.asarray(path_ned, float)[:, :2]
+    k = int(np.argmin(np.linalg.norm(np.asarray(path_ned, float) - point, axis=1)))
+    steps = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path_ned, axis=0), axis=1))])
+    near = np.flatnonzero(np.abs(steps - steps[k]) <= span_m)
+    d = xy[near[-1]] - xy[near[0]]
+    if np.linalg.norm(d) < 1e-6:
+        return manoeuvre_direction(xy)
+    return d / np.linalg.norm(d)
+
+
+def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None) -> Figure:
+    """The grasp box's picture: top view and side view near the grip point (local NED, m).
+
+    Planned path, flown vehicle centre and gripper tip, the grip point (star) with its tolerance
+    circle, the object (the planned gripper tip at the grip, ×), and each closest approach marked
+    by a line to its target. Side view: distance along the manoeuvre's horizontal direction vs
+    height −z, with the plan's floor.
+    """
+    fig, (top, side) = plt.subplots(1, 2, figsize=(9.0, 3.4))
+    g = np.asarray(grasp.grip_point_ned_m, float)
+    obj = np.asarray(grasp.object_ned_m, float)
+    reach = [0.0] + [a.distance_m for a in (grasp.centre, grasp.tip) if a is not None]
+    half = float(np.clip(1.6 * max(reach) + 0.3, 0.8, 12.0))
+    u = path_direction_at(plan.position_ned_m, g)
+
+    def along(p: np.ndarray) -> np.ndarray:
+        return (np.asarray(p)[..., :2] - g[:2]) @ u
+
+    p = plan.position_ned_m
+    centre, tip = grasp.flown_centre, grasp.flown_tip
+    top.plot(p[:, 1], p[:, 0], color=PLAN, lw=1.4, ls="--", label="plan (centre)")
+    side.plot(along(p), -p[:, 2], color=PLAN, lw=1.4, ls="--")
+    top.plot(centre[:, 1], centre[:, 0], color=FLOWN, lw=1.2, label="flown centre")
+    side.plot(along(centre), -centre[:, 2], color=FLOWN, lw=1.2)
+    if tip is not None:
+        top.plot(tip[:, 1], tip[:, 0], color=SETPOINT, lw=1.0, label="gripper tip")
+        side.plot(along(tip), -tip[:, 2], color=SETPOINT, lw=1.0)
+    if grasp.tolerance_m:
+        top.add_patch(Circle((g[1], g[0]), grasp.tolerance_m, fill=False, ec="#c92a2a", ls=":",
+                             lw=0.9))
+        side.add_patch(Circle((0.0, -g[2]), grasp.tolerance_m, fill=False, ec="#c92a2a", ls=":",
+                              lw=0.9))
+    top.plot(g[1], g[0], "*", color="#c92a2a", ms=13, label="grip point", zorder=5)
+    side.plot(0.0, -g[2], "*", color="#c92a2a", ms=13, zorder=5)
+    top.plot(obj[1], obj[0], "x", color="#862e9c", ms=8, mew=2, label="object (planned tip)",
+             zorder=5)
+    side.plot(along(obj), -obj[2], "x", color="#862e9c", ms=8, mew=2, zorder=5)
+    for a, target, colour, name in ((grasp.centre, g, FLOWN, "centre"),
+                                    (grasp.tip, obj, SETPOINT, "tip")):
+        if a is None:
+            continue
+        q = a.position_ned_m
+        top.plot([target[1], q[1]], [target[0], q[0]], color=colour, lw=1.6, zorder=6)
+        top.plot(q[1], q[0], "o", color=colour, ms=5, zorder=6)
+        side.plot([along(target), along(q)], [-target[2], -q[2]], color=colour, lw=1.6, zorder=6)
+        side.plot(along(q), -q[2], "o", color=colour, ms=5, zorder=6)
+        side.annotate(f"{name} {a.distance_m:.3f} m", (along(q), -q[2]), fontsize=7,
+                      color=colour, xytext=(4, 4 if name == "centre" else -10),
+                      textcoords="offset points")
+    if floor_m is not None:
+        side.axhline(floor_m - float(plan.shift_ned_m[2]), color="#868e96", lw=1.0, ls="-.",
+                     label="plan's floor")
+        side.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    side.axhline(-float(plan.shift_ned_m[2]), color="#495057", lw=0.8)  # the plan's ground
+    top.set_xlim(g[1] - half, g[1] + half)
+    top.set_ylim(g[0] - half, g[0] + half)
+    side.set_xlim(-half, half)
+    side.set_ylim(-g[2] - half, -g[2] + half)
+    for ax in (top, side):
+        ax.set_aspect("equal", adjustable="box")
+        ax.grid(True, lw=0.3, alpha=0.6)
+    top.set_xlabel("east y (m)")
+    top.set_ylabel("north x (m)")
+    top.set_title("top view near the grip point (NED)", fontsize=9)
+    heading = np.degrees(np.arctan2(u[1], u[0])) % 360
+    side.set_xlabel(f"along the planned path at the grip, heading {heading:.0f}° (m)")
+    side.set_ylabel("height −z (m)")
+    side.set_title("side view", fontsize=9)
+    top.legend(loc="upper left", fontsize=6.5, framealpha=0.8)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.15, wspace=0.3)
+    return fig

@@ -61,6 +61,8 @@ class FlightData:
     landed: pd.Series | None = None  # bool, vehicle_land_detected.landed
     altitude_amsl: pd.Series | None = None  # vehicle_global_position.alt, m
     local_origin: tuple[float, float, float] | None = None  # ref_lat deg, ref_lon deg, ref_alt m
+    mission_reached: pd.Series | None = None  # mission_result.seq_reached (item index, -1 none)
+    arm_angle: pd.Series | None = None  # arm_state.alpha_rad (rad, from body z towards body x)
     phases: list[Phase] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
     parameters: dict[str, Any] = field(default_factory=dict)
@@ -195,6 +197,12 @@ def extract_flight_data(log: Any, source: str = "") -> FlightData:
     land = _frame(log, "vehicle_land_detected", ["landed"], names)
     if land is not None and "landed" in land:
         fd.landed = land["landed"].astype(bool)
+    mres = _frame(log, "mission_result", ["seq_reached"], names)
+    if mres is not None and "seq_reached" in mres:
+        fd.mission_reached = mres["seq_reached"].astype(int)
+    arm = _frame(log, "arm_state", ["alpha_rad"], names)
+    if arm is not None and "alpha_rad" in arm:
+        fd.arm_angle = arm["alpha_rad"].astype(float)
     gpos = _frame(log, "vehicle_global_position", ["alt"], names)
     if gpos is not None and "alt" in gpos:
         fd.altitude_amsl = gpos["alt"].astype(float)

@@ -1,4 +1,4 @@
-"""Tracking error of a flight against its plan (PLAN.json), time-aligned and along the path.
+"""Tracking error of a flight against its plan (PLAN.json): time-aligned, or by geometry only.
 
 Frames: PX4 local NED, metres. The plan's ``t`` is seconds from the start of the manoeuvre; the log
 is in seconds since boot. :func:`manoeuvre_start` finds the log time of plan ``t = 0``; the plan
@@ -10,6 +10,9 @@ Two errors (the paper's Fig. 19 compares the planned and flown paths; it gives n
   times — what the controller was asked to do at that instant;
 - cross-track error: the distance from each flown point to the nearest point of the planned
   polyline, independent of timing (a late but on-path flight scores well).
+
+A mission flight keeps PX4's own timing: :func:`track_geometry` gives only the cross-track error
+over the manoeuvre found in the log (:mod:`flatuav.analysis.manoeuvre`) and the time stretch.
 """
 
 from __future__ import annotations
@@ -60,6 +63,16 @@ class TrackingResult:
     cross_track: ErrorStats
     per_axis_rms_m: tuple[float, float, float]
     per_phase: list[tuple[str, ErrorStats, ErrorStats]] = field(default_factory=list)
+    alignment: str = "time"  # "time" (equal times) or "geometry" (path only, own timing)
+    planned_duration_s: float | None = None
+    flown_duration_s: float | None = None
+
+    @property
+    def time_stretch(self) -> float | None:
+        """Flown duration / planned duration of the manoeuvre (geometry alignment), else None."""
+        if not self.planned_duration_s or self.flown_duration_s is None:
+            return None
+        return self.flown_duration_s / self.planned_duration_s
 
 
 def manoeuvre_start(phases: list[Phase], offset_s: float | None = None,
@@ -89,26 +102,85 @@ def interpolate_plan(plan_t_s: np.ndarray, plan_xyz: np.ndarray, t_rel_s: np.nda
     return out
 
 
-def cross_track_distance(points: np.ndarray, path: np.ndarray, chunk: int = 2048) -> np.ndarray:
-    """Distance (m) from each of ``points`` (N, 3) to the polyline ``path`` (M, 3).
+def project_on_polyline(points: np.ndarray, path: np.ndarray, chunk: int = 2048
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest point of the polyline ``path`` (M, 3) to each of ``points`` (N, 3).
 
     Exact point-to-segment distance, vectorised over segments, in chunks of points to bound memory.
+
+    Returns
+    -------
+    distance_m, closest, along_m
+        (N,) distances (m), (N, 3) nearest points on the path, (N,) their arc length from the
+        path's first point (m).
     """
-    points = np.asarray(points, dtype=float)
-    path = np.asarray(path, dtype=float)
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    path = np.asarray(path, dtype=float).reshape(-1, 3)
     if len(path) == 1:
-        return np.linalg.norm(points - path[0], axis=1)
+        return (np.linalg.norm(points - path[0], axis=1), np.repeat(path, len(points), axis=0),
+                np.zeros(len(points)))
     a = path[:-1]
     ab = path[1:] - a
+    seg_len = np.linalg.norm(ab, axis=1)
+    seg_start = np.concatenate([[0.0], np.cumsum(seg_len)[:-1]])
     ab2 = np.einsum("ij,ij->i", ab, ab)
     ab2[ab2 == 0] = 1.0
-    out = np.empty(len(points))
+    dist = np.empty(len(points))
+    closest = np.empty((len(points), 3))
+    along = np.empty(len(points))
     for s in range(0, len(points), chunk):
         p = points[s:s + chunk, None, :]
         u = np.clip(np.einsum("nmk,mk->nm", p - a[None], ab) / ab2[None], 0.0, 1.0)
-        closest = a[None] + u[..., None] * ab[None]
-        out[s:s + chunk] = np.sqrt(np.min(np.sum((p - closest) ** 2, axis=2), axis=1))
-    return out
+        near = a[None] + u[..., None] * ab[None]
+        d2 = np.sum((p - near) ** 2, axis=2)
+        k = np.argmin(d2, axis=1)
+        rows = np.arange(len(k))
+        dist[s:s + chunk] = np.sqrt(d2[rows, k])
+        closest[s:s + chunk] = near[rows, k]
+        along[s:s + chunk] = seg_start[k] + u[rows, k] * seg_len[k]
+    return dist, closest, along
+
+
+def cross_track_distance(points: np.ndarray, path: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Distance (m) from each of ``points`` (N, 3) to the polyline ``path`` (M, 3)."""
+    return project_on_polyline(points, path, chunk)[0]
+
+
+def arc_length(path: np.ndarray) -> np.ndarray:
+    """(M,) cumulative arc length (m) along a (M, 3) polyline, 0 at its first point."""
+    steps = np.linalg.norm(np.diff(np.asarray(path, dtype=float), axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def track_geometry(position: pd.DataFrame, plan_t_s: np.ndarray, plan_xyz: np.ndarray,
+                   window_s: tuple[float, float], reason: str = "",
+                   phases: list[Phase] | None = None) -> TrackingResult | None:
+    """Compare the flown path over the manoeuvre ``window_s`` with the planned path, by geometry.
+
+    Cross-track error of every flown sample in the window (distance to the planned polyline,
+    NED m) and the time stretch: flown duration / planned duration. No time-aligned error (the
+    flight kept its own timing); ``error_ned_m`` is flown minus the nearest planned point.
+    """
+    t = position.index.to_numpy(dtype=float)
+    inside = (t >= window_s[0]) & (t <= window_s[1])
+    if not np.any(inside):
+        return None
+    t_in = t[inside]
+    flown = position[["x", "y", "z"]].to_numpy(dtype=float)[inside]
+    xte, nearest, _ = project_on_polyline(flown, plan_xyz)
+    err = flown - nearest
+    per_axis = tuple(float(np.sqrt(np.nanmean(err[:, k] ** 2))) for k in range(3))
+    nan = ErrorStats(float("nan"), float("nan"), 0)
+    per_phase = []
+    for p in phases or []:
+        sel = (t_in >= p.start_s) & (t_in < p.end_s)
+        if np.any(sel):
+            per_phase.append((p.name, nan, ErrorStats.of(xte[sel])))
+    planned = float(plan_t_s[-1] - plan_t_s[0])
+    flown_s = float(window_s[1] - window_s[0])
+    return TrackingResult(window_s[0], reason, window_s, t_in, err, xte, nan, ErrorStats.of(xte),
+                          per_axis, per_phase, alignment="geometry",  # type: ignore[arg-type]
+                          planned_duration_s=planned, flown_duration_s=flown_s)
 
 
 def track_plan(position: pd.DataFrame, plan_t_s: np.ndarray, plan_xyz: np.ndarray, t0_s: float,

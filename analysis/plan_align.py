@@ -35,6 +35,7 @@ class AlignedPlan:
     obstacles: list[dict[str, Any]]
     waypoints_ned_m: np.ndarray | None
     notes: list[str] = field(default_factory=list)
+    time_scale: float = 1.0  # log seconds per plan second (geometry alignment: the time stretch)
 
     @property
     def window_s(self) -> tuple[float, float]:
@@ -43,8 +44,8 @@ class AlignedPlan:
 
     @property
     def t_rel_s(self) -> np.ndarray:
-        """Plan times from manoeuvre start, s."""
-        return self.frame.index.to_numpy(float) - self.t0_s
+        """Plan times from manoeuvre start (the plan's own ``t``), s."""
+        return (self.frame.index.to_numpy(float) - self.t0_s) / self.time_scale
 
     @property
     def position_ned_m(self) -> np.ndarray:
@@ -73,7 +74,8 @@ def home_shift_ned(plan_home: Any, log_origin: tuple[float, float, float] | None
 
 
 def align_plan(plan: Plan, t0_s: float, t0_reason: str,
-               log_origin: tuple[float, float, float] | None = None) -> AlignedPlan | None:
+               log_origin: tuple[float, float, float] | None = None,
+               time_scale: float = 1.0) -> AlignedPlan | None:
     """The plan in log time and the log's frame; None (with no partial result) for unknown frames.
 
     Parameters
@@ -84,6 +86,10 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         Log time (s since boot) of plan t = 0.
     log_origin:
         (lat deg, lon deg, alt m) of the log's local NED origin, if known.
+    time_scale:
+        Plan time is stretched by this factor on the log clock (geometry alignment of a mission
+        flight: flown / planned duration, so the plan's overlays span the flown manoeuvre);
+        velocities are divided by it. 1 for time alignment.
     """
     frame_name = str(plan.frame).upper()
     if frame_name not in ("NED", "ENU"):
@@ -107,7 +113,8 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
     elif np.linalg.norm(shift) > 1e-3:
         notes.append("plan shifted by its home's offset in the log frame: "
                      f"N {shift[0]:.2f} m, E {shift[1]:.2f} m, D {shift[2]:.2f} m")
-    t_log = np.asarray(s["t"], dtype=float) + t0_s
+    t_log = np.asarray(s["t"], dtype=float) * time_scale + t0_s
+    vel = vel / time_scale
     cols = {"x": pos[:, 0] + shift[0], "y": pos[:, 1] + shift[1], "z": pos[:, 2] + shift[2],
             "vx": vel[:, 0], "vy": vel[:, 1], "vz": vel[:, 2]}
     for name in ("roll", "pitch", "yaw", "gripper", "arm_angle"):
@@ -127,5 +134,5 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
     wps = task.get("waypoints")
     wps_ned = conv(np.asarray(wps, dtype=float)) + shift if wps else None
     return AlignedPlan(df, t0_s, t0_reason, shift, grip_ned,
-                       float(grip_t) + t0_s if grip_t is not None else None, obstacles, wps_ned,
-                       notes)
+                       float(grip_t) * time_scale + t0_s if grip_t is not None else None,
+                       obstacles, wps_ned, notes, time_scale)

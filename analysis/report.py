@@ -79,8 +79,8 @@ class ReportFiles:
 
 def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Path | None = None,
                 offset_s: float | None = None, json_path: str | Path | None = None,
-                pdf_path: str | Path | None = None, figures_dir: str | Path | None = None
-                ) -> tuple[Analysis, ReportFiles]:
+                pdf_path: str | Path | None = None, figures_dir: str | Path | None = None,
+                align: str | None = None) -> tuple[Analysis, ReportFiles]:
     """Write the report of ``log_path`` to ``out_html`` (and the optional outputs).
 
     Parameters
@@ -89,10 +89,13 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
         Log time (s since boot) of plan t = 0; default: detected from vehicle_status.
     figures_dir:
         If given, Figures 16–19 are also written there as PNG and SVG.
+    align:
+        "time", "geometry" or None: decided from the log's flight modes
+        (:func:`flatuav.analysis.manoeuvre.choose_alignment`).
     """
     fd = load_flight(log_path)
     plan = load_plan_file(plan_path)
-    an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan")
+    an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
     return an, write_outputs(an, out_html, json_path, pdf_path, figures_dir)
 
 
@@ -116,9 +119,13 @@ def write_outputs(an: Analysis, out_html: str | Path, json_path: str | Path | No
             (fig_dir / f"{stem}_{name}.png").write_bytes(png)
             written.append(fig_dir / f"{stem}_{name}.png")
         rendered.append((name, caption, png))
+    grasp_png = None
+    if an.grasp is not None and an.plan is not None:
+        floor = an.lowest.floor_m if an.lowest is not None else None
+        grasp_png = figs.render(figs.figure_grasp(an.grasp, an.plan, floor), "png")
     out_html = Path(out_html)
     out_html.parent.mkdir(parents=True, exist_ok=True)
-    out_html.write_text(render_html(an, rendered), encoding="utf-8")
+    out_html.write_text(render_html(an, rendered, grasp_png), encoding="utf-8")
     files = ReportFiles(out_html, figures=written or None)
     if json_path is not None:
         files.json = Path(json_path)

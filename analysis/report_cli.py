@@ -1,7 +1,7 @@
 """``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel).
 
 ``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
-[--offset S] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
+[--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
 writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
 process pool, and ``OUT/index.html`` linking them.
 """
@@ -38,20 +38,39 @@ def report(
     figures: Path | None = typer.Option(None, "--figures",
                                         help="Also write Figures 16-19 as PNG + SVG here."),
     jobs: int = typer.Option(0, "--jobs", "-j", help="Folder mode: worker processes (0: CPUs)."),
+    align: str | None = typer.Option(
+        None, "--align", help="Compare with the plan by 'time' (equal times, Offboard) or "
+        "'geometry' (path only, from reaching its first point to its last: Mission); default: "
+        "decided from the log's flight modes."),
 ) -> None:
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
     console = Console(stderr=True, highlight=False)
+    if align is not None and align not in ("time", "geometry"):
+        raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
     if log.is_dir():
         if pdf is not None or json_out is not None:
             raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
                              "<log>.html and <log>.json into -o")
-        report_folder(log, out or Path("reports"), plan, offset, jobs, console)
+        report_folder(log, out or Path("reports"), plan, offset, jobs, console, align)
         return
     from .report import make_report
+    from .report_html import alignment_sentence, grasp_lines, lowest_sentence
 
     out = out or Path(f"{log.stem}.html")
     with console.status(f"reporting {log.name} ..."):
-        an, files = make_report(log, out, plan, offset, json_out, pdf, figures)
+        an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align)
+    for line in [alignment_sentence(an), *grasp_lines(an), lowest_sentence(an)]:
+        if line:
+            console.print(line, markup=False)
+    tr = an.tracking
+    if tr is not None and tr.alignment == "geometry":
+        console.print(f"Cross-track over the manoeuvre: RMS {tr.cross_track.rms_m:.3f} m, max "
+                      f"{tr.cross_track.max_m:.3f} m; time stretch {tr.time_stretch:.2f} "
+                      f"(flown {tr.flown_duration_s:.1f} s / planned {tr.planned_duration_s:.1f} s)",
+                      markup=False)
+    elif tr is not None:
+        console.print(f"Time-aligned error: RMS {tr.time_aligned.rms_m:.3f} m; cross-track RMS "
+                      f"{tr.cross_track.rms_m:.3f} m", markup=False)
     failed = [v for v in an.verdicts if v.passed is False]
     console.print(f"wrote {files.html}" + (f", {files.json}" if files.json else "")
                   + (f", {files.pdf}" if files.pdf else "")
@@ -66,14 +85,16 @@ def find_logs(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in LOG_SUFFIXES)
 
 
-def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None) -> dict:
+def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
+                align: str | None = None) -> dict:
     """Worker: one report; returns a row for the index (never raises)."""
     from .report import make_report
 
     stem = Path(log).name.replace(".", "_")
     html_path = Path(out_dir) / f"{stem}.html"
     try:
-        an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json")
+        an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json",
+                            align=align)
     except InputError as exc:
         return {"log": Path(log).name, "error": str(exc)}
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
@@ -86,7 +107,7 @@ def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None) 
 
 
 def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float | None,
-                  jobs: int, console: Console) -> list[dict]:
+                  jobs: int, console: Console, align: str | None = None) -> list[dict]:
     """Report every log of ``folder`` into ``out_dir`` in a process pool; write ``index.html``."""
     logs = find_logs(folder)
     if not logs:
@@ -104,7 +125,7 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     ctx = multiprocessing.get_context(method)
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = [pool.submit(_report_one, str(p), str(out_dir), str(plan) if plan else None,
-                               offset) for p in logs]
+                               offset, align) for p in logs]
         with Progress(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
                       transient=False) as progress:

@@ -29,6 +29,9 @@ th{background:#f1f3f5}td.num{text-align:right;font-variant-numeric:tabular-nums}
 .lvl-WARNING{color:#e67700;font-weight:600}figure{margin:1em 0}figure img{max-width:100%;
 border:1px solid #e9ecef}figcaption{font-size:.85em;color:#495057}.small{font-size:.85em;color:#495057}
 details summary{cursor:pointer;color:#1c7ed6}
+.grasp{border:2px solid #adb5bd;border-radius:6px;padding:6px 14px;margin:10px 0}
+.grasp.PASS-box{border-color:#2b8a3e}.grasp.FAIL-box{border-color:#c92a2a}
+.grasp h2{margin-top:.3em;border:none}.grasp img{max-width:100%}
 @media print{body{max-width:none}figure{page-break-inside:avoid}}
 """
 
@@ -101,28 +104,57 @@ def _verdicts(an: Analysis) -> str:
     rows = []
     for v in an.verdicts:
         cls = "na" if v.passed is None else v.label
-        rows.append([_e(v.name), _fmt(v.value, v.unit), f"≤ {_fmt(v.limit, v.unit)}",
+        rows.append([_e(v.name), _fmt(v.value, v.unit, 3 if v.unit == "m" else 2),
+                     f"{v.relation} {_fmt(v.limit, v.unit)}",
                      f'<span class="{cls}">&nbsp;{v.label}&nbsp;</span>', _e(v.source),
                      _e(v.detail)])
-    parts.append(_table(rows, ["check", "measured (max)", "limit", "verdict", "limit from",
+    parts.append(_table(rows, ["check", "measured", "limit", "verdict", "limit from",
                                "reference"], {1, 2}, raw=True))
     return "".join(parts)
+
+
+def alignment_sentence(an: Analysis) -> str:
+    """One plain sentence: which alignment was used and why (empty without a plan)."""
+    al = an.alignment
+    if al is None:
+        return ""
+    name = "geometry (path only)" if al.mode == "geometry" else "time (equal times)"
+    return f"Alignment: {name}, because {al.reason}."
 
 
 def _tracking(an: Analysis) -> str:
     if an.plan is None:
         return "<p>No plan compared (run with <code>--plan PLAN.json</code>).</p>"
     p = an.plan
-    head = (f'<p class="small">Plan t = 0 at {p.t0_s:.3f} s since boot ({_e(p.t0_reason)}); '
-            f"plan window {p.window_s[0]:.2f}–{p.window_s[1]:.2f} s.</p>")
+    head = f"<p><b>{_e(alignment_sentence(an))}</b></p>" if an.alignment else ""
     tr = an.tracking
+    if tr is not None and tr.alignment == "geometry":
+        head += (f'<p class="small">Manoeuvre {tr.window_s[0]:.2f}–{tr.window_s[1]:.2f} s since '
+                 f"boot, found from {_e(an.alignment.manoeuvre.source)}. The plan's overlays in "
+                 f"the figures are stretched ×{p.time_scale:.2f} onto it.</p>")
+    else:
+        head += (f'<p class="small">Plan t = 0 at {p.t0_s:.3f} s since boot ({_e(p.t0_reason)}); '
+                 f"plan window {p.window_s[0]:.2f}–{p.window_s[1]:.2f} s.</p>")
     if tr is None:
         return head + "<p>Tracking error not computed (see the notes).</p>"
+    if tr.alignment == "geometry":
+        rows = [["cross-track (distance to planned path, whole manoeuvre)",
+                 _fmt(tr.cross_track.rms_m, "m", 3), _fmt(tr.cross_track.max_m, "m", 3)]]
+        out = head + _table(rows, ["error", "RMS", "max"], {1, 2})
+        out += _table([["planned duration", _fmt(tr.planned_duration_s, "s")],
+                       ["flown duration (first to last point)", _fmt(tr.flown_duration_s, "s")],
+                       ["time stretch (flown / planned)", _fmt(tr.time_stretch, "×")]],
+                      None, {1})
+        out += ('<p class="small">No time-aligned error: PX4 flew the mission on its own '
+                "timing, so equal-time comparison is not meaningful. Per-axis RMS of flown minus "
+                "nearest planned point (N, E, D): " + ", ".join(
+                    _fmt(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {len(tr.t_s)} samples.</p>")
+        return out + _lowest(an)
     rows = [["time-aligned |p − p_plan(t)|", _fmt(tr.time_aligned.rms_m, "m", 3),
              _fmt(tr.time_aligned.max_m, "m", 3)],
             ["cross-track (distance to planned path)", _fmt(tr.cross_track.rms_m, "m", 3),
              _fmt(tr.cross_track.max_m, "m", 3)]]
-    out = head + _table(rows, ["error", "RMS", "max"], {1, 2})
+    out = head + _table(rows, ["error", "RMS", "max"], {1, 2}) + _lowest(an)
     out += '<p class="small">Per-axis RMS (N, E, D): ' + ", ".join(
         _fmt(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {tr.time_aligned.samples} samples.</p>"
     if tr.per_phase:
@@ -131,6 +163,78 @@ def _tracking(an: Analysis) -> str:
         out += _table(rows, ["phase", "time-aligned RMS", "max", "cross-track RMS", "max"],
                       {1, 2, 3, 4})
     return out
+
+
+def lowest_sentence(an: Analysis) -> str:
+    """"Lowest height 0.07 m (plan's floor 0.30 m) at ... : FAIL" or empty."""
+    lo = an.lowest
+    if lo is None:
+        return ""
+    text = (f"Lowest height {lo.height_m:.2f} m above the plan's origin at {lo.t_s:.2f} s "
+            f"(NED N {lo.position_ned_m[0]:.2f}, E {lo.position_ned_m[1]:.2f}, "
+            f"D {lo.position_ned_m[2]:.2f} m")
+    if lo.grip_horizontal_distance_m is not None:
+        text += f"; {lo.grip_horizontal_distance_m:.2f} m horizontally from the grip point"
+    text += ")"
+    if lo.verdict is not None:
+        below = lo.floor_m - lo.height_m
+        text += (f"; plan's floor {lo.floor_m:.2f} m: "
+                 + (f"{below:.2f} m BELOW the floor, FAIL" if lo.verdict.passed is False
+                    else "PASS"))
+    else:
+        text += "; the plan sets no floor"
+    return text
+
+
+def _lowest(an: Analysis) -> str:
+    text = lowest_sentence(an)
+    return f"<p>{_e(text)}.</p>" if text else ""
+
+
+def grasp_lines(an: Analysis) -> list[str]:
+    """The grasp's outcome as plain lines (console and HTML), NED metres; empty without a plan."""
+    if an.plan is None:
+        return []
+    g = an.grasp
+    if g is None:
+        return ["Grasp outcome: not computed (see the notes)."]
+    tol = "no tolerance in the plan" if g.tolerance_m is None else f"tolerance {g.tolerance_m:.3f} m"
+    verdict = "n/a" if g.passed is None else ("PASS" if g.passed else "FAIL")
+    lines = [f"Grasp {verdict} ({tol}, task.grip_tolerance_m; local NED, m)."]
+    if g.centre is not None:
+        lines.append(f"Vehicle centre: closest {g.centre.distance_m:.3f} m from the grip point "
+                     f"at {g.centre.t_s:.2f} s.")
+    if g.tip is not None:
+        lines.append(f"Gripper tip: closest {g.tip.distance_m:.3f} m from the object (the planned "
+                     f"tip at the grip, arm {g.arm_length_m:.2f} m) at {g.tip.t_s:.2f} s; "
+                     f"{g.arm_source}.")
+    else:
+        lines.append(f"Gripper tip: not computed ({g.arm_source}).")
+    if g.centre_at_grip_m is not None:
+        at = f"At the planned grip time ({g.grip_time_s:.2f} s: {g.grip_time_how}): centre "              f"{g.centre_at_grip_m:.3f} m"
+        if g.tip_at_grip_m is not None:
+            at += f", gripper tip {g.tip_at_grip_m:.3f} m"
+        lines.append(at + ".")
+    return lines
+
+
+def _grasp_box(an: Analysis, grasp_png: bytes | None) -> str:
+    if an.plan is None:
+        return ""
+    g = an.grasp
+    cls = "" if g is None or g.passed is None else f" {'PASS' if g.passed else 'FAIL'}-box"
+    lines = grasp_lines(an)
+    body = f"<p><b>{_e(lines[0])}</b></p>" + "".join(f"<p class=\"small\">{_e(x)}</p>"
+                                                     for x in lines[1:])
+    extra = [x for x in (alignment_sentence(an), lowest_sentence(an)) if x]
+    body += "".join(f'<p class="small">{_e(x)}</p>' for x in extra)
+    if grasp_png is not None:
+        body += (f"<figure>{img_tag(grasp_png, 'image/png', 'grasp_closest_approach')}"
+                 "<figcaption>Near the grip point (local NED, m): planned path (green dashed), "
+                 "flown vehicle centre (blue), gripper tip (orange), grip point (red star) with "
+                 "its tolerance (dotted), object = planned gripper tip at the grip (×); each "
+                 "closest approach is the line to its target.</figcaption></figure>")
+    return f'<section class="grasp{cls}" id="grasp"><h2>Grasp outcome</h2>{body}</section>'
 
 
 def _phases(an: Analysis) -> str:
@@ -197,8 +301,10 @@ def _parameters(an: Analysis) -> str:
     return out
 
 
-def render_html(an: Analysis, figures: list[tuple[str, str, bytes]]) -> str:
-    """The report page. ``figures``: (title, caption, PNG bytes) in order."""
+def render_html(an: Analysis, figures: list[tuple[str, str, bytes]],
+                grasp_png: bytes | None = None) -> str:
+    """The report page. ``figures``: (title, caption, PNG bytes) in order; ``grasp_png`` the
+    grasp box's picture (:func:`flatuav.analysis.figures.figure_grasp`)."""
     notes = ""
     if an.notes:
         notes = ('<h2>Missing or skipped</h2><ul class="notes">'
@@ -216,6 +322,7 @@ def render_html(an: Analysis, figures: list[tuple[str, str, bytes]]) -> str:
 <h1>{_e(title)}</h1>
 <p class="small">Frames: PX4 local NED (x north, y east, z down, m); attitude ZYX Euler from the
 w-first quaternion (body FRD → NED). Times are seconds since boot.</p>
+{_grasp_box(an, grasp_png)}
 {_header(an)}
 {notes}
 <h2>Verdicts (paper §5.2 and the plan's limits)</h2>

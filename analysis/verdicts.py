@@ -18,6 +18,14 @@ class Verdict:
     passed: bool | None
     source: str = ""  # where the limit comes from ("paper §5.2", "PLAN.json task.limits", ...)
     detail: str = ""
+    bound: str = "max"  # "max": value <= limit passes; "min": value >= limit passes
+
+    @classmethod
+    def at_least(cls, name: str, value: float, limit: float, unit: str, source: str = "",
+                 detail: str = "") -> Verdict:
+        """Pass when ``value >= limit`` (None when value is not finite)."""
+        ok = None if not math.isfinite(value) else bool(value >= limit - 1e-12)
+        return cls(name, float(value), float(limit), unit, ok, source, detail, "min")
 
     @classmethod
     def at_most(cls, name: str, value: float, limit: float, unit: str, source: str = "",
@@ -25,6 +33,11 @@ class Verdict:
         """Pass when ``value <= limit`` (None when value is not finite)."""
         ok = None if not math.isfinite(value) else bool(value <= limit + 1e-12)
         return cls(name, float(value), float(limit), unit, ok, source, detail)
+
+    @property
+    def relation(self) -> str:
+        """"≤" or "≥": how ``value`` must stand to ``limit``."""
+        return "≥" if self.bound == "min" else "≤"
 
     @property
     def label(self) -> str:

@@ -1,0 +1,308 @@
+"""The grasp's outcome: how close the vehicle centre and the gripper tip came to the grip point,
+the distance at the planned grip time, and the lowest height against the plan's floor.
+
+Frames: PX4 local NED (m), the plan already shifted into it (:mod:`flatuav.analysis.plan_align`);
+body FRD. The arm pivots at the vehicle centre B; the gripper tip is at
+``arm_length (sin alpha, 0, cos alpha)`` in body FRD (alpha from body z towards body x, as
+``arm_state.alpha_rad`` and the plan's ``arm_angle``; the paper's eqs. 2-3 use this angle).
+The grip point is the vehicle centre's position when the gripper closes (``planning/spec.py``),
+so the gripper's target, the object, is the planned gripper tip at the grip: the grip point plus
+the planned arm offset at the planned attitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from .flight_data import FlightData
+from .metrics_tracking import arc_length
+from .plan_align import AlignedPlan
+from .plan_facts import GraspFacts
+from .verdicts import Verdict
+
+#: Consecutive position samples farther apart than this are not joined into a segment, s.
+MAX_SEGMENT_GAP_S = 0.5
+
+
+def body_to_ned(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices body FRD → NED from ZYX Euler angles (rad)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+        np.stack([-sp, cp * sr, cp * cr], axis=-1),
+    ], axis=-2)
+
+
+def tip_offset_ned(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, alpha: np.ndarray,
+                   arm_length_m: float) -> np.ndarray:
+    """(N, 3) gripper tip minus vehicle centre in NED, m, for attitudes and arm angles (rad)."""
+    alpha = np.asarray(alpha, dtype=float)
+    body = arm_length_m * np.stack([np.sin(alpha), np.zeros_like(alpha), np.cos(alpha)], axis=-1)
+    rot = body_to_ned(np.asarray(roll, float), np.asarray(pitch, float), np.asarray(yaw, float))
+    return np.einsum("nij,nj->ni", rot, body.reshape(-1, 3))
+
+
+@dataclass
+class Approach:
+    """Closest approach of a path to a target: distance (m), when (s since boot), where (NED m)."""
+
+    distance_m: float
+    t_s: float
+    position_ned_m: np.ndarray
+
+
+def closest_approach(t: np.ndarray, xyz: np.ndarray, target: np.ndarray,
+                     max_gap_s: float = MAX_SEGMENT_GAP_S) -> Approach | None:
+    """Closest approach of the sampled path (t, xyz) to ``target``, between samples too.
+
+    The path is taken as straight segments between consecutive samples (at 50 Hz and 3 m/s the
+    samples are 6 cm apart, more than a 5 cm tolerance); gaps longer than ``max_gap_s`` are not
+    bridged. None for fewer than one sample.
+    """
+    t = np.asarray(t, dtype=float)
+    xyz = np.asarray(xyz, dtype=float)
+    target = np.asarray(target, dtype=float)
+    good = np.all(np.isfinite(xyz), axis=1)
+    t, xyz = t[good], xyz[good]
+    if len(t) == 0:
+        return None
+    if len(t) == 1:
+        return Approach(float(np.linalg.norm(xyz[0] - target)), float(t[0]), xyz[0])
+    a, ab = xyz[:-1], np.diff(xyz, axis=0)
+    ab2 = np.einsum("ij,ij->i", ab, ab)
+    u = np.clip(np.einsum("ij,ij->i", target - a, ab) / np.where(ab2 > 0, ab2, 1.0), 0.0, 1.0)
+    u[np.diff(t) > max_gap_s] = 0.0  # a gap: only its first sample counts
+    near = a + u[:, None] * ab
+    d = np.linalg.norm(near - target, axis=1)
+    k = int(np.argmin(d))
+    last = float(np.linalg.norm(xyz[-1] - target))
+    if last < d[k]:
+        return Approach(last, float(t[-1]), xyz[-1])
+    return Approach(float(d[k]), float(t[k] + u[k] * (t[k + 1] - t[k])), near[k])
+
+
+@dataclass
+class LowestHeight:
+    """Lowest height over a window against the plan's floor (height = −z above the plan's origin)."""
+
+    height_m: float
+    t_s: float
+    position_ned_m: np.ndarray
+    floor_m: float | None
+    grip_horizontal_distance_m: float | None
+    verdict: Verdict | None
+
+
+def lowest_height(position: pd.DataFrame, window_s: tuple[float, float], origin_down_m: float,
+                  floor_m: float | None, grip_ned_m: np.ndarray | None) -> LowestHeight | None:
+    """Lowest height of the flown path in ``window_s``.
+
+    Parameters
+    ----------
+    origin_down_m:
+        z (NED, m) of the plan's origin in the log's frame (the plan's home shift); height is
+        ``origin_down_m - z``.
+    floor_m:
+        The plan's floor (``constraints.min_height.limit``), or None.
+    """
+    t = position.index.to_numpy(float)
+    sel = (t >= window_s[0]) & (t <= window_s[1])
+    if not np.any(sel):
+        return None
+    xyz = position[["x", "y", "z"]].to_numpy(float)[sel]
+    height = origin_down_m - xyz[:, 2]
+    k = int(np.nanargmin(height))
+    grip_d = None if grip_ned_m is None else float(np.hypot(*(xyz[k, :2] - grip_ned_m[:2])))
+    verdict = None
+    if floor_m is not None:
+        where = f"at {t[sel][k]:.2f} s, N {xyz[k, 0]:.2f} E {xyz[k, 1]:.2f} m"
+        if grip_d is not None:
+            where += f", {grip_d:.2f} m horizontally from the grip point"
+        verdict = Verdict.at_least("lowest height (plan's floor)", float(height[k]), floor_m, "m",
+                                   "PLAN.json constraints.min_height.limit", where)
+    return LowestHeight(float(height[k]), float(t[sel][k]), xyz[k], floor_m, grip_d, verdict)
+
+
+@dataclass
+class GraspOutcome:
+    """The grasp as flown, against the plan's grip point (NED m, s since boot)."""
+
+    grip_point_ned_m: np.ndarray
+    object_ned_m: np.ndarray  # planned gripper tip at the grip
+    tolerance_m: float | None
+    arm_length_m: float
+    arm_length_source: str
+    arm_source: str
+    window_s: tuple[float, float]
+    centre: Approach | None
+    tip: Approach | None
+    grip_time_s: float | None  # log time taken as the planned grip time
+    grip_time_how: str
+    centre_at_grip_m: float | None
+    tip_at_grip_m: float | None
+    flown_centre: np.ndarray  # (N, 3) in the window, for the picture
+    flown_tip: np.ndarray | None
+    verdicts: list[Verdict] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool | None:
+        """True when every grasp verdict passed, False when one failed, None when none applies."""
+        results = [v.passed for v in self.verdicts]
+        if any(r is False for r in results):
+            return False
+        return True if results and all(r is True for r in results) else None
+
+
+def _plan_clock(aligned: AlignedPlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plan time (s), positions (NED m) and arc length (m) of the aligned plan."""
+    xyz = aligned.position_ned_m
+    return aligned.t_rel_s, xyz, arc_length(xyz)
+
+
+def plan_time_at(t_log: np.ndarray, aligned: AlignedPlan, mode: str,
+                 flown_t: np.ndarray, flown_xyz: np.ndarray) -> np.ndarray:
+    """Plan time (s) matching log times ``t_log``.
+
+    Time alignment: ``(t - t0) / time_scale``. Geometry alignment: the plan time at the same
+    fraction of the plan's arc length as ``t_log`` has covered of the flown manoeuvre
+    (``flown_t``, ``flown_xyz``: the flown samples of the manoeuvre window).
+    """
+    t_log = np.asarray(t_log, dtype=float)
+    plan_t, _, plan_s = _plan_clock(aligned)
+    if mode != "geometry" or len(flown_t) < 2 or plan_s[-1] <= 0:
+        return np.clip((t_log - aligned.t0_s) / aligned.time_scale, plan_t[0], plan_t[-1])
+    flown_s = arc_length(flown_xyz)
+    if flown_s[-1] <= 0:
+        return np.full(len(t_log), plan_t[0])
+    frac = np.interp(t_log, flown_t, flown_s) / flown_s[-1]
+    return np.interp(frac * plan_s[-1], plan_s, plan_t)
+
+
+def flown_time_of_plan_time(plan_time_s: float, aligned: AlignedPlan, mode: str,
+                            flown_t: np.ndarray, flown_xyz: np.ndarray) -> float:
+    """Log time (s since boot) matching one plan time (inverse of :func:`plan_time_at`)."""
+    plan_t, _, plan_s = _plan_clock(aligned)
+    if mode != "geometry" or len(flown_t) < 2 or plan_s[-1] <= 0:
+        return float(aligned.t0_s + plan_time_s * aligned.time_scale)
+    flown_s = arc_length(flown_xyz)
+    frac = float(np.interp(plan_time_s, plan_t, plan_s)) / plan_s[-1]
+    return float(np.interp(frac * flown_s[-1], flown_s, flown_t))
+
+
+def _plan_columns_at(aligned: AlignedPlan, plan_time_s: np.ndarray, cols: tuple[str, ...],
+                     default: float = 0.0) -> list[np.ndarray]:
+    plan_t = aligned.t_rel_s
+    out = []
+    for c in cols:
+        if c in aligned.frame:
+            values = aligned.frame[c].to_numpy(float)
+            if c in ("roll", "pitch", "yaw"):
+                values = np.unwrap(values)
+            out.append(np.interp(plan_time_s, plan_t, values))
+        else:
+            out.append(np.full(np.shape(plan_time_s), default))
+    return out
+
+
+def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
+                  window_s: tuple[float, float], mode: str) -> tuple[GraspOutcome | None, list[str]]:
+    """The grasp's outcome over ``window_s`` (the plan window, or the flown manoeuvre).
+
+    Parameters
+    ----------
+    mode:
+        "time" or "geometry" (:mod:`flatuav.analysis.manoeuvre`): how the planned grip time and,
+        without a logged arm angle, the plan's arm angle are matched to the flight.
+
+    Returns
+    -------
+    (GraspOutcome or None, notes)
+    """
+    notes: list[str] = []
+    if aligned.grip_point_ned_m is None:
+        return None, ["plan has no task.grip_point: grasp outcome not computed"]
+    if fd.position is None:
+        return None, ["no vehicle_local_position: grasp outcome not computed"]
+    grip = np.asarray(aligned.grip_point_ned_m, dtype=float)
+    t_all = fd.position.index.to_numpy(float)
+    sel = (t_all >= window_s[0]) & (t_all <= window_s[1])
+    if sel.sum() < 1:
+        return None, ["no position sample in the manoeuvre window: grasp outcome not computed"]
+    t = t_all[sel]
+    xyz = fd.position[["x", "y", "z"]].to_numpy(float)[sel]
+    plan_grip_t = facts.grip_time_s
+    if plan_grip_t is None:  # the plan's own closest sample to its grip point
+        plan_grip_t = float(aligned.t_rel_s[np.argmin(np.linalg.norm(
+            aligned.position_ned_m - grip, axis=1))])
+        notes.append("plan has no task.grip_time_s: the plan's closest sample to the grip point "
+                     f"(t = {plan_grip_t:.2f} s) is taken as the grip time")
+    roll_g, pitch_g, yaw_g, arm_g = _plan_columns_at(
+        aligned, np.array([plan_grip_t]), ("roll", "pitch", "yaw", "arm_angle"))
+    L = facts.arm_length_m
+    target = grip + tip_offset_ned(roll_g, pitch_g, yaw_g, arm_g, L)[0]
+
+    tip = None
+    arm_source = "no vehicle_attitude: gripper tip not computed"
+    if fd.attitude is not None and len(fd.attitude) > 1:
+        ta = fd.attitude.index.to_numpy(float)
+        att_sel = (ta >= window_s[0] - 0.5) & (ta <= window_s[1] + 0.5)
+        if att_sel.sum() >= 2:
+            ta = ta[att_sel]
+            rpy = fd.attitude[["roll", "pitch", "yaw"]].to_numpy(float)[att_sel]
+            if fd.arm_angle is not None and len(fd.arm_angle) > 1:
+                alpha = np.interp(ta, fd.arm_angle.index.to_numpy(float),
+                                  fd.arm_angle.to_numpy(float))
+                arm_source = "arm angle logged (arm_state.alpha_rad)"
+            else:
+                plan_t_att = plan_time_at(ta, aligned, mode, t, xyz)
+                alpha = _plan_columns_at(aligned, plan_t_att, ("arm_angle",))[0]
+                arm_source = ("no arm angle in the log: the plan's arm_angle at the matching "
+                              + ("plan time (by arc length along the manoeuvre)" if mode == "geometry"
+                                 else "plan time"))
+            offset = tip_offset_ned(rpy[:, 0], rpy[:, 1], rpy[:, 2], alpha, L)
+            tip = xyz + np.column_stack([np.interp(t, ta, offset[:, k]) for k in range(3)])
+    centre = closest_approach(t, xyz, grip)
+    tip_approach = closest_approach(t, tip, target) if tip is not None else None
+
+    t_grip = flown_time_of_plan_time(plan_grip_t, aligned, mode, t, xyz)
+    if mode == "geometry":
+        how = (f"the point of the manoeuvre at the planned grip's fraction of the path length "
+               f"(plan t = {plan_grip_t:.2f} s; arc-length match, PX4 kept its own timing)")
+    else:
+        how = f"plan t = {plan_grip_t:.2f} s on the log clock"
+    at_grip = tip_at = None
+    if t[0] <= t_grip <= t[-1]:
+        p_g = np.array([np.interp(t_grip, t, xyz[:, k]) for k in range(3)])
+        at_grip = float(np.linalg.norm(p_g - grip))
+        if tip is not None:
+            tip_g = np.array([np.interp(t_grip, t, tip[:, k]) for k in range(3)])
+            tip_at = float(np.linalg.norm(tip_g - target))
+    else:
+        notes.append(f"planned grip time ({t_grip:.2f} s) is outside the flown window: distance "
+                     "at the grip time not computed")
+    tol = facts.grip_tolerance_m
+    verdicts = []
+    src = "PLAN.json task.grip_tolerance_m"
+    if centre is not None:
+        verdicts.append(Verdict.at_most(
+            "grasp: vehicle centre to grip point", centre.distance_m,
+            tol if tol is not None else float("nan"), "m", src,
+            f"closest approach at {centre.t_s:.2f} s (NED)"))
+    if tip_approach is not None:
+        verdicts.append(Verdict.at_most(
+            "grasp: gripper tip to object", tip_approach.distance_m,
+            tol if tol is not None else float("nan"), "m", src,
+            f"closest approach at {tip_approach.t_s:.2f} s; {arm_source}"))
+    if tol is None:
+        notes.append("plan has no task.grip_tolerance_m: grasp verdict not given")
+        for v in verdicts:
+            v.passed = None
+    return GraspOutcome(grip, target, tol, L, facts.arm_length_source, arm_source, window_s,
+                        centre, tip_approach, t_grip, how, at_grip, tip_at, xyz, tip,
+                        verdicts), notes
