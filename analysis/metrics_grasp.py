@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .flight_data import FlightData
-from .metrics_tracking import arc_length
+from .metrics_tracking import arc_length, project_on_polyline
 from .plan_align import AlignedPlan
 from .plan_facts import GraspFacts
 from .verdicts import Verdict
@@ -169,30 +169,50 @@ def plan_time_at(t_log: np.ndarray, aligned: AlignedPlan, mode: str,
                  flown_t: np.ndarray, flown_xyz: np.ndarray) -> np.ndarray:
     """Plan time (s) matching log times ``t_log``.
 
-    Time alignment: ``(t - t0) / time_scale``. Geometry alignment: the plan time at the same
-    fraction of the plan's arc length as ``t_log`` has covered of the flown manoeuvre
-    (``flown_t``, ``flown_xyz``: the flown samples of the manoeuvre window).
+    Time alignment: ``(t - t0) / time_scale``. Geometry alignment: the plan time at the arc length
+    of the flown position's nearest point on the planned path (``flown_t``, ``flown_xyz``: the
+    flown samples of the manoeuvre window).
     """
     t_log = np.asarray(t_log, dtype=float)
-    plan_t, _, plan_s = _plan_clock(aligned)
+    plan_t, plan_xyz, plan_s = _plan_clock(aligned)
     if mode != "geometry" or len(flown_t) < 2 or plan_s[-1] <= 0:
         return np.clip((t_log - aligned.t0_s) / aligned.time_scale, plan_t[0], plan_t[-1])
-    flown_s = arc_length(flown_xyz)
-    if flown_s[-1] <= 0:
-        return np.full(len(t_log), plan_t[0])
-    frac = np.interp(t_log, flown_t, flown_s) / flown_s[-1]
-    return np.interp(frac * plan_s[-1], plan_s, plan_t)
+    along = project_on_polyline(flown_xyz, plan_xyz)[2]
+    return _plan_time_of_arc(np.interp(t_log, flown_t, along), plan_s, plan_t)
+
+
+def _plan_time_of_arc(s: np.ndarray, plan_s: np.ndarray, plan_t: np.ndarray) -> np.ndarray:
+    """Plan time at arc length ``s`` (the plan's rests, where s stands still, give their start)."""
+    keep = np.concatenate([[True], np.diff(plan_s) > 1e-9])
+    return np.interp(s, plan_s[keep], plan_t[keep])
 
 
 def flown_time_of_plan_time(plan_time_s: float, aligned: AlignedPlan, mode: str,
-                            flown_t: np.ndarray, flown_xyz: np.ndarray) -> float:
-    """Log time (s since boot) matching one plan time (inverse of :func:`plan_time_at`)."""
-    plan_t, _, plan_s = _plan_clock(aligned)
+                            flown_t: np.ndarray, flown_xyz: np.ndarray) -> tuple[float, str]:
+    """Log time (s since boot) matching one plan time, and how it was matched.
+
+    Geometry alignment: the first time the flown position's nearest point on the planned path
+    passes the arc length the plan has at ``plan_time_s``; if it never does, the same fraction
+    of the flown path's own length.
+    """
+    plan_t, plan_xyz, plan_s = _plan_clock(aligned)
     if mode != "geometry" or len(flown_t) < 2 or plan_s[-1] <= 0:
-        return float(aligned.t0_s + plan_time_s * aligned.time_scale)
+        return (float(aligned.t0_s + plan_time_s * aligned.time_scale),
+                f"plan t = {plan_time_s:.2f} s on the log clock")
+    s_grip = float(np.interp(plan_time_s, plan_t, plan_s))
+    along = project_on_polyline(flown_xyz, plan_xyz)[2]
+    past = np.flatnonzero((along[1:] >= s_grip) & (along[:-1] < s_grip))
+    if past.size:
+        k = int(past[0])
+        u = (s_grip - along[k]) / max(along[k + 1] - along[k], 1e-12)
+        return (float(flown_t[k] + u * (flown_t[k + 1] - flown_t[k])),
+                f"where the flight passes the planned grip's arc length {s_grip:.2f} m along the "
+                f"planned path (plan t = {plan_time_s:.2f} s; PX4 kept its own timing)")
     flown_s = arc_length(flown_xyz)
-    frac = float(np.interp(plan_time_s, plan_t, plan_s)) / plan_s[-1]
-    return float(np.interp(frac * flown_s[-1], flown_s, flown_t))
+    frac = s_grip / plan_s[-1]
+    return (float(np.interp(frac * flown_s[-1], flown_s, flown_t)),
+            f"at the planned grip's fraction {frac:.2f} of the flown path's length (plan t = "
+            f"{plan_time_s:.2f} s; the flight's projection never passed it)")
 
 
 def _plan_columns_at(aligned: AlignedPlan, plan_time_s: np.ndarray, cols: tuple[str, ...],
@@ -263,19 +283,14 @@ def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
                 plan_t_att = plan_time_at(ta, aligned, mode, t, xyz)
                 alpha = _plan_columns_at(aligned, plan_t_att, ("arm_angle",))[0]
                 arm_source = ("no arm angle in the log: the plan's arm_angle at the matching "
-                              + ("plan time (by arc length along the manoeuvre)" if mode == "geometry"
+                              + ("point of the planned path (by arc length)" if mode == "geometry"
                                  else "plan time"))
             offset = tip_offset_ned(rpy[:, 0], rpy[:, 1], rpy[:, 2], alpha, L)
             tip = xyz + np.column_stack([np.interp(t, ta, offset[:, k]) for k in range(3)])
     centre = closest_approach(t, xyz, grip)
     tip_approach = closest_approach(t, tip, target) if tip is not None else None
 
-    t_grip = flown_time_of_plan_time(plan_grip_t, aligned, mode, t, xyz)
-    if mode == "geometry":
-        how = (f"the point of the manoeuvre at the planned grip's fraction of the path length "
-               f"(plan t = {plan_grip_t:.2f} s; arc-length match, PX4 kept its own timing)")
-    else:
-        how = f"plan t = {plan_grip_t:.2f} s on the log clock"
+    t_grip, how = flown_time_of_plan_time(plan_grip_t, aligned, mode, t, xyz)
     at_grip = tip_at = None
     if t[0] <= t_grip <= t[-1]:
         p_g = np.array([np.interp(t_grip, t, xyz[:, k]) for k in range(3)])

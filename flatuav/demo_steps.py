@@ -202,7 +202,8 @@ def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
 
 
 def headline(results: dict[str, Any]) -> dict[str, Any]:
-    """The three numbers: tracking RMS, max attitude deviation, smallest constraint margin."""
+    """The three numbers (tracking RMS, max attitude deviation, smallest constraint margin) and
+    the grasp's outcome of each flight."""
     offboard = results["reports"]["offboard"]["summary"]
     tracking = offboard.get("tracking") or {}
     attitude = offboard.get("attitude") or {}
@@ -223,11 +224,29 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
         {"what": f"smallest constraint margin of the plan ({margin_name})", "value": f"{margin:.3g}",
          "verdict": "ok" if margin >= 0 else "VIOLATED"},
     ]
+    grasps = {mode: grasp_row(results["reports"][mode]["summary"], mode)
+              for mode in ("offboard", "mission") if mode in results["reports"]}
+    rows += [row for row in grasps.values() if row is not None]
     if failed:
         rows.append({"what": "report verdicts failed", "value": str(len(failed)),
                      "verdict": ", ".join(failed)})
     return {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
-            "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
+            "smallest_margin": {"constraint": margin_name, "margin": margin},
+            "grasp": {m: (results["reports"][m]["summary"].get("grasp") or {}).get("verdict")
+                      for m in grasps}, "rows": rows}
+
+
+def grasp_row(summary: dict[str, Any], mode: str) -> dict[str, str] | None:
+    """Headline row of one report's grasp outcome (closest approach to the grip point, NED m)."""
+    g = summary.get("grasp")
+    if not g or not g.get("centre_closest"):
+        return None
+    value = f"{g['centre_closest']['distance_m']:.3f} m"
+    if g.get("gripper_closest"):
+        value += f" / tip {g['gripper_closest']['distance_m']:.3f} m"
+    tol = g.get("tolerance_m")
+    return {"what": f"grasp ({mode}): closest approach of centre / gripper to the grip point",
+            "value": value, "verdict": f"{g['verdict']} (tolerance {tol:g} m)" if tol else "n/a"}
 
 
 class _MavsdkLog:

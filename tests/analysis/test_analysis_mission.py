@@ -1,0 +1,208 @@
+"""Reports of a real PX4 mission flight (SIH, v1.14.3: takeoff + 4 waypoints 15 m apart at 8 m):
+the manoeuvre is found where PX4 reached the plan's first and last points, compared by geometry,
+with the lowest height against the plan's floor and the grasp's outcome against its tolerance.
+
+The plans are built here from PX4's own logged mission items (navigator_mission_item lat/lon,
+converted with pymap3d to the log's local origin), read with pyulog, not through flatuav."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+from flatuav.analysis.analyse import analyse, summary_json
+from flatuav.analysis.manoeuvre import by_position, phase_span
+from flatuav.analysis.metrics_grasp import closest_approach, tip_offset_ned
+from flatuav.analysis.plan_align import align_plan
+from flatuav.analysis.report import load_flight
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, load_plan, save_plan
+from pyulog import ULog
+from scipy.spatial.transform import Rotation
+
+from flatuav.cli import main
+
+SITL = "ulog/px4sih__mission_offboard.ulg"
+PLAN_SPEED_M_S = 5.0
+
+
+@pytest.fixture(scope="module")
+def px4(sample_data):
+    """What PX4 logged, read with pyulog: waypoints in local NED, reach times, positions."""
+    ulog = ULog(str(sample_data / SITL), ["navigator_mission_item", "vehicle_local_position",
+                                          "mission_result"])
+    d = {x.name: x.data for x in ulog.data_list}
+    lp = d["vehicle_local_position"]
+    ref = (lp["ref_lat"][-1], lp["ref_lon"][-1], lp["ref_alt"][-1])
+    items = d["navigator_mission_item"]
+    wps = {}
+    for i in range(len(items["timestamp"])):
+        if items["nav_cmd"][i] == 16:  # MAV_CMD_NAV_WAYPOINT, altitude relative to home
+            n, e, _ = pymap3d.geodetic2ned(items["latitude"][i], items["longitude"][i], ref[2], *ref)
+            wps[int(items["sequence_current"][i])] = [n, e, -float(items["altitude"][i])]
+    mr = d["mission_result"]
+    reached = {}
+    for t, s in zip(mr["timestamp"] / 1e6, mr["seq_reached"], strict=True):
+        if s >= 0 and int(s) not in reached:
+            reached[int(s)] = float(t)
+    return {"waypoints": np.array([wps[k] for k in sorted(wps)]), "reached": reached,
+            "t": lp["timestamp"] / 1e6, "xyz": np.column_stack([lp["x"], lp["y"], lp["z"]])}
+
+
+def _plan(waypoints: np.ndarray, tmp: Path, name: str, *, grip=None, grip_t=None,
+          tolerance=None, floor=None) -> Path:
+    """A constant-speed plan along ``waypoints`` (local NED of the log, no home: no shift)."""
+    seg = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    knots = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.arange(0.0, knots[-1] / PLAN_SPEED_M_S + 1e-9, 0.02)
+    xyz = np.column_stack([np.interp(t * PLAN_SPEED_M_S, knots, waypoints[:, k]) for k in range(3)])
+    samples = {c: np.zeros(len(t)) for c in REQUIRED_COLUMNS}
+    samples.update(t=t, x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2])
+    task: dict = {}
+    if grip is not None:
+        task.update(grip_point=list(map(float, grip)), grip_time_s=float(grip_t))
+    if tolerance is not None:
+        task["grip_tolerance_m"] = tolerance
+    constraints = {"min_height": {"kind": "lower", "limit": floor}} if floor is not None else {}
+    return save_plan(Plan(samples=samples, task=task, constraints=constraints), tmp / name)
+
+
+@pytest.fixture(scope="module")
+def flight(sample_data):
+    """The log read once, for the checks that need no page (reading it takes seconds)."""
+    return load_flight(sample_data / SITL)
+
+
+def _summary(flight, plan: Path, align: str | None = None) -> dict:
+    """SUMMARY.json of the report (the same analysis the CLI runs), without re-reading the log."""
+    return summary_json(analyse(flight, load_plan(plan), None, plan.name, align))
+
+
+def _report(sample_data, plan: Path, tmp: Path, *extra: str) -> tuple[dict, str]:
+    out = tmp / f"{plan.stem}.json"
+    assert main(["report", str(sample_data / SITL), "--plan", str(plan), "-o",
+                 str(tmp / f"{plan.stem}.html"), "--json", str(out), *extra]) == 0
+    return json.loads(out.read_text()), (tmp / f"{plan.stem}.html").read_text()
+
+
+def test_mission_manoeuvre_is_found_at_px4s_reach_times_and_compared_by_geometry(
+        sample_data, px4, flight, tmp_path, capsys):
+    wps = px4["waypoints"]
+    doc, page = _report(sample_data, _plan(wps, tmp_path, "square.json"), tmp_path)
+    al = doc["alignment"]
+    assert al["mode"] == "geometry" and "Mission" in al["reason"]
+    # item 0 (the plan's first point) and item 4 (its last, the same place: a closed loop);
+    # PX4's own events, so only the position samples' spacing (8 ms) separates them
+    assert al["manoeuvre"]["start_s"] == pytest.approx(px4["reached"][0], abs=0.02)
+    assert al["manoeuvre"]["end_s"] == pytest.approx(px4["reached"][4], abs=0.02)
+    assert "mission_result" in al["manoeuvre"]["source"]
+    tr = doc["tracking"]
+    planned = float(np.sum(np.linalg.norm(np.diff(wps, axis=0), axis=1))) / PLAN_SPEED_M_S
+    assert tr["alignment"] == "geometry" and tr["time_aligned_rms_m"] is None
+    assert tr["planned_duration_s"] == pytest.approx(planned, abs=0.03)
+    assert tr["time_stretch"] == pytest.approx(
+        (px4["reached"][4] - px4["reached"][0]) / planned, rel=0.01)
+    # PX4 swings about a metre wide of each corner (acceptance radius 1 m), on the legs it is close
+    assert tr["cross_track_rms_m"] < 1.0 and tr["cross_track_max_m"] < 2.0
+    assert "Alignment: geometry" in page and "time stretch" in page
+    err = capsys.readouterr().err
+    assert "Alignment: geometry" in err and "time stretch" in err
+
+    # the same plan 2 m lower: every flown point is at least ~2 m from it
+    low = _summary(flight, _plan(wps + [0.0, 0.0, 2.0], tmp_path, "low.json"))
+    assert low["alignment"]["mode"] == "geometry"
+    base = tr["cross_track_rms_m"]
+    assert 1.9 < low["tracking"]["cross_track_rms_m"] < 2.0 + base
+
+    # forced time alignment compares the mission start with PX4's own timing: metres off
+    timed = _summary(flight, _plan(wps, tmp_path, "timed.json"), "time")
+    assert timed["alignment"]["mode"] == "time"
+    assert timed["tracking"]["time_aligned_rms_m"] > 3.0
+
+
+def test_manoeuvre_from_positions_alone_matches_px4s_acceptance(flight, px4):
+    fd = flight
+    plan = Plan(samples={"t": np.arange(len(px4["waypoints"])), **{
+        c: px4["waypoints"][:, k] for k, c in enumerate("xyz")}, **{
+        c: np.zeros(len(px4["waypoints"])) for c in ("vx", "vy", "vz")}})
+    al = align_plan(plan, 0.0, "", fd.local_origin)
+    span = phase_span(fd, 3)
+    t, xyz = px4["t"], px4["xyz"]
+    sel = (t >= span[0]) & (t <= span[1])
+    m, text = by_position(t[sel], xyz[sel], al.position_ned_m[0], al.position_ned_m[-1], "Mission")
+    assert m is not None, text
+    # a 1 m ball is entered before PX4 accepts the item (it slows to ~1-2 m/s near a waypoint
+    # and accepts inside its 1 m radius): within a second of PX4's own reach times
+    assert abs(m.start_s - px4["reached"][0]) < 1.0
+    assert abs(m.end_s - px4["reached"][4]) < 1.0
+    assert m.end_s - m.start_s > 20.0  # the whole loop, not the first moments around the start
+
+
+def test_lowest_height_below_the_floor_is_reported(sample_data, px4, flight, tmp_path):
+    wps = px4["waypoints"]
+    doc, page = _report(sample_data, _plan(wps, tmp_path, "floor.json", floor=7.9), tmp_path)
+    lo = doc["lowest_height"]
+    win = doc["alignment"]["manoeuvre"]
+    sel = (px4["t"] >= win["start_s"]) & (px4["t"] <= win["end_s"])
+    lowest = float(np.min(-px4["xyz"][sel, 2]))  # the log origin is the plan's origin here
+    assert lo["height_m"] == pytest.approx(lowest, abs=1e-4)
+    assert lo["height_m"] < 7.9 and lo["verdict"] == "FAIL"
+    assert win["start_s"] <= lo["t_s"] <= win["end_s"]
+    verdict = {v["name"]: v for v in doc["verdicts"]}["lowest height (plan's floor)"]
+    assert verdict["verdict"] == "FAIL" and verdict["limit"] == 7.9
+    assert "BELOW the floor" in page
+    ok = _summary(flight, _plan(wps, tmp_path, "floor_ok.json", floor=lowest - 0.05))
+    assert ok["lowest_height"]["verdict"] == "PASS"
+
+
+def test_grasp_verdict_flips_with_the_tolerance(sample_data, px4, flight, tmp_path, capsys):
+    wps = px4["waypoints"]
+    t, xyz = px4["t"], px4["xyz"]
+    k = int(np.argmin(np.abs(t - 0.5 * (px4["reached"][1] + px4["reached"][2]))))  # mid leg 2
+    grip = xyz[k] + [0.0, 0.0, -0.3]  # 0.3 m above where PX4 actually flew
+    grip_t = 1.5 * 15.0 / PLAN_SPEED_M_S
+    tight = _summary(flight, _plan(wps, tmp_path, "grip_tight.json", grip=grip, grip_t=grip_t,
+                                   tolerance=0.2))
+    doc, page = _report(sample_data, _plan(wps, tmp_path, "grip_loose.json", grip=grip,
+                                           grip_t=grip_t, tolerance=0.4), tmp_path)
+    results = {0.2: tight["grasp"], 0.4: doc["grasp"]}
+    g = results[0.2]
+    assert 0.2 < g["centre_closest"]["distance_m"] <= 0.3 + 1e-6
+    assert g["verdict"] == "FAIL" and results[0.4]["verdict"] == "PASS"
+    assert "no arm angle in the log" in g["arm_source"]
+    # a level plan with the arm straight down: the object hangs one arm length below the grip
+    assert np.allclose(g["object_ned_m"], grip + [0.0, 0.0, 0.3], atol=1e-6)
+    assert g["gripper_closest"]["distance_m"] < 0.4
+    assert "arc length" in g["grip_time_how"]
+    assert g["centre_at_grip_time_m"] >= g["centre_closest"]["distance_m"] - 1e-9
+    assert "NED" in g["frame"]
+    assert 'id="grasp"' in page and "Grasp PASS" in page
+    assert "Grasp PASS" in capsys.readouterr().err
+    assert {v["name"]: v for v in tight["verdicts"]}[
+        "grasp: vehicle centre to grip point"]["verdict"] == "FAIL"
+
+
+def test_gripper_tip_offset_matches_scipy_rotation():
+    rng = np.random.default_rng(3)
+    roll, pitch, yaw = rng.uniform(-0.6, 0.6, (3, 50))
+    alpha = rng.uniform(-1.5, 1.5, 50)
+    ours = tip_offset_ned(roll, pitch, yaw, alpha, 0.3)
+    rot = Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
+    body = 0.3 * np.column_stack([np.sin(alpha), np.zeros(50), np.cos(alpha)])
+    assert np.allclose(ours, rot.apply(body), atol=1e-12)
+    # level, arm down: 0.3 m below (NED z +); arm at +90 deg: forward along the heading
+    assert np.allclose(tip_offset_ned([0.0], [0.0], [np.pi / 2], [0.0], 0.3), [[0, 0, 0.3]])
+    assert np.allclose(tip_offset_ned([0.0], [0.0], [np.pi / 2], [np.pi / 2], 0.3), [[0, 0.3, 0]])
+
+
+def test_closest_approach_is_found_between_samples():
+    t = np.arange(0.0, 2.0, 0.02)
+    xyz = np.column_stack([3.0 * t, np.zeros_like(t), np.full_like(t, -1.0)])  # 6 cm apart
+    target = np.array([3.0 * 1.01, 0.02, -1.0])  # between two samples, 2 cm off the line
+    a = closest_approach(t, xyz, target)
+    assert a.distance_m == pytest.approx(0.02, abs=1e-9)
+    assert a.t_s == pytest.approx(1.01, abs=1e-9)
+    sample_only = np.min(np.linalg.norm(xyz - target, axis=1))
+    assert sample_only > 0.035  # what a per-sample minimum would have said
