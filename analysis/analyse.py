@@ -14,7 +14,13 @@ from flatuav.planning.plan_io import Plan
 from .flight_data import FlightData
 from .manoeuvre import Alignment, choose_alignment
 from .metrics_attitude import AttitudeResult, attitude_metrics
-from .metrics_grasp import GraspOutcome, LowestHeight, grasp_outcome, lowest_height
+from .metrics_grasp import (
+    GraspOutcome,
+    LowestHeight,
+    grasp_outcome,
+    lowest_height,
+    takeoff_down_m,
+)
 from .metrics_tracking import TrackingResult, track_geometry, track_plan
 from .metrics_velocity import (
     VelocityLimits,
@@ -24,7 +30,7 @@ from .metrics_velocity import (
 )
 from .phases import NAV_STATE_MISSION, NAV_STATE_OFFBOARD
 from .plan_align import AlignedPlan, align_plan
-from .plan_facts import grasp_facts
+from .plan_facts import grasp_facts, plan_home
 from .summary import FlightSummary, in_air_intervals, summarise
 
 
@@ -59,6 +65,11 @@ class Analysis:
         if self.lowest is not None and self.lowest.verdict is not None:
             out.append(self.lowest.verdict)
         return out
+
+
+def is_mission(fd: FlightData) -> bool:
+    """True when the log has an armed Mission phase (vehicle_status.nav_state 3)."""
+    return any(p.nav_state == NAV_STATE_MISSION and p.armed for p in fd.phases)
 
 
 def grasp_window(fd: FlightData, plan: AlignedPlan | None) -> tuple[tuple[float, float] | None, str]:
@@ -102,11 +113,15 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
         if aligned is not None:
             alignment = choose_alignment(fd, aligned.position_ned_m, offset_s, align)
             notes += [f"{plan_name}: {n}" for n in alignment.notes]
-            scale = 1.0
+            scale, home_down = 1.0, None
             m = alignment.manoeuvre
             if alignment.mode == "geometry" and m is not None and plan.duration_s > 0:
                 scale = max(m.duration_s, 1e-6) / (plan.duration_s - float(plan.samples["t"][0]))
-            aligned = align_plan(plan, alignment.t0_s, alignment.t0_reason, fd.local_origin, scale)
+                # a mission (built from a plan with a home) flies heights above the vehicle's home
+                if is_mission(fd) and plan_home(plan) is not None:
+                    home_down = takeoff_down_m(fd)
+            aligned = align_plan(plan, alignment.t0_s, alignment.t0_reason, fd.local_origin, scale,
+                                 home_down)
         if aligned is None:
             notes.append(f"{plan_name}: frame {plan.frame!r} is neither NED nor ENU; plan not "
                          "compared (tracking, plan overlays skipped)")
@@ -138,8 +153,13 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
         result.grasp, grasp_notes = grasp_outcome(fd, aligned, facts, window,
                                                   alignment.mode if alignment else "time")
         notes += [f"{plan_name}: {n}" for n in grasp_notes]
-        result.lowest = lowest_height(fd.position, window, float(aligned.shift_ned_m[2]),
-                                      facts.floor_m, aligned.grip_point_ned_m)
+        ground = takeoff_down_m(fd)
+        result.lowest = lowest_height(fd.position, window, ground, facts.floor_m,
+                                      aligned.grip_point_ned_m)
+        if ground is not None and abs(float(aligned.shift_ned_m[2]) - ground) > 0.1:
+            notes.append(f"{plan_name}: the plan's origin is {ground - aligned.shift_ned_m[2]:.2f} m "
+                         "above the take-off point in the log's frame (plan home altitude vs the "
+                         "estimator's origin); heights are measured above the take-off point")
     if window is not None and fd.attitude is not None:
         plan_rpy = None
         if geometry:
@@ -189,7 +209,7 @@ def summary_json(an: Analysis) -> dict[str, Any]:
     doc["grasp"] = grasp_json(an)
     lo = an.lowest
     doc["lowest_height"] = None if lo is None else {
-        "frame": "height = -z above the plan's origin, local NED, m",
+        "frame": "height = -z above the take-off point (first armed sample), local NED, m",
         "height_m": lo.height_m, "t_s": lo.t_s, "position_ned_m": lo.position_ned_m.tolist(),
         "floor_m": lo.floor_m, "grip_horizontal_distance_m": lo.grip_horizontal_distance_m,
         "verdict": None if lo.verdict is None else lo.verdict.label}

@@ -308,13 +308,14 @@ def path_direction_at(path_ned: np.ndarray, point: np.ndarray, span_m: float = 1
     return d / np.linalg.norm(d)
 
 
-def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None) -> Figure:
+def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None,
+                 ground_down_m: float = 0.0) -> Figure:
     """The grasp box's picture: top view and side view near the grip point (local NED, m).
 
     Planned path, flown vehicle centre and gripper tip, the grip point (star) with its tolerance
     circle, the object (the planned gripper tip at the grip, ×), and each closest approach marked
-    by a line to its target. Side view: distance along the manoeuvre's horizontal direction vs
-    height −z, with the plan's floor.
+    by a line to its target. Side view: distance along the planned path's direction at the grip
+    vs −z, with the take-off point's level (``ground_down_m``, z NED) and the plan's floor above it.
     """
     fig, (top, side) = plt.subplots(1, 2, figsize=(9.0, 3.4))
     g = np.asarray(grasp.grip_point_ned_m, float)
@@ -358,10 +359,10 @@ def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None) -> Figu
                       color=colour, xytext=(4, 4 if name == "centre" else -10),
                       textcoords="offset points")
     if floor_m is not None:
-        side.axhline(floor_m - float(plan.shift_ned_m[2]), color="#868e96", lw=1.0, ls="-.",
+        side.axhline(floor_m - ground_down_m, color="#868e96", lw=1.0, ls="-.",
                      label="plan's floor")
         side.legend(loc="upper right", fontsize=7, framealpha=0.8)
-    side.axhline(-float(plan.shift_ned_m[2]), color="#495057", lw=0.8)  # the plan's ground
+    side.axhline(-ground_down_m, color="#495057", lw=0.8)  # take-off level
     top.set_xlim(g[1] - half, g[1] + half)
     top.set_ylim(g[0] - half, g[0] + half)
     side.set_xlim(-half, half)
@@ -374,8 +375,8 @@ def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None) -> Figu
     top.set_title("top view near the grip point (NED)", fontsize=9)
     heading = np.degrees(np.arctan2(u[1], u[0])) % 360
     side.set_xlabel(f"along the planned path at the grip, heading {heading:.0f}° (m)")
-    side.set_ylabel("height −z (m)")
-    side.set_title("side view", fontsize=9)
+    side.set_ylabel("−z (m)")
+    side.set_title("side view (solid line: take-off level)", fontsize=9)
     top.legend(loc="upper left", fontsize=6.5, framealpha=0.8)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.15, wspace=0.3)
     return fig

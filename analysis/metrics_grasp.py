@@ -87,9 +87,26 @@ def closest_approach(t: np.ndarray, xyz: np.ndarray, target: np.ndarray,
     return Approach(float(d[k]), float(t[k] + u[k] * (t[k + 1] - t[k])), near[k])
 
 
+def takeoff_down_m(fd: FlightData) -> float | None:
+    """z (NED, m) of the take-off point: the position at the first armed sample, else the first.
+
+    Heights are measured from here: the vehicle's home is where it armed, and flatuav flies the
+    plan's heights above that home (mission altitudes are relative to home).
+    """
+    if fd.position is None or len(fd.position) == 0:
+        return None
+    t = fd.position.index.to_numpy(float)
+    armed = [p.start_s for p in fd.phases if p.armed]
+    i = 0
+    if armed:
+        after = np.flatnonzero(t >= armed[0])
+        i = int(after[0]) if after.size else 0
+    return float(fd.position["z"].iloc[i])
+
+
 @dataclass
 class LowestHeight:
-    """Lowest height over a window against the plan's floor (height = −z above the plan's origin)."""
+    """Lowest height over a window against the plan's floor (height = −z above the take-off point)."""
 
     height_m: float
     t_s: float
@@ -106,8 +123,8 @@ def lowest_height(position: pd.DataFrame, window_s: tuple[float, float], origin_
     Parameters
     ----------
     origin_down_m:
-        z (NED, m) of the plan's origin in the log's frame (the plan's home shift); height is
-        ``origin_down_m - z``.
+        z (NED, m) of the ground reference in the log's frame (:func:`takeoff_down_m`); height
+        is ``origin_down_m - z``.
     floor_m:
         The plan's floor (``constraints.min_height.limit``), or None.
     """

@@ -75,7 +75,8 @@ def home_shift_ned(plan_home: Any, log_origin: tuple[float, float, float] | None
 
 def align_plan(plan: Plan, t0_s: float, t0_reason: str,
                log_origin: tuple[float, float, float] | None = None,
-               time_scale: float = 1.0) -> AlignedPlan | None:
+               time_scale: float = 1.0,
+               home_down_m: float | None = None) -> AlignedPlan | None:
     """The plan in log time and the log's frame; None (with no partial result) for unknown frames.
 
     Parameters
@@ -90,6 +91,10 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         Plan time is stretched by this factor on the log clock (geometry alignment of a mission
         flight: flown / planned duration, so the plan's overlays span the flown manoeuvre);
         velocities are divided by it. 1 for time alignment.
+    home_down_m:
+        If given, z (NED, m) in the log's frame of the plan's origin, replacing the vertical part
+        of the home shift: a mission's altitudes are relative to the vehicle's home (the take-off
+        point), whatever the plan's home altitude says.
     """
     frame_name = str(plan.frame).upper()
     if frame_name not in ("NED", "ENU"):
@@ -110,7 +115,13 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         shift = None
     if shift is None:
         shift = np.zeros(3)
-    elif np.linalg.norm(shift) > 1e-3:
+    if home_down_m is not None:
+        if abs(shift[2] - home_down_m) > 1e-3:
+            notes.append(f"plan heights taken above the take-off point (mission altitudes are "
+                         f"relative to home): vertical shift D {home_down_m:.2f} m instead of "
+                         f"{shift[2]:.2f} m from the home altitudes")
+        shift = np.array([shift[0], shift[1], home_down_m])
+    if np.linalg.norm(shift) > 1e-3:
         notes.append("plan shifted by its home's offset in the log frame: "
                      f"N {shift[0]:.2f} m, E {shift[1]:.2f} m, D {shift[2]:.2f} m")
     t_log = np.asarray(s["t"], dtype=float) * time_scale + t0_s

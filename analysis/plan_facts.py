@@ -75,3 +75,8 @@ def grasp_facts(plan: Any) -> GraspFacts:
         arm_length_source="PLAN.json vehicle.arm_length_m" if arm is not None
         else f"default {DEFAULT_ARM_LENGTH_M} m (the plan has no vehicle.arm_length_m)",
     )
+
+
+def plan_home(plan: Any) -> Any:
+    """The plan's ``task.home`` (lat_deg, lon_deg, alt_m of its NED origin), or None."""
+    return _get(plan.task, "home")

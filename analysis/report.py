@@ -15,6 +15,7 @@ from flatuav.errors import InputError
 from . import figures as figs
 from .analyse import Analysis, analyse, summary_json
 from .flight_data import FlightData, extract_flight_data
+from .metrics_grasp import takeoff_down_m
 from .report_html import render_html
 
 #: File suffixes ``flatuav report DIR/`` picks up.
@@ -122,7 +123,8 @@ def write_outputs(an: Analysis, out_html: str | Path, json_path: str | Path | No
     grasp_png = None
     if an.grasp is not None and an.plan is not None:
         floor = an.lowest.floor_m if an.lowest is not None else None
-        grasp_png = figs.render(figs.figure_grasp(an.grasp, an.plan, floor), "png")
+        ground = takeoff_down_m(an.flight)
+        grasp_png = figs.render(figs.figure_grasp(an.grasp, an.plan, floor, ground or 0.0), "png")
     out_html = Path(out_html)
     out_html.parent.mkdir(parents=True, exist_ok=True)
     out_html.write_text(render_html(an, rendered, grasp_png), encoding="utf-8")

@@ -170,7 +170,7 @@ def lowest_sentence(an: Analysis) -> str:
     lo = an.lowest
     if lo is None:
         return ""
-    text = (f"Lowest height {lo.height_m:.2f} m above the plan's origin at {lo.t_s:.2f} s "
+    text = (f"Lowest height {lo.height_m:.2f} m above the take-off point at {lo.t_s:.2f} s "
             f"(NED N {lo.position_ned_m[0]:.2f}, E {lo.position_ned_m[1]:.2f}, "
             f"D {lo.position_ned_m[2]:.2f} m")
     if lo.grip_horizontal_distance_m is not None:

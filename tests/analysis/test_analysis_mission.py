@@ -32,7 +32,7 @@ PLAN_SPEED_M_S = 5.0
 def px4(sample_data):
     """What PX4 logged, read with pyulog: waypoints in local NED, reach times, positions."""
     ulog = ULog(str(sample_data / SITL), ["navigator_mission_item", "vehicle_local_position",
-                                          "mission_result"])
+                                          "mission_result", "vehicle_status"])
     d = {x.name: x.data for x in ulog.data_list}
     lp = d["vehicle_local_position"]
     ref = (lp["ref_lat"][-1], lp["ref_lon"][-1], lp["ref_alt"][-1])
@@ -47,12 +47,17 @@ def px4(sample_data):
     for t, s in zip(mr["timestamp"] / 1e6, mr["seq_reached"], strict=True):
         if s >= 0 and int(s) not in reached:
             reached[int(s)] = float(t)
+    st = d["vehicle_status"]
+    armed_s = float(st["timestamp"][np.flatnonzero(st["arming_state"] == 2)[0]] / 1e6)
+    t = lp["timestamp"] / 1e6
     return {"waypoints": np.array([wps[k] for k in sorted(wps)]), "reached": reached,
-            "t": lp["timestamp"] / 1e6, "xyz": np.column_stack([lp["x"], lp["y"], lp["z"]])}
+            "t": t, "xyz": np.column_stack([lp["x"], lp["y"], lp["z"]]),
+            "takeoff_z": float(lp["z"][np.flatnonzero(t >= armed_s)[0]]),
+            "origin": [float(v) for v in ref]}
 
 
 def _plan(waypoints: np.ndarray, tmp: Path, name: str, *, grip=None, grip_t=None,
-          tolerance=None, floor=None) -> Path:
+          tolerance=None, floor=None, home=None) -> Path:
     """A constant-speed plan along ``waypoints`` (local NED of the log, no home: no shift)."""
     seg = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
     knots = np.concatenate([[0.0], np.cumsum(seg)])
@@ -65,6 +70,8 @@ def _plan(waypoints: np.ndarray, tmp: Path, name: str, *, grip=None, grip_t=None
         task.update(grip_point=list(map(float, grip)), grip_time_s=float(grip_t))
     if tolerance is not None:
         task["grip_tolerance_m"] = tolerance
+    if home is not None:
+        task["home"] = home
     constraints = {"min_height": {"kind": "lower", "limit": floor}} if floor is not None else {}
     return save_plan(Plan(samples=samples, task=task, constraints=constraints), tmp / name)
 
@@ -146,7 +153,7 @@ def test_lowest_height_below_the_floor_is_reported(sample_data, px4, flight, tmp
     lo = doc["lowest_height"]
     win = doc["alignment"]["manoeuvre"]
     sel = (px4["t"] >= win["start_s"]) & (px4["t"] <= win["end_s"])
-    lowest = float(np.min(-px4["xyz"][sel, 2]))  # the log origin is the plan's origin here
+    lowest = float(np.min(px4["takeoff_z"] - px4["xyz"][sel, 2]))  # above the take-off point
     assert lo["height_m"] == pytest.approx(lowest, abs=1e-4)
     assert lo["height_m"] < 7.9 and lo["verdict"] == "FAIL"
     assert win["start_s"] <= lo["t_s"] <= win["end_s"]
@@ -206,3 +213,56 @@ def test_closest_approach_is_found_between_samples():
     assert a.t_s == pytest.approx(1.01, abs=1e-9)
     sample_only = np.min(np.linalg.norm(xyz - target, axis=1))
     assert sample_only > 0.035  # what a per-sample minimum would have said
+
+
+def test_grasp_box_is_at_the_top_with_its_picture_in_chromium(sample_data, px4, tmp_path):
+    import io
+
+    from flatuav.analysis.browser import WebDriverSession
+    from PIL import Image
+
+    t, xyz = px4["t"], px4["xyz"]
+    k = int(np.argmin(np.abs(t - 0.5 * (px4["reached"][1] + px4["reached"][2]))))
+    plan = _plan(px4["waypoints"], tmp_path, "box.json", grip=xyz[k] + [0.0, 0.0, -0.3],
+                 grip_t=4.5, tolerance=0.2, floor=7.9)
+    _, page = _report(sample_data, plan, tmp_path)
+    assert page.index('id="grasp"') < page.index("<table>")  # before the header table
+    with WebDriverSession(width=1200, height=1000) as wd:
+        wd.get((tmp_path / "box.html").resolve().as_uri())
+        assert [e for e in wd.console_log() if e["level"] in ("SEVERE", "WARNING")] == []
+        box = wd.execute(
+            "const b = document.getElementById('grasp'); const r = b.getBoundingClientRect();"
+            "const i = b.querySelector('img');"
+            "return [r.left, r.top, r.right, r.bottom, window.devicePixelRatio, i.alt,"
+            " i.complete, i.naturalWidth, b.innerText]")
+        shot = wd.screenshot_png()
+    (tmp_path / "grasp_box.png").write_bytes(shot)
+    left, top, right, bottom, dpr, alt, done, width, text = box
+    assert top < 200 and bottom - top > 300  # at the top of the page, picture included
+    assert alt == "grasp_closest_approach" and done and width > 600
+    assert "Grasp FAIL" in text and "Vehicle centre: closest" in text and "BELOW the floor" in text
+    img = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB"), dtype=int)
+    y0, y1 = int(top * dpr), int(min(bottom * dpr, img.shape[0]))
+    region = img[y0:y1, int(left * dpr):int(right * dpr)]
+
+    def share(rgb) -> float:
+        return float(np.all(np.abs(region - rgb) < 40, axis=2).mean())
+
+    assert share((31, 78, 156)) > 2e-4  # the flown centre's blue is drawn
+    assert share((201, 42, 42)) > 2e-4  # the red FAIL border and the grip point's star
+
+
+def test_mission_heights_are_taken_above_the_take_off_point(sample_data, px4, flight, tmp_path):
+    """A mission's altitudes are relative to home (MAV_FRAME_GLOBAL_RELATIVE_ALT): a plan whose
+    home altitude is off by 0.5 m from the estimator's origin is still compared at its heights
+    above the take-off point, not 0.5 m away."""
+    lat, lon, alt = px4["origin"]
+    home = {"lat_deg": lat, "lon_deg": lon, "alt_m": alt + 0.5}
+    rel = px4["waypoints"]  # z = -(altitude above home) of PX4's own mission items
+    doc = _summary(flight, _plan(rel, tmp_path, "home.json", home=home))
+    assert doc["plan"]["shift_ned_m"][2] == pytest.approx(px4["takeoff_z"], abs=1e-6)
+    assert any("above the take-off point" in n for n in doc["notes"])
+    no_home = _summary(flight, _plan(rel, tmp_path, "no_home.json"))
+    # PX4 flew 8 m above its home: the vertical error is smaller than in the log's raw frame
+    assert doc["tracking"]["per_axis_rms_m"][2] < no_home["tracking"]["per_axis_rms_m"][2]
+    assert doc["tracking"]["per_axis_rms_m"][2] < 0.3
