@@ -111,7 +111,8 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
         limits = velocity_limits(plan.task, plan.constraints)
         aligned = align_plan(plan, 0.0, "", fd.local_origin)  # the plan in the log's frame
         if aligned is not None:
-            alignment = choose_alignment(fd, aligned.position_ned_m, offset_s, align)
+            alignment = choose_alignment(fd, aligned.position_ned_m, offset_s, align,
+                                         aligned.t_rel_s)
             notes += [f"{plan_name}: {n}" for n in alignment.notes]
             scale, home_down = 1.0, None
             m = alignment.manoeuvre

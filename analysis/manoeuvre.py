@@ -34,6 +34,10 @@ MAX_REACH_RADIUS_M = 3.0
 MISSION_MATCH_M = 3.0
 
 ALIGN_CHOICES = ("time", "geometry")
+#: The plan's clock is taken to start where the setpoints leave the plan's first point by this, m.
+DEPART_M = 0.05
+#: ... and that start is kept only if the setpoints then follow the plan within this RMS, m.
+SETPOINT_MATCH_RMS_M = 1.0
 
 
 @dataclass
@@ -175,15 +179,63 @@ def find_manoeuvre(fd: FlightData, plan_xyz: np.ndarray, window: tuple[float, fl
     return m, ([] if m is not None else said + [text])
 
 
+def t0_from_setpoints(fd: FlightData, plan_t: np.ndarray, plan_xyz: np.ndarray,
+                      window: tuple[float, float]) -> tuple[float, str] | None:
+    """Log time of plan t = 0 from the position setpoints of an Offboard flight, or None.
+
+    The setpoints may first bring the vehicle to the plan's first point and hold it there before
+    the plan's clock starts. The plan starts at rest, so its clock is found where the setpoints,
+    having reached the plan's first point, leave it by :data:`DEPART_M`, minus the plan time at
+    which the plan itself has moved that far. Kept only if the setpoints then follow the plan
+    within :data:`SETPOINT_MATCH_RMS_M` RMS.
+    """
+    sp = fd.position_sp
+    if sp is None or len(sp) < 2:
+        return None
+    t = sp.index.to_numpy(float)
+    sel = (t >= window[0]) & (t <= window[1])
+    if sel.sum() < 2:
+        return None
+    t, xyz = t[sel], sp[["x", "y", "z"]].to_numpy(float)[sel]
+    d = np.linalg.norm(xyz - plan_xyz[0], axis=1)
+    at = np.flatnonzero(d <= DEPART_M)
+    plan_d = np.linalg.norm(plan_xyz - plan_xyz[0], axis=1)
+    plan_moves = np.flatnonzero(plan_d > DEPART_M)
+    if at.size == 0 or plan_moves.size == 0:
+        return None
+    leaves = np.flatnonzero((d > DEPART_M) & (np.arange(len(d)) > at[0]))
+    if leaves.size == 0:
+        return None
+    k, j = int(leaves[0]), int(plan_moves[0])
+    # interpolate both crossings of DEPART_M
+    u = (DEPART_M - d[k - 1]) / max(d[k] - d[k - 1], 1e-12)
+    t_leave = t[k - 1] + u * (t[k] - t[k - 1])
+    v = (DEPART_M - plan_d[j - 1]) / max(plan_d[j] - plan_d[j - 1], 1e-12) if j > 0 else 0.0
+    tau = plan_t[j - 1] + v * (plan_t[j] - plan_t[j - 1]) if j > 0 else plan_t[0]
+    t0 = float(t_leave - tau)
+    inside = (plan_t + t0 >= t[0]) & (plan_t + t0 <= t[-1])
+    if inside.sum() < 2:
+        return None
+    sp_at = np.column_stack([np.interp(plan_t[inside] + t0, t, xyz[:, c]) for c in range(3)])
+    rms = float(np.sqrt(np.mean(np.sum((sp_at - plan_xyz[inside]) ** 2, axis=1))))
+    if rms > SETPOINT_MATCH_RMS_M:
+        return None
+    return t0, (f"the position setpoints leave the plan's first point at {t_leave:.2f} s "
+                f"(the plan does at t = {tau:.2f} s) and then follow the plan within "
+                f"{rms:.3f} m RMS")
+
+
 def choose_alignment(fd: FlightData, plan_xyz: np.ndarray, offset_s: float | None = None,
-                     align: str | None = None) -> Alignment:
+                     align: str | None = None, plan_t: np.ndarray | None = None) -> Alignment:
     """Decide the alignment from the log's flight modes (``vehicle_status.nav_state``).
 
     Order: ``--align time`` or a given ``offset_s``: time. ``--align geometry``: the manoeuvre in
     the Mission phase, else Offboard, else the time in the air. Automatic: an Offboard phase in
     which the plan's first and last points are reached → time, from the Offboard start; else a
     Mission phase in which they are → geometry; else time from the Offboard, Mission or arming
-    start (as before), with a note why the manoeuvre was not found.
+    start (as before), with a note why the manoeuvre was not found. For time alignment in an
+    Offboard phase, plan t = 0 comes from the setpoints when they show it
+    (:func:`t0_from_setpoints`, needs ``plan_t``), else the Offboard start.
     """
     if align is not None and align not in ALIGN_CHOICES:
         raise ValueError(f"align must be one of {ALIGN_CHOICES}, got {align!r}")
@@ -214,6 +266,10 @@ def choose_alignment(fd: FlightData, plan_xyz: np.ndarray, offset_s: float | Non
                          t_start, t_reason, None, notes)
     if NAV_STATE_OFFBOARD in found:
         m = found[NAV_STATE_OFFBOARD]
+        if plan_t is not None:
+            from_sp = t0_from_setpoints(fd, plan_t, plan_xyz, spans[NAV_STATE_OFFBOARD])
+            if from_sp is not None:
+                t_start, t_reason = from_sp
         return Alignment("time", "the plan was flown in Offboard (vehicle_status.nav_state 14): "
                          "PX4 followed the plan's setpoints on the plan's clock, so flown and "
                          "planned positions are compared at equal times", t_start, t_reason, m)

@@ -64,3 +64,23 @@ def test_summary_has_the_three_numbers_and_they_are_measured(demo_runs) -> None:
     stdout = runs[-1].stdout
     assert "the three numbers that matter" in stdout
     assert f"{head['tracking_rms_m']:.3f} m" in stdout
+
+
+def test_mission_report_is_compared_by_geometry_and_the_headline_shows_the_grasp(demo_runs) -> None:
+    out, runs = demo_runs
+    mission = json.loads((out / "report_mission.json").read_text())
+    assert mission["alignment"]["mode"] == "geometry"
+    assert mission["tracking"]["time_aligned_rms_m"] is None
+    # the mission's legs are within 10 cm of the plan; it cuts the grip turn: well under a metre
+    assert mission["tracking"]["cross_track_rms_m"] < 1.0
+    assert mission["tracking"]["time_stretch"] > 1.0  # a mission is slower than the plan
+    offboard = json.loads((out / "report_offboard.json").read_text())
+    assert offboard["alignment"]["mode"] == "time"
+    head = json.loads((out / "summary.json").read_text())["headline"]
+    rows = {r["what"]: r for r in head["rows"]}
+    for mode, doc in (("offboard", offboard), ("mission", mission)):
+        g = doc["grasp"]
+        row = rows[f"grasp ({mode}): closest approach of centre / gripper to the grip point"]
+        assert row["value"].startswith(f"{g['centre_closest']['distance_m']:.3f} m")
+        assert row["verdict"].startswith(g["verdict"]) and head["grasp"][mode] == g["verdict"]
+    assert "grasp (offboard)" in runs[-1].stdout

@@ -266,3 +266,42 @@ def test_mission_heights_are_taken_above_the_take_off_point(sample_data, px4, fl
     # PX4 flew 8 m above its home: the vertical error is smaller than in the log's raw frame
     assert doc["tracking"]["per_axis_rms_m"][2] < no_home["tracking"]["per_axis_rms_m"][2]
     assert doc["tracking"]["per_axis_rms_m"][2] < 0.3
+
+
+def test_offboard_plan_clock_starts_where_the_setpoints_leave_the_first_point():
+    """An Offboard flight that first flies to the plan's first point and holds there: plan t = 0
+    is where the setpoints start the plan, not the Offboard start (4 s earlier here)."""
+    import pandas as pd
+    from flatuav.analysis.flight_data import FlightData
+    from flatuav.analysis.phases import phases_from_status
+
+    t_plan = np.arange(0.0, 6.0 + 1e-9, 0.02)
+    s = t_plan / 6.0
+    x = 8.0 * (10 * s**3 - 15 * s**4 + 6 * s**5)  # rest to rest, 8 m north at 5 m height
+    samples = {c: np.zeros(len(t_plan)) for c in REQUIRED_COLUMNS}
+    samples.update(t=t_plan, x=x, z=np.full(len(t_plan), -5.0))
+    plan = Plan(samples=samples, task={"grip_point": [4.0, 0.0, -5.0], "grip_time_s": 3.0,
+                                       "grip_tolerance_m": 0.05})
+    t = np.arange(0.0, 30.0, 0.02)
+    start, hold, clock = 10.0, 13.0, 14.0  # Offboard at 10 s, at the first point 13 s, plan 14 s
+    go = np.clip((t - start) / (hold - start), 0.0, 1.0)
+    sp = np.column_stack([np.zeros_like(t), -3.0 * (1 - go), -2.0 - 3.0 * go])  # from (0,-3,-2)
+    run = (t >= clock) & (t <= clock + 6.0)
+    sp[run, 0] = np.interp(t[run] - clock, t_plan, x)
+    sp[t > clock + 6.0, 0] = 8.0
+    frame = pd.DataFrame(sp, index=pd.Index(t), columns=["x", "y", "z"])
+    status = pd.DataFrame({"nav_state": np.where(t >= start, 14, 4),
+                           "arming_state": np.full(len(t), 2)}, index=pd.Index(t))
+    fd = FlightData("synthetic", 0.0, float(t[-1]), position=frame.copy(), position_sp=frame,
+                    status=status, phases=phases_from_status(status, float(t[-1])))
+    an = analyse(fd, plan)
+    assert an.alignment.mode == "time"
+    assert an.alignment.t0_s == pytest.approx(clock, abs=0.02)
+    assert "setpoints leave the plan's first point" in an.alignment.t0_reason
+    assert an.tracking.time_aligned.rms_m < 0.01  # it flew exactly its setpoints
+    assert an.grasp.centre.distance_m < 1e-6 and an.grasp.passed is True
+    assert an.grasp.centre_at_grip_m < 0.01  # at the planned grip time, on the right clock
+    fd.position_sp = None  # without setpoints: the Offboard start, 4 s early
+    late = analyse(fd, plan)
+    assert late.alignment.t0_s == pytest.approx(start)
+    assert late.tracking.time_aligned.rms_m > 1.0
