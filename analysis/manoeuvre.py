@@ -271,12 +271,12 @@ def choose_alignment(fd: FlightData, plan_xyz: np.ndarray, offset_s: float | Non
             if from_sp is not None:
                 t_start, t_reason = from_sp
         return Alignment("time", "the plan was flown in Offboard (vehicle_status.nav_state 14): "
-                         "PX4 followed the plan's setpoints on the plan's clock, so flown and "
+                         "the vehicle followed the plan's setpoints on the plan's clock, so flown and "
                          "planned positions are compared at equal times", t_start, t_reason, m)
     if NAV_STATE_MISSION in found:
         m = found[NAV_STATE_MISSION]
         return Alignment("geometry", "the plan was flown as a Mission (vehicle_status.nav_state 3): "
-                         "PX4 flies from waypoint to waypoint on its own timing, so the flight is "
+                         "the autopilot flies from waypoint to waypoint on its own timing, so the flight is "
                          "compared by geometry, from reaching the plan's first point to reaching "
                          "its last", m.start_s, f"reaching the plan's first point ({m.source})", m)
     if spans[NAV_STATE_MISSION] is not None and spans[NAV_STATE_OFFBOARD] is None:

@@ -224,7 +224,7 @@ def flown_time_of_plan_time(plan_time_s: float, aligned: AlignedPlan, mode: str,
         u = (s_grip - along[k]) / max(along[k + 1] - along[k], 1e-12)
         return (float(flown_t[k] + u * (flown_t[k + 1] - flown_t[k])),
                 f"where the flight passes the planned grip's arc length {s_grip:.2f} m along the "
-                f"planned path (plan t = {plan_time_s:.2f} s; PX4 kept its own timing)")
+                f"planned path (plan t = {plan_time_s:.2f} s; the autopilot kept its own timing)")
     flown_s = arc_length(flown_xyz)
     frac = s_grip / plan_s[-1]
     return (float(np.interp(frac * flown_s[-1], flown_s, flown_t)),

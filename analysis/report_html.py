@@ -145,7 +145,7 @@ def _tracking(an: Analysis) -> str:
                        ["flown duration (first to last point)", _fmt(tr.flown_duration_s, "s")],
                        ["time stretch (flown / planned)", _fmt(tr.time_stretch, "×")]],
                       None, {1})
-        out += ('<p class="small">No time-aligned error: PX4 flew the mission on its own '
+        out += ('<p class="small">No time-aligned error: the autopilot flew the mission on its own '
                 "timing, so equal-time comparison is not meaningful. Per-axis RMS of flown minus "
                 "nearest planned point (N, E, D): " + ", ".join(
                     _fmt(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {len(tr.t_s)} samples.</p>")
