@@ -305,3 +305,12 @@ def test_offboard_plan_clock_starts_where_the_setpoints_leave_the_first_point():
     late = analyse(fd, plan)
     assert late.alignment.t0_s == pytest.approx(start)
     assert late.tracking.time_aligned.rms_m > 1.0
+
+
+def test_unknown_alignment_is_one_line_and_exit_2(sample_data, tmp_path, capsys):
+    code = main(["report", str(sample_data / SITL), "--align", "clock", "-o",
+                 str(tmp_path / "r.html")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--align must be 'time' or 'geometry'" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r.html").exists()
