@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 BENCH_STAMP := $(VENV)/.bench-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config chromium chromium-driver
 
-.PHONY: all test demo bench lint system-deps venv clean firmware
+.PHONY: all test demo demo-px4 bench lint system-deps venv clean firmware
 
 all: test
 
@@ -36,6 +36,12 @@ test: system-deps $(STAMP)
 
 demo: system-deps $(STAMP)
 	$(VENV)/bin/flatuav demo --out demo-out
+
+# PX4 = a px4_sitl_default build folder or a PX4-Autopilot tree (default: the shared build).
+PX4 ?= $(wildcard ../shared/px4/px4_sitl_default)
+demo-px4: system-deps $(STAMP)
+	@test -n "$(PX4)" || { echo "error: no PX4 build found: make demo-px4 PX4=PATH (a px4_sitl_default folder or a PX4-Autopilot tree)" >&2; exit 2; }
+	$(VENV)/bin/flatuav demo --out demo-out --px4 $(PX4)
 
 $(BENCH_STAMP): $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'

@@ -8,6 +8,11 @@
    ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
 5. print where everything is and the three numbers that matter.
 
+With ``--px4 BUILD`` the same plan is also flown offboard on real PX4 SITL (airframe none_iris)
+through ``flatuav hil`` on the same plant, arm included (:mod:`flatuav.demo_px4`); PX4's own ULog
+is reported against the plan (``report_px4.html``, ``figures_px4/``, ``flight_px4.rrd``) and the
+headline sets PX4's cascaded controllers beside the built-in vehicle's SM-PID.
+
 Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
 reports progress. Any failing step stops the demo with a one-line error and exit code 2.
 """
@@ -36,14 +41,23 @@ def demo(
         None, "--spec", help="Task TOML to plan (NED); default: the shipped paper_grasp example."
     ),
     speed: float = typer.Option(8.0, "--speed", help="Simulation speed-up of the built-in vehicle."),
+    px4: Path | None = typer.Option(
+        None, "--px4", help="Also fly the plan on real PX4 SITL through 'flatuav hil': a "
+        "px4_sitl_default build folder or a PX4-Autopilot tree."
+    ),
 ) -> None:
     """Plan the paper's grasp, fly it on the built-in vehicle through MAVSDK, log and report."""
     console = Console()
     started = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
     results: dict = {"out_dir": str(out.resolve())}
 
     from . import demo_steps as steps
+
+    if px4 is not None:
+        from .demo_px4 import check_build
+
+        check_build(px4)  # a wrong --px4 stops here, before anything runs
+    out.mkdir(parents=True, exist_ok=True)
 
     if spec is None:
         spec = example_path("paper_grasp")
@@ -62,8 +76,15 @@ def demo(
             out / "plan.json", out, mode, speed, console, arm_trajectory
         )
 
+    if px4 is not None:
+        console.rule("[bold]3b fly it on real PX4 SITL (none_iris) through flatuav hil")
+        results["flights"]["px4"] = steps.fly_px4(out / "plan.json", out, px4, console,
+                                                   arm_trajectory)
+
     console.rule("[bold]4/5 report, figures and Rerun recording")
     results["reports"] = steps.reports(out, console)
+    if px4 is not None:
+        results["reports"]["px4"] = steps.report_px4(out, results["flights"]["px4"], console)
 
     console.rule("[bold]5/5 summary")
     results["wall_time_s"] = round(time.perf_counter() - started, 2)
@@ -73,7 +94,21 @@ def demo(
     _print_summary(console, out, results, headline)
 
 
+def _print_comparison(console: Console, comparison: dict) -> None:
+    table = Table(title=comparison["title"], title_justify="left")
+    table.add_column("same plant, same plan")
+    for name in comparison["columns"]:
+        table.add_column(name, justify="right")
+    for row in comparison["rows"]:
+        table.add_row(row["what"], *row["values"])
+    console.print(table)
+    for line in comparison["notes"]:
+        console.print(f"  {line}")
+
+
 def _print_summary(console: Console, out: Path, results: dict, headline: dict) -> None:
+    if headline.get("comparison"):
+        _print_comparison(console, headline["comparison"])
     table = Table(title="the three numbers that matter", title_justify="left")
     table.add_column("what")
     table.add_column("value", justify="right")

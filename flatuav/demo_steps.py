@@ -50,6 +50,8 @@ def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
         "duration_s": result.timing.duration_s,
         "uniform_scaling_duration_s": result.uniform.duration_s,
         "grip_miss_m": result.grip_miss.distance_m,
+        "grip_tolerance_m": result.plan.task.get("grip_tolerance_m"),
+        "lowest_z_m": float(max(result.plan.samples["z"])),
         "grip_time_s": result.grip_time_s,
         "paper_curve_grip_miss_m": (
             result.paper_grip_miss.distance_m if result.paper_grip_miss is not None else None
@@ -163,6 +165,39 @@ def fly(
             else "mission DO_GRIPPER / DO_SET_SERVO items"}
 
 
+def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
+            arm_trajectory: tuple | None = None) -> dict[str, Any]:
+    """Fly ``plan_json`` offboard on real PX4 SITL (none_iris) through ``flatuav hil``: PX4's
+    cascaded controllers on our plant, the arm following the arm MCU's output from the plan's
+    t = 0. Writes ``px4_offboard.ulg`` (PX4's own log) and ``flight_px4.mcap`` (the plant)."""
+    from flatuav.hil.vehicle.arm_driver import ArmTrajectory
+    from flatuav.planning.plan_io import load_plan
+
+    from .demo_px4 import PX4_TUNING, fly_on_px4
+
+    plan_doc = load_plan(plan_json)
+    params = {**autopilot_limits(plan_doc), **PX4_TUNING}
+    arm = ArmTrajectory(*arm_trajectory) if arm_trajectory is not None else None
+    with _progress(console, "PX4 SITL") as (progress, bar):
+        def on_progress(stage: str, done: float, total: float) -> None:
+            progress.update(bar, description=f"PX4: {stage}", completed=done, total=total or 1)
+
+        on_progress("starting PX4 and flatuav hil, waiting for EKF2", 0, 1)
+        flight = fly_on_px4(plan_doc, px4_dir, out, arm, params, progress=on_progress)
+    if flight.ulog is None:
+        raise InputError(f"PX4 wrote no ULog (console: {out / 'px4_console.log'})")
+    console.print(f"  PX4 flew the plan: settled {flight.settle_error_m * 100:.1f} cm from its first "
+                  f"point, plan t = 0 at {flight.plan_start_s:.2f} s PX4 time, "
+                  f"{'landed and disarmed' if flight.landed else 'NOT landed'}; "
+                  f"{flight.sim_s:.1f} s simulated in {flight.wall_s:.1f} s "
+                  f"({flight.rate:.2f}x real time)")
+    return {"ulog": str(flight.ulog), "mcap": str(flight.mcap), "plan_start_s": flight.plan_start_s,
+            "plan_end_s": flight.plan_end_s, "settle_error_m": flight.settle_error_m,
+            "landed": flight.landed, "sim_s": flight.sim_s, "wall_s": round(flight.wall_s, 2),
+            "lockstep_rate": flight.rate, "params": flight.params,
+            "arm_driven_by": "arm MCU output (see servo)" if arm is not None else "held"}
+
+
 def autopilot_limits(plan_doc: Any) -> dict[str, float]:
     """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
     QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
@@ -184,11 +219,58 @@ def reports(out: Path, console: Console) -> dict[str, Any]:
         analysis, files = make_report(out / f"flight_{mode}.mcap", out / html, out / "plan.json",
                                       json_path=out / f"report_{mode}.json",
                                       figures_dir=out if mode == "offboard" else None)
-        done[mode] = {"html": str(files.html), "summary": summary_json(analysis)}
+        done[mode] = {"html": str(files.html), "summary": summary_json(analysis),
+                      "grasp": grasp_numbers(analysis)}
         console.print(f"  {mode}: {files.html}")
     done["rerun"] = _replay(out / "flight_offboard.mcap", out / "plan.json", out / "flight.rrd")
     console.print(f"  Rerun recording: {done['rerun']}")
     return done
+
+
+def report_px4(out: Path, flight: dict[str, Any], console: Console) -> dict[str, Any]:
+    """Report of PX4's own ULog against the plan (plan t = 0 where the demo started its clock),
+    Figures 16–19 in ``out/figures_px4`` and the Rerun recording ``flight_px4.rrd``."""
+    from flatuav.analysis.analyse import summary_json
+    from flatuav.analysis.report import make_report
+
+    figures = out / "figures_px4"
+    figures.mkdir(exist_ok=True)
+    analysis, files = make_report(flight["ulog"], out / "report_px4.html", out / "plan.json",
+                                  offset_s=flight["plan_start_s"],
+                                  json_path=out / "report_px4.json", figures_dir=figures)
+    console.print(f"  px4: {files.html} (from PX4's ULog; figures in {figures})")
+    rrd = _replay(Path(flight["ulog"]), out / "plan.json", out / "flight_px4.rrd")
+    console.print(f"  Rerun recording of the PX4 flight: {rrd}")
+    return {"html": str(files.html), "summary": summary_json(analysis), "rerun": rrd,
+            "grasp": grasp_numbers(analysis)}
+
+
+def grasp_numbers(analysis: Any) -> dict[str, float | None]:
+    """From a report's analysis: closest approach of the vehicle centre to the grip point (m, and
+    when, s from plan t = 0), the distance at the planned grip time, and the lowest height above
+    the local origin (m) during the plan window. Frame: the log's local NED."""
+    import numpy as np
+
+    aligned, pos = analysis.plan, analysis.flight.position
+    out: dict[str, float | None] = {"closest_m": None, "closest_at_s": None,
+                                    "at_grip_time_m": None, "lowest_height_m": None}
+    if aligned is None or pos is None or len(pos) == 0:
+        return out
+    a, b = aligned.window_s
+    window = pos[(pos.index >= a) & (pos.index <= b)]
+    if len(window) == 0:
+        return out
+    out["lowest_height_m"] = float(-window["z"].max())
+    if aligned.grip_point_ned_m is not None:
+        xyz = window[["x", "y", "z"]].to_numpy(dtype=float)
+        dist = np.linalg.norm(xyz - np.asarray(aligned.grip_point_ned_m, float), axis=1)
+        k = int(np.argmin(dist))
+        out["closest_m"] = float(dist[k])
+        out["closest_at_s"] = float(window.index[k] - aligned.t0_s)
+        if aligned.grip_time_s is not None:
+            at = np.array([np.interp(aligned.grip_time_s, window.index, window[c]) for c in "xyz"])
+            out["at_grip_time_m"] = float(np.linalg.norm(at - aligned.grip_point_ned_m))
+    return out
 
 
 def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
@@ -226,8 +308,68 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
     if failed:
         rows.append({"what": "report verdicts failed", "value": str(len(failed)),
                      "verdict": ", ".join(failed)})
-    return {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
-            "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
+    doc = {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
+           "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
+    if "px4" in results["reports"]:
+        doc["comparison"] = controller_comparison(results)
+    return doc
+
+
+def _controller_numbers(report: dict[str, Any]) -> dict[str, Any]:
+    summary, grasp = report["summary"], report.get("grasp") or {}
+    tracking, attitude = summary.get("tracking") or {}, summary.get("attitude") or {}
+    dev = [v for v in (attitude.get("max_dev_deg") or {}).values() if v is not None]
+    rms_dev = [v for v in (attitude.get("rms_dev_deg") or {}).values() if v is not None]
+    return {"tracking_rms_m": tracking.get("time_aligned_rms_m"),
+            "tracking_max_m": tracking.get("time_aligned_max_m"),
+            "attitude_max_dev_deg": max(dev) if dev else None,
+            "attitude_rms_dev_deg": max(rms_dev) if rms_dev else None,
+            "attitude_reference": attitude.get("reference"), **grasp}
+
+
+def controller_comparison(results: dict[str, Any]) -> dict[str, Any]:
+    """PX4's cascaded controllers (real PX4 SITL + flatuav hil) beside the built-in vehicle's
+    SM-PID, both offboard on the same plant and plan: tracking, attitude deviation from each
+    controller's own setpoint, lowest height, and the grasp's closest approach (vehicle centre)."""
+    plan = results["plan"]
+    tolerance = plan.get("grip_tolerance_m") or 0.05
+    px4 = _controller_numbers(results["reports"]["px4"])
+    builtin = _controller_numbers(results["reports"]["offboard"])
+
+    def fmt(value: float | None, unit: str, scale: float = 1.0, digits: int = 3) -> str:
+        return "n/a" if value is None else f"{value * scale:.{digits}f} {unit}"
+
+    rows = []
+    for what, key, unit, scale, digits in (
+            ("tracking RMS (time-aligned)", "tracking_rms_m", "m", 1.0, 3),
+            ("tracking max", "tracking_max_m", "m", 1.0, 3),
+            ("max attitude deviation from own setpoint", "attitude_max_dev_deg", "°", 1.0, 2),
+            ("RMS attitude deviation from own setpoint", "attitude_rms_dev_deg", "°", 1.0, 2),
+            ("lowest height (plan window)", "lowest_height_m", "m", 1.0, 3),
+            ("closest approach to the grip point", "closest_m", "cm", 100.0, 1),
+            ("distance at the planned grip time", "at_grip_time_m", "cm", 100.0, 1)):
+        rows.append({"what": what, "values": [fmt(px4.get(key), unit, scale, digits),
+                                              fmt(builtin.get(key), unit, scale, digits)]})
+
+    def verdict(numbers: dict[str, Any]) -> str:
+        closest = numbers.get("closest_m")
+        if closest is None:
+            return "n/a"
+        return "GRASP (within tolerance)" if closest <= tolerance else \
+            f"miss by {(closest - tolerance) * 100:.1f} cm"
+    rows.append({"what": f"grasp (tolerance {tolerance * 100:.0f} cm)",
+                 "values": [verdict(px4), verdict(builtin)]})
+    flight = results["flights"]["px4"]
+    notes = [f"the plan's lowest height is {-plan['lowest_z_m']:.3f} m" if "lowest_z_m" in plan
+             else "",
+             f"PX4 position from its EKF2 (local origin = EKF origin = the plan's home); "
+             f"built-in from its own estimate; attitude references: PX4 "
+             f"{px4.get('attitude_reference')}, built-in {builtin.get('attitude_reference')}",
+             f"PX4 lockstep: {flight['sim_s']:.1f} s simulated in {flight['wall_s']:.1f} s wall "
+             f"({flight['lockstep_rate']:.2f}x)"]
+    return {"title": "PX4 v1.14 cascaded controllers vs built-in SM-PID (offboard, same plant)",
+            "columns": ["PX4 SITL + flatuav hil", "built-in vehicle"], "rows": rows,
+            "notes": [n for n in notes if n], "px4": px4, "builtin": builtin}
 
 
 class _MavsdkLog:

@@ -64,3 +64,14 @@ def test_summary_has_the_three_numbers_and_they_are_measured(demo_runs) -> None:
     stdout = runs[-1].stdout
     assert "the three numbers that matter" in stdout
     assert f"{head['tracking_rms_m']:.3f} m" in stdout
+
+
+def test_demo_px4_without_a_build_stops_before_anything_runs(tmp_path) -> None:
+    out = tmp_path / "demo-out"
+    run = subprocess.run(
+        [sys.executable, "-m", "flatuav", "demo", "--out", str(out), "--px4", str(tmp_path / "nope")],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert run.returncode == 2
+    assert "nope" in run.stderr and "PX4" in run.stderr and "Traceback" not in run.stderr
+    assert not out.exists()  # nothing planned, nothing flown

@@ -80,7 +80,7 @@ class BridgeRecorder:
             **{f"control[{i}]": float(thrusts[i]) / bridge.max_thrust_n for i in range(4)}})
         self._add("arm_state", {
             "timestamp": t_us, "alpha_rad": st.arm_angle_rad, "alpha_rate_rad_s": st.arm_rate_rad_s,
-            "alpha_setpoint_rad": bridge.cfg.arm_angle_rad, "torque_nm": bridge.plant.arm_torque})
+            "alpha_setpoint_rad": bridge.arm_setpoint_rad, "torque_nm": bridge.plant.arm_torque})
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last >= self.flush_interval_s:

@@ -112,6 +112,8 @@ class HilBridge:
         self.armed = False
         self.stats = BridgeStats()
         self.recorder = BridgeRecorder(cfg.record, self._metadata()) if cfg.record else None
+        self.arm_setpoint_rad = cfg.arm_angle_rad
+        self._arm_trajectory = None  # (ArmTrajectory, simulated start s) once follow_arm() ran
         self._next_state_s = 0.0
         self._closed = False
         self._stop = threading.Event()
@@ -160,8 +162,9 @@ class HilBridge:
                 code = self.px4.proc.wait(2.0)
             except Exception:
                 code = self.px4.poll()
-        extra = f"; PX4 exited with code {code}:\n{self.px4.tail()}" if code is not None else ""
-        return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated{extra}")
+        extra = f"; PX4 exited with code {code} (its output: {self.px4.log_path})" \
+            if code is not None else ""
+        return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated{extra}")  # one line
 
     def _receive(self, timeout_s: float, min_time_us: int = 0) -> bool:
         """Read what is there (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS
@@ -213,7 +216,10 @@ class HilBridge:
         forces = geometry.plant_forces_for_wrench(wrench, plant.model, *self.f_limits) \
             if self.armed else np.zeros(4)
         x = plant.x
-        arm_err = self.cfg.arm_angle_rad - x[6]
+        if self._arm_trajectory is not None:
+            trajectory, t0 = self._arm_trajectory
+            self.arm_setpoint_rad = trajectory.at(self.t_s - t0)[0]
+        arm_err = self.arm_setpoint_rad - x[6]
         torque = float(np.clip(2.0 * arm_err - 0.3 * x[13], -plant.vehicle.arm_max_torque_n_m,
                                plant.vehicle.arm_max_torque_n_m))
         self.last_thrusts = thrusts
@@ -304,6 +310,12 @@ class HilBridge:
                     time.sleep(ahead)
                 elif ahead < -0.5:
                     wall0 -= ahead
+
+    def follow_arm(self, trajectory) -> None:
+        """From now (simulated time) on, the arm's joint servo follows ``trajectory`` (a
+        :class:`flatuav.hil.vehicle.arm_driver.ArmTrajectory`, time from its start, rad) instead
+        of holding ``arm_angle_rad``: what the arm MCU outputs once a plan's clock starts."""
+        self._arm_trajectory = (trajectory, self.t_s)
 
     def stop(self) -> None:
         """Ask a running :meth:`run` (another thread) to finish after the current step."""

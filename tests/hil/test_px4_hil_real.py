@@ -1,0 +1,108 @@
+"""Real PX4 v1.14 SITL (none_iris) flying our plant through ``flatuav hil``: the paper grasp
+offboard, and PX4 killed mid-run. Runs wherever ``FLATUAV_PX4_BUILD`` (default
+``../shared/px4/px4_sitl_default``) exists; loopback only, a free instance in 1..9, temp dirs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PX4_BUILD = Path(os.environ.get("FLATUAV_PX4_BUILD", ROOT.parent / "shared" / "px4" /
+                                "px4_sitl_default"))
+needs_px4 = pytest.mark.skipif(not (PX4_BUILD / "bin" / "px4").exists() and not (
+    PX4_BUILD / "build" / "px4_sitl_default" / "bin" / "px4").exists(),
+    reason=f"no PX4 SITL build at {PX4_BUILD} (set FLATUAV_PX4_BUILD)")
+
+#: Bounds with their margins over what was measured (README, "With real PX4"): tracking RMS of
+#: PX4's own estimate against the plan; closest approach of the plant's true centre to the grip.
+TRACKING_RMS_BOUND_M = 0.5
+CLOSEST_APPROACH_BOUND_M = 0.45
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+@needs_px4
+@pytest.mark.timeout(420)
+def test_px4_flies_the_paper_grasp_offboard(tmp_path):
+    from flatuav.analysis.analyse import analyse
+    from flatuav.analysis.report import load_flight
+    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
+    from flatuav.demo_steps import autopilot_limits, grasp_numbers
+    from flatuav.examples import example_path
+    from flatuav.logs import open_log
+    from flatuav.planning.planner import plan_file
+
+    plan = plan_file(example_path("paper_grasp")).plan
+    flight = fly_on_px4(plan, PX4_BUILD, tmp_path, params={**autopilot_limits(plan), **PX4_TUNING})
+    assert flight.landed and flight.ulog is not None and flight.ulog.stat().st_size > 0
+    assert flight.settle_error_m < 0.1  # on the plan's first point before its clock started
+
+    # PX4's own ULog against the plan, as `flatuav report` does it.
+    an = analyse(load_flight(flight.ulog), plan, flight.plan_start_s)
+    assert an.tracking is not None and an.tracking.time_aligned.samples > 300
+    assert an.tracking.time_aligned.rms_m <= TRACKING_RMS_BOUND_M
+    assert grasp_numbers(an)["closest_m"] <= CLOSEST_APPROACH_BOUND_M
+
+    # The plant's ground truth: it flew the manoeuvre (down towards the grip point, and the arm
+    # swung as the arm MCU schedule says) and passed the grip point within the bound.
+    log = open_log(flight.mcap)
+    truth = log.frame("vehicle_local_position_groundtruth")
+    t = np.asarray(truth.index, dtype=float)
+    xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)
+    during = (t >= flight.plan_start_s) & (t <= flight.plan_end_s)
+    grip = np.asarray(plan.task["grip_point"], dtype=float)
+    assert np.linalg.norm(xyz[during] - grip, axis=1).min() <= CLOSEST_APPROACH_BOUND_M
+    assert xyz[during, 0].max() > 12.0  # flew past the grip point (x = 7 m) towards the end
+    assert truth["z"].iloc[-1] > -0.05  # landed
+
+
+@needs_px4
+@pytest.mark.timeout(240)
+def test_px4_killed_mid_hil_one_line_error_and_readable_mcap(tmp_path):
+    from flatuav.demo_px4 import free_px4_instance
+    from flatuav.logs import open_log
+
+    instance = free_px4_instance()
+    mcap = tmp_path / "killed.mcap"
+    cli = subprocess.Popen(
+        [sys.executable, "-m", "flatuav", "hil", "--px4", str(PX4_BUILD), "--instance",
+         str(instance), "--speed", "0", "-o", str(mcap)],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "COLUMNS": "200"})
+    px4_pid = None
+    try:
+        deadline = time.monotonic() + 120
+        while px4_pid is None and time.monotonic() < deadline:
+            px4_pid = next(iter(_children(cli.pid)), None)
+            time.sleep(0.2)
+        assert px4_pid is not None, "flatuav hil did not start PX4"
+        time.sleep(25.0)  # PX4 connects, lockstep runs (EKF2 initialising on our sensors)
+        assert cli.poll() is None, cli.stderr.read()
+        os.kill(px4_pid, signal.SIGKILL)
+        _, err = cli.communicate(timeout=60)
+    finally:
+        if cli.poll() is None:
+            cli.kill()
+            cli.wait()
+    assert cli.returncode == 1
+    errors = [line for line in err.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1, err
+    assert "PX4 closed the connection" in errors[0] or "PX4 connection failed" in errors[0]
+    assert "t=" in errors[0] and "simulated" in errors[0]
+    truth = open_log(mcap).frame("vehicle_local_position_groundtruth")
+    t_end = float(errors[0].split("t=")[1].split()[0])
+    assert len(truth) > 1000  # the flight so far: > 4 s of 250 Hz lockstep steps
+    assert float(truth.index[-1]) == pytest.approx(t_end, abs=0.5)
