@@ -162,9 +162,10 @@ class HilBridge:
                 code = self.px4.proc.wait(2.0)
             except Exception:
                 code = self.px4.poll()
-        extra = f"; PX4 exited with code {code} (its output: {self.px4.log_path})" \
-            if code is not None else ""
-        return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated{extra}")  # one line
+        if code is not None:  # one line; PX4's own output stays in its file
+            return BridgeError(f"PX4 exited with code {code} at t={self.t_s:.3f} s simulated "
+                               f"({what}; its output: {self.px4.log_path})")
+        return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated")
 
     def _receive(self, timeout_s: float, min_time_us: int = 0) -> bool:
         """Read what is there (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS

@@ -1,10 +1,11 @@
 """Real PX4 v1.14 SITL (none_iris) flying our plant through ``flatuav hil``: the paper grasp
-offboard, and PX4 killed mid-run. Runs wherever ``FLATUAV_PX4_BUILD`` (default
+offboard, and PX4 killed mid-run. Runs wherever ``FLATUAV_px4_build`` (default
 ``../shared/px4/px4_sitl_default``) exists; loopback only, a free instance in 1..9, temp dirs."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,13 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-PX4_BUILD = Path(os.environ.get("FLATUAV_PX4_BUILD", ROOT.parent / "shared" / "px4" /
-                                "px4_sitl_default"))
-needs_px4 = pytest.mark.skipif(not (PX4_BUILD / "bin" / "px4").exists() and not (
-    PX4_BUILD / "build" / "px4_sitl_default" / "bin" / "px4").exists(),
-    reason=f"no PX4 SITL build at {PX4_BUILD} (set FLATUAV_PX4_BUILD)")
 
 #: Bounds with their margins over what was measured (README, "With real PX4"): tracking RMS of
 #: PX4's own estimate against the plan; closest approach of the plant's true centre to the grip.
@@ -34,19 +28,19 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-@needs_px4
 @pytest.mark.timeout(420)
-def test_px4_flies_the_paper_grasp_offboard(tmp_path):
+def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     from flatuav.analysis.analyse import analyse
     from flatuav.analysis.report import load_flight
-    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
-    from flatuav.demo_steps import autopilot_limits, grasp_numbers
     from flatuav.examples import example_path
     from flatuav.logs import open_log
     from flatuav.planning.planner import plan_file
 
+    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
+    from flatuav.demo_steps import autopilot_limits, grasp_numbers
+
     plan = plan_file(example_path("paper_grasp")).plan
-    flight = fly_on_px4(plan, PX4_BUILD, tmp_path, params={**autopilot_limits(plan), **PX4_TUNING})
+    flight = fly_on_px4(plan, px4_build, tmp_path, params={**autopilot_limits(plan), **PX4_TUNING})
     assert flight.landed and flight.ulog is not None and flight.ulog.stat().st_size > 0
     assert flight.settle_error_m < 0.1  # on the plan's first point before its clock started
 
@@ -69,16 +63,16 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path):
     assert truth["z"].iloc[-1] > -0.05  # landed
 
 
-@needs_px4
 @pytest.mark.timeout(240)
-def test_px4_killed_mid_hil_one_line_error_and_readable_mcap(tmp_path):
-    from flatuav.demo_px4 import free_px4_instance
+def test_px4_killed_mid_hil_one_line_error_and_readable_mcap(tmp_path, px4_build):
     from flatuav.logs import open_log
+
+    from flatuav.demo_px4 import free_px4_instance
 
     instance = free_px4_instance()
     mcap = tmp_path / "killed.mcap"
     cli = subprocess.Popen(
-        [sys.executable, "-m", "flatuav", "hil", "--px4", str(PX4_BUILD), "--instance",
+        [sys.executable, "-m", "flatuav", "hil", "--px4", str(px4_build), "--instance",
          str(instance), "--speed", "0", "-o", str(mcap)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "COLUMNS": "200"})
@@ -100,8 +94,8 @@ def test_px4_killed_mid_hil_one_line_error_and_readable_mcap(tmp_path):
     assert cli.returncode == 1
     errors = [line for line in err.splitlines() if line.startswith("error:")]
     assert len(errors) == 1, err
-    assert "PX4 closed the connection" in errors[0] or "PX4 connection failed" in errors[0]
-    assert "t=" in errors[0] and "simulated" in errors[0]
+    assert errors[0].startswith("error: PX4 exited with code -9 at t=")  # SIGKILL, and when
+    shutil.rmtree(Path(errors[0].split("its output: ")[1].rstrip(")")).parent, ignore_errors=True)
     truth = open_log(mcap).frame("vehicle_local_position_groundtruth")
     t_end = float(errors[0].split("t=")[1].split()[0])
     assert len(truth) > 1000  # the flight so far: > 4 s of 250 Hz lockstep steps
