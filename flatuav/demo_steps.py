@@ -242,7 +242,25 @@ def report_px4(out: Path, flight: dict[str, Any], console: Console) -> dict[str,
     rrd = _replay(Path(flight["ulog"]), out / "plan.json", out / "flight_px4.rrd")
     console.print(f"  Rerun recording of the PX4 flight: {rrd}")
     return {"html": str(files.html), "summary": summary_json(analysis), "rerun": rrd,
-            "grasp": grasp_numbers(analysis)}
+            "grasp": grasp_numbers(analysis),
+            "grasp_truth": truth_grasp(Path(flight["mcap"]), out / "plan.json",
+                                       flight["plan_start_s"], flight["plan_end_s"])}
+
+
+def truth_grasp(mcap: Path, plan_json: Path, start_s: float, end_s: float) -> dict[str, float]:
+    """Closest approach (m) of the plant's true centre (``vehicle_local_position_groundtruth``,
+    local NED about the plan's home) to the grip point, and its lowest height (m), between the
+    bridge times ``start_s`` and ``end_s`` of the plan's clock."""
+    import numpy as np
+    from flatuav.logs import open_log
+    from flatuav.planning.plan_io import load_plan
+
+    truth = open_log(mcap).frame("vehicle_local_position_groundtruth")
+    t = np.asarray(truth.index, dtype=float)
+    xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)[(t >= start_s) & (t <= end_s)]
+    grip = np.asarray(load_plan(plan_json).task["grip_point"], dtype=float)
+    return {"closest_m": float(np.linalg.norm(xyz - grip, axis=1).min()),
+            "lowest_height_m": float(-xyz[:, 2].max())}
 
 
 def grasp_numbers(analysis: Any) -> dict[str, float | None]:
@@ -359,11 +377,16 @@ def controller_comparison(results: dict[str, Any]) -> dict[str, Any]:
             f"miss by {(closest - tolerance) * 100:.1f} cm"
     rows.append({"what": f"grasp (tolerance {tolerance * 100:.0f} cm)",
                  "values": [verdict(px4), verdict(builtin)]})
+    truth = results["reports"]["px4"].get("grasp_truth") or {}
+    rows.append({"what": "closest approach, plant ground truth (MCAP)",
+                 "values": [fmt(truth.get("closest_m"), "cm", 100.0, 1), "(as above)"]})
+    rows.append({"what": "grasp on the ground truth", "values": [verdict(truth), ""]})
     flight = results["flights"]["px4"]
     notes = [f"the plan's lowest height is {-plan['lowest_z_m']:.3f} m" if "lowest_z_m" in plan
              else "",
-             f"PX4 position from its EKF2 (local origin = EKF origin = the plan's home); "
-             f"built-in from its own estimate; attitude references: PX4 "
+             "PX4's rows are from its ULog (EKF2 estimate; local origin = EKF origin = the plan's "
+             "home) except the ground-truth ones; the built-in vehicle logs its plant's state; "
+             f"attitude references: PX4 "
              f"{px4.get('attitude_reference')}, built-in {builtin.get('attitude_reference')}",
              f"PX4 lockstep: {flight['sim_s']:.1f} s simulated in {flight['wall_s']:.1f} s wall "
              f"({flight['lockstep_rate']:.2f}x)"]

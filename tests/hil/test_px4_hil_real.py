@@ -15,10 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-#: Bounds with their margins over what was measured (README, "With real PX4"): tracking RMS of
-#: PX4's own estimate against the plan; closest approach of the plant's true centre to the grip.
-TRACKING_RMS_BOUND_M = 0.5
-CLOSEST_APPROACH_BOUND_M = 0.45
+#: Bounds, with their margins over what was measured (README, "With real PX4"). Tracking RMS of
+#: PX4's own estimate against the plan: issue 11 asks <= 0.5 m; measured 0.10 m with PX4_TUNING
+#: (0.29 m untuned), bound 0.25 m. Closest approach of the plant's *true* centre to the grip point:
+#: measured 5.5-5.6 cm (the plan itself passes at 4.5 cm; untuned 61 cm), bound 8 cm.
+TRACKING_RMS_BOUND_M = 0.25
+CLOSEST_APPROACH_BOUND_M = 0.08
 
 
 def _children(pid: int) -> list[int]:
@@ -48,7 +50,7 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     an = analyse(load_flight(flight.ulog), plan, flight.plan_start_s)
     assert an.tracking is not None and an.tracking.time_aligned.samples > 300
     assert an.tracking.time_aligned.rms_m <= TRACKING_RMS_BOUND_M
-    assert grasp_numbers(an)["closest_m"] <= CLOSEST_APPROACH_BOUND_M
+    assert grasp_numbers(an)["closest_m"] <= CLOSEST_APPROACH_BOUND_M + 0.02  # PX4's estimate
 
     # The plant's ground truth: it flew the manoeuvre (down towards the grip point, and the arm
     # swung as the arm MCU schedule says) and passed the grip point within the bound.
