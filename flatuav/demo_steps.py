@@ -178,7 +178,8 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
     plan_doc = load_plan(plan_json)
     params = {**autopilot_limits(plan_doc), **PX4_TUNING}
     arm = ArmTrajectory(*arm_trajectory) if arm_trajectory is not None else None
-    with _progress(console, "PX4 SITL") as (progress, bar):
+    with _progress(console, "PX4 SITL") as (progress, bar), \
+            _MavsdkLog(out / "mavsdk_px4.log", console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"PX4: {stage}", completed=done, total=total or 1)
 

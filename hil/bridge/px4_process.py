@@ -94,7 +94,7 @@ class Px4Process:
                  extra_env: dict[str, str] | None = None, workdir: Path | None = None) -> None:  # fmt: skip
         self.binary = px4_binary(px4_dir)
         self.instance = int(instance)
-        self.etc = self.binary.parent.parent / "etc"
+        self.etc = Path(os.path.abspath(self.binary.parent.parent / "etc"))  # PX4 chdirs to -w first
         if workdir is None:
             self.workdir = Path(tempfile.mkdtemp(prefix=f"flatuav-px4-{instance}-"))
         else:
