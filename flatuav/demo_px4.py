@@ -136,6 +136,13 @@ def fly_on_px4(
     deadline = wall0 + timeout_s
     link = None
     try:
+        while bridge.stats.lockstep_started_s is None:  # PX4 started and in lockstep, or why not
+            if errors or not thread.is_alive():
+                raise VehicleError(f"flatuav hil: {str(errors[0]) if errors else 'stopped'}"
+                                   .splitlines()[0])
+            if time.monotonic() > deadline:
+                raise VehicleError("PX4 did not start lockstep with flatuav hil in time")
+            time.sleep(0.1)
         link = VehicleLink(f"udpin://127.0.0.1:{14540 + instance}", 90.0, None)
         pilot = _Pilot(bridge, link, errors, deadline, progress)
         pilot.wait_health(180.0)
