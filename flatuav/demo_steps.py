@@ -237,7 +237,7 @@ def report_px4(out: Path, flight: dict[str, Any], console: Console) -> dict[str,
     figures = out / "figures_px4"
     figures.mkdir(exist_ok=True)
     analysis, files = make_report(flight["ulog"], out / "report_px4.html", out / "plan.json",
-                                  offset_s=flight["plan_start_s"],
+                                  offset_s=flight["plan_start_s"], align="time",
                                   json_path=out / "report_px4.json", figures_dir=figures)
     console.print(f"  px4: {files.html} (from PX4's ULog; figures in {figures})")
     rrd = _replay(Path(flight["ulog"]), out / "plan.json", out / "flight_px4.rrd")
@@ -303,7 +303,8 @@ def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
 
 
 def headline(results: dict[str, Any]) -> dict[str, Any]:
-    """The three numbers: tracking RMS, max attitude deviation, smallest constraint margin."""
+    """The three numbers (tracking RMS, max attitude deviation, smallest constraint margin) and
+    the grasp's outcome of each flight."""
     offboard = results["reports"]["offboard"]["summary"]
     tracking = offboard.get("tracking") or {}
     attitude = offboard.get("attitude") or {}
@@ -324,18 +325,32 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
         {"what": f"smallest constraint margin of the plan ({margin_name})", "value": f"{margin:.3g}",
          "verdict": "ok" if margin >= 0 else "VIOLATED"},
     ]
+    grasps = {mode: grasp_row(results["reports"][mode]["summary"], mode)
+              for mode in ("offboard", "mission", "px4") if mode in results["reports"]}
+    rows += [row for row in grasps.values() if row is not None]
     if failed:
         rows.append({"what": "report verdicts failed", "value": str(len(failed)),
                      "verdict": ", ".join(failed)})
     doc = {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
-           "smallest_margin": {"constraint": margin_name, "margin": margin}, "rows": rows}
+           "smallest_margin": {"constraint": margin_name, "margin": margin},
+           "grasp": {m: (results["reports"][m]["summary"].get("grasp") or {}).get("verdict")
+                     for m in grasps}, "rows": rows}
     if "px4" in results["reports"]:
         doc["comparison"] = controller_comparison(results)
     return doc
 
 
 def _controller_numbers(report: dict[str, Any]) -> dict[str, Any]:
-    summary, grasp = report["summary"], report.get("grasp") or {}
+    """One column of the comparison: the report's own grasp and lowest height (SUMMARY.json)
+    when it has them, else :func:`grasp_numbers` of the demo."""
+    summary, grasp = report["summary"], dict(report.get("grasp") or {})
+    g, low = summary.get("grasp") or {}, summary.get("lowest_height") or {}
+    if g.get("centre_closest"):
+        grasp["closest_m"] = g["centre_closest"]["distance_m"]
+        grasp["at_grip_time_m"] = g.get("centre_at_grip_time_m", grasp.get("at_grip_time_m"))
+        grasp["tip_closest_m"] = (g.get("gripper_closest") or {}).get("distance_m")
+    if low.get("height_m") is not None:
+        grasp["lowest_height_m"] = low["height_m"]
     tracking, attitude = summary.get("tracking") or {}, summary.get("attitude") or {}
     dev = [v for v in (attitude.get("max_dev_deg") or {}).values() if v is not None]
     rms_dev = [v for v in (attitude.get("rms_dev_deg") or {}).values() if v is not None]
@@ -366,6 +381,7 @@ def controller_comparison(results: dict[str, Any]) -> dict[str, Any]:
             ("RMS attitude deviation from own setpoint", "attitude_rms_dev_deg", "°", 1.0, 2),
             ("lowest height (plan window)", "lowest_height_m", "m", 1.0, 3),
             ("closest approach to the grip point", "closest_m", "cm", 100.0, 1),
+            ("closest approach of the gripper tip", "tip_closest_m", "cm", 100.0, 1),
             ("distance at the planned grip time", "at_grip_time_m", "cm", 100.0, 1)):
         rows.append({"what": what, "values": [fmt(px4.get(key), unit, scale, digits),
                                               fmt(builtin.get(key), unit, scale, digits)]})
@@ -394,6 +410,19 @@ def controller_comparison(results: dict[str, Any]) -> dict[str, Any]:
     return {"title": "PX4 v1.14 cascaded controllers vs built-in SM-PID (offboard, same plant)",
             "columns": ["PX4 SITL + flatuav hil", "built-in vehicle"], "rows": rows,
             "notes": [n for n in notes if n], "px4": px4, "builtin": builtin}
+
+
+def grasp_row(summary: dict[str, Any], mode: str) -> dict[str, str] | None:
+    """Headline row of one report's grasp outcome (closest approach to the grip point, NED m)."""
+    g = summary.get("grasp")
+    if not g or not g.get("centre_closest"):
+        return None
+    value = f"{g['centre_closest']['distance_m']:.3f} m"
+    if g.get("gripper_closest"):
+        value += f" / tip {g['gripper_closest']['distance_m']:.3f} m"
+    tol = g.get("tolerance_m")
+    return {"what": f"grasp ({mode}): closest approach of centre / gripper to the grip point",
+            "value": value, "verdict": f"{g['verdict']} (tolerance {tol:g} m)" if tol else "n/a"}
 
 
 class _MavsdkLog:
