@@ -50,6 +50,8 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
     thread.join(sim_s * 20 + 120)
     bridge.stop()
     thread.join(20)
+    if bridge.px4 is not None:
+        shutil.rmtree(bridge.px4.workdir, ignore_errors=True)
     if "t1" not in marks:
         raise RuntimeError("hover run did not finish")
     sim, wall = marks["t1"] - marks["t0"], marks["w1"] - marks["w0"]
