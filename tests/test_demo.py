@@ -84,3 +84,14 @@ def test_mission_report_is_compared_by_geometry_and_the_headline_shows_the_grasp
         assert row["value"].startswith(f"{g['centre_closest']['distance_m']:.3f} m")
         assert row["verdict"].startswith(g["verdict"]) and head["grasp"][mode] == g["verdict"]
     assert "grasp (offboard)" in runs[-1].stdout
+
+
+def test_demo_px4_without_a_build_stops_before_anything_runs(tmp_path) -> None:
+    out = tmp_path / "demo-out"
+    run = subprocess.run(
+        [sys.executable, "-m", "flatuav", "demo", "--out", str(out), "--px4", str(tmp_path / "nope")],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert run.returncode == 2
+    assert "nope" in run.stderr and "PX4" in run.stderr and "Traceback" not in run.stderr
+    assert not out.exists()  # nothing planned, nothing flown
