@@ -109,14 +109,14 @@ def fly_on_px4(
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink
     from flatuav.hil.bridge import BridgeConfig, HilBridge
-    from flatuav.hil.vehicle.geo import GeoReference
+
+    from flatuav.geodesy import PX4_SITL_HOME, home_from_task
 
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "flight_px4.mcap"
     mcap.unlink(missing_ok=True)
-    home = plan.task.get("home", {})
-    geo = GeoReference(float(home.get("lat_deg", 47.397742)), float(home.get("lon_deg", 8.545594)),
-                       float(home.get("alt_m", 488.0)))
+    geo = (home_from_task({"home": plan.task.home}, "plan") if plan.task.home is not None
+           else PX4_SITL_HOME)
     instance = free_px4_instance() if instance is None else instance
     bridge = HilBridge(BridgeConfig(px4_dir=Path(px4_dir), instance=instance, speed=speed,
                                     home=geo, record=mcap, connect_timeout_s=90.0))

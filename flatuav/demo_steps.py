@@ -46,7 +46,7 @@ def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
         "duration_s": result.timing.duration_s,
         "uniform_scaling_duration_s": result.uniform.duration_s,
         "grip_miss_m": result.grip_miss.distance_m,
-        "grip_tolerance_m": result.plan.task.get("grip_tolerance_m"),
+        "grip_tolerance_m": result.plan.task.grip_tolerance_m,
         "lowest_z_m": float(max(result.plan.samples["z"])),
         "grip_time_s": result.grip_time_s,
         "paper_curve_grip_miss_m": (
@@ -259,7 +259,7 @@ def truth_grasp(mcap: Path, plan_json: Path, start_s: float, end_s: float) -> di
     truth = open_log(mcap).frame("vehicle_local_position_groundtruth")
     t = np.asarray(truth.index, dtype=float)
     xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)[(t >= start_s) & (t <= end_s)]
-    grip = np.asarray(load_plan(plan_json).task["grip_point"], dtype=float)
+    grip = np.asarray(load_plan(plan_json).task.grip_point_ned_m, dtype=float)
     return {"closest_m": float(np.linalg.norm(xyz - grip, axis=1).min()),
             "lowest_height_m": float(-xyz[:, 2].max())}
 

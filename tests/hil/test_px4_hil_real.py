@@ -60,7 +60,7 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     t = np.asarray(truth.index, dtype=float)
     xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)
     during = (t >= flight.plan_start_s) & (t <= flight.plan_end_s)
-    grip = np.asarray(plan.task["grip_point"], dtype=float)
+    grip = np.asarray(plan.task.grip_point_ned_m, dtype=float)
     assert np.linalg.norm(xyz[during] - grip, axis=1).min() <= CLOSEST_APPROACH_BOUND_M
     assert xyz[during, 0].max() > 12.0  # flew past the grip point (x = 7 m) towards the end
     assert truth["z"].iloc[-1] > -0.05  # landed
@@ -94,7 +94,7 @@ def test_px4_killed_mid_hil_one_line_error_and_readable_mcap(tmp_path, px4_build
         if cli.poll() is None:
             cli.kill()
             cli.wait()
-    assert cli.returncode == 1
+    assert cli.returncode == 3  # VehicleError: the simulator link failed
     errors = [line for line in err.splitlines() if line.startswith("error:")]
     assert len(errors) == 1, err
     assert errors[0].startswith("error: PX4 exited with code -9 at t=")  # SIGKILL, and when
