@@ -41,7 +41,9 @@ def demo(
     spec: Path | None = typer.Option(
         None, "--spec", help="Task TOML to plan (NED); default: the shipped paper_grasp example."
     ),
-    speed: float = typer.Option(8.0, "--speed", help="Simulation speed-up of the built-in vehicle."),
+    speed: float = typer.Option(
+        4.0, "--speed", help="Simulation speed-up of the built-in vehicle (its stream follows the wall clock)."
+    ),
     px4: Path | None = typer.Option(
         None, "--px4", help="Also fly the plan on real PX4 SITL through 'flatuav hil': a "
         "px4_sitl_default build folder or a PX4-Autopilot tree."
