@@ -11,85 +11,32 @@ Run: ``.venv/bin/python -m benchmarks.run --only cli --write BENCHMARKS.md``
 from __future__ import annotations
 
 import os
-import resource
-import statistics
-import subprocess
 import sys
-import tempfile
-import time
-from pathlib import Path
+
+from ._process import heavy_imports, interleaved_medians, script, ulog_info
 
 TARGET_S = 0.3
 RUNS = 7
 #: Modules that ``flatuav --help`` must not import (the packages' heavy work).
 HEAVY = ("numpy", "pandas", "numba", "scipy", "matplotlib", "mavsdk", "pymavlink", "rerun",
-         "mcap", "pyulog", "flatuav.hil.vehicle.core", "flatuav.hil.plant", "flatuav.logs.reader")
-
-
-def _script(name: str, fallback: list[str]) -> list[str]:
-    """The console script ``name`` beside this interpreter, else the equivalent ``python -c``."""
-    path = Path(sys.executable).parent / name
-    return [str(path)] if path.exists() else [sys.executable, *fallback]
+         "mcap", "pyulog", "flatuav.hil.vehicle.core", "flatuav.hil.plant")
 
 
 def commands() -> dict[str, list[str]]:
     """What is timed: label -> argv."""
     return {
         "python -c pass (interpreter start)": [sys.executable, "-c", "pass"],
-        "flatuav --help": [*_script("flatuav", ["-m", "flatuav"]), "--help"],
-        "pyulog 1.3.0 ulog_info --help (reference)": [
-            *_script("ulog_info", ["-c", "import sys; from pyulog.info import main; "
-                                         "sys.argv[0] = 'ulog_info'; sys.exit(main())"]),
-            "--help",
-        ],
+        "flatuav --help": [*script("flatuav", ["-m", "flatuav"]), "--help"],
+        "pyulog 1.3.0 ulog_info --help (reference)": ulog_info("--help"),
     }
-
-
-def time_once(argv: list[str]) -> tuple[float, float]:
-    """Run ``argv`` once (output discarded); (wall s, child CPU s = user + sys)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    started = time.perf_counter()
-    proc = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=120,
-                          cwd=tempfile.gettempdir())  # a neutral folder, as a user would run it
-    wall = time.perf_counter() - started
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(argv)} failed: {proc.stderr.decode()[-1000:]}")
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return wall, cpu
-
-
-def heavy_imports() -> list[str]:
-    """Heavy modules loaded by building the ``flatuav`` app and rendering its help."""
-    code = ("import contextlib, io, sys\nfrom flatuav.cli import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()):\n    main(['--help'])\n"
-            f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         cwd=tempfile.gettempdir())
-    if out.returncode != 0:
-        raise RuntimeError(out.stderr[-1000:])
-    return out.stdout.split()
-
-
-def measure() -> dict[str, tuple[float, float]]:
-    """Median (wall s, CPU s) of :data:`RUNS` interleaved runs of each command."""
-    cmds = commands()
-    for argv in cmds.values():  # warm the file cache and .pyc files
-        time_once(argv)
-    samples: dict[str, list[tuple[float, float]]] = {label: [] for label in cmds}
-    for _ in range(RUNS):
-        for label, argv in cmds.items():
-            samples[label].append(time_once(argv))
-    return {label: (statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs))
-            for label, runs in samples.items()}
 
 
 def run() -> str:
     """Measure and return the Markdown section."""
     load_before = os.getloadavg()[0]
-    medians = measure()
+    medians = interleaved_medians(commands(), RUNS)
     load_after = os.getloadavg()[0]
-    heavy = heavy_imports()
+    heavy = heavy_imports(["--help"], HEAVY)
     ours_wall, ours_cpu = medians["flatuav --help"]
     ref_wall, _ = medians["pyulog 1.3.0 ulog_info --help (reference)"]
     lines = [

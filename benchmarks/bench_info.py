@@ -10,12 +10,9 @@ Run: ``.venv/bin/python -m benchmarks.run --only info --write BENCHMARKS.md``
 from __future__ import annotations
 
 import os
-import resource
-import statistics
-import subprocess
-import sys
-import time
 from pathlib import Path
+
+from ._process import heavy_imports, interleaved_medians, script, ulog_info
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = Path(os.environ.get("FLATUAV_SAMPLE_DATA", REPO.parent / "shared" / "data")) / "ulog"
@@ -27,56 +24,12 @@ HEAVY = ("pandas", "numba", "scipy", "matplotlib", "rerun", "mavsdk", "flatuav.h
          "flatuav.hil.vehicle.core", "flatuav.planning.plan_io")
 
 
-def _script(name: str, fallback: list[str]) -> list[str]:
-    """The console script ``name`` beside this interpreter, else the equivalent ``python -c``."""
-    path = Path(sys.executable).parent / name
-    return [str(path)] if path.exists() else [sys.executable, *fallback]
-
-
 def commands(log: Path) -> dict[str, list[str]]:
     """What is timed on ``log``: label -> argv."""
     return {
-        "flatuav info": [*_script("flatuav", ["-m", "flatuav"]), "info", str(log)],
-        "ulog_info": [*_script("ulog_info", ["-c", "import sys; from pyulog.info import main; "
-                                                   "sys.argv[0] = 'ulog_info'; sys.exit(main())"]),
-                      str(log)],
+        "flatuav info": [*script("flatuav", ["-m", "flatuav"]), "info", str(log)],
+        "ulog_info": ulog_info(str(log)),
     }
-
-
-def time_once(argv: list[str]) -> tuple[float, float]:
-    """Run ``argv`` once (output discarded); (wall s, child CPU s = user + sys)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    started = time.perf_counter()
-    proc = subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=300)
-    wall = time.perf_counter() - started
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(argv)} failed: {proc.stderr.decode()[-1000:]}")
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-
-
-def heavy_imports(log: Path) -> list[str]:
-    """Heavy modules loaded by a whole ``flatuav info LOG`` (run in-process under redirect)."""
-    code = ("import contextlib, io, sys\nfrom flatuav.cli import main\n"
-            f"with contextlib.redirect_stdout(io.StringIO()):\n    main(['info', {str(log)!r}])\n"
-            f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    if out.returncode != 0:
-        raise RuntimeError(out.stderr[-1000:])
-    return out.stdout.split()
-
-
-def measure(log: Path) -> dict[str, tuple[float, float]]:
-    """Median (wall s, CPU s) of :data:`RUNS` interleaved runs of each command on ``log``."""
-    cmds = commands(log)
-    for argv in cmds.values():  # warm the file cache and .pyc files
-        time_once(argv)
-    samples: dict[str, list[tuple[float, float]]] = {label: [] for label in cmds}
-    for _ in range(RUNS):
-        for label, argv in cmds.items():
-            samples[label].append(time_once(argv))
-    return {label: (statistics.median(w for w, _ in runs), statistics.median(c for _, c in runs))
-            for label, runs in samples.items()}
 
 
 def run() -> str:
@@ -85,7 +38,7 @@ def run() -> str:
     rows, ratios = [], []
     for name in LOGS:
         log = SAMPLES / name
-        medians = measure(log)
+        medians = interleaved_medians(commands(log), RUNS)
         ours, ref = medians["flatuav info"], medians["ulog_info"]
         ratio = ours[0] / ref[0]
         ratios.append(ratio)
@@ -93,7 +46,7 @@ def run() -> str:
                     f"{ref[0]:.3f} ({ref[1]:.3f}) | {ratio:.2f}x | "
                     f"{'yes' if ratio <= TARGET_RATIO else '**no**'} |")
     load_after = os.getloadavg()[0]
-    heavy = heavy_imports(SAMPLES / LOGS[0])
+    heavy = heavy_imports(["info", str(SAMPLES / LOGS[0])], HEAVY)
     lines = [
         f"`flatuav info LOG` against pyulog 1.3.0's `ulog_info LOG`, whole process, median of "
         f"{RUNS} interleaved runs per log: wall s (child CPU s, user + sys). Load average "
