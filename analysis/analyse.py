@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from flatuav.planning.plan_io import Plan
 
 from .flight_data import FlightData

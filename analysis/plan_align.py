@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
 from flatuav.planning.plan_io import Plan
 
 #: Beyond this the plan's home and the log's origin are taken as different sites (no shift), m.

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from flatuav.planning.certify import certify_timing
 from flatuav.planning.limits import Limits
 from flatuav.planning.timing import fast_evaluator, time_optimal, uniform_scaling

@@ -30,9 +30,8 @@ PX4_BUILD = Path(os.environ.get("FLATUAV_PX4_BUILD", ROOT.parent / "shared" / "p
 
 def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
     """(rate, simulated s, wall s) of the bridge + PX4, no client, from lockstep start."""
-    from flatuav.hil.bridge import BridgeConfig, HilBridge
-
     from flatuav.demo_px4 import free_px4_instance
+    from flatuav.hil.bridge import BridgeConfig, HilBridge
 
     bridge = HilBridge(BridgeConfig(px4_dir=PX4_BUILD, instance=free_px4_instance(), speed=0,
                                     duration_s=None, connect_timeout_s=90))
@@ -59,11 +58,10 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
 
 
 def grasp_rate() -> tuple[float, float, float]:
-    from flatuav.examples import example_path
-    from flatuav.planning.planner import plan_file
-
     from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
     from flatuav.demo_steps import autopilot_limits
+    from flatuav.examples import example_path
+    from flatuav.planning.planner import plan_file
 
     plan = plan_file(example_path("paper_grasp")).plan
     out = Path(tempfile.mkdtemp(prefix="flatuav-bench-px4-"))
@@ -76,10 +74,10 @@ def grasp_rate() -> tuple[float, float, float]:
 
 def sih_rate(window_s: float = 20.0) -> tuple[float, float, float]:
     """PX4 SIH's simulated s per wall s: ATTITUDE.time_boot_ms against the wall clock."""
-    from flatuav.hil.bridge.px4_process import Px4Process
     from pymavlink import mavutil
 
     from flatuav.demo_px4 import free_px4_instance
+    from flatuav.hil.bridge.px4_process import Px4Process
 
     instance = free_px4_instance()
     with Px4Process(PX4_BUILD, instance, autostart=10040) as px4:

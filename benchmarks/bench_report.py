@@ -107,8 +107,9 @@ def _time(fn, repeat: int = 1) -> tuple[float, float]:
 def run() -> str:
     """Markdown section: report time vs pyulog load time, both logs."""
     sys.path.insert(0, str(REPO))
-    from flatuav.analysis.report import make_report
     from pyulog import ULog
+
+    from flatuav.analysis.report import make_report
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="flatuav-bench-report-") as tmp:

@@ -30,6 +30,7 @@ def _free_port() -> int:
 
 def _items(n: int):
     from export_plan_factory import HOME
+
     from flatuav.firmware_bridge.mission import MissionItem
 
     lat0, lon0 = int(HOME["lat_deg"] * 1e7), int(HOME["lon_deg"] * 1e7)
@@ -40,9 +41,10 @@ def _items(n: int):
 
 
 def _mavsdk_round_trip(items, url: str) -> float:
-    from flatuav.firmware_bridge.qgc_mavsdk import to_mavsdk_items
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+
+    from flatuav.firmware_bridge.qgc_mavsdk import to_mavsdk_items
 
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     sdk.add_any_connection(url)

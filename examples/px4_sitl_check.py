@@ -33,11 +33,12 @@ def wait_until(pred, timeout_s: float, period_s: float = 0.2) -> bool:
 def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0, instance: int = 0) -> list[str]:
     """Fly PX4 SITL (instance ``-i N``: TCP 4560 + N, API link UDP 14540 + N) through the bridge;
     return the failures (empty = pass). ``px4_dir``: a PX4-Autopilot tree or its px4_sitl_default."""
-    from flatuav.hil.bridge import BridgeConfig, HilBridge
-    from flatuav.logs import open_log
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action.action import Action
     from mavsdk.plugins.telemetry.telemetry import Telemetry
+
+    from flatuav.hil.bridge import BridgeConfig, HilBridge
+    from flatuav.logs import open_log
 
     failures: list[str] = []
     bridge = HilBridge(BridgeConfig(px4_dir=px4_dir, instance=instance, speed=1.0, record=log_path,

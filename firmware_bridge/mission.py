@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from flatuav.planning.plan_io import Plan
 
 from flatuav.errors import InputError
 from flatuav.geodesy import (
@@ -46,6 +45,7 @@ from flatuav.geodesy import (
     ned_to_geodetic,
     projection_difference_m,
 )
+from flatuav.planning.plan_io import Plan
 
 from .decimate import max_deviation_m, rdp_indices
 from .mission_fence import obstacle_distance_m, polyline_points

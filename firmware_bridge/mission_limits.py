@@ -23,10 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from flatuav.planning.plan_io import Plan
-from flatuav.planning.vehicle import VehicleParams
 
 from flatuav.frames import GRAVITY_M_S2
+from flatuav.planning.plan_io import Plan
+from flatuav.planning.vehicle import VehicleParams
 
 
 @dataclass

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from flatuav.planning.plan_io import Plan
 
 from flatuav.errors import InputError
+from flatuav.planning.plan_io import Plan
 
 OFFBOARD_RATE_HZ = 50.0
 CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",

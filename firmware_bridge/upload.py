@@ -51,11 +51,11 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from flatuav.planning.plan_io import Plan
-from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
 from flatuav.geodesy import Home, geodetic_to_ned
+from flatuav.planning.plan_io import Plan
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from .mission import MissionBuild, MissionOptions, build_mission
 from .mission_fence import Fence, fence_violation

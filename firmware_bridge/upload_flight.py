@@ -10,9 +10,9 @@ import math
 import time
 
 import numpy as np
-from flatuav.planning.plan_io import Plan
 
 from flatuav.geodesy import Home, geodetic_to_ned, home_from_task, ned_to_geodetic
+from flatuav.planning.plan_io import Plan
 
 from .mission import MissionBuild, gripper_events
 from .offboard import OffboardStream, run_stream

@@ -6,7 +6,7 @@
 3. record each flight as MCAP (px4_msgs-shaped, local NED);
 4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
    ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
-5. print where everything is and the three numbers that matter.
+5. print where everything is and the numbers that matter (tracking, attitude, margin, the grasp).
 
 With ``--px4 BUILD`` the same plan is also flown offboard on real PX4 SITL (airframe none_iris)
 through ``flatuav hil`` on the same plant, arm included (:mod:`flatuav.demo_px4`); PX4's own ULog
@@ -112,7 +112,7 @@ def _print_comparison(console: Console, comparison: dict) -> None:
 def _print_summary(console: Console, out: Path, results: dict, headline: dict) -> None:
     if headline.get("comparison"):
         _print_comparison(console, headline["comparison"])
-    table = Table(title="the three numbers that matter", title_justify="left")
+    table = Table(title="the numbers that matter", title_justify="left")
     table.add_column("what")
     table.add_column("value", justify="right")
     table.add_column("verdict")

@@ -108,9 +108,8 @@ def fly_on_px4(
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink
-    from flatuav.hil.bridge import BridgeConfig, HilBridge
-
     from flatuav.geodesy import PX4_SITL_HOME, home_from_task
+    from flatuav.hil.bridge import BridgeConfig, HilBridge
 
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "flight_px4.mcap"

@@ -253,6 +253,7 @@ def truth_grasp(mcap: Path, plan_json: Path, start_s: float, end_s: float) -> di
     local NED about the plan's home) to the grip point, and its lowest height (m), between the
     bridge times ``start_s`` and ``end_s`` of the plan's clock."""
     import numpy as np
+
     from flatuav.logs import open_log
     from flatuav.planning.plan_io import load_plan
 

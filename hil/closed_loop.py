@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from .controllers.core import (
     INFO_NAMES,

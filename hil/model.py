@@ -34,9 +34,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from flatuav.planning.vehicle import VehicleParams
 
 from flatuav.frames import GRAVITY_M_S2
+from flatuav.planning.vehicle import VehicleParams
 
 STATE_SIZE = 18
 IDX_EULER = slice(0, 3)

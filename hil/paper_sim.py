@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from .controllers.core import (

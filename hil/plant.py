@@ -10,10 +10,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from flatuav.errors import InputError
 from flatuav.frames import euler_to_quaternion, quaternion_to_euler
+from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from . import fast_dynamics as fd
 from . import model as ref

@@ -13,10 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from flatuav.logs.mcap_writer import LogWriter
-from flatuav.logs.px4_topics import PX4_FORMATS
 
 from flatuav.frames import euler_to_quaternion
+from flatuav.logs.mcap_writer import LogWriter
+from flatuav.logs.px4_topics import PX4_FORMATS
 
 from .controllers.core import SP_ACC, SP_ARM, SP_POS, SP_VEL, SP_YAW
 from .model import rotation_body_to_ned

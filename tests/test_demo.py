@@ -62,7 +62,7 @@ def test_summary_has_the_three_numbers_and_they_are_measured(demo_runs) -> None:
     assert flights["offboard"]["landed"] and flights["offboard"]["jitter"]
     assert summary["servo"]["arm_driver"]
     stdout = runs[-1].stdout
-    assert "the three numbers that matter" in stdout
+    assert "the numbers that matter" in stdout
     assert f"{head['tracking_rms_m']:.3f} m" in stdout
 
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from flatuav.cli import main
 from flatuav.firmware_bridge.mission_io import read_mission_json
 from flatuav.planning.plan_io import DERIVED_COLUMNS, REQUIRED_COLUMNS, load_plan, save_plan
 from flatuav.planning.planner import plan_file
-
-from flatuav.cli import main
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "obstacle_grasp.toml"
 SITL = "ulog/px4sih__mission_offboard.ulg"

@@ -28,11 +28,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from flatuav.planning.vehicle import load_vehicle
 from pymavlink.dialects.v20 import common as mavlink2
 
 from flatuav.frames import quaternion_to_euler
 from flatuav.geodesy import Home
+from flatuav.planning.vehicle import load_vehicle
 
 from ..controllers.core import (
     INFO_SIZE,

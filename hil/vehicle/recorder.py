@@ -83,8 +83,9 @@ class Recorder:
         self.texts.append((int(round(t_s * 1e6)), int(severity), text))
 
     def _write_texts(self) -> None:
-        from flatuav.logs import conventions as cv
         from mcap_ros2._dynamic import serialize_dynamic
+
+        from flatuav.logs import conventions as cv
 
         name = cv.LOGGED_MESSAGE_SCHEMA
         if self._text_encoder is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from flatuav.analysis.report import make_report
 
 SITL = "ulog/px4sih__mission_offboard.ulg"

@@ -12,9 +12,9 @@ import threading
 
 import numpy as np
 import pytest
-from flatuav.analysis.browser import WebDriverSession, screenshot
 from PIL import Image
 
+from flatuav.analysis.browser import WebDriverSession, screenshot
 from flatuav.cli import main
 
 

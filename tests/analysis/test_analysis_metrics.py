@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.spatial.transform import Rotation
+
 from flatuav.analysis.attitude import tilt_angle
 from flatuav.analysis.metrics_attitude import attitude_metrics
 from flatuav.analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
 from flatuav.analysis.metrics_velocity import velocity_limits, velocity_metrics
 from flatuav.analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
+from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 from flatuav.planning.constraints import constraint_entry
 from flatuav.planning.plan_io import PlanLimits
-from scipy.spatial.transform import Rotation
-
-from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 
 RNG = np.random.default_rng(7)
 

@@ -13,16 +13,16 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+from pyulog import ULog
+from scipy.spatial.transform import Rotation
+
 from flatuav.analysis.analyse import analyse, summary_json
 from flatuav.analysis.manoeuvre import by_position, phase_span
 from flatuav.analysis.metrics_grasp import closest_approach, tip_offset_ned
 from flatuav.analysis.plan_align import align_plan
 from flatuav.analysis.report import load_flight
-from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, load_plan, save_plan
-from pyulog import ULog
-from scipy.spatial.transform import Rotation
-
 from flatuav.cli import main
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, load_plan, save_plan
 
 SITL = "ulog/px4sih__mission_offboard.ulg"
 PLAN_SPEED_M_S = 5.0
@@ -224,8 +224,9 @@ def test_closest_approach_is_found_between_samples():
 def test_grasp_box_is_at_the_top_with_its_picture_in_chromium(sample_data, px4, tmp_path):
     import io
 
-    from flatuav.analysis.browser import WebDriverSession
     from PIL import Image
+
+    from flatuav.analysis.browser import WebDriverSession
 
     t, xyz = px4["t"], px4["xyz"]
     k = int(np.argmin(np.abs(t - 0.5 * (px4["reached"][1] + px4["reached"][2]))))
@@ -278,6 +279,7 @@ def test_offboard_plan_clock_starts_where_the_setpoints_leave_the_first_point():
     """An Offboard flight that first flies to the plan's first point and holds there: plan t = 0
     is where the setpoints start the plan, not the Offboard start (4 s earlier here)."""
     import pandas as pd
+
     from flatuav.analysis.flight_data import FlightData
     from flatuav.analysis.phases import phases_from_status
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 from pyulog import ULog
 
 from flatuav.cli import main
+from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
 
 SITL = "ulog/px4sih__mission_offboard.ulg"
 

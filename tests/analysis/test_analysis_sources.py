@@ -9,12 +9,13 @@ import json
 
 import numpy as np
 import pytest
+from mcap_ros2.writer import Writer as Ros2Writer
+from pyulog import ULog
+
 from flatuav.analysis.report import make_report
 from flatuav.logs.cdr import ros2msg_text
 from flatuav.logs.px4_topics import PX4_FORMATS, camel_case
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
-from mcap_ros2.writer import Writer as Ros2Writer
-from pyulog import ULog
 
 SITL = "ulog/px4sih__mission_offboard.ulg"
 

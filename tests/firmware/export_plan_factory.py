@@ -8,6 +8,7 @@ Columns follow planning.plan_io (velocity/acceleration/jerk by differentiating t
 from __future__ import annotations
 
 import numpy as np
+
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, PlanLimits, Task
 
 HOME = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0}

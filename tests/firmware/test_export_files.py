@@ -13,6 +13,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan  # noqa: E402
+
+from flatuav.cli import main  # noqa: E402
+from flatuav.errors import InputError  # noqa: E402
 from flatuav.firmware_bridge.mission import MissionOptions, build_mission, items_match  # noqa: E402
 from flatuav.firmware_bridge.mission_fence import (  # noqa: E402
     Circle,
@@ -32,11 +35,8 @@ from flatuav.firmware_bridge.offboard import (  # noqa: E402
 )
 from flatuav.firmware_bridge.qgc import read_wpl, write_qgc_plan, write_wpl  # noqa: E402
 from flatuav.firmware_bridge.qgc_mavsdk import import_qgc_plan  # noqa: E402
-from flatuav.planning.plan_io import save_plan  # noqa: E402
-
-from flatuav.cli import main  # noqa: E402
-from flatuav.errors import InputError  # noqa: E402
 from flatuav.geodesy import Home, ned_to_geodetic  # noqa: E402
+from flatuav.planning.plan_io import save_plan  # noqa: E402
 
 H = Home(**HOME)
 

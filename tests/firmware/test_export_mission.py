@@ -14,6 +14,8 @@ from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, zigzag_plan  # noqa: E402
+
+from flatuav.errors import InputError  # noqa: E402
 from flatuav.firmware_bridge.decimate import max_deviation_m, point_segment_distance_m, rdp_indices  # noqa: E402
 from flatuav.firmware_bridge.mission import (  # noqa: E402
     MAV_CMD_DO_CHANGE_SPEED,
@@ -30,11 +32,9 @@ from flatuav.firmware_bridge.mission import (  # noqa: E402
 )
 from flatuav.firmware_bridge.mission_fence import Circle, Fence, Polygon, fence_violation  # noqa: E402
 from flatuav.firmware_bridge.mission_limits import check_plan_limits  # noqa: E402
+from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic, projection_difference_m  # noqa: E402
 from flatuav.planning.spec import Obstacle  # noqa: E402
 from flatuav.planning.vehicle import load_vehicle  # noqa: E402
-
-from flatuav.errors import InputError  # noqa: E402
-from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic, projection_difference_m  # noqa: E402
 
 H = Home(**HOME)
 

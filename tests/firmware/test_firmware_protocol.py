@@ -4,6 +4,9 @@ committed C header being the one generated from the Python definition."""
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from flatuav.firmware_bridge import protocol_gen
 from flatuav.firmware_bridge.protocol import (
     FrameReader,
@@ -15,8 +18,6 @@ from flatuav.firmware_bridge.protocol import (
     encode_frame,
 )
 from flatuav.firmware_bridge.protocol_defs import MAX_ENCODED, MAX_FRAME, MESSAGES, MSG_BY_NAME
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 def test_crc_is_ccitt_false() -> None:

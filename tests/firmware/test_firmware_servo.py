@@ -7,6 +7,11 @@ import tomllib
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from flatuav.errors import InputError
 from flatuav.firmware_bridge.servo import (
     DEFAULT_CALIBRATION_PATH,
     calibration_from_dict,
@@ -17,11 +22,6 @@ from flatuav.firmware_bridge.servo import (
     write_schedule_csv,
 )
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, load_plan, save_plan
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
-
-from flatuav.errors import InputError
 
 
 def _default_doc() -> dict:

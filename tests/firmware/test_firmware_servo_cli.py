@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from flatuav.cli import main  # noqa: E402
 from flatuav.firmware_bridge.mcu_sim import PINS, SimMcu, build, widths_us  # noqa: E402
 from flatuav.firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E402
 from flatuav.firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan  # noqa: E402
-
-from flatuav.cli import main  # noqa: E402
 
 
 @pytest.fixture(scope="module")

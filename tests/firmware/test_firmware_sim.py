@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 import pytest
+
+from flatuav.errors import InputError  # noqa: E402
 from flatuav.firmware_bridge.mcu_sim import (  # noqa: E402
     CYCLES_PER_US,
     PINS,
@@ -23,8 +25,6 @@ from flatuav.firmware_bridge.mcu_sim import (  # noqa: E402
 )
 from flatuav.firmware_bridge.protocol import cobs_decode, cobs_encode, encode_frame, error_name  # noqa: E402
 from flatuav.firmware_bridge.serial_link import LinkError, NakError, ServoLink  # noqa: E402
-
-from flatuav.errors import InputError  # noqa: E402
 
 SAFE = (1500, 1500, 2000)
 #: 1091 us -> 2243 us is OCR1x 0x0885 -> 0x1185: only the high byte changes

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from flatuav.cli import main
 from flatuav.firmware_bridge import mcu_sim
 from flatuav.firmware_bridge.mcu_playback import (
     McuPlayback,
@@ -21,8 +23,6 @@ from flatuav.firmware_bridge.mcu_sim import tools_available
 from flatuav.firmware_bridge.servo import ServoSchedule, load_calibration, servo_schedule
 from flatuav.planning.plan_io import save_plan
 from flatuav.planning.planner import plan_file
-
-from flatuav.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -96,9 +96,8 @@ def test_python_servo_model_is_the_schedule(grasp) -> None:
 
 
 def test_pulses_to_arm_follows_direction_and_holds_unmeasured_frames() -> None:
-    from flatuav.firmware_bridge.servo import calibration_from_dict
-
     from flatuav.config import load_toml
+    from flatuav.firmware_bridge.servo import calibration_from_dict
 
     doc = load_toml(mcu_sim.PACKAGE_DIR / "data" / "servo_calibration.toml")
     doc["servos"]["arm_tilt"]["direction"] = -1

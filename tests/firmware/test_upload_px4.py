@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.firmware_bridge.upload import fly_plan
-from flatuav.hil.bridge.px4_process import Px4Process, free_instance
-from flatuav.planning.plan_io import load_plan
 
 from flatuav.cli import main
 from flatuav.errors import UploadFailed, VehicleError
+from flatuav.firmware_bridge.upload import fly_plan
+from flatuav.hil.bridge.px4_process import Px4Process, free_instance
+from flatuav.planning.plan_io import load_plan
 
 SIH = 10040
 # The plan's own speed limits given to PX4 (as the demo does): PX4 caps a faster plan at its

@@ -13,14 +13,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan  # noqa: E402
+
+from flatuav.cli import main  # noqa: E402
 from flatuav.firmware_bridge.mission import build_mission  # noqa: E402
 from flatuav.firmware_bridge.mission_fence import Circle, Fence  # noqa: E402
 from flatuav.firmware_bridge.qgc import write_qgc_plan  # noqa: E402
 from flatuav.firmware_bridge.upload import PlanRefused, UploadFailed, fly_plan  # noqa: E402
 from flatuav.planning.plan_io import save_plan  # noqa: E402
 from flatuav.planning.spec import Obstacle  # noqa: E402
-
-from flatuav.cli import main  # noqa: E402
 
 
 def _free_udp_port() -> int:

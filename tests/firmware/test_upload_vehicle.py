@@ -19,14 +19,14 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, wiggle_plan  # noqa: E402
+
+from flatuav.cli import main  # noqa: E402
 from flatuav.firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
 from flatuav.firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
+from flatuav.geodesy import Home, geodetic_to_ned  # noqa: E402
 from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig  # noqa: E402
 from flatuav.hil.vehicle.px4_modes import FlightMode  # noqa: E402
 from flatuav.planning.plan_io import save_plan  # noqa: E402
-
-from flatuav.cli import main  # noqa: E402
-from flatuav.geodesy import Home, geodetic_to_ned  # noqa: E402
 
 SPEED = 5.0
 pytestmark = pytest.mark.timeout(120)
@@ -267,12 +267,13 @@ def test_link_dropping_mid_offboard_stream_is_a_clear_error(relayed) -> None:
 
 
 def test_plan_leaving_the_vehicles_own_geofence_is_refused(vehicle_and_url) -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+
     from flatuav.firmware_bridge.mission_fence import Circle, Fence
     from flatuav.firmware_bridge.qgc import write_qgc_plan
     from flatuav.firmware_bridge.qgc_mavsdk import import_qgc_plan, to_mavsdk_items
     from flatuav.firmware_bridge.upload import PlanRefused
-    from mavsdk import ComponentType, Configuration, Mavsdk
-    from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
 
     vehicle, url = vehicle_and_url
     import tempfile

@@ -12,15 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.hil.bridge import BridgeConfig, HilBridge
-from flatuav.hil.bridge.server import BridgeError
-from flatuav.hil.bridge.standin import Px4StandIn
-from flatuav.logs import open_log
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as M
 
 from flatuav.cli import main
 from flatuav.errors import InputError
+from flatuav.hil.bridge import BridgeConfig, HilBridge
+from flatuav.hil.bridge.server import BridgeError
+from flatuav.hil.bridge.standin import Px4StandIn
+from flatuav.logs import open_log
 
 
 def run_in_thread(bridge: HilBridge) -> tuple[threading.Thread, dict]:

@@ -8,6 +8,7 @@ import importlib.util
 from pathlib import Path
 
 import pytest
+
 from flatuav.hil.bridge.px4_process import free_instance
 
 CHECK = Path(__file__).resolve().parents[2] / "examples" / "px4_sitl_check.py"

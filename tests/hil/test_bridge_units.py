@@ -6,6 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as M
+
+from flatuav.frames import euler_to_quaternion
+from flatuav.geodesy import Home
 from flatuav.hil.bridge import geometry, motors
 from flatuav.hil.bridge.sensors import (
     ACCEL_BITS,
@@ -18,10 +22,6 @@ from flatuav.hil.bridge.sensors import (
 )
 from flatuav.hil.model import ModelParams
 from flatuav.planning.vehicle import load_vehicle
-from pymavlink.dialects.v20 import common as M
-
-from flatuav.frames import euler_to_quaternion
-from flatuav.geodesy import Home
 
 HOME = Home(47.397742, 8.545594, 488.0)
 

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
+
+from flatuav.errors import InputError
 from flatuav.hil import paper_sim as ps
 from flatuav.hil.closed_loop import ClosedLoop, Setpoint
 from flatuav.hil.controllers.gains import load_gains
 from flatuav.hil.metrics_step import overshoot_pct, rise_time, settling_time
-
-from flatuav.errors import InputError
 
 
 @pytest.fixture(scope="module")
@@ -196,10 +196,9 @@ def test_paper_sim_cli_bad_gains_file_is_one_line_error(tmp_path, capsys):
 
 
 def test_sim_log_fields_match_the_run(sim, tmp_path):
+    from flatuav.frames import euler_to_quaternion
     from flatuav.hil.sim_log import BOOT_OFFSET_US, write_run_mcap
     from flatuav.logs import open_log
-
-    from flatuav.frames import euler_to_quaternion
 
     sp, _target = ps.step_setpoints("pitch", duration_s=2.0)
     run = sim.run("smpid", sp)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flatuav.hil import fast_dynamics as fd
 from flatuav.hil import model as ref
 from flatuav.hil.plant import Plant, initial_state, integrate_scipy

@@ -35,12 +35,11 @@ def _children(pid: int) -> list[int]:
 def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     from flatuav.analysis.analyse import analyse
     from flatuav.analysis.report import load_flight
+    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
+    from flatuav.demo_steps import autopilot_limits, grasp_numbers
     from flatuav.examples import example_path
     from flatuav.logs import open_log
     from flatuav.planning.planner import plan_file
-
-    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
-    from flatuav.demo_steps import autopilot_limits, grasp_numbers
 
     plan = plan_file(example_path("paper_grasp")).plan
     flight = fly_on_px4(plan, px4_build, tmp_path, params={**autopilot_limits(plan), **PX4_TUNING})
@@ -68,9 +67,8 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
 
 @pytest.mark.timeout(240)
 def test_px4_killed_mid_hil_one_line_error_and_readable_mcap(tmp_path, px4_build):
-    from flatuav.logs import open_log
-
     from flatuav.demo_px4 import free_px4_instance
+    from flatuav.logs import open_log
 
     instance = free_px4_instance()
     mcap = tmp_path / "killed.mcap"

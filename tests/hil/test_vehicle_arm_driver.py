@@ -7,13 +7,13 @@ import time
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as M
+
+from flatuav.errors import InputError
 from flatuav.hil.vehicle.arm_driver import ArmDriver, ArmTrajectory
 from flatuav.hil.vehicle.px4_modes import FlightMode
 from flatuav.hil.vehicle.status import Target
 from flatuav.hil.vehicle.testing import connected_vehicle, wait_until
-from pymavlink.dialects.v20 import common as M
-
-from flatuav.errors import InputError
 
 
 def test_trajectory_interpolates_holds_ends_and_fills_missing_frames() -> None:

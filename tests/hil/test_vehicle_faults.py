@@ -9,6 +9,11 @@ import struct
 import time
 
 import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
+from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+from pymavlink.dialects.v20 import common as M
+
 from flatuav.hil.vehicle.px4_modes import FlightMode
 from flatuav.hil.vehicle.testing import (
     connected_vehicle,
@@ -18,10 +23,6 @@ from flatuav.hil.vehicle.testing import (
     upload_items,
     wait_until,
 )
-from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
-from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
-from pymavlink.dialects.v20 import common as M
 
 HOME = (47.397742, 8.545594, 488.0)
 

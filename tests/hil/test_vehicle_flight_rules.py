@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from flatuav.hil.closed_loop import VehicleState
 from flatuav.hil.vehicle.flight_rules import (
     BATTERY_CAPACITY_MAH,

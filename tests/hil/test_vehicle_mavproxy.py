@@ -11,10 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
-from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
-from flatuav.hil.vehicle.testing import RawClient, download_items, free_udp_port
 from pymavlink import mavutil, mavwp
 from pymavlink.dialects.v20 import common as M
+
+from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
+from flatuav.hil.vehicle.testing import RawClient, download_items, free_udp_port
 
 WAYPOINTS = Path(__file__).parent / "data" / "vehicle_grasp.waypoints"
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"

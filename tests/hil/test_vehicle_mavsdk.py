@@ -8,13 +8,14 @@ import math
 import time
 
 import pytest
-from flatuav.hil.vehicle.testing import free_udp_port, start_vehicle, wait_until
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action.action import Action
 from mavsdk.plugins.mission.mission import Mission, MissionItem, MissionPlan
 from mavsdk.plugins.offboard.offboard import Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.param.param import Param
 from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
+
+from flatuav.hil.vehicle.testing import free_udp_port, start_vehicle, wait_until
 
 SPEED = 4.0
 

@@ -9,6 +9,8 @@ import struct
 import time
 
 import pytest
+from pymavlink.dialects.v20 import common as M
+
 from flatuav.hil.vehicle.px4_modes import FlightMode
 from flatuav.hil.vehicle.testing import (
     RawClient,
@@ -18,7 +20,6 @@ from flatuav.hil.vehicle.testing import (
     upload_items,
     wait_until,
 )
-from pymavlink.dialects.v20 import common as M
 
 HOME = (47.397742, 8.545594, 488.0)
 

@@ -15,12 +15,12 @@ import os
 
 import numpy as np
 import pytest
-from flatuav.logs import ulog_scan
-from flatuav.logs.ulog_file import UlogFile
-from flatuav.logs.ulog_to_mcap import convert_ulog
 from mcap.reader import make_reader
 
 from flatuav.errors import InputError
+from flatuav.logs import ulog_scan
+from flatuav.logs.ulog_file import UlogFile
+from flatuav.logs.ulog_to_mcap import convert_ulog
 
 CASES = int(os.environ.get("FLATUAV_FUZZ_CASES", "400"))
 FULL_EVERY = int(os.environ.get("FLATUAV_FUZZ_FULL_EVERY", "10"))

@@ -10,10 +10,11 @@ import random
 from pathlib import Path
 
 import pytest
+from mcap.opcode import Opcode
+
 from flatuav.logs import open_log
 from flatuav.logs.mcap_salvage import SalvageReport, salvage_records
 from flatuav.logs.ulog_to_mcap import convert_ulog
-from mcap.opcode import Opcode
 
 
 @pytest.fixture(scope="module")

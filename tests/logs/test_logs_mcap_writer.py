@@ -6,11 +6,12 @@ import io
 
 import numpy as np
 import pytest
-from flatuav.logs.mcap_writer import LogWriter
-from flatuav.logs.px4_topics import PX4_FORMATS, flat_field_names, message_size, topic_name
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
+
+from flatuav.logs.mcap_writer import LogWriter
+from flatuav.logs.px4_topics import PX4_FORMATS, flat_field_names, message_size, topic_name
 
 
 def _decoded(data: bytes, topics: list[str] | None = None):

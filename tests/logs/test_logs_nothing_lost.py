@@ -9,10 +9,11 @@ from collections import defaultdict
 
 import numpy as np
 import pytest
-from flatuav.logs.ulog_to_mcap import convert_ulog
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from pyulog import ULog
+
+from flatuav.logs.ulog_to_mcap import convert_ulog
 
 
 def _columns(messages: list, prefix: str = "") -> dict[str, np.ndarray]:

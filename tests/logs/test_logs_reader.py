@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.logs import mcap_log
-from flatuav.logs.mcap_writer import LogWriter
-from flatuav.logs.px4_topics import PX4_FORMATS
-from flatuav.logs.ulog_to_mcap import convert_ulog
 from pyulog import ULog
 
 from flatuav import logs
 from flatuav.errors import InputError
+from flatuav.logs import mcap_log
+from flatuav.logs.mcap_writer import LogWriter
+from flatuav.logs.px4_topics import PX4_FORMATS
+from flatuav.logs.ulog_to_mcap import convert_ulog
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from flatuav.cli import main
 from flatuav.logs.mcap_writer import LogWriter
 from flatuav.logs.px4_topics import PX4_FORMATS
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan
-
-from flatuav.cli import main
 
 RERUN = str(Path(sys.executable).with_name("rerun"))
 N = 120

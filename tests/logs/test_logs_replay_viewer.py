@@ -15,7 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
+
+from flatuav.cli import main
 from flatuav.examples import example_path
+from flatuav.frames import quaternion_to_rotation
 from flatuav.logs import open_log
 from flatuav.logs.mcap_writer import LogWriter
 from flatuav.logs.px4_topics import PX4_FORMATS
@@ -28,10 +32,6 @@ from flatuav.logs.replay_viewer import (
     viewer_state,
 )
 from flatuav.planning.planner import plan_file
-from PIL import Image
-
-from flatuav.cli import main
-from flatuav.frames import quaternion_to_rotation
 
 REPO = Path(__file__).resolve().parents[2]
 BOOT_S = 3.0  # the synthetic flight's plan starts 3 s after boot

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flatuav.logs import ulog_scan
 from flatuav.logs.ulog_file import UlogFile
 

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.logs.ulog_to_mcap import PLAUSIBLE_SPAN_US, convert_ulog, plausible_stamps_us
 from mcap.reader import make_reader
+
+from flatuav.logs.ulog_to_mcap import PLAUSIBLE_SPAN_US, convert_ulog, plausible_stamps_us
 
 
 def test_plausible_stamps_keep_messages_and_carry_the_previous_time() -> None:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flatuav.logs.ulog_file import UlogFile
 from pyulog import ULog
 
 from flatuav.errors import InputError
+from flatuav.logs.ulog_file import UlogFile
 
 
 def _sample_logs(sample_data):

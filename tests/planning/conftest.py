@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from flatuav.planning.bspline import BSplineCurve
 
 #: The paper's control polygon (section 3.2) as (x, height) with the grip point (7, 0.5) included.

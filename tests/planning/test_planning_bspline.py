@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.interpolate import BSpline
+
+from flatuav.errors import InputError
 from flatuav.planning.bspline import (
     BSplineCurve,
     basis_matrix,
@@ -11,9 +14,6 @@ from flatuav.planning.bspline import (
     clamped_uniform_knots,
     validate_knots,
 )
-from scipy.interpolate import BSpline
-
-from flatuav.errors import InputError
 
 
 def _random_clamped(rng: np.random.Generator, degree: int, n_ctrl: int) -> np.ndarray:
@@ -145,8 +145,9 @@ def test_evaluation_outside_the_domain_is_refused() -> None:
 
 @pytest.mark.parametrize("degree", [2, 3, 4])
 def test_bending_energy_matrix_integrates_the_squared_second_derivative(degree: int) -> None:
-    from flatuav.planning.bspline import bending_energy_matrix
     from scipy.integrate import quad
+
+    from flatuav.planning.bspline import bending_energy_matrix
 
     rng = np.random.default_rng(degree)
     knots = _random_clamped(rng, degree, degree + 5)

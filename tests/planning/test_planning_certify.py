@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from flatuav.planning.bspline import BSplineCurve
 from flatuav.planning.certify import (
     all_hold,

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.planning.plan_io import FLATNESS_COLUMNS, PLANNER_COLUMNS, REQUIRED_COLUMNS, load_plan
 
 from flatuav.cli import main
+from flatuav.planning.plan_io import FLATNESS_COLUMNS, PLANNER_COLUMNS, REQUIRED_COLUMNS, load_plan
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "examples" / "paper_grasp.toml"

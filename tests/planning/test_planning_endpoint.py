@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from flatuav.planning.bspline import BSplineCurve, clamped_uniform_knots
-from flatuav.planning.endpoint import Condition, lambda_matrix, rest_conditions, solve_endpoints
 
 from flatuav.errors import InputError
+from flatuav.planning.bspline import BSplineCurve, clamped_uniform_knots
+from flatuav.planning.endpoint import Condition, lambda_matrix, rest_conditions, solve_endpoints
 
 START = (0.0, 0.0, -10.0)
 END = (14.0, 0.0, -10.0)

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+
+from flatuav.frames import GRAVITY_M_S2
 from flatuav.planning.flatness import (
     flatness_map,
     mix_forces,
@@ -14,8 +16,6 @@ from flatuav.planning.flatness import (
     unmix_forces,
 )
 from flatuav.planning.vehicle import load_vehicle
-
-from flatuav.frames import GRAVITY_M_S2
 
 VEHICLE = load_vehicle()
 

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.interpolate import BSpline
+
+from flatuav.errors import InputError
 from flatuav.planning.optimize import _obstacle_distance_and_gradient, optimize_path
 from flatuav.planning.paper_path import grip_miss, paper_control_polygon_ned, paper_curve
 from flatuav.planning.planner import geometry
 from flatuav.planning.profile import flat_output_curve
 from flatuav.planning.spec import Obstacle, Waypoint, clearance_m, load_task
-from scipy.interpolate import BSpline
-
-from flatuav.errors import InputError
 
 REPO = Path(__file__).resolve().parents[2]
 ARM_M = 0.30  # default vehicle's arm length

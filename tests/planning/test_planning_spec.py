@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from flatuav.planning.spec import Obstacle, load_task
 
 from flatuav.errors import InputError
+from flatuav.planning.spec import Obstacle, load_task
 
 REPO = Path(__file__).resolve().parents[2]
 

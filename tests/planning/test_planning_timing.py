@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+
+from flatuav.errors import InputError
 from flatuav.planning.bspline import BSplineCurve
 from flatuav.planning.limits import Limits
 from flatuav.planning.timing import (
@@ -16,8 +18,6 @@ from flatuav.planning.timing import (
     uniform_scaling,
 )
 from flatuav.planning.timing.topp_kernel import passes, passes_py
-
-from flatuav.errors import InputError
 
 
 def line_path(direction: np.ndarray, length: float, stations: list[float]) -> BSplineCurve:
