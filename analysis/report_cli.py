@@ -11,12 +11,15 @@ from __future__ import annotations
 import html
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
 
 
 def register(app: typer.Typer) -> None:
@@ -42,6 +45,8 @@ def report(
         "decided from the log's flight modes."),
 ) -> None:
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
+    from rich.console import Console
+
     console = Console(stderr=True, highlight=False)
     if align is not None and align not in ("time", "geometry"):
         raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
@@ -109,6 +114,8 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     """Report every log of ``folder`` into ``out_dir`` in a process pool; write ``index.html``."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     logs = find_logs(folder)
     if not logs:

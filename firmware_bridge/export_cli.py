@@ -10,8 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from flatuav.errors import InputError
 
@@ -34,6 +32,9 @@ def export(
     vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML whose limits the plan is checked against (default: packaged)."),
 ) -> None:
     """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
+    from rich.console import Console
+    from rich.table import Table
+
     from flatuav.planning.plan_io import load_plan
     from flatuav.planning.vehicle import load_vehicle
 

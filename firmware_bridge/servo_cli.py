@@ -25,13 +25,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-from rich.table import Table
 
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
     from .mcu_playback import McuPlayback
     from .serial_link import StreamReport
     from .servo import ServoSchedule
@@ -58,6 +58,8 @@ def _load_schedule(path: Path, calibration: Path | None) -> ServoSchedule:
 
 
 def _report_table(rep: StreamReport, source: str) -> Table:
+    from rich.table import Table
+
     table = Table(title=f"servo schedule {source}", show_header=False)
     table.add_row("frames", f"{rep.n_frames} ({rep.n_frames * 0.02:.2f} s at 50 Hz), {rep.frames_sent} sent in {rep.chunks_sent} chunks")
     table.add_row("late (skipped)", str(rep.late_frames))
@@ -86,6 +88,10 @@ def servo(
     simulate: bool = typer.Option(False, "--simulate", help="No hardware: play the schedule on the firmware running in simavr and print the measured pulse accuracy."),
 ) -> None:
     """Stream a plan's servo schedule to the arm MCU on time, or set pulses for bench tests."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
     from .serial_link import ServoLink
     from .servo import load_calibration
 
@@ -152,6 +158,7 @@ def servo(
 
 def _accuracy_table(pb: McuPlayback, source: str) -> Table:
     import numpy as np
+    from rich.table import Table
 
     from .servo import CHANNEL_NAMES
 
@@ -172,6 +179,8 @@ def _accuracy_table(pb: McuPlayback, source: str) -> Table:
 def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses: str | None,
               status: bool, hold: float, calibration: Path | None) -> None:  # fmt: skip
     """``--simulate``: play the schedule on the firmware in simavr and print the accuracy."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     from . import mcu_playback, mcu_sim
     from .servo import load_calibration
 

@@ -13,8 +13,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError
 
@@ -41,6 +39,9 @@ def upload(
     param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     from flatuav.planning.plan_io import load_plan
     from flatuav.planning.vehicle import load_vehicle
 

@@ -23,12 +23,14 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from .examples import example_path
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 
 def register(app: typer.Typer) -> None:
@@ -50,6 +52,8 @@ def demo(
     ),
 ) -> None:
     """Plan the paper's grasp, fly it on the built-in vehicle through MAVSDK, log and report."""
+    from rich.console import Console
+
     console = Console()
     started = time.perf_counter()
     results: dict = {"out_dir": str(out.resolve())}
@@ -98,6 +102,8 @@ def demo(
 
 
 def _print_comparison(console: Console, comparison: dict) -> None:
+    from rich.table import Table
+
     table = Table(title=comparison["title"], title_justify="left")
     table.add_column("same plant, same plan")
     for name in comparison["columns"]:
@@ -110,6 +116,8 @@ def _print_comparison(console: Console, comparison: dict) -> None:
 
 
 def _print_summary(console: Console, out: Path, results: dict, headline: dict) -> None:
+    from rich.table import Table
+
     if headline.get("comparison"):
         _print_comparison(console, headline["comparison"])
     table = Table(title="the numbers that matter", title_justify="left")

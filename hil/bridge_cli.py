@@ -12,8 +12,6 @@ import time
 from pathlib import Path
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from flatuav.errors import InputError, VehicleError
 
@@ -65,6 +63,9 @@ def hil(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     check_live_options(rerun, rerun_spawn, rerun_connect)
     from .bridge.sensors import SensorConfig
     from .bridge.server import BridgeConfig, BridgeError, HilBridge

@@ -15,13 +15,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.progress import Progress
-from rich.table import Table
 
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # the simulation stack loads only when the command runs (fast `flatuav --help`)
+    from rich.table import Table
+
     from . import paper_sim as ps
 
 
@@ -119,6 +118,8 @@ def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: P
 
 def settling_table(summary: dict) -> Table:
     """Rich table: measured settling time / overshoot beside the paper's settling time."""
+    from rich.table import Table
+
     table = Table(title="Figure 10: settling time (2 % band) and overshoot")
     for col in ("channel", "SM-PID [s]", "paper SM-PID [s]", "PID [s]", "paper PID [s]",
                 "PID, SM-PID's gains [s]", "SM-PID overshoot", "PID overshoot",
@@ -145,6 +146,9 @@ def paper_sim(
     no_logs: bool = typer.Option(False, "--no-logs", help="Do not write the MCAP logs."),
 ) -> None:
     """Reproduce the paper's simulations (Figures 10-13) with SM-PID and PID on our plant."""
+    from rich.console import Console
+    from rich.progress import Progress
+
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
     with Progress(transient=True) as progress:

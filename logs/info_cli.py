@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.table import Table
-from rich.text import Text
 
 from .flight_log import FlightLog
 from .reader import open_log
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")
@@ -18,6 +19,9 @@ _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys
 
 def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
     """Rich tables: overview, topics, last logged messages, problems."""
+    from rich.table import Table
+    from rich.text import Text
+
     overview = Table(title=f"{log.path.name} ({log.format})", show_header=False)
     overview.add_row("duration", f"{log.duration_s:.2f} s")
     overview.add_row("topics", f"{len({t.name for t in log.topics})} "
@@ -55,6 +59,8 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
 
 def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap or .tlog.")) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
+    from rich.console import Console
+
     flight = open_log(log)
     console = Console(highlight=False, soft_wrap=True)
     for table in summary_tables(flight):

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.console import Console
 
 from flatuav.errors import InputError
 
@@ -31,6 +30,8 @@ def replay(
                                 "the vehicle."),
 ) -> None:
     """Replay a flight log (and plan) in Rerun: NED 3D pose, trail, plots, PX4 messages."""
+    from rich.console import Console
+
     if (save is None) == (not spawn):
         raise InputError("replay: give exactly one of --save OUT.rrd or --spawn")
     if save is not None and save.suffix != ".rrd":

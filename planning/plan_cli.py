@@ -17,14 +17,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn
-from rich.table import Table
 
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from rich.table import Table
+
     from .constraints import ConstraintCheck
     from .plan_io import Plan
 
@@ -46,6 +44,8 @@ def write_csv(plan: Plan, path: Path) -> Path:
 
 def constraints_table(constraints: Mapping[str, ConstraintCheck]) -> Table:
     """Rich table: constraint, worst value, limit, margin, convex-hull bound, unit, verdict."""
+    from rich.table import Table
+
     table = Table(title="constraints (certified)", title_justify="left")
     for col, justify in (("constraint", "left"), ("worst", "right"), ("limit", "right"),
                          ("margin", "right"), ("hull bound", "right"), ("unit", "left"),
@@ -87,6 +87,10 @@ def plan_command(
 
 
 def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.progress import BarColumn, Progress, TextColumn
+
     from .certify import violations
     from .plan_io import save_plan
     from .planner import plan_file
