@@ -83,7 +83,11 @@ def test_offboard_flight_takes_off_reaches_the_first_point_flies_lands_and_track
     assert main(["report", str(ulogs[-1]), "--plan", str(anchored), "-o", str(tmp_path / "r.html"),
                  "--json", str(summary)]) == 0  # fmt: skip
     doc = json.loads(summary.read_text())
-    assert doc["plan"]["t0_reason"].startswith("start of Offboard")
+    # plan t = 0: where PX4's logged setpoints leave the first point, or (without them) the Offboard
+    # start, which the uploader makes the plan's t = 0 too
+    reason = doc["plan"]["t0_reason"]
+    assert doc["alignment"]["mode"] == "time", doc["alignment"]
+    assert reason.startswith(("start of Offboard", "the position setpoints leave the plan's first point")), reason
     rms = doc["tracking"]["time_aligned_rms_m"]
     assert np.isfinite(rms) and rms < TRACKING_RMS_BOUND_M, doc["tracking"]
     assert doc["summary"]["max_height_m"] < 11.5  # it climbed to the plan's 10 m, no higher
