@@ -7,13 +7,14 @@ only when the command runs. Errors map to one line on stderr and the exit codes 
 
 from __future__ import annotations
 
+import signal
 import sys
 
 import typer
 
 from . import demo
 from .analysis import cli as analysis_cli
-from .errors import FlatuavError
+from .errors import FlatuavError, Interrupted
 from .firmware_bridge import cli as firmware_bridge_cli
 from .hil import cli as hil_cli
 from .logs import cli as logs_cli
@@ -53,10 +54,54 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+def _raise_interrupted(signal_number: int, _frame: object) -> None:
+    raise Interrupted(signal_number)
+
+
+def _interrupted_message(exc: Interrupted) -> str:
+    """One line: which signal, and what was kept (every finished output; no partial one exists)."""
+    from .outputs import kept_outputs
+
+    kept = kept_outputs()
+    what = f"kept {', '.join(kept)}" if kept else "nothing was written"
+    return f"interrupted by {exc}: {what}; no partial output left"
+
+
+def install_signal_handlers() -> dict[int, object]:
+    """SIGINT and SIGTERM raise :class:`~flatuav.errors.Interrupted`; return the handlers replaced.
+
+    Only the main thread can install handlers; elsewhere (``main`` called from a worker thread)
+    nothing changes and an empty dict is returned.
+    """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous = {}
+    for signal_number in (signal.SIGINT, signal.SIGTERM):
+        previous[signal_number] = signal.signal(signal_number, _raise_interrupted)
+    return previous
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; return the process exit code (see :mod:`flatuav.errors`)."""
+    """Run the CLI; return the process exit code (see :mod:`flatuav.errors`).
+
+    SIGINT and SIGTERM end a command with 130 / 143 and one line naming what was kept.
+    """
+    previous_handlers = install_signal_handlers()
+    try:
+        return _run(argv)
+    finally:
+        for signal_number, handler in previous_handlers.items():
+            signal.signal(signal_number, handler)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         result = app(args=argv, standalone_mode=False)
+    except Interrupted as exc:
+        print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
+        return exc.exit_code
     except FlatuavError as exc:
         return _fail(str(exc), exc.exit_code)
     except FileNotFoundError as exc:

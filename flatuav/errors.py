@@ -6,12 +6,13 @@
 | 1    | a bug: an unexpected exception (its traceback is printed) |
 | 2    | bad input (:class:`InputError`): a file, field or option is wrong; nothing was started |
 | 3    | the vehicle or autopilot failed (:class:`VehicleError`, :class:`UploadFailed`) |
-| 130  | interrupted (Ctrl-C) |
+| 130  | interrupted by SIGINT (Ctrl-C); finished outputs are kept, no partial one is left |
+| 143  | interrupted by SIGTERM; the same guarantees |
 """
 
 from __future__ import annotations
 
-__all__ = ["FlatuavError", "InputError", "UploadFailed", "VehicleError"]
+__all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError"]
 
 
 class FlatuavError(Exception):
@@ -42,3 +43,24 @@ class UploadFailed(VehicleError):
     """A plan could not be uploaded to, or flown by, the vehicle (exit 3)."""
 
     exit_code: int = 3
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: the command stops, keeps what it finished, exits 128 + signal.
+
+    A ``BaseException`` (like ``KeyboardInterrupt``), so ``except Exception`` never swallows it and
+    typer passes it through; the ``flatuav`` command's signal handlers raise it for both signals.
+    Code that must clean up on an interrupt catches it (or uses ``finally``) and re-raises.
+
+    Parameters
+    ----------
+    signal_number:
+        The signal that arrived (``signal.SIGINT`` = 2 or ``signal.SIGTERM`` = 15).
+    """
+
+    def __init__(self, signal_number: int) -> None:
+        import signal
+
+        self.signal_number = int(signal_number)
+        self.exit_code = 128 + self.signal_number
+        super().__init__(signal.Signals(self.signal_number).name)

@@ -15,14 +15,32 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["atomic_output", "check_output_dir", "check_output_file", "written_outputs"]
+__all__ = ["atomic_output", "check_output_dir", "check_output_file", "kept_outputs", "keep_output",
+           "written_outputs"]
 
 _written: list[Path] = []
+_kept: dict[Path, str] = {}
 
 
 def written_outputs() -> tuple[Path, ...]:
     """Outputs completed (renamed into place) by this process so far, oldest first."""
     return tuple(_written)
+
+
+def keep_output(path: Path, note: str = "") -> None:
+    """Record an output a command keeps even when it is interrupted (a streamed, flushed log).
+
+    ``note`` says in what state it is kept, e.g. ``"incomplete: recording stopped at t=12.3 s"``.
+    Calling it again for the same path replaces the note.
+    """
+    _kept[Path(path)] = note
+
+
+def kept_outputs() -> list[str]:
+    """What this process has kept so far, one phrase per output (for the interrupt message)."""
+    phrases = {Path(p): "" for p in _written}
+    phrases.update(_kept)
+    return [f"{_describe(p)}{f' ({note})' if note else ''}" for p, note in phrases.items()]
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -8,12 +8,14 @@ Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540).
 
 from __future__ import annotations
 
+import signal
 import time
 from pathlib import Path
 
 import typer
 
-from flatuav.errors import InputError, VehicleError
+from flatuav.errors import InputError, Interrupted, VehicleError
+from flatuav.outputs import keep_output
 
 from .vehicle_cli import attach_live_replay, check_live_options, parse_home
 
@@ -108,10 +110,13 @@ def hil(
         except BridgeError as exc:
             progress.stop()
             raise VehicleError(f"{exc} (log closed: {out})") from None
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, Interrupted) as exc:
+            progress.stop()
             bridge.close()
-            console.print(f"interrupted at t={bridge.t_s:.2f} s; log {out}")
-            return
+            keep_output(out, f"closed, readable; stopped by the interrupt at t={bridge.t_s:.2f} s")
+            if live is not None:
+                live.close()
+            raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
     if live is not None:
         live.close()
     console.print(f"done: {stats.steps} lockstep steps ({bridge.t_s:.2f} s simulated), "

@@ -6,13 +6,15 @@ SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink tra
 
 from __future__ import annotations
 
+import signal
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
 
-from flatuav.errors import InputError, VehicleError
+from flatuav.errors import InputError, Interrupted, VehicleError
+from flatuav.outputs import keep_output
 
 if TYPE_CHECKING:
     from flatuav.geodesy import Home
@@ -114,7 +116,6 @@ def sim(
                   + f"; speed {'lockstep' if lockstep else f'{speed:g}x'}; log {out}")
     columns = [TextColumn("[bold]sim[/] t={task.fields[t]:7.1f} s {task.fields[mode]}"),
                BarColumn() if duration else TextColumn(""), TimeElapsedColumn()]
-    interrupted = False
     with Progress(*columns, console=console, transient=False) as progress:
         task = progress.add_task("sim", total=duration or None, t=0.0, mode="")
         last = [0.0]
@@ -128,12 +129,15 @@ def sim(
 
         try:
             v.run(on_tick)
-        except KeyboardInterrupt:
-            interrupted = True
+        except (KeyboardInterrupt, Interrupted) as exc:
             v.close()
+            keep_output(out, f"closed, readable; stopped by the interrupt at t={v.t_s:.1f} s simulated")
+            if live is not None:
+                live.close()
+            raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
     if live is not None:
         live.close()
-    console.print(f"{'interrupted' if interrupted else 'done'} at t={v.t_s:.1f} s simulated; "
+    console.print(f"done at t={v.t_s:.1f} s simulated; "
                   f"log written to {out}")
 
 
