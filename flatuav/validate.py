@@ -19,6 +19,7 @@ __all__ = [
     "check_ceiling",
     "finite",
     "geodetic_home",
+    "grid_points",
     "host_port",
     "in_range",
     "port",
@@ -29,31 +30,59 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Ceilings:
-    """Resource ceilings: past one of them a command refuses its input before allocating memory."""
+    """Resource ceilings: past one of them a command refuses its input before allocating memory.
 
-    plan_duration_s: float = 3600.0
-    """Longest plan (1 h of flight)."""
-    plan_samples: int = 1_000_000
-    """Most samples in a PLAN.json (e.g. 1 h at 250 Hz is 900 000)."""
+    Each is checked where the size is first known (the timing's duration before any time grid is
+    built, a PLAN.json's size before it is parsed, a column's length before it becomes an array).
+    The README's "Exit codes and guarantees" section lists them; at the ceilings a command stays
+    near 1 GiB of memory (``flatuav plan`` of a 496 s plan: 0.89 GiB, 92 s).
+    """
+
+    plan_duration_s: float = 600.0
+    """Longest plan, s (10 min; a grasp manoeuvre lasts seconds). Every dense time grid of
+    planning (2 kHz slow-down check, 1 kHz certification and flatness map) scales with it."""
+    plan_samples: int = 600_001
+    """Most samples in a PLAN.json (the longest plan at the highest output rate, 1 kHz)."""
+    plan_file_bytes: int = 400_000_000
+    """Largest PLAN.json read (the longest plan at 1 kHz with every column is about 250 MB)."""
     timing_grid_points: int = 2_000_000
-    """Most grid points of a time-optimal timing pass (1 kHz certification of 1 h is 3.6 M: refused)."""
+    """Most points of one dense time grid (the 2 kHz slow-down check of the longest plan: 1.2 M)."""
     mission_items: int = 2000
     """Most mission items (PX4 v1.14 dataman: DM_KEY_WAYPOINTS_OFFBOARD_0_MAX = 2000)."""
     polyline_points: int = 1_000_000
-    """Most points of a path polyline handled by the exporter or the analysis."""
+    """Most points of a path polyline handled by the exporter or the analysis (legs every 2 cm)."""
+    setpoints: int = 600_001
+    """Most offboard setpoints or servo frames streamed (the longest plan at 1 kHz)."""
     leg_length_m: float = 10_000.0
-    """Longest distance of any planned point from the NED origin (PX4 refuses far missions too)."""
+    """Longest distance of any planned point from the NED origin, m (PX4 refuses far missions too)."""
+    bound_value: float = 1e6
+    """Largest kinematic bound of ``[limits]`` (m/s, m/s^2, m/s^3, rad/s); squared and cubed by the
+    timing, so 1e300 would overflow. Leave an optional bound out rather than making it huge."""
 
 
 CEILINGS = Ceilings()
 
 
-def check_ceiling(what: str, value: float, ceiling: float, unit: str = "") -> None:
-    """Refuse ``value`` above ``ceiling``, naming ``what`` and the documented ceiling."""
+def check_ceiling(what: str, value: float, ceiling: float, unit: str = "", cause: str = "") -> None:
+    """Refuse ``value`` above ``ceiling``, naming ``what``, the documented ceiling and ``cause``.
+
+    ``what`` names the field or quantity ("the plan's duration"); ``cause`` (optional) says which
+    input made it so ("[limits].accel_m_s2 = 1e-09 is too small").
+    """
     if not math.isfinite(value) or value > ceiling:
         suffix = f" {unit}" if unit else ""
-        raise InputError(f"{what} is {value:.6g}{suffix}, above the ceiling of {ceiling:g}{suffix} "
-                         "(see README, Exit codes and guarantees)")
+        why = f": {cause}" if cause else ""
+        raise InputError(f"{what} is {value:.3g}{suffix}, above the ceiling of {ceiling:g}{suffix}"
+                         f"{why} (see README, Exit codes and guarantees)")
+
+
+def grid_points(duration_s: float, rate_hz: float, what: str, cause: str = "") -> int:
+    """Number of points of a time grid ``0 .. duration_s`` at ``rate_hz`` (both ends included),
+    checked against :attr:`Ceilings.timing_grid_points` before anything is allocated."""
+    points = duration_s * rate_hz + 1.0 if math.isfinite(duration_s * rate_hz) else math.inf
+    check_ceiling(f"the {what} grid ({duration_s:.3g} s at {rate_hz:g} Hz)", points,
+                  CEILINGS.timing_grid_points, "points", cause)
+    return int(points)
 
 
 def finite(value: float, option: str, unit: str = "") -> float:

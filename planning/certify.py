@@ -154,7 +154,7 @@ def certify_timing(
     """
     if not rate_hz >= DEFAULT_RATE_HZ:
         raise ValueError(f"certification needs at least {DEFAULT_RATE_HZ:g} Hz, got {rate_hz}")
-    t = sample_times(timing.duration_s, rate_hz)
+    t = sample_times(timing.duration_s, rate_hz, "certification")
     d = flat_output_derivatives(path, timing, t)
     v, a, j = d["velocity"], d["acceleration"], d["jerk"]
     speed = np.linalg.norm(v[:, :3], axis=1)
@@ -269,7 +269,7 @@ def certify_dynamics(
     """
     from .flatness import flatness_map
 
-    t = sample_times(timing.duration_s, rate_hz)
+    t = sample_times(timing.duration_s, rate_hz, "flatness-map")
     d = flat_output_derivatives(path, timing, t)
     res = flatness_map(
         d["acceleration"][:, :3],

@@ -16,6 +16,7 @@ from typing import Any
 
 from flatuav.config import get_float
 from flatuav.errors import InputError
+from flatuav.validate import CEILINGS
 
 __all__ = ["Limits"]
 
@@ -74,6 +75,9 @@ class Limits:
                 raise InputError(f"limits: {f.name} must be a number, got {value!r}")
             if not math.isfinite(value) or value <= 0:
                 raise InputError(f"limits: {f.name} must be positive and finite, got {value!r}")
+            if value > CEILINGS.bound_value:
+                raise InputError(f"limits: {f.name} = {value:g} is above the ceiling of "
+                                 f"{CEILINGS.bound_value:g} (leave an optional bound out instead)")
             object.__setattr__(self, f.name, float(value))
 
     @classmethod
@@ -98,7 +102,8 @@ class Limits:
         for name in known:
             if name in table:
                 values[name] = get_float(
-                    table, name, source, table_name, minimum=0.0, strict_min=True
+                    table, name, source, table_name, minimum=0.0, strict_min=True,
+                    maximum=CEILINGS.bound_value,
                 )
         return cls(**values)
 

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
+from flatuav.validate import grid_points
 
 from . import timing as timing_mod
 from .bspline import BSplineCurve
@@ -218,7 +219,8 @@ def geometric_checks(
     value, ``limit``, ``margin`` (positive = holds), ``where`` (time, s), ``holds``, ``method``,
     ``units``.
     """
-    t = np.linspace(0.0, timing.duration_s, max(int(timing.duration_s * rate_hz), 1000) + 1)
+    n = grid_points(timing.duration_s, rate_hz, "geometric check")
+    t = np.linspace(0.0, timing.duration_s, max(n - 1, 1000) + 1)
     u = timing.u(t)
     pts = curve.evaluate(u)[:, :3]
     method = f"dense grid, {len(t)} samples ({len(t) / max(timing.duration_s, 1e-9):.0f} Hz)"

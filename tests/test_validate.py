@@ -67,7 +67,7 @@ def test_vectors_and_homes() -> None:
 
 def test_ceilings_name_the_field_and_the_ceiling() -> None:
     check_ceiling("plan duration", 10.0, CEILINGS.plan_duration_s, "s")
-    with pytest.raises(InputError, match="plan duration is 1e\\+09 s, above the ceiling of 3600 s"):
+    with pytest.raises(InputError, match="plan duration is 1e\\+09 s, above the ceiling of 600 s"):
         check_ceiling("plan duration", 1e9, CEILINGS.plan_duration_s, "s")
     with pytest.raises(InputError, match="above the ceiling"):
         check_ceiling("samples", math.nan, CEILINGS.plan_samples)

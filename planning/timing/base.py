@@ -14,6 +14,7 @@ import numpy as np
 from scipy.interpolate import BPoly, PPoly
 
 from flatuav.errors import InputError
+from flatuav.validate import grid_points
 
 
 class FlatPath(Protocol):
@@ -156,10 +157,15 @@ def flat_output_derivatives(path: Any, timing: Timing, t: np.ndarray) -> dict[st
     }
 
 
-def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
-    """``0, 1/rate, 2/rate, ...`` up to ``duration_s``, with ``duration_s`` itself appended."""
+def sample_times(duration_s: float, rate_hz: float, what: str = "sample") -> np.ndarray:
+    """``0, 1/rate, 2/rate, ...`` up to ``duration_s``, with ``duration_s`` itself appended.
+
+    ``what`` names the grid when its size is above the ceiling
+    (:attr:`flatuav.validate.Ceilings.timing_grid_points`, checked before allocating).
+    """
     if not (rate_hz > 0 and math.isfinite(rate_hz)):
         raise InputError(f"rate_hz must be positive and finite, got {rate_hz}")
+    grid_points(duration_s, rate_hz, what)
     dt = 1.0 / rate_hz
     n = int(math.floor(duration_s / dt + 1e-9))
     t = np.arange(n + 1) * dt

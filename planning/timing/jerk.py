@@ -9,10 +9,11 @@ import numpy as np
 from scipy.interpolate import BPoly, BSpline, make_lsq_spline
 
 from flatuav.errors import InputError
+from flatuav.validate import CEILINGS
 
 from ..limits import Limits
 from .base import FlatPath, Timing
-from .uniform import scaled, slowdown_factor
+from .uniform import check_duration, scaled, slowdown_factor
 
 
 def smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing:
@@ -42,6 +43,8 @@ def smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing:
         if np.any(fit(u[1:-1]) <= 0):
             continue
         cand = _hermite_timing(u, fit)
+        if not cand.duration_s <= CEILINGS.plan_duration_s:
+            continue  # a fit that nearly stops somewhere; its slow-down grid would be huge
         factor = slowdown_factor(path, cand, limits)
         cand = scaled(cand, factor)
         if best is None or cand.duration_s < best.duration_s:
@@ -53,6 +56,7 @@ def smoothed_for_jerk(path: FlatPath, timing: Timing, limits: Limits) -> Timing:
             best = cand
     if best is None:
         raise InputError("path: could not smooth the time-optimal profile for the jerk bound")
+    check_duration(best.duration_s, path, limits)
     best.info.update({k: v for k, v in timing.info.items() if k not in best.info})
     return best
 

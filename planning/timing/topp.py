@@ -20,6 +20,7 @@ from .topp_kernel import (
     segment_ratios,
     velocity_limit_curve,
 )
+from .uniform import check_duration
 
 DEFAULT_GRID_POINTS = 1000
 SAFETY = 3e-5
@@ -76,7 +77,8 @@ def time_optimal(
     Raises
     ------
     flatuav.errors.InputError
-        A path that cannot be timed (stationary point with curvature, non-finite derivatives).
+        A path that cannot be timed (stationary point with curvature, non-finite derivatives), or
+        one whose timing lasts longer than the ceiling (naming the bound that makes it so).
 
     Notes
     -----
@@ -145,6 +147,7 @@ def time_optimal(
         x = x * global_factor
         r_vel, r_acc = segment_ratios(u, x, limits, qd, qdd, qd_sub, qdd_sub)
     timing = _timing_from_profile(u, x, "topp")
+    check_duration(timing.duration_s, path, limits)  # before any grid sized by it
     timing.info.update(
         n_grid=int(n_grid),
         local_repairs=repairs,

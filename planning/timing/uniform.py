@@ -13,6 +13,7 @@ import numpy as np
 from scipy.interpolate import BPoly, PPoly
 
 from flatuav.errors import InputError
+from flatuav.validate import CEILINGS, check_ceiling, grid_points
 
 from ..limits import Limits
 from .base import FlatPath, Timing, check_path, fast_evaluator, flat_output_derivatives
@@ -40,6 +41,11 @@ def scaled(timing: Timing, factor: float) -> Timing:
         new,
         dict(timing.info),
     )
+
+
+#: Field of :class:`~flatuav.planning.limits.Limits` behind each flat-output column bound.
+_VELOCITY_COLUMN_FIELDS = {3: "yaw_rate_rad_s", 4: "arm_rate_rad_s", 0: "vx_max_m_s", 1: "vy_max_m_s"}
+_ACCELERATION_COLUMN_FIELDS = {0: "ax_max_m_s2", 1: "ay_max_m_s2"}
 
 
 def _velocity_ratios(velocity: np.ndarray, limits: Limits) -> list[float]:
@@ -71,7 +77,8 @@ def slowdown_factor(
     The grid is ``rate_hz`` plus both sides of every knot of the path (where a cubic's jerk
     jumps, so its extreme one-sided values are sampled); ``k`` carries a 1e-4 margin.
     """
-    t = np.linspace(0.0, timing.duration_s, max(int(timing.duration_s * rate_hz), 200) + 1)
+    n = grid_points(timing.duration_s, rate_hz, "slow-down check")
+    t = np.linspace(0.0, timing.duration_s, max(n - 1, 200) + 1)
     knots = np.asarray(getattr(path, "knots", []), dtype=float)
     if knots.size:
         u_t = timing.u(t)
@@ -90,12 +97,11 @@ def slowdown_factor(
     return float(k * (1.0 + 1e-4)) if k > 1.0 else 1.0
 
 
-def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> Timing:
-    """The paper's timing: ``u = u0 + (u1 - u0) t / T`` with the smallest ``T`` meeting the bounds.
+def _needs(path: FlatPath, limits: Limits, n_samples: int = 20001) -> list[tuple[str, float]]:
+    """``(limits field, T)``: the uniform-scaling duration each bound alone asks for, s.
 
-    Speeds scale as ``1/T``, accelerations as ``1/T^2`` and jerk as ``1/T^3``, so ``T`` is the
-    largest of ``max|q'|/V``, ``sqrt(max|q''|/A)``, ... over ``n_samples`` values of ``u``. The
-    trajectory does not start or end at rest unless the path's derivative vanishes there.
+    Speeds scale as ``1/T``, accelerations as ``1/T^2`` and jerk as ``1/T^3``, so ``T`` is
+    ``max|q'|/V``, ``sqrt(max|q''|/A)``, ... over ``n_samples`` values of ``u``.
     """
     u0, u1 = check_path(path)
     uu = np.linspace(u0, u1, int(n_samples))
@@ -103,12 +109,50 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
     evaluate = fast_evaluator(path)
     qd = evaluate(uu, 1) * span
     qdd = evaluate(uu, 2) * span**2
-    need = _velocity_ratios(qd, limits)
-    need += [math.sqrt(ratio) for ratio in _acceleration_ratios(qdd, limits)]
+    names = ["speed_m_s", "climb_rate_m_s", "descent_rate_m_s"]
+    names += [_VELOCITY_COLUMN_FIELDS[col] for col, _ in limits.velocity_column_bounds()]
+    need = list(zip(names, _velocity_ratios(qd, limits), strict=True))
+    names = ["accel_m_s2"] + [_ACCELERATION_COLUMN_FIELDS[c] for c, _ in
+                              limits.acceleration_column_bounds()]
+    need += [(n, math.sqrt(r)) for n, r in zip(names, _acceleration_ratios(qdd, limits), strict=True)]
     if limits.jerk_m_s3 is not None:
         qddd = evaluate(uu, 3) * span**3
-        need.append((np.linalg.norm(qddd[:, :3], axis=1).max() / limits.jerk_m_s3) ** (1 / 3))
-    duration = max(need) * (1.0 + 1e-9)
+        need.append(("jerk_m_s3",
+                     (np.linalg.norm(qddd[:, :3], axis=1).max() / limits.jerk_m_s3) ** (1 / 3)))
+    return need
+
+
+def check_duration(duration_s: float, path: FlatPath, limits: Limits) -> None:
+    """Refuse a timing longer than :attr:`flatuav.validate.Ceilings.plan_duration_s`, naming the
+    bound that makes it so long (the one whose uniform-scaling duration is the largest).
+
+    Called as soon as a timing's duration is known, before any grid sized by it is allocated.
+    """
+    if math.isfinite(duration_s) and duration_s <= CEILINGS.plan_duration_s:
+        return
+    with np.errstate(all="ignore"):
+        name, _ = max(_needs(path, limits, 2001), key=lambda item: item[1])
+    check_ceiling("the plan's duration", duration_s, CEILINGS.plan_duration_s, "s",
+                  f"[limits].{name} = {getattr(limits, name):g} is too small")
+
+
+def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> Timing:
+    """The paper's timing: ``u = u0 + (u1 - u0) t / T`` with the smallest ``T`` meeting the bounds.
+
+    Speeds scale as ``1/T``, accelerations as ``1/T^2`` and jerk as ``1/T^3``, so ``T`` is the
+    largest of ``max|q'|/V``, ``sqrt(max|q''|/A)``, ... over ``n_samples`` values of ``u``. The
+    trajectory does not start or end at rest unless the path's derivative vanishes there.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        A path that does not move.
+    """
+    u0, u1 = check_path(path)
+    span = u1 - u0
+    need = _needs(path, limits, n_samples)
+    binding = int(np.argmax([t for _, t in need]))
+    duration = need[binding][1] * (1.0 + 1e-9)
     if not (math.isfinite(duration) and duration > 0):
         raise InputError("path: uniform scaling needs a path that moves (all derivatives are zero)")
     poly = PPoly(np.array([[span / duration], [u0]]), np.array([0.0, duration]))
@@ -119,5 +163,5 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
         np.array([0.0, duration]),
         "uniform",
         poly,
-        {"binding": int(np.argmax(need))},
+        {"binding": binding},
     )
