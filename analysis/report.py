@@ -100,8 +100,8 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
         "time", "geometry" or None: decided from the log's flight modes
         (:func:`flatuav.analysis.manoeuvre.choose_alignment`).
     """
+    plan = load_plan_file(plan_path)  # a bad plan is refused before the log is read
     fd = load_flight(log_path)
-    plan = load_plan_file(plan_path)
     an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
     return an, write_outputs(an, out_html, json_path, pdf_path, figures_dir)
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from flatuav.errors import InputError
 from flatuav.geodesy import Home, geodetic_to_ned
+from flatuav.validate import CEILINGS, check_ceiling
 
 FENCE_POLYGON_INCLUSION = 5001
 FENCE_POLYGON_EXCLUSION = 5002
@@ -210,8 +211,12 @@ def obstacle_distance_m(points_ned_m: np.ndarray, obstacles: list[dict[str, Any]
 def polyline_points(vertices_ned_m: np.ndarray, step_m: float = 0.02) -> np.ndarray:
     """Points every ``step_m`` along the straight legs between vertices (the flown legs)."""
     verts = np.asarray(vertices_ned_m, dtype=float)
+    with np.errstate(all="ignore"):
+        counts = np.ceil(np.linalg.norm(np.diff(verts, axis=0), axis=1) / step_m)
+    check_ceiling(f"the path polyline (legs every {step_m:g} m)", float(np.sum(counts)) + 1.0,
+                  CEILINGS.polyline_points, "points")
     out = [verts[:1]]
-    for a, b in zip(verts[:-1], verts[1:], strict=True):
-        n = max(int(np.ceil(np.linalg.norm(b - a) / step_m)), 1)
+    for a, b, count in zip(verts[:-1], verts[1:], counts, strict=True):
+        n = max(int(count), 1)
         out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
     return np.concatenate(out)

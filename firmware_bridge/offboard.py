@@ -23,6 +23,7 @@ import numpy as np
 
 from flatuav.errors import InputError
 from flatuav.planning.plan_io import Plan
+from flatuav.validate import CEILINGS, check_ceiling
 
 OFFBOARD_RATE_HZ = 50.0
 CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
@@ -59,7 +60,10 @@ def offboard_stream(plan: Plan, rate_hz: float = OFFBOARD_RATE_HZ) -> OffboardSt
         raise InputError(f"offboard rate must be > 0 Hz, got {rate_hz}")
     s = plan.samples
     t = np.asarray(s["t"], dtype=float)
-    count = int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
+    span = (t[-1] - t[0]) * rate_hz
+    check_ceiling(f"the offboard setpoints ({t[-1] - t[0]:g} s at {rate_hz:g} Hz)", span + 1.0,
+                  CEILINGS.setpoints)
+    count = int(np.floor(span + 1e-9)) + 1
     tq = t[0] + np.arange(count) / rate_hz
     if tq[-1] < t[-1] - 1e-6:  # end exactly on the plan's last sample (one shorter final step)
         tq = np.append(tq, t[-1])

@@ -52,7 +52,8 @@ class Ceilings:
     polyline_points: int = 1_000_000
     """Most points of a path polyline handled by the exporter or the analysis (legs every 2 cm)."""
     setpoints: int = 600_001
-    """Most offboard setpoints or servo frames streamed (the longest plan at 1 kHz)."""
+    """Most offboard setpoints streamed (the longest plan at 1 kHz). Servo schedules keep their
+    own protocol bound, ``flatuav.firmware_bridge.servo.MAX_SCHEDULE_FRAMES`` (24 h at 50 Hz)."""
     leg_length_m: float = 10_000.0
     """Longest distance of any planned point from the NED origin, m (PX4 refuses far missions too)."""
     bound_value: float = 1e6
@@ -72,8 +73,15 @@ def check_ceiling(what: str, value: float, ceiling: float, unit: str = "", cause
     if not math.isfinite(value) or value > ceiling:
         suffix = f" {unit}" if unit else ""
         why = f": {cause}" if cause else ""
-        raise InputError(f"{what} is {value:.3g}{suffix}, above the ceiling of {ceiling:g}{suffix}"
-                         f"{why} (see README, Exit codes and guarantees)")
+        raise InputError(f"{what} is {_figure(value)}{suffix}, above the ceiling of "
+                         f"{_figure(ceiling)}{suffix}{why} (see README, Exit codes and guarantees)")
+
+
+def _figure(value: float) -> str:
+    """Counts as integers (400000001, not 4e+08), other values to 6 significant digits."""
+    if math.isfinite(value) and float(value).is_integer() and abs(value) < 1e9:
+        return str(int(value))
+    return f"{value:.6g}"
 
 
 def grid_points(duration_s: float, rate_hz: float, what: str, cause: str = "") -> int:

@@ -43,12 +43,12 @@ def replay(
     from .reader import open_log
     from .replay import replay as run_replay
 
-    flight = open_log(log)
     loaded_plan = None
-    if plan is not None:
+    if plan is not None:  # a bad plan is refused before the log is read
         from flatuav.planning.plan_io import load_plan
 
         loaded_plan = load_plan(plan)
+    flight = open_log(log)
     console = Console(stderr=True, highlight=False)
     with console.status(f"replaying {log.name} ..."):
         summary = run_replay(flight, save=save, spawn=spawn, plan=loaded_plan,

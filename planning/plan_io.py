@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
+from flatuav.validate import CEILINGS, check_ceiling
 
 from .constraints import ConstraintCheck
 from .spec import Obstacle
@@ -29,6 +30,8 @@ from .vehicle import VehicleParams
 
 PLAN_FORMAT = "flatuav-plan"
 PLAN_VERSION = 1
+#: The frames a PLAN.json may state; every reader refuses any other (no reader converts).
+PLAN_FRAMES: tuple[str, ...] = ("NED",)
 
 #: Columns every v1 plan has: time, position, velocity, acceleration, yaw, arm angle, gripper.
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -379,7 +382,14 @@ def vehicle_from_dict(doc: Mapping[str, Any], source: str) -> VehicleParams | No
 
 
 def save_plan(plan: Plan, path: str | Path) -> Path:
-    """Write ``plan`` to ``path`` as PLAN.json (compact, floats to 1e-9 relative)."""
+    """Write ``plan`` to ``path`` as PLAN.json (compact, floats to 1e-9 relative).
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        A plan no reader would accept (see :func:`validate_samples`, :func:`check_frame`).
+    """
+    check_frame(plan.frame, str(path))
     validate_samples(plan.samples, str(path))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -392,16 +402,22 @@ def load_plan(path: str | Path) -> Plan:
 
     Missing :data:`DERIVED_COLUMNS` are derived (:func:`derive_columns`).
 
+    Every reader of a plan (export, upload, servo, replay, report) goes through here, so the
+    checks below hold for all of them: ``frame`` is one of :data:`PLAN_FRAMES`, and the
+    resource ceilings (:data:`flatuav.validate.CEILINGS`: file size before it is parsed, sample
+    count before the columns become arrays, duration, distance of any point from the origin).
+
     Raises
     ------
     flatuav.errors.InputError
-        Not JSON, wrong ``format``/``version``, a missing required column, unequal column lengths,
-        non-finite values, a non-increasing time column, or a ``task``/``constraints``/``vehicle``
-        field of the wrong type (naming it).
+        Not JSON, wrong ``format``/``version``/``frame``, a missing required column, unequal column
+        lengths, non-finite values, a non-increasing time column, a ``task``/``constraints``/
+        ``vehicle`` field of the wrong type (naming it), or a plan above a ceiling.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such plan file")
+    check_ceiling(f"{path}: the file's size", path.stat().st_size, CEILINGS.plan_file_bytes, "bytes")
     try:
         doc = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -410,9 +426,14 @@ def load_plan(path: str | Path) -> Plan:
         raise InputError(f"{path}: not a flatuav plan (format must be {PLAN_FORMAT!r})")
     if doc.get("version") != PLAN_VERSION:
         raise InputError(f"{path}: plan version {doc.get('version')!r} not supported (want {PLAN_VERSION})")
+    check_frame(doc.get("frame", "NED"), str(path))
     raw = doc.get("samples")
     if not isinstance(raw, dict):
         raise InputError(f"{path}: 'samples' must be an object of columns")
+    for name, column in raw.items():
+        if isinstance(column, list):
+            check_ceiling(f"{path}: samples.{name} (number of samples)",
+                          len(column), CEILINGS.plan_samples)
     try:
         samples = {k: np.asarray(v, dtype=float) for k, v in raw.items()}
     except (TypeError, ValueError):
@@ -424,7 +445,7 @@ def load_plan(path: str | Path) -> Plan:
     return Plan(
         samples=samples,
         rate_hz=_number(doc.get("rate_hz", 50.0), f"{source}: rate_hz", positive=True),
-        frame=_text(doc.get("frame", "NED"), f"{source}: frame"),
+        frame=str(doc.get("frame", "NED")),
         constraints={
             k: ConstraintCheck.from_dict(v, f"{source}: constraints.{k}") for k, v in constraints.items()
         },
@@ -434,8 +455,19 @@ def load_plan(path: str | Path) -> Plan:
     )
 
 
+def check_frame(frame: Any, source: str) -> str:
+    """``frame`` when it is one of :data:`PLAN_FRAMES`; else one line naming the file, the field,
+    what was found and what is accepted (a plan in ENU must not be flown as if it were NED)."""
+    if not isinstance(frame, str) or frame not in PLAN_FRAMES:
+        raise InputError(f"{source}: frame is {_brief(frame)}, accepted: "
+                         f"{', '.join(repr(f) for f in PLAN_FRAMES)} (PX4 local NED; no reader "
+                         "converts other frames)")
+    return frame
+
+
 def validate_samples(samples: dict[str, np.ndarray], source: str) -> None:
-    """Check columns: :data:`REQUIRED_COLUMNS` present, equal lengths, finite, increasing ``t``."""
+    """Check columns: :data:`REQUIRED_COLUMNS` present, equal lengths, finite, increasing ``t``,
+    and the ceilings on sample count, duration and distance from the origin."""
     missing = [c for c in REQUIRED_COLUMNS if c not in samples]
     if missing:
         raise InputError(f"{source}: plan samples lack column(s) {', '.join(missing)}")
@@ -452,6 +484,17 @@ def validate_samples(samples: dict[str, np.ndarray], source: str) -> None:
     if np.any(np.diff(samples["t"]) <= 0):
         bad = int(np.flatnonzero(np.diff(samples["t"]) <= 0)[0])
         raise InputError(f"{source}: 't' must increase, fails at sample {bad + 1}")
+    check_ceiling(f"{source}: the number of samples", n, CEILINGS.plan_samples)
+    t = np.asarray(samples["t"], dtype=float)
+    check_ceiling(f"{source}: the plan's duration (t[-1] - t[0])", float(t[-1] - t[0]),
+                  CEILINGS.plan_duration_s, "s")
+    check_ceiling(f"{source}: the plan's start time t[0]", abs(float(t[0])),
+                  CEILINGS.plan_duration_s, "s")
+    reach = np.sqrt(np.asarray(samples["x"], float) ** 2 + np.asarray(samples["y"], float) ** 2
+                    + np.asarray(samples["z"], float) ** 2)
+    far = int(np.argmax(reach))
+    check_ceiling(f"{source}: the distance of sample {far} (x, y, z) from the NED origin",
+                  float(reach[far]), CEILINGS.leg_length_m, "m")
 
 
 def _clean(arr: np.ndarray) -> list:

@@ -112,7 +112,7 @@ def test_tracking_recovers_a_known_offset_through_the_cli(sample_data, tmp_path,
     assert "cross-track" in page and "given offset" in page
 
 
-def test_plan_not_overlapping_and_plan_in_unknown_frame_still_report(sample_data, tmp_path, capsys):
+def test_plan_not_overlapping_reports_and_a_plan_in_another_frame_is_refused(sample_data, tmp_path, capsys):
     t0, t1 = _mission_window(sample_data)
     plan_path = save_plan(_plan_from_log(sample_data, 0.0, t0, t1), tmp_path / "PLAN.json")
     assert main(["report", str(sample_data / SITL), "--plan", str(plan_path), "--offset", "5000",
@@ -121,11 +121,15 @@ def test_plan_not_overlapping_and_plan_in_unknown_frame_still_report(sample_data
     assert late["tracking"] is None
     assert any("does not overlap the flight" in n for n in late["notes"])
     assert "does not overlap the flight" in (tmp_path / "late.html").read_text()
-    odd = save_plan(_plan_from_log(sample_data, 0.0, t0, t1, frame="body"), tmp_path / "odd.json")
+    # a plan in another frame is refused up front (no reader converts; it must not pass as NED)
+    doc = json.loads(plan_path.read_text())
+    doc["frame"] = "body"
+    odd = tmp_path / "odd.json"
+    odd.write_text(json.dumps(doc))
     assert main(["report", str(sample_data / SITL), "--plan", str(odd), "-o",
-                 str(tmp_path / "odd.html"), "--json", str(tmp_path / "odd.json.out")]) == 0
-    notes = json.loads((tmp_path / "odd.json.out").read_text())["notes"]
-    assert any("neither NED nor ENU" in n for n in notes)
+                 str(tmp_path / "odd.html"), "--json", str(tmp_path / "odd.json.out")]) == 2
+    assert f"{odd}: frame is 'body', accepted: 'NED'" in capsys.readouterr().err
+    assert not (tmp_path / "odd.html").exists()
 
 
 def test_log_without_position_or_attitude_names_what_is_missing(sample_data, tmp_path):
