@@ -168,3 +168,10 @@ def rate_hz(count: int, first_us: float, last_us: float) -> float:
     """Mean rate of ``count`` messages between two timestamps (µs); 0 when undefined."""
     span = (last_us - first_us) / 1e6
     return float((count - 1) / span) if count > 1 and span > 0 else 0.0
+
+
+def bounded_text(text: str, limit: int = 160) -> str:
+    """``text`` fit for one report line: non-printable characters as ``?``, cut at ``limit``
+    characters with the full length said (damaged bytes are never dumped)."""
+    printable = "".join(ch if ch.isprintable() else "?" for ch in str(text)[:limit + 1])
+    return printable if len(text) <= limit else printable[:limit] + f"... ({len(text)} chars)"

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from .flight_log import FlightLog
+from .flight_log import FlightLog, bounded_text
 from .reader import open_log
 
 if TYPE_CHECKING:
@@ -44,13 +44,14 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
         for column in ("time s", "level", "text"):
             messages.add_column(column)
         for row in log.logged_messages[-10:]:
-            messages.add_row(f"{row.time_s:.3f}", Text(str(row.level)), Text(str(row.text)))
+            messages.add_row(f"{row.time_s:.3f}", Text(bounded_text(str(row.level), 16)),
+                             Text(bounded_text(row.text)))
         tables.append(messages)
     if log.problems:
         problems = Table(title="skipped / damaged")
         problems.add_column(Text("what (@offset [topic])"))
         for text in log.problems[:50]:  # plain Text: "[topic]" is not Rich markup
-            problems.add_row(Text(text))
+            problems.add_row(Text(bounded_text(text, 300)))
         if len(log.problems) > 50:
             problems.add_row(f"... {len(log.problems) - 50} more")
         tables.append(problems)

@@ -11,7 +11,9 @@ Opening a log therefore costs one pass over the headers; reading one topic touch
 Every deviation from a clean log is recorded in :attr:`UlogFile.problems` with its file offset
 (and topic where one is known): truncation, corrupt headers with the bytes skipped to the next sync
 sequence, unknown message types, data messages of the wrong size, data without subscription,
-undecodable strings or messages.
+undecodable strings or messages. When pyulog's walk meets damage, the data section is walked again
+by :mod:`flatuav.logs.ulog_salvage` (``salvage=True``, the default), which resyncs at the next
+valid header instead of the next sync sequence: every intact message is kept.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from pyulog.core import ULogException
 from flatuav.errors import InputError
 
 from . import ulog_scan
+from .flight_log import bounded_text
+from .ulog_salvage import PLAUSIBLE_SPAN_US, DataFormat, salvage_walk
 
 HEADER_MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
 _TYPE_D = ord("D")
@@ -47,13 +51,7 @@ class Problem:
     def __str__(self) -> str:
         where = f"@{self.offset}" + (f" [{self.topic}]" if self.topic else "")
         many = f" x{self.count}" if self.count > 1 else ""
-        return f"{where} {self.kind}{many}" + (f": {_bounded(self.detail)}" if self.detail else "")
-
-
-def _bounded(text: str, limit: int = 160) -> str:
-    """A detail fit for one report line: damaged bytes quoted by an error are cut, never dumped."""
-    printable = "".join(ch if ch.isprintable() else "?" for ch in text)
-    return printable if len(printable) <= limit else printable[:limit] + f"... ({len(text)} chars)"
+        return f"{where} {self.kind}{many}" + (f": {bounded_text(self.detail)}" if self.detail else "")
 
 
 @dataclass
@@ -133,6 +131,10 @@ class UlogFile:
     ----------
     path:
         The ``.ulg`` file.
+    salvage:
+        When pyulog's walk meets damage (corrupt headers, unknown types), walk the data section
+        again with :func:`flatuav.logs.ulog_salvage.salvage_walk`, keeping every message whose
+        header checks. ``False``: exactly the messages pyulog 1.3.0 reads.
 
     Attributes
     ----------
@@ -145,8 +147,9 @@ class UlogFile:
         What was skipped and where.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, salvage: bool = True) -> None:
         self.path = Path(path)
+        self.salvage = salvage
         self.buf = read_ulog_bytes(self.path)
         self.problems: list[Problem] = []
         stream = _ArrayReader(self.buf)
@@ -186,8 +189,66 @@ class UlogFile:
         offsets, types, sizes, events, _end, has_sync = ulog_scan.walk_segment(
             self.buf, position, limit, has_sync)
         segments.append((position, limit, offsets, types, sizes))
+        if self.salvage and self._damaged(events):
+            return self._salvage(segments)
         self._record_events(events, appended_segment=False)
         return segments
+
+    def _damaged(self, last_events: np.ndarray) -> bool:
+        """True when pyulog's walk met damage that skips bytes (in any segment)."""
+        kinds = {ulog_scan.EV_CORRUPT_HEADER, ulog_scan.EV_UNKNOWN_TYPE, ulog_scan.EV_RESYNC,
+                 ulog_scan.EV_NO_SYNC}
+        earlier = any(p.kind in {ulog_scan.EVENT_NAMES[k] for k in kinds} for p in self.problems)
+        return earlier or bool(len(last_events) and np.isin(last_events[:, 0], list(kinds)).any())
+
+    def _salvage(self, segments: list) -> list:
+        """Walk every segment again with the resyncing walk (see :mod:`.ulog_salvage`)."""
+        self.problems = [p for p in self.problems if p.offset < self.data_start]  # re-walked
+        raw = self.buf.tobytes()
+        formats: dict[int, DataFormat] = {}
+        latest = int(self.ulog.start_timestamp) + PLAUSIBLE_SPAN_US
+
+        def subscribe(offset: int) -> tuple[int, DataFormat] | None:
+            size = int(self.buf[offset]) | (int(self.buf[offset + 1]) << 8)
+            try:
+                added = self._add_logged(raw[offset + 3:offset + 3 + size], _Header(size, 65))
+                itemsize = added.dtype.itemsize
+            except Exception:  # noqa: BLE001 - a damaged subscription is one skipped message
+                return None
+            stamp = added.timestamp_offset if added.timestamp_offset + 8 <= itemsize else -1
+            return added.msg_id, DataFormat(itemsize, added.max_data_size, stamp)
+
+        for _start, _until, offsets, types, _sizes in segments:  # subscriptions pyulog saw
+            for offset in offsets[types == ord("A")].tolist():
+                found = subscribe(int(offset))
+                if found is not None:
+                    formats.setdefault(*found)
+        salvaged = []
+        runs = skipped_bytes = 0
+        for start, until, *_ in segments:
+            walk = salvage_walk(raw, int(start), int(min(until, len(raw))), formats, subscribe,
+                                latest)
+            salvaged.append((start, until, walk.offsets, walk.types, walk.sizes))
+            for offset, length in walk.skipped:
+                zeros = length > 16 and not np.count_nonzero(self.buf[offset:offset + length])
+                self.problems.append(Problem(offset, "damaged bytes skipped up to the next valid "
+                                             "message header", f"{length} bytes"
+                                             + (" (all zero bytes)" if zeros else "")))
+            runs += len(walk.skipped)
+            skipped_bytes += sum(length for _, length in walk.skipped)
+            if walk.truncated is not None:
+                offset, present, size = walk.truncated
+                self.problems.append(Problem(offset, "truncated message at end of file",
+                                             f"{present} of {size} bytes present"))
+        if runs:
+            self.ulog._file_corrupt = True
+        before = sum(len(seg[2]) for seg in segments)
+        after = sum(len(seg[2]) for seg in salvaged)
+        self.problems.insert(0, Problem(self.data_start, "damaged data section resynced",
+                                        f"{runs} damaged runs, {skipped_bytes} bytes skipped; "
+                                        f"{after} messages kept ({after - before:+d} against "
+                                        "pyulog's walk)"))
+        return salvaged
 
     def _record_events(self, events: np.ndarray, appended_segment: bool) -> None:
         if len(events) >= 4096:

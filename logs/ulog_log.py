@@ -9,6 +9,7 @@ import numpy as np
 from .conventions import LOG_LEVELS
 from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo, rate_hz
 from .ulog_file import UlogFile
+from .ulog_salvage import PLAUSIBLE_SPAN_US, spikes
 
 
 class UlogFlightLog(FlightLog):
@@ -23,8 +24,10 @@ class UlogFlightLog(FlightLog):
         ulog = ulog_file.ulog
         topics = []
         first, last = [], []
+        latest = np.uint64(int(ulog.start_timestamp) + PLAUSIBLE_SPAN_US)
         for dataset in ulog_file.datasets:
-            stamps = dataset.timestamps
+            stamps = dataset.timestamps  # damaged ones (implausible, spikes) left out of the span
+            stamps = stamps[(stamps <= latest) & ~spikes(stamps)] if len(stamps) else stamps
             lo, hi = (float(stamps.min()), float(stamps.max())) if len(stamps) else (0.0, 0.0)
             if len(stamps):
                 first.append(lo)

@@ -28,12 +28,12 @@ from . import conventions as cv
 from .mcap_writer import LogWriter
 from .px4_topics import TOPIC_TYPES, schema_name
 from .ulog_file import Problem, UlogFile
+from .ulog_salvage import PLAUSIBLE_SPAN_US, spikes
 
+#: Problems listed by :meth:`ConversionReport.lines` (the rest are counted).
+MAX_PROBLEM_LINES = 50
 #: File bytes per conversion window.
 WINDOW_BYTES = 16 << 20
-#: Timestamps more than this after the log start are damage (no real log comes near: 7 days, µs).
-PLAUSIBLE_SPAN_US = 7 * 86_400_000_000
-
 
 @dataclass
 class ConversionReport:
@@ -55,7 +55,10 @@ class ConversionReport:
         out += [f"note: {n}" for n in self.notes]
         if self.problems:
             out.append(f"skipped / damaged ({len(self.problems)}):")
-            out += [f"  {p}" for p in self.problems]
+            out += [f"  {p}" for p in self.problems[:MAX_PROBLEM_LINES]]
+            if len(self.problems) > MAX_PROBLEM_LINES:
+                out.append(f"  ... {len(self.problems) - MAX_PROBLEM_LINES} more (all of them in the "
+                           "MCAP's flatuav.conversion metadata)")
         else:
             out.append("nothing skipped")
         return out
@@ -118,7 +121,8 @@ def _metadata(log: UlogFile, source: Path, offset_us: int) -> dict[str, dict[str
 
 
 def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = False,
-                 progress: Callable[[int, int], None] | None = None) -> ConversionReport:
+                 progress: Callable[[int, int], None] | None = None,
+                 salvage: bool = True) -> ConversionReport:
     """Convert a ULog to MCAP (px4_msgs ros2msg schemas, CDR) losing nothing.
 
     Parameters
@@ -131,6 +135,9 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
         Shift MCAP log_time to UTC using GPS time (see module docstring).
     progress:
         Optional ``callback(done_bytes, total_bytes)``.
+    salvage:
+        Resync after damage (:class:`flatuav.logs.ulog_file.UlogFile`); ``False``: exactly the
+        messages pyulog reads.
 
     Returns
     -------
@@ -140,7 +147,7 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
     started = time.perf_counter()
     source = Path(source)
     output = Path(output) if isinstance(output, (str, Path)) else output
-    log = UlogFile(source)
+    log = UlogFile(source, salvage=salvage)
     report = ConversionReport(source, output, problems=list(log.problems))
     offset_us = 0
     time_base = "boot"
@@ -226,8 +233,10 @@ def plausible_stamps_us(stamps_us: np.ndarray, start_us: int,
     """Replace damaged timestamps (µs since boot) by the previous plausible one.
 
     A timestamp more than :data:`PLAUSIBLE_SPAN_US` after the log start cannot be real (no sample
-    log comes near it; random bytes almost always do): the message is kept, its MCAP log_time is
-    the topic's previous plausible timestamp (``previous_us`` before the first).
+    log comes near it; random bytes almost always do), nor can one more than a minute ahead of
+    (or behind) both its neighbours in the topic (:func:`flatuav.logs.ulog_salvage.spikes`): the
+    message is kept, its MCAP log_time is the topic's previous plausible timestamp
+    (``previous_us`` before the first).
 
     Returns
     -------
@@ -237,6 +246,7 @@ def plausible_stamps_us(stamps_us: np.ndarray, start_us: int,
     """
     stamps = np.asarray(stamps_us, dtype=np.uint64)
     bad = stamps > np.uint64(start_us + PLAUSIBLE_SPAN_US)
+    bad |= spikes(np.where(bad, np.uint64(start_us), stamps))
     fixed = int(np.count_nonzero(bad))
     if fixed:
         index = np.where(~bad, np.arange(len(stamps)), -1)

@@ -10,4 +10,19 @@ def test_info_keeps_bracketed_topic_names_in_damage_report(sample_data, tmp_path
     assert main(["info", str(source)]) == 0
     printed = capsys.readouterr().out
     assert "what (@offset [topic])" in printed
-    assert "[actuator_armed] data messages of the wrong size" in " ".join(printed.split())
+    flat = " ".join(printed.split())
+    # the resyncing walk skips the zeroed run (pyulog's reading skipped actuator_armed messages of
+    # the wrong size after it); the salvage=False reading still names the topic in brackets
+    assert "damaged bytes skipped up to the next valid message header: 711032" in flat
+    from flatuav.logs.info_cli import summary_tables
+    from flatuav.logs.ulog_file import UlogFile
+    from flatuav.logs.ulog_log import UlogFlightLog
+
+    log = UlogFlightLog.open(source)
+    log.problems = [str(p) for p in UlogFile(source, salvage=False).problems]
+    from rich.console import Console
+
+    console = Console(record=True, width=200)
+    for table in summary_tables(log):
+        console.print(table)
+    assert "[actuator_armed] data messages of the wrong size" in console.export_text()

@@ -69,7 +69,7 @@ def test_every_sample_log_survives_conversion_bit_for_bit(sample_data, tmp_path)
     assert len(logs) >= 17
     for source in logs:
         out = tmp_path / (source.stem + ".mcap")
-        report = convert_ulog(source, out)
+        report = convert_ulog(source, out, salvage=False)  # pyulog's messages exactly
         reference = ULog(str(source))
         channels, decoded, log_times, metadata, stride = _read_back(out)
         px4_topics = {c.topic for c in channels.values() if c.topic.startswith("/fmu/out/")}

@@ -19,7 +19,7 @@ def test_every_sample_log_decodes_like_pyulog(sample_data) -> None:
     assert len(logs) >= 17
     for path in logs:
         reference = ULog(str(path))
-        ours = UlogFile(path)
+        ours = UlogFile(path, salvage=False)  # salvage off: exactly pyulog's reading
         assert [(d.name, d.multi_id) for d in ours.datasets] == [
             (d.name, d.multi_id) for d in reference.data_list], path.name
         for ref, mine in zip(reference.data_list, ours.datasets, strict=True):
@@ -41,15 +41,15 @@ def test_every_sample_log_decodes_like_pyulog(sample_data) -> None:
 
 def test_damage_is_reported_with_offsets(sample_data) -> None:
     ulog_dir = sample_data / "ulog"
-    truncated = UlogFile(ulog_dir / "pyulog__sample_2016_orig.ulg")
+    truncated = UlogFile(ulog_dir / "pyulog__sample_2016_orig.ulg", salvage=False)
     assert [(p.offset, p.kind) for p in truncated.problems] == [
         (1081257, "truncated message at end of file")]
-    wrong = UlogFile(ulog_dir / "pxrs__corrupt_actuator_armed_wrong_size.ulg")
+    wrong = UlogFile(ulog_dir / "pxrs__corrupt_actuator_armed_wrong_size.ulg", salvage=False)
     kinds = {p.kind: p for p in wrong.problems}
     assert kinds["corrupt message header"].offset == 751530
     assert "all zero bytes" in kinds["corrupt message header"].detail
     assert kinds["data messages of the wrong size skipped"].topic == "actuator_armed"
-    utf8 = UlogFile(ulog_dir / "pxrs__corrupt_format_not_utf8.ulg")
+    utf8 = UlogFile(ulog_dir / "pxrs__corrupt_format_not_utf8.ulg", salvage=False)
     assert [p.offset for p in utf8.problems if p.kind.startswith("corrupt")] == [1178047, 3473065]
     clean = UlogFile(ulog_dir / "pyulog__sample_logging_tagged_and_default_params.ulg")
     assert clean.problems == []
