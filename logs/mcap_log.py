@@ -166,6 +166,7 @@ class McapFlightLog(FlightLog):
         schemas: dict[int, Schema] = {}
         by_id: dict[int, _ChannelData] = {}
         recovered = 0
+        orphans: dict[int, int] = {}  # channel id -> messages whose channel record was lost
         failure = ""
         salvage = SalvageReport()
         try:
@@ -180,12 +181,25 @@ class McapFlightLog(FlightLog):
                     data.payloads.append(item.data)
                     data.log_times.append(item.log_time)
                     recovered += 1
+                elif isinstance(item, Message):  # its Channel record was damaged: count them
+                    orphans[item.channel_id] = orphans.get(item.channel_id, 0) + 1
                 elif isinstance(item, Metadata):
                     self._metadata[item.name] = item.metadata
         except OSError as exc:
             failure = f"; scan stopped: {exc.strerror}"
         if salvage.skipped_ranges:
             failure += f"; {salvage.summary()}"
+        if orphans:
+            ids = sorted(orphans)
+            failure += (f"; {sum(orphans.values())} messages of {len(ids)} channel(s) whose Channel "
+                        f"record was lost not readable (channel ids {ids[:5]}"
+                        f"{' ...' if len(ids) > 5 else ''})")
+        lost_schema = sorted(d.channel.topic for d in by_id.values()
+                             if d.channel.schema_id and d.channel.schema_id not in schemas)
+        if lost_schema:
+            failure += (f"; {len(lost_schema)} channel(s) whose Schema record was lost (messages "
+                        f"counted, not decodable): {', '.join(lost_schema[:3])}"
+                        f"{' ...' if len(lost_schema) > 3 else ''}")
         if not by_id and not self._metadata:
             raise InputError(f"{self.path}: unreadable MCAP file ({reason}{failure})")
         for data in by_id.values():

@@ -2,8 +2,9 @@
 
 Used when a file has no usable summary (its writer died, or bytes were damaged). A record is
 ``opcode (1 byte) | length (uint64 LE) | body`` (MCAP specification, "Records"); a record is valid
-when its opcode is known, its length fits the file, its body parses with the mcap library and the
-byte after it starts another record (or ends the file). Chunks are kept only when their CRC holds.
+when its opcode is known, its length fits the file, its body parses with the mcap library and
+fills that length (or a valid record follows), and the byte after it starts another record (or ends
+the file). Chunks are kept only when their CRC holds.
 """
 
 from __future__ import annotations
@@ -98,8 +99,25 @@ class SalvageReport:
                 + f": {listed}" + (f" and {more} more" if more > 0 else ""))
 
 
-def _parse(buf: mmap.mmap | bytes, pos: int, end: int) -> McapRecord | None:
-    """The record at ``pos`` when it is whole and valid, else None."""
+class _ExactBytes(io.BytesIO):
+    """A body whose reads must be whole: mcap's ``ReadDataStream`` accepts a short read, so a
+    field whose length prefix runs past the record would parse, truncated."""
+
+    def read(self, size: int | None = -1) -> bytes:
+        data = super().read(size)
+        if size is not None and size >= 0 and len(data) < size:
+            raise EOFError("field runs past the record")
+        return data
+
+
+def _parse(buf: mmap.mmap | bytes, pos: int, end: int, follow: bool = True) -> McapRecord | None:
+    """The record at ``pos`` when it is whole and valid, else None.
+
+    Most record bodies delimit their own fields: one that fills its length exactly is valid
+    whatever follows (the next record may be the damaged one); one that does not (a damaged
+    length, or a newer writer's extended record) only when a valid record follows it (``follow``:
+    checked one record deep). A message's data is the rest of its length, so a message is valid
+    when the byte after it starts a record."""
     if end - pos < _HEAD:
         return None
     opcode = buf[pos]
@@ -110,12 +128,17 @@ def _parse(buf: mmap.mmap | bytes, pos: int, end: int) -> McapRecord | None:
     stop = pos + _HEAD + length
     if stop > end:
         return None
-    if stop < end and buf[stop] not in _PARSERS and buf[stop:stop + len(MAGIC)] != MAGIC:
-        return None
-    stream = ReadDataStream(io.BytesIO(buf[pos + _HEAD:stop]))
+    stream = ReadDataStream(_ExactBytes(buf[pos + _HEAD:stop]))
     try:
         record = parser(stream, length)
     except Exception:  # noqa: BLE001 - any parse failure means "not a valid record here"
+        return None
+    if opcode != Opcode.MESSAGE and stream.count == length:
+        return record  # fields that fill the length exactly: whatever follows may be damaged
+    if stop < end and buf[stop] not in _PARSERS and buf[stop:stop + len(MAGIC)] != MAGIC:
+        return None  # a message's data is "the rest": only what follows checks its length
+    if opcode != Opcode.MESSAGE and not (follow and (stop >= end or _parse(buf, stop, end, False)
+                                                     is not None)):
         return None
     return record
 

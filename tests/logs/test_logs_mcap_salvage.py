@@ -38,11 +38,15 @@ def _counts(path: Path) -> tuple[int, list[str]]:
     return sum(t.count for t in log.topics), list(log.problems)
 
 
-def _schema_offset(data: bytes) -> int:
+def _schema_offset(data: bytes, index: int = 0) -> int:
+    """Offset of the ``index``-th Schema record (the second follows the first Channel record)."""
     pos = 8
-    while data[pos] != Opcode.SCHEMA:
+    while True:
+        if data[pos] == Opcode.SCHEMA:
+            if index == 0:
+                return pos
+            index -= 1
         pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
-    return pos
 
 
 def test_footerless_file_keeps_every_message(footerless: tuple[Path, int]) -> None:
@@ -52,19 +56,24 @@ def test_footerless_file_keeps_every_message(footerless: tuple[Path, int]) -> No
     assert "no usable summary" in problems[-1] and "skipped" not in problems[-1]
 
 
-@pytest.mark.parametrize("byte", [1, 3, 8])  # the schema record's length field, low to high byte
+# the schema record's opcode, its length field (low to high byte), a byte of its id; the second
+# schema follows a Channel record, which must survive the damaged record after it (it used to be
+# dropped, losing that topic), and a damaged length that still parses must not swallow a record
+@pytest.mark.parametrize(("schema", "byte"), [(0, 1), (0, 3), (0, 8), (1, 0), (1, 1), (1, 10)])
 def test_one_bad_byte_in_a_schema_record_loses_only_that_record(footerless: tuple[Path, int],
-                                                               tmp_path: Path, byte: int) -> None:
+                                                               tmp_path: Path, schema: int,
+                                                               byte: int) -> None:
     path, total = footerless
     data = bytearray(path.read_bytes())
-    at = _schema_offset(bytes(data))
+    at = _schema_offset(bytes(data), schema)
     data[at + byte] ^= 0x5A
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data))
     count, problems = _counts(damaged)
     assert count == total  # messages of the topic whose schema was lost are still there
     line = problems[-1]
-    assert "skipped 1 damaged range(s)" in line and str(at) in line
+    assert "skipped 1 damaged range(s)" in line and str(at) in line or byte == 10
+    assert "Channel record was lost" not in line
     assert len(line) < 600 and "\\x" not in line
 
 
