@@ -43,8 +43,9 @@ class Ceilings:
     planning (2 kHz slow-down check, 1 kHz certification and flatness map) scales with it."""
     plan_samples: int = 600_001
     """Most samples in a PLAN.json (the longest plan at the highest output rate, 1 kHz)."""
-    plan_file_bytes: int = 400_000_000
-    """Largest PLAN.json read (the longest plan at 1 kHz with every column is about 250 MB)."""
+    plan_file_bytes: int = 128 << 20
+    """Largest PLAN.json written or read, bytes (128 MiB; parsing it takes about 0.5 GiB). A 600 s
+    plan with every column at 50 Hz is about 12 MB; at 1 kHz only some 330 s fit."""
     timing_grid_points: int = 2_000_000
     """Most points of one dense time grid (the 2 kHz slow-down check of the longest plan: 1.2 M)."""
     mission_items: int = 2000

@@ -391,9 +391,12 @@ def save_plan(plan: Plan, path: str | Path) -> Path:
     """
     check_frame(plan.frame, str(path))
     validate_samples(plan.samples, str(path))
+    text = json.dumps(plan.to_json_dict(), separators=(",", ":"))
+    check_ceiling(f"{path}: the plan file's size", len(text), CEILINGS.plan_file_bytes, "bytes",
+                  f"{len(plan.samples['t'])} samples at {plan.rate_hz:g} Hz; lower the output rate")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(plan.to_json_dict(), separators=(",", ":")))
+    path.write_text(text)
     return path
 
 
