@@ -3,68 +3,55 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import typer
 
+from flatuav.text_table import render_table
+
 from .flight_log import FlightLog
 from .reader import open_log
-
-if TYPE_CHECKING:
-    from rich.table import Table
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")
 
 
-def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
-    """Rich tables: overview, topics, last logged messages, problems."""
-    from rich.table import Table
-    from rich.text import Text
+def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) -> str:
+    """The summary as plain-text tables: overview, topics, last logged messages, problems.
 
-    overview = Table(title=f"{log.path.name} ({log.format})", show_header=False)
-    overview.add_row("duration", f"{log.duration_s:.2f} s")
-    overview.add_row("topics", f"{len({t.name for t in log.topics})} "
-                     f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)")
-    overview.add_row("parameters", f"{len(log.parameters)} initial, "
-                     f"{len(log.changed_parameters)} changes")
-    overview.add_row("logged messages", str(len(log.logged_messages)))
-    for key in _INFO_KEYS:
-        if key in log.info:
-            overview.add_row(key, str(log.info[key]))
-    topics = Table(title="topics")
-    for column in ("topic", "instance", "messages", "rate Hz", "schema"):
-        topics.add_column(column, justify="right" if column in ("messages", "rate Hz") else "left")
-    for topic in log.topics[:max_topics]:
-        topics.add_row(topic.name, str(topic.instance), str(topic.count), f"{topic.rate_hz:.1f}",
-                       topic.schema)
-    tables = [overview, topics]
+    Cell texts are printed verbatim (a ``[topic]`` from the log is not markup). Times are seconds
+    since the log's start; rates are messages per second over each topic's own span.
+    """
+    overview = [
+        ("duration", f"{log.duration_s:.2f} s"),
+        ("topics", f"{len({t.name for t in log.topics})} "
+                   f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)"),
+        ("parameters", f"{len(log.parameters)} initial, {len(log.changed_parameters)} changes"),
+        ("logged messages", str(len(log.logged_messages))),
+        *((key, str(log.info[key])) for key in _INFO_KEYS if key in log.info),
+    ]
+    parts = [render_table(overview, title=f"{log.path.name} ({log.format})")]
+    topic_rows = [(t.name, str(t.instance), str(t.count), f"{t.rate_hz:.1f}", t.schema)
+                  for t in log.topics[:max_topics]]
+    if len(log.topics) > max_topics:
+        topic_rows.append((f"... {len(log.topics) - max_topics} more", "", "", "", ""))
+    parts.append(render_table(topic_rows, ("topic", "instance", "messages", "rate Hz", "schema"),
+                              title="topics", right_aligned=(2, 3)))
     if log.logged_messages:
-        messages = Table(title="logged messages (last 10)")
-        for column in ("time s", "level", "text"):
-            messages.add_column(column)
-        for row in log.logged_messages[-10:]:
-            messages.add_row(f"{row.time_s:.3f}", Text(str(row.level)), Text(str(row.text)))
-        tables.append(messages)
+        parts.append(render_table([(f"{row.time_s:.3f}", str(row.level), str(row.text))
+                                   for row in log.logged_messages[-10:]],
+                                  ("time s", "level", "text"), title="logged messages (last 10)"))
     if log.problems:
-        problems = Table(title="skipped / damaged")
-        problems.add_column(Text("what (@offset [topic])"))
-        for text in log.problems[:50]:  # plain Text: "[topic]" is not Rich markup
-            problems.add_row(Text(text))
-        if len(log.problems) > 50:
-            problems.add_row(f"... {len(log.problems) - 50} more")
-        tables.append(problems)
-    return tables
+        problem_rows = [(text,) for text in log.problems[:max_problems]]
+        if len(log.problems) > max_problems:
+            problem_rows.append((f"... {len(log.problems) - max_problems} more",))
+        parts.append(render_table(problem_rows, ("what (@offset [topic])",),
+                                  title="skipped / damaged"))
+    return "\n".join(parts)
 
 
 def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap or .tlog.")) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
-    from rich.console import Console
-
-    flight = open_log(log)
-    console = Console(highlight=False, soft_wrap=True)
-    for table in summary_tables(flight):
-        console.print(table)
+    print(summary_text(open_log(log)), flush=True)
 
 
 def register(app: typer.Typer) -> None:
