@@ -48,7 +48,7 @@ def render_table(rows: Sequence[Sequence[str]], headers: Sequence[str] | None = 
 
     def line(cells: Sequence[str]) -> str:
         padded = [cell.rjust(w) if i in right else cell.ljust(w)
-                  for i, (cell, w) in enumerate(zip(cells, widths))]
+                  for i, (cell, w) in enumerate(zip(cells, widths, strict=True))]
         return "│ " + " │ ".join(padded) + " │"
 
     def rule(left: str, mid: str, end: str) -> str:
