@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from flatuav.geodesy import Home
 from flatuav.planning.plan_io import Plan
 
 #: Beyond this the plan's home and the log's origin are taken as different sites (no shift), m.
@@ -59,18 +60,16 @@ def _enu_to_ned(v: np.ndarray) -> np.ndarray:
     return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
 
 
-def home_shift_ned(plan_home: Any, log_origin: tuple[float, float, float] | None) -> np.ndarray | None:
-    """NED offset (m) of the plan's home in the log's local frame, or None if either is unknown."""
-    if log_origin is None or not isinstance(plan_home, dict):
-        return None
-    try:
-        lat, lon = float(plan_home["lat_deg"]), float(plan_home["lon_deg"])
-        alt = float(plan_home.get("alt_m", log_origin[2]))
-    except (KeyError, TypeError, ValueError):
+def home_shift_ned(plan_home: Home | None,
+                   log_origin: tuple[float, float, float] | None) -> np.ndarray | None:
+    """NED offset (m) of the plan's home in the log's local frame, or None if either is unknown.
+
+    ``log_origin`` is the log's local origin (lat deg, lon deg, alt m AMSL)."""
+    if log_origin is None or plan_home is None:
         return None
     import pymap3d
 
-    n, e, d = pymap3d.geodetic2ned(lat, lon, alt, *log_origin)
+    n, e, d = pymap3d.geodetic2ned(plan_home.lat_deg, plan_home.lon_deg, plan_home.alt_m, *log_origin)
     return np.array([n, e, d], dtype=float)
 
 

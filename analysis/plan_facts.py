@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from flatuav.geodesy import Home
     from flatuav.planning.plan_io import Plan
 
 #: Arm length (pivot at the vehicle centre B to gripper tip) when the plan has no vehicle block, m:
@@ -63,6 +64,6 @@ def grasp_facts(plan: Plan) -> GraspFacts:
     )
 
 
-def plan_home(plan: Plan) -> dict[str, float] | None:
-    """The plan's ``task.home`` (lat_deg, lon_deg, alt_m of its NED origin), or None."""
+def plan_home(plan: Plan) -> Home | None:
+    """The plan's ``task.home`` (WGS-84 point of its NED origin), or None."""
     return plan.task.home

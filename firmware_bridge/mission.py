@@ -41,7 +41,6 @@ from flatuav.geodesy import (
     PROJECTIONS,
     Home,
     geodetic_to_ned,
-    home_from_task,
     ned_to_geodetic,
     projection_difference_m,
 )
@@ -229,7 +228,9 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     """
     opts = options or MissionOptions()
     opts.validate()
-    home = home if home is not None else home_from_task({"home": plan.task.home}, source)
+    if home is None and plan.task.home is None:
+        raise InputError(f"{source}: task.home missing (need lat_deg, lon_deg, alt_m of the NED origin)")
+    home = home if home is not None else plan.task.home
     pos = plan.position_ned_m
     t = np.asarray(plan.samples["t"], dtype=float)
     yaw_deg = np.degrees(np.arctan2(np.sin(plan.samples["yaw"]), np.cos(plan.samples["yaw"])))

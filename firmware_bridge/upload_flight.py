@@ -11,7 +11,8 @@ import time
 
 import numpy as np
 
-from flatuav.geodesy import Home, geodetic_to_ned, home_from_task, ned_to_geodetic
+from flatuav.errors import InputError
+from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from flatuav.planning.plan_io import Plan
 
 from .mission import MissionBuild, gripper_events
@@ -31,8 +32,16 @@ SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
 
 
 def plan_home(plan: Plan) -> Home:
-    """The plan's ``task.home``."""
-    return home_from_task({"home": plan.task.home}, "plan")
+    """The plan's ``task.home``.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        The plan has no ``task.home``.
+    """
+    if plan.task.home is None:
+        raise InputError("plan: task.home missing (need lat_deg, lon_deg, alt_m of the NED origin)")
+    return plan.task.home
 
 
 def _action_failed(what: str, exc, started: bool = True) -> UploadFailed:

@@ -56,10 +56,10 @@ def demo(
 
     console = Console()
     started = time.perf_counter()
-    results: dict = {"out_dir": str(out.resolve())}
 
     from . import demo_steps as steps
 
+    results = steps.DemoResults(out_dir=str(out.resolve()))
     if px4 is not None:
         from .demo_px4 import check_build
 
@@ -69,36 +69,31 @@ def demo(
     if spec is None:
         spec = example_path("paper_grasp")
     console.rule("[bold]1/5 plan the grasp")
-    planned = steps.plan(spec, out, console)
-    results["plan"] = planned
+    results.plan = steps.plan(spec, out, console)
 
     console.rule("[bold]2/5 arm servo schedule on the arm MCU")
-    results["servo"] = steps.servo(out / "plan.json", out, console)
-    arm_trajectory = results["servo"].pop("_arm_trajectory")
+    results.servo = steps.servo(out / "plan.json", out, console)
 
     console.rule("[bold]3/5 fly it on the built-in vehicle through MAVSDK")
-    results["flights"] = {}
     for mode in ("mission", "offboard"):
-        results["flights"][mode] = steps.fly(
-            out / "plan.json", out, mode, speed, console, arm_trajectory
-        )
+        results.flights[mode] = steps.fly(out / "plan.json", out, mode, speed, console,
+                                          results.servo.arm_motion)
 
     if px4 is not None:
         console.rule("[bold]3b fly it on real PX4 SITL (none_iris) through flatuav hil")
-        results["flights"]["px4"] = steps.fly_px4(out / "plan.json", out, px4, console,
-                                                   arm_trajectory)
+        px4_flight = steps.fly_px4(out / "plan.json", out, px4, console, results.servo.arm_motion)
+        results.flights["px4"] = px4_flight
 
     console.rule("[bold]4/5 report, figures and Rerun recording")
-    results["reports"] = steps.reports(out, console)
+    results.reports, results.rerun = steps.reports(out, console)
     if px4 is not None:
-        results["reports"]["px4"] = steps.report_px4(out, results["flights"]["px4"], console)
+        results.reports["px4"] = steps.report_px4(out, px4_flight, console)
 
     console.rule("[bold]5/5 summary")
-    results["wall_time_s"] = round(time.perf_counter() - started, 2)
-    headline = steps.headline(results)
-    results["headline"] = headline
-    (out / "summary.json").write_text(json.dumps(results, indent=2, default=str))
-    _print_summary(console, out, results, headline)
+    results.wall_time_s = round(time.perf_counter() - started, 2)
+    results.headline = steps.headline(results)
+    (out / "summary.json").write_text(json.dumps(results.to_json(), indent=2, default=str))
+    _print_summary(console, out, results.wall_time_s, results.headline)
 
 
 def _print_comparison(console: Console, comparison: dict) -> None:
@@ -115,7 +110,7 @@ def _print_comparison(console: Console, comparison: dict) -> None:
         console.print(f"  {line}")
 
 
-def _print_summary(console: Console, out: Path, results: dict, headline: dict) -> None:
+def _print_summary(console: Console, out: Path, wall_time_s: float, headline: dict) -> None:
     from rich.table import Table
 
     if headline.get("comparison"):
@@ -131,4 +126,4 @@ def _print_summary(console: Console, out: Path, results: dict, headline: dict) -
     for name in sorted(p.name for p in out.iterdir() if p.is_file()):
         files.add_row(name)
     console.print(files)
-    console.print(f"demo finished in {results['wall_time_s']:.1f} s")
+    console.print(f"demo finished in {wall_time_s:.1f} s")

@@ -108,14 +108,13 @@ def fly_on_px4(
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink
-    from flatuav.geodesy import PX4_SITL_HOME, home_from_task
+    from flatuav.geodesy import PX4_SITL_HOME
     from flatuav.hil.bridge import BridgeConfig, HilBridge
 
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "flight_px4.mcap"
     mcap.unlink(missing_ok=True)
-    geo = (home_from_task({"home": plan.task.home}, "plan") if plan.task.home is not None
-           else PX4_SITL_HOME)
+    geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
     instance = free_px4_instance() if instance is None else instance
     bridge = HilBridge(BridgeConfig(px4_dir=Path(px4_dir), instance=instance, speed=speed,
                                     home=geo, record=mcap, connect_timeout_s=90.0))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,116 @@ from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedCo
 from .errors import InputError, VehicleError
 
 
-def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
+@dataclass(frozen=True)
+class PlanStep:
+    """What :func:`plan` made: the plan file and its headline numbers (s, m, NED)."""
+
+    spec: str
+    plan_json: str
+    duration_s: float
+    uniform_scaling_duration_s: float
+    grip_miss_m: float
+    grip_tolerance_m: float
+    lowest_z_m: float
+    grip_time_s: float
+    paper_curve_grip_miss_m: float | None
+    constraint_margins: dict[str, float]
+    smallest_margin: tuple[str, float]
+
+
+@dataclass(frozen=True)
+class ArmMotion:
+    """The arm motion the arm MCU's pins give: time since the manoeuvre start (s), arm angle (rad),
+    gripper (0 open, 1 closed)."""
+
+    t_s: Any
+    arm_angle_rad: Any
+    gripper: Any
+
+
+@dataclass(frozen=True)
+class ServoStep:
+    """What :func:`servo` measured on the arm MCU's pins (µs) and the arm motion they give."""
+
+    frames: int
+    csv: str
+    arm_driver: str
+    frames_measured: int
+    max_error_us: dict[str, float]
+    max_period_error_us: float
+    wall_s: float
+    arm_motion: ArmMotion = field(repr=False, compare=False)
+
+
+@dataclass(frozen=True)
+class FlightStep:
+    """One flight of the built-in vehicle through MAVSDK (:func:`fly`)."""
+
+    mode: str
+    log: str
+    wall_s: float
+    items: int
+    readback_matches: bool
+    waypoint_bound_m: float | None
+    landed: bool
+    jitter: dict[str, Any] | None
+    arm_driven_by: str
+
+
+@dataclass(frozen=True)
+class Px4FlightStep:
+    """The offboard flight on real PX4 SITL through ``flatuav hil`` (:func:`fly_px4`)."""
+
+    ulog: str
+    mcap: str
+    plan_start_s: float
+    plan_end_s: float
+    settle_error_m: float
+    landed: bool
+    sim_s: float
+    wall_s: float
+    lockstep_rate: float
+    params: dict[str, float]
+    arm_driven_by: str
+
+
+@dataclass(frozen=True)
+class ReportStep:
+    """One report: its HTML, its SUMMARY.json content, the grasp numbers (m, s) and, for the PX4
+    flight, its Rerun recording and the plant's ground-truth grasp."""
+
+    html: str
+    summary: dict[str, Any]
+    grasp: dict[str, float | None]
+    rerun: str | None = None
+    grasp_truth: dict[str, float] | None = None
+
+
+@dataclass
+class DemoResults:
+    """Everything ``flatuav demo`` did, in the order it did it; :meth:`to_json` is summary.json."""
+
+    out_dir: str
+    plan: PlanStep | None = None
+    servo: ServoStep | None = None
+    flights: dict[str, FlightStep | Px4FlightStep] = field(default_factory=dict)
+    reports: dict[str, ReportStep] = field(default_factory=dict)
+    rerun: str | None = None
+    wall_time_s: float | None = None
+    headline: dict[str, Any] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The results as summary.json stores them (the arm motion arrays are left out)."""
+        doc = asdict(self)
+        if doc["servo"] is not None:
+            doc["servo"].pop("arm_motion")
+        doc["reports"] = {name: {k: v for k, v in report.items() if v is not None}
+                          for name, report in doc["reports"].items()}
+        doc["reports"]["rerun"] = doc.pop("rerun")
+        return doc
+
+
+def plan(spec: Path, out: Path, console: Console) -> PlanStep:
     """Plan ``spec`` into ``out/plan.json`` (+ plan figures) and print the constraint table."""
     from flatuav.planning.certify import violations
     from flatuav.planning.plan_cli import constraints_table
@@ -40,21 +150,21 @@ def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
         f"{result.grip_miss.distance_m * 100:.1f} cm at t = {result.grip_time_s:.2f} s"
     )
     margins = {name: entry.margin for name, entry in result.plan.constraints.items()}
-    return {
-        "spec": str(spec),
-        "plan_json": str(out / "plan.json"),
-        "duration_s": result.timing.duration_s,
-        "uniform_scaling_duration_s": result.uniform.duration_s,
-        "grip_miss_m": result.grip_miss.distance_m,
-        "grip_tolerance_m": result.plan.task.grip_tolerance_m,
-        "lowest_z_m": float(max(result.plan.samples["z"])),
-        "grip_time_s": result.grip_time_s,
-        "paper_curve_grip_miss_m": (
-            result.paper_grip_miss.distance_m if result.paper_grip_miss is not None else None
+    return PlanStep(
+        spec=str(spec),
+        plan_json=str(out / "plan.json"),
+        duration_s=float(result.timing.duration_s),
+        uniform_scaling_duration_s=float(result.uniform.duration_s),
+        grip_miss_m=float(result.grip_miss.distance_m),
+        grip_tolerance_m=float(result.plan.task.grip_tolerance_m),
+        lowest_z_m=float(max(result.plan.samples["z"])),
+        grip_time_s=float(result.grip_time_s),
+        paper_curve_grip_miss_m=(
+            float(result.paper_grip_miss.distance_m) if result.paper_grip_miss is not None else None
         ),
-        "constraint_margins": margins,
-        "smallest_margin": min(margins.items(), key=lambda kv: _relative_margin(result, kv)),
-    }
+        constraint_margins={name: float(m) for name, m in margins.items()},
+        smallest_margin=min(margins.items(), key=lambda kv: _relative_margin(result, kv)),
+    )
 
 
 def _relative_margin(result: Any, item: tuple[str, float]) -> float:
@@ -63,7 +173,7 @@ def _relative_margin(result: Any, item: tuple[str, float]) -> float:
     return item[1] / limit if limit > 0 else item[1]
 
 
-def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
+def servo(plan_json: Path, out: Path, console: Console) -> ServoStep:
     """Turn the plan's arm motion into the 3-channel 50 Hz pulse schedule (``servo.csv``) and play
     it on the arm MCU: the real firmware ELF in simavr when the AVR tools are here, else the
     Python servo model. Returns what was measured on the MCU's pins, and the arm trajectory
@@ -99,11 +209,11 @@ def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
         f"servo schedule: {len(schedule)} frames at 50 Hz -> {playback.driver}; "
         f"pins vs schedule max error {max(errors.values()):.2f} µs over {playback.frames_measured} frames"
     )
-    return {"frames": len(schedule), "csv": str(out / "servo.csv"), "arm_driver": playback.driver,
-            "frames_measured": int(playback.frames_measured), "max_error_us": errors,
-            "max_period_error_us": float(playback.max_period_error_us),
-            "wall_s": float(playback.wall_time_s),
-            "_arm_trajectory": (t_s, arm_angle_rad, gripper)}
+    return ServoStep(frames=len(schedule), csv=str(out / "servo.csv"), arm_driver=playback.driver,
+                     frames_measured=int(playback.frames_measured), max_error_us=errors,
+                     max_period_error_us=float(playback.max_period_error_us),
+                     wall_s=float(playback.wall_time_s),
+                     arm_motion=ArmMotion(t_s, arm_angle_rad, gripper))
 
 
 def fly(
@@ -112,12 +222,12 @@ def fly(
     mode: str,
     speed: float,
     console: Console,
-    arm_trajectory: tuple | None = None,
-) -> dict[str, Any]:
+    arm_motion: ArmMotion | None = None,
+) -> FlightStep:
     """Start the built-in vehicle, fly ``plan_json`` through MAVSDK in ``mode``, record MCAP.
 
-    ``arm_trajectory`` (t_s from the manoeuvre start, arm angle rad, gripper 0/1): what the arm
-    MCU output, which the plant's arm then follows (see :func:`servo`)."""
+    ``arm_motion``: what the arm MCU output, which the plant's arm then follows in an offboard
+    flight (see :func:`servo`)."""
     from flatuav.firmware_bridge.upload import fly_plan
     from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
     from flatuav.hil.vehicle.testing import free_udp_port
@@ -129,10 +239,10 @@ def fly(
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
     arm = None
-    if mode == "offboard" and arm_trajectory is not None:
+    if mode == "offboard" and arm_motion is not None:
         from flatuav.hil.vehicle.arm_driver import ArmTrajectory
 
-        arm = ArmTrajectory(*arm_trajectory)
+        arm = ArmTrajectory(arm_motion.t_s, arm_motion.arm_angle_rad, arm_motion.gripper)
     config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
                            gcs_local_port=None, speed=speed, record=record, arm_trajectory=arm)
     plan_doc = load_plan(plan_json)
@@ -153,16 +263,16 @@ def fly(
         raise VehicleError(f"built-in vehicle failed during the {mode} flight: {vehicle.error}")
     for line in report.lines():
         console.print(f"  {line}")
-    return {"mode": mode, "log": str(record), "wall_s": round(time.perf_counter() - started, 2),
-            "items": report.items, "readback_matches": report.readback_matches,
-            "waypoint_bound_m": report.max_deviation_m, "landed": report.landed,
-            "jitter": None if report.jitter is None else report.jitter.summary(),
-            "arm_driven_by": "arm MCU output (see servo)" if arm is not None
-            else "mission DO_GRIPPER / DO_SET_SERVO items"}
+    return FlightStep(mode=mode, log=str(record), wall_s=round(time.perf_counter() - started, 2),
+                      items=report.items, readback_matches=report.readback_matches,
+                      waypoint_bound_m=report.max_deviation_m, landed=report.landed,
+                      jitter=None if report.jitter is None else report.jitter.summary(),
+                      arm_driven_by="arm MCU output (see servo)" if arm is not None
+                      else "mission DO_GRIPPER / DO_SET_SERVO items")
 
 
 def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
-            arm_trajectory: tuple | None = None) -> dict[str, Any]:
+            arm_motion: ArmMotion | None = None) -> Px4FlightStep:
     """Fly ``plan_json`` offboard on real PX4 SITL (none_iris) through ``flatuav hil``: PX4's
     cascaded controllers on our plant, the arm following the arm MCU's output from the plan's
     t = 0. Writes ``px4_offboard.ulg`` (PX4's own log) and ``flight_px4.mcap`` (the plant)."""
@@ -173,7 +283,8 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
 
     plan_doc = load_plan(plan_json)
     params = {**autopilot_limits(plan_doc), **PX4_TUNING}
-    arm = ArmTrajectory(*arm_trajectory) if arm_trajectory is not None else None
+    arm = (ArmTrajectory(arm_motion.t_s, arm_motion.arm_angle_rad, arm_motion.gripper)
+           if arm_motion is not None else None)
     with _progress(console, "PX4 SITL") as (progress, bar), \
             _MavsdkLog(out / "mavsdk_px4.log", console):
         def on_progress(stage: str, done: float, total: float) -> None:
@@ -188,11 +299,12 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
                   f"{'landed and disarmed' if flight.landed else 'NOT landed'}; "
                   f"{flight.sim_s:.1f} s simulated in {flight.wall_s:.1f} s "
                   f"({flight.rate:.2f}x real time)")
-    return {"ulog": str(flight.ulog), "mcap": str(flight.mcap), "plan_start_s": flight.plan_start_s,
-            "plan_end_s": flight.plan_end_s, "settle_error_m": flight.settle_error_m,
-            "landed": flight.landed, "sim_s": flight.sim_s, "wall_s": round(flight.wall_s, 2),
-            "lockstep_rate": flight.rate, "params": flight.params,
-            "arm_driven_by": "arm MCU output (see servo)" if arm is not None else "held"}
+    return Px4FlightStep(ulog=str(flight.ulog), mcap=str(flight.mcap),
+                         plan_start_s=float(flight.plan_start_s), plan_end_s=float(flight.plan_end_s),
+                         settle_error_m=float(flight.settle_error_m), landed=bool(flight.landed),
+                         sim_s=float(flight.sim_s), wall_s=round(flight.wall_s, 2),
+                         lockstep_rate=float(flight.rate), params=dict(flight.params),
+                         arm_driven_by="arm MCU output (see servo)" if arm is not None else "held")
 
 
 def autopilot_limits(plan_doc: Any) -> dict[str, float]:
@@ -210,25 +322,27 @@ def autopilot_limits(plan_doc: Any) -> dict[str, float]:
     return out
 
 
-def reports(out: Path, console: Console) -> dict[str, Any]:
-    """Reports of both flights, Figures 16–19 of the offboard flight, and its Rerun replay."""
+def reports(out: Path, console: Console) -> tuple[dict[str, ReportStep], str]:
+    """Reports of both flights, Figures 16–19 of the offboard flight, and its Rerun replay.
+
+    Returns the reports by flight mode and the path of the Rerun recording (``flight.rrd``)."""
     from flatuav.analysis.analyse import summary_json
     from flatuav.analysis.report import make_report
 
-    done: dict[str, Any] = {}
+    done: dict[str, ReportStep] = {}
     for mode, html in (("offboard", "report.html"), ("mission", "report_mission.html")):
         analysis, files = make_report(out / f"flight_{mode}.mcap", out / html, out / "plan.json",
                                       json_path=out / f"report_{mode}.json",
                                       figures_dir=out if mode == "offboard" else None)
-        done[mode] = {"html": str(files.html), "summary": summary_json(analysis),
-                      "grasp": grasp_numbers(analysis)}
+        done[mode] = ReportStep(html=str(files.html), summary=summary_json(analysis),
+                                grasp=grasp_numbers(analysis))
         console.print(f"  {mode}: {files.html}")
-    done["rerun"] = _replay(out / "flight_offboard.mcap", out / "plan.json", out / "flight.rrd")
-    console.print(f"  Rerun recording: {done['rerun']}")
-    return done
+    rrd = _replay(out / "flight_offboard.mcap", out / "plan.json", out / "flight.rrd")
+    console.print(f"  Rerun recording: {rrd}")
+    return done, rrd
 
 
-def report_px4(out: Path, flight: dict[str, Any], console: Console) -> dict[str, Any]:
+def report_px4(out: Path, flight: Px4FlightStep, console: Console) -> ReportStep:
     """Report of PX4's own ULog against the plan (plan t = 0 where the demo started its clock),
     Figures 16–19 in ``out/figures_px4`` and the Rerun recording ``flight_px4.rrd``."""
     from flatuav.analysis.analyse import summary_json
@@ -236,16 +350,16 @@ def report_px4(out: Path, flight: dict[str, Any], console: Console) -> dict[str,
 
     figures = out / "figures_px4"
     figures.mkdir(exist_ok=True)
-    analysis, files = make_report(flight["ulog"], out / "report_px4.html", out / "plan.json",
-                                  offset_s=flight["plan_start_s"], align="time",
+    analysis, files = make_report(flight.ulog, out / "report_px4.html", out / "plan.json",
+                                  offset_s=flight.plan_start_s, align="time",
                                   json_path=out / "report_px4.json", figures_dir=figures)
     console.print(f"  px4: {files.html} (from PX4's ULog; figures in {figures})")
-    rrd = _replay(Path(flight["ulog"]), out / "plan.json", out / "flight_px4.rrd")
+    rrd = _replay(Path(flight.ulog), out / "plan.json", out / "flight_px4.rrd")
     console.print(f"  Rerun recording of the PX4 flight: {rrd}")
-    return {"html": str(files.html), "summary": summary_json(analysis), "rerun": rrd,
-            "grasp": grasp_numbers(analysis),
-            "grasp_truth": truth_grasp(Path(flight["mcap"]), out / "plan.json",
-                                       flight["plan_start_s"], flight["plan_end_s"])}
+    return ReportStep(html=str(files.html), summary=summary_json(analysis), rerun=rrd,
+                      grasp=grasp_numbers(analysis),
+                      grasp_truth=truth_grasp(Path(flight.mcap), out / "plan.json",
+                                              flight.plan_start_s, flight.plan_end_s))
 
 
 def truth_grasp(mcap: Path, plan_json: Path, start_s: float, end_s: float) -> dict[str, float]:
@@ -303,16 +417,16 @@ def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
     return str(rrd)
 
 
-def headline(results: dict[str, Any]) -> dict[str, Any]:
+def headline(results: DemoResults) -> dict[str, Any]:
     """The three numbers (tracking RMS, max attitude deviation, smallest constraint margin) and
     the grasp's outcome of each flight."""
-    offboard = results["reports"]["offboard"]["summary"]
+    offboard = results.reports["offboard"].summary
     tracking = offboard.get("tracking") or {}
     attitude = offboard.get("attitude") or {}
     rms = tracking.get("time_aligned_rms_m")
     dev = attitude.get("max_dev_deg") or {}
     worst_dev = max((v for v in dev.values() if v is not None), default=None) if dev else None
-    margin_name, margin = results["plan"]["smallest_margin"]
+    margin_name, margin = results.plan.smallest_margin
     verdicts = offboard.get("verdicts", [])
     attitude_verdicts = [v for v in verdicts if v.get("name", "").endswith("deviation")]
     attitude_ok = bool(attitude_verdicts) and all(v.get("passed") for v in attitude_verdicts)
@@ -326,25 +440,25 @@ def headline(results: dict[str, Any]) -> dict[str, Any]:
         {"what": f"smallest constraint margin of the plan ({margin_name})", "value": f"{margin:.3g}",
          "verdict": "ok" if margin >= 0 else "VIOLATED"},
     ]
-    grasps = {mode: grasp_row(results["reports"][mode]["summary"], mode)
-              for mode in ("offboard", "mission", "px4") if mode in results["reports"]}
+    grasps = {mode: grasp_row(results.reports[mode].summary, mode)
+              for mode in ("offboard", "mission", "px4") if mode in results.reports}
     rows += [row for row in grasps.values() if row is not None]
     if failed:
         rows.append({"what": "report verdicts failed", "value": str(len(failed)),
                      "verdict": ", ".join(failed)})
     doc = {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
            "smallest_margin": {"constraint": margin_name, "margin": margin},
-           "grasp": {m: (results["reports"][m]["summary"].get("grasp") or {}).get("verdict")
+           "grasp": {m: (results.reports[m].summary.get("grasp") or {}).get("verdict")
                      for m in grasps}, "rows": rows}
-    if "px4" in results["reports"]:
+    if "px4" in results.reports:
         doc["comparison"] = controller_comparison(results)
     return doc
 
 
-def _controller_numbers(report: dict[str, Any]) -> dict[str, Any]:
+def _controller_numbers(report: ReportStep) -> dict[str, Any]:
     """One column of the comparison: the report's own grasp and lowest height (SUMMARY.json)
     when it has them, else :func:`grasp_numbers` of the demo."""
-    summary, grasp = report["summary"], dict(report.get("grasp") or {})
+    summary, grasp = report.summary, dict(report.grasp or {})
     g, low = summary.get("grasp") or {}, summary.get("lowest_height") or {}
     if g.get("centre_closest"):
         grasp["closest_m"] = g["centre_closest"]["distance_m"]
@@ -362,14 +476,14 @@ def _controller_numbers(report: dict[str, Any]) -> dict[str, Any]:
             "attitude_reference": attitude.get("reference"), **grasp}
 
 
-def controller_comparison(results: dict[str, Any]) -> dict[str, Any]:
+def controller_comparison(results: DemoResults) -> dict[str, Any]:
     """PX4's cascaded controllers (real PX4 SITL + flatuav hil) beside the built-in vehicle's
     SM-PID, both offboard on the same plant and plan: tracking, attitude deviation from each
     controller's own setpoint, lowest height, and the grasp's closest approach (vehicle centre)."""
-    plan = results["plan"]
-    tolerance = plan.get("grip_tolerance_m") or 0.05
-    px4 = _controller_numbers(results["reports"]["px4"])
-    builtin = _controller_numbers(results["reports"]["offboard"])
+    plan = results.plan
+    tolerance = plan.grip_tolerance_m or 0.05
+    px4 = _controller_numbers(results.reports["px4"])
+    builtin = _controller_numbers(results.reports["offboard"])
 
     def fmt(value: float | None, unit: str, scale: float = 1.0, digits: int = 3) -> str:
         return "n/a" if value is None else f"{value * scale:.{digits}f} {unit}"
@@ -395,19 +509,18 @@ def controller_comparison(results: dict[str, Any]) -> dict[str, Any]:
             f"miss by {(closest - tolerance) * 100:.1f} cm"
     rows.append({"what": f"grasp (tolerance {tolerance * 100:.0f} cm)",
                  "values": [verdict(px4), verdict(builtin)]})
-    truth = results["reports"]["px4"].get("grasp_truth") or {}
+    truth = results.reports["px4"].grasp_truth or {}
     rows.append({"what": "closest approach, plant ground truth (MCAP)",
                  "values": [fmt(truth.get("closest_m"), "cm", 100.0, 1), "(as above)"]})
     rows.append({"what": "grasp on the ground truth", "values": [verdict(truth), ""]})
-    flight = results["flights"]["px4"]
-    notes = [f"the plan's lowest height is {-plan['lowest_z_m']:.3f} m" if "lowest_z_m" in plan
-             else "",
+    flight = results.flights["px4"]
+    notes = [f"the plan's lowest height is {-plan.lowest_z_m:.3f} m",
              "PX4's rows are from its ULog (EKF2 estimate; local origin = EKF origin = the plan's "
              "home) except the ground-truth ones; the built-in vehicle logs its plant's state; "
              f"attitude references: PX4 "
              f"{px4.get('attitude_reference')}, built-in {builtin.get('attitude_reference')}",
-             f"PX4 lockstep: {flight['sim_s']:.1f} s simulated in {flight['wall_s']:.1f} s wall "
-             f"({flight['lockstep_rate']:.2f}x)"]
+             f"PX4 lockstep: {flight.sim_s:.1f} s simulated in {flight.wall_s:.1f} s wall "
+             f"({flight.lockstep_rate:.2f}x)"]
     return {"title": "PX4 v1.14 cascaded controllers vs built-in SM-PID (offboard, same plant)",
             "columns": ["PX4 SITL + flatuav hil", "built-in vehicle"], "rows": rows,
             "notes": [n for n in notes if n], "px4": px4, "builtin": builtin}
@@ -462,4 +575,5 @@ def _progress(console: Console, title: str) -> Iterator[tuple[Progress, TaskID]]
         yield progress, progress.add_task(title, total=1)
 
 
-__all__ = ["plan", "servo", "fly", "reports", "headline"]
+__all__ = ["ArmMotion", "DemoResults", "FlightStep", "PlanStep", "Px4FlightStep", "ReportStep",
+           "ServoStep", "fly", "fly_px4", "headline", "plan", "report_px4", "reports", "servo"]

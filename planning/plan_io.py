@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
+from flatuav.geodesy import Home, home_from_task
 
 from .constraints import ConstraintCheck
 from .spec import Obstacle
@@ -161,8 +162,8 @@ class Task:
     clearance_margin_m, clearance_m:
         Margin beyond the arm length; required distance from the vehicle centre to every obstacle.
     home:
-        ``{"lat_deg", "lon_deg", "alt_m"}`` (WGS-84 deg, m AMSL) of the NED origin, as written;
-        checked by :func:`flatuav.firmware_bridge.geodesy.home_from_task` where it is needed.
+        The WGS-84 point of the NED origin (:class:`flatuav.geodesy.Home`: deg, deg, m AMSL);
+        PLAN.json stores it as ``{"lat_deg", "lon_deg", "alt_m"}``, checked when the plan is read.
     limits:
         The bounds the timing respected.
     timing:
@@ -187,7 +188,7 @@ class Task:
     waypoint_tolerances_m: tuple[float, ...] = ()
     obstacles: tuple[Obstacle, ...] = ()
     clearance_margin_m: float | None = None
-    home: dict[str, Any] | None = None
+    home: Home | None = None
     limits: PlanLimits = field(default_factory=PlanLimits)
     grip_time_s: float | None = None
     clearance_m: float | None = None
@@ -215,7 +216,9 @@ class Task:
             "waypoint_tolerances_m": list(self.waypoint_tolerances_m),
             "obstacles": [o.to_dict() for o in self.obstacles],
             "clearance_margin_m": self.clearance_margin_m,
-            "home": self.home,
+            "home": None if self.home is None else {"lat_deg": self.home.lat_deg,
+                                                     "lon_deg": self.home.lon_deg,
+                                                     "alt_m": self.home.alt_m},
             "limits": self.limits.to_dict(),
             "grip_time_s": self.grip_time_s,
             "clearance_m": self.clearance_m,
@@ -277,7 +280,7 @@ class Task:
             ),
             obstacles=tuple(_obstacle(o, f"{at('obstacles')}[{i}]") for i, o in enumerate(obstacles)),
             clearance_margin_m=num("clearance_margin_m"),
-            home=None if home is None else dict(_object(home, at("home"))),
+            home=None if home is None else home_from_task({"home": dict(_object(home, at("home")))}, source),
             limits=PlanLimits.from_dict({} if doc.get("limits") is None else doc["limits"], at("limits")),
             grip_time_s=num("grip_time_s"),
             clearance_m=num("clearance_m"),

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
+from flatuav.geodesy import Home
 
 from . import timing as timing_mod
 from .bspline import BSplineCurve
@@ -377,7 +378,7 @@ def _plan_task(
         waypoint_tolerances_m=tuple(w.tolerance_m for w in spec.waypoints),
         obstacles=spec.obstacles,
         clearance_margin_m=spec.clearance_margin_m,
-        home=dict(spec.home),
+        home=Home(**spec.home),
         limits=PlanLimits(**set_limits),
         grip_time_s=grip_time,
         clearance_m=clearance,

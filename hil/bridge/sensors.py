@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from flatuav.frames import GRAVITY_M_S2
+from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import Home
 
 ACCEL_BITS = 0x7
@@ -65,16 +65,6 @@ def isa_temperature_c(alt_amsl_m: float) -> float:
     return 15.0 - 0.0065 * alt_amsl_m
 
 
-def rotation_ned_from_body(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a w-first quaternion (body FRD -> NED)."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 class SensorModel:
     """Turns plant states into the HIL messages PX4 reads."""
 
@@ -96,7 +86,7 @@ class SensorModel:
         gyro = (np.asarray(rates_frd_rad_s, float) + cfg.gyro_bias_rad_s
                 + self.rng.normal(0.0, cfg.gyro_noise_rad_s, 3))
         bits = ACCEL_BITS | GYRO_BITS
-        rot = rotation_ned_from_body(quaternion_wxyz)
+        rot = quaternion_to_rotation(quaternion_wxyz)
         mag = rot.T @ np.asarray(cfg.mag_ned_gauss) + self.rng.normal(0.0, cfg.mag_noise_gauss, 3)
         if t_s + 1e-9 >= self._next_mag_s:
             bits |= MAG_BITS

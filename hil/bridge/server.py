@@ -29,14 +29,14 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from flatuav.errors import VehicleError
-from flatuav.frames import GRAVITY_M_S2
+from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
 from ..plant import Plant, specific_force_frd
 from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
 from .recorder import BridgeRecorder
-from .sensors import SensorConfig, SensorModel, rotation_ned_from_body
+from .sensors import SensorConfig, SensorModel
 
 M = mavlink2
 DEFAULT_PORT = 4560
@@ -245,7 +245,7 @@ class HilBridge:
     def _specific_force(self, state) -> np.ndarray:
         plant = self.plant
         if getattr(self, "on_ground", True):
-            rot = rotation_ned_from_body(state.quaternion_wxyz)
+            rot = quaternion_to_rotation(state.quaternion_wxyz)
             return rot.T @ np.array([0.0, 0.0, -GRAVITY_M_S2])
         return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm)
 

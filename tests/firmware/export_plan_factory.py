@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flatuav.geodesy import Home
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, PlanLimits, Task
 
 HOME = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0}
@@ -46,7 +47,7 @@ def grasp_plan(duration_s: float = 8.0, rate_hz: float = 50.0, scale: float = 1.
     grip_index = int(np.argmin(np.abs(u - 0.5)))
     gripper = (np.arange(len(t)) >= grip_index).astype(float)
     task = Task(
-        home=dict(HOME),
+        home=Home(**HOME),
         grip_point_ned_m=np.array([x[grip_index], y[grip_index], z[grip_index]]),
         grip_time_s=float(t[grip_index]),
         limits=PlanLimits(speed_m_s=4.0, climb_rate_m_s=3.0, descent_rate_m_s=3.0, accel_m_s2=5.0),
@@ -65,7 +66,7 @@ def zigzag_plan(corners: int = 40, leg_m: float = 2.0, speed_m_s: float = 1.0, r
     cum = np.concatenate([[0.0], np.cumsum(seg_len)])
     pos = np.column_stack([np.interp(dist, cum, vertices[:, k]) for k in range(3)])
     return Plan(samples=_columns(t, pos, np.zeros_like(t), np.zeros_like(t)), rate_hz=rate_hz,
-                task=Task(home=dict(HOME)))
+                task=Task(home=Home(**HOME)))
 
 
 def wiggle_plan(periods: int = 200, amplitude_m: float = 0.3, wavelength_m: float = 1.0,
@@ -77,4 +78,4 @@ def wiggle_plan(periods: int = 200, amplitude_m: float = 0.3, wavelength_m: floa
     y = amplitude_m * np.sin(2 * np.pi * x / wavelength_m)
     pos = np.column_stack([x, y, np.full_like(t, -2.0)])
     return Plan(samples=_columns(t, pos, np.zeros_like(t), np.zeros_like(t)), rate_hz=rate_hz,
-                task=Task(home=dict(HOME)))
+                task=Task(home=Home(**HOME)))

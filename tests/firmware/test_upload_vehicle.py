@@ -326,7 +326,7 @@ def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
 
     vehicle, url = vehicle_and_url
     plan = grasp_plan()
-    plan.task = replace(plan.task, home={"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"]})
+    plan.task = replace(plan.task, home=Home(HOME["lat_deg"] + 0.01, HOME["lon_deg"], HOME["alt_m"]))
     with pytest.raises(PlanRefused, match="reaches 11.. m from the vehicle's home"):
         fly_plan(plan, url, mode="mission", fly=True, timeout_s=20)
     assert _stored(vehicle) == [] and not vehicle.status.armed
@@ -376,8 +376,7 @@ def test_bad_param_option_is_one_line_exit_2(tmp_path: Path, capsys, bad: str) -
 
 def _plan_made_elsewhere():
     plan = grasp_plan()
-    plan.task = replace(plan.task, home={"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"],
-                                         "alt_m": HOME["alt_m"] + 5.0})
+    plan.task = replace(plan.task, home=Home(HOME["lat_deg"] + 0.01, HOME["lon_deg"], HOME["alt_m"] + 5.0))
     return plan
 
 
