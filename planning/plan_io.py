@@ -91,6 +91,11 @@ class PlanLimits:
         return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
     @classmethod
+    def from_limits(cls, limits: Any) -> PlanLimits:
+        """The bounds a :class:`flatuav.planning.limits.Limits` set (the planner's, same names)."""
+        return cls(**{f.name: getattr(limits, f.name) for f in fields(cls)})
+
+    @classmethod
     def from_dict(cls, table: Any, where: str) -> PlanLimits:
         """Parse ``task.limits`` (``where`` names it in errors): known names, positive numbers."""
         table = _object(table, where)

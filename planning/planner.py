@@ -366,7 +366,6 @@ def _plan_task(
     stage["flatness"] = time.perf_counter() - t5
 
     miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
-    set_limits = {k: v for k, v in limits.to_dict().items() if v is not None}
     task = Task(
         name=spec.name,
         mode=spec.mode,
@@ -379,7 +378,7 @@ def _plan_task(
         obstacles=spec.obstacles,
         clearance_margin_m=spec.clearance_margin_m,
         home=Home(**spec.home),
-        limits=PlanLimits(**set_limits),
+        limits=PlanLimits.from_limits(limits),
         grip_time_s=grip_time,
         clearance_m=clearance,
         timing=PlanTiming(

@@ -122,3 +122,31 @@ def test_a_wrong_task_field_is_one_line_naming_it(plans, tmp_path, capsys, field
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "m.json").exists()
+
+
+def test_a_plan_records_every_bound_the_planner_knows(plans) -> None:
+    """PLAN.json's task.limits and the planner's Limits name the same bounds (one list, no drift)."""
+    from dataclasses import fields
+
+    from flatuav.planning.limits import Limits
+    from flatuav.planning.plan_io import PlanLimits
+
+    assert [f.name for f in fields(PlanLimits)] == [f.name for f in fields(Limits)]
+    limits = Limits(speed_m_s=3.0, jerk_m_s3=20.0, yaw_rate_rad_s=1.0)
+    assert PlanLimits.from_limits(limits).to_dict() == {
+        k: v for k, v in vars(limits).items() if v is not None}
+
+
+def test_the_home_is_a_checked_geodetic_point(plans, tmp_path, capsys) -> None:
+    from flatuav.geodesy import Home
+
+    full = load_plan(plans[0])
+    assert isinstance(full.task.home, Home)
+    doc = json.loads(plans[0].read_text())
+    doc["task"]["home"]["lat_deg"] = 91.0
+    bad = tmp_path / "far_north.json"
+    bad.write_text(json.dumps(doc))
+    assert main(["export", str(bad), "--mission", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("task.home.lat_deg must be in [-90, 90], got 91.0") and "\n" not in err
+    assert not (tmp_path / "m.json").exists()
