@@ -1,11 +1,4 @@
-"""Headless Chromium for the report: PDF printing, screenshots, and console-error capture.
-
-Debian's ``/usr/bin/chromium`` and ``/usr/bin/chromedriver`` (packages ``chromium``,
-``chromium-driver``). Every run gets a fresh ``--user-data-dir`` and the flags that keep Chromium
-off the network. :class:`WebDriverSession` is a minimal W3C WebDriver client over HTTP (urllib,
-127.0.0.1 only) used to load a page and read its console log (chromedriver's
-``goog:loggingPrefs`` + ``POST /session/{id}/se/log``).
-"""
+"""Headless Chromium for the report: PDF printing, screenshots, and console-error capture."""
 
 from __future__ import annotations
 
@@ -30,7 +23,14 @@ QUIET_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
 
 
 def find_chromium() -> str:
-    """Path of the Chromium binary (``FLATUAV_CHROMIUM``, ``chromium``, ``chromium-browser``)."""
+    """Path of the Chromium binary (``FLATUAV_CHROMIUM``, ``chromium``, ``chromium-browser``).
+
+    Notes
+    -----
+    Debian's ``/usr/bin/chromium`` and ``/usr/bin/chromedriver`` (packages ``chromium``,
+    ``chromium-driver``). Every run gets a fresh ``--user-data-dir`` and the flags that keep Chromium
+    off the network.
+    """
     for cand in (os.environ.get("FLATUAV_CHROMIUM"), "chromium", "chromium-browser",
                  "google-chrome"):
         if cand and shutil.which(cand):
@@ -80,6 +80,11 @@ def _free_port() -> int:
 
 class WebDriverSession:
     """chromedriver + one headless Chromium session; a context manager.
+
+    Notes
+    -----
+    A minimal W3C WebDriver client over HTTP (urllib, 127.0.0.1 only) used to load a page and read
+    its console log (chromedriver's ``goog:loggingPrefs`` + ``POST /session/{id}/se/log``).
 
     Examples
     --------

@@ -1,15 +1,6 @@
 """The paper's Figures 16–19 (§5.2) from a flight, optionally against its plan (matplotlib, Agg).
-
-- Fig. 16 :func:`figure_attitude` — roll, pitch, yaw (deg) over time, with setpoints.
-- Fig. 17 :func:`figure_displacement` — x, y, z relative to the take-off point (m, NED).
-- Fig. 18 :func:`figure_speed` — vx, vy, vz (m/s, NED) with the plan's bounds.
-- Fig. 19 :func:`figure_trajectory` — planned vs flown path: top view (east right, north up) and
-  the vertical plane of the manoeuvre (distance along its horizontal direction vs height = −z),
-  with the grip point and obstacles.
-
-Time axes are seconds since boot, every one shaded by flight phase (vehicle_status). Missing data
-gives an axis with a note, never an exception. Long traces are decimated for drawing with a
-min/max envelope, so peaks survive.
+Frames: local NED (m, m/s), body FRD; time axes s since boot, shaded by flight phase
+(vehicle_status). Missing data gives an axis with a note, never an exception.
 """
 
 from __future__ import annotations
@@ -36,7 +27,12 @@ FLOWN, SETPOINT, PLAN = "#1f4e9c", "#d9480f", "#2b8a3e"
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    """Keep each bucket's min and max sample (in time order) so that at most ``max_points`` remain."""
+    """Keep each bucket's min and max sample (in time order) so that at most ``max_points`` remain.
+
+    Notes
+    -----
+    Long traces are decimated for drawing with a min/max envelope, so peaks survive.
+    """
     n = len(t)
     if n <= max_points:
         return t, y
@@ -194,7 +190,14 @@ def manoeuvre_direction(xy: np.ndarray) -> np.ndarray:
 
 
 def figure_trajectory(fd: FlightData, plan: AlignedPlan | None = None) -> Figure:
-    """Fig. 19: planned vs flown path, top view and the manoeuvre's vertical plane."""
+    """Fig. 19: planned vs flown path, top view and the manoeuvre's vertical plane.
+
+    Notes
+    -----
+    Fig. 19: planned vs flown path: top view (east right, north up) and the vertical plane of the
+    manoeuvre (distance along its horizontal direction vs height = −z), with the grip point and
+    obstacles.
+    """
     fig, (top, side) = plt.subplots(1, 2, figsize=(11, 4.8))
     fig.suptitle("Fig. 19 — planned vs flown trajectory (local NED; height = −z)", fontsize=11)
     top.set_xlabel("east y (m)")

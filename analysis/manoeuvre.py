@@ -1,11 +1,5 @@
 """Which alignment a plan comparison uses, and where the manoeuvre is in the log.
-
-Frames: PX4 local NED (m), time s since boot. An Offboard flight follows the plan's setpoints on
-the plan's clock, so the plan is compared at equal times ("time"). A Mission flight is flown by PX4
-between waypoints on its own timing, so it is compared by geometry ("geometry") over the
-manoeuvre: from reaching the plan's first point to reaching its last. The manoeuvre is found from
-PX4's own mission progress (``mission_result.seq_reached``: the times PX4 accepted each item) when
-it is logged, else from the flown positions (entering a ball around each point).
+Frames: PX4 local NED (m), time s since boot.
 """
 
 from __future__ import annotations
@@ -236,6 +230,15 @@ def choose_alignment(fd: FlightData, plan_xyz: np.ndarray, offset_s: float | Non
     start (as before), with a note why the manoeuvre was not found. For time alignment in an
     Offboard phase, plan t = 0 comes from the setpoints when they show it
     (:func:`t0_from_setpoints`, needs ``plan_t``), else the Offboard start.
+
+    Notes
+    -----
+    An Offboard flight follows the plan's setpoints on
+    the plan's clock, so the plan is compared at equal times ("time"). A Mission flight is flown by PX4
+    between waypoints on its own timing, so it is compared by geometry ("geometry") over the
+    manoeuvre: from reaching the plan's first point to reaching its last. The manoeuvre is found from
+    PX4's own mission progress (``mission_result.seq_reached``: the times PX4 accepted each item) when
+    it is logged, else from the flown positions (entering a ball around each point).
     """
     if align is not None and align not in ALIGN_CHOICES:
         raise ValueError(f"align must be one of {ALIGN_CHOICES}, got {align!r}")

@@ -1,11 +1,5 @@
 """Attitude metrics: Euler angles against their setpoints, max tilt, the paper's §5.2 check.
-
-The paper (§5.2, Fig. 16): during the grasp "the change of the attitude angle ... fluctuating
-within ±1°, and the maximum deviation of the yaw angle is about ±4°". It does not say from what
-the change is measured. flatuav checks the deviation from the commanded attitude: the logged
-``vehicle_attitude_setpoint`` when present, else the plan's roll/pitch/yaw columns, else (no
-reference at all) roll and pitch from zero and yaw from its value at the window start. The
-reference used is named in each verdict. Angles in rad internally, degrees in verdicts.
+Frames: ZYX Euler of body FRD -> local NED; rad internally, degrees in verdicts.
 """
 
 from __future__ import annotations
@@ -69,6 +63,15 @@ def attitude_metrics(attitude: pd.DataFrame, window_s: tuple[float, float],
     -------
     AttitudeResult or None
         None when no attitude sample falls into the window.
+
+    Notes
+    -----
+    The paper (§5.2, Fig. 16): during the grasp "the change of the attitude angle ... fluctuating
+    within ±1°, and the maximum deviation of the yaw angle is about ±4°". It does not say from what
+    the change is measured. flatuav checks the deviation from the commanded attitude: the logged
+    ``vehicle_attitude_setpoint`` when present, else the plan's roll/pitch/yaw columns, else (no
+    reference at all) roll and pitch from zero and yaw from its value at the window start. The
+    reference used is named in each verdict. Angles in rad internally, degrees in verdicts.
     """
     t = attitude.index.to_numpy(dtype=float)
     sel = (t >= window_s[0]) & (t <= window_s[1])

@@ -1,13 +1,6 @@
 """The grasp's outcome: how close the vehicle centre and the gripper tip came to the grip point,
 the distance at the planned grip time, and the lowest height against the plan's floor.
-
-Frames: PX4 local NED (m), the plan already shifted into it (:mod:`flatuav.analysis.plan_align`);
-body FRD. The arm pivots at the vehicle centre B; the gripper tip is at
-``arm_length (sin alpha, 0, cos alpha)`` in body FRD (alpha from body z towards body x, as
-``arm_state.alpha_rad`` and the plan's ``arm_angle``; the paper's eqs. 2-3 use this angle).
-The grip point is the vehicle centre's position when the gripper closes (``planning/spec.py``),
-so the gripper's target, the object, is the planned gripper tip at the grip: the grip point plus
-the planned arm offset at the planned attitude.
+Frames: PX4 local NED (m), the plan already shifted into it; body FRD.
 """
 
 from __future__ import annotations
@@ -260,6 +253,16 @@ def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
     Returns
     -------
     (GraspOutcome or None, notes)
+
+    Notes
+    -----
+    Frames: PX4 local NED (m), the plan already shifted into it (:mod:`flatuav.analysis.plan_align`);
+    body FRD. The arm pivots at the vehicle centre B; the gripper tip is at
+    ``arm_length (sin alpha, 0, cos alpha)`` in body FRD (alpha from body z towards body x, as
+    ``arm_state.alpha_rad`` and the plan's ``arm_angle``; the paper's eqs. 2-3 use this angle).
+    The grip point is the vehicle centre's position when the gripper closes (``planning/spec.py``),
+    so the gripper's target, the object, is the planned gripper tip at the grip: the grip point plus
+    the planned arm offset at the planned attitude.
     """
     notes: list[str] = []
     if aligned.grip_point_ned_m is None:

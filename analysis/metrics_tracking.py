@@ -1,18 +1,5 @@
 """Tracking error of a flight against its plan (PLAN.json): time-aligned, or by geometry only.
-
-Frames: PX4 local NED, metres. The plan's ``t`` is seconds from the start of the manoeuvre; the log
-is in seconds since boot. :func:`manoeuvre_start` finds the log time of plan ``t = 0``; the plan
-is then compared over the window [t0, t0 + plan duration].
-
-Two errors (the paper's Fig. 19 compares the planned and flown paths; it gives no formula):
-
-- time-aligned error ``|p_flown(t) - p_plan(t - t0)|``, the plan linearly interpolated at the log
-  times — what the controller was asked to do at that instant;
-- cross-track error: the distance from each flown point to the nearest point of the planned
-  polyline, independent of timing (a late but on-path flight scores well).
-
-A mission flight keeps PX4's own timing: :func:`track_geometry` gives only the cross-track error
-over the manoeuvre found in the log (:mod:`flatuav.analysis.manoeuvre`) and the time stretch.
+Frames: PX4 local NED, metres; log time s since boot, plan ``t`` s from the manoeuvre start.
 """
 
 from __future__ import annotations
@@ -202,6 +189,22 @@ def track_plan(position: pd.DataFrame, plan_t_s: np.ndarray, plan_xyz: np.ndarra
     -------
     TrackingResult or None
         None when no flown sample falls into the plan's window.
+
+    Notes
+    -----
+    Frames: PX4 local NED, metres. The plan's ``t`` is seconds from the start of the manoeuvre; the log
+    is in seconds since boot. :func:`manoeuvre_start` finds the log time of plan ``t = 0``; the plan
+    is then compared over the window [t0, t0 + plan duration].
+
+    Two errors (the paper's Fig. 19 compares the planned and flown paths; it gives no formula):
+
+    - time-aligned error ``|p_flown(t) - p_plan(t - t0)|``, the plan linearly interpolated at the log
+      times — what the controller was asked to do at that instant;
+    - cross-track error: the distance from each flown point to the nearest point of the planned
+      polyline, independent of timing (a late but on-path flight scores well).
+
+    A mission flight keeps PX4's own timing: :func:`track_geometry` gives only the cross-track error
+    over the manoeuvre found in the log (:mod:`flatuav.analysis.manoeuvre`) and the time stretch.
     """
     t = position.index.to_numpy(dtype=float)
     window = (t0_s + float(plan_t_s[0]), t0_s + float(plan_t_s[-1]))

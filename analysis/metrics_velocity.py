@@ -1,13 +1,5 @@
 """Velocity against the plan's bounds: vx, vy per axis, climb and descent rates.
-
 Frames: PX4 local NED, m/s; climb rate = -vz, descent rate = +vz.
-
-Limits: from the plan's ``task.limits`` (written by ``planning.limits.Limits``: ``vx_max_m_s``,
-``vy_max_m_s`` per axis, ``speed_m_s`` on the 3-D norm, ``climb_rate_m_s``, ``descent_rate_m_s``),
-then a ``constraints`` entry of that name (its ``limit``). vx and vy are checked per axis against the
-plan's ``vx_max_m_s``/``vy_max_m_s`` when given, else against the paper's §5.2 value, ±1.5 m/s.
-The paper also states "v_z within 3.5 m/s ~ 6 m/s", which cannot be a bound on a hovering grasp
-(it excludes zero); it is not checked, the plan's climb/descent limits are.
 """
 
 from __future__ import annotations
@@ -49,7 +41,17 @@ class VelocityLimits:
 def velocity_limits(limits: PlanLimits | None = None,
                     constraints: Mapping[str, ConstraintCheck] | None = None) -> VelocityLimits:
     """The velocity bounds of a plan (``task.limits``, then a constraint of the same name, see the
-    module docstring); the paper's ±1.5 m/s default."""
+    module docstring); the paper's ±1.5 m/s default.
+
+    Notes
+    -----
+    Limits: from the plan's ``task.limits`` (written by ``planning.limits.Limits``: ``vx_max_m_s``,
+    ``vy_max_m_s`` per axis, ``speed_m_s`` on the 3-D norm, ``climb_rate_m_s``, ``descent_rate_m_s``),
+    then a ``constraints`` entry of that name (its ``limit``). vx and vy are checked per axis against the
+    plan's ``vx_max_m_s``/``vy_max_m_s`` when given, else against the paper's §5.2 value, ±1.5 m/s.
+    The paper also states "v_z within 3.5 m/s ~ 6 m/s", which cannot be a bound on a hovering grasp
+    (it excludes zero); it is not checked, the plan's climb/descent limits are.
+    """
     lim = VelocityLimits(sources={"vx": "paper §5.2", "vy": "paper §5.2"})
     for attr, key in (("vx_m_s", "vx_max_m_s"), ("vy_m_s", "vy_max_m_s"), ("speed_m_s", "speed_m_s"),
                       ("climb_m_s", "climb_rate_m_s"), ("descent_m_s", "descent_rate_m_s")):

@@ -1,7 +1,5 @@
 """Flight phases from PX4's ``vehicle_status`` (nav_state and arming_state), and their shading.
-
-Names follow PX4's ``msg/VehicleStatus.msg`` (v1.14–v1.16): NAVIGATION_STATE_* and ARMING_STATE_*
-(ARMED = 2 in every version). Times are seconds since boot, as in the reader's frames.
+Times are seconds since boot, as in the reader's frames.
 """
 
 from __future__ import annotations
@@ -78,6 +76,11 @@ def phases_from_status(status: pd.DataFrame | None, end_s: float | None = None) 
         None or empty gives no phases.
     end_s:
         End of the last phase (the log's end); default the last status sample.
+
+    Notes
+    -----
+    Names follow PX4's ``msg/VehicleStatus.msg`` (v1.14–v1.16): NAVIGATION_STATE_* and ARMING_STATE_*
+    (ARMED = 2 in every version).
     """
     if status is None or len(status) == 0 or "nav_state" not in status:
         return []

@@ -1,12 +1,5 @@
 """Put a PLAN.json on the log's clock and in the log's local frame.
-
-Time: plan ``t`` (s from the manoeuvre start) + ``t0`` (log time of the start, s since boot).
-Frame: the plan is local NED at its ``task.home``; the log is local NED at the estimator origin
-(``vehicle_local_position.ref_lat/ref_lon/ref_alt``). When both are known and differ, the plan is
-shifted by the NED offset of its home in the log's frame (pymap3d, WGS-84). A plan in ENU is
-converted (x_ned = y_enu, y_ned = x_enu, z_ned = -z_enu); any other frame is not compared, with a
-note. Obstacles and the grip point get the same shift. Homes more than 1 km apart mean another
-site (a SITL default origin, say): then no shift is applied and a note says so.
+Frames: plan local NED at its ``task.home`` -> log local NED at the estimator origin; time s since boot.
 """
 
 from __future__ import annotations
@@ -96,6 +89,16 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         If given, z (NED, m) in the log's frame of the plan's origin, replacing the vertical part
         of the home shift: a mission's altitudes are relative to the vehicle's home (the take-off
         point), whatever the plan's home altitude says.
+
+    Notes
+    -----
+    Time: plan ``t`` (s from the manoeuvre start) + ``t0`` (log time of the start, s since boot).
+    Frame: the plan is local NED at its ``task.home``; the log is local NED at the estimator origin
+    (``vehicle_local_position.ref_lat/ref_lon/ref_alt``). When both are known and differ, the plan is
+    shifted by the NED offset of its home in the log's frame (pymap3d, WGS-84). A plan in ENU is
+    converted (x_ned = y_enu, y_ned = x_enu, z_ned = -z_enu); any other frame is not compared, with a
+    note. Obstacles and the grip point get the same shift. Homes more than 1 km apart mean another
+    site (a SITL default origin, say): then no shift is applied and a note says so.
     """
     frame_name = str(plan.frame).upper()
     if frame_name not in ("NED", "ENU"):

@@ -1,10 +1,4 @@
-"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel).
-
-``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
-[--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
-writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
-process pool, and ``OUT/index.html`` linking them.
-"""
+"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel)."""
 
 from __future__ import annotations
 
@@ -23,7 +17,15 @@ if TYPE_CHECKING:
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``report`` command."""
+    """Add the ``report`` command.
+
+    Notes
+    -----
+    ``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
+    [--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
+    writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
+    process pool, and ``OUT/index.html`` linking them.
+    """
     app.command("report")(report)
 
 

@@ -1,9 +1,5 @@
 """The self-contained HTML report page: one file, images inline (base64 PNG), no script, no
-external resource of any kind (a Content-Security-Policy forbids every fetch but ``data:``
-images), so it opens offline and prints to PDF as is.
-
-Sections follow what PX4 Flight Review shows first (header table, plots, logged messages,
-parameters), plus what Flight Review cannot: the plan comparison and the §5.2 verdicts.
+external resource of any kind, so it opens offline and prints to PDF as is.
 """
 
 from __future__ import annotations
@@ -304,7 +300,15 @@ def _parameters(an: Analysis) -> str:
 def render_html(an: Analysis, figures: list[tuple[str, str, bytes]],
                 grasp_png: bytes | None = None) -> str:
     """The report page. ``figures``: (title, caption, PNG bytes) in order; ``grasp_png`` the
-    grasp box's picture (:func:`flatuav.analysis.figures.figure_grasp`)."""
+    grasp box's picture (:func:`flatuav.analysis.figures.figure_grasp`).
+
+    Notes
+    -----
+    A Content-Security-Policy forbids every fetch but ``data:`` images.
+
+    Sections follow what PX4 Flight Review shows first (header table, plots, logged messages,
+    parameters), plus what Flight Review cannot: the plan comparison and the §5.2 verdicts.
+    """
     notes = ""
     if an.notes:
         notes = ('<h2>Missing or skipped</h2><ul class="notes">'

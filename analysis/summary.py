@@ -1,9 +1,5 @@
 """The report's header numbers (what PX4 Flight Review shows first), from :class:`FlightData`.
-
-Frames: local NED. Altitude is height above the take-off point (−z relative to the first armed
-sample), plus AMSL from ``vehicle_global_position`` when logged. Distance (3-D path length),
-max speeds and max tilt are taken in the air (``vehicle_land_detected``, else armed, else the whole
-log). Times in s.
+Frames: local NED (m, m/s); times in s.
 """
 
 from __future__ import annotations
@@ -101,7 +97,15 @@ def _mask(t: np.ndarray, intervals: list[tuple[float, float]]) -> np.ndarray:
 
 
 def summarise(fd: FlightData) -> FlightSummary:
-    """Header numbers of a flight (NaN where the log lacks the data)."""
+    """Header numbers of a flight (NaN where the log lacks the data).
+
+    Notes
+    -----
+    Frames: local NED. Altitude is height above the take-off point (−z relative to the first armed
+    sample), plus AMSL from ``vehicle_global_position`` when logged. Distance (3-D path length),
+    max speeds and max tilt are taken in the air (``vehicle_land_detected``, else armed, else the whole
+    log). Times in s.
+    """
     nan = float("nan")
     air, air_source = in_air_intervals(fd)
     if air:
