@@ -1,15 +1,5 @@
 """Waypoint decimation of a dense 3-D path with a bound on cross-track deviation.
-
-Frame: whatever the points are in (the exporter uses local NED, metres). The bound is on the
-distance from every dense sample to the polyline through the kept samples, measured to the
-*segment* between the two kept samples that bracket it (not to the infinite line), which is what a
-vehicle flying straight legs between waypoints deviates by.
-
-Algorithm: Ramer-Douglas-Peucker in 3-D (iterative, no recursion limit), run separately on the
-pieces between indices that must be kept (start, end, grip point, gripper changes). RDP keeps a
-sample whenever some sample of its span lies farther than ``tolerance_m`` from the span's chord, so
-after it every dense sample is within ``tolerance_m`` of its segment; :func:`max_deviation_m`
-measures the bound actually achieved.
+Frame: whatever the points are in (the exporter uses local NED, metres).
 """
 
 from __future__ import annotations
@@ -46,6 +36,19 @@ def rdp_indices(points: np.ndarray, tolerance_m: float, keep: Iterable[int] = ()
     -------
     numpy.ndarray
         Sorted unique int indices, starting with 0 and ending with N - 1.
+
+    Notes
+    -----
+    Frame: whatever the points are in (the exporter uses local NED, metres). The bound is on the
+    distance from every dense sample to the polyline through the kept samples, measured to the
+    *segment* between the two kept samples that bracket it (not to the infinite line), which is what a
+    vehicle flying straight legs between waypoints deviates by.
+
+    Algorithm: Ramer-Douglas-Peucker in 3-D (iterative, no recursion limit), run separately on the
+    pieces between indices that must be kept (start, end, grip point, gripper changes). RDP keeps a
+    sample whenever some sample of its span lies farther than ``tolerance_m`` from the span's chord, so
+    after it every dense sample is within ``tolerance_m`` of its segment; :func:`max_deviation_m`
+    measures the bound actually achieved.
     """
     pts = np.asarray(points, dtype=float)
     n = len(pts)

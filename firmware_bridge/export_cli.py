@@ -1,8 +1,5 @@
 """``flatuav export``: PLAN.json -> servo schedule, QGC .plan, WPL 110, offboard CSV, MISSION.json.
-
-Frames written: the QGC ``.plan`` and WPL files are WGS-84 with altitude relative to home
-(MAV_FRAME_GLOBAL_RELATIVE_ALT); the offboard CSV is PX4 local NED about ``task.home``; the servo
-schedule is pulse widths in µs at 50 Hz (:mod:`flatuav.firmware_bridge.servo`).
+Frames written: .plan/WPL WGS-84 with altitude relative to home; CSV local NED about ``task.home``.
 """
 
 from __future__ import annotations
@@ -98,5 +95,12 @@ def export(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav export``."""
+    """Add ``flatuav export``.
+
+    Notes
+    -----
+    Frames written: the QGC ``.plan`` and WPL files are WGS-84 with altitude relative to home
+    (MAV_FRAME_GLOBAL_RELATIVE_ALT); the offboard CSV is PX4 local NED about ``task.home``; the servo
+    schedule is pulse widths in µs at 50 Hz (:mod:`flatuav.firmware_bridge.servo`).
+    """
     app.command("export")(export)

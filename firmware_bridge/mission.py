@@ -1,31 +1,6 @@
 """PLAN.json -> MAVLink mission items (MISSION_ITEM_INT semantics, for MAVSDK ``mission_raw``).
-
-Frames: the plan is local NED about ``task.home``; the navigation items are written in
-``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3: latitude/longitude WGS-84 in degE7, altitude in metres above
-home, up positive), the DO_* items in ``MAV_FRAME_MISSION`` (2, no position) as QGroundControl and
-PX4 write them (PX4 ``src/modules/mavlink/mavlink_mission.cpp`` parses frame 2 for DO commands).
-
-The mission, in order:
-
-1. ``MAV_CMD_NAV_TAKEOFF`` (22) at the first sample's position, altitude = the first sample's
-   height (at least ``min_takeoff_alt_m``), yaw = its yaw (deg), the only item with current = 1;
-2. for each kept waypoint: ``MAV_CMD_DO_CHANGE_SPEED`` (178, ground speed) when the plan's mean
-   speed on the leg into it differs from the speed in force by more than ``speed_step_m_s`` (always
-   before the first leg), then ``MAV_CMD_NAV_WAYPOINT`` (16: p1 hold s, p2 acceptance radius m,
-   p3 0 = fly through, p4 yaw deg); a gripper change of the plan (or ``task.grip_time_s``) forces a
-   waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
-   1 grab) or, with ``gripper_action = "servo"``, ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number,
-   p2 pulse µs) for the arm angle at that sample (servo ``arm_servo_number``, the built-in
-   vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo, or with
-   ``"actuator"`` one ``MAV_CMD_DO_SET_ACTUATOR`` (187: p1 arm angle / (pi/2), p3 gripper ±1).
-   Which one a vehicle takes: the built-in vehicle and ArduPilot take DO_SET_SERVO; PX4 v1.14
-   refuses DO_SET_SERVO in a mission (its ``mavlink_mission.cpp`` accepts DO_GRIPPER, DO_WINCH
-   and DO_SET_ACTUATOR among the frame-2 commands) and wants DO_GRIPPER or DO_SET_ACTUATOR;
-3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
-
-Waypoints come from :func:`flatuav.firmware_bridge.decimate.rdp_indices`; the bound actually achieved
-(largest distance of any dense sample to the flown polyline, measured after rounding the waypoints
-to 1e-7 deg and float32 altitude) is reported in :class:`MissionBuild`.
+Frames: the plan is local NED about ``task.home``; navigation items ``MAV_FRAME_GLOBAL_RELATIVE_ALT``
+(degE7, m above home), DO_* items ``MAV_FRAME_MISSION``.
 """
 
 from __future__ import annotations
@@ -226,6 +201,35 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     ------
     flatuav.errors.InputError
         No ``task.home``, or a bad option.
+
+    Notes
+    -----
+    Frames: the plan is local NED about ``task.home``; the navigation items are written in
+    ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3: latitude/longitude WGS-84 in degE7, altitude in metres above
+    home, up positive), the DO_* items in ``MAV_FRAME_MISSION`` (2, no position) as QGroundControl and
+    PX4 write them (PX4 ``src/modules/mavlink/mavlink_mission.cpp`` parses frame 2 for DO commands).
+
+    The mission, in order:
+
+    1. ``MAV_CMD_NAV_TAKEOFF`` (22) at the first sample's position, altitude = the first sample's
+       height (at least ``min_takeoff_alt_m``), yaw = its yaw (deg), the only item with current = 1;
+    2. for each kept waypoint: ``MAV_CMD_DO_CHANGE_SPEED`` (178, ground speed) when the plan's mean
+       speed on the leg into it differs from the speed in force by more than ``speed_step_m_s`` (always
+       before the first leg), then ``MAV_CMD_NAV_WAYPOINT`` (16: p1 hold s, p2 acceptance radius m,
+       p3 0 = fly through, p4 yaw deg); a gripper change of the plan (or ``task.grip_time_s``) forces a
+       waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
+       1 grab) or, with ``gripper_action = "servo"``, ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number,
+       p2 pulse µs) for the arm angle at that sample (servo ``arm_servo_number``, the built-in
+       vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo, or with
+       ``"actuator"`` one ``MAV_CMD_DO_SET_ACTUATOR`` (187: p1 arm angle / (pi/2), p3 gripper ±1).
+       Which one a vehicle takes: the built-in vehicle and ArduPilot take DO_SET_SERVO; PX4 v1.14
+       refuses DO_SET_SERVO in a mission (its ``mavlink_mission.cpp`` accepts DO_GRIPPER, DO_WINCH
+       and DO_SET_ACTUATOR among the frame-2 commands) and wants DO_GRIPPER or DO_SET_ACTUATOR;
+    3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
+
+    Waypoints come from :func:`flatuav.firmware_bridge.decimate.rdp_indices`; the bound actually achieved
+    (largest distance of any dense sample to the flown polyline, measured after rounding the waypoints
+    to 1e-7 deg and float32 altitude) is reported in :class:`MissionBuild`.
     """
     opts = options or MissionOptions()
     opts.validate()

@@ -1,15 +1,6 @@
 """Geofences and obstacles: read fences (QGC ``.plan`` geoFence, or a vehicle's fence items),
 check a plan against them, and measure how close the flown legs pass the plan's obstacles.
-
-Frames: zones are stored in WGS-84 (degrees); the check converts them to the plan's local NED
-about ``task.home`` (same projection as the mission) and tests every dense sample in the
-north/east plane.
-
-Semantics follow PX4's geofence (``src/modules/navigator/geofence.cpp``): when any inclusion zone
-exists the vehicle must be inside at least one of them, and it must be outside every exclusion
-zone. MAVLink fence items: ``MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (5001) /
-``_EXCLUSION`` (5002) with param1 = vertex count, ``MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION`` (5003) /
-``_EXCLUSION`` (5004) with param1 = radius m.
+Frames: zones in WGS-84 (degrees), checked in the plan's local NED about ``task.home``.
 """
 
 from __future__ import annotations
@@ -112,7 +103,14 @@ def load_fence(path: str | Path) -> Fence:
 
 
 def fence_from_items(items: list[Any]) -> Fence:
-    """Build a fence from MAVLink fence items (objects with command, param1, x, y in degE7)."""
+    """Build a fence from MAVLink fence items (objects with command, param1, x, y in degE7).
+
+    Notes
+    -----
+    MAVLink fence items: ``MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION`` (5001) /
+    ``_EXCLUSION`` (5002) with param1 = vertex count, ``MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION`` (5003) /
+    ``_EXCLUSION`` (5004) with param1 = radius m.
+    """
     fence = Fence()
     i = 0
     while i < len(items):
@@ -142,7 +140,18 @@ def _inside_polygon(points_ne: np.ndarray, poly_ne: np.ndarray) -> np.ndarray:
 def fence_violation(
     t_s: np.ndarray, ned_m: np.ndarray, fence: Fence, home: Home, projection: str = "pymap3d"
 ) -> str | None:
-    """First sample breaking the fence, as a message; None when the whole path respects it."""
+    """First sample breaking the fence, as a message; None when the whole path respects it.
+
+    Notes
+    -----
+    Frames: zones are stored in WGS-84 (degrees); the check converts them to the plan's local NED
+    about ``task.home`` (same projection as the mission) and tests every dense sample in the
+    north/east plane.
+
+    Semantics follow PX4's geofence (``src/modules/navigator/geofence.cpp``): when any inclusion zone
+    exists the vehicle must be inside at least one of them, and it must be outside every exclusion
+    zone.
+    """
     if fence.empty:
         return None
     ne = np.asarray(ned_m, dtype=float)[:, :2]

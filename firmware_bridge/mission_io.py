@@ -1,9 +1,5 @@
 """MISSION.json: the MAVSDK ``mission_raw`` items of an exported mission, as JSON.
-
-Layout: ``{"format": "flatuav-mission", "version": 1, "home": {lat_deg, lon_deg, alt_m},
-"frames": ..., "max_deviation_m": ..., "items": [{seq, frame, command, current, autocontinue,
-param1..param4, x, y, z, mission_type}]}`` with ``x``/``y`` latitude/longitude in degE7 and ``z``
-in metres relative to home for frame 3 (exactly MAVLink MISSION_ITEM_INT); NaN params as null.
+Frames: exactly MAVLink MISSION_ITEM_INT (degE7; ``z`` m relative to home for frame 3).
 """
 
 from __future__ import annotations
@@ -39,7 +35,15 @@ def mission_json_dict(build: MissionBuild) -> dict:
 
 
 def write_mission_json(build: MissionBuild, path: str | Path) -> Path:
-    """Write MISSION.json (see the module docstring)."""
+    """Write MISSION.json (see the module docstring).
+
+    Notes
+    -----
+    Layout: ``{"format": "flatuav-mission", "version": 1, "home": {lat_deg, lon_deg, alt_m},
+    "frames": ..., "max_deviation_m": ..., "items": [{seq, frame, command, current, autocontinue,
+    param1..param4, x, y, z, mission_type}]}`` with ``x``/``y`` latitude/longitude in degE7 and ``z``
+    in metres relative to home for frame 3 (exactly MAVLink MISSION_ITEM_INT); NaN params as null.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(mission_json_dict(build), indent=1, allow_nan=False) + "\n")

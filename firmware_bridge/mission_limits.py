@@ -1,20 +1,5 @@
 """Refuse plans that break the vehicle's limits, before anything is sent to a vehicle.
-
-Frames: the plan's local NED (z down), body angles rad. Checked, sample by sample:
-
-- the plan's own kinematic bounds, ``task.limits`` (the :class:`flatuav.planning.limits.Limits` fields
-  ``speed_m_s``, ``climb_rate_m_s`` (= -vz), ``descent_rate_m_s`` (= +vz), ``accel_m_s2`` (norm),
-  optional ``vx_max_m_s``/``vy_max_m_s``/``ax_max_m_s2``/``ay_max_m_s2``/``arm_rate_rad_s``);
-- the airframe (:func:`flatuav.planning.vehicle.load_vehicle`): tilt of the thrust vector
-  (``arccos`` of its down component; from ``roll``/``pitch`` when the plan has them, else from the
-  acceleration: thrust direction ∝ g·e_z − a in NED) against ``max_tilt_rad``, collective thrust
-  ``m (g e_z - a)`` against 4 × ``max_rotor_force_n`` and each ``rotor_force_i_n`` against the rotor
-  range when present, arm angle and rate against the arm limits;
-- altitude: the plan must stay at or above home (-z >= -``ground_margin_m``);
-- optionally the autopilot's own limits read from its parameters (PX4 names: ``MPC_XY_VEL_MAX``,
-  ``MPC_Z_VEL_MAX_UP``, ``MPC_Z_VEL_MAX_DN``, ``MPC_TILTMAX_AIR`` in deg).
-
-Each bound gets a relative slack of ``slack`` (1 % default) for the planner's sampling.
+Frames: the plan's local NED (z down), body angles rad.
 """
 
 from __future__ import annotations
@@ -59,7 +44,26 @@ def check_plan_limits(
     slack: float = 0.01,
     ground_margin_m: float = 0.05,
 ) -> list[LimitViolation]:
-    """Every broken limit of ``plan`` (empty list = fine). See the module docstring."""
+    """Every broken limit of ``plan`` (empty list = fine). See the module docstring.
+
+    Notes
+    -----
+    Frames: the plan's local NED (z down), body angles rad. Checked, sample by sample:
+
+    - the plan's own kinematic bounds, ``task.limits`` (the :class:`flatuav.planning.limits.Limits` fields
+      ``speed_m_s``, ``climb_rate_m_s`` (= -vz), ``descent_rate_m_s`` (= +vz), ``accel_m_s2`` (norm),
+      optional ``vx_max_m_s``/``vy_max_m_s``/``ax_max_m_s2``/``ay_max_m_s2``/``arm_rate_rad_s``);
+    - the airframe (:func:`flatuav.planning.vehicle.load_vehicle`): tilt of the thrust vector
+      (``arccos`` of its down component; from ``roll``/``pitch`` when the plan has them, else from the
+      acceleration: thrust direction ∝ g·e_z − a in NED) against ``max_tilt_rad``, collective thrust
+      ``m (g e_z - a)`` against 4 × ``max_rotor_force_n`` and each ``rotor_force_i_n`` against the rotor
+      range when present, arm angle and rate against the arm limits;
+    - altitude: the plan must stay at or above home (-z >= -``ground_margin_m``);
+    - optionally the autopilot's own limits read from its parameters (PX4 names: ``MPC_XY_VEL_MAX``,
+      ``MPC_Z_VEL_MAX_UP``, ``MPC_Z_VEL_MAX_DN``, ``MPC_TILTMAX_AIR`` in deg).
+
+    Each bound gets a relative slack of ``slack`` (1 % default) for the planner's sampling.
+    """
     s = plan.samples
     t = np.asarray(s["t"], dtype=float)
     vel = plan.velocity_ned_m_s

@@ -1,14 +1,5 @@
 """Offboard setpoint stream: the plan resampled at 50 Hz, as a CSV and as a timed runner.
-
-Frame: local NED (x north, y east, z down, metres) about the plan's ``task.home``; velocity m/s,
-acceleration m/s^2, yaw rad (north = 0, clockwise positive, as PX4's ``trajectory_setpoint``).
-MAVSDK 4.x streams these with ``Offboard.set_position_velocity_acceleration_ned(PositionNedYaw,
-VelocityNedYaw, AccelerationNed)`` (yaw in degrees there), which becomes
-SET_POSITION_TARGET_LOCAL_NED (frame 1, LOCAL_NED) with position, velocity, acceleration and yaw.
-
-The CSV has one header line of column names with units and a ``#`` comment line before it naming
-the frame: ``t_s, north_m, east_m, down_m, vn_m_s, ve_m_s, vd_m_s, an_m_s2, ae_m_s2, ad_m_s2,
-yaw_rad``.
+Frame: local NED about the plan's ``task.home`` (m, m/s, m/s^2); yaw rad, north = 0, clockwise.
 """
 
 from __future__ import annotations
@@ -54,7 +45,16 @@ def offboard_stream(plan: Plan, rate_hz: float = OFFBOARD_RATE_HZ) -> OffboardSt
     """Resample the plan at ``rate_hz`` (linear interpolation; yaw unwrapped first).
 
     The last setpoint is the plan's last sample, one shorter step after the grid when the plan's
-    duration is not a multiple of the period."""
+    duration is not a multiple of the period.
+
+    Notes
+    -----
+    Frame: local NED (x north, y east, z down, metres) about the plan's ``task.home``; velocity m/s,
+    acceleration m/s^2, yaw rad (north = 0, clockwise positive, as PX4's ``trajectory_setpoint``).
+    MAVSDK 4.x streams these with ``Offboard.set_position_velocity_acceleration_ned(PositionNedYaw,
+    VelocityNedYaw, AccelerationNed)`` (yaw in degrees there), which becomes
+    SET_POSITION_TARGET_LOCAL_NED (frame 1, LOCAL_NED) with position, velocity, acceleration and yaw.
+    """
     if not rate_hz > 0:
         raise InputError(f"offboard rate must be > 0 Hz, got {rate_hz}")
     s = plan.samples
@@ -73,7 +73,14 @@ def offboard_stream(plan: Plan, rate_hz: float = OFFBOARD_RATE_HZ) -> OffboardSt
 
 
 def write_offboard_csv(stream: OffboardStream, path: str | Path) -> Path:
-    """Write the stream as CSV (see the module docstring for the columns)."""
+    """Write the stream as CSV (see the module docstring for the columns).
+
+    Notes
+    -----
+    The CSV has one header line of column names with units and a ``#`` comment line before it naming
+    the frame: ``t_s, north_m, east_m, down_m, vn_m_s, ve_m_s, vd_m_s, an_m_s2, ae_m_s2, ad_m_s2,
+    yaw_rad``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = np.column_stack([stream.t_s, stream.position_ned_m, stream.velocity_ned_m_s,

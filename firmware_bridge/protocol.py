@@ -1,12 +1,5 @@
 """Servo link codec: COBS framing, CRC-16/CCITT-FALSE and message packing (host side).
-
-Wire format of one frame (see ``firmware_bridge/PROTOCOL.md``)::
-
-    COBS( version:u8 | type:u8 | seq:u8 | payload | crc16:u16 big-endian ) 0x00
-
-The CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final XOR; check value
-0x29B1 for ``b"123456789"``) over version..payload. Payload fields are little-endian, laid out by
-:mod:`flatuav.firmware_bridge.protocol_defs`.
+Wire format and message tables: ``firmware_bridge/PROTOCOL.md``.
 """
 
 from __future__ import annotations
@@ -135,7 +128,18 @@ def unpack_payload(msg: Message, payload: bytes) -> dict[str, Any]:
 
 
 def encode_frame(type_name: str, seq: int, version: int = PROTOCOL_VERSION, **values: Any) -> bytes:
-    """One wire frame (COBS + trailing 0x00) for message ``type_name`` with sequence ``seq``."""
+    """One wire frame (COBS + trailing 0x00) for message ``type_name`` with sequence ``seq``.
+
+    Notes
+    -----
+    Wire format of one frame (see ``firmware_bridge/PROTOCOL.md``)::
+
+        COBS( version:u8 | type:u8 | seq:u8 | payload | crc16:u16 big-endian ) 0x00
+
+    The CRC is CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final XOR; check value
+    0x29B1 for ``b"123456789"``) over version..payload. Payload fields are little-endian, laid out by
+    :mod:`flatuav.firmware_bridge.protocol_defs`.
+    """
     msg = MSG_BY_NAME[type_name]
     body = bytes((version & 0xFF, msg.code, seq & 0xFF)) + pack_payload(msg, values)
     body += crc16_ccitt_false(body).to_bytes(2, "big")

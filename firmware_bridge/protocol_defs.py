@@ -1,10 +1,6 @@
 """The servo link protocol's definition: the one source of truth for host and firmware.
-
-Everything numeric about the protocol lives here: version, message types, error codes, payload
-layouts (little-endian fields), sizes and timing constants. :mod:`flatuav.firmware_bridge.protocol` packs and
-parses messages from these tables and :mod:`flatuav.firmware_bridge.protocol_gen` writes the firmware's C
-header ``firmware_bridge/firmware/protocol_gen.h`` from them (a test checks the committed header is
-the generated one). ``firmware_bridge/PROTOCOL.md`` documents the same tables for people.
+Everything numeric lives here: version, message types, error codes, payload layouts (little-endian
+fields), sizes and timing constants; ``firmware_bridge/PROTOCOL.md`` explains them.
 """
 
 from __future__ import annotations

@@ -1,9 +1,4 @@
-"""Generate the firmware's C header and PROTOCOL.md's tables from :mod:`flatuav.firmware_bridge.protocol_defs`.
-
-Run ``python -m flatuav.firmware_bridge.protocol_gen`` to rewrite ``firmware_bridge/firmware/protocol_gen.h``
-and the generated section of ``firmware_bridge/PROTOCOL.md`` (``--check`` exits 1 when either
-committed file differs from what the definition generates).
-"""
+"""Generate the firmware's C header and PROTOCOL.md's tables from :mod:`flatuav.firmware_bridge.protocol_defs`."""
 
 from __future__ import annotations
 
@@ -113,7 +108,14 @@ def render_doc(current: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Write the header and PROTOCOL.md's tables, or with ``--check`` compare; returns exit code."""
+    """Write the header and PROTOCOL.md's tables, or with ``--check`` compare; returns exit code.
+
+    Notes
+    -----
+    Run ``python -m flatuav.firmware_bridge.protocol_gen`` to rewrite ``firmware_bridge/firmware/protocol_gen.h``
+    and the generated section of ``firmware_bridge/PROTOCOL.md`` (``--check`` exits 1 when either
+    committed file differs from what the definition generates).
+    """
     argv = sys.argv[1:] if argv is None else argv
     header = generate_header()
     doc_now = DOC_PATH.read_text() if DOC_PATH.exists() else ""

@@ -1,25 +1,6 @@
 """Mission files: QGroundControl ``.plan`` (JSON) and QGC WPL 110 (text), plus readers.
-
-Frames: both files hold the mission items of :mod:`flatuav.firmware_bridge.mission` unchanged: navigation
-items in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3; WGS-84 latitude/longitude in degrees, altitude in
-metres above the home position, up positive), DO_* items in ``MAV_FRAME_MISSION`` (2). The
-``.plan`` file's ``plannedHomePosition`` is [lat deg, lon deg, alt m AMSL].
-
-``.plan`` layout (QGroundControl ``MissionController``/``SimpleMissionItem`` JSON, the layout
-MAVSDK's ``MissionImport::parse_json`` reads, mavlink/MAVSDK
-``src/mavsdk/plugins/mission_raw/mission_import.cpp``): top level ``fileType "Plan"``,
-``version 1``, ``groundStation``, ``mission`` {``version 2``, ``firmwareType`` 12 (PX4),
-``vehicleType`` 2 (quadrotor), ``cruiseSpeed``, ``hoverSpeed``, ``items``, ``plannedHomePosition``},
-``geoFence`` {``version 2``, ``polygons``, ``circles``} and ``rallyPoints`` {``version 2``,
-``points``}; MAVSDK refuses a file without the geoFence or rallyPoints objects. Each item is a
-``SimpleItem`` with ``command``, ``frame``, ``params`` (7 numbers, NaN written as ``null``),
-``autoContinue``, ``doJumpId`` and, for items with a position, ``AMSLAltAboveTerrain`` (null),
-``Altitude`` and ``AltitudeMode`` (1 = relative to home).
-
-WPL 110 (QGroundControl's text format, read by pymavlink ``mavwp.MAVWPLoader``): first line
-``QGC WPL 110``, then one tab-separated line per item: seq, current, frame, command, param1..4,
-latitude deg, longitude deg, altitude m, autocontinue. PX4 convention: no home line at seq 0 (an
-ArduPilot vehicle expects its home as item 0; add one when writing for ArduPilot).
+Frames: navigation items ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (WGS-84 deg, m above home), DO_* items
+``MAV_FRAME_MISSION``; ``plannedHomePosition`` altitude m AMSL.
 """
 
 from __future__ import annotations
@@ -44,7 +25,26 @@ def _num(value: float) -> float | None:
 
 
 def qgc_plan_dict(build: MissionBuild, fence: Fence | None = None) -> dict[str, Any]:
-    """The ``.plan`` document (a dict ready for ``json.dumps``)."""
+    """The ``.plan`` document (a dict ready for ``json.dumps``).
+
+    Notes
+    -----
+    Frames: both files hold the mission items of :mod:`flatuav.firmware_bridge.mission` unchanged: navigation
+    items in ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3; WGS-84 latitude/longitude in degrees, altitude in
+    metres above the home position, up positive), DO_* items in ``MAV_FRAME_MISSION`` (2). The
+    ``.plan`` file's ``plannedHomePosition`` is [lat deg, lon deg, alt m AMSL].
+
+    ``.plan`` layout (QGroundControl ``MissionController``/``SimpleMissionItem`` JSON, the layout
+    MAVSDK's ``MissionImport::parse_json`` reads, mavlink/MAVSDK
+    ``src/mavsdk/plugins/mission_raw/mission_import.cpp``): top level ``fileType "Plan"``,
+    ``version 1``, ``groundStation``, ``mission`` {``version 2``, ``firmwareType`` 12 (PX4),
+    ``vehicleType`` 2 (quadrotor), ``cruiseSpeed``, ``hoverSpeed``, ``items``, ``plannedHomePosition``},
+    ``geoFence`` {``version 2``, ``polygons``, ``circles``} and ``rallyPoints`` {``version 2``,
+    ``points``}; MAVSDK refuses a file without the geoFence or rallyPoints objects. Each item is a
+    ``SimpleItem`` with ``command``, ``frame``, ``params`` (7 numbers, NaN written as ``null``),
+    ``autoContinue``, ``doJumpId`` and, for items with a position, ``AMSLAltAboveTerrain`` (null),
+    ``Altitude`` and ``AltitudeMode`` (1 = relative to home).
+    """
     items = []
     for it in build.items:
         pos = it.has_position
@@ -89,7 +89,15 @@ def write_qgc_plan(build: MissionBuild, path: str | Path, fence: Fence | None = 
 
 
 def write_wpl(items: list[MissionItem], path: str | Path) -> Path:
-    """Write the items as a QGC WPL 110 text file (lat/lon to 1e-7 deg, params to 1e-6)."""
+    """Write the items as a QGC WPL 110 text file (lat/lon to 1e-7 deg, params to 1e-6).
+
+    Notes
+    -----
+    WPL 110 (QGroundControl's text format, read by pymavlink ``mavwp.MAVWPLoader``): first line
+    ``QGC WPL 110``, then one tab-separated line per item: seq, current, frame, command, param1..4,
+    latitude deg, longitude deg, altitude m, autocontinue. PX4 convention: no home line at seq 0 (an
+    ArduPilot vehicle expects its home as item 0; add one when writing for ArduPilot).
+    """
     lines = ["QGC WPL 110"]
     for it in items:
         lat = f"{it.lat_deg:.7f}" if it.has_position else f"{it.x}"

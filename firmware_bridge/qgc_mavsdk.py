@@ -1,14 +1,4 @@
-"""Read a QGroundControl ``.plan`` with MAVSDK's own importer (no vehicle needed).
-
-MAVSDK 4.x (``mavsdk`` on PyPI, a ctypes binding of the C++ library) exposes the importer as
-``MissionRaw(system).import_qgroundcontrol_mission(path) -> MissionImportData`` (mission, geofence
-and rally items). The C++ side is parse-only (``MissionImport::parse_json`` in mavlink/MAVSDK
-``src/mavsdk/plugins/mission_raw/mission_import.cpp``) but the Python plugin needs a ``System``
-handle. One is made here without any network: a ground-station ``Mavsdk`` with a ``raw://``
-connection is handed a single PX4 HEARTBEAT (sysid 1, compid 1) built by pymavlink, which makes
-MAVSDK discover an autopilot system; nothing is ever sent anywhere. (MAVSDK logs "Sending message
-failed" for the heartbeats it would send back on the raw link: harmless.)
-"""
+"""Read a QGroundControl ``.plan`` with MAVSDK's own importer (no vehicle needed)."""
 
 from __future__ import annotations
 
@@ -67,6 +57,17 @@ def import_qgc_plan(path: str | Path) -> tuple[list[MissionItem], list[MissionIt
     ------
     flatuav.errors.InputError
         MAVSDK cannot open or parse the file (its result name in the message).
+
+    Notes
+    -----
+    MAVSDK 4.x (``mavsdk`` on PyPI, a ctypes binding of the C++ library) exposes the importer as
+    ``MissionRaw(system).import_qgroundcontrol_mission(path) -> MissionImportData`` (mission, geofence
+    and rally items). The C++ side is parse-only (``MissionImport::parse_json`` in mavlink/MAVSDK
+    ``src/mavsdk/plugins/mission_raw/mission_import.cpp``) but the Python plugin needs a ``System``
+    handle. One is made here without any network: a ground-station ``Mavsdk`` with a ``raw://``
+    connection is handed a single PX4 HEARTBEAT (sysid 1, compid 1) built by pymavlink, which makes
+    MAVSDK discover an autopilot system; nothing is ever sent anywhere. (MAVSDK logs "Sending message
+    failed" for the heartbeats it would send back on the raw link: harmless.)
     """
     from mavsdk.plugins.mission_raw.mission_raw import MissionRaw, MissionRawError
 

@@ -1,13 +1,5 @@
 """Host side of the servo link: talks to the arm MCU over a serial port with pyserial.
-
-:class:`ServoLink` sends one request at a time and waits for the reply carrying the same sequence
-number (ACK, VERSION, STATUS or NAK); a request without a reply in ``reply_timeout_s``, or answered
-while CRC/FRAMING NAKs arrived (so it was probably corrupted on the way), is sent again with a new sequence number up to
-``retries`` times. :meth:`ServoLink.stream_schedule` plays a :class:`~flatuav.firmware_bridge.servo.ServoSchedule`
-on the MCU's 20 ms PWM clock: it pre-fills the MCU's ring buffer, starts the schedule and refills
-the ring as the ACKs report free slots (the MCU's clock sets the pace), reporting late, lost and
-NAKed frames. Should the link drop, the MCU's link watchdog moves the servos to the safe pose 250 ms
-after the last valid frame (see ``firmware_bridge/PROTOCOL.md``).
+Protocol: ``firmware_bridge/PROTOCOL.md``.
 """
 
 from __future__ import annotations
@@ -150,6 +142,17 @@ class ServoLink:
         How long to wait for each reply before sending the request again.
     retries:
         Extra attempts per request.
+
+    Notes
+    -----
+    :class:`ServoLink` sends one request at a time and waits for the reply carrying the same sequence
+    number (ACK, VERSION, STATUS or NAK); a request without a reply in ``reply_timeout_s``, or answered
+    while CRC/FRAMING NAKs arrived (so it was probably corrupted on the way), is sent again with a new sequence number up to
+    ``retries`` times. :meth:`ServoLink.stream_schedule` plays a :class:`~flatuav.firmware_bridge.servo.ServoSchedule`
+    on the MCU's 20 ms PWM clock: it pre-fills the MCU's ring buffer, starts the schedule and refills
+    the ring as the ACKs report free slots (the MCU's clock sets the pace), reporting late, lost and
+    NAKed frames. Should the link drop, the MCU's link watchdog moves the servos to the safe pose 250 ms
+    after the last valid frame (see ``firmware_bridge/PROTOCOL.md``).
     """
 
     def __init__(self, port: str, baud: int = 115200, reply_timeout_s: float = 0.1, retries: int = 3) -> None:

@@ -1,24 +1,5 @@
 """Servo PWM schedule: from a plan's arm angle and gripper command to three 50 Hz servo channels.
-
-Paper section 2.3: three servos, rotating the arm about body y (forward/backward) and about body z,
-and a gripper; an MCU generates 0.5-2.5 ms pulses at 5 V. The paper also says "the time difference
-between adjacent pulses is 2 ms", which cannot be the period (a 2.5 ms pulse does not fit in 2 ms);
-we take the standard 20 ms servo period (50 Hz), as the task statement does.
-
-Channels (same order in the CSV, the serial protocol and the firmware):
-
-0. ``arm_tilt`` — alpha of PLAN.json (``arm_angle``, tilt of the arm from body z about body y, FRD).
-1. ``arm_yaw`` — the arm's rotation about body z. The paper's planner has only alpha, so this servo
-   holds its calibrated ``neutral_rad`` unless the plan carries an ``arm_yaw`` column (rad).
-2. ``gripper`` — ``closed_us`` while the plan's ``gripper`` >= 0.5, else ``open_us``
-   (zero-order hold of the plan's samples).
-
-Per sample, each joint angle is clamped to the servo's mechanical limits, then rate limited to
-``max_slew_rad_s`` (the gripper to ``max_slew_us_s``), mapped through the calibration line, rounded
-to whole µs and finally clipped to [500, 2500] µs, so a pulse outside that range can never come out
-of this module whatever the input. The first sample is commanded as planned (where the servo stands
-before the schedule is unknown); the slew limit applies from there on. Schedules are sampled at exactly 50 Hz (the firmware's 20 ms PWM
-period), from the plan's first to its last time stamp; joint angles are linearly interpolated.
+Frames: joint angles rad (``arm_tilt`` = alpha about body y, FRD); pulses µs, 20 ms period.
 """
 
 from __future__ import annotations
@@ -222,6 +203,28 @@ def servo_schedule(plan: Any, calibration: ServoCalibration | None = None) -> Se
     ------
     flatuav.errors.InputError
         A missing column, unequal lengths, non-finite or non-increasing time.
+
+    Notes
+    -----
+    Paper section 2.3: three servos, rotating the arm about body y (forward/backward) and about body z,
+    and a gripper; an MCU generates 0.5-2.5 ms pulses at 5 V. The paper also says "the time difference
+    between adjacent pulses is 2 ms", which cannot be the period (a 2.5 ms pulse does not fit in 2 ms);
+    we take the standard 20 ms servo period (50 Hz), as the task statement does.
+
+    Channels (same order in the CSV, the serial protocol and the firmware):
+
+    0. ``arm_tilt`` — alpha of PLAN.json (``arm_angle``, tilt of the arm from body z about body y, FRD).
+    1. ``arm_yaw`` — the arm's rotation about body z. The paper's planner has only alpha, so this servo
+       holds its calibrated ``neutral_rad`` unless the plan carries an ``arm_yaw`` column (rad).
+    2. ``gripper`` — ``closed_us`` while the plan's ``gripper`` >= 0.5, else ``open_us``
+       (zero-order hold of the plan's samples).
+
+    Per sample, each joint angle is clamped to the servo's mechanical limits, then rate limited to
+    ``max_slew_rad_s`` (the gripper to ``max_slew_us_s``), mapped through the calibration line, rounded
+    to whole µs and finally clipped to [500, 2500] µs, so a pulse outside that range can never come out
+    of this module whatever the input. The first sample is commanded as planned (where the servo stands
+    before the schedule is unknown); the slew limit applies from there on. Schedules are sampled at exactly 50 Hz (the firmware's 20 ms PWM
+    period), from the plan's first to its last time stamp; joint angles are linearly interpolated.
     """
     calibration = calibration if calibration is not None else load_calibration(None)
     samples = getattr(plan, "samples", None)

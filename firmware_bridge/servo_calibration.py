@@ -1,11 +1,5 @@
 """Servo calibration of the arm's three servos, read from TOML.
-
-The file (default ``firmware_bridge/data/servo_calibration.toml``) has three tables,
-``[servos.arm_tilt]``, ``[servos.arm_yaw]`` and ``[servos.gripper]`` (see the default file for the
-field meanings). Angles are in rad, joint frame: ``arm_tilt`` is alpha of PLAN.json (tilt of the arm
-from body z about body y, body FRD), ``arm_yaw`` the arm's rotation about body z. Pulse widths are in
-microseconds. Every calibration whose commands could leave [500, 2500] µs is rejected with
-:class:`flatuav.errors.InputError`.
+Angles rad in the joint frame (``arm_tilt`` about body y, ``arm_yaw`` about body z, FRD); pulses µs.
 """
 
 from __future__ import annotations
@@ -183,6 +177,15 @@ def load_calibration(path: str | Path | None = None) -> ServoCalibration:
     flatuav.errors.InputError
         Missing file, malformed TOML, a missing/unknown/wrong field, or limits whose pulse widths
         fall outside [500, 2500] µs.
+
+    Notes
+    -----
+    The file (default ``firmware_bridge/data/servo_calibration.toml``) has three tables,
+    ``[servos.arm_tilt]``, ``[servos.arm_yaw]`` and ``[servos.gripper]`` (see the default file for the
+    field meanings). Angles are in rad, joint frame: ``arm_tilt`` is alpha of PLAN.json (tilt of the arm
+    from body z about body y, body FRD), ``arm_yaw`` the arm's rotation about body z. Pulse widths are in
+    microseconds. Every calibration whose commands could leave [500, 2500] µs is rejected with
+    :class:`flatuav.errors.InputError`.
     """
     path = Path(path) if path is not None else DEFAULT_CALIBRATION_PATH
     return calibration_from_dict(load_toml(path), str(path))

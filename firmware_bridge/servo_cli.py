@@ -1,23 +1,4 @@
-"""``flatuav servo``: stream a plan's servo schedule to the arm MCU, or set pulses for bench tests.
-
-::
-
-    flatuav servo PLAN.json --port /dev/ttyUSB0 [--baud 115200] [--calibration CAL.toml]
-    flatuav servo SCHEDULE.csv --port /dev/ttyUSB0          # a schedule from `flatuav export --servo`
-    flatuav servo --set 1500,1500,1000 --port /dev/ttyUSB0 [--hold 5]
-    flatuav servo --status --port /dev/ttyUSB0
-    flatuav servo PLAN.json --simulate                      # no hardware: the firmware in simavr
-
-Exit codes: 0 the schedule played exactly (or the bench command succeeded), 1 it played but some
-frames were late, lost or NAKed (reported), 2 bad input or the link failed (one line on stderr).
-When the host stops talking, the MCU's link watchdog moves the servos to the calibration's safe pose
-250 ms after the last valid frame.
-
-``--simulate`` plays the schedule on the real firmware ELF running in simavr (behind a
-pseudo-terminal, through the same serial link code) and prints how accurately each channel's
-pulses came out of the pins (exit 0 when every frame is within 2 µs and played on time, else 1;
-2 when the AVR tools are missing).
-"""
+"""``flatuav servo``: stream a plan's servo schedule to the arm MCU, or set pulses for bench tests."""
 
 from __future__ import annotations
 
@@ -222,5 +203,26 @@ def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses:
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav servo``."""
+    """Add ``flatuav servo``.
+
+    Notes
+    -----
+    ::
+
+        flatuav servo PLAN.json --port /dev/ttyUSB0 [--baud 115200] [--calibration CAL.toml]
+        flatuav servo SCHEDULE.csv --port /dev/ttyUSB0          # a schedule from `flatuav export --servo`
+        flatuav servo --set 1500,1500,1000 --port /dev/ttyUSB0 [--hold 5]
+        flatuav servo --status --port /dev/ttyUSB0
+        flatuav servo PLAN.json --simulate                      # no hardware: the firmware in simavr
+
+    Exit codes: 0 the schedule played exactly (or the bench command succeeded), 1 it played but some
+    frames were late, lost or NAKed (reported), 2 bad input or the link failed (one line on stderr).
+    When the host stops talking, the MCU's link watchdog moves the servos to the calibration's safe pose
+    250 ms after the last valid frame.
+
+    ``--simulate`` plays the schedule on the real firmware ELF running in simavr (behind a
+    pseudo-terminal, through the same serial link code) and prints how accurately each channel's
+    pulses came out of the pins (exit 0 when every frame is within 2 µs and played on time, else 1;
+    2 when the AVR tools are missing).
+    """
     app.command("servo")(servo)

@@ -1,47 +1,5 @@
 """Upload a plan to a vehicle with MAVSDK-Python 4.x and optionally fly it.
-
-:func:`fly_plan` is the one entry point (``flatuav upload`` and ``make demo`` call it):
-
-1. **Checks before anything is sent** — the plan against the airframe and its own limits
-   (:mod:`flatuav.firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
-   (``fence`` argument, else the vehicle's own fence downloaded with
-   ``MissionRaw.download_geofence``); in mission mode also the straight legs between the waypoints
-   against the plan's obstacles (closer than the arm length: refused; inside the plan's clearance
-   margin: a warning). Any failure raises :class:`PlanRefused` and nothing is uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
-   ``MPC_TILTMAX_AIR``, when it has them) are checked too: PX4 caps a faster plan itself, so by
-   default that is a warning in the report (the flight lags the plan's timing) and a refusal only
-   with ``strict_autopilot_limits``.
-2. **Connect** (``Mavsdk.add_any_connection``, ``first_autopilot``) and wait for
-   ``Telemetry.health_all_ok``.
-3. **Mission mode**: ``MissionRaw.upload_mission_with_progress_async`` with the items of
-   :func:`flatuav.firmware_bridge.mission.build_mission`, ``download_mission``, item-by-item comparison
-   (:func:`flatuav.firmware_bridge.mission.items_match`). A refusal (e.g. ``TOO_MANY_MISSION_ITEMS`` when
-   the vehicle's capacity is exceeded), a timeout (link lost mid-way) or a mismatch raises
-   :class:`UploadFailed`; the mission is never started then (PX4 keeps its previous mission on a
-   failed transfer; after a mismatch the mission is cleared).
-   With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
-   vehicle has landed.
-4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the
-   plan's NED origin (``task.home``, or the vehicle's home with ``anchor="vehicle"``) into the
-   vehicle's local frame, whose origin is PX4's EKF origin (GPS_GLOBAL_ORIGIN; both WGS-84,
-   :func:`flatuav.geodesy.geodetic_to_ned`). With ``fly``: set the takeoff altitude
-   to the first point's height above home, arm, take off and wait for PX4 to end its takeoff (its
-   NAV_MC_ALT_RAD acceptance, Hold, in air), go to the first point in Hold (DO_REPOSITION) and
-   wait until settled there, send the first setpoint for 0.5 s, ``Offboard.start`` (plan t = 0),
-   stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
-   gripper change of the plan a ``Gripper.grab/release`` command, MAV_CMD_DO_GRIPPER, is sent
-   without waiting for its ACK; the arm angle has no MAVLink offboard setpoint), then
-   ``Offboard.stop`` (MAVSDK switches to HOLD), ``Action.land`` and wait for PX4's land detector
-   and disarm. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
-
-**Anchor**: ``"plan"`` flies the plan where its ``task.home`` is (refused when that is farther than
-``max_home_distance_m`` from the vehicle); ``"vehicle"`` takes the vehicle's home as the plan's NED
-origin and runs every check on the plan so placed. Every wait has a timeout whose
-:class:`UploadFailed` (exit 3) says what was reached.
-
-The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
-``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
-faster in wall-clock time and flight timeouts shrink by N.
+Frames: the plan's local NED about ``task.home``, shifted into the vehicle's local NED (EKF origin).
 """
 
 from __future__ import annotations
@@ -166,6 +124,51 @@ def fly_plan(
         A limit or geofence is broken (nothing sent).
     UploadFailed
         No vehicle, unhealthy, refused, link lost, read-back differs, flight timeout.
+
+    Notes
+    -----
+    The one entry point (``flatuav upload`` and ``make demo`` call it), step by step:
+
+    1. **Checks before anything is sent** — the plan against the airframe and its own limits
+       (:mod:`flatuav.firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
+       (``fence`` argument, else the vehicle's own fence downloaded with
+       ``MissionRaw.download_geofence``); in mission mode also the straight legs between the waypoints
+       against the plan's obstacles (closer than the arm length: refused; inside the plan's clearance
+       margin: a warning). Any failure raises :class:`PlanRefused` and nothing is uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
+       ``MPC_TILTMAX_AIR``, when it has them) are checked too: PX4 caps a faster plan itself, so by
+       default that is a warning in the report (the flight lags the plan's timing) and a refusal only
+       with ``strict_autopilot_limits``.
+    2. **Connect** (``Mavsdk.add_any_connection``, ``first_autopilot``) and wait for
+       ``Telemetry.health_all_ok``.
+    3. **Mission mode**: ``MissionRaw.upload_mission_with_progress_async`` with the items of
+       :func:`flatuav.firmware_bridge.mission.build_mission`, ``download_mission``, item-by-item comparison
+       (:func:`flatuav.firmware_bridge.mission.items_match`). A refusal (e.g. ``TOO_MANY_MISSION_ITEMS`` when
+       the vehicle's capacity is exceeded), a timeout (link lost mid-way) or a mismatch raises
+       :class:`UploadFailed`; the mission is never started then (PX4 keeps its previous mission on a
+       failed transfer; after a mismatch the mission is cleared).
+       With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
+       vehicle has landed.
+    4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the
+       plan's NED origin (``task.home``, or the vehicle's home with ``anchor="vehicle"``) into the
+       vehicle's local frame, whose origin is PX4's EKF origin (GPS_GLOBAL_ORIGIN; both WGS-84,
+       :func:`flatuav.geodesy.geodetic_to_ned`). With ``fly``: set the takeoff altitude
+       to the first point's height above home, arm, take off and wait for PX4 to end its takeoff (its
+       NAV_MC_ALT_RAD acceptance, Hold, in air), go to the first point in Hold (DO_REPOSITION) and
+       wait until settled there, send the first setpoint for 0.5 s, ``Offboard.start`` (plan t = 0),
+       stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
+       gripper change of the plan a ``Gripper.grab/release`` command, MAV_CMD_DO_GRIPPER, is sent
+       without waiting for its ACK; the arm angle has no MAVLink offboard setpoint), then
+       ``Offboard.stop`` (MAVSDK switches to HOLD), ``Action.land`` and wait for PX4's land detector
+       and disarm. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
+
+    **Anchor**: ``"plan"`` flies the plan where its ``task.home`` is (refused when that is farther than
+    ``max_home_distance_m`` from the vehicle); ``"vehicle"`` takes the vehicle's home as the plan's NED
+    origin and runs every check on the plan so placed. Every wait has a timeout whose
+    :class:`UploadFailed` (exit 3) says what was reached.
+
+    The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
+    ``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
+    faster in wall-clock time and flight timeouts shrink by N.
     """
     if mode not in ("mission", "offboard"):
         raise InputError(f"--mode must be mission or offboard, got {mode!r}")

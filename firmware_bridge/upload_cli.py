@@ -1,9 +1,4 @@
-"""``flatuav upload``: check a plan, upload it to a vehicle with MAVSDK, read it back, fly it.
-
-Exit codes: 0 done, 2 bad input or plan refused (limits/geofence/distance; nothing sent), 3 the
-vehicle refused, the link was lost, the read-back differs (nothing started) or a flight wait timed
-out (:class:`flatuav.errors.UploadFailed`).
-"""
+"""``flatuav upload``: check a plan, upload it to a vehicle with MAVSDK, read it back, fly it."""
 
 from __future__ import annotations
 
@@ -102,5 +97,12 @@ def parse_params(pairs: list[str]) -> dict[str, float]:
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav upload``."""
+    """Add ``flatuav upload``.
+
+    Notes
+    -----
+    Exit codes: 0 done, 2 bad input or plan refused (limits/geofence/distance; nothing sent), 3 the
+    vehicle refused, the link was lost, the read-back differs (nothing started) or a flight wait timed
+    out (:class:`flatuav.errors.UploadFailed`).
+    """
     app.command("upload")(upload)

@@ -1,7 +1,5 @@
 """Flying an uploaded plan: mission (``start_mission`` to landed) or offboard stream.
-
-Frames: offboard setpoints are local NED about the vehicle's home (the stream is shifted from the
-plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence.
+Frames: offboard setpoints are local NED about the vehicle's home (shifted from the plan's home).
 """
 
 from __future__ import annotations
@@ -190,6 +188,11 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
     Hold with MAV_CMD_DO_REPOSITION (``Action.goto_location``; navigator's loiter reposition), so
     that OFFBOARD entry is the plan's t = 0 as ``flatuav report`` (its manoeuvre start) and the
     built-in vehicle's arm clock take it.
+
+    Notes
+    -----
+    Frames: offboard setpoints are local NED about the vehicle's home (the stream is shifted from the
+    plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence.
     """
     from mavsdk.plugins.action.action import ActionError
     from mavsdk.plugins.offboard.offboard import (

@@ -1,9 +1,4 @@
-"""The MAVSDK side of an upload: connection, health, limits, the mission transfer, errors, report.
-
-Used by :mod:`flatuav.firmware_bridge.upload` (see there for the sequence). MAVSDK-Python 4.x (the
-ctypes binding of the C++ library); all calls are the blocking ones except the upload, which
-uses ``upload_mission_with_progress_async`` to drive the progress bar.
-"""
+"""The MAVSDK side of an upload: connection, health, limits, the mission transfer, errors, report."""
 
 from __future__ import annotations
 
@@ -75,7 +70,14 @@ def report_progress(progress: ProgressFn | None, stage: str, done: float, total:
 
 
 class VehicleLink:
-    """A MAVSDK connection and the plugins we use."""
+    """A MAVSDK connection and the plugins we use.
+
+    Notes
+    -----
+    Used by :mod:`flatuav.firmware_bridge.upload` (see there for the sequence). MAVSDK-Python 4.x (the
+    ctypes binding of the C++ library); all calls are the blocking ones except the upload, which
+    uses ``upload_mission_with_progress_async`` to drive the progress bar.
+    """
 
     def __init__(self, url: str, timeout_s: float, progress: ProgressFn | None) -> None:
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
