@@ -1,14 +1,5 @@
 """Real-PX4 check of ``flatuav hil``: PX4 SITL (none_iris) flies our plant, MAVSDK commands it.
-
-Needs a PX4-Autopilot tree built with ``make px4_sitl_default`` (PX4 v1.14 or v1.15)::
-
-    PX4_AUTOPILOT_DIR=~/PX4-Autopilot examples/px4_sitl_check.sh
-
-It starts the bridge with ``--px4`` (PX4 in a fresh working folder, TCP 4560, lockstep), connects
-MAVSDK to PX4's API link (UDP 14540), waits for PX4's health (EKF2 on our HIL sensors), arms,
-takes off to 2.5 m (PX4 ends it within NAV_MC_ALT_RAD below), holds, lands and disarms, then checks the plant's ground truth in the MCAP
-log. Exit code 0 = pass. PX4 cannot be built on flatuav's CI machines, so CI runs the same
-bridge against :mod:`flatuav.hil.bridge.standin` instead; this script is the check against the real one.
+Frames: PX4 local NED (the bridge's home at the origin), body FRD.
 """
 
 from __future__ import annotations
@@ -32,7 +23,20 @@ def wait_until(pred, timeout_s: float, period_s: float = 0.2) -> bool:
 
 def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0, instance: int = 0) -> list[str]:
     """Fly PX4 SITL (instance ``-i N``: TCP 4560 + N, API link UDP 14540 + N) through the bridge;
-    return the failures (empty = pass). ``px4_dir``: a PX4-Autopilot tree or its px4_sitl_default."""
+    return the failures (empty = pass). ``px4_dir``: a PX4-Autopilot tree or its px4_sitl_default.
+
+    Notes
+    -----
+    Needs a PX4-Autopilot tree built with ``make px4_sitl_default`` (PX4 v1.14 or v1.15)::
+
+        PX4_AUTOPILOT_DIR=~/PX4-Autopilot examples/px4_sitl_check.sh
+
+    It starts the bridge with ``--px4`` (PX4 in a fresh working folder, TCP 4560, lockstep), connects
+    MAVSDK to PX4's API link (UDP 14540), waits for PX4's health (EKF2 on our HIL sensors), arms,
+    takes off to 2.5 m (PX4 ends it within NAV_MC_ALT_RAD below), holds, lands and disarms, then checks the plant's ground truth in the MCAP
+    log. Exit code 0 = pass. PX4 cannot be built on flatuav's CI machines, so CI runs the same
+    bridge against :mod:`flatuav.hil.bridge.standin` instead; this script is the check against the real one.
+    """
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action.action import Action
     from mavsdk.plugins.telemetry.telemetry import Telemetry

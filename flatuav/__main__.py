@@ -1,3 +1,4 @@
+"""``python -m flatuav``: the ``flatuav`` command (:func:`flatuav.cli.run`)."""
 from .cli import run
 
 run()

@@ -1,9 +1,4 @@
-"""The ``flatuav`` console script: it assembles the subcommands each package registers.
-
-Each package's ``cli.register(app)`` adds its commands; command modules import their heavy work
-only when the command runs. Errors map to one line on stderr and the exit codes in
-:mod:`flatuav.errors`.
-"""
+"""The ``flatuav`` console script: it assembles the subcommands each package registers."""
 
 from __future__ import annotations
 
@@ -87,6 +82,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return the process exit code (see :mod:`flatuav.errors`).
 
     SIGINT and SIGTERM end a command with 130 / 143 and one line naming what was kept.
+
+    Notes
+    -----
+    Each package's ``cli.register(app)`` adds its commands; command modules import their heavy work
+    only when the command runs. Errors map to one line on stderr and the exit codes in
+    :mod:`flatuav.errors`.
     """
     previous_handlers = install_signal_handlers()
     try:

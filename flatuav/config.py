@@ -1,9 +1,4 @@
-"""Reading TOML configuration with errors that name the file, the field and what is wrong.
-
-Every TOML file of the project (task specs, vehicle parameters, gains, servo calibration) is read
-through :func:`load_toml` and its values taken with the ``get_*`` helpers, so a wrong file always
-gives one line such as ``paper_grasp.toml: [limits].speed_m_s must be a number, got 'fast'``.
-"""
+"""Reading TOML configuration with errors that name the file, the field and what is wrong."""
 
 from __future__ import annotations
 
@@ -17,7 +12,14 @@ from .errors import InputError
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; malformed TOML or a missing file raise :class:`InputError`."""
+    """Read a TOML file; malformed TOML or a missing file raise :class:`InputError`.
+
+    Notes
+    -----
+    Every TOML file of the project (task specs, vehicle parameters, gains, servo calibration) is read
+    through :func:`load_toml` and its values taken with the ``get_*`` helpers, so a wrong file always
+    gives one line such as ``paper_grasp.toml: [limits].speed_m_s must be a number, got 'fast'``.
+    """
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file")

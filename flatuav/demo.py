@@ -1,21 +1,5 @@
 """``flatuav demo``: the whole chain on the embedded default, in one command.
-
-1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
-2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
-   mission, once offboard — with the arm servo schedule driving the arm in the plant;
-3. record each flight as MCAP (px4_msgs-shaped, local NED);
-4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
-   ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
-5. print where everything is and the numbers that matter (tracking, attitude, margin, the grasp).
-
-With ``--px4 BUILD`` the same plan is also flown offboard on real PX4 SITL (airframe none_iris)
-through ``flatuav hil`` on the same plant, arm included (:mod:`flatuav.demo_px4`); PX4's own ULog
-is reported against the plan (``report_px4.html``, ``figures_px4/``, ``flight_px4.rrd``) and the
-headline sets PX4's cascaded controllers beside the built-in vehicle's SM-PID.
-
-Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
-reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
-3 when the vehicle or the arm MCU failed (see README, "Exit codes").
+Frames: every file written is local NED about the plan's home; body FRD.
 """
 
 from __future__ import annotations
@@ -34,7 +18,27 @@ if TYPE_CHECKING:
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``demo`` command."""
+    """Add the ``demo`` command.
+
+    Notes
+    -----
+    1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
+    2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
+       mission, once offboard — with the arm servo schedule driving the arm in the plant;
+    3. record each flight as MCAP (px4_msgs-shaped, local NED);
+    4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
+       ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
+    5. print where everything is and the numbers that matter (tracking, attitude, margin, the grasp).
+
+    With ``--px4 BUILD`` the same plan is also flown offboard on real PX4 SITL (airframe none_iris)
+    through ``flatuav hil`` on the same plant, arm included (:mod:`flatuav.demo_px4`); PX4's own ULog
+    is reported against the plan (``report_px4.html``, ``figures_px4/``, ``flight_px4.rrd``) and the
+    headline sets PX4's cascaded controllers beside the built-in vehicle's SM-PID.
+
+    Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
+    reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
+    3 when the vehicle or the arm MCU failed (see README, "Exit codes").
+    """
     app.command("demo")(demo)
 
 

@@ -1,7 +1,5 @@
 """Flying a plan on real PX4 SITL (none_iris) through ``flatuav hil``, paced on the simulated clock.
-
-Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
-home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
+Frames: PX4 local NED (EKF origin = the plan's ``task.home``), body FRD; PX4's lockstep clock (s).
 """
 
 from __future__ import annotations
@@ -105,6 +103,11 @@ def fly_on_px4(
     VehicleError
         PX4 did not connect, stopped, refused a command, or a stage timed out (the message says
         which and what was reached).
+
+    Notes
+    -----
+    Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
+    home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink

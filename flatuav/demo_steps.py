@@ -1,5 +1,4 @@
 """The steps of ``flatuav demo`` (see :mod:`flatuav.demo`), each usable on its own.
-
 Frames: every file written is local NED about the plan's home (PLAN.json, MCAP, .rrd), except the
 report's top-view axes, which say so on the figure.
 """

@@ -1,14 +1,4 @@
-"""The error hierarchy of flatuav and the exit code each error gives the ``flatuav`` command.
-
-| exit | meaning |
-|------|---------|
-| 0    | everything asked for was done |
-| 1    | a bug: an unexpected exception (its traceback is printed) |
-| 2    | bad input (:class:`InputError`): a file, field or option is wrong; nothing was started |
-| 3    | the vehicle or autopilot failed (:class:`VehicleError`, :class:`UploadFailed`) |
-| 130  | interrupted by SIGINT (Ctrl-C); finished outputs are kept, no partial one is left |
-| 143  | interrupted by SIGTERM; the same guarantees |
-"""
+"""The error hierarchy of flatuav and the exit code each error gives the ``flatuav`` command."""
 
 from __future__ import annotations
 
@@ -16,7 +6,21 @@ __all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "Vehicle
 
 
 class FlatuavError(Exception):
-    """Root of every error flatuav raises on purpose: one line, no traceback, ``exit_code``."""
+    """Root of every error flatuav raises on purpose: one line, no traceback, ``exit_code``.
+
+    Notes
+    -----
+    Exit codes of the ``flatuav`` command:
+
+    | exit | meaning |
+    |------|---------|
+    | 0    | everything asked for was done |
+    | 1    | a bug: an unexpected exception (its traceback is printed) |
+    | 2    | bad input (:class:`InputError`): a file, field or option is wrong; nothing was started |
+    | 3    | the vehicle or autopilot failed (:class:`VehicleError`, :class:`UploadFailed`) |
+    | 130  | interrupted by SIGINT (Ctrl-C); finished outputs are kept, no partial one is left |
+    | 143  | interrupted by SIGTERM; the same guarantees |
+    """
 
     exit_code: int = 1
 

@@ -1,7 +1,6 @@
 """Rotations and axis conventions shared by every package: quaternion, ZYX Euler, rotation matrix.
-
-Frames: quaternions are Hamilton, w first (PX4's order), rotating body FRD into local NED; Euler
-angles are PX4's ZYX (``matrix::Eulerf``: yaw about NED z, then pitch, then roll), radians.
+Frames: quaternions Hamilton, w first (PX4's order), body FRD -> local NED; Euler angles PX4's ZYX
+(``matrix::Eulerf``: yaw about NED z, then pitch, then roll), radians.
 """
 
 from __future__ import annotations

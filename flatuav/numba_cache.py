@@ -1,11 +1,4 @@
-"""Keep numba's on-disk caches (``cache=True``) consistent with the sources and the module names.
-
-numba checks only the timestamp and size of the file defining a function, and its cached objects
-store the defining module's name: after an edit to an inlined dependency, or after a module was
-renamed (e.g. ``logs.ulog_scan`` became ``flatuav.logs.ulog_scan``), a cached object would be stale
-or fail to load (``No module named 'logs'``). Call :func:`drop_stale_numba_cache` at the top of each
-compiled module, before its ``@njit`` functions are defined.
-"""
+"""Keep numba's on-disk caches (``cache=True``) consistent with the sources and the module names."""
 
 from __future__ import annotations
 
@@ -34,6 +27,14 @@ def drop_stale_numba_cache(module_file: str, module_name: str,
     bool
         True when cached objects were removed. File errors (a read-only install) are ignored: numba
         then compiles in memory.
+
+    Notes
+    -----
+    numba checks only the timestamp and size of the file defining a function, and its cached objects
+    store the defining module's name: after an edit to an inlined dependency, or after a module was
+    renamed (e.g. ``logs.ulog_scan`` became ``flatuav.logs.ulog_scan``), a cached object would be stale
+    or fail to load (``No module named 'logs'``). Call :func:`drop_stale_numba_cache` at the top of each
+    compiled module, before its ``@njit`` functions are defined.
     """
     source = Path(module_file).resolve()
     cache_dir = source.parent / "__pycache__"

@@ -1,9 +1,4 @@
-"""The one output discipline of every command that writes: temp file beside the target, rename on success.
-
-An output is refused when it is one of the inputs (same file by inode, not only by name), when its
-folder is missing or when it names a folder where a file is wanted (or the reverse). On an error or
-an interrupt the temporary file is removed, so no half-written output is ever left behind.
-"""
+"""The one output discipline of every command that writes: temp file beside the target, rename on success."""
 
 from __future__ import annotations
 
@@ -125,6 +120,12 @@ def atomic_output(target: Path, inputs: Iterable[Path | None] = (),
     and starts with a dot. Any exception or interrupt (``KeyboardInterrupt``, ``SystemExit``)
     inside the block removes it and re-raises: the target is then unchanged (an earlier file of
     that name stays as it was).
+
+    Notes
+    -----
+    An output is refused when it is one of the inputs (same file by inode, not only by name), when its
+    folder is missing or when it names a folder where a file is wanted (or the reverse). On an error or
+    an interrupt the temporary file is removed, so no half-written output is ever left behind.
 
     Examples
     --------

@@ -1,8 +1,4 @@
-"""Plain-text tables with box-drawing borders, for commands that must start fast (``flatuav info``).
-
-Rich renders the same look but costs ~0.3 s of import and layout on a 100-row table; this prints
-cell text verbatim (no markup is parsed), so a ``[topic]`` from a log is shown as it is.
-"""
+"""Plain-text tables with box-drawing borders, for commands that must start fast (``flatuav info``)."""
 
 from __future__ import annotations
 
@@ -35,6 +31,11 @@ def render_table(rows: Sequence[Sequence[str]], headers: Sequence[str] | None = 
     ------
     ValueError
         A row has a different number of cells than the first row or the header.
+
+    Notes
+    -----
+    Rich renders the same look but costs ~0.3 s of import and layout on a 100-row table; this prints
+    cell text verbatim (no markup is parsed), so a ``[topic]`` from a log is shown as it is.
     """
     columns = len(headers) if headers is not None else (len(rows[0]) if rows else 0)
     table = [[str(cell).replace("\n", " ") for cell in row] for row in rows]

@@ -1,8 +1,6 @@
 """Validation of numeric options, spec fields and addresses, shared by every command and reader.
-
-Each check returns the clean value or raises :class:`flatuav.errors.InputError` with one line that
-names the option or field, the rule and the value. :data:`CEILINGS` are the documented resource
-bounds checked before any memory is allocated.
+Each check returns the clean value or raises :class:`flatuav.errors.InputError` naming the option
+or field, the rule and the value; :data:`CEILINGS` bound resources before any allocation.
 """
 
 from __future__ import annotations
