@@ -1,10 +1,4 @@
-"""``flatuav hil``: bridge PX4 SITL (simulator_mavlink, TCP 4560 + instance) to our plant.
-
-``flatuav hil --px4 ~/PX4-Autopilot`` starts ``build/px4_sitl_default/bin/px4`` (airframe 10016
-none_iris) in a fresh working folder; without ``--px4`` it waits for a PX4 you start yourself
-(``make px4_sitl none_iris`` or ``PX4_SYS_AUTOSTART=10016 build/px4_sitl_default/bin/px4``).
-Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540).
-"""
+"""``flatuav hil``: bridge PX4 SITL (simulator_mavlink, TCP 4560 + instance) to our plant."""
 
 from __future__ import annotations
 
@@ -124,5 +118,13 @@ def hil(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav hil``."""
+    """Add ``flatuav hil``.
+
+    Notes
+    -----
+    ``flatuav hil --px4 ~/PX4-Autopilot`` starts ``build/px4_sitl_default/bin/px4`` (airframe 10016
+    none_iris) in a fresh working folder; without ``--px4`` it waits for a PX4 you start yourself
+    (``make px4_sitl none_iris`` or ``PX4_SYS_AUTOSTART=10016 build/px4_sitl_default/bin/px4``).
+    Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540).
+    """
     app.command("hil")(hil)

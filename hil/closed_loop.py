@@ -1,8 +1,5 @@
 """Closed loop: plant (1 kHz RK4) + SM-PID or PID controller (50 Hz), stepped by setpoints.
-
-This is what the built-in vehicle (``flatuav sim``) runs. Frames: NED world, body FRD,
-quaternions w-first (body FRD -> NED). The controller runs at ``control_rate_hz`` (the paper's
-0.02 s period) with its outputs held between runs; the physics at ``physics_rate_hz``.
+Frames: NED world, body FRD, quaternions w-first (body FRD -> NED).
 """
 
 from __future__ import annotations
@@ -105,6 +102,12 @@ class ClosedLoop:
     physics_rate_hz, control_rate_hz : float
         RK4 rate (default 1000) and controller rate (default 50, the paper's 0.02 s); the
         physics rate must be a whole multiple of the control rate.
+
+    Notes
+    -----
+    This is what the built-in vehicle (``flatuav sim``) runs. Frames: NED world, body FRD,
+    quaternions w-first (body FRD -> NED). The controller runs at ``control_rate_hz`` (the paper's
+    0.02 s period) with its outputs held between runs; the physics at ``physics_rate_hz``.
     """
 
     def __init__(

@@ -1,8 +1,4 @@
-"""Drop stale numba caches of the compiled plant/controller before they compile.
-
-The closed loop (:mod:`flatuav.hil.fast_loop`) inlines the controller and the generated model, so
-each compiled module's cache depends on all of :data:`COMPILED_SOURCES`.
-"""
+"""Drop stale numba caches of the compiled plant/controller before they compile."""
 
 from __future__ import annotations
 
@@ -17,7 +13,13 @@ COMPILED_SOURCES = (
 
 
 def invalidate_if_stale() -> bool:
-    """Delete stale numba cache files of the compiled modules; True when something was removed."""
+    """Delete stale numba cache files of the compiled modules; True when something was removed.
+
+    Notes
+    -----
+    The closed loop (:mod:`flatuav.hil.fast_loop`) inlines the controller and the generated model, so
+    each compiled module's cache depends on all of :data:`COMPILED_SOURCES`.
+    """
     package = __name__.rpartition(".")[0]
     sources = [HIL_DIR / rel for rel in COMPILED_SOURCES]
     removed = False

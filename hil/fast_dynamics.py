@@ -1,7 +1,6 @@
 """Compiled (numba) plant dynamics: the closed-form terms of :mod:`flatuav.hil.model_generated` + RK4.
-
-Same state layout, frames and conventions as the numpy reference :mod:`flatuav.hil.model` (its test
-oracle). ``prm`` is :meth:`flatuav.hil.model.ModelParams.as_array`.
+Same state layout, frames (NED world, body FRD) and conventions as the numpy reference
+:mod:`flatuav.hil.model` (its test oracle).
 """
 
 from __future__ import annotations
@@ -120,7 +119,12 @@ def derivative(state: np.ndarray, omega_cmd: np.ndarray, arm_torque: float, ext:
 @njit(cache=True)
 def rk4_step(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float, ext: np.ndarray,
              dt: float, prm: np.ndarray, out: np.ndarray) -> None:
-    """One RK4 step of :func:`derivative` with the inputs held; ``out`` may alias ``state``."""
+    """One RK4 step of :func:`derivative` with the inputs held; ``out`` may alias ``state``.
+
+    Notes
+    -----
+    ``prm`` is :meth:`flatuav.hil.model.ModelParams.as_array`.
+    """
     n = state.shape[0]
     omega_cmd = np.empty(4)
     rotor_speed_command(force_cmd, prm, omega_cmd)

@@ -1,9 +1,4 @@
-"""Whole-run closed-loop simulation compiled with numba (batch runs: paper-sim, tests, benchmark).
-
-The controller (:func:`flatuav.hil.controllers.core.control_update`) runs every ``steps_per_control``
-physics steps (50 Hz with the default 1 kHz RK4 plant); its outputs are held in between
-(zero-order hold), as on a real flight controller.
-"""
+"""Whole-run closed-loop simulation compiled with numba (batch runs: paper-sim, tests, benchmark)."""
 
 from __future__ import annotations
 
@@ -40,6 +35,12 @@ def run_closed_loop(kind: int, setpoints: np.ndarray, disturbance: np.ndarray, s
     states : (n + 1, 18) plant state at each control instant (first = ``state0``)
     force_cmd : (n, 4) rotor force commands N; torque : (n,) arm torque N m
     info : (n, INFO_SIZE) controller diagnostics; cs : final controller memory
+
+    Notes
+    -----
+    The controller (:func:`flatuav.hil.controllers.core.control_update`) runs every ``steps_per_control``
+    physics steps (50 Hz with the default 1 kHz RK4 plant); its outputs are held in between
+    (zero-order hold), as on a real flight controller.
     """
     n = setpoints.shape[0]
     states = np.empty((n + 1, state0.shape[0]))

@@ -1,14 +1,4 @@
-"""Step-response metrics as plain numpy functions (standalone: no flatuav imports).
-
-Definitions (the paper, section 5.1, speaks of "adjustment time" without a definition):
-
-- the step goes from ``y0`` (default the first sample) to ``target`` (the commanded value);
-- settling time: the time after ``t[0]`` from which ``|y - target|`` stays within
-  ``band * |target - y0|`` (default band 0.02, the 2 % band) until the end of the record; NaN if
-  the last sample is still outside;
-- overshoot: largest excursion beyond ``target`` in the step direction, % of the step size;
-- rise time: 10 % to 90 % of the step (first crossings, linear interpolation); NaN if not reached.
-"""
+"""Step-response metrics as plain numpy functions (standalone: no flatuav imports)."""
 
 from __future__ import annotations
 
@@ -66,7 +56,19 @@ def rise_time(t_s: np.ndarray, y: np.ndarray, target: float, y0: float | None = 
 
 def step_summary(t_s: np.ndarray, y: np.ndarray, target: float, band: float = 0.02,
                  y0: float | None = None) -> dict[str, float]:
-    """``settling_time_s``, ``overshoot_pct``, ``rise_time_s``, ``band`` and ``final_error``."""
+    """``settling_time_s``, ``overshoot_pct``, ``rise_time_s``, ``band`` and ``final_error``.
+
+    Notes
+    -----
+    Definitions (the paper, section 5.1, speaks of "adjustment time" without a definition):
+
+    - the step goes from ``y0`` (default the first sample) to ``target`` (the commanded value);
+    - settling time: the time after ``t[0]`` from which ``|y - target|`` stays within
+      ``band * |target - y0|`` (default band 0.02, the 2 % band) until the end of the record; NaN if
+      the last sample is still outside;
+    - overshoot: largest excursion beyond ``target`` in the step direction, % of the step size;
+    - rise time: 10 % to 90 % of the step (first crossings, linear interpolation); NaN if not reached.
+    """
     y = np.asarray(y, dtype=float)
     return {
         "settling_time_s": settling_time(t_s, y, target, band, y0),

@@ -1,31 +1,5 @@
-"""Reference (readable numpy) model of the quadrotor with its one-joint arm (paper section 2.1).
-
-This is the test oracle for the compiled model in :mod:`flatuav.hil.fast_dynamics`; it is written for
-clarity, not speed. See ``hil/MODEL.md`` for the derivation and every convention.
-
-Frames: world = PX4 local NED (x north, y east, z down); body = FRD (x forward, y right, z down)
-with its origin at the quadrotor centroid B. Euler angles are PX4's ZYX (yaw psi, pitch theta,
-roll phi): ``R = Rz(psi) Ry(theta) Rx(phi)`` rotates body FRD vectors into NED.
-
-Generalized coordinates (eq. 1) ``q = (phi, theta, psi, x, y, z, alpha)``; pseudo-velocities
-``p = (p, q, r, u, v, w, b)`` = body rates (FRD, rad/s), velocity of B in body FRD (m/s) and the
-arm rate ``b = d alpha/dt``. The arm is a rigid pendulum hinged at B about body y, its centre of
-mass at ``r_a = R_a (sin alpha, 0, cos alpha)`` in body FRD (alpha = 0: hanging straight down,
-alpha > 0: swung forward), with inertia ``J_y`` about its hinge axis beyond ``m2 R_a^2`` (as in
-eq. 3). Rotors are a "+" layout: rotor 1 front (+x), 2 left (-y), 3 back, 4 right; roll torque
-``L U2``, pitch torque ``L U3``, yaw torque ``U4`` (eq. 4, ``K = C_Q/C_T`` in metres).
-
-The equations of motion are the Euler-Poincare (Hamel) equations for body quasi-velocities,
-with kinetic energy ``T = 1/2 p^T M(alpha) p`` and momentum ``h = M p``::
-
-    d/dt h_w + w x h_w + v x h_v = tau_w
-    d/dt h_v + w x h_v           = f_v
-    d/dt h_b - dT/d alpha        = tau_b
-
-which is eq. 1, ``M(q) p' + C(q, p) p + F(p, q, u) = 0``, with ``F = -(generalized forces)``.
-
-State vector (18 floats, :data:`STATE_SIZE`): ``q`` (7), ``p`` (7), rotor speeds Omega_1..4
-(rad/s, first-order lag towards the command, saturated to the vehicle's speed limits).
+"""Reference (readable numpy) model of the quadrotor with its one-joint arm (paper section 2.1, eq. 1).
+Frames: world PX4 local NED, body FRD at the centroid B, ZYX Euler; see ``hil/MODEL.md``.
 """
 
 from __future__ import annotations
@@ -263,6 +237,35 @@ def state_derivative(
     :func:`rotor_speed_command`; their forces ``F_i = kF Omega_i^2`` (eq. 4) drive the body. With
     ``tau = 0`` the caller keeps the rotor states at the command (derivative 0 here).
     ``external`` (7) is an extra generalized force added to Q (disturbance), or ``None``.
+
+    Notes
+    -----
+    This is the test oracle for the compiled model in :mod:`flatuav.hil.fast_dynamics`; it is written for
+    clarity, not speed. See ``hil/MODEL.md`` for the derivation and every convention.
+
+    Frames: world = PX4 local NED (x north, y east, z down); body = FRD (x forward, y right, z down)
+    with its origin at the quadrotor centroid B. Euler angles are PX4's ZYX (yaw psi, pitch theta,
+    roll phi): ``R = Rz(psi) Ry(theta) Rx(phi)`` rotates body FRD vectors into NED.
+
+    Generalized coordinates (eq. 1) ``q = (phi, theta, psi, x, y, z, alpha)``; pseudo-velocities
+    ``p = (p, q, r, u, v, w, b)`` = body rates (FRD, rad/s), velocity of B in body FRD (m/s) and the
+    arm rate ``b = d alpha/dt``. The arm is a rigid pendulum hinged at B about body y, its centre of
+    mass at ``r_a = R_a (sin alpha, 0, cos alpha)`` in body FRD (alpha = 0: hanging straight down,
+    alpha > 0: swung forward), with inertia ``J_y`` about its hinge axis beyond ``m2 R_a^2`` (as in
+    eq. 3). Rotors are a "+" layout: rotor 1 front (+x), 2 left (-y), 3 back, 4 right; roll torque
+    ``L U2``, pitch torque ``L U3``, yaw torque ``U4`` (eq. 4, ``K = C_Q/C_T`` in metres).
+
+    The equations of motion are the Euler-Poincare (Hamel) equations for body quasi-velocities,
+    with kinetic energy ``T = 1/2 p^T M(alpha) p`` and momentum ``h = M p``::
+
+        d/dt h_w + w x h_w + v x h_v = tau_w
+        d/dt h_v + w x h_v           = f_v
+        d/dt h_b - dT/d alpha        = tau_b
+
+    which is eq. 1, ``M(q) p' + C(q, p) p + F(p, q, u) = 0``, with ``F = -(generalized forces)``.
+
+    State vector (18 floats, :data:`STATE_SIZE`): ``q`` (7), ``p`` (7), rotor speeds Omega_1..4
+    (rad/s, first-order lag towards the command, saturated to the vehicle's speed limits).
     """
     q, p, omega = state[0:7], state[7:14], state[14:18]
     torque = float(np.clip(arm_torque, -mp.arm_max_torque, mp.arm_max_torque))

@@ -1,19 +1,6 @@
 """The paper's simplified model, eqs. 5-7 (small roll/pitch and rates), as we read it.
-
-Written in the paper's own frame (z up, alpha about the paper's y = our -y; see hil/MODEL.md)
-and wrapped to our conventions by :func:`simplified_accelerations_ned`. Our reading of the
-printed typos (each checked against the full model near hover, tests/hil/test_hil_model.py):
-
-- phi'': ``[L {2 I_z m + m1 m2 R^2} U2 + m1 m2 R^2 (-L U2 C_2a + L U4 S_2a)] / A5`` (the printed
-  first term lacks U2 and the m1 m2 R^2 part, compare psi'');
-- psi'': ``[L {2 I_x m + m1 m2 R^2} U4 + m1 m2 R^2 (L U4 C_2a + L U2 S_2a)] / A5`` ("L R_4" read
-  as "L U_4", and L U2 for U2 so that every term is a torque);
-- A5 = ``2 I_x I_z m + 2 m1 m2 R^2 (I_z C_a^2 + I_x S_a^2)`` (printed I_x I_y; I_x I_z is the
-  determinant of the roll-yaw inertia about the centre of mass and matches the y'' numerator).
-
-"L U4" is the paper's yaw torque; with our U4 already a torque (K in metres) we substitute
-``tau_yaw`` for every ``L U4``. The x'' and y'' rows use g where the full model has U1 / m (near
-hover they are equal) and are in the yaw-aligned frame; we rotate them by psi.
+Frame: the paper's own (z up, alpha about the paper's y = our -y), wrapped to NED / body FRD by
+:func:`simplified_accelerations_ned`.
 """
 
 from __future__ import annotations
@@ -28,7 +15,25 @@ from .model import ModelParams
 def paper_frame_accelerations(phi: float, theta: float, alpha: float, alpha_rate: float,
                               u1: float, tau_roll: float, tau_pitch: float, tau_yaw: float,
                               arm_torque: float, mp: ModelParams) -> np.ndarray:
-    """Eq. 6 in the paper's frame: (phi'', theta'', psi'', x'', y'', z'', alpha'')."""
+    """Eq. 6 in the paper's frame: (phi'', theta'', psi'', x'', y'', z'', alpha'').
+
+    Notes
+    -----
+    Written in the paper's own frame (z up, alpha about the paper's y = our -y; see hil/MODEL.md)
+    and wrapped to our conventions by :func:`simplified_accelerations_ned`. Our reading of the
+    printed typos (each checked against the full model near hover, tests/hil/test_hil_model.py):
+
+    - phi'': ``[L {2 I_z m + m1 m2 R^2} U2 + m1 m2 R^2 (-L U2 C_2a + L U4 S_2a)] / A5`` (the printed
+      first term lacks U2 and the m1 m2 R^2 part, compare psi'');
+    - psi'': ``[L {2 I_x m + m1 m2 R^2} U4 + m1 m2 R^2 (L U4 C_2a + L U2 S_2a)] / A5`` ("L R_4" read
+      as "L U_4", and L U2 for U2 so that every term is a torque);
+    - A5 = ``2 I_x I_z m + 2 m1 m2 R^2 (I_z C_a^2 + I_x S_a^2)`` (printed I_x I_y; I_x I_z is the
+      determinant of the roll-yaw inertia about the centre of mass and matches the y'' numerator).
+
+    "L U4" is the paper's yaw torque; with our U4 already a torque (K in metres) we substitute
+    ``tau_yaw`` for every ``L U4``. The x'' and y'' rows use g where the full model has U1 / m (near
+    hover they are equal) and are in the yaw-aligned frame; we rotate them by psi.
+    """
     m1, m2, r, g = mp.m1, mp.m2, mp.Ra, mp.g
     ix, iy, iz, jy = mp.Ix, mp.Iy, mp.Iz, mp.Jy
     m = m1 + m2

@@ -1,12 +1,5 @@
 """The grasp path for Figure 13 when no PLAN.json is given: the paper's control points.
-
-Section 3.2: start (0, 10), grip (7, 0.5), end (14, 10) in the paper's (x, height) plane, and the
-six control points (2, 5.3), (4, 2), (6, 0.6), (8, 0.6), (10, 2), (12, 5.3). We take the clamped
-cubic B-spline with control polygon start, the six points, end (knots uniform in u), and time it
-with the quintic smoothstep ``u(t) = 10 s^3 - 15 s^4 + 6 s^5``, ``s = t / T``, ``T = 20 s`` (rest
-to rest), sampled at 50 Hz. NED: x north = the paper's x, y = 0, z = -height. Yaw 0; the arm
-tilts to 0.5 rad around the grip (a smooth bump) and back. A real plan from ``flatuav plan``
-(PLAN.json) replaces this when given to ``flatuav paper-sim --plan``.
+Frame: NED, x north = the paper's x, y = 0, z = -height (m); 50 Hz samples.
 """
 
 from __future__ import annotations
@@ -22,7 +15,18 @@ RATE_HZ = 50.0
 
 
 def paper_plan_samples(duration_s: float = DURATION_S, rate_hz: float = RATE_HZ) -> dict[str, np.ndarray]:
-    """PLAN.json-style sample columns (t, x, y, z, vx.., ax.., yaw, arm_angle, arm_rate)."""
+    """PLAN.json-style sample columns (t, x, y, z, vx.., ax.., yaw, arm_angle, arm_rate).
+
+    Notes
+    -----
+    Section 3.2: start (0, 10), grip (7, 0.5), end (14, 10) in the paper's (x, height) plane, and the
+    six control points (2, 5.3), (4, 2), (6, 0.6), (8, 0.6), (10, 2), (12, 5.3). We take the clamped
+    cubic B-spline with control polygon start, the six points, end (knots uniform in u), and time it
+    with the quintic smoothstep ``u(t) = 10 s^3 - 15 s^4 + 6 s^5``, ``s = t / T``, ``T = 20 s`` (rest
+    to rest), sampled at 50 Hz. NED: x north = the paper's x, y = 0, z = -height. Yaw 0; the arm
+    tilts to 0.5 rad around the grip (a smooth bump) and back. A real plan from ``flatuav plan``
+    (PLAN.json) replaces this when given to ``flatuav paper-sim --plan``.
+    """
     ctrl = PAPER_CONTROL_POINTS_XH
     degree = 3
     n = len(ctrl)

@@ -1,24 +1,6 @@
 """The paper's simulations of section 5.1 (Figures 10-13) on our plant, SM-PID vs PID.
-
-Every experiment starts hovering at rest at 5 m altitude (NED z = -5) and runs the compiled
-closed loop (:func:`flatuav.hil.fast_loop.run_closed_loop`, plant 1 kHz RK4, controller 50 Hz).
-What the paper leaves open and what we chose:
-
-- Figure 10 (step responses): one run per channel, each a step at t = 0 from hover: roll
-  0.2 rad and pitch 0.2 rad (attitude commanded directly, horizontal loop off), yaw 0.5 rad,
-  arm tilt 0.5 rad and altitude +1 m (NED z -5 -> -6), the others held. Settling time in the 2 %
-  band of the step (:mod:`flatuav.hil.metrics_step`), overshoot in % of the step.
-- Figure 11: arm tilt reference ``alpha_d = A sin(1.2 pi t)`` with ``A = 1 rad`` (the paper says
-  "amplitude of 1" without a unit; its peak rate 3.77 rad/s is above our arm's 3 rad/s planning
-  limit, which the plant does not enforce), position and yaw held; we report the pitch (and x)
-  fluctuation after the first 5 s.
-- Figure 12: as Figure 11 plus the disturbance :func:`disturbance_fig12` (the paper only says
-  "appropriate perturbations"): body torques ``0.1 N m (sin(2 pi 0.5 t + 0.3) + 0.5 sin(2 pi
-  1.7 t))`` about x and y, ``0.02 N m sin(2 pi 0.3 t)`` about z, and a 2 N gust along body x
-  for 1 s at t = 4 s.
-- Figure 13: tracking of the planned grasp (PLAN.json or the paper's control points, see
-  :mod:`flatuav.hil.paper_plan`) from initial heights offset by ``HEIGHT_OFFSETS_M`` above the plan
-  start, holding the last point for ``TRACKING_HOLD_S`` after the plan ends.
+Frames: NED (start hovering at rest, z = -5 m), body FRD; plant 1 kHz RK4, controller 50 Hz.
+What the paper leaves open and what we chose: ``hil/MODEL.md``, "The paper's simulations".
 """
 
 from __future__ import annotations

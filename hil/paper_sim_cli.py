@@ -1,11 +1,4 @@
-"""``flatuav paper-sim --out DIR``: the paper's simulations (section 5.1, Figures 10-13).
-
-Writes ``fig10_steps.png``, ``fig11_arm_sine.png``, ``fig12_arm_sine_disturbed.png``,
-``fig13_tracking.png``, ``summary.json`` (every plotted number: time series at 50 Hz, the
-settling-time table beside the paper's, fluctuation and tracking figures, the model-mismatch
-robustness runs) and one MCAP log of
-PX4 uORB topics per run under ``logs/``.
-"""
+"""``flatuav paper-sim --out DIR``: the paper's simulations (section 5.1, Figures 10-13)."""
 
 from __future__ import annotations
 
@@ -172,7 +165,16 @@ def paper_sim(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``paper-sim`` to the ``flatuav`` app."""
+    """Add ``paper-sim`` to the ``flatuav`` app.
+
+    Notes
+    -----
+    Writes ``fig10_steps.png``, ``fig11_arm_sine.png``, ``fig12_arm_sine_disturbed.png``,
+    ``fig13_tracking.png``, ``summary.json`` (every plotted number: time series at 50 Hz, the
+    settling-time table beside the paper's, fluctuation and tracking figures, the model-mismatch
+    robustness runs) and one MCAP log of
+    PX4 uORB topics per run under ``logs/``.
+    """
     app.command("paper-sim")(paper_sim)
 
 

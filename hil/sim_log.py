@@ -1,11 +1,5 @@
 """Write a batch simulation run as an MCAP log of PX4 uORB topics (``logs.px4_topics`` schemas).
-
-Topics (all at the 50 Hz control rate): ``vehicle_attitude`` (q, body FRD -> NED, w first),
-``vehicle_attitude_setpoint`` (roll/pitch/yaw_body, q_d, thrust_body[2] = -U1 / (4 F_max)),
-``vehicle_local_position`` (NED x..az, heading), ``trajectory_setpoint``, ``vehicle_angular_velocity``
-(FRD rates), ``actuator_motors`` (control[i] = F_i,cmd / F_max, **in eq. 4's rotor order 1..4**,
-not PX4's quad-+ motor order) and flatuav's ``arm_state``. Timestamps are µs since a virtual
-boot 1 s before the run starts.
+Frames: NED world, body FRD, q w-first; timestamps µs since a virtual boot 1 s before the run.
 """
 
 from __future__ import annotations
@@ -25,7 +19,17 @@ BOOT_OFFSET_US = 1_000_000
 
 
 def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, str] | None = None) -> Path:
-    """Write ``run`` (:class:`flatuav.hil.paper_sim.SimRun`) to ``path``; ``prm`` the model parameters."""
+    """Write ``run`` (:class:`flatuav.hil.paper_sim.SimRun`) to ``path``; ``prm`` the model parameters.
+
+    Notes
+    -----
+    Topics (all at the 50 Hz control rate): ``vehicle_attitude`` (q, body FRD -> NED, w first),
+    ``vehicle_attitude_setpoint`` (roll/pitch/yaw_body, q_d, thrust_body[2] = -U1 / (4 F_max)),
+    ``vehicle_local_position`` (NED x..az, heading), ``trajectory_setpoint``, ``vehicle_angular_velocity``
+    (FRD rates), ``actuator_motors`` (control[i] = F_i,cmd / F_max, **in eq. 4's rotor order 1..4**,
+    not PX4's quad-+ motor order) and flatuav's ``arm_state``. Timestamps are µs since a virtual
+    boot 1 s before the run starts.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     n = run.setpoints.shape[0]

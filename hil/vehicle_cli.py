@@ -1,7 +1,5 @@
 """``flatuav sim``: run the built-in vehicle (our plant + controllers as a PX4 quadrotor on MAVLink).
-
-Connect MAVSDK to ``udpin://0.0.0.0:14540``, QGroundControl / MAVProxy to UDP 14550, as with PX4
-SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic).
+Frames: local NED about its home, body FRD (the MCAP log's uORB-shaped topics).
 """
 
 from __future__ import annotations
@@ -142,5 +140,11 @@ def sim(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav sim``."""
+    """Add ``flatuav sim``.
+
+    Notes
+    -----
+    Connect MAVSDK to ``udpin://0.0.0.0:14540``, QGroundControl / MAVProxy to UDP 14550, as with PX4
+    SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic).
+    """
     app.command("sim")(sim)

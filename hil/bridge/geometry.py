@@ -1,17 +1,5 @@
 """PX4's rotor geometry for the none_iris airframe, and how its thrusts reach our "+" plant.
-
-PX4 airframe ``ROMFS/px4fmu_common/init.d-posix/airframes/10016_none_iris``: rotors at
-``CA_ROTORn_PX/PY`` = (0.1515, 0.245), (-0.1515, -0.1875), (0.1515, -0.245), (-0.1515, 0.1875) m
-(body FRD), moment ratios ``CA_ROTORn_KM`` = 0.05, 0.05, -0.05, -0.05 (KM > 0: CCW). PX4's control
-allocation (``src/modules/control_allocator/ActuatorEffectiveness/ActuatorEffectivenessRotors.cpp``)
-models rotor i as thrust ``T_i * axis`` with ``axis = (0, 0, -1)`` and moment
-``T_i * (position x axis) - T_i * KM * axis`` = ``T_i * (-py, px, KM)``. HIL_ACTUATOR_CONTROLS
-controls[0..3] are ``PWM_MAIN_FUNC1..4`` = Motor1..4 in [0, 1] (``pwm_out_sim/PWMSim.cpp`` maps
-1000..2000 us to 0..1 for non-reversible motors).
-
-Our plant has the paper's "+" rotor set (eq. 4). The bridge computes the body wrench (total thrust,
-roll/pitch/yaw torque) the iris rotors would produce and realises it exactly with the plant's rotor
-forces through the inverse of eq. 4 (clipped at the plant's rotor limits). Frame: body FRD.
+Frame: body FRD.
 """
 
 from __future__ import annotations
@@ -35,7 +23,19 @@ IRIS_EFFECTIVENESS = np.vstack([
 
 
 def iris_wrench(thrusts_n: np.ndarray) -> np.ndarray:
-    """(U1 N, tau_x, tau_y, tau_z N m) in body FRD from iris rotor thrusts T1..T4 (N)."""
+    """(U1 N, tau_x, tau_y, tau_z N m) in body FRD from iris rotor thrusts T1..T4 (N).
+
+    Notes
+    -----
+    PX4 airframe ``ROMFS/px4fmu_common/init.d-posix/airframes/10016_none_iris``: rotors at
+    ``CA_ROTORn_PX/PY`` = (0.1515, 0.245), (-0.1515, -0.1875), (0.1515, -0.245), (-0.1515, 0.1875) m
+    (body FRD), moment ratios ``CA_ROTORn_KM`` = 0.05, 0.05, -0.05, -0.05 (KM > 0: CCW). PX4's control
+    allocation (``src/modules/control_allocator/ActuatorEffectiveness/ActuatorEffectivenessRotors.cpp``)
+    models rotor i as thrust ``T_i * axis`` with ``axis = (0, 0, -1)`` and moment
+    ``T_i * (position x axis) - T_i * KM * axis`` = ``T_i * (-py, px, KM)``. HIL_ACTUATOR_CONTROLS
+    controls[0..3] are ``PWM_MAIN_FUNC1..4`` = Motor1..4 in [0, 1] (``pwm_out_sim/PWMSim.cpp`` maps
+    1000..2000 us to 0..1 for non-reversible motors).
+    """
     return IRIS_EFFECTIVENESS @ np.asarray(thrusts_n, dtype=float)
 
 
@@ -46,7 +46,14 @@ def iris_thrusts_for_wrench(wrench: np.ndarray) -> np.ndarray:
 
 def plant_forces_for_wrench(wrench: np.ndarray, mp: ref.ModelParams, f_min: float,
                             f_max: float) -> np.ndarray:
-    """F1..F4 of the plant's "+" rotors (eq. 4) giving ``wrench``, clipped to [f_min, f_max]."""
+    """F1..F4 of the plant's "+" rotors (eq. 4) giving ``wrench``, clipped to [f_min, f_max].
+
+    Notes
+    -----
+    Our plant has the paper's "+" rotor set (eq. 4). The bridge computes the body wrench (total thrust,
+    roll/pitch/yaw torque) the iris rotors would produce and realises it exactly with the plant's rotor
+    forces through the inverse of eq. 4 (clipped at the plant's rotor limits). Frame: body FRD.
+    """
     u1, tx, ty, tz = (float(v) for v in wrench)
     forces = ref.inverse_mixer(u1, tx / mp.L, ty / mp.L, tz, mp)
     return np.clip(forces, f_min, f_max)

@@ -1,10 +1,5 @@
 """Motor model of the bridge: normalised command -> rotor thrust.
-
-A PX4 motor command u in [0, 1] (HIL_ACTUATOR_CONTROLS) gives the thrust ``T = T_max u^2``
-(thrust proportional to rotor speed squared, rotor speed proportional to the command, as
-Gazebo's ``gazebo_motor_model`` for the iris), with ``T_max`` the vehicle's maximum rotor force
-(``VehicleParams.max_rotor_force_n``). The first-order lag is the plant's own rotor-speed lag
-(``motor_time_constant_s``), applied after the thrusts are mapped onto its rotors.
+Command u in [0, 1] (HIL_ACTUATOR_CONTROLS); thrust N.
 """
 
 from __future__ import annotations
@@ -13,7 +8,16 @@ import numpy as np
 
 
 def command_to_thrust(controls: np.ndarray, max_thrust_n: float) -> np.ndarray:
-    """Thrusts (N) of motors from commands in [0, 1] (NaN or negative -> 0, > 1 -> 1)."""
+    """Thrusts (N) of motors from commands in [0, 1] (NaN or negative -> 0, > 1 -> 1).
+
+    Notes
+    -----
+    A PX4 motor command u in [0, 1] (HIL_ACTUATOR_CONTROLS) gives the thrust ``T = T_max u^2``
+    (thrust proportional to rotor speed squared, rotor speed proportional to the command, as
+    Gazebo's ``gazebo_motor_model`` for the iris), with ``T_max`` the vehicle's maximum rotor force
+    (``VehicleParams.max_rotor_force_n``). The first-order lag is the plant's own rotor-speed lag
+    (``motor_time_constant_s``), applied after the thrusts are mapped onto its rotors.
+    """
     u = np.nan_to_num(np.asarray(controls, dtype=float), nan=0.0)
     u = np.clip(u, 0.0, 1.0)
     return max_thrust_n * u * u

@@ -1,10 +1,5 @@
 """MCAP log of a HIL run: plant ground truth, PX4's motor outputs, the arm, raw MAVLink.
-
-Topics (shared schema, :mod:`flatuav.logs.px4_topics`): ``vehicle_local_position_groundtruth``,
-``vehicle_attitude_groundtruth``, ``vehicle_angular_velocity_groundtruth`` (the plant's state, as
-PX4 names its simulator ground truth), ``actuator_outputs_sim`` (HIL_ACTUATOR_CONTROLS controls),
-``actuator_motors`` (iris rotor thrusts / max thrust) and ``arm_state``; raw MAVLink on
-``/mavlink/hil/rx`` and ``/mavlink/hil/tx`` (TCP stream chunks). Time: simulated µs since start.
+Frames: local NED, body FRD; time: simulated µs since start.
 """
 
 from __future__ import annotations
@@ -26,6 +21,17 @@ TOPICS = {
 
 
 class BridgeRecorder:
+    """MCAP recorder of one HIL run.
+
+    Notes
+    -----
+    Topics (shared schema, :mod:`flatuav.logs.px4_topics`): ``vehicle_local_position_groundtruth``,
+    ``vehicle_attitude_groundtruth``, ``vehicle_angular_velocity_groundtruth`` (the plant's state, as
+    PX4 names its simulator ground truth), ``actuator_outputs_sim`` (HIL_ACTUATOR_CONTROLS controls),
+    ``actuator_motors`` (iris rotor thrusts / max thrust) and ``arm_state``; raw MAVLink on
+    ``/mavlink/hil/rx`` and ``/mavlink/hil/tx`` (TCP stream chunks). Time: simulated µs since start.
+    """
+
     def __init__(self, path: str | Path, metadata: dict[str, str],
                  flush_interval_s: float = 1.0) -> None:
         from flatuav.logs.mcap_writer import LogWriter

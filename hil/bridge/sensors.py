@@ -1,17 +1,5 @@
 """Simulated sensors for PX4's simulator_mavlink: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION.
-
-Units as PX4 reads them (``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``,
-``update_sensors`` / ``handle_message_hil_gps`` / ``handle_message_hil_state_quaternion``):
-accelerometer = specific force in m/s^2 body FRD (about (0, 0, -9.81) at rest), gyro rad/s FRD,
-magnetometer gauss FRD, abs_pressure hPa (PX4 multiplies by 100), temperature degC, pressure_alt m;
-HIL_GPS lat/lon degE7, alt mm AMSL, eph/epv cm, vel/vn/ve/vd cm/s, cog cdeg (65535 unknown);
-HIL_STATE_QUATERNION velocities cm/s, accelerations mG. ``fields_updated`` must carry every bit of
-a group for PX4 to use it (``SimulatorMavlink.hpp`` SensorSource: ACCEL 0x7, GYRO 0x38, MAG 0x1C0,
-BARO 0x1A00).
-
-Noise is white Gaussian per sample (standard deviations below), biases constant; both seeded.
-Baro: ISA troposphere. Magnetic field: a constant NED vector (default: the field at PX4's default
-home, Zurich, WMM: total 0.483 G, inclination 63.5 deg, declination 2.9 deg).
+Frames: body FRD, local NED; units as PX4 reads them (see :class:`SensorModel`).
 """
 
 from __future__ import annotations
@@ -76,7 +64,23 @@ def rotation_ned_from_body(q_wxyz: np.ndarray) -> np.ndarray:
 
 
 class SensorModel:
-    """Turns plant states into the HIL messages PX4 reads."""
+    """Turns plant states into the HIL messages PX4 reads.
+
+    Notes
+    -----
+    Units as PX4 reads them (``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``,
+    ``update_sensors`` / ``handle_message_hil_gps`` / ``handle_message_hil_state_quaternion``):
+    accelerometer = specific force in m/s^2 body FRD (about (0, 0, -9.81) at rest), gyro rad/s FRD,
+    magnetometer gauss FRD, abs_pressure hPa (PX4 multiplies by 100), temperature degC, pressure_alt m;
+    HIL_GPS lat/lon degE7, alt mm AMSL, eph/epv cm, vel/vn/ve/vd cm/s, cog cdeg (65535 unknown);
+    HIL_STATE_QUATERNION velocities cm/s, accelerations mG. ``fields_updated`` must carry every bit of
+    a group for PX4 to use it (``SimulatorMavlink.hpp`` SensorSource: ACCEL 0x7, GYRO 0x38, MAG 0x1C0,
+    BARO 0x1A00).
+
+    Noise is white Gaussian per sample (standard deviations below), biases constant; both seeded.
+    Baro: ISA troposphere. Magnetic field: a constant NED vector (default: the field at PX4's default
+    home, Zurich, WMM: total 0.483 G, inclination 63.5 deg, declination 2.9 deg).
+    """
 
     def __init__(self, config: SensorConfig, home: Home) -> None:
         self.cfg = config

@@ -1,18 +1,5 @@
 """The simulator side of PX4's ``simulator_mavlink``: TCP server, lockstep, plant, sensors.
-
-Protocol (PX4 v1.14/v1.15 ``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``):
-PX4 is the TCP *client* of 127.0.0.1:4560 + instance. On connecting it sends a HEARTBEAT and
-``COMMAND_LONG SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us)`` (ground truth at 200 Hz).
-Each HIL_SENSOR with id 0 sets PX4's lockstep clock to its ``time_usec``; PX4 answers with one
-HIL_ACTUATOR_CONTROLS per step once its outputs run (``mode`` = 1 | 128 when armed, ``flags`` bit 0
-= lockstep) and sends nothing while no HIL_SENSOR arrives. So the simulator owns time: until PX4's
-first HIL_ACTUATOR_CONTROLS it streams sensors paced by the wall clock; from then on each step is
-HIL_SENSOR(t) -> wait for HIL_ACTUATOR_CONTROLS -> step the plant by dt -> t += dt.
-
-The plant is :class:`flatuav.hil.plant.Plant` (open loop, 1 kHz RK4) driven through
-:mod:`flatuav.hil.bridge.motors` and :mod:`flatuav.hil.bridge.geometry`; a flat ground at the home altitude holds
-it while the thrust is below its weight. The arm (which PX4 does not control) is held at
-``arm_angle_rad`` by a PD joint servo. Frames: local NED (home at the origin), body FRD.
+Frames: local NED (home at the origin), body FRD.
 """
 
 from __future__ import annotations
@@ -83,7 +70,24 @@ class BridgeStats:
 
 
 class HilBridge:
-    """Serve one PX4 SITL instance over TCP and fly the plant with its motor outputs."""
+    """Serve one PX4 SITL instance over TCP and fly the plant with its motor outputs.
+
+    Notes
+    -----
+    Protocol (PX4 v1.14/v1.15 ``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``):
+    PX4 is the TCP *client* of 127.0.0.1:4560 + instance. On connecting it sends a HEARTBEAT and
+    ``COMMAND_LONG SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us)`` (ground truth at 200 Hz).
+    Each HIL_SENSOR with id 0 sets PX4's lockstep clock to its ``time_usec``; PX4 answers with one
+    HIL_ACTUATOR_CONTROLS per step once its outputs run (``mode`` = 1 | 128 when armed, ``flags`` bit 0
+    = lockstep) and sends nothing while no HIL_SENSOR arrives. So the simulator owns time: until PX4's
+    first HIL_ACTUATOR_CONTROLS it streams sensors paced by the wall clock; from then on each step is
+    HIL_SENSOR(t) -> wait for HIL_ACTUATOR_CONTROLS -> step the plant by dt -> t += dt.
+
+    The plant is :class:`flatuav.hil.plant.Plant` (open loop, 1 kHz RK4) driven through
+    :mod:`flatuav.hil.bridge.motors` and :mod:`flatuav.hil.bridge.geometry`; a flat ground at the home altitude holds
+    it while the thrust is below its weight. The arm (which PX4 does not control) is held at
+    ``arm_angle_rad`` by a PD joint servo. Frames: local NED (home at the origin), body FRD.
+    """
 
     def __init__(self, config: BridgeConfig | None = None) -> None:
         self.cfg = config or BridgeConfig()

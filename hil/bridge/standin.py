@@ -1,17 +1,5 @@
 """A PX4 stand-in built from our own autopilot: the PX4 side of the simulator_mavlink protocol.
-
-PX4 SITL cannot be built on every machine, so the bridge is tested against this: a TCP client
-that behaves as PX4's ``SimulatorMavlink`` does (connect to 4560 + instance, HEARTBEAT,
-``SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us)``, then one HIL_ACTUATOR_CONTROLS per
-HIL_SENSOR, starting about 0.1 s into simulated time, ``mode`` 1 | 128 when armed, ``flags`` 1).
-Its "estimator" is the ground truth of HIL_STATE_QUATERNION (projected around its first fix, as
-PX4 does for ``*_groundtruth``); its controller is the paper's SM-PID
-(:func:`flatuav.hil.controllers.core.control_update`, 50 Hz) whose "+"-layout rotor forces are turned
-into the none_iris motor commands PX4 would send (:mod:`flatuav.hil.bridge.geometry`).
-
-Run ``python -m flatuav.hil.bridge.standin --port 4560 --duration 10``. It also checks the simulator:
-every HIL_SENSOR must advance ``time_usec``, carry complete ``fields_updated`` groups, and the
-counts of each message are reported (JSON with ``--report FILE``).
+Run ``python -m flatuav.hil.bridge.standin --port 4560 --duration 10``. Frames: local NED, body FRD.
 """
 
 from __future__ import annotations
@@ -80,6 +68,21 @@ class Px4StandIn:
         Position setpoint, local NED around the first ground-truth fix (m).
     arm_at_s:
         Simulated time at which it "arms" (mode flag 128).
+
+    Notes
+    -----
+    PX4 SITL cannot be built on every machine, so the bridge is tested against this: a TCP client
+    that behaves as PX4's ``SimulatorMavlink`` does (connect to 4560 + instance, HEARTBEAT,
+    ``SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 us)``, then one HIL_ACTUATOR_CONTROLS per
+    HIL_SENSOR, starting about 0.1 s into simulated time, ``mode`` 1 | 128 when armed, ``flags`` 1).
+    Its "estimator" is the ground truth of HIL_STATE_QUATERNION (projected around its first fix, as
+    PX4 does for ``*_groundtruth``); its controller is the paper's SM-PID
+    (:func:`flatuav.hil.controllers.core.control_update`, 50 Hz) whose "+"-layout rotor forces are turned
+    into the none_iris motor commands PX4 would send (:mod:`flatuav.hil.bridge.geometry`).
+
+    Run ``python -m flatuav.hil.bridge.standin --port 4560 --duration 10``. It also checks the simulator:
+    every HIL_SENSOR must advance ``time_usec``, carry complete ``fields_updated`` groups, and the
+    counts of each message are reported (JSON with ``--report FILE``).
     """
 
     def __init__(self, host: str, port: int, target_ned_m=(0.0, 0.0, -2.0), arm_at_s: float = 0.5,

@@ -1,29 +1,5 @@
 """The flight controllers of section 2.2 / 4, compiled with numba: SM-PID and the PID baseline.
-
-One control update (run at 50 Hz, the paper's 0.02 s period) maps a setpoint and the plant state
-to rotor force commands F1..F4 (N) and the arm torque T (N m):
-
-1. Horizontal position, PID (eq. 20): ``a_d = a_ff + kp e + ki int(e) + kd e'`` for x, y (NED),
-   then the underactuated decomposition: thrust direction ``(a_x, a_y, a_z - g)`` rotated by the
-   yaw into desired roll/pitch (clamped to ``max_tilt``; integration stops while clamped).
-2. Altitude -> U1 and attitude -> U2..U4:
-
-   * ``KIND_SMPID``: sliding surface ``s = e' + d e + c int(e)`` (eqs. 10 / 22) with the reaching
-     law ``s' = -epsilon sgn(s) - k s`` (eqs. 11 / 23; ``sgn`` or ``sat(s / Phi)``). Solving the
-     reaching law for the error's second derivative gives the commanded acceleration
-     ``e''_cmd = -(d e' + c e) - epsilon sgn(s) - k s``; the model's equivalent control turns it
-     into inputs: ``U1 = m (g - z''_cmd) / (cos phi cos theta)``, roll/yaw torques with the
-     free-flying inertia ``I + m1 m2 R_a^2 / m (cos^2 alpha | sin^2 alpha)`` (eqs. 6-7), pitch
-     ``L U3 = I_y theta''_cmd + T`` (the exact pitch row of the model: the arm torque reacts on
-     the body, eq. 6 second line).
-   * ``KIND_PID``: the same loops with ``e''_cmd = kp e + ki int(e) + kd e'``, hover-thrust
-     feed-forward ``U1 = m (g - z''_cmd)`` and constant hover inertias, no model terms.
-3. Arm tilt, PID (eq. 20) in both controllers -> ``alpha''_cmd``;
-   ``T = (J_y + m2 R_a^2) alpha''_cmd + m2 R_a sin(alpha) U1 / m`` (the hovering pendulum's
-   apparent-gravity torque), clamped to the arm's torque limit with conditional integration.
-
-Errors are ``desired - actual`` as in eqs. 9 / 21. Euler rates are used for the attitude error
-rates (eq. 5 takes them equal to the body rates near hover). Frames: NED, body FRD, ZYX Euler.
+Frames: NED, body FRD, ZYX Euler; rotor forces N, arm torque N m, run at 50 Hz.
 """
 
 from __future__ import annotations
@@ -104,6 +80,33 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
     ``sp`` is the setpoint vector (layout ``SP_*``), ``state`` the plant's 18-state (hil.model),
     ``gains`` :meth:`flatuav.hil.controllers.gains.Gains.as_array`, ``prm`` the model parameter vector,
     ``cs`` the controller memory (updated in place).
+
+    Notes
+    -----
+    One control update (run at 50 Hz, the paper's 0.02 s period) maps a setpoint and the plant state
+    to rotor force commands F1..F4 (N) and the arm torque T (N m):
+
+    1. Horizontal position, PID (eq. 20): ``a_d = a_ff + kp e + ki int(e) + kd e'`` for x, y (NED),
+       then the underactuated decomposition: thrust direction ``(a_x, a_y, a_z - g)`` rotated by the
+       yaw into desired roll/pitch (clamped to ``max_tilt``; integration stops while clamped).
+    2. Altitude -> U1 and attitude -> U2..U4:
+
+       * ``KIND_SMPID``: sliding surface ``s = e' + d e + c int(e)`` (eqs. 10 / 22) with the reaching
+         law ``s' = -epsilon sgn(s) - k s`` (eqs. 11 / 23; ``sgn`` or ``sat(s / Phi)``). Solving the
+         reaching law for the error's second derivative gives the commanded acceleration
+         ``e''_cmd = -(d e' + c e) - epsilon sgn(s) - k s``; the model's equivalent control turns it
+         into inputs: ``U1 = m (g - z''_cmd) / (cos phi cos theta)``, roll/yaw torques with the
+         free-flying inertia ``I + m1 m2 R_a^2 / m (cos^2 alpha | sin^2 alpha)`` (eqs. 6-7), pitch
+         ``L U3 = I_y theta''_cmd + T`` (the exact pitch row of the model: the arm torque reacts on
+         the body, eq. 6 second line).
+       * ``KIND_PID``: the same loops with ``e''_cmd = kp e + ki int(e) + kd e'``, hover-thrust
+         feed-forward ``U1 = m (g - z''_cmd)`` and constant hover inertias, no model terms.
+    3. Arm tilt, PID (eq. 20) in both controllers -> ``alpha''_cmd``;
+       ``T = (J_y + m2 R_a^2) alpha''_cmd + m2 R_a sin(alpha) U1 / m`` (the hovering pendulum's
+       apparent-gravity torque), clamped to the arm's torque limit with conditional integration.
+
+    Errors are ``desired - actual`` as in eqs. 9 / 21. Euler rates are used for the attitude error
+    rates (eq. 5 takes them equal to the body rates near hover). Frames: NED, body FRD, ZYX Euler.
     """
     m1, m2, arm_len, ra = prm[0], prm[1], prm[2], prm[3]
     ix, iy, iz, jy, kf, kyaw, g = prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], prm[10]

@@ -1,8 +1,4 @@
-"""Controller gains from TOML (``hil/data/default_gains.toml`` documents every default).
-
-The compiled controller (:mod:`flatuav.hil.controllers.core`) takes the gains as one float64 vector in
-:data:`GAIN_NAMES` order; :class:`Gains` is the readable form.
-"""
+"""Controller gains from TOML (``hil/data/default_gains.toml`` documents every default)."""
 
 from __future__ import annotations
 
@@ -32,7 +28,13 @@ G = {name: i for i, name in enumerate(GAIN_NAMES)}
 
 @dataclass(frozen=True)
 class Gains:
-    """All gains (field names as :data:`GAIN_NAMES`; SI units, angles rad)."""
+    """All gains (field names as :data:`GAIN_NAMES`; SI units, angles rad).
+
+    Notes
+    -----
+    The compiled controller (:mod:`flatuav.hil.controllers.core`) takes the gains as one float64 vector in
+    :data:`GAIN_NAMES` order; :class:`Gains` is the readable form.
+    """
 
     pos_kp: float
     pos_ki: float

@@ -1,12 +1,4 @@
-"""One MAVLink 2 link over UDP, the way PX4's ``mavlink`` module runs it in SITL.
-
-PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
-offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
-to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
-last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
-
-Packet loss can be injected (both directions, seeded) to test the protocols' retries.
-"""
+"""One MAVLink 2 link over UDP, the way PX4's ``mavlink`` module runs it in SITL."""
 
 from __future__ import annotations
 
@@ -48,6 +40,15 @@ class MavlinkLink:
         Fraction in [0, 1) of datagrams dropped in each direction (fault injection).
     loss_model:
         ``"random"`` (independent drops) or ``"even"`` (the same fraction, evenly spread).
+
+    Notes
+    -----
+    PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
+    offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
+    to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
+    last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
+
+    Packet loss can be injected (both directions, seeded) to test the protocols' retries.
     """
 
     def __init__(

@@ -1,10 +1,5 @@
 """Mission items as stored by the vehicle, and PX4's checks on an uploaded item.
-
-An item is kept in MISSION_ITEM_INT form (x/y in degE7 for global frames). The checks and the
-MAV_MISSION_RESULT codes follow PX4's ``MavlinkMissionManager::parse_mavlink_mission_item``
-(``src/modules/mavlink/mavlink_mission.cpp``): an unsupported frame gives
-MAV_MISSION_UNSUPPORTED_FRAME, an unsupported command MAV_MISSION_UNSUPPORTED, a bad parameter
-MAV_MISSION_INVALID_PARAMn (latitude is param 5 = x, longitude param 6 = y, altitude param 7 = z).
+Frames: MISSION_ITEM_INT form (x/y in degE7 for global frames).
 """
 
 from __future__ import annotations
@@ -134,7 +129,16 @@ def from_message(msg: mavlink2.MAVLink_message) -> tuple[StoredItem | None, int]
 
 
 def validate(item: StoredItem, mission_type: int) -> int:
-    """PX4's acceptance checks; return MAV_MISSION_ACCEPTED or the MAV_MISSION_* error."""
+    """PX4's acceptance checks; return MAV_MISSION_ACCEPTED or the MAV_MISSION_* error.
+
+    Notes
+    -----
+    An item is kept in MISSION_ITEM_INT form (x/y in degE7 for global frames). The checks and the
+    MAV_MISSION_RESULT codes follow PX4's ``MavlinkMissionManager::parse_mavlink_mission_item``
+    (``src/modules/mavlink/mavlink_mission.cpp``): an unsupported frame gives
+    MAV_MISSION_UNSUPPORTED_FRAME, an unsupported command MAV_MISSION_UNSUPPORTED, a bad parameter
+    MAV_MISSION_INVALID_PARAMn (latitude is param 5 = x, longitude param 6 = y, altitude param 7 = z).
+    """
     if item.mission_type != mission_type:
         return M.MAV_MISSION_INVALID
     allowed = {

@@ -1,13 +1,4 @@
-"""The MAVLink mission protocol, vehicle side (upload, download, clear, set current).
-
-Behaviour follows PX4's ``MavlinkMissionManager`` (``src/modules/mavlink/mavlink_mission.cpp`` and
-``mavlink_mission.h``): one transfer at a time; an upload is driven by the vehicle sending
-MISSION_REQUEST_INT for each seq (re-sent after the retry timeout, 250 ms in v1.14) and is dropped after the
-protocol timeout (5 s) without traffic from the partner; a bad item ends the transfer with a
-MISSION_ACK carrying the MAV_MISSION_* error and keeps the old mission; a repeated last item after
-the final ACK (the ACK was lost) is answered with the ACK again. Protocol timing is in wall-clock
-seconds (it paces a conversation with a client, not the simulated flight).
-"""
+"""The MAVLink mission protocol, vehicle side (upload, download, clear, set current)."""
 
 from __future__ import annotations
 
@@ -58,6 +49,16 @@ class MissionServer:
         ``send(link, message)`` puts a reply on a link (encoded with its sequence numbers).
     on_mission_changed:
         Called with the new mission list after an upload or clear of the MISSION type.
+
+    Notes
+    -----
+    Behaviour follows PX4's ``MavlinkMissionManager`` (``src/modules/mavlink/mavlink_mission.cpp`` and
+    ``mavlink_mission.h``): one transfer at a time; an upload is driven by the vehicle sending
+    MISSION_REQUEST_INT for each seq (re-sent after the retry timeout, 250 ms in v1.14) and is dropped after the
+    protocol timeout (5 s) without traffic from the partner; a bad item ends the transfer with a
+    MISSION_ACK carrying the MAV_MISSION_* error and keeps the old mission; a repeated last item after
+    the final ACK (the ACK was lost) is answered with the ACK again. Protocol timing is in wall-clock
+    seconds (it paces a conversation with a client, not the simulated flight).
     """
 
     def __init__(

@@ -1,10 +1,4 @@
-"""The vehicle's parameters and the MAVLink parameter protocol (PX4 semantics).
-
-PX4 stores INT32 parameters bytewise in PARAM_VALUE.param_value (the float's four bytes are the
-int's; MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) and REAL32 as plain floats. PARAM_SET is
-answered with the PARAM_VALUE now in force (PX4 ``src/modules/mavlink/mavlink_parameters.cpp``); an
-unknown name gets no answer, a non-finite value is refused (the old value is echoed).
-"""
+"""The vehicle's parameters and the MAVLink parameter protocol (PX4 semantics)."""
 
 from __future__ import annotations
 
@@ -65,7 +59,15 @@ def decode_value(raw: float, kind: int) -> float | int:
 
 
 class ParamStore:
-    """Named parameters in a fixed order (the PARAM_VALUE index)."""
+    """Named parameters in a fixed order (the PARAM_VALUE index).
+
+    Notes
+    -----
+    PX4 stores INT32 parameters bytewise in PARAM_VALUE.param_value (the float's four bytes are the
+    int's; MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) and REAL32 as plain floats. PARAM_SET is
+    answered with the PARAM_VALUE now in force (PX4 ``src/modules/mavlink/mavlink_parameters.cpp``); an
+    unknown name gets no answer, a non-finite value is refused (the old value is echoed).
+    """
 
     def __init__(self, params: tuple[Param, ...] = DEFAULT_PARAMS) -> None:
         self._params = [Param(p.name, p.value, p.kind, p.doc) for p in params]

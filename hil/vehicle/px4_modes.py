@@ -1,11 +1,4 @@
-"""PX4 flight modes and their MAVLink ``custom_mode`` encoding.
-
-PX4 packs its commander main/sub mode into HEARTBEAT.custom_mode as ``(main << 16) | (sub << 24)``
-(PX4 ``src/modules/commander/px4_custom_mode.h``; MAVSDK decodes it the same way in
-``src/mavsdk/core/px4_custom_mode.h``). HEARTBEAT.base_mode must carry
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1) for a client to read the mode, and MAV_MODE_FLAG_SAFETY_ARMED
-(128) while armed.
-"""
+"""PX4 flight modes and their MAVLink ``custom_mode`` encoding."""
 
 from __future__ import annotations
 
@@ -20,7 +13,16 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 
 
 class FlightMode(Enum):
-    """PX4 flight modes as (main, sub) pairs of ``px4_custom_mode.h``."""
+    """PX4 flight modes as (main, sub) pairs of ``px4_custom_mode.h``.
+
+    Notes
+    -----
+    PX4 packs its commander main/sub mode into HEARTBEAT.custom_mode as ``(main << 16) | (sub << 24)``
+    (PX4 ``src/modules/commander/px4_custom_mode.h``; MAVSDK decodes it the same way in
+    ``src/mavsdk/core/px4_custom_mode.h``). HEARTBEAT.base_mode must carry
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1) for a client to read the mode, and MAV_MODE_FLAG_SAFETY_ARMED
+    (128) while armed.
+    """
 
     MANUAL = (1, 0)
     ALTCTL = (2, 0)

@@ -1,10 +1,4 @@
 """A smooth position reference moving towards a target (what PX4's position-mode smoothing does).
-
-The autopilot does not hand a far waypoint to the position controller as a step: it moves a
-reference point towards it with bounded speed and acceleration (PX4 uses jerk-limited trajectories,
-``PositionSmoothing``; here a simpler acceleration-limited profile: speed ``min(v_max,
-sqrt(2 a d))`` towards the target, separately bounded horizontally and vertically). The reference's
-position, velocity and acceleration are the feed-forward setpoint of the paper's controller.
 Frame: local NED, metres, seconds.
 """
 
@@ -16,7 +10,17 @@ import numpy as np
 
 
 class ReferenceMover:
-    """Position/velocity/acceleration reference in local NED chasing a target point."""
+    """Position/velocity/acceleration reference in local NED chasing a target point.
+
+    Notes
+    -----
+    The autopilot does not hand a far waypoint to the position controller as a step: it moves a
+    reference point towards it with bounded speed and acceleration (PX4 uses jerk-limited trajectories,
+    ``PositionSmoothing``; here a simpler acceleration-limited profile: speed ``min(v_max,
+    sqrt(2 a d))`` towards the target, separately bounded horizontally and vertically). The reference's
+    position, velocity and acceleration are the feed-forward setpoint of the paper's controller.
+    Frame: local NED, metres, seconds.
+    """
 
     def __init__(self, position_ned_m: np.ndarray, accel_limit_m_s2: float = 3.0) -> None:
         self.position = np.array(position_ned_m, dtype=float)

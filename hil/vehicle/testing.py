@@ -1,9 +1,4 @@
-"""Helpers to talk to a :class:`~flatuav.hil.vehicle.BuiltinVehicle` from tests and scripts.
-
-:class:`RawClient` is a bare pymavlink endpoint (system 255, component 190, like a GCS) on its own
-UDP port: it writes to the vehicle's local port, so the vehicle answers it, and reads with
-timeouts. :func:`start_vehicle` starts a vehicle on free ports in a background thread.
-"""
+"""Helpers to talk to a :class:`~flatuav.hil.vehicle.BuiltinVehicle` from tests and scripts."""
 
 from __future__ import annotations
 
@@ -57,7 +52,14 @@ def connected_vehicle(**overrides) -> Iterator[tuple[BuiltinVehicle, RawClient]]
 
 
 class RawClient:
-    """A pymavlink UDP endpoint talking to ``127.0.0.1:vehicle_port``."""
+    """A pymavlink UDP endpoint talking to ``127.0.0.1:vehicle_port``.
+
+    Notes
+    -----
+    :class:`RawClient` is a bare pymavlink endpoint (system 255, component 190, like a GCS) on its own
+    UDP port: it writes to the vehicle's local port, so the vehicle answers it, and reads with
+    timeouts. :func:`start_vehicle` starts a vehicle on free ports in a background thread.
+    """
 
     def __init__(self, vehicle_port: int, system_id: int = 255, component_id: int = 190) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
