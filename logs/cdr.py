@@ -1,17 +1,5 @@
 """ROS 2 ``ros2msg`` schemas and fixed CDR layouts as numpy structured dtypes.
-
-A message whose fields are all primitives, fixed arrays of primitives or nested messages of those
-has one fixed CDR layout (XCDR1, little endian, the ROS 2 default): a 4-byte encapsulation header
-``00 01 00 00``, then every primitive aligned to its own size relative to the end of that header,
-arrays contiguous after aligning their first element. Such a layout is a numpy structured dtype with
-explicit offsets, so a whole topic encodes (``out[name] = column``) and decodes
-(``np.frombuffer``) in a few numpy calls. Fields are named pyulog-flat (``q[0]``, ``sp.x``).
-Strings and sequences make the layout variable: :func:`parse_schema` reports that and the reader
-falls back to a per-message decoder.
-
-The ``ros2msg`` text is the concatenated form ``ros2 bag record`` stores in MCAP: the top-level
-definition, then for each nested type a line of ``=`` and ``MSG: pkg/Type`` followed by its
-definition.
+Encoding: XCDR1, little endian (the ROS 2 default); fields named pyulog-flat (``q[0]``, ``sp.x``).
 """
 
 from __future__ import annotations
@@ -146,7 +134,19 @@ _ULOG_CDR_NUMPY = {u: ROS2_NUMPY[r] for u, r in ULOG_TO_ROS2.items()}
 
 def fixed_layout(format_name: str, formats: dict[str, list[Field]]) -> ParsedSchema:
     """The CDR dtype of :func:`ros2msg_text`'s schema, computed from the ULog fields directly
-    (same walk as :func:`parse_schema` of that text, without parsing it)."""
+    (same walk as :func:`parse_schema` of that text, without parsing it).
+
+    Notes
+    -----
+    A message whose fields are all primitives, fixed arrays of primitives or nested messages of those
+    has one fixed CDR layout (XCDR1, little endian, the ROS 2 default): a 4-byte encapsulation header
+    ``00 01 00 00``, then every primitive aligned to its own size relative to the end of that header,
+    arrays contiguous after aligning their first element. Such a layout is a numpy structured dtype with
+    explicit offsets, so a whole topic encodes (``out[name] = column``) and decodes
+    (``np.frombuffer``) in a few numpy calls. Fields are named pyulog-flat (``q[0]``, ``sp.x``).
+    Strings and sequences make the layout variable: :func:`parse_schema` reports that and the reader
+    falls back to a per-message decoder.
+    """
     layout = _Layout()
     variable = False
 
@@ -235,6 +235,12 @@ def parse_schema(schema_name: str, text: str) -> ParsedSchema:
         e.g. ``px4_msgs/msg/VehicleAttitude``.
     text:
         The schema data (concatenated ros2msg).
+
+    Notes
+    -----
+    The ``ros2msg`` text is the concatenated form ``ros2 bag record`` stores in MCAP: the top-level
+    definition, then for each nested type a line of ``=`` and ``MSG: pkg/Type`` followed by its
+    definition.
     """
     definitions = _parse_definitions(_normalise(schema_name), text)
     layout = _Layout()

@@ -1,25 +1,6 @@
 """Names shared by the converters (writers) and the MCAP reader: metadata, extra channels, schemas.
-
-MCAP produced by ``flatuav convert`` from a ULog:
-
-* topics ``/fmu/out/<uorb_name>`` (instance ``n > 0``: ``/fmu/out/<uorb_name><n>``), schema
-  ``px4_msgs/msg/<CamelCase>`` (ros2msg), CDR; channel metadata ``px4.uorb_name``,
-  ``px4.instance``, ``px4.format``; log_time = publish_time = ULog ``timestamp`` (µs since boot)
-  * 1000, or shifted to UTC with ``--utc``;
-* metadata records (all values strings; typed values as Python ``repr``):
-  ``ulog.header`` (file version, start timestamp, flags, appended offsets, time base),
-  ``ulog.info`` / ``ulog.info_types``, ``ulog.info_multiple`` (JSON lists),
-  ``ulog.parameters`` / ``ulog.parameter_types`` (initial values),
-  ``ulog.parameters_default.<n>`` (default parameters of bit n: 0 system, 1 current setup),
-  ``ulog.formats`` (the ULog ``F`` definitions, JSON), ``flatuav.conversion`` (source file, size,
-  problems report, counts);
-* channels ``/ulog/parameter_changes`` (``flatuav_msgs/msg/ParameterChange``),
-  ``/ulog/logged_messages`` (``flatuav_msgs/msg/LoggedMessage``; ``tagged`` false for ``L``),
-  ``/ulog/dropouts`` (``flatuav_msgs/msg/Dropout``).
-
-MCAP from a MAVLink ``.tlog``: one channel per message type ``/mavlink/<MESSAGE_NAME>``, message
-encoding ``mavlink``, no schema (payload = the raw MAVLink packet bytes, v1 or v2), log_time =
-the tlog's µs UTC timestamp * 1000; metadata ``mavlink.tlog``.
+The MCAP layout they make (topics, metadata, time base; frames as PX4's) is documented in README.md,
+"MCAP topics and schemas".
 """
 
 from __future__ import annotations

@@ -1,7 +1,5 @@
 """The log-facing contract: :class:`FlightLog`, one interface over ULog, MCAP and tlog files.
-
-Topics are uORB name + instance, read as DataFrames indexed by ``time_s`` (µs since PX4 boot / 1e6).
-Frames are PX4's: NED world, FRD body, quaternions w, x, y, z.
+Frames are PX4's: NED world, FRD body, quaternions w, x, y, z; ``time_s`` = µs since PX4 boot / 1e6.
 """
 
 from __future__ import annotations
@@ -74,6 +72,10 @@ class FlightLog:
         What was skipped while reading, as text (empty for a clean log).
     duration_s:
         First to last message time over all topics (s), from the index.
+
+    Notes
+    -----
+    Topics are uORB name + instance, read as DataFrames indexed by ``time_s`` (µs since PX4 boot / 1e6).
     """
 
     path: Path

@@ -1,10 +1,4 @@
-"""Salvage the records of a damaged MCAP file: skip a bad record and resync on the next valid one.
-
-Used when a file has no usable summary (its writer died, or bytes were damaged). A record is
-``opcode (1 byte) | length (uint64 LE) | body`` (MCAP specification, "Records"); a record is valid
-when its opcode is known, its length fits the file, its body parses with the mcap library and the
-byte after it starts another record (or ends the file). Chunks are kept only when their CRC holds.
-"""
+"""Salvage the records of a damaged MCAP file: skip a bad record and resync on the next valid one."""
 
 from __future__ import annotations
 
@@ -150,6 +144,13 @@ def salvage_records(path: Path, report: SalvageReport) -> Iterator[tuple[int, Mc
 
     Damaged records are skipped and counted in ``report``; the scan resyncs on the next valid
     record, so one bad byte loses at most the record (or chunk) it is in.
+
+    Notes
+    -----
+    Used when a file has no usable summary (its writer died, or bytes were damaged). A record is
+    ``opcode (1 byte) | length (uint64 LE) | body`` (MCAP specification, "Records"); a record is valid
+    when its opcode is known, its length fits the file, its body parses with the mcap library and the
+    byte after it starts another record (or ends the file). Chunks are kept only when their CRC holds.
     """
     with open(path, "rb") as handle:
         size = Path(path).stat().st_size

@@ -1,7 +1,5 @@
 """Streaming MCAP writer with px4_msgs ``ros2msg`` schemas and numpy-vectorised CDR encoding.
-
 Times: ``log_time`` = ``publish_time`` = the ``timestamp`` field (µs since PX4 boot) x 1000 (ns).
-Topics ``/fmu/out/<uorb_name>[<instance>]``; channel metadata ``px4.uorb_name``, ``px4.instance``.
 """
 
 from __future__ import annotations
@@ -248,6 +246,11 @@ class LogWriter:
         ``"zstd"`` (default) or ``""``.
     buffer_size:
         Pending message bytes that trigger a flush (records are time-sorted within a flush).
+
+    Notes
+    -----
+    Times: ``log_time`` = ``publish_time`` = the ``timestamp`` field (µs since PX4 boot) x 1000 (ns).
+    Topics ``/fmu/out/<uorb_name>[<instance>]``; channel metadata ``px4.uorb_name``, ``px4.instance``.
 
     Examples
     --------

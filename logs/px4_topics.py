@@ -1,22 +1,5 @@
 """ULog-style field definitions of the uORB topics flatuav writes, and how they are named in MCAP.
-
-Each topic is a list of ``(ulog_type, array_size, field_name)`` exactly as a ULog ``F`` (format)
-message lists them (``array_size`` 0 = scalar), including PX4's ``_padding`` fields, so a ULog written
-from these definitions has PX4's byte layout. A ``ulog_type`` that is not a C type (e.g.
-``position_setpoint``) names a nested format that is itself in :data:`PX4_FORMATS`.
-
-Source: PX4-Autopilot v1.14 ``msg/*.msg`` (e.g. ``msg/VehicleAttitude.msg``: ``uint64 timestamp``,
-``uint64 timestamp_sample``, ``float32[4] q`` (w, x, y, z, Hamilton, FRD body -> NED),
-``float32[4] delta_q_reset``, ``uint8 quat_reset_counter``). PX4's ``px_generate_uorb_topic_files.py``
-reorders fields by size and appends padding; the lists below are copied from the ``F`` messages of a
-real PX4 v1.14.3 log (``../shared/data/ulog/px4sih__mission_offboard.ulg``, SIH SITL), so they are
-the v1.14 wire layout, not a hand transcription. Frames: NED world, FRD body, as in PX4.
-
-``arm_state`` is flatuav's own topic for the 3-servo arm (schema ``flatuav_msgs/msg/ArmState``):
-``alpha_rad`` is the arm angle of the paper (eqs. 2-3), measured from the body z axis (down) towards
-body x (forward), ``alpha_rate_rad_s`` its rate, ``alpha_setpoint_rad`` the commanded angle,
-``gripper`` 0 = open .. 1 = closed, ``servo_pulse_us[3]`` the pulses sent to servos 1..3 (µs),
-``servo_setpoint_us[3]`` the scheduled pulses, ``torque_nm`` the arm joint torque (N·m).
+Frames: NED world, FRD body, as in PX4.
 """
 
 from __future__ import annotations
@@ -46,8 +29,25 @@ TOPIC_PREFIX = "/fmu/out/"
 PX4_PACKAGE = "px4_msgs"
 
 #: Schema name of flatuav's arm topic.
+#:
+#: ``arm_state`` is flatuav's own topic for the 3-servo arm (schema ``flatuav_msgs/msg/ArmState``):
+#: ``alpha_rad`` is the arm angle of the paper (eqs. 2-3), measured from the body z axis (down) towards
+#: body x (forward), ``alpha_rate_rad_s`` its rate, ``alpha_setpoint_rad`` the commanded angle,
+#: ``gripper`` 0 = open .. 1 = closed, ``servo_pulse_us[3]`` the pulses sent to servos 1..3 (µs),
+#: ``servo_setpoint_us[3]`` the scheduled pulses, ``torque_nm`` the arm joint torque (N·m).
 ARM_STATE_SCHEMA = "flatuav_msgs/msg/ArmState"
 
+#: Each topic is a list of ``(ulog_type, array_size, field_name)`` exactly as a ULog ``F`` (format)
+#: message lists them (``array_size`` 0 = scalar), including PX4's ``_padding`` fields, so a ULog written
+#: from these definitions has PX4's byte layout. A ``ulog_type`` that is not a C type (e.g.
+#: ``position_setpoint``) names a nested format that is itself in :data:`PX4_FORMATS`.
+#:
+#: Source: PX4-Autopilot v1.14 ``msg/*.msg`` (e.g. ``msg/VehicleAttitude.msg``: ``uint64 timestamp``,
+#: ``uint64 timestamp_sample``, ``float32[4] q`` (w, x, y, z, Hamilton, FRD body -> NED),
+#: ``float32[4] delta_q_reset``, ``uint8 quat_reset_counter``). PX4's ``px_generate_uorb_topic_files.py``
+#: reorders fields by size and appends padding; the lists below are copied from the ``F`` messages of a
+#: real PX4 v1.14.3 log (``../shared/data/ulog/px4sih__mission_offboard.ulg``, SIH SITL), so they are
+#: the v1.14 wire layout, not a hand transcription. Frames: NED world, FRD body, as in PX4.
 PX4_FORMATS: dict[str, list[Field]] = {
     "vehicle_attitude": [
         ("uint64_t", 0, "timestamp"),

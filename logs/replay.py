@@ -1,28 +1,5 @@
 """Replay a flight log (and optionally its plan) in Rerun, columnar (``send_columns``), NED world.
-
-Entities (frames: world = PX4 local NED, ``rr.ViewCoordinates.RIGHT_HAND_Z_DOWN``; body FRD):
-
-* ``world/vehicle``: one Transform3D per time of the union of ``vehicle_local_position`` and
-  ``vehicle_attitude`` timestamps (``*_groundtruth`` when the log has only those, as a HIL log),
-  each row carrying both the translation (x, y, z m) and the rotation (``q``, PX4 w, x, y, z
-  reordered to Rerun's x, y, z, w), each held from its topic's latest sample at or before that
-  time: what a viewer resolves at time t is exactly the log's latest position and attitude at t (a
-  Transform3D write replaces the whole transform, so translation and rotation cannot go in
-  separate writes);
-* ``world/vehicle/body`` the frame (drawn enlarged by :attr:`SceneGeometry.body_scale`, with FRD
-  axes), ``world/vehicle/arm`` the manipulator: rotation about body y by **+alpha**
-  (``arm_state.alpha_rad``, the plant's convention, hil/MODEL.md and eq. 1: tip at
-  L (sin alpha, 0, cos alpha) in FRD, 0 = pointing down body z, > 0 swung forward),
-  ``world/vehicle/arm/tip`` the gripper tip;
-* ``world/trail`` the flown path, ``world/plan/*`` the plan (path, position over time, grip point,
-  obstacles with their eq. 18 clearance shells), ``world/grip/miss`` the line from the gripper tip
-  to the grip point with the distance (see :mod:`.replay_scene`);
-* ``plots/*`` time series (:mod:`.replay_plots`); ``log`` PX4's logged messages as a TextLog.
-
-Time: timeline ``time`` = seconds since boot (the log's timestamps). A plan's ``t`` (s from the
-start of the manoeuvre) is placed at ``plan_start_s``: given, else the first time the vehicle is in
-OFFBOARD (``vehicle_status.nav_state`` 14), else the first ``trajectory_setpoint``, else the log
-start.
+Frames: world = PX4 local NED (``RIGHT_HAND_Z_DOWN``), body FRD; timeline ``time`` s since boot.
 """
 
 from __future__ import annotations
@@ -178,7 +155,34 @@ def log_grip_miss(rec: rr.RecordingStream, task: PlanTask, plan_start: float, po
 
 def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
                plan_start_s: float | None = None) -> ReplaySummary:
-    """Send a flight log (and plan) to a Rerun recording; returns what was logged."""
+    """Send a flight log (and plan) to a Rerun recording; returns what was logged.
+
+    Notes
+    -----
+    Entities (frames: world = PX4 local NED, ``rr.ViewCoordinates.RIGHT_HAND_Z_DOWN``; body FRD):
+
+    * ``world/vehicle``: one Transform3D per time of the union of ``vehicle_local_position`` and
+      ``vehicle_attitude`` timestamps (``*_groundtruth`` when the log has only those, as a HIL log),
+      each row carrying both the translation (x, y, z m) and the rotation (``q``, PX4 w, x, y, z
+      reordered to Rerun's x, y, z, w), each held from its topic's latest sample at or before that
+      time: what a viewer resolves at time t is exactly the log's latest position and attitude at t (a
+      Transform3D write replaces the whole transform, so translation and rotation cannot go in
+      separate writes);
+    * ``world/vehicle/body`` the frame (drawn enlarged by :attr:`SceneGeometry.body_scale`, with FRD
+      axes), ``world/vehicle/arm`` the manipulator: rotation about body y by **+alpha**
+      (``arm_state.alpha_rad``, the plant's convention, hil/MODEL.md and eq. 1: tip at
+      L (sin alpha, 0, cos alpha) in FRD, 0 = pointing down body z, > 0 swung forward),
+      ``world/vehicle/arm/tip`` the gripper tip;
+    * ``world/trail`` the flown path, ``world/plan/*`` the plan (path, position over time, grip point,
+      obstacles with their eq. 18 clearance shells), ``world/grip/miss`` the line from the gripper tip
+      to the grip point with the distance (see :mod:`.replay_scene`);
+    * ``plots/*`` time series (:mod:`.replay_plots`); ``log`` PX4's logged messages as a TextLog.
+
+    Time: timeline ``time`` = seconds since boot (the log's timestamps). A plan's ``t`` (s from the
+    start of the manoeuvre) is placed at ``plan_start_s``: given, else the first time the vehicle is in
+    OFFBOARD (``vehicle_status.nav_state`` 14), else the first ``trajectory_setpoint``, else the log
+    start.
+    """
     summary = ReplaySummary()
     task = plan_task(plan) if plan is not None else None
     pose = vehicle_pose(log)

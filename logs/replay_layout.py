@@ -1,9 +1,4 @@
-"""The replay's layout (Rerun blueprint): 3D scene first, linked time panels beside it.
-
-Made from what a replay logged (:class:`~.replay.ReplaySummary`): a panel whose entities got no
-data (no arm, no plan, no battery ...) is left out. Every time panel links its time axis to the
-global one and shows the whole log (absolute view range), so all panels show the same window.
-"""
+"""The replay's layout (Rerun blueprint): 3D scene first, linked time panels beside it."""
 
 from __future__ import annotations
 
@@ -89,6 +84,12 @@ def replay_blueprint(summary, follow: bool = False) -> rrb.Blueprint:
         What the replay logged: ``entities`` (path -> samples) and ``time_range_s``.
     follow:
         Start with the 3D camera tracking ``world/vehicle`` (the user can toggle it in the view).
+
+    Notes
+    -----
+    Made from what a replay logged (:class:`~.replay.ReplaySummary`): a panel whose entities got no
+    data (no arm, no plan, no battery ...) is left out. Every time panel links its time axis to the
+    global one and shows the whole log (absolute view range), so all panels show the same window.
     """
     entities = summary.entities
     axis = _time_axis(summary.time_range_s)

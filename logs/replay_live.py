@@ -1,7 +1,5 @@
 """The replay, live: a sink the simulators' recorders hand each flushed batch of uORB rows to.
-
-Same entities, frames (NED world, FRD body) and layout as :mod:`.replay`; the trail grows with
-each batch. Use :func:`live_sink` with ``spawn=True`` (start a viewer) or ``connect=URL``.
+Frames: NED world, FRD body, as :mod:`.replay`.
 """
 
 from __future__ import annotations
@@ -78,7 +76,13 @@ class LiveReplay:
 def live_sink(spawn: bool = False, connect: str | None = None,
               application_id: str = "flatuav_live") -> LiveReplay:
     """A :class:`LiveReplay` streaming to a spawned viewer or to ``connect``
-    (``rerun+http://HOST:PORT/proxy``)."""
+    (``rerun+http://HOST:PORT/proxy``).
+
+    Notes
+    -----
+    Same entities, frames (NED world, FRD body) and layout as :mod:`.replay`; the trail grows with
+    each batch. Use :func:`live_sink` with ``spawn=True`` (start a viewer) or ``connect=URL``.
+    """
     rec = rr.RecordingStream(application_id)
     if connect:
         rec.connect_grpc(connect)

@@ -1,8 +1,5 @@
 """The replay's time series (``plots/*``): what a drone engineer checks against the 3D scene.
-
-Units in every entity's panel title (see :mod:`.replay_layout`); positions and velocities NED,
-body rates FRD, angles ZYX Euler of PX4's q (w, x, y, z). Each panel's entities, the topics they
-come from and the fallbacks are listed in :data:`SERIES_STYLE` and the functions below.
+Frames: positions and velocities NED, body rates FRD, angles ZYX Euler of PX4's q (w, x, y, z).
 """
 
 from __future__ import annotations
@@ -306,7 +303,14 @@ def log_arm_state(rec, log, entities: dict[str, int]) -> None:
 
 
 def log_plots(rec: rr.RecordingStream, log, reference, entities: dict[str, int]) -> None:
-    """Every time series of the replay; ``reference`` = (plan times s since boot, Plan) or None."""
+    """Every time series of the replay; ``reference`` = (plan times s since boot, Plan) or None.
+
+    Notes
+    -----
+    Units in every entity's panel title (see :mod:`.replay_layout`); positions and velocities NED,
+    body rates FRD, angles ZYX Euler of PX4's q (w, x, y, z). Each panel's entities, the topics they
+    come from and the fallbacks are listed in :data:`SERIES_STYLE` and the functions below.
+    """
     log_modes(rec, log, entities)
     log_attitude_and_rates(rec, log, entities)
     log_position_velocity(rec, log, reference, entities)

@@ -1,5 +1,4 @@
 """The replay's 3D scene: vehicle model, pose columns, gripper tip, plan path, grip point, obstacles.
-
 Frames: world = PX4 local NED (m), body FRD; the arm is rotated about body y by +alpha (tip at
 L (sin alpha, 0, cos alpha) in FRD, as the plant: hil/MODEL.md, paper eq. 1).
 """

@@ -1,9 +1,4 @@
-"""The real Rerun viewer, headless: Xvfb + Mesa's software Vulkan (lavapipe), driven over gRPC.
-
-Starts the ``rerun`` binary rerun-sdk ships (``rerun_cli/rerun``) on 127.0.0.1 with an ``.rrd``,
-connects :class:`rerun.experimental.ViewerClient` and always stops both processes on exit. Used by
-``flatuav replay --screenshot-to`` and the viewer tests.
-"""
+"""The real Rerun viewer, headless: Xvfb + Mesa's software Vulkan (lavapipe), driven over gRPC."""
 
 from __future__ import annotations
 
@@ -73,7 +68,14 @@ def headless_viewer(rrd: Path | None, width: int = 1600, height: int = 1000,
                     timeout_s: float = 90.0) -> Iterator:
     """A viewer showing ``rrd`` on a virtual display; yields a connected ``ViewerClient`` once the
     recording has loaded (``rrd`` None: once the viewer answers, waiting for a live stream to
-    ``client.url``). The viewer and Xvfb are stopped when the block exits."""
+    ``client.url``). The viewer and Xvfb are stopped when the block exits.
+
+    Notes
+    -----
+    Starts the ``rerun`` binary rerun-sdk ships (``rerun_cli/rerun``) on 127.0.0.1 with an ``.rrd``,
+    connects :class:`rerun.experimental.ViewerClient` and always stops both processes on exit. Used by
+    ``flatuav replay --screenshot-to`` and the viewer tests.
+    """
     from rerun.experimental import ViewerClient
 
     xvfb, display = _start_xvfb(width, height)

@@ -1,18 +1,4 @@
-"""Index a ULog file once, decode any topic later with numpy, and say what was damaged.
-
-pyulog 1.3.0 is the reference parser: its own code parses the definitions section
-(``parse_header_only``) and every non-data message of the data section (info, multi-info,
-parameters, defaults, subscriptions, logged and tagged strings, dropouts), so those come out exactly
-as pyulog returns them. Only the data (``D``) messages are handled here: the numba walk of
-:mod:`flatuav.logs.ulog_scan` finds them, and a topic is decoded by gathering its payloads into pyulog's
-own packed dtype (``_MessageAddLogged.dtype``) - the same bytes pyulog would ``np.frombuffer``.
-Opening a log therefore costs one pass over the headers; reading one topic touches only its bytes.
-
-Every deviation from a clean log is recorded in :attr:`UlogFile.problems` with its file offset
-(and topic where one is known): truncation, corrupt headers with the bytes skipped to the next sync
-sequence, unknown message types, data messages of the wrong size, data without subscription,
-undecodable strings or messages.
-"""
+"""Index a ULog file once, decode any topic later with numpy, and say what was damaged."""
 
 from __future__ import annotations
 
@@ -143,6 +129,21 @@ class UlogFile:
         Topic instances with data, sorted by (name, multi_id) like pyulog's ``data_list``.
     problems:
         What was skipped and where.
+
+    Notes
+    -----
+    pyulog 1.3.0 is the reference parser: its own code parses the definitions section
+    (``parse_header_only``) and every non-data message of the data section (info, multi-info,
+    parameters, defaults, subscriptions, logged and tagged strings, dropouts), so those come out exactly
+    as pyulog returns them. Only the data (``D``) messages are handled here: the numba walk of
+    :mod:`flatuav.logs.ulog_scan` finds them, and a topic is decoded by gathering its payloads into pyulog's
+    own packed dtype (``_MessageAddLogged.dtype``) - the same bytes pyulog would ``np.frombuffer``.
+    Opening a log therefore costs one pass over the headers; reading one topic touches only its bytes.
+
+    Every deviation from a clean log is recorded in :attr:`UlogFile.problems` with its file offset
+    (and topic where one is known): truncation, corrupt headers with the bytes skipped to the next sync
+    sequence, unknown message types, data messages of the wrong size, data without subscription,
+    undecodable strings or messages.
     """
 
     def __init__(self, path: str | Path) -> None:

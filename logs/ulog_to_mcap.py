@@ -1,15 +1,5 @@
 """ULog -> MCAP conversion: every topic, instance and field, plus everything else in the ULog.
-
-The ULog is indexed once (:class:`flatuav.logs.ulog_file.UlogFile`, pyulog-exact), then the file is
-processed in windows of file offsets: for each window and topic the data messages are decoded into
-pyulog's dtype and CDR-encoded as one numpy batch (:class:`flatuav.logs.mcap_writer.LogWriter`), so memory
-stays bounded and chunks are time-ordered within a window. Conventions (topic and schema names,
-metadata, extra channels, time base) are in :mod:`flatuav.logs.conventions`.
-
-``utc=True`` shifts MCAP log_time to UTC (ns since the Unix epoch) by the median of
-``time_utc_usec - timestamp`` over valid GPS samples (``vehicle_gps_position`` or ``sensor_gps``);
-message ``timestamp`` fields stay boot time. Without GPS time the log keeps boot time and the report
-says so.
+Times: MCAP log_time ns since boot (or UTC with ``utc=True``); message ``timestamp`` µs since boot.
 """
 
 from __future__ import annotations
@@ -136,6 +126,19 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
     -------
     ConversionReport
         Counts and every problem found (offset, topic).
+
+    Notes
+    -----
+    The ULog is indexed once (:class:`flatuav.logs.ulog_file.UlogFile`, pyulog-exact), then the file is
+    processed in windows of file offsets: for each window and topic the data messages are decoded into
+    pyulog's dtype and CDR-encoded as one numpy batch (:class:`flatuav.logs.mcap_writer.LogWriter`), so memory
+    stays bounded and chunks are time-ordered within a window. Conventions (topic and schema names,
+    metadata, extra channels, time base) are in :mod:`flatuav.logs.conventions`.
+
+    ``utc=True`` shifts MCAP log_time to UTC (ns since the Unix epoch) by the median of
+    ``time_utc_usec - timestamp`` over valid GPS samples (``vehicle_gps_position`` or ``sensor_gps``);
+    message ``timestamp`` fields stay boot time. Without GPS time the log keeps boot time and the report
+    says so.
     """
     started = time.perf_counter()
     source = Path(source)

@@ -1,9 +1,5 @@
 """Minimal vectorised ULog writer (format of PX4's ``dev-guide/log/ulog_file_format.md``).
-
-Writes the header, FLAG_BITS, ``F`` formats, ``I`` info, ``P`` parameters, ``A`` subscriptions,
-then data (``D``) messages of all topics merged in timestamp order, block by block with numpy, plus
-optional ``L`` logged strings. Used for synthetic logs (benchmarks, tests) and by simulators that
-want PX4-style ULog output. Field layouts come from :mod:`flatuav.logs.px4_topics` (packed, as ULog is).
+Times: ``timestamp`` µs since boot; frames as the topics of :mod:`flatuav.logs.px4_topics` (NED, FRD).
 """
 
 from __future__ import annotations
@@ -56,6 +52,13 @@ class UlogWriter:
         ``I`` info strings and ``P`` parameters (int -> int32_t, float -> float).
     start_us:
         Header timestamp (µs since boot).
+
+    Notes
+    -----
+    Writes the header, FLAG_BITS, ``F`` formats, ``I`` info, ``P`` parameters, ``A`` subscriptions,
+    then data (``D``) messages of all topics merged in timestamp order, block by block with numpy, plus
+    optional ``L`` logged strings. Used for synthetic logs (benchmarks, tests) and by simulators that
+    want PX4-style ULog output. Field layouts come from :mod:`flatuav.logs.px4_topics` (packed, as ULog is).
     """
 
     def __init__(self, path: str | Path, topics: dict[str, list[Field]],
