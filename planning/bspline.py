@@ -1,18 +1,5 @@
 """B-spline curves: the Cox–de Boor basis of equation 19 with analytic derivatives.
-
-Frame-free: a :class:`BSplineCurve` maps a parameter ``u`` (dimensionless, the curve's
-:attr:`~BSplineCurve.domain`, usually [0, 1]) to points of any dimension. The planner uses it for
-the flat outputs ``(x, y, z, yaw, arm_angle)`` of equation 14 in PX4 local NED (metres, rad).
-
-Paper note (eq. 19): the printed degree-0 basis reads ``N_{i,0}(u) = 0`` on ``u_i <= u < u_{i+1}``
-and 1 otherwise — the cases are swapped. We implement the standard definition (1 on the half-open
-span, 0 elsewhere), with the last non-empty span closed on the right so that the curve is defined
-at the end of its domain, as :class:`scipy.interpolate.BSpline` does.
-
-Everything is vectorised over the parameter values: for ``m`` parameters the ``p + 1`` non-zero
-basis functions of each are built degree by degree as one ``(m, p + 1)`` array
-(:func:`local_basis`), then scattered into the ``(m, n_ctrl)`` basis matrix or contracted with the
-control points.
+Frame-free (parameter ``u`` dimensionless); the planner's flat outputs of eq. 14 are PX4 local NED (m, rad).
 """
 
 from __future__ import annotations
@@ -175,6 +162,18 @@ def local_basis(
     spans, values:
         ``(m,)`` span indices and ``(m, p + 1)`` values; column ``j`` belongs to basis function
         ``spans - p + j``.
+
+    Notes
+    -----
+    Paper note (eq. 19): the printed degree-0 basis reads ``N_{i,0}(u) = 0`` on ``u_i <= u < u_{i+1}``
+    and 1 otherwise — the cases are swapped. We implement the standard definition (1 on the half-open
+    span, 0 elsewhere), with the last non-empty span closed on the right so that the curve is defined
+    at the end of its domain, as :class:`scipy.interpolate.BSpline` does.
+
+    Everything is vectorised over the parameter values: for ``m`` parameters the ``p + 1`` non-zero
+    basis functions of each are built degree by degree as one ``(m, p + 1)`` array
+    (:func:`local_basis`), then scattered into the ``(m, n_ctrl)`` basis matrix or contracted with the
+    control points.
     """
     t = np.asarray(knots, dtype=float)
     uu = _checked_parameters(t, degree, u)
@@ -268,6 +267,12 @@ class BSplineCurve:
     control_points:
         ``(n_ctrl, dim)`` control points (a 1-D array is taken as ``dim = 1``); for the planner's
         flat outputs the columns are x, y, z (NED, m), yaw (rad), arm angle (rad).
+
+    Notes
+    -----
+    Frame-free: a :class:`BSplineCurve` maps a parameter ``u`` (dimensionless, the curve's
+    :attr:`~BSplineCurve.domain`, usually [0, 1]) to points of any dimension. The planner uses it for
+    the flat outputs ``(x, y, z, yaw, arm_angle)`` of equation 14 in PX4 local NED (metres, rad).
     """
 
     degree: int

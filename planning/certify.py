@@ -1,32 +1,5 @@
 """Certification of a timed path: every bound checked densely in time and through the convex hull.
-
-Frame: PX4 local NED (m, m/s, ...); time s. The result is the ``constraints`` block of PLAN.json:
-one entry per bound ``{"kind", "limit", "max", "margin", "where", "holds", "method", "units",
-"hull_bound", "hull_holds"}`` where ``max`` is the worst value found (the minimum for lower bounds
-such as obstacle clearance), ``margin`` is how far inside the bound it stays (negative: violated),
-``where`` the time of the worst value (s) and ``holds`` the dense verdict.
-
-Two methods:
-
-* **dense**: the chain-rule derivatives evaluated on a time grid of at least 1 kHz (default 1 kHz;
-  the grid includes both ends).
-* **convex hull** (``hull_bound``): a B-spline's derivative of order k lies in the convex hull of
-  its derivative control points on each knot span, so on any ``u`` interval ``|q^(k)(u)|`` is at
-  most the largest norm of the control points active there. For a uniform scaling (``u = t/T``)
-  this bounds the trajectory directly (``|v| <= max|Q1| / T``, ``|a| <= max|Q2| / T^2``, ...): the
-  hull certifies the bound for every instant, not only the samples. For the time-optimal timing the
-  hull of the geometric derivatives is combined with the ``u_dot`` profile per timing segment
-  (``u_ddot`` is constant and ``u_dot`` monotone there): ``|v| <= H1 max(u_dot)``,
-  ``|a| <= H1 |u_ddot| + H2 max(u_dot)^2`` (triangle inequality),
-  ``|j| <= 3 H2 max(u_dot) |u_ddot| + H3 max(u_dot)^3`` (inside segments). These are rigorous but
-  conservative upper bounds: a time-optimal timing saturates the acceleration, so its hull bound is
-  usually above the limit even though the bound holds (``hull_holds`` false does not mean
-  violated). For the smoothed (jerk-limited) timing ``u_dot, u_ddot, u_dddot`` are bounded from the
-  dense samples, so the hull bound there is not rigorous between samples; ``method`` says which.
-* obstacle clearance (eq. 18: distance from the vehicle centre to the obstacle surface > arm length
-  + margin) is checked densely; between two samples the position moves at most
-  ``max speed x dt``, so the guaranteed minimum is the sampled one less ``max speed x dt / 2``,
-  reported as ``hull_bound`` for these entries.
+Frame: PX4 local NED (m, m/s, ...); time s.
 """
 
 from __future__ import annotations
@@ -151,6 +124,36 @@ def certify_timing(
         ``{name: ConstraintCheck}`` (see the module docstring); names ``speed``, ``climb_rate``,
         ``descent_rate``, ``accel``, optionally ``jerk``, ``yaw_rate``, ``arm_rate``, ``vx``,
         ``vy``, ``ax``, ``ay``, and ``clearance_<i>`` per obstacle.
+
+    Notes
+    -----
+    Frame: PX4 local NED (m, m/s, ...); time s. The result is the ``constraints`` block of PLAN.json:
+    one entry per bound ``{"kind", "limit", "max", "margin", "where", "holds", "method", "units",
+    "hull_bound", "hull_holds"}`` where ``max`` is the worst value found (the minimum for lower bounds
+    such as obstacle clearance), ``margin`` is how far inside the bound it stays (negative: violated),
+    ``where`` the time of the worst value (s) and ``holds`` the dense verdict.
+
+    Two methods:
+
+    * **dense**: the chain-rule derivatives evaluated on a time grid of at least 1 kHz (default 1 kHz;
+      the grid includes both ends).
+    * **convex hull** (``hull_bound``): a B-spline's derivative of order k lies in the convex hull of
+      its derivative control points on each knot span, so on any ``u`` interval ``|q^(k)(u)|`` is at
+      most the largest norm of the control points active there. For a uniform scaling (``u = t/T``)
+      this bounds the trajectory directly (``|v| <= max|Q1| / T``, ``|a| <= max|Q2| / T^2``, ...): the
+      hull certifies the bound for every instant, not only the samples. For the time-optimal timing the
+      hull of the geometric derivatives is combined with the ``u_dot`` profile per timing segment
+      (``u_ddot`` is constant and ``u_dot`` monotone there): ``|v| <= H1 max(u_dot)``,
+      ``|a| <= H1 |u_ddot| + H2 max(u_dot)^2`` (triangle inequality),
+      ``|j| <= 3 H2 max(u_dot) |u_ddot| + H3 max(u_dot)^3`` (inside segments). These are rigorous but
+      conservative upper bounds: a time-optimal timing saturates the acceleration, so its hull bound is
+      usually above the limit even though the bound holds (``hull_holds`` false does not mean
+      violated). For the smoothed (jerk-limited) timing ``u_dot, u_ddot, u_dddot`` are bounded from the
+      dense samples, so the hull bound there is not rigorous between samples; ``method`` says which.
+    * obstacle clearance (eq. 18: distance from the vehicle centre to the obstacle surface > arm length
+      + margin) is checked densely; between two samples the position moves at most
+      ``max speed x dt``, so the guaranteed minimum is the sampled one less ``max speed x dt / 2``,
+      reported as ``hull_bound`` for these entries.
     """
     if not rate_hz >= DEFAULT_RATE_HZ:
         raise ValueError(f"certification needs at least {DEFAULT_RATE_HZ:g} Hz, got {rate_hz}")

@@ -1,21 +1,5 @@
 """Endpoint conditions of the flat outputs through the Lambda matrix of equations 15–17.
-
-A flat output ``y(t) = sum_j A_j lambda_j(t)`` (eq. 14) with B-spline basis functions
-``lambda_j = N_{j,p}`` must meet conditions on its value and derivatives at the start ``t0`` and
-the end ``tf`` (eq. 15). Stacking the rows ``Lambda(t0)`` and ``Lambda(tf)`` of basis derivatives
-gives ``Lambda A = y~`` (eqs. 16–17). When there are more coefficients than conditions the
-solution is an affine family ``A = A_p + N z``: ``A_p`` meets every condition, the columns of ``N``
-span the null space of ``Lambda``, and ``z`` are the free coefficients left to the optimiser.
-
-The paper states that Lambda must be full rank; :func:`check_rank` says which condition breaks
-that and which earlier conditions it depends on.
-
-Time: the basis is a function of the curve parameter ``u``. With the paper's uniform timing
-``t = t0 + T (u - u0) / (u1 - u0)`` a time derivative of order ``k`` is
-``((u1 - u0) / T)^k`` times the ``u`` derivative; give ``time_scale_s = T`` to state conditions in
-seconds, or leave it ``None`` to state them per unit of ``u`` (zero conditions — rest — do not
-depend on ``T``). Conditions may also sit at an interior parameter (e.g. the grip point). Values
-are in the frame of the curve's columns (PX4 local NED, m, rad for the planner).
+Values in the frame of the curve's columns (PX4 local NED, m, rad for the planner).
 """
 
 from __future__ import annotations
@@ -126,6 +110,11 @@ def check_rank(
     The message names the first condition that is a combination of earlier ones and those it
     depends on, e.g. ``"acceleration at tf is not independent of position at t0, ... with 5
     control points of degree 3"``.
+
+    Notes
+    -----
+    The paper states that Lambda must be full rank; :func:`check_rank` says which condition breaks
+    that and which earlier conditions it depends on.
     """
     n_cond, n_ctrl = lam.shape
     scale = max(1.0, float(np.max(np.abs(lam)))) if lam.size else 1.0
@@ -222,6 +211,22 @@ def solve_endpoints(
     flatuav.errors.InputError
         A required condition is missing, conditions disagree in dimension, or Lambda is not full
         rank (see :func:`check_rank`).
+
+    Notes
+    -----
+    A flat output ``y(t) = sum_j A_j lambda_j(t)`` (eq. 14) with B-spline basis functions
+    ``lambda_j = N_{j,p}`` must meet conditions on its value and derivatives at the start ``t0`` and
+    the end ``tf`` (eq. 15). Stacking the rows ``Lambda(t0)`` and ``Lambda(tf)`` of basis derivatives
+    gives ``Lambda A = y~`` (eqs. 16–17). When there are more coefficients than conditions the
+    solution is an affine family ``A = A_p + N z``: ``A_p`` meets every condition, the columns of ``N``
+    span the null space of ``Lambda``, and ``z`` are the free coefficients left to the optimiser.
+
+    Time: the basis is a function of the curve parameter ``u``. With the paper's uniform timing
+    ``t = t0 + T (u - u0) / (u1 - u0)`` a time derivative of order ``k`` is
+    ``((u1 - u0) / T)^k`` times the ``u`` derivative; give ``time_scale_s = T`` to state conditions in
+    seconds, or leave it ``None`` to state them per unit of ``u`` (zero conditions — rest — do not
+    depend on ``T``). Conditions may also sit at an interior parameter (e.g. the grip point). Values
+    are in the frame of the curve's columns (PX4 local NED, m, rad for the planner).
     """
     labels = [c.label for c in conditions]
     for need in require:

@@ -1,30 +1,6 @@
 """Differential-flatness map of the quadrotor: flat outputs -> thrust, attitude, body rates, F1..F4.
-
-Frames: world = PX4 local NED (z down, gravity ``+g e3``), body = FRD. Quaternions are Hamilton,
-w-first, rotating body FRD -> NED (PX4's ``vehicle_attitude.q``). Euler angles are ZYX
-(yaw-pitch-roll) as in PX4.
-
-The map (Mellinger & Kumar 2011, written for NED/FRD and PX4's yaw convention):
-
-* thrust: ``m a = m g e3 - T z_b`` so ``T z_b = m f`` with ``f = g e3 - a``; ``T = m |f|`` and the
-  body z axis is ``z_b = f / |f|``. ``m = m1 + m2``: the arm is carried as part of the vehicle.
-* attitude: with ``y_c = (-sin yaw, cos yaw, 0)``, ``x_b = (y_c x z_b)/|.|`` and ``y_b = z_b x x_b``
-  (exactly PX4's ``ControlMath::bodyzToAttitude``, src/modules/mc_pos_control/PositionControl/
-  ControlMath.cpp), so the ZYX yaw of ``R = [x_b y_b z_b]`` equals the planned yaw.
-* body rates: ``dz_b/dt = R (omega x e3) = q x_b - p y_b`` and ``dz_b/dt = (df - z_b (z_b . df))/|f|``
-  with ``df = -jerk``, so ``q = x_b . dz_b``, ``p = -y_b . dz_b``; ``r`` from the ZYX kinematics
-  ``yaw_rate = (q sin(roll) + r cos(roll)) / cos(pitch)``.
-* torques: ``tau = I dw/dt + w x I w`` with ``I = diag(Ix, Iy, Iz)``. The angular acceleration
-  ``dw/dt`` is the numerical time derivative of the body rates (``numpy.gradient``, second order,
-  over the given sample times; no snap is needed). The arm's reaction is treated as the static
-  moment of its centre-of-mass offset in the accelerated frame: the arm mass m2 at
-  ``R_arm (sin alpha, 0, cos alpha)`` (body) feels the specific force ``|f|`` along body z, a
-  pitching moment ``-m2 |f| R_arm sin alpha`` that the rotors must cancel (eq. 2's
-  ``g m2 R (...)`` terms, with gravity replaced by ``f``). The arm's own angular acceleration and
-  the shift of the system's centre of mass are ignored.
-* rotor forces: the inverse of eq. 4's mixing, ``U1 = T``, ``U2 = tau_x / L``, ``U3 = tau_y / L``,
-  ``U4 = tau_z``: ``F1 = (U1 + U4/K)/4 + U3/2``, ``F2 = (U1 - U4/K)/4 + U2/2``,
-  ``F3 = (U1 + U4/K)/4 - U3/2``, ``F4 = (U1 - U4/K)/4 - U2/2``, ``K = C_Q / C_T``.
+Frames: world PX4 local NED (gravity ``+g e3``), body FRD; quaternions Hamilton, w-first, body FRD ->
+NED; Euler angles ZYX.
 """
 
 from __future__ import annotations
@@ -217,6 +193,34 @@ def flatness_map(
     FlatnessResult
         Per-sample values and feasibility flags ``thrust_positive``, ``thrust_within``,
         ``rotor_force_within`` (every F_i in [min, max]), ``tilt_within``.
+
+    Notes
+    -----
+    Frames: world = PX4 local NED (z down, gravity ``+g e3``), body = FRD. Quaternions are Hamilton,
+    w-first, rotating body FRD -> NED (PX4's ``vehicle_attitude.q``). Euler angles are ZYX
+    (yaw-pitch-roll) as in PX4.
+
+    The map (Mellinger & Kumar 2011, written for NED/FRD and PX4's yaw convention):
+
+    * thrust: ``m a = m g e3 - T z_b`` so ``T z_b = m f`` with ``f = g e3 - a``; ``T = m |f|`` and the
+      body z axis is ``z_b = f / |f|``. ``m = m1 + m2``: the arm is carried as part of the vehicle.
+    * attitude: with ``y_c = (-sin yaw, cos yaw, 0)``, ``x_b = (y_c x z_b)/|.|`` and ``y_b = z_b x x_b``
+      (exactly PX4's ``ControlMath::bodyzToAttitude``, src/modules/mc_pos_control/PositionControl/
+      ControlMath.cpp), so the ZYX yaw of ``R = [x_b y_b z_b]`` equals the planned yaw.
+    * body rates: ``dz_b/dt = R (omega x e3) = q x_b - p y_b`` and ``dz_b/dt = (df - z_b (z_b . df))/|f|``
+      with ``df = -jerk``, so ``q = x_b . dz_b``, ``p = -y_b . dz_b``; ``r`` from the ZYX kinematics
+      ``yaw_rate = (q sin(roll) + r cos(roll)) / cos(pitch)``.
+    * torques: ``tau = I dw/dt + w x I w`` with ``I = diag(Ix, Iy, Iz)``. The angular acceleration
+      ``dw/dt`` is the numerical time derivative of the body rates (``numpy.gradient``, second order,
+      over the given sample times; no snap is needed). The arm's reaction is treated as the static
+      moment of its centre-of-mass offset in the accelerated frame: the arm mass m2 at
+      ``R_arm (sin alpha, 0, cos alpha)`` (body) feels the specific force ``|f|`` along body z, a
+      pitching moment ``-m2 |f| R_arm sin alpha`` that the rotors must cancel (eq. 2's
+      ``g m2 R (...)`` terms, with gravity replaced by ``f``). The arm's own angular acceleration and
+      the shift of the system's centre of mass are ignored.
+    * rotor forces: the inverse of eq. 4's mixing, ``U1 = T``, ``U2 = tau_x / L``, ``U3 = tau_y / L``,
+      ``U4 = tau_z``: ``F1 = (U1 + U4/K)/4 + U3/2``, ``F2 = (U1 - U4/K)/4 + U2/2``,
+      ``F3 = (U1 + U4/K)/4 - U3/2``, ``F4 = (U1 - U4/K)/4 - U2/2``, ``K = C_Q / C_T``.
     """
     acc = np.atleast_2d(np.asarray(acceleration_ned_m_s2, dtype=float))
     jerk = np.atleast_2d(np.asarray(jerk_ned_m_s3, dtype=float))

@@ -1,10 +1,5 @@
 """Kinematic bounds the timing of a plan must respect (speed, climb, descent, acceleration, ...).
-
-Frame: PX4 local NED (x north, y east, z down). Climb is upward motion, ``-vz``; descent is
-``+vz``. The paper (section 3.2) gives 4 m/s descent, 10 m/s climb and 5 m/s^2 acceleration, and
-eq. 18 bounds the speed by 4 m/s; these are the defaults. Acceleration and jerk bounds apply to the
-Euclidean norm of the 3-D vector (the paper writes ``v_i < 4``, ``dv_i < 5`` without saying norm or
-per axis; the norm is the stricter, frame-independent reading).
+Frame: PX4 local NED (x north, y east, z down); climb is ``-vz``, descent ``+vz``.
 """
 
 from __future__ import annotations
@@ -51,6 +46,14 @@ class Limits:
         Optional bounds on ``|d yaw/dt|`` and ``|d alpha/dt|``.
     vx_max_m_s, vy_max_m_s, ax_max_m_s2, ay_max_m_s2:
         Optional per-axis horizontal bounds ``|vx|``, ``|vy|``, ``|ax|``, ``|ay|``.
+
+    Notes
+    -----
+    Frame: PX4 local NED (x north, y east, z down). Climb is upward motion, ``-vz``; descent is
+    ``+vz``. The paper (section 3.2) gives 4 m/s descent, 10 m/s climb and 5 m/s^2 acceleration, and
+    eq. 18 bounds the speed by 4 m/s; these are the defaults. Acceleration and jerk bounds apply to the
+    Euclidean norm of the 3-D vector (the paper writes ``v_i < 4``, ``dv_i < 5`` without saying norm or
+    per axis; the norm is the stricter, frame-independent reading).
     """
 
     speed_m_s: float = 4.0

@@ -1,28 +1,5 @@
 """Mode (b): the path as a small nonlinear program (equation 18) solved with scipy SLSQP.
-
 Frame: PX4 local NED, metres; the curve parameter ``u`` runs over [0, 1].
-
-Decision variables: the free coefficients ``z`` of the control points left by the endpoint
-conditions (``P = P_p + N z``, Lambda of eqs. 15–17: position and rest at both ends), plus one curve
-parameter per point that must be passed (the grip point and every waypoint).
-
-Objective (eq. 18's penalty): the path length, summed over chords of a collocation grid, plus
-``smoothing`` times ``integral |C''(u)|^2 du`` scaled so that, at the initial guess, it equals
-the length. The second term keeps the parametrisation regular (the length alone does not change
-when control points slide along the path) and rounds the turn at the grip point, which the
-time-optimal timing rewards: on the paper's task smoothing 0.01 / 0.1 / 1 / 10 gives paths of
-23.54 / 23.55 / 23.86 / 24.21 m flown in 7.45 / 7.39 / 7.13 / 7.03 s (default 1). Constraints, all with analytic gradients:
-
-* pass the grip point and every waypoint within its tolerance: ``|C(u_w) - w| <= tol``;
-* eq. 18 clearance on the collocation grid: distance from the vehicle centre to every obstacle's
-  surface ``> arm length + margin`` — the paper writes ``d_i < sqrt(...) + L``; we read it as
-  "distance to the obstacle exceeds its size plus the arm length" and add a user margin;
-* optionally a floor: height ``-z >= min_height_m``.
-
-The speed and acceleration bounds of eq. 18 are left to the timing (:mod:`flatuav.planning.timing`), which
-makes any geometric path respect them. After each solve the clearance is checked on a dense grid
-(4001 points); places where the curve dips between collocation points are added to the grid and
-the NLP re-solved (at most 4 rounds).
 """
 
 from __future__ import annotations
@@ -371,6 +348,32 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
     ------
     flatuav.errors.InputError
         The requirements cannot all hold (the message names the violated one and by how much).
+
+    Notes
+    -----
+    Frame: PX4 local NED, metres; the curve parameter ``u`` runs over [0, 1].
+
+    Decision variables: the free coefficients ``z`` of the control points left by the endpoint
+    conditions (``P = P_p + N z``, Lambda of eqs. 15–17: position and rest at both ends), plus one curve
+    parameter per point that must be passed (the grip point and every waypoint).
+
+    Objective (eq. 18's penalty): the path length, summed over chords of a collocation grid, plus
+    ``smoothing`` times ``integral |C''(u)|^2 du`` scaled so that, at the initial guess, it equals
+    the length. The second term keeps the parametrisation regular (the length alone does not change
+    when control points slide along the path) and rounds the turn at the grip point, which the
+    time-optimal timing rewards: on the paper's task smoothing 0.01 / 0.1 / 1 / 10 gives paths of
+    23.54 / 23.55 / 23.86 / 24.21 m flown in 7.45 / 7.39 / 7.13 / 7.03 s (default 1). Constraints, all with analytic gradients:
+
+    * pass the grip point and every waypoint within its tolerance: ``|C(u_w) - w| <= tol``;
+    * eq. 18 clearance on the collocation grid: distance from the vehicle centre to every obstacle's
+      surface ``> arm length + margin`` — the paper writes ``d_i < sqrt(...) + L``; we read it as
+      "distance to the obstacle exceeds its size plus the arm length" and add a user margin;
+    * optionally a floor: height ``-z >= min_height_m``.
+
+    The speed and acceleration bounds of eq. 18 are left to the timing (:mod:`flatuav.planning.timing`), which
+    makes any geometric path respect them. After each solve the clearance is checked on a dense grid
+    (4001 points); places where the curve dips between collocation points are added to the grid and
+    the NLP re-solved (at most 4 rounds).
     """
     t_start = time.perf_counter()
     src = spec.source

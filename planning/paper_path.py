@@ -1,13 +1,5 @@
 """Mode (a): the paper's fixed control points (section 3.2) as a clamped cubic B-spline.
-
-Frame: PX4 local NED metres. The paper draws the grasp in an x–height plane; here x north is the
-paper's x, y = 0 and z = -height.
-
-The paper lists start (0, 10), six control points (2, 5.3), (4, 2), (6, 0.6), (8, 0.6), (10, 2),
-(12, 5.3), end (14, 10) and the grip point (7, 0.5). It does not give the knot vector; we use the
-open-uniform clamped one (the curve starts and ends at the end points, as Figure 5(b) shows). That
-curve does not pass its own grip point: by symmetry its lowest point is at u = 0.5, x = 7, height
-0.6583 m, i.e. 0.158 m above (7, 0.5) — see :func:`grip_miss`.
+Frame: PX4 local NED metres; x north = the paper's x, y = 0, z = -height.
 """
 
 from __future__ import annotations
@@ -47,7 +39,19 @@ def curve_from_polygon(
 
 
 def paper_curve() -> BSplineCurve:
-    """The paper's clamped cubic through its fixed control points (NED, u in [0, 1])."""
+    """The paper's clamped cubic through its fixed control points (NED, u in [0, 1]).
+
+    Notes
+    -----
+    Frame: PX4 local NED metres. The paper draws the grasp in an x–height plane; here x north is the
+    paper's x, y = 0 and z = -height.
+
+    The paper lists start (0, 10), six control points (2, 5.3), (4, 2), (6, 0.6), (8, 0.6), (10, 2),
+    (12, 5.3), end (14, 10) and the grip point (7, 0.5). It does not give the knot vector; we use the
+    open-uniform clamped one (the curve starts and ends at the end points, as Figure 5(b) shows). That
+    curve does not pass its own grip point: by symmetry its lowest point is at u = 0.5, x = 7, height
+    0.6583 m, i.e. 0.158 m above (7, 0.5) — see :func:`grip_miss`.
+    """
     return curve_from_polygon(paper_control_polygon_ned(), 3)
 
 

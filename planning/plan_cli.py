@@ -1,11 +1,5 @@
 """``flatuav plan SPEC.toml -o PLAN.json [--csv PLAN.csv] [--plot DIR]``.
-
-Plans the task (frame: PX4 local NED, see :mod:`flatuav.planning.spec`), writes PLAN.json
-(:mod:`flatuav.planning.plan_io`), optionally the samples as CSV and the figures (paper Figs. 5(b), 7),
-and prints the certified constraints with maxima, limits and margins, both durations (time-optimal
-and the paper's uniform scaling) and how far the paths pass from the grip point. A plan that breaks
-one of its constraints (e.g. the tilt the acceleration bound asks for) is bad input: the table is
-printed, nothing is written and the one-line error names the bound and when it breaks (exit 2).
+Frame: PX4 local NED (see :mod:`flatuav.planning.spec`).
 """
 
 from __future__ import annotations
@@ -185,5 +179,15 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav plan``."""
+    """Add ``flatuav plan``.
+
+    Notes
+    -----
+    Plans the task (frame: PX4 local NED, see :mod:`flatuav.planning.spec`), writes PLAN.json
+    (:mod:`flatuav.planning.plan_io`), optionally the samples as CSV and the figures (paper Figs. 5(b), 7),
+    and prints the certified constraints with maxima, limits and margins, both durations (time-optimal
+    and the paper's uniform scaling) and how far the paths pass from the grip point. A plan that breaks
+    one of its constraints (e.g. the tilt the acceleration bound asks for) is bad input: the table is
+    printed, nothing is written and the one-line error names the bound and when it breaks (exit 2).
+    """
     app.command("plan")(plan_command)

@@ -1,13 +1,6 @@
 """PLAN.json: the plan file every later stage reads (exporter, vehicle, analysis), and its types.
-
-Frames and units: positions in metres in PX4's local NED frame (x north, y east, z down, origin at
-the task's ``home``), velocities m/s, accelerations m/s^2, jerk m/s^3, angles rad, body rates rad/s
-in body FRD, forces N, time s from the start of the manoeuvre. The format is in the README
-("PLAN.json"); columnar JSON::
-
-    {"format": "flatuav-plan", "version": 1, "frame": "NED", "rate_hz": 50, "duration_s": 7.6,
-     "samples": {"t": [...], "x": [...], ...},       # one array per column, equal lengths
-     "constraints": {...}, "spline": {...}, "vehicle": {...}, "task": {...}}
+Frames: PX4 local NED about the task's ``home`` (m, m/s, rad), body rates FRD; time s from the
+manoeuvre start.
 """
 
 from __future__ import annotations
@@ -299,6 +292,17 @@ class Plan:
     into :class:`Task`, :class:`~flatuav.planning.constraints.ConstraintCheck` and
     :class:`~flatuav.planning.vehicle.VehicleParams`. Missing :data:`DERIVED_COLUMNS` are added to
     ``samples`` (:func:`derive_columns`) and listed in ``derived_columns``; they are not written.
+
+    Notes
+    -----
+    Frames and units: positions in metres in PX4's local NED frame (x north, y east, z down, origin at
+    the task's ``home``), velocities m/s, accelerations m/s^2, jerk m/s^3, angles rad, body rates rad/s
+    in body FRD, forces N, time s from the start of the manoeuvre. The format is in the README
+    ("PLAN.json"); columnar JSON::
+
+        {"format": "flatuav-plan", "version": 1, "frame": "NED", "rate_hz": 50, "duration_s": 7.6,
+         "samples": {"t": [...], "x": [...], ...},       # one array per column, equal lengths
+         "constraints": {...}, "spline": {...}, "vehicle": {...}, "task": {...}}
     """
 
     samples: dict[str, np.ndarray]

@@ -1,22 +1,5 @@
 """The planner: task spec -> geometry -> timing -> certification -> flatness -> :class:`Plan`.
-
-Frame: PX4 local NED (x north, y east, z down, m) with origin at the task's home; time in s from
-the start of the manoeuvre. Stages:
-
-1. geometry (:mod:`flatuav.planning.paper_path` for mode "paper", :mod:`flatuav.planning.optimize` for mode
-   "optimize") gives the position B-spline; :mod:`flatuav.planning.profile` adds yaw and arm angle
-   (flat outputs of eq. 14);
-2. timing (:mod:`flatuav.planning.timing`): time-optimal (TOPP, rest to rest) and, for comparison, the
-   paper's uniform scaling;
-3. samples at the output rate (50 Hz, the paper's 0.02 s control period) with the gripper command
-   (0 open, 1 closed from the grip time on);
-4. certification (:mod:`flatuav.planning.certify`) of every kinematic bound and eq. 18 clearance on a
-   1 kHz grid and on the B-spline derivative control points, plus this module's checks (grip
-   point, waypoints, floor, arm range) on the same grid;
-5. flatness map (:mod:`flatuav.planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4 at
-   the plan samples (their feasibility joins the constraints) and, as ``task.dynamics_1khz``, the
-   same feasibility at 1 kHz (a bang-bang timing fails it for a few ms at each acceleration
-   switch; a jerk bound fixes that).
+Frame: PX4 local NED (m) about the task's home; time s from the start of the manoeuvre.
 """
 
 from __future__ import annotations
@@ -270,6 +253,26 @@ def plan_task(
     ------
     flatuav.errors.InputError
         Unreachable grip point, bounds that cannot all hold, a bad vehicle file, ...
+
+    Notes
+    -----
+    Frame: PX4 local NED (x north, y east, z down, m) with origin at the task's home; time in s from
+    the start of the manoeuvre. Stages:
+
+    1. geometry (:mod:`flatuav.planning.paper_path` for mode "paper", :mod:`flatuav.planning.optimize` for mode
+       "optimize") gives the position B-spline; :mod:`flatuav.planning.profile` adds yaw and arm angle
+       (flat outputs of eq. 14);
+    2. timing (:mod:`flatuav.planning.timing`): time-optimal (TOPP, rest to rest) and, for comparison, the
+       paper's uniform scaling;
+    3. samples at the output rate (50 Hz, the paper's 0.02 s control period) with the gripper command
+       (0 open, 1 closed from the grip time on);
+    4. certification (:mod:`flatuav.planning.certify`) of every kinematic bound and eq. 18 clearance on a
+       1 kHz grid and on the B-spline derivative control points, plus this module's checks (grip
+       point, waypoints, floor, arm range) on the same grid;
+    5. flatness map (:mod:`flatuav.planning.flatness`): thrust, attitude, body rates, rotor forces F1..F4 at
+       the plan samples (their feasibility joins the constraints) and, as ``task.dynamics_1khz``, the
+       same feasibility at 1 kHz (a bang-bang timing fails it for a few ms at each acceleration
+       switch; a jerk bound fixes that).
     """
     with single_blas_thread():
         return _plan_task(spec, vehicle, on_stage)

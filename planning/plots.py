@@ -1,9 +1,5 @@
-"""Figures of a plan: the equivalents of the paper's Figure 5(b) (path) and Figure 7 (speed and
-acceleration), as PNG files (matplotlib, Agg backend).
-
-Frame: the path figure is drawn in the vertical plane x (north, m) – height (``-z``, m, up), as
-the paper draws it; obstacles are shown as their cut through that plane (y = 0 for the paper's
-scenario). Time axes in s from the start of the manoeuvre.
+"""Figures of a plan: the paper's Figure 5(b) (path) and Figure 7 (speed and acceleration), as PNG.
+Frame: the vertical plane x (north, m) – height (``-z``, m, up); time axes s from the manoeuvre start.
 """
 
 from __future__ import annotations
@@ -195,7 +191,16 @@ def speed_figure(result: PlanResult, out_png: Path) -> Path:
 
 
 def write_figures(result: PlanResult, out_dir: Path) -> list[Path]:
-    """Both figures into ``out_dir``: ``plan_path.png`` and ``plan_speed.png``."""
+    """Both figures into ``out_dir``: ``plan_path.png`` and ``plan_speed.png``.
+
+    Notes
+    -----
+    Drawn with matplotlib's Agg backend.
+
+    Frame: the path figure is drawn in the vertical plane x (north, m) – height (``-z``, m, up), as
+    the paper draws it; obstacles are shown as their cut through that plane (y = 0 for the paper's
+    scenario). Time axes in s from the start of the manoeuvre.
+    """
     out_dir = Path(out_dir)
     return [
         path_figure(result, out_dir / "plan_path.png"),

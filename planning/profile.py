@@ -1,14 +1,5 @@
 """The full flat-output curve y = (x, y, z, yaw, arm_angle) of equation 14 on one knot vector.
-
-Frame: x, y, z PX4 local NED (m); yaw (rad) from north, positive clockwise seen from above;
-arm_angle alpha (rad), tilt of the arm from body z about body y.
-
-The position columns come from the geometry (mode paper or optimize). Yaw goes linearly in ``u``
-from the start to the end heading (control points on the Greville abscissae give an exactly linear
-B-spline). The arm angle is the smoothest B-spline (least ``integral alpha''(u)^2 du``) that is
-stowed and at rest at both ends and reaches the grip angle, at rest, at the grip parameter — these
-conditions go through the same Lambda machinery as the endpoint conditions (eqs. 15–17). The
-gripper command (open/closed) is a step at the grip time, made by the planner.
+Frame: x, y, z PX4 local NED (m); yaw rad from north, clockwise from above; arm_angle alpha rad.
 """
 
 from __future__ import annotations
@@ -74,6 +65,18 @@ def flat_output_curve(position: BSplineCurve, profile: ProfileSpec, u_grip: floa
         Yaw and arm settings of the task.
     u_grip:
         Curve parameter where the vehicle is at the grip point.
+
+    Notes
+    -----
+    Frame: x, y, z PX4 local NED (m); yaw (rad) from north, positive clockwise seen from above;
+    arm_angle alpha (rad), tilt of the arm from body z about body y.
+
+    The position columns come from the geometry (mode paper or optimize). Yaw goes linearly in ``u``
+    from the start to the end heading (control points on the Greville abscissae give an exactly linear
+    B-spline). The arm angle is the smoothest B-spline (least ``integral alpha''(u)^2 du``) that is
+    stowed and at rest at both ends and reaches the grip angle, at rest, at the grip parameter — these
+    conditions go through the same Lambda machinery as the endpoint conditions (eqs. 15–17). The
+    gripper command (open/closed) is a step at the grip time, made by the planner.
     """
     knots, degree = position.knots, position.degree
     xi = greville_abscissae(knots, degree)

@@ -1,16 +1,5 @@
 """The task spec (TOML) of ``flatuav plan``: what to grasp, where, under which bounds.
-
-Frame: every position is PX4 local NED (x north, y east, z down, metres) with its origin at the
-task's ``[home]``; height is ``-z``. The paper's x–height plane (section 3.2) maps to x = the
-paper's x, y = 0, z = -height. Angles in the TOML are degrees (``*_deg``), stored here in radians.
-
-The grip point is the position of the vehicle (its centre, the flat output x, y, z) when the
-gripper closes: the paper calls (7, 0.5) the "gripping position" of the vehicle in the same plane
-as its start and end positions, so we read it that way (not as the gripper tip, which hangs an arm
-length below).
-
-Every bad input raises :class:`flatuav.errors.InputError` naming the file and the field. See the
-README (``flatuav plan``) for the complete format; ``examples/paper_grasp.toml`` is an instance.
+Frame: PX4 local NED about the task's ``[home]`` (m), height = ``-z``; TOML angles in degrees.
 """
 
 from __future__ import annotations
@@ -428,6 +417,21 @@ def n_control_points(spec: TaskSpec) -> int:
 
 
 def load_task(path: str | Path) -> TaskSpec:
-    """Read and validate a task TOML file (see the module docstring for the frame and units)."""
+    """Read and validate a task TOML file (see the module docstring for the frame and units).
+
+    Notes
+    -----
+    Frame: every position is PX4 local NED (x north, y east, z down, metres) with its origin at the
+    task's ``[home]``; height is ``-z``. The paper's x–height plane (section 3.2) maps to x = the
+    paper's x, y = 0, z = -height. Angles in the TOML are degrees (``*_deg``), stored here in radians.
+
+    The grip point is the position of the vehicle (its centre, the flat output x, y, z) when the
+    gripper closes: the paper calls (7, 0.5) the "gripping position" of the vehicle in the same plane
+    as its start and end positions, so we read it that way (not as the gripper tip, which hangs an arm
+    length below).
+
+    Every bad input raises :class:`flatuav.errors.InputError` naming the file and the field. See the
+    README (``flatuav plan``) for the complete format; ``examples/paper_grasp.toml`` is an instance.
+    """
     path = Path(path)
     return parse_task(load_toml(path), str(path), base_dir=path.parent)

@@ -1,9 +1,5 @@
 """Vehicle parameters of the quadrotor with its arm, read from a TOML file.
-
-The paper (section 2.1, Symbols) overloads ``R``: in equation 4 it is the rotor radius, in
-equations 2-3 the distance from the arm pivot to the arm's centre of mass. Here they are
-:attr:`VehicleParams.rotor_radius_m` and :attr:`VehicleParams.arm_com_distance_m`. Units are SI; the
-body frame is FRD and the world frame PX4's local NED.
+Units SI; body frame FRD, world frame PX4's local NED.
 """
 
 from __future__ import annotations
@@ -21,7 +17,15 @@ DEFAULT_VEHICLE_TOML = "default_vehicle.toml"
 
 @dataclass(frozen=True)
 class VehicleParams:
-    """Physical parameters of the quadrotor + arm (SI units, body FRD)."""
+    """Physical parameters of the quadrotor + arm (SI units, body FRD).
+
+    Notes
+    -----
+    The paper (section 2.1, Symbols) overloads ``R``: in equation 4 it is the rotor radius, in
+    equations 2-3 the distance from the arm pivot to the arm's centre of mass. Here they are
+    :attr:`VehicleParams.rotor_radius_m` and :attr:`VehicleParams.arm_com_distance_m`. Units are SI; the
+    body frame is FRD and the world frame PX4's local NED.
+    """
 
     name: str
     quadrotor_mass_kg: float  # m1

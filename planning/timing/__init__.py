@@ -1,5 +1,4 @@
 """Timing of a flat-output path ``t -> u(t)``: time-optimal (TOPP), jerk-smoothed and uniform.
-
 Paths and derivatives in PX4 local NED (x, y, z m; yaw, arm angle rad); time in s. Files:
 :mod:`.base` (:class:`Timing`, chain rule, sample columns), :mod:`.topp`, :mod:`.jerk`, :mod:`.uniform`.
 """

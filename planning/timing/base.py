@@ -1,6 +1,5 @@
 """The timing of a path (:class:`Timing`, ``t -> u(t)``), the :class:`FlatPath` it times, and the
 chain rule from a timing to flat-output derivatives and the plan's sample columns.
-
 Frame: PX4 local NED (x, y, z m; yaw, arm angle rad); time in s from the manoeuvre start.
 """
 

@@ -1,8 +1,5 @@
 """Uniform time scaling: the paper's timing and the stretch of a timing by one factor.
-
-:func:`uniform_scaling` is the paper's approach (section 3.2): ``u = t / T`` with the smallest
-``T`` for which the worst bound just holds; :func:`scaled` and :func:`slowdown_factor` stretch any
-timing by the one factor that meets every bound. Frame: PX4 local NED (m, rad); time in s.
+Frame: PX4 local NED (m, rad); time in s.
 """
 
 from __future__ import annotations
@@ -96,6 +93,12 @@ def uniform_scaling(path: FlatPath, limits: Limits, n_samples: int = 20001) -> T
     Speeds scale as ``1/T``, accelerations as ``1/T^2`` and jerk as ``1/T^3``, so ``T`` is the
     largest of ``max|q'|/V``, ``sqrt(max|q''|/A)``, ... over ``n_samples`` values of ``u``. The
     trajectory does not start or end at rest unless the path's derivative vanishes there.
+
+    Notes
+    -----
+    :func:`uniform_scaling` is the paper's approach (section 3.2): ``u = t / T`` with the smallest
+    ``T`` for which the worst bound just holds; :func:`scaled` and :func:`slowdown_factor` stretch any
+    timing by the one factor that meets every bound. Frame: PX4 local NED (m, rad); time in s.
     """
     u0, u1 = check_path(path)
     uu = np.linspace(u0, u1, int(n_samples))
