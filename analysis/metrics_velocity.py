@@ -40,8 +40,8 @@ class VelocityLimits:
 
 def velocity_limits(limits: PlanLimits | None = None,
                     constraints: Mapping[str, ConstraintCheck] | None = None) -> VelocityLimits:
-    """The velocity bounds of a plan (``task.limits``, then a constraint of the same name, see the
-    module docstring); the paper's ±1.5 m/s default.
+    """The velocity bounds of a plan (``task.limits``, then a constraint of the same name, see
+    Notes); the paper's ±1.5 m/s default.
 
     Notes
     -----

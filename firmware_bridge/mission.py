@@ -96,7 +96,7 @@ class MissionItem:
 
 @dataclass
 class MissionOptions:
-    """How a plan becomes a mission (units in the names; see the module docstring)."""
+    """How a plan becomes a mission (units in the names; see :func:`build_mission`)."""
 
     tolerance_m: float = 0.10
     acceptance_radius_m: float = 0.30
@@ -183,7 +183,7 @@ def gripper_events(plan: Plan) -> list[tuple[int, int]]:
 
 def build_mission(plan: Plan, options: MissionOptions | None = None, source: str = "PLAN.json",
                   home: Home | None = None) -> MissionBuild:  # fmt: skip
-    """Turn a plan into mission items (see the module docstring for the layout).
+    """Turn a plan into mission items (see Notes for the layout).
 
     Parameters
     ----------

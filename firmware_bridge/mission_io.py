@@ -35,7 +35,7 @@ def mission_json_dict(build: MissionBuild) -> dict:
 
 
 def write_mission_json(build: MissionBuild, path: str | Path) -> Path:
-    """Write MISSION.json (see the module docstring).
+    """Write MISSION.json (layout in Notes).
 
     Notes
     -----

@@ -44,7 +44,7 @@ def check_plan_limits(
     slack: float = 0.01,
     ground_margin_m: float = 0.05,
 ) -> list[LimitViolation]:
-    """Every broken limit of ``plan`` (empty list = fine). See the module docstring.
+    """Every broken limit of ``plan`` (empty list = fine). See Notes.
 
     Notes
     -----

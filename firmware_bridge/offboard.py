@@ -73,7 +73,7 @@ def offboard_stream(plan: Plan, rate_hz: float = OFFBOARD_RATE_HZ) -> OffboardSt
 
 
 def write_offboard_csv(stream: OffboardStream, path: str | Path) -> Path:
-    """Write the stream as CSV (see the module docstring for the columns).
+    """Write the stream as CSV (see Notes for the columns).
 
     Notes
     -----

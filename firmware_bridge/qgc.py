@@ -81,7 +81,7 @@ def qgc_plan_dict(build: MissionBuild, fence: Fence | None = None) -> dict[str, 
 
 
 def write_qgc_plan(build: MissionBuild, path: str | Path, fence: Fence | None = None) -> Path:
-    """Write the mission as a QGroundControl ``.plan`` file (see the module docstring)."""
+    """Write the mission as a QGroundControl ``.plan`` file (layout: :func:`qgc_plan_dict`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(qgc_plan_dict(build, fence), indent=2, allow_nan=False) + "\n")

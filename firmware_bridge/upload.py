@@ -67,7 +67,7 @@ def fly_plan(
     anchor: str = "plan",
     say: Callable[[str], None] | None = None,
 ) -> UploadReport:
-    """Check, upload and optionally fly a plan (see the module docstring).
+    """Check, upload and optionally fly a plan (the sequence is in Notes).
 
     Parameters
     ----------

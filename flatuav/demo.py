@@ -22,6 +22,8 @@ def register(app: typer.Typer) -> None:
 
     Notes
     -----
+    The command, step by step:
+
     1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
     2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
        mission, once offboard — with the arm servo schedule driving the arm in the plant;

@@ -231,7 +231,7 @@ def state_derivative(
     mp: ModelParams,
     external: np.ndarray | None = None,
 ) -> np.ndarray:
-    """d(state)/dt for the 18-state vector (see the module docstring).
+    """d(state)/dt for the 18-state vector (see Notes).
 
     The rotors follow ``Omega' = (Omega_cmd - Omega) / tau`` with ``Omega_cmd`` from
     :func:`rotor_speed_command`; their forces ``F_i = kF Omega_i^2`` (eq. 4) drive the body. With

@@ -149,7 +149,7 @@ def sine_setpoints(duration_s: float = SINE_DURATION_S) -> np.ndarray:
 
 
 def disturbance_fig12(n: int) -> np.ndarray:
-    """(n, 7) external generalized force of Figure 12 (see the module docstring)."""
+    """(n, 7) external generalized force of Figure 12 (see hil/MODEL.md, "The paper's simulations")."""
     t = np.arange(n) / CONTROL_RATE_HZ
     dist = np.zeros((n, 7))
     wave = 0.1 * (np.sin(2 * np.pi * 0.5 * t + 0.3) + 0.5 * np.sin(2 * np.pi * 1.7 * t))

@@ -52,7 +52,7 @@ def first_topic(log, names: tuple[str, ...]) -> str | None:
 
 
 def plan_start_time(log: FlightLog) -> float:
-    """Seconds since boot at which a plan's t = 0 is placed (see module docstring)."""
+    """Seconds since boot at which a plan's t = 0 is placed (see :func:`log_replay`, Notes)."""
     if log.has("vehicle_status"):
         status = log.frame("vehicle_status")
         if "nav_state" in status:

@@ -309,7 +309,7 @@ def log_plots(rec: rr.RecordingStream, log, reference, entities: dict[str, int])
     -----
     Units in every entity's panel title (see :mod:`.replay_layout`); positions and velocities NED,
     body rates FRD, angles ZYX Euler of PX4's q (w, x, y, z). Each panel's entities, the topics they
-    come from and the fallbacks are listed in :data:`SERIES_STYLE` and the functions below.
+    come from and the fallbacks are listed in :data:`SERIES_STYLE` and the ``log_*`` functions of this module.
     """
     log_modes(rec, log, entities)
     log_attitude_and_rates(rec, log, entities)

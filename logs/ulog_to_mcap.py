@@ -118,7 +118,7 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
     output:
         ``.mcap`` file to write (or a binary stream).
     utc:
-        Shift MCAP log_time to UTC using GPS time (see module docstring).
+        Shift MCAP log_time to UTC using GPS time (see Notes).
     progress:
         Optional ``callback(done_bytes, total_bytes)``.
 

@@ -121,7 +121,7 @@ def certify_timing(
     Returns
     -------
     dict
-        ``{name: ConstraintCheck}`` (see the module docstring); names ``speed``, ``climb_rate``,
+        ``{name: ConstraintCheck}`` (see Notes); names ``speed``, ``climb_rate``,
         ``descent_rate``, ``accel``, optionally ``jerk``, ``yaw_rate``, ``arm_rate``, ``vx``,
         ``vy``, ``ax``, ``ay``, and ``clearance_<i>`` per obstacle.
 

@@ -172,7 +172,7 @@ def flatness_map(
     t_s: np.ndarray | None = None,
     arm_angle_rad: np.ndarray | None = None,
 ) -> FlatnessResult:
-    """Thrust, attitude, body rates and rotor forces from the flat outputs (see module docstring).
+    """Thrust, attitude, body rates and rotor forces from the flat outputs (see Notes).
 
     Parameters
     ----------

@@ -181,7 +181,7 @@ class PathNLP:
 
 
 def build_nlp(spec: TaskSpec, clearance_m: float) -> PathNLP:
-    """Set up the path NLP of the task (see the module docstring); :func:`optimize_path` solves it."""
+    """Set up the path NLP of the task (see :func:`optimize_path`, Notes); :func:`optimize_path` solves it."""
     src = spec.source
     degree = spec.path.degree
     n_ctrl = n_control_points(spec)

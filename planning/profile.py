@@ -26,7 +26,7 @@ def greville_abscissae(knots: np.ndarray, degree: int) -> np.ndarray:
 def arm_angle_control_points(
     knots: np.ndarray, degree: int, profile: ProfileSpec, u_grip: float
 ) -> np.ndarray:
-    """Control points of the arm-angle column (rad), see the module docstring.
+    """Control points of the arm-angle column (rad), see :func:`flat_output_curve`.
 
     Conditions that the basis cannot meet together (the grip too close to an end for few control
     points) are dropped from the least important on: rest at the grip first, then the grip angle.

@@ -417,7 +417,7 @@ def n_control_points(spec: TaskSpec) -> int:
 
 
 def load_task(path: str | Path) -> TaskSpec:
-    """Read and validate a task TOML file (see the module docstring for the frame and units).
+    """Read and validate a task TOML file (frame and units: the module header and Notes).
 
     Notes
     -----

@@ -77,7 +77,7 @@ class SensorModel:
     a group for PX4 to use it (``SimulatorMavlink.hpp`` SensorSource: ACCEL 0x7, GYRO 0x38, MAG 0x1C0,
     BARO 0x1A00).
 
-    Noise is white Gaussian per sample (standard deviations below), biases constant; both seeded.
+    Noise is white Gaussian per sample (standard deviations in :class:`SensorConfig`), biases constant; both seeded.
     Baro: ISA troposphere. Magnetic field: a constant NED vector (default: the field at PX4's default
     home, Zurich, WMM: total 0.483 G, inclination 63.5 deg, declination 2.9 deg).
     """
