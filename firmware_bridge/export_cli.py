@@ -48,12 +48,13 @@ def export(
     out = Console(highlight=False)
     if not any((servo, mission, waypoints, offboard, mission_json)):
         raise InputError("export: nothing to write (give --servo, --mission, --waypoints, --offboard or --mission-json)")
+    options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
+                             gripper_action=gripper_action, servo_number=servo_number, end=end,
+                             projection=projection)  # fmt: skip
+    options.validate()  # every option checked before the plan is read or anything written
     plan = load_plan(plan_path)
     written: list[tuple[str, Path]] = []
     if mission or waypoints or mission_json:
-        options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
-                                 gripper_action=gripper_action, servo_number=servo_number, end=end,
-                                 projection=projection)  # fmt: skip
         build = build_mission(plan, options, str(plan_path))
         geofence = load_fence(fence) if fence else None
         if geofence is not None:

@@ -119,6 +119,9 @@ class MissionItem:
         return f"{self.seq:3d} {name:<20} frame {self.frame} p {list(self.params)}{pos}"
 
 
+MAX_SERVO_NUMBER = 16  # DO_SET_SERVO instances a mission may name (SERVO_OUTPUT_RAW's servo1..16)
+
+
 @dataclass
 class MissionOptions:
     """How a plan becomes a mission (units in the names; see the module docstring)."""
@@ -139,27 +142,29 @@ class MissionOptions:
     projection: str = "pymap3d"
 
     def validate(self) -> None:
-        """Raise InputError naming the first bad option."""
-        if not self.tolerance_m >= 0.01:
-            raise InputError(
-                f"mission option tolerance_m must be >= 0.01 m (the 1e-7 deg grid of MISSION_ITEM_INT "
-                f"is ~1 cm), got {self.tolerance_m}"
-            )
-        if not self.acceptance_radius_m > 0:
-            raise InputError(f"mission option acceptance_radius_m must be > 0, got {self.acceptance_radius_m}")
-        if not self.min_speed_m_s > 0 or self.speed_step_m_s < 0:
-            raise InputError("mission options min_speed_m_s must be > 0 and speed_step_m_s >= 0")
+        """Raise InputError naming the first bad option (checks of :mod:`flatuav.validate`)."""
+        from flatuav import validate as v
+
+        # 0.01 m: the 1e-7 deg grid of MISSION_ITEM_INT is ~1 cm
+        v.in_range(self.tolerance_m, "mission option tolerance_m", 0.01, 1000.0, "m")
+        v.positive(self.acceptance_radius_m, "mission option acceptance_radius_m", "m", 1000.0)
+        v.positive(self.min_speed_m_s, "mission option min_speed_m_s", "m/s", 100.0)
+        v.in_range(self.speed_step_m_s, "mission option speed_step_m_s", 0.0, 100.0, "m/s")
         if self.gripper_action not in ("gripper", "servo", "actuator", "none"):
             raise InputError(f"gripper action must be gripper, servo, actuator or none, got {self.gripper_action!r}")
         if self.end not in ("land", "rtl"):
             raise InputError(f"mission end must be land or rtl, got {self.end!r}")
+        # DO_SET_SERVO p1 (common.xml: instance, min 0): servo outputs 1..16, the ones MAVLink's
+        # SERVO_OUTPUT_RAW reports and the built-in vehicle takes; 0 disables the arm servo only
+        v.integer(self.servo_number, "--servo-number (DO_SET_SERVO servo instance)", 1, MAX_SERVO_NUMBER)
+        v.integer(self.arm_servo_number, "mission option arm_servo_number (0: none)", 0, MAX_SERVO_NUMBER)
+        v.integer(self.gripper_instance, "mission option gripper_instance", 1, 255)
         for name in ("servo_closed_us", "servo_open_us"):
-            if not 500 <= getattr(self, name) <= 2500:
-                raise InputError(f"mission option {name} must be in [500, 2500] µs, got {getattr(self, name)}")
+            v.in_range(getattr(self, name), f"mission option {name}", 500, 2500, "µs")
         if self.projection not in PROJECTIONS:
             raise InputError(f"projection must be one of {', '.join(PROJECTIONS)}, got {self.projection!r}")
-        if self.grip_hold_s < 0 or self.min_takeoff_alt_m < 0:
-            raise InputError("mission options grip_hold_s and min_takeoff_alt_m must be >= 0")
+        v.in_range(self.grip_hold_s, "mission option grip_hold_s", 0.0, 3600.0, "s")
+        v.in_range(self.min_takeoff_alt_m, "mission option min_takeoff_alt_m", 0.0, 1000.0, "m")
 
 
 @dataclass

@@ -39,6 +39,11 @@
 origin and runs every check on the plan so placed. Every wait has a timeout whose
 :class:`UploadFailed` (exit 3) says what was reached.
 
+**Interrupts**: SIGINT and SIGTERM (:class:`flatuav.errors.Interrupted`) end every wait within
+0.05 s, the connect wait included (:meth:`VehicleLink._first_autopilot`). Mid-flight the vehicle
+is put in Hold (disarmed instead while still on the ground; :meth:`VehicleLink.stop_after_interrupt`
+says why Hold and not a landing) and the interrupt line says which; exit 130 / 143.
+
 The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
 ``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
 faster in wall-clock time and flight timeouts shrink by N.
@@ -52,7 +57,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flatuav.errors import InputError
+from flatuav import validate
+from flatuav.errors import InputError, Interrupted
 from flatuav.geodesy import Home, geodetic_to_ned
 from flatuav.planning.plan_io import Plan
 from flatuav.planning.vehicle import VehicleParams, load_vehicle
@@ -171,9 +177,11 @@ def fly_plan(
         raise InputError(f"--mode must be mission or offboard, got {mode!r}")
     if anchor not in ANCHORS:
         raise InputError(f"--anchor must be plan or vehicle, got {anchor!r}")
-    if not time_scale > 0:
-        raise InputError(f"time scale must be > 0, got {time_scale}")
+    validate.positive(time_scale, "time scale (--speed)", "x real time")
+    validate.positive(timeout_s, "--timeout", "s")
+    validate.positive(connect_timeout_s, "connect timeout", "s")
     opts = options or MissionOptions()
+    opts.validate()
     airframe = vehicle_params if vehicle_params is not None else load_vehicle(None)
     task_home = plan_home(plan) if anchor == "plan" or _has_home(plan) else None
     # With --anchor plan everything is known before connecting; with --anchor vehicle the checks
@@ -227,11 +235,11 @@ def fly_plan(
                     f"(PX4's altitude acceptance), so the grip height can be missed by that much; lower "
                     f"NAV_MC_ALT_RAD or fly --mode offboard for the plan's own accuracy")  # fmt: skip
             if fly:
-                with _land_on_interrupt(vehicle):
+                with _hold_on_interrupt(vehicle):
                     fly_mission(vehicle, plan, build, report, progress, timeout_s, time_scale)
         elif fly:
             stream = offboard_stream(plan)
-            with _land_on_interrupt(vehicle):
+            with _hold_on_interrupt(vehicle):
                 fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale, plan_origin=home)
         else:
             report.setpoints = len(offboard_stream(plan))
@@ -306,16 +314,14 @@ def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: Upl
 
 
 @contextlib.contextmanager
-def _land_on_interrupt(vehicle: VehicleLink):
-    """Ctrl-C during a flight: command a landing where the vehicle is, then re-raise."""
+def _hold_on_interrupt(vehicle: VehicleLink):
+    """SIGINT/SIGTERM (or Ctrl-C in Python) during a flight: Hold the vehicle, say so, re-raise.
+
+    What was done (:meth:`VehicleLink.stop_after_interrupt`: Hold in the air, disarm on the ground)
+    goes into the interrupt's ``action``, which the ``flatuav`` command prints on its one line.
+    """
     try:
         yield
-    except KeyboardInterrupt:
-        from mavsdk.plugins.action.action import ActionError
-
-        try:
-            vehicle.action.land()
-        except ActionError:
-            pass
+    except (KeyboardInterrupt, Interrupted) as exc:
+        exc.action = vehicle.stop_after_interrupt()
         raise
-

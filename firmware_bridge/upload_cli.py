@@ -2,7 +2,8 @@
 
 Exit codes: 0 done, 2 bad input or plan refused (limits/geofence/distance; nothing sent), 3 the
 vehicle refused, the link was lost, the read-back differs (nothing started) or a flight wait timed
-out (:class:`flatuav.errors.UploadFailed`).
+out (:class:`flatuav.errors.UploadFailed`), 130 / 143 SIGINT / SIGTERM (mid-flight: the vehicle is
+put in Hold first, and the one interrupt line says so).
 """
 
 from __future__ import annotations
@@ -19,13 +20,16 @@ from flatuav.errors import InputError
 if TYPE_CHECKING:
     from flatuav.geodesy import Home
 
+MAX_TIMEOUT_S = 86_400.0  # --timeout: at most a day
+MAX_SPEED = 1000.0  # --speed: the simulated vehicle's speed-up
+
 
 def upload(
     plan_path: Path = typer.Argument(..., help="PLAN.json from `flatuav plan`."),
     connect: str = typer.Option("udpin://0.0.0.0:14540", "--connect", help="MAVSDK connection URL."),
     mode: str = typer.Option("mission", "--mode", help="mission (upload + read back) or offboard (50 Hz setpoints)."),
     fly: bool = typer.Option(False, "--fly", help="Arm, take off, fly the plan and land."),
-    timeout: float = typer.Option(60.0, "--timeout", help="Wall-clock limit for upload/health and flight overrun, s."),
+    timeout: float = typer.Option(60.0, "--timeout", help="Wall-clock limit for the connect, upload/health and flight overrun, s."),
     fence: Path | None = typer.Option(None, "--fence", help="Geofence (.plan with geoFence); default: the vehicle's own."),
     vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML for the airframe limits (default: packaged)."),
     speed: float = typer.Option(1.0, "--speed", help="Speed-up of the simulated vehicle (flatuav sim --speed N)."),
@@ -42,6 +46,7 @@ def upload(
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from flatuav import validate
     from flatuav.planning.plan_io import load_plan
     from flatuav.planning.vehicle import load_vehicle
 
@@ -50,9 +55,13 @@ def upload(
     from .upload import fly_plan
 
     out = Console(highlight=False)
+    connect = validate.mavsdk_url(connect, "--connect")
+    timeout = validate.positive(timeout, "--timeout", "s", MAX_TIMEOUT_S)
+    speed = validate.positive(speed, "--speed", "x real time", MAX_SPEED)
     plan = load_plan(plan_path)
     options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
                              gripper_action=gripper_action, projection=projection)  # fmt: skip
+    options.validate()
     geofence = load_fence(fence) if fence else None
     airframe = load_vehicle(vehicle)
     autopilot_params = parse_params(param)
@@ -67,7 +76,8 @@ def upload(
                 tasks[stage] = bar.add_task(stage, total=max(total, 1))
             bar.update(tasks[stage], completed=done, total=max(total, 1))
 
-        report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout, fence=geofence,
+        report = fly_plan(plan, connect, mode=mode, fly=fly, progress=progress, timeout_s=timeout,
+                          connect_timeout_s=timeout, fence=geofence,
                           vehicle_params=airframe, options=options, time_scale=speed,
                           strict_autopilot_limits=strict, autopilot_params=autopilot_params,
                           anchor=anchor, say=bar.console.print)  # fmt: skip

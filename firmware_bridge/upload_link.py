@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from flatuav.errors import InputError, UploadFailed
+from flatuav.errors import InputError, Interrupted, UploadFailed
 from flatuav.geodesy import Home
 
 from .mission import MissionItem, check_mission_items, items_match
@@ -24,6 +24,8 @@ from .offboard import JitterStats
 #: "mission", "offboard", "land".
 ProgressFn = Callable[[str, float, float], None]
 LINK_GRACE_S = 2.0
+POLL_S = 0.05  # slice of every wait on MAVSDK's thread: a signal is handled within it
+COMMAND_WAIT_S = 3.0  # MAVSDK retries a COMMAND_LONG 3 times 1 s apart before TIMEOUT
 AUTOPILOT_LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TILTMAX_AIR")
 
 
@@ -89,10 +91,14 @@ class VehicleLink:
             self.sdk.destroy()
             raise InputError(f"--connect {url}: MAVSDK cannot open this connection ({ConnectionResult(result).name})")
         report_progress(progress, "connect", 0, 1)
-        self.system = self.sdk.first_autopilot(timeout_s)
+        try:
+            self.system = self._first_autopilot(timeout_s)
+        except BaseException:  # an interrupt during the wait: release MAVSDK, then re-raise
+            self.sdk.destroy()
+            raise
         if self.system is None:
             self.sdk.destroy()
-            raise UploadFailed(f"no autopilot heard on {url} within {timeout_s:.0f} s")
+            raise UploadFailed(f"no autopilot heard on {url} within {timeout_s:g} s (--timeout)")
         report_progress(progress, "connect", 1, 1)
         from mavsdk.plugins.action.action import Action
         from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
@@ -105,6 +111,77 @@ class VehicleLink:
         self.action = Action(self.system)
         self.offboard = Offboard(self.system)
         self.param = Param(self.system)
+
+    def _first_autopilot(self, timeout_s: float):
+        """Wait for the first autopilot in short slices, so SIGINT/SIGTERM end the wait at once.
+
+        MAVSDK's blocking ``first_autopilot`` waits inside one C call, and Python runs a signal
+        handler only between bytecodes of the main thread, i.e. after that call returns (up to
+        the whole connect timeout). ``first_autopilot_async`` waits on MAVSDK's thread instead.
+        """
+        found: dict[str, object] = {}
+        done = threading.Event()
+
+        def on_autopilot(system) -> None:
+            found["system"] = system
+            done.set()
+
+        handle = self.sdk.first_autopilot_async(timeout_s, on_autopilot)
+        try:
+            deadline = time.monotonic() + timeout_s + 1.0  # MAVSDK calls back with None at its timeout
+            while not done.wait(POLL_S) and time.monotonic() < deadline:
+                pass
+        finally:
+            self.sdk.cancel_first_autopilot(handle)
+        return found.get("system")
+
+    def command(self, start_async: Callable[..., None], *args: object, timeout_s: float = COMMAND_WAIT_S):
+        """Run a MAVSDK ``*_async`` command, waiting for its result in short, interruptible slices.
+
+        Returns the plugin's result enum, or ``None`` when no answer came within ``timeout_s``.
+        """
+        box: dict[str, object] = {}
+        done = threading.Event()
+
+        def on_result(result, *_user_data) -> None:
+            box["result"] = result
+            done.set()
+
+        start_async(*args, on_result)
+        deadline = time.monotonic() + timeout_s
+        while not done.wait(POLL_S) and time.monotonic() < deadline:
+            pass
+        return box.get("result")
+
+    def stop_after_interrupt(self) -> str:
+        """After SIGINT/SIGTERM mid-flight: Hold in the air, disarm on the ground; say which.
+
+        Hold (PX4's AUTO_LOITER: the vehicle stays where it is) is what PX4 itself falls back to
+        when its offboard commander goes silent with no RC: COM_OBL_RC_ACT's default "Position
+        mode" degrades to Hold without manual control (src/modules/commander/failsafe/
+        failsafe.cpp ``fromOffboardLossActParam``, framework.cpp's fallback chain). Without it a
+        mission would fly on unattended after the uploader exits. A landing is not commanded: a
+        descent straight down from mid-manoeuvre is not checked against the plan's obstacles; the
+        pilot (or PX4's own failsafes, e.g. battery) ends the flight from Hold.
+        """
+        from mavsdk.plugins.action.action import ActionResult
+        from mavsdk.plugins.telemetry.telemetry import LandedState
+
+        try:
+            if not self.telemetry.armed():
+                return "vehicle not armed: nothing commanded"
+            if self.telemetry.landed_state() == LandedState.ON_GROUND:
+                result = self.command(self.action.disarm_async)
+                if result == ActionResult.SUCCESS:
+                    return "vehicle on the ground: disarmed"
+            height = float(self.telemetry.position().relative_altitude_m)
+            result = self.command(self.action.hold_async)
+            if result == ActionResult.SUCCESS:
+                return f"vehicle commanded to Hold (PX4 Hold mode) at {height:.1f} m above home"
+            answer = "no answer" if result is None else getattr(result, "name", str(result))
+            return f"Hold command sent to the vehicle at {height:.1f} m above home ({answer})"
+        except (KeyboardInterrupt, Interrupted):
+            return "Hold command not confirmed (second interrupt)"
 
     def close(self) -> None:
         self.sdk.destroy()

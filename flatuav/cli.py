@@ -59,12 +59,14 @@ def _raise_interrupted(signal_number: int, _frame: object) -> None:
 
 
 def _interrupted_message(exc: Interrupted) -> str:
-    """One line: which signal, and what was kept (every finished output; no partial one exists)."""
+    """One line: which signal, what was done about it (``exc.action``, e.g. the vehicle's Hold) and
+    what was kept (every finished output; no partial one exists)."""
     from .outputs import kept_outputs
 
     kept = kept_outputs()
     what = f"kept {', '.join(kept)}" if kept else "nothing was written"
-    return f"interrupted by {exc}: {what}; no partial output left"
+    action = f"{exc.action}; " if getattr(exc, "action", "") else ""
+    return f"interrupted by {exc}: {action}{what}; no partial output left"
 
 
 def install_signal_handlers() -> dict[int, object]:

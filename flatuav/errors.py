@@ -56,6 +56,13 @@ class Interrupted(BaseException):
     ----------
     signal_number:
         The signal that arrived (``signal.SIGINT`` = 2 or ``signal.SIGTERM`` = 15).
+
+    Attributes
+    ----------
+    action:
+        What the command did about the interrupt besides stopping, set by the code that handled
+        it (e.g. ``"vehicle commanded to Hold (PX4 Hold mode) at 8.9 m above home"``); the
+        ``flatuav`` command puts it on its one interrupt line. Empty: nothing beyond stopping.
     """
 
     def __init__(self, signal_number: int) -> None:
@@ -63,4 +70,5 @@ class Interrupted(BaseException):
 
         self.signal_number = int(signal_number)
         self.exit_code = 128 + self.signal_number
+        self.action = ""
         super().__init__(signal.Signals(self.signal_number).name)

@@ -10,8 +10,12 @@ from __future__ import annotations
 import math
 import socket
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .geodesy import Home
 
 __all__ = [
     "CEILINGS",
@@ -21,7 +25,11 @@ __all__ = [
     "geodetic_home",
     "host_port",
     "in_range",
+    "integer",
+    "mavsdk_url",
+    "parse_home",
     "port",
+    "positive",
     "resolve_host",
     "vector3",
 ]
@@ -81,10 +89,30 @@ def in_range(value: float, option: str, low: float | None = None, high: float | 
     return number
 
 
-def port(value: int, option: str) -> int:
-    """A UDP/TCP port number 1..65535."""
-    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 65535:
-        raise InputError(f"{option} must be a port number 1..65535, got {value!r}")
+def positive(value: float, option: str, unit: str = "", high: float | None = None) -> float:
+    """``value`` when finite and > 0 (and <= ``high`` when given)."""
+    return in_range(value, option, 0.0, high, unit, low_open=True)
+
+
+def integer(value: int, option: str, low: int | None = None, high: int | None = None,
+            unit: str = "") -> int:
+    """``value`` when it is an integer inside [low, high] (None: unbounded on that side)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"{option} must be a whole number{_in(unit)}, got {value!r}")
+    if (low is not None and value < low) or (high is not None and value > high):
+        lo = "" if low is None else f">= {low}"
+        hi = "" if high is None else f"<= {high}"
+        rule = " and ".join(part for part in (lo, hi) if part)
+        raise InputError(f"{option} must be {rule}{_in(unit)}, got {value}")
+    return value
+
+
+def port(value: int, option: str, allow_zero: bool = False) -> int:
+    """A UDP/TCP port number 1..65535 (0 too with ``allow_zero``: the OS picks a free port)."""
+    low = 0 if allow_zero else 1
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 65535:
+        raise InputError(f"{option} must be a port number {low}..65535"
+                         f"{' (0: any free port)' if allow_zero else ''}, got {value!r}")
     return value
 
 
@@ -121,6 +149,39 @@ def geodetic_home(lat_deg: float, lon_deg: float, alt_m: float,
     return (in_range(lat_deg, f"{option} latitude", -90.0, 90.0, "deg"),
             in_range(lon_deg, f"{option} longitude", -180.0, 180.0, "deg"),
             in_range(alt_m, f"{option} altitude", -500.0, 12_000.0, "m AMSL"))
+
+
+def parse_home(text: str, option: str = "--home") -> Home:
+    """``LAT,LON,ALT`` (deg, deg, m AMSL, WGS-84) -> a checked :class:`flatuav.geodesy.Home`."""
+    from .geodesy import Home
+
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise InputError(f"{option} must be LAT,LON,ALT (deg, deg, m AMSL), got {text!r}")
+    lat, lon, alt = (finite(p, option, "deg, deg, m AMSL") for p in parts)
+    return Home(*geodetic_home(lat, lon, alt, option))
+
+
+#: MAVSDK connection URL schemes with a network address (``serial://`` has a device instead).
+_NETWORK_SCHEMES = ("udpin", "udpout", "tcpin", "tcpout", "udp", "tcp")
+
+
+def mavsdk_url(url: str, option: str = "--connect") -> str:
+    """Check a MAVSDK connection URL; a network host is resolved once, here (the URL keeps its name).
+
+    ``udpin://0.0.0.0:14540``, ``udpout://HOST:PORT``, ``tcpout://HOST:PORT``, ``tcpin://...``;
+    ``serial:///dev/ttyUSB0:57600`` is passed on unchanged.
+    """
+    scheme, sep, rest = url.partition("://")
+    if not sep or not rest:
+        raise InputError(f"{option} must be a MAVSDK URL such as udpin://0.0.0.0:14540, got {url!r}")
+    if scheme in ("serial", "serial_flowcontrol"):
+        return url
+    if scheme not in _NETWORK_SCHEMES:
+        raise InputError(f"{option}: unknown connection scheme {scheme!r} in {url!r} (use udpin, "
+                         "udpout, tcpin, tcpout or serial)")
+    host_port(rest, option)
+    return url
 
 
 def _in(unit: str) -> str:

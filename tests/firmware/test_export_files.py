@@ -194,3 +194,22 @@ def test_export_of_a_real_planner_plan(tmp_path: Path) -> None:
     stream = read_offboard_csv(out / "o.csv")
     np.testing.assert_allclose(stream.position_ned_m[-1], plan.position_ned_m[-1], atol=1e-5)
     assert stream.t_s[-1] == pytest.approx(plan.duration_s - plan.samples["t"][0], abs=1e-5)
+
+
+@pytest.mark.parametrize(("args", "named"), [
+    (["--servo-number", "-1"], "--servo-number (DO_SET_SERVO servo instance) must be >= 1 and <= 16, got -1"),
+    (["--servo-number", "0"], "must be >= 1 and <= 16, got 0"),
+    (["--servo-number", "17"], "must be >= 1 and <= 16, got 17"),
+    (["--tolerance", "nan"], "tolerance_m must be a finite number (m)"),
+    (["--tolerance", "1e300"], "tolerance_m must be >= 0.01 and <= 1000 (m)"),
+    (["--acceptance-radius", "0"], "acceptance_radius_m must be > 0"),
+    (["--acceptance-radius", "inf"], "acceptance_radius_m must be a finite number"),
+])  # fmt: skip
+def test_bad_export_options_are_refused_before_anything_is_written(
+        args: list[str], named: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
+    out = tmp_path / "m.plan"
+    assert main(["export", str(plan_path), "--mission", str(out), "--gripper-action", "servo", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and named in err, err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["PLAN.json"]
