@@ -6,6 +6,7 @@ that stops forwarding)."""
 from __future__ import annotations
 
 import select
+import signal
 import socket
 import sys
 import threading
@@ -21,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, wiggle_plan  # noqa: E402
 
 from flatuav.cli import main  # noqa: E402
+from flatuav.errors import Interrupted  # noqa: E402
 from flatuav.firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
 from flatuav.firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
 from flatuav.geodesy import Home, geodetic_to_ned  # noqa: E402
@@ -332,19 +334,21 @@ def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
     assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
-def test_interrupt_during_a_flight_lands_the_vehicle(vehicle_and_url) -> None:
+@pytest.mark.parametrize("interrupt", [KeyboardInterrupt(), Interrupted(signal.SIGTERM)])
+def test_interrupt_during_a_flight_holds_the_vehicle(vehicle_and_url, interrupt: BaseException) -> None:
     vehicle, url = vehicle_and_url
 
     def progress(stage: str, done: float, total: float) -> None:
         if stage == "mission" and done >= 3:
-            raise KeyboardInterrupt  # what Ctrl-C raises in the CLI's thread
+            raise interrupt  # what Ctrl-C / the flatuav command's SIGTERM handler raise
 
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(type(interrupt)) as err:
         fly_plan(grasp_plan(), url, mode="mission", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    assert err.value.action.startswith("vehicle commanded to Hold (PX4 Hold mode) at "), err.value.action
     deadline = time.monotonic() + 3.0
-    while vehicle.status.mode != FlightMode.AUTO_LAND and time.monotonic() < deadline:
+    while vehicle.status.mode != FlightMode.AUTO_LOITER and time.monotonic() < deadline:
         time.sleep(0.02)
-    assert vehicle.status.mode == FlightMode.AUTO_LAND
+    assert vehicle.status.mode == FlightMode.AUTO_LOITER and vehicle.status.armed
 
 
 def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
