@@ -105,7 +105,8 @@ def sim(
     try:
         v = BuiltinVehicle(cfg)
     except OSError as exc:
-        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
+        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port / "
+                           "--gcs-port)") \
             from None
     live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
     ports = v.ports

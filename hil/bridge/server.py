@@ -101,6 +101,9 @@ class HilBridge:
         self.mav = M.MAVLink(None, srcSystem=1, srcComponent=51)  # a simulator, not an autopilot
         self.mav.robust_parsing = True
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        # SO_REUSEADDR on a TCP listener (Linux): a restart may bind over connections left in
+        # TIME_WAIT, but a port another socket is listening on is still refused (EADDRINUSE), so a
+        # second bridge on a live port fails here (tests/hil/test_two_instances.py)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self.listener.bind((cfg.host, cfg.tcp_port))

@@ -10,6 +10,7 @@ Packet loss can be injected (both directions, seeded) to test the protocols' ret
 
 from __future__ import annotations
 
+import errno
 import random
 import socket
 from collections.abc import Callable
@@ -73,12 +74,16 @@ class MavlinkLink:
         self._streams: dict[tuple[str, int], random.Random] = {}
         self._credit = {"rx": 0.0, "tx": 0.0}
         self._on_traffic = on_traffic
+        # No SO_REUSEADDR: on Linux it lets a second UDP socket bind the same port (both then share
+        # the datagrams), so a second vehicle on PX4's ports would start. UDP has no TIME_WAIT.
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self.sock.bind((bind_host, local_port))
         except OSError as exc:
             self.sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise OSError(f"{name} link: UDP port {local_port} on {bind_host} is already in use") \
+                    from exc
             raise OSError(f"{name} link: cannot bind UDP {bind_host}:{local_port}: {exc}") from exc
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
