@@ -22,6 +22,9 @@ if TYPE_CHECKING:
     from rich.progress import Progress
 
 
+MAX_JOBS = 256  # --jobs
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``report`` command."""
     app.command("report")(report)
@@ -47,7 +50,12 @@ def report(
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
     from rich.console import Console
 
+    from flatuav import validate
+
     console = Console(stderr=True, highlight=False)
+    if offset is not None:
+        validate.in_range(offset, "--offset", -validate.MAX_LOG_TIME_S, validate.MAX_LOG_TIME_S, "s since boot")
+    validate.integer(jobs, "--jobs", 0, MAX_JOBS, "worker processes; 0: one per CPU")
     if align is not None and align not in ("time", "geometry"):
         raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
     if log.is_dir():

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 __all__ = [
     "CEILINGS",
     "Ceilings",
+    "MAX_LOG_TIME_S",
     "check_ceiling",
     "finite",
     "geodetic_home",
@@ -54,6 +55,9 @@ class Ceilings:
 
 
 CEILINGS = Ceilings()
+
+#: Largest time since boot a log option may name (``--offset``, ``--plan-start``, ``--at``): 31 years.
+MAX_LOG_TIME_S = 1e9
 
 
 def check_ceiling(what: str, value: float, ceiling: float, unit: str = "") -> None:

@@ -8,31 +8,21 @@ Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540).
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from pathlib import Path
 
 import typer
 
-from flatuav.errors import InputError, Interrupted, VehicleError
+from flatuav import validate as v
+from flatuav.errors import Interrupted, VehicleError
 from flatuav.outputs import keep_output
 
-from .vehicle_cli import attach_live_replay, check_live_options, parse_home
+from .vehicle_cli import attach_live_replay, check_live_options
 
-
-def _vector(text: str, option: str, frame: str = "body FRD") -> tuple[float, float, float]:
-    try:
-        x, y, z = (float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"{option} must be three numbers X,Y,Z ({frame}), got {text!r}") \
-            from None
-    return x, y, z
-
-
-def _positive(value: float, option: str) -> float:
-    if not value > 0:
-        raise InputError(f"{option} must be > 0, got {value}")
-    return value
+#: PX4 instance N shifts every SITL port by N, the highest being the GCS link's 18570 + N
+MAX_INSTANCE = 65535 - 18570
 
 
 def hil(
@@ -73,22 +63,28 @@ def hil(
     from .bridge.server import BridgeConfig, BridgeError, HilBridge
 
     console = Console(stderr=True, highlight=False)
-    if speed < 0:
-        raise InputError(f"--speed must be >= 0, got {speed}")
-    if gps_rate < 5:
-        raise InputError(f"--gps-rate must be >= 5 Hz (PX4's EKF2 needs it), got {gps_rate}")
+    # every option checked (the host resolved once, here) before anything listens or is written
+    v.integer(instance, "--instance", 0, MAX_INSTANCE, "PX4 uses ports up to 18570 + instance")
+    if port is not None:
+        v.port(port, "--port")
+    listen_on = v.resolve_host(host, "--host")
     out = record or Path(time.strftime("flatuav-hil-%Y%m%d-%H%M%S.mcap"))
     sensors = SensorConfig(
-        imu_rate_hz=_positive(imu_rate, "--imu-rate"), gps_rate_hz=gps_rate,
-        accel_noise_m_s2=accel_noise, gyro_noise_rad_s=gyro_noise,
-        accel_bias_m_s2=_vector(accel_bias, "--accel-bias"),
-        gyro_bias_rad_s=_vector(gyro_bias, "--gyro-bias"), seed=seed)
+        imu_rate_hz=v.positive(imu_rate, "--imu-rate", "Hz", 4000.0),
+        gps_rate_hz=v.in_range(gps_rate, "--gps-rate", 5.0, 100.0, "Hz; PX4's EKF2 needs >= 5"),
+        accel_noise_m_s2=v.in_range(accel_noise, "--accel-noise", 0.0, 100.0, "m/s^2"),
+        gyro_noise_rad_s=v.in_range(gyro_noise, "--gyro-noise", 0.0, 10.0, "rad/s"),
+        accel_bias_m_s2=v.vector3(accel_bias, "--accel-bias", "m/s^2", "body FRD"),
+        gyro_bias_rad_s=v.vector3(gyro_bias, "--gyro-bias", "rad/s", "body FRD"),
+        seed=v.integer(seed, "--seed", 0, 2**63 - 1))
     if mag is not None:
-        sensors.mag_ned_gauss = _vector(mag, "--mag", "NED gauss")
-    cfg = BridgeConfig(host=host, port=port, instance=instance, px4_dir=px4,
-                       connect_timeout_s=_positive(connect_timeout, "--connect-timeout"),
-                       duration_s=duration, speed=speed, home=parse_home(home), vehicle=vehicle,
-                       sensors=sensors, arm_angle_rad=arm_angle, record=out)
+        sensors.mag_ned_gauss = v.vector3(mag, "--mag", "gauss", "NED")
+    cfg = BridgeConfig(host=listen_on, port=port, instance=instance, px4_dir=px4,
+                       connect_timeout_s=v.positive(connect_timeout, "--connect-timeout", "s", 86_400.0),
+                       duration_s=None if duration is None else v.positive(duration, "--duration", "s simulated"),
+                       speed=v.in_range(speed, "--speed", 0.0, 1000.0, "simulated s per wall s; 0: as fast as PX4"),
+                       home=v.parse_home(home, "--home"), vehicle=vehicle, sensors=sensors,
+                       arm_angle_rad=v.in_range(arm_angle, "--arm-angle", -math.pi, math.pi, "rad"), record=out)
     bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
     live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"

@@ -9,35 +9,12 @@ from __future__ import annotations
 import signal
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import typer
 
+from flatuav import validate
 from flatuav.errors import InputError, Interrupted, VehicleError
 from flatuav.outputs import keep_output
-
-if TYPE_CHECKING:
-    from flatuav.geodesy import Home
-
-
-def parse_host_port(text: str, option: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> (host, port); raises InputError naming the option."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise InputError(f"{option} must be HOST:PORT with a port 1..65535, got {text!r}")
-    return host, int(port)
-
-
-def parse_home(text: str) -> Home:
-    """``LAT,LON,ALT`` (deg, deg, m AMSL) -> Home."""
-    from flatuav.geodesy import Home
-
-    parts = text.split(",")
-    try:
-        lat, lon, alt = (float(p) for p in parts)
-    except ValueError:
-        raise InputError(f"--home must be LAT,LON,ALT (deg, deg, m AMSL), got {text!r}") from None
-    return Home(lat, lon, alt)
 
 
 def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
@@ -95,13 +72,15 @@ def sim(
 
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
+    # every option checked (hosts resolved once, here) before anything is bound or written
     cfg = VehicleConfig(
-        api_local_port=api_port, api_remote=parse_host_port(api_remote, "--api-remote"),
+        api_local_port=api_port, api_remote=validate.host_port(api_remote, "--api-remote"),
         gcs_local_port=None if no_gcs else gcs_port,
-        gcs_remote=parse_host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
-        duration_s=duration, home=parse_home(home), vehicle=vehicle, gains=gains,
+        gcs_remote=validate.host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
+        duration_s=duration, home=validate.parse_home(home, "--home"), vehicle=vehicle, gains=gains,
         controller=controller, record=out, loss_fraction=loss, loss_model=loss_model,
     )
+    cfg.validate()
     try:
         v = BuiltinVehicle(cfg)
     except OSError as exc:

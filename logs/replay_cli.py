@@ -32,6 +32,11 @@ def replay(
     """Replay a flight log (and plan) in Rerun: NED 3D pose, trail, plots, PX4 messages."""
     from rich.console import Console
 
+    from flatuav import validate
+
+    for option, value in (("--plan-start", plan_start), ("--at", at)):
+        if value is not None:
+            validate.in_range(value, option, 0.0, validate.MAX_LOG_TIME_S, "s since boot")
     if (save is None) == (not spawn):
         raise InputError("replay: give exactly one of --save OUT.rrd or --spawn")
     if save is not None and save.suffix != ".rrd":

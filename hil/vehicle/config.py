@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from flatuav import validate as v
 from flatuav.errors import InputError
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
@@ -14,6 +14,8 @@ API_LOCAL_PORT = 14580
 API_REMOTE_PORT = 14540
 GCS_LOCAL_PORT = 18570
 GCS_REMOTE_PORT = 14550
+MAX_SPEED = 1000.0  # --speed: simulated s per wall s
+MAX_DURATION_S = 30 * 86_400.0  # --duration: a month simulated
 
 
 @dataclass
@@ -52,26 +54,20 @@ class VehicleConfig:
     arm_trajectory: object | None = None
 
     def validate(self) -> None:
-        """Raise :class:`InputError` naming the first bad option."""
-        if not (math.isfinite(self.speed) and self.speed > 0):
-            raise InputError(f"--speed must be a positive number, got {self.speed}")
-        if self.duration_s is not None and not (math.isfinite(self.duration_s)
-                                                and self.duration_s > 0):
-            raise InputError(f"--duration must be a positive number of seconds, got {self.duration_s}")
-        if not 0.0 <= self.loss_fraction < 1.0:
-            raise InputError(f"--loss must be in [0, 1), got {self.loss_fraction}")
-        for name in ("api_local_port", "gcs_local_port"):
-            port = getattr(self, name)
-            if port is not None and not 0 <= port <= 65535:
-                raise InputError(f"{name} must be a UDP port 0..65535, got {port}")
-        for name in ("api_remote", "gcs_remote"):
-            host, port = getattr(self, name)
-            if not 1 <= int(port) <= 65535:
-                raise InputError(f"{name} port must be 1..65535, got {port}")
+        """Raise :class:`InputError` naming the first bad option (checks of :mod:`flatuav.validate`)."""
+        v.positive(self.speed, "--speed", "simulated s per wall s", MAX_SPEED)
+        if self.duration_s is not None:
+            v.positive(self.duration_s, "--duration", "s simulated", MAX_DURATION_S)
+        v.in_range(self.loss_fraction, "--loss", 0.0, 1.0, "fraction of datagrams", high_open=True)
+        v.port(self.api_local_port, "--api-port", allow_zero=True)
+        if self.gcs_local_port is not None:
+            v.port(self.gcs_local_port, "--gcs-port", allow_zero=True)
+        for option, (_host, port) in (("--api-remote", self.api_remote), ("--gcs-remote", self.gcs_remote)):
+            v.port(port, option)
         h = self.home
-        if not (-90 <= h.lat_deg <= 90 and -180 <= h.lon_deg <= 180 and math.isfinite(h.alt_m)):
-            raise InputError(f"--home must be LAT,LON,ALT with |lat|<=90, |lon|<=180, got {h}")
+        v.geodetic_home(h.lat_deg, h.lon_deg, h.alt_m, "--home")
         if self.loss_model not in ("random", "even"):
             raise InputError(f"--loss-model must be random or even, got {self.loss_model!r}")
         if self.controller not in ("smpid", "pid"):
             raise InputError(f"--controller must be smpid or pid, got {self.controller!r}")
+        v.integer(self.seed, "seed", 0, 2**63 - 1)
