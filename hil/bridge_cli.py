@@ -66,7 +66,7 @@ def hil(
     # every option checked (the host resolved once, here) before anything listens or is written
     v.integer(instance, "--instance", 0, MAX_INSTANCE, "PX4 uses ports up to 18570 + instance")
     if port is not None:
-        v.port(port, "--port")
+        v.port(port, "--port", allow_zero=True)
     listen_on = v.resolve_host(host, "--host")
     out = record or Path(time.strftime("flatuav-hil-%Y%m%d-%H%M%S.mcap"))
     sensors = SensorConfig(

@@ -82,8 +82,8 @@ class MavlinkLink:
         except OSError as exc:
             self.sock.close()
             if exc.errno == errno.EADDRINUSE:
-                raise OSError(f"{name} link: UDP port {local_port} on {bind_host} is already in use") \
-                    from exc
+                raise OSError(f"{name} link: cannot bind UDP port {local_port} on {bind_host}: it is "
+                              "already in use") from exc
             raise OSError(f"{name} link: cannot bind UDP {bind_host}:{local_port}: {exc}") from exc
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)

@@ -87,7 +87,7 @@ def test_a_second_sim_on_the_same_udp_port_is_refused_naming_it(running_sim, tmp
     line = _one_error_line(err)
     port = api if taken == "api" else gcs
     assert code == 3, err
-    assert f"{taken} link: UDP port {port} on 127.0.0.1 is already in use" in line, line
+    assert f"{taken} link: cannot bind UDP port {port} on 127.0.0.1: it is already in use" in line, line
     assert first.poll() is None  # the first vehicle runs on, undisturbed
 
 
