@@ -302,14 +302,19 @@ def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: Pro
     start = time.monotonic()
     vehicle.mission.upload_mission_with_progress_async(MissionPlan(to_mavsdk_items(items)), on_progress)
     deadline = start + timeout_s
-    while not done.wait(0.1):
-        if vehicle.link_lost():
-            vehicle.mission.cancel_mission_upload()
-            raise UploadFailed(f"link to the vehicle at {vehicle.url} lost during the mission upload (no HEARTBEAT); "
-                               f"nothing started")  # fmt: skip
-        if time.monotonic() > deadline:
-            vehicle.mission.cancel_mission_upload()
-            raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; nothing started")
+    try:
+        while not done.wait(0.1):
+            if vehicle.link_lost():
+                vehicle.mission.cancel_mission_upload()
+                raise UploadFailed(f"link to the vehicle at {vehicle.url} lost during the mission upload (no HEARTBEAT); "
+                                   f"nothing started")  # fmt: skip
+            if time.monotonic() > deadline:
+                vehicle.mission.cancel_mission_upload()
+                raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; nothing started")
+    except (KeyboardInterrupt, Interrupted) as exc:  # MISSION_ACK CANCELLED: PX4 keeps its previous mission
+        vehicle.mission.cancel_mission_upload()
+        exc.action = "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
+        raise
     upload_s = time.monotonic() - start
     result = outcome["result"]
     if result != MissionRawResult.SUCCESS:

@@ -334,21 +334,53 @@ def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
     assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
-@pytest.mark.parametrize("interrupt", [KeyboardInterrupt(), Interrupted(signal.SIGTERM)])
-def test_interrupt_during_a_flight_holds_the_vehicle(vehicle_and_url, interrupt: BaseException) -> None:
+@pytest.mark.parametrize(("mode", "stage", "interrupt"), [
+    ("mission", "mission", KeyboardInterrupt()),
+    ("mission", "mission", Interrupted(signal.SIGTERM)),
+    ("offboard", "offboard", Interrupted(signal.SIGINT)),
+])  # fmt: skip
+def test_interrupt_during_a_flight_holds_the_vehicle(vehicle_and_url, mode: str, stage: str,
+                                                     interrupt: BaseException) -> None:  # fmt: skip
     vehicle, url = vehicle_and_url
 
-    def progress(stage: str, done: float, total: float) -> None:
-        if stage == "mission" and done >= 3:
-            raise interrupt  # what Ctrl-C / the flatuav command's SIGTERM handler raise
+    def progress(at: str, done: float, total: float) -> None:
+        if at == stage and done >= 3:
+            raise interrupt  # what Ctrl-C / the flatuav command's SIGINT/SIGTERM handlers raise
 
     with pytest.raises(type(interrupt)) as err:
-        fly_plan(grasp_plan(), url, mode="mission", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+        fly_plan(grasp_plan(), url, mode=mode, fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
     assert err.value.action.startswith("vehicle commanded to Hold (PX4 Hold mode) at "), err.value.action
     deadline = time.monotonic() + 3.0
     while vehicle.status.mode != FlightMode.AUTO_LOITER and time.monotonic() < deadline:
         time.sleep(0.02)
     assert vehicle.status.mode == FlightMode.AUTO_LOITER and vehicle.status.armed
+
+
+def test_sigint_mid_upload_cancels_the_transfer_and_nothing_starts(vehicle_and_url) -> None:
+    import os
+
+    from flatuav.cli import install_signal_handlers
+
+    vehicle, url = vehicle_and_url
+    sent: list[float] = []
+
+    def progress(stage: str, done: float, total: float) -> None:  # runs on MAVSDK's thread
+        if stage == "upload" and 0 < done < total and not sent:
+            sent.append(done)
+            os.kill(os.getpid(), signal.SIGINT)  # a real Ctrl-C, handled by the main thread
+
+    previous = install_signal_handlers()
+    try:
+        with pytest.raises(Interrupted) as err:
+            fly_plan(grasp_plan(), url, mode="mission", fly=True, progress=progress, timeout_s=20,
+                     time_scale=SPEED)  # fmt: skip
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    assert sent and err.value.exit_code == 130
+    assert err.value.action == "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
+    time.sleep(0.3)
+    assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
 def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
