@@ -32,6 +32,7 @@ __all__ = [
     "port",
     "positive",
     "resolve_host",
+    "url_host",
     "vector3",
 ]
 
@@ -185,6 +186,25 @@ def mavsdk_url(url: str, option: str = "--connect") -> str:
         raise InputError(f"{option}: unknown connection scheme {scheme!r} in {url!r} (use udpin, "
                          "udpout, tcpin, tcpout or serial)")
     host_port(rest, option)
+    return url
+
+
+def url_host(url: str, option: str) -> str:
+    """Check a URL with a network host (e.g. ``rerun+http://127.0.0.1:9876/proxy``): the host is
+    resolved once, here, and a port must be 1..65535; returns ``url`` unchanged."""
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(url)
+        port_number = parts.port
+    except ValueError:
+        raise InputError(f"{option} must be a URL such as rerun+http://127.0.0.1:9876/proxy, got {url!r}") \
+            from None
+    if not parts.scheme or not parts.hostname:
+        raise InputError(f"{option} must be a URL such as rerun+http://127.0.0.1:9876/proxy, got {url!r}")
+    resolve_host(parts.hostname, option)
+    if port_number is not None:
+        port(port_number, option)
     return url
 
 

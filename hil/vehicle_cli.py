@@ -23,6 +23,8 @@ def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
         raise InputError("--spawn / --connect need --rerun")
     if rerun and spawn == bool(connect):
         raise InputError("--rerun: give exactly one of --spawn or --connect URL")
+    if connect:
+        validate.url_host(connect, "--connect")
 
 
 def attach_live_replay(recorder, rerun: bool, spawn: bool, connect: str | None):

@@ -21,6 +21,7 @@ from flatuav.validate import (
     port,
     positive,
     resolve_host,
+    url_host,
     vector3,
 )
 
@@ -104,6 +105,11 @@ def test_home_text_and_mavsdk_urls() -> None:
         mavsdk_url("http://127.0.0.1:14540")
     with pytest.raises(InputError, match="must be a MAVSDK URL"):
         mavsdk_url("127.0.0.1:14540")
+    assert url_host("rerun+http://localhost:9876/proxy", "--connect") == "rerun+http://localhost:9876/proxy"
+    with pytest.raises(InputError, match="--connect: host 'localhsot' not found"):
+        url_host("rerun+http://localhsot:9876/proxy", "--connect")
+    with pytest.raises(InputError, match="--connect must be a URL"):
+        url_host("127.0.0.1", "--connect")
 
 
 @pytest.mark.parametrize(("argv", "message"), [

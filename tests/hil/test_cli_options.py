@@ -42,6 +42,8 @@ SHARED = [  # (option, value, message): the same for sim and hil
     ("--speed", "-1", "--speed must be"),
     ("--duration", "nan", "--duration must be a finite number (s simulated)"),
     ("--duration", "0", "--duration must be > 0"),
+    ("--connect", "rerun+http://localhsot:9876/proxy", "--connect: host 'localhsot' not found"),
+    ("--connect", "rerun+http://127.0.0.1:99999/proxy", "--connect must be a URL such as rerun+http://"),
 ]
 
 
@@ -51,7 +53,8 @@ def test_sim_and_hil_refuse_the_same_values_with_the_same_message(
         command: str, option: str, value: str, message: str, tmp_path: Path, capsys) -> None:  # fmt: skip
     ports = (["--api-port", "0", "--no-gcs"] if command == "sim" else
              ["--port", str(_free_port(socket.SOCK_STREAM))])  # fmt: skip
-    err = _refused([command, *ports, option, value], tmp_path / "x.mcap", capsys)
+    live = ["--rerun"] if option == "--connect" else []  # the live viewer's URL
+    err = _refused([command, *ports, *live, option, value], tmp_path / "x.mcap", capsys)
     assert message in err, err
 
 
