@@ -1,12 +1,5 @@
 """Put a PLAN.json on the log's clock and in the log's local frame.
-
-Time: plan ``t`` (s from the manoeuvre start) + ``t0`` (log time of the start, s since boot).
-Frame: the plan is local NED at its ``task.home``; the log is local NED at the estimator origin
-(``vehicle_local_position.ref_lat/ref_lon/ref_alt``). When both are known and differ, the plan is
-shifted by the NED offset of its home in the log's frame (pymap3d, WGS-84). A plan in ENU is
-converted (x_ned = y_enu, y_ned = x_enu, z_ned = -z_enu); any other frame is not compared, with a
-note. Obstacles and the grip point get the same shift. Homes more than 1 km apart mean another
-site (a SITL default origin, say): then no shift is applied and a note says so.
+Frames: plan local NED at its ``task.home`` -> log local NED at the estimator origin; time s since boot.
 """
 
 from __future__ import annotations
@@ -17,6 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from flatuav.geodesy import Home
 from flatuav.planning.plan_io import Plan
 
 #: Beyond this the plan's home and the log's origin are taken as different sites (no shift), m.
@@ -59,18 +53,16 @@ def _enu_to_ned(v: np.ndarray) -> np.ndarray:
     return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
 
 
-def home_shift_ned(plan_home: Any, log_origin: tuple[float, float, float] | None) -> np.ndarray | None:
-    """NED offset (m) of the plan's home in the log's local frame, or None if either is unknown."""
-    if log_origin is None or not isinstance(plan_home, dict):
-        return None
-    try:
-        lat, lon = float(plan_home["lat_deg"]), float(plan_home["lon_deg"])
-        alt = float(plan_home.get("alt_m", log_origin[2]))
-    except (KeyError, TypeError, ValueError):
+def home_shift_ned(plan_home: Home | None,
+                   log_origin: tuple[float, float, float] | None) -> np.ndarray | None:
+    """NED offset (m) of the plan's home in the log's local frame, or None if either is unknown.
+
+    ``log_origin`` is the log's local origin (lat deg, lon deg, alt m AMSL)."""
+    if log_origin is None or plan_home is None:
         return None
     import pymap3d
 
-    n, e, d = pymap3d.geodetic2ned(lat, lon, alt, *log_origin)
+    n, e, d = pymap3d.geodetic2ned(plan_home.lat_deg, plan_home.lon_deg, plan_home.alt_m, *log_origin)
     return np.array([n, e, d], dtype=float)
 
 
@@ -96,6 +88,16 @@ def align_plan(plan: Plan, t0_s: float, t0_reason: str,
         If given, z (NED, m) in the log's frame of the plan's origin, replacing the vertical part
         of the home shift: a mission's altitudes are relative to the vehicle's home (the take-off
         point), whatever the plan's home altitude says.
+
+    Notes
+    -----
+    Time: plan ``t`` (s from the manoeuvre start) + ``t0`` (log time of the start, s since boot).
+    Frame: the plan is local NED at its ``task.home``; the log is local NED at the estimator origin
+    (``vehicle_local_position.ref_lat/ref_lon/ref_alt``). When both are known and differ, the plan is
+    shifted by the NED offset of its home in the log's frame (pymap3d, WGS-84). A plan in ENU is
+    converted (x_ned = y_enu, y_ned = x_enu, z_ned = -z_enu); any other frame is not compared, with a
+    note. Obstacles and the grip point get the same shift. Homes more than 1 km apart mean another
+    site (a SITL default origin, say): then no shift is applied and a note says so.
     """
     frame_name = str(plan.frame).upper()
     if frame_name not in ("NED", "ENU"):

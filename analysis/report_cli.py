@@ -1,10 +1,4 @@
-"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel).
-
-``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
-[--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
-writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
-process pool, and ``OUT/index.html`` linking them.
-"""
+"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel)."""
 
 from __future__ import annotations
 
@@ -22,8 +16,19 @@ if TYPE_CHECKING:
     from rich.progress import Progress
 
 
+MAX_JOBS = 256  # --jobs
+
+
 def register(app: typer.Typer) -> None:
-    """Add the ``report`` command."""
+    """Add the ``report`` command.
+
+    Notes
+    -----
+    ``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
+    [--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
+    writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
+    process pool, and ``OUT/index.html`` linking them.
+    """
     app.command("report")(report)
 
 
@@ -47,7 +52,12 @@ def report(
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
     from rich.console import Console
 
+    from flatuav import validate
+
     console = Console(stderr=True, highlight=False)
+    if offset is not None:
+        validate.in_range(offset, "--offset", -validate.MAX_LOG_TIME_S, validate.MAX_LOG_TIME_S, "s since boot")
+    validate.integer(jobs, "--jobs", 0, MAX_JOBS, "worker processes; 0: one per CPU")
     if align is not None and align not in ("time", "geometry"):
         raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
     if log.is_dir():

@@ -1,8 +1,5 @@
 """``flatuav export``: PLAN.json -> servo schedule, QGC .plan, WPL 110, offboard CSV, MISSION.json.
-
-Frames written: the QGC ``.plan`` and WPL files are WGS-84 with altitude relative to home
-(MAV_FRAME_GLOBAL_RELATIVE_ALT); the offboard CSV is PX4 local NED about ``task.home``; the servo
-schedule is pulse widths in µs at 50 Hz (:mod:`flatuav.firmware_bridge.servo`).
+Frames written: .plan/WPL WGS-84 with altitude relative to home; CSV local NED about ``task.home``.
 """
 
 from __future__ import annotations
@@ -48,12 +45,13 @@ def export(
     out = Console(highlight=False)
     if not any((servo, mission, waypoints, offboard, mission_json)):
         raise InputError("export: nothing to write (give --servo, --mission, --waypoints, --offboard or --mission-json)")
+    options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
+                             gripper_action=gripper_action, servo_number=servo_number, end=end,
+                             projection=projection)  # fmt: skip
+    options.validate()  # every option checked before the plan is read or anything written
     plan = load_plan(plan_path)
     written: list[tuple[str, Path]] = []
     if mission or waypoints or mission_json:
-        options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
-                                 gripper_action=gripper_action, servo_number=servo_number, end=end,
-                                 projection=projection)  # fmt: skip
         build = build_mission(plan, options, str(plan_path))
         geofence = load_fence(fence) if fence else None
         if geofence is not None:
@@ -98,5 +96,12 @@ def export(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav export``."""
+    """Add ``flatuav export``.
+
+    Notes
+    -----
+    Frames written: the QGC ``.plan`` and WPL files are WGS-84 with altitude relative to home
+    (MAV_FRAME_GLOBAL_RELATIVE_ALT); the offboard CSV is PX4 local NED about ``task.home``; the servo
+    schedule is pulse widths in µs at 50 Hz (:mod:`flatuav.firmware_bridge.servo`).
+    """
     app.command("export")(export)

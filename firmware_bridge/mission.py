@@ -1,31 +1,6 @@
 """PLAN.json -> MAVLink mission items (MISSION_ITEM_INT semantics, for MAVSDK ``mission_raw``).
-
-Frames: the plan is local NED about ``task.home``; the navigation items are written in
-``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3: latitude/longitude WGS-84 in degE7, altitude in metres above
-home, up positive), the DO_* items in ``MAV_FRAME_MISSION`` (2, no position) as QGroundControl and
-PX4 write them (PX4 ``src/modules/mavlink/mavlink_mission.cpp`` parses frame 2 for DO commands).
-
-The mission, in order:
-
-1. ``MAV_CMD_NAV_TAKEOFF`` (22) at the first sample's position, altitude = the first sample's
-   height (at least ``min_takeoff_alt_m``), yaw = its yaw (deg), the only item with current = 1;
-2. for each kept waypoint: ``MAV_CMD_DO_CHANGE_SPEED`` (178, ground speed) when the plan's mean
-   speed on the leg into it differs from the speed in force by more than ``speed_step_m_s`` (always
-   before the first leg), then ``MAV_CMD_NAV_WAYPOINT`` (16: p1 hold s, p2 acceptance radius m,
-   p3 0 = fly through, p4 yaw deg); a gripper change of the plan (or ``task.grip_time_s``) forces a
-   waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
-   1 grab) or, with ``gripper_action = "servo"``, ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number,
-   p2 pulse µs) for the arm angle at that sample (servo ``arm_servo_number``, the built-in
-   vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo, or with
-   ``"actuator"`` one ``MAV_CMD_DO_SET_ACTUATOR`` (187: p1 arm angle / (pi/2), p3 gripper ±1).
-   Which one a vehicle takes: the built-in vehicle and ArduPilot take DO_SET_SERVO; PX4 v1.14
-   refuses DO_SET_SERVO in a mission (its ``mavlink_mission.cpp`` accepts DO_GRIPPER, DO_WINCH
-   and DO_SET_ACTUATOR among the frame-2 commands) and wants DO_GRIPPER or DO_SET_ACTUATOR;
-3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
-
-Waypoints come from :func:`flatuav.firmware_bridge.decimate.rdp_indices`; the bound actually achieved
-(largest distance of any dense sample to the flown polyline, measured after rounding the waypoints
-to 1e-7 deg and float32 altitude) is reported in :class:`MissionBuild`.
+Frames: the plan is local NED about ``task.home``; navigation items ``MAV_FRAME_GLOBAL_RELATIVE_ALT``
+(degE7, m above home), DO_* items ``MAV_FRAME_MISSION``.
 """
 
 from __future__ import annotations
@@ -41,7 +16,6 @@ from flatuav.geodesy import (
     PROJECTIONS,
     Home,
     geodetic_to_ned,
-    home_from_task,
     ned_to_geodetic,
     projection_difference_m,
 )
@@ -120,9 +94,12 @@ class MissionItem:
         return f"{self.seq:3d} {name:<20} frame {self.frame} p {list(self.params)}{pos}"
 
 
+MAX_SERVO_NUMBER = 16  # DO_SET_SERVO instances a mission may name (SERVO_OUTPUT_RAW's servo1..16)
+
+
 @dataclass
 class MissionOptions:
-    """How a plan becomes a mission (units in the names; see the module docstring)."""
+    """How a plan becomes a mission (units in the names; see :func:`build_mission`)."""
 
     tolerance_m: float = 0.10
     acceptance_radius_m: float = 0.30
@@ -140,27 +117,29 @@ class MissionOptions:
     projection: str = "pymap3d"
 
     def validate(self) -> None:
-        """Raise InputError naming the first bad option."""
-        if not self.tolerance_m >= 0.01:
-            raise InputError(
-                f"mission option tolerance_m must be >= 0.01 m (the 1e-7 deg grid of MISSION_ITEM_INT "
-                f"is ~1 cm), got {self.tolerance_m}"
-            )
-        if not self.acceptance_radius_m > 0:
-            raise InputError(f"mission option acceptance_radius_m must be > 0, got {self.acceptance_radius_m}")
-        if not self.min_speed_m_s > 0 or self.speed_step_m_s < 0:
-            raise InputError("mission options min_speed_m_s must be > 0 and speed_step_m_s >= 0")
+        """Raise InputError naming the first bad option (checks of :mod:`flatuav.validate`)."""
+        from flatuav import validate as v
+
+        # 0.01 m: the 1e-7 deg grid of MISSION_ITEM_INT is ~1 cm
+        v.in_range(self.tolerance_m, "mission option tolerance_m", 0.01, 1000.0, "m")
+        v.positive(self.acceptance_radius_m, "mission option acceptance_radius_m", "m", 1000.0)
+        v.positive(self.min_speed_m_s, "mission option min_speed_m_s", "m/s", 100.0)
+        v.in_range(self.speed_step_m_s, "mission option speed_step_m_s", 0.0, 100.0, "m/s")
         if self.gripper_action not in ("gripper", "servo", "actuator", "none"):
             raise InputError(f"gripper action must be gripper, servo, actuator or none, got {self.gripper_action!r}")
         if self.end not in ("land", "rtl"):
             raise InputError(f"mission end must be land or rtl, got {self.end!r}")
+        # DO_SET_SERVO p1 (common.xml: instance, min 0): servo outputs 1..16, the ones MAVLink's
+        # SERVO_OUTPUT_RAW reports and the built-in vehicle takes; 0 disables the arm servo only
+        v.integer(self.servo_number, "--servo-number (DO_SET_SERVO servo instance)", 1, MAX_SERVO_NUMBER)
+        v.integer(self.arm_servo_number, "mission option arm_servo_number (0: none)", 0, MAX_SERVO_NUMBER)
+        v.integer(self.gripper_instance, "mission option gripper_instance", 1, 255)
         for name in ("servo_closed_us", "servo_open_us"):
-            if not 500 <= getattr(self, name) <= 2500:
-                raise InputError(f"mission option {name} must be in [500, 2500] µs, got {getattr(self, name)}")
+            v.in_range(getattr(self, name), f"mission option {name}", 500, 2500, "µs")
         if self.projection not in PROJECTIONS:
             raise InputError(f"projection must be one of {', '.join(PROJECTIONS)}, got {self.projection!r}")
-        if self.grip_hold_s < 0 or self.min_takeoff_alt_m < 0:
-            raise InputError("mission options grip_hold_s and min_takeoff_alt_m must be >= 0")
+        v.in_range(self.grip_hold_s, "mission option grip_hold_s", 0.0, 3600.0, "s")
+        v.in_range(self.min_takeoff_alt_m, "mission option min_takeoff_alt_m", 0.0, 1000.0, "m")
 
 
 @dataclass
@@ -209,7 +188,7 @@ def gripper_events(plan: Plan) -> list[tuple[int, int]]:
 
 def build_mission(plan: Plan, options: MissionOptions | None = None, source: str = "PLAN.json",
                   home: Home | None = None) -> MissionBuild:  # fmt: skip
-    """Turn a plan into mission items (see the module docstring for the layout).
+    """Turn a plan into mission items (see Notes for the layout).
 
     Parameters
     ----------
@@ -227,10 +206,41 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
     ------
     flatuav.errors.InputError
         No ``task.home``, or a bad option.
+
+    Notes
+    -----
+    Frames: the plan is local NED about ``task.home``; the navigation items are written in
+    ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3: latitude/longitude WGS-84 in degE7, altitude in metres above
+    home, up positive), the DO_* items in ``MAV_FRAME_MISSION`` (2, no position) as QGroundControl and
+    PX4 write them (PX4 ``src/modules/mavlink/mavlink_mission.cpp`` parses frame 2 for DO commands).
+
+    The mission, in order:
+
+    1. ``MAV_CMD_NAV_TAKEOFF`` (22) at the first sample's position, altitude = the first sample's
+       height (at least ``min_takeoff_alt_m``), yaw = its yaw (deg), the only item with current = 1;
+    2. for each kept waypoint: ``MAV_CMD_DO_CHANGE_SPEED`` (178, ground speed) when the plan's mean
+       speed on the leg into it differs from the speed in force by more than ``speed_step_m_s`` (always
+       before the first leg), then ``MAV_CMD_NAV_WAYPOINT`` (16: p1 hold s, p2 acceptance radius m,
+       p3 0 = fly through, p4 yaw deg); a gripper change of the plan (or ``task.grip_time_s``) forces a
+       waypoint at that sample, followed by ``MAV_CMD_DO_GRIPPER`` (211: p1 instance, p2 0 release /
+       1 grab) or, with ``gripper_action = "servo"``, ``MAV_CMD_DO_SET_SERVO`` (183: p1 servo number,
+       p2 pulse µs) for the arm angle at that sample (servo ``arm_servo_number``, the built-in
+       vehicle's mapping of :func:`arm_angle_to_pulse_us`) and then the gripper servo, or with
+       ``"actuator"`` one ``MAV_CMD_DO_SET_ACTUATOR`` (187: p1 arm angle / (pi/2), p3 gripper ±1).
+       Which one a vehicle takes: the built-in vehicle and ArduPilot take DO_SET_SERVO; PX4 v1.14
+       refuses DO_SET_SERVO in a mission (its ``mavlink_mission.cpp`` accepts DO_GRIPPER, DO_WINCH
+       and DO_SET_ACTUATOR among the frame-2 commands) and wants DO_GRIPPER or DO_SET_ACTUATOR;
+    3. ``MAV_CMD_NAV_LAND`` (21) at the last sample, or ``MAV_CMD_NAV_RETURN_TO_LAUNCH`` (20).
+
+    Waypoints come from :func:`flatuav.firmware_bridge.decimate.rdp_indices`; the bound actually achieved
+    (largest distance of any dense sample to the flown polyline, measured after rounding the waypoints
+    to 1e-7 deg and float32 altitude) is reported in :class:`MissionBuild`.
     """
     opts = options or MissionOptions()
     opts.validate()
-    home = home if home is not None else home_from_task({"home": plan.task.home}, source)
+    if home is None and plan.task.home is None:
+        raise InputError(f"{source}: task.home missing (need lat_deg, lon_deg, alt_m of the NED origin)")
+    home = home if home is not None else plan.task.home
     pos = plan.position_ned_m
     t = np.asarray(plan.samples["t"], dtype=float)
     yaw_deg = np.degrees(np.arctan2(np.sin(plan.samples["yaw"]), np.cos(plan.samples["yaw"])))

@@ -1,47 +1,5 @@
 """Upload a plan to a vehicle with MAVSDK-Python 4.x and optionally fly it.
-
-:func:`fly_plan` is the one entry point (``flatuav upload`` and ``make demo`` call it):
-
-1. **Checks before anything is sent** — the plan against the airframe and its own limits
-   (:mod:`flatuav.firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
-   (``fence`` argument, else the vehicle's own fence downloaded with
-   ``MissionRaw.download_geofence``); in mission mode also the straight legs between the waypoints
-   against the plan's obstacles (closer than the arm length: refused; inside the plan's clearance
-   margin: a warning). Any failure raises :class:`PlanRefused` and nothing is uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
-   ``MPC_TILTMAX_AIR``, when it has them) are checked too: PX4 caps a faster plan itself, so by
-   default that is a warning in the report (the flight lags the plan's timing) and a refusal only
-   with ``strict_autopilot_limits``.
-2. **Connect** (``Mavsdk.add_any_connection``, ``first_autopilot``) and wait for
-   ``Telemetry.health_all_ok``.
-3. **Mission mode**: ``MissionRaw.upload_mission_with_progress_async`` with the items of
-   :func:`flatuav.firmware_bridge.mission.build_mission`, ``download_mission``, item-by-item comparison
-   (:func:`flatuav.firmware_bridge.mission.items_match`). A refusal (e.g. ``TOO_MANY_MISSION_ITEMS`` when
-   the vehicle's capacity is exceeded), a timeout (link lost mid-way) or a mismatch raises
-   :class:`UploadFailed`; the mission is never started then (PX4 keeps its previous mission on a
-   failed transfer; after a mismatch the mission is cleared).
-   With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
-   vehicle has landed.
-4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the
-   plan's NED origin (``task.home``, or the vehicle's home with ``anchor="vehicle"``) into the
-   vehicle's local frame, whose origin is PX4's EKF origin (GPS_GLOBAL_ORIGIN; both WGS-84,
-   :func:`flatuav.geodesy.geodetic_to_ned`). With ``fly``: set the takeoff altitude
-   to the first point's height above home, arm, take off and wait for PX4 to end its takeoff (its
-   NAV_MC_ALT_RAD acceptance, Hold, in air), go to the first point in Hold (DO_REPOSITION) and
-   wait until settled there, send the first setpoint for 0.5 s, ``Offboard.start`` (plan t = 0),
-   stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
-   gripper change of the plan a ``Gripper.grab/release`` command, MAV_CMD_DO_GRIPPER, is sent
-   without waiting for its ACK; the arm angle has no MAVLink offboard setpoint), then
-   ``Offboard.stop`` (MAVSDK switches to HOLD), ``Action.land`` and wait for PX4's land detector
-   and disarm. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
-
-**Anchor**: ``"plan"`` flies the plan where its ``task.home`` is (refused when that is farther than
-``max_home_distance_m`` from the vehicle); ``"vehicle"`` takes the vehicle's home as the plan's NED
-origin and runs every check on the plan so placed. Every wait has a timeout whose
-:class:`UploadFailed` (exit 3) says what was reached.
-
-The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
-``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
-faster in wall-clock time and flight timeouts shrink by N.
+Frames: the plan's local NED about ``task.home``, shifted into the vehicle's local NED (EKF origin).
 """
 
 from __future__ import annotations
@@ -52,7 +10,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flatuav.errors import InputError
+from flatuav import validate
+from flatuav.errors import InputError, Interrupted
 from flatuav.geodesy import Home, geodetic_to_ned
 from flatuav.planning.plan_io import Plan
 from flatuav.planning.vehicle import VehicleParams, load_vehicle
@@ -109,7 +68,7 @@ def fly_plan(
     anchor: str = "plan",
     say: Callable[[str], None] | None = None,
 ) -> UploadReport:
-    """Check, upload and optionally fly a plan (see the module docstring).
+    """Check, upload and optionally fly a plan (the sequence is in Notes).
 
     Parameters
     ----------
@@ -166,14 +125,66 @@ def fly_plan(
         A limit or geofence is broken (nothing sent).
     UploadFailed
         No vehicle, unhealthy, refused, link lost, read-back differs, flight timeout.
+
+    Notes
+    -----
+    The one entry point (``flatuav upload`` and ``make demo`` call it), step by step:
+
+    1. **Checks before anything is sent** — the plan against the airframe and its own limits
+       (:mod:`flatuav.firmware_bridge.mission_limits`) and, once connected (reading only), the geofence
+       (``fence`` argument, else the vehicle's own fence downloaded with
+       ``MissionRaw.download_geofence``); in mission mode also the straight legs between the waypoints
+       against the plan's obstacles (closer than the arm length: refused; inside the plan's clearance
+       margin: a warning). Any failure raises :class:`PlanRefused` and nothing is uploaded. The autopilot's own limit parameters (``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``/``_DN``,
+       ``MPC_TILTMAX_AIR``, when it has them) are checked too: PX4 caps a faster plan itself, so by
+       default that is a warning in the report (the flight lags the plan's timing) and a refusal only
+       with ``strict_autopilot_limits``.
+    2. **Connect** (``Mavsdk.add_any_connection``, ``first_autopilot``) and wait for
+       ``Telemetry.health_all_ok``.
+    3. **Mission mode**: ``MissionRaw.upload_mission_with_progress_async`` with the items of
+       :func:`flatuav.firmware_bridge.mission.build_mission`, ``download_mission``, item-by-item comparison
+       (:func:`flatuav.firmware_bridge.mission.items_match`). A refusal (e.g. ``TOO_MANY_MISSION_ITEMS`` when
+       the vehicle's capacity is exceeded), a timeout (link lost mid-way) or a mismatch raises
+       :class:`UploadFailed`; the mission is never started then (PX4 keeps its previous mission on a
+       failed transfer; after a mismatch the mission is cleared).
+       With ``fly``: arm, ``start_mission``, follow ``mission_progress`` until the last item and the
+       vehicle has landed.
+    4. **Offboard mode**: the 50 Hz stream of :mod:`flatuav.firmware_bridge.offboard`, shifted from the
+       plan's NED origin (``task.home``, or the vehicle's home with ``anchor="vehicle"``) into the
+       vehicle's local frame, whose origin is PX4's EKF origin (GPS_GLOBAL_ORIGIN; both WGS-84,
+       :func:`flatuav.geodesy.geodetic_to_ned`). With ``fly``: set the takeoff altitude
+       to the first point's height above home, arm, take off and wait for PX4 to end its takeoff (its
+       NAV_MC_ALT_RAD acceptance, Hold, in air), go to the first point in Hold (DO_REPOSITION) and
+       wait until settled there, send the first setpoint for 0.5 s, ``Offboard.start`` (plan t = 0),
+       stream with ``set_position_velocity_acceleration_ned`` on schedule (jitter measured; at each
+       gripper change of the plan a ``Gripper.grab/release`` command, MAV_CMD_DO_GRIPPER, is sent
+       without waiting for its ACK; the arm angle has no MAVLink offboard setpoint), then
+       ``Offboard.stop`` (MAVSDK switches to HOLD), ``Action.land`` and wait for PX4's land detector
+       and disarm. Without ``fly`` nothing is sent in offboard mode (a stream has no upload).
+
+    **Anchor**: ``"plan"`` flies the plan where its ``task.home`` is (refused when that is farther than
+    ``max_home_distance_m`` from the vehicle); ``"vehicle"`` takes the vehicle's home as the plan's NED
+    origin and runs every check on the plan so placed. Every wait has a timeout whose
+    :class:`UploadFailed` (exit 3) says what was reached.
+
+    **Interrupts**: SIGINT and SIGTERM (:class:`flatuav.errors.Interrupted`) end every wait within
+    0.05 s, the connect wait included (:meth:`VehicleLink._first_autopilot`). Mid-flight the vehicle
+    is put in Hold (disarmed instead while still on the ground; :meth:`VehicleLink.stop_after_interrupt`
+    says why Hold and not a landing) and the interrupt line says which; exit 130 / 143.
+
+    The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
+    ``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
+    faster in wall-clock time and flight timeouts shrink by N.
     """
     if mode not in ("mission", "offboard"):
         raise InputError(f"--mode must be mission or offboard, got {mode!r}")
     if anchor not in ANCHORS:
         raise InputError(f"--anchor must be plan or vehicle, got {anchor!r}")
-    if not time_scale > 0:
-        raise InputError(f"time scale must be > 0, got {time_scale}")
+    validate.positive(time_scale, "time scale (--speed)", "x real time")
+    validate.positive(timeout_s, "--timeout", "s")
+    validate.positive(connect_timeout_s, "connect timeout", "s")
     opts = options or MissionOptions()
+    opts.validate()
     airframe = vehicle_params if vehicle_params is not None else load_vehicle(None)
     task_home = plan_home(plan) if anchor == "plan" or _has_home(plan) else None
     # With --anchor plan everything is known before connecting; with --anchor vehicle the checks
@@ -227,11 +238,11 @@ def fly_plan(
                     f"(PX4's altitude acceptance), so the grip height can be missed by that much; lower "
                     f"NAV_MC_ALT_RAD or fly --mode offboard for the plan's own accuracy")  # fmt: skip
             if fly:
-                with _land_on_interrupt(vehicle):
+                with _hold_on_interrupt(vehicle):
                     fly_mission(vehicle, plan, build, report, progress, timeout_s, time_scale)
         elif fly:
             stream = offboard_stream(plan)
-            with _land_on_interrupt(vehicle):
+            with _hold_on_interrupt(vehicle):
                 fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale, plan_origin=home)
         else:
             report.setpoints = len(offboard_stream(plan))
@@ -306,16 +317,14 @@ def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: Upl
 
 
 @contextlib.contextmanager
-def _land_on_interrupt(vehicle: VehicleLink):
-    """Ctrl-C during a flight: command a landing where the vehicle is, then re-raise."""
+def _hold_on_interrupt(vehicle: VehicleLink):
+    """SIGINT/SIGTERM (or Ctrl-C in Python) during a flight: Hold the vehicle, say so, re-raise.
+
+    What was done (:meth:`VehicleLink.stop_after_interrupt`: Hold in the air, disarm on the ground)
+    goes into the interrupt's ``action``, which the ``flatuav`` command prints on its one line.
+    """
     try:
         yield
-    except KeyboardInterrupt:
-        from mavsdk.plugins.action.action import ActionError
-
-        try:
-            vehicle.action.land()
-        except ActionError:
-            pass
+    except (KeyboardInterrupt, Interrupted) as exc:
+        exc.action = vehicle.stop_after_interrupt()
         raise
-

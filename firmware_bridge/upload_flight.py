@@ -1,7 +1,5 @@
 """Flying an uploaded plan: mission (``start_mission`` to landed) or offboard stream.
-
-Frames: offboard setpoints are local NED about the vehicle's home (the stream is shifted from the
-plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence.
+Frames: offboard setpoints are local NED about the vehicle's home (shifted from the plan's home).
 """
 
 from __future__ import annotations
@@ -11,7 +9,8 @@ import time
 
 import numpy as np
 
-from flatuav.geodesy import Home, geodetic_to_ned, home_from_task, ned_to_geodetic
+from flatuav.errors import InputError
+from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from flatuav.planning.plan_io import Plan
 
 from .mission import MissionBuild, gripper_events
@@ -31,8 +30,16 @@ SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
 
 
 def plan_home(plan: Plan) -> Home:
-    """The plan's ``task.home``."""
-    return home_from_task({"home": plan.task.home}, "plan")
+    """The plan's ``task.home``.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        The plan has no ``task.home``.
+    """
+    if plan.task.home is None:
+        raise InputError("plan: task.home missing (need lat_deg, lon_deg, alt_m of the NED origin)")
+    return plan.task.home
 
 
 def _action_failed(what: str, exc, started: bool = True) -> UploadFailed:
@@ -190,6 +197,11 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
     Hold with MAV_CMD_DO_REPOSITION (``Action.goto_location``; navigator's loiter reposition), so
     that OFFBOARD entry is the plan's t = 0 as ``flatuav report`` (its manoeuvre start) and the
     built-in vehicle's arm clock take it.
+
+    Notes
+    -----
+    Frames: offboard setpoints are local NED about the vehicle's home (the stream is shifted from the
+    plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence.
     """
     from mavsdk.plugins.action.action import ActionError
     from mavsdk.plugins.offboard.offboard import (

@@ -1,9 +1,4 @@
-"""The ``flatuav`` console script: it assembles the subcommands each package registers.
-
-Each package's ``cli.register(app)`` adds its commands; command modules import their heavy work
-only when the command runs. Errors map to one line on stderr and the exit codes in
-:mod:`flatuav.errors`.
-"""
+"""The ``flatuav`` console script: it assembles the subcommands each package registers."""
 
 from __future__ import annotations
 
@@ -59,12 +54,14 @@ def _raise_interrupted(signal_number: int, _frame: object) -> None:
 
 
 def _interrupted_message(exc: Interrupted) -> str:
-    """One line: which signal, and what was kept (every finished output; no partial one exists)."""
+    """One line: which signal, what was done about it (``exc.action``, e.g. the vehicle's Hold) and
+    what was kept (every finished output; no partial one exists)."""
     from .outputs import kept_outputs
 
     kept = kept_outputs()
     what = f"kept {', '.join(kept)}" if kept else "nothing was written"
-    return f"interrupted by {exc}: {what}; no partial output left"
+    action = f"{exc.action}; " if getattr(exc, "action", "") else ""
+    return f"interrupted by {exc}: {action}{what}; no partial output left"
 
 
 def install_signal_handlers() -> dict[int, object]:
@@ -87,6 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; return the process exit code (see :mod:`flatuav.errors`).
 
     SIGINT and SIGTERM end a command with 130 / 143 and one line naming what was kept.
+
+    Notes
+    -----
+    Each package's ``cli.register(app)`` adds its commands; command modules import their heavy work
+    only when the command runs. Errors map to one line on stderr and the exit codes in
+    :mod:`flatuav.errors`.
     """
     previous_handlers = install_signal_handlers()
     try:

@@ -1,21 +1,5 @@
 """``flatuav demo``: the whole chain on the embedded default, in one command.
-
-1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
-2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
-   mission, once offboard — with the arm servo schedule driving the arm in the plant;
-3. record each flight as MCAP (px4_msgs-shaped, local NED);
-4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
-   ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
-5. print where everything is and the numbers that matter (tracking, attitude, margin, the grasp).
-
-With ``--px4 BUILD`` the same plan is also flown offboard on real PX4 SITL (airframe none_iris)
-through ``flatuav hil`` on the same plant, arm included (:mod:`flatuav.demo_px4`); PX4's own ULog
-is reported against the plan (``report_px4.html``, ``figures_px4/``, ``flight_px4.rrd``) and the
-headline sets PX4's cascaded controllers beside the built-in vehicle's SM-PID.
-
-Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
-reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
-3 when the vehicle or the arm MCU failed (see README, "Exit codes").
+Frames: every file written is local NED about the plan's home; body FRD.
 """
 
 from __future__ import annotations
@@ -34,7 +18,29 @@ if TYPE_CHECKING:
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``demo`` command."""
+    """Add the ``demo`` command.
+
+    Notes
+    -----
+    The command, step by step:
+
+    1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
+    2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
+       mission, once offboard — with the arm servo schedule driving the arm in the plant;
+    3. record each flight as MCAP (px4_msgs-shaped, local NED);
+    4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
+       ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
+    5. print where everything is and the numbers that matter (tracking, attitude, margin, the grasp).
+
+    With ``--px4 BUILD`` the same plan is also flown offboard on real PX4 SITL (airframe none_iris)
+    through ``flatuav hil`` on the same plant, arm included (:mod:`flatuav.demo_px4`); PX4's own ULog
+    is reported against the plan (``report_px4.html``, ``figures_px4/``, ``flight_px4.rrd``) and the
+    headline sets PX4's cascaded controllers beside the built-in vehicle's SM-PID.
+
+    Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
+    reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
+    3 when the vehicle or the arm MCU failed (see README, "Exit codes").
+    """
     app.command("demo")(demo)
 
 
@@ -56,10 +62,10 @@ def demo(
 
     console = Console()
     started = time.perf_counter()
-    results: dict = {"out_dir": str(out.resolve())}
 
     from . import demo_steps as steps
 
+    results = steps.DemoResults(out_dir=str(out.resolve()))
     if px4 is not None:
         from .demo_px4 import check_build
 
@@ -69,36 +75,31 @@ def demo(
     if spec is None:
         spec = example_path("paper_grasp")
     console.rule("[bold]1/5 plan the grasp")
-    planned = steps.plan(spec, out, console)
-    results["plan"] = planned
+    results.plan = steps.plan(spec, out, console)
 
     console.rule("[bold]2/5 arm servo schedule on the arm MCU")
-    results["servo"] = steps.servo(out / "plan.json", out, console)
-    arm_trajectory = results["servo"].pop("_arm_trajectory")
+    results.servo = steps.servo(out / "plan.json", out, console)
 
     console.rule("[bold]3/5 fly it on the built-in vehicle through MAVSDK")
-    results["flights"] = {}
     for mode in ("mission", "offboard"):
-        results["flights"][mode] = steps.fly(
-            out / "plan.json", out, mode, speed, console, arm_trajectory
-        )
+        results.flights[mode] = steps.fly(out / "plan.json", out, mode, speed, console,
+                                          results.servo.arm_motion)
 
     if px4 is not None:
         console.rule("[bold]3b fly it on real PX4 SITL (none_iris) through flatuav hil")
-        results["flights"]["px4"] = steps.fly_px4(out / "plan.json", out, px4, console,
-                                                   arm_trajectory)
+        px4_flight = steps.fly_px4(out / "plan.json", out, px4, console, results.servo.arm_motion)
+        results.flights["px4"] = px4_flight
 
     console.rule("[bold]4/5 report, figures and Rerun recording")
-    results["reports"] = steps.reports(out, console)
+    results.reports, results.rerun = steps.reports(out, console)
     if px4 is not None:
-        results["reports"]["px4"] = steps.report_px4(out, results["flights"]["px4"], console)
+        results.reports["px4"] = steps.report_px4(out, px4_flight, console)
 
     console.rule("[bold]5/5 summary")
-    results["wall_time_s"] = round(time.perf_counter() - started, 2)
-    headline = steps.headline(results)
-    results["headline"] = headline
-    (out / "summary.json").write_text(json.dumps(results, indent=2, default=str))
-    _print_summary(console, out, results, headline)
+    results.wall_time_s = round(time.perf_counter() - started, 2)
+    results.headline = steps.headline(results)
+    (out / "summary.json").write_text(json.dumps(results.to_json(), indent=2, default=str))
+    _print_summary(console, out, results.wall_time_s, results.headline)
 
 
 def _print_comparison(console: Console, comparison: dict) -> None:
@@ -115,7 +116,7 @@ def _print_comparison(console: Console, comparison: dict) -> None:
         console.print(f"  {line}")
 
 
-def _print_summary(console: Console, out: Path, results: dict, headline: dict) -> None:
+def _print_summary(console: Console, out: Path, wall_time_s: float, headline: dict) -> None:
     from rich.table import Table
 
     if headline.get("comparison"):
@@ -131,4 +132,4 @@ def _print_summary(console: Console, out: Path, results: dict, headline: dict) -
     for name in sorted(p.name for p in out.iterdir() if p.is_file()):
         files.add_row(name)
     console.print(files)
-    console.print(f"demo finished in {results['wall_time_s']:.1f} s")
+    console.print(f"demo finished in {wall_time_s:.1f} s")

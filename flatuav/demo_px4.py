@@ -1,7 +1,5 @@
 """Flying a plan on real PX4 SITL (none_iris) through ``flatuav hil``, paced on the simulated clock.
-
-Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
-home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
+Frames: PX4 local NED (EKF origin = the plan's ``task.home``), body FRD; PX4's lockstep clock (s).
 """
 
 from __future__ import annotations
@@ -105,17 +103,21 @@ def fly_on_px4(
     VehicleError
         PX4 did not connect, stopped, refused a command, or a stage timed out (the message says
         which and what was reached).
+
+    Notes
+    -----
+    Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
+    home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink
-    from flatuav.geodesy import PX4_SITL_HOME, home_from_task
+    from flatuav.geodesy import PX4_SITL_HOME
     from flatuav.hil.bridge import BridgeConfig, HilBridge
 
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "flight_px4.mcap"
     mcap.unlink(missing_ok=True)
-    geo = (home_from_task({"home": plan.task.home}, "plan") if plan.task.home is not None
-           else PX4_SITL_HOME)
+    geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
     instance = free_px4_instance() if instance is None else instance
     bridge = HilBridge(BridgeConfig(px4_dir=Path(px4_dir), instance=instance, speed=speed,
                                     home=geo, record=mcap, connect_timeout_s=90.0))

@@ -1,7 +1,5 @@
 """``flatuav sim``: run the built-in vehicle (our plant + controllers as a PX4 quadrotor on MAVLink).
-
-Connect MAVSDK to ``udpin://0.0.0.0:14540``, QGroundControl / MAVProxy to UDP 14550, as with PX4
-SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic).
+Frames: local NED about its home, body FRD (the MCAP log's uORB-shaped topics).
 """
 
 from __future__ import annotations
@@ -9,35 +7,12 @@ from __future__ import annotations
 import signal
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import typer
 
+from flatuav import validate
 from flatuav.errors import InputError, Interrupted, VehicleError
 from flatuav.outputs import keep_output
-
-if TYPE_CHECKING:
-    from flatuav.geodesy import Home
-
-
-def parse_host_port(text: str, option: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> (host, port); raises InputError naming the option."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise InputError(f"{option} must be HOST:PORT with a port 1..65535, got {text!r}")
-    return host, int(port)
-
-
-def parse_home(text: str) -> Home:
-    """``LAT,LON,ALT`` (deg, deg, m AMSL) -> Home."""
-    from flatuav.geodesy import Home
-
-    parts = text.split(",")
-    try:
-        lat, lon, alt = (float(p) for p in parts)
-    except ValueError:
-        raise InputError(f"--home must be LAT,LON,ALT (deg, deg, m AMSL), got {text!r}") from None
-    return Home(lat, lon, alt)
 
 
 def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
@@ -46,6 +21,8 @@ def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
         raise InputError("--spawn / --connect need --rerun")
     if rerun and spawn == bool(connect):
         raise InputError("--rerun: give exactly one of --spawn or --connect URL")
+    if connect:
+        validate.url_host(connect, "--connect")
 
 
 def attach_live_replay(recorder, rerun: bool, spawn: bool, connect: str | None):
@@ -95,17 +72,20 @@ def sim(
 
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
+    # every option checked (hosts resolved once, here) before anything is bound or written
     cfg = VehicleConfig(
-        api_local_port=api_port, api_remote=parse_host_port(api_remote, "--api-remote"),
+        api_local_port=api_port, api_remote=validate.host_port(api_remote, "--api-remote"),
         gcs_local_port=None if no_gcs else gcs_port,
-        gcs_remote=parse_host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
-        duration_s=duration, home=parse_home(home), vehicle=vehicle, gains=gains,
+        gcs_remote=validate.host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
+        duration_s=duration, home=validate.parse_home(home, "--home"), vehicle=vehicle, gains=gains,
         controller=controller, record=out, loss_fraction=loss, loss_model=loss_model,
     )
+    cfg.validate()
     try:
         v = BuiltinVehicle(cfg)
     except OSError as exc:
-        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
+        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port / "
+                           "--gcs-port)") \
             from None
     live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
     ports = v.ports
@@ -142,5 +122,11 @@ def sim(
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``flatuav sim``."""
+    """Add ``flatuav sim``.
+
+    Notes
+    -----
+    Connect MAVSDK to ``udpin://0.0.0.0:14540``, QGroundControl / MAVProxy to UDP 14550, as with PX4
+    SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic).
+    """
     app.command("sim")(sim)

@@ -1,13 +1,6 @@
 """PLAN.json: the plan file every later stage reads (exporter, vehicle, analysis), and its types.
-
-Frames and units: positions in metres in PX4's local NED frame (x north, y east, z down, origin at
-the task's ``home``), velocities m/s, accelerations m/s^2, jerk m/s^3, angles rad, body rates rad/s
-in body FRD, forces N, time s from the start of the manoeuvre. The format is in the README
-("PLAN.json"); columnar JSON::
-
-    {"format": "flatuav-plan", "version": 1, "frame": "NED", "rate_hz": 50, "duration_s": 7.6,
-     "samples": {"t": [...], "x": [...], ...},       # one array per column, equal lengths
-     "constraints": {...}, "spline": {...}, "vehicle": {...}, "task": {...}}
+Frames: PX4 local NED about the task's ``home`` (m, m/s, rad), body rates FRD; time s from the
+manoeuvre start.
 """
 
 from __future__ import annotations
@@ -22,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from flatuav.errors import InputError
+from flatuav.geodesy import Home, home_from_task
 from flatuav.validate import CEILINGS, check_ceiling
 
 from .constraints import ConstraintCheck
@@ -91,6 +85,11 @@ class PlanLimits:
     def to_dict(self) -> dict[str, float]:
         """The PLAN.json block (bounds that are set)."""
         return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+
+    @classmethod
+    def from_limits(cls, limits: Any) -> PlanLimits:
+        """The bounds a :class:`flatuav.planning.limits.Limits` set (the planner's, same names)."""
+        return cls(**{f.name: getattr(limits, f.name) for f in fields(cls)})
 
     @classmethod
     def from_dict(cls, table: Any, where: str) -> PlanLimits:
@@ -164,8 +163,8 @@ class Task:
     clearance_margin_m, clearance_m:
         Margin beyond the arm length; required distance from the vehicle centre to every obstacle.
     home:
-        ``{"lat_deg", "lon_deg", "alt_m"}`` (WGS-84 deg, m AMSL) of the NED origin, as written;
-        checked by :func:`flatuav.firmware_bridge.geodesy.home_from_task` where it is needed.
+        The WGS-84 point of the NED origin (:class:`flatuav.geodesy.Home`: deg, deg, m AMSL);
+        PLAN.json stores it as ``{"lat_deg", "lon_deg", "alt_m"}``, checked when the plan is read.
     limits:
         The bounds the timing respected.
     timing:
@@ -190,7 +189,7 @@ class Task:
     waypoint_tolerances_m: tuple[float, ...] = ()
     obstacles: tuple[Obstacle, ...] = ()
     clearance_margin_m: float | None = None
-    home: dict[str, Any] | None = None
+    home: Home | None = None
     limits: PlanLimits = field(default_factory=PlanLimits)
     grip_time_s: float | None = None
     clearance_m: float | None = None
@@ -218,7 +217,9 @@ class Task:
             "waypoint_tolerances_m": list(self.waypoint_tolerances_m),
             "obstacles": [o.to_dict() for o in self.obstacles],
             "clearance_margin_m": self.clearance_margin_m,
-            "home": self.home,
+            "home": None if self.home is None else {"lat_deg": self.home.lat_deg,
+                                                     "lon_deg": self.home.lon_deg,
+                                                     "alt_m": self.home.alt_m},
             "limits": self.limits.to_dict(),
             "grip_time_s": self.grip_time_s,
             "clearance_m": self.clearance_m,
@@ -280,7 +281,7 @@ class Task:
             ),
             obstacles=tuple(_obstacle(o, f"{at('obstacles')}[{i}]") for i, o in enumerate(obstacles)),
             clearance_margin_m=num("clearance_margin_m"),
-            home=None if home is None else dict(_object(home, at("home"))),
+            home=None if home is None else home_from_task({"home": dict(_object(home, at("home")))}, source),
             limits=PlanLimits.from_dict({} if doc.get("limits") is None else doc["limits"], at("limits")),
             grip_time_s=num("grip_time_s"),
             clearance_m=num("clearance_m"),
@@ -302,6 +303,17 @@ class Plan:
     into :class:`Task`, :class:`~flatuav.planning.constraints.ConstraintCheck` and
     :class:`~flatuav.planning.vehicle.VehicleParams`. Missing :data:`DERIVED_COLUMNS` are added to
     ``samples`` (:func:`derive_columns`) and listed in ``derived_columns``; they are not written.
+
+    Notes
+    -----
+    Frames and units: positions in metres in PX4's local NED frame (x north, y east, z down, origin at
+    the task's ``home``), velocities m/s, accelerations m/s^2, jerk m/s^3, angles rad, body rates rad/s
+    in body FRD, forces N, time s from the start of the manoeuvre. The format is in the README
+    ("PLAN.json"); columnar JSON::
+
+        {"format": "flatuav-plan", "version": 1, "frame": "NED", "rate_hz": 50, "duration_s": 7.6,
+         "samples": {"t": [...], "x": [...], ...},       # one array per column, equal lengths
+         "constraints": {...}, "spline": {...}, "vehicle": {...}, "task": {...}}
     """
 
     samples: dict[str, np.ndarray]

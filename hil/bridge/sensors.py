@@ -1,17 +1,5 @@
 """Simulated sensors for PX4's simulator_mavlink: HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION.
-
-Units as PX4 reads them (``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``,
-``update_sensors`` / ``handle_message_hil_gps`` / ``handle_message_hil_state_quaternion``):
-accelerometer = specific force in m/s^2 body FRD (about (0, 0, -9.81) at rest), gyro rad/s FRD,
-magnetometer gauss FRD, abs_pressure hPa (PX4 multiplies by 100), temperature degC, pressure_alt m;
-HIL_GPS lat/lon degE7, alt mm AMSL, eph/epv cm, vel/vn/ve/vd cm/s, cog cdeg (65535 unknown);
-HIL_STATE_QUATERNION velocities cm/s, accelerations mG. ``fields_updated`` must carry every bit of
-a group for PX4 to use it (``SimulatorMavlink.hpp`` SensorSource: ACCEL 0x7, GYRO 0x38, MAG 0x1C0,
-BARO 0x1A00).
-
-Noise is white Gaussian per sample (standard deviations below), biases constant; both seeded.
-Baro: ISA troposphere. Magnetic field: a constant NED vector (default: the field at PX4's default
-home, Zurich, WMM: total 0.483 G, inclination 63.5 deg, declination 2.9 deg).
+Frames: body FRD, local NED; units as PX4 reads them (see :class:`SensorModel`).
 """
 
 from __future__ import annotations
@@ -22,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from flatuav.frames import GRAVITY_M_S2
+from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import Home
 
 ACCEL_BITS = 0x7
@@ -65,18 +53,24 @@ def isa_temperature_c(alt_amsl_m: float) -> float:
     return 15.0 - 0.0065 * alt_amsl_m
 
 
-def rotation_ned_from_body(q_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a w-first quaternion (body FRD -> NED)."""
-    w, x, y, z = (float(v) for v in q_wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 class SensorModel:
-    """Turns plant states into the HIL messages PX4 reads."""
+    """Turns plant states into the HIL messages PX4 reads.
+
+    Notes
+    -----
+    Units as PX4 reads them (``src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp``,
+    ``update_sensors`` / ``handle_message_hil_gps`` / ``handle_message_hil_state_quaternion``):
+    accelerometer = specific force in m/s^2 body FRD (about (0, 0, -9.81) at rest), gyro rad/s FRD,
+    magnetometer gauss FRD, abs_pressure hPa (PX4 multiplies by 100), temperature degC, pressure_alt m;
+    HIL_GPS lat/lon degE7, alt mm AMSL, eph/epv cm, vel/vn/ve/vd cm/s, cog cdeg (65535 unknown);
+    HIL_STATE_QUATERNION velocities cm/s, accelerations mG. ``fields_updated`` must carry every bit of
+    a group for PX4 to use it (``SimulatorMavlink.hpp`` SensorSource: ACCEL 0x7, GYRO 0x38, MAG 0x1C0,
+    BARO 0x1A00).
+
+    Noise is white Gaussian per sample (standard deviations in :class:`SensorConfig`), biases constant; both seeded.
+    Baro: ISA troposphere. Magnetic field: a constant NED vector (default: the field at PX4's default
+    home, Zurich, WMM: total 0.483 G, inclination 63.5 deg, declination 2.9 deg).
+    """
 
     def __init__(self, config: SensorConfig, home: Home) -> None:
         self.cfg = config
@@ -96,7 +90,7 @@ class SensorModel:
         gyro = (np.asarray(rates_frd_rad_s, float) + cfg.gyro_bias_rad_s
                 + self.rng.normal(0.0, cfg.gyro_noise_rad_s, 3))
         bits = ACCEL_BITS | GYRO_BITS
-        rot = rotation_ned_from_body(quaternion_wxyz)
+        rot = quaternion_to_rotation(quaternion_wxyz)
         mag = rot.T @ np.asarray(cfg.mag_ned_gauss) + self.rng.normal(0.0, cfg.mag_noise_gauss, 3)
         if t_s + 1e-9 >= self._next_mag_s:
             bits |= MAG_BITS

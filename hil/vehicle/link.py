@@ -1,15 +1,8 @@
-"""One MAVLink 2 link over UDP, the way PX4's ``mavlink`` module runs it in SITL.
-
-PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
-offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
-to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
-last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
-
-Packet loss can be injected (both directions, seeded) to test the protocols' retries.
-"""
+"""One MAVLink 2 link over UDP, the way PX4's ``mavlink`` module runs it in SITL."""
 
 from __future__ import annotations
 
+import errno
 import random
 import socket
 from collections.abc import Callable
@@ -48,6 +41,15 @@ class MavlinkLink:
         Fraction in [0, 1) of datagrams dropped in each direction (fault injection).
     loss_model:
         ``"random"`` (independent drops) or ``"even"`` (the same fraction, evenly spread).
+
+    Notes
+    -----
+    PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
+    offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
+    to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
+    last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
+
+    Packet loss can be injected (both directions, seeded) to test the protocols' retries.
     """
 
     def __init__(
@@ -73,12 +75,16 @@ class MavlinkLink:
         self._streams: dict[tuple[str, int], random.Random] = {}
         self._credit = {"rx": 0.0, "tx": 0.0}
         self._on_traffic = on_traffic
+        # No SO_REUSEADDR: on Linux it lets a second UDP socket bind the same port (both then share
+        # the datagrams), so a second vehicle on PX4's ports would start. UDP has no TIME_WAIT.
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self.sock.bind((bind_host, local_port))
         except OSError as exc:
             self.sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise OSError(f"{name} link: cannot bind UDP port {local_port} on {bind_host}: it is "
+                              "already in use") from exc
             raise OSError(f"{name} link: cannot bind UDP {bind_host}:{local_port}: {exc}") from exc
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)

@@ -6,6 +6,7 @@ that stops forwarding)."""
 from __future__ import annotations
 
 import select
+import signal
 import socket
 import sys
 import threading
@@ -21,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import HOME, grasp_plan, wiggle_plan  # noqa: E402
 
 from flatuav.cli import main  # noqa: E402
+from flatuav.errors import Interrupted  # noqa: E402
 from flatuav.firmware_bridge.mission import MissionOptions, build_mission  # noqa: E402
 from flatuav.firmware_bridge.upload import UploadFailed, fly_plan  # noqa: E402
 from flatuav.geodesy import Home, geodetic_to_ned  # noqa: E402
@@ -326,25 +328,59 @@ def test_plan_for_another_place_is_refused(vehicle_and_url) -> None:
 
     vehicle, url = vehicle_and_url
     plan = grasp_plan()
-    plan.task = replace(plan.task, home={"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"], "alt_m": HOME["alt_m"]})
+    plan.task = replace(plan.task, home=Home(HOME["lat_deg"] + 0.01, HOME["lon_deg"], HOME["alt_m"]))
     with pytest.raises(PlanRefused, match="reaches 11.. m from the vehicle's home"):
         fly_plan(plan, url, mode="mission", fly=True, timeout_s=20)
     assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
-def test_interrupt_during_a_flight_lands_the_vehicle(vehicle_and_url) -> None:
+@pytest.mark.parametrize(("mode", "stage", "interrupt"), [
+    ("mission", "mission", KeyboardInterrupt()),
+    ("mission", "mission", Interrupted(signal.SIGTERM)),
+    ("offboard", "offboard", Interrupted(signal.SIGINT)),
+])  # fmt: skip
+def test_interrupt_during_a_flight_holds_the_vehicle(vehicle_and_url, mode: str, stage: str,
+                                                     interrupt: BaseException) -> None:  # fmt: skip
     vehicle, url = vehicle_and_url
 
-    def progress(stage: str, done: float, total: float) -> None:
-        if stage == "mission" and done >= 3:
-            raise KeyboardInterrupt  # what Ctrl-C raises in the CLI's thread
+    def progress(at: str, done: float, total: float) -> None:
+        if at == stage and done >= 3:
+            raise interrupt  # what Ctrl-C / the flatuav command's SIGINT/SIGTERM handlers raise
 
-    with pytest.raises(KeyboardInterrupt):
-        fly_plan(grasp_plan(), url, mode="mission", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    with pytest.raises(type(interrupt)) as err:
+        fly_plan(grasp_plan(), url, mode=mode, fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
+    assert err.value.action.startswith("vehicle commanded to Hold (PX4 Hold mode) at "), err.value.action
     deadline = time.monotonic() + 3.0
-    while vehicle.status.mode != FlightMode.AUTO_LAND and time.monotonic() < deadline:
+    while vehicle.status.mode != FlightMode.AUTO_LOITER and time.monotonic() < deadline:
         time.sleep(0.02)
-    assert vehicle.status.mode == FlightMode.AUTO_LAND
+    assert vehicle.status.mode == FlightMode.AUTO_LOITER and vehicle.status.armed
+
+
+def test_sigint_mid_upload_cancels_the_transfer_and_nothing_starts(vehicle_and_url) -> None:
+    import os
+
+    from flatuav.cli import install_signal_handlers
+
+    vehicle, url = vehicle_and_url
+    sent: list[float] = []
+
+    def progress(stage: str, done: float, total: float) -> None:  # runs on MAVSDK's thread
+        if stage == "upload" and 0 < done < total and not sent:
+            sent.append(done)
+            os.kill(os.getpid(), signal.SIGINT)  # a real Ctrl-C, handled by the main thread
+
+    previous = install_signal_handlers()
+    try:
+        with pytest.raises(Interrupted) as err:
+            fly_plan(grasp_plan(), url, mode="mission", fly=True, progress=progress, timeout_s=20,
+                     time_scale=SPEED)  # fmt: skip
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    assert sent and err.value.exit_code == 130
+    assert err.value.action == "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
+    time.sleep(0.3)
+    assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
 def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
@@ -376,8 +412,7 @@ def test_bad_param_option_is_one_line_exit_2(tmp_path: Path, capsys, bad: str) -
 
 def _plan_made_elsewhere():
     plan = grasp_plan()
-    plan.task = replace(plan.task, home={"lat_deg": HOME["lat_deg"] + 0.01, "lon_deg": HOME["lon_deg"],
-                                         "alt_m": HOME["alt_m"] + 5.0})
+    plan.task = replace(plan.task, home=Home(HOME["lat_deg"] + 0.01, HOME["lon_deg"], HOME["alt_m"] + 5.0))
     return plan
 
 
