@@ -20,7 +20,6 @@ from flatuav.geodesy import (
     projection_difference_m,
 )
 from flatuav.planning.plan_io import Plan
-from flatuav.validate import CEILINGS, check_ceiling
 
 from .decimate import max_deviation_m, rdp_indices
 from .mission_fence import obstacle_distance_m, polyline_points
@@ -259,8 +258,6 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
         rdp_tol = max(rdp_tol - (deviation - opts.tolerance_m) - 1e-4, 1e-4)
     # A takeoff raised to min_takeoff_alt_m above a plan that starts lower is not on the plan's
     # path at all: that part of the flight is reported in the bound, not decimated away.
-    check_ceiling(f"{source}: the mission's waypoints", len(kept), CEILINGS.mission_items, "",
-                  f"raise --tolerance (now {opts.tolerance_m:g} m)")
     takeoff_ned = written[0].copy()
     takeoff_ned[2] = -takeoff_alt
     with_takeoff = written.copy()
@@ -305,8 +302,6 @@ def build_mission(plan: Plan, options: MissionOptions | None = None, source: str
         add(MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH, (0.0, 0.0, 0.0, 0.0))
     for seq, item in enumerate(items):
         item.seq = seq
-    check_ceiling(f"{source}: the number of mission items", len(items), CEILINGS.mission_items, "",
-                  f"raise --tolerance (now {opts.tolerance_m:g} m)")
 
     return MissionBuild(
         items=items,

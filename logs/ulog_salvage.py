@@ -1,14 +1,6 @@
 """Resyncing walk of a damaged ULog data section: skip a damaged record, find the next valid header.
 
-Used instead of pyulog's walk (:mod:`flatuav.logs.ulog_scan`) once that walk met damage: pyulog
-jumps from a corrupt header to the next sync sequence (often tens of kB later) and trusts the
-size of any data message, so a few damaged bytes lose thousands of intact messages. Here a
-header is accepted only when it checks (known type and plausible size; a data message also a
-subscribed ``msg_id`` whose format fits its size, and a plausible timestamp); after a header that
-does not, the next position where two consecutive headers check is the resync point (a data
-message of an unknown ``msg_id`` is kept when the header after it checks: its subscription was
-damaged, the reader reports it as data without subscription). Offsets are
-file offsets (bytes); timestamps µs since boot.
+Offsets are file offsets (bytes); timestamps µs since boot.
 """
 
 from __future__ import annotations
@@ -72,6 +64,17 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
         (or None when it does not parse), added to ``formats`` for the rest of the walk.
     latest_us:
         Latest plausible timestamp (log start + :data:`PLAUSIBLE_SPAN_US`).
+
+    Notes
+    -----
+    Used instead of pyulog's walk (:mod:`flatuav.logs.ulog_scan`) once that walk met damage:
+    pyulog jumps from a corrupt header to the next sync sequence (often tens of kB later) and
+    trusts the size of any data message, so a few damaged bytes lose thousands of intact messages.
+    Here a header is accepted only when it checks (known type and plausible size; a data message
+    also a subscribed ``msg_id`` whose format fits its size, and a plausible timestamp); after a
+    header that does not, the next position where two consecutive headers check is the resync
+    point. A data message of an unknown ``msg_id`` is kept when the header after it checks (its
+    subscription was damaged; the reader reports it as data without subscription).
     """
     offsets: list[int] = []
     types: list[int] = []

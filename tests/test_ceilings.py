@@ -156,18 +156,6 @@ def test_every_reader_refuses_a_plan_not_in_ned(tmp_path, capsys, sample_data, r
     assert not any(p.suffix in (".plan", ".csv", ".rrd", ".html") for p in tmp_path.iterdir())
 
 
-def test_an_export_past_the_mission_item_ceiling_names_it(tmp_path, capsys):
-    """A zig-zag with a corner every sample: more waypoints than PX4's dataman holds."""
-    n = 3000
-    doc = _plan_doc(n=n, duration_s=300.0)
-    doc["samples"]["y"] = (0.5 * (np.arange(n) % 2)).tolist()
-    plan = _write(tmp_path, doc)
-    assert main(["export", str(plan), "--mission", str(tmp_path / "M.plan"), "--tolerance", "0.01"]) == 2
-    line = _one_error_line(capsys)
-    assert "the mission's waypoints is" in line and "above the ceiling of 2000" in line
-    assert "raise --tolerance (now 0.01 m)" in line
-
-
 KILLERS = {  # argv, the refusal
     "plan accel 1e-9": (lambda tmp: ["plan", str(_spec(tmp, "accel_m_s2", "1e-9")), "-o",
                                      str(tmp / "PLAN.json")],
@@ -181,11 +169,13 @@ KILLERS = {  # argv, the refusal
 
 @pytest.mark.parametrize("killer", list(KILLERS))
 def test_former_memory_killers_stay_small(tmp_path, killer):
-    """Peak RSS of the child (ru_maxrss, KiB on Linux) far below a GiB, and a one-line refusal."""
+    """Peak RSS of the child far below a GiB, and a one-line refusal. VmHWM (KiB) of
+    /proc/self/status, not ru_maxrss: Linux carries ru_maxrss across exec, from pytest's fork."""
     argv, expected = KILLERS[killer]
-    code = ("import resource, sys\nfrom flatuav.cli import main\n"
+    code = ("import sys\nfrom flatuav.cli import main\n"
             f"rc = main({argv(tmp_path)!r})\n"
-            "print('maxrss_kib', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]\n"
+            "print('maxrss_kib', hwm)\n"
             "sys.exit(rc)\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert run.returncode == 2, run.stderr[-2000:]

@@ -179,11 +179,12 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
 
 
 def test_damaged_log_reports_what_the_reader_skipped(sample_data, tmp_path):
-    log = sample_data / "ulog/pxrs__corrupt_actuator_armed_wrong_size.ulg"  # corrupt at 751530
+    log = sample_data / "ulog/pxrs__corrupt_actuator_armed_wrong_size.ulg"  # corrupt from 751497
     assert main(["report", str(log), "-o", str(tmp_path / "r.html"), "--json",
                  str(tmp_path / "s.json")]) == 0
     doc = json.loads((tmp_path / "s.json").read_text())
     reader_notes = [n for n in doc["notes"] if n.startswith("reader: ")]
-    assert any("751530" in n for n in reader_notes)
+    # the resyncing ULog walk: damage from the wrong-size actuator_armed message at 751497 on
+    assert any("751497" in n and "damaged bytes skipped" in n for n in reader_notes)
     assert doc["summary"]["duration_s"] > 10  # the intact part before the damage is reported
-    assert "751530" in (tmp_path / "r.html").read_text()
+    assert "751497" in (tmp_path / "r.html").read_text()
