@@ -33,27 +33,49 @@ def export(
 ) -> None:
     """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
     from rich.console import Console
+
+    from flatuav.outputs import output_set
+
+    from .mission import MissionOptions
+
+    out = Console(highlight=False)
+    if not any((servo, mission, waypoints, offboard, mission_json)):
+        raise InputError("export: nothing to write (give --servo, --mission, --waypoints, --offboard or --mission-json)")
+    with output_set(inputs=[plan_path, calibration, fence, vehicle]) as outs:
+        targets = {what: outs.file(path, what) for what, path in (
+            ("--mission", mission), ("--waypoints", waypoints), ("--mission-json", mission_json),
+            ("--offboard", offboard), ("--servo", servo)) if path is not None}
+        written = _export(out, plan_path, targets, calibration, fence, vehicle,
+                          MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
+                                         gripper_action=gripper_action, servo_number=servo_number,
+                                         end=end, projection=projection))
+    final = {"--mission": mission, "--waypoints": waypoints, "--mission-json": mission_json,
+             "--offboard": offboard, "--servo": servo}
+    for flag, what in written:
+        out.print(f"wrote {final[flag]}  [dim]{what}[/]", markup=True)
+
+
+def _export(out, plan_path: Path, targets: dict[str, Path], calibration: Path | None,
+            fence: Path | None, vehicle: Path | None, options) -> list[tuple[str, str]]:
+    """Write every requested file to its temporary in ``targets``; return (flag, description)."""
     from rich.table import Table
 
     from flatuav.planning.plan_io import load_plan
     from flatuav.planning.vehicle import load_vehicle
 
-    from .mission import COMMAND_NAMES, MissionOptions, build_mission
+    from .mission import COMMAND_NAMES, build_mission
     from .mission_fence import fence_violation, load_fence
     from .mission_io import write_mission_json
     from .mission_limits import check_plan_limits
     from .offboard import offboard_stream, write_offboard_csv
     from .qgc import write_qgc_plan, write_wpl
 
-    out = Console(highlight=False)
-    if not any((servo, mission, waypoints, offboard, mission_json)):
-        raise InputError("export: nothing to write (give --servo, --mission, --waypoints, --offboard or --mission-json)")
+    mission, waypoints, mission_json = (targets.get(k) for k in ("--mission", "--waypoints", "--mission-json"))
+    offboard, servo = targets.get("--offboard"), targets.get("--servo")
+    tolerance, projection = options.tolerance_m, options.projection
     plan = load_plan(plan_path)
-    written: list[tuple[str, Path]] = []
+    written: list[tuple[str, str]] = []
     if mission or waypoints or mission_json:
-        options = MissionOptions(tolerance_m=tolerance, acceptance_radius_m=acceptance_radius,
-                                 gripper_action=gripper_action, servo_number=servo_number, end=end,
-                                 projection=projection)  # fmt: skip
         build = build_mission(plan, options, str(plan_path))
         geofence = load_fence(fence) if fence else None
         if geofence is not None:
@@ -61,11 +83,14 @@ def export(
             if why:
                 raise InputError(f"{plan_path}: {why} (fence {fence})")
         if mission:
-            written.append(("QGC .plan (WGS-84, alt rel. home)", write_qgc_plan(build, mission, geofence)))
+            write_qgc_plan(build, mission, geofence)
+            written.append(("--mission", "QGC .plan (WGS-84, alt rel. home)"))
         if waypoints:
-            written.append(("QGC WPL 110 (WGS-84, alt rel. home)", write_wpl(build.items, waypoints)))
+            write_wpl(build.items, waypoints)
+            written.append(("--waypoints", "QGC WPL 110 (WGS-84, alt rel. home)"))
         if mission_json:
-            written.append(("MISSION.json (mission_raw items)", write_mission_json(build, mission_json)))
+            write_mission_json(build, mission_json)
+            written.append(("--mission-json", "MISSION.json (mission_raw items)"))
         counts: dict[str, int] = {}
         for it in build.items:
             name = COMMAND_NAMES.get(it.command, str(it.command))
@@ -85,16 +110,17 @@ def export(
         out.print(table)
     if offboard:
         stream = offboard_stream(plan)
-        written.append((f"offboard CSV ({len(stream)} setpoints @ 50 Hz, local NED)", write_offboard_csv(stream, offboard)))
+        write_offboard_csv(stream, offboard)
+        written.append(("--offboard", f"offboard CSV ({len(stream)} setpoints @ 50 Hz, local NED)"))
     if servo:
         try:
             from .servo import load_calibration, servo_schedule, write_schedule_csv
         except ImportError as exc:
             raise InputError(f"export --servo: the servo schedule module is not available ({exc})") from None
         schedule = servo_schedule(plan, load_calibration(calibration))
-        written.append((f"servo schedule ({len(schedule.t_s)} rows, µs @ 50 Hz)", write_schedule_csv(schedule, servo)))
-    for what, path in written:
-        out.print(f"wrote {path}  [dim]{what}[/]")
+        write_schedule_csv(schedule, servo)
+        written.append(("--servo", f"servo schedule ({len(schedule.t_s)} rows, µs @ 50 Hz)"))
+    return written
 
 
 def register(app: typer.Typer) -> None:

@@ -13,9 +13,10 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, Interrupted
 
-__all__ = ["atomic_output", "check_output_dir", "check_output_file", "kept_outputs", "keep_output",
+__all__ = ["OutputSet", "StagedOutput", "atomic_output", "check_output_dir", "check_output_file",
+           "kept_outputs", "keep_output", "output_set", "printable", "staged_output", "stop_reason",
            "written_outputs"]
 
 _written: list[Path] = []
@@ -50,8 +51,16 @@ def _same_file(a: Path, b: Path) -> bool:
         return os.path.realpath(a) == os.path.realpath(b)
 
 
-def _describe(path: Path) -> str:
-    return os.fsdecode(path).encode("utf-8", "backslashreplace").decode("utf-8")
+def printable(path: Path | str) -> str:
+    """``path`` as text that can always be printed: bytes that are not UTF-8 appear as ``\\xff``.
+
+    File names on Linux are bytes; Python decodes undecodable ones with lone surrogates, which
+    cannot be written to a UTF-8 terminal. Use this for every file name in a message.
+    """
+    return os.fsdecode(path).encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
+_describe = printable
 
 
 def check_output_file(target: Path, inputs: Iterable[Path | None] = (), what: str = "output") -> Path:
@@ -132,16 +141,190 @@ def atomic_output(target: Path, inputs: Iterable[Path | None] = (),
     ...     tmp.write_text(text)
     """
     target = check_output_file(Path(target), inputs, what)
-    tmp = target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+    tmp = _temporary(target)
     try:
         yield tmp
         if not tmp.exists():
             raise FileNotFoundError(f"the writer produced no {_describe(target)}")
         os.replace(tmp, target)
-    except BaseException:
-        if tmp.is_dir():
-            shutil.rmtree(tmp, ignore_errors=True)
-        else:
-            tmp.unlink(missing_ok=True)
+    except BaseException as exc:
+        _remove(tmp)
+        _reraise_write_error(exc, {tmp: target}, what)
         raise
     _written.append(target)
+
+
+def _temporary(target: Path) -> Path:
+    """The hidden temporary name beside ``target`` (same folder, so the rename is atomic)."""
+    return target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def _reraise_write_error(exc: BaseException, temporaries: dict[Path, Path], what: str) -> None:
+    """An OSError while writing a temporary becomes one InputError naming the real output."""
+    if not isinstance(exc, OSError) or exc.filename is None:
+        return
+    failed = Path(os.fsdecode(exc.filename))
+    for tmp, target in temporaries.items():
+        if failed == tmp or tmp in failed.parents:
+            raise InputError(f"{what} {_describe(target)}: cannot write it "
+                             f"({exc.strerror or exc}); nothing written") from None
+
+
+class OutputSet:
+    """Several outputs of one command, published together when the command succeeds.
+
+    Each :meth:`file` / :meth:`folder` call checks the output against the inputs and the outputs
+    already in the set and returns where to write instead; :func:`output_set` renames everything
+    into place at the end, or removes every temporary on an error or an interrupt.
+    """
+
+    def __init__(self, inputs: Iterable[Path | None] = ()) -> None:
+        self.inputs = [Path(p) for p in inputs if p is not None]
+        self._files: list[tuple[Path, Path, str]] = []    # (temporary, target, what)
+        self._folders: list[tuple[Path, Path, str]] = []
+
+    def _check_distinct(self, target: Path, what: str) -> None:
+        for _, other, other_what in (*self._files, *self._folders):
+            if _same_file(target, other):
+                raise InputError(f"{what} {_describe(target)} is also {other_what}: "
+                                 "give each output its own name")
+
+    def file(self, target: Path, what: str = "output") -> Path:
+        """Check ``target`` as an output file; return the temporary path to write."""
+        target = check_output_file(Path(target), self.inputs, what)
+        self._check_distinct(target, what)
+        tmp = _temporary(target)
+        self._files.append((tmp, target, what))
+        return tmp
+
+    def folder(self, target: Path, what: str = "output folder") -> Path:
+        """Check ``target`` as an output folder; return an empty staging folder to fill.
+
+        The staging folder sits beside ``target``; at the end its files move into ``target``
+        (created if missing; files of other names already there are kept).
+        """
+        target = check_output_dir(Path(target), self.inputs, what, create=False)
+        self._check_distinct(target, what)
+        parent = target.parent if str(target.parent) else Path(".")
+        if not target.exists():
+            check_output_file(target, (), what)  # its folder must exist and be writable
+        elif not os.access(target, os.W_OK):
+            raise InputError(f"{what} {_describe(target)}: folder is not writable")
+        tmp = parent / f".{target.name}.partial-{os.getpid()}"
+        try:
+            tmp.mkdir()
+        except FileExistsError:
+            _remove(tmp)
+            tmp.mkdir()
+        except OSError as exc:
+            raise InputError(f"{what} {_describe(target)}: cannot write it ({exc.strerror})") from None
+        self._folders.append((tmp, target, what))
+        return tmp
+
+    def temporaries(self) -> dict[Path, Path]:
+        return {tmp: target for tmp, target, _ in (*self._files, *self._folders)}
+
+    def discard(self) -> None:
+        """Remove every temporary (targets stay as they were)."""
+        for tmp in self.temporaries():
+            _remove(tmp)
+
+    def commit(self) -> list[Path]:
+        """Rename every temporary into place; returns the targets (files first, then folders)."""
+        done = []
+        for tmp, target, what in self._files:
+            if not tmp.exists():
+                raise FileNotFoundError(f"the writer produced no {what} {_describe(target)}")
+        for tmp, target, _ in self._files:
+            os.replace(tmp, target)
+            done.append(target)
+        for tmp, target, _ in self._folders:
+            if not target.exists():
+                os.replace(tmp, target)
+            else:
+                for item in sorted(tmp.iterdir()):
+                    if (target / item.name).is_dir() and not item.is_dir():
+                        raise InputError(f"{_describe(target / item.name)} is a folder, "
+                                         "expected a file name")
+                    os.replace(item, target / item.name)
+                tmp.rmdir()
+            done.append(target)
+        _written.extend(done)
+        return done
+
+
+@contextmanager
+def output_set(inputs: Iterable[Path | None] = ()) -> Iterator[OutputSet]:
+    """An :class:`OutputSet`: everything is renamed into place when the block succeeds.
+
+    Examples
+    --------
+    >>> with output_set(inputs=[plan_path]) as outs:                      # doctest: +SKIP
+    ...     write_csv(outs.file(Path("a.csv"), "--offboard"))
+    ...     fig.savefig(outs.folder(Path("figs"), "--plot") / "path.png")
+    """
+    outs = OutputSet(inputs)
+    try:
+        yield outs
+        outs.commit()
+    except BaseException as exc:
+        outs.discard()
+        _reraise_write_error(exc, outs.temporaries(), "output")
+        raise
+
+
+class StagedOutput:
+    """A streamed recording written under a temporary name until :meth:`publish` (see
+    :func:`staged_output`)."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+        self.path = _temporary(target)
+        self.published = False
+
+    def publish(self) -> Path:
+        """Rename the (open, growing) recording onto its target; idempotent."""
+        if not self.published:
+            os.replace(self.path, self.target)
+            self.published = True
+        return self.target
+
+
+@contextmanager
+def staged_output(target: Path, inputs: Iterable[Path | None] = (),
+                  what: str = "-o") -> Iterator[StagedOutput]:
+    """A recording that replaces ``target`` only once the run has really started.
+
+    The recorder writes to ``staged.path`` (beside the target); the command calls
+    ``staged.publish()`` at the run's first step (PX4 connected, sockets bound). An error or an
+    interrupt before that removes the temporary and leaves an earlier ``target`` untouched;
+    after it, the recording stays (the recorder closes it, or a crash leaves it flushed and
+    marked incomplete). A block that ends normally publishes.
+    """
+    staged = StagedOutput(check_output_file(Path(target), inputs, what))
+    try:
+        yield staged
+    except BaseException:
+        if not staged.published:
+            _remove(staged.path)
+        raise
+    if not staged.published and staged.path.exists():
+        staged.publish()
+
+
+def stop_reason(exc: BaseException | None) -> str:
+    """Why a run stopped, in a few words for a log's metadata (``None``: it ended normally)."""
+    if exc is None:
+        return "end of run"
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted by SIGINT"
+    if isinstance(exc, Interrupted):
+        return f"interrupted by {exc}"
+    return f"stopped by an error: {str(exc) or type(exc).__name__}"[:200]

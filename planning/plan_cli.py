@@ -88,14 +88,29 @@ def plan_command(
 
 def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) -> None:
     from rich.console import Console
-    from rich.markup import escape
+
+    from flatuav.outputs import output_set
+
+    console = Console(highlight=False, width=max(shutil.get_terminal_size((120, 40)).columns, 110))
+    with output_set(inputs=[spec]) as outs:  # checked before planning; renamed in place at the end
+        targets = (outs.file(output, "-o"), outs.file(csv_path, "--csv") if csv_path else None,
+                   outs.folder(plot, "--plot") if plot is not None else None)
+        result = _plan_and_write(spec, console, targets)
+    written = [str(output)] + ([str(csv_path)] if csv_path is not None else [])
+    if plot is not None:
+        written += [str(plot / name) for name in ("plan_path.png", "plan_speed.png")]
+    _print_summary(result, console, written)
+
+
+def _plan_and_write(spec: Path, console, targets: tuple[Path, Path | None, Path | None]):
+    """Plan ``spec`` and write PLAN.json, the CSV and the figures to ``targets`` (temporaries)."""
     from rich.progress import BarColumn, Progress, TextColumn
 
     from .certify import violations
     from .plan_io import save_plan
     from .planner import plan_file
 
-    console = Console(highlight=False, width=max(shutil.get_terminal_size((120, 40)).columns, 110))
+    output, csv_path, plot = targets
     with Progress(
         TextColumn("[bold]planning[/] {task.description}"),
         BarColumn(),
@@ -119,13 +134,18 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
             + "; nothing written"
         )
     save_plan(result.plan, output)
-    written = [str(output)]
     if csv_path is not None:
-        written.append(str(write_csv(result.plan, csv_path)))
+        write_csv(result.plan, csv_path)
     if plot is not None:
         from .plots import write_figures
 
-        written += [str(p) for p in write_figures(result, plot)]
+        write_figures(result, plot)
+    return result
+
+
+def _print_summary(result, console, written: list[str]) -> None:
+    """The constraints table, durations, grip miss and planner facts of a written plan."""
+    from rich.markup import escape
 
     task = result.plan.task
     console.print(constraints_table(result.plan.constraints))
