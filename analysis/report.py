@@ -35,9 +35,10 @@ def load_flight(path: str | Path | FlightLog) -> FlightData:
         The file does not exist or is not a log the reader understands.
     """
     from flatuav.logs import FlightLog, open_log
+    from flatuav.outputs import printable
 
     if isinstance(path, FlightLog):
-        return extract_flight_data(path, path.path.name)
+        return extract_flight_data(path, printable(path.path.name))
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such log file")
@@ -47,7 +48,7 @@ def load_flight(path: str | Path | FlightLog) -> FlightData:
         raise
     except Exception as exc:  # noqa: BLE001 - the reader's own failure on a non-log file
         raise InputError(f"{path}: not a flight log the reader understands ({exc})") from None
-    return extract_flight_data(log, path.name)
+    return extract_flight_data(log, printable(path.name))  # names in pages and figures
 
 
 def load_plan_file(path: str | Path | None):
@@ -100,10 +101,23 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
         "time", "geometry" or None: decided from the log's flight modes
         (:func:`flatuav.analysis.manoeuvre.choose_alignment`).
     """
-    fd = load_flight(log_path)
-    plan = load_plan_file(plan_path)
-    an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
-    return an, write_outputs(an, out_html, json_path, pdf_path, figures_dir)
+    from flatuav.outputs import output_set
+
+    source = getattr(log_path, "path", log_path)  # a FlightLog or a file name
+    with output_set(inputs=[Path(source), Path(plan_path) if plan_path else None]) as outs:
+        # every output is checked before the log is read, written under a temporary name and
+        # renamed into place only when all of them are complete
+        temps = (outs.file(Path(out_html), "-o"),
+                 outs.file(Path(json_path), "--json") if json_path is not None else None,
+                 outs.file(Path(pdf_path), "--pdf") if pdf_path is not None else None,
+                 outs.folder(Path(figures_dir), "--figures") if figures_dir is not None else None)
+        fd = load_flight(log_path)
+        plan = load_plan_file(plan_path)
+        an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
+        written = write_outputs(an, *temps)
+    figures = [Path(figures_dir) / p.name for p in written.figures or []]
+    return an, ReportFiles(Path(out_html), Path(json_path) if json_path is not None else None,
+                           Path(pdf_path) if pdf_path is not None else None, figures or None)
 
 
 def write_outputs(an: Analysis, out_html: str | Path, json_path: str | Path | None = None,

@@ -54,13 +54,17 @@ def report(
         if pdf is not None or json_out is not None:
             raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
                              "<log>.html and <log>.json into -o")
-        report_folder(log, out or Path("reports"), plan, offset, jobs, console, align)
+        rows = report_folder(log, out or Path("reports"), plan, offset, jobs, console, align)
+        print_summary_table(rows)
+        raise_for_failures(rows)
         return
+    from flatuav.outputs import printable
+
     from .report import make_report
     from .report_html import alignment_sentence, grasp_lines, lowest_sentence
 
-    out = out or Path(f"{log.stem}.html")
-    with console.status(f"reporting {log.name} ..."):
+    out = out or Path(f"{log.stem}.html")  # make_report refuses an input as an output
+    with console.status(f"reporting {printable(log.name)} ..."):
         an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align)
     for line in [alignment_sentence(an), *grasp_lines(an), lowest_sentence(an)]:
         if line:
@@ -75,10 +79,11 @@ def report(
         console.print(f"Time-aligned error: RMS {tr.time_aligned.rms_m:.3f} m; cross-track RMS "
                       f"{tr.cross_track.rms_m:.3f} m", markup=False)
     failed = [v for v in an.verdicts if v.passed is False]
-    console.print(f"wrote {files.html}" + (f", {files.json}" if files.json else "")
-                  + (f", {files.pdf}" if files.pdf else "")
+    console.print(f"wrote {printable(files.html)}"
+                  + (f", {printable(files.json)}" if files.json else "")
+                  + (f", {printable(files.pdf)}" if files.pdf else "")
                   + f" — {len(an.verdicts)} verdicts, {len(failed)} failed, "
-                  f"{len(an.notes)} notes")
+                  f"{len(an.notes)} notes", markup=False)
 
 
 def find_logs(folder: Path) -> list[Path]:
@@ -99,11 +104,12 @@ def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
         an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json",
                             align=align)
     except InputError as exc:
-        return {"log": Path(log).name, "error": str(exc)}
+        return {"log": Path(log).name, "error": str(exc)[:300], "status": "unreadable"}
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
-        return {"log": Path(log).name, "error": f"{type(exc).__name__}: {exc}"}
+        return {"log": Path(log).name, "error": f"{type(exc).__name__}: {exc}"[:300],
+                "status": "failed"}
     s = an.summary
-    return {"log": Path(log).name, "html": html_path.name, "duration_s": s.duration_s,
+    return {"log": Path(log).name, "status": "done", "html": html_path.name, "duration_s": s.duration_s,
             "flight_time_s": s.flight_time_s, "max_tilt_deg": s.max_tilt_deg,
             "vehicle": s.vehicle, "passed": sum(v.passed is True for v in an.verdicts),
             "failed": sum(v.passed is False for v in an.verdicts), "notes": len(an.notes)}
@@ -117,6 +123,9 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from flatuav.outputs import atomic_output, check_output_dir
+
+    check_output_dir(out_dir, what="-o")
     logs = find_logs(folder)
     if not logs:
         raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog) in this folder")
@@ -124,7 +133,6 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
         from .report import load_plan_file
 
         load_plan_file(plan)  # a bad plan is one error up front, not one per log
-    out_dir.mkdir(parents=True, exist_ok=True)
     workers = max(1, min(jobs or os.cpu_count() or 1, len(logs)))
     # fork (Linux): the workers inherit the imported modules instead of importing them again.
     # With fork, the pool starts all workers at the first submit, before the executor's own
@@ -140,10 +148,48 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
             task = progress.add_task("", total=len(logs))
             rows = _collect(futures, progress, task)
     rows.sort(key=lambda r: r["log"])
-    (out_dir / "index.html").write_text(index_html(folder, rows), encoding="utf-8")
+    with atomic_output(out_dir / "index.html", what="-o") as tmp:
+        tmp.write_text(index_html(folder, rows), encoding="utf-8")
     n_bad = sum("error" in r for r in rows)
     console.print(f"wrote {out_dir / 'index.html'}: {len(rows) - n_bad} reports, {n_bad} failed")
     return rows
+
+
+def print_summary_table(rows: list[dict]) -> None:
+    """One row per log on stdout: item, status (done / unreadable / failed), reason."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="report summary", title_justify="left")
+    for column in ("item", "status", "reason"):
+        table.add_column(column, overflow="fold")
+    for r in rows:
+        reason = r.get("error") or (f"{r['passed']} verdicts passed, {r['failed']} failed, "
+                                    f"{r['notes']} notes")
+        table.add_row(r["log"], r.get("status", "failed" if "error" in r else "done"), reason)
+    Console(highlight=False, soft_wrap=False).print(table)
+
+
+def raise_for_failures(rows: list[dict]) -> None:
+    """Exit code of a folder report: 0 only when every log was reported.
+
+    Raises
+    ------
+    InputError
+        Some log could not be read (exit 2).
+    FlatuavError
+        Some log failed otherwise (exit 1).
+    """
+    from flatuav.errors import FlatuavError
+
+    bad = [r for r in rows if r.get("status") != "done"]
+    if not bad:
+        return
+    unreadable = sum(r.get("status") == "unreadable" for r in bad)
+    text = (f"{len(bad)} of {len(rows)} logs not reported ({unreadable} unreadable, "
+            f"{len(bad) - unreadable} failed): {', '.join(r['log'] for r in bad[:5])}"
+            + (" ..." if len(bad) > 5 else ""))
+    raise InputError(text) if unreadable else FlatuavError(text)
 
 
 def _collect(futures, progress: Progress, task) -> list[dict]:

@@ -49,8 +49,10 @@ for _register in (
 
 
 def _fail(message: str, code: int) -> int:
-    """Print ``error: message`` on stderr as plain text (user data is never parsed as markup)."""
-    print(f"error: {message}", file=sys.stderr, flush=True)
+    """Print ``error: message`` on stderr as plain text (user data is never parsed as markup);
+    bytes of a file name that are not UTF-8 print as ``\\xff``."""
+    text = message.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    print(f"error: {text}", file=sys.stderr, flush=True)
     return code
 
 
@@ -89,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     SIGINT and SIGTERM end a command with 130 / 143 and one line naming what was kept.
     """
     previous_handlers = install_signal_handlers()
+    for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 file name never ends in a traceback
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
     try:
         return _run(argv)
     finally:

@@ -52,7 +52,8 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def printable(path: Path | str) -> str:
-    """``path`` as text that can always be printed: bytes that are not UTF-8 appear as ``\\xff``.
+    """``path`` (or any text holding one) as text that can always be printed or encoded as
+    UTF-8: bytes that are not UTF-8 appear as ``\\xff``.
 
     File names on Linux are bytes; Python decodes undecodable ones with lone surrogates, which
     cannot be written to a UTF-8 terminal. Use this for every file name in a message.

@@ -19,18 +19,21 @@ def convert(
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from flatuav.outputs import atomic_output, printable
+
     if not log.exists():
-        raise InputError(f"{log}: file not found")
+        raise InputError(f"{printable(log)}: file not found")
     if log.is_dir():
-        raise InputError(f"{log}: is a directory, expected a log file")
-    if output.resolve() == log.resolve():
-        raise InputError(f"{output}: output would overwrite the input log")
+        raise InputError(f"{printable(log)}: is a directory, expected a log file")
     with log.open("rb") as handle:
         head = handle.read(8)
     console = Console(stderr=True, highlight=False)
-    with Progress(TextColumn("[bold]converting[/] {task.description}"), BarColumn(),
-                  TimeElapsedColumn(), console=console, disable=quiet, transient=True) as bar:
-        task = bar.add_task(log.name, total=1)
+    # the MCAP is written under a temporary name and renamed onto -o only when complete: an
+    # error or an interrupt leaves no partial MCAP (and an earlier file of that name intact)
+    with atomic_output(output, inputs=[log], what="-o") as tmp, \
+            Progress(TextColumn("[bold]converting[/] {task.description}"), BarColumn(),
+                     TimeElapsedColumn(), console=console, disable=quiet, transient=True) as bar:
+        task = bar.add_task(printable(log.name), total=1)
 
         def progress(done: int, total: int) -> None:
             bar.update(task, completed=done, total=max(total, 1))
@@ -38,16 +41,17 @@ def convert(
         if log.suffix.lower() == ".tlog" and not head.startswith(b"ULog"):
             from .tlog import convert_tlog
 
-            report = convert_tlog(log, output, progress=progress)
+            report = convert_tlog(log, tmp, progress=progress)
         else:
             from .ulog_to_mcap import convert_ulog
 
-            report = convert_ulog(log, output, utc=utc, progress=progress)
+            report = convert_ulog(log, tmp, utc=utc, progress=progress)
+    report.source, report.output = Path(printable(log)), Path(printable(output))
     out = Console(highlight=False, soft_wrap=True)
     for line in report.lines():
         out.print(line, markup=False)
-    out.print(f"wrote {output} ({output.stat().st_size / 1e6:.2f} MB) in {report.seconds:.2f} s",
-              markup=False)
+    out.print(f"wrote {printable(output)} ({output.stat().st_size / 1e6:.2f} MB) in "
+              f"{report.seconds:.2f} s", markup=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -22,7 +22,9 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
     from rich.table import Table
     from rich.text import Text
 
-    overview = Table(title=f"{log.path.name} ({log.format})", show_header=False)
+    from flatuav.outputs import printable
+
+    overview = Table(title=f"{printable(log.path.name)} ({log.format})", show_header=False)
     overview.add_row("duration", f"{log.duration_s:.2f} s")
     overview.add_row("topics", f"{len({t.name for t in log.topics})} "
                      f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)")
