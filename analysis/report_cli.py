@@ -66,7 +66,8 @@ def report(
     out = out or Path(f"{log.stem}.html")  # make_report refuses an input as an output
     with console.status(f"reporting {printable(log.name)} ..."):
         an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align)
-    for line in [alignment_sentence(an), *grasp_lines(an), lowest_sentence(an)]:
+    incomplete = [n for n in an.notes if n.startswith("reader: incomplete recording")]
+    for line in [*incomplete, alignment_sentence(an), *grasp_lines(an), lowest_sentence(an)]:
         if line:
             console.print(line, markup=False)
     tr = an.tracking

@@ -143,6 +143,7 @@ def atomic_output(target: Path, inputs: Iterable[Path | None] = (),
     """
     target = check_output_file(Path(target), inputs, what)
     tmp = _temporary(target)
+    _probe(tmp, target, what)
     try:
         yield tmp
         if not tmp.exists():
@@ -156,8 +157,24 @@ def atomic_output(target: Path, inputs: Iterable[Path | None] = (),
 
 
 def _temporary(target: Path) -> Path:
-    """The hidden temporary name beside ``target`` (same folder, so the rename is atomic)."""
-    return target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+    """The hidden temporary name beside ``target`` (same folder, so the rename is atomic).
+
+    It keeps the target's suffix (writers pick a format from it) and is valid UTF-8 even when
+    the target's name is not, so writers that need a text path (Rerun, Chromium) accept it.
+    """
+    stem, suffix = (printable(part).replace("\\", "_") for part in (target.stem, target.suffix))
+    return target.with_name(f".{stem}.partial-{os.getpid()}{suffix}")
+
+
+def _probe(tmp: Path, target: Path, what: str) -> None:
+    """Create the (empty) temporary now: an unwritable place (``/proc``, a read-only mount, a
+    full disk) is one line naming the output, before any work is done."""
+    try:
+        with open(tmp, "wb"):
+            pass
+    except OSError as exc:
+        raise InputError(f"{what} {_describe(target)}: cannot write it "
+                         f"({exc.strerror or exc}); nothing written") from None
 
 
 def _remove(path: Path) -> None:
@@ -202,6 +219,11 @@ class OutputSet:
         target = check_output_file(Path(target), self.inputs, what)
         self._check_distinct(target, what)
         tmp = _temporary(target)
+        try:
+            _probe(tmp, target, what)
+        except InputError:
+            self.discard()
+            raise
         self._files.append((tmp, target, what))
         return tmp
 
@@ -218,7 +240,7 @@ class OutputSet:
             check_output_file(target, (), what)  # its folder must exist and be writable
         elif not os.access(target, os.W_OK):
             raise InputError(f"{what} {_describe(target)}: folder is not writable")
-        tmp = parent / f".{target.name}.partial-{os.getpid()}"
+        tmp = parent / f".{printable(target.name).replace(chr(92), '_')}.partial-{os.getpid()}"
         try:
             tmp.mkdir()
         except FileExistsError:
@@ -290,6 +312,11 @@ class StagedOutput:
         self.path = _temporary(target)
         self.published = False
 
+    def discard(self) -> None:
+        """Remove the temporary recording (before :meth:`publish`: the target stays as it was)."""
+        if not self.published:
+            _remove(self.path)
+
     def publish(self) -> Path:
         """Rename the (open, growing) recording onto its target; idempotent."""
         if not self.published:
@@ -313,8 +340,7 @@ def staged_output(target: Path, inputs: Iterable[Path | None] = (),
     try:
         yield staged
     except BaseException:
-        if not staged.published:
-            _remove(staged.path)
+        staged.discard()
         raise
     if not staged.published and staged.path.exists():
         staged.publish()

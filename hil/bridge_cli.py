@@ -15,7 +15,7 @@ from pathlib import Path
 import typer
 
 from flatuav.errors import InputError, Interrupted, VehicleError
-from flatuav.outputs import keep_output
+from flatuav.outputs import StagedOutput, check_output_file, keep_output
 
 from .vehicle_cli import attach_live_replay, check_live_options, parse_home
 
@@ -78,6 +78,9 @@ def hil(
     if gps_rate < 5:
         raise InputError(f"--gps-rate must be >= 5 Hz (PX4's EKF2 needs it), got {gps_rate}")
     out = record or Path(time.strftime("flatuav-hil-%Y%m%d-%H%M%S.mcap"))
+    # recorded under a temporary name, renamed onto -o when PX4 has connected and the first step
+    # ran: a failed start (port taken, PX4 never connects) leaves an earlier log as it was
+    staged = StagedOutput(check_output_file(out, [vehicle], "-o"))
     sensors = SensorConfig(
         imu_rate_hz=_positive(imu_rate, "--imu-rate"), gps_rate_hz=gps_rate,
         accel_noise_m_s2=accel_noise, gyro_noise_rad_s=gyro_noise,
@@ -88,9 +91,14 @@ def hil(
     cfg = BridgeConfig(host=host, port=port, instance=instance, px4_dir=px4,
                        connect_timeout_s=_positive(connect_timeout, "--connect-timeout"),
                        duration_s=duration, speed=speed, home=parse_home(home), vehicle=vehicle,
-                       sensors=sensors, arm_angle_rad=arm_angle, record=out)
+                       sensors=sensors, arm_angle_rad=arm_angle, record=staged.path)
     bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
-    live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
+    try:
+        live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
+    except BaseException:
+        bridge.close()
+        staged.discard()
+        raise
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
     with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
@@ -100,6 +108,8 @@ def hil(
         last = [0.0]
 
         def on_step(t_s: float) -> None:
+            if not staged.published:  # PX4 is connected and the first step ran
+                staged.publish()
             if t_s - last[0] >= 0.25:
                 last[0] = t_s
                 progress.update(task, completed=t_s, t=t_s,
@@ -109,14 +119,25 @@ def hil(
             stats = bridge.run(on_step)
         except BridgeError as exc:
             progress.stop()
+            if not staged.published:
+                staged.discard()
+                raise VehicleError(f"{exc} (no log written)") from None
             raise VehicleError(f"{exc} (log closed: {out})") from None
         except (KeyboardInterrupt, Interrupted) as exc:
             progress.stop()
             bridge.close()
-            keep_output(out, f"closed, readable; stopped by the interrupt at t={bridge.t_s:.2f} s")
+            if staged.published:
+                keep_output(out, f"closed, readable; stopped by the interrupt at t={bridge.t_s:.2f} s")
+            else:
+                staged.discard()
             if live is not None:
                 live.close()
             raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
+        except Exception:
+            staged.discard()  # only before PX4 connected: after that the log is kept, closed
+            raise
+    if not staged.published and staged.path.exists():
+        staged.publish()
     if live is not None:
         live.close()
     console.print(f"done: {stats.steps} lockstep steps ({bridge.t_s:.2f} s simulated), "

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import typer
 
 from flatuav.errors import InputError, Interrupted, VehicleError
-from flatuav.outputs import keep_output
+from flatuav.outputs import StagedOutput, check_output_file, keep_output
 
 if TYPE_CHECKING:
     from flatuav.geodesy import Home
@@ -95,19 +95,31 @@ def sim(
 
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
+    # recorded under a temporary name, renamed onto -o once the sockets are bound: a failed start
+    # (port taken, no viewer) leaves an earlier log of that name as it was
+    staged = StagedOutput(check_output_file(out, [vehicle, gains], "-o"))
     cfg = VehicleConfig(
         api_local_port=api_port, api_remote=parse_host_port(api_remote, "--api-remote"),
         gcs_local_port=None if no_gcs else gcs_port,
         gcs_remote=parse_host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
         duration_s=duration, home=parse_home(home), vehicle=vehicle, gains=gains,
-        controller=controller, record=out, loss_fraction=loss, loss_model=loss_model,
+        controller=controller, record=staged.path, loss_fraction=loss, loss_model=loss_model,
     )
     try:
         v = BuiltinVehicle(cfg)
+        try:
+            live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
+        except BaseException:
+            v.close()
+            raise
     except OSError as exc:
-        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port)") \
-            from None
-    live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
+        staged.discard()
+        raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port; "
+                           f"no log written)") from None
+    except BaseException:
+        staged.discard()
+        raise
+    staged.publish()
     ports = v.ports
     console.print(f"flatuav sim: API link on UDP {ports['api']} -> {cfg.api_remote[0]}:"
                   f"{cfg.api_remote[1]}" + (f", GCS link on UDP {ports['gcs']} -> "

@@ -17,6 +17,13 @@ MCAP produced by ``flatuav convert`` from a ULog:
   ``/ulog/logged_messages`` (``flatuav_msgs/msg/LoggedMessage``; ``tagged`` false for ``L``),
   ``/ulog/dropouts`` (``flatuav_msgs/msg/Dropout``).
 
+MCAP recorded by ``flatuav sim`` / ``flatuav hil`` (streamed, flushed about once a second): a
+metadata record ``flatuav.recording`` (``recorder``, ``started_utc``, ``complete = "false"``) right
+after the header, and at a clean close a second one with ``complete = "true"``, ``stopped_utc``
+and ``stop_reason`` (e.g. ``end of run``, ``interrupted by SIGINT``). Only the first one in a file
+means the recorder died before closing it (killed, crashed, power lost): every flushed chunk is
+still readable, and readers say "incomplete recording".
+
 MCAP from a MAVLink ``.tlog``: one channel per message type ``/mavlink/<MESSAGE_NAME>``, message
 encoding ``mavlink``, no schema (payload = the raw MAVLink packet bytes, v1 or v2), log_time =
 the tlog's µs UTC timestamp * 1000; metadata ``mavlink.tlog``.
@@ -63,6 +70,7 @@ META_PARAMETERS_DEFAULT = "ulog.parameters_default."
 META_FORMATS = "ulog.formats"
 META_CONVERSION = "flatuav.conversion"
 META_TLOG = "mavlink.tlog"
+META_RECORDING = "flatuav.recording"
 
 #: ULog log level digit -> name (pyulog's ``log_level_str``).
 LOG_LEVELS = {48: "EMERGENCY", 49: "ALERT", 50: "CRITICAL", 51: "ERROR", 52: "WARNING",

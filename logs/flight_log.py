@@ -74,6 +74,11 @@ class FlightLog:
         What was skipped while reading, as text (empty for a clean log).
     duration_s:
         First to last message time over all topics (s), from the index.
+    recording:
+        State of a log a streaming recorder wrote (``flatuav sim`` / ``hil``; see
+        :data:`flatuav.logs.conventions.META_RECORDING`): ``""`` for other logs,
+        ``"complete (<stop reason>)"``, or ``"incomplete recording (...)"`` when the recorder
+        died before closing the file (its flushed messages are all there).
     """
 
     path: Path
@@ -85,6 +90,12 @@ class FlightLog:
     info: dict[str, object] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     duration_s: float = 0.0
+    recording: str = ""
+
+    @property
+    def incomplete(self) -> bool:
+        """True for a streamed recording whose writer never closed it (see :attr:`recording`)."""
+        return self.recording.startswith("incomplete")
 
     @property
     def parameter_changes(self) -> pd.DataFrame:

@@ -25,6 +25,8 @@ def summary_tables(log: FlightLog, max_topics: int = 500) -> list[Table]:
     from flatuav.outputs import printable
 
     overview = Table(title=f"{printable(log.path.name)} ({log.format})", show_header=False)
+    if log.recording:
+        overview.add_row("recording", Text(log.recording))
     overview.add_row("duration", f"{log.duration_s:.2f} s")
     overview.add_row("topics", f"{len({t.name for t in log.topics})} "
                      f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)")

@@ -225,6 +225,8 @@ class McapFlightLog(FlightLog):
         types = meta.get(cv.META_PARAMETER_TYPES, {})
         self.parameters = {k: _typed(v, types.get(k, "float"))
                            for k, v in meta.get(cv.META_PARAMETERS, {}).items()}
+        self.recording = recording_state(meta.get(cv.META_RECORDING), self.duration_s,
+                                         sum(t.count for t in topics))
         problems = meta.get(cv.META_CONVERSION, {}).get("problems")
         if problems:
             self.problems = [*json.loads(problems), *self.problems]
@@ -348,6 +350,17 @@ class McapFlightLog(FlightLog):
         if "timestamp" not in columns:
             columns = {"timestamp": (times[order] // np.uint64(1000)), **columns}
         return columns
+
+
+def recording_state(record: dict[str, str] | None, duration_s: float, messages: int) -> str:
+    """The :attr:`FlightLog.recording` text of the last ``flatuav.recording`` metadata record."""
+    if not record:
+        return ""
+    if record.get("complete") == "true":
+        return f"complete ({record.get('stop_reason') or 'end of run'})"
+    return (f"incomplete recording ({record.get('recorder', 'the recorder')} started "
+            f"{record.get('started_utc', '?')} never closed it: killed or crashed; "
+            f"{messages} flushed messages over {duration_s:.1f} s kept)")
 
 
 def flatten_messages(messages: list, prefix: str = "") -> dict[str, np.ndarray]:

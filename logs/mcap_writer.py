@@ -46,6 +46,7 @@ from ._mcap_records import (
     metadata_record,
 )
 from .cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
+from .conventions import META_RECORDING
 from .px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 from .ulog_scan import gather_segments
 
@@ -248,6 +249,12 @@ class LogWriter:
         ``"zstd"`` (default) or ``""``.
     buffer_size:
         Pending message bytes that trigger a flush (records are time-sorted within a flush).
+    recording:
+        For a streamed recording (``flatuav sim``, ``hil``): the recorder's name. A metadata
+        record ``flatuav.recording`` with ``complete = false`` is written and flushed at once;
+        :meth:`close` writes a second one with ``complete = true``, the stop time and reason. A
+        log whose writer died keeps only the first: readers report it as an incomplete recording
+        (:data:`flatuav.logs.conventions.META_RECORDING`).
 
     Examples
     --------
@@ -258,7 +265,7 @@ class LogWriter:
 
     def __init__(self, path: str | Path | IO[bytes], metadata: dict[str, dict[str, str]] | None = None,
                  chunk_size: int = 1 << 20, compression: str = "zstd",
-                 buffer_size: int = 8 << 20) -> None:
+                 buffer_size: int = 8 << 20, recording: str | None = None) -> None:
         if isinstance(path, (str, Path)):
             self._stream: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
             self._owns_stream = True
@@ -279,6 +286,11 @@ class LogWriter:
         self._write(builder.end())
         for name, values in (metadata or {}).items():
             self.metadata(name, values)
+        self._recording: dict[str, str] | None = None
+        if recording is not None:
+            self._recording = {"recorder": recording, "started_utc": _utc_now()}
+            self.metadata(META_RECORDING, {**self._recording, "complete": "false"})
+            self._stream.flush()
 
     # -- context manager ---------------------------------------------------------------------
     def __enter__(self) -> LogWriter:
@@ -453,11 +465,17 @@ class LogWriter:
         self._chunks.flush()
 
     # -- summary -----------------------------------------------------------------------------
-    def close(self) -> None:
-        """Flush, write the summary section and footer, close the file (idempotent)."""
+    def close(self, stop_reason: str = "end of run") -> None:
+        """Flush, write the summary section and footer, close the file (idempotent).
+
+        ``stop_reason`` goes into the closing ``flatuav.recording`` record of a recording.
+        """
         if self._closed:
             return
         self.flush()
+        if self._recording is not None:
+            self.metadata(META_RECORDING, {**self._recording, "complete": "true",
+                                           "stopped_utc": _utc_now(), "stop_reason": stop_reason})
         self._closed = True
         write_summary(self._out, list(self._schemas.values()), list(self._channels.values()),
                       self._chunks.stats, self._chunks.chunk_indexes, self._metadata_indexes,
@@ -529,6 +547,12 @@ def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Chann
     out.write(builder.end())
     out.write(MCAP0_MAGIC)
     out.stream.flush()
+
+
+def _utc_now() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 def _default_schema(name: str) -> str:

@@ -230,6 +230,24 @@ def _log_messages(rec: rr.RecordingStream, log, summary: ReplaySummary) -> None:
         summary.entities["log"] = len(messages)
 
 
+def spawn_viewer(rec: rr.RecordingStream) -> None:
+    """``rec.spawn()``, with a missing viewer as one line (InputError) instead of Rerun's page.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        No ``rerun`` viewer executable on ``PATH`` (or it could not start).
+    """
+    from flatuav.errors import InputError
+
+    try:
+        rec.spawn()
+    except RuntimeError as exc:
+        first = (str(exc).strip().splitlines() or ["cannot start it"])[0]
+        raise InputError(f"--spawn: no Rerun viewer ({first}); install the viewer (pip install "
+                         f"rerun-sdk=={rr.__version__}) or use --save OUT.rrd") from None
+
+
 def replay(log: FlightLog, save: Path | None = None, spawn: bool = False, plan=None,
            plan_start_s: float | None = None, blueprint_out: Path | None = None,
            follow: bool = False) -> ReplaySummary:
@@ -242,7 +260,7 @@ def replay(log: FlightLog, save: Path | None = None, spawn: bool = False, plan=N
     if save is not None:
         rec.save(str(save))
     elif spawn:
-        rec.spawn()
+        spawn_viewer(rec)
     summary = log_replay(log, rec, plan, plan_start_s)
     blueprint = replay_blueprint(summary, follow=follow)
     if save is not None or spawn:

@@ -40,20 +40,36 @@ def replay(
         raise InputError(f"{blueprint}: --blueprint expects a .rbl file name")
     if screenshot_to is not None and (save is None or screenshot_to.suffix.lower() != ".png"):
         raise InputError("--screenshot-to expects a .png file name and --save OUT.rrd")
+    from flatuav.outputs import output_set, printable
+
     from .reader import open_log
     from .replay import replay as run_replay
 
-    flight = open_log(log)
-    loaded_plan = None
-    if plan is not None:
-        from flatuav.planning.plan_io import load_plan
-
-        loaded_plan = load_plan(plan)
     console = Console(stderr=True, highlight=False)
-    with console.status(f"replaying {log.name} ..."):
-        summary = run_replay(flight, save=save, spawn=spawn, plan=loaded_plan,
-                             plan_start_s=plan_start, blueprint_out=blueprint, follow=follow)
     out = Console(highlight=False, soft_wrap=True)
+    with output_set(inputs=[log, plan]) as outs:  # every output renamed into place at the end
+        save_tmp = outs.file(save, "--save") if save is not None else None
+        blueprint_tmp = outs.file(blueprint, "--blueprint") if blueprint is not None else None
+        shot_tmp = outs.file(screenshot_to, "--screenshot-to") if screenshot_to else None
+        flight = open_log(log)
+        loaded_plan = None
+        if plan is not None:
+            from flatuav.planning.plan_io import load_plan
+
+            loaded_plan = load_plan(plan)
+        with console.status(f"replaying {printable(log.name)} ..."):
+            summary = run_replay(flight, save=save_tmp, spawn=spawn, plan=loaded_plan,
+                                 plan_start_s=plan_start, blueprint_out=blueprint_tmp,
+                                 follow=follow)
+        when = None
+        if shot_tmp is not None:
+            from .replay_viewer import screenshot
+
+            when = at if at is not None else summary.grip_time_s
+            if when is None and summary.time_range_s is not None:
+                when = sum(summary.time_range_s) / 2
+            with console.status("rendering in a headless viewer ..."):
+                screenshot(save_tmp, shot_tmp, when)
     for path, count in summary.entities.items():
         out.print(f"{path}: {count} samples", markup=False)
     if summary.plan_start_s is not None:
@@ -62,19 +78,12 @@ def replay(
         out.print(f"grip at {summary.grip_time_s:.3f} s since boot: gripper tip "
                   f"{summary.grip_miss_m * 100:.1f} cm from the grip point", markup=False)
     if save is not None:
-        out.print(f"wrote {save} ({save.stat().st_size / 1e6:.2f} MB)", markup=False)
+        out.print(f"wrote {printable(save)} ({save.stat().st_size / 1e6:.2f} MB)", markup=False)
     if blueprint is not None:
-        out.print(f"wrote {blueprint} (layout)", markup=False)
+        out.print(f"wrote {printable(blueprint)} (layout)", markup=False)
     if screenshot_to is not None:
-        from .replay_viewer import screenshot
-
-        when = at if at is not None else summary.grip_time_s
-        if when is None and summary.time_range_s is not None:
-            when = sum(summary.time_range_s) / 2
-        with console.status("rendering in a headless viewer ..."):
-            screenshot(save, screenshot_to, when)
-        out.print(f"wrote {screenshot_to} (viewer at t = {when:.2f} s)" if when is not None
-                  else f"wrote {screenshot_to}", markup=False)
+        out.print(f"wrote {printable(screenshot_to)} (viewer at t = {when:.2f} s)"
+                  if when is not None else f"wrote {printable(screenshot_to)}", markup=False)
 
 
 def register(app: typer.Typer) -> None:

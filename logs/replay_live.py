@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
-from .replay import ReplaySummary, log_arm, log_pose, vehicle_pose
+from .replay import ReplaySummary, log_arm, log_pose, spawn_viewer, vehicle_pose
 from .replay_layout import replay_blueprint
 from .replay_plots import log_plots, log_series_styles
 from .replay_scene import log_vehicle_model
@@ -83,5 +83,5 @@ def live_sink(spawn: bool = False, connect: str | None = None,
     if connect:
         rec.connect_grpc(connect)
     elif spawn:
-        rec.spawn()
+        spawn_viewer(rec)
     return LiveReplay(rec)

@@ -31,7 +31,8 @@ class BridgeRecorder:
         from flatuav.logs.mcap_writer import LogWriter
         from flatuav.logs.px4_topics import PX4_FORMATS, schema_name
 
-        self.writer = LogWriter(Path(path), metadata={"flatuav": metadata})
+        self.writer = LogWriter(Path(path), metadata={"flatuav": metadata}, recording="flatuav hil")
+        self.stop_reason = "end of run"  # written at close (a killed run leaves "incomplete")
         self.handles = {
             name: self.writer.topic(name, PX4_FORMATS[fmt],
                                     schema_name=schema_name(fmt))
@@ -107,7 +108,8 @@ class BridgeRecorder:
         self._last = time.monotonic()
 
     def close(self) -> None:
+        """Flush and close the log, marking the recording complete with :attr:`stop_reason`."""
         if not self.closed:
             self.flush()
-            self.writer.close()
+            self.writer.close(self.stop_reason)
             self.closed = True

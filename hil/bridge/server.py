@@ -277,6 +277,12 @@ class HilBridge:
         try:
             self._accept()
             self._loop(progress)
+        except BaseException as exc:
+            if self.recorder is not None:  # why the run ended, in the log's closing record
+                from flatuav.outputs import stop_reason
+
+                self.recorder.stop_reason = f"{stop_reason(exc)} at t={self.t_s:.2f} s"
+            raise
         finally:
             self.close()
         return self.stats

@@ -151,6 +151,9 @@ class BuiltinVehicle:
         """Run in this thread until :meth:`stop` or ``duration_s``; ``progress(t_s)`` per tick."""
         try:
             self._loop(progress)
+        except BaseException as exc:
+            self._note_stop(exc)
+            raise
         finally:
             self.close()
 
@@ -159,8 +162,16 @@ class BuiltinVehicle:
             self._loop(None)
         except BaseException as exc:  # surfaced to the owner through .error
             self.error = exc
+            self._note_stop(exc)
         finally:
             self.close()
+
+    def _note_stop(self, exc: BaseException) -> None:
+        """Why the loop ended, for the log's closing ``flatuav.recording`` record."""
+        if self.recorder is not None:
+            from flatuav.outputs import stop_reason
+
+            self.recorder.stop_reason = f"{stop_reason(exc)} at t={self.t_s:.1f} s simulated"
 
     # -- loop --------------------------------------------------------------------------------
     def _loop(self, progress) -> None:

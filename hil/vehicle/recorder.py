@@ -51,7 +51,8 @@ class Recorder:
                 k: "int32_t" if isinstance(v, int) else "float" for k, v in parameters.items()}
         meta[cv.META_INFO] = {"sys_name": "flatuav", "ver_sw_release": "flatuav sim",
                               "sys_autostart": "builtin"}
-        self.writer = LogWriter(self.path, metadata=meta)
+        self.writer = LogWriter(self.path, metadata=meta, recording="flatuav sim")
+        self.stop_reason = "end of run"  # written at close (a killed run leaves "incomplete")
         self.handles = {
             name: self.writer.topic(name, PX4_FORMATS[name],
                                     schema_name=SCHEMA_OVERRIDES.get(name))
@@ -129,10 +130,11 @@ class Recorder:
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
+        """Flush and close the log, marking the recording complete with :attr:`stop_reason`."""
         if self.closed:
             return
         self.flush()
-        self.writer.close()
+        self.writer.close(self.stop_reason)
         self.closed = True
 
 
