@@ -58,6 +58,10 @@ def upload(
     autopilot_params = parse_params(param)
     if anchored_plan is not None and anchor != "vehicle":
         raise InputError("--anchored-plan needs --anchor vehicle (with --anchor plan the plan file is already as flown)")
+    if anchored_plan is not None:  # checked before anything flies; written atomically after
+        from flatuav.outputs import check_output_file
+
+        check_output_file(anchored_plan, [plan_path, fence, vehicle], "--anchored-plan")
     with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
                   TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
         tasks: dict[str, int] = {}
@@ -80,10 +84,12 @@ def upload(
 
 def write_anchored_plan(plan_path: Path, out_path: Path, home: Home) -> None:
     """Copy PLAN.json with ``task.home`` replaced: the plan where ``--anchor vehicle`` flew it."""
+    from flatuav.outputs import atomic_output
+
     doc = json.loads(plan_path.read_text())
     doc["task"]["home"] = {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg, "alt_m": home.alt_m}
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(doc, separators=(",", ":")))
+    with atomic_output(out_path, inputs=[plan_path], what="--anchored-plan") as tmp:
+        tmp.write_text(json.dumps(doc, separators=(",", ":")))
 
 
 def parse_params(pairs: list[str]) -> dict[str, float]:

@@ -59,12 +59,13 @@ def demo(
     results: dict = {"out_dir": str(out.resolve())}
 
     from . import demo_steps as steps
+    from .outputs import atomic_output, check_output_dir
 
     if px4 is not None:
         from .demo_px4 import check_build
 
         check_build(px4)  # a wrong --px4 stops here, before anything runs
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out, inputs=[spec], what="--out")  # a file there is one line, exit 2
 
     if spec is None:
         spec = example_path("paper_grasp")
@@ -97,7 +98,8 @@ def demo(
     results["wall_time_s"] = round(time.perf_counter() - started, 2)
     headline = steps.headline(results)
     results["headline"] = headline
-    (out / "summary.json").write_text(json.dumps(results, indent=2, default=str))
+    with atomic_output(out / "summary.json", what="--out") as tmp:
+        tmp.write_text(json.dumps(results, indent=2, default=str))
     _print_summary(console, out, results, headline)
 
 

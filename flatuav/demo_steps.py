@@ -17,6 +17,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 from .errors import InputError, VehicleError
+from .outputs import StagedOutput, atomic_output, check_output_file, output_set
 
 
 def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
@@ -28,8 +29,9 @@ def plan(spec: Path, out: Path, console: Console) -> dict[str, Any]:
     from flatuav.planning.plots import write_figures
 
     result = plan_file(spec)
-    save_plan(result.plan, out / "plan.json")
-    write_figures(result, out)
+    with output_set(inputs=[spec]) as outs:  # renamed into place together when all are written
+        save_plan(result.plan, outs.file(out / "plan.json", "plan.json"))
+        write_figures(result, outs.folder(out, "--out"))
     console.print(constraints_table(result.plan.constraints))
     broken = violations(result.plan.constraints)
     if broken:
@@ -80,7 +82,8 @@ def servo(plan_json: Path, out: Path, console: Console) -> dict[str, Any]:
 
     calibration = load_calibration(None)
     schedule = servo_schedule(load_plan(plan_json), calibration)
-    write_schedule_csv(schedule, out / "servo.csv")
+    with atomic_output(out / "servo.csv", inputs=[plan_json]) as tmp:
+        write_schedule_csv(schedule, tmp)
     available, reason = tools_available()
     if available:
         with _progress(console, "arm MCU (firmware in simavr)") as (progress, bar):
@@ -124,7 +127,8 @@ def fly(
     from flatuav.planning.plan_io import load_plan
 
     record = out / f"flight_{mode}.mcap"
-    record.unlink(missing_ok=True)
+    # recorded under a temporary name, renamed onto flight_<mode>.mcap once the vehicle runs
+    staged = StagedOutput(check_output_file(record, [plan_json], "--out"))
     client_port = free_udp_port()
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
@@ -134,7 +138,8 @@ def fly(
 
         arm = ArmTrajectory(*arm_trajectory)
     config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
-                           gcs_local_port=None, speed=speed, record=record, arm_trajectory=arm)
+                           gcs_local_port=None, speed=speed, record=staged.path,
+                           arm_trajectory=arm)
     plan_doc = load_plan(plan_json)
     started = time.perf_counter()
     mavsdk_log = out / f"mavsdk_{mode}.log"
@@ -142,7 +147,12 @@ def fly(
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
 
-        vehicle = BuiltinVehicle(config).start()
+        try:
+            vehicle = BuiltinVehicle(config).start()
+        except BaseException:
+            staged.discard()
+            raise
+        staged.publish()
         try:
             report = fly_plan(plan_doc, f"udpin://127.0.0.1:{client_port}", mode=mode, fly=True,
                               progress=on_progress, time_scale=speed, timeout_s=120.0,
@@ -298,8 +308,8 @@ def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
     from flatuav.logs.replay import replay
     from flatuav.planning.plan_io import load_plan
 
-    rrd.unlink(missing_ok=True)
-    replay(open_log(log), save=rrd, plan=load_plan(plan_json))
+    with atomic_output(rrd, inputs=[log, plan_json], what="--out") as tmp:
+        replay(open_log(log), save=tmp, plan=load_plan(plan_json))
     return str(rrd)
 
 

@@ -195,6 +195,23 @@ def _reraise_write_error(exc: BaseException, temporaries: dict[Path, Path], what
                              f"({exc.strerror or exc}); nothing written") from None
 
 
+def _merge(staging: Path, target: Path) -> None:
+    """Move everything in ``staging`` into ``target`` (renames; sub-folders merged), then remove
+    ``staging``. Files of other names already in ``target`` stay."""
+    if not target.exists():
+        os.replace(staging, target)
+        return
+    for item in sorted(staging.iterdir()):
+        dest = target / item.name
+        if item.is_dir() and dest.is_dir():
+            _merge(item, dest)
+        elif dest.is_dir():
+            raise InputError(f"{_describe(dest)} is a folder, expected a file name")
+        else:
+            os.replace(item, dest)
+    staging.rmdir()
+
+
 class OutputSet:
     """Several outputs of one command, published together when the command succeeds.
 
@@ -269,15 +286,7 @@ class OutputSet:
             os.replace(tmp, target)
             done.append(target)
         for tmp, target, _ in self._folders:
-            if not target.exists():
-                os.replace(tmp, target)
-            else:
-                for item in sorted(tmp.iterdir()):
-                    if (target / item.name).is_dir() and not item.is_dir():
-                        raise InputError(f"{_describe(target / item.name)} is a folder, "
-                                         "expected a file name")
-                    os.replace(item, target / item.name)
-                tmp.rmdir()
+            _merge(tmp, target)
             done.append(target)
         _written.extend(done)
         return done

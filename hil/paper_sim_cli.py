@@ -16,8 +16,6 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from flatuav.errors import InputError
-
 if TYPE_CHECKING:  # the simulation stack loads only when the command runs (fast `flatuav --help`)
     from rich.table import Table
 
@@ -43,7 +41,20 @@ def _clean(obj):
 
 def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: Path | None = None,
                   plan_path: Path | None = None, write_logs: bool = True, progress=None) -> dict:
-    """Run every experiment, write figures, logs and ``summary.json``; returns the summary."""
+    """Run every experiment, write figures, logs and ``summary.json``; returns the summary.
+
+    Everything is written into a staging folder beside ``out_dir`` and moved into it at the end
+    (:func:`flatuav.outputs.output_set`): an error or an interrupt leaves no partial output.
+    """
+    from flatuav.outputs import output_set
+
+    with output_set(inputs=[vehicle_path, gains_path, plan_path]) as outs:
+        return _run_paper_sim(outs.folder(Path(out_dir), "--out"), vehicle_path, gains_path,
+                              plan_path, write_logs, progress)
+
+
+def _run_paper_sim(out_dir: Path, vehicle_path: Path | None, gains_path: Path | None,
+                   plan_path: Path | None, write_logs: bool, progress) -> dict:
     from flatuav.planning.vehicle import load_vehicle
 
     from . import paper_sim as ps
@@ -52,7 +63,6 @@ def run_paper_sim(out_dir: Path, vehicle_path: Path | None = None, gains_path: P
     from .paper_plan import paper_plan_samples
     from .sim_log import write_run_mcap
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     sim = ps.PaperSim(load_vehicle(vehicle_path), load_gains(gains_path))
     if plan_path is not None:
         from flatuav.planning.plan_io import load_plan
@@ -149,8 +159,6 @@ def paper_sim(
     from rich.console import Console
     from rich.progress import Progress
 
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
     with Progress(transient=True) as progress:
         summary = run_paper_sim(out, vehicle, gains, plan, not no_logs, progress)
     console = Console()
