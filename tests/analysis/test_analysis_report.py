@@ -159,7 +159,15 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
         (src / name).symlink_to(sample_data / "ulog" / name)
     (src / "broken.ulg").write_bytes(b"ULog\x01\x12\x35\x01" + bytes(3))
     out = tmp_path / "out"
-    assert main(["report", str(src), "-o", str(out), "-j", "2"]) == 0
+    # one unreadable log: every other one is reported, then exit 2 with a summary table
+    assert main(["report", str(src), "-o", str(out), "-j", "2"]) == 2
+    captured = capsys.readouterr()
+    err = [line for line in captured.err.splitlines() if line.startswith("error:")]
+    assert err == ["error: 1 of 3 logs not reported (1 unreadable, 0 failed): broken.ulg"]
+    rows = {line.split("│")[1].strip(): line.split("│")[2].strip()
+            for line in captured.out.splitlines() if line.count("│") >= 3}
+    assert rows["broken.ulg"] == "unreadable"
+    assert rows["roboto__test.ulg"] == rows["foxmcap__test_ulog.ulg"] == "done"
     index = (out / "index.html").read_text()
     assert 'href="roboto__test_ulg.html"' in index and 'href="foxmcap__test_ulog_ulg.html"' in index
     assert "broken.ulg" in index and 'class="FAIL"' in index

@@ -147,6 +147,7 @@ def test_jitter_stats_from_known_times() -> None:
 def test_export_cli_writes_every_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
     out = tmp_path / "out"
+    out.mkdir()  # an output file's folder must exist (flatuav.outputs.check_output_file)
     code = main(["export", str(plan_path), "--servo", str(out / "s.csv"), "--mission", str(out / "m.plan"),
                  "--waypoints", str(out / "m.txt"), "--offboard", str(out / "o.csv"),
                  "--mission-json", str(out / "m.json"), "--tolerance", "0.05"])  # fmt: skip
@@ -179,6 +180,7 @@ def test_export_of_a_real_planner_plan(tmp_path: Path) -> None:
     plan_path = tmp_path / "PLAN.json"
     assert main(["plan", str(repo / "examples" / "paper_grasp.toml"), "-o", str(plan_path)]) == 0
     out = tmp_path / "out"
+    out.mkdir()
     assert main(["export", str(plan_path), "--mission", str(out / "m.plan"), "--waypoints", str(out / "m.txt"),
                  "--mission-json", str(out / "m.json"), "--offboard", str(out / "o.csv")]) == 0  # fmt: skip
     written = read_mission_json(out / "m.json")
