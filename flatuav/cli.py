@@ -104,6 +104,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(argv: list[str] | None) -> int:
+    from .outputs import begin_command
+
+    begin_command()
     try:
         result = app(args=argv, standalone_mode=False)
     except Interrupted as exc:

@@ -15,12 +15,19 @@ from pathlib import Path
 
 from .errors import InputError, Interrupted
 
-__all__ = ["OutputSet", "StagedOutput", "atomic_output", "check_output_dir", "check_output_file",
+__all__ = ["OutputSet", "StagedOutput", "atomic_output", "begin_command", "check_output_dir", "check_output_file",
            "kept_outputs", "keep_output", "output_set", "printable", "staged_output", "stop_reason",
            "written_outputs"]
 
 _written: list[Path] = []
 _kept: dict[Path, str] = {}
+
+
+def begin_command() -> None:
+    """Forget what earlier commands of this process wrote or kept (``flatuav.cli.main`` calls
+    it first, so the interrupt line of one command never names another command's files)."""
+    _written.clear()
+    _kept.clear()
 
 
 def written_outputs() -> tuple[Path, ...]:

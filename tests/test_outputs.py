@@ -7,8 +7,21 @@ from pathlib import Path
 
 import pytest
 
-from flatuav.errors import InputError
-from flatuav.outputs import atomic_output, check_output_dir, check_output_file, written_outputs
+from flatuav.errors import InputError, Interrupted
+from flatuav.outputs import (
+    atomic_output,
+    check_output_dir,
+    check_output_file,
+    output_set,
+    printable,
+    staged_output,
+    stop_reason,
+    written_outputs,
+)
+
+
+def _names(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir())
 
 
 def test_success_replaces_the_target_and_leaves_no_temporary(tmp_path: Path) -> None:
@@ -74,3 +87,78 @@ def test_undecodable_file_names_give_a_printable_message(tmp_path: Path) -> None
     with pytest.raises(InputError) as err, atomic_output(bad, inputs=[bad]):
         pass
     str(err.value).encode("utf-8")  # printable: no lone surrogates
+
+
+def test_an_output_set_publishes_files_and_folders_together(tmp_path: Path) -> None:
+    figures = tmp_path / "figures"
+    figures.mkdir()
+    (figures / "keep.txt").write_text("mine")
+    (tmp_path / "a.json").write_text("old a")
+    with output_set() as outs:
+        outs.file(tmp_path / "a.json", "-o").write_text("new a")
+        staging = outs.folder(figures, "--figures")
+        (staging / "fig.png").write_bytes(b"png")
+        (staging / "sub").mkdir()
+        (staging / "sub" / "x.svg").write_text("svg")
+        assert (tmp_path / "a.json").read_text() == "old a" and not (figures / "fig.png").exists()
+    assert (tmp_path / "a.json").read_text() == "new a"
+    assert _names(figures) == ["fig.png", "keep.txt", "sub"]  # merged: other files kept
+    assert (figures / "sub" / "x.svg").read_text() == "svg"
+    assert _names(tmp_path) == ["a.json", "figures"]  # no temporary left
+
+
+@pytest.mark.parametrize("failure", [RuntimeError("renderer broke"), Interrupted(2)])
+def test_an_output_set_that_fails_leaves_nothing(tmp_path: Path, failure: BaseException) -> None:
+    (tmp_path / "a.json").write_text("old a")
+    with pytest.raises(type(failure)), output_set() as outs:
+        outs.file(tmp_path / "a.json", "-o").write_text("half")
+        (outs.folder(tmp_path / "new_figures", "--figures") / "fig.png").write_bytes(b"half")
+        raise failure
+    assert _names(tmp_path) == ["a.json"] and (tmp_path / "a.json").read_text() == "old a"
+
+
+def test_two_outputs_of_one_command_may_not_be_the_same_file(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="--servo .*a.csv is also --offboard"), output_set() as outs:
+        outs.file(tmp_path / "a.csv", "--offboard")
+        outs.file(tmp_path / "." / "a.csv", "--servo")
+    assert _names(tmp_path) == []
+
+
+def test_an_unwritable_place_is_refused_before_any_work(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"^--save /proc/x\.rrd: cannot write it"):
+        with atomic_output(Path("/proc/x.rrd"), what="--save"):
+            pytest.fail("the block must not run")
+    with pytest.raises(InputError, match="cannot write it"), output_set() as outs:
+        outs.file(tmp_path / "ok.json", "-o")
+        outs.file(Path("/proc/x.json"), "--json")
+    assert _names(tmp_path) == []
+
+
+def test_a_staged_recording_replaces_the_old_log_only_once_published(tmp_path: Path) -> None:
+    old = tmp_path / "run.mcap"
+    old.write_bytes(b"yesterday's flight")
+    with pytest.raises(OSError), staged_output(old) as staged:  # e.g. the port is taken
+        staged.path.write_bytes(b"new header")
+        raise OSError("address in use")
+    assert old.read_bytes() == b"yesterday's flight" and _names(tmp_path) == ["run.mcap"]
+    with pytest.raises(Interrupted), staged_output(old) as staged:  # Ctrl-C mid-run: kept
+        staged.path.write_bytes(b"today")
+        staged.publish()
+        raise Interrupted(2)
+    assert old.read_bytes() == b"today" and _names(tmp_path) == ["run.mcap"]
+
+
+def test_names_that_are_not_utf8_print_as_escapes_and_temporaries_are_utf8(tmp_path: Path) -> None:
+    bad = Path(os.fsdecode(bytes(tmp_path) + b"/\xff.json"))
+    assert printable(bad).endswith("/\\xff.json")
+    with atomic_output(bad) as tmp:
+        os.fsdecode(tmp).encode("utf-8")  # a writer that needs a text path (Rerun) gets one
+        tmp.write_text("{}")
+    assert os.listdir(os.fsencode(tmp_path)) == [b"\xff.json"]
+
+
+def test_stop_reasons_name_the_signal_or_the_error() -> None:
+    assert stop_reason(None) == "end of run"
+    assert stop_reason(KeyboardInterrupt()) == "interrupted by SIGINT"
+    assert stop_reason(Interrupted(15)) == "interrupted by SIGTERM"
+    assert stop_reason(OSError("link down")) == "stopped by an error: link down"
