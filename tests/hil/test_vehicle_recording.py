@@ -76,7 +76,7 @@ def test_flight_is_recorded_with_raw_mavlink(tmp_path):
         raw["/mavlink/api/tx"])
 
 
-def test_killed_sim_leaves_a_readable_log(tmp_path):
+def test_killed_sim_leaves_a_readable_log(tmp_path, capsys):
     log_path = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
         [str(FLATUAV), "sim", "--api-port", "0", "--no-gcs", "--api-remote",
@@ -95,15 +95,47 @@ def test_killed_sim_leaves_a_readable_log(tmp_path):
     status = log.frame("vehicle_status")
     assert len(status) > 100  # > 2 s of simulated time at 50 Hz
     assert (status.index.to_series().diff().dropna() > 0).all()
+    assert log.incomplete and log.recording.startswith("incomplete recording (flatuav sim")
+    assert not [p for p in tmp_path.iterdir() if "partial" in p.name]
+    assert main(["info", str(log_path)]) == 0
+    shown = capsys.readouterr().out
+    assert "incomplete recording" in shown and "vehicle_status" in shown
+
+
+def test_interrupted_sim_keeps_a_closed_log_and_names_it(tmp_path):
+    log_path = tmp_path / "stopped.mcap"
+    proc = subprocess.Popen(
+        [str(FLATUAV), "sim", "--api-port", "0", "--no-gcs", "--api-remote",
+         f"127.0.0.1:{free_udp_port()}", "--speed", "5", "-o", str(log_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not log_path.exists():  # renamed once running
+            time.sleep(0.05)
+        time.sleep(0.5)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        err = proc.communicate(timeout=30)[1]
+    assert proc.returncode == 130
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("error: interrupted by SIGINT: kept ") and str(log_path) in last
+    log = open_log(log_path)
+    assert not log.incomplete and log.recording.startswith("complete (interrupted by SIGINT at t=")
+    assert len(log.frame("vehicle_status")) > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["stopped.mcap"]
 
 
 def test_sim_cli_runs_for_a_duration_and_records(tmp_path):
     out = tmp_path / "cli.mcap"
+    out.write_bytes(b"an earlier run")  # replaced: the run started
     code = main(["sim", "--duration", "2", "--lockstep", "--api-port", "0", "--no-gcs",
                  "--api-remote", f"127.0.0.1:{free_udp_port()}", "-o", str(out)])
     assert code == 0
-    status = open_log(out).frame("vehicle_status")
+    log = open_log(out)
+    status = log.frame("vehicle_status")
     assert len(status) == 100 and abs(status.index[-1] - 2.0) < 1e-6
+    assert log.recording == "complete (end of run)" and not log.incomplete
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cli.mcap"]
 
 
 def test_sim_cli_bad_input(tmp_path, capsys):
@@ -114,6 +146,21 @@ def test_sim_cli_bad_input(tmp_path, capsys):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
         busy.bind(("127.0.0.1", 0))
         port = busy.getsockname()[1]
+        old = tmp_path / "c.mcap"
+        old.write_bytes(b"yesterday's flight")
         assert main(["sim", "--api-port", str(port), "--no-gcs", "--duration", "1",
-                     "-o", str(tmp_path / "c.mcap")]) == 3  # run time (VehicleError)
-        assert "cannot bind" in capsys.readouterr().err
+                     "-o", str(old)]) == 3  # run time (VehicleError)
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "cannot bind" in err and "no log written" in err
+    assert old.read_bytes() == b"yesterday's flight"  # a failed start keeps the previous log
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.mcap"]
+
+
+def test_hil_that_px4_never_joins_keeps_the_previous_log(tmp_path, capsys):
+    old = tmp_path / "old.mcap"
+    old.write_bytes(b"yesterday's flight")
+    assert main(["hil", "--port", "0", "--connect-timeout", "0.3", "-o", str(old)]) == 3
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(err) == 1 and "no PX4 connected" in err[0] and "no log written" in err[0]
+    assert old.read_bytes() == b"yesterday's flight"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.mcap"]
