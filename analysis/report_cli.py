@@ -97,20 +97,23 @@ def find_logs(folder: Path) -> list[Path]:
 def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
                 align: str | None = None) -> dict:
     """Worker: one report; returns a row for the index (never raises)."""
+    from flatuav.outputs import printable
+
     from .report import make_report
 
-    stem = Path(log).name.replace(".", "_")
+    name = printable(Path(log).name)  # rows go into index.html (UTF-8) and the summary table
+    stem = name.replace(".", "_")
     html_path = Path(out_dir) / f"{stem}.html"
     try:
         an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json",
                             align=align)
     except InputError as exc:
-        return {"log": Path(log).name, "error": str(exc)[:300], "status": "unreadable"}
+        return {"log": name, "error": printable(str(exc))[:300], "status": "unreadable"}
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
-        return {"log": Path(log).name, "error": f"{type(exc).__name__}: {exc}"[:300],
+        return {"log": name, "error": printable(f"{type(exc).__name__}: {exc}")[:300],
                 "status": "failed"}
     s = an.summary
-    return {"log": Path(log).name, "status": "done", "html": html_path.name, "duration_s": s.duration_s,
+    return {"log": name, "status": "done", "html": html_path.name, "duration_s": s.duration_s,
             "flight_time_s": s.flight_time_s, "max_tilt_deg": s.max_tilt_deg,
             "vehicle": s.vehicle, "passed": sum(v.passed is True for v in an.verdicts),
             "failed": sum(v.passed is False for v in an.verdicts), "notes": len(an.notes)}
