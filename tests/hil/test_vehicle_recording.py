@@ -159,7 +159,10 @@ def test_sim_cli_bad_input(tmp_path, capsys):
 def test_hil_that_px4_never_joins_keeps_the_previous_log(tmp_path, capsys):
     old = tmp_path / "old.mcap"
     old.write_bytes(b"yesterday's flight")
-    assert main(["hil", "--port", "0", "--connect-timeout", "0.3", "-o", str(old)]) == 3
+    with socket.socket() as probe:  # a TCP port that was free a moment ago
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    assert main(["hil", "--port", str(port), "--connect-timeout", "0.3", "-o", str(old)]) == 3
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
     assert len(err) == 1 and "no PX4 connected" in err[0] and "no log written" in err[0]
     assert old.read_bytes() == b"yesterday's flight"
