@@ -94,7 +94,7 @@ def _summary(flight, plan: Path, align: str | None = None) -> dict:
 
 
 def _report(sample_data, plan: Path, tmp: Path, *extra: str) -> tuple[dict, str]:
-    out = tmp / f"{plan.stem}.json"
+    out = tmp / f"{plan.stem}.summary.json"  # not the plan's own name: report refuses that
     assert main(["report", str(sample_data / SITL), "--plan", str(plan), "-o",
                  str(tmp / f"{plan.stem}.html"), "--json", str(out), *extra]) == 0
     return json.loads(out.read_text()), (tmp / f"{plan.stem}.html").read_text()
