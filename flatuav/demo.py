@@ -64,13 +64,14 @@ def demo(
     started = time.perf_counter()
 
     from . import demo_steps as steps
+    from .outputs import atomic_output, check_output_dir
 
     results = steps.DemoResults(out_dir=str(out.resolve()))
     if px4 is not None:
         from .demo_px4 import check_build
 
         check_build(px4)  # a wrong --px4 stops here, before anything runs
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out, inputs=[spec], what="--out")  # a file there is one line, exit 2
 
     if spec is None:
         spec = example_path("paper_grasp")
@@ -98,7 +99,8 @@ def demo(
     console.rule("[bold]5/5 summary")
     results.wall_time_s = round(time.perf_counter() - started, 2)
     results.headline = steps.headline(results)
-    (out / "summary.json").write_text(json.dumps(results.to_json(), indent=2, default=str))
+    with atomic_output(out / "summary.json", what="--out") as tmp:
+        tmp.write_text(json.dumps(results.to_json(), indent=2, default=str))
     _print_summary(console, out, results.wall_time_s, results.headline)
 
 

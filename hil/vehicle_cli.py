@@ -12,7 +12,7 @@ import typer
 
 from flatuav import validate
 from flatuav.errors import InputError, Interrupted, VehicleError
-from flatuav.outputs import keep_output
+from flatuav.outputs import StagedOutput, check_output_file, keep_output
 
 
 def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
@@ -72,22 +72,33 @@ def sim(
 
     console = Console(stderr=True, highlight=False)
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
-    # every option checked (hosts resolved once, here) before anything is bound or written
+    # every option checked (hosts resolved once, here) before anything is bound or written;
+    # recorded under a temporary name, renamed onto -o once the sockets are bound: a failed start
+    # (port taken, no viewer) leaves an earlier log of that name as it was
+    staged = StagedOutput(check_output_file(out, [vehicle, gains], "-o"))
     cfg = VehicleConfig(
         api_local_port=api_port, api_remote=validate.host_port(api_remote, "--api-remote"),
         gcs_local_port=None if no_gcs else gcs_port,
         gcs_remote=validate.host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
         duration_s=duration, home=validate.parse_home(home, "--home"), vehicle=vehicle, gains=gains,
-        controller=controller, record=out, loss_fraction=loss, loss_model=loss_model,
+        controller=controller, record=staged.path, loss_fraction=loss, loss_model=loss_model,
     )
     cfg.validate()
     try:
         v = BuiltinVehicle(cfg)
+        try:
+            live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
+        except BaseException:
+            v.close()
+            raise
     except OSError as exc:
+        staged.discard()
         raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port / "
-                           "--gcs-port)") \
-            from None
-    live = attach_live_replay(v.recorder, rerun, rerun_spawn, rerun_connect)
+                           "--gcs-port; no log written)") from None
+    except BaseException:
+        staged.discard()
+        raise
+    staged.publish()
     ports = v.ports
     console.print(f"flatuav sim: API link on UDP {ports['api']} -> {cfg.api_remote[0]}:"
                   f"{cfg.api_remote[1]}" + (f", GCS link on UDP {ports['gcs']} -> "

@@ -21,7 +21,10 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
     Cell texts are printed verbatim (a ``[topic]`` from the log is not markup). Times are seconds
     since the log's start; rates are messages per second over each topic's own span.
     """
+    from flatuav.outputs import printable
+
     overview = [
+        *((("recording", log.recording),) if log.recording else ()),
         ("duration", f"{log.duration_s:.2f} s"),
         ("topics", f"{len({t.name for t in log.topics})} "
                    f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)"),
@@ -29,7 +32,7 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
         ("logged messages", str(len(log.logged_messages))),
         *((key, str(log.info[key])) for key in _INFO_KEYS if key in log.info),
     ]
-    parts = [render_table(overview, title=f"{log.path.name} ({log.format})")]
+    parts = [render_table(overview, title=f"{printable(log.path.name)} ({log.format})")]
     topic_rows = [(t.name, str(t.instance), str(t.count), f"{t.rate_hz:.1f}", t.schema)
                   for t in log.topics[:max_topics]]
     if len(log.topics) > max_topics:
