@@ -50,11 +50,10 @@ def report(
         "decided from the log's flight modes."),
 ) -> None:
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
-    from rich.console import Console
-
     from flatuav import validate
+    from flatuav.console import stderr_console
 
-    console = Console(stderr=True, highlight=False)
+    console = stderr_console()
     if offset is not None:
         validate.in_range(offset, "--offset", -validate.MAX_LOG_TIME_S, validate.MAX_LOG_TIME_S, "s since boot")
     validate.integer(jobs, "--jobs", 0, MAX_JOBS, "worker processes; 0: one per CPU")
@@ -135,8 +134,9 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
+    from flatuav.console import progress_bar
     from flatuav.outputs import atomic_output, check_output_dir
 
     check_output_dir(out_dir, what="-o")
@@ -156,7 +156,7 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = [pool.submit(_report_one, str(p), str(out_dir), str(plan) if plan else None,
                                offset, align) for p in logs]
-        with Progress(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
+        with progress_bar(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
                       transient=False) as progress:
             task = progress.add_task("", total=len(logs))

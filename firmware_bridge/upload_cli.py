@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,15 +39,17 @@ def upload(
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
     from flatuav import validate
+    from flatuav.console import progress_bar
     from flatuav.planning.plan_io import load_plan
     from flatuav.planning.vehicle import load_vehicle
 
     from .mission import MissionOptions
     from .mission_fence import load_fence
     from .upload import fly_plan
+    from .upload_link import mavsdk_log
 
     out = Console(highlight=False)
     connect = validate.mavsdk_url(connect, "--connect")
@@ -65,8 +68,13 @@ def upload(
         from flatuav.outputs import check_output_file
 
         check_output_file(anchored_plan, [plan_path, fence, vehicle], "--anchored-plan")
-    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                  TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
+    def mavsdk_problem(text: str) -> None:
+        print(f"warning: MAVSDK: {text}", file=sys.stderr, flush=True)
+
+    with mavsdk_log(None, mavsdk_problem), \
+            progress_bar(TextColumn("{task.description:<10}"), BarColumn(),
+                         TextColumn("{task.completed:.0f}/{task.total:.0f}"), TimeElapsedColumn(),
+                         console=out, transient=False) as bar:
         tasks: dict[str, int] = {}
 
         def progress(stage: str, done: float, total: float) -> None:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from flatuav.errors import InputError, Interrupted, UploadFailed
 from flatuav.geodesy import Home
@@ -22,6 +24,36 @@ LINK_GRACE_S = 2.0
 POLL_S = 0.05  # slice of every wait on MAVSDK's thread: a signal is handled within it
 COMMAND_WAIT_S = 3.0  # MAVSDK retries a COMMAND_LONG 3 times 1 s apart before TIMEOUT
 AUTOPILOT_LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TILTMAX_AIR")
+
+
+@contextlib.contextmanager
+def mavsdk_log(path: Path | None = None,
+               on_problem: Callable[[str], None] | None = None) -> Iterator[None]:
+    """Route MAVSDK's own log lines while the block runs (they would go to stderr, coloured).
+
+    Parameters
+    ----------
+    path:
+        Every line goes to this file (level, text, MAVSDK source file:line), or nowhere if None.
+    on_problem:
+        Called with the text of each warning and error (e.g. to print ``warning: MAVSDK: ...``);
+        debug and info lines are not shown.
+    """
+    from mavsdk.logging import LogLevel, log_subscribe, log_unsubscribe
+
+    with contextlib.ExitStack() as stack:
+        fh = stack.enter_context(path.open("w")) if path is not None else None
+
+        def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
+            if fh is not None:
+                fh.write(f"{level.name} {message} ({file}:{line})\n")
+            if on_problem is not None and level >= LogLevel.WARN:
+                on_problem(message)
+            return True  # handled: MAVSDK prints nothing itself
+
+        log_subscribe(handler)
+        stack.callback(log_unsubscribe)
+        yield
 
 
 class PlanRefused(InputError):

@@ -252,7 +252,7 @@ def fly(
     plan_doc = load_plan(plan_json)
     started = time.perf_counter()
     mavsdk_log = out / f"mavsdk_{mode}.log"
-    with _progress(console, f"{mode} flight") as (progress, bar), _MavsdkLog(mavsdk_log, console):
+    with _progress(console, f"{mode} flight") as (progress, bar), _mavsdk_log(mavsdk_log, console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
 
@@ -295,7 +295,7 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
     arm = (ArmTrajectory(arm_motion.t_s, arm_motion.arm_angle_rad, arm_motion.gripper)
            if arm_motion is not None else None)
     with _progress(console, "PX4 SITL") as (progress, bar), \
-            _MavsdkLog(out / "mavsdk_px4.log", console):
+            _mavsdk_log(out / "mavsdk_px4.log", console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"PX4: {stage}", completed=done, total=total or 1)
 
@@ -548,32 +548,12 @@ def grasp_row(summary: dict[str, Any], mode: str) -> dict[str, str] | None:
             "value": value, "verdict": f"{g['verdict']} (tolerance {tol:g} m)" if tol else "n/a"}
 
 
-class _MavsdkLog:
-    """Route MAVSDK's own log lines to a file (errors also to the console) during a flight."""
+def _mavsdk_log(path: Path, console: Console):
+    """MAVSDK's own log lines to ``path`` during a flight; warnings and errors also on the console."""
+    from flatuav.firmware_bridge.upload_link import mavsdk_log
 
-    def __init__(self, path: Path, console: Console) -> None:
-        self._path, self._console = path, console
-        self._fh = None
-
-    def __enter__(self) -> _MavsdkLog:
-        from mavsdk.logging import LogLevel, log_subscribe
-
-        self._fh = self._path.open("w")
-
-        def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
-            self._fh.write(f"{level.name} {message} ({file}:{line})\n")
-            if level >= LogLevel.ERROR:
-                self._console.print(f"[red]MAVSDK: {escape(message)}[/]", highlight=False)
-            return True  # handled: keep MAVSDK's coloured lines off the terminal
-
-        log_subscribe(handler)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        from mavsdk.logging import log_unsubscribe
-
-        log_unsubscribe()
-        self._fh.close()
+    return mavsdk_log(path, lambda text: console.print(f"[yellow]MAVSDK: {escape(text)}[/]",
+                                                       highlight=False))
 
 
 @contextmanager

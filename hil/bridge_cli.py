@@ -49,14 +49,15 @@ def hil(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+    from flatuav.console import progress_bar, stderr_console
 
     check_live_options(rerun, rerun_spawn, rerun_connect)
     from .bridge.sensors import SensorConfig
     from .bridge.server import BridgeConfig, BridgeError, HilBridge
 
-    console = Console(stderr=True, highlight=False)
+    console = stderr_console()
     # every option checked (the host resolved once, here) before anything listens or is written
     v.integer(instance, "--instance", 0, MAX_INSTANCE, "PX4 uses ports up to 18570 + instance")
     if port is not None:
@@ -92,7 +93,7 @@ def hil(
         raise
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
-    with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
+    with progress_bar(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
                   BarColumn() if duration else TextColumn(""), TimeElapsedColumn(),
                   console=console) as progress:
         task = progress.add_task("hil", total=duration or None, t=0.0, armed="")

@@ -150,9 +150,12 @@ def paper_sim(
 ) -> None:
     """Reproduce the paper's simulations (Figures 10-13) with SM-PID and PID on our plant."""
     from rich.console import Console
-    from rich.progress import Progress
+    from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
 
-    with Progress(transient=True) as progress:
+    from flatuav.console import progress_bar, stderr_console
+
+    with progress_bar(TextColumn("{task.description}"), BarColumn(), TimeRemainingColumn(),
+                      console=stderr_console(), transient=True) as progress:
         summary = run_paper_sim(out, vehicle, gains, plan, not no_logs, progress)
     console = Console()
     console.print(settling_table(summary))

@@ -63,14 +63,15 @@ def sim(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+    from flatuav.console import progress_bar, stderr_console
 
     check_live_options(rerun, rerun_spawn, rerun_connect)
     from .vehicle.config import VehicleConfig
     from .vehicle.core import BuiltinVehicle
 
-    console = Console(stderr=True, highlight=False)
+    console = stderr_console()
     out = record or Path(time.strftime("flatuav-sim-%Y%m%d-%H%M%S.mcap"))
     # every option checked (hosts resolved once, here) before anything is bound or written;
     # recorded under a temporary name, renamed onto -o once the sockets are bound: a failed start
@@ -107,7 +108,7 @@ def sim(
                   + f"; speed {'lockstep' if lockstep else f'{speed:g}x'}; log {out}")
     columns = [TextColumn("[bold]sim[/] t={task.fields[t]:7.1f} s {task.fields[mode]}"),
                BarColumn() if duration else TextColumn(""), TimeElapsedColumn()]
-    with Progress(*columns, console=console, transient=False) as progress:
+    with progress_bar(*columns, console=console, transient=False) as progress:
         task = progress.add_task("sim", total=duration or None, t=0.0, mode="")
         last = [0.0]
 

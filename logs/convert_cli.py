@@ -17,8 +17,9 @@ def convert(
 ) -> None:
     """Convert a flight log to MCAP (px4_msgs ros2msg schemas, CDR) losing nothing."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
+    from flatuav.console import progress_bar, stderr_console
     from flatuav.outputs import atomic_output, printable
 
     if not log.exists():
@@ -27,11 +28,11 @@ def convert(
         raise InputError(f"{printable(log)}: is a directory, expected a log file")
     with log.open("rb") as handle:
         head = handle.read(8)
-    console = Console(stderr=True, highlight=False)
+    console = stderr_console()
     # the MCAP is written under a temporary name and renamed onto -o only when complete: an
     # error or an interrupt leaves no partial MCAP (and an earlier file of that name intact)
     with atomic_output(output, inputs=[log], what="-o") as tmp, \
-            Progress(TextColumn("[bold]converting[/] {task.description}"), BarColumn(),
+            progress_bar(TextColumn("[bold]converting[/] {task.description}"), BarColumn(),
                      TimeElapsedColumn(), console=console, disable=quiet, transient=True) as bar:
         task = bar.add_task(printable(log.name), total=1)
 

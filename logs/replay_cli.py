@@ -33,6 +33,7 @@ def replay(
     from rich.console import Console
 
     from flatuav import validate
+    from flatuav.console import stderr_console
 
     for option, value in (("--plan-start", plan_start), ("--at", at)):
         if value is not None:
@@ -50,7 +51,7 @@ def replay(
     from .reader import open_log
     from .replay import replay as run_replay
 
-    console = Console(stderr=True, highlight=False)
+    console = stderr_console()
     out = Console(highlight=False, soft_wrap=True)
     with output_set(inputs=[log, plan]) as outs:  # every output renamed into place at the end
         save_tmp = outs.file(save, "--save") if save is not None else None
