@@ -11,8 +11,6 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from .examples import example_path
-
 if TYPE_CHECKING:
     from rich.console import Console
 
@@ -74,6 +72,8 @@ def demo(
     check_output_dir(out, inputs=[spec], what="--out")  # a file there is one line, exit 2
 
     if spec is None:
+        from .examples import example_path
+
         spec = example_path("paper_grasp")
     console.rule("[bold]1/5 plan the grasp")
     results.plan = steps.plan(spec, out, console)

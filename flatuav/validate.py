@@ -6,7 +6,6 @@ or field, the rule and the value; :data:`CEILINGS` bound resources before any al
 from __future__ import annotations
 
 import math
-import socket
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -122,6 +121,8 @@ def port(value: int, option: str, allow_zero: bool = False) -> int:
 def resolve_host(host: str, option: str) -> str:
     """Resolve ``host`` once, up front; return its IPv4 address (a typo fails here, clearly)."""
     try:
+        import socket  # here: flatuav --help never resolves a host
+
         infos = socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
     except (socket.gaierror, UnicodeError):
         raise InputError(f"{option}: host {host!r} not found (a typo? use an address such as "

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from flatuav.text_table import render_table
 
-from .flight_log import FlightLog
-from .reader import open_log
+if TYPE_CHECKING:
+    from .flight_log import FlightLog
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")
@@ -54,6 +55,8 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
 
 def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap or .tlog.")) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
+    from .reader import open_log
+
     print(summary_text(open_log(log)), flush=True)
 
 

@@ -4,8 +4,6 @@ Frame: PX4 local NED (see :mod:`flatuav.planning.spec`).
 
 from __future__ import annotations
 
-import csv
-import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,6 +27,8 @@ def write_csv(plan: Plan, path: Path) -> Path:
     names = list(plan.samples)
     rows = zip(*(plan.samples[n].tolist() for n in names), strict=True)
     with path.open("w", newline="") as fh:
+        import csv
+
         writer = csv.writer(fh)
         writer.writerow(names)
         for row in rows:
@@ -81,6 +81,8 @@ def plan_command(
 
 
 def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) -> None:
+    import shutil
+
     from rich.console import Console
 
     from flatuav.outputs import output_set
