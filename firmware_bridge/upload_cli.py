@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -38,15 +39,17 @@ def upload(
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
     from flatuav import validate
+    from flatuav.console import progress_bar
     from flatuav.planning.plan_io import load_plan
     from flatuav.planning.vehicle import load_vehicle
 
     from .mission import MissionOptions
     from .mission_fence import load_fence
     from .upload import fly_plan
+    from .upload_link import mavsdk_log
 
     out = Console(highlight=False)
     connect = validate.mavsdk_url(connect, "--connect")
@@ -61,8 +64,17 @@ def upload(
     autopilot_params = parse_params(param)
     if anchored_plan is not None and anchor != "vehicle":
         raise InputError("--anchored-plan needs --anchor vehicle (with --anchor plan the plan file is already as flown)")
-    with Progress(TextColumn("{task.description:<10}"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f}"),
-                  TimeElapsedColumn(), console=out, transient=False) as bar:  # fmt: skip
+    if anchored_plan is not None:  # checked before anything flies; written atomically after
+        from flatuav.outputs import check_output_file
+
+        check_output_file(anchored_plan, [plan_path, fence, vehicle], "--anchored-plan")
+    def mavsdk_problem(text: str) -> None:
+        print(f"warning: MAVSDK: {text}", file=sys.stderr, flush=True)
+
+    with mavsdk_log(None, mavsdk_problem), \
+            progress_bar(TextColumn("{task.description:<10}"), BarColumn(),
+                         TextColumn("{task.completed:.0f}/{task.total:.0f}"), TimeElapsedColumn(),
+                         console=out, transient=False) as bar:
         tasks: dict[str, int] = {}
 
         def progress(stage: str, done: float, total: float) -> None:
@@ -84,10 +96,12 @@ def upload(
 
 def write_anchored_plan(plan_path: Path, out_path: Path, home: Home) -> None:
     """Copy PLAN.json with ``task.home`` replaced: the plan where ``--anchor vehicle`` flew it."""
+    from flatuav.outputs import atomic_output
+
     doc = json.loads(plan_path.read_text())
     doc["task"]["home"] = {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg, "alt_m": home.alt_m}
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(json.dumps(doc, separators=(",", ":")))
+    with atomic_output(out_path, inputs=[plan_path], what="--anchored-plan") as tmp:
+        tmp.write_text(json.dumps(doc, separators=(",", ":")))
 
 
 def parse_params(pairs: list[str]) -> dict[str, float]:

@@ -44,8 +44,10 @@ for _register in (
 
 
 def _fail(message: str, code: int) -> int:
-    """Print ``error: message`` on stderr as plain text (user data is never parsed as markup)."""
-    print(f"error: {message}", file=sys.stderr, flush=True)
+    """Print ``error: message`` on stderr as plain text (user data is never parsed as markup);
+    bytes of a file name that are not UTF-8 print as ``\\xff``."""
+    text = message.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    print(f"error: {text}", file=sys.stderr, flush=True)
     return code
 
 
@@ -92,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
     :mod:`flatuav.errors`.
     """
     previous_handlers = install_signal_handlers()
+    for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 file name never ends in a traceback
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
     try:
         return _run(argv)
     finally:
@@ -100,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(argv: list[str] | None) -> int:
+    from .outputs import begin_command
+
+    begin_command()
     try:
         result = app(args=argv, standalone_mode=False)
     except Interrupted as exc:

@@ -17,6 +17,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 from .errors import InputError, VehicleError
+from .outputs import StagedOutput, atomic_output, check_output_file, output_set
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,9 @@ def plan(spec: Path, out: Path, console: Console) -> PlanStep:
     from flatuav.planning.plots import write_figures
 
     result = plan_file(spec)
-    save_plan(result.plan, out / "plan.json")
-    write_figures(result, out)
+    with output_set(inputs=[spec]) as outs:  # renamed into place together when all are written
+        save_plan(result.plan, outs.file(out / "plan.json", "plan.json"))
+        write_figures(result, outs.folder(out, "--out"))
     console.print(constraints_table(result.plan.constraints))
     broken = violations(result.plan.constraints)
     if broken:
@@ -189,7 +191,8 @@ def servo(plan_json: Path, out: Path, console: Console) -> ServoStep:
 
     calibration = load_calibration(None)
     schedule = servo_schedule(load_plan(plan_json), calibration)
-    write_schedule_csv(schedule, out / "servo.csv")
+    with atomic_output(out / "servo.csv", inputs=[plan_json]) as tmp:
+        write_schedule_csv(schedule, tmp)
     available, reason = tools_available()
     if available:
         with _progress(console, "arm MCU (firmware in simavr)") as (progress, bar):
@@ -233,7 +236,8 @@ def fly(
     from flatuav.planning.plan_io import load_plan
 
     record = out / f"flight_{mode}.mcap"
-    record.unlink(missing_ok=True)
+    # recorded under a temporary name, renamed onto flight_<mode>.mcap once the vehicle runs
+    staged = StagedOutput(check_output_file(record, [plan_json], "--out"))
     client_port = free_udp_port()
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
@@ -243,15 +247,21 @@ def fly(
 
         arm = ArmTrajectory(arm_motion.t_s, arm_motion.arm_angle_rad, arm_motion.gripper)
     config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
-                           gcs_local_port=None, speed=speed, record=record, arm_trajectory=arm)
+                           gcs_local_port=None, speed=speed, record=staged.path,
+                           arm_trajectory=arm)
     plan_doc = load_plan(plan_json)
     started = time.perf_counter()
     mavsdk_log = out / f"mavsdk_{mode}.log"
-    with _progress(console, f"{mode} flight") as (progress, bar), _MavsdkLog(mavsdk_log, console):
+    with _progress(console, f"{mode} flight") as (progress, bar), _mavsdk_log(mavsdk_log, console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
 
-        vehicle = BuiltinVehicle(config).start()
+        try:
+            vehicle = BuiltinVehicle(config).start()
+        except BaseException:
+            staged.discard()
+            raise
+        staged.publish()
         try:
             report = fly_plan(plan_doc, f"udpin://127.0.0.1:{client_port}", mode=mode, fly=True,
                               progress=on_progress, time_scale=speed, timeout_s=120.0,
@@ -285,7 +295,7 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
     arm = (ArmTrajectory(arm_motion.t_s, arm_motion.arm_angle_rad, arm_motion.gripper)
            if arm_motion is not None else None)
     with _progress(console, "PX4 SITL") as (progress, bar), \
-            _MavsdkLog(out / "mavsdk_px4.log", console):
+            _mavsdk_log(out / "mavsdk_px4.log", console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"PX4: {stage}", completed=done, total=total or 1)
 
@@ -411,8 +421,8 @@ def _replay(log: Path, plan_json: Path, rrd: Path) -> str:
     from flatuav.logs.replay import replay
     from flatuav.planning.plan_io import load_plan
 
-    rrd.unlink(missing_ok=True)
-    replay(open_log(log), save=rrd, plan=load_plan(plan_json))
+    with atomic_output(rrd, inputs=[log, plan_json], what="--out") as tmp:
+        replay(open_log(log), save=tmp, plan=load_plan(plan_json))
     return str(rrd)
 
 
@@ -538,32 +548,12 @@ def grasp_row(summary: dict[str, Any], mode: str) -> dict[str, str] | None:
             "value": value, "verdict": f"{g['verdict']} (tolerance {tol:g} m)" if tol else "n/a"}
 
 
-class _MavsdkLog:
-    """Route MAVSDK's own log lines to a file (errors also to the console) during a flight."""
+def _mavsdk_log(path: Path, console: Console):
+    """MAVSDK's own log lines to ``path`` during a flight; warnings and errors also on the console."""
+    from flatuav.firmware_bridge.upload_link import mavsdk_log
 
-    def __init__(self, path: Path, console: Console) -> None:
-        self._path, self._console = path, console
-        self._fh = None
-
-    def __enter__(self) -> _MavsdkLog:
-        from mavsdk.logging import LogLevel, log_subscribe
-
-        self._fh = self._path.open("w")
-
-        def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
-            self._fh.write(f"{level.name} {message} ({file}:{line})\n")
-            if level >= LogLevel.ERROR:
-                self._console.print(f"[red]MAVSDK: {escape(message)}[/]", highlight=False)
-            return True  # handled: keep MAVSDK's coloured lines off the terminal
-
-        log_subscribe(handler)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        from mavsdk.logging import log_unsubscribe
-
-        log_unsubscribe()
-        self._fh.close()
+    return mavsdk_log(path, lambda text: console.print(f"[yellow]MAVSDK: {escape(text)}[/]",
+                                                       highlight=False))
 
 
 @contextmanager

@@ -11,7 +11,7 @@ import typer
 
 from flatuav import validate as v
 from flatuav.errors import Interrupted, VehicleError
-from flatuav.outputs import keep_output
+from flatuav.outputs import StagedOutput, check_output_file, keep_output
 
 from .vehicle_cli import attach_live_replay, check_live_options
 
@@ -49,20 +49,24 @@ def hil(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+    from flatuav.console import progress_bar, stderr_console
 
     check_live_options(rerun, rerun_spawn, rerun_connect)
     from .bridge.sensors import SensorConfig
     from .bridge.server import BridgeConfig, BridgeError, HilBridge
 
-    console = Console(stderr=True, highlight=False)
+    console = stderr_console()
     # every option checked (the host resolved once, here) before anything listens or is written
     v.integer(instance, "--instance", 0, MAX_INSTANCE, "PX4 uses ports up to 18570 + instance")
     if port is not None:
         v.port(port, "--port", allow_zero=True)
     listen_on = v.resolve_host(host, "--host")
     out = record or Path(time.strftime("flatuav-hil-%Y%m%d-%H%M%S.mcap"))
+    # recorded under a temporary name, renamed onto -o when PX4 has connected and the first step
+    # ran: a failed start (port taken, PX4 never connects) leaves an earlier log as it was
+    staged = StagedOutput(check_output_file(out, [vehicle], "-o"))
     sensors = SensorConfig(
         imu_rate_hz=v.positive(imu_rate, "--imu-rate", "Hz", 4000.0),
         gps_rate_hz=v.in_range(gps_rate, "--gps-rate", 5.0, 100.0, "Hz; PX4's EKF2 needs >= 5"),
@@ -78,18 +82,26 @@ def hil(
                        duration_s=None if duration is None else v.positive(duration, "--duration", "s simulated"),
                        speed=v.in_range(speed, "--speed", 0.0, 1000.0, "simulated s per wall s; 0: as fast as PX4"),
                        home=v.parse_home(home, "--home"), vehicle=vehicle, sensors=sensors,
-                       arm_angle_rad=v.in_range(arm_angle, "--arm-angle", -math.pi, math.pi, "rad"), record=out)
+                       arm_angle_rad=v.in_range(arm_angle, "--arm-angle", -math.pi, math.pi, "rad"),
+                       record=staged.path)
     bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
-    live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
+    try:
+        live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
+    except BaseException:
+        bridge.close()
+        staged.discard()
+        raise
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
-    with Progress(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
+    with progress_bar(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
                   BarColumn() if duration else TextColumn(""), TimeElapsedColumn(),
                   console=console) as progress:
         task = progress.add_task("hil", total=duration or None, t=0.0, armed="")
         last = [0.0]
 
         def on_step(t_s: float) -> None:
+            if not staged.published:  # PX4 is connected and the first step ran
+                staged.publish()
             if t_s - last[0] >= 0.25:
                 last[0] = t_s
                 progress.update(task, completed=t_s, t=t_s,
@@ -99,14 +111,25 @@ def hil(
             stats = bridge.run(on_step)
         except BridgeError as exc:
             progress.stop()
+            if not staged.published:
+                staged.discard()
+                raise VehicleError(f"{exc} (no log written)") from None
             raise VehicleError(f"{exc} (log closed: {out})") from None
         except (KeyboardInterrupt, Interrupted) as exc:
             progress.stop()
             bridge.close()
-            keep_output(out, f"closed, readable; stopped by the interrupt at t={bridge.t_s:.2f} s")
+            if staged.published:
+                keep_output(out, f"closed, readable; stopped by the interrupt at t={bridge.t_s:.2f} s")
+            else:
+                staged.discard()
             if live is not None:
                 live.close()
             raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
+        except Exception:
+            staged.discard()  # only before PX4 connected: after that the log is kept, closed
+            raise
+    if not staged.published and staged.path.exists():
+        staged.publish()
     if live is not None:
         live.close()
     console.print(f"done: {stats.steps} lockstep steps ({bridge.t_s:.2f} s simulated), "

@@ -44,6 +44,11 @@ META_PARAMETERS_DEFAULT = "ulog.parameters_default."
 META_FORMATS = "ulog.formats"
 META_CONVERSION = "flatuav.conversion"
 META_TLOG = "mavlink.tlog"
+#: Metadata of a streamed recording (``flatuav sim`` / ``hil``): written with ``complete = "false"``
+#: (plus ``recorder``, ``started_utc``) right after the header, and again at a clean close with
+#: ``complete = "true"``, ``stopped_utc`` and ``stop_reason``. Only the first one in a file means the
+#: recorder died before closing it: every flushed chunk is still readable ("incomplete recording").
+META_RECORDING = "flatuav.recording"
 
 #: ULog log level digit -> name (pyulog's ``log_level_str``).
 LOG_LEVELS = {48: "EMERGENCY", 49: "ALERT", 50: "CRITICAL", 51: "ERROR", 52: "WARNING",

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from flatuav.text_table import render_table
 
-from .flight_log import FlightLog, bounded_text
-from .reader import open_log
+if TYPE_CHECKING:
+    from .flight_log import FlightLog
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")
@@ -21,7 +22,12 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
     Cell texts are printed verbatim (a ``[topic]`` from the log is not markup). Times are seconds
     since the log's start; rates are messages per second over each topic's own span.
     """
+    from flatuav.outputs import printable
+
+    from .flight_log import bounded_text
+
     overview = [
+        *((("recording", log.recording),) if log.recording else ()),
         ("duration", f"{log.duration_s:.2f} s"),
         ("topics", f"{len({t.name for t in log.topics})} "
                    f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)"),
@@ -29,7 +35,7 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
         ("logged messages", str(len(log.logged_messages))),
         *((key, str(log.info[key])) for key in _INFO_KEYS if key in log.info),
     ]
-    parts = [render_table(overview, title=f"{log.path.name} ({log.format})")]
+    parts = [render_table(overview, title=f"{printable(log.path.name)} ({log.format})")]
     topic_rows = [(t.name, str(t.instance), str(t.count), f"{t.rate_hz:.1f}", t.schema)
                   for t in log.topics[:max_topics]]
     if len(log.topics) > max_topics:
@@ -52,6 +58,8 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
 
 def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap or .tlog.")) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
+    from .reader import open_log
+
     print(summary_text(open_log(log)), flush=True)
 
 
