@@ -1,7 +1,5 @@
 """The consoles and progress bars of the CLI: bars only on a terminal, lines never wrapped in a pipe.
-
-Piped or redirected (a script, CI, a log file), a command's stderr carries its status lines and at
-most one ``error:`` line; rich would otherwise print a bar's last frame and wrap lines at 80 columns.
+Piped (a script, CI, a log file), stderr carries status lines and at most one ``error:`` line.
 """
 
 from __future__ import annotations
