@@ -54,6 +54,14 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+def _path_text(name: object) -> str:
+    """A file name as printable text (names that are not UTF-8 keep their bytes as escapes)."""
+    import os
+
+    text = os.fsdecode(name) if isinstance(name, bytes | str) else str(name)
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def _raise_interrupted(signal_number: int, _frame: object) -> None:
     raise Interrupted(signal_number)
 
@@ -112,6 +120,12 @@ def _run(argv: list[str] | None) -> int:
         return _fail(f"not a directory: {exc.filename or exc}", 2)
     except PermissionError as exc:
         return _fail(f"permission denied: {exc.filename or exc}", 2)
+    except FileExistsError as exc:  # mkdir of an output folder whose name is a file
+        return _fail(f"exists and is not a folder: {_path_text(exc.filename)}", 2)
+    except OSError as exc:
+        if exc.filename is None:  # a socket or device error: not a path the user gave
+            raise
+        return _fail(f"{_path_text(exc.filename)}: {exc.strerror or exc}", 2)
     except ValueError as exc:  # tomllib is imported only by the commands that read TOML
         tomllib = sys.modules.get("tomllib")
         if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
@@ -122,12 +136,13 @@ def _run(argv: list[str] | None) -> int:
         return 130
     except typer.Exit as exc:
         return int(exc.exit_code)
-    except typer.TyperException as exc:  # click's usage errors (typer vendors click): usage + error
-        show = getattr(exc, "show", None)
-        if show is None:
-            return _fail(exc.format_message(), exc.exit_code)
-        show()
-        return exc.exit_code
+    except typer.TyperException as exc:  # click's usage errors (typer vendors click): one line too
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `flatuav` / `flatuav plan`: the help
+            exc.show()
+            return exc.exit_code
+        ctx = getattr(exc, "ctx", None)
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        return _fail(f"{exc.format_message()}{where}", exc.exit_code)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return result if isinstance(result, int) else 0
