@@ -535,8 +535,18 @@ def batch_cases() -> list[Case]:
                  expect="error")]
 
 
+#: CI: how many cases per subcommand that may run the whole command (an accepted value, a
+#: salvaged flip) run; the rest of them run in the sweep. Every refusal runs in CI.
+WORK_CASES_PER_COMMAND = 2
+
+
 def all_cases(subcommands: dict, sweep: bool = SWEEP) -> list[Case]:
-    """The whole in-process matrix, in a stable order."""
+    """The in-process matrix in a stable order: the whole of it when ``sweep``, else the CI part.
+
+    The CI part is every case that must be refused (a refusal costs milliseconds once the command
+    checks before it works) plus :data:`WORK_CASES_PER_COMMAND` seeded picks per subcommand among
+    the cases that may do the whole work (seconds each).
+    """
     seeds = 4 if sweep else 1
     cases: list[Case] = []
     for name, profile in PROFILES.items():
@@ -546,7 +556,15 @@ def all_cases(subcommands: dict, sweep: bool = SWEEP) -> list[Case]:
     cases += spec_field_cases(sweep)
     cases += plan_field_cases()
     cases += batch_cases()
-    return cases
+    if sweep:
+        return cases
+    rng = random.Random(SEED)
+    work: dict[str, list[Case]] = {}
+    for case in cases:
+        if case.expect == "either":
+            work.setdefault(case.command, []).append(case)
+    picked = {id(c) for group in work.values() for c in rng.sample(group, min(WORK_CASES_PER_COMMAND, len(group)))}
+    return [c for c in cases if c.expect != "either" or id(c) in picked]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -738,17 +756,29 @@ def error_lines(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.strip()]
 
 
+def is_marked(line: str, command: str) -> bool:
+    """A stderr line that says what it is: the error, a warning, or the command's own status line."""
+    return line.startswith(("error: ", "warning: ", f"flatuav {command}: ", f"flatuav {command} "))
+
+
+def error_line(err: str) -> str:
+    """The line a user reads as the error: the last ``error:`` line, else the last line of stderr."""
+    lines = error_lines(err)
+    errors = [line for line in lines if line.startswith("error: ")]
+    return errors[-1] if errors else (lines[-1] if lines else "")
+
+
 def problems(case: Case, prep: Prepared, outcome: Outcome, natural_exit: int = 0) -> list[str]:
     """Every broken guarantee of ``outcome`` (empty: the case passes). Each problem is one line."""
     found: list[str] = []
     lines = error_lines(outcome.err)
-    first = lines[0] if lines else ""
+    first = error_line(outcome.err)
     if outcome.hung:
         found.append("hung: still running after the interrupt and its grace time")
     if outcome.escaped:
         found.append("exception escaped main: " + outcome.escaped.strip().splitlines()[-1][:200])
     if TRACEBACK in outcome.out or TRACEBACK in outcome.err:
-        found.append("traceback printed: " + _last_traceback_line(outcome.out + outcome.err))
+        found.append("traceback printed: " + last_traceback_line(outcome.out + outcome.err))
     code = outcome.code
     if code is None:
         return found
@@ -763,14 +793,19 @@ def problems(case: Case, prep: Prepared, outcome: Outcome, natural_exit: int = 0
     if case.expect == "error" and code == 0:
         found.append("exit 0 although something failed")
     if code != 0:
-        if len(lines) != 1:
-            found.append(f"{len(lines)} lines on stderr, expected one: " + " | ".join(lines)[:300])
-        elif not first.startswith("error: "):
-            found.append(f"stderr line does not start with 'error: ': {first[:160]}")
-        if interrupted and lines and not INTERRUPT_LINE.match(first):
-            found.append(f"interrupt line is not 'error: interrupted by SIG...': {first[:160]}")
-        if len(first) > 400:
-            found.append(f"error line is {len(first)} characters long")
+        errors = [line for line in lines if line.startswith("error: ")]
+        unmarked = [line for line in lines if not is_marked(line, case.command)]
+        if len(errors) != 1:
+            found.append(f"{len(errors)} 'error:' lines on stderr, expected one: " + " | ".join(lines)[:300])
+        elif lines[-1] != errors[0]:
+            found.append(f"the error line is not the last line on stderr: {' | '.join(lines)[-300:]}")
+        if unmarked:
+            found.append(f"{len(unmarked)} unmarked line(s) on a non-TTY stderr besides the error "
+                         f"(progress bar, wrapped or stray text): " + " | ".join(unmarked)[:300])
+        if interrupted and errors and not INTERRUPT_LINE.match(errors[-1]):
+            found.append(f"interrupt line is not 'error: interrupted by SIG...': {errors[-1][:160]}")
+        if errors and len(errors[-1]) > 400:
+            found.append(f"error line is {len(errors[-1])} characters long")
     after = snapshot(prep.folder)
     partial = [p for p in after if ".partial" in Path(p).name]
     if partial:
@@ -827,7 +862,7 @@ def _needs_damage_report(case: Case) -> bool:
     return any(kind in ("ulog", "mcap", "tlog") and fault == "truncated" for kind, fault in case.faults.values())
 
 
-def _last_traceback_line(text: str) -> str:
+def last_traceback_line(text: str) -> str:
     tail = text[text.rfind(TRACEBACK):].strip().splitlines()
     return tail[-1][:200] if tail else ""
 

@@ -13,12 +13,13 @@ import typer.main
 sys.path.insert(0, str(Path(__file__).parent))
 
 import faultkit  # noqa: E402
-import test_faults_matrix  # noqa: E402
 import test_faults_signals  # noqa: E402
 
 from flatuav.cli import app  # noqa: E402
 
 COMMANDS = typer.main.get_command(app).commands
+#: the whole matrix (CI runs its refusals and a seeded sample of the rest; the sweep runs it all)
+MATRIX = faultkit.all_cases(COMMANDS, sweep=True)
 
 
 def test_every_subcommand_has_a_profile_and_a_signal_case() -> None:
@@ -41,7 +42,7 @@ def test_every_path_parameter_is_an_input_or_an_output() -> None:
 
 
 def test_every_numeric_option_meets_every_absurd_value() -> None:
-    ids = {c.id for c in test_faults_matrix.CASES}
+    ids = {c.id for c in MATRIX}
     missing = [f"{name}:value:{opt}={v}" for name, command in COMMANDS.items()
                for opt, _ in faultkit.numeric_options(command) for v in faultkit.VALUES
                if f"{name}:value:{opt}={v}" not in ids]
@@ -50,12 +51,12 @@ def test_every_numeric_option_meets_every_absurd_value() -> None:
 
 
 def test_every_subcommand_meets_every_input_and_output_fault() -> None:
-    per = Counter((c.command, c.family) for c in test_faults_matrix.CASES)
+    per = Counter((c.command, c.family) for c in MATRIX)
     for name, profile in faultkit.PROFILES.items():
         has_inputs = any(isinstance(t, faultkit.In) for t in faultkit.path_params(profile).values())
         has_outputs = any(isinstance(t, faultkit.Out) for t in faultkit.path_params(profile).values())
         assert per[(name, "input")] >= (6 if has_inputs else 1), name
         assert per[(name, "output")] >= (4 if has_outputs else 0), name
     faults = {c.id.rsplit(":", 1)[-1] if not c.id.split(":")[-1].startswith("s") else c.id.split(":")[-2]
-              for c in test_faults_matrix.CASES if c.family == "input"}
+              for c in MATRIX if c.family == "input"}
     assert set(faultkit.INPUT_FAULTS) <= faults

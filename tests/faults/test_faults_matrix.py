@@ -8,7 +8,9 @@ the test process. Every case asserts what README "Exit codes and guarantees" pro
 
 - no traceback; exit 2 when an input, value or output path is refused; non-zero whenever something
   failed, 0 only with every output written;
-- exactly one line on stderr when the exit code is not 0, starting ``error:``;
+- exactly one ``error:`` line on stderr when the exit code is not 0, the last one; besides it only
+  lines that say what they are (``warning:``, the command's own ``flatuav CMD:`` status line), no
+  progress bar (stderr is not a TTY) and no wrapped or stray text;
 - every input byte-identical afterwards (sha256 before/after), an earlier output of the same name
   unchanged by a failed run, no ``.partial`` temporary file and no new output left by a failed run
   unless stderr names it (a kept log);
@@ -58,7 +60,7 @@ def test_fault_case(case: faultkit.Case, goods, tmp_path, capfd, monkeypatch) ->
     found = faultkit.problems(case, prep, outcome, profile.natural_exit)
     if not found and outcome.code == 0:
         found += success_problems(case, prep, goods, capfd)
-    first = (faultkit.error_lines(outcome.err) or [""])[0]
+    first = faultkit.error_line(outcome.err)
     faultkit.record(case.id, case.family, prep.argv, outcome.code, outcome.seconds, first, found)
     assert not found, (f"flatuav {' '.join(prep.argv)}\n  exit {outcome.code} in {outcome.seconds:.1f} s; "
                        f"stderr: {first[:200]}\n  " + "\n  ".join(found))

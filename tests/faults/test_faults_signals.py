@@ -127,7 +127,7 @@ def start(argv_tokens: list, goods: dict[str, Path], folder: Path) -> tuple[Run,
     case = faultkit.Case(id="signal", command=str(argv_tokens[0]), family="interrupt", argv=argv_tokens)
     prep = faultkit.prepare(case, goods, folder)
     run = Run(argv=prep.argv, folder=folder, before=prep.before, outputs=prep.outputs, held=prep.keep_open)
-    env = dict(os.environ, PYTHONUNBUFFERED="1", COLUMNS="120")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "flatuav", *prep.argv], cwd=folder, env=env,
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     return run, proc
@@ -206,8 +206,11 @@ def run_problems(run: Run, signum: int | None, streamed: tuple[str, ...] = ()) -
     if signum is not None:
         if run.code != 128 + signum:
             found.append(f"exit {run.code} after {signal.Signals(signum).name}, expected {128 + signum}")
-        if len(lines) != 1:
-            found.append(f"{len(lines)} lines on stderr, expected one: " + " | ".join(lines)[-300:])
+        unmarked = [line for line in lines if not faultkit.is_marked(line, run.argv[0])]
+        errors = [line for line in lines if line.startswith("error: ")]
+        if len(errors) != 1 or unmarked:
+            found.append(f"{len(errors)} error line(s) and {len(unmarked)} unmarked line(s) on stderr, "
+                         "expected one error line: " + " | ".join(lines)[-300:])
         if not lines or not lines[-1].startswith(f"error: interrupted by {signal.Signals(signum).name}"):
             found.append(f"last stderr line is not 'error: interrupted by {signal.Signals(signum).name}...': "
                          + (lines[-1][:160] if lines else "(nothing)"))
