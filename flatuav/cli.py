@@ -7,10 +7,12 @@ only when the command runs. Errors map to one line on stderr and the exit codes 
 
 from __future__ import annotations
 
+import functools
 import signal
 import sys
 
 import typer
+import typer.main
 
 from . import demo
 from .analysis import cli as analysis_cli
@@ -75,6 +77,17 @@ def _interrupted_message(exc: Interrupted) -> str:
     return f"interrupted by {exc}: {what}; no partial output left"
 
 
+def _interrupt_in_chain(exc: BaseException) -> Interrupted | None:
+    """The :class:`Interrupted` an exception was raised from (``__cause__`` / ``__context__``), if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, Interrupted):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 def install_signal_handlers() -> dict[int, object]:
     """SIGINT and SIGTERM raise :class:`~flatuav.errors.Interrupted`; return the handlers replaced.
 
@@ -104,9 +117,16 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal_number, handler)
 
 
+@functools.cache
+def click_command() -> typer.main.TyperGroup:
+    """The click group of :data:`app`, built once (typer rebuilds it on every ``app()`` call: ~50 ms
+    that tests calling :func:`main` many times in one process would pay each time)."""
+    return typer.main.get_command(app)
+
+
 def _run(argv: list[str] | None) -> int:
     try:
-        result = app(args=argv, standalone_mode=False)
+        result = click_command().main(args=argv, prog_name="flatuav", standalone_mode=False)
     except Interrupted as exc:
         print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
         return exc.exit_code
@@ -131,6 +151,12 @@ def _run(argv: list[str] | None) -> int:
         if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
             raise
         return _fail(f"malformed TOML: {exc}", 2)
+    except SystemError as exc:  # an interrupt raised while compiled (numba) code ran is wrapped in one
+        interrupt = _interrupt_in_chain(exc)
+        if interrupt is None:
+            raise
+        print(f"error: {_interrupted_message(interrupt)}", file=sys.stderr, flush=True)
+        return interrupt.exit_code
     except (KeyboardInterrupt, typer.Abort):
         print("interrupted", file=sys.stderr, flush=True)
         return 130

@@ -846,13 +846,13 @@ def problems(case: Case, prep: Prepared, outcome: Outcome, natural_exit: int = 0
 
 
 def record(case_id: str, family: str, argv: list[str], code: int | None, seconds: float, first_line: str,
-           found: list[str]) -> None:
+           found: list[str], note: str = "") -> None:
     """Append one case's result to ``$FLATUAV_FAULT_REPORT`` (JSON lines), when that is set."""
     target = os.environ.get("FLATUAV_FAULT_REPORT")
     if not target:
         return
     row = {"id": case_id, "family": family, "argv": argv, "code": code, "seconds": round(seconds, 2),
-           "stderr": first_line[:300], "problems": found}
+           "stderr": first_line[:300], "problems": found, "note": note}
     with open(target, "a") as f:
         f.write(json.dumps(row) + "\n")
 

@@ -48,33 +48,39 @@ class SignalProfile:
     window_s: tuple[float, float]
     #: outputs that may be kept (a streamed log): they must be named and read back
     streamed: tuple[str, ...] = ()
+    #: the work has started when a file appears in the case folder (a log, a temp file, the output
+    #: folder): the moment is then counted from there, not from the handlers
+    file_marks_start: bool = False
 
 
 SIGNAL_PROFILES = [
     SignalProfile("plan", ["plan", faultkit.In("spec", "spec.toml"), "-o", faultkit.Out("PLAN.json"),
-                           "--csv", faultkit.Out("plan.csv")], (0.0, 4.0)),
-    SignalProfile("paper-sim", ["paper-sim", "--out", faultkit.Out("papersim", folder=True)], (0.5, 6.0)),
+                           "--csv", faultkit.Out("plan.csv")], (0.5, 5.0)),
+    SignalProfile("paper-sim", ["paper-sim", "--out", faultkit.Out("papersim", folder=True)], (0.5, 6.0),
+                  file_marks_start=True),
     SignalProfile("sim", ["sim", "--no-gcs", "--api-port", faultkit.Port("udp"),
                           "--api-remote", faultkit.Port("udp", remote=True), "-o", faultkit.Out("sim.mcap")],
-                  (0.5, 3.0), streamed=("sim.mcap",)),
+                  (0.3, 2.5), streamed=("sim.mcap",), file_marks_start=True),
     SignalProfile("hil", ["hil", "--port", faultkit.Port("tcp"), "--connect-timeout", "60",
-                          "-o", faultkit.Out("hil.mcap")], (0.2, 2.0), streamed=("hil.mcap",)),
+                          "-o", faultkit.Out("hil.mcap")], (0.2, 2.0), streamed=("hil.mcap",),
+                  file_marks_start=True),
     SignalProfile("export", ["export", faultkit.In("plan", "PLAN.json"), "--mission", faultkit.Out("mission.plan"),
                              "--servo", faultkit.Out("servo.csv"), "--offboard", faultkit.Out("offboard.csv"),
                              "--waypoints", faultkit.Out("waypoints.txt"),
-                             "--mission-json", faultkit.Out("MISSION.json")], (0.0, 0.6)),
+                             "--mission-json", faultkit.Out("MISSION.json")], (0.2, 1.0)),
     SignalProfile("upload", ["upload", faultkit.In("plan", "PLAN.json"), "--connect", faultkit.Port("udp"),
-                             "--timeout", "60"], (0.3, 3.0)),
+                             "--timeout", "60"], (0.5, 3.0)),
     SignalProfile("servo", ["servo", faultkit.In("plan", "PLAN.json"), "--port", faultkit.Pty(),
-                            "--boot-wait", "30"], (0.2, 2.0)),
+                            "--boot-wait", "30"], (0.5, 2.0)),
     SignalProfile("convert", ["convert", faultkit.In("big_ulog", "big.ulg"), "-o", faultkit.Out("big.mcap")],
-                  (0.0, 2.0)),
-    SignalProfile("info", ["info", faultkit.In("big_ulog", "big.ulg")], (0.0, 1.0)),
+                  (0.0, 1.5), file_marks_start=True),
+    SignalProfile("info", ["info", faultkit.In("big_ulog", "big.ulg")], (0.2, 1.5)),
     SignalProfile("replay", ["replay", faultkit.In("ulog", "log.ulg"), "--save", faultkit.Out("replay.rrd")],
-                  (0.0, 2.0)),
+                  (0.5, 3.0)),
     SignalProfile("report", ["report", faultkit.In("ulog", "log.ulg"), "-o", faultkit.Out("REPORT.html"),
-                             "--json", faultkit.Out("SUMMARY.json")], (0.0, 4.0)),
-    SignalProfile("demo", ["demo", "--out", faultkit.Out("demo", folder=True), "--speed", "4"], (0.5, 6.0)),
+                             "--json", faultkit.Out("SUMMARY.json")], (0.5, 4.0)),
+    SignalProfile("demo", ["demo", "--out", faultkit.Out("demo", folder=True), "--speed", "4"], (1.0, 6.0),
+                  file_marks_start=True),
 ]
 
 
@@ -150,6 +156,15 @@ def wait_for_handlers(proc: subprocess.Popen, limit_s: float = 40.0) -> float | 
     return None
 
 
+def wait_for_new_file(proc: subprocess.Popen, folder: Path, before: set[str], limit_s: float = 30.0) -> None:
+    """Return once a file or folder not in ``before`` appears under ``folder`` (the work began)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit_s and proc.poll() is None:
+        if any(str(p.relative_to(folder)) not in before for p in folder.rglob("*")):
+            return
+        time.sleep(0.02)
+
+
 def finish(run: Run, proc: subprocess.Popen, limit_s: float = END_WITHIN_S) -> Run:
     try:
         out, err = proc.communicate(timeout=limit_s)
@@ -168,6 +183,8 @@ def finish(run: Run, proc: subprocess.Popen, limit_s: float = END_WITHIN_S) -> R
 def interrupt(case: SignalCase, goods: dict[str, Path], folder: Path) -> Run:
     run, proc = start(case.profile.argv, goods, folder)
     run.handlers_after_s = wait_for_handlers(proc)
+    if run.handlers_after_s is not None and case.profile.file_marks_start:
+        wait_for_new_file(proc, folder, set(run.before))
     if run.handlers_after_s is not None:
         time.sleep(case.delay_s)
         if proc.poll() is None:
@@ -248,6 +265,10 @@ def test_interrupt(case: SignalCase, interrupted, capfd) -> None:
                              + (faultkit.error_lines(seen.err) or [""])[0][:160])
             elif "incomplete" not in (seen.out + seen.err).lower():
                 found.append(f"kept {name}: 'flatuav info' does not say the recording is incomplete")
+    note = (f"{case.signum.name} sent {case.delay_s:.2f} s after its start, ended {run.ended_after_signal_s:.1f} s later"
+            if run.signalled else "finished before its moment")
+    faultkit.record(f"{case.profile.command}:interrupt:{case.id}", "interrupt", ["python -m flatuav", *run.argv],
+                    run.code, run.ended_after_signal_s or 0.0, faultkit.error_line(run.err), found, note)
     assert not found, (f"python -m flatuav {' '.join(run.argv)}  ({case.profile.command}, "
                        f"{case.signum.name} {case.delay_s:.2f} s after its handlers)\n  exit {run.code}; "
                        f"stderr: {(faultkit.error_lines(run.err) or [''])[-1][:200]}\n  " + "\n  ".join(found))
