@@ -68,11 +68,15 @@ def _raise_interrupted(signal_number: int, _frame: object) -> None:
     raise Interrupted(signal_number)
 
 
+#: what earlier :func:`main` calls of this process kept (a test runs many commands in one process)
+_kept_before: list[str] = []
+
+
 def _interrupted_message(exc: Interrupted) -> str:
     """One line: which signal, and what was kept (every finished output; no partial one exists)."""
     from .outputs import kept_outputs
 
-    kept = kept_outputs()
+    kept = [phrase for phrase in kept_outputs() if phrase not in _kept_before]
     what = f"kept {', '.join(kept)}" if kept else "nothing was written"
     return f"interrupted by {exc}: {what}; no partial output left"
 
@@ -110,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     SIGINT and SIGTERM end a command with 130 / 143 and one line naming what was kept.
     """
     previous_handlers = install_signal_handlers()
+    outputs = sys.modules.get("flatuav.outputs")  # imported by the commands that write
+    _kept_before[:] = outputs.kept_outputs() if outputs is not None else []
     try:
         return _run(argv)
     finally:

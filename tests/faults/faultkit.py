@@ -428,13 +428,12 @@ def output_cases(profile: Profile) -> list[Case]:
         else:
             cases.append(mk("is-a-folder", "a-folder", before={"a-folder/": b""}))
         if ins and not profile.runs_long:
-            # an earlier output of that name survives a failed run (the run fails on its first input)
+            # an earlier output of that name survives a failed run (its first input is empty)
             first = _inputs(base)[0][1] if _inputs(base) else ins[0]
             earlier = b"EARLIER OUTPUT: must survive a failed run\n"
             cases.append(mk("earlier-kept-on-failure", tok,
                             expect="fail", before={} if tok.folder else {tok.name: earlier},
-                            faults={first.name: (first.kind, "truncated" if first.kind != "spec" else "wrong-type")}
-                            if first.kind in ("ulog", "plan", "spec") else {first.name: (first.kind, "empty")}))
+                            faults={first.name: (first.kind, "empty")}))  # an empty input is always refused
     if profile.name in ("sim", "hil"):
         # a failed start must leave the previous log as it was (issue class 3)
         tok = next(t for t in profile.argv if isinstance(t, Out))

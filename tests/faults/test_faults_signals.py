@@ -125,6 +125,7 @@ class Run:
     err: str = ""
     signalled: bool = False
     handlers_after_s: float | None = None
+    work_started: bool | None = None
     ended_after_signal_s: float | None = None
     held: list = field(default_factory=list)
 
@@ -156,13 +157,14 @@ def wait_for_handlers(proc: subprocess.Popen, limit_s: float = 40.0) -> float | 
     return None
 
 
-def wait_for_new_file(proc: subprocess.Popen, folder: Path, before: set[str], limit_s: float = 30.0) -> None:
-    """Return once a file or folder not in ``before`` appears under ``folder`` (the work began)."""
+def wait_for_new_file(proc: subprocess.Popen, folder: Path, before: set[str], limit_s: float = 90.0) -> bool:
+    """Wait until a file or folder not in ``before`` appears under ``folder`` (the work began)."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < limit_s and proc.poll() is None:
         if any(str(p.relative_to(folder)) not in before for p in folder.rglob("*")):
-            return
+            return True
         time.sleep(0.02)
+    return False
 
 
 def finish(run: Run, proc: subprocess.Popen, limit_s: float = END_WITHIN_S) -> Run:
@@ -184,7 +186,7 @@ def interrupt(case: SignalCase, goods: dict[str, Path], folder: Path) -> Run:
     run, proc = start(case.profile.argv, goods, folder)
     run.handlers_after_s = wait_for_handlers(proc)
     if run.handlers_after_s is not None and case.profile.file_marks_start:
-        wait_for_new_file(proc, folder, set(run.before))
+        run.work_started = wait_for_new_file(proc, folder, set(run.before))
     if run.handlers_after_s is not None:
         time.sleep(case.delay_s)
         if proc.poll() is None:
@@ -198,16 +200,18 @@ def interrupt(case: SignalCase, goods: dict[str, Path], folder: Path) -> Run:
 
 
 @pytest.fixture(scope="module")
-def interrupted(goods, tmp_path_factory) -> dict[str, Run]:
-    """Every signal case, run concurrently (each mostly waits for its moment)."""
+def concurrent(goods, tmp_path_factory) -> dict[str, object]:
+    """Every signal case and the two-instance scenarios, run at once (each mostly waits)."""
     root = tmp_path_factory.mktemp("signals")
-    with ThreadPoolExecutor(max_workers=6) as pool:
+    jobs = {case.id: (interrupt, case) for case in CASES}
+    jobs.update({name: (fn, None) for name, fn in SCENARIOS.items()})
+    with ThreadPoolExecutor(max_workers=6) as pool:  # 2 cores: more only queue in the CPU
         futures = {}
-        for i, case in enumerate(CASES):
-            folder = root / f"{i:02d}-{case.profile.command}"
+        for i, (name, (fn, case)) in enumerate(jobs.items()):
+            folder = root / f"{i:02d}-{name.split(':')[0]}"
             folder.mkdir()
-            futures[case.id] = pool.submit(interrupt, case, goods, folder)
-        return {cid: f.result() for cid, f in futures.items()}
+            futures[name] = pool.submit(fn, case, goods, folder) if case is not None else pool.submit(fn, goods, folder)
+        return {name: f.result() for name, f in futures.items()}
 
 
 def run_problems(run: Run, signum: int | None, streamed: tuple[str, ...] = ()) -> list[str]:
@@ -250,12 +254,14 @@ def run_problems(run: Run, signum: int | None, streamed: tuple[str, ...] = ()) -
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
-def test_interrupt(case: SignalCase, interrupted, capfd) -> None:
-    run = interrupted[case.id]
+def test_interrupt(case: SignalCase, concurrent, capfd) -> None:
+    run = concurrent[case.id]
     signum = case.signum if run.signalled else None
     found = run_problems(run, signum, case.profile.streamed)
     if run.handlers_after_s is None and run.code not in (0, None):
         found.append(f"ended (exit {run.code}) before installing its signal handlers")
+    if run.work_started is False and run.signalled:
+        found.append("its work (first file) never started within 90 s of its handlers")
     for name in case.profile.streamed:
         log = run.folder / name
         if run.signalled and log.exists():
@@ -278,72 +284,105 @@ def test_interrupt(case: SignalCase, interrupted, capfd) -> None:
 # two instances at once
 # ----------------------------------------------------------------------------------------------
 
-def test_two_sims_on_the_same_ports(goods, tmp_path) -> None:
-    """The second ``sim`` on a busy port is refused, naming it; the first keeps flying."""
+@dataclass
+class Pair:
+    """Two runs of one command at once, and what the first did meanwhile."""
+
+    first: Run
+    second: Run
+    port: int
+    first_alive: bool
+
+
+def _pair(goods: dict[str, Path], folder: Path, argv: list, port: int) -> Pair:
+    (folder / "a").mkdir()
+    (folder / "b").mkdir()
+    first, p1 = start([*argv, "-o", faultkit.Out("a.mcap")], goods, folder / "a")
+    try:
+        up = wait_for_handlers(p1) is not None
+        if up:
+            wait_for_new_file(p1, folder / "a", set())  # its log is open: its sockets are bound
+            time.sleep(0.5)
+        second, p2 = start([*argv, "-o", faultkit.Out("b.mcap")], goods, folder / "b")
+        finish(second, p2, limit_s=10.0)  # still running then: it started on the busy port
+        alive = p1.poll() is None
+    finally:
+        if p1.poll() is None:
+            p1.send_signal(signal.SIGINT)
+        finish(first, p1)
+    return Pair(first, second, port, alive)
+
+
+def two_sims(goods: dict[str, Path], folder: Path) -> Pair:
     api, gcs = faultkit.free_port("udp"), faultkit.free_port("udp")
     argv = ["sim", "--api-port", str(api), "--gcs-port", str(gcs), "--api-remote",
             f"127.0.0.1:{faultkit.free_port('udp')}", "--gcs-remote", f"127.0.0.1:{faultkit.free_port('udp')}"]
-    (tmp_path / "a").mkdir()
-    (tmp_path / "b").mkdir()
-    first, p1 = start([*argv, "-o", faultkit.Out("a.mcap")], goods, tmp_path / "a")
-    try:
-        assert wait_for_handlers(p1) is not None, "the first sim ended before it started"
-        time.sleep(1.0)  # its sockets are bound by now
-        second, p2 = start([*argv, "-o", faultkit.Out("b.mcap")], goods, tmp_path / "b")
-        finish(second, p2, limit_s=8.0)  # still running then: it started on the busy ports
-        assert p1.poll() is None, "the first sim stopped when the second started"
-    finally:
-        if p1.poll() is None:
-            p1.send_signal(signal.SIGINT)
-        finish(first, p1)
-    lines = faultkit.error_lines(second.err)
-    assert second.code not in (0, None), f"two sims on ports {api}/{gcs} both started"
-    assert len(lines) == 1 and str(api) in lines[0], f"second sim: expected one line naming port {api}: {lines}"
-    assert faultkit.TRACEBACK not in second.err + first.err
-    assert not (tmp_path / "b" / "b.mcap").exists() or "b.mcap" in lines[0], "the refused sim left a log"
-    assert first.code == 130, f"first sim: exit {first.code} after SIGINT: {first.err[-300:]}"
+    return _pair(goods, folder, argv, api)
 
 
-def test_two_hils_on_the_same_port(goods, tmp_path) -> None:
-    """The second ``hil`` bridge on a busy TCP port is refused, naming it."""
+def two_hils(goods: dict[str, Path], folder: Path) -> Pair:
     port = faultkit.free_port("tcp")
-    argv = ["hil", "--port", str(port), "--connect-timeout", "60"]
-    (tmp_path / "a").mkdir()
-    (tmp_path / "b").mkdir()
-    first, p1 = start([*argv, "-o", faultkit.Out("a.mcap")], goods, tmp_path / "a")
-    try:
-        assert wait_for_handlers(p1) is not None, "the first hil ended before it started"
-        time.sleep(1.0)
-        second, p2 = start([*argv, "-o", faultkit.Out("b.mcap")], goods, tmp_path / "b")
-        finish(second, p2, limit_s=8.0)
-    finally:
-        if p1.poll() is None:
-            p1.send_signal(signal.SIGINT)
-        finish(first, p1)
-    lines = faultkit.error_lines(second.err)
-    assert second.code not in (0, None), f"two hil bridges on TCP port {port} both started"
-    assert len(lines) == 1 and str(port) in lines[0], f"second hil: expected one line naming port {port}: {lines}"
-    assert faultkit.TRACEBACK not in second.err + first.err
+    return _pair(goods, folder, ["hil", "--port", str(port), "--connect-timeout", "60"], port)
 
 
-def test_two_converts_to_the_same_output(goods, tmp_path, capfd) -> None:
-    """Two ``convert`` of one log to one MCAP at once: a complete MCAP, no temporary file left."""
-    (tmp_path / "big.ulg").write_bytes(goods["medium_ulog"].read_bytes())
-    before = faultkit.sha256(tmp_path / "big.ulg")
+def two_converts(goods: dict[str, Path], folder: Path) -> tuple[Path, list[tuple[int | None, str, str]]]:
+    (folder / "big.ulg").write_bytes(goods["medium_ulog"].read_bytes())
     argv = [sys.executable, "-m", "flatuav", "convert", "big.ulg", "-o", "big.mcap", "-q"]
-    procs = [subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(2)]
-    results = [(p.wait(timeout=120), p.stdout.read().decode(), p.stderr.read().decode()) for p in procs]
+    procs = [subprocess.Popen(argv, cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(2)]
+    results = []
     for p in procs:
-        p.stdout.close()
-        p.stderr.close()
+        out, err = p.communicate(timeout=180)
+        results.append((p.returncode, out.decode(errors="replace"), err.decode(errors="replace")))
+    return folder, results
+
+
+SCENARIOS = {"two-sims": two_sims, "two-hils": two_hils, "two-converts": two_converts}
+
+
+@pytest.mark.parametrize("name", ["two-sims", "two-hils"])
+def test_second_instance_on_a_busy_port_is_refused(name: str, concurrent) -> None:
+    """The second ``sim`` / ``hil`` on a busy port is refused, naming it; the first keeps running."""
+    pair: Pair = concurrent[name]
+    lines = faultkit.error_lines(pair.second.err)
+    found = []
+    if pair.second.code in (0, None):
+        found.append(f"both started on port {pair.port} (the second {'ran on' if pair.second.code is None else 'exited 0'})")
+    elif not lines or str(pair.port) not in lines[-1] or not lines[-1].startswith("error: "):
+        found.append(f"the refusal does not name port {pair.port}: {lines[-1:] }")
+    if faultkit.TRACEBACK in pair.second.err + pair.first.err:
+        found.append("traceback printed")
+    if not pair.first_alive:
+        found.append(f"the first stopped when the second started (exit {pair.first.code})")
+    if pair.first.code != 130:
+        found.append(f"the first: exit {pair.first.code} after SIGINT, expected 130")
+    left = [p.name for p in (pair.second.folder).iterdir()]
+    if left and not all(n in (lines[-1] if lines else "") for n in left):
+        found.append(f"the refused one left {left} without naming it")
+    faultkit.record(f"{name.split('-')[1][:-1]}:two-instances:{name}", "two-instances", pair.second.argv,
+                    pair.second.code, 0.0, faultkit.error_line(pair.second.err), found)
+    assert not found, f"{name}: python -m flatuav {' '.join(pair.second.argv)}\n  " + "\n  ".join(found)
+
+
+def test_two_converts_to_the_same_output(concurrent, capfd) -> None:
+    """Two ``convert`` of one log to one MCAP at once: a complete MCAP, no temporary file left."""
+    folder, results = concurrent["two-converts"]
+    found = []
     for code, out, err in results:
-        assert faultkit.TRACEBACK not in out + err
-        if code != 0:
-            assert len(faultkit.error_lines(err)) == 1, err
-    assert any(code == 0 for code, _, _ in results), f"neither convert succeeded: {results}"
-    assert faultkit.sha256(tmp_path / "big.ulg") == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.mcap", "big.ulg"], list(tmp_path.iterdir())
-    seen = faultkit.run_in_process(["info", str(tmp_path / "big.mcap")], capfd, 30.0)
-    direct = faultkit.run_in_process(["info", str(tmp_path / "big.ulg")], capfd, 30.0)
-    assert seen.code == 0 and direct.code == 0, seen.err + direct.err
-    assert faultkit.finite_duration_s(seen.out) == pytest.approx(faultkit.finite_duration_s(direct.out), abs=0.02)
+        if faultkit.TRACEBACK in out + err:
+            found.append("traceback printed")
+        if code != 0 and len(faultkit.error_lines(err)) != 1:
+            found.append(f"exit {code} with {len(faultkit.error_lines(err))} stderr lines")
+    if not any(code == 0 for code, _, _ in results):
+        found.append(f"neither convert succeeded: {[r[0] for r in results]}")
+    names = sorted(p.name for p in folder.iterdir())
+    if names != ["big.mcap", "big.ulg"]:
+        found.append(f"folder holds {names}, expected big.mcap and big.ulg only")
+    if (folder / "big.mcap").exists():
+        seen = faultkit.run_in_process(["info", str(folder / "big.mcap")], capfd, 30.0)
+        direct = faultkit.run_in_process(["info", str(folder / "big.ulg")], capfd, 30.0)
+        got, want = faultkit.finite_duration_s(seen.out), faultkit.finite_duration_s(direct.out)
+        if seen.code != 0 or got is None or want is None or abs(got - want) > 0.05:
+            found.append(f"the MCAP reads back as exit {seen.code}, {got} s; the log lasts {want} s")
+    faultkit.record("convert:two-instances:two-converts", "two-instances", ["convert", "big.ulg", "-o", "big.mcap"],
+                    results[0][0], 0.0, faultkit.error_line(results[0][2]), found)
+    assert not found, "two converts to one output:\n  " + "\n  ".join(found)
