@@ -102,6 +102,8 @@ class Profile:
     waits: frozenset[str] = frozenset()
     #: string options carrying comma-separated numbers: opt -> a good value
     vectors: dict[str, str] = field(default_factory=dict)
+    #: CI: how many of this command's cases that may do the whole work run (seeded picks)
+    work_ci: int = 3
 
 
 def path_params(profile: Profile) -> dict[str, In | Out | str]:
@@ -122,11 +124,11 @@ def path_params(profile: Profile) -> dict[str, In | Out | str]:
 PROFILES: dict[str, Profile] = {p.name: p for p in [
     Profile("plan", ["plan", In("spec", "spec.toml"), "-o", Out("PLAN.json")],
             extra_paths={"--csv": Out("plan.csv"), "--plot": Out("plots", folder=True)},
-            watchdog_s=40.0),
+            watchdog_s=40.0, work_ci=1),
     Profile("paper-sim", ["paper-sim", "--out", Out("papersim", folder=True), "--no-logs",
                           "--vehicle", In("vehicle", "vehicle.toml"), "--gains", In("gains", "gains.toml"),
                           "--plan", In("plan", "PLAN.json")],
-            watchdog_s=4.0, runs_long=True),
+            watchdog_s=3.0, runs_long=True, work_ci=1),
     Profile("sim", ["sim", "--lockstep", "--duration", "0.3", "--no-gcs", "--api-port", Port("udp"),
                     "--api-remote", Port("udp", remote=True), "--gcs-port", Port("udp"),
                     "-o", Out("sim.mcap"), "--vehicle", In("vehicle", "vehicle.toml"),
@@ -175,15 +177,15 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
     Profile("replay", ["replay", In("ulog", "log.ulg"), "--plan", In("plan", "PLAN.json"),
                        "--save", Out("replay.rrd")],
             extra_paths={"--blueprint": Out("layout.rbl"), "--screenshot-to": Out("shot.png")},
-            watchdog_s=30.0, signed=frozenset({"--plan-start", "--at"})),
+            watchdog_s=30.0, signed=frozenset({"--plan-start", "--at"}), work_ci=2),
     Profile("report", ["report", In("ulog", "log.ulg"), "-o", Out("REPORT.html"), "--json", Out("SUMMARY.json")],
             extra_paths={"--plan": In("plan", "PLAN.json"), "--figures": Out("figures", folder=True),
                          "--pdf": Out("report.pdf")},
-            watchdog_s=40.0, signed=frozenset({"--offset"})),
+            watchdog_s=40.0, signed=frozenset({"--offset"}), work_ci=1),
     Profile("demo", ["demo", "--out", Out("demo", folder=True), "--spec", In("spec", "spec.toml"),
                      "--speed", "4"],
             other_paths={"--px4": "a PX4 build or source tree to fly on; tested as a missing path"},
-            watchdog_s=4.0, runs_long=True,
+            watchdog_s=3.0, runs_long=True, work_ci=1,
             positive=frozenset({"--speed"}), bounded=frozenset({"--speed"})),
 ]}
 
@@ -534,17 +536,12 @@ def batch_cases() -> list[Case]:
                  expect="error")]
 
 
-#: CI: how many cases per subcommand that may run the whole command (an accepted value, a
-#: salvaged flip) run; the rest of them run in the sweep. Every refusal runs in CI.
-WORK_CASES_PER_COMMAND = 2
-
-
 def all_cases(subcommands: dict, sweep: bool = SWEEP) -> list[Case]:
     """The in-process matrix in a stable order: the whole of it when ``sweep``, else the CI part.
 
     The CI part is every case that must be refused (a refusal costs milliseconds once the command
-    checks before it works) plus :data:`WORK_CASES_PER_COMMAND` seeded picks per subcommand among
-    the cases that may do the whole work (seconds each).
+    checks before it works) plus ``Profile.work_ci`` seeded picks per subcommand among the cases that may
+    do the whole work (seconds each).
     """
     seeds = 4 if sweep else 1
     cases: list[Case] = []
@@ -562,7 +559,8 @@ def all_cases(subcommands: dict, sweep: bool = SWEEP) -> list[Case]:
     for case in cases:
         if case.expect == "either":
             work.setdefault(case.command, []).append(case)
-    picked = {id(c) for group in work.values() for c in rng.sample(group, min(WORK_CASES_PER_COMMAND, len(group)))}
+    picked = {id(c) for name, group in work.items()
+              for c in rng.sample(group, min(PROFILES[name].work_ci, len(group)))}
     return [c for c in cases if c.expect != "either" or id(c) in picked]
 
 

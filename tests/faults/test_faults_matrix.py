@@ -25,8 +25,12 @@ Unwritable output: the tests run as root, who can write into a chmod 0o500 folde
 is a path under /proc (no file can be created there, even by root) and a path through a regular file
 (``a-file/out``).
 
-``FLATUAV_FAULT_SWEEP=1`` runs the long sweep: four seeds per truncation/flip, every numeric field of
-the task TOML with every absurd value. ``FLATUAV_FAULT_SEED=N`` changes the base seed.
+CI runs every case that must be refused (cheap once a command checks before it works) and
+``Profile.work_ci`` seeded picks per subcommand among the cases that may do the whole work (an
+accepted value, a salvaged log). ``FLATUAV_FAULT_SWEEP=1`` runs the whole matrix: every case, four
+seeds per truncation/flip, every numeric field of the task TOML with every absurd value (~800 cases,
+tens of minutes). ``FLATUAV_FAULT_SEED=N`` changes the base seed; ``FLATUAV_FAULT_REPORT=FILE``
+appends one JSON line per case (argv, exit code, stderr line, what broke).
 """
 
 from __future__ import annotations
