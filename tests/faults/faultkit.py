@@ -245,6 +245,9 @@ def damaged_bytes(data: bytes, how: str, seed: int) -> bytes:
     return bytes(out)
 
 
+#: a file-name prefix that is not valid UTF-8 (byte 0xff, as os.fsdecode gives it to argv)
+NON_UTF8_PREFIX = os.fsdecode(b"\xff\xfe-")
+
 INPUT_FAULTS = ("missing", "empty", "directory", "wrong-type", "truncated", "flipped")
 
 
@@ -293,6 +296,8 @@ class Case:
     #: edit applied to a good input before the run: name -> callable(bytes) -> bytes
     edits: dict[str, Callable[[bytes], bytes]] = field(default_factory=dict)
     seed: int = SEED
+    #: run in CI even when it may do the whole work (a case the issue names)
+    always_ci: bool = False
 
 
 def _replace_opt(argv: list[Token], opt: str, value: Token) -> list[Token]:
@@ -342,6 +347,14 @@ def input_cases(profile: Profile, seeds: int) -> list[Case]:
                     command=profile.name, family="input", argv=argv,
                     expect="fail" if fault == "empty" else "either", may_run_long=profile.runs_long,
                     faults={alt_tok.name: (alt, fault)}, damaged=fault != "empty", seed=seed))
+    if _inputs(profile.argv):
+        # a file name that is not UTF-8 (bytes 0xff...): read like any other, or refused in one line
+        index, tok = _inputs(profile.argv)[0]
+        argv = list(profile.argv)
+        argv[index] = In(tok.kind, NON_UTF8_PREFIX + tok.name)
+        cases.append(Case(id=f"{profile.name}:input:{_flag_of(profile.argv, index)}={tok.kind}:non-utf8-name",
+                          command=profile.name, family="input", argv=argv, expect="either",
+                          may_run_long=profile.runs_long, always_ci=profile.name in ("convert", "report")))
     for opt, _why in profile.other_paths.items():
         cases.append(Case(id=f"{profile.name}:input:{opt}:missing", command=profile.name, family="input",
                           argv=[*profile.argv, opt, "no-such-folder"], expect="fail"))
@@ -423,6 +436,9 @@ def output_cases(profile: Profile) -> list[Case]:
             if inp in base:
                 cases.append(mk(f"is-input-{inp.kind}", inp))
         cases.append(mk("missing-folder", f"no-such-folder/{tok.name}"))
+        if not profile.runs_long:
+            cases.append(mk("non-utf8-name", Out(NON_UTF8_PREFIX + tok.name, tok.folder), expect="either"))
+            cases[-1].always_ci = profile.name == "convert"  # the issue's example
         cases.append(mk("under-proc", f"/proc/flatuav-fault/{tok.name}"))      # unwritable even for root
         cases.append(mk("file-as-folder", f"a-file/{tok.name}", before={"a-file": b"not a folder\n"}))
         if tok.folder:
@@ -557,11 +573,11 @@ def all_cases(subcommands: dict, sweep: bool = SWEEP) -> list[Case]:
     rng = random.Random(SEED)
     work: dict[str, list[Case]] = {}
     for case in cases:
-        if case.expect == "either":
+        if case.expect == "either" and not case.always_ci:
             work.setdefault(case.command, []).append(case)
     picked = {id(c) for name, group in work.items()
               for c in rng.sample(group, min(PROFILES[name].work_ci, len(group)))}
-    return [c for c in cases if c.expect != "either" or id(c) in picked]
+    return [c for c in cases if c.expect != "either" or c.always_ci or id(c) in picked]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -753,6 +769,12 @@ def error_lines(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.strip()]
 
 
+def named_in(rel: str, text: str) -> bool:
+    """Whether ``text`` names the file ``rel`` (its name; a non-UTF-8 prefix may print as escapes)."""
+    name = Path(rel).name
+    return name.removeprefix(NON_UTF8_PREFIX) in text
+
+
 def is_marked(line: str, command: str) -> bool:
     """A stderr line that says what it is: the error, a warning, or the command's own status line."""
     return line.startswith(("error: ", "warning: ", f"flatuav {command}: ", f"flatuav {command} "))
@@ -815,7 +837,7 @@ def problems(case: Case, prep: Prepared, outcome: Outcome, natural_exit: int = 0
             continue
         if inside(rel) and code == 0:
             continue  # an output replaced by a complete run
-        if inside(rel) and interrupted and Path(rel).name in outcome.err:
+        if inside(rel) and interrupted and named_in(rel, outcome.err):
             continue  # replaced and named in the interrupt line
         what = "input" if not inside(rel) else "earlier output"
         found.append(f"{what} {rel} {'deleted' if now is None else 'changed'} by a run that exited {code}")
@@ -826,7 +848,7 @@ def problems(case: Case, prep: Prepared, outcome: Outcome, natural_exit: int = 0
             if not inside(rel) and after[rel] != "<dir>":
                 found.append(f"wrote {rel}, which is not one of its outputs")
             continue
-        named = Path(rel).name in outcome.err or top in outcome.err
+        named = named_in(rel, outcome.err) or named_in(top, outcome.err)
         if after[rel] == "<dir>" and not any(r.startswith(rel + "/") for r in new):
             continue  # an empty folder the command created (harmless, nothing half-written)
         if not named:
