@@ -488,12 +488,36 @@ def spec_field_cases(sweep: bool) -> list[Case]:
                 continue  # CI: the issue's two absurd-limit examples; the sweep does every limit
             def edit(data: bytes, section=section, key=key, value=value) -> bytes:
                 return set_toml_number(data, section, key, value)
-            expect = "either" if value == "1e300" and section == "limits" else "fail"
-            if section in ("home",) and value in ("0", "-1"):
-                expect = "either"
+            expect = spec_expectation(section, key, value)
             cases.append(Case(id=f"plan:spec:[{section}].{key}={value}", command="plan", family="spec",
                               argv=list(PROFILES["plan"].argv), expect=expect, edits={"spec.toml": edit}))
     return cases
+
+
+#: Task-TOML fields whose 0 / -1 / 1e-9 / 1e300 must be refused (exit 2), beyond NaN and +-inf
+#: (always refused). Every other value may be planned or refused in one line ("either").
+SPEC_REFUSE: dict[tuple[str, str] | str, frozenset[str]] = {
+    "limits": frozenset({"0", "-1", "1e-9"}),           # a limit of 1e-9 asks for an endless plan
+    ("task", "output_rate_hz"): frozenset({"0", "-1", "1e300"}),   # 1e300 Hz: the sample ceiling
+    ("task", "grip_tolerance_m"): frozenset({"0", "-1"}),
+    ("path", "degree"): frozenset({"0", "-1", "1e-9", "1e300"}),
+    ("path", "n_control_points"): frozenset({"0", "-1", "1e-9", "1e300"}),
+    ("path", "rest_derivatives"): frozenset({"-1", "1e-9", "1e300"}),
+    ("path", "smoothing"): frozenset({"-1"}),
+    ("clearance", "margin_m"): frozenset({"-1"}),
+    ("home", "lat_deg"): frozenset({"1e300"}),
+    ("home", "lon_deg"): frozenset({"1e300"}),
+    ("home", "alt_m"): frozenset({"1e300"}),
+    "profile": frozenset({"1e300"}),
+}
+
+
+def spec_expectation(section: str, key: str, value: str) -> str:
+    """"fail" when ``[section] key = value`` must be refused, else "either" (see :data:`SPEC_REFUSE`)."""
+    if value in ("nan", "inf", "-inf"):
+        return "fail"
+    refused = SPEC_REFUSE.get((section, key), SPEC_REFUSE.get(section, frozenset()))
+    return "fail" if value in refused else "either"
 
 
 def set_toml_number(data: bytes, section: str, key: str, value: str) -> bytes:
