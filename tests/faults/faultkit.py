@@ -527,8 +527,9 @@ def set_toml_number(data: bytes, section: str, key: str, value: str) -> bytes:
     current = None
     for i, line in enumerate(lines):
         stripped = line.strip()
-        if stripped.startswith("[") and not stripped.startswith("[["):
-            current = stripped.split("]")[0].strip("[ ")
+        header = re.match(r"^\[([A-Za-z_][\w.-]*)\]\s*(#.*)?$", stripped)
+        if header:  # a table header, not a line of an array of numbers
+            current = header.group(1)
         elif current == section and re.match(rf"{re.escape(key)}\s*=", stripped):
             comment = line[line.index("#"):] if "#" in line else "\n"
             lines[i] = f"{key} = {value}  {comment}" if comment != "\n" else f"{key} = {value}\n"
