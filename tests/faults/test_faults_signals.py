@@ -8,9 +8,9 @@ the window in which the command does its work. Asserted: exit 130 / 143, exactly
 ``.partial`` file and no output that the line does not name; a kept flight log reads back with
 ``flatuav info``. A run that finished before its moment must have exited 0 with its outputs.
 
-Two instances: two ``sim`` on the same UDP ports and two ``hil`` on the same TCP port (the
-second is refused with the port named, the first keeps running); two ``convert`` to the same
-output (the output is one complete MCAP, no temporary file left).
+Two instances: two ``sim`` on the same UDP ports (and, in the sweep, two ``hil`` on the same TCP
+port): the second is refused with the port named, the first keeps running; two ``convert`` to the
+same output: the output is one complete MCAP, no temporary file left.
 
 ``FLATUAV_FAULT_SWEEP=1``: both signals at three moments per subcommand (CI: one signal, chosen by
 the seed, at one moment).
@@ -336,10 +336,11 @@ def two_converts(goods: dict[str, Path], folder: Path) -> tuple[Path, list[tuple
     return folder, results
 
 
-SCENARIOS = {"two-sims": two_sims, "two-hils": two_hils, "two-converts": two_converts}
+#: two hil bridges on one port: the sweep only (CI time; two sims cover the port check)
+SCENARIOS = {"two-sims": two_sims, "two-converts": two_converts} | ({"two-hils": two_hils} if faultkit.SWEEP else {})
 
 
-@pytest.mark.parametrize("name", ["two-sims", "two-hils"])
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "two-converts"])
 def test_second_instance_on_a_busy_port_is_refused(name: str, concurrent) -> None:
     """The second ``sim`` / ``hil`` on a busy port is refused, naming it; the first keeps running."""
     pair: Pair = concurrent[name]
