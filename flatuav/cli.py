@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import signal
 import sys
 
 import typer
+import typer.main
 
 from . import demo
 from .analysis import cli as analysis_cli
@@ -51,6 +53,14 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+def _path_text(name: object) -> str:
+    """A file name as printable text (names that are not UTF-8 keep their bytes as escapes)."""
+    import os
+
+    text = os.fsdecode(name) if isinstance(name, bytes | str) else str(name)
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def _raise_interrupted(signal_number: int, _frame: object) -> None:
     raise Interrupted(signal_number)
 
@@ -64,6 +74,17 @@ def _interrupted_message(exc: Interrupted) -> str:
     what = f"kept {', '.join(kept)}" if kept else "nothing was written"
     action = f"{exc.action}; " if getattr(exc, "action", "") else ""
     return f"interrupted by {exc}: {action}{what}; no partial output left"
+
+
+def _interrupt_in_chain(exc: BaseException) -> Interrupted | None:
+    """The :class:`Interrupted` an exception was raised from (``__cause__`` / ``__context__``), if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, Interrupted):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def install_signal_handlers() -> dict[int, object]:
@@ -106,12 +127,19 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal_number, handler)
 
 
+@functools.cache
+def click_command() -> typer.main.TyperGroup:
+    """The click group of :data:`app`, built once (typer rebuilds it on every ``app()`` call: ~50 ms
+    that tests calling :func:`main` many times in one process would pay each time)."""
+    return typer.main.get_command(app)
+
+
 def _run(argv: list[str] | None) -> int:
     from .outputs import begin_command
 
     begin_command()
     try:
-        result = app(args=argv, standalone_mode=False)
+        result = click_command().main(args=argv, prog_name="flatuav", standalone_mode=False)
     except Interrupted as exc:
         print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
         return exc.exit_code
@@ -125,22 +153,35 @@ def _run(argv: list[str] | None) -> int:
         return _fail(f"not a directory: {exc.filename or exc}", 2)
     except PermissionError as exc:
         return _fail(f"permission denied: {exc.filename or exc}", 2)
+    except FileExistsError as exc:  # mkdir of an output folder whose name is a file
+        return _fail(f"exists and is not a folder: {_path_text(exc.filename)}", 2)
+    except OSError as exc:
+        if exc.filename is None:  # a socket or device error: not a path the user gave
+            raise
+        return _fail(f"{_path_text(exc.filename)}: {exc.strerror or exc}", 2)
     except ValueError as exc:  # tomllib is imported only by the commands that read TOML
         tomllib = sys.modules.get("tomllib")
         if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
             raise
         return _fail(f"malformed TOML: {exc}", 2)
+    except SystemError as exc:  # an interrupt raised while compiled (numba) code ran is wrapped in one
+        interrupt = _interrupt_in_chain(exc)
+        if interrupt is None:
+            raise
+        print(f"error: {_interrupted_message(interrupt)}", file=sys.stderr, flush=True)
+        return interrupt.exit_code
     except (KeyboardInterrupt, typer.Abort):
         print("interrupted", file=sys.stderr, flush=True)
         return 130
     except typer.Exit as exc:
         return int(exc.exit_code)
-    except typer.TyperException as exc:  # click's usage errors (typer vendors click): usage + error
-        show = getattr(exc, "show", None)
-        if show is None:
-            return _fail(exc.format_message(), exc.exit_code)
-        show()
-        return exc.exit_code
+    except typer.TyperException as exc:  # click's usage errors (typer vendors click): one line too
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `flatuav` / `flatuav plan`: the help
+            exc.show()
+            return exc.exit_code
+        ctx = getattr(exc, "ctx", None)
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        return _fail(f"{exc.format_message()}{where}", exc.exit_code)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return result if isinstance(result, int) else 0
