@@ -205,7 +205,7 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     fd.default_parameters = _as_dict(defaults) if defaults else None
     fd.changed_parameters = parameter_changes(log)
     fd.messages = normalise_messages(getattr(log, "messages", []))
-    if getattr(log, "incomplete", False):  # a recorder killed mid-run: say so before anything
+    if getattr(log, "incomplete", False):  # a recorder killed or interrupted: say so first
         fd.notes.insert(0, f"reader: {log.recording}")
     problems = [str(p) for p in getattr(log, "problems", []) or []]
     for text in problems[:MAX_PROBLEM_NOTES]:

@@ -63,9 +63,10 @@ def report(
         if pdf is not None or json_out is not None:
             raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
                              "<log>.html and <log>.json into -o")
-        rows = report_folder(log, out or Path("reports"), plan, offset, jobs, console, align)
+        out_dir = out or Path("reports")
+        rows = report_folder(log, out_dir, plan, offset, jobs, console, align)
         print_summary_table(rows)
-        raise_for_failures(rows)
+        raise_for_failures(rows, out_dir)
         return
     from flatuav.outputs import printable
 
@@ -137,7 +138,7 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     from flatuav.console import progress_bar
-    from flatuav.outputs import atomic_output, check_output_dir
+    from flatuav.outputs import atomic_output, check_output_dir, printable
 
     check_output_dir(out_dir, what="-o")
     logs = find_logs(folder)
@@ -165,7 +166,8 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     with atomic_output(out_dir / "index.html", what="-o") as tmp:
         tmp.write_text(index_html(folder, rows), encoding="utf-8")
     n_bad = sum("error" in r for r in rows)
-    console.print(f"wrote {out_dir / 'index.html'}: {len(rows) - n_bad} reports, {n_bad} failed")
+    print(f"wrote {printable(out_dir / 'index.html')}: {len(rows) - n_bad} reports, {n_bad} failed",
+          flush=True)  # a result: stdout, beside the summary table (stderr keeps the error line)
     return rows
 
 
@@ -184,8 +186,11 @@ def print_summary_table(rows: list[dict]) -> None:
     Console(highlight=False, soft_wrap=False).print(table)
 
 
-def raise_for_failures(rows: list[dict]) -> None:
+def raise_for_failures(rows: list[dict], out_dir: Path | None = None) -> None:
     """Exit code of a folder report: 0 only when every log was reported.
+
+    The error line names the logs that failed and, with ``out_dir``, where the reports that were
+    made are (complete files: each was written atomically).
 
     Raises
     ------
@@ -195,6 +200,7 @@ def raise_for_failures(rows: list[dict]) -> None:
         Some log failed otherwise (exit 1).
     """
     from flatuav.errors import FlatuavError
+    from flatuav.outputs import printable
 
     bad = [r for r in rows if r.get("status") != "done"]
     if not bad:
@@ -202,7 +208,9 @@ def raise_for_failures(rows: list[dict]) -> None:
     unreadable = sum(r.get("status") == "unreadable" for r in bad)
     text = (f"{len(bad)} of {len(rows)} logs not reported ({unreadable} unreadable, "
             f"{len(bad) - unreadable} failed): {', '.join(r['log'] for r in bad[:5])}"
-            + (" ..." if len(bad) > 5 else ""))
+            + (" ..." if len(bad) > 5 else "")
+            + (f"; the other {len(rows) - len(bad)} reports and index.html are in "
+               f"{printable(out_dir)}" if out_dir is not None else ""))
     raise InputError(text) if unreadable else FlatuavError(text)
 
 

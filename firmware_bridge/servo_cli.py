@@ -86,10 +86,10 @@ def servo(
         raise InputError("servo: give either a PLAN.json / schedule CSV to stream or --set T,Y,G")
     if schedule is not None and set_pulses is not None:
         raise InputError("servo: give either a schedule or --set, not both")
-    if hold < 0 or hold != hold:
-        raise InputError(f"--hold must be >= 0 s, got {hold}")
-    if boot_wait < 0 or boot_wait != boot_wait:
-        raise InputError(f"--boot-wait must be >= 0 s, got {boot_wait}")
+    from flatuav import validate
+
+    validate.in_range(hold, "--hold", 0.0, 86_400.0, "s")
+    validate.in_range(boot_wait, "--boot-wait", 0.0, 600.0, "s")
     cal = load_calibration(calibration)
     pulses = _parse_set(set_pulses) if set_pulses is not None else None
     sched = _load_schedule(schedule, calibration) if schedule is not None else None

@@ -108,10 +108,14 @@ def check_output_dir(target: Path, inputs: Iterable[Path | None] = (), what: str
                      create: bool = True) -> Path:
     """Check (and by default create) an output folder; refuse a file or an input in its place.
 
+    Only the folder itself is created: its parent must exist, as for an output file (a typo in a
+    path is an error, not a new tree of folders).
+
     Raises
     ------
     InputError
-        ``target`` is an existing file, one of the inputs, or cannot be created.
+        ``target`` is an existing file, one of the inputs, its parent is missing, or it cannot be
+        created.
     """
     target = Path(target)
     for source in inputs:
@@ -119,9 +123,10 @@ def check_output_dir(target: Path, inputs: Iterable[Path | None] = (), what: str
             raise InputError(f"{what} {_describe(target)} is the input {_describe(Path(source))}")
     if target.exists() and not target.is_dir():
         raise InputError(f"{what} {_describe(target)} is a file, expected a folder")
-    if create:
+    if create and not target.is_dir():
+        check_output_file(target, (), what)  # its folder must exist and be writable
         try:
-            target.mkdir(parents=True, exist_ok=True)
+            target.mkdir()
         except OSError as exc:
             raise InputError(f"{what} {_describe(target)}: cannot create it ({exc.strerror})") from None
     return target

@@ -176,12 +176,17 @@ def host_port(text: str, option: str) -> tuple[str, int]:
     return resolve_host(host, option), port(int(number), option)
 
 
-def vector3(text: str, option: str, unit: str, frame: str) -> tuple[float, float, float]:
-    """``X,Y,Z`` → three finite floats (the message names the unit and frame)."""
+def vector3(text: str, option: str, unit: str, frame: str,
+            max_abs: float | None = None) -> tuple[float, float, float]:
+    """``X,Y,Z`` → three finite floats, each within ±``max_abs`` when given (the message names the
+    unit and frame)."""
     parts = text.split(",")
     if len(parts) != 3:
         raise InputError(f"{option} must be three numbers X,Y,Z ({unit}, {frame}), got {text!r}")
     x, y, z = (finite(p, option, unit) for p in parts)
+    if max_abs is not None and max(abs(x), abs(y), abs(z)) > max_abs:
+        raise InputError(f"{option} components must be within ±{max_abs:g} {unit} ({frame}), "
+                         f"got {text!r}")
     return x, y, z
 
 

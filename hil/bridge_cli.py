@@ -72,11 +72,11 @@ def hil(
         gps_rate_hz=v.in_range(gps_rate, "--gps-rate", 5.0, 100.0, "Hz; PX4's EKF2 needs >= 5"),
         accel_noise_m_s2=v.in_range(accel_noise, "--accel-noise", 0.0, 100.0, "m/s^2"),
         gyro_noise_rad_s=v.in_range(gyro_noise, "--gyro-noise", 0.0, 10.0, "rad/s"),
-        accel_bias_m_s2=v.vector3(accel_bias, "--accel-bias", "m/s^2", "body FRD"),
-        gyro_bias_rad_s=v.vector3(gyro_bias, "--gyro-bias", "rad/s", "body FRD"),
+        accel_bias_m_s2=v.vector3(accel_bias, "--accel-bias", "m/s^2", "body FRD", 100.0),
+        gyro_bias_rad_s=v.vector3(gyro_bias, "--gyro-bias", "rad/s", "body FRD", 10.0),
         seed=v.integer(seed, "--seed", 0, 2**63 - 1))
     if mag is not None:
-        sensors.mag_ned_gauss = v.vector3(mag, "--mag", "gauss", "NED")
+        sensors.mag_ned_gauss = v.vector3(mag, "--mag", "gauss", "NED", 10.0)
     cfg = BridgeConfig(host=listen_on, port=port, instance=instance, px4_dir=px4,
                        connect_timeout_s=v.positive(connect_timeout, "--connect-timeout", "s", 86_400.0),
                        duration_s=None if duration is None else v.positive(duration, "--duration", "s simulated"),

@@ -371,7 +371,11 @@ def recording_state(record: dict[str, str] | None, duration_s: float, messages: 
     if not record:
         return ""
     if record.get("complete") == "true":
-        return f"complete ({record.get('stop_reason') or 'end of run'})"
+        reason = record.get("stop_reason") or "end of run"
+        if reason.startswith("interrupted"):  # closed and readable, but the run did not finish
+            return (f"incomplete recording ({reason}; closed by the recorder, all "
+                    f"{messages} messages over {duration_s:.1f} s readable)")
+        return f"complete ({reason})"
     return (f"incomplete recording ({record.get('recorder', 'the recorder')} started "
             f"{record.get('started_utc', '?')} never closed it: killed or crashed; "
             f"{messages} flushed messages over {duration_s:.1f} s kept)")

@@ -76,6 +76,12 @@ def replay(
                 when = sum(summary.time_range_s) / 2
             with console.status("rendering in a headless viewer ..."):
                 screenshot(save_tmp, shot_tmp, when)
+    if flight.incomplete:
+        out.print(f"recording: {flight.recording}", markup=False)
+    if flight.problems:
+        out.print(f"damaged log: {len(flight.problems)} part(s) skipped while reading, e.g. "
+                  f"{flight.problems[0]} ('flatuav info' lists them); every intact message replayed",
+                  markup=False)
     for path, count in summary.entities.items():
         out.print(f"{path}: {count} samples", markup=False)
     if summary.plan_start_s is not None:

@@ -455,6 +455,13 @@ def load_plan(path: str | Path) -> Plan:
         raise InputError(f"{path}: every sample column must be a list of numbers") from None
     validate_samples(samples, str(path))
     source = str(path)
+    if doc.get("duration_s") is not None:  # optional; when stated it must be the samples' last t
+        stated = _number(doc.get("duration_s"), f"{source}: duration_s")
+        last = float(samples["t"][-1])
+        step = float(np.max(np.diff(samples["t"])))
+        if not abs(stated - last) <= step:
+            raise InputError(f"{source}: duration_s is {stated:g} s but the samples end at "
+                             f"t = {last:.3f} s (a plan states its last sample time)")
     constraints = _object(doc.get("constraints") or {}, f"{source}: constraints")
     spline = doc.get("spline") or {}
     return Plan(

@@ -78,7 +78,10 @@ def test_folder_problems_are_one_line_input_errors(tmp_path: Path) -> None:
         check_output_file(a_file / "x.json")
     with pytest.raises(InputError, match="is a file, expected a folder"):
         check_output_dir(a_file)
-    made = check_output_dir(tmp_path / "new" / "figures")
+    with pytest.raises(InputError, match="does not exist"):
+        check_output_dir(tmp_path / "new" / "figures")  # only the folder itself is made
+    assert not (tmp_path / "new").exists()
+    made = check_output_dir(tmp_path / "figures")
     assert made.is_dir()
 
 

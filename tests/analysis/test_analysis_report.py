@@ -167,7 +167,8 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
     assert main(["report", str(src), "-o", str(out), "-j", "2"]) == 2
     captured = capsys.readouterr()
     err = [line for line in captured.err.splitlines() if line.startswith("error:")]
-    assert err == ["error: 1 of 3 logs not reported (1 unreadable, 0 failed): broken.ulg"]
+    assert err == ["error: 1 of 3 logs not reported (1 unreadable, 0 failed): broken.ulg; the other 2 "
+                   f"reports and index.html are in {out}"]
     rows = {line.split("│")[1].strip(): line.split("│")[2].strip()
             for line in captured.out.splitlines() if line.count("│") >= 3}
     assert rows["broken.ulg"] == "unreadable"

@@ -120,7 +120,8 @@ def test_interrupted_sim_keeps_a_closed_log_and_names_it(tmp_path):
     last = err.strip().splitlines()[-1]
     assert last.startswith("error: interrupted by SIGINT: kept ") and str(log_path) in last
     log = open_log(log_path)
-    assert not log.incomplete and log.recording.startswith("complete (interrupted by SIGINT at t=")
+    assert log.incomplete and log.recording.startswith("incomplete recording (interrupted by SIGINT at t=")
+    assert "closed by the recorder" in log.recording
     assert len(log.frame("vehicle_status")) > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["stopped.mcap"]
 

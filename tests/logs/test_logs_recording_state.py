@@ -1,6 +1,7 @@
 """A streamed recording (``flatuav sim`` / ``hil``) says in its MCAP metadata whether its writer
-closed it: ``info`` shows "incomplete recording" for a log whose recorder died, with every flushed
-message still readable, and "complete (<why it stopped>)" otherwise."""
+closed it and why it stopped: ``info`` shows "incomplete recording" for a log whose recorder died
+(every flushed message still readable) or was stopped by an interrupt (closed, all readable), and
+"complete (<why it stopped>)" for a run that ended."""
 
 from __future__ import annotations
 
@@ -38,13 +39,19 @@ def test_info_says_a_killed_recording_is_incomplete_and_shows_its_messages(
     assert out.count("incomplete recording") == 1 and "100" in out
 
 
-def test_a_closed_recording_is_complete_with_its_stop_reason(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("reason", "state", "incomplete"), [
+    ("end of run", "complete (end of run)", False),
+    ("interrupted by SIGTERM at t=3.00 s", "incomplete recording (interrupted by SIGTERM at t=3.00 s; "
+     "closed by the recorder, all 1 messages over 0.0 s readable)", True),
+])
+def test_a_closed_recording_says_why_it_stopped(tmp_path: Path, reason: str, state: str,
+                                                 incomplete: bool) -> None:
     rec = BridgeRecorder(tmp_path / "hil.mcap", {"source": "test"})
     rec.writer.write_raw("/mavlink/hil/rx", b"\xfd\x00", 1_000)
-    rec.stop_reason = "interrupted by SIGTERM at t=3.00 s"
+    rec.stop_reason = reason
     rec.close()
     log = open_log(tmp_path / "hil.mcap")
-    assert log.recording == "complete (interrupted by SIGTERM at t=3.00 s)" and not log.incomplete
+    assert log.recording == state and log.incomplete is incomplete
     assert log.problems == []
 
 
