@@ -90,8 +90,6 @@ class Profile:
     watchdog_s: float = 6.0
     #: the good command runs longer than the watchdog (a simulation, a demo flight)
     runs_long: bool = False
-    #: the good command itself fails by nature (no PX4 / vehicle / MCU here): its exit code
-    natural_exit: int = 0
     #: options whose negative values are meaningful (signed quantities)
     signed: frozenset[str] = frozenset()
     #: options for which 0 is meaningless and must be refused (exit 2)
@@ -141,7 +139,7 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
     Profile("hil", ["hil", "--connect-timeout", "0.2", "--port", Port("tcp"), "-o", Out("hil.mcap"),
                     "--vehicle", In("vehicle", "vehicle.toml")],
             other_paths={"--px4": "a PX4 build or source tree to start; tested as a missing path"},
-            watchdog_s=5.0, natural_exit=3,
+            watchdog_s=5.0,
             signed=frozenset({"--arm-angle"}),
             positive=frozenset({"--port", "--imu-rate", "--gps-rate", "--duration"}),
             bounded=frozenset({"--instance", "--port", "--imu-rate", "--gps-rate", "--arm-angle",
@@ -161,13 +159,13 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
     Profile("upload", ["upload", In("plan", "PLAN.json"), "--connect", Port("udp"), "--timeout", "1",
                        "--vehicle", In("vehicle", "vehicle.toml")],
             extra_paths={"--fence": In("fence", "fence.plan"), "--anchored-plan": Out("anchored.json")},
-            watchdog_s=5.0, natural_exit=3,
+            watchdog_s=5.0,
             positive=frozenset({"--timeout", "--speed", "--acceptance-radius", "--tolerance"}),
             bounded=frozenset({"--speed", "--acceptance-radius"}),
             waits=frozenset({"--timeout"})),
     Profile("servo", ["servo", In("plan", "PLAN.json"), "--port", Pty(), "--boot-wait", "0.2",
                       "--calibration", In("calibration", "calibration.toml")],
-            watchdog_s=5.0, natural_exit=3,
+            watchdog_s=5.0,
             positive=frozenset({"--baud"}),
             bounded=frozenset({"--baud"}),
             waits=frozenset({"--boot-wait", "--hold"}),
@@ -373,10 +371,10 @@ def numeric_options(command) -> list[tuple[str, str]]:
     """(flag, "int"|"float") of every numeric option of a click command (discovered, not listed)."""
     found = []
     for param in command.params:
-        kind = getattr(param.type, "name", "")
-        if kind in ("integer", "float") and param.opts and param.opts[0].startswith("-"):
+        kind = type(param.type).__name__   # click's IntParamType / IntRange / FloatParamType / FloatRange
+        if kind.startswith(("Int", "Float")) and param.opts and param.opts[0].startswith("-"):
             long = [o for o in param.opts if o.startswith("--")]
-            found.append(((long or param.opts)[0], "int" if kind == "integer" else "float"))
+            found.append(((long or param.opts)[0], "int" if kind.startswith("Int") else "float"))
     return found
 
 
@@ -812,7 +810,7 @@ def error_line(err: str) -> str:
     return errors[-1] if errors else (lines[-1] if lines else "")
 
 
-def problems(case: Case, prep: Prepared, outcome: Outcome, natural_exit: int = 0) -> list[str]:
+def problems(case: Case, prep: Prepared, outcome: Outcome) -> list[str]:
     """Every broken guarantee of ``outcome`` (empty: the case passes). Each problem is one line."""
     found: list[str] = []
     lines = error_lines(outcome.err)

@@ -47,7 +47,10 @@ def test_every_numeric_option_meets_every_absurd_value() -> None:
                for opt, _ in faultkit.numeric_options(command) for v in faultkit.VALUES
                if f"{name}:value:{opt}={v}" not in ids]
     assert not missing, missing
-    assert sum(len(faultkit.numeric_options(c)) for c in COMMANDS.values()) >= 20  # discovery works
+    numeric = {(name, p.name) for name, c in COMMANDS.items() for p in c.params
+               if type(p.type).__name__.startswith(("Int", "Float"))}
+    assert len(numeric) == sum(len(faultkit.numeric_options(c)) for c in COMMANDS.values()) >= 25, numeric
+    assert ("hil", "port") in numeric and ("export", "servo_number") in numeric  # ints are found too
 
 
 def test_every_subcommand_meets_every_input_and_output_fault() -> None:

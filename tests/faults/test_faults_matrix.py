@@ -61,7 +61,7 @@ def test_fault_case(case: faultkit.Case, goods, tmp_path, capfd, monkeypatch) ->
     finally:
         for held in prep.keep_open:
             held.close() if hasattr(held, "close") else __import__("os").close(held)
-    found = faultkit.problems(case, prep, outcome, profile.natural_exit)
+    found = faultkit.problems(case, prep, outcome)
     if not found and outcome.code == 0:
         found += success_problems(case, prep, goods, capfd)
     first = faultkit.error_line(outcome.err)
