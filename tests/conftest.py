@@ -1,4 +1,5 @@
-"""Shared test fixtures: where the real third-party flight logs and the PX4 SITL build are.
+"""Shared test fixtures: where the real third-party flight logs and the PX4 SITL build are, and the
+built wheel installed into a fresh venv.
 
 The logs live outside the repository (read-only, never copied in). Tests find them through
 ``FLATUAV_SAMPLE_DATA`` (default ``../shared/data`` relative to the repository root) and skip with a
@@ -8,6 +9,10 @@ reason only when that folder is absent.
 from __future__ import annotations
 
 import os
+import shutil
+import site
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -43,3 +48,48 @@ def px4_build() -> Path:
     if not (path / "bin" / "px4").is_file():
         pytest.skip(f"PX4 SITL build {path} absent (set FLATUAV_PX4_BUILD)")
     return path
+
+
+NOT_SOURCE = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "__pycache__",
+                                    "demo-out", ".pytest_cache", ".ruff_cache", ".hypothesis", "*.rrd")
+
+
+def run_ok(argv: list, cwd: Path, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run ``argv`` (paths allowed) and assert it exits 0, showing its output when it does not."""
+    proc = subprocess.run([str(a) for a in argv], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, f"{argv}: exit {proc.returncode}\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+@pytest.fixture(scope="session")
+def install(tmp_path_factory) -> dict:
+    """Build the wheel, install it into a fresh venv; the venv's paths and what the wheel added.
+
+    Offline: the wheel is built with the dev venv's setuptools (no build isolation, no index) and
+    the fresh venv reaches the third-party packages through a .pth file to the dev venv's
+    site-packages; flatuav itself comes only from the wheel.
+    """
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"
+    shutil.copytree(REPO_ROOT, src, ignore=NOT_SOURCE, symlinks=True)
+    run_ok([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
+          "-q", "-w", tmp / "dist", src], cwd=tmp)
+    wheel = next((tmp / "dist").glob("flatuav-*.whl"))
+    venv = tmp / "venv"
+    run_ok([sys.executable, "-m", "venv", "--without-pip", venv], cwd=tmp)
+    python = venv / "bin" / "python"
+    purelib = Path(run_ok([python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                        cwd=tmp).stdout.strip())
+    before = set(os.listdir(purelib))
+    run_ok([sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index",
+          "-q", wheel], cwd=tmp)
+    added = set(os.listdir(purelib)) - before
+    deps = [p for p in dict.fromkeys([*site.getsitepackages(), *sys.path]) if p.endswith("site-packages")]
+    (purelib / "zz_dev_dependencies.pth").write_text("\n".join(deps) + "\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    work = tmp / "empty"
+    work.mkdir()
+    return {"wheel": wheel, "venv": venv, "purelib": purelib, "added": added, "env": env,
+            "work": work, "run": run_ok}

@@ -1,6 +1,7 @@
-"""`flatuav demo`, end to end: plan -> servo -> MAVSDK mission and offboard flights on the built-in
-vehicle -> MCAP -> reports, figures, Rerun recording, summary. Run twice into the same folder (the
-second run must work without cleaning up)."""
+"""`flatuav demo`, end to end, as a user runs it: the installed wheel (conftest's ``install``) from an
+empty folder, plan -> servo -> MAVSDK mission and offboard flights on the built-in vehicle -> MCAP
+-> reports, figures, Rerun recording, summary; then again into the same folder (the second run must
+work without cleaning up)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ from pathlib import Path
 
 import pytest
 
+#: building the wheel and two whole demos run in the first test's setup
+pytestmark = pytest.mark.timeout(1500)
+
 OUTPUTS = (
     "plan.json", "servo.csv", "flight_mission.mcap", "flight_offboard.mcap", "report.html",
     "report_mission.html", "flight.rrd", "summary.json",
@@ -19,17 +23,18 @@ FIGURES = ("fig16_attitude", "fig17_displacement", "fig18_speed", "fig19_traject
 
 
 @pytest.fixture(scope="module")
-def demo_runs(tmp_path_factory) -> tuple[Path, list[subprocess.CompletedProcess]]:
-    out = tmp_path_factory.mktemp("demo") / "demo-out"
+def demo_runs(install) -> tuple[Path, list[subprocess.CompletedProcess]]:
+    work = install["work"] / "demo_twice"
+    work.mkdir()
     runs = []
     for _ in range(2):
         runs.append(
             subprocess.run(
-                [sys.executable, "-m", "flatuav", "demo", "--out", str(out)],
-                capture_output=True, text=True, timeout=400,
+                [str(install["venv"] / "bin" / "flatuav"), "demo", "--out", "demo-out"],
+                cwd=work, env=install["env"], capture_output=True, text=True, timeout=600,
             )  # fmt: skip
         )
-    return out, runs
+    return work / "demo-out", runs
 
 
 def test_demo_succeeds_twice_in_the_same_folder(demo_runs) -> None:
@@ -61,9 +66,11 @@ def test_summary_has_the_three_numbers_and_they_are_measured(demo_runs) -> None:
     assert flights["mission"]["readback_matches"] and flights["mission"]["landed"]
     assert flights["offboard"]["landed"] and flights["offboard"]["jitter"]
     assert summary["servo"]["arm_driver"]
-    stdout = runs[-1].stdout
-    assert "the numbers that matter" in stdout
-    assert f"{head['tracking_rms_m']:.3f} m" in stdout
+    for run in runs:  # every headline row the summary stores is what the user saw
+        assert "the numbers that matter" in run.stdout
+    for row in head["rows"]:
+        assert row["value"] in runs[-1].stdout, row
+    assert f"{head['tracking_rms_m']:.3f} m" in runs[-1].stdout
 
 
 def test_mission_report_is_compared_by_geometry_and_the_headline_shows_the_grasp(demo_runs) -> None:
