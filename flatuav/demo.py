@@ -58,6 +58,9 @@ def demo(
     """Plan the paper's grasp, fly it on the built-in vehicle through MAVSDK, log and report."""
     from rich.console import Console
 
+    from . import validate
+
+    validate.in_range(speed, "--speed", 0.0, 100.0, "x real time", low_open=True)
     console = Console()
     started = time.perf_counter()
 

@@ -77,6 +77,7 @@ def sim(
     # recorded under a temporary name, renamed onto -o once the sockets are bound: a failed start
     # (port taken, no viewer) leaves an earlier log of that name as it was
     staged = StagedOutput(check_output_file(out, [vehicle, gains], "-o"))
+    validate.port(gcs_port, "--gcs-port", allow_zero=True)  # checked with --no-gcs too
     cfg = VehicleConfig(
         api_local_port=api_port, api_remote=validate.host_port(api_remote, "--api-remote"),
         gcs_local_port=None if no_gcs else gcs_port,

@@ -132,7 +132,8 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
                     "-o", Out("sim.mcap"), "--vehicle", In("vehicle", "vehicle.toml"),
                     "--gains", In("gains", "gains.toml")],
             watchdog_s=8.0,
-            positive=frozenset({"--api-port", "--gcs-port", "--speed", "--duration"}),
+            # port 0 is documented: the OS picks a free port (tests, several vehicles)
+            positive=frozenset({"--speed", "--duration"}),
             bounded=frozenset({"--api-port", "--gcs-port", "--speed", "--loss"}),
             waits=frozenset({"--duration"}),
             vectors={"--home": "47.397742,8.545594,488.0"}),
@@ -141,7 +142,7 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
             other_paths={"--px4": "a PX4 build or source tree to start; tested as a missing path"},
             watchdog_s=5.0,
             signed=frozenset({"--arm-angle"}),
-            positive=frozenset({"--port", "--imu-rate", "--gps-rate", "--duration"}),
+            positive=frozenset({"--imu-rate", "--gps-rate", "--duration"}),  # --port 0: any free port
             bounded=frozenset({"--instance", "--port", "--imu-rate", "--gps-rate", "--arm-angle",
                                "--accel-noise", "--gyro-noise", "--speed", "--seed"}),
             waits=frozenset({"--connect-timeout", "--duration"}),
