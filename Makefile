@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 BENCH_STAMP := $(VENV)/.bench-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config chromium chromium-driver xvfb mesa-vulkan-drivers
 
-.PHONY: all test demo demo-px4 bench lint system-deps venv clean firmware
+.PHONY: all test demo demo-px4 bench lint system-deps venv clean firmware bytecode
 
 all: test
 
@@ -21,6 +21,12 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# The editable install runs from these folders; write their bytecode once so no command start
+# recompiles them (with PYTHONDONTWRITEBYTECODE=1 set, as here, Python never caches it itself).
+SOURCES := flatuav planning hil firmware_bridge logs analysis examples benchmarks
+bytecode: $(STAMP)
+	@$(PY) -m compileall -q -j 0 $(SOURCES) > /dev/null
+
 system-deps:
 	@bash .ci/system-deps $(DEBIAN_PACKAGES)
 
@@ -30,16 +36,16 @@ firmware: system-deps
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-test: system-deps $(STAMP)
+test: system-deps $(STAMP) bytecode
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest
 
-demo: system-deps $(STAMP)
+demo: system-deps $(STAMP) bytecode
 	$(VENV)/bin/flatuav demo --out demo-out
 
 # PX4 = a px4_sitl_default build folder or a PX4-Autopilot tree (default: the shared build).
 PX4 ?= $(wildcard ../shared/px4/px4_sitl_default)
-demo-px4: system-deps $(STAMP)
+demo-px4: system-deps $(STAMP) bytecode
 	@test -n "$(PX4)" || { echo "error: no PX4 build found: make demo-px4 PX4=PATH (a px4_sitl_default folder or a PX4-Autopilot tree)" >&2; exit 2; }
 	$(VENV)/bin/flatuav demo --out demo-out --px4 $(PX4)
 
@@ -48,7 +54,7 @@ $(BENCH_STAMP): $(STAMP)
 	@rm -f $(VENV)/.bench-*
 	@touch $@
 
-bench: system-deps $(BENCH_STAMP)
+bench: system-deps $(BENCH_STAMP) bytecode
 	$(PY) -m benchmarks.run --write BENCHMARKS.md
 
 clean:
