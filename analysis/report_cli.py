@@ -90,6 +90,11 @@ def report(
         console.print(f"Time-aligned error: RMS {tr.time_aligned.rms_m:.3f} m; cross-track RMS "
                       f"{tr.cross_track.rms_m:.3f} m", markup=False)
     failed = [v for v in an.verdicts if v.passed is False]
+    damage = [n for n in an.notes if n.startswith("reader: ") and not n.startswith("reader: incomplete")]
+    if damage:
+        console.print(f"warning: damaged log: {len(damage)} part(s) skipped while reading, e.g. "
+                      f"{damage[0].removeprefix('reader: ')[:160]} (listed in the report's notes)",
+                      markup=False)
     console.print(f"wrote {printable(files.html)}"
                   + (f", {printable(files.json)}" if files.json else "")
                   + (f", {printable(files.pdf)}" if files.pdf else "")

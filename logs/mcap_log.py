@@ -287,9 +287,12 @@ class McapFlightLog(FlightLog):
                 records_len = int.from_bytes(body[32 + compression_len:40 + compression_len],
                                              "little")
                 raw = body[40 + compression_len:40 + compression_len + records_len]
-                records = np.frombuffer(_decompress(compression, raw,
-                                                    int.from_bytes(body[16:24], "little")),
-                                        dtype=np.uint8)
+                try:
+                    unpacked = _decompress(compression, raw, int.from_bytes(body[16:24], "little"))
+                except Exception as exc:  # zstd/lz4 errors of a damaged chunk: one line
+                    raise InputError(f"{self.path}: damaged chunk at byte {chunk_offset} does not "
+                                     f"decompress ({compression}: {str(exc)[:80]})") from None
+                records = np.frombuffer(unpacked, dtype=np.uint8)
                 if len(offsets) and (offsets.min() < 0 or offsets.max() + 31 > len(records)):
                     raise InputError(f"{self.path}: damaged message index of chunk at byte "
                                      f"{chunk_offset}")

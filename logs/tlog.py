@@ -43,6 +43,7 @@ class TlogData:
         self.raw: list[tuple[int, bytes]] = []
         self.bad = 0
         self.first_bad_time = None
+        consumed = 0  # bytes of whole records: 8-byte timestamp + the packet
         try:
             connection = mavutil.mavlink_connection(str(path), dialect="development",
                                                     robust_parsing=True)
@@ -56,6 +57,7 @@ class TlogData:
                 stamp = int(round(message._timestamp * 1e6))
                 kind = message.get_type()
                 buffer = bytes(message.get_msgbuf() or b"")
+                consumed += 8 + len(buffer)
                 if kind == "BAD_DATA":
                     self.bad += 1
                     self.first_bad_time = self.first_bad_time or stamp
@@ -70,6 +72,9 @@ class TlogData:
             connection.close()
         if not self.raw:
             raise InputError(f"{path}: no MAVLink messages found (not a .tlog?)")
+        #: bytes after the last whole record (a tlog cut short: its writer died mid-packet)
+        self.trailing = size - consumed if size > consumed and not self.bad else 0
+        self.trailing_at = consumed
         self.boot_offset_us = self._boot_offset()
 
     def _boot_offset(self) -> int:
@@ -332,6 +337,9 @@ class TlogFlightLog(FlightLog):
                                                     and math.isfinite(value) else value)
         if data.bad:
             log.problems.append(f"{data.bad} undecodable MAVLink byte runs skipped")
+        if data.trailing:
+            log.problems.append(f"@{data.trailing_at} truncated: the last {data.trailing} bytes are "
+                                "not a whole tlog record (timestamp + MAVLink packet); skipped")
         return log
 
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:

@@ -235,7 +235,8 @@ def parse_task(doc: Mapping[str, Any], src: str, base_dir: Path | None = None) -
     grip = _point(task, "grip", src, "task")
     end = _point(task, "end", src, "task")
     grip_tol = get_float(
-        task, "grip_tolerance_m", src, "task", default=0.05, minimum=0.0, strict_min=True
+        task, "grip_tolerance_m", src, "task", default=0.05, minimum=0.0, strict_min=True,
+        maximum=10.0,
     )
     rate = get_float(task, "output_rate_hz", src, "task", default=50.0, minimum=1.0, maximum=1000.0)
     vehicle_path: Path | None = None
