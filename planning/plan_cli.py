@@ -100,19 +100,20 @@ def _plan(spec: Path, output: Path, csv_path: Path | None, plot: Path | None) ->
 
 def _plan_and_write(spec: Path, console, targets: tuple[Path, Path | None, Path | None]):
     """Plan ``spec`` and write PLAN.json, the CSV and the figures to ``targets`` (temporaries)."""
-    from rich.progress import BarColumn, Progress, TextColumn
+    from rich.progress import BarColumn, TextColumn
+
+    from flatuav.console import progress_bar
 
     from .certify import violations
     from .plan_io import save_plan
     from .planner import plan_file
 
     output, csv_path, plot = targets
-    with Progress(
+    with progress_bar(
         TextColumn("[bold]planning[/] {task.description}"),
         BarColumn(),
         console=console,
         transient=True,
-        disable=not console.is_terminal,
     ) as progress:
         bar = progress.add_task("spec", total=len(STAGES) + 1)
 
