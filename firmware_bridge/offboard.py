@@ -126,11 +126,13 @@ class JitterStats:
     max_late_ms: float
     p99_late_ms: float
     std_interval_ms: float
+    time_base: str = "wall clock"  # or "vehicle clock": what the figures are measured on
 
     def summary(self) -> str:
         """One line for the console."""
         return (f"{self.count} setpoints at {1000 / self.period_ms:.1f} Hz: interval {self.mean_interval_ms:.3f} "
-                f"± {self.std_interval_ms:.3f} ms, lateness p99 {self.p99_late_ms:.3f} ms, max {self.max_late_ms:.3f} ms")  # fmt: skip
+                f"± {self.std_interval_ms:.3f} ms, lateness p99 {self.p99_late_ms:.3f} ms, max {self.max_late_ms:.3f} ms "
+                f"({self.time_base})")  # fmt: skip
 
 
 def jitter_stats(send_times_s: np.ndarray, scheduled_s: np.ndarray, period_s: float) -> JitterStats:
@@ -154,6 +156,7 @@ def run_stream(
     time_scale: float = 1.0,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    clock: Callable[[], float] | None = None,
 ) -> JitterStats:
     """Call ``send(i)`` for every setpoint on its schedule and measure the timing.
 
@@ -169,15 +172,22 @@ def run_stream(
         Called as ``progress(i + 1, len(stream))`` after each send.
     should_stop:
         Polled before each send; True ends the run early.
+    clock:
+        The receiver's clock (s, e.g. :class:`VehicleClock`). When given, setpoint ``i`` is sent
+        when that clock has advanced ``t_s[i]`` since the start, so a simulation that runs slower
+        than ``time_scale`` (PX4 SITL's lockstep on a loaded machine) still gets the plan on its
+        own time base; ``time_scale`` then only sets the polling step. None: the wall clock.
 
     Returns
     -------
     JitterStats
         Lateness of each send against its schedule (absolute schedule, so errors do not add up)
-        and the spread of the intervals.
+        and the spread of the intervals; on ``clock``'s time base when one is given.
     """
     if not time_scale > 0:
         raise InputError(f"time scale must be > 0, got {time_scale}")
+    if clock is not None:
+        return _run_on_clock(stream, send, clock, time_scale, progress, should_stop)
     period = (float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ) / time_scale
     sent = np.zeros(len(stream))
     start = time.perf_counter()
@@ -197,3 +207,75 @@ def run_stream(
         if progress is not None:
             progress(done, len(stream))
     return jitter_stats(sent[:done], scheduled[:done], period)
+
+
+def _run_on_clock(stream: OffboardStream, send: Callable[[int], None], clock: Callable[[], float], time_scale: float,
+                  progress: Callable[[int, int], None] | None,
+                  should_stop: Callable[[], bool] | None) -> JitterStats:  # fmt: skip
+    """:func:`run_stream` paced by the receiver's ``clock`` instead of the wall clock."""
+    period = float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ
+    poll_s = min(0.002, period / 4) / time_scale
+    start = clock()
+    scheduled = start + (stream.t_s - stream.t_s[0])
+    sent = np.zeros(len(stream))
+    done = 0
+    stopped = False
+    for i in range(len(stream)):
+        if should_stop is not None and should_stop():
+            break
+        now, checked = clock(), time.perf_counter()
+        while now < scheduled[i]:  # a vehicle whose clock stalls (link lost) is noticed here too
+            time.sleep(min(poll_s, (scheduled[i] - now) / time_scale))
+            now = clock()
+            if should_stop is not None and time.perf_counter() - checked > 0.02:
+                checked = time.perf_counter()
+                if should_stop():
+                    stopped = True
+                    break
+        if stopped:
+            break
+        sent[i] = now
+        send(i)
+        done = i + 1
+        if progress is not None:
+            progress(done, len(stream))
+    stats = jitter_stats(sent[:done], scheduled[:done], period)
+    stats.time_base = "vehicle clock"
+    return stats
+
+
+class VehicleClock:
+    """A receiver's clock read from its message timestamps, extrapolated between messages.
+
+    ``read_s`` returns the newest timestamp heard (s; e.g. PX4's ATTITUDE ``time_boot_ms``). Between
+    two messages the clock runs on at ``time_scale`` × the wall clock for at most
+    ``max_extrapolation_s`` (so it stops with a stalled vehicle) and it never runs backwards.
+    """
+
+    def __init__(self, read_s: Callable[[], float], time_scale: float = 1.0, max_extrapolation_s: float = 0.1) -> None:
+        self._read_s = read_s
+        self._time_scale = time_scale
+        self._max_extrapolation_s = max_extrapolation_s
+        self._heard_s = read_s()
+        self._heard_at = time.perf_counter()
+        self._last_s = self._heard_s
+
+    def __call__(self) -> float:
+        heard = self._read_s()
+        wall = time.perf_counter()
+        if heard != self._heard_s:
+            self._heard_s, self._heard_at = heard, wall
+        ahead = min((wall - self._heard_at) * self._time_scale, self._max_extrapolation_s)
+        self._last_s = max(self._last_s, self._heard_s + ahead)
+        return self._last_s
+
+    def advances(self, wait_s: float) -> bool:
+        """True if a timestamp newer than the last one this clock used is heard within ``wait_s``
+        wall seconds (the vehicle's messages are live)."""
+        deadline = time.perf_counter() + wait_s
+        while True:
+            if self._read_s() > self._heard_s:
+                return True
+            if time.perf_counter() >= deadline:
+                return False
+            time.sleep(0.01)

@@ -14,7 +14,7 @@ from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from flatuav.planning.plan_io import Plan
 
 from .mission import MissionBuild, gripper_events
-from .offboard import OffboardStream, run_stream
+from .offboard import OffboardStream, VehicleClock, run_stream
 from .upload_link import (
     ProgressFn,
     UploadFailed,
@@ -280,6 +280,14 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
             PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg), AccelerationNed(an, ae, ad)
         )
 
+    clock: VehicleClock | None = VehicleClock(vehicle.boot_time_s, time_scale)
+    if clock.advances(0.5 / time_scale):
+        report.notes.append("offboard stream paced on the vehicle's clock (ATTITUDE_QUATERNION time_boot_ms), "
+                            "so a simulator slower than real time gets the plan on its own time")  # fmt: skip
+    else:
+        clock = None
+        report.notes.append("warning: the vehicle's attitude timestamps did not advance: offboard stream "
+                            "paced on this computer's clock")  # fmt: skip
     prime_until = time.monotonic() + 0.5 / time_scale
     while time.monotonic() < prime_until:  # PX4 wants setpoints before OFFBOARD is accepted
         send(0)
@@ -294,10 +302,16 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         lost["link"] = vehicle.link_lost()
         return lost["link"]
 
+    stream_wall_start = time.monotonic()
     report.jitter = run_stream(stream, send, time_scale,
                                progress=lambda k, n: report_progress(progress, "offboard", k, n),
-                               should_stop=should_stop)  # fmt: skip
+                               should_stop=should_stop, clock=clock)  # fmt: skip
     report.setpoints = report.jitter.count
+    stream_wall_s = time.monotonic() - stream_wall_start
+    if clock is not None and report.setpoints > 1 and stream_wall_s > 0:
+        vehicle_s = float(stream.t_s[report.setpoints - 1] - stream.t_s[0])
+        report.notes.append(f"offboard: the vehicle's clock ran at {vehicle_s / stream_wall_s:.2f}x this "
+                            f"computer's during the stream ({vehicle_s:.1f} s in {stream_wall_s:.1f} s)")  # fmt: skip
     if lost["link"]:
         raise UploadFailed(f"link to the vehicle lost during the offboard stream after {report.setpoints} of {len(stream)} setpoints")
     # Hold the last setpoint until the vehicle is there (within HOLD_REACHED_M) or 3 s simulated.

@@ -288,6 +288,16 @@ class VehicleLink:
         h = self.telemetry.home()
         return Home(float(h.latitude_deg), float(h.longitude_deg), float(h.absolute_altitude_m))
 
+    def boot_time_s(self) -> float:
+        """The vehicle's own clock (s since its boot) as of its newest attitude message.
+
+        PX4 stamps ATTITUDE_QUATERNION with ``time_boot_ms`` from ``hrt_absolute_time()``
+        (src/modules/mavlink/streams/ATTITUDE_QUATERNION.hpp), which in SITL is the lockstep clock
+        that the simulator sets (src/modules/simulation/simulator_sih/sih.cpp ``lockstep_loop``):
+        on a loaded machine it runs slower than the wall clock. MAVSDK keeps the newest one.
+        """
+        return float(self.telemetry.attitude_quaternion().timestamp_us) * 1e-6
+
     def local_origin(self) -> tuple[Home, str]:
         """The WGS-84 point of the vehicle's local NED origin and where it came from.
 

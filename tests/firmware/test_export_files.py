@@ -27,6 +27,7 @@ from flatuav.firmware_bridge.mission_fence import (  # noqa: E402
 from flatuav.firmware_bridge.mission_io import read_mission_json, write_mission_json  # noqa: E402
 from flatuav.firmware_bridge.offboard import (  # noqa: E402
     CSV_COLUMNS,
+    VehicleClock,
     jitter_stats,
     offboard_stream,
     read_offboard_csv,
@@ -134,6 +135,46 @@ def test_run_stream_sends_every_setpoint_in_order_and_reports_timing() -> None:
     stopped: list[int] = []
     run_stream(stream, stopped.append, time_scale=10.0, should_stop=lambda: len(stopped) >= 5)
     assert stopped == [0, 1, 2, 3, 4]
+
+
+@pytest.mark.parametrize("vehicle_rate", [0.5, 2.0])
+def test_run_stream_on_the_vehicle_clock_follows_a_vehicle_slower_or_faster_than_real_time(vehicle_rate) -> None:
+    # A vehicle whose clock runs at vehicle_rate x the wall clock and is heard in 4 ms steps (a
+    # lockstep SITL on a loaded machine, or `flatuav sim --speed`): each setpoint goes out when the
+    # vehicle's clock, not ours, reaches its time, so the whole 0.4 s plan takes 0.4 / rate wall s.
+    import time
+
+    stream = offboard_stream(grasp_plan(duration_s=0.4))
+    t0 = time.perf_counter()
+
+    def heard_s() -> float:
+        return 100.0 + np.floor((time.perf_counter() - t0) * vehicle_rate / 0.004) * 0.004
+
+    clock = VehicleClock(heard_s, time_scale=vehicle_rate)
+    vehicle_times: list[float] = []
+    begun = time.perf_counter()
+    stats = run_stream(stream, lambda i: vehicle_times.append(heard_s()), time_scale=vehicle_rate, clock=clock)
+    wall_s = time.perf_counter() - begun
+    assert stats.count == len(stream)
+    assert wall_s == pytest.approx((stream.t_s[-1] - stream.t_s[0]) / vehicle_rate, rel=0.25, abs=0.02)
+    # on the vehicle's time base: late by at most one message step (+ scheduling), never early
+    elapsed = np.asarray(vehicle_times) - vehicle_times[0]
+    assert np.all(elapsed >= stream.t_s - stream.t_s[0] - 0.0041)
+    assert stats.p99_late_ms < 15.0
+
+
+def test_vehicle_clock_extrapolates_a_little_never_runs_back_and_sees_a_stall() -> None:
+    heard = {"s": 5.0}
+    clock = VehicleClock(lambda: heard["s"], time_scale=1.0, max_extrapolation_s=0.05)
+    import time
+
+    time.sleep(0.08)
+    assert clock() == pytest.approx(5.05)  # ran on 50 ms past the last message, then stopped
+    heard["s"] = 5.02  # a message older than where the estimate got to
+    assert clock() >= 5.05  # never backwards
+    assert not clock.advances(0.05)  # nothing new heard: a stalled vehicle
+    heard["s"] = 6.0
+    assert clock.advances(0.05) and clock() == pytest.approx(6.0, abs=0.01)
 
 
 def test_jitter_stats_from_known_times() -> None:

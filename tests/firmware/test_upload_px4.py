@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from flatuav.cli import main
+from flatuav.demo_px4 import PX4_TUNING
 from flatuav.errors import UploadFailed, VehicleError
 from flatuav.firmware_bridge.upload import fly_plan
 from flatuav.hil.bridge.px4_process import Px4Process, free_instance
@@ -25,10 +26,14 @@ SIH = 10040
 # The plan's own speed limits given to PX4 (as the demo does): PX4 caps a faster plan at its
 # defaults (MPC_Z_VEL_MAX_DN 1.5 m/s against the plan's 3.2 m/s descent) and the flight then lags.
 PLAN_LIMITS = ["--param", "MPC_XY_VEL_MAX=4", "--param", "MPC_Z_VEL_MAX_UP=8", "--param", "MPC_Z_VEL_MAX_DN=4"]
-# Offboard tracking on SIH, time-aligned RMS from `flatuav report` (plan t0 = OFFBOARD entry):
-# measured 1.04 m on this machine under load (along-track lag; SIH holds position only to
-# ~0.3 m); the bound leaves room for a busier machine and the streaming jitter that comes with it.
-TRACKING_RMS_BOUND_M = 1.6
+# Offboard flights also get PX4's position-loop gains of the demo's PX4 tuning (the MPC_* part; the
+# rest is for our plant): with PX4's defaults SIH lags its setpoints by ~1 m (1.0-1.2 m RMS, 1.81 m
+# once in CI), with them 0.36-0.49 m. MPC_XY_VEL_MAX 8 because PX4 caps feed-forward + correction.
+OFFBOARD_TUNING = [f"{name}={value:g}" for name, value in PX4_TUNING.items() if name.startswith("MPC_")]
+# Offboard tracking on SIH, time-aligned RMS from `flatuav report`: measured 0.36-0.49 m, and 0.51 m
+# with PX4 starved to 0.88x real time (3 busy processes at nice -19), where pacing the stream on the
+# wall clock instead of the vehicle's gave 0.91 m.
+TRACKING_RMS_BOUND_M = 0.8
 
 
 @pytest.fixture(scope="module")
@@ -65,10 +70,12 @@ def test_offboard_flight_takes_off_reaches_the_first_point_flies_lands_and_track
                                                                                    capsys) -> None:  # fmt: skip
     anchored = tmp_path / "anchored.json"
     code = _upload(example_plan, sih, "--mode", "offboard", "--fly", "--anchor", "vehicle",
-                   "--anchored-plan", str(anchored), *PLAN_LIMITS)  # fmt: skip
+                   "--anchored-plan", str(anchored), *PLAN_LIMITS,
+                   *(arg for p in OFFBOARD_TUNING for arg in ("--param", p)))  # fmt: skip
     out = capsys.readouterr().out
     assert code == 0, out
     flat = " ".join(out.split())
+    assert "offboard stream paced on the vehicle's clock" in flat, flat
     # PX4 ends its takeoff within NAV_MC_ALT_RAD (0.8 m) below the target and holds there (on a
     # starved machine its navigator may still use the old MIS_TAKEOFF_ALT: then it says so)
     takeoff = float(flat.split("takeoff: the vehicle ended it at ")[1].split(" m")[0])

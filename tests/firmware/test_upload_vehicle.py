@@ -120,7 +120,10 @@ def test_fly_offboard_stream_tracks_the_plan_with_measured_jitter(vehicle_and_ur
     report = fly_plan(plan, url, mode="offboard", fly=True, progress=progress, timeout_s=20, time_scale=SPEED)
     assert report.flown and report.landed and report.jitter is not None
     assert report.setpoints == report.jitter.count == len(seen) == int(plan.duration_s * 50) + 1
-    assert report.jitter.period_ms == pytest.approx(20.0 / SPEED)
+    # paced on the vehicle's own clock (its ATTITUDE_QUATERNION stamps), which runs SPEED x ours
+    assert report.jitter.time_base == "vehicle clock" and report.jitter.period_ms == pytest.approx(20.0)
+    rate = float(next(n for n in report.notes if "clock ran at" in n).split("clock ran at ")[1].split("x")[0])
+    assert rate == pytest.approx(SPEED, rel=0.15)
     assert report.jitter.max_late_ms >= 0 and np.isfinite(report.jitter.p99_late_ms)
     # the vehicle followed the stream: it reached the plan's last point (held there, then landed)
     assert not any("not within" in n for n in report.notes)
