@@ -19,6 +19,21 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
+#: Tests on the wall clock (real PX4 SITL, MAVSDK flights on the built-in vehicle, simavr at real
+#: speed, signals sent at set moments, the demo) carry ``pytest.mark.realtime``. ``make test`` runs
+#: them at normal priority while the others run at the same time at nice 19 on the CPU they leave
+#: idle, so that load cannot skew what the realtime tests measure. A test that starts PX4 or uses
+#: the installed wheel must carry the mark; collection stops if one does not.
+REALTIME_FIXTURES = frozenset({"px4_build", "install"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    unmarked = [item.nodeid for item in items
+                if REALTIME_FIXTURES & set(getattr(item, "fixturenames", ())) and item.get_closest_marker("realtime") is None]  # fmt: skip
+    if unmarked:
+        raise pytest.UsageError(f"{unmarked[0]} uses {' or '.join(sorted(REALTIME_FIXTURES))} but is not marked "
+                                "pytest.mark.realtime (see tests/conftest.py)")  # fmt: skip
+
 
 def sample_data_dir() -> Path:
     """The folder of real sample logs (``FLATUAV_SAMPLE_DATA`` or ``../shared/data``)."""

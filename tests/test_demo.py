@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 #: building the wheel and two whole demos run in the first test's setup
-pytestmark = pytest.mark.timeout(1500)
+pytestmark = [pytest.mark.timeout(1500), pytest.mark.realtime]  # realtime: see tests/conftest.py
 
 OUTPUTS = (
     "plan.json", "servo.csv", "flight_mission.mcap", "flight_offboard.mcap", "report.html",

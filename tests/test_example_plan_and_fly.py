@@ -7,7 +7,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from flatuav.logs import open_log
+
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "plan_and_fly.py"
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 
 def test_only_flatuav_is_installed(install) -> None:
     tops = {name.split("/", 1)[0] for name in zipfile.ZipFile(install["wheel"]).namelist()}

@@ -34,6 +34,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import faultkit  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 REPO = Path(__file__).resolve().parents[2]
 #: seconds a command may take to end after the signal (generous: 2 cores shared with other work)
 END_WITHIN_S = 20.0

@@ -14,6 +14,8 @@ from flatuav.firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E4
 from flatuav.firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 
 @pytest.fixture(scope="module")
 def fw():

@@ -26,6 +26,8 @@ from flatuav.firmware_bridge.mcu_sim import (  # noqa: E402
 from flatuav.firmware_bridge.protocol import cobs_decode, cobs_encode, encode_frame, error_name  # noqa: E402
 from flatuav.firmware_bridge.serial_link import LinkError, NakError, ServoLink  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 SAFE = (1500, 1500, 2000)
 #: 1091 us -> 2243 us is OCR1x 0x0885 -> 0x1185: only the high byte changes
 LOW_BYTE_TWINS = [(1091, 1091, 1000), (2243, 2243, 2000)]

@@ -24,6 +24,8 @@ from flatuav.firmware_bridge.servo import ServoSchedule, load_calibration, servo
 from flatuav.planning.plan_io import save_plan
 from flatuav.planning.planner import plan_file
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 REPO = Path(__file__).resolve().parents[2]
 
 

@@ -19,6 +19,8 @@ from export_plan_factory import grasp_plan  # noqa: E402
 
 from flatuav.planning.plan_io import save_plan  # noqa: E402
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 SIH = 10040
 NAV_STATE_AUTO_MISSION = 3  # vehicle_status.nav_state (msg/VehicleStatus.msg)
 NAV_STATE_AUTO_LOITER = 4  # PX4's Hold mode

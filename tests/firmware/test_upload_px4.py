@@ -22,6 +22,8 @@ from flatuav.firmware_bridge.upload import fly_plan
 from flatuav.hil.bridge.px4_process import Px4Process, free_instance
 from flatuav.planning.plan_io import load_plan
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 SIH = 10040
 # The plan's own speed limits given to PX4 (as the demo does): PX4 caps a faster plan at its
 # defaults (MPC_Z_VEL_MAX_DN 1.5 m/s against the plan's 3.2 m/s descent) and the flight then lags.

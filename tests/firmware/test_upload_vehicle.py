@@ -31,7 +31,7 @@ from flatuav.hil.vehicle.px4_modes import FlightMode  # noqa: E402
 from flatuav.planning.plan_io import save_plan  # noqa: E402
 
 SPEED = 5.0
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.realtime]  # realtime: see tests/conftest.py
 
 
 def _free_udp_port() -> int:

@@ -11,6 +11,8 @@ import pytest
 
 from flatuav.hil.bridge.px4_process import free_instance
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 CHECK = Path(__file__).resolve().parents[2] / "examples" / "px4_sitl_check.py"
 
 

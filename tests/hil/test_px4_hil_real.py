@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 #: Bounds, with their margins over what was measured (README, "With real PX4"). Tracking RMS of
 #: PX4's own estimate against the plan: issue 11 asks <= 0.5 m; measured 0.10 m with PX4_TUNING
 #: (0.29 m untuned), bound 0.25 m. Closest approach of the plant's *true* centre to the grip point:

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 
 def _free_port(kind: int) -> int:
     with socket.socket(socket.AF_INET, kind) as s:

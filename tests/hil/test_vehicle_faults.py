@@ -24,6 +24,8 @@ from flatuav.hil.vehicle.testing import (
     wait_until,
 )
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 HOME = (47.397742, 8.545594, 488.0)
 
 

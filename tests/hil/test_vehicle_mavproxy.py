@@ -17,6 +17,8 @@ from pymavlink.dialects.v20 import common as M
 from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
 from flatuav.hil.vehicle.testing import RawClient, download_items, free_udp_port
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 WAYPOINTS = Path(__file__).parent / "data" / "vehicle_grasp.waypoints"
 MAVPROXY = Path(sys.executable).parent / "mavproxy.py"
 

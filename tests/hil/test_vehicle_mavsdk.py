@@ -17,6 +17,8 @@ from mavsdk.plugins.telemetry.telemetry import FlightMode, Telemetry
 
 from flatuav.hil.vehicle.testing import free_udp_port, start_vehicle, wait_until
 
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
+
 SPEED = 4.0
 
 

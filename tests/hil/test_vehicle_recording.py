@@ -11,12 +11,15 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as M
 
 from flatuav.cli import main
 from flatuav.hil.vehicle.testing import connected_vehicle, free_udp_port
 from flatuav.logs import open_log
+
+pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
 
 FLATUAV = Path(sys.executable).parent / "flatuav"
 
