@@ -37,16 +37,17 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
 # Two pytest runs at once (see tests/conftest.py): the wall-clock tests (real PX4, MAVSDK flights,
-# simavr, signals, the demo) at normal priority, and the CPU-bound rest at nice 19 on the CPU they
-# leave idle, so the load of one cannot skew the other's timing. The second run's output follows.
+# simavr, signals, the demo) at normal priority, and the CPU-bound rest under SCHED_IDLE (chrt
+# --idle, at nice 19 too) on the CPU they leave idle, so that load cannot skew their timing. The
+# second run's output follows.
 TEST_LOG := $(VENV)/test-not-realtime.log
 test: system-deps $(STAMP) bytecode
 	$(VENV)/bin/ruff check .
-	@nice -n 19 $(PY) -m pytest -m "not realtime" -p no:cacheprovider > $(TEST_LOG) 2>&1 & rest=$$!; \
-	echo "make test: the tests that are not realtime run alongside at nice 19 (output: $(TEST_LOG))"; \
+	@chrt --idle 0 nice -n 19 $(PY) -m pytest -m "not realtime" -p no:cacheprovider > $(TEST_LOG) 2>&1 & rest=$$!; \
+	echo "make test: the tests that are not realtime run alongside on idle CPU (output: $(TEST_LOG))"; \
 	$(PY) -m pytest -m realtime; realtime=$$?; \
 	wait $$rest; others=$$?; \
-	echo "==== the tests that are not realtime (run alongside at nice 19) ===="; cat $(TEST_LOG); \
+	echo "==== the tests that are not realtime (run alongside on idle CPU) ===="; cat $(TEST_LOG); \
 	echo "make test: realtime tests exit $$realtime, the others exit $$others"; \
 	test $$realtime -eq 0 && test $$others -eq 0
 

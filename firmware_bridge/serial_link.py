@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import serial
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, VehicleError
 
 from .protocol import Frame, FrameReader, ProtocolError, encode_frame, error_name
 from .protocol_defs import (
@@ -30,8 +30,9 @@ FRAME_S = PERIOD_US * 1e-6
 STALL_FRAMES = 50
 
 
-class LinkError(InputError):
-    """The serial link failed: port missing, MCU silent, link dropped or refused a request."""
+class LinkError(VehicleError):
+    """The serial link to the arm MCU failed at run time (exit 3): port missing or unopenable, MCU
+    silent, link dropped, or a request refused. Bad values are caught before, as ``InputError``."""
 
 
 class NakError(LinkError):

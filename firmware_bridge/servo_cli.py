@@ -90,6 +90,7 @@ def servo(
 
     validate.in_range(hold, "--hold", 0.0, 86_400.0, "s")
     validate.in_range(boot_wait, "--boot-wait", 0.0, 600.0, "s")
+    validate.integer(baud, "--baud", 50, 4_000_000)  # termios' range; the firmware is built for 115200
     cal = load_calibration(calibration)
     pulses = _parse_set(set_pulses) if set_pulses is not None else None
     sched = _load_schedule(schedule, calibration) if schedule is not None else None

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import glob
 import os
+import sys
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -178,9 +180,45 @@ def _temporary(target: Path) -> Path:
     return target.with_name(f".{stem}.partial-{os.getpid()}{suffix}")
 
 
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _sweep_stale(tmp: Path) -> None:
+    """Remove the temporaries of the same target that runs no longer alive left behind.
+
+    A run killed with SIGKILL (or by a power cut) runs no handler, so its hidden temporary stays.
+    Ours are named ``.NAME.partial-PID[.SUFFIX]``: the same name with the id of a process that no
+    longer exists is such a leftover (a reused id keeps it, the safe side). Each removal is a
+    ``warning:`` line.
+    """
+    head, marker, tail = tmp.name.partition(f".partial-{os.getpid()}")
+    if not marker:
+        return
+    prefix = head + ".partial-"
+    try:
+        entries = list(tmp.parent.glob(glob.escape(prefix) + "*" + glob.escape(tail)))
+    except OSError:
+        return
+    for entry in entries:
+        pid = entry.name[len(prefix):len(entry.name) - len(tail)]
+        if pid.isdigit() and int(pid) != os.getpid() and not _running(int(pid)):
+            _remove(entry)
+            sys.stderr.write(f"warning: removed {printable(entry)}, the unfinished output of an earlier "
+                             f"run (process {pid}) that was killed\n")
+
+
 def _probe(tmp: Path, target: Path, what: str) -> None:
     """Create the (empty) temporary now: an unwritable place (``/proc``, a read-only mount, a
-    full disk) is one line naming the output, before any work is done."""
+    full disk) is one line naming the output, before any work is done. Leftovers of killed
+    runs for the same target go first (:func:`_sweep_stale`)."""
+    _sweep_stale(tmp)
     try:
         with open(tmp, "wb"):
             pass
@@ -272,6 +310,7 @@ class OutputSet:
         elif not os.access(target, os.W_OK):
             raise InputError(f"{what} {_describe(target)}: folder is not writable")
         tmp = parent / f".{printable(target.name).replace(chr(92), '_')}.partial-{os.getpid()}"
+        _sweep_stale(tmp)
         try:
             tmp.mkdir()
         except FileExistsError:
@@ -334,6 +373,7 @@ class StagedOutput:
         self.target = target
         self.path = _temporary(target)
         self.published = False
+        _sweep_stale(self.path)
 
     def discard(self) -> None:
         """Remove the temporary recording (before :meth:`publish`: the target stays as it was)."""

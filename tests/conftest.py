@@ -21,9 +21,9 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 
 #: Tests on the wall clock (real PX4 SITL, MAVSDK flights on the built-in vehicle, simavr at real
 #: speed, signals sent at set moments, the demo) carry ``pytest.mark.realtime``. ``make test`` runs
-#: them at normal priority while the others run at the same time at nice 19 on the CPU they leave
-#: idle, so that load cannot skew what the realtime tests measure. A test that starts PX4 or uses
-#: the installed wheel must carry the mark; collection stops if one does not.
+#: them at normal priority while the others run at the same time on the CPU they leave idle
+#: (SCHED_IDLE, nice 19), so that load cannot skew what the realtime tests measure. A test that
+#: starts PX4 or uses the installed wheel must carry the mark; collection stops if one does not.
 REALTIME_FIXTURES = frozenset({"px4_build", "install"})
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from flatuav.errors import InputError, Interrupted
 from flatuav.outputs import (
+    StagedOutput,
     atomic_output,
     check_output_dir,
     check_output_file,
@@ -165,3 +166,39 @@ def test_stop_reasons_name_the_signal_or_the_error() -> None:
     assert stop_reason(KeyboardInterrupt()) == "interrupted by SIGINT"
     assert stop_reason(Interrupted(15)) == "interrupted by SIGTERM"
     assert stop_reason(OSError("link down")) == "stopped by an error: link down"
+
+
+def test_leftovers_of_a_killed_run_are_removed_when_the_same_output_is_written_again(tmp_path: Path,
+                                                                                    capfd) -> None:  # fmt: skip
+    # kill -9 runs no handler, so a killed run's hidden temporary stays; the next run of the same
+    # output removes it (and says so), but never one of a process that still runs
+    import subprocess
+
+    child = subprocess.Popen(["true"])
+    child.wait()
+    dead = child.pid
+    alive = os.getppid()
+    stale_file = tmp_path / f".plan.partial-{dead}.json"
+    stale_file.write_text("half")
+    live_file = tmp_path / f".plan.partial-{alive}.json"
+    live_file.write_text("still being written")
+    other = tmp_path / f".other.partial-{dead}.json"  # another output's: not ours to touch
+    other.write_text("x")
+    with atomic_output(tmp_path / "plan.json") as tmp:
+        tmp.write_text("{}")
+    assert not stale_file.exists() and live_file.exists() and other.exists()
+    assert (tmp_path / "plan.json").read_text() == "{}"
+    err = capfd.readouterr().err
+    assert err.startswith("warning: removed ") and f"(process {dead}) that was killed" in err
+    assert len(err.strip().splitlines()) == 1
+
+    stale_dir = tmp_path / f".figs.partial-{dead}"
+    stale_dir.mkdir()
+    (stale_dir / "a.png").write_bytes(b"x")
+    stale_rec = tmp_path / f".sim.partial-{dead}.mcap"
+    stale_rec.write_bytes(b"x")
+    with output_set() as outs:
+        (outs.folder(tmp_path / "figs") / "b.png").write_bytes(b"y")
+    staged = StagedOutput(tmp_path / "sim.mcap")
+    assert not stale_dir.exists() and not stale_rec.exists() and (tmp_path / "figs" / "b.png").exists()
+    staged.discard()

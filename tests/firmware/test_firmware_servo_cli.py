@@ -40,8 +40,8 @@ def test_servo_streams_a_plan_and_reports(fw, tmp_path, capsys) -> None:
     with SimMcu(tmp_path) as mcu:
         code = main(["servo", str(plan_path), "--port", mcu.pty])
         trace = mcu.stop()
-    out = capsys.readouterr().out
-    assert code == 0, out
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
     assert "late (skipped)" in out and "MCU underruns (held)" in out and "limited by the calibration" in out
     tilt = widths_us(trace.pulses(PINS["tilt"]))
     n = len(expected)
@@ -99,7 +99,6 @@ def test_link_lost_mid_stream_is_a_clear_error(fw, tmp_path) -> None:
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
-        (["servo", "--set", "1500,1500,1000", "--port", "/dev/ttyNOSUCH0"], "cannot open (No such file or directory)"),
         (["servo", "--set", "1500,1500,2600", "--port", "/dev/ttyNOSUCH0"], "gripper 2600.0 us outside [500, 2500]"),
         (["servo", "--set", "1500,abc", "--port", "/dev/ttyNOSUCH0"], "expected three pulse widths"),
         (["servo", "--set", "1500,1500", "--port", "/dev/ttyNOSUCH0"], "need 3 pulse widths"),
@@ -111,3 +110,21 @@ def test_bad_input_is_one_line_exit_2(args, fragment, capsys) -> None:
     assert main(args) == 2
     err = capsys.readouterr().err
     assert fragment in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_a_missing_or_silent_mcu_is_a_link_failure_exit_3(capsys) -> None:
+    # the values are fine, the MCU is not there: a run-time failure of the link (exit 3), not bad
+    # input (exit 2), as README's exit-code table says
+    import os
+
+    assert main(["servo", "--set", "1500,1500,1000", "--port", "/dev/ttyNOSUCH0"]) == 3
+    err = capsys.readouterr().err
+    assert "cannot open (No such file or directory)" in err and len(err.strip().splitlines()) == 1
+    master, slave = os.openpty()  # a real pseudo-terminal on which nothing ever answers
+    try:
+        assert main(["servo", "--set", "1500,1500,1000", "--port", os.ttyname(slave), "--boot-wait", "0.2"]) == 3
+    finally:
+        os.close(master)
+        os.close(slave)
+    err = capsys.readouterr().err
+    assert "no reply from the MCU" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
