@@ -225,13 +225,15 @@ def fly_plan(
         if build is not None:
             report.items = len(build.items)
             report.max_deviation_m = build.max_deviation_m
-            report.upload_s, report.readback_differences = upload_mission(vehicle, build.items, progress, timeout_s)
-            report.readback_matches = not report.readback_differences
-            if not report.readback_matches:
-                clear_quietly(vehicle)
-                raise UploadFailed("mission read back from the vehicle differs, cleared and not started: "
-                                   + "; ".join(report.readback_differences[:5]))  # fmt: skip
-            alt_rad = vehicle.float_params().get("NAV_MC_ALT_RAD")
+            with _action_on_interrupt("mission uploaded to the vehicle, not started"):
+                report.upload_s, report.readback_differences = upload_mission(vehicle, build.items, progress,
+                                                                              timeout_s)  # fmt: skip
+                report.readback_matches = not report.readback_differences
+                if not report.readback_matches:
+                    clear_quietly(vehicle)
+                    raise UploadFailed("mission read back from the vehicle differs, cleared and not started: "
+                                       + "; ".join(report.readback_differences[:5]))  # fmt: skip
+                alt_rad = vehicle.float_params().get("NAV_MC_ALT_RAD")
             if alt_rad is not None and alt_rad > opts.acceptance_radius_m:
                 report.notes.append(
                     f"note: the vehicle accepts a waypoint within NAV_MC_ALT_RAD = {alt_rad:.2f} m vertically "
@@ -314,6 +316,18 @@ def _check_home_distance(plan: Plan, home: Home, vehicle_home: Home, report: Upl
                           f"(--anchor vehicle flies the plan about the vehicle's home)")  # fmt: skip
     if np.hypot(*offset[:2]) > 1.0 or abs(offset[2]) > 1.0:
         report.notes.append(f"note: task.home is {np.round(offset, 2).tolist()} m (NED) from the vehicle's home")
+
+
+@contextlib.contextmanager
+def _action_on_interrupt(action: str):
+    """SIGINT/SIGTERM inside the block: ``action`` says what state it left, unless a step inside
+    said it more precisely (an upload cancelled mid-transfer)."""
+    try:
+        yield
+    except (KeyboardInterrupt, Interrupted) as exc:
+        if not getattr(exc, "action", ""):
+            exc.action = action
+        raise
 
 
 @contextlib.contextmanager

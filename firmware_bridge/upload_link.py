@@ -10,7 +10,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flatuav.errors import InputError, Interrupted, UploadFailed
+from flatuav.errors import InputError, Interrupted, UploadFailed, called_from_c
 from flatuav.geodesy import Home
 
 from .mission import MissionItem, check_mission_items, items_match
@@ -44,6 +44,7 @@ def mavsdk_log(path: Path | None = None,
     with contextlib.ExitStack() as stack:
         fh = stack.enter_context(path.open("w")) if path is not None else None
 
+        @called_from_c  # MAVSDK logs from calls on the main thread too (Mavsdk(), destroy())
         def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
             if fh is not None:
                 fh.write(f"{level.name} {message} ({file}:{line})\n")
@@ -156,6 +157,7 @@ class VehicleLink:
         found: dict[str, object] = {}
         done = threading.Event()
 
+        @called_from_c
         def on_autopilot(system) -> None:
             found["system"] = system
             done.set()
@@ -177,6 +179,7 @@ class VehicleLink:
         box: dict[str, object] = {}
         done = threading.Event()
 
+        @called_from_c
         def on_result(result, *_user_data) -> None:
             box["result"] = result
             done.set()
@@ -336,6 +339,7 @@ def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: Pro
     done = threading.Event()
     outcome: dict[str, MissionRawResult] = {}
 
+    @called_from_c
     def on_progress(result, data, _ud) -> None:
         if result == MissionRawResult.NEXT:
             report_progress(progress, "upload", float(data.progress) * len(items), len(items))
@@ -343,20 +347,28 @@ def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: Pro
         outcome["result"] = result
         done.set()
 
+    def cancel() -> None:
+        """Cancel the transfer and wait for MAVSDK's last callback of it: the caller then closes
+        the link, and ``Mavsdk.destroy()`` with that callback still to come crashed the process
+        (SIGSEGV in mission_raw's ctypes callback, seen in a test run)."""
+        vehicle.mission.cancel_mission_upload()
+        if done.wait(2.0):
+            time.sleep(0.05)  # let the callback that set it return into MAVSDK
+
     start = time.monotonic()
-    vehicle.mission.upload_mission_with_progress_async(MissionPlan(to_mavsdk_items(items)), on_progress)
     deadline = start + timeout_s
-    try:
+    try:  # from the call on: MAVSDK's thread may report progress before the call returns
+        vehicle.mission.upload_mission_with_progress_async(MissionPlan(to_mavsdk_items(items)), on_progress)
         while not done.wait(0.1):
             if vehicle.link_lost():
-                vehicle.mission.cancel_mission_upload()
+                cancel()
                 raise UploadFailed(f"link to the vehicle at {vehicle.url} lost during the mission upload (no HEARTBEAT); "
                                    f"nothing started")  # fmt: skip
             if time.monotonic() > deadline:
-                vehicle.mission.cancel_mission_upload()
+                cancel()
                 raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; nothing started")
     except (KeyboardInterrupt, Interrupted) as exc:  # MISSION_ACK CANCELLED: PX4 keeps its previous mission
-        vehicle.mission.cancel_mission_upload()
+        cancel()
         exc.action = "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
         raise
     upload_s = time.monotonic() - start

@@ -61,7 +61,15 @@ def _path_text(name: object) -> str:
     return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
-def _raise_interrupted(signal_number: int, _frame: object) -> None:
+def _raise_interrupted(signal_number: int, frame: object) -> None:
+    from .errors import in_c_callback
+
+    if in_c_callback(frame):  # raised here, ctypes would swallow it: send it again in 20 ms
+        import threading
+
+        main_thread = threading.main_thread().ident
+        threading.Timer(0.02, signal.pthread_kill, (main_thread, signal_number)).start()
+        return
     raise Interrupted(signal_number)
 
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-__all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError"]
+__all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError", "called_from_c",
+           "in_c_callback"]
 
 
 class FlatuavError(Exception):
@@ -76,3 +77,30 @@ class Interrupted(BaseException):
         self.exit_code = 128 + self.signal_number
         self.action = ""
         super().__init__(signal.Signals(self.signal_number).name)
+
+
+#: Code objects of Python functions that C libraries call back (see :func:`called_from_c`).
+_C_CALLBACKS: set = set()
+
+
+def called_from_c(function):
+    """Mark ``function`` as a callback that a C library calls (MAVSDK's ctypes callbacks).
+
+    An exception raised inside such a callback cannot leave it: ctypes prints it as "Exception
+    ignored" and returns to C. A signal that arrives while the main thread runs one (MAVSDK logs
+    synchronously from calls made on the main thread) would raise :class:`Interrupted` there and
+    be lost, so the ``flatuav`` command's handler delivers it again once the callback is over
+    (:func:`in_c_callback`).
+    """
+    _C_CALLBACKS.add(function.__code__)
+    return function
+
+
+def in_c_callback(frame) -> bool:
+    """True if ``frame`` (a signal handler's frame argument) runs inside a :func:`called_from_c`
+    callback, at any depth."""
+    while frame is not None:
+        if frame.f_code in _C_CALLBACKS:
+            return True
+        frame = frame.f_back
+    return False

@@ -191,6 +191,8 @@ class HilBridge:
                 return got
             try:
                 data = self.conn.recv(65536)
+            except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
+                raise self._died("closed the connection (reset; died mid-run?)") from None
             except OSError as exc:
                 raise self._died(f"connection failed ({exc})") from None
             if not data:

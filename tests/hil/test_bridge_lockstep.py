@@ -81,16 +81,25 @@ def test_hover_through_px4_protocol_in_lockstep(tmp_path):
     assert {"HIL_SENSOR", "HIL_GPS", "HIL_STATE_QUATERNION"} <= raw_types
 
 
-def test_px4_dying_mid_run_is_reported_and_log_closed(tmp_path):
+@pytest.mark.parametrize("close", ["fin", "reset"])
+def test_px4_dying_mid_run_is_reported_and_log_closed(tmp_path, close):
+    # a dying process's socket ends with FIN, or with RST when bytes were still unread (a loaded
+    # machine): both are "PX4 closed the connection", not a network failure
+    import socket
+    import struct
+
     log_path = tmp_path / "died.mcap"
     bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20, record=log_path))
     thread, result = run_in_thread(bridge)
     standin = Px4StandIn("127.0.0.1", bridge.port)
     standin.connect()
+    if close == "reset":
+        standin.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
     standin.run(60.0, exit_after_s=1.0)
     thread.join(30)
     err = result.get("error")
-    assert isinstance(err, BridgeError) and "closed the connection" in str(err)
+    assert isinstance(err, BridgeError) and "closed the connection" in str(err), err
+    assert close == "fin" or "reset" in str(err), err  # a plain close may reset too (bytes unread)
     assert "t=1.0" in str(err)
     log = open_log(log_path)
     assert not log.problems
