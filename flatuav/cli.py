@@ -130,6 +130,12 @@ def main(argv: list[str] | None = None) -> int:
             pass
     try:
         return _run(argv)
+    except Exception as exc:  # raised while an interrupt unwound: numba wraps it in a SystemError,
+        interrupt = _interrupt_in_chain(exc)  # and one inside a third-party module's import (mavsdk's
+        if interrupt is None:  # `except PackageNotFoundError`) became a NameError
+            raise
+        print(f"error: {_interrupted_message(interrupt)}", file=sys.stderr, flush=True)
+        return interrupt.exit_code
     finally:
         for signal_number, handler in previous_handlers.items():
             signal.signal(signal_number, handler)
@@ -172,12 +178,6 @@ def _run(argv: list[str] | None) -> int:
         if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
             raise
         return _fail(f"malformed TOML: {exc}", 2)
-    except SystemError as exc:  # an interrupt raised while compiled (numba) code ran is wrapped in one
-        interrupt = _interrupt_in_chain(exc)
-        if interrupt is None:
-            raise
-        print(f"error: {_interrupted_message(interrupt)}", file=sys.stderr, flush=True)
-        return interrupt.exit_code
     except (KeyboardInterrupt, typer.Abort):
         print("interrupted", file=sys.stderr, flush=True)
         return 130

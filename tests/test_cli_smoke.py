@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
+
+import pytest
 
 from flatuav.cli import main
 
@@ -36,3 +39,22 @@ def test_input_error_is_one_line_with_brackets_kept(tmp_path, capsys):
     assert "Traceback" not in err
     assert len(err.splitlines()) == 1
     assert "[" in err  # "[table].field" survives (not eaten as rich markup)
+
+
+@pytest.mark.parametrize("wrapper", [NameError, SystemError])
+def test_an_error_raised_while_an_interrupt_unwinds_is_the_interrupt(monkeypatch, capsys, wrapper) -> None:
+    # SIGTERM inside a third-party import (mavsdk's `except PackageNotFoundError` then raised a
+    # NameError) or inside numba-compiled code (a SystemError): still exit 143 and one line
+    import flatuav.cli as cli
+    from flatuav.errors import Interrupted
+
+    def run(argv):
+        try:
+            raise Interrupted(signal.SIGTERM)
+        except Interrupted:
+            raise wrapper("raised while the interrupt unwound")  # noqa: B904 (its context is the point)
+
+    monkeypatch.setattr(cli, "_run", run)
+    assert cli.main(["info", "x"]) == 143
+    err = capsys.readouterr().err
+    assert err.startswith("error: interrupted by SIGTERM") and len(err.strip().splitlines()) == 1

@@ -162,6 +162,8 @@ class HilBridge:
             self.recorder.add_raw("tx", buf, self.t_s)
         try:
             self.conn.sendall(buf)
+        except (ConnectionResetError, BrokenPipeError):  # PX4 gone: see the read side
+            raise self._died("closed the connection (reset; died mid-run?)") from None
         except OSError as exc:
             raise self._died(f"sending failed ({exc})") from None
 
