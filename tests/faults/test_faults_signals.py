@@ -302,9 +302,10 @@ def _pair(goods: dict[str, Path], folder: Path, argv: list, port: int) -> Pair:
     first, p1 = start([*argv, "-o", faultkit.Out("a.mcap")], goods, folder / "a")
     try:
         up = wait_for_handlers(p1) is not None
-        if up:
-            wait_for_new_file(p1, folder / "a", set())  # its log is open: its sockets are bound
-            time.sleep(0.5)
+        if up:  # the log gets its -o name once the sockets are bound (before: a hidden temporary)
+            t0 = time.monotonic()
+            while not (folder / "a" / "a.mcap").exists() and p1.poll() is None and time.monotonic() - t0 < 90:
+                time.sleep(0.02)
         second, p2 = start([*argv, "-o", faultkit.Out("b.mcap")], goods, folder / "b")
         finish(second, p2, limit_s=10.0)  # still running then: it started on the busy port
         alive = p1.poll() is None
