@@ -219,20 +219,11 @@ def _run_on_clock(stream: OffboardStream, send: Callable[[int], None], clock: Ca
     scheduled = start + (stream.t_s - stream.t_s[0])
     sent = np.zeros(len(stream))
     done = 0
-    stopped = False
     for i in range(len(stream)):
         if should_stop is not None and should_stop():
             break
-        now, checked = clock(), time.perf_counter()
-        while now < scheduled[i]:  # a vehicle whose clock stalls (link lost) is noticed here too
-            time.sleep(min(poll_s, (scheduled[i] - now) / time_scale))
-            now = clock()
-            if should_stop is not None and time.perf_counter() - checked > 0.02:
-                checked = time.perf_counter()
-                if should_stop():
-                    stopped = True
-                    break
-        if stopped:
+        now = _wait_for(clock, float(scheduled[i]), poll_s, time_scale, should_stop)
+        if now is None:
             break
         sent[i] = now
         send(i)
@@ -242,6 +233,21 @@ def _run_on_clock(stream: OffboardStream, send: Callable[[int], None], clock: Ca
     stats = jitter_stats(sent[:done], scheduled[:done], period)
     stats.time_base = "vehicle clock"
     return stats
+
+
+def _wait_for(clock: Callable[[], float], target_s: float, poll_s: float, time_scale: float,
+              should_stop: Callable[[], bool] | None) -> float | None:
+    """Sleep until ``clock()`` reaches ``target_s``; its reading then, or None when ``should_stop``
+    (polled every 20 ms wall, so a vehicle whose clock stalls with its link is noticed) says stop."""
+    now, checked = clock(), time.perf_counter()
+    while now < target_s:
+        time.sleep(min(poll_s, (target_s - now) / time_scale))
+        now = clock()
+        if should_stop is not None and time.perf_counter() - checked > 0.02:
+            checked = time.perf_counter()
+            if should_stop():
+                return None
+    return now
 
 
 class VehicleClock:

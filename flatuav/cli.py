@@ -11,7 +11,7 @@ import typer.main
 
 from . import demo
 from .analysis import cli as analysis_cli
-from .errors import FlatuavError, Interrupted
+from .errors import FlatuavError, Interrupted, in_c_callback
 from .firmware_bridge import cli as firmware_bridge_cli
 from .hil import cli as hil_cli
 from .logs import cli as logs_cli
@@ -62,8 +62,6 @@ def _path_text(name: object) -> str:
 
 
 def _raise_interrupted(signal_number: int, frame: object) -> None:
-    from .errors import in_c_callback
-
     if in_c_callback(frame):  # raised here, ctypes would swallow it: send it again in 20 ms
         import threading
 
