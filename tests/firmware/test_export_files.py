@@ -137,6 +137,7 @@ def test_run_stream_sends_every_setpoint_in_order_and_reports_timing() -> None:
     assert stopped == [0, 1, 2, 3, 4]
 
 
+@pytest.mark.realtime  # times sends against the wall clock: not beside other load
 @pytest.mark.parametrize("vehicle_rate", [0.5, 2.0])
 def test_run_stream_on_the_vehicle_clock_follows_a_vehicle_slower_or_faster_than_real_time(vehicle_rate) -> None:
     # A vehicle whose clock runs at vehicle_rate x the wall clock and is heard in 4 ms steps (a
