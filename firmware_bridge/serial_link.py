@@ -291,6 +291,34 @@ class ServoLink:
         """Configure the pose the MCU's link watchdog moves to."""
         self.request("SET_SAFE_POSE", pulses_us=check_pulses(pulses_us, "safe pose"))
 
+    def wait_pwm_periods(self, n_periods: int, timeout_s: float = 5.0) -> McuStatus:
+        """Wait until ``n_periods`` PWM periods (20 ms each) have passed on the MCU's own clock.
+
+        A pulse set now is output from the next period on, so two periods make sure the pins show
+        it. The wait is on the MCU's ``uptime_ms``, not this computer's clock: a simulated MCU on a
+        loaded host runs slower than the wall. The status polls feed the link watchdog.
+
+        Returns
+        -------
+        McuStatus
+            The first status read after the periods passed.
+
+        Raises
+        ------
+        LinkError
+            The MCU's clock did not advance that far within ``timeout_s`` wall seconds.
+        """
+        start = self.status()
+        deadline = time.monotonic() + timeout_s
+        st = start
+        while st.uptime_ms - start.uptime_ms < n_periods * FRAME_S * 1000:
+            if time.monotonic() > deadline:
+                raise LinkError(f"MCU on {self.port} stopped its clock: {st.uptime_ms - start.uptime_ms} ms "
+                                f"passed in {timeout_s:g} s, {n_periods} PWM periods wanted")
+            time.sleep(FRAME_S / 4)
+            st = self.status()
+        return st
+
     def heartbeat(self) -> None:
         """Feed the MCU's link watchdog."""
         self.request("HEARTBEAT")
@@ -412,13 +440,7 @@ class ServoLink:
                 if st.schedule_done:
                     # the last frame is output in the period after it was taken: let it play, on
                     # the MCU's own clock (a simulated MCU under load runs slower than the wall)
-                    done_ms = st.uptime_ms
-                    while st.uptime_ms - done_ms < 2 * FRAME_S * 1000:
-                        if time.monotonic() > deadline:
-                            raise LinkError(f"MCU on {self.port} stopped its clock after the "
-                                            "last frame")
-                        time.sleep(FRAME_S)
-                        st = self.status()
+                    st = self.wait_pwm_periods(2, timeout_s=max(0.0, deadline - time.monotonic()))
                 break
             if time.monotonic() > deadline:
                 raise LinkError(

@@ -70,8 +70,11 @@ def test_servo_set_holds_then_safe_pose(fw, tmp_path, capsys) -> None:
     with SimMcu(tmp_path) as mcu:
         code = main(["servo", "--set", "1200,1800,1000", "--port", mcu.pty, "--hold", f"{mcu.wall(0.3):g}"])
         with ServoLink(mcu.pty) as link:
-            link.read_frames(mcu.wall(0.4))  # silent: the watchdog trips 250 ms after the CLI's last frame
-            st = link.status()
+            for _ in range(10):  # silent: the watchdog trips 250 ms (MCU clock) after the last frame
+                link.read_frames(mcu.wall(0.4))  # a loaded host may run simavr slower than the wall:
+                st = link.status()  # then the status feeds the watchdog and the next silence trips it
+                if st.watchdog_trips:
+                    break
         trace = mcu.stop()
     assert code == 0
     assert "holding 1200, 1800, 1000 us" in capsys.readouterr().out

@@ -95,10 +95,9 @@ def test_set_pulses_out_of_range_and_corrupt_frames_change_nothing(fw, tmp_path)
     with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty) as link:
         assert link.status().safe_pose  # boots into the safe pose
         link.set_safe_pose(SAFE)  # while it is held, the servos move to the new safe pose
-        link.read_frames(mcu.wall(0.05))
-        assert link.status().pulses_us == SAFE
+        assert link.wait_pwm_periods(2).pulses_us == SAFE
         link.set_pulses((1100, 1900, 1000))
-        link.read_frames(mcu.wall(0.05))  # let the next PWM period start
+        link.wait_pwm_periods(2)  # the next PWM period outputs it
         with pytest.raises(InputError, match="outside"):
             link.set_pulses((1100, 1900, 2600))  # refused on the host, nothing sent
         with pytest.raises(NakError) as nak:
@@ -198,8 +197,7 @@ def test_seeded_fuzz_never_wedges_or_resets_the_mcu(fw, tmp_path) -> None:
         # watchdog, the trip must not be mistaken for garbage changing the pulses
         link.set_safe_pose((1234, 1765, 1000))
         link.set_pulses((1234, 1765, 1000))
-        link.read_frames(mcu.wall(0.05))  # let the next PWM period start
-        st0 = link.status()
+        st0 = link.wait_pwm_periods(2)  # the next PWM period outputs it
         for case in range(n_cases):
             kind = rng.randrange(4)
             if kind == 0:  # random bytes, random delimiters
@@ -224,7 +222,7 @@ def test_seeded_fuzz_never_wedges_or_resets_the_mcu(fw, tmp_path) -> None:
                 link.heartbeat()  # must be answered: the MCU still listens
         link.send_raw(b"\x00")
         link.read_frames(mcu.wall(0.05))
-        st1 = link.status()
+        st1 = link.wait_pwm_periods(2)
         info1 = link.hello()
         trace = mcu.stop()
     print(f"fuzz: {n_cases} cases, {len(trace.rx)} bytes, dropped {st1.frames_dropped - st0.frames_dropped}, "
@@ -340,8 +338,7 @@ def test_flood_of_tiny_corrupt_frames_neither_resets_nor_loses_count(fw, tmp_pat
     with SimMcu(tmp_path) as mcu, ServoLink(mcu.pty, reply_timeout_s=0.3) as link:
         link.hello()
         link.set_pulses((1234, 1765, 1000))
-        link.read_frames(mcu.wall(0.05))
-        st0 = link.status()
+        st0 = link.wait_pwm_periods(2)
         for i in range(40):
             link.send_raw(b"\x01\x00" * 150)  # 300 bytes, 26 ms on the wire
             time.sleep(mcu.wall(300 * 10 / 115200))
@@ -399,8 +396,8 @@ def test_random_valid_and_refused_requests_match_a_model(fw, tmp_path) -> None:
                 reply = link.request(name)
                 assert reply.type == {"status": "STATUS", "hello": "VERSION"}.get(kind, "ACK")
             if step % 8 == 7:
-                link.read_frames(mcu.wall(0.045))  # two PWM periods: the outputs follow
-                st = link.status()
+                link.read_frames(mcu.wall(0.005))
+                st = link.wait_pwm_periods(2)  # on the MCU's clock: simavr may lag the wall
                 want = model["safe"] if model["safe_active"] else model["hold"]
                 assert st.pulses_us == want and st.safe_pose == model["safe_active"], (step, st, model)
                 assert st.frames_dropped == model["dropped"] and st.watchdog_trips == 0
