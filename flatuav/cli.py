@@ -194,8 +194,34 @@ def _run(argv: list[str] | None) -> int:
 
 
 def run() -> None:
-    """Entry point of the ``flatuav`` console script and ``python -m flatuav``."""
-    sys.exit(main())
+    """Entry point of the ``flatuav`` console script and ``python -m flatuav``.
+
+    Once :func:`main` has its exit code, the atexit handlers run (Rerun's flush to a viewer or
+    file, logging's) and the process ends with :func:`os._exit`, skipping the interpreter's
+    teardown. That teardown took 0.3 s after a ``report`` and once aborted a finished command with
+    "Fatal Python error: PyThreadState_Get" (exit -6, a C extension's thread still running). A
+    SIGINT or SIGTERM that arrives after the command ended exits at once with the command's own
+    code, instead of turning a finished run into a death by signal.
+    """
+    import atexit
+    import os
+
+    exit_code = main()
+
+    def exit_now(*_signal: object) -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe (`flatuav info | head`) or stream
+                pass
+        os._exit(exit_code)
+
+    for signal_number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signal_number, exit_now)
+    try:
+        atexit._run_exitfuncs()  # CPython's own exit path; each handler's exception is printed
+    finally:
+        exit_now()
 
 
 if __name__ == "__main__":
