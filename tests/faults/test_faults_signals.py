@@ -136,7 +136,7 @@ def start(argv_tokens: list, goods: dict[str, Path], folder: Path) -> tuple[Run,
     case = faultkit.Case(id="signal", command=str(argv_tokens[0]), family="interrupt", argv=argv_tokens)
     prep = faultkit.prepare(case, goods, folder)
     run = Run(argv=prep.argv, folder=folder, before=prep.before, outputs=prep.outputs, held=prep.keep_open)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1")  # SIGABRT dumps every thread
     proc = subprocess.Popen([sys.executable, "-m", "flatuav", *prep.argv], cwd=folder, env=env,
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     return run, proc
@@ -172,9 +172,13 @@ def wait_for_new_file(proc: subprocess.Popen, folder: Path, before: set[str], li
 def finish(run: Run, proc: subprocess.Popen, limit_s: float = END_WITHIN_S) -> Run:
     try:
         out, err = proc.communicate(timeout=limit_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, err = proc.communicate()
+    except subprocess.TimeoutExpired:  # hung: SIGABRT makes faulthandler print where each thread is
+        proc.send_signal(signal.SIGABRT)
+        try:
+            out, err = proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
         run.code = None
     else:
         run.code = proc.returncode
@@ -224,7 +228,8 @@ def run_problems(run: Run, signum: int | None, streamed: tuple[str, ...] = ()) -
         found.append("traceback printed: " + faultkit._last_traceback_line(run.out + run.err)
                      if hasattr(faultkit, "_last_traceback_line") else "traceback printed")
     if run.code is None:
-        found.append(f"still running {END_WITHIN_S:.0f} s after the signal (killed)")
+        found.append(f"still running {END_WITHIN_S:.0f} s after the signal (killed); its threads:\n"
+                     + run.err[-6000:])
         return found
     if signum is not None:
         if run.code != 128 + signum:
