@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import io
 import struct
@@ -154,8 +155,9 @@ class UlogFile:
         self.buf = read_ulog_bytes(self.path)
         self.problems: list[Problem] = []
         stream = _ArrayReader(self.buf)
-        try:
-            self.ulog = ULog(stream, parse_header_only=True)
+        try:  # pyulog prints "File corruption detected ..." on stdout: recorded as a Problem instead
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.ulog = ULog(stream, parse_header_only=True)
         except ULogException as exc:
             raise InputError(f"{self.path}: {exc}") from None
         except (struct.error, IndexError, ValueError, KeyError, RecursionError, TypeError) as exc:

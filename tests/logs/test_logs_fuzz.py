@@ -130,3 +130,20 @@ def test_random_byte_flips_never_crash(sample_data, tmp_path) -> None:
         assert sum(counts.values()) <= total + flips  # a flip can't create many messages
         damaged_reported += bool(problems)
     assert damaged_reported > 0
+
+
+def test_definitions_damage_is_a_problem_not_pyulogs_stdout_line(sample_data, tmp_path, capsys) -> None:
+    """pyulog prints "File corruption detected while reading file definitions!" on stdout; our
+    reader records it as a problem instead (``info`` stdout stays the table, and a damaged
+    subscription costs only its own topic)."""
+    source = sample_data / "ulog" / "foxmcap__test_ulog.ulg"
+    clean = UlogFile(source)
+    data = bytearray(source.read_bytes())
+    data[17110:17114] = bytes(b ^ 0xFF for b in data[17110:17114])  # inside a format definition
+    path = tmp_path / "definitions.ulg"
+    path.write_bytes(bytes(data))
+    damaged = UlogFile(path)
+    assert capsys.readouterr().out == ""
+    assert damaged.problems[0].kind == "corruption in the definitions section"
+    assert len(damaged.datasets) == len(clean.datasets) - 1
+    assert sum(d.count for d in damaged.datasets) >= 0.99 * sum(d.count for d in clean.datasets)
