@@ -11,7 +11,7 @@ import typer.main
 
 from . import demo
 from .analysis import cli as analysis_cli
-from .errors import FlatuavError, Interrupted, in_c_callback
+from .errors import FlatuavError, Interrupted, interrupt_unsafe_frame
 from .firmware_bridge import cli as firmware_bridge_cli
 from .hil import cli as hil_cli
 from .logs import cli as logs_cli
@@ -61,14 +61,38 @@ def _path_text(name: object) -> str:
     return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
-def _raise_interrupted(signal_number: int, frame: object) -> None:
-    if in_c_callback(frame):  # raised here, ctypes would swallow it: send it again in 20 ms
-        import threading
+class _DeferredInterrupt:
+    """A signal that arrived inside a frame where :class:`Interrupted` must not be raised
+    (:func:`~flatuav.errors.interrupt_unsafe_frame`): a profile hook on the main thread raises it
+    at the first call or return once that frame has returned, outside every unsafe frame.
 
-        main_thread = threading.main_thread().ident
-        threading.Timer(0.02, signal.pthread_kill, (main_thread, signal_number)).start()
-        return
-    raise Interrupted(signal_number)
+    A profile hook, not a timer: numba compiling for seconds leaves Python code only for
+    microseconds between functions, which a re-sent signal would keep missing.
+    """
+
+    def __init__(self, signal_number: int, unsafe_frame: object) -> None:
+        self.signal_number = signal_number
+        self.unsafe_frame = unsafe_frame
+        self.previous_profile = sys.getprofile()
+        sys.setprofile(self._on_event)
+
+    def _on_event(self, frame: object, event: str, _arg: object) -> None:
+        if self.unsafe_frame is not None:
+            if event == "return" and frame is self.unsafe_frame:
+                self.unsafe_frame = None  # the next event checks where it happens
+            return
+        self.unsafe_frame = interrupt_unsafe_frame(frame)  # C may have called the callback again
+        if self.unsafe_frame is None:
+            sys.setprofile(self.previous_profile)
+            raise Interrupted(self.signal_number)
+
+
+def _raise_interrupted(signal_number: int, frame: object) -> None:
+    unsafe = interrupt_unsafe_frame(frame)
+    if unsafe is None:
+        raise Interrupted(signal_number)
+    if not isinstance(getattr(sys.getprofile(), "__self__", None), _DeferredInterrupt):
+        _DeferredInterrupt(signal_number, unsafe)  # (a second signal meanwhile: the first one counts)
 
 
 def _interrupted_message(exc: Interrupted) -> str:

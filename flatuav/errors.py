@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 __all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError", "called_from_c",
-           "in_c_callback"]
+           "interrupt_unsafe_frame"]
 
 
 class FlatuavError(Exception):
@@ -90,17 +90,31 @@ def called_from_c(function):
     ignored" and returns to C. A signal that arrives while the main thread runs one (MAVSDK logs
     synchronously from calls made on the main thread) would raise :class:`Interrupted` there and
     be lost, so the ``flatuav`` command's handler delivers it again once the callback is over
-    (:func:`in_c_callback`).
+    (:func:`interrupt_unsafe_frame`).
     """
     _C_CALLBACKS.add(function.__code__)
     return function
 
 
-def in_c_callback(frame) -> bool:
-    """True if ``frame`` (a signal handler's frame argument) runs inside a :func:`called_from_c`
-    callback, at any depth."""
+#: Packages whose Python code keeps native objects in step with C state: an exception raised in
+#: the middle can leave the two apart. Seen: SIGINT during ``demo``'s planning, inside numba's
+#: compiler, left an llvmlite module that had been handed to C also owned by its Python wrapper,
+#: and its ``__del__`` freed it a second time ("free(): double free detected", exit -6).
+_NATIVE_STATE_PACKAGES = frozenset({"numba", "llvmlite"})
+
+
+def interrupt_unsafe_frame(frame):
+    """The outermost frame around ``frame`` (a signal handler's frame argument) inside which an
+    interrupt must not be raised, or None when it may be raised at ``frame``.
+
+    That is a :func:`called_from_c` callback (ctypes would drop the exception) or numba or
+    llvmlite code (the compiler's native state). The ``flatuav`` command's handler delivers the
+    interrupt at the first Python event after that frame has returned, outside every such frame.
+    """
+    unsafe = None
     while frame is not None:
-        if frame.f_code in _C_CALLBACKS:
-            return True
+        module = frame.f_globals.get("__name__") or ""
+        if frame.f_code in _C_CALLBACKS or module.partition(".")[0] in _NATIVE_STATE_PACKAGES:
+            unsafe = frame
         frame = frame.f_back
-    return False
+    return unsafe

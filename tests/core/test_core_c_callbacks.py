@@ -16,36 +16,37 @@ from flatuav.errors import Interrupted, called_from_c
 COMPARE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int))
 
 
-def _sort_in_c(compare) -> list[int]:
+def _sort_in_c(compare, values) -> None:
     """libc's qsort calling ``compare`` back on this (the main) thread, as MAVSDK calls its log
     handler from calls made on the main thread."""
     libc = ctypes.CDLL(ctypes.util.find_library("c"))
-    values = (ctypes.c_int * 4)(3, 1, 2, 0)
     libc.qsort(values, len(values), ctypes.sizeof(ctypes.c_int), COMPARE(compare))
-    return list(values)
 
 
 def _interrupt_arrives_after(compare) -> tuple[bool, list[int], list[str]]:
-    """Sort in C with ``compare``; then whether the interrupt reached ordinary code, the sorted
-    values and the exceptions ctypes swallowed ("Exception ignored on calling ctypes callback")."""
+    """Sort in C with ``compare``; then whether the interrupt reached ordinary code, the values as
+    C left them and the exceptions ctypes swallowed ("Exception ignored on calling ctypes
+    callback")."""
     import sys
 
     swallowed: list[str] = []
     hook, sys.unraisablehook = sys.unraisablehook, lambda u: swallowed.append(type(u.exc_value).__name__)
     previous = install_signal_handlers()
+    values = (ctypes.c_int * 4)(3, 1, 2, 0)
     try:
-        values = _sort_in_c(compare)
         try:
+            _sort_in_c(compare, values)  # deferred: arrives as qsort returns
             for _ in range(50):  # up to 0.5 s of ordinary Python code for the interrupt to arrive
                 time.sleep(0.01)
         except Interrupted as exc:
             assert exc.exit_code == 130
-            return True, values, swallowed
-        return False, values, swallowed
+            return True, list(values), swallowed
+        return False, list(values), swallowed
     finally:
         sys.unraisablehook = hook
         for number, handler in previous.items():
             signal.signal(number, handler)
+        assert sys.getprofile() is None  # the deferral's hook is gone
 
 
 _signalled: set[str] = set()
@@ -76,3 +77,51 @@ def test_sigint_inside_a_c_callback_is_delivered_after_it(marked: bool) -> None:
         assert arrived and values == [0, 1, 2, 3] and swallowed == []
     else:  # raised inside the callback: ctypes swallowed it (the MAVSDK log handler, before)
         assert not arrived and swallowed == ["Interrupted"]
+
+
+NUMBA_SCRIPT = """
+import signal, sys, threading, time
+import numba, numpy as np
+from flatuav import cli
+from flatuav.errors import Interrupted
+
+
+class Located(Interrupted):  # where the handler raised it: the stack at its creation
+    def __init__(self, signal_number):
+        super().__init__(signal_number)
+        frame, self.modules = sys._getframe(1), set()
+        while frame is not None:
+            self.modules.add((frame.f_globals.get("__name__") or "").partition(".")[0])
+            frame = frame.f_back
+
+
+cli.Interrupted = Located
+cli.install_signal_handlers()
+def fire():
+    time.sleep(float(sys.argv[1]))
+    signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+threading.Thread(target=fire, daemon=True).start()
+try:
+    for k in range(400):  # fresh functions: numba compiles each (about 0.1 s apiece)
+        namespace = {}
+        exec(f"def f{k}(x):\\n    s = 0.0\\n    for i in range(x.size):\\n        s += x[i] * {k}\\n"
+             "    return s\\n", namespace)
+        numba.njit(cache=False)(namespace[f"f{k}"])(np.ones(3))
+    print("not interrupted")
+except Located as exc:
+    print("raised inside", ", ".join(sorted(exc.modules & {"numba", "llvmlite"})) or "nothing unsafe")
+"""
+
+
+@pytest.mark.parametrize("delay_s", [0.2, 0.45, 0.7, 1.1])
+def test_sigint_during_numba_compilation_is_raised_outside_numba(delay_s: float) -> None:
+    """An interrupt raised inside numba's compiler can leave llvmlite's native objects owned twice
+    (a double free at exit, seen in ``demo``): it is delivered once the compile is over, never
+    inside numba or llvmlite code."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", NUMBA_SCRIPT, str(delay_s)], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "raised inside nothing unsafe"
