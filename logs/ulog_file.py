@@ -17,7 +17,7 @@ from flatuav.errors import InputError
 
 from . import ulog_scan
 from .flight_log import bounded_text
-from .ulog_salvage import PLAUSIBLE_SPAN_US, DataFormat, salvage_walk
+from .ulog_salvage import PLAUSIBLE_SPAN_US, DataFormat, salvage_definitions, salvage_walk
 
 HEADER_MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
 _TYPE_D = ord("D")
@@ -164,11 +164,37 @@ class UlogFile:
             raise InputError(f"{self.path}: unreadable ULog definitions section ({exc})") from None
         self.data_start = stream.stopped_at
         if self.ulog.file_corruption:
-            self.problems.append(Problem(16, "corruption in the definitions section",
-                                         "pyulog skipped part of it"))
+            self._salvage_definitions()
         self._walk_and_parse()
         if not self.datasets and self.data_start >= self.buf.size:
             raise InputError(f"{self.path}: header only, the log has no data section")
+
+    def _salvage_definitions(self) -> None:
+        """pyulog met damage in the definitions section: parse it again from the messages the
+        resyncing walk (:func:`~flatuav.logs.ulog_salvage.salvage_definitions`) keeps."""
+        fixed = salvage_definitions(self.buf.tobytes()) if self.salvage else None
+        if fixed is None:
+            self.problems.append(Problem(16, "corruption in the definitions section",
+                                         "pyulog skipped part of it"))
+            return
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                ulog = ULog(_ArrayReader(np.frombuffer(fixed.stream, dtype=np.uint8)),
+                            parse_header_only=True)
+        except (ULogException, struct.error, IndexError, ValueError, KeyError, RecursionError,
+                TypeError):
+            self.problems.append(Problem(16, "corruption in the definitions section",
+                                         "pyulog skipped part of it"))
+            return
+        ulog._file_corrupt = True
+        self.ulog, self.data_start = ulog, fixed.data_start
+        skipped = sum(length for _, length in fixed.skipped)
+        self.problems.append(Problem(16, "corruption in the definitions section",
+                                     f"resynced: {len(fixed.skipped)} damaged run{'s' * (len(fixed.skipped) != 1)}, {skipped} bytes "
+                                     f"skipped; {fixed.kept} definitions kept"))
+        for offset, length in fixed.skipped:
+            self.problems.append(Problem(offset, "damaged definitions skipped up to the next valid "
+                                         "message", f"{length} bytes"))
 
     # -- walking -----------------------------------------------------------------------------
     def _segments(self) -> list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]]:
@@ -248,7 +274,7 @@ class UlogFile:
         before = sum(len(seg[2]) for seg in segments)
         after = sum(len(seg[2]) for seg in salvaged)
         self.problems.insert(0, Problem(self.data_start, "damaged data section resynced",
-                                        f"{runs} damaged runs, {skipped_bytes} bytes skipped; "
+                                        f"{runs} damaged run{'s' * (runs != 1)}, {skipped_bytes} bytes skipped; "
                                         f"{after} messages kept ({after - before:+d} against "
                                         "pyulog's walk)"))
         return salvaged

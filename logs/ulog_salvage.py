@@ -1,4 +1,5 @@
-"""Resyncing walk of a damaged ULog data section: skip a damaged record, find the next valid header.
+"""Resyncing walks of a damaged ULog (definitions and data sections): skip a damaged record, find
+the next valid one.
 
 Offsets are file offsets (bytes); timestamps µs since boot.
 """
@@ -185,3 +186,136 @@ def spikes(stamps_us: np.ndarray) -> np.ndarray:
     last_gap = gaps[-1]  # a last stamp far ahead: a spike when 1000 typical steps and a minute
     mask[-1] = last_gap > SPIKE_US and last_gap > 1000 * typical
     return mask
+
+
+# -- definitions section -------------------------------------------------------------------------
+_F, _I, _M, _P, _Q, _B, _L, _C = (ord(c) for c in "FIMPQBLC")
+#: ULog value types of info and parameter keys (``char[N]`` aside), with their sizes in bytes.
+_VALUE_SIZES = {"int8_t": 1, "uint8_t": 1, "bool": 1, "int16_t": 2, "uint16_t": 2, "int32_t": 4,
+                "uint32_t": 4, "float": 4, "int64_t": 8, "uint64_t": 8, "double": 8}
+_KEY = re.compile(rb"([a-z0-9_]+)(\[(\d+)\])? ([A-Za-z0-9_.\[\]-]+)")
+_FORMAT = re.compile(rb"([A-Za-z0-9_]+):((?:[A-Za-z0-9_]+(?:\[\d+\])? [A-Za-z0-9_]+;)+)")
+_TOPIC = re.compile(rb"[A-Za-z0-9_]+")
+#: The longest definitions message accepted while resyncing (PX4's longest formats are ~2 KB).
+_MAX_DEFINITION = 8192
+
+
+@dataclass
+class DefinitionsSalvage:
+    """What :func:`salvage_definitions` kept of a damaged definitions section."""
+
+    stream: bytes  # file header + every valid definitions message + the first subscription
+    data_start: int  # file offset of the first data-section message
+    kept: int  # definitions messages kept
+    skipped: list[tuple[int, int]]  # (first offset, bytes) of each damaged run
+
+
+def _keyed_value_ok(payload: bytes) -> bool:
+    """An info / parameter payload: key length, ``type name`` key, then a value of that type."""
+    if not payload:
+        return False
+    key_len = payload[0]
+    match = _KEY.fullmatch(payload[1:1 + key_len])
+    if match is None or 1 + key_len > len(payload):
+        return False
+    value = payload[1 + key_len:]
+    if match.group(1) == b"char":
+        if match.group(3) is None:
+            return False
+        try:
+            value.decode("utf-8")
+        except UnicodeDecodeError:
+            return False
+        return True
+    size = _VALUE_SIZES.get(match.group(1).decode())
+    count = int(match.group(3)) if match.group(3) else 1
+    return size is not None and len(value) == size * count
+
+
+def _definition_kind(raw: bytes, pos: int, formats: set[bytes]) -> str | None:
+    """``"definition"`` or ``"end"`` (the first data-section message) when a whole, valid message
+    starts at ``pos``; None otherwise. Checks the payload's content, not only the header."""
+    if pos + 3 > len(raw):
+        return None
+    size = raw[pos] | (raw[pos + 1] << 8)
+    kind = raw[pos + 2]
+    payload = raw[pos + 3:pos + 3 + size]
+    if len(payload) != size or size == 0 or size > _MAX_DEFINITION:
+        return None
+    if kind == _F:
+        match = _FORMAT.fullmatch(payload)
+        return "definition" if match is not None else None
+    if kind in (_I, _P):
+        return "definition" if _keyed_value_ok(payload) else None
+    if kind == _M:
+        return "definition" if payload[0] in (0, 1) and _keyed_value_ok(payload[1:]) else None
+    if kind == _Q:
+        return "definition" if payload[0] < 4 and _keyed_value_ok(payload[1:]) else None
+    if kind == _B:
+        return "definition" if pos == 16 and size >= 40 else None
+    if kind == _A:
+        name = payload[3:]
+        return "end" if _TOPIC.fullmatch(name) and name in formats else None
+    if kind in (_L, _C):
+        level = payload[0]
+        return "end" if 0x30 <= level <= 0x37 and size >= _MIN_SIZE[kind] else None
+    return None
+
+
+def _format_name(raw: bytes, pos: int) -> bytes:
+    size = raw[pos] | (raw[pos + 1] << 8)
+    return raw[pos + 3:pos + 3 + size].split(b":", 1)[0]
+
+
+def salvage_definitions(raw: bytes) -> DefinitionsSalvage | None:
+    """Walk a damaged definitions section message by message, skipping each damaged record.
+
+    pyulog's own walk (``ULog._read_file_definitions``) trusts every header: a damaged size
+    swallows the messages after it, and a damaged type byte makes it advance byte by byte until
+    any known type byte, often inside a string, where it may take a subscription for the end of
+    the section (every format after it lost). Here a message is kept only when its content checks
+    (a format's ``name:type field;...`` text, an info's ``type key`` and a value of that size, a
+    subscription to a format already defined), and a resync point must be followed by another
+    valid message.
+
+    Parameters
+    ----------
+    raw:
+        The whole file (its 16-byte header first).
+
+    Returns
+    -------
+    DefinitionsSalvage or None
+        None when no valid end of the section (a subscription or logged string) is found.
+    """
+    formats: set[bytes] = set()
+    kept: list[tuple[int, int]] = []
+    skipped: list[tuple[int, int]] = []
+    pos = 16
+
+    def follows(at: int) -> bool:  # a valid message also starts right after the one at ``at``
+        after = at + 3 + (raw[at] | (raw[at + 1] << 8))
+        known = formats | {_format_name(raw, at)} if raw[at + 2] == _F else formats
+        return _definition_kind(raw, after, known) is not None
+
+    while pos + 3 <= len(raw):
+        kind = _definition_kind(raw, pos, formats)
+        if kind == "end":
+            end_size = raw[pos] | (raw[pos + 1] << 8)
+            stream = raw[:16] + b"".join(raw[p:p + 3 + n] for p, n in kept) + raw[pos:pos + 3 + end_size]
+            return DefinitionsSalvage(stream, pos, len(kept), skipped)
+        if kind == "definition":
+            size = raw[pos] | (raw[pos + 1] << 8)
+            kept.append((pos, size))
+            if raw[pos + 2] == _F:
+                formats.add(_format_name(raw, pos))
+            pos += 3 + size
+            continue
+        start, pos = pos, pos + 1
+        while pos + 3 <= len(raw):
+            kind = _definition_kind(raw, pos, formats)
+            if (kind == "end" and raw[pos + 2] == _A) or (kind is not None and follows(pos)):
+                break
+            pos += 1
+        skipped.append((start, pos - start))
+    return None

@@ -145,5 +145,35 @@ def test_definitions_damage_is_a_problem_not_pyulogs_stdout_line(sample_data, tm
     damaged = UlogFile(path)
     assert capsys.readouterr().out == ""
     assert damaged.problems[0].kind == "corruption in the definitions section"
-    assert len(damaged.datasets) == len(clean.datasets) - 1
+    assert len(damaged.datasets) == len(clean.datasets) - 1  # the topic of that format only
     assert sum(d.count for d in damaged.datasets) >= 0.99 * sum(d.count for d in clean.datasets)
+
+
+@pytest.mark.parametrize("name", ["foxmcap__test_ulog.ulg", "frrs__battery_brownout.ulg"])
+def test_definitions_damage_resyncs_at_the_next_valid_definition(sample_data, tmp_path, name) -> None:
+    """40 seeded 4-byte overwrites inside the definitions section each keep at least 90 % of the
+    data rows, or are refused in one line (a damaged FLAG_BITS that claims unknown incompatible
+    features). pyulog's own walk kept 0-1.2 % for 3 of these 80 (a damaged header after an info
+    message, or a damaged size that swallowed the subscriptions); this walk keeps >= 96.8 %."""
+    source = sample_data / "ulog" / name
+    raw = source.read_bytes()
+    clean = UlogFile(source)
+    total = sum(d.count for d in clean.datasets)
+    rng = np.random.default_rng(11)
+    kept = []
+    for case in range(40):
+        data = bytearray(raw)
+        at = int(rng.integers(16, clean.data_start - 4))
+        data[at:at + 4] = bytes(int(b) for b in rng.integers(0, 256, 4))
+        path = tmp_path / f"defs{case}.ulg"
+        path.write_bytes(bytes(data))
+        try:
+            damaged = UlogFile(path)
+        except InputError as exc:
+            assert "incompatible flag" in str(exc), (at, exc)
+            continue
+        rows = sum(d.count for d in damaged.datasets)
+        kept.append(rows / total)
+        assert rows / total >= 0.9, (at, rows, total, damaged.problems[:3])
+        assert rows <= total
+    assert len(kept) >= 38
