@@ -166,7 +166,10 @@ class McapFlightLog(FlightLog):
         schemas: dict[int, Schema] = {}
         by_id: dict[int, _ChannelData] = {}
         recovered = 0
-        orphans: dict[int, int] = {}  # channel id -> messages whose channel record was lost
+        #: channel id -> (data, log_time) of messages seen before (or without) their Channel record:
+        #: the summary section repeats every Channel, so one damaged in the data section is rebuilt
+        orphans: dict[int, list[tuple[bytes, int]]] = {}
+        rebuilt: list[str] = []
         failure = ""
         salvage = SalvageReport()
         try:
@@ -174,25 +177,33 @@ class McapFlightLog(FlightLog):
                 if isinstance(item, Schema):
                     schemas[item.id] = item
                 elif isinstance(item, Channel) and item.id not in by_id:
-                    by_id[item.id] = self._register(item, schemas.get(item.schema_id))
-                    by_id[item.id].payloads, by_id[item.id].log_times = [], []
+                    data = by_id[item.id] = self._register(item, schemas.get(item.schema_id))
+                    early = orphans.pop(item.id, [])
+                    data.payloads = [payload for payload, _ in early]
+                    data.log_times = [log_time for _, log_time in early]
+                    recovered += len(early)
+                    if early:
+                        rebuilt.append(item.topic)
                 elif isinstance(item, Message) and item.channel_id in by_id:
                     data = by_id[item.channel_id]
                     data.payloads.append(item.data)
                     data.log_times.append(item.log_time)
                     recovered += 1
-                elif isinstance(item, Message):  # its Channel record was damaged: count them
-                    orphans[item.channel_id] = orphans.get(item.channel_id, 0) + 1
+                elif isinstance(item, Message):  # its Channel record is damaged or still to come
+                    orphans.setdefault(item.channel_id, []).append((item.data, item.log_time))
                 elif isinstance(item, Metadata):
                     self._metadata[item.name] = item.metadata
         except OSError as exc:
             failure = f"; scan stopped: {exc.strerror}"
         if salvage.skipped_ranges:
             failure += f"; {salvage.summary()}"
+        if rebuilt:
+            failure += (f"; {len(rebuilt)} damaged Channel record(s) rebuilt from a later copy (the "
+                        f"summary repeats them): {', '.join(rebuilt[:3])}{' ...' if len(rebuilt) > 3 else ''}")
         if orphans:
             ids = sorted(orphans)
-            failure += (f"; {sum(orphans.values())} messages of {len(ids)} channel(s) whose Channel "
-                        f"record was lost not readable (channel ids {ids[:5]}"
+            failure += (f"; {sum(len(m) for m in orphans.values())} messages of {len(ids)} channel(s) "
+                        f"whose Channel record was lost not readable (channel ids {ids[:5]}"
                         f"{' ...' if len(ids) > 5 else ''})")
         lost_schema = sorted(d.channel.topic for d in by_id.values()
                              if d.channel.schema_id and d.channel.schema_id not in schemas)

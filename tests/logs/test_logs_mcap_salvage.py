@@ -115,3 +115,46 @@ def test_damage_inside_chunks_loses_only_the_chunks_hit(footerless: tuple[Path, 
         assert count >= total - lost  # everything outside the damaged chunks is still there
         assert report.bad_chunks <= len(hit) and report.skipped_ranges <= 2 * len(hit)
         assert len(problems[-1]) < 1000 and "\\x" not in problems[-1]
+
+
+def _first_top_level(data: bytes, opcode: int) -> int:
+    pos = 8
+    while data[pos] != opcode:
+        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], "little")
+    return pos
+
+
+@pytest.mark.parametrize("byte", [0, 1, 8])  # the opcode, the length (low and high byte)
+def test_a_damaged_channel_record_is_rebuilt_from_the_summarys_copy(sample_data: Path, tmp_path: Path,
+                                                                    byte: int) -> None:
+    """A damaged footer (no usable summary: the linear scan runs) and a damaged Channel
+    record in the data section: the summary section's copy of that Channel, met at the end of the
+    scan, gives its messages back."""
+    whole = tmp_path / "whole.mcap"
+    convert_ulog(sample_data / "ulog" / "pyulog__sample.ulg", whole)
+    total, _ = _counts(whole)
+    data = bytearray(whole.read_bytes())
+    at = _first_top_level(bytes(data), Opcode.CHANNEL)
+    data[at + byte] ^= 0x5A
+    footer = len(data) - 8 - 29
+    assert data[footer] == Opcode.FOOTER
+    data[footer + 9 + 7] ^= 0x5A  # the footer's summary_start (high byte): the summary can't be found
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    count, problems = _counts(damaged)
+    assert count == total
+    assert "no usable summary" in problems[-1] and "rebuilt from a later copy" in problems[-1]
+    assert "not readable" not in problems[-1]
+
+
+def test_without_a_summary_a_lost_channels_messages_are_counted(footerless: tuple[Path, int],
+                                                                tmp_path: Path) -> None:
+    path, total = footerless
+    data = bytearray(path.read_bytes())
+    at = _first_top_level(bytes(data), Opcode.CHANNEL)
+    data[at] ^= 0x5A
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    count, problems = _counts(damaged)
+    assert 0 < count < total
+    assert f"{total - count} messages of 1 channel(s) whose Channel record was lost" in problems[-1]
