@@ -1,7 +1,5 @@
-"""Resyncing walks of a damaged ULog (definitions and data sections): skip a damaged record, find
-the next valid one.
-
-Offsets are file offsets (bytes); timestamps µs since boot.
+"""Resyncing walks of a damaged ULog's definitions and data sections: skip a damaged record, find
+the next valid one. Offsets are file offsets (bytes); timestamps µs since boot.
 """
 
 from __future__ import annotations
