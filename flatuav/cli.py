@@ -88,11 +88,16 @@ class _DeferredInterrupt:
 
 
 def _raise_interrupted(signal_number: int, frame: object) -> None:
+    pending = getattr(sys.getprofile(), "__self__", None)
+    pending = pending if isinstance(pending, _DeferredInterrupt) else None
     unsafe = interrupt_unsafe_frame(frame)
-    if unsafe is None:
-        raise Interrupted(signal_number)
-    if not isinstance(getattr(sys.getprofile(), "__self__", None), _DeferredInterrupt):
-        _DeferredInterrupt(signal_number, unsafe)  # (a second signal meanwhile: the first one counts)
+    if unsafe is not None:
+        if pending is None:  # (a second signal meanwhile: the first one counts)
+            _DeferredInterrupt(signal_number, unsafe)
+        return
+    if pending is not None:  # a deferred one is overtaken: its hook must not raise again mid-unwind
+        sys.setprofile(pending.previous_profile)
+    raise Interrupted(signal_number)
 
 
 def _interrupted_message(exc: Interrupted) -> str:
