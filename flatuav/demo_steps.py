@@ -257,8 +257,14 @@ def fly(
             progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
 
         try:
-            vehicle = BuiltinVehicle(config).start()
+            vehicle = BuiltinVehicle(config)
         except BaseException:
+            staged.discard()
+            raise
+        try:
+            vehicle.start()
+        except BaseException:  # an interrupt inside Thread.start: the loop may already run
+            vehicle.stop()
             staged.discard()
             raise
         staged.publish()

@@ -107,6 +107,7 @@ class BuiltinVehicle:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._close_lock = threading.Lock()  # the loop's thread and the owner may both close
 
     # -- public API --------------------------------------------------------------------------
     @property
@@ -129,8 +130,15 @@ class BuiltinVehicle:
     def stop(self, timeout_s: float = 5.0) -> None:
         """Stop the loop, close the sockets and the MCAP log."""
         self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout_s)
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                try:
+                    thread.join(max(0.0, deadline - time.monotonic()))
+                    break
+                except RuntimeError:  # start() was interrupted before the thread said it runs
+                    time.sleep(0.01)
         self.close()
 
     def __enter__(self) -> BuiltinVehicle:
@@ -140,12 +148,13 @@ class BuiltinVehicle:
         self.stop()
 
     def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        self.endpoint.close()
-        if self.recorder is not None:
-            self.recorder.close()
+        with self._close_lock:
+            if self._closed:
+                return
+            self._closed = True
+            self.endpoint.close()
+            if self.recorder is not None:
+                self.recorder.close()
 
     def run(self, progress=None) -> None:
         """Run in this thread until :meth:`stop` or ``duration_s``; ``progress(t_s)`` per tick."""
