@@ -10,7 +10,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from flatuav.errors import InputError, Interrupted, UploadFailed, called_from_c
+from flatuav.errors import InputError, Interrupted, UploadFailed, called_from_c, mark_handled
 from flatuav.geodesy import Home
 
 from .mission import MissionItem, check_mission_items, items_match
@@ -217,7 +217,8 @@ class VehicleLink:
                 return f"vehicle commanded to Hold (PX4 Hold mode) at {height:.1f} m above home"
             answer = "no answer" if result is None else getattr(result, "name", str(result))
             return f"Hold command sent to the vehicle at {height:.1f} m above home ({answer})"
-        except (KeyboardInterrupt, Interrupted):
+        except (KeyboardInterrupt, Interrupted) as second:
+            mark_handled(second)  # ends the Hold wait; the first interrupt goes on
             return "Hold command not confirmed (second interrupt)"
 
     def close(self) -> None:

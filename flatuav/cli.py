@@ -11,7 +11,13 @@ import typer.main
 
 from . import demo
 from .analysis import cli as analysis_cli
-from .errors import FlatuavError, Interrupted, interrupt_unsafe_frame
+from .errors import (
+    FlatuavError,
+    Interrupted,
+    deliver_again_if_swallowed,
+    interrupt_unsafe_frame,
+    mark_handled,
+)
 from .firmware_bridge import cli as firmware_bridge_cli
 from .hil import cli as hil_cli
 from .logs import cli as logs_cli
@@ -84,7 +90,7 @@ class _DeferredInterrupt:
         self.unsafe_frame = interrupt_unsafe_frame(frame)  # C may have called the callback again
         if self.unsafe_frame is None:
             sys.setprofile(self.previous_profile)
-            raise Interrupted(self.signal_number)
+            raise deliver_again_if_swallowed(Interrupted(self.signal_number), _raise_interrupted)
 
 
 def _raise_interrupted(signal_number: int, frame: object) -> None:
@@ -97,7 +103,7 @@ def _raise_interrupted(signal_number: int, frame: object) -> None:
         return
     if pending is not None:  # a deferred one is overtaken: its hook must not raise again mid-unwind
         sys.setprofile(pending.previous_profile)
-    raise Interrupted(signal_number)
+    raise deliver_again_if_swallowed(Interrupted(signal_number), _raise_interrupted)
 
 
 def _interrupted_message(exc: Interrupted) -> str:
@@ -161,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         interrupt = _interrupt_in_chain(exc)  # and one inside a third-party module's import (mavsdk's
         if interrupt is None:  # `except PackageNotFoundError`) became a NameError
             raise
+        mark_handled(exc)
         print(f"error: {_interrupted_message(interrupt)}", file=sys.stderr, flush=True)
         return interrupt.exit_code
     finally:
@@ -182,6 +189,7 @@ def _run(argv: list[str] | None) -> int:
     try:
         result = click_command().main(args=argv, prog_name="flatuav", standalone_mode=False)
     except Interrupted as exc:
+        mark_handled(exc)
         print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
         return exc.exit_code
     except FlatuavError as exc:

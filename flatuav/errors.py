@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 __all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError", "called_from_c",
-           "interrupt_unsafe_frame"]
+           "deliver_again_if_swallowed", "interrupt_unsafe_frame", "mark_handled"]
 
 
 class FlatuavError(Exception):
@@ -100,15 +100,17 @@ def called_from_c(function):
 #: the middle can leave the two apart. Seen: SIGINT during ``demo``'s planning, inside numba's
 #: compiler, left an llvmlite module that had been handed to C also owned by its Python wrapper,
 #: and its ``__del__`` freed it a second time ("free(): double free detected", exit -6).
-_NATIVE_STATE_PACKAGES = frozenset({"numba", "llvmlite"})
+#: weakref's callbacks run from C while an object is freed, where an exception is dropped (the
+#: redelivery of a swallowed interrupt, :func:`deliver_again_if_swallowed`, is one of them).
+_NATIVE_STATE_PACKAGES = frozenset({"numba", "llvmlite", "weakref"})
 
 
 def interrupt_unsafe_frame(frame):
     """The outermost frame around ``frame`` (a signal handler's frame argument) inside which an
     interrupt must not be raised, or None when it may be raised at ``frame``.
 
-    That is a :func:`called_from_c` callback (ctypes would drop the exception) or numba or
-    llvmlite code (the compiler's native state). The ``flatuav`` command's handler delivers the
+    That is a :func:`called_from_c` callback (ctypes would drop the exception), numba or
+    llvmlite code (the compiler's native state), or a weakref callback (run from C, which drops it). The ``flatuav`` command's handler delivers the
     interrupt at the first Python event after that frame has returned, outside every such frame.
     """
     unsafe = None
@@ -118,3 +120,46 @@ def interrupt_unsafe_frame(frame):
             unsafe = frame
         frame = frame.f_back
     return unsafe
+
+
+#: Interrupts raised by the ``flatuav`` command's signal handler and not handled yet:
+#: id -> (signal, the handler that raised it).
+_UNHANDLED: dict[int, tuple[int, object]] = {}
+
+
+def deliver_again_if_swallowed(exc: Interrupted, handler: object) -> Interrupted:
+    """Track ``exc``, about to be raised by the signal handler ``handler``: should it be freed
+    before :func:`mark_handled` saw it, some code swallowed it, and the signal is sent to the main
+    thread again (to be raised wherever it lands next), as long as ``handler`` is still installed.
+
+    An exception raised at an arbitrary bytecode can be dropped without a trace by C code that
+    clears errors (``PyDict_GetItem`` around a ``__hash__``/``__eq__``, a ctypes callback). Seen
+    once in 170 interrupted demos: the SIGTERM vanished during planning and the demo flew on.
+    """
+    import weakref
+
+    key = id(exc)
+    _UNHANDLED[key] = (exc.signal_number, handler)
+    weakref.finalize(exc, _deliver_again, key).atexit = False
+    return exc
+
+
+def _deliver_again(key: int) -> None:
+    import signal
+
+    signal_number, handler = _UNHANDLED.pop(key, (None, None))
+    if signal_number is not None and signal.getsignal(signal_number) is handler:
+        import threading
+
+        signal.pthread_kill(threading.main_thread().ident, signal_number)
+
+
+def mark_handled(exc: BaseException | None) -> None:
+    """The interrupt ``exc`` (and every one in its ``__cause__``/``__context__`` chain) reached
+    code that deals with it: it is not to be delivered again when it is freed."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, Interrupted):
+            _UNHANDLED.pop(id(exc), None)
+        exc = exc.__cause__ or exc.__context__

@@ -1,5 +1,5 @@
-"""A signal that arrives while C runs one of our callbacks (ctypes) is not lost: the flatuav
-command's handler delivers it again once the callback is over."""
+"""A signal that arrives while C runs one of our callbacks (ctypes) or numba compiles is raised
+once that code has returned; one that C swallows anyway is sent again when its exception is freed."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import time
 import pytest
 
 from flatuav.cli import install_signal_handlers
-from flatuav.errors import Interrupted, called_from_c
+from flatuav.errors import Interrupted, called_from_c, mark_handled
 
 COMPARE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int))
 
@@ -39,6 +39,7 @@ def _interrupt_arrives_after(compare) -> tuple[bool, list[int], list[str]]:
             for _ in range(50):  # up to 0.5 s of ordinary Python code for the interrupt to arrive
                 time.sleep(0.01)
         except Interrupted as exc:
+            mark_handled(exc)  # as the flatuav command does: else it is delivered again when freed
             assert exc.exit_code == 130
             return True, list(values), swallowed
         return False, list(values), swallowed
@@ -75,8 +76,8 @@ def test_sigint_inside_a_c_callback_is_delivered_after_it(marked: bool) -> None:
     arrived, values, swallowed = _interrupt_arrives_after(_compare_marked if marked else _compare_unmarked)
     if marked:  # deferred, the callback ran to its end, and the interrupt came right after
         assert arrived and values == [0, 1, 2, 3] and swallowed == []
-    else:  # raised inside the callback: ctypes swallowed it (the MAVSDK log handler, before)
-        assert not arrived and swallowed == ["Interrupted"]
+    else:  # raised inside the callback, ctypes swallowed it; freed unhandled, it was sent again
+        assert arrived and swallowed and set(swallowed) == {"Interrupted"}
 
 
 NUMBA_SCRIPT = """
@@ -109,6 +110,8 @@ try:
         numba.njit(cache=False)(namespace[f"f{k}"])(np.ones(3))
     print("not interrupted")
 except Located as exc:
+    from flatuav.errors import mark_handled
+    mark_handled(exc)
     print("raised inside", ", ".join(sorted(exc.modules & {"numba", "llvmlite"})) or "nothing unsafe")
 """
 
