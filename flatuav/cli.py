@@ -70,7 +70,7 @@ def _path_text(name: object) -> str:
 class _DeferredInterrupt:
     """A signal that arrived inside a frame where :class:`Interrupted` must not be raised
     (:func:`~flatuav.errors.interrupt_unsafe_frame`): a profile hook on the main thread raises it
-    at the first call or return once that frame has returned, outside every unsafe frame.
+    at the first call once that frame has returned, outside every unsafe frame.
 
     A profile hook, not a timer: numba compiling for seconds leaves Python code only for
     microseconds between functions, which a re-sent signal would keep missing.
@@ -87,6 +87,8 @@ class _DeferredInterrupt:
             if event == "return" and frame is self.unsafe_frame:
                 self.unsafe_frame = None  # the next event checks where it happens
             return
+        if event not in ("call", "c_call"):  # raised at a return, a result (a new file's
+            return  # descriptor) would be lost; before a call, nothing has happened yet
         self.unsafe_frame = interrupt_unsafe_frame(frame)  # C may have called the callback again
         if self.unsafe_frame is None:
             sys.setprofile(self.previous_profile)

@@ -157,8 +157,8 @@ def atomic_output(target: Path, inputs: Iterable[Path | None] = (),
     """
     target = check_output_file(Path(target), inputs, what)
     tmp = _temporary(target)
-    _probe(tmp, target, what)
-    try:
+    try:  # the probe creates the temporary: inside, so an interrupt right after it removes it
+        _probe(tmp, target, what)
         yield tmp
         if not tmp.exists():
             raise FileNotFoundError(f"the writer produced no {_describe(target)}")
@@ -288,12 +288,12 @@ class OutputSet:
         target = check_output_file(Path(target), self.inputs, what)
         self._check_distinct(target, what)
         tmp = _temporary(target)
-        try:
+        self._files.append((tmp, target, what))  # before the probe creates it: an interrupt
+        try:  # right after the creation finds it registered, and the set's discard removes it
             _probe(tmp, target, what)
         except InputError:
             self.discard()
             raise
-        self._files.append((tmp, target, what))
         return tmp
 
     def folder(self, target: Path, what: str = "output folder") -> Path:
