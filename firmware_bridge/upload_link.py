@@ -369,8 +369,14 @@ def upload_mission(vehicle: VehicleLink, items: list[MissionItem], progress: Pro
                 cancel()
                 raise UploadFailed(f"mission upload did not finish within {timeout_s:.0f} s; nothing started")
     except (KeyboardInterrupt, Interrupted) as exc:  # MISSION_ACK CANCELLED: PX4 keeps its previous mission
-        cancel()
-        exc.action = "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
+        try:
+            cancel()
+        except MissionRawError:  # nothing to cancel (the transfer ended as the interrupt came)
+            done.wait(2.0)
+        if outcome.get("result") == MissionRawResult.SUCCESS:
+            exc.action = "mission uploaded to the vehicle, not started (the interrupt came as it ended)"
+        else:
+            exc.action = "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
         raise
     upload_s = time.monotonic() - start
     result = outcome["result"]
