@@ -15,6 +15,7 @@ from .errors import (
     FlatuavError,
     Interrupted,
     deliver_again_if_swallowed,
+    exception_chain,
     interrupt_unsafe_frame,
     mark_handled,
 )
@@ -121,13 +122,7 @@ def _interrupted_message(exc: Interrupted) -> str:
 
 def _interrupt_in_chain(exc: BaseException) -> Interrupted | None:
     """The :class:`Interrupted` an exception was raised from (``__cause__`` / ``__context__``), if any."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, Interrupted):
-            return exc
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
-    return None
+    return next((link for link in exception_chain(exc) if isinstance(link, Interrupted)), None)
 
 
 def install_signal_handlers() -> dict[int, object]:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 __all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError", "called_from_c",
-           "deliver_again_if_swallowed", "interrupt_unsafe_frame", "mark_handled"]
+           "deliver_again_if_swallowed", "exception_chain", "interrupt_unsafe_frame", "mark_handled"]
 
 
 class FlatuavError(Exception):
@@ -102,7 +102,7 @@ def called_from_c(function):
 #: and its ``__del__`` freed it a second time ("free(): double free detected", exit -6).
 #: weakref's callbacks run from C while an object is freed, where an exception is dropped (the
 #: redelivery of a swallowed interrupt, :func:`deliver_again_if_swallowed`, is one of them).
-_NATIVE_STATE_PACKAGES = frozenset({"numba", "llvmlite", "weakref"})
+_DEFER_INTERRUPT_IN_PACKAGES = frozenset({"numba", "llvmlite", "weakref"})
 
 
 def interrupt_unsafe_frame(frame):
@@ -110,13 +110,14 @@ def interrupt_unsafe_frame(frame):
     interrupt must not be raised, or None when it may be raised at ``frame``.
 
     That is a :func:`called_from_c` callback (ctypes would drop the exception), numba or
-    llvmlite code (the compiler's native state), or a weakref callback (run from C, which drops it). The ``flatuav`` command's handler delivers the
-    interrupt at the first Python event after that frame has returned, outside every such frame.
+    llvmlite code (the compiler's native state), or a weakref callback (run from C, which drops
+    it). The ``flatuav`` command's handler raises the interrupt at the first call after that
+    frame has returned, outside every such frame.
     """
     unsafe = None
     while frame is not None:
         module = frame.f_globals.get("__name__") or ""
-        if frame.f_code in _C_CALLBACKS or module.partition(".")[0] in _NATIVE_STATE_PACKAGES:
+        if frame.f_code in _C_CALLBACKS or module.partition(".")[0] in _DEFER_INTERRUPT_IN_PACKAGES:
             unsafe = frame
         frame = frame.f_back
     return unsafe
@@ -134,7 +135,7 @@ def deliver_again_if_swallowed(exc: Interrupted, handler: object) -> Interrupted
 
     An exception raised at an arbitrary bytecode can be dropped without a trace by C code that
     clears errors (``PyDict_GetItem`` around a ``__hash__``/``__eq__``, a ctypes callback). Seen
-    once in 170 interrupted demos: the SIGTERM vanished during planning and the demo flew on.
+    twice in 535 interrupted demos: the signal vanished during planning and the demo flew on.
     """
     import weakref
 
@@ -154,12 +155,19 @@ def _deliver_again(key: int) -> None:
         signal.pthread_kill(threading.main_thread().ident, signal_number)
 
 
-def mark_handled(exc: BaseException | None) -> None:
-    """The interrupt ``exc`` (and every one in its ``__cause__``/``__context__`` chain) reached
-    code that deals with it: it is not to be delivered again when it is freed."""
+def exception_chain(exc: BaseException | None):
+    """``exc``, then what it was raised from or during (``__cause__``, else ``__context__``),
+    each once."""
     seen = set()
     while exc is not None and id(exc) not in seen:
         seen.add(id(exc))
-        if isinstance(exc, Interrupted):
-            _UNHANDLED.pop(id(exc), None)
+        yield exc
         exc = exc.__cause__ or exc.__context__
+
+
+def mark_handled(exc: BaseException | None) -> None:
+    """The interrupt ``exc`` (and every one in its :func:`exception_chain`) reached code that
+    deals with it: it is not to be delivered again when it is freed."""
+    for link in exception_chain(exc):
+        if isinstance(link, Interrupted):
+            _UNHANDLED.pop(id(link), None)
