@@ -157,7 +157,9 @@ def test_mission_beyond_capacity_is_refused_and_nothing_starts(vehicle_and_url, 
 class _Relay:
     """UDP relay vehicle <-> MAVSDK. It stops forwarding (the link drops) once ``cut_after`` client
     messages of type ``cut_type`` went through, and with ``tamper`` set it shifts the latitude of
-    every MISSION_ITEM_INT the vehicle sends (re-packed with a valid CRC)."""
+    every MISSION_ITEM_INT the vehicle sends (re-packed with a valid CRC). ``item_delay_s`` holds
+    each MISSION_ITEM_INT from the client that long, like a slow radio, so a transfer lasts long
+    enough to be interrupted halfway on a loaded machine."""
 
     def __init__(self, client_port: int, cut_type: str = "MISSION_ITEM_INT") -> None:
         self.client = ("127.0.0.1", client_port)
@@ -171,6 +173,7 @@ class _Relay:
         self.seen = 0
         self.tamper = False
         self.tampered = 0
+        self.item_delay_s = 0.0
         self.cut = threading.Event()
         self.vehicle_addr = None
         self._stop = threading.Event()
@@ -205,6 +208,8 @@ class _Relay:
                         self.cside.sendto(self._vehicle_to_client(data), self.client)
                     continue
                 for msg in self._from_client.parse_buffer(data) or []:
+                    if msg.get_type() == "MISSION_ITEM_INT" and self.item_delay_s:
+                        time.sleep(self.item_delay_s)
                     if msg.get_type() == self.cut_type:
                         self.seen += 1
                         if self.cut_after is not None and self.seen >= self.cut_after:
@@ -359,12 +364,13 @@ def test_interrupt_during_a_flight_holds_the_vehicle(vehicle_and_url, mode: str,
     assert vehicle.status.mode == FlightMode.AUTO_LOITER and vehicle.status.armed
 
 
-def test_sigint_mid_upload_cancels_the_transfer_and_nothing_starts(vehicle_and_url) -> None:
+def test_sigint_mid_upload_cancels_the_transfer_and_nothing_starts(relayed) -> None:
     import os
 
     from flatuav.cli import install_signal_handlers
 
-    vehicle, url = vehicle_and_url
+    vehicle, relay, url = relayed
+    relay.item_delay_s = 0.1  # 14 items: the transfer lasts about 1.4 s, the Ctrl-C comes at the first
     sent: list[float] = []
 
     def progress(stage: str, done: float, total: float) -> None:  # runs on MAVSDK's thread
