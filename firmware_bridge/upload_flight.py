@@ -13,7 +13,7 @@ from flatuav.errors import InputError
 from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from flatuav.planning.plan_io import Plan
 
-from .mission import MissionBuild, gripper_events
+from .mission import MAV_CMD_NAV_WAYPOINT, MissionBuild, gripper_events
 from .offboard import OffboardStream, VehicleClock, run_stream
 from .upload_link import (
     ProgressFn,
@@ -27,6 +27,7 @@ HOLD_REACHED_M = 0.3
 POINT_REACHED_M = 0.5  # the plan's first point: settled within this (m) ...
 SETTLED_M_S = 0.5  # ... and slower than this (m/s): SIH holds only to ~0.3 m, 0.3 m/s ...
 SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
+MISSION_PROGRESS_M = 1.0  # a mission flight is progressing while it moves this much (m) or changes item
 
 
 def plan_home(plan: Plan) -> Home:
@@ -67,6 +68,12 @@ def _where(vehicle: VehicleLink) -> str:
     landed = getattr(vehicle.telemetry.landed_state(), "name", "?")
     armed = "armed" if vehicle.telemetry.armed() else "disarmed"
     return f"at {float(pos.relative_altitude_m):.1f} m above home, flight mode {mode}, landed state {landed}, {armed}"
+
+
+def _local_ned(vehicle: VehicleLink) -> np.ndarray:
+    """The vehicle's local position (LOCAL_POSITION_NED: m, NED about PX4's EKF origin)."""
+    p = vehicle.telemetry.position_velocity_ned().position
+    return np.array([p.north_m, p.east_m, p.down_m], dtype=float)
 
 
 def _wait_landed(vehicle: VehicleLink, timeout_s: float, progress: ProgressFn | None) -> float:
@@ -137,7 +144,7 @@ def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, s
     while True:
         vehicle.require_link(f"waiting at {stage}")
         pv = vehicle.telemetry.position_velocity_ned()
-        pos = np.array([pv.position.north_m, pv.position.east_m, pv.position.down_m], dtype=float)
+        pos = _local_ned(vehicle)
         vel = np.array([pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s], dtype=float)
         dist = float(np.linalg.norm(pos - target_ned_m))
         best = min(best, dist)
@@ -158,6 +165,14 @@ def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, s
 
 def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: UploadReport,
                  progress: ProgressFn | None, timeout_s: float, time_scale: float) -> None:  # fmt: skip
+    """Arm, start the mission and wait until PX4 has finished it and landed.
+
+    There is no deadline on the whole flight: PX4 flies a mission far slower than the plan's
+    timing (7.5x the plan on SIH), and SITL's lockstep clock runs behind the wall clock on a
+    loaded machine. The flight fails when it *stalls*: no new mission item and less than
+    ``MISSION_PROGRESS_M`` of movement for ``timeout_s`` plus the mission's longest hold and 30
+    simulated seconds (wall s = simulated s / ``time_scale``).
+    """
     from mavsdk.plugins.mission_raw.mission_raw import MissionRawError
 
     _arm(vehicle)
@@ -167,19 +182,26 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
     except MissionRawError as exc:
         raise _action_failed("start the mission", exc, started=False) from None
     report.flown = True
-    deadline = start + (plan.duration_s * 3.0 + 30.0) / time_scale + timeout_s
+    longest_hold_s = max((i.param1 for i in build.items if i.command == MAV_CMD_NAV_WAYPOINT), default=0.0)
+    stall_s = (30.0 + longest_hold_s) / time_scale + timeout_s
     total = len(build.items)
+    mark_item, mark_ned, mark_t = -1, np.full(3, np.nan), start
     while True:
         vehicle.require_link("flying the mission")
         prog = vehicle.mission.mission_progress()
         report_progress(progress, "mission", min(max(prog.current, 0), total), total)
         if vehicle.mission.is_mission_finished() and not vehicle.telemetry.in_air():
             break
-        if time.monotonic() > deadline:
-            raise UploadFailed(f"mission not finished within {deadline - start:.0f} s: at item {prog.current} "
-                               f"of {total}, {_where(vehicle)}")  # fmt: skip
+        ned = _local_ned(vehicle)
+        now = time.monotonic()
+        if prog.current != mark_item or bool(np.linalg.norm(ned - mark_ned) >= MISSION_PROGRESS_M):
+            mark_item, mark_ned, mark_t = prog.current, ned, now
+        elif now - mark_t > stall_s:
+            raise UploadFailed(f"mission stalled: no new item and under {MISSION_PROGRESS_M:g} m of movement for "
+                               f"{stall_s:.0f} s, at item {prog.current} of {total} after {now - start:.0f} s; "
+                               f"{_where(vehicle)}")  # fmt: skip
         time.sleep(0.05)
-    _wait_landed(vehicle, max(deadline - time.monotonic(), 10.0 / time_scale), progress)
+    _wait_landed(vehicle, 30.0 / time_scale + timeout_s, progress)
     report.landed = True
     report.flight_s = time.monotonic() - start
 

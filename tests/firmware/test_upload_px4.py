@@ -59,8 +59,8 @@ def _upload(plan: Path, px4: Px4Process, *args: str) -> int:
 @pytest.mark.timeout(300)
 def test_mission_is_uploaded_read_back_flown_and_landed_on_sih(example_plan, sih, capsys) -> None:
     code = _upload(example_plan, sih, "--mode", "mission", "--fly", "--anchor", "vehicle", *PLAN_LIMITS)
-    out = capsys.readouterr().out
-    assert code == 0, out
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
     assert "read back identical item by item" in out
     assert "anchor vehicle: plan shifted" in out and "to the vehicle's home 45.46" in out
     assert "landed: yes" in out
@@ -74,8 +74,8 @@ def test_offboard_flight_takes_off_reaches_the_first_point_flies_lands_and_track
     code = _upload(example_plan, sih, "--mode", "offboard", "--fly", "--anchor", "vehicle",
                    "--anchored-plan", str(anchored), *PLAN_LIMITS,
                    *(arg for p in OFFBOARD_TUNING for arg in ("--param", p)))  # fmt: skip
-    out = capsys.readouterr().out
-    assert code == 0, out
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
     flat = " ".join(out.split())
     assert "offboard stream paced on the vehicle's clock" in flat, flat
     # PX4 ends its takeoff within NAV_MC_ALT_RAD (0.8 m) below the target and holds there (on a

@@ -41,7 +41,8 @@ def _free_udp_port() -> int:
 
 
 def _vehicle(client_port: int, **extra) -> BuiltinVehicle:
-    cfg = VehicleConfig(api_local_port=0, gcs_local_port=None, api_remote=("127.0.0.1", client_port),
+    extra.setdefault("gcs_local_port", None)
+    cfg = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
                         speed=SPEED, home=Home(HOME["lat_deg"], HOME["lon_deg"], HOME["alt_m"]), **extra)  # fmt: skip
     return BuiltinVehicle(cfg).start()
 
@@ -390,6 +391,39 @@ def test_sigint_mid_upload_cancels_the_transfer_and_nothing_starts(relayed) -> N
     assert err.value.action == "mission upload cancelled, nothing started (the vehicle keeps its previous mission)"
     time.sleep(0.3)
     assert _stored(vehicle) == [] and not vehicle.status.armed
+
+
+def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait() -> None:
+    """The pilot switches the vehicle to Hold from a ground station on the GCS link mid-mission:
+    the item stops advancing and the vehicle stops moving, so the uploader gives up after its
+    stall time ((30 s simulated + longest hold) / speed + --timeout) and says where it stopped."""
+    from flatuav.hil.vehicle.testing import RawClient
+
+    pilot = RawClient(0)
+    client_port = _free_udp_port()
+    vehicle = _vehicle(client_port, gcs_local_port=0)
+    pilot.addr = ("127.0.0.1", vehicle.ports["gcs"])
+    acks: list = []
+
+    def progress(stage: str, done: float, total: float) -> None:
+        if stage == "mission" and done >= 3 and not acks:  # PX4 AUTO.LOITER: main mode 4, sub mode 3
+            acks.append(pilot.command(mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3))
+
+    try:
+        start = time.monotonic()
+        with pytest.raises(UploadFailed) as err:
+            fly_plan(grasp_plan(), f"udpin://127.0.0.1:{client_port}", mode="mission", fly=True,
+                     progress=progress, timeout_s=2.0, time_scale=SPEED)  # fmt: skip
+        waited = time.monotonic() - start
+    finally:
+        vehicle.stop()
+        pilot.close()
+    assert acks and acks[0] is not None and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
+    message = str(err.value)
+    assert message.startswith("mission stalled: no new item and under 1 m of movement for 8 s, at item "), message
+    assert "flight mode HOLD" in message and "armed" in message and "\n" not in message
+    assert waited < 40.0  # stall time 8 s after the switch, not a deadline on the whole flight
+    assert vehicle.error is None
 
 
 def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
