@@ -633,6 +633,22 @@ def free_port(proto: str) -> int:
         return s.getsockname()[1]
 
 
+def port_in_use(proto: str, port: int) -> bool:
+    """True when a socket of this machine is bound to ``port`` (UDP) or listens on it (TCP), read
+    from /proc/net (binding the port to find out could take it from the process being waited for)."""
+    listen = "0A"  # TCP_LISTEN in include/net/tcp_states.h; a bound UDP socket is 07 (TCP_CLOSE)
+    for table in (f"/proc/net/{proto}", f"/proc/net/{proto}6"):
+        try:
+            rows = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            fields = row.split()
+            if int(fields[1].rsplit(":", 1)[1], 16) == port and (proto == "udp" or fields[3] == listen):
+                return True
+    return False
+
+
 @dataclass
 class Prepared:
     """A case materialised in its folder: the argv, and what exists before the run."""

@@ -301,15 +301,16 @@ class Pair:
     first_alive: bool
 
 
-def _pair(goods: dict[str, Path], folder: Path, argv: list, port: int) -> Pair:
+def _pair(goods: dict[str, Path], folder: Path, argv: list, port: int, proto: str) -> Pair:
     (folder / "a").mkdir()
     (folder / "b").mkdir()
     first, p1 = start([*argv, "-o", faultkit.Out("a.mcap")], goods, folder / "a")
     try:
         up = wait_for_handlers(p1) is not None
-        if up:  # the log gets its -o name once the sockets are bound (before: a hidden temporary)
+        if up:  # the second starts once the first holds its port (hil's log keeps its temporary
+            # name until PX4 connects, so the file is no sign of that)
             t0 = time.monotonic()
-            while not (folder / "a" / "a.mcap").exists() and p1.poll() is None and time.monotonic() - t0 < 90:
+            while not faultkit.port_in_use(proto, port) and p1.poll() is None and time.monotonic() - t0 < 90:
                 time.sleep(0.02)
         second, p2 = start([*argv, "-o", faultkit.Out("b.mcap")], goods, folder / "b")
         finish(second, p2, limit_s=10.0)  # still running then: it started on the busy port
@@ -325,12 +326,12 @@ def two_sims(goods: dict[str, Path], folder: Path) -> Pair:
     api, gcs = faultkit.free_port("udp"), faultkit.free_port("udp")
     argv = ["sim", "--api-port", str(api), "--gcs-port", str(gcs), "--api-remote",
             f"127.0.0.1:{faultkit.free_port('udp')}", "--gcs-remote", f"127.0.0.1:{faultkit.free_port('udp')}"]
-    return _pair(goods, folder, argv, api)
+    return _pair(goods, folder, argv, api, "udp")
 
 
 def two_hils(goods: dict[str, Path], folder: Path) -> Pair:
     port = faultkit.free_port("tcp")
-    return _pair(goods, folder, ["hil", "--port", str(port), "--connect-timeout", "60"], port)
+    return _pair(goods, folder, ["hil", "--port", str(port), "--connect-timeout", "60"], port, "tcp")
 
 
 def two_converts(goods: dict[str, Path], folder: Path) -> tuple[Path, list[tuple[int | None, str, str]]]:
