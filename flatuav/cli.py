@@ -18,6 +18,7 @@ from .errors import (
     exception_chain,
     interrupt_unsafe_frame,
     mark_handled,
+    quiet_about_swallowed_interrupts,
 )
 from .firmware_bridge import cli as firmware_bridge_cli
 from .hil import cli as hil_cli
@@ -153,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     :mod:`flatuav.errors`.
     """
     previous_handlers = install_signal_handlers()
+    previous_hook = sys.unraisablehook  # an interrupt dropped by C is sent again, not printed
+    sys.unraisablehook = quiet_about_swallowed_interrupts(previous_hook)
     for stream in (sys.stdout, sys.stderr):  # a non-UTF-8 file name never ends in a traceback
         try:
             stream.reconfigure(errors="backslashreplace")
@@ -168,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {_interrupted_message(interrupt)}", file=sys.stderr, flush=True)
         return interrupt.exit_code
     finally:
+        sys.unraisablehook = previous_hook
         for signal_number, handler in previous_handlers.items():
             signal.signal(signal_number, handler)
 

@@ -16,8 +16,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-from .errors import InputError, VehicleError
-from .outputs import StagedOutput, atomic_output, check_output_file, output_set
+from .errors import InputError, Interrupted, VehicleError
+from .outputs import StagedOutput, atomic_output, check_output_file, keep_output, output_set
 
 
 @dataclass(frozen=True)
@@ -272,6 +272,11 @@ def fly(
             report = fly_plan(plan_doc, f"udpin://127.0.0.1:{client_port}", mode=mode, fly=True,
                               progress=on_progress, time_scale=speed, timeout_s=120.0,
                               autopilot_params=autopilot_limits(plan_doc))
+        except (KeyboardInterrupt, Interrupted) as exc:  # the flight's log so far is kept, marked
+            vehicle.stop(because=exc)  # interrupted; the interrupt line names it
+            stopped_s = vehicle.stopped_at_s if vehicle.stopped_at_s is not None else vehicle.t_s
+            keep_output(record, f"closed, readable; stopped by the interrupt at t={stopped_s:.1f} s simulated")
+            raise
         finally:
             vehicle.stop()
     if vehicle.error is not None:

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 __all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError", "called_from_c",
-           "deliver_again_if_swallowed", "exception_chain", "interrupt_unsafe_frame", "mark_handled"]
+           "deliver_again_if_swallowed", "exception_chain", "interrupt_unsafe_frame", "mark_handled",
+           "quiet_about_swallowed_interrupts"]
 
 
 class FlatuavError(Exception):
@@ -101,8 +102,10 @@ def called_from_c(function):
 #: compiler, left an llvmlite module that had been handed to C also owned by its Python wrapper,
 #: and its ``__del__`` freed it a second time ("free(): double free detected", exit -6).
 #: weakref's callbacks run from C while an object is freed, where an exception is dropped (the
-#: redelivery of a swallowed interrupt, :func:`deliver_again_if_swallowed`, is one of them).
-_DEFER_INTERRUPT_IN_PACKAGES = frozenset({"numba", "llvmlite", "weakref"})
+#: redelivery of a swallowed interrupt, :func:`deliver_again_if_swallowed`, is one of them; a
+#: ``WeakSet``'s callback, in ``_weakrefset``, printed "Exception ignored" once in 60 demos
+#: interrupted in flight).
+_DEFER_INTERRUPT_IN_PACKAGES = frozenset({"numba", "llvmlite", "weakref", "_weakrefset"})
 
 
 def interrupt_unsafe_frame(frame):
@@ -143,6 +146,25 @@ def deliver_again_if_swallowed(exc: Interrupted, handler: object) -> Interrupted
     _UNHANDLED[key] = (exc.signal_number, handler)
     weakref.finalize(exc, _deliver_again, key).atexit = False
     return exc
+
+
+def quiet_about_swallowed_interrupts(previous_hook):
+    """A ``sys.unraisablehook`` that prints nothing for an :class:`Interrupted` the ``flatuav``
+    command's handler raised and C code then dropped (a ctypes callback, a weakref callback or a
+    ``__del__``: Python reports those as "Exception ignored in ..." with a traceback), and hands
+    every other unraisable exception to ``previous_hook``.
+
+    Nothing is lost by the silence: once the dropped exception is freed, the signal is sent
+    again (:func:`deliver_again_if_swallowed`) and the command ends with its one line.
+    """
+
+    def hook(unraisable) -> None:
+        exc = unraisable.exc_value
+        if isinstance(exc, Interrupted) and id(exc) in _UNHANDLED:
+            return
+        previous_hook(unraisable)
+
+    return hook
 
 
 def _deliver_again(key: int) -> None:

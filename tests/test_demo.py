@@ -102,3 +102,33 @@ def test_demo_px4_without_a_build_stops_before_anything_runs(tmp_path) -> None:
     assert run.returncode == 2
     assert "nope" in run.stderr and "PX4" in run.stderr and "Traceback" not in run.stderr
     assert not out.exists()  # nothing planned, nothing flown
+
+
+def test_demo_interrupted_in_flight_names_the_flight_log_it_kept(tmp_path) -> None:
+    """Ctrl-C 2 s into the mission flight: exit 130, one line naming the flight's MCAP, and that
+    log reads back marked interrupted at the same simulated time the line gives."""
+    import re
+    import signal
+    import time
+
+    out = tmp_path / "demo-out"
+    proc = subprocess.Popen([sys.executable, "-m", "flatuav", "demo", "--out", str(out), "--speed", "4"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    log = out / "flight_mission.mcap"  # renamed into place once the vehicle runs
+    deadline = time.monotonic() + 240
+    while not log.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    lines = [line for line in stderr.splitlines() if line.strip() and "MAVSDK" not in line]
+    assert proc.returncode == 130, stderr[-2000:]
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr[-2000:]
+    kept = re.search(r"flight_mission\.mcap \(closed, readable; stopped by the interrupt at t=([0-9.]+) s simulated\)",
+                     lines[0])  # fmt: skip
+    assert kept, lines[0]  # (what the vehicle was told depends on the stage: Hold, disarm, cancel)
+    info = subprocess.run([sys.executable, "-m", "flatuav", "info", str(log)], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert info.returncode == 0, info.stderr
+    flat = " ".join(info.stdout.split())
+    assert f"incomplete recording (interrupted by SIGINT at t={kept.group(1)} s simulated" in flat, flat

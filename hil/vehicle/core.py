@@ -69,6 +69,7 @@ class BuiltinVehicle:
         self.params = ParamStore()
         self.status = Status()
         self.t_s = 0.0
+        self.stopped_at_s: float | None = None  # simulated time the run was ended by an exception
         self.dt_s = 1.0 / cfg.control_rate_hz
         self.plant = ClosedLoop(cfg.vehicle, cfg.gains, cfg.controller, cfg.physics_rate_hz,
                                 cfg.control_rate_hz)
@@ -127,8 +128,14 @@ class BuiltinVehicle:
         self._thread.start()
         return self
 
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Stop the loop, close the sockets and the MCAP log."""
+    def stop(self, timeout_s: float = 5.0, because: BaseException | None = None) -> None:
+        """Stop the loop, close the sockets and the MCAP log.
+
+        ``because``: the exception that ends the run from outside (an interrupt of the owner);
+        the log's closing ``flatuav.recording`` record then says so instead of "end of run".
+        """
+        if because is not None and not self._stop.is_set():
+            self._note_stop(because)
         self._stop.set()
         thread = self._thread
         if thread is not None and thread is not threading.current_thread():
@@ -177,10 +184,11 @@ class BuiltinVehicle:
 
     def _note_stop(self, exc: BaseException) -> None:
         """Why the loop ended, for the log's closing ``flatuav.recording`` record."""
+        self.stopped_at_s = self.t_s
         if self.recorder is not None:
             from flatuav.outputs import stop_reason
 
-            self.recorder.stop_reason = f"{stop_reason(exc)} at t={self.t_s:.1f} s simulated"
+            self.recorder.stop_reason = f"{stop_reason(exc)} at t={self.stopped_at_s:.1f} s simulated"
 
     # -- loop --------------------------------------------------------------------------------
     def _loop(self, progress) -> None:

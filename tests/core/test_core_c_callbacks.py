@@ -80,6 +80,90 @@ def test_sigint_inside_a_c_callback_is_delivered_after_it(marked: bool) -> None:
         assert arrived and swallowed and set(swallowed) == {"Interrupted"}
 
 
+@called_from_c
+def _compare_then_weakset(a, b) -> int:
+    _send_sigint_once("weakset")
+    return a[0] - b[0]
+
+
+def test_an_interrupt_due_as_a_weakset_callback_runs_waits_until_it_returned() -> None:
+    """The first Python call after a deferral can be a weakref callback that C makes while an
+    object is freed (``WeakSet``'s, in ``_weakrefset``); raised there, the interrupt was dropped
+    with "Exception ignored" and a traceback on stderr (once in 60 demos interrupted in flight)."""
+    import sys
+    import weakref
+
+    class Member:
+        pass
+
+    _signalled.clear()
+    members: weakref.WeakSet = weakref.WeakSet()
+    member = Member()
+    members.add(member)
+    swallowed: list[str] = []
+    hook, sys.unraisablehook = sys.unraisablehook, lambda u: swallowed.append(type(u.exc_value).__name__)
+    previous = install_signal_handlers()
+    arrived = False
+    try:
+        try:
+            _sort_in_c(_compare_then_weakset, (ctypes.c_int * 4)(3, 1, 2, 0))  # deferred until qsort returns
+            del member  # WeakSet's callback: the first Python call after the deferral
+            for _ in range(50):
+                time.sleep(0.01)
+        except Interrupted as exc:
+            mark_handled(exc)
+            arrived = True
+    finally:
+        sys.unraisablehook = hook
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+    assert arrived and swallowed == [] and len(members) == 0
+
+
+SWALLOWED_SCRIPT = """
+import ctypes, ctypes.util, signal, sys, time
+from flatuav import cli
+from flatuav.errors import Interrupted, mark_handled, quiet_about_swallowed_interrupts
+
+QUIET = True
+def compare(a, b):  # not marked: the interrupt is raised inside it and ctypes drops it
+    if not sent:
+        sent.append(1)
+        signal.raise_signal(signal.SIGINT)
+    return a[0] - b[0]
+
+sent = []
+cli.install_signal_handlers()
+if QUIET:
+    sys.unraisablehook = quiet_about_swallowed_interrupts(sys.unraisablehook)
+COMPARE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int))
+values = (ctypes.c_int * 4)(3, 1, 2, 0)
+try:
+    ctypes.CDLL(ctypes.util.find_library("c")).qsort(values, 4, ctypes.sizeof(ctypes.c_int), COMPARE(compare))
+    for _ in range(50):
+        time.sleep(0.01)
+    print("not interrupted")
+except Interrupted as exc:
+    mark_handled(exc)
+    print("interrupted after the sort")
+"""
+
+
+def test_an_interrupt_that_c_drops_prints_nothing_and_still_arrives() -> None:
+    """What ``flatuav.cli.main`` installs: no "Exception ignored ... Traceback" on stderr for an
+    interrupt C dropped (the command's one line stays the only one); it is delivered again."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", SWALLOWED_SCRIPT], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == "interrupted after the sort", proc.stderr
+    assert proc.stderr == ""
+    unquiet = subprocess.run([sys.executable, "-c", SWALLOWED_SCRIPT.replace("QUIET = True", "QUIET = False")],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert "Exception ignored on calling ctypes callback function" in unquiet.stderr  # what it silences
+    assert unquiet.stdout.strip() == "interrupted after the sort"
+
+
 NUMBA_SCRIPT = """
 import signal, sys, threading, time
 import numba, numpy as np
