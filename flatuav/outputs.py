@@ -339,8 +339,10 @@ class OutputSet:
             os.replace(tmp, target)
             done.append(target)
         for tmp, target, _ in self._folders:
+            files = sum(1 for item in tmp.rglob("*") if item.is_file())
             _merge(tmp, target)
             done.append(target)
+            keep_output(target, f"folder: {files} file{'s' if files != 1 else ''} written into it")
         _written.extend(done)
         return done
 

@@ -11,8 +11,10 @@ from flatuav.errors import InputError, Interrupted
 from flatuav.outputs import (
     StagedOutput,
     atomic_output,
+    begin_command,
     check_output_dir,
     check_output_file,
+    kept_outputs,
     output_set,
     printable,
     staged_output,
@@ -109,6 +111,18 @@ def test_an_output_set_publishes_files_and_folders_together(tmp_path: Path) -> N
     assert _names(figures) == ["fig.png", "keep.txt", "sub"]  # merged: other files kept
     assert (figures / "sub" / "x.svg").read_text() == "svg"
     assert _names(tmp_path) == ["a.json", "figures"]  # no temporary left
+
+
+def test_the_interrupt_line_says_how_many_files_a_folder_output_received(tmp_path: Path) -> None:
+    """A folder in the "kept ..." list says what of it is this command's (not the files that
+    were there before), so ``kept out/`` does not read as if the folder were the output."""
+    begin_command()
+    (tmp_path / "old.txt").write_text("earlier")
+    with output_set() as outs:
+        staging = outs.folder(tmp_path, "--out")
+        (staging / "a.png").write_bytes(b"a")
+        (staging / "b.png").write_bytes(b"b")
+    assert kept_outputs() == [f"{tmp_path} (folder: 2 files written into it)"]
 
 
 @pytest.mark.parametrize("failure", [RuntimeError("renderer broke"), Interrupted(2)])
