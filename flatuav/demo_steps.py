@@ -17,7 +17,13 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 from .errors import InputError, Interrupted, VehicleError
-from .outputs import StagedOutput, atomic_output, check_output_file, keep_output, output_set
+from .outputs import (
+    StagedOutput,
+    atomic_output,
+    check_output_file,
+    keep_interrupted_recording,
+    output_set,
+)
 
 
 @dataclass(frozen=True)
@@ -275,7 +281,7 @@ def fly(
         except (KeyboardInterrupt, Interrupted) as exc:  # the flight's log so far is kept, marked
             vehicle.stop(because=exc)  # interrupted; the interrupt line names it
             stopped_s = vehicle.stopped_at_s if vehicle.stopped_at_s is not None else vehicle.t_s
-            keep_output(record, f"closed, readable; stopped by the interrupt at t={stopped_s:.1f} s simulated")
+            keep_interrupted_recording(record, f"t={stopped_s:.1f} s simulated")
             raise
         finally:
             vehicle.stop()

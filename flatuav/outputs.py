@@ -12,7 +12,7 @@ from pathlib import Path
 from .errors import InputError, Interrupted
 
 __all__ = ["OutputSet", "StagedOutput", "atomic_output", "begin_command", "check_output_dir", "check_output_file",
-           "kept_outputs", "keep_output", "output_set", "printable", "staged_output", "stop_reason",
+           "kept_outputs", "keep_interrupted_recording", "keep_output", "output_set", "printable", "staged_output", "stop_reason",
            "written_outputs"]
 
 _written: list[Path] = []
@@ -38,6 +38,12 @@ def keep_output(path: Path, note: str = "") -> None:
     Calling it again for the same path replaces the note.
     """
     _kept[Path(path)] = note
+
+
+def keep_interrupted_recording(path: Path, at: str) -> None:
+    """Keep a streamed log that an interrupt ended, for the interrupt line; ``at`` says when,
+    in the recording's own clock, e.g. ``"t=12.4 s simulated"``."""
+    keep_output(path, f"closed, readable; stopped by the interrupt at {at}")
 
 
 def kept_outputs() -> list[str]:

@@ -11,7 +11,7 @@ import typer
 
 from flatuav import validate as v
 from flatuav.errors import Interrupted, VehicleError
-from flatuav.outputs import StagedOutput, check_output_file, keep_output
+from flatuav.outputs import StagedOutput, check_output_file, keep_interrupted_recording
 
 from .vehicle_cli import attach_live_replay, check_live_options
 
@@ -119,7 +119,7 @@ def hil(
             progress.stop()
             bridge.close()
             if staged.published:
-                keep_output(out, f"closed, readable; stopped by the interrupt at t={bridge.t_s:.2f} s")
+                keep_interrupted_recording(out, f"t={bridge.t_s:.2f} s")
             else:
                 staged.discard()
             if live is not None:

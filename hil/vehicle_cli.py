@@ -12,7 +12,7 @@ import typer
 
 from flatuav import validate
 from flatuav.errors import InputError, Interrupted, VehicleError
-from flatuav.outputs import StagedOutput, check_output_file, keep_output
+from flatuav.outputs import StagedOutput, check_output_file, keep_interrupted_recording
 
 
 def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
@@ -124,7 +124,7 @@ def sim(
             v.run(on_tick)
         except (KeyboardInterrupt, Interrupted) as exc:
             v.close()
-            keep_output(out, f"closed, readable; stopped by the interrupt at t={v.t_s:.1f} s simulated")
+            keep_interrupted_recording(out, f"t={v.t_s:.1f} s simulated")
             if live is not None:
                 live.close()
             raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
