@@ -52,9 +52,11 @@ def _action_failed(what: str, exc, started: bool = True) -> UploadFailed:
     return UploadFailed(f"vehicle refused to {what} ({name}){tail}")
 
 
-def _arm(vehicle: VehicleLink) -> None:
+def _arm(vehicle: VehicleLink, timeout_s: float) -> None:
+    """Arm once the vehicle's own pre-arm checks pass (:meth:`VehicleLink.wait_armable`)."""
     from mavsdk.plugins.action.action import ActionError
 
+    vehicle.wait_armable(timeout_s)
     try:
         vehicle.action.arm()
     except ActionError as exc:
@@ -175,7 +177,7 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
     """
     from mavsdk.plugins.mission_raw.mission_raw import MissionRawError
 
-    _arm(vehicle)
+    _arm(vehicle, timeout_s)
     start = time.monotonic()
     try:
         vehicle.mission.start_mission()
@@ -253,7 +255,7 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         takeoff_alt = float(vehicle.action.get_takeoff_altitude())
     except ActionError:
         pass
-    _arm(vehicle)
+    _arm(vehicle, timeout_s)
     start = time.monotonic()
     report.flown = True
     try:

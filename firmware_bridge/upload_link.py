@@ -251,6 +251,27 @@ class VehicleLink:
             time.sleep(0.1)
         report_progress(progress, "health", 1, 1)
 
+    def wait_armable(self, timeout_s: float) -> None:
+        """Until the vehicle says it would arm in its current mode, at most ``timeout_s`` (wall s).
+
+        MAVSDK's ``health_all_ok`` does not cover arming: PX4 v1.14 sets SYS_STATUS's
+        MAV_SYS_STATUS_PREARM_CHECK (MAVSDK's ``Health.is_armable``) when its health report allows
+        arming in the current navigation state (``can_arm_mode_flags & (1 << nav_state)``,
+        src/modules/mavlink/streams/SYS_STATUS.hpp), and its position checks hold a newly valid
+        estimate on probation for 1 s (src/modules/commander/HealthAndArmingChecks/checks/
+        estimatorCheck.cpp, ``checkPosVelValidity``). An ARM sent inside that second is DENIED.
+        Raises UploadFailed naming the checks still false.
+        """
+        deadline = time.monotonic() + timeout_s
+        while not self.telemetry.health().is_armable:
+            self.require_link("waiting for the vehicle's pre-arm checks")
+            if time.monotonic() > deadline:
+                health = self.telemetry.health()
+                bad = [k for k, v in vars(health).items() if k.startswith("is_") and not v]
+                raise UploadFailed(f"vehicle not ready to arm after {timeout_s:.0f} s (its pre-arm checks fail: "
+                                   f"{', '.join(bad)} false); nothing started")  # fmt: skip
+            time.sleep(POLL_S)
+
     def float_params(self) -> dict[str, float]:
         """Every REAL32 parameter of the vehicle (one PARAM_REQUEST_LIST; {} when it fails)."""
         from mavsdk.plugins.param.param import ParamError

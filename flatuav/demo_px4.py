@@ -29,6 +29,8 @@ PX4_TUNING: dict[str, float] = {
 CLIMB_SPEED_M_S = 1.5  # take-off ramp to the plan's first point, m/s
 SETTLE_M = 0.05  # the first point is reached when within this (and slower than SETTLE_SPEED)
 SETTLE_SPEED_M_S = 0.1
+ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
+ARM_RETRY_S = 0.5
 
 
 @dataclass
@@ -191,6 +193,7 @@ class _Pilot:
                  progress: Callable[[str, float, float], None] | None) -> None:
         self.bridge, self.link, self.errors, self.deadline = bridge, link, errors, deadline
         self.progress = progress
+        self.holding: tuple | None = None  # the setpoint re-sent while waiting in OFFBOARD
 
     def _check(self, doing: str) -> None:
         if self.errors:
@@ -214,6 +217,20 @@ class _Pilot:
                 raise VehicleError(f"PX4 not healthy after {timeout_s:.0f} s: "
                                    f"{', '.join(bad) or 'unknown'} false")
             time.sleep(0.1)
+        self.wait_armable("Hold", 30.0)
+
+    def wait_armable(self, mode: str, timeout_sim_s: float) -> None:
+        """Until PX4 says it would arm in its current mode (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK,
+        MAVSDK ``Health.is_armable``; see :meth:`VehicleLink.wait_armable` for PX4's rule and its
+        1 s probation of a new position estimate), holding the last setpoint while in OFFBOARD."""
+        limit = self.bridge.t_s + timeout_sim_s
+        while not self.link.telemetry.health().is_armable:
+            self._wait_sim(self.bridge.t_s + 0.02, f"waiting for PX4's pre-arm checks in {mode}")
+            if self.bridge.t_s > limit:
+                raise VehicleError(f"PX4 would not arm in {mode} after {timeout_sim_s:.0f} s simulated "
+                                   f"(its pre-arm checks fail; px4_console.log and the ULog's events say which)")
+            if self.holding is not None:
+                self.send(*self.holding)
 
     def _wait_sim(self, t_s: float, doing: str) -> None:
         while self.bridge.t_s < t_s:
@@ -262,10 +279,23 @@ class _Pilot:
             self.link.offboard.start()
         except OffboardError as exc:
             raise VehicleError(f"PX4 refused OFFBOARD mode: {exc}") from None
-        try:
-            self.link.action.arm()
-        except ActionError as exc:
-            raise VehicleError(f"PX4 refused to arm: {exc}") from None
+        self.holding = (here, np.zeros(3), np.zeros(3), yaw_rad)
+        for attempt in range(ARM_ATTEMPTS):
+            # SYS_STATUS follows the mode change only on PX4's next vehicle_status, so a Hold-mode
+            # "armable" can still be in flight: a DENIED is retried after ARM_RETRY_S simulated.
+            self.wait_armable("OFFBOARD", 10.0)
+            try:
+                self.link.action.arm()
+                break
+            except ActionError as exc:
+                if attempt == ARM_ATTEMPTS - 1:
+                    raise VehicleError(f"PX4 refused to arm {ARM_ATTEMPTS} times: {exc}".split("; origin")[0]
+                                       + " (px4_console.log and the ULog's events say why)") from None
+                t_retry = self.bridge.t_s + ARM_RETRY_S
+                while self.bridge.t_s < t_retry:
+                    self.send(*self.holding)
+                    self._wait_sim(self.bridge.t_s + 0.02, "waiting to arm again")
+        self.holding = None
         span = np.asarray(point, float) - here
         duration = max(3.0, 1.875 * float(np.linalg.norm(span)) / CLIMB_SPEED_M_S)
         t = np.arange(0.0, duration + 1e-9, 0.02)
