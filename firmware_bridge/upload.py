@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -240,11 +241,11 @@ def fly_plan(
                     f"(PX4's altitude acceptance), so the grip height can be missed by that much; lower "
                     f"NAV_MC_ALT_RAD or fly --mode offboard for the plan's own accuracy")  # fmt: skip
             if fly:
-                with _hold_on_interrupt(vehicle):
+                with _hold_on_interrupt(vehicle), _quoting_the_vehicle(vehicle):
                     fly_mission(vehicle, plan, build, report, progress, timeout_s, time_scale)
         elif fly:
             stream = offboard_stream(plan)
-            with _hold_on_interrupt(vehicle):
+            with _hold_on_interrupt(vehicle), _quoting_the_vehicle(vehicle):
                 fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale, plan_origin=home)
         else:
             report.setpoints = len(offboard_stream(plan))
@@ -327,6 +328,22 @@ def _action_on_interrupt(action: str):
     except (KeyboardInterrupt, Interrupted) as exc:
         if not getattr(exc, "action", ""):
             exc.action = action
+        raise
+
+
+@contextlib.contextmanager
+def _quoting_the_vehicle(vehicle: VehicleLink):
+    """A flight that fails (UploadFailed) ends its line with the vehicle's own last warnings since
+    the flight began (:meth:`VehicleLink.said_since`), e.g. PX4's ``Failsafe activated`` or
+    ``Preflight Fail: No valid data from Baro 0``: the why behind "takeoff not completed"."""
+    start = time.monotonic()
+    try:
+        yield
+    except UploadFailed as exc:
+        said = vehicle.said_since(start)
+        if said and exc.args:
+            exc.args = (f"{exc.args[0]}; the vehicle said: " + "; ".join(f"'{text}'" for text in said),
+                        *exc.args[1:])  # fmt: skip
         raise
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import threading
@@ -23,6 +24,8 @@ ProgressFn = Callable[[str, float, float], None]
 LINK_GRACE_S = 2.0
 POLL_S = 0.05  # slice of every wait on MAVSDK's thread: a signal is handled within it
 COMMAND_WAIT_S = 3.0  # MAVSDK retries a COMMAND_LONG 3 times 1 s apart before TIMEOUT
+SAID_KEPT = 32  # the vehicle's most recent warning STATUSTEXTs kept for error messages ...
+SAID_CHARS = 160  # ... each on one line (control characters as spaces) and at most this long
 AUTOPILOT_LIMIT_PARAMS = ("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TILTMAX_AIR")
 
 
@@ -146,6 +149,31 @@ class VehicleLink:
         self.action = Action(self.system)
         self.offboard = Offboard(self.system)
         self.param = Param(self.system)
+        self._said: collections.deque[tuple[float, str]] = collections.deque(maxlen=SAID_KEPT)
+        self._listen_to_status_text()
+
+    def _listen_to_status_text(self) -> None:
+        """Keep the vehicle's STATUSTEXT of WARNING severity or worse (PX4's ``mavlink_log_warning``
+        and above: failsafes, "Preflight Fail: ...") with the wall time they arrived."""
+        from mavsdk.plugins.telemetry.telemetry import StatusTextType
+
+        @called_from_c
+        def on_status_text(status, _user_data) -> None:
+            text = " ".join("".join(c if c.isprintable() else " " for c in status.text).split())[:SAID_CHARS]
+            if int(status.type) >= int(StatusTextType.WARNING) and text:
+                self._said.append((time.monotonic(), text))
+
+        self.telemetry.subscribe_status_text(on_status_text)
+
+    def said_since(self, t_monotonic: float, most: int = 3) -> list[str]:
+        """The vehicle's last ``most`` distinct warnings (or worse) since ``t_monotonic``, oldest first."""
+        texts: list[str] = []
+        for t, text in reversed(list(self._said)):
+            if t < t_monotonic or len(texts) == most:
+                break
+            if text not in texts:
+                texts.append(text)
+        return texts[::-1]
 
     def _first_autopilot(self, timeout_s: float):
         """Wait for the first autopilot in short slices, so SIGINT/SIGTERM end the wait at once.

@@ -161,7 +161,10 @@ def fly_on_px4(
         flight.plan_end_s = bridge.t_s
         pilot.hold(stream.position_ned_m[-1], float(stream.yaw_rad[-1]), 2.0)
         flight.landed = pilot.land()
-    except FlatuavError:
+    except FlatuavError as exc:
+        said = link.said_since(wall0) if link is not None else []
+        if said and exc.args:  # PX4's own last warnings (STATUSTEXT), e.g. a failsafe: the why
+            exc.args = (f"{exc.args[0]}; PX4 said: " + "; ".join(f"'{text}'" for text in said), *exc.args[1:])
         raise
     except Exception as exc:  # MAVSDK's own errors: one line naming the stage
         raise VehicleError(f"PX4 flight failed: {type(exc).__name__}: {exc}") from None

@@ -426,6 +426,36 @@ def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait()
     assert vehicle.error is None
 
 
+def test_a_failed_flight_ends_with_what_the_vehicle_said() -> None:
+    """A kill switch mid-mission (forced disarm from the GCS link): the built-in vehicle, like PX4's
+    commander, says "Disarmed in air" (CRITICAL STATUSTEXT), and the uploader's stall error ends
+    with it; its INFO texts ("Armed by external command") are left out."""
+    from flatuav.hil.vehicle.testing import RawClient
+
+    pilot = RawClient(0)
+    client_port = _free_udp_port()
+    vehicle = _vehicle(client_port, gcs_local_port=0)
+    pilot.addr = ("127.0.0.1", vehicle.ports["gcs"])
+    acks: list = []
+
+    def progress(stage: str, done: float, total: float) -> None:
+        if stage == "mission" and done >= 3 and not acks:
+            acks.append(pilot.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196))
+
+    try:
+        with pytest.raises(UploadFailed) as err:
+            fly_plan(grasp_plan(), f"udpin://127.0.0.1:{client_port}", mode="mission", fly=True,
+                     progress=progress, timeout_s=2.0, time_scale=SPEED)  # fmt: skip
+    finally:
+        vehicle.stop()
+        pilot.close()
+    assert acks and acks[0] is not None and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
+    message = str(err.value)
+    assert message.startswith("mission stalled: "), message
+    assert message.endswith("; the vehicle said: 'Disarmed in air'"), message
+    assert "Armed by external command" not in message and "\n" not in message
+
+
 def test_autopilot_params_are_set_through_mavsdk_before_the_checks(vehicle_and_url) -> None:
     from flatuav.planning.planner import plan_file
 
