@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +29,7 @@ POINT_REACHED_M = 0.5  # the plan's first point: settled within this (m) ...
 SETTLED_M_S = 0.5  # ... and slower than this (m/s): SIH holds only to ~0.3 m, 0.3 m/s ...
 SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
 MISSION_PROGRESS_M = 1.0  # a mission flight is progressing while it moves this much (m) or changes item
+DISARMED_FOR_S = 1.0  # a vehicle disarmed this long (wall s) while it should fly has ended the flight
 
 
 def plan_home(plan: Plan) -> Home:
@@ -72,6 +74,25 @@ def _where(vehicle: VehicleLink) -> str:
     return f"at {float(pos.relative_altitude_m):.1f} m above home, flight mode {mode}, landed state {landed}, {armed}"
 
 
+@dataclass
+class _StillArmed:
+    """A flight wait that ends at once when the vehicle is disarmed for ``DISARMED_FOR_S``, not at
+    its timeout: PX4 disarms on its own after a failsafe landing ("Disarmed by landing"), 10 s
+    after arming without a takeoff (COM_DISARM_PRFLT), or on a kill switch; nothing then flies on."""
+
+    doing: str
+    disarmed_since: float | None = None
+
+    def check(self, vehicle: VehicleLink, detail: str = "") -> None:
+        if vehicle.telemetry.armed():
+            self.disarmed_since = None
+            return
+        now = time.monotonic()
+        self.disarmed_since = self.disarmed_since if self.disarmed_since is not None else now
+        if now - self.disarmed_since >= DISARMED_FOR_S:
+            raise UploadFailed(f"the vehicle was disarmed while {self.doing}{detail}: {_where(vehicle)}")
+
+
 def _local_ned(vehicle: VehicleLink) -> np.ndarray:
     """The vehicle's local position (LOCAL_POSITION_NED: m, NED about PX4's EKF origin)."""
     p = vehicle.telemetry.position_velocity_ned().position
@@ -113,8 +134,10 @@ def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progr
     start = time.monotonic()
     seen_takeoff = False
     height = math.nan
+    armed = _StillArmed(f"taking off to {target_m:.1f} m")
     while True:
         vehicle.require_link("taking off")
+        armed.check(vehicle)
         height = float(vehicle.telemetry.position().relative_altitude_m)
         mode = vehicle.telemetry.flight_mode()
         seen_takeoff = seen_takeoff or mode == FlightMode.TAKEOFF
@@ -143,8 +166,10 @@ def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, s
     inside_since: float | None = None
     best = math.inf
     dist = math.inf
+    armed = _StillArmed(f"flying to {stage}")
     while True:
         vehicle.require_link(f"waiting at {stage}")
+        armed.check(vehicle)
         pv = vehicle.telemetry.position_velocity_ned()
         pos = _local_ned(vehicle)
         vel = np.array([pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s], dtype=float)
@@ -188,12 +213,14 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
     stall_s = (30.0 + longest_hold_s) / time_scale + timeout_s
     total = len(build.items)
     mark_item, mark_ned, mark_t = -1, np.full(3, np.nan), start
+    armed = _StillArmed("flying the mission")
     while True:
         vehicle.require_link("flying the mission")
         prog = vehicle.mission.mission_progress()
         report_progress(progress, "mission", min(max(prog.current, 0), total), total)
         if vehicle.mission.is_mission_finished() and not vehicle.telemetry.in_air():
             break
+        armed.check(vehicle, f" (at item {prog.current} of {total}, after {time.monotonic() - start:.0f} s)")
         ned = _local_ned(vehicle)
         now = time.monotonic()
         if prog.current != mark_item or bool(np.linalg.norm(ned - mark_ned) >= MISSION_PROGRESS_M):

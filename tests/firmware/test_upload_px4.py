@@ -10,6 +10,7 @@ with ``--anchor vehicle``.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -56,10 +57,51 @@ def _upload(plan: Path, px4: Px4Process, *args: str) -> int:
     return main(["upload", str(plan), "--connect", px4.mavsdk_url, "--timeout", "90", *args])
 
 
+def _px4_stopped_its_own_sensors(px4_output: str) -> bool:
+    """PX4 v1.14 SITL's own fault, seen in 1 of ~10 loaded CI runs: soon after arming, every
+    interval-scheduled simulated sensor (baro, mag, GPS, battery; src/modules/simulation/
+    sensor_*_sim, ScheduleOnInterval) stops publishing while SIH's IMU and the estimator run on,
+    so PX4 fails over to a blind landing ("Preflight Fail: No valid data from Baro 0")."""
+    after_arming = px4_output.partition("Armed by external command")[2]
+    return "Preflight Fail: No valid data from" in after_arming
+
+
+@pytest.fixture
+def fly_on_sih(px4_build: Path, tmp_path: Path, capsys):
+    """``fly(plan, *upload_args) -> (exit code, stdout, stderr, px4)`` on a fresh SIH instance.
+
+    When PX4 stopped its own sensors (:func:`_px4_stopped_its_own_sensors`) the upload must have
+    failed as it should (exit 3, one line ending with what PX4 said; it fails as soon as PX4 has
+    landed and disarmed), and the flight is flown once more on a new PX4; any other failure is
+    returned as it is.
+    """
+    started: list[Px4Process] = []
+
+    def fly(plan: Path, *args: str) -> tuple[int, str, str, Px4Process]:
+        for attempt in (1, 2):
+            px4 = Px4Process(px4_build, free_instance(), autostart=SIH, workdir=tmp_path / f"px4-{attempt}")
+            started.append(px4)  # running from here: stopped at teardown
+            px4.wait_ready(90)
+            code = _upload(plan, px4, *args)
+            out, err = capsys.readouterr()
+            if code == 0 or attempt == 2 or not _px4_stopped_its_own_sensors(px4.output()):
+                return code, out, err, px4
+            assert code == 3 and "\n" not in err.strip(), err
+            assert "the vehicle said: '" in err, err  # PX4's own warnings, e.g. 'Failsafe activated'
+            started.remove(px4)
+            px4.stop()
+            print(f"PX4 stopped its own sensors after arming (attempt 1): {err.strip()}", file=sys.stderr)
+        raise AssertionError("unreachable")
+
+    yield fly
+    for px4 in started:
+        px4.stop()
+
+
 @pytest.mark.timeout(300)
-def test_mission_is_uploaded_read_back_flown_and_landed_on_sih(example_plan, sih, capsys) -> None:
-    code = _upload(example_plan, sih, "--mode", "mission", "--fly", "--anchor", "vehicle", *PLAN_LIMITS)
-    out, err = capsys.readouterr()
+def test_mission_is_uploaded_read_back_flown_and_landed_on_sih(example_plan, fly_on_sih) -> None:
+    code, out, err, sih = fly_on_sih(example_plan, "--mode", "mission", "--fly", "--anchor", "vehicle",
+                                     *PLAN_LIMITS)  # fmt: skip
     assert code == 0, out + err
     assert "read back identical item by item" in out
     assert "anchor vehicle: plan shifted" in out and "to the vehicle's home 45.46" in out
@@ -68,13 +110,12 @@ def test_mission_is_uploaded_read_back_flown_and_landed_on_sih(example_plan, sih
 
 
 @pytest.mark.timeout(400)
-def test_offboard_flight_takes_off_reaches_the_first_point_flies_lands_and_tracks(example_plan, sih, tmp_path,
-                                                                                   capsys) -> None:  # fmt: skip
+def test_offboard_flight_takes_off_reaches_the_first_point_flies_lands_and_tracks(example_plan, fly_on_sih,
+                                                                                   tmp_path) -> None:  # fmt: skip
     anchored = tmp_path / "anchored.json"
-    code = _upload(example_plan, sih, "--mode", "offboard", "--fly", "--anchor", "vehicle",
-                   "--anchored-plan", str(anchored), *PLAN_LIMITS,
-                   *(arg for p in OFFBOARD_TUNING for arg in ("--param", p)))  # fmt: skip
-    out, err = capsys.readouterr()
+    code, out, err, sih = fly_on_sih(example_plan, "--mode", "offboard", "--fly", "--anchor", "vehicle",
+                                     "--anchored-plan", str(anchored), *PLAN_LIMITS,
+                                     *(arg for p in OFFBOARD_TUNING for arg in ("--param", p)))  # fmt: skip
     assert code == 0, out + err
     flat = " ".join(out.split())
     assert "offboard stream paced on the vehicle's clock" in flat, flat

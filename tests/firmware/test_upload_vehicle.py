@@ -5,6 +5,7 @@ that stops forwarding)."""
 
 from __future__ import annotations
 
+import re
 import select
 import signal
 import socket
@@ -427,9 +428,10 @@ def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait()
 
 
 def test_a_failed_flight_ends_with_what_the_vehicle_said() -> None:
-    """A kill switch mid-mission (forced disarm from the GCS link): the built-in vehicle, like PX4's
-    commander, says "Disarmed in air" (CRITICAL STATUSTEXT), and the uploader's stall error ends
-    with it; its INFO texts ("Armed by external command") are left out."""
+    """A kill switch mid-mission (forced disarm from the GCS link): the uploader fails at once (the
+    vehicle disarmed for 1 s, not its stall time), and its line ends with what the vehicle said: the
+    built-in vehicle, like PX4's commander, sends "Disarmed in air" (CRITICAL STATUSTEXT); its INFO
+    texts ("Armed by external command") are left out."""
     from flatuav.hil.vehicle.testing import RawClient
 
     pilot = RawClient(0)
@@ -437,22 +439,28 @@ def test_a_failed_flight_ends_with_what_the_vehicle_said() -> None:
     vehicle = _vehicle(client_port, gcs_local_port=0)
     pilot.addr = ("127.0.0.1", vehicle.ports["gcs"])
     acks: list = []
+    pilot_killed_at: list[float] = []
 
     def progress(stage: str, done: float, total: float) -> None:
         if stage == "mission" and done >= 3 and not acks:
+            pilot_killed_at.append(time.monotonic())
             acks.append(pilot.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196))
 
     try:
         with pytest.raises(UploadFailed) as err:
             fly_plan(grasp_plan(), f"udpin://127.0.0.1:{client_port}", mode="mission", fly=True,
-                     progress=progress, timeout_s=2.0, time_scale=SPEED)  # fmt: skip
+                     progress=progress, timeout_s=30.0, time_scale=SPEED)  # fmt: skip
+        killed_for = time.monotonic() - pilot_killed_at[0]
     finally:
         vehicle.stop()
         pilot.close()
     assert acks and acks[0] is not None and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
     message = str(err.value)
-    assert message.startswith("mission stalled: "), message
+    assert re.match(r"the vehicle was disarmed while flying the mission \(at item [34] of \d+, after \d+ s\): ",
+                    message), message  # fmt: skip
+    assert "landed state ON_GROUND, disarmed" in message
     assert message.endswith("; the vehicle said: 'Disarmed in air'"), message
+    assert 1.0 <= killed_for < 5.0  # 1 s disarmed, not the stall time (30 s + 30 s / speed)
     assert "Armed by external command" not in message and "\n" not in message
 
 
