@@ -58,7 +58,7 @@ def _upload(plan: Path, px4: Px4Process, *args: str) -> int:
 
 
 def _px4_stopped_its_own_sensors(px4_output: str) -> bool:
-    """PX4 v1.14 SITL's own fault, seen in 1 of ~10 loaded CI runs: soon after arming, every
+    """PX4 v1.14 SITL's own fault (seen in 1 of 2 fresh-clone CI runs): soon after arming, every
     interval-scheduled simulated sensor (baro, mag, GPS, battery; src/modules/simulation/
     sensor_*_sim, ScheduleOnInterval) stops publishing while SIH's IMU and the estimator run on,
     so PX4 fails over to a blind landing ("Preflight Fail: No valid data from Baro 0")."""
