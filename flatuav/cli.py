@@ -239,14 +239,29 @@ def run() -> None:
     teardown. That teardown took 0.3 s after a ``report`` and once aborted a finished command with
     "Fatal Python error: PyThreadState_Get" (exit -6, a C extension's thread still running). A
     SIGINT or SIGTERM that arrives after the command ended exits at once with the command's own
-    code, instead of turning a finished run into a death by signal.
+    code, instead of turning a finished run into a death by signal, and says so on one line
+    (``flatuav CMD: SIGINT arrived after the command had finished; exit 0 as it ended``).
+
+    The handler for that is installed *before* :func:`main`, which puts it back when it returns:
+    a signal in between (main restoring its handlers, its return) is held and answered the same
+    way; installed after main, that gap let one SIGINT in 30 end a finished ``replay`` with
+    Python's ``KeyboardInterrupt`` and exit -2.
     """
     import atexit
     import os
 
-    exit_code = main()
+    exit_code: int | None = None
+    held: list[int] = []
 
-    def exit_now(*_signal: object) -> None:
+    def exit_now(signal_number: int | None = None, _frame: object = None) -> None:
+        if exit_code is None:  # main() has put this handler back but not returned yet
+            if signal_number is not None:
+                held.append(signal_number)
+            return
+        if signal_number is not None:  # the user sees that the run was over, not cut short
+            command = " ".join(["flatuav", *sys.argv[1:2]])
+            print(f"{command}: {signal.Signals(signal_number).name} arrived after the command had finished; "
+                  f"exit {exit_code} as it ended", file=sys.stderr)  # fmt: skip
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()
@@ -255,7 +270,15 @@ def run() -> None:
         os._exit(exit_code)
 
     for signal_number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signal_number, exit_now)
+        signal.signal(signal_number, exit_now)  # main() replaces these while the command runs
+    try:
+        exit_code = main()
+    except Interrupted as exc:  # came in main()'s own last lines, before it put exit_now back
+        mark_handled(exc)
+        print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
+        exit_code = exc.exit_code
+    if held:
+        exit_now(held[0])
     try:
         atexit._run_exitfuncs()  # CPython's own exit path; each handler's exception is printed
     finally:

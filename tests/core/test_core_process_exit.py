@@ -49,3 +49,37 @@ def test_run_keeps_the_commands_exit_code_and_runs_atexit(tmp_path, code, signal
     assert proc.stdout == "command output\n"  # buffered output is flushed before the exit
     assert marker.read_text() == "atexit ran"
     assert "Traceback" not in proc.stderr and "Fatal" not in proc.stderr
+    late = [line for line in proc.stderr.splitlines() if "arrived after the command had finished" in line]
+    if signal_at_exit is None:
+        assert not late, proc.stderr
+    else:  # one status line, so a late Ctrl-C is not mistaken for a lost one
+        assert late == [f"flatuav {marker}: {signal_at_exit} arrived after the command had finished; "
+                        f"exit {code} as it ended"], proc.stderr
+
+
+WINDOW_SCRIPT = textwrap.dedent(
+    """
+    import os, signal, time
+    from flatuav import cli
+
+    def fake_main():  # as main() ends: its handlers are put back, a signal comes, then it returns
+        os.kill(os.getpid(), getattr(signal, {signal_name!r}))
+        time.sleep(0.05)
+        return {code}
+
+    cli.main = fake_main
+    cli.run()
+    """
+)
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("code", [0, 2])
+def test_a_signal_as_main_returns_is_held_and_answered_with_the_commands_code(code, signal_name) -> None:
+    """The gap between main() putting back the handlers it replaced and its return: once in 30
+    SIGINTs sent right after a ``replay`` wrote its file, Python's KeyboardInterrupt ended it (-2)."""
+    proc = subprocess.run([sys.executable, "-c", WINDOW_SCRIPT.format(code=code, signal_name=signal_name)],
+                          capture_output=True, text=True, timeout=8)  # fmt: skip
+    assert proc.returncode == code, proc.stderr
+    assert "Traceback" not in proc.stderr and "KeyboardInterrupt" not in proc.stderr, proc.stderr
+    assert proc.stderr.strip().endswith(f"{signal_name} arrived after the command had finished; exit {code} as it ended")

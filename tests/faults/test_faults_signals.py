@@ -260,10 +260,18 @@ def run_problems(run: Run, signum: int | None, streamed: tuple[str, ...] = ()) -
     return found
 
 
+def _signal_came_after_the_end(run: Run, signum: signal.Signals) -> bool:
+    """The command had finished when the signal came (its exit path says so on its last line,
+    :func:`flatuav.cli.run`): the run is judged as one that finished before its moment."""
+    lines = faultkit.error_lines(run.err)
+    return bool(lines) and lines[-1] == (f"flatuav {run.argv[0]}: {signum.name} arrived after the command had "
+                                         f"finished; exit {run.code} as it ended")  # fmt: skip
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_interrupt(case: SignalCase, concurrent, capfd) -> None:
     run = concurrent[case.id]
-    signum = case.signum if run.signalled else None
+    signum = case.signum if run.signalled and not _signal_came_after_the_end(run, case.signum) else None
     found = run_problems(run, signum, case.profile.streamed)
     if run.handlers_after_s is None and run.code not in (0, None):
         found.append(f"ended (exit {run.code}) before installing its signal handlers")
