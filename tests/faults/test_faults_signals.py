@@ -260,12 +260,23 @@ def run_problems(run: Run, signum: int | None, streamed: tuple[str, ...] = ()) -
     return found
 
 
+#: A run that exits 0 this soon after its signal, saying nothing of it, had already called
+#: ``exit_group`` (strace: such processes got no signal at all; the kernel was tearing them down).
+#: A lost interrupt shows as a command that goes on working for longer than this.
+EXITING_WITHIN_S = 0.3
+
+
 def _signal_came_after_the_end(run: Run, signum: signal.Signals) -> bool:
-    """The command had finished when the signal came (its exit path says so on its last line,
-    :func:`flatuav.cli.run`): the run is judged as one that finished before its moment."""
+    """The command had finished when the signal came: its exit path says so on its last line
+    (:func:`flatuav.cli.run`), or the process was already exiting (exit 0 within
+    ``EXITING_WITHIN_S``, no line about the signal). Such a run is judged as one that finished
+    before its moment: exit 0 with every output in place."""
     lines = faultkit.error_lines(run.err)
-    return bool(lines) and lines[-1] == (f"flatuav {run.argv[0]}: {signum.name} arrived after the command had "
+    said = bool(lines) and lines[-1] == (f"flatuav {run.argv[0]}: {signum.name} arrived after the command had "
                                          f"finished; exit {run.code} as it ended")  # fmt: skip
+    exiting = (run.code == 0 and run.ended_after_signal_s is not None and run.ended_after_signal_s < EXITING_WITHIN_S
+               and not any(signum.name in line for line in lines))  # fmt: skip
+    return said or exiting
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
