@@ -76,16 +76,22 @@ def _where(vehicle: VehicleLink) -> str:
 
 @dataclass
 class _StillArmed:
-    """A flight wait that ends at once when the vehicle is disarmed for ``DISARMED_FOR_S``, not at
-    its timeout: PX4 disarms on its own after a failsafe landing ("Disarmed by landing"), 10 s
-    after arming without a takeoff (COM_DISARM_PRFLT), or on a kill switch; nothing then flies on."""
+    """A flight wait that ends at once when the vehicle, once seen armed, is disarmed for
+    ``DISARMED_FOR_S``, not at its timeout: PX4 disarms on its own after a failsafe landing
+    ("Disarmed by landing"), 10 s after arming without a takeoff (COM_DISARM_PRFLT), or on a kill
+    switch; nothing then flies on. MAVSDK's ``armed`` follows HEARTBEAT (1 Hz of the vehicle's
+    clock, slower on a loaded SITL), so just after the ARM it can still say disarmed: only a
+    change from armed counts."""
 
     doing: str
+    seen_armed: bool = False
     disarmed_since: float | None = None
 
     def check(self, vehicle: VehicleLink, detail: str = "") -> None:
         if vehicle.telemetry.armed():
-            self.disarmed_since = None
+            self.seen_armed, self.disarmed_since = True, None
+            return
+        if not self.seen_armed:
             return
         now = time.monotonic()
         self.disarmed_since = self.disarmed_since if self.disarmed_since is not None else now
