@@ -340,10 +340,7 @@ def _quoting_the_vehicle(vehicle: VehicleLink):
     try:
         yield
     except UploadFailed as exc:
-        said = vehicle.said_since(start)
-        if said and exc.args:
-            exc.args = (f"{exc.args[0]}; the vehicle said: " + "; ".join(f"'{text}'" for text in said),
-                        *exc.args[1:])  # fmt: skip
+        vehicle.quote_what_it_said(exc, start)
         raise
 
 

@@ -165,6 +165,14 @@ class VehicleLink:
 
         self.telemetry.subscribe_status_text(on_status_text)
 
+    def quote_what_it_said(self, exc: BaseException, since: float, speaker: str = "the vehicle") -> None:
+        """End ``exc``'s one-line message with the vehicle's last warnings since ``since``
+        (:meth:`said_since`): ``...; the vehicle said: 'Failsafe activated'``. The why behind a
+        failed flight; nothing is added when the vehicle said nothing."""
+        said = self.said_since(since)
+        if said and exc.args:
+            exc.args = (f"{exc.args[0]}; {speaker} said: " + "; ".join(f"'{text}'" for text in said), *exc.args[1:])
+
     def said_since(self, t_monotonic: float, most: int = 3) -> list[str]:
         """The vehicle's last ``most`` distinct warnings (or worse) since ``t_monotonic``, oldest first."""
         texts: list[str] = []
@@ -267,13 +275,17 @@ class VehicleLink:
         if self.link_lost():
             raise UploadFailed(f"link to the vehicle at {self.url} lost while {doing}")
 
+    def failing_health_checks(self) -> list[str]:
+        """The names of MAVSDK's ``Health`` flags that are false now (``is_armable``, ...)."""
+        health = self.telemetry.health()
+        return [name for name, ok in vars(health).items() if name.startswith("is_") and not ok]
+
     def wait_health(self, timeout_s: float, progress: ProgressFn | None) -> None:
         deadline = time.monotonic() + timeout_s
         while not self.telemetry.health_all_ok():
             self.require_link("waiting for health")
             if time.monotonic() > deadline:
-                health = self.telemetry.health()
-                bad = [k for k, v in vars(health).items() if k.startswith("is_") and not v]
+                bad = self.failing_health_checks()
                 raise UploadFailed(f"vehicle not healthy after {timeout_s:.0f} s: {', '.join(bad) or 'unknown'} false")
             report_progress(progress, "health", 0, 1)
             time.sleep(0.1)
@@ -294,8 +306,7 @@ class VehicleLink:
         while not self.telemetry.health().is_armable:
             self.require_link("waiting for the vehicle's pre-arm checks")
             if time.monotonic() > deadline:
-                health = self.telemetry.health()
-                bad = [k for k, v in vars(health).items() if k.startswith("is_") and not v]
+                bad = self.failing_health_checks()
                 raise UploadFailed(f"vehicle not ready to arm after {timeout_s:.0f} s (its pre-arm checks fail: "
                                    f"{', '.join(bad)} false); nothing started")  # fmt: skip
             time.sleep(POLL_S)

@@ -162,9 +162,8 @@ def fly_on_px4(
         pilot.hold(stream.position_ned_m[-1], float(stream.yaw_rad[-1]), 2.0)
         flight.landed = pilot.land()
     except FlatuavError as exc:
-        said = link.said_since(wall0) if link is not None else []
-        if said and exc.args:  # PX4's own last warnings (STATUSTEXT), e.g. a failsafe: the why
-            exc.args = (f"{exc.args[0]}; PX4 said: " + "; ".join(f"'{text}'" for text in said), *exc.args[1:])
+        if link is not None:  # PX4's own last warnings (STATUSTEXT), e.g. a failsafe: the why
+            link.quote_what_it_said(exc, wall0, "PX4")
         raise
     except Exception as exc:  # MAVSDK's own errors: one line naming the stage
         raise VehicleError(f"PX4 flight failed: {type(exc).__name__}: {exc}") from None
@@ -196,7 +195,6 @@ class _Pilot:
                  progress: Callable[[str, float, float], None] | None) -> None:
         self.bridge, self.link, self.errors, self.deadline = bridge, link, errors, deadline
         self.progress = progress
-        self.holding: tuple | None = None  # the setpoint re-sent while waiting in OFFBOARD
 
     def _check(self, doing: str) -> None:
         if self.errors:
@@ -215,25 +213,26 @@ class _Pilot:
         while not self.link.telemetry.health_all_ok():
             self._check("waiting for PX4's health (EKF2, sensors)")
             if time.monotonic() > limit:
-                health = self.link.telemetry.health()
-                bad = [k for k, v in vars(health).items() if k.startswith("is_") and not v]
+                bad = self.link.failing_health_checks()
                 raise VehicleError(f"PX4 not healthy after {timeout_s:.0f} s: "
                                    f"{', '.join(bad) or 'unknown'} false")
             time.sleep(0.1)
         self.wait_armable("Hold", 30.0)
 
-    def wait_armable(self, mode: str, timeout_sim_s: float) -> None:
+    def wait_armable(self, mode: str, timeout_sim_s: float,
+                     hold_at: tuple[np.ndarray, float] | None = None) -> None:
         """Until PX4 says it would arm in its current mode (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK,
         MAVSDK ``Health.is_armable``; see :meth:`VehicleLink.wait_armable` for PX4's rule and its
-        1 s probation of a new position estimate), holding the last setpoint while in OFFBOARD."""
+        1 s probation of a new position estimate), sending ``hold_at`` (position NED m, yaw rad)
+        as the setpoint meanwhile in OFFBOARD."""
         limit = self.bridge.t_s + timeout_sim_s
         while not self.link.telemetry.health().is_armable:
             self._wait_sim(self.bridge.t_s + 0.02, f"waiting for PX4's pre-arm checks in {mode}")
             if self.bridge.t_s > limit:
                 raise VehicleError(f"PX4 would not arm in {mode} after {timeout_sim_s:.0f} s simulated "
                                    f"(its pre-arm checks fail; px4_console.log and the ULog's events say which)")
-            if self.holding is not None:
-                self.send(*self.holding)
+            if hold_at is not None:
+                self.send(hold_at[0], np.zeros(3), np.zeros(3), hold_at[1])
 
     def _wait_sim(self, t_s: float, doing: str) -> None:
         while self.bridge.t_s < t_s:
@@ -282,11 +281,10 @@ class _Pilot:
             self.link.offboard.start()
         except OffboardError as exc:
             raise VehicleError(f"PX4 refused OFFBOARD mode: {exc}") from None
-        self.holding = (here, np.zeros(3), np.zeros(3), yaw_rad)
         for attempt in range(ARM_ATTEMPTS):
             # SYS_STATUS follows the mode change only on PX4's next vehicle_status, so a Hold-mode
             # "armable" can still be in flight: a DENIED is retried after ARM_RETRY_S simulated.
-            self.wait_armable("OFFBOARD", 10.0)
+            self.wait_armable("OFFBOARD", 10.0, hold_at=(here, yaw_rad))
             try:
                 self.link.action.arm()
                 break
@@ -294,11 +292,7 @@ class _Pilot:
                 if attempt == ARM_ATTEMPTS - 1:
                     raise VehicleError(f"PX4 refused to arm {ARM_ATTEMPTS} times: {exc}".split("; origin")[0]
                                        + " (px4_console.log and the ULog's events say why)") from None
-                t_retry = self.bridge.t_s + ARM_RETRY_S
-                while self.bridge.t_s < t_retry:
-                    self.send(*self.holding)
-                    self._wait_sim(self.bridge.t_s + 0.02, "waiting to arm again")
-        self.holding = None
+                self.hold(here, yaw_rad, ARM_RETRY_S, "waiting to arm again")
         span = np.asarray(point, float) - here
         duration = max(3.0, 1.875 * float(np.linalg.norm(span)) / CLIMB_SPEED_M_S)
         t = np.arange(0.0, duration + 1e-9, 0.02)
@@ -335,11 +329,12 @@ class _Pilot:
         self._play(stream.t_s, stream.position_ned_m, stream.velocity_ned_m_s, acc,
                    stream.yaw_rad, "plan")
 
-    def hold(self, point: np.ndarray, yaw_rad: float, seconds: float) -> None:
+    def hold(self, point: np.ndarray, yaw_rad: float, seconds: float, doing: str = "holding the last point") -> None:
+        """Send ``point`` (NED m) and ``yaw_rad`` as the setpoint every 0.02 s for ``seconds`` simulated."""
         end = self.bridge.t_s + seconds
         while self.bridge.t_s < end:
             self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
-            self._wait_sim(self.bridge.t_s + 0.02, "holding the last point")
+            self._wait_sim(self.bridge.t_s + 0.02, doing)
 
     def land(self) -> bool:
         """AUTO.LAND, then wait (60 s simulated) for PX4's land detector to disarm."""

@@ -12,7 +12,7 @@ import socket
 import sys
 import threading
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -394,10 +394,20 @@ def test_sigint_mid_upload_cancels_the_transfer_and_nothing_starts(relayed) -> N
     assert _stored(vehicle) == [] and not vehicle.status.armed
 
 
-def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait() -> None:
-    """The pilot switches the vehicle to Hold from a ground station on the GCS link mid-mission:
-    the item stops advancing and the vehicle stops moving, so the uploader gives up after its
-    stall time ((30 s simulated + longest hold) / speed + --timeout) and says where it stopped."""
+@dataclass
+class _GcsInterference:
+    """A mission flight the uploader lost because a ground station on the GCS link sent one command."""
+
+    error: UploadFailed
+    started_s: float  # time.monotonic() when fly_plan was called, when the command went, when it failed
+    commanded_s: float
+    ended_s: float
+    vehicle: BuiltinVehicle
+
+
+def _mission_with_a_gcs_command(command: int, *params: float, timeout_s: float) -> _GcsInterference:
+    """Fly the grasp mission on a fresh built-in vehicle; at mission item 3 a second client (the
+    pilot's ground station, on the vehicle's GCS port) sends ``command``; the upload must fail."""
     from flatuav.hil.vehicle.testing import RawClient
 
     pilot = RawClient(0)
@@ -405,26 +415,37 @@ def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait()
     vehicle = _vehicle(client_port, gcs_local_port=0)
     pilot.addr = ("127.0.0.1", vehicle.ports["gcs"])
     acks: list = []
+    commanded: list[float] = []
 
     def progress(stage: str, done: float, total: float) -> None:
-        if stage == "mission" and done >= 3 and not acks:  # PX4 AUTO.LOITER: main mode 4, sub mode 3
-            acks.append(pilot.command(mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3))
+        if stage == "mission" and done >= 3 and not acks:
+            commanded.append(time.monotonic())
+            acks.append(pilot.command(command, *params))
 
     try:
-        start = time.monotonic()
+        started = time.monotonic()
         with pytest.raises(UploadFailed) as err:
             fly_plan(grasp_plan(), f"udpin://127.0.0.1:{client_port}", mode="mission", fly=True,
-                     progress=progress, timeout_s=2.0, time_scale=SPEED)  # fmt: skip
-        waited = time.monotonic() - start
+                     progress=progress, timeout_s=timeout_s, time_scale=SPEED)  # fmt: skip
+        ended = time.monotonic()
     finally:
         vehicle.stop()
         pilot.close()
     assert acks and acks[0] is not None and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
-    message = str(err.value)
+    return _GcsInterference(err.value, started, commanded[0], ended, vehicle)
+
+
+def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait() -> None:
+    """The pilot switches the vehicle to Hold from a ground station on the GCS link mid-mission:
+    the item stops advancing and the vehicle stops moving, so the uploader gives up after its
+    stall time ((30 s simulated + longest hold) / speed + --timeout) and says where it stopped."""
+    run = _mission_with_a_gcs_command(mavlink2.MAV_CMD_DO_SET_MODE,  # PX4 AUTO.LOITER: main mode 4, sub mode 3
+                                      mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, timeout_s=2.0)  # fmt: skip
+    message = str(run.error)
     assert message.startswith("mission stalled: no new item and under 1 m of movement for 8 s, at item "), message
     assert "flight mode HOLD" in message and "armed" in message and "\n" not in message
-    assert waited < 40.0  # stall time 8 s after the switch, not a deadline on the whole flight
-    assert vehicle.error is None
+    assert run.ended_s - run.started_s < 40.0  # stall time 8 s after the switch, not a deadline on the whole flight
+    assert run.vehicle.error is None
 
 
 def test_a_failed_flight_ends_with_what_the_vehicle_said() -> None:
@@ -432,35 +453,13 @@ def test_a_failed_flight_ends_with_what_the_vehicle_said() -> None:
     vehicle disarmed for 1 s, not its stall time), and its line ends with what the vehicle said: the
     built-in vehicle, like PX4's commander, sends "Disarmed in air" (CRITICAL STATUSTEXT); its INFO
     texts ("Armed by external command") are left out."""
-    from flatuav.hil.vehicle.testing import RawClient
-
-    pilot = RawClient(0)
-    client_port = _free_udp_port()
-    vehicle = _vehicle(client_port, gcs_local_port=0)
-    pilot.addr = ("127.0.0.1", vehicle.ports["gcs"])
-    acks: list = []
-    pilot_killed_at: list[float] = []
-
-    def progress(stage: str, done: float, total: float) -> None:
-        if stage == "mission" and done >= 3 and not acks:
-            pilot_killed_at.append(time.monotonic())
-            acks.append(pilot.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196))
-
-    try:
-        with pytest.raises(UploadFailed) as err:
-            fly_plan(grasp_plan(), f"udpin://127.0.0.1:{client_port}", mode="mission", fly=True,
-                     progress=progress, timeout_s=30.0, time_scale=SPEED)  # fmt: skip
-        killed_for = time.monotonic() - pilot_killed_at[0]
-    finally:
-        vehicle.stop()
-        pilot.close()
-    assert acks and acks[0] is not None and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
-    message = str(err.value)
+    run = _mission_with_a_gcs_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196, timeout_s=30.0)
+    message = str(run.error)
     assert re.match(r"the vehicle was disarmed while flying the mission \(at item [34] of \d+, after \d+ s\): ",
                     message), message  # fmt: skip
     assert "landed state ON_GROUND, disarmed" in message
     assert message.endswith("; the vehicle said: 'Disarmed in air'"), message
-    assert 1.0 <= killed_for < 5.0  # 1 s disarmed, not the stall time (30 s + 30 s / speed)
+    assert 1.0 <= run.ended_s - run.commanded_s < 5.0  # 1 s disarmed, not the stall time (30 s + 30 s / speed)
     assert "Armed by external command" not in message and "\n" not in message
 
 
