@@ -30,10 +30,8 @@ class FlatuavError(Exception):
 class InputError(FlatuavError, ValueError):
     """Bad user input: the message names what is wrong and where, in one line (exit 2).
 
-    Parameters
-    ----------
-    message:
-        What is wrong, e.g. ``"examples/x.toml: [limits].speed_m_s must be > 0, got -1"``.
+    Its one argument is that message, e.g.
+    ``"examples/x.toml: [limits].speed_m_s must be > 0, got -1"``.
     """
 
     exit_code: int = 2

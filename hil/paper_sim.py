@@ -184,7 +184,7 @@ def plan_setpoints(plan_samples: dict[str, np.ndarray], height_offset_m: float =
 
 
 def step_experiments(sim: PaperSim) -> tuple[dict[str, dict[str, SimRun]], dict]:
-    """Figure 10: runs[channel][controller] and the metrics table."""
+    """Figure 10: ``runs[channel][controller]`` and the metrics table."""
     runs: dict[str, dict[str, SimRun]] = {}
     table: dict[str, dict[str, dict[str, float]]] = {}
     for channel in STEP_SIZES:
@@ -230,7 +230,7 @@ def sine_experiments(sim: PaperSim, disturbed: bool) -> tuple[dict[str, SimRun],
 
 
 def tracking_experiments(sim: PaperSim, plan_samples: dict[str, np.ndarray]) -> tuple[dict, dict]:
-    """Figure 13: runs[controller][offset] and RMS / final tracking errors."""
+    """Figure 13: ``runs[controller][offset]`` and RMS / final tracking errors."""
     runs: dict[str, dict[float, SimRun]] = {}
     table: dict[str, dict[str, dict[str, float]]] = {}
     for ctrl in ("smpid", "pid"):

@@ -187,15 +187,17 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
     has_sync:
         Whether sync searches are still enabled.
 
-    Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
-    (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
-    log never imports numba (~1 s of start-up).
-
     Returns
     -------
     offsets, types, sizes, events, end_position, has_sync
         Message header offsets (int64), types (uint8) and payload sizes (uint16) of the messages
         pyulog would parse; ``events`` is an (n, 4) int64 array ``(kind, a, b, c)``.
+
+    Notes
+    -----
+    Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
+    (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
+    log never imports numba (~1 s of start-up).
     """
     dummy_i8 = np.zeros(0, dtype=np.int64)
     dummy_u8 = np.zeros(0, dtype=np.uint8)
