@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 BENCH_STAMP := $(VENV)/.bench-$(shell cat pyproject.toml | sha1sum | cut -c1-12)
 DEBIAN_PACKAGES := gcc-avr avr-libc binutils-avr simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config chromium chromium-driver xvfb mesa-vulkan-drivers
 
-.PHONY: all test demo demo-px4 bench lint system-deps venv clean firmware bytecode
+.PHONY: all test demo demo-px4 bench lint system-deps venv clean firmware bytecode docs docs-images
 
 all: test
 
@@ -59,6 +59,19 @@ PX4 ?= $(wildcard ../shared/px4/px4_sitl_default)
 demo-px4: system-deps $(STAMP) bytecode
 	@test -n "$(PX4)" || { echo "error: no PX4 build found: make demo-px4 PX4=PATH (a px4_sitl_default folder or a PX4-Autopilot tree)" >&2; exit 2; }
 	$(VENV)/bin/flatuav demo --out demo-out --px4 $(PX4)
+
+# The documentation site (mkdocs.yml, docs/): strict, so a broken link or anchor, a docstring
+# that names a parameter the code lacks, or a public module without an API page fails it.
+# tests/docs/test_site_build.py runs this target inside `make test`. DOCS_SITE: where it goes.
+DOCS_SITE ?= build/site
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir $(DOCS_SITE)
+
+# Figures in docs/img that the code makes: the tutorials' runs (tests/docs) and the Rerun viewer's
+# screenshot (tests/logs/test_logs_replay_viewer.py) write them here.
+docs-images: system-deps $(STAMP) bytecode
+	FLATUAV_WRITE_DOC_IMAGES=1 $(PY) -m pytest -q -p no:cacheprovider tests/docs/test_tutorials.py \
+		"tests/logs/test_logs_replay_viewer.py::test_grasp_replay_in_the_viewer"
 
 $(BENCH_STAMP): $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'
