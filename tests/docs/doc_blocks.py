@@ -161,15 +161,17 @@ def normalise(line: str) -> str:
 
 
 def output_matches(expected: str, actual: str) -> str | None:
-    """None when every line of ``expected`` (``...`` lines skip anything) appears in ``actual`` in
-    order, numbers masked; else the first line that does not."""
+    """None when every line of ``expected`` appears in ``actual`` in order, numbers masked; else
+    the first line that does not. A ``...`` line skips anything; a line starting with ``...``
+    matches a printed line that ends with the rest (a path that differs from machine to machine)."""
     have = [normalise(x) for x in actual.splitlines() if x.strip()]
     pos = 0
     for want_raw in expected.splitlines():
         want = normalise(want_raw)
         if not want or want == "...":
             continue
-        while pos < len(have) and have[pos] != want:
+        tail = want[3:].lstrip("/") if want.startswith("...") else None
+        while pos < len(have) and not (have[pos] == want if tail is None else have[pos].endswith(tail)):
             pos += 1
         if pos == len(have):
             return want_raw

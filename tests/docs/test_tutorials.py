@@ -51,8 +51,12 @@ def _px4_substitutions(tmp_path: Path, request: pytest.FixtureRequest) -> dict[s
 
 
 def _real_log_substitutions(tmp_path: Path, request: pytest.FixtureRequest) -> dict[str, str]:
-    log = request.getfixturevalue("sample_data") / "ulog" / "px4sih__mission_offboard.ulg"
-    return {"~/logs/flight.ulg": str(log)}
+    ulogs = request.getfixturevalue("sample_data") / "ulog"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "flight.ulg").symlink_to(ulogs / "px4sih__mission_offboard.ulg")
+    (logs / "damaged.ulg").symlink_to(ulogs / "pxrs__corrupt_actuator_armed_wrong_size.ulg")
+    return {"~/logs": str(logs)}
 
 
 #: page -> function(tmp_path, request) -> {text shown: text run here}
@@ -135,7 +139,8 @@ def test_page_runs_end_to_end(page: Path, tmp_path: Path, request: pytest.Fixtur
     subs = SUBSTITUTIONS[rel](tmp_path, request) if rel in SUBSTITUTIONS else {}
     work = tmp_path / "work"
     work.mkdir()
-    (work / "examples").symlink_to(db.REPO / "examples")
+    for folder in ("examples", "firmware_bridge"):  # as in a clone of the repository
+        (work / folder).symlink_to(db.REPO / folder)
     (work / ".docs-test").mkdir()
     runs = [b for b in db.command_blocks(page) if b.kind == "run"]
     used: set[str] = set()
