@@ -166,7 +166,7 @@ def test_exit_code_table_is_the_code() -> None:
         for name in classes:
             cls = getattr(errors, name)
             assert code in (getattr(cls, "exit_code", None), 130, 143), f"{name}: exit {code}?"
-    codes = {getattr(c, "exit_code") for c in vars(errors).values()
+    codes = {c.exit_code for c in vars(errors).values()
              if isinstance(c, type) and issubclass(c, errors.FlatuavError) and hasattr(c, "exit_code")}
     assert codes <= set(table), f"exit codes of flatuav.errors without a row: {sorted(codes - set(table))}"
     assert {0, 1, 2, 3, 130, 143} <= set(table)

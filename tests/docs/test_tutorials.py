@@ -8,8 +8,8 @@ instance number (a free one, as other runs share the machine) and where a real l
 substitution must be used, so a renamed command cannot leave it behind.
 
 ``FLATUAV_WRITE_DOC_IMAGES=1`` (``make docs-images``) also stores the figures the blocks make in
-docs/img. Cost (2 shared cores): first-grasp ~70 s, px4-sitl ~2 min, real-log ~25 s, arm-mcu
-~25 s, paper-controllers ~15 s.
+docs/img. Cost (2 shared cores, loaded): realtime first-grasp 65-80 s, px4-sitl ~2.5 min, arm-mcu
+~20 s, builtin-vehicle ~7 s; on idle CPU real-log ~45 s, paper-controllers ~16 s.
 """
 
 from __future__ import annotations
@@ -27,9 +27,17 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 import doc_blocks as db  # noqa: E402
 
-pytestmark = [pytest.mark.realtime, pytest.mark.timeout(1500)]
+pytestmark = pytest.mark.timeout(1500)
 
 RUN_PAGES = sorted({b.page for p in db.doc_pages() for b in db.command_blocks(p) if b.kind == "run"})
+#: Pages whose commands run on the wall clock (flights through MAVSDK, PX4, simavr, the vehicle's
+#: real time): realtime tests (tests/conftest.py); the others run with the CPU-bound tests.
+WALL_CLOCK_PAGES = {"tutorials/first-grasp.md", "tutorials/px4-sitl.md", "tutorials/arm-mcu.md",
+                    "reference/builtin-vehicle.md"}
+
+
+def _rel(page: Path) -> str:
+    return page.relative_to(db.DOCS).as_posix() if page.is_relative_to(db.DOCS) else page.name
 
 
 def _px4_substitutions(tmp_path: Path, request: pytest.FixtureRequest) -> dict[str, str]:
@@ -133,9 +141,12 @@ def _after(block: db.Block, n: int, work: Path) -> None:
             raise AssertionError(f"{block.where}: unknown docs-test action {action!r}")
 
 
-@pytest.mark.parametrize("page", RUN_PAGES, ids=[str(p.relative_to(db.REPO)) for p in RUN_PAGES])
+@pytest.mark.parametrize("page", [
+    pytest.param(p, id=str(p.relative_to(db.REPO)),
+                 marks=[pytest.mark.realtime] if _rel(p) in WALL_CLOCK_PAGES else [])
+    for p in RUN_PAGES])
 def test_page_runs_end_to_end(page: Path, tmp_path: Path, request: pytest.FixtureRequest) -> None:
-    rel = page.relative_to(db.DOCS).as_posix() if page.is_relative_to(db.DOCS) else page.name
+    rel = _rel(page)
     subs = SUBSTITUTIONS[rel](tmp_path, request) if rel in SUBSTITUTIONS else {}
     work = tmp_path / "work"
     work.mkdir()
