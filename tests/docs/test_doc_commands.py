@@ -198,3 +198,42 @@ def test_the_cli_reference_comes_from_the_app() -> None:
     for name in typer.main.get_command(app).commands:
         assert f"## `flatuav {name}`" in text, name
     assert "`--plot" in text and "`--connect" in text
+
+
+def test_resource_ceilings_table_is_the_code() -> None:
+    from flatuav.validate import CEILINGS
+
+    page = (db.DOCS / "reference" / "resource-ceilings.md").read_text()
+    rows = dict(re.findall(r"^\| ([^|]+?) \| ([^|]+?) \|", page, re.MULTILINE))
+    shown = {  # table row -> what it must say, from flatuav.validate.CEILINGS
+        "plan duration": f"{CEILINGS.plan_duration_s:g} s",
+        "kinematic bound": f"{CEILINGS.bound_value:.0e}".replace("e+0", "e"),
+        "points of one dense time grid": f"{CEILINGS.timing_grid_points:,}",
+        "samples in a PLAN.json": f"{CEILINGS.plan_samples:,}",
+        "PLAN.json size": f"{CEILINGS.plan_file_bytes >> 20} MiB",
+        "distance of a plan point from the NED origin": f"{CEILINGS.leg_length_m / 1000:g} km",
+        "offboard setpoints": f"{CEILINGS.setpoints:,}",
+        "points of the path polyline": f"{CEILINGS.polyline_points:,}",
+    }
+    for row, value in shown.items():
+        assert row in rows, f"resource-ceilings.md lost its row {row!r}"
+        assert rows[row].startswith(value), f"{row}: the page says {rows[row]!r}, the code {value!r}"
+
+
+def _slug(heading: str) -> str:
+    """Python-Markdown's toc slug (what the site's anchors are)."""
+    text = re.sub(r"[^\w\s-]", "", heading.replace("`", "")).strip().lower()
+    return re.sub(r"[-\s]+", "-", text)
+
+
+def test_readme_links_reach_pages_and_headings() -> None:
+    """The site's strict build checks its own links; the README is not built, so here."""
+    readme = (db.REPO / "README.md").read_text()
+    links = re.findall(r"\]\(([^)#\s]+)(?:#([^)\s]+))?\)", readme)
+    assert len(links) > 15
+    for target, anchor in links:
+        path = db.REPO / target
+        assert path.exists(), f"README links to a missing {target}"
+        if anchor:
+            headings = re.findall(r"^#+ (.+)$", path.read_text(), re.MULTILINE)
+            assert anchor in {_slug(h) for h in headings}, f"README: no heading #{anchor} in {target}"
