@@ -24,6 +24,9 @@ API_PAGES = "reference/api/"
 #: The placeholder of ``reference/cli.md`` that the typer app's own docs replace.
 CLI_PLACEHOLDER = "<!-- flatuav-cli-reference -->"
 _DIRECTIVE = re.compile(r"^:::\s+([\w.]+)\s*$", re.MULTILINE)
+#: Sphinx roles in the numpydoc docstrings (``:class:`Task```), which mkdocstrings leaves as text.
+_SPHINX_ROLE = re.compile(r":(?:py:)?(?:class|func|data|mod|meth|attr|obj|exc|const):(?=<code>)")
+_SHORT_NAME = re.compile(r"<code>~(\.?(?:\w+\.)+)(\w+)</code>")
 
 
 def package_dirs() -> dict[str, Path]:
@@ -134,6 +137,17 @@ def on_files(files, config):
             f"'::: <module>' line for each to a page of docs/{API_PAGES} (see "
             "docs/development.md, 'Writing documentation')")
     return files
+
+
+def sphinx_roles_to_code(html: str) -> str:
+    """``:class:`~a.b.Task``` rendered as ``Task`` in code, as Sphinx shows it, not as role text."""
+    return _SHORT_NAME.sub(r"<code>\2</code>", _SPHINX_ROLE.sub("", html))
+
+
+def on_page_content(html, page, config, files):
+    if page.file.src_uri.startswith(API_PAGES):
+        html = sphinx_roles_to_code(html)
+    return html
 
 
 def on_page_markdown(markdown, page, config, files):

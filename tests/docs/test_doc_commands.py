@@ -237,3 +237,13 @@ def test_readme_links_reach_pages_and_headings() -> None:
         if anchor:
             headings = re.findall(r"^#+ (.+)$", path.read_text(), re.MULTILINE)
             assert anchor in {_slug(h) for h in headings}, f"README: no heading #{anchor} in {target}"
+
+
+def test_sphinx_roles_render_as_code() -> None:
+    to_code = _hook().sphinx_roles_to_code
+    assert to_code("into :class:<code>Task</code> and :func:<code>load_plan</code>") == \
+        "into <code>Task</code> and <code>load_plan</code>"
+    assert to_code(":class:<code>~flatuav.planning.constraints.ConstraintCheck</code>") == \
+        "<code>ConstraintCheck</code>"
+    assert to_code(":class:<code>~.replay.ReplaySummary</code>") == "<code>ReplaySummary</code>"
+    assert to_code("ratio: 3 <code>x</code>") == "ratio: 3 <code>x</code>"

@@ -79,6 +79,8 @@ def test_api_pages_render_the_docstrings(site: Path) -> None:
     assert " ".join(first_line.split()[:5]) in " ".join(planning.split())
     logs = _text(site / "reference" / "api" / "logs.html")
     assert "open_log" in logs and "LogWriter" in logs
+    for page in (site / "reference" / "api").glob("*.html"):  # Sphinx roles shown as code, not text
+        assert not re.search(r":(class|func|data|mod|meth|attr):<code>", page.read_text()), page.name
 
 
 def test_included_files_are_included_as_they_are(site: Path) -> None:
