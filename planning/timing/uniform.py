@@ -72,10 +72,15 @@ def slowdown_factor(
     """Smallest ``k >= 1`` making every bound hold on a dense grid once time is stretched by k.
 
     The grid is ``rate_hz`` plus both sides of every knot of the path (where a cubic's jerk
-    jumps, so its extreme one-sided values are sampled); ``k`` carries a 1e-4 margin.
+    jumps, so its extreme one-sided values are sampled) plus the timing's own nodes (where a
+    smoothed timing's fourth derivative jumps, so the jerk has a kink and can peak there: the
+    paper's grasp planned through its grip point peaked 1.2e-4 above the bound between two 2 kHz
+    samples); ``k`` carries a 1e-4 margin.
     """
     n = grid_points(timing.duration_s, rate_hz, "slow-down check")
     t = np.linspace(0.0, timing.duration_s, max(n - 1, 200) + 1)
+    nodes = np.asarray(timing.t_grid, dtype=float)
+    t = np.union1d(t, nodes[(nodes >= 0.0) & (nodes <= timing.duration_s)])
     knots = np.asarray(getattr(path, "knots", []), dtype=float)
     if knots.size:
         u_t = timing.u(t)

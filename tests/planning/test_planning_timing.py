@@ -167,6 +167,26 @@ def test_jerk_limited_timing_keeps_every_bound_and_is_slower(paper_path: BSpline
     assert np.abs(np.diff(d["u_ddot"])).max() <= 1.01 * np.abs(d["u_dddot"]).max() * dt
 
 
+def test_jerk_limited_timing_holds_at_its_own_nodes_where_the_jerk_has_kinks() -> None:
+    """The smoothed timing's 4th derivative jumps at its nodes, so the jerk has kinks there and
+    can peak between the slow-down check's 2 kHz samples: the paper's grasp planned through its
+    grip point peaked 30.004 m/s^3 (bound 30) at a node before the check included the nodes."""
+    from pathlib import Path
+
+    from flatuav.planning.planner import plan_file
+
+    result = plan_file(Path(__file__).resolve().parents[2] / "examples" / "paper_grasp.toml")
+    timing, curve = result.timing, result.curve
+    assert timing.method == "topp-smoothed"
+    nodes = np.asarray(timing.t_grid)
+    near = np.concatenate([nodes, nodes[1:-1] - 1e-6, nodes[1:-1] + 1e-6])
+    jerk = np.linalg.norm(flat_output_derivatives(curve, timing, near)["jerk"][:, :3], axis=1)
+    assert jerk.max() <= 30.0
+    fine = np.linspace(0.0, timing.duration_s, 400_001)  # 52 kHz
+    jerk = np.linalg.norm(flat_output_derivatives(curve, timing, fine)["jerk"][:, :3], axis=1)
+    assert 29.9 < jerk.max() <= 30.0  # the bound binds and holds
+
+
 def test_sampler_columns_are_consistent_derivatives(paper_path: BSplineCurve) -> None:
     # quintic path: its jerk is continuous (a cubic's jumps at the knots)
     path = BSplineCurve.clamped(5, paper_path.control_points)
