@@ -27,7 +27,8 @@ from .spec import Obstacle, TaskSpec, n_control_points
 
 DENSE_SAMPLES = 4001
 MAX_ROUNDS = 4
-#: The NLP aims inside the user tolerance by this factor, so round-off never breaks it.
+#: The NLP aims inside each target's tolerance (the grip point's planning tolerance, a waypoint's
+#: tolerance) by this factor, so round-off never breaks it.
 TOLERANCE_SAFETY = 0.9
 #: The NLP keeps this much more than the required clearance (and floor height), m: between
 #: collocation points a path pulled tight around an obstacle sags inwards by ~h^2 / (8 R).
@@ -207,7 +208,8 @@ def build_nlp(spec: TaskSpec, clearance_m: float) -> PathNLP:
     )
     nz = sol.n_free * 3
     null = sol.null_space
-    targets = [(spec.grip_ned_m, spec.grip_tolerance_m, "[task].grip")]
+    # the grip point within its planning tolerance (the task's tolerance is left for tracking)
+    targets = [(spec.grip_ned_m, spec.planning_tolerance_m, "[task].grip")]
     targets += [
         (w.position_ned_m, w.tolerance_m, f"[waypoints[{i}]] {w.name!r}")
         for i, w in enumerate(spec.waypoints)
@@ -364,7 +366,9 @@ def optimize_path(spec: TaskSpec, clearance_m: float) -> OptimizeResult:
     time-optimal timing rewards: on the paper's task smoothing 0.01 / 0.1 / 1 / 10 gives paths of
     23.54 / 23.55 / 23.86 / 24.21 m flown in 7.45 / 7.39 / 7.13 / 7.03 s (default 1). Constraints, all with analytic gradients:
 
-    * pass the grip point and every waypoint within its tolerance: ``|C(u_w) - w| <= tol``;
+    * pass the grip point within its planning tolerance (``[task].grip_planning_tolerance_m``,
+      by default a tenth of ``grip_tolerance_m`` and at most 5 mm, so the task's tolerance is left
+      for tracking) and every waypoint within its own tolerance: ``|C(u_w) - w| <= tol``;
     * eq. 18 clearance on the collocation grid: distance from the vehicle centre to every obstacle's
       surface ``> arm length + margin`` — the paper writes ``d_i < sqrt(...) + L``; we read it as
       "distance to the obstacle exceeds its size plus the arm length" and add a user margin;

@@ -140,6 +140,18 @@ def _plan_and_write(spec: Path, console, targets: tuple[Path, Path | None, Path 
     return result
 
 
+def grip_line(result) -> str:
+    """"grip point (7, 0, -0.5) NED: passed at 0.45 cm (planning tolerance 0.5 cm) at t = ...;
+    4.55 cm of the task's 5 cm tolerance left for tracking"."""
+    spec, miss = result.spec, result.grip_miss.distance_m
+    g = spec.grip_ned_m
+    left = spec.grip_tolerance_m - miss
+    return (f"grip point ({g[0]:g}, {g[1]:g}, {g[2]:g}) NED: passed at {miss * 100:.2f} cm "
+            f"(planning tolerance {spec.planning_tolerance_m * 100:g} cm) at t = "
+            f"{result.grip_time_s:.2f} s; {left * 100:.2f} cm of the task's "
+            f"{spec.grip_tolerance_m * 100:g} cm tolerance left for tracking")
+
+
 def _print_summary(result, console, written: list[str]) -> None:
     """The constraints table, durations, grip miss and planner facts of a written plan."""
     from rich.markup import escape
@@ -173,11 +185,7 @@ def _print_summary(result, console, written: list[str]) -> None:
             f"{task.timing.paper_curve_duration_s:.2f} s, uniform scaling "
             f"{task.timing.paper_curve_uniform_scaling_duration_s:.2f} s"
         )
-    g = result.spec.grip_ned_m
-    console.print(
-        f"grip point ({g[0]:g}, {g[1]:g}, {g[2]:g}) NED: passed at {result.grip_miss.distance_m * 100:.1f} cm "
-        f"(tolerance {result.spec.grip_tolerance_m * 100:g} cm) at t = {result.grip_time_s:.2f} s"
-    )
+    console.print(grip_line(result))
     if result.paper_grip_miss is not None:
         m = result.paper_grip_miss
         where = "above" if m.height_above_m > 0 else "below"

@@ -154,8 +154,13 @@ class Task:
     start_ned_m, end_ned_m:
         (3,) start and end positions [``start``, ``end``].
     grip_point_ned_m, grip_tolerance_m, grip_time_s:
-        (3,) vehicle position when the gripper closes [``grip_point``], allowed miss (m), and when
-        the plan passes it (s from the start).
+        (3,) vehicle position when the gripper closes [``grip_point``], the task's allowed miss
+        (m: what a flight's gripper tip may miss the object by), and when the plan passes it (s
+        from the start).
+    grip_planning_tolerance_m:
+        How close the planned path had to pass the grip point (m, at most ``grip_tolerance_m``;
+        the rest of the task's tolerance is left for tracking). An optional key of v1 added after
+        the first files were written: a file without it reads as None.
     waypoints_ned_m, waypoint_tolerances_m:
         (k, 3) points to pass [``waypoints``] and their tolerances (m).
     obstacles:
@@ -184,6 +189,7 @@ class Task:
     start_ned_m: np.ndarray | None = None
     grip_point_ned_m: np.ndarray | None = None
     grip_tolerance_m: float | None = None
+    grip_planning_tolerance_m: float | None = None
     end_ned_m: np.ndarray | None = None
     waypoints_ned_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     waypoint_tolerances_m: tuple[float, ...] = ()
@@ -212,6 +218,7 @@ class Task:
             "start": vec(self.start_ned_m),
             "grip_point": vec(self.grip_point_ned_m),
             "grip_tolerance_m": self.grip_tolerance_m,
+            "grip_planning_tolerance_m": self.grip_planning_tolerance_m,
             "end": vec(self.end_ned_m),
             "waypoints": [vec(w) for w in self.waypoints_ned_m],
             "waypoint_tolerances_m": list(self.waypoint_tolerances_m),
@@ -261,7 +268,12 @@ class Task:
         dynamics = {} if dynamics is None else _object(dynamics, at("dynamics_1khz"))
         planner = doc.get("planner")
         home = doc.get("home")
-        known = {"name", "mode", "start", "grip_point", "grip_tolerance_m", "end", "waypoints",
+        tolerance, planning_tolerance = num("grip_tolerance_m", True), num("grip_planning_tolerance_m", True)
+        if tolerance is not None and planning_tolerance is not None and planning_tolerance > tolerance:
+            raise InputError(f"{at('grip_planning_tolerance_m')} = {planning_tolerance:g} m exceeds "
+                             f"task.grip_tolerance_m = {tolerance:g} m")
+        known = {"name", "mode", "start", "grip_point", "grip_tolerance_m",
+                 "grip_planning_tolerance_m", "end", "waypoints",
                  "waypoint_tolerances_m", "obstacles", "clearance_margin_m", "home", "limits",
                  "grip_time_s", "clearance_m", "timing", "grip_miss_m", "dynamics_1khz",
                  "paper_grip_miss_m", "planner"}  # fmt: skip
@@ -270,7 +282,8 @@ class Task:
             mode=_text(doc.get("mode"), at("mode"), optional=True),
             start_ned_m=point("start"),
             grip_point_ned_m=point("grip_point"),
-            grip_tolerance_m=num("grip_tolerance_m", positive=True),
+            grip_tolerance_m=tolerance,
+            grip_planning_tolerance_m=planning_tolerance,
             end_ned_m=point("end"),
             waypoints_ned_m=np.array(
                 [_point(w, f"{at('waypoints')}[{i}]") for i, w in enumerate(waypoints)], dtype=float

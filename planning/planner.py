@@ -110,11 +110,13 @@ def geometry(
         knots = None if spec.path.knots is None else np.asarray(spec.path.knots)
         curve = curve_from_polygon(spec.control_polygon_ned_m(), spec.path.degree, knots)
         miss = grip_miss(curve, np.asarray(spec.grip_ned_m))
-        if miss.distance_m > spec.grip_tolerance_m:
+        if miss.distance_m > spec.planning_tolerance_m:
+            which = ("grip_planning_tolerance_m" if spec.grip_planning_tolerance_m is not None
+                     else "grip_tolerance_m")
             raise InputError(
                 f"{spec.source}: [task].grip is {miss.distance_m:.3f} m from the fixed path of mode "
-                f"'paper' (tolerance {spec.grip_tolerance_m:g} m); move the control points or use "
-                "mode 'optimize'"
+                f"'paper' ({which} {spec.planning_tolerance_m:g} m); move the control points or "
+                "use mode 'optimize'"
             )
         for i, w in enumerate(spec.waypoints):
             _, dist = closest_parameter(curve, np.asarray(w.position_ned_m))
@@ -209,7 +211,7 @@ def geometric_checks(
     pts = curve.evaluate(u)[:, :3]
     method = f"dense grid, {len(t)} samples ({len(t) / max(timing.duration_s, 1e-9):.0f} Hz)"
     out: dict[str, ConstraintCheck] = {}
-    targets = [("grip_distance", spec.grip_ned_m, spec.grip_tolerance_m)]
+    targets = [("grip_distance", spec.grip_ned_m, spec.planning_tolerance_m)]
     targets += [
         (f"waypoint_{i}_distance", w.position_ned_m, w.tolerance_m)
         for i, w in enumerate(spec.waypoints)
@@ -377,6 +379,7 @@ def _plan_task(
         start_ned_m=np.array(spec.start_ned_m, dtype=float),
         grip_point_ned_m=np.array(spec.grip_ned_m, dtype=float),
         grip_tolerance_m=spec.grip_tolerance_m,
+        grip_planning_tolerance_m=spec.planning_tolerance_m,
         end_ned_m=np.array(spec.end_ned_m, dtype=float),
         waypoints_ned_m=np.array([w.position_ned_m for w in spec.waypoints], float).reshape(-1, 3),
         waypoint_tolerances_m=tuple(w.tolerance_m for w in spec.waypoints),

@@ -121,7 +121,7 @@ def _draw_view(ax, result: PlanResult, p: np.ndarray, clearance: float, vertical
         "*",
         color="tab:red",
         ms=13,
-        label=f"grip point (tol. {spec.grip_tolerance_m:g} m)",
+        label=f"grip point (plan within {spec.planning_tolerance_m:g} m, task {spec.grip_tolerance_m:g} m)",
     )
     for i, w in enumerate(spec.waypoints):
         ax.plot(

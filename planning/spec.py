@@ -20,6 +20,9 @@ from .limits import Limits
 
 MODES = ("paper", "optimize")
 OBJECTIVES = ("length", "time")
+#: Default planning tolerance of the grip point (mode "optimize"), m: a tenth of the task's
+#: ``grip_tolerance_m``, at most this, so that the rest of the task's tolerance is left for tracking.
+GRIP_PLANNING_TOLERANCE_MAX_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -114,10 +117,33 @@ class TaskSpec:
     vehicle_path: Path | None  # None: the shipped default vehicle
     home: dict[str, float]
     output_rate_hz: float = 50.0
+    #: How close the planned path must pass the grip point, m (<= ``grip_tolerance_m``); None:
+    #: :func:`default_grip_planning_tolerance_m`. Read it through :attr:`planning_tolerance_m`.
+    grip_planning_tolerance_m: float | None = None
+
+    @property
+    def planning_tolerance_m(self) -> float:
+        """How close the planned path must pass the grip point, m (given or default)."""
+        if self.grip_planning_tolerance_m is not None:
+            return self.grip_planning_tolerance_m
+        return default_grip_planning_tolerance_m(self.mode, self.grip_tolerance_m)
 
     def control_polygon_ned_m(self) -> np.ndarray:
         """``(n, 3)``: start, the ``[path]`` control points, end."""
         return np.array([self.start_ned_m, *self.path.control_points_ned_m, self.end_ned_m])
+
+
+def default_grip_planning_tolerance_m(mode: str, grip_tolerance_m: float) -> float:
+    """The planning tolerance of the grip point when the task gives none, m.
+
+    Mode "optimize": a tenth of the task's ``grip_tolerance_m``, at most
+    :data:`GRIP_PLANNING_TOLERANCE_MAX_M` (5 mm), so the plan passes (almost) through the grip
+    point and the task's tolerance is left for tracking. Mode "paper": the path is fixed by its
+    control points and cannot aim, so only the task's tolerance is checked.
+    """
+    if mode == "paper":
+        return grip_tolerance_m
+    return min(GRIP_PLANNING_TOLERANCE_MAX_M, 0.1 * grip_tolerance_m)
 
 
 def _int(
@@ -225,8 +251,8 @@ def parse_task(doc: Mapping[str, Any], src: str, base_dir: Path | None = None) -
     task = get_table(doc, "task", src)
     _check_keys(
         task,
-        {"name", "mode", "start", "grip", "grip_tolerance_m", "end", "vehicle", "output_rate_hz",
-         "min_height_m"},
+        {"name", "mode", "start", "grip", "grip_tolerance_m", "grip_planning_tolerance_m", "end",
+         "vehicle", "output_rate_hz", "min_height_m"},
         src,
         "task",
     )  # fmt: skip
@@ -238,6 +264,16 @@ def parse_task(doc: Mapping[str, Any], src: str, base_dir: Path | None = None) -
         task, "grip_tolerance_m", src, "task", default=0.05, minimum=0.0, strict_min=True,
         maximum=10.0,
     )
+    plan_tol = None
+    if "grip_planning_tolerance_m" in task:
+        plan_tol = get_float(task, "grip_planning_tolerance_m", src, "task", minimum=0.0,
+                             strict_min=True)
+        if plan_tol > grip_tol:
+            raise InputError(
+                f"{src}: [task].grip_planning_tolerance_m = {plan_tol:g} m exceeds "
+                f"grip_tolerance_m = {grip_tol:g} m: the plan may use at most the task's "
+                "tolerance (what it leaves is for tracking)"
+            )
     rate = get_float(task, "output_rate_hz", src, "task", default=50.0, minimum=1.0, maximum=1000.0)
     vehicle_path: Path | None = None
     if "vehicle" in task:
@@ -332,6 +368,7 @@ def parse_task(doc: Mapping[str, Any], src: str, base_dir: Path | None = None) -
         vehicle_path=vehicle_path,
         home=home,
         output_rate_hz=rate,
+        grip_planning_tolerance_m=plan_tol,
     )
     check_consistency(spec)
     return spec

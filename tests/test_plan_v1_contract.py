@@ -35,7 +35,8 @@ def plans(tmp_path_factory) -> tuple[Path, Path]:
         "frame": "NED",
         "rate_hz": 50,
         "samples": {c: doc["samples"][c] for c in V1_COLUMNS},
-        "task": {k: task[k] for k in ("home", "grip_point", "grip_time_s", "obstacles")},
+        "task": {k: task[k] for k in ("home", "grip_point", "grip_time_s", "obstacles",
+                                      "grip_tolerance_m")},
     }
     path = out / "v1.json"
     path.write_text(json.dumps(minimal, indent=2))
@@ -108,6 +109,10 @@ def test_report_of_the_v1_plan_tracks_like_the_full_one(plans, sample_data, tmp_
         ("grip_point", "north", "task.grip_point must be [x, y, z] NED m"),
         ("grip_time_s", [3.0], "task.grip_time_s must be a finite number"),
         ("limits", {"speed_m_s": -1.0}, "task.limits.speed_m_s must be positive"),
+        # optional since the plan aims at the grip point within its own tolerance (issue 19)
+        ("grip_planning_tolerance_m", -0.005, "task.grip_planning_tolerance_m must be positive"),
+        ("grip_planning_tolerance_m", 0.5,
+         "task.grip_planning_tolerance_m = 0.5 m exceeds task.grip_tolerance_m = 0.05 m"),
         ("obstacles", [{"kind": "cone", "center": [0, 0, 0], "radius_m": 1}],
          "task.obstacles[0].kind must be 'sphere' or 'cylinder'"),
     ],

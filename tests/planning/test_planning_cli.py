@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import json
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,30 @@ def test_gripper_closes_at_the_grip_point(planned) -> None:
     pos = plan.position_ned_m[first_closed]
     # at 50 Hz and the slow approach speed the first closed sample is within tolerance + one step
     step = np.linalg.norm(plan.velocity_ned_m_s[first_closed]) * 0.02
-    assert np.linalg.norm(pos - plan.task.grip_point_ned_m) <= plan.task.grip_tolerance_m + step
+    assert np.linalg.norm(pos - plan.task.grip_point_ned_m) <= plan.task.grip_planning_tolerance_m + step
+
+
+def test_the_plan_passes_through_the_grip_point_and_leaves_the_tolerance_for_tracking(planned) -> None:
+    """The example's plan aims within its planning tolerance (default 5 mm: a tenth of the task's
+    5 cm), recorded in PLAN.json and certified as the grip_distance bound; the line says what is
+    left of the task's tolerance for tracking."""
+    _, out, stdout = planned
+    doc = json.loads((out / "plan.json").read_text())["task"]
+    assert doc["grip_tolerance_m"] == 0.05 and doc["grip_planning_tolerance_m"] == 0.005
+    plan = load_plan(out / "plan.json")
+    assert plan.task.grip_planning_tolerance_m == 0.005
+    entry = plan.constraints["grip_distance"]
+    assert entry.limit == 0.005 and entry.holds
+    # the NLP aims at 90 % of the planning tolerance (4.5 mm); and independently of the planner's
+    # own number, the 50 Hz samples (3.9 cm apart at the grip's 1.95 m/s) joined by straight lines
+    assert plan.task.grip_miss_m == pytest.approx(0.0045, abs=2e-4)
+    assert entry.worst == pytest.approx(plan.task.grip_miss_m, abs=1e-9)
+    from flatuav.analysis.metrics_grasp import closest_approach
+
+    near = closest_approach(plan.samples["t"], plan.position_ned_m, plan.task.grip_point_ned_m)
+    assert near.distance_m <= 0.005 and near.t_s == pytest.approx(plan.task.grip_time_s, abs=0.02)
+    left = (0.05 - plan.task.grip_miss_m) * 100
+    assert "planning tolerance 0.5 cm" in stdout and f"{left:.2f} cm of the task's 5 cm" in stdout
 
 
 def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
@@ -76,7 +100,7 @@ def test_plan_reports_both_durations_and_both_grip_misses(planned) -> None:
         > timing.duration_s
         == pytest.approx(plan.duration_s)
     )
-    assert plan.task.grip_miss_m <= 0.05 < plan.task.paper_grip_miss_m
+    assert plan.task.grip_miss_m <= 0.005 < 0.05 < plan.task.paper_grip_miss_m
     # the paper's own curve under the same bounds
     paper_uniform = timing.paper_curve_uniform_scaling_duration_s
     assert paper_uniform > timing.paper_curve_duration_s > 0

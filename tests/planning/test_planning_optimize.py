@@ -40,7 +40,7 @@ def test_paper_curve_misses_its_grip_point_from_above() -> None:
 
 def test_optimised_path_passes_the_grip_point_and_is_shorter(paper_spec) -> None:
     res = optimize_path(paper_spec, clearance_m(paper_spec, ARM_M))
-    assert res.grip_distance_m <= paper_spec.grip_tolerance_m
+    assert res.grip_distance_m <= paper_spec.planning_tolerance_m
     ends = res.curve.evaluate([0.0, 1.0])
     np.testing.assert_allclose(ends, [paper_spec.start_ned_m, paper_spec.end_ned_m], atol=1e-9)
     u = np.linspace(0.0, 1.0, 4001)
@@ -58,7 +58,7 @@ def test_rest_conditions_through_lambda_zero_the_end_derivatives(paper_spec, res
     res = optimize_path(spec, clearance_m(spec, ARM_M))
     for order in range(1, rest + 1):
         np.testing.assert_allclose(res.curve.evaluate([0.0, 1.0], order), 0.0, atol=1e-8)
-    assert res.grip_distance_m <= spec.grip_tolerance_m
+    assert res.grip_distance_m <= spec.planning_tolerance_m
 
 
 def test_obstacles_and_waypoint_hold_on_a_dense_grid() -> None:
@@ -69,7 +69,7 @@ def test_obstacles_and_waypoint_hold_on_a_dense_grid() -> None:
     for obs in spec.obstacles:
         assert np.min(obs.distance_m(pts)) > need
     assert res.waypoint_distances_m[0] <= spec.waypoints[0].tolerance_m
-    assert res.grip_distance_m <= spec.grip_tolerance_m
+    assert res.grip_distance_m <= spec.planning_tolerance_m
 
 
 def test_a_sphere_on_the_straight_path_is_avoided(paper_spec) -> None:
@@ -154,7 +154,7 @@ def test_time_objective_is_no_slower_than_the_default_length_objective(paper_spe
     tried = timed.optimizer["smoothing_tried"]
     assert len(tried) >= 3 and timed.optimizer["smoothing"] in [t["smoothing"] for t in tried]
     assert timed.timing.duration_s <= length.timing.duration_s * 1.005
-    assert timed.grip_miss.distance_m <= paper_spec.grip_tolerance_m
+    assert timed.grip_miss.distance_m <= paper_spec.planning_tolerance_m
 
 
 @pytest.mark.parametrize("example", ["paper_grasp.toml", "obstacle_grasp.toml"])
@@ -209,4 +209,4 @@ def test_obstacle_centred_on_a_straight_path_is_passed_on_one_side(
     res = optimize_path(spec, need)
     pts = res.curve.evaluate(np.linspace(0.0, 1.0, 20001))
     assert np.min(spec.obstacles[0].distance_m(pts)) > need
-    assert res.grip_distance_m <= spec.grip_tolerance_m
+    assert res.grip_distance_m <= spec.planning_tolerance_m

@@ -50,6 +50,31 @@ def test_paper_example_is_in_ned_with_height_negated() -> None:
     assert spec.profile.arm_stowed_rad == pytest.approx(math.radians(75.0))
 
 
+@pytest.mark.parametrize(
+    ("mode", "task_tolerance", "given", "expected"),
+    [
+        ("optimize", 0.05, None, 0.005),  # a tenth of the task's, at most 5 mm
+        ("optimize", 0.2, None, 0.005),
+        ("optimize", 0.02, None, 0.002),
+        ("optimize", 0.05, 0.01, 0.01),
+        ("optimize", 0.05, 0.05, 0.05),  # all of it: allowed (nothing left for tracking)
+        ("paper", 0.2, None, 0.2),  # a fixed path cannot aim: only the task's is checked
+        ("paper", 0.2, 0.1, 0.1),
+    ],
+)
+def test_the_grip_has_a_planning_tolerance_of_its_own(tmp_path: Path, mode: str,
+                                                       task_tolerance: float,
+                                                       given: float | None,
+                                                       expected: float) -> None:
+    text = BASE.replace('mode = "paper"', f'mode = "{mode}"').replace(
+        "grip_tolerance_m = 0.2", f"grip_tolerance_m = {task_tolerance}"
+        + ("" if given is None else f"\ngrip_planning_tolerance_m = {given}"))
+    spec = load_task(_write(tmp_path, text))
+    assert spec.grip_tolerance_m == task_tolerance
+    assert spec.grip_planning_tolerance_m == given
+    assert spec.planning_tolerance_m == pytest.approx(expected, abs=1e-15)
+
+
 def test_obstacle_example_parses_both_kinds() -> None:
     spec = load_task(REPO / "examples" / "obstacle_grasp.toml")
     kinds = [o.kind for o in spec.obstacles]
@@ -186,6 +211,21 @@ BAD = [
         "grip tolerance",
         BASE.replace("grip_tolerance_m = 0.2", "grip_tolerance_m = 0"),
         r"\[task\].grip_tolerance_m must be > 0",
+    ),
+    (
+        "planning tolerance zero",
+        BASE.replace("grip_tolerance_m = 0.2", "grip_tolerance_m = 0.2\ngrip_planning_tolerance_m = 0"),
+        r"\[task\].grip_planning_tolerance_m must be > 0",
+    ),
+    (
+        "planning tolerance above the task's",
+        BASE.replace("grip_tolerance_m = 0.2", "grip_tolerance_m = 0.2\ngrip_planning_tolerance_m = 0.25"),
+        r"\[task\].grip_planning_tolerance_m = 0.25 m exceeds grip_tolerance_m = 0.2 m",
+    ),
+    (
+        "planning tolerance not a number",
+        BASE.replace("grip_tolerance_m = 0.2", 'grip_tolerance_m = 0.2\ngrip_planning_tolerance_m = "5 mm"'),
+        r"\[task\].grip_planning_tolerance_m must be a number",
     ),
     (
         "grip on start",
