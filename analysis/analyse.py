@@ -107,6 +107,7 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
     notes = list(fd.notes)
     aligned = None
     alignment = None
+    above_takeoff = False  # a mission's heights are taken above the take-off point
     limits = velocity_limits()
     if plan is not None:
         limits = velocity_limits(plan.task.limits, plan.constraints)
@@ -122,6 +123,7 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
                 # a mission (built from a plan with a home) flies heights above the vehicle's home
                 if is_mission(fd) and plan_home(plan) is not None:
                     home_down = takeoff_down_m(fd)
+                    above_takeoff = home_down is not None
             aligned = align_plan(plan, alignment.t0_s, alignment.t0_reason, fd.local_origin, scale,
                                  home_down)
         if aligned is None:
@@ -153,7 +155,8 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
     if plan is not None and aligned is not None and window is not None and result.tracking:
         facts = grasp_facts(plan)
         result.grasp, grasp_notes = grasp_outcome(fd, aligned, facts, window,
-                                                  alignment.mode if alignment else "time")
+                                                  alignment.mode if alignment else "time",
+                                                  truth_frame(fd, plan, aligned, above_takeoff))
         notes += [f"{plan_name}: {n}" for n in grasp_notes]
         ground = takeoff_down_m(fd)
         result.lowest = lowest_height(fd.position, window, ground, facts.floor_m,
@@ -172,6 +175,35 @@ def analyse(fd: FlightData, plan: Plan | None = None, offset_s: float | None = N
     if window is not None and fd.position is not None:
         result.velocity = velocity_metrics(fd.position, window, limits)
     return result
+
+
+def truth_frame(fd: FlightData, plan: Plan, aligned: AlignedPlan,
+                above_takeoff: bool = False) -> AlignedPlan | None:
+    """The plan in the frame of the log's ground truth when that has its own local origin (PX4
+    SITL's ``*_groundtruth`` topics, a ``--truth`` log), on the same clock as ``aligned``; None
+    when the truth is in the estimate's frame (or the log has none). A plan without a home is in
+    the estimate's frame, so it is moved by the estimate origin's offset in the truth's frame
+    (PX4 SIH: its ground truth is about the SIH_LOC_* site, EKF2's origin ~0.5 m away).
+    ``above_takeoff``: heights are taken above the take-off point (a mission), here the truth's
+    own."""
+    truth = fd.truth
+    if truth is None or truth.position is fd.position or truth.local_origin is None:
+        return None
+    if plan_home(plan) is None and fd.local_origin is not None:
+        # a plan without a home lives in the log's estimate frame: its origin is the EKF's
+        from dataclasses import replace
+
+        from flatuav.geodesy import Home
+
+        plan = replace(plan, task=replace(plan.task, home=Home(*fd.local_origin)))
+    home_down = None
+    if above_takeoff:
+        t = truth.position.index.to_numpy(float)
+        armed = [p.start_s for p in fd.phases if p.armed]
+        k = int(np.searchsorted(t, armed[0])) if armed else 0
+        home_down = float(truth.position["z"].iloc[min(k, len(t) - 1)])
+    return align_plan(plan, aligned.t0_s, aligned.t0_reason, truth.local_origin,
+                      aligned.time_scale, home_down)
 
 
 def _clean(obj: Any) -> Any:
@@ -242,7 +274,13 @@ def summary_json(an: Analysis) -> dict[str, Any]:
 
 
 def grasp_json(an: Analysis) -> dict[str, Any] | None:
-    """The grasp's outcome for SUMMARY.json (local NED, m; times s since boot), or None."""
+    """The grasp's outcome for SUMMARY.json (local NED, m; times s since boot), or None.
+
+    The top-level numbers are those of the source the verdict was taken on (``source``: "ground
+    truth" or "estimate"); ``decision`` is the rule's verdict
+    (:meth:`flatuav.analysis.grasp_verdict.GraspVerdict.to_json`); ``measures`` has every
+    source's numbers, the deciding one first.
+    """
     g = an.grasp
     if g is None:
         return None
@@ -251,14 +289,20 @@ def grasp_json(an: Analysis) -> dict[str, Any] | None:
         return None if a is None else {"distance_m": a.distance_m, "t_s": a.t_s,
                                        "position_ned_m": a.position_ned_m.tolist()}
 
+    def measure(m) -> dict[str, Any]:
+        return {"source": m.source, "source_detail": m.source_detail,
+                "grip_point_ned_m": m.grip_point_ned_m.tolist(),
+                "object_ned_m": m.object_ned_m.tolist(), "arm_source": m.arm_source,
+                "centre_closest": approach(m.centre), "gripper_closest": approach(m.tip),
+                "grip_time_s": m.grip_time_s, "grip_time_how": m.grip_time_how,
+                "centre_at_grip_time_m": m.centre_at_grip_m,
+                "gripper_at_grip_time_m": m.tip_at_grip_m}
+
     return {
         "frame": "PX4 local NED, m; times s since boot",
-        "grip_point_ned_m": g.grip_point_ned_m.tolist(), "object_ned_m": g.object_ned_m.tolist(),
+        **{k: v for k, v in measure(g.decided_by).items()},
         "tolerance_m": g.tolerance_m, "arm_length_m": g.arm_length_m,
-        "arm_length_source": g.arm_length_source, "arm_source": g.arm_source,
-        "window_s": list(g.window_s),
-        "centre_closest": approach(g.centre), "gripper_closest": approach(g.tip),
-        "grip_time_s": g.grip_time_s, "grip_time_how": g.grip_time_how,
-        "centre_at_grip_time_m": g.centre_at_grip_m, "gripper_at_grip_time_m": g.tip_at_grip_m,
-        "verdict": "n/a" if g.passed is None else ("PASS" if g.passed else "FAIL"),
+        "arm_length_source": g.arm_length_source, "window_s": list(g.window_s),
+        "verdict": g.verdict.label, "decision": g.verdict.to_json(),
+        "measures": [measure(m) for m in g.measures],
     }

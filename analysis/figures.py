@@ -315,10 +315,13 @@ def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None,
                  ground_down_m: float = 0.0) -> Figure:
     """The grasp box's picture: top view and side view near the grip point (local NED, m).
 
-    Planned path, flown vehicle centre and gripper tip, the grip point (star) with its tolerance
-    circle, the object (the planned gripper tip at the grip, ×), and each closest approach marked
-    by a line to its target. Side view: distance along the planned path's direction at the grip
-    vs −z, with the take-off point's level (``ground_down_m``, z NED) and the plan's floor above it.
+    Planned path, flown vehicle centre and gripper tip, the grip point (star), the object (the
+    planned gripper tip at the grip, ×) with the task's tolerance circle around it (the verdict is
+    the tip's closest approach to it), and each closest approach marked by a line to its target,
+    all on the source the verdict was taken on (``grasp.source``; the plan moved into that
+    source's frame). Side view: distance along the planned path's direction at the grip vs −z,
+    with the take-off point's level (``ground_down_m``, z NED in the estimate's frame) and the
+    plan's floor above it.
     """
     fig, (top, side) = plt.subplots(1, 2, figsize=(9.0, 3.4))
     g = np.asarray(grasp.grip_point_ned_m, float)
@@ -330,7 +333,9 @@ def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None,
     def along(p: np.ndarray) -> np.ndarray:
         return (np.asarray(p)[..., :2] - g[:2]) @ u
 
-    p = plan.position_ned_m
+    shift = grasp.decided_by.plan_offset_ned_m  # the estimate's frame -> the deciding source's
+    p = plan.position_ned_m + shift
+    ground_down_m = ground_down_m + float(shift[2])
     centre, tip = grasp.flown_centre, grasp.flown_tip
     top.plot(p[:, 1], p[:, 0], color=PLAN, lw=1.4, ls="--", label="plan (centre)")
     side.plot(along(p), -p[:, 2], color=PLAN, lw=1.4, ls="--")
@@ -340,10 +345,10 @@ def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None,
         top.plot(tip[:, 1], tip[:, 0], color=SETPOINT, lw=1.0, label="gripper tip")
         side.plot(along(tip), -tip[:, 2], color=SETPOINT, lw=1.0)
     if grasp.tolerance_m:
-        top.add_patch(Circle((g[1], g[0]), grasp.tolerance_m, fill=False, ec="#c92a2a", ls=":",
-                             lw=0.9))
-        side.add_patch(Circle((0.0, -g[2]), grasp.tolerance_m, fill=False, ec="#c92a2a", ls=":",
-                              lw=0.9))
+        top.add_patch(Circle((obj[1], obj[0]), grasp.tolerance_m, fill=False, ec="#862e9c",
+                             ls=":", lw=0.9))
+        side.add_patch(Circle((float(along(obj)), -obj[2]), grasp.tolerance_m, fill=False,
+                              ec="#862e9c", ls=":", lw=0.9))
     top.plot(g[1], g[0], "*", color="#c92a2a", ms=13, label="grip point", zorder=5)
     side.plot(0.0, -g[2], "*", color="#c92a2a", ms=13, zorder=5)
     top.plot(obj[1], obj[0], "x", color="#862e9c", ms=8, mew=2, label="object (planned tip)",
@@ -375,7 +380,7 @@ def figure_grasp(grasp, plan: AlignedPlan, floor_m: float | None = None,
         ax.grid(True, lw=0.3, alpha=0.6)
     top.set_xlabel("east y (m)")
     top.set_ylabel("north x (m)")
-    top.set_title("top view near the grip point (NED)", fontsize=9)
+    top.set_title(f"top view near the grip point (NED, {grasp.source})", fontsize=9)
     heading = np.degrees(np.arctan2(u[1], u[0])) % 360
     side.set_xlabel(f"along the planned path at the grip, heading {heading:.0f}° (m)")
     side.set_ylabel("−z (m)")

@@ -45,6 +45,34 @@ class LogMessage:
 
 
 @dataclass
+class GroundTruth:
+    """The plant's true state in a simulator's log (frames as :class:`FlightData`'s).
+
+    Attributes
+    ----------
+    position:
+        x y z [vx vy vz], local NED about ``local_origin``, m (m/s), indexed by s since boot.
+    attitude:
+        roll pitch yaw (rad, ZYX, body FRD -> NED), or None (then the log's attitude estimate).
+    attitude_source:
+        Which topic ``attitude`` is.
+    arm_angle:
+        arm_state.alpha_rad (rad), or None.
+    local_origin:
+        (lat deg, lon deg, alt m AMSL) of the truth's NED origin, if logged.
+    source:
+        The topics and the file, as the pages name them.
+    """
+
+    position: pd.DataFrame
+    attitude: pd.DataFrame | None
+    attitude_source: str
+    arm_angle: pd.Series | None
+    local_origin: tuple[float, float, float] | None
+    source: str
+
+
+@dataclass
 class FlightData:
     """What the analysis reads from a log, in fixed column names (see the module docstring)."""
 
@@ -68,6 +96,9 @@ class FlightData:
     changed_parameters: list[tuple[float, str, Any]] = field(default_factory=list)
     messages: list[LogMessage] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    #: The plant's ground truth, where the log is a simulator's (:func:`ground_truth`); its
+    #: ``position`` *is* ``position`` when the log has no separate estimate.
+    truth: GroundTruth | None = None
 
     @property
     def duration_s(self) -> float:
@@ -195,11 +226,22 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     if gpos is not None and "alt" in gpos:
         fd.altitude_amsl = gpos["alt"].astype(float)
 
+    fd.info = dict(getattr(log, "info", {}) or {})
+    fd.truth = ground_truth(log, names, fd, source)
+    if fd.truth is not None and fd.position is None:  # a simulator's log of the plant alone
+        truth = fd.truth
+        fd.position, fd.local_origin = truth.position, truth.local_origin
+        fd.notes = [n for n in fd.notes if not n.startswith("no vehicle_local_position")]
+        fd.notes.append(f"no vehicle_local_position: positions are the plant's ground truth "
+                        f"({truth.source})")
+        spans.append((float(truth.position.index[0]), float(truth.position.index[-1])))
+        if fd.attitude is None and truth.attitude is not None:
+            fd.attitude = truth.attitude
+            fd.notes = [n for n in fd.notes if not n.startswith("no vehicle_attitude (q)")]
     if spans:
         fd.start_s = min(s for s, _ in spans)
         fd.end_s = max(e for _, e in spans)
     fd.phases = phases_from_status(fd.status, fd.end_s if spans else None)
-    fd.info = dict(getattr(log, "info", {}) or {})
     fd.parameters = _as_dict(getattr(log, "parameters", {}))
     defaults = default_parameters(log)
     fd.default_parameters = _as_dict(defaults) if defaults else None
@@ -213,6 +255,63 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     if len(problems) > MAX_PROBLEM_NOTES:
         fd.notes.append(f"reader: ... and {len(problems) - MAX_PROBLEM_NOTES} more problems")
     return fd
+
+
+#: ``info`` of the built-in vehicle's MCAP (:mod:`flatuav.hil.vehicle.recorder`): it flies on its
+#: plant's true state (no estimator), so its vehicle_local_position is the ground truth.
+BUILTIN_VEHICLE_INFO = {"sys_name": "flatuav", "sys_autostart": "builtin"}
+
+
+def is_builtin_vehicle_log(info: dict[str, Any]) -> bool:
+    """True for a recording of the built-in vehicle (``flatuav sim``, ``flatuav demo``)."""
+    return all(str(info.get(k)) == v for k, v in BUILTIN_VEHICLE_INFO.items())
+
+
+def ground_truth(log: FlightLog, names: set[str], fd: FlightData, source: str = ""
+                 ) -> GroundTruth | None:
+    """The plant's ground truth in ``log``, or None when the log has only an estimate.
+
+    Two kinds of log carry it: one with ``vehicle_local_position_groundtruth`` (PX4 SITL's ULog,
+    where v1.14 logs it at 50 Hz and the attitude's at 125 Hz, from ``flatuav hil``'s
+    HIL_STATE_QUATERNION; ``flatuav hil``'s own MCAP, at every lockstep step, with the plant's
+    ``arm_state``), with ``vehicle_attitude_groundtruth`` and ``arm_state`` where logged; and
+    the built-in vehicle's own recording, whose ``vehicle_local_position``/``vehicle_attitude``
+    are its plant's state (``fd`` must already hold them).
+    """
+    where = f" in {source}" if source else ""
+    gt = _frame(log, "vehicle_local_position_groundtruth",
+                ["x", "y", "z", "vx", "vy", "vz", "ref_lat", "ref_lon", "ref_alt"], names)
+    if gt is not None and all(c in gt for c in ("x", "y", "z")):
+        cols = [c for c in ("x", "y", "z", "vx", "vy", "vz") if c in gt]
+        position = gt[cols].astype(float)
+        origin = None
+        if all(c in gt for c in ("ref_lat", "ref_lon", "ref_alt")):
+            ref = gt[["ref_lat", "ref_lon", "ref_alt"]].iloc[-1].to_numpy(dtype=float)
+            if np.all(np.isfinite(ref)) and (ref[0] != 0 or ref[1] != 0):
+                origin = (float(ref[0]), float(ref[1]), float(ref[2]))
+        att = _frame(log, "vehicle_attitude_groundtruth", [f"q[{i}]" for i in range(4)], names)
+        q = _quaternion(att, "q") if att is not None else None
+        attitude, att_source = None, "vehicle_attitude (the estimate: no attitude ground truth)"
+        if q is not None:
+            rpy = quaternion_to_euler(q)
+            attitude = pd.DataFrame({"roll": rpy[:, 0], "pitch": rpy[:, 1], "yaw": rpy[:, 2],
+                                     "tilt": tilt_angle(q)}, index=att.index)
+            att_source = "vehicle_attitude_groundtruth"
+        elif fd.attitude is not None:
+            attitude = fd.attitude
+        topics = ["vehicle_local_position_groundtruth"] + (
+            ["vehicle_attitude_groundtruth"] if q is not None else []) + (
+            ["arm_state"] if fd.arm_angle is not None else [])
+        return GroundTruth(position, attitude, att_source, fd.arm_angle, origin,
+                           ", ".join(topics) + where)
+    if is_builtin_vehicle_log(fd.info) and fd.position is not None:
+        topics = ["vehicle_local_position", "vehicle_attitude"] + (
+            ["arm_state"] if fd.arm_angle is not None else [])
+        return GroundTruth(fd.position, fd.attitude, "vehicle_attitude (the plant's state)",
+                           fd.arm_angle, fd.local_origin,
+                           ", ".join(topics) + where + " (the built-in vehicle logs its plant's "
+                           "state: it flies without an estimator)")
+    return None
 
 
 def default_parameters(log: FlightLog) -> dict[str, Any] | None:

@@ -6,15 +6,20 @@ Frames: PX4 local NED (m), the plan already shifted into it; body FRD.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from .flight_data import FlightData
+from .grasp_verdict import ESTIMATE, TRUTH, GraspVerdict, grasp_verdict
 from .metrics_tracking import arc_length, project_on_polyline
 from .plan_align import AlignedPlan
-from .plan_facts import GraspFacts
+from .plan_facts import GraspFacts, grasp_facts
 from .verdicts import Verdict
+
+if TYPE_CHECKING:
+    from flatuav.planning.plan_io import Plan
 
 #: Consecutive position samples farther apart than this are not joined into a segment, s.
 MAX_SEGMENT_GAP_S = 0.5
@@ -140,33 +145,96 @@ def lowest_height(position: pd.DataFrame, window_s: tuple[float, float], origin_
 
 
 @dataclass
-class GraspOutcome:
-    """The grasp as flown, against the plan's grip point (NED m, s since boot)."""
+class GraspMeasure:
+    """The grasp as one source of states saw it (local NED m in that source's frame, s since boot).
 
+    Attributes
+    ----------
+    source, source_detail:
+        :data:`~flatuav.analysis.grasp_verdict.TRUTH` or
+        :data:`~flatuav.analysis.grasp_verdict.ESTIMATE`, and which topics of which file.
+    grip_point_ned_m, object_ned_m:
+        The grip point and the object (the plan's gripper tip at the grip) in this source's frame.
+    plan_offset_ned_m:
+        What to add to the analysis' aligned plan (in the log's estimate frame) to put it in this
+        source's frame (zero unless the truth has another local origin), m.
+    centre, tip:
+        Closest approach of the vehicle centre to the grip point and of the gripper tip to the
+        object (between samples).
+    grip_time_s, grip_time_how:
+        Log time taken as the planned grip time, and how it was matched.
+    centre_at_grip_m, tip_at_grip_m:
+        The distances at that time.
+    flown_centre, flown_tip:
+        (N, 3) flown positions in the window, for the picture.
+    arm_source:
+        Where the attitude and arm angle of the tip came from.
+    """
+
+    source: str
+    source_detail: str
     grip_point_ned_m: np.ndarray
-    object_ned_m: np.ndarray  # planned gripper tip at the grip
-    tolerance_m: float | None
-    arm_length_m: float
-    arm_length_source: str
-    arm_source: str
-    window_s: tuple[float, float]
+    object_ned_m: np.ndarray
+    plan_offset_ned_m: np.ndarray
     centre: Approach | None
     tip: Approach | None
-    grip_time_s: float | None  # log time taken as the planned grip time
+    grip_time_s: float | None
     grip_time_how: str
     centre_at_grip_m: float | None
     tip_at_grip_m: float | None
-    flown_centre: np.ndarray  # (N, 3) in the window, for the picture
+    flown_centre: np.ndarray
     flown_tip: np.ndarray | None
+    arm_source: str
+
+
+@dataclass
+class GraspOutcome:
+    """The grasp as flown, against the plan's grip point (NED m, s since boot).
+
+    ``measures`` holds one :class:`GraspMeasure` per source of states the log has, the one that
+    decides first (the plant's ground truth where the log has it, else the autopilot's estimate);
+    ``verdict`` is :func:`flatuav.analysis.grasp_verdict.grasp_verdict` of its gripper tip. The
+    attributes below ``measures`` are the deciding measure's.
+    """
+
+    tolerance_m: float | None
+    arm_length_m: float
+    arm_length_source: str
+    window_s: tuple[float, float]
+    measures: list[GraspMeasure]
+    verdict: GraspVerdict
     verdicts: list[Verdict] = field(default_factory=list)
 
     @property
+    def decided_by(self) -> GraspMeasure:
+        """The measure the verdict was taken on."""
+        return self.measures[0]
+
+    @property
+    def source(self) -> str:
+        """"ground truth" or "estimate": what the verdict was taken on."""
+        return self.verdict.source
+
+    @property
     def passed(self) -> bool | None:
-        """True when every grasp verdict passed, False when one failed, None when none applies."""
-        results = [v.passed for v in self.verdicts]
-        if any(r is False for r in results):
-            return False
-        return True if results and all(r is True for r in results) else None
+        """The verdict: True, False, or None when it cannot be given."""
+        return self.verdict.passed
+
+    def measure(self, source: str) -> GraspMeasure | None:
+        """The measure of ``source`` ("ground truth" / "estimate"), or None."""
+        return next((m for m in self.measures if m.source == source), None)
+
+    grip_point_ned_m = property(lambda self: self.decided_by.grip_point_ned_m)
+    object_ned_m = property(lambda self: self.decided_by.object_ned_m)
+    centre = property(lambda self: self.decided_by.centre)
+    tip = property(lambda self: self.decided_by.tip)
+    grip_time_s = property(lambda self: self.decided_by.grip_time_s)
+    grip_time_how = property(lambda self: self.decided_by.grip_time_how)
+    centre_at_grip_m = property(lambda self: self.decided_by.centre_at_grip_m)
+    tip_at_grip_m = property(lambda self: self.decided_by.tip_at_grip_m)
+    flown_centre = property(lambda self: self.decided_by.flown_centre)
+    flown_tip = property(lambda self: self.decided_by.flown_tip)
+    arm_source = property(lambda self: self.decided_by.arm_source)
 
 
 def _plan_clock(aligned: AlignedPlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -240,8 +308,102 @@ def _plan_columns_at(aligned: AlignedPlan, plan_time_s: np.ndarray, cols: tuple[
     return out
 
 
+def object_point(plan: Plan, facts: GraspFacts | None = None) -> np.ndarray:
+    """The object, NED m in the plan's own frame: the plan's gripper tip at its grip time.
+
+    The grip point is the vehicle centre's position when the gripper closes
+    (``planning/spec.py``), so the gripper's target is the grip point plus the planned arm offset
+    ``arm_length (sin alpha, 0, cos alpha)`` (body FRD) at the planned attitude (level where the
+    plan has no ``roll``/``pitch`` columns) at ``task.grip_time_s`` (else the plan's closest sample
+    to the grip point).
+    """
+    from .plan_align import align_plan
+
+    facts = grasp_facts(plan) if facts is None else facts
+    aligned = align_plan(plan, 0.0, "plan clock")
+    if aligned is None or aligned.grip_point_ned_m is None:
+        raise ValueError("the plan has no task.grip_point (or a frame other than NED/ENU)")
+    return _object_of(aligned, facts)[1]
+
+
+def _object_of(aligned: AlignedPlan, facts: GraspFacts) -> tuple[float, np.ndarray]:
+    """(plan grip time s, object NED m in the aligned plan's frame)."""
+    grip = np.asarray(aligned.grip_point_ned_m, dtype=float)
+    plan_grip_t = facts.grip_time_s
+    if plan_grip_t is None:  # the plan's own closest sample to its grip point
+        plan_grip_t = float(aligned.t_rel_s[np.argmin(np.linalg.norm(
+            aligned.position_ned_m - grip, axis=1))])
+    roll_g, pitch_g, yaw_g, arm_g = _plan_columns_at(
+        aligned, np.array([plan_grip_t]), ("roll", "pitch", "yaw", "arm_angle"))
+    return plan_grip_t, grip + tip_offset_ned(roll_g, pitch_g, yaw_g, arm_g, facts.arm_length_m)[0]
+
+
+def _measure(source: str, detail: str, position: pd.DataFrame, attitude: pd.DataFrame | None,
+             attitude_source: str, arm_angle: pd.Series | None, aligned: AlignedPlan,
+             facts: GraspFacts, window_s: tuple[float, float], mode: str,
+             offset_ned_m: np.ndarray) -> tuple[GraspMeasure | None, list[str]]:
+    """One source's closest approaches and distances at the grip time (see :func:`grasp_outcome`)."""
+    notes: list[str] = []
+    t_all = position.index.to_numpy(float)
+    sel = (t_all >= window_s[0]) & (t_all <= window_s[1])
+    if sel.sum() < 1:
+        return None, [f"no {source} position sample in the grasp window"]
+    t = t_all[sel]
+    xyz = position[["x", "y", "z"]].to_numpy(float)[sel]
+    grip = np.asarray(aligned.grip_point_ned_m, dtype=float)
+    plan_grip_t, target = _object_of(aligned, facts)
+    if facts.grip_time_s is None:
+        notes.append("plan has no task.grip_time_s: the plan's closest sample to the grip point "
+                     f"(t = {plan_grip_t:.2f} s) is taken as the grip time")
+    L = facts.arm_length_m
+    ta = t
+    rpy = None
+    if attitude is not None and len(attitude) > 1:
+        t_att = attitude.index.to_numpy(float)
+        att_sel = (t_att >= window_s[0] - 0.5) & (t_att <= window_s[1] + 0.5)
+        if att_sel.sum() >= 2:
+            ta = t_att[att_sel]
+            rpy = attitude[["roll", "pitch", "yaw"]].to_numpy(float)[att_sel]
+    if rpy is None:  # the plan's attitude at the matching point of the flight
+        plan_t = plan_time_at(t, aligned, mode, t, xyz)
+        rpy = np.column_stack(_plan_columns_at(aligned, plan_t, ("roll", "pitch", "yaw")))
+        attitude_source = ("no attitude in the log: the plan's attitude at the matching "
+                           + ("point of the planned path" if mode == "geometry" else "plan time"))
+    if arm_angle is not None and len(arm_angle) > 1:
+        alpha = np.interp(ta, arm_angle.index.to_numpy(float), arm_angle.to_numpy(float))
+        arm_source = "arm angle logged (arm_state.alpha_rad)"
+    else:
+        plan_t_att = plan_time_at(ta, aligned, mode, t, xyz)
+        alpha = _plan_columns_at(aligned, plan_t_att, ("arm_angle",))[0]
+        arm_source = ("no arm angle in the log: the plan's arm_angle at the matching "
+                      + ("point of the planned path (by arc length)" if mode == "geometry"
+                         else "plan time"))
+    offset = tip_offset_ned(rpy[:, 0], rpy[:, 1], rpy[:, 2], alpha, L)
+    if len(ta) == len(t) and np.array_equal(ta, t):
+        tip = xyz + offset
+    else:
+        tip = xyz + np.column_stack([np.interp(t, ta, offset[:, k]) for k in range(3)])
+    centre = closest_approach(t, xyz, grip)
+    tip_approach = closest_approach(t, tip, target)
+    t_grip, how = flown_time_of_plan_time(plan_grip_t, aligned, mode, t, xyz)
+    at_grip = tip_at = None
+    if t[0] <= t_grip <= t[-1]:
+        p_g = np.array([np.interp(t_grip, t, xyz[:, k]) for k in range(3)])
+        at_grip = float(np.linalg.norm(p_g - grip))
+        tip_g = np.array([np.interp(t_grip, t, tip[:, k]) for k in range(3)])
+        tip_at = float(np.linalg.norm(tip_g - target))
+    else:
+        notes.append(f"planned grip time ({t_grip:.2f} s) is outside the flown window: distance "
+                     f"at the grip time not computed ({source})")
+    return GraspMeasure(source, detail, grip, target, np.asarray(offset_ned_m, float), centre,
+                        tip_approach, t_grip, how, at_grip, tip_at, xyz, tip,
+                        f"attitude: {attitude_source}; {arm_source}"), notes
+
+
 def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
-                  window_s: tuple[float, float], mode: str) -> tuple[GraspOutcome | None, list[str]]:
+                  window_s: tuple[float, float], mode: str,
+                  truth_aligned: AlignedPlan | None = None
+                  ) -> tuple[GraspOutcome | None, list[str]]:
     """The grasp's outcome over ``window_s`` (the plan window, or the flown manoeuvre).
 
     Parameters
@@ -249,6 +411,9 @@ def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
     mode:
         "time" or "geometry" (:mod:`flatuav.analysis.manoeuvre`): how the planned grip time and,
         without a logged arm angle, the plan's arm angle are matched to the flight.
+    truth_aligned:
+        The plan in the frame of ``fd.truth`` (its own local origin), when the log carries the
+        plant's ground truth apart from the estimate; default: the same as ``aligned``.
 
     Returns
     -------
@@ -263,81 +428,61 @@ def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
     The grip point is the vehicle centre's position when the gripper closes (``planning/spec.py``),
     so the gripper's target, the object, is the planned gripper tip at the grip: the grip point plus
     the planned arm offset at the planned attitude.
+
+    Sources: the plant's ground truth (``fd.truth``: a simulator's log) and the autopilot's
+    estimate (``fd.position``, ``fd.attitude``) are measured alike; the verdict is
+    :func:`flatuav.analysis.grasp_verdict.grasp_verdict` of the gripper tip on the ground truth
+    where the log has it, else on the estimate. Without a logged attitude the tip takes the
+    plan's attitude at the matching point (said in ``arm_source``).
     """
     notes: list[str] = []
     if aligned.grip_point_ned_m is None:
         return None, ["plan has no task.grip_point: grasp outcome not computed"]
     if fd.position is None:
         return None, ["no vehicle_local_position: grasp outcome not computed"]
-    grip = np.asarray(aligned.grip_point_ned_m, dtype=float)
-    t_all = fd.position.index.to_numpy(float)
-    sel = (t_all >= window_s[0]) & (t_all <= window_s[1])
-    if sel.sum() < 1:
-        return None, ["no position sample in the manoeuvre window: grasp outcome not computed"]
-    t = t_all[sel]
-    xyz = fd.position[["x", "y", "z"]].to_numpy(float)[sel]
-    plan_grip_t = facts.grip_time_s
-    if plan_grip_t is None:  # the plan's own closest sample to its grip point
-        plan_grip_t = float(aligned.t_rel_s[np.argmin(np.linalg.norm(
-            aligned.position_ned_m - grip, axis=1))])
-        notes.append("plan has no task.grip_time_s: the plan's closest sample to the grip point "
-                     f"(t = {plan_grip_t:.2f} s) is taken as the grip time")
-    roll_g, pitch_g, yaw_g, arm_g = _plan_columns_at(
-        aligned, np.array([plan_grip_t]), ("roll", "pitch", "yaw", "arm_angle"))
-    L = facts.arm_length_m
-    target = grip + tip_offset_ned(roll_g, pitch_g, yaw_g, arm_g, L)[0]
-
-    tip = None
-    arm_source = "no vehicle_attitude: gripper tip not computed"
-    if fd.attitude is not None and len(fd.attitude) > 1:
-        ta = fd.attitude.index.to_numpy(float)
-        att_sel = (ta >= window_s[0] - 0.5) & (ta <= window_s[1] + 0.5)
-        if att_sel.sum() >= 2:
-            ta = ta[att_sel]
-            rpy = fd.attitude[["roll", "pitch", "yaw"]].to_numpy(float)[att_sel]
-            if fd.arm_angle is not None and len(fd.arm_angle) > 1:
-                alpha = np.interp(ta, fd.arm_angle.index.to_numpy(float),
-                                  fd.arm_angle.to_numpy(float))
-                arm_source = "arm angle logged (arm_state.alpha_rad)"
-            else:
-                plan_t_att = plan_time_at(ta, aligned, mode, t, xyz)
-                alpha = _plan_columns_at(aligned, plan_t_att, ("arm_angle",))[0]
-                arm_source = ("no arm angle in the log: the plan's arm_angle at the matching "
-                              + ("point of the planned path (by arc length)" if mode == "geometry"
-                                 else "plan time"))
-            offset = tip_offset_ned(rpy[:, 0], rpy[:, 1], rpy[:, 2], alpha, L)
-            tip = xyz + np.column_stack([np.interp(t, ta, offset[:, k]) for k in range(3)])
-    centre = closest_approach(t, xyz, grip)
-    tip_approach = closest_approach(t, tip, target) if tip is not None else None
-
-    t_grip, how = flown_time_of_plan_time(plan_grip_t, aligned, mode, t, xyz)
-    at_grip = tip_at = None
-    if t[0] <= t_grip <= t[-1]:
-        p_g = np.array([np.interp(t_grip, t, xyz[:, k]) for k in range(3)])
-        at_grip = float(np.linalg.norm(p_g - grip))
-        if tip is not None:
-            tip_g = np.array([np.interp(t_grip, t, tip[:, k]) for k in range(3)])
-            tip_at = float(np.linalg.norm(tip_g - target))
-    else:
-        notes.append(f"planned grip time ({t_grip:.2f} s) is outside the flown window: distance "
-                     "at the grip time not computed")
+    measures: list[GraspMeasure] = []
+    truth = fd.truth
+    if truth is not None:
+        t_al = aligned if truth_aligned is None else truth_aligned
+        offset = t_al.shift_ned_m - aligned.shift_ned_m
+        att_src = truth.attitude_source
+        measure, more = _measure(TRUTH, truth.source, truth.position, truth.attitude, att_src,
+                                 truth.arm_angle, t_al, facts, window_s, mode, offset)
+        notes += more
+        if measure is not None:
+            measures.append(measure)
+        else:
+            notes.append(f"the ground truth ({truth.source}) has no sample in the grasp window: "
+                         "the grasp is judged on the estimate")
+    if truth is None or truth.position is not fd.position:
+        measure, more = _measure(ESTIMATE, estimate_detail(fd), fd.position, fd.attitude,
+                                 "vehicle_attitude", fd.arm_angle, aligned, facts, window_s, mode,
+                                 np.zeros(3))
+        notes += [n for n in more if n not in notes]
+        if measure is not None:
+            measures.append(measure)
+    if not measures:
+        return None, notes + ["no position sample in the manoeuvre window: grasp outcome not "
+                              "computed"]
+    deciding = measures[0]
     tol = facts.grip_tolerance_m
-    verdicts = []
-    src = "PLAN.json task.grip_tolerance_m"
-    if centre is not None:
-        verdicts.append(Verdict.at_most(
-            "grasp: vehicle centre to grip point", centre.distance_m,
-            tol if tol is not None else float("nan"), "m", src,
-            f"closest approach at {centre.t_s:.2f} s (NED)"))
-    if tip_approach is not None:
-        verdicts.append(Verdict.at_most(
-            "grasp: gripper tip to object", tip_approach.distance_m,
-            tol if tol is not None else float("nan"), "m", src,
-            f"closest approach at {tip_approach.t_s:.2f} s; {arm_source}"))
+    verdict = grasp_verdict(None if deciding.tip is None else deciding.tip.distance_m, tol,
+                            deciding.source, deciding.source_detail)
     if tol is None:
         notes.append("plan has no task.grip_tolerance_m: grasp verdict not given")
-        for v in verdicts:
-            v.passed = None
-    return GraspOutcome(grip, target, tol, L, facts.arm_length_source, arm_source, window_s,
-                        centre, tip_approach, t_grip, how, at_grip, tip_at, xyz, tip,
-                        verdicts), notes
+    row = Verdict(f"grasp: gripper tip to object ({deciding.source})",
+                  float("nan") if verdict.tip_closest_approach_m is None
+                  else verdict.tip_closest_approach_m,
+                  float("nan") if tol is None else tol, "m", verdict.passed,
+                  "PLAN.json task.grip_tolerance_m",
+                  f"closest approach at {deciding.tip.t_s:.2f} s on the {deciding.source} "
+                  f"({deciding.source_detail}); {deciding.arm_source}"
+                  if deciding.tip is not None else verdict.reason)
+    return GraspOutcome(tol, facts.arm_length_m, facts.arm_length_source, window_s, measures,
+                        verdict, [row]), notes
+
+
+def estimate_detail(fd: FlightData) -> str:
+    """Which topics of which file the autopilot's estimate comes from."""
+    topics = "vehicle_local_position" + (", vehicle_attitude" if fd.attitude is not None else "")
+    return f"{topics} in {fd.source}" if fd.source else topics

@@ -25,30 +25,59 @@ if TYPE_CHECKING:
 LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
 
 
-def load_flight(path: str | Path | FlightLog) -> FlightData:
+def load_flight(path: str | Path | FlightLog, truth: str | Path | None = None) -> FlightData:
     """The analysis frames of a :class:`flatuav.logs.FlightLog`, or of the log file at ``path``
     (opened with :func:`flatuav.logs.open_log`).
+
+    Parameters
+    ----------
+    truth:
+        Another log of the same flight, on the same clock, that carries the plant's ground truth
+        (``flatuav hil``'s MCAP beside PX4's ULog): its truth replaces the log's own (PX4 SITL's
+        ULog has ``*_groundtruth`` topics too, but not the arm's angle).
 
     Raises
     ------
     flatuav.errors.InputError
-        The file does not exist or is not a log the reader understands.
+        A file does not exist or is not a log the reader understands; ``truth`` has no ground
+        truth, or none during ``path``'s span.
     """
-    from flatuav.logs import FlightLog, open_log
+    from flatuav.logs import FlightLog
     from flatuav.outputs import printable
 
     if isinstance(path, FlightLog):
-        return extract_flight_data(path, printable(path.path.name))
-    path = Path(path)
+        fd = extract_flight_data(path, printable(path.path.name))
+    else:
+        fd = extract_flight_data(_open(Path(path)), printable(Path(path).name))
+    if truth is not None:
+        truth = Path(truth)
+        other = extract_flight_data(_open(truth), printable(truth.name))
+        if other.truth is None:
+            raise InputError(f"--truth {truth}: no ground truth in it (neither "
+                             "vehicle_local_position_groundtruth nor a built-in vehicle's log)")
+        t = other.truth.position.index.to_numpy(float)
+        if not (t[0] <= fd.end_s and t[-1] >= fd.start_s):
+            raise InputError(f"--truth {truth}: its ground truth ({t[0]:.1f}-{t[-1]:.1f} s) does "
+                             f"not overlap {fd.source} ({fd.start_s:.1f}-{fd.end_s:.1f} s): not "
+                             "the same flight, or not the same clock")
+        fd.notes.append(f"ground truth from {other.truth.source} (--truth; same clock as "
+                        f"{fd.source})" + ("" if fd.truth is None else
+                                           f", instead of the log's own ({fd.truth.source})"))
+        fd.truth = other.truth
+    return fd
+
+
+def _open(path: Path) -> FlightLog:
+    from flatuav.logs import open_log
+
     if not path.is_file():
         raise InputError(f"{path}: no such log file")
     try:
-        log = open_log(path)
+        return open_log(path)
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - the reader's own failure on a non-log file
         raise InputError(f"{path}: not a flight log the reader understands ({exc})") from None
-    return extract_flight_data(log, printable(path.name))  # names in pages and figures
 
 
 def load_plan_file(path: str | Path | None):
@@ -88,11 +117,15 @@ class ReportFiles:
 def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Path | None = None,
                 offset_s: float | None = None, json_path: str | Path | None = None,
                 pdf_path: str | Path | None = None, figures_dir: str | Path | None = None,
-                align: str | None = None) -> tuple[Analysis, ReportFiles]:
+                align: str | None = None, truth_path: str | Path | None = None
+                ) -> tuple[Analysis, ReportFiles]:
     """Write the report of ``log_path`` to ``out_html`` (and the optional outputs).
 
     Parameters
     ----------
+    truth_path:
+        Another log of the same flight with the plant's ground truth (:func:`load_flight`); the
+        grasp verdict is taken on it.
     offset_s:
         Log time (s since boot) of plan t = 0; default: detected from vehicle_status.
     figures_dir:
@@ -104,7 +137,9 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
     from flatuav.outputs import output_set
 
     source = getattr(log_path, "path", log_path)  # a FlightLog or a file name
-    with output_set(inputs=[Path(source), Path(plan_path) if plan_path else None]) as outs:
+    inputs = [Path(source), Path(plan_path) if plan_path else None,
+              Path(truth_path) if truth_path else None]
+    with output_set(inputs=inputs) as outs:
         # every output is checked before the log is read, written under a temporary name and
         # renamed into place only when all of them are complete
         temps = (outs.file(Path(out_html), "-o"),
@@ -112,7 +147,7 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
                  outs.file(Path(pdf_path), "--pdf") if pdf_path is not None else None,
                  outs.folder(Path(figures_dir), "--figures") if figures_dir is not None else None)
         plan = load_plan_file(plan_path)  # a bad plan is refused before the log is read
-        fd = load_flight(log_path)
+        fd = load_flight(log_path, truth_path)
         an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
         written = write_outputs(an, *temps)
     figures = [Path(figures_dir) / p.name for p in written.figures or []]

@@ -25,7 +25,8 @@ def register(app: typer.Typer) -> None:
     Notes
     -----
     ``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
-    [--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
+    [--offset S] [--align time|geometry] [--figures DIR] [--truth LOG]`` writes one self-contained
+    HTML page (``--truth``: the plant's ground truth from another log of the flight); ``flatuav report DIR/ -o OUT/``
     writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
     process pool, and ``OUT/index.html`` linking them.
     """
@@ -48,6 +49,9 @@ def report(
         None, "--align", help="Compare with the plan by 'time' (equal times, Offboard) or "
         "'geometry' (path only, from reaching its first point to its last: Mission); default: "
         "decided from the log's flight modes."),
+    truth: Path | None = typer.Option(
+        None, "--truth", help="Another log of the same flight with the plant's ground truth, on "
+        "the same clock (flatuav hil's MCAP beside PX4's ULog): the grasp is judged on it."),
 ) -> None:
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
     from flatuav import validate
@@ -60,8 +64,8 @@ def report(
     if align is not None and align not in ("time", "geometry"):
         raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
     if log.is_dir():
-        if pdf is not None or json_out is not None:
-            raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
+        if pdf is not None or json_out is not None or truth is not None:
+            raise InputError(f"{log}: --pdf/--json/--truth take one file; folder mode writes "
                              "<log>.html and <log>.json into -o")
         out_dir = out or Path("reports")
         rows = report_folder(log, out_dir, plan, offset, jobs, console, align)
@@ -75,7 +79,7 @@ def report(
 
     out = out or Path(f"{log.stem}.html")  # make_report refuses an input as an output
     with console.status(f"reporting {printable(log.name)} ..."):
-        an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align)
+        an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align, truth)
     incomplete = [n for n in an.notes if n.startswith("reader: incomplete recording")]
     for line in [*incomplete, alignment_sentence(an), *grasp_lines(an), lowest_sentence(an)]:
         if line:

@@ -188,29 +188,36 @@ def _lowest(an: Analysis) -> str:
 
 
 def grasp_lines(an: Analysis) -> list[str]:
-    """The grasp's outcome as plain lines (console and HTML), NED metres; empty without a plan."""
+    """The grasp's outcome as plain lines (console and HTML), NED metres; empty without a plan.
+
+    The first line is the verdict (:meth:`flatuav.analysis.grasp_verdict.GraspVerdict.sentence`),
+    then one line per source of states (the deciding one first), then the grip-time distances.
+    """
     if an.plan is None:
         return []
     g = an.grasp
     if g is None:
         return ["Grasp outcome: not computed (see the notes)."]
-    tol = "no tolerance in the plan" if g.tolerance_m is None else f"tolerance {g.tolerance_m:.3f} m"
-    verdict = "n/a" if g.passed is None else ("PASS" if g.passed else "FAIL")
-    lines = [f"Grasp {verdict} ({tol}, task.grip_tolerance_m; local NED, m)."]
-    if g.centre is not None:
-        lines.append(f"Vehicle centre: closest {g.centre.distance_m:.3f} m from the grip point "
-                     f"at {g.centre.t_s:.2f} s.")
-    if g.tip is not None:
-        lines.append(f"Gripper tip: closest {g.tip.distance_m:.3f} m from the object (the planned "
-                     f"tip at the grip, arm {g.arm_length_m:.2f} m) at {g.tip.t_s:.2f} s; "
-                     f"{g.arm_source}.")
-    else:
-        lines.append(f"Gripper tip: not computed ({g.arm_source}).")
-    if g.centre_at_grip_m is not None:
-        at = f"At the planned grip time ({g.grip_time_s:.2f} s: {g.grip_time_how}): centre "              f"{g.centre_at_grip_m:.3f} m"
-        if g.tip_at_grip_m is not None:
-            at += f", gripper tip {g.tip_at_grip_m:.3f} m"
-        lines.append(at + ".")
+    lines = [f"Grasp {g.verdict.sentence()} (task.grip_tolerance_m; local NED, m)."]
+    for m in g.measures:
+        name = ("Plant's ground truth" if m.source == "ground truth"
+                else "Autopilot's estimate") + f" ({m.source_detail})"
+        role = "decides" if m is g.decided_by else "shown for comparison, does not decide"
+        parts = []
+        if m.tip is not None:
+            parts.append(f"gripper tip closest {m.tip.distance_m:.3f} m from the object (the "
+                         f"planned tip at the grip, arm {g.arm_length_m:.2f} m) at {m.tip.t_s:.2f} s")
+        if m.centre is not None:
+            parts.append(f"vehicle centre closest {m.centre.distance_m:.3f} m from the grip point "
+                         f"at {m.centre.t_s:.2f} s")
+        lines.append(f"{name}, {role}: " + "; ".join(parts) + f"; {m.arm_source}.")
+    d = g.decided_by
+    if d.centre_at_grip_m is not None:
+        at = (f"At the planned grip time ({d.grip_time_s:.2f} s: {d.grip_time_how}): centre "
+              f"{d.centre_at_grip_m:.3f} m")
+        if d.tip_at_grip_m is not None:
+            at += f", gripper tip {d.tip_at_grip_m:.3f} m"
+        lines.append(at + f" ({d.source}).")
     return lines
 
 
@@ -226,10 +233,12 @@ def _grasp_box(an: Analysis, grasp_png: bytes | None) -> str:
     body += "".join(f'<p class="small">{_e(x)}</p>' for x in extra)
     if grasp_png is not None:
         body += (f"<figure>{img_tag(grasp_png, 'image/png', 'grasp_closest_approach')}"
-                 "<figcaption>Near the grip point (local NED, m): planned path (green dashed), "
-                 "flown vehicle centre (blue), gripper tip (orange), grip point (red star) with "
-                 "its tolerance (dotted), object = planned gripper tip at the grip (×); each "
-                 "closest approach is the line to its target.</figcaption></figure>")
+                 "<figcaption>Near the grip point (local NED, m), on the "
+                 f"{_e(g.source)} the verdict was taken on: planned path (green dashed), "
+                 "flown vehicle centre (blue), gripper tip (orange), grip point (red star), "
+                 "object = planned gripper tip at the grip (×) with the task's tolerance around "
+                 "it (dotted); each closest approach is the line to its target.</figcaption>"
+                 "</figure>")
     return f'<section class="grasp{cls}" id="grasp"><h2>Grasp outcome</h2>{body}</section>'
 
 

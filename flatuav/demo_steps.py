@@ -36,6 +36,7 @@ class PlanStep:
     uniform_scaling_duration_s: float
     grip_miss_m: float
     grip_tolerance_m: float
+    grip_planning_tolerance_m: float
     lowest_z_m: float
     grip_time_s: float
     paper_curve_grip_miss_m: float | None
@@ -101,14 +102,13 @@ class Px4FlightStep:
 
 @dataclass(frozen=True)
 class ReportStep:
-    """One report: its HTML, its SUMMARY.json content, the grasp numbers (m, s) and, for the PX4
-    flight, its Rerun recording and the plant's ground-truth grasp."""
+    """One report: its HTML, its SUMMARY.json content, the grasp's numbers (:func:`grasp_numbers`:
+    m, s) and, for the PX4 flight, its Rerun recording."""
 
     html: str
     summary: dict[str, Any]
-    grasp: dict[str, float | None]
+    grasp: dict[str, Any]
     rerun: str | None = None
-    grasp_truth: dict[str, float] | None = None
 
 
 @dataclass
@@ -138,7 +138,7 @@ class DemoResults:
 def plan(spec: Path, out: Path, console: Console) -> PlanStep:
     """Plan ``spec`` into ``out/plan.json`` (+ plan figures) and print the constraint table."""
     from flatuav.planning.certify import violations
-    from flatuav.planning.plan_cli import constraints_table
+    from flatuav.planning.plan_cli import constraints_table, grip_line
     from flatuav.planning.plan_io import save_plan
     from flatuav.planning.planner import plan_file
     from flatuav.planning.plots import write_figures
@@ -153,8 +153,7 @@ def plan(spec: Path, out: Path, console: Console) -> PlanStep:
         raise InputError(f"{spec}: the plan breaks a bound: {broken[0]}")
     console.print(
         f"time-optimal {result.timing.duration_s:.2f} s, uniform scaling (paper) "
-        f"{result.uniform.duration_s:.2f} s; grip point passed at "
-        f"{result.grip_miss.distance_m * 100:.1f} cm at t = {result.grip_time_s:.2f} s"
+        f"{result.uniform.duration_s:.2f} s; {grip_line(result)}"
     )
     margins = {name: entry.margin for name, entry in result.plan.constraints.items()}
     return PlanStep(
@@ -164,6 +163,7 @@ def plan(spec: Path, out: Path, console: Console) -> PlanStep:
         uniform_scaling_duration_s=float(result.uniform.duration_s),
         grip_miss_m=float(result.grip_miss.distance_m),
         grip_tolerance_m=float(result.plan.task.grip_tolerance_m),
+        grip_planning_tolerance_m=float(result.plan.task.grip_planning_tolerance_m),
         lowest_z_m=float(max(result.plan.samples["z"])),
         grip_time_s=float(result.grip_time_s),
         paper_curve_grip_miss_m=(
@@ -370,7 +370,8 @@ def reports(out: Path, console: Console) -> tuple[dict[str, ReportStep], str]:
 
 def report_px4(out: Path, flight: Px4FlightStep, console: Console) -> ReportStep:
     """Report of PX4's own ULog against the plan (plan t = 0 where the demo started its clock),
-    Figures 16–19 in ``out/figures_px4`` and the Rerun recording ``flight_px4.rrd``."""
+    with the plant's ground truth from ``flight_px4.mcap`` (``--truth``: the grasp is judged on
+    it), Figures 16–19 in ``out/figures_px4`` and the Rerun recording ``flight_px4.rrd``."""
     from flatuav.analysis.analyse import summary_json
     from flatuav.analysis.report import make_report
 
@@ -378,58 +379,48 @@ def report_px4(out: Path, flight: Px4FlightStep, console: Console) -> ReportStep
     figures.mkdir(exist_ok=True)
     analysis, files = make_report(flight.ulog, out / "report_px4.html", out / "plan.json",
                                   offset_s=flight.plan_start_s, align="time",
-                                  json_path=out / "report_px4.json", figures_dir=figures)
-    console.print(f"  px4: {files.html} (from PX4's ULog; figures in {figures})")
+                                  json_path=out / "report_px4.json", figures_dir=figures,
+                                  truth_path=flight.mcap)
+    console.print(f"  px4: {files.html} (from PX4's ULog, the grasp on the plant's ground truth "
+                  f"in {Path(flight.mcap).name}; figures in {figures})")
     rrd = _replay(Path(flight.ulog), out / "plan.json", out / "flight_px4.rrd")
     console.print(f"  Rerun recording of the PX4 flight: {rrd}")
     return ReportStep(html=str(files.html), summary=summary_json(analysis), rerun=rrd,
-                      grasp=grasp_numbers(analysis),
-                      grasp_truth=truth_grasp(Path(flight.mcap), out / "plan.json",
-                                              flight.plan_start_s, flight.plan_end_s))
+                      grasp=grasp_numbers(analysis))
 
 
-def truth_grasp(mcap: Path, plan_json: Path, start_s: float, end_s: float) -> dict[str, float]:
-    """Closest approach (m) of the plant's true centre (``vehicle_local_position_groundtruth``,
-    local NED about the plan's home) to the grip point, and its lowest height (m), between the
-    bridge times ``start_s`` and ``end_s`` of the plan's clock."""
-    import numpy as np
+def grasp_numbers(analysis: Any) -> dict[str, Any]:
+    """The grasp of a report's analysis, as the demo shows it (local NED of the log, m; s from
+    plan t = 0).
 
-    from flatuav.logs import open_log
-    from flatuav.planning.plan_io import load_plan
+    Keys: ``verdict``, ``source``, ``tolerance_m``, ``margin_m`` (the one rule,
+    :func:`flatuav.analysis.grasp_verdict.grasp_verdict`); ``truth`` and ``estimate``: for each
+    source of states the log has (None otherwise), ``tip_closest_m`` (gripper tip to the object),
+    ``closest_m`` (vehicle centre to the grip point), ``closest_at_s`` and ``at_grip_time_m``
+    (centre at the planned grip time); ``lowest_height_m`` above the take-off point over the plan
+    window (the report's, on the estimate).
+    """
+    from flatuav.analysis.grasp_verdict import ESTIMATE, TRUTH
 
-    truth = open_log(mcap).frame("vehicle_local_position_groundtruth")
-    t = np.asarray(truth.index, dtype=float)
-    xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)[(t >= start_s) & (t <= end_s)]
-    grip = np.asarray(load_plan(plan_json).task.grip_point_ned_m, dtype=float)
-    return {"closest_m": float(np.linalg.norm(xyz - grip, axis=1).min()),
-            "lowest_height_m": float(-xyz[:, 2].max())}
-
-
-def grasp_numbers(analysis: Any) -> dict[str, float | None]:
-    """From a report's analysis: closest approach of the vehicle centre to the grip point (m, and
-    when, s from plan t = 0), the distance at the planned grip time, and the lowest height above
-    the local origin (m) during the plan window. Frame: the log's local NED."""
-    import numpy as np
-
-    aligned, pos = analysis.plan, analysis.flight.position
-    out: dict[str, float | None] = {"closest_m": None, "closest_at_s": None,
-                                    "at_grip_time_m": None, "lowest_height_m": None}
-    if aligned is None or pos is None or len(pos) == 0:
+    out: dict[str, Any] = {"verdict": None, "source": None, "tolerance_m": None,
+                           "margin_m": None, "truth": None, "estimate": None,
+                           "lowest_height_m": None}
+    if analysis.lowest is not None:
+        out["lowest_height_m"] = float(analysis.lowest.height_m)
+    g = analysis.grasp
+    if g is None:
         return out
-    a, b = aligned.window_s
-    window = pos[(pos.index >= a) & (pos.index <= b)]
-    if len(window) == 0:
-        return out
-    out["lowest_height_m"] = float(-window["z"].max())
-    if aligned.grip_point_ned_m is not None:
-        xyz = window[["x", "y", "z"]].to_numpy(dtype=float)
-        dist = np.linalg.norm(xyz - np.asarray(aligned.grip_point_ned_m, float), axis=1)
-        k = int(np.argmin(dist))
-        out["closest_m"] = float(dist[k])
-        out["closest_at_s"] = float(window.index[k] - aligned.t0_s)
-        if aligned.grip_time_s is not None:
-            at = np.array([np.interp(aligned.grip_time_s, window.index, window[c]) for c in "xyz"])
-            out["at_grip_time_m"] = float(np.linalg.norm(at - aligned.grip_point_ned_m))
+    t0 = analysis.plan.t0_s if analysis.plan is not None else 0.0
+    out.update(verdict=g.verdict.label, source=g.verdict.source, tolerance_m=g.tolerance_m,
+               margin_m=g.verdict.margin_m)
+    for key, source in (("truth", TRUTH), ("estimate", ESTIMATE)):
+        m = g.measure(source)
+        if m is None:
+            continue
+        out[key] = {"tip_closest_m": None if m.tip is None else m.tip.distance_m,
+                    "closest_m": None if m.centre is None else m.centre.distance_m,
+                    "closest_at_s": None if m.centre is None else m.centre.t_s - t0,
+                    "at_grip_time_m": m.centre_at_grip_m}
     return out
 
 
@@ -456,7 +447,7 @@ def headline(results: DemoResults) -> dict[str, Any]:
     verdicts = offboard.get("verdicts", [])
     attitude_verdicts = [v for v in verdicts if v.get("name", "").endswith("deviation")]
     attitude_ok = bool(attitude_verdicts) and all(v.get("passed") for v in attitude_verdicts)
-    failed = [v["name"] for v in verdicts if not v.get("passed")]
+    failed = [v["name"] for v in verdicts if v.get("passed") is False]
     rows = [
         {"what": "tracking RMS (offboard, time-aligned to the plan)",
          "value": "n/a" if rms is None else f"{rms:.3f} m", "verdict": ""},
@@ -472,42 +463,59 @@ def headline(results: DemoResults) -> dict[str, Any]:
     if failed:
         rows.append({"what": "report verdicts failed", "value": str(len(failed)),
                      "verdict": ", ".join(failed)})
+    decided = {m: report_grasp_verdict(results.reports[m].summary) for m in grasps}
     doc = {"tracking_rms_m": rms, "max_attitude_deviation_deg": worst_dev,
            "smallest_margin": {"constraint": margin_name, "margin": margin},
-           "grasp": {m: (results.reports[m].summary.get("grasp") or {}).get("verdict")
-                     for m in grasps}, "rows": rows}
+           "grasp": {m: v.label if v is not None else None for m, v in decided.items()},
+           "grasp_decision": {m: v.to_json() if v is not None else None
+                              for m, v in decided.items()},
+           "rows": rows}
     if "px4" in results.reports:
         doc["comparison"] = controller_comparison(results)
     return doc
 
 
+def report_grasp_verdict(summary: dict[str, Any]) -> Any:
+    """:func:`flatuav.analysis.grasp_verdict.grasp_verdict` of a report's SUMMARY.json ``grasp``
+    (its deciding source's gripper tip against its tolerance), or None without a grasp."""
+    from flatuav.analysis.grasp_verdict import grasp_verdict
+
+    g = summary.get("grasp")
+    if not g:
+        return None
+    tip = (g.get("gripper_closest") or {}).get("distance_m")
+    return grasp_verdict(tip, g.get("tolerance_m"), g["source"], g.get("source_detail", ""))
+
+
 def _controller_numbers(report: ReportStep) -> dict[str, Any]:
-    """One column of the comparison: the report's own grasp and lowest height (SUMMARY.json)
-    when it has them, else :func:`grasp_numbers` of the demo."""
-    summary, grasp = report.summary, dict(report.grasp or {})
-    g, low = summary.get("grasp") or {}, summary.get("lowest_height") or {}
-    if g.get("centre_closest"):
-        grasp["closest_m"] = g["centre_closest"]["distance_m"]
-        grasp["at_grip_time_m"] = g.get("centre_at_grip_time_m", grasp.get("at_grip_time_m"))
-        grasp["tip_closest_m"] = (g.get("gripper_closest") or {}).get("distance_m")
-    if low.get("height_m") is not None:
-        grasp["lowest_height_m"] = low["height_m"]
+    """One column of the comparison: tracking and attitude from the report's SUMMARY.json, the
+    grasp from :func:`grasp_numbers`."""
+    summary, grasp = report.summary, report.grasp or {}
     tracking, attitude = summary.get("tracking") or {}, summary.get("attitude") or {}
     dev = [v for v in (attitude.get("max_dev_deg") or {}).values() if v is not None]
     rms_dev = [v for v in (attitude.get("rms_dev_deg") or {}).values() if v is not None]
+    truth, estimate = grasp.get("truth") or {}, grasp.get("estimate") or {}
     return {"tracking_rms_m": tracking.get("time_aligned_rms_m"),
             "tracking_max_m": tracking.get("time_aligned_max_m"),
             "attitude_max_dev_deg": max(dev) if dev else None,
             "attitude_rms_dev_deg": max(rms_dev) if rms_dev else None,
-            "attitude_reference": attitude.get("reference"), **grasp}
+            "attitude_reference": attitude.get("reference"),
+            "lowest_height_m": grasp.get("lowest_height_m"),
+            "estimate_closest_m": estimate.get("closest_m"),
+            "estimate_tip_closest_m": estimate.get("tip_closest_m"),
+            "truth_closest_m": truth.get("closest_m"),
+            "truth_tip_closest_m": truth.get("tip_closest_m"),
+            "at_grip_time_m": (truth or estimate).get("at_grip_time_m"),
+            "has_estimate": bool(estimate), "verdict": report_grasp_verdict(summary)}
 
 
 def controller_comparison(results: DemoResults) -> dict[str, Any]:
     """PX4's cascaded controllers (real PX4 SITL + flatuav hil) beside the built-in vehicle's
     SM-PID, both offboard on the same plant and plan: tracking, attitude deviation from each
-    controller's own setpoint, lowest height, and the grasp's closest approach (vehicle centre)."""
+    controller's own setpoint, lowest height, the closest approaches of the vehicle centre and of
+    the gripper tip on each source of states, and the grasp verdict by the one rule
+    (:func:`report_grasp_verdict`: the gripper tip on the plant's ground truth)."""
     plan = results.plan
-    tolerance = plan.grip_tolerance_m or 0.05
     px4 = _controller_numbers(results.reports["px4"])
     builtin = _controller_numbers(results.reports["offboard"])
 
@@ -521,48 +529,70 @@ def controller_comparison(results: DemoResults) -> dict[str, Any]:
             ("max attitude deviation from own setpoint", "attitude_max_dev_deg", "°", 1.0, 2),
             ("RMS attitude deviation from own setpoint", "attitude_rms_dev_deg", "°", 1.0, 2),
             ("lowest height (plan window)", "lowest_height_m", "m", 1.0, 3),
-            ("closest approach to the grip point", "closest_m", "cm", 100.0, 1),
-            ("closest approach of the gripper tip", "tip_closest_m", "cm", 100.0, 1),
-            ("distance at the planned grip time", "at_grip_time_m", "cm", 100.0, 1)):
-        rows.append({"what": what, "values": [fmt(px4.get(key), unit, scale, digits),
-                                              fmt(builtin.get(key), unit, scale, digits)]})
+            ("centre to grip point, closest: autopilot's estimate", "estimate_closest_m", "cm",
+             100.0, 2),
+            ("gripper tip to object, closest: autopilot's estimate", "estimate_tip_closest_m",
+             "cm", 100.0, 2),
+            ("centre to grip point, closest: plant's ground truth", "truth_closest_m", "cm",
+             100.0, 2),
+            ("gripper tip to object, closest: plant's ground truth", "truth_tip_closest_m", "cm",
+             100.0, 2),
+            ("centre at the planned grip time", "at_grip_time_m", "cm", 100.0, 1)):
+        values = [fmt(px4.get(key), unit, scale, digits), fmt(builtin.get(key), unit, scale, digits)]
+        if key.startswith("estimate_") and not builtin["has_estimate"]:
+            values[1] = "no estimator"
+        rows.append({"what": what, "values": values})
 
     def verdict(numbers: dict[str, Any]) -> str:
-        closest = numbers.get("closest_m")
-        if closest is None:
+        v = numbers["verdict"]
+        if v is None or v.passed is None:
             return "n/a"
-        return "GRASP (within tolerance)" if closest <= tolerance else \
-            f"miss by {(closest - tolerance) * 100:.1f} cm"
-    rows.append({"what": f"grasp (tolerance {tolerance * 100:.0f} cm)",
+        margin = v.margin_m * 100
+        return (f"{v.label} on the {v.source}, "
+                + (f"{margin:.2f} cm to spare" if v.passed else f"missed by {-margin:.2f} cm"))
+    tolerance = px4["verdict"].tolerance_m if px4["verdict"] is not None else None
+    rows.append({"what": "grasp: gripper tip within "
+                 + ("n/a" if tolerance is None else f"{tolerance * 100:g} cm") + " of the object",
                  "values": [verdict(px4), verdict(builtin)]})
-    truth = results.reports["px4"].grasp_truth or {}
-    rows.append({"what": "closest approach, plant ground truth (MCAP)",
-                 "values": [fmt(truth.get("closest_m"), "cm", 100.0, 1), "(as above)"]})
-    rows.append({"what": "grasp on the ground truth", "values": [verdict(truth), ""]})
     flight = results.flights["px4"]
-    notes = [f"the plan's lowest height is {-plan.lowest_z_m:.3f} m",
-             "PX4's rows are from its ULog (EKF2 estimate; local origin = EKF origin = the plan's "
-             "home) except the ground-truth ones; the built-in vehicle logs its plant's state; "
-             f"attitude references: PX4 "
+    notes = [f"the plan's lowest height is {-plan.lowest_z_m:.3f} m; it passes the grip point at "
+             f"{plan.grip_miss_m * 100:.2f} cm",
+             "PX4's estimate rows are from its ULog (EKF2; local origin = EKF origin = the plan's "
+             "home), its ground-truth rows from flatuav hil's plant (flight_px4.mcap, with the "
+             "arm's logged angle); the built-in vehicle flies on its plant's true state (no "
+             "estimator); the grasp is judged on the ground truth (one rule: the gripper tip's "
+             "closest approach <= task.grip_tolerance_m, unrounded); attitude references: PX4 "
              f"{px4.get('attitude_reference')}, built-in {builtin.get('attitude_reference')}",
              f"PX4 lockstep: {flight.sim_s:.1f} s simulated in {flight.wall_s:.1f} s wall "
              f"({flight.lockstep_rate:.2f}x)"]
+    numbers = {name: {k: v for k, v in col.items() if k != "verdict"}
+               | {"verdict": None if col["verdict"] is None else col["verdict"].to_json()}
+               for name, col in (("px4", px4), ("builtin", builtin))}
     return {"title": "PX4 v1.14 cascaded controllers vs built-in SM-PID (offboard, same plant)",
             "columns": ["PX4 SITL + flatuav hil", "built-in vehicle"], "rows": rows,
-            "notes": [n for n in notes if n], "px4": px4, "builtin": builtin}
+            "notes": [n for n in notes if n], **numbers}
 
 
 def grasp_row(summary: dict[str, Any], mode: str) -> dict[str, str] | None:
-    """Headline row of one report's grasp outcome (closest approach to the grip point, NED m)."""
+    """Headline row of one report's grasp: the gripper tip's closest approach to the object and
+    the vehicle centre's to the grip point (NED m), with the verdict of the one rule
+    (:func:`report_grasp_verdict`) and the source it was taken on."""
     g = summary.get("grasp")
-    if not g or not g.get("centre_closest"):
+    verdict = report_grasp_verdict(summary)
+    if not g or verdict is None:
         return None
-    value = f"{g['centre_closest']['distance_m']:.3f} m"
-    if g.get("gripper_closest"):
-        value += f" / tip {g['gripper_closest']['distance_m']:.3f} m"
-    tol = g.get("tolerance_m")
-    return {"what": f"grasp ({mode}): closest approach of centre / gripper to the grip point",
-            "value": value, "verdict": f"{g['verdict']} (tolerance {tol:g} m)" if tol else "n/a"}
+    tip, centre = g.get("gripper_closest"), g.get("centre_closest")
+    value = "n/a" if tip is None else f"{tip['distance_m']:.3f} m"
+    if centre is not None:
+        value += f" (centre {centre['distance_m']:.3f} m)"
+    text = verdict.label
+    if verdict.passed is not None:
+        margin = verdict.margin_m * 100
+        text += (f" on the {verdict.source}, tolerance {verdict.tolerance_m:g} m ("
+                 + (f"{margin:.2f} cm to spare)" if verdict.passed else f"missed by {-margin:.2f} cm)"))
+    return {"what": f"grasp ({mode}): gripper tip's closest approach to the object "
+                    "(vehicle centre's to the grip point)",
+            "value": value, "verdict": text}
 
 
 def _mavsdk_log(path: Path, console: Console):
@@ -582,4 +612,5 @@ def _progress(console: Console, title: str) -> Iterator[tuple[Progress, TaskID]]
 
 
 __all__ = ["ArmMotion", "DemoResults", "FlightStep", "PlanStep", "Px4FlightStep", "ReportStep",
-           "ServoStep", "fly", "fly_px4", "headline", "plan", "report_px4", "reports", "servo"]
+           "ServoStep", "fly", "fly_px4", "grasp_numbers", "headline", "plan", "report_grasp_verdict",
+           "report_px4", "reports", "servo"]

@@ -87,10 +87,33 @@ def test_mission_report_is_compared_by_geometry_and_the_headline_shows_the_grasp
     rows = {r["what"]: r for r in head["rows"]}
     for mode, doc in (("offboard", offboard), ("mission", mission)):
         g = doc["grasp"]
-        row = rows[f"grasp ({mode}): closest approach of centre / gripper to the grip point"]
-        assert row["value"].startswith(f"{g['centre_closest']['distance_m']:.3f} m")
-        assert row["verdict"].startswith(g["verdict"]) and head["grasp"][mode] == g["verdict"]
+        row = rows[f"grasp ({mode}): gripper tip's closest approach to the object (vehicle "
+                   "centre's to the grip point)"]
+        assert row["value"] == (f"{g['gripper_closest']['distance_m']:.3f} m (centre "
+                                f"{g['centre_closest']['distance_m']:.3f} m)")
+        # one verdict per flight: the report's page and JSON, the headline row and its JSON
+        assert row["verdict"].startswith(f"{g['verdict']} on the ground truth")
+        assert head["grasp"][mode] == g["verdict"] == g["decision"]["verdict"]
+        assert head["grasp_decision"][mode] == g["decision"]
+        assert g["source"] == "ground truth" and "built-in vehicle" in g["source_detail"]
+        assert f"Grasp {g['verdict']} on the ground truth" in (out / (
+            "report.html" if mode == "offboard" else "report_mission.html")).read_text()
     assert "grasp (offboard)" in runs[-1].stdout
+
+
+def test_the_offboard_grasp_passes_with_2_cm_to_spare(demo_runs) -> None:
+    """Issue 19: the plan passes the grip point at 0.45 cm, so the task's 5 cm is left for
+    tracking; the built-in SM-PID's gripper tip passes the object (the plan's tip at the grip)
+    within 3 cm on its plant's state. Measured 1.3 cm (centre 0.7 cm), with the plan at 4.5 cm
+    it was 5.0 cm (centre 4.5 cm); the wall-clock-paced vehicle varies by ~1 cm with load."""
+    out, runs = demo_runs
+    plan = json.loads((out / "plan.json").read_text())["task"]
+    assert plan["grip_miss_m"] <= plan["grip_planning_tolerance_m"] == 0.005
+    for run in runs:
+        assert "planning tolerance 0.5 cm" in run.stdout
+    g = json.loads((out / "report_offboard.json").read_text())["grasp"]
+    assert g["verdict"] == "PASS" and g["decision"]["margin_m"] >= 0.02
+    assert g["gripper_closest"]["distance_m"] <= 0.03
 
 
 def test_demo_px4_without_a_build_stops_before_anything_runs(tmp_path) -> None:

@@ -32,7 +32,9 @@ PLAN_SPEED_M_S = 5.0
 def px4(sample_data):
     """What PX4 logged, read with pyulog: waypoints in local NED, reach times, positions."""
     ulog = ULog(str(sample_data / SITL), ["navigator_mission_item", "vehicle_local_position",
-                                          "mission_result", "vehicle_status"])
+                                          "mission_result", "vehicle_status",
+                                          "vehicle_local_position_groundtruth",
+                                          "vehicle_attitude_groundtruth"])
     d = {x.name: x.data for x in ulog.data_list}
     lp = d["vehicle_local_position"]
     ref = (lp["ref_lat"][-1], lp["ref_lon"][-1], lp["ref_alt"][-1])
@@ -50,10 +52,18 @@ def px4(sample_data):
     st = d["vehicle_status"]
     armed_s = float(st["timestamp"][np.flatnonzero(st["arming_state"] == 2)[0]] / 1e6)
     t = lp["timestamp"] / 1e6
+    # SIH's ground truth is about its own site (SIH_LOC_*), not EKF2's origin: put it in the
+    # estimate's frame through its geodetic origin (pymap3d), as the plans here live there
+    gt, ga = d["vehicle_local_position_groundtruth"], d["vehicle_attitude_groundtruth"]
+    shift = pymap3d.geodetic2ned(gt["ref_lat"][-1], gt["ref_lon"][-1], gt["ref_alt"][-1], *ref)
+    truth_t = gt["timestamp"] / 1e6
+    truth_q = np.column_stack([ga[f"q[{i}]"] for i in (1, 2, 3, 0)])  # scipy: x, y, z, w
     return {"waypoints": np.array([wps[k] for k in sorted(wps)]), "reached": reached,
             "t": t, "xyz": np.column_stack([lp["x"], lp["y"], lp["z"]]),
             "takeoff_z": float(lp["z"][np.flatnonzero(t >= armed_s)[0]]),
-            "origin": [float(v) for v in ref]}
+            "origin": [float(v) for v in ref],
+            "truth_t": truth_t, "truth_xyz": np.column_stack([gt["x"], gt["y"], gt["z"]]) + shift,
+            "truth_att_t": ga["timestamp"] / 1e6, "truth_q": truth_q}
 
 
 def _plan(waypoints: np.ndarray, tmp: Path, name: str, *, grip=None, grip_t=None,
@@ -170,31 +180,55 @@ def test_lowest_height_below_the_floor_is_reported(sample_data, px4, flight, tmp
     assert ok["lowest_height"]["verdict"] == "PASS"
 
 
-def test_grasp_verdict_flips_with_the_tolerance(sample_data, px4, flight, tmp_path, capsys):
+def test_grasp_is_judged_on_px4s_ground_truth_and_flips_with_the_tolerance(
+        sample_data, px4, flight, tmp_path, capsys):
+    """SIH logs the plant's truth beside EKF2's estimate (0.3 m apart, median): the grasp is the
+    gripper tip's closest approach on the truth, against the tolerance, computed here from the
+    truth with pyulog and scipy (a level plan with the arm straight down: the tip hangs 0.3 m
+    below the centre, rotated by the true attitude)."""
+    from scipy.spatial.transform import Slerp
+
     wps = px4["waypoints"]
-    t, xyz = px4["t"], px4["xyz"]
-    k = int(np.argmin(np.abs(t - 0.5 * (px4["reached"][1] + px4["reached"][2]))))  # mid leg 2
-    grip = xyz[k] + [0.0, 0.0, -0.3]  # 0.3 m above where PX4 actually flew
+    t, xyz = px4["truth_t"], px4["truth_xyz"]
+    mid = 0.5 * (px4["reached"][1] + px4["reached"][2])
+    k = int(np.argmin(np.abs(t - mid)))  # mid leg 2, where the vehicle truly was
+    grip = xyz[k] + [0.0, 0.15, -0.3]  # 0.3 m above it and 0.15 m east
+    obj = grip + [0.0, 0.0, 0.3]
+    during = (t >= px4["reached"][0]) & (t <= px4["reached"][4])
+    att = Slerp(px4["truth_att_t"], Rotation.from_quat(px4["truth_q"]))(t[during])
+    tip = xyz[during] + att.apply([0.0, 0.0, 0.3])
+    per_sample = float(np.min(np.linalg.norm(tip - obj, axis=1)))  # 50 Hz samples
+    assert 0.1 < per_sample < 0.3
     grip_t = 1.5 * 15.0 / PLAN_SPEED_M_S
     tight = _summary(flight, _plan(wps, tmp_path, "grip_tight.json", grip=grip, grip_t=grip_t,
-                                   tolerance=0.2))
+                                   tolerance=per_sample - 0.06))
     doc, page = _report(sample_data, _plan(wps, tmp_path, "grip_loose.json", grip=grip,
-                                           grip_t=grip_t, tolerance=0.4), tmp_path)
-    results = {0.2: tight["grasp"], 0.4: doc["grasp"]}
-    g = results[0.2]
-    assert 0.2 < g["centre_closest"]["distance_m"] <= 0.3 + 1e-6
-    assert g["verdict"] == "FAIL" and results[0.4]["verdict"] == "PASS"
-    assert "no arm angle in the log" in g["arm_source"]
-    # a level plan with the arm straight down: the object hangs one arm length below the grip
-    assert np.allclose(g["object_ned_m"], grip + [0.0, 0.0, 0.3], atol=1e-6)
-    assert g["gripper_closest"]["distance_m"] < 0.4
+                                           grip_t=grip_t, tolerance=per_sample + 0.01), tmp_path)
+    g = doc["grasp"]
+    assert g["source"] == "ground truth" and "vehicle_local_position_groundtruth" in g["source_detail"]
+    # between samples (5 m/s, 10 cm apart): no farther than the closest sample, and at 0.29 m
+    # from the object a 10 cm chord comes at most (5 cm)^2 / (2 x 0.29 m) = 4 mm nearer
+    tip_m = g["gripper_closest"]["distance_m"]
+    assert per_sample - 0.01 <= tip_m <= per_sample + 1e-9
+    assert g["decision"]["tip_closest_approach_m"] == tip_m and g["decision"]["passed"] is True
+    assert g["verdict"] == "PASS" and tight["grasp"]["verdict"] == "FAIL"
+    assert tight["grasp"]["decision"]["margin_m"] == pytest.approx(per_sample - 0.06 - tip_m)
+    # the object, in the truth's frame (SIH_LOC), is where the test put it in EKF2's
+    shift = np.subtract(g["grip_point_ned_m"], grip)
+    assert np.allclose(g["object_ned_m"], obj + shift, atol=1e-6)
+    est = {m["source"]: m for m in g["measures"]}["estimate"]
+    assert np.allclose(est["object_ned_m"], obj, atol=1e-6)  # no shift: the plan has no home
+    assert abs(est["gripper_closest"]["distance_m"] - tip_m) > 0.01  # EKF2 flew elsewhere
+    assert "no arm angle in the log" in g["arm_source"] and "vehicle_attitude_groundtruth" in g["arm_source"]
     assert "arc length" in g["grip_time_how"]
     assert g["centre_at_grip_time_m"] >= g["centre_closest"]["distance_m"] - 1e-9
     assert "NED" in g["frame"]
-    assert 'id="grasp"' in page and "Grasp PASS" in page
-    assert "Grasp PASS" in capsys.readouterr().err
-    assert {v["name"]: v for v in tight["verdicts"]}[
-        "grasp: vehicle centre to grip point"]["verdict"] == "FAIL"
+    assert 'id="grasp"' in page and "Grasp PASS on the ground truth" in page
+    assert "shown for comparison, does not decide" in page
+    assert "Grasp PASS on the ground truth" in capsys.readouterr().err
+    rows = {v["name"]: v for v in tight["verdicts"]}
+    assert rows["grasp: gripper tip to object (ground truth)"]["verdict"] == "FAIL"
+    assert not any(n.startswith("grasp: vehicle centre") for n in rows)  # one rule, one verdict
 
 
 def test_gripper_tip_offset_matches_scipy_rotation():
@@ -247,7 +281,8 @@ def test_grasp_box_is_at_the_top_with_its_picture_in_chromium(sample_data, px4, 
     left, top, right, bottom, dpr, alt, done, width, text = box
     assert top < 200 and bottom - top > 300  # at the top of the page, picture included
     assert alt == "grasp_closest_approach" and done and width > 600
-    assert "Grasp FAIL" in text and "Vehicle centre: closest" in text and "BELOW the floor" in text
+    assert "Grasp FAIL on the ground truth" in text and "BELOW the floor" in text
+    assert "vehicle centre closest" in text and "Autopilot's estimate" in text
     img = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB"), dtype=int)
     y0, y1 = int(top * dpr), int(min(bottom * dpr, img.shape[0]))
     region = img[y0:y1, int(left * dpr):int(right * dpr)]
@@ -257,6 +292,7 @@ def test_grasp_box_is_at_the_top_with_its_picture_in_chromium(sample_data, px4, 
 
     assert share((31, 78, 156)) > 2e-4  # the flown centre's blue is drawn
     assert share((201, 42, 42)) > 2e-4  # the red FAIL border and the grip point's star
+    assert share((134, 46, 156)) > 5e-5  # the object (purple x) and its tolerance circle
 
 
 def test_mission_heights_are_taken_above_the_take_off_point(sample_data, px4, flight, tmp_path):

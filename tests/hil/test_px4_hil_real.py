@@ -18,11 +18,14 @@ import pytest
 pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
 
 #: Bounds, with their margins over what was measured (README, "With real PX4"). Tracking RMS of
-#: PX4's own estimate against the plan: issue 11 asks <= 0.5 m; measured 0.10 m with PX4_TUNING
-#: (0.29 m untuned), bound 0.25 m. Closest approach of the plant's *true* centre to the grip point:
-#: measured 5.5-5.6 cm without the arm moving, 8.2 cm in the demo with it (the plan itself passes
-#: at 4.5 cm; untuned 61 cm, THR_MDL_FAC alone 35 cm), bound 10 cm.
+#: PX4's own estimate against the plan: issue 11 asks <= 0.5 m; measured 0.09-0.10 m with
+#: PX4_TUNING (0.29 m untuned), bound 0.25 m. The grasp (issue 19): the plan passes the grip point
+#: at 0.45 cm (its planning tolerance 5 mm); the gripper tip's closest approach to the object on
+#: the plant's ground truth (flatuav hil's MCAP, the arm's logged angle) must leave at least 2 cm
+#: of the 5 cm tolerance: measured 0.15 cm (centre 0.11 cm; PX4's estimate 0.88 / 0.93 cm; with
+#: the plan at 4.5 cm the truth was 5.4 cm), bound 3 cm.
 TRACKING_RMS_BOUND_M = 0.25
+TIP_TRUTH_BOUND_M = 0.03
 CLOSEST_APPROACH_BOUND_M = 0.10
 
 
@@ -38,21 +41,33 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     from flatuav.analysis.analyse import analyse
     from flatuav.analysis.report import load_flight
     from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
-    from flatuav.demo_steps import autopilot_limits, grasp_numbers
+    from flatuav.demo_steps import autopilot_limits
     from flatuav.examples import example_path
+    from flatuav.hil.vehicle.arm_driver import ArmTrajectory
     from flatuav.logs import open_log
     from flatuav.planning.planner import plan_file
 
     plan = plan_file(example_path("paper_grasp")).plan
-    flight = fly_on_px4(plan, px4_build, tmp_path, params={**autopilot_limits(plan), **PX4_TUNING})
+    # the arm swings as the plan says (the demo drives it from the arm MCU's pins: the same
+    # motion to within the servo's 1 us steps), which moves PX4's result (README)
+    arm = ArmTrajectory(plan.samples["t"], plan.samples["arm_angle"], plan.samples["gripper"])
+    flight = fly_on_px4(plan, px4_build, tmp_path, arm,
+                        params={**autopilot_limits(plan), **PX4_TUNING})
     assert flight.landed and flight.ulog is not None and flight.ulog.stat().st_size > 0
     assert flight.settle_error_m < 0.1  # on the plan's first point before its clock started
 
-    # PX4's own ULog against the plan, as `flatuav report` does it.
-    an = analyse(load_flight(flight.ulog), plan, flight.plan_start_s)
+    # PX4's own ULog against the plan, the grasp on the plant's truth: as `flatuav report
+    # px4_offboard.ulg --truth flight_px4.mcap` (and the demo) does it.
+    an = analyse(load_flight(flight.ulog, truth=flight.mcap), plan, flight.plan_start_s)
     assert an.tracking is not None and an.tracking.time_aligned.samples > 300
     assert an.tracking.time_aligned.rms_m <= TRACKING_RMS_BOUND_M
-    assert grasp_numbers(an)["closest_m"] <= CLOSEST_APPROACH_BOUND_M + 0.02  # PX4's estimate
+    g = an.grasp
+    assert g.verdict.source == "ground truth" and "flight_px4.mcap" in g.verdict.source_detail
+    assert "arm angle logged" in g.arm_source  # the plant's arm, as it swung
+    assert g.verdict.passed and g.verdict.tip_closest_approach_m <= TIP_TRUTH_BOUND_M
+    assert g.verdict.margin_m >= 0.02  # issue 19: at least 2 cm to spare
+    estimate = g.measure("estimate")
+    assert estimate.tip.distance_m <= CLOSEST_APPROACH_BOUND_M  # PX4's own view agrees roughly
 
     # The plant's ground truth: it flew the manoeuvre (down towards the grip point, and the arm
     # swung as the arm MCU schedule says) and passed the grip point within the bound.
