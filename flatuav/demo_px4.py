@@ -1,5 +1,6 @@
 """Flying a plan on real PX4 SITL (none_iris) through ``flatuav hil``, paced on the simulated clock.
-Frames: PX4 local NED (EKF origin = the plan's ``task.home``), body FRD; PX4's lockstep clock (s).
+Frames: PX4 local NED about its EKF origin (the plan is shifted from its ``task.home`` into it), body
+FRD; PX4's lockstep clock (s).
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ class Px4Flight:
     landed: bool
     settle_error_m: float  # distance to the first point when the plan's clock started
     params: dict[str, float] = field(default_factory=dict)
+    #: Where the plan's home sits in PX4's local frame (its EKF origin, GPS_GLOBAL_ORIGIN), NED m:
+    #: every setpoint was shifted by it. EKF2 takes its origin's altitude from its height estimate
+    #: when GPS first passes its checks, so it lands a few cm off the home (-1.5 to +6.0 cm seen).
+    plan_offset_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -108,12 +113,14 @@ def fly_on_px4(
 
     Notes
     -----
-    Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
-    home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
+    Frames: setpoints are PX4 local NED about its EKF origin (GPS_GLOBAL_ORIGIN): the plan is shifted
+    from its ``task.home`` (= the bridge's home, where the plant starts) into it, which moves it by
+    a few cm vertically (``Px4Flight.plan_offset_ned_m``); body FRD. Times are PX4's lockstep clock
+    (the bridge's ``t_s``).
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink
-    from flatuav.geodesy import PX4_SITL_HOME
+    from flatuav.geodesy import PX4_SITL_HOME, geodetic_to_ned
     from flatuav.hil.bridge import BridgeConfig, HilBridge
 
     out.mkdir(parents=True, exist_ok=True)
@@ -149,6 +156,12 @@ def fly_on_px4(
         link = VehicleLink(f"udpin://127.0.0.1:{14540 + instance}", 90.0, None)
         pilot = _Pilot(bridge, link, errors, deadline, progress)
         pilot.wait_health(180.0)
+        # PX4's local frame is about its EKF origin, not the plan's home: shift the plan into it,
+        # as `flatuav upload` does (firmware_bridge/upload_flight.py fly_offboard)
+        origin, _ = link.local_origin()
+        flight.plan_offset_ned_m = geodetic_to_ned(geo.lat_deg, geo.lon_deg, geo.alt_m, origin,
+                                                   "px4")
+        stream = stream.shifted(flight.plan_offset_ned_m)
         for name, value in (params or {}).items():
             link.set_float_param(name, value)
         flight.params = dict(params or {})

@@ -98,6 +98,8 @@ class Px4FlightStep:
     lockstep_rate: float
     params: dict[str, float]
     arm_driven_by: str
+    #: the plan's home in PX4's local frame (EKF origin), NED m: every setpoint was shifted by it
+    plan_offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -320,6 +322,9 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
         flight = fly_on_px4(plan_doc, px4_dir, out, arm, params, progress=on_progress)
     if flight.ulog is None:
         raise InputError(f"PX4 wrote no ULog (console: {out / 'px4_console.log'})")
+    offset = flight.plan_offset_ned_m
+    console.print(f"  PX4's EKF origin: the plan's home is at N {offset[0]:.3f}, E {offset[1]:.3f}, "
+                  f"D {offset[2]:.3f} m in its local frame; the setpoints are shifted by that")
     console.print(f"  PX4 flew the plan: settled {flight.settle_error_m * 100:.1f} cm from its first "
                   f"point, plan t = 0 at {flight.plan_start_s:.2f} s PX4 time, "
                   f"{'landed and disarmed' if flight.landed else 'NOT landed'}; "
@@ -330,7 +335,8 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
                          settle_error_m=float(flight.settle_error_m), landed=bool(flight.landed),
                          sim_s=float(flight.sim_s), wall_s=round(flight.wall_s, 2),
                          lockstep_rate=float(flight.rate), params=dict(flight.params),
-                         arm_driven_by="arm MCU output (see servo)" if arm is not None else "held")
+                         arm_driven_by="arm MCU output (see servo)" if arm is not None else "held",
+                         plan_offset_ned_m=tuple(float(v) for v in flight.plan_offset_ned_m))
 
 
 def autopilot_limits(plan_doc: Any) -> dict[str, float]:
@@ -557,8 +563,10 @@ def controller_comparison(results: DemoResults) -> dict[str, Any]:
     flight = results.flights["px4"]
     notes = [f"the plan's lowest height is {-plan.lowest_z_m:.3f} m; it passes the grip point at "
              f"{plan.grip_miss_m * 100:.2f} cm",
-             "PX4's estimate rows are from its ULog (EKF2; local origin = EKF origin = the plan's "
-             "home), its ground-truth rows from flatuav hil's plant (flight_px4.mcap, with the "
+             "PX4's estimate rows are from its ULog (EKF2, about its EKF origin: the plan's home "
+             f"is at D {flight.plan_offset_ned_m[2] * 100:+.1f} cm in it, and PX4 was sent the "
+             "plan shifted by that), its ground-truth rows from flatuav hil's plant "
+             "(flight_px4.mcap, about the plan's home, with the "
              "arm's logged angle); the built-in vehicle flies on its plant's true state (no "
              "estimator); the grasp is judged on the ground truth (one rule: the gripper tip's "
              "closest approach <= task.grip_tolerance_m, unrounded); attitude references: PX4 "
