@@ -13,5 +13,6 @@ __getattr__, __dir__ = attach(__name__, __file__)
 
 if TYPE_CHECKING:
     from .analyse import summary_json
-    from .grasp_verdict import GraspVerdict, grasp_verdict, grasp_verdict_of_states
+    from .grasp_verdict import GraspVerdict, grasp_verdict
+    from .metrics_grasp import grasp_verdict_of_states
     from .report import load_flight, make_report

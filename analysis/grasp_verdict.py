@@ -3,8 +3,9 @@ task's ``grip_tolerance_m``, compared unrounded, on the plant's ground truth whe
 else on the autopilot's estimate, saying which.
 
 Every place that shows a grasp verdict (``flatuav report``'s page, console and SUMMARY.json, the
-demo's headline and its PX4 comparison table, campaigns) calls :func:`grasp_verdict`, or
-:func:`grasp_verdict_of_states` for states held in memory.
+demo's headline and its PX4 comparison table, campaigns) calls :func:`grasp_verdict`; for states
+held in memory (an in-process simulation) :func:`flatuav.analysis.metrics_grasp.grasp_verdict_of_states`
+measures the tip's closest approach and calls it.
 
 Frames: PX4 local NED (m), the plan's own frame (the object is where the plan puts the gripper tip
 at the grip); body FRD; time s.
@@ -14,12 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
-
-if TYPE_CHECKING:
-    from flatuav.planning.plan_io import Plan
+from typing import Any
 
 #: The two sources a grasp can be judged on.
 TRUTH = "ground truth"
@@ -139,54 +135,4 @@ def grasp_verdict(tip_closest_approach_m: float | None, grip_tolerance_m: float 
     return GraspVerdict(bool(tip <= tol), tip, tol, source, source_detail)
 
 
-def grasp_verdict_of_states(t_s: np.ndarray, position_ned_m: np.ndarray,
-                            roll_pitch_yaw_rad: np.ndarray, arm_angle_rad: np.ndarray,
-                            plan: Plan, plan_t0_s: float = 0.0, source: str = TRUTH,
-                            source_detail: str = "states in memory") -> GraspVerdict:
-    """Judge a grasp from sampled states held in memory (an in-process simulation, a campaign run).
-
-    Parameters
-    ----------
-    t_s:
-        (N,) sample times, s, on the clock where the plan's t = 0 is ``plan_t0_s``.
-    position_ned_m:
-        (N, 3) vehicle centre B, local NED in the plan's own frame (about its ``task.home``), m.
-    roll_pitch_yaw_rad:
-        (N, 3) attitude, body FRD -> NED, ZYX Euler angles, rad.
-    arm_angle_rad:
-        (N,) arm angle alpha (from body z towards body x, as the plan's ``arm_angle``), rad.
-    plan:
-        The plan flown (:class:`flatuav.planning.plan_io.Plan`): grip point, grip time, tolerance,
-        arm length (``vehicle.arm_length_m``).
-    plan_t0_s:
-        Time of plan t = 0 on the ``t_s`` clock, s.
-    source:
-        :data:`TRUTH` for a plant's state (the default), :data:`ESTIMATE` for an estimator's.
-
-    Returns
-    -------
-    GraspVerdict
-        :func:`grasp_verdict` of the gripper tip's closest approach to the object over the plan
-        window (``plan_t0_s`` to the end of the plan), between samples.
-    """
-    from flatuav.analysis.metrics_grasp import closest_approach, object_point, tip_offset_ned
-    from flatuav.analysis.plan_facts import grasp_facts
-
-    facts = grasp_facts(plan)
-    if facts.grip_point_ned_m is None:
-        return GraspVerdict(None, None, facts.grip_tolerance_m, source, source_detail,
-                            "the plan has no task.grip_point")
-    t = np.asarray(t_s, dtype=float)
-    t_plan = np.asarray(plan.samples["t"], dtype=float)
-    sel = (t >= plan_t0_s + t_plan[0]) & (t <= plan_t0_s + t_plan[-1])
-    rpy = np.asarray(roll_pitch_yaw_rad, dtype=float).reshape(-1, 3)[sel]
-    tip = (np.asarray(position_ned_m, dtype=float).reshape(-1, 3)[sel]
-           + tip_offset_ned(rpy[:, 0], rpy[:, 1], rpy[:, 2],
-                            np.asarray(arm_angle_rad, dtype=float)[sel], facts.arm_length_m))
-    approach = closest_approach(t[sel], tip, object_point(plan, facts))
-    return grasp_verdict(None if approach is None else approach.distance_m,
-                         facts.grip_tolerance_m, source, source_detail)
-
-
-__all__ = ["ESTIMATE", "RULE", "SOURCES", "TRUTH", "GraspVerdict", "grasp_verdict",
-           "grasp_verdict_of_states"]
+__all__ = ["ESTIMATE", "RULE", "SOURCES", "TRUTH", "GraspVerdict", "grasp_verdict"]

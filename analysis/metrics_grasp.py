@@ -1,6 +1,7 @@
-"""The grasp's outcome: how close the vehicle centre and the gripper tip came to the grip point,
-the distance at the planned grip time, and the lowest height against the plan's floor.
-Frames: PX4 local NED (m), the plan already shifted into it; body FRD.
+"""The grasp's outcome: how close the vehicle centre came to the grip point and the gripper tip to
+the object, on the ground truth and on the estimate, the distances at the planned grip time, the
+verdict by the one rule (:mod:`flatuav.analysis.grasp_verdict`), and the lowest height against the
+plan's floor. Frames: PX4 local NED (m), the plan already shifted into it; body FRD.
 """
 
 from __future__ import annotations
@@ -480,6 +481,53 @@ def grasp_outcome(fd: FlightData, aligned: AlignedPlan, facts: GraspFacts,
                   if deciding.tip is not None else verdict.reason)
     return GraspOutcome(tol, facts.arm_length_m, facts.arm_length_source, window_s, measures,
                         verdict, [row]), notes
+
+
+def grasp_verdict_of_states(t_s: np.ndarray, position_ned_m: np.ndarray,
+                            roll_pitch_yaw_rad: np.ndarray, arm_angle_rad: np.ndarray,
+                            plan: Plan, plan_t0_s: float = 0.0, source: str = TRUTH,
+                            source_detail: str = "states in memory") -> GraspVerdict:
+    """Judge a grasp from sampled states held in memory (an in-process simulation, a campaign run).
+
+    Parameters
+    ----------
+    t_s:
+        (N,) sample times, s, on the clock where the plan's t = 0 is ``plan_t0_s``.
+    position_ned_m:
+        (N, 3) vehicle centre B, local NED in the plan's own frame (about its ``task.home``), m.
+    roll_pitch_yaw_rad:
+        (N, 3) attitude, body FRD -> NED, ZYX Euler angles, rad.
+    arm_angle_rad:
+        (N,) arm angle alpha (from body z towards body x, as the plan's ``arm_angle``), rad.
+    plan:
+        The plan flown (:class:`flatuav.planning.plan_io.Plan`): grip point, grip time, tolerance,
+        arm length (``vehicle.arm_length_m``).
+    plan_t0_s:
+        Time of plan t = 0 on the ``t_s`` clock, s.
+    source:
+        :data:`TRUTH` for a plant's state (the default), :data:`ESTIMATE` for an estimator's.
+
+    Returns
+    -------
+    GraspVerdict
+        :func:`flatuav.analysis.grasp_verdict.grasp_verdict` of the gripper tip's closest
+        approach to the object (:func:`object_point`) over the plan window (``plan_t0_s`` to the
+        end of the plan), between samples; ``source`` as given.
+    """
+    facts = grasp_facts(plan)
+    if facts.grip_point_ned_m is None:
+        return GraspVerdict(None, None, facts.grip_tolerance_m, source, source_detail,
+                            "the plan has no task.grip_point")
+    t = np.asarray(t_s, dtype=float)
+    t_plan = np.asarray(plan.samples["t"], dtype=float)
+    sel = (t >= plan_t0_s + t_plan[0]) & (t <= plan_t0_s + t_plan[-1])
+    rpy = np.asarray(roll_pitch_yaw_rad, dtype=float).reshape(-1, 3)[sel]
+    tip = (np.asarray(position_ned_m, dtype=float).reshape(-1, 3)[sel]
+           + tip_offset_ned(rpy[:, 0], rpy[:, 1], rpy[:, 2],
+                            np.asarray(arm_angle_rad, dtype=float)[sel], facts.arm_length_m))
+    approach = closest_approach(t[sel], tip, object_point(plan, facts))
+    return grasp_verdict(None if approach is None else approach.distance_m,
+                         facts.grip_tolerance_m, source, source_detail)
 
 
 def estimate_detail(fd: FlightData) -> str:

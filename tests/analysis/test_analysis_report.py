@@ -156,6 +156,21 @@ def test_not_a_log_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing.ulg"), "-o", str(tmp_path / "r.html")]) == 2
 
 
+def test_a_truth_log_without_ground_truth_is_one_line_and_exit_2(sample_data, tmp_path, capsys):
+    """--truth takes the plant's ground truth from another log of the flight (flatuav hil's MCAP
+    beside PX4's ULog; the real pair is in tests/hil/test_px4_hil_real.py): a log without one,
+    or folder mode, is refused before anything is written."""
+    no_truth = sample_data / "ulog/yulelog__trig_stats.ulg"
+    out = tmp_path / "r.html"
+    assert main(["report", str(sample_data / SITL), "--truth", str(no_truth), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert f"--truth {no_truth}: no ground truth in it" in err and not out.exists()
+    assert main(["report", str(sample_data / "ulog"), "--truth", str(no_truth), "-o",
+                 str(tmp_path / "folder")]) == 2
+    assert "--truth take one file" in capsys.readouterr().err
+
+
 def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path, capsys):
     src = tmp_path / "logs"
     src.mkdir()

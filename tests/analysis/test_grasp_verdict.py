@@ -12,12 +12,8 @@ import pytest
 
 from flatuav.analysis.analyse import analyse, summary_json
 from flatuav.analysis.flight_data import FlightData, GroundTruth
-from flatuav.analysis.grasp_verdict import (
-    ESTIMATE,
-    TRUTH,
-    grasp_verdict,
-    grasp_verdict_of_states,
-)
+from flatuav.analysis.grasp_verdict import ESTIMATE, TRUTH, grasp_verdict
+from flatuav.analysis.metrics_grasp import grasp_verdict_of_states
 from flatuav.analysis.phases import phases_from_status
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan
 
