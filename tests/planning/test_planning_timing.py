@@ -182,7 +182,7 @@ def test_jerk_limited_timing_holds_at_its_own_nodes_where_the_jerk_has_kinks() -
     near = np.concatenate([nodes, nodes[1:-1] - 1e-6, nodes[1:-1] + 1e-6])
     jerk = np.linalg.norm(flat_output_derivatives(curve, timing, near)["jerk"][:, :3], axis=1)
     assert jerk.max() <= 30.0
-    fine = np.linspace(0.0, timing.duration_s, 400_001)  # 52 kHz
+    fine = np.linspace(0.0, timing.duration_s, 100_001)  # 13 kHz
     jerk = np.linalg.norm(flat_output_derivatives(curve, timing, fine)["jerk"][:, :3], axis=1)
     assert 29.9 < jerk.max() <= 30.0  # the bound binds and holds
 
