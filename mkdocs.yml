@@ -85,6 +85,7 @@ nav:
       - How a plan is made: concepts/planning.md
       - The plan format: concepts/plan-format.md
       - How a report aligns a flight with its plan: concepts/report-alignment.md
+      - The grasp outcome: concepts/grasp-outcome.md
       - Why PX4 needed the tuning it did: concepts/px4-tuning.md
       - The paper's controllers on our plant: concepts/paper-controllers.md
   - Reference:

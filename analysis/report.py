@@ -179,7 +179,14 @@ def write_outputs(an: Analysis, out_html: str | Path, json_path: str | Path | No
     if an.grasp is not None and an.plan is not None:
         floor = an.lowest.floor_m if an.lowest is not None else None
         ground = takeoff_down_m(an.flight)
-        grasp_png = figs.render(figs.figure_grasp(an.grasp, an.plan, floor, ground or 0.0), "png")
+        grasp_fig = figs.figure_grasp(an.grasp, an.plan, floor, ground or 0.0)
+        if fig_dir is not None:
+            grasp_fig.savefig(fig_dir / f"{stem}_grasp.svg", format="svg")
+            written.append(fig_dir / f"{stem}_grasp.svg")
+        grasp_png = figs.render(grasp_fig, "png")
+        if fig_dir is not None:
+            (fig_dir / f"{stem}_grasp.png").write_bytes(grasp_png)
+            written.append(fig_dir / f"{stem}_grasp.png")
     out_html = Path(out_html)
     out_html.parent.mkdir(parents=True, exist_ok=True)
     out_html.write_text(render_html(an, rendered, grasp_png), encoding="utf-8")
