@@ -48,12 +48,19 @@ def test_required_columns_are_the_documented_v1_set(plans) -> None:
     assert REQUIRED_COLUMNS == V1_COLUMNS
     plan, ref = load_plan(minimal), load_plan(full)
     assert set(plan.derived_columns) == set(DERIVED_COLUMNS) and ref.derived_columns == ()
-    # np.gradient at 50 Hz against the planner's exact chain-rule columns
-    for name, tol in (("yaw_rate", 1e-3), ("arm_rate", 0.02), ("jx", 1.0), ("jy", 1.0), ("jz", 1.0)):
-        err = np.abs(plan.samples[name] - ref.samples[name])
-        scale = np.abs(ref.samples[name]).max()
-        assert err.max() <= tol * max(scale, 1.0), (name, err.max(), scale)
-    assert np.median(np.abs(plan.samples["jx"] - ref.samples["jx"])) < 0.05 * np.abs(ref.samples["jx"]).max()
+    # np.gradient at 50 Hz against the planner's exact chain-rule columns. Measured on this plan:
+    # arm_rate max error 2.4e-4 rad/s of 0.67; jerk max error 0.67 / 0.14 / 0.74 m/s^3 of peaks
+    # 13.0 / 6.6 / 14.6 (5 %, 2 %, 5 %), RMS error 2.2 / 1.1 / 1.7 % of the column's RMS. The
+    # bounds leave ~1.5x of that; a first-order difference (half a sample late) breaks them.
+    assert np.abs(plan.samples["yaw_rate"] - ref.samples["yaw_rate"]).max() <= 1e-9
+    for name, max_tol, rms_tol in (("arm_rate", 1e-3, 1e-3), ("jx", 0.08, 0.035),
+                                   ("jy", 0.08, 0.035), ("jz", 0.08, 0.035)):
+        err = plan.samples[name] - ref.samples[name]
+        peak = np.abs(ref.samples[name]).max()
+        rms = np.sqrt(np.mean(ref.samples[name] ** 2))
+        assert peak > 0.1, (name, peak)  # the column moves: a relative bound means something
+        assert np.abs(err).max() <= max_tol * peak, (name, np.abs(err).max(), peak)
+        assert np.sqrt(np.mean(err**2)) <= rms_tol * rms, (name, np.sqrt(np.mean(err**2)), rms)
     # derived columns are not written back: load + save keeps the file's own columns
     again = save_plan(plan, minimal.with_name("again.json"))
     assert list(json.loads(again.read_text())["samples"]) == list(V1_COLUMNS)
