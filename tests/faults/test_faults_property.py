@@ -59,9 +59,12 @@ def _check(name: str, data: bytes, folder: Path, capfd, goods, output: str | Non
         seen = faultkit.run_in_process(["info", str(folder / output)], capfd, 30.0)
         got = faultkit.finite_duration_s(seen.out)
         want = faultkit.finite_duration_s(faultkit.run_in_process(["info", str(goods["mcap"])], capfd, 30.0).out)
+        assert want is not None, "info of the intact MCAP printed no duration: the regex is out of date"
         if seen.code != 0:
             found.append(f"convert exited 0 but its MCAP does not read back (info exit {seen.code})")
-        elif got is not None and want is not None and got > want * 1.01 + 1.0:
+        elif got is None:
+            found.append("info of the salvaged MCAP printed no finite duration")
+        elif got > want * 1.01 + 1.0:
             found.append(f"salvaged MCAP claims {got:.6g} s, the log lasts {want:.6g} s")
     return [f"flatuav {' '.join(argv)}: exit {outcome.code}: {faultkit.error_line(outcome.err)[:160]}: {p}"
             for p in found]

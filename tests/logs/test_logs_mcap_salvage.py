@@ -6,11 +6,13 @@ line of offsets and counts, never raw bytes.
 
 from __future__ import annotations
 
+import io
 import random
 from pathlib import Path
 
 import pytest
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 
 from flatuav.logs import open_log
 from flatuav.logs.mcap_salvage import SalvageReport, salvage_records
@@ -72,7 +74,18 @@ def test_one_bad_byte_in_a_schema_record_loses_only_that_record(footerless: tupl
     count, problems = _counts(damaged)
     assert count == total  # messages of the topic whose schema was lost are still there
     line = problems[-1]
-    assert "skipped 1 damaged range(s)" in line and str(at) in line or byte == 10
+    if byte == 10:  # a byte of the id: the record still parses, it just names another schema
+        assert "damaged range" not in line
+    else:  # the opcode or the length: the record itself is skipped, at its offset
+        assert "skipped 1 damaged range(s)" in line and f" {at}+" in line
+    # the channels that used this schema, read from the intact file by mcap's own reader, are the
+    # ones the report names as undecodable (and no others)
+    summary = make_reader(io.BytesIO(path.with_name("whole.mcap").read_bytes())).get_summary()
+    schema_id = int.from_bytes(bytes(path.read_bytes()[at + 9:at + 11]), "little")
+    topics = sorted(c.topic for c in summary.channels.values() if c.schema_id == schema_id)
+    assert topics, schema_id
+    lost = line.split("Schema record was lost (messages counted, not decodable): ", 1)[1]
+    assert sorted(lost.split(", ")) == topics, (lost, topics)
     assert "Channel record was lost" not in line
     assert len(line) < 600 and "\\x" not in line
 
