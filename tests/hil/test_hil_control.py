@@ -148,11 +148,26 @@ def test_paper_sim_cli_writes_figures_summary_and_logs(tmp_path):
         assert (out / name).stat().st_size > 10_000
     row = summary["figure10"]["table"]["pitch"]["smpid"]
     series = summary["figure10"]["series"]["pitch"]["smpid"]
-    assert row["settling_time_s"] == pytest.approx(settling_time(series["t_s"], series["pitch"], 0.2))
     assert row["paper_settling_time_s"] == 3.2
-    assert len(summary["logs"]) == 5 * 3 + 3 + 3 + 8
+    # the table's settling time, recomputed from what the run's own log says: the attitude as the
+    # mcap-ros2 decoder reads it, pitch by scipy's ZYX Euler angles, the 2 % band of the 0.2 rad
+    # step found by a plain loop (not flatuav's settling_time, not the summary's series)
     from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from scipy.spatial.transform import Rotation
 
+    with open(out / "logs" / "fig10_pitch_smpid.mcap", "rb") as fh:
+        decoded = [m for *_, m in make_reader(fh, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages(topics=["/fmu/out/vehicle_attitude"])]
+    t_log = np.array([m.timestamp for m in decoded]) * 1e-6
+    quat_xyzw = np.array([[m.q[1], m.q[2], m.q[3], m.q[0]] for m in decoded])
+    pitch = Rotation.from_quat(quat_xyzw).as_euler("ZYX")[:, 1]
+    last_outside = max(i for i in range(len(pitch)) if abs(pitch[i] - 0.2) > 0.02 * 0.2)
+    assert last_outside < len(pitch) - 1  # it did settle within the record
+    settled_after_s = t_log[last_outside + 1] - t_log[0]
+    assert row["settling_time_s"] == pytest.approx(settled_after_s, abs=1e-9)
+    assert 2.0 < settled_after_s < 3.2  # measured 2.72 s (the paper's SM-PID: 3.2 s)
+    assert len(summary["logs"]) == 5 * 3 + 3 + 3 + 8
     with open(out / summary["logs"][0], "rb") as fh:
         reader = make_reader(fh)
         counts: dict[str, int] = {}
