@@ -203,12 +203,16 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
 
 
 def test_damaged_log_reports_what_the_reader_skipped(sample_data, tmp_path):
-    log = sample_data / "ulog/pxrs__corrupt_actuator_armed_wrong_size.ulg"  # corrupt from 751497
+    log = sample_data / "ulog/pxrs__corrupt_actuator_armed_wrong_size.ulg"
+    # its writer left the tail as zero bytes, inside the message whose 3-byte header precedes them
+    data = log.read_bytes()
+    damaged_from = len(data.rstrip(b"\0")) - 3
     assert main(["report", str(log), "-o", str(tmp_path / "r.html"), "--json",
                  str(tmp_path / "s.json")]) == 0
     doc = json.loads((tmp_path / "s.json").read_text())
     reader_notes = [n for n in doc["notes"] if n.startswith("reader: ")]
-    # the resyncing ULog walk: damage from the wrong-size actuator_armed message at 751497 on
-    assert any("751497" in n and "damaged bytes skipped" in n for n in reader_notes)
+    # the resyncing ULog walk: damage from that message to the end of the file
+    assert any(f"@{damaged_from} damaged bytes skipped" in n and f": {len(data) - damaged_from} bytes" in n
+               for n in reader_notes), reader_notes
     assert doc["summary"]["duration_s"] > 10  # the intact part before the damage is reported
-    assert "751497" in (tmp_path / "r.html").read_text()
+    assert f"@{damaged_from}" in (tmp_path / "r.html").read_text()

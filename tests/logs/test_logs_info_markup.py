@@ -13,7 +13,12 @@ def test_info_keeps_bracketed_topic_names_in_damage_report(sample_data, tmp_path
     flat = " ".join(printed.split())
     # the resyncing walk skips the zeroed run (pyulog's reading skipped actuator_armed messages of
     # the wrong size after it); the salvage=False reading still names the topic in brackets
-    assert "damaged bytes skipped up to the next valid message header: 711032" in flat
+    # the log's writer left its tail as zero bytes, inside the message whose 3-byte header (size,
+    # type) precedes them: from that header to the end of the file nothing is a message
+    data = source.read_bytes()
+    damaged_from = len(data.rstrip(b"\0")) - 3
+    assert f"damaged bytes skipped up to the next valid message header: {len(data) - damaged_from}" \
+        in flat and f"@{damaged_from}" in flat
     from flatuav.logs.info_cli import summary_text
     from flatuav.logs.ulog_file import UlogFile
     from flatuav.logs.ulog_log import UlogFlightLog

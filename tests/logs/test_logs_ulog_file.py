@@ -50,9 +50,30 @@ def test_damage_is_reported_with_offsets(sample_data) -> None:
     assert "all zero bytes" in kinds["corrupt message header"].detail
     assert kinds["data messages of the wrong size skipped"].topic == "actuator_armed"
     utf8 = UlogFile(ulog_dir / "pxrs__corrupt_format_not_utf8.ulg", salvage=False)
-    assert [p.offset for p in utf8.problems if p.kind.startswith("corrupt")] == [1178047, 3473065]
+    theirs = _pyulog_corrupt_headers(ulog_dir / "pxrs__corrupt_format_not_utf8.ulg")
+    assert [p.offset for p in utf8.problems if p.kind.startswith("corrupt")] == theirs
+    assert len(theirs) == 2  # two corrupt headers, each followed by pyulog's skip to a sync
     clean = UlogFile(ulog_dir / "pyulog__sample_logging_tagged_and_default_params.ulg")
     assert clean.problems == []
+
+
+def _pyulog_corrupt_headers(path) -> list[int]:
+    """Offsets of the message headers pyulog's own walk finds corrupt (its ``_check_packet_corruption``
+    at the file handle's real position: pyulog's debug print of ``curr_file_pos`` lags after a
+    resync by the bytes the sync search skipped)."""
+    import pyulog
+
+    class Walk(pyulog.ULog):
+        corrupt_headers: list[int] = []
+
+        def _check_packet_corruption(self, header):
+            bad = super()._check_packet_corruption(header)
+            if bad:
+                self.corrupt_headers = [*self.corrupt_headers,
+                                        self._file_handle.tell() - 3 - header.msg_size]
+            return bad
+
+    return Walk(str(path)).corrupt_headers
 
 
 def test_reading_one_topic_touches_only_its_rows(sample_data) -> None:
