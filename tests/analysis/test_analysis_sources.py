@@ -1,6 +1,6 @@
 """The report from every source the reader takes: a ULog converted to MCAP (logs.ulog_to_mcap),
-a ``ros2 bag``-style px4_msgs MCAP (written with mcap_ros2's own writer, /fmu/out/ topics, no
-flatuav metadata) and the simulator's MCAP (a plan flown by hil.paper_sim, written by
+a synthetic ``ros2 bag``-style px4_msgs MCAP (written with mcap_ros2's own writer, not recorded;
+/fmu/out/ topics, no flatuav metadata) and the simulator's MCAP (a plan flown by hil.paper_sim, written by
 hil.sim_log)."""
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""Generate ``tests/logs/data/px4_ros2_bag/``: a small MCAP shaped like ``ros2 bag record`` of PX4.
+"""Generate ``tests/logs/data/px4_ros2_bag/``: a small **synthetic** MCAP shaped like ``ros2 bag record`` of
+PX4 — not a recording: PX4 SITL's uXRCE-DDS bridge (Micro XRCE-DDS agent) and ROS 2 are not on the
+machine the tests run on, so no real bag could be made.
 
 PX4 v1.14's uXRCE-DDS bridge publishes ``/fmu/out/<topic>`` with ``px4_msgs/msg/<Type>``; ROS 2
 nodes publish offboard setpoints on ``/fmu/in/trajectory_setpoint``; rosbag2 (mcap storage) stores

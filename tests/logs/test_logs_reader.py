@@ -1,4 +1,5 @@
-"""open_log: one FlightLog shape for ULog, converted MCAP, a ros2-bag-style MCAP and crashed files."""
+"""open_log: one FlightLog shape for ULog, converted MCAP, a synthetic ros2-bag-style MCAP
+(tests/logs/make_ros2_bag.py; no real bag of PX4 could be recorded here) and crashed files."""
 
 from __future__ import annotations
 
