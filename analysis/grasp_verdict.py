@@ -1,14 +1,6 @@
-"""The one rule that decides a grasp: the gripper tip's closest approach to the object against the
-task's ``grip_tolerance_m``, compared unrounded, on the plant's ground truth where the log has it,
-else on the autopilot's estimate, saying which.
-
-Every place that shows a grasp verdict (``flatuav report``'s page, console and SUMMARY.json, the
-demo's headline and its PX4 comparison table, campaigns) calls :func:`grasp_verdict`; for states
-held in memory (an in-process simulation) :func:`flatuav.analysis.metrics_grasp.grasp_verdict_of_states`
-measures the tip's closest approach and calls it.
-
-Frames: PX4 local NED (m), the plan's own frame (the object is where the plan puts the gripper tip
-at the grip); body FRD; time s.
+"""The one rule that decides a grasp: the gripper tip's closest approach to the object against
+``task.grip_tolerance_m``, unrounded, on the ground truth where the log has it, else the estimate.
+Frames: PX4 local NED (m), the plan's own frame; body FRD; time s.
 """
 
 from __future__ import annotations

@@ -1,7 +1,6 @@
-"""The grasp's outcome: how close the vehicle centre came to the grip point and the gripper tip to
-the object, on the ground truth and on the estimate, the distances at the planned grip time, the
-verdict by the one rule (:mod:`flatuav.analysis.grasp_verdict`), and the lowest height against the
-plan's floor. Frames: PX4 local NED (m), the plan already shifted into it; body FRD.
+"""The grasp's outcome: closest approaches of the vehicle centre to the grip point and of the gripper
+tip to the object (truth and estimate), distances at the grip time, verdict, lowest height.
+Frames: PX4 local NED (m), the plan already shifted into it; body FRD.
 """
 
 from __future__ import annotations

@@ -37,7 +37,7 @@ def register(app: typer.Typer) -> None:
 
     Every step is a function in :mod:`flatuav.demo_steps`; this module only sequences them and
     reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
-    3 when the vehicle or the arm MCU failed (see README, "Exit codes").
+    3 when the vehicle or the arm MCU failed (docs/reference/exit-codes.md).
     """
     app.command("demo")(demo)
 

@@ -18,8 +18,8 @@ import numpy as np
 
 from .errors import FlatuavError, InputError, VehicleError
 
-#: PX4 parameters set for the grasp on top of the plan's MPC_* limits (see the README, "With real
-#: PX4": each was measured; PX4 v1.14 src/modules/mc_pos_control/mc_pos_control_params.c).
+#: PX4 parameters set for the grasp on top of the plan's MPC_* limits (docs/concepts/px4-tuning.md:
+#: each was measured; PX4 v1.14 src/modules/mc_pos_control/mc_pos_control_params.c).
 PX4_TUNING: dict[str, float] = {
     "THR_MDL_FAC": 1.0,  # our motors give T = T_max u^2 (hil/bridge/motors.py); PX4 assumed linear
     "EKF2_GPS_DELAY": 0.0,  # our HIL_GPS has no latency; PX4's default 110 ms skews its estimate

@@ -41,7 +41,7 @@ class Ceilings:
 
     Each is checked where the size is first known (the timing's duration before any time grid is
     built, a PLAN.json's size before it is parsed, a column's length before it becomes an array).
-    The README's "Exit codes and guarantees" section lists them; at the ceilings a command stays
+    docs/reference/resource-ceilings.md lists them; at the ceilings a command stays
     near 1 GiB of memory (``flatuav plan`` of a 496 s plan: 0.89 GiB, 92 s).
     """
 
@@ -85,7 +85,7 @@ def check_ceiling(what: str, value: float, ceiling: float, unit: str = "", cause
         suffix = f" {unit}" if unit else ""
         why = f": {cause}" if cause else ""
         raise InputError(f"{what} is {_figure(value)}{suffix}, above the ceiling of "
-                         f"{_figure(ceiling)}{suffix}{why} (see README, Exit codes and guarantees)")
+                         f"{_figure(ceiling)}{suffix}{why} (see docs/reference/resource-ceilings.md)")
 
 
 def _figure(value: float) -> str:

@@ -1,6 +1,6 @@
 """Names shared by the converters (writers) and the MCAP reader: metadata, extra channels, schemas.
-The MCAP layout they make (topics, metadata, time base; frames as PX4's) is documented in README.md,
-"MCAP topics and schemas".
+The MCAP layout they make (topics, metadata, time base; frames as PX4's) is documented in
+docs/reference/file-formats.md.
 """
 
 from __future__ import annotations

@@ -321,8 +321,8 @@ class Plan:
     -----
     Frames and units: positions in metres in PX4's local NED frame (x north, y east, z down, origin at
     the task's ``home``), velocities m/s, accelerations m/s^2, jerk m/s^3, angles rad, body rates rad/s
-    in body FRD, forces N, time s from the start of the manoeuvre. The format is in the README
-    ("PLAN.json"); columnar JSON::
+    in body FRD, forces N, time s from the start of the manoeuvre. The format is in
+    docs/concepts/plan-format.md; columnar JSON::
 
         {"format": "flatuav-plan", "version": 1, "frame": "NED", "rate_hz": 50, "duration_s": 7.6,
          "samples": {"t": [...], "x": [...], ...},       # one array per column, equal lengths

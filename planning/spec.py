@@ -468,8 +468,8 @@ def load_task(path: str | Path) -> TaskSpec:
     as its start and end positions, so we read it that way (not as the gripper tip, which hangs an arm
     length below).
 
-    Every bad input raises :class:`flatuav.errors.InputError` naming the file and the field. See the
-    README (``flatuav plan``) for the complete format; ``examples/paper_grasp.toml`` is an instance.
+    Every bad input raises :class:`flatuav.errors.InputError` naming the file and the field. See
+    docs/reference/file-formats.md (task spec) for the complete format; ``examples/paper_grasp.toml`` is an instance.
     """
     path = Path(path)
     return parse_task(load_toml(path), str(path), base_dir=path.parent)

@@ -2,7 +2,7 @@
 
 A case is one ``flatuav`` command line built from a subcommand's good invocation with one fault in
 it (a damaged input, an absurd value, a bad output path). :func:`run_case` runs it in-process under
-a watchdog and :func:`check` asserts what a user is promised (README, "Exit codes and guarantees").
+a watchdog and :func:`check` asserts what a user is promised (docs/reference/exit-codes.md).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Each case is one ``flatuav`` command line with one fault (see ``faultkit``); it 
 ``flatuav.cli.main`` with stdout/stderr captured at the file descriptor (not a TTY, so no progress
 bar may appear on stderr), a SIGALRM watchdog (a run still going at the watchdog is interrupted as
 Ctrl-C would and must then end with 130 and one line) and the address space capped a few GiB above
-the test process. Every case asserts what README "Exit codes and guarantees" promises:
+the test process. Every case asserts what docs/reference/exit-codes.md promises:
 
 - no traceback; exit 2 when an input, value or output path is refused; non-zero whenever something
   failed, 0 only with every output written;

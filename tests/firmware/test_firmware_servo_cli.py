@@ -117,7 +117,7 @@ def test_bad_input_is_one_line_exit_2(args, fragment, capsys) -> None:
 
 def test_a_missing_or_silent_mcu_is_a_link_failure_exit_3(capsys) -> None:
     # the values are fine, the MCU is not there: a run-time failure of the link (exit 3), not bad
-    # input (exit 2), as README's exit-code table says
+    # input (exit 2), as the exit-code table (docs/reference/exit-codes.md) says
     import os
 
     assert main(["servo", "--set", "1500,1500,1000", "--port", "/dev/ttyNOSUCH0"]) == 3

@@ -17,7 +17,7 @@ import pytest
 
 pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
 
-#: Bounds, with their margins over what was measured (README, "With real PX4"). Tracking RMS of
+#: Bounds, with their margins over what was measured (docs/concepts/px4-tuning.md). Tracking RMS of
 #: PX4's own estimate against the plan: issue 11 asks <= 0.5 m; measured 0.09-0.10 m with
 #: PX4_TUNING (0.29 m untuned), bound 0.25 m. The grasp (issue 19): the plan passes the grip point
 #: at 0.45 cm (its planning tolerance 5 mm); the gripper tip's closest approach to the object on
@@ -49,7 +49,7 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
 
     plan = plan_file(example_path("paper_grasp")).plan
     # the arm swings as the plan says (the demo drives it from the arm MCU's pins: the same
-    # motion to within the servo's 1 us steps), which moves PX4's result (README)
+    # motion to within the servo's 1 us steps), which moves PX4's result (docs/concepts/px4-tuning.md)
     arm = ArmTrajectory(plan.samples["t"], plan.samples["arm_angle"], plan.samples["gripper"])
     flight = fly_on_px4(plan, px4_build, tmp_path, arm,
                         params={**autopilot_limits(plan), **PX4_TUNING})
