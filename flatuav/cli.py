@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import signal
 import sys
@@ -195,20 +196,8 @@ def _run(argv: list[str] | None) -> int:
         return exc.exit_code
     except FlatuavError as exc:
         return _fail(str(exc), exc.exit_code)
-    except FileNotFoundError as exc:
-        return _fail(f"file not found: {exc.filename or exc}", 2)
-    except IsADirectoryError as exc:
-        return _fail(f"is a directory, expected a file: {exc.filename or exc}", 2)
-    except NotADirectoryError as exc:
-        return _fail(f"not a directory: {exc.filename or exc}", 2)
-    except PermissionError as exc:
-        return _fail(f"permission denied: {exc.filename or exc}", 2)
-    except FileExistsError as exc:  # mkdir of an output folder whose name is a file
-        return _fail(f"exists and is not a folder: {_path_text(exc.filename)}", 2)
     except OSError as exc:
-        if exc.filename is None:  # a socket or device error: not a path the user gave
-            raise
-        return _fail(f"{_path_text(exc.filename)}: {exc.strerror or exc}", 2)
+        return _os_error(exc)
     except ValueError as exc:  # tomllib is imported only by the commands that read TOML
         tomllib = sys.modules.get("tomllib")
         if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
@@ -229,6 +218,32 @@ def _run(argv: list[str] | None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return result if isinstance(result, int) else 0
+
+
+def _os_error(exc: OSError) -> int:
+    """One line for an ``OSError`` that reached the command line: a write failure of an output
+    (:func:`flatuav.outputs.write_failure`) exits 4, a path the user gave that is wrong exits 2."""
+    from .outputs import write_failure
+
+    failure = write_failure(exc)
+    if failure is not None:
+        return _fail(str(failure), failure.exit_code)
+    if isinstance(exc, FileNotFoundError):
+        return _fail(f"file not found: {exc.filename or exc}", 2)
+    if isinstance(exc, IsADirectoryError):
+        return _fail(f"is a directory, expected a file: {exc.filename or exc}", 2)
+    if isinstance(exc, NotADirectoryError):
+        return _fail(f"not a directory: {exc.filename or exc}", 2)
+    if isinstance(exc, PermissionError):
+        return _fail(f"permission denied: {exc.filename or exc}", 2)
+    if isinstance(exc, FileExistsError):  # mkdir of an output folder whose name is a file
+        return _fail(f"exists and is not a folder: {_path_text(exc.filename)}", 2)
+    if exc.filename is None:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):  # stdout redirected
+            return _fail(f"cannot write ({exc.strerror}): the standard output or a file no output "  # to a full disk
+                         "option names; nothing else was written", 4)
+        raise exc  # a socket or device error: not a path the user gave
+    return _fail(f"{_path_text(exc.filename)}: {exc.strerror or exc}", 2)
 
 
 def run() -> None:

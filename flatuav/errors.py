@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["FlatuavError", "InputError", "Interrupted", "UploadFailed", "VehicleError", "called_from_c",
+__all__ = ["FlatuavError", "InputError", "Interrupted", "OutputError", "UploadFailed", "VehicleError", "called_from_c",
            "deliver_again_if_swallowed", "exception_chain", "interrupt_unsafe_frame", "mark_handled",
            "quiet_about_swallowed_interrupts"]
 
@@ -20,6 +20,8 @@ class FlatuavError(Exception):
     | 1    | a bug: an unexpected exception (its traceback is printed) |
     | 2    | bad input (:class:`InputError`): a file, field or option is wrong; nothing was started |
     | 3    | the vehicle or autopilot failed (:class:`VehicleError`, :class:`UploadFailed`) |
+    | 4    | an output could not be written (:class:`OutputError`: disk full, I/O error, quota, its |
+    |      | folder removed while running); no partial output is left, a streamed log is closed |
     | 130  | interrupted by SIGINT (Ctrl-C); finished outputs are kept, no partial one is left |
     | 143  | interrupted by SIGTERM; the same guarantees |
     """
@@ -49,6 +51,30 @@ class UploadFailed(VehicleError):
     """A plan could not be uploaded to, or flown by, the vehicle (exit 3)."""
 
     exit_code: int = 3
+
+
+class OutputError(FlatuavError):
+    """An output could not be written at run time (exit 4): the file system said no after the
+    command had started (disk full, I/O error, quota exceeded, the output's folder removed).
+
+    The message names the output and the system's reason in one line, e.g.
+    ``"-o log.mcap: cannot write it (No space left on device); nothing written"``. An output that
+    cannot be written at all before any work starts (``/proc``, a read-only mount, a missing
+    folder) is bad input instead (:class:`InputError`, exit 2).
+
+    Parameters
+    ----------
+    message:
+        The line to print (without ``error:``).
+    errno:
+        The ``errno`` of the underlying failure (``errno.ENOSPC`` ...), or None.
+    """
+
+    exit_code: int = 4
+
+    def __init__(self, message: str, errno: int | None = None) -> None:
+        super().__init__(message)
+        self.errno = errno
 
 
 class Interrupted(BaseException):

@@ -2,21 +2,38 @@
 
 from __future__ import annotations
 
+import errno
 import glob
 import os
 import sys
+import threading
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import InputError, Interrupted
+from .errors import InputError, Interrupted, OutputError
 
 __all__ = ["OutputSet", "StagedOutput", "atomic_output", "begin_command", "check_output_dir", "check_output_file",
-           "kept_outputs", "keep_interrupted_recording", "keep_output", "output_set", "printable", "staged_output", "stop_reason",
-           "written_outputs"]
+           "kept_outputs", "keep_interrupted_recording", "keep_output", "output_set", "printable", "recording_failed",
+           "staged_output", "stop_reason", "write_failure", "written_outputs"]
 
 _written: list[Path] = []
 _kept: dict[Path, str] = {}
+
+#: errno values that mean the file system could not take what was written (as opposed to a wrong
+#: path): full, over quota, an I/O error, a file too large, a file system that went read-only
+#: (ext4's errors=remount-ro after an I/O error), a server that lost the file (NFS).
+_WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG, errno.EROFS,
+                           errno.ESTALE, errno.ENXIO})
+
+#: Every temporary of this command (absolute path text) -> (target, what, is_folder); kept after
+#: a rename, so an error a writer raises with its temporary's name names the output.
+_temporaries: dict[str, tuple[Path, str, bool]] = {}
+#: The last file opened for writing at or inside a temporary (absolute path text), seen by the
+#: audit hook: most write errors (``f.write``, ``f.close``) carry no file name, this names it.
+_last_opened: list[str] = []
+_audit_installed = threading.Lock()
+_audit_state = {"installed": False}
 
 
 def begin_command() -> None:
@@ -24,6 +41,8 @@ def begin_command() -> None:
     it first, so the interrupt line of one command never names another command's files)."""
     _written.clear()
     _kept.clear()
+    _temporaries.clear()
+    _last_opened.clear()
 
 
 def written_outputs() -> tuple[Path, ...]:
@@ -71,6 +90,142 @@ def printable(path: Path | str) -> str:
 
 
 _describe = printable
+
+
+def _register(tmp: Path, target: Path, what: str, folder: bool = False) -> None:
+    """Remember ``tmp`` as the temporary of ``target`` (see :func:`write_failure`)."""
+    _install_audit_hook()
+    _temporaries[os.path.abspath(tmp)] = (Path(target), what, folder)
+
+
+def _install_audit_hook() -> None:
+    """Watch ``open`` for files opened for writing under a temporary (once per process).
+
+    Python's ``f.write`` / ``f.flush`` / ``f.close`` raise ``OSError(ENOSPC)`` without a file
+    name; matplotlib, json and csv writers open their file with ``open``, which raises the
+    ``open`` audit event (PEP 578) with its path, so the last one opened for writing is the file
+    that failed. The hook returns at once for every other event.
+    """
+    with _audit_installed:
+        if _audit_state["installed"]:
+            return
+        _audit_state["installed"] = True
+    sys.addaudithook(_on_audit)
+
+
+_WRITE_FLAGS = os.O_WRONLY | os.O_RDWR | os.O_CREAT | os.O_APPEND | os.O_TRUNC
+
+
+def _on_audit(event: str, args: tuple) -> None:
+    if event != "open" or not _temporaries:
+        return
+    path, mode, flags = (tuple(args) + (None, None, None))[:3]
+    if not isinstance(path, str | bytes | os.PathLike):
+        return  # an fd
+    if isinstance(mode, str):
+        writing = any(c in mode for c in "wax+")
+    else:
+        writing = isinstance(flags, int) and bool(flags & _WRITE_FLAGS)
+    if not writing:
+        return
+    try:
+        full = os.path.abspath(os.fsdecode(path))
+    except (TypeError, ValueError):
+        return
+    if _output_of(full) is not None:
+        _last_opened[:] = [full]
+
+
+def _output_of(path: str | bytes | os.PathLike | None) -> tuple[Path, str, str] | None:
+    """(target, what, the file's name as the user sees it) when ``path`` is a temporary of this
+    command or a file inside a temporary folder; None for any other path."""
+    if path is None:
+        return None
+    try:
+        full = os.path.abspath(os.fsdecode(path))
+    except (TypeError, ValueError):
+        return None
+    found = _temporaries.get(full)
+    if found is not None:
+        return found[0], found[1], printable(found[0])
+    for tmp, (target, what, folder) in _temporaries.items():
+        if folder and full.startswith(tmp + os.sep):
+            return target, what, printable(target / os.path.relpath(full, tmp))
+    return None
+
+
+def _left_behind() -> str:
+    """The end of a write-failure line: what this command has kept so far, or nothing."""
+    kept = kept_outputs()
+    return f"kept {', '.join(kept)}; no partial output left" if kept else "nothing written"
+
+
+def write_failure(exc: BaseException | None, at: str = "") -> OutputError | None:
+    """The :class:`~flatuav.errors.OutputError` (exit 4) that ``exc`` means, or None.
+
+    ``exc`` is a write failure when it is an ``OSError`` about a temporary of this command (its
+    file name is one, or a file inside a temporary folder), or one without a file name whose
+    ``errno`` says the file system could not take the bytes (ENOSPC, EDQUOT, EIO, ...) while an
+    output was open: the last output opened for writing is named (see
+    :func:`_install_audit_hook`). An ``ENOENT`` whose output folder is gone says so. The message
+    is one line: the output, the system's reason (``at`` a moment, when given), what was kept.
+    """
+    if isinstance(exc, OutputError):
+        return exc
+    if not isinstance(exc, OSError):
+        return None
+    place = _output_of(exc.filename)
+    if place is None and exc.filename is None and exc.errno in _WRITE_ERRNOS and _last_opened:
+        place = _output_of(_last_opened[0])
+    if place is None and exc.filename is None and exc.errno in _WRITE_ERRNOS and len(_temporaries) == 1:
+        place = _output_of(next(iter(_temporaries)))
+    if place is None:
+        return None
+    target, what, name = place
+    reason = exc.strerror or str(exc)
+    if exc.errno == errno.ENOENT:
+        reason = _removed_reason(target, reason)
+    when = f" at {at}" if at else ""
+    return OutputError(f"{what} {name}: cannot write it ({reason}){when}; {_left_behind()}", exc.errno)
+
+
+def _removed_reason(target: Path, reason: str) -> str:
+    """Why a temporary vanished: its folder (or a folder above it) was removed meanwhile."""
+    folder = Path(os.path.abspath(target)).parent
+    while not folder.exists() and folder.parent != folder:
+        gone, folder = folder, folder.parent
+        if folder.exists():
+            return f"its folder {printable(gone)} was removed while the command ran"
+    return f"{reason}: its temporary file was removed while the command ran"
+
+
+def _cannot_create(what: str, target: Path, exc: OSError) -> Exception:
+    """A temporary that cannot even be created: a wrong place is bad input (exit 2), a full or
+    failing file system is an output that could not be written (exit 4)."""
+    reason = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EIO):
+        return OutputError(f"{what} {_describe(target)}: cannot write it ({reason}); {_left_behind()}",
+                           exc.errno)
+    return InputError(f"{what} {_describe(target)}: cannot write it ({reason}); nothing written")
+
+
+def _sync(path: Path) -> None:
+    """fsync ``path`` (a file, or every file in a folder) before it is renamed into place.
+
+    A file system that accepts ``write`` and fails later (delayed allocation over a full
+    device, NFS over quota, a failing disk) reports it only here; without it a rename would
+    publish a file whose end is missing. The error names ``path``.
+    """
+    files = [path] if not path.is_dir() else sorted(p for p in path.rglob("*") if p.is_file())
+    for file in files:
+        try:
+            fd = os.open(file, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(file)) from None
 
 
 def check_output_file(target: Path, inputs: Iterable[Path | None] = (), what: str = "output") -> Path:
@@ -136,6 +291,8 @@ def check_output_dir(target: Path, inputs: Iterable[Path | None] = (), what: str
         try:
             target.mkdir()
         except OSError as exc:
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EIO):
+                raise _cannot_create(what, target, exc) from None
             raise InputError(f"{what} {_describe(target)}: cannot create it ({exc.strerror})") from None
     return target
 
@@ -163,17 +320,26 @@ def atomic_output(target: Path, inputs: Iterable[Path | None] = (),
     """
     target = check_output_file(Path(target), inputs, what)
     tmp = _temporary(target)
+    _register(tmp, target, what)
     try:  # the probe creates the temporary: inside, so an interrupt right after it removes it
         _probe(tmp, target, what)
         yield tmp
-        if not tmp.exists():
-            raise FileNotFoundError(f"the writer produced no {_describe(target)}")
-        os.replace(tmp, target)
+        _publish(tmp, target, what)
     except BaseException as exc:
         _remove(tmp)
-        _reraise_write_error(exc, {tmp: target}, what)
+        _reraise_write_error(exc)
         raise
     _written.append(target)
+
+
+def _publish(tmp: Path, target: Path, what: str) -> None:
+    """fsync the finished temporary and rename it onto ``target``."""
+    if not tmp.exists():
+        if not tmp.parent.is_dir():
+            raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(tmp))
+        raise FileNotFoundError(f"the writer produced no {what} {_describe(target)}")
+    _sync(tmp)
+    os.replace(tmp, target)
 
 
 def _temporary(target: Path) -> Path:
@@ -229,8 +395,7 @@ def _probe(tmp: Path, target: Path, what: str) -> None:
         with open(tmp, "wb"):
             pass
     except OSError as exc:
-        raise InputError(f"{what} {_describe(target)}: cannot write it "
-                         f"({exc.strerror or exc}); nothing written") from None
+        raise _cannot_create(what, target, exc) from None
 
 
 def _remove(path: Path) -> None:
@@ -242,15 +407,11 @@ def _remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
-def _reraise_write_error(exc: BaseException, temporaries: dict[Path, Path], what: str) -> None:
-    """An OSError while writing a temporary becomes one InputError naming the real output."""
-    if not isinstance(exc, OSError) or exc.filename is None:
-        return
-    failed = Path(os.fsdecode(exc.filename))
-    for tmp, target in temporaries.items():
-        if failed == tmp or tmp in failed.parents:
-            raise InputError(f"{what} {_describe(target)}: cannot write it "
-                             f"({exc.strerror or exc}); nothing written") from None
+def _reraise_write_error(exc: BaseException) -> None:
+    """An OSError while writing an output becomes one OutputError naming it (exit 4)."""
+    failure = write_failure(exc)
+    if failure is not None and failure is not exc:
+        raise failure from None
 
 
 def _merge(staging: Path, target: Path) -> None:
@@ -294,6 +455,7 @@ class OutputSet:
         target = check_output_file(Path(target), self.inputs, what)
         self._check_distinct(target, what)
         tmp = _temporary(target)
+        _register(tmp, target, what)
         self._files.append((tmp, target, what))  # before the probe creates it: an interrupt
         try:  # right after the creation finds it registered, and the set's discard removes it
             _probe(tmp, target, what)
@@ -317,13 +479,14 @@ class OutputSet:
             raise InputError(f"{what} {_describe(target)}: folder is not writable")
         tmp = parent / f".{printable(target.name).replace(chr(92), '_')}.partial-{os.getpid()}"
         _sweep_stale(tmp)
+        _register(tmp, target, what, folder=True)
         try:
             tmp.mkdir()
         except FileExistsError:
             _remove(tmp)
             tmp.mkdir()
         except OSError as exc:
-            raise InputError(f"{what} {_describe(target)}: cannot write it ({exc.strerror})") from None
+            raise _cannot_create(what, target, exc) from None
         self._folders.append((tmp, target, what))
         return tmp
 
@@ -336,20 +499,27 @@ class OutputSet:
             _remove(tmp)
 
     def commit(self) -> list[Path]:
-        """Rename every temporary into place; returns the targets (files first, then folders)."""
+        """fsync and rename every temporary into place; returns the targets (files first, then
+        folders). Every temporary is synced before the first rename, so a file system that fails
+        late (full, I/O error) fails the whole set with nothing renamed."""
         done = []
         for tmp, target, what in self._files:
             if not tmp.exists():
+                if not tmp.parent.is_dir():
+                    raise FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(tmp))
                 raise FileNotFoundError(f"the writer produced no {what} {_describe(target)}")
+        for tmp, _, _ in (*self._files, *self._folders):
+            _sync(tmp)
         for tmp, target, _ in self._files:
             os.replace(tmp, target)
             done.append(target)
+            _written.append(target)
         for tmp, target, _ in self._folders:
             files = sum(1 for item in tmp.rglob("*") if item.is_file())
             _merge(tmp, target)
             done.append(target)
+            _written.append(target)
             keep_output(target, f"folder: {files} file{'s' if files != 1 else ''} written into it")
-        _written.extend(done)
         return done
 
 
@@ -369,7 +539,7 @@ def output_set(inputs: Iterable[Path | None] = ()) -> Iterator[OutputSet]:
         outs.commit()
     except BaseException as exc:
         outs.discard()
-        _reraise_write_error(exc, outs.temporaries(), "output")
+        _reraise_write_error(exc)
         raise
 
 
@@ -381,6 +551,7 @@ class StagedOutput:
         self.target = target
         self.path = _temporary(target)
         self.published = False
+        _register(self.path, target, "-o")
         _sweep_stale(self.path)
 
     def discard(self) -> None:
@@ -410,11 +581,31 @@ def staged_output(target: Path, inputs: Iterable[Path | None] = (),
     staged = StagedOutput(check_output_file(Path(target), inputs, what))
     try:
         yield staged
-    except BaseException:
+    except BaseException as exc:
         staged.discard()
+        _reraise_write_error(exc)
         raise
     if not staged.published and staged.path.exists():
         staged.publish()
+
+
+def recording_failed(staged: StagedOutput, exc: BaseException, at: str) -> BaseException:
+    """What to raise when ``exc`` stopped a streamed recording (``sim``, ``hil``) ``at`` a moment
+    of its own clock (e.g. ``"t=12.4 s simulated"``), once its recorder has closed the log.
+
+    A write failure of any output (:func:`write_failure`) becomes its one-line
+    :class:`~flatuav.errors.OutputError` (exit 4). A log already published is kept, closed by its
+    recorder with the records it could write and marked incomplete, and the line says so; one
+    not published yet is removed (an earlier file of that name stays). Anything else is
+    returned as it is.
+    """
+    if write_failure(exc) is None:
+        return exc
+    if staged.published and staged.target.exists():
+        keep_output(staged.target, f"closed, readable up to the failure at {at}; marked incomplete")
+    else:
+        staged.discard()
+    return write_failure(exc, at)
 
 
 def stop_reason(exc: BaseException | None) -> str:
@@ -425,4 +616,6 @@ def stop_reason(exc: BaseException | None) -> str:
         return "interrupted by SIGINT"
     if isinstance(exc, Interrupted):
         return f"interrupted by {exc}"
+    if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
+        return f"stopped by a write error ({exc.strerror or exc})"
     return f"stopped by an error: {str(exc) or type(exc).__name__}"[:200]
