@@ -602,7 +602,7 @@ def recording_failed(staged: StagedOutput, exc: BaseException, at: str) -> BaseE
     if write_failure(exc) is None:
         return exc
     if staged.published and staged.target.exists():
-        keep_output(staged.target, f"closed, readable up to the failure at {at}; marked incomplete")
+        keep_output(staged.target, "closed at its last whole flush, readable, marked incomplete")
     else:
         staged.discard()
     return write_failure(exc, at)

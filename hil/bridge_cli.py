@@ -11,7 +11,12 @@ import typer
 
 from flatuav import validate as v
 from flatuav.errors import Interrupted, VehicleError
-from flatuav.outputs import StagedOutput, check_output_file, keep_interrupted_recording
+from flatuav.outputs import (
+    StagedOutput,
+    check_output_file,
+    keep_interrupted_recording,
+    recording_failed,
+)
 
 from .vehicle_cli import attach_live_replay, check_live_options
 
@@ -84,7 +89,11 @@ def hil(
                        home=v.parse_home(home, "--home"), vehicle=vehicle, sensors=sensors,
                        arm_angle_rad=v.in_range(arm_angle, "--arm-angle", -math.pi, math.pi, "rad"),
                        record=staged.path)
-    bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
+    try:
+        bridge = HilBridge(cfg)  # BridgeError is a VehicleError: one line, exit 3
+    except BaseException:  # (a log whose first bytes do not fit: exit 4, nothing left)
+        staged.discard()
+        raise
     try:
         live = attach_live_replay(bridge.recorder, rerun, rerun_spawn, rerun_connect)
     except BaseException:
@@ -125,6 +134,12 @@ def hil(
             if live is not None:
                 live.close()
             raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
+        except OSError as exc:  # the log stopped taking bytes (full, I/O error, folder removed)
+            progress.stop()
+            bridge.close()
+            if live is not None:
+                live.close()
+            raise recording_failed(staged, exc, f"t={bridge.t_s:.2f} s") from None
         except Exception:
             staged.discard()  # only before PX4 connected: after that the log is kept, closed
             raise

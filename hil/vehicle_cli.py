@@ -12,7 +12,13 @@ import typer
 
 from flatuav import validate
 from flatuav.errors import InputError, Interrupted, VehicleError
-from flatuav.outputs import StagedOutput, check_output_file, keep_interrupted_recording
+from flatuav.outputs import (
+    StagedOutput,
+    check_output_file,
+    keep_interrupted_recording,
+    recording_failed,
+    write_failure,
+)
 
 
 def check_live_options(rerun: bool, spawn: bool, connect: str | None) -> None:
@@ -95,6 +101,8 @@ def sim(
             raise
     except OSError as exc:
         staged.discard()
+        if write_failure(exc) is not None:  # the log's first bytes did not fit
+            raise write_failure(exc) from None
         raise VehicleError(f"{exc} (is PX4 SITL or another flatuav sim running? use --api-port / "
                            "--gcs-port; no log written)") from None
     except BaseException:
@@ -128,6 +136,11 @@ def sim(
             if live is not None:
                 live.close()
             raise exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT) from None
+        except OSError as exc:  # the log stopped taking bytes (full, I/O error, folder removed)
+            v.close()
+            if live is not None:
+                live.close()
+            raise recording_failed(staged, exc, f"t={v.t_s:.1f} s simulated") from None
     if live is not None:
         live.close()
     console.print(f"done at t={v.t_s:.1f} s simulated; "

@@ -53,16 +53,59 @@ PROFILE = "ros2"
 
 
 class RecordStream:
-    """The output byte stream and the offset of the next byte written to it."""
+    """The output byte stream and the offset of the next byte written to it.
+
+    A write or flush that fails raises ``OSError`` naming the file (``f.write`` raises ENOSPC
+    without a name) and is kept in :attr:`failed`; ``on_flushed`` (if set) runs after each
+    flush that reached the operating system.
+    """
 
     def __init__(self, stream: IO[bytes]) -> None:
         self.stream = stream
         self.offset = 0
+        self.failed: OSError | None = None
+        self.on_flushed = None
 
     def write(self, data: bytes | memoryview) -> None:
         """Write ``data`` and advance :attr:`offset` by its length."""
-        self.stream.write(data)
+        if self.failed is not None:  # what follows a failed write would land after a torn record
+            raise self.failed
+        try:
+            self.stream.write(data)
+        except OSError as exc:
+            raise self._failure(exc) from None
         self.offset += len(data)
+
+    def flush(self) -> None:
+        """Flush the stream to the operating system."""
+        if self.failed is not None:
+            raise self.failed
+        try:
+            self.stream.flush()
+        except OSError as exc:
+            raise self._failure(exc) from None
+        if self.on_flushed is not None:
+            self.on_flushed()
+
+    def _failure(self, exc: OSError) -> OSError:
+        name = getattr(self.stream, "name", None)
+        if exc.filename is None and isinstance(name, str | bytes):
+            exc = OSError(exc.errno, exc.strerror, name)
+        self.failed = self.failed or exc
+        return exc
+
+
+@dataclass
+class _Checkpoint:
+    """What a streamed recording had written when its stream last reached the OS whole."""
+
+    offset: int
+    stats: ChunkStats
+    chunk_indexes: int
+    metadata_indexes: int
+    metadata_count: int
+    schemas: int
+    channels: int
 
 
 @dataclass
@@ -127,7 +170,7 @@ class ChunkQueue:
         copy beyond joining a channel's batches.
         """
         if not self._pending:
-            self._out.stream.flush()
+            self._out.flush()
             return
         pending, self._pending, self._pending_bytes = self._pending, [], 0
         by_channel: dict[int, list[PendingRecords]] = {}
@@ -159,7 +202,7 @@ class ChunkQueue:
                                   np.full(count, channel_id, dtype=np.uint16))
         if small:
             self._write_shared(small)
-        self._out.stream.flush()
+        self._out.flush()
 
     def _write_shared(self, small: list[tuple[np.ndarray, np.ndarray, np.ndarray, int]]) -> None:
         """One chunk holding several small channels, each channel's records kept together."""
@@ -252,7 +295,10 @@ class LogWriter:
         record ``flatuav.recording`` with ``complete = false`` is written and flushed at once;
         :meth:`close` writes a second one with ``complete = true``, the stop time and reason. A
         log whose writer died keeps only the first: readers report it as an incomplete recording
-        (:data:`flatuav.logs.conventions.META_RECORDING`).
+        (:data:`flatuav.logs.conventions.META_RECORDING`). A recording whose file stops taking
+        bytes (disk full, I/O error) is cut back to the end of its last whole flush and closed
+        there, if the file system still takes that much, with ``complete = false`` and the
+        reason (:meth:`close`); the write error is raised, naming the file.
 
     Notes
     -----
@@ -290,10 +336,12 @@ class LogWriter:
         for name, values in (metadata or {}).items():
             self.metadata(name, values)
         self._recording: dict[str, str] | None = None
+        self._checkpoint: _Checkpoint | None = None
         if recording is not None:
             self._recording = {"recorder": recording, "started_utc": _utc_now()}
             self.metadata(META_RECORDING, {**self._recording, "complete": "false"})
-            self._stream.flush()
+            self._out.on_flushed = self._mark_checkpoint
+            self._out.flush()
 
     # -- context manager ---------------------------------------------------------------------
     def __enter__(self) -> LogWriter:
@@ -472,19 +520,105 @@ class LogWriter:
         """Flush, write the summary section and footer, close the file (idempotent).
 
         ``stop_reason`` goes into the closing ``flatuav.recording`` record of a recording.
+
+        Raises
+        ------
+        OSError
+            The file could not be written (naming it), here or earlier. The file is closed all
+            the same: a recording keeps what it had flushed whole (see :meth:`_close_failed`),
+            another output is left to its owner to discard. An error already raised by an
+            earlier write is not raised again.
         """
         if self._closed:
             return
-        self.flush()
-        if self._recording is not None:
-            self.metadata(META_RECORDING, {**self._recording, "complete": "true",
-                                           "stopped_utc": _utc_now(), "stop_reason": stop_reason})
+        reported = self._out.failed
+        if reported is None:
+            try:
+                self.flush()
+                if self._recording is not None:
+                    self.metadata(META_RECORDING, {**self._recording, "complete": "true",
+                                                   "stopped_utc": _utc_now(), "stop_reason": stop_reason})
+                write_summary(self._out, list(self._schemas.values()), list(self._channels.values()),
+                              self._chunks.stats, self._chunks.chunk_indexes, self._metadata_indexes,
+                              self._metadata_count)
+                self._closed = True
+                if self._owns_stream:
+                    self._stream.close()
+                return
+            except OSError as exc:
+                if self._out.failed is None:  # closing the file itself failed (NFS, FUSE)
+                    self._out.failed = exc
         self._closed = True
-        write_summary(self._out, list(self._schemas.values()), list(self._channels.values()),
-                      self._chunks.stats, self._chunks.chunk_indexes, self._metadata_indexes,
-                      self._metadata_count)
-        if self._owns_stream:
+        self._close_failed(stop_reason)
+        if reported is None:
+            raise self._out.failed
+
+    @property
+    def failed(self) -> OSError | None:
+        """The write error that stopped this file, or None."""
+        return self._out.failed
+
+    def _mark_checkpoint(self) -> None:
+        import errno
+        import os
+
+        if self._owns_stream and os.fstat(self._stream.fileno()).st_nlink == 0:  # removed, or its folder
+            raise self._out._failure(FileNotFoundError(errno.ENOENT, "removed while being written"))
+        self._checkpoint = _Checkpoint(
+            offset=self._out.offset, chunk_indexes=len(self._chunks.chunk_indexes),
+            stats=ChunkStats(self._chunks.stats.message_count, self._chunks.stats.start,
+                             self._chunks.stats.end, dict(self._chunks.stats.per_channel)),
+            metadata_indexes=len(self._metadata_indexes), metadata_count=self._metadata_count,
+            schemas=len(self._schemas), channels=len(self._channels))
+
+    def _close_failed(self, stop_reason: str) -> None:
+        """Close a file that stopped taking bytes: a recording is cut back to its last whole
+        flush (:class:`_Checkpoint`) and, if the file system takes that much, closed there with a
+        ``flatuav.recording`` record saying ``complete = false`` and why, the summary and the
+        footer; failing that, it ends at the checkpoint (readers recover every flushed chunk)."""
+        import os
+
+        if not self._owns_stream:
+            return
+        fd = self._stream.fileno()
+        keep = os.dup(fd)
+        null = os.open(os.devnull, os.O_WRONLY)  # the buffered rest goes nowhere, not after the cut
+        os.dup2(null, fd)
+        os.close(null)
+        try:
             self._stream.close()
+        except OSError:
+            pass
+        try:
+            point = self._checkpoint
+            if self._recording is None or point is None:
+                return
+            os.ftruncate(keep, point.offset)
+            failure = self._out.failed
+            reason = stop_reason if "write error" in stop_reason else \
+                f"stopped by a write error ({failure.strerror or failure}); {stop_reason}"
+            tail = RecordStream(io.BytesIO())
+            tail.offset = point.offset
+            closing = metadata_record(META_RECORDING, {**self._recording, "complete": "false",
+                                                       "stopped_utc": _utc_now(), "stop_reason": reason})
+            indexes = [*self._metadata_indexes[:point.metadata_indexes],
+                       MetadataIndex(offset=point.offset, length=len(closing), name=META_RECORDING)]
+            tail.write(closing)
+            closed_at = tail.offset
+            write_summary(tail, list(self._schemas.values())[:point.schemas],
+                          list(self._channels.values())[:point.channels], point.stats,
+                          self._chunks.chunk_indexes[:point.chunk_indexes], indexes, point.metadata_count + 1)
+            data = tail.stream.getvalue()
+            for end in (len(data), closed_at - point.offset):  # whole, else the closing record alone
+                try:
+                    _write_all(keep, data[:end], point.offset)
+                    return
+                except OSError:
+                    os.ftruncate(keep, point.offset)
+        except OSError:
+            pass
+        finally:
+            os.close(keep)
 
 
 def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Channel],
@@ -549,7 +683,18 @@ def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Chann
            summary_crc=crc).write(builder)
     out.write(builder.end())
     out.write(MCAP0_MAGIC)
-    out.stream.flush()
+    out.flush()
+
+
+def _write_all(fd: int, data: bytes, offset: int) -> None:
+    """``os.pwrite`` all of ``data`` at ``offset`` (a short write continues), then fsync."""
+    import os
+
+    view = memoryview(data)
+    while view:
+        written = os.pwrite(fd, view, offset)
+        view, offset = view[written:], offset + written
+    os.fsync(fd)
 
 
 def _utc_now() -> str:

@@ -116,6 +116,9 @@ class BridgeRecorder:
     def close(self) -> None:
         """Flush and close the log, marking the recording complete with :attr:`stop_reason`."""
         if not self.closed:
-            self.flush()
-            self.writer.close(self.stop_reason)
-            self.closed = True
+            try:
+                if self.writer.failed is None:  # a log that stopped taking bytes is closed as it is
+                    self.flush()
+            finally:
+                self.closed = True
+                self.writer.close(self.stop_reason)

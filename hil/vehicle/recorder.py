@@ -133,9 +133,12 @@ class Recorder:
         """Flush and close the log, marking the recording complete with :attr:`stop_reason`."""
         if self.closed:
             return
-        self.flush()
-        self.writer.close(self.stop_reason)
-        self.closed = True
+        try:
+            if self.writer.failed is None:  # a log that stopped taking bytes is closed as it is
+                self.flush()
+        finally:
+            self.closed = True
+            self.writer.close(self.stop_reason)
 
 
 def record_tick(rec: Recorder, vehicle) -> None:
