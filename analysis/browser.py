@@ -39,11 +39,11 @@ def find_chromium() -> str:
                      "FLATUAV_CHROMIUM)")
 
 
-def _run_chromium(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
+def _run_chromium(args: list[str], timeout_s: float, pass_fds: tuple[int, ...] = ()) -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory(prefix="flatuav-chromium-") as profile:
         cmd = [find_chromium(), *QUIET_FLAGS, f"--user-data-dir={profile}", *args]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
-                              check=False)
+                              check=False, pass_fds=pass_fds)
 
 
 def print_pdf(html_path: str | Path, pdf_path: str | Path, timeout_s: float = 90.0) -> Path:
@@ -52,8 +52,13 @@ def print_pdf(html_path: str | Path, pdf_path: str | Path, timeout_s: float = 90
     pdf_path.parent.mkdir(parents=True, exist_ok=True)
     if pdf_path.exists():
         pdf_path.unlink()
-    proc = _run_chromium(["--no-pdf-header-footer", f"--print-to-pdf={pdf_path}",
-                          html_path.as_uri()], timeout_s)
+    from flatuav.outputs import through_pipe
+
+    # through a pipe this process writes into the file: on a full disk Chromium logs "Failed to
+    # write file" and exits 0 with the PDF cut short; here the write fails, naming the file
+    with through_pipe(pdf_path) as sink:
+        proc = _run_chromium(["--no-pdf-header-footer", f"--print-to-pdf={sink}",
+                              html_path.as_uri()], timeout_s, pass_fds=(sink.fd,))
     if not pdf_path.is_file() or pdf_path.stat().st_size == 0:
         tail = (proc.stderr or "").strip().splitlines()[-1:] or ["no output"]
         raise InputError(f"{pdf_path}: chromium did not write the PDF ({tail[0]})")

@@ -14,7 +14,8 @@ from pathlib import Path
 from .errors import InputError, Interrupted, OutputError
 
 __all__ = ["OutputSet", "StagedOutput", "atomic_output", "begin_command", "check_output_dir", "check_output_file",
-           "kept_outputs", "keep_interrupted_recording", "keep_output", "output_set", "printable", "recording_failed",
+           "kept_outputs", "keep_interrupted_recording", "keep_output", "native_write_error", "output_set", "printable",
+           "recording_failed", "through_pipe",
            "staged_output", "stop_reason", "write_failure", "written_outputs"]
 
 _written: list[Path] = []
@@ -95,7 +96,8 @@ _describe = printable
 def _register(tmp: Path, target: Path, what: str, folder: bool = False) -> None:
     """Remember ``tmp`` as the temporary of ``target`` (see :func:`write_failure`)."""
     _install_audit_hook()
-    _temporaries[os.path.abspath(tmp)] = (Path(target), what, folder)
+    for name in {os.path.abspath(tmp), os.path.realpath(tmp)}:  # a writer may resolve links
+        _temporaries[name] = (Path(target), what, folder)
 
 
 def _install_audit_hook() -> None:
@@ -187,6 +189,86 @@ def write_failure(exc: BaseException | None, at: str = "") -> OutputError | None
         reason = _removed_reason(target, reason)
     when = f" at {at}" if at else ""
     return OutputError(f"{what} {name}: cannot write it ({reason}){when}; {_left_behind()}", exc.errno)
+
+
+def native_write_error(exc: BaseException, path: Path | str) -> OSError | None:
+    """The ``OSError`` a native library reported only as text while writing ``path``, or None.
+
+    Rust's ``std::io::Error`` ends its text with ``(os error N)``: the Rerun viewer answers a
+    screenshot it could not save with ``ConnectionError("Failed to save screenshot to ...: No
+    space left on device (os error 28) (Internal)")``, an ``OSError`` without an errno. That
+    errno with ``path`` gives :func:`write_failure` what it needs to name the output.
+    """
+    import re
+
+    found = re.search(r"\(os error (\d+)\)", str(exc))
+    if found is None:
+        return None
+    number = int(found.group(1))
+    return OSError(number, os.strerror(number), os.fspath(path))
+
+
+class _PipePath(str):
+    """``/proc/self/fd/N`` of a pipe's write end, with ``fd`` = N."""
+
+    fd: int
+
+    def __new__(cls, fd: int) -> _PipePath:
+        path = super().__new__(cls, f"/proc/self/fd/{fd}")
+        path.fd = fd
+        return path
+
+
+@contextmanager
+def through_pipe(tmp: Path, timeout_s: float = 60.0) -> Iterator[str]:
+    """A path for a native library to write the output file ``tmp`` through a pipe.
+
+    Yields ``/proc/self/fd/N``, the write end of a pipe (as a ``str`` whose ``fd`` attribute is
+    N: a child process given ``pass_fds=(path.fd,)`` opens the same pipe by that name, as
+    Chromium's ``--print-to-pdf`` does); a thread of this process copies what
+    arrives into ``tmp`` with Python writes. A full disk or an I/O error then is an ``OSError``
+    naming ``tmp`` (raised as the block ends, so :func:`write_failure` names the output) instead
+    of what the library does with it: Rerun's file sink logs ``ERROR`` lines on stderr and its
+    blueprint writer never returned (rerun-sdk 0.41.0 on a full tmpfs). After a failure the
+    thread keeps draining the pipe, so the library never blocks. The library must have closed
+    the file when the block ends (Rerun: ``flush`` and ``disconnect``; ``Blueprint.save``
+    returns closed).
+    """
+    read_end, write_end = os.pipe()
+    failure: list[OSError] = []
+
+    def pump() -> None:
+        with open(tmp, "wb") as out:
+            while True:
+                data = os.read(read_end, 1 << 20)
+                if not data:
+                    break
+                if not failure:
+                    try:
+                        out.write(data)
+                    except OSError as exc:
+                        failure.append(exc)
+            try:
+                out.close()
+            except OSError as exc:
+                failure.append(exc)
+
+    copier = threading.Thread(target=pump, name="flatuav-output-pipe", daemon=True)
+    copier.start()
+    try:
+        yield _PipePath(write_end)
+    except BaseException:
+        os.close(write_end)
+        copier.join(1.0)
+        raise
+    os.close(write_end)
+    copier.join(timeout_s)
+    os.close(read_end)
+    if copier.is_alive():
+        raise RuntimeError(f"the writer of {printable(tmp)} kept it open")
+    if failure:
+        exc = failure[0]
+        raise OSError(exc.errno, exc.strerror, os.fspath(tmp))
 
 
 def _removed_reason(target: Path, reason: str) -> str:

@@ -260,17 +260,25 @@ def replay(log: FlightLog, save: Path | None = None, spawn: bool = False, plan=N
     The layout (:func:`~.replay_layout.replay_blueprint`) is made from what the log holds, so it
     is sent after the data: it goes into the ``.rrd`` (and to ``blueprint_out``, an ``.rbl``).
     """
+    from contextlib import nullcontext
+
+    from flatuav.outputs import through_pipe
+
     rec = rr.RecordingStream("flatuav_replay")
-    if save is not None:
-        rec.save(str(save))
-    elif spawn:
-        spawn_viewer(rec)
-    summary = log_replay(log, rec, plan, plan_start_s)
-    blueprint = replay_blueprint(summary, follow=follow)
-    if save is not None or spawn:
-        rec.send_blueprint(blueprint, make_active=True, make_default=True)
-    if blueprint_out is not None:
-        blueprint.save("flatuav_replay", str(blueprint_out))
-    rec.flush()
-    rec.disconnect()
+    # Rerun's files are written through a pipe by this process (outputs.through_pipe): a full
+    # disk is one error naming the file, not Rerun's stderr lines or a blueprint save that hangs
+    with through_pipe(save) if save is not None else nullcontext() as save_path:
+        if save_path is not None:
+            rec.save(save_path)
+        elif spawn:
+            spawn_viewer(rec)
+        summary = log_replay(log, rec, plan, plan_start_s)
+        blueprint = replay_blueprint(summary, follow=follow)
+        if save is not None or spawn:
+            rec.send_blueprint(blueprint, make_active=True, make_default=True)
+        if blueprint_out is not None:
+            with through_pipe(blueprint_out) as blueprint_path:
+                blueprint.save("flatuav_replay", blueprint_path)
+        rec.flush()
+        rec.disconnect()
     return summary

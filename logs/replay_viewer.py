@@ -153,6 +153,8 @@ def viewer_state(client, tries: int = 4):
 def save_screenshot(client, path: Path, view_id: str | None = None, tries: int = 3) -> None:
     """``client.save_screenshot`` with retries: a software-rendered frame on a loaded machine can
     outlast the client's 15 s deadline."""
+    from flatuav.outputs import native_write_error
+
     for attempt in range(tries):
         try:
             client.save_screenshot(str(Path(path).resolve()), view_id=view_id)
@@ -160,6 +162,8 @@ def save_screenshot(client, path: Path, view_id: str | None = None, tries: int =
         except TimeoutError:
             if attempt == tries - 1:
                 raise
+        except ConnectionError as exc:  # the viewer could not write it: "... (os error 28)"
+            raise native_write_error(exc, path) or exc from None
 
 
 def screenshot(rrd: Path, out: Path, at_s: float | None = None, width: int = 1600,
