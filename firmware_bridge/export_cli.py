@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from flatuav import validate
 from flatuav.errors import InputError
 
 
@@ -27,6 +28,7 @@ def export(
     end: str = typer.Option("land", "--end", help="land (NAV_LAND) or rtl (NAV_RETURN_TO_LAUNCH)."),
     projection: str = typer.Option("pymap3d", "--projection", help="NED -> WGS-84: pymap3d (ellipsoidal) or px4 (PX4's spherical AEQD)."),
     vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML whose limits the plan is checked against (default: packaged)."),
+    home: str | None = typer.Option(None, "--home", help="LAT,LON,ALT (deg, deg, m AMSL, WGS-84) of the plan's NED origin, for a plan without task.home; a plan that has one must agree within 1 m."),
 ) -> None:
     """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
     from rich.console import Console
@@ -42,20 +44,70 @@ def export(
                              gripper_action=gripper_action, servo_number=servo_number, end=end,
                              projection=projection)  # fmt: skip
     options.validate()  # every option checked before the plan is read or anything written
+    home_given = validate.parse_home(home, "--home") if home is not None else None
     with output_set(inputs=[plan_path, calibration, fence, vehicle]) as outs:
         targets = {what: outs.file(path, what) for what, path in (
             ("--mission", mission), ("--waypoints", waypoints), ("--mission-json", mission_json),
             ("--offboard", offboard), ("--servo", servo)) if path is not None}
-        written = _export(out, plan_path, targets, calibration, fence, vehicle, options)
+        written = _export(out, plan_path, targets, calibration, fence, vehicle, options, home_given)
     final = {"--mission": mission, "--waypoints": waypoints, "--mission-json": mission_json,
              "--offboard": offboard, "--servo": servo}
     for flag, what in written:
         out.print(f"wrote {final[flag]}  [dim]{what}[/]", markup=True)
 
 
+#: How far (m) ``export --home`` may lie from a plan's own ``task.home`` (the same point typed
+#: again with fewer digits: 1e-5 deg is 1.1 m of latitude).
+HOME_AGREEMENT_M = 1.0
+
+
+def mission_home(plan, given, source: str):
+    """The WGS-84 origin to place the plan's NED samples at: ``task.home``, else ``--home``.
+
+    Parameters
+    ----------
+    plan:
+        The loaded plan (:class:`flatuav.planning.plan_io.Plan`).
+    given:
+        The ``--home`` point (:class:`flatuav.geodesy.Home`), or None.
+    source:
+        The plan's file name, for messages.
+
+    Raises
+    ------
+    InputError
+        Neither exists, or both do and lie more than :data:`HOME_AGREEMENT_M` apart (the message
+        names both points and their distance).
+    """
+    import numpy as np
+
+    from flatuav.geodesy import geodetic_to_ned
+
+    own = plan.task.home
+    if own is None:
+        if given is None:
+            raise InputError(f"{source}: task.home missing (the WGS-84 point of the plan's NED origin): "
+                             "give --home LAT,LON,ALT (deg, deg, m AMSL)")
+        return given
+    if given is None:
+        return own
+    apart_m = float(np.linalg.norm(geodetic_to_ned(given.lat_deg, given.lon_deg, given.alt_m, own)))
+    if apart_m > HOME_AGREEMENT_M:
+        raise InputError(f"{source}: --home {_home_text(given)} is {apart_m:.1f} m from the plan's task.home "
+                         f"{_home_text(own)} (at most {HOME_AGREEMENT_M:g} m): drop --home, or export a plan "
+                         "without task.home")
+    return own
+
+
+def _home_text(home) -> str:
+    return f"{home.lat_deg:.7f},{home.lon_deg:.7f},{home.alt_m:.2f}"
+
+
 def _export(out, plan_path: Path, targets: dict[str, Path], calibration: Path | None,
-            fence: Path | None, vehicle: Path | None, options) -> list[tuple[str, str]]:
-    """Write every requested file to its temporary in ``targets``; return (flag, description)."""
+            fence: Path | None, vehicle: Path | None, options, home_given=None) -> list[tuple[str, str]]:
+    """Write every requested file to its temporary in ``targets``; return (flag, description).
+
+    ``home_given``: the ``--home`` point (:class:`flatuav.geodesy.Home`) or None."""
     from rich.table import Table
 
     from flatuav.planning.plan_io import load_plan
@@ -73,8 +125,10 @@ def _export(out, plan_path: Path, targets: dict[str, Path], calibration: Path | 
     tolerance, projection = options.tolerance_m, options.projection
     plan = load_plan(plan_path)
     written: list[tuple[str, str]] = []
+    if mission or waypoints or mission_json or home_given is not None:  # a --home is checked even
+        home = mission_home(plan, home_given, str(plan_path))  # when only the CSVs are written
     if mission or waypoints or mission_json:
-        build = build_mission(plan, options, str(plan_path))
+        build = build_mission(plan, options, str(plan_path), home=home)
         geofence = load_fence(fence) if fence else None
         if geofence is not None:
             why = fence_violation(plan.samples["t"], plan.position_ned_m, geofence, build.home, projection)
@@ -94,6 +148,8 @@ def _export(out, plan_path: Path, targets: dict[str, Path], calibration: Path | 
             name = COMMAND_NAMES.get(it.command, str(it.command))
             counts[name] = counts.get(name, 0) + 1
         table = Table(title=f"mission from {plan_path}", show_header=False)
+        table.add_row("home (NED origin)", f"{_home_text(home)} (deg, deg, m AMSL; "
+                      + ("from --home" if plan.task.home is None else "the plan's task.home") + ")")
         table.add_row("items", f"{len(build.items)} (" + ", ".join(f"{n} {k}" for k, n in counts.items()) + ")")
         table.add_row("waypoints kept", f"{len(build.waypoint_indices)} of {len(plan.samples['t'])} samples")
         table.add_row("cross-track bound", f"{build.max_deviation_m * 100:.1f} cm measured (tolerance {tolerance * 100:.1f} cm)")

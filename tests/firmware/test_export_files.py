@@ -257,3 +257,52 @@ def test_bad_export_options_are_refused_before_anything_is_written(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("error: ") and named in err, err
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["PLAN.json"]
+
+
+def _home_arg(home: Home, north_m: float = 0.0, up_m: float = 0.0) -> str:
+    """``--home`` text for ``home`` moved ``north_m`` north and ``up_m`` up (WGS-84, m AMSL)."""
+    lat, lon, alt = ned_to_geodetic(np.array([north_m, 0.0, -up_m]), home)
+    return f"{float(lat):.9f},{float(lon):.9f},{float(alt):.4f}"
+
+
+def test_export_home_places_a_plan_without_task_home(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A plan written by another tool without task.home: refused naming --home, then exported at
+    --home exactly as the same plan carrying that home (MAVSDK's own QGC importer reads both)."""
+    import dataclasses
+
+    with_home = grasp_plan()
+    without = dataclasses.replace(with_home, task=dataclasses.replace(with_home.task, home=None))
+    bare = save_plan(without, tmp_path / "BARE.json")
+    assert "home" not in json.loads(bare.read_text())["task"] or json.loads(bare.read_text())["task"]["home"] is None
+    assert main(["export", str(bare), "--mission", str(tmp_path / "bare.plan")]) == 2
+    err = capsys.readouterr().err
+    assert "task.home missing" in err and "--home LAT,LON,ALT" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "bare.plan").exists()
+    assert main(["export", str(bare), "--mission", str(tmp_path / "bare.plan"), "--home", _home_arg(H)]) == 0
+    table = "".join(c for c in capsys.readouterr().out if not c.isspace() and c not in "│┌┐└┘├┤┬┴┼─")
+    assert "(deg,deg,mAMSL;from--home)" in table and f"{H.lat_deg:.7f},{H.lon_deg:.7f}" in table
+    reference = save_plan(with_home, tmp_path / "PLAN.json")
+    assert main(["export", str(reference), "--mission", str(tmp_path / "ref.plan")]) == 0
+    bare_doc, ref_doc = (json.loads((tmp_path / n).read_text()) for n in ("bare.plan", "ref.plan"))
+    assert bare_doc["mission"]["plannedHomePosition"] == pytest.approx([H.lat_deg, H.lon_deg, H.alt_m])
+    assert items_match(import_qgc_plan(tmp_path / "bare.plan")[0], import_qgc_plan(tmp_path / "ref.plan")[0]) == []
+    assert bare_doc["mission"]["items"] == ref_doc["mission"]["items"]
+
+
+@pytest.mark.parametrize(("north_m", "up_m", "accepted"), [(0.0, 0.6, True), (0.7, 0.0, True),
+                                                          (0.0, 1.5, False), (25.0, 0.0, False)])
+def test_export_home_must_agree_with_the_plans_own_home(north_m: float, up_m: float, accepted: bool,
+                                                        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    plan_path = save_plan(grasp_plan(), tmp_path / "PLAN.json")
+    given = _home_arg(H, north_m, up_m)
+    code = main(["export", str(plan_path), "--offboard", str(tmp_path / "o.csv"), "--home", given])
+    err = capsys.readouterr().err
+    if accepted:  # the same point typed again: the plan's own home is used
+        assert code == 0 and (tmp_path / "o.csv").is_file(), err
+        return
+    assert code == 2 and err.count("\n") == 1, err
+    apart = math.hypot(north_m, up_m)
+    assert f"is {apart:.1f} m from the plan's task.home" in err
+    assert f"{H.lat_deg:.7f},{H.lon_deg:.7f},{H.alt_m:.2f}" in err  # both points named
+    assert given.split(",")[0][:9] in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["PLAN.json"]
