@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, OutputError
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -124,6 +124,8 @@ def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
                             align=align)
     except InputError as exc:
         return {"log": name, "error": printable(str(exc))[:300], "status": "unreadable"}
+    except OutputError as exc:  # the disk is full (or failing): its report could not be written
+        return {"log": name, "error": printable(str(exc))[:300], "status": "not written"}
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
         return {"log": name, "error": printable(f"{type(exc).__name__}: {exc}")[:300],
                 "status": "failed"}
@@ -199,6 +201,8 @@ def raise_for_failures(rows: list[dict], out_dir: Path | None = None) -> None:
 
     Raises
     ------
+    OutputError
+        Some log's report could not be written (exit 4: disk full, I/O error).
     InputError
         Some log could not be read (exit 2).
     FlatuavError
@@ -211,11 +215,15 @@ def raise_for_failures(rows: list[dict], out_dir: Path | None = None) -> None:
     if not bad:
         return
     unreadable = sum(r.get("status") == "unreadable" for r in bad)
+    unwritten = [r for r in bad if r.get("status") == "not written"]
     text = (f"{len(bad)} of {len(rows)} logs not reported ({unreadable} unreadable, "
-            f"{len(bad) - unreadable} failed): {', '.join(r['log'] for r in bad[:5])}"
+            + (f"{len(unwritten)} not written: {unwritten[0]['error']}; " if unwritten else "")
+            + f"{len(bad) - unreadable - len(unwritten)} failed): {', '.join(r['log'] for r in bad[:5])}"
             + (" ..." if len(bad) > 5 else "")
             + (f"; the other {len(rows) - len(bad)} reports and index.html are in "
                f"{printable(out_dir)}" if out_dir is not None else ""))
+    if unwritten:
+        raise OutputError(text)
     raise InputError(text) if unreadable else FlatuavError(text)
 
 

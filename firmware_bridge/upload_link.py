@@ -44,13 +44,17 @@ def mavsdk_log(path: Path | None = None,
     """
     from mavsdk.logging import LogLevel, log_subscribe, log_unsubscribe
 
+    failed: list[OSError] = []  # a write error inside the C callback would be dropped there
     with contextlib.ExitStack() as stack:
         fh = stack.enter_context(path.open("w")) if path is not None else None
 
         @called_from_c  # MAVSDK logs from calls on the main thread too (Mavsdk(), destroy())
         def handler(level: LogLevel, message: str, file: str | None, line: int) -> bool:
-            if fh is not None:
-                fh.write(f"{level.name} {message} ({file}:{line})\n")
+            if fh is not None and not failed:
+                try:
+                    fh.write(f"{level.name} {message} ({file}:{line})\n")
+                except OSError as exc:  # a full disk: raised, naming the file, as the block ends
+                    failed.append(exc)
             if on_problem is not None and level >= LogLevel.WARN:
                 on_problem(message)
             return True  # handled: MAVSDK prints nothing itself
@@ -58,6 +62,8 @@ def mavsdk_log(path: Path | None = None,
         log_subscribe(handler)
         stack.callback(log_unsubscribe)
         yield
+    if failed:
+        raise OSError(failed[0].errno, failed[0].strerror, str(path))
 
 
 class PlanRefused(InputError):

@@ -23,6 +23,8 @@ from .outputs import (
     check_output_file,
     keep_interrupted_recording,
     output_set,
+    recording_failed,
+    write_failure,
 )
 
 
@@ -243,7 +245,7 @@ def fly(
 
     record = out / f"flight_{mode}.mcap"
     # recorded under a temporary name, renamed onto flight_<mode>.mcap once the vehicle runs
-    staged = StagedOutput(check_output_file(record, [plan_json], "--out"))
+    staged = StagedOutput(check_output_file(record, [plan_json], "--out"), "--out")
     client_port = free_udp_port()
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
@@ -283,8 +285,15 @@ def fly(
             stopped_s = vehicle.stopped_at_s if vehicle.stopped_at_s is not None else vehicle.t_s
             keep_interrupted_recording(record, f"t={stopped_s:.1f} s simulated")
             raise
+        except Exception:  # the vehicle stopped because its log could not be written: say that
+            vehicle.stop()
+            if write_failure(vehicle.error) is None:
+                raise
+            raise recording_failed(staged, vehicle.error, f"t={vehicle.t_s:.1f} s simulated") from None
         finally:
             vehicle.stop()
+    if write_failure(vehicle.error) is not None:
+        raise recording_failed(staged, vehicle.error, f"t={vehicle.t_s:.1f} s simulated")
     if vehicle.error is not None:
         raise VehicleError(f"built-in vehicle failed during the {mode} flight: {vehicle.error}")
     for line in report.lines():
@@ -565,12 +574,17 @@ def grasp_row(summary: dict[str, Any], mode: str) -> dict[str, str] | None:
             "value": value, "verdict": f"{g['verdict']} (tolerance {tol:g} m)" if tol else "n/a"}
 
 
-def _mavsdk_log(path: Path, console: Console):
-    """MAVSDK's own log lines to ``path`` during a flight; warnings and errors also on the console."""
+@contextmanager
+def _mavsdk_log(path: Path, console: Console) -> Iterator[None]:
+    """MAVSDK's own log lines to ``path`` during a flight; warnings and errors also on the console.
+
+    Written like every output (renamed into place when the block ends; a full disk: exit 4)."""
     from flatuav.firmware_bridge.upload_link import mavsdk_log
 
-    return mavsdk_log(path, lambda text: console.print(f"[yellow]MAVSDK: {escape(text)}[/]",
-                                                       highlight=False))
+    with atomic_output(path, what="--out") as tmp, \
+            mavsdk_log(tmp, lambda text: console.print(f"[yellow]MAVSDK: {escape(text)}[/]",
+                                                       highlight=False)):
+        yield
 
 
 @contextmanager

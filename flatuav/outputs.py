@@ -629,11 +629,11 @@ class StagedOutput:
     """A streamed recording written under a temporary name until :meth:`publish` (see
     :func:`staged_output`)."""
 
-    def __init__(self, target: Path) -> None:
+    def __init__(self, target: Path, what: str = "-o") -> None:
         self.target = target
         self.path = _temporary(target)
         self.published = False
-        _register(self.path, target, "-o")
+        _register(self.path, target, what)
         _sweep_stale(self.path)
 
     def discard(self) -> None:
@@ -660,7 +660,7 @@ def staged_output(target: Path, inputs: Iterable[Path | None] = (),
     after it, the recording stays (the recorder closes it, or a crash leaves it flushed and
     marked incomplete). A block that ends normally publishes.
     """
-    staged = StagedOutput(check_output_file(Path(target), inputs, what))
+    staged = StagedOutput(check_output_file(Path(target), inputs, what), what)
     try:
         yield staged
     except BaseException as exc:
