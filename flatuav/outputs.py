@@ -238,16 +238,21 @@ def through_pipe(tmp: Path, timeout_s: float = 60.0) -> Iterator[str]:
     failure: list[OSError] = []
 
     def pump() -> None:
-        with open(tmp, "wb") as out:
-            while True:
-                data = os.read(read_end, 1 << 20)
-                if not data:
-                    break
-                if not failure:
-                    try:
-                        out.write(data)
-                    except OSError as exc:
-                        failure.append(exc)
+        out = None
+        try:
+            out = open(tmp, "wb")  # noqa: SIM115 - closed below, after the pipe's end
+        except OSError as exc:  # (its folder removed meanwhile): drain all the same
+            failure.append(exc)
+        while True:
+            data = os.read(read_end, 1 << 20)
+            if not data:
+                break
+            if not failure:
+                try:
+                    out.write(data)
+                except OSError as exc:
+                    failure.append(exc)
+        if out is not None:
             try:
                 out.close()
             except OSError as exc:

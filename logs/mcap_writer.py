@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -82,6 +83,8 @@ class RecordStream:
             raise self.failed
         try:
             self.stream.flush()
+            if self.on_flushed is not None:  # a recording: what it keeps must be on the device
+                os.fsync(self.stream.fileno())  # (a full device may fail only here)
         except OSError as exc:
             raise self._failure(exc) from None
         if self.on_flushed is not None:
@@ -560,7 +563,6 @@ class LogWriter:
 
     def _mark_checkpoint(self) -> None:
         import errno
-        import os
 
         if self._owns_stream and os.fstat(self._stream.fileno()).st_nlink == 0:  # removed, or its folder
             raise self._out._failure(FileNotFoundError(errno.ENOENT, "removed while being written"))
@@ -576,7 +578,6 @@ class LogWriter:
         flush (:class:`_Checkpoint`) and, if the file system takes that much, closed there with a
         ``flatuav.recording`` record saying ``complete = false`` and why, the summary and the
         footer; failing that, it ends at the checkpoint (readers recover every flushed chunk)."""
-        import os
 
         if not self._owns_stream:
             return
@@ -688,7 +689,6 @@ def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Chann
 
 def _write_all(fd: int, data: bytes, offset: int) -> None:
     """``os.pwrite`` all of ``data`` at ``offset`` (a short write continues), then fsync."""
-    import os
 
     view = memoryview(data)
     while view:
