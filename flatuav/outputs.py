@@ -157,9 +157,21 @@ def _output_of(path: str | bytes | os.PathLike | None) -> tuple[Path, str, str] 
 
 
 def _left_behind() -> str:
-    """The end of a write-failure line: what this command has kept so far, or nothing."""
-    kept = kept_outputs()
-    return f"kept {', '.join(kept)}; no partial output left" if kept else "nothing written"
+    """The end of a write-failure line: what this command has kept so far, or nothing.
+
+    Several kept outputs in one folder are named once by that folder (``kept in out/: plan.json,
+    servo.csv, ...``): a demo's list of full paths ran past 600 characters."""
+    phrases = {Path(p): "" for p in _written}
+    phrases.update(_kept)
+    if not phrases:
+        return "nothing written"
+    if len(phrases) == 1:
+        return f"kept {kept_outputs()[0]}; no partial output left"
+    folder = Path(os.path.commonpath([os.path.abspath(p.parent) for p in phrases]))
+    names = [f"{printable(os.path.relpath(os.path.abspath(p), folder))}{f' ({note})' if note else ''}"
+             for p, note in phrases.items()]
+    where = os.path.relpath(folder) if folder == Path.cwd() or Path.cwd() in folder.parents else folder
+    return f"kept in {printable(where)}: {', '.join(names)}; no partial output left"
 
 
 def write_failure(exc: BaseException | None, at: str = "") -> OutputError | None:
@@ -689,7 +701,7 @@ def recording_failed(staged: StagedOutput, exc: BaseException, at: str) -> BaseE
     if write_failure(exc) is None:
         return exc
     if staged.published and staged.target.exists():
-        keep_output(staged.target, "closed at its last whole flush, readable, marked incomplete")
+        keep_output(staged.target, "closed at a whole flush, marked incomplete")
     else:
         staged.discard()
     return write_failure(exc, at)

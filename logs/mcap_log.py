@@ -391,8 +391,8 @@ def recording_state(record: dict[str, str] | None, duration_s: float, messages: 
                     f"{messages} messages over {duration_s:.1f} s readable)")
         return f"complete ({reason})"
     if record.get("stop_reason"):  # closed by its recorder after its file stopped taking bytes
-        return (f"incomplete recording ({record['stop_reason']}; closed by the recorder at its last "
-                f"whole flush, all {messages} messages over {duration_s:.1f} s readable)")
+        return (f"incomplete recording ({record['stop_reason']}; cut back to a whole flush and closed "
+                f"by the recorder, all {messages} messages over {duration_s:.1f} s readable)")
     return (f"incomplete recording ({record.get('recorder', 'the recorder')} started "
             f"{record.get('started_utc', '?')} never closed it: killed or crashed; "
             f"{messages} flushed messages over {duration_s:.1f} s kept)")

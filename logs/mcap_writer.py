@@ -299,9 +299,9 @@ class LogWriter:
         :meth:`close` writes a second one with ``complete = true``, the stop time and reason. A
         log whose writer died keeps only the first: readers report it as an incomplete recording
         (:data:`flatuav.logs.conventions.META_RECORDING`). A recording whose file stops taking
-        bytes (disk full, I/O error) is cut back to the end of its last whole flush and closed
-        there, if the file system still takes that much, with ``complete = false`` and the
-        reason (:meth:`close`); the write error is raised, naming the file.
+        bytes (disk full, I/O error) is cut back to the end of its last whole flush (or a few
+        flushes further, to make room) and closed there with ``complete = false`` and the
+        reason, its summary and footer (:meth:`close`); the write error is raised, naming the file.
 
     Notes
     -----
@@ -339,7 +339,7 @@ class LogWriter:
         for name, values in (metadata or {}).items():
             self.metadata(name, values)
         self._recording: dict[str, str] | None = None
-        self._checkpoint: _Checkpoint | None = None
+        self._checkpoints: list[_Checkpoint] = []  # the last CHECKPOINTS_KEPT whole flushes
         if recording is not None:
             self._recording = {"recorder": recording, "started_utc": _utc_now()}
             self.metadata(META_RECORDING, {**self._recording, "complete": "false"})
@@ -566,18 +566,22 @@ class LogWriter:
 
         if self._owns_stream and os.fstat(self._stream.fileno()).st_nlink == 0:  # removed, or its folder
             raise self._out._failure(FileNotFoundError(errno.ENOENT, "removed while being written"))
-        self._checkpoint = _Checkpoint(
+        self._checkpoints = self._checkpoints[1 - CHECKPOINTS_KEPT:]
+        self._checkpoints.append(_Checkpoint(
             offset=self._out.offset, chunk_indexes=len(self._chunks.chunk_indexes),
             stats=ChunkStats(self._chunks.stats.message_count, self._chunks.stats.start,
                              self._chunks.stats.end, dict(self._chunks.stats.per_channel)),
             metadata_indexes=len(self._metadata_indexes), metadata_count=self._metadata_count,
-            schemas=len(self._schemas), channels=len(self._channels))
+            schemas=len(self._schemas), channels=len(self._channels)))
 
     def _close_failed(self, stop_reason: str) -> None:
         """Close a file that stopped taking bytes: a recording is cut back to its last whole
-        flush (:class:`_Checkpoint`) and, if the file system takes that much, closed there with a
-        ``flatuav.recording`` record saying ``complete = false`` and why, the summary and the
-        footer; failing that, it ends at the checkpoint (readers recover every flushed chunk)."""
+        flush (:class:`_Checkpoint`) and closed there with a ``flatuav.recording`` record saying
+        ``complete = false`` and why, the summary and the footer. Where those do not fit, it is
+        cut back one flush further (up to :data:`CHECKPOINTS_KEPT`) to make room: a log every
+        MCAP reader opens beats its last second. Failing that, it ends at the last whole flush
+        with the closing record alone, or without it (our reader recovers every flushed chunk
+        and calls the log incomplete)."""
 
         if not self._owns_stream:
             return
@@ -591,35 +595,50 @@ class LogWriter:
         except OSError:
             pass
         try:
-            point = self._checkpoint
-            if self._recording is None or point is None:
+            if self._recording is None or not self._checkpoints:
                 return
-            os.ftruncate(keep, point.offset)
             failure = self._out.failed
             reason = stop_reason if "write error" in stop_reason else \
                 f"stopped by a write error ({failure.strerror or failure}); {stop_reason}"
-            tail = RecordStream(io.BytesIO())
-            tail.offset = point.offset
             closing = metadata_record(META_RECORDING, {**self._recording, "complete": "false",
                                                        "stopped_utc": _utc_now(), "stop_reason": reason})
-            indexes = [*self._metadata_indexes[:point.metadata_indexes],
-                       MetadataIndex(offset=point.offset, length=len(closing), name=META_RECORDING)]
-            tail.write(closing)
-            closed_at = tail.offset
-            write_summary(tail, list(self._schemas.values())[:point.schemas],
-                          list(self._channels.values())[:point.channels], point.stats,
-                          self._chunks.chunk_indexes[:point.chunk_indexes], indexes, point.metadata_count + 1)
-            data = tail.stream.getvalue()
-            for end in (len(data), closed_at - point.offset):  # whole, else the closing record alone
-                try:
-                    _write_all(keep, data[:end], point.offset)
+            for point in reversed(self._checkpoints):
+                if self._try_close_at(keep, point, closing):
                     return
-                except OSError:
-                    os.ftruncate(keep, point.offset)
+            point = self._checkpoints[-1]
+            os.ftruncate(keep, point.offset)
+            try:  # no summary fits anywhere: the closing record alone
+                _write_all(keep, closing, point.offset)
+            except OSError:
+                os.ftruncate(keep, point.offset)
         except OSError:
             pass
         finally:
             os.close(keep)
+
+    def _try_close_at(self, fd: int, point: _Checkpoint, closing: bytes) -> bool:
+        """Cut the file at ``point`` and write ``closing``, the summary and the footer there;
+        True if the file system took them (else the file is left cut at ``point``)."""
+        os.ftruncate(fd, point.offset)
+        tail = RecordStream(io.BytesIO())
+        tail.offset = point.offset
+        indexes = [*self._metadata_indexes[:point.metadata_indexes],
+                   MetadataIndex(offset=point.offset, length=len(closing), name=META_RECORDING)]
+        tail.write(closing)
+        write_summary(tail, list(self._schemas.values())[:point.schemas],
+                      list(self._channels.values())[:point.channels], point.stats,
+                      self._chunks.chunk_indexes[:point.chunk_indexes], indexes, point.metadata_count + 1)
+        try:
+            _write_all(fd, tail.stream.getvalue(), point.offset)
+            return True
+        except OSError:
+            os.ftruncate(fd, point.offset)
+            return False
+
+
+#: How many flushes back a recording that filled its disk may be cut to make room for its
+#: summary (a flush is about a second of a run).
+CHECKPOINTS_KEPT = 8
 
 
 def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Channel],

@@ -221,7 +221,7 @@ class FolderRemover:
             return
         remover = FolderRemover._active[0]
         source = os.fsdecode(args[0]) if isinstance(args[0], str | bytes | os.PathLike) else ""
-        if ".partial" in source and Path(os.path.abspath(source)).parent == remover.folder:
+        if ".partial" in source and remover.folder in Path(os.path.abspath(source)).parents:
             FolderRemover._active.clear()
             shutil.rmtree(remover.folder, ignore_errors=True)
             remover.removed = True
@@ -341,7 +341,7 @@ def test_a_full_disk_is_exit_4_naming_the_output(command: str, kind: str, goods,
 def _kept_log_problems(log: Path, line: str, capfd) -> list[str]:
     """A streamed log left on a full disk: named as kept, and a reader sees it incomplete."""
     found = []
-    if f"kept {log}" not in line or "marked incomplete" not in line:
+    if "kept " not in line or log.name not in line[line.index("kept "):] or "marked incomplete" not in line:
         found.append(f"{log.name} is left but the error line does not say it was kept, marked incomplete")
     seen = faultkit.run_in_process(["info", str(log)], capfd, 30.0)
     text = " ".join(seen.out.split())
