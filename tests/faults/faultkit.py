@@ -156,7 +156,8 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
             extra_paths={"--fence": In("fence", "fence.plan")},
             watchdog_s=10.0,
             positive=frozenset({"--acceptance-radius", "--tolerance"}),
-            bounded=frozenset({"--servo-number", "--acceptance-radius"})),
+            bounded=frozenset({"--servo-number", "--acceptance-radius"}),
+            vectors={"--home": "47.397742,8.545594,488.0"}),  # the example plan's own task.home
     Profile("upload", ["upload", In("plan", "PLAN.json"), "--connect", Port("udp"), "--timeout", "1",
                        "--vehicle", In("vehicle", "vehicle.toml")],
             extra_paths={"--fence": In("fence", "fence.plan"), "--anchored-plan": Out("anchored.json")},
