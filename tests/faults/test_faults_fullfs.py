@@ -257,11 +257,16 @@ def start_peer(kind: str, argv: list[str]):
     if kind == "standin":
         from flatuav.hil.bridge.standin import Px4StandIn
 
-        standin = Px4StandIn("127.0.0.1", _port_after(argv, "--port"))
+        port = _port_after(argv, "--port")
+        standin = Px4StandIn("127.0.0.1", port)
+        done = threading.Event()
 
         def fly() -> None:
             try:
-                standin.connect(timeout_s=30.0)
+                while not faultkit.port_in_use("tcp", port):  # the bridge listens once its log is open
+                    if done.wait(0.02):
+                        return
+                standin.connect(timeout_s=5.0)
                 standin.run(60.0)
             except Exception:  # noqa: BLE001 - the bridge stopping mid-run ends the stand-in
                 pass
@@ -271,7 +276,11 @@ def start_peer(kind: str, argv: list[str]):
 
         thread = threading.Thread(target=fly, daemon=True)
         thread.start()
-        return lambda: thread.join(10)
+
+        def stop() -> None:
+            done.set()
+            thread.join(10)
+        return stop
     if kind == "vehicle":
         from flatuav.hil.vehicle.testing import start_vehicle
 
