@@ -295,7 +295,7 @@ def _removed_reason(target: Path, reason: str) -> str:
         gone, folder = folder, folder.parent
         if folder.exists():
             return f"its folder {printable(gone)} was removed while the command ran"
-    return f"{reason}: its temporary file was removed while the command ran"
+    return f"{reason}: the file was removed while the command ran"
 
 
 def _cannot_create(what: str, target: Path, exc: OSError) -> Exception:
