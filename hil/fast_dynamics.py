@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from . import fast_cache  # noqa: F401  (drops stale numba caches before compiling)
-from .model_generated import mass_upper, rhs_terms
+from .model_generated import com_offset_terms, mass_upper, rhs_terms
 
 
 @njit(cache=True)
@@ -69,7 +69,9 @@ def derivative(state: np.ndarray, omega_cmd: np.ndarray, arm_torque: float, ext:
     """d(state)/dt into ``out`` (18) and the pseudo-acceleration p' into ``pdot`` (7).
 
     ``ext`` (7) is an external generalized force added to Q (disturbances: body torques N m,
-    body FRD forces N, arm torque N m), zeros for none.
+    body FRD forces N, arm torque N m), zeros for none. A body centre of mass off B
+    (``prm[15:18]``, body FRD m; the paper has it at B) adds the terms of
+    :func:`flatuav.hil.model_generated.com_offset_terms`.
     """
     phi, theta, psi, alpha = state[0], state[1], state[2], state[6]
     sf, cf = math.sin(phi), math.cos(phi)
@@ -96,6 +98,19 @@ def derivative(state: np.ndarray, omega_cmd: np.ndarray, arm_torque: float, ext:
     rhs = np.empty(7)
     mass_upper(sa, ca, prm, upper)
     rhs_terms(sf, cf, st, ct, sa, ca, state[7:14], uin, torque, prm, rhs)
+    if prm[15] != 0.0 or prm[16] != 0.0 or prm[17] != 0.0:  # body centre of mass off B
+        com_offset_terms(sf, cf, st, ct, state[7:14], prm, upper, rhs)
+    if prm[18] != 0.0:  # a held payload: a point mass on the arm's axis (eq. 1 is linear in it)
+        point = np.zeros(prm.shape[0])
+        point[1], point[3], point[10] = prm[18], prm[19], prm[10]  # as an "arm" of its own
+        upper_p = np.empty(28)
+        rhs_p = np.empty(7)
+        mass_upper(sa, ca, point, upper_p)
+        rhs_terms(sf, cf, st, ct, sa, ca, state[7:14], np.zeros(4), 0.0, point, rhs_p)
+        for i in range(28):
+            upper[i] += upper_p[i]
+        for i in range(7):
+            rhs[i] += rhs_p[i]
     for i in range(7):
         rhs[i] += ext[i]
     solve_spd7(upper, rhs, pdot)

@@ -24,10 +24,13 @@ IDX_ROTOR = slice(14, 18)
 # Layout of the float64 parameter vector used by the compiled code (hil.fast_dynamics).
 PARAM_NAMES: tuple[str, ...] = (
     "m1", "m2", "L", "Ra", "Ix", "Iy", "Iz", "Jy", "kF", "K", "g",
-    "omega_min", "omega_max", "tau_motor", "arm_max_torque",
+    "omega_min", "omega_max", "tau_motor", "arm_max_torque", "com_x", "com_y", "com_z",
+    "payload_kg", "payload_distance",
 )  # fmt: skip
 P_M1, P_M2, P_L, P_RA, P_IX, P_IY, P_IZ, P_JY, P_KF, P_K, P_G = range(11)
 P_OMIN, P_OMAX, P_TAU, P_TMAX = range(11, 15)
+P_COM = slice(15, 18)  # the quadrotor body's centre of mass relative to B, body FRD, m
+P_PAYLOAD, P_PAYLOAD_DIST = 18, 19  # a point mass held on the arm's axis, kg, and its distance, m
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,15 @@ class ModelParams:
     omega_max: float
     tau_motor: float  # first-order motor time constant, s (0: instantaneous)
     arm_max_torque: float  # |T| limit, N m
+    #: The quadrotor body's centre of mass relative to B (rotor centroid and arm hinge), body FRD,
+    #: m; Ix, Iy, Iz are about that centre. The paper (eqs. 1-3) has it at B: (0, 0, 0).
+    com_x: float = 0.0
+    com_y: float = 0.0
+    com_z: float = 0.0
+    #: A point mass held on the arm's axis (the gripper's payload), kg, at this distance from the
+    #: hinge, m (the paper's model has none: 0).
+    payload_kg: float = 0.0
+    payload_distance: float = 0.0
 
     @classmethod
     def from_vehicle(cls, vehicle: VehicleParams) -> ModelParams:
@@ -77,8 +89,13 @@ class ModelParams:
 
     @property
     def total_mass(self) -> float:
-        """m1 + m2, kg."""
-        return self.m1 + self.m2
+        """m1 + m2 (+ a held payload), kg."""
+        return self.m1 + self.m2 + self.payload_kg
+
+    @property
+    def com_offset(self) -> np.ndarray:
+        """(3,) the body's centre of mass relative to B, body FRD, m."""
+        return np.array([self.com_x, self.com_y, self.com_z])
 
 
 def skew(vec: np.ndarray) -> np.ndarray:
@@ -112,24 +129,42 @@ def arm_com_body(alpha: float, mp: ModelParams) -> np.ndarray:
     return mp.Ra * np.array([math.sin(alpha), 0.0, math.cos(alpha)])
 
 
+def arm_point_jacobian(alpha: float, distance_m: float) -> np.ndarray:
+    """(3, 7) map from pseudo-velocities p to the velocity (body FRD) of the point of the arm's
+    axis ``distance_m`` from the hinge."""
+    r = distance_m * np.array([math.sin(alpha), 0.0, math.cos(alpha)])
+    d = distance_m * np.array([math.cos(alpha), 0.0, -math.sin(alpha)])  # d r / d alpha
+    return np.hstack([-skew(r), np.eye(3), d[:, None]])
+
+
 def arm_com_jacobian(alpha: float, mp: ModelParams) -> np.ndarray:
     """(3, 7) map from pseudo-velocities p to the arm CoM velocity in body FRD."""
-    r = arm_com_body(alpha, mp)
-    d = mp.Ra * np.array([math.cos(alpha), 0.0, -math.sin(alpha)])  # d r / d alpha
-    return np.hstack([-skew(r), np.eye(3), d[:, None]])
+    return arm_point_jacobian(alpha, mp.Ra)
+
+
+def body_com_jacobian(mp: ModelParams) -> np.ndarray:
+    """(3, 7) map from pseudo-velocities p to the velocity of the body's centre of mass (B + c),
+    body FRD: ``v + w x c``."""
+    return np.hstack([-skew(mp.com_offset), np.eye(3), np.zeros((3, 1))])
 
 
 def mass_matrix(alpha: float, mp: ModelParams) -> np.ndarray:
     """M(q) of eq. 1 (7x7, symmetric positive definite): ``T = 1/2 p^T M p``.
 
-    Quadrotor rigid body (diag(Ix, Iy, Iz), m1 at B), arm point mass m2 at ``r_a(alpha)`` plus the
-    arm's own inertia J_y about the hinge, rotating at ``q + b`` (eq. 3's J_y terms).
+    Quadrotor rigid body (diag(Ix, Iy, Iz) about its centre of mass, m1 at ``c`` =
+    :attr:`ModelParams.com_offset` from B; the paper's c = 0 gives eq. 3), arm point mass m2 at
+    ``r_a(alpha)`` plus the arm's own inertia J_y about the hinge, rotating at ``q + b`` (eq. 3's
+    J_y terms), and a held payload: a point mass on the arm's axis.
     """
     jac = arm_com_jacobian(alpha, mp)
+    body = body_com_jacobian(mp)
     mass = np.zeros((7, 7))
     mass[0:3, 0:3] = np.diag([mp.Ix, mp.Iy, mp.Iz])
-    mass[3:6, 3:6] = mp.m1 * np.eye(3)
+    mass += mp.m1 * body.T @ body
     mass += mp.m2 * jac.T @ jac
+    if mp.payload_kg:
+        tip = arm_point_jacobian(alpha, mp.payload_distance)
+        mass += mp.payload_kg * tip.T @ tip
     e_hinge = np.zeros(7)
     e_hinge[1] = 1.0
     e_hinge[6] = 1.0
@@ -139,11 +174,16 @@ def mass_matrix(alpha: float, mp: ModelParams) -> np.ndarray:
 
 def mass_matrix_dalpha(alpha: float, mp: ModelParams) -> np.ndarray:
     """dM/d alpha (7x7), analytic."""
-    r = arm_com_body(alpha, mp)
-    d = mp.Ra * np.array([math.cos(alpha), 0.0, -math.sin(alpha)])
-    jac = arm_com_jacobian(alpha, mp)
-    djac = np.hstack([-skew(d), np.zeros((3, 3)), -r[:, None]])  # d(d)/d alpha = -r
-    return mp.m2 * (djac.T @ jac + jac.T @ djac)
+    out = np.zeros((7, 7))
+    for mass, distance in ((mp.m2, mp.Ra), (mp.payload_kg, mp.payload_distance)):
+        if not mass:
+            continue
+        r = distance * np.array([math.sin(alpha), 0.0, math.cos(alpha)])
+        d = distance * np.array([math.cos(alpha), 0.0, -math.sin(alpha)])
+        jac = arm_point_jacobian(alpha, distance)
+        djac = np.hstack([-skew(d), np.zeros((3, 3)), -r[:, None]])  # d(d)/d alpha = -r
+        out += mass * (djac.T @ jac + jac.T @ djac)
+    return out
 
 
 def gravity_body(phi: float, theta: float, g: float) -> np.ndarray:
@@ -183,9 +223,15 @@ def generalized_forces(q: np.ndarray, u_inputs: np.ndarray, arm_torque: float, m
     r = arm_com_body(alpha, mp)
     d = mp.Ra * np.array([math.cos(alpha), 0.0, -math.sin(alpha)])
     u1, u2, u3, u4 = u_inputs
-    tau_w = np.array([mp.L * u2, mp.L * u3, u4]) + np.cross(r, mp.m2 * g_b)
+    tau_w = np.array([mp.L * u2, mp.L * u3, u4]) + np.cross(r, mp.m2 * g_b) \
+        + np.cross(mp.com_offset, mp.m1 * g_b)
     f_v = np.array([0.0, 0.0, -u1]) + mp.total_mass * g_b
     tau_b = arm_torque + mp.m2 * float(g_b @ d)
+    if mp.payload_kg:  # the held payload's weight on the arm's axis
+        r_p = mp.payload_distance * np.array([math.sin(alpha), 0.0, math.cos(alpha)])
+        d_p = mp.payload_distance * np.array([math.cos(alpha), 0.0, -math.sin(alpha)])
+        tau_w = tau_w + np.cross(r_p, mp.payload_kg * g_b)
+        tau_b += mp.payload_kg * float(g_b @ d_p)
     return np.concatenate([tau_w, f_v, [tau_b]])
 
 
@@ -310,7 +356,10 @@ def potential_energy(state: np.ndarray, mp: ModelParams) -> float:
     """Gravitational potential (NED: ``-m g z_down``) of quadrotor and arm, J."""
     rot = rotation_body_to_ned(state[0], state[1], state[2])
     arm_z = state[5] + float(rot[2] @ arm_com_body(state[6], mp))
-    return -mp.g * (mp.m1 * state[5] + mp.m2 * arm_z)
+    body_z = state[5] + float(rot[2] @ mp.com_offset)
+    payload_z = state[5] + mp.payload_distance * float(
+        rot[2] @ np.array([math.sin(state[6]), 0.0, math.cos(state[6])]))
+    return -mp.g * (mp.m1 * body_z + mp.m2 * arm_z + mp.payload_kg * payload_z)
 
 
 def specific_force_frd(state: np.ndarray, pdot: np.ndarray, mp: ModelParams) -> np.ndarray:

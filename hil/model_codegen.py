@@ -108,6 +108,51 @@ def derive() -> tuple[list, list, dict]:
     return upper, list(rhs), symbols
 
 
+def derive_com_offset() -> tuple[list, list, dict]:
+    """What moving the quadrotor body's centre of mass from B to ``c = (cx, cy, cz)`` (body FRD)
+    adds to eq. 1: (28 upper-triangle entries of dM, 7 entries of d(Q - C p), symbols).
+
+    Notes
+    -----
+    The paper's model (eqs. 1-3) has the body's centre of mass at B, the rotor centroid and arm
+    hinge. With it at ``c``, the body's kinetic energy is ``1/2 m1 |v + w x c|^2`` (Ix, Iy, Iz
+    about the body's own centre) and its potential ``-g m1 (z + (R c)_z)``; dM and the added bias
+    and gravity terms follow as in :func:`derive` (dM does not depend on alpha). They are zero at
+    c = 0, so the compiled model adds them only for an offset (the paper's flight is unchanged).
+    """
+    import sympy as sp
+
+    phi, theta, psi, z = sp.symbols("phi theta psi z", real=True)
+    pr, qr, rr, u, v, w, b = sp.symbols("p_r q_r r_r u v w b", real=True)
+    m1, g = sp.symbols("m1 g", positive=True)
+    cx, cy, cz = sp.symbols("cx cy cz", real=True)
+    pvec = sp.Matrix([pr, qr, rr, u, v, w, b])
+    omega = sp.Matrix([pr, qr, rr])
+    vel = sp.Matrix([u, v, w])
+    c = sp.Matrix([cx, cy, cz])
+    u_c = vel + omega.cross(c)
+    extra = sp.expand(sp.Rational(1, 2) * m1 * (u_c.dot(u_c) - vel.dot(vel)))
+    dmass = sp.hessian(extra, list(pvec)).applyfunc(sp.expand)
+    dh = dmass * pvec
+    dbias = sp.Matrix([*(omega.cross(dh[0:3, 0]) + vel.cross(dh[3:6, 0])),
+                       *omega.cross(dh[3:6, 0]), 0])
+    rot_row_z = sp.Matrix([[-sp.sin(theta), sp.sin(phi) * sp.cos(theta),
+                            sp.cos(phi) * sp.cos(theta)]])  # last row of Rz Ry Rx
+    potential = -g * m1 * (rot_row_z * c)[0]
+    euler_w = sp.Matrix([
+        [1, sp.sin(phi) * sp.tan(theta), sp.cos(phi) * sp.tan(theta)],
+        [0, sp.cos(phi), -sp.sin(phi)],
+        [0, sp.sin(phi) / sp.cos(theta), sp.cos(phi) / sp.cos(theta)],
+    ])
+    grad = sp.Matrix([sp.diff(potential, a) for a in (phi, theta, psi)])
+    q_rot = (-(euler_w.T * grad)).applyfunc(lambda e: sp.trigsimp(sp.expand(e)))
+    drhs = (sp.Matrix([*q_rot, 0, 0, 0, 0]) - dbias).applyfunc(sp.expand)
+    del z
+    symbols = dict(phi=phi, theta=theta, m1=m1, g=g, c=(cx, cy, cz))
+    upper = [dmass[i, j] for i in range(7) for j in range(i, 7)]
+    return upper, list(drhs), symbols
+
+
 def generate() -> str:
     """The source text of :mod:`flatuav.hil.model_generated`."""
     import sympy as sp
@@ -147,7 +192,33 @@ def generate() -> str:
     src.append("    T = arm_torque")
     src += body(rhs, "out")
     src.append("")
+    src += _com_offset_source(trig_of=s, sp=sp)
     return "\n".join(src) + "\n"
+
+
+def _com_offset_source(trig_of: dict, sp) -> list[str]:
+    """Source of ``com_offset_terms``: adds :func:`derive_com_offset`'s dM and d(Q - C p)."""
+    upper, rhs, s = derive_com_offset()
+    sf, cf, st, ct = sp.symbols("sf cf st ct", real=True)
+    trig = {sp.sin(s["phi"]): sf, sp.cos(s["phi"]): cf, sp.sin(s["theta"]): st,
+            sp.cos(s["theta"]): ct}
+    exprs = [sp.expand(sp.expand_trig(sp.sympify(e))).subs(trig) for e in upper + rhs]
+    repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"))
+    src = ["\n@njit(cache=True, fastmath=False)",
+           "def com_offset_terms(sf, cf, st, ct, pv, prm, upper, rhs):",
+           '    """Add what a body centre of mass at (prm[15], prm[16], prm[17]) (body FRD, m) from B',
+           '    adds to the 28 upper-triangle entries of M and to Q - C p (7); zero for no offset."""',
+           "    m1 = prm[0]", "    g = prm[10]", "    cx = prm[15]", "    cy = prm[16]", "    cz = prm[17]"]
+    names = ["p_r", "q_r", "r_r", "u", "v", "w", "b"]
+    src += [f"    {n} = pv[{i}]" for i, n in enumerate(names)]
+    src += [f"    {sym} = {sp.pycode(val)}" for sym, val in repl]
+    for i, e in enumerate(reduced):
+        if e != 0:
+            target = f"upper[{i}]" if i < len(upper) else f"rhs[{i - len(upper)}]"
+            src.append(f"    {target} += {sp.pycode(e)}")
+    src.append("")
+    del trig_of
+    return src
 
 
 def main(argv: list[str] | None = None) -> int:

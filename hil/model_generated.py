@@ -131,3 +131,64 @@ def rhs_terms(sf, cf, st, ct, sa, ca, pv, uin, arm_torque, prm, out):
     out[5] = -U1 + m1*t23 + m1*t29 - m1*t36 + m2*t29 - m2*t36 - t17*t28 + t20*t7 + t24 + t33*t7 + t34*t7 + t35*t7
     out[6] = T - t30
 
+
+@njit(cache=True, fastmath=False)
+def com_offset_terms(sf, cf, st, ct, pv, prm, upper, rhs):
+    """Add what a body centre of mass at (prm[15], prm[16], prm[17]) (body FRD, m) from B
+    adds to the 28 upper-triangle entries of M and to Q - C p (7); zero for no offset."""
+    m1 = prm[0]
+    g = prm[10]
+    cx = prm[15]
+    cy = prm[16]
+    cz = prm[17]
+    p_r = pv[0]
+    q_r = pv[1]
+    r_r = pv[2]
+    u = pv[3]
+    v = pv[4]
+    w = pv[5]
+    b = pv[6]
+    t0 = cy**2*m1
+    t1 = cz**2*m1
+    t2 = cy*m1
+    t3 = cx*t2
+    t4 = cz*m1
+    t5 = cx*t4
+    t6 = cx**2
+    t7 = m1*t6
+    t8 = cy*t4
+    t9 = cx*m1
+    t10 = q_r*u
+    t11 = r_r*t4
+    t12 = t4*w
+    t13 = ct*g
+    t14 = cf*t13
+    t15 = p_r*q_r
+    t16 = q_r**2
+    t17 = q_r*r_r
+    t18 = sf*t13
+    t19 = p_r*r_r
+    t20 = r_r**2
+    t21 = g*st
+    t22 = p_r**2
+    t23 = p_r*t9
+    t24 = q_r*t2
+    upper[0] += t0 + t1
+    upper[1] += -t3
+    upper[2] += -t5
+    upper[4] += -t4
+    upper[5] += t2
+    upper[7] += t1 + t7
+    upper[8] += -t8
+    upper[9] += t4
+    upper[11] += -t9
+    upper[13] += t0 + t7
+    upper[14] += -t2
+    upper[15] += t9
+    rhs[0] += -p_r*t12 - p_r*t2*v - t0*t17 + t1*t17 + t10*t2 + t11*u + t14*t2 + t15*t5 + t16*t8 - t18*t4 - t19*t3 - t20*t8
+    rhs[1] += cx*cy*m1*q_r*r_r + cx*cz*m1*t20 + cx*m1*p_r*v + cz*m1*r_r*v + m1*p_r*r_r*t6 - q_r*t12 - t1*t19 - t10*t9 - t14*t9 - t15*t8 - t21*t4 - t22*t5
+    rhs[2] += -r_r*t2*v - r_r*t9*u + t0*t15 - t15*t7 - t16*t3 - t17*t5 + t18*t9 + t19*t8 + t2*t21 + t22*t3 + t23*w + t24*w
+    rhs[3] += -p_r*t11 - p_r*t24 + t16*t9 + t20*t9
+    rhs[4] += cy*m1*t20 + cy*m1*t22 - q_r*t11 - q_r*t23
+    rhs[5] += cz*m1*t16 + cz*m1*t22 - t17*t2 - t19*t9
+
