@@ -14,6 +14,7 @@ import numpy as np
 from flatuav.errors import InputError
 from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
+from .conditions import FlightConditions
 from .controllers.core import (
     INFO_NAMES,
     INFO_SIZE,
@@ -33,6 +34,7 @@ from .controllers.core import (
 )
 from .controllers.gains import Gains, load_gains
 from .fast_loop import advance
+from .flight_physics import ArmSchedule, FlightPhysics
 from .model import ModelParams
 from .plant import VehicleState, initial_state, pseudo_acceleration, state_to_vehicle_state
 
@@ -102,12 +104,23 @@ class ClosedLoop:
     physics_rate_hz, control_rate_hz : float
         RK4 rate (default 1000) and controller rate (default 50, the paper's 0.02 s); the
         physics rate must be a whole multiple of the control rate.
+    conditions : FlightConditions or None
+        What differs from the nominal vehicle and calm air in this flight (the controller keeps
+        assuming ``vehicle``): :class:`flatuav.hil.conditions.FlightConditions`. ``None`` or the
+        nominal conditions fly exactly the paper's plant. Sensor errors do not apply (the
+        controller reads the true state).
 
     Notes
     -----
     This is what the built-in vehicle (``flatuav sim``) runs. Frames: NED world, body FRD,
     quaternions w-first (body FRD -> NED). The controller runs at ``control_rate_hz`` (the paper's
     0.02 s period) with its outputs held between runs; the physics at ``physics_rate_hz``.
+
+    Under conditions, at each control instant: the arm's commands are those the servos carry out
+    then (delayed by the servo latency and the arm timing offset; the setpoints' or, after
+    :meth:`follow_arm`, a schedule's), the payload is taken when the gripper they carry out
+    closes (:meth:`flatuav.hil.flight_physics.FlightPhysics.grip`), and the wind's drag is
+    evaluated and held for the period. The ground is z = 0 (the wind's height reference).
     """
 
     def __init__(
@@ -117,6 +130,7 @@ class ClosedLoop:
         controller: str = "smpid",
         physics_rate_hz: float = 1000.0,
         control_rate_hz: float = 50.0,
+        conditions: FlightConditions | None = None,
     ) -> None:
         if controller not in CONTROLLER_KINDS:
             raise InputError(f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}")
@@ -139,20 +153,50 @@ class ClosedLoop:
         self.physics_dt = 1.0 / physics_rate_hz
         self.steps_per_control = int(round(ratio))
         self.disturbance = np.zeros(7)
+        self.conditions = conditions if conditions is not None else FlightConditions()
+        #: None for the nominal flight (the paper's plant, unchanged code path)
+        self.physics = None if self.conditions.is_nominal else FlightPhysics(vehicle, self.conditions)
+        self.arm: ArmSchedule | None = None
+        self._aero = np.zeros(7)
         self.reset()
         self.step(Setpoint(), 0.0)  # compile (or load) the loop now, not in a real-time caller's
         # first step: compiling stalls the built-in vehicle's thread for seconds (link lost)
 
     def reset(self, position_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
               arm_angle_rad: float = 0.0) -> VehicleState:
-        """Hovering at rest at ``position_ned_m`` (rotors at hover speed), controller cleared."""
-        self.x = initial_state(self.model, position_ned_m, yaw_rad, arm_angle_rad)
+        """Hovering at rest at ``position_ned_m`` (rotors at the true hover speed), controller
+        cleared, no payload held, the arm's servos holding ``arm_angle_rad``."""
+        if self.physics is not None:
+            self.physics.reset()
+            self.arm = self.physics.start_arm((float(arm_angle_rad), 0.0, 0.0))
+        plant = self.plant_model
+        self.x = initial_state(plant, position_ned_m, yaw_rad, arm_angle_rad)
         self.cs = initial_controller_state(self.prm)
         self.hold = np.zeros(5)
-        self.hold[0:4] = self.model.total_mass * self.model.g / 4.0
+        self.hold[0:4] = plant.total_mass * plant.g / 4.0
         self.info = np.zeros(INFO_SIZE)
         self.step_counter = 0
+        self._aero = np.zeros(7)
         return self.state
+
+    @property
+    def plant_model(self) -> ModelParams:
+        """The physical constants the plant integrates now (:attr:`model` is what the controller
+        assumes; they differ under conditions, and once a payload is held)."""
+        return self.model if self.physics is None else self.physics.model
+
+    @property
+    def prm_plant(self) -> np.ndarray:
+        return self.prm if self.physics is None else self.physics.prm
+
+    def follow_arm(self, trajectory) -> None:
+        """From now on the arm's servos play ``trajectory`` (an
+        :class:`flatuav.hil.vehicle.arm_driver.ArmTrajectory`, its t = 0 now), delayed by the
+        conditions' servo latency and arm timing offset (a negative total moves it early),
+        instead of the setpoints' arm angle, rate and gripper: what the arm MCU outputs."""
+        if self.arm is None:
+            self.arm = ArmSchedule(self.conditions.arm_delay_s, (float(self.x[6]), 0.0, 0.0))
+        self.arm.follow(trajectory, self.t_s)
 
     @property
     def t_s(self) -> float:
@@ -165,17 +209,47 @@ class ClosedLoop:
             raise InputError(f"duration_s must be a finite number >= 0, got {duration_s!r}")
         n = int(round(duration_s / self.physics_dt))
         vec = setpoint_vector(setpoint)
-        self.step_counter = advance(
-            self.kind, vec, self.disturbance, self.x, self.cs, self.gain_vec, self.prm,
-            self.physics_dt, self.steps_per_control, self.step_counter, n, self.hold, self.info,
-        )  # fmt: skip
+        if self.physics is None and self.arm is None:  # the paper's plant, as it always was
+            self.step_counter = advance(
+                self.kind, vec, self.disturbance, self.x, self.cs, self.gain_vec, self.prm,
+                self.physics_dt, self.steps_per_control, self.step_counter, n, self.hold, self.info,
+                self.prm,
+            )  # fmt: skip
+            return self.state
+        if self.arm is not None and self.arm.trajectory is None:
+            if self.conditions.arm_delay_s < 0.0 and n > 0:
+                raise InputError(f"an arm timing offset of {self.conditions.arm_timing_offset_s:g} s "
+                                 "(arm early) needs the arm's schedule: ClosedLoop.follow_arm")
+            self.arm.command(self.t_s, setpoint.arm_angle_rad, setpoint.arm_rate_rad_s, setpoint.gripper)
+        spc = self.steps_per_control
+        while n > 0:
+            chunk = min(n, spc - self.step_counter % spc)
+            if self.step_counter % spc == 0:  # a control instant
+                self._apply_conditions(vec, setpoint.gripper)
+            self.step_counter = advance(
+                self.kind, vec, self.disturbance + self._aero, self.x, self.cs, self.gain_vec,
+                self.prm, self.physics_dt, spc, self.step_counter, chunk, self.hold, self.info,
+                self.prm_plant,
+            )  # fmt: skip
+            n -= chunk
         return self.state
+
+    def _apply_conditions(self, vec: np.ndarray, gripper: float) -> None:
+        """At a control instant: the arm commands the servos carry out now, the payload, the air."""
+        t = self.t_s
+        if self.arm is not None:
+            angle, rate, gripper = self.arm.at(t)
+            vec[SP_ARM], vec[SP_ARM_RATE] = angle, rate
+        if self.physics is not None:
+            self.physics.grip(self.x, gripper, t)
+            self._aero = self.physics.aero_force(self.x, self.physics_dt * self.steps_per_control)
 
     @property
     def state(self) -> VehicleState:
         """The current :class:`VehicleState`."""
-        pdot = pseudo_acceleration(self.x, self.hold[0:4], self.hold[4], self.prm, self.disturbance)
-        return state_to_vehicle_state(self.t_s, self.x, pdot, self.prm)
+        ext = self.disturbance + self._aero
+        pdot = pseudo_acceleration(self.x, self.hold[0:4], self.hold[4], self.prm_plant, ext)
+        return state_to_vehicle_state(self.t_s, self.x, pdot, self.prm_plant)
 
     @property
     def output(self) -> ControllerOutput:
@@ -190,4 +264,5 @@ class ClosedLoop:
         """Accelerometer reading at B (body FRD, m/s^2) under the held inputs."""
         from .plant import specific_force_frd
 
-        return specific_force_frd(self.x, self.hold[0:4], self.hold[4], self.prm)
+        return specific_force_frd(self.x, self.hold[0:4], self.hold[4], self.prm_plant,
+                                  self.disturbance + self._aero)

@@ -68,12 +68,14 @@ def run_closed_loop(kind: int, setpoints: np.ndarray, disturbance: np.ndarray, s
 @njit(cache=True)
 def advance(kind: int, setpoint: np.ndarray, ext: np.ndarray, x: np.ndarray, cs: np.ndarray,
             gains: np.ndarray, prm: np.ndarray, physics_dt: float, steps_per_control: int,
-            step_counter: int, n_steps: int, hold: np.ndarray, info: np.ndarray) -> int:
+            step_counter: int, n_steps: int, hold: np.ndarray, info: np.ndarray,
+            prm_plant: np.ndarray) -> int:
     """Advance ``n_steps`` physics steps from physics step number ``step_counter``.
 
     The controller runs whenever the counter is a multiple of ``steps_per_control``; ``hold``
     (5: F1..F4 N, T N m) keeps its outputs between runs. ``x``, ``cs``, ``hold`` and ``info`` are
-    updated in place; returns the new step counter.
+    updated in place; returns the new step counter. ``prm`` is what the controller assumes,
+    ``prm_plant`` what the plant integrates (the same array for a matched model).
     """
     ctrl_dt = physics_dt * steps_per_control
     force = np.empty(4)
@@ -82,6 +84,6 @@ def advance(kind: int, setpoint: np.ndarray, ext: np.ndarray, x: np.ndarray, cs:
             hold[4] = control_update(kind, setpoint, x, gains, prm, ctrl_dt, cs, force, info)
             for i in range(4):
                 hold[i] = force[i]
-        rk4_step(x, hold[0:4], hold[4], ext, physics_dt, prm, x)
+        rk4_step(x, hold[0:4], hold[4], ext, physics_dt, prm_plant, x)
         step_counter += 1
     return step_counter

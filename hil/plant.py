@@ -17,6 +17,8 @@ from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
 from . import fast_dynamics as fd
 from . import model as ref
+from .conditions import FlightConditions
+from .flight_physics import FlightPhysics
 
 
 @dataclass(frozen=True)
@@ -84,9 +86,10 @@ def pseudo_acceleration(state: np.ndarray, force_cmd: np.ndarray, arm_torque: fl
 
 
 def specific_force_frd(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float,
-                       prm: np.ndarray) -> np.ndarray:
-    """Accelerometer reading at B in body FRD, m/s^2 (``(0, 0, -g)`` at rest in hover)."""
-    pdot = pseudo_acceleration(state, force_cmd, arm_torque, prm)
+                       prm: np.ndarray, ext: np.ndarray | None = None) -> np.ndarray:
+    """Accelerometer reading at B in body FRD, m/s^2 (``(0, 0, -g)`` at rest in hover); ``ext``
+    is the external generalized force acting (drag: an accelerometer feels it), or None."""
+    pdot = pseudo_acceleration(state, force_cmd, arm_torque, prm, ext)
     g_b = ref.gravity_body(state[0], state[1], prm[10])
     return pdot[3:6] + np.cross(state[7:10], state[10:13]) - g_b
 
@@ -137,10 +140,16 @@ class Plant:
     model : {"full", "simplified"}
         ``"full"``: eq. 1 (compiled); ``"simplified"``: the paper's small-angle eqs. 5-7
         (:mod:`flatuav.hil.model_simplified`, numpy RK4, slow; for comparison near hover).
+    conditions : FlightConditions or None
+        This flight's :class:`flatuav.hil.conditions.FlightConditions` (full model, RK4 only):
+        the true mass properties, the payload (taken by :meth:`grip`) and the wind's drag, which
+        is evaluated at the start of each :meth:`step` and held over it. ``None`` or the nominal
+        conditions: the paper's plant. :attr:`model` and :attr:`prm` are the true constants now.
     """
 
     def __init__(self, vehicle: VehicleParams | None = None, physics_rate_hz: float = 1000.0,
-                 integrator: str = "rk4", model: str = "full") -> None:
+                 integrator: str = "rk4", model: str = "full",
+                 conditions: FlightConditions | None = None) -> None:
         if physics_rate_hz <= 0 or not math.isfinite(physics_rate_hz):
             raise InputError(f"physics_rate_hz must be a positive number, got {physics_rate_hz}")
         if integrator not in ("rk4", "scipy"):
@@ -149,8 +158,13 @@ class Plant:
             raise InputError(f"model must be 'full' or 'simplified', got {model!r}")
         self.model_kind = model
         self.vehicle = vehicle if vehicle is not None else load_vehicle()
-        self.model = ref.ModelParams.from_vehicle(self.vehicle)
+        self.conditions = conditions if conditions is not None else FlightConditions()
+        self.physics = None if self.conditions.is_nominal else FlightPhysics(self.vehicle, self.conditions)
+        if self.physics is not None and (model != "full" or integrator != "rk4"):
+            raise InputError("flight conditions need the full model and the rk4 integrator")
+        self.model = ref.ModelParams.from_vehicle(self.vehicle) if self.physics is None else self.physics.model
         self.prm = self.model.as_array()
+        self.aero = np.zeros(7)
         self.dt = 1.0 / physics_rate_hz
         self.integrator = integrator
         self.t_s = 0.0
@@ -161,7 +175,11 @@ class Plant:
 
     def reset(self, position_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
               arm_angle_rad: float = 0.0, rotors_spinning: bool = True) -> VehicleState:
-        """Put the vehicle at rest (level; rotors at hover speed or stopped); t = 0."""
+        """Put the vehicle at rest (level; rotors at hover speed or stopped); t = 0; no payload."""
+        if self.physics is not None:
+            self.physics.reset()
+            self.model, self.prm = self.physics.model, self.physics.prm
+        self.aero = np.zeros(7)
         self.x = initial_state(self.model, position_ned_m, yaw_rad, arm_angle_rad, rotors_spinning)
         self.t_s = 0.0
         hover = self.model.total_mass * self.model.g / 4.0
@@ -185,6 +203,10 @@ class Plant:
         self.arm_torque = float(arm_torque_n_m)
         self.disturbance = np.zeros(7) if disturbance is None else np.asarray(disturbance, float)
         n = max(1, int(round(duration_s / self.dt)))
+        ext = self.disturbance
+        if self.physics is not None:
+            self.aero = self.physics.aero_force(self.x, n * self.dt)
+            ext = self.disturbance + self.aero
         if self.model_kind == "simplified":
             from .model_simplified import simplified_state_derivative
 
@@ -196,16 +218,30 @@ class Plant:
             self.x = integrate_scipy(self.x, force, self.arm_torque, n * self.dt, self.model)
         else:
             for _ in range(n):
-                fd.rk4_step(self.x, force, self.arm_torque, self.disturbance, self.dt, self.prm, self.x)
+                fd.rk4_step(self.x, force, self.arm_torque, ext, self.dt, self.prm, self.x)
         self.t_s += n * self.dt
         return self.state
+
+    def grip(self, gripper: float) -> bool:
+        """The gripper's state now (0 open, 1 closed): closing takes the conditions' payload
+        (a momentum-conserving pickup, :func:`flatuav.hil.flight_physics.pick_up`), opening
+        releases it. Returns True when the plant's constants changed."""
+        if self.physics is None or not self.physics.grip(self.x, gripper, self.t_s):
+            return False
+        self.model, self.prm = self.physics.model, self.physics.prm
+        return True
+
+    @property
+    def external_force(self) -> np.ndarray:
+        """The external generalized force acting now (7): the caller's disturbance plus drag."""
+        return self.disturbance + self.aero
 
     @property
     def state(self) -> VehicleState:
         """The current :class:`VehicleState`."""
-        pdot = pseudo_acceleration(self.x, self.force_cmd, self.arm_torque, self.prm, self.disturbance)
+        pdot = pseudo_acceleration(self.x, self.force_cmd, self.arm_torque, self.prm, self.external_force)
         return state_to_vehicle_state(self.t_s, self.x, pdot, self.prm)
 
     def specific_force_frd(self) -> np.ndarray:
-        """Accelerometer reading at B, body FRD m/s^2, under the current inputs."""
-        return specific_force_frd(self.x, self.force_cmd, self.arm_torque, self.prm)
+        """Accelerometer reading at B, body FRD m/s^2, under the current inputs and forces."""
+        return specific_force_frd(self.x, self.force_cmd, self.arm_torque, self.prm, self.external_force)

@@ -1,0 +1,116 @@
+"""Aerodynamic drag of the quadrotor: rotor drag (H-force and induced inflow) and parasitic drag.
+Frames: body FRD (forces, airspeeds), world PX4 local NED (wind); SI units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flatuav.frames import GRAVITY_M_S2
+from flatuav.planning.vehicle import VehicleParams
+
+from . import model as ref
+
+__all__ = ["AeroCoefficients", "aero_coefficients", "aero_generalized_force", "ROTOR_POSITIONS_FRD"]
+
+#: Dimensionless rotor-drag ratios ``k R / k_F`` of rotorpy's AscTec Hummingbird parameters
+#: (``rotorpy/vehicles/hummingbird_params.py``: k_d = 1.19e-4 and k_z = 2.32e-4 N/(rad/s)/(m/s),
+#: k_eta = 5.57e-6 N/(rad/s)^2, rotor radius 0.10 m). Rotor drag on one rotor is
+#: ``-k Omega v_air`` (Mahony, Kumar and Corke 2012, IEEE RAM 19(3), blade flapping and induced
+#: drag: drag / thrust grows with the advance ratio v / (Omega R)), so ``k = ratio * k_F / R``
+#: carries the Hummingbird's measured drag-to-thrust behaviour over to our rotor size.
+H_FORCE_RATIO = 1.19e-4 * 0.10 / 5.57e-6  # 2.14
+INFLOW_RATIO = 2.32e-4 * 0.10 / 5.57e-6  # 4.17
+#: Parasitic (frame) drag of the Hummingbird, N/(m/s)^2 (c_Dx, c_Dy, c_Dz), for its 0.17 m arms,
+#: scaled by frontal area (arm length squared) to ours.
+HUMMINGBIRD_PARASITIC = (0.5e-2, 0.5e-2, 1e-2)
+HUMMINGBIRD_ARM_M = 0.17
+
+#: Rotor hubs of the "+" layout (eq. 4 numbering: 1 front, 2 left, 3 back, 4 right), in units of L.
+ROTOR_POSITIONS_FRD = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class AeroCoefficients:
+    """Drag coefficients of one vehicle.
+
+    Attributes
+    ----------
+    rotor_drag : float
+        k_d, in-plane rotor drag (H-force) per rotor speed and airspeed, N/((rad/s)(m/s)).
+    rotor_inflow : float
+        k_z, axial (induced inflow) drag per rotor speed and airspeed, N/((rad/s)(m/s)).
+    parasitic : tuple of float
+        (c_Dx, c_Dy, c_Dz), frame drag ``-c_D |v| v`` per body axis, N/(m/s)^2.
+    """
+
+    rotor_drag: float
+    rotor_inflow: float
+    parasitic: tuple[float, float, float]
+
+    def hover_linear_drag(self, vehicle: VehicleParams) -> float:
+        """Horizontal drag per unit airspeed at hover, N/(m/s): ``4 k_d Omega_hover``."""
+        omega = math.sqrt(vehicle.total_mass_kg * GRAVITY_M_S2 / 4.0 / vehicle.rotor_force_per_speed_sq)
+        return 4.0 * self.rotor_drag * omega
+
+
+def aero_coefficients(vehicle: VehicleParams) -> AeroCoefficients:
+    """The drag coefficients of ``vehicle`` (see :data:`H_FORCE_RATIO`, :data:`HUMMINGBIRD_PARASITIC`).
+
+    For the default vehicle (10-inch rotors, k_F = 5.66e-6 N/(rad/s)^2): k_d = 9.5e-5 and
+    k_z = 1.86e-4 N/((rad/s)(m/s)); at hover (858 rad/s) 0.33 N per m/s of horizontal airspeed,
+    0.19 1/s per kg, against 0.45 1/s for the Hummingbird and 1 1/s of PX4 SIH's default
+    ``SIH_KDV`` for its 1 kg quadrotor.
+    """
+    k_f, radius = vehicle.rotor_force_per_speed_sq, vehicle.rotor_radius_m
+    area = (vehicle.rotor_arm_length_m / HUMMINGBIRD_ARM_M) ** 2
+    return AeroCoefficients(
+        rotor_drag=H_FORCE_RATIO * k_f / radius,
+        rotor_inflow=INFLOW_RATIO * k_f / radius,
+        parasitic=tuple(c * area for c in HUMMINGBIRD_PARASITIC),
+    )
+
+
+def aero_generalized_force(state: np.ndarray, wind_ned_m_s: np.ndarray, coeffs: AeroCoefficients,
+                           arm_length_m: float) -> np.ndarray:
+    """Drag as a generalized force on the pseudo-velocities (7, added to Q of eq. 1).
+
+    Parameters
+    ----------
+    state : (18,) array
+        Plant state (:mod:`flatuav.hil.model` layout; rotor speeds in ``state[14:18]``).
+    wind_ned_m_s : (3,) array
+        The air's velocity at the vehicle, NED, m/s.
+    coeffs : AeroCoefficients
+        From :func:`aero_coefficients`.
+    arm_length_m : float
+        L, B to each rotor hub, m.
+
+    Returns
+    -------
+    (7,) array
+        (body torques N m, body FRD forces N, 0 on the arm joint).
+
+    Notes
+    -----
+    Each rotor hub at ``r_i`` sees the airspeed ``v_i = v + w x r_i - R^T wind`` (body FRD) and
+    feels ``-Omega_i (k_d v_i,x, k_d v_i,y, k_z v_i,z)`` there (rotorpy's ``compute_body_wrench``
+    model: H-force in the rotor plane, induced inflow along the axis); the frame feels
+    ``-c_D |v_a| v_a`` at B with ``v_a = v - R^T wind``. A force F at ``r`` acts on the
+    pseudo-velocities as ``(r x F, F, 0)``. Blade-flapping moments, translational lift and the
+    arm's own drag are not modelled.
+    """
+    rot = ref.rotation_body_to_ned(state[0], state[1], state[2])
+    omega_body, v_body = state[7:10], state[10:13]
+    air = v_body - rot.T @ np.asarray(wind_ned_m_s, dtype=float)
+    hubs = arm_length_m * ROTOR_POSITIONS_FRD
+    local = air + np.cross(omega_body, hubs)  # (4, 3)
+    k = np.array([coeffs.rotor_drag, coeffs.rotor_drag, coeffs.rotor_inflow])
+    forces = -state[14:18, None] * k * local  # (4, 3)
+    out = np.zeros(7)
+    out[3:6] = forces.sum(axis=0) - np.asarray(coeffs.parasitic) * np.linalg.norm(air) * air
+    out[0:3] = np.cross(hubs, forces).sum(axis=0)
+    return out
