@@ -5,6 +5,7 @@ Frames: body FRD, local NED; units as PX4 reads them (see :class:`SensorModel`).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,6 +13,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import Home
+
+from ..conditions import FlightConditions
 
 ACCEL_BITS = 0x7
 GYRO_BITS = 0x38
@@ -70,12 +73,32 @@ class SensorModel:
     Noise is white Gaussian per sample (standard deviations in :class:`SensorConfig`), biases constant; both seeded.
     Baro: ISA troposphere. Magnetic field: a constant NED vector (default: the field at PX4's default
     home, Zurich, WMM: total 0.483 G, inclination 63.5 deg, declination 2.9 deg).
+
+    A flight's :class:`flatuav.hil.conditions.FlightConditions` add to this: ``imu_noise_scale``
+    multiplies the accelerometer's and gyro's noise, ``gps_noise_m`` is white position noise per
+    fix and axis on top of the configured one (standard deviations add in quadrature; HIL_GPS's
+    eph/epv add it to the receiver's 0.3 m / 0.4 m, as a receiver would report it), ``imu_delay_s`` / ``gps_delay_s`` make the
+    accelerometer and gyro / the GPS fix report the truth of that long ago under the current
+    timestamp (PX4 takes a sample as of its ``time_usec``: an unmodelled latency, unless
+    ``EKF2_GPS_DELAY`` / ``EKF2_IMU_DELAY`` say it). Delays are whole sensor steps (4 ms at 250 Hz),
+    rounded to the nearest; before a flight is that old, the oldest truth is used. The seed is the
+    configured one, paired with the conditions' seed when that is not 0.
     """
 
-    def __init__(self, config: SensorConfig, home: Home) -> None:
+    def __init__(self, config: SensorConfig, home: Home, conditions: FlightConditions | None = None) -> None:
+        c = conditions if conditions is not None else FlightConditions()
         self.cfg = config
         self.home = home
-        self.rng = np.random.default_rng(config.seed)
+        self.rng = np.random.default_rng(config.seed if c.seed == 0 else [config.seed, c.seed])
+        self.accel_noise_m_s2 = config.accel_noise_m_s2 * c.imu_noise_scale
+        self.gyro_noise_rad_s = config.gyro_noise_rad_s * c.imu_noise_scale
+        self.gps_noise_m = math.hypot(config.gps_noise_m, c.gps_noise_m)
+        # HIL_GPS's eph/epv (cm): the receiver's 0.3 m / 0.4 m, and the conditions' noise with them
+        self.eph_epv_cm = (round(100 * math.hypot(0.3, c.gps_noise_m)), round(100 * math.hypot(0.4, c.gps_noise_m)))
+        self.imu_delay_steps = int(round(c.imu_delay_s * config.imu_rate_hz))
+        self.gps_delay_steps = int(round(c.gps_delay_s * config.imu_rate_hz))
+        self._imu_truth: deque = deque(maxlen=self.imu_delay_steps + 1)
+        self._gps_truth: deque = deque(maxlen=self.gps_delay_steps + 1)
         self._next_mag_s = 0.0
         self._next_baro_s = 0.0
         self._next_gps_s = 0.0
@@ -85,10 +108,13 @@ class SensorModel:
                    specific_force_frd_m_s2: np.ndarray):
         """HIL_SENSOR at time ``t_s`` (s of simulated time); mag/baro groups at their rates."""
         cfg = self.cfg
+        if self.imu_delay_steps:  # the IMU reports the truth of imu_delay_steps steps ago
+            self._imu_truth.append((specific_force_frd_m_s2, rates_frd_rad_s))
+            specific_force_frd_m_s2, rates_frd_rad_s = self._imu_truth[0]
         acc = (np.asarray(specific_force_frd_m_s2, float) + cfg.accel_bias_m_s2
-               + self.rng.normal(0.0, cfg.accel_noise_m_s2, 3))
+               + self.rng.normal(0.0, self.accel_noise_m_s2, 3))
         gyro = (np.asarray(rates_frd_rad_s, float) + cfg.gyro_bias_rad_s
-                + self.rng.normal(0.0, cfg.gyro_noise_rad_s, 3))
+                + self.rng.normal(0.0, self.gyro_noise_rad_s, 3))
         bits = ACCEL_BITS | GYRO_BITS
         rot = quaternion_to_rotation(quaternion_wxyz)
         mag = rot.T @ np.asarray(cfg.mag_ned_gauss) + self.rng.normal(0.0, cfg.mag_noise_gauss, 3)
@@ -105,6 +131,11 @@ class SensorModel:
             *(float(v) for v in mag), float(pressure), 0.0, float(alt),
             float(isa_temperature_c(alt)), bits, 0)
 
+    def observe(self, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray) -> None:
+        """The truth of this sensor step, for a delayed GPS (call once per step; no-op without)."""
+        if self.gps_delay_steps:
+            self._gps_truth.append((np.array(position_ned_m, float), np.array(velocity_ned_m_s, float)))
+
     def gps_due(self, t_s: float) -> bool:
         if t_s + 1e-9 >= self._next_gps_s:
             self._next_gps_s = t_s + 1.0 / self.cfg.gps_rate_hz
@@ -113,7 +144,9 @@ class SensorModel:
 
     def hil_gps(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
                 velocity_ned_m_s: np.ndarray):
-        noise = self.rng.normal(0.0, self.cfg.gps_noise_m, 3) if self.cfg.gps_noise_m else 0.0
+        if self.gps_delay_steps and self._gps_truth:  # the fix of gps_delay_steps steps ago
+            position_ned_m, velocity_ned_m_s = self._gps_truth[0]
+        noise = self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m else 0.0
         pos = np.asarray(position_ned_m, float) + noise
         lat, lon = self.home.to_lat_lon(float(pos[0]), float(pos[1]))
         alt = self.home.alt_m - float(pos[2])
@@ -121,9 +154,10 @@ class SensorModel:
         ground = math.hypot(vel[0], vel[1])
         cog = 65535 if ground < 0.05 else round(math.degrees(math.atan2(vel[1], vel[0])) % 360
                                                 * 100) % 36000
+        eph, epv = self.eph_epv_cm
         return mav.hil_gps_encode(
             int(round(t_s * 1e6)), 3, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-            30, 40, round(ground * 100), *(int(round(float(v) * 100)) for v in vel), cog, 12, 0, 0)
+            eph, epv, round(ground * 100), *(int(round(float(v) * 100)) for v in vel), cog, 12, 0, 0)
 
     def hil_state_quaternion(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
                              velocity_ned_m_s: np.ndarray, quaternion_wxyz: np.ndarray,

@@ -19,6 +19,7 @@ from flatuav.errors import VehicleError
 from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
+from ..conditions import FlightConditions
 from ..plant import Plant, specific_force_frd
 from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
@@ -51,6 +52,8 @@ class BridgeConfig:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     arm_angle_rad: float = 0.0
     record: str | Path | None = None
+    #: This flight's vehicle uncertainty, wind, arm timing and sensor errors (default: nominal).
+    conditions: FlightConditions = field(default_factory=FlightConditions)
 
     @property
     def tcp_port(self) -> int:
@@ -87,6 +90,11 @@ class HilBridge:
     :mod:`flatuav.hil.bridge.motors` and :mod:`flatuav.hil.bridge.geometry`; a flat ground at the home altitude holds
     it while the thrust is below its weight. The arm (which PX4 does not control) is held at
     ``arm_angle_rad`` by a PD joint servo. Frames: local NED (home at the origin), body FRD.
+
+    ``config.conditions`` (:class:`flatuav.hil.conditions.FlightConditions`) make the plant the
+    true vehicle (mass, inertia, arm, centre of mass; the payload taken when the arm's gripper
+    closes), add the wind's drag, delay the arm's schedule (:meth:`follow_arm`) and add the
+    sensor errors (:class:`flatuav.hil.bridge.sensors.SensorModel`).
     """
 
     def __init__(self, config: BridgeConfig | None = None) -> None:
@@ -94,12 +102,13 @@ class HilBridge:
         cfg = self.cfg
         if cfg.px4_dir is not None:
             px4_binary(cfg.px4_dir)  # PX4 not found -> InputError before anything starts
-        self.plant = Plant(None if cfg.vehicle is None else _load_vehicle(cfg.vehicle))
+        self.plant = Plant(None if cfg.vehicle is None else _load_vehicle(cfg.vehicle),
+                           conditions=cfg.conditions)
         self.plant.reset((0.0, 0.0, 0.0), 0.0, cfg.arm_angle_rad, rotors_spinning=False)
         vp = self.plant.vehicle
         self.max_thrust_n = vp.max_rotor_force_n
         self.f_limits = (vp.min_rotor_force_n, vp.max_rotor_force_n)
-        self.sensors = SensorModel(cfg.sensors, cfg.home)
+        self.sensors = SensorModel(cfg.sensors, cfg.home, cfg.conditions)
         self.dt_s = 1.0 / cfg.sensors.imu_rate_hz
         self.t_s = 0.0
         self.mav = M.MAVLink(None, srcSystem=1, srcComponent=51)  # a simulator, not an autopilot
@@ -231,9 +240,10 @@ class HilBridge:
         forces = geometry.plant_forces_for_wrench(wrench, plant.model, *self.f_limits) \
             if self.armed else np.zeros(4)
         x = plant.x
-        if self._arm_trajectory is not None:
+        if self._arm_trajectory is not None:  # what the servos carry out now, delayed
             trajectory, t0 = self._arm_trajectory
-            self.arm_setpoint_rad = trajectory.at(self.t_s - t0)[0]
+            self.arm_setpoint_rad, gripper = trajectory.at(self.t_s - t0 - self.cfg.conditions.arm_delay_s)
+            plant.grip(gripper)
         arm_err = self.arm_setpoint_rad - x[6]
         torque = float(np.clip(2.0 * arm_err - 0.3 * x[13], -plant.vehicle.arm_max_torque_n_m,
                                plant.vehicle.arm_max_torque_n_m))
@@ -258,11 +268,13 @@ class HilBridge:
         if getattr(self, "on_ground", True):
             rot = quaternion_to_rotation(state.quaternion_wxyz)
             return rot.T @ np.array([0.0, 0.0, -GRAVITY_M_S2])
-        return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm)
+        return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm,
+                                  plant.external_force)
 
     def _send_sensors(self) -> None:
         st = self.plant.state
         t = self.t_s
+        self.sensors.observe(st.position_ned_m, st.velocity_ned_m_s)
         self._send(self.sensors.hil_sensor(self.mav, t, st.position_ned_m, st.quaternion_wxyz,
                                            st.angular_velocity_frd_rad_s,
                                            self._specific_force(st)))
@@ -335,7 +347,9 @@ class HilBridge:
     def follow_arm(self, trajectory) -> None:
         """From now (simulated time) on, the arm's joint servo follows ``trajectory`` (a
         :class:`flatuav.hil.vehicle.arm_driver.ArmTrajectory`, time from its start, rad) instead
-        of holding ``arm_angle_rad``: what the arm MCU outputs once a plan's clock starts."""
+        of holding ``arm_angle_rad``: what the arm MCU outputs once a plan's clock starts. The
+        servos carry it out ``conditions.arm_delay_s`` late (servo latency + arm timing offset);
+        its gripper takes the conditions' payload when it closes."""
         self._arm_trajectory = (trajectory, self.t_s)
 
     def stop(self) -> None:

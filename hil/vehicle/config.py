@@ -9,6 +9,8 @@ from flatuav import validate as v
 from flatuav.errors import InputError
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
+from ..conditions import FlightConditions
+
 #: PX4 SITL's UDP ports (``px4-rc.mavlink``): API link local 14580 -> remote 14540, GCS 18570 -> 14550.
 API_LOCAL_PORT = 14580
 API_REMOTE_PORT = 14540
@@ -52,6 +54,9 @@ class VehicleConfig:
     #: What the arm MCU outputs (``hil.vehicle.arm_driver.ArmTrajectory``), played from the first
     #: OFFBOARD entry; None: the navigator's arm commands (DO_SET_SERVO / DO_GRIPPER) move the arm.
     arm_trajectory: object | None = None
+    #: This flight's vehicle uncertainty, wind and arm timing (:class:`flatuav.hil.closed_loop.
+    #: ClosedLoop`'s ``conditions``); None: nominal. Its sensor errors do not apply here.
+    conditions: FlightConditions | None = None
 
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad option (checks of :mod:`flatuav.validate`)."""

@@ -72,7 +72,7 @@ class BuiltinVehicle:
         self.stopped_at_s: float | None = None  # simulated time the run was ended by an exception
         self.dt_s = 1.0 / cfg.control_rate_hz
         self.plant = ClosedLoop(cfg.vehicle, cfg.gains, cfg.controller, cfg.physics_rate_hz,
-                                cfg.control_rate_hz)
+                                cfg.control_rate_hz, cfg.conditions)
         self.plant.reset((0.0, 0.0, GROUND_Z_M))
         self.state: VehicleState = self.plant.state
         self._hold_on_ground()
