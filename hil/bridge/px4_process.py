@@ -5,6 +5,7 @@ WORKDIR -i N -d etc`` as PX4's ``Tools/simulation/sitl_multiple_run.sh``, with `
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import re
 import signal
@@ -21,6 +22,13 @@ BUILD = Path("build") / "px4_sitl_default"
 PX4_BUILD_ENV = "FLATUAV_PX4_BUILD"
 API_PORT = 14540  # + N: PX4's onboard/API link sends here (etc/init.d-posix/px4-rc.mavlink)
 READY_TEXT = "Ready for takeoff!"  # commander's health report once it may arm
+MAVLINK_SCRIPT = "px4-rc.mavlink"  # etc/init.d-posix: rcS sources it from PATH ("user defined ... can be in PATH")
+#: ``name=$((BASE+px4_instance))`` port assignments of px4-rc.mavlink (PX4 v1.14)
+_PORT_LINE = re.compile(r"^(\s*)(udp_\w+_port_\w+)=\$\(\((\d+)\+px4_instance\)\)\s*$")
+#: the override that sends every instance above 9 to the same UDP 14549
+_SHARED_PORT_LINE = re.compile(r"^\s*\[ \"\$px4_instance\" -gt 9 \] && udp_\w+=\d+")
+_GCS_START = re.compile(r"^(mavlink start -x -u \$udp_gcs_port_local\b)(?!.*\s-o\s)")
+PR_SET_PDEATHSIG = 1
 
 
 def px4_build_dir(px4_dir: Path) -> Path:
@@ -55,6 +63,146 @@ def _port_free(port: int, kind: int) -> bool:
     return True
 
 
+def free_udp_ports(count: int) -> list[int]:
+    """``count`` distinct UDP ports on 127.0.0.1 that were free a moment ago (the kernel's choice:
+    bound together at port 0, then released)."""
+    socks = []
+    try:
+        for _ in range(count):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(sock)
+            sock.bind(("127.0.0.1", 0))
+        return [sock.getsockname()[1] for sock in socks]
+    finally:
+        for sock in socks:
+            sock.close()
+
+
+def mavlink_port_map(px4_dir: Path) -> dict[str, int]:
+    """A fresh port for every UDP port variable of the build's ``px4-rc.mavlink`` (PX4 v1.14:
+    ``udp_offboard_port_local/remote``, ``udp_onboard_payload_port_*``, ``udp_onboard_gimbal_port_*``,
+    ``udp_gcs_port_local``, ``udp_sihsim_port_*``) plus ``udp_gcs_port_remote`` (PX4 sends its GCS
+    link to UDP 14550 unless told). ``udp_offboard_port_remote`` is where PX4 sends the API link: the
+    MAVSDK side listens there."""
+    text = (px4_build_dir(px4_dir) / "etc" / "init.d-posix" / MAVLINK_SCRIPT).read_text()
+    names = [m.group(2) for line in text.splitlines() if (m := _PORT_LINE.match(line))]
+    if "udp_offboard_port_remote" not in names:
+        raise InputError(f"{px4_dir}: its {MAVLINK_SCRIPT} sets no udp_offboard_port_remote "
+                         f"(not PX4 v1.14's): cannot give PX4 a port map of its own")
+    names.append("udp_gcs_port_remote")
+    return dict(zip(names, free_udp_ports(len(names)), strict=True))
+
+
+def write_mavlink_script(px4_dir: Path, bin_dir: Path, ports: dict[str, int]) -> Path:
+    """The build's ``px4-rc.mavlink`` with the ports of ``ports`` (:func:`mavlink_port_map`), in
+    ``bin_dir``: PX4 puts its binary's folder first on PATH and rcS sources ``px4-rc.mavlink`` from
+    PATH (``etc/init.d-posix/rcS``: "user defined mavlink streams for instances can be in PATH"),
+    so this copy replaces the build's for one instance. The streams and modes stay PX4's; only the
+    ports change, and the instance > 9 rule that sends every API link to UDP 14549 is dropped."""
+    lines = []
+    source = px4_build_dir(px4_dir) / "etc" / "init.d-posix" / MAVLINK_SCRIPT
+    for line in source.read_text().splitlines():
+        if _SHARED_PORT_LINE.match(line):
+            continue
+        if (m := _PORT_LINE.match(line)) is not None:
+            line = f"{m.group(1)}{m.group(2)}={ports[m.group(2)]}"
+        elif (m := _GCS_START.match(line)) is not None:
+            line = line.replace(m.group(1), f"{m.group(1)} -o {ports['udp_gcs_port_remote']}", 1)
+        lines.append(line)
+    lines.insert(1, f"# flatuav: {source} with this run's own UDP ports")
+    out = bin_dir / MAVLINK_SCRIPT
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def link_commands(binary: Path, workdir: Path) -> Path:
+    """A private ``bin/`` of symlinks in ``workdir``; returns its ``px4``.
+
+    PX4's startup script runs module commands (``px4-param`` ...) that must be symlinks to ``px4``
+    (platforms/posix/src/px4/common/main.cpp picks client mode from argv[0] and puts argv[0]'s
+    folder first on PATH); a build copied without symlinks has them as small text files, so they
+    are made here, next to a link to the binary. Being first on PATH, this folder is also where a
+    run's own ``px4-rc.mavlink`` goes (:func:`write_mavlink_script`)."""
+    bin_dir = workdir / "bin"
+    bin_dir.mkdir(parents=True, exist_ok=True)
+    link = bin_dir / "px4"
+    if not link.exists():
+        link.symlink_to(binary.resolve())
+    for cmd in binary.parent.glob("px4-*"):
+        target = bin_dir / cmd.name
+        if not target.exists():
+            target.symlink_to(cmd.resolve() if cmd.suffix == ".sh" else Path("px4"))
+    return link
+
+
+_SHOW_LINE = re.compile(r"^\s*[x+* ]*\s*([A-Za-z0-9_]+) \[-?\d+,\d+\] : (\S+)\s*$", re.M)
+
+
+def list_parameters(px4_dir: Path, timeout_s: float = 60.0) -> dict[str, str]:
+    """Every parameter of the build's firmware and its type (``"INT32"`` / ``"FLOAT"``), asked of
+    the firmware itself.
+
+    A PX4 started with a startup script of ``param show -a`` and ``shutdown`` (``-s``; no
+    simulator, no airframe, about 0.05 s), in a temporary working folder, on a free instance from
+    100 up; its ``param show`` prints the whole compiled parameter table, INT32 values as integers
+    and FLOAT ones with ``%4.4f`` (src/systemcmds/param/param.cpp). The lock files a PX4 leaves
+    after ``shutdown`` (``/tmp/px4-sock-N``, ``/tmp/px4_lock-N``) are removed when it made them.
+    """
+    binary = px4_binary(px4_dir)
+    etc = Path(os.path.abspath(binary.parent.parent / "etc"))
+    last = ""
+    with tempfile.TemporaryDirectory(prefix="flatuav-px4-params-") as tmp:
+        work = Path(tmp)
+        script = work / "params.sh"
+        script.write_text("#!/bin/sh\n. px4-alias.sh\nparam show -a\nshutdown\n")
+        run_binary = link_commands(binary, work)
+        for _attempt in range(3):
+            instance = free_instance(100, 250)
+            locks = [Path(f"/tmp/px4-sock-{instance}"), Path(f"/tmp/px4_lock-{instance}")]
+            existed = {p for p in locks if p.exists()}
+            try:
+                done = subprocess.run(
+                    [str(run_binary), "-d", "-w", str(work), "-s", str(script), "-i", str(instance), str(etc)],
+                    cwd=work, env={**os.environ, "HOME": str(work)}, stdin=subprocess.DEVNULL,
+                    capture_output=True, text=True, timeout=timeout_s, check=False)
+            finally:
+                for p in locks:
+                    if p not in existed:
+                        p.unlink(missing_ok=True)
+            names = {m.group(1): "FLOAT" if "." in m.group(2) else "INT32"
+                     for m in _SHOW_LINE.finditer(done.stdout)}
+            if names:
+                return names
+            last = (done.stdout + done.stderr).strip().splitlines()[-1:] or [f"exit {done.returncode}"]
+            last = last[0]
+            if "already running" not in done.stdout:
+                break
+    raise VehicleError(f"{px4_dir}: PX4 listed no parameters ({last})")
+
+
+def sensor_fault_after_arming(px4_output: str) -> bool:
+    """PX4 v1.14 SITL's own fault (seen in 1 of 2 fresh-clone CI runs): soon after arming, every
+    interval-scheduled simulated sensor (baro, mag, GPS, battery; src/modules/simulation/
+    sensor_*_sim, ScheduleOnInterval) stops publishing while the IMU and the estimator run on, so
+    PX4 fails over to a blind landing ("Preflight Fail: No valid data from Baro 0"). Judged on
+    PX4's console output: that line after "Armed by external command"."""
+    after_arming = px4_output.partition("Armed by external command")[2]
+    return "Preflight Fail: No valid data from" in after_arming
+
+
+def _die_with_parent_thread() -> None:  # runs in the child between fork and exec
+    libc = _LIBC
+    if libc is not None:
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() == 1:  # the parent died before prctl: nobody will stop us
+        os._exit(1)
+
+
+_LIBC = None
+with contextlib.suppress(OSError):
+    _LIBC = ctypes.CDLL(None, use_errno=True)  # resolved before any fork
+
+
 def free_instance(first: int = 1, last: int = 60) -> int:
     """An instance number N whose lock socket ``/tmp/px4-sock-N`` is absent and whose main ports
     (UDP 14540+N, 14580+N, 18570+N; TCP 4560+N) are free on 127.0.0.1, so that several PX4s (and
@@ -84,10 +232,19 @@ class Px4Process:
     workdir:
         Working folder (PX4 writes ``eeprom/``, ``log/``, ``dataman`` there); default a fresh
         temporary folder ``flatuav-px4-N-*``.
+    mavlink_ports:
+        This instance's own UDP ports (:func:`mavlink_port_map`), written into its own copy of
+        ``px4-rc.mavlink`` (:func:`write_mavlink_script`); None: PX4's (14540 + N ...; every
+        instance above 9 sends its API link to 14549).
+    die_with_thread:
+        PR_SET_PDEATHSIG(SIGKILL): the kernel kills PX4 when the thread that started it ends (with
+        its process: a worker that dies takes its PX4 along). Start it from a thread that lives as
+        long as the run.
     """
 
     def __init__(self, px4_dir: Path, instance: int, hil_port: int | None = None, autostart: int = 10016,
-                 extra_env: dict[str, str] | None = None, workdir: Path | None = None) -> None:  # fmt: skip
+                 extra_env: dict[str, str] | None = None, workdir: Path | None = None,
+                 mavlink_ports: dict[str, int] | None = None, die_with_thread: bool = False) -> None:  # fmt: skip
         self.binary = px4_binary(px4_dir)
         self.instance = int(instance)
         self.etc = Path(os.path.abspath(self.binary.parent.parent / "etc"))  # PX4 chdirs to -w first
@@ -97,6 +254,9 @@ class Px4Process:
             self.workdir = Path(workdir)
             self.workdir.mkdir(parents=True, exist_ok=True)
         run_binary = self._link_commands()
+        self.mavlink_ports = dict(mavlink_ports) if mavlink_ports else None
+        if self.mavlink_ports:
+            write_mavlink_script(px4_dir, run_binary.parent, self.mavlink_ports)
         env = dict(os.environ)
         env.update({"PX4_SYS_AUTOSTART": str(autostart), "HOME": str(self.workdir)})
         if autostart == 10016:
@@ -110,28 +270,23 @@ class Px4Process:
         self.proc = subprocess.Popen(
             [str(run_binary), "-w", str(self.workdir), "-i", str(self.instance), "-d", str(self.etc)],
             cwd=self.workdir, env=env, stdout=self._log, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+            stdin=subprocess.DEVNULL, start_new_session=True,
+            preexec_fn=_die_with_parent_thread if die_with_thread else None)  # fmt: skip
 
     def _link_commands(self) -> Path:
-        """A private ``bin/`` of symlinks: PX4's startup script runs module commands (``px4-param``
-        ...) that must be symlinks to ``px4`` (platforms/posix/src/px4/common/main.cpp picks client
-        mode from argv[0] and puts argv[0]'s folder on PATH); a build copied without symlinks has
-        them as small text files, so they are made here, next to a link to the binary."""
-        bin_dir = self.workdir / "bin"
-        bin_dir.mkdir(exist_ok=True)
-        link = bin_dir / "px4"
-        if not link.exists():
-            link.symlink_to(self.binary.resolve())
-        for cmd in self.binary.parent.glob("px4-*"):
-            target = bin_dir / cmd.name
-            if not target.exists():
-                target.symlink_to(cmd.resolve() if cmd.suffix == ".sh" else Path("px4"))
-        return link
+        return link_commands(self.binary, self.workdir)
+
+    @property
+    def api_port(self) -> int:
+        """The UDP port PX4 sends its API link to (where MAVSDK listens)."""
+        if self.mavlink_ports:
+            return self.mavlink_ports["udp_offboard_port_remote"]
+        return API_PORT + self.instance if self.instance <= 9 else API_PORT + 9
 
     @property
     def mavsdk_url(self) -> str:
-        """MAVSDK URL of PX4's API link (loopback): ``udpin://127.0.0.1:14540+N``."""
-        return f"udpin://127.0.0.1:{API_PORT + self.instance}"
+        """MAVSDK URL of PX4's API link (loopback): ``udpin://127.0.0.1:14540+N`` (or its own)."""
+        return f"udpin://127.0.0.1:{self.api_port}"
 
     def poll(self) -> int | None:
         return self.proc.poll()

@@ -20,7 +20,7 @@ from flatuav.cli import main
 from flatuav.demo_px4 import PX4_TUNING
 from flatuav.errors import UploadFailed, VehicleError
 from flatuav.firmware_bridge.upload import fly_plan
-from flatuav.hil.bridge.px4_process import Px4Process, free_instance
+from flatuav.hil.bridge.px4_process import Px4Process, free_instance, sensor_fault_after_arming
 from flatuav.planning.plan_io import load_plan
 
 pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
@@ -57,20 +57,11 @@ def _upload(plan: Path, px4: Px4Process, *args: str) -> int:
     return main(["upload", str(plan), "--connect", px4.mavsdk_url, "--timeout", "90", *args])
 
 
-def _px4_stopped_its_own_sensors(px4_output: str) -> bool:
-    """PX4 v1.14 SITL's own fault (seen in 1 of 2 fresh-clone CI runs): soon after arming, every
-    interval-scheduled simulated sensor (baro, mag, GPS, battery; src/modules/simulation/
-    sensor_*_sim, ScheduleOnInterval) stops publishing while SIH's IMU and the estimator run on,
-    so PX4 fails over to a blind landing ("Preflight Fail: No valid data from Baro 0")."""
-    after_arming = px4_output.partition("Armed by external command")[2]
-    return "Preflight Fail: No valid data from" in after_arming
-
-
 @pytest.fixture
 def fly_on_sih(px4_build: Path, tmp_path: Path, capsys):
     """``fly(plan, *upload_args) -> (exit code, stdout, stderr, px4)`` on a fresh SIH instance.
 
-    When PX4 stopped its own sensors (:func:`_px4_stopped_its_own_sensors`) the upload must have
+    When PX4 stopped its own sensors (:func:`sensor_fault_after_arming`) the upload must have
     failed as it should (exit 3, one line ending with what PX4 said; it fails as soon as PX4 has
     landed and disarmed), and the flight is flown once more on a new PX4; any other failure is
     returned as it is.
@@ -84,7 +75,7 @@ def fly_on_sih(px4_build: Path, tmp_path: Path, capsys):
             px4.wait_ready(90)
             code = _upload(plan, px4, *args)
             out, err = capsys.readouterr()
-            if code == 0 or attempt == 2 or not _px4_stopped_its_own_sensors(px4.output()):
+            if code == 0 or attempt == 2 or not sensor_fault_after_arming(px4.output()):
                 return code, out, err, px4
             assert code == 3 and "\n" not in err.strip(), err
             assert "the vehicle said: '" in err, err  # PX4's own warnings, e.g. 'Failsafe activated'
