@@ -58,8 +58,7 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
 
 
 def grasp_rate() -> tuple[float, float, float]:
-    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
-    from flatuav.demo_steps import autopilot_limits
+    from flatuav.demo_px4 import PX4_TUNING, autopilot_limits, fly_on_px4
     from flatuav.examples import example_path
     from flatuav.planning.planner import plan_file
 

@@ -241,6 +241,8 @@ def fly(
     from flatuav.hil.vehicle.testing import free_udp_port
     from flatuav.planning.plan_io import load_plan
 
+    from .demo_px4 import autopilot_limits
+
     record = out / f"flight_{mode}.mcap"
     # recorded under a temporary name, renamed onto flight_<mode>.mcap once the vehicle runs
     staged = StagedOutput(check_output_file(record, [plan_json], "--out"))
@@ -305,7 +307,7 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
     from flatuav.hil.vehicle.arm_driver import ArmTrajectory
     from flatuav.planning.plan_io import load_plan
 
-    from .demo_px4 import PX4_TUNING, fly_on_px4
+    from .demo_px4 import PX4_TUNING, autopilot_limits, fly_on_px4
 
     plan_doc = load_plan(plan_json)
     params = {**autopilot_limits(plan_doc), **PX4_TUNING}
@@ -331,21 +333,6 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
                          sim_s=float(flight.sim_s), wall_s=round(flight.wall_s, 2),
                          lockstep_rate=float(flight.rate), params=dict(flight.params),
                          arm_driven_by="arm MCU output (see servo)" if arm is not None else "held")
-
-
-def autopilot_limits(plan_doc: Any) -> dict[str, float]:
-    """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
-    QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
-    limits = plan_doc.task.limits
-
-    def bound(value: float | None, default: float) -> float:
-        return default if value is None else value
-
-    out = {"MPC_XY_VEL_MAX": max(bound(limits.speed_m_s, 12.0), 0.5)}
-    out["MPC_Z_VEL_MAX_UP"] = min(bound(limits.climb_rate_m_s, 3.0), 8.0)
-    out["MPC_Z_VEL_MAX_DN"] = min(bound(limits.descent_rate_m_s, 1.5), 4.0)
-    out["NAV_MC_ALT_RAD"] = 0.2  # accept a waypoint within 0.2 m vertically (PX4 default 0.8 m)
-    return out
 
 
 def reports(out: Path, console: Console) -> tuple[dict[str, ReportStep], str]:

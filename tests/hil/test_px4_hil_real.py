@@ -37,8 +37,8 @@ def _children(pid: int) -> list[int]:
 def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     from flatuav.analysis.analyse import analyse
     from flatuav.analysis.report import load_flight
-    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
-    from flatuav.demo_steps import autopilot_limits, grasp_numbers
+    from flatuav.demo_px4 import PX4_TUNING, autopilot_limits, fly_on_px4
+    from flatuav.demo_steps import grasp_numbers
     from flatuav.examples import example_path
     from flatuav.logs import open_log
     from flatuav.planning.planner import plan_file

@@ -1,0 +1,552 @@
+"""One plan flown on real PX4 SITL (none_iris) through ``flatuav hil`` in lockstep, on the simulated clock.
+Frames: PX4 local NED (EKF origin = the plan's ``task.home``), body FRD; PX4's lockstep clock (s).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import shutil
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatuav.errors import FlatuavError, InputError, Interrupted, VehicleError
+
+#: PX4 parameters set for the grasp on top of the plan's MPC_* limits (see the README, "With real
+#: PX4": each was measured; PX4 v1.14 src/modules/mc_pos_control/mc_pos_control_params.c).
+PX4_TUNING: dict[str, float] = {
+    "THR_MDL_FAC": 1.0,  # our motors give T = T_max u^2 (hil/bridge/motors.py); PX4 assumed linear
+    "EKF2_GPS_DELAY": 0.0,  # our HIL_GPS has no latency; PX4's default 110 ms skews its estimate
+    "MPC_XY_VEL_MAX": 8.0,  # the cap is on feed-forward + position correction (PositionControl)
+    "MPC_XY_P": 1.8, "MPC_XY_VEL_P_ACC": 4.0, "MPC_Z_P": 1.5, "MPC_Z_VEL_P_ACC": 8.0,
+    "MC_ROLL_P": 9.0, "MC_PITCH_P": 9.0,
+}
+CLIMB_SPEED_M_S = 1.5  # take-off ramp to the plan's first point, m/s
+SETTLE_M = 0.05  # the first point is reached when within this (and slower than SETTLE_SPEED)
+SETTLE_SPEED_M_S = 0.1
+ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
+ARM_RETRY_S = 0.5
+
+
+def autopilot_limits(plan_doc: Any) -> dict[str, float]:
+    """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
+    QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
+    limits = plan_doc.task.limits
+
+    def bound(value: float | None, default: float) -> float:
+        return default if value is None else value
+
+    out = {"MPC_XY_VEL_MAX": max(bound(limits.speed_m_s, 12.0), 0.5)}
+    out["MPC_Z_VEL_MAX_UP"] = min(bound(limits.climb_rate_m_s, 3.0), 8.0)
+    out["MPC_Z_VEL_MAX_DN"] = min(bound(limits.descent_rate_m_s, 1.5), 4.0)
+    out["NAV_MC_ALT_RAD"] = 0.2  # accept a waypoint within 0.2 m vertically (PX4 default 0.8 m)
+    return out
+
+
+class Px4FlightFailed(VehicleError):
+    """What PX4 did in flight ended it before the plan was flown: a failsafe (PX4 left OFFBOARD or
+    disarmed in the air) or a take-off that did not reach and settle on the plan's first point.
+    A flight result, not an infrastructure failure (exit code 3 like every vehicle failure)."""
+
+
+class Px4SimBudgetExceeded(VehicleError):
+    """The run used up its simulated-time budget (every stage has a tighter limit of its own)."""
+
+
+@dataclass
+class Px4Flight:
+    """What a PX4 flight gave: PX4's ULog, the plant's MCAP and the timing (simulated s).
+
+    ``failure`` is the exception that ended the run early (None: the plan was flown; see
+    :func:`run_px4_flight`), ``stage`` how far it got, ``said`` PX4's own last warnings
+    (STATUSTEXT of WARNING severity or worse), ``console`` PX4's console output.
+    """
+
+    ulog: Path | None
+    mcap: Path
+    plan_start_s: float  # bridge time at which the plan's t = 0 setpoint was sent
+    plan_end_s: float
+    sim_s: float  # simulated time of the whole run
+    wall_s: float
+    landed: bool
+    settle_error_m: float  # distance to the first point when the plan's clock started
+    params: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    instance: int = -1
+    console: Path | None = None
+    said: list[str] = field(default_factory=list)
+    stage: str = "starting"
+    failure: BaseException | None = None
+
+    @property
+    def rate(self) -> float:
+        """Lockstep rate: simulated seconds per wall second."""
+        return self.sim_s / self.wall_s if self.wall_s > 0 else float("nan")
+
+
+def free_px4_instance() -> int:
+    """An instance 1..9 with free ports (PX4's px4-rc.mavlink sends every instance above 9 to the
+    same UDP 14549, so those cannot be told apart without a port map of their own)."""
+    from flatuav.hil.bridge.px4_process import free_instance
+
+    return free_instance(1, 9)
+
+
+#: Instances tried for a run with its own port map (``own_ports``): above PX4's 0..9 so that
+#: runs with PX4's own ports (tests, ``flatuav hil``) keep theirs.
+OWN_PORTS_INSTANCES = (10, 250)
+
+
+def fly_on_px4(plan: Any, px4_dir: Path, out: Path, arm_trajectory: Any | None = None,
+               params: dict[str, float] | None = None, instance: int | None = None,
+               speed: float = 0.0, progress: Callable[[str, float, float], None] | None = None,
+               timeout_s: float = 600.0, accel_lead_s: float = 0.0, **options: Any) -> Px4Flight:
+    """Start PX4 SITL + the bridge, fly ``plan`` offboard, land, and collect both logs.
+
+    :func:`run_px4_flight` (same parameters), raising the run's failure after the logs are
+    collected.
+
+    Raises
+    ------
+    VehicleError
+        PX4 did not connect, stopped, refused a command, or a stage timed out (the message says
+        which and what was reached, and ends with what PX4 said); :class:`Px4FlightFailed` when
+        PX4 itself ended the flight.
+    """
+    flight = run_px4_flight(plan, px4_dir, out, arm_trajectory, params, instance, speed, progress,
+                            timeout_s, accel_lead_s, **options)
+    if flight.failure is not None:
+        raise flight.failure
+    return flight
+
+
+def run_px4_flight(
+    plan: Any,
+    px4_dir: Path,
+    out: Path,
+    arm_trajectory: Any | None = None,
+    params: dict[str, float] | None = None,
+    instance: int | None = None,
+    speed: float = 0.0,
+    progress: Callable[[str, float, float], None] | None = None,
+    timeout_s: float = 600.0,
+    accel_lead_s: float = 0.0,
+    conditions: Any | None = None,
+    own_ports: bool = False,
+    sim_timeout_s: float | None = None,
+    cancel: threading.Event | None = None,
+) -> Px4Flight:
+    """One flight of ``plan`` on real PX4 SITL (none_iris) flying our plant through ``flatuav hil``
+    in lockstep; what happened is returned, not raised (``failure``).
+
+    Parameters
+    ----------
+    plan:
+        :class:`flatuav.planning.plan_io.Plan` (local NED about ``task.home``).
+    px4_dir:
+        A ``px4_sitl_default`` build folder or a PX4-Autopilot tree.
+    out:
+        The run's folder: ``px4_offboard.ulg`` (PX4's own log), ``flight_px4.mcap`` (the plant,
+        with ground truth), ``px4_console.log``; PX4 works in ``out/px4`` (removed at the end).
+    arm_trajectory:
+        :class:`flatuav.hil.vehicle.arm_driver.ArmTrajectory` the arm follows from the plan's t = 0.
+    params:
+        PX4 parameters set before arming: a Python ``int`` is set as INT32, anything else as REAL32.
+    instance:
+        PX4 instance (default: a free one, 1..9 with PX4's ports, from 10 up with ``own_ports``).
+    speed:
+        Bridge pacing, simulated s per wall s (0: as fast as PX4 answers).
+    progress:
+        ``progress(stage, done, total)`` in simulated seconds.
+    timeout_s:
+        Wall-clock watchdog of the whole run, s (behind the simulated-time limits).
+    accel_lead_s:
+        Send each setpoint's acceleration feed-forward this much ahead of its position and
+        velocity (s): PX4 turns acceleration into tilt through its attitude loop, which lags.
+    conditions:
+        :class:`flatuav.hil.conditions.FlightConditions` of the plant and sensors (None: nominal).
+    own_ports:
+        Give PX4 UDP ports of its own (:func:`flatuav.hil.bridge.px4_process.mavlink_port_map`),
+        so that any number of instances (also above 9) run at once without crossing.
+    sim_timeout_s:
+        Simulated-time budget of the whole run (default: the plan's duration + 400 s); each stage
+        has its own tighter limit in simulated time (health 180 s, arming 10 s per attempt,
+        settling 30 s, landing 60 s).
+    cancel:
+        Set it to end the run at its next check (cooperative cancellation).
+
+    Returns
+    -------
+    Px4Flight
+        With ``failure`` None when the plan was flown (``landed`` says whether PX4 landed and
+        disarmed after it), else the exception that ended the run: :class:`Px4FlightFailed`
+        (PX4's failsafe, take-off not completed), :class:`Px4SimBudgetExceeded`, or a
+        :class:`VehicleError` for everything else (PX4 or the bridge stopped, a refusal, the
+        watchdog). ``KeyboardInterrupt`` and :class:`flatuav.errors.Interrupted` are re-raised
+        after the cleanup; :class:`InputError` (a bad build) is raised before anything starts.
+
+    Notes
+    -----
+    Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
+    home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
+    PX4 is started from the calling thread with PR_SET_PDEATHSIG and dies with it; its process
+    group is stopped at the end whatever happened.
+    """
+    from flatuav.firmware_bridge.offboard import offboard_stream
+    from flatuav.geodesy import PX4_SITL_HOME
+    from flatuav.hil.bridge.px4_process import Px4Process, mavlink_port_map, px4_binary
+
+    px4_binary(Path(px4_dir))  # InputError before anything starts
+    out.mkdir(parents=True, exist_ok=True)
+    mcap = out / "flight_px4.mcap"
+    mcap.unlink(missing_ok=True)
+    geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
+    ports = mavlink_port_map(Path(px4_dir)) if own_ports else None
+    bridge = _reserve_bridge(instance, own_ports, speed, geo, mcap, conditions)
+    flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan,
+                       instance=bridge.cfg.instance)
+    wall0 = time.monotonic()
+    errors: list[BaseException] = []
+    thread = None
+    link = None
+    stream = offboard_stream(plan)
+    sim_limit = (float(plan.duration_s) + 400.0) if sim_timeout_s is None else float(sim_timeout_s)
+    interrupt: BaseException | None = None
+    try:
+        shutil.rmtree(out / "px4", ignore_errors=True)
+        bridge.px4 = Px4Process(Path(px4_dir), bridge.cfg.instance, bridge.port, 10016,
+                                workdir=out / "px4", mavlink_ports=ports, die_with_thread=True)
+
+        def serve() -> None:
+            try:
+                bridge.run()
+            except BaseException as exc:  # re-raised in the flying thread below
+                errors.append(exc)
+
+        thread = threading.Thread(target=serve, name="flatuav-hil", daemon=True)
+        thread.start()
+        deadline = wall0 + timeout_s
+        while bridge.stats.lockstep_started_s is None:  # PX4 started and in lockstep, or why not
+            if errors or not thread.is_alive():
+                raise VehicleError(f"flatuav hil: {str(errors[0]) if errors else 'stopped'}"
+                                   .splitlines()[0])
+            if time.monotonic() > deadline:
+                raise VehicleError("PX4 did not start lockstep with flatuav hil in time")
+            if cancel is not None and cancel.is_set():
+                raise VehicleError("run cancelled")
+            time.sleep(0.1)
+        from flatuav.firmware_bridge.upload_link import VehicleLink
+
+        flight.stage = "connecting"
+        link = VehicleLink(bridge.px4.mavsdk_url, 90.0, None)
+        pilot = _Pilot(bridge, link, errors, deadline, progress, sim_limit, cancel)
+        flight.stage = "health"
+        pilot.wait_health(180.0)
+        flight.stage = "parameters"
+        for name, value in (params or {}).items():
+            _set_param(link, name, value)
+        flight.params = dict(params or {})
+        flight.stage = "take-off"
+        pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]))
+        flight.settle_error_m = pilot.distance_to(stream.position_ned_m[0])
+        if arm_trajectory is not None:
+            bridge.follow_arm(arm_trajectory)
+        flight.plan_start_s = bridge.t_s
+        flight.stage = "plan"
+        pilot.stream(stream, accel_lead_s)
+        flight.plan_end_s = bridge.t_s
+        flight.stage = "hold"
+        pilot.hold(stream.position_ned_m[-1], float(stream.yaw_rad[-1]), 2.0)
+        flight.stage = "landing"
+        flight.landed = pilot.land()
+        flight.stage = "done"
+    except (KeyboardInterrupt, Interrupted) as exc:
+        interrupt = exc
+    except FlatuavError as exc:
+        if not isinstance(exc, InputError | VehicleError):
+            exc = VehicleError(str(exc))
+        flight.failure = exc
+    except Exception as exc:  # MAVSDK's own errors: one line naming the stage
+        flight.failure = VehicleError(f"PX4 flight failed while {flight.stage}: "
+                                      f"{type(exc).__name__}: {exc}".splitlines()[0])
+    finally:
+        if link is not None:  # PX4's own last warnings (STATUSTEXT), e.g. a failsafe: the why
+            flight.said = link.said_since(wall0, most=8)
+            if flight.failure is not None:
+                link.quote_what_it_said(flight.failure, wall0, "PX4")
+            link.close()
+        flight.sim_s = bridge.t_s
+        bridge.stop()
+        if thread is not None:
+            thread.join(30.0)
+        else:
+            bridge.close()
+        px4 = bridge.px4
+        if px4 is not None:
+            px4.stop()
+            logs = px4.ulogs()
+            if logs:
+                flight.ulog = out / "px4_offboard.ulg"
+                shutil.copyfile(logs[-1], flight.ulog)
+            flight.console = out / "px4_console.log"
+            shutil.copyfile(px4.log_path, flight.console)
+            shutil.rmtree(px4.workdir, ignore_errors=True)
+        flight.wall_s = time.monotonic() - wall0
+    if interrupt is not None:
+        raise interrupt
+    if flight.failure is None and errors and not isinstance(errors[0], SystemExit):
+        flight.failure = VehicleError(f"flatuav hil: {errors[0]}".splitlines()[0])
+    return flight
+
+
+def _reserve_bridge(instance: int | None, own_ports: bool, speed: float, home: Any, mcap: Path,
+                    conditions: Any):
+    """A bridge listening on TCP 4560 + N for a free PX4 instance N (the bound port is the
+    reservation: a second run on this machine cannot get the same N)."""
+    from flatuav.hil.bridge import BridgeConfig, HilBridge
+    from flatuav.hil.bridge.server import BridgeError
+    from flatuav.hil.conditions import FlightConditions
+
+    def make(n: int):
+        return HilBridge(BridgeConfig(instance=n, speed=speed, home=home, record=mcap, connect_timeout_s=90.0,
+                                      conditions=conditions if conditions is not None else FlightConditions()))
+
+    if instance is not None:
+        return make(instance)
+    first, last = OWN_PORTS_INSTANCES if own_ports else (1, 9)
+    for n in range(first, last + 1):
+        if Path(f"/tmp/px4-sock-{n}").exists():
+            continue
+        if not own_ports:
+            from flatuav.hil.bridge.px4_process import free_instance
+
+            try:
+                if free_instance(n, n) != n:
+                    continue
+            except VehicleError:
+                continue
+        try:
+            return make(n)
+        except BridgeError:  # its TCP port is taken: another run has it
+            continue
+    raise VehicleError(f"no free PX4 instance in {first}..{last} (TCP 4560 + N or /tmp/px4-sock-N taken)")
+
+
+def _set_param(link: Any, name: str, value: float | int) -> None:
+    """PARAM_SET through MAVSDK: a Python int as INT32, anything else as REAL32."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        from mavsdk.plugins.param.param import ParamError
+
+        try:
+            link.param.set_param_int(name, int(value))
+        except ParamError as exc:
+            raise VehicleError(f"PX4 refused parameter {name} = {value} ({exc})") from None
+    else:
+        link.set_float_param(name, float(value))
+
+
+class _Pilot:
+    """Offboard setpoints sent on the bridge's simulated clock (one MAVSDK link)."""
+
+    def __init__(self, bridge: Any, link: Any, errors: list, deadline: float,
+                 progress: Callable[[str, float, float], None] | None,
+                 sim_limit_s: float = math.inf, cancel: threading.Event | None = None) -> None:
+        self.bridge, self.link, self.errors, self.deadline = bridge, link, errors, deadline
+        self.progress = progress
+        self.sim_limit_s, self.cancel = sim_limit_s, cancel
+        self.seen_armed = self.seen_offboard = False
+
+    def _check(self, doing: str) -> None:
+        if self.errors:
+            raise VehicleError(f"flatuav hil stopped while {doing}: "
+                               f"{str(self.errors[0]).splitlines()[0]}")
+        if time.monotonic() > self.deadline:
+            raise VehicleError(f"PX4 flight timed out while {doing} (t = {self.bridge.t_s:.1f} s "
+                               f"simulated; wall-clock watchdog)")
+        if self.bridge.t_s > self.sim_limit_s:
+            raise Px4SimBudgetExceeded(f"PX4 flight used up its {self.sim_limit_s:.0f} s of simulated "
+                                       f"time while {doing}")
+        if self.cancel is not None and self.cancel.is_set():
+            raise VehicleError(f"run cancelled while {doing}")
+        # No MAVSDK heartbeat check: PX4 sends HEARTBEAT at 1 Hz of *simulated* time, so on a
+        # loaded machine MAVSDK's 3 s wall-clock timeout fires while the link is fine; the bridge
+        # (lockstep) is the judge of PX4 being alive.
+
+    def wait_health(self, timeout_sim_s: float) -> None:
+        """Until PX4 reports every health check ok (EKF2 converged on our HIL sensors), at most
+        ``timeout_sim_s`` of simulated time (EKF2 converges on PX4's lockstep clock)."""
+        limit = self.bridge.t_s + timeout_sim_s
+        while not self.link.telemetry.health_all_ok():
+            self._check("waiting for PX4's health (EKF2, sensors)")
+            if self.bridge.t_s > limit:
+                bad = self.link.failing_health_checks()
+                raise VehicleError(f"PX4 not healthy after {timeout_sim_s:.0f} s simulated: "
+                                   f"{', '.join(bad) or 'unknown'} false")
+            time.sleep(0.1)
+        self.wait_armable("Hold", 30.0)
+
+    def check_flying(self, doing: str) -> None:
+        """Px4FlightFailed when PX4 has disarmed or left OFFBOARD (its failsafe took over).
+
+        Only a change counts: MAVSDK's armed state and flight mode follow PX4's HEARTBEAT (1 Hz
+        of simulated time), so just after ARM and OFFBOARD they can still read the old ones."""
+        from mavsdk.plugins.telemetry.telemetry import FlightMode
+
+        armed = self.link.telemetry.armed()
+        if armed:
+            self.seen_armed = True
+        elif self.seen_armed:
+            raise Px4FlightFailed(f"PX4 disarmed while {doing} (t = {self.bridge.t_s:.1f} s simulated)")
+        mode = self.link.telemetry.flight_mode()
+        if mode == FlightMode.OFFBOARD:
+            self.seen_offboard = True
+        elif self.seen_offboard:
+            raise Px4FlightFailed(f"PX4 left OFFBOARD for {FlightMode(mode).name} while {doing} "
+                                  f"(t = {self.bridge.t_s:.1f} s simulated; a failsafe)")
+
+    def wait_armable(self, mode: str, timeout_sim_s: float,
+                     hold_at: tuple[np.ndarray, float] | None = None) -> None:
+        """Until PX4 says it would arm in its current mode (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK,
+        MAVSDK ``Health.is_armable``; see :meth:`VehicleLink.wait_armable` for PX4's rule and its
+        1 s probation of a new position estimate), sending ``hold_at`` (position NED m, yaw rad)
+        as the setpoint meanwhile in OFFBOARD."""
+        limit = self.bridge.t_s + timeout_sim_s
+        while not self.link.telemetry.health().is_armable:
+            self._wait_sim(self.bridge.t_s + 0.02, f"waiting for PX4's pre-arm checks in {mode}")
+            if self.bridge.t_s > limit:
+                raise VehicleError(f"PX4 would not arm in {mode} after {timeout_sim_s:.0f} s simulated "
+                                   f"(its pre-arm checks fail; px4_console.log and the ULog's events say which)")
+            if hold_at is not None:
+                self.send(hold_at[0], np.zeros(3), np.zeros(3), hold_at[1])
+
+    def _wait_sim(self, t_s: float, doing: str) -> None:
+        while self.bridge.t_s < t_s:
+            self._check(doing)
+            time.sleep(0.001)
+
+    def position(self) -> np.ndarray:
+        p = self.link.telemetry.position_velocity_ned()
+        return np.array([p.position.north_m, p.position.east_m, p.position.down_m,
+                         p.velocity.north_m_s, p.velocity.east_m_s, p.velocity.down_m_s])
+
+    def distance_to(self, point: np.ndarray) -> float:
+        return float(np.linalg.norm(self.position()[:3] - point))
+
+    def send(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, yaw_rad: float) -> None:
+        from mavsdk.plugins.offboard.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+
+        yaw = math.degrees(yaw_rad)
+        self.link.offboard.set_position_velocity_acceleration_ned(
+            PositionNedYaw(*(float(c) for c in p), yaw), VelocityNedYaw(*(float(c) for c in v), yaw),
+            AccelerationNed(*(float(c) for c in a)))
+
+    def _play(self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, yaw: np.ndarray,
+              stage: str) -> None:
+        """Send sample k once the simulated clock reaches its time (from now)."""
+        t0 = self.bridge.t_s
+        for k in range(len(t)):
+            self._wait_sim(t0 + t[k], stage)
+            self.send(p[k], v[k], a[k], float(yaw[k]))
+            if k % 10 == 0:
+                self.check_flying(stage)
+                if self.progress is not None:
+                    self.progress(stage, float(t[k]), float(t[-1]))
+
+    def take_off_to(self, point: np.ndarray, yaw_rad: float) -> None:
+        """Offboard from the ground: a smooth climb (minimum jerk, velocity/acceleration
+        feed-forward) to ``point``, then hold until within SETTLE_M and slower than
+        SETTLE_SPEED_M_S for 1 s (simulated)."""
+        from mavsdk.plugins.action.action import ActionError
+        from mavsdk.plugins.offboard.offboard import OffboardError
+
+        start = self.position()[:3]
+        here = np.array([start[0], start[1], 0.0])
+        for _ in range(25):  # PX4 wants setpoints before it accepts OFFBOARD (COM_OF_LOSS_T)
+            self.send(here, np.zeros(3), np.zeros(3), yaw_rad)
+            self._wait_sim(self.bridge.t_s + 0.02, "priming offboard")
+        try:
+            self.link.offboard.start()
+        except OffboardError as exc:
+            raise VehicleError(f"PX4 refused OFFBOARD mode: {exc}") from None
+        for attempt in range(ARM_ATTEMPTS):
+            # SYS_STATUS follows the mode change only on PX4's next vehicle_status, so a Hold-mode
+            # "armable" can still be in flight: a DENIED is retried after ARM_RETRY_S simulated.
+            self.wait_armable("OFFBOARD", 10.0, hold_at=(here, yaw_rad))
+            try:
+                self.link.action.arm()
+                break
+            except ActionError as exc:
+                if attempt == ARM_ATTEMPTS - 1:
+                    raise VehicleError(f"PX4 refused to arm {ARM_ATTEMPTS} times: {exc}".split("; origin")[0]
+                                       + " (px4_console.log and the ULog's events say why)") from None
+                self.hold(here, yaw_rad, ARM_RETRY_S, "waiting to arm again")
+        span = np.asarray(point, float) - here
+        duration = max(3.0, 1.875 * float(np.linalg.norm(span)) / CLIMB_SPEED_M_S)
+        t = np.arange(0.0, duration + 1e-9, 0.02)
+        s = t / duration  # minimum-jerk blend 10s^3 - 15s^4 + 6s^5 and its derivatives
+        blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+        rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / duration
+        accel = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
+        self._play(t, here + np.outer(blend, span), np.outer(rate, span), np.outer(accel, span),
+                   np.full(len(t), yaw_rad), "take-off")
+        settled_since = None
+        limit = self.bridge.t_s + 30.0
+        for polls in itertools.count():
+            self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
+            self._wait_sim(self.bridge.t_s + 0.02, "settling on the plan's first point")
+            state = self.position()
+            near = np.linalg.norm(state[:3] - point) < SETTLE_M
+            slow = np.linalg.norm(state[3:]) < SETTLE_SPEED_M_S
+            if near and slow:
+                settled_since = settled_since or self.bridge.t_s
+                if self.bridge.t_s - settled_since >= 1.0:
+                    return
+            else:
+                settled_since = None
+            if self.bridge.t_s > limit:
+                raise Px4FlightFailed(f"take-off not completed: PX4 did not settle within {SETTLE_M} m "
+                                      f"of the plan's first point in 30 s simulated: "
+                                      f"{np.linalg.norm(state[:3] - point):.2f} m away, "
+                                      f"{np.linalg.norm(state[3:]):.2f} m/s")
+            if polls % 25 == 0:  # every 0.5 s simulated
+                self.check_flying("settling on the plan's first point")
+
+    def stream(self, stream: Any, accel_lead_s: float = 0.0) -> None:
+        acc = stream.acceleration_ned_m_s2
+        if accel_lead_s > 0:
+            acc = np.column_stack([np.interp(stream.t_s + accel_lead_s, stream.t_s, acc[:, k])
+                                   for k in range(3)])
+        self._play(stream.t_s, stream.position_ned_m, stream.velocity_ned_m_s, acc,
+                   stream.yaw_rad, "plan")
+
+    def hold(self, point: np.ndarray, yaw_rad: float, seconds: float, doing: str = "holding the last point") -> None:
+        """Send ``point`` (NED m) and ``yaw_rad`` as the setpoint every 0.02 s for ``seconds`` simulated."""
+        end = self.bridge.t_s + seconds
+        while self.bridge.t_s < end:
+            self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
+            self._wait_sim(self.bridge.t_s + 0.02, doing)
+
+    def land(self) -> bool:
+        """AUTO.LAND, then wait (60 s simulated) for PX4's land detector to disarm."""
+        from mavsdk.plugins.action.action import ActionError
+
+        try:
+            self.link.action.land()
+        except ActionError as exc:
+            raise VehicleError(f"PX4 refused to land: {exc}") from None
+        limit = self.bridge.t_s + 60.0
+        while self.link.telemetry.armed():
+            self._wait_sim(self.bridge.t_s + 0.1, "landing")
+            if self.bridge.t_s > limit:
+                return False
+        return True
+
+
+__all__ = ["PX4_TUNING", "Px4Flight", "Px4FlightFailed", "Px4SimBudgetExceeded", "autopilot_limits",
+           "fly_on_px4", "free_px4_instance", "run_px4_flight"]

@@ -1,0 +1,150 @@
+"""The ``px4`` backend's single run on the real PX4 v1.14 SITL build (none_iris through ``flatuav
+hil`` in lockstep): the build's parameter list, PX4 killed mid-run, two runs at once on instances
+above 9 with their own ports, and a strong wind that spoils the grasp (a result, not an error).
+Runs wherever the PX4 build is (``FLATUAV_PX4_BUILD``); loopback only, temporary folders.
+CI cost: about 3 min of wall clock on 2 cores (two paper-grasp flights at once, one cut short).
+"""
+
+from __future__ import annotations
+
+import json
+import lzma
+import os
+import re
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatuav.campaign.backend_px4 import check_px4_params, fly_px4_run, px4_parameters
+from flatuav.errors import InputError
+from flatuav.hil.conditions import FlightConditions
+
+pytestmark = pytest.mark.realtime  # real PX4 on the wall clock: see tests/conftest.py
+
+
+@pytest.fixture(scope="module")
+def grasp_plan():
+    from flatuav.examples import example_path
+    from flatuav.planning.planner import plan_file
+
+    return plan_file(example_path("paper_grasp")).plan
+
+
+def _processes_in(folder: Path) -> list[int]:
+    """PIDs whose working directory is inside ``folder`` (PX4 and the clients its rcS started)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if Path(os.readlink(entry / "cwd")).is_relative_to(folder):
+                    pids.append(int(entry.name))
+            except OSError:
+                continue
+    return pids
+
+
+def test_the_builds_parameters_are_the_firmwares_with_the_metadatas_types(px4_build):
+    started = time.monotonic()
+    params = px4_parameters(px4_build)
+    first_s = time.monotonic() - started
+    assert len(params) > 1500
+    assert params["MPC_XY_P"].type == "FLOAT" and params["COM_RC_IN_MODE"].type == "INT32"
+    assert "IMU_GYRO_FFT_EN" not in params  # this build has CONFIG_MODULES_GYRO_FFT=n (its README)
+    # an oracle of its own: the build's metadata (etc/extras/parameters.json.xz) types every one alike
+    meta = json.loads(lzma.decompress((px4_build / "etc" / "extras" / "parameters.json.xz").read_bytes()))
+    types = {p["name"]: {"Float": "FLOAT", "Int32": "INT32"}[p["type"]] for p in meta["parameters"]}
+    assert all(types[name] == p.type for name, p in params.items())
+    started = time.monotonic()
+    assert px4_parameters(px4_build) == params  # cached per build
+    assert time.monotonic() - started < 0.05 < first_s + 0.05
+    assert not [p for p in Path("/tmp").glob("px4-sock-1[0-9][0-9]") if p.stat().st_mtime > time.time() - 60]
+
+    assert check_px4_params(px4_build, {"MPC_XY_P": 1.2, "COM_RC_IN_MODE": 1.0}) == {
+        "MPC_XY_P": 1.2, "COM_RC_IN_MODE": 1}
+    for bad, says in (({"MPC_XY_Q": 1.0}, "no parameter MPC_XY_Q (did you mean MPC_XY_P"),
+                      ({"COM_RC_IN_MODE": 1.5}, "INT32"), ({"MPC_XY_P": 9.0}, "outside the build's range [0, 2]"),
+                      ({"MPC_XY_P": float("nan")}, "not a finite number")):
+        with pytest.raises(InputError, match=re.escape(says)):
+            check_px4_params(px4_build, bad)
+
+
+@pytest.mark.timeout(300)
+def test_px4_killed_mid_run_is_a_retryable_error_and_leaves_nothing_running(px4_build, grasp_plan, tmp_path):
+    run = tmp_path / "run"
+    box: dict[str, object] = {}
+    thread = threading.Thread(target=lambda: box.update(out=fly_px4_run(grasp_plan, px4_build, run)))
+    thread.start()
+    deadline = time.monotonic() + 150
+    killed = None
+    while killed is None and time.monotonic() < deadline and thread.is_alive():
+        log = run / "px4" / "out.log"
+        if log.exists() and "Startup script returned successfully" in log.read_text(errors="replace"):
+            time.sleep(5.0)  # in lockstep, EKF2 converging
+            main = [pid for pid in _processes_in(run / "px4")  # the server, not its px4-* clients
+                    if Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].endswith(b"/px4")]
+            killed = main[0]
+            os.kill(killed, signal.SIGKILL)
+        time.sleep(0.2)
+    thread.join(120)
+    assert killed is not None, "PX4 never started"
+    out = box["out"]
+    assert out.status == "error" and out.retryable, out
+    assert "PX4 exited with code -9" in out.message, out.message
+    assert out.mcap is not None and out.console is not None and out.console.exists()
+    assert _processes_in(run) == []  # PX4's clients and shells gone too
+    assert not Path(f"/tmp/px4-sock-{out.instance}").exists()
+
+
+def _mavlink_remote_ports(console: str) -> set[int]:
+    return {int(p) for p in re.findall(r"on udp port \d+ remote port (\d+)", console)}
+
+
+def _closest_approach_m(out, grip: np.ndarray) -> float:
+    from flatuav.logs import open_log
+
+    truth = open_log(out.mcap).frame("vehicle_local_position_groundtruth")
+    t = np.asarray(truth.index, dtype=float)
+    xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)[(t >= out.plan_start_s) & (t <= out.plan_end_s)]
+    return float(np.linalg.norm(xyz - grip, axis=1).min())
+
+
+@pytest.mark.timeout(600)
+def test_two_runs_at_once_above_instance_9_do_not_cross_and_a_strong_wind_is_a_result(px4_build, grasp_plan,
+                                                                                       tmp_path):
+    calm = FlightConditions(payload_mass_kg=0.03, seed=1)
+    gale = FlightConditions(wind_mean_m_s=9.0, wind_from_deg=90.0, turbulence_m_s=1.0, seed=2)
+    outs: dict[str, object] = {}
+
+    def fly(name: str, conditions: FlightConditions) -> None:
+        outs[name] = fly_px4_run(grasp_plan, px4_build, tmp_path / name, conditions,
+                                 {"COM_RC_IN_MODE": 1})
+
+    threads = [threading.Thread(target=fly, args=item) for item in (("calm", calm), ("gale", gale))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(540)
+    a, b = outs["calm"], outs["gale"]
+    assert a.instance >= 10 and b.instance >= 10 and a.instance != b.instance
+    assert a.status == "ok" and a.landed, a
+    assert a.params["COM_RC_IN_MODE"] == 1 and isinstance(a.params["COM_RC_IN_MODE"], int)
+    # each PX4 sent its links to its own ports (PX4's own script sends both API links to 14549)
+    ports_a = _mavlink_remote_ports(a.console.read_text())
+    ports_b = _mavlink_remote_ports(b.console.read_text())
+    assert ports_a and ports_b and not ports_a & ports_b and 14549 not in ports_a | ports_b
+    grip = np.asarray(grasp_plan.task.grip_point_ned_m, dtype=float)
+    assert _closest_approach_m(a, grip) < 0.15  # flew its own plan on its own plant
+    # the gale: a result, never an error; the grasp is missed (or the flight did not finish)
+    assert b.status in ("ok", "failed"), b
+    if b.status == "ok":
+        assert _closest_approach_m(b, grip) > grasp_plan.task.grip_tolerance_m
+    else:
+        assert b.message and not b.retryable
+    for out in (a, b):
+        assert out.ulog is not None and out.ulog.stat().st_size > 100_000
+        assert out.sim_s > 20 and out.wall_s > 0
+        assert _processes_in(out.console.parent) == []
