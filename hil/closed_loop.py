@@ -217,10 +217,13 @@ class ClosedLoop:
             )  # fmt: skip
             return self.state
         if self.arm is not None and self.arm.trajectory is None:
-            if self.conditions.arm_delay_s < 0.0 and n > 0:
+            command = (setpoint.arm_angle_rad, setpoint.arm_rate_rad_s, setpoint.gripper)
+            if self.conditions.arm_delay_s < 0.0 and n > 0 and self.arm.history \
+                    and self.arm.history[-1][1] != command:
                 raise InputError(f"an arm timing offset of {self.conditions.arm_timing_offset_s:g} s "
-                                 "(arm early) needs the arm's schedule: ClosedLoop.follow_arm")
-            self.arm.command(self.t_s, setpoint.arm_angle_rad, setpoint.arm_rate_rad_s, setpoint.gripper)
+                                 "(arm early) moves the arm before its command: give the arm's "
+                                 "schedule with ClosedLoop.follow_arm")
+            self.arm.command(self.t_s, *command)
         spc = self.steps_per_control
         while n > 0:
             chunk = min(n, spc - self.step_counter % spc)

@@ -307,8 +307,13 @@ def test_a_negative_timing_offset_moves_the_arm_early_on_its_schedule():
     assert np.abs(early[:-5] - on_time[5:]).max() < 1e-4  # 0.1 s = 5 control periods earlier
     _, loop = _arm_step_response(FlightConditions(arm_timing_offset_s=-0.1, payload_mass_kg=0.01), follow=True)
     assert loop.physics.gripped_at_s == pytest.approx(1.4, abs=1e-9)  # 1.5 s - 0.1 s
-    with pytest.raises(InputError, match="needs the arm's schedule"):
+    with pytest.raises(InputError, match="moves the arm before its command"):
         _arm_step_response(FlightConditions(arm_timing_offset_s=-0.1))
+    # a hold (the same command throughout) is fine: there is nothing to move early
+    loop = ClosedLoop(conditions=FlightConditions(arm_timing_offset_s=-0.1))
+    loop.reset((0.0, 0.0, -10.0))
+    loop.step(Setpoint(position_ned_m=(0.0, 0.0, -10.0), arm_angle_rad=0.2), 5.0)
+    assert loop.x[6] == pytest.approx(0.2, abs=0.02)
 
 
 def test_the_payload_is_taken_when_the_delayed_gripper_closes():
