@@ -248,13 +248,17 @@ class HilBridge:
         torque = float(np.clip(2.0 * arm_err - 0.3 * x[13], -plant.vehicle.arm_max_torque_n_m,
                                plant.vehicle.arm_max_torque_n_m))
         self.last_thrusts = thrusts
+        resting_xy = x[3:5].copy() if getattr(self, "on_ground", False) else None
         plant.step(forces, torque, self.dt_s)
-        self._ground_contact()
+        self._ground_contact(resting_xy)
 
-    def _ground_contact(self) -> None:
-        """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it."""
+    def _ground_contact(self, resting_xy: np.ndarray | None = None) -> None:
+        """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it (and,
+        under drag, friction holds it where it stood: ``resting_xy``, N and E before the step)."""
         x = self.plant.x
         if x[5] >= 0.0:
+            if resting_xy is not None and self.plant.physics is not None and self.plant.physics.has_aero:
+                x[3:5] = resting_xy
             x[5] = 0.0
             x[0] = x[1] = 0.0
             x[7:13] = 0.0

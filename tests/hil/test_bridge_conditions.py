@@ -104,3 +104,27 @@ def test_the_bridge_flies_the_true_vehicle_with_the_arms_delayed_schedule():
         assert bridge.plant.model.total_mass == pytest.approx(1.1 * 1.5 + 0.2 + 0.04)
     finally:
         bridge.close()
+
+
+def test_the_built_in_vehicle_flies_the_true_vehicle_of_its_config():
+    from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
+
+    config = VehicleConfig(api_local_port=0, gcs_local_port=None, api_remote=("127.0.0.1", 9),
+                           conditions=FlightConditions(mass_scale=1.2, payload_mass_kg=0.05))
+    with BuiltinVehicle(config) as vehicle:
+        assert vehicle.plant.plant_model.m1 == pytest.approx(1.2 * 1.5)
+        assert vehicle.plant.model.m1 == pytest.approx(1.5)  # what its controller assumes
+        vehicle.tick()  # on the ground: held, nothing taken
+        assert not vehicle.plant.physics.holding
+
+
+def test_the_wind_does_not_slide_a_vehicle_resting_on_the_ground():
+    bridge = HilBridge(BridgeConfig(port=0, conditions=FlightConditions(wind_mean_m_s=8.0)))
+    try:
+        bridge._ground_contact()  # as the bridge's loop starts
+        for _ in range(2500):  # 10 s disarmed on the ground in an 8 m/s wind
+            bridge._step_plant()
+            bridge.t_s += bridge.dt_s
+        assert np.abs(bridge.plant.x[3:6]).max() == 0.0
+    finally:
+        bridge.close()
