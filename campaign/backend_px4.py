@@ -160,6 +160,10 @@ class Px4RunOutcome:
         plan was not flown): the grasp window in both logs.
     stage:
         How far the run got (``health``, ``take-off``, ``plan``, ... ``done``).
+    notes:
+        What the pilot noticed without ending the run (e.g. a take-off that settled only
+        roughly before the plan started), and ``settle_error_m``: how far PX4's estimate was
+        from the plan's first point when the plan's clock started, m.
     instance:
         The PX4 instance number it had.
     """
@@ -179,6 +183,8 @@ class Px4RunOutcome:
     stage: str = ""
     instance: int = -1
     params: dict[str, float | int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    settle_error_m: float = math.nan
 
 
 def plan_arm_trajectory(plan: Any):
@@ -294,7 +300,8 @@ def fly_px4_run(
     mcap = flight.mcap if flight.mcap.exists() else None
     return Px4RunOutcome(status, retryable, message, list(flight.said), float(flight.sim_s),
                          float(flight.wall_s), flight.ulog, mcap, flight.console, flight.plan_start_s,
-                         flight.plan_end_s, bool(flight.landed), flight.stage, flight.instance, params)
+                         flight.plan_end_s, bool(flight.landed), flight.stage, flight.instance, params,
+                         list(flight.notes), float(flight.settle_error_m))
 
 
 _MAVSDK_ROUTED = threading.Lock()

@@ -4,6 +4,7 @@ Frames: PX4 local NED (EKF origin = the plan's ``task.home``), body FRD; PX4's l
 
 from __future__ import annotations
 
+import collections
 import itertools
 import math
 import shutil
@@ -30,6 +31,9 @@ PX4_TUNING: dict[str, float] = {
 CLIMB_SPEED_M_S = 1.5  # take-off ramp to the plan's first point, m/s
 SETTLE_M = 0.05  # the first point is reached when within this (and slower than SETTLE_SPEED)
 SETTLE_SPEED_M_S = 0.1
+SETTLE_WINDOW_S = 1.0  # ... on average over this long (PX4's estimate is noisy under GPS noise)
+SETTLE_SPREAD_M = 0.2  # ... never farther than this in that window
+SETTLE_GIVE_UP_M = 0.5  # after 30 s: the plan starts anyway when this close on average (a note)
 ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
 ARM_RETRY_S = 0.5
 
@@ -255,6 +259,7 @@ def run_px4_flight(
         flight.stage = "take-off"
         pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]))
         flight.settle_error_m = pilot.distance_to(stream.position_ned_m[0])
+        flight.notes.extend(pilot.notes)
         if arm_trajectory is not None:
             bridge.follow_arm(arm_trajectory)
         flight.plan_start_s = bridge.t_s
@@ -361,6 +366,7 @@ class _Pilot:
         self.progress = progress
         self.sim_limit_s, self.cancel = sim_limit_s, cancel
         self.seen_armed = self.seen_offboard = False
+        self.notes: list[str] = []
 
     def _check(self, doing: str) -> None:
         if self.errors:
@@ -460,8 +466,10 @@ class _Pilot:
 
     def take_off_to(self, point: np.ndarray, yaw_rad: float) -> None:
         """Offboard from the ground: a smooth climb (minimum jerk, velocity/acceleration
-        feed-forward) to ``point``, then hold until within SETTLE_M and slower than
-        SETTLE_SPEED_M_S for 1 s (simulated)."""
+        feed-forward) to ``point``, then hold until, on average over SETTLE_WINDOW_S (simulated),
+        within SETTLE_M and slower than SETTLE_SPEED_M_S, never farther than SETTLE_SPREAD_M (an
+        average, so that a noisy estimate settles too). After 30 s simulated the plan starts
+        anyway within SETTLE_GIVE_UP_M (a note says so); farther, the take-off failed."""
         from mavsdk.plugins.action.action import ActionError
         from mavsdk.plugins.offboard.offboard import OffboardError
 
@@ -495,25 +503,29 @@ class _Pilot:
         accel = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
         self._play(t, here + np.outer(blend, span), np.outer(rate, span), np.outer(accel, span),
                    np.full(len(t), yaw_rad), "take-off")
-        settled_since = None
+        window: collections.deque = collections.deque(maxlen=int(round(SETTLE_WINDOW_S / 0.02)))
         limit = self.bridge.t_s + 30.0
         for polls in itertools.count():
             self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
             self._wait_sim(self.bridge.t_s + 0.02, "settling on the plan's first point")
             state = self.position()
-            near = np.linalg.norm(state[:3] - point) < SETTLE_M
-            slow = np.linalg.norm(state[3:]) < SETTLE_SPEED_M_S
-            if near and slow:
-                settled_since = settled_since or self.bridge.t_s
-                if self.bridge.t_s - settled_since >= 1.0:
-                    return
-            else:
-                settled_since = None
+            window.append(np.concatenate([state[:3] - point, state[3:]]))
+            recent = np.array(window)
+            error = float(np.linalg.norm(recent[:, :3].mean(axis=0)))
+            speed = float(np.linalg.norm(recent[:, 3:].mean(axis=0)))
+            spread = float(np.linalg.norm(recent[:, :3], axis=1).max())
+            if len(window) == window.maxlen and error < SETTLE_M and speed < SETTLE_SPEED_M_S \
+                    and spread < SETTLE_SPREAD_M:
+                return
             if self.bridge.t_s > limit:
-                raise Px4FlightFailed(f"take-off not completed: PX4 did not settle within {SETTLE_M} m "
-                                      f"of the plan's first point in 30 s simulated: "
-                                      f"{np.linalg.norm(state[:3] - point):.2f} m away, "
-                                      f"{np.linalg.norm(state[3:]):.2f} m/s")
+                if error < SETTLE_GIVE_UP_M:
+                    self.notes.append(f"did not settle within {SETTLE_M} m of the plan's first point "
+                                      f"in 30 s simulated ({error:.2f} m and {speed:.2f} m/s on "
+                                      f"average over {SETTLE_WINDOW_S:g} s): the plan started there")
+                    return
+                raise Px4FlightFailed(f"take-off not completed: PX4 did not reach the plan's first "
+                                      f"point in 30 s simulated: {error:.2f} m away, {speed:.2f} m/s "
+                                      f"on average over {SETTLE_WINDOW_S:g} s")
             if polls % 25 == 0:  # every 0.5 s simulated
                 self.check_flying("settling on the plan's first point")
 
