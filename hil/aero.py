@@ -104,13 +104,18 @@ def aero_generalized_force(state: np.ndarray, wind_ned_m_s: np.ndarray, coeffs: 
     arm's own drag are not modelled.
     """
     rot = ref.rotation_body_to_ned(state[0], state[1], state[2])
-    omega_body, v_body = state[7:10], state[10:13]
-    air = v_body - rot.T @ np.asarray(wind_ned_m_s, dtype=float)
-    hubs = arm_length_m * ROTOR_POSITIONS_FRD
-    local = air + np.cross(omega_body, hubs)  # (4, 3)
-    k = np.array([coeffs.rotor_drag, coeffs.rotor_drag, coeffs.rotor_inflow])
-    forces = -state[14:18, None] * k * local  # (4, 3)
-    out = np.zeros(7)
-    out[3:6] = forces.sum(axis=0) - np.asarray(coeffs.parasitic) * np.linalg.norm(air) * air
-    out[0:3] = np.cross(hubs, forces).sum(axis=0)
-    return out
+    wind_body = rot.T @ np.asarray(wind_ned_m_s, dtype=float)
+    ax, ay, az = (float(state[10 + i] - wind_body[i]) for i in range(3))  # frame airspeed, FRD
+    wx, wy, wz = float(state[7]), float(state[8]), float(state[9])
+    k_d, k_z = coeffs.rotor_drag, coeffs.rotor_inflow
+    fx = fy = fz = tx = ty = tz = 0.0
+    for (px, py, _), omega in zip(ROTOR_POSITIONS_FRD, state[14:18], strict=True):
+        rx, ry = arm_length_m * px, arm_length_m * py  # hub in the rotor plane (z = 0)
+        # the hub's airspeed: frame airspeed + w x r (r_z = 0)
+        vx, vy, vz = ax - wz * ry, ay + wz * rx, az + wx * ry - wy * rx
+        hx, hy, hz = -omega * k_d * vx, -omega * k_d * vy, -omega * k_z * vz
+        fx, fy, fz = fx + hx, fy + hy, fz + hz
+        tx, ty, tz = tx + ry * hz, ty - rx * hz, tz + rx * hy - ry * hx  # r x F
+    speed = math.sqrt(ax * ax + ay * ay + az * az)
+    cx, cy, cz = coeffs.parasitic
+    return np.array([tx, ty, tz, fx - cx * speed * ax, fy - cy * speed * ay, fz - cz * speed * az, 0.0])

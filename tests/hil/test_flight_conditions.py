@@ -344,3 +344,20 @@ def test_condition_info_covers_every_field_and_bad_values_are_refused():
         FlightConditions(payload_mass_kg=-0.1)
     with pytest.raises(InputError, match="rk4"):
         Plant(integrator="scipy", conditions=FlightConditions(mass_scale=1.1))
+
+
+def test_rotor_drag_damps_the_vehicles_rotation():
+    """Hand calculation: a yaw rate gives each hub an in-plane speed w_z L, so a torque
+    -4 k_d Omega w_z L^2; a roll rate moves the two hubs on the y axis along z at w_x L, so a
+    torque -2 k_z Omega w_x L^2 (rotorpy's local airspeeds v + w x r)."""
+    plant = Plant(conditions=FlightConditions(aero_drag=True))
+    plant.reset((0.0, 0.0, -10.0))
+    omega = math.sqrt((M1 + M2) * G / 4 / K_F)
+    plant.x[14:18] = omega
+    plant.x[7], plant.x[9] = 0.3, 1.0  # roll and yaw rate, rad/s
+    plant.step(np.full(4, (M1 + M2) * G / 4), 0.0, 0.001)
+    k_d = 1.19e-4 * 0.10 / 5.57e-6 * K_F / 0.127
+    k_z = 2.32e-4 * 0.10 / 5.57e-6 * K_F / 0.127
+    torque = plant.aero[0:3]
+    assert torque[2] == pytest.approx(-4 * k_d * omega * 1.0 * 0.225**2, rel=1e-9)
+    assert torque[0] == pytest.approx(-2 * k_z * omega * 0.3 * 0.225**2, rel=1e-9)
