@@ -267,7 +267,7 @@ def run_px4_flight(
         pilot.stream(stream, accel_lead_s)
         flight.plan_end_s = bridge.t_s
         flight.stage = "hold"
-        pilot.hold(stream.position_ned_m[-1], float(stream.yaw_rad[-1]), 2.0)
+        pilot.hold(stream.position_ned_m[-1], float(stream.yaw_rad[-1]), 2.0, watch=True)
         flight.stage = "landing"
         flight.landed = pilot.land()
         flight.stage = "done"
@@ -537,21 +537,32 @@ class _Pilot:
         self._play(stream.t_s, stream.position_ned_m, stream.velocity_ned_m_s, acc,
                    stream.yaw_rad, "plan")
 
-    def hold(self, point: np.ndarray, yaw_rad: float, seconds: float, doing: str = "holding the last point") -> None:
-        """Send ``point`` (NED m) and ``yaw_rad`` as the setpoint every 0.02 s for ``seconds`` simulated."""
+    def hold(self, point: np.ndarray, yaw_rad: float, seconds: float, doing: str = "holding the last point",
+             watch: bool = False) -> None:
+        """Send ``point`` (NED m) and ``yaw_rad`` as the setpoint every 0.02 s for ``seconds``
+        simulated; ``watch``: in flight, PX4 leaving OFFBOARD or disarming ends it
+        (:meth:`check_flying`)."""
         end = self.bridge.t_s + seconds
-        while self.bridge.t_s < end:
+        for k in itertools.count():
+            if self.bridge.t_s >= end:
+                break
             self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
             self._wait_sim(self.bridge.t_s + 0.02, doing)
+            if watch and k % 10 == 0:
+                self.check_flying(doing)
 
     def land(self) -> bool:
-        """AUTO.LAND, then wait (60 s simulated) for PX4's land detector to disarm."""
+        """AUTO.LAND, then wait (60 s simulated) for PX4's land detector to disarm.
+
+        Px4FlightFailed when PX4's failsafe had taken over already or PX4 refuses to land: the
+        flight did not finish (the plan was flown)."""
         from mavsdk.plugins.action.action import ActionError
 
+        self.check_flying("holding the last point")
         try:
             self.link.action.land()
         except ActionError as exc:
-            raise VehicleError(f"PX4 refused to land: {exc}") from None
+            raise Px4FlightFailed(f"PX4 refused to land after the plan: {exc}".split("; origin")[0]) from None
         limit = self.bridge.t_s + 60.0
         while self.link.telemetry.armed():
             self._wait_sim(self.bridge.t_s + 0.1, "landing")
