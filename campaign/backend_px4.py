@@ -216,6 +216,7 @@ def fly_px4_run(
     wall_timeout_s: float = WALL_TIMEOUT_S,
     cancel: threading.Event | Any | None = None,
     instance: int | None = None,
+    vehicle: Any | None = None,
 ) -> Px4RunOutcome:
     """Fly one plan on real PX4 SITL (none_iris) through ``flatuav hil`` in lockstep.
 
@@ -246,6 +247,10 @@ def fly_px4_run(
         ends ``error`` (retryable) at its next check once it is set.
     instance:
         PX4 instance number (default: a free one from 10 up).
+    vehicle:
+        The nominal vehicle the plant is (a :class:`flatuav.planning.vehicle.VehicleParams` or a
+        TOML path; default: the plan's vehicle block, else the default vehicle); the conditions
+        make it the true one.
 
     Returns
     -------
@@ -281,7 +286,7 @@ def fly_px4_run(
     _route_mavsdk_log()
     flight = run_px4_flight(plan, Path(px4_build), out, arm_trajectory, params, instance,
                             timeout_s=wall_timeout_s, conditions=conditions, own_ports=True,
-                            sim_timeout_s=sim_timeout_s, cancel=event)
+                            sim_timeout_s=sim_timeout_s, cancel=event, vehicle=vehicle)
     failure = flight.failure
     if isinstance(failure, InputError):
         raise failure

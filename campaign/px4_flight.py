@@ -54,9 +54,9 @@ def autopilot_limits(plan_doc: Any) -> dict[str, float]:
 
 
 class Px4FlightFailed(VehicleError):
-    """What PX4 did in flight ended it before the plan was flown: a failsafe (PX4 left OFFBOARD or
-    disarmed in the air) or a take-off that did not reach and settle on the plan's first point.
-    A flight result, not an infrastructure failure (exit code 3 like every vehicle failure)."""
+    """What PX4 did in flight ended it: a failsafe (PX4 left OFFBOARD or disarmed in the air), a
+    take-off that did not reach the plan's first point, a refusal to land after the plan. A flight
+    result, not an infrastructure failure (exit code 3 like every vehicle failure)."""
 
 
 class Px4SimBudgetExceeded(VehicleError):
@@ -145,6 +145,7 @@ def run_px4_flight(
     own_ports: bool = False,
     sim_timeout_s: float | None = None,
     cancel: threading.Event | None = None,
+    vehicle: Any | None = None,
 ) -> Px4Flight:
     """One flight of ``plan`` on real PX4 SITL (none_iris) flying our plant through ``flatuav hil``
     in lockstep; what happened is returned, not raised (``failure``).
@@ -184,6 +185,9 @@ def run_px4_flight(
         settling 30 s, landing 60 s).
     cancel:
         Set it to end the run at its next check (cooperative cancellation).
+    vehicle:
+        The plant's vehicle (:class:`flatuav.planning.vehicle.VehicleParams` or a TOML path;
+        default: the plan's own vehicle block, else the default vehicle).
 
     Returns
     -------
@@ -212,7 +216,9 @@ def run_px4_flight(
     mcap.unlink(missing_ok=True)
     geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
     ports = mavlink_port_map(Path(px4_dir)) if own_ports else None
-    bridge = _reserve_bridge(instance, own_ports, speed, geo, mcap, conditions)
+    if vehicle is None:
+        vehicle = getattr(plan, "vehicle", None)
+    bridge = _reserve_bridge(instance, own_ports, speed, geo, mcap, conditions, vehicle)
     flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan,
                        instance=bridge.cfg.instance)
     wall0 = time.monotonic()
@@ -311,7 +317,7 @@ def run_px4_flight(
 
 
 def _reserve_bridge(instance: int | None, own_ports: bool, speed: float, home: Any, mcap: Path,
-                    conditions: Any):
+                    conditions: Any, vehicle: Any):
     """A bridge listening on TCP 4560 + N for a free PX4 instance N (the bound port is the
     reservation: a second run on this machine cannot get the same N)."""
     from flatuav.hil.bridge import BridgeConfig, HilBridge
@@ -320,6 +326,7 @@ def _reserve_bridge(instance: int | None, own_ports: bool, speed: float, home: A
 
     def make(n: int):
         return HilBridge(BridgeConfig(instance=n, speed=speed, home=home, record=mcap, connect_timeout_s=90.0,
+                                      vehicle=vehicle,
                                       conditions=conditions if conditions is not None else FlightConditions()))
 
     if instance is not None:

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flatuav.errors import VehicleError
 from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import PX4_SITL_HOME, Home
+from flatuav.planning.vehicle import VehicleParams
 
 from ..conditions import FlightConditions
 from ..plant import Plant, specific_force_frd
@@ -48,7 +49,7 @@ class BridgeConfig:
     duration_s: float | None = None
     speed: float = 1.0  # simulated s per wall s; 0 = as fast as PX4 answers
     home: Home = PX4_SITL_HOME
-    vehicle: str | Path | None = None
+    vehicle: str | Path | VehicleParams | None = None  # a vehicle TOML or its parameters
     sensors: SensorConfig = field(default_factory=SensorConfig)
     arm_angle_rad: float = 0.0
     record: str | Path | None = None
@@ -382,10 +383,10 @@ class HilBridge:
                 "imu_rate_hz": str(cfg.sensors.imu_rate_hz), "frame": "local NED, body FRD"}
 
 
-def _load_vehicle(path):
-    from flatuav.planning.vehicle import load_vehicle
+def _load_vehicle(vehicle):
+    from flatuav.planning.vehicle import VehicleParams, load_vehicle
 
-    return load_vehicle(path)
+    return vehicle if isinstance(vehicle, VehicleParams) else load_vehicle(vehicle)
 
 
 def run_bridge(config: BridgeConfig, progress=None) -> BridgeStats:
