@@ -148,3 +148,47 @@ def test_two_runs_at_once_above_instance_9_do_not_cross_and_a_strong_wind_is_a_r
         assert out.ulog is not None and out.ulog.stat().st_size > 100_000
         assert out.sim_s > 20 and out.wall_s > 0
         assert _processes_in(out.console.parent) == []
+
+
+@pytest.mark.timeout(240)
+def test_a_worker_that_dies_takes_its_px4_with_it(px4_build, grasp_plan, tmp_path):
+    """The process flying the run is SIGKILLed (a lost Dask worker): PR_SET_PDEATHSIG kills its PX4."""
+    import subprocess
+    import sys
+
+    from flatuav.planning.plan_io import save_plan
+
+    plan_json = save_plan(grasp_plan, tmp_path / "plan.json")
+    run = tmp_path / "run"
+    worker = subprocess.Popen([sys.executable, "-c", (
+        "import sys; from flatuav.planning.plan_io import load_plan; "
+        "from flatuav.campaign.backend_px4 import fly_px4_run; "
+        "fly_px4_run(load_plan(sys.argv[1]), sys.argv[2], sys.argv[3])"),
+        str(plan_json), str(px4_build), str(run)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not _processes_in(run / "px4") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(3.0)
+        assert _processes_in(run / "px4"), "PX4 never started"
+        instance = _instance_of(run / "px4")
+        worker.kill()
+        worker.wait(10)
+        deadline = time.monotonic() + 15
+        while _processes_in(run) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _processes_in(run) == []
+    finally:
+        if worker.poll() is None:
+            worker.kill()
+    for lock in (Path(f"/tmp/px4-sock-{instance}"), Path(f"/tmp/px4_lock-{instance}")):
+        lock.unlink(missing_ok=True)  # what a killed PX4 cannot remove itself (this test's own)
+
+
+def _instance_of(folder: Path) -> int:
+    """The ``-i N`` of the PX4 server working in ``folder``."""
+    for pid in _processes_in(folder):
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        if argv[0].endswith(b"/px4") and b"-i" in argv:
+            return int(argv[argv.index(b"-i") + 1])
+    raise AssertionError(f"no PX4 server in {folder}")
