@@ -2,7 +2,7 @@
 hil`` in lockstep): the build's parameter list, PX4 killed mid-run, two runs at once on instances
 above 9 with their own ports, and a strong wind that spoils the grasp (a result, not an error).
 Runs wherever the PX4 build is (``FLATUAV_PX4_BUILD``); loopback only, temporary folders.
-CI cost: about 3 min of wall clock on 2 cores (two paper-grasp flights at once, one cut short).
+CI cost: about 2-3 min of wall clock on 2 cores (two paper-grasp flights at once, two cut short).
 """
 
 from __future__ import annotations
