@@ -86,6 +86,7 @@ nav:
       - The plan format: concepts/plan-format.md
       - How a report aligns a flight with its plan: concepts/report-alignment.md
       - The grasp outcome: concepts/grasp-outcome.md
+      - Flight conditions: concepts/flight-conditions.md
       - Why PX4 needed the tuning it did: concepts/px4-tuning.md
       - The paper's controllers on our plant: concepts/paper-controllers.md
   - Reference:
@@ -112,5 +113,6 @@ nav:
           - PX4 SITL bridge: reference/api/hil_bridge.md
           - Logs: reference/api/logs.md
           - Analysis: reference/api/analysis.md
+          - Campaigns: reference/api/campaign.md
           - Examples: reference/api/examples.md
   - Development: development.md

@@ -174,7 +174,7 @@ def main() -> int:
             print(rows[-1], flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "effects.json").write_text(json.dumps(rows, indent=1))
-    picture(rows, plan.task.grip_tolerance_m * 100, DOCS / "img" / "flight_conditions_effects.png")
+    picture(rows, plan.task.grip_tolerance_m * 100, args.out / "flight_conditions_effects.png")
     print(table(rows))
     return 0
 

@@ -180,7 +180,7 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
             watchdog_s=30.0, signed=frozenset({"--plan-start", "--at"}), work_ci=2),
     Profile("report", ["report", In("ulog", "log.ulg"), "-o", Out("REPORT.html"), "--json", Out("SUMMARY.json")],
             extra_paths={"--plan": In("plan", "PLAN.json"), "--figures": Out("figures", folder=True),
-                         "--pdf": Out("report.pdf")},
+                         "--pdf": Out("report.pdf"), "--truth": In("mcap", "truth.mcap")},
             watchdog_s=40.0, signed=frozenset({"--offset"}), work_ci=1),
     Profile("demo", ["demo", "--out", Out("demo", folder=True), "--spec", In("spec", "spec.toml"),
                      "--speed", "4"],
