@@ -15,7 +15,7 @@ import pandas as pd
 from flatuav.frames import quaternion_to_euler
 
 from .attitude import tilt_angle
-from .phases import Phase, nav_state_from_custom_mode, phases_from_status
+from .phases import Phase, phases_from_status
 
 if TYPE_CHECKING:
     from flatuav.logs import FlightLog
@@ -55,7 +55,7 @@ class FlightData:
     attitude: pd.DataFrame | None = None  # roll pitch yaw tilt (rad)
     attitude_sp: pd.DataFrame | None = None  # roll pitch yaw (rad), from q_d or *_body
     position_sp: pd.DataFrame | None = None  # x y z (NED m) from trajectory_setpoint
-    status: pd.DataFrame | None = None  # nav_state arming_state
+    status: pd.DataFrame | None = None  # nav_state arming_state [flight_mode: autopilot's names]
     landed: pd.Series | None = None  # bool, vehicle_land_detected.landed
     altitude_amsl: pd.Series | None = None  # vehicle_global_position.alt, m
     local_origin: tuple[float, float, float] | None = None  # ref_lat deg, ref_lon deg, ref_alt m
@@ -172,12 +172,9 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
         if lsp is not None and all(c in lsp for c in ("x", "y", "z")):
             fd.position_sp = lsp[["x", "y", "z"]].astype(float)
 
-    status = _frame(log, "vehicle_status", ["nav_state", "arming_state"], names)
-    if status is not None and "nav_state" not in status and "custom_mode" in status:
-        status = status.assign(nav_state=nav_state_from_custom_mode(status["custom_mode"]))
-        fd.notes.append("flight phases from MAVLink HEARTBEAT custom_mode (PX4 modes)")
+    status = _frame(log, "vehicle_status", ["nav_state", "arming_state", "flight_mode"], names)
     if status is not None and "nav_state" in status:
-        fd.status = status[[c for c in ("nav_state", "arming_state") if c in status]]
+        fd.status = status[[c for c in ("nav_state", "arming_state", "flight_mode") if c in status]]
         spans.append((float(status.index[0]), float(status.index[-1])))
     else:
         fd.notes.append("no vehicle_status: flight phases not shaded, manoeuvre start not detected")
@@ -205,6 +202,8 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     fd.default_parameters = _as_dict(defaults) if defaults else None
     fd.changed_parameters = parameter_changes(log)
     fd.messages = normalise_messages(getattr(log, "messages", []))
+    if getattr(log, "vehicle_choice", ""):  # which MAVLink sender is the vehicle, and why
+        fd.notes.insert(0, log.vehicle_choice)
     if getattr(log, "incomplete", False):  # a recorder killed or interrupted: say so first
         fd.notes.insert(0, f"reader: {log.recording}")
     problems = [str(p) for p in getattr(log, "problems", []) or []]

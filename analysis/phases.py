@@ -9,13 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-#: PX4 ``vehicle_status.nav_state`` values (msg/VehicleStatus.msg, v1.14).
-NAV_STATE_NAMES: dict[int, str] = {
-    0: "Manual", 1: "Altitude", 2: "Position", 3: "Mission", 4: "Hold", 5: "Return",
-    6: "Position slow", 10: "Acro", 12: "Descend", 13: "Termination", 14: "Offboard",
-    15: "Stabilized", 17: "Takeoff", 18: "Land", 19: "Follow target", 20: "Precision land",
-    21: "Orbit", 22: "VTOL takeoff",
-}  # fmt: skip
+from flatuav.logs.flight_modes import NAV_STATE_NAMES
+
 NAV_STATE_MISSION = 3
 NAV_STATE_OFFBOARD = 14
 ARMING_STATE_ARMED = 2
@@ -27,38 +22,25 @@ _PHASE_COLOURS: dict[int, str] = {
 }  # fmt: skip
 
 
-#: PX4 custom_mode (MAVLink HEARTBEAT) -> nav_state, from PX4's src/modules/commander/
-#: px4_custom_mode.h: custom_mode = main_mode << 16 | sub_mode << 24.
-_MAIN_MODE_NAV = {1: 0, 2: 1, 3: 2, 5: 10, 6: 14, 7: 15}  # MANUAL ALTCTL POSCTL ACRO OFFBOARD STAB
-_AUTO_SUB_NAV = {2: 17, 3: 4, 4: 3, 5: 5, 6: 18, 8: 19, 9: 20, 10: 22}  # TAKEOFF LOITER MISSION ...
-
-
-def nav_state_from_custom_mode(custom_mode: np.ndarray) -> np.ndarray:
-    """PX4 nav_state from MAVLink HEARTBEAT ``custom_mode`` (-1 where unknown)."""
-    cm = np.asarray(custom_mode, dtype=np.int64)
-    main, sub = (cm >> 16) & 0xFF, (cm >> 24) & 0xFF
-    out = np.full(cm.shape, -1, dtype=np.int64)
-    for m, nav in _MAIN_MODE_NAV.items():
-        out[main == m] = nav
-    out[(main == 3) & (sub == 1)] = 21  # POSCTL_ORBIT
-    for sm, nav in _AUTO_SUB_NAV.items():
-        out[(main == 4) & (sub == sm)] = nav
-    return out
-
-
 @dataclass(frozen=True)
 class Phase:
-    """One stretch of constant nav_state: [start_s, end_s) in seconds since boot."""
+    """One stretch of constant flight mode: [start_s, end_s) in seconds since boot.
+
+    ``mode`` is the autopilot's own name of the mode (ArduPilot ``AUTO``, PX4 ``Mission``; empty when
+    the log gives only PX4's nav_state); ``nav_state`` is PX4's, or the PX4 nav_state the mode is
+    related to (:data:`flatuav.logs.flight_modes.ARDUPILOT_NAV_STATE`; -1: no PX4 equivalent).
+    """
 
     start_s: float
     end_s: float
     nav_state: int
     armed: bool
+    mode: str = ""
 
     @property
     def name(self) -> str:
-        """PX4's name for the nav_state ("Mission", "Offboard", ...)."""
-        return NAV_STATE_NAMES.get(self.nav_state, f"nav_state {self.nav_state}")
+        """The autopilot's name for the mode ("AUTO", "Mission", "Offboard", ...)."""
+        return self.mode or NAV_STATE_NAMES.get(self.nav_state, f"nav_state {self.nav_state}")
 
     @property
     def colour(self) -> str:
@@ -67,12 +49,13 @@ class Phase:
 
 
 def phases_from_status(status: pd.DataFrame | None, end_s: float | None = None) -> list[Phase]:
-    """Split the log into phases of constant (nav_state, armed).
+    """Split the log into phases of constant (flight mode, nav_state, armed).
 
     Parameters
     ----------
     status:
-        ``vehicle_status`` frame (index s since boot) with ``nav_state`` and ``arming_state``.
+        ``vehicle_status`` frame (index s since boot) with ``nav_state`` and ``arming_state``, and
+        ``flight_mode`` (the autopilot's mode names) for a MAVLink or DataFlash log.
         None or empty gives no phases.
     end_s:
         End of the last phase (the log's end); default the last status sample.
@@ -90,14 +73,19 @@ def phases_from_status(status: pd.DataFrame | None, end_s: float | None = None) 
         armed = status["arming_state"].to_numpy().astype(int) == ARMING_STATE_ARMED
     else:
         armed = np.zeros(len(t), dtype=bool)
-    change = np.flatnonzero((np.diff(nav) != 0) | (np.diff(armed) != 0)) + 1
+    modes = status["flight_mode"].astype(str).to_numpy() if "flight_mode" in status else None
+    changed = (np.diff(nav) != 0) | (np.diff(armed) != 0)
+    if modes is not None:
+        changed |= modes[1:] != modes[:-1]
+    change = np.flatnonzero(changed) + 1
     starts = np.concatenate([[0], change])
     stops = np.concatenate([change, [len(t)]])
     last = float(end_s) if end_s is not None else float(t[-1])
     phases = []
     for i, j in zip(starts, stops, strict=True):
         stop_s = float(t[j]) if j < len(t) else max(last, float(t[-1]))
-        phases.append(Phase(float(t[i]), stop_s, int(nav[i]), bool(armed[i])))
+        phases.append(Phase(float(t[i]), stop_s, int(nav[i]), bool(armed[i]),
+                            str(modes[i]) if modes is not None else ""))
     return phases
 
 

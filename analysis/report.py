@@ -25,9 +25,10 @@ if TYPE_CHECKING:
 LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
 
 
-def load_flight(path: str | Path | FlightLog) -> FlightData:
+def load_flight(path: str | Path | FlightLog, system: int | None = None) -> FlightData:
     """The analysis frames of a :class:`flatuav.logs.FlightLog`, or of the log file at ``path``
-    (opened with :func:`flatuav.logs.open_log`).
+    (opened with :func:`flatuav.logs.open_log`; ``system``: the MAVLink system read as the
+    vehicle of a tlog, ``--system``).
 
     Raises
     ------
@@ -43,7 +44,7 @@ def load_flight(path: str | Path | FlightLog) -> FlightData:
     if not path.is_file():
         raise InputError(f"{path}: no such log file")
     try:
-        log = open_log(path)
+        log = open_log(path, system)
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - the reader's own failure on a non-log file
@@ -88,7 +89,8 @@ class ReportFiles:
 def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Path | None = None,
                 offset_s: float | None = None, json_path: str | Path | None = None,
                 pdf_path: str | Path | None = None, figures_dir: str | Path | None = None,
-                align: str | None = None) -> tuple[Analysis, ReportFiles]:
+                align: str | None = None,
+                system: int | None = None) -> tuple[Analysis, ReportFiles]:
     """Write the report of ``log_path`` to ``out_html`` (and the optional outputs).
 
     Parameters
@@ -100,6 +102,9 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
     align:
         "time", "geometry" or None: decided from the log's flight modes
         (:func:`flatuav.analysis.manoeuvre.choose_alignment`).
+    system:
+        ``--system``: the MAVLink system read as the vehicle of a tlog (default: the lowest
+        system id that is a vehicle).
     """
     from flatuav.outputs import output_set
 
@@ -112,7 +117,7 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
                  outs.file(Path(pdf_path), "--pdf") if pdf_path is not None else None,
                  outs.folder(Path(figures_dir), "--figures") if figures_dir is not None else None)
         plan = load_plan_file(plan_path)  # a bad plan is refused before the log is read
-        fd = load_flight(log_path)
+        fd = load_flight(log_path, system)
         an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
         written = write_outputs(an, *temps)
     figures = [Path(figures_dir) / p.name for p in written.figures or []]

@@ -26,14 +26,16 @@ def register(app: typer.Typer) -> None:
     -----
     ``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
     [--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
-    writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
+    writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``, ``*.bin``,
+    ``*.log``) using a
     process pool, and ``OUT/index.html`` linking them.
     """
     app.command("report")(report)
 
 
 def report(
-    log: Path = typer.Argument(..., help="Flight log (.ulg, .mcap, .tlog) or a folder of logs."),
+    log: Path = typer.Argument(..., help="Flight log (.ulg, .mcap, .tlog, DataFlash .bin/.log) or "
+                               "a folder of logs."),
     plan: Path | None = typer.Option(None, "--plan", help="PLAN.json to compare against."),
     out: Path | None = typer.Option(None, "-o", "--out",
                                     help="REPORT.html (folder mode: output folder)."),
@@ -48,6 +50,9 @@ def report(
         None, "--align", help="Compare with the plan by 'time' (equal times, Offboard) or "
         "'geometry' (path only, from reaching its first point to its last: Mission); default: "
         "decided from the log's flight modes."),
+    system: int | None = typer.Option(
+        None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
+        "lowest system id whose HEARTBEAT names an autopilot)."),
 ) -> None:
     """Post-flight report: Figures 16-19, tracking and attitude verdicts, messages, parameters."""
     from flatuav import validate
@@ -57,6 +62,8 @@ def report(
     if offset is not None:
         validate.in_range(offset, "--offset", -validate.MAX_LOG_TIME_S, validate.MAX_LOG_TIME_S, "s since boot")
     validate.integer(jobs, "--jobs", 0, MAX_JOBS, "worker processes; 0: one per CPU")
+    if system is not None:
+        validate.integer(system, "--system", 1, 255, "MAVLink system id")
     if align is not None and align not in ("time", "geometry"):
         raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
     if log.is_dir():
@@ -64,7 +71,7 @@ def report(
             raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
                              "<log>.html and <log>.json into -o")
         out_dir = out or Path("reports")
-        rows = report_folder(log, out_dir, plan, offset, jobs, console, align)
+        rows = report_folder(log, out_dir, plan, offset, jobs, console, align, system)
         print_summary_table(rows)
         raise_for_failures(rows, out_dir)
         return
@@ -75,9 +82,11 @@ def report(
 
     out = out or Path(f"{log.stem}.html")  # make_report refuses an input as an output
     with console.status(f"reporting {printable(log.name)} ..."):
-        an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align)
+        an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align, system)
     incomplete = [n for n in an.notes if n.startswith("reader: incomplete recording")]
-    for line in [*incomplete, alignment_sentence(an), *grasp_lines(an), lowest_sentence(an)]:
+    vehicle = [n for n in an.notes if n.startswith("vehicle: ")]
+    for line in [*vehicle, *incomplete, alignment_sentence(an), *grasp_lines(an),
+                 lowest_sentence(an)]:
         if line:
             console.print(line, markup=False)
     tr = an.tracking
@@ -103,14 +112,17 @@ def report(
 
 
 def find_logs(folder: Path) -> list[Path]:
-    """Log files directly in ``folder`` (sorted)."""
+    """Log files directly in ``folder`` (sorted; a ``.log`` only when it is a DataFlash dump)."""
+    from flatuav.logs.reader import is_dataflash_text
+
     from .report import LOG_SUFFIXES
 
-    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in LOG_SUFFIXES)
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in LOG_SUFFIXES
+                  and (p.suffix.lower() != ".log" or is_dataflash_text(p)))
 
 
 def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
-                align: str | None = None) -> dict:
+                align: str | None = None, system: int | None = None) -> dict:
     """Worker: one report; returns a row for the index (never raises)."""
     from flatuav.outputs import printable
 
@@ -121,7 +133,7 @@ def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
     html_path = Path(out_dir) / f"{stem}.html"
     try:
         an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json",
-                            align=align)
+                            align=align, system=system)
     except InputError as exc:
         return {"log": name, "error": printable(str(exc))[:300], "status": "unreadable"}
     except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
@@ -135,7 +147,8 @@ def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
 
 
 def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float | None,
-                  jobs: int, console: Console, align: str | None = None) -> list[dict]:
+                  jobs: int, console: Console, align: str | None = None,
+                  system: int | None = None) -> list[dict]:
     """Report every log of ``folder`` into ``out_dir`` in a process pool; write ``index.html``."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -148,7 +161,8 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     check_output_dir(out_dir, what="-o")
     logs = find_logs(folder)
     if not logs:
-        raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog) in this folder")
+        raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog, *.bin, *.log) in this "
+                         "folder")
     if plan is not None:
         from .report import load_plan_file
 
@@ -161,7 +175,7 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     ctx = multiprocessing.get_context(method)
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = [pool.submit(_report_one, str(p), str(out_dir), str(plan) if plan else None,
-                               offset, align) for p in logs]
+                               offset, align, system) for p in logs]
         with progress_bar(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
                       transient=False) as progress:

@@ -236,9 +236,13 @@ def _grasp_box(an: Analysis, grasp_png: bytes | None) -> str:
 def _phases(an: Analysis) -> str:
     if not an.flight.phases:
         return "<p>No vehicle_status in this log.</p>"
-    rows = [[p.name, "armed" if p.armed else "disarmed", _fmt(p.start_s, "s"), _fmt(p.end_s, "s"),
-             _fmt(p.end_s - p.start_s, "s", 1)] for p in an.flight.phases]
-    table = _table(rows, ["phase (nav_state)", "arming", "start", "end", "length"], {2, 3, 4})
+    from flatuav.logs.flight_modes import NAV_STATE_NAMES
+
+    rows = [[p.name, f"{NAV_STATE_NAMES[p.nav_state]} ({p.nav_state})" if p.nav_state in
+             NAV_STATE_NAMES else "none", "armed" if p.armed else "disarmed", _fmt(p.start_s, "s"),
+             _fmt(p.end_s, "s"), _fmt(p.end_s - p.start_s, "s", 1)] for p in an.flight.phases]
+    table = _table(rows, ["flight mode", "PX4 nav_state", "arming", "start", "end", "length"],
+                   {3, 4, 5})
     if len(rows) > 30:
         return f"<details><summary>{len(rows)} phases</summary>{table}</details>"
     return table

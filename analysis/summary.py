@@ -17,7 +17,10 @@ _MAV_TYPES = {1: "fixed wing", 2: "quadrotor", 13: "hexarotor", 14: "octorotor",
 
 
 def firmware_version(info: dict) -> str:
-    """PX4's ``ver_sw_release`` (0xAABBCCTT) as "v1.14.3", plus the git hash when logged."""
+    """PX4's ``ver_sw_release`` (0xAABBCCTT) as "v1.14.3", plus the git hash when logged; the
+    version text an ArduPilot vehicle states (``firmware``: ``ArduCopter V4.1.1 (01d1aa1e)``)."""
+    if info.get("firmware"):
+        return str(info["firmware"])
     rel = info.get("ver_sw_release")
     text = ""
     if isinstance(rel, int | np.integer) and int(rel) > 0:
@@ -33,7 +36,15 @@ def firmware_version(info: dict) -> str:
 
 
 def vehicle_description(info: dict, params: dict) -> str:
-    """"PX4_SITL, quadrotor, SYS_AUTOSTART 10040"-style line from info and parameters."""
+    """"PX4_SITL, quadrotor, SYS_AUTOSTART 10040"-style line from info and parameters; a MAVLink or
+    DataFlash log's vehicle as its HEARTBEAT (or firmware) names it: "ArduPilot quadrotor, system 1"."""
+    if info.get("vehicle"):
+        parts = [str(info["vehicle"])]
+        if info.get("ver_hw"):
+            parts.append(str(info["ver_hw"]))
+        if info.get("mav_sys_id") is not None:
+            parts.append(f"system {info['mav_sys_id']}")
+        return ", ".join(parts)
     parts = [str(info[k]) for k in ("sys_name", "ver_hw") if info.get(k)]
     mav = params.get("MAV_TYPE")
     if mav is not None:

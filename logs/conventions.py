@@ -44,6 +44,8 @@ META_PARAMETERS_DEFAULT = "ulog.parameters_default."
 META_FORMATS = "ulog.formats"
 META_CONVERSION = "flatuav.conversion"
 META_TLOG = "mavlink.tlog"
+#: Metadata of an MCAP converted from an ArduPilot DataFlash log (:mod:`flatuav.logs.dataflash`).
+META_DATAFLASH = "dataflash.log"
 #: Metadata of a streamed recording (``flatuav sim`` / ``hil``): written with ``complete = "false"``
 #: (plus ``recorder``, ``started_utc``) right after the header, and again at a clean close with
 #: ``complete = "true"``, ``stopped_utc`` and ``stop_reason``. Only the first one in a file means the

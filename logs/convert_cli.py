@@ -1,4 +1,5 @@
-"""``flatuav convert LOG -o OUT.mcap``: ULog or MAVLink tlog to MCAP, with a report of damage."""
+"""``flatuav convert LOG -o OUT.mcap``: ULog, MAVLink tlog or ArduPilot DataFlash log to MCAP, with a
+report of damage."""
 
 from __future__ import annotations
 
@@ -10,24 +11,36 @@ from flatuav.errors import InputError
 
 
 def convert(
-    log: Path = typer.Argument(..., help="Input log: .ulg (PX4 ULog) or .tlog (MAVLink)."),
+    log: Path = typer.Argument(..., help="Input log: .ulg (PX4 ULog), .tlog (MAVLink), .bin or "
+                               ".log (ArduPilot DataFlash)."),
     output: Path = typer.Option(..., "-o", "--output", help="Output .mcap file."),
     utc: bool = typer.Option(False, "--utc", help="ULog: shift MCAP log_time to UTC via GPS time."),
+    system: int | None = typer.Option(
+        None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
+        "lowest system id whose HEARTBEAT names an autopilot)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
-    """Convert a flight log to MCAP (px4_msgs ros2msg schemas, CDR) losing nothing."""
+    """Convert a flight log to MCAP (ros2msg schemas, CDR) losing nothing."""
     from rich.console import Console
     from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
+    from flatuav import validate
     from flatuav.console import progress_bar, stderr_console
     from flatuav.outputs import atomic_output, printable
 
+    from .reader import log_kind
+
+    if system is not None:
+        validate.integer(system, "--system", 1, 255, "MAVLink system id")
     if not log.exists():
         raise InputError(f"{printable(log)}: file not found")
     if log.is_dir():
         raise InputError(f"{printable(log)}: is a directory, expected a log file")
-    with log.open("rb") as handle:
-        head = handle.read(8)
+    kind = log_kind(log)
+    if system is not None and kind != "tlog":
+        from .reader import open_log
+
+        open_log(log, system)  # one vehicle's own log: --system must be its own id
     console = stderr_console()
     # the MCAP is written under a temporary name and renamed onto -o only when complete: an
     # error or an interrupt leaves no partial MCAP (and an earlier file of that name intact)
@@ -39,10 +52,10 @@ def convert(
         def progress(done: int, total: int) -> None:
             bar.update(task, completed=done, total=max(total, 1))
 
-        if log.suffix.lower() == ".tlog" and not head.startswith(b"ULog"):
+        if kind == "tlog":
             from .tlog import convert_tlog
 
-            report = convert_tlog(log, tmp, progress=progress)
+            report = convert_tlog(log, tmp, progress=progress, system=system)
         else:
             from .ulog_to_mcap import convert_ulog
 

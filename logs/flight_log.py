@@ -1,4 +1,4 @@
-"""The log-facing contract: :class:`FlightLog`, one interface over ULog, MCAP and tlog files.
+"""The log-facing contract: :class:`FlightLog`, one interface over ULog, MCAP, tlog and DataFlash files.
 Frames are PX4's: NED world, FRD body, quaternions w, x, y, z; ``time_s`` = µs since PX4 boot / 1e6.
 """
 
@@ -14,7 +14,7 @@ if TYPE_CHECKING:  # numpy and pandas load when data is asked for: opening the p
     import numpy as np
     import pandas as pd
 
-__all__ = ["FlightLog", "LogMessage", "ParameterChange", "TopicInfo", "rate_hz"]
+__all__ = ["FlightLog", "LogMessage", "MavlinkSource", "ParameterChange", "TopicInfo", "rate_hz"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,52 @@ class ParameterChange(NamedTuple):
     value: float | int
 
 
+#: MAV_TYPEs that are never the vehicle (MAVLink common.xml MAV_TYPE): antenna tracker, ground
+#: station, companion computer, gimbal, ADS-B, camera, charging station, FLARM, servo, Open Drone ID,
+#: battery, parachute, log, OSD, IMU, GPS, winch, illuminator, gripper.
+NOT_VEHICLE_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31, 32, 33, 34, 36, 37, 38, 39, 40, 41, 42, 44, 48})
+
+
+@dataclass(frozen=True)
+class MavlinkSource:
+    """One MAVLink sender (system id, component id) in a log, and what its HEARTBEAT says it is.
+
+    ``mav_autopilot`` / ``mav_type`` are the HEARTBEAT's ``autopilot`` and ``type`` (its most frequent
+    pair), None when the source sent no HEARTBEAT. A DataFlash log has one source: the vehicle that
+    wrote it (its ``SYSID_THISMAV``, component 1).
+    """
+
+    system: int
+    component: int
+    messages: int
+    heartbeats: int = 0
+    mav_autopilot: int | None = None
+    mav_type: int | None = None
+
+    @property
+    def is_vehicle(self) -> bool:
+        """Its HEARTBEAT names a real autopilot (not MAV_AUTOPILOT_INVALID) and a vehicle type."""
+        return (self.mav_autopilot is not None and self.mav_autopilot != 8
+                and self.mav_type not in NOT_VEHICLE_TYPES)
+
+    @property
+    def label(self) -> str:
+        """``system.component``, e.g. ``255.190``."""
+        return f"{self.system}.{self.component}"
+
+    @property
+    def what(self) -> str:
+        """``ArduPilot quadrotor``, ``ground station (gcs)``, ``telemetry radio (no HEARTBEAT)``."""
+        from .flight_modes import autopilot_name, enum_name, vehicle_type_name
+
+        if self.mav_type is None:
+            return f"{enum_name('MAV_COMPONENT', self.component, 'MAV_COMP_ID_')} (no HEARTBEAT)"
+        kind = vehicle_type_name(self.mav_type)
+        if self.is_vehicle:
+            return f"{autopilot_name(self.mav_autopilot)} {kind}"
+        return kind if self.mav_autopilot == 8 else f"{kind} ({autopilot_name(self.mav_autopilot)})"
+
+
 @dataclass
 class FlightLog:
     """Common interface of every log format (see :func:`flatuav.logs.open_log`).
@@ -57,7 +103,7 @@ class FlightLog:
     path:
         The file.
     format:
-        ``"ulog"``, ``"mcap"`` or ``"tlog"``.
+        ``"ulog"``, ``"mcap"``, ``"tlog"`` or ``"dataflash"``.
     topics:
         Topic instances, sorted by (name, instance).
     parameters:
@@ -72,6 +118,12 @@ class FlightLog:
         What was skipped while reading, as text (empty for a clean log).
     duration_s:
         First to last message time over all topics (s), from the index.
+    sources:
+        MAVLink senders in a tlog (and the one vehicle of a DataFlash log), by (system, component).
+    vehicle:
+        The source read as the vehicle (its messages feed the uORB topics), None for a ULog.
+    vehicle_choice:
+        One sentence: which vehicle was read and why (``--system``, the lowest of several, ...).
     recording:
         State of a log a streaming recorder wrote (``flatuav sim`` / ``hil``; see
         :data:`flatuav.logs.conventions.META_RECORDING`): ``""`` for other logs,
@@ -93,6 +145,9 @@ class FlightLog:
     problems: list[str] = field(default_factory=list)
     duration_s: float = 0.0
     recording: str = ""
+    sources: list[MavlinkSource] = field(default_factory=list)
+    vehicle: MavlinkSource | None = None
+    vehicle_choice: str = ""
 
     @property
     def incomplete(self) -> bool:

@@ -13,7 +13,8 @@ if TYPE_CHECKING:
     from .flight_log import FlightLog
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
-              "sys_mcu", "time_ref_utc", "mav_type", "mav_autopilot")
+              "sys_mcu", "time_ref_utc", "firmware", "mav_type", "mav_autopilot",
+              "mavlink_versions", "undecoded_mavlink_ids")
 
 
 def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) -> str:
@@ -34,8 +35,16 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
         ("parameters", f"{len(log.parameters)} initial, {len(log.changed_parameters)} changes"),
         ("logged messages", str(len(log.logged_messages))),
         *((key, str(log.info[key])) for key in _INFO_KEYS if key in log.info),
+        *((("vehicle", log.vehicle_choice.removeprefix("vehicle: ")),)
+          if log.vehicle_choice else ()),
     ]
     parts = [render_table(overview, title=f"{printable(log.path.name)} ({log.format})")]
+    if log.sources and log.format != "dataflash":
+        parts.append(render_table([(str(s.system), str(s.component), s.what, str(s.messages),
+                                    str(s.heartbeats), _role(log, s)) for s in log.sources],
+                                  ("system", "component", "what (HEARTBEAT)", "messages",
+                                   "heartbeats", "read as"),
+                                  title="MAVLink senders", right_aligned=(0, 1, 3, 4)))
     topic_rows = [(t.name, str(t.instance), str(t.count), f"{t.rate_hz:.1f}", t.schema)
                   for t in log.topics[:max_topics]]
     if len(log.topics) > max_topics:
@@ -56,11 +65,24 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
     return "\n".join(parts)
 
 
-def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap or .tlog.")) -> None:
+def _role(log: FlightLog, source) -> str:
+    if source == log.vehicle:
+        return "the vehicle"
+    if source.is_vehicle:
+        return "another vehicle (--system)"
+    prefix = f"sys{source.system}_comp{source.component}/"
+    return f"{prefix}<NAME> topics"
+
+
+def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or "
+                                    ".log."),
+         system: int | None = typer.Option(
+             None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
+             "lowest system id whose HEARTBEAT names an autopilot).")) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
     from .reader import open_log
 
-    print(summary_text(open_log(log)), flush=True)
+    print(summary_text(open_log(log, system)), flush=True)
 
 
 def register(app: typer.Typer) -> None:

@@ -20,7 +20,8 @@ from flatuav.errors import InputError
 
 from . import conventions as cv
 from .cdr import ParsedSchema, parse_schema
-from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo, rate_hz
+from .derived import add_derived
+from .flight_log import FlightLog, LogMessage, MavlinkSource, ParameterChange, TopicInfo, rate_hz
 from .mcap_salvage import SalvageReport, salvage_records
 from .px4_topics import snake_case
 from .ulog_scan import gather_rows, gather_u64
@@ -100,9 +101,14 @@ class McapFlightLog(FlightLog):
     _parsed: dict[int, ParsedSchema]
 
     @classmethod
-    def open(cls, path: Path) -> McapFlightLog:
-        """Read the summary and message indexes (no chunk is decompressed)."""
+    def open(cls, path: Path, system: int | None = None) -> McapFlightLog:
+        """Read the summary and message indexes (no chunk is decompressed).
+
+        ``system`` (``--system``) picks the vehicle of an MCAP converted from a tlog (see
+        :mod:`flatuav.logs.tlog`); for any other MCAP it must be the logging vehicle's own id.
+        """
         log = cls(path=Path(path), format="mcap")
+        log._system = system
         log._parsed = {}
         log._channels = {}
         log._metadata = {}
@@ -230,18 +236,13 @@ class McapFlightLog(FlightLog):
                                     rate_hz(data.count, data.first_ns / 1e3, data.last_ns / 1e3),
                                     data.schema.name if data.schema else "", data.channel.topic))
             spans += [data.first_ns, data.last_ns]
-        self._derived: dict[tuple[str, int], tuple[str, object]] = {}
-        if any("mavlink.message" in d.channel.metadata for d in self._channels.values()):
-            from .tlog import UORB_FROM_MAVLINK
-
-            for uorb, (kind, mapping) in UORB_FROM_MAVLINK.items():
-                source = self._channels.get((kind, 0))
-                if source is not None and (uorb, 0) not in self._channels and source.count:
-                    self._derived[(uorb, 0)] = (kind, mapping)
-                    base = next(t for t in topics if t.name == kind)
-                    topics.append(TopicInfo(uorb, 0, base.count, base.rate_hz, base.schema,
-                                            base.source_topic))
-            topics.sort(key=lambda t: (t.name, t.instance))
+        self._derived = {}
+        self._mavlink = _MavlinkView.of(self)
+        if self._mavlink is not None:
+            topics = self._mavlink.rename(self, topics)
+        derivations = self._derivations({(t.name, t.instance) for t in topics})
+        if derivations:
+            topics, self._derived = add_derived(topics, derivations)
         self.topics = topics
         meta = self._metadata
         self.info = {k: _typed(v, meta.get(cv.META_INFO_TYPES, {}).get(k, ""))
@@ -256,6 +257,12 @@ class McapFlightLog(FlightLog):
         if problems:
             self.problems = [*json.loads(problems), *self.problems]
         self._load_extras()
+        if self._mavlink is not None:
+            self._mavlink.fill(self)
+        if self._mavlink is None:
+            from .vehicles import check_own_system
+
+            check_own_system(self, self._system)
 
     def _load_extras(self) -> None:
         changes = self._decoded_objects(cv.PARAMETER_CHANGES_TOPIC)
@@ -349,10 +356,28 @@ class McapFlightLog(FlightLog):
         items = [bytes(p) for p in payloads] if size >= 0 else payloads
         return [decode(p) for p in items]
 
+    def _derivations(self, have: set[tuple[str, int]]) -> list:
+        """uORB topics made from a converted tlog's or DataFlash log's own messages."""
+        if self._mavlink is not None:
+            from .mavlink_topics import mavlink_derivations
+
+            return mavlink_derivations(have)
+        return []
+
+    def _get(self, topic: str, instance: int = 0) -> dict[str, np.ndarray] | None:
+        return self._columns(topic, instance) if self.has(topic, instance) else None
+
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
         if (topic, instance) in self._derived:
-            kind, mapping = self._derived[(topic, instance)]
-            return mapping(self._columns(kind, 0))
+            return self._derived[(topic, instance)].build(self._get)
+        columns, log_times = self._channel_columns(topic, instance)
+        if self._mavlink is not None:
+            self._mavlink.retime(self._channels[(topic, instance)], columns, log_times)
+        return columns
+
+    def _channel_columns(self, topic: str,
+                         instance: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """A channel's columns and its messages' log times (ns), in file order."""
         data = self._channels[(topic, instance)]
         parsed = self._parsed_schema(data)
         payloads, times, size = self._payloads(data)
@@ -377,7 +402,116 @@ class McapFlightLog(FlightLog):
                 columns["data"] = np.array([payloads[i] for i in order], dtype=object)
         if "timestamp" not in columns:
             columns = {"timestamp": (times[order] // np.uint64(1000)), **columns}
-        return columns
+        return columns, times[order]
+
+
+@dataclass
+class _MavlinkView:
+    """The vehicle of an MCAP converted from a tlog, and its channels named as the tlog reader
+    names them (:func:`flatuav.logs.tlog.topic_of`): ``--system`` may pick another vehicle than the
+    one chosen at conversion (whose timestamps the file holds)."""
+
+    sources: list[MavlinkSource]
+    converted: tuple[int, int] | None
+    boots: dict[str, list[list[int]]]
+    vehicle: MavlinkSource | None = None
+    choice: str = ""
+
+    @property
+    def key(self) -> tuple[int, int] | None:
+        return (self.vehicle.system, self.vehicle.component) if self.vehicle else None
+
+    @classmethod
+    def of(cls, log: McapFlightLog) -> _MavlinkView | None:
+        from .tlog import sources_from_json
+        from .vehicles import choose_vehicle
+
+        meta = log._metadata.get(cv.META_TLOG)
+        if meta is None and not any("mavlink.message" in d.channel.metadata
+                                    for d in log._channels.values()):
+            return None
+        meta = meta or {}
+        converted = ((int(meta["vehicle_system"]), int(meta["vehicle_component"]))
+                     if "vehicle_system" in meta else None)
+        view = cls(sources_from_json(meta.get("sources", "[]")), converted,
+                   json.loads(meta.get("boots", "{}")))
+        if view.sources:
+            view.vehicle, view.choice = choose_vehicle(view.sources, log._system, log.path.name)
+        elif log._system is not None:
+            raise InputError(f"{log.path}: --system {log._system}: this MCAP (converted from a tlog "
+                             "by an older flatuav) does not say which system sent which message")
+        return view
+
+    def rename(self, log: McapFlightLog, topics: list[TopicInfo]) -> list[TopicInfo]:
+        """Re-key the MAVLink channels for the chosen vehicle; the topic list to match."""
+        from .tlog import topic_of
+
+        if not self.sources or self.key == self.converted:
+            return topics
+        renamed: dict[str, str] = {}
+        for (name, _instance), data in list(log._channels.items()):
+            meta = data.channel.metadata
+            if "mavlink.system" not in meta:
+                continue
+            key = (int(meta["mavlink.system"]), int(meta["mavlink.component"]))
+            new = topic_of(key, meta["mavlink.message"], self.key)
+            if new != name:
+                renamed[name] = new
+        channels = {}
+        for (name, instance), data in log._channels.items():
+            data.name = renamed.get(name, name)
+            channels[(data.name, instance)] = data
+        log._channels = channels
+        return sorted((TopicInfo(renamed.get(t.name, t.name), t.instance, t.count, t.rate_hz,
+                                 t.schema, t.source_topic) for t in topics),
+                      key=lambda t: (t.name, t.instance))
+
+    def retime(self, data: _ChannelData, columns: dict[str, np.ndarray],
+               log_times: np.ndarray) -> None:
+        """``timestamp`` on the chosen vehicle's boot clock when it is not the converted one
+        (the rule of :meth:`flatuav.logs.tlog.TlogData.boot_timestamps`)."""
+        from .tlog import on_vehicle_clock
+
+        meta = data.channel.metadata
+        boots = self.boots.get(f"{self.key[0]}.{self.key[1]}") if self.key else None
+        if self.key == self.converted or not boots or "mavlink.system" not in meta:
+            return
+        key = (int(meta["mavlink.system"]), int(meta["mavlink.component"]))
+        own = None
+        if key == self.key and "time_boot_ms" in columns:
+            own = columns["time_boot_ms"].astype(np.int64) * 1000
+        elif key == self.key and "time_usec" in columns and len(columns["time_usec"]) and \
+                0 < int(columns["time_usec"][0]) < 10**12:
+            own = columns["time_usec"].astype(np.int64)
+        starts, offsets = np.array(boots, dtype=np.int64).T
+        columns["timestamp"] = on_vehicle_clock((log_times // np.uint64(1000)).astype(np.int64),
+                                                own, starts, offsets)
+
+    def fill(self, log: McapFlightLog) -> None:
+        """Vehicle, STATUSTEXT as logged messages, PARAM_VALUE as parameters, info (as a tlog)."""
+        from .tlog import vehicle_info
+
+        log.sources, log.vehicle, log.vehicle_choice = self.sources, self.vehicle, self.choice
+        if self.vehicle is None:
+            return
+        texts = []
+        for (name, _instance), data in log._channels.items():
+            meta = data.channel.metadata
+            if meta.get("mavlink.message") == "STATUSTEXT" and \
+                    meta.get("mavlink.system") == str(self.vehicle.system):
+                c = log._columns(name, 0)
+                texts += [LogMessage(float(t) / 1e6, cv.LOG_LEVELS.get(48 + int(v), "UNKNOWN"), -1,
+                                     str(x)) for t, v, x in zip(c["timestamp"], c["severity"],
+                                                                c["text"], strict=True)]
+        log.logged_messages = sorted(texts, key=lambda m: m.time_s)
+        if log.has("PARAM_VALUE"):
+            c = log._columns("PARAM_VALUE", 0)
+            for name, value, kind in zip(c["param_id"], c["param_value"], c["param_type"],
+                                         strict=True):
+                value = float(value)
+                log.parameters[str(name)] = (int(value) if int(kind) in range(1, 9)
+                                             and np.isfinite(value) else value)
+        log.info = {**vehicle_info(self.vehicle, log.logged_messages), **log.info}
 
 
 def recording_state(record: dict[str, str] | None, duration_s: float, messages: int) -> str:

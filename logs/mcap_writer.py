@@ -318,6 +318,10 @@ class LogWriter:
             self._write(builder.end())
         return schema.id
 
+    def schema_text(self, name: str) -> str:
+        """The text of a schema registered under ``name`` (to encode variable-size messages)."""
+        return next(s.data.decode() for s in self._schemas.values() if s.name == name)
+
     def _channel(self, topic: str, schema_id: int, encoding: str,
                  metadata: dict[str, str]) -> int:
         channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=encoding,

@@ -1,4 +1,5 @@
-"""``open_log(path) -> FlightLog``: pick the reader of a ULog, MCAP or tlog file from its content.
+"""``open_log(path) -> FlightLog``: pick the reader of a ULog, MCAP, tlog or DataFlash file from its
+content.
 
 Each format's reader is imported only when a file of that format is opened.
 """
@@ -11,15 +12,31 @@ from flatuav.errors import InputError
 
 from .flight_log import FlightLog
 
+#: DataFlash binary logs start with a FMT record: 0xA3 0x95, message type 0x80.
+DATAFLASH_MAGIC = b"\xa3\x95\x80"
+FORMATS = ".ulg, .mcap, .tlog, .bin (ArduPilot DataFlash) or .log (DataFlash text dump)"
 
-def open_log(path: str | Path) -> FlightLog:
-    """Open a ``.ulg``, ``.mcap`` or ``.tlog`` flight log (by content, then by suffix).
+
+def open_log(path: str | Path, system: int | None = None) -> FlightLog:
+    """Open a flight log: ``.ulg``, ``.mcap``, ``.tlog``, DataFlash ``.bin`` / ``.log`` (by content,
+    then by suffix).
+
+    Parameters
+    ----------
+    path:
+        The file.
+    system:
+        ``--system N``: the MAVLink system read as the vehicle of a tlog (or of its MCAP); default
+        the lowest system id that is a vehicle. A log one vehicle wrote itself (ULog, DataFlash)
+        accepts only its own system id.
 
     Raises
     ------
     InputError
-        Missing, empty or unrecognised file.
+        Missing, empty or unrecognised file; ``system`` not a vehicle of the log.
     """
+    from .vehicles import check_own_system
+
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: file not found")
@@ -29,21 +46,45 @@ def open_log(path: str | Path) -> FlightLog:
         head = handle.read(8)
     if not head:
         raise InputError(f"{path}: empty file")
+    suffix = path.suffix.lower()
     if head.startswith(b"ULog"):
         from .ulog_log import UlogFlightLog
 
-        return UlogFlightLog.open(path)
-    if head.startswith(b"\x89MCAP"):
+        log: FlightLog = UlogFlightLog.open(path)
+    elif head.startswith(b"\x89MCAP"):
         from .mcap_log import McapFlightLog
 
-        return McapFlightLog.open(path)
-    suffix = path.suffix.lower()
-    if suffix == ".tlog":
+        return McapFlightLog.open(path, system)
+    elif suffix == ".tlog":
         from .tlog import TlogFlightLog
 
-        return TlogFlightLog.open(path)
-    if suffix in (".ulg", ".ulog"):
+        return TlogFlightLog.open(path, system)
+    elif suffix in (".ulg", ".ulog"):
         raise InputError(f"{path}: not a ULog file (no 'ULog' magic in the 16-byte header)")
-    if suffix == ".mcap":
+    elif suffix == ".mcap":
         raise InputError(f"{path}: not an MCAP file (no MCAP magic)")
-    raise InputError(f"{path}: unrecognised log format (expected .ulg, .mcap or .tlog)")
+    else:
+        raise InputError(f"{path}: unrecognised log format (expected {FORMATS})")
+    check_own_system(log, system)
+    return log
+
+
+def is_dataflash_text(path: Path) -> bool:
+    """A DataFlash text dump (``.log``, e.g. from Mission Planner): a ``FMT,`` line near the start
+    (pymavlink's ``DFReader_is_text_log`` test, read as bytes so a binary file cannot fail it)."""
+    with path.open("rb") as handle:
+        return b"FMT," in handle.read(8000)
+
+
+def log_kind(path: Path) -> str:
+    """``ulog``, ``mcap``, ``dataflash``, ``tlog`` or ``""`` (unknown) from a file's content/suffix."""
+    with path.open("rb") as handle:
+        head = handle.read(8)
+    if head.startswith(b"ULog"):
+        return "ulog"
+    if head.startswith(b"\x89MCAP"):
+        return "mcap"
+    if head.startswith(DATAFLASH_MAGIC) or (path.suffix.lower() == ".log"
+                                            and is_dataflash_text(path)):
+        return "dataflash"
+    return "tlog" if path.suffix.lower() == ".tlog" else ""

@@ -10,7 +10,7 @@ from flatuav.errors import InputError
 
 
 def replay(
-    log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap or .tlog."),
+    log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or .log."),
     plan: Path | None = typer.Option(None, "--plan", help="PLAN.json to overlay (NED)."),
     save: Path | None = typer.Option(None, "--save", help="Write a Rerun .rrd file."),
     spawn: bool = typer.Option(False, "--spawn", help="Open a Rerun viewer."),
@@ -28,6 +28,9 @@ def replay(
         "else mid-flight)."),
     follow: bool = typer.Option(False, "--follow", help="Start with the 3D camera following "
                                 "the vehicle."),
+    system: int | None = typer.Option(
+        None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
+        "lowest system id whose HEARTBEAT names an autopilot)."),
 ) -> None:
     """Replay a flight log (and plan) in Rerun: NED 3D pose, trail, plots, PX4 messages."""
     from rich.console import Console
@@ -38,6 +41,8 @@ def replay(
     for option, value in (("--plan-start", plan_start), ("--at", at)):
         if value is not None:
             validate.in_range(value, option, 0.0, validate.MAX_LOG_TIME_S, "s since boot")
+    if system is not None:
+        validate.integer(system, "--system", 1, 255, "MAVLink system id")
     if (save is None) == (not spawn):
         raise InputError("replay: give exactly one of --save OUT.rrd or --spawn")
     if save is not None and save.suffix != ".rrd":
@@ -62,7 +67,7 @@ def replay(
             from flatuav.planning.plan_io import load_plan
 
             loaded_plan = load_plan(plan)
-        flight = open_log(log)
+        flight = open_log(log, system)
         with console.status(f"replaying {printable(log.name)} ..."):
             summary = run_replay(flight, save=save_tmp, spawn=spawn, plan=loaded_plan,
                                  plan_start_s=plan_start, blueprint_out=blueprint_tmp,
@@ -76,6 +81,8 @@ def replay(
                 when = sum(summary.time_range_s) / 2
             with console.status("rendering in a headless viewer ..."):
                 screenshot(save_tmp, shot_tmp, when)
+    if flight.vehicle_choice:
+        out.print(flight.vehicle_choice, markup=False)
     if flight.incomplete:
         out.print(f"recording: {flight.recording}", markup=False)
     if flight.problems:

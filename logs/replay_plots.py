@@ -16,12 +16,6 @@ NAV_STATES = {0: "MANUAL", 1: "ALTCTL", 2: "POSCTL", 3: "MISSION", 4: "LOITER", 
               6: "POSITION_SLOW", 10: "ACRO", 12: "DESCEND", 13: "TERMINATION", 14: "OFFBOARD",
               15: "STAB", 17: "TAKEOFF", 18: "LAND", 19: "FOLLOW", 20: "PRECLAND", 21: "ORBIT",
               22: "VTOL_TAKEOFF"}
-#: PX4 HEARTBEAT custom_mode (main mode, sub mode) names (px4_custom_mode.h), for a tlog.
-PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STAB",
-                  8: "RATTITUDE"}
-PX4_AUTO_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
-                  8: "FOLLOW", 9: "PRECLAND", 10: "VTOL_TAKEOFF"}
-
 FLOWN, SETPOINT, PLAN = [60, 200, 255], [255, 200, 60], [255, 70, 70]
 AXIS_COLORS = [[255, 90, 90], [90, 220, 90], [90, 140, 255]]
 
@@ -91,20 +85,14 @@ def _euler_deg(q: np.ndarray) -> np.ndarray:
 
 
 def mode_names(status) -> list[str] | None:
-    """Flight-mode name per ``vehicle_status`` row: nav_state, else a tlog's HEARTBEAT
-    custom_mode."""
+    """Flight-mode name per ``vehicle_status`` row: the autopilot's own (``flight_mode``, which the
+    tlog and DataFlash readers decode: ``AUTO``, ``Mission``), else PX4's nav_state."""
+    if "flight_mode" in status:
+        return [str(m) for m in status["flight_mode"]]
     nav = _field(status, "nav_state")
-    if nav is not None and "custom_mode" not in status:
-        return [NAV_STATES.get(int(v), f"nav_state {int(v)}") for v in nav]
-    custom = _field(status, "custom_mode")
-    if custom is None:
+    if nav is None:
         return None
-    names = []
-    for word in custom.astype(np.int64):
-        main, sub = (word >> 16) & 0xFF, (word >> 24) & 0xFF
-        names.append(PX4_AUTO_MODES.get(int(sub), f"AUTO {sub}") if main == 4
-                     else PX4_MAIN_MODES.get(int(main), f"mode {main}"))
-    return names
+    return [NAV_STATES.get(int(v), f"nav_state {int(v)}") for v in nav]
 
 
 def _state_changes(rec, path: str, times: np.ndarray, states: list[str],
