@@ -148,7 +148,8 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
                                     "tilt": tilt_angle(q)}, index=att.index)
         spans.append((float(att.index[0]), float(att.index[-1])))
     else:
-        fd.notes.append("no vehicle_attitude (q): attitude figure and verdicts unavailable")
+        fd.notes.append("no vehicle_attitude (q): attitude figure and verdicts unavailable"
+                        + _why_no_attitude(log))
 
     sp = _frame(log, "vehicle_attitude_setpoint",
                 [f"q_d[{i}]" for i in range(4)] + ["roll_body", "pitch_body", "yaw_body"], names)
@@ -212,6 +213,16 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     if len(problems) > MAX_PROBLEM_NOTES:
         fd.notes.append(f"reader: ... and {len(problems) - MAX_PROBLEM_NOTES} more problems")
     return fd
+
+
+def _why_no_attitude(log: FlightLog) -> str:
+    """``"; <reason>"`` when the reader knows why the log has no attitude (ArduPilot's LOG_BITMASK)."""
+    if (getattr(log, "info", {}) or {}).get("sys_name") != "ArduPilot":
+        return ""
+    from flatuav.logs.dataflash_topics import attitude_not_logged
+
+    reason = attitude_not_logged(getattr(log, "parameters", {}) or {})
+    return f"; {reason}" if reason else ""
 
 
 def default_parameters(log: FlightLog) -> dict[str, Any] | None:

@@ -22,7 +22,7 @@ if TYPE_CHECKING:
     from flatuav.logs import FlightLog
 
 #: File suffixes ``flatuav report DIR/`` picks up.
-LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
+LOG_SUFFIXES = (".ulg", ".mcap", ".tlog", ".bin", ".log")
 
 
 def load_flight(path: str | Path | FlightLog, system: int | None = None) -> FlightData:

@@ -101,6 +101,22 @@ def _ros2_fields(fields: list[Field]) -> list[Field]:
     return out
 
 
+def ros2_renames(fields: list[Field]) -> dict[str, str]:
+    """ROS 2 flat field name -> ULog flat field name, for every field whose name changes in the
+    schema (:func:`ros2msg_text`; array elements one by one: ``a[0]``)."""
+    out = {}
+    kept = [f for f in fields if not f[2].startswith("_padding")]
+    for (_type, size, ulog_name), (_t, _s, ros2_name) in zip(kept, _ros2_fields(fields),
+                                                            strict=True):
+        if ros2_name == ulog_name:
+            continue
+        if size:
+            out.update({f"{ros2_name}[{i}]": f"{ulog_name}[{i}]" for i in range(size)})
+        else:
+            out[ros2_name] = ulog_name
+    return out
+
+
 class _Layout:
     """Primitive fields placed one after another in CDR order, each aligned to its own size."""
 

@@ -56,6 +56,10 @@ def convert(
             from .tlog import convert_tlog
 
             report = convert_tlog(log, tmp, progress=progress, system=system)
+        elif kind == "dataflash":
+            from .dataflash import convert_dataflash
+
+            report = convert_dataflash(log, tmp, progress=progress)
         else:
             from .ulog_to_mcap import convert_ulog
 

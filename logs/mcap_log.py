@@ -259,6 +259,11 @@ class McapFlightLog(FlightLog):
         self._load_extras()
         if self._mavlink is not None:
             self._mavlink.fill(self)
+        elif cv.META_DATAFLASH in meta:
+            from .dataflash import fill_dataflash_log, formats_from_json
+
+            formats = formats_from_json(meta[cv.META_DATAFLASH].get("formats", "{}"))
+            fill_dataflash_log(self, formats, int(meta[cv.META_DATAFLASH].get("records", "0")))
         if self._mavlink is None:
             from .vehicles import check_own_system
 

@@ -55,6 +55,10 @@ def open_log(path: str | Path, system: int | None = None) -> FlightLog:
         from .mcap_log import McapFlightLog
 
         return McapFlightLog.open(path, system)
+    elif head.startswith(DATAFLASH_MAGIC) or (suffix == ".log" and is_dataflash_text(path)):
+        from .dataflash import DataflashFlightLog
+
+        log = DataflashFlightLog.open(path)
     elif suffix == ".tlog":
         from .tlog import TlogFlightLog
 
@@ -63,6 +67,12 @@ def open_log(path: str | Path, system: int | None = None) -> FlightLog:
         raise InputError(f"{path}: not a ULog file (no 'ULog' magic in the 16-byte header)")
     elif suffix == ".mcap":
         raise InputError(f"{path}: not an MCAP file (no MCAP magic)")
+    elif suffix == ".bin":
+        raise InputError(f"{path}: not an ArduPilot DataFlash log (no FMT record at the start: "
+                         "expected bytes A3 95 80)")
+    elif suffix == ".log":
+        raise InputError(f"{path}: not a DataFlash text log (no 'FMT,' line in its first 8000 "
+                         "bytes)")
     else:
         raise InputError(f"{path}: unrecognised log format (expected {FORMATS})")
     check_own_system(log, system)

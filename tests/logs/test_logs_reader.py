@@ -127,7 +127,8 @@ def test_crashed_writer_file_is_recovered(tmp_path) -> None:
     ("empty.mcap", b"", "empty file"),
     ("text.mcap", b"this is not an mcap file", "not an MCAP file"),
     ("text.ulg", b"this is not a ulog", "not a ULog file"),
-    ("what.bin", b"\x00\x01\x02", "unrecognised log format"),
+    ("what.bin", b"\x00\x01\x02", "not an ArduPilot DataFlash log"),
+    ("what.xyz", b"\x00\x01\x02", "unrecognised log format"),
 ])
 def test_bad_files(tmp_path, name, content, message) -> None:
     path = tmp_path / name
