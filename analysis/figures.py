@@ -51,8 +51,19 @@ def _note(ax, text: str) -> None:
             color="#a61e4d", wrap=True, bbox={"fc": "white", "ec": "#a61e4d", "alpha": 0.9})
 
 
+#: A stretch without samples longer than this (and than 10 sample periods) is drawn as a break,
+#: not a straight line: logging stopped while disarmed, a telemetry dropout, a reboot (s).
+GAP_S = 2.0
+
+
 def _plot(ax, index, values, **kw) -> None:
     t, y = decimate(np.asarray(index, dtype=float), np.asarray(values, dtype=float))
+    if len(t) > 2:
+        dt = np.diff(t)
+        gaps = np.flatnonzero(dt > max(GAP_S, 10 * float(np.median(dt))))
+        if len(gaps):
+            t = np.insert(t, gaps + 1, np.nan)
+            y = np.insert(y, gaps + 1, np.nan)
     ax.plot(t, y, **kw)
 
 
