@@ -1,21 +1,6 @@
-"""ArduPilot DataFlash logs (``.bin``, and ``.log`` text dumps): read through pymavlink's DFReader
-as a FlightLog, convert to MCAP.
-
-Binary logs: pymavlink's ``DFReader_binary`` parses the formats (FMT, FMTU units and multipliers,
-instance fields) and indexes every record (its ``dfindexer``); the records of one message type
-are then decoded together with numpy, straight from the file's memory map, with DFReader's
-scaling (format chars ``c C e E`` / 100, ``L`` / 1e7), so the values equal what DFReader's own
-messages give. Text logs: ``DFReader_text`` gives every message; they are gathered per type.
-
-pymavlink prints its complaints about damage ("bad header ...", "Skipped N bad bytes") straight
-to the process's stdout/stderr (some from C): they are silenced while it reads, and what was
-skipped is counted here instead (:attr:`DataflashData.problems`): bytes between whole records, a
-last record cut short, text lines that do not parse.
-
-Time: ``timestamp`` = µs since boot, from ``TimeUS`` (µs) or ``TimeMS`` (ms; a GPS message's
-``T``, its ``TimeMS`` being GPS time of week); a message without a time field (old logs' EV, MSG,
-PARM; ArduCopter 3.1's ATT) gets the time interpolated between the timed records around it, by
-record number (what DFReader's GPS-interpolated clock does for such logs).
+"""ArduPilot DataFlash logs (``.bin``, and ``.log`` text dumps) read with pymavlink's DFReader
+classes as a FlightLog, and converted to MCAP. Frames NED / FRD as ArduPilot's; ``timestamp`` µs
+since boot (see :class:`DataflashData`).
 """
 
 from __future__ import annotations
@@ -23,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import mmap
 import os
 import re
 import sys
@@ -47,8 +33,10 @@ from .dataflash_topics import (
 from .derived import Derivation, Getter, add_derived
 from .flight_log import FlightLog, LogMessage, MavlinkSource, ParameterChange, TopicInfo, rate_hz
 from .ulog_file import Problem
+from .ulog_scan import gather_rows
 
 HEADER = b"\xa3\x95"
+FMT_TYPE = 0x80
 SCHEMA_PACKAGE = "dataflash_msgs"
 TOPIC_PREFIX = "/ardupilot/"
 #: DataFlash format char -> numpy dtype of the field as stored (little endian).
@@ -123,17 +111,47 @@ def _quiet() -> Iterator[None]:
                 os.close(fd)
 
 
-def _binary_reader(path: Path):
-    """pymavlink's ``DFReader_binary`` without its clock search (which reads every message of
-    a log without GPS, e.g. an indoor flight, in Python: minutes for a 100 MB log); flatuav times
-    messages itself (see the module docstring)."""
+def read_formats(data: np.ndarray, scan) -> dict[int, object]:
+    """pymavlink's ``DFFormat`` of every message type, from the log's FMT records (the last
+    definition of a type wins), with units, multipliers and instance fields from its UNIT, MULT
+    and FMTU records, as ``DFReader_binary`` builds them."""
+    import struct
+
     from pymavlink import DFReader
 
-    class _Reader(DFReader.DFReader_binary):
-        def init_clock(self) -> None:  # noqa: D102 - the log's own time fields are used instead
-            self.clock = None
+    formats: dict[int, object] = {FMT_TYPE: DFReader.DFFormat(FMT_TYPE, "FMT", 89, "BBnNZ",
+                                                               "Type,Length,Name,Format,Columns")}
 
-    return _Reader(str(path))
+    def bodies(type_id: int):
+        fmt = formats[type_id]
+        unpack = struct.Struct(fmt.msg_struct).unpack
+        for offset in scan.offsets[scan.types == type_id].tolist():
+            yield unpack(data[offset + 3:offset + fmt.len].tobytes())
+
+    for ftype, length, name, chars, columns in bodies(FMT_TYPE):
+        formats[ftype] = DFReader.DFFormat(ftype, DFReader.null_term(name), length,
+                                           DFReader.null_term(chars),
+                                           DFReader.null_term(columns),
+                                           oldfmt=formats.get(ftype))
+    by_name = {f.name: t for t, f in formats.items()}
+    units, mults = {}, {}
+    if "UNIT" in by_name:
+        for values in bodies(by_name["UNIT"]):
+            units[chr(values[1])] = DFReader.null_term(values[2])
+    if "MULT" in by_name:
+        for values in bodies(by_name["MULT"]):
+            mults[chr(values[1])] = float(f"{values[2]:.7g}")
+    if "FMTU" in by_name:
+        fmtu = formats[by_name["FMTU"]]
+        for values in bodies(by_name["FMTU"]):
+            target = formats.get(int(values[1]))
+            if target is None:
+                continue
+            if "UnitIds" in fmtu.colhash:
+                target.set_unit_ids(DFReader.null_term(values[fmtu.colhash["UnitIds"]]), units)
+            if "MultIds" in fmtu.colhash:
+                target.set_mult_ids(DFReader.null_term(values[fmtu.colhash["MultIds"]]), mults)
+    return formats
 
 
 @dataclass
@@ -153,6 +171,19 @@ class _Table:
 
 class DataflashData:
     """A DataFlash log indexed by (message name, instance); columns decoded on demand.
+
+    Binary logs: the records are found by :mod:`flatuav.logs.dataflash_scan` (pymavlink's own
+    indexer stops at the first unknown message type and loses the rest of a damaged log); the
+    formats are pymavlink's ``DFFormat`` built from the log's FMT, UNIT, MULT and FMTU records as
+    ``DFReader_binary`` builds them (:func:`read_formats`); the records of one message type are
+    decoded together with numpy from the file's memory map, with DFReader's scaling (format chars
+    ``c C e E`` / 100, ``L`` / 1e7), so the values equal DFReader's own. Text logs: ``DFReader_text``
+    gives every message, its prints silenced at the file-descriptor level (some come from C).
+
+    Time: ``timestamp`` = µs since boot, from ``TimeUS`` (µs) or ``TimeMS`` (ms; a GPS message's
+    ``T``, its ``TimeMS`` being GPS time of week); a message without a time field (old logs' EV,
+    MSG, PARM; ArduCopter 3.1's ATT) gets the time interpolated between the timed records around
+    it, by record number (what DFReader's GPS-interpolated clock does for such logs).
 
     Attributes
     ----------
@@ -192,56 +223,42 @@ class DataflashData:
 
     # -- binary ------------------------------------------------------------------------------
     def _read_binary(self) -> None:
-        reader = _binary_reader(self.path)
-        self._reader = reader  # keeps the memory map alive
-        self._data = np.frombuffer(reader.data_map, dtype=np.uint8)
+        from .dataflash_scan import scan_records
+
+        with self.path.open("rb") as handle:  # the map stays valid after the file is closed
+            self._map = mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+        self._data = np.frombuffer(self._map, dtype=np.uint8)
         size = len(self._data)
-        starts, ends = [], []
-        for type_id, fmt in reader.formats.items():
-            offsets = np.asarray(reader.offsets[type_id], dtype=np.int64)
-            if not len(offsets):
+        scan = scan_records(self._data)
+        formats = read_formats(self._data, scan)
+        order = np.argsort(scan.types, kind="stable")  # records grouped by type, file order kept
+        bounds = np.searchsorted(scan.types[order], np.arange(257))
+        for type_id in np.unique(scan.types).tolist():
+            fmt = formats.get(type_id)
+            if fmt is None:
                 continue
+            offsets = scan.offsets[order[bounds[type_id]:bounds[type_id + 1]]]
             ours = Format(type_id, fmt.name, int(fmt.len), fmt.format, tuple(fmt.columns),
                           tuple(fmt.units or ()), fmt.instance_field)
-            whole = offsets + ours.length <= size
-            if not whole.all():
-                cut = int(offsets[~whole][0])
-                self.problems.append(Problem(cut, f"truncated: the last record ({fmt.name}) is cut "
-                                             f"short, {size - cut} of {ours.length} bytes present; "
-                                             "skipped"))
-                offsets = offsets[whole]
-            if not len(offsets):
-                continue
             self.formats[ours.name] = ours
-            starts.append(offsets)
-            ends.append(offsets + ours.length)
             self._split_instances(ours, offsets)
-        reader.offsets = None  # ours are numpy now; pymavlink's lists of ints are large
-        order_starts = np.concatenate(starts) if starts else np.zeros(0, dtype=np.int64)
-        order_ends = np.concatenate(ends) if ends else np.zeros(0, dtype=np.int64)
-        order = np.argsort(order_starts, kind="stable")
-        order_starts, order_ends = order_starts[order], order_ends[order]
-        self.records = len(order_starts)
-        for table in self.tables.values():
-            table.ranks = np.searchsorted(order_starts, table.offsets)
-        self._count_gaps(order_starts, order_ends, size)
-
-    def _count_gaps(self, starts: np.ndarray, ends: np.ndarray, size: int) -> None:
-        """Runs of bytes no whole record covers (pymavlink skipped them to the next header)."""
-        if not len(starts):
-            return
-        gap_starts = np.concatenate([[0], ends[:-1]])
-        gaps = starts - gap_starts
-        for at, count in zip(gap_starts[gaps > 0].tolist(), gaps[gaps > 0].tolist(), strict=True):
-            self.problems.append(Problem(int(at), "bytes skipped: not a whole DataFlash record "
-                                         "(bad header or damaged data); reading resumed at the "
-                                         "next record header", f"{count} bytes"))
-        tail = size - int(ends[-1])
-        if tail > 0 and not any(p.kind.startswith("truncated") for p in self.problems):
-            trailing = self._data[int(ends[-1]):]
-            if trailing.any():  # block-based logs end with zero padding: that is not damage
-                self.problems.append(Problem(int(ends[-1]), "trailing bytes after the last whole "
-                                             "record skipped", f"{tail} bytes"))
+        self.records = len(scan.offsets)
+        del order, bounds
+        for table in self.tables.values():  # record numbers in file order (time interpolation)
+            table.ranks = np.searchsorted(scan.offsets, table.offsets)
+        for offset, count in scan.skipped:
+            if offset + count == size and not self._data[offset:].any():
+                continue  # block-based logs end with zero padding: that is not damage
+            self.problems.append(Problem(int(offset), "bytes skipped: not a whole DataFlash "
+                                         "record (bad header or damaged data); reading resumed "
+                                         "at the next record header", f"{count} bytes"))
+        if scan.truncated_at >= 0:
+            at = scan.truncated_at
+            kind = formats.get(int(self._data[at + 2]))
+            name = kind.name if kind is not None else f"type {int(self._data[at + 2])}"
+            length = int(scan.lengths[int(self._data[at + 2])])
+            self.problems.append(Problem(at, f"truncated: the last record ({name}) is cut short, "
+                                         f"{size - at} of {length} bytes present; skipped"))
 
     def _split_instances(self, fmt: Format, offsets: np.ndarray) -> None:
         if fmt.instance_field is None:
@@ -258,7 +275,7 @@ class DataflashData:
         dtype = _dtype(fmt)
         start = 3 + dtype.fields[f"f{column}"][1]
         width = np.dtype(FORMAT_DTYPES[fmt.format[column]]).itemsize
-        rows = self._data[offsets[:, None] + np.arange(start, start + width)]
+        rows = gather_rows(self._data, offsets + start, width)
         return rows.view(np.dtype(FORMAT_DTYPES[fmt.format[column]])).reshape(-1)
 
     def _decode_binary(self, table: _Table) -> dict[str, np.ndarray]:
@@ -268,7 +285,7 @@ class DataflashData:
         if dtype.itemsize != body:
             raise InputError(f"{self.path}: format {fmt.name} ({fmt.format}) is {dtype.itemsize} "
                              f"bytes but its records are {body}: damaged FMT record")
-        rows = self._data[offsets[:, None] + np.arange(3, fmt.length)]
+        rows = gather_rows(self._data, offsets + 3, body)
         values = rows.view(dtype).reshape(-1)
         return {name: _column(values[f"f{i}"], char)
                 for i, (name, char) in enumerate(zip(fmt.columns, fmt.format, strict=False))}
@@ -332,7 +349,7 @@ class DataflashData:
         (DFReader's values; ``a`` arrays as ``Name[0..31]``, strings as objects)."""
         return dict(self._columns(name, instance))
 
-    @functools.lru_cache(maxsize=16)  # noqa: B019 - one DataflashData per file, kept in _CACHE
+    @functools.lru_cache(maxsize=4)  # noqa: B019 - one DataflashData per file, kept in _CACHE
     def _columns(self, name: str, instance: int) -> dict[str, np.ndarray]:
         table = self.tables[(name, instance)]
         raw = self._decode_binary(table) if table.offsets is not None else self._decode_text(table)
