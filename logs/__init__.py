@@ -1,6 +1,6 @@
-"""Flight logs: ULog and tlog to MCAP, one reader for every log, replay in Rerun (PX4 NED / FRD).
-Public API: :func:`open_log` (-> :class:`FlightLog`), :class:`flatuav.logs.mcap_writer.LogWriter`,
-:mod:`flatuav.logs.px4_topics`. Importing the package loads only the stdlib.
+"""Flight logs: ULog, MAVLink tlog and ArduPilot DataFlash to MCAP, one reader for every log, replay
+in Rerun (PX4 NED / FRD). Public API: :func:`open_log` (-> :class:`FlightLog`),
+:class:`flatuav.logs.mcap_writer.LogWriter`, :mod:`flatuav.logs.px4_topics`; imports only the stdlib.
 """
 
 from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo

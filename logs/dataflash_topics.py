@@ -1,12 +1,5 @@
-"""uORB-named topics from an ArduPilot DataFlash log's own messages (a ``.bin``/``.log``, or its MCAP).
-
-ArduPilot logs in NED / FRD like PX4, but in its own units: angles in degrees (ATT, XKF1), rates in
-deg/s (RATE), centi-units in older formats (CURR volts x 100), position-controller targets in cm
-or m depending on the version (PSC, whose FMTU units say which). Every rule below converts to
-PX4's: m, m/s, rad, rad/s, quaternions w, x, y, z body FRD -> NED, V, A, ``timestamp`` µs since
-boot. The message -> topic table, with each field's unit and conversion, is in
-``docs/reference/mavlink-and-ardupilot-logs.md``; sources: ArduPilot's ``LogStructure.h`` files
-(field meanings and units) and ``libraries/AP_Logger/AP_Logger.h`` (event and error ids).
+"""uORB-named topics from an ArduPilot DataFlash log's messages (a ``.bin``/``.log``, or its MCAP),
+in PX4's frames and SI units: ArduPilot's degrees, deg/s, centi-units and cm converted.
 """
 
 from __future__ import annotations
@@ -467,7 +460,15 @@ def _instances(have: set[tuple[str, int]], name: str) -> list[tuple[str, int, in
 
 def dataflash_derivations(have: set[tuple[str, int]], ctx: DataflashContext,
                           get: Getter) -> list[Derivation]:
-    """The uORB topics a DataFlash log's messages ``have`` give (the table in the docs page)."""
+    """The uORB topics a DataFlash log's messages ``have`` give.
+
+    ArduPilot logs in NED / FRD like PX4, but in its own units: angles in degrees (ATT, XKF1),
+    rates in deg/s (RATE), centi-units in older formats (CURR volts x 100), position-controller
+    targets in cm or m depending on the version (PSC, whose FMTU units say which). Each rule
+    converts to PX4's units. The message -> topic table, with each field's unit and conversion, is
+    in ``docs/reference/mavlink-and-ardupilot-logs.md``; sources: ArduPilot's ``LogStructure.h``
+    files (field meanings and units), ``libraries/AP_Logger/AP_Logger.h`` (event and error ids).
+    """
     out: list[Derivation] = []
 
     def add(topic: str, source: str, build: Builder, instance: int = 0,

@@ -1,9 +1,5 @@
-"""uORB-named topics a reader makes from another autopilot's own messages (MAVLink, DataFlash).
-
-A :class:`Derivation` says which uORB topic instance comes from which of the log's messages and
-how its columns are built; the reader lists it beside the log's own topics (same count and rate as
-its source) and builds it when the topic is asked for. The analysis and the replay then read every
-log through the same uORB names (PX4's frames: NED, FRD, quaternions w, x, y, z, SI units).
+"""uORB-named topics a reader builds from another autopilot's own messages (MAVLink, DataFlash), so
+the analysis and the replay read every log by the same names. Frames PX4's: NED, FRD, SI units.
 """
 
 from __future__ import annotations

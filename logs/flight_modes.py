@@ -1,14 +1,5 @@
-"""Flight modes of every autopilot flatuav reads, named as that autopilot names them, and how each
-relates to PX4's ``vehicle_status.nav_state`` (which the analysis uses to find a Mission or an
-Offboard phase).
-
-- PX4: HEARTBEAT ``custom_mode`` = ``main_mode << 16 | sub_mode << 24`` (PX4 v1.14
-  ``src/modules/commander/px4_custom_mode.h``), decoded to nav_state and named as a ULog names it.
-- ArduPilot: HEARTBEAT ``custom_mode`` (tlog) or DataFlash ``MODE.ModeNum`` is the firmware's mode
-  number; its name comes from pymavlink's ``mode_mapping_bynumber(MAV_TYPE)`` (Copter, Plane,
-  Rover, Sub, ...). :data:`ARDUPILOT_NAV_STATE` is the documented relation to PX4's nav_state: a mode
-  is related only where the two modes do the same job (see ``docs/reference/mavlink-and-ardupilot-logs.md``);
-  every other mode has nav_state -1 ("no PX4 equivalent") and keeps its own name.
+"""Flight modes of PX4 and ArduPilot named as each autopilot names them, and their documented
+relation to PX4's ``vehicle_status.nav_state`` (see docs/reference/mavlink-and-ardupilot-logs.md).
 """
 
 from __future__ import annotations
@@ -140,6 +131,13 @@ def ardupilot_mode_names(mav_type: int) -> dict[int, str]:
 def decode_modes(mav_autopilot: int, mav_type: int,
                  custom_mode: np.ndarray) -> tuple[list[str], np.ndarray]:
     """Names and PX4 nav_state of the flight modes a vehicle reported.
+
+    PX4: HEARTBEAT ``custom_mode`` = ``main_mode << 16 | sub_mode << 24`` (PX4 v1.14
+    ``src/modules/commander/px4_custom_mode.h``), decoded to nav_state and named as a ULog names it.
+    ArduPilot: HEARTBEAT ``custom_mode`` (tlog) or DataFlash ``MODE.ModeNum`` is the firmware's mode
+    number, named by pymavlink's ``mode_mapping_bynumber(MAV_TYPE)`` (Copter, Plane, Rover, Sub);
+    :data:`ARDUPILOT_NAV_STATE` relates a mode to a nav_state only where both modes do the same
+    job, every other mode has nav_state -1 ("no PX4 equivalent") and keeps its own name.
 
     Parameters
     ----------

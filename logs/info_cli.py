@@ -13,7 +13,8 @@ if TYPE_CHECKING:
     from .flight_log import FlightLog
 
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
-              "sys_mcu", "time_ref_utc", "firmware", "mav_type", "mav_autopilot",
+              "sys_mcu", "time_ref_utc", "vehicle", "mav_sys_id", "firmware", "mav_type",
+              "mav_autopilot",
               "mavlink_versions", "undecoded_mavlink_ids")
 
 
@@ -34,7 +35,8 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
                    f"({len(log.topics)} instances, {sum(t.count for t in log.topics)} messages)"),
         ("parameters", f"{len(log.parameters)} initial, {len(log.changed_parameters)} changes"),
         ("logged messages", str(len(log.logged_messages))),
-        *((key, str(log.info[key])) for key in _INFO_KEYS if key in log.info),
+        *((key, str(log.info[key])) for key in _INFO_KEYS if key in log.info
+          and not (key in ("vehicle", "mav_sys_id") and log.vehicle_choice)),
         *((("vehicle", log.vehicle_choice.removeprefix("vehicle: ")),)
           if log.vehicle_choice else ()),
     ]
@@ -68,10 +70,10 @@ def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) 
 def _role(log: FlightLog, source) -> str:
     if source == log.vehicle:
         return "the vehicle"
+    prefix = f"sys{source.system}_comp{source.component}/<NAME> topics"
     if source.is_vehicle:
-        return "another vehicle (--system)"
-    prefix = f"sys{source.system}_comp{source.component}/"
-    return f"{prefix}<NAME> topics"
+        return f"another vehicle (--system {source.system}): {prefix}"
+    return prefix
 
 
 def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or "
@@ -80,8 +82,12 @@ def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, D
              None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
              "lowest system id whose HEARTBEAT names an autopilot).")) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
+    from flatuav import validate
+
     from .reader import open_log
 
+    if system is not None:
+        validate.integer(system, "--system", 1, 255, "MAVLink system id")
     print(summary_text(open_log(log, system)), flush=True)
 
 

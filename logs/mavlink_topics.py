@@ -1,9 +1,5 @@
-"""uORB-named topics from the vehicle's MAVLink messages (a tlog, or its MCAP).
-
-Frames and units are PX4's: local NED (m, m/s), body FRD, quaternions w, x, y, z body -> NED, rad,
-rad/s, V, A; ``timestamp`` µs since the vehicle's boot. MAVLink already uses NED / FRD
-(``LOCAL_POSITION_NED``, ``ATTITUDE``, ``ATTITUDE_QUATERNION`` q1..q4 = w, x, y, z); the table in
-``docs/reference/mavlink-and-ardupilot-logs.md`` lists every source field, its unit and conversion.
+"""uORB-named topics from the vehicle's MAVLink messages (a tlog, or its MCAP). Frames PX4's, which
+are MAVLink's: local NED, body FRD, quaternions w, x, y, z; SI units (table: the docs page).
 """
 
 from __future__ import annotations

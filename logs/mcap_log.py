@@ -263,7 +263,8 @@ class McapFlightLog(FlightLog):
             from .dataflash import fill_dataflash_log, formats_from_json
 
             formats = formats_from_json(meta[cv.META_DATAFLASH].get("formats", "{}"))
-            fill_dataflash_log(self, formats, int(meta[cv.META_DATAFLASH].get("records", "0")))
+            self.context = fill_dataflash_log(self, formats,
+                                              int(meta[cv.META_DATAFLASH].get("records", "0")))
         if self._mavlink is None:
             from .vehicles import check_own_system
 
@@ -440,7 +441,10 @@ class _MavlinkView:
                      if "vehicle_system" in meta else None)
         view = cls(sources_from_json(meta.get("sources", "[]")), converted,
                    json.loads(meta.get("boots", "{}")))
-        if view.sources:
+        kept = next((s for s in view.sources if (s.system, s.component) == converted), None)
+        if log._system is None and kept is not None:  # as chosen when it was converted
+            view.vehicle, view.choice = kept, meta.get("vehicle_choice", "")
+        elif view.sources:
             view.vehicle, view.choice = choose_vehicle(view.sources, log._system, log.path.name)
         elif log._system is not None:
             raise InputError(f"{log.path}: --system {log._system}: this MCAP (converted from a tlog "

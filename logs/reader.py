@@ -1,7 +1,5 @@
 """``open_log(path) -> FlightLog``: pick the reader of a ULog, MCAP, tlog or DataFlash file from its
-content.
-
-Each format's reader is imported only when a file of that format is opened.
+content (each format's reader is imported only when a file of that format is opened).
 """
 
 from __future__ import annotations

@@ -1,11 +1,6 @@
-"""MAVLink telemetry logs (``.tlog``) of any autopilot: read as a FlightLog, convert to MCAP.
-
-The records are framed and decoded by :mod:`flatuav.logs.tlog_packets` (pymavlink, every dialect);
-messages are grouped by sender (system, component) and the vehicle is chosen among them
-(:func:`flatuav.logs.vehicles.choose_vehicle`). Topics: the vehicle's messages under their MAVLink
-names (``ATTITUDE``), every other sender's as ``sys<S>_comp<C>/<NAME>``, and uORB-named topics made
-from the vehicle's (:mod:`flatuav.logs.mavlink_topics`). Frames NED / FRD as MAVLink's; ``timestamp``
-µs since the vehicle's boot (see :meth:`TlogData.boot_timestamps`).
+"""MAVLink telemetry logs (``.tlog``) of any autopilot as a FlightLog, and to MCAP: the vehicle's
+messages, other senders' as ``sys<S>_comp<C>/<NAME>``, uORB topics made from the vehicle's.
+Frames NED / FRD as MAVLink's; ``timestamp`` µs since the vehicle's boot.
 """
 
 from __future__ import annotations

@@ -1,17 +1,5 @@
-"""The records of a tlog, framed here and decoded by pymavlink, with what was skipped counted.
-
-A tlog (QGroundControl, Mission Planner, MAVProxy) is a sequence of records: an 8-byte big-endian
-timestamp (µs since the Unix epoch, when the recorder received the packet) and one MAVLink packet
-as it came off the link, MAVLink 1 (start byte 0xFE, 6-byte header) or MAVLink 2 (0xFD, 10-byte
-header, 13 more bytes when signed) mixed in any order. Each packet is decoded with pymavlink's
-MAVLink 2 parser of the ``all`` dialect (every dialect pymavlink ships: common, ArduPilot's
-``ardupilotmega`` with AHRS2 and friends, development, ...), which reads MAVLink 1 frames too; a
-parser object of its own, so pymavlink's process-wide dialect (``mavutil.set_dialect``) is never
-changed.
-
-Framing is done here rather than by pymavlink's ``mavlogfile`` so that damage is counted exactly:
-bytes between whole records (skipped to the next record whose packet checks), packets whose CRC
-fails, and a last record cut short.
+"""The records of a tlog (8-byte µs timestamp + a MAVLink 1 or 2 packet) framed here, decoded by
+pymavlink's ``all`` dialect, with what was skipped counted exactly.
 """
 
 from __future__ import annotations
@@ -89,7 +77,17 @@ def _packet_length(data: bytes, start: int) -> int:
 
 
 def read_packets(path: Path) -> TlogPackets:
-    """Frame and decode every record of a tlog (see the module docstring).
+    """Frame and decode every record of a tlog.
+
+    A tlog (QGroundControl, Mission Planner, MAVProxy) is a sequence of records: an 8-byte
+    big-endian timestamp (µs since the Unix epoch, when the recorder received the packet) and one
+    MAVLink packet as it came off the link, MAVLink 1 (start byte 0xFE) or 2 (0xFD, 13 more bytes
+    when signed) mixed in any order. Each packet is decoded with pymavlink's MAVLink 2 parser of
+    the ``all`` dialect (common, ArduPilot's ``ardupilotmega`` with AHRS2, development, ...), which
+    reads MAVLink 1 frames too; a parser object of its own, so pymavlink's process-wide dialect
+    (``mavutil.set_dialect``) is never changed. Framing here rather than by pymavlink's
+    ``mavlogfile`` counts damage exactly: bytes between whole records (skipped to the next record
+    whose packet checks), packets whose CRC fails, a last record cut short.
 
     Raises
     ------

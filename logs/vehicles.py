@@ -1,9 +1,5 @@
-"""Which MAVLink sender of a log is the vehicle, and the one sentence that says so.
-
-A tlog holds every system on the link: the vehicle, the ground station that recorded it, a
-telemetry radio, a companion computer, a gimbal, sometimes a second vehicle. The vehicle is the
-sender whose HEARTBEAT names a real autopilot (:attr:`MavlinkSource.is_vehicle`); ``--system N``
-picks one of several, and without it the lowest system id that is a vehicle is read.
+"""Which MAVLink sender of a log is the vehicle (its HEARTBEAT names an autopilot and a vehicle
+type), ``--system N``, and the one sentence that says which and why.
 """
 
 from __future__ import annotations
@@ -25,6 +21,11 @@ def _listing(sources: Iterable[MavlinkSource]) -> str:
 def choose_vehicle(sources: list[MavlinkSource], system: int | None,
                    where: str) -> tuple[MavlinkSource | None, str]:
     """The vehicle among a log's MAVLink senders, and the sentence saying which and why.
+
+    A tlog holds every system on the link: the vehicle, the ground station that recorded it, a
+    telemetry radio, a companion computer, a gimbal, sometimes a second vehicle. The vehicle is a
+    sender whose HEARTBEAT names a real autopilot (:attr:`MavlinkSource.is_vehicle`); without
+    ``system``, the lowest system id that is one.
 
     Parameters
     ----------
