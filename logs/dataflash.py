@@ -31,7 +31,15 @@ from .dataflash_topics import (
     detect_firmware,
 )
 from .derived import Derivation, Getter, add_derived
-from .flight_log import FlightLog, LogMessage, MavlinkSource, ParameterChange, TopicInfo, rate_hz
+from .flight_log import (
+    FlightLog,
+    LogMessage,
+    MavlinkSource,
+    ParameterChange,
+    TopicInfo,
+    cached_parse,
+    rate_hz,
+)
 from .ulog_file import Problem
 from .ulog_scan import gather_rows
 
@@ -237,15 +245,13 @@ class DataflashData:
             fmt = formats.get(type_id)
             if fmt is None:
                 continue
-            offsets = scan.offsets[order[bounds[type_id]:bounds[type_id + 1]]]
+            ranks = order[bounds[type_id]:bounds[type_id + 1]]  # record numbers, file order
             ours = Format(type_id, fmt.name, int(fmt.len), fmt.format, tuple(fmt.columns),
                           tuple(fmt.units or ()), fmt.instance_field)
             self.formats[ours.name] = ours
-            self._split_instances(ours, offsets)
+            self._split_instances(ours, scan.offsets[ranks], ranks)
         self.records = len(scan.offsets)
         del order, bounds
-        for table in self.tables.values():  # record numbers in file order (time interpolation)
-            table.ranks = np.searchsorted(scan.offsets, table.offsets)
         for offset, count in scan.skipped:
             if offset + count == size and not self._data[offset:].any():
                 continue  # block-based logs end with zero padding: that is not damage
@@ -260,15 +266,17 @@ class DataflashData:
             self.problems.append(Problem(at, f"truncated: the last record ({name}) is cut short, "
                                          f"{size - at} of {length} bytes present; skipped"))
 
-    def _split_instances(self, fmt: Format, offsets: np.ndarray) -> None:
+    def _split_instances(self, fmt: Format, offsets: np.ndarray, ranks: np.ndarray) -> None:
+        """One table per value of the format's instance field (one table without one)."""
         if fmt.instance_field is None:
-            self.tables[(fmt.name, 0)] = _Table(fmt, 0, offsets)
+            self.tables[(fmt.name, 0)] = _Table(fmt, 0, offsets, ranks=ranks)
             return
         column = fmt.columns.index(fmt.instance_field)
         values = self._field(fmt, offsets, column).astype(np.int64)
         for instance in np.unique(values).tolist():
-            self.tables[(fmt.name, int(instance))] = _Table(fmt, int(instance),
-                                                            offsets[values == instance])
+            pick = values == instance
+            self.tables[(fmt.name, int(instance))] = _Table(fmt, int(instance), offsets[pick],
+                                                            ranks=ranks[pick])
 
     def _field(self, fmt: Format, offsets: np.ndarray, column: int) -> np.ndarray:
         """One column of some records, as stored (no scaling)."""
@@ -436,14 +444,7 @@ _CACHE: dict[tuple[str, int, int], DataflashData] = {}
 
 def read_dataflash(path: str | Path) -> DataflashData:
     """Index a DataFlash log (cached per path, size and mtime)."""
-    path = Path(path)
-    stat = path.stat()
-    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
-    if key not in _CACHE:
-        if len(_CACHE) > 2:
-            _CACHE.clear()
-        _CACHE[key] = DataflashData(path)
-    return _CACHE[key]
+    return cached_parse(_CACHE, path, DataflashData, keep=3)
 
 
 def context_of(formats: dict[str, Format], get: Getter, texts: list[str],

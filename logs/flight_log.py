@@ -4,9 +4,10 @@ Frames are PX4's: NED world, FRD body, quaternions w, x, y, z; ``time_s`` = µs 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, TypeVar
 
 from flatuav.errors import InputError
 
@@ -230,6 +231,23 @@ class FlightLog:
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
         """``{pyulog-flat field: array}`` of one topic instance (each format implements it)."""
         raise NotImplementedError
+
+
+Parsed = TypeVar("Parsed")
+
+
+def cached_parse(cache: dict[tuple[str, int, int], Parsed], path: str | Path,
+                 parse: Callable[[Path], Parsed], keep: int) -> Parsed:
+    """``parse(path)``, kept in ``cache`` per path, size and mtime (at most ``keep`` files: the
+    report, the replay and ``frame`` calls of one command open one log several times)."""
+    path = Path(path)
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in cache:
+        if len(cache) >= keep:
+            cache.clear()
+        cache[key] = parse(path)
+    return cache[key]
 
 
 def rate_hz(count: int, first_us: float, last_us: float) -> float:

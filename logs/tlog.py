@@ -17,7 +17,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 
 from . import conventions as cv
 from .derived import Derivation, add_derived
-from .flight_log import FlightLog, LogMessage, MavlinkSource, TopicInfo, rate_hz
+from .flight_log import FlightLog, LogMessage, MavlinkSource, TopicInfo, cached_parse, rate_hz
 from .mavlink_topics import mavlink_derivations
 from .mcap_writer import LogWriter
 from .px4_topics import camel_case
@@ -198,14 +198,7 @@ _CACHE: dict[tuple[str, int, int], TlogData] = {}
 
 def read_tlog(path: str | Path) -> TlogData:
     """Parse a tlog (cached per path, size and mtime: pymavlink takes ~30 µs per message)."""
-    path = Path(path)
-    stat = path.stat()
-    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
-    if key not in _CACHE:
-        if len(_CACHE) > 4:
-            _CACHE.clear()
-        _CACHE[key] = TlogData(path)
-    return _CACHE[key]
+    return cached_parse(_CACHE, path, TlogData, keep=5)
 
 
 def topic_of(key: Key, kind: str, vehicle: Key | None) -> str:
