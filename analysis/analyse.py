@@ -196,6 +196,7 @@ def summary_json(an: Analysis) -> dict[str, Any]:
         "window_s": list(an.window_s) if an.window_s else None, "window_reason": an.window_reason,
         "tracking": None, "attitude": None, "velocity": None,
         "verdicts": [v.to_json() for v in an.verdicts], "notes": an.notes,
+        "vehicle_choice": an.flight.vehicle_choice or None,
     }
     if an.plan is not None:
         doc["plan"] = {"t0_s": an.plan.t0_s, "t0_reason": an.plan.t0_reason,

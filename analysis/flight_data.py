@@ -68,6 +68,7 @@ class FlightData:
     changed_parameters: list[tuple[float, str, Any]] = field(default_factory=list)
     messages: list[LogMessage] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    vehicle_choice: str = ""  # a MAVLink log: which sender is the vehicle, and why
 
     @property
     def duration_s(self) -> float:
@@ -203,8 +204,7 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     fd.default_parameters = _as_dict(defaults) if defaults else None
     fd.changed_parameters = parameter_changes(log)
     fd.messages = normalise_messages(getattr(log, "messages", []))
-    if getattr(log, "vehicle_choice", ""):  # which MAVLink sender is the vehicle, and why
-        fd.notes.insert(0, log.vehicle_choice)
+    fd.vehicle_choice = getattr(log, "vehicle_choice", "")  # which MAVLink sender, and why
     if getattr(log, "incomplete", False):  # a recorder killed or interrupted: say so first
         fd.notes.insert(0, f"reader: {log.recording}")
     problems = [str(p) for p in getattr(log, "problems", []) or []]

@@ -84,8 +84,7 @@ def report(
     with console.status(f"reporting {printable(log.name)} ..."):
         an, files = make_report(log, out, plan, offset, json_out, pdf, figures, align, system)
     incomplete = [n for n in an.notes if n.startswith("reader: incomplete recording")]
-    vehicle = [n for n in an.notes if n.startswith("vehicle: ")]
-    for line in [*vehicle, *incomplete, alignment_sentence(an), *grasp_lines(an),
+    for line in [an.flight.vehicle_choice, *incomplete, alignment_sentence(an), *grasp_lines(an),
                  lowest_sentence(an)]:
         if line:
             console.print(line, markup=False)

@@ -87,6 +87,8 @@ def _header(an: Analysis) -> str:
         ["Max height above take-off", _fmt(s.max_height_m, "m", 1)],
         ["Max altitude AMSL", _fmt(s.max_altitude_amsl_m, "m", 1)],
     ]
+    if an.flight.vehicle_choice:  # a MAVLink log: which sender was read as the vehicle
+        rows.insert(2, ["MAVLink senders", an.flight.vehicle_choice.removeprefix("vehicle: ")])
     return _table(rows)
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -78,9 +78,9 @@ def _role(log: FlightLog, source) -> str:
 
 def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or "
                                     ".log."),
-         system: int | None = typer.Option(
-             None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
-             "lowest system id whose HEARTBEAT names an autopilot).")) -> None:
+         system: Annotated[int | None, typer.Option(
+             "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
+             "lowest system id whose HEARTBEAT names an autopilot).")] = None) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
     from flatuav import validate
 

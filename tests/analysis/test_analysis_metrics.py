@@ -11,8 +11,9 @@ from flatuav.analysis.attitude import tilt_angle
 from flatuav.analysis.metrics_attitude import attitude_metrics
 from flatuav.analysis.metrics_tracking import cross_track_distance, manoeuvre_start, track_plan
 from flatuav.analysis.metrics_velocity import velocity_limits, velocity_metrics
-from flatuav.analysis.phases import armed_intervals, nav_state_from_custom_mode, phases_from_status
+from flatuav.analysis.phases import armed_intervals, phases_from_status
 from flatuav.frames import euler_to_quaternion, quaternion_to_euler
+from flatuav.logs.flight_modes import px4_nav_state
 from flatuav.planning.constraints import constraint_entry
 from flatuav.planning.plan_io import PlanLimits
 
@@ -142,7 +143,7 @@ def test_nav_state_from_px4_custom_mode():
     # px4_custom_mode.h: main_mode << 16 | sub_mode << 24
     modes = [4 << 16 | 3 << 24, 4 << 16 | 4 << 24, 6 << 16, 4 << 16 | 6 << 24, 3 << 16,
              3 << 16 | 1 << 24, 99 << 16]
-    assert nav_state_from_custom_mode(np.array(modes)).tolist() == [4, 3, 14, 18, 2, 21, -1]
+    assert px4_nav_state(np.array(modes)).tolist() == [4, 3, 14, 18, 2, 21, -1]
 
 
 def _plan(frame="NED", home=None):

@@ -128,4 +128,4 @@ def test_tlog_of_the_same_flight_gets_phases_from_heartbeat(sample_data, tmp_pat
         "Mission", "Offboard", "Land"]
     assert doc["window_reason"] == "Offboard phase"
     assert doc["summary"]["max_height_m"] == pytest.approx(direct["summary"]["max_height_m"], abs=0.6)
-    assert any("HEARTBEAT" in n for n in doc["notes"])
+    assert doc["vehicle_choice"] == "vehicle: system 1 (PX4 quadrotor, component 1), the only vehicle"
