@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 _INFO_KEYS = ("sys_name", "ver_hw", "ver_sw", "ver_sw_release", "sys_uuid", "sys_os_name",
               "sys_mcu", "time_ref_utc", "vehicle", "mav_sys_id", "firmware", "mav_type",
               "mav_autopilot",
-              "mavlink_versions", "undecoded_mavlink_ids")
+              "mavlink_versions", "undecoded_mavlink_ids", "vehicle_boots")
 
 
 def summary_text(log: FlightLog, max_topics: int = 500, max_problems: int = 50) -> str:

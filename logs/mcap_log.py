@@ -422,6 +422,7 @@ class _MavlinkView:
     boots: dict[str, list[list[int]]]
     vehicle: MavlinkSource | None = None
     choice: str = ""
+    extra_info: dict = field(default_factory=dict)
 
     @property
     def key(self) -> tuple[int, int] | None:
@@ -441,6 +442,7 @@ class _MavlinkView:
                      if "vehicle_system" in meta else None)
         view = cls(sources_from_json(meta.get("sources", "[]")), converted,
                    json.loads(meta.get("boots", "{}")))
+        view.extra_info = json.loads(meta.get("info", "{}"))
         kept = next((s for s in view.sources if (s.system, s.component) == converted), None)
         if log._system is None and kept is not None:  # as chosen when it was converted
             view.vehicle, view.choice = kept, meta.get("vehicle_choice", "")
@@ -520,7 +522,8 @@ class _MavlinkView:
                 value = float(value)
                 log.parameters[str(name)] = (int(value) if int(kind) in range(1, 9)
                                              and np.isfinite(value) else value)
-        log.info = {**vehicle_info(self.vehicle, log.logged_messages), **log.info}
+        log.info = {**vehicle_info(self.vehicle, log.logged_messages), **self.extra_info,
+                    **log.info}
 
 
 def recording_state(record: dict[str, str] | None, duration_s: float, messages: int) -> str:

@@ -341,7 +341,10 @@ def convert_tlog(source: str | Path, output: str | Path,
             "sources": sources_json(log.sources), "vehicle_choice": log.vehicle_choice,
             "boot_offset_us": str(log.info.get("boot_offset_us", 0)),
             "boots": json.dumps({f"{k[0]}.{k[1]}": np.stack(data.boots(k), axis=1).tolist()
-                                 for k in sorted(data.by_source)})}
+                                 for k in sorted(data.by_source)}),
+            "info": json.dumps({k: log.info[k] for k in ("mavlink_versions", "vehicle_boots",
+                                                         "undecoded_mavlink_ids")
+                                if k in log.info})}
     if vehicle is not None:
         meta.update(vehicle_system=str(vehicle[0]), vehicle_component=str(vehicle[1]))
     with LogWriter(output, metadata={cv.META_TLOG: meta}) as writer:
