@@ -157,8 +157,9 @@ def run() -> str:
         f"{made['span_s']:.1f} s each: {made['copies'] * made['span_s'] / 60:.0f} min of flight; "
         f"tiled in {made_s:.0f} s). Each operation in a fresh interpreter, time of the operation "
         "only; extra peak = RSS above the interpreter after imports, numba's cached kernels and a "
-        "small log read (and as a multiple of the log size). Load average (1 min) {load_before:.1f} before, {load_after:.1f} after, on 2 "
-        "shared cores. Reference: pymavlink 2.4.50's own reading, `DFReader_binary(path)` then "
+        f"small log read (and as a multiple of the log size). Load average (1 min) "
+        f"{load_before:.1f} before, {load_after:.1f} after, on 2 shared cores. Reference: "
+        "pymavlink 2.4.50's own reading, `DFReader_binary(path)` then "
         "`recv_msg()` until the end.",
         "",
         "| operation | what it does | s | vs pymavlink read | extra peak MB | peak RSS MB |",
