@@ -15,7 +15,7 @@ import pandas as pd
 from flatuav.frames import quaternion_to_euler
 
 from .attitude import tilt_angle
-from .phases import Phase, nav_state_from_custom_mode, phases_from_status
+from .phases import Phase, phases_from_status
 
 if TYPE_CHECKING:
     from flatuav.logs import FlightLog
@@ -83,7 +83,7 @@ class FlightData:
     attitude: pd.DataFrame | None = None  # roll pitch yaw tilt (rad)
     attitude_sp: pd.DataFrame | None = None  # roll pitch yaw (rad), from q_d or *_body
     position_sp: pd.DataFrame | None = None  # x y z (NED m) from trajectory_setpoint
-    status: pd.DataFrame | None = None  # nav_state arming_state
+    status: pd.DataFrame | None = None  # nav_state arming_state [flight_mode: autopilot's names]
     landed: pd.Series | None = None  # bool, vehicle_land_detected.landed
     altitude_amsl: pd.Series | None = None  # vehicle_global_position.alt, m
     local_origin: tuple[float, float, float] | None = None  # ref_lat deg, ref_lon deg, ref_alt m
@@ -99,6 +99,7 @@ class FlightData:
     #: The plant's ground truth, where the log is a simulator's (:func:`ground_truth`); its
     #: ``position`` *is* ``position`` when the log has no separate estimate.
     truth: GroundTruth | None = None
+    vehicle_choice: str = ""  # a MAVLink log: which sender is the vehicle, and why
 
     @property
     def duration_s(self) -> float:
@@ -179,7 +180,8 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
                                     "tilt": tilt_angle(q)}, index=att.index)
         spans.append((float(att.index[0]), float(att.index[-1])))
     else:
-        fd.notes.append("no vehicle_attitude (q): attitude figure and verdicts unavailable")
+        fd.notes.append("no vehicle_attitude (q): attitude figure and verdicts unavailable"
+                        + _why_no_attitude(log))
 
     sp = _frame(log, "vehicle_attitude_setpoint",
                 [f"q_d[{i}]" for i in range(4)] + ["roll_body", "pitch_body", "yaw_body"], names)
@@ -203,12 +205,9 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
         if lsp is not None and all(c in lsp for c in ("x", "y", "z")):
             fd.position_sp = lsp[["x", "y", "z"]].astype(float)
 
-    status = _frame(log, "vehicle_status", ["nav_state", "arming_state"], names)
-    if status is not None and "nav_state" not in status and "custom_mode" in status:
-        status = status.assign(nav_state=nav_state_from_custom_mode(status["custom_mode"]))
-        fd.notes.append("flight phases from MAVLink HEARTBEAT custom_mode (PX4 modes)")
+    status = _frame(log, "vehicle_status", ["nav_state", "arming_state", "flight_mode"], names)
     if status is not None and "nav_state" in status:
-        fd.status = status[[c for c in ("nav_state", "arming_state") if c in status]]
+        fd.status = status[[c for c in ("nav_state", "arming_state", "flight_mode") if c in status]]
         spans.append((float(status.index[0]), float(status.index[-1])))
     else:
         fd.notes.append("no vehicle_status: flight phases not shaded, manoeuvre start not detected")
@@ -247,6 +246,7 @@ def extract_flight_data(log: FlightLog, source: str = "") -> FlightData:
     fd.default_parameters = _as_dict(defaults) if defaults else None
     fd.changed_parameters = parameter_changes(log)
     fd.messages = normalise_messages(getattr(log, "messages", []))
+    fd.vehicle_choice = getattr(log, "vehicle_choice", "")  # which MAVLink sender, and why
     if getattr(log, "incomplete", False):  # a recorder killed or interrupted: say so first
         fd.notes.insert(0, f"reader: {log.recording}")
     problems = [str(p) for p in getattr(log, "problems", []) or []]
@@ -312,6 +312,16 @@ def ground_truth(log: FlightLog, names: set[str], fd: FlightData, source: str = 
                            ", ".join(topics) + where + " (the built-in vehicle logs its plant's "
                            "state: it flies without an estimator)")
     return None
+
+
+def _why_no_attitude(log: FlightLog) -> str:
+    """``"; <reason>"`` when the reader knows why the log has no attitude (ArduPilot's LOG_BITMASK)."""
+    if (getattr(log, "info", {}) or {}).get("sys_name") != "ArduPilot":
+        return ""
+    from flatuav.logs.dataflash_topics import attitude_not_logged
+
+    reason = attitude_not_logged(getattr(log, "parameters", {}) or {})
+    return f"; {reason}" if reason else ""
 
 
 def default_parameters(log: FlightLog) -> dict[str, Any] | None:

@@ -22,10 +22,11 @@ if TYPE_CHECKING:
     from flatuav.logs import FlightLog
 
 #: File suffixes ``flatuav report DIR/`` picks up.
-LOG_SUFFIXES = (".ulg", ".mcap", ".tlog")
+LOG_SUFFIXES = (".ulg", ".mcap", ".tlog", ".bin", ".log")
 
 
-def load_flight(path: str | Path | FlightLog, truth: str | Path | None = None) -> FlightData:
+def load_flight(path: str | Path | FlightLog, truth: str | Path | None = None,
+                system: int | None = None) -> FlightData:
     """The analysis frames of a :class:`flatuav.logs.FlightLog`, or of the log file at ``path``
     (opened with :func:`flatuav.logs.open_log`).
 
@@ -35,6 +36,9 @@ def load_flight(path: str | Path | FlightLog, truth: str | Path | None = None) -
         Another log of the same flight, on the same clock, that carries the plant's ground truth
         (``flatuav hil``'s MCAP beside PX4's ULog): its truth replaces the log's own (PX4 SITL's
         ULog has ``*_groundtruth`` topics too, but not the arm's angle).
+    system:
+        The MAVLink system read as the vehicle of a tlog (``--system``; default: the lowest system
+        id whose HEARTBEAT names an autopilot).
 
     Raises
     ------
@@ -48,7 +52,7 @@ def load_flight(path: str | Path | FlightLog, truth: str | Path | None = None) -
     if isinstance(path, FlightLog):
         fd = extract_flight_data(path, printable(path.path.name))
     else:
-        fd = extract_flight_data(_open(Path(path)), printable(Path(path).name))
+        fd = extract_flight_data(_open(Path(path), system), printable(Path(path).name))
     if truth is not None:
         truth = Path(truth)
         other = extract_flight_data(_open(truth), printable(truth.name))
@@ -67,13 +71,13 @@ def load_flight(path: str | Path | FlightLog, truth: str | Path | None = None) -
     return fd
 
 
-def _open(path: Path) -> FlightLog:
+def _open(path: Path, system: int | None = None) -> FlightLog:
     from flatuav.logs import open_log
 
     if not path.is_file():
         raise InputError(f"{path}: no such log file")
     try:
-        return open_log(path)
+        return open_log(path, system)
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - the reader's own failure on a non-log file
@@ -117,8 +121,8 @@ class ReportFiles:
 def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Path | None = None,
                 offset_s: float | None = None, json_path: str | Path | None = None,
                 pdf_path: str | Path | None = None, figures_dir: str | Path | None = None,
-                align: str | None = None, truth_path: str | Path | None = None
-                ) -> tuple[Analysis, ReportFiles]:
+                align: str | None = None, truth_path: str | Path | None = None,
+                system: int | None = None) -> tuple[Analysis, ReportFiles]:
     """Write the report of ``log_path`` to ``out_html`` (and the optional outputs).
 
     Parameters
@@ -133,6 +137,9 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
     align:
         "time", "geometry" or None: decided from the log's flight modes
         (:func:`flatuav.analysis.manoeuvre.choose_alignment`).
+    system:
+        ``--system``: the MAVLink system read as the vehicle of a tlog (default: the lowest
+        system id that is a vehicle).
     """
     from flatuav.outputs import output_set
 
@@ -147,7 +154,7 @@ def make_report(log_path: str | Path, out_html: str | Path, plan_path: str | Pat
                  outs.file(Path(pdf_path), "--pdf") if pdf_path is not None else None,
                  outs.folder(Path(figures_dir), "--figures") if figures_dir is not None else None)
         plan = load_plan_file(plan_path)  # a bad plan is refused before the log is read
-        fd = load_flight(log_path, truth_path)
+        fd = load_flight(log_path, truth_path, system)
         an = analyse(fd, plan, offset_s, Path(plan_path).name if plan_path else "plan", align)
         written = write_outputs(an, *temps)
     figures = [Path(figures_dir) / p.name for p in written.figures or []]
