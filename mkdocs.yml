@@ -98,6 +98,7 @@ nav:
       - The built-in vehicle: reference/builtin-vehicle.md
       - The PX4 SITL bridge: reference/hil-bridge.md
       - Logs, conversion and salvage: reference/logs.md
+      - MAVLink and ArduPilot logs: reference/mavlink-and-ardupilot-logs.md
       - Replay in Rerun: reference/replay.md
       - Post-flight reports: reference/report.md
       - Servo link protocol: reference/servo-protocol.md

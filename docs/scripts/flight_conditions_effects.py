@@ -205,8 +205,9 @@ def picture(rows: list[dict], tolerance_cm: float, path: Path, clip_cm: float = 
     ax.set_xlim(0, clip_cm + 6)
     ax.set_xlabel("gripper tip's closest approach to the object, cm "
                   "(turbulence: mean of 8 seeds, line to the worst)", fontsize=8)
-    ax.set_title("The paper grasp under one condition at a time (closed-loop SM-PID; purple: PX4 HIL, "
-                 "one flight each)", fontsize=9)
+    px4 = "; purple: PX4 HIL, one flight each" if any(r["group"] == "px4" for r in rows) else ""
+    ax.set_title(f"The paper grasp under one condition at a time (closed-loop SM-PID{px4})",
+                 fontsize=9)
     ax.set_ylim(-0.8, len(rows) + 0.2)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

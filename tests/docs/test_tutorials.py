@@ -64,7 +64,12 @@ def _real_log_substitutions(tmp_path: Path, request: pytest.FixtureRequest) -> d
     logs.mkdir()
     (logs / "flight.ulg").symlink_to(ulogs / "px4sih__mission_offboard.ulg")
     (logs / "damaged.ulg").symlink_to(ulogs / "pxrs__corrupt_actuator_armed_wrong_size.ulg")
-    return {"~/logs": str(logs)}
+    mavlink = request.getfixturevalue("sample_data") / "mavlink"
+    ardupilot = tmp_path / "ardupilot"
+    ardupilot.mkdir()
+    (ardupilot / "copter.tlog").symlink_to(mavlink / "phoenix__2018-09-17_16-44-06.tlog")
+    (ardupilot / "copter.bin").symlink_to(mavlink / "apdiag__log_0036_mechanical_failure.bin")
+    return {"~/logs": str(logs), "~/ardupilot": str(ardupilot)}
 
 
 #: page -> function(tmp_path, request) -> {text shown: text run here}
@@ -150,7 +155,7 @@ def test_page_runs_end_to_end(page: Path, tmp_path: Path, request: pytest.Fixtur
     subs = SUBSTITUTIONS[rel](tmp_path, request) if rel in SUBSTITUTIONS else {}
     work = tmp_path / "work"
     work.mkdir()
-    for folder in ("examples", "firmware_bridge"):  # as in a clone of the repository
+    for folder in ("examples", "firmware_bridge", "docs"):  # as in a clone of the repository
         (work / folder).symlink_to(db.REPO / folder)
     (work / ".docs-test").mkdir()
     runs = [b for b in db.command_blocks(page) if b.kind == "run"]
