@@ -30,10 +30,15 @@ CLOSEST_APPROACH_BOUND_M = 0.10
 
 
 def _children(pid: int) -> list[int]:
-    try:
-        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-    except OSError:
-        return []
+    """Child processes of ``pid``, of every one of its threads (PX4 is started from the bridge's
+    thread, with PR_SET_PDEATHSIG tied to it, so it is that thread's child, not the main one's)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return out
 
 
 @pytest.mark.timeout(420)
