@@ -1,12 +1,17 @@
-"""SIGINT/SIGTERM at a seeded random moment in every subcommand, and two instances at once.
+"""SIGINT/SIGTERM at a seeded moment while every subcommand runs, and two instances at once.
 
 Each run is ``python -m flatuav ...`` started with :class:`subprocess.Popen` (a Popen child gets
-signals; a bash background job ignores SIGINT). The signal is sent a seeded random delay after the
-command installed its handlers (SIGTERM appears in ``SigCgt`` of ``/proc/PID/status``), inside
-the window in which the command does its work. Asserted: exit 130 / 143, exactly one stderr line
-``error: interrupted by SIG...`` naming what was kept, no traceback, inputs byte-identical, no
-``.partial`` file and no output that the line does not name; a kept flight log reads back with
-``flatuav info``. A run that finished before its moment must have exited 0 with its outputs.
+signals; a bash background job ignores SIGINT). The signal is sent at a seeded fraction (0.1-0.6)
+of the command's own duration, counted from when the command installed its handlers (SIGTERM
+appears in ``SigCgt`` of ``/proc/PID/status``) or, where its work starts later, from its first file.
+The duration is the profile's ``expected_s`` (how long it works, at least) until a run measures it:
+a run that ends before its moment (checked as a complete run: exit 0, every output written) gives
+the command's measured duration, and the case runs again at the same fraction of that, up to
+:data:`RUNS_PER_CASE` runs. Every case must end up signalled while it runs, and
+:func:`test_every_case_was_signalled_while_running` reports how many were and after how many runs.
+Asserted of the signalled run: exit 130 / 143, exactly one stderr line ``error: interrupted by
+SIG...`` naming what was kept, no traceback, inputs byte-identical, no ``.partial`` file and no
+output that the line does not name; a kept flight log reads back with ``flatuav info``.
 
 Two instances: two ``sim`` on the same UDP ports (and, in the sweep, two ``hil`` on the same TCP
 port): the second is refused with the port named, the first keeps running; two ``convert`` to the
@@ -39,6 +44,11 @@ pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
 REPO = Path(__file__).resolve().parents[2]
 #: seconds a command may take to end after the signal (generous: 2 cores shared with other work)
 END_WITHIN_S = 20.0
+#: the moment is this fraction of the command's duration (seeded, uniform)
+MOMENT_FRACTION = (0.1, 0.6)
+#: runs of one case at most: each run that ends before its moment measures the duration again (the
+#: machine's load changes between runs; a second run more than 40 % faster than the first is rare)
+RUNS_PER_CASE = 3
 
 
 @dataclass
@@ -47,7 +57,11 @@ class SignalProfile:
 
     command: str
     argv: list  # tokens as in faultkit: In / Out / Port / Pty / str
-    window_s: tuple[float, float]
+    #: seconds it works at least, before a run has measured it: the moment is a fraction of this
+    #: until a run ends first. sim runs until stopped, and hil, upload and servo wait for a partner
+    #: that never comes until their own timeouts (60, 60 and 30 s), so theirs is the part of that
+    #: wait the test uses.
+    expected_s: float
     #: outputs that may be kept (a streamed log): they must be named and read back
     streamed: tuple[str, ...] = ()
     #: the work has started when a file appears in the case folder (a log, a temp file, the output
@@ -57,31 +71,31 @@ class SignalProfile:
 
 SIGNAL_PROFILES = [
     SignalProfile("plan", ["plan", faultkit.In("spec", "spec.toml"), "-o", faultkit.Out("PLAN.json"),
-                           "--csv", faultkit.Out("plan.csv")], (0.5, 5.0)),
-    SignalProfile("paper-sim", ["paper-sim", "--out", faultkit.Out("papersim", folder=True)], (0.5, 6.0),
+                           "--csv", faultkit.Out("plan.csv")], 5.0),
+    SignalProfile("paper-sim", ["paper-sim", "--out", faultkit.Out("papersim", folder=True)], 6.0,
                   file_marks_start=True),
     SignalProfile("sim", ["sim", "--no-gcs", "--api-port", faultkit.Port("udp"),
                           "--api-remote", faultkit.Port("udp", remote=True), "-o", faultkit.Out("sim.mcap")],
-                  (0.3, 2.5), streamed=("sim.mcap",), file_marks_start=True),
+                  2.5, streamed=("sim.mcap",), file_marks_start=True),
     SignalProfile("hil", ["hil", "--port", faultkit.Port("tcp"), "--connect-timeout", "60",
-                          "-o", faultkit.Out("hil.mcap")], (0.2, 2.0), streamed=("hil.mcap",),
+                          "-o", faultkit.Out("hil.mcap")], 2.0, streamed=("hil.mcap",),
                   file_marks_start=True),
     SignalProfile("export", ["export", faultkit.In("plan", "PLAN.json"), "--mission", faultkit.Out("mission.plan"),
                              "--servo", faultkit.Out("servo.csv"), "--offboard", faultkit.Out("offboard.csv"),
                              "--waypoints", faultkit.Out("waypoints.txt"),
-                             "--mission-json", faultkit.Out("MISSION.json")], (0.2, 1.0)),
+                             "--mission-json", faultkit.Out("MISSION.json")], 1.0),
     SignalProfile("upload", ["upload", faultkit.In("plan", "PLAN.json"), "--connect", faultkit.Port("udp"),
-                             "--timeout", "60"], (0.5, 3.0)),
+                             "--timeout", "60"], 3.0),
     SignalProfile("servo", ["servo", faultkit.In("plan", "PLAN.json"), "--port", faultkit.Pty(),
-                            "--boot-wait", "30"], (0.5, 2.0)),
+                            "--boot-wait", "30"], 2.0),
     SignalProfile("convert", ["convert", faultkit.In("big_ulog", "big.ulg"), "-o", faultkit.Out("big.mcap")],
-                  (0.0, 1.5), file_marks_start=True),
-    SignalProfile("info", ["info", faultkit.In("big_ulog", "big.ulg")], (0.2, 1.5)),
+                  1.5, file_marks_start=True),
+    SignalProfile("info", ["info", faultkit.In("big_ulog", "big.ulg")], 1.5),
     SignalProfile("replay", ["replay", faultkit.In("ulog", "log.ulg"), "--save", faultkit.Out("replay.rrd")],
-                  (0.5, 3.0)),
+                  3.0),
     SignalProfile("report", ["report", faultkit.In("ulog", "log.ulg"), "-o", faultkit.Out("REPORT.html"),
-                             "--json", faultkit.Out("SUMMARY.json")], (0.5, 4.0)),
-    SignalProfile("demo", ["demo", "--out", faultkit.Out("demo", folder=True), "--speed", "4"], (1.0, 6.0),
+                             "--json", faultkit.Out("SUMMARY.json")], 4.0),
+    SignalProfile("demo", ["demo", "--out", faultkit.Out("demo", folder=True), "--speed", "4"], 6.0,
                   file_marks_start=True),
 ]
 
@@ -91,23 +105,19 @@ class SignalCase:
     id: str
     profile: SignalProfile
     signum: int
-    delay_s: float
+    #: the moment, as a fraction of the command's duration
+    fraction: float
 
 
 def signal_cases() -> list[SignalCase]:
     rng = random.Random(faultkit.SEED)
     cases = []
     for p in SIGNAL_PROFILES:
-        lo, hi = p.window_s
-        if faultkit.SWEEP:
-            for signum in (signal.SIGINT, signal.SIGTERM):
-                for _k in range(3):
-                    delay = rng.uniform(lo, hi)
-                    cases.append(SignalCase(f"{p.command}:{signum.name}:{delay:.2f}s", p, signum, delay))
-        else:
-            signum = rng.choice([signal.SIGINT, signal.SIGTERM])
-            delay = rng.uniform(lo, hi)
-            cases.append(SignalCase(f"{p.command}:{signum.name}:{delay:.2f}s", p, signum, delay))
+        signums = (signal.SIGINT, signal.SIGTERM) if faultkit.SWEEP else (rng.choice([signal.SIGINT, signal.SIGTERM]),)
+        for signum in signums:
+            for _k in range(3 if faultkit.SWEEP else 1):
+                fraction = rng.uniform(*MOMENT_FRACTION)
+                cases.append(SignalCase(f"{p.command}:{signum.name}:at{fraction:.2f}", p, signum, fraction))
     return cases
 
 
@@ -128,6 +138,10 @@ class Run:
     signalled: bool = False
     handlers_after_s: float | None = None
     work_started: bool | None = None
+    #: seconds after the start (handlers, or first file) at which the signal was due
+    moment_s: float | None = None
+    #: seconds from the start to the end of a run that ended before its moment (its duration)
+    duration_s: float | None = None
     ended_after_signal_s: float | None = None
     held: list = field(default_factory=list)
 
@@ -188,21 +202,49 @@ def finish(run: Run, proc: subprocess.Popen, limit_s: float = END_WITHIN_S) -> R
     return run
 
 
-def interrupt(case: SignalCase, goods: dict[str, Path], folder: Path) -> Run:
+def interrupt_once(case: SignalCase, duration_s: float, goods: dict[str, Path], folder: Path) -> Run:
+    """One run of ``case``: the signal ``case.fraction * duration_s`` after the work started."""
     run, proc = start(case.profile.argv, goods, folder)
     run.handlers_after_s = wait_for_handlers(proc)
     if run.handlers_after_s is not None and case.profile.file_marks_start:
         run.work_started = wait_for_new_file(proc, folder, set(run.before))
-    if run.handlers_after_s is not None:
-        time.sleep(case.delay_s)
-        if proc.poll() is None:
-            proc.send_signal(case.signum)
-            run.signalled = True
-            t0 = time.monotonic()
-            finish(run, proc)
-            run.ended_after_signal_s = time.monotonic() - t0
-            return run
+    if run.handlers_after_s is None:
+        return finish(run, proc)
+    run.moment_s = case.fraction * duration_s
+    t0 = time.monotonic()
+    try:  # wait for the moment, or for the end of a run faster than that
+        proc.wait(timeout=run.moment_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(case.signum)
+        run.signalled = True
+        t1 = time.monotonic()
+        finish(run, proc)
+        run.ended_after_signal_s = time.monotonic() - t1
+        return run
+    run.duration_s = time.monotonic() - t0
     return finish(run, proc)
+
+
+def interrupt(case: SignalCase, goods: dict[str, Path], folder: Path) -> list[Run]:
+    """Runs of ``case`` until one is signalled while it works (at most :data:`RUNS_PER_CASE`):
+    each run that ends before its moment measures the duration the next moment is drawn from."""
+    runs: list[Run] = []
+    duration_s = case.profile.expected_s
+    for k in range(RUNS_PER_CASE):
+        sub = folder / f"run{k + 1}"
+        sub.mkdir()
+        run = interrupt_once(case, duration_s, goods, sub)
+        runs.append(run)
+        if run.handlers_after_s is None or run.code is None:
+            break  # it failed before its handlers, or hung: nothing to learn from another run
+        if run.signalled and not _signal_came_after_the_end(run, case.signum):
+            break
+        if not run.signalled and run.code != 0:
+            break  # it failed on its own: reported as it is
+        if run.signalled:  # the signal met its exit: it ended at about its moment
+            run.duration_s = run.moment_s
+        duration_s = run.duration_s
+    return runs
 
 
 @pytest.fixture(scope="module")
@@ -279,31 +321,65 @@ def _signal_came_after_the_end(run: Run, signum: signal.Signals) -> bool:
     return said or exiting
 
 
+def signalled_while_running(run: Run, case: SignalCase) -> bool:
+    """The run got its signal while it worked (not after it had ended)."""
+    return run.signalled and not _signal_came_after_the_end(run, case.signum)
+
+
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_interrupt(case: SignalCase, concurrent, capfd) -> None:
-    run = concurrent[case.id]
-    signum = case.signum if run.signalled and not _signal_came_after_the_end(run, case.signum) else None
-    found = run_problems(run, signum, case.profile.streamed)
+    runs: list[Run] = concurrent[case.id]
+    run = runs[-1]
+    found = []
+    for early in runs[:-1]:  # each ended before its moment: a complete run, exit 0 with its outputs
+        found += [f"run {runs.index(early) + 1} (ended {early.duration_s:.2f} s after its start, before its "
+                  f"{early.moment_s:.2f} s moment): {problem}" for problem in run_problems(early, None)]
+    interrupted = signalled_while_running(run, case)
+    found += run_problems(run, case.signum if interrupted else None, case.profile.streamed)
     if run.handlers_after_s is None and run.code not in (0, None):
         found.append(f"ended (exit {run.code}) before installing its signal handlers")
-    if run.work_started is False and run.signalled:
+    elif run.work_started is False and run.signalled:
         found.append("its work (first file) never started within 90 s of its handlers")
+    elif not interrupted and run.code is not None:
+        ended = ("ended before its handlers" if run.handlers_after_s is None else
+                 f"exited {run.code} as its signal came, {run.moment_s:.2f} s after its start, without a "
+                 f"word of it" if run.signalled else f"ended {run.duration_s:.2f} s after its start, before "
+                 f"its {run.moment_s:.2f} s moment")  # fmt: skip
+        found.append(f"never signalled while running in {len(runs)} run(s): the last {ended}")
     for name in case.profile.streamed:
         log = run.folder / name
-        if run.signalled and log.exists():
+        if interrupted and log.exists():
             seen = faultkit.run_in_process(["info", str(log)], capfd, 20.0)
             if seen.code != 0:
                 found.append(f"kept {name} does not read back: info exits {seen.code}: "
                              + (faultkit.error_lines(seen.err) or [""])[0][:160])
             elif "incomplete" not in (seen.out + seen.err).lower():
                 found.append(f"kept {name}: 'flatuav info' does not say the recording is incomplete")
-    note = (f"{case.signum.name} sent {case.delay_s:.2f} s after its start, ended {run.ended_after_signal_s:.1f} s later"
-            if run.signalled else "finished before its moment")
+    note = (f"{case.signum.name} sent {run.moment_s:.2f} s after its start (run {len(runs)}), "
+            f"ended {run.ended_after_signal_s:.1f} s later" if interrupted else "never signalled while running")
     faultkit.record(f"{case.profile.command}:interrupt:{case.id}", "interrupt", ["python -m flatuav", *run.argv],
                     run.code, run.ended_after_signal_s or 0.0, faultkit.error_line(run.err), found, note)
+    moment = f"{run.moment_s:.2f} s" if run.moment_s is not None else "-"
     assert not found, (f"python -m flatuav {' '.join(run.argv)}  ({case.profile.command}, "
-                       f"{case.signum.name} {case.delay_s:.2f} s after its handlers)\n  exit {run.code}; "
+                       f"{case.signum.name} at {moment} after its start, run {len(runs)})\n  exit {run.code}; "
                        f"stderr: {(faultkit.error_lines(run.err) or [''])[-1][:200]}\n  " + "\n  ".join(found))
+
+
+def test_every_case_was_signalled_while_running(concurrent, request, capsys) -> None:
+    """How many cases were signalled while they ran (all must be), and after how many runs."""
+    signalled = [c for c in CASES if signalled_while_running(concurrent[c.id][-1], c)]
+    rerun = [f"{c.profile.command} ({', '.join(f'{r.duration_s:.2f} s' for r in concurrent[c.id][:-1])})"
+             for c in CASES if len(concurrent[c.id]) > 1]
+    line = (f"signal cases: {len(signalled)} of {len(CASES)} signalled while running; "
+            + (f"{len(rerun)} after runs that ended before (or as) their moment came: {', '.join(rerun)}"
+               if rerun else "each in its first run"))
+    reporter = request.config.pluginmanager.getplugin("terminalreporter")
+    if reporter is not None:  # shown in the run's output, not only on failure
+        with capsys.disabled():
+            reporter.write_line("\n" + line)
+    faultkit.record("signals:summary", "interrupt", [], 0, 0.0, line, [] if len(signalled) == len(CASES) else [line])
+    missing = [c.id for c in CASES if c not in signalled]
+    assert not missing, f"{line}; not signalled while running: {', '.join(missing)}"
 
 
 # ----------------------------------------------------------------------------------------------
