@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from flatuav.cli import main  # noqa: E402
-from flatuav.firmware_bridge.mcu_sim import PINS, SimMcu, build, widths_us  # noqa: E402
+from flatuav.firmware_bridge.mcu_sim import CYCLES_PER_US, PINS, SimMcu, build, widths_us  # noqa: E402
 from flatuav.firmware_bridge.serial_link import LinkError, ServoLink  # noqa: E402
-from flatuav.firmware_bridge.servo import load_calibration, servo_schedule, write_schedule_csv  # noqa: E402
+from flatuav.firmware_bridge.servo import load_calibration, servo_schedule  # noqa: E402
 from flatuav.planning.plan_io import REQUIRED_COLUMNS, Plan, save_plan  # noqa: E402
 
 pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
@@ -49,21 +49,66 @@ def test_servo_streams_a_plan_and_reports(fw, tmp_path, capsys) -> None:
     assert hits, "the plan's tilt pulses appear on OC1A"
 
 
-def test_servo_streams_a_schedule_csv(fw, tmp_path, capsys) -> None:
-    from flatuav.planning.plan_io import load_plan
+def _frames_on_pins(trace) -> tuple[np.ndarray, np.ndarray]:
+    """What the pins played, one row per 20 ms PWM period: the tilt pulse's rise (cycles) and the
+    (tilt, yaw, gripper) widths in us. OC1A (tilt) and OC1B (yaw) rise together; the gripper's
+    software pulse on D7 rises 16 us later in the same interrupt (NaN where a channel has none)."""
+    tilt, yaw, grip = (trace.pulses(PINS[c]) for c in ("tilt", "yaw", "gripper"))
+    yaw_by_rise = dict(zip(yaw[:, 0].tolist(), yaw[:, 1].tolist(), strict=True))
+    rises = tilt[:, 0]
+    widths = np.full((len(rises), 3), np.nan)
+    widths[:, 0] = tilt[:, 1] / CYCLES_PER_US
+    widths[:, 1] = [yaw_by_rise.get(r, np.nan) / CYCLES_PER_US for r in rises.tolist()]
+    g = np.minimum(np.searchsorted(grip[:, 0], rises), len(grip) - 1)
+    paired = np.abs(grip[g, 0] - rises - 16 * CYCLES_PER_US) <= 2 * CYCLES_PER_US
+    widths[paired, 2] = grip[g[paired], 1] / CYCLES_PER_US
+    return rises, widths
 
-    sched = servo_schedule(load_plan(_plan_file(tmp_path, 0.4)), None)
-    csv_path = write_schedule_csv(sched, tmp_path / "s.csv")
+
+def test_servo_streams_a_schedule_csv(fw, tmp_path, capsys) -> None:
+    """A schedule CSV (written here with the csv module, seeded pulses over the whole range on all
+    three channels) streamed twice with ``flatuav servo``: the MCU's pins play every row of it, in
+    order, to +-2 us at 20.000 ms, once per stream (the second starts from frame 0 again); between
+    the streams they hold the last row (or, once the link watchdog's 250 ms are up, the calibration's
+    safe pose), nothing else."""
+    import csv
+
+    rng = np.random.default_rng(23)
+    n = 20  # 0.4 s at 50 Hz
+    rows = np.column_stack([rng.integers(500, 2501, n), rng.integers(500, 2501, n),
+                            np.where(rng.random(n) > 0.5, 2000, 1000)])  # fmt: skip
+    csv_path = tmp_path / "s.csv"
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["t_s", "arm_tilt_us", "arm_yaw_us", "gripper_us"])  # `flatuav export --servo`'s
+        writer.writerows([f"{0.02 * k:.3f}", *map(int, row)] for k, row in enumerate(rows))
     with SimMcu(tmp_path) as mcu:
         code = main(["servo", str(csv_path), "--port", mcu.pty, "--status"])
         out = capsys.readouterr().out
-        # a second stream after a finished one starts from frame 0 again
         code2 = main(["servo", str(csv_path), "--port", mcu.pty, "--status"])
         out2 = capsys.readouterr().out
-        mcu.stop()
-    assert code == 0, out
+        trace = mcu.stop()
+    assert code == 0, out  # exit 0: no frame late, lost or NAKed (the pins are checked below)
     assert code2 == 0, out2
     assert "schedule done" in out and "schedule done" in out2
+    rises, played = _frames_on_pins(trace)
+    starts = [k for k in range(len(played) - n + 1) if np.all(np.abs(played[k : k + n] - rows) <= 2.0)]
+    assert len(starts) == 2, (f"the CSV's {n} rows play {len(starts)} time(s) on the pins, expected once per "
+                              f"stream; the first {n + 5} PWM periods on the pins (tilt, yaw, gripper us): "
+                              f"{played[:n + 5].round(1).tolist()}")  # fmt: skip
+    first, second = starts
+    assert second >= first + n
+    for k in starts:
+        err = np.abs(played[k : k + n] - rows)
+        print(f"stream at period {k}: max |pulse - CSV| us: tilt {err[:, 0].max():.3f} yaw {err[:, 1].max():.3f} "
+              f"gripper {err[:, 2].max():.3f}")  # fmt: skip
+        assert np.all(np.abs(np.diff(rises[k : k + n]) / CYCLES_PER_US - 20000.0) <= 2.0)
+    safe = np.asarray(load_calibration(None).safe_pose_us, dtype=float)
+    between = played[first + n : second]
+    held = np.all(np.abs(between - rows[-1]) <= 2.0, axis=1)
+    at_safe = np.all(np.abs(between - safe) <= 2.0, axis=1)
+    assert np.all(held | at_safe), f"between the streams the pins played {between[~(held | at_safe)][:3].tolist()}"
+    print(f"between the streams: {held.sum()} periods hold the last row, then {at_safe.sum()} the safe pose")
 
 
 def test_servo_set_holds_then_safe_pose(fw, tmp_path, capsys) -> None:
