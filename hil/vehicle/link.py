@@ -24,6 +24,9 @@ class LinkStats:
     tx_messages: int = 0
     tx_dropped: int = 0
     unknown_messages: dict[int, int] = field(default_factory=dict)
+    #: datagrams the loss injection dropped, by direction ("rx" | "tx") and MAVLink message id (of
+    #: a received datagram's first frame): which messages of a protocol exchange were lost
+    dropped_by_message: dict[tuple[str, int], int] = field(default_factory=dict)
 
 
 class MavlinkLink:
@@ -112,8 +115,10 @@ class MavlinkLink:
             except OSError:
                 break
             self.stats.rx_datagrams += 1
-            if self._drop("rx", _datagram_msgid(data)):
+            msg_id = _datagram_msgid(data)
+            if self._drop("rx", msg_id):
                 self.stats.rx_dropped += 1
+                self._count_drop("rx", msg_id)
                 continue
             self.remote = (addr[0], addr[1])
             self.partner_seen = True
@@ -162,6 +167,7 @@ class MavlinkLink:
             self._on_traffic(self.name, "tx", bytes(buf))
         if self._drop("tx", msg.get_msgId()):
             self.stats.tx_dropped += 1
+            self._count_drop("tx", msg.get_msgId())
             return
         try:
             self.sock.sendto(buf, self.remote)
@@ -188,6 +194,10 @@ class MavlinkLink:
             stream = self._streams[key] = random.Random(
                 f"{self._seed}:{self.name}:{direction}:{msg_id}")
         return stream.random() < self.loss_fraction
+
+    def _count_drop(self, direction: str, msg_id: int) -> None:
+        key = (direction, msg_id)
+        self.stats.dropped_by_message[key] = self.stats.dropped_by_message.get(key, 0) + 1
 
     def close(self) -> None:
         self.sock.close()

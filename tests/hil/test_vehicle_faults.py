@@ -7,15 +7,18 @@ from __future__ import annotations
 import math
 import struct
 import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
 
 import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw.mission_raw import MissionItem as RawItem
-from mavsdk.plugins.mission_raw.mission_raw import MissionRaw
+from mavsdk.plugins.mission_raw.mission_raw import MissionRaw, MissionRawError
 from pymavlink.dialects.v20 import common as M
 
 from flatuav.hil.vehicle.px4_modes import FlightMode
 from flatuav.hil.vehicle.testing import (
+    RawClient,
     connected_vehicle,
     download_items,
     free_udp_port,
@@ -193,37 +196,150 @@ def test_offboard_setpoints_stopping_trigger_failsafe_within_1s(slow_link):
     assert hb is not None
 
 
-# The drop pattern is fixed by the seed. MAVSDK 4.1 gives an item up after 4 resends
-# (mavlink_mission_transfer_client.cpp, ``retries``), so some 20 % patterns defeat it whatever the
-# vehicle does: of seeds 1..6, 1 and 4 end in MAVSDK TIMEOUT, the others complete.
-SEED = int(__import__("os").environ.get("FLATUAV_LOSS_SEED", "3"))
+# What a MAVSDK mission upload survives at 20 % loss each way. The drops are drawn per message type
+# from seeded streams (hil/vehicle/link.py), so a seed fixes which of each message type's datagrams
+# are lost. The vehicle asks for each item and asks again every 250 ms until it comes (PX4 v1.14,
+# mavlink_mission.cpp: MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT), and MAVSDK 4.1 answers each request
+# (mavlink_mission_transfer_client.cpp, UploadWorkItem: at most 5 sends of one item), so lost
+# requests and items cost only time. The final MISSION_ACK is another matter: once MAVSDK has sent
+# the last item it only waits for that ACK (process_timeout in Step::SendItems counts 5 timeouts of
+# 0.5 s and re-sends nothing), and PX4 sends it once, again only when the last item comes again
+# (handle_mission_item_both, IDLE state: "the GCS did not receive the last ack"), which QGC sends
+# and MAVSDK does not (MAVSDK's own lossy-transfer test, src/system_tests/mission_transfer_lossy.cpp,
+# never drops MISSION_ACK). So when that ACK is the datagram lost, MAVSDK reports TIMEOUT although
+# the vehicle holds the whole mission: with PX4 as with this vehicle. Measured on seeds 0-49: the
+# vehicle held the complete mission after all 50 uploads, MAVSDK said SUCCESS for the 40 whose ACK
+# got through and TIMEOUT for exactly the 10 whose ACK was lost; real PX4 v1.14.3 through a relay
+# as lossy (px4_mission_loss.py): 50 of 50 held, TIMEOUT for exactly the 11 whose ACK was lost,
+# and the repeated last item ACCEPTED 11 of 11. Seed 3 loses requests and items
+# but not the ACK, seed 24 loses requests, items and the ACK. ``FLATUAV_LOSS_SEEDS=0-49`` (or
+# ``3,24,1``) runs others.
+def _seeds(text: str) -> list[int]:
+    seeds: list[int] = []
+    for part in text.split(","):
+        first, _, last = part.strip().partition("-")
+        seeds += range(int(first), int(last or first) + 1)
+    return seeds
 
 
-def test_mission_upload_survives_20_percent_packet_loss():
+LOSS_SEEDS = _seeds(__import__("os").environ.get("FLATUAV_LOSS_SEEDS", "3,24"))
+MAVSDK_GCS_ID = (245, 190)  # Mavsdk::DEFAULT_SYSTEM_ID_GCS, MAV_COMP_ID_MISSIONPLANNER
+LOSSY_ITEMS = [RawItem(i, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, int(i == 0), 1, 0.0, 1.0,
+                       0.0, math.nan, round((HOME[0] + 1e-4 * i) * 1e7), round(HOME[1] * 1e7), 5.0 + i, 0)
+               for i in range(6)]  # fmt: skip
+
+
+def _item_tuple(item) -> tuple:
+    """What an item says (the vehicle stores which one is current apart, as ``current_seq``)."""
+    return (item.seq, item.frame, item.command, item.param1, item.param2, item.x, item.y, item.z)
+
+
+@dataclass
+class LossyUpload:
+    """One seed's upload and download under 20 % loss, and what the vehicle's link dropped."""
+
+    seed: int
+    upload_error: str | None = None
+    stored: list = field(default_factory=list)  # the vehicle's mission after the upload
+    current_seq: int = -1
+    dropped: dict = field(default_factory=dict)  # (direction, msg id) -> datagrams, during the upload
+    request_retries: int = 0
+    uploads_completed: int = 0
+    download_errors: list = field(default_factory=list)
+    downloaded: list | None = None
+    downloaded_current: list | None = None
+    reack: object = None  # the MISSION_ACK a repeated last item got (when the first was lost)
+    tx_fraction: float = 0.0
+    rx_dropped: int = 0
+    rx_datagrams: int = 0
+    vehicle_error: object = None
+
+
+def _lossy_upload(seed: int) -> LossyUpload:
+    result = LossyUpload(seed)
     client_port = free_udp_port()
-    # each datagram dropped with probability 0.2 each way, drawn per message type from seeded
-    # streams: the drops the mission exchange meets do not depend on thread timing
-    vehicle = start_vehicle(client_port, speed=2.0, loss_fraction=0.2, seed=SEED)
+    vehicle = start_vehicle(client_port, speed=2.0, loss_fraction=0.2, seed=seed)
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         mavsdk.add_any_connection(f"udpin://127.0.0.1:{client_port}")
         system = mavsdk.first_autopilot(8.0)
-        assert system is not None
+        assert system is not None, f"seed {seed}: MAVSDK found no autopilot in 8 s"
         raw = MissionRaw(system)
-        items = [RawItem(i, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT,
-                         int(i == 0), 1, 0.0, 1.0, 0.0, math.nan,
-                         round((HOME[0] + 1e-4 * i) * 1e7), round(HOME[1] * 1e7), 5.0 + i, 0)
-                 for i in range(6)]
-        raw.upload_mission(items)
-        down = raw.download_mission()
-        assert [(d.x, d.y, d.z, d.command, d.frame) for d in down] == \
-            [(i.x, i.y, i.z, i.command, i.frame) for i in items]
-        stats = vehicle.links[0].stats
-        assert stats.rx_dropped >= 2  # requests/items really were lost on the way in ...
-        assert 0.15 < stats.tx_dropped / stats.tx_messages < 0.25  # ... and 20 % on the way out
-        assert vehicle.missions.stats.request_retries >= 2
-        assert vehicle.missions.stats.uploads_completed == 1
+        try:
+            raw.upload_mission(LOSSY_ITEMS)
+        except MissionRawError as exc:
+            result.upload_error = str(exc).split(";")[0]
+        link = vehicle.links[0]
+        result.stored = [_item_tuple(i) for i in vehicle.missions.lists[M.MAV_MISSION_TYPE_MISSION]]
+        result.current_seq = vehicle.missions.current_seq
+        result.dropped = dict(link.stats.dropped_by_message)
+        result.request_retries = vehicle.missions.stats.request_retries
+        result.uploads_completed = vehicle.missions.stats.uploads_completed
+        if result.upload_error is not None:  # what QGC does on its ACK timeout: the last item again
+            gcs = RawClient(vehicle.ports["api"], *MAVSDK_GCS_ID)
+            try:
+                last = LOSSY_ITEMS[-1]
+                again = M.MAVLink_mission_item_int_message(
+                    1, 1, last.seq, last.frame, last.command, last.current, last.autocontinue, last.param1,
+                    last.param2, last.param3, last.param4, last.x, last.y, last.z, 0)  # fmt: skip
+                for _ in range(10):  # 20 % loss each way still: until one round trip gets through
+                    gcs.send(again)
+                    result.reack = gcs.recv_match("MISSION_ACK", 0.3)
+                    if result.reack is not None:
+                        break
+            finally:
+                gcs.close()
+        for _attempt in range(3):  # a download meets its own drops: a user tries again
+            try:
+                down = raw.download_mission()
+                result.downloaded = [_item_tuple(d) for d in down]
+                result.downloaded_current = [d.current for d in down]
+                break
+            except MissionRawError as exc:
+                result.download_errors.append(str(exc).split(";")[0])
+        stats = link.stats
+        result.tx_fraction = stats.tx_dropped / stats.tx_messages
+        result.rx_dropped, result.rx_datagrams = stats.rx_dropped, stats.rx_datagrams
     finally:
         mavsdk.destroy()
         vehicle.stop()
-    assert vehicle.error is None
+    result.vehicle_error = vehicle.error
+    return result
+
+
+@pytest.fixture(scope="module")
+def lossy_uploads() -> dict[int, LossyUpload]:
+    """Every seed of :data:`LOSS_SEEDS`, two at a time (each mostly waits on the protocol's timers)."""
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip(LOSS_SEEDS, pool.map(_lossy_upload, LOSS_SEEDS), strict=True))
+
+
+@pytest.mark.parametrize("seed", LOSS_SEEDS, ids=[f"seed{s}" for s in LOSS_SEEDS])
+def test_mission_upload_survives_20_percent_packet_loss(seed, lossy_uploads) -> None:
+    """Whatever the drops, the vehicle ends with exactly the uploaded mission; MAVSDK says SUCCESS
+    exactly when the vehicle's final MISSION_ACK got through and TIMEOUT when it was lost, and then
+    the last item sent again (as QGC does) gets MAV_MISSION_ACCEPTED; each lost item was asked for
+    again; the mission downloads back under the same loss."""
+    r = lossy_uploads[seed]
+    lost = {name: r.dropped.get(key, 0) for name, key in (
+        ("requests", ("tx", M.MAVLINK_MSG_ID_MISSION_REQUEST_INT)), ("items", ("rx", M.MAVLINK_MSG_ID_MISSION_ITEM_INT)),
+        ("counts", ("rx", M.MAVLINK_MSG_ID_MISSION_COUNT)), ("final ACKs", ("tx", M.MAVLINK_MSG_ID_MISSION_ACK)))}  # fmt: skip
+    seen = f"seed {seed}: lost {lost}, MAVSDK upload {r.upload_error or 'SUCCESS'}"
+    assert r.stored == [_item_tuple(i) for i in LOSSY_ITEMS] and r.current_seq == 0, seen
+    assert r.uploads_completed == 1, seen
+    assert r.upload_error == ("TIMEOUT" if lost["final ACKs"] else None), seen
+    if lost["final ACKs"]:
+        assert r.reack is not None and r.reack.type == M.MAV_MISSION_ACCEPTED, seen + ": the repeated last item"
+    assert r.request_retries >= lost["items"], seen  # MAVSDK sends an item only when asked for it
+    assert r.downloaded == r.stored, f"{seen}; download: {r.download_errors}"
+    assert r.downloaded_current == [i.current for i in LOSSY_ITEMS], seen
+    assert 0.15 < r.tx_fraction < 0.25, seen  # hundreds of telemetry messages: 20 % of them lost
+    assert r.vehicle_error is None
+
+
+def test_the_loss_was_20_percent_each_way(lossy_uploads) -> None:
+    """Over the seeds' runs together, 20 % of the datagrams the vehicle received were dropped too
+    (one run receives only some 50: a seed may lose none of them, or a third)."""
+    rx = sum(r.rx_datagrams for r in lossy_uploads.values())
+    dropped = sum(r.rx_dropped for r in lossy_uploads.values())
+    assert 0.1 < dropped / rx < 0.3, f"{dropped} of {rx} received datagrams dropped"
