@@ -173,10 +173,12 @@ def run_stream(
     should_stop:
         Polled before each send; True ends the run early.
     clock:
-        The receiver's clock (s, e.g. :class:`VehicleClock`). When given, setpoint ``i`` is sent
-        when that clock has advanced ``t_s[i]`` since the start, so a simulation that runs slower
-        than ``time_scale`` (PX4 SITL's lockstep on a loaded machine) still gets the plan on its
-        own time base; ``time_scale`` then only sets the polling step. None: the wall clock.
+        The receiver's clock (s): a :class:`flatuav.firmware_bridge.flight_clock.FlightClock`
+        (its ``sleep_until`` waits; a lockstep one drives the vehicle's clock), or a callable read
+        by polling (e.g. :class:`VehicleClock`). When given, setpoint ``i`` is sent when that clock
+        has advanced ``t_s[i]`` since the start, so a simulation that runs slower than
+        ``time_scale`` (PX4 SITL's lockstep on a loaded machine) still gets the plan on its own
+        time base; ``time_scale`` then only sets the polling step. None: the wall clock.
 
     Returns
     -------
@@ -186,6 +188,8 @@ def run_stream(
     """
     if not time_scale > 0:
         raise InputError(f"time scale must be > 0, got {time_scale}")
+    if clock is not None and hasattr(clock, "sleep_until"):
+        return _run_on_flight_clock(stream, send, clock, progress, should_stop)
     if clock is not None:
         return _run_on_clock(stream, send, clock, time_scale, progress, should_stop)
     period = (float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ) / time_scale
@@ -232,6 +236,34 @@ def _run_on_clock(stream: OffboardStream, send: Callable[[int], None], clock: Ca
             progress(done, len(stream))
     stats = jitter_stats(sent[:done], scheduled[:done], period)
     stats.time_base = "vehicle clock"
+    return stats
+
+
+def _run_on_flight_clock(stream: OffboardStream, send: Callable[[int], None], clock,
+                         progress: Callable[[int, int], None] | None,
+                         should_stop: Callable[[], bool] | None) -> JitterStats:
+    """:func:`run_stream` on a :class:`~flatuav.firmware_bridge.flight_clock.FlightClock`: wait
+    until the vehicle's time reaches each setpoint's (``sleep_until``), then send it. On a lockstep
+    clock the vehicle is held there until the next wait grants it the next step, so every control
+    step gets its own setpoint. ``should_stop`` is polled every 20 ms of wall time."""
+    period = float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ
+    start = clock.now_s()
+    scheduled = start + (stream.t_s - stream.t_s[0])
+    sent = np.zeros(len(stream))
+    done = 0
+    checked = time.perf_counter()
+    for i in range(len(stream)):
+        if should_stop is not None and time.perf_counter() - checked > 0.02:
+            checked = time.perf_counter()
+            if should_stop():
+                break
+        sent[i] = clock.sleep_until(float(scheduled[i]))
+        send(i)
+        done = i + 1
+        if progress is not None:
+            progress(done, len(stream))
+    stats = jitter_stats(sent[:done], scheduled[:done], period)
+    stats.time_base = {"lockstep": "vehicle clock, lockstep", "vehicle": "vehicle clock"}.get(clock.kind, "wall clock")
     return stats
 
 

@@ -86,7 +86,8 @@ def fly_plan(
     progress:
         ``progress(stage, completed, total)`` callback (the CLI drives a rich progress bar).
     timeout_s:
-        Wall-clock limit for the upload, and for the flight beyond the plan's duration.
+        Limit of the upload (wall clock: a link protocol) and of the vehicle's health wait, and
+        slack of each flight wait beyond what the flight needs (s of the vehicle's clock).
     fence:
         Geofence to respect; ``None`` with ``use_vehicle_fence`` downloads the vehicle's.
     vehicle_params:
@@ -94,7 +95,8 @@ def fly_plan(
     options:
         Mission building options.
     time_scale:
-        The vehicle simulation's speed-up factor.
+        The vehicle simulation's expected speed-up: only used when the vehicle's own clock
+        cannot be read (no attitude timestamps), to pace the waits on this computer's clock.
     connect_timeout_s:
         How long to wait for an autopilot heartbeat.
     max_home_distance_m:
@@ -174,8 +176,12 @@ def fly_plan(
     says why Hold and not a landing) and the interrupt line says which; exit 130 / 143.
 
     The link is watched throughout (``System.is_connected``): losing it raises :class:`UploadFailed`.
-    ``time_scale`` is the vehicle's speed-up (``flatuav sim --speed N``): setpoints are streamed N×
-    faster in wall-clock time and flight timeouts shrink by N.
+
+    **Clock**: every wait of the flight (health, pre-arm, take-off, first point, the stream, the
+    mission's progress, landing) is on the vehicle's clock (:attr:`VehicleLink.clock`,
+    :mod:`flatuav.firmware_bridge.flight_clock`): PX4's ``time_boot_ms``, which in SITL is its
+    lockstep clock, or, for flatuav's built-in vehicle in lockstep, a clock this client drives,
+    so the flight is the same however busy this computer is. ``report.clock`` says which.
     """
     if mode not in ("mission", "offboard"):
         raise InputError(f"--mode must be mission or offboard, got {mode!r}")
@@ -197,8 +203,9 @@ def fly_plan(
     else:
         refuse_if_unsafe(plan, airframe, None, Home(0.0, 0.0, 0.0), opts.projection)
     report = UploadReport(mode=mode, connect_url=connect_url, anchor=anchor)
-    vehicle = VehicleLink(connect_url, connect_timeout_s, progress)
+    vehicle = VehicleLink(connect_url, connect_timeout_s, progress, time_scale)
     try:
+        report.clock = vehicle.clock.kind
         vehicle.wait_health(timeout_s, progress)
         for name, value in (autopilot_params or {}).items():
             vehicle.set_float_param(name, value)

@@ -15,7 +15,7 @@ from flatuav.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 from flatuav.planning.plan_io import Plan
 
 from .mission import MAV_CMD_NAV_WAYPOINT, MissionBuild, gripper_events
-from .offboard import OffboardStream, VehicleClock, run_stream
+from .offboard import OFFBOARD_RATE_HZ, OffboardStream, run_stream
 from .upload_link import (
     ProgressFn,
     UploadFailed,
@@ -29,7 +29,12 @@ POINT_REACHED_M = 0.5  # the plan's first point: settled within this (m) ...
 SETTLED_M_S = 0.5  # ... and slower than this (m/s): SIH holds only to ~0.3 m, 0.3 m/s ...
 SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
 MISSION_PROGRESS_M = 1.0  # a mission flight is progressing while it moves this much (m) or changes item
-DISARMED_FOR_S = 1.0  # a vehicle disarmed this long (wall s) while it should fly has ended the flight
+DISARMED_FOR_S = 1.0  # a vehicle disarmed this long while it should fly has ended the flight
+POLL_S = 0.05  # every flight wait reads the vehicle's telemetry this often (s of its clock)
+
+# Every wait below is on the vehicle's clock (vehicle.clock, flight_clock.py): its timeouts and
+# polling periods are seconds of the vehicle's time, which a simulator may run faster or slower
+# than this computer's clock, and which a lockstep built-in vehicle only advances while we wait.
 
 
 def plan_home(plan: Plan) -> Home:
@@ -81,7 +86,7 @@ class _StillArmed:
     ("Disarmed by landing"), 10 s after arming without a takeoff (COM_DISARM_PRFLT), or on a kill
     switch; nothing then flies on. MAVSDK's ``armed`` follows HEARTBEAT (1 Hz of the vehicle's
     clock, slower on a loaded SITL), so just after the ARM it can still say disarmed: only a
-    change from armed counts."""
+    change from armed counts. Times are the vehicle's (s)."""
 
     doing: str
     seen_armed: bool = False
@@ -93,7 +98,7 @@ class _StillArmed:
             return
         if not self.seen_armed:
             return
-        now = time.monotonic()
+        now = vehicle.clock.now_s()
         self.disarmed_since = self.disarmed_since if self.disarmed_since is not None else now
         if now - self.disarmed_since >= DISARMED_FOR_S:
             raise UploadFailed(f"the vehicle was disarmed while {self.doing}{detail}: {_where(vehicle)}")
@@ -108,16 +113,18 @@ def _local_ned(vehicle: VehicleLink) -> np.ndarray:
 def _wait_landed(vehicle: VehicleLink, timeout_s: float, progress: ProgressFn | None) -> float:
     """Wait for PX4's land detector (EXTENDED_SYS_STATE landed state ON_GROUND, i.e.
     src/modules/land_detector's ``landed``) and the disarm that follows it (COM_DISARM_LAND);
-    returns the seconds it took. UploadFailed naming where the vehicle is on timeout."""
+    returns the seconds it took (vehicle's clock). UploadFailed naming where the vehicle is on
+    timeout."""
     from mavsdk.plugins.telemetry.telemetry import LandedState
 
-    start = time.monotonic()
-    while time.monotonic() - start < timeout_s:
+    clock = vehicle.clock
+    start = clock.now_s()
+    while clock.now_s() - start < timeout_s:
         vehicle.require_link("landing")
         if vehicle.telemetry.landed_state() == LandedState.ON_GROUND and not vehicle.telemetry.armed():
             report_progress(progress, "land", 1, 1)
-            return time.monotonic() - start
-        time.sleep(0.05)
+            return clock.now_s() - start
+        clock.sleep(POLL_S)
     raise UploadFailed(f"landing not detected by the vehicle within {timeout_s:.0f} s: {_where(vehicle)}")
 
 
@@ -137,7 +144,8 @@ def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progr
     acc = vehicle.float_params().get("NAV_MC_ALT_RAD", 0.8)
     if 0 < target_m < acc:
         acc = target_m / 2.0
-    start = time.monotonic()
+    clock = vehicle.clock
+    start = clock.now_s()
     seen_takeoff = False
     height = math.nan
     armed = _StillArmed(f"taking off to {target_m:.1f} m")
@@ -156,19 +164,20 @@ def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progr
         if in_air and mode == FlightMode.HOLD and (seen_takeoff or height > target_m - acc - 0.2):
             report_progress(progress, "takeoff", target_m, target_m)
             return height
-        if time.monotonic() - start > timeout_s:
+        if clock.now_s() - start > timeout_s:
             raise UploadFailed(f"takeoff to {target_m:.1f} m not completed by the vehicle within {timeout_s:.0f} s: "
                                f"reached {height:.1f} m of {target_m:.1f} m (PX4 accepts within NAV_MC_ALT_RAD "
                                f"= {acc:.2f} m); {_where(vehicle)}")  # fmt: skip
-        time.sleep(0.05)
+        clock.sleep(POLL_S)
 
 
 def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, settle_s: float,
              progress: ProgressFn | None, stage: str) -> float:  # fmt: skip
     """Wait until the vehicle's local position is within ``POINT_REACHED_M`` of ``target_ned_m``
     (local NED, m) and slower than ``SETTLED_M_S`` for ``settle_s`` on end; returns the seconds it
-    took. UploadFailed naming the distance reached on timeout."""
-    start = time.monotonic()
+    took (vehicle's clock). UploadFailed naming the distance reached on timeout."""
+    clock = vehicle.clock
+    start = clock.now_s()
     inside_since: float | None = None
     best = math.inf
     dist = math.inf
@@ -182,7 +191,7 @@ def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, s
         dist = float(np.linalg.norm(pos - target_ned_m))
         best = min(best, dist)
         report_progress(progress, stage, 1.0 if dist < POINT_REACHED_M else 0.0, 1.0)
-        now = time.monotonic()
+        now = clock.now_s()
         if dist < POINT_REACHED_M and float(np.linalg.norm(vel)) < SETTLED_M_S:
             inside_since = inside_since if inside_since is not None else now
             if now - inside_since >= settle_s:
@@ -193,7 +202,7 @@ def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, s
             raise UploadFailed(f"{stage} not reached within {timeout_s:.0f} s: {dist:.2f} m away "
                                f"(closest {best:.2f} m; need < {POINT_REACHED_M} m and < {SETTLED_M_S} m/s "
                                f"for {settle_s:.1f} s); {_where(vehicle)}")  # fmt: skip
-        time.sleep(0.05)
+        clock.sleep(POLL_S)
 
 
 def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: UploadReport,
@@ -201,24 +210,25 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
     """Arm, start the mission and wait until PX4 has finished it and landed.
 
     There is no deadline on the whole flight: PX4 flies a mission far slower than the plan's
-    timing (7.5x the plan on SIH), and SITL's lockstep clock runs behind the wall clock on a
-    loaded machine. The flight fails when it *stalls*: no new mission item and less than
-    ``MISSION_PROGRESS_M`` of movement for ``timeout_s`` plus the mission's longest hold and 30
-    simulated seconds (wall s = simulated s / ``time_scale``).
+    timing (7.5x the plan on SIH). The flight fails when it *stalls*: no new mission item and less
+    than ``MISSION_PROGRESS_M`` of movement for ``timeout_s`` plus the mission's longest hold and 30
+    s, all on the vehicle's clock (``time_scale`` is not used: the waits follow the vehicle).
     """
     from mavsdk.plugins.mission_raw.mission_raw import MissionRawError
 
+    clock = vehicle.clock
     _arm(vehicle, timeout_s)
     start = time.monotonic()
+    start_s = clock.now_s()
     try:
         vehicle.mission.start_mission()
     except MissionRawError as exc:
         raise _action_failed("start the mission", exc, started=False) from None
     report.flown = True
     longest_hold_s = max((i.param1 for i in build.items if i.command == MAV_CMD_NAV_WAYPOINT), default=0.0)
-    stall_s = (30.0 + longest_hold_s) / time_scale + timeout_s
+    stall_s = 30.0 + longest_hold_s + timeout_s
     total = len(build.items)
-    mark_item, mark_ned, mark_t = -1, np.full(3, np.nan), start
+    mark_item, mark_ned, mark_t = -1, np.full(3, np.nan), start_s
     armed = _StillArmed("flying the mission")
     while True:
         vehicle.require_link("flying the mission")
@@ -226,19 +236,20 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
         report_progress(progress, "mission", min(max(prog.current, 0), total), total)
         if vehicle.mission.is_mission_finished() and not vehicle.telemetry.in_air():
             break
-        armed.check(vehicle, f" (at item {prog.current} of {total}, after {time.monotonic() - start:.0f} s)")
+        armed.check(vehicle, f" (at item {prog.current} of {total}, after {clock.now_s() - start_s:.0f} s)")
         ned = _local_ned(vehicle)
-        now = time.monotonic()
+        now = clock.now_s()
         if prog.current != mark_item or bool(np.linalg.norm(ned - mark_ned) >= MISSION_PROGRESS_M):
             mark_item, mark_ned, mark_t = prog.current, ned, now
         elif now - mark_t > stall_s:
             raise UploadFailed(f"mission stalled: no new item and under {MISSION_PROGRESS_M:g} m of movement for "
-                               f"{stall_s:.0f} s, at item {prog.current} of {total} after {now - start:.0f} s; "
+                               f"{stall_s:.0f} s, at item {prog.current} of {total} after {now - start_s:.0f} s; "
                                f"{_where(vehicle)}")  # fmt: skip
-        time.sleep(0.05)
-    _wait_landed(vehicle, 30.0 / time_scale + timeout_s, progress)
+        clock.sleep(POLL_S)
+    _wait_landed(vehicle, 30.0 + timeout_s, progress)
     report.landed = True
     report.flight_s = time.monotonic() - start
+    report.flight_vehicle_s = clock.now_s() - start_s
 
 
 def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, report: UploadReport,
@@ -258,7 +269,8 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
     Notes
     -----
     Frames: offboard setpoints are local NED about the vehicle's home (the stream is shifted from the
-    plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence.
+    plan's home); see :mod:`flatuav.firmware_bridge.upload` for the sequence. Every wait and the
+    stream are on the vehicle's clock (``vehicle.clock``); ``time_scale`` is not used.
     """
     from mavsdk.plugins.action.action import ActionError
     from mavsdk.plugins.offboard.offboard import (
@@ -288,14 +300,16 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         takeoff_alt = float(vehicle.action.get_takeoff_altitude())
     except ActionError:
         pass
+    clock = vehicle.clock
     _arm(vehicle, timeout_s)
     start = time.monotonic()
+    start_s = clock.now_s()
     report.flown = True
     try:
         vehicle.action.takeoff()
     except ActionError as exc:
         raise _action_failed("take off", exc) from None
-    reached = _wait_takeoff(vehicle, takeoff_alt, (30.0 + 3.0 * takeoff_alt) / time_scale + timeout_s, progress)
+    reached = _wait_takeoff(vehicle, takeoff_alt, 30.0 + 3.0 * takeoff_alt + timeout_s, progress)
     report.notes.append(f"takeoff: the vehicle ended it at {reached:.2f} m above home (target {takeoff_alt:.2f} m)")
     if reached < takeoff_alt - 1.0:
         report.notes.append("warning: the vehicle took off lower than asked (its navigator had not yet read the "
@@ -308,8 +322,7 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         raise _action_failed("go to the plan's first point", exc) from None
     pv = vehicle.telemetry.position_velocity_ned().position
     gap = math.dist((pv.north_m, pv.east_m, pv.down_m), first)
-    report.first_point_s = _wait_at(vehicle, first, (20.0 + 2.0 * gap) / time_scale + timeout_s, SETTLE_S / time_scale,
-                                    progress, "first point")  # fmt: skip
+    report.first_point_s = _wait_at(vehicle, first, 20.0 + 2.0 * gap + timeout_s, SETTLE_S, progress, "first point")
     report.notes.append(f"first point {np.round(first, 2).tolist()} m (local NED) reached {gap:.2f} m away from the "
                         f"takeoff end, settled in {report.first_point_s:.1f} s")  # fmt: skip
 
@@ -337,18 +350,17 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
             PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg), AccelerationNed(an, ae, ad)
         )
 
-    clock: VehicleClock | None = VehicleClock(vehicle.boot_time_s, time_scale)
-    if clock.advances(0.5 / time_scale):
-        report.notes.append("offboard stream paced on the vehicle's clock (ATTITUDE_QUATERNION time_boot_ms), "
-                            "so a simulator slower than real time gets the plan on its own time")  # fmt: skip
-    else:
-        clock = None
-        report.notes.append("warning: the vehicle's attitude timestamps did not advance: offboard stream "
-                            "paced on this computer's clock")  # fmt: skip
-    prime_until = time.monotonic() + 0.5 / time_scale
-    while time.monotonic() < prime_until:  # PX4 wants setpoints before OFFBOARD is accepted
+    report.notes.append({
+        "lockstep": "offboard stream on the vehicle's lockstep clock: it steps only once the setpoint for "
+                    "each step has been sent, so the flight does not depend on how busy this computer is",
+        "vehicle": "offboard stream paced on the vehicle's clock (ATTITUDE_QUATERNION time_boot_ms), "
+                   "so a simulator slower than real time gets the plan on its own time",
+    }.get(clock.kind, "warning: the vehicle's attitude timestamps did not advance: offboard stream "
+                      "paced on this computer's clock"))  # fmt: skip
+    prime_until = clock.now_s() + 0.5
+    while clock.now_s() < prime_until - 1e-9:  # PX4 wants setpoints before OFFBOARD is accepted
         send(0)
-        time.sleep(0.02 / time_scale)
+        clock.sleep(1.0 / OFFBOARD_RATE_HZ)
     try:
         vehicle.offboard.start()
     except OffboardError as exc:
@@ -365,7 +377,7 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
                                should_stop=should_stop, clock=clock)  # fmt: skip
     report.setpoints = report.jitter.count
     stream_wall_s = time.monotonic() - stream_wall_start
-    if clock is not None and report.setpoints > 1 and stream_wall_s > 0:
+    if clock.kind != "wall" and report.setpoints > 1 and stream_wall_s > 0:
         vehicle_s = float(stream.t_s[report.setpoints - 1] - stream.t_s[0])
         report.notes.append(f"offboard: the vehicle's clock ran at {vehicle_s / stream_wall_s:.2f}x this "
                             f"computer's during the stream ({vehicle_s:.1f} s in {stream_wall_s:.1f} s)")  # fmt: skip
@@ -373,13 +385,13 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         raise UploadFailed(f"link to the vehicle lost during the offboard stream after {report.setpoints} of {len(stream)} setpoints")
     # Hold the last setpoint until the vehicle is there (within HOLD_REACHED_M) or 3 s simulated.
     last = stream.position_ned_m[-1]
-    hold_until = time.monotonic() + 3.0 / time_scale
+    hold_until = clock.now_s() + 3.0
     settled = False
-    while time.monotonic() < hold_until and not settled:
+    while clock.now_s() < hold_until and not settled:
         send(len(stream) - 1)
+        clock.sleep(1.0 / OFFBOARD_RATE_HZ)
         pv = vehicle.telemetry.position_velocity_ned().position
         settled = math.dist((pv.north_m, pv.east_m, pv.down_m), last) < HOLD_REACHED_M
-        time.sleep(0.02 / time_scale)
     if not settled:
         report.notes.append(f"offboard: the vehicle was not within {HOLD_REACHED_M} m of the last setpoint after 3 s")
     try:  # MAVSDK's Offboard.stop() switches to HOLD, so it must come before the landing
@@ -390,8 +402,9 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         vehicle.action.land()
     except ActionError as exc:
         raise _action_failed("land", exc) from None
-    _wait_landed(vehicle, (30.0 + 3.0 * first_alt) / time_scale + timeout_s, progress)
+    _wait_landed(vehicle, 30.0 + 3.0 * first_alt + timeout_s, progress)
     report.landed = True
     report.flight_s = time.monotonic() - start
+    report.flight_vehicle_s = clock.now_s() - start_s
     final = np.asarray(stream.position_ned_m[-1])
     report.notes.append(f"last setpoint {np.round(final, 2).tolist()} m (local NED)")

@@ -14,6 +14,7 @@ from pathlib import Path
 from flatuav.errors import InputError, Interrupted, UploadFailed, called_from_c, mark_handled
 from flatuav.geodesy import Home
 
+from .flight_clock import FlightClock, flight_clock
 from .mission import MissionItem, check_mission_items, items_match
 from .mission_fence import Fence, fence_from_items
 from .offboard import JitterStats
@@ -69,7 +70,9 @@ __all__ = ["PlanRefused", "UploadFailed", "UploadReport", "VehicleLink"]  # Uplo
 
 @dataclass
 class UploadReport:
-    """What :func:`fly_plan` did and measured (times in s, wall clock)."""
+    """What :func:`fly_plan` did and measured (times in s: wall clock, ``flight_vehicle_s`` on the
+    vehicle's clock; ``clock`` is the kind of clock the flight's waits used,
+    :mod:`flatuav.firmware_bridge.flight_clock`)."""
 
     mode: str
     connect_url: str
@@ -81,6 +84,8 @@ class UploadReport:
     setpoints: int = 0
     jitter: JitterStats | None = None
     flight_s: float = math.nan
+    flight_vehicle_s: float = math.nan
+    clock: str = ""
     first_point_s: float = math.nan
     anchor: str = "plan"
     plan_origin: Home | None = None  # the WGS-84 point the plan's NED origin was put at (anchor vehicle)
@@ -98,7 +103,10 @@ class UploadReport:
         if self.jitter is not None:
             out.append("offboard " + self.jitter.summary())
         if self.flown:
-            out.append(f"flight {self.flight_s:.1f} s wall clock, landed: {'yes' if self.landed else 'no'}")
+            rate = self.flight_vehicle_s / self.flight_s if self.flight_s > 0 else math.nan
+            out.append(f"flight {self.flight_vehicle_s:.1f} s on the vehicle's clock ({self.clock}) in "
+                       f"{self.flight_s:.1f} s wall clock ({rate:.1f}x real time), landed: "
+                       f"{'yes' if self.landed else 'no'}")
         return out + self.notes
 
 
@@ -114,13 +122,18 @@ class VehicleLink:
     -----
     Used by :mod:`flatuav.firmware_bridge.upload` (see there for the sequence). MAVSDK-Python 4.x (the
     ctypes binding of the C++ library); all calls are the blocking ones except the upload, which
-    uses ``upload_mission_with_progress_async`` to drive the progress bar.
+    uses ``upload_mission_with_progress_async`` to drive the progress bar. Every wait of a flight
+    is on :attr:`clock`, the vehicle's clock (``time_scale``: the vehicle's expected speed-up, for
+    a vehicle that sends no attitude stamps).
     """
 
-    def __init__(self, url: str, timeout_s: float, progress: ProgressFn | None) -> None:
+    def __init__(self, url: str, timeout_s: float, progress: ProgressFn | None,
+                 time_scale: float = 1.0) -> None:
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 
         self.url = url
+        self.time_scale = time_scale
+        self._clock: FlightClock | None = None
         self._down_since: float | None = None
         self._params: dict[str, float] | None = None
         self.sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -257,8 +270,20 @@ class VehicleLink:
             mark_handled(second)  # ends the Hold wait; the first interrupt goes on
             return "Hold command not confirmed (second interrupt)"
 
+    @property
+    def clock(self) -> FlightClock:
+        """The vehicle's clock (:func:`flatuav.firmware_bridge.flight_clock.flight_clock`, chosen on
+        first use: a lockstep built-in vehicle is driven from then on)."""
+        if self._clock is None:
+            self._clock = flight_clock(self.system, self.boot_time_s, self.link_lost, self.time_scale)
+        return self._clock
+
     def close(self) -> None:
-        self.sdk.destroy()
+        try:
+            if self._clock is not None:
+                self._clock.close()
+        finally:
+            self.sdk.destroy()
 
     def link_lost(self) -> bool:
         """True once MAVSDK has reported the system disconnected (no HEARTBEAT for 3 s) for
@@ -281,18 +306,21 @@ class VehicleLink:
         return [name for name, ok in vars(health).items() if name.startswith("is_") and not ok]
 
     def wait_health(self, timeout_s: float, progress: ProgressFn | None) -> None:
-        deadline = time.monotonic() + timeout_s
+        """Until MAVSDK's ``health_all_ok``, at most ``timeout_s`` of the vehicle's clock."""
+        clock = self.clock
+        deadline = clock.now_s() + timeout_s
         while not self.telemetry.health_all_ok():
             self.require_link("waiting for health")
-            if time.monotonic() > deadline:
+            if clock.now_s() > deadline:
                 bad = self.failing_health_checks()
                 raise UploadFailed(f"vehicle not healthy after {timeout_s:.0f} s: {', '.join(bad) or 'unknown'} false")
             report_progress(progress, "health", 0, 1)
-            time.sleep(0.1)
+            clock.sleep(0.1)
         report_progress(progress, "health", 1, 1)
 
     def wait_armable(self, timeout_s: float) -> None:
-        """Until the vehicle says it would arm in its current mode, at most ``timeout_s`` (wall s).
+        """Until the vehicle says it would arm in its current mode, at most ``timeout_s`` (s of
+        the vehicle's clock).
 
         MAVSDK's ``health_all_ok`` does not cover arming: PX4 v1.14 sets SYS_STATUS's
         MAV_SYS_STATUS_PREARM_CHECK (MAVSDK's ``Health.is_armable``) when its health report allows
@@ -302,14 +330,15 @@ class VehicleLink:
         estimatorCheck.cpp, ``checkPosVelValidity``). An ARM sent inside that second is DENIED.
         Raises UploadFailed naming the checks still false.
         """
-        deadline = time.monotonic() + timeout_s
+        clock = self.clock
+        deadline = clock.now_s() + timeout_s
         while not self.telemetry.health().is_armable:
             self.require_link("waiting for the vehicle's pre-arm checks")
-            if time.monotonic() > deadline:
+            if clock.now_s() > deadline:
                 bad = self.failing_health_checks()
                 raise UploadFailed(f"vehicle not ready to arm after {timeout_s:.0f} s (its pre-arm checks fail: "
                                    f"{', '.join(bad)} false); nothing started")  # fmt: skip
-            time.sleep(POLL_S)
+            clock.sleep(POLL_S)
 
     def float_params(self) -> dict[str, float]:
         """Every REAL32 parameter of the vehicle (one PARAM_REQUEST_LIST; {} when it fails)."""

@@ -24,18 +24,25 @@ class VehicleConfig:
 
     Ports: ``*_local_port`` is where the vehicle listens (0 = pick a free port, read
     :attr:`BuiltinVehicle.ports` afterwards), ``*_remote`` where it sends until a client writes.
-    ``speed``: simulated seconds per wall second (1 = real time); ``lockstep=True`` runs as fast as
-    the CPU allows (ignores ``speed``). ``duration_s``: stop after this much simulated time
+    ``*_remote`` None: send nothing on that link until a client writes to it.
+    ``speed``: simulated seconds per wall second (1 = real time) on the wall clock.
+    ``lockstep=True``: the vehicle's own clock, stepped as fast as the CPU allows (``speed`` is
+    ignored), held by a client that drives it (:mod:`flatuav.hil.vehicle.clock`);
+    ``wait_for_client``: in lockstep, the clock runs only on a client's grants (from t = 0);
+    ``max_speed``: in lockstep, at most this many simulated s per wall s (None: no cap), to watch
+    a flight that stays on the vehicle's clock. ``duration_s``: stop after this much simulated time
     (None: until stopped). ``record``: MCAP output path (None: no recording).
     """
 
     api_local_port: int = API_LOCAL_PORT
-    api_remote: tuple[str, int] = ("127.0.0.1", API_REMOTE_PORT)
+    api_remote: tuple[str, int] | None = ("127.0.0.1", API_REMOTE_PORT)
     gcs_local_port: int | None = GCS_LOCAL_PORT  # None: no GCS link
-    gcs_remote: tuple[str, int] = ("127.0.0.1", GCS_REMOTE_PORT)
+    gcs_remote: tuple[str, int] | None = ("127.0.0.1", GCS_REMOTE_PORT)
     bind_host: str = "127.0.0.1"
     speed: float = 1.0
     lockstep: bool = False
+    wait_for_client: bool = False
+    max_speed: float | None = None
     duration_s: float | None = None
     home: Home = PX4_SITL_HOME
     vehicle: str | Path | None = None  # vehicle TOML (None: planning's default)
@@ -56,14 +63,19 @@ class VehicleConfig:
     def validate(self) -> None:
         """Raise :class:`InputError` naming the first bad option (checks of :mod:`flatuav.validate`)."""
         v.positive(self.speed, "--speed", "simulated s per wall s", MAX_SPEED)
+        if self.max_speed is not None:
+            v.positive(self.max_speed, "max_speed", "simulated s per wall s", MAX_SPEED)
+        if (self.wait_for_client or self.max_speed is not None) and not self.lockstep:
+            raise InputError("wait_for_client and max_speed need lockstep=True (the vehicle's own clock)")
         if self.duration_s is not None:
             v.positive(self.duration_s, "--duration", "s simulated", MAX_DURATION_S)
         v.in_range(self.loss_fraction, "--loss", 0.0, 1.0, "fraction of datagrams", high_open=True)
         v.port(self.api_local_port, "--api-port", allow_zero=True)
         if self.gcs_local_port is not None:
             v.port(self.gcs_local_port, "--gcs-port", allow_zero=True)
-        for option, (_host, port) in (("--api-remote", self.api_remote), ("--gcs-remote", self.gcs_remote)):
-            v.port(port, option)
+        for option, remote in (("--api-remote", self.api_remote), ("--gcs-remote", self.gcs_remote)):
+            if remote is not None:
+                v.port(remote[1], option)
         h = self.home
         v.geodetic_home(h.lat_deg, h.lon_deg, h.alt_m, "--home")
         if self.loss_model not in ("random", "even"):

@@ -18,6 +18,7 @@ from ..closed_loop import ClosedLoop, Setpoint, VehicleState
 from . import flight_rules as rules
 from . import telemetry as tm
 from .arm_driver import ArmDriver
+from .clock import DRIVER_SILENT_S, ClockGate
 from .commander import Commander
 from .config import VehicleConfig
 from .link import MavlinkLink
@@ -44,9 +45,12 @@ class BuiltinVehicle:
     applies the :mod:`~flatuav.hil.vehicle.flight_rules` events, runs the navigator, steps
     :class:`flatuav.hil.closed_loop.ClosedLoop` by one control period (``1 / control_rate_hz`` of
     simulated time), sends the telemetry that is due and records the run. Pacing: simulated time
-    advances ``speed`` times faster than wall time (``lockstep``: as fast as the CPU allows).
-    While disarmed or landed the plant is held on the ground (z = 0, the home altitude); it is
-    released when a takeoff climbs.
+    advances ``speed`` times faster than wall time, or, with ``lockstep``, on the vehicle's own
+    clock, as fast as the CPU allows (at most ``max_speed``) and only as far as the client that
+    drives it lets it (:class:`~flatuav.hil.vehicle.clock.ClockGate`; while held, the vehicle
+    answers every message at once and sends a heartbeat each wall-clock second). While disarmed or
+    landed the plant is held on the ground (z = 0, the home altitude); it is released when a
+    takeoff climbs.
 
     Parameters
     ----------
@@ -67,8 +71,11 @@ class BuiltinVehicle:
         cfg = self.config
         self.home: Home = cfg.home
         self.params = ParamStore()
+        self.params.set("FLAT_LOCKSTEP", int(cfg.lockstep))
+        self.clock = ClockGate(cfg.wait_for_client) if cfg.lockstep else None
         self.status = Status()
-        self.t_s = 0.0
+        self.t_s = 0.0  # simulated s since boot: steps * dt_s (a product, so it does not drift)
+        self.steps = 0
         self.stopped_at_s: float | None = None  # simulated time the run was ended by an exception
         self.dt_s = 1.0 / cfg.control_rate_hz
         self.plant = ClosedLoop(cfg.vehicle, cfg.gains, cfg.controller, cfg.physics_rate_hz,
@@ -102,7 +109,7 @@ class BuiltinVehicle:
         self.navigator.enter(self.status.mode, self.status, self.state.position_ned_m, 0.0)
         self.commander = Commander(self)
         self.endpoint = MavlinkEndpoint(self.links, self, self.commander, self.params,
-                                        self.missions)
+                                        self.missions, self.clock)
         self.target = Target(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0)
         self.arm_driver = ArmDriver(cfg.arm_trajectory) if cfg.arm_trajectory is not None else None
         self._stop = threading.Event()
@@ -195,11 +202,21 @@ class BuiltinVehicle:
         cfg = self.config
         wall0 = time.monotonic()
         sim0 = self.t_s
+        next_wall = wall0  # lockstep with max_speed: the earliest wall time of the next step
         while not self._stop.is_set():
             if cfg.duration_s is not None and self.t_s >= cfg.duration_s - 1e-9:
                 break
-            if cfg.lockstep:
+            if self.clock is not None:
                 self._poll(0.0)
+                if not self.clock.may_step(self.t_s):
+                    self._hold()
+                    continue
+                if cfg.max_speed is not None:
+                    while not self._stop.is_set() and time.monotonic() < next_wall:
+                        self._poll(next_wall - time.monotonic())
+                    next_wall = max(next_wall, time.monotonic()) + self.dt_s / cfg.max_speed
+                    if not self.clock.may_step(self.t_s):
+                        continue
             else:
                 target_wall = wall0 + (self.t_s + self.dt_s - sim0) / cfg.speed
                 while not self._stop.is_set():
@@ -218,6 +235,23 @@ class BuiltinVehicle:
     def _poll(self, timeout_s: float) -> None:
         if not self.endpoint.poll(timeout_s):
             self._stop.set()
+
+    def _hold(self) -> None:
+        """The lockstep clock is held: answer the grant just reached, keep the link and the
+        mission protocol alive (wall clock), wait for the next datagram (at most 50 ms)."""
+        clock = self.clock
+        assert clock is not None
+        if clock.answer_due:
+            self.endpoint.answer_clock()
+        self.endpoint.send_wall_heartbeat()
+        self.missions.poll()
+        if clock.driver is not None and not clock.wait_for_client and \
+                time.monotonic() - self.endpoint.heard_wall_s[clock.driver] > DRIVER_SILENT_S:
+            clock.release()
+            self.statustext(f"Lockstep: the client driving the clock went silent at t={self.t_s:.2f} s, "
+                            "running free", M.MAV_SEVERITY_WARNING)
+            return
+        self._poll(0.05)
 
     def tick(self) -> None:
         """Advance one control period: failsafes, navigator, plant, telemetry, recording."""
@@ -241,7 +275,8 @@ class BuiltinVehicle:
                                              self.t_s))
         else:
             self._hold_on_ground()
-        self.t_s += dt
+        self.steps += 1
+        self.t_s = self.steps * dt
         self.battery = rules.drain(self.battery, self.state.rotor_forces_n, dt)
         self.endpoint.send_telemetry()
         if self.recorder is not None:
@@ -255,6 +290,7 @@ class BuiltinVehicle:
                     self.statustext(text, M.MAV_SEVERITY_CRITICAL)
                     self.switch_mode(mode)
                     self.status.failsafe = reason
+                    self._announce()
                 case rules.Disarm(reason=reason):
                     self.disarm(reason)
                 case rules.Landed(t_s=t_s):
@@ -313,6 +349,7 @@ class BuiltinVehicle:
         st.failsafe = ""
         pos, yaw = self.position_yaw()
         self.navigator.enter(st.mode, st, pos, yaw)
+        self._announce()
         self.statustext("Armed by external command", M.MAV_SEVERITY_INFO)
 
     def disarm(self, reason: str) -> None:
@@ -322,6 +359,7 @@ class BuiltinVehicle:
             self.statustext("Disarmed in air", M.MAV_SEVERITY_CRITICAL)
         st.landed_state = ON_GROUND
         self._hold_on_ground()
+        self._announce()
         self.statustext(reason, M.MAV_SEVERITY_INFO)
 
     def switch_mode(self, mode: FlightMode) -> None:
@@ -332,6 +370,12 @@ class BuiltinVehicle:
         if self.arm_driver is not None and mode == FlightMode.OFFBOARD and st.flying:
             self.arm_driver.start(self.t_s)
         self.navigator.enter(mode, st, pos, yaw)
+        self._announce()
+
+    def _announce(self) -> None:
+        """A HEARTBEAT on every link now: every change a heartbeat carries (mode, armed,
+        failsafe) is sent when it happens, so what a client knows of it does not depend on when
+        the wall-clock heartbeat went out."""
         self.endpoint.broadcast(tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, self.links[0].mav,
                                          self.snapshot()))
 

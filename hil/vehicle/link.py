@@ -36,7 +36,7 @@ class MavlinkLink:
     local_port:
         UDP port to bind (0: any free port; read :attr:`local_port` afterwards).
     remote:
-        (host, port) to send to until a partner writes to us.
+        (host, port) to send to until a partner writes to us (None: nothing is sent until then).
     loss_fraction:
         Fraction in [0, 1) of datagrams dropped in each direction (fault injection).
     loss_model:
@@ -56,7 +56,7 @@ class MavlinkLink:
         self,
         name: str,
         local_port: int,
-        remote: tuple[str, int],
+        remote: tuple[str, int] | None,
         *,
         bind_host: str = "127.0.0.1",
         system_id: int = 1,
@@ -90,6 +90,7 @@ class MavlinkLink:
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.partner_seen = False
+        self.new_partner = False  # a datagram came from an address not heard before (cleared by the reader)
 
     @property
     def local_port(self) -> int:
@@ -115,7 +116,9 @@ class MavlinkLink:
             if self._drop("rx", _datagram_msgid(data)):
                 self.stats.rx_dropped += 1
                 continue
-            self.remote = (addr[0], addr[1])
+            if self.remote != (addr[0], addr[1]):
+                self.remote = (addr[0], addr[1])
+                self.new_partner = True
             self.partner_seen = True
             if self._on_traffic is not None:
                 self._on_traffic(self.name, "rx", data)
@@ -162,6 +165,8 @@ class MavlinkLink:
             self._on_traffic(self.name, "tx", bytes(buf))
         if self._drop("tx", msg.get_msgId()):
             self.stats.tx_dropped += 1
+            return
+        if self.remote is None:
             return
         try:
             self.sock.sendto(buf, self.remote)

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import telemetry as tm
+from .clock import ClockGate
 from .commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, addressed_to_us, command_params
 from .config import VehicleConfig
 from .control import VehicleControl
@@ -57,18 +58,23 @@ class MavlinkEndpoint:
 
     Routing: commands to the :class:`~flatuav.hil.vehicle.commander.Commander` (stream commands
     answered here), PARAM_* to the parameter store, MISSION_* to the mission server, offboard
-    setpoints (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the vehicle; TIMESYNC and PING are
-    answered here. Telemetry: the streams due on each link's schedule (simulated clock) plus a
-    heartbeat every wall-clock second, which MAVSDK needs. Nothing is sent once closed.
+    setpoints (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the vehicle, SYSTEM_TIME clock
+    grants to the lockstep ``clock`` (:mod:`flatuav.hil.vehicle.clock`; None: not in lockstep,
+    SYSTEM_TIME is ignored); TIMESYNC and PING are answered here. Telemetry: the streams due on
+    each link's schedule (simulated clock) plus a heartbeat every wall-clock second, which MAVSDK
+    needs (also while a lockstep clock is held), and one at once to a client heard for the first
+    time. Nothing is sent once closed.
     """
 
     def __init__(self, links: list[MavlinkLink], vehicle: VehicleControl, commander: Commander,
-                 params: ParamStore, missions: MissionServer) -> None:
+                 params: ParamStore, missions: MissionServer, clock: ClockGate | None = None) -> None:
         self.links = links
         self.vehicle = vehicle
         self.commander = commander
         self.params = params
         self.missions = missions
+        self.clock = clock
+        self.heard_wall_s = {link.name: time.monotonic() for link in links}  # last datagram from a client
         self.schedules = {
             link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
                                          else tm.NORMAL_RATES_HZ)
@@ -120,7 +126,13 @@ class MavlinkEndpoint:
             return False
         for sock in ready:
             link = self._by_fd[sock.fileno()]
-            for msg in link.receive():
+            msgs = link.receive()
+            if msgs:
+                self.heard_wall_s[link.name] = time.monotonic()
+            if link.new_partner:  # tell a new client at once who we are (MAVSDK waits for it)
+                link.new_partner = False
+                self.send(link, tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, link.mav, self.vehicle.snapshot()))
+            for msg in msgs:
                 try:
                     self.dispatch(msg, link)
                 except Exception as exc:  # one bad message must not stop the vehicle
@@ -147,6 +159,9 @@ class MavlinkEndpoint:
             self.missions.handle(msg, link)
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._offboard(msg)
+        elif kind == "SYSTEM_TIME":
+            if self.clock is not None:
+                self.clock.grant(link.name, int(msg.time_unix_usec), int(msg.time_boot_ms))
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 self.send(link, link.mav.timesync_encode(int(self.vehicle.t_s * 1e9), msg.ts1))
@@ -195,6 +210,26 @@ class MavlinkEndpoint:
             v.set_offboard_setpoint(sp)
 
     # -- telemetry ---------------------------------------------------------------------------
+    def answer_clock(self) -> None:
+        """SYSTEM_TIME (``time_unix_usec`` 0, ``time_boot_ms`` = now) to the client that drives
+        the lockstep clock: the answer to its grant, after everything the vehicle sent before."""
+        clock = self.clock
+        if clock is None or clock.driver is None:
+            return
+        for link in self.links:
+            if link.name == clock.driver:
+                self.send(link, link.mav.system_time_encode(0, int(round(self.vehicle.t_s * 1000)) & 0xFFFFFFFF))
+        clock.answer_due = False
+
+    def send_wall_heartbeat(self) -> None:
+        """A HEARTBEAT on every link if none went out for a wall-clock second (while the clock is held)."""
+        now = time.monotonic()
+        if now - self._last_wall_heartbeat > 1.0:
+            self._last_wall_heartbeat = now
+            snap = self.vehicle.snapshot()
+            for link in self.links:
+                self.send(link, tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, link.mav, snap))
+
     def send_telemetry(self) -> None:
         """The streams due now on each link (one snapshot shared by all of them)."""
         snap = None

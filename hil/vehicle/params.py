@@ -18,6 +18,7 @@ class Param:
     value: float | int
     kind: int  # REAL32 or INT32
     doc: str = ""
+    read_only: bool = False  # PARAM_SET is answered with the value in force, unchanged
 
 
 #: PX4 names and defaults (multicopter) of what the built-in vehicle uses, plus flatuav's own.
@@ -41,6 +42,8 @@ DEFAULT_PARAMS: tuple[Param, ...] = (
     Param("COM_DISARM_LAND", 2.0, REAL32, "auto-disarm after landing, s"),
     Param("FLAT_ARM_SERVO", 1, INT32, "flatuav: DO_SET_SERVO instance driving the arm angle"),
     Param("FLAT_GRIP_SERVO", 3, INT32, "flatuav: DO_SET_SERVO instance of the gripper"),
+    Param("FLAT_LOCKSTEP", 0, INT32, "flatuav: 1 = lockstep (a client's SYSTEM_TIME grants drive the "
+          "clock, docs/concepts/simulated-clock.md), 0 = paced by the wall clock", read_only=True),
 )
 
 
@@ -66,11 +69,12 @@ class ParamStore:
     PX4 stores INT32 parameters bytewise in PARAM_VALUE.param_value (the float's four bytes are the
     int's; MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) and REAL32 as plain floats. PARAM_SET is
     answered with the PARAM_VALUE now in force (PX4 ``src/modules/mavlink/mavlink_parameters.cpp``); an
-    unknown name gets no answer, a non-finite value is refused (the old value is echoed).
+    unknown name gets no answer, a non-finite value or a read-only parameter is refused (the old
+    value is echoed).
     """
 
     def __init__(self, params: tuple[Param, ...] = DEFAULT_PARAMS) -> None:
-        self._params = [Param(p.name, p.value, p.kind, p.doc) for p in params]
+        self._params = [Param(p.name, p.value, p.kind, p.doc, p.read_only) for p in params]
         self._by_name = {p.name: i for i, p in enumerate(self._params)}
 
     def __len__(self) -> int:
@@ -109,7 +113,7 @@ class ParamStore:
                 return []
             param = self._params[index]
             value = decode_value(msg.param_value, param.kind)
-            if isinstance(value, float) and not math.isfinite(value):
+            if param.read_only or isinstance(value, float) and not math.isfinite(value):
                 return [self._value_msg(mav, index)]
             param.value = value
             return [self._value_msg(mav, index)]

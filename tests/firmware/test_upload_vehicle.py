@@ -402,6 +402,8 @@ class _GcsInterference:
     started_s: float  # time.monotonic() when fly_plan was called, when the command went, when it failed
     commanded_s: float
     ended_s: float
+    commanded_vehicle_s: float  # the vehicle's clock when the command went and when the upload failed
+    ended_vehicle_s: float
     vehicle: BuiltinVehicle
 
 
@@ -419,7 +421,7 @@ def _mission_with_a_gcs_command(command: int, *params: float, timeout_s: float) 
 
     def progress(stage: str, done: float, total: float) -> None:
         if stage == "mission" and done >= 3 and not acks:
-            commanded.append(time.monotonic())
+            commanded.extend((time.monotonic(), vehicle.t_s))
             acks.append(pilot.command(command, *params))
 
     try:
@@ -427,24 +429,27 @@ def _mission_with_a_gcs_command(command: int, *params: float, timeout_s: float) 
         with pytest.raises(UploadFailed) as err:
             fly_plan(grasp_plan(), f"udpin://127.0.0.1:{client_port}", mode="mission", fly=True,
                      progress=progress, timeout_s=timeout_s, time_scale=SPEED)  # fmt: skip
-        ended = time.monotonic()
+        ended, ended_vehicle_s = time.monotonic(), vehicle.t_s
     finally:
         vehicle.stop()
         pilot.close()
     assert acks and acks[0] is not None and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
-    return _GcsInterference(err.value, started, commanded[0], ended, vehicle)
+    return _GcsInterference(err.value, started, commanded[0], ended, commanded[1], ended_vehicle_s, vehicle)
 
 
 def test_a_mission_that_stops_progressing_is_a_clear_error_not_an_endless_wait() -> None:
     """The pilot switches the vehicle to Hold from a ground station on the GCS link mid-mission:
     the item stops advancing and the vehicle stops moving, so the uploader gives up after its
-    stall time ((30 s simulated + longest hold) / speed + --timeout) and says where it stopped."""
+    stall time (30 s + longest hold + --timeout, on the vehicle's clock) and says where it stopped."""
     run = _mission_with_a_gcs_command(mavlink2.MAV_CMD_DO_SET_MODE,  # PX4 AUTO.LOITER: main mode 4, sub mode 3
                                       mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, timeout_s=2.0)  # fmt: skip
     message = str(run.error)
-    assert message.startswith("mission stalled: no new item and under 1 m of movement for 8 s, at item "), message
+    assert message.startswith("mission stalled: no new item and under 1 m of movement for 32 s, at item "), message
     assert "flight mode HOLD" in message and "armed" in message and "\n" not in message
-    assert run.ended_s - run.started_s < 40.0  # stall time 8 s after the switch, not a deadline on the whole flight
+    # the stall time after the switch on the vehicle's clock (SPEED x faster than the wall clock),
+    # not a deadline on the whole flight
+    assert 32.0 <= run.ended_vehicle_s - run.commanded_vehicle_s < 36.0
+    assert run.ended_s - run.started_s < 40.0
     assert run.vehicle.error is None
 
 
@@ -452,14 +457,15 @@ def test_a_failed_flight_ends_with_what_the_vehicle_said() -> None:
     """A kill switch mid-mission (forced disarm from the GCS link): the uploader fails at once (the
     vehicle disarmed for 1 s, not its stall time), and its line ends with what the vehicle said: the
     built-in vehicle, like PX4's commander, sends "Disarmed in air" (CRITICAL STATUSTEXT); its INFO
-    texts ("Armed by external command") are left out."""
+    texts ("Armed by external command") are left out. The second is the vehicle's."""
     run = _mission_with_a_gcs_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196, timeout_s=30.0)
     message = str(run.error)
     assert re.match(r"the vehicle was disarmed while flying the mission \(at item [34] of \d+, after \d+ s\): ",
                     message), message  # fmt: skip
     assert "landed state ON_GROUND, disarmed" in message
     assert message.endswith("; the vehicle said: 'Disarmed in air'"), message
-    assert 1.0 <= run.ended_s - run.commanded_s < 5.0  # 1 s disarmed, not the stall time (30 s + 30 s / speed)
+    # 1 s disarmed on the vehicle's clock, not the stall time (30 s + --timeout)
+    assert 1.0 <= run.ended_vehicle_s - run.commanded_vehicle_s < 1.5
     assert "Armed by external command" not in message and "\n" not in message
 
 
