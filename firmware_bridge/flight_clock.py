@@ -6,7 +6,7 @@ Three kinds (:func:`flight_clock` picks one once connected):
 - ``lockstep``: the built-in vehicle in lockstep (``flatuav sim --lockstep``, ``flatuav demo``): this
   client *drives* its clock. Each wait grants the vehicle the time it waits for (SYSTEM_TIME with
   ``time_unix_usec = 0``, ``time_boot_ms`` = the time) and returns when the vehicle says it got
-  there; the vehicle holds its clock in between, so nothing the client does (or how busy the machine
+  there (its SYSTEM_TIME back); the vehicle holds its clock in between, so nothing the client does (or how busy the machine
   is) changes what the vehicle flies (:mod:`flatuav.hil.vehicle.clock` is the vehicle's side).
 - ``vehicle``: any vehicle that stamps its attitude (PX4 SITL and SIH, a real PX4, ``flatuav sim
   --speed N``): waits follow its ATTITUDE_QUATERNION ``time_boot_ms``, which PX4 takes from its
@@ -20,18 +20,20 @@ them while its clock is held, so they take no simulated time.
 
 from __future__ import annotations
 
-import json
 import math
-import threading
 import time
 from collections.abc import Callable
 
-from flatuav.errors import UploadFailed, called_from_c
+from flatuav.errors import UploadFailed
 
 POLL_S = 0.05  # longest wall-clock slice of a wait (a signal is handled within it)
 STALLED_S = 30.0  # wall s without the vehicle's clock moving, its link alive: the vehicle is stuck
 BUILTIN_UID = 0x464C4154  # "FLAT": AUTOPILOT_VERSION.uid of flatuav's built-in vehicle
 RELEASE_MS = 0xFFFFFFFF  # SYSTEM_TIME.time_boot_ms that lets go of a lockstep clock
+#: A lockstep built-in vehicle's simulated real-time clock at its boot (2020-01-01 00:00:00 UTC, µs):
+#: its answers' SYSTEM_TIME.time_unix_usec is this + its time since boot.
+LOCKSTEP_EPOCH_US = 1_577_836_800_000_000
+ANSWER_POLL_S = 0.0001  # how often a wait on a lockstep vehicle reads MAVSDK's SYSTEM_TIME (wall s)
 IDENTIFY_S = 1.0  # wall s to wait for AUTOPILOT_VERSION (MAVSDK asks for it on connecting)
 
 __all__ = ["FlightClock", "LockstepClock", "ObservedClock", "flight_clock"]
@@ -121,79 +123,80 @@ class LockstepClock(FlightClock):
     """Drives the lockstep clock of flatuav's built-in vehicle through MAVSDK.
 
     Grants go out as SYSTEM_TIME through MAVSDK's ``MavlinkDirect`` on the same connection as
-    every other message of the flight (MAVSDK sends them in order from one thread), so a setpoint
-    sent before a grant reaches the vehicle before the grant; the vehicle's answer (SYSTEM_TIME
-    back, after everything else of that step) tells that MAVSDK's telemetry is as of that time.
+    every other message of the flight (MAVSDK packs and sends them in order, from the calling
+    thread onto its one I/O thread), so a setpoint sent before a grant reaches the vehicle before
+    it. The vehicle answers each grant with SYSTEM_TIME whose ``time_unix_usec`` is its simulated
+    real-time clock (:data:`LOCKSTEP_EPOCH_US` + its time since boot), after every other message
+    of that step; MAVSDK's telemetry keeps it (``Telemetry.unix_epoch_time``), and as MAVSDK handles
+    received messages in order, once it shows a time every telemetry value is as of that time.
 
     Parameters
     ----------
     system:
         The MAVSDK ``System`` of the vehicle.
+    telemetry:
+        Its MAVSDK ``Telemetry`` plugin.
     link_lost:
         True once the link is gone (ends a wait with :class:`~flatuav.errors.UploadFailed`).
     """
 
     kind = "lockstep"
 
-    def __init__(self, system, link_lost: Callable[[], bool] | None = None) -> None:
-        from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect
+    def __init__(self, system, telemetry, link_lost: Callable[[], bool] | None = None) -> None:
+        from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect, MavlinkMessage
 
         super().__init__(link_lost)
         self._direct = MavlinkDirect(system)
-        self._answered_ms = -1
+        self._message = MavlinkMessage
+        self._telemetry = telemetry
         self._granted_ms = -1
-        self._cond = threading.Condition()
         self._closed = False
-
-        @called_from_c
-        def on_system_time(message, _user_data) -> None:
-            fields = json.loads(message.fields_json)
-            if int(fields.get("time_unix_usec", 1)) != 0:
-                return
-            with self._cond:
-                self._answered_ms = max(self._answered_ms, int(fields["time_boot_ms"]))
-                self._cond.notify_all()
-
-        self._handle = self._direct.subscribe_message("SYSTEM_TIME", on_system_time)
-        self.sleep_until(0.0)  # takes the clock: the vehicle stops and says where it is
+        self._grant(0)  # takes the clock: the vehicle stops where it is and says so
+        self.wait(0.0)
 
     def _grant(self, time_boot_ms: int) -> None:
-        from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkMessage
+        body = f'{{"time_unix_usec":0,"time_boot_ms":{time_boot_ms}}}'
+        self._direct.send_message(self._message("SYSTEM_TIME", 0, 0, 1, 1, body))
 
-        body = json.dumps({"time_unix_usec": 0, "time_boot_ms": time_boot_ms})
-        self._direct.send_message(MavlinkMessage("SYSTEM_TIME", 0, 0, 1, 1, body))
+    def _answered_ms(self) -> int:
+        """The vehicle's time as of its last answer, ms (-1: no answer yet)."""
+        rtc_us = self._telemetry.unix_epoch_time()
+        return (rtc_us - LOCKSTEP_EPOCH_US + 500) // 1000 if rtc_us >= LOCKSTEP_EPOCH_US else -1
 
     def now_s(self) -> float:
-        return max(self._answered_ms, 0) * 1e-3
+        return max(self._answered_ms(), 0) * 1e-3
+
+    def grant(self, t_s: float) -> None:
+        """Let the vehicle step until its clock reaches ``t_s`` (s), without waiting: what this
+        client sends next is handled by the vehicle once it is there."""
+        target_ms = max(int(math.ceil(t_s * 1000.0 - 1e-6)), 0)
+        if target_ms > self._granted_ms:
+            self._granted_ms = target_ms
+            self._grant(target_ms)
+
+    def wait(self, t_s: float) -> float:
+        """Until the vehicle says its clock has reached ``t_s`` (granted before); its time then."""
+        target_ms = max(int(math.ceil(t_s * 1000.0 - 1e-6)), 0)
+        answered = self._answered_ms()
+        moved_at, last = time.monotonic(), answered
+        while answered < target_ms:
+            time.sleep(ANSWER_POLL_S)
+            answered = self._answered_ms()
+            if answered != last:
+                moved_at, last = time.monotonic(), answered
+            elif time.monotonic() - moved_at > POLL_S:
+                self._check_alive(moved_at, max(answered, 0) * 1e-3)
+        return answered * 1e-3
 
     def sleep_until(self, t_s: float) -> float:
-        target_ms = max(int(math.ceil(t_s * 1000.0 - 1e-6)), 0)
-        if target_ms > self._granted_ms or self._answered_ms < 0:
-            self._granted_ms = max(self._granted_ms, target_ms)
-            self._grant(self._granted_ms)
-        moved_at, last = time.monotonic(), self._answered_ms
-        with self._cond:
-            while self._answered_ms < target_ms:
-                self._cond.wait(POLL_S)
-                if self._answered_ms != last:
-                    moved_at, last = time.monotonic(), self._answered_ms
-                elif time.monotonic() - moved_at > POLL_S:
-                    self._cond.release()  # a failing check may call into MAVSDK
-                    try:
-                        self._check_alive(moved_at, self.now_s())
-                    finally:
-                        self._cond.acquire()
-        return self.now_s()
+        self.grant(t_s)
+        return self.wait(t_s)
 
     def close(self) -> None:
         """Let go of the vehicle's clock (it holds it, or runs free, as it was started)."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
+        if not self._closed:
+            self._closed = True
             self._grant(RELEASE_MS)
-        finally:
-            self._direct.unsubscribe_message(self._handle)
 
 
 def is_lockstep_builtin(system) -> bool:
@@ -220,14 +223,14 @@ def is_lockstep_builtin(system) -> bool:
         return False
 
 
-def flight_clock(system, read_s: Callable[[], float], link_lost: Callable[[], bool],
+def flight_clock(system, telemetry, read_s: Callable[[], float], link_lost: Callable[[], bool],
                  time_scale: float = 1.0) -> FlightClock:
     """The clock a flight's waits use on this vehicle: :class:`LockstepClock` for the built-in
     vehicle in lockstep, else :class:`ObservedClock` on its attitude stamps (``read_s``), else
     the wall clock × ``time_scale`` when those do not advance within 0.5 s (wall) of the vehicle's
     time scaled."""
     if is_lockstep_builtin(system):
-        return LockstepClock(system, link_lost)
+        return LockstepClock(system, telemetry, link_lost)
     observed = ObservedClock(read_s, link_lost, time_scale)
     if observed.advances(max(0.5 / time_scale, 0.2)):
         return observed

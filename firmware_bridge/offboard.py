@@ -17,6 +17,7 @@ from flatuav.planning.plan_io import Plan
 from flatuav.validate import CEILINGS, check_ceiling
 
 OFFBOARD_RATE_HZ = 50.0
+LOCKSTEP_AHEAD = 25  # setpoints sent ahead of a lockstep vehicle (0.5 s at 50 Hz: a few kB queued)
 CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
                "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_rad")  # fmt: skip
 CSV_COMMENT = "# flatuav offboard setpoints, frame: PX4 local NED about task.home (x north, y east, z down); yaw rad from north"
@@ -242,26 +243,39 @@ def _run_on_clock(stream: OffboardStream, send: Callable[[int], None], clock: Ca
 def _run_on_flight_clock(stream: OffboardStream, send: Callable[[int], None], clock,
                          progress: Callable[[int, int], None] | None,
                          should_stop: Callable[[], bool] | None) -> JitterStats:
-    """:func:`run_stream` on a :class:`~flatuav.firmware_bridge.flight_clock.FlightClock`: wait
-    until the vehicle's time reaches each setpoint's (``sleep_until``), then send it. On a lockstep
-    clock the vehicle is held there until the next wait grants it the next step, so every control
-    step gets its own setpoint. ``should_stop`` is polled every 20 ms of wall time."""
+    """:func:`run_stream` on a :class:`~flatuav.firmware_bridge.flight_clock.FlightClock`: each
+    setpoint is sent when the vehicle's time reaches its own.
+
+    On a lockstep clock the stream is sent ahead, :data:`LOCKSTEP_AHEAD` steps at most: the grant
+    of step ``i``'s time, then its setpoint; the vehicle handles the setpoint once it has stepped
+    there (and holds its clock until the next grant), so every control step gets its own setpoint
+    while the vehicle never waits for a round trip to this client. Elsewhere: wait, then send.
+    ``should_stop`` is polled every 20 ms of wall time."""
     period = float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ
     start = clock.now_s()
     scheduled = start + (stream.t_s - stream.t_s[0])
     sent = np.zeros(len(stream))
     done = 0
     checked = time.perf_counter()
+    ahead = clock.kind == "lockstep"
     for i in range(len(stream)):
         if should_stop is not None and time.perf_counter() - checked > 0.02:
             checked = time.perf_counter()
             if should_stop():
                 break
-        sent[i] = clock.sleep_until(float(scheduled[i]))
+        if ahead:
+            clock.grant(float(scheduled[i]))
+            if i >= LOCKSTEP_AHEAD:
+                clock.wait(float(scheduled[i - LOCKSTEP_AHEAD]))
+            sent[i] = scheduled[i]  # handled by the vehicle at exactly its time
+        else:
+            sent[i] = clock.sleep_until(float(scheduled[i]))
         send(i)
         done = i + 1
         if progress is not None:
             progress(done, len(stream))
+    if ahead and done:
+        clock.wait(float(scheduled[done - 1]))
     stats = jitter_stats(sent[:done], scheduled[:done], period)
     stats.time_base = {"lockstep": "vehicle clock, lockstep", "vehicle": "vehicle clock"}.get(clock.kind, "wall clock")
     return stats

@@ -337,11 +337,16 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         return lambda result, _ud: report.notes.append(f"gripper {what} (MAV_CMD_DO_GRIPPER): {result.name}")
 
     def send(i: int) -> None:
-        if i in actions:  # asynchronous: the stream must not wait for the COMMAND_ACK
-            if actions.pop(i):
-                gripper.grab_async(1, gripper_done(f"grab at t = {stream.t_s[i]:.2f} s"))
-            else:
-                gripper.release_async(1, gripper_done(f"release at t = {stream.t_s[i]:.2f} s"))
+        if i in actions:
+            grab = actions.pop(i)
+            what = f"{'grab' if grab else 'release'} at t = {stream.t_s[i]:.2f} s"
+            start_async = gripper.grab_async if grab else gripper.release_async
+            if clock.kind == "lockstep":  # the vehicle's clock waits: wait for the ACK, so the
+                # command is handled at this step (MAVSDK sends commands from its own thread)
+                result = vehicle.command(start_async, 1)
+                report.notes.append(f"gripper {what} (MAV_CMD_DO_GRIPPER): {getattr(result, 'name', 'no answer')}")
+            else:  # asynchronous: the stream must not wait for the COMMAND_ACK
+                start_async(1, gripper_done(what))
         n, e, d = (float(v) for v in stream.position_ned_m[i])
         yaw_deg = math.degrees(float(stream.yaw_rad[i]))
         vn, ve, vd = (float(v) for v in stream.velocity_ned_m_s[i])

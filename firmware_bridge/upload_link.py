@@ -275,7 +275,8 @@ class VehicleLink:
         """The vehicle's clock (:func:`flatuav.firmware_bridge.flight_clock.flight_clock`, chosen on
         first use: a lockstep built-in vehicle is driven from then on)."""
         if self._clock is None:
-            self._clock = flight_clock(self.system, self.boot_time_s, self.link_lost, self.time_scale)
+            self._clock = flight_clock(self.system, self.telemetry, self.boot_time_s, self.link_lost,
+                                      self.time_scale)
         return self._clock
 
     def close(self) -> None:

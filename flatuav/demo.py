@@ -23,8 +23,10 @@ def register(app: typer.Typer) -> None:
     The command, step by step:
 
     1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
-    2. start the built-in vehicle (sped up), upload the plan through MAVSDK and fly it — once as a
-       mission, once offboard — with the arm servo schedule driving the arm in the plant;
+    2. start the built-in vehicle in lockstep, upload the plan through MAVSDK and fly it — once as
+       a mission, once offboard — with the arm servo schedule driving the arm in the plant; the
+       uploader drives the vehicle's clock (:func:`flatuav.builtin_flight.fly_builtin`), so every
+       number below is the same on a busy machine;
     3. record each flight as MCAP (px4_msgs-shaped, local NED);
     4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,
        ``flight.rrd`` (Rerun), Figures 16–19 as PNG/SVG and ``summary.json``;
@@ -47,8 +49,10 @@ def demo(
     spec: Path | None = typer.Option(
         None, "--spec", help="Task TOML to plan (NED); default: the shipped paper_grasp example."
     ),
-    speed: float = typer.Option(
-        4.0, "--speed", help="Simulation speed-up of the built-in vehicle (its stream follows the wall clock)."
+    speed: float | None = typer.Option(
+        None, "--speed", help="At most this many simulated seconds per wall second, to watch the built-in "
+        "vehicle fly (default: as fast as the CPU allows; the flights are the same either way: they run on "
+        "the vehicle's lockstep clock)."
     ),
     px4: Path | None = typer.Option(
         None, "--px4", help="Also fly the plan on real PX4 SITL through 'flatuav hil': a "
@@ -60,7 +64,8 @@ def demo(
 
     from . import validate
 
-    validate.in_range(speed, "--speed", 0.0, 100.0, "x real time", low_open=True)
+    if speed is not None:
+        validate.in_range(speed, "--speed", 0.0, 100.0, "x real time", low_open=True)
     console = Console()
     started = time.perf_counter()
 

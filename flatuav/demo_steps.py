@@ -16,14 +16,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-from .errors import InputError, Interrupted, VehicleError
-from .outputs import (
-    StagedOutput,
-    atomic_output,
-    check_output_file,
-    keep_interrupted_recording,
-    output_set,
-)
+from .builtin_flight import autopilot_limits
+from .errors import InputError, VehicleError
+from .outputs import atomic_output, output_set
 
 
 @dataclass(frozen=True)
@@ -80,6 +75,8 @@ class FlightStep:
     landed: bool
     jitter: dict[str, Any] | None
     arm_driven_by: str
+    sim_s: float = 0.0  # the vehicle's simulated clock at the end of the run, s
+    clock: str = ""  # what the flight's waits ran on (lockstep: the vehicle's clock, driven)
 
 
 @dataclass(frozen=True)
@@ -228,23 +225,22 @@ def fly(
     plan_json: Path,
     out: Path,
     mode: str,
-    speed: float,
+    speed: float | None,
     console: Console,
     arm_motion: ArmMotion | None = None,
 ) -> FlightStep:
-    """Start the built-in vehicle, fly ``plan_json`` through MAVSDK in ``mode``, record MCAP.
+    """Fly ``plan_json`` on the built-in vehicle through MAVSDK in ``mode``, record MCAP
+    (:func:`flatuav.builtin_flight.fly_builtin`: the vehicle's lockstep clock, driven by the
+    uploader, so the flight does not depend on how busy the machine is).
 
-    ``arm_motion``: what the arm MCU output, which the plant's arm then follows in an offboard
-    flight (see :func:`servo`)."""
-    from flatuav.firmware_bridge.upload import fly_plan
-    from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
-    from flatuav.hil.vehicle.testing import free_udp_port
+    ``speed``: at most this many simulated seconds per wall second (None: as fast as the CPU
+    allows). ``arm_motion``: what the arm MCU output, which the plant's arm then follows in an
+    offboard flight (see :func:`servo`)."""
     from flatuav.planning.plan_io import load_plan
 
+    from .builtin_flight import fly_builtin
+
     record = out / f"flight_{mode}.mcap"
-    # recorded under a temporary name, renamed onto flight_<mode>.mcap once the vehicle runs
-    staged = StagedOutput(check_output_file(record, [plan_json], "--out"))
-    client_port = free_udp_port()
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output
     # (from OFFBOARD entry = plan t = 0); in a mission the DO_GRIPPER/DO_SET_SERVO items move it.
     arm = None
@@ -252,41 +248,18 @@ def fly(
         from flatuav.hil.vehicle.arm_driver import ArmTrajectory
 
         arm = ArmTrajectory(arm_motion.t_s, arm_motion.arm_angle_rad, arm_motion.gripper)
-    config = VehicleConfig(api_local_port=0, api_remote=("127.0.0.1", client_port),
-                           gcs_local_port=None, speed=speed, record=staged.path,
-                           arm_trajectory=arm)
     plan_doc = load_plan(plan_json)
     started = time.perf_counter()
-    mavsdk_log = out / f"mavsdk_{mode}.log"
-    with _progress(console, f"{mode} flight") as (progress, bar), _mavsdk_log(mavsdk_log, console):
+    with _progress(console, f"{mode} flight") as (progress, bar), \
+            _mavsdk_log(out / f"mavsdk_{mode}.log", console):
         def on_progress(stage: str, done: float, total: float) -> None:
             progress.update(bar, description=f"{mode}: {stage}", completed=done, total=total or 1)
 
-        try:
-            vehicle = BuiltinVehicle(config)
-        except BaseException:
-            staged.discard()
-            raise
-        try:
-            vehicle.start()
-        except BaseException:  # an interrupt inside Thread.start: the loop may already run
-            vehicle.stop()
-            staged.discard()
-            raise
-        staged.publish()
-        try:
-            report = fly_plan(plan_doc, f"udpin://127.0.0.1:{client_port}", mode=mode, fly=True,
-                              progress=on_progress, time_scale=speed, timeout_s=120.0,
-                              autopilot_params=autopilot_limits(plan_doc))
-        except (KeyboardInterrupt, Interrupted) as exc:  # the flight's log so far is kept, marked
-            vehicle.stop(because=exc)  # interrupted; the interrupt line names it
-            stopped_s = vehicle.stopped_at_s if vehicle.stopped_at_s is not None else vehicle.t_s
-            keep_interrupted_recording(record, f"t={stopped_s:.1f} s simulated")
-            raise
-        finally:
-            vehicle.stop()
-    if vehicle.error is not None:
-        raise VehicleError(f"built-in vehicle failed during the {mode} flight: {vehicle.error}")
+        flight = fly_builtin(plan_doc, record, mode=mode, arm_trajectory=arm, max_speed=speed,
+                             progress=on_progress, timeout_s=120.0, inputs=[plan_json])
+    if flight.report is None or flight.error is not None:
+        raise VehicleError(f"{mode} flight on the built-in vehicle: {flight.outcome.removeprefix('failed: ')}")
+    report = flight.report
     for line in report.lines():
         console.print(f"  {line}")
     return FlightStep(mode=mode, log=str(record), wall_s=round(time.perf_counter() - started, 2),
@@ -294,7 +267,8 @@ def fly(
                       waypoint_bound_m=report.max_deviation_m, landed=report.landed,
                       jitter=None if report.jitter is None else report.jitter.summary(),
                       arm_driven_by="arm MCU output (see servo)" if arm is not None
-                      else "mission DO_GRIPPER / DO_SET_SERVO items")
+                      else "mission DO_GRIPPER / DO_SET_SERVO items",
+                      sim_s=round(flight.sim_s, 2), clock=report.clock)
 
 
 def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
@@ -331,21 +305,6 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
                          sim_s=float(flight.sim_s), wall_s=round(flight.wall_s, 2),
                          lockstep_rate=float(flight.rate), params=dict(flight.params),
                          arm_driven_by="arm MCU output (see servo)" if arm is not None else "held")
-
-
-def autopilot_limits(plan_doc: Any) -> dict[str, float]:
-    """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
-    QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
-    limits = plan_doc.task.limits
-
-    def bound(value: float | None, default: float) -> float:
-        return default if value is None else value
-
-    out = {"MPC_XY_VEL_MAX": max(bound(limits.speed_m_s, 12.0), 0.5)}
-    out["MPC_Z_VEL_MAX_UP"] = min(bound(limits.climb_rate_m_s, 3.0), 8.0)
-    out["MPC_Z_VEL_MAX_DN"] = min(bound(limits.descent_rate_m_s, 1.5), 4.0)
-    out["NAV_MC_ALT_RAD"] = 0.2  # accept a waypoint within 0.2 m vertically (PX4 default 0.8 m)
-    return out
 
 
 def reports(out: Path, console: Console) -> tuple[dict[str, ReportStep], str]:
@@ -582,4 +541,5 @@ def _progress(console: Console, title: str) -> Iterator[tuple[Progress, TaskID]]
 
 
 __all__ = ["ArmMotion", "DemoResults", "FlightStep", "PlanStep", "Px4FlightStep", "ReportStep",
-           "ServoStep", "fly", "fly_px4", "headline", "plan", "report_px4", "reports", "servo"]
+           "ServoStep", "autopilot_limits", "fly", "fly_px4", "headline", "plan", "report_px4",
+           "reports", "servo"]

@@ -58,7 +58,8 @@ def state_to_vehicle_state(t_s: float, state: np.ndarray, pdot: np.ndarray, prm:
     """Convert an 18-state (and its pseudo-acceleration) into a :class:`VehicleState`."""
     rot = ref.rotation_body_to_ned(state[0], state[1], state[2])
     w, v = state[7:10], state[10:13]
-    acc_body = pdot[3:6] + np.cross(w, v)
+    (p, q, r), (u, vv, ww) = w.tolist(), v.tolist()  # w x v written out: np.cross costs ~20x more
+    acc_body = pdot[3:6] + np.array([q * ww - r * vv, r * u - p * ww, p * vv - q * u])
     return VehicleState(
         t_s=float(t_s),
         position_ned_m=state[3:6].copy(),

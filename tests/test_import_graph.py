@@ -10,7 +10,8 @@ Layers, lowest first (a module may import its own layer and the ones it lists):
 - firmware_bridge: core, planning (it talks to any vehicle over MAVLink: never imports hil or logs);
 - hil: core, planning, logs (the vehicle and the bridge record their flights with logs' writer);
 - analysis: everything below;
-- app: ``flatuav.cli``, ``flatuav.demo``, ``flatuav.demo_steps``, ``flatuav.demo_px4``, ``flatuav.__main__`` and the example
+- app: ``flatuav.cli``, ``flatuav.demo``, ``flatuav.demo_steps``, ``flatuav.demo_px4``,
+  ``flatuav.builtin_flight``, ``flatuav.__main__`` and the example
   scripts (``flatuav.examples.*``): anything.
 
 Every import counts: module level, inside functions (the CLI's lazy imports) and under
@@ -42,7 +43,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "app": {"core", "planning", "logs", "firmware_bridge", "hil", "analysis"},
 }
 APP_MODULES = {"flatuav.cli", "flatuav.demo", "flatuav.demo_steps", "flatuav.demo_px4",
-               "flatuav.__main__"}
+               "flatuav.builtin_flight", "flatuav.__main__"}
 PACKAGES = ("planning", "logs", "firmware_bridge", "hil", "analysis")
 
 _GRIMP = """

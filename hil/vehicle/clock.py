@@ -7,9 +7,11 @@ The protocol (``docs/concepts/simulated-clock.md``), on the vehicle's MAVLink li
   SYSTEM_TIME carries one and is ignored) and ``time_boot_ms = T``: the vehicle may step until its
   clock reaches T (it stops at the first control step at or past T). The first grant makes that
   client the clock's driver; from then on the vehicle steps only on its grants;
-- once stopped at a grant, the vehicle answers with SYSTEM_TIME (``time_unix_usec = 0``,
-  ``time_boot_ms`` = its clock) to the driver, after every other message of that step, so a client
-  that reads its telemetry after the answer sees the vehicle as it is at that time;
+- once it has reached a grant, the vehicle answers with SYSTEM_TIME to the driver, after every
+  other message of that step, so a client that reads its telemetry after the answer sees the
+  vehicle as it is at that time: ``time_boot_ms`` is its clock, ``time_unix_usec`` its simulated
+  real-time clock, :data:`LOCKSTEP_EPOCH_US` + its time since boot (MAVSDK keeps that one as
+  ``Telemetry.unix_epoch_time``);
 - ``time_boot_ms = 0xFFFFFFFF`` lets go of the clock (as does a driver silent for
   :data:`DRIVER_SILENT_S` of wall time): the vehicle runs free again, unless it was started to
   wait for a client (``wait_for_client``), which then holds its clock until the next grant.
@@ -20,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 RELEASE_MS = 0xFFFFFFFF  # SYSTEM_TIME.time_boot_ms that lets go of the clock
+LOCKSTEP_EPOCH_US = 1_577_836_800_000_000  # the simulated real-time clock at boot: 2020-01-01 UTC, µs
 DRIVER_SILENT_S = 3.0  # wall s without a datagram from the driver before the clock is let go
 _EPS_S = 1e-6  # grants are whole ms; the vehicle's clock is a sum of control periods
 

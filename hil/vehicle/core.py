@@ -211,12 +211,9 @@ class BuiltinVehicle:
                 if not self.clock.may_step(self.t_s):
                     self._hold()
                     continue
-                if cfg.max_speed is not None:
-                    while not self._stop.is_set() and time.monotonic() < next_wall:
-                        self._poll(next_wall - time.monotonic())
+                if cfg.max_speed is not None:  # sleep, not poll: what comes now is for later steps
+                    time.sleep(max(0.0, next_wall - time.monotonic()))
                     next_wall = max(next_wall, time.monotonic()) + self.dt_s / cfg.max_speed
-                    if not self.clock.may_step(self.t_s):
-                        continue
             else:
                 target_wall = wall0 + (self.t_s + self.dt_s - sim0) / cfg.speed
                 while not self._stop.is_set():
@@ -241,10 +238,12 @@ class BuiltinVehicle:
         mission protocol alive (wall clock), wait for the next datagram (at most 50 ms)."""
         clock = self.clock
         assert clock is not None
+        self.endpoint.begin_batch()
         if clock.answer_due:
             self.endpoint.answer_clock()
         self.endpoint.send_wall_heartbeat()
         self.missions.poll()
+        self.endpoint.flush()
         if clock.driver is not None and not clock.wait_for_client and \
                 time.monotonic() - self.endpoint.heard_wall_s[clock.driver] > DRIVER_SILENT_S:
             clock.release()
@@ -254,7 +253,15 @@ class BuiltinVehicle:
         self._poll(0.05)
 
     def tick(self) -> None:
-        """Advance one control period: failsafes, navigator, plant, telemetry, recording."""
+        """Advance one control period: failsafes, navigator, plant, telemetry, recording; then,
+        in lockstep, answer the grant this step reached. What the step sends goes out together."""
+        self.endpoint.begin_batch()
+        try:
+            self._step()
+        finally:
+            self.endpoint.flush()
+
+    def _step(self) -> None:
         st = self.status
         dt = self.dt_s
         self.missions.poll()
@@ -279,6 +286,9 @@ class BuiltinVehicle:
         self.t_s = self.steps * dt
         self.battery = rules.drain(self.battery, self.state.rotor_forces_n, dt)
         self.endpoint.send_telemetry()
+        clock = self.clock
+        if clock is not None and clock.answer_due and not clock.may_step(self.t_s):
+            self.endpoint.answer_clock()  # a grant reached: tell its client, after the step's telemetry
         if self.recorder is not None:
             record_tick(self.recorder, self)
             self.recorder.maybe_flush()

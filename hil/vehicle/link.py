@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 TrafficCallback = Callable[[str, str, bytes], None]  # (link name, "rx"|"tx", bytes)
+#: Largest datagram a batch is sent in (MAVSDK reads datagrams of up to 2048 bytes,
+#: src/mavsdk/core/udp_connection.hpp; a MAVLink 2 packet is at most 280).
+MAX_DATAGRAM_BYTES = 1400
 
 
 @dataclass
@@ -47,7 +50,10 @@ class MavlinkLink:
     PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
     offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
     to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
-    last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
+    last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2). PX4 sends one message
+    per datagram; the vehicle sends the messages of one control step (and the replies to one read)
+    together, several whole messages to a datagram, which every MAVLink parser reads (MAVSDK's
+    ``UdpConnection`` parses all messages of a datagram): one system call, not five, per step.
 
     Packet loss can be injected (both directions, seeded) to test the protocols' retries.
     """
@@ -91,6 +97,7 @@ class MavlinkLink:
         self.mav.robust_parsing = True
         self.partner_seen = False
         self.new_partner = False  # a datagram came from an address not heard before (cleared by the reader)
+        self._batch: list[bytes] | None = None  # messages for one datagram (begin_batch .. flush)
 
     @property
     def local_port(self) -> int:
@@ -157,7 +164,8 @@ class MavlinkLink:
         return good
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
-        """Encode with this link's sequence number and send to the current remote."""
+        """Encode with this link's sequence number and send to the current remote (or add it to
+        the datagram being put together, :meth:`begin_batch`)."""
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.tx_messages += 1
@@ -166,10 +174,35 @@ class MavlinkLink:
         if self._drop("tx", msg.get_msgId()):
             self.stats.tx_dropped += 1
             return
+        if self._batch is not None:
+            self._batch.append(buf)
+        else:
+            self._sendto(buf)
+
+    def begin_batch(self) -> None:
+        """Collect what :meth:`send` sends until :meth:`flush`, to send it in as few datagrams as
+        fit (:data:`MAX_DATAGRAM_BYTES` each, whole messages, in order)."""
+        if self._batch is None:
+            self._batch = []
+
+    def flush(self) -> None:
+        """Send what was collected since :meth:`begin_batch` and stop collecting."""
+        batch, self._batch = self._batch, None
+        if not batch:
+            return
+        datagram = bytearray()
+        for buf in batch:
+            if datagram and len(datagram) + len(buf) > MAX_DATAGRAM_BYTES:
+                self._sendto(datagram)
+                datagram = bytearray()
+            datagram += buf
+        self._sendto(datagram)
+
+    def _sendto(self, data: bytes | bytearray) -> None:
         if self.remote is None:
             return
         try:
-            self.sock.sendto(buf, self.remote)
+            self.sock.sendto(data, self.remote)
         except OSError:  # nobody listening yet (ECONNREFUSED) or buffer full: UDP semantics
             pass
 

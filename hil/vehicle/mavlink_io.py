@@ -3,6 +3,7 @@ streams and STATUSTEXT. Units and frames are MAVLink's (local NED, body FRD)."""
 
 from __future__ import annotations
 
+import collections
 import math
 import select
 import time
@@ -11,7 +12,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import telemetry as tm
-from .clock import ClockGate
+from .clock import LOCKSTEP_EPOCH_US, ClockGate
 from .commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, addressed_to_us, command_params
 from .config import VehicleConfig
 from .control import VehicleControl
@@ -75,6 +76,7 @@ class MavlinkEndpoint:
         self.missions = missions
         self.clock = clock
         self.heard_wall_s = {link.name: time.monotonic() for link in links}  # last datagram from a client
+        self.pending: collections.deque = collections.deque()  # (link, message) received, not handled yet
         self.schedules = {
             link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
                                          else tm.NORMAL_RATES_HZ)
@@ -107,6 +109,16 @@ class MavlinkEndpoint:
         for link in self.links:
             self.send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
 
+    def begin_batch(self) -> None:
+        """Collect what goes out on each link into as few datagrams as fit, until :meth:`flush`."""
+        for link in self.links:
+            link.begin_batch()
+
+    def flush(self) -> None:
+        """Send what each link collected since :meth:`begin_batch`."""
+        for link in self.links:
+            link.flush()
+
     def close(self) -> None:
         """Stop sending and close the sockets."""
         self.closed = True
@@ -118,10 +130,15 @@ class MavlinkEndpoint:
         """Wait up to ``timeout_s`` for datagrams and handle them; False if the sockets failed.
 
         A message whose handling raises is recorded in :attr:`handler_errors` (a command is then
-        answered MAV_RESULT_FAILED); one bad message does not stop the vehicle.
+        answered MAV_RESULT_FAILED); one bad message does not stop the vehicle. With a lockstep
+        clock that a client drives, what that client sent after a grant is handled once the vehicle
+        has stepped to it: the messages wait in :attr:`pending` (a client may send several steps
+        ahead: the setpoint for the next step, its grant, ...), so each step gets the messages its
+        client sent for it, in order.
         """
+        pending = self.pending
         try:
-            ready, _, _ = select.select(self._socks, [], [], max(0.0, timeout_s))
+            ready, _, _ = select.select(self._socks, [], [], 0.0 if pending else max(0.0, timeout_s))
         except (OSError, ValueError):
             return False
         for sock in ready:
@@ -132,16 +149,28 @@ class MavlinkEndpoint:
             if link.new_partner:  # tell a new client at once who we are (MAVSDK waits for it)
                 link.new_partner = False
                 self.send(link, tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, link.mav, self.vehicle.snapshot()))
-            for msg in msgs:
-                try:
-                    self.dispatch(msg, link)
-                except Exception as exc:  # one bad message must not stop the vehicle
-                    self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
-                    if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
-                        self.send(link, link.mav.command_ack_encode(
-                            msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
-                            msg.get_srcComponent()))
+            pending.extend((link, msg) for msg in msgs)
+        clock = self.clock
+        self.begin_batch()
+        try:
+            self._handle_pending(pending, clock)
+        finally:
+            self.flush()
         return True
+
+    def _handle_pending(self, pending, clock: ClockGate | None) -> None:
+        while pending:
+            if clock is not None and clock.driver is not None and clock.may_step(self.vehicle.t_s):
+                break  # what came after a grant is handled once the vehicle is there
+            link, msg = pending.popleft()
+            try:
+                self.dispatch(msg, link)
+            except Exception as exc:  # one bad message must not stop the vehicle
+                self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
+                if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                    self.send(link, link.mav.command_ack_encode(
+                        msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
+                        msg.get_srcComponent()))
 
     def dispatch(self, msg, link: MavlinkLink) -> None:
         """Answer or route one received message (see the class docstring)."""
@@ -180,7 +209,7 @@ class MavlinkEndpoint:
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:  # p1 id, p2 us; -1 off, 0 default
             if not (math.isfinite(p[0]) and math.isfinite(p[1])):
                 return DENIED
-            ok = self.schedules[link.name].set_interval(int(p[0]), p[1])
+            ok = self.schedules[link.name].set_interval(int(p[0]), p[1], self.vehicle.t_s)
             return ACCEPTED if ok else UNSUPPORTED
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:  # p1 id
             if not math.isfinite(p[0]):
@@ -211,14 +240,17 @@ class MavlinkEndpoint:
 
     # -- telemetry ---------------------------------------------------------------------------
     def answer_clock(self) -> None:
-        """SYSTEM_TIME (``time_unix_usec`` 0, ``time_boot_ms`` = now) to the client that drives
-        the lockstep clock: the answer to its grant, after everything the vehicle sent before."""
+        """SYSTEM_TIME (``time_boot_ms`` = now, ``time_unix_usec`` = the simulated real-time clock)
+        to the client that drives the lockstep clock: the answer to its grant, after everything the
+        vehicle sent before."""
         clock = self.clock
         if clock is None or clock.driver is None:
             return
+        t_s = self.vehicle.t_s
         for link in self.links:
             if link.name == clock.driver:
-                self.send(link, link.mav.system_time_encode(0, int(round(self.vehicle.t_s * 1000)) & 0xFFFFFFFF))
+                self.send(link, link.mav.system_time_encode(LOCKSTEP_EPOCH_US + int(round(t_s * 1e6)),
+                                                            int(round(t_s * 1000)) & 0xFFFFFFFF))
         clock.answer_due = False
 
     def send_wall_heartbeat(self) -> None:

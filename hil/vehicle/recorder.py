@@ -11,7 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controllers.core import INFO_NAMES
 from .px4_modes import FlightMode
+
+#: Where the controller's attitude setpoint and collective thrust are in ClosedLoop.info.
+_INFO_ATTITUDE = tuple(INFO_NAMES.index(name) for name in ("roll_d", "pitch_d", "yaw_d", "U1"))
 
 #: PX4 vehicle_status.nav_state values (msg/VehicleStatus.msg, v1.14).
 NAV_STATE = {
@@ -24,6 +28,28 @@ NAV_STATE = {
 TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_local_position",
           "vehicle_angular_velocity", "trajectory_setpoint", "vehicle_status", "actuator_motors",
           "arm_state")
+
+#: The fields :func:`record_tick` writes per topic, in the order of its rows (pyulog-flat names).
+TICK_COLUMNS: dict[str, tuple[str, ...]] = {
+    "vehicle_attitude": ("timestamp", "timestamp_sample", "q[0]", "q[1]", "q[2]", "q[3]"),
+    "vehicle_attitude_setpoint": ("timestamp", "roll_body", "pitch_body", "yaw_body", "q_d[0]",
+                                  "q_d[1]", "q_d[2]", "q_d[3]", "thrust_body[2]"),
+    "vehicle_local_position": ("timestamp", "timestamp_sample", "ref_lat", "ref_lon", "ref_alt",
+                               "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "heading",
+                               "xy_valid", "z_valid", "v_xy_valid", "v_z_valid", "xy_global",
+                               "z_global"),
+    "vehicle_angular_velocity": ("timestamp", "timestamp_sample", "xyz[0]", "xyz[1]", "xyz[2]"),
+    "trajectory_setpoint": ("timestamp", "position[0]", "position[1]", "position[2]",
+                            "velocity[0]", "velocity[1]", "velocity[2]", "acceleration[0]",
+                            "acceleration[1]", "acceleration[2]", "yaw", "yawspeed"),
+    "vehicle_status": ("timestamp", "arming_state", "nav_state", "vehicle_type", "system_type",
+                       "system_id", "component_id", "failsafe", "pre_flight_checks_pass"),
+    "actuator_motors": ("timestamp", "timestamp_sample", "control[0]", "control[1]", "control[2]",
+                        "control[3]"),
+    "arm_state": ("timestamp", "alpha_rad", "alpha_rate_rad_s", "alpha_setpoint_rad", "gripper",
+                  "torque_nm", "servo_pulse_us[0]", "servo_pulse_us[1]", "servo_pulse_us[2]",
+                  "servo_setpoint_us[0]", "servo_setpoint_us[1]", "servo_setpoint_us[2]"),
+}
 
 
 class Recorder:
@@ -59,6 +85,7 @@ class Recorder:
             for name in TOPICS
         }
         self.rows: dict[str, dict[str, list]] = {n: defaultdict(list) for n in TOPICS}
+        self.tick_rows: dict[str, list[tuple]] = {n: [] for n in TICK_COLUMNS}  # add_row's
         self.raw: dict[str, tuple[list[bytes], list[int]]] = {}
         self.texts: list[tuple[int, int, str]] = []  # (timestamp us, MAV_SEVERITY, text)
         self._text_encoder = None
@@ -72,6 +99,10 @@ class Recorder:
         cols = self.rows[topic]
         for key, value in values.items():
             cols[key].append(value)
+
+    def add_row(self, topic: str, values: tuple) -> None:
+        """One message of ``topic`` with the fields of :data:`TICK_COLUMNS` in that order."""
+        self.tick_rows[topic].append(values)
 
     def add_raw(self, link: str, direction: str, data: bytes, t_s: float) -> None:
         key = f"/mavlink/{link}/{direction}"
@@ -110,6 +141,13 @@ class Recorder:
         if self.closed:
             return
         batches = {}
+        for name, rows in self.tick_rows.items():  # rows of numbers -> one column per field
+            if rows:
+                table = np.array(rows, dtype=float)
+                cols = self.rows[name]
+                for k, field in enumerate(TICK_COLUMNS[name]):
+                    cols[field].extend(table[:, k])
+                self.tick_rows[name] = []
         for name, cols in self.rows.items():
             if cols and cols.get("timestamp"):
                 batches[name] = {k: np.asarray(v) for k, v in cols.items()}
@@ -141,52 +179,35 @@ class Recorder:
 def record_tick(rec: Recorder, vehicle) -> None:
     """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``.
 
-    Reads the vehicle's ``t_s``, ``state``, ``status``, ``target``, ``plant`` and ``home``.
+    Reads the vehicle's ``t_s``, ``state``, ``status``, ``target``, ``plant`` and ``home``; the
+    rows follow :data:`TICK_COLUMNS` (local NED, body FRD, µs of simulated time).
     """
     from flatuav.frames import euler_to_quaternion, quaternion_to_euler
 
     s, st, tgt = vehicle.state, vehicle.status, vehicle.target
     t_us = int(round(vehicle.t_s * 1e6))
-    q = s.quaternion_wxyz
-    rec.add("vehicle_attitude", {"timestamp": t_us, "timestamp_sample": t_us,
-                                 **{f"q[{i}]": float(q[i]) for i in range(4)}})
+    q = s.quaternion_wxyz.tolist()
+    add = rec.add_row
+    add("vehicle_attitude", (t_us, t_us, *q))
     fmax = vehicle.plant.vehicle.max_rotor_force_n
-    out = vehicle.plant.output.values if st.flying else {}
-    if out:  # the attitude loop's setpoint (SM-PID/PID), as PX4's position controller publishes it
-        roll_d, pitch_d, yaw_d = out["roll_d"], out["pitch_d"], out["yaw_d"]
-        q_d = euler_to_quaternion(roll_d, pitch_d, yaw_d)
-        rec.add("vehicle_attitude_setpoint", {
-            "timestamp": t_us, "roll_body": roll_d, "pitch_body": pitch_d, "yaw_body": yaw_d,
-            **{f"q_d[{i}]": float(q_d[i]) for i in range(4)},
-            "thrust_body[2]": -out["U1"] / (4 * fmax)})
-    p, v, a = s.position_ned_m, s.velocity_ned_m_s, s.acceleration_ned_m_s2
-    yaw = float(quaternion_to_euler(q)[2])
-    rec.add("vehicle_local_position", {
-        "timestamp": t_us, "timestamp_sample": t_us, "ref_lat": vehicle.home.lat_deg,
-        "ref_lon": vehicle.home.lon_deg, "ref_alt": vehicle.home.alt_m,
-        "x": p[0], "y": p[1], "z": p[2], "vx": v[0], "vy": v[1], "vz": v[2],
-        "ax": a[0], "ay": a[1], "az": a[2], "heading": yaw, "xy_valid": True,
-        "z_valid": True, "v_xy_valid": True, "v_z_valid": True, "xy_global": True,
-        "z_global": True})
-    w = s.angular_velocity_frd_rad_s
-    rec.add("vehicle_angular_velocity", {"timestamp": t_us, "timestamp_sample": t_us,
-                                         "xyz[0]": w[0], "xyz[1]": w[1], "xyz[2]": w[2]})
-    rec.add("trajectory_setpoint", {
-        "timestamp": t_us, **{f"position[{i}]": tgt.position_ned_m[i] for i in range(3)},
-        **{f"velocity[{i}]": tgt.velocity_ned_m_s[i] for i in range(3)},
-        **{f"acceleration[{i}]": tgt.acceleration_ned_m_s2[i] for i in range(3)},
-        "yaw": tgt.yaw_rad, "yawspeed": float("nan")})
-    rec.add("vehicle_status", {
-        "timestamp": t_us, "arming_state": 2 if st.armed else 1,
-        "nav_state": NAV_STATE.get(st.mode, 4), "vehicle_type": 1, "system_type": 2,
-        "system_id": 1, "component_id": 1, "failsafe": bool(st.failsafe),
-        "pre_flight_checks_pass": True})
-    rec.add("actuator_motors", {"timestamp": t_us, "timestamp_sample": t_us,
-                                **{f"control[{i}]": float(s.rotor_forces_n[i]) / fmax
-                                   for i in range(4)}})
-    rec.add("arm_state", {
-        "timestamp": t_us, "alpha_rad": s.arm_angle_rad, "alpha_rate_rad_s": s.arm_rate_rad_s,
-        "alpha_setpoint_rad": tgt.arm_angle_rad, "gripper": tgt.gripper,
-        "torque_nm": float(vehicle.plant.hold[4]) if st.flying else 0.0,
-        **{f"servo_pulse_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)},
-        **{f"servo_setpoint_us[{i}]": int(st.servo_pulse_us[i]) for i in range(3)}})
+    flying = st.flying
+    if flying:  # the attitude loop's setpoint (SM-PID/PID), as PX4's position controller publishes it
+        info = vehicle.plant.info
+        roll_d, pitch_d, yaw_d, u1 = (float(info[k]) for k in _INFO_ATTITUDE)
+        add("vehicle_attitude_setpoint", (t_us, roll_d, pitch_d, yaw_d,
+                                          *euler_to_quaternion(roll_d, pitch_d, yaw_d).tolist(),
+                                          -u1 / (4 * fmax)))
+    p, v, a = s.position_ned_m.tolist(), s.velocity_ned_m_s.tolist(), s.acceleration_ned_m_s2.tolist()
+    yaw = float(quaternion_to_euler(s.quaternion_wxyz)[2])
+    home = vehicle.home
+    add("vehicle_local_position", (t_us, t_us, home.lat_deg, home.lon_deg, home.alt_m, *p, *v, *a,
+                                   yaw, 1, 1, 1, 1, 1, 1))
+    add("vehicle_angular_velocity", (t_us, t_us, *s.angular_velocity_frd_rad_s.tolist()))
+    add("trajectory_setpoint", (t_us, *tgt.position_ned_m.tolist(), *tgt.velocity_ned_m_s.tolist(),
+                                *tgt.acceleration_ned_m_s2.tolist(), tgt.yaw_rad, float("nan")))
+    add("vehicle_status", (t_us, 2 if st.armed else 1, NAV_STATE.get(st.mode, 4), 1, 2, 1, 1,
+                           bool(st.failsafe), 1))
+    add("actuator_motors", (t_us, t_us, *(s.rotor_forces_n / fmax).tolist()))
+    pulses = [int(u) for u in st.servo_pulse_us]
+    add("arm_state", (t_us, s.arm_angle_rad, s.arm_rate_rad_s, tgt.arm_angle_rad, tgt.gripper,
+                      float(vehicle.plant.hold[4]) if flying else 0.0, *pulses, *pulses))

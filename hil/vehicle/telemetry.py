@@ -129,19 +129,19 @@ class StreamSchedule:
         self.interval_s = {mid: 1.0 / hz for mid, hz in rates_hz.items() if hz > 0}
         self.next_s = {mid: 0.0 for mid in self.interval_s}
 
-    def set_interval(self, msg_id: int, interval_us: float) -> bool:
-        """SET_MESSAGE_INTERVAL semantics; False for a message we cannot stream."""
+    def set_interval(self, msg_id: int, interval_us: float, t_s: float = 0.0) -> bool:
+        """SET_MESSAGE_INTERVAL semantics at simulated time ``t_s``; False for a message we cannot
+        stream. The message then goes out at the multiples of its new interval (from ``t_s`` on),
+        so when in a step the request came does not change when it is sent."""
         if msg_id not in self.defaults:
             return False
         if interval_us < 0:
             self.interval_s.pop(msg_id, None)
             self.next_s.pop(msg_id, None)
-        elif interval_us == 0:
-            self.interval_s[msg_id] = 1.0 / self.defaults[msg_id]
-            self.next_s.setdefault(msg_id, 0.0)
-        else:
-            self.interval_s[msg_id] = max(interval_us * 1e-6, 1e-3)
-            self.next_s.setdefault(msg_id, 0.0)
+            return True
+        interval = 1.0 / self.defaults[msg_id] if interval_us == 0 else max(interval_us * 1e-6, 1e-3)
+        self.interval_s[msg_id] = interval
+        self.next_s[msg_id] = math.ceil(t_s / interval - 1e-9) * interval
         return True
 
     def due(self, t_s: float) -> list[int]:

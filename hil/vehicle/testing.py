@@ -107,8 +107,8 @@ class RawClient:
         while time.monotonic() < deadline:
             msgs = self._read()
             for i, msg in enumerate(msgs):
-                if match(msg):
-                    self.backlog.extend(msgs[i + 1:])
+                if match(msg):  # a datagram may carry several messages: keep the others
+                    self.backlog.extend(msgs[:i] + msgs[i + 1:])
                     return msg
             self.backlog.extend(msgs)
             if len(self.backlog) > 5000:
