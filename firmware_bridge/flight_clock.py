@@ -21,6 +21,7 @@ them while its clock is held, so they take no simulated time.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 
@@ -46,9 +47,12 @@ class FlightClock:
     ----------
     kind:
         ``"lockstep"``, ``"vehicle"`` or ``"wall"`` (module docstring).
+    poll_s:
+        How often a wait reads the vehicle's telemetry, s of its clock.
     """
 
     kind = "wall"
+    poll_s = 0.05
 
     def __init__(self, link_lost: Callable[[], bool] | None = None, time_scale: float = 1.0) -> None:
         self._link_lost = link_lost or (lambda: False)
@@ -141,6 +145,8 @@ class LockstepClock(FlightClock):
     """
 
     kind = "lockstep"
+    #: each read costs a round trip to a vehicle that holds its clock meanwhile: 5 per simulated s
+    poll_s = float(os.environ.get("FLATUAV_LOCKSTEP_POLL_S", "0.1"))
 
     def __init__(self, system, telemetry, link_lost: Callable[[], bool] | None = None) -> None:
         from mavsdk.plugins.mavlink_direct.mavlink_direct import MavlinkDirect, MavlinkMessage

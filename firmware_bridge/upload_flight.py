@@ -30,10 +30,9 @@ SETTLED_M_S = 0.5  # ... and slower than this (m/s): SIH holds only to ~0.3 m, 0
 SETTLE_S = 1.0  # ... for this long (s simulated) before the plan's clock starts
 MISSION_PROGRESS_M = 1.0  # a mission flight is progressing while it moves this much (m) or changes item
 DISARMED_FOR_S = 1.0  # a vehicle disarmed this long while it should fly has ended the flight
-POLL_S = 0.05  # every flight wait reads the vehicle's telemetry this often (s of its clock)
 
 # Every wait below is on the vehicle's clock (vehicle.clock, flight_clock.py): its timeouts and
-# polling periods are seconds of the vehicle's time, which a simulator may run faster or slower
+# polling periods (clock.poll_s) are seconds of the vehicle's time, which a simulator may run faster or slower
 # than this computer's clock, and which a lockstep built-in vehicle only advances while we wait.
 
 
@@ -124,7 +123,7 @@ def _wait_landed(vehicle: VehicleLink, timeout_s: float, progress: ProgressFn | 
         if vehicle.telemetry.landed_state() == LandedState.ON_GROUND and not vehicle.telemetry.armed():
             report_progress(progress, "land", 1, 1)
             return clock.now_s() - start
-        clock.sleep(POLL_S)
+        clock.sleep(clock.poll_s)
     raise UploadFailed(f"landing not detected by the vehicle within {timeout_s:.0f} s: {_where(vehicle)}")
 
 
@@ -168,7 +167,7 @@ def _wait_takeoff(vehicle: VehicleLink, target_m: float, timeout_s: float, progr
             raise UploadFailed(f"takeoff to {target_m:.1f} m not completed by the vehicle within {timeout_s:.0f} s: "
                                f"reached {height:.1f} m of {target_m:.1f} m (PX4 accepts within NAV_MC_ALT_RAD "
                                f"= {acc:.2f} m); {_where(vehicle)}")  # fmt: skip
-        clock.sleep(POLL_S)
+        clock.sleep(clock.poll_s)
 
 
 def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, settle_s: float,
@@ -202,7 +201,7 @@ def _wait_at(vehicle: VehicleLink, target_ned_m: np.ndarray, timeout_s: float, s
             raise UploadFailed(f"{stage} not reached within {timeout_s:.0f} s: {dist:.2f} m away "
                                f"(closest {best:.2f} m; need < {POINT_REACHED_M} m and < {SETTLED_M_S} m/s "
                                f"for {settle_s:.1f} s); {_where(vehicle)}")  # fmt: skip
-        clock.sleep(POLL_S)
+        clock.sleep(clock.poll_s)
 
 
 def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: UploadReport,
@@ -245,7 +244,7 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
             raise UploadFailed(f"mission stalled: no new item and under {MISSION_PROGRESS_M:g} m of movement for "
                                f"{stall_s:.0f} s, at item {prog.current} of {total} after {now - start_s:.0f} s; "
                                f"{_where(vehicle)}")  # fmt: skip
-        clock.sleep(POLL_S)
+        clock.sleep(clock.poll_s)
     _wait_landed(vehicle, 30.0 + timeout_s, progress)
     report.landed = True
     report.flight_s = time.monotonic() - start

@@ -339,7 +339,7 @@ class VehicleLink:
                 bad = self.failing_health_checks()
                 raise UploadFailed(f"vehicle not ready to arm after {timeout_s:.0f} s (its pre-arm checks fail: "
                                    f"{', '.join(bad)} false); nothing started")  # fmt: skip
-            clock.sleep(POLL_S)
+            clock.sleep(clock.poll_s)
 
     def float_params(self) -> dict[str, float]:
         """Every REAL32 parameter of the vehicle (one PARAM_REQUEST_LIST; {} when it fails)."""

@@ -32,6 +32,7 @@ from .recorder import Recorder, record_tick
 from .status import ON_GROUND, Status, Target
 
 M = mavlink2
+BATCH_MESSAGES = 32  # lockstep: a grant's messages are held back at most this many at a time
 
 
 class BuiltinVehicle:
@@ -207,7 +208,8 @@ class BuiltinVehicle:
             if cfg.duration_s is not None and self.t_s >= cfg.duration_s - 1e-9:
                 break
             if self.clock is not None:
-                self._poll(0.0)
+                if not self._granted():  # granted steps to take: what arrives now is for later
+                    self._poll(0.0)
                 if not self.clock.may_step(self.t_s):
                     self._hold()
                     continue
@@ -252,14 +254,22 @@ class BuiltinVehicle:
             return
         self._poll(0.05)
 
+    def _granted(self) -> bool:
+        """A client drives the lockstep clock and has granted the next step."""
+        clock = self.clock
+        return clock is not None and clock.driver is not None and clock.may_step(self.t_s)
+
     def tick(self) -> None:
         """Advance one control period: failsafes, navigator, plant, telemetry, recording; then,
-        in lockstep, answer the grant this step reached. What the step sends goes out together."""
+        in lockstep, answer the grant this step reached. What the step sends goes out together,
+        and with the steps after it while a client's grant runs (the client reads nothing before
+        the answer): fewer, fuller datagrams (:data:`BATCH_MESSAGES` messages at most)."""
         self.endpoint.begin_batch()
         try:
             self._step()
         finally:
-            self.endpoint.flush()
+            if not self._granted() or self.endpoint.batched() >= BATCH_MESSAGES:
+                self.endpoint.flush()
 
     def _step(self) -> None:
         st = self.status

@@ -185,6 +185,11 @@ class MavlinkLink:
         if self._batch is None:
             self._batch = []
 
+    @property
+    def batched(self) -> int:
+        """Messages collected since :meth:`begin_batch`."""
+        return len(self._batch) if self._batch is not None else 0
+
     def flush(self) -> None:
         """Send what was collected since :meth:`begin_batch` and stop collecting."""
         batch, self._batch = self._batch, None

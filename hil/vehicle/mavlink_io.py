@@ -114,6 +114,10 @@ class MavlinkEndpoint:
         for link in self.links:
             link.begin_batch()
 
+    def batched(self) -> int:
+        """Messages collected on all links since :meth:`begin_batch`."""
+        return sum(link.batched for link in self.links)
+
     def flush(self) -> None:
         """Send what each link collected since :meth:`begin_batch`."""
         for link in self.links:
