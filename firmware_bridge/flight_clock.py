@@ -1,22 +1,5 @@
-"""The vehicle's clock as an upload's waits read it: every wait of a flight is in the vehicle's
-seconds (s since its boot), never in this computer's.
-
-Three kinds (:func:`flight_clock` picks one once connected):
-
-- ``lockstep``: the built-in vehicle in lockstep (``flatuav sim --lockstep``, ``flatuav demo``): this
-  client *drives* its clock. Each wait grants the vehicle the time it waits for (SYSTEM_TIME with
-  ``time_unix_usec = 0``, ``time_boot_ms`` = the time) and returns when the vehicle says it got
-  there (its SYSTEM_TIME back); the vehicle holds its clock in between, so nothing the client does (or how busy the machine
-  is) changes what the vehicle flies (:mod:`flatuav.hil.vehicle.clock` is the vehicle's side).
-- ``vehicle``: any vehicle that stamps its attitude (PX4 SITL and SIH, a real PX4, ``flatuav sim
-  --speed N``): waits follow its ATTITUDE_QUATERNION ``time_boot_ms``, which PX4 takes from its
-  lockstep clock in SITL, so a simulator slower than real time gets every wait on its own time.
-- ``wall``: a vehicle whose attitude stamps do not advance: this computer's clock × ``time_scale``.
-
-Link protocols (the connection, parameter and mission transfers, command acknowledgements) are not
-waits of the flight: they run on MAVSDK's own wall-clock timers, and a lockstep vehicle answers
-them while its clock is held, so they take no simulated time.
-"""
+"""The vehicle's clock as an upload's waits read it (:func:`flight_clock`): every wait of a flight is
+in the vehicle's seconds (s since its boot), never in this computer's."""
 
 from __future__ import annotations
 
@@ -234,7 +217,27 @@ def flight_clock(system, telemetry, read_s: Callable[[], float], link_lost: Call
     """The clock a flight's waits use on this vehicle: :class:`LockstepClock` for the built-in
     vehicle in lockstep, else :class:`ObservedClock` on its attitude stamps (``read_s``), else
     the wall clock × ``time_scale`` when those do not advance within 0.5 s (wall) of the vehicle's
-    time scaled."""
+    time scaled.
+
+    Notes
+    -----
+    Three kinds (:func:`flight_clock` picks one once connected):
+
+    - ``lockstep``: the built-in vehicle in lockstep (``flatuav sim --lockstep``, ``flatuav demo``):
+      this client *drives* its clock. Each wait grants the vehicle the time it waits for
+      (SYSTEM_TIME with ``time_unix_usec = 0``, ``time_boot_ms`` = the time) and returns when the
+      vehicle says it got there (its SYSTEM_TIME back); the vehicle holds its clock in between, so
+      nothing the client does (or how busy the machine is) changes what the vehicle flies
+      (:mod:`flatuav.hil.vehicle.clock` is the vehicle's side).
+    - ``vehicle``: any vehicle that stamps its attitude (PX4 SITL and SIH, a real PX4, ``flatuav sim
+      --speed N``): waits follow its ATTITUDE_QUATERNION ``time_boot_ms``, which PX4 takes from its
+      lockstep clock in SITL, so a simulator slower than real time gets every wait on its own time.
+    - ``wall``: a vehicle whose attitude stamps do not advance: this computer's clock × ``time_scale``.
+
+    Link protocols (the connection, parameter and mission transfers, command acknowledgements) are
+    not waits of the flight: they run on MAVSDK's own wall-clock timers, and a lockstep vehicle answers
+    them while its clock is held, so they take no simulated time.
+    """
     if is_lockstep_builtin(system):
         return LockstepClock(system, telemetry, link_lost)
     observed = ObservedClock(read_s, link_lost, time_scale)

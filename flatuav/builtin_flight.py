@@ -1,12 +1,6 @@
-"""One flight of a plan on the built-in vehicle, through MAVSDK, on the vehicle's lockstep clock.
+"""One flight of a plan on the built-in vehicle through MAVSDK, on the vehicle's lockstep clock.
 Frames: the plan's local NED about its ``task.home`` (the vehicle's home); the MCAP log is local NED
-about that home, body FRD, timestamps in µs of the vehicle's simulated clock.
-
-The vehicle (:class:`flatuav.hil.vehicle.BuiltinVehicle`) runs in a thread of this process and
-waits for the client from its t = 0 (``wait_for_client``); :func:`flatuav.firmware_bridge.upload.
-fly_plan` drives its clock (:mod:`flatuav.firmware_bridge.flight_clock`), so the flight is the same
-to the control step however busy the machine is, and as fast as the CPU allows.
-"""
+about that home, body FRD, timestamps in µs of the vehicle's simulated clock."""
 
 from __future__ import annotations
 

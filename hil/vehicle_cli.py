@@ -46,7 +46,10 @@ def sim(
     gcs_remote: str = typer.Option("127.0.0.1:14550", help="where the GCS link sends first"),
     no_gcs: bool = typer.Option(False, "--no-gcs", help="run without the GCS link"),
     speed: float = typer.Option(1.0, help="simulated seconds per wall second"),
-    lockstep: bool = typer.Option(False, help="step as fast as the CPU allows (tests)"),
+    lockstep: bool = typer.Option(False, help="the vehicle's own clock, as fast as the CPU allows; a "
+                                  "client that drives it (flatuav upload) holds it between its steps"),
+    wait_for_client: bool = typer.Option(False, "--wait-for-client", help="with --lockstep: the clock "
+                                         "starts only when a client drives it (the same flight every run)"),
     duration: float | None = typer.Option(None, help="stop after this many simulated seconds"),
     home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
     vehicle: Path | None = typer.Option(None, help="vehicle TOML (default: planning's)"),
@@ -68,6 +71,8 @@ def sim(
     from flatuav.console import progress_bar, stderr_console
 
     check_live_options(rerun, rerun_spawn, rerun_connect)
+    if wait_for_client and not lockstep:
+        raise InputError("--wait-for-client needs --lockstep (on the wall clock the vehicle never waits)")
     from .vehicle.config import VehicleConfig
     from .vehicle.core import BuiltinVehicle
 
@@ -82,6 +87,7 @@ def sim(
         api_local_port=api_port, api_remote=validate.host_port(api_remote, "--api-remote"),
         gcs_local_port=None if no_gcs else gcs_port,
         gcs_remote=validate.host_port(gcs_remote, "--gcs-remote"), speed=speed, lockstep=lockstep,
+        wait_for_client=wait_for_client,
         duration_s=duration, home=validate.parse_home(home, "--home"), vehicle=vehicle, gains=gains,
         controller=controller, record=staged.path, loss_fraction=loss, loss_model=loss_model,
     )
@@ -140,6 +146,8 @@ def register(app: typer.Typer) -> None:
     Notes
     -----
     Connect MAVSDK to ``udpin://0.0.0.0:14540``, QGroundControl / MAVProxy to UDP 14550, as with PX4
-    SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic).
+    SITL. Every run records an MCAP log (uORB-shaped topics plus the raw MAVLink traffic). The
+    clock: the wall clock (``--speed N``, for a ground station or a live view), or with
+    ``--lockstep`` the vehicle's own, which ``flatuav upload`` drives (docs/concepts/simulated-clock.md).
     """
     app.command("sim")(sim)

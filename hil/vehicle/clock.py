@@ -1,21 +1,6 @@
 """Who advances the built-in vehicle's lockstep clock: nobody (it runs free) or the client that
-drives it with clock grants, as PX4's lockstep waits for its simulator. Times: simulated s since boot.
-
-The protocol (``docs/concepts/simulated-clock.md``), on the vehicle's MAVLink links:
-
-- a client sends SYSTEM_TIME with ``time_unix_usec = 0`` (no wall-clock time: a ground station's
-  SYSTEM_TIME carries one and is ignored) and ``time_boot_ms = T``: the vehicle may step until its
-  clock reaches T (it stops at the first control step at or past T). The first grant makes that
-  client the clock's driver; from then on the vehicle steps only on its grants;
-- once it has reached a grant, the vehicle answers with SYSTEM_TIME to the driver, after every
-  other message of that step, so a client that reads its telemetry after the answer sees the
-  vehicle as it is at that time: ``time_boot_ms`` is its clock, ``time_unix_usec`` its simulated
-  real-time clock, :data:`LOCKSTEP_EPOCH_US` + its time since boot (MAVSDK keeps that one as
-  ``Telemetry.unix_epoch_time``);
-- ``time_boot_ms = 0xFFFFFFFF`` lets go of the clock (as does a driver silent for
-  :data:`DRIVER_SILENT_S` of wall time): the vehicle runs free again, unless it was started to
-  wait for a client (``wait_for_client``), which then holds its clock until the next grant.
-"""
+drives it with SYSTEM_TIME grants, as PX4's lockstep waits for its simulator (:class:`ClockGate`).
+Times: simulated s since boot."""
 
 from __future__ import annotations
 
@@ -30,6 +15,23 @@ _EPS_S = 1e-6  # grants are whole ms; the vehicle's clock is a sum of control pe
 @dataclass
 class ClockGate:
     """The lockstep clock's state: who drives it and how far it may run.
+
+    Notes
+    -----
+    The protocol (``docs/concepts/simulated-clock.md``), on the vehicle's MAVLink links:
+
+    - a client sends SYSTEM_TIME with ``time_unix_usec = 0`` (no wall-clock time: a ground station's
+      SYSTEM_TIME carries one and is ignored) and ``time_boot_ms = T``: the vehicle may step until its
+      clock reaches T (it stops at the first control step at or past T). The first grant makes that
+      client the clock's driver; from then on the vehicle steps only on its grants;
+    - once it has reached a grant, the vehicle answers with SYSTEM_TIME to the driver, after every
+      other message of that step, so a client that reads its telemetry after the answer sees the
+      vehicle as it is at that time: ``time_boot_ms`` is its clock, ``time_unix_usec`` its simulated
+      real-time clock, :data:`LOCKSTEP_EPOCH_US` + its time since boot (MAVSDK keeps that one as
+      ``Telemetry.unix_epoch_time``);
+    - ``time_boot_ms = 0xFFFFFFFF`` lets go of the clock (as does a driver silent for
+      :data:`DRIVER_SILENT_S` of wall time): the vehicle runs free again, unless it was started to
+      wait for a client (``wait_for_client``), which then holds its clock until the next grant.
 
     Parameters
     ----------
