@@ -1,7 +1,7 @@
 """`flatuav demo`, end to end, as a user runs it: the installed wheel (conftest's ``install``) from an
 empty folder, plan -> servo -> MAVSDK mission and offboard flights on the built-in vehicle -> MCAP
--> reports, figures, Rerun recording, summary; then again into the same folder (the second run must
-work without cleaning up)."""
+-> reports, figures, Rerun recording, summary; then again into the same folder with six CPU-bound
+loops beside it (it must work without cleaning up, and give the same numbers and verdicts)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 #: building the wheel and two whole demos run in the first test's setup
-pytestmark = [pytest.mark.timeout(1500), pytest.mark.realtime]  # realtime: see tests/conftest.py
+pytestmark = [pytest.mark.timeout(2400), pytest.mark.realtime]  # realtime: see tests/conftest.py
 
 OUTPUTS = (
     "plan.json", "servo.csv", "flight_mission.mcap", "flight_offboard.mcap", "report.html",
@@ -22,18 +22,35 @@ OUTPUTS = (
 FIGURES = ("fig16_attitude", "fig17_displacement", "fig18_speed", "fig19_trajectory")
 
 
+BUSY_LOOPS = 6  # ``python3 -c "while True: pass"`` beside the second run (2 cores: 4 per core)
+
+
 @pytest.fixture(scope="module")
 def demo_runs(install) -> tuple[Path, list[subprocess.CompletedProcess]]:
+    """Two demos into the same folder: the first on an otherwise idle machine, the second with
+    :data:`BUSY_LOOPS` CPU-bound loops beside it; the first run's summary.json is kept beside the
+    folder as ``summary_idle.json``."""
+    import shutil
+
     work = install["work"] / "demo_twice"
     work.mkdir()
     runs = []
-    for _ in range(2):
-        runs.append(
-            subprocess.run(
-                [str(install["venv"] / "bin" / "flatuav"), "demo", "--out", "demo-out"],
-                cwd=work, env=install["env"], capture_output=True, text=True, timeout=600,
-            )  # fmt: skip
-        )
+    for run in range(2):
+        loops = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                 for _ in range(BUSY_LOOPS if run == 1 else 0)]
+        try:
+            runs.append(
+                subprocess.run(
+                    [str(install["venv"] / "bin" / "flatuav"), "demo", "--out", "demo-out"],
+                    cwd=work, env=install["env"], capture_output=True, text=True, timeout=900,
+                )  # fmt: skip
+            )
+        finally:
+            for loop in loops:
+                loop.kill()
+                loop.wait()
+        if run == 0 and (work / "demo-out" / "summary.json").exists():
+            shutil.copyfile(work / "demo-out" / "summary.json", work / "summary_idle.json")
     return work / "demo-out", runs
 
 
@@ -42,6 +59,30 @@ def test_demo_succeeds_twice_in_the_same_folder(demo_runs) -> None:
     for run in runs:
         assert run.returncode == 0, run.stderr[-3000:]
         assert "Traceback" not in run.stderr
+
+
+def test_six_busy_loops_change_neither_the_numbers_nor_the_verdicts(demo_runs) -> None:
+    """Both flights run on the vehicle's lockstep clock, which the uploader drives: the CPU-bound
+    loops slow the demo down several times over, and change nothing it reports. The tracking RMS is
+    allowed 1 cm; it differs by well under a micrometre, and only because the arm MCU's pins (simavr,
+    fed over a pseudo-terminal on the wall clock) measure the pulses a few µs apart from run to run:
+    the same arm input gives the same flight to the bit (tests/firmware/test_upload_lockstep.py)."""
+    out, runs = demo_runs
+    idle = json.loads((out.parent / "summary_idle.json").read_text())
+    busy = json.loads((out / "summary.json").read_text())
+    assert busy["wall_time_s"] > idle["wall_time_s"]  # the loops did slow it down
+    a, b = idle["headline"], busy["headline"]
+    assert abs(a["tracking_rms_m"] - b["tracking_rms_m"]) < 0.01
+    assert a["max_attitude_deviation_deg"] == pytest.approx(b["max_attitude_deviation_deg"], abs=0.05)
+    assert [(r["what"], r["value"], r["verdict"]) for r in a["rows"]] == \
+        [(r["what"], r["value"], r["verdict"]) for r in b["rows"]]  # what the user reads, verdicts too
+    assert a["grasp"] == b["grasp"]
+    for mode in ("offboard", "mission"):
+        verdicts = [[(v["name"], v["passed"]) for v in doc["reports"][mode]["summary"]["verdicts"]]
+                    for doc in (idle, busy)]
+        assert verdicts[0] == verdicts[1] and verdicts[0], mode
+        assert idle["flights"][mode]["sim_s"] == busy["flights"][mode]["sim_s"]  # same length, to the step
+        assert busy["flights"][mode]["clock"] == "lockstep"
 
 
 def test_demo_writes_every_output(demo_runs) -> None:
