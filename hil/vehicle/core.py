@@ -75,6 +75,8 @@ class BuiltinVehicle:
         self.params.set("FLAT_LOCKSTEP", int(cfg.lockstep))
         self.clock = ClockGate(cfg.wait_for_client) if cfg.lockstep else None
         self.status = Status()
+        self._yaw_of: VehicleState | None = None  # the state position_yaw last converted
+        self._yaw = 0.0
         self.t_s = 0.0  # simulated s since boot: steps * dt_s (a product, so it does not drift)
         self.steps = 0
         self.stopped_at_s: float | None = None  # simulated time the run was ended by an exception
@@ -352,8 +354,10 @@ class BuiltinVehicle:
 
     def position_yaw(self) -> tuple[np.ndarray, float]:
         """(3,) position NED (m) and yaw (rad, ZYX) now."""
-        return (np.array(self.state.position_ned_m, dtype=float),
-                float(quaternion_to_euler(self.state.quaternion_wxyz)[2]))
+        state = self.state
+        if self._yaw_of is not state:  # asked several times a step: one conversion per state
+            self._yaw_of, self._yaw = state, float(quaternion_to_euler(state.quaternion_wxyz)[2])
+        return np.array(state.position_ned_m, dtype=float), self._yaw
 
     def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
         """Record an event, log it and send it as STATUSTEXT on every link."""

@@ -166,12 +166,16 @@ class MavlinkLink:
     def send(self, msg: mavlink2.MAVLink_message) -> None:
         """Encode with this link's sequence number and send to the current remote (or add it to
         the datagram being put together, :meth:`begin_batch`)."""
-        buf = msg.pack(self.mav)
+        self.send_packed(msg.get_msgId(), msg.pack(self.mav))
+
+    def send_packed(self, msg_id: int, buf: bytes) -> None:
+        """Send message ``msg_id`` already packed with this link's current sequence number
+        (:func:`flatuav.hil.vehicle.telemetry.encode`), as :meth:`send` does."""
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.tx_messages += 1
         if self._on_traffic is not None:
             self._on_traffic(self.name, "tx", bytes(buf))
-        if self._drop("tx", msg.get_msgId()):
+        if self._drop("tx", msg_id):
             self.stats.tx_dropped += 1
             return
         if self._batch is not None:

@@ -282,4 +282,6 @@ class MavlinkEndpoint:
             for msg_id in due:
                 if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._last_wall_heartbeat = now
-                self.send(link, tm.build(msg_id, link.mav, snap))
+                buf = tm.encode(msg_id, link.mav, snap)
+                if buf is not None and not self.closed:
+                    link.send_packed(msg_id, buf)

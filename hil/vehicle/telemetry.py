@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from flatuav.frames import quaternion_to_euler
 from flatuav.geodesy import Home
 
+from .fast_pack import packer
 from .px4_modes import FlightMode, base_mode
 
 M = mavlink2
@@ -111,6 +112,37 @@ class Snapshot:
         """WGS-84 latitude, longitude (deg) of the position, PX4's projection about ``home``."""
         return self.home.to_lat_lon(float(self.position_ned_m[0]), float(self.position_ned_m[1]))
 
+    @cached_property
+    def time_ms_us(self) -> tuple[int, int]:
+        """The time since boot as MAVLink's ``time_boot_ms`` (wrapping at 2^32) and µs."""
+        return int(self.t_s * 1000) & 0xFFFFFFFF, int(self.t_s * 1e6)
+
+    @cached_property
+    def position_velocity(self) -> tuple[list[float], list[float]]:
+        """Position (m) and velocity (m/s), local NED, as lists of floats."""
+        return self.position_ned_m.tolist(), self.velocity_ned_m_s.tolist()
+
+    @cached_property
+    def rates_frd(self) -> list[float]:
+        """Body rates p, q, r (rad/s, FRD)."""
+        return self.angular_velocity_frd_rad_s.tolist()
+
+    @property
+    def alt_amsl_m(self) -> float:
+        """Altitude above mean sea level, m (the home altitude minus z)."""
+        return self.home.alt_m - self.position_velocity[0][2]
+
+    @property
+    def heading_deg(self) -> float:
+        """Yaw as a compass heading, deg in [0, 360)."""
+        return math.degrees(self.euler_rad[2]) % 360.0
+
+    @property
+    def ground_speed_m_s(self) -> float:
+        """Horizontal speed, m/s."""
+        vel = self.position_velocity[1]
+        return math.hypot(vel[0], vel[1])
+
 
 class StreamSchedule:
     """Per-link message intervals on the simulated clock.
@@ -154,65 +186,55 @@ class StreamSchedule:
         return out
 
 
-def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
-    """Encode message ``msg_id`` from the snapshot; None if we do not produce it."""
-    ms = int(s.t_s * 1000) & 0xFFFFFFFF
-    us = int(s.t_s * 1e6)
-    pos, vel = s.position_ned_m, s.velocity_ned_m_s
-    lat, lon = s.lat_lon_deg
-    alt_amsl = s.home.alt_m - float(pos[2])
-    roll, pitch, yaw = s.euler_rad
-    w = s.angular_velocity_frd_rad_s
-    heading_deg = math.degrees(yaw) % 360.0
-    ground_speed = math.hypot(float(vel[0]), float(vel[1]))
+def fields(msg_id: int, s: Snapshot) -> tuple | None:
+    """The fields of message ``msg_id`` made from the snapshot, in the order of pymavlink's
+    constructor (the XML's); None if we do not produce it."""
+    ms, us = s.time_ms_us
     if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
         state = M.MAV_STATE_CRITICAL if s.failsafe else (
             M.MAV_STATE_ACTIVE if s.armed else M.MAV_STATE_STANDBY)
-        return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
-                                    base_mode(s.mode, s.armed), s.mode.custom_mode, state, 3)
+        return (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode(s.mode, s.armed),
+                s.mode.custom_mode, state, 3)
     if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-        return mav.attitude_encode(ms, roll, pitch, yaw, float(w[0]), float(w[1]), float(w[2]))
+        return (ms, *s.euler_rad, *s.rates_frd)
     if msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-        q = [float(v) for v in s.quaternion_wxyz]
-        return mav.attitude_quaternion_encode(ms, *q, float(w[0]), float(w[1]), float(w[2]),
-                                              [0.0, 0.0, 0.0, 0.0])
+        return (ms, *s.quaternion_wxyz.tolist(), *s.rates_frd, [0.0, 0.0, 0.0, 0.0])
+    pos, vel = s.position_velocity
     if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-        return mav.local_position_ned_encode(ms, *(float(v) for v in pos),
-                                             *(float(v) for v in vel))
+        return (ms, *pos, *vel)
     if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-        return mav.global_position_int_encode(
-            ms, round(lat * 1e7), round(lon * 1e7), round(alt_amsl * 1000),
-            round(-float(pos[2]) * 1000), *(_clip16(float(v) * 100) for v in vel),
-            round(heading_deg * 100) % 36000)
+        lat, lon = s.lat_lon_deg
+        return (ms, round(lat * 1e7), round(lon * 1e7), round(s.alt_amsl_m * 1000),
+                round(-pos[2] * 1000), *(_clip16(v * 100) for v in vel),
+                round(s.heading_deg * 100) % 36000)
     if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
-        return mav.sys_status_encode(
-            SENSORS, SENSORS, SENSORS, 250, round(s.battery_voltage_v * 1000),
-            round(s.battery_current_a * 100), round(s.battery_remaining_pct), 0, 0, 0, 0, 0, 0)
+        return (SENSORS, SENSORS, SENSORS, 250, round(s.battery_voltage_v * 1000),
+                round(s.battery_current_a * 100), round(s.battery_remaining_pct), 0, 0, 0, 0, 0, 0)
     if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-        return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+        return (M.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
     if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
         h = s.home
-        return mav.home_position_encode(round(h.lat_deg * 1e7), round(h.lon_deg * 1e7),
-                                        round(h.alt_m * 1000), 0.0, 0.0, 0.0,
-                                        [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
+        return (round(h.lat_deg * 1e7), round(h.lon_deg * 1e7), round(h.alt_m * 1000), 0.0, 0.0,
+                0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, us)
     if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-        return mav.gps_raw_int_encode(
-            us, M.GPS_FIX_TYPE_3D_FIX, round(lat * 1e7), round(lon * 1e7),
-            round(alt_amsl * 1000), 70, 100, round(ground_speed * 100),
-            round(math.degrees(math.atan2(vel[1], vel[0])) % 360.0 * 100) % 36000, 12,
-            round(alt_amsl * 1000), 500, 800, 200, 0, 0)
+        lat, lon = s.lat_lon_deg
+        alt_mm = round(s.alt_amsl_m * 1000)
+        return (us, M.GPS_FIX_TYPE_3D_FIX, round(lat * 1e7), round(lon * 1e7), alt_mm, 70, 100,
+                round(s.ground_speed_m_s * 100),
+                round(math.degrees(math.atan2(vel[1], vel[0])) % 360.0 * 100) % 36000, 12,
+                alt_mm, 500, 800, 200, 0, 0)
     if msg_id == M.MAVLINK_MSG_ID_BATTERY_STATUS:
         mv = round(s.battery_voltage_v * 1000)
-        return mav.battery_status_encode(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767,
-            [mv] + [65535] * 9, round(s.battery_current_a * 100),
-            round(s.battery_consumed_mah), -1, round(s.battery_remaining_pct))
+        return (0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, [mv] + [65535] * 9,
+                round(s.battery_current_a * 100), round(s.battery_consumed_mah), -1,
+                round(s.battery_remaining_pct))
     if msg_id == M.MAVLINK_MSG_ID_ALTITUDE:
-        return mav.altitude_encode(us, alt_amsl, alt_amsl, -float(pos[2]), -float(pos[2]),
-                                   float("nan"), float("nan"))
+        alt = s.alt_amsl_m
+        return (us, alt, alt, -pos[2], -pos[2], float("nan"), float("nan"))
     if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
-        return mav.vfr_hud_encode(ground_speed, ground_speed, round(heading_deg) % 360,
-                                  round(100 * s.thrust_fraction), alt_amsl, -float(vel[2]))
+        speed = s.ground_speed_m_s
+        return (speed, speed, round(s.heading_deg) % 360, round(100 * s.thrust_fraction),
+                s.alt_amsl_m, -vel[2])
     if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
         if s.mission_total == 0:
             state = M.MISSION_STATE_NO_MISSION
@@ -223,16 +245,27 @@ def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
         else:
             state = M.MISSION_STATE_NOT_STARTED if s.mission_seq == 0 else M.MISSION_STATE_PAUSED
         seq = min(s.mission_seq, max(s.mission_total - 1, 0))
-        return mav.mission_current_encode(seq, s.mission_total, state,
-                                          int(s.mode == FlightMode.AUTO_MISSION))
+        return (seq, s.mission_total, state, int(s.mode == FlightMode.AUTO_MISSION))
     if msg_id == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
         p = [round(v) for v in s.servo_pulse_us]
-        return mav.servo_output_raw_encode(us & 0xFFFFFFFF, 0, p[0], p[1], p[2], 0, 0, 0, 0, 0)
+        return (us & 0xFFFFFFFF, 0, p[0], p[1], p[2], 0, 0, 0, 0, 0)
     if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-        return mav.autopilot_version_encode(
-            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11,
-            0x464C4154, [0] * 18)
+        return (CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x11,
+                0x464C4154, [0] * 18)
     return None
+
+
+def build(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot):
+    """Message ``msg_id`` made from the snapshot (a pymavlink message); None if we do not produce it."""
+    values = fields(msg_id, s)
+    return None if values is None else mavlink2.mavlink_map[msg_id](*values)
+
+
+def encode(msg_id: int, mav: mavlink2.MAVLink, s: Snapshot) -> bytes | None:
+    """Message ``msg_id`` made from the snapshot, packed with ``mav``'s sequence number and ids
+    (:mod:`~flatuav.hil.vehicle.fast_pack`: the bytes ``build(...).pack(mav)`` gives, faster)."""
+    values = fields(msg_id, s)
+    return None if values is None else packer(msg_id).pack(mav, values)
 
 
 def _clip16(x: float) -> int:
