@@ -179,10 +179,11 @@ class Recorder:
 def record_tick(rec: Recorder, vehicle) -> None:
     """Append one control tick of a :class:`~flatuav.hil.vehicle.core.BuiltinVehicle` to ``rec``.
 
-    Reads the vehicle's ``t_s``, ``state``, ``status``, ``target``, ``plant`` and ``home``; the
-    rows follow :data:`TICK_COLUMNS` (local NED, body FRD, µs of simulated time).
+    Reads the vehicle's ``t_s``, ``state`` (and its ``position_yaw``), ``status``, ``target``,
+    ``plant`` and ``home``; the rows follow :data:`TICK_COLUMNS` (local NED, body FRD, µs of
+    simulated time).
     """
-    from flatuav.frames import euler_to_quaternion, quaternion_to_euler
+    from flatuav.frames import euler_to_quaternion
 
     s, st, tgt = vehicle.state, vehicle.status, vehicle.target
     t_us = int(round(vehicle.t_s * 1e6))
@@ -198,7 +199,7 @@ def record_tick(rec: Recorder, vehicle) -> None:
                                           *euler_to_quaternion(roll_d, pitch_d, yaw_d).tolist(),
                                           -u1 / (4 * fmax)))
     p, v, a = s.position_ned_m.tolist(), s.velocity_ned_m_s.tolist(), s.acceleration_ned_m_s2.tolist()
-    yaw = float(quaternion_to_euler(s.quaternion_wxyz)[2])
+    yaw = vehicle.position_yaw()[1]  # converted once per state
     home = vehicle.home
     add("vehicle_local_position", (t_us, t_us, home.lat_deg, home.lon_deg, home.alt_m, *p, *v, *a,
                                    yaw, 1, 1, 1, 1, 1, 1))

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -77,6 +76,21 @@ CAPABILITIES = (
 FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 
 
+class _computed_once:
+    """``functools.cached_property`` without its lock (Python 3.11 takes an RLock at every first
+    read; a snapshot is read by one thread): computed at the first read, then a plain attribute."""
+
+    def __init__(self, fn) -> None:
+        self.fn, self.name = fn, fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
+
+
 @dataclass
 class Snapshot:
     """Everything telemetry needs, in SI units (local NED, body FRD)."""
@@ -101,28 +115,28 @@ class Snapshot:
     servo_pulse_us: tuple[float, float, float]
     home: Home
 
-    @cached_property
+    @_computed_once
     def euler_rad(self) -> tuple[float, float, float]:
         """Roll, pitch, yaw (rad, ZYX) of the attitude."""
         roll, pitch, yaw = quaternion_to_euler(self.quaternion_wxyz).tolist()
         return roll, pitch, yaw
 
-    @cached_property
+    @_computed_once
     def lat_lon_deg(self) -> tuple[float, float]:
         """WGS-84 latitude, longitude (deg) of the position, PX4's projection about ``home``."""
         return self.home.to_lat_lon(float(self.position_ned_m[0]), float(self.position_ned_m[1]))
 
-    @cached_property
+    @_computed_once
     def time_ms_us(self) -> tuple[int, int]:
         """The time since boot as MAVLink's ``time_boot_ms`` (wrapping at 2^32) and µs."""
         return int(self.t_s * 1000) & 0xFFFFFFFF, int(self.t_s * 1e6)
 
-    @cached_property
+    @_computed_once
     def position_velocity(self) -> tuple[list[float], list[float]]:
         """Position (m) and velocity (m/s), local NED, as lists of floats."""
         return self.position_ned_m.tolist(), self.velocity_ned_m_s.tolist()
 
-    @cached_property
+    @_computed_once
     def rates_frd(self) -> list[float]:
         """Body rates p, q, r (rad/s, FRD)."""
         return self.angular_velocity_frd_rad_s.tolist()
