@@ -212,11 +212,10 @@ def run() -> str:
         f"- Offboard rates of the {REPEATS} flights: "
         + ", ".join(f"{x:.1f}x" for x in offboard["rates"]) + ".",
         f"- CPU of one offboard flight by thread: {split}.",
-        f"- One control step (20 ms simulated, climbing, recording) costs {steps['step']:.0f} µs of CPU: "
-        f"plant and controller {steps['plant']:.0f} µs, MAVLink telemetry {steps['telemetry']:.0f} µs, "
-        f"MCAP recording {steps['recording']:.0f} µs, the rest (navigator, failsafes, battery) "
-        f"{steps['step'] - steps['plant'] - steps['telemetry'] - steps['recording']:.0f} µs; "
-        f"so the vehicle alone could step at {20e3 / steps['step']:.0f}x on one core.",
+        f"- One control step (20 ms simulated, climbing, recording) costs {steps['step']:.0f} µs of CPU; "
+        f"leaving out the plant and controller saves {steps['plant']:.0f} µs, the MAVLink telemetry "
+        f"{steps['telemetry']:.0f} µs, the MCAP recording {steps['recording']:.0f} µs (each measured "
+        f"alone); the vehicle alone could step at {20e3 / steps['step']:.0f}x real time on one core.",
         "- The flights are the same on any load (tests/firmware/test_upload_lockstep.py checks "
         "bit-identical logs with six busy loops beside): only the wall time changes.",
     ])
