@@ -361,10 +361,14 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
                    "so a simulator slower than real time gets the plan on its own time",
     }.get(clock.kind, "warning: the vehicle's attitude timestamps did not advance: offboard stream "
                       "paced on this computer's clock"))  # fmt: skip
+    # a held setpoint goes out at 50 Hz, as PX4 wants it; a lockstep vehicle gets it once per read
+    # of the vehicle (clock.poll_s): it is the same setpoint at every step, and each read costs a
+    # round trip the vehicle waits for
+    hold_period_s = clock.poll_s if clock.kind == "lockstep" else 1.0 / OFFBOARD_RATE_HZ
     prime_until = clock.now_s() + 0.5
     while clock.now_s() < prime_until - 1e-9:  # PX4 wants setpoints before OFFBOARD is accepted
         send(0)
-        clock.sleep(1.0 / OFFBOARD_RATE_HZ)
+        clock.sleep(hold_period_s)
     try:
         vehicle.offboard.start()
     except OffboardError as exc:
@@ -393,7 +397,7 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
     settled = False
     while clock.now_s() < hold_until and not settled:
         send(len(stream) - 1)
-        clock.sleep(1.0 / OFFBOARD_RATE_HZ)
+        clock.sleep(hold_period_s)
         pv = vehicle.telemetry.position_velocity_ned().position
         settled = math.dist((pv.north_m, pv.east_m, pv.down_m), last) < HOLD_REACHED_M
     if not settled:
