@@ -140,6 +140,7 @@ class LockstepClock(FlightClock):
         self._telemetry = telemetry
         self._granted_ms = -1
         self._closed = False
+        self._wall_per_sim = 0.0  # wall s the vehicle needs per simulated s (measured by wait)
         self._grant(0)  # takes the clock: the vehicle stops where it is and says so
         self.wait(0.0)
 
@@ -164,8 +165,21 @@ class LockstepClock(FlightClock):
             self._grant(target_ms)
 
     def wait(self, t_s: float) -> float:
-        """Until the vehicle says its clock has reached ``t_s`` (granted before); its time then."""
+        """Until the vehicle says its clock has reached ``t_s`` (granted before); its time then.
+
+        The vehicle runs in this process's Python too (``fly_builtin``): a waiting thread that
+        wakes while it steps takes the interpreter's lock from it. So the wait first sleeps most
+        of the time the vehicle is expected to need (its measured wall time per simulated second),
+        then reads MAVSDK's copy of the answer every :data:`ANSWER_POLL_S`.
+        """
         target_ms = max(int(math.ceil(t_s * 1000.0 - 1e-6)), 0)
+        answered = self._answered_ms()
+        if answered >= target_ms:
+            return answered * 1e-3
+        started, from_ms = time.monotonic(), max(answered, 0)
+        expected_s = (target_ms - from_ms) * 1e-3 * self._wall_per_sim
+        if expected_s > 2 * ANSWER_POLL_S:
+            time.sleep(0.8 * min(expected_s, POLL_S))
         answered = self._answered_ms()
         moved_at, last = time.monotonic(), answered
         while answered < target_ms:
@@ -175,6 +189,9 @@ class LockstepClock(FlightClock):
                 moved_at, last = time.monotonic(), answered
             elif time.monotonic() - moved_at > POLL_S:
                 self._check_alive(moved_at, max(answered, 0) * 1e-3)
+        if answered > from_ms:  # how fast the vehicle runs now (wall s per simulated s)
+            rate = (time.monotonic() - started) / ((answered - from_ms) * 1e-3)
+            self._wall_per_sim += 0.3 * (rate - self._wall_per_sim)
         return answered * 1e-3
 
     def sleep_until(self, t_s: float) -> float:

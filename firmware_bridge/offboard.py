@@ -18,6 +18,7 @@ from flatuav.validate import CEILINGS, check_ceiling
 
 OFFBOARD_RATE_HZ = 50.0
 LOCKSTEP_AHEAD = 25  # setpoints sent ahead of a lockstep vehicle (0.5 s at 50 Hz: a few kB queued)
+LOCKSTEP_WAIT_EVERY = 10  # ... and the stream waits for it every 10 setpoints (LOCKSTEP_AHEAD to 35 ahead)
 CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
                "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_rad")  # fmt: skip
 CSV_COMMENT = "# flatuav offboard setpoints, frame: PX4 local NED about task.home (x north, y east, z down); yaw rad from north"
@@ -246,8 +247,8 @@ def _run_on_flight_clock(stream: OffboardStream, send: Callable[[int], None], cl
     """:func:`run_stream` on a :class:`~flatuav.firmware_bridge.flight_clock.FlightClock`: each
     setpoint is sent when the vehicle's time reaches its own.
 
-    On a lockstep clock the stream is sent ahead, :data:`LOCKSTEP_AHEAD` steps at most: the grant
-    of step ``i``'s time, then its setpoint; the vehicle handles the setpoint once it has stepped
+    On a lockstep clock the stream is sent ahead, :data:`LOCKSTEP_AHEAD` steps and up to
+    :data:`LOCKSTEP_WAIT_EVERY` more: the grant of step ``i``'s time, then its setpoint; the vehicle handles the setpoint once it has stepped
     there (and holds its clock until the next grant), so every control step gets its own setpoint
     while the vehicle never waits for a round trip to this client. Elsewhere: wait, then send.
     ``should_stop`` is polled every 20 ms of wall time."""
@@ -265,8 +266,8 @@ def _run_on_flight_clock(stream: OffboardStream, send: Callable[[int], None], cl
                 break
         if ahead:
             clock.grant(float(scheduled[i]))
-            if i >= LOCKSTEP_AHEAD:
-                clock.wait(float(scheduled[i - LOCKSTEP_AHEAD]))
+            if i >= LOCKSTEP_AHEAD and i % LOCKSTEP_WAIT_EVERY == 0:  # wait seldom: the vehicle
+                clock.wait(float(scheduled[i - LOCKSTEP_AHEAD]))  # shares this process's Python
             sent[i] = scheduled[i]  # handled by the vehicle at exactly its time
         else:
             sent[i] = clock.sleep_until(float(scheduled[i]))
