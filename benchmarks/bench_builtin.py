@@ -4,7 +4,8 @@
    offboard (take-off, the 7.7 s plan streamed at 50 Hz, hold, land) and as a mission: the uploader
    drives the vehicle's clock, the vehicle records its MCAP log. Rate = the flight's simulated s
    (arm to landed, the vehicle's clock) / its wall s; also the whole call (vehicle start, MAVSDK
-   connect, health, parameters, flight, stop). Median of ``REPEATS``, after one warm-up flight.
+   connect, health, parameters, flight, stop). Median (and best: the least disturbed by the
+   machine's other jobs) of ``REPEATS``, after one warm-up flight.
    Where the CPU went: per thread of this process (``/proc/self/task``) over one flight.
 2. The same vehicle with no client, ``lockstep`` running free for 30 s simulated (on the ground):
    the vehicle's own cost, without MAVSDK and the uploader.
@@ -29,7 +30,7 @@ import threading
 import time
 from pathlib import Path
 
-REPEATS = 5
+REPEATS = 7
 FREE_RUN_S = 30.0
 TARGET = 30.0
 
@@ -96,7 +97,7 @@ def _flights(mode: str, plan, folder: Path) -> dict[str, object]:
              "uploader (main thread)": spent.get(main, 0.0),
              "MAVSDK's threads": sum(c for t, c in spent.items()
                                      if t not in vehicle_tids and t != main and t != sampler.native_id)}
-    return {"sim_s": sim, "flight_rate": statistics.median(flight_rates),
+    return {"sim_s": sim, "flight_rate": statistics.median(flight_rates), "best_rate": max(flight_rates),
             "call_rate": statistics.median(call_rates), "cpu_s": statistics.median(cpu),
             "rates": flight_rates, "split": split}
 
@@ -181,7 +182,8 @@ def run() -> str:
         what = ("take-off, plan streamed at 50 Hz, hold, land" if mode == "offboard"
                 else "mission upload, take-off, 14 items, land")
         rows.append(f"| built-in vehicle, lockstep, through MAVSDK ({mode}) | {what} | {r['sim_s']:.1f} | "
-                    f"**{r['flight_rate']:.1f}x** | {r['call_rate']:.1f}x | {r['cpu_s']:.2f} |")
+                    f"**{r['flight_rate']:.1f}x** (best {r['best_rate']:.1f}x) | {r['call_rate']:.1f}x | "
+                    f"{r['cpu_s']:.2f} |")
     rows.append(f"| built-in vehicle, lockstep, no client | {FREE_RUN_S:g} s on the ground, recording | "
                 f"{FREE_RUN_S:.1f} | {free:.1f}x | | |")
     if isinstance(sih, tuple):
@@ -192,11 +194,12 @@ def run() -> str:
     offboard = results["offboard"]
     split = ", ".join(f"{name} {cpu:.2f} s" for name, cpu in offboard["split"].items())
     met = all(r["flight_rate"] >= TARGET for r in results.values())
+    cpu_rate = min(r["sim_s"] / r["cpu_s"] for r in results.values())
     return "\n".join([
         "The paper grasp (`examples/paper_grasp.toml`) flown on the built-in vehicle through MAVSDK "
         "(`flatuav.builtin_flight.fly_builtin`) on the vehicle's lockstep clock, which the uploader "
         "drives (docs/concepts/simulated-clock.md); 1 kHz physics, 50 Hz control, telemetry and MCAP "
-        f"recording. Median of {REPEATS} flights after a warm-up; 2 shared cores, load average "
+        f"recording. Median (best) of {REPEATS} flights after a warm-up; 2 shared cores, load average "
         f"{load0:.1f} at the start, {load1:.1f} at the end.",
         "",
         "| simulator | run | simulated s | flight: sim s / wall s | whole call (start, connect, "
@@ -210,7 +213,8 @@ def run() -> str:
         + ("" if load0 < 1.5 and load1 < 1.5 else f"; measured under a load average of "
            f"{max(load0, load1):.1f}, not idle") + ").",
         f"- Offboard rates of the {REPEATS} flights: "
-        + ", ".join(f"{x:.1f}x" for x in offboard["rates"]) + ".",
+        + ", ".join(f"{x:.1f}x" for x in offboard["rates"]) + "; on CPU time, the whole call "
+        f"simulates at least {cpu_rate:.0f}x real time (simulated s / CPU s of all its threads).",
         f"- CPU of one offboard flight by thread: {split}.",
         f"- One control step (20 ms simulated, climbing, recording) costs {steps['step']:.0f} µs of CPU; "
         f"leaving out the plant and controller saves {steps['plant']:.0f} µs, the MAVLink telemetry "
