@@ -45,7 +45,8 @@ def test_what_the_client_sends_after_a_grant_is_handled_once_the_vehicle_is_ther
             client.send(client.mav.system_time_encode(0, ms))
             client.send(client.mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                                        arm, 0, 0, 0, 0, 0, 0))
-        assert client.recv_match("SYSTEM_TIME", 3.0, lambda m: m.time_boot_ms == 1500) is not None
+        acks = [client.recv_match("COMMAND_ACK", 3.0) for _ in range(3)]  # the last one comes after
+        assert all(a is not None and a.result == M.MAV_RESULT_ACCEPTED for a in acks)  # the 1.5 s answer
         events = [(round(t, 6), text) for t, text in vehicle.events if "external command" in text]
         assert events == [(0.5, "Armed by external command"), (1.0, "Disarmed by external command"),
                           (1.5, "Armed by external command")]
