@@ -17,6 +17,8 @@ from flatuav.planning.plan_io import Plan
 from flatuav.validate import CEILINGS, check_ceiling
 
 OFFBOARD_RATE_HZ = 50.0
+LOCKSTEP_AHEAD = 25  # setpoints sent ahead of a lockstep vehicle (0.5 s at 50 Hz: a few kB queued)
+LOCKSTEP_WAIT_EVERY = 10  # ... and the stream waits for it every 10 setpoints (LOCKSTEP_AHEAD to 35 ahead)
 CSV_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
                "an_m_s2", "ae_m_s2", "ad_m_s2", "yaw_rad")  # fmt: skip
 CSV_COMMENT = "# flatuav offboard setpoints, frame: PX4 local NED about task.home (x north, y east, z down); yaw rad from north"
@@ -173,10 +175,12 @@ def run_stream(
     should_stop:
         Polled before each send; True ends the run early.
     clock:
-        The receiver's clock (s, e.g. :class:`VehicleClock`). When given, setpoint ``i`` is sent
-        when that clock has advanced ``t_s[i]`` since the start, so a simulation that runs slower
-        than ``time_scale`` (PX4 SITL's lockstep on a loaded machine) still gets the plan on its
-        own time base; ``time_scale`` then only sets the polling step. None: the wall clock.
+        The receiver's clock (s): a :class:`flatuav.firmware_bridge.flight_clock.FlightClock`
+        (its ``sleep_until`` waits; a lockstep one drives the vehicle's clock), or a callable read
+        by polling (e.g. :class:`VehicleClock`). When given, setpoint ``i`` is sent when that clock
+        has advanced ``t_s[i]`` since the start, so a simulation that runs slower than
+        ``time_scale`` (PX4 SITL's lockstep on a loaded machine) still gets the plan on its own
+        time base; ``time_scale`` then only sets the polling step. None: the wall clock.
 
     Returns
     -------
@@ -186,6 +190,8 @@ def run_stream(
     """
     if not time_scale > 0:
         raise InputError(f"time scale must be > 0, got {time_scale}")
+    if clock is not None and hasattr(clock, "sleep_until"):
+        return _run_on_flight_clock(stream, send, clock, progress, should_stop)
     if clock is not None:
         return _run_on_clock(stream, send, clock, time_scale, progress, should_stop)
     period = (float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ) / time_scale
@@ -232,6 +238,47 @@ def _run_on_clock(stream: OffboardStream, send: Callable[[int], None], clock: Ca
             progress(done, len(stream))
     stats = jitter_stats(sent[:done], scheduled[:done], period)
     stats.time_base = "vehicle clock"
+    return stats
+
+
+def _run_on_flight_clock(stream: OffboardStream, send: Callable[[int], None], clock,
+                         progress: Callable[[int, int], None] | None,
+                         should_stop: Callable[[], bool] | None) -> JitterStats:
+    """:func:`run_stream` on a :class:`~flatuav.firmware_bridge.flight_clock.FlightClock`: each
+    setpoint is sent when the vehicle's time reaches its own.
+
+    On a lockstep clock the stream is sent ahead, :data:`LOCKSTEP_AHEAD` steps and up to
+    :data:`LOCKSTEP_WAIT_EVERY` more: the grant of step ``i``'s time, then its setpoint; the vehicle handles the setpoint once it has stepped
+    there (and holds its clock until the next grant), so every control step gets its own setpoint
+    while the vehicle never waits for a round trip to this client. Elsewhere: wait, then send.
+    ``should_stop`` is polled every 20 ms of wall time."""
+    period = float(stream.t_s[1] - stream.t_s[0]) if len(stream) > 1 else 1 / OFFBOARD_RATE_HZ
+    start = clock.now_s()
+    scheduled = start + (stream.t_s - stream.t_s[0])
+    sent = np.zeros(len(stream))
+    done = 0
+    checked = time.perf_counter()
+    ahead = clock.kind == "lockstep"
+    for i in range(len(stream)):
+        if should_stop is not None and time.perf_counter() - checked > 0.02:
+            checked = time.perf_counter()
+            if should_stop():
+                break
+        if ahead:
+            clock.grant(float(scheduled[i]))
+            if i >= LOCKSTEP_AHEAD and i % LOCKSTEP_WAIT_EVERY == 0:  # wait seldom: the vehicle
+                clock.wait(float(scheduled[i - LOCKSTEP_AHEAD]))  # shares this process's Python
+            sent[i] = scheduled[i]  # handled by the vehicle at exactly its time
+        else:
+            sent[i] = clock.sleep_until(float(scheduled[i]))
+        send(i)
+        done = i + 1
+        if progress is not None:
+            progress(done, len(stream))
+    if ahead and done:
+        clock.wait(float(scheduled[done - 1]))
+    stats = jitter_stats(sent[:done], scheduled[:done], period)
+    stats.time_base = {"lockstep": "vehicle clock, lockstep", "vehicle": "vehicle clock"}.get(clock.kind, "wall clock")
     return stats
 
 

@@ -11,7 +11,8 @@ Layers, lowest first (a module may import its own layer and the ones it lists):
 - hil: core, planning, logs (the vehicle and the bridge record their flights with logs' writer);
 - analysis: everything below;
 - campaign: everything below (it flies, logs and reports runs on Dask; nothing below imports it);
-- app: ``flatuav.cli``, ``flatuav.demo``, ``flatuav.demo_steps``, ``flatuav.demo_px4``, ``flatuav.__main__`` and the example
+- app: ``flatuav.cli``, ``flatuav.demo``, ``flatuav.demo_steps``, ``flatuav.demo_px4``,
+  ``flatuav.builtin_flight``, ``flatuav.__main__`` and the example
   scripts (``flatuav.examples.*``): anything.
 
 Every import counts: module level, inside functions (the CLI's lazy imports) and under
@@ -44,7 +45,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "app": {"core", "planning", "logs", "firmware_bridge", "hil", "analysis", "campaign"},
 }
 APP_MODULES = {"flatuav.cli", "flatuav.demo", "flatuav.demo_steps", "flatuav.demo_px4",
-               "flatuav.__main__"}
+               "flatuav.builtin_flight", "flatuav.__main__"}
 PACKAGES = ("planning", "logs", "firmware_bridge", "hil", "analysis", "campaign")
 
 _GRIMP = """

@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 TrafficCallback = Callable[[str, str, bytes], None]  # (link name, "rx"|"tx", bytes)
+#: Largest datagram a batch is sent in (MAVSDK reads datagrams of up to 2048 bytes,
+#: src/mavsdk/core/udp_connection.hpp; a MAVLink 2 packet is at most 280).
+MAX_DATAGRAM_BYTES = 1400
 
 
 @dataclass
@@ -39,7 +42,7 @@ class MavlinkLink:
     local_port:
         UDP port to bind (0: any free port; read :attr:`local_port` afterwards).
     remote:
-        (host, port) to send to until a partner writes to us.
+        (host, port) to send to until a partner writes to us (None: nothing is sent until then).
     loss_fraction:
         Fraction in [0, 1) of datagrams dropped in each direction (fault injection).
     loss_model:
@@ -50,7 +53,10 @@ class MavlinkLink:
     PX4 SITL (``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``) starts two UDP instances: the API /
     offboard link bound to local port 14580 sending to 14540, and the GCS link bound to 18570 sending
     to 14550. Each sends to its configured remote until a datagram arrives, then answers whoever wrote
-    last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2).
+    last. Encoding and decoding are pymavlink's (dialect ``common``, MAVLink 2). PX4 sends one message
+    per datagram; the vehicle sends the messages of one control step (and the replies to one read)
+    together, several whole messages to a datagram, which every MAVLink parser reads (MAVSDK's
+    ``UdpConnection`` parses all messages of a datagram): one system call, not five, per step.
 
     Packet loss can be injected (both directions, seeded) to test the protocols' retries.
     """
@@ -59,7 +65,7 @@ class MavlinkLink:
         self,
         name: str,
         local_port: int,
-        remote: tuple[str, int],
+        remote: tuple[str, int] | None,
         *,
         bind_host: str = "127.0.0.1",
         system_id: int = 1,
@@ -93,6 +99,8 @@ class MavlinkLink:
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.partner_seen = False
+        self.new_partner = False  # a datagram came from an address not heard before (cleared by the reader)
+        self._batch: list[bytes] | None = None  # messages for one datagram (begin_batch .. flush)
 
     @property
     def local_port(self) -> int:
@@ -120,7 +128,9 @@ class MavlinkLink:
                 self.stats.rx_dropped += 1
                 self._count_drop("rx", msg_id)
                 continue
-            self.remote = (addr[0], addr[1])
+            if self.remote != (addr[0], addr[1]):
+                self.remote = (addr[0], addr[1])
+                self.new_partner = True
             self.partner_seen = True
             if self._on_traffic is not None:
                 self._on_traffic(self.name, "rx", data)
@@ -159,18 +169,55 @@ class MavlinkLink:
         return good
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
-        """Encode with this link's sequence number and send to the current remote."""
-        buf = msg.pack(self.mav)
+        """Encode with this link's sequence number and send to the current remote (or add it to
+        the datagram being put together, :meth:`begin_batch`)."""
+        self.send_packed(msg.get_msgId(), msg.pack(self.mav))
+
+    def send_packed(self, msg_id: int, buf: bytes) -> None:
+        """Send message ``msg_id`` already packed with this link's current sequence number
+        (:func:`flatuav.hil.vehicle.telemetry.encode`), as :meth:`send` does."""
         self.mav.seq = (self.mav.seq + 1) % 256
         self.stats.tx_messages += 1
         if self._on_traffic is not None:
             self._on_traffic(self.name, "tx", bytes(buf))
-        if self._drop("tx", msg.get_msgId()):
+        if self._drop("tx", msg_id):
             self.stats.tx_dropped += 1
-            self._count_drop("tx", msg.get_msgId())
+            self._count_drop("tx", msg_id)
+            return
+        if self._batch is not None:
+            self._batch.append(buf)
+        else:
+            self._sendto(buf)
+
+    def begin_batch(self) -> None:
+        """Collect what :meth:`send` sends until :meth:`flush`, to send it in as few datagrams as
+        fit (:data:`MAX_DATAGRAM_BYTES` each, whole messages, in order)."""
+        if self._batch is None:
+            self._batch = []
+
+    @property
+    def batched(self) -> int:
+        """Messages collected since :meth:`begin_batch`."""
+        return len(self._batch) if self._batch is not None else 0
+
+    def flush(self) -> None:
+        """Send what was collected since :meth:`begin_batch` and stop collecting."""
+        batch, self._batch = self._batch, None
+        if not batch:
+            return
+        datagram = bytearray()
+        for buf in batch:
+            if datagram and len(datagram) + len(buf) > MAX_DATAGRAM_BYTES:
+                self._sendto(datagram)
+                datagram = bytearray()
+            datagram += buf
+        self._sendto(datagram)
+
+    def _sendto(self, data: bytes | bytearray) -> None:
+        if self.remote is None:
             return
         try:
-            self.sock.sendto(buf, self.remote)
+            self.sock.sendto(data, self.remote)
         except OSError:  # nobody listening yet (ECONNREFUSED) or buffer full: UDP semantics
             pass
 

@@ -3,6 +3,7 @@ streams and STATUSTEXT. Units and frames are MAVLink's (local NED, body FRD)."""
 
 from __future__ import annotations
 
+import collections
 import math
 import select
 import time
@@ -11,6 +12,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import common as mavlink2
 
 from . import telemetry as tm
+from .clock import LOCKSTEP_EPOCH_US, ClockGate
 from .commander import ACCEPTED, DENIED, UNSUPPORTED, Commander, addressed_to_us, command_params
 from .config import VehicleConfig
 from .control import VehicleControl
@@ -57,18 +59,24 @@ class MavlinkEndpoint:
 
     Routing: commands to the :class:`~flatuav.hil.vehicle.commander.Commander` (stream commands
     answered here), PARAM_* to the parameter store, MISSION_* to the mission server, offboard
-    setpoints (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the vehicle; TIMESYNC and PING are
-    answered here. Telemetry: the streams due on each link's schedule (simulated clock) plus a
-    heartbeat every wall-clock second, which MAVSDK needs. Nothing is sent once closed.
+    setpoints (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT) to the vehicle, SYSTEM_TIME clock
+    grants to the lockstep ``clock`` (:mod:`flatuav.hil.vehicle.clock`; None: not in lockstep,
+    SYSTEM_TIME is ignored); TIMESYNC and PING are answered here. Telemetry: the streams due on
+    each link's schedule (simulated clock) plus a heartbeat every wall-clock second, which MAVSDK
+    needs (also while a lockstep clock is held), and one at once to a client heard for the first
+    time. Nothing is sent once closed.
     """
 
     def __init__(self, links: list[MavlinkLink], vehicle: VehicleControl, commander: Commander,
-                 params: ParamStore, missions: MissionServer) -> None:
+                 params: ParamStore, missions: MissionServer, clock: ClockGate | None = None) -> None:
         self.links = links
         self.vehicle = vehicle
         self.commander = commander
         self.params = params
         self.missions = missions
+        self.clock = clock
+        self.heard_wall_s = {link.name: time.monotonic() for link in links}  # last datagram from a client
+        self.pending: collections.deque = collections.deque()  # (link, message) received, not handled yet
         self.schedules = {
             link.name: tm.StreamSchedule(tm.ONBOARD_RATES_HZ if link.name == "api"
                                          else tm.NORMAL_RATES_HZ)
@@ -101,6 +109,20 @@ class MavlinkEndpoint:
         for link in self.links:
             self.send(link, link.mav.statustext_encode(severity, text.encode()[:50]))
 
+    def begin_batch(self) -> None:
+        """Collect what goes out on each link into as few datagrams as fit, until :meth:`flush`."""
+        for link in self.links:
+            link.begin_batch()
+
+    def batched(self) -> int:
+        """Messages collected on all links since :meth:`begin_batch`."""
+        return sum(link.batched for link in self.links)
+
+    def flush(self) -> None:
+        """Send what each link collected since :meth:`begin_batch`."""
+        for link in self.links:
+            link.flush()
+
     def close(self) -> None:
         """Stop sending and close the sockets."""
         self.closed = True
@@ -112,24 +134,47 @@ class MavlinkEndpoint:
         """Wait up to ``timeout_s`` for datagrams and handle them; False if the sockets failed.
 
         A message whose handling raises is recorded in :attr:`handler_errors` (a command is then
-        answered MAV_RESULT_FAILED); one bad message does not stop the vehicle.
+        answered MAV_RESULT_FAILED); one bad message does not stop the vehicle. With a lockstep
+        clock that a client drives, what that client sent after a grant is handled once the vehicle
+        has stepped to it: the messages wait in :attr:`pending` (a client may send several steps
+        ahead: the setpoint for the next step, its grant, ...), so each step gets the messages its
+        client sent for it, in order.
         """
+        pending = self.pending
         try:
-            ready, _, _ = select.select(self._socks, [], [], max(0.0, timeout_s))
+            ready, _, _ = select.select(self._socks, [], [], 0.0 if pending else max(0.0, timeout_s))
         except (OSError, ValueError):
             return False
         for sock in ready:
             link = self._by_fd[sock.fileno()]
-            for msg in link.receive():
-                try:
-                    self.dispatch(msg, link)
-                except Exception as exc:  # one bad message must not stop the vehicle
-                    self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
-                    if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
-                        self.send(link, link.mav.command_ack_encode(
-                            msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
-                            msg.get_srcComponent()))
+            msgs = link.receive()
+            if msgs:
+                self.heard_wall_s[link.name] = time.monotonic()
+            if link.new_partner:  # tell a new client at once who we are (MAVSDK waits for it)
+                link.new_partner = False
+                self.send(link, tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, link.mav, self.vehicle.snapshot()))
+            pending.extend((link, msg) for msg in msgs)
+        clock = self.clock
+        self.begin_batch()
+        try:
+            self._handle_pending(pending, clock)
+        finally:
+            self.flush()
         return True
+
+    def _handle_pending(self, pending, clock: ClockGate | None) -> None:
+        while pending:
+            if clock is not None and clock.driver is not None and clock.may_step(self.vehicle.t_s):
+                break  # what came after a grant is handled once the vehicle is there
+            link, msg = pending.popleft()
+            try:
+                self.dispatch(msg, link)
+            except Exception as exc:  # one bad message must not stop the vehicle
+                self.handler_errors.append(f"{msg.get_type()}: {exc!r}")
+                if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                    self.send(link, link.mav.command_ack_encode(
+                        msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(),
+                        msg.get_srcComponent()))
 
     def dispatch(self, msg, link: MavlinkLink) -> None:
         """Answer or route one received message (see the class docstring)."""
@@ -147,6 +192,9 @@ class MavlinkEndpoint:
             self.missions.handle(msg, link)
         elif kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._offboard(msg)
+        elif kind == "SYSTEM_TIME":
+            if self.clock is not None:
+                self.clock.grant(link.name, int(msg.time_unix_usec), int(msg.time_boot_ms))
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:
                 self.send(link, link.mav.timesync_encode(int(self.vehicle.t_s * 1e9), msg.ts1))
@@ -165,7 +213,7 @@ class MavlinkEndpoint:
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:  # p1 id, p2 us; -1 off, 0 default
             if not (math.isfinite(p[0]) and math.isfinite(p[1])):
                 return DENIED
-            ok = self.schedules[link.name].set_interval(int(p[0]), p[1])
+            ok = self.schedules[link.name].set_interval(int(p[0]), p[1], self.vehicle.t_s)
             return ACCEPTED if ok else UNSUPPORTED
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:  # p1 id
             if not math.isfinite(p[0]):
@@ -195,6 +243,29 @@ class MavlinkEndpoint:
             v.set_offboard_setpoint(sp)
 
     # -- telemetry ---------------------------------------------------------------------------
+    def answer_clock(self) -> None:
+        """SYSTEM_TIME (``time_boot_ms`` = now, ``time_unix_usec`` = the simulated real-time clock)
+        to the client that drives the lockstep clock: the answer to its grant, after everything the
+        vehicle sent before."""
+        clock = self.clock
+        if clock is None or clock.driver is None:
+            return
+        t_s = self.vehicle.t_s
+        for link in self.links:
+            if link.name == clock.driver:
+                self.send(link, link.mav.system_time_encode(LOCKSTEP_EPOCH_US + int(round(t_s * 1e6)),
+                                                            int(round(t_s * 1000)) & 0xFFFFFFFF))
+        clock.answer_due = False
+
+    def send_wall_heartbeat(self) -> None:
+        """A HEARTBEAT on every link if none went out for a wall-clock second (while the clock is held)."""
+        now = time.monotonic()
+        if now - self._last_wall_heartbeat > 1.0:
+            self._last_wall_heartbeat = now
+            snap = self.vehicle.snapshot()
+            for link in self.links:
+                self.send(link, tm.build(M.MAVLINK_MSG_ID_HEARTBEAT, link.mav, snap))
+
     def send_telemetry(self) -> None:
         """The streams due now on each link (one snapshot shared by all of them)."""
         snap = None
@@ -211,4 +282,6 @@ class MavlinkEndpoint:
             for msg_id in due:
                 if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._last_wall_heartbeat = now
-                self.send(link, tm.build(msg_id, link.mav, snap))
+                buf = tm.encode(msg_id, link.mav, snap)
+                if buf is not None and not self.closed:
+                    link.send_packed(msg_id, buf)
