@@ -87,6 +87,7 @@ nav:
       - How a report aligns a flight with its plan: concepts/report-alignment.md
       - The grasp outcome: concepts/grasp-outcome.md
       - Flight conditions: concepts/flight-conditions.md
+      - The simulated clock and lockstep: concepts/simulated-clock.md
       - Why PX4 needed the tuning it did: concepts/px4-tuning.md
       - The paper's controllers on our plant: concepts/paper-controllers.md
   - Reference:

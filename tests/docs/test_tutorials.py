@@ -33,7 +33,7 @@ RUN_PAGES = sorted({b.page for p in db.doc_pages() for b in db.command_blocks(p)
 #: Pages whose commands run on the wall clock (flights through MAVSDK, PX4, simavr, the vehicle's
 #: real time): realtime tests (tests/conftest.py); the others run with the CPU-bound tests.
 WALL_CLOCK_PAGES = {"tutorials/first-grasp.md", "tutorials/px4-sitl.md", "tutorials/arm-mcu.md",
-                    "reference/builtin-vehicle.md"}
+                    "reference/builtin-vehicle.md", "concepts/simulated-clock.md"}
 
 
 def _rel(page: Path) -> str:
