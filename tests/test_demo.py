@@ -25,6 +25,14 @@ FIGURES = ("fig16_attitude", "fig17_displacement", "fig18_speed", "fig19_traject
 BUSY_LOOPS = 6  # ``python3 -c "while True: pass"`` beside the second run (2 cores: 4 per core)
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) process ``pid`` has used (/proc/PID/stat fields 14 and 15)."""
+    import os
+
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @pytest.fixture(scope="module")
 def demo_runs(install) -> tuple[Path, list[subprocess.CompletedProcess]]:
     """Two demos into the same folder: the first on an otherwise idle machine, the second with
@@ -46,9 +54,11 @@ def demo_runs(install) -> tuple[Path, list[subprocess.CompletedProcess]]:
                 )  # fmt: skip
             )
         finally:
+            loops_cpu_s = sum(_cpu_s(loop.pid) for loop in loops)
             for loop in loops:
                 loop.kill()
                 loop.wait()
+        (work / f"busy_loops_cpu_s_{run}").write_text(f"{loops_cpu_s:.3f}")
         if run == 0 and (work / "demo-out" / "summary.json").exists():
             shutil.copyfile(work / "demo-out" / "summary.json", work / "summary_idle.json")
     return work / "demo-out", runs
@@ -70,7 +80,10 @@ def test_six_busy_loops_change_neither_the_numbers_nor_the_verdicts(demo_runs) -
     out, runs = demo_runs
     idle = json.loads((out.parent / "summary_idle.json").read_text())
     busy = json.loads((out / "summary.json").read_text())
-    assert busy["wall_time_s"] > idle["wall_time_s"]  # the loops did slow it down
+    # the loops really competed with it: together they took more than one core for the run's
+    # length (whatever else the machine was doing, which can make the "idle" run the slower one)
+    loops_cpu_s = float((out.parent / "busy_loops_cpu_s_1").read_text())
+    assert loops_cpu_s > busy["wall_time_s"], (loops_cpu_s, busy["wall_time_s"])
     a, b = idle["headline"], busy["headline"]
     assert abs(a["tracking_rms_m"] - b["tracking_rms_m"]) < 0.01
     assert a["max_attitude_deviation_deg"] == pytest.approx(b["max_attitude_deviation_deg"], abs=0.05)
