@@ -23,7 +23,7 @@ venv: $(STAMP)
 
 # The editable install runs from these folders; write their bytecode once so no command start
 # recompiles them (with PYTHONDONTWRITEBYTECODE=1 set, as here, Python never caches it itself).
-SOURCES := flatuav planning hil firmware_bridge logs analysis examples benchmarks
+SOURCES := flatuav planning hil firmware_bridge logs analysis campaign examples benchmarks
 bytecode: $(STAMP)
 	@$(PY) -m compileall -q -j 0 $(SOURCES) > /dev/null
 

@@ -34,11 +34,13 @@ details summary{cursor:pointer;color:#1c7ed6}
 CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
 
 
-def _e(value: Any) -> str:
+def escape(value: Any) -> str:
+    """``value`` as HTML text (quotes escaped too)."""
     return html.escape(str(value), quote=True)
 
 
-def _fmt(value: Any, unit: str = "", digits: int = 2) -> str:
+def format_value(value: Any, unit: str = "", digits: int = 2) -> str:
+    """A number with its unit for a page (``—`` for None or nan)."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "—"
     if isinstance(value, float):
@@ -54,16 +56,17 @@ def _duration(seconds: float) -> str:
     return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
-def _table(rows: list[list[str]], header: list[str] | None = None, num_cols: set[int] = frozenset(),
-           raw: bool = False) -> str:
+def html_table(rows: list[list[str]], header: list[str] | None = None, num_cols: set[int] = frozenset(),
+               raw: bool = False) -> str:
+    """A table; ``num_cols`` right-aligned; ``raw`` cells are HTML already (else escaped)."""
     out = ["<table>"]
     if header:
-        out.append("<tr>" + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>")
+        out.append("<tr>" + "".join(f"<th>{escape(h)}</th>" for h in header) + "</tr>")
     for row in rows:
         cells = []
         for i, cell in enumerate(row):
             cls = ' class="num"' if i in num_cols else ""
-            cells.append(f"<td{cls}>{cell if raw else _e(cell)}</td>")
+            cells.append(f"<td{cls}>{cell if raw else escape(cell)}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</table>")
     return "\n".join(out)
@@ -71,7 +74,7 @@ def _table(rows: list[list[str]], header: list[str] | None = None, num_cols: set
 
 def img_tag(data: bytes, mime: str, alt: str) -> str:
     """An <img> with the image inline as a base64 data: URI."""
-    return f'<img alt="{_e(alt)}" src="data:{mime};base64,{base64.b64encode(data).decode()}">'
+    return f'<img alt="{escape(alt)}" src="data:{mime};base64,{base64.b64encode(data).decode()}">'
 
 
 def _header(an: Analysis) -> str:
@@ -80,31 +83,31 @@ def _header(an: Analysis) -> str:
         ["Log", an.flight.source], ["Vehicle", s.vehicle], ["Firmware", s.firmware],
         ["Log duration", _duration(s.duration_s)],
         ["Flight time", f"{_duration(s.flight_time_s)} ({s.flight_time_source})"],
-        ["Distance flown", _fmt(s.distance_m, "m", 1)],
-        ["Max speed (horizontal / 3-D)", f"{_fmt(s.max_horizontal_speed_m_s, 'm/s')} / "
-                                         f"{_fmt(s.max_speed_m_s, 'm/s')}"],
-        ["Max tilt", _fmt(s.max_tilt_deg, "°", 1)],
-        ["Max height above take-off", _fmt(s.max_height_m, "m", 1)],
-        ["Max altitude AMSL", _fmt(s.max_altitude_amsl_m, "m", 1)],
+        ["Distance flown", format_value(s.distance_m, "m", 1)],
+        ["Max speed (horizontal / 3-D)", f"{format_value(s.max_horizontal_speed_m_s, 'm/s')} / "
+                                         f"{format_value(s.max_speed_m_s, 'm/s')}"],
+        ["Max tilt", format_value(s.max_tilt_deg, "°", 1)],
+        ["Max height above take-off", format_value(s.max_height_m, "m", 1)],
+        ["Max altitude AMSL", format_value(s.max_altitude_amsl_m, "m", 1)],
     ]
-    return _table(rows)
+    return html_table(rows)
 
 
 def _verdicts(an: Analysis) -> str:
     parts = []
     if an.window_s is not None:
         parts.append(f'<p class="small">Checked over {an.window_s[0]:.2f}–{an.window_s[1]:.2f} s '
-                     f"since boot ({_e(an.window_reason)}).</p>")
+                     f"since boot ({escape(an.window_reason)}).</p>")
     if not an.verdicts:
         return "".join(parts) + "<p>No verdict could be computed (see the notes).</p>"
     rows = []
     for v in an.verdicts:
         cls = "na" if v.passed is None else v.label
-        rows.append([_e(v.name), _fmt(v.value, v.unit, 3 if v.unit == "m" else 2),
-                     f"{v.relation} {_fmt(v.limit, v.unit)}",
-                     f'<span class="{cls}">&nbsp;{v.label}&nbsp;</span>', _e(v.source),
-                     _e(v.detail)])
-    parts.append(_table(rows, ["check", "measured", "limit", "verdict", "limit from",
+        rows.append([escape(v.name), format_value(v.value, v.unit, 3 if v.unit == "m" else 2),
+                     f"{v.relation} {format_value(v.limit, v.unit)}",
+                     f'<span class="{cls}">&nbsp;{v.label}&nbsp;</span>', escape(v.source),
+                     escape(v.detail)])
+    parts.append(html_table(rows, ["check", "measured", "limit", "verdict", "limit from",
                                "reference"], {1, 2}, raw=True))
     return "".join(parts)
 
@@ -122,41 +125,41 @@ def _tracking(an: Analysis) -> str:
     if an.plan is None:
         return "<p>No plan compared (run with <code>--plan PLAN.json</code>).</p>"
     p = an.plan
-    head = f"<p><b>{_e(alignment_sentence(an))}</b></p>" if an.alignment else ""
+    head = f"<p><b>{escape(alignment_sentence(an))}</b></p>" if an.alignment else ""
     tr = an.tracking
     if tr is not None and tr.alignment == "geometry":
         head += (f'<p class="small">Manoeuvre {tr.window_s[0]:.2f}–{tr.window_s[1]:.2f} s since '
-                 f"boot, found from {_e(an.alignment.manoeuvre.source)}. The plan's overlays in "
+                 f"boot, found from {escape(an.alignment.manoeuvre.source)}. The plan's overlays in "
                  f"the figures are stretched ×{p.time_scale:.2f} onto it.</p>")
     else:
-        head += (f'<p class="small">Plan t = 0 at {p.t0_s:.3f} s since boot ({_e(p.t0_reason)}); '
+        head += (f'<p class="small">Plan t = 0 at {p.t0_s:.3f} s since boot ({escape(p.t0_reason)}); '
                  f"plan window {p.window_s[0]:.2f}–{p.window_s[1]:.2f} s.</p>")
     if tr is None:
         return head + "<p>Tracking error not computed (see the notes).</p>"
     if tr.alignment == "geometry":
         rows = [["cross-track (distance to planned path, whole manoeuvre)",
-                 _fmt(tr.cross_track.rms_m, "m", 3), _fmt(tr.cross_track.max_m, "m", 3)]]
-        out = head + _table(rows, ["error", "RMS", "max"], {1, 2})
-        out += _table([["planned duration", _fmt(tr.planned_duration_s, "s")],
-                       ["flown duration (first to last point)", _fmt(tr.flown_duration_s, "s")],
-                       ["time stretch (flown / planned)", _fmt(tr.time_stretch, "×")]],
+                 format_value(tr.cross_track.rms_m, "m", 3), format_value(tr.cross_track.max_m, "m", 3)]]
+        out = head + html_table(rows, ["error", "RMS", "max"], {1, 2})
+        out += html_table([["planned duration", format_value(tr.planned_duration_s, "s")],
+                       ["flown duration (first to last point)", format_value(tr.flown_duration_s, "s")],
+                       ["time stretch (flown / planned)", format_value(tr.time_stretch, "×")]],
                       None, {1})
         out += ('<p class="small">No time-aligned error: the autopilot flew the mission on its own '
                 "timing, so equal-time comparison is not meaningful. Per-axis RMS of flown minus "
                 "nearest planned point (N, E, D): " + ", ".join(
-                    _fmt(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {len(tr.t_s)} samples.</p>")
+                    format_value(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {len(tr.t_s)} samples.</p>")
         return out + _lowest(an)
-    rows = [["time-aligned |p − p_plan(t)|", _fmt(tr.time_aligned.rms_m, "m", 3),
-             _fmt(tr.time_aligned.max_m, "m", 3)],
-            ["cross-track (distance to planned path)", _fmt(tr.cross_track.rms_m, "m", 3),
-             _fmt(tr.cross_track.max_m, "m", 3)]]
-    out = head + _table(rows, ["error", "RMS", "max"], {1, 2}) + _lowest(an)
+    rows = [["time-aligned |p − p_plan(t)|", format_value(tr.time_aligned.rms_m, "m", 3),
+             format_value(tr.time_aligned.max_m, "m", 3)],
+            ["cross-track (distance to planned path)", format_value(tr.cross_track.rms_m, "m", 3),
+             format_value(tr.cross_track.max_m, "m", 3)]]
+    out = head + html_table(rows, ["error", "RMS", "max"], {1, 2}) + _lowest(an)
     out += '<p class="small">Per-axis RMS (N, E, D): ' + ", ".join(
-        _fmt(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {tr.time_aligned.samples} samples.</p>"
+        format_value(v, "m", 3) for v in tr.per_axis_rms_m) + f"; {tr.time_aligned.samples} samples.</p>"
     if tr.per_phase:
-        rows = [[n, _fmt(a.rms_m, "m", 3), _fmt(a.max_m, "m", 3), _fmt(c.rms_m, "m", 3),
-                 _fmt(c.max_m, "m", 3)] for n, a, c in tr.per_phase]
-        out += _table(rows, ["phase", "time-aligned RMS", "max", "cross-track RMS", "max"],
+        rows = [[n, format_value(a.rms_m, "m", 3), format_value(a.max_m, "m", 3), format_value(c.rms_m, "m", 3),
+                 format_value(c.max_m, "m", 3)] for n, a, c in tr.per_phase]
+        out += html_table(rows, ["phase", "time-aligned RMS", "max", "cross-track RMS", "max"],
                       {1, 2, 3, 4})
     return out
 
@@ -184,7 +187,7 @@ def lowest_sentence(an: Analysis) -> str:
 
 def _lowest(an: Analysis) -> str:
     text = lowest_sentence(an)
-    return f"<p>{_e(text)}.</p>" if text else ""
+    return f"<p>{escape(text)}.</p>" if text else ""
 
 
 def grasp_lines(an: Analysis) -> list[str]:
@@ -220,10 +223,10 @@ def _grasp_box(an: Analysis, grasp_png: bytes | None) -> str:
     g = an.grasp
     cls = "" if g is None or g.passed is None else f" {'PASS' if g.passed else 'FAIL'}-box"
     lines = grasp_lines(an)
-    body = f"<p><b>{_e(lines[0])}</b></p>" + "".join(f"<p class=\"small\">{_e(x)}</p>"
+    body = f"<p><b>{escape(lines[0])}</b></p>" + "".join(f"<p class=\"small\">{escape(x)}</p>"
                                                      for x in lines[1:])
     extra = [x for x in (alignment_sentence(an), lowest_sentence(an)) if x]
-    body += "".join(f'<p class="small">{_e(x)}</p>' for x in extra)
+    body += "".join(f'<p class="small">{escape(x)}</p>' for x in extra)
     if grasp_png is not None:
         body += (f"<figure>{img_tag(grasp_png, 'image/png', 'grasp_closest_approach')}"
                  "<figcaption>Near the grip point (local NED, m): planned path (green dashed), "
@@ -236,9 +239,9 @@ def _grasp_box(an: Analysis, grasp_png: bytes | None) -> str:
 def _phases(an: Analysis) -> str:
     if not an.flight.phases:
         return "<p>No vehicle_status in this log.</p>"
-    rows = [[p.name, "armed" if p.armed else "disarmed", _fmt(p.start_s, "s"), _fmt(p.end_s, "s"),
-             _fmt(p.end_s - p.start_s, "s", 1)] for p in an.flight.phases]
-    table = _table(rows, ["phase (nav_state)", "arming", "start", "end", "length"], {2, 3, 4})
+    rows = [[p.name, "armed" if p.armed else "disarmed", format_value(p.start_s, "s"), format_value(p.end_s, "s"),
+             format_value(p.end_s - p.start_s, "s", 1)] for p in an.flight.phases]
+    table = html_table(rows, ["phase (nav_state)", "arming", "start", "end", "length"], {2, 3, 4})
     if len(rows) > 30:
         return f"<details><summary>{len(rows)} phases</summary>{table}</details>"
     return table
@@ -254,17 +257,17 @@ def _messages(an: Analysis) -> str:
     if not msgs:
         return "<p>No logged messages.</p>"
     n_bad = sum(1 for m in msgs if m.level <= 4)
-    rows = [[_fmt(m.t_s, "s", 3), f'<span class="lvl-{m.level_name}">{m.level_name}</span>',
-             _e(m.text)] for m in msgs]
+    rows = [[format_value(m.t_s, "s", 3), f'<span class="lvl-{m.level_name}">{m.level_name}</span>',
+             escape(m.text)] for m in msgs]
     return (f'<p class="small">{len(msgs)} messages, {n_bad} warnings or worse (listed first).</p>'
-            + _table(rows, ["time", "level", "message"], {0}, raw=True))
+            + html_table(rows, ["time", "level", "message"], {0}, raw=True))
 
 
 def changed_parameters(an: Analysis) -> tuple[list[list[str]], str]:
     """Rows (name, value, default or first value) and what "changed" means for this log."""
     fd = an.flight
     if fd.default_parameters:
-        rows = [[k, _fmt(v, digits=4), _fmt(fd.default_parameters[k], digits=4)]
+        rows = [[k, format_value(v, digits=4), format_value(fd.default_parameters[k], digits=4)]
                 for k, v in sorted(fd.parameters.items())
                 if k in fd.default_parameters and _differs(v, fd.default_parameters[k])]
         return rows, "differ from the firmware defaults logged in the file"
@@ -274,8 +277,8 @@ def changed_parameters(an: Analysis) -> tuple[list[list[str]], str]:
             t, name, value = entry
         except (TypeError, ValueError):
             continue
-        rows.append([name, _fmt(value, digits=4),
-                     f"at {float(t):.2f} s (was {_fmt(fd.parameters.get(name), digits=4)})"])
+        rows.append([name, format_value(value, digits=4),
+                     f"at {float(t):.2f} s (was {format_value(fd.parameters.get(name), digits=4)})"])
     return rows, "changed while logging (the log has no default values)"
 
 
@@ -288,12 +291,12 @@ def _differs(a: Any, b: Any) -> bool:
 
 def _parameters(an: Analysis) -> str:
     rows, meaning = changed_parameters(an)
-    out = f'<p class="small">{len(rows)} parameters {_e(meaning)}; {len(an.flight.parameters)} in the log.</p>'
+    out = f'<p class="small">{len(rows)} parameters {escape(meaning)}; {len(an.flight.parameters)} in the log.</p>'
     if rows:
-        out += _table(rows, ["parameter", "value", "default / change"], {1})
+        out += html_table(rows, ["parameter", "value", "default / change"], {1})
     if an.flight.parameters:
-        all_rows = [[k, _fmt(v, digits=4)] for k, v in sorted(an.flight.parameters.items())]
-        out += "<details><summary>All parameters</summary>" + _table(all_rows, ["parameter", "value"], {1}) + "</details>"
+        all_rows = [[k, format_value(v, digits=4)] for k, v in sorted(an.flight.parameters.items())]
+        out += "<details><summary>All parameters</summary>" + html_table(all_rows, ["parameter", "value"], {1}) + "</details>"
     return out
 
 
@@ -312,19 +315,12 @@ def render_html(an: Analysis, figures: list[tuple[str, str, bytes]],
     notes = ""
     if an.notes:
         notes = ('<h2>Missing or skipped</h2><ul class="notes">'
-                 + "".join(f"<li>{_e(n)}</li>" for n in an.notes) + "</ul>")
+                 + "".join(f"<li>{escape(n)}</li>" for n in an.notes) + "</ul>")
     figs = "".join(
-        f"<figure>{img_tag(png, 'image/png', title)}<figcaption>{_e(caption)}</figcaption></figure>"
+        f"<figure>{img_tag(png, 'image/png', title)}<figcaption>{escape(caption)}</figcaption></figure>"
         for title, caption, png in figures)
     title = f"flatuav report — {an.flight.source}"
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<meta http-equiv="Content-Security-Policy" content="{CSP}">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>{_e(title)}</title><style>{CSS}</style></head>
-<body>
-<h1>{_e(title)}</h1>
-<p class="small">Frames: PX4 local NED (x north, y east, z down, m); attitude ZYX Euler from the
+    body = f"""<p class="small">Frames: PX4 local NED (x north, y east, z down, m); attitude ZYX Euler from the
 w-first quaternion (body FRD → NED). Times are seconds since boot.</p>
 {_grasp_box(an, grasp_png)}
 {_header(an)}
@@ -341,6 +337,21 @@ w-first quaternion (body FRD → NED). Times are seconds since boot.</p>
 {_messages(an)}
 <h2>Parameters</h2>
 {_parameters(an)}
-<p class="small">Made by flatuav report; self-contained, no network access needed.</p>
+<p class="small">Made by flatuav report; self-contained, no network access needed.</p>"""
+    return page(title, body)
+
+
+def page(title: str, body: str) -> str:
+    """A whole self-contained page: ``title`` (text) as its title and heading, ``body`` (HTML)
+    below, with the report's style and a Content-Security-Policy that forbids every fetch but
+    ``data:`` images."""
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta http-equiv="Content-Security-Policy" content="{CSP}">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>{escape(title)}</title><style>{CSS}</style></head>
+<body>
+<h1>{escape(title)}</h1>
+{body}
 </body></html>
 """

@@ -11,6 +11,7 @@ import typer.main
 
 from . import demo
 from .analysis import cli as analysis_cli
+from .campaign import cli as campaign_cli
 from .errors import (
     FlatuavError,
     Interrupted,
@@ -41,13 +42,15 @@ def _root() -> None:
     """Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED)."""
 
 
-#: Each package adds its own subcommands, in help order (the chain: plan, fly, log, analyse, demo).
+#: Each package adds its own subcommands, in help order (the chain: plan, fly, log, analyse,
+#: campaign, demo).
 for _register in (
     planning_cli.register,
     hil_cli.register,
     firmware_bridge_cli.register,
     logs_cli.register,
     analysis_cli.register,
+    campaign_cli.register,
     demo.register,
 ):
     _register(app)

@@ -12,7 +12,7 @@ from pathlib import Path
 from .errors import InputError, Interrupted
 
 __all__ = ["OutputSet", "StagedOutput", "atomic_output", "begin_command", "check_output_dir", "check_output_file",
-           "kept_outputs", "keep_interrupted_recording", "keep_output", "output_set", "printable", "staged_output", "stop_reason",
+           "kept_outputs", "keep_interrupted_recording", "keep_output", "output_set", "printable", "staged_folder", "staged_output", "stop_reason",
            "written_outputs"]
 
 _written: list[Path] = []
@@ -426,3 +426,46 @@ def stop_reason(exc: BaseException | None) -> str:
     if isinstance(exc, Interrupted):
         return f"interrupted by {exc}"
     return f"stopped by an error: {str(exc) or type(exc).__name__}"[:200]
+
+
+class StagedFolder:
+    """A folder filled under a temporary name beside its target (see :func:`staged_folder`)."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+        parent = target.parent if str(target.parent) else Path(".")
+        self.path = parent / f".{printable(target.name).replace(chr(92), '_')}.partial-{os.getpid()}"
+        self.committed = False
+
+
+@contextmanager
+def staged_folder(target: Path, what: str = "output folder") -> Iterator[StagedFolder]:
+    """A folder published once, whole: fill ``staged.path``; when the block ends it is renamed
+    onto ``target`` in one step, unless ``target`` already exists (another process published it
+    first), in which case the new one is removed and ``staged.committed`` stays False. (It is
+    not listed among the command's outputs: a command publishing many says what it kept itself,
+    with :func:`keep_output` on their folder.)
+
+    An error or an interrupt in the block removes the temporary folder (an OSError while writing
+    becomes one line naming the output); leftovers of killed processes are swept first.
+    """
+    target = Path(target)
+    staged = StagedFolder(target)
+    _sweep_stale(staged.path)
+    _remove(staged.path)
+    try:
+        staged.path.mkdir()
+        yield staged
+        if not target.exists():
+            try:
+                os.rename(staged.path, target)  # fails if another process put the folder there
+                staged.committed = True
+            except OSError:
+                if not target.exists():
+                    raise
+        if not staged.committed:
+            _remove(staged.path)
+    except BaseException as exc:
+        _remove(staged.path)
+        _reraise_write_error(exc, {staged.path: target}, what)
+        raise

@@ -4,6 +4,7 @@ Frames: NED world, body FRD, q w-first; timestamps µs since a virtual boot 1 s 
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,15 @@ from .model import rotation_body_to_ned
 BOOT_OFFSET_US = 1_000_000
 
 
-def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, str] | None = None) -> Path:
+def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, str] | None = None,
+                   nav_state: np.ndarray | None = None, gripper: np.ndarray | None = None,
+                   texts: list[tuple[float, int, str]] = ()) -> Path:
     """Write ``run`` (:class:`flatuav.hil.paper_sim.SimRun`) to ``path``; ``prm`` the model parameters.
+
+    ``nav_state`` (one PX4 ``vehicle_status.nav_state`` per control period, armed throughout)
+    adds ``vehicle_status``, so a report finds the flight's phases; ``gripper`` (0 open, 1
+    closed per period) fills ``arm_state.gripper``; ``texts`` are (s since the run's start,
+    MAV_SEVERITY, text) messages logged as PX4's ``log_message`` (what the vehicle said).
 
     Notes
     -----
@@ -74,6 +82,41 @@ def write_run_mcap(path: str | Path, run, prm: np.ndarray, metadata: dict[str, s
         put("actuator_motors", {"timestamp_sample": t_us, **{f"control[{i}]": run.force_cmd[:, i] / fmax for i in range(4)}})
         put("arm_state", {
             "alpha_rad": x[:, 6], "alpha_rate_rad_s": x[:, 13], "alpha_setpoint_rad": sp[:, SP_ARM],
-            "torque_nm": run.arm_torque,
+            "torque_nm": run.arm_torque, **({} if gripper is None else {"gripper": gripper[:n]}),
         })  # fmt: skip
+        if nav_state is not None:
+            put("vehicle_status", {"arming_state": np.full(n, 2, np.uint8),
+                                   "nav_state": np.asarray(nav_state[:n], np.uint8),
+                                   "vehicle_type": np.ones(n, np.uint8),
+                                   "pre_flight_checks_pass": np.ones(n, bool)})
+        if texts:
+            write_logged_messages(log, [(BOOT_OFFSET_US + round(t * 1e6), severity, text)
+                                        for t, severity, text in texts])
     return path
+
+
+@functools.cache
+def _logged_message_encoder():
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from flatuav.logs import conventions as cv
+
+    name = cv.LOGGED_MESSAGE_SCHEMA
+    encoders = serialize_dynamic(name, cv.EXTRA_SCHEMAS[name])
+    return encoders.get(name) or encoders[name.split("/")[-1]]
+
+
+def write_logged_messages(writer: LogWriter, texts: list[tuple[int, int, str]]) -> int:
+    """Log (timestamp µs since boot, MAV_SEVERITY, text) messages as PX4's logged messages
+    (``FlightLog.messages``); returns how many were written."""
+    from flatuav.logs import conventions as cv
+
+    name = cv.LOGGED_MESSAGE_SCHEMA
+    handle = writer.raw_topic(cv.LOGGED_MESSAGES_TOPIC, "cdr", name, "ros2msg",
+                              cv.EXTRA_SCHEMAS[name].encode())
+    encode = _logged_message_encoder()
+    # ULog levels are ASCII digits '0' (emergency) .. '7' (debug), as MAV_SEVERITY 0..7
+    payloads = [encode({"timestamp": t, "level": 48 + min(max(sev, 0), 7), "tagged": False,
+                        "tag": 0, "text": text}) for t, sev, text in texts]
+    times = np.array([t for t, _, _ in texts], dtype=np.uint64) * np.uint64(1000)
+    return writer.write_encoded(handle, payloads, times)

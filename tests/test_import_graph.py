@@ -10,6 +10,7 @@ Layers, lowest first (a module may import its own layer and the ones it lists):
 - firmware_bridge: core, planning (it talks to any vehicle over MAVLink: never imports hil or logs);
 - hil: core, planning, logs (the vehicle and the bridge record their flights with logs' writer);
 - analysis: everything below;
+- campaign: everything below (it flies, logs and reports runs on Dask; nothing below imports it);
 - app: ``flatuav.cli``, ``flatuav.demo``, ``flatuav.demo_steps``, ``flatuav.demo_px4``, ``flatuav.__main__`` and the example
   scripts (``flatuav.examples.*``): anything.
 
@@ -39,11 +40,12 @@ MAY_IMPORT: dict[str, set[str]] = {
     "firmware_bridge": {"core", "planning"},
     "hil": {"core", "planning", "logs"},
     "analysis": {"core", "planning", "logs", "firmware_bridge", "hil"},
-    "app": {"core", "planning", "logs", "firmware_bridge", "hil", "analysis"},
+    "campaign": {"core", "planning", "logs", "firmware_bridge", "hil", "analysis"},
+    "app": {"core", "planning", "logs", "firmware_bridge", "hil", "analysis", "campaign"},
 }
 APP_MODULES = {"flatuav.cli", "flatuav.demo", "flatuav.demo_steps", "flatuav.demo_px4",
                "flatuav.__main__"}
-PACKAGES = ("planning", "logs", "firmware_bridge", "hil", "analysis")
+PACKAGES = ("planning", "logs", "firmware_bridge", "hil", "analysis", "campaign")
 
 _GRIMP = """
 import json, grimp

@@ -61,7 +61,6 @@ class Recorder:
         self.rows: dict[str, dict[str, list]] = {n: defaultdict(list) for n in TOPICS}
         self.raw: dict[str, tuple[list[bytes], list[int]]] = {}
         self.texts: list[tuple[int, int, str]] = []  # (timestamp us, MAV_SEVERITY, text)
-        self._text_encoder = None
         self.flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self.closed = False
@@ -84,22 +83,9 @@ class Recorder:
         self.texts.append((int(round(t_s * 1e6)), int(severity), text))
 
     def _write_texts(self) -> None:
-        from mcap_ros2._dynamic import serialize_dynamic
+        from flatuav.hil.sim_log import write_logged_messages
 
-        from flatuav.logs import conventions as cv
-
-        name = cv.LOGGED_MESSAGE_SCHEMA
-        if self._text_encoder is None:
-            encoders = serialize_dynamic(name, cv.EXTRA_SCHEMAS[name])
-            self._text_encoder = encoders.get(name) or encoders[name.split("/")[-1]]
-        handle = self.writer.raw_topic(cv.LOGGED_MESSAGES_TOPIC, "cdr", name, "ros2msg",
-                                       cv.EXTRA_SCHEMAS[name].encode())
-        # ULog levels are ASCII digits '0' (emergency) .. '7' (debug), as MAV_SEVERITY 0..7
-        payloads = [self._text_encoder({"timestamp": t, "level": 48 + min(max(sev, 0), 7),
-                                        "tagged": False, "tag": 0, "text": text})
-                    for t, sev, text in self.texts]
-        times = np.array([t for t, _, _ in self.texts], dtype=np.uint64) * np.uint64(1000)
-        self.messages_written += self.writer.write_encoded(handle, payloads, times)
+        self.messages_written += write_logged_messages(self.writer, self.texts)
         self.texts = []
 
     def maybe_flush(self) -> None:

@@ -1,0 +1,216 @@
+"""What a Dask worker runs for one run: plan it when its limits vary, fly it on the backend behind a
+wall-clock watchdog, and report its log with the same analysis as ``flatuav report`` (SUMMARY.json).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flatuav.errors import InputError
+
+from .backend import BACKENDS, RunOutcome, RunRequest
+
+__all__ = ["EVENT_TOPIC", "RunResult", "metrics_from_summary", "plan_for_run", "run_task"]
+
+#: The Dask event topic each attempt's start is announced on (the campaign records it).
+EVENT_TOPIC = "flatuav-campaign"
+
+
+@dataclass
+class RunResult:
+    """One attempt's result, sent back to the campaign through Dask.
+
+    Attributes
+    ----------
+    run, attempt, seed:
+        As in the request.
+    worker:
+        The Dask worker's address (or this host's name outside Dask).
+    outcome:
+        The backend's :class:`~flatuav.campaign.backend.RunOutcome` (its files included).
+    summary:
+        SUMMARY.json of the run's log (:func:`flatuav.analysis.summary_json`), or None.
+    metrics:
+        The runs.parquet numbers taken from ``summary`` (:func:`metrics_from_summary`).
+    analysis_error:
+        Why the log could not be analysed ("" when it was).
+    """
+
+    run: int
+    attempt: int
+    seed: int
+    worker: str
+    outcome: RunOutcome
+    summary: dict[str, Any] | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+    analysis_error: str = ""
+    plan_json: bytes | None = None
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):
+        return socket.gethostname()
+
+
+def _announce(request: RunRequest, worker: str) -> None:
+    """Tell the campaign this attempt started here (a lost worker leaves a start with no end)."""
+    try:
+        from distributed import get_worker
+
+        get_worker().log_event(EVENT_TOPIC, {"event": "started", "campaign": request.campaign,
+                                             "run": request.run, "attempt": request.attempt,
+                                             "worker": worker, "time": time.time()})
+    except (ImportError, ValueError):
+        pass
+
+
+def plan_for_run(request: RunRequest) -> bytes:
+    """PLAN.json of this run: the campaign's own plan, or the task planned anew with the run's
+    plan limits and vehicle-file values (``task.toml`` in the inputs)."""
+    if "plan.json" in request.inputs:
+        return request.inputs["plan.json"]
+    import dataclasses
+
+    from flatuav.planning.plan_io import save_plan
+    from flatuav.planning.planner import plan_task
+    from flatuav.planning.spec import parse_task
+    from flatuav.planning.vehicle import load_vehicle
+
+    from .sampling import run_inputs
+
+    values = run_inputs(request.params, request.seed)
+    with tempfile.TemporaryDirectory(prefix="flatuav-plan-") as tmp:
+        import tomllib
+
+        doc = tomllib.loads(request.inputs["task.toml"].decode())
+        doc.get("task", {}).pop("vehicle", None)  # shipped as vehicle.toml instead
+        if values.limits:
+            doc["limits"] = {**doc.get("limits", {}), **values.limits}
+        spec = parse_task(doc, "task.toml")
+        vehicle = None
+        if "vehicle.toml" in request.inputs:
+            (Path(tmp) / "vehicle.toml").write_bytes(request.inputs["vehicle.toml"])
+            vehicle = load_vehicle(Path(tmp) / "vehicle.toml")
+        if values.model:
+            vehicle = dataclasses.replace(vehicle or load_vehicle(), **values.model)
+        result = plan_task(spec, vehicle)
+        path = save_plan(result.plan, Path(tmp) / "plan.json")
+        return path.read_bytes()
+
+
+def _watchdog(request: RunRequest, done: threading.Event) -> threading.Thread:
+    def watch() -> None:
+        if not done.wait(request.wall_timeout_s):
+            request.cancel.set(f"wall-clock watchdog: the run took longer than "
+                               f"{request.wall_timeout_s:g} s")
+
+    thread = threading.Thread(target=watch, name=f"watchdog-run-{request.run}", daemon=True)
+    thread.start()
+    return thread
+
+
+def run_task(request: RunRequest) -> RunResult:
+    """Fly one attempt of one run and analyse it (the function the campaign submits to Dask).
+
+    Never raises for what happens to the run: a bad input is an ``error`` outcome (not retried),
+    a stopped run an ``error`` (retried). A bug in a backend raises, and the campaign records it
+    as an ``error`` with the exception's words.
+    """
+    worker = _worker_name()
+    _announce(request, worker)
+    started = time.perf_counter()
+    planned: bytes | None = None
+    try:
+        planned = plan_for_run(request)
+    except InputError as exc:  # the sampled limits leave no feasible plan: a result, not retried
+        outcome = RunOutcome("failed", message=f"planning failed: {exc}",
+                             wall_s=time.perf_counter() - started)
+        return RunResult(request.run, request.attempt, request.seed, worker, outcome)
+    request.inputs = {**request.inputs, "plan.json": planned}
+    done = threading.Event()
+    _watchdog(request, done)
+    try:
+        outcome = BACKENDS[request.backend].fly_function()(request)
+    finally:
+        done.set()
+    outcome.wall_s = time.perf_counter() - started
+    result = RunResult(request.run, request.attempt, request.seed, worker, outcome,
+                       plan_json=planned if "task.toml" in request.inputs else None)
+    if outcome.log is not None and outcome.status != "error":
+        try:
+            result.summary = analyse_log(outcome.files[outcome.log], outcome.log, planned)
+            result.metrics = metrics_from_summary(result.summary, outcome.status)
+        except InputError as exc:
+            result.analysis_error = str(exc)
+    return result
+
+
+def analyse_log(log: bytes, name: str, plan_json: bytes) -> dict[str, Any]:
+    """SUMMARY.json of a log given as bytes, against PLAN.json bytes (``flatuav report``'s code)."""
+    from flatuav.analysis.analyse import analyse, summary_json
+    from flatuav.analysis.report import load_flight
+    from flatuav.planning.plan_io import load_plan
+
+    with tempfile.TemporaryDirectory(prefix="flatuav-analyse-") as tmp:
+        log_path = Path(tmp) / name
+        log_path.write_bytes(log)
+        (Path(tmp) / "plan.json").write_bytes(plan_json)
+        an = analyse(load_flight(log_path), load_plan(Path(tmp) / "plan.json"), plan_name="plan.json")
+        return json.loads(json.dumps(summary_json(an)))
+
+
+def metrics_from_summary(summary: dict[str, Any], status: str) -> dict[str, Any]:
+    """The runs.parquet numbers of one run from its SUMMARY.json (m; None where not computed).
+
+    ``grasp`` is the report's own verdict (``grasp.verdict == "PASS"``); a flight that did not
+    finish (``failed``) is a miss whatever it passed on the way.
+    """
+    grasp = summary.get("grasp") or {}
+    tracking = summary.get("tracking") or {}
+    lowest = summary.get("lowest_height") or {}
+
+    def distance(key: str) -> float | None:
+        value = grasp.get(key)
+        return value.get("distance_m") if isinstance(value, dict) else None
+
+    rms = tracking.get("time_aligned_rms_m") if tracking.get("alignment") != "geometry" else \
+        tracking.get("cross_track_rms_m")
+    verdict = grasp.get("verdict")
+    return {
+        "tracking_rms_m": rms,
+        "closest_approach_m": distance("centre_closest"),
+        "tip_closest_approach_m": distance("gripper_closest"),
+        "grip_time_distance_m": grasp.get("gripper_at_grip_time_m"),
+        "lowest_height_m": lowest.get("height_m"),
+        "grasp": bool(verdict == "PASS" and status == "ok"),
+        "grasp_verdict": verdict or "n/a",
+    }
+
+
+def run_pages(log: bytes, name: str, plan_json: bytes) -> dict[str, bytes]:
+    """A run's own report page and Rerun recording, from its log and PLAN.json as bytes:
+    ``{"report.html": ..., "flight.rrd": ...}`` (``flatuav report`` and ``flatuav replay``'s code)."""
+    from flatuav.analysis.report import make_report
+    from flatuav.logs import open_log
+    from flatuav.logs.replay import replay
+    from flatuav.planning.plan_io import load_plan
+
+    with tempfile.TemporaryDirectory(prefix="flatuav-pages-") as tmp:
+        folder = Path(tmp)
+        log_path = folder / name
+        log_path.write_bytes(log)
+        (folder / "plan.json").write_bytes(plan_json)
+        make_report(log_path, folder / "report.html", folder / "plan.json")
+        replay(open_log(log_path), save=folder / "flight.rrd", plan=load_plan(folder / "plan.json"))
+        return {n: (folder / n).read_bytes() for n in ("report.html", "flight.rrd")}
