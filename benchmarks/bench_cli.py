@@ -19,7 +19,8 @@ TARGET_S = 0.3
 RUNS = 7
 #: Modules that ``flatuav --help`` must not import (the packages' heavy work).
 HEAVY = ("numpy", "pandas", "numba", "scipy", "matplotlib", "mavsdk", "pymavlink", "rerun",
-         "mcap", "pyulog", "flatuav.hil.vehicle.core", "flatuav.hil.plant")
+         "mcap", "pyulog", "flatuav.hil.vehicle.core", "flatuav.hil.plant", "dask", "distributed",
+         "pyarrow")
 
 
 def commands() -> dict[str, list[str]]:

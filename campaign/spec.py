@@ -320,18 +320,27 @@ def _vary(table: Any, src: str, entry) -> dict[str, Distribution]:
         param = lookup(name)
         where = f'{src}: [vary]."{name}"'
         if param is None:
-            from difflib import get_close_matches
-
-            from .params import PARAMETERS
-
-            near = get_close_matches(name, list(PARAMETERS), n=1)
-            raise InputError(f"{where} is not a parameter" + (f" (did you mean {near[0]!r}?)"
-                             if near else " (see the parameter table in docs/reference/campaign.md)"))
+            raise InputError(f"{where} is not a parameter ({_suggest(name)})")
         why = entry.why_not(param)
         if why is not None:
             raise InputError(f"{where}: {why}")
         out[name] = _distribution(value, param, where)
     return out
+
+
+def _suggest(name: str) -> str:
+    """The parameters of the same group (``wind.*``), else the closest name, else where the table is."""
+    from difflib import get_close_matches
+
+    from .params import PARAMETERS
+
+    group = [p for p in PARAMETERS if p.split(".")[0] == name.split(".")[0]]
+    if group and len(group) <= 8:
+        return f"{name.split('.')[0]}.* parameters: {', '.join(group)}"
+    near = get_close_matches(name, list(PARAMETERS), n=1, cutoff=0.6)
+    if near:
+        return f"did you mean {near[0]!r}?"
+    return "see the parameter table in docs/reference/campaign.md"
 
 
 def _flatten(table: dict, prefix: str = "") -> list[tuple[str, Any]]:

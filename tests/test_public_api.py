@@ -11,8 +11,9 @@ import pytest
 
 PACKAGES = ("flatuav", "flatuav.planning", "flatuav.hil", "flatuav.hil.vehicle", "flatuav.hil.bridge",
             "flatuav.hil.controllers", "flatuav.firmware_bridge", "flatuav.analysis",
-            "flatuav.examples")
-HEAVY = ("numpy", "pandas", "numba", "scipy", "matplotlib", "mavsdk", "pymavlink")
+            "flatuav.campaign", "flatuav.examples")
+HEAVY = ("numpy", "pandas", "numba", "scipy", "matplotlib", "mavsdk", "pymavlink", "dask",
+         "distributed", "pyarrow")
 
 
 @pytest.mark.parametrize("package", PACKAGES)
