@@ -60,6 +60,16 @@ class CampaignInputs:
     sources: dict[str, Path | None] = field(default_factory=dict)
 
 
+def input_sources(spec: CampaignSpec) -> dict[str, Path | None]:
+    """The files that define the runs (the fingerprint hashes them): task, vehicle, gains."""
+    vehicle = spec.vehicle
+    if vehicle is None and spec.task_kind == "toml":
+        from flatuav.planning.spec import load_task
+
+        vehicle = load_task(spec.task).vehicle_path
+    return {"task": spec.task, "vehicle": vehicle, "gains": spec.gains}
+
+
 def prepare_inputs(spec: CampaignSpec) -> CampaignInputs:
     """Read the task, vehicle and gains files and plan the nominal task (a bad task is refused
     here, before anything starts)."""
@@ -91,8 +101,7 @@ def prepare_inputs(spec: CampaignSpec) -> CampaignInputs:
         files["vehicle.toml"] = Path(vehicle_path).read_bytes()
     if spec.gains is not None:
         files["gains.toml"] = spec.gains.read_bytes()
-    sources = {"task": spec.task, "vehicle": vehicle_path, "gains": spec.gains}
-    return CampaignInputs(files, plan_json, float(duration), sources)
+    return CampaignInputs(files, plan_json, float(duration), input_sources(spec))
 
 
 def timeouts(spec: CampaignSpec, plan_duration_s: float) -> tuple[float, float]:
@@ -393,17 +402,18 @@ def run_campaign(spec: CampaignSpec, options: CampaignOptions, console: Console)
         (raised as :class:`~flatuav.errors.VehicleError` so the CLI prints one line);
         :class:`SuccessTooLow` (exit 5) for ``--require-success``.
     """
+    import hashlib
+    import json
+
     from flatuav.cluster import dask_client
     from flatuav.outputs import keep_output, printable
 
     from .report import write_report
 
-    inputs = prepare_inputs(spec)
     store = CampaignStore(options.out_dir)
-    print_ = fingerprint(spec, inputs.sources)
-    import hashlib
-    import json
-
+    print_ = fingerprint(spec, input_sources(spec))
+    store.check(print_, spec.runs)  # another campaign in DIR is refused before any planning
+    inputs = prepare_inputs(spec)
     campaign_id = hashlib.sha256(json.dumps(print_, sort_keys=True).encode()).hexdigest()[:12]
     state = store.open(print_, spec.runs)
     if not (store.root / "plan.json").is_file():

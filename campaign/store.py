@@ -104,8 +104,8 @@ class CampaignStore:
         self._lock = threading.Lock()
         self.session = f"{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"
 
-    def open(self, print_: dict[str, Any], runs: int) -> str:
-        """Create the folder or check it holds the same campaign; returns ``"new"`` or
+    def check(self, print_: dict[str, Any], runs: int) -> str:
+        """Check the folder can take this campaign (writing nothing); returns ``"new"`` or
         ``"resume"``.
 
         Raises
@@ -114,9 +114,9 @@ class CampaignStore:
             The folder holds another campaign (naming what changed), fewer runs were asked for
             than it was started with, or it is not a campaign folder.
         """
-        from flatuav.outputs import atomic_output, check_output_dir, printable
+        from flatuav.outputs import check_output_dir, check_output_file, printable
 
-        check_output_dir(self.root, what="-o")
+        check_output_dir(self.root, what="-o", create=False)
         manifest = self.root / "CAMPAIGN.json"
         state = "new"
         if manifest.is_file():
@@ -136,9 +136,21 @@ class CampaignStore:
                                  f"{old['runs']} runs; [campaign].runs = {runs} is fewer (raise it, "
                                  "or use another folder)")
             state = "resume"
-        elif any(p.name not in (".", "..") for p in self.root.iterdir()):
+        elif self.root.is_dir() and any(self.root.iterdir()):
             raise InputError(f"-o {printable(self.root)} is not empty and holds no campaign "
                              "(CAMPAIGN.json); use a new or empty folder")
+        elif not self.root.exists():
+            check_output_file(self.root, (), "-o")  # its folder must exist and be writable
+        return state
+
+    def open(self, print_: dict[str, Any], runs: int) -> str:
+        """Create the folder (or check it holds the same campaign) and write CAMPAIGN.json;
+        returns ``"new"`` or ``"resume"`` (see :meth:`check`)."""
+        from flatuav.outputs import atomic_output, check_output_dir
+
+        state = self.check(print_, runs)
+        check_output_dir(self.root, what="-o")
+        manifest = self.root / "CAMPAIGN.json"
         self.runs_dir.mkdir(exist_ok=True)
         with atomic_output(manifest, what="-o") as tmp:
             tmp.write_text(json.dumps({"format": FORMAT, "version": 1, "runs": runs,
