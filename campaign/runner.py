@@ -205,12 +205,14 @@ class _Campaign:
         self.entry = BACKENDS[spec.backend]
         self.attempts: dict[int, list[dict[str, Any]]] = store.earlier_attempts()
         self.inflight: dict[Any, tuple[int, int]] = {}
+        self.started_on: dict[tuple[int, int], str] = {}  # (run, attempt) -> worker
         self.committed = 0
 
     def on_event(self, event: Any) -> None:
         """A worker announced an attempt's start (Dask event; runs on the client's thread)."""
         _, msg = event if isinstance(event, tuple) else (None, event)
         if isinstance(msg, dict) and msg.get("campaign") == self.campaign_id:
+            self.started_on[(msg.get("run"), msg.get("attempt"))] = str(msg.get("worker"))
             self.store.record_attempt({k: msg.get(k) for k in ("event", "run", "attempt",
                                                                "worker", "time")})
 
@@ -239,7 +241,8 @@ class _Campaign:
             lost = name in ("KilledWorker", "CommClosedError", "cancelled", "FutureCancelledError")
             text = (f"the worker running it was lost ({name})" if lost
                     else f"the run raised {name}: {exc}")
-            entry = {"attempt": attempt, "worker": "", "status": "error", "retryable": lost,
+            entry = {"attempt": attempt, "worker": self.started_on.get((run, attempt), ""),
+                     "status": "error", "retryable": lost,
                      "message": text, "wall_s": None}
         future.release()
         entry["session"] = self.store.session
@@ -290,7 +293,7 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
 
     queue = deque(pending)
     completed = as_completed(loop=client.loop)
-    window = max(2, 2 * slots)
+    window = max(1, slots)  # one run per worker slot: a lost worker loses only the run it flew
     console = campaign.console
     next_note = 0.1
     client.subscribe_topic(EVENT_TOPIC, campaign.on_event)
