@@ -1,4 +1,5 @@
-"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel)."""
+"""``flatuav report``: post-flight report of one log, or of every log in a folder (in parallel on
+Dask: an embedded LocalCluster, or an existing scheduler with ``--scheduler``)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ from flatuav.errors import InputError
 
 if TYPE_CHECKING:
     from rich.console import Console
-    from rich.progress import Progress
 
 
 MAX_JOBS = 256  # --jobs
@@ -26,8 +26,11 @@ def register(app: typer.Typer) -> None:
     -----
     ``flatuav report LOG [--plan PLAN.json] -o REPORT.html [--pdf REPORT.pdf] [--json SUMMARY.json]
     [--offset S] [--align time|geometry] [--figures DIR]`` writes one self-contained HTML page; ``flatuav report DIR/ -o OUT/``
-    writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) using a
-    process pool, and ``OUT/index.html`` linking them.
+    writes ``OUT/<log>.html`` and ``.json`` for each log (``*.ulg``, ``*.mcap``, ``*.tlog``) on
+    Dask workers (an embedded LocalCluster of ``--jobs`` processes, or ``--scheduler ADDRESS``;
+    each log travels to its worker and its report comes back: no shared file system), then
+    ``OUT/index.html`` linking them and ``OUT/logs.parquet``, one row per log with its
+    SUMMARY.json numbers.
     """
     app.command("report")(report)
 
@@ -43,7 +46,10 @@ def report(
                                         help="Log time (s since boot) of plan t = 0."),
     figures: Path | None = typer.Option(None, "--figures",
                                         help="Also write Figures 16-19 as PNG + SVG here."),
-    jobs: int = typer.Option(0, "--jobs", "-j", help="Folder mode: worker processes (0: CPUs)."),
+    jobs: int = typer.Option(0, "--jobs", "-j", help="Folder mode: worker processes of the "
+                             "embedded Dask cluster (0: CPUs)."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Folder mode: run on an "
+                                         "existing Dask scheduler (HOST:PORT) instead."),
     align: str | None = typer.Option(
         None, "--align", help="Compare with the plan by 'time' (equal times, Offboard) or "
         "'geometry' (path only, from reaching its first point to its last: Mission); default: "
@@ -59,12 +65,18 @@ def report(
     validate.integer(jobs, "--jobs", 0, MAX_JOBS, "worker processes; 0: one per CPU")
     if align is not None and align not in ("time", "geometry"):
         raise InputError(f"--align must be 'time' or 'geometry', got {align!r}")
+    if scheduler is not None:
+        from flatuav.cluster import parse_scheduler_address
+
+        parse_scheduler_address(scheduler)
+        if not log.is_dir():
+            raise InputError(f"--scheduler is for folder mode (a folder of logs); {log} is one file")
     if log.is_dir():
         if pdf is not None or json_out is not None:
             raise InputError(f"{log}: --pdf/--json take one file; folder mode writes "
                              "<log>.html and <log>.json into -o")
         out_dir = out or Path("reports")
-        rows = report_folder(log, out_dir, plan, offset, jobs, console, align)
+        rows = report_folder(log, out_dir, plan, offset, jobs, console, align, scheduler)
         print_summary_table(rows)
         raise_for_failures(rows, out_dir)
         return
@@ -109,39 +121,56 @@ def find_logs(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in LOG_SUFFIXES)
 
 
-def _report_one(log: str, out_dir: str, plan: str | None, offset: float | None,
-                align: str | None = None) -> dict:
-    """Worker: one report; returns a row for the index (never raises)."""
+def _report_one(log: bytes, name: str, plan: bytes | None, offset: float | None,
+                align: str | None = None) -> tuple[dict, dict[str, bytes]]:
+    """Worker: one report from the log's bytes; returns a row for the index and the files
+    (``<stem>.html``, ``<stem>.json``) as bytes (never raises)."""
+    import json
+    import tempfile
+
     from flatuav.outputs import printable
 
+    from .analyse import summary_json
     from .report import make_report
 
-    name = printable(Path(log).name)  # rows go into index.html (UTF-8) and the summary table
+    name = printable(name)  # rows go into index.html (UTF-8) and the summary table
     stem = name.replace(".", "_")
-    html_path = Path(out_dir) / f"{stem}.html"
-    try:
-        an, _ = make_report(log, html_path, plan, offset, Path(out_dir) / f"{stem}.json",
-                            align=align)
-    except InputError as exc:
-        return {"log": name, "error": printable(str(exc))[:300], "status": "unreadable"}
-    except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
-        return {"log": name, "error": printable(f"{type(exc).__name__}: {exc}")[:300],
-                "status": "failed"}
+    with tempfile.TemporaryDirectory(prefix="flatuav-report-") as tmp:
+        folder = Path(tmp)
+        (folder / "log").mkdir()
+        log_path = folder / "log" / name
+        log_path.write_bytes(log)
+        plan_path = None
+        if plan is not None:
+            plan_path = folder / "plan.json"
+            plan_path.write_bytes(plan)
+        try:
+            an, _ = make_report(log_path, folder / f"{stem}.html", plan_path, offset,
+                                folder / f"{stem}.json", align=align)
+        except InputError as exc:
+            return {"log": name, "error": printable(str(exc))[:300], "status": "unreadable"}, {}
+        except Exception as exc:  # noqa: BLE001 - one bad log must not stop the folder
+            return {"log": name, "error": printable(f"{type(exc).__name__}: {exc}")[:300],
+                    "status": "failed"}, {}
+        files = {f"{stem}.{ext}": (folder / f"{stem}.{ext}").read_bytes() for ext in ("html", "json")}
     s = an.summary
-    return {"log": name, "status": "done", "html": html_path.name, "duration_s": s.duration_s,
-            "flight_time_s": s.flight_time_s, "max_tilt_deg": s.max_tilt_deg,
-            "vehicle": s.vehicle, "passed": sum(v.passed is True for v in an.verdicts),
-            "failed": sum(v.passed is False for v in an.verdicts), "notes": len(an.notes)}
+    row = {"log": name, "status": "done", "html": f"{stem}.html", "duration_s": s.duration_s,
+           "flight_time_s": s.flight_time_s, "max_tilt_deg": s.max_tilt_deg,
+           "vehicle": s.vehicle, "passed": sum(v.passed is True for v in an.verdicts),
+           "failed": sum(v.passed is False for v in an.verdicts), "notes": len(an.notes),
+           "summary": json.loads(json.dumps(summary_json(an)))}
+    return row, files
 
 
 def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float | None,
-                  jobs: int, console: Console, align: str | None = None) -> list[dict]:
-    """Report every log of ``folder`` into ``out_dir`` in a process pool; write ``index.html``."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
+                  jobs: int, console: Console, align: str | None = None,
+                  scheduler: str | None = None) -> list[dict]:
+    """Report every log of ``folder`` into ``out_dir`` on Dask (:func:`flatuav.cluster.dask_client`:
+    ``jobs`` local worker processes, or the cluster at ``scheduler``); write ``index.html`` and
+    ``logs.parquet``."""
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
+    from flatuav.cluster import dask_client
     from flatuav.console import progress_bar
     from flatuav.outputs import atomic_output, check_output_dir, printable
 
@@ -149,31 +178,84 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     logs = find_logs(folder)
     if not logs:
         raise InputError(f"{folder}: no log files (*.ulg, *.mcap, *.tlog) in this folder")
+    plan_bytes = None
     if plan is not None:
         from .report import load_plan_file
 
         load_plan_file(plan)  # a bad plan is one error up front, not one per log
+        plan_bytes = plan.read_bytes()
     workers = max(1, min(jobs or os.cpu_count() or 1, len(logs)))
-    # fork (Linux): the workers inherit the imported modules instead of importing them again.
-    # With fork, the pool starts all workers at the first submit, before the executor's own
-    # thread and before the progress bar's refresh thread: no thread is running when it forks.
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    ctx = multiprocessing.get_context(method)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(_report_one, str(p), str(out_dir), str(plan) if plan else None,
-                               offset, align) for p in logs]
+    with dask_client(scheduler, 0 if scheduler else workers) as (client, _info):
+        from distributed import as_completed
+
+        futures = [client.submit(_report_one, p.read_bytes(), p.name, plan_bytes, offset, align,
+                                 pure=False) for p in logs]
         with progress_bar(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
-                      transient=False) as progress:
+                          TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
+                          transient=False) as progress:
             task = progress.add_task("", total=len(logs))
-            rows = _collect(futures, progress, task)
+            rows = []
+            for future in as_completed(futures, loop=client.loop):
+                row, files = future.result()
+                future.release()
+                for name, data in files.items():
+                    with atomic_output(out_dir / name, what="-o") as tmp:
+                        tmp.write_bytes(data)
+                rows.append(row)
+                progress.update(task, advance=1, description=row["log"])
     rows.sort(key=lambda r: r["log"])
     with atomic_output(out_dir / "index.html", what="-o") as tmp:
         tmp.write_text(index_html(folder, rows), encoding="utf-8")
+    with atomic_output(out_dir / "logs.parquet", what="-o") as tmp:
+        logs_table(rows).to_parquet(tmp, index=False, engine="pyarrow")
     n_bad = sum("error" in r for r in rows)
-    print(f"wrote {printable(out_dir / 'index.html')}: {len(rows) - n_bad} reports, {n_bad} failed",
-          flush=True)  # a result: stdout, beside the summary table (stderr keeps the error line)
+    print(f"wrote {printable(out_dir / 'index.html')}, logs.parquet: {len(rows) - n_bad} reports, "
+          f"{n_bad} failed", flush=True)  # a result: stdout, beside the summary table
     return rows
+
+
+#: logs.parquet's columns taken from each log's SUMMARY.json (beside ``summary.*``, every number
+#: of its header): section -> keys.
+SUMMARY_COLUMNS = {
+    "tracking": ("time_aligned_rms_m", "time_aligned_max_m", "cross_track_rms_m",
+                 "cross_track_max_m", "alignment"),
+    "attitude": ("max_dev_deg", "rms_dev_deg", "max_tilt_deg"),
+    "velocity": ("max_horizontal_m_s", "max_climb_m_s", "max_descent_m_s"),
+    "lowest_height": ("height_m", "floor_m", "verdict"),
+    "grasp": ("verdict", "tolerance_m"),
+}
+
+
+def logs_table(rows: list[dict]):
+    """logs.parquet: one row per log, its status and SUMMARY.json's numbers (SI units, local NED)."""
+    import pandas as pd
+
+    out = []
+    for r in rows:
+        doc = r.get("summary") or {}
+        row = {"log": r["log"], "status": r.get("status", "failed" if "error" in r else "done"),
+               "error": r.get("error", ""), "report": r.get("html", ""),
+               "verdicts_passed": r.get("passed"), "verdicts_failed": r.get("failed"),
+               "notes": r.get("notes")}
+        for key, value in (doc.get("summary") or {}).items():
+            row[f"summary.{key}"] = value
+        for section, keys in SUMMARY_COLUMNS.items():
+            part = doc.get(section) or {}
+            for key in keys:
+                row[f"{section}.{key}"] = part.get(key)
+        grasp = doc.get("grasp") or {}
+        for key in ("centre_closest", "gripper_closest"):
+            row[f"grasp.{key}_m"] = (grasp.get(key) or {}).get("distance_m")
+        out.append(row)
+    frame = pd.DataFrame(out)
+    for column in frame.columns:
+        if frame[column].dtype == object and column not in ("log", "status", "error", "report"):
+            numeric = pd.to_numeric(frame[column], errors="coerce")
+            if numeric.notna().sum() == frame[column].notna().sum():
+                frame[column] = numeric
+            else:
+                frame[column] = frame[column].astype("string")
+    return frame
 
 
 def print_summary_table(rows: list[dict]) -> None:
@@ -219,20 +301,9 @@ def raise_for_failures(rows: list[dict], out_dir: Path | None = None) -> None:
     raise InputError(text) if unreadable else FlatuavError(text)
 
 
-def _collect(futures, progress: Progress, task) -> list[dict]:
-    from concurrent.futures import as_completed
-
-    rows = []
-    for fut in as_completed(futures):
-        row = fut.result()
-        rows.append(row)
-        progress.update(task, advance=1, description=row["log"])
-    return rows
-
-
 def index_html(folder: Path, rows: list[dict]) -> str:
-    """The folder's index page (self-contained, no script)."""
-    from .report_html import CSP, CSS
+    """The folder's index page (self-contained, no script: the report's page machinery)."""
+    from .report_html import page
 
     def cell(v) -> str:
         if isinstance(v, float):
@@ -252,8 +323,5 @@ def index_html(folder: Path, rows: list[dict]) -> str:
     head = "".join(f"<th>{h}</th>" for h in ("log", "vehicle", "duration (s)", "flight time (s)",
                                               "max tilt (deg)", "verdicts passed", "failed",
                                               "notes"))
-    return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><meta '
-            f'http-equiv="Content-Security-Policy" content="{CSP}"><title>flatuav reports — '
-            f"{html.escape(folder.name)}</title><style>{CSS}</style></head><body>"
-            f"<h1>flatuav reports — {html.escape(str(folder))}</h1><table><tr>{head}</tr>"
-            + "".join(body) + "</table></body></html>\n")
+    title = f"flatuav reports — {folder}"
+    return page(title, f'<table><tr>{head}</tr>' + "".join(body) + "</table>")

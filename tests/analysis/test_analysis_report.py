@@ -176,9 +176,20 @@ def test_folder_mode_reports_each_log_and_writes_an_index(sample_data, tmp_path,
     index = (out / "index.html").read_text()
     assert 'href="roboto__test_ulg.html"' in index and 'href="foxmcap__test_ulog_ulg.html"' in index
     assert "broken.ulg" in index and 'class="FAIL"' in index
+    import pyarrow.parquet as pq
+
+    logs = pq.read_table(out / "logs.parquet").to_pandas().set_index("log")  # beside index.html
+    assert list(logs.index) == ["broken.ulg", "foxmcap__test_ulog.ulg", "roboto__test.ulg"]
+    assert logs.loc["broken.ulg", "status"] == "unreadable" and logs.loc["broken.ulg", "error"]
     for stem in ("roboto__test_ulg", "foxmcap__test_ulog_ulg"):
         assert (out / f"{stem}.html").stat().st_size > 10_000
-        assert json.loads((out / f"{stem}.json").read_text())["log"].endswith(".ulg")
+        doc = json.loads((out / f"{stem}.json").read_text())
+        assert doc["log"].endswith(".ulg")
+        row = logs.loc[doc["log"]]  # one row per log with its SUMMARY.json numbers
+        assert row["report"] == f"{stem}.html" and row["status"] == "done"
+        for key in ("duration_s", "flight_time_s", "max_tilt_deg", "distance_m"):
+            assert row[f"summary.{key}"] == pytest.approx(doc["summary"][key], nan_ok=True)
+        assert row["verdicts_failed"] == sum(v["verdict"] == "FAIL" for v in doc["verdicts"])
     # roboto's log has 1 ERROR, 5 WARNING, 8 INFO messages: errors first, then warnings
     page = (out / "roboto__test_ulg.html").read_text()
     section = page[page.index("<h2>Logged messages</h2>"):page.index("<h2>Parameters</h2>")]
