@@ -14,7 +14,7 @@ from flatuav.errors import InputError
 from .backend import BACKENDS, backend_entry
 from .params import Parameter, lookup
 
-__all__ = ["CampaignSpec", "Distribution", "load_spec", "parse_spec"]
+__all__ = ["CampaignSpec", "Distribution", "load_spec", "parse_spec", "parse_vary"]
 
 CAMPAIGN_KEYS = {"task", "backend", "runs", "seed", "px4", "controller", "vehicle", "gains",
                  "timeout_s", "wall_timeout_s", "hold_s"}
@@ -230,7 +230,7 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     timeout = _number(camp, "timeout_s", src, 1.0, 86400.0)
     wall = _number(camp, "wall_timeout_s", src, 1.0, 7 * 86400.0)
     hold = _number(camp, "hold_s", src, 0.0, 600.0)
-    vary = _vary(doc.get("vary", {}), src, entry)
+    vary = parse_vary(doc.get("vary", {}), src, entry)
     spec = CampaignSpec(source=source, task=task, task_kind=task_kind, backend=backend,
                         runs=runs, seed=seed, px4=px4_dir, controller=controller,
                         vehicle=vehicle, gains=gains, timeout_s=timeout, wall_timeout_s=wall,
@@ -312,7 +312,8 @@ def _task(tbl: dict, src: str, base: Path) -> tuple[Path, str]:
     raise InputError(f"{src}: [campaign].task {raw!r} is neither a task TOML nor a PLAN.json")
 
 
-def _vary(table: Any, src: str, entry) -> dict[str, Distribution]:
+def parse_vary(table: Any, src: str, entry) -> dict[str, Distribution]:
+    """``[vary]`` checked against the parameter table and what backend ``entry`` can vary."""
     if not isinstance(table, dict):
         raise InputError(f"{src}: [vary] must be a table of \"parameter\" = distribution")
     out = {}

@@ -58,6 +58,7 @@ def check_each_run_once(out: Path, runs: int) -> None:
     assert not list((out / "runs").glob(".*partial*"))  # no half-written run folder
 
 
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("signal_number", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_a_stopped_campaign_resumes_losing_nothing_counting_nothing_twice(tmp_path, signal_number):
     spec = spec_file(tmp_path, runs=6)
@@ -97,6 +98,7 @@ def test_a_stopped_campaign_resumes_losing_nothing_counting_nothing_twice(tmp_pa
         assert recs[r]["session"] == first and len(recs[r]["attempts"]) == 1
 
 
+@pytest.mark.timeout(900)
 def test_a_worker_killed_mid_run_has_its_run_flown_elsewhere_once(tmp_path):
     spec = spec_file(tmp_path, runs=4, hold_s=120.0)
     out = tmp_path / "out"

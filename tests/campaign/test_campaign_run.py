@@ -35,6 +35,7 @@ def campaign(tmp_path_factory):
     return spec, out, proc
 
 
+@pytest.mark.timeout(900)
 def test_what_a_campaign_writes_agrees_with_each_runs_own_report(campaign, tmp_path):
     spec, out, proc = campaign
     assert proc.returncode == 0, proc.stderr
@@ -98,6 +99,7 @@ def test_the_report_states_the_rate_and_links_the_worst_runs(campaign):
     assert len(lines) == len(failed | misses)  # one line per failure
 
 
+@pytest.mark.timeout(900)
 def test_the_same_command_resumes_and_a_larger_runs_adds_runs(campaign):
     spec, out, _ = campaign
     before = table(out)
