@@ -121,7 +121,10 @@ def dask_client(scheduler: str | None = None, workers: int = 0,
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=None, host="127.0.0.1",
                            resources=dict(resources or {}) or None,
-                           scheduler_kwargs={"allowed_failures": allowed_failures},
+                           # the scheduler's HTTP routes (no dashboard) on a free port, not 8787
+                           scheduler_kwargs={"allowed_failures": allowed_failures,
+                                             "dashboard": False,
+                                             "dashboard_address": "127.0.0.1:0"},
                            silence_logs=logging.ERROR)
     try:
         client = Client(cluster, set_as_default=False)

@@ -18,19 +18,22 @@ SPEC = """[campaign]
 task = "paper_grasp"
 backend = "closed-loop"
 runs = {runs}
-seed = 5
+seed = {seed}
 hold_s = {hold_s}
 
 [vary]
-"gains.pos_kp" = {{ uniform = [1.3, 1.9] }}
-"plan.speed_m_s" = {{ choice = [3.0, 4.0] }}
-"gains.sm_pitch_d" = {{ choice = [14.0, 14.0, 0.5] }}   # one run in three loses control
+"""
+#: The default [vary]: a plan made per run, and one run in three losing control.
+VARY = """"gains.pos_kp" = { uniform = [1.3, 1.9] }
+"plan.speed_m_s" = { choice = [3.0, 4.0] }
+"gains.sm_pitch_d" = { choice = [14.0, 14.0, 0.5] }
 """
 
 
-def write_spec(folder: Path, runs: int, hold_s: float = 2.0, extra: str = "") -> Path:
+def write_spec(folder: Path, runs: int, hold_s: float = 2.0, vary: str = VARY,
+               seed: int = 5) -> Path:
     path = folder / "spec.toml"
-    path.write_text(SPEC.format(runs=runs, hold_s=hold_s) + extra)
+    path.write_text(SPEC.format(runs=runs, hold_s=hold_s, seed=seed) + vary)
     return path
 
 
@@ -82,25 +85,8 @@ def attempt_events(out: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
-def session_processes(sid: int) -> list[int]:
-    """Process ids of session ``sid`` still alive (zombies excluded)."""
-    alive = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat.rsplit(")", 1)[1].split()
-        if fields[0] != "Z" and int(fields[3]) == sid:  # state, ppid, pgrp, session
-            alive.append(int(entry.name))
-    return alive
-
-
-def worker_processes(parent: int) -> list[int]:
-    """The Dask worker processes an embedded cluster started (multiprocessing's spawn children)."""
-    found = []
+def _processes():
+    """(pid, stat fields after the name, command line) of every process still readable."""
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -109,9 +95,18 @@ def worker_processes(parent: int) -> list[int]:
             cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ")
         except OSError:
             continue
-        if int(fields[1]) == parent and b"spawn_main" in cmdline and fields[0] != "Z":
-            found.append(int(entry.name))
-    return found
+        yield int(entry.name), fields, cmdline
+
+
+def session_processes(sid: int) -> list[int]:
+    """Process ids of session ``sid`` still alive (zombies excluded)."""
+    return [pid for pid, fields, _ in _processes() if fields[0] != "Z" and int(fields[3]) == sid]
+
+
+def worker_processes(parent: int) -> list[int]:
+    """The Dask worker processes an embedded cluster started (multiprocessing's spawn children)."""
+    return [pid for pid, fields, cmdline in _processes()
+            if int(fields[1]) == parent and b"spawn_main" in cmdline and fields[0] != "Z"]
 
 
 def gone(pid: int) -> bool:

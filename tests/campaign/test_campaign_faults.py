@@ -22,27 +22,15 @@ from campaign_helpers import (
     table,
     wait_for,
     worker_processes,
+    write_spec,
 )
 
 pytestmark = pytest.mark.realtime  # signals sent at set moments, on the wall clock
 
-# runs of about a minute of simulated flight (the hold), so a signal lands while runs fly
-SPEC = """[campaign]
-task = "paper_grasp"
-backend = "closed-loop"
-runs = {runs}
-seed = 9
-hold_s = {hold_s}
-
-[vary]
-"gains.pos_kp" = {{ uniform = [1.4, 1.8] }}
-"""
-
-
 def spec_file(folder: Path, runs: int, hold_s: float = 60.0) -> Path:
-    path = folder / "spec.toml"
-    path.write_text(SPEC.format(runs=runs, hold_s=hold_s))
-    return path
+    """Runs of about a minute of simulated flight (the hold), so a signal lands while runs fly."""
+    return write_spec(folder, runs, hold_s, vary='"gains.pos_kp" = { uniform = [1.4, 1.8] }\n',
+                      seed=9)
 
 
 def flying(out: Path) -> set[int]:
