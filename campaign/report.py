@@ -150,8 +150,8 @@ def write_report(store: CampaignStore, spec: CampaignSpec, records: list[dict[st
             f"{len(errors)} run(s) left in error are not counted (listed apart below).</p>"
             '<p class="small">A run succeeds when its own report\'s grasp verdict passes: the '
             "gripper tip's closest approach to the object within task.grip_tolerance_m "
-            f"({escape(tol)}), compared unrounded, on the simulator's ground truth; a flight that "
-            "did not finish is a miss. The interval is Wilson's score interval at 95 %.</p>"
+            f"({escape(tol)}), compared unrounded, on the log each run is reported on (the "
+            "simulator's ground truth for closed-loop); a flight that did not finish is a miss. The interval is Wilson's score interval at 95 %.</p>"
             "</section>")
     setting_rows = [["task", escape(spec.task.name)], ["backend", escape(spec.backend)],
                     ["runs", f"{len(records)} of {spec.runs}"], ["seed", str(spec.seed)],
