@@ -227,6 +227,8 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     if not entry.needs_px4 and "px4" in camp:
         raise InputError(f"{src}: [campaign].px4 is for backend px4 (this campaign flies "
                          f"{backend})")
+    if not entry.needs_px4 and px4 is not None:
+        raise InputError(f"--px4 is for backend px4 ({src} flies {backend})")
     timeout = _number(camp, "timeout_s", src, 1.0, 86400.0)
     wall = _number(camp, "wall_timeout_s", src, 1.0, 7 * 86400.0)
     hold = _number(camp, "hold_s", src, 0.0, 600.0)

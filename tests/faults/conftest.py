@@ -44,6 +44,7 @@ def goods(tmp_path_factory) -> dict[str, Path]:
         "medium_ulog": root / "medium.ulg",
         "tlog": root / "log.tlog",
         "png": root / "image.png",
+        "campaign": root / "campaign.toml",
     }
     shutil.copyfile(example_path("paper_grasp"), g["spec"])
     shutil.copyfile(repo / "planning" / "data" / "default_vehicle.toml", g["vehicle"])
@@ -55,6 +56,7 @@ def goods(tmp_path_factory) -> dict[str, Path]:
     shutil.copyfile(data / faultkit.MEDIUM_ULOG, g["medium_ulog"])
     shutil.copyfile(data / faultkit.TLOG, g["tlog"])
     g["png"].write_bytes(faultkit.tiny_png())
+    g["campaign"].write_text(faultkit.CAMPAIGN_SPEC)
     g["plan"] = root / "PLAN.json"
     _cli(["plan", str(g["spec"]), "-o", str(g["plan"])])
     g["mcap"] = root / "log.mcap"

@@ -118,6 +118,16 @@ def path_params(profile: Profile) -> dict[str, In | Out | str]:
     return found
 
 
+#: The good campaign spec: one closed-loop run of the packaged example, its gain varied.
+CAMPAIGN_SPEC = """[campaign]
+task = "paper_grasp"
+backend = "closed-loop"
+runs = 1
+
+[vary]
+"gains.pos_kp" = { uniform = [1.5, 1.7] }
+"""
+
 # Profiles: the good invocation of each subcommand, as cheap as it can be while doing real work.
 PROFILES: dict[str, Profile] = {p.name: p for p in [
     Profile("plan", ["plan", In("spec", "spec.toml"), "-o", Out("PLAN.json")],
@@ -181,6 +191,11 @@ PROFILES: dict[str, Profile] = {p.name: p for p in [
             extra_paths={"--plan": In("plan", "PLAN.json"), "--figures": Out("figures", folder=True),
                          "--pdf": Out("report.pdf")},
             watchdog_s=40.0, signed=frozenset({"--offset"}), work_ci=1),
+    Profile("campaign", ["campaign", In("campaign", "campaign.toml"), "-o", Out("campaign", folder=True),
+                         "--workers", "1"],
+            other_paths={"--px4": "a PX4 build on the workers (backend px4); refused for closed-loop"},
+            watchdog_s=8.0, runs_long=True, work_ci=1, bounded=frozenset({"--workers",
+                                                                          "--require-success"})),
     Profile("demo", ["demo", "--out", Out("demo", folder=True), "--spec", In("spec", "spec.toml"),
                      "--speed", "4"],
             other_paths={"--px4": "a PX4 build or source tree to fly on; tested as a missing path"},

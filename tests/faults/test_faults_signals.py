@@ -81,6 +81,9 @@ SIGNAL_PROFILES = [
                   (0.5, 3.0)),
     SignalProfile("report", ["report", faultkit.In("ulog", "log.ulg"), "-o", faultkit.Out("REPORT.html"),
                              "--json", faultkit.Out("SUMMARY.json")], (0.5, 4.0)),
+    SignalProfile("campaign", ["campaign", faultkit.In("campaign", "campaign.toml"), "-o",
+                               faultkit.Out("campaign", folder=True), "--workers", "1"], (0.5, 6.0),
+                  file_marks_start=True),
     SignalProfile("demo", ["demo", "--out", faultkit.Out("demo", folder=True), "--speed", "4"], (1.0, 6.0),
                   file_marks_start=True),
 ]
