@@ -15,6 +15,11 @@ import numpy as np
 
 from .stats import Rate, influence, wilson_interval
 
+#: Runs that get their own report page and Rerun recording (about 3 s of a worker each): every
+#: flight that did not finish, the misses worst first up to this many, and the five worst runs by
+#: gripper-tip closest approach (:func:`flatuav.campaign.runner.make_pages`).
+MAX_PAGES = 25
+
 if TYPE_CHECKING:
     from flatuav.cluster import ClusterInfo
 
@@ -173,9 +178,11 @@ def write_report(store: CampaignStore, spec: CampaignSpec, records: list[dict[st
         "<h2>Closest approach against the tolerance</h2>", _figures(spec, records, tolerance_m),
         "<h2>What drives failure</h2>", f'<p class="small">{escape(RANKING_METHOD)}</p>', ranking,
         "<h2>Failed runs and the five worst</h2>",
-        '<p class="small">Every flight that did not finish, every miss (up to 100) and the five '
-        "runs whose gripper tip came least close, worst first, each with its own report and Rerun "
-        "recording (open it with <code>rerun runs/run-NNNNNN/flight.rrd</code>).</p>",
+        '<p class="small">Every flight that did not finish, the misses worst first (up to '
+        f"{MAX_PAGES} runs in all; {len([r for r in misses + failed if r['run'] not in set(pages)])} "
+        "more misses are in runs.parquet only) and the five runs whose gripper tip came least close, each "
+        "with its own report and Rerun recording (open it with "
+        "<code>rerun runs/run-NNNNNN/flight.rrd</code>).</p>",
         _runs_table(store, listed, spec.varied) if listed else "<p>No failed run.</p>",
         "<h2>Failures and errors, in the vehicle's own words</h2>",
         (html_table([[str(r["run"]), escape(r["status"]), str(len(r.get("attempts") or [])),

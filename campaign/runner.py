@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 from flatuav.errors import FlatuavError, InputError, VehicleError
 
 from .backend import BACKENDS, RunOutcome, RunRequest
+from .report import MAX_PAGES
 from .sampling import run_inputs, sample_run
 from .store import CampaignStore, fingerprint
 from .worker import EVENT_TOPIC, RunResult
@@ -28,9 +29,6 @@ __all__ = ["CampaignInputs", "CampaignOptions", "MAX_ATTEMPTS", "SuccessTooLow",
 
 #: A run is flown at most this often: the first attempt and two retries, for infrastructure only.
 MAX_ATTEMPTS = 3
-#: Runs that get their own report page and Rerun recording: every failed flight and every miss
-#: (up to this many), and the five worst by gripper-tip closest approach.
-MAX_PAGES = 100
 WORST = 5
 
 
@@ -367,7 +365,7 @@ def make_pages(client: Any, store: CampaignStore, records: list[dict[str, Any]],
     misses = [r for r in judged if not (r.get("metrics") or {}).get("grasp")]
     failed = [r for r in misses if r["status"] == "failed"]
     chosen = {r["run"]: r for r in failed}
-    for r in misses:
+    for r in sorted(misses, key=tip, reverse=True):
         if len(chosen) >= MAX_PAGES:
             break
         chosen.setdefault(r["run"], r)

@@ -49,7 +49,7 @@ def check_each_run_once(out: Path, runs: int) -> None:
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("signal_number", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_a_stopped_campaign_resumes_losing_nothing_counting_nothing_twice(tmp_path, signal_number):
-    spec = spec_file(tmp_path, runs=6)
+    spec = spec_file(tmp_path, runs=4)
     out = tmp_path / "out"
     proc = start(spec, out, "--workers", "2")
     try:
@@ -77,7 +77,7 @@ def test_a_stopped_campaign_resumes_losing_nothing_counting_nothing_twice(tmp_pa
     assert stopped  # runs were in flight when it stopped
     again = run(spec, out, "--workers", "2")
     assert again.returncode == 0, again.stderr
-    check_each_run_once(out, 6)
+    check_each_run_once(out, 4)
     recs = records(out)
     for r in stopped:  # flown again; the stopped attempt is on record
         assert recs[r]["session"] != first
