@@ -17,15 +17,16 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-RUNS = 30
+RUNS = 30  # of the paper's grasp planned at 3 m/s
 SPEC = f"""[campaign]
-task = "paper_grasp"
+task = "grasp_3ms.toml"
 backend = "closed-loop"
 runs = {RUNS}
 seed = 2
@@ -54,24 +55,33 @@ print(json.dumps({"wall_s": time.perf_counter() - start, "run_s": times}))
 """
 
 
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def _sequential(spec: Path) -> dict:
+    cpu = _children_cpu_s()
     proc = subprocess.run([sys.executable, "-c", SEQUENTIAL, str(spec)], capture_output=True,
                           text=True, timeout=3600, check=True)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return {**json.loads(proc.stdout.strip().splitlines()[-1]), "cpu_s": _children_cpu_s() - cpu}
 
 
 def _campaign(spec: Path, out: Path, workers: int) -> dict:
     t = time.perf_counter()
+    cpu = _children_cpu_s()  # the command and its worker processes (reaped by it)
     proc = subprocess.run([sys.executable, "-m", "flatuav", "campaign", str(spec), "-o", str(out),
                            "--workers", str(workers)], capture_output=True, text=True, timeout=3600)
     command_s = time.perf_counter() - t
+    cpu_s = _children_cpu_s() - cpu
     if proc.returncode != 0:
         raise RuntimeError(proc.stderr[-2000:])
     events = [json.loads(line) for line in (out / "attempts.jsonl").read_text().splitlines()]
     starts = [e["time"] for e in events if e["event"] == "started"]
     ends = [e["time"] for e in events if e["event"] != "started"]
     run_s = [json.loads(p.read_text())["wall_s"] for p in sorted(out.glob("runs/*/RUN.json"))]
-    return {"command_s": command_s, "flight_s": max(ends) - min(starts), "run_s": run_s}
+    return {"command_s": command_s, "flight_s": max(ends) - min(starts), "run_s": run_s,
+            "cpu_s": cpu_s}
 
 
 def run() -> str:
@@ -80,15 +90,21 @@ def run() -> str:
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
         spec = Path(tmp) / "spec.toml"
         spec.write_text(SPEC)
+        from flatuav.examples import example_path
+
+        # the paper's grasp planned at 3 m/s, which the SM-PID grasps: the report pages (made
+        # for the misses) do not weigh on the whole command
+        task = example_path("paper_grasp").read_text().replace("speed_m_s = 4.0", "speed_m_s = 3.0")
+        (Path(tmp) / "grasp_3ms.toml").write_text(task)
         sequential = _sequential(spec)
         one = _campaign(spec, Path(tmp) / "w1", 1)
         two = _campaign(spec, Path(tmp) / "w2", 2)
     load_after = os.getloadavg()[0]
     seq_mean = sequential["wall_s"] / RUNS
     rows = [("plain sequential loop (run_task, no Dask), 1 process", sequential["wall_s"], None,
-             3600 / seq_mean)]
+             3600 / seq_mean, sequential["cpu_s"])]
     for label, m in (("flatuav campaign --workers 1", one), ("flatuav campaign --workers 2", two)):
-        rows.append((label, m["flight_s"], m["command_s"], 3600 * RUNS / m["flight_s"]))
+        rows.append((label, m["flight_s"], m["command_s"], 3600 * RUNS / m["flight_s"], m["cpu_s"]))
     overhead_s = one["flight_s"] / RUNS - sum(one["run_s"]) / RUNS
     run_mean = sum(one["run_s"]) / RUNS
     scaling = one["flight_s"] / two["flight_s"]
@@ -99,15 +115,16 @@ def run() -> str:
         f"{os.cpu_count()} cores during the run (other sessions share this machine: wall times "
         "are inflated by waiting for a core).",
         "",
-        "| configuration | flight phase s | whole command s | runs per hour |",
-        "|---|---:|---:|---:|",
+        "| configuration | flight phase s | whole command s | runs per hour (flight phase) | "
+        "CPU s per run (whole process tree) |",
+        "|---|---:|---:|---:|---:|",
     ]
-    for label, flight, command, per_hour in rows:
+    for label, flight, command, per_hour, cpu in rows:
         lines.append(f"| {label} | {flight:.1f} | {'—' if command is None else f'{command:.1f}'} | "
-                     f"{per_hour:,.0f} |")
+                     f"{per_hour:,.0f} | {cpu / RUNS:.2f} |")
     lines += [
-        "| backend `px4` | — | — | not measured: `flatuav.campaign.backend_px4` is not installed in this build |",
-        "| backend `builtin` | — | — | not measured: not wired into campaigns yet |",
+        "| backend `px4` | — | — | not measured: `flatuav.campaign.backend_px4` is not installed in this build | — |",
+        "| backend `builtin` | — | — | not measured: not wired into campaigns yet | — |",
         "",
         f"- Scaling 1 -> 2 workers: {scaling:.2f}x the throughput of one (ideal 2.0 on 2 cores "
         "shared with the campaign process and, here, other sessions).",
@@ -116,7 +133,9 @@ def run() -> str:
         "closed-loop run; the goal is < 5 % of a `builtin` run, which flies the same 22 s on the "
         "simulated clock through MAVLink and is longer).",
         f"- Sequential loop: {seq_mean:.2f} s per run; campaign, 1 worker: "
-        f"{one['flight_s'] / RUNS:.2f} s per run in its flight phase.",
+        f"{one['flight_s'] / RUNS:.2f} s per run in its flight phase. CPU per run includes each "
+        "process's start (imports, numba's cache), the embedded cluster, the nominal plan and the "
+        "report with its pages: the load-independent cost of the whole command.",
     ]
     return "\n".join(lines)
 
