@@ -308,6 +308,8 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
                                            "again", markup=False, highlight=False)
                     campaign.submit(client, run, attempt + 1, completed)
                     continue
+                while queue and len(campaign.inflight) < window:  # the worker flies the next
+                    campaign.submit(client, queue.popleft(), 1, completed)  # while we commit
                 record = campaign.commit(run, result)
                 tally.add(record)
                 line = _failure_line(record, campaign.tolerance_m)
