@@ -17,7 +17,7 @@ from .backend import BACKENDS, RunOutcome, RunRequest
 from .report import MAX_PAGES
 from .sampling import run_inputs, sample_run
 from .store import CampaignStore, fingerprint
-from .worker import EVENT_TOPIC, RunResult
+from .worker import EVENT_TOPIC, RunResult, stop_event_name
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -111,15 +111,17 @@ def timeouts(spec: CampaignSpec, plan_duration_s: float) -> tuple[float, float]:
 
 
 def build_request(spec: CampaignSpec, inputs: CampaignInputs, campaign_id: str, run: int,
-                  attempt: int) -> RunRequest:
-    """The request of one attempt of one run (parameters from (seed, run) alone)."""
+                  attempt: int, stop_event: str = "") -> RunRequest:
+    """The request of one attempt of one run (parameters from (seed, run) alone); ``stop_event``
+    names the Dask event whose setting stops it (:func:`flatuav.campaign.worker.stop_event_name`)."""
     seed, values = sample_run(spec, run)
     sorted_values = run_inputs(values, seed)
     sim, wall = timeouts(spec, inputs.plan_duration_s)
     return RunRequest(campaign=campaign_id, run=run, attempt=attempt, seed=seed,
                       backend=spec.backend, inputs=dict(inputs.files), params=values,
                       conditions=sorted_values.conditions,
-                      options={"controller": spec.controller, "hold_s": spec.hold_s},
+                      options={"controller": spec.controller, "hold_s": spec.hold_s,
+                               "stop_event": stop_event},
                       px4_params=dict(sorted_values.px4),
                       px4_build=None if spec.px4 is None else str(spec.px4),
                       sim_timeout_s=sim, wall_timeout_s=wall)
@@ -217,7 +219,8 @@ class _Campaign:
     def submit(self, client: Any, run: int, attempt: int, completed: Any) -> None:
         from .worker import run_task
 
-        request = build_request(self.spec, self.inputs, self.campaign_id, run, attempt)
+        request = build_request(self.spec, self.inputs, self.campaign_id, run, attempt,
+                                stop_event_name(self.campaign_id, self.store.session))
         future = client.submit(run_task, request, key=f"flatuav-run-{self.campaign_id}-{run}-"
                                f"{attempt}-{self.store.session}", pure=False, retries=0,
                                resources=self.entry.resources or None)
@@ -326,8 +329,12 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
     finally:
         remaining = list(campaign.inflight)
         completed.clear()
-        if remaining:
+        if remaining:  # runs still flying stop too, on any cluster (their watchdog sees it)
+            from distributed import Event
+
             try:
+                Event(stop_event_name(campaign.campaign_id, campaign.store.session),
+                      client=client).set()
                 client.cancel(remaining)
             except Exception:  # noqa: BLE001 - the cluster may already be gone
                 pass

@@ -17,7 +17,8 @@ from flatuav.errors import InputError
 
 from .backend import BACKENDS, RunOutcome, RunRequest
 
-__all__ = ["EVENT_TOPIC", "RunResult", "metrics_from_summary", "plan_for_run", "run_task"]
+__all__ = ["EVENT_TOPIC", "RunResult", "metrics_from_summary", "plan_for_run", "run_task",
+           "stop_event_name"]
 
 #: The Dask event topic each attempt's start is announced on (the campaign records it).
 EVENT_TOPIC = "flatuav-campaign"
@@ -109,11 +110,54 @@ def plan_for_run(request: RunRequest) -> bytes:
         return path.read_bytes()
 
 
-def _watchdog(request: RunRequest, done: threading.Event) -> threading.Thread:
+#: How often the watchdog looks for the campaign's stop event, wall s.
+STOP_POLL_S = 2.0
+
+
+def stop_event_name(campaign: str, session: str) -> str:
+    """The Dask ``Event`` a campaign session sets when it stops: its runs still flying on the
+    workers stop too (cooperatively, through their cancel flag)."""
+    return f"flatuav-stop-{campaign}-{session}"
+
+
+def _stop_check(request: RunRequest):
+    """A function telling whether the campaign has stopped (its Dask event is set), or None
+    outside Dask or without an event name."""
+    name = request.options.get("stop_event")
+    if not name:
+        return None
+    try:
+        from distributed import Event, get_worker
+
+        worker = get_worker()  # the task's context: the watchdog's thread has none
+    except (ImportError, ValueError):
+        return None
+
+    def stopped() -> bool:
+        try:
+            return Event(name, client=worker.client).is_set()
+        except Exception:  # noqa: BLE001 - the scheduler is gone: the campaign is gone
+            return True
+
+    return stopped
+
+
+def _watchdog(request: RunRequest, done: threading.Event, stopped=None) -> threading.Thread:
+    """Set the run's cancel flag when the wall-clock limit passes or ``stopped()`` says the
+    campaign has stopped (polled every :data:`STOP_POLL_S`)."""
     def watch() -> None:
-        if not done.wait(request.wall_timeout_s):
-            request.cancel.set(f"wall-clock watchdog: the run took longer than "
-                               f"{request.wall_timeout_s:g} s")
+        deadline = time.monotonic() + request.wall_timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if done.wait(max(0.0, min(left, STOP_POLL_S if stopped else left))):
+                return
+            if time.monotonic() >= deadline:
+                request.cancel.set(f"wall-clock watchdog: the run took longer than "
+                                   f"{request.wall_timeout_s:g} s")
+                return
+            if stopped is not None and stopped():
+                request.cancel.set("the campaign was stopped")
+                return
 
     thread = threading.Thread(target=watch, name=f"watchdog-run-{request.run}", daemon=True)
     thread.start()
@@ -139,7 +183,7 @@ def run_task(request: RunRequest) -> RunResult:
         return RunResult(request.run, request.attempt, request.seed, worker, outcome)
     request.inputs = {**request.inputs, "plan.json": planned}
     done = threading.Event()
-    _watchdog(request, done)
+    _watchdog(request, done, _stop_check(request))
     try:
         outcome = BACKENDS[request.backend].fly_function()(request)
     finally:

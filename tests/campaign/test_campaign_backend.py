@@ -92,3 +92,22 @@ def test_the_contract_travels_and_refuses_what_it_cannot_mean(plan_json):
     assert not RunOutcome("failed", retryable=True).retryable  # only an error is retried
     assert BACKENDS["closed-loop"].available() is None
     assert "not wired into campaigns yet" in BACKENDS["builtin"].available()
+
+
+def test_a_stopped_campaign_stops_its_runs_on_any_worker(plan_json, monkeypatch):
+    """On a cluster the campaign does not own (its workers outlive it), the campaign's Dask event
+    reaches each flying run through the watchdog and its cancel flag."""
+    from distributed import Client, Event, LocalCluster
+
+    import flatuav.campaign.worker as worker
+
+    monkeypatch.setattr(worker, "STOP_POLL_S", 0.1)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) \
+            as cluster, Client(cluster, set_as_default=False) as client:
+        name = worker.stop_event_name("test", "session")
+        Event(name, client=client).set()  # the campaign stopped while this run flies 600 s more
+        slow = request(plan_json, options={"hold_s": 600.0, "stop_event": name})
+        result = client.submit(run_task, slow, pure=False).result(timeout=120)
+    assert (result.outcome.status, result.outcome.retryable) == ("error", True)
+    assert result.outcome.message == "stopped: the campaign was stopped"
+    assert result.outcome.sim_s < 600.0
