@@ -176,6 +176,10 @@ class BackendEntry:
     resources:
         Dask worker resources one run holds (e.g. ``{"px4": 1}``: one PX4 instance per worker
         slot); ``{}`` for none.
+    prefetch:
+        True for short runs: a second run waits on each worker slot, so the worker never waits
+        for the campaign between runs (a run parked on a worker that dies was never started
+        and is sent again without counting an attempt). False: one run per slot at a time.
     check:
         Optional ``module:function`` called in the campaign process before anything starts with
         the parsed spec (e.g. checking ``px4.NAME`` against the build's parameter list); it
@@ -194,6 +198,7 @@ class BackendEntry:
     targets: frozenset[str]
     needs_px4: bool = False
     resources: dict[str, float] = field(default_factory=dict)
+    prefetch: bool = False
     check: str | None = None
     can_vary: str | None = None
     unavailable: str = ""
@@ -236,7 +241,7 @@ BACKENDS: dict[str, BackendEntry] = {
         BackendEntry(
             "closed-loop", "the plant and the SM-PID (or PID) in-process, no MAVLink: "
             "thousands of runs in minutes", "flatuav.campaign.backend_closed_loop", "fly_run",
-            frozenset({"conditions", "gains", "model", "limits"}),
+            frozenset({"conditions", "gains", "model", "limits"}), prefetch=True,
             can_vary="flatuav.campaign.backend_closed_loop:why_not"),
         BackendEntry(
             "px4", "real PX4 SITL flying the plant through flatuav hil in lockstep",

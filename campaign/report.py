@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .stats import Rate, influence, wilson_interval
+from .store import flown_attempts
 
 #: Runs that get their own report page and Rerun recording (about 3 s of a worker each): every
 #: flight that did not finish, the misses worst first up to this many, and the five worst runs by
@@ -185,7 +186,7 @@ def write_report(store: CampaignStore, spec: CampaignSpec, records: list[dict[st
         "<code>rerun runs/run-NNNNNN/flight.rrd</code>).</p>",
         _runs_table(store, listed, spec.varied) if listed else "<p>No failed run.</p>",
         "<h2>Failures and errors, in the vehicle's own words</h2>",
-        (html_table([[str(r["run"]), escape(r["status"]), str(len(r.get("attempts") or [])),
+        (html_table([[str(r["run"]), escape(r["status"]), str(flown_attempts(r)),
                       escape(r.get("worker") or ""), escape(r.get("message") or "no message")]
                      for r in words], ["run", "status", "attempts", "worker", "message"], {0, 2},
                     raw=True) if words else "<p>None: every flight finished.</p>"),

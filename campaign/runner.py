@@ -16,7 +16,7 @@ from flatuav.errors import FlatuavError, InputError, VehicleError
 from .backend import BACKENDS, RunOutcome, RunRequest
 from .report import MAX_PAGES
 from .sampling import run_inputs, sample_run
-from .store import CampaignStore, fingerprint
+from .store import CampaignStore, fingerprint, flown_attempts
 from .worker import EVENT_TOPIC, RunResult, stop_event_name
 
 if TYPE_CHECKING:
@@ -184,7 +184,7 @@ def _failure_line(record: dict[str, Any], tolerance_m: float | None) -> str | No
         elif metrics.get("grasp_verdict") == "n/a":
             what += f": no grasp verdict ({record.get('analysis_error') or 'see its SUMMARY.json'})"
     else:
-        what = f"{record['status'].upper()} after {len(record['attempts'])} attempt(s): " \
+        what = f"{record['status'].upper()} after {flown_attempts(record)} attempt(s): " \
                f"{record['message'] or 'no message'}"
     return f"{head}: {what}" + (f" [{params}]" if params else "")
 
@@ -207,6 +207,7 @@ class _Campaign:
         self.inflight: dict[Any, tuple[int, int]] = {}
         self.started_on: dict[tuple[int, int], str] = {}  # (run, attempt) -> worker
         self.committed = 0
+        self.submissions = 0
 
     def on_event(self, event: Any) -> None:
         """A worker announced an attempt's start (Dask event; runs on the client's thread)."""
@@ -221,8 +222,10 @@ class _Campaign:
 
         request = build_request(self.spec, self.inputs, self.campaign_id, run, attempt,
                                 stop_event_name(self.campaign_id, self.store.session))
+        self.submissions += 1
         future = client.submit(run_task, request, key=f"flatuav-run-{self.campaign_id}-{run}-"
-                               f"{attempt}-{self.store.session}", pure=False, retries=0,
+                               f"{attempt}-{self.store.session}-{self.submissions}", pure=False,
+                               retries=0,
                                resources=self.entry.resources or None)
         self.inflight[future] = (run, attempt)
         completed.add(future)
@@ -240,11 +243,13 @@ class _Campaign:
             exc = future.exception() if future.status == "error" else None
             name = type(exc).__name__ if exc is not None else "cancelled"
             lost = name in ("KilledWorker", "CommClosedError", "cancelled", "FutureCancelledError")
-            text = (f"the worker running it was lost ({name})" if lost
+            started = (run, attempt) in self.started_on
+            text = (f"the worker running it was lost ({name})" if lost and started
+                    else f"not started: the worker it waited on was lost ({name})" if lost
                     else f"the run raised {name}: {exc}")
             entry = {"attempt": attempt, "worker": self.started_on.get((run, attempt), ""),
-                     "status": "error", "retryable": lost,
-                     "message": text, "wall_s": None}
+                     "status": "error" if started or not lost else "not started",
+                     "retryable": lost, "message": text, "wall_s": None}
         future.release()
         entry["session"] = self.store.session
         self.attempts.setdefault(run, []).append(entry)
@@ -294,7 +299,9 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
 
     queue = deque(pending)
     completed = as_completed(loop=client.loop)
-    window = max(1, slots)  # one run per worker slot: a lost worker loses only the run it flew
+    # one run per worker slot (a lost worker loses only the run it flew), and for short runs one
+    # more waiting on each slot, so that no worker waits for the campaign between runs
+    window = max(1, slots) * (2 if campaign.entry.prefetch else 1)
     console = campaign.console
     next_note = 0.1
     client.subscribe_topic(EVENT_TOPIC, campaign.on_event)
@@ -305,6 +312,9 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
                 campaign.submit(client, queue.popleft(), 1, completed)
             for future in completed:
                 run, attempt, result, entry = campaign.finish(future)
+                if entry["status"] == "not started":  # parked on a worker that died: no attempt
+                    campaign.submit(client, run, attempt, completed)
+                    continue
                 if entry["status"] == "error" and entry["retryable"] and attempt < MAX_ATTEMPTS:
                     progress.console.print(f"run {run}: attempt {attempt} ended in an "
                                            f"infrastructure error ({entry['message']}); flying it "

@@ -14,13 +14,19 @@ from typing import Any
 
 from flatuav.errors import InputError
 
-__all__ = ["CampaignStore", "RUN_COLUMNS", "fingerprint"]
+__all__ = ["CampaignStore", "RUN_COLUMNS", "fingerprint", "flown_attempts"]
 
 FORMAT = "flatuav-campaign"
 #: The fixed columns of runs.parquet, in order (one column per varied parameter follows ``backend``).
 RUN_COLUMNS = ("run", "seed", "status", "attempts", "worker", "backend")
 METRIC_COLUMNS = ("sim_s", "wall_s", "tracking_rms_m", "closest_approach_m",
                   "tip_closest_approach_m", "grip_time_distance_m", "lowest_height_m", "grasp")
+
+
+def flown_attempts(record: dict[str, Any]) -> int:
+    """How often a run was flown: its recorded attempts but those that never started (sent to a
+    worker that died before it began them); at least 1."""
+    return len([a for a in record.get("attempts") or [] if a.get("status") != "not started"]) or 1
 
 
 def _sha256(path: Path | None) -> str | None:
@@ -259,7 +265,7 @@ class CampaignStore:
         for rec in records:
             metrics = rec.get("metrics") or {}
             row = {"run": rec["run"], "seed": rec["seed"], "status": rec["status"],
-                   "attempts": len(rec.get("attempts") or [None]),
+                   "attempts": flown_attempts(rec),
                    "worker": rec.get("worker") or "", "backend": rec.get("backend") or ""}
             for name in varied:
                 row[name] = rec.get("params", {}).get(name)

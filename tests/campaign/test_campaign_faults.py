@@ -105,8 +105,13 @@ def test_a_worker_killed_mid_run_has_its_run_flown_elsewhere_once(tmp_path):
     assert gone(workers[0])
     check_each_run_once(out, 4)
     recs = records(out)
-    retried = [r for r in recs.values() if len(r["attempts"]) > 1]
-    assert len(retried) == 1, json.dumps([r["attempts"] for r in retried], indent=0)
+    # the run the worker flew is flown again; one waiting on it (never started) is only sent again
+    retried = [r for r in recs.values() if any(a["status"] == "error" for a in r["attempts"])]
+    assert len(retried) == 1, json.dumps([r["attempts"] for r in recs.values()], indent=0)
+    for r in recs.values():
+        if r is not retried[0] and len(r["attempts"]) > 1:
+            assert [a["status"] for a in r["attempts"]] == ["not started", "ok"]
+            assert r["attempts"][0]["message"].startswith("not started: the worker it waited on")
     first, second = retried[0]["attempts"]
     assert first["status"] == "error" and "worker running it was lost (KilledWorker)" in first["message"]
     assert second["status"] == "ok" and second["worker"] != first.get("worker")
