@@ -30,6 +30,8 @@ __all__ = ["CampaignInputs", "CampaignOptions", "MAX_ATTEMPTS", "SuccessTooLow",
 #: A run is flown at most this often: the first attempt and two retries, for infrastructure only.
 MAX_ATTEMPTS = 3
 WORST = 5
+#: Every status line on stderr says whose it is (a pipe or CI log mixes several commands).
+PREFIX = "flatuav campaign: "
 
 
 class SuccessTooLow(FlatuavError):
@@ -173,7 +175,7 @@ def _failure_line(record: dict[str, Any], tolerance_m: float | None) -> str | No
     metrics = record.get("metrics") or {}
     if record["status"] == "ok" and metrics.get("grasp"):
         return None
-    head = f"run {record['run']} (seed {record['seed']})"
+    head = f"{PREFIX}run {record['run']} (seed {record['seed']})"
     params = ", ".join(f"{k}={_value(v)}" for k, v in list(record["params"].items())[:4])
     tip = metrics.get("tip_closest_approach_m")
     if record["status"] == "ok":
@@ -316,7 +318,7 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
                     campaign.submit(client, run, attempt, completed)
                     continue
                 if entry["status"] == "error" and entry["retryable"] and attempt < MAX_ATTEMPTS:
-                    progress.console.print(f"run {run}: attempt {attempt} ended in an "
+                    progress.console.print(f"{PREFIX}run {run}: attempt {attempt} ended in an "
                                            f"infrastructure error ({entry['message']}); flying it "
                                            "again", markup=False, highlight=False)
                     campaign.submit(client, run, attempt + 1, completed)
@@ -330,7 +332,7 @@ def execute(client: Any, campaign: _Campaign, pending: list[int], slots: int,
                     progress.console.print(line, markup=False, highlight=False)
                 progress.update(task, advance=1, description=tally.text())
                 if not console.is_terminal and tally.done / tally.total >= next_note:
-                    console.print(f"campaign: {tally.done}/{tally.total} runs, {tally.text()}",
+                    console.print(f"{PREFIX}{tally.done}/{tally.total} runs, {tally.text()}",
                                   markup=False, highlight=False)
                     while tally.done / tally.total >= next_note:
                         next_note += 0.1
@@ -451,12 +453,12 @@ def run_campaign(spec: CampaignSpec, options: CampaignOptions, console: Console)
         if record["run"] < spec.runs and record["status"] != "error":
             tally.add(record)
     if state == "resume":
-        console.print(f"campaign: resuming {printable(store.root)}: {len(done)} of {spec.runs} "
+        console.print(f"{PREFIX}resuming {printable(store.root)}: {len(done)} of {spec.runs} "
                       f"runs already committed (kept), {len(pending)} to fly", markup=False)
     campaign = _Campaign(spec, inputs, store, campaign_id, console, tolerance)
     entry = BACKENDS[spec.backend]
     with dask_client(options.scheduler, options.workers, entry.resources) as (client, info):
-        console.print(f"campaign: {spec.runs} runs of {printable(spec.task.name)} on {spec.backend}; "
+        console.print(f"{PREFIX}{spec.runs} runs of {printable(spec.task.name)} on {spec.backend}; "
                       f"{info.describe()}", markup=False)
         if options.scheduler is not None:
             _check_resources(client, spec, options.scheduler)
@@ -470,7 +472,7 @@ def run_campaign(spec: CampaignSpec, options: CampaignOptions, console: Console)
         store.write_table(records, spec.varied)
         pages = make_pages(client, store, records, inputs.plan_json)
     report = write_report(store, spec, records, pages, tolerance, info)
-    console.print(f"wrote {printable(report.path)}, {printable(store.root / 'runs.parquet')}: "
+    console.print(f"{PREFIX}wrote {printable(report.path)}, {printable(store.root / 'runs.parquet')}: "
                   f"{report.rate.text()}", markup=False)
     errors = sum(r["status"] == "error" for r in records)
     if errors:

@@ -95,7 +95,7 @@ def test_the_report_states_the_rate_and_links_the_worst_runs(campaign):
     for word in frame.loc[frame["status"] == "failed", "message"]:  # the vehicle's own words
         assert word in html
     assert "Spearman" in html and "What drives failure" in html
-    lines = [line for line in proc.stderr.splitlines() if line.startswith("run ")]
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("flatuav campaign: run ")]
     assert len(lines) == len(failed | misses)  # one line per failure
 
 

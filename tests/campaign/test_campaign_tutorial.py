@@ -93,7 +93,7 @@ def test_the_tutorial_runs_as_written(tmp_path):
                 proc.kill()
     laptop, cluster = table(tmp_path / "campaign-out"), table(tmp_path / "campaign-cluster")
     # what the tutorial shows is what the command says
-    shown = re.search(r"^wrote campaign-out/report.html.*$", TUTORIAL.read_text(), flags=re.M)[0]
+    shown = re.search(r"^flatuav campaign: wrote campaign-out/report.html.*$", TUTORIAL.read_text(), flags=re.M)[0]
     assert outputs[0].stderr.strip().splitlines()[-1] == shown
     assert len(laptop) == 16 and set(laptop["status"]) <= {"ok", "failed"}
     assert "resuming campaign-out: 16 of 16 runs already committed (kept), 0 to fly" in outputs[2].stderr
