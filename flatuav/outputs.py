@@ -15,8 +15,8 @@ from .errors import InputError, Interrupted, OutputError
 
 __all__ = ["OutputSet", "StagedOutput", "atomic_output", "begin_command", "check_output_dir", "check_output_file",
            "kept_outputs", "keep_interrupted_recording", "keep_output", "native_write_error", "output_set", "printable",
-           "recording_failed", "through_pipe",
-           "staged_output", "stop_reason", "write_failure", "written_outputs"]
+           "recording_failed", "staged_folder", "staged_output", "stop_reason", "through_pipe", "write_failure",
+           "written_outputs"]
 
 _written: list[Path] = []
 _kept: dict[Path, str] = {}
@@ -67,10 +67,13 @@ def keep_interrupted_recording(path: Path, at: str) -> None:
 
 
 def kept_outputs() -> list[str]:
-    """What this process has kept so far, one phrase per output (for the interrupt message)."""
+    """What this process has kept so far, one phrase per output (for the interrupt message); the
+    outputs inside a kept folder are named by the folder alone."""
     phrases = {Path(p): "" for p in _written}
     phrases.update(_kept)
-    return [f"{_describe(p)}{f' ({note})' if note else ''}" for p, note in phrases.items()]
+    folders = [p for p in _kept if p.is_dir()]  # a kept folder stands for what it holds
+    return [f"{_describe(p)}{f' ({note})' if note else ''}" for p, note in phrases.items()
+            if not any(folder in p.parents for folder in folders)]
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -718,3 +721,47 @@ def stop_reason(exc: BaseException | None) -> str:
     if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
         return f"stopped by a write error ({exc.strerror or exc})"
     return f"stopped by an error: {str(exc) or type(exc).__name__}"[:200]
+
+
+class StagedFolder:
+    """A folder filled under a temporary name beside its target (see :func:`staged_folder`)."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+        parent = target.parent if str(target.parent) else Path(".")
+        self.path = parent / f".{printable(target.name).replace(chr(92), '_')}.partial-{os.getpid()}"
+        self.committed = False
+
+
+@contextmanager
+def staged_folder(target: Path, what: str = "output folder") -> Iterator[StagedFolder]:
+    """A folder published once, whole: fill ``staged.path``; when the block ends it is renamed
+    onto ``target`` in one step, unless ``target`` already exists (another process published it
+    first), in which case the new one is removed and ``staged.committed`` stays False. (It is
+    not listed among the command's outputs: a command publishing many says what it kept itself,
+    with :func:`keep_output` on their folder.)
+
+    An error or an interrupt in the block removes the temporary folder (an OSError while writing
+    becomes one line naming the output); leftovers of killed processes are swept first.
+    """
+    target = Path(target)
+    staged = StagedFolder(target)
+    _sweep_stale(staged.path)
+    _remove(staged.path)
+    _register(staged.path, target, what, folder=True)
+    try:
+        staged.path.mkdir()
+        yield staged
+        if not target.exists():
+            try:
+                os.rename(staged.path, target)  # fails if another process put the folder there
+                staged.committed = True
+            except OSError:
+                if not target.exists():
+                    raise
+        if not staged.committed:
+            _remove(staged.path)
+    except BaseException as exc:
+        _remove(staged.path)
+        _reraise_write_error(exc)
+        raise

@@ -95,6 +95,9 @@ SIGNAL_PROFILES = [
                   3.0),
     SignalProfile("report", ["report", faultkit.In("ulog", "log.ulg"), "-o", faultkit.Out("REPORT.html"),
                              "--json", faultkit.Out("SUMMARY.json")], 4.0),
+    SignalProfile("campaign", ["campaign", faultkit.In("campaign", "campaign.toml"), "-o",
+                               faultkit.Out("campaign", folder=True), "--workers", "1"], 6.0,
+                  file_marks_start=True),
     SignalProfile("demo", ["demo", "--out", faultkit.Out("demo", folder=True), "--speed", "4"], 6.0,
                   file_marks_start=True),
 ]
