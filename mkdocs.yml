@@ -80,6 +80,7 @@ nav:
       - Fly it on PX4 SITL, then a real vehicle: tutorials/px4-sitl.md
       - Report and replay a real flight log: tutorials/real-log.md
       - Stream the arm's servo schedule to the MCU: tutorials/arm-mcu.md
+      - Run a campaign on your laptop, then on a cluster: tutorials/campaign.md
   - Concepts:
       - Frames and units: concepts/frames-and-units.md
       - How a plan is made: concepts/planning.md
@@ -102,6 +103,7 @@ nav:
       - MAVLink and ArduPilot logs: reference/mavlink-and-ardupilot-logs.md
       - Replay in Rerun: reference/replay.md
       - Post-flight reports: reference/report.md
+      - Campaigns: reference/campaign.md
       - Servo link protocol: reference/servo-protocol.md
       - Plant model: reference/plant-model.md
       - Benchmarks: reference/benchmarks.md
