@@ -113,9 +113,15 @@ def test_summary_has_the_three_numbers_and_they_are_measured(demo_runs) -> None:
     out, runs = demo_runs
     summary = json.loads((out / "summary.json").read_text())
     head = summary["headline"]
-    assert 0 < head["tracking_rms_m"] < 1.0  # the vehicle flew the plan, not somewhere else
-    assert head["max_attitude_deviation_deg"] >= 0
-    assert head["smallest_margin"]["margin"] >= 0
+    # Both flights are on the vehicle's lockstep clock: the numbers repeat to ~1e-7 m (the only
+    # noise is the arm MCU's pins in simavr, a few µs of pulse). Measured: tracking RMS 0.1655 m,
+    # max attitude deviation 26.80°, the plan's smallest margin 0.0160 (jerk). The bounds leave
+    # room for numerics (other numpy/numba builds), not for another flight: the position loop's kp
+    # 1.6 -> 1.4 gives 0.1638 m and 26.59°; wall-clock pacing gave 0.146 m, and 5.4 m under load.
+    assert head["tracking_rms_m"] == pytest.approx(0.1655, abs=0.001)
+    assert head["max_attitude_deviation_deg"] == pytest.approx(26.80, abs=0.15)
+    assert head["smallest_margin"]["constraint"] == "jerk"
+    assert head["smallest_margin"]["margin"] == pytest.approx(0.016, abs=0.003)
     flights = summary["flights"]
     assert flights["mission"]["readback_matches"] and flights["mission"]["landed"]
     assert flights["offboard"]["landed"] and flights["offboard"]["jitter"]
@@ -132,9 +138,12 @@ def test_mission_report_is_compared_by_geometry_and_the_headline_shows_the_grasp
     mission = json.loads((out / "report_mission.json").read_text())
     assert mission["alignment"]["mode"] == "geometry"
     assert mission["tracking"]["time_aligned_rms_m"] is None
-    # the mission's legs are within 10 cm of the plan; it cuts the grip turn: well under a metre
-    assert mission["tracking"]["cross_track_rms_m"] < 1.0
-    assert mission["tracking"]["time_stretch"] > 1.0  # a mission is slower than the plan
+    # PX4-style waypoints, each taken within its acceptance radius: the mission cuts the grip turn
+    # and the climb-out. Measured (lockstep, repeatable): cross-track RMS 0.490 m, max 1.167 m;
+    # 9.26 s flown for the plan's 7.69 s (time stretch 1.205)
+    assert mission["tracking"]["cross_track_rms_m"] == pytest.approx(0.490, abs=0.03)
+    assert mission["tracking"]["cross_track_max_m"] == pytest.approx(1.167, abs=0.07)
+    assert mission["tracking"]["time_stretch"] == pytest.approx(1.205, abs=0.03)
     offboard = json.loads((out / "report_offboard.json").read_text())
     assert offboard["alignment"]["mode"] == "time"
     head = json.loads((out / "summary.json").read_text())["headline"]
@@ -158,18 +167,21 @@ def test_mission_report_is_compared_by_geometry_and_the_headline_shows_the_grasp
 def test_the_offboard_grasp_passes(demo_runs) -> None:
     """Issue 19: the plan passes the grip point at 0.45 cm, so the task's 5 cm is left for
     tracking, and the built-in SM-PID's gripper tip passes the object (the plan's tip at the grip)
-    inside the tolerance on its plant's state. Measured, one demo each: 1.11, 1.32, 1.47 cm
-    (2 cm to spare or more, the issue's goal), and 4.14 cm once at load 15-19; with the plan at
-    4.5 cm it was 5.0 cm (a FAIL). The vehicle is paced by the wall clock until it flies on the
-    simulated clock, so the bound is 4.5 cm (0.5 cm to spare); 3 cm once the load cannot move it."""
+    inside the tolerance on its plant's state. On the lockstep clock it passes at 0.96 cm every
+    run (the centre 0.4 cm; on the wall clock it was 1.1-1.5 cm, and 4.1 cm under load); with the
+    plan at 4.5 cm it was 5.0 cm (a FAIL). Bound 2 cm: 3 cm to spare, the issue asks 2. The
+    mission cuts the grip turn: 10.4 cm, a FAIL."""
     out, runs = demo_runs
     plan = json.loads((out / "plan.json").read_text())["task"]
     assert plan["grip_miss_m"] <= plan["grip_planning_tolerance_m"] == 0.005
     for run in runs:
         assert "planning tolerance 0.5 cm" in run.stdout
     g = json.loads((out / "report_offboard.json").read_text())["grasp"]
-    assert g["verdict"] == "PASS" and g["decision"]["margin_m"] >= 0.005
-    assert g["gripper_closest"]["distance_m"] <= 0.045
+    assert g["verdict"] == "PASS" and g["decision"]["margin_m"] >= 0.03
+    assert g["gripper_closest"]["distance_m"] <= 0.02
+    m = json.loads((out / "report_mission.json").read_text())["grasp"]
+    assert m["verdict"] == "FAIL"
+    assert m["gripper_closest"]["distance_m"] == pytest.approx(0.104, abs=0.01)
 
 
 def test_demo_px4_without_a_build_stops_before_anything_runs(tmp_path) -> None:
