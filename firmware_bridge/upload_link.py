@@ -491,7 +491,12 @@ def _refusal_message(result, count: int) -> str:
     name = getattr(result, "name", str(result))
     if name == "TOO_MANY_MISSION_ITEMS":
         return f"vehicle refused the mission: {count} items exceed its mission capacity (TOO_MANY_MISSION_ITEMS); nothing started"
-    if name in ("TIMEOUT", "TRANSFER_CANCELLED", "NO_SYSTEM"):
+    if name == "TIMEOUT":  # PX4 v1.14 sends its final MISSION_ACK once: when only that is lost it
+        # holds the new mission (50 seeds at 20 % loss: docs/reference/builtin-vehicle.md)
+        return (f"link to the vehicle lost during the mission upload ({name}); nothing started; the "
+                "vehicle holds its previous mission, or the new one if only its final MISSION_ACK was "
+                "lost: read it back (QGroundControl, or upload again) before flying")
+    if name in ("TRANSFER_CANCELLED", "NO_SYSTEM"):
         return f"link to the vehicle lost during the mission upload ({name}); nothing started, the vehicle keeps its previous mission"
     return f"vehicle refused the mission upload ({name}); nothing started"
 
