@@ -95,6 +95,15 @@ def quaternion_to_rotation(q_wxyz: np.ndarray) -> np.ndarray:
         (..., 3, 3) proper orthogonal matrices; the columns are the body axes in NED.
     """
     q = np.asarray(q_wxyz, dtype=float)
+    if q.shape == (4,):  # one quaternion (a simulator's 4 ms step): floats, no array overhead
+        w, x, y, z = q.tolist()
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [

@@ -153,6 +153,25 @@ def rk4_step(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float, ext: n
 
 
 @njit(cache=True)
+def rk4_steps(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float, ext: np.ndarray,
+              dt: float, steps: int, prm: np.ndarray) -> None:
+    """``steps`` :func:`rk4_step` in place under held inputs: one call per simulator step (the
+    HIL bridge's 4 ms are 4 physics steps) instead of one Python call per physics step."""
+    for _ in range(steps):
+        rk4_step(state, force_cmd, arm_torque, ext, dt, prm, state)
+
+
+@njit(cache=True)
+def pseudo_acceleration(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float,
+                        ext: np.ndarray, prm: np.ndarray, pdot: np.ndarray) -> None:
+    """p' (7) into ``pdot`` at ``state`` under the held rotor force commands (N) and arm torque."""
+    omega_cmd = np.empty(4)
+    out = np.empty(state.shape[0])
+    rotor_speed_command(force_cmd, prm, omega_cmd)
+    derivative(state, omega_cmd, arm_torque, ext, prm, out, pdot)
+
+
+@njit(cache=True)
 def simulate_open_loop(state0: np.ndarray, force_cmd: np.ndarray, arm_torque: np.ndarray,
                        dt: float, prm: np.ndarray) -> np.ndarray:
     """Integrate under per-step inputs: ``force_cmd`` (n, 4) N, ``arm_torque`` (n,) N m.

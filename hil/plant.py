@@ -58,7 +58,7 @@ def state_to_vehicle_state(t_s: float, state: np.ndarray, pdot: np.ndarray, prm:
     """Convert an 18-state (and its pseudo-acceleration) into a :class:`VehicleState`."""
     rot = ref.rotation_body_to_ned(state[0], state[1], state[2])
     w, v = state[7:10], state[10:13]
-    acc_body = pdot[3:6] + np.cross(w, v)
+    acc_body = pdot[3:6] + _cross(w, v)
     return VehicleState(
         t_s=float(t_s),
         position_ned_m=state[3:6].copy(),
@@ -75,12 +75,20 @@ def state_to_vehicle_state(t_s: float, state: np.ndarray, pdot: np.ndarray, prm:
 def pseudo_acceleration(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float,
                         prm: np.ndarray, ext: np.ndarray | None = None) -> np.ndarray:
     """p' (7) at ``state`` under the held inputs (compiled model)."""
-    out = np.empty(18)
     pdot = np.empty(7)
-    omega_cmd = np.empty(4)
-    fd.rotor_speed_command(np.asarray(force_cmd, dtype=float), prm, omega_cmd)
-    fd.derivative(state, omega_cmd, float(arm_torque), np.zeros(7) if ext is None else ext, prm, out, pdot)
+    fd.pseudo_acceleration(state, np.asarray(force_cmd, dtype=float), float(arm_torque),
+                           _NO_DISTURBANCE if ext is None else ext, prm, pdot)
     return pdot
+
+
+_NO_DISTURBANCE = np.zeros(7)  # read only by the kernel
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors on floats (a tenth of its time: it runs every plant step)."""
+    ax, ay, az = a.tolist()
+    bx, by, bz = b.tolist()
+    return np.array([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx])
 
 
 def specific_force_frd(state: np.ndarray, force_cmd: np.ndarray, arm_torque: float,
@@ -88,7 +96,7 @@ def specific_force_frd(state: np.ndarray, force_cmd: np.ndarray, arm_torque: flo
     """Accelerometer reading at B in body FRD, m/s^2 (``(0, 0, -g)`` at rest in hover)."""
     pdot = pseudo_acceleration(state, force_cmd, arm_torque, prm)
     g_b = ref.gravity_body(state[0], state[1], prm[10])
-    return pdot[3:6] + np.cross(state[7:10], state[10:13]) - g_b
+    return pdot[3:6] + _cross(state[7:10], state[10:13]) - g_b
 
 
 def integrate_scipy(state0: np.ndarray, force_cmd: np.ndarray, arm_torque: float, duration_s: float,
@@ -195,8 +203,7 @@ class Plant:
                 raise InputError("the scipy integrator does not take a disturbance")
             self.x = integrate_scipy(self.x, force, self.arm_torque, n * self.dt, self.model)
         else:
-            for _ in range(n):
-                fd.rk4_step(self.x, force, self.arm_torque, self.disturbance, self.dt, self.prm, self.x)
+            fd.rk4_steps(self.x, force, self.arm_torque, self.disturbance, self.dt, n, self.prm)
         self.t_s += n * self.dt
         return self.state
 

@@ -18,8 +18,8 @@ def command_to_thrust(controls: np.ndarray, max_thrust_n: float) -> np.ndarray:
     (``VehicleParams.max_rotor_force_n``). The first-order lag is the plant's own rotor-speed lag
     (``motor_time_constant_s``), applied after the thrusts are mapped onto its rotors.
     """
-    u = np.nan_to_num(np.asarray(controls, dtype=float), nan=0.0)
-    u = np.clip(u, 0.0, 1.0)
+    u = np.asarray(controls, dtype=float)
+    u = np.minimum(np.where(u > 0.0, u, 0.0), 1.0)  # NaN > 0 is False: NaN -> 0 (as nan_to_num)
     return max_thrust_n * u * u
 
 

@@ -62,7 +62,7 @@ class BridgeRecorder:
         times.append(int(t_s * 1e9))
 
     def add_step(self, bridge) -> None:
-        st = bridge.plant.state
+        st = bridge.state  # the step's state (HilBridge computes it once per step)
         t_us = int(round(bridge.t_s * 1e6))
         p, v, a = st.position_ned_m, st.velocity_ned_m_s, st.acceleration_ned_m_s2
         self._add("vehicle_local_position_groundtruth", {

@@ -138,4 +138,4 @@ class SensorModel:
             int(round(t_s * 1e6)), [float(v) for v in quaternion_wxyz],
             *(float(v) for v in rates_frd_rad_s), round(lat * 1e7), round(lon * 1e7),
             round(alt * 1000), *(int(round(float(v) * 100)) for v in vel), speed, speed,
-            *(int(np.clip(round(float(a)), -32767, 32767)) for a in acc_mg))
+            *(min(max(round(float(a)), -32767), 32767) for a in acc_mg))

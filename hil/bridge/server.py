@@ -24,6 +24,7 @@ from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
 from .recorder import BridgeRecorder
 from .sensors import SensorConfig, SensorModel
+from .wire import Framer, StreamSplitter
 
 M = mavlink2
 DEFAULT_PORT = 4560
@@ -104,6 +105,10 @@ class HilBridge:
         self.t_s = 0.0
         self.mav = M.MAVLink(None, srcSystem=1, srcComponent=51)  # a simulator, not an autopilot
         self.mav.robust_parsing = True
+        self.framer = Framer(1, 51)  # the frames pymavlink's pack would give, in a tenth the time
+        self.splitter = StreamSplitter(self.mav)
+        self._outgoing: list[bytes] = []  # frames of this step, sent together by _flush_sends
+        self.state = self.plant.state  # the plant's state after the last step (one per step)
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         # SO_REUSEADDR on a TCP listener (Linux): a restart may bind over connections left in
         # TIME_WAIT, but a port another socket is listening on is still refused (EADDRINUSE), so a
@@ -155,9 +160,17 @@ class HilBridge:
                 return
 
     def _send(self, msg) -> None:
+        """Queue ``msg`` for this step's one write (:meth:`_flush_sends`)."""
+        self._outgoing.append(self.framer.frame(msg))
+
+    def _flush_sends(self) -> None:
+        """Write this step's frames in one ``sendall`` (one syscall and one wake-up of PX4's
+        simulator thread per step instead of one per message; PX4 reads them in the same order)."""
         assert self.conn is not None
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        if not self._outgoing:
+            return
+        buf = b"".join(self._outgoing)
+        self._outgoing.clear()
         if self.recorder is not None:
             self.recorder.add_raw("tx", buf, self.t_s)
         try:
@@ -201,7 +214,7 @@ class HilBridge:
                 raise self._died("closed the connection (died mid-run?)")
             if self.recorder is not None:
                 self.recorder.add_raw("rx", data, self.t_s)
-            for msg in self.mav.parse_buffer(data) or []:
+            for msg in self.splitter.feed(data):
                 if self._handle(msg) and msg.time_usec >= min_time_us:
                     got = True
             if got:
@@ -234,15 +247,18 @@ class HilBridge:
         if self._arm_trajectory is not None:
             trajectory, t0 = self._arm_trajectory
             self.arm_setpoint_rad = trajectory.at(self.t_s - t0)[0]
-        arm_err = self.arm_setpoint_rad - x[6]
-        torque = float(np.clip(2.0 * arm_err - 0.3 * x[13], -plant.vehicle.arm_max_torque_n_m,
-                               plant.vehicle.arm_max_torque_n_m))
+        arm_err = self.arm_setpoint_rad - float(x[6])
+        limit = plant.vehicle.arm_max_torque_n_m
+        torque = min(max(2.0 * arm_err - 0.3 * float(x[13]), -limit), limit)
         self.last_thrusts = thrusts
-        plant.step(forces, torque, self.dt_s)
-        self._ground_contact()
+        state = plant.step(forces, torque, self.dt_s)
+        # once per step: the sensors and the recorder read this one (again only if the ground
+        # moved the vehicle)
+        self.state = plant.state if self._ground_contact() else state
 
-    def _ground_contact(self) -> None:
-        """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it."""
+    def _ground_contact(self) -> bool:
+        """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it.
+        True when it did (the plant's state changed)."""
         x = self.plant.x
         if x[5] >= 0.0:
             x[5] = 0.0
@@ -252,6 +268,7 @@ class HilBridge:
             self.on_ground = True
         else:
             self.on_ground = False
+        return self.on_ground
 
     def _specific_force(self, state) -> np.ndarray:
         plant = self.plant
@@ -261,7 +278,7 @@ class HilBridge:
         return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm)
 
     def _send_sensors(self) -> None:
-        st = self.plant.state
+        st = self.state
         t = self.t_s
         self._send(self.sensors.hil_sensor(self.mav, t, st.position_ned_m, st.quaternion_wxyz,
                                            st.angular_velocity_frd_rad_s,
@@ -277,6 +294,7 @@ class HilBridge:
                 self.mav, t, st.position_ned_m, st.velocity_ned_m_s, st.quaternion_wxyz,
                 st.angular_velocity_frd_rad_s, st.acceleration_ned_m_s2))
             self.stats.state_msgs += 1
+        self._flush_sends()
 
     # -- main loop ---------------------------------------------------------------------------
     def run(self, progress: Callable[[float], None] | None = None) -> BridgeStats:
@@ -304,6 +322,7 @@ class HilBridge:
         lockstep = False
         self.t_s = self.dt_s
         self._ground_contact()
+        self.state = self.plant.state
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
             self._send_sensors()
