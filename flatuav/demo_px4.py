@@ -4,6 +4,7 @@ Frames: PX4 local NED (EKF origin = the plan's ``task.home``), body FRD; PX4's l
 
 from __future__ import annotations
 
+import itertools
 import math
 import shutil
 import threading
@@ -29,6 +30,17 @@ PX4_TUNING: dict[str, float] = {
 CLIMB_SPEED_M_S = 1.5  # take-off ramp to the plan's first point, m/s
 SETTLE_M = 0.05  # the first point is reached when within this (and slower than SETTLE_SPEED)
 SETTLE_SPEED_M_S = 0.1
+#: Simulated s the pilot holds the first point after the climb before it checks SETTLE_M: a fixed
+#: time on PX4's clock, so the plan starts on the same step at any speed (a check every 20 ms
+#: against MAVSDK's telemetry, which trails PX4's clock by more steps the faster it runs, did not).
+SETTLE_HOLD_S = 2.5
+#: Simulated s after lockstep began (PX4's outputs running) before which the pilot does not start
+#: the take-off: a fixed step, however long PX4's boot, health checks and parameters took in wall
+#: time; EKF2 is healthy on our sensors about 6 s after lockstep begins.
+TAKE_OFF_AFTER_LOCKSTEP_S = 12.0
+#: Simulated s PX4 gets to answer a command or a parameter set (it answers within a few of its
+#: 4 ms steps; MAVSDK retries after 1 s of wall time, which PX4's frozen clock would not see).
+REQUEST_ALLOW_S = 0.5
 ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
 ARM_RETRY_S = 0.5
 
@@ -47,6 +59,11 @@ class Px4Flight:
     settle_error_m: float  # distance to the first point when the plan's clock started
     params: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: For each offboard setpoint that moved (take-off ramp, plan): how much later than meant it
+    #: reached PX4, on PX4's lockstep clock (s; 0 = read before the step it was sent for). From
+    #: the bridge's relay, which sees PX4 read it (:mod:`flatuav.hil.bridge.relay`).
+    setpoint_lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hold_clock: bool = True
 
     @property
     def rate(self) -> float:
@@ -73,6 +90,7 @@ def fly_on_px4(
     progress: Callable[[str, float, float], None] | None = None,
     timeout_s: float = 600.0,
     accel_lead_s: float = 0.0,
+    hold_clock: bool = True,
 ) -> Px4Flight:
     """Start PX4 SITL + the bridge, fly ``plan`` offboard, land, and collect both logs.
 
@@ -99,6 +117,10 @@ def fly_on_px4(
     accel_lead_s:
         Send each setpoint's acceleration feed-forward this much ahead of its position and
         velocity (s): PX4 turns acceleration into tilt through its attitude loop, which lags.
+    hold_clock:
+        The bridge holds PX4's lockstep clock at each setpoint's time until PX4 has read that
+        setpoint (see Notes). ``False``: the pilot chases the clock as it runs (for measuring
+        what the hold prevents).
 
     Raises
     ------
@@ -110,6 +132,15 @@ def fly_on_px4(
     -----
     Frames: setpoints are PX4 local NED (its EKF origin, which is where the plant starts: the bridge's
     home = the plan's ``task.home``); body FRD. Times are PX4's lockstep clock (the bridge's ``t_s``).
+
+    The client cannot fall behind PX4's clock: MAVSDK talks to PX4 through the bridge's relay
+    (:mod:`flatuav.hil.bridge.relay`), and with ``hold_clock`` the pilot asks the bridge to stop
+    before the HIL_SENSOR of each setpoint's time (:meth:`HilBridge.run_until`) and to start again
+    only once PX4 has read the setpoint. At 10x real time a step is 0.4 ms of wall time, less than
+    a Python thread, MAVSDK and PX4's MAVLink receiver take to pass a setpoint on, so without the
+    hold the setpoints land steps late by an amount that depends on the machine's load
+    (:attr:`Px4Flight.setpoint_lateness_s` measures it). Blocking MAVSDK calls (commands,
+    parameters) release the hold: PX4 answers them on its own clock.
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.firmware_bridge.upload_link import VehicleLink
@@ -122,7 +153,8 @@ def fly_on_px4(
     geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
     instance = free_px4_instance() if instance is None else instance
     bridge = HilBridge(BridgeConfig(px4_dir=Path(px4_dir), instance=instance, speed=speed,
-                                    home=geo, record=mcap, connect_timeout_s=90.0))
+                                    home=geo, record=mcap, connect_timeout_s=90.0,
+                                    offboard_relay=True))
     errors: list[BaseException] = []
 
     def serve() -> None:
@@ -135,7 +167,9 @@ def fly_on_px4(
     wall0 = time.monotonic()
     thread.start()
     stream = offboard_stream(plan)
-    flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan)
+    flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan,
+                       hold_clock=hold_clock)
+    pilot = None
     deadline = wall0 + timeout_s
     link = None
     try:
@@ -146,12 +180,17 @@ def fly_on_px4(
             if time.monotonic() > deadline:
                 raise VehicleError("PX4 did not start lockstep with flatuav hil in time")
             time.sleep(0.1)
-        link = VehicleLink(f"udpin://127.0.0.1:{14540 + instance}", 90.0, None)
-        pilot = _Pilot(bridge, link, errors, deadline, progress)
+        link = VehicleLink(bridge.relay.client_url, 90.0, None)
+        pilot = _Pilot(bridge, link, errors, deadline, progress, hold_clock)
         pilot.wait_health(180.0)
         for name, value in (params or {}).items():
-            link.set_float_param(name, value)
+            pilot.request(lambda name=name, value=value: link.set_float_param(name, value),
+                          f"setting {name}")
         flight.params = dict(params or {})
+        # the flight starts at the same step of PX4's clock however fast the bridge ran until
+        # here (health and parameters took wall time): same estimator state, same flight
+        pilot.wait_sim_until(bridge.stats.lockstep_started_s + TAKE_OFF_AFTER_LOCKSTEP_S,
+                             "waiting for the take-off time")
         pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]))
         flight.settle_error_m = pilot.distance_to(stream.position_ned_m[0])
         if arm_trajectory is not None:
@@ -168,8 +207,11 @@ def fly_on_px4(
     except Exception as exc:  # MAVSDK's own errors: one line naming the stage
         raise VehicleError(f"PX4 flight failed: {type(exc).__name__}: {exc}") from None
     finally:
+        bridge.release()
         if link is not None:
             link.close()
+        if pilot is not None and bridge.relay is not None:
+            flight.setpoint_lateness_s = pilot.lateness_s(bridge.relay.stats.setpoints_read)
         flight.sim_s = bridge.t_s
         flight.wall_s = time.monotonic() - wall0
         bridge.stop()
@@ -192,9 +234,14 @@ class _Pilot:
     """Offboard setpoints sent on the bridge's simulated clock (one MAVSDK link)."""
 
     def __init__(self, bridge: Any, link: Any, errors: list, deadline: float,
-                 progress: Callable[[str, float, float], None] | None) -> None:
+                 progress: Callable[[str, float, float], None] | None,
+                 hold_clock: bool = True) -> None:
         self.bridge, self.link, self.errors, self.deadline = bridge, link, errors, deadline
         self.progress = progress
+        self.hold_clock = hold_clock
+        self._meant_s: float | None = None  # simulated time the next setpoint is meant for
+        self._unread: tuple[float, float, float] | None = None  # sent, not yet waited for
+        self.sent: list[tuple[float | None, tuple[float, float, float]]] = []  # (meant s, NED m)
 
     def _check(self, doing: str) -> None:
         if self.errors:
@@ -210,6 +257,7 @@ class _Pilot:
     def wait_health(self, timeout_s: float) -> None:
         """Until PX4 reports every health check ok (EKF2 converged on our HIL sensors)."""
         limit = time.monotonic() + timeout_s
+        self.bridge.release()
         while not self.link.telemetry.health_all_ok():
             self._check("waiting for PX4's health (EKF2, sensors)")
             if time.monotonic() > limit:
@@ -235,9 +283,65 @@ class _Pilot:
                 self.send(hold_at[0], np.zeros(3), np.zeros(3), hold_at[1])
 
     def _wait_sim(self, t_s: float, doing: str) -> None:
-        while self.bridge.t_s < t_s:
+        """Until the bridge's clock reaches ``t_s``; with the hold, the bridge stops there (and
+        first waits for PX4 to read the setpoint sent since the last wait)."""
+        if self.hold_clock:
+            self.bridge.run_until(t_s, self._unread)
+        self._unread = None
+        while not self.bridge.wait_until(t_s, 0.05):
             self._check(doing)
-            time.sleep(0.001)
+        dt = self.bridge.dt_s  # meant for the step at or after t_s (where the hold stops)
+        self._meant_s = math.ceil(t_s / dt - 1e-6) * dt
+
+    def wait_sim_until(self, t_s: float, doing: str) -> None:
+        """Until PX4's clock reaches ``t_s`` (held there with the hold); at once if it has."""
+        self._wait_sim(max(t_s, self.bridge.t_s + 1e-6), doing)
+
+    def _free(self) -> None:
+        """Before a blocking MAVSDK call: PX4 answers on its own clock, so it must run."""
+        self.bridge.release()
+        self._meant_s = None  # a setpoint sent now is meant for no step in particular
+
+    def request(self, call: Callable[[], Any], doing: str) -> Any:
+        """Run a blocking MAVSDK request (a command, a parameter set) so that PX4 reads it on this
+        step and its answer comes within REQUEST_ALLOW_S simulated: with the hold, PX4's clock
+        waits here until PX4 has read the request, runs on to REQUEST_ALLOW_S later (PX4 answers
+        on its own clock meanwhile) and stops there, so what follows starts on a known step."""
+        relay = self.bridge.relay
+        if not self.hold_clock or relay is None:
+            self._free()
+            return call()
+        if self._unread is not None:  # PX4 reads the last setpoint first
+            self._wait_sim(self.bridge.t_s + 1e-6, doing)
+        until = self.bridge.t_s + REQUEST_ALLOW_S
+        self.bridge.run_until(until, after_request=relay.stats.requests_read)
+        try:
+            result = call()
+        finally:
+            self._unread = None
+            self._wait_sim(until, doing)
+        return result
+
+    def lateness_s(self, read: list[tuple[float, float, float, float, float]]) -> np.ndarray:
+        """How much later than meant each moving setpoint reached PX4 (s of PX4's clock), from the
+        relay's record ``read`` of what PX4 read when (:class:`~flatuav.hil.bridge.relay.RelayStats`)."""
+        import struct
+
+        f32 = struct.Struct("<3f")
+        late, j, previous = [], 0, None
+        for meant_s, xyz in self.sent:
+            want = f32.unpack(f32.pack(*xyz))
+            moved = want != previous
+            previous = want
+            while j < len(read) and read[j][:3] != want:
+                j += 1
+            if j == len(read):
+                break
+            # a repeat of the same point could match MAVSDK's own resend of it; one sent while
+            # the bridge ran freely (before a wait) was meant for no step
+            if moved and meant_s is not None:
+                late.append(read[j][4] - (meant_s - self.bridge.dt_s))
+        return np.round(np.asarray(late, dtype=float), 6)
 
     def position(self) -> np.ndarray:
         p = self.link.telemetry.position_velocity_ned()
@@ -254,10 +358,15 @@ class _Pilot:
         self.link.offboard.set_position_velocity_acceleration_ned(
             PositionNedYaw(*(float(c) for c in p), yaw), VelocityNedYaw(*(float(c) for c in v), yaw),
             AccelerationNed(*(float(c) for c in a)))
+        self._unread = (float(p[0]), float(p[1]), float(p[2]))
+        self.sent.append((self._meant_s, self._unread))
 
     def _play(self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, yaw: np.ndarray,
               stage: str) -> None:
-        """Send sample k once the simulated clock reaches its time (from now)."""
+        """Send sample k once the simulated clock reaches its time (from now: with the hold, from
+        the next step, where the bridge stops first)."""
+        if self.hold_clock:
+            self._wait_sim(self.bridge.t_s + 1e-6, stage)
         t0 = self.bridge.t_s
         for k in range(len(t)):
             self._wait_sim(t0 + t[k], stage)
@@ -267,8 +376,8 @@ class _Pilot:
 
     def take_off_to(self, point: np.ndarray, yaw_rad: float) -> None:
         """Offboard from the ground: a smooth climb (minimum jerk, velocity/acceleration
-        feed-forward) to ``point``, then hold until within SETTLE_M and slower than
-        SETTLE_SPEED_M_S for 1 s (simulated)."""
+        feed-forward) to ``point``, then hold it SETTLE_HOLD_S (simulated) and on until within
+        SETTLE_M and slower than SETTLE_SPEED_M_S."""
         from mavsdk.plugins.action.action import ActionError
         from mavsdk.plugins.offboard.offboard import OffboardError
 
@@ -278,7 +387,7 @@ class _Pilot:
             self.send(here, np.zeros(3), np.zeros(3), yaw_rad)
             self._wait_sim(self.bridge.t_s + 0.02, "priming offboard")
         try:
-            self.link.offboard.start()
+            self.request(self.link.offboard.start, "starting OFFBOARD")
         except OffboardError as exc:
             raise VehicleError(f"PX4 refused OFFBOARD mode: {exc}") from None
         for attempt in range(ARM_ATTEMPTS):
@@ -286,7 +395,7 @@ class _Pilot:
             # "armable" can still be in flight: a DENIED is retried after ARM_RETRY_S simulated.
             self.wait_armable("OFFBOARD", 10.0, hold_at=(here, yaw_rad))
             try:
-                self.link.action.arm()
+                self.request(self.link.action.arm, "arming")
                 break
             except ActionError as exc:
                 if attempt == ARM_ATTEMPTS - 1:
@@ -302,20 +411,18 @@ class _Pilot:
         accel = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
         self._play(t, here + np.outer(blend, span), np.outer(rate, span), np.outer(accel, span),
                    np.full(len(t), yaw_rad), "take-off")
-        settled_since = None
-        limit = self.bridge.t_s + 30.0
-        while True:
+        start = self.bridge.t_s
+        limit = start + 30.0
+        for k in itertools.count(1):
             self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
-            self._wait_sim(self.bridge.t_s + 0.02, "settling on the plan's first point")
+            self._wait_sim(start + 0.02 * k, "settling on the plan's first point")
+            if self.bridge.t_s < start + SETTLE_HOLD_S - 1e-9:
+                continue
             state = self.position()
             near = np.linalg.norm(state[:3] - point) < SETTLE_M
             slow = np.linalg.norm(state[3:]) < SETTLE_SPEED_M_S
             if near and slow:
-                settled_since = settled_since or self.bridge.t_s
-                if self.bridge.t_s - settled_since >= 1.0:
-                    return
-            else:
-                settled_since = None
+                return
             if self.bridge.t_s > limit:
                 raise VehicleError(f"PX4 did not settle within {SETTLE_M} m of the plan's first "
                                    f"point in 30 s: {np.linalg.norm(state[:3] - point):.2f} m away, "
@@ -341,7 +448,7 @@ class _Pilot:
         from mavsdk.plugins.action.action import ActionError
 
         try:
-            self.link.action.land()
+            self.request(self.link.action.land, "landing")
         except ActionError as exc:
             raise VehicleError(f"PX4 refused to land: {exc}") from None
         limit = self.bridge.t_s + 60.0

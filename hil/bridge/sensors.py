@@ -80,6 +80,12 @@ class SensorModel:
         self._next_baro_s = 0.0
         self._next_gps_s = 0.0
 
+    def restart_noise(self) -> None:
+        """Start the noise sequence again from its seed (the HIL bridge does so when lockstep
+        begins, so the samples after it do not depend on how many were streamed while PX4
+        booted on the wall clock)."""
+        self.rng = np.random.default_rng(self.cfg.seed)
+
     def hil_sensor(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
                    quaternion_wxyz: np.ndarray, rates_frd_rad_s: np.ndarray,
                    specific_force_frd_m_s2: np.ndarray):

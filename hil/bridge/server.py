@@ -4,6 +4,7 @@ Frames: local NED (home at the origin), body FRD.
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import threading
@@ -23,11 +24,14 @@ from ..plant import Plant, specific_force_frd
 from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
 from .recorder import BridgeRecorder
+from .relay import OffboardRelay
 from .sensors import SensorConfig, SensorModel
 from .wire import Framer, StreamSplitter
 
 M = mavlink2
 DEFAULT_PORT = 4560
+#: Wall seconds the bridge waits, holding PX4's clock, for a client that asked it to hold.
+HOLD_LIMIT_S = 30.0
 
 
 class BridgeError(VehicleError, RuntimeError):
@@ -52,6 +56,10 @@ class BridgeConfig:
     sensors: SensorConfig = field(default_factory=SensorConfig)
     arm_angle_rad: float = 0.0
     record: str | Path | None = None
+    #: Relay PX4's API link (UDP 14540/14580 + instance) through the bridge
+    #: (:class:`~flatuav.hil.bridge.relay.OffboardRelay`), so a client on the simulated clock can
+    #: ask it to hold PX4's clock until PX4 has read its setpoint (:meth:`HilBridge.run_until`).
+    offboard_relay: bool = False
 
     @property
     def tcp_port(self) -> int:
@@ -132,6 +140,16 @@ class HilBridge:
         self._next_state_s = 0.0
         self._closed = False
         self._stop = threading.Event()
+        # the client's hold on the clock (run_until / release, from another thread)
+        self._hold = threading.Condition()
+        self._hold_s: float | None = None  # no HIL_SENSOR for t >= this until released
+        self._hold_setpoint: tuple[float, float, float] | None = None  # ... or until PX4 read it
+        self._hold_request: int | None = None  # ... or until PX4 read more requests than this
+        self.parked_s = -1.0  # bridge time at which it last waited for the client
+        self.px4_clock_s = 0.0  # time of the last HIL_SENSOR sent: PX4's lockstep clock
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        self.relay = OffboardRelay(cfg.instance, cfg.host) if cfg.offboard_relay else None
 
     @property
     def port(self) -> int:
@@ -199,11 +217,16 @@ class HilBridge:
         assert self.conn is not None
         got = False
         deadline = time.monotonic() + timeout_s
+        watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
         while True:
             remaining = max(0.0, deadline - time.monotonic())
-            ready, _, _ = select.select([self.conn], [], [], remaining)
+            ready, _, _ = select.select(watched, [], [], remaining)
             if not ready:
                 return got
+            if self.relay is not None:
+                self.relay.pump()
+                if self.conn not in ready:
+                    continue
             try:
                 data = self.conn.recv(65536)
             except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
@@ -295,6 +318,9 @@ class HilBridge:
                 st.angular_velocity_frd_rad_s, st.acceleration_ned_m_s2))
             self.stats.state_msgs += 1
         self._flush_sends()
+        self.px4_clock_s = t
+        if self.relay is not None:
+            self.relay.now_s = t
 
     # -- main loop ---------------------------------------------------------------------------
     def run(self, progress: Callable[[float], None] | None = None) -> BridgeStats:
@@ -325,6 +351,10 @@ class HilBridge:
         self.state = self.plant.state
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
+            if self._held():
+                self._wait_for_client()
+                if self._stop.is_set():
+                    break
             self._send_sensors()
             if lockstep:
                 if not self._receive(cfg.step_timeout_s, int(round(self.t_s * 1e6))):
@@ -334,6 +364,7 @@ class HilBridge:
                 if self._receive(0.0):
                     lockstep = True
                     self.stats.lockstep_started_s = self.t_s
+                    self.sensors.restart_noise()  # the same noise from here on, however PX4 booted
             self._step_plant()
             self.stats.steps += 1
             self.stats.armed_steps += int(self.armed)
@@ -347,7 +378,7 @@ class HilBridge:
             if pace > 0:
                 ahead = wall0 + self.t_s / pace - time.monotonic()
                 if ahead > 0:
-                    time.sleep(ahead)
+                    self._idle(ahead)
                 elif ahead < -0.5:
                     wall0 -= ahead
 
@@ -357,9 +388,102 @@ class HilBridge:
         of holding ``arm_angle_rad``: what the arm MCU outputs once a plan's clock starts."""
         self._arm_trajectory = (trajectory, self.t_s)
 
+    # -- the client's hold on the clock -------------------------------------------------------
+    def run_until(self, t_s: float, setpoint_ned_m: tuple[float, float, float] | None = None,
+                  after_request: int | None = None) -> None:
+        """Let the bridge run until simulated ``t_s`` and hold PX4's clock there (before the
+        HIL_SENSOR of ``t_s``), for a client on the simulated clock (another thread).
+
+        Parameters
+        ----------
+        t_s:
+            Bridge time to stop at (s, the time of the next HIL_SENSOR; see :meth:`wait_until`).
+        setpoint_ned_m:
+            Position (NED m) of the offboard setpoint the client has just sent: the bridge also
+            holds the clock until PX4 has read it (needs ``offboard_relay``), so the setpoint acts
+            from the step it was meant for, however late the client's thread or MAVSDK ran.
+        after_request:
+            Hold the clock where it is until PX4 has read more than this many commands or
+            parameter sets (:attr:`RelayStats.requests_read`; needs ``offboard_relay``): the client
+            is about to send one, which then takes effect on a known step; PX4 answers it while the
+            bridge runs on to ``t_s``.
+        """
+        with self._hold:
+            self._hold_s = float(t_s)
+            if setpoint_ned_m is not None and self.relay is not None:
+                self._hold_setpoint = tuple(float(c) for c in setpoint_ned_m)
+            if after_request is not None and self.relay is not None:
+                self._hold_request = int(after_request)
+        self._wake()
+
+    def release(self) -> None:
+        """Drop the client's hold: the bridge runs freely (as fast as PX4 answers, or paced)."""
+        with self._hold:
+            self._hold_s = None
+        self._wake()
+
+    def _wake(self) -> None:
+        """Interrupt the bridge's wait (:meth:`_idle`) from another thread."""
+        with self._hold:
+            if self._wake_w is not None:
+                os.write(self._wake_w, b"x")
+
+    def wait_until(self, t_s: float, timeout_s: float) -> bool:
+        """Block until the bridge's time reaches ``t_s`` (it is held there if :meth:`run_until`
+        asked for it); False after ``timeout_s`` wall seconds or when the bridge stopped."""
+        deadline = time.monotonic() + timeout_s
+        with self._hold:
+            while self.t_s < t_s - 1e-9 and not self._stop.is_set() and not self._closed:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._hold.wait(min(remaining, 0.001))  # notified at once when held
+        return self.t_s >= t_s - 1e-9
+
+    def _held(self) -> bool:
+        with self._hold:
+            if self._hold_request is not None:
+                if self.relay is not None and self.relay.stats.requests_read > self._hold_request:
+                    self._hold_request = None
+                else:
+                    return True
+            if self._hold_setpoint is not None:
+                if self.relay is not None and self.relay.acknowledged(self._hold_setpoint):
+                    self._hold_setpoint = None
+                else:
+                    return True
+            return self._hold_s is not None and self.t_s >= self._hold_s - 1e-9
+
+    def _wait_for_client(self) -> None:
+        """PX4's clock stands still here (no HIL_SENSOR) until the client moves the hold on and
+        PX4 has read the client's setpoint; the relay keeps forwarding meanwhile."""
+        with self._hold:
+            self.parked_s = self.t_s
+            self._hold.notify_all()
+        started = time.monotonic()
+        while self._held() and not self._stop.is_set():
+            if time.monotonic() - started > HOLD_LIMIT_S:
+                raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
+                                  f"for {HOLD_LIMIT_S:g} s (wall) without moving on or PX4 reading "
+                                  f"its setpoint")
+            self._idle(0.05)
+
+    def _idle(self, seconds: float) -> None:
+        """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving both."""
+        watched = [self._wake_r, *self.relay.sockets] if self.relay is not None else [self._wake_r]
+        ready, _, _ = select.select(watched, [], [], seconds)
+        if self._wake_r in ready:
+            try:
+                os.read(self._wake_r, 4096)
+            except BlockingIOError:
+                pass
+        if self.relay is not None:
+            self.relay.pump()
+
     def stop(self) -> None:
         """Ask a running :meth:`run` (another thread) to finish after the current step."""
         self._stop.set()
+        self._wake()
 
     def close(self) -> None:
         if self._closed:
@@ -375,6 +499,13 @@ class HilBridge:
             self.px4.stop()
         if self.recorder is not None:
             self.recorder.close()
+        if self.relay is not None:
+            self.relay.close()
+        with self._hold:
+            os.close(self._wake_r)
+            os.close(self._wake_w)
+            self._wake_w = None
+            self._hold.notify_all()
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.cfg

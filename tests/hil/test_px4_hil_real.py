@@ -1,6 +1,8 @@
 """Real PX4 v1.14 SITL (none_iris) flying our plant through ``flatuav hil``: the paper grasp
-offboard, and PX4 killed mid-run. Runs wherever ``FLATUAV_px4_build`` (default
-``../shared/px4/px4_sitl_default``) exists; loopback only, a free instance in 1..9, temp dirs."""
+offboard (as fast as PX4 answers, and the same flight at 1x real time), and PX4 killed mid-run.
+Runs wherever ``FLATUAV_px4_build`` (default ``../shared/px4/px4_sitl_default``) exists; loopback
+only, a free instance in 1..9, temp dirs. CI cost: the full-speed grasp ~30 s, the 1x one ~65 s
+(48 s simulated + PX4's start), the kill test ~40 s."""
 
 from __future__ import annotations
 
@@ -24,6 +26,32 @@ pytestmark = pytest.mark.realtime  # on the wall clock: see tests/conftest.py
 #: at 4.5 cm; untuned 61 cm, THR_MDL_FAC alone 35 cm), bound 10 cm.
 TRACKING_RMS_BOUND_M = 0.25
 CLOSEST_APPROACH_BOUND_M = 0.10
+#: Issue 20: the grasp flown as fast as PX4 answers is the flight flown at 1x real time. PX4's
+#: own estimate of the path (what it tracked) was 0.26 cm RMS, 0.43 cm at most apart over the plan
+#: (aligned on each flight's plan start). The plant's true path differs more, by PX4's height
+#: estimate's offset, which changes from run to run at any one speed too: 1.1 cm between two
+#: full-speed runs, 0.9-3.1 cm between full speed and 1x (noise and PX4's boot on the wall clock).
+SAME_FLIGHT_BOUND_M = 0.02
+SAME_TRUTH_BOUND_M = 0.045
+PLAN_S = 7.7  # the paper grasp's plan (examples/paper_grasp.toml), s
+
+
+def _fly_grasp(out: Path, px4_build: Path, speed: float):
+    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
+    from flatuav.demo_steps import autopilot_limits
+    from flatuav.examples import example_path
+    from flatuav.planning.planner import plan_file
+
+    plan = plan_file(example_path("paper_grasp")).plan
+    flight = fly_on_px4(plan, px4_build, out, params={**autopilot_limits(plan), **PX4_TUNING},
+                        speed=speed)
+    return plan, flight
+
+
+@pytest.fixture(scope="module")
+def grasp_full_speed(tmp_path_factory, px4_build):
+    """The paper grasp flown offboard as fast as PX4 answers (``speed=0``), once for the module."""
+    return _fly_grasp(tmp_path_factory.mktemp("full"), px4_build, 0.0)
 
 
 def _children(pid: int) -> list[int]:
@@ -34,17 +62,13 @@ def _children(pid: int) -> list[int]:
 
 
 @pytest.mark.timeout(420)
-def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
+def test_px4_flies_the_paper_grasp_offboard(grasp_full_speed):
     from flatuav.analysis.analyse import analyse
     from flatuav.analysis.report import load_flight
-    from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
-    from flatuav.demo_steps import autopilot_limits, grasp_numbers
-    from flatuav.examples import example_path
+    from flatuav.demo_steps import grasp_numbers
     from flatuav.logs import open_log
-    from flatuav.planning.planner import plan_file
 
-    plan = plan_file(example_path("paper_grasp")).plan
-    flight = fly_on_px4(plan, px4_build, tmp_path, params={**autopilot_limits(plan), **PX4_TUNING})
+    plan, flight = grasp_full_speed
     assert flight.landed and flight.ulog is not None and flight.ulog.stat().st_size > 0
     assert flight.settle_error_m < 0.1  # on the plan's first point before its clock started
 
@@ -65,6 +89,65 @@ def test_px4_flies_the_paper_grasp_offboard(tmp_path, px4_build):
     assert np.linalg.norm(xyz[during] - grip, axis=1).min() <= CLOSEST_APPROACH_BOUND_M
     assert xyz[during, 0].max() > 12.0  # flew past the grip point (x = 7 m) towards the end
     assert truth["z"].iloc[-1] > -0.05  # landed
+
+
+def _truth_on_plan_clock(flight) -> np.ndarray:
+    """The plant's true position (NED m) every 4 ms from the plan's start to 2 s after its end."""
+    from flatuav.logs import open_log
+
+    truth = open_log(flight.mcap).frame("vehicle_local_position_groundtruth")
+    t = np.asarray(truth.index, dtype=float)
+    xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)
+    when = flight.plan_start_s + np.arange(0.0, PLAN_S + 2.0, 0.004)
+    return np.column_stack([np.interp(when, t, xyz[:, k]) for k in range(3)])
+
+
+def _estimate_on_plan_clock(flight) -> np.ndarray:
+    """PX4's estimate of its position (vehicle_local_position, NED m), as :func:`_truth_on_plan_clock`."""
+    from pyulog import ULog
+
+    data = ULog(str(flight.ulog), ["vehicle_local_position"]).get_dataset("vehicle_local_position").data
+    t = data["timestamp"] * 1e-6
+    when = flight.plan_start_s + np.arange(0.0, PLAN_S + 2.0, 0.004)
+    return np.column_stack([np.interp(when, t, data[k]) for k in ("x", "y", "z")])
+
+
+def _px4_rates(ulog: Path) -> dict[str, float]:
+    """PX4's own IMU rates (vehicle_imu_status, Hz) and its estimator's updates per simulated s."""
+    from pyulog import ULog
+
+    log = ULog(str(ulog), ["vehicle_imu_status", "estimator_status"])
+    imu = log.get_dataset("vehicle_imu_status").data
+    stamps = log.get_dataset("estimator_status").data["timestamp"].astype(float)
+    return {"accel_hz": float(np.median(imu["accel_rate_hz"])),
+            "gyro_hz": float(np.median(imu["gyro_rate_hz"])),
+            "ekf_per_s": (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-6)}
+
+
+@pytest.mark.timeout(600)
+def test_full_speed_grasp_is_the_1x_flight(tmp_path, px4_build, grasp_full_speed):
+    """Issue 20: faster is not a different flight. The grasp flown as fast as PX4 answers and at
+    1x real time: the path PX4 tracked within 2 cm over the plan (the plant's true one within
+    4.5 cm: PX4's height estimate's offset differs between any two runs), PX4 sampling its IMU at
+    250 Hz and its EKF2 updating as often per simulated second in both, every moving setpoint read
+    by PX4 on the step it was meant for (the bridge holds the clock for it)."""
+    _plan, fast = grasp_full_speed
+    _plan, real_time = _fly_grasp(tmp_path, px4_build, 1.0)
+    assert fast.landed and real_time.landed
+    tracked = np.linalg.norm(_estimate_on_plan_clock(fast) - _estimate_on_plan_clock(real_time),
+                             axis=1)
+    assert tracked.max() <= SAME_FLIGHT_BOUND_M
+    truth = np.linalg.norm(_truth_on_plan_clock(fast) - _truth_on_plan_clock(real_time), axis=1)
+    assert truth.max() <= SAME_TRUTH_BOUND_M
+    rates = [_px4_rates(f.ulog) for f in (fast, real_time)]
+    for r in rates:
+        assert r["accel_hz"] == pytest.approx(250.0, abs=0.5)
+        assert r["gyro_hz"] == pytest.approx(250.0, abs=0.5)
+    assert rates[0]["ekf_per_s"] == pytest.approx(rates[1]["ekf_per_s"], rel=1e-3)
+    for flight in (fast, real_time):
+        late = flight.setpoint_lateness_s
+        assert len(late) > 700  # the take-off ramp and the plan at 50 Hz
+        assert np.all(late == 0.0), late[late != 0.0][:5]
 
 
 @pytest.mark.timeout(240)

@@ -1,0 +1,197 @@
+"""A UDP relay between a MAVLink client (MAVSDK) and PX4's API link that knows when PX4 has read
+each offboard setpoint, so the HIL bridge can hold PX4's lockstep clock until it has.
+
+Why: PX4 SITL in lockstep runs as fast as the bridge steps it, while the client's setpoints travel
+on the wall clock (a Python thread, MAVSDK, UDP, PX4's MAVLink receiver thread). At 10x real time a
+4 ms step lasts 0.4 ms of wall time, so a setpoint the pilot sends "at t" reaches PX4's estimator
+and controllers one or more steps later, by an amount that depends on how busy the machine is:
+a different flight. With the relay in the path the bridge forwards each SET_POSITION_TARGET_LOCAL_NED
+itself, follows it with a PING request on the same link and does not send the next HIL_SENSOR until
+PX4 has answered that PING. PX4's receiver thread handles the messages of its UDP socket in order
+(``src/modules/mavlink/mavlink_receiver.cpp``: ``handle_message_set_position_target_local_ned``
+publishes ``trajectory_setpoint`` / ``offboard_control_mode`` at once, ``handle_message_ping``
+returns a PING whose target is 0/0 to its sender), so the answer proves the setpoint is published
+before PX4's clock moves on.
+
+Addresses (PX4 v1.14 ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``): PX4's API link listens on
+UDP 14580 + instance and sends to 14540 + instance until it hears a partner; the relay binds
+14540 + instance, so it is that partner, and serves the client on a port of its own
+(:attr:`OffboardRelay.client_url`, for MAVSDK ``udpout://``). All on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .wire import STX_V2, Framer
+
+SET_POSITION_TARGET_LOCAL_NED_ID = mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+#: Requests whose reading time changes the flight: commands (arm, mode, land) and parameters.
+REQUEST_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_COMMAND_LONG, mavlink2.MAVLINK_MSG_ID_COMMAND_INT,
+                         mavlink2.MAVLINK_MSG_ID_PARAM_SET, mavlink2.MAVLINK_MSG_ID_PARAM_REQUEST_READ})
+PING_ID = mavlink2.MAVLINK_MSG_ID_PING
+_XYZ = struct.Struct("<3f")  # x, y, z follow time_boot_ms in SET_POSITION_TARGET_LOCAL_NED
+_PING = mavlink2.MAVLink_ping_message.unpacker
+RELAY_SYSTEM_ID, RELAY_COMPONENT_ID = 1, 52  # the bridge's system, a component of its own
+
+
+def _frames(datagram: bytes):
+    """(msgid, payload) of each MAVLink 2 frame in a datagram (MAVLink 1 frames are skipped)."""
+    pos, size = 0, len(datagram)
+    while pos + 12 <= size:
+        if datagram[pos] != STX_V2:
+            nxt = datagram.find(b"\xfd", pos + 1)
+            if nxt < 0:
+                return
+            pos = nxt
+            continue
+        length = datagram[pos + 1]
+        end = pos + 12 + length + (13 if datagram[pos + 2] & 1 else 0)
+        if end > size:
+            return
+        msg_id = datagram[pos + 7] | (datagram[pos + 8] << 8) | (datagram[pos + 9] << 16)
+        yield msg_id, datagram[pos + 10:pos + 10 + length]
+        pos = end
+
+
+@dataclass
+class RelayStats:
+    """What went through: datagrams each way, setpoints forwarded and acknowledged by PX4."""
+
+    to_px4: int = 0
+    to_client: int = 0
+    setpoints: int = 0
+    acknowledged: int = 0
+    #: commands and parameter sets PX4 has read (their PING came back)
+    requests_read: int = 0
+    #: (x, y, z as float32 NED m, PX4's clock when forwarded, PX4's clock when PX4 had read it, s)
+    #: of every setpoint, in order (MAVSDK's own wall-clock repeats of the last one included)
+    setpoints_read: list[tuple[float, float, float, float, float]] = field(default_factory=list)
+
+
+class OffboardRelay:
+    """Relay of one PX4 instance's API link; driven by the bridge's loop (:meth:`pump`).
+
+    Parameters
+    ----------
+    instance:
+        PX4 instance (ports 14540/14580 + instance).
+    host:
+        Loopback address of PX4 and the client.
+    """
+
+    def __init__(self, instance: int, host: str = "127.0.0.1") -> None:
+        self.px4_address = (host, 14580 + instance)
+        self.px4_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.px4_side.bind((host, 14540 + instance))
+            self.client_side.bind((host, 0))
+        except OSError:
+            self.close()
+            raise
+        for sock in (self.px4_side, self.client_side):
+            sock.setblocking(False)
+        self.client_url = f"udpout://{host}:{self.client_side.getsockname()[1]}"
+        self.client_address: tuple[str, int] | None = None  # learnt from the client's first datagram
+        self.framer = Framer(RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
+        self.stats = RelayStats()
+        self._ping_seq = 0
+        self._pings_out: dict[int, tuple[list, int]] = {}  # seq -> (setpoints, requests)
+        self._acked: list[tuple[float, float, float]] = []  # xyz (float32) PX4 has read, newest last
+        self.now_s = 0.0  # the bridge's time, for the statistics
+
+    @property
+    def sockets(self) -> list[socket.socket]:
+        return [self.px4_side, self.client_side]
+
+    @property
+    def waiting_for_px4(self) -> bool:
+        """True while a forwarded setpoint's PING has not come back."""
+        return bool(self._pings_out)
+
+    def acknowledged(self, xyz: tuple[float, float, float]) -> bool:
+        """True once a setpoint with this position (as float32, as it went on the wire) was read
+        by PX4 (its PING came back), and nothing forwarded after it is still unanswered."""
+        want = _XYZ.unpack(_XYZ.pack(*xyz))
+        return not self._pings_out and bool(self._acked) and self._acked[-1] == want
+
+    def pump(self) -> int:
+        """Forward every datagram waiting on either side; returns how many."""
+        moved = 0
+        while True:
+            try:
+                data, source = self.client_side.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            self.client_address = source
+            moved += 1
+            self._from_client(data)
+        while True:
+            try:
+                data = self.px4_side.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:  # PX4 not listening yet (ICMP of an earlier send)
+                continue
+            moved += 1
+            self._from_px4(data)
+        return moved
+
+    def _from_client(self, data: bytes) -> None:
+        setpoints, requests = [], 0
+        for msg_id, payload in _frames(data):
+            if msg_id == SET_POSITION_TARGET_LOCAL_NED_ID:
+                setpoints.append(_XYZ.unpack(payload[4:16].ljust(12, b"\0")))
+            elif msg_id in REQUEST_IDS:
+                requests += 1
+        self._send_px4(data)
+        self.stats.to_px4 += 1
+        if setpoints or requests:
+            self.stats.setpoints += len(setpoints)
+            self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+            ping = mavlink2.MAVLink_ping_message(int(self.now_s * 1e6), self._ping_seq, 0, 0)
+            self._pings_out[self._ping_seq] = ([(*xyz, self.now_s) for xyz in setpoints], requests)
+            self._send_px4(self.framer.frame(ping))
+
+    def _from_px4(self, data: bytes) -> None:
+        mine = False
+        for msg_id, payload in _frames(data):
+            if msg_id != PING_ID:
+                continue
+            _time, seq, target_system, target_component = _PING.unpack(payload.ljust(_PING.size, b"\0"))
+            if (target_system, target_component) == (RELAY_SYSTEM_ID, RELAY_COMPONENT_ID):
+                mine = True
+                for done in sorted(s for s in self._pings_out if s <= seq):
+                    setpoints, requests = self._pings_out.pop(done)
+                    self.stats.requests_read += requests
+                    for x, y, z, sent_s in setpoints:
+                        self._acked.append((x, y, z))
+                        self.stats.acknowledged += 1
+                        self.stats.setpoints_read.append((x, y, z, sent_s, self.now_s))
+                del self._acked[:-1]
+        if mine and len(list(_frames(data))) == 1:
+            return  # PX4's answer to our PING: not the client's business
+        if self.client_address is not None:
+            try:
+                self.client_side.sendto(data, self.client_address)
+                self.stats.to_client += 1
+            except (BlockingIOError, ConnectionRefusedError):
+                pass  # the client is gone or slow: MAVLink over UDP loses datagrams anyway
+
+    def _send_px4(self, data: bytes) -> None:
+        try:
+            self.px4_side.sendto(data, self.px4_address)
+        except (BlockingIOError, ConnectionRefusedError):
+            pass
+
+    def close(self) -> None:
+        for sock in (self.px4_side, self.client_side):
+            try:
+                sock.close()
+            except OSError:
+                pass
