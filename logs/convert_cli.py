@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from pathlib import Path
 
 import typer
@@ -16,10 +18,6 @@ def convert(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Convert a flight log to MCAP (px4_msgs ros2msg schemas, CDR) losing nothing."""
-    from rich.console import Console
-    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
-
-    from flatuav.console import progress_bar, stderr_console
     from flatuav.outputs import atomic_output, printable
 
     if not log.exists():
@@ -28,17 +26,10 @@ def convert(
         raise InputError(f"{printable(log)}: is a directory, expected a log file")
     with log.open("rb") as handle:
         head = handle.read(8)
-    console = stderr_console()
     # the MCAP is written under a temporary name and renamed onto -o only when complete: an
     # error or an interrupt leaves no partial MCAP (and an earlier file of that name intact)
     with atomic_output(output, inputs=[log], what="-o") as tmp, \
-            progress_bar(TextColumn("[bold]converting[/] {task.description}"), BarColumn(),
-                     TimeElapsedColumn(), console=console, disable=quiet, transient=True) as bar:
-        task = bar.add_task(printable(log.name), total=1)
-
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=max(total, 1))
-
+            _progress(log, shown=not quiet) as progress:
         if log.suffix.lower() == ".tlog" and not head.startswith(b"ULog"):
             from .tlog import convert_tlog
 
@@ -48,11 +39,37 @@ def convert(
 
             report = convert_ulog(log, tmp, utc=utc, progress=progress)
     report.source, report.output = Path(printable(log)), Path(printable(output))
-    out = Console(highlight=False, soft_wrap=True)
     for line in report.lines():
-        out.print(line, markup=False)
-    out.print(f"wrote {printable(output)} ({output.stat().st_size / 1e6:.2f} MB) in "
-              f"{report.seconds:.2f} s", markup=False)
+        print(line)
+    print(f"wrote {printable(output)} ({output.stat().st_size / 1e6:.2f} MB) in "
+          f"{report.seconds:.2f} s")
+
+
+#: Logs smaller than this convert in about a second: no progress bar (and no rich to import).
+BAR_FROM_BYTES = 16 << 20
+
+
+@contextlib.contextmanager
+def _progress(log: Path, shown: bool):
+    """``progress(done, total)`` for the conversion: a bar on a terminal's stderr for a log of
+    :data:`BAR_FROM_BYTES` or more, else nothing (rich's import is a quarter of a small log's
+    whole conversion)."""
+    if not (shown and sys.stderr.isatty() and log.stat().st_size >= BAR_FROM_BYTES):
+        yield lambda _done, _total: None
+        return
+    from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+
+    from flatuav.console import progress_bar, stderr_console
+    from flatuav.outputs import printable
+
+    with progress_bar(TextColumn("[bold]converting[/] {task.description}"), BarColumn(),
+                      TimeElapsedColumn(), console=stderr_console(), transient=True) as bar:
+        task = bar.add_task(printable(log.name), total=1)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=max(total, 1))
+
+        yield progress
 
 
 def register(app: typer.Typer) -> None:

@@ -33,7 +33,6 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
-from mcap.writer import MCAP0_MAGIC
 
 from ._mcap_records import (
     PendingRecords,
@@ -48,6 +47,9 @@ from .conventions import META_RECORDING
 from .px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 from .ulog_scan import gather_segments
 
+#: The MCAP magic (``mcap.writer.MCAP0_MAGIC``; importing mcap.writer for it costs 30-90 ms of
+#: start-up: it reads its package metadata).
+MCAP0_MAGIC = b"\x89MCAP0\r\n"
 LIBRARY = "flatuav.logs.mcap_writer"
 PROFILE = "ros2"
 

@@ -166,6 +166,17 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
                        np.array(sizes, dtype=np.uint16), skipped, truncated)
 
 
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of finite floats without its NaN check, which imports ``numpy.ma`` (~20 ms of
+    every conversion's start-up)."""
+    count = len(values)
+    middle = count // 2
+    if count % 2:
+        return float(np.partition(values, middle)[middle])
+    low, high = np.partition(values, (middle - 1, middle))[middle - 1:middle + 1]
+    return float((low + high) / 2.0)
+
+
 def spikes(stamps_us: np.ndarray) -> np.ndarray:
     """Mask of damaged timestamps in one topic's file order: more than :data:`SPIKE_US` ahead of
     both neighbours or behind both (a topic's time runs forward); the first stamp never (real logs
@@ -180,7 +191,7 @@ def spikes(stamps_us: np.ndarray) -> np.ndarray:
     mask[1:-1] = ((d_prev > SPIKE_US) & (d_next > SPIKE_US)) | (
         (d_prev < -SPIKE_US) & (d_next < -SPIKE_US))
     gaps = np.diff(s)
-    typical = float(np.median(gaps[:-1]))
+    typical = _median(gaps[:-1])
     last_gap = gaps[-1]  # a last stamp far ahead: a spike when 1000 typical steps and a minute
     mask[-1] = last_gap > SPIKE_US and last_gap > 1000 * typical
     return mask

@@ -215,7 +215,8 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
 
     Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
     (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
-    log never imports numba (~1 s of start-up).
+    log never imports numba (~1 s of start-up). Both take over only where :func:`_walk_clean`
+    met the first header that is not plainly a message.
 
     Returns
     -------
@@ -302,9 +303,13 @@ def _gather_segments(buf, starts, sizes, total):
 
 def gather_rows(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
     """Copy ``width`` bytes from each start offset into an (n, width) uint8 array."""
-    if starts.shape[0] * width >= JIT_MIN_BYTES:
-        return _compiled().gather_rows(buf, starts, width)
-    return np.asarray(buf[starts[:, None] + np.arange(width)]).reshape(starts.shape[0], width)
+    base = np.asarray(buf)
+    if not starts.shape[0] or width <= 0:
+        return np.empty((starts.shape[0], max(width, 0)), dtype=np.uint8)
+    rows = np.lib.stride_tricks.as_strided(base, shape=(base.shape[0] - width + 1, width),
+                                           strides=(base.strides[0], base.strides[0]),
+                                           writeable=False)
+    return rows[starts]  # one row copy per start (no index array of n x width)
 
 
 def gather_u16(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
