@@ -1,9 +1,12 @@
 """Lockstep rate of ``flatuav hil`` with real PX4 v1.14 SITL, beside PX4 SIH's own rate.
 
 1. ``flatuav hil`` + PX4 none_iris (10016), no client: PX4 sits disarmed on our plant, lockstep
-   as fast as PX4 answers (``--speed 0``); simulated s per wall s over 60 s simulated.
+   as fast as PX4 answers (``--speed 0``); simulated s per wall s over 60 s simulated, and the CPU
+   each side spent per simulated second (the bridge's process, PX4's process from /proc).
 2. The paper grasp flown through MAVSDK (:func:`flatuav.demo_px4.fly_on_px4`: health, offboard
-   take-off, settle, the 7.7 s plan, land): simulated s per wall s of the whole run.
+   take-off, settle, the 7.7 s plan, land): simulated s per wall s of the whole run, CPU per
+   side, and how late PX4 read each moving setpoint on its own clock, with the bridge holding the
+   clock for the client (the default) and without (the pilot chasing the clock).
 3. PX4 SIH (10040) on the same machine: PX4 simulates itself and is paced by the wall clock;
    its rate is the slope of ATTITUDE.time_boot_ms (PX4's clock) against the wall clock over 20 s
    (pymavlink on PX4's API link).
@@ -28,8 +31,15 @@ PX4_BUILD = Path(os.environ.get("FLATUAV_PX4_BUILD", ROOT.parent / "shared" / "p
                                 "px4_sitl_default"))
 
 
-def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
-    """(rate, simulated s, wall s) of the bridge + PX4, no client, from lockstep start."""
+def px4_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` (all its threads) so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float, float, float]:
+    """(rate, simulated s, wall s, bridge CPU s, PX4 CPU s) of the bridge + PX4, no client,
+    from lockstep start."""
     from flatuav.demo_px4 import free_px4_instance
     from flatuav.hil.bridge import BridgeConfig, HilBridge
 
@@ -39,9 +49,11 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
 
     def on_step(t_s: float) -> None:
         if bridge.stats.lockstep_started_s is not None and "t0" not in marks:
-            marks.update(t0=t_s, w0=time.monotonic())
-        if "t0" in marks and t_s - marks["t0"] >= sim_s:
-            marks.update(t1=t_s, w1=time.monotonic())
+            marks.update(t0=t_s, w0=time.monotonic(), c0=time.process_time(),
+                         p0=px4_cpu_s(bridge.px4.proc.pid))
+        if "t0" in marks and "t1" not in marks and t_s - marks["t0"] >= sim_s:
+            marks.update(t1=t_s, w1=time.monotonic(), c1=time.process_time(),
+                         p1=px4_cpu_s(bridge.px4.proc.pid))
             bridge.stop()
 
     thread = threading.Thread(target=bridge.run, args=(on_step,), daemon=True)
@@ -54,22 +66,38 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float]:
     if "t1" not in marks:
         raise RuntimeError("hover run did not finish")
     sim, wall = marks["t1"] - marks["t0"], marks["w1"] - marks["w0"]
-    return sim / wall, sim, wall
+    return (sim / wall, sim, wall, marks["c1"] - marks["c0"], marks["p1"] - marks["p0"])
 
 
-def grasp_rate() -> tuple[float, float, float]:
+def grasp_rate(hold_clock: bool = True):
+    """(rate, simulated s, wall s, bridge-process CPU s, PX4 CPU s, setpoint lateness s) of the
+    paper grasp through MAVSDK; the bridge process's CPU includes MAVSDK and the pilot."""
     from flatuav.demo_px4 import PX4_TUNING, fly_on_px4
     from flatuav.demo_steps import autopilot_limits
     from flatuav.examples import example_path
+    from flatuav.hil.bridge import server
     from flatuav.planning.planner import plan_file
 
     plan = plan_file(example_path("paper_grasp")).plan
     out = Path(tempfile.mkdtemp(prefix="flatuav-bench-px4-"))
+    px4_cpu: dict[str, float] = {}
+    original_close = server.HilBridge.close
+
+    def close(self) -> None:  # PX4's CPU just before the bridge stops it
+        if self.px4 is not None and self.px4.poll() is None:
+            px4_cpu["s"] = px4_cpu_s(self.px4.proc.pid)
+        original_close(self)
+
+    cpu0 = time.process_time()
+    server.HilBridge.close = close
     try:
-        flight = fly_on_px4(plan, PX4_BUILD, out, params={**autopilot_limits(plan), **PX4_TUNING})
+        flight = fly_on_px4(plan, PX4_BUILD, out, params={**autopilot_limits(plan), **PX4_TUNING},
+                            hold_clock=hold_clock)
     finally:
+        server.HilBridge.close = original_close
         shutil.rmtree(out, ignore_errors=True)
-    return flight.rate, flight.sim_s, flight.wall_s
+    return (flight.rate, flight.sim_s, flight.wall_s, time.process_time() - cpu0,
+            px4_cpu.get("s", float("nan")), flight.setpoint_lateness_s)
 
 
 def sih_rate(window_s: float = 20.0) -> tuple[float, float, float]:
@@ -98,29 +126,63 @@ def sih_rate(window_s: float = 20.0) -> tuple[float, float, float]:
     return slope, float(sim[-1] - sim[0]), float(wall[-1] - wall[0])
 
 
+def _lateness(late: np.ndarray) -> str:
+    if not len(late):
+        return "-"
+    late_ms = np.asarray(late) * 1e3
+    return (f"{np.mean(late_ms == 0) * 100:.0f} % on time; median {np.median(late_ms):.0f}, "
+            f"p99 {np.percentile(late_ms, 99):.0f}, max {late_ms.max():.0f} ms ({len(late_ms)})")
+
+
 def run() -> str:
     if not PX4_BUILD.exists():
         return f"Skipped: no PX4 build at {PX4_BUILD} (set FLATUAV_PX4_BUILD)."
-    load0 = os.getloadavg()[0]
-    rows = []
+    loads = [os.getloadavg()[0]]
+    rows, splits, lateness = [], [], []
+    hil = "flatuav hil + PX4 none_iris (10016), --speed 0"
     for name, what, fn in (
-            ("flatuav hil + PX4 none_iris (10016), --speed 0", "no client, disarmed on the plant, "
-             "60 s simulated", hover_rate),
-            ("flatuav hil + PX4 none_iris (10016), --speed 0", "paper grasp through MAVSDK "
-             "(health, offboard take-off, plan, land)", grasp_rate),
+            (hil, "no client, disarmed on the plant, 60 s simulated", hover_rate),
+            (hil, "paper grasp through MAVSDK (health, offboard take-off, plan, land), the bridge "
+                  "holding the clock for each setpoint", grasp_rate),
+            (hil, "the same grasp, the pilot chasing the clock (no hold)",
+             lambda: grasp_rate(hold_clock=False)),
             ("PX4 SIH (10040), PX4's own simulator", "idle, ATTITUDE.time_boot_ms vs wall clock, "
              "20 s", sih_rate)):
-        rate, sim, wall = fn()
-        rows.append(f"| {name} | {what} | {sim:.1f} | {wall:.1f} | {rate:.2f} |")
-    load1 = os.getloadavg()[0]
+        rate, sim, wall, *more = fn()
+        loads.append(os.getloadavg()[0])
+        rows.append(f"| {name} | {what} | {sim:.1f} | {wall:.1f} | {rate:.2f} | {loads[-1]:.1f} |")
+        if more:
+            bridge_cpu, px4_cpu = more[0], more[1]
+            splits.append(f"| {what} | {bridge_cpu / sim * 1e3:.0f} | {px4_cpu / sim * 1e3:.0f} | "
+                          f"{px4_cpu / (bridge_cpu + px4_cpu) * 100:.0f} % | "
+                          f"{sim / (bridge_cpu + px4_cpu):.1f} |")
+        if len(more) > 2:
+            lateness.append(f"| {what} | {_lateness(more[2])} |")
     return "\n".join([
         "Lockstep rate of `flatuav hil` with real PX4 v1.14.3 SITL (simulated seconds per wall "
         "second; IMU/lockstep step 4 ms, plant at 1 kHz RK4), with PX4 SIH's rate measured on the "
         "same machine in the same run. SIH is paced by the wall clock, so 1.00 is its ceiling; "
-        "the bridge is bounded by PX4's and the plant's CPU time (2 shared cores: load average "
-        f"{load0:.1f} at the start, {load1:.1f} at the end).",
+        "lockstep is bounded by PX4's and the bridge's CPU time, one after the other each step "
+        f"(2 shared cores: load average {loads[0]:.1f} at the start, after each run in the last "
+        "column). Target (issue 20): >= 10x on an idle machine for the hover and the grasp.",
         "",
-        "| simulator | run | simulated s | wall s | sim s / wall s |",
-        "|---|---|---:|---:|---:|",
+        "| simulator | run | simulated s | wall s | sim s / wall s | load after |",
+        "|---|---|---:|---:|---:|---:|",
         *rows,
+        "",
+        "How the CPU splits between PX4 and the bridge (CPU ms per simulated s; the bridge's "
+        "process includes MAVSDK and the pilot in the grasp). Lockstep runs one side at a time, "
+        "so on an idle machine the rate approaches the last column, simulated s per CPU s of both:",
+        "",
+        "| run | bridge process ms/s | PX4 ms/s | PX4's share | sim s per CPU s |",
+        "|---|---:|---:|---:|---:|",
+        *splits,
+        "",
+        "When PX4 read each moving offboard setpoint (take-off ramp and plan, 50 Hz), on its own "
+        "clock, against the step it was sent for (0 = read before that step's HIL_SENSOR; from "
+        "the bridge's relay, which sees PX4 answer a PING sent after each setpoint):",
+        "",
+        "| run | lateness on PX4's clock |",
+        "|---|---|",
+        *lateness,
     ])

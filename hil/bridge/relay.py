@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from .wire import STX_V2, Framer
+from .wire import Framer, frames
 
 SET_POSITION_TARGET_LOCAL_NED_ID = mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 #: Requests whose reading time changes the flight: commands (arm, mode, land) and parameters.
@@ -37,25 +37,6 @@ PING_ID = mavlink2.MAVLINK_MSG_ID_PING
 _XYZ = struct.Struct("<3f")  # x, y, z follow time_boot_ms in SET_POSITION_TARGET_LOCAL_NED
 _PING = mavlink2.MAVLink_ping_message.unpacker
 RELAY_SYSTEM_ID, RELAY_COMPONENT_ID = 1, 52  # the bridge's system, a component of its own
-
-
-def _frames(datagram: bytes):
-    """(msgid, payload) of each MAVLink 2 frame in a datagram (MAVLink 1 frames are skipped)."""
-    pos, size = 0, len(datagram)
-    while pos + 12 <= size:
-        if datagram[pos] != STX_V2:
-            nxt = datagram.find(b"\xfd", pos + 1)
-            if nxt < 0:
-                return
-            pos = nxt
-            continue
-        length = datagram[pos + 1]
-        end = pos + 12 + length + (13 if datagram[pos + 2] & 1 else 0)
-        if end > size:
-            return
-        msg_id = datagram[pos + 7] | (datagram[pos + 8] << 8) | (datagram[pos + 9] << 16)
-        yield msg_id, datagram[pos + 10:pos + 10 + length]
-        pos = end
 
 
 @dataclass
@@ -144,7 +125,7 @@ class OffboardRelay:
 
     def _from_client(self, data: bytes) -> None:
         setpoints, requests = [], 0
-        for msg_id, payload in _frames(data):
+        for msg_id, payload in frames(data):
             if msg_id == SET_POSITION_TARGET_LOCAL_NED_ID:
                 setpoints.append(_XYZ.unpack(payload[4:16].ljust(12, b"\0")))
             elif msg_id in REQUEST_IDS:
@@ -160,7 +141,7 @@ class OffboardRelay:
 
     def _from_px4(self, data: bytes) -> None:
         mine = False
-        for msg_id, payload in _frames(data):
+        for msg_id, payload in frames(data):
             if msg_id != PING_ID:
                 continue
             _time, seq, target_system, target_component = _PING.unpack(payload.ljust(_PING.size, b"\0"))
@@ -174,7 +155,7 @@ class OffboardRelay:
                         self.stats.acknowledged += 1
                         self.stats.setpoints_read.append((x, y, z, sent_s, self.now_s))
                 del self._acked[:-1]
-        if mine and len(list(_frames(data))) == 1:
+        if mine and len(list(frames(data))) == 1:
             return  # PX4's answer to our PING: not the client's business
         if self.client_address is not None:
             try:

@@ -92,6 +92,26 @@ class Framer:
         return header[:1] + body + crc.to_bytes(2, "little")
 
 
+def frames(datagram: bytes) -> Iterator[tuple[int, bytes]]:
+    """(msgid, payload) of each whole MAVLink 2 frame in ``datagram``, unchecked (a UDP datagram of
+    MAVLink holds whole frames; MAVLink 1 frames and stray bytes are skipped)."""
+    pos, size = 0, len(datagram)
+    while pos + 12 <= size:
+        if datagram[pos] != STX_V2:
+            nxt = datagram.find(b"\xfd", pos + 1)
+            if nxt < 0:
+                return
+            pos = nxt
+            continue
+        length = datagram[pos + 1]
+        end = pos + 12 + length + (13 if datagram[pos + 2] & 1 else 0)
+        if end > size:
+            return
+        msg_id = datagram[pos + 7] | (datagram[pos + 8] << 8) | (datagram[pos + 9] << 16)
+        yield msg_id, datagram[pos + 10:pos + 10 + length]
+        pos = end
+
+
 class ActuatorControls:
     """HIL_ACTUATOR_CONTROLS as the bridge reads it: time (µs), controls (16), mode, flags."""
 

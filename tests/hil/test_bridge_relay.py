@@ -1,0 +1,81 @@
+"""The bridge's relay between MAVSDK and PX4's API link: forwards both ways, follows each setpoint
+and request with a PING and counts it read only once PX4's answer came (a stand-in PX4 socket
+answering PINGs as PX4's mavlink_receiver does)."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from flatuav.hil.bridge.relay import RELAY_COMPONENT_ID, RELAY_SYSTEM_ID, OffboardRelay
+
+
+def _relay_and_px4() -> tuple[OffboardRelay, socket.socket]:
+    for instance in range(20, 60):  # ports 14560..14599 / 14600..14639: free ones on loopback
+        px4 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            px4.bind(("127.0.0.1", 14580 + instance))
+            return OffboardRelay(instance), px4
+        except OSError:
+            px4.close()
+    pytest.skip("no free pair of UDP ports")
+
+
+def _pump_until(relay: OffboardRelay, done, seconds: float = 2.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not done() and time.monotonic() < deadline:
+        relay.pump()
+        time.sleep(0.001)
+
+
+def test_setpoint_counts_as_read_only_after_px4_answers_the_ping():
+    relay, px4 = _relay_and_px4()
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    px4.settimeout(2.0)
+    try:
+        host, port = relay.client_url.removeprefix("udpout://").split(":")
+        gcs = M.MAVLink(None, srcSystem=245, srcComponent=190)
+        setpoint = gcs.set_position_target_local_ned_encode(
+            1, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, 1.25, -2.5, -10.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        client.sendto(setpoint.pack(gcs), (host, int(port)))
+        relay.now_s = 3.2
+        _pump_until(relay, lambda: relay.stats.to_px4 > 0)
+        # PX4 gets the client's datagram as it was, then the relay's PING (target 0/0)
+        parser = M.MAVLink(None)
+        first = parser.parse_buffer(px4.recvfrom(4096)[0])
+        assert [m.get_type() for m in first] == ["SET_POSITION_TARGET_LOCAL_NED"]
+        ping_bytes, relay_address = px4.recvfrom(4096)
+        (ping,) = parser.parse_buffer(ping_bytes)
+        assert ping.get_type() == "PING" and (ping.target_system, ping.target_component) == (0, 0)
+        assert relay.waiting_for_px4 and not relay.acknowledged((1.25, -2.5, -10.0))
+        # PX4 answers (mavlink_receiver.cpp handle_message_ping), and says something for the client
+        px4_mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        answer = px4_mav.ping_encode(ping.time_usec, ping.seq, RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
+        px4.sendto(answer.pack(px4_mav), relay_address)
+        px4.sendto(px4_mav.heartbeat_encode(2, 12, 0, 0, 3, 3).pack(px4_mav), relay_address)
+        client.settimeout(2.0)
+        relay.now_s = 3.2
+        _pump_until(relay, lambda: relay.stats.to_client > 0)
+        assert relay.acknowledged((1.25, -2.5, -10.0)) and not relay.waiting_for_px4
+        assert relay.stats.setpoints_read[-1][3:] == (3.2, 3.2)
+        # the client sees PX4's heartbeat but not the relay's PING answer
+        got = M.MAVLink(None).parse_buffer(client.recvfrom(4096)[0])
+        assert [m.get_type() for m in got] == ["HEARTBEAT"]
+        # a command counts as a request read once its PING is answered
+        client.sendto(gcs.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0,
+                                              0, 0, 0, 0).pack(gcs), (host, int(port)))
+        _pump_until(relay, lambda: relay.stats.to_px4 > 1)
+        px4.recvfrom(4096)
+        (ping2,) = parser.parse_buffer(px4.recvfrom(4096)[0])
+        assert relay.stats.requests_read == 0
+        px4.sendto(px4_mav.ping_encode(0, ping2.seq, RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
+                   .pack(px4_mav), relay_address)
+        _pump_until(relay, lambda: relay.stats.requests_read > 0)
+        assert relay.stats.requests_read == 1
+    finally:
+        client.close()
+        px4.close()
+        relay.close()
