@@ -183,12 +183,38 @@ def click_command() -> typer.main.TyperGroup:
     return typer.main.get_command(app)
 
 
+@functools.cache
+def _one_command(name: str) -> typer.main.TyperGroup | None:
+    """A click group of :data:`app` holding only the command ``name`` (None if there is none):
+    building the whole group converts every command's signature (~25 ms of each start-up on an
+    idle machine, 60 ms loaded), so ``flatuav convert ...`` builds its own alone. The group's own
+    help and unknown commands use the whole one."""
+    import copy
+
+    chosen = [c for c in app.registered_commands
+              if (c.name or (c.callback.__name__ if c.callback else "")).replace("_", "-") == name]
+    if not chosen or app.registered_groups:
+        return None
+    alone = copy.copy(app)
+    alone.registered_commands = chosen
+    return typer.main.get_command(alone)
+
+
+def _command_group(argv: list[str] | None) -> typer.main.TyperGroup:
+    args = sys.argv[1:] if argv is None else argv
+    if args and not args[0].startswith("-"):
+        group = _one_command(args[0])
+        if group is not None:
+            return group
+    return click_command()
+
+
 def _run(argv: list[str] | None) -> int:
     from .outputs import begin_command
 
     begin_command()
     try:
-        result = click_command().main(args=argv, prog_name="flatuav", standalone_mode=False)
+        result = _command_group(argv).main(args=argv, prog_name="flatuav", standalone_mode=False)
     except Interrupted as exc:
         mark_handled(exc)
         print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
