@@ -1,22 +1,5 @@
-"""A UDP relay between a MAVLink client (MAVSDK) and PX4's API link that knows when PX4 has read
-each offboard setpoint, so the HIL bridge can hold PX4's lockstep clock until it has.
-
-Why: PX4 SITL in lockstep runs as fast as the bridge steps it, while the client's setpoints travel
-on the wall clock (a Python thread, MAVSDK, UDP, PX4's MAVLink receiver thread). At 10x real time a
-4 ms step lasts 0.4 ms of wall time, so a setpoint the pilot sends "at t" reaches PX4's estimator
-and controllers one or more steps later, by an amount that depends on how busy the machine is:
-a different flight. With the relay in the path the bridge forwards each SET_POSITION_TARGET_LOCAL_NED
-itself, follows it with a PING request on the same link and does not send the next HIL_SENSOR until
-PX4 has answered that PING. PX4's receiver thread handles the messages of its UDP socket in order
-(``src/modules/mavlink/mavlink_receiver.cpp``: ``handle_message_set_position_target_local_ned``
-publishes ``trajectory_setpoint`` / ``offboard_control_mode`` at once, ``handle_message_ping``
-returns a PING whose target is 0/0 to its sender), so the answer proves the setpoint is published
-before PX4's clock moves on.
-
-Addresses (PX4 v1.14 ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``): PX4's API link listens on
-UDP 14580 + instance and sends to 14540 + instance until it hears a partner; the relay binds
-14540 + instance, so it is that partner, and serves the client on a port of its own
-(:attr:`OffboardRelay.client_url`, for MAVSDK ``udpout://``). All on 127.0.0.1.
+"""A UDP relay between a MAVLink client (MAVSDK) and PX4's API link that sees PX4 read each
+setpoint and command, so the HIL bridge can hold PX4's lockstep clock until it has.
 """
 
 from __future__ import annotations
@@ -63,6 +46,25 @@ class OffboardRelay:
         PX4 instance (ports 14540/14580 + instance).
     host:
         Loopback address of PX4 and the client.
+
+    Notes
+    -----
+    Why: PX4 SITL in lockstep runs as fast as the bridge steps it, while the client's setpoints travel
+    on the wall clock (a Python thread, MAVSDK, UDP, PX4's MAVLink receiver thread). At 10x real time a
+    4 ms step lasts 0.4 ms of wall time, so a setpoint the pilot sends "at t" reaches PX4's estimator
+    and controllers one or more steps later, by an amount that depends on how busy the machine is:
+    a different flight. With the relay in the path the bridge forwards each SET_POSITION_TARGET_LOCAL_NED
+    itself, follows it with a PING request on the same link and does not send the next HIL_SENSOR until
+    PX4 has answered that PING. PX4's receiver thread handles the messages of its UDP socket in order
+    (``src/modules/mavlink/mavlink_receiver.cpp``: ``handle_message_set_position_target_local_ned``
+    publishes ``trajectory_setpoint`` / ``offboard_control_mode`` at once, ``handle_message_ping``
+    returns a PING whose target is 0/0 to its sender), so the answer proves the setpoint is published
+    before PX4's clock moves on.
+
+    Addresses (PX4 v1.14 ``ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink``): PX4's API link listens on
+    UDP 14580 + instance and sends to 14540 + instance until it hears a partner; the relay binds
+    14540 + instance, so it is that partner, and serves the client on a port of its own
+    (:attr:`OffboardRelay.client_url`, for MAVSDK ``udpout://``). All on 127.0.0.1.
     """
 
     def __init__(self, instance: int, host: str = "127.0.0.1") -> None:

@@ -1,16 +1,5 @@
-"""MAVLink 2 framing for the HIL bridge's hot path: pack pymavlink messages and split PX4's stream.
-
-pymavlink's own ``pack`` and ``parse_buffer`` cost about 100 µs per 4 ms lockstep step in Python
-(header objects, a byte-by-byte state machine); at 10x real time a whole step has 400 µs for PX4 and
-the bridge together. This module frames the same bytes directly with :mod:`struct` and
-``fastcrc`` (pymavlink's own CRC dependency), and decodes HIL_ACTUATOR_CONTROLS (the one message
-of every step) without building a pymavlink object; every other message still goes through
-pymavlink's parser, so what the bridge understands is unchanged.
-
-Wire format (MAVLink 2, ``mavlink/pymavlink`` ``generator/mavgen_python.py``; PX4 uses the C
-library's ``mavlink_helpers.h``): ``0xFD len incompat compat seq sysid compid msgid[3] payload crc[2]
-[signature 13]``; the CRC is CRC-16/MCRF4XX over ``len..payload`` then the message's CRC_EXTRA byte;
-trailing zero bytes of the payload are not sent (the receiver pads them back).
+"""MAVLink 2 framing for the HIL bridge's hot path: pack pymavlink messages and split PX4's stream
+without pymavlink's per-message Python work (bytes as pymavlink's; wire format in :class:`Framer`).
 """
 
 from __future__ import annotations
@@ -54,6 +43,18 @@ class Framer:
     -----
     The bytes are those of pymavlink's ``msg.pack(mav)`` with ``mav.seq`` advanced by one per
     frame (unsigned, MAVLink 2); ``tests/hil/test_bridge_wire.py`` checks them against it.
+
+    pymavlink's own ``pack`` and ``parse_buffer`` cost about 100 µs per 4 ms lockstep step in Python
+    (header objects, a byte-by-byte state machine); at 10x real time a whole step has 400 µs for PX4 and
+    the bridge together. This module frames the same bytes directly with :mod:`struct` and
+    ``fastcrc`` (pymavlink's own CRC dependency), and decodes HIL_ACTUATOR_CONTROLS (the one message
+    of every step) without building a pymavlink object; every other message still goes through
+    pymavlink's parser, so what the bridge understands is unchanged.
+
+    Wire format (MAVLink 2, ``mavlink/pymavlink`` ``generator/mavgen_python.py``; PX4 uses the C
+    library's ``mavlink_helpers.h``): ``0xFD len incompat compat seq sysid compid msgid[3] payload crc[2]
+    [signature 13]``; the CRC is CRC-16/MCRF4XX over ``len..payload`` then the message's CRC_EXTRA byte;
+    trailing zero bytes of the payload are not sent (the receiver pads them back).
     """
 
     def __init__(self, system_id: int, component_id: int) -> None:
