@@ -1,10 +1,12 @@
-"""Benchmark logs/: ULog -> MCAP conversion vs pyulog's parse alone vs ``ulog2csv``, peak memory,
-and the replay of a synthetic one-hour log to a Rerun .rrd.
+"""Benchmark logs/: ``flatuav convert`` against pyulog's parse (``ULog(path)``) as whole processes,
+peak memory, ``ulog2csv``, and ``flatuav replay`` of a synthetic one-hour log to a Rerun .rrd.
 
-Each measurement runs in a fresh interpreter (``subprocess``): time of the operation only (imports
-and numba's cached-JIT loading done first, on a tiny log), peak memory = ``ru_maxrss`` at the end
-minus the RSS after imports. Targets (issue 4): convert <= 1.5x pyulog parse time, peak memory
-<= 3x the log size, one-hour replay <= 10 s.
+Times (issue 20: start-up and conversion both count): each command as a whole process, the
+median of interleaved runs (flatuav, pyulog, flatuav, ...; one warm-up each), wall and child CPU
+(user + sys), with the load average before and after. Peak memory: a separate fresh interpreter
+running the operation alone, ``ru_maxrss`` at the end minus the RSS after imports. Targets:
+convert <= 1.5x pyulog's parse (issue 20), extra memory <= 3x the log size (issue 4), one-hour
+replay <= 3 s on an idle machine (issue 20).
 
 Run: ``.venv/bin/python -m benchmarks.run --only logs --write BENCHMARKS.md``
 (``FLATUAV_BENCH_HOURS`` sets the synthetic log's length, default 1).
@@ -15,11 +17,14 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from ._process import script, time_once
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = Path(os.environ.get("FLATUAV_SAMPLE_DATA", REPO.parent / "shared" / "data")) / "ulog"
@@ -54,11 +59,7 @@ _OPS = {
 }
 
 
-def best_of(repeats: int, op: str, path: Path, out: Path, tiny: Path) -> dict[str, float]:
-    """Fastest of ``repeats`` fresh-interpreter runs (the machine is shared: take the minimum);
-    memory from the same run."""
-    runs = [measure(op, path, out, tiny) for _ in range(repeats)]
-    return min(runs, key=lambda r: r["seconds"])
+RUNS = 5  # interleaved whole-process runs per sample log
 
 
 def measure(op: str, path: Path, out: Path, tiny: Path) -> dict[str, float]:
@@ -73,13 +74,28 @@ def measure(op: str, path: Path, out: Path, tiny: Path) -> dict[str, float]:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def _row(name: str, size: int, parse: dict, ours: dict, csv: dict | None) -> str:
-    ratio = ours["seconds"] / parse["seconds"]
-    extra = max(ours["peak"] - ours["base"], 0)
+PYULOG_PARSE = "import sys; from pyulog import ULog; ULog(sys.argv[1])"
+
+
+def whole_processes(cmds: dict[str, list[str]], runs: int) -> dict[str, tuple[float, float]]:
+    """Median (wall s, child CPU s) of ``runs`` interleaved whole-process runs of each command."""
+    for argv in cmds.values():  # warm the file cache and .pyc files
+        time_once(argv, timeout_s=1800)
+    samples: dict[str, list[tuple[float, float]]] = {label: [] for label in cmds}
+    for _ in range(runs):
+        for label, argv in cmds.items():
+            samples[label].append(time_once(argv, timeout_s=1800))
+    return {label: (statistics.median(w for w, _ in got), statistics.median(c for _, c in got))
+            for label, got in samples.items()}
+
+
+def _row(name: str, size: int, times: dict, memory: dict, csv: dict | None) -> str:
+    (parse_w, parse_c), (ours_w, ours_c) = times["pyulog"], times["flatuav"]
+    extra = max(memory["peak"] - memory["base"], 0)
     csv_text = f"{csv['seconds']:.2f}" if csv else "-"
-    return (f"| {name} | {size / 1e6:.1f} | {parse['seconds']:.2f} | {ours['seconds']:.2f} | "
-            f"{ratio:.2f}x | {csv_text} | {extra / 1e6:.0f} ({extra / size:.1f}x) | "
-            f"{ours['peak'] / 1e6:.0f} |")
+    return (f"| {name} | {size / 1e6:.1f} | {parse_w:.2f} ({parse_c:.2f}) | "
+            f"{ours_w:.2f} ({ours_c:.2f}) | {ours_w / parse_w:.2f}x | {ours_c / parse_c:.2f}x | "
+            f"{csv_text} | {extra / 1e6:.0f} ({extra / size:.1f}x) | {memory['peak'] / 1e6:.0f} |")
 
 
 def run() -> str:
@@ -96,53 +112,81 @@ def run() -> str:
     synthetic_flight(synthetic, 3600.0 * hours)
     write_s = time.perf_counter() - started
     logs = sorted(SAMPLES.glob("*.ulg"), key=lambda p: p.stat().st_size)
+    flatuav = script("flatuav", ["-m", "flatuav"])
     rows = []
     totals = {"size": 0, "pyulog": 0.0, "flatuav": 0.0}
+    in_range: list[tuple[str, float, float]] = []  # (log, wall ratio, CPU ratio) of 0.4-15 MB
     csv_for = {"px4sih__mission_offboard.ulg", "pyulog__sample.ulg"}
+    load0 = os.getloadavg()[0]
     for path in [*logs, synthetic]:
         size = path.stat().st_size
-        repeats = 1 if path == synthetic else 3
-        parse = best_of(repeats, "pyulog", path, tmp / "unused", tiny)
-        ours = best_of(repeats, "flatuav", path, tmp / (path.stem + ".mcap"), tiny)
+        out = tmp / (path.stem + ".mcap")
+        times = whole_processes({
+            "flatuav": [*flatuav, "convert", str(path), "-o", str(out), "--quiet"],
+            "pyulog": [sys.executable, "-c", PYULOG_PARSE, str(path)],
+        }, 1 if path == synthetic else RUNS)
+        memory = measure("flatuav", path, out, tiny)
         csv = None
         if path.name in csv_for or path == synthetic:
             csv_dir = tmp / (path.stem + "_csv")
             csv_dir.mkdir(exist_ok=True)
             csv = measure("ulog2csv", path, csv_dir, tiny)
         name = "synthetic one-hour log" if path == synthetic else path.name
-        rows.append(_row(name, size, parse, ours, csv))
+        rows.append(_row(name, size, times, memory, csv))
         if path != synthetic:
             totals["size"] += size
-            totals["pyulog"] += parse["seconds"]
-            totals["flatuav"] += ours["seconds"]
-    replay = measure("replay", synthetic, tmp / "synthetic.rrd", tiny)
-    rrd_size = (tmp / "synthetic.rrd").stat().st_size
+            totals["pyulog"] += times["pyulog"][0]
+            totals["flatuav"] += times["flatuav"][0]
+            if 0.35e6 <= size <= 15e6:
+                in_range.append((path.name, times["flatuav"][0] / times["pyulog"][0],
+                                 times["flatuav"][1] / times["pyulog"][1]))
+    load1 = os.getloadavg()[0]
+    rrd = tmp / "synthetic.rrd"
+    replay_times = whole_processes({
+        "flatuav": [*flatuav, "replay", str(synthetic), "--save", str(rrd)],
+        "pyulog": [sys.executable, "-c", PYULOG_PARSE, str(synthetic)],
+    }, 1)
+    replay = measure("replay", synthetic, tmp / "synthetic_mem.rrd", tiny)
+    load2 = os.getloadavg()[0]
+    rrd_size = rrd.stat().st_size
     mcap_size = (tmp / "synthetic_1h.mcap").stat().st_size
+    worst = max(in_range, key=lambda r: r[1])
+    met = "**met**" if worst[1] <= 1.5 else "**not met**"
+    replay_met = "met" if replay_times["flatuav"][0] <= 3.0 else "not met"
     lines = [
-        "ULog -> MCAP (`flatuav convert`) against pyulog 1.3.0 parsing alone (`ULog(path)`) and "
-        "pyulog's `ulog2csv`, each in a fresh interpreter, times of the operation only (best of 3 "
-        "runs for the sample logs, one run for the synthetic log and ulog2csv; the 2 cores are "
-        "shared with other jobs, so single runs vary by 2-10x). Peak "
-        "memory: extra RSS over the interpreter after imports (and as a multiple of the log size); "
-        "absolute peak RSS in the last column. Targets: convert <= 1.5x pyulog parse, extra "
-        "memory <= 3x log size, one-hour replay <= 10 s.",
+        "`flatuav convert LOG -o OUT.mcap` against pyulog 1.3.0's parse (`python -c \"from pyulog "
+        "import ULog; ULog(path)\"`), both as whole processes (start-up counts), the median of "
+        f"{RUNS} interleaved runs (one run for the synthetic log): wall s (child CPU s, user + sys); "
+        "pyulog's `ulog2csv` once, in-process. Peak memory from a separate fresh interpreter: "
+        "extra RSS over the interpreter after imports (and as a multiple of the log size); "
+        f"absolute peak RSS in the last column. Load average {load0:.1f} -> {load1:.1f} on 2 "
+        "cores during the conversions (a shared machine inflates wall time; CPU time much less).",
         "",
-        "| log | MB | pyulog parse s | flatuav convert s | ratio | ulog2csv s | extra peak MB | "
-        "peak RSS MB |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| log | MB | pyulog parse s | flatuav convert s | wall ratio | CPU ratio | ulog2csv s | "
+        "extra peak MB | peak RSS MB |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
         *rows,
         f"| **all {len(logs)} sample logs** | {totals['size'] / 1e6:.1f} | "
         f"{totals['pyulog']:.2f} | {totals['flatuav']:.2f} | "
-        f"{totals['flatuav'] / totals['pyulog']:.2f}x | | | |",
+        f"{totals['flatuav'] / totals['pyulog']:.2f}x | | | | |",
+        "",
+        f"- logs of 0.35-15 MB ({len(in_range)}): worst wall ratio {worst[1]:.2f}x ({worst[0]}), "
+        f"median {statistics.median(r[1] for r in in_range):.2f}x; CPU ratios "
+        f"{min(r[2] for r in in_range):.2f}-{max(r[2] for r in in_range):.2f}x. Target (issue 20) "
+        f"<= 1.5x: {met}.",
         "",
         f"Synthetic log: {3600 * hours:.0f} s, 11 topics at PX4-like rates (592 msg/s), written "
         f"in {write_s:.1f} s by `flatuav.logs.ulog_writer.synthetic_flight`; its MCAP is "
         f"{mcap_size / 1e6:.0f} MB.",
         "",
-        "| replay (one-hour log -> .rrd) | s | extra peak MB | .rrd MB | target |",
+        "| replay (one-hour log -> .rrd), whole process | wall s (CPU s) | extra peak MB | "
+        ".rrd MB | target |",
         "|---|---:|---:|---:|---|",
-        f"| `flatuav replay LOG --save OUT.rrd` | {replay['seconds']:.2f} | "
-        f"{max(replay['peak'] - replay['base'], 0) / 1e6:.0f} | {rrd_size / 1e6:.0f} | <= 10 s |",
+        f"| `flatuav replay LOG --save OUT.rrd` | {replay_times['flatuav'][0]:.2f} "
+        f"({replay_times['flatuav'][1]:.2f}) | {max(replay['peak'] - replay['base'], 0) / 1e6:.0f} "
+        f"| {rrd_size / 1e6:.0f} | <= 3 s idle: {replay_met} at load {load1:.1f} -> {load2:.1f} |",
+        f"| reference: pyulog `ULog(path)` of the same log | {replay_times['pyulog'][0]:.2f} "
+        f"({replay_times['pyulog'][1]:.2f}) | | | |",
     ]
     shutil.rmtree(tmp, ignore_errors=True)
     return "\n".join(lines)

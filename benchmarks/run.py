@@ -42,6 +42,18 @@ def machine_line() -> str:
     )
 
 
+def load_line(before: tuple[float, float, float], after: tuple[float, float, float]) -> str:
+    """The load average (1 and 5 min) at the start and the end of a section, and whether the
+    machine was busy: its figures are comparable to a quiet machine's only when it was not."""
+    cores = os.cpu_count() or 1
+    busy = max(before[0], after[0], before[1], after[1]) > 0.5 * cores
+    return (f"load average {before[0]:.1f} (5 min {before[1]:.1f}) at the start, {after[0]:.1f} "
+            f"(5 min {after[1]:.1f}) at the end on {cores} cores"
+            + (": **measured under load** (other jobs on the cores; each figure's reference ran "
+               "in the same run, so the ratios hold better than the absolute times)" if busy
+               else ": quiet"))
+
+
 def _replace_section(text: str, name: str, body: str) -> str:
     start, end = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
     block = f"{start}\n{body.strip()}\n{end}"
@@ -65,8 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         module = importlib.import_module(f"benchmarks.bench_{name}")
         print(f"== bench {name}", flush=True)
+        load_before = os.getloadavg()
         body = module.run()
-        body = f"## {name}\n\nMachine: {machine_line()}\n\n{body.strip()}"
+        load = load_line(load_before, os.getloadavg())
+        body = f"## {name}\n\nMachine: {machine_line()}; {load}\n\n{body.strip()}"
         print(body, flush=True)
         text = _replace_section(text, name, body)
     if args.write:
