@@ -37,6 +37,24 @@ def px4_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def px4_threads_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds so far of each of PX4's threads, by name (``wq:INS0`` is EKF2, ``sim_rcv`` /
+    ``sim_send`` simulator_mavlink, ``mavlink_ifN`` the MAVLink links, ``logger``...)."""
+    out: dict[str, float] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat.rsplit(")", 1)[1].split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return out
+
+
+PX4_THREADS: dict[str, float] = {}  # the hover's per-thread CPU s of PX4, for run()'s table
+
+
 def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float, float, float]:
     """(rate, simulated s, wall s, bridge CPU s, PX4 CPU s) of the bridge + PX4, no client,
     from lockstep start."""
@@ -51,9 +69,13 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float, float, float]:
         if bridge.stats.lockstep_started_s is not None and "t0" not in marks:
             marks.update(t0=t_s, w0=time.monotonic(), c0=time.process_time(),
                          p0=px4_cpu_s(bridge.px4.proc.pid))
+            marks["threads0"] = px4_threads_cpu_s(bridge.px4.proc.pid)
         if "t0" in marks and "t1" not in marks and t_s - marks["t0"] >= sim_s:
             marks.update(t1=t_s, w1=time.monotonic(), c1=time.process_time(),
                          p1=px4_cpu_s(bridge.px4.proc.pid))
+            after = px4_threads_cpu_s(bridge.px4.proc.pid)
+            PX4_THREADS.update({k: (v - marks["threads0"].get(k, 0.0)) / (t_s - marks["t0"])
+                                for k, v in after.items()})
             bridge.stop()
 
     thread = threading.Thread(target=bridge.run, args=(on_step,), daemon=True)
@@ -177,6 +199,14 @@ def run() -> str:
         "| run | bridge process ms/s | PX4 ms/s | PX4's share | sim s per CPU s |",
         "|---|---:|---:|---:|---:|",
         *splits,
+        "",
+        "PX4's CPU by thread in the hover (ms per simulated s): "
+        + ", ".join(f"{name} {ms * 1e3:.1f}" for name, ms in sorted(
+            PX4_THREADS.items(), key=lambda kv: -kv[1])[:12])
+        + ". `sim_rcv`/`sim_send` are simulator_mavlink (our HIL messages in, its actuator "
+          "outputs out), `wq:INS0` EKF2, `wq:rate_ctrl` the rate controller, `mavlink_if0..3` "
+          "PX4's four MAVLink links (GCS, API, payload, gimbal: px4-rc.mavlink), streaming "
+          "telemetry on PX4's clock whether or not a client listens.",
         "",
         "When PX4 read each moving offboard setpoint (take-off ramp and plan, 50 Hz), on its own "
         "clock, against the step it was sent for (0 = read before that step's HIL_SENSOR; from "
