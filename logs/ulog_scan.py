@@ -12,6 +12,9 @@ import numpy as np
 
 #: Inputs (bytes walked or gathered) from which the numba-compiled kernels are used.
 JIT_MIN_BYTES = 4 << 20
+#: Data sections from which the compiled walk does it all: its start-up (importing numba, loading
+#: its cached machine code, ~0.5 s) costs less than :func:`_walk_clean`'s 0.3-0.8 us a header.
+CLEAN_MAX_BYTES = 48 << 20
 #: Headers the plain-Python walk tries before it hands over to the compiled one (damaged data).
 PLAIN_MAX_STEPS = 100_000
 
@@ -224,7 +227,8 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
         Message header offsets (int64), types (uint8) and payload sizes (uint16) of the messages
         pyulog would parse; ``events`` is an (n, 4) int64 array ``(kind, a, b, c)``.
     """
-    clean, stopped = _walk_clean(buf, start, read_until)
+    clean, stopped = (_walk_clean(buf, start, read_until) if buf.shape[0] - start < CLEAN_MAX_BYTES
+                      else ([], start))
     if clean:
         head = np.asarray(clean, dtype=np.int64)
         head_types = np.asarray(buf[head + 2], dtype=np.uint8)
