@@ -12,6 +12,9 @@ import numpy as np
 
 #: Inputs (bytes walked or gathered) from which the numba-compiled kernels are used.
 JIT_MIN_BYTES = 4 << 20
+#: Data sections from which the compiled walk does it all: its start-up (importing numba, loading
+#: its cached machine code, ~0.5 s) costs less than :func:`_walk_clean`'s 0.3-0.8 us a header.
+CLEAN_MAX_BYTES = 48 << 20
 #: Headers the plain-Python walk tries before it hands over to the compiled one (damaged data).
 PLAIN_MAX_STEPS = 100_000
 
@@ -172,6 +175,32 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
     return count, n_events, pos, has_sync
 
 
+def _walk_clean(buf: np.ndarray, start: int, read_until: int) -> tuple[list[int], int]:
+    """Header offsets of the clean run of messages from ``start``, and where it stopped.
+
+    The loop of :func:`_walk` for what a healthy log holds, on Python ints (a memoryview of the
+    bytes): known types whose payload ends inside the file and the segment. It stops at the first
+    header that is anything else (damage, an unknown type, truncation, the segment's end, a 'D'
+    too short), where :func:`_walk` takes over and decides what it is, so together they find what
+    :func:`_walk` alone finds. About 0.3 µs a message, against 10 µs for :func:`_walk` in Python
+    and no numba to import.
+    """
+    view = memoryview(buf)
+    known = bytes(KNOWN_DATA_TYPES.astype(np.uint8))
+    end_of_data = min(len(view), read_until)
+    found: list[int] = []
+    append = found.append
+    pos = start
+    while pos + 3 <= end_of_data:
+        msg_type = view[pos + 2]
+        end = pos + 3 + (view[pos] | (view[pos + 1] << 8))
+        if end > end_of_data or not known[msg_type] or (msg_type == 68 and end - pos < 5):
+            break
+        append(pos)
+        pos = end
+    return found, pos
+
+
 def walk_segment(buf: np.ndarray, start: int, read_until: int,
                  has_sync: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool]:
     """Walk one segment of the data section.
@@ -197,8 +226,20 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
     -----
     Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
     (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
-    log never imports numba (~1 s of start-up).
+    log never imports numba (~1 s of start-up). Both take over only where :func:`_walk_clean`
+    met the first header that is not plainly a message.
     """
+    clean, stopped = (_walk_clean(buf, start, read_until) if buf.shape[0] - start < CLEAN_MAX_BYTES
+                      else ([], start))
+    if clean:
+        head = np.asarray(clean, dtype=np.int64)
+        head_types = np.asarray(buf[head + 2], dtype=np.uint8)
+        head_sizes = (np.asarray(buf[head], dtype=np.uint16)
+                      | (np.asarray(buf[head + 1], dtype=np.uint16) << 8))
+        offsets, types, sizes, events, end, sync_left = walk_segment(buf, stopped, read_until,
+                                                                     has_sync)
+        return (np.concatenate([head, offsets]), np.concatenate([head_types, types]),
+                np.concatenate([head_sizes, sizes]), events, end, sync_left)
     dummy_i8 = np.zeros(0, dtype=np.int64)
     dummy_u8 = np.zeros(0, dtype=np.uint8)
     dummy_u16 = np.zeros(0, dtype=np.uint16)
@@ -266,26 +307,40 @@ def _gather_segments(buf, starts, sizes, total):
     return out
 
 
+def _items(buf: np.ndarray, width: int) -> np.ndarray:
+    """A read-only view of ``buf`` as one ``width``-byte item starting at every byte offset."""
+    base = np.ascontiguousarray(buf)
+    count = max(base.shape[0] - width + 1, 0)
+    view = np.ndarray(shape=(count,), dtype=np.dtype((np.void, width)), buffer=base,
+                      strides=(1,))
+    view.flags.writeable = False
+    return view
+
+
 def gather_rows(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
-    """Copy ``width`` bytes from each start offset into an (n, width) uint8 array."""
-    if starts.shape[0] * width >= JIT_MIN_BYTES:
-        return _compiled().gather_rows(buf, starts, width)
-    return np.asarray(buf[starts[:, None] + np.arange(width)]).reshape(starts.shape[0], width)
+    """Copy ``width`` bytes from each start offset into an (n, width) uint8 array.
+
+    One fixed-size item copy per start from a view of the file as overlapping items: 29 ms for a
+    one-hour log's 360 000 48-byte rows, where the numba kernel's first call in a process took
+    seconds (loading its machine code) and a 2-D fancy index 62 ms.
+    """
+    if not starts.shape[0] or width <= 0:
+        return np.empty((starts.shape[0], max(width, 0)), dtype=np.uint8)
+    return _items(buf, width)[starts].view(np.uint8).reshape(starts.shape[0], width)
 
 
 def gather_u16(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Little-endian uint16 at each offset, as int64."""
-    if starts.shape[0] * 2 >= JIT_MIN_BYTES:
-        return _compiled().gather_u16(buf, starts)
-    return np.asarray(buf[starts], dtype=np.int64) | (np.asarray(buf[starts + 1], dtype=np.int64) << 8)
+    if not starts.shape[0]:
+        return np.zeros(0, dtype=np.int64)
+    return _items(buf, 2)[starts].view("<u2").astype(np.int64)
 
 
 def gather_u64(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Little-endian uint64 at each offset."""
-    if starts.shape[0] * 8 >= JIT_MIN_BYTES:
-        return _compiled().gather_u64(buf, starts)
-    rows = np.ascontiguousarray(buf[starts[:, None] + np.arange(8)])
-    return rows.view("<u8").reshape(-1).astype(np.uint64)
+    if not starts.shape[0]:
+        return np.zeros(0, dtype=np.uint64)
+    return _items(buf, 8)[starts].view("<u8").astype(np.uint64)
 
 
 def gather_segments(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray,

@@ -63,6 +63,16 @@ def _port_free(port: int, kind: int) -> bool:
     return True
 
 
+def api_link_ports(instance: int, mavlink_ports: dict[str, int] | None = None) -> tuple[int, int]:
+    """(the UDP port PX4's API link listens on, the UDP port it sends to) for PX4 instance
+    ``instance``: ``udp_offboard_port_local`` and ``udp_offboard_port_remote`` of
+    ``px4-rc.mavlink``, from the run's own port map (:func:`mavlink_port_map`) when it has one,
+    else PX4's 14580 + N and 14540 + N (14549 for every instance above 9)."""
+    if mavlink_ports:
+        return mavlink_ports["udp_offboard_port_local"], mavlink_ports["udp_offboard_port_remote"]
+    return 14580 + instance, API_PORT + min(instance, 9)
+
+
 def free_udp_ports(count: int) -> list[int]:
     """``count`` distinct UDP ports on 127.0.0.1 that were free a moment ago (the kernel's choice:
     bound together at port 0, then released)."""
@@ -279,9 +289,7 @@ class Px4Process:
     @property
     def api_port(self) -> int:
         """The UDP port PX4 sends its API link to (where MAVSDK listens)."""
-        if self.mavlink_ports:
-            return self.mavlink_ports["udp_offboard_port_remote"]
-        return API_PORT + self.instance if self.instance <= 9 else API_PORT + 9
+        return api_link_ports(self.instance, self.mavlink_ports)[1]
 
     @property
     def mavsdk_url(self) -> str:
