@@ -493,11 +493,27 @@ class HilBridge:
             self._hold.notify_all()
         started = time.monotonic()
         while self._held() and not self._stop.is_set():
+            if self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
+                raise self._died("closed the connection while its clock was held (died?)")
             if time.monotonic() - started > HOLD_LIMIT_S:
                 raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
                                   f"for {HOLD_LIMIT_S:g} s (wall) without moving on or PX4 reading "
                                   f"its setpoint")
             self._idle(0.05)
+
+    def _px4_gone(self) -> bool:
+        """True when PX4 has exited (the one this bridge or its caller started) or closed the TCP
+        connection (seen without reading: a PX4 held between steps sends nothing to read)."""
+        if self.px4 is not None and self.px4.poll() is not None:
+            return True
+        if self.conn is None:
+            return False
+        try:
+            return self.conn.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:  # reset
+            return True
 
     def _idle(self, seconds: float) -> None:
         """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving both."""

@@ -107,6 +107,28 @@ def test_px4_dying_mid_run_is_reported_and_log_closed(tmp_path, close):
     assert truth.index[-1] == pytest.approx(1.0, abs=0.01)
 
 
+def test_px4_dying_while_a_client_holds_its_clock_is_reported_at_once(tmp_path):
+    """A client holding PX4's clock (HilBridge.run_until) waits for PX4 between two steps, when
+    PX4 sends nothing: PX4 closing its connection then is its death, reported as such, not as the
+    client's hold running out 30 s (wall) later."""
+    import socket
+
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20))
+    thread, result = run_in_thread(bridge)
+    standin = Px4StandIn("127.0.0.1", bridge.port)
+    standin.connect()
+    serving = threading.Thread(target=standin.run, args=(60.0,), daemon=True)
+    serving.start()
+    bridge.run_until(0.5)
+    assert bridge.wait_until(0.5, 20.0) and bridge.parked_s == pytest.approx(0.5)
+    standin.sock.shutdown(socket.SHUT_RDWR)  # PX4's end of the connection closes
+    thread.join(10)
+    err = result.get("error")
+    assert isinstance(err, BridgeError), result
+    assert "closed the connection while its clock was held" in str(err) and "t=0.500" in str(err), err
+    serving.join(10)
+
+
 def test_no_px4_within_timeout(tmp_path):
     bridge = HilBridge(BridgeConfig(port=0, connect_timeout_s=0.3, record=tmp_path / "n.mcap"))
     with pytest.raises(BridgeError, match="no PX4 connected .* within 0.3 s"):
