@@ -34,7 +34,23 @@ SETTLE_M = 0.05  # the first point is reached when within this (and slower than 
 SETTLE_SPEED_M_S = 0.1
 SETTLE_WINDOW_S = 1.0  # ... on average over this long (PX4's estimate is noisy under GPS noise)
 SETTLE_SPREAD_M = 0.2  # ... never farther than this in that window
-SETTLE_GIVE_UP_M = 0.5  # after 30 s: the plan starts anyway when this close on average (a note)
+SETTLE_GIVE_UP_S = 30.0  # simulated s after the climb: then the plan starts anyway ...
+SETTLE_GIVE_UP_M = 0.5  # ... when this close on average (a note says so); farther, it failed
+#: Simulated s the pilot holds the first point after the climb before the first settle check: a
+#: fixed time on PX4's clock, and the check is made there and every SETTLE_WINDOW_S after it only,
+#: so the plan starts on the same step at any speed (a check every 20 ms against MAVSDK's
+#: telemetry, which trails PX4's clock by more steps the faster it runs, did not).
+SETTLE_HOLD_S = 2.5
+#: Simulated s after lockstep began (PX4's outputs running) before which the pilot does not start
+#: the take-off: a fixed step, however long PX4's boot, health checks and parameters took in wall
+#: time. It must come after them: EKF2 is healthy on our sensors about 6 s after lockstep
+#: begins (noticed on the wall clock while the clock runs freely, so a little later the faster it
+#: runs), then the EKF origin and each parameter take REQUEST_ALLOW_S: the grasp's 13 parameters
+#: ended at 12.7 s, past the 12 s first chosen, which made the take-off's step depend on speed.
+TAKE_OFF_AFTER_LOCKSTEP_S = 20.0
+#: Simulated s PX4 gets to answer a command or a parameter set (it answers within a few of its
+#: 4 ms steps; MAVSDK retries after 1 s of wall time, which PX4's frozen clock would not see).
+REQUEST_ALLOW_S = 0.5
 ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
 ARM_RETRY_S = 0.5
 
@@ -92,6 +108,11 @@ class Px4Flight:
     said: list[str] = field(default_factory=list)
     stage: str = "starting"
     failure: BaseException | None = None
+    #: For each offboard setpoint that moved (take-off ramp, plan): how much later than meant it
+    #: reached PX4, on PX4's lockstep clock (s; 0 = read before the step it was sent for). From
+    #: the bridge's relay, which sees PX4 read it (:mod:`flatuav.hil.bridge.relay`).
+    setpoint_lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hold_clock: bool = True
 
     @property
     def rate(self) -> float:
@@ -151,6 +172,7 @@ def run_px4_flight(
     sim_timeout_s: float | None = None,
     cancel: threading.Event | None = None,
     vehicle: Any | None = None,
+    hold_clock: bool = True,
 ) -> Px4Flight:
     """One flight of ``plan`` on real PX4 SITL (none_iris) flying our plant through ``flatuav hil``
     in lockstep; what happened is returned, not raised (``failure``).
@@ -193,6 +215,10 @@ def run_px4_flight(
     vehicle:
         The plant's vehicle (:class:`flatuav.planning.vehicle.VehicleParams` or a TOML path;
         default: the plan's own vehicle block, else the default vehicle).
+    hold_clock:
+        The bridge holds PX4's lockstep clock at each setpoint's time until PX4 has read that
+        setpoint (see Notes). ``False``: the pilot chases the clock as it runs (for measuring
+        what the hold prevents).
 
     Returns
     -------
@@ -212,33 +238,47 @@ def run_px4_flight(
     (the bridge's ``t_s``).
     PX4 is started from the calling thread with PR_SET_PDEATHSIG and dies with it; its process
     group is stopped at the end whatever happened.
+
+    The client cannot fall behind PX4's clock: MAVSDK talks to PX4 through the bridge's relay
+    (:mod:`flatuav.hil.bridge.relay`, on the run's own API-link ports with ``own_ports``), and with
+    ``hold_clock`` the pilot asks the bridge to stop before the HIL_SENSOR of each setpoint's time
+    (:meth:`HilBridge.run_until`) and to start again only once PX4 has read the setpoint. At 10x
+    real time a step is 0.4 ms of wall time, less than a Python thread, MAVSDK and PX4's MAVLink
+    receiver take to pass a setpoint on, so without the hold the setpoints land steps late by an
+    amount that depends on the machine's load (:attr:`Px4Flight.setpoint_lateness_s` measures it).
+    Blocking MAVSDK calls (commands, parameters, the EKF origin) are read by PX4 on a known step
+    and answered within REQUEST_ALLOW_S simulated; the take-off starts TAKE_OFF_AFTER_LOCKSTEP_S
+    after lockstep began and the plan on a fixed step of the settle rule
+    (:meth:`_Pilot.take_off_to`), so the same flight is flown at any speed.
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.geodesy import PX4_SITL_HOME, geodetic_to_ned
-    from flatuav.hil.bridge.px4_process import Px4Process, mavlink_port_map, px4_binary
+    from flatuav.hil.bridge.px4_process import Px4Process, px4_binary
 
     px4_binary(Path(px4_dir))  # InputError before anything starts
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "flight_px4.mcap"
     mcap.unlink(missing_ok=True)
     geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
-    ports = mavlink_port_map(Path(px4_dir)) if own_ports else None
     if vehicle is None:
         vehicle = getattr(plan, "vehicle", None)
-    bridge = _reserve_bridge(instance, own_ports, speed, geo, mcap, conditions, vehicle)
+    bridge = _reserve_bridge(instance, Path(px4_dir) if own_ports else None, speed, geo, mcap,
+                             conditions, vehicle)
     flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan,
-                       instance=bridge.cfg.instance)
+                       instance=bridge.cfg.instance, hold_clock=hold_clock)
     wall0 = time.monotonic()
     errors: list[BaseException] = []
     thread = None
     link = None
+    pilot = None
     stream = offboard_stream(plan)
     sim_limit = (float(plan.duration_s) + 400.0) if sim_timeout_s is None else float(sim_timeout_s)
     interrupt: BaseException | None = None
     try:
         shutil.rmtree(out / "px4", ignore_errors=True)
         bridge.px4 = Px4Process(Path(px4_dir), bridge.cfg.instance, bridge.port, 10016,
-                                workdir=out / "px4", mavlink_ports=ports, die_with_thread=True)
+                                workdir=out / "px4", mavlink_ports=bridge.cfg.mavlink_ports,
+                                die_with_thread=True)
 
         def serve() -> None:
             try:
@@ -261,20 +301,25 @@ def run_px4_flight(
         from flatuav.firmware_bridge.upload_link import VehicleLink
 
         flight.stage = "connecting"
-        link = VehicleLink(bridge.px4.mavsdk_url, 90.0, None)
-        pilot = _Pilot(bridge, link, errors, deadline, progress, sim_limit, cancel)
+        link = VehicleLink(bridge.relay.client_url, 90.0, None)  # through the bridge's relay
+        pilot = _Pilot(bridge, link, errors, deadline, progress, sim_limit, cancel, hold_clock)
         flight.stage = "health"
         pilot.wait_health(180.0)
         # PX4's local frame is about its EKF origin, not the plan's home: shift the plan into it,
         # as `flatuav upload` does (firmware_bridge/upload_flight.py fly_offboard)
-        origin, _ = link.local_origin()
+        origin, _ = pilot.request(link.local_origin, "asking PX4 for its EKF origin")
         flight.plan_offset_ned_m = geodetic_to_ned(geo.lat_deg, geo.lon_deg, geo.alt_m, origin, "px4")
         stream = stream.shifted(flight.plan_offset_ned_m)
         flight.stage = "parameters"
         for name, value in (params or {}).items():
-            _set_param(link, name, value)
+            pilot.request(lambda name=name, value=value: _set_param(link, name, value),
+                          f"setting {name}")
         flight.params = dict(params or {})
         flight.stage = "take-off"
+        # the flight starts at the same step of PX4's clock however fast the bridge ran until
+        # here (health and parameters took wall time): same estimator state, same flight
+        pilot.wait_sim_until(bridge.stats.lockstep_started_s + TAKE_OFF_AFTER_LOCKSTEP_S,
+                             "waiting for the take-off time")
         pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]))
         flight.settle_error_m = pilot.distance_to(stream.position_ned_m[0])
         flight.notes.extend(pilot.notes)
@@ -299,11 +344,14 @@ def run_px4_flight(
         flight.failure = VehicleError(f"PX4 flight failed while {flight.stage}: "
                                       f"{type(exc).__name__}: {exc}".splitlines()[0])
     finally:
+        bridge.release()  # PX4 runs freely again: nothing waits for the pilot any more
         if link is not None:  # PX4's own last warnings (STATUSTEXT), e.g. a failsafe: the why
             flight.said = link.said_since(wall0, most=8)
             if flight.failure is not None:
                 link.quote_what_it_said(flight.failure, wall0, "PX4")
             link.close()
+        if pilot is not None and bridge.relay is not None:
+            flight.setpoint_lateness_s = pilot.lateness_s(bridge.relay.stats.setpoints_read)
         flight.sim_s = bridge.t_s
         bridge.stop()
         if thread is not None:
@@ -328,17 +376,22 @@ def run_px4_flight(
     return flight
 
 
-def _reserve_bridge(instance: int | None, own_ports: bool, speed: float, home: Any, mcap: Path,
+def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: float, home: Any, mcap: Path,
                     conditions: Any, vehicle: Any):
     """A bridge listening on TCP 4560 + N for a free PX4 instance N (the bound port is the
-    reservation: a second run on this machine cannot get the same N)."""
+    reservation: a second run on this machine cannot get the same N), relaying PX4's API link
+    (on the ports of its own map, from the build ``own_ports_of``, when given)."""
     from flatuav.hil.bridge import BridgeConfig, HilBridge
+    from flatuav.hil.bridge.px4_process import mavlink_port_map
     from flatuav.hil.bridge.server import BridgeError
     from flatuav.hil.conditions import FlightConditions
 
+    own_ports = own_ports_of is not None
+
     def make(n: int):
+        ports = mavlink_port_map(own_ports_of) if own_ports_of is not None else None
         return HilBridge(BridgeConfig(instance=n, speed=speed, home=home, record=mcap, connect_timeout_s=90.0,
-                                      vehicle=vehicle,
+                                      vehicle=vehicle, offboard_relay=True, mavlink_ports=ports,
                                       conditions=conditions if conditions is not None else FlightConditions()))
 
     if instance is not None:
@@ -380,12 +433,17 @@ class _Pilot:
 
     def __init__(self, bridge: Any, link: Any, errors: list, deadline: float,
                  progress: Callable[[str, float, float], None] | None,
-                 sim_limit_s: float = math.inf, cancel: threading.Event | None = None) -> None:
+                 sim_limit_s: float = math.inf, cancel: threading.Event | None = None,
+                 hold_clock: bool = True) -> None:
         self.bridge, self.link, self.errors, self.deadline = bridge, link, errors, deadline
         self.progress = progress
         self.sim_limit_s, self.cancel = sim_limit_s, cancel
+        self.hold_clock = hold_clock and bridge.relay is not None
         self.seen_armed = self.seen_offboard = False
         self.notes: list[str] = []
+        self._meant_s: float | None = None  # simulated time the next setpoint is meant for
+        self._unread: tuple[float, float, float] | None = None  # sent, not yet waited for
+        self.sent: list[tuple[float | None, tuple[float, float, float]]] = []  # (meant s, NED m)
 
     def _check(self, doing: str) -> None:
         if self.errors:
@@ -407,6 +465,7 @@ class _Pilot:
         """Until PX4 reports every health check ok (EKF2 converged on our HIL sensors), at most
         ``timeout_sim_s`` of simulated time (EKF2 converges on PX4's lockstep clock)."""
         limit = self.bridge.t_s + timeout_sim_s
+        self._free()  # EKF2 converges on PX4's clock: let it run
         while not self.link.telemetry.health_all_ok():
             self._check("waiting for PX4's health (EKF2, sensors)")
             if self.bridge.t_s > limit:
@@ -451,9 +510,72 @@ class _Pilot:
                 self.send(hold_at[0], np.zeros(3), np.zeros(3), hold_at[1])
 
     def _wait_sim(self, t_s: float, doing: str) -> None:
-        while self.bridge.t_s < t_s:
+        """Until the bridge's clock reaches ``t_s``; with the hold, the bridge stops there (and
+        first waits for PX4 to read the setpoint sent since the last wait)."""
+        if self.hold_clock:
+            self.bridge.run_until(t_s, self._unread)
+        self._unread = None
+        while not self.bridge.wait_until(t_s, 0.05):
             self._check(doing)
-            time.sleep(0.001)
+        dt = self.bridge.dt_s  # meant for the step at or after t_s (where the hold stops)
+        self._meant_s = math.ceil(t_s / dt - 1e-6) * dt
+
+    def wait_sim_until(self, t_s: float, doing: str) -> None:
+        """Until PX4's clock reaches ``t_s`` (held there with the hold); at once if it has."""
+        self._wait_sim(max(t_s, self.bridge.t_s + 1e-6), doing)
+
+    def _free(self) -> None:
+        """Before a wait on the wall clock or a blocking MAVSDK call: PX4 answers on its own
+        clock, so it must run."""
+        self.bridge.release()
+        self._meant_s = None  # a setpoint sent now is meant for no step in particular
+
+    def request(self, call: Callable[[], Any], doing: str) -> Any:
+        """Run a blocking MAVSDK request (a command, a parameter set, a message request) so that
+        PX4 reads it on this step and its answer comes within REQUEST_ALLOW_S simulated: with the
+        hold, PX4's clock waits here until PX4 has read the request, runs on to REQUEST_ALLOW_S
+        later (PX4 answers on its own clock meanwhile) and stops there, so what follows starts on
+        a known step."""
+        relay = self.bridge.relay
+        if not self.hold_clock:
+            self._free()
+            return call()
+        if self._unread is not None:  # PX4 reads the last setpoint first
+            self._wait_sim(self.bridge.t_s + 1e-6, doing)
+        until = self.bridge.t_s + REQUEST_ALLOW_S
+        read_before = relay.stats.requests_read
+        self.bridge.run_until(until, after_request=read_before)
+        try:
+            result = call()
+        finally:
+            if relay.stats.requests_read <= read_before:
+                # answered without PX4 reading a request (MAVSDK had it, or failed before
+                # sending): nothing to wait for, or the clock would stand still
+                self.bridge.run_until(until, after_request=-1)
+            self._unread = None
+            self._wait_sim(until, doing)
+        return result
+
+    def lateness_s(self, read: list[tuple[float, float, float, float, float]]) -> np.ndarray:
+        """How much later than meant each moving setpoint reached PX4 (s of PX4's clock), from the
+        relay's record ``read`` of what PX4 read when (:class:`~flatuav.hil.bridge.relay.RelayStats`)."""
+        import struct
+
+        f32 = struct.Struct("<3f")
+        late, j, previous = [], 0, None
+        for meant_s, xyz in self.sent:
+            want = f32.unpack(f32.pack(*xyz))
+            moved = want != previous
+            previous = want
+            while j < len(read) and read[j][:3] != want:
+                j += 1
+            if j == len(read):
+                break
+            # a repeat of the same point could match MAVSDK's own resend of it; one sent while
+            # the bridge ran freely (before a wait) was meant for no step
+            if moved and meant_s is not None:
+                late.append(read[j][4] - (meant_s - self.bridge.dt_s))
+        return np.round(np.asarray(late, dtype=float), 6)
 
     def position(self) -> np.ndarray:
         p = self.link.telemetry.position_velocity_ned()
@@ -470,10 +592,15 @@ class _Pilot:
         self.link.offboard.set_position_velocity_acceleration_ned(
             PositionNedYaw(*(float(c) for c in p), yaw), VelocityNedYaw(*(float(c) for c in v), yaw),
             AccelerationNed(*(float(c) for c in a)))
+        self._unread = (float(p[0]), float(p[1]), float(p[2]))
+        self.sent.append((self._meant_s, self._unread))
 
     def _play(self, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, yaw: np.ndarray,
               stage: str) -> None:
-        """Send sample k once the simulated clock reaches its time (from now)."""
+        """Send sample k once the simulated clock reaches its time (from now: with the hold, from
+        the next step, where the bridge stops first)."""
+        if self.hold_clock:
+            self._wait_sim(self.bridge.t_s + 1e-6, stage)
         t0 = self.bridge.t_s
         for k in range(len(t)):
             self._wait_sim(t0 + t[k], stage)
@@ -485,10 +612,17 @@ class _Pilot:
 
     def take_off_to(self, point: np.ndarray, yaw_rad: float) -> None:
         """Offboard from the ground: a smooth climb (minimum jerk, velocity/acceleration
-        feed-forward) to ``point``, then hold until, on average over SETTLE_WINDOW_S (simulated),
-        within SETTLE_M and slower than SETTLE_SPEED_M_S, never farther than SETTLE_SPREAD_M (an
-        average, so that a noisy estimate settles too). After 30 s simulated the plan starts
-        anyway within SETTLE_GIVE_UP_M (a note says so); farther, the take-off failed."""
+        feed-forward) to ``point``, then hold it (simulated time throughout).
+
+        The settle rule: the point is held SETTLE_HOLD_S, then checked there and every
+        SETTLE_WINDOW_S after it (and only there): settled when, on average over the last
+        SETTLE_WINDOW_S of PX4's estimate, within SETTLE_M and slower than SETTLE_SPEED_M_S, and
+        never farther than SETTLE_SPREAD_M in it. An average, so that a noisy estimate (GPS noise)
+        settles too, where an instantaneous check never passed; checked on fixed steps of PX4's
+        clock, so that the plan starts on the same step at any speed, where a check every 20 ms
+        of MAVSDK's telemetry (which trails PX4's clock by more steps the faster it runs) moved
+        it. Not settled by SETTLE_GIVE_UP_S: the plan starts anyway within SETTLE_GIVE_UP_M on
+        average (a note says so); farther, the take-off failed."""
         from mavsdk.plugins.action.action import ActionError
         from mavsdk.plugins.offboard.offboard import OffboardError
 
@@ -498,7 +632,7 @@ class _Pilot:
             self.send(here, np.zeros(3), np.zeros(3), yaw_rad)
             self._wait_sim(self.bridge.t_s + 0.02, "priming offboard")
         try:
-            self.link.offboard.start()
+            self.request(self.link.offboard.start, "starting OFFBOARD")
         except OffboardError as exc:
             raise VehicleError(f"PX4 refused OFFBOARD mode: {exc}") from None
         for attempt in range(ARM_ATTEMPTS):
@@ -506,7 +640,7 @@ class _Pilot:
             # "armable" can still be in flight: a DENIED is retried after ARM_RETRY_S simulated.
             self.wait_armable("OFFBOARD", 10.0, hold_at=(here, yaw_rad))
             try:
-                self.link.action.arm()
+                self.request(self.link.action.arm, "arming")
                 break
             except ActionError as exc:
                 if attempt == ARM_ATTEMPTS - 1:
@@ -522,31 +656,36 @@ class _Pilot:
         accel = (60 * s - 180 * s**2 + 120 * s**3) / duration**2
         self._play(t, here + np.outer(blend, span), np.outer(rate, span), np.outer(accel, span),
                    np.full(len(t), yaw_rad), "take-off")
-        window: collections.deque = collections.deque(maxlen=int(round(SETTLE_WINDOW_S / 0.02)))
-        limit = self.bridge.t_s + 30.0
-        for polls in itertools.count():
+        poll_s = 0.02
+        window_polls = int(round(SETTLE_WINDOW_S / poll_s))
+        hold_polls = int(round(SETTLE_HOLD_S / poll_s))
+        window: collections.deque = collections.deque(maxlen=window_polls)
+        start = self.bridge.t_s
+        for polls in itertools.count(1):
             self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
-            self._wait_sim(self.bridge.t_s + 0.02, "settling on the plan's first point")
+            self._wait_sim(start + poll_s * polls, "settling on the plan's first point")
             state = self.position()
             window.append(np.concatenate([state[:3] - point, state[3:]]))
+            if polls % 25 == 0:  # every 0.5 s simulated
+                self.check_flying("settling on the plan's first point")
+            if polls < hold_polls or (polls - hold_polls) % window_polls:
+                continue  # decided on fixed steps only: the end of the hold, then each window
             recent = np.array(window)
             error = float(np.linalg.norm(recent[:, :3].mean(axis=0)))
             speed = float(np.linalg.norm(recent[:, 3:].mean(axis=0)))
             spread = float(np.linalg.norm(recent[:, :3], axis=1).max())
-            if len(window) == window.maxlen and error < SETTLE_M and speed < SETTLE_SPEED_M_S \
-                    and spread < SETTLE_SPREAD_M:
+            if error < SETTLE_M and speed < SETTLE_SPEED_M_S and spread < SETTLE_SPREAD_M:
                 return
-            if self.bridge.t_s > limit:
+            if poll_s * polls >= SETTLE_GIVE_UP_S:
                 if error < SETTLE_GIVE_UP_M:
                     self.notes.append(f"did not settle within {SETTLE_M} m of the plan's first point "
-                                      f"in 30 s simulated ({error:.2f} m and {speed:.2f} m/s on "
-                                      f"average over {SETTLE_WINDOW_S:g} s): the plan started there")
+                                      f"in {SETTLE_GIVE_UP_S:g} s simulated ({error:.2f} m and "
+                                      f"{speed:.2f} m/s on average over {SETTLE_WINDOW_S:g} s): "
+                                      f"the plan started there")
                     return
                 raise Px4FlightFailed(f"take-off not completed: PX4 did not reach the plan's first "
-                                      f"point in 30 s simulated: {error:.2f} m away, {speed:.2f} m/s "
-                                      f"on average over {SETTLE_WINDOW_S:g} s")
-            if polls % 25 == 0:  # every 0.5 s simulated
-                self.check_flying("settling on the plan's first point")
+                                      f"point in {SETTLE_GIVE_UP_S:g} s simulated: {error:.2f} m away, "
+                                      f"{speed:.2f} m/s on average over {SETTLE_WINDOW_S:g} s")
 
     def stream(self, stream: Any, accel_lead_s: float = 0.0) -> None:
         acc = stream.acceleration_ned_m_s2
@@ -579,7 +718,7 @@ class _Pilot:
 
         self.check_flying("holding the last point")
         try:
-            self.link.action.land()
+            self.request(self.link.action.land, "landing")
         except ActionError as exc:
             raise Px4FlightFailed(f"PX4 refused to land after the plan: {exc}".split("; origin")[0]) from None
         limit = self.bridge.t_s + 60.0

@@ -4,6 +4,7 @@ Frames: local NED (home at the origin), body FRD.
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import threading
@@ -25,10 +26,14 @@ from ..plant import Plant, specific_force_frd
 from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
 from .recorder import BridgeRecorder
+from .relay import OffboardRelay
 from .sensors import SensorConfig, SensorModel
+from .wire import Framer, StreamSplitter
 
 M = mavlink2
 DEFAULT_PORT = 4560
+#: Wall seconds the bridge waits, holding PX4's clock, for a client that asked it to hold.
+HOLD_LIMIT_S = 30.0
 
 
 class BridgeError(VehicleError, RuntimeError):
@@ -55,6 +60,14 @@ class BridgeConfig:
     record: str | Path | None = None
     #: This flight's vehicle uncertainty, wind, arm timing and sensor errors (default: nominal).
     conditions: FlightConditions = field(default_factory=FlightConditions)
+    #: Relay PX4's API link (UDP 14540/14580 + instance, or the ports of ``mavlink_ports``)
+    #: through the bridge (:class:`~flatuav.hil.bridge.relay.OffboardRelay`), so a client on the
+    #: simulated clock can ask it to hold PX4's clock until PX4 has read its setpoint
+    #: (:meth:`HilBridge.run_until`).
+    offboard_relay: bool = False
+    #: PX4's own UDP port map when it runs with one (:func:`~flatuav.hil.bridge.px4_process.mavlink_port_map`):
+    #: a PX4 the bridge starts gets it, and the relay takes PX4's API link on its ports.
+    mavlink_ports: dict[str, int] | None = None
 
     @property
     def tcp_port(self) -> int:
@@ -114,6 +127,16 @@ class HilBridge:
         self.t_s = 0.0
         self.mav = M.MAVLink(None, srcSystem=1, srcComponent=51)  # a simulator, not an autopilot
         self.mav.robust_parsing = True
+        self.framer = Framer(1, 51)  # the frames pymavlink's pack would give, in a tenth the time
+        self.splitter = StreamSplitter(self.mav)
+        self._outgoing: list[bytes] = []  # frames of this step, sent together by _flush_sends
+        self.state = self.plant.state  # the plant's state after the last step (one per step)
+        try:  # first: a taken UDP port leaves nothing else open
+            self.relay = OffboardRelay(cfg.instance, cfg.host, cfg.mavlink_ports) \
+                if cfg.offboard_relay else None
+        except OSError as exc:
+            raise BridgeError(f"cannot relay PX4's API link of instance {cfg.instance}: {exc} "
+                              f"(another client on its UDP port?)") from None
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         # SO_REUSEADDR on a TCP listener (Linux): a restart may bind over connections left in
         # TIME_WAIT, but a port another socket is listening on is still refused (EADDRINUSE), so a
@@ -123,6 +146,8 @@ class HilBridge:
             self.listener.bind((cfg.host, cfg.tcp_port))
         except OSError as exc:
             self.listener.close()
+            if self.relay is not None:
+                self.relay.close()
             raise BridgeError(f"cannot listen on TCP {cfg.host}:{cfg.tcp_port}: {exc} "
                               f"(another simulator running? use --instance/--port)") from None
         self.listener.listen(1)
@@ -137,6 +162,15 @@ class HilBridge:
         self._next_state_s = 0.0
         self._closed = False
         self._stop = threading.Event()
+        # the client's hold on the clock (run_until / release, from another thread)
+        self._hold = threading.Condition()
+        self._hold_s: float | None = None  # no HIL_SENSOR for t >= this until released
+        self._hold_setpoint: tuple[float, float, float] | None = None  # ... or until PX4 read it
+        self._hold_request: int | None = None  # ... or until PX4 read more requests than this
+        self.parked_s = -1.0  # bridge time at which it last waited for the client
+        self.px4_clock_s = 0.0  # time of the last HIL_SENSOR sent: PX4's lockstep clock
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
 
     @property
     def port(self) -> int:
@@ -146,7 +180,8 @@ class HilBridge:
     def _accept(self) -> None:
         cfg = self.cfg
         if cfg.px4_dir is not None:
-            self.px4 = Px4Process(cfg.px4_dir, cfg.instance, self.port, cfg.px4_autostart)
+            self.px4 = Px4Process(cfg.px4_dir, cfg.instance, self.port, cfg.px4_autostart,
+                                  mavlink_ports=cfg.mavlink_ports)
         deadline = time.monotonic() + cfg.connect_timeout_s
         while True:
             remaining = deadline - time.monotonic()
@@ -165,9 +200,17 @@ class HilBridge:
                 return
 
     def _send(self, msg) -> None:
+        """Queue ``msg`` for this step's one write (:meth:`_flush_sends`)."""
+        self._outgoing.append(self.framer.frame(msg))
+
+    def _flush_sends(self) -> None:
+        """Write this step's frames in one ``sendall`` (one syscall and one wake-up of PX4's
+        simulator thread per step instead of one per message; PX4 reads them in the same order)."""
         assert self.conn is not None
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        if not self._outgoing:
+            return
+        buf = b"".join(self._outgoing)
+        self._outgoing.clear()
         if self.recorder is not None:
             self.recorder.add_raw("tx", buf, self.t_s)
         try:
@@ -196,11 +239,16 @@ class HilBridge:
         assert self.conn is not None
         got = False
         deadline = time.monotonic() + timeout_s
+        watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
         while True:
             remaining = max(0.0, deadline - time.monotonic())
-            ready, _, _ = select.select([self.conn], [], [], remaining)
+            ready, _, _ = select.select(watched, [], [], remaining)
             if not ready:
                 return got
+            if self.relay is not None:
+                self.relay.pump()
+                if self.conn not in ready:
+                    continue
             try:
                 data = self.conn.recv(65536)
             except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
@@ -211,7 +259,7 @@ class HilBridge:
                 raise self._died("closed the connection (died mid-run?)")
             if self.recorder is not None:
                 self.recorder.add_raw("rx", data, self.t_s)
-            for msg in self.mav.parse_buffer(data) or []:
+            for msg in self.splitter.feed(data):
                 if self._handle(msg) and msg.time_usec >= min_time_us:
                     got = True
             if got:
@@ -245,17 +293,20 @@ class HilBridge:
             trajectory, t0 = self._arm_trajectory
             self.arm_setpoint_rad, gripper = trajectory.at(self.t_s - t0 - self.cfg.conditions.arm_delay_s)
             plant.grip(gripper)
-        arm_err = self.arm_setpoint_rad - x[6]
-        torque = float(np.clip(2.0 * arm_err - 0.3 * x[13], -plant.vehicle.arm_max_torque_n_m,
-                               plant.vehicle.arm_max_torque_n_m))
+        arm_err = self.arm_setpoint_rad - float(x[6])
+        limit = plant.vehicle.arm_max_torque_n_m
+        torque = min(max(2.0 * arm_err - 0.3 * float(x[13]), -limit), limit)
         self.last_thrusts = thrusts
         resting_xy = x[3:5].copy() if getattr(self, "on_ground", False) else None
-        plant.step(forces, torque, self.dt_s)
-        self._ground_contact(resting_xy)
+        state = plant.step(forces, torque, self.dt_s)
+        # once per step: the sensors and the recorder read this one (again only if the ground
+        # moved the vehicle)
+        self.state = plant.state if self._ground_contact(resting_xy) else state
 
-    def _ground_contact(self, resting_xy: np.ndarray | None = None) -> None:
+    def _ground_contact(self, resting_xy: np.ndarray | None = None) -> bool:
         """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it (and,
-        under drag, friction holds it where it stood: ``resting_xy``, N and E before the step)."""
+        under drag, friction holds it where it stood: ``resting_xy``, N and E before the step).
+        True when it did (the plant's state changed)."""
         x = self.plant.x
         if x[5] >= 0.0:
             if resting_xy is not None and self.plant.physics is not None and self.plant.physics.has_aero:
@@ -267,6 +318,7 @@ class HilBridge:
             self.on_ground = True
         else:
             self.on_ground = False
+        return self.on_ground
 
     def _specific_force(self, state) -> np.ndarray:
         plant = self.plant
@@ -277,7 +329,7 @@ class HilBridge:
                                   plant.external_force)
 
     def _send_sensors(self) -> None:
-        st = self.plant.state
+        st = self.state
         t = self.t_s
         self.sensors.observe(st.position_ned_m, st.velocity_ned_m_s)
         self._send(self.sensors.hil_sensor(self.mav, t, st.position_ned_m, st.quaternion_wxyz,
@@ -294,6 +346,10 @@ class HilBridge:
                 self.mav, t, st.position_ned_m, st.velocity_ned_m_s, st.quaternion_wxyz,
                 st.angular_velocity_frd_rad_s, st.acceleration_ned_m_s2))
             self.stats.state_msgs += 1
+        self._flush_sends()
+        self.px4_clock_s = t
+        if self.relay is not None:
+            self.relay.now_s = t
 
     # -- main loop ---------------------------------------------------------------------------
     def run(self, progress: Callable[[float], None] | None = None) -> BridgeStats:
@@ -321,8 +377,13 @@ class HilBridge:
         lockstep = False
         self.t_s = self.dt_s
         self._ground_contact()
+        self.state = self.plant.state
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
+            if self._held():
+                self._wait_for_client()
+                if self._stop.is_set():
+                    break
             self._send_sensors()
             if lockstep:
                 if not self._receive(cfg.step_timeout_s, int(round(self.t_s * 1e6))):
@@ -332,6 +393,7 @@ class HilBridge:
                 if self._receive(0.0):
                     lockstep = True
                     self.stats.lockstep_started_s = self.t_s
+                    self.sensors.restart_noise()  # the same noise from here on, however PX4 booted
             self._step_plant()
             self.stats.steps += 1
             self.stats.armed_steps += int(self.armed)
@@ -345,7 +407,7 @@ class HilBridge:
             if pace > 0:
                 ahead = wall0 + self.t_s / pace - time.monotonic()
                 if ahead > 0:
-                    time.sleep(ahead)
+                    self._idle(ahead)
                 elif ahead < -0.5:
                     wall0 -= ahead
 
@@ -357,9 +419,118 @@ class HilBridge:
         its gripper takes the conditions' payload when it closes."""
         self._arm_trajectory = (trajectory, self.t_s)
 
+    # -- the client's hold on the clock -------------------------------------------------------
+    def run_until(self, t_s: float, setpoint_ned_m: tuple[float, float, float] | None = None,
+                  after_request: int | None = None) -> None:
+        """Let the bridge run until simulated ``t_s`` and hold PX4's clock there (before the
+        HIL_SENSOR of ``t_s``), for a client on the simulated clock (another thread).
+
+        Parameters
+        ----------
+        t_s:
+            Bridge time to stop at (s, the time of the next HIL_SENSOR; see :meth:`wait_until`).
+        setpoint_ned_m:
+            Position (NED m) of the offboard setpoint the client has just sent: the bridge also
+            holds the clock until PX4 has read it (needs ``offboard_relay``), so the setpoint acts
+            from the step it was meant for, however late the client's thread or MAVSDK ran.
+        after_request:
+            Hold the clock where it is until PX4 has read more than this many commands or
+            parameter sets (:attr:`RelayStats.requests_read`; needs ``offboard_relay``): the client
+            is about to send one, which then takes effect on a known step; PX4 answers it while the
+            bridge runs on to ``t_s``.
+        """
+        with self._hold:
+            self._hold_s = float(t_s)
+            if setpoint_ned_m is not None and self.relay is not None:
+                self._hold_setpoint = tuple(float(c) for c in setpoint_ned_m)
+            if after_request is not None and self.relay is not None:
+                self._hold_request = int(after_request)
+        self._wake()
+
+    def release(self) -> None:
+        """Drop the client's hold: the bridge runs freely (as fast as PX4 answers, or paced)."""
+        with self._hold:
+            self._hold_s = None
+        self._wake()
+
+    def _wake(self) -> None:
+        """Interrupt the bridge's wait (:meth:`_idle`) from another thread."""
+        with self._hold:
+            if self._wake_w is not None:
+                os.write(self._wake_w, b"x")
+
+    def wait_until(self, t_s: float, timeout_s: float) -> bool:
+        """Block until the bridge's time reaches ``t_s`` (it is held there if :meth:`run_until`
+        asked for it); False after ``timeout_s`` wall seconds or when the bridge stopped."""
+        deadline = time.monotonic() + timeout_s
+        with self._hold:
+            while self.t_s < t_s - 1e-9 and not self._stop.is_set() and not self._closed:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._hold.wait(min(remaining, 0.001))  # notified at once when held
+        return self.t_s >= t_s - 1e-9
+
+    def _held(self) -> bool:
+        with self._hold:
+            if self._hold_request is not None:
+                if self.relay is not None and self.relay.stats.requests_read > self._hold_request:
+                    self._hold_request = None
+                else:
+                    return True
+            if self._hold_setpoint is not None:
+                if self.relay is not None and self.relay.acknowledged(self._hold_setpoint):
+                    self._hold_setpoint = None
+                else:
+                    return True
+            return self._hold_s is not None and self.t_s >= self._hold_s - 1e-9
+
+    def _wait_for_client(self) -> None:
+        """PX4's clock stands still here (no HIL_SENSOR) until the client moves the hold on and
+        PX4 has read the client's setpoint; the relay keeps forwarding meanwhile."""
+        with self._hold:
+            self.parked_s = self.t_s
+            self._hold.notify_all()
+        started = time.monotonic()
+        while self._held() and not self._stop.is_set():
+            if self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
+                raise self._died("closed the connection while its clock was held (died?)")
+            if time.monotonic() - started > HOLD_LIMIT_S:
+                raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
+                                  f"for {HOLD_LIMIT_S:g} s (wall) without moving on or PX4 reading "
+                                  f"its setpoint")
+            self._idle(0.05)
+
+    def _px4_gone(self) -> bool:
+        """True when PX4 has exited (the one this bridge or its caller started) or closed the TCP
+        connection (seen without reading: a PX4 held between steps sends nothing to read)."""
+        if self.px4 is not None and self.px4.poll() is not None:
+            return True
+        if self.conn is None:
+            return False
+        try:
+            return self.conn.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:  # reset
+            return True
+
+    def _idle(self, seconds: float) -> None:
+        """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving both."""
+        watched = [self._wake_r, *self.relay.sockets] if self.relay is not None else [self._wake_r]
+        ready, _, _ = select.select(watched, [], [], seconds)
+        if self._wake_r in ready:
+            try:
+                os.read(self._wake_r, 4096)
+            except BlockingIOError:
+                pass
+        if self.relay is not None:
+            self.relay.pump()
+
     def stop(self) -> None:
         """Ask a running :meth:`run` (another thread) to finish after the current step."""
         self._stop.set()
+        self._wake()
 
     def close(self) -> None:
         if self._closed:
@@ -375,6 +546,13 @@ class HilBridge:
             self.px4.stop()
         if self.recorder is not None:
             self.recorder.close()
+        if self.relay is not None:
+            self.relay.close()
+        with self._hold:
+            os.close(self._wake_r)
+            os.close(self._wake_w)
+            self._wake_w = None
+            self._hold.notify_all()
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.cfg
