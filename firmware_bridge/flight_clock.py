@@ -233,7 +233,7 @@ def flight_clock(system, telemetry, read_s: Callable[[], float], link_lost: Call
                  time_scale: float = 1.0) -> FlightClock:
     """The clock a flight's waits use on this vehicle: :class:`LockstepClock` for the built-in
     vehicle in lockstep, else :class:`ObservedClock` on its attitude stamps (``read_s``), else
-    the wall clock × ``time_scale`` when those do not advance within 0.5 s (wall) of the vehicle's
+    the wall clock × ``time_scale`` when those do not advance within 3 s (wall) of the vehicle's
     time scaled.
 
     Notes
@@ -258,6 +258,9 @@ def flight_clock(system, telemetry, read_s: Callable[[], float], link_lost: Call
     if is_lockstep_builtin(system):
         return LockstepClock(system, telemetry, link_lost)
     observed = ObservedClock(read_s, link_lost, time_scale)
-    if observed.advances(max(0.5 / time_scale, 0.2)):
+    # 3 s (wall, scaled): MAVSDK subscribes to ATTITUDE_QUATERNION on the first read, and PX4 SIH
+    # on a loaded machine took more than 0.5 s to start the stream (the docs' SIH tutorial then
+    # fell back to the wall clock); a vehicle that never stamps costs these seconds once
+    if observed.advances(max(3.0 / time_scale, 1.0)):
         return observed
     return FlightClock(link_lost, time_scale)

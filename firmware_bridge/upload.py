@@ -205,8 +205,8 @@ def fly_plan(
     report = UploadReport(mode=mode, connect_url=connect_url, anchor=anchor)
     vehicle = VehicleLink(connect_url, connect_timeout_s, progress, time_scale)
     try:
-        report.clock = vehicle.clock.kind
         vehicle.wait_health(timeout_s, progress)
+        report.clock = vehicle.clock.kind  # once healthy: a booting PX4 streams no attitude yet
         for name, value in (autopilot_params or {}).items():
             vehicle.set_float_param(name, value)
             report.notes.append(f"set autopilot parameter {name} = {value:g}")

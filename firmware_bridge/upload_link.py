@@ -14,7 +14,7 @@ from pathlib import Path
 from flatuav.errors import InputError, Interrupted, UploadFailed, called_from_c, mark_handled
 from flatuav.geodesy import Home
 
-from .flight_clock import FlightClock, flight_clock
+from .flight_clock import FlightClock, ObservedClock, flight_clock
 from .mission import MissionItem, check_mission_items, items_match
 from .mission_fence import Fence, fence_from_items
 from .offboard import JitterStats
@@ -283,6 +283,11 @@ class VehicleLink:
         if self._clock is None:
             self._clock = flight_clock(self.system, self.telemetry, self.boot_time_s, self.link_lost,
                                       self.time_scale)
+        elif self._clock.kind == "wall":  # chosen while the vehicle was still booting (PX4 streams
+            # its attitude once EKF2 runs): the next wait follows its stamps once they advance
+            observed = ObservedClock(self.boot_time_s, self.link_lost, self.time_scale)
+            if observed.advances(0.05):
+                self._clock = observed
         return self._clock
 
     def close(self) -> None:

@@ -68,12 +68,13 @@ def keep_interrupted_recording(path: Path, at: str) -> None:
 
 def kept_outputs() -> list[str]:
     """What this process has kept so far, one phrase per output (for the interrupt message); the
-    outputs inside a kept folder are named by the folder alone."""
+    plain outputs inside a kept folder are named by the folder alone, but one kept with a note of
+    its own (a streamed recording closed by the interrupt) is always named."""
     phrases = {Path(p): "" for p in _written}
     phrases.update(_kept)
     folders = [p for p in _kept if p.is_dir()]  # a kept folder stands for what it holds
     return [f"{_describe(p)}{f' ({note})' if note else ''}" for p, note in phrases.items()
-            if not any(folder in p.parents for folder in folders)]
+            if (note and p not in folders) or not any(folder in p.parents for folder in folders)]
 
 
 def _same_file(a: Path, b: Path) -> bool:

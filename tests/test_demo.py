@@ -80,10 +80,11 @@ def test_six_busy_loops_change_neither_the_numbers_nor_the_verdicts(demo_runs) -
     out, runs = demo_runs
     idle = json.loads((out.parent / "summary_idle.json").read_text())
     busy = json.loads((out / "summary.json").read_text())
-    # the loops really competed with it: together they took more than one core for the run's
-    # length (whatever else the machine was doing, which can make the "idle" run the slower one)
+    # the loops really competed with it: together they took at least half a core for the run's
+    # length (1.7 cores on 2 otherwise idle ones; 0.7 at a load average of 24), whatever else the
+    # machine was doing (which can make the "idle" run the slower one)
     loops_cpu_s = float((out.parent / "busy_loops_cpu_s_1").read_text())
-    assert loops_cpu_s > busy["wall_time_s"], (loops_cpu_s, busy["wall_time_s"])
+    assert loops_cpu_s > 0.5 * busy["wall_time_s"], (loops_cpu_s, busy["wall_time_s"])
     a, b = idle["headline"], busy["headline"]
     assert abs(a["tracking_rms_m"] - b["tracking_rms_m"]) < 0.01
     assert a["max_attitude_deviation_deg"] == pytest.approx(b["max_attitude_deviation_deg"], abs=0.05)
