@@ -207,8 +207,10 @@ def report_folder(folder: Path, out_dir: Path, plan: Path | None, offset: float 
     with dask_client(scheduler, 0 if scheduler else workers) as (client, _info):
         from distributed import as_completed
 
-        futures = [client.submit(_report_one, p.read_bytes(), p.name, plan_bytes, offset, align,
-                                 system, pure=False) for p in logs]
+        from flatuav.cluster import submit_with_bytes
+
+        futures = [submit_with_bytes(client, _report_one, p.read_bytes(), p.name, plan_bytes, offset,
+                                     align, system, pure=False) for p in logs]
         with progress_bar(TextColumn("[bold]report"), BarColumn(), MofNCompleteColumn(),
                           TimeElapsedColumn(), TextColumn("{task.description}"), console=console,
                           transient=False) as progress:

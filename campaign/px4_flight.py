@@ -382,7 +382,7 @@ def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: floa
     reservation: a second run on this machine cannot get the same N), relaying PX4's API link
     (on the ports of its own map, from the build ``own_ports_of``, when given)."""
     from flatuav.hil.bridge import BridgeConfig, HilBridge
-    from flatuav.hil.bridge.px4_process import mavlink_port_map
+    from flatuav.hil.bridge.px4_process import free_instance, instance_in_use, mavlink_port_map
     from flatuav.hil.bridge.server import BridgeError
     from flatuav.hil.conditions import FlightConditions
 
@@ -398,10 +398,9 @@ def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: floa
         return make(instance)
     first, last = OWN_PORTS_INSTANCES if own_ports else (1, 9)
     for n in range(first, last + 1):
-        if Path(f"/tmp/px4-sock-{n}").exists():
+        if instance_in_use(n):
             continue
         if not own_ports:
-            from flatuav.hil.bridge.px4_process import free_instance
 
             try:
                 if free_instance(n, n) != n:
@@ -412,7 +411,7 @@ def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: floa
             return make(n)
         except BridgeError:  # its TCP port is taken: another run has it
             continue
-    raise VehicleError(f"no free PX4 instance in {first}..{last} (TCP 4560 + N or /tmp/px4-sock-N taken)")
+    raise VehicleError(f"no free PX4 instance in {first}..{last} (TCP 4560 + N taken or a PX4 runs as N)")
 
 
 def _set_param(link: Any, name: str, value: float | int) -> None:

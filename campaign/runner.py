@@ -374,6 +374,7 @@ def make_pages(client: Any, store: CampaignStore, records: list[dict[str, Any]],
                plan_json: bytes) -> list[int]:
     """Each selected run's own report.html and flight.rrd (made on the workers, written into its
     folder); returns the selected runs."""
+    from flatuav.cluster import submit_with_bytes
     from flatuav.outputs import atomic_output
 
     from .worker import run_pages
@@ -398,8 +399,8 @@ def make_pages(client: Any, store: CampaignStore, records: list[dict[str, Any]],
     for r in todo:
         folder = store.run_dir(r["run"])
         plan = (folder / "plan.json").read_bytes() if (folder / "plan.json").is_file() else plan_json
-        futures[client.submit(run_pages, (folder / r["log"]).read_bytes(), r["log"], plan,
-                              pure=False, key=f"flatuav-pages-{r['run']}-{store.session}")] = r
+        futures[submit_with_bytes(client, run_pages, (folder / r["log"]).read_bytes(), r["log"], plan,
+                                  pure=False, key=f"flatuav-pages-{r['run']}-{store.session}")] = r
     from distributed import as_completed
 
     for future in as_completed(list(futures), loop=client.loop):

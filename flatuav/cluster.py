@@ -146,3 +146,16 @@ def worker_resources(client: Any) -> dict[str, dict[str, float]]:
     """Each worker's declared resources (``dask worker --resources``), by address."""
     workers = client.scheduler_info(n_workers=-1)["workers"]
     return {address: dict(w.get("resources") or {}) for address, w in workers.items()}
+
+
+def submit_with_bytes(client: Any, function: Any, data: bytes, *args: Any, **kwargs: Any) -> Any:
+    """``client.submit(function, data, *args, **kwargs)`` with ``data`` (a log's bytes, up to
+    hundreds of MB) scattered to the cluster first instead of embedded in the task graph.
+
+    Embedded, a log over 10 MB made Dask warn "Sending large graph of size 13.91 MiB" on stderr in
+    the middle of the command's own output, and made the scheduler hold every log of a folder.
+    Scattered (``hash=False``: the bytes are not tokenized), the scheduler holds only a key and
+    the data travels once, to the worker that runs the task (no shared file system needed).
+    """
+    (data_future,) = client.scatter([data], hash=False)
+    return client.submit(function, data_future, *args, **kwargs)

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import fcntl
 import os
 import re
 import signal
 import socket
+import struct
 import subprocess
 import tempfile
 import time
@@ -213,17 +215,42 @@ with contextlib.suppress(OSError):
     _LIBC = ctypes.CDLL(None, use_errno=True)  # resolved before any fork
 
 
+def instance_in_use(instance: int) -> bool:
+    """True while a PX4 server runs as instance N.
+
+    PX4's POSIX main (platforms/posix/src/px4/common/main.cpp, ``is_server_running``) takes an
+    fcntl write lock on ``/tmp/px4_lock-N`` for as long as the server lives; the kernel drops it
+    when the process dies, however it dies. The lock socket ``/tmp/px4-sock-N`` is no such proof:
+    a killed PX4 leaves it behind and the next server on N replaces it. So the lock is asked
+    (``F_GETLK``: nothing is taken, a PX4 starting at the same moment is not disturbed)."""
+    path = Path(f"/tmp/px4_lock-{int(instance)}")
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    try:
+        query = struct.pack(_FLOCK_FORMAT, fcntl.F_WRLCK, os.SEEK_SET, 0, 0, 0)
+        answer = fcntl.fcntl(fd, fcntl.F_GETLK, query)
+        return struct.unpack(_FLOCK_FORMAT, answer)[0] != fcntl.F_UNLCK
+    finally:
+        os.close(fd)
+
+
+_FLOCK_FORMAT = "hh4xqqi4x"  # struct flock on Linux x86-64 and aarch64: type, whence, start, len, pid
+
+
 def free_instance(first: int = 1, last: int = 60) -> int:
-    """An instance number N whose lock socket ``/tmp/px4-sock-N`` is absent and whose main ports
+    """An instance number N no PX4 server holds (:func:`instance_in_use`) whose main ports
     (UDP 14540+N, 14580+N, 18570+N; TCP 4560+N) are free on 127.0.0.1, so that several PX4s (and
-    several test runs) can share a machine."""
+    several test runs) can share a machine. A lock socket ``/tmp/px4-sock-N`` a killed PX4 left
+    behind does not take N."""
     for n in range(first, last + 1):
-        if Path(f"/tmp/px4-sock-{n}").exists():
+        if instance_in_use(n):
             continue
         if all(_port_free(p, socket.SOCK_DGRAM) for p in (API_PORT + n, 14580 + n, 18570 + n)) \
                 and _port_free(4560 + n, socket.SOCK_STREAM):
             return n
-    raise VehicleError(f"no free PX4 instance number in {first}..{last} (ports or /tmp/px4-sock-N taken)")
+    raise VehicleError(f"no free PX4 instance number in {first}..{last} (ports taken or a PX4 runs as N)")
 
 
 class Px4Process:

@@ -227,3 +227,21 @@ def test_damaged_log_reports_what_the_reader_skipped(sample_data, tmp_path):
                for n in reader_notes), reader_notes
     assert doc["summary"]["duration_s"] > 10  # the intact part before the damage is reported
     assert f"@{damaged_from}" in (tmp_path / "r.html").read_text()
+
+
+def test_folder_mode_sends_a_large_log_to_its_worker_without_a_dask_warning(sample_data, tmp_path, capfd):
+    """A 14.6 MB log embedded in the task graph made Dask print "UserWarning: Sending large graph
+    of size 13.91 MiB" in the middle of the report's output; it is scattered to the worker now."""
+    import warnings
+
+    src = tmp_path / "logs"
+    src.mkdir()
+    (src / "flight.ulg").symlink_to(sample_data / "ulog" / "px4sih__mission_offboard.ulg")
+    out = tmp_path / "out"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["report", str(src), "-o", str(out), "-j", "1"]) == 0
+    captured = capfd.readouterr()
+    assert not [w for w in caught if "large graph" in str(w.message)], [str(w.message) for w in caught]
+    assert "large graph" not in captured.err and "Warning" not in captured.err, captured.err
+    assert "flight.ulg" in (out / "index.html").read_text() and (out / "flight_ulg.html").is_file()

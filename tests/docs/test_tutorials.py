@@ -32,7 +32,7 @@ pytestmark = pytest.mark.timeout(1500)
 RUN_PAGES = sorted({b.page for p in db.doc_pages() for b in db.command_blocks(p) if b.kind == "run"})
 #: Pages whose commands run on the wall clock (flights through MAVSDK, PX4, simavr, the vehicle's
 #: real time): realtime tests (tests/conftest.py); the others run with the CPU-bound tests.
-WALL_CLOCK_PAGES = {"tutorials/first-grasp.md", "tutorials/px4-sitl.md", "tutorials/arm-mcu.md",
+WALL_CLOCK_PAGES = {"tutorials/campaign.md", "tutorials/first-grasp.md", "tutorials/px4-sitl.md", "tutorials/arm-mcu.md",
                     "reference/builtin-vehicle.md", "concepts/simulated-clock.md"}
 
 
@@ -72,8 +72,18 @@ def _real_log_substitutions(tmp_path: Path, request: pytest.FixtureRequest) -> d
     return {"~/logs": str(logs), "~/ardupilot": str(ardupilot)}
 
 
+def _campaign_substitutions(tmp_path: Path, request: pytest.FixtureRequest) -> dict[str, str]:
+    import socket
+
+    with socket.socket() as s:  # the tutorial's scheduler on a free port, not Dask's 8786
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    return {"8786": str(port)}
+
+
 #: page -> function(tmp_path, request) -> {text shown: text run here}
 SUBSTITUTIONS = {
+    "tutorials/campaign.md": _campaign_substitutions,
     "tutorials/px4-sitl.md": _px4_substitutions,
     "tutorials/real-log.md": _real_log_substitutions,
 }

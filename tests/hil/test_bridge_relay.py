@@ -7,21 +7,27 @@ from __future__ import annotations
 import socket
 import time
 
-import pytest
 from pymavlink.dialects.v20 import common as M
 
 from flatuav.hil.bridge.relay import RELAY_COMPONENT_ID, RELAY_SYSTEM_ID, OffboardRelay
 
 
 def _relay_and_px4() -> tuple[OffboardRelay, socket.socket]:
-    for instance in range(20, 60):  # ports 14560..14599 / 14600..14639: free ones on loopback
+    """The relay and a stand-in PX4 on ephemeral ports of their own (a port map, as campaign runs
+    use): PX4's fixed 14540 + N could be in use by a real PX4 another test left streaming there,
+    whose HIGHRES_IMU then reached this test's client (fresh-clone CI)."""
+    from flatuav.hil.bridge.px4_process import free_udp_ports
+
+    for _attempt in range(5):
+        px4_port, partner_port = free_udp_ports(2)
         px4 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            px4.bind(("127.0.0.1", 14580 + instance))
-            return OffboardRelay(instance), px4
-        except OSError:
+            px4.bind(("127.0.0.1", px4_port))
+            return OffboardRelay(12, mavlink_ports={"udp_offboard_port_local": px4_port,
+                                                    "udp_offboard_port_remote": partner_port}), px4
+        except OSError:  # taken between the choice and the bind: choose again
             px4.close()
-    pytest.skip("no free pair of UDP ports")
+    raise AssertionError("no free pair of UDP ports in 5 tries")
 
 
 def _pump_until(relay: OffboardRelay, done, seconds: float = 2.0) -> None:
