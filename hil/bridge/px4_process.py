@@ -147,6 +147,11 @@ def link_commands(binary: Path, workdir: Path) -> Path:
     return link
 
 
+#: Where processes asking PX4 for its parameter list take turns (:func:`list_parameters`).
+PARAMS_LOCK_PATH = Path("/tmp/flatuav-px4-params.lock")  # beside PX4's own /tmp/px4_lock-N
+#: What PX4 prints when its instance belongs to another PX4 (platforms/posix/src/px4/common/main.cpp,
+#: px4_daemon/server.cpp).
+_INSTANCE_TAKEN = ("already running", "failed to set lock")
 _SHOW_LINE = re.compile(r"^\s*[x+* ]*\s*([A-Za-z0-9_]+) \[-?\d+,\d+\] : (\S+)\s*$", re.M)
 
 
@@ -159,27 +164,40 @@ def list_parameters(px4_dir: Path, timeout_s: float = 60.0) -> dict[str, str]:
     100 up; its ``param show`` prints the whole compiled parameter table, INT32 values as integers
     and FLOAT ones with ``%4.4f`` (src/systemcmds/param/param.cpp). The lock files a PX4 leaves
     after ``shutdown`` (``/tmp/px4-sock-N``, ``/tmp/px4_lock-N``) are removed when it made them.
+
+    Several processes may ask at once (a campaign's workers do, each the first time): they take
+    turns on :data:`PARAMS_LOCK_PATH` (``flock``), so two never pick the same free instance; a PX4
+    of someone else's that took the instance meanwhile ("already running", "failed to set lock")
+    makes it try the next one, and its lock files are left alone.
     """
+    import fcntl
+
     binary = px4_binary(px4_dir)
     etc = Path(os.path.abspath(binary.parent.parent / "etc"))
     last = ""
-    with tempfile.TemporaryDirectory(prefix="flatuav-px4-params-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="flatuav-px4-params-") as tmp, \
+            open(PARAMS_LOCK_PATH, "a") as turn:
         work = Path(tmp)
         script = work / "params.sh"
         script.write_text("#!/bin/sh\n. px4-alias.sh\nparam show -a\nshutdown\n")
         run_binary = link_commands(binary, work)
-        for _attempt in range(3):
-            instance = free_instance(100, 250)
+        fcntl.flock(turn, fcntl.LOCK_EX)  # released when the file closes
+        first = 100
+        for _attempt in range(5):
+            instance = free_instance(first, 250)
+            first = instance + 1
             locks = [Path(f"/tmp/px4-sock-{instance}"), Path(f"/tmp/px4_lock-{instance}")]
             existed = {p for p in locks if p.exists()}
+            taken = False
             try:
                 done = subprocess.run(
                     [str(run_binary), "-d", "-w", str(work), "-s", str(script), "-i", str(instance), str(etc)],
                     cwd=work, env={**os.environ, "HOME": str(work)}, stdin=subprocess.DEVNULL,
                     capture_output=True, text=True, timeout=timeout_s, check=False)
+                taken = any(text in done.stdout + done.stderr for text in _INSTANCE_TAKEN)
             finally:
                 for p in locks:
-                    if p not in existed:
+                    if p not in existed and not taken:
                         p.unlink(missing_ok=True)
             names = {m.group(1): "FLOAT" if "." in m.group(2) else "INT32"
                      for m in _SHOW_LINE.finditer(done.stdout)}
@@ -187,7 +205,7 @@ def list_parameters(px4_dir: Path, timeout_s: float = 60.0) -> dict[str, str]:
                 return names
             last = (done.stdout + done.stderr).strip().splitlines()[-1:] or [f"exit {done.returncode}"]
             last = last[0]
-            if "already running" not in done.stdout:
+            if not taken:
                 break
     raise VehicleError(f"{px4_dir}: PX4 listed no parameters ({last})")
 
