@@ -516,6 +516,9 @@ class _Pilot:
         self._unread = None
         while not self.bridge.wait_until(t_s, 0.05):
             self._check(doing)
+        # with the hold the clock is already there: the budgets and the cancel flag are still
+        # looked at on every wait (else a held flight never saw them until it landed)
+        self._check(doing)
         dt = self.bridge.dt_s  # meant for the step at or after t_s (where the hold stops)
         self._meant_s = math.ceil(t_s / dt - 1e-6) * dt
 
