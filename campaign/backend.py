@@ -16,13 +16,15 @@ if TYPE_CHECKING:
 
     from .params import Parameter
 
-__all__ = ["BACKENDS", "BackendEntry", "CancelFlag", "RunOutcome", "RunRequest", "STATUSES",
-           "backend_entry"]
+__all__ = ["BACKENDS", "BackendEntry", "CancelFlag", "REPORT_OPTIONS", "RunOutcome", "RunRequest",
+           "STATUSES", "backend_entry"]
 
 #: A run's status: ``ok`` it flew to the end (the grasp may still be a miss), ``failed`` the
 #: flight did not finish (a crash, a failsafe, a take-off that did not complete: a result, never
 #: retried), ``error`` the infrastructure failed (a process died, a worker was lost: retried).
 STATUSES = ("ok", "failed", "error")
+#: The ``flatuav report`` options a backend may give for its log (:attr:`RunOutcome.report_options`).
+REPORT_OPTIONS = ("truth", "offset_s", "align")
 
 
 class CancelFlag:
@@ -135,6 +137,12 @@ class RunOutcome:
     log:
         The name in ``files`` of the log to report on (the flight's ground truth where there is
         one), or None when there is no log.
+    report_options:
+        How ``flatuav report``'s code reads ``log`` (its options, see :data:`REPORT_OPTIONS`):
+        ``truth``, the name in ``files`` of another log of the same flight on the same clock
+        with the plant's ground truth (``--truth``: the grasp is judged on it; PX4's ULog with
+        the bridge's MCAP); ``offset_s``, the log time of the plan's t = 0, s (``--offset``);
+        ``align``, ``"time"`` or ``"geometry"`` (``--align``). Empty: the log alone, as is.
     """
 
     status: str
@@ -145,6 +153,7 @@ class RunOutcome:
     metrics: dict[str, Any] = field(default_factory=dict)
     files: dict[str, bytes] = field(default_factory=dict)
     log: str | None = None
+    report_options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -153,6 +162,12 @@ class RunOutcome:
             self.retryable = False
         if self.log is not None and self.log not in self.files:
             raise ValueError(f"the outcome names log {self.log!r}, which is not in its files")
+        unknown = sorted(set(self.report_options) - set(REPORT_OPTIONS))
+        if unknown:
+            raise ValueError(f"report option {unknown[0]!r} is not one of {', '.join(REPORT_OPTIONS)}")
+        truth = self.report_options.get("truth")
+        if truth is not None and truth not in self.files:
+            raise ValueError(f"the outcome names truth log {truth!r}, which is not in its files")
 
 
 @dataclass(frozen=True)
@@ -247,7 +262,7 @@ BACKENDS: dict[str, BackendEntry] = {
             "px4", "real PX4 SITL flying the plant through flatuav hil in lockstep",
             "flatuav.campaign.backend_px4", "fly_run",
             frozenset({"conditions", "model", "limits", "px4"}), needs_px4=True,
-            resources={"px4": 1}),
+            resources={"px4": 1}, check="flatuav.campaign.backend_px4:check_spec"),
         BackendEntry(
             "builtin", "the built-in MAVLink vehicle flown through MAVSDK offboard on the "
             "simulated clock", None, "fly_run", frozenset({"conditions", "gains", "model", "limits"}),

@@ -157,7 +157,8 @@ def write_report(store: CampaignStore, spec: CampaignSpec, records: list[dict[st
             '<p class="small">A run succeeds when its own report\'s grasp verdict passes: the '
             "gripper tip's closest approach to the object within task.grip_tolerance_m "
             f"({escape(tol)}), compared unrounded, on the log each run is reported on (the "
-            "simulator's ground truth for closed-loop); a flight that did not finish is a miss. The interval is Wilson's score interval at 95 %.</p>"
+            "simulator's ground truth for closed-loop; for px4, PX4's ULog with the plant's ground "
+            "truth from the bridge's MCAP); a flight that did not finish is a miss. The interval is Wilson's score interval at 95 %.</p>"
             "</section>")
     setting_rows = [["task", escape(spec.task.name)], ["backend", escape(spec.backend)],
                     ["runs", f"{len(records)} of {spec.runs}"], ["seed", str(spec.seed)],

@@ -166,7 +166,8 @@ def _record(spec: CampaignSpec, result: RunResult | None, run: int, seed: int,
         "metrics": result.metrics if result is not None else {},
         "analysis_error": result.analysis_error if result is not None else "",
         "attempts": attempts, "session": session,
-        "log": outcome.log, "frames": "PX4 local NED about the plan's home, m; body FRD",
+        "log": outcome.log, "report_options": outcome.report_options,
+        "frames": "PX4 local NED about the plan's home, m; body FRD",
     }
 
 
@@ -377,7 +378,7 @@ def make_pages(client: Any, store: CampaignStore, records: list[dict[str, Any]],
     from flatuav.cluster import submit_with_bytes
     from flatuav.outputs import atomic_output
 
-    from .worker import run_pages
+    from .worker import report_inputs, run_pages
 
     def tip(rec: dict[str, Any]) -> float:
         value = (rec.get("metrics") or {}).get("tip_closest_approach_m")
@@ -399,8 +400,14 @@ def make_pages(client: Any, store: CampaignStore, records: list[dict[str, Any]],
     for r in todo:
         folder = store.run_dir(r["run"])
         plan = (folder / "plan.json").read_bytes() if (folder / "plan.json").is_file() else plan_json
+        options = r.get("report_options") or {}
+        truth = {}  # its truth log (PX4's runs: the bridge's MCAP) goes scattered as well
+        if options.get("truth"):
+            truth = dict(zip([options["truth"]], client.scatter(
+                [(folder / options["truth"]).read_bytes()], hash=False), strict=True))
         futures[submit_with_bytes(client, run_pages, (folder / r["log"]).read_bytes(), r["log"], plan,
-                                  pure=False, key=f"flatuav-pages-{r['run']}-{store.session}")] = r
+                                  pure=False, key=f"flatuav-pages-{r['run']}-{store.session}",
+                                  **report_inputs(options, truth))] = r
     from distributed import as_completed
 
     for future in as_completed(list(futures), loop=client.loop):

@@ -17,8 +17,8 @@ from flatuav.errors import InputError
 
 from .backend import BACKENDS, RunOutcome, RunRequest
 
-__all__ = ["EVENT_TOPIC", "RunResult", "metrics_from_summary", "plan_for_run", "run_task",
-           "stop_event_name"]
+__all__ = ["EVENT_TOPIC", "RunResult", "metrics_from_summary", "plan_for_run", "report_inputs",
+           "run_task", "stop_event_name"]
 
 #: The Dask event topic each attempt's start is announced on (the campaign records it).
 EVENT_TOPIC = "flatuav-campaign"
@@ -193,24 +193,51 @@ def run_task(request: RunRequest) -> RunResult:
                        plan_json=planned if "task.toml" in request.inputs else None)
     if outcome.log is not None and outcome.status != "error":
         try:
-            result.summary = analyse_log(outcome.files[outcome.log], outcome.log, planned)
+            result.summary = analyse_log(outcome.files[outcome.log], outcome.log, planned,
+                                         **report_inputs(outcome.report_options, outcome.files))
             result.metrics = metrics_from_summary(result.summary, outcome.status)
         except InputError as exc:
             result.analysis_error = str(exc)
     return result
 
 
-def analyse_log(log: bytes, name: str, plan_json: bytes) -> dict[str, Any]:
-    """SUMMARY.json of a log given as bytes, against PLAN.json bytes (``flatuav report``'s code)."""
+def report_inputs(options: dict[str, Any], files: dict[str, bytes]) -> dict[str, Any]:
+    """The keyword arguments of :func:`analyse_log` and :func:`run_pages` for a run's
+    :attr:`~flatuav.campaign.backend.RunOutcome.report_options`, its truth log as ``(name, bytes)``
+    from ``files``."""
+    out = {k: v for k, v in options.items() if k != "truth"}
+    if options.get("truth") is not None:
+        out["truth"] = (options["truth"], files[options["truth"]])
+    return out
+
+
+def _write_logs(folder: Path, log: bytes, name: str, plan_json: bytes,
+                truth: tuple[str, bytes] | None) -> tuple[Path, Path | None]:
+    log_path = folder / name
+    log_path.write_bytes(log)
+    (folder / "plan.json").write_bytes(plan_json)
+    truth_path = None
+    if truth is not None:
+        truth_path = folder / truth[0]
+        truth_path.write_bytes(truth[1])
+    return log_path, truth_path
+
+
+def analyse_log(log: bytes, name: str, plan_json: bytes, truth: tuple[str, bytes] | None = None,
+                offset_s: float | None = None, align: str | None = None) -> dict[str, Any]:
+    """SUMMARY.json of a log given as bytes, against PLAN.json bytes (``flatuav report``'s code).
+
+    ``truth`` (name, bytes): another log of the same flight with the plant's ground truth, as
+    ``flatuav report --truth`` (the grasp is judged on it); ``offset_s`` and ``align`` as
+    ``--offset`` (log time of the plan's t = 0, s) and ``--align``."""
     from flatuav.analysis.analyse import analyse, summary_json
     from flatuav.analysis.report import load_flight
     from flatuav.planning.plan_io import load_plan
 
     with tempfile.TemporaryDirectory(prefix="flatuav-analyse-") as tmp:
-        log_path = Path(tmp) / name
-        log_path.write_bytes(log)
-        (Path(tmp) / "plan.json").write_bytes(plan_json)
-        an = analyse(load_flight(log_path), load_plan(Path(tmp) / "plan.json"), plan_name="plan.json")
+        log_path, truth_path = _write_logs(Path(tmp), log, name, plan_json, truth)
+        an = analyse(load_flight(log_path, truth_path), load_plan(Path(tmp) / "plan.json"),
+                     offset_s, "plan.json", align)
         return json.loads(json.dumps(summary_json(an)))
 
 
@@ -242,9 +269,11 @@ def metrics_from_summary(summary: dict[str, Any], status: str) -> dict[str, Any]
     }
 
 
-def run_pages(log: bytes, name: str, plan_json: bytes) -> dict[str, bytes]:
+def run_pages(log: bytes, name: str, plan_json: bytes, truth: tuple[str, bytes] | None = None,
+              offset_s: float | None = None, align: str | None = None) -> dict[str, bytes]:
     """A run's own report page and Rerun recording, from its log and PLAN.json as bytes:
-    ``{"report.html": ..., "flight.rrd": ...}`` (``flatuav report`` and ``flatuav replay``'s code)."""
+    ``{"report.html": ..., "flight.rrd": ...}`` (``flatuav report`` and ``flatuav replay``'s code;
+    ``truth``, ``offset_s``, ``align`` as in :func:`analyse_log`)."""
     from flatuav.analysis.report import make_report
     from flatuav.logs import open_log
     from flatuav.logs.replay import replay
@@ -252,9 +281,8 @@ def run_pages(log: bytes, name: str, plan_json: bytes) -> dict[str, bytes]:
 
     with tempfile.TemporaryDirectory(prefix="flatuav-pages-") as tmp:
         folder = Path(tmp)
-        log_path = folder / name
-        log_path.write_bytes(log)
-        (folder / "plan.json").write_bytes(plan_json)
-        make_report(log_path, folder / "report.html", folder / "plan.json")
+        log_path, truth_path = _write_logs(folder, log, name, plan_json, truth)
+        make_report(log_path, folder / "report.html", folder / "plan.json", offset_s=offset_s,
+                    align=align, truth_path=truth_path)
         replay(open_log(log_path), save=folder / "flight.rrd", plan=load_plan(folder / "plan.json"))
         return {n: (folder / n).read_bytes() for n in ("report.html", "flight.rrd")}
