@@ -9,20 +9,29 @@ import difflib
 import json
 import lzma
 import math
+import tempfile
 import threading
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flatuav.errors import InputError
+from flatuav.errors import InputError, VehicleError
 
-__all__ = ["STATUSES", "Px4Param", "Px4RunOutcome", "check_px4_params", "fly_px4_run",
-           "plan_arm_trajectory", "px4_parameters"]
+from .backend import RunOutcome, RunRequest
+
+__all__ = ["STATUSES", "Px4Param", "Px4RunOutcome", "check_px4_params", "check_spec", "fly_px4_run",
+           "fly_run", "plan_arm_trajectory", "px4_parameters"]
 
 STATUSES = ("ok", "failed", "error")
 #: What a PX4 run may take in wall seconds by default, behind its simulated-time limits.
 WALL_TIMEOUT_S = 900.0
+#: The pilot's stages (:attr:`Px4RunOutcome.stage`) from the take-off on: the vehicle is flying.
+FLYING_STAGES = ("take-off", "plan", "hold", "landing")
+#: The names of a run's files in its campaign folder (:func:`fly_run`).
+ULOG_NAME, MCAP_NAME, CONSOLE_NAME, RUN_INFO_NAME = ("px4_offboard.ulg", "flight_px4.mcap",
+                                                     "px4_console.log", "px4_run.json")
 
 
 # -- the build's parameters -------------------------------------------------------------------------
@@ -128,6 +137,58 @@ def check_px4_params(px4_build: str | Path, values: Mapping[str, Any]) -> dict[s
     return out
 
 
+def check_spec(spec: Any) -> None:
+    """The px4 backend's ``check`` hook (:data:`flatuav.campaign.backend.BACKENDS`), called with
+    the parsed campaign spec before anything starts: ``[campaign].px4`` must be a PX4 build, and
+    each ``px4.NAME`` of ``[vary]`` a parameter that build has, with every value its distribution
+    can draw of the parameter's type and within the build's range (:func:`check_px4_params`).
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        One line naming the spec, the key and what is wrong (exit 2).
+    """
+    from flatuav.hil.bridge.px4_process import px4_binary
+
+    src = str(spec.source)
+    try:
+        px4_binary(Path(spec.px4))
+    except InputError as exc:
+        raise InputError(f"{src}: [campaign].px4 (or --px4): {exc}") from None
+    names = [name for name in spec.vary if name.startswith("px4.")]
+    if not names:
+        return
+    known = px4_parameters(spec.px4)
+    for name in names:
+        dist, param = spec.vary[name], known.get(name[4:])
+        try:
+            for value in _values_drawn(dist, param, name):
+                check_px4_params(spec.px4, {name[4:]: value})
+        except InputError as exc:
+            raise InputError(f"{src}: [vary].{exc}") from None
+
+
+def _values_drawn(dist: Any, param: Px4Param | None, name: str) -> list[Any]:
+    """The values of a spec distribution to check against PX4 parameter ``param``: a fixed value
+    or each choice, else both ends of its support (the finite ones where PX4 has no bound)."""
+    if dist.kind in ("fixed", "choice") or param is None:
+        return list(dist.args)
+    if param.type == "INT32":
+        raise InputError(f"{name} = {dist.text()}: {param.name} is an INT32 parameter (whole "
+                         "numbers): draw it with a choice of whole numbers")
+    low, high = dist.support
+    ends = []
+    for end, bound in ((low, param.minimum), (high, param.maximum)):
+        if not math.isfinite(end) and bound is not None:
+            lo = "-inf" if param.minimum is None else f"{param.minimum:g}"
+            hi = "inf" if param.maximum is None else f"{param.maximum:g}"
+            raise InputError(f"{name} = {dist.text()}: can draw any value; bound it with min and "
+                             f"max within the build's range [{lo}, {hi}]")
+        if math.isfinite(end):
+            ends.append(end)
+    return ends
+
+
 # -- one run ----------------------------------------------------------------------------------------
 
 @dataclass
@@ -139,12 +200,14 @@ class Px4RunOutcome:
     status:
         ``ok``: the plan was flown (the grasp may still be a miss; ``landed`` says whether PX4
         landed after it); ``failed``: the flight did not finish (a failsafe: PX4 left OFFBOARD or
-        disarmed in the air; the take-off did not reach and settle on the plan's first point);
-        ``error``: the infrastructure failed (PX4 or our processes exited, PX4 stopped answering,
-        the wall-clock watchdog, PX4 SITL's own sensor fault after arming, cancelled).
+        disarmed in the air; the take-off did not reach and settle on the plan's first point;
+        the simulated-time budget ran out in flight); ``error``: the infrastructure failed (PX4
+        or our processes exited, PX4 stopped answering, the wall-clock watchdog, PX4 SITL's own
+        sensor fault after arming, cancelled, the budget used up before the take-off).
     retryable:
-        For ``error``: flying again may succeed (every infrastructure failure but a used-up
-        simulated-time budget); False for ``ok`` and ``failed``.
+        For ``error``: flying again may succeed (every infrastructure failure but a simulated-time
+        budget used up before the take-off, which the same run would use up again); False for
+        ``ok`` and ``failed``.
     message:
         One line: why the run ended early ("" for ``ok``).
     vehicle_said:
@@ -300,6 +363,8 @@ def fly_px4_run(
         status, retryable = "ok", False
     elif isinstance(failure, Px4FlightFailed):
         status, retryable = "failed", False
+    elif isinstance(failure, Px4SimBudgetExceeded) and flight.stage in FLYING_STAGES:
+        status, retryable = "failed", False  # still flying when its simulated time ran out
     else:
         status, retryable = "error", not isinstance(failure, Px4SimBudgetExceeded)
     mcap = flight.mcap if flight.mcap.exists() else None
@@ -307,6 +372,113 @@ def fly_px4_run(
                          float(flight.wall_s), flight.ulog, mcap, flight.console, flight.plan_start_s,
                          flight.plan_end_s, bool(flight.landed), flight.stage, flight.instance, params,
                          list(flight.notes), float(flight.settle_error_m))
+
+
+# -- the campaign backend ---------------------------------------------------------------------------
+
+def fly_run(request: RunRequest) -> RunOutcome:
+    """Fly one campaign run on real PX4 SITL (the backend contract, :mod:`flatuav.campaign.backend`).
+
+    The run's input files (``plan.json``, ``vehicle.toml``) are written into a temporary folder of
+    its own, and :func:`fly_px4_run` flies the plan on the request's PX4 build under its
+    FlightConditions and ``px4_params`` (after the plan's limits and the demo's tuning), the arm
+    on its MCU schedule from the plan (:func:`plan_arm_trajectory`, as the demo flies it), within
+    ``sim_timeout_s`` of PX4's simulated time and ``wall_timeout_s`` on the wall clock, stopping
+    at its next check once the cancel flag is set. ``model.*`` values make the plant's vehicle
+    another one (the plan was made for it).
+
+    Returns
+    -------
+    RunOutcome
+        ``status``/``retryable``/``message`` as :class:`Px4RunOutcome`'s (a flight result is
+        ``ok`` or ``failed``, never retried; PX4 or our processes exiting, the watchdog, PX4 SITL's
+        sensor fault after arming are retryable errors; a bad input file or PX4 build is an
+        ``error`` not retried). Files, as bytes: PX4's ULog ``px4_offboard.ulg`` (the log
+        reported on), the bridge's ``flight_px4.mcap`` with the plant's ground truth
+        (``report_options["truth"]``: the grasp is judged on it, as ``flatuav report
+        px4_offboard.ulg --truth flight_px4.mcap``; the plan's t = 0 is ``offset_s`` on PX4's
+        clock), PX4's console output ``px4_console.log`` and ``px4_run.json`` (PX4 instance,
+        parameters set, stage reached, notes, PX4's own warnings). Frames: PX4 local NED.
+    """
+    started = time.perf_counter()
+    if not request.px4_build:
+        return RunOutcome("error", message="backend px4: the run names no PX4 build "
+                          "([campaign].px4 or --px4)", wall_s=time.perf_counter() - started)
+    try:
+        with tempfile.TemporaryDirectory(prefix=f"flatuav-px4-run-{request.run}-") as tmp:
+            from flatuav.planning.plan_io import load_plan
+
+            folder = Path(tmp)
+            (folder / "plan.json").write_bytes(request.inputs["plan.json"])
+            plan = load_plan(folder / "plan.json")
+            flight = fly_px4_run(plan, request.px4_build, folder / "flight", request.conditions,
+                                 request.px4_params, sim_timeout_s=request.sim_timeout_s,
+                                 wall_timeout_s=request.wall_timeout_s, cancel=request.cancel,
+                                 vehicle=_run_vehicle(request, plan, folder))
+            return _run_outcome(flight, request)
+    except InputError as exc:  # a bad input file, or no PX4 build at that path on this worker
+        return RunOutcome("error", message=str(exc), wall_s=time.perf_counter() - started)
+    except VehicleError as exc:  # PX4 would not list its parameters before the flight: infrastructure
+        return RunOutcome("error", retryable=True, message=str(exc).splitlines()[0],
+                          wall_s=time.perf_counter() - started)
+
+
+def _run_vehicle(request: RunRequest, plan: Any, folder: Path) -> Any:
+    """The plant's nominal vehicle: the run's ``vehicle.toml`` (else the plan's, else None: the
+    default), with the sampled ``model.*`` fields."""
+    import dataclasses
+
+    from flatuav.planning.vehicle import load_vehicle
+
+    from .sampling import run_inputs
+
+    vehicle = plan.vehicle
+    if "vehicle.toml" in request.inputs:
+        (folder / "vehicle.toml").write_bytes(request.inputs["vehicle.toml"])
+        vehicle = load_vehicle(folder / "vehicle.toml")
+    model = run_inputs(request.params, request.seed).model
+    if model:
+        vehicle = dataclasses.replace(vehicle or load_vehicle(),
+                                      **{k: float(v) for k, v in model.items()})
+    return vehicle
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _run_outcome(flight: Px4RunOutcome, request: RunRequest) -> RunOutcome:
+    """The campaign's :class:`RunOutcome` of one :func:`fly_px4_run`, its files read as bytes."""
+    message = flight.message
+    if flight.status == "error" and request.cancel.is_set():
+        message = f"stopped: {request.cancel.reason} ({flight.message})"
+    elif flight.status == "ok":
+        message = "; ".join([*flight.notes, *([] if flight.landed else
+                                              ["PX4 had not landed 60 s simulated after the plan"])])
+    files: dict[str, bytes] = {}
+    for path, name in ((flight.ulog, ULOG_NAME), (flight.mcap, MCAP_NAME),
+                       (flight.console, CONSOLE_NAME)):
+        if path is not None and path.is_file():
+            files[name] = path.read_bytes()
+    info = {"format": "flatuav-px4-run", "version": 1, "status": flight.status,
+            "retryable": flight.retryable, "message": flight.message, "stage": flight.stage,
+            "instance": flight.instance, "landed": flight.landed, "sim_s": flight.sim_s,
+            "wall_s": flight.wall_s, "plan_start_s": _finite(flight.plan_start_s),
+            "plan_end_s": _finite(flight.plan_end_s),
+            "settle_error_m": _finite(flight.settle_error_m), "notes": flight.notes,
+            "vehicle_said": flight.vehicle_said, "px4_params": flight.params,
+            "times": "PX4's lockstep clock (s since its boot)", "frames": "PX4 local NED"}
+    files[RUN_INFO_NAME] = json.dumps(info, indent=1).encode()
+    log = ULOG_NAME if ULOG_NAME in files else MCAP_NAME if MCAP_NAME in files else None
+    options: dict[str, Any] = {}
+    if log == ULOG_NAME and MCAP_NAME in files:
+        options["truth"] = MCAP_NAME
+    if log is not None and math.isfinite(flight.plan_start_s):
+        options.update(offset_s=float(flight.plan_start_s), align="time")
+    return RunOutcome(flight.status, flight.retryable, message, flight.sim_s, flight.wall_s,
+                      metrics={k: info[k] for k in ("instance", "stage", "landed", "plan_start_s",
+                                                    "settle_error_m")},
+                      files=files, log=log, report_options=options)
 
 
 _MAVSDK_ROUTED = threading.Lock()

@@ -46,10 +46,12 @@ def run(spec: Path, out: Path, *options: str, timeout: float = 600) -> subproces
                           timeout=timeout, cwd=REPO)
 
 
-def start(spec: Path, out: Path, *options: str) -> subprocess.Popen:
-    """The campaign in its own session (so its process group can be checked afterwards)."""
+def start(spec: Path, out: Path, *options: str, env: dict | None = None) -> subprocess.Popen:
+    """The campaign in its own session (so its process group can be checked afterwards);
+    ``env``: variables set on top of this process's."""
     return subprocess.Popen(command(spec, out, *options), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=REPO, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, cwd=REPO, start_new_session=True,
+                            env={**os.environ, **env} if env else None)
 
 
 def committed(out: Path) -> list[int]:
@@ -96,6 +98,19 @@ def _processes():
         except OSError:
             continue
         yield int(entry.name), fields, cmdline
+
+
+def processes_in(folder: Path) -> list[int]:
+    """PIDs whose working directory is inside ``folder`` (PX4 and the clients its rcS started)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if Path(os.readlink(entry / "cwd")).is_relative_to(folder):
+                    pids.append(int(entry.name))
+            except OSError:
+                continue
+    return pids
 
 
 def session_processes(sid: int) -> list[int]:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from campaign_helpers import processes_in
 
 from flatuav.campaign.backend_px4 import check_px4_params, fly_px4_run, px4_parameters
 from flatuav.errors import InputError
@@ -32,19 +33,6 @@ def grasp_plan():
     from flatuav.planning.planner import plan_file
 
     return plan_file(example_path("paper_grasp")).plan
-
-
-def _processes_in(folder: Path) -> list[int]:
-    """PIDs whose working directory is inside ``folder`` (PX4 and the clients its rcS started)."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if Path(os.readlink(entry / "cwd")).is_relative_to(folder):
-                    pids.append(int(entry.name))
-            except OSError:
-                continue
-    return pids
 
 
 def test_the_builds_parameters_are_the_firmwares_with_the_metadatas_types(px4_build):
@@ -84,7 +72,7 @@ def test_px4_killed_mid_run_is_a_retryable_error_and_leaves_nothing_running(px4_
         log = run / "px4" / "out.log"
         if log.exists() and "Startup script returned successfully" in log.read_text(errors="replace"):
             time.sleep(5.0)  # in lockstep, EKF2 converging
-            main = [pid for pid in _processes_in(run / "px4")  # the server, not its px4-* clients
+            main = [pid for pid in processes_in(run / "px4")  # the server, not its px4-* clients
                     if Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].endswith(b"/px4")]
             killed = main[0]
             os.kill(killed, signal.SIGKILL)
@@ -95,7 +83,7 @@ def test_px4_killed_mid_run_is_a_retryable_error_and_leaves_nothing_running(px4_
     assert out.status == "error" and out.retryable, out
     assert "PX4 exited with code -9" in out.message, out.message
     assert out.mcap is not None and out.console is not None and out.console.exists()
-    assert _processes_in(run) == []  # PX4's clients and shells gone too
+    assert processes_in(run) == []  # PX4's clients and shells gone too
     assert not Path(f"/tmp/px4-sock-{out.instance}").exists()
 
 
@@ -147,7 +135,7 @@ def test_two_runs_at_once_above_instance_9_do_not_cross_and_a_strong_wind_is_a_r
     for out in (a, b):
         assert out.ulog is not None and out.ulog.stat().st_size > 100_000
         assert out.sim_s > 20 and out.wall_s > 0
-        assert _processes_in(out.console.parent) == []
+        assert processes_in(out.console.parent) == []
 
 
 @pytest.mark.timeout(240)
@@ -167,17 +155,17 @@ def test_a_worker_that_dies_takes_its_px4_with_it(px4_build, grasp_plan, tmp_pat
         str(plan_json), str(px4_build), str(run)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while not _processes_in(run / "px4") and time.monotonic() < deadline:
+        while not processes_in(run / "px4") and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(3.0)
-        assert _processes_in(run / "px4"), "PX4 never started"
+        assert processes_in(run / "px4"), "PX4 never started"
         instance = _instance_of(run / "px4")
         worker.kill()
         worker.wait(10)
         deadline = time.monotonic() + 15
-        while _processes_in(run) and time.monotonic() < deadline:
+        while processes_in(run) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert _processes_in(run) == []
+        assert processes_in(run) == []
     finally:
         if worker.poll() is None:
             worker.kill()
@@ -187,7 +175,7 @@ def test_a_worker_that_dies_takes_its_px4_with_it(px4_build, grasp_plan, tmp_pat
 
 def _instance_of(folder: Path) -> int:
     """The ``-i N`` of the PX4 server working in ``folder``."""
-    for pid in _processes_in(folder):
+    for pid in processes_in(folder):
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         if argv[0].endswith(b"/px4") and b"-i" in argv:
             return int(argv[argv.index(b"-i") + 1])

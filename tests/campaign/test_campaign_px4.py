@@ -1,0 +1,244 @@
+"""``flatuav campaign`` on the ``px4`` backend, on the real PX4 v1.14 SITL build: a 3-run campaign on
+two workers whose grasp column is judged on the plant's ground truth, with one run's PX4 killed
+mid-flight (flown again, counted once, both attempts on record); a flight that outlasts its
+simulated time is a result; a ``px4.NAME`` the build does not have is refused before anything starts;
+the embedded cluster gives each worker one PX4 slot.
+
+CI cost (2 cores): the campaign about 2.5 min of wall clock (four PX4 flights, two at a time, one cut
+short), the short flight about 40 s, the rest a few seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from campaign_helpers import attempt_events, processes_in, records, run, start, table, wait_for
+
+from flatuav.analysis.report import make_report
+from flatuav.campaign.backend import BACKENDS, RunOutcome, RunRequest
+from flatuav.campaign.sampling import sample_run
+from flatuav.campaign.spec import parse_spec
+from flatuav.errors import InputError
+from flatuav.hil.conditions import FlightConditions
+
+RUNS = 3
+SPEC = """[campaign]
+task = "paper_grasp"
+backend = "px4"
+runs = {runs}
+seed = 4
+px4 = "{px4}"
+
+[vary]
+"wind.mean_m_s" = {{ uniform = [0.0, 1.5] }}
+"wind.from_deg" = {{ uniform = [0.0, 360.0] }}
+{px4_vary}"""
+
+
+def write_spec(folder: Path, px4: Path, runs: int = RUNS,
+               px4_vary: str = '"px4.COM_RC_IN_MODE" = 1\n') -> Path:
+    path = folder / "spec.toml"
+    path.write_text(SPEC.format(runs=runs, px4=px4, px4_vary=px4_vary))
+    return path
+
+
+def px4_server_of_run(tmp: Path, run_number: int) -> int | None:
+    """The PX4 server (not its px4-* clients) of run ``run_number``'s attempt now flying, once its
+    start-up script has finished (the backend flies each run in ``TMPDIR/flatuav-px4-run-N-*``)."""
+    for folder in tmp.glob(f"flatuav-px4-run-{run_number}-*/flight/px4"):
+        log = folder / "out.log"
+        if not (log.is_file() and "Startup script returned successfully" in log.read_text(errors="replace")):
+            continue
+        for pid in processes_in(folder):
+            try:
+                if Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].endswith(b"/px4"):
+                    return pid
+            except OSError:
+                continue
+    return None
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory, px4_build):
+    """Three runs on two workers; run 0's PX4 is SIGKILLed 5 s after its start-up script ended."""
+    folder = tmp_path_factory.mktemp("px4-campaign")
+    tmp = folder / "tmp"  # the runs' folders (TMPDIR): only this test's PX4s are looked at
+    tmp.mkdir()
+    spec = write_spec(folder, px4_build)
+    out = folder / "out"
+    started = time.monotonic()
+    proc = start(spec, out, "--workers", "2", env={"TMPDIR": str(tmp)})
+    try:
+        killed: list[int] = []
+
+        def kill_run_0() -> bool:
+            pid = px4_server_of_run(tmp, 0)
+            if pid is not None:
+                time.sleep(5.0)  # lockstep running, EKF2 converging: mid-run
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            return bool(killed) or proc.poll() is not None
+
+        wait_for(kill_run_0, 300, "run 0's PX4 to start")
+        stdout, stderr = proc.communicate(timeout=900)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    return {"spec": spec, "out": out, "proc": proc, "stderr": stderr, "killed": killed,
+            "tmp": tmp, "wall_s": time.monotonic() - started}
+
+
+def _centre_closest_on_truth(folder: Path, grip: np.ndarray) -> float:
+    """The vehicle centre's closest approach to the grip point over the plan, straight from the
+    bridge's MCAP (its ground truth) and the plan window the run recorded: an oracle of its own."""
+    from flatuav.logs import open_log
+
+    info = json.loads((folder / "px4_run.json").read_text())
+    truth = open_log(folder / "flight_px4.mcap").frame("vehicle_local_position_groundtruth")
+    t = np.asarray(truth.index, dtype=float)
+    inside = (t >= info["plan_start_s"]) & (t <= info["plan_end_s"])
+    xyz = truth[["x", "y", "z"]].to_numpy(dtype=float)[inside]
+    return float(np.linalg.norm(xyz - grip, axis=1).min())
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(1200)
+def test_a_px4_campaign_judges_each_grasp_on_the_plants_ground_truth(campaign, tmp_path):
+    proc, out = campaign["proc"], campaign["out"]
+    assert proc.returncode == 0, campaign["stderr"][-3000:]
+    assert "Traceback" not in campaign["stderr"] and "Sending large graph" not in campaign["stderr"]
+    frame = table(out)
+    assert list(frame["run"]) == list(range(RUNS)) and set(frame["backend"]) == {"px4"}
+    assert set(frame["status"]) == {"ok"}, frame[["run", "status", "message"]]
+    parsed = parse_spec(tomllib.loads(campaign["spec"].read_text()), campaign["spec"])
+    plan = json.loads((out / "plan.json").read_text())
+    grip = np.asarray(plan["task"]["grip_point"], dtype=float)
+    for _, row in frame.iterrows():
+        folder = out / "runs" / f"run-{int(row['run']):06d}"
+        assert row["wind.mean_m_s"] == sample_run(parsed, int(row["run"]))[1]["wind.mean_m_s"]
+        info = json.loads((folder / "px4_run.json").read_text())
+        assert info["px4_params"]["COM_RC_IN_MODE"] == 1 and info["instance"] >= 10 and info["landed"]
+        options = records(out)[int(row["run"])]["report_options"]
+        assert options == {"truth": "flight_px4.mcap", "offset_s": info["plan_start_s"], "align": "time"}
+        # the grasp column is flatuav report's verdict on PX4's ULog with the MCAP's truth ...
+        an, _ = make_report(folder / "px4_offboard.ulg", tmp_path / "r.html", folder / "plan.json"
+                            if (folder / "plan.json").is_file() else out / "plan.json",
+                            offset_s=options["offset_s"], align="time",
+                            truth_path=folder / "flight_px4.mcap")
+        assert an.grasp.verdict.source == "ground truth" and an.grasp.passed is bool(row["grasp"])
+        assert an.grasp.tip.distance_m == pytest.approx(row["tip_closest_approach_m"], abs=1e-9)
+        summary = json.loads((folder / "SUMMARY.json").read_text())
+        assert "flight_px4.mcap" in summary["grasp"]["source_detail"]
+        # ... and its distances are the plant's, not PX4's estimate of them
+        assert row["closest_approach_m"] == pytest.approx(_centre_closest_on_truth(folder, grip), abs=0.005)
+        assert 0.0 < row["tip_closest_approach_m"] < 0.15 and 0.3 < row["lowest_height_m"] < 0.8
+        # the run's own report (the campaign's worst runs) is on the same truth
+        page = (folder / "report.html").read_text()
+        assert "flight_px4.mcap" in page and (folder / "flight.rrd").stat().st_size > 10_000
+    # one PX4 per worker slot: no worker flew two attempts at once, and no two flights shared an
+    # instance while both flew
+    events = attempt_events(out)
+    spans = {}
+    for e in events:
+        key = (e["run"], e["attempt"])
+        if e["event"] == "started":
+            spans[key] = [e["worker"], e["time"], None]
+        else:
+            spans[key][2] = e["time"]
+    assert len({w for w, _, _ in spans.values()}) == 2
+    for a, (worker_a, start_a, end_a) in spans.items():
+        for b, (worker_b, start_b, end_b) in spans.items():
+            if a < b and worker_a == worker_b:
+                assert end_a <= start_b or end_b <= start_a, (a, b)
+
+
+@pytest.mark.realtime
+def test_a_run_whose_px4_was_killed_is_flown_again_and_counted_once(campaign):
+    out = campaign["out"]
+    assert campaign["killed"], "run 0's PX4 was never seen flying"
+    rec = records(out)[0]
+    first, second = rec["attempts"]
+    assert first["status"] == "error" and first["retryable"], first
+    assert "PX4 exited with code -9" in first["message"], first["message"]
+    assert second["status"] == "ok" and rec["status"] == "ok"
+    assert "run 0: attempt 1 ended in an infrastructure error" in campaign["stderr"]
+    frame = table(out)
+    assert list(frame["run"]).count(0) == 1 and int(frame.set_index("run").loc[0, "attempts"]) == 2
+    assert [int(r["attempts"]) for _, r in frame.iterrows() if r["run"] != 0] == [1] * (RUNS - 1)
+    starts = [e for e in attempt_events(out) if e["run"] == 0 and e["event"] == "started"]
+    assert [e["attempt"] for e in starts] == [1, 2]
+    # nothing of the campaign is left running: no PX4, no client of its
+    assert processes_in(campaign["tmp"]) == []
+    assert not list(campaign["tmp"].glob("flatuav-px4-run-*"))  # each run's folder removed
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(300)
+def test_a_flight_that_outlasts_its_simulated_time_is_a_result(px4_build, tmp_path):
+    """A 26 s budget on PX4's clock runs out during the take-off (it starts 20 s after lockstep):
+    ``failed``, never retried, with both logs back and PX4's ULog to report on."""
+    from flatuav.campaign.backend_px4 import fly_run
+    from flatuav.examples import example_path
+    from flatuav.planning.plan_io import save_plan
+    from flatuav.planning.planner import plan_file
+
+    plan = save_plan(plan_file(example_path("paper_grasp")).plan, tmp_path / "plan.json").read_bytes()
+    request = RunRequest(campaign="test", run=0, attempt=1, seed=5, backend="px4",
+                         inputs={"plan.json": plan}, params={}, conditions=FlightConditions(seed=5),
+                         px4_build=str(px4_build), sim_timeout_s=26.0, wall_timeout_s=240.0)
+    out = fly_run(request)
+    assert (out.status, out.retryable) == ("failed", False), out.message
+    assert "used up its 26 s of simulated time while" in out.message
+    assert 26.0 < out.sim_s < 27.0
+    assert out.log == "px4_offboard.ulg" and {"flight_px4.mcap", "px4_console.log"} <= set(out.files)
+    assert out.report_options == {"truth": "flight_px4.mcap"}  # no plan flown: no plan start
+    info = json.loads(out.files["px4_run.json"])
+    assert info["stage"] == "take-off" and info["plan_start_s"] is None
+
+
+@pytest.mark.realtime
+def test_a_px4_parameter_the_build_lacks_is_refused_before_anything_starts(px4_build, tmp_path):
+    spec = write_spec(tmp_path, px4_build, px4_vary='"px4.MPC_XY_Q" = { uniform = [0.5, 1.5] }\n')
+    out = tmp_path / "out"
+    proc = run(spec, out, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"error: {spec}: [vary].px4.MPC_XY_Q: this PX4 build has no parameter MPC_XY_Q (did you "
+        "mean MPC_XY_P, MPC_Z_P, MPC_XY_TRAJ_P?)"]
+    assert not out.exists()
+    for vary, says in (
+            ('"px4.COM_RC_IN_MODE" = { uniform = [0, 2] }', "COM_RC_IN_MODE is an INT32 parameter"),
+            ('"px4.MPC_XY_P" = { uniform = [0.5, 3.0] }', "px4.MPC_XY_P = 3: outside the build's range [0, 2]"),
+            ('"px4.MPC_XY_P" = { normal = [1.0, 0.1] }', "can draw any value; bound it with min and max"),
+            ('"px4.MPC_XY_P" = { choice = [1.0, 2.5] }', "px4.MPC_XY_P = 2.5: outside")):
+        spec = write_spec(tmp_path, px4_build, px4_vary=vary + "\n")
+        with pytest.raises(InputError, match=re.escape(says)):
+            parse_spec(tomllib.loads(spec.read_text()), spec)
+    good = write_spec(tmp_path, px4_build, px4_vary='"px4.MPC_XY_P" = { normal = [1.0, 0.1], min = 0.8, max = 1.2 }\n')
+    assert parse_spec(tomllib.loads(good.read_text()), good).vary["px4.MPC_XY_P"].kind == "normal"
+
+
+def test_the_embedded_cluster_gives_each_worker_one_px4_slot():
+    from flatuav.cluster import dask_client, worker_resources
+
+    with dask_client(None, 2, BACKENDS["px4"].resources) as (client, info):
+        offers = worker_resources(client)
+        assert info.workers == 2 and info.threads == 2
+        assert list(offers.values()) == [{"px4": 1}, {"px4": 1}]
+
+
+def test_an_outcome_names_only_files_it_has_and_report_options_flatuav_report_knows():
+    assert RunOutcome("ok", files={"a.ulg": b"", "t.mcap": b""}, log="a.ulg",
+                      report_options={"truth": "t.mcap", "offset_s": 3.0}).report_options["truth"] == "t.mcap"
+    with pytest.raises(ValueError, match="names truth log 't.mcap', which is not in its files"):
+        RunOutcome("ok", files={"a.ulg": b""}, log="a.ulg", report_options={"truth": "t.mcap"})
+    with pytest.raises(ValueError, match="report option 'system' is not one of truth, offset_s, align"):
+        RunOutcome("ok", report_options={"system": 1})
