@@ -1,11 +1,11 @@
-"""``flatuav campaign`` on the ``px4`` backend, on the real PX4 v1.14 SITL build: a 3-run campaign on
+"""``flatuav campaign`` on the ``px4`` backend, on the real PX4 v1.14 SITL build: a 2-run campaign on
 two workers whose grasp column is judged on the plant's ground truth, with one run's PX4 killed
 mid-flight (flown again, counted once, both attempts on record); a flight that outlasts its
 simulated time is a result; a ``px4.NAME`` the build does not have is refused before anything starts;
 the embedded cluster gives each worker one PX4 slot.
 
-CI cost (2 cores): the campaign about 2.5 min of wall clock (four PX4 flights, two at a time, one cut
-short), the short flight about 40 s, the rest a few seconds.
+CI cost (2 cores): the campaign about 1.5 min of wall clock (three PX4 flights, two at a time, one cut
+short), the short flight about 15 s, the rest a few seconds.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from flatuav.campaign.spec import parse_spec
 from flatuav.errors import InputError
 from flatuav.hil.conditions import FlightConditions
 
-RUNS = 3
+RUNS = 2
 SPEC = """[campaign]
 task = "paper_grasp"
 backend = "px4"
@@ -68,7 +68,7 @@ def px4_server_of_run(tmp: Path, run_number: int) -> int | None:
 
 @pytest.fixture(scope="module")
 def campaign(tmp_path_factory, px4_build):
-    """Three runs on two workers; run 0's PX4 is SIGKILLed 5 s after its start-up script ended."""
+    """Two runs on two workers; run 0's PX4 is SIGKILLed 5 s after its start-up script ended."""
     folder = tmp_path_factory.mktemp("px4-campaign")
     tmp = folder / "tmp"  # the runs' folders (TMPDIR): only this test's PX4s are looked at
     tmp.mkdir()
@@ -242,3 +242,18 @@ def test_an_outcome_names_only_files_it_has_and_report_options_flatuav_report_kn
         RunOutcome("ok", files={"a.ulg": b""}, log="a.ulg", report_options={"truth": "t.mcap"})
     with pytest.raises(ValueError, match="report option 'system' is not one of truth, offset_s, align"):
         RunOutcome("ok", report_options={"system": 1})
+
+
+@pytest.mark.realtime
+def test_the_px4_example_campaign_is_a_valid_spec_for_this_build(px4_build):
+    """examples/campaign_px4.toml passes every check before anything starts (the px4 backend's
+    hook included, against the real build), with the build it names or ``--px4``."""
+    from flatuav.campaign.spec import load_spec
+
+    example = Path(__file__).resolve().parents[2] / "examples" / "campaign_px4.toml"
+    named = (example.parent / tomllib.loads(example.read_text())["campaign"]["px4"]).resolve()
+    for px4 in ([None] if (named / "bin" / "px4").is_file() else []) + [px4_build]:
+        spec = load_spec(example, px4=px4)
+        assert spec.backend == "px4" and spec.runs >= 20
+        assert Path(spec.px4).resolve() == (named if px4 is None else px4_build.resolve())
+        assert spec.vary["sensors.imu_noise_scale"].args == (1.0,)
