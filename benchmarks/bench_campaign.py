@@ -7,8 +7,8 @@ Each configuration runs in a fresh process. The sequential loop is timed after o
 attempt's end in ``attempts.jsonl`` (each worker's first run includes its own warm-up), its whole
 command (cluster start, nominal plan, report pages) is given too. Overhead per run = the flight
 phase x slots / runs - the mean run time the workers measured. Goal (issue 19): Dask's overhead
-< 5 % of a ``builtin`` run; ``builtin`` and ``px4`` are not measured while their backends are not
-installed in this build (the table says so).
+< 5 % of a ``builtin`` run; ``builtin`` is not measured while its backend is not installed in this
+build (the table says so). The ``px4`` backend has a section of its own (``bench_campaign_px4.py``).
 
 Run: ``.venv/bin/python -m benchmarks.run --only campaign --write BENCHMARKS.md``
 """
@@ -123,7 +123,7 @@ def run() -> str:
         lines.append(f"| {label} | {flight:.1f} | {'—' if command is None else f'{command:.1f}'} | "
                      f"{per_hour:,.0f} | {cpu / RUNS:.2f} |")
     lines += [
-        "| backend `px4` | — | — | not measured: `flatuav.campaign.backend_px4` is not installed in this build | — |",
+        "| backend `px4` | — | — | in its own section, campaign_px4 (real PX4 SITL runs) | — |",
         "| backend `builtin` | — | — | not measured: not wired into campaigns yet | — |",
         "",
         f"- Scaling 1 -> 2 workers: {scaling:.2f}x the throughput of one (ideal 2.0 on 2 cores "
