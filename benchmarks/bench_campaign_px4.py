@@ -101,6 +101,12 @@ def _px4_campaign(spec: Path, out: Path, workers: int) -> dict:
             "cpu_s": cpu_s, "attempts": len(starts), "errors": errors}
 
 
+def _span(values: list[float]) -> str:
+    """``"62-64"``, or ``"63"`` when every value rounds alike."""
+    low, high = f"{min(values):.0f}", f"{max(values):.0f}"
+    return low if low == high else f"{low}-{high}"
+
+
 def _error_kinds(messages: list[str]) -> str:
     """The infrastructure errors of a configuration's attempts, by kind (their first words up to
     the simulated time, which differs), e.g. ``2 x 'flatuav hil stopped while take-off: ...'``."""
@@ -133,7 +139,7 @@ def run() -> str:
         f"The first {PX4_RUNS} runs of `examples/campaign_px4.toml` (the paper's grasp on real PX4 "
         "v1.14.3 SITL, none_iris, flying the plant through `flatuav hil` in lockstep; mass scale sd "
         "5 %, payload 0-50 g, mean wind 0-3 m/s from any direction, turbulence 0-0.5 m/s, servo "
-        f"latency 0-40 ms, PX4's default sensor noise), {min(sim):.0f}-{max(sim):.0f} s of PX4's "
+        f"latency 0-40 ms, PX4's default sensor noise), {_span(sim)} s of PX4's "
         "simulated clock each (boot and health checks, offboard take-off, settling, the 7.7 s plan, "
         "the hold, the landing), the same runs in each configuration, one configuration after the "
         "other in this session. Each run: one PX4, one bridge and one MAVSDK pilot stepping each "
@@ -159,11 +165,11 @@ def run() -> str:
         f"{load[2][1]:.1f} before the 2-worker one, {load[3][0]:.1f} / {load[3][1]:.1f} at the end, "
         f"on {os.cpu_count()} cores shared with other sessions.",
         f"- Campaign, 1 worker, against the loop: {sequential['flight_s'] / one['flight_s']:.2f}x "
-        f"the loop's throughput (Dask's share per run: "
-        f"{(one['flight_s'] - sequential['flight_s']) / PX4_RUNS:+.1f} s on a run of "
-        f"{sequential['flight_s'] / PX4_RUNS:.1f} s, the difference of the two flight phases: "
-        "the logs of a run, about 19 MB, travel back through Dask; PX4 SITL is not exactly "
-        "deterministic, so the same run's length varies by a few seconds too).",
+        f"the loop's throughput ({(one['flight_s'] - sequential['flight_s']) / PX4_RUNS:+.1f} s "
+        f"per run beside the loop's {sequential['flight_s'] / PX4_RUNS:.1f} s). That difference "
+        "holds Dask's scheduling, a run's logs (about 19 MB) travelling back through Dask, PX4 "
+        "SITL's own run-to-run variation and whatever the load did between the two (above): it "
+        "is Dask's overhead alone only on a quiet machine.",
         f"- Scaling 1 -> 2 workers: {one['flight_s'] / two['flight_s']:.2f}x the throughput of one. "
         "A run keeps about one core busy (PX4, the bridge and the pilot wait on each other in "
         "lockstep), so 2 workers on 2 shared cores cannot reach 2x; the simulated clock keeps "
