@@ -142,8 +142,9 @@ class WebDriverSession:
             raise RuntimeError(f"webdriver {method} {path}: {detail.get('message', exc)}") from None
 
     def get(self, url: str) -> None:
-        """Load ``url`` and wait for the document to be complete."""
-        self._call("POST", f"/session/{self.session_id}/url", {"url": url})
+        """Load ``url`` and wait for the document to be complete (up to 180 s: a report page of a
+        few MB took over 60 s in Chromium on 2 cores at load 14)."""
+        self._call("POST", f"/session/{self.session_id}/url", {"url": url}, timeout_s=180)
         for _ in range(100):
             if self.execute("return document.readyState") == "complete":
                 return
