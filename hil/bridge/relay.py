@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import socket
 import struct
+import time
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -33,6 +34,8 @@ class RelayStats:
     acknowledged: int = 0
     #: commands and parameter sets PX4 has read (their PING came back)
     requests_read: int = 0
+    #: PINGs sent again while the clock was held because an answer was late (lost datagrams)
+    pings_again: int = 0
     #: (x, y, z as float32 NED m, PX4's clock when forwarded, PX4's clock when PX4 had read it, s)
     #: of every setpoint, in order (MAVSDK's own wall-clock repeats of the last one included)
     setpoints_read: list[tuple[float, float, float, float, float]] = field(default_factory=list)
@@ -92,6 +95,7 @@ class OffboardRelay:
         self.framer = Framer(RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
         self.stats = RelayStats()
         self._ping_seq = 0
+        self._ping_sent_wall = 0.0  # time.monotonic() of the last PING sent
         self._pings_out: dict[int, tuple[list, int]] = {}  # seq -> (setpoints, requests)
         self._acked: list[tuple[float, float, float]] = []  # xyz (float32) PX4 has read, newest last
         self.now_s = 0.0  # the bridge's time, for the statistics
@@ -144,10 +148,28 @@ class OffboardRelay:
         self.stats.to_px4 += 1
         if setpoints or requests:
             self.stats.setpoints += len(setpoints)
-            self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
-            ping = mavlink2.MAVLink_ping_message(int(self.now_s * 1e6), self._ping_seq, 0, 0)
-            self._pings_out[self._ping_seq] = ([(*xyz, self.now_s) for xyz in setpoints], requests)
-            self._send_px4(self.framer.frame(ping))
+            self._send_ping(([(*xyz, self.now_s) for xyz in setpoints], requests))
+
+    def _send_ping(self, waiting: tuple[list, int]) -> None:
+        self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+        ping = mavlink2.MAVLink_ping_message(int(self.now_s * 1e6), self._ping_seq, 0, 0)
+        self._pings_out[self._ping_seq] = waiting
+        self._ping_sent_wall = time.monotonic()
+        self._send_px4(self.framer.frame(ping))
+
+    def ping_again(self, after_s: float = 1.0) -> bool:
+        """PING PX4 once more when an answer is ``after_s`` wall seconds late (True if sent).
+
+        A PING or its answer lost on loopback (a full UDP receive buffer on a loaded machine) left
+        a setpoint unanswered for good, and a client holding PX4's clock for it waited until the
+        bridge gave up (30 s). PX4 answers PINGs in order (mavlink_receiver.cpp
+        handle_message_ping), so an answer to this one also stands for everything sent before it.
+        """
+        if not self._pings_out or time.monotonic() - self._ping_sent_wall < after_s:
+            return False
+        self.stats.pings_again += 1
+        self._send_ping(([], 0))
+        return True
 
     def _from_px4(self, data: bytes) -> None:
         mine = False

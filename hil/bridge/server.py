@@ -499,6 +499,8 @@ class HilBridge:
                 raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
                                   f"for {HOLD_LIMIT_S:g} s (wall) without moving on or PX4 reading "
                                   f"its setpoint")
+            if self.relay is not None:
+                self.relay.ping_again()  # the clock stands still: only a lost datagram is waited for
             self._idle(0.05)
 
     def _px4_gone(self) -> bool:

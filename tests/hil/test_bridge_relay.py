@@ -123,3 +123,40 @@ def test_the_relay_takes_px4s_api_link_where_px4_sends_it():
         for sock in (px4, client):
             sock.close()
         relay.close()
+
+
+def test_a_lost_ping_is_sent_again_while_the_clock_is_held():
+    """A PING (or PX4's answer) lost on loopback left the setpoint unanswered for good and the
+    held clock stuck until the bridge gave up after 30 s; the relay pings again when an answer is
+    late, and PX4's answer to the new PING stands for the setpoint before it."""
+    relay, px4 = _relay_and_px4()
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    px4.settimeout(2.0)
+    try:
+        host, port = relay.client_url.removeprefix("udpout://").split(":")
+        gcs = M.MAVLink(None, srcSystem=245, srcComponent=190)
+        setpoint = gcs.set_position_target_local_ned_encode(
+            1, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, 0.5, 0.25, -3.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        client.sendto(setpoint.pack(gcs), (host, int(port)))
+        _pump_until(relay, lambda: relay.stats.to_px4 > 0)
+        parser = M.MAVLink(None)
+        px4.recvfrom(4096)  # the setpoint
+        (lost,) = parser.parse_buffer(px4.recvfrom(4096)[0])  # its PING: PX4 never answers this one
+        assert lost.get_type() == "PING"
+        assert not relay.ping_again(after_s=0.5)  # not late yet
+        time.sleep(0.6)
+        assert relay.ping_again(after_s=0.5) and relay.stats.pings_again == 1
+        ping_bytes, relay_address = px4.recvfrom(4096)
+        (again,) = parser.parse_buffer(ping_bytes)
+        assert again.get_type() == "PING" and again.seq == lost.seq + 1
+        assert not relay.acknowledged((0.5, 0.25, -3.0))
+        px4_mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        px4.sendto(px4_mav.ping_encode(again.time_usec, again.seq, RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
+                   .pack(px4_mav), relay_address)
+        _pump_until(relay, lambda: relay.acknowledged((0.5, 0.25, -3.0)))
+        assert relay.acknowledged((0.5, 0.25, -3.0)) and not relay.waiting_for_px4
+        assert not relay.ping_again(after_s=0.0)  # nothing is waiting: no PING
+    finally:
+        client.close()
+        px4.close()
+        relay.close()
