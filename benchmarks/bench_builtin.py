@@ -1,6 +1,6 @@
 """Real-time factor of the built-in vehicle's grasp flight through MAVSDK on its lockstep clock.
 
-1. ``flatuav.builtin_flight.fly_builtin`` with the shipped paper grasp (``examples/paper_grasp.toml``),
+1. ``flatuav.campaign.builtin_flight.fly_builtin`` with the shipped paper grasp (``examples/paper_grasp.toml``),
    offboard (take-off, the 7.7 s plan streamed at 50 Hz, hold, land) and as a mission: the uploader
    drives the vehicle's clock, the vehicle records its MCAP log. Rate = the flight's simulated s
    (arm to landed, the vehicle's clock) / its wall s; also the whole call (vehicle start, MAVSDK
@@ -49,7 +49,7 @@ def _thread_cpu() -> dict[int, float]:
 
 
 def _flights(mode: str, plan, folder: Path) -> dict[str, object]:
-    from flatuav.builtin_flight import fly_builtin
+    from flatuav.campaign.builtin_flight import fly_builtin
     from flatuav.hil.vehicle import core
 
     fly_builtin(plan, folder / "warm.mcap", mode=mode)
@@ -197,7 +197,7 @@ def run() -> str:
     cpu_rate = min(r["sim_s"] / r["cpu_s"] for r in results.values())
     return "\n".join([
         "The paper grasp (`examples/paper_grasp.toml`) flown on the built-in vehicle through MAVSDK "
-        "(`flatuav.builtin_flight.fly_builtin`) on the vehicle's lockstep clock, which the uploader "
+        "(`flatuav.campaign.builtin_flight.fly_builtin`) on the vehicle's lockstep clock, which the uploader "
         "drives (docs/concepts/simulated-clock.md); 1 kHz physics, 50 Hz control, telemetry and MCAP "
         f"recording. Median (best) of {REPEATS} flights after a warm-up; 2 shared cores, load average "
         f"{load0:.1f} at the start, {load1:.1f} at the end.",

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from flatuav.analysis import load_flight, summary_json
 from flatuav.analysis.analyse import analyse
-from flatuav.builtin_flight import fly_builtin
+from flatuav.campaign.builtin_flight import fly_builtin
 from flatuav.examples import example_path
 from flatuav.logs import open_log
 from flatuav.planning import plan_file

@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
     1. plan the paper's grasp (``examples/paper_grasp.toml``) and print the constraint table;
     2. start the built-in vehicle in lockstep, upload the plan through MAVSDK and fly it — once as
        a mission, once offboard — with the arm servo schedule driving the arm in the plant; the
-       uploader drives the vehicle's clock (:func:`flatuav.builtin_flight.fly_builtin`), so every
+       uploader drives the vehicle's clock (:func:`flatuav.campaign.builtin_flight.fly_builtin`), so every
        number below is the same on a busy machine;
     3. record each flight as MCAP (px4_msgs-shaped, local NED);
     4. write ``report.html`` (offboard flight against the plan), ``report_mission.html``,

@@ -16,7 +16,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-from .builtin_flight import autopilot_limits
+from flatuav.campaign.builtin_flight import autopilot_limits
+
 from .errors import InputError, VehicleError
 from .outputs import atomic_output, output_set
 
@@ -232,15 +233,14 @@ def fly(
     arm_motion: ArmMotion | None = None,
 ) -> FlightStep:
     """Fly ``plan_json`` on the built-in vehicle through MAVSDK in ``mode``, record MCAP
-    (:func:`flatuav.builtin_flight.fly_builtin`: the vehicle's lockstep clock, driven by the
+    (:func:`flatuav.campaign.builtin_flight.fly_builtin`: the vehicle's lockstep clock, driven by the
     uploader, so the flight does not depend on how busy the machine is).
 
     ``speed``: at most this many simulated seconds per wall second (None: as fast as the CPU
     allows). ``arm_motion``: what the arm MCU output, which the plant's arm then follows in an
     offboard flight (see :func:`servo`)."""
+    from flatuav.campaign.builtin_flight import fly_builtin
     from flatuav.planning.plan_io import load_plan
-
-    from .builtin_flight import fly_builtin
 
     record = out / f"flight_{mode}.mcap"
     # Offboard streams the plan on its own clock, so there the arm follows what the arm MCU output

@@ -12,8 +12,7 @@ Layers, lowest first (a module may import its own layer and the ones it lists):
 - analysis: everything below;
 - campaign: everything below (it flies, logs and reports runs on Dask; nothing below imports it);
 - app: ``flatuav.cli``, ``flatuav.demo``, ``flatuav.demo_steps``, ``flatuav.demo_px4``,
-  ``flatuav.builtin_flight``, ``flatuav.__main__`` and the example
-  scripts (``flatuav.examples.*``): anything.
+  ``flatuav.__main__`` and the example scripts (``flatuav.examples.*``): anything.
 
 Every import counts: module level, inside functions (the CLI's lazy imports) and under
 ``TYPE_CHECKING``. The graph is built from the wheel's layout (pyproject's package-dir) so it names
@@ -45,7 +44,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "app": {"core", "planning", "logs", "firmware_bridge", "hil", "analysis", "campaign"},
 }
 APP_MODULES = {"flatuav.cli", "flatuav.demo", "flatuav.demo_steps", "flatuav.demo_px4",
-               "flatuav.builtin_flight", "flatuav.__main__"}
+               "flatuav.__main__"}
 PACKAGES = ("planning", "logs", "firmware_bridge", "hil", "analysis", "campaign")
 
 _GRIMP = """

@@ -18,7 +18,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from export_plan_factory import grasp_plan  # noqa: E402
 
-from flatuav.builtin_flight import fly_builtin  # noqa: E402
+from flatuav.campaign.builtin_flight import fly_builtin  # noqa: E402
 from flatuav.hil.vehicle.arm_driver import ArmTrajectory  # noqa: E402
 from flatuav.logs import open_log  # noqa: E402
 from flatuav.planning.plan_io import save_plan  # noqa: E402

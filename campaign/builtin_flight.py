@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import FlatuavError, Interrupted
-from .outputs import (
+from flatuav.errors import FlatuavError, Interrupted
+from flatuav.outputs import (
     StagedOutput,
     check_output_file,
     keep_interrupted_recording,
@@ -156,9 +156,9 @@ def fly_builtin(
     ``mavsdk_server`` and no gRPC port). The clock: the vehicle's lockstep clock, driven by the
     uploader (``docs/concepts/simulated-clock.md``).
     """
-    from .firmware_bridge.upload import fly_plan
-    from .geodesy import PX4_SITL_HOME
-    from .hil.vehicle import BuiltinVehicle, VehicleConfig
+    from flatuav.firmware_bridge.upload import fly_plan
+    from flatuav.geodesy import PX4_SITL_HOME
+    from flatuav.hil.vehicle import BuiltinVehicle, VehicleConfig
 
     log_path = Path(log_path)
     staged = StagedOutput(check_output_file(log_path, list(inputs), "log"))
