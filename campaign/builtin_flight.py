@@ -5,6 +5,7 @@ about that home, body FRD, timestamps in µs of the vehicle's simulated clock.""
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -42,6 +43,11 @@ class BuiltinFlight:
         Wall-clock time from the vehicle's start to its stop, s.
     api_port:
         The UDP port the vehicle's API link was bound to (chosen by the OS).
+    stopped_by:
+        ``"sim_timeout"`` when the vehicle's clock reached ``sim_timeout_s`` before the flight
+        ended, ``"cancel"`` when the cancel flag stopped it, else None.
+    events:
+        What the vehicle said (its STATUSTEXTs), as (simulated s since boot, text).
     """
 
     log: Path
@@ -50,6 +56,8 @@ class BuiltinFlight:
     sim_s: float
     wall_s: float
     api_port: int
+    stopped_by: str | None = None
+    events: tuple[tuple[float, str], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -96,6 +104,9 @@ def fly_builtin(
     progress: Callable[[str, float, float], None] | None = None,
     vehicle_options: Mapping[str, Any] | None = None,
     inputs: Iterable[Path | None] = (),
+    hover_s: float = 0.0,
+    sim_timeout_s: float | None = None,
+    cancel: Any | None = None,
 ) -> BuiltinFlight:
     """Fly ``plan`` once on a fresh built-in vehicle through MAVSDK: take off, the plan, land.
 
@@ -129,6 +140,16 @@ def fly_builtin(
         ``vehicle=path``); the ports, clock and recording are this function's.
     inputs:
         Files the caller read (a log path equal to one of them is refused).
+    hover_s:
+        Offboard: simulated seconds the vehicle hovers, settled, at the plan's first point before
+        the stream starts (at least 1 s; :func:`flatuav.firmware_bridge.upload.fly_plan`).
+    sim_timeout_s:
+        The vehicle stops when its clock reaches this (s simulated since boot; None: no limit);
+        the flight then ends with ``stopped_by == "sim_timeout"``.
+    cancel:
+        Anything with ``is_set()`` (a ``threading.Event``, a campaign's ``CancelFlag``), polled
+        every 50 ms of wall time: once set the vehicle stops at its next step and the flight ends
+        with ``stopped_by == "cancel"`` (the uploader sees the link go, within ~5 s).
 
     Returns
     -------
@@ -166,7 +187,7 @@ def fly_builtin(
     config = VehicleConfig(**{**dict(vehicle_options or {}), "api_local_port": 0, "api_remote": None,
                               "gcs_local_port": None, "lockstep": True, "wait_for_client": True,
                               "max_speed": max_speed, "home": home, "record": staged.path,
-                              "arm_trajectory": arm_trajectory})
+                              "arm_trajectory": arm_trajectory, "duration_s": sim_timeout_s})
     params = dict(autopilot_limits(plan) if autopilot_params is None else autopilot_params)
     wall0 = time.monotonic()
     try:
@@ -183,9 +204,12 @@ def fly_builtin(
     staged.publish()
     port = vehicle.ports["api"]
     report, error = None, None
+    cancelled = threading.Event()
+    watching = _watch_cancel(vehicle, cancel, cancelled) if cancel is not None else None
     try:
         report = fly_plan(plan, f"udpout://127.0.0.1:{port}", mode=mode, fly=True, progress=progress,
-                          timeout_s=timeout_s, autopilot_params=params)
+                          timeout_s=timeout_s, autopilot_params=params, hover_s=hover_s,
+                          vehicle_params=vehicle.plant.vehicle)
     except (KeyboardInterrupt, Interrupted) as exc:  # the flight's log so far is kept, marked
         vehicle.stop(because=exc)  # interrupted; the interrupt line names it
         stopped_s = vehicle.stopped_at_s if vehicle.stopped_at_s is not None else vehicle.t_s
@@ -200,11 +224,34 @@ def fly_builtin(
             raise
         error = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     finally:
+        if watching is not None:
+            watching.set()
         vehicle.stop()
     if write_failure(vehicle.error) is not None:
         raise recording_failed(staged, vehicle.error, f"t={vehicle.t_s:.1f} s simulated")
     if vehicle.error is not None:
         error = f"built-in vehicle failed: {vehicle.error}"
+    stopped_by = "cancel" if cancelled.is_set() else (
+        "sim_timeout" if sim_timeout_s is not None and vehicle.t_s >= sim_timeout_s - 1e-9
+        and report is None else None)
     return BuiltinFlight(log=log_path, error=error, report=report, sim_s=float(vehicle.t_s),
-                         wall_s=time.monotonic() - wall0, api_port=port)
+                         wall_s=time.monotonic() - wall0, api_port=port, stopped_by=stopped_by,
+                         events=tuple(vehicle.events))
+
+
+def _watch_cancel(vehicle: Any, cancel: Any, cancelled: threading.Event) -> threading.Event:
+    """Stop ``vehicle`` at its next step once ``cancel.is_set()`` (polled every 50 ms wall) and
+    set ``cancelled``; returns the event that ends the watch."""
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(0.05):
+            if cancel.is_set():
+                cancelled.set()
+                vehicle.stop(because=RuntimeError(f"cancelled: {getattr(cancel, 'reason', '')}"
+                                                  .rstrip(": ")))
+                return
+
+    threading.Thread(target=watch, name="flatuav-builtin-cancel", daemon=True).start()
+    return done
 

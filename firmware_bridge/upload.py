@@ -68,6 +68,7 @@ def fly_plan(
     autopilot_params: dict[str, float] | None = None,
     anchor: str = "plan",
     say: Callable[[str], None] | None = None,
+    hover_s: float = 0.0,
 ) -> UploadReport:
     """Check, upload and optionally fly a plan (the sequence is in Notes).
 
@@ -116,6 +117,11 @@ def fly_plan(
         REAL32 parameters to set on the vehicle (MAVSDK ``set_param_float``, PARAM_SET) once it
         is healthy and before any check, e.g. ``{"MPC_Z_VEL_MAX_DN": 4.0}`` to give the autopilot
         the plan's descent limit.
+    hover_s:
+        Offboard: how long the vehicle hovers at the plan's first point before the stream starts,
+        s of its clock: it must stay settled there (within 0.5 m, slower than 0.5 m/s) this long,
+        and at least 1 s (a pilot's wait for the controller to find the wind before the
+        manoeuvre).
 
     Returns
     -------
@@ -190,6 +196,7 @@ def fly_plan(
     validate.positive(time_scale, "time scale (--speed)", "x real time")
     validate.positive(timeout_s, "--timeout", "s")
     validate.positive(connect_timeout_s, "connect timeout", "s")
+    validate.in_range(hover_s, "hover time", 0.0, 3600.0, "s")
     opts = options or MissionOptions()
     opts.validate()
     airframe = vehicle_params if vehicle_params is not None else load_vehicle(None)
@@ -253,7 +260,8 @@ def fly_plan(
         elif fly:
             stream = offboard_stream(plan)
             with _hold_on_interrupt(vehicle), _quoting_the_vehicle(vehicle):
-                fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale, plan_origin=home)
+                fly_offboard(vehicle, plan, stream, report, progress, timeout_s, time_scale, plan_origin=home,
+                             hover_s=hover_s)
         else:
             report.setpoints = len(offboard_stream(plan))
             report.notes.append("offboard mode without --fly: checks passed, nothing sent")

@@ -253,8 +253,8 @@ def fly_mission(vehicle: VehicleLink, plan: Plan, build: MissionBuild, report: U
 
 def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, report: UploadReport,
                   progress: ProgressFn | None, timeout_s: float, time_scale: float,
-                  plan_origin: Home | None = None) -> None:  # fmt: skip
-    """Take off, go to the plan's first point, stream the plan in OFFBOARD, land.
+                  plan_origin: Home | None = None, hover_s: float = 0.0) -> None:  # fmt: skip
+    """Take off, go to the plan's first point and hover there, stream the plan in OFFBOARD, land.
 
     ``plan_origin`` is the WGS-84 point of the plan's NED origin (``task.home``, or the vehicle's
     home with ``--anchor vehicle``). The stream is shifted into the vehicle's local frame, whose
@@ -263,7 +263,8 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
     position and velocity at the first point, its land detector. The first point is reached in
     Hold with MAV_CMD_DO_REPOSITION (``Action.goto_location``; navigator's loiter reposition), so
     that OFFBOARD entry is the plan's t = 0 as ``flatuav report`` (its manoeuvre start) and the
-    built-in vehicle's arm clock take it.
+    built-in vehicle's arm clock take it. The vehicle must stay settled there for ``hover_s`` (s of
+    its clock, at least ``SETTLE_S``) before the stream starts.
 
     Notes
     -----
@@ -321,7 +322,9 @@ def fly_offboard(vehicle: VehicleLink, plan: Plan, stream: OffboardStream, repor
         raise _action_failed("go to the plan's first point", exc) from None
     pv = vehicle.telemetry.position_velocity_ned().position
     gap = math.dist((pv.north_m, pv.east_m, pv.down_m), first)
-    report.first_point_s = _wait_at(vehicle, first, 20.0 + 2.0 * gap + timeout_s, SETTLE_S, progress, "first point")
+    settle_s = max(SETTLE_S, hover_s)
+    report.first_point_s = _wait_at(vehicle, first, 20.0 + 2.0 * gap + settle_s + timeout_s, settle_s, progress,
+                                    "first point")
     report.notes.append(f"first point {np.round(first, 2).tolist()} m (local NED) reached {gap:.2f} m away from the "
                         f"takeoff end, settled in {report.first_point_s:.1f} s")  # fmt: skip
 

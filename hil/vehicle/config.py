@@ -4,12 +4,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flatuav import validate as v
 from flatuav.errors import InputError
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
 from ..conditions import FlightConditions
+
+if TYPE_CHECKING:
+    from flatuav.planning.vehicle import VehicleParams
+
+    from ..controllers.gains import Gains
 
 #: PX4 SITL's UDP ports (``px4-rc.mavlink``): API link local 14580 -> remote 14540, GCS 18570 -> 14550.
 API_LOCAL_PORT = 14580
@@ -47,8 +53,9 @@ class VehicleConfig:
     max_speed: float | None = None
     duration_s: float | None = None
     home: Home = PX4_SITL_HOME
-    vehicle: str | Path | None = None  # vehicle TOML (None: planning's default)
-    gains: str | Path | None = None
+    #: vehicle TOML or parameters (None: planning's default); what the controller assumes
+    vehicle: str | Path | VehicleParams | None = None
+    gains: str | Path | Gains | None = None  # gains TOML or gains (None: the defaults)
     controller: str = "smpid"
     control_rate_hz: float = 50.0
     physics_rate_hz: float = 1000.0

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -478,7 +479,9 @@ class BuiltinVehicle:
         return {"source": "flatuav sim (built-in vehicle)", "controller": cfg.controller,
                 "speed": "lockstep" if cfg.lockstep else str(cfg.speed),
                 "home": f"{cfg.home.lat_deg},{cfg.home.lon_deg},{cfg.home.alt_m}",
-                "vehicle": str(cfg.vehicle or "default"), "frame": "local NED, body FRD"}
+                "vehicle": "default" if cfg.vehicle is None else str(cfg.vehicle)
+                if isinstance(cfg.vehicle, str | Path) else "given in-process",
+                "frame": "local NED, body FRD"}
 
 
 def run_vehicle(config: VehicleConfig | None = None, progress=None) -> BuiltinVehicle:
