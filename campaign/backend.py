@@ -81,7 +81,8 @@ class RunRequest:
         The sampled :class:`~flatuav.hil.conditions.FlightConditions` (nominal where not varied;
         its seed is the run's seed).
     options:
-        The backend's settings from ``[campaign]`` (closed-loop: ``controller``, ``hold_s``).
+        The backend's settings from ``[campaign]``: ``controller``, ``hover_s``, ``hold_s``
+        (those in its :attr:`BackendEntry.options`), and ``stop_event`` (the campaign's Dask event).
     px4_params:
         PX4 parameters to set before take-off (``px4.NAME`` values), by PX4 name.
     px4_build:
@@ -187,6 +188,9 @@ class BackendEntry:
     can_vary:
         Optional ``module:function(parameter) -> str | None`` saying why the backend cannot vary
         one of its targets' parameters (None: it can).
+    options:
+        The backend-specific ``[campaign]`` keys it honours (``controller``, ``hover_s``,
+        ``hold_s``); a spec giving another backend's key is refused.
     unavailable:
         Why a registered backend cannot run in this build.
     """
@@ -201,6 +205,7 @@ class BackendEntry:
     prefetch: bool = False
     check: str | None = None
     can_vary: str | None = None
+    options: frozenset[str] = frozenset()
     unavailable: str = ""
 
     def available(self) -> str | None:
@@ -242,7 +247,8 @@ BACKENDS: dict[str, BackendEntry] = {
             "closed-loop", "the plant and the SM-PID (or PID) in-process, no MAVLink: "
             "thousands of runs in minutes", "flatuav.campaign.backend_closed_loop", "fly_run",
             frozenset({"conditions", "gains", "model", "limits"}), prefetch=True,
-            can_vary="flatuav.campaign.backend_closed_loop:why_not"),
+            can_vary="flatuav.campaign.backend_closed_loop:why_not",
+            options=frozenset({"controller", "hover_s", "hold_s"})),
         BackendEntry(
             "px4", "real PX4 SITL flying the plant through flatuav hil in lockstep",
             "flatuav.campaign.backend_px4", "fly_run",

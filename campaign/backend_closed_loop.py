@@ -5,7 +5,6 @@ Frames: PX4 local NED about the plan's home (z = 0 on the ground), body FRD.
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import math
 import tempfile
@@ -18,11 +17,12 @@ from flatuav.errors import InputError
 
 from .backend import RunOutcome, RunRequest
 from .params import Parameter
+from .sampling import run_vehicle_and_gains
+from .spec import DEFAULT_HOVER_S
 
 __all__ = ["TAKEOFF_NAV_STATE", "fly_run", "flight_setpoints", "why_not"]
 
 CONTROL_RATE_HZ = 50.0
-SETTLE_S = 3.0            # hover at the plan's first point before it starts
 TAKEOFF_SPEED_FRACTION = 0.5  # the climb's peak speed, as a fraction of the plan's climb limit
 AIRBORNE_M = 0.5          # above this height the vehicle has left the ground
 GROUND_CONTACT_M = -0.02  # the centre this far below the ground: it hit the ground
@@ -62,12 +62,14 @@ def _min_jerk(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             60 * s - 180 * s**2 + 120 * s**3)
 
 
-def flight_setpoints(plan, hold_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def flight_setpoints(plan, hold_s: float, hover_s: float = DEFAULT_HOVER_S
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """The whole flight's setpoints, one per control period (``hil.controllers.core.SP_*`` layout).
 
     Take-off: a minimum-jerk climb from the ground below the plan's first point (z = 0, the plan's
-    home height) to that point, peaking at half the plan's climb limit; then ``SETTLE_S`` of hover
-    there; then the plan (its own 50 Hz samples); then ``hold_s`` holding its last point.
+    home height) to that point, peaking at half the plan's climb limit; then ``hover_s`` of hover
+    there (the pilot's wait before the manoeuvre: the SM-PID's integrators find the wind and the
+    mass there); then the plan (its own 50 Hz samples); then ``hold_s`` holding its last point.
 
     Returns
     -------
@@ -87,7 +89,7 @@ def flight_setpoints(plan, hold_s: float) -> tuple[np.ndarray, np.ndarray, np.nd
     peak = TAKEOFF_SPEED_FRACTION * min(climb_limit, 4.0)
     takeoff_s = max(2.0, 1.875 * climb_m / peak)  # min-jerk peak speed = 1.875 h / T
     n_take = int(round(takeoff_s / dt))
-    n_settle = int(round(SETTLE_S / dt))
+    n_settle = int(round(hover_s / dt))
     pre = np.zeros((n_take + n_settle, SETPOINT_SIZE))
     s = np.arange(n_take) / n_take
     pos, vel, acc = _min_jerk(s)
@@ -105,32 +107,6 @@ def flight_setpoints(plan, hold_s: float) -> tuple[np.ndarray, np.ndarray, np.nd
     tc = np.arange(len(plan_sp)) * dt
     gripper = np.concatenate([np.zeros(len(pre)), np.interp(np.minimum(tc, plan_t[-1]), plan_t, grip)])
     return setpoints, nav, (gripper >= 0.5).astype(float), len(pre) * dt
-
-
-def _vehicle_and_gains(request: RunRequest, plan, folder: Path):
-    from flatuav.hil.controllers.gains import load_gains
-    from flatuav.planning.vehicle import load_vehicle
-
-    files = request.inputs
-    if "vehicle.toml" in files:
-        (folder / "vehicle.toml").write_bytes(files["vehicle.toml"])
-        vehicle = load_vehicle(folder / "vehicle.toml")
-    else:
-        vehicle = plan.vehicle if plan.vehicle is not None else load_vehicle()
-    gains = None
-    if "gains.toml" in files:
-        (folder / "gains.toml").write_bytes(files["gains.toml"])
-        gains = load_gains(folder / "gains.toml")
-    else:
-        gains = load_gains()
-    from flatuav.campaign.sampling import run_inputs
-
-    values = run_inputs(request.params, request.seed)
-    if values.model:
-        vehicle = dataclasses.replace(vehicle, **{k: float(v) for k, v in values.model.items()})
-    if values.gains:
-        gains = gains.with_changes(**{k: float(v) for k, v in values.gains.items()})
-    return vehicle, gains
 
 
 def fly_run(request: RunRequest) -> RunOutcome:
@@ -160,12 +136,13 @@ def _fly(request: RunRequest, folder: Path, started: float) -> RunOutcome:
 
     (folder / "plan.json").write_bytes(request.inputs["plan.json"])
     plan = load_plan(folder / "plan.json")
-    vehicle, gains = _vehicle_and_gains(request, plan, folder)
+    vehicle, gains = run_vehicle_and_gains(request, plan, folder)
     controller = str(request.options.get("controller", "smpid"))
     hold_s = float(request.options.get("hold_s", 2.0))
+    hover_s = float(request.options.get("hover_s", DEFAULT_HOVER_S))
     kwargs = {"conditions": request.conditions} if _plant_takes_conditions() else {}
     loop = ClosedLoop(vehicle, gains, controller, **kwargs)
-    sp, nav, gripper, plan_start_s = flight_setpoints(plan, hold_s)
+    sp, nav, gripper, plan_start_s = flight_setpoints(plan, hold_s, hover_s)
     n = len(sp)
     dt = 1.0 / CONTROL_RATE_HZ
     loop.reset((float(sp[0, SP_POS]), float(sp[0, SP_POS + 1]), float(sp[0, SP_POS + 2])),

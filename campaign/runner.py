@@ -105,9 +105,9 @@ def prepare_inputs(spec: CampaignSpec) -> CampaignInputs:
 
 
 def timeouts(spec: CampaignSpec, plan_duration_s: float) -> tuple[float, float]:
-    """(simulated timeout, wall-clock watchdog) of each run, s: the spec's, or 3 x the plan with
-    its take-off, settling and hold + 60 s, and 4 x that + 120 s on the wall clock."""
-    sim = spec.timeout_s or 3.0 * (plan_duration_s + 20.0 + spec.hold_s) + 60.0
+    """(simulated timeout, wall-clock watchdog) of each run, s: the spec's, or 3 x (the plan + 17 s
+    for the take-off + the hover + the hold) + 60 s, and 4 x that + 120 s on the wall clock."""
+    sim = spec.timeout_s or 3.0 * (plan_duration_s + 17.0 + spec.hover_s + spec.hold_s) + 60.0
     wall = spec.wall_timeout_s or 4.0 * sim + 120.0
     return sim, wall
 
@@ -123,7 +123,7 @@ def build_request(spec: CampaignSpec, inputs: CampaignInputs, campaign_id: str, 
                       backend=spec.backend, inputs=dict(inputs.files), params=values,
                       conditions=sorted_values.conditions,
                       options={"controller": spec.controller, "hold_s": spec.hold_s,
-                               "stop_event": stop_event},
+                               "hover_s": spec.hover_s, "stop_event": stop_event},
                       px4_params=dict(sorted_values.px4),
                       px4_build=None if spec.px4 is None else str(spec.px4),
                       sim_timeout_s=sim, wall_timeout_s=wall)

@@ -7,14 +7,18 @@ from __future__ import annotations
 import math
 import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from flatuav.hil.conditions import FlightConditions
+    from flatuav.hil.controllers.gains import Gains
+    from flatuav.planning.vehicle import VehicleParams
 
+    from .backend import RunRequest
     from .spec import CampaignSpec, Distribution
 
-__all__ = ["RunInputs", "draw", "run_inputs", "run_seed", "sample_run"]
+__all__ = ["RunInputs", "draw", "run_inputs", "run_seed", "run_vehicle_and_gains", "sample_run"]
 
 
 def run_seed(seed: int, run: int) -> int:
@@ -99,3 +103,37 @@ def run_inputs(values: dict[str, Any], seed: int) -> RunInputs:
             getattr(out, param.target)[param.field] = value
     out.conditions = FlightConditions(**fields)
     return out
+
+
+def run_vehicle_and_gains(request: RunRequest, plan: Any, folder: Path) -> tuple[VehicleParams, Gains]:
+    """The vehicle and gains a run's controller assumes: the run's ``vehicle.toml`` (else the
+    plan's vehicle, else the default) and ``gains.toml`` (else the defaults), with the sampled
+    ``model.*`` and ``gains.*`` values applied. The files are written into ``folder`` to be read.
+
+    Raises
+    ------
+    flatuav.errors.InputError
+        A bad vehicle or gains file (its name in the message).
+    """
+    import dataclasses
+
+    from flatuav.hil.controllers.gains import load_gains
+    from flatuav.planning.vehicle import load_vehicle
+
+    files = request.inputs
+    if "vehicle.toml" in files:
+        (folder / "vehicle.toml").write_bytes(files["vehicle.toml"])
+        vehicle = load_vehicle(folder / "vehicle.toml")
+    else:
+        vehicle = plan.vehicle if plan.vehicle is not None else load_vehicle()
+    if "gains.toml" in files:
+        (folder / "gains.toml").write_bytes(files["gains.toml"])
+        gains = load_gains(folder / "gains.toml")
+    else:
+        gains = load_gains()
+    values = run_inputs(request.params, request.seed)
+    if values.model:
+        vehicle = dataclasses.replace(vehicle, **{k: float(v) for k, v in values.model.items()})
+    if values.gains:
+        gains = gains.with_changes(**{k: float(v) for k, v in values.gains.items()})
+    return vehicle, gains

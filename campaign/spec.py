@@ -17,9 +17,14 @@ from .params import Parameter, lookup
 __all__ = ["CampaignSpec", "Distribution", "load_spec", "parse_spec", "parse_vary"]
 
 CAMPAIGN_KEYS = {"task", "backend", "runs", "seed", "px4", "controller", "vehicle", "gains",
-                 "timeout_s", "wall_timeout_s", "hold_s"}
+                 "timeout_s", "wall_timeout_s", "hold_s", "hover_s"}
 MAX_RUNS = 1_000_000
 CONTROLLERS = ("smpid", "pid")
+#: Simulated seconds the vehicle hovers at the plan's first point before the plan starts, when
+#: [campaign].hover_s is not given. A longer hover lets the SM-PID find a steady wind before the
+#: manoeuvre (docs/reference/campaign.md, "Results of the example campaigns").
+DEFAULT_HOVER_S = 3.0
+DEFAULT_HOLD_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -117,6 +122,9 @@ class CampaignSpec:
         The wall-clock watchdog (None: 4 x the simulated timeout + 120 s).
     hold_s:
         Simulated seconds the vehicle holds the plan's last point after its end (closed-loop).
+    hover_s:
+        Simulated seconds the vehicle hovers at the plan's first point before the plan starts
+        (closed-loop: exactly; builtin: settled within 0.5 m for this long).
     vary:
         Parameter name -> :class:`Distribution`, in the spec's order.
     """
@@ -133,7 +141,8 @@ class CampaignSpec:
     gains: Path | None = None
     timeout_s: float | None = None
     wall_timeout_s: float | None = None
-    hold_s: float = 2.0
+    hold_s: float = DEFAULT_HOLD_S
+    hover_s: float = DEFAULT_HOVER_S
     vary: dict[str, Distribution] = field(default_factory=dict)
 
     @property
@@ -160,7 +169,7 @@ class CampaignSpec:
             "vehicle": None if self.vehicle is None else str(self.vehicle),
             "gains": None if self.gains is None else str(self.gains),
             "timeout_s": self.timeout_s, "wall_timeout_s": self.wall_timeout_s,
-            "hold_s": self.hold_s,
+            "hold_s": self.hold_s, "hover_s": self.hover_s,
             "vary": {name: d.to_json() for name, d in self.vary.items()},
         }
 
@@ -212,9 +221,12 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     if controller not in CONTROLLERS:
         raise InputError(f"{src}: [campaign].controller = {controller!r} is not one of "
                          f"{', '.join(CONTROLLERS)}")
-    if "controller" in camp and backend != "closed-loop":
-        raise InputError(f"{src}: [campaign].controller is for backend closed-loop (backend "
-                         f"{backend} flies its own controller)")
+    for key in ("controller", "hover_s", "hold_s"):
+        if key in camp and key not in entry.options:
+            takers = [n for n, e in BACKENDS.items() if key in e.options]
+            why = " flies its own controller" if key == "controller" else " has its own rule"
+            raise InputError(f"{src}: [campaign].{key} is for backend{'s' * (len(takers) > 1)} "
+                             f"{' and '.join(takers)} (backend {backend}{why})")
     vehicle = _file(camp, "vehicle", src, base)
     gains = _file(camp, "gains", src, base)
     if gains is not None and "gains" not in entry.targets:
@@ -232,11 +244,13 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     timeout = _number(camp, "timeout_s", src, 1.0, 86400.0)
     wall = _number(camp, "wall_timeout_s", src, 1.0, 7 * 86400.0)
     hold = _number(camp, "hold_s", src, 0.0, 600.0)
+    hover = _number(camp, "hover_s", src, 0.0, 600.0)
     vary = parse_vary(doc.get("vary", {}), src, entry)
     spec = CampaignSpec(source=source, task=task, task_kind=task_kind, backend=backend,
                         runs=runs, seed=seed, px4=px4_dir, controller=controller,
                         vehicle=vehicle, gains=gains, timeout_s=timeout, wall_timeout_s=wall,
-                        hold_s=2.0 if hold is None else hold, vary=vary)
+                        hold_s=DEFAULT_HOLD_S if hold is None else hold,
+                        hover_s=DEFAULT_HOVER_S if hover is None else hover, vary=vary)
     limits = [n for n in vary if lookup(n).target == "limits"]
     if limits and task_kind != "toml":
         raise InputError(f"{src}: [vary].{limits[0]!r} varies a plan limit: each run is planned "

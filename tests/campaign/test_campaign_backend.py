@@ -111,3 +111,17 @@ def test_a_stopped_campaign_stops_its_runs_on_any_worker(plan_json, monkeypatch)
     assert (result.outcome.status, result.outcome.retryable) == ("error", True)
     assert result.outcome.message == "stopped: the campaign was stopped"
     assert result.outcome.sim_s < 600.0
+
+
+def test_the_hover_before_the_plan_lets_the_controller_find_the_wind(plan_json):
+    """[campaign].hover_s: the vehicle hovers that long at the plan's first point; in a 1 m/s
+    crosswind the SM-PID's integrators need it (docs/reference/campaign.md, "The hover before
+    the plan")."""
+    wind = FlightConditions(wind_mean_m_s=1.0, wind_from_deg=90.0, seed=17)
+    short, long = (run_task(request(plan_json, conditions=wind, options={"hold_s": 1.0, "hover_s": h}))
+                   for h in (5.0, 20.0))
+    assert long.outcome.metrics["plan_start_s"] - short.outcome.metrics["plan_start_s"] == \
+        pytest.approx(15.0)
+    assert long.outcome.sim_s - short.outcome.sim_s == pytest.approx(15.0)
+    tip = [r.metrics["tip_closest_approach_m"] for r in (short, long)]
+    assert tip[1] < 0.03 < tip[0] and tip[1] < tip[0] / 2, tip

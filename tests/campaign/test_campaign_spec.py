@@ -104,7 +104,9 @@ def test_the_parameter_table_matches_the_code_it_feeds():
         else:
             assert p.field in targets[p.target], p.name
     assert {f"gains.{g}" for g in GAIN_NAMES} <= set(PARAMETERS)
-    assert {f for f in conditions if f != "seed"} == {
+    # every uncertainty is a parameter; the seed is the run's and aero_drag a model switch (on
+    # whenever the air moves), neither sampled
+    assert {f for f in conditions if f not in ("seed", "aero_drag")} == {
         p.field.split("[")[0] for p in PARAMETERS.values() if p.target == "conditions"}
     assert lookup("px4.MPC_XY_VEL_MAX").target == "px4"
     assert lookup("px4.not_upper") is None and lookup("px4.") is None
