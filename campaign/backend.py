@@ -255,10 +255,11 @@ BACKENDS: dict[str, BackendEntry] = {
             frozenset({"conditions", "model", "limits", "px4"}), needs_px4=True,
             resources={"px4": 1}),
         BackendEntry(
-            "builtin", "the built-in MAVLink vehicle flown through MAVSDK offboard on the "
-            "simulated clock", None, "fly_run", frozenset({"conditions", "gains", "model", "limits"}),
-            unavailable="the built-in vehicle on the simulated clock is not wired into "
-            "campaigns yet; use closed-loop (the same plant and controller, in-process)"),
+            "builtin", "the built-in MAVLink vehicle flown through MAVSDK offboard on its lockstep "
+            "clock", "flatuav.campaign.backend_builtin", "fly_run",
+            frozenset({"conditions", "gains", "model", "limits"}),
+            can_vary="flatuav.campaign.backend_builtin:why_not",
+            options=frozenset({"controller", "hover_s"})),
     )
 }
 

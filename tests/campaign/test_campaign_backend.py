@@ -90,8 +90,7 @@ def test_the_contract_travels_and_refuses_what_it_cannot_mean(plan_json):
     with pytest.raises(ValueError, match="names log 'x.ulg', which is not in its files"):
         RunOutcome("ok", log="x.ulg")
     assert not RunOutcome("failed", retryable=True).retryable  # only an error is retried
-    assert BACKENDS["closed-loop"].available() is None
-    assert "not wired into campaigns yet" in BACKENDS["builtin"].available()
+    assert BACKENDS["closed-loop"].available() is None and BACKENDS["builtin"].available() is None
 
 
 def test_a_stopped_campaign_stops_its_runs_on_any_worker(plan_json, monkeypatch):
@@ -115,8 +114,8 @@ def test_a_stopped_campaign_stops_its_runs_on_any_worker(plan_json, monkeypatch)
 
 def test_the_hover_before_the_plan_lets_the_controller_find_the_wind(plan_json):
     """[campaign].hover_s: the vehicle hovers that long at the plan's first point; in a 1 m/s
-    crosswind the SM-PID's integrators need it (docs/reference/campaign.md, "The hover before
-    the plan")."""
+    crosswind the SM-PID's integrators need it (docs/reference/campaign.md, "Results of the
+    example campaigns")."""
     wind = FlightConditions(wind_mean_m_s=1.0, wind_from_deg=90.0, seed=17)
     short, long = (run_task(request(plan_json, conditions=wind, options={"hold_s": 1.0, "hover_s": h}))
                    for h in (5.0, 20.0))
