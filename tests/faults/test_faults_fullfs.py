@@ -365,6 +365,6 @@ def _kept_log_problems(log: Path, line: str, capfd) -> list[str]:
 def test_every_writer_is_walked_through_a_full_disk() -> None:
     """The discovery finds the commands the issue names (a new writer joins by its profile)."""
     assert {"plan", "export", "upload", "sim", "hil", "paper-sim", "convert", "replay", "report",
-            "demo"} <= set(writers())
+            "demo", "campaign"} <= set(writers())
     assert {c for c, k in CASES if k == "full"} == set(writers())
     assert "info" not in writers() and "servo" not in writers()  # they write no file
