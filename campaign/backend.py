@@ -257,7 +257,7 @@ BACKENDS: dict[str, BackendEntry] = {
         BackendEntry(
             "builtin", "the built-in MAVLink vehicle flown through MAVSDK offboard on its lockstep "
             "clock", "flatuav.campaign.backend_builtin", "fly_run",
-            frozenset({"conditions", "gains", "model", "limits"}),
+            frozenset({"conditions", "gains", "model", "limits"}), prefetch=True,
             can_vary="flatuav.campaign.backend_builtin:why_not",
             options=frozenset({"controller", "hover_s"})),
     )
