@@ -7,8 +7,10 @@ Each configuration runs in a fresh process. The sequential loop is timed after o
 attempt's end in ``attempts.jsonl`` (each worker's first run includes its own warm-up), its whole
 command (cluster start, nominal plan, report pages) is given too. Overhead per run = the flight
 phase x slots / runs - the mean run time the workers measured. Goal (issue 19): Dask's overhead
-< 5 % of a ``builtin`` run; ``builtin`` and ``px4`` are not measured while their backends are not
-installed in this build (the table says so).
+< 5 % of a ``builtin`` run. The same runs flown on the ``builtin`` backend (the built-in vehicle
+through MAVSDK on its lockstep clock, :func:`builtin_section`) are measured the same way in the
+same session; ``px4`` is not measured while its backend is not installed in this build (the table
+says so).
 
 Run: ``.venv/bin/python -m benchmarks.run --only campaign --write BENCHMARKS.md``
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,6 +38,10 @@ seed = 2
 "gains.pos_kp" = {{ uniform = [1.3, 1.9] }}
 "gains.sm_pitch_d" = {{ uniform = [12.0, 16.0] }}
 """
+#: The first runs of the same spec on the built-in vehicle (a few wall seconds each, not 0.4).
+BUILTIN_RUNS = 12
+BUILTIN_SPEC = SPEC.replace('backend = "closed-loop"', 'backend = "builtin"').replace(
+    f"runs = {RUNS}", f"runs = {BUILTIN_RUNS}")
 
 SEQUENTIAL = """
 import json, sys, time
@@ -99,6 +106,7 @@ def run() -> str:
         sequential = _sequential(spec)
         one = _campaign(spec, Path(tmp) / "w1", 1)
         two = _campaign(spec, Path(tmp) / "w2", 2)
+        builtin = _builtin_measure(Path(tmp))
     load_after = os.getloadavg()[0]
     seq_mean = sequential["wall_s"] / RUNS
     rows = [("plain sequential loop (run_task, no Dask), 1 process", sequential["wall_s"], None,
@@ -124,7 +132,7 @@ def run() -> str:
                      f"{per_hour:,.0f} | {cpu / RUNS:.2f} |")
     lines += [
         "| backend `px4` | — | — | not measured: `flatuav.campaign.backend_px4` is not installed in this build | — |",
-        "| backend `builtin` | — | — | not measured: not wired into campaigns yet | — |",
+        *_builtin_rows(builtin),
         "",
         f"- Scaling 1 -> 2 workers: {scaling:.2f}x the throughput of one (ideal 2.0 on 2 cores "
         "shared with the campaign process and, here, other sessions).",
@@ -136,8 +144,62 @@ def run() -> str:
         f"{one['flight_s'] / RUNS:.2f} s per run in its flight phase. CPU per run includes each "
         "process's start (imports, numba's cache), the embedded cluster, the nominal plan and the "
         "report with its pages: the load-independent cost of the whole command.",
+        *_builtin_notes(builtin),
     ]
     return "\n".join(lines)
+
+
+def _builtin_measure(folder: Path) -> dict:
+    """The first :data:`BUILTIN_RUNS` runs of the same spec on the ``builtin`` backend: the plain
+    sequential loop, then the campaign on 1 and on 2 workers; the load average around them."""
+    spec = folder / "builtin.toml"
+    spec.write_text(BUILTIN_SPEC)
+    load0 = os.getloadavg()
+    sequential = _sequential(spec)
+    one = _campaign(spec, folder / "builtin-w1", 1)
+    two = _campaign(spec, folder / "builtin-w2", 2)
+    ends = sorted(json.loads(line)["time"] for line in
+                  (folder / "builtin-w1" / "attempts.jsonl").read_text().splitlines()
+                  if json.loads(line)["event"] != "started")
+    # one worker flies the runs one after another: after its first run (its own warm-up, as the
+    # sequential loop's untimed one) each run costs the flight, its analysis and Dask's handling;
+    # medians, as a burst of other sessions' work on the shared cores hits a few runs, not all
+    one["warm_per_run_s"] = statistics.median(b - a for a, b in zip(ends, ends[1:], strict=False))
+    return {"sequential": sequential, "one": one, "two": two, "load": (load0, os.getloadavg())}
+
+
+def _builtin_rows(m: dict) -> list[str]:
+    """The ``builtin`` rows of the table (the closed-loop rows' columns)."""
+    n, seq = BUILTIN_RUNS, m["sequential"]
+    rows = [("plain sequential loop (run_task, no Dask), 1 process", seq["wall_s"], None, seq["cpu_s"])]
+    rows += [(f"flatuav campaign --workers {w}", m[k]["flight_s"], m[k]["command_s"], m[k]["cpu_s"])
+             for w, k in ((1, "one"), (2, "two"))]
+    return [f"| backend `builtin`, {n} runs: {label} | {flight:.1f} | "
+            f"{'—' if command is None else f'{command:.1f}'} | {3600 * n / flight:,.0f} | {cpu / n:.2f} |"
+            for label, flight, command, cpu in rows]
+
+
+def _builtin_notes(m: dict) -> list[str]:
+    """What the ``builtin`` figures say: scaling, Dask's overhead per run against the goal."""
+    n, one, two, seq = BUILTIN_RUNS, m["one"], m["two"], m["sequential"]
+    seq_median = statistics.median(seq["run_s"])
+    overhead_s = one["warm_per_run_s"] - seq_median
+    share = overhead_s / seq_median
+    (l0, l0_5, _), (l1, l1_5, _) = m["load"]
+    return [
+        f"- `builtin` (the first {n} of the same runs on the built-in vehicle through MAVSDK on "
+        "its lockstep clock: take-off, 3 s hover, the plan, PX4's hold and landing): scaling 1 -> "
+        f"2 workers {one['flight_s'] / two['flight_s']:.2f}x; sequential loop "
+        f"{seq['wall_s'] / n:.2f} s per run, campaign on 1 worker {one['flight_s'] / n:.2f} s per "
+        f"run in its flight phase. Load average over these runs {l0:.1f} (5 min {l0_5:.1f}) -> "
+        f"{l1:.1f} (5 min {l1_5:.1f}).",
+        f"- Dask's overhead per `builtin` run (1 worker): {one['warm_per_run_s']:.3f} s per run "
+        f"once the worker is warm (median time between two runs' ends after the first; each run "
+        f"flown, analysed and sent back through Dask, the next already waiting on the worker) "
+        f"against {seq_median:.3f} s per run of the plain loop (median): {overhead_s * 1000:+.0f} ms, "
+        f"**{100 * share:+.1f} %** of a `builtin` run, goal < 5 %: "
+        f"{'met' if share < 0.05 else '**not met**'}.",
+    ]
 
 
 if __name__ == "__main__":
