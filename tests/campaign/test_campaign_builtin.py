@@ -177,12 +177,14 @@ def test_what_ends_a_run_failed_and_what_is_an_error(plan_json, tmp_path):
     log = tmp_path / "late.mcap"
     log.write_bytes(late.files["flight.mcap"])
     assert open_log(log).duration_s <= 20.0 + 1e-6  # kept, readable, up to where it stopped
-    # the wall-clock watchdog sets the cancel flag: the vehicle stops mid-flight (this one would
-    # fly 50 s simulated), an error flown again
-    slow = run_task(request(plan_json, wall_timeout_s=1.0, options={"hover_s": 20.0})).outcome
+    # the wall-clock watchdog sets the cancel flag: the vehicle stops mid-flight, an error flown
+    # again. This one hovers 300 s simulated first (about 6 s wall at the lockstep's 53x on an idle
+    # machine, longer under load), so 1 s of wall clock always ends it in the hover (a 20 s hover
+    # was flown through at load 7: 35.7 s simulated in that second)
+    slow = run_task(request(plan_json, wall_timeout_s=1.0, options={"hover_s": 300.0})).outcome
     assert (slow.status, slow.retryable) == ("error", True)
     assert slow.message == "stopped: wall-clock watchdog: the run took longer than 1 s"
-    assert slow.sim_s < 30.0
+    assert 0.0 < slow.sim_s < 300.0
     bad = run_task(request(plan_json, inputs={"plan.json": plan_json,
                                               "gains.toml": b"[position]\nkp = 'high'\n"})).outcome
     assert (bad.status, bad.retryable) == ("error", False) and "gains.toml" in bad.message
