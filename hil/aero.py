@@ -14,7 +14,8 @@ from flatuav.planning.vehicle import VehicleParams
 
 from . import model as ref
 
-__all__ = ["AeroCoefficients", "aero_coefficients", "aero_generalized_force", "ROTOR_POSITIONS_FRD"]
+__all__ = ["AeroCoefficients", "aero_coefficients", "aero_generalized_force", "expected_drag_acceleration_ned",
+           "ROTOR_POSITIONS_FRD"]
 
 #: Dimensionless rotor-drag ratios ``k R / k_F`` of rotorpy's AscTec Hummingbird parameters
 #: (``rotorpy/vehicles/hummingbird_params.py``: k_d = 1.19e-4 and k_z = 2.32e-4 N/(rad/s)/(m/s),
@@ -119,3 +120,83 @@ def aero_generalized_force(state: np.ndarray, wind_ned_m_s: np.ndarray, coeffs: 
     speed = math.sqrt(ax * ax + ay * ay + az * az)
     cx, cy, cz = coeffs.parasitic
     return np.array([tx, ty, tz, fx - cx * speed * ax, fy - cy * speed * ay, fz - cz * speed * az, 0.0])
+
+
+def expected_drag_acceleration_ned(velocity_ned_m_s: np.ndarray, acceleration_ned_m_s2: np.ndarray,
+                                   vehicle: VehicleParams, yaw_rad: np.ndarray | float = 0.0,
+                                   wind_ned_m_s: np.ndarray | None = None,
+                                   iterations: int = 8) -> np.ndarray:
+    """The drag acceleration the vehicle model predicts along a trajectory (what drag does to the
+    vehicle per unit mass, NED m/s^2), vectorised over its samples.
+
+    The same model as :func:`aero_generalized_force` (rotor H-force and induced inflow,
+    ``-Omega (k_d v_x, k_d v_y, k_z v_z)`` per rotor in body FRD, and frame drag ``-c_D |v_a| v_a``
+    per body axis), evaluated where the vehicle flies the trajectory exactly: each sample's attitude
+    and rotor speed are those that produce ``acceleration_ned_m_s2`` *with* the drag acting, found
+    by fixed-point iteration from the drag-free ones (the differential-flatness thrust direction,
+    :func:`flatuav.planning.flatness.flatness_map`).
+
+    Parameters
+    ----------
+    velocity_ned_m_s : (N, 3) array
+        The vehicle centre's velocity, PX4 local NED, m/s.
+    acceleration_ned_m_s2 : (N, 3) array
+        Its kinematic acceleration, PX4 local NED, m/s^2 (gravity not included).
+    vehicle : VehicleParams
+        Mass (``total_mass_kg``: quadrotor + arm), rotor constant and sizes (:func:`aero_coefficients`).
+    yaw_rad : (N,) array or float
+        Heading, rad (north = 0, clockwise); it matters only when ``c_Dx != c_Dy`` (not for the
+        default coefficients, whose drag is the same about body z).
+    wind_ned_m_s : (3,) or (N, 3) array, optional
+        The air's velocity, NED m/s; default still air (what a pilot that does not know the wind
+        assumes).
+    iterations : int
+        Fixed-point iterations. Each shrinks the error about tenfold (drag is a few % of the
+        thrust): at speeds to 4 m/s and accelerations to 3 m/s^2, 4 leave 5e-5 m/s^2, 8 leave 3e-9.
+
+    Returns
+    -------
+    (N, 3) array
+        Drag force / ``vehicle.total_mass_kg``, NED m/s^2 (opposite to the airspeed).
+        An autopilot asked for ``acceleration - drag`` (kinematic, NED) makes its thrust carry
+        the drag, as its thrust model (thrust = m (a - g)) knows no drag.
+
+    Notes
+    -----
+    Per sample: the specific force of the thrust is ``f = g e3 - a + d`` (NED, ``e3`` down,
+    ``d`` the drag acceleration), the body z axis ``z_b = f / |f|`` and x axis from the yaw as
+    PX4's ``ControlMath::bodyzToAttitude``; every rotor turns at ``Omega = sqrt(m |f| / (4 k_F))``
+    (equal thrusts: the rotor torques of the manoeuvre are neglected, they change the summed
+    ``Omega`` to second order only). With ``v_a = R^T (v - wind)`` (body FRD),
+    ``d = R (-4 Omega (k_d v_a,x, k_d v_a,y, k_z v_a,z) - c_D |v_a| v_a) / m``. Not included (as in
+    the plant, :func:`aero_generalized_force`, or because they are small on a plan): the rotors'
+    ``omega x r_i`` airspeeds (they cancel in the sum over the symmetric "+" layout when the rotor
+    speeds are equal), motor lag, the arm's and a payload's own drag.
+    """
+    vel = np.atleast_2d(np.asarray(velocity_ned_m_s, dtype=float))
+    acc = np.atleast_2d(np.asarray(acceleration_ned_m_s2, dtype=float))
+    if vel.shape != acc.shape or vel.shape[-1] != 3:
+        raise ValueError(f"velocity {vel.shape} and acceleration {acc.shape} must both be (N, 3)")
+    n = len(vel)
+    air = vel if wind_ned_m_s is None else vel - np.broadcast_to(np.asarray(wind_ned_m_s, float), (n, 3))
+    yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=float), (n,))
+    coeffs = aero_coefficients(vehicle)
+    mass, k_f = vehicle.total_mass_kg, vehicle.rotor_force_per_speed_sq
+    axis_rotor = np.array([coeffs.rotor_drag, coeffs.rotor_drag, coeffs.rotor_inflow])
+    parasitic = np.asarray(coeffs.parasitic, dtype=float)
+    y_c = np.column_stack([-np.sin(yaw), np.cos(yaw), np.zeros(n)])
+    speed = np.linalg.norm(air, axis=1, keepdims=True)
+    drag = np.zeros((n, 3))
+    for _ in range(max(1, int(iterations))):
+        f = -acc + drag
+        f[:, 2] += GRAVITY_M_S2
+        f_norm = np.linalg.norm(f, axis=1, keepdims=True)
+        z_b = f / np.maximum(f_norm, 1e-9)
+        x_b = np.cross(y_c, z_b)
+        x_b /= np.maximum(np.linalg.norm(x_b, axis=1, keepdims=True), 1e-9)
+        rot = np.stack([x_b, np.cross(z_b, x_b), z_b], axis=2)  # body FRD -> NED, per sample
+        air_body = np.einsum("nji,nj->ni", rot, air)  # R^T v_a
+        omega = np.sqrt(mass * f_norm / (4.0 * k_f))
+        force_body = -4.0 * omega * axis_rotor * air_body - parasitic * speed * air_body
+        drag = np.einsum("nij,nj->ni", rot, force_body) / mass
+    return drag

@@ -16,6 +16,11 @@ from scipy.signal import welch
 from flatuav.errors import InputError
 from flatuav.frames import GRAVITY_M_S2 as G
 from flatuav.hil import model as ref
+from flatuav.hil.aero import (
+    aero_coefficients,
+    aero_generalized_force,
+    expected_drag_acceleration_ned,
+)
 from flatuav.hil.closed_loop import ClosedLoop, Setpoint
 from flatuav.hil.conditions import CONDITION_INFO, FlightConditions
 from flatuav.hil.flight_physics import model_with_payload, pick_up, true_model
@@ -131,6 +136,59 @@ def test_drag_opposes_the_vehicles_own_motion_in_calm_air_only_when_asked():
         plant.x[10] = 2.0  # 2 m/s forward
         plant.step(np.full(4, (M1 + M2) * G / 4), 0.0, 0.001)
         assert (plant.external_force[3] < -0.5) == bool(expect)
+
+
+def test_expected_drag_in_a_climb_matches_a_hand_solved_force_balance():
+    """Level climb at 1.5 m/s (NED v_z = -1.5), no acceleration: the rotors must carry weight plus
+    drag, so Omega = sqrt(m (g + d) / (4 k_F)) and d = (4 k_z Omega 1.5 + c_z 1.5^2) / m, solved by
+    hand with brentq (k_z = 4.17 k_F / R, c_z = 0.01 (0.225 / 0.17)^2)."""
+    from scipy.optimize import brentq
+
+    m, climb = M1 + M2, 1.5
+    k_z = 2.32e-4 * 0.10 / 5.57e-6 * K_F / 0.127
+    c_z = 0.01 * (0.225 / 0.17) ** 2
+
+    def residual(d: float) -> float:
+        omega = math.sqrt(m * (G + d) / (4 * K_F))
+        return (4 * k_z * omega * climb + c_z * climb**2) / m - d
+
+    want = brentq(residual, 0.0, 5.0, xtol=1e-12)
+    got = expected_drag_acceleration_ned([[0.0, 0.0, -climb]], [[0.0, 0.0, 0.0]], VEHICLE)
+    assert got.shape == (1, 3)
+    assert got[0, 2] == pytest.approx(want, rel=1e-6) and want == pytest.approx(0.60, abs=0.02)
+    assert abs(got[0, 0]) < 1e-12 and abs(got[0, 1]) < 1e-12  # straight down (NED +z), on the climb
+
+
+@pytest.mark.parametrize("wind", [None, (1.0, -2.0, 0.3)])
+def test_expected_drag_along_a_trajectory_is_the_plants_drag_where_it_flies_it(wind):
+    """For 50 random samples (velocity to 4 m/s, acceleration to 3 m/s^2, any yaw), the vehicle put
+    in the attitude and rotor speed that make the sample's acceleration with the returned drag
+    acting (thrust along -z_b, m |f| shared by 4 rotors; Euler angles from z_b and the yaw) feels,
+    through the plant's own per-rotor drag model (``aero_generalized_force``), exactly that drag."""
+    rng = np.random.default_rng(7)
+    n, m = 50, M1 + M2
+    vel = rng.uniform(-4.0, 4.0, (n, 3)) / math.sqrt(3)
+    acc = rng.uniform(-3.0, 3.0, (n, 3)) / math.sqrt(3)
+    yaw = rng.uniform(-math.pi, math.pi, n)
+    got = expected_drag_acceleration_ned(vel, acc, VEHICLE, yaw, wind_ned_m_s=wind, iterations=16)
+    assert got.shape == (n, 3)
+    coeffs, air = aero_coefficients(VEHICLE), np.zeros(3) if wind is None else np.asarray(wind)
+    for k in range(n):
+        f = np.array([0.0, 0.0, G]) - acc[k] + got[k]  # thrust's specific force is -f (along -z_b)
+        z_b = f / np.linalg.norm(f)
+        c, s = math.cos(yaw[k]), math.sin(yaw[k])
+        z_level = np.array([c * z_b[0] + s * z_b[1], -s * z_b[0] + c * z_b[1], z_b[2]])  # Rz(-yaw) z_b
+        roll, pitch = math.asin(-z_level[1]), math.atan2(z_level[0], z_level[2])
+        rot = ref.rotation_body_to_ned(roll, pitch, yaw[k])
+        assert rot[:, 2] == pytest.approx(z_b, abs=1e-12)
+        state = np.zeros(ref.STATE_SIZE)
+        state[0:3] = roll, pitch, yaw[k]
+        state[10:13] = rot.T @ vel[k]
+        state[14:18] = math.sqrt(m * np.linalg.norm(f) / 4 / K_F)
+        force_body = aero_generalized_force(state, air, coeffs, 0.225)[3:6]
+        assert rot @ force_body / m == pytest.approx(got[k], abs=1e-9)
+    # drag opposes the airspeed
+    assert np.all(np.sum(got * (vel - air), axis=1) < 0)
 
 
 # -- mass properties and the payload ----------------------------------------------------------------
