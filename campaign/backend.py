@@ -83,7 +83,8 @@ class RunRequest:
         The sampled :class:`~flatuav.hil.conditions.FlightConditions` (nominal where not varied;
         its seed is the run's seed).
     options:
-        The backend's settings from ``[campaign]`` (closed-loop: ``controller``, ``hold_s``).
+        The backend's settings from ``[campaign]`` (closed-loop: ``controller``, ``hold_s``; px4:
+        ``drag_feedforward``).
     px4_params:
         PX4 parameters to set before take-off (``px4.NAME`` values), by PX4 name.
     px4_build:

@@ -229,6 +229,9 @@ class Px4RunOutcome:
         from the plan's first point when the plan's clock started, m.
     instance:
         The PX4 instance number it had.
+    drag_feedforward:
+        Whether the plan's acceleration setpoints carried the predicted drag (``drag_feedforward``
+        of :func:`fly_px4_run`).
     """
 
     status: str
@@ -248,6 +251,7 @@ class Px4RunOutcome:
     params: dict[str, float | int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     settle_error_m: float = math.nan
+    drag_feedforward: bool = False
 
 
 def plan_arm_trajectory(plan: Any):
@@ -280,6 +284,7 @@ def fly_px4_run(
     cancel: threading.Event | Any | None = None,
     instance: int | None = None,
     vehicle: Any | None = None,
+    drag_feedforward: bool | None = None,
 ) -> Px4RunOutcome:
     """Fly one plan on real PX4 SITL (none_iris) through ``flatuav hil`` in lockstep.
 
@@ -314,6 +319,11 @@ def fly_px4_run(
         The nominal vehicle the plant is (a :class:`flatuav.planning.vehicle.VehicleParams` or a
         TOML path; default: the plan's vehicle block, else the default vehicle); the conditions
         make it the true one.
+    drag_feedforward:
+        Add the drag the plan's vehicle would feel at the plan's velocity through still air to the
+        plan's acceleration setpoints (:func:`flatuav.campaign.px4_flight.run_px4_flight`); default
+        (None): whenever the plant applies drag, which a campaign's wind always turns on. The wind
+        is not known to the pilot. ``False`` flies the plan's acceleration alone.
 
     Returns
     -------
@@ -349,7 +359,8 @@ def fly_px4_run(
     _route_mavsdk_log()
     flight = run_px4_flight(plan, Path(px4_build), out, arm_trajectory, params, instance,
                             timeout_s=wall_timeout_s, conditions=conditions, own_ports=True,
-                            sim_timeout_s=sim_timeout_s, cancel=event, vehicle=vehicle)
+                            sim_timeout_s=sim_timeout_s, cancel=event, vehicle=vehicle,
+                            drag_feedforward=drag_feedforward)
     failure = flight.failure
     if isinstance(failure, InputError):
         raise failure
@@ -371,7 +382,7 @@ def fly_px4_run(
     return Px4RunOutcome(status, retryable, message, list(flight.said), float(flight.sim_s),
                          float(flight.wall_s), flight.ulog, mcap, flight.console, flight.plan_start_s,
                          flight.plan_end_s, bool(flight.landed), flight.stage, flight.instance, params,
-                         list(flight.notes), float(flight.settle_error_m))
+                         list(flight.notes), float(flight.settle_error_m), bool(flight.drag_feedforward))
 
 
 # -- the campaign backend ---------------------------------------------------------------------------
@@ -414,7 +425,10 @@ def fly_run(request: RunRequest) -> RunOutcome:
             flight = fly_px4_run(plan, request.px4_build, folder / "flight", request.conditions,
                                  request.px4_params, sim_timeout_s=request.sim_timeout_s,
                                  wall_timeout_s=request.wall_timeout_s, cancel=request.cancel,
-                                 vehicle=_run_vehicle(request, plan, folder))
+                                 vehicle=_run_vehicle(request, plan, folder),
+                                 # [campaign].drag_feedforward: true = whenever the plant has drag
+                                 drag_feedforward=None if request.options.get("drag_feedforward", True)
+                                 else False)
             return _run_outcome(flight, request)
     except InputError as exc:  # a bad input file, or no PX4 build at that path on this worker
         return RunOutcome("error", message=str(exc), wall_s=time.perf_counter() - started)
@@ -467,6 +481,7 @@ def _run_outcome(flight: Px4RunOutcome, request: RunRequest) -> RunOutcome:
             "plan_end_s": _finite(flight.plan_end_s),
             "settle_error_m": _finite(flight.settle_error_m), "notes": flight.notes,
             "vehicle_said": flight.vehicle_said, "px4_params": flight.params,
+            "drag_feedforward": flight.drag_feedforward,
             "times": "PX4's lockstep clock (s since its boot)", "frames": "PX4 local NED"}
     files[RUN_INFO_NAME] = json.dumps(info, indent=1).encode()
     log = ULOG_NAME if ULOG_NAME in files else MCAP_NAME if MCAP_NAME in files else None

@@ -113,6 +113,9 @@ class Px4Flight:
     #: the bridge's relay, which sees PX4 read it (:mod:`flatuav.hil.bridge.relay`).
     setpoint_lateness_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     hold_clock: bool = True
+    #: Whether the plan's acceleration setpoints carried the drag feed-forward (see
+    #: :func:`run_px4_flight`'s ``drag_feedforward``).
+    drag_feedforward: bool = False
 
     @property
     def rate(self) -> float:
@@ -136,7 +139,8 @@ OWN_PORTS_INSTANCES = (10, 250)
 def fly_on_px4(plan: Any, px4_dir: Path, out: Path, arm_trajectory: Any | None = None,
                params: dict[str, float] | None = None, instance: int | None = None,
                speed: float = 0.0, progress: Callable[[str, float, float], None] | None = None,
-               timeout_s: float = 600.0, accel_lead_s: float = 0.0, **options: Any) -> Px4Flight:
+               timeout_s: float = 600.0, accel_lead_s: float = 0.0, drag_feedforward: bool | None = None,
+               **options: Any) -> Px4Flight:
     """Start PX4 SITL + the bridge, fly ``plan`` offboard, land, and collect both logs.
 
     :func:`run_px4_flight` (same parameters), raising the run's failure after the logs are
@@ -150,7 +154,7 @@ def fly_on_px4(plan: Any, px4_dir: Path, out: Path, arm_trajectory: Any | None =
         PX4 itself ended the flight.
     """
     flight = run_px4_flight(plan, px4_dir, out, arm_trajectory, params, instance, speed, progress,
-                            timeout_s, accel_lead_s, **options)
+                            timeout_s, accel_lead_s, drag_feedforward=drag_feedforward, **options)
     if flight.failure is not None:
         raise flight.failure
     return flight
@@ -173,6 +177,7 @@ def run_px4_flight(
     cancel: threading.Event | None = None,
     vehicle: Any | None = None,
     hold_clock: bool = True,
+    drag_feedforward: bool | None = None,
 ) -> Px4Flight:
     """One flight of ``plan`` on real PX4 SITL (none_iris) flying our plant through ``flatuav hil``
     in lockstep; what happened is returned, not raised (``failure``).
@@ -201,6 +206,13 @@ def run_px4_flight(
     accel_lead_s:
         Send each setpoint's acceleration feed-forward this much ahead of its position and
         velocity (s): PX4 turns acceleration into tilt through its attitude loop, which lags.
+    drag_feedforward:
+        Ask PX4 for the plan's acceleration minus the drag acceleration the vehicle model predicts
+        at the plan's velocity through still air (:func:`flatuav.hil.aero.expected_drag_acceleration_ned`,
+        the plan's own vehicle), so that PX4's thrust carries the drag (see Notes). ``None``
+        (default): on when the plant applies drag (``conditions.drag_on``: the simulated vehicle
+        has drag whenever the air moves, or with ``aero_drag = True``), off for the drag-free
+        nominal plant. The wind itself is never known to the pilot.
     conditions:
         :class:`flatuav.hil.conditions.FlightConditions` of the plant and sensors (None: nominal).
     own_ports:
@@ -250,6 +262,19 @@ def run_px4_flight(
     and answered within REQUEST_ALLOW_S simulated; the take-off starts TAKE_OFF_AFTER_LOCKSTEP_S
     after lockstep began and the plan on a fixed step of the settle rule
     (:meth:`_Pilot.take_off_to`), so the same flight is flown at any speed.
+
+    Drag feed-forward: PX4 v1.14 adds the offboard acceleration to its velocity PID's output
+    (``src/modules/mc_pos_control/PositionControl/PositionControl.cpp``, ``_velocityControl``:
+    ``acc_sp = acc_ff + K_v (v_sp - v) + integral - K_d dv/dt`` with ``v_sp = v_ff + K_p (p_sp - p)``)
+    and turns it into thrust with no drag term (``_accelerationControl``: tilt from
+    ``(-a_x, -a_y, g)``, collective thrust ``(a_z - g) T_hover / g``), so drag is corrected only
+    once it has made a velocity and position error (the integral catches up over seconds). The
+    setpoint reaches it unchanged: ``mavlink_receiver.cpp`` (``handle_message_set_position_target_local_ned``)
+    copies SET_POSITION_TARGET_LOCAL_NED's afx/afy/afz into ``trajectory_setpoint.acceleration``,
+    which ``MulticopterPositionControl`` passes to ``PositionControl::setInputSetpoint`` in
+    OFFBOARD (no flight task runs there). Asking for ``a - d`` makes the thrust carry the drag
+    ``d`` before any error builds up; the feed-forward is the plan's only, the take-off ramp and
+    the holds are sent without it.
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.geodesy import PX4_SITL_HOME, geodetic_to_ned
@@ -327,7 +352,10 @@ def run_px4_flight(
             bridge.follow_arm(arm_trajectory)
         flight.plan_start_s = bridge.t_s
         flight.stage = "plan"
-        pilot.stream(stream, accel_lead_s)
+        if drag_feedforward is None:
+            drag_feedforward = conditions is not None and conditions.drag_on
+        flight.drag_feedforward = bool(drag_feedforward)
+        pilot.stream(stream, accel_lead_s, plan_drag_acceleration(plan, stream) if drag_feedforward else None)
         flight.plan_end_s = bridge.t_s
         flight.stage = "hold"
         pilot.hold(stream.position_ned_m[-1], float(stream.yaw_rad[-1]), 2.0, watch=True)
@@ -374,6 +402,18 @@ def run_px4_flight(
     if flight.failure is None and errors and not isinstance(errors[0], SystemExit):
         flight.failure = VehicleError(f"flatuav hil: {errors[0]}".splitlines()[0])
     return flight
+
+
+def plan_drag_acceleration(plan: Any, stream: Any) -> np.ndarray:
+    """The drag acceleration (NED m/s^2, per setpoint of ``stream``) the plan's vehicle (else the
+    default vehicle) feels flying the stream's velocity and acceleration through still air: the
+    pilot knows its vehicle, not the wind (:func:`flatuav.hil.aero.expected_drag_acceleration_ned`)."""
+    from flatuav.hil.aero import expected_drag_acceleration_ned
+    from flatuav.planning.vehicle import load_vehicle
+
+    vehicle = getattr(plan, "vehicle", None) or load_vehicle()
+    return expected_drag_acceleration_ned(stream.velocity_ned_m_s, stream.acceleration_ned_m_s2, vehicle,
+                                          stream.yaw_rad)
 
 
 def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: float, home: Any, mcap: Path,
@@ -689,8 +729,12 @@ class _Pilot:
                                       f"point in {SETTLE_GIVE_UP_S:g} s simulated: {error:.2f} m away, "
                                       f"{speed:.2f} m/s on average over {SETTLE_WINDOW_S:g} s")
 
-    def stream(self, stream: Any, accel_lead_s: float = 0.0) -> None:
+    def stream(self, stream: Any, accel_lead_s: float = 0.0, drag_ned_m_s2: np.ndarray | None = None) -> None:
+        """Send the plan's setpoints; the acceleration minus ``drag_ned_m_s2`` (the predicted drag
+        acceleration per sample, NED m/s^2) when given, ``accel_lead_s`` ahead when > 0."""
         acc = stream.acceleration_ned_m_s2
+        if drag_ned_m_s2 is not None:
+            acc = acc - drag_ned_m_s2
         if accel_lead_s > 0:
             acc = np.column_stack([np.interp(stream.t_s + accel_lead_s, stream.t_s, acc[:, k])
                                    for k in range(3)])
@@ -732,4 +776,4 @@ class _Pilot:
 
 
 __all__ = ["PX4_TUNING", "Px4Flight", "Px4FlightFailed", "Px4SimBudgetExceeded", "autopilot_limits",
-           "fly_on_px4", "free_px4_instance", "run_px4_flight"]
+           "fly_on_px4", "free_px4_instance", "plan_drag_acceleration", "run_px4_flight"]

@@ -123,7 +123,7 @@ def build_request(spec: CampaignSpec, inputs: CampaignInputs, campaign_id: str, 
                       backend=spec.backend, inputs=dict(inputs.files), params=values,
                       conditions=sorted_values.conditions,
                       options={"controller": spec.controller, "hold_s": spec.hold_s,
-                               "stop_event": stop_event},
+                               "stop_event": stop_event, "drag_feedforward": spec.drag_feedforward},
                       px4_params=dict(sorted_values.px4),
                       px4_build=None if spec.px4 is None else str(spec.px4),
                       sim_timeout_s=sim, wall_timeout_s=wall)

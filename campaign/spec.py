@@ -17,7 +17,7 @@ from .params import Parameter, lookup
 __all__ = ["CampaignSpec", "Distribution", "load_spec", "parse_spec", "parse_vary"]
 
 CAMPAIGN_KEYS = {"task", "backend", "runs", "seed", "px4", "controller", "vehicle", "gains",
-                 "timeout_s", "wall_timeout_s", "hold_s"}
+                 "timeout_s", "wall_timeout_s", "hold_s", "drag_feedforward"}
 MAX_RUNS = 1_000_000
 CONTROLLERS = ("smpid", "pid")
 
@@ -117,6 +117,10 @@ class CampaignSpec:
         The wall-clock watchdog (None: 4 x the simulated timeout + 120 s).
     hold_s:
         Simulated seconds the vehicle holds the plan's last point after its end (closed-loop).
+    drag_feedforward:
+        Backend px4: the pilot adds the drag the vehicle model predicts at the plan's velocity
+        (through still air) to PX4's acceleration setpoints whenever the plant has drag
+        (:func:`flatuav.campaign.px4_flight.run_px4_flight`); False: the plan's acceleration alone.
     vary:
         Parameter name -> :class:`Distribution`, in the spec's order.
     """
@@ -135,6 +139,7 @@ class CampaignSpec:
     wall_timeout_s: float | None = None
     hold_s: float = 2.0
     vary: dict[str, Distribution] = field(default_factory=dict)
+    drag_feedforward: bool = True
 
     @property
     def parameters(self) -> dict[str, Parameter]:
@@ -162,6 +167,9 @@ class CampaignSpec:
             "timeout_s": self.timeout_s, "wall_timeout_s": self.wall_timeout_s,
             "hold_s": self.hold_s,
             "vary": {name: d.to_json() for name, d in self.vary.items()},
+            # px4 only (its runs before the feed-forward existed were flown without it: a folder
+            # of theirs is refused, not resumed with it)
+            **({"drag_feedforward": self.drag_feedforward} if self.backend == "px4" else {}),
         }
 
 
@@ -232,11 +240,17 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     timeout = _number(camp, "timeout_s", src, 1.0, 86400.0)
     wall = _number(camp, "wall_timeout_s", src, 1.0, 7 * 86400.0)
     hold = _number(camp, "hold_s", src, 0.0, 600.0)
+    drag_ff = camp.get("drag_feedforward", True)
+    if not isinstance(drag_ff, bool):
+        raise InputError(f"{src}: [campaign].drag_feedforward must be true or false, got {drag_ff!r}")
+    if "drag_feedforward" in camp and backend != "px4":
+        raise InputError(f"{src}: [campaign].drag_feedforward is for backend px4 (backend {backend} "
+                         "flies its own controller)")
     vary = parse_vary(doc.get("vary", {}), src, entry)
     spec = CampaignSpec(source=source, task=task, task_kind=task_kind, backend=backend,
                         runs=runs, seed=seed, px4=px4_dir, controller=controller,
                         vehicle=vehicle, gains=gains, timeout_s=timeout, wall_timeout_s=wall,
-                        hold_s=2.0 if hold is None else hold, vary=vary)
+                        hold_s=2.0 if hold is None else hold, vary=vary, drag_feedforward=drag_ff)
     limits = [n for n in vary if lookup(n).target == "limits"]
     if limits and task_kind != "toml":
         raise InputError(f"{src}: [vary].{limits[0]!r} varies a plan limit: each run is planned "

@@ -50,7 +50,8 @@ CLOSED_LOOP = [
     ("arm", "arm_timing_offset -0.1 s", dict(arm_timing_offset_s=-0.1)),
     ("arm", "arm_timing_offset +0.1 s", dict(arm_timing_offset_s=0.1)),
 ]
-#: PX4 HIL rows (the sensors exist there only), and one wind row to compare with the closed loop.
+#: PX4 HIL rows (the sensors exist there only), and one wind row to compare with the closed loop,
+#: flown with the pilot's drag feed-forward (its default whenever the plant has drag) and without.
 PX4_ROWS = [
     ("px4", "PX4 nominal (1)", dict(seed=1)),
     ("px4", "PX4 nominal (2)", dict(seed=2)),
@@ -62,6 +63,8 @@ PX4_ROWS = [
     ("px4", "PX4 gps_delay 0.1 s", dict(gps_delay_s=0.1)),
     ("px4", "PX4 gps_delay 0.2 s", dict(gps_delay_s=0.2)),
     ("px4", "PX4 3 m/s crosswind", dict(wind_mean_m_s=3.0, wind_from_deg=90.0)),
+    ("px4", "PX4 3 m/s crosswind, no drag feed-forward",
+     dict(wind_mean_m_s=3.0, wind_from_deg=90.0, drag_feedforward=False)),
 ]
 
 
@@ -111,10 +114,11 @@ def fly_closed_loop(plan, conditions: FlightConditions, reference: np.ndarray | 
     return row
 
 
-def fly_px4(plan, px4: Path, conditions: FlightConditions, folder: Path) -> dict[str, float]:
+def fly_px4(plan, px4: Path, conditions: FlightConditions, folder: Path,
+            drag_feedforward: bool | None = None) -> dict[str, float]:
     from flatuav.logs import open_log
 
-    out = fly_px4_run(plan, px4, folder, conditions)
+    out = fly_px4_run(plan, px4, folder, conditions, drag_feedforward=drag_feedforward)
     row = {"status": out.status, "sim_s": out.sim_s, "wall_s": out.wall_s, "notes": out.notes,
            "settle_error_cm": 100 * out.settle_error_m}
     if out.status == "ok":
@@ -170,7 +174,9 @@ def main() -> int:
         for group, label, kw in PX4_ROWS:
             folder = args.out / label.replace(" ", "_").replace("/", "")
             kw = {"seed": 1, **kw}
-            rows.append({"group": group, "label": label, **fly_px4(plan, args.px4, FlightConditions(**kw), folder)})
+            ff = kw.pop("drag_feedforward", None)
+            rows.append({"group": group, "label": label,
+                         **fly_px4(plan, args.px4, FlightConditions(**kw), folder, ff)})
             print(rows[-1], flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "effects.json").write_text(json.dumps(rows, indent=1))

@@ -160,6 +160,49 @@ def test_a_px4_campaign_judges_each_grasp_on_the_plants_ground_truth(campaign, t
                 assert end_a <= start_b or end_b <= start_a, (a, b)
 
 
+def drag_feedforward_px4_read(ulog: Path, plan_json: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each plan setpoint PX4 logged (its ``trajectory_setpoint``, what mc_pos_control was
+    given): the acceleration PX4 logged, the plan's acceleration and the drag the vehicle model
+    predicts there (NED m/s^2), the setpoint found by its velocity (not shifted by the EKF origin)
+    in the pilot's stream."""
+    from flatuav.firmware_bridge.offboard import offboard_stream
+    from flatuav.hil.aero import expected_drag_acceleration_ned
+    from flatuav.logs import open_log
+    from flatuav.planning.plan_io import load_plan
+
+    plan = load_plan(plan_json)
+    stream = offboard_stream(plan)
+    drag = expected_drag_acceleration_ned(stream.velocity_ned_m_s, stream.acceleration_ned_m_s2, plan.vehicle,
+                                          stream.yaw_rad)
+    sp = open_log(ulog).frame("trajectory_setpoint")
+    vel = sp[[f"velocity[{i}]" for i in range(3)]].to_numpy(dtype=float)
+    acc = sp[[f"acceleration[{i}]" for i in range(3)]].to_numpy(dtype=float)
+    logged, planned, predicted = [], [], []
+    for v, a in zip(vel, acc, strict=True):
+        gap = np.linalg.norm(stream.velocity_ned_m_s - v, axis=1)
+        k = int(np.argmin(gap))
+        if gap[k] < 1e-5 and np.linalg.norm(v) > 0.5:  # a plan setpoint, in motion (float32 on the wire)
+            logged.append(a)
+            planned.append(stream.acceleration_ned_m_s2[k])
+            predicted.append(drag[k])
+    return np.array(logged), np.array(planned), np.array(predicted)
+
+
+@pytest.mark.realtime
+def test_px4_is_asked_for_the_plans_acceleration_plus_the_drag_the_vehicle_model_predicts(campaign):
+    """The runs fly in wind, so the plant has drag and the pilot's drag feed-forward is on by
+    default: PX4's own log shows the plan's setpoints reaching mc_pos_control with the acceleration
+    minus the predicted drag (the drag is 0.1-0.7 m/s^2 on this plan: well above float32)."""
+    out = campaign["out"]
+    for run_number in range(RUNS):
+        folder = out / "runs" / f"run-{run_number:06d}"
+        assert json.loads((folder / "px4_run.json").read_text())["drag_feedforward"] is True
+        logged, planned, drag = drag_feedforward_px4_read(folder / "px4_offboard.ulg", out / "plan.json")
+        assert len(logged) >= 20  # the ULog has trajectory_setpoint at 5 Hz over the 7.7 s plan
+        assert np.abs(logged - (planned - drag)).max() < 1e-3  # float32, the plan.json rounding
+        assert np.linalg.norm(drag, axis=1).max() > 0.1
+
+
 @pytest.mark.realtime
 def test_a_run_whose_px4_was_killed_is_flown_again_and_counted_once(campaign):
     out = campaign["out"]

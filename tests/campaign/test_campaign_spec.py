@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -182,3 +183,20 @@ def test_a_parameter_names_its_valid_range():
     spec = parse_spec({"campaign": {"task": "paper_grasp", "runs": 1},  # [vary.gains] tables too
                        "vary": {"gains": {"pos_kp": {"normal": [1.6, 0.1], "min": 0.0}}}}, source)
     assert (spec.vary["gains.pos_kp"].low, spec.vary["gains.pos_kp"].high) == (0.0, math.inf)
+
+
+@pytest.mark.realtime  # reads the build's parameter list (a second), no flight
+def test_drag_feedforward_is_a_px4_switch_that_defines_its_runs(tmp_path, px4_build):
+    """``[campaign].drag_feedforward`` (backend px4, default true) is part of the fingerprinted
+    settings of a px4 campaign only: a px4 folder flown before it existed is refused, not resumed
+    with a different pilot; the other backends' settings are unchanged."""
+    px4 = GOOD.replace('"closed-loop"', '"px4"') + f'px4 = "{px4_build}"\n'
+    spec = parse_spec(tomllib.loads(px4), write(tmp_path, px4))
+    assert spec.drag_feedforward is True and spec.settings()["drag_feedforward"] is True
+    off = parse_spec(tomllib.loads(px4 + "drag_feedforward = false\n"), write(tmp_path, px4))
+    assert off.drag_feedforward is False and off.settings()["drag_feedforward"] is False
+    assert "drag_feedforward" not in parse_spec(tomllib.loads(GOOD), write(tmp_path, GOOD)).settings()
+    for text, says in ((px4 + "drag_feedforward = 1\n", "[campaign].drag_feedforward must be true or false, got 1"),
+                       (GOOD + "drag_feedforward = true\n", "[campaign].drag_feedforward is for backend px4")):
+        with pytest.raises(InputError, match=re.escape(says)):
+            parse_spec(tomllib.loads(text), write(tmp_path, text))
