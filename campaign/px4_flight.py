@@ -271,8 +271,11 @@ def run_px4_flight(
     once it has made a velocity and position error (the integral catches up over seconds). The
     setpoint reaches it unchanged: ``mavlink_receiver.cpp`` (``handle_message_set_position_target_local_ned``)
     copies SET_POSITION_TARGET_LOCAL_NED's afx/afy/afz into ``trajectory_setpoint.acceleration``,
-    which ``MulticopterPositionControl`` passes to ``PositionControl::setInputSetpoint`` in
-    OFFBOARD (no flight task runs there). Asking for ``a - d`` makes the thrust carry the drag
+    which ``MulticopterPositionControl`` passes to ``PositionControl::setInputSetpoint``; in
+    OFFBOARD no flight task publishes one over it (``src/modules/flight_mode_manager/
+    FlightModeManager.cpp``, ``start_flight_task``: no task matches, ``switchTask(None)``).
+    PX4's own log shows it: its ``trajectory_setpoint.acceleration`` is what the pilot sent
+    (``tests/campaign/test_campaign_px4.py``). Asking for ``a - d`` makes the thrust carry the drag
     ``d`` before any error builds up; the feed-forward is the plan's only, the take-off ramp and
     the holds are sent without it.
     """
