@@ -1,11 +1,13 @@
 """``flatuav campaign`` on the ``px4`` backend, on the real PX4 v1.14 SITL build: a 2-run campaign on
 two workers whose grasp column is judged on the plant's ground truth, with one run's PX4 killed
-mid-flight (flown again, counted once, both attempts on record); a flight that outlasts its
+mid-flight (flown again, counted once, both attempts on record) and PX4's own setpoints carrying the
+pilot's drag feed-forward; a flight that outlasts its
 simulated time is a result; a ``px4.NAME`` the build does not have is refused before anything starts;
 the embedded cluster gives each worker one PX4 slot.
 
 CI cost (2 cores): the campaign about 1.5 min of wall clock (three PX4 flights, two at a time, one cut
-short), the short flight about 15 s, the rest a few seconds.
+short), the short flight about 15 s, the rest a few seconds (the drag feed-forward check reads the
+campaign's two ULogs: 2 s, no flight of its own).
 """
 
 from __future__ import annotations
