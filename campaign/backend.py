@@ -83,8 +83,9 @@ class RunRequest:
         The sampled :class:`~flatuav.hil.conditions.FlightConditions` (nominal where not varied;
         its seed is the run's seed).
     options:
-        The backend's settings from ``[campaign]``: ``controller``, ``hover_s``, ``hold_s``
-        (those in its :attr:`BackendEntry.options`), and ``stop_event`` (the campaign's Dask event).
+        The backend's settings from ``[campaign]``: ``controller``, ``hover_s``, ``hold_s``,
+        ``drag_feedforward`` (those in its :attr:`BackendEntry.options`), and ``stop_event`` (the
+        campaign's Dask event).
     px4_params:
         PX4 parameters to set before take-off (``px4.NAME`` values), by PX4 name.
     px4_build:
@@ -268,7 +269,8 @@ BACKENDS: dict[str, BackendEntry] = {
             "px4", "real PX4 SITL flying the plant through flatuav hil in lockstep",
             "flatuav.campaign.backend_px4", "fly_run",
             frozenset({"conditions", "model", "limits", "px4"}), needs_px4=True,
-            resources={"px4": 1}, check="flatuav.campaign.backend_px4:check_spec"),
+            resources={"px4": 1}, check="flatuav.campaign.backend_px4:check_spec",
+            options=frozenset({"drag_feedforward"})),
         BackendEntry(
             "builtin", "the built-in MAVLink vehicle flown through MAVSDK offboard on its lockstep "
             "clock", "flatuav.campaign.backend_builtin", "fly_run",

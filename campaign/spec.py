@@ -17,7 +17,7 @@ from .params import Parameter, lookup
 __all__ = ["CampaignSpec", "Distribution", "load_spec", "parse_spec", "parse_vary"]
 
 CAMPAIGN_KEYS = {"task", "backend", "runs", "seed", "px4", "controller", "vehicle", "gains",
-                 "timeout_s", "wall_timeout_s", "hold_s", "hover_s"}
+                 "timeout_s", "wall_timeout_s", "hold_s", "hover_s", "drag_feedforward"}
 MAX_RUNS = 1_000_000
 CONTROLLERS = ("smpid", "pid")
 #: Simulated seconds the vehicle hovers at the plan's first point before the plan starts, when
@@ -125,6 +125,10 @@ class CampaignSpec:
     hover_s:
         Simulated seconds the vehicle hovers at the plan's first point before the plan starts
         (closed-loop: exactly; builtin: settled within 0.5 m for this long).
+    drag_feedforward:
+        Backend px4: the pilot adds the drag the vehicle model predicts at the plan's velocity
+        (through still air) to PX4's acceleration setpoints whenever the plant has drag
+        (:func:`flatuav.campaign.px4_flight.run_px4_flight`); False: the plan's acceleration alone.
     vary:
         Parameter name -> :class:`Distribution`, in the spec's order.
     """
@@ -144,6 +148,7 @@ class CampaignSpec:
     hold_s: float = DEFAULT_HOLD_S
     hover_s: float = DEFAULT_HOVER_S
     vary: dict[str, Distribution] = field(default_factory=dict)
+    drag_feedforward: bool = True
 
     @property
     def parameters(self) -> dict[str, Parameter]:
@@ -171,6 +176,9 @@ class CampaignSpec:
             "timeout_s": self.timeout_s, "wall_timeout_s": self.wall_timeout_s,
             "hold_s": self.hold_s, "hover_s": self.hover_s,
             "vary": {name: d.to_json() for name, d in self.vary.items()},
+            # px4 only (its runs before the feed-forward existed were flown without it: a folder
+            # of theirs is refused, not resumed with it)
+            **({"drag_feedforward": self.drag_feedforward} if self.backend == "px4" else {}),
         }
 
 
@@ -221,10 +229,11 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     if controller not in CONTROLLERS:
         raise InputError(f"{src}: [campaign].controller = {controller!r} is not one of "
                          f"{', '.join(CONTROLLERS)}")
-    for key in ("controller", "hover_s", "hold_s"):
+    for key in ("controller", "hover_s", "hold_s", "drag_feedforward"):
         if key in camp and key not in entry.options:
             takers = [n for n, e in BACKENDS.items() if key in e.options]
-            why = " flies its own controller" if key == "controller" else " has its own rule"
+            why = " flies its own controller" if key in ("controller", "drag_feedforward") \
+                else " has its own rule"
             raise InputError(f"{src}: [campaign].{key} is for backend{'s' * (len(takers) > 1)} "
                              f"{' and '.join(takers)} (backend {backend}{why})")
     vehicle = _file(camp, "vehicle", src, base)
@@ -245,12 +254,16 @@ def parse_spec(doc: dict[str, Any], source: Path, px4: Path | None = None) -> Ca
     wall = _number(camp, "wall_timeout_s", src, 1.0, 7 * 86400.0)
     hold = _number(camp, "hold_s", src, 0.0, 600.0)
     hover = _number(camp, "hover_s", src, 0.0, 600.0)
+    drag_ff = camp.get("drag_feedforward", True)
+    if not isinstance(drag_ff, bool):
+        raise InputError(f"{src}: [campaign].drag_feedforward must be true or false, got {drag_ff!r}")
     vary = parse_vary(doc.get("vary", {}), src, entry)
     spec = CampaignSpec(source=source, task=task, task_kind=task_kind, backend=backend,
                         runs=runs, seed=seed, px4=px4_dir, controller=controller,
                         vehicle=vehicle, gains=gains, timeout_s=timeout, wall_timeout_s=wall,
                         hold_s=DEFAULT_HOLD_S if hold is None else hold,
-                        hover_s=DEFAULT_HOVER_S if hover is None else hover, vary=vary)
+                        hover_s=DEFAULT_HOVER_S if hover is None else hover, vary=vary,
+                        drag_feedforward=drag_ff)
     limits = [n for n in vary if lookup(n).target == "limits"]
     if limits and task_kind != "toml":
         raise InputError(f"{src}: [vary].{limits[0]!r} varies a plan limit: each run is planned "
