@@ -111,9 +111,20 @@ class OffboardRelay:
 
     def acknowledged(self, xyz: tuple[float, float, float]) -> bool:
         """True once a setpoint with this position (as float32, as it went on the wire) was read
-        by PX4 (its PING came back), and nothing forwarded after it is still unanswered."""
+        by PX4 (its PING came back) as the newest, and no other position forwarded after it is
+        still unanswered.
+
+        Repeats of the same position may still be unanswered: MAVSDK resends the last setpoint on
+        its own wall-clock timer (20 Hz), each with a PING of ours, and when PX4's answers took
+        longer than that on a loaded machine there was always one outstanding: the old rule
+        (nothing unanswered at all) then never held, and a client holding PX4's clock for the
+        setpoint waited until the bridge gave up after 30 s (8 of 29 px4 campaign attempts at
+        load 6-20). PX4 has read the position already; its repeats change nothing."""
         want = _XYZ.unpack(_XYZ.pack(*xyz))
-        return not self._pings_out and bool(self._acked) and self._acked[-1] == want
+        if not self._acked or self._acked[-1] != want:
+            return False
+        return all(tuple(sp[:3]) == want for setpoints, _requests in self._pings_out.values()
+                   for sp in setpoints)
 
     def pump(self) -> int:
         """Forward every datagram waiting on either side; returns how many."""

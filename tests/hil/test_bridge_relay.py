@@ -160,3 +160,46 @@ def test_a_lost_ping_is_sent_again_while_the_clock_is_held():
         client.close()
         px4.close()
         relay.close()
+
+
+def test_a_read_setpoint_stays_read_while_mavsdks_repeats_of_it_are_unanswered():
+    """MAVSDK resends the last setpoint at 20 Hz (wall clock); on a loaded machine PX4's answers
+    to the relay's PINGs took longer than that, so one was always outstanding and the old rule
+    (nothing unanswered) never said "read": the held clock stalled for 30 s. A repeat of the same
+    position does not undo the read; a new position does."""
+    relay, px4 = _relay_and_px4()
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    px4.settimeout(2.0)
+    try:
+        host, port = relay.client_url.removeprefix("udpout://").split(":")
+        gcs = M.MAVLink(None, srcSystem=245, srcComponent=190)
+        px4_mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        parser = M.MAVLink(None)
+
+        def setpoint(north: float) -> tuple[int, tuple]:
+            msg = gcs.set_position_target_local_ned_encode(
+                1, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, north, 0.25, -3.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            sent = relay.stats.to_px4
+            client.sendto(msg.pack(gcs), (host, int(port)))
+            _pump_until(relay, lambda: relay.stats.to_px4 > sent)
+            px4.recvfrom(4096)  # the setpoint
+            ping_bytes, address = px4.recvfrom(4096)
+            (ping,) = parser.parse_buffer(ping_bytes)
+            return ping.seq, address
+
+        def answer(seq: int, address: tuple) -> None:
+            read = relay.stats.acknowledged
+            px4.sendto(px4_mav.ping_encode(0, seq, RELAY_SYSTEM_ID, RELAY_COMPONENT_ID).pack(px4_mav), address)
+            _pump_until(relay, lambda: relay.stats.acknowledged > read)
+
+        seq, address = setpoint(0.5)
+        answer(seq, address)
+        assert relay.acknowledged((0.5, 0.25, -3.0))
+        setpoint(0.5)  # MAVSDK's repeat, its PING not answered yet
+        assert relay.waiting_for_px4 and relay.acknowledged((0.5, 0.25, -3.0))
+        setpoint(0.75)  # a new position, not read yet: neither is "the newest read"
+        assert not relay.acknowledged((0.5, 0.25, -3.0)) and not relay.acknowledged((0.75, 0.25, -3.0))
+    finally:
+        client.close()
+        px4.close()
+        relay.close()
