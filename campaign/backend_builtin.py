@@ -1,9 +1,6 @@
-"""The ``builtin`` backend: one run flown on the built-in MAVLink vehicle (:mod:`flatuav.hil.vehicle`)
-through MAVSDK offboard on the vehicle's lockstep clock (:func:`flatuav.campaign.builtin_flight.fly_builtin`):
-take-off, the plan's first point and a hover there, the plan streamed at 50 Hz, land; MCAP log out.
-Frames: PX4 local NED about the plan's home (z = 0 on the ground), body FRD; times on the vehicle's
-simulated clock (s since its boot).
-"""
+"""The ``builtin`` backend: a run flown on the built-in MAVLink vehicle through MAVSDK offboard on
+its lockstep clock (:func:`flatuav.campaign.builtin_flight.fly_builtin`). Frames: PX4 local NED
+about the plan's home, body FRD; times on the vehicle's simulated clock (s since its boot)."""
 
 from __future__ import annotations
 

@@ -118,11 +118,13 @@ def path_params(profile: Profile) -> dict[str, In | Out | str]:
     return found
 
 
-#: The good campaign spec: one closed-loop run of the packaged example, its gain varied.
+#: The good campaign spec: closed-loop runs of the packaged example, its gain varied. Forty, so
+#: that the watchdog (8 s) always interrupts it while it flies: with one run the command ended at
+#: 8.5 s on a loaded machine, the watchdog's SIGINT came in its last moments and it exited 0.
 CAMPAIGN_SPEC = """[campaign]
 task = "paper_grasp"
 backend = "closed-loop"
-runs = 1
+runs = 40
 
 [vary]
 "gains.pos_kp" = { uniform = [1.5, 1.7] }
