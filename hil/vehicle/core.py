@@ -84,6 +84,14 @@ class BuiltinVehicle:
         self.dt_s = 1.0 / cfg.control_rate_hz
         self.plant = ClosedLoop(cfg.vehicle, cfg.gains, cfg.controller, cfg.physics_rate_hz,
                                 cfg.control_rate_hz, cfg.conditions)
+        # the plant's and the controller's numba kernels compiled (or loaded from numba's cache)
+        # here, before the vehicle's clock and link start: compiled inside the first control step
+        # (a fresh clone's first flight on a loaded machine: 20 s) they stopped the lockstep clock
+        # and the client gave the link up ("its clock stopped at t = 0.10 s")
+        warm = ClosedLoop(cfg.vehicle, cfg.gains, cfg.controller, cfg.physics_rate_hz,
+                          cfg.control_rate_hz)
+        warm.reset((0.0, 0.0, -1.0))
+        warm.step(Setpoint((0.0, 0.0, -1.0)), self.dt_s)
         self.plant.reset((0.0, 0.0, GROUND_Z_M))
         self.state: VehicleState = self.plant.state
         self._hold_on_ground()
