@@ -69,10 +69,22 @@ def check(px4_dir: Path, log_path: Path, timeout_s: float = 120.0, instance: int
         if system is None:
             return [f"PX4 never appeared on UDP {14540 + instance} (bridge errors: {errors})"]
         tel, action = Telemetry(system), Action(system)
-        if not wait_until(tel.health_all_ok, timeout_s):
-            return [f"PX4 health never all ok: {tel.health()}"]
+        # health_all_ok is not yet "would arm": PX4's pre-arm checks also hold a new position
+        # estimate on probation for 1 s (commander's arming checks; MAVSDK's Health.is_armable)
+        if not wait_until(lambda: tel.health_all_ok() and tel.health().is_armable, timeout_s):
+            return [f"PX4 health never all ok and armable: {tel.health()}"]
         action.set_takeoff_altitude(2.5)
-        action.arm()
+        from mavsdk.plugins.action.action import ActionError
+
+        for attempt in range(3):  # a check that flips back for a moment denies one arm command
+            try:
+                action.arm()
+                break
+            except ActionError:
+                if attempt == 2:
+                    raise
+                wait_until(lambda: tel.health().is_armable, 10.0)
+                time.sleep(1.0)
         action.takeoff()
         # PX4 ends a takeoff once within NAV_MC_ALT_RAD (0.8 m) below the target and holds where
         # it is (navigator/mission_block.cpp, takeoff.cpp): done = Hold in the air, not 2.5 m exactly
