@@ -20,6 +20,8 @@ import numpy as np
 
 from flatuav.errors import FlatuavError, InputError, Interrupted, VehicleError
 
+from .builtin_flight import autopilot_limits  # one home for the plan -> MPC_* bounds
+
 #: PX4 parameters set for the grasp on top of the plan's MPC_* limits (see the README, "With real
 #: PX4": each was measured; PX4 v1.14 src/modules/mc_pos_control/mc_pos_control_params.c).
 PX4_TUNING: dict[str, float] = {
@@ -53,21 +55,6 @@ TAKE_OFF_AFTER_LOCKSTEP_S = 20.0
 REQUEST_ALLOW_S = 0.5
 ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
 ARM_RETRY_S = 0.5
-
-
-def autopilot_limits(plan_doc: Any) -> dict[str, float]:
-    """The plan's speed/climb/descent bounds as PX4 MPC_* parameters, as a user would set them in
-    QGroundControl for the paper's vehicle (PX4 allows at most 8 m/s up and 4 m/s down)."""
-    limits = plan_doc.task.limits
-
-    def bound(value: float | None, default: float) -> float:
-        return default if value is None else value
-
-    out = {"MPC_XY_VEL_MAX": max(bound(limits.speed_m_s, 12.0), 0.5)}
-    out["MPC_Z_VEL_MAX_UP"] = min(bound(limits.climb_rate_m_s, 3.0), 8.0)
-    out["MPC_Z_VEL_MAX_DN"] = min(bound(limits.descent_rate_m_s, 1.5), 4.0)
-    out["NAV_MC_ALT_RAD"] = 0.2  # accept a waypoint within 0.2 m vertically (PX4 default 0.8 m)
-    return out
 
 
 class Px4FlightFailed(VehicleError):
