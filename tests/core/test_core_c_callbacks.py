@@ -182,11 +182,16 @@ class Located(Interrupted):  # where the handler raised it: the stack at its cre
 
 cli.Interrupted = Located
 cli.install_signal_handlers()
+# The delay counts from inside the try: a loaded machine once held the main thread in
+# Thread.start() for longer than the delay, and the interrupt came before the try.
+in_the_loop = threading.Event()
 def fire():
+    in_the_loop.wait()
     time.sleep(float(sys.argv[1]))
     signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
 threading.Thread(target=fire, daemon=True).start()
 try:
+    in_the_loop.set()
     for k in range(400):  # fresh functions: numba compiles each (about 0.1 s apiece)
         namespace = {}
         exec(f"def f{k}(x):\\n    s = 0.0\\n    for i in range(x.size):\\n        s += x[i] * {k}\\n"
