@@ -370,6 +370,12 @@ def run_px4_flight(
             link.close()
         if pilot is not None and bridge.relay is not None:
             flight.setpoint_lateness_s = pilot.lateness_s(bridge.relay.stats.setpoints_read)
+        if bridge.stats.nudges_s:
+            times = ", ".join(f"{t:.2f}" for t in bridge.stats.nudges_s[:5])
+            flight.notes.append(f"PX4 fell silent {len(bridge.stats.nudges_s)} time(s) while its clock was "
+                                f"held for it (t = {times}{' ...' if len(bridge.stats.nudges_s) > 5 else ''} s "
+                                f"simulated): the bridge let the clock on one step each time, so a setpoint "
+                                f"acted one step later than meant each time")
         flight.sim_s = bridge.t_s
         bridge.stop()
         if thread is not None:

@@ -99,6 +99,8 @@ class OffboardRelay:
         self._pings_out: dict[int, tuple[list, int]] = {}  # seq -> (setpoints, requests)
         self._acked: list[tuple[float, float, float]] = []  # xyz (float32) PX4 has read, newest last
         self.now_s = 0.0  # the bridge's time, for the statistics
+        self.last_from_client_wall: float | None = None  # time.monotonic() of each side's newest
+        self.last_from_px4_wall: float | None = None  # datagram (for errors about a held clock)
 
     @property
     def sockets(self) -> list[socket.socket]:
@@ -135,6 +137,7 @@ class OffboardRelay:
             except (BlockingIOError, InterruptedError):
                 break
             self.client_address = source
+            self.last_from_client_wall = time.monotonic()
             moved += 1
             self._from_client(data)
         while True:
@@ -144,6 +147,7 @@ class OffboardRelay:
                 break
             except ConnectionRefusedError:  # PX4 not listening yet (ICMP of an earlier send)
                 continue
+            self.last_from_px4_wall = time.monotonic()
             moved += 1
             self._from_px4(data)
         return moved
@@ -167,6 +171,26 @@ class OffboardRelay:
         self._pings_out[self._ping_seq] = waiting
         self._ping_sent_wall = time.monotonic()
         self._send_px4(self.framer.frame(ping))
+
+    def px4_silent_s(self) -> float:
+        """Wall seconds since PX4 last sent anything on its API link (inf if it never has)."""
+        if self.last_from_px4_wall is None:
+            return float("inf")
+        return time.monotonic() - self.last_from_px4_wall
+
+    def describe(self) -> str:
+        """What the relay has seen, for an error about a held clock: the newest setpoint PX4 has
+        read, PINGs unanswered and what they wait for, and how long ago each side last spoke."""
+        now = time.monotonic()
+        last = self._acked[-1] if self._acked else None
+        waiting = sorted({tuple(round(c, 3) for c in sp[:3]) for setpoints, _ in self._pings_out.values()
+                          for sp in setpoints})
+        def ago(t: float | None) -> str:
+            return "never" if t is None else f"{now - t:.1f} s ago"
+        return (f"PX4 last read N/E/D {'none' if last is None else tuple(round(c, 3) for c in last)}; "
+                f"{len(self._pings_out)} PING(s) unanswered (for {waiting or 'commands only' if self._pings_out else 'nothing'}), "
+                f"{self.stats.pings_again} sent again; the client last sent {ago(self.last_from_client_wall)}, "
+                f"PX4 last sent {ago(self.last_from_px4_wall)}")
 
     def ping_again(self, after_s: float = 1.0) -> bool:
         """PING PX4 once more when an answer is ``after_s`` wall seconds late (True if sent).

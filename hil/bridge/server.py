@@ -34,6 +34,11 @@ M = mavlink2
 DEFAULT_PORT = 4560
 #: Wall seconds the bridge waits, holding PX4's clock, for a client that asked it to hold.
 HOLD_LIMIT_S = 30.0
+#: Wall seconds of silence from PX4's API link, with PINGs of the relay unanswered, after which a
+#: clock held for PX4 to read something is let on by one step. Seen on a loaded machine (load
+#: 12-14 on 2 cores, 9 of 16 px4 campaign attempts): PX4's receiver stopped answering while its
+#: clock stood still, and answered again only once the clock moved; see :meth:`HilBridge._wait_for_client`.
+NUDGE_AFTER_S = 2.0
 
 
 class BridgeError(VehicleError, RuntimeError):
@@ -84,6 +89,9 @@ class BridgeStats:
     armed_steps: int = 0
     lockstep_started_s: float | None = None
     state_interval_s: float | None = None
+    #: simulated times (s) at which PX4 fell silent on its API link while the client held its
+    #: clock for it, and the bridge let the clock on one step (:data:`NUDGE_AFTER_S`)
+    nudges_s: list[float] = field(default_factory=list)
 
 
 class HilBridge:
@@ -167,6 +175,7 @@ class HilBridge:
         self._hold_s: float | None = None  # no HIL_SENSOR for t >= this until released
         self._hold_setpoint: tuple[float, float, float] | None = None  # ... or until PX4 read it
         self._hold_request: int | None = None  # ... or until PX4 read more requests than this
+        self._held_since: float | None = None  # time.monotonic() the present hold began
         self.parked_s = -1.0  # bridge time at which it last waited for the client
         self.px4_clock_s = 0.0  # time of the last HIL_SENSOR sent: PX4's lockstep clock
         self._wake_r, self._wake_w = os.pipe()
@@ -492,16 +501,37 @@ class HilBridge:
             self.parked_s = self.t_s
             self._hold.notify_all()
         started = time.monotonic()
+        if self._held_since is None:
+            self._held_since = started
         while self._held() and not self._stop.is_set():
             if self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
                 raise self._died("closed the connection while its clock was held (died?)")
-            if time.monotonic() - started > HOLD_LIMIT_S:
+            if time.monotonic() - self._held_since > HOLD_LIMIT_S:
                 raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
                                   f"for {HOLD_LIMIT_S:g} s (wall) without moving on or PX4 reading "
-                                  f"its setpoint")
+                                  f"its setpoint ({self._hold_reason()})")
             if self.relay is not None:
                 self.relay.ping_again()  # the clock stands still: only a lost datagram is waited for
+                if (self.relay.waiting_for_px4 and time.monotonic() - started > NUDGE_AFTER_S
+                        and self.relay.px4_silent_s() > NUDGE_AFTER_S):
+                    # PX4 reads nothing while its clock stands still: one step on, then hold again
+                    self.stats.nudges_s.append(round(self.t_s, 6))
+                    return
             self._idle(0.05)
+        self._held_since = None
+
+    def _hold_reason(self) -> str:
+        """Which of the client's holds kept the clock, and what the relay saw: for the error."""
+        with self._hold:
+            request, setpoint, hold_s = self._hold_request, self._hold_setpoint, self._hold_s
+        relay = self.relay
+        seen = "" if relay is None else f"; {relay.describe()}"
+        if request is not None:
+            return f"waiting for PX4 to read a command: {relay.stats.requests_read} read, more than {request} wanted{seen}"
+        if setpoint is not None:
+            return (f"waiting for PX4 to read the setpoint N {setpoint[0]:.3f} E {setpoint[1]:.3f} "
+                    f"D {setpoint[2]:.3f} m{seen}")
+        return f"the client did not move its hold on from t={hold_s:.3f} s{seen}"
 
     def _px4_gone(self) -> bool:
         """True when PX4 has exited (the one this bridge or its caller started) or closed the TCP

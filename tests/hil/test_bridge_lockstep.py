@@ -189,3 +189,99 @@ def test_hil_cli_reports_missing_px4_connection(tmp_path, capsys):
     assert code == 3  # a run-time failure (VehicleError), not bad input
     assert "no PX4 connected" in capsys.readouterr().err
     assert main(["hil", "--gps-rate", "2", "-o", str(tmp_path / "g.mcap")]) == 2
+
+
+@pytest.mark.parametrize("answers", ["once the clock moved", "at once", "never"])
+def test_px4_silent_while_its_clock_is_held_gets_one_step_and_answers(answers, monkeypatch):
+    """Seen with real PX4 at load 12-14 on 2 cores (9 of 16 campaign attempts): PX4 stopped
+    answering the relay's PINGs while a client held its clock for a setpoint, and the bridge gave
+    up after 30 s. After NUDGE_AFTER_S of PX4's silence the bridge lets the clock on one step and
+    holds again; a PX4 that answers at once is never nudged; one that never answers ends the run
+    with an error that says what the hold waited for and what the relay saw. The stand-in API link
+    answers a PING once the bridge's clock has moved past the time it came in at, at once, or
+    never."""
+    import re
+    import socket
+    import time
+
+    from flatuav.hil.bridge import server
+    from flatuav.hil.bridge.px4_process import free_udp_ports
+    from flatuav.hil.bridge.relay import RELAY_COMPONENT_ID, RELAY_SYSTEM_ID
+    from flatuav.hil.bridge.server import NUDGE_AFTER_S
+
+    monkeypatch.setattr(server, "HOLD_LIMIT_S", 3 * NUDGE_AFTER_S + 1.0)
+
+    px4_port, partner_port = free_udp_ports(2)
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", px4_port))
+    api.settimeout(0.001)
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20, offboard_relay=True,
+                                    mavlink_ports={"udp_offboard_port_local": px4_port,
+                                                   "udp_offboard_port_remote": partner_port}))
+    thread, result = run_in_thread(bridge)
+    standin = Px4StandIn("127.0.0.1", bridge.port)
+    standin.connect()
+    threading.Thread(target=standin.run, args=(60.0,), daemon=True).start()
+    stop = threading.Event()
+
+    def px4_api_link() -> None:  # answers PINGs as mavlink_receiver.cpp does, or only once t moved
+        parser, mav, waiting = M.MAVLink(None), M.MAVLink(None, srcSystem=1, srcComponent=1), []
+        while not stop.is_set():
+            try:
+                data, source = api.recvfrom(4096)
+                waiting += [(msg, source, bridge.t_s) for msg in parser.parse_buffer(data) or []
+                            if msg.get_type() == "PING"]
+            except TimeoutError:
+                pass
+            for item in [w for w in waiting if answers == "at once" or
+                         (answers == "once the clock moved" and bridge.t_s > w[2] + 1e-9)]:
+                msg, source, _ = item
+                api.sendto(mav.ping_encode(msg.time_usec, msg.seq, RELAY_SYSTEM_ID,
+                                           RELAY_COMPONENT_ID).pack(mav), source)
+                waiting.remove(item)
+
+    serving = threading.Thread(target=px4_api_link, daemon=True)
+    serving.start()
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        bridge.run_until(0.5)
+        assert bridge.wait_until(0.5, 20.0)
+        host, port = bridge.relay.client_url.removeprefix("udpout://").split(":")
+        gcs = M.MAVLink(None, srcSystem=245, srcComponent=190)
+        client.sendto(gcs.set_position_target_local_ned_encode(
+            1, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, 0.5, 0.25, -2.0, 0, 0, 0, 0, 0, 0, 0, 0).pack(gcs),
+            (host, int(port)))
+        started = time.monotonic()
+        bridge.run_until(0.6, setpoint_ned_m=(0.5, 0.25, -2.0))
+        if answers == "never":  # nudged every NUDGE_AFTER_S, then the hold's limit
+            thread.join(20)
+            err = result.get("error")
+            assert isinstance(err, BridgeError), result
+            assert len(bridge.stats.nudges_s) == 3 and bridge.stats.nudges_s[0] == pytest.approx(0.5)
+            assert re.search(r"at t=0\.512 s simulated .*\(waiting for PX4 to read the setpoint N 0\.500 "
+                             r"E 0\.250 D -2\.000 m; PX4 last read N/E/D none; \d+ PING\(s\) unanswered "
+                             r"\(for \[\(0\.5, 0\.25, -2\.0\)\]\), \d+ sent again; the client last sent "
+                             r"[\d.]+ s ago, PX4 last sent never\)", str(err)), err
+            return
+        assert bridge.wait_until(0.6, 20.0), result
+        waited = time.monotonic() - started
+        assert bridge.relay.acknowledged((0.5, 0.25, -2.0))
+        if answers == "once the clock moved":
+            assert bridge.stats.nudges_s == [pytest.approx(0.5)]  # one step, then PX4 answered
+            assert waited >= NUDGE_AFTER_S
+        # PX4's clock when it read the setpoint (the last HIL_SENSOR's time): held, the one
+        # before t = 0.5; nudged, one step later
+        read_at = bridge.relay.stats.setpoints_read[-1][4]
+        if answers == "once the clock moved":
+            assert read_at == pytest.approx(0.5)
+        else:
+            assert bridge.stats.nudges_s == [] and waited < NUDGE_AFTER_S
+            assert read_at == pytest.approx(0.5 - bridge.dt_s)
+    finally:
+        stop.set()
+        client.close()
+        bridge.stop()
+        thread.join(10)
+        serving.join(5)
+        api.close()
+        standin.sock.close()
