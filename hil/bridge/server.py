@@ -4,6 +4,7 @@ Frames: local NED (home at the origin), body FRD.
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import socket
@@ -39,6 +40,11 @@ HOLD_LIMIT_S = 30.0
 #: 12-14 on 2 cores, 9 of 16 px4 campaign attempts): PX4's receiver stopped answering while its
 #: clock stood still, and answered again only once the clock moved; see :meth:`HilBridge._wait_for_client`.
 NUDGE_AFTER_S = 2.0
+#: ... and within :data:`NUDGE_AGAIN_WITHIN_S` wall seconds of the last such step, after this much
+#: silence: PX4's silences came in bursts of up to 44 steps a run, at about the same place of each
+#: simulated second (x.18-x.27 s), and ended after a few steps of its clock.
+NUDGE_AGAIN_S = 0.25
+NUDGE_AGAIN_WITHIN_S = 5.0
 
 
 class BridgeError(VehicleError, RuntimeError):
@@ -176,6 +182,7 @@ class HilBridge:
         self._hold_setpoint: tuple[float, float, float] | None = None  # ... or until PX4 read it
         self._hold_request: int | None = None  # ... or until PX4 read more requests than this
         self._held_since: float | None = None  # time.monotonic() the present hold began
+        self._nudged_wall = -math.inf  # time.monotonic() the clock was last let on for a silent PX4
         self.parked_s = -1.0  # bridge time at which it last waited for the client
         self.px4_clock_s = 0.0  # time of the last HIL_SENSOR sent: PX4's lockstep clock
         self._wake_r, self._wake_w = os.pipe()
@@ -512,10 +519,13 @@ class HilBridge:
                                   f"its setpoint ({self._hold_reason()})")
             if self.relay is not None:
                 self.relay.ping_again()  # the clock stands still: only a lost datagram is waited for
-                if (self.relay.waiting_for_px4 and time.monotonic() - started > NUDGE_AFTER_S
-                        and self.relay.px4_silent_s() > NUDGE_AFTER_S):
+                now = time.monotonic()
+                after = NUDGE_AGAIN_S if now - self._nudged_wall < NUDGE_AGAIN_WITHIN_S else NUDGE_AFTER_S
+                if (self.relay.waiting_for_px4 and now - started > after
+                        and self.relay.px4_silent_s() > after):
                     # PX4 reads nothing while its clock stands still: one step on, then hold again
                     self.stats.nudges_s.append(round(self.t_s, 6))
+                    self._nudged_wall = now
                     return
             self._idle(0.05)
         self._held_since = None

@@ -207,7 +207,7 @@ def test_px4_silent_while_its_clock_is_held_gets_one_step_and_answers(answers, m
     from flatuav.hil.bridge import server
     from flatuav.hil.bridge.px4_process import free_udp_ports
     from flatuav.hil.bridge.relay import RELAY_COMPONENT_ID, RELAY_SYSTEM_ID
-    from flatuav.hil.bridge.server import NUDGE_AFTER_S
+    from flatuav.hil.bridge.server import NUDGE_AFTER_S, NUDGE_AGAIN_S
 
     monkeypatch.setattr(server, "HOLD_LIMIT_S", 3 * NUDGE_AFTER_S + 1.0)
 
@@ -257,8 +257,10 @@ def test_px4_silent_while_its_clock_is_held_gets_one_step_and_answers(answers, m
             thread.join(20)
             err = result.get("error")
             assert isinstance(err, BridgeError), result
-            assert len(bridge.stats.nudges_s) == 3 and bridge.stats.nudges_s[0] == pytest.approx(0.5)
-            assert re.search(r"at t=0\.512 s simulated .*\(waiting for PX4 to read the setpoint N 0\.500 "
+            # the first step after NUDGE_AFTER_S, the next ones NUDGE_AGAIN_S apart
+            assert bridge.stats.nudges_s[0] == pytest.approx(0.5)
+            assert len(bridge.stats.nudges_s) >= (server.HOLD_LIMIT_S - NUDGE_AFTER_S) / NUDGE_AGAIN_S / 2
+            assert re.search(r"at t=[\d.]+ s simulated .*\(waiting for PX4 to read the setpoint N 0\.500 "
                              r"E 0\.250 D -2\.000 m; PX4 last read N/E/D none; \d+ PING\(s\) unanswered "
                              r"\(for \[\(0\.5, 0\.25, -2\.0\)\]\), \d+ sent again; the client last sent "
                              r"[\d.]+ s ago, PX4 last sent never\)", str(err)), err
