@@ -145,10 +145,11 @@ def _gain_parameters() -> list[Parameter]:
              "sm_alt_c", "sm_roll_d", "sm_roll_c", "sm_pitch_d", "sm_pitch_c", "sm_yaw_d",
              "sm_yaw_c", "pid_i_max", "pid_alt_kp", "pid_alt_ki", "pid_alt_kd", "pid_roll_kp",
              "pid_roll_ki", "pid_roll_kd", "pid_pitch_kp", "pid_pitch_ki", "pid_pitch_kd",
-             "pid_yaw_kp", "pid_yaw_ki", "pid_yaw_kd")
+             "pid_yaw_kp", "pid_yaw_ki", "pid_yaw_kd", "pos_dob_bw", "pos_dob_max")
+    units = {"max_tilt_rad": "rad", "pos_dob_bw": "rad/s", "pos_dob_max": "m/s^2"}
     out = []
     for name in names:
-        unit = "rad" if name == "max_tilt_rad" else ""
+        unit = units.get(name, "")
         high = math.pi / 2 if name == "max_tilt_rad" else None
         out.append(Parameter(f"gains.{name}", unit, f"controller gain {name} "
                              "(hil/data/default_gains.toml)", "gains", name, 0.0, high,

@@ -19,8 +19,11 @@ SP_POS, SP_VEL, SP_ACC = 0, 3, 6
 SP_YAW, SP_ARM, SP_ARM_RATE, SP_ROLL, SP_PITCH, SP_ATT_MODE = 9, 10, 11, 12, 13, 14
 SETPOINT_SIZE = 15
 
-# Controller memory (CTRL_STATE_SIZE): integrals x, y, z, roll, pitch, yaw, alpha; last U1.
-CTRL_STATE_SIZE = 8
+# Controller memory (CTRL_STATE_SIZE): integrals x, y, z, roll, pitch, yaw, alpha; last U1;
+# the position loop's disturbance observer (CS_DOB_*): primed flag, last measured NED velocity
+# north/east, last thrust direction's north/east components, the estimate north/east (m/s^2).
+CS_DOB_PRIMED, CS_DOB_VEL, CS_DOB_DIR, CS_DOB_EST = 8, 9, 11, 13
+CTRL_STATE_SIZE = 15
 # Diagnostics written by each update (INFO_SIZE): desired roll, pitch, yaw; U1..U4; T;
 # surfaces (or PID error-derivative terms) altitude, roll, pitch, yaw.
 INFO_NAMES: tuple[str, ...] = (
@@ -59,6 +62,38 @@ def _integrate(cs: np.ndarray, idx: int, err: float, dt: float, limit: float) ->
 
 
 @njit(cache=True)
+def _observe_disturbance(cs: np.ndarray, vn: float, ve: float, dir_n: float, dir_e: float,
+                         mass: float, dt: float, bandwidth: float, limit: float) -> None:
+    """Update the position loop's disturbance observer (the estimate in ``cs[CS_DOB_EST:+2]``).
+
+    The horizontal acceleration the controller's model predicts over the period that just ended
+    is the last thrust ``U1`` (``cs[7]``) over the nominal mass along the thrust's direction,
+    averaged over the period's two ends (trapezoid; ``dir_*`` are the NED north/east components
+    of the unit thrust vector ``-z_body``); the acceleration measured is the change of the NED
+    velocity over the period. Their difference is what the model does not know (drag, the wind's
+    gusts, a mass error, the arm's reaction on the body), low-pass filtered (first order,
+    ``bandwidth`` rad/s, exact discretisation ``1 - exp(-bandwidth dt)``) and bounded in norm by
+    ``limit`` (m/s^2). The first call only records the measurements.
+    """
+    if cs[CS_DOB_PRIMED] > 0.5:
+        thrust_acc = cs[7] / mass
+        res_n = (vn - cs[CS_DOB_VEL]) / dt - thrust_acc * 0.5 * (cs[CS_DOB_DIR] + dir_n)
+        res_e = (ve - cs[CS_DOB_VEL + 1]) / dt - thrust_acc * 0.5 * (cs[CS_DOB_DIR + 1] + dir_e)
+        blend = 1.0 - math.exp(-bandwidth * dt)
+        est_n = cs[CS_DOB_EST] + blend * (res_n - cs[CS_DOB_EST])
+        est_e = cs[CS_DOB_EST + 1] + blend * (res_e - cs[CS_DOB_EST + 1])
+        norm = math.sqrt(est_n * est_n + est_e * est_e)
+        if norm > limit:
+            scale = limit / norm
+            est_n *= scale
+            est_e *= scale
+        cs[CS_DOB_EST], cs[CS_DOB_EST + 1] = est_n, est_e
+    cs[CS_DOB_PRIMED] = 1.0
+    cs[CS_DOB_VEL], cs[CS_DOB_VEL + 1] = vn, ve
+    cs[CS_DOB_DIR], cs[CS_DOB_DIR + 1] = dir_n, dir_e
+
+
+@njit(cache=True)
 def _second_order_cmd(kind: int, e: float, edot: float, integ: float, kp_or_d: float,
                       ki_or_c: float, kd: float, eps: float, k: float, phi: float) -> tuple:
     """Commanded error acceleration e''_cmd as ``-(value)`` and the surface s (or the PID sum)."""
@@ -86,9 +121,13 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
     One control update (run at 50 Hz, the paper's 0.02 s period) maps a setpoint and the plant state
     to rotor force commands F1..F4 (N) and the arm torque T (N m):
 
-    1. Horizontal position, PID (eq. 20): ``a_d = a_ff + kp e + ki int(e) + kd e'`` for x, y (NED),
-       then the underactuated decomposition: thrust direction ``(a_x, a_y, a_z - g)`` rotated by the
-       yaw into desired roll/pitch (clamped to ``max_tilt``; integration stops while clamped).
+    1. Horizontal position, PID (eq. 20): ``a_d = a_ff + kp e + ki int(e) + kd e' - d_hat`` for x,
+       y (NED), then the underactuated decomposition: thrust direction ``(a_x, a_y, a_z - g)``
+       rotated by the yaw into desired roll/pitch (clamped to ``max_tilt``; integration stops while
+       clamped). ``d_hat`` is the disturbance observer's estimate of the horizontal acceleration
+       the model does not predict (:func:`_observe_disturbance`; gains ``pos_dob_bw`` rad/s and
+       ``pos_dob_max`` m/s^2); ``pos_dob_bw = 0`` (the default) switches it off and leaves eq. 20
+       exactly as the paper writes it.
     2. Altitude -> U1 and attitude -> U2..U4:
 
        * ``KIND_SMPID``: sliding surface ``s = e' + d e + c int(e)`` (eqs. 10 / 22) with the reaching
@@ -127,6 +166,11 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
 
     # G indices (see hil.controllers.gains.GAIN_NAMES).
     eps, kreach, bl = gains[9], gains[10], gains[11]
+    dob_bw, dob_max = gains[34], gains[35]
+    if dob_bw > 0.0:  # runs in every mode, so the estimate is current when the position loop is on
+        thrust_n = -(cf * st * cps + sf * sps)  # NED north/east of the unit thrust vector -z_body
+        thrust_e = -(cf * st * sps - sf * cps)
+        _observe_disturbance(cs, vn, ve, thrust_n, thrust_e, mass, dt, dob_bw, dob_max)
     i_max = gains[12] if kind == KIND_SMPID else gains[21]
 
     # --- altitude (eqs. 9-11 / 21-23): e_z = z_d - z, NED (down positive) ------------------
@@ -153,6 +197,9 @@ def control_update(kind: int, sp: np.ndarray, state: np.ndarray, gains: np.ndarr
         iy_int = _integrate(cs, 1, ey, dt, gains[3])
         ax = sp[SP_ACC] + gains[0] * ex + gains[1] * ix_int + gains[2] * (sp[SP_VEL] - vn)
         ay = sp[SP_ACC + 1] + gains[0] * ey + gains[1] * iy_int + gains[2] * (sp[SP_VEL + 1] - ve)
+        if dob_bw > 0.0:  # cancel the estimated disturbance (zero while the observer is off)
+            ax -= cs[CS_DOB_EST]
+            ay -= cs[CS_DOB_EST + 1]
         a_up = g - zdd_cmd
         if a_up < 0.2 * g:
             a_up = 0.2 * g

@@ -22,6 +22,7 @@ GAIN_NAMES: tuple[str, ...] = (
     "pid_i_max",
     "pid_alt_kp", "pid_alt_ki", "pid_alt_kd", "pid_roll_kp", "pid_roll_ki", "pid_roll_kd",
     "pid_pitch_kp", "pid_pitch_ki", "pid_pitch_kd", "pid_yaw_kp", "pid_yaw_ki", "pid_yaw_kd",
+    "pos_dob_bw", "pos_dob_max",
 )  # fmt: skip
 G = {name: i for i, name in enumerate(GAIN_NAMES)}
 
@@ -70,6 +71,8 @@ class Gains:
     pid_yaw_kp: float
     pid_yaw_ki: float
     pid_yaw_kd: float
+    pos_dob_bw: float = 0.0
+    pos_dob_max: float = 4.0
 
     def as_array(self) -> np.ndarray:
         """float64 vector in :data:`GAIN_NAMES` order."""
@@ -119,6 +122,8 @@ def _parse(doc: dict, src: str) -> Gains:
         "sm_phi": num("smpid", "boundary_layer", 0.0),
         "sm_i_max": num("smpid", "integral_limit", 1.0),
         "pid_i_max": num("pid", "integral_limit", 1.0),
+        "pos_dob_bw": num("position", "observer_bandwidth_rad_s", 0.0),
+        "pos_dob_max": num("position", "observer_limit_m_s2", 4.0),
     }
     for axis in ("altitude", "roll", "pitch", "yaw"):
         short = "alt" if axis == "altitude" else axis
