@@ -188,3 +188,19 @@ def test_what_ends_a_run_failed_and_what_is_an_error(plan_json, tmp_path):
     bad = run_task(request(plan_json, inputs={"plan.json": plan_json,
                                               "gains.toml": b"[position]\nkp = 'high'\n"})).outcome
     assert (bad.status, bad.retryable) == ("error", False) and "gains.toml" in bad.message
+
+
+@pytest.mark.timeout(600)
+def test_the_built_in_vehicle_flies_the_position_loops_disturbance_observer(plan_json):
+    # a steady 3 m/s crosswind across the plan (it flies north), the example's stiffer loop; the
+    # vehicle's controller is hil.controllers.core's, so the observer's gains reach it and cancel
+    # the wind's horizontal drag: the centre passes the grip point closer by a fifth or more (in
+    # calm air both pass within 3 mm), the gripper tip closer too
+    stiff = {"gains.pos_kp": 4.0, "gains.pos_kd": 4.0, "gains.pos_ki": 1.5}
+    wind = FlightConditions(seed=17, wind_mean_m_s=3.0, wind_from_deg=90.0)
+    flights = {bw: run_task(request(plan_json, conditions=wind, params={**stiff, "gains.pos_dob_bw": bw}))
+               for bw in (0.0, 20.0)}
+    assert all(f.outcome.status == "ok" for f in flights.values())
+    with_dob, without = flights[20.0].metrics, flights[0.0].metrics
+    assert with_dob["closest_approach_m"] < 0.8 * without["closest_approach_m"]
+    assert with_dob["tip_closest_approach_m"] < without["tip_closest_approach_m"]
