@@ -154,7 +154,9 @@ def _output_of(path: str | bytes | os.PathLike | None) -> tuple[Path, str, str] 
     found = _temporaries.get(full)
     if found is not None:
         return found[0], found[1], printable(found[0])
-    for tmp, (target, what, folder) in _temporaries.items():
+    # a copy: the audit hook runs on whatever thread opens a file (a Dask event handler, say)
+    # while the command's thread registers and drops temporaries
+    for tmp, (target, what, folder) in list(_temporaries.items()):
         if folder and full.startswith(tmp + os.sep):
             return target, what, printable(target / os.path.relpath(full, tmp))
     return None
@@ -196,7 +198,7 @@ def write_failure(exc: BaseException | None, at: str = "") -> OutputError | None
     if place is None and exc.filename is None and exc.errno in _WRITE_ERRNOS and _last_opened:
         place = _output_of(_last_opened[0])
     if place is None and exc.filename is None and exc.errno in _WRITE_ERRNOS and len(_temporaries) == 1:
-        place = _output_of(next(iter(_temporaries)))
+        place = _output_of(next(iter(list(_temporaries)), None))
     if place is None:
         return None
     target, what, name = place

@@ -216,3 +216,44 @@ def test_leftovers_of_a_killed_run_are_removed_when_the_same_output_is_written_a
     staged = StagedOutput(tmp_path / "sim.mcap")
     assert not stale_dir.exists() and not stale_rec.exists() and (tmp_path / "figs" / "b.png").exists()
     staged.discard()
+
+
+def test_files_opened_on_another_thread_while_outputs_are_registered(tmp_path: Path) -> None:
+    """The audit hook that names a failed output runs on whichever thread opens a file: a Dask
+    event handler writing attempts.jsonl while the campaign's thread made its outputs raised
+    "dictionary changed size during iteration" (2 of 200 records lost). Both at once, with the
+    interpreter switching threads as often as it can, lose nothing."""
+    import sys
+    import threading
+
+    begin_command()
+    (tmp_path / "outs").mkdir()
+    (tmp_path / "other").mkdir()
+    errors: list[BaseException] = []
+    done = threading.Event()
+
+    def open_files() -> None:
+        k = 0
+        while not done.is_set():
+            try:
+                with open(tmp_path / "other" / f"{k % 50}.txt", "w") as fh:
+                    fh.write("x")
+            except BaseException as exc:  # noqa: BLE001 - handed to the test
+                errors.append(exc)
+                return
+            k += 1
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    opener = threading.Thread(target=open_files, daemon=True)
+    opener.start()
+    try:
+        for k in range(500):
+            with atomic_output(tmp_path / "outs" / f"{k}.txt") as tmp:
+                tmp.write_text(str(k))
+    finally:
+        done.set()
+        opener.join(10)
+        sys.setswitchinterval(interval)
+    assert errors == []
+    assert len(list((tmp_path / "outs").iterdir())) == 500
