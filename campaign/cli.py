@@ -6,9 +6,12 @@ from pathlib import Path
 
 import typer
 
+#: This package's subcommands.
+COMMANDS = ("campaign",)
 
-def register(app: typer.Typer) -> None:
-    """Add this package's subcommands to the ``flatuav`` app.
+
+def register(app: typer.Typer, only: str | None = None) -> None:
+    """Add this package's subcommands (``only``: just that one) to the ``flatuav`` app.
 
     Notes
     -----
@@ -19,7 +22,8 @@ def register(app: typer.Typer) -> None:
     their retries, 5 ``--require-success`` not met, 130/143 interrupted (the same command
     resumes).
     """
-    app.command("campaign")(campaign)
+    if only in (None, "campaign"):
+        app.command("campaign")(campaign)
 
 
 def campaign(

@@ -6,13 +6,11 @@ import errno
 import functools
 import signal
 import sys
+from importlib import import_module
 
 import typer
 import typer.main
 
-from . import demo
-from .analysis import cli as analysis_cli
-from .campaign import cli as campaign_cli
 from .errors import (
     FlatuavError,
     Interrupted,
@@ -22,39 +20,47 @@ from .errors import (
     mark_handled,
     quiet_about_swallowed_interrupts,
 )
-from .firmware_bridge import cli as firmware_bridge_cli
-from .hil import cli as hil_cli
-from .logs import cli as logs_cli
-from .planning import cli as planning_cli
 
-app = typer.Typer(
-    name="flatuav",
-    help="Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED).",
-    no_args_is_help=True,
-    add_completion=False,
-    context_settings={"max_content_width": 120},  # wide terminals show whole summaries
-    pretty_exceptions_enable=False,
-    rich_markup_mode=None,  # plain help: typer's rich help imports markdown-it + rich.traceback (~0.25 s)
-)
+#: The module of each package that adds its own subcommands (its ``COMMANDS`` names them, its
+#: ``register(app, only)`` adds them), in help order (the chain: plan, fly, log, analyse,
+#: campaign, demo). A command's own module is imported only when that command is added.
+COMMAND_PACKAGES = ("flatuav.planning.cli", "flatuav.hil.cli", "flatuav.firmware_bridge.cli",
+                    "flatuav.logs.cli", "flatuav.analysis.cli", "flatuav.campaign.cli",
+                    "flatuav.demo")
 
 
-@app.callback()
 def _root() -> None:
     """Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED)."""
 
 
-#: Each package adds its own subcommands, in help order (the chain: plan, fly, log, analyse,
-#: campaign, demo).
-for _register in (
-    planning_cli.register,
-    hil_cli.register,
-    firmware_bridge_cli.register,
-    logs_cli.register,
-    analysis_cli.register,
-    campaign_cli.register,
-    demo.register,
-):
-    _register(app)
+def _new_app() -> typer.Typer:
+    """The ``flatuav`` app with no subcommand yet."""
+    new = typer.Typer(
+        name="flatuav",
+        help="Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED).",
+        no_args_is_help=True,
+        add_completion=False,
+        context_settings={"max_content_width": 120},  # wide terminals show whole summaries
+        pretty_exceptions_enable=False,
+        rich_markup_mode=None,  # plain help: typer's rich help imports markdown-it + rich.traceback (~0.25 s)
+    )
+    new.callback()(_root)
+    return new
+
+
+@functools.cache
+def whole_app() -> typer.Typer:
+    """The ``flatuav`` app with every package's subcommands (also ``flatuav.cli.app``)."""
+    whole = _new_app()
+    for package in COMMAND_PACKAGES:
+        import_module(package).register(whole)
+    return whole
+
+
+def __getattr__(name: str) -> object:
+    if name == "app":  # built on first use: `flatuav convert` builds an app of its own command
+        return whole_app()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _fail(message: str, code: int) -> int:
@@ -182,26 +188,24 @@ def main(argv: list[str] | None = None) -> int:
 
 @functools.cache
 def click_command() -> typer.main.TyperGroup:
-    """The click group of :data:`app`, built once (typer rebuilds it on every ``app()`` call: ~50 ms
-    that tests calling :func:`main` many times in one process would pay each time)."""
-    return typer.main.get_command(app)
+    """The click group of :func:`whole_app`, built once (typer rebuilds it on every ``app()`` call:
+    ~50 ms that tests calling :func:`main` many times in one process would pay each time)."""
+    return typer.main.get_command(whole_app())
 
 
 @functools.cache
 def _one_command(name: str) -> typer.main.TyperGroup | None:
-    """A click group of :data:`app` holding only the command ``name`` (None if there is none):
-    building the whole group converts every command's signature (~25 ms of each start-up on an
-    idle machine, 60 ms loaded), so ``flatuav convert ...`` builds its own alone. The group's own
-    help and unknown commands use the whole one."""
-    import copy
-
-    chosen = [c for c in app.registered_commands
-              if (c.name or (c.callback.__name__ if c.callback else "")).replace("_", "-") == name]
-    if not chosen or app.registered_groups:
-        return None
-    alone = copy.copy(app)
-    alone.registered_commands = chosen
-    return typer.main.get_command(alone)
+    """A click group holding only the command ``name`` (None if there is none): importing every
+    command's module and converting every signature is most of the start-up, so ``flatuav convert
+    ...`` imports and builds its own alone. The group's own help and unknown commands use the
+    whole one."""
+    for package in COMMAND_PACKAGES:
+        module = import_module(package)
+        if name in module.COMMANDS:
+            alone = _new_app()
+            module.register(alone, only=name)
+            return typer.main.get_command(alone)
+    return None
 
 
 def _command_group(argv: list[str] | None) -> typer.main.TyperGroup:

@@ -15,8 +15,12 @@ if TYPE_CHECKING:
     from rich.console import Console
 
 
-def register(app: typer.Typer) -> None:
-    """Add the ``demo`` command.
+#: The subcommands of this module.
+COMMANDS = ("demo",)
+
+
+def register(app: typer.Typer, only: str | None = None) -> None:
+    """Add the ``demo`` command (``only``: only if it is ``demo``).
 
     Notes
     -----
@@ -41,7 +45,8 @@ def register(app: typer.Typer) -> None:
     reports progress. Any failing step stops the demo with a one-line error: exit code 2 for bad input,
     3 when the vehicle or the arm MCU failed (docs/reference/exit-codes.md).
     """
-    app.command("demo")(demo)
+    if only in (None, "demo"):
+        app.command("demo")(demo)
 
 
 def demo(

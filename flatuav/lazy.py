@@ -60,3 +60,25 @@ def _type_checking_imports(init_file: Path) -> dict[str, str]:
                     where.update({alias.asname or alias.name: f".{stmt.module}"
                                   for alias in stmt.names})
     return where
+
+
+def add_commands(app: Any, package: str, commands: dict[str, str], only: str | None = None) -> None:
+    """Add a package's ``flatuav`` subcommands to ``app``, importing each command's module only
+    when it is added.
+
+    Parameters
+    ----------
+    app:
+        The ``typer.Typer`` app.
+    package:
+        The package's ``__name__`` (``flatuav.logs``).
+    commands:
+        Subcommand name -> the package's module whose ``register(app)`` adds it (relative:
+        ``".convert_cli"``), in help order.
+    only:
+        Add just this subcommand (``flatuav convert ...`` imports ``convert_cli`` alone); None:
+        all of them.
+    """
+    for name, module in commands.items():
+        if only is None or name == only:
+            import_module(module, package).register(app)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import typer
 
-from . import convert_cli, info_cli, replay_cli
+from flatuav.lazy import add_commands
+
+#: Subcommand -> the module that adds it, in help order (imported only when its command is added).
+COMMANDS = {"convert": ".convert_cli", "info": ".info_cli", "replay": ".replay_cli"}
 
 
-def register(app: typer.Typer) -> None:
-    """Add this package's subcommands to the ``flatuav`` app, in help order."""
-    convert_cli.register(app)
-    info_cli.register(app)
-    replay_cli.register(app)
+def register(app: typer.Typer, only: str | None = None) -> None:
+    """Add this package's subcommands (``only``: just that one) to the ``flatuav`` app, in help
+    order."""
+    add_commands(app, __package__, COMMANDS, only)

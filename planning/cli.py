@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import typer
 
-from . import plan_cli
+from flatuav.lazy import add_commands
+
+#: Subcommand -> the module that adds it, in help order (imported only when its command is added).
+COMMANDS = {"plan": ".plan_cli"}
 
 
-def register(app: typer.Typer) -> None:
-    """Add this package's subcommands to the ``flatuav`` app, in help order."""
-    plan_cli.register(app)
+def register(app: typer.Typer, only: str | None = None) -> None:
+    """Add this package's subcommands (``only``: just that one) to the ``flatuav`` app, in help
+    order."""
+    add_commands(app, __package__, COMMANDS, only)
