@@ -1,6 +1,8 @@
 """Walk the message headers of a ULog data section exactly as pyulog 1.3.0 does, and gather bytes.
 
-Kernels are plain Python, numba-compiled (cached) for inputs >= :data:`JIT_MIN_BYTES` or damage.
+Kernels are plain Python and numpy; numba-compiled (cached) ones for data sections of
+:data:`CLEAN_MAX_BYTES` or more, damage that defeats the plain walk, or gathers of
+:data:`JIT_MIN_BYTES` or more.
 """
 
 from __future__ import annotations
@@ -10,13 +12,17 @@ from types import FunctionType, SimpleNamespace
 
 import numpy as np
 
-#: Inputs (bytes walked or gathered) from which the numba-compiled kernels are used.
+#: Bytes gathered from which the numba-compiled gather is used.
 JIT_MIN_BYTES = 4 << 20
 #: Data sections from which the compiled walk does it all: its start-up (importing numba, loading
 #: its cached machine code, ~0.5 s) costs less than :func:`_walk_clean`'s 0.3-0.8 us a header.
 CLEAN_MAX_BYTES = 48 << 20
-#: Headers the plain-Python walk tries before it hands over to the compiled one (damaged data).
+#: Headers the plain-Python walk tries, over a whole segment, before it hands over to the compiled
+#: one (damage that is not a run of corrupt headers: each such header costs ~10 us in Python).
 PLAIN_MAX_STEPS = 100_000
+#: Headers the plain-Python walk takes at a time where the clean walk stopped, before the clean
+#: walk tries again (a damaged spot is a few headers; the clean walk is 30x faster on the rest).
+RESUME_STEPS = 16
 
 SYNC_BYTES = np.frombuffer(b"\x2f\x73\x13\x20\x25\x0c\xbb\x12", dtype=np.uint8)
 
@@ -67,6 +73,46 @@ def _find_loop(buf, start, stop, pattern):
     return -1
 
 
+def _corrupt_run(buf, pos, read_until, known):
+    """How many headers from ``pos``, one byte apart, :func:`_walk` takes as corrupt (unknown type
+    and type 0, size 0 or size > 10000; payload inside the file and the segment) and steps over
+    one byte at a time once sync searches are off: vectorised, in chunks."""
+    n = buf.shape[0]
+    run = 0
+    chunk = 4096
+    while True:
+        first = pos + run
+        stop = min(first + chunk, n - 2)  # headers with 3 bytes in the file
+        if stop <= first:
+            return run
+        sizes = buf[first:stop].astype(np.int64) | (buf[first + 1:stop + 1].astype(np.int64) << 8)
+        kinds = buf[first + 2:stop + 2]
+        ends = np.arange(first + 3, stop + 3, dtype=np.int64) + sizes
+        corrupt = (~known[kinds]) & ((kinds == 0) | (sizes == 0) | (sizes > 10000))
+        corrupt &= (ends <= n) & (ends <= read_until)
+        other = np.flatnonzero(~corrupt)
+        if len(other):
+            return run + int(other[0])
+        run += stop - first
+        chunk = min(chunk * 4, 1 << 20)
+
+
+def _corrupt_run_loop(buf, pos, read_until, known):
+    """:func:`_corrupt_run` as a loop, for numba."""
+    n = buf.shape[0]
+    p = pos
+    while p + 3 <= n:
+        size = np.int64(buf[p]) | (np.int64(buf[p + 1]) << 8)
+        kind = buf[p + 2]
+        end = p + 3 + size
+        if known[kind] or not (kind == 0 or size == 0 or size > 10000):
+            break
+        if end > n or end > read_until:
+            break
+        p += 1
+    return p - pos
+
+
 def _add_event(events, n_events, kind, a, b, c):
     """Write event ``(kind, a, b, c)`` at row ``n_events`` if ``events`` has room; the new count."""
     if n_events >= events.shape[0]:
@@ -78,9 +124,10 @@ def _add_event(events, n_events, kind, a, b, c):
     return n_events + 1
 
 
-def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, sizes,
-          events, max_steps):
-    """Walk messages from ``start``; returns (count, n_events, end position, has_sync).
+def _walk(buf, start, lag, read_until, has_sync, known, sync, fill, offsets, types, sizes,
+          events, n_events, max_steps):
+    """Walk messages from ``start``; returns (count, n_events, end position, has_sync, lag,
+    paused).
 
     Only the 3-byte headers (``uint16 msg_size, uint8 msg_type``) are read. The walk reproduces
     ``ULog._read_file_data`` of pyulog 1.3.0 (``pyulog/core.py``) step by step, so the messages it
@@ -97,19 +144,24 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
     Unlike pyulog, every such event is recorded in ``events`` with its file offset, so the
     converter can report what it skipped and where.
 
-    With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``. After
-    ``max_steps`` headers tried (-1: no limit) it gives up and returns end position -1.
+    Once sync searches are off, a run of corrupt headers (pyulog steps over each one byte at a
+    time) is stepped over at once by :func:`_corrupt_run`, with the same event.
+
+    With ``fill`` False only counts; with ``fill`` True writes ``offsets/types/sizes``. Events are
+    added to ``events`` after its first ``n_events`` rows. ``lag`` is how far pyulog's file
+    position (``curr_file_pos``, which a sync search leaves behind) is before ``start``. After
+    ``max_steps - 1`` headers (-1: no limit) the walk pauses: ``paused`` True, and the returned
+    position and lag resume it.
     """
     n = buf.shape[0]
     pos = start
-    curr = start  # pyulog's curr_file_pos, which goes stale after a sync search
+    curr = start - lag  # pyulog's curr_file_pos, which goes stale after a sync search
     count = 0
-    n_events = 0
     steps = 0
     while True:
         steps += 1
         if steps == max_steps:
-            return count, n_events, -1, has_sync
+            return count, n_events, pos, has_sync, pos - curr, True
         if pos + 3 > n:
             if pos < n:
                 n_events = _add_event(events, n_events, EV_TRUNCATED_HEADER, pos, n - pos, 3)
@@ -163,6 +215,18 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
                 else:
                     has_sync = False
                     n_events = _add_event(events, n_events, EV_NO_SYNC, pos, 0, 0)
+            if not has_sync:  # the corrupt headers after this one, as the merged run above
+                run = _corrupt_run(buf, pos, read_until, known)
+                if run:
+                    for back in (1, 2):
+                        k = n_events - back
+                        if k >= 0 and events[k, 0] == EV_CORRUPT_HEADER:
+                            if events[k, 2] == pos - 1:
+                                events[k, 2] = pos + run - 1
+                                events[k, 3] += run
+                            break
+                    pos += run
+                    curr = pos
         else:
             n_events = _add_event(events, n_events, EV_UNKNOWN_TYPE, header_offset, msg_type,
                                   size)
@@ -172,7 +236,10 @@ def _walk(buf, start, read_until, has_sync, known, sync, fill, offsets, types, s
                     n_events = _add_event(events, n_events, EV_RESYNC, pos - size,
                                           found + sync.shape[0], 0)
                     pos = found + sync.shape[0]
-    return count, n_events, pos, has_sync
+    return count, n_events, pos, has_sync, pos - curr, False
+
+
+_KNOWN_BYTES = bytes(KNOWN_DATA_TYPES.astype(np.uint8))
 
 
 def _walk_clean(buf: np.ndarray, start: int, read_until: int) -> tuple[list[int], int]:
@@ -186,7 +253,7 @@ def _walk_clean(buf: np.ndarray, start: int, read_until: int) -> tuple[list[int]
     and no numba to import.
     """
     view = memoryview(buf)
-    known = bytes(KNOWN_DATA_TYPES.astype(np.uint8))
+    known = _KNOWN_BYTES
     end_of_data = min(len(view), read_until)
     found: list[int] = []
     append = found.append
@@ -224,48 +291,62 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
 
     Notes
     -----
-    Runs the plain-Python walk for less than :data:`JIT_MIN_BYTES`, handing over to the numba one
-    (machine code cached on disk) after :data:`PLAIN_MAX_STEPS` headers tried, so a small clean
-    log never imports numba (~1 s of start-up). Both take over only where :func:`_walk_clean`
-    met the first header that is not plainly a message.
+    :func:`_walk_clean` takes every plain run of messages; where it stops, the plain-Python
+    :func:`_walk` decides what the header is (damage, an unknown type, the end) for
+    :data:`RESUME_STEPS` headers, then the clean walk goes on. A damaged 3.6 MB log walks in
+    ~30 ms instead of 0.3 s of :func:`_walk` alone, and a small log never imports numba (~1 s of
+    start-up, ~130 MB). The numba walk (machine code cached on disk) does the whole segment for
+    data sections of :data:`CLEAN_MAX_BYTES` or more, and after :data:`PLAIN_MAX_STEPS` headers
+    of the plain walk.
     """
-    clean, stopped = (_walk_clean(buf, start, read_until) if buf.shape[0] - start < CLEAN_MAX_BYTES
-                      else ([], start))
-    if clean:
-        head = np.asarray(clean, dtype=np.int64)
-        head_types = np.asarray(buf[head + 2], dtype=np.uint8)
-        head_sizes = (np.asarray(buf[head], dtype=np.uint16)
-                      | (np.asarray(buf[head + 1], dtype=np.uint16) << 8))
-        offsets, types, sizes, events, end, sync_left = walk_segment(buf, stopped, read_until,
-                                                                     has_sync)
-        return (np.concatenate([head, offsets]), np.concatenate([head_types, types]),
-                np.concatenate([head_sizes, sizes]), events, end, sync_left)
+    events = np.zeros((4096, 4), dtype=np.int64)
+    if buf.shape[0] - start < CLEAN_MAX_BYTES:
+        walked = _walk_plain(buf, start, read_until, has_sync, events)
+        if walked is not None:
+            return walked
+        events[:] = 0  # too much damage for Python: the compiled walk does it all again
     dummy_i8 = np.zeros(0, dtype=np.int64)
     dummy_u8 = np.zeros(0, dtype=np.uint8)
     dummy_u16 = np.zeros(0, dtype=np.uint16)
-    events = np.zeros((4096, 4), dtype=np.int64)
-    if buf.shape[0] - start < JIT_MIN_BYTES:  # plain Python, one pass into arrays of room enough
-        room = max(buf.shape[0] - start, 0) // 3 + 1
-        offsets = np.empty(room, dtype=np.int64)
-        types = np.empty(room, dtype=np.uint8)
-        sizes = np.empty(room, dtype=np.uint16)
-        count, n_events, end, sync_left = _walk(np.asarray(buf), start, read_until, has_sync,
-                                                KNOWN_DATA_TYPES, SYNC_BYTES, True, offsets,
-                                                types, sizes, events, PLAIN_MAX_STEPS)
-        if end >= 0:
-            return (offsets[:count].copy(), types[:count].copy(), sizes[:count].copy(),
-                    events[:n_events].copy(), int(end), bool(sync_left))
-        events[:] = 0  # damage stepped through byte by byte: the compiled walk does it all again
     walk = _compiled().walk
-    count, _n_events, _end, _sync = walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                         SYNC_BYTES, False, dummy_i8, dummy_u8, dummy_u16, events,
-                                         -1)
+    count, *_rest = walk(buf, start, 0, read_until, has_sync, KNOWN_DATA_TYPES, SYNC_BYTES,
+                         False, dummy_i8, dummy_u8, dummy_u16, events, 0, -1)
     offsets = np.empty(count, dtype=np.int64)
     types = np.empty(count, dtype=np.uint8)
     sizes = np.empty(count, dtype=np.uint16)
-    count, n_events, end, sync_left = walk(buf, start, read_until, has_sync, KNOWN_DATA_TYPES,
-                                           SYNC_BYTES, True, offsets, types, sizes, events, -1)
+    count, n_events, end, sync_left, _lag, _paused = walk(
+        buf, start, 0, read_until, has_sync, KNOWN_DATA_TYPES, SYNC_BYTES, True, offsets, types,
+        sizes, events, 0, -1)
     return offsets, types, sizes, events[:n_events].copy(), int(end), bool(sync_left)
+
+
+def _walk_plain(buf: np.ndarray, start: int, read_until: int, has_sync: bool,
+                events: np.ndarray) -> tuple | None:
+    """:func:`walk_segment` without numba: clean runs by :func:`_walk_clean`, the headers where
+    they stop by :func:`_walk`; None after :data:`PLAIN_MAX_STEPS` headers of :func:`_walk`."""
+    pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    pos, lag, n_events, budget = start, 0, 0, PLAIN_MAX_STEPS
+    plain = np.asarray(buf)
+    while budget > 0:
+        clean, pos = _walk_clean(buf, pos, read_until + lag)
+        if clean:
+            head = np.asarray(clean, dtype=np.int64)
+            pieces.append((head, np.asarray(buf[head + 2], dtype=np.uint8),
+                           np.asarray(buf[head], dtype=np.uint16)
+                           | (np.asarray(buf[head + 1], dtype=np.uint16) << 8)))
+        offsets = np.empty(RESUME_STEPS, dtype=np.int64)
+        types = np.empty(RESUME_STEPS, dtype=np.uint8)
+        sizes = np.empty(RESUME_STEPS, dtype=np.uint16)
+        count, n_events, pos, has_sync, lag, paused = _walk(
+            plain, pos, lag, read_until, has_sync, KNOWN_DATA_TYPES, SYNC_BYTES, True, offsets,
+            types, sizes, events, n_events, RESUME_STEPS)
+        pieces.append((offsets[:count], types[:count], sizes[:count]))
+        if not paused:
+            return (np.concatenate([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]),
+                    np.concatenate([p[2] for p in pieces]), events[:n_events].copy(), int(pos),
+                    bool(has_sync))
+        budget -= RESUME_STEPS - 1
+    return None
 
 
 def _gather_rows(buf, starts, width):
@@ -363,9 +444,10 @@ def _compiled() -> SimpleNamespace:
 
     drop_stale_numba_cache(__file__, __name__)
     jit = numba.njit(cache=True)
-    find, add_event = jit(_find_loop), jit(_add_event)
+    find, add_event, corrupt_run = jit(_find_loop), jit(_add_event), jit(_corrupt_run_loop)
     # _walk calls the helpers by global name: compile a copy whose globals name the compiled ones
-    walk_globals = {**_walk.__globals__, "_find": find, "_add_event": add_event}
+    walk_globals = {**_walk.__globals__, "_find": find, "_add_event": add_event,
+                    "_corrupt_run": corrupt_run}
     walk = FunctionType(_walk.__code__, walk_globals, _walk.__name__, _walk.__defaults__)
     walk.__qualname__ = _walk.__qualname__
     return SimpleNamespace(walk=jit(walk), gather_rows=jit(_gather_rows),

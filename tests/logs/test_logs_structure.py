@@ -65,22 +65,28 @@ def test_info_of_a_small_ulog_loads_no_pandas_or_numba(sample_data) -> None:
     assert proc.stdout.split() == []
 
 
-def _index(path: Path) -> tuple:
-    log = UlogFile(path)
+def _index(path: Path, salvage: bool = True) -> tuple:
+    log = UlogFile(path, salvage=salvage)
     return ([(d.name, d.multi_id, d.offsets.tolist(), d.timestamps.tolist()) for d in log.datasets],
             [str(p) for p in log.problems], log.ulog.changed_parameters)
 
 
 @pytest.mark.parametrize("name", ["foxmcap__test_ulog.ulg", "pyulog__sample_2016_orig.ulg",
-                                  "pyulog__sample_appended_multiple.ulg"])
-def test_plain_and_compiled_kernels_index_alike(sample_data, monkeypatch, name) -> None:
+                                  "pyulog__sample_appended_multiple.ulg",
+                                  # a 711 kB run of corrupt headers after the sync searches ended
+                                  "pxrs__corrupt_actuator_armed_wrong_size.ulg",
+                                  "pxrs__corrupt_format_not_utf8.ulg"])
+@pytest.mark.parametrize("salvage", [False, True])
+def test_plain_and_compiled_kernels_index_alike(sample_data, monkeypatch, name, salvage) -> None:
     path = sample_data / "ulog" / name
-    plain = _index(path)
-    monkeypatch.setattr(ulog_scan, "JIT_MIN_BYTES", 0)
-    assert _index(path) == plain
-    monkeypatch.setattr(ulog_scan, "JIT_MIN_BYTES", 1 << 40)
-    monkeypatch.setattr(ulog_scan, "PLAIN_MAX_STEPS", 50)  # plain walk gives up -> compiled
-    assert _index(path) == plain
+    plain = _index(path, salvage)
+    monkeypatch.setattr(ulog_scan, "RESUME_STEPS", 2)  # the clean walk takes over after each header
+    assert _index(path, salvage) == plain
+    monkeypatch.setattr(ulog_scan, "CLEAN_MAX_BYTES", 0)  # the compiled walk does it all
+    assert _index(path, salvage) == plain
+    monkeypatch.setattr(ulog_scan, "CLEAN_MAX_BYTES", 1 << 40)
+    monkeypatch.setattr(ulog_scan, "PLAIN_MAX_STEPS", 2)  # the plain walk gives up at once
+    assert _index(path, salvage) == plain
 
 
 def test_plain_and_compiled_gathers_agree(monkeypatch) -> None:
