@@ -74,12 +74,16 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
     header that does not, the next position where two consecutive headers check is the resync
     point. A data message of an unknown ``msg_id`` is kept when the header after it checks (its
     subscription was damaged; the reader reports it as data without subscription).
+
+    The runs of headers that check are taken by :class:`_CleanRuns` (a plain loop over the
+    framing, the checks vectorised); the per-header checks below decide only where a run stops.
     """
     offsets: list[int] = []
     types: list[int] = []
     sizes: list[int] = []
     skipped: list[tuple[int, int]] = []
     truncated = None
+    runs = _CleanRuns(raw, end, formats, subscribe, latest_us)
 
     def check(pos: int) -> int:
         """1: a valid header at ``pos``; 0: not one; -1: valid but cut by ``end``."""
@@ -133,6 +137,9 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
 
     pos = start
     while pos < end:
+        pos = runs.take(pos, offsets, types, sizes)
+        if pos >= end:
+            break
         state = check(pos)
         if state == 1:
             size = raw[pos] | (raw[pos + 1] << 8)
@@ -140,9 +147,7 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
             types.append(raw[pos + 2])
             sizes.append(size)
             if raw[pos + 2] == _A:
-                added = subscribe(pos)
-                if added is not None:
-                    formats[added[0]] = added[1]
+                runs.subscribe(pos)
             pos += 3 + size
             continue
         if state == -1:
@@ -164,6 +169,124 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
         pos = resume
     return SalvageWalk(np.array(offsets, dtype=np.int64), np.array(types, dtype=np.uint8),
                        np.array(sizes, dtype=np.uint16), skipped, truncated)
+
+
+class _CleanRuns:
+    """The runs of headers that :func:`salvage_walk`'s ``check`` accepts, taken at once: a plain
+    loop follows the framing (known type, size 1..10000, payload inside the segment) and numpy
+    checks the rest (each data message's ``msg_id`` subscribed, its size fitting the format, its
+    timestamp plausible; each other type's least size and the sync bytes), between subscriptions,
+    which change the formats. ~0.5 us a message instead of ~7 us."""
+
+    def __init__(self, raw: bytes, end: int, formats: dict[int, DataFormat],
+                 subscribe: Callable[[int], tuple[int, DataFormat] | None],
+                 latest_us: int) -> None:
+        self.raw, self.end, self.formats, self._subscribe = raw, end, formats, subscribe
+        self.latest_us = np.uint64(latest_us)
+        self.bytes = np.frombuffer(raw, dtype=np.uint8)
+        self.known = np.zeros(1 << 16, dtype=bool)  # by msg_id: the format's fields
+        self.min_size = np.zeros(1 << 16, dtype=np.int64)
+        self.max_size = np.zeros(1 << 16, dtype=np.int64)
+        self.stamp_at = np.full(1 << 16, -1, dtype=np.int64)
+        for msg_id, fmt in formats.items():
+            self._set(msg_id, fmt)
+        self.least = np.ones(256, dtype=np.int64)  # least payload of each type
+        for kind, least in _MIN_SIZE.items():
+            self.least[kind] = least
+        self.type_ok = bytes(kind in _KNOWN for kind in range(256))
+
+    def _set(self, msg_id: int, fmt: DataFormat) -> None:
+        self.known[msg_id] = True
+        self.min_size[msg_id], self.max_size[msg_id] = fmt.min_size, fmt.max_size
+        self.stamp_at[msg_id] = fmt.timestamp_offset
+
+    def subscribe(self, pos: int) -> None:
+        """The ``A`` message at ``pos`` was accepted: its format holds for the messages after it."""
+        added = self._subscribe(pos)
+        if added is not None:
+            self.formats[added[0]] = added[1]
+            self._set(*added)
+
+    def _framing(self, pos: int) -> list[int]:
+        """Headers from ``pos`` whose type is known, size 1..10000 (data: 2 or more), payload
+        inside the segment; the run ends at the first other."""
+        raw, end, type_ok = self.raw, self.end, self.type_ok
+        found: list[int] = []
+        append = found.append
+        while pos + 3 <= end:
+            size = raw[pos] | (raw[pos + 1] << 8)
+            kind = raw[pos + 2]
+            after = pos + 3 + size
+            if not type_ok[kind] or size == 0 or size > 10000 or after > end or (
+                    kind == _D and size < 2):
+                break
+            append(pos)
+            pos = after
+        return found
+
+    def _first_failing(self, heads: np.ndarray) -> int:
+        """Index of the first header of ``heads`` (none an ``A``) that ``check`` refuses, or
+        ``len(heads)``."""
+        data = self.bytes
+        sizes = data[heads].astype(np.int64) | (data[heads + 1].astype(np.int64) << 8)
+        kinds = data[heads + 2]
+        ok = sizes >= self.least[kinds]
+        is_d = kinds == _D
+        if is_d.any():
+            at = heads[is_d]
+            ids = data[at + 3].astype(np.int64) | (data[at + 4].astype(np.int64) << 8)
+            payload = sizes[is_d] - 2
+            fits = self.known[ids] & (self.min_size[ids] <= payload) & (payload <= self.max_size[ids])
+            stamp_at = at + 5 + self.stamp_at[ids]
+            stamped = (self.stamp_at[ids] >= 0) & (stamp_at + 8 <= self.end)
+            if stamped.any():
+                where = stamp_at[stamped]
+                stamps = data[where[:, None] + np.arange(8)].copy().view("<u8").reshape(-1)
+                late = np.zeros(len(at), dtype=bool)
+                late[stamped] = stamps > self.latest_us
+                fits &= ~late
+            ok[is_d] &= fits
+        is_s = kinds == ord("S")
+        if is_s.any():
+            at = heads[is_s]
+            sync = data[at[:, None] + 3 + np.arange(8)]
+            ok[is_s] &= (sync == np.frombuffer(_SYNC, dtype=np.uint8)).all(axis=1)
+        failing = np.flatnonzero(~ok)
+        return int(failing[0]) if len(failing) else len(heads)
+
+    def take(self, pos: int, offsets: list[int], types: list[int], sizes: list[int]) -> int:
+        """Append the run of headers from ``pos`` that check (subscribing each ``A``); returns
+        where the run stopped."""
+        found = self._framing(pos)
+        if not found:
+            return pos
+        heads = np.asarray(found, dtype=np.int64)
+        kinds = self.bytes[heads + 2]
+        subscriptions = np.flatnonzero(kinds == _A).tolist()
+        first = 0
+        for stop in [*subscriptions, len(heads)]:
+            block = heads[first:stop]
+            failing = self._first_failing(block) if len(block) else 0
+            taken = heads[first:first + failing] if len(block) else block
+            offsets.extend(taken.tolist())
+            types.extend(kinds[first:first + len(taken)].tolist())
+            sizes.extend((self.bytes[taken].astype(np.int64)
+                          | (self.bytes[taken + 1].astype(np.int64) << 8)).tolist())
+            if failing < len(block):
+                return int(heads[first + failing])
+            if stop == len(heads):
+                last = found[-1]
+                return last + 3 + (self.raw[last] | (self.raw[last + 1] << 8))
+            at = int(heads[stop])  # an A: its least size, then its format for what follows
+            size = self.raw[at] | (self.raw[at + 1] << 8)
+            if size < _MIN_SIZE[_A]:
+                return at
+            offsets.append(at)
+            types.append(_A)
+            sizes.append(size)
+            self.subscribe(at)
+            first = stop + 1
+        return pos  # not reached
 
 
 def _median(values: np.ndarray) -> float:
