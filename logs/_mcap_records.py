@@ -1,14 +1,34 @@
-"""Byte encoding of MCAP Message, MessageIndex and Metadata records (MCAP spec), for the writer.
+"""Byte encoding of MCAP records (MCAP spec, "Records"), for the writer: the same bytes as
+``mcap.records``' ``write`` methods, without importing ``mcap.records`` (its twenty dataclasses are
+~15 ms of every ``flatuav convert``'s start-up).
 
 Message records of a batch of one channel are built with numpy at once. Times are ns; bytes only.
 """
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import numpy as np
-from mcap.opcode import Opcode
+
+
+class Opcode:
+    """MCAP record opcodes (``mcap.opcode.Opcode``'s values)."""
+
+    HEADER = 0x01
+    FOOTER = 0x02
+    SCHEMA = 0x03
+    CHANNEL = 0x04
+    MESSAGE = 0x05
+    CHUNK = 0x06
+    MESSAGE_INDEX = 0x07
+    CHUNK_INDEX = 0x08
+    STATISTICS = 0x0B
+    METADATA = 0x0C
+    METADATA_INDEX = 0x0D
+    SUMMARY_OFFSET = 0x0E
+    DATA_END = 0x0F
 
 #: Message record header: opcode, record length, channel id, sequence, log time, publish time.
 RECORD_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"),
@@ -135,3 +155,88 @@ def metadata_record(name: str, values: dict[str, str]) -> bytes:
     pairs = b"".join(_prefixed(k) + _prefixed(v) for k, v in values.items())
     body = _prefixed(name) + len(pairs).to_bytes(4, "little") + pairs
     return bytes([int(Opcode.METADATA)]) + len(body).to_bytes(8, "little") + body
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    """opcode (uint8), body length (uint64), body."""
+    return struct.pack("<BQ", opcode, len(body)) + body
+
+
+def _text(value: str) -> bytes:
+    """An MCAP string: uint32 length, UTF-8 bytes (strict, as ``mcap.records``)."""
+    raw = value.encode()
+    return struct.pack("<I", len(raw)) + raw
+
+
+def header_record(profile: str, library: str) -> bytes:
+    """Header (0x01): profile, library."""
+    return _record(Opcode.HEADER, _text(profile) + _text(library))
+
+
+def footer_record(summary_start: int, summary_offset_start: int, summary_crc: int) -> bytes:
+    """Footer (0x02): summary start, summary offset start, summary CRC."""
+    return _record(Opcode.FOOTER, struct.pack("<QQI", summary_start, summary_offset_start,
+                                              summary_crc))
+
+
+def schema_record(schema_id: int, name: str, encoding: str, data: bytes) -> bytes:
+    """Schema (0x03): id, name, encoding, data (uint32-prefixed)."""
+    return _record(Opcode.SCHEMA, struct.pack("<H", schema_id) + _text(name) + _text(encoding)
+                   + struct.pack("<I", len(data)) + data)
+
+
+def channel_record(channel_id: int, schema_id: int, topic: str, message_encoding: str,
+                   metadata: dict[str, str]) -> bytes:
+    """Channel (0x04): id, schema id, topic, message encoding, metadata map."""
+    pairs = b"".join(_text(k) + _text(v) for k, v in metadata.items())
+    return _record(Opcode.CHANNEL, struct.pack("<HH", channel_id, schema_id) + _text(topic)
+                   + _text(message_encoding) + struct.pack("<I", len(pairs)) + pairs)
+
+
+def chunk_record(start_time: int, end_time: int, uncompressed_size: int, uncompressed_crc: int,
+                 compression: str, data: bytes) -> bytes:
+    """Chunk (0x06): start / end time, uncompressed size and CRC, compression, records
+    (uint64-prefixed)."""
+    return _record(Opcode.CHUNK, struct.pack("<QQQI", start_time, end_time, uncompressed_size,
+                                             uncompressed_crc) + _text(compression)
+                   + struct.pack("<Q", len(data)) + data)
+
+
+def chunk_index_record(start_time: int, end_time: int, chunk_start_offset: int,
+                       chunk_length: int, message_index_offsets: dict[int, int],
+                       message_index_length: int, compression: str, compressed_size: int,
+                       uncompressed_size: int) -> bytes:
+    """ChunkIndex (0x08): times, the chunk's offset and length, its message indexes' offsets per
+    channel and length, compression, compressed and uncompressed size."""
+    offsets = b"".join(struct.pack("<HQ", c, o) for c, o in message_index_offsets.items())
+    return _record(Opcode.CHUNK_INDEX, struct.pack("<QQQQI", start_time, end_time,
+                                                   chunk_start_offset, chunk_length, len(offsets))
+                   + offsets + struct.pack("<Q", message_index_length) + _text(compression)
+                   + struct.pack("<QQ", compressed_size, uncompressed_size))
+
+
+def statistics_record(message_count: int, schema_count: int, channel_count: int,
+                      attachment_count: int, metadata_count: int, chunk_count: int,
+                      start_time: int, end_time: int,
+                      channel_message_counts: dict[int, int]) -> bytes:
+    """Statistics (0x0B): counts, message start / end time, messages per channel."""
+    counts = b"".join(struct.pack("<HQ", c, n) for c, n in channel_message_counts.items())
+    return _record(Opcode.STATISTICS, struct.pack(
+        "<QHIIIIQQI", message_count, schema_count, channel_count, attachment_count,
+        metadata_count, chunk_count, start_time, end_time, len(counts)) + counts)
+
+
+def metadata_index_record(offset: int, length: int, name: str) -> bytes:
+    """MetadataIndex (0x0D): the Metadata record's offset and length, its name."""
+    return _record(Opcode.METADATA_INDEX, struct.pack("<QQ", offset, length) + _text(name))
+
+
+def summary_offset_record(group_opcode: int, group_start: int, group_length: int) -> bytes:
+    """SummaryOffset (0x0E): a summary group's opcode, start and length."""
+    return _record(Opcode.SUMMARY_OFFSET, struct.pack("<BQQ", group_opcode, group_start,
+                                                      group_length))
+
+
+def data_end_record(data_section_crc: int) -> bytes:
+    """DataEnd (0x0F): the data section's CRC (0: not computed)."""
+    return _record(Opcode.DATA_END, struct.pack("<I", data_section_crc))

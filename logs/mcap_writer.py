@@ -20,28 +20,24 @@ try:
 except ImportError:  # pragma: no cover - mcap depends on it
     zstandard = None
 
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (
-    Channel,
-    Chunk,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    MetadataIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
-
 from ._mcap_records import (
+    Opcode,
     PendingRecords,
+    channel_record,
+    chunk_index_record,
+    chunk_record,
+    data_end_record,
     encoded_records,
     fixed_records,
+    footer_record,
+    header_record,
     join_pending,
     message_index_record,
+    metadata_index_record,
     metadata_record,
+    schema_record,
+    statistics_record,
+    summary_offset_record,
 )
 from .cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
 from .conventions import META_RECORDING
@@ -153,7 +149,7 @@ class ChunkQueue:
             self._compressor = zstandard.ZstdCompressor(level=1)
         elif compression:
             raise ValueError(f"unsupported compression {compression!r}")
-        self.chunk_indexes: list[ChunkIndex] = []
+        self.chunk_indexes: list[bytes] = []  # a ChunkIndex record per chunk
         self.stats = ChunkStats()
         self._pending: list[PendingRecords] = []
         self._pending_bytes = 0
@@ -232,12 +228,8 @@ class ChunkQueue:
                                    total).tobytes()
         compressed = self._compressor.compress(data) if self._compressor else data
         start_time, end_time = int(times.min()), int(times.max())
-        chunk = Chunk(compression=self.compression, data=compressed,
-                      message_start_time=start_time, message_end_time=end_time,
-                      uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data))
-        builder = RecordBuilder()
-        chunk.write(builder)
-        chunk_bytes = builder.end()
+        chunk_bytes = chunk_record(start_time, end_time, len(data), zlib.crc32(data),
+                                   self.compression, compressed)
         chunk_offset = self._out.offset
         self._out.write(chunk_bytes)
         index_start = self._out.offset
@@ -254,12 +246,9 @@ class ChunkQueue:
                                                   + len(group))
         index_bytes = index_buffer.getvalue()
         self._out.write(index_bytes)
-        self.chunk_indexes.append(ChunkIndex(
-            message_start_time=start_time, message_end_time=end_time,
-            chunk_start_offset=chunk_offset, chunk_length=len(chunk_bytes),
-            message_index_offsets=index_offsets, message_index_length=len(index_bytes),
-            compression=self.compression, compressed_size=len(compressed),
-            uncompressed_size=len(data)))
+        self.chunk_indexes.append(chunk_index_record(
+            start_time, end_time, chunk_offset, len(chunk_bytes), index_offsets,
+            len(index_bytes), self.compression, len(compressed), len(data)))
         self.stats.message_count += len(sizes)
         self.stats.start = start_time if self.stats.start is None else min(self.stats.start,
                                                                            start_time)
@@ -328,16 +317,14 @@ class LogWriter:
             self._owns_stream = False
         self._out = RecordStream(self._stream)
         self._chunks = ChunkQueue(self._out, chunk_size, buffer_size, compression)
-        self._schemas: dict[tuple[str, str, bytes], Schema] = {}
-        self._channels: dict[int, Channel] = {}
+        self._schemas: dict[tuple[str, str, bytes], tuple[int, bytes]] = {}  # -> (id, record)
+        self._channels: dict[int, bytes] = {}  # id -> Channel record
         self._topics: dict[str, TopicHandle] = {}
-        self._metadata_indexes: list[MetadataIndex] = []
+        self._metadata_indexes: list[bytes] = []  # MetadataIndex records
         self._metadata_count = 0
         self._closed = False
         self._write(MCAP0_MAGIC)
-        builder = RecordBuilder()
-        Header(profile=PROFILE, library=LIBRARY).write(builder)
-        self._write(builder.end())
+        self._write(header_record(PROFILE, LIBRARY))
         for name, values in (metadata or {}).items():
             self.metadata(name, values)
         self._recording: dict[str, str] | None = None
@@ -364,26 +351,23 @@ class LogWriter:
         key = (name, encoding, data)
         schema = self._schemas.get(key)
         if schema is None:
-            schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+            schema_id = len(self._schemas) + 1
+            schema = (schema_id, schema_record(schema_id, name, encoding, data))
             self._schemas[key] = schema
-            builder = RecordBuilder()
-            schema.write(builder)
-            self._write(builder.end())
-        return schema.id
+            self._write(schema[1])
+        return schema[0]
 
     def schema_text(self, name: str) -> str:
         """The text of a schema registered under ``name`` (to encode variable-size messages)."""
-        return next(s.data.decode() for s in self._schemas.values() if s.name == name)
+        return next(data.decode() for (schema, _encoding, data) in self._schemas if schema == name)
 
     def _channel(self, topic: str, schema_id: int, encoding: str,
                  metadata: dict[str, str]) -> int:
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=encoding,
-                          schema_id=schema_id, metadata=metadata)
-        self._channels[channel.id] = channel
-        builder = RecordBuilder()
-        channel.write(builder)
-        self._write(builder.end())
-        return channel.id
+        channel_id = len(self._channels) + 1
+        record = channel_record(channel_id, schema_id, topic, encoding, metadata)
+        self._channels[channel_id] = record
+        self._write(record)
+        return channel_id
 
     def topic(self, name: str, fields: list[Field], instance: int = 0,
               schema_name: str | None = None,
@@ -507,8 +491,7 @@ class LogWriter:
     def metadata(self, name: str, values: dict[str, str]) -> None:
         """Write an MCAP metadata record ``name`` with string keys and values."""
         data = metadata_record(name, {str(k): str(v) for k, v in values.items()})
-        self._metadata_indexes.append(MetadataIndex(offset=self._out.offset, length=len(data),
-                                                    name=name))
+        self._metadata_indexes.append(metadata_index_record(self._out.offset, len(data), name))
         self._metadata_count += 1
         self._write(data)
 
@@ -547,8 +530,9 @@ class LogWriter:
                 if self._recording is not None:
                     self.metadata(META_RECORDING, {**self._recording, "complete": "true",
                                                    "stopped_utc": _utc_now(), "stop_reason": stop_reason})
-                write_summary(self._out, list(self._schemas.values()), list(self._channels.values()),
-                              self._chunks.stats, self._chunks.chunk_indexes, self._metadata_indexes,
+                write_summary(self._out, [record for _id, record in self._schemas.values()],
+                              list(self._channels.values()), self._chunks.stats,
+                              self._chunks.chunk_indexes, self._metadata_indexes,
                               self._metadata_count)
                 self._closed = True
                 if self._owns_stream:
@@ -629,9 +613,9 @@ class LogWriter:
         tail = RecordStream(io.BytesIO())
         tail.offset = point.offset
         indexes = [*self._metadata_indexes[:point.metadata_indexes],
-                   MetadataIndex(offset=point.offset, length=len(closing), name=META_RECORDING)]
+                   metadata_index_record(point.offset, len(closing), META_RECORDING)]
         tail.write(closing)
-        write_summary(tail, list(self._schemas.values())[:point.schemas],
+        write_summary(tail, [record for _id, record in self._schemas.values()][:point.schemas],
                       list(self._channels.values())[:point.channels], point.stats,
                       self._chunks.chunk_indexes[:point.chunk_indexes], indexes, point.metadata_count + 1)
         try:
@@ -647,9 +631,9 @@ class LogWriter:
 CHECKPOINTS_KEPT = 8
 
 
-def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Channel],
-                  stats: ChunkStats, chunk_indexes: list[ChunkIndex],
-                  metadata_indexes: list[MetadataIndex], metadata_count: int) -> None:
+def write_summary(out: RecordStream, schemas: list[bytes], channels: list[bytes],
+                  stats: ChunkStats, chunk_indexes: list[bytes],
+                  metadata_indexes: list[bytes], metadata_count: int) -> None:
     """Write DataEnd, the summary section, the footer and the closing magic, then flush.
 
     The summary repeats every Schema and Channel, then one Statistics record, the ChunkIndex and
@@ -661,53 +645,44 @@ def write_summary(out: RecordStream, schemas: list[Schema], channels: list[Chann
     out:
         The file's stream (its offset locates the summary).
     schemas, channels:
-        Every Schema and Channel record written in the data section, in id order.
+        Every Schema and Channel record written in the data section, in id order (bytes).
     stats:
         Message statistics of all chunks.
     chunk_indexes, metadata_indexes:
-        One index record per chunk / metadata record written.
+        One index record (bytes) per chunk / metadata record written.
     metadata_count:
         Number of metadata records written.
     """
-    builder = RecordBuilder()
-    DataEnd(data_section_crc=0).write(builder)
-    out.write(builder.end())
+    out.write(data_end_record(0))
     summary_start = out.offset
-    summary = RecordBuilder()
-    offsets: list[SummaryOffset] = []
+    summary: list[bytes] = []
+    size = 0
+    offsets: list[bytes] = []
 
-    def group(opcode: Opcode, records: list) -> None:
+    def group(opcode: int, records: list[bytes]) -> None:
+        nonlocal size
         if not records:
             return
-        begin = summary.count
-        for record in records:
-            record.write(summary)
-        offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
-                                     group_length=summary.count - begin))
+        length = sum(len(record) for record in records)
+        summary.extend(records)
+        offsets.append(summary_offset_record(opcode, summary_start + size, length))
+        size += length
 
     group(Opcode.SCHEMA, schemas)
     group(Opcode.CHANNEL, channels)
-    group(Opcode.STATISTICS, [Statistics(
-        message_count=stats.message_count, schema_count=len(schemas),
-        channel_count=len(channels), attachment_count=0,
-        metadata_count=metadata_count, chunk_count=len(chunk_indexes),
-        message_start_time=stats.start or 0, message_end_time=stats.end,
-        channel_message_counts=dict(stats.per_channel))])
+    group(Opcode.STATISTICS, [statistics_record(
+        stats.message_count, len(schemas), len(channels), 0, metadata_count, len(chunk_indexes),
+        stats.start or 0, stats.end, dict(stats.per_channel))])
     group(Opcode.CHUNK_INDEX, chunk_indexes)
     group(Opcode.METADATA_INDEX, metadata_indexes)
-    summary_offset_start = summary_start + summary.count
-    for offset in offsets:
-        offset.write(summary)
-    summary_data = summary.end()
+    summary_offset_start = summary_start + size
+    summary_data = b"".join(summary + offsets)
     out.write(summary_data)
     footer_prefix = bytes([int(Opcode.FOOTER)]) + (20).to_bytes(8, "little")
     footer_prefix += summary_start.to_bytes(8, "little")
     footer_prefix += summary_offset_start.to_bytes(8, "little")
     crc = zlib.crc32(footer_prefix, zlib.crc32(summary_data))
-    builder = RecordBuilder()
-    Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-           summary_crc=crc).write(builder)
-    out.write(builder.end())
+    out.write(footer_record(summary_start, summary_offset_start, crc))
     out.write(MCAP0_MAGIC)
     out.flush()
 
