@@ -145,7 +145,10 @@ def message_index_record(channel_id: int, times: np.ndarray, offsets: np.ndarray
 
 def _prefixed(text: str) -> bytes:
     # MCAP strings are UTF-8: a file name's undecodable bytes (lone surrogates) become "\\xff"
-    raw = text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace").encode()
+    try:
+        raw = text.encode()
+    except UnicodeEncodeError:
+        raw = text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace").encode()
     return len(raw).to_bytes(4, "little") + raw
 
 
