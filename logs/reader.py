@@ -5,10 +5,12 @@ content (each format's reader is imported only when a file of that format is ope
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flatuav.errors import InputError
 
-from .flight_log import FlightLog
+if TYPE_CHECKING:
+    from .flight_log import FlightLog
 
 #: DataFlash binary logs start with a FMT record: 0xA3 0x95, message type 0x80.
 DATAFLASH_MAGIC = b"\xa3\x95\x80"

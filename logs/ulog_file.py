@@ -16,7 +16,6 @@ from pyulog.core import ULogException
 from flatuav.errors import InputError
 
 from . import ulog_scan
-from .flight_log import bounded_text
 from .ulog_salvage import PLAUSIBLE_SPAN_US, DataFormat, salvage_definitions, salvage_walk
 
 HEADER_MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
@@ -34,6 +33,8 @@ class Problem:
     count: int = 1
 
     def __str__(self) -> str:
+        from .flight_log import bounded_text  # (the reader's module: not needed to convert)
+
         where = f"@{self.offset}" + (f" [{self.topic}]" if self.topic else "")
         many = f" x{self.count}" if self.count > 1 else ""
         return f"{where} {self.kind}{many}" + (f": {bounded_text(self.detail)}" if self.detail else "")
