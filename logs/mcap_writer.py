@@ -39,7 +39,7 @@ from ._mcap_records import (
     statistics_record,
     summary_offset_record,
 )
-from .cdr import CDR_HEADER, encode_fixed, fixed_layout, ros2msg_text
+from .cdr import CDR_HEADER, ParsedSchema, encode_fixed, fixed_layout, ros2msg_text
 from .conventions import META_RECORDING
 from .px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 from .ulog_scan import gather_segments
@@ -320,6 +320,7 @@ class LogWriter:
         self._schemas: dict[tuple[str, str, bytes], tuple[int, bytes]] = {}  # -> (id, record)
         self._channels: dict[int, bytes] = {}  # id -> Channel record
         self._topics: dict[str, TopicHandle] = {}
+        self._layouts: dict[str, tuple] = {}  # format name -> (formats, fields, layout)
         self._metadata_indexes: list[bytes] = []  # MetadataIndex records
         self._metadata_count = 0
         self._closed = False
@@ -390,18 +391,11 @@ class LogWriter:
         mcap_topic, channel_metadata:
             Override the topic name / add channel metadata (e.g. for MAVLink channels).
         """
-        all_formats = dict(PX4_FORMATS)
-        if formats:
-            all_formats.update(formats)
-        all_formats[name] = list(fields)
         full_schema = schema_name or _default_schema(name)
-        text = ros2msg_text(name, all_formats)
-        parsed = fixed_layout(name, all_formats)
+        text, parsed, renames = self._layout(name, list(fields), formats)
         mcap_topic = mcap_topic or topic_name(name, instance)
         if mcap_topic in self._topics:
             raise ValueError(f"topic {mcap_topic} registered twice")
-        ulog_flat = [n for n, t in flat_field_names(all_formats[name], all_formats) if t != "string"]
-        renames = {u: r for u, r in zip(ulog_flat, parsed.flat_names, strict=False) if u != r}
         schema_id = self._schema_id(full_schema, "ros2msg", text.encode())
         channel_meta = {"px4.uorb_name": name, "px4.instance": str(instance), "px4.format": name}
         channel_meta.update(channel_metadata or {})
@@ -412,6 +406,24 @@ class LogWriter:
                              renames=renames)
         self._topics[mcap_topic] = handle
         return handle
+
+    def _layout(self, name: str, fields: list[Field], formats: dict[str, list[Field]] | None
+                ) -> tuple[str, ParsedSchema, dict[str, str]]:
+        """Schema text, CDR layout and renamed fields of format ``name``; the instances of a
+        topic share them (computed once per format and ``formats`` object)."""
+        cached = self._layouts.get(name)
+        if cached is not None and cached[0] is formats and cached[1] == fields:
+            return cached[2]
+        all_formats = dict(PX4_FORMATS)
+        if formats:
+            all_formats.update(formats)
+        all_formats[name] = fields
+        parsed = fixed_layout(name, all_formats)
+        ulog_flat = [n for n, t in flat_field_names(fields, all_formats) if t != "string"]
+        renames = {u: r for u, r in zip(ulog_flat, parsed.flat_names, strict=False) if u != r}
+        layout = (ros2msg_text(name, all_formats), parsed, renames)
+        self._layouts[name] = (formats, fields, layout)
+        return layout
 
     def raw_topic(self, topic: str, encoding: str, schema_name: str = "",
                   schema_encoding: str = "", schema_data: bytes = b"",
