@@ -283,7 +283,12 @@ def _write_extras(writer: LogWriter, log: UlogFile, offset_us: int,
                                               "log_time set to the previous one", "", "", fixed))
         return _log_time_ns(fixed_stamps, offset_us)
 
-    changes = ulog.changed_parameters
+    changes = [c for c in ulog.changed_parameters if isinstance(c[2], int | float)]
+    if len(changes) < len(ulog.changed_parameters):  # a damaged 'P' message: text, or bytes
+        odd = [c for c in ulog.changed_parameters if not isinstance(c[2], int | float)]
+        report.problems.append(Problem(0, "parameter changes with a value that is not a number "
+                                          "skipped (a ULog parameter is int32_t or float)",
+                                       f"first: {odd[0][1]!r}", "", len(odd)))
     if changes:
         encode = _encoder(cv.PARAMETER_CHANGE_SCHEMA)
         payloads = [encode({"timestamp": int(t), "name": k,

@@ -46,3 +46,22 @@ def test_random_overwrites_convert_with_plausible_times(sample_data: Path, tmp_p
     assert (stats.message_end_time - start_ns) / 1e9 < PLAUSIBLE_SPAN_US / 1e6
     for problem in report.problems:  # offsets and counts, never a dump of the damaged bytes
         assert len(str(problem)) < 300, str(problem)[:300]
+
+
+def test_a_parameter_change_that_is_not_a_number_is_reported_not_raised(sample_data: Path,
+                                                                         tmp_path: Path) -> None:
+    # a 'P' message of type char[3] whose value is not UTF-8 (a fuzzed log had one): pyulog reads
+    # its value as bytes, which the ParameterChange schema cannot hold
+    key = b"char[3] BAD_PARAM"
+    payload = bytes([len(key)]) + key + b"\xff\xfe\xfd"
+    source = (sample_data / "ulog" / "roboto__test.ulg").read_bytes()
+    path = tmp_path / "odd_parameter.ulg"
+    path.write_bytes(source + len(payload).to_bytes(2, "little") + b"P" + payload)
+    out = io.BytesIO()
+    report = convert_ulog(path, out)
+    clean = convert_ulog(sample_data / "ulog" / "roboto__test.ulg", io.BytesIO())
+    assert report.messages == clean.messages and report.extra_messages == clean.extra_messages
+    skipped = [p for p in report.problems if p.kind.startswith("parameter changes with a value")]
+    assert len(skipped) == 1 and "BAD_PARAM" in str(skipped[0])
+    summary = make_reader(io.BytesIO(out.getvalue())).get_summary()
+    assert summary.statistics.message_count == clean.messages + clean.extra_messages
