@@ -255,9 +255,9 @@ class UlogFile:
                     formats.setdefault(*found)
         salvaged = []
         runs = skipped_bytes = 0
-        for start, until, *_ in segments:
+        for start, until, offsets, _types, sizes in segments:
             walk = salvage_walk(raw, int(start), int(min(until, len(raw))), formats, subscribe,
-                                latest)
+                                latest, walked=(offsets, sizes))
             salvaged.append((start, until, walk.offsets, walk.types, walk.sizes))
             for offset, length in walk.skipped:
                 zeros = length > 16 and not np.count_nonzero(self.buf[offset:offset + length])

@@ -19,6 +19,8 @@ _SYNC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
 _KNOWN = frozenset(b"IMPQALCDOS")
 _TYPE_BYTE = re.compile(b"[IMPQALCDOS]")
 _D, _A = ord("D"), ord("A")
+#: Files up to this size mark pyulog's headers for the salvage walk to reuse (one byte a byte).
+MARKS_MAX_BYTES = 64 << 20
 #: Smallest payload of each non-data type (pyulog's structs), bytes.
 _MIN_SIZE = {ord("I"): 2, ord("M"): 3, ord("P"): 2, ord("Q"): 3, ord("A"): 4, ord("L"): 9,
              ord("C"): 11, ord("O"): 2, ord("S"): 8}
@@ -47,7 +49,8 @@ class SalvageWalk:
 
 def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat],
                  subscribe: Callable[[int], tuple[int, DataFormat] | None],
-                 latest_us: int) -> SalvageWalk:
+                 latest_us: int, walked: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> SalvageWalk:
     """Walk ``raw[start:end]`` message by message, resyncing after every damaged record.
 
     Parameters
@@ -63,6 +66,10 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
         (or None when it does not parse), added to ``formats`` for the rest of the walk.
     latest_us:
         Latest plausible timestamp (log start + :data:`PLAUSIBLE_SPAN_US`).
+    walked:
+        Optional ``(offsets, sizes)`` of the headers pyulog's walk found in this segment
+        (:func:`flatuav.logs.ulog_scan.walk_segment`): where this walk is on them, their framing
+        is not followed again one header at a time. The result is the same without them.
 
     Notes
     -----
@@ -83,7 +90,7 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
     sizes: list[int] = []
     skipped: list[tuple[int, int]] = []
     truncated = None
-    runs = _CleanRuns(raw, end, formats, subscribe, latest_us)
+    runs = _CleanRuns(raw, end, formats, subscribe, latest_us, walked)
 
     def check(pos: int) -> int:
         """1: a valid header at ``pos``; 0: not one; -1: valid but cut by ``end``."""
@@ -176,11 +183,12 @@ class _CleanRuns:
     loop follows the framing (known type, size 1..10000, payload inside the segment) and numpy
     checks the rest (each data message's ``msg_id`` subscribed, its size fitting the format, its
     timestamp plausible; each other type's least size and the sync bytes), between subscriptions,
-    which change the formats. ~0.5 us a message instead of ~7 us."""
+    which change the formats. ~0.5 us a message instead of ~7 us; where the walk is on the
+    headers pyulog's walk found, their framing is checked in numpy too."""
 
     def __init__(self, raw: bytes, end: int, formats: dict[int, DataFormat],
                  subscribe: Callable[[int], tuple[int, DataFormat] | None],
-                 latest_us: int) -> None:
+                 latest_us: int, walked: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.raw, self.end, self.formats, self._subscribe = raw, end, formats, subscribe
         self.latest_us = np.uint64(latest_us)
         self.bytes = np.frombuffer(raw, dtype=np.uint8)
@@ -194,6 +202,26 @@ class _CleanRuns:
         for kind, least in _MIN_SIZE.items():
             self.least[kind] = least
         self.type_ok = bytes(kind in _KNOWN for kind in range(256))
+        self.walked = None
+        self.marks: bytes | None = None  # 1 at each header pyulog's walk found
+        if walked is not None and len(walked[0]) and len(raw) <= MARKS_MAX_BYTES:
+            self._index_walked(*walked)
+
+    def _index_walked(self, offsets: np.ndarray, sizes: np.ndarray) -> None:
+        """Where the framing of pyulog's headers holds (``fails``) and where the next header is
+        not right after one (``breaks``), as sorted indexes."""
+        offsets = np.asarray(offsets, dtype=np.int64)
+        sizes = np.asarray(sizes, dtype=np.int64)
+        kinds = self.bytes[np.minimum(offsets + 2, len(self.bytes) - 1)]
+        ends = offsets + 3 + sizes
+        framed = ((sizes != 0) & (sizes <= 10000) & (ends <= self.end)
+                  & np.frombuffer(self.type_ok, dtype=bool)[kinds] & ~((kinds == _D) & (sizes < 2)))
+        chained = np.zeros(len(offsets), dtype=bool)
+        chained[:-1] = offsets[1:] == ends[:-1]
+        self.walked = (offsets, np.flatnonzero(~framed), np.flatnonzero(~chained))
+        marks = np.zeros(len(self.raw), dtype=np.uint8)
+        marks[offsets] = 1
+        self.marks = marks.tobytes()
 
     def _set(self, msg_id: int, fmt: DataFormat) -> None:
         self.known[msg_id] = True
@@ -207,13 +235,16 @@ class _CleanRuns:
             self.formats[added[0]] = added[1]
             self._set(*added)
 
-    def _framing(self, pos: int) -> list[int]:
+    def _framing(self, pos: int) -> tuple[list[int], int, bool]:
         """Headers from ``pos`` whose type is known, size 1..10000 (data: 2 or more), payload
-        inside the segment; the run ends at the first other."""
-        raw, end, type_ok = self.raw, self.end, self.type_ok
+        inside the segment: (headers, where it stopped, whether at a header that is none of
+        that). It stops early, on a header pyulog's walk found (after the first)."""
+        raw, end, type_ok, marks = self.raw, self.end, self.type_ok, self.marks
         found: list[int] = []
         append = found.append
         while pos + 3 <= end:
+            if marks is not None and found and marks[pos]:
+                return found, pos, False
             size = raw[pos] | (raw[pos + 1] << 8)
             kind = raw[pos + 2]
             after = pos + 3 + size
@@ -222,7 +253,31 @@ class _CleanRuns:
                 break
             append(pos)
             pos = after
-        return found
+        return found, pos, True
+
+    def _run(self, pos: int) -> np.ndarray:
+        """:meth:`_framing` from ``pos`` to its end, as an array: on the headers pyulog's walk
+        found, their framing is read from :meth:`_index_walked`'s indexes (numpy)."""
+        parts: list[np.ndarray] = []
+        while True:
+            if self.walked is not None:
+                offsets, fails, breaks = self.walked
+                i = int(np.searchsorted(offsets, pos))
+                if i < len(offsets) and offsets[i] == pos:
+                    fail = int(fails[np.searchsorted(fails, i)]) if len(fails) and \
+                        fails[-1] >= i else len(offsets)
+                    cut = int(breaks[np.searchsorted(breaks, i)])  # the last index is a break
+                    if fail <= cut:  # the header at ``fail`` ends the run, as in _framing
+                        parts.append(offsets[i:fail])
+                        break
+                    parts.append(offsets[i:cut + 1])
+                    last = int(offsets[cut])
+                    pos = last + 3 + (self.raw[last] | (self.raw[last + 1] << 8))
+            found, pos, ended = self._framing(pos)
+            parts.append(np.asarray(found, dtype=np.int64))
+            if ended:
+                break
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
     def _first_failing(self, heads: np.ndarray) -> int:
         """Index of the first header of ``heads`` (none an ``A``) that ``check`` refuses, or
@@ -257,10 +312,9 @@ class _CleanRuns:
     def take(self, pos: int, offsets: list[int], types: list[int], sizes: list[int]) -> int:
         """Append the run of headers from ``pos`` that check (subscribing each ``A``); returns
         where the run stopped."""
-        found = self._framing(pos)
-        if not found:
+        heads = self._run(pos)
+        if not len(heads):
             return pos
-        heads = np.asarray(found, dtype=np.int64)
         kinds = self.bytes[heads + 2]
         subscriptions = np.flatnonzero(kinds == _A).tolist()
         first = 0
@@ -275,7 +329,7 @@ class _CleanRuns:
             if failing < len(block):
                 return int(heads[first + failing])
             if stop == len(heads):
-                last = found[-1]
+                last = int(heads[-1])
                 return last + 3 + (self.raw[last] | (self.raw[last + 1] << 8))
             at = int(heads[stop])  # an A: its least size, then its format for what follows
             size = self.raw[at] | (self.raw[at + 1] << 8)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from flatuav.cli import main
+from flatuav.logs import ulog_salvage
 from flatuav.logs.ulog_file import UlogFile
 from flatuav.logs.ulog_salvage import spikes
 
@@ -107,3 +108,26 @@ def test_spikes_are_damage_but_sparse_topics_are_not() -> None:
     assert np.flatnonzero(spikes(hit)).tolist() == [40, 80, 99]
     sparse = np.array([5, 300, 900, 4000], dtype=np.uint64) * np.uint64(second)
     assert not spikes(sparse).any() and not spikes(steady).any()
+
+
+@pytest.mark.parametrize(("name", "seed"), [("pxrs__corrupt_format_not_utf8", None),
+                                            ("pxrs__corrupt_actuator_armed_wrong_size", None),
+                                            *CASES[:2], *CASES[-2:]])
+def test_reusing_pyulogs_headers_salvages_the_same(sample_data, tmp_path, monkeypatch, name,
+                                                   seed) -> None:
+    """The salvage walk reads the framing of the headers pyulog's walk found in numpy; without
+    them (files over MARKS_MAX_BYTES) it frames every header itself: the same messages either way."""
+    path = sample_data / "ulog" / f"{name}.ulg"
+    if seed is not None:
+        path, source = tmp_path / "damaged.ulg", path
+        _damage(source, path, seed, UlogFile(source).data_start)
+
+    def salvaged() -> tuple:
+        log = UlogFile(path)
+        return ([(d.name, d.multi_id, d.offsets.tolist()) for d in log.datasets],
+                [str(p) for p in log.problems])
+
+    reused = salvaged()
+    assert any("resynced" in p for p in reused[1])
+    monkeypatch.setattr(ulog_salvage, "MARKS_MAX_BYTES", 0)
+    assert salvaged() == reused
