@@ -92,6 +92,32 @@ class _ArrayReader(io.RawIOBase):
         super().close()
 
 
+class _PrefixReader(io.BytesIO):
+    """The file's first bytes as an in-memory file (C reads: pyulog reads the definitions message
+    by message, ~5 us a read through :class:`_ArrayReader`) that remembers where pyulog stopped."""
+
+    stopped_at = -1
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        # as _ArrayReader: a seek before the start raises (BytesIO would stop at 0), which ends
+        # pyulog's walk over damaged definitions where it ends on a file
+        base = (0, self.tell(), len(self.getbuffer()))[whence]
+        if base + offset < 0:
+            raise ValueError("negative seek position")
+        return super().seek(base + offset)
+
+    def close(self) -> None:
+        if self.stopped_at < 0:
+            self.stopped_at = self.tell()
+        super().close()
+
+
+#: pyulog parses the definitions from this many first bytes of the file (again from the whole
+#: file when it stopped within a message's reach of their end).
+DEFINITIONS_PREFIX_BYTES = 1 << 20
+_MESSAGE_REACH = 3 + 0xFFFF  # the most a message header and payload span
+
+
 class _Header:
     def __init__(self, msg_size: int, msg_type: int) -> None:
         self.msg_size = msg_size
@@ -155,10 +181,12 @@ class UlogFile:
         self.salvage = salvage
         self.buf = read_ulog_bytes(self.path)
         self.problems: list[Problem] = []
-        stream = _ArrayReader(self.buf)
+        stream = self._definitions_from_prefix()
         try:  # pyulog prints "File corruption detected ..." on stdout: recorded as a Problem instead
-            with contextlib.redirect_stdout(io.StringIO()):
-                self.ulog = ULog(stream, parse_header_only=True)
+            if stream is None:
+                stream = _ArrayReader(self.buf)
+                with contextlib.redirect_stdout(io.StringIO()):
+                    self.ulog = ULog(stream, parse_header_only=True)
         except ULogException as exc:
             raise InputError(f"{self.path}: {exc}") from None
         except (struct.error, IndexError, ValueError, KeyError, RecursionError, TypeError) as exc:
@@ -169,6 +197,24 @@ class UlogFile:
         self._walk_and_parse()
         if not self.datasets and self.data_start >= self.buf.size:
             raise InputError(f"{self.path}: header only, the log has no data section")
+
+    def _definitions_from_prefix(self) -> _PrefixReader | None:
+        """pyulog's parse of the definitions from the file's first
+        :data:`DEFINITIONS_PREFIX_BYTES` (into ``self.ulog``), when it read nothing past them: it
+        stopped more than a message's reach before their end (it reads forward, then seeks back
+        over the first data message). None: parse from the whole file."""
+        prefix = int(min(self.buf.size, DEFINITIONS_PREFIX_BYTES))
+        stream = _PrefixReader(self.buf[:prefix].tobytes())
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                ulog = ULog(stream, parse_header_only=True)
+        except (ULogException, struct.error, IndexError, ValueError, KeyError, RecursionError,
+                TypeError):
+            return None
+        if prefix < self.buf.size and stream.stopped_at + _MESSAGE_REACH > prefix:
+            return None
+        self.ulog = ulog
+        return stream
 
     def _salvage_definitions(self) -> None:
         """pyulog met damage in the definitions section: parse it again from the messages the
