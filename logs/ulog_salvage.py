@@ -19,6 +19,8 @@ _SYNC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
 _KNOWN = frozenset(b"IMPQALCDOS")
 _TYPE_BYTE = re.compile(b"[IMPQALCDOS]")
 _D, _A = ord("D"), ord("A")
+#: Files up to this size mark pyulog's headers for the salvage walk to reuse (one byte a byte).
+MARKS_MAX_BYTES = 64 << 20
 #: Smallest payload of each non-data type (pyulog's structs), bytes.
 _MIN_SIZE = {ord("I"): 2, ord("M"): 3, ord("P"): 2, ord("Q"): 3, ord("A"): 4, ord("L"): 9,
              ord("C"): 11, ord("O"): 2, ord("S"): 8}
@@ -47,7 +49,8 @@ class SalvageWalk:
 
 def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat],
                  subscribe: Callable[[int], tuple[int, DataFormat] | None],
-                 latest_us: int) -> SalvageWalk:
+                 latest_us: int, walked: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> SalvageWalk:
     """Walk ``raw[start:end]`` message by message, resyncing after every damaged record.
 
     Parameters
@@ -63,6 +66,10 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
         (or None when it does not parse), added to ``formats`` for the rest of the walk.
     latest_us:
         Latest plausible timestamp (log start + :data:`PLAUSIBLE_SPAN_US`).
+    walked:
+        Optional ``(offsets, sizes)`` of the headers pyulog's walk found in this segment
+        (:func:`flatuav.logs.ulog_scan.walk_segment`): where this walk is on them, their framing
+        is not followed again one header at a time. The result is the same without them.
 
     Notes
     -----
@@ -74,12 +81,16 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
     header that does not, the next position where two consecutive headers check is the resync
     point. A data message of an unknown ``msg_id`` is kept when the header after it checks (its
     subscription was damaged; the reader reports it as data without subscription).
+
+    The runs of headers that check are taken by :class:`_CleanRuns` (a plain loop over the
+    framing, the checks vectorised); the per-header checks below decide only where a run stops.
     """
     offsets: list[int] = []
     types: list[int] = []
     sizes: list[int] = []
     skipped: list[tuple[int, int]] = []
     truncated = None
+    runs = _CleanRuns(raw, end, formats, subscribe, latest_us, walked)
 
     def check(pos: int) -> int:
         """1: a valid header at ``pos``; 0: not one; -1: valid but cut by ``end``."""
@@ -133,6 +144,9 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
 
     pos = start
     while pos < end:
+        pos = runs.take(pos, offsets, types, sizes)
+        if pos >= end:
+            break
         state = check(pos)
         if state == 1:
             size = raw[pos] | (raw[pos + 1] << 8)
@@ -140,9 +154,7 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
             types.append(raw[pos + 2])
             sizes.append(size)
             if raw[pos + 2] == _A:
-                added = subscribe(pos)
-                if added is not None:
-                    formats[added[0]] = added[1]
+                runs.subscribe(pos)
             pos += 3 + size
             continue
         if state == -1:
@@ -164,6 +176,171 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
         pos = resume
     return SalvageWalk(np.array(offsets, dtype=np.int64), np.array(types, dtype=np.uint8),
                        np.array(sizes, dtype=np.uint16), skipped, truncated)
+
+
+class _CleanRuns:
+    """The runs of headers that :func:`salvage_walk`'s ``check`` accepts, taken at once: a plain
+    loop follows the framing (known type, size 1..10000, payload inside the segment) and numpy
+    checks the rest (each data message's ``msg_id`` subscribed, its size fitting the format, its
+    timestamp plausible; each other type's least size and the sync bytes), between subscriptions,
+    which change the formats. ~0.5 us a message instead of ~7 us; where the walk is on the
+    headers pyulog's walk found, their framing is checked in numpy too."""
+
+    def __init__(self, raw: bytes, end: int, formats: dict[int, DataFormat],
+                 subscribe: Callable[[int], tuple[int, DataFormat] | None],
+                 latest_us: int, walked: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        self.raw, self.end, self.formats, self._subscribe = raw, end, formats, subscribe
+        self.latest_us = np.uint64(latest_us)
+        self.bytes = np.frombuffer(raw, dtype=np.uint8)
+        self.known = np.zeros(1 << 16, dtype=bool)  # by msg_id: the format's fields
+        self.min_size = np.zeros(1 << 16, dtype=np.int64)
+        self.max_size = np.zeros(1 << 16, dtype=np.int64)
+        self.stamp_at = np.full(1 << 16, -1, dtype=np.int64)
+        for msg_id, fmt in formats.items():
+            self._set(msg_id, fmt)
+        self.least = np.ones(256, dtype=np.int64)  # least payload of each type
+        for kind, least in _MIN_SIZE.items():
+            self.least[kind] = least
+        self.type_ok = bytes(kind in _KNOWN for kind in range(256))
+        self.walked = None
+        self.marks: bytes | None = None  # 1 at each header pyulog's walk found
+        if walked is not None and len(walked[0]) and len(raw) <= MARKS_MAX_BYTES:
+            self._index_walked(*walked)
+
+    def _index_walked(self, offsets: np.ndarray, sizes: np.ndarray) -> None:
+        """Where the framing of pyulog's headers holds (``fails``) and where the next header is
+        not right after one (``breaks``), as sorted indexes."""
+        offsets = np.asarray(offsets, dtype=np.int64)
+        sizes = np.asarray(sizes, dtype=np.int64)
+        kinds = self.bytes[np.minimum(offsets + 2, len(self.bytes) - 1)]
+        ends = offsets + 3 + sizes
+        framed = ((sizes != 0) & (sizes <= 10000) & (ends <= self.end)
+                  & np.frombuffer(self.type_ok, dtype=bool)[kinds] & ~((kinds == _D) & (sizes < 2)))
+        chained = np.zeros(len(offsets), dtype=bool)
+        chained[:-1] = offsets[1:] == ends[:-1]
+        self.walked = (offsets, np.flatnonzero(~framed), np.flatnonzero(~chained))
+        marks = np.zeros(len(self.raw), dtype=np.uint8)
+        marks[offsets] = 1
+        self.marks = marks.tobytes()
+
+    def _set(self, msg_id: int, fmt: DataFormat) -> None:
+        self.known[msg_id] = True
+        self.min_size[msg_id], self.max_size[msg_id] = fmt.min_size, fmt.max_size
+        self.stamp_at[msg_id] = fmt.timestamp_offset
+
+    def subscribe(self, pos: int) -> None:
+        """The ``A`` message at ``pos`` was accepted: its format holds for the messages after it."""
+        added = self._subscribe(pos)
+        if added is not None:
+            self.formats[added[0]] = added[1]
+            self._set(*added)
+
+    def _framing(self, pos: int) -> tuple[list[int], int, bool]:
+        """Headers from ``pos`` whose type is known, size 1..10000 (data: 2 or more), payload
+        inside the segment: (headers, where it stopped, whether at a header that is none of
+        that). It stops early, on a header pyulog's walk found (after the first)."""
+        raw, end, type_ok, marks = self.raw, self.end, self.type_ok, self.marks
+        found: list[int] = []
+        append = found.append
+        while pos + 3 <= end:
+            if marks is not None and found and marks[pos]:
+                return found, pos, False
+            size = raw[pos] | (raw[pos + 1] << 8)
+            kind = raw[pos + 2]
+            after = pos + 3 + size
+            if not type_ok[kind] or size == 0 or size > 10000 or after > end or (
+                    kind == _D and size < 2):
+                break
+            append(pos)
+            pos = after
+        return found, pos, True
+
+    def _run(self, pos: int) -> np.ndarray:
+        """:meth:`_framing` from ``pos`` to its end, as an array: on the headers pyulog's walk
+        found, their framing is read from :meth:`_index_walked`'s indexes (numpy)."""
+        parts: list[np.ndarray] = []
+        while True:
+            if self.walked is not None:
+                offsets, fails, breaks = self.walked
+                i = int(np.searchsorted(offsets, pos))
+                if i < len(offsets) and offsets[i] == pos:
+                    fail = int(fails[np.searchsorted(fails, i)]) if len(fails) and \
+                        fails[-1] >= i else len(offsets)
+                    cut = int(breaks[np.searchsorted(breaks, i)])  # the last index is a break
+                    if fail <= cut:  # the header at ``fail`` ends the run, as in _framing
+                        parts.append(offsets[i:fail])
+                        break
+                    parts.append(offsets[i:cut + 1])
+                    last = int(offsets[cut])
+                    pos = last + 3 + (self.raw[last] | (self.raw[last + 1] << 8))
+            found, pos, ended = self._framing(pos)
+            parts.append(np.asarray(found, dtype=np.int64))
+            if ended:
+                break
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+    def _first_failing(self, heads: np.ndarray) -> int:
+        """Index of the first header of ``heads`` (none an ``A``) that ``check`` refuses, or
+        ``len(heads)``."""
+        data = self.bytes
+        sizes = data[heads].astype(np.int64) | (data[heads + 1].astype(np.int64) << 8)
+        kinds = data[heads + 2]
+        ok = sizes >= self.least[kinds]
+        is_d = kinds == _D
+        if is_d.any():
+            at = heads[is_d]
+            ids = data[at + 3].astype(np.int64) | (data[at + 4].astype(np.int64) << 8)
+            payload = sizes[is_d] - 2
+            fits = self.known[ids] & (self.min_size[ids] <= payload) & (payload <= self.max_size[ids])
+            stamp_at = at + 5 + self.stamp_at[ids]
+            stamped = (self.stamp_at[ids] >= 0) & (stamp_at + 8 <= self.end)
+            if stamped.any():
+                where = stamp_at[stamped]
+                stamps = data[where[:, None] + np.arange(8)].copy().view("<u8").reshape(-1)
+                late = np.zeros(len(at), dtype=bool)
+                late[stamped] = stamps > self.latest_us
+                fits &= ~late
+            ok[is_d] &= fits
+        is_s = kinds == ord("S")
+        if is_s.any():
+            at = heads[is_s]
+            sync = data[at[:, None] + 3 + np.arange(8)]
+            ok[is_s] &= (sync == np.frombuffer(_SYNC, dtype=np.uint8)).all(axis=1)
+        failing = np.flatnonzero(~ok)
+        return int(failing[0]) if len(failing) else len(heads)
+
+    def take(self, pos: int, offsets: list[int], types: list[int], sizes: list[int]) -> int:
+        """Append the run of headers from ``pos`` that check (subscribing each ``A``); returns
+        where the run stopped."""
+        heads = self._run(pos)
+        if not len(heads):
+            return pos
+        kinds = self.bytes[heads + 2]
+        subscriptions = np.flatnonzero(kinds == _A).tolist()
+        first = 0
+        for stop in [*subscriptions, len(heads)]:
+            block = heads[first:stop]
+            failing = self._first_failing(block) if len(block) else 0
+            taken = heads[first:first + failing] if len(block) else block
+            offsets.extend(taken.tolist())
+            types.extend(kinds[first:first + len(taken)].tolist())
+            sizes.extend((self.bytes[taken].astype(np.int64)
+                          | (self.bytes[taken + 1].astype(np.int64) << 8)).tolist())
+            if failing < len(block):
+                return int(heads[first + failing])
+            if stop == len(heads):
+                last = int(heads[-1])
+                return last + 3 + (self.raw[last] | (self.raw[last + 1] << 8))
+            at = int(heads[stop])  # an A: its least size, then its format for what follows
+            size = self.raw[at] | (self.raw[at + 1] << 8)
+            if size < _MIN_SIZE[_A]:
+                return at
+            offsets.append(at)
+            types.append(_A)
+            sizes.append(size)
+            self.subscribe(at)
+            first = stop + 1
+        return pos  # not reached
 
 
 def _median(values: np.ndarray) -> float:
