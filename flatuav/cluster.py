@@ -66,6 +66,20 @@ def _quiet_logs() -> None:
                      "distributed.admin.system-monitor.gil.enabled": False})
 
 
+#: Dask settings of the embedded cluster's workers: their statistical profiler (a thread walking
+#: every thread's stack each 10 ms) off, the event loop's tick monitor at 1 s instead of 20 ms and
+#: the system monitor at 5 s instead of 0.5 s. Each of them takes the GIL on its own thread; a
+#: ``builtin`` run (the vehicle, MAVSDK and the pilot handing the GIL to each other thousands of
+#: times a second) ran 8.3 % longer in a default worker than in a plain process, 2.8 % with these
+#: (the median of 20 runs each, interleaved, load 1.4). Dask's overhead per ``builtin`` run
+#: (BENCHMARKS.md "campaign", load 1.4-1.8): +408 ms (30.3 %) without them, +47 ms (3.1 %) with.
+#: For workers of your own: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` and so on in
+#: their environment.
+EMBEDDED_WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                          "distributed.admin.tick.interval": "1000ms",
+                          "distributed.admin.system-monitor.interval": "5000ms"}
+
+
 @contextmanager
 def dask_client(scheduler: str | None = None, workers: int = 0,
                 resources: dict[str, float] | None = None,
@@ -118,14 +132,17 @@ def dask_client(scheduler: str | None = None, workers: int = 0,
     n = workers or os.cpu_count() or 1
     if not 1 <= n <= MAX_WORKERS:
         raise InputError(f"--workers {workers}: must be 1..{MAX_WORKERS}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, host="127.0.0.1",
-                           resources=dict(resources or {}) or None,
-                           # the scheduler's HTTP routes (no dashboard) on a free port, not 8787
-                           scheduler_kwargs={"allowed_failures": allowed_failures,
-                                             "dashboard": False,
-                                             "dashboard_address": "127.0.0.1:0"},
-                           silence_logs=logging.ERROR)
+    import dask
+
+    with dask.config.set(EMBEDDED_WORKER_CONFIG):  # the nannies hand it to their workers
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, host="127.0.0.1",
+                               resources=dict(resources or {}) or None,
+                               # the scheduler's HTTP routes (no dashboard) on a free port, not 8787
+                               scheduler_kwargs={"allowed_failures": allowed_failures,
+                                                 "dashboard": False,
+                                                 "dashboard_address": "127.0.0.1:0"},
+                               silence_logs=logging.ERROR)
     try:
         client = Client(cluster, set_as_default=False)
         try:

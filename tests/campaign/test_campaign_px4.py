@@ -302,3 +302,22 @@ def test_the_px4_example_campaign_is_a_valid_spec_for_this_build(px4_build):
         assert spec.backend == "px4" and spec.runs >= 20
         assert Path(spec.px4).resolve() == (named if px4 is None else px4_build.resolve())
         assert spec.vary["sensors.imu_noise_scale"].args == (1.0,)
+
+
+def test_the_embedded_clusters_workers_run_without_dasks_gil_taking_monitors():
+    """The profiler, the tick monitor and the system monitor each take the GIL on a thread of
+    their own; a ``builtin`` run in a default worker ran 8.3 % longer than in a plain process.
+    The embedded cluster's workers run with them off or slowed (flatuav.cluster), and this
+    process's own settings are left as they were."""
+    import dask
+    import distributed  # noqa: F401 - its settings' defaults
+
+    from flatuav.cluster import EMBEDDED_WORKER_CONFIG, dask_client
+
+    keys = list(EMBEDDED_WORKER_CONFIG)
+    before = {key: dask.config.get(key) for key in keys}
+    with dask_client(None, 1) as (client, _info):
+        (seen,) = client.run(lambda: {key: dask.config.get(key) for key in keys}).values()
+    assert seen == EMBEDDED_WORKER_CONFIG
+    assert before["distributed.worker.profile.enabled"] is True  # Dask's default, here too
+    assert {key: dask.config.get(key) for key in keys} == before
