@@ -1,8 +1,6 @@
 """Flight logs: ULog, MAVLink tlog and ArduPilot DataFlash to MCAP, one reader for every log, replay
-in Rerun (PX4 NED / FRD). Public API: :func:`open_log` (-> :class:`FlightLog`),
-:class:`flatuav.logs.mcap_writer.LogWriter`, :mod:`flatuav.logs.px4_topics`; imports only the stdlib
-(each name loads on first use: ``flatuav convert`` never needs the reader's classes).
-"""
+in Rerun (PX4 NED / FRD). API: :func:`open_log` (-> :class:`FlightLog`), :class:`flatuav.logs.mcap_writer.LogWriter`,
+:mod:`flatuav.logs.px4_topics`; each name loads on first use (``flatuav convert`` needs few)."""
 
 from typing import TYPE_CHECKING
 

@@ -20,7 +20,9 @@ try:
 except ImportError:  # pragma: no cover - mcap depends on it
     zstandard = None
 
-from ._mcap_records import (
+from .cdr import CDR_HEADER, ParsedSchema, encode_fixed, fixed_layout, ros2msg_text
+from .conventions import META_RECORDING
+from .mcap_records import (
     Opcode,
     PendingRecords,
     channel_record,
@@ -39,8 +41,6 @@ from ._mcap_records import (
     statistics_record,
     summary_offset_record,
 )
-from .cdr import CDR_HEADER, ParsedSchema, encode_fixed, fixed_layout, ros2msg_text
-from .conventions import META_RECORDING
 from .px4_topics import PX4_FORMATS, Field, flat_field_names, schema_name, topic_name
 from .ulog_scan import gather_segments
 

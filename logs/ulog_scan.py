@@ -1,9 +1,6 @@
-"""Walk the message headers of a ULog data section exactly as pyulog 1.3.0 does, and gather bytes.
-
-Kernels are plain Python and numpy; numba-compiled (cached) ones for data sections of
-:data:`CLEAN_MAX_BYTES` or more, damage that defeats the plain walk, or gathers of
-:data:`JIT_MIN_BYTES` or more.
-"""
+"""Walk the message headers of a ULog data section exactly as pyulog 1.3.0 does, and gather bytes:
+plain Python and numpy, numba-compiled (cached) kernels for sections of :data:`CLEAN_MAX_BYTES` or
+more, damage that defeats the plain walk, or gathers of :data:`JIT_MIN_BYTES` or more."""
 
 from __future__ import annotations
 

@@ -1,9 +1,6 @@
-"""Byte encoding of MCAP records (MCAP spec, "Records"), for the writer: the same bytes as
-``mcap.records``' ``write`` methods, without importing ``mcap.records`` (its twenty dataclasses are
-~15 ms of every ``flatuav convert``'s start-up).
-
-Message records of a batch of one channel are built with numpy at once. Times are ns; bytes only.
-"""
+"""Byte encoding of MCAP records (MCAP spec, "Records") for the writer: the bytes of ``mcap.records``'
+``write`` methods without importing it (its dataclasses were ~15 ms of each ``flatuav convert``'s
+start-up); a batch of one channel's messages is built with numpy at once. Times in ns."""
 
 from __future__ import annotations
 
