@@ -527,7 +527,10 @@ class HilBridge:
                 self.relay.ping_again()  # the clock stands still: only a lost datagram is waited for
                 now = time.monotonic()
                 after = NUDGE_AGAIN_S if now - self._nudged_wall < NUDGE_AGAIN_WITHIN_S else NUDGE_AFTER_S
-                if (self.relay.waiting_for_px4 and now - started > after
+                # only a hold for PX4 to read something; a client's hold at a time stays put
+                with self._hold:
+                    for_px4 = self._hold_setpoint is not None or self._hold_request is not None
+                if (for_px4 and self.relay.waiting_for_px4 and now - started > after
                         and self.relay.px4_silent_s() > after):
                     # PX4 reads nothing while its clock stands still: one step on, then hold again
                     self.stats.nudges_s.append(round(self.t_s, 6))

@@ -251,6 +251,10 @@ def test_px4_silent_while_its_clock_is_held_gets_one_step_and_answers(answers, m
         client.sendto(gcs.set_position_target_local_ned_encode(
             1, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, 0.5, 0.25, -2.0, 0, 0, 0, 0, 0, 0, 0, 0).pack(gcs),
             (host, int(port)))
+        silent_from = time.monotonic()  # PX4 leaves the setpoint's PING unanswered from here
+        if answers != "at once":  # a client's hold at a time is never stepped on, PX4 silent or not
+            time.sleep(NUDGE_AFTER_S + 0.5)
+            assert bridge.stats.nudges_s == [] and bridge.t_s == pytest.approx(0.5)
         started = time.monotonic()
         bridge.run_until(0.6, setpoint_ned_m=(0.5, 0.25, -2.0))
         if answers == "never":  # nudged every NUDGE_AFTER_S, then the hold's limit
@@ -270,7 +274,7 @@ def test_px4_silent_while_its_clock_is_held_gets_one_step_and_answers(answers, m
         assert bridge.relay.acknowledged((0.5, 0.25, -2.0))
         if answers == "once the clock moved":
             assert bridge.stats.nudges_s == [pytest.approx(0.5)]  # one step, then PX4 answered
-            assert waited >= NUDGE_AFTER_S
+            assert time.monotonic() - silent_from >= NUDGE_AFTER_S
         # PX4's clock when it read the setpoint (the last HIL_SENSOR's time): held, the one
         # before t = 0.5; nudged, one step later
         read_at = bridge.relay.stats.setpoints_read[-1][4]
