@@ -60,9 +60,12 @@ def hover_rate(sim_s: float = 60.0) -> tuple[float, float, float, float, float]:
     from lockstep start."""
     from flatuav.demo_px4 import free_px4_instance
     from flatuav.hil.bridge import BridgeConfig, HilBridge
+    from flatuav.hil.bridge.px4_process import FLIGHT_LINKS, Px4Process
 
-    bridge = HilBridge(BridgeConfig(px4_dir=PX4_BUILD, instance=free_px4_instance(), speed=0,
-                                    duration_s=None, connect_timeout_s=90))
+    instance = free_px4_instance()
+    bridge = HilBridge(BridgeConfig(instance=instance, speed=0, duration_s=None, connect_timeout_s=90))
+    # PX4 as a flight starts it (campaign, demo): the API link alone (FLIGHT_LINKS)
+    bridge.px4 = Px4Process(PX4_BUILD, instance, bridge.port, 10016, mavlink_links=FLIGHT_LINKS)
     marks: dict[str, float] = {}
 
     def on_step(t_s: float) -> None:
@@ -203,9 +206,10 @@ def run() -> str:
         + ", ".join(f"{name} {ms * 1e3:.1f}" for name, ms in sorted(
             PX4_THREADS.items(), key=lambda kv: -kv[1])[:12])
         + ". `sim_rcv`/`sim_send` are simulator_mavlink (our HIL messages in, its actuator "
-          "outputs out), `wq:INS0` EKF2, `wq:rate_ctrl` the rate controller, `mavlink_if0..3` "
-          "PX4's four MAVLink links (GCS, API, payload, gimbal: px4-rc.mavlink), streaming "
-          "telemetry on PX4's clock whether or not a client listens.",
+          "outputs out), `wq:INS0` EKF2, `wq:rate_ctrl` the rate controller, `mavlink_if0` "
+          "PX4's API link, the one MAVLink link a flight starts (px4_process.FLIGHT_LINKS; "
+          "PX4's px4-rc.mavlink has four: GCS, API, payload, gimbal, each streaming telemetry "
+          "on PX4's clock whether or not a client listens).",
         "",
         "When PX4 read each moving offboard setpoint (take-off ramp and plan, 50 Hz), on its own "
         "clock, against the step it was sent for (0 = read before that step's HIL_SENSOR; from "

@@ -11,7 +11,7 @@ import math
 import shutil
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -103,6 +103,10 @@ class Px4Flight:
     #: Whether the plan's acceleration setpoints carried the drag feed-forward (see
     #: :func:`run_px4_flight`'s ``drag_feedforward``).
     drag_feedforward: bool = False
+    #: The MAVLink links PX4 ran (:func:`run_px4_flight`'s ``mavlink_links``) and, when one of them
+    #: was the GCS link, (the UDP port PX4 listened on, the UDP port it sent to) for QGroundControl.
+    mavlink_links: tuple[str, ...] = ()
+    gcs_link_ports: tuple[int, int] | None = None
 
     @property
     def rate(self) -> float:
@@ -165,6 +169,7 @@ def run_px4_flight(
     vehicle: Any | None = None,
     hold_clock: bool = True,
     drag_feedforward: bool | None = None,
+    mavlink_links: Collection[str] | None = None,
 ) -> Px4Flight:
     """One flight of ``plan`` on real PX4 SITL (none_iris) flying our plant through ``flatuav hil``
     in lockstep; what happened is returned, not raised (``failure``).
@@ -218,6 +223,12 @@ def run_px4_flight(
         The bridge holds PX4's lockstep clock at each setpoint's time until PX4 has read that
         setpoint (see Notes). ``False``: the pilot chases the clock as it runs (for measuring
         what the hold prevents).
+    mavlink_links:
+        The MAVLink links PX4 starts (:data:`flatuav.hil.bridge.px4_process.MAVLINK_LINKS`);
+        default :data:`~flatuav.hil.bridge.px4_process.FLIGHT_LINKS`, the API link alone, which
+        the pilot uses: PX4's GCS, payload and gimbal links encode their streams on every step
+        whether or not anyone listens. Add ``"gcs"`` to watch the flight in QGroundControl
+        (``Px4Flight.gcs_link_ports`` says where).
 
     Returns
     -------
@@ -268,7 +279,7 @@ def run_px4_flight(
     """
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.geodesy import PX4_SITL_HOME, geodetic_to_ned
-    from flatuav.hil.bridge.px4_process import Px4Process, px4_binary
+    from flatuav.hil.bridge.px4_process import FLIGHT_LINKS, Px4Process, check_links, px4_binary
 
     px4_binary(Path(px4_dir))  # InputError before anything starts
     out.mkdir(parents=True, exist_ok=True)
@@ -277,8 +288,9 @@ def run_px4_flight(
     geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
     if vehicle is None:
         vehicle = getattr(plan, "vehicle", None)
+    links = check_links(FLIGHT_LINKS if mavlink_links is None else mavlink_links)
     bridge = _reserve_bridge(instance, Path(px4_dir) if own_ports else None, speed, geo, mcap,
-                             conditions, vehicle)
+                             conditions, vehicle, links)
     flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan,
                        instance=bridge.cfg.instance, hold_clock=hold_clock)
     wall0 = time.monotonic()
@@ -293,7 +305,9 @@ def run_px4_flight(
         shutil.rmtree(out / "px4", ignore_errors=True)
         bridge.px4 = Px4Process(Path(px4_dir), bridge.cfg.instance, bridge.port, 10016,
                                 workdir=out / "px4", mavlink_ports=bridge.cfg.mavlink_ports,
-                                die_with_thread=True)
+                                die_with_thread=True, mavlink_links=links)
+        flight.mavlink_links = links
+        flight.gcs_link_ports = bridge.px4.gcs_link_ports
 
         def serve() -> None:
             try:
@@ -413,7 +427,7 @@ def plan_drag_acceleration(plan: Any, stream: Any) -> np.ndarray:
 
 
 def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: float, home: Any, mcap: Path,
-                    conditions: Any, vehicle: Any):
+                    conditions: Any, vehicle: Any, links: Collection[str] | None = None):
     """A bridge listening on TCP 4560 + N for a free PX4 instance N (the bound port is the
     reservation: a second run on this machine cannot get the same N), relaying PX4's API link
     (on the ports of its own map, from the build ``own_ports_of``, when given)."""
@@ -425,7 +439,7 @@ def _reserve_bridge(instance: int | None, own_ports_of: Path | None, speed: floa
     own_ports = own_ports_of is not None
 
     def make(n: int):
-        ports = mavlink_port_map(own_ports_of) if own_ports_of is not None else None
+        ports = mavlink_port_map(own_ports_of, links) if own_ports_of is not None else None
         return HilBridge(BridgeConfig(instance=n, speed=speed, home=home, record=mcap, connect_timeout_s=90.0,
                                       vehicle=vehicle, offboard_relay=True, mavlink_ports=ports,
                                       conditions=conditions if conditions is not None else FlightConditions()))

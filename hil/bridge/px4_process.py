@@ -15,6 +15,7 @@ import struct
 import subprocess
 import tempfile
 import time
+from collections.abc import Collection
 from pathlib import Path
 
 from flatuav.errors import InputError, VehicleError
@@ -23,6 +24,7 @@ BUILD = Path("build") / "px4_sitl_default"
 #: Environment variable naming a ``px4_sitl_default`` build folder (tests, ``make demo-px4``).
 PX4_BUILD_ENV = "FLATUAV_PX4_BUILD"
 API_PORT = 14540  # + N: PX4's onboard/API link sends here (etc/init.d-posix/px4-rc.mavlink)
+GCS_PORT = 14550  # PX4's GCS link sends here (mavlink_main.cpp's default remote port): QGroundControl
 READY_TEXT = "Ready for takeoff!"  # commander's health report once it may arm
 MAVLINK_SCRIPT = "px4-rc.mavlink"  # etc/init.d-posix: rcS sources it from PATH ("user defined ... can be in PATH")
 #: ``name=$((BASE+px4_instance))`` port assignments of px4-rc.mavlink (PX4 v1.14)
@@ -30,7 +32,27 @@ _PORT_LINE = re.compile(r"^(\s*)(udp_\w+_port_\w+)=\$\(\((\d+)\+px4_instance\)\)
 #: the override that sends every instance above 9 to the same UDP 14549
 _SHARED_PORT_LINE = re.compile(r"^\s*\[ \"\$px4_instance\" -gt 9 \] && udp_\w+=\d+")
 _GCS_START = re.compile(r"^(mavlink start -x -u \$udp_gcs_port_local\b)(?!.*\s-o\s)")
+#: a ``mavlink start`` / ``mavlink stream`` line and the port variable it names with ``-u``
+_MAVLINK_LINE = re.compile(r"^\s*mavlink \w+ .*-u\s+\$(udp_\w+_port_local)\b")
 PR_SET_PDEATHSIG = 1
+#: PX4 SITL's MAVLink links (etc/init.d-posix/px4-rc.mavlink, v1.14) by flatuav's name for each, and
+#: the prefix of its port variables (``<prefix>_local`` is the UDP port PX4 listens on, ``-u``):
+#: ``gcs`` normal mode with the script's 50 Hz streams, sending to UDP 14550 (QGroundControl);
+#: ``api`` onboard mode, the API/offboard link MAVSDK uses; ``payload`` onboard mode at 4000 B/s
+#: for a camera; ``gimbal`` gimbal mode; ``sih`` only with PX4's own SIH simulator (its display).
+MAVLINK_LINKS: dict[str, str] = {
+    "gcs": "udp_gcs_port",
+    "api": "udp_offboard_port",
+    "payload": "udp_onboard_payload_port",
+    "gimbal": "udp_onboard_gimbal_port",
+    "sih": "udp_sihsim_port",
+}
+#: The links a flight flatuav drives itself starts (a campaign run, ``make demo-px4``, the
+#: benchmarks, the tests): only the API link its MAVSDK pilot uses. A MAVLink link encodes and
+#: sends its streams on PX4's clock whether or not anyone listens (see :func:`write_mavlink_script`),
+#: so each link nobody uses costs CPU on every simulated second. ``flatuav hil --px4`` started by
+#: hand keeps PX4's own four links and ports, so that QGroundControl finds PX4 as it always does.
+FLIGHT_LINKS: tuple[str, ...] = ("api",)
 
 
 def px4_build_dir(px4_dir: Path) -> Path:
@@ -57,7 +79,13 @@ def px4_binary(px4_dir: Path) -> Path:
 
 
 def _port_free(port: int, kind: int) -> bool:
+    """True when ``port`` (UDP or TCP) can be bound on 127.0.0.1 as its user binds it: a TCP port
+    with SO_REUSEADDR, as the bridge's listener (hil/bridge/server.py), so that the connections a
+    finished run left in TIME_WAIT (60 s) do not take its instance, while a port someone listens
+    on still does."""
     with socket.socket(socket.AF_INET, kind) as s:
+        if kind == socket.SOCK_STREAM:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
@@ -90,41 +118,111 @@ def free_udp_ports(count: int) -> list[int]:
             sock.close()
 
 
-def mavlink_port_map(px4_dir: Path) -> dict[str, int]:
+def link_of(variable: str) -> str | None:
+    """The link (a key of :data:`MAVLINK_LINKS`) a port variable of ``px4-rc.mavlink`` belongs to
+    (``udp_gcs_port_local`` -> ``"gcs"``); None for a variable of no known link."""
+    for name, prefix in MAVLINK_LINKS.items():
+        if variable.startswith(prefix + "_"):
+            return name
+    return None
+
+
+def check_links(links: Collection[str]) -> tuple[str, ...]:
+    """``links`` as a tuple in :data:`MAVLINK_LINKS` order; InputError naming an unknown one."""
+    unknown = sorted(set(links) - set(MAVLINK_LINKS))
+    if unknown:
+        raise InputError(f"unknown PX4 MAVLink link(s) {', '.join(unknown)} "
+                         f"(known: {', '.join(MAVLINK_LINKS)})")
+    return tuple(name for name in MAVLINK_LINKS if name in set(links))
+
+
+def mavlink_port_map(px4_dir: Path, links: Collection[str] | None = None) -> dict[str, int]:
     """A fresh port for every UDP port variable of the build's ``px4-rc.mavlink`` (PX4 v1.14:
     ``udp_offboard_port_local/remote``, ``udp_onboard_payload_port_*``, ``udp_onboard_gimbal_port_*``,
     ``udp_gcs_port_local``, ``udp_sihsim_port_*``) plus ``udp_gcs_port_remote`` (PX4 sends its GCS
     link to UDP 14550 unless told). ``udp_offboard_port_remote`` is where PX4 sends the API link: the
-    MAVSDK side listens there."""
+    MAVSDK side listens there.
+
+    ``links`` (names of :data:`MAVLINK_LINKS`; None: every link): only the variables of these
+    links get a port (the API link's always do: every flatuav client talks to PX4 through it)."""
+    wanted = set(MAVLINK_LINKS) if links is None else set(check_links(links)) | {"api"}
     text = (px4_build_dir(px4_dir) / "etc" / "init.d-posix" / MAVLINK_SCRIPT).read_text()
     names = [m.group(2) for line in text.splitlines() if (m := _PORT_LINE.match(line))]
     if "udp_offboard_port_remote" not in names:
         raise InputError(f"{px4_dir}: its {MAVLINK_SCRIPT} sets no udp_offboard_port_remote "
                          f"(not PX4 v1.14's): cannot give PX4 a port map of its own")
     names.append("udp_gcs_port_remote")
+    names = [name for name in names if link_of(name) in wanted]
     return dict(zip(names, free_udp_ports(len(names)), strict=True))
 
 
-def write_mavlink_script(px4_dir: Path, bin_dir: Path, ports: dict[str, int]) -> Path:
-    """The build's ``px4-rc.mavlink`` with the ports of ``ports`` (:func:`mavlink_port_map`), in
-    ``bin_dir``: PX4 puts its binary's folder first on PATH and rcS sources ``px4-rc.mavlink`` from
-    PATH (``etc/init.d-posix/rcS``: "user defined mavlink streams for instances can be in PATH"),
-    so this copy replaces the build's for one instance. The streams and modes stay PX4's; only the
-    ports change, and the instance > 9 rule that sends every API link to UDP 14549 is dropped."""
+def write_mavlink_script(px4_dir: Path, bin_dir: Path, ports: dict[str, int] | None,
+                         links: Collection[str] | None = None) -> Path:
+    """The build's ``px4-rc.mavlink`` with the ports of ``ports`` (:func:`mavlink_port_map`) and
+    only the links ``links``, in ``bin_dir``.
+
+    PX4 puts its binary's folder first on PATH and rcS sources ``px4-rc.mavlink`` from PATH
+    (``etc/init.d-posix/rcS``: "user defined mavlink streams for instances can be in PATH"), so
+    this copy replaces the build's for one instance.
+
+    Parameters
+    ----------
+    px4_dir:
+        The PX4 build (its script is the template).
+    bin_dir:
+        The run's private ``bin/`` (:func:`link_commands`).
+    ports:
+        The run's own UDP ports; the instance > 9 rule that sends every API link to UDP 14549 is
+        then dropped. None: PX4's own ports (``BASE + px4_instance``), lines as they are.
+    links:
+        Names of :data:`MAVLINK_LINKS` to start (None: every link of the script). The
+        ``mavlink start`` and ``mavlink stream`` lines of the others (found by the port variable
+        their ``-u`` names) are left out; the streams and modes of the links kept stay PX4's,
+        line for line (MAVSDK sets its own rates on the API link).
+
+    Notes
+    -----
+    Why a link nobody listens to costs CPU (``src/modules/mavlink/mavlink_main.cpp``, v1.14):
+    each link is a thread whose ``task_main`` loop sleeps ``_main_loop_delay`` (``MAIN_LOOP_DELAY *
+    1000 / datarate``, clamped to ``MAVLINK_MIN_INTERVAL``: about 1 kHz for the script's 4 MB/s
+    and 400 kB/s links) with ``px4_usleep``, on the lockstep clock in SITL, and on every pass
+    updates every stream of its mode (``configure_streams_to_default``: some 50 streams in
+    onboard mode, ATTITUDE at 100 Hz, HIGHRES_IMU and GLOBAL_POSITION_INT at 50 Hz ...). On UDP
+    ``get_free_tx_buf`` always answers 15000 bytes and ``send_finish`` calls ``sendto`` to the remote
+    port (``init_udp`` sets it to 127.0.0.1 and ``-o``) whether a partner is there or not: no
+    partner saves no encoding, so the work per simulated second is the same with or without a
+    client, and a link nobody can reach (fresh ports) is pure cost.
+    """
+    keep = set(MAVLINK_LINKS) if links is None else set(check_links(links))
     lines = []
     source = px4_build_dir(px4_dir) / "etc" / "init.d-posix" / MAVLINK_SCRIPT
     for line in source.read_text().splitlines():
-        if _SHARED_PORT_LINE.match(line):
+        if ports and _SHARED_PORT_LINE.match(line):
             continue
         if (m := _PORT_LINE.match(line)) is not None:
-            line = f"{m.group(1)}{m.group(2)}={ports[m.group(2)]}"
-        elif (m := _GCS_START.match(line)) is not None:
-            line = line.replace(m.group(1), f"{m.group(1)} -o {ports['udp_gcs_port_remote']}", 1)
+            if link_of(m.group(2)) not in keep:
+                line = _left_out(line, link_of(m.group(2)))
+            elif ports:
+                line = f"{m.group(1)}{m.group(2)}={ports[m.group(2)]}"
+        elif (m := _MAVLINK_LINE.match(line)) is not None:
+            if link_of(m.group(1)) not in keep:
+                line = _left_out(line, link_of(m.group(1)))
+            if ports and (g := _GCS_START.match(line)) is not None:
+                line = line.replace(g.group(1), f"{g.group(1)} -o {ports['udp_gcs_port_remote']}", 1)
         lines.append(line)
-    lines.insert(1, f"# flatuav: {source} with this run's own UDP ports")
+    what = "this run's own UDP ports" if ports else "PX4's own UDP ports"
+    lines.insert(1, f"# flatuav: {source} with {what}, links: {', '.join(sorted(keep, key=list(MAVLINK_LINKS).index))}")
     out = bin_dir / MAVLINK_SCRIPT
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def _left_out(line: str, link: str | None) -> str:
+    """What stands for a line of a link not started: a no-op ``:`` with its indent, so that a
+    block left with nothing else (``if [ "$PX4_SIMULATOR" = "sihsim" ]; then ... fi``) stays
+    valid shell."""
+    indent = line[:len(line) - len(line.lstrip())]
+    return f"{indent}: # flatuav: {link} link not started: {line.strip()}"
 
 
 def link_commands(binary: Path, workdir: Path) -> Path:
@@ -291,6 +389,9 @@ class Px4Process:
         This instance's own UDP ports (:func:`mavlink_port_map`), written into its own copy of
         ``px4-rc.mavlink`` (:func:`write_mavlink_script`); None: PX4's (14540 + N ...; every
         instance above 9 sends its API link to 14549).
+    mavlink_links:
+        The MAVLink links PX4 starts (names of :data:`MAVLINK_LINKS`, e.g. :data:`FLIGHT_LINKS`),
+        in a ``px4-rc.mavlink`` of its own; None: every link of the build's script.
     die_with_thread:
         PR_SET_PDEATHSIG(SIGKILL): the kernel kills PX4 when the thread that started it ends (with
         its process: a worker that dies takes its PX4 along). Start it from a thread that lives as
@@ -299,7 +400,8 @@ class Px4Process:
 
     def __init__(self, px4_dir: Path, instance: int, hil_port: int | None = None, autostart: int = 10016,
                  extra_env: dict[str, str] | None = None, workdir: Path | None = None,
-                 mavlink_ports: dict[str, int] | None = None, die_with_thread: bool = False) -> None:  # fmt: skip
+                 mavlink_ports: dict[str, int] | None = None, die_with_thread: bool = False,
+                 mavlink_links: Collection[str] | None = None) -> None:  # fmt: skip
         self.binary = px4_binary(px4_dir)
         self.instance = int(instance)
         self.etc = Path(os.path.abspath(self.binary.parent.parent / "etc"))  # PX4 chdirs to -w first
@@ -310,8 +412,10 @@ class Px4Process:
             self.workdir.mkdir(parents=True, exist_ok=True)
         run_binary = self._link_commands()
         self.mavlink_ports = dict(mavlink_ports) if mavlink_ports else None
-        if self.mavlink_ports:
-            write_mavlink_script(px4_dir, run_binary.parent, self.mavlink_ports)
+        #: the links PX4 starts (every link of the build's script when None was asked for)
+        self.mavlink_links = check_links(mavlink_links) if mavlink_links is not None else None
+        if self.mavlink_ports or self.mavlink_links is not None:
+            write_mavlink_script(px4_dir, run_binary.parent, self.mavlink_ports, self.mavlink_links)
         env = dict(os.environ)
         env.update({"PX4_SYS_AUTOSTART": str(autostart), "HOME": str(self.workdir)})
         if autostart == 10016:
@@ -335,6 +439,17 @@ class Px4Process:
     def api_port(self) -> int:
         """The UDP port PX4 sends its API link to (where MAVSDK listens)."""
         return api_link_ports(self.instance, self.mavlink_ports)[1]
+
+    @property
+    def gcs_link_ports(self) -> tuple[int, int] | None:
+        """(the UDP port PX4's GCS link listens on, the UDP port it sends to), or None when this
+        PX4 starts no GCS link: ``udp_gcs_port_local`` (18570 + N) and 14550 (PX4's default
+        remote, where QGroundControl listens), or the ports of the run's own map."""
+        if self.mavlink_links is not None and "gcs" not in self.mavlink_links:
+            return None
+        if self.mavlink_ports and "udp_gcs_port_local" in self.mavlink_ports:
+            return self.mavlink_ports["udp_gcs_port_local"], self.mavlink_ports["udp_gcs_port_remote"]
+        return 18570 + self.instance, GCS_PORT
 
     @property
     def mavsdk_url(self) -> str:
