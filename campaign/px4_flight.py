@@ -280,6 +280,7 @@ def run_px4_flight(
     from flatuav.firmware_bridge.offboard import offboard_stream
     from flatuav.geodesy import PX4_SITL_HOME, geodetic_to_ned
     from flatuav.hil.bridge.px4_process import FLIGHT_LINKS, Px4Process, check_links, px4_binary
+    from flatuav.hil.bridge.relay import PILOT_UNREAD_STREAMS
 
     px4_binary(Path(px4_dir))  # InputError before anything starts
     out.mkdir(parents=True, exist_ok=True)
@@ -291,6 +292,8 @@ def run_px4_flight(
     links = check_links(FLIGHT_LINKS if mavlink_links is None else mavlink_links)
     bridge = _reserve_bridge(instance, Path(px4_dir) if own_ports else None, speed, geo, mcap,
                              conditions, vehicle, links)
+    # the pilot's MAVSDK is not sent the streams it never reads (PX4 still sends them all)
+    bridge.relay.not_for_client = PILOT_UNREAD_STREAMS
     flight = Px4Flight(None, mcap, math.nan, math.nan, 0.0, 0.0, False, math.nan,
                        instance=bridge.cfg.instance, hold_clock=hold_clock)
     wall0 = time.monotonic()

@@ -4,6 +4,7 @@ setpoint and command, so the HIL bridge can hold PX4's lockstep clock until it h
 
 from __future__ import annotations
 
+import select
 import socket
 import struct
 import time
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from .px4_process import api_link_ports
-from .wire import Framer, frames
+from .wire import SIGNED, STX_V2, Framer, frames
 
 SET_POSITION_TARGET_LOCAL_NED_ID = mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 #: Requests whose reading time changes the flight: commands (arm, mode, land) and parameters.
@@ -22,6 +23,26 @@ PING_ID = mavlink2.MAVLINK_MSG_ID_PING
 _XYZ = struct.Struct("<3f")  # x, y, z follow time_boot_ms in SET_POSITION_TARGET_LOCAL_NED
 _PING = mavlink2.MAVLink_ping_message.unpacker
 RELAY_SYSTEM_ID, RELAY_COMPONENT_ID = 1, 52  # the bridge's system, a component of its own
+#: PX4's API-link streams (onboard mode: src/modules/mavlink/mavlink_main.cpp,
+#: ``configure_streams_to_default``, MAVLINK_MODE_ONBOARD, rates on PX4's clock) whose data the
+#: flight's pilot (:mod:`flatuav.campaign.px4_flight`) never reads: it reads the armed state and
+#: flight mode (HEARTBEAT), health (SYS_STATUS, HOME_POSITION), PX4's local position
+#: (LOCAL_POSITION_NED), the EKF origin (GPS_GLOBAL_ORIGIN), warnings (STATUSTEXT) and the answers
+#: to its commands and parameters, all still passed on (with TIMESYNC, GPS_RAW_INT and the rest).
+#: These are about 340 of the ~410 datagrams PX4 sends on its API link per simulated second.
+PILOT_UNREAD_STREAMS = frozenset({
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE,  # 100 Hz
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,  # 50 Hz
+    mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU,  # 50 Hz
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,  # 50 Hz
+    mavlink2.MAVLINK_MSG_ID_ODOMETRY,  # 30 Hz
+    mavlink2.MAVLINK_MSG_ID_ALTITUDE,  # 10 Hz
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET,  # 10 Hz
+    mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,  # 10 Hz
+    mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,  # 10 Hz
+    mavlink2.MAVLINK_MSG_ID_VFR_HUD,  # 10 Hz
+    290, 291,  # ESC_INFO, ESC_STATUS, 10 Hz each (common.xml; not in pymavlink's common dialect)
+})
 
 
 @dataclass
@@ -36,6 +57,8 @@ class RelayStats:
     requests_read: int = 0
     #: PINGs sent again while the clock was held because an answer was late (lost datagrams)
     pings_again: int = 0
+    #: datagrams of PX4's not passed on to the client (:attr:`OffboardRelay.not_for_client`)
+    kept_from_client: int = 0
     #: (x, y, z as float32 NED m, PX4's clock when forwarded, PX4's clock when PX4 had read it, s)
     #: of every setpoint, in order (MAVSDK's own wall-clock repeats of the last one included)
     setpoints_read: list[tuple[float, float, float, float, float]] = field(default_factory=list)
@@ -90,9 +113,19 @@ class OffboardRelay:
             raise
         for sock in (self.px4_side, self.client_side):
             sock.setblocking(False)
+        # which side has datagrams, in one poll(2) with no exception: pump runs on every wake of
+        # the bridge's loop (each 4 ms step at least), mostly with nothing to read on one side
+        self._poller = select.poll()
+        self._client_fd, self._px4_fd = self.client_side.fileno(), self.px4_side.fileno()
+        for fd in (self._client_fd, self._px4_fd):
+            self._poller.register(fd, select.POLLIN)
         self.client_url = f"udpout://{host}:{self.client_side.getsockname()[1]}"
         self.client_address: tuple[str, int] | None = None  # learnt from the client's first datagram
         self.framer = Framer(RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
+        #: MAVLink message ids of PX4's streams not passed on to the client (empty: everything is):
+        #: a client that reads none of them (:data:`PILOT_UNREAD_STREAMS`) saves this relay a
+        #: ``sendto`` and MAVSDK a parse for each; PX4's streams themselves stay as they are.
+        self.not_for_client: frozenset[int] = frozenset()
         self.stats = RelayStats()
         self._ping_seq = 0
         self._ping_sent_wall = 0.0  # time.monotonic() of the last PING sent
@@ -129,27 +162,32 @@ class OffboardRelay:
                    for sp in setpoints)
 
     def pump(self) -> int:
-        """Forward every datagram waiting on either side; returns how many."""
+        """Forward every datagram waiting on either side (client's first); returns how many."""
         moved = 0
-        while True:
-            try:
-                data, source = self.client_side.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            self.client_address = source
-            self.last_from_client_wall = time.monotonic()
-            moved += 1
-            self._from_client(data)
-        while True:
-            try:
-                data = self.px4_side.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except ConnectionRefusedError:  # PX4 not listening yet (ICMP of an earlier send)
-                continue
-            self.last_from_px4_wall = time.monotonic()
-            moved += 1
-            self._from_px4(data)
+        ready = {fd for fd, _event in self._poller.poll(0)}
+        if not ready:
+            return 0
+        if self._client_fd in ready:
+            while True:
+                try:
+                    data, source = self.client_side.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                self.client_address = source
+                self.last_from_client_wall = time.monotonic()
+                moved += 1
+                self._from_client(data)
+        if self._px4_fd in ready:
+            while True:
+                try:
+                    data = self.px4_side.recv(65536)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except ConnectionRefusedError:  # PX4 not listening yet (ICMP of an earlier send)
+                    continue
+                self.last_from_px4_wall = time.monotonic()
+                moved += 1
+                self._from_px4(data)
         return moved
 
     def _from_client(self, data: bytes) -> None:
@@ -207,6 +245,19 @@ class OffboardRelay:
         return True
 
     def _from_px4(self, data: bytes) -> None:
+        # PX4 sends each message in a datagram of its own (mavlink_main.cpp: send_start/
+        # send_finish around every message, one sendto each): one MAVLink 2 frame that is not a
+        # PING goes on to the client from its header alone, the other ~400 datagrams of every
+        # simulated second parsed by nobody here
+        if len(data) >= 12 and data[0] == STX_V2 and \
+                len(data) == 12 + data[1] + (13 if data[2] & SIGNED else 0):
+            msg_id = data[7] | (data[8] << 8) | (data[9] << 16)
+            if msg_id in self.not_for_client:
+                self.stats.kept_from_client += 1
+                return
+            if msg_id != PING_ID:
+                self._to_client(data)
+                return
         mine = False
         for msg_id, payload in frames(data):
             if msg_id != PING_ID:
@@ -224,6 +275,9 @@ class OffboardRelay:
                 del self._acked[:-1]
         if mine and len(list(frames(data))) == 1:
             return  # PX4's answer to our PING: not the client's business
+        self._to_client(data)
+
+    def _to_client(self, data: bytes) -> None:
         if self.client_address is not None:
             try:
                 self.client_side.sendto(data, self.client_address)

@@ -203,3 +203,46 @@ def test_a_read_setpoint_stays_read_while_mavsdks_repeats_of_it_are_unanswered()
         client.close()
         px4.close()
         relay.close()
+
+
+def test_streams_the_pilot_never_reads_stay_with_the_relay_and_the_rest_reaches_the_client():
+    """With ``not_for_client`` (the flight's pilot: PILOT_UNREAD_STREAMS) PX4's ATTITUDE and
+    HIGHRES_IMU are not passed on, its LOCAL_POSITION_NED, HEARTBEAT and STATUSTEXT are, byte for
+    byte and in order; PX4's answer to the relay's PING still counts the setpoint read; a datagram
+    of two frames (one of them a kept stream) goes on whole."""
+    from flatuav.hil.bridge.relay import PILOT_UNREAD_STREAMS
+
+    relay, px4 = _relay_and_px4()
+    relay.not_for_client = PILOT_UNREAD_STREAMS
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    px4.settimeout(2.0)
+    client.settimeout(2.0)
+    try:
+        host, port = relay.client_url.removeprefix("udpout://").split(":")
+        gcs = M.MAVLink(None, srcSystem=245, srcComponent=190)
+        client.sendto(gcs.set_position_target_local_ned_encode(
+            1, 1, 1, M.MAV_FRAME_LOCAL_NED, 0, 2.0, 1.0, -4.0, 0, 0, 0, 0, 0, 0, 0, 0).pack(gcs),
+            (host, int(port)))
+        _pump_until(relay, lambda: relay.stats.to_px4 > 0)
+        px4.recvfrom(4096)  # the setpoint, then the relay's PING
+        ping_bytes, relay_address = px4.recvfrom(4096)
+        (ping,) = M.MAVLink(None).parse_buffer(ping_bytes)
+        mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+        sent = [mav.attitude_encode(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(mav),
+                mav.local_position_ned_encode(1, 2.0, 1.0, -4.0, 0, 0, 0).pack(mav),
+                mav.highres_imu_encode(1, *[0.0] * 13, 0).pack(mav),
+                mav.ping_encode(ping.time_usec, ping.seq, RELAY_SYSTEM_ID, RELAY_COMPONENT_ID).pack(mav),
+                mav.heartbeat_encode(2, 12, 0, 0, 3, 3).pack(mav),
+                mav.statustext_encode(4, b"Failsafe activated").pack(mav)]
+        both = mav.attitude_encode(2, 0, 0, 0, 0, 0, 0).pack(mav) + mav.heartbeat_encode(2, 12, 0, 0, 3, 3).pack(mav)
+        for data in [*sent, both]:
+            px4.sendto(data, relay_address)
+        _pump_until(relay, lambda: relay.stats.to_client >= 4)
+        heard = [client.recvfrom(4096)[0] for _ in range(4)]
+        assert heard == [sent[1], sent[4], sent[5], both]
+        assert relay.stats.kept_from_client == 2  # ATTITUDE, HIGHRES_IMU
+        assert relay.acknowledged((2.0, 1.0, -4.0))
+    finally:
+        client.close()
+        px4.close()
+        relay.close()
