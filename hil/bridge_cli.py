@@ -102,6 +102,7 @@ def hil(
         raise
     console.print(f"flatuav hil: waiting for PX4 on TCP {host}:{bridge.port}"
                   + (f" (starting {px4})" if px4 else "") + f"; log {out}")
+    console.print(px4_links_line(instance))
     with progress_bar(TextColumn("[bold]hil[/] t={task.fields[t]:7.2f} s {task.fields[armed]}"),
                   BarColumn() if duration else TextColumn(""), TimeElapsedColumn(),
                   console=console) as progress:
@@ -151,6 +152,18 @@ def hil(
                   f"{stats.actuator_msgs} HIL_ACTUATOR_CONTROLS; log {out}")
 
 
+def px4_links_line(instance: int) -> str:
+    """Where a ground station and MAVSDK find PX4 instance ``instance`` started with PX4's own
+    ``px4-rc.mavlink`` (its four links on PX4's ports, as ``flatuav hil --px4`` starts it)."""
+    from .bridge.px4_process import api_link_ports, gcs_link_ports
+
+    gcs_local, gcs_remote = gcs_link_ports(instance)
+    api_local, api_remote = api_link_ports(instance)
+    return (f"PX4's GCS link: UDP {gcs_local} (PX4 sends to UDP {gcs_remote}, where QGroundControl "
+            f"listens; or add a UDP link to 127.0.0.1:{gcs_local}); API link (MAVSDK): "
+            f"udpin://0.0.0.0:{api_remote} (PX4 listens on UDP {api_local})")
+
+
 def register(app: typer.Typer) -> None:
     """Add ``flatuav hil``.
 
@@ -159,6 +172,8 @@ def register(app: typer.Typer) -> None:
     ``flatuav hil --px4 ~/PX4-Autopilot`` starts ``build/px4_sitl_default/bin/px4`` (airframe 10016
     none_iris) in a fresh working folder; without ``--px4`` it waits for a PX4 you start yourself
     (``make px4_sitl none_iris`` or ``PX4_SYS_AUTOSTART=10016 build/px4_sitl_default/bin/px4``).
-    Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540).
+    Connect QGroundControl/MAVSDK to PX4 as usual (UDP 14550 / 14540 + instance): PX4 runs its
+    own ``px4-rc.mavlink`` (GCS, API, payload and gimbal links on PX4's ports), and the command
+    prints where the GCS and API links are (:func:`px4_links_line`).
     """
     app.command("hil")(hil)

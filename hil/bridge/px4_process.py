@@ -103,6 +103,17 @@ def api_link_ports(instance: int, mavlink_ports: dict[str, int] | None = None) -
     return 14580 + instance, API_PORT + min(instance, 9)
 
 
+def gcs_link_ports(instance: int, mavlink_ports: dict[str, int] | None = None) -> tuple[int, int]:
+    """(the UDP port PX4's GCS link listens on, the UDP port it sends to) for PX4 instance
+    ``instance``: ``udp_gcs_port_local`` of ``px4-rc.mavlink`` (18570 + N) and 14550, PX4's default
+    remote port where QGroundControl listens (``mavlink start -u ... -o`` absent: mavlink_main.cpp),
+    or the ports of the run's own map. A ground station elsewhere connects by sending to the first:
+    PX4's receiver answers where a GCS link's first datagram came from (mavlink_receiver.cpp)."""
+    if mavlink_ports and "udp_gcs_port_local" in mavlink_ports:
+        return mavlink_ports["udp_gcs_port_local"], mavlink_ports["udp_gcs_port_remote"]
+    return 18570 + instance, GCS_PORT
+
+
 def free_udp_ports(count: int) -> list[int]:
     """``count`` distinct UDP ports on 127.0.0.1 that were free a moment ago (the kernel's choice:
     bound together at port 0, then released)."""
@@ -447,9 +458,7 @@ class Px4Process:
         remote, where QGroundControl listens), or the ports of the run's own map."""
         if self.mavlink_links is not None and "gcs" not in self.mavlink_links:
             return None
-        if self.mavlink_ports and "udp_gcs_port_local" in self.mavlink_ports:
-            return self.mavlink_ports["udp_gcs_port_local"], self.mavlink_ports["udp_gcs_port_remote"]
-        return 18570 + self.instance, GCS_PORT
+        return gcs_link_ports(self.instance, self.mavlink_ports)
 
     @property
     def mavsdk_url(self) -> str:
