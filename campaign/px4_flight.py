@@ -238,7 +238,8 @@ def run_px4_flight(
         (PX4's failsafe, take-off not completed), :class:`Px4SimBudgetExceeded`, or a
         :class:`VehicleError` for everything else (PX4 or the bridge stopped, a refusal, the
         watchdog). ``KeyboardInterrupt`` and :class:`flatuav.errors.Interrupted` are re-raised
-        after the cleanup; :class:`InputError` (a bad build) is raised before anything starts.
+        after the cleanup; :class:`InputError` (a bad build, unknown links or none for the
+        pilot) is raised before anything starts.
 
     Notes
     -----
@@ -283,13 +284,16 @@ def run_px4_flight(
     from flatuav.hil.bridge.relay import PILOT_UNREAD_STREAMS
 
     px4_binary(Path(px4_dir))  # InputError before anything starts
+    links = check_links(FLIGHT_LINKS if mavlink_links is None else mavlink_links)
+    if "api" not in links:
+        raise InputError(f"mavlink_links {', '.join(links) or '(none)'}: a flight needs PX4's API link "
+                         f"(\"api\"): the pilot's MAVSDK talks to PX4 through it")
     out.mkdir(parents=True, exist_ok=True)
     mcap = out / "flight_px4.mcap"
     mcap.unlink(missing_ok=True)
     geo = plan.task.home if plan.task.home is not None else PX4_SITL_HOME
     if vehicle is None:
         vehicle = getattr(plan, "vehicle", None)
-    links = check_links(FLIGHT_LINKS if mavlink_links is None else mavlink_links)
     bridge = _reserve_bridge(instance, Path(px4_dir) if own_ports else None, speed, geo, mcap,
                              conditions, vehicle, links)
     # the pilot's MAVSDK is not sent the streams it never reads (PX4 still sends them all)

@@ -3,7 +3,8 @@ console's ``[mavlink] mode: ..., udp port L remote port R`` line per link (mavli
 ``task_main``), its ``mavlink_ifN`` threads and the UDP ports its process has bound
 (``/proc/<pid>/fd`` against ``/proc/net/udp``); and that a ground station connects to the GCS
 link on the port flatuav prints. none_iris through the bridge in lockstep, as a flight runs it;
-free instances, loopback only. CI cost: ~10 s per PX4 (three PX4s)."""
+free instances, loopback only. CI cost: ~10 s per PX4 (three PX4s); the script tests, none
+(``sh`` runs the scripts with a stand-in ``mavlink`` command)."""
 
 from __future__ import annotations
 
@@ -180,3 +181,55 @@ def test_flatuav_hil_by_hand_prints_the_gcs_link_a_ground_station_then_reaches(p
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _mavlink_commands(script: Path, instance: int = 3) -> list[str]:
+    """The ``mavlink`` commands ``script`` runs for PX4 instance ``instance`` under SIH (every
+    block of the script taken), by ``sh`` with a stand-in ``mavlink`` that prints its arguments."""
+    done = subprocess.run(["sh", "-c", 'mavlink() { echo "mavlink $*"; }; px4_instance=$1; '
+                           'PX4_SIMULATOR=sihsim; . "$2"', "sh", str(instance), str(script)],
+                          capture_output=True, text=True, check=True)
+    return done.stdout.splitlines()
+
+
+def _port_of(command: str) -> int:
+    return int(re.search(r" -u\s+(\d+)", command).group(1))
+
+
+@pytest.mark.parametrize("links", [("api",), ("gcs", "api"), ("payload", "gimbal", "sih"), None])
+def test_the_script_starts_the_chosen_links_with_px4s_own_lines(px4_build, tmp_path, links):
+    """The run's px4-rc.mavlink, run by sh: with PX4's own ports it runs exactly the build's
+    ``mavlink`` commands of the links kept (GCS: its nine 50/20/10 Hz stream lines too), in order;
+    with a port map, the links kept start on the map's ports and nothing else starts."""
+    from flatuav.hil.bridge.px4_process import (
+        MAVLINK_LINKS,
+        MAVLINK_SCRIPT,
+        mavlink_port_map,
+        write_mavlink_script,
+    )
+
+    build_script = px4_build / "etc" / "init.d-posix" / MAVLINK_SCRIPT
+    px4s = _mavlink_commands(build_script)
+    px4s_port = {"gcs": 18573, "api": 14583, "payload": 14283, "gimbal": 13033, "sih": 19453}
+    assert {_port_of(c) for c in px4s} == set(px4s_port.values())  # the build is PX4 v1.14's
+    kept = set(MAVLINK_LINKS) if links is None else set(links)
+    (tmp_path / "own").mkdir()
+    (tmp_path / "map").mkdir()
+    own = _mavlink_commands(write_mavlink_script(px4_build, tmp_path / "own", None, links))
+    assert own == [c for c in px4s if _port_of(c) in {px4s_port[k] for k in kept}]
+    ports = mavlink_port_map(px4_build, links)
+    mapped = _mavlink_commands(write_mavlink_script(px4_build, tmp_path / "map", ports, links))
+    starts = [c for c in mapped if c.startswith("mavlink start")]
+    assert sorted(_port_of(c) for c in starts) == sorted(ports[MAVLINK_LINKS[k] + "_local"] for k in kept)
+    assert len(mapped) == len(own)  # the same streams, on other ports
+
+
+def test_a_flight_without_the_api_link_is_refused_before_anything_starts(px4_build, tmp_path):
+    from flatuav.campaign.px4_flight import run_px4_flight
+    from flatuav.errors import InputError
+
+    with pytest.raises(InputError, match="API link"):
+        run_px4_flight(None, px4_build, tmp_path / "out", mavlink_links=("gcs",))
+    with pytest.raises(InputError, match="unknown PX4 MAVLink link"):
+        run_px4_flight(None, px4_build, tmp_path / "out", mavlink_links=("api", "camera"))
+    assert not (tmp_path / "out").exists()
