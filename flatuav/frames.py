@@ -12,6 +12,7 @@ import numpy as np
 __all__ = [
     "GRAVITY_M_S2", "euler_to_quaternion", "frd_to_flu", "ned_to_enu", "enu_to_ned",
     "quaternion_to_euler", "quaternion_to_rotation", "rotation_to_quaternion",
+    "euler_to_quaternion_floats", "euler_to_rotation_floats", "quaternion_to_rotation_floats",
 ]  # fmt: skip
 
 #: Standard gravity, m/s² (ISO 80000-3; PX4's ``CONSTANTS_ONE_G``), along +z of NED.
@@ -68,8 +69,43 @@ def euler_to_quaternion(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """
     angles = [np.asarray(a, dtype=float) for a in (roll_rad, pitch_rad, yaw_rad)]
     if all(a.ndim == 0 for a in angles):  # one attitude (a control loop's tick): floats
-        return np.array(_quaternion(*(0.5 * float(a) for a in angles), math))
+        return np.array(euler_to_quaternion_floats(*(float(a) for a in angles)))
     return np.stack(_quaternion(*(0.5 * a for a in angles), np), axis=-1)
+
+
+def euler_to_quaternion_floats(roll_rad: float, pitch_rad: float,
+                               yaw_rad: float) -> tuple[float, float, float, float]:
+    """:func:`euler_to_quaternion` of one attitude in plain floats (``math`` only, so numba
+    compiles it as it stands: the HIL bridge's per-step kernel, :mod:`flatuav.hil.bridge.step_kernel`).
+
+    Returns
+    -------
+    tuple
+        w, x, y, z (body FRD -> NED, Hamilton).
+    """
+    half_roll, half_pitch, half_yaw = 0.5 * roll_rad, 0.5 * pitch_rad, 0.5 * yaw_rad
+    cr, sr = math.cos(half_roll), math.sin(half_roll)
+    cp, sp = math.cos(half_pitch), math.sin(half_pitch)
+    cy, sy = math.cos(half_yaw), math.sin(half_yaw)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def euler_to_rotation_floats(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, ...]:
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body FRD -> NED) of ZYX Euler angles (rad), row-major as
+    9 floats (``math`` only: numba compiles it as it stands).
+
+    Returns
+    -------
+    tuple
+        r00, r01, r02, r10, ..., r22 with ``v_ned = R @ v_frd``.
+    """
+    cf, sf = math.cos(roll_rad), math.sin(roll_rad)
+    ct, st = math.cos(pitch_rad), math.sin(pitch_rad)
+    cp, sp = math.cos(yaw_rad), math.sin(yaw_rad)
+    return (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp,
+            ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp,
+            -st, sf * ct, cf * ct)
 
 
 def _quaternion(half_roll, half_pitch, half_yaw, xp):
@@ -96,14 +132,7 @@ def quaternion_to_rotation(q_wxyz: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(q_wxyz, dtype=float)
     if q.shape == (4,):  # one quaternion (a simulator's 4 ms step): floats, no array overhead
-        w, x, y, z = q.tolist()
-        norm = math.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / norm, x / norm, y / norm, z / norm
-        return np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ])
+        return np.array(quaternion_to_rotation_floats(*q.tolist())).reshape(3, 3)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [
@@ -112,6 +141,22 @@ def quaternion_to_rotation(q_wxyz: np.ndarray) -> np.ndarray:
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ]
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def quaternion_to_rotation_floats(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
+    """:func:`quaternion_to_rotation` of one quaternion (w first; normalised here) in plain floats,
+    row-major as 9 floats (``math`` only: numba compiles it as it stands).
+
+    Returns
+    -------
+    tuple
+        r00, r01, r02, r10, ..., r22 with ``v_ned = R @ v_frd``.
+    """
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 def rotation_to_quaternion(rot: np.ndarray) -> np.ndarray:

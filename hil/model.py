@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flatuav.frames import GRAVITY_M_S2
+from flatuav.frames import GRAVITY_M_S2, euler_to_rotation_floats
 from flatuav.planning.vehicle import VehicleParams
 
 STATE_SIZE = 18
@@ -105,16 +105,7 @@ def skew(vec: np.ndarray) -> np.ndarray:
 
 def rotation_body_to_ned(phi: float, theta: float, psi: float) -> np.ndarray:
     """``R = Rz(psi) Ry(theta) Rx(phi)``: body FRD vector -> NED vector (PX4 ZYX Euler)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp],
-            [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
-            [-st, sf * ct, cf * ct],
-        ]
-    )
+    return np.array(euler_to_rotation_floats(float(phi), float(theta), float(psi))).reshape(3, 3)
 
 
 def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:

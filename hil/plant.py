@@ -207,8 +207,20 @@ class Plant:
             raise InputError(f"rotor_forces_n must be 4 finite numbers, got {rotor_forces_n!r}")
         if not math.isfinite(arm_torque_n_m):
             raise InputError(f"arm_torque_n_m must be finite, got {arm_torque_n_m!r}")
+        self.advance(force, float(arm_torque_n_m), duration_s, disturbance)
+        return self.state
+
+    def advance(self, rotor_forces_n: np.ndarray, arm_torque_n_m: float, duration_s: float,
+                disturbance: Sequence[float] | None = None) -> None:
+        """:meth:`step` without checking its inputs and without building the new
+        :class:`VehicleState` (a caller that reads only what it needs: the HIL bridge's 4 ms step).
+
+        ``rotor_forces_n`` must be a (4,) float array of finite forces (N) and ``arm_torque_n_m`` a
+        finite float (N m); the plant holds them (it keeps the array).
+        """
+        force = rotor_forces_n
         self.force_cmd = force
-        self.arm_torque = float(arm_torque_n_m)
+        self.arm_torque = arm_torque_n_m
         self.disturbance = np.zeros(7) if disturbance is None else np.asarray(disturbance, float)
         n = max(1, int(round(duration_s / self.dt)))
         ext = self.disturbance
@@ -227,7 +239,6 @@ class Plant:
         else:
             fd.rk4_steps(self.x, force, self.arm_torque, ext, self.dt, n, self.prm)
         self.t_s += n * self.dt
-        return self.state
 
     def grip(self, gripper: float) -> bool:
         """The gripper's state now (0 open, 1 closed): closing takes the conditions' payload

@@ -10,6 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from flatuav.frames import quaternion_to_euler
+
+OUTPUT_KEYS = tuple(f"output[{i}]" for i in range(16))
+MOTOR_KEYS = tuple(f"control[{i}]" for i in range(4))
 TOPICS = {
     "vehicle_local_position_groundtruth": "vehicle_local_position",
     "vehicle_attitude_groundtruth": "vehicle_attitude",
@@ -62,32 +66,34 @@ class BridgeRecorder:
         times.append(int(t_s * 1e9))
 
     def add_step(self, bridge) -> None:
-        st = bridge.state  # the step's state (HilBridge computes it once per step)
+        """One row per topic of the bridge's step: its truth (``bridge.truth_values``, laid out as
+        :data:`flatuav.hil.bridge.step_kernel.TRUTH`), PX4's outputs and the arm."""
+        v = bridge.truth_values
         t_us = int(round(bridge.t_s * 1e6))
-        p, v, a = st.position_ned_m, st.velocity_ned_m_s, st.acceleration_ned_m_s2
+        home = bridge.cfg.home
+        q = v[9:13]
         self._add("vehicle_local_position_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us, "x": p[0], "y": p[1], "z": p[2],
-            "vx": v[0], "vy": v[1], "vz": v[2], "ax": a[0], "ay": a[1], "az": a[2],
-            "heading": float(st.euler_rad[2]), "xy_valid": True, "z_valid": True,
-            "v_xy_valid": True, "v_z_valid": True, "ref_lat": bridge.cfg.home.lat_deg,
-            "ref_lon": bridge.cfg.home.lon_deg, "ref_alt": bridge.cfg.home.alt_m})
-        q = st.quaternion_wxyz
+            "timestamp": t_us, "timestamp_sample": t_us, "x": v[0], "y": v[1], "z": v[2],
+            "vx": v[3], "vy": v[4], "vz": v[5], "ax": v[6], "ay": v[7], "az": v[8],
+            "heading": float(quaternion_to_euler(np.array(q))[2]), "xy_valid": True, "z_valid": True,
+            "v_xy_valid": True, "v_z_valid": True, "ref_lat": home.lat_deg,
+            "ref_lon": home.lon_deg, "ref_alt": home.alt_m})
         self._add("vehicle_attitude_groundtruth", {
             "timestamp": t_us, "timestamp_sample": t_us,
-            **{f"q[{i}]": float(q[i]) for i in range(4)}})
-        w = st.angular_velocity_frd_rad_s
+            "q[0]": q[0], "q[1]": q[1], "q[2]": q[2], "q[3]": q[3]})
         self._add("vehicle_angular_velocity_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us,
-            **{f"xyz[{i}]": float(w[i]) for i in range(3)}})
+            "timestamp": t_us, "timestamp_sample": t_us, "xyz[0]": v[13], "xyz[1]": v[14], "xyz[2]": v[15]})
+        controls = bridge.controls.tolist()
         self._add("actuator_outputs_sim", {
-            "timestamp": t_us, "noutputs": 16,
-            **{f"output[{i}]": float(bridge.controls[i]) for i in range(16)}})
-        thrusts = getattr(bridge, "last_thrusts", np.zeros(4))
+            "timestamp": t_us, "noutputs": 16, **dict(zip(OUTPUT_KEYS, controls, strict=True))})
+        max_thrust = bridge.max_thrust_n
         self._add("actuator_motors", {
             "timestamp": t_us, "timestamp_sample": t_us,
-            **{f"control[{i}]": float(thrusts[i]) / bridge.max_thrust_n for i in range(4)}})
+            **{key: thrust / max_thrust for key, thrust in zip(MOTOR_KEYS, bridge.last_thrusts.tolist(),
+                                                               strict=True)}})
+        x = bridge.plant.x
         self._add("arm_state", {
-            "timestamp": t_us, "alpha_rad": st.arm_angle_rad, "alpha_rate_rad_s": st.arm_rate_rad_s,
+            "timestamp": t_us, "alpha_rad": float(x[6]), "alpha_rate_rad_s": float(x[13]),
             "alpha_setpoint_rad": bridge.arm_setpoint_rad, "torque_nm": bridge.plant.arm_torque})
 
     def maybe_flush(self) -> None:

@@ -20,6 +20,8 @@ ACCEL_BITS = 0x7
 GYRO_BITS = 0x38
 MAG_BITS = 0x1C0
 BARO_BITS = 0x1A00  # abs_pressure 0x200 | pressure_alt 0x800 | temperature 0x1000
+#: Standard normal samples drawn from the noise generator at a time (one numpy call per 100 steps).
+NOISE_BLOCK = 1000
 
 
 def default_mag_ned_gauss() -> tuple[float, float, float]:
@@ -102,45 +104,81 @@ class SensorModel:
         self._next_mag_s = 0.0
         self._next_baro_s = 0.0
         self._next_gps_s = 0.0
+        self._normals: list[float] = []  # drawn from rng, not yet used (_standard_normals)
 
     def restart_noise(self) -> None:
         """Start the noise sequence again from its seed (the HIL bridge does so when lockstep
         begins, so the samples after it do not depend on how many were streamed while PX4
         booted on the wall clock)."""
         self.rng = np.random.default_rng(self.cfg.seed)
+        self._normals: list[float] = []
 
-    def hil_sensor(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
-                   quaternion_wxyz: np.ndarray, rates_frd_rad_s: np.ndarray,
-                   specific_force_frd_m_s2: np.ndarray):
-        """HIL_SENSOR at time ``t_s`` (s of simulated time); mag/baro groups at their rates."""
+    def _standard_normals(self, count: int) -> list[float]:
+        """The next ``count`` standard normal samples of :attr:`rng`, drawn in blocks: the same
+        numbers, in the same order, as ``count`` single draws (``rng.normal(loc, scale)`` is
+        ``loc + scale * z`` of the next standard normal ``z``)."""
+        if len(self._normals) < count:
+            self._normals = [*self._normals, *self.rng.standard_normal(NOISE_BLOCK).tolist()]
+        drawn, self._normals = self._normals[:count], self._normals[count:]
+        return drawn
+
+    def hil_sensor_values(self, t_s: float, altitude_down_m: float, rates_frd_rad_s: tuple,
+                          specific_force_frd_m_s2: tuple, mag_frd_gauss: tuple) -> tuple:
+        """The fields of HIL_SENSOR at time ``t_s`` (s of simulated time), in declaration order
+        (``MAVLink.hil_sensor_encode``'s arguments); mag/baro groups at their rates.
+
+        Parameters
+        ----------
+        t_s:
+            Simulated time, s.
+        altitude_down_m:
+            The vehicle's NED down coordinate (m, home at 0).
+        rates_frd_rad_s, specific_force_frd_m_s2:
+            The truth of the gyro (rad/s) and the accelerometer (m/s^2), body FRD, 3 floats each.
+        mag_frd_gauss:
+            The configured NED magnetic field in body FRD axes (gauss), 3 floats.
+        """
         cfg = self.cfg
         if self.imu_delay_steps:  # the IMU reports the truth of imu_delay_steps steps ago
             self._imu_truth.append((specific_force_frd_m_s2, rates_frd_rad_s))
             specific_force_frd_m_s2, rates_frd_rad_s = self._imu_truth[0]
-        acc = (np.asarray(specific_force_frd_m_s2, float) + cfg.accel_bias_m_s2
-               + self.rng.normal(0.0, self.accel_noise_m_s2, 3))
-        gyro = (np.asarray(rates_frd_rad_s, float) + cfg.gyro_bias_rad_s
-                + self.rng.normal(0.0, self.gyro_noise_rad_s, 3))
+        z = self._standard_normals(10)
+        sa, sg, sm = self.accel_noise_m_s2, self.gyro_noise_rad_s, cfg.mag_noise_gauss
+        ab, gb = cfg.accel_bias_m_s2, cfg.gyro_bias_rad_s
+        f, w = specific_force_frd_m_s2, rates_frd_rad_s
         bits = ACCEL_BITS | GYRO_BITS
-        rot = quaternion_to_rotation(quaternion_wxyz)
-        mag = rot.T @ np.asarray(cfg.mag_ned_gauss) + self.rng.normal(0.0, cfg.mag_noise_gauss, 3)
         if t_s + 1e-9 >= self._next_mag_s:
             bits |= MAG_BITS
             self._next_mag_s = t_s + 1.0 / cfg.mag_rate_hz
-        alt = self.home.alt_m - float(position_ned_m[2])
-        pressure = isa_pressure_hpa(alt) + self.rng.normal(0.0, cfg.baro_noise_hpa)
+        alt = self.home.alt_m - altitude_down_m
+        pressure = isa_pressure_hpa(alt) + (0.0 + cfg.baro_noise_hpa * z[9])
         if t_s + 1e-9 >= self._next_baro_s:
             bits |= BARO_BITS
             self._next_baro_s = t_s + 1.0 / cfg.baro_rate_hz
-        return mav.hil_sensor_encode(
-            int(round(t_s * 1e6)), *(float(v) for v in acc), *(float(v) for v in gyro),
-            *(float(v) for v in mag), float(pressure), 0.0, float(alt),
-            float(isa_temperature_c(alt)), bits, 0)
+        return (int(round(t_s * 1e6)),
+                f[0] + ab[0] + (0.0 + sa * z[0]), f[1] + ab[1] + (0.0 + sa * z[1]),
+                f[2] + ab[2] + (0.0 + sa * z[2]),
+                w[0] + gb[0] + (0.0 + sg * z[3]), w[1] + gb[1] + (0.0 + sg * z[4]),
+                w[2] + gb[2] + (0.0 + sg * z[5]),
+                mag_frd_gauss[0] + (0.0 + sm * z[6]), mag_frd_gauss[1] + (0.0 + sm * z[7]),
+                mag_frd_gauss[2] + (0.0 + sm * z[8]),
+                pressure, 0.0, alt, isa_temperature_c(alt), bits, 0)
 
-    def observe(self, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray) -> None:
+    def hil_sensor(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
+                   quaternion_wxyz: np.ndarray, rates_frd_rad_s: np.ndarray,
+                   specific_force_frd_m_s2: np.ndarray):
+        """HIL_SENSOR at time ``t_s`` (s of simulated time) as a pymavlink message
+        (:meth:`hil_sensor_values` of the vehicle's quaternion, body FRD -> NED)."""
+        rot = quaternion_to_rotation(quaternion_wxyz)
+        mag = rot.T @ np.asarray(self.cfg.mag_ned_gauss, dtype=float)
+        return mav.hil_sensor_encode(*self.hil_sensor_values(
+            t_s, float(position_ned_m[2]), tuple(np.asarray(rates_frd_rad_s, float).tolist()),
+            tuple(np.asarray(specific_force_frd_m_s2, float).tolist()), tuple(mag.tolist())))
+
+    def observe(self, position_ned_m, velocity_ned_m_s) -> None:
         """The truth of this sensor step, for a delayed GPS (call once per step; no-op without)."""
         if self.gps_delay_steps:
-            self._gps_truth.append((np.array(position_ned_m, float), np.array(velocity_ned_m_s, float)))
+            self._gps_truth.append((tuple(position_ned_m), tuple(velocity_ned_m_s)))
 
     def gps_due(self, t_s: float) -> bool:
         if t_s + 1e-9 >= self._next_gps_s:
@@ -148,34 +186,55 @@ class SensorModel:
             return True
         return False
 
-    def hil_gps(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
-                velocity_ned_m_s: np.ndarray):
+    def hil_gps_values(self, t_s: float, position_ned_m, velocity_ned_m_s) -> tuple:
+        """The fields of HIL_GPS (``MAVLink.hil_gps_encode``'s arguments) of the truth (NED m,
+        NED m/s; 3 floats each), or of the delayed truth :meth:`observe` kept."""
         if self.gps_delay_steps and self._gps_truth:  # the fix of gps_delay_steps steps ago
             position_ned_m, velocity_ned_m_s = self._gps_truth[0]
-        noise = self.rng.normal(0.0, self.gps_noise_m, 3) if self.gps_noise_m else 0.0
-        pos = np.asarray(position_ned_m, float) + noise
-        lat, lon = self.home.to_lat_lon(float(pos[0]), float(pos[1]))
-        alt = self.home.alt_m - float(pos[2])
-        vel = np.asarray(velocity_ned_m_s, float)
-        ground = math.hypot(vel[0], vel[1])
-        cog = 65535 if ground < 0.05 else round(math.degrees(math.atan2(vel[1], vel[0])) % 360
+        north, east, down = (float(v) for v in position_ned_m)
+        if self.gps_noise_m:
+            z = self._standard_normals(3)
+            s = self.gps_noise_m
+            north, east, down = north + (0.0 + s * z[0]), east + (0.0 + s * z[1]), down + (0.0 + s * z[2])
+        else:  # as numpy's array + 0.0
+            north, east, down = north + 0.0, east + 0.0, down + 0.0
+        lat, lon = self.home.to_lat_lon(north, east)
+        alt = self.home.alt_m - down
+        vn, ve, vd = (float(v) for v in velocity_ned_m_s)
+        ground = math.hypot(vn, ve)
+        cog = 65535 if ground < 0.05 else round(math.degrees(math.atan2(ve, vn)) % 360
                                                 * 100) % 36000
         eph, epv = self.eph_epv_cm
-        return mav.hil_gps_encode(
-            int(round(t_s * 1e6)), 3, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-            eph, epv, round(ground * 100), *(int(round(float(v) * 100)) for v in vel), cog, 12, 0, 0)
+        return (int(round(t_s * 1e6)), 3, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                eph, epv, round(ground * 100), int(round(vn * 100)), int(round(ve * 100)),
+                int(round(vd * 100)), cog, 12, 0, 0)
+
+    def hil_gps(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
+                velocity_ned_m_s: np.ndarray):
+        """HIL_GPS as a pymavlink message (:meth:`hil_gps_values`)."""
+        return mav.hil_gps_encode(*self.hil_gps_values(t_s, np.asarray(position_ned_m, float).tolist(),
+                                                       np.asarray(velocity_ned_m_s, float).tolist()))
+
+    def hil_state_quaternion_values(self, t_s: float, position_ned_m, velocity_ned_m_s,
+                                    quaternion_wxyz, rates_frd_rad_s, accel_ned_m_s2) -> tuple:
+        """The fields of HIL_STATE_QUATERNION (``MAVLink.hil_state_quaternion_encode``'s
+        arguments) of the ground truth: NED m, NED m/s, quaternion w first (body FRD -> NED),
+        body FRD rad/s, NED m/s^2 (3 or 4 floats each)."""
+        lat, lon = self.home.to_lat_lon(position_ned_m[0], position_ned_m[1])
+        alt = self.home.alt_m - position_ned_m[2]
+        vn, ve, vd = velocity_ned_m_s
+        speed = int(round(math.sqrt(vn * vn + ve * ve + vd * vd) * 100))
+        acc_mg = [min(max(round(a / GRAVITY_M_S2 * 1000.0), -32767), 32767) for a in accel_ned_m_s2]
+        return (int(round(t_s * 1e6)), list(quaternion_wxyz), *rates_frd_rad_s,
+                round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), speed, speed, *acc_mg)
 
     def hil_state_quaternion(self, mav: mavlink2.MAVLink, t_s: float, position_ned_m: np.ndarray,
                              velocity_ned_m_s: np.ndarray, quaternion_wxyz: np.ndarray,
                              rates_frd_rad_s: np.ndarray, accel_ned_m_s2: np.ndarray):
-        """Ground truth (PX4 publishes it as *_groundtruth topics only)."""
-        lat, lon = self.home.to_lat_lon(float(position_ned_m[0]), float(position_ned_m[1]))
-        alt = self.home.alt_m - float(position_ned_m[2])
-        vel = np.asarray(velocity_ned_m_s, float)
-        acc_mg = np.asarray(accel_ned_m_s2, float) / GRAVITY_M_S2 * 1000.0
-        speed = int(round(float(np.linalg.norm(vel)) * 100))
-        return mav.hil_state_quaternion_encode(
-            int(round(t_s * 1e6)), [float(v) for v in quaternion_wxyz],
-            *(float(v) for v in rates_frd_rad_s), round(lat * 1e7), round(lon * 1e7),
-            round(alt * 1000), *(int(round(float(v) * 100)) for v in vel), speed, speed,
-            *(min(max(round(float(a)), -32767), 32767) for a in acc_mg))
+        """Ground truth (PX4 publishes it as *_groundtruth topics only) as a pymavlink message
+        (:meth:`hil_state_quaternion_values`)."""
+        return mav.hil_state_quaternion_encode(*self.hil_state_quaternion_values(
+            t_s, *(np.asarray(v, float).tolist() for v in (position_ned_m, velocity_ned_m_s,
+                                                           quaternion_wxyz, rates_frd_rad_s,
+                                                           accel_ned_m_s2))))

@@ -18,21 +18,25 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from flatuav.errors import VehicleError
-from flatuav.frames import GRAVITY_M_S2, quaternion_to_rotation
 from flatuav.geodesy import PX4_SITL_HOME, Home
 from flatuav.planning.vehicle import VehicleParams
 
 from ..conditions import FlightConditions
-from ..plant import Plant, specific_force_frd
+from ..plant import Plant, VehicleState
+from ..vehicle.fast_pack import packer
 from . import geometry, motors
 from .px4_process import Px4Process, px4_binary
 from .recorder import BridgeRecorder
 from .relay import OffboardRelay
 from .sensors import SensorConfig, SensorModel
-from .wire import Framer, StreamSplitter
+from .step_kernel import TRUTH_SIZE, ground_and_truth
+from .wire import StreamSplitter
 
 M = mavlink2
 DEFAULT_PORT = 4560
+_HIL_SENSOR = packer(M.MAVLINK_MSG_ID_HIL_SENSOR)
+_HIL_GPS = packer(M.MAVLINK_MSG_ID_HIL_GPS)
+_HIL_STATE_QUATERNION = packer(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
 #: Wall seconds the bridge waits, holding PX4's clock, for a client that asked it to hold.
 HOLD_LIMIT_S = 30.0
 #: Wall seconds of silence from PX4's API link, with PINGs of the relay unanswered, after which a
@@ -139,6 +143,8 @@ class HilBridge:
         warm = Plant(vehicle, conditions=cfg.conditions)
         warm.reset((0.0, 0.0, 0.0), 0.0, cfg.arm_angle_rad, rotors_spinning=False)
         warm.step(np.zeros(4), 0.0, 1.0 / cfg.sensors.imu_rate_hz)
+        ground_and_truth(warm.x, warm.force_cmd, 0.0, warm.external_force, warm.prm, np.zeros(2),
+                         False, np.zeros(3), np.empty(TRUTH_SIZE))
         vp = self.plant.vehicle
         self.max_thrust_n = vp.max_rotor_force_n
         self.f_limits = (vp.min_rotor_force_n, vp.max_rotor_force_n)
@@ -147,10 +153,17 @@ class HilBridge:
         self.t_s = 0.0
         self.mav = M.MAVLink(None, srcSystem=1, srcComponent=51)  # a simulator, not an autopilot
         self.mav.robust_parsing = True
-        self.framer = Framer(1, 51)  # the frames pymavlink's pack would give, in a tenth the time
         self.splitter = StreamSplitter(self.mav)
         self._outgoing: list[bytes] = []  # frames of this step, sent together by _flush_sends
-        self.state = self.plant.state  # the plant's state after the last step (one per step)
+        #: The truth after the last step (:data:`flatuav.hil.bridge.step_kernel.TRUTH`), and as floats
+        self.truth = np.zeros(TRUTH_SIZE)
+        self.truth_values: list[float] = self.truth.tolist()
+        self.on_ground = True
+        self.last_thrusts = np.zeros(4)
+        self._no_force = np.zeros(4)
+        self._mag_ned = np.asarray(cfg.sensors.mag_ned_gauss, dtype=float)
+        self._resting_xy = np.zeros(2)
+        self._sense(hold_xy=False)
         try:  # first: a taken UDP port leaves nothing else open
             self.relay = OffboardRelay(cfg.instance, cfg.host, cfg.mavlink_ports) \
                 if cfg.offboard_relay else None
@@ -221,9 +234,12 @@ class HilBridge:
                 self.conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 return
 
-    def _send(self, msg) -> None:
-        """Queue ``msg`` for this step's one write (:meth:`_flush_sends`)."""
-        self._outgoing.append(self.framer.frame(msg))
+    def _send(self, message_packer, values: tuple) -> None:
+        """Queue the frame of one message (a :class:`~flatuav.hil.vehicle.fast_pack.Packer` and
+        its field values) for this step's one write (:meth:`_flush_sends`)."""
+        mav = self.mav
+        self._outgoing.append(message_packer.pack(mav, values))
+        mav.seq = (mav.seq + 1) & 0xFF
 
     def _flush_sends(self) -> None:
         """Write this step's frames in one ``sendall`` (one syscall and one wake-up of PX4's
@@ -300,16 +316,15 @@ class HilBridge:
                     msg.param2 * 1e-6, self.dt_s)
         return False
 
-    # -- physics -----------------------------------------------------------------------------
+    # -- physics ---------------------------------------------------------------------------
     def _step_plant(self) -> None:
         plant = self.plant
         if self.armed:
             thrusts = motors.command_to_thrust(self.controls[:4], self.max_thrust_n)
+            wrench = geometry.iris_wrench(thrusts)
+            forces = geometry.plant_forces_for_wrench(wrench, plant.model, *self.f_limits)
         else:
-            thrusts = np.zeros(4)
-        wrench = geometry.iris_wrench(thrusts)
-        forces = geometry.plant_forces_for_wrench(wrench, plant.model, *self.f_limits) \
-            if self.armed else np.zeros(4)
+            thrusts = forces = self._no_force
         x = plant.x
         if self._arm_trajectory is not None:  # what the servos carry out now, delayed
             trajectory, t0 = self._arm_trajectory
@@ -319,54 +334,55 @@ class HilBridge:
         limit = plant.vehicle.arm_max_torque_n_m
         torque = min(max(2.0 * arm_err - 0.3 * float(x[13]), -limit), limit)
         self.last_thrusts = thrusts
-        resting_xy = x[3:5].copy() if getattr(self, "on_ground", False) else None
-        state = plant.step(forces, torque, self.dt_s)
-        # once per step: the sensors and the recorder read this one (again only if the ground
-        # moved the vehicle)
-        self.state = plant.state if self._ground_contact(resting_xy) else state
+        hold_xy = self.on_ground and plant.physics is not None and plant.physics.has_aero
+        if hold_xy:
+            self._resting_xy[:] = x[3:5]
+        plant.advance(forces, torque, self.dt_s)
+        self._sense(hold_xy)
 
-    def _ground_contact(self, resting_xy: np.ndarray | None = None) -> bool:
-        """Flat ground at z = 0: no sinking; resting on it levels the vehicle and stops it (and,
-        under drag, friction holds it where it stood: ``resting_xy``, N and E before the step).
-        True when it did (the plant's state changed)."""
-        x = self.plant.x
-        if x[5] >= 0.0:
-            if resting_xy is not None and self.plant.physics is not None and self.plant.physics.has_aero:
-                x[3:5] = resting_xy
-            x[5] = 0.0
-            x[0] = x[1] = 0.0
-            x[7:13] = 0.0
-            x[13] = 0.0 if abs(x[13]) < 1e-3 else x[13]
-            self.on_ground = True
-        else:
-            self.on_ground = False
+    def _sense(self, hold_xy: bool) -> None:
+        """The flat ground at z = 0 (no sinking; resting on it levels the vehicle and stops it;
+        with ``hold_xy``, under drag, friction holds it where it stood before the step), then the
+        truth the sensors and the recorder read (:attr:`truth`), in one compiled call."""
+        plant = self.plant
+        self.on_ground = ground_and_truth(plant.x, plant.force_cmd, plant.arm_torque,
+                                          plant.external_force, plant.prm, self._resting_xy,
+                                          hold_xy, self._mag_ned, self.truth)
+        self.truth_values = self.truth.tolist()
+
+    def _ground_contact(self) -> bool:
+        """Apply the flat ground to the plant's present state (as the loop does at its start);
+        True when the vehicle rests on it."""
+        self._sense(hold_xy=False)
         return self.on_ground
 
-    def _specific_force(self, state) -> np.ndarray:
-        plant = self.plant
-        if getattr(self, "on_ground", True):
-            rot = quaternion_to_rotation(state.quaternion_wxyz)
-            return rot.T @ np.array([0.0, 0.0, -GRAVITY_M_S2])
-        return specific_force_frd(plant.x, plant.force_cmd, plant.arm_torque, plant.prm,
-                                  plant.external_force)
+    @property
+    def state(self) -> VehicleState:
+        """The plant's state after the last step (built on demand from :attr:`truth`)."""
+        v = self.truth
+        x = self.plant.x
+        return VehicleState(t_s=self.plant.t_s, position_ned_m=v[0:3].copy(),
+                            velocity_ned_m_s=v[3:6].copy(), acceleration_ned_m_s2=v[6:9].copy(),
+                            quaternion_wxyz=v[9:13].copy(), angular_velocity_frd_rad_s=v[13:16].copy(),
+                            arm_angle_rad=float(x[6]), arm_rate_rad_s=float(x[13]),
+                            rotor_forces_n=self.plant.prm[8] * x[14:18] ** 2)
 
     def _send_sensors(self) -> None:
-        st = self.state
+        v = self.truth_values
         t = self.t_s
-        self.sensors.observe(st.position_ned_m, st.velocity_ned_m_s)
-        self._send(self.sensors.hil_sensor(self.mav, t, st.position_ned_m, st.quaternion_wxyz,
-                                           st.angular_velocity_frd_rad_s,
-                                           self._specific_force(st)))
+        sensors = self.sensors
+        position, velocity = v[0:3], v[3:6]
+        sensors.observe(position, velocity)
+        self._send(_HIL_SENSOR, sensors.hil_sensor_values(t, v[2], v[13:16], v[16:19], v[19:22]))
         self.stats.sensor_msgs += 1
-        if self.sensors.gps_due(t):
-            self._send(self.sensors.hil_gps(self.mav, t, st.position_ned_m, st.velocity_ned_m_s))
+        if sensors.gps_due(t):
+            self._send(_HIL_GPS, sensors.hil_gps_values(t, position, velocity))
             self.stats.gps_msgs += 1
         interval = self.stats.state_interval_s
         if interval is not None and t + 1e-9 >= self._next_state_s:
             self._next_state_s = max(self._next_state_s + interval, t)  # average rate kept
-            self._send(self.sensors.hil_state_quaternion(
-                self.mav, t, st.position_ned_m, st.velocity_ned_m_s, st.quaternion_wxyz,
-                st.angular_velocity_frd_rad_s, st.acceleration_ned_m_s2))
+            self._send(_HIL_STATE_QUATERNION, sensors.hil_state_quaternion_values(
+                t, position, velocity, v[9:13], v[13:16], v[6:9]))
             self.stats.state_msgs += 1
         self._flush_sends()
         self.px4_clock_s = t
@@ -399,7 +415,6 @@ class HilBridge:
         lockstep = False
         self.t_s = self.dt_s
         self._ground_contact()
-        self.state = self.plant.state
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
             if self._held():
