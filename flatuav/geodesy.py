@@ -39,6 +39,10 @@ class Home:
 
     def to_lat_lon(self, north_m: float, east_m: float) -> tuple[float, float]:
         """Latitude, longitude (deg) of a local NED point, PX4's projection (:func:`px4_reproject`)."""
+        if type(north_m) is float and type(east_m) is float:  # a simulator's 4 ms step: math only
+            lat, lon = _reproject(north_m / PX4_EARTH_RADIUS_M, east_m / PX4_EARTH_RADIUS_M,
+                                  math.radians(self.lat_deg), math.radians(self.lon_deg), math)
+            return math.degrees(lat), math.degrees(lon)
         lat, lon = px4_reproject(north_m, east_m, self)
         return float(lat), float(lon)
 

@@ -104,7 +104,8 @@ class SensorModel:
         self._next_mag_s = 0.0
         self._next_baro_s = 0.0
         self._next_gps_s = 0.0
-        self._normals: list[float] = []  # drawn from rng, not yet used (_standard_normals)
+        self._normals: list[float] = []  # drawn from rng, used up to _normals_used (_standard_normals)
+        self._normals_used = 0
 
     def restart_noise(self) -> None:
         """Start the noise sequence again from its seed (the HIL bridge does so when lockstep
@@ -112,15 +113,18 @@ class SensorModel:
         booted on the wall clock)."""
         self.rng = np.random.default_rng(self.cfg.seed)
         self._normals: list[float] = []
+        self._normals_used = 0
 
     def _standard_normals(self, count: int) -> list[float]:
         """The next ``count`` standard normal samples of :attr:`rng`, drawn in blocks: the same
         numbers, in the same order, as ``count`` single draws (``rng.normal(loc, scale)`` is
         ``loc + scale * z`` of the next standard normal ``z``)."""
-        if len(self._normals) < count:
-            self._normals = [*self._normals, *self.rng.standard_normal(NOISE_BLOCK).tolist()]
-        drawn, self._normals = self._normals[:count], self._normals[count:]
-        return drawn
+        start = self._normals_used
+        if len(self._normals) - start < count:
+            self._normals = [*self._normals[start:], *self.rng.standard_normal(NOISE_BLOCK).tolist()]
+            start = 0
+        self._normals_used = start + count
+        return self._normals[start:start + count]
 
     def hil_sensor_values(self, t_s: float, altitude_down_m: float, rates_frd_rad_s: tuple,
                           specific_force_frd_m_s2: tuple, mag_frd_gauss: tuple) -> tuple:

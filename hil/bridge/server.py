@@ -185,6 +185,7 @@ class HilBridge:
                               f"(another simulator running? use --instance/--port)") from None
         self.listener.listen(1)
         self.conn: socket.socket | None = None
+        self._watched: list = []  # what _receive waits on (PX4's connection, the relay's sockets)
         self.px4: Px4Process | None = None
         self.controls = np.zeros(16)
         self.armed = False
@@ -277,7 +278,7 @@ class HilBridge:
         assert self.conn is not None
         got = False
         deadline = time.monotonic() + timeout_s
-        watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
+        watched = self._watched
         while True:
             remaining = max(0.0, deadline - time.monotonic())
             ready, _, _ = select.select(watched, [], [], remaining)
@@ -415,6 +416,7 @@ class HilBridge:
         lockstep = False
         self.t_s = self.dt_s
         self._ground_contact()
+        self._watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
             if self._held():
@@ -509,6 +511,8 @@ class HilBridge:
         return self.t_s >= t_s - 1e-9
 
     def _held(self) -> bool:
+        if self._hold_s is None and self._hold_setpoint is None and self._hold_request is None:
+            return False  # no hold asked for (each read is atomic; a hold set now counts next step)
         with self._hold:
             if self._hold_request is not None:
                 if self.relay is not None and self.relay.stats.requests_read > self._hold_request:
