@@ -5,15 +5,19 @@ Frames: local NED, body FRD; time: simulated µs since start.
 from __future__ import annotations
 
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from flatuav.frames import quaternion_to_euler
+from flatuav.geodesy import PX4_SITL_HOME, Home
 
-OUTPUT_KEYS = tuple(f"output[{i}]" for i in range(16))
-MOTOR_KEYS = tuple(f"control[{i}]" for i in range(4))
+#: One row of :meth:`BridgeRecorder.add_step`: time (µs), the step's truth (NED m, m/s, m/s^2,
+#: quaternion, body FRD rad/s), heading (rad), PX4's 16 outputs, the iris thrusts / max thrust, the arm.
+STEP_COLUMNS = ("t_us", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az",
+                *(f"q[{i}]" for i in range(4)), *(f"xyz[{i}]" for i in range(3)), "heading",
+                *(f"output[{i}]" for i in range(16)), *(f"control[{i}]" for i in range(4)),
+                "alpha_rad", "alpha_rate_rad_s", "alpha_setpoint_rad", "torque_nm")
 TOPICS = {
     "vehicle_local_position_groundtruth": "vehicle_local_position",
     "vehicle_attitude_groundtruth": "vehicle_attitude",
@@ -37,7 +41,7 @@ class BridgeRecorder:
     """
 
     def __init__(self, path: str | Path, metadata: dict[str, str],
-                 flush_interval_s: float = 1.0) -> None:
+                 flush_interval_s: float = 1.0, home: Home = PX4_SITL_HOME) -> None:
         from flatuav.logs.mcap_writer import LogWriter
         from flatuav.logs.px4_topics import PX4_FORMATS, schema_name
 
@@ -48,17 +52,13 @@ class BridgeRecorder:
                                     schema_name=schema_name(fmt))
             for name, fmt in TOPICS.items()
         }
-        self.rows: dict[str, dict[str, list]] = {n: defaultdict(list) for n in TOPICS}
+        self.steps: list[tuple] = []  # add_step's rows, columns STEP_COLUMNS
+        self.home = home  # the NED origin: the local position's ref_lat/ref_lon/ref_alt
         self.raw: dict[str, tuple[list[bytes], list[int]]] = {}
         self.flush_interval_s = flush_interval_s
         self._last = time.monotonic()
         self.closed = False
         self.sink = None  # e.g. flatuav.logs.replay_live.LiveReplay: gets each flushed batch
-
-    def _add(self, topic: str, values: dict) -> None:
-        cols = self.rows[topic]
-        for key, value in values.items():
-            cols[key].append(value)
 
     def add_raw(self, direction: str, data: bytes, t_s: float) -> None:
         payloads, times = self.raw.setdefault(f"/mavlink/hil/{direction}", ([], []))
@@ -66,35 +66,44 @@ class BridgeRecorder:
         times.append(int(t_s * 1e9))
 
     def add_step(self, bridge) -> None:
-        """One row per topic of the bridge's step: its truth (``bridge.truth_values``, laid out as
-        :data:`flatuav.hil.bridge.step_kernel.TRUTH`), PX4's outputs and the arm."""
+        """One row of the bridge's step (columns as :data:`STEP_COLUMNS`): its truth
+        (``bridge.truth_values``, laid out as :data:`flatuav.hil.bridge.step_kernel.TRUTH`), PX4's
+        outputs and the arm; :meth:`flush` turns the rows into each topic's columns."""
         v = bridge.truth_values
-        t_us = int(round(bridge.t_s * 1e6))
-        home = bridge.cfg.home
-        q = v[9:13]
-        self._add("vehicle_local_position_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us, "x": v[0], "y": v[1], "z": v[2],
-            "vx": v[3], "vy": v[4], "vz": v[5], "ax": v[6], "ay": v[7], "az": v[8],
-            "heading": float(quaternion_to_euler(np.array(q))[2]), "xy_valid": True, "z_valid": True,
-            "v_xy_valid": True, "v_z_valid": True, "ref_lat": home.lat_deg,
-            "ref_lon": home.lon_deg, "ref_alt": home.alt_m})
-        self._add("vehicle_attitude_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us,
-            "q[0]": q[0], "q[1]": q[1], "q[2]": q[2], "q[3]": q[3]})
-        self._add("vehicle_angular_velocity_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us, "xyz[0]": v[13], "xyz[1]": v[14], "xyz[2]": v[15]})
-        controls = bridge.controls.tolist()
-        self._add("actuator_outputs_sim", {
-            "timestamp": t_us, "noutputs": 16, **dict(zip(OUTPUT_KEYS, controls, strict=True))})
-        max_thrust = bridge.max_thrust_n
-        self._add("actuator_motors", {
-            "timestamp": t_us, "timestamp_sample": t_us,
-            **{key: thrust / max_thrust for key, thrust in zip(MOTOR_KEYS, bridge.last_thrusts.tolist(),
-                                                               strict=True)}})
         x = bridge.plant.x
-        self._add("arm_state", {
-            "timestamp": t_us, "alpha_rad": float(x[6]), "alpha_rate_rad_s": float(x[13]),
-            "alpha_setpoint_rad": bridge.arm_setpoint_rad, "torque_nm": bridge.plant.arm_torque})
+        max_thrust = bridge.max_thrust_n
+        self.steps.append((
+            int(round(bridge.t_s * 1e6)), *v[0:16], float(quaternion_to_euler(np.array(v[9:13]))[2]),
+            *bridge.controls.tolist(), *(thrust / max_thrust for thrust in bridge.last_thrusts.tolist()),
+            float(x[6]), float(x[13]), bridge.arm_setpoint_rad, bridge.plant.arm_torque))
+
+    def _step_batches(self) -> dict[str, dict[str, np.ndarray]]:
+        """Each topic's columns of the rows :meth:`add_step` collected."""
+        rows = np.array(self.steps, dtype=float)
+        count = len(rows)
+        col = {name: rows[:, i] for i, name in enumerate(STEP_COLUMNS)}
+        t_us = col["t_us"].astype(np.int64)  # exact: µs below 2**53
+        valid = np.ones(count, dtype=bool)
+        home = self.home
+        position = {"timestamp": t_us, "timestamp_sample": t_us,
+                    **{key: col[key] for key in ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az",
+                                                 "heading")},
+                    "xy_valid": valid, "z_valid": valid, "v_xy_valid": valid, "v_z_valid": valid,
+                    "ref_lat": np.full(count, home.lat_deg), "ref_lon": np.full(count, home.lon_deg),
+                    "ref_alt": np.full(count, home.alt_m)}
+        return {
+            "vehicle_local_position_groundtruth": position,
+            "vehicle_attitude_groundtruth": {"timestamp": t_us, "timestamp_sample": t_us,
+                                             **{f"q[{i}]": col[f"q[{i}]"] for i in range(4)}},
+            "vehicle_angular_velocity_groundtruth": {"timestamp": t_us, "timestamp_sample": t_us,
+                                                     **{f"xyz[{i}]": col[f"xyz[{i}]"] for i in range(3)}},
+            "actuator_outputs_sim": {"timestamp": t_us, "noutputs": np.full(count, 16),
+                                     **{f"output[{i}]": col[f"output[{i}]"] for i in range(16)}},
+            "actuator_motors": {"timestamp": t_us, "timestamp_sample": t_us,
+                                **{f"control[{i}]": col[f"control[{i}]"] for i in range(4)}},
+            "arm_state": {"timestamp": t_us, **{key: col[key] for key in (
+                "alpha_rad", "alpha_rate_rad_s", "alpha_setpoint_rad", "torque_nm")}},
+        }
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last >= self.flush_interval_s:
@@ -103,12 +112,10 @@ class BridgeRecorder:
     def flush(self) -> None:
         if self.closed:
             return
-        batches = {}
-        for name, cols in self.rows.items():
-            if cols.get("timestamp"):
-                batches[name] = {k: np.asarray(v) for k, v in cols.items()}
-                self.writer.write_batch(self.handles[name], batches[name])
-            self.rows[name] = defaultdict(list)
+        batches = self._step_batches() if self.steps else {}
+        self.steps = []
+        for name, batch in batches.items():
+            self.writer.write_batch(self.handles[name], batch)
         if self.sink is not None and batches:
             self.sink.send(batches)
         for topic, (payloads, times) in self.raw.items():

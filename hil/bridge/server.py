@@ -190,7 +190,7 @@ class HilBridge:
         self.controls = np.zeros(16)
         self.armed = False
         self.stats = BridgeStats()
-        self.recorder = BridgeRecorder(cfg.record, self._metadata()) if cfg.record else None
+        self.recorder = BridgeRecorder(cfg.record, self._metadata(), home=cfg.home) if cfg.record else None
         self.arm_setpoint_rad = cfg.arm_angle_rad
         self._arm_trajectory = None  # (ArmTrajectory, simulated start s) once follow_arm() ran
         self._next_state_s = 0.0
