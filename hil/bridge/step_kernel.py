@@ -101,10 +101,11 @@ def ground_and_truth(x: np.ndarray, force_cmd: np.ndarray, arm_torque: float, ex
     qw, qx, qy, qz = _euler_to_quaternion(phi, theta, psi)
     out[9], out[10], out[11], out[12] = qw, qx, qy, qz
     out[13], out[14], out[15] = p, q, r
-    rq = _quaternion_to_rotation(qw, qx, qy, qz)  # R^T @ vector: numpy's order (column sums)
+    # R^T @ vector as numpy's (OpenBLAS) transposed product: column sums from +0.0, left to right
+    rq = _quaternion_to_rotation(qw, qx, qy, qz)
     if on_ground:  # standard gravity, as the bridge has always given PX4 at rest
         for i in range(3):
-            out[16 + i] = rq[i] * 0.0 + rq[3 + i] * 0.0 + rq[6 + i] * -GRAVITY_M_S2
+            out[16 + i] = 0.0 + rq[i] * 0.0 + rq[3 + i] * 0.0 + rq[6 + i] * -GRAVITY_M_S2
     else:  # the model's gravity in body axes, as flatuav.hil.model.gravity_body
         g = prm[10]
         gx = g * -math.sin(theta)
@@ -114,6 +115,7 @@ def ground_and_truth(x: np.ndarray, force_cmd: np.ndarray, arm_torque: float, ex
         out[17] = ay - gy
         out[18] = az - gz
     for i in range(3):
-        out[19 + i] = rq[i] * mag_ned_gauss[0] + rq[3 + i] * mag_ned_gauss[1] + rq[6 + i] * mag_ned_gauss[2]
+        out[19 + i] = (0.0 + rq[i] * mag_ned_gauss[0] + rq[3 + i] * mag_ned_gauss[1]
+                       + rq[6 + i] * mag_ned_gauss[2])
     out[22] = 1.0 if on_ground else 0.0
     return on_ground
