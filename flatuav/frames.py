@@ -12,7 +12,8 @@ import numpy as np
 __all__ = [
     "GRAVITY_M_S2", "euler_to_quaternion", "frd_to_flu", "ned_to_enu", "enu_to_ned",
     "quaternion_to_euler", "quaternion_to_rotation", "rotation_to_quaternion",
-    "euler_to_quaternion_floats", "euler_to_rotation_floats", "quaternion_to_rotation_floats",
+    "euler_to_quaternion_floats", "euler_to_rotation_floats", "quaternion_to_euler_floats",
+    "quaternion_to_rotation_floats",
 ]  # fmt: skip
 
 #: Standard gravity, m/s² (ISO 80000-3; PX4's ``CONSTANTS_ONE_G``), along +z of NED.
@@ -36,14 +37,28 @@ def quaternion_to_euler(q_wxyz: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(q_wxyz, dtype=float)
     if q.shape == (4,):  # one quaternion (a control loop's tick): floats, no array overhead
-        w, x, y, z = q.tolist()
-        norm = math.sqrt(w * w + x * x + y * y + z * z)
-        if norm == 0.0 or not math.isfinite(norm):
-            return np.full(3, np.nan)
-        return np.array(_zyx(w / norm, x / norm, y / norm, z / norm, math))
+        return np.array(quaternion_to_euler_floats(*q.tolist()))
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     q = q / np.where(norm == 0.0, np.nan, norm)
     return np.stack(_zyx(q[..., 0], q[..., 1], q[..., 2], q[..., 3], np), axis=-1)
+
+
+def quaternion_to_euler_floats(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`quaternion_to_euler` of one quaternion (w first; normalised here) in plain floats
+    (``math`` only: numba compiles it as it stands). NaN for a zero or non-finite quaternion.
+
+    Returns
+    -------
+    tuple
+        Roll, pitch, yaw (rad, ZYX).
+    """
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if norm == 0.0 or not math.isfinite(norm):
+        return (math.nan, math.nan, math.nan)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    sin_pitch = max(-1.0, min(1.0, 2.0 * (w * y - z * x)))
+    return (math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)), math.asin(sin_pitch),
+            math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 def _zyx(w, x, y, z, xp):

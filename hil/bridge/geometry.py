@@ -54,9 +54,9 @@ def plant_forces_for_wrench(wrench: np.ndarray, mp: ref.ModelParams, f_min: floa
     roll/pitch/yaw torque) the iris rotors would produce and realises it exactly with the plant's rotor
     forces through the inverse of eq. 4 (clipped at the plant's rotor limits). Frame: body FRD.
     """
-    u1, tx, ty, tz = (float(v) for v in wrench)
+    u1, tx, ty, tz = np.asarray(wrench, dtype=float).tolist()
     forces = ref.inverse_mixer(u1, tx / mp.L, ty / mp.L, tz, mp)
-    return np.clip(forces, f_min, f_max)
+    return np.minimum(np.maximum(forces, f_min), f_max)  # np.clip's values, a third of its time
 
 
 def plant_wrench(forces_n: np.ndarray, mp: ref.ModelParams) -> np.ndarray:

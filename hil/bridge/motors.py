@@ -19,6 +19,9 @@ def command_to_thrust(controls: np.ndarray, max_thrust_n: float) -> np.ndarray:
     (``motor_time_constant_s``), applied after the thrusts are mapped onto its rotors.
     """
     u = np.asarray(controls, dtype=float)
+    if u.ndim == 1 and u.size <= 16:  # one step's commands (the bridge's 4 ms step): floats
+        clipped = [min(c, 1.0) if c > 0.0 else 0.0 for c in u.tolist()]  # NaN > 0 is False: 0
+        return np.array([max_thrust_n * c * c for c in clipped], dtype=float)
     u = np.minimum(np.where(u > 0.0, u, 0.0), 1.0)  # NaN > 0 is False: NaN -> 0 (as nan_to_num)
     return max_thrust_n * u * u
 

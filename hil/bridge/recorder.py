@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from flatuav.frames import quaternion_to_euler
 from flatuav.geodesy import PX4_SITL_HOME, Home
 
 #: One row of :meth:`BridgeRecorder.add_step`: time (µs), the step's truth (NED m, m/s, m/s^2,
@@ -73,7 +72,7 @@ class BridgeRecorder:
         x = bridge.plant.x
         max_thrust = bridge.max_thrust_n
         self.steps.append((
-            int(round(bridge.t_s * 1e6)), *v[0:16], float(quaternion_to_euler(np.array(v[9:13]))[2]),
+            int(round(bridge.t_s * 1e6)), *v[0:16], v[23],
             *bridge.controls.tolist(), *(thrust / max_thrust for thrust in bridge.last_thrusts.tolist()),
             float(x[6]), float(x[13]), bridge.arm_setpoint_rad, bridge.plant.arm_torque))
 

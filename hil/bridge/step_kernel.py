@@ -13,6 +13,7 @@ from flatuav.frames import (
     GRAVITY_M_S2,
     euler_to_quaternion_floats,
     euler_to_rotation_floats,
+    quaternion_to_euler_floats,
     quaternion_to_rotation_floats,
 )
 
@@ -29,12 +30,14 @@ TRUTH = {
     "specific_force_frd_m_s2": slice(16, 19),  # the accelerometer's truth
     "magnetic_field_frd_gauss": slice(19, 22),  # the configured NED field in body axes
     "on_ground": slice(22, 23),  # 1.0 when resting on the ground
+    "heading_rad": slice(23, 24),  # yaw of the quaternion (ZYX), as the recorder logs it
 }
-TRUTH_SIZE = 23
+TRUTH_SIZE = 24
 
 _euler_to_quaternion = njit(cache=True)(euler_to_quaternion_floats)
 _euler_to_rotation = njit(cache=True)(euler_to_rotation_floats)
 _quaternion_to_rotation = njit(cache=True)(quaternion_to_rotation_floats)
+_quaternion_to_euler = njit(cache=True)(quaternion_to_euler_floats)
 
 
 @njit(cache=True)
@@ -118,4 +121,5 @@ def ground_and_truth(x: np.ndarray, force_cmd: np.ndarray, arm_torque: float, ex
         out[19 + i] = (0.0 + rq[i] * mag_ned_gauss[0] + rq[3 + i] * mag_ned_gauss[1]
                        + rq[6 + i] * mag_ned_gauss[2])
     out[22] = 1.0 if on_ground else 0.0
+    out[23] = _quaternion_to_euler(qw, qx, qy, qz)[2]
     return on_ground

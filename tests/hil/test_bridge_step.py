@@ -76,7 +76,7 @@ def test_the_kernels_truth_is_the_plants_state(seed: int, airborne: bool) -> Non
     exact = {"position_ned_m": state.position_ned_m, "quaternion_wxyz": state.quaternion_wxyz,
              "angular_velocity_frd_rad_s": state.angular_velocity_frd_rad_s,
              "specific_force_frd_m_s2": force, "magnetic_field_frd_gauss": rot.T @ mag_ned,
-             "on_ground": np.array([float(on_ground)])}
+             "on_ground": np.array([float(on_ground)]), "heading_rad": state.euler_rad[2:3]}
     for name, expected in exact.items():  # bit for bit (signed zeros included)
         assert out[TRUTH[name]].tobytes() == np.asarray(expected, float).tobytes(), name
     # R @ v: numpy's BLAS sums the 3 products in its own order; the kernel left to right
