@@ -317,7 +317,7 @@ class HilBridge:
                     msg.param2 * 1e-6, self.dt_s)
         return False
 
-    # -- physics ---------------------------------------------------------------------------
+    # -- physics -----------------------------------------------------------------------------
     def _step_plant(self) -> None:
         plant = self.plant
         if self.armed:
