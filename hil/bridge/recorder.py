@@ -5,11 +5,18 @@ Frames: local NED, body FRD; time: simulated µs since start.
 from __future__ import annotations
 
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from flatuav.geodesy import PX4_SITL_HOME, Home
+
+#: One row of :meth:`BridgeRecorder.add_step`: time (µs), the step's truth (NED m, m/s, m/s^2,
+#: quaternion, body FRD rad/s), heading (rad), PX4's 16 outputs, the iris thrusts / max thrust, the arm.
+STEP_COLUMNS = ("t_us", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az",
+                *(f"q[{i}]" for i in range(4)), *(f"xyz[{i}]" for i in range(3)), "heading",
+                *(f"output[{i}]" for i in range(16)), *(f"control[{i}]" for i in range(4)),
+                "alpha_rad", "alpha_rate_rad_s", "alpha_setpoint_rad", "torque_nm")
 TOPICS = {
     "vehicle_local_position_groundtruth": "vehicle_local_position",
     "vehicle_attitude_groundtruth": "vehicle_attitude",
@@ -33,7 +40,7 @@ class BridgeRecorder:
     """
 
     def __init__(self, path: str | Path, metadata: dict[str, str],
-                 flush_interval_s: float = 1.0) -> None:
+                 flush_interval_s: float = 1.0, home: Home = PX4_SITL_HOME) -> None:
         from flatuav.logs.mcap_writer import LogWriter
         from flatuav.logs.px4_topics import PX4_FORMATS, schema_name
 
@@ -44,17 +51,13 @@ class BridgeRecorder:
                                     schema_name=schema_name(fmt))
             for name, fmt in TOPICS.items()
         }
-        self.rows: dict[str, dict[str, list]] = {n: defaultdict(list) for n in TOPICS}
+        self.steps: list[tuple] = []  # add_step's rows, columns STEP_COLUMNS
+        self.home = home  # the NED origin: the local position's ref_lat/ref_lon/ref_alt
         self.raw: dict[str, tuple[list[bytes], list[int]]] = {}
         self.flush_interval_s = flush_interval_s
         self._last = time.monotonic()
         self.closed = False
         self.sink = None  # e.g. flatuav.logs.replay_live.LiveReplay: gets each flushed batch
-
-    def _add(self, topic: str, values: dict) -> None:
-        cols = self.rows[topic]
-        for key, value in values.items():
-            cols[key].append(value)
 
     def add_raw(self, direction: str, data: bytes, t_s: float) -> None:
         payloads, times = self.raw.setdefault(f"/mavlink/hil/{direction}", ([], []))
@@ -62,33 +65,44 @@ class BridgeRecorder:
         times.append(int(t_s * 1e9))
 
     def add_step(self, bridge) -> None:
-        st = bridge.state  # the step's state (HilBridge computes it once per step)
-        t_us = int(round(bridge.t_s * 1e6))
-        p, v, a = st.position_ned_m, st.velocity_ned_m_s, st.acceleration_ned_m_s2
-        self._add("vehicle_local_position_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us, "x": p[0], "y": p[1], "z": p[2],
-            "vx": v[0], "vy": v[1], "vz": v[2], "ax": a[0], "ay": a[1], "az": a[2],
-            "heading": float(st.euler_rad[2]), "xy_valid": True, "z_valid": True,
-            "v_xy_valid": True, "v_z_valid": True, "ref_lat": bridge.cfg.home.lat_deg,
-            "ref_lon": bridge.cfg.home.lon_deg, "ref_alt": bridge.cfg.home.alt_m})
-        q = st.quaternion_wxyz
-        self._add("vehicle_attitude_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us,
-            **{f"q[{i}]": float(q[i]) for i in range(4)}})
-        w = st.angular_velocity_frd_rad_s
-        self._add("vehicle_angular_velocity_groundtruth", {
-            "timestamp": t_us, "timestamp_sample": t_us,
-            **{f"xyz[{i}]": float(w[i]) for i in range(3)}})
-        self._add("actuator_outputs_sim", {
-            "timestamp": t_us, "noutputs": 16,
-            **{f"output[{i}]": float(bridge.controls[i]) for i in range(16)}})
-        thrusts = getattr(bridge, "last_thrusts", np.zeros(4))
-        self._add("actuator_motors", {
-            "timestamp": t_us, "timestamp_sample": t_us,
-            **{f"control[{i}]": float(thrusts[i]) / bridge.max_thrust_n for i in range(4)}})
-        self._add("arm_state", {
-            "timestamp": t_us, "alpha_rad": st.arm_angle_rad, "alpha_rate_rad_s": st.arm_rate_rad_s,
-            "alpha_setpoint_rad": bridge.arm_setpoint_rad, "torque_nm": bridge.plant.arm_torque})
+        """One row of the bridge's step (columns as :data:`STEP_COLUMNS`): its truth
+        (``bridge.truth_values``, laid out as :data:`flatuav.hil.bridge.step_kernel.TRUTH`), PX4's
+        outputs and the arm; :meth:`flush` turns the rows into each topic's columns."""
+        v = bridge.truth_values
+        x = bridge.plant.x
+        max_thrust = bridge.max_thrust_n
+        self.steps.append((
+            int(round(bridge.t_s * 1e6)), *v[0:16], v[23],
+            *bridge.controls.tolist(), *(thrust / max_thrust for thrust in bridge.last_thrusts.tolist()),
+            float(x[6]), float(x[13]), bridge.arm_setpoint_rad, bridge.plant.arm_torque))
+
+    def _step_batches(self) -> dict[str, dict[str, np.ndarray]]:
+        """Each topic's columns of the rows :meth:`add_step` collected."""
+        rows = np.array(self.steps, dtype=float)
+        count = len(rows)
+        col = {name: rows[:, i] for i, name in enumerate(STEP_COLUMNS)}
+        t_us = col["t_us"].astype(np.int64)  # exact: µs below 2**53
+        valid = np.ones(count, dtype=bool)
+        home = self.home
+        position = {"timestamp": t_us, "timestamp_sample": t_us,
+                    **{key: col[key] for key in ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az",
+                                                 "heading")},
+                    "xy_valid": valid, "z_valid": valid, "v_xy_valid": valid, "v_z_valid": valid,
+                    "ref_lat": np.full(count, home.lat_deg), "ref_lon": np.full(count, home.lon_deg),
+                    "ref_alt": np.full(count, home.alt_m)}
+        return {
+            "vehicle_local_position_groundtruth": position,
+            "vehicle_attitude_groundtruth": {"timestamp": t_us, "timestamp_sample": t_us,
+                                             **{f"q[{i}]": col[f"q[{i}]"] for i in range(4)}},
+            "vehicle_angular_velocity_groundtruth": {"timestamp": t_us, "timestamp_sample": t_us,
+                                                     **{f"xyz[{i}]": col[f"xyz[{i}]"] for i in range(3)}},
+            "actuator_outputs_sim": {"timestamp": t_us, "noutputs": np.full(count, 16),
+                                     **{f"output[{i}]": col[f"output[{i}]"] for i in range(16)}},
+            "actuator_motors": {"timestamp": t_us, "timestamp_sample": t_us,
+                                **{f"control[{i}]": col[f"control[{i}]"] for i in range(4)}},
+            "arm_state": {"timestamp": t_us, **{key: col[key] for key in (
+                "alpha_rad", "alpha_rate_rad_s", "alpha_setpoint_rad", "torque_nm")}},
+        }
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last >= self.flush_interval_s:
@@ -97,12 +111,10 @@ class BridgeRecorder:
     def flush(self) -> None:
         if self.closed:
             return
-        batches = {}
-        for name, cols in self.rows.items():
-            if cols.get("timestamp"):
-                batches[name] = {k: np.asarray(v) for k, v in cols.items()}
-                self.writer.write_batch(self.handles[name], batches[name])
-            self.rows[name] = defaultdict(list)
+        batches = self._step_batches() if self.steps else {}
+        self.steps = []
+        for name, batch in batches.items():
+            self.writer.write_batch(self.handles[name], batch)
         if self.sink is not None and batches:
             self.sink.send(batches)
         for topic, (payloads, times) in self.raw.items():
