@@ -1,6 +1,6 @@
 """Walk the message headers of a ULog data section exactly as pyulog 1.3.0 does, and gather bytes:
-plain Python and numpy, numba-compiled (cached) kernels for sections of :data:`CLEAN_MAX_BYTES` or
-more, damage that defeats the plain walk, or gathers of :data:`JIT_MIN_BYTES` or more."""
+numpy (clean runs vectorised, chunk by chunk) and plain Python at damage; numba-compiled (cached)
+kernels only for damage that defeats the plain walk, or gathers of :data:`JIT_MIN_BYTES` or more."""
 
 from __future__ import annotations
 
@@ -11,9 +11,13 @@ import numpy as np
 
 #: Bytes gathered from which the numba-compiled gather is used.
 JIT_MIN_BYTES = 4 << 20
-#: Data sections from which the compiled walk does it all: its start-up (importing numba, loading
-#: its cached machine code, ~0.5 s) costs less than :func:`_walk_clean`'s 0.3-0.8 us a header.
-CLEAN_MAX_BYTES = 48 << 20
+#: Headers the clean walk takes in plain Python before it goes on in numpy (:func:`clean_run`):
+#: a short run between two damaged spots costs ~0.7 us a header, not a numpy chunk's ~1 ms.
+CLEAN_PYTHON_HEADERS = 2048
+#: Bytes of the first numpy chunk of a clean run; each next one is twice as large, up to
+#: :data:`CLEAN_CHUNK_MAX_BYTES` (scratch memory: ~6 bytes per byte of the largest chunk).
+CLEAN_CHUNK_BYTES = 256 << 10
+CLEAN_CHUNK_MAX_BYTES = 8 << 20
 #: Headers the plain-Python walk tries, over a whole segment, before it hands over to the compiled
 #: one (damage that is not a run of corrupt headers: each such header costs ~10 us in Python).
 PLAIN_MAX_STEPS = 100_000
@@ -237,32 +241,135 @@ def _walk(buf, start, lag, read_until, has_sync, known, sync, fill, offsets, typ
 
 
 _KNOWN_BYTES = bytes(KNOWN_DATA_TYPES.astype(np.uint8))
+_MESSAGE_REACH = 3 + 0xFFFF  # the most bytes a header and its payload span
+_FIRST_KNOWN = min(b"IMPQALCDOS")  # the known types are the letters A..S: a range test first
+_KNOWN_SPAN = max(b"IMPQALCDOS") - _FIRST_KNOWN + 1
 
 
-def _walk_clean(buf: np.ndarray, start: int, read_until: int) -> tuple[list[int], int]:
-    """Header offsets of the clean run of messages from ``start``, and where it stopped.
-
-    The loop of :func:`_walk` for what a healthy log holds, on Python ints (a memoryview of the
-    bytes): known types whose payload ends inside the file and the segment. It stops at the first
-    header that is anything else (damage, an unknown type, truncation, the segment's end, a 'D'
-    too short), where :func:`_walk` takes over and decides what it is, so together they find what
-    :func:`_walk` alone finds. About 0.3 µs a message, against 10 µs for :func:`_walk` in Python
-    and no numba to import.
-    """
+def _clean_loop(buf: np.ndarray, start: int, end_of_data: int,
+                max_headers: int) -> tuple[list[int], int, bool]:
+    """:func:`_walk_clean` in plain Python on ints (a memoryview of the bytes) for at most
+    ``max_headers`` headers; (header offsets, where it stopped, True when it met a header that
+    is not clean or the end)."""
     view = memoryview(buf)
     known = _KNOWN_BYTES
-    end_of_data = min(len(view), read_until)
     found: list[int] = []
     append = found.append
     pos = start
-    while pos + 3 <= end_of_data:
+    for _ in range(max_headers):
+        if pos + 3 > end_of_data:
+            return found, pos, True
         msg_type = view[pos + 2]
         end = pos + 3 + (view[pos] | (view[pos + 1] << 8))
         if end > end_of_data or not known[msg_type] or (msg_type == 68 and end - pos < 5):
-            break
+            return found, pos, True
         append(pos)
         pos = end
-    return found, pos
+    return found, pos, False
+
+
+def clean_run(buf: np.ndarray, start: int, end_of_data: int) -> tuple[np.ndarray, int]:
+    """Header offsets (int64) of the clean run of messages from ``start``, and where it stopped:
+    the chain of known-type headers whose payload ends by ``end_of_data``, vectorised.
+
+    Parameters
+    ----------
+    buf:
+        The whole file as ``uint8``.
+    start:
+        File offset of the first header (where the walk is).
+    end_of_data:
+        No message may end past this offset (the file's end or the segment's ``read_until``).
+
+    Returns
+    -------
+    offsets, stop
+        The run's header offsets, and the offset of the first header that is not clean (or of
+        the end).
+
+    Notes
+    -----
+    A chunk's every byte offset whose type byte is a known type, whose payload ends by
+    ``end_of_data`` and (a ``D``) has at least 2 bytes is a candidate header, linked to the one
+    at its end. Links only go forward, so the candidates reachable from ``start`` (the run) are
+    those left when candidates without a linked predecessor are dropped until none is left: a
+    few rounds, since false candidates (bytes of payloads) seldom link to each other. The last
+    one's end is where the run leaves the chunk, or stops. 1 s of Python for a one-hour log's
+    two million headers takes ~0.4 s, and needs no numba (~1 s to load, ~130 MB).
+    """
+    pieces: list[np.ndarray] = []
+    pos = start
+    chunk = CLEAN_CHUNK_BYTES
+    scratch_size = min(CLEAN_CHUNK_MAX_BYTES, max(end_of_data - start, 0)) + _MESSAGE_REACH + 1
+    diff = np.empty(scratch_size, dtype=np.uint8)
+    maybe = np.empty(scratch_size, dtype=np.bool_)
+    is_node = np.zeros(scratch_size, dtype=np.bool_)
+    node_at = np.empty(scratch_size, dtype=np.int32)
+    while True:
+        hi = min(pos + chunk, end_of_data - 2)  # headers before hi have their 3 bytes
+        width = hi - pos
+        if width <= 0:
+            break
+        segment = np.asarray(buf[pos:hi + 2])
+        kinds = segment[2:]
+        np.subtract(kinds, np.uint8(_FIRST_KNOWN), out=diff[:width])
+        nodes = np.flatnonzero(np.less(diff[:width], np.uint8(_KNOWN_SPAN), out=maybe[:width]))
+        types = kinds[nodes]
+        keep = KNOWN_DATA_TYPES[types]
+        nodes, types = nodes[keep], types[keep]
+        sizes = _items(segment, 2)[nodes].view("<u2")
+        ends = nodes + 3 + sizes
+        fits = (ends <= end_of_data - pos) & ((types != 68) | (sizes >= 2))
+        if not fits.all():
+            nodes, ends = nodes[fits], ends[fits]
+        if not len(nodes) or nodes[0] != 0:
+            break
+        count = len(nodes)
+        is_node[nodes] = True
+        linked = is_node[ends]
+        is_node[nodes] = False  # all False again for the next chunk
+        node_at[nodes] = np.arange(count, dtype=np.int32)
+        successor = np.full(count, -1, dtype=np.int32)
+        successor[linked] = node_at[ends[linked]]
+        predecessors = np.bincount(successor[linked], minlength=count)
+        predecessors[0] += 1  # the walk is there
+        reached = np.ones(count, dtype=np.bool_)
+        dropped = np.flatnonzero(predecessors == 0)
+        while len(dropped):
+            reached[dropped] = False
+            after = successor[dropped]
+            after, lost = np.unique(after[after >= 0], return_counts=True)
+            predecessors[after] -= lost
+            dropped = after[predecessors[after] == 0]
+        run = nodes[reached]
+        pieces.append(run + pos)
+        last_end = pos + int(ends[np.flatnonzero(reached)[-1]])
+        pos = last_end
+        if last_end < hi:  # the next header is in this chunk and is not clean
+            break
+        chunk = min(chunk * 2, CLEAN_CHUNK_MAX_BYTES)
+    if not pieces:
+        return np.zeros(0, dtype=np.int64), pos
+    return np.concatenate(pieces).astype(np.int64, copy=False), pos
+
+
+def _walk_clean(buf: np.ndarray, start: int, read_until: int) -> tuple[np.ndarray, int]:
+    """Header offsets of the clean run of messages from ``start``, and where it stopped.
+
+    The loop of :func:`_walk` for what a healthy log holds: known types whose payload ends inside
+    the file and the segment. It stops at the first header that is anything else (damage, an
+    unknown type, truncation, the segment's end, a 'D' too short), where :func:`_walk` takes over
+    and decides what it is, so together they find what :func:`_walk` alone finds. The first
+    :data:`CLEAN_PYTHON_HEADERS` headers in plain Python (a damaged log's short runs), the rest
+    by :func:`clean_run`.
+    """
+    end_of_data = min(buf.shape[0], read_until)
+    found, pos, stopped = _clean_loop(buf, start, end_of_data, CLEAN_PYTHON_HEADERS)
+    head = np.asarray(found, dtype=np.int64)
+    if stopped:
+        return head, pos
+    rest, pos = clean_run(buf, pos, end_of_data)
+    return np.concatenate([head, rest]), pos
 
 
 def walk_segment(buf: np.ndarray, start: int, read_until: int,
@@ -288,20 +395,18 @@ def walk_segment(buf: np.ndarray, start: int, read_until: int,
 
     Notes
     -----
-    :func:`_walk_clean` takes every plain run of messages; where it stops, the plain-Python
-    :func:`_walk` decides what the header is (damage, an unknown type, the end) for
-    :data:`RESUME_STEPS` headers, then the clean walk goes on. A damaged 3.6 MB log walks in
-    ~30 ms instead of 0.3 s of :func:`_walk` alone, and a small log never imports numba (~1 s of
-    start-up, ~130 MB). The numba walk (machine code cached on disk) does the whole segment for
-    data sections of :data:`CLEAN_MAX_BYTES` or more, and after :data:`PLAIN_MAX_STEPS` headers
-    of the plain walk.
+    :func:`_walk_clean` takes every plain run of messages (vectorised, :func:`clean_run`); where
+    it stops, the plain-Python :func:`_walk` decides what the header is (damage, an unknown type,
+    the end) for :data:`RESUME_STEPS` headers, then the clean walk goes on. A damaged 3.6 MB log
+    walks in ~30 ms instead of 0.3 s of :func:`_walk` alone, and no log imports numba for its
+    walk (~1 s of start-up, ~130 MB) unless the plain walk has taken :data:`PLAIN_MAX_STEPS`
+    headers of damage: then the numba walk (machine code cached on disk) does the whole segment.
     """
     events = np.zeros((4096, 4), dtype=np.int64)
-    if buf.shape[0] - start < CLEAN_MAX_BYTES:
-        walked = _walk_plain(buf, start, read_until, has_sync, events)
-        if walked is not None:
-            return walked
-        events[:] = 0  # too much damage for Python: the compiled walk does it all again
+    walked = _walk_plain(buf, start, read_until, has_sync, events)
+    if walked is not None:
+        return walked
+    events[:] = 0  # too much damage for Python: the compiled walk does it all again
     dummy_i8 = np.zeros(0, dtype=np.int64)
     dummy_u8 = np.zeros(0, dtype=np.uint8)
     dummy_u16 = np.zeros(0, dtype=np.uint16)
@@ -325,12 +430,10 @@ def _walk_plain(buf: np.ndarray, start: int, read_until: int, has_sync: bool,
     pos, lag, n_events, budget = start, 0, 0, PLAIN_MAX_STEPS
     plain = np.asarray(buf)
     while budget > 0:
-        clean, pos = _walk_clean(buf, pos, read_until + lag)
-        if clean:
-            head = np.asarray(clean, dtype=np.int64)
+        head, pos = _walk_clean(buf, pos, read_until + lag)
+        if len(head):
             pieces.append((head, np.asarray(buf[head + 2], dtype=np.uint8),
-                           np.asarray(buf[head], dtype=np.uint16)
-                           | (np.asarray(buf[head + 1], dtype=np.uint16) << 8)))
+                           _items(buf, 2)[head].view("<u2").astype(np.uint16)))
         offsets = np.empty(RESUME_STEPS, dtype=np.int64)
         types = np.empty(RESUME_STEPS, dtype=np.uint8)
         sizes = np.empty(RESUME_STEPS, dtype=np.uint16)

@@ -82,11 +82,63 @@ def test_plain_and_compiled_kernels_index_alike(sample_data, monkeypatch, name, 
     plain = _index(path, salvage)
     monkeypatch.setattr(ulog_scan, "RESUME_STEPS", 2)  # the clean walk takes over after each header
     assert _index(path, salvage) == plain
-    monkeypatch.setattr(ulog_scan, "CLEAN_MAX_BYTES", 0)  # the compiled walk does it all
+    monkeypatch.setattr(ulog_scan, "PLAIN_MAX_STEPS", 0)  # the compiled walk does it all
     assert _index(path, salvage) == plain
-    monkeypatch.setattr(ulog_scan, "CLEAN_MAX_BYTES", 1 << 40)
     monkeypatch.setattr(ulog_scan, "PLAIN_MAX_STEPS", 2)  # the plain walk gives up at once
     assert _index(path, salvage) == plain
+
+
+@pytest.mark.parametrize("name", ["pyulog__sample_2016_orig.ulg", "px4sih__mission_offboard.ulg",
+                                  "pxrs__corrupt_actuator_armed_wrong_size.ulg"])
+def test_python_and_numpy_clean_walks_index_alike(sample_data, monkeypatch, name) -> None:
+    path = sample_data / "ulog" / name
+    monkeypatch.setattr(ulog_scan, "CLEAN_PYTHON_HEADERS", 1 << 40)  # plain Python only
+    python = _index(path)
+    monkeypatch.setattr(ulog_scan, "CLEAN_PYTHON_HEADERS", 0)  # numpy only, in small chunks
+    monkeypatch.setattr(ulog_scan, "CLEAN_CHUNK_BYTES", 4096)
+    monkeypatch.setattr(ulog_scan, "CLEAN_CHUNK_MAX_BYTES", 16384)
+    assert _index(path) == python
+
+
+def _clean_headers(buf: np.ndarray, pos: int, end_of_data: int) -> tuple[list[int], int]:
+    """The clean run from ``pos``, one header at a time: known type, payload ending by
+    ``end_of_data``, a ``D`` of at least 2 bytes."""
+    found = []
+    while pos + 3 <= end_of_data:
+        size, kind = int(buf[pos]) | (int(buf[pos + 1]) << 8), int(buf[pos + 2])
+        if (not ulog_scan.KNOWN_DATA_TYPES[kind] or pos + 3 + size > end_of_data
+                or (kind == ord("D") and size < 2)):
+            break
+        found.append(pos)
+        pos += 3 + size
+    return found, pos
+
+
+@pytest.mark.parametrize("chunk", [4096, 1 << 18])
+def test_numpy_clean_run_stops_where_one_header_at_a_time_does(monkeypatch, chunk) -> None:
+    """Random bytes with runs of messages written in (types A..S, sizes 0..300): the vectorised
+    run, from good and bad starts, to the file's end or an earlier one, finds the same headers
+    and stops at the same offset as the one-header-at-a-time walk."""
+    monkeypatch.setattr(ulog_scan, "CLEAN_CHUNK_BYTES", chunk)
+    monkeypatch.setattr(ulog_scan, "CLEAN_CHUNK_MAX_BYTES", 4 * chunk)
+    rng = np.random.default_rng(3)
+    buf = rng.integers(0, 256, 300_000, dtype=np.uint8)
+    pos, starts = 1000, []
+    while pos < 299_000:  # runs of messages, with random bytes between them
+        starts.append(pos)
+        for _ in range(int(rng.integers(1, 800))):
+            size = int(rng.integers(0, 300))
+            if pos + 3 + size > 299_000:
+                break
+            buf[pos:pos + 3] = [size & 0xFF, size >> 8, int(rng.choice(list(b"DDDDDAILOPS")))]
+            pos += 3 + size
+        pos += int(rng.integers(1, 50))
+    for start in [*starts[:20], *rng.integers(0, 300_000, 20).tolist()]:
+        for end_of_data in (300_000, int(rng.integers(start + 1, 300_001))):
+            want, want_stop = _clean_headers(buf, start, end_of_data)
+            got, got_stop = ulog_scan.clean_run(buf, start, end_of_data)
+            assert (got.tolist(), got_stop) == (want, want_stop), (start, end_of_data)
+    assert max(len(_clean_headers(buf, s, 300_000)[0]) for s in starts) > 200  # long runs too
 
 
 def test_plain_and_compiled_gathers_agree(monkeypatch) -> None:
