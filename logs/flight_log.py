@@ -15,7 +15,8 @@ if TYPE_CHECKING:  # numpy and pandas load when data is asked for: opening the p
     import numpy as np
     import pandas as pd
 
-__all__ = ["FlightLog", "LogMessage", "MavlinkSource", "ParameterChange", "TopicInfo", "rate_hz"]
+__all__ = ["FlightLog", "LogMessage", "MavlinkSource", "ParameterChange", "TopicColumns", "TopicInfo",
+           "rate_hz"]
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,47 @@ class TopicInfo:
     rate_hz: float
     schema: str = ""
     source_topic: str = ""
+
+
+@dataclass(frozen=True)
+class TopicColumns:
+    """One topic instance as numpy arrays, without pandas (see :meth:`FlightLog.columns`).
+
+    Attributes
+    ----------
+    time_s:
+        Seconds since boot of each row (``timestamp`` µs / 1e6; the row number when the topic
+        has no ``timestamp``), float64.
+    fields:
+        ``{pyulog-flat field name: array}`` in the topic's field order, ``timestamp`` included.
+
+    ``name in columns``, ``columns[name]``, ``len(columns)`` and :attr:`names` work as on the
+    DataFrame :meth:`FlightLog.frame` returns.
+    """
+
+    time_s: np.ndarray
+    fields: dict[str, np.ndarray]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.fields
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.fields[name]
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    @property
+    def names(self) -> list[str]:
+        """The field names, in order."""
+        return list(self.fields)
+
+    def stack(self, names: list[str]) -> np.ndarray:
+        """Fields ``names`` side by side as an (N, len(names)) float64 array."""
+        import numpy as np
+
+        return np.column_stack([np.asarray(self.fields[n], dtype=np.float64) for n in names]
+                               ) if names else np.zeros((len(self), 0))
 
 
 class LogMessage(NamedTuple):
@@ -211,6 +253,45 @@ class FlightLog:
         import numpy as np
         import pandas as pd
 
+        columns = self._checked_columns(topic, instance, fields)
+        frame = pd.DataFrame(columns, copy=False)
+        if "timestamp" in columns:
+            frame.index = pd.Index(np.asarray(columns["timestamp"], dtype=np.float64) / 1e6,
+                                   name="time_s")
+        return frame
+
+    def columns(self, topic: str, instance: int = 0,
+                fields: list[str] | None = None) -> TopicColumns:
+        """One topic instance as numpy arrays (what :meth:`frame` holds, without pandas).
+
+        Parameters
+        ----------
+        topic, instance, fields:
+            As :meth:`frame`.
+
+        Returns
+        -------
+        TopicColumns
+            ``time_s`` (s since boot) and the fields.
+
+        Raises
+        ------
+        InputError
+            If the log has no such topic instance or field.
+        """
+        import numpy as np
+
+        columns = self._checked_columns(topic, instance, fields)
+        if "timestamp" in columns:
+            time_s = np.asarray(columns["timestamp"], dtype=np.float64) / 1e6
+        else:
+            rows = len(next(iter(columns.values()))) if columns else 0
+            time_s = np.arange(rows, dtype=np.float64)
+        return TopicColumns(time_s, columns)
+
+    def _checked_columns(self, topic: str, instance: int,
+                         fields: list[str] | None) -> dict[str, np.ndarray]:
+        """:meth:`_columns` of a topic instance the log has, cut to ``fields`` (InputError)."""
         if not self.has(topic, instance):
             have = sorted({t.name for t in self.topics})
             raise InputError(f"{self.path}: no topic {topic!r} instance {instance} "
@@ -222,11 +303,7 @@ class FlightLog:
                 raise InputError(f"{self.path}: topic {topic!r} has no field(s) {missing}")
             keep = ["timestamp", *[f for f in fields if f != "timestamp"]]
             columns = {k: columns[k] for k in keep if k in columns}
-        frame = pd.DataFrame(columns, copy=False)
-        if "timestamp" in columns:
-            frame.index = pd.Index(np.asarray(columns["timestamp"], dtype=np.float64) / 1e6,
-                                   name="time_s")
-        return frame
+        return columns
 
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:
         """``{pyulog-flat field: array}`` of one topic instance (each format implements it)."""

@@ -54,14 +54,14 @@ def first_topic(log, names: tuple[str, ...]) -> str | None:
 def plan_start_time(log: FlightLog) -> float:
     """Seconds since boot at which a plan's t = 0 is placed (see :func:`log_replay`, Notes)."""
     if log.has("vehicle_status"):
-        status = log.frame("vehicle_status")
+        status = log.columns("vehicle_status")
         if "nav_state" in status:
-            offboard = status.index[status["nav_state"].to_numpy() == NAV_STATE_OFFBOARD]
+            offboard = status.time_s[np.asarray(status["nav_state"]) == NAV_STATE_OFFBOARD]
             if len(offboard):
                 return float(offboard[0])
     if log.has("trajectory_setpoint"):
-        return float(log.frame("trajectory_setpoint").index[0])
-    starts = [log.frame(t.name, t.instance).index[0] for t in log.topics[:1]]
+        return float(log.columns("trajectory_setpoint").time_s[0])
+    starts = [log.columns(t.name, t.instance).time_s[0] for t in log.topics[:1]]
     return float(starts[0]) if starts else 0.0
 
 
@@ -72,17 +72,17 @@ def vehicle_pose(log) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray 
     pos_t = pos = att_t = att = None
     topic = first_topic(log, POSITION_TOPICS)
     if topic is not None:
-        frame = log.frame(topic, fields=["x", "y", "z"])
-        xyz = frame[["x", "y", "z"]].to_numpy(dtype=np.float64)
+        columns = log.columns(topic, fields=["x", "y", "z"])
+        xyz = columns.stack(["x", "y", "z"])
         good = np.all(np.isfinite(xyz), axis=1)
-        pos_t, pos = frame.index.to_numpy(dtype=np.float64)[good], xyz[good]
+        pos_t, pos = columns.time_s[good], xyz[good]
     topic = first_topic(log, ATTITUDE_TOPICS)
     if topic is not None:
         names = [f"q[{i}]" for i in range(4)]
-        frame = log.frame(topic, fields=names)
-        q = frame[names].to_numpy(dtype=np.float64)
+        columns = log.columns(topic, fields=names)
+        q = columns.stack(names)
         good = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
-        att_t, att = frame.index.to_numpy(dtype=np.float64)[good], q[good]
+        att_t, att = columns.time_s[good], q[good]
     return pos_t, pos, att_t, att
 
 
@@ -109,9 +109,9 @@ def log_arm(rec: rr.RecordingStream, log, summary: ReplaySummary) -> tuple | Non
     """``world/vehicle/arm`` rotation about body y by +alpha; returns (times s, alpha rad)."""
     if not log.has("arm_state"):
         return None
-    arm = log.frame("arm_state", fields=["alpha_rad"])
-    times = arm.index.to_numpy(dtype=np.float64)
-    alpha = arm["alpha_rad"].to_numpy(dtype=np.float64)
+    arm = log.columns("arm_state", fields=["alpha_rad"])
+    times = arm.time_s
+    alpha = np.asarray(arm["alpha_rad"], dtype=np.float64)
     good = np.isfinite(alpha)
     if not good.any():
         return None
@@ -214,7 +214,7 @@ def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
     log_plots(rec, log, reference, summary.entities)
     log_series_styles(rec, summary.entities)
     _log_messages(rec, log, summary)
-    spans = [log.frame(t.name, t.instance).index for t in log.topics if t.count and
+    spans = [log.columns(t.name, t.instance).time_s for t in log.topics if t.count and
              t.name in (*POSITION_TOPICS, *ATTITUDE_TOPICS, "vehicle_status")]
     spans = [s for s in spans if len(s)]
     if spans:
@@ -225,12 +225,12 @@ def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
 
 
 def _log_messages(rec: rr.RecordingStream, log, summary: ReplaySummary) -> None:
-    if len(log.messages):
-        messages = log.messages
-        rec.send_columns("log", indexes=[rr.TimeColumn(TIMELINE, duration=messages["time_s"]
-                                                        .to_numpy(float))],
-                         columns=rr.TextLog.columns(text=[str(t) for t in messages["text"]],
-                                                    level=[str(v) for v in messages["level"]]))
+    messages = log.logged_messages
+    if len(messages):
+        times = np.array([m.time_s for m in messages], dtype=np.float64)
+        rec.send_columns("log", indexes=[rr.TimeColumn(TIMELINE, duration=times)],
+                         columns=rr.TextLog.columns(text=[str(m.text) for m in messages],
+                                                    level=[str(m.level) for m in messages]))
         summary.entities["log"] = len(messages)
 
 

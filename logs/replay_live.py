@@ -5,9 +5,9 @@ Frames: NED world, FRD body, as :mod:`.replay`.
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
 import rerun as rr
 
+from .flight_log import TopicColumns
 from .replay import ReplaySummary, log_arm, log_pose, spawn_viewer, vehicle_pose
 from .replay_layout import replay_blueprint
 from .replay_plots import log_plots, log_series_styles
@@ -15,24 +15,26 @@ from .replay_scene import log_vehicle_model
 
 
 class BatchLog:
-    """One batch of recorder rows ``{topic: {column: array}}`` with FlightLog's ``has``/``frame``."""
+    """One batch of recorder rows ``{topic: {column: array}}`` with FlightLog's ``has``/``columns``."""
 
     def __init__(self, batches: dict[str, dict[str, np.ndarray]]) -> None:
-        self.frames = {}
+        self.topics: dict[str, TopicColumns] = {}
         for topic, columns in batches.items():
             if len(columns.get("timestamp", ())):
-                frame = pd.DataFrame({k: np.asarray(v) for k, v in columns.items()})
-                frame.index = pd.Index(frame["timestamp"].to_numpy(np.float64) / 1e6,
-                                       name="time_s")
-                self.frames[topic] = frame
-        self.messages = pd.DataFrame()
+                fields = {k: np.asarray(v) for k, v in columns.items()}
+                self.topics[topic] = TopicColumns(
+                    np.asarray(fields["timestamp"], dtype=np.float64) / 1e6, fields)
+        self.logged_messages: list = []
 
     def has(self, topic: str, instance: int = 0) -> bool:
-        return instance == 0 and topic in self.frames
+        return instance == 0 and topic in self.topics
 
-    def frame(self, topic: str, instance: int = 0, fields: list[str] | None = None):
-        frame = self.frames[topic]
-        return frame if fields is None else frame[[f for f in fields if f in frame]]
+    def columns(self, topic: str, instance: int = 0,
+                fields: list[str] | None = None) -> TopicColumns:
+        columns = self.topics[topic]
+        if fields is None:
+            return columns
+        return TopicColumns(columns.time_s, {f: columns[f] for f in fields if f in columns})
 
 
 class LiveReplay:

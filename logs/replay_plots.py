@@ -76,8 +76,8 @@ def _first(log, *topics: str) -> str | None:
     return next((t for t in topics if log.has(t)), None)
 
 
-def _field(frame, name: str) -> np.ndarray | None:
-    return frame[name].to_numpy(dtype=np.float64) if name in frame else None
+def _field(columns, name: str) -> np.ndarray | None:
+    return np.asarray(columns[name], dtype=np.float64) if name in columns else None
 
 
 def _euler_deg(q: np.ndarray) -> np.ndarray:
@@ -85,8 +85,10 @@ def _euler_deg(q: np.ndarray) -> np.ndarray:
 
 
 def mode_names(status) -> list[str] | None:
-    """Flight-mode name per ``vehicle_status`` row: the autopilot's own (``flight_mode``, which the
-    tlog and DataFlash readers decode: ``AUTO``, ``Mission``), else PX4's nav_state."""
+    """Flight-mode name per ``vehicle_status`` row (``status``: its columns, a
+    :class:`~flatuav.logs.flight_log.TopicColumns` or a DataFrame): the autopilot's own
+    (``flight_mode``, which the tlog and DataFlash readers decode: ``AUTO``, ``Mission``), else
+    PX4's nav_state."""
     if "flight_mode" in status:
         return [str(m) for m in status["flight_mode"]]
     nav = _field(status, "nav_state")
@@ -107,10 +109,10 @@ def log_modes(rec, log, entities: dict[str, int]) -> None:
     """``plots/mode/flight_mode`` and ``plots/mode/arming`` state lanes from vehicle_status."""
     if not log.has("vehicle_status"):
         return
-    status = log.frame("vehicle_status")
+    status = log.columns("vehicle_status")
     if not len(status):
         return
-    times = status.index.to_numpy(dtype=np.float64)
+    times = status.time_s
     names = mode_names(status)
     if names is not None:
         _state_changes(rec, "plots/mode/flight_mode", times, names, entities)
@@ -125,35 +127,35 @@ def log_attitude_and_rates(rec, log, entities: dict[str, int]) -> None:
     q_names = [f"q[{i}]" for i in range(4)]
     topic = _first(log, "vehicle_attitude", "vehicle_attitude_groundtruth")
     if topic is not None:
-        att = log.frame(topic, fields=q_names)
-        euler = _euler_deg(att[q_names].to_numpy(dtype=np.float64))
-        t = att.index.to_numpy(dtype=np.float64)
+        att = log.columns(topic, fields=q_names)
+        euler = _euler_deg(att.stack(q_names))
+        t = att.time_s
         for k, name in enumerate(("roll", "pitch")):
             scalars(rec, f"plots/attitude/{name}", t, euler[:, k], entities)
         scalars(rec, "plots/yaw/yaw", t, euler[:, 2], entities)
     if log.has("vehicle_attitude_setpoint"):
-        sp = log.frame("vehicle_attitude_setpoint")
+        sp = log.columns("vehicle_attitude_setpoint")
         names = [f"q_d[{i}]" for i in range(4)]
         if all(n in sp for n in names):
-            q = sp[names].to_numpy(dtype=np.float64)
+            q = sp.stack(names)
             ok = np.linalg.norm(q, axis=1) > 0.5
             euler = np.full((len(q), 3), np.nan)
             euler[ok] = _euler_deg(q[ok])
-            t = sp.index.to_numpy(dtype=np.float64)
+            t = sp.time_s
             for k, name in enumerate(("roll", "pitch")):
                 scalars(rec, f"plots/attitude/{name}_sp", t, euler[:, k], entities)
             scalars(rec, "plots/yaw/yaw_sp", t, euler[:, 2], entities)
     topic = _first(log, "vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth")
     if topic is not None:
-        rates = log.frame(topic)
-        t = rates.index.to_numpy(dtype=np.float64)
+        rates = log.columns(topic)
+        t = rates.time_s
         for k, name in enumerate(("p", "q", "r")):
             values = _field(rates, f"xyz[{k}]")
             if values is not None:
                 scalars(rec, f"plots/rates/{name}", t, np.rad2deg(values), entities)
     if log.has("vehicle_rates_setpoint"):
-        sp = log.frame("vehicle_rates_setpoint")
-        t = sp.index.to_numpy(dtype=np.float64)
+        sp = log.columns("vehicle_rates_setpoint")
+        t = sp.time_s
         for axis, name in zip(("roll", "pitch", "yaw"), ("p", "q", "r"), strict=True):
             values = _field(sp, axis)
             if values is not None:
@@ -168,19 +170,19 @@ def log_position_velocity(rec, log, reference, entities: dict[str, int]) -> None
     flown = None
     topic = _first(log, "vehicle_local_position", "vehicle_local_position_groundtruth")
     if topic is not None:
-        lpos = log.frame(topic)
-        t = lpos.index.to_numpy(dtype=np.float64)
+        lpos = log.columns(topic)
+        t = lpos.time_s
         for a in axes:
             for kind, name in (("position", a), ("velocity", f"v{a}")):
                 values = _field(lpos, name)
                 if values is not None:
                     scalars(rec, f"plots/{kind}/{a}/flown", t, values, entities)
         if all(a in lpos for a in axes):
-            flown = (t, lpos[list(axes)].to_numpy(dtype=np.float64))
+            flown = (t, lpos.stack(list(axes)))
     setpoint = None
     if log.has("trajectory_setpoint"):
-        sp = log.frame("trajectory_setpoint")
-        t = sp.index.to_numpy(dtype=np.float64)
+        sp = log.columns("trajectory_setpoint")
+        t = sp.time_s
         for i, a in enumerate(axes):
             for kind, name in (("position", f"position[{i}]"), ("velocity", f"velocity[{i}]")):
                 values = _field(sp, name)
@@ -188,10 +190,10 @@ def log_position_velocity(rec, log, reference, entities: dict[str, int]) -> None
                     scalars(rec, f"plots/{kind}/{a}/setpoint", t, values, entities)
         names = [f"position[{i}]" for i in range(3)]
         if all(n in sp for n in names):
-            setpoint = (t, sp[names].to_numpy(dtype=np.float64))
+            setpoint = (t, sp.stack(names))
     elif log.has("vehicle_local_position_setpoint"):
-        sp = log.frame("vehicle_local_position_setpoint")
-        t = sp.index.to_numpy(dtype=np.float64)
+        sp = log.columns("vehicle_local_position_setpoint")
+        t = sp.time_s
         for a in axes:
             for kind, name in (("position", a), ("velocity", f"v{a}")):
                 values = _field(sp, name)
@@ -228,12 +230,12 @@ def log_motors(rec, log, entities: dict[str, int]) -> None:
     for topic, prefix in (("actuator_motors", "control"), ("actuator_outputs", "output")):
         if not log.has(topic):
             continue
-        frame = log.frame(topic)
-        columns = [c for c in frame.columns if c.startswith(f"{prefix}[")][:8]
-        values = frame[columns].to_numpy(dtype=np.float64)
+        frame = log.columns(topic)
+        columns = [c for c in frame.names if c.startswith(f"{prefix}[")][:8]
+        values = frame.stack(columns)
         used = [i for i in range(len(columns)) if np.isfinite(values[:, i]).any()
                 and np.nanmax(np.abs(values[:, i])) > 0]
-        t = frame.index.to_numpy(dtype=np.float64)
+        t = frame.time_s
         for i in used[:8]:
             scalars(rec, f"plots/motors/m{i + 1}", t, values[:, i], entities)
         if used:
@@ -241,19 +243,18 @@ def log_motors(rec, log, entities: dict[str, int]) -> None:
     for topic, name in (("vehicle_thrust_setpoint", "xyz[2]"),
                         ("vehicle_attitude_setpoint", "thrust_body[2]")):
         if log.has(topic):
-            frame = log.frame(topic)
+            frame = log.columns(topic)
             values = _field(frame, name)
             if values is not None and np.nanmax(np.abs(values), initial=0.0) > 0:
-                scalars(rec, "plots/motors/thrust_sp", frame.index.to_numpy(dtype=np.float64),
-                        -values, entities)
+                scalars(rec, "plots/motors/thrust_sp", frame.time_s, -values, entities)
                 break
 
 
 def log_power_estimator(rec, log, entities: dict[str, int]) -> None:
     """Battery voltage (V) and remaining (%); EKF2 innovation test ratios (< 1 passes)."""
     if log.has("battery_status"):
-        bat = log.frame("battery_status")
-        t = bat.index.to_numpy(dtype=np.float64)
+        bat = log.columns("battery_status")
+        t = bat.time_s
         volts = _field(bat, "voltage_v")
         if volts is not None and np.nanmax(volts, initial=0.0) > 0:
             scalars(rec, "plots/battery/voltage", t, volts, entities)
@@ -261,8 +262,8 @@ def log_power_estimator(rec, log, entities: dict[str, int]) -> None:
         if remaining is not None and np.nanmax(remaining, initial=0.0) > 0:
             scalars(rec, "plots/battery/remaining", t, 100.0 * remaining, entities)
     if log.has("estimator_status"):
-        est = log.frame("estimator_status")
-        t = est.index.to_numpy(dtype=np.float64)
+        est = log.columns("estimator_status")
+        t = est.time_s
         for k in ("pos", "vel", "hgt", "mag"):
             values = _field(est, f"{k}_test_ratio")
             if values is not None:
@@ -274,8 +275,8 @@ def log_arm_state(rec, log, entities: dict[str, int]) -> None:
     servo pulses and their setpoints (µs)."""
     if not log.has("arm_state"):
         return
-    arm = log.frame("arm_state")
-    t = arm.index.to_numpy(dtype=np.float64)
+    arm = log.columns("arm_state")
+    t = arm.time_s
     for name, path, scale in (("alpha_rad", "angle/alpha", 180 / np.pi),
                               ("alpha_setpoint_rad", "angle/alpha_sp", 180 / np.pi),
                               ("gripper", "gripper/gripper", 1.0),

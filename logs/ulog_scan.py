@@ -521,7 +521,7 @@ def gather_u64(buf: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Little-endian uint64 at each offset."""
     if not starts.shape[0]:
         return np.zeros(0, dtype=np.uint64)
-    return _items(buf, 8)[starts].view("<u8").astype(np.uint64)
+    return _items(buf, 8)[starts].view("<u8").astype(np.uint64, copy=False)
 
 
 def gather_segments(buf: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
