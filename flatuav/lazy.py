@@ -10,7 +10,7 @@ from importlib import import_module
 from pathlib import Path
 from typing import Any
 
-__all__ = ["attach"]
+__all__ = ["attach", "import_in_background"]
 
 
 def attach(package: str, init_file: str) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
@@ -82,3 +82,26 @@ def add_commands(app: Any, package: str, commands: dict[str, str], only: str | N
     for name, module in commands.items():
         if only is None or name == only:
             import_module(module, package).register(app)
+
+
+def import_in_background(*modules: str) -> Any:
+    """Start importing ``modules`` (absolute names) on a daemon thread; returns the thread.
+
+    A command that must read a large file before it needs a heavy library (``flatuav replay``:
+    Rerun, and the pandas pyarrow loads for Rerun, ~0.7 s) overlaps the two on a second core:
+    the reading is mostly numpy, which releases the GIL. ``join()`` the thread before using the
+    modules, and before exiting on an error too (no import is cut short at shutdown); an import
+    that fails here is left to the caller's own import to raise.
+    """
+    import threading
+
+    def run() -> None:
+        for module in modules:
+            try:
+                import_module(module)
+            except Exception:  # noqa: BLE001, S112 - the caller's import raises it again
+                continue
+
+    thread = threading.Thread(target=run, name="flatuav-imports", daemon=True)
+    thread.start()
+    return thread

@@ -51,10 +51,10 @@ def replay(
         raise InputError(f"{blueprint}: --blueprint expects a .rbl file name")
     if screenshot_to is not None and (save is None or screenshot_to.suffix.lower() != ".png"):
         raise InputError("--screenshot-to expects a .png file name and --save OUT.rrd")
+    from flatuav.lazy import import_in_background
     from flatuav.outputs import output_set, printable
 
     from .reader import open_log
-    from .replay import replay as run_replay
 
     console = stderr_console()
     out = Console(highlight=False, soft_wrap=True)
@@ -67,7 +67,14 @@ def replay(
             from flatuav.planning.plan_io import load_plan
 
             loaded_plan = load_plan(plan)
-        flight = open_log(log, system)
+        # Rerun and pandas (pyarrow imports it at Rerun's first log call) load while the log is read
+        imports = import_in_background("flatuav.logs.replay", "pandas")
+        try:
+            flight = open_log(log, system)
+        finally:
+            imports.join()
+        from .replay import replay as run_replay
+
         with console.status(f"replaying {printable(log.name)} ..."):
             summary = run_replay(flight, save=save_tmp, spawn=spawn, plan=loaded_plan,
                                  plan_start_s=plan_start, blueprint_out=blueprint_tmp,

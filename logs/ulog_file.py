@@ -448,7 +448,6 @@ class UlogFile:
         msg_ids = (ulog_scan.gather_u16(self.buf, data_offsets + 3) if len(data_offsets)
                    else np.zeros(0, dtype=np.int64))
         data_sizes = sizes[data_index].astype(np.int64) - 2
-        accepted = np.zeros(len(data_index), dtype=bool)
         stamps = np.zeros(len(data_index), dtype=np.uint64)
         last_add: dict[int, tuple[int, int, object]] = {}
         for message_index, offset, added in self._adds:
@@ -459,44 +458,50 @@ class UlogFile:
                                              "(as pyulog)", added.message_name))
             last_add[added.msg_id] = (message_index, offset, added)
         self.datasets: list[Dataset] = []
+        # per msg_id lookup tables of its (last) subscription, then every D message at once: after
+        # its subscription, of a size its format allows, its timestamp
+        subscribed = np.zeros(1 << 16, dtype=bool)
+        subscribed_at = np.full(1 << 16, np.iinfo(np.int64).max, dtype=np.int64)
+        min_size = np.zeros(1 << 16, dtype=np.int64)
+        max_size = np.zeros(1 << 16, dtype=np.int64)
+        stamp_at = np.full(1 << 16, -1, dtype=np.int64)
+        for msg_id, (message_index, _offset, added) in last_add.items():
+            itemsize = added.dtype.itemsize
+            subscribed[msg_id], subscribed_at[msg_id] = True, message_index
+            min_size[msg_id], max_size[msg_id] = itemsize, added.max_data_size
+            if added.timestamp_offset + 8 <= itemsize:
+                stamp_at[msg_id] = 5 + added.timestamp_offset
+        after = data_index > subscribed_at[msg_ids]
+        size_ok = (data_sizes >= min_size[msg_ids]) & (data_sizes <= max_size[msg_ids])
+        accepted = after & size_ok
+        stamped = np.flatnonzero(accepted & (stamp_at[msg_ids] >= 0))
+        stamps[stamped] = ulog_scan.gather_u64(self.buf, data_offsets[stamped]
+                                               + stamp_at[msg_ids[stamped]])
+        early = np.bincount(msg_ids[subscribed[msg_ids] & ~after], minlength=1 << 16)
+        wrong = np.bincount(msg_ids[after & ~size_ok], minlength=1 << 16)
         # group the D messages by msg_id once (stable: file order kept inside a group; a radix
         # sort on 16-bit ids, ~10x faster than a merge sort of int64 on two million messages)
         by_id = np.argsort(msg_ids.astype(np.uint16), kind="stable")
         sorted_ids = msg_ids[by_id]
-        for msg_id, (message_index, _offset, added) in last_add.items():
+        for msg_id, (_message_index, _offset, added) in last_add.items():
             lo, hi = np.searchsorted(sorted_ids, [msg_id, msg_id + 1])
             mine = by_id[lo:hi]  # indexes into data_* arrays, file order
-            after_mask = data_index[mine] > message_index
-            before = int(len(mine) - np.count_nonzero(after_mask))
-            if before:
-                first = int(data_offsets[mine[~after_mask][0]])
+            if early[msg_id]:
+                first = int(data_offsets[mine[~after[mine]][0]])
                 self.problems.append(Problem(first, "data before its subscription skipped",
-                                             f"msg_id {msg_id}", added.message_name, before))
-            after = mine[after_mask]
-            itemsize = added.dtype.itemsize
-            sizes_after = data_sizes[after]
-            size_ok = (sizes_after >= itemsize) & (sizes_after <= added.max_data_size)
-            if not size_ok.all():
-                where = after[~size_ok]
+                                             f"msg_id {msg_id}", added.message_name,
+                                             int(early[msg_id])))
+            if wrong[msg_id]:
+                where = mine[after[mine] & ~size_ok[mine]]
                 seen = sorted(set(data_sizes[where].tolist()))[:5]
                 self.problems.append(Problem(
                     int(data_offsets[where[0]]), "data messages of the wrong size skipped",
-                    f"format {itemsize}..{added.max_data_size} B, messages {seen} B",
+                    f"format {added.dtype.itemsize}..{added.max_data_size} B, messages {seen} B",
                     added.message_name, int(len(where))))
-            good = after[size_ok]
-            accepted[good] = True
-            good_offsets = data_offsets[good]
-            if len(good) and added.timestamp_offset + 8 <= itemsize:
-                good_stamps = ulog_scan.gather_u64(self.buf,
-                                                   good_offsets + 5 + added.timestamp_offset)
-                stamps[good] = good_stamps
-            else:
-                good_stamps = np.zeros(len(good), dtype=np.uint64)
+            good = mine[accepted[mine]]
             if len(good):
                 self.datasets.append(Dataset(added.message_name, added.multi_id, added,
-                                             good_offsets, good_stamps))
-        subscribed = np.zeros(1 << 16, dtype=bool)
-        subscribed[list(last_add)] = True
+                                             data_offsets[good], stamps[good]))
         orphan = ~subscribed[msg_ids]
         if orphan.any():
             where = np.flatnonzero(orphan)
