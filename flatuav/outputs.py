@@ -253,6 +253,12 @@ def through_pipe(tmp: Path, timeout_s: float = 60.0) -> Iterator[str]:
     returns closed).
     """
     read_end, write_end = os.pipe()
+    try:  # 1 MiB (Linux's default pipe-max-size) instead of 64 KiB: 16x fewer reads and writes
+        import fcntl  # (and GIL hand-overs) for a 100 MB .rrd
+
+        fcntl.fcntl(write_end, fcntl.F_SETPIPE_SZ, 1 << 20)
+    except (ImportError, AttributeError, OSError):
+        pass
     failure: list[OSError] = []
 
     def pump() -> None:
