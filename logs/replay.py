@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from .flight_log import FlightLog
+from .flight_log import FlightLog, TopicColumns
 from .replay_layout import replay_blueprint
 from .replay_plots import log_plots, log_series_styles
 from .replay_scene import (
@@ -84,6 +84,31 @@ def vehicle_pose(log) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray 
         good = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 0.5)
         att_t, att = columns.time_s[good], q[good]
     return pos_t, pos, att_t, att
+
+
+class _DecodedOnce:
+    """A log whose :meth:`columns` decodes each topic instance once: the replay reads the pose
+    topics three times (pose, plots, time range). Everything else is the wrapped log's."""
+
+    def __init__(self, log) -> None:
+        self.log = log
+        self.decoded: dict[tuple[str, int], TopicColumns] = {}
+
+    def __getattr__(self, name: str):
+        return getattr(self.log, name)
+
+    def columns(self, topic: str, instance: int = 0,
+                fields: list[str] | None = None) -> TopicColumns:
+        """As :meth:`FlightLog.columns` (the same errors)."""
+        whole = self.decoded.get((topic, instance))
+        if whole is None:
+            whole = self.decoded[(topic, instance)] = self.log.columns(topic, instance)
+        if fields is None:
+            return whole
+        if not all(f in whole for f in fields):
+            return self.log.columns(topic, instance, fields)  # raises the missing fields
+        keep = ["timestamp", *[f for f in fields if f != "timestamp"]]
+        return TopicColumns(whole.time_s, {k: whole[k] for k in keep if k in whole})
 
 
 def log_pose(rec: rr.RecordingStream, pos_t, pos, att_t, att, summary: ReplaySummary,
@@ -184,6 +209,7 @@ def log_replay(log: FlightLog, rec: rr.RecordingStream, plan=None,
     start.
     """
     summary = ReplaySummary()
+    log = _DecodedOnce(log)
     task = plan_task(plan) if plan is not None else None
     pose = vehicle_pose(log)
     pos = pose[1]
