@@ -266,8 +266,12 @@ class FlightLog:
 
         Parameters
         ----------
-        topic, instance, fields:
-            As :meth:`frame`.
+        topic:
+            uORB name, e.g. ``vehicle_attitude``.
+        instance:
+            Multi-instance index.
+        fields:
+            Fields to keep (pyulog-flat names); default all. ``timestamp`` is always kept.
 
         Returns
         -------
