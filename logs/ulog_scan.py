@@ -18,6 +18,10 @@ CLEAN_PYTHON_HEADERS = 2048
 #: :data:`CLEAN_CHUNK_MAX_BYTES` (scratch memory: ~6 bytes per byte of the largest chunk).
 CLEAN_CHUNK_BYTES = 256 << 10
 CLEAN_CHUNK_MAX_BYTES = 8 << 20
+#: Rounds of dropping candidates without a predecessor after which :func:`clean_run` walks the
+#: chunk in Python instead (bytes that repeat with the period of their own "size" link into long
+#: chains, each round drops one link of each: seen in a damaged log, 18 000 rounds).
+CLEAN_MAX_ROUNDS = 64
 #: Headers the plain-Python walk tries, over a whole segment, before it hands over to the compiled
 #: one (damage that is not a run of corrupt headers: each such header costs ~10 us in Python).
 PLAIN_MAX_STEPS = 100_000
@@ -293,9 +297,10 @@ def clean_run(buf: np.ndarray, start: int, end_of_data: int) -> tuple[np.ndarray
     ``end_of_data`` and (a ``D``) has at least 2 bytes is a candidate header, linked to the one
     at its end. Links only go forward, so the candidates reachable from ``start`` (the run) are
     those left when candidates without a linked predecessor are dropped until none is left: a
-    few rounds, since false candidates (bytes of payloads) seldom link to each other. The last
-    one's end is where the run leaves the chunk, or stops. 1 s of Python for a one-hour log's
-    two million headers takes ~0.4 s, and needs no numba (~1 s to load, ~130 MB).
+    few rounds, since false candidates (bytes of payloads) seldom link to each other (after
+    :data:`CLEAN_MAX_ROUNDS` the chunk is walked in Python). The last one's end is where the run
+    leaves the chunk, or stops. A one-hour log's 2.1 million headers: ~0.5 s, against 1.4 s of
+    Python, and no numba (~1 s to load, ~130 MB).
     """
     pieces: list[np.ndarray] = []
     pos = start
@@ -335,12 +340,20 @@ def clean_run(buf: np.ndarray, start: int, end_of_data: int) -> tuple[np.ndarray
         predecessors[0] += 1  # the walk is there
         reached = np.ones(count, dtype=np.bool_)
         dropped = np.flatnonzero(predecessors == 0)
-        while len(dropped):
+        for _round in range(CLEAN_MAX_ROUNDS):
+            if not len(dropped):
+                break
             reached[dropped] = False
             after = successor[dropped]
             after, lost = np.unique(after[after >= 0], return_counts=True)
             predecessors[after] -= lost
             dropped = after[predecessors[after] == 0]
+        if len(dropped):  # long chains of false candidates (a run of repeated bytes): Python
+            found, pos, stopped = _clean_loop(buf, pos, end_of_data, count)
+            pieces.append(np.asarray(found, dtype=np.int64))
+            if stopped:
+                break
+            continue
         run = nodes[reached]
         pieces.append(run + pos)
         last_end = pos + int(ends[np.flatnonzero(reached)[-1]])

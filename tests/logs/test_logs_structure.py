@@ -89,7 +89,9 @@ def test_plain_and_compiled_kernels_index_alike(sample_data, monkeypatch, name, 
 
 
 @pytest.mark.parametrize("name", ["pyulog__sample_2016_orig.ulg", "px4sih__mission_offboard.ulg",
-                                  "pxrs__corrupt_actuator_armed_wrong_size.ulg"])
+                                  "pxrs__corrupt_actuator_armed_wrong_size.ulg",
+                                  # long chains of false candidates: the chunk walked in Python
+                                  "pxrs__corrupt_format_not_utf8.ulg"])
 def test_python_and_numpy_clean_walks_index_alike(sample_data, monkeypatch, name) -> None:
     path = sample_data / "ulog" / name
     monkeypatch.setattr(ulog_scan, "CLEAN_PYTHON_HEADERS", 1 << 40)  # plain Python only
@@ -114,13 +116,14 @@ def _clean_headers(buf: np.ndarray, pos: int, end_of_data: int) -> tuple[list[in
     return found, pos
 
 
-@pytest.mark.parametrize("chunk", [4096, 1 << 18])
-def test_numpy_clean_run_stops_where_one_header_at_a_time_does(monkeypatch, chunk) -> None:
+@pytest.mark.parametrize(("chunk", "rounds"), [(4096, 64), (1 << 18, 64), (1 << 18, 1)])
+def test_numpy_clean_run_stops_where_one_header_at_a_time_does(monkeypatch, chunk, rounds) -> None:
     """Random bytes with runs of messages written in (types A..S, sizes 0..300): the vectorised
     run, from good and bad starts, to the file's end or an earlier one, finds the same headers
     and stops at the same offset as the one-header-at-a-time walk."""
     monkeypatch.setattr(ulog_scan, "CLEAN_CHUNK_BYTES", chunk)
     monkeypatch.setattr(ulog_scan, "CLEAN_CHUNK_MAX_BYTES", 4 * chunk)
+    monkeypatch.setattr(ulog_scan, "CLEAN_MAX_ROUNDS", rounds)  # 1: chunks fall back to Python
     rng = np.random.default_rng(3)
     buf = rng.integers(0, 256, 300_000, dtype=np.uint8)
     pos, starts = 1000, []
