@@ -60,6 +60,7 @@ _OPS = {
 
 
 RUNS = 5  # interleaved whole-process runs per sample log
+REPLAY_RUNS = 3  # interleaved runs of the replay and its reference (one run is noise on 2 shared cores)
 
 
 def measure(op: str, path: Path, out: Path, tiny: Path) -> dict[str, float]:
@@ -145,7 +146,7 @@ def run() -> str:
     replay_times = whole_processes({
         "flatuav": [*flatuav, "replay", str(synthetic), "--save", str(rrd)],
         "pyulog": [sys.executable, "-c", PYULOG_PARSE, str(synthetic)],
-    }, 1)
+    }, REPLAY_RUNS)
     replay = measure("replay", synthetic, tmp / "synthetic_mem.rrd", tiny)
     load2 = os.getloadavg()[0]
     rrd_size = rrd.stat().st_size
@@ -178,6 +179,8 @@ def run() -> str:
         f"Synthetic log: {3600 * hours:.0f} s, 11 topics at PX4-like rates (592 msg/s), written "
         f"in {write_s:.1f} s by `flatuav.logs.ulog_writer.synthetic_flight`; its MCAP is "
         f"{mcap_size / 1e6:.0f} MB.",
+        "",
+        f"Replay: the median of {REPLAY_RUNS} interleaved whole-process runs of each.",
         "",
         "| replay (one-hour log -> .rrd), whole process | wall s (CPU s) | extra peak MB | "
         ".rrd MB | target |",
