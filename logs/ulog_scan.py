@@ -15,9 +15,10 @@ JIT_MIN_BYTES = 4 << 20
 #: a short run between two damaged spots costs ~0.7 us a header, not a numpy chunk's ~1 ms.
 CLEAN_PYTHON_HEADERS = 2048
 #: Bytes of the first numpy chunk of a clean run; each next one is twice as large, up to
-#: :data:`CLEAN_CHUNK_MAX_BYTES` (scratch memory: ~6 bytes per byte of the largest chunk).
+#: :data:`CLEAN_CHUNK_MAX_BYTES` (scratch: 7 bytes per byte of it; 2 MB chunks keep it in the CPU's
+#: caches: the one-hour log in 0.36 s and 63 MB, against 0.5 s and 104 MB with 8 MB chunks).
 CLEAN_CHUNK_BYTES = 256 << 10
-CLEAN_CHUNK_MAX_BYTES = 8 << 20
+CLEAN_CHUNK_MAX_BYTES = 2 << 20
 #: Rounds of dropping candidates without a predecessor after which :func:`clean_run` walks the
 #: chunk in Python instead (bytes that repeat with the period of their own "size" link into long
 #: chains, each round drops one link of each: seen in a damaged log, 18 000 rounds).
@@ -299,7 +300,7 @@ def clean_run(buf: np.ndarray, start: int, end_of_data: int) -> tuple[np.ndarray
     those left when candidates without a linked predecessor are dropped until none is left: a
     few rounds, since false candidates (bytes of payloads) seldom link to each other (after
     :data:`CLEAN_MAX_ROUNDS` the chunk is walked in Python). The last one's end is where the run
-    leaves the chunk, or stops. A one-hour log's 2.1 million headers: ~0.5 s, against 1.4 s of
+    leaves the chunk, or stops. A one-hour log's 2.1 million headers: ~0.4 s, against 1.4 s of
     Python, and no numba (~1 s to load, ~130 MB).
     """
     pieces: list[np.ndarray] = []
