@@ -12,8 +12,9 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from ..vehicle.fast_pack import STX_V2, packer
 from .px4_process import api_link_ports
-from .wire import SIGNED, STX_V2, Framer, frames
+from .wire import SIGNED, frames
 
 SET_POSITION_TARGET_LOCAL_NED_ID = mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 #: Requests whose reading time changes the flight: commands (arm, mode, land) and parameters.
@@ -22,6 +23,7 @@ REQUEST_IDS = frozenset({mavlink2.MAVLINK_MSG_ID_COMMAND_LONG, mavlink2.MAVLINK_
 PING_ID = mavlink2.MAVLINK_MSG_ID_PING
 _XYZ = struct.Struct("<3f")  # x, y, z follow time_boot_ms in SET_POSITION_TARGET_LOCAL_NED
 _PING = mavlink2.MAVLink_ping_message.unpacker
+_PING_PACKER = packer(PING_ID)
 RELAY_SYSTEM_ID, RELAY_COMPONENT_ID = 1, 52  # the bridge's system, a component of its own
 #: PX4's API-link streams (onboard mode: src/modules/mavlink/mavlink_main.cpp,
 #: ``configure_streams_to_default``, MAVLINK_MODE_ONBOARD, rates on PX4's clock) whose data the
@@ -121,7 +123,8 @@ class OffboardRelay:
             self._poller.register(fd, select.POLLIN)
         self.client_url = f"udpout://{host}:{self.client_side.getsockname()[1]}"
         self.client_address: tuple[str, int] | None = None  # learnt from the client's first datagram
-        self.framer = Framer(RELAY_SYSTEM_ID, RELAY_COMPONENT_ID)
+        #: source of the relay's own PINGs (its sequence number advanced per frame)
+        self.mav = mavlink2.MAVLink(None, srcSystem=RELAY_SYSTEM_ID, srcComponent=RELAY_COMPONENT_ID)
         #: MAVLink message ids of PX4's streams not passed on to the client (empty: everything is):
         #: a client that reads none of them (:data:`PILOT_UNREAD_STREAMS`) saves this relay a
         #: ``sendto`` and MAVSDK a parse for each; PX4's streams themselves stay as they are.
@@ -205,10 +208,12 @@ class OffboardRelay:
 
     def _send_ping(self, waiting: tuple[list, int]) -> None:
         self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
-        ping = mavlink2.MAVLink_ping_message(int(self.now_s * 1e6), self._ping_seq, 0, 0)
+        mav = self.mav
+        frame = _PING_PACKER.pack(mav, (int(self.now_s * 1e6), self._ping_seq, 0, 0))
+        mav.seq = (mav.seq + 1) & 0xFF
         self._pings_out[self._ping_seq] = waiting
         self._ping_sent_wall = time.monotonic()
-        self._send_px4(self.framer.frame(ping))
+        self._send_px4(frame)
 
     def px4_silent_s(self) -> float:
         """Wall seconds since PX4 last sent anything on its API link (inf if it never has)."""

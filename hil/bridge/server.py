@@ -204,6 +204,9 @@ class HilBridge:
         self._held_since: float | None = None  # time.monotonic() the present hold began
         self._nudged_wall = -math.inf  # time.monotonic() the clock was last let on for a silent PX4
         self.parked_s = -1.0  # bridge time at which it last waited for the client
+        #: The earliest bridge time a :meth:`wait_until` waits for (inf: none): the loop notifies
+        #: the waiters when its clock reaches it (a float comparison per step, no lock)
+        self._wake_at_s = math.inf
         self.px4_clock_s = 0.0  # time of the last HIL_SENSOR sent: PX4's lockstep clock
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -414,7 +417,7 @@ class HilBridge:
         cfg = self.cfg
         wall0 = time.monotonic()
         lockstep = False
-        self.t_s = self.dt_s
+        self._set_time(self.dt_s)
         self._ground_contact()
         self._watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
@@ -441,7 +444,7 @@ class HilBridge:
                 self.recorder.maybe_flush()
             if progress is not None:
                 progress(self.t_s)
-            self.t_s += self.dt_s
+            self._set_time(self.t_s + self.dt_s)
             pace = cfg.speed if cfg.speed > 0 else (1.0 if not lockstep else 0.0)
             if pace > 0:
                 ahead = wall0 + self.t_s / pace - time.monotonic()
@@ -500,15 +503,37 @@ class HilBridge:
 
     def wait_until(self, t_s: float, timeout_s: float) -> bool:
         """Block until the bridge's time reaches ``t_s`` (it is held there if :meth:`run_until`
-        asked for it); False after ``timeout_s`` wall seconds or when the bridge stopped."""
+        asked for it); False after ``timeout_s`` wall seconds or when the bridge stopped.
+
+        A notified wait, no polling: the bridge's loop notifies when its clock reaches the
+        earliest time waited for (:meth:`_set_time`), when it parks for the client, stops or
+        closes."""
         deadline = time.monotonic() + timeout_s
         with self._hold:
-            while self.t_s < t_s - 1e-9 and not self._stop.is_set() and not self._closed:
+            while True:
+                # the time asked for is set before the clock is read: the loop writes t_s before
+                # it reads _wake_at_s, so one of the two sees the other (no lost wake-up)
+                self._wake_at_s = min(self._wake_at_s, t_s - 1e-9)
+                if self.t_s >= t_s - 1e-9 or self._stop.is_set() or self._closed:
+                    break
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return False
-                self._hold.wait(min(remaining, 0.001))  # notified at once when held
+                self._hold.wait(remaining)
         return self.t_s >= t_s - 1e-9
+
+    def _set_time(self, t_s: float) -> None:
+        """The bridge's clock moves to ``t_s`` (s); wakes the :meth:`wait_until` callers whose
+        time has come."""
+        self.t_s = t_s
+        if t_s >= self._wake_at_s:
+            self._notify_waiters()
+
+    def _notify_waiters(self) -> None:
+        """Wake every :meth:`wait_until` (each looks at the clock and waits again if early)."""
+        with self._hold:
+            self._wake_at_s = math.inf
+            self._hold.notify_all()
 
     def _held(self) -> bool:
         if self._hold_s is None and self._hold_setpoint is None and self._hold_request is None:
@@ -531,7 +556,7 @@ class HilBridge:
         PX4 has read the client's setpoint; the relay keeps forwarding meanwhile."""
         with self._hold:
             self.parked_s = self.t_s
-            self._hold.notify_all()
+        self._notify_waiters()
         started = time.monotonic()
         if self._held_since is None:
             self._held_since = started
@@ -601,6 +626,7 @@ class HilBridge:
         """Ask a running :meth:`run` (another thread) to finish after the current step."""
         self._stop.set()
         self._wake()
+        self._notify_waiters()
 
     def close(self) -> None:
         if self._closed:
@@ -622,7 +648,7 @@ class HilBridge:
             os.close(self._wake_r)
             os.close(self._wake_w)
             self._wake_w = None
-            self._hold.notify_all()
+        self._notify_waiters()
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.cfg

@@ -1,96 +1,22 @@
-"""MAVLink 2 framing for the HIL bridge's hot path: pack pymavlink messages and split PX4's stream
-without pymavlink's per-message Python work (bytes as pymavlink's; wire format in :class:`Framer`).
+"""MAVLink 2 frames split for the HIL bridge's hot path (PX4's TCP stream, the relay's datagrams)
+without pymavlink's per-message Python work; packing is :mod:`flatuav.hil.vehicle.fast_pack`'s.
 """
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterator
 
 from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink2
 
-STX_V2 = 0xFD
-STX_V1 = 0xFE
-HEADER_V2 = struct.Struct("<BBBBBBBHB")  # stx len incompat compat seq sys comp msgid(lo16, hi8)
-SIGNED = 0x01
+from ..vehicle.fast_pack import STX_V2
+
+SIGNED = 0x01  # incompat flag: a 13-byte signature follows the CRC
 _mcrf4xx = crc16.mcrf4xx
 
 HIL_ACTUATOR_CONTROLS_ID = mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 _ACTUATOR = mavlink2.MAVLink_hil_actuator_controls_message
 _ACTUATOR_SIZE = _ACTUATOR.unpacker.size
-
-
-def _value_order(cls) -> list[tuple[str, int]]:
-    """(attribute, array length to expand or 0) in the order of ``cls.unpacker``'s format: a
-    char array is one ``s`` value, its raw bytes (pymavlink keeps them as ``_<name>_raw``)."""
-    order = []
-    for name, length, kind in zip(cls.ordered_fieldnames, cls.array_lengths,
-                                  cls.native_format.decode()[1:], strict=True):
-        order.append((f"_{name}_raw", 0) if kind == "c" else (name, length))
-    return order
-
-
-class Framer:
-    """Packs pymavlink message objects as MAVLink 2 frames with its own sequence number.
-
-    Parameters
-    ----------
-    system_id, component_id:
-        Source of every frame (the bridge: 1, 51, as ``pymavlink.MAVLink(srcSystem, srcComponent)``).
-
-    Notes
-    -----
-    The bytes are those of pymavlink's ``msg.pack(mav)`` with ``mav.seq`` advanced by one per
-    frame (unsigned, MAVLink 2); ``tests/hil/test_bridge_wire.py`` checks them against it.
-
-    pymavlink's own ``pack`` and ``parse_buffer`` cost about 100 µs per 4 ms lockstep step in Python
-    (header objects, a byte-by-byte state machine); at 10x real time a whole step has 400 µs for PX4 and
-    the bridge together. This module frames the same bytes directly with :mod:`struct` and
-    ``fastcrc`` (pymavlink's own CRC dependency), and decodes HIL_ACTUATOR_CONTROLS (the one message
-    of every step) without building a pymavlink object; every other message still goes through
-    pymavlink's parser, so what the bridge understands is unchanged.
-
-    Wire format (MAVLink 2, ``mavlink/pymavlink`` ``generator/mavgen_python.py``; PX4 uses the C
-    library's ``mavlink_helpers.h``): ``0xFD len incompat compat seq sysid compid msgid[3] payload crc[2]
-    [signature 13]``; the CRC is CRC-16/MCRF4XX over ``len..payload`` then the message's CRC_EXTRA byte;
-    trailing zero bytes of the payload are not sent (the receiver pads them back).
-    """
-
-    def __init__(self, system_id: int, component_id: int) -> None:
-        self.system_id = system_id
-        self.component_id = component_id
-        self.seq = 0
-        self._orders: dict[type, list[tuple[str, int]]] = {}
-
-    def payload(self, msg) -> bytes:
-        """The message's packed payload (all fields, wire order, before truncation)."""
-        cls = type(msg)
-        order = self._orders.get(cls)
-        if order is None:
-            order = self._orders[cls] = _value_order(cls)
-        values = []
-        for name, length in order:
-            if length:
-                values.extend(getattr(msg, name))
-            else:
-                values.append(getattr(msg, name))
-        return cls.unpacker.pack(*values)
-
-    def frame(self, msg) -> bytes:
-        """One MAVLink 2 frame of ``msg``; advances the sequence number."""
-        payload = self.payload(msg)
-        end = len(payload)
-        while end > 1 and payload[end - 1] == 0:
-            end -= 1
-        cls = type(msg)
-        msg_id = cls.id  # the class's (a message instance's own ``id`` attribute is 0)
-        header = HEADER_V2.pack(STX_V2, end, 0, 0, self.seq, self.system_id, self.component_id,
-                                msg_id & 0xFFFF, msg_id >> 16)
-        self.seq = (self.seq + 1) & 0xFF
-        body = header[1:] + payload[:end]
-        crc = _mcrf4xx(body + bytes((cls.crc_extra,)), 0xFFFF)
-        return header[:1] + body + crc.to_bytes(2, "little")
 
 
 def frames(datagram: bytes) -> Iterator[tuple[int, bytes]]:
@@ -132,6 +58,14 @@ class StreamSplitter:
     every other frame, a MAVLink 1 frame or bytes that do not frame (damage, a resync) are handed
     to pymavlink's parser (``mav.parse_buffer``) in stream order, so its robust parsing still
     decides what they are.
+
+    Wire format (MAVLink 2, ``mavlink/pymavlink`` ``generator/mavgen_python.py``; PX4 uses the C
+    library's ``mavlink_helpers.h``): ``0xFD len incompat compat seq sysid compid msgid[3] payload
+    crc[2] [signature 13]``; the CRC is CRC-16/MCRF4XX over ``len..payload`` then the message's
+    CRC_EXTRA byte; trailing zero bytes of the payload are not sent (the receiver pads them back).
+    pymavlink's ``parse_buffer`` is a byte-by-byte state machine in Python (about 100 µs per 4 ms
+    lockstep step); the one message of every step is decoded here with :mod:`struct` and
+    ``fastcrc`` (pymavlink's own CRC dependency).
     """
 
     def __init__(self, mav: mavlink2.MAVLink) -> None:

@@ -129,6 +129,40 @@ def test_px4_dying_while_a_client_holds_its_clock_is_reported_at_once(tmp_path):
     serving.join(10)
 
 
+def test_a_client_waiting_on_the_clock_is_woken_by_the_bridge_not_by_polling():
+    """HilBridge.wait_until is a notified wait: it returns once the free-running clock passes the
+    time asked for, and at once when the bridge stops, never after its own (long) timeout."""
+    import time
+
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20))
+    thread, result = run_in_thread(bridge)
+    standin = Px4StandIn("127.0.0.1", bridge.port)
+    standin.connect()
+    serving = threading.Thread(target=standin.run, args=(60.0,), daemon=True)
+    serving.start()
+    waiters: dict[str, tuple[bool, float, float]] = {}
+
+    def wait(name: str, t_s: float) -> None:
+        ok = bridge.wait_until(t_s, 60.0)
+        waiters[name] = (ok, bridge.t_s, time.monotonic())
+
+    early, late = (threading.Thread(target=wait, args=(name, t)) for name, t in (("1 s", 1.0), ("never", 1e6)))
+    early.start()
+    late.start()
+    early.join(30)
+    ok, t_woken, _ = waiters["1 s"]
+    assert ok and t_woken >= 1.0 - 1e-9  # no hold: the clock ran on, the waiter saw it pass
+    assert late.is_alive()  # the later waiter still waits (woken too, it waited again)
+    stopped = time.monotonic()
+    bridge.stop()
+    late.join(30)
+    ok, _, woken = waiters["never"]
+    assert not ok and woken - stopped < 2.0  # the stop woke it, not its 60 s timeout
+    thread.join(10)
+    assert "error" not in result, result
+    serving.join(10)
+
+
 def test_no_px4_within_timeout(tmp_path):
     bridge = HilBridge(BridgeConfig(port=0, connect_timeout_s=0.3, record=tmp_path / "n.mcap"))
     with pytest.raises(BridgeError, match="no PX4 connected .* within 0.3 s"):

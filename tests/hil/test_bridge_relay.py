@@ -56,6 +56,9 @@ def test_setpoint_counts_as_read_only_after_px4_answers_the_ping():
         ping_bytes, relay_address = px4.recvfrom(4096)
         (ping,) = parser.parse_buffer(ping_bytes)
         assert ping.get_type() == "PING" and (ping.target_system, ping.target_component) == (0, 0)
+        # the relay's own frame, byte for byte pymavlink's (source 1/52, its first sequence number)
+        mine = M.MAVLink(None, srcSystem=RELAY_SYSTEM_ID, srcComponent=RELAY_COMPONENT_ID)
+        assert ping_bytes == mine.ping_encode(3_200_000, 1, 0, 0).pack(mine)
         assert relay.waiting_for_px4 and not relay.acknowledged((1.25, -2.5, -10.0))
         # PX4 answers (mavlink_receiver.cpp handle_message_ping), and says something for the client
         px4_mav = M.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -1,4 +1,4 @@
-"""The bridge's fast MAVLink framing gives pymavlink's bytes and reads PX4's stream as pymavlink does."""
+"""The bridge's fast MAVLink splitting reads PX4's stream as pymavlink does (packing: test_vehicle_fast_pack.py)."""
 
 from __future__ import annotations
 
@@ -6,32 +6,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flatuav.hil.bridge.wire import ActuatorControls, Framer, StreamSplitter
-
-
-def _messages(mav: M.MAVLink) -> list:
-    return [
-        mav.hil_sensor_encode(123456, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.01, 0.4, 1000.0,
-                              0.0, 488.0, 15.0, 0x1FFF, 0),
-        mav.hil_sensor_encode(8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                              0, 0),  # all zeros: the payload truncates to one byte
-        mav.hil_gps_encode(1, 3, 473977420, 85455940, 488000, 30, 40, 0, -12, 7, 0, 65535, 12, 0, 0),
-        mav.hil_state_quaternion_encode(5, [1.0, 0.0, 0.0, 0.0], 0.1, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8,
-                                        0, 0, -1000),
-        mav.heartbeat_encode(1, 2, 3, 4, 5, 3),
-        mav.statustext_encode(3, b"hello"),  # a char array
-    ]
-
-
-def test_frames_are_pymavlinks_bytes():
-    mav = M.MAVLink(None, srcSystem=1, srcComponent=51)
-    framer = Framer(1, 51)
-    for _ in range(50):  # past a sequence wrap (256 frames)
-        for msg in _messages(mav):
-            expected = msg.pack(mav)
-            mav.seq = (mav.seq + 1) % 256
-            assert framer.frame(msg) == expected
-    assert framer.seq == mav.seq
+from flatuav.hil.bridge.wire import ActuatorControls, StreamSplitter
 
 
 def _px4_stream() -> tuple[bytes, list[tuple[str, int | None]]]:
