@@ -165,32 +165,39 @@ class OffboardRelay:
                    for sp in setpoints)
 
     def pump(self) -> int:
-        """Forward every datagram waiting on either side (client's first); returns how many."""
+        """Forward every datagram waiting on either side (client's first); returns how many.
+
+        One ``poll(2)`` says which side has a datagram, one ``recv`` takes it, and ``poll`` again
+        until neither has: a ``poll`` costs a fifth of the ``recv`` that fails with EAGAIN (and its
+        Python exception) that ended each side's reading before (1.1 against 5.4 µs here)."""
         moved = 0
-        ready = {fd for fd, _event in self._poller.poll(0)}
+        poll = self._poller.poll
+        client_fd = self._client_fd
+        ready = poll(0)
         if not ready:
             return 0
-        if self._client_fd in ready:
-            while True:
-                try:
-                    data, source = self.client_side.recvfrom(65536)
-                except (BlockingIOError, InterruptedError):
-                    break
-                self.client_address = source
-                self.last_from_client_wall = time.monotonic()
-                moved += 1
-                self._from_client(data)
-        if self._px4_fd in ready:
-            while True:
-                try:
-                    data = self.px4_side.recv(65536)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except ConnectionRefusedError:  # PX4 not listening yet (ICMP of an earlier send)
-                    continue
-                self.last_from_px4_wall = time.monotonic()
-                moved += 1
-                self._from_px4(data)
+        while ready:
+            for fd, _event in ready:
+                if fd == client_fd:
+                    try:
+                        data, source = self.client_side.recvfrom(65536)
+                    except (BlockingIOError, InterruptedError):
+                        continue
+                    self.client_address = source
+                    self.last_from_client_wall = time.monotonic()
+                    moved += 1
+                    self._from_client(data)
+                else:
+                    try:
+                        data = self.px4_side.recv(65536)
+                    except (BlockingIOError, InterruptedError):
+                        continue
+                    except ConnectionRefusedError:  # PX4 not listening yet (ICMP of an earlier send)
+                        continue
+                    self.last_from_px4_wall = time.monotonic()
+                    moved += 1
+                    self._from_px4(data)
+            ready = poll(0)
         return moved
 
     def _from_client(self, data: bytes) -> None:

@@ -8,6 +8,7 @@ import math
 import os
 import select
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -185,7 +186,7 @@ class HilBridge:
                               f"(another simulator running? use --instance/--port)") from None
         self.listener.listen(1)
         self.conn: socket.socket | None = None
-        self._watched: list = []  # what _receive waits on (PX4's connection, the relay's sockets)
+        self._recv_timeout_s = 0.0  # the SO_RCVTIMEO set on PX4's connection (0: none)
         self.px4: Px4Process | None = None
         self.controls = np.zeros(16)
         self.armed = False
@@ -275,37 +276,50 @@ class HilBridge:
         return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated")
 
     def _receive(self, timeout_s: float, min_time_us: int = 0) -> bool:
-        """Read what is there (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS
+        """Read what PX4 sent (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS
         stamped ``>= min_time_us`` came (PX4 stamps them with the clock the last HIL_SENSOR
-        set, so this pairs each step with its own answer)."""
-        assert self.conn is not None
+        set, so this pairs each step with its own answer). Then the relay's datagrams, once.
+
+        PX4's connection is read with a blocking ``recv`` and the kernel's receive timeout
+        (``SO_RCVTIMEO``): one syscall per read where a ``select`` before each ``recv`` took two.
+        The relay is served after the step's answer (and while the clock is held,
+        :meth:`_idle`): a datagram of the client or PX4's API link waits at most one step of
+        wall time (0.4 ms at 10x)."""
+        conn = self.conn
+        assert conn is not None
         got = False
-        deadline = time.monotonic() + timeout_s
-        watched = self._watched
-        while True:
-            remaining = max(0.0, deadline - time.monotonic())
-            ready, _, _ = select.select(watched, [], [], remaining)
-            if not ready:
-                return got
+        if timeout_s > 0 and timeout_s != self._recv_timeout_s:
+            seconds = int(timeout_s)
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                            struct.pack("ll", seconds, int((timeout_s - seconds) * 1e6)))
+            self._recv_timeout_s = timeout_s
+        flags = 0 if timeout_s > 0 else socket.MSG_DONTWAIT
+        deadline = None
+        try:
+            while not got:
+                if deadline is not None and time.monotonic() > deadline:
+                    return False  # PX4 spoke, but not the answer, for the whole timeout
+                try:
+                    data = conn.recv(65536, flags)
+                except (BlockingIOError, TimeoutError):  # the timeout, or nothing there (no wait)
+                    return False
+                except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
+                    raise self._died("closed the connection (reset; died mid-run?)") from None
+                except OSError as exc:
+                    raise self._died(f"connection failed ({exc})") from None
+                if deadline is None:
+                    deadline = time.monotonic() + timeout_s
+                if not data:
+                    raise self._died("closed the connection (died mid-run?)")
+                if self.recorder is not None:
+                    self.recorder.add_raw("rx", data, self.t_s)
+                for msg in self.splitter.feed(data):
+                    if self._handle(msg) and msg.time_usec >= min_time_us:
+                        got = True
+        finally:
             if self.relay is not None:
                 self.relay.pump()
-                if self.conn not in ready:
-                    continue
-            try:
-                data = self.conn.recv(65536)
-            except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
-                raise self._died("closed the connection (reset; died mid-run?)") from None
-            except OSError as exc:
-                raise self._died(f"connection failed ({exc})") from None
-            if not data:
-                raise self._died("closed the connection (died mid-run?)")
-            if self.recorder is not None:
-                self.recorder.add_raw("rx", data, self.t_s)
-            for msg in self.splitter.feed(data):
-                if self._handle(msg) and msg.time_usec >= min_time_us:
-                    got = True
-            if got:
-                return True
+        return True
 
     def _handle(self, msg) -> bool:
         kind = msg.get_type()
@@ -419,7 +433,6 @@ class HilBridge:
         lockstep = False
         self._set_time(self.dt_s)
         self._ground_contact()
-        self._watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
             if self._held():
@@ -560,8 +573,9 @@ class HilBridge:
         started = time.monotonic()
         if self._held_since is None:
             self._held_since = started
+        quiet = True  # nothing came in the last wait: look at PX4 (two syscalls) only then
         while self._held() and not self._stop.is_set():
-            if self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
+            if quiet and self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
                 raise self._died("closed the connection while its clock was held (died?)")
             if time.monotonic() - self._held_since > HOLD_LIMIT_S:
                 raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
@@ -580,7 +594,7 @@ class HilBridge:
                     self.stats.nudges_s.append(round(self.t_s, 6))
                     self._nudged_wall = now
                     return
-            self._idle(0.05)
+            quiet = not self._idle(0.05)
         self._held_since = None
 
     def _hold_reason(self) -> str:
@@ -610,8 +624,9 @@ class HilBridge:
         except OSError:  # reset
             return True
 
-    def _idle(self, seconds: float) -> None:
-        """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving both."""
+    def _idle(self, seconds: float) -> bool:
+        """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving
+        both; False when nothing came."""
         watched = [self._wake_r, *self.relay.sockets] if self.relay is not None else [self._wake_r]
         ready, _, _ = select.select(watched, [], [], seconds)
         if self._wake_r in ready:
@@ -619,8 +634,9 @@ class HilBridge:
                 os.read(self._wake_r, 4096)
             except BlockingIOError:
                 pass
-        if self.relay is not None:
+        if self.relay is not None and ready:
             self.relay.pump()
+        return bool(ready)
 
     def stop(self) -> None:
         """Ask a running :meth:`run` (another thread) to finish after the current step."""
