@@ -163,6 +163,35 @@ def test_a_client_waiting_on_the_clock_is_woken_by_the_bridge_not_by_polling():
     serving.join(10)
 
 
+def test_px4_that_stops_answering_in_lockstep_is_reported_after_the_step_timeout():
+    """PX4 connected and in lockstep that sends no HIL_ACTUATOR_CONTROLS for step_timeout_s
+    (its connection still open) ends the run with a stall error, after that long and not much
+    later (the kernel's receive timeout on the connection)."""
+    import socket
+    import time
+
+    bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20, step_timeout_s=0.5))
+    thread, result = run_in_thread(bridge)
+    px4 = socket.create_connection(("127.0.0.1", bridge.port), timeout=10)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.robust_parsing = True
+    try:
+        sensor_us = None
+        while sensor_us is None:  # one answer to a HIL_SENSOR: lockstep begins
+            for msg in mav.parse_buffer(px4.recv(65536)) or []:
+                if msg.get_type() == "HIL_SENSOR":
+                    sensor_us = msg.time_usec
+        px4.sendall(mav.hil_actuator_controls_encode(sensor_us, [0.0] * 16, 0, 0).pack(mav))
+        silent_from = time.monotonic()
+        thread.join(10)  # then nothing more
+        waited = time.monotonic() - silent_from
+    finally:
+        px4.close()
+    err = result.get("error")
+    assert isinstance(err, BridgeError) and "sent no HIL_ACTUATOR_CONTROLS for 0.5 s (stalled)" in str(err), result
+    assert 0.45 <= waited < 3.0, waited
+
+
 def test_no_px4_within_timeout(tmp_path):
     bridge = HilBridge(BridgeConfig(port=0, connect_timeout_s=0.3, record=tmp_path / "n.mcap"))
     with pytest.raises(BridgeError, match="no PX4 connected .* within 0.3 s"):
