@@ -295,31 +295,29 @@ class HilBridge:
             self._recv_timeout_s = timeout_s
         flags = 0 if timeout_s > 0 else socket.MSG_DONTWAIT
         deadline = None
-        try:
-            while not got:
-                if deadline is not None and time.monotonic() > deadline:
-                    return False  # PX4 spoke, but not the answer, for the whole timeout
-                try:
-                    data = conn.recv(65536, flags)
-                except (BlockingIOError, TimeoutError):  # the timeout, or nothing there (no wait)
-                    return False
-                except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
-                    raise self._died("closed the connection (reset; died mid-run?)") from None
-                except OSError as exc:
-                    raise self._died(f"connection failed ({exc})") from None
-                if deadline is None:
-                    deadline = time.monotonic() + timeout_s
-                if not data:
-                    raise self._died("closed the connection (died mid-run?)")
-                if self.recorder is not None:
-                    self.recorder.add_raw("rx", data, self.t_s)
-                for msg in self.splitter.feed(data):
-                    if self._handle(msg) and msg.time_usec >= min_time_us:
-                        got = True
-        finally:
-            if self.relay is not None:
-                self.relay.pump()
-        return True
+        while not got:
+            if deadline is not None and time.monotonic() > deadline:
+                break  # PX4 spoke, but not the answer, for the whole timeout
+            try:
+                data = conn.recv(65536, flags)
+            except (BlockingIOError, TimeoutError):  # the timeout, or nothing there (no wait)
+                break
+            except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
+                raise self._died("closed the connection (reset; died mid-run?)") from None
+            except OSError as exc:
+                raise self._died(f"connection failed ({exc})") from None
+            if deadline is None:
+                deadline = time.monotonic() + timeout_s
+            if not data:
+                raise self._died("closed the connection (died mid-run?)")
+            if self.recorder is not None:
+                self.recorder.add_raw("rx", data, self.t_s)
+            for msg in self.splitter.feed(data):
+                if self._handle(msg) and msg.time_usec >= min_time_us:
+                    got = True
+        if self.relay is not None:
+            self.relay.pump()
+        return got
 
     def _handle(self, msg) -> bool:
         kind = msg.get_type()
