@@ -438,6 +438,8 @@ class HilBridge:
                 if self._stop.is_set():
                     break
             self._send_sensors()
+            if self.recorder is not None:  # the log's flush (once a wall second) while PX4 works
+                self.recorder.maybe_flush()
             if lockstep:
                 if not self._receive(cfg.step_timeout_s, int(round(self.t_s * 1e6))):
                     raise self._died(f"sent no HIL_ACTUATOR_CONTROLS for {cfg.step_timeout_s:g} "
@@ -452,7 +454,6 @@ class HilBridge:
             self.stats.armed_steps += int(self.armed)
             if self.recorder is not None:
                 self.recorder.add_step(self)
-                self.recorder.maybe_flush()
             if progress is not None:
                 progress(self.t_s)
             self._set_time(self.t_s + self.dt_s)
