@@ -8,6 +8,7 @@ import math
 import os
 import select
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -185,7 +186,7 @@ class HilBridge:
                               f"(another simulator running? use --instance/--port)") from None
         self.listener.listen(1)
         self.conn: socket.socket | None = None
-        self._watched: list = []  # what _receive waits on (PX4's connection, the relay's sockets)
+        self._recv_timeout_s = 0.0  # the SO_RCVTIMEO set on PX4's connection (0: none)
         self.px4: Px4Process | None = None
         self.controls = np.zeros(16)
         self.armed = False
@@ -204,6 +205,9 @@ class HilBridge:
         self._held_since: float | None = None  # time.monotonic() the present hold began
         self._nudged_wall = -math.inf  # time.monotonic() the clock was last let on for a silent PX4
         self.parked_s = -1.0  # bridge time at which it last waited for the client
+        #: The earliest bridge time a :meth:`wait_until` waits for (inf: none): the loop notifies
+        #: the waiters when its clock reaches it (a float comparison per step, no lock)
+        self._wake_at_s = math.inf
         self.px4_clock_s = 0.0  # time of the last HIL_SENSOR sent: PX4's lockstep clock
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
@@ -272,28 +276,38 @@ class HilBridge:
         return BridgeError(f"PX4 {what} at t={self.t_s:.3f} s simulated")
 
     def _receive(self, timeout_s: float, min_time_us: int = 0) -> bool:
-        """Read what is there (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS
+        """Read what PX4 sent (waiting up to ``timeout_s``); True once HIL_ACTUATOR_CONTROLS
         stamped ``>= min_time_us`` came (PX4 stamps them with the clock the last HIL_SENSOR
-        set, so this pairs each step with its own answer)."""
-        assert self.conn is not None
+        set, so this pairs each step with its own answer). Then the relay's datagrams, once.
+
+        PX4's connection is read with a blocking ``recv`` and the kernel's receive timeout
+        (``SO_RCVTIMEO``): one syscall per read where a ``select`` before each ``recv`` took two.
+        The relay is served after the step's answer (and while the clock is held,
+        :meth:`_idle`): a datagram of the client or PX4's API link waits at most one step of
+        wall time (0.4 ms at 10x)."""
+        conn = self.conn
+        assert conn is not None
         got = False
-        deadline = time.monotonic() + timeout_s
-        watched = self._watched
-        while True:
-            remaining = max(0.0, deadline - time.monotonic())
-            ready, _, _ = select.select(watched, [], [], remaining)
-            if not ready:
-                return got
-            if self.relay is not None:
-                self.relay.pump()
-                if self.conn not in ready:
-                    continue
+        if timeout_s > 0 and timeout_s != self._recv_timeout_s:
+            seconds = int(timeout_s)
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVTIMEO,
+                            struct.pack("ll", seconds, int((timeout_s - seconds) * 1e6)))
+            self._recv_timeout_s = timeout_s
+        flags = 0 if timeout_s > 0 else socket.MSG_DONTWAIT
+        deadline = None
+        while not got:
+            if deadline is not None and time.monotonic() > deadline:
+                break  # PX4 spoke, but not the answer, for the whole timeout
             try:
-                data = self.conn.recv(65536)
+                data = conn.recv(65536, flags)
+            except (BlockingIOError, TimeoutError):  # the timeout, or nothing there (no wait)
+                break
             except ConnectionResetError:  # a process that dies with bytes unread sends RST, not FIN
                 raise self._died("closed the connection (reset; died mid-run?)") from None
             except OSError as exc:
                 raise self._died(f"connection failed ({exc})") from None
+            if deadline is None:
+                deadline = time.monotonic() + timeout_s
             if not data:
                 raise self._died("closed the connection (died mid-run?)")
             if self.recorder is not None:
@@ -301,8 +315,9 @@ class HilBridge:
             for msg in self.splitter.feed(data):
                 if self._handle(msg) and msg.time_usec >= min_time_us:
                     got = True
-            if got:
-                return True
+        if self.relay is not None:
+            self.relay.pump()
+        return got
 
     def _handle(self, msg) -> bool:
         kind = msg.get_type()
@@ -414,9 +429,8 @@ class HilBridge:
         cfg = self.cfg
         wall0 = time.monotonic()
         lockstep = False
-        self.t_s = self.dt_s
+        self._set_time(self.dt_s)
         self._ground_contact()
-        self._watched = [self.conn, *self.relay.sockets] if self.relay is not None else [self.conn]
         while (cfg.duration_s is None or self.t_s <= cfg.duration_s + 1e-9) and \
                 not self._stop.is_set():
             if self._held():
@@ -424,6 +438,8 @@ class HilBridge:
                 if self._stop.is_set():
                     break
             self._send_sensors()
+            if self.recorder is not None:  # the log's flush (once a wall second) while PX4 works
+                self.recorder.maybe_flush()
             if lockstep:
                 if not self._receive(cfg.step_timeout_s, int(round(self.t_s * 1e6))):
                     raise self._died(f"sent no HIL_ACTUATOR_CONTROLS for {cfg.step_timeout_s:g} "
@@ -438,10 +454,9 @@ class HilBridge:
             self.stats.armed_steps += int(self.armed)
             if self.recorder is not None:
                 self.recorder.add_step(self)
-                self.recorder.maybe_flush()
             if progress is not None:
                 progress(self.t_s)
-            self.t_s += self.dt_s
+            self._set_time(self.t_s + self.dt_s)
             pace = cfg.speed if cfg.speed > 0 else (1.0 if not lockstep else 0.0)
             if pace > 0:
                 ahead = wall0 + self.t_s / pace - time.monotonic()
@@ -500,15 +515,37 @@ class HilBridge:
 
     def wait_until(self, t_s: float, timeout_s: float) -> bool:
         """Block until the bridge's time reaches ``t_s`` (it is held there if :meth:`run_until`
-        asked for it); False after ``timeout_s`` wall seconds or when the bridge stopped."""
+        asked for it); False after ``timeout_s`` wall seconds or when the bridge stopped.
+
+        A notified wait, no polling: the bridge's loop notifies when its clock reaches the
+        earliest time waited for (:meth:`_set_time`), when it parks for the client, stops or
+        closes."""
         deadline = time.monotonic() + timeout_s
         with self._hold:
-            while self.t_s < t_s - 1e-9 and not self._stop.is_set() and not self._closed:
+            while True:
+                # the time asked for is set before the clock is read: the loop writes t_s before
+                # it reads _wake_at_s, so one of the two sees the other (no lost wake-up)
+                self._wake_at_s = min(self._wake_at_s, t_s - 1e-9)
+                if self.t_s >= t_s - 1e-9 or self._stop.is_set() or self._closed:
+                    break
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return False
-                self._hold.wait(min(remaining, 0.001))  # notified at once when held
+                self._hold.wait(remaining)
         return self.t_s >= t_s - 1e-9
+
+    def _set_time(self, t_s: float) -> None:
+        """The bridge's clock moves to ``t_s`` (s); wakes the :meth:`wait_until` callers whose
+        time has come."""
+        self.t_s = t_s
+        if t_s >= self._wake_at_s:
+            self._notify_waiters()
+
+    def _notify_waiters(self) -> None:
+        """Wake every :meth:`wait_until` (each looks at the clock and waits again if early)."""
+        with self._hold:
+            self._wake_at_s = math.inf
+            self._hold.notify_all()
 
     def _held(self) -> bool:
         if self._hold_s is None and self._hold_setpoint is None and self._hold_request is None:
@@ -531,12 +568,13 @@ class HilBridge:
         PX4 has read the client's setpoint; the relay keeps forwarding meanwhile."""
         with self._hold:
             self.parked_s = self.t_s
-            self._hold.notify_all()
+        self._notify_waiters()
         started = time.monotonic()
         if self._held_since is None:
             self._held_since = started
+        quiet = True  # nothing came in the last wait: look at PX4 (two syscalls) only then
         while self._held() and not self._stop.is_set():
-            if self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
+            if quiet and self._px4_gone():  # it will never read the setpoint: say so now, not after the limit
                 raise self._died("closed the connection while its clock was held (died?)")
             if time.monotonic() - self._held_since > HOLD_LIMIT_S:
                 raise BridgeError(f"the client held PX4's clock at t={self.t_s:.3f} s simulated "
@@ -555,7 +593,7 @@ class HilBridge:
                     self.stats.nudges_s.append(round(self.t_s, 6))
                     self._nudged_wall = now
                     return
-            self._idle(0.05)
+            quiet = not self._idle(0.05)
         self._held_since = None
 
     def _hold_reason(self) -> str:
@@ -585,8 +623,9 @@ class HilBridge:
         except OSError:  # reset
             return True
 
-    def _idle(self, seconds: float) -> None:
-        """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving both."""
+    def _idle(self, seconds: float) -> bool:
+        """Wait up to ``seconds`` (wall) for the relay's traffic or the client's call, serving
+        both; False when nothing came."""
         watched = [self._wake_r, *self.relay.sockets] if self.relay is not None else [self._wake_r]
         ready, _, _ = select.select(watched, [], [], seconds)
         if self._wake_r in ready:
@@ -594,13 +633,15 @@ class HilBridge:
                 os.read(self._wake_r, 4096)
             except BlockingIOError:
                 pass
-        if self.relay is not None:
+        if self.relay is not None and ready:
             self.relay.pump()
+        return bool(ready)
 
     def stop(self) -> None:
         """Ask a running :meth:`run` (another thread) to finish after the current step."""
         self._stop.set()
         self._wake()
+        self._notify_waiters()
 
     def close(self) -> None:
         if self._closed:
@@ -622,7 +663,7 @@ class HilBridge:
             os.close(self._wake_r)
             os.close(self._wake_w)
             self._wake_w = None
-            self._hold.notify_all()
+        self._notify_waiters()
 
     def _metadata(self) -> dict[str, str]:
         cfg = self.cfg
