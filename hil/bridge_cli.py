@@ -159,7 +159,7 @@ def px4_links_line(instance: int) -> str:
 
     gcs_local, gcs_remote = gcs_link_ports(instance)
     api_local, api_remote = api_link_ports(instance)
-    return (f"PX4's GCS link: UDP {gcs_local} (PX4 sends to UDP {gcs_remote}, where QGroundControl "
+    return (f"flatuav hil: PX4's GCS link: UDP {gcs_local} (PX4 sends to UDP {gcs_remote}, where QGroundControl "
             f"listens; or add a UDP link to 127.0.0.1:{gcs_local}); API link (MAVSDK): "
             f"udpin://0.0.0.0:{api_remote} (PX4 listens on UDP {api_local})")
 
