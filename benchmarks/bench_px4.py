@@ -155,14 +155,14 @@ def _lateness(late: np.ndarray) -> str:
         return "-"
     late_ms = np.asarray(late) * 1e3
     return (f"{np.mean(late_ms == 0) * 100:.0f} % on time; median {np.median(late_ms):.0f}, "
-            f"p99 {np.percentile(late_ms, 99):.0f}, max {late_ms.max():.0f} ms ({len(late_ms)})")
+            f"p99 {np.percentile(late_ms, 99) + 0.0:.0f}, max {late_ms.max() + 0.0:.0f} ms ({len(late_ms)})")
 
 
 def run() -> str:
     if not PX4_BUILD.exists():
         return f"Skipped: no PX4 build at {PX4_BUILD} (set FLATUAV_PX4_BUILD)."
     loads = [os.getloadavg()[0]]
-    rows, splits, lateness = [], [], []
+    rows, splits, lateness, rates = [], [], [], []
     hil = "flatuav hil + PX4 none_iris (10016), --speed 0"
     for name, what, fn in (
             (hil, "no client, disarmed on the plant, 60 s simulated", hover_rate),
@@ -173,6 +173,7 @@ def run() -> str:
             ("PX4 SIH (10040), PX4's own simulator", "idle, ATTITUDE.time_boot_ms vs wall clock, "
              "20 s", sih_rate)):
         rate, sim, wall, *more = fn()
+        rates.append(rate)
         loads.append(os.getloadavg()[0])
         rows.append(f"| {name} | {what} | {sim:.1f} | {wall:.1f} | {rate:.2f} | {loads[-1]:.1f} |")
         if more:
@@ -182,21 +183,26 @@ def run() -> str:
                           f"{sim / (bridge_cpu + px4_cpu):.1f} |")
         if len(more) > 2:
             lateness.append(f"| {what} | {_lateness(more[2])} |")
+    hover, grasp = rates[0], rates[1]  # the no-client hover and the grasp with the hold
+    met = (f"**met** (hover {hover:.1f}x, grasp {grasp:.1f}x)" if min(hover, grasp) >= 10.0
+           else f"**not met** (hover {hover:.1f}x, grasp {grasp:.1f}x)")
     return "\n".join([
         "Lockstep rate of `flatuav hil` with real PX4 v1.14.3 SITL (simulated seconds per wall "
         "second; IMU/lockstep step 4 ms, plant at 1 kHz RK4), with PX4 SIH's rate measured on the "
         "same machine in the same run. SIH is paced by the wall clock, so 1.00 is its ceiling; "
-        "lockstep is bounded by PX4's and the bridge's CPU time, one after the other each step "
-        f"(2 shared cores: load average {loads[0]:.1f} at the start, after each run in the last "
-        "column). Target (issue 20): >= 10x on an idle machine for the hover and the grasp.",
+        "lockstep is bounded by the CPU time of PX4's step and the bridge's, one after the other "
+        f"each step (2 shared cores: load average {loads[0]:.1f} at the start, after each run in "
+        "the last column). Target (issue 20): >= 10x on an idle machine for the hover and the "
+        f"grasp: {met}.",
         "",
         "| simulator | run | simulated s | wall s | sim s / wall s | load after |",
         "|---|---|---:|---:|---:|---:|",
         *rows,
         "",
         "How the CPU splits between PX4 and the bridge (CPU ms per simulated s; the bridge's "
-        "process includes MAVSDK and the pilot in the grasp). Lockstep runs one side at a time, "
-        "so on an idle machine the rate approaches the last column, simulated s per CPU s of both:",
+        "process includes MAVSDK and the pilot in the grasp). The step's critical path alternates "
+        "between the two, while PX4's other threads (its MAVLink link, the logger) run beside it "
+        "on the second core, so the rate can exceed the last column, simulated s per CPU s of both:",
         "",
         "| run | bridge process ms/s | PX4 ms/s | PX4's share | sim s per CPU s |",
         "|---|---:|---:|---:|---:|",
