@@ -39,8 +39,11 @@ def quaternion_to_euler(q_wxyz: np.ndarray) -> np.ndarray:
     if q.shape == (4,):  # one quaternion (a control loop's tick): floats, no array overhead
         return np.array(quaternion_to_euler_floats(*q.tolist()))
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    q = q / np.where(norm == 0.0, np.nan, norm)
-    return np.stack(_zyx(q[..., 0], q[..., 1], q[..., 2], q[..., 3], np), axis=-1)
+    w, x, y, z = np.moveaxis(q / np.where(norm == 0.0, np.nan, norm), -1, 0)
+    sin_pitch = np.clip(2.0 * (w * y - z * x), -1.0, 1.0)
+    return np.stack((np.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+                     np.asin(sin_pitch),
+                     np.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))), axis=-1)
 
 
 def quaternion_to_euler_floats(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -61,14 +64,6 @@ def quaternion_to_euler_floats(w: float, x: float, y: float, z: float) -> tuple[
             math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
-def _zyx(w, x, y, z, xp):
-    """Roll, pitch, yaw of a unit quaternion with ``xp`` = :mod:`math` (floats) or numpy."""
-    sin_pitch = 2.0 * (w * y - z * x)
-    sin_pitch = np.clip(sin_pitch, -1.0, 1.0) if xp is np else max(-1.0, min(1.0, sin_pitch))
-    return (xp.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)), xp.asin(sin_pitch),
-            xp.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
-
-
 def euler_to_quaternion(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """Quaternions (w first, body FRD -> NED) of ZYX Euler angles.
 
@@ -85,7 +80,11 @@ def euler_to_quaternion(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     angles = [np.asarray(a, dtype=float) for a in (roll_rad, pitch_rad, yaw_rad)]
     if all(a.ndim == 0 for a in angles):  # one attitude (a control loop's tick): floats
         return np.array(euler_to_quaternion_floats(*(float(a) for a in angles)))
-    return np.stack(_quaternion(*(0.5 * a for a in angles), np), axis=-1)
+    cr, sr = np.cos(0.5 * angles[0]), np.sin(0.5 * angles[0])
+    cp, sp = np.cos(0.5 * angles[1]), np.sin(0.5 * angles[1])
+    cy, sy = np.cos(0.5 * angles[2]), np.sin(0.5 * angles[2])
+    return np.stack((cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy), axis=-1)
 
 
 def euler_to_quaternion_floats(roll_rad: float, pitch_rad: float,
@@ -121,15 +120,6 @@ def euler_to_rotation_floats(roll_rad: float, pitch_rad: float, yaw_rad: float) 
     return (ct * cp, sf * st * cp - cf * sp, cf * st * cp + sf * sp,
             ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp,
             -st, sf * ct, cf * ct)
-
-
-def _quaternion(half_roll, half_pitch, half_yaw, xp):
-    """w, x, y, z of half ZYX angles with ``xp`` = :mod:`math` (floats) or numpy."""
-    cr, sr = xp.cos(half_roll), xp.sin(half_roll)
-    cp, sp = xp.cos(half_pitch), xp.sin(half_pitch)
-    cy, sy = xp.cos(half_yaw), xp.sin(half_yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def quaternion_to_rotation(q_wxyz: np.ndarray) -> np.ndarray:
