@@ -138,14 +138,13 @@ class HilBridge:
         vehicle = None if cfg.vehicle is None else _load_vehicle(cfg.vehicle)
         self.plant = Plant(vehicle, conditions=cfg.conditions)
         self.plant.reset((0.0, 0.0, 0.0), 0.0, cfg.arm_angle_rad, rotors_spinning=False)
-        # the step's numba kernels compiled (or loaded from numba's cache) now, not inside the
+        # the plant's numba kernels compiled (or loaded from numba's cache) now, not inside the
         # first step once PX4 is connected: on a cold cache and a loaded machine that step took
-        # over 5 s and a PX4 stand-in waiting for its next HIL_SENSOR gave up
+        # over 5 s and a PX4 stand-in waiting for its next HIL_SENSOR gave up (the truth kernel
+        # is compiled by the first _sense below)
         warm = Plant(vehicle, conditions=cfg.conditions)
         warm.reset((0.0, 0.0, 0.0), 0.0, cfg.arm_angle_rad, rotors_spinning=False)
         warm.step(np.zeros(4), 0.0, 1.0 / cfg.sensors.imu_rate_hz)
-        ground_and_truth(warm.x, warm.force_cmd, 0.0, warm.external_force, warm.prm, np.zeros(2),
-                         False, np.zeros(3), np.empty(TRUTH_SIZE))
         vp = self.plant.vehicle
         self.max_thrust_n = vp.max_rotor_force_n
         self.f_limits = (vp.min_rotor_force_n, vp.max_rotor_force_n)
