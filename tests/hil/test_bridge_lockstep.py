@@ -37,6 +37,17 @@ def run_in_thread(bridge: HilBridge) -> tuple[threading.Thread, dict]:
     return thread, result
 
 
+def serve_standin(bridge: HilBridge) -> tuple[threading.Thread, dict, Px4StandIn, threading.Thread]:
+    """``bridge`` running (:func:`run_in_thread`) with a PX4 stand-in connected and answering on a
+    thread of its own for up to 60 s: (bridge thread, its result, the stand-in, its thread)."""
+    thread, result = run_in_thread(bridge)
+    standin = Px4StandIn("127.0.0.1", bridge.port)
+    standin.connect()
+    serving = threading.Thread(target=standin.run, args=(60.0,), daemon=True)
+    serving.start()
+    return thread, result, standin, serving
+
+
 def test_hover_through_px4_protocol_in_lockstep(tmp_path):
     log_path = tmp_path / "hil.mcap"
     bridge = HilBridge(BridgeConfig(port=0, speed=0, duration_s=6.0, connect_timeout_s=20,
@@ -114,11 +125,7 @@ def test_px4_dying_while_a_client_holds_its_clock_is_reported_at_once(tmp_path):
     import socket
 
     bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20))
-    thread, result = run_in_thread(bridge)
-    standin = Px4StandIn("127.0.0.1", bridge.port)
-    standin.connect()
-    serving = threading.Thread(target=standin.run, args=(60.0,), daemon=True)
-    serving.start()
+    thread, result, standin, serving = serve_standin(bridge)
     bridge.run_until(0.5)
     assert bridge.wait_until(0.5, 20.0) and bridge.parked_s == pytest.approx(0.5)
     standin.sock.shutdown(socket.SHUT_RDWR)  # PX4's end of the connection closes
@@ -135,11 +142,7 @@ def test_a_client_waiting_on_the_clock_is_woken_by_the_bridge_not_by_polling():
     import time
 
     bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20))
-    thread, result = run_in_thread(bridge)
-    standin = Px4StandIn("127.0.0.1", bridge.port)
-    standin.connect()
-    serving = threading.Thread(target=standin.run, args=(60.0,), daemon=True)
-    serving.start()
+    thread, result, standin, serving = serve_standin(bridge)
     waiters: dict[str, tuple[bool, float, float]] = {}
 
     def wait(name: str, t_s: float) -> None:
@@ -281,10 +284,7 @@ def test_px4_silent_while_its_clock_is_held_gets_one_step_and_answers(answers, m
     bridge = HilBridge(BridgeConfig(port=0, speed=0, connect_timeout_s=20, offboard_relay=True,
                                     mavlink_ports={"udp_offboard_port_local": px4_port,
                                                    "udp_offboard_port_remote": partner_port}))
-    thread, result = run_in_thread(bridge)
-    standin = Px4StandIn("127.0.0.1", bridge.port)
-    standin.connect()
-    threading.Thread(target=standin.run, args=(60.0,), daemon=True).start()
+    thread, result, standin, _serving = serve_standin(bridge)
     stop = threading.Event()
 
     def px4_api_link() -> None:  # answers PINGs as mavlink_receiver.cpp does, or only once t moved
