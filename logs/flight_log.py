@@ -16,7 +16,7 @@ if TYPE_CHECKING:  # numpy and pandas load when data is asked for: opening the p
     import pandas as pd
 
 __all__ = ["FlightLog", "LogMessage", "MavlinkSource", "ParameterChange", "TopicColumns", "TopicInfo",
-           "rate_hz"]
+           "fields_with_timestamp", "rate_hz"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,14 @@ class TopicColumns:
 
         return np.column_stack([np.asarray(self.fields[n], dtype=np.float64) for n in names]
                                ) if names else np.zeros((len(self), 0))
+
+
+def fields_with_timestamp(columns: dict[str, np.ndarray], fields: list[str]) -> dict[str, np.ndarray]:
+    """``columns`` cut to ``timestamp`` (when it has one) and ``fields``, in that order: what
+    :meth:`FlightLog.frame` and :meth:`FlightLog.columns` keep of a topic for their ``fields``
+    (each of which the caller has checked is there)."""
+    keep = ["timestamp", *[f for f in fields if f != "timestamp"]]
+    return {k: columns[k] for k in keep if k in columns}
 
 
 class LogMessage(NamedTuple):
@@ -305,8 +313,7 @@ class FlightLog:
             missing = [f for f in fields if f not in columns]
             if missing:
                 raise InputError(f"{self.path}: topic {topic!r} has no field(s) {missing}")
-            keep = ["timestamp", *[f for f in fields if f != "timestamp"]]
-            columns = {k: columns[k] for k in keep if k in columns}
+            columns = fields_with_timestamp(columns, fields)
         return columns
 
     def _columns(self, topic: str, instance: int) -> dict[str, np.ndarray]:

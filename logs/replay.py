@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from .flight_log import FlightLog, TopicColumns
+from .flight_log import FlightLog, TopicColumns, fields_with_timestamp
 from .replay_layout import replay_blueprint
 from .replay_plots import log_plots, log_series_styles
 from .replay_scene import (
@@ -107,8 +107,7 @@ class _DecodedOnce:
             return whole
         if not all(f in whole for f in fields):
             return self.log.columns(topic, instance, fields)  # raises the missing fields
-        keep = ["timestamp", *[f for f in fields if f != "timestamp"]]
-        return TopicColumns(whole.time_s, {k: whole[k] for k in keep if k in whole})
+        return TopicColumns(whole.time_s, fields_with_timestamp(whole.fields, fields))
 
 
 def log_pose(rec: rr.RecordingStream, pos_t, pos, att_t, att, summary: ReplaySummary,
