@@ -16,7 +16,7 @@ from pyulog.core import ULogException
 from flatuav.errors import InputError
 
 from . import ulog_scan
-from .ulog_salvage import PLAUSIBLE_SPAN_US, DataFormat, salvage_definitions, salvage_walk
+from .timestamps import PLAUSIBLE_SPAN_US
 
 HEADER_MAGIC = b"\x55\x4c\x6f\x67\x01\x12\x35"
 _TYPE_D = ord("D")
@@ -219,6 +219,8 @@ class UlogFile:
     def _salvage_definitions(self) -> None:
         """pyulog met damage in the definitions section: parse it again from the messages the
         resyncing walk (:func:`~flatuav.logs.ulog_salvage.salvage_definitions`) keeps."""
+        from .ulog_salvage import salvage_definitions  # damage only: a clean log never imports it
+
         fixed = salvage_definitions(self.buf.tobytes()) if self.salvage else None
         if fixed is None:
             self.problems.append(Problem(16, "corruption in the definitions section",
@@ -279,6 +281,8 @@ class UlogFile:
 
     def _salvage(self, segments: list) -> list:
         """Walk every segment again with the resyncing walk (see :mod:`.ulog_salvage`)."""
+        from .ulog_salvage import DataFormat, salvage_walk  # damage only
+
         self.problems = [p for p in self.problems if p.offset < self.data_start]  # re-walked
         raw = self.buf.tobytes()
         formats: dict[int, DataFormat] = {}

@@ -8,8 +8,8 @@ import numpy as np
 
 from .conventions import LOG_LEVELS
 from .flight_log import FlightLog, LogMessage, ParameterChange, TopicInfo, rate_hz
+from .timestamps import PLAUSIBLE_SPAN_US, spikes
 from .ulog_file import UlogFile
-from .ulog_salvage import PLAUSIBLE_SPAN_US, spikes
 
 
 class UlogFlightLog(FlightLog):

@@ -10,11 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: No sample log spans more than a week; a timestamp further from the log start is damaged.
-PLAUSIBLE_SPAN_US = 7 * 86_400_000_000
-#: A timestamp this far (µs) ahead of both its topic's neighbours (or behind both) is damaged.
-SPIKE_US = 60_000_000
-
 _SYNC = b"\x2f\x73\x13\x20\x25\x0c\xbb\x12"
 _KNOWN = frozenset(b"IMPQALCDOS")
 _TYPE_BYTE = re.compile(b"[IMPQALCDOS]")
@@ -65,7 +60,8 @@ def salvage_walk(raw: bytes, start: int, end: int, formats: dict[int, DataFormat
         Called with the offset of each accepted ``A`` message; returns its ``(msg_id, format)``
         (or None when it does not parse), added to ``formats`` for the rest of the walk.
     latest_us:
-        Latest plausible timestamp (log start + :data:`PLAUSIBLE_SPAN_US`).
+        Latest plausible timestamp (log start +
+        :data:`~flatuav.logs.timestamps.PLAUSIBLE_SPAN_US`).
     walked:
         Optional ``(offsets, sizes)`` of the headers pyulog's walk found in this segment
         (:func:`flatuav.logs.ulog_scan.walk_segment`): where this walk is on them, their framing
@@ -341,37 +337,6 @@ class _CleanRuns:
             self.subscribe(at)
             first = stop + 1
         return pos  # not reached
-
-
-def _median(values: np.ndarray) -> float:
-    """``np.median`` of finite floats without its NaN check, which imports ``numpy.ma`` (~20 ms of
-    every conversion's start-up)."""
-    count = len(values)
-    middle = count // 2
-    if count % 2:
-        return float(np.partition(values, middle)[middle])
-    low, high = np.partition(values, (middle - 1, middle))[middle - 1:middle + 1]
-    return float((low + high) / 2.0)
-
-
-def spikes(stamps_us: np.ndarray) -> np.ndarray:
-    """Mask of damaged timestamps in one topic's file order: more than :data:`SPIKE_US` ahead of
-    both neighbours or behind both (a topic's time runs forward); the first stamp never (real logs
-    have out-of-order ends), the last when ahead of the one before by more than a minute and 1000
-    of the topic's median steps; fewer than 3 stamps: none."""
-    s = np.asarray(stamps_us, dtype=np.uint64).astype(np.float64)  # float: no wrap-around
-    mask = np.zeros(len(s), dtype=bool)
-    if len(s) < 3:
-        return mask
-    d_prev = s[1:-1] - s[:-2]  # interior: against the one before and the one after
-    d_next = s[1:-1] - s[2:]
-    mask[1:-1] = ((d_prev > SPIKE_US) & (d_next > SPIKE_US)) | (
-        (d_prev < -SPIKE_US) & (d_next < -SPIKE_US))
-    gaps = np.diff(s)
-    typical = _median(gaps[:-1])
-    last_gap = gaps[-1]  # a last stamp far ahead: a spike when 1000 typical steps and a minute
-    mask[-1] = last_gap > SPIKE_US and last_gap > 1000 * typical
-    return mask
 
 
 # -- definitions section -------------------------------------------------------------------------

@@ -17,8 +17,8 @@ from mcap_ros2._dynamic import serialize_dynamic
 from . import conventions as cv
 from .mcap_writer import LogWriter
 from .px4_topics import TOPIC_TYPES, schema_name
+from .timestamps import PLAUSIBLE_SPAN_US, plausible_stamps_us
 from .ulog_file import Problem, UlogFile
-from .ulog_salvage import PLAUSIBLE_SPAN_US, spikes
 
 #: Problems listed by :meth:`ConversionReport.lines` (the rest are counted).
 MAX_PROBLEM_LINES = 50
@@ -229,34 +229,6 @@ def _unusable(dataset, exc: Exception) -> Problem:
     first = int(dataset.offsets[0]) if len(dataset.offsets) else 0
     return Problem(first, "topic with an unusable (damaged) format not converted",
                    f"{type(exc).__name__}: {exc}", dataset.name, dataset.count)
-
-
-def plausible_stamps_us(stamps_us: np.ndarray, start_us: int,
-                        previous_us: int) -> tuple[np.ndarray, int, int]:
-    """Replace damaged timestamps (µs since boot) by the previous plausible one.
-
-    A timestamp more than :data:`PLAUSIBLE_SPAN_US` after the log start cannot be real (no sample
-    log comes near it; random bytes almost always do), nor can one more than a minute ahead of
-    (or behind) both its neighbours in the topic (:func:`flatuav.logs.ulog_salvage.spikes`): the
-    message is kept, its MCAP log_time is the topic's previous plausible timestamp
-    (``previous_us`` before the first).
-
-    Returns
-    -------
-    (stamps, last, fixed)
-        Cleaned uint64 stamps, the last plausible stamp (carry it to the next batch), how many
-        were replaced.
-    """
-    stamps = np.asarray(stamps_us, dtype=np.uint64)
-    bad = stamps > np.uint64(start_us + PLAUSIBLE_SPAN_US)
-    bad |= spikes(np.where(bad, np.uint64(start_us), stamps))
-    fixed = int(np.count_nonzero(bad))
-    if fixed:
-        index = np.where(~bad, np.arange(len(stamps)), -1)
-        np.maximum.accumulate(index, out=index)
-        stamps = np.where(index >= 0, stamps[np.maximum(index, 0)], np.uint64(previous_us))
-    last = int(stamps[-1]) if len(stamps) else previous_us
-    return stamps, last, fixed
 
 
 def _log_time_ns(stamps_us: np.ndarray, offset_us: int) -> np.ndarray:

@@ -10,21 +10,11 @@ import io
 import random
 from pathlib import Path
 
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from flatuav.logs.ulog_to_mcap import PLAUSIBLE_SPAN_US, convert_ulog, plausible_stamps_us
-
-
-def test_plausible_stamps_keep_messages_and_carry_the_previous_time() -> None:
-    start = 1_000_000
-    wild = np.array([1_500_000, 2**63 + 5, 2**64 - 1, 2_000_000], dtype=np.uint64)
-    stamps, last, fixed = plausible_stamps_us(wild, start, previous_us=1_200_000)
-    assert stamps.tolist() == [1_500_000, 1_500_000, 1_500_000, 2_000_000]
-    assert (last, fixed) == (2_000_000, 2)
-    first_bad = np.array([2**62, 3_000_000], dtype=np.uint64)
-    assert plausible_stamps_us(first_bad, start, 1_200_000)[0].tolist() == [1_200_000, 3_000_000]
+from flatuav.logs.timestamps import PLAUSIBLE_SPAN_US
+from flatuav.logs.ulog_to_mcap import convert_ulog
 
 
 @pytest.mark.parametrize("seed", range(8))

@@ -18,7 +18,6 @@ import pytest
 from flatuav.cli import main
 from flatuav.logs import ulog_salvage
 from flatuav.logs.ulog_file import UlogFile
-from flatuav.logs.ulog_salvage import spikes
 
 CASES = [("pyulog__sample_log_small", seed) for seed in (0, 2, 5, 7)] + [
     ("roboto__test", seed) for seed in (1, 2, 5)]
@@ -96,18 +95,6 @@ def test_the_report_of_many_damaged_runs_is_bounded(sample_data, tmp_path, capsy
     assert len(listed) == 50
     assert re.fullmatch(r"  \.\.\. \d+ more \(all of them in the MCAP's flatuav.conversion metadata\)",
                         next(line for line in lines if "more" in line))
-
-
-def test_spikes_are_damage_but_sparse_topics_are_not() -> None:
-    second = 1_000_000
-    steady = np.arange(0, 100 * second, second, dtype=np.uint64)
-    hit = steady.copy()
-    hit[40] += np.uint64(2**40)  # one damaged high byte: 12.7 days ahead
-    hit[80] = 0  # one damaged to zero
-    hit[-1] += np.uint64(2**36)  # the last one, 19 h ahead of a 1 s rate
-    assert np.flatnonzero(spikes(hit)).tolist() == [40, 80, 99]
-    sparse = np.array([5, 300, 900, 4000], dtype=np.uint64) * np.uint64(second)
-    assert not spikes(sparse).any() and not spikes(steady).any()
 
 
 @pytest.mark.parametrize(("name", "seed"), [("pxrs__corrupt_format_not_utf8", None),
