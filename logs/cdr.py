@@ -5,6 +5,8 @@ Encoding: XCDR1, little endian (the ROS 2 default); fields named pyulog-flat (``
 from __future__ import annotations
 
 import re
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -327,3 +329,60 @@ def _raw_bool_dtype(dtype: np.dtype) -> np.dtype:
     return np.dtype({"names": list(dtype.names), "formats": formats,
                      "offsets": [dtype.fields[n][1] for n in dtype.names],
                      "itemsize": dtype.itemsize})
+
+
+#: ``struct`` code of each ROS 2 primitive (little endian).
+_STRUCT_CODES = {"bool": "?", "byte": "B", "char": "b", "int8": "b", "uint8": "B", "int16": "h",
+                 "uint16": "H", "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q",
+                 "float32": "f", "float64": "d"}
+
+
+def flat_message_encoder(schema_name: str, text: str) -> Callable[[dict[str, object]], bytes]:
+    """CDR encoder (XCDR1, little endian) of a message made of primitives and strings only.
+
+    The bytes are those of mcap_ros2's ``serialize_dynamic`` for the same schema: the 4-byte
+    encapsulation header, each primitive aligned to its size relative to the end of that header,
+    each string as a 4-byte-aligned uint32 length (UTF-8 bytes + 1), its bytes and a NUL. For the
+    converters' own small schemas (:data:`flatuav.logs.conventions.EXTRA_SCHEMAS`), without
+    importing mcap_ros2's message generator (a few ms of every conversion's start-up).
+
+    Parameters
+    ----------
+    schema_name:
+        e.g. ``flatuav_msgs/msg/LoggedMessage``.
+    text:
+        Its ros2msg definition (comments and constants allowed; no arrays, no nested types).
+
+    Returns
+    -------
+    callable
+        ``encode(message) -> bytes``; ``message`` maps every field name to its value.
+    """
+    fields = _parse_definitions(_normalise(schema_name), text)[_normalise(schema_name)]
+    plan: list[tuple[str, struct.Struct | None, int]] = []  # (name, packer or None: string, size)
+    for schema_field in fields:
+        code = _STRUCT_CODES.get(schema_field.type_name)
+        if schema_field.array_size != 0 or (code is None and schema_field.type_name != "string"):
+            raise ValueError(f"{schema_name}: field {schema_field.name} "
+                             f"({schema_field.type_name}) is not a primitive or a string")
+        packer = struct.Struct("<" + code) if code else None
+        plan.append((schema_field.name, packer, packer.size if packer else 4))
+    length = struct.Struct("<I")
+
+    def encode(message: dict[str, object]) -> bytes:
+        out = bytearray(CDR_HEADER)
+        for name, packer, size in plan:
+            padding = -(len(out) - 4) % size
+            if padding:
+                out += bytes(padding)
+            value = message[name]
+            if packer is None:
+                raw = value.encode("utf-8")
+                out += length.pack(len(raw) + 1)
+                out += raw
+                out += b"\0"
+            else:
+                out += packer.pack(value)
+        return bytes(out)
+
+    return encode

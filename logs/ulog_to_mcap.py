@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
-from mcap_ros2._dynamic import serialize_dynamic
 
 from . import conventions as cv
+from .cdr import flat_message_encoder
 from .mcap_writer import LogWriter
 from .px4_topics import TOPIC_TYPES, schema_name
 from .timestamps import PLAUSIBLE_SPAN_US, plausible_stamps_us
@@ -55,9 +55,7 @@ class ConversionReport:
 
 
 def _encoder(name: str) -> Callable[[dict], bytes]:
-    encoders = serialize_dynamic(name, cv.EXTRA_SCHEMAS[name])
-    short = name.replace("/msg/", "/")
-    return encoders.get(name) or encoders.get(short) or encoders[name.split("/")[-1]]
+    return flat_message_encoder(name, cv.EXTRA_SCHEMAS[name])
 
 
 def _utc_offset_us(log: UlogFile) -> int | None:

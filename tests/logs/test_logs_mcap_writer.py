@@ -3,15 +3,27 @@
 from __future__ import annotations
 
 import io
+import random
+import re
+import string
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
+from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory
 
+from flatuav.logs.cdr import flat_message_encoder
+from flatuav.logs.conventions import EXTRA_SCHEMAS
 from flatuav.logs.mcap_writer import LogWriter
-from flatuav.logs.px4_topics import PX4_FORMATS, flat_field_names, message_size, topic_name
+from flatuav.logs.px4_topics import (
+    PX4_FORMATS,
+    flat_field_names,
+    message_size,
+    ros2_field_name,
+    topic_name,
+)
 
 
 def _decoded(data: bytes, topics: list[str] | None = None):
@@ -119,3 +131,42 @@ def test_many_small_batches_keep_write_order_and_share_chunks() -> None:
     assert len(summary.chunk_indexes) == 1  # two small channels share one chunk
     assert set(summary.chunk_indexes[0].message_index_offsets) == {arm.channel_id,
                                                                    rates.channel_id}
+
+
+@pytest.mark.parametrize("schema", sorted(EXTRA_SCHEMAS))
+def test_flat_message_encoder_writes_mcap_ros2s_bytes(schema: str) -> None:
+    """The converters' extra channels (parameter changes, logged messages, dropouts) are encoded
+    without mcap_ros2's generator; a Foxglove-style decoder must see the same bytes."""
+    ours = flat_message_encoder(schema, EXTRA_SCHEMAS[schema])
+    theirs = serialize_dynamic(schema, EXTRA_SCHEMAS[schema])[schema.replace("/msg/", "/")]
+    rng = np.random.default_rng(len(schema))
+    texts = ["", "a", "abc", "abcd", "Ready for takeoff", "héllo wörld ✈", "x" * 257]
+    for case in range(200):
+        message = {"timestamp": int(rng.integers(0, 2**63)), "name": texts[case % len(texts)],
+                   "type": texts[(case * 3) % len(texts)], "value": float(rng.normal() * 1e6),
+                   "level": int(rng.integers(48, 56)), "tagged": bool(case % 2),
+                   "tag": int(rng.integers(0, 2**16)), "text": texts[(case * 5) % len(texts)],
+                   "duration_ms": int(rng.integers(0, 2**16))}
+        assert ours(message) == theirs(message), (schema, message)
+
+
+def test_flat_message_encoder_refuses_what_it_cannot_encode() -> None:
+    with pytest.raises(ValueError, match="points.*not a primitive or a string"):
+        flat_message_encoder("a/msg/B", "uint8 level\nfloat64[3] points\n")
+    with pytest.raises(ValueError, match="pose.*not a primitive"):
+        flat_message_encoder("a/msg/B", "geometry_msgs/Pose pose\n")
+
+
+def test_ros2_field_names_are_valid_and_valid_names_stay() -> None:
+    """Every ULog field name becomes a name ROS 2 accepts (rosidl's rule); one that already is
+    one (nearly every PX4 name) is kept as it is, so no rename is recorded for it."""
+    rosidl = re.compile(r"^(?!.*__)(?!.*_$)[a-z][a-z0-9_]*$")
+    rng = random.Random(3)
+    alphabet = string.ascii_letters + string.digits + "_[]."
+    names = ["".join(rng.choice(alphabet) for _ in range(rng.randint(1, 12))) for _ in range(5000)]
+    names += ["voltage5V_v", "a__b", "trailing_", "_leading", "9lives", "timestamp", "q", "é"]
+    for name in names:
+        renamed = ros2_field_name(name)
+        assert rosidl.match(renamed), (name, renamed)
+        assert (renamed == name) == bool(rosidl.match(name)), name
+    assert ros2_field_name("voltage5V_v") == "voltage5v_v"
