@@ -4,6 +4,7 @@ Encoding: XCDR1, little endian (the ROS 2 default); fields named pyulog-flat (``
 
 from __future__ import annotations
 
+import functools
 import re
 import struct
 from collections.abc import Callable
@@ -130,13 +131,13 @@ class _Layout:
 
     def place(self, element_names: list[str], np_type: str) -> None:
         """Append ``element_names`` (a scalar or a fixed array) of one primitive numpy type."""
-        size = np.dtype(np_type).itemsize
-        self.position = (self.position + size - 1) // size * size
-        for element in element_names:
-            self.names.append(element)
-            self.formats.append(np_type)
-            self.offsets.append(4 + self.position)
-            self.position += size
+        size = _ITEMSIZE.get(np_type) or np.dtype(np_type).itemsize
+        start = (self.position + size - 1) // size * size
+        count = len(element_names)
+        self.names.extend(element_names)
+        self.formats.extend([np_type] * count)
+        self.offsets.extend(range(4 + start, 4 + start + count * size, size))
+        self.position = start + count * size
 
     def schema(self, name: str) -> ParsedSchema:
         """The fixed layout as a structured dtype behind the 4-byte encapsulation header."""
@@ -148,6 +149,8 @@ class _Layout:
 
 #: ULog C type -> numpy dtype of its CDR encoding (``char`` int8, ``bool`` one byte).
 _ULOG_CDR_NUMPY = {u: ROS2_NUMPY[r] for u, r in ULOG_TO_ROS2.items()}
+#: Bytes of each primitive numpy type (its CDR alignment too).
+_ITEMSIZE = {t: np.dtype(t).itemsize for t in ROS2_NUMPY.values()}
 
 
 def fixed_layout(format_name: str, formats: dict[str, list[Field]]) -> ParsedSchema:
@@ -167,13 +170,17 @@ def fixed_layout(format_name: str, formats: dict[str, list[Field]]) -> ParsedSch
     """
     layout = _Layout()
     variable = False
+    fields_of: dict[str, list[Field]] = {}  # a nested type's fields, renamed once per call
 
     def walk(name: str, prefix: str, depth: int) -> None:
         nonlocal variable
         if depth > 16 or name not in formats:
             variable = True
             return
-        for ulog_type, array_size, field_name in _ros2_fields(formats[name]):
+        fields = fields_of.get(name)
+        if fields is None:
+            fields = fields_of[name] = _ros2_fields(formats[name])
+        for ulog_type, array_size, field_name in fields:
             if ulog_type == "string":
                 variable = True
                 return
@@ -321,6 +328,7 @@ def encode_fixed(dtype: np.dtype, columns: dict[str, np.ndarray], count: int) ->
     return out.view(dtype)
 
 
+@functools.lru_cache(maxsize=1024)  # one per topic format: a log has ~100
 def _raw_bool_dtype(dtype: np.dtype) -> np.dtype:
     """The same layout with bool fields as uint8, so bytes are copied, not canonicalised."""
     if not any(dtype.fields[n][0].kind == "b" for n in dtype.names):

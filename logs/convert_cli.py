@@ -23,12 +23,13 @@ def convert(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Convert a flight log to MCAP (ros2msg schemas, CDR) losing nothing."""
-    from flatuav import validate
     from flatuav.outputs import atomic_output, printable
 
     from .reader import log_kind
 
     if system is not None:
+        from flatuav import validate
+
         validate.integer(system, "--system", 1, 255, "MAVLink system id")
     if not log.exists():
         raise InputError(f"{printable(log)}: file not found")

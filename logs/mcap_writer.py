@@ -267,6 +267,11 @@ class TopicHandle:
     sequence: int = 0
     #: pyulog-flat ULog name -> flat field name in the schema (differs only for renamed fields)
     renames: dict[str, str] = field(default_factory=dict)
+    #: ``flat_names`` as a set (the columns a batch may have)
+    field_names: frozenset[str] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self.field_names = frozenset(self.flat_names)
 
 
 class LogWriter:
@@ -321,6 +326,7 @@ class LogWriter:
         self._channels: dict[int, bytes] = {}  # id -> Channel record
         self._topics: dict[str, TopicHandle] = {}
         self._layouts: dict[str, tuple] = {}  # format name -> (formats, fields, layout)
+        self._merged: tuple[object, dict[str, list[Field]]] = (self, {})  # (formats, with PX4's)
         self._metadata_indexes: list[bytes] = []  # MetadataIndex records
         self._metadata_count = 0
         self._closed = False
@@ -414,10 +420,11 @@ class LogWriter:
         cached = self._layouts.get(name)
         if cached is not None and cached[0] is formats and cached[1] == fields:
             return cached[2]
-        all_formats = dict(PX4_FORMATS)
-        if formats:
-            all_formats.update(formats)
-        all_formats[name] = fields
+        if self._merged[0] is not formats:  # PX4's formats under the log's own, once per log
+            self._merged = (formats, {**PX4_FORMATS, **(formats or {})})
+        all_formats = self._merged[1]
+        if all_formats.get(name) is not fields:
+            all_formats = {**all_formats, name: fields}
         parsed = fixed_layout(name, all_formats)
         ulog_flat = [n for n, t in flat_field_names(fields, all_formats) if t != "string"]
         renames = {u: r for u, r in zip(ulog_flat, parsed.flat_names, strict=False) if u != r}
@@ -455,7 +462,8 @@ class LogWriter:
         """
         if handle.dtype is None:
             raise ValueError(f"{handle.topic}: schema has variable-size fields, use write_encoded")
-        lengths = {len(np.asarray(v).reshape(-1)) for v in columns.values()}
+        lengths = {v.shape[0] if type(v) is np.ndarray and v.ndim == 1 else
+                   len(np.asarray(v).reshape(-1)) for v in columns.values()}
         if len(lengths) > 1:
             raise ValueError(f"{handle.topic}: columns have different lengths {sorted(lengths)}")
         count = lengths.pop() if lengths else 0
@@ -465,7 +473,7 @@ class LogWriter:
             columns = {handle.renames.get(k, k): v for k, v in columns.items()}
         if "timestamp" in columns and log_time_ns is None:
             log_time_ns = np.asarray(columns["timestamp"], dtype=np.uint64) * np.uint64(1000)
-        unknown = set(columns) - set(handle.flat_names)
+        unknown = columns.keys() - handle.field_names
         if unknown:
             raise ValueError(f"{handle.topic}: unknown fields {sorted(unknown)[:5]}")
         if log_time_ns is None:

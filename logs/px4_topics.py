@@ -479,6 +479,11 @@ def snake_case(camel_name: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", camel_name).lower()
 
 
+#: ``re.fullmatch`` of a valid ROS 2 field name: a letter, then letters, digits and single ``_``
+#: between them.
+_ROS2_FIELD_NAME = re.compile(r"[a-z][a-z0-9]*(?:_[a-z0-9]+)*").fullmatch
+
+
 @functools.lru_cache(maxsize=8192)
 def ros2_field_name(name: str) -> str:
     """A valid ROS 2 field name for a ULog field name (``voltage5V_v`` -> ``voltage5v_v``).
@@ -488,6 +493,8 @@ def ros2_field_name(name: str) -> str:
     ``f`` if the name does not start with a letter. The converter records every rename in the
     channel metadata ``px4.renamed_fields`` so readers restore the ULog name.
     """
+    if _ROS2_FIELD_NAME(name):  # nearly every PX4 name already is one
+        return name
     out = re.sub(r"[^a-z0-9_]", "_", name.lower())
     out = re.sub(r"_+", "_", out).rstrip("_") or "f"
     if not out[0].isalpha():
