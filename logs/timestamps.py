@@ -1,10 +1,5 @@
-"""Which ULog timestamps are damage: the plausibility rules every reader of a ULog applies to a
-topic's ``timestamp`` field (µs since PX4 boot), clean log or damaged.
-
-A clean log's stamps pass these checks in a few numpy calls (:func:`spikes` returns at once for a
-topic whose time never runs backwards and whose last step is under a minute), so the converters and
-:class:`flatuav.logs.ulog_log.UlogLog` need none of :mod:`flatuav.logs.ulog_salvage`'s resyncing
-walks unless the file is damaged.
+"""Which ULog timestamps (µs since PX4 boot) are damage: the plausibility rules every reader of a
+ULog applies to a topic's ``timestamp`` field, without the salvage walks of a damaged file.
 """
 
 from __future__ import annotations
