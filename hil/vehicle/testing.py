@@ -30,6 +30,24 @@ def wait_until(pred: Callable[[], bool], timeout_s: float, period_s: float = 0.0
     return False
 
 
+def wait_simulated(vehicle: BuiltinVehicle, pred: Callable[[], bool], simulated_s: float,
+                   period_s: float = 0.02) -> bool:
+    """Poll ``pred`` every ``period_s`` until it is true or the vehicle's own clock has run
+    ``simulated_s`` more seconds: the wait follows the flight, however busy the machine is (a
+    vehicle at ``speed=10`` that a loaded machine slows to 2x still gets its simulated time).
+
+    A vehicle whose clock stops (stopped, or its thread died) ends the wait once the wall clock
+    has passed what ``simulated_s`` takes at half real time, plus 30 s.
+    """
+    until_s = vehicle.t_s + simulated_s
+    wall_deadline = time.monotonic() + simulated_s * 2.0 + 30.0
+    while vehicle.t_s < until_s and time.monotonic() < wall_deadline:
+        if pred():
+            return True
+        time.sleep(period_s)
+    return bool(pred())
+
+
 def start_vehicle(client_port: int | None = None, **overrides) -> BuiltinVehicle:
     """Start a vehicle (API link on a free port, no GCS link) sending to ``client_port``."""
     cfg = VehicleConfig(api_local_port=0, gcs_local_port=None,

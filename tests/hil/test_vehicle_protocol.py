@@ -18,7 +18,7 @@ from flatuav.hil.vehicle.testing import (
     download_items,
     start_vehicle,
     upload_items,
-    wait_until,
+    wait_simulated,
 )
 
 HOME = (47.397742, 8.545594, 488.0)
@@ -202,8 +202,8 @@ def test_takeoff_then_rtl_lands_at_home_and_disarms(link):
     assert client.recv_match("PARAM_VALUE", 1.0, lambda m: m.param_id == "RTL_RETURN_ALT")
     assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     assert client.command(M.MAV_CMD_NAV_TAKEOFF, *[nan] * 7).result == M.MAV_RESULT_ACCEPTED
-    assert wait_until(lambda: vehicle.status.mode == FlightMode.AUTO_LOITER
-                      and vehicle.state.position_ned_m[2] < -2.0, 5.0)
+    assert wait_simulated(vehicle, lambda: vehicle.status.mode == FlightMode.AUTO_LOITER
+                          and vehicle.state.position_ned_m[2] < -2.0, 50.0)
     ext = client.recv_match("EXTENDED_SYS_STATE", 1.0, lambda m: m.landed_state ==
                             M.MAV_LANDED_STATE_IN_AIR)
     assert ext is not None
@@ -211,11 +211,11 @@ def test_takeoff_then_rtl_lands_at_home_and_disarms(link):
     lat, lon = offset(8.0, -6.0)
     assert client.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, nan, lat, lon,
                           HOME[2] + 3.0).result == M.MAV_RESULT_ACCEPTED
-    assert wait_until(lambda: math.dist(vehicle.state.position_ned_m, (8.0, -6.0, -3.0)) < 0.5,
-                      6.0)
+    assert wait_simulated(vehicle, lambda: math.dist(vehicle.state.position_ned_m,
+                                                     (8.0, -6.0, -3.0)) < 0.5, 60.0)
     assert client.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == M.MAV_RESULT_ACCEPTED
-    assert wait_until(lambda: vehicle.status.mode == FlightMode.AUTO_RTL, 1.0)
-    assert wait_until(lambda: not vehicle.status.armed, 10.0)
+    assert wait_simulated(vehicle, lambda: vehicle.status.mode == FlightMode.AUTO_RTL, 10.0)
+    assert wait_simulated(vehicle, lambda: not vehicle.status.armed, 100.0)
     assert math.hypot(*vehicle.state.position_ned_m[:2]) < 1.0
     assert vehicle.state.position_ned_m[2] == 0.0
 
