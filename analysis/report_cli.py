@@ -8,8 +8,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError, OutputError
 
 if TYPE_CHECKING:
@@ -19,7 +18,7 @@ if TYPE_CHECKING:
 MAX_JOBS = 256  # --jobs
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add the ``report`` command.
 
     Notes
@@ -38,28 +37,28 @@ def register(app: typer.Typer) -> None:
 
 
 def report(
-    log: Path = typer.Argument(..., help="Flight log (.ulg, .mcap, .tlog) or a folder of logs."),
-    plan: Path | None = typer.Option(None, "--plan", help="PLAN.json to compare against."),
-    out: Path | None = typer.Option(None, "-o", "--out",
-                                    help="REPORT.html (folder mode: output folder)."),
-    pdf: Path | None = typer.Option(None, "--pdf", help="Also print the page to this PDF."),
-    json_out: Path | None = typer.Option(None, "--json", help="Also write SUMMARY.json here."),
-    offset: float | None = typer.Option(None, "--offset",
-                                        help="Log time (s since boot) of plan t = 0."),
-    figures: Path | None = typer.Option(None, "--figures",
-                                        help="Also write Figures 16-19 as PNG + SVG here."),
-    jobs: int = typer.Option(0, "--jobs", "-j", help="Folder mode: worker processes of the "
-                             "embedded Dask cluster (0: CPUs)."),
-    scheduler: str | None = typer.Option(None, "--scheduler", help="Folder mode: run on an "
-                                         "existing Dask scheduler (HOST:PORT) instead."),
-    align: str | None = typer.Option(
+    log: Path = Argument(..., help="Flight log (.ulg, .mcap, .tlog) or a folder of logs."),
+    plan: Path | None = Option(None, "--plan", help="PLAN.json to compare against."),
+    out: Path | None = Option(None, "-o", "--out",
+                              help="REPORT.html (folder mode: output folder)."),
+    pdf: Path | None = Option(None, "--pdf", help="Also print the page to this PDF."),
+    json_out: Path | None = Option(None, "--json", help="Also write SUMMARY.json here."),
+    offset: float | None = Option(None, "--offset",
+                                  help="Log time (s since boot) of plan t = 0."),
+    figures: Path | None = Option(None, "--figures",
+                                  help="Also write Figures 16-19 as PNG + SVG here."),
+    jobs: int = Option(0, "--jobs", "-j", help="Folder mode: worker processes of the "
+                       "embedded Dask cluster (0: CPUs)."),
+    scheduler: str | None = Option(None, "--scheduler", help="Folder mode: run on an "
+                                   "existing Dask scheduler (HOST:PORT) instead."),
+    align: str | None = Option(
         None, "--align", help="Compare with the plan by 'time' (equal times, Offboard) or "
         "'geometry' (path only, from reaching its first point to its last: Mission); default: "
         "decided from the log's flight modes."),
-    truth: Path | None = typer.Option(
+    truth: Path | None = Option(
         None, "--truth", help="Another log of the same flight with the plant's ground truth, on "
         "the same clock (flatuav hil's MCAP beside PX4's ULog): the grasp is judged on it."),
-    system: int | None = typer.Option(
+    system: int | None = Option(
         None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
         "lowest system id whose HEARTBEAT names an autopilot)."),
 ) -> None:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
+from flatuav.commandline import App, Argument, Option
 
 #: This package's subcommands.
 COMMANDS = ("campaign",)
 
 
-def register(app: typer.Typer, only: str | None = None) -> None:
+def register(app: App, only: str | None = None) -> None:
     """Add this package's subcommands (``only``: just that one) to the ``flatuav`` app.
 
     Notes
@@ -27,16 +27,16 @@ def register(app: typer.Typer, only: str | None = None) -> None:
 
 
 def campaign(
-    spec: Path = typer.Argument(..., help="Campaign spec (TOML): [campaign] and [vary]."),
-    out: Path = typer.Option(..., "-o", "--out", help="Campaign folder (the same command "
-                             "resumes into it)."),
-    workers: int = typer.Option(0, "--workers", help="Embedded cluster: worker processes "
-                                "(0: one per CPU core)."),
-    scheduler: str | None = typer.Option(None, "--scheduler", help="Run on an existing Dask "
-                                         "scheduler (HOST:PORT or tcp://HOST:PORT) instead."),
-    px4: Path | None = typer.Option(None, "--px4", help="PX4 build folder on the workers "
-                                    "(backend px4; overrides [campaign].px4)."),
-    require_success: float | None = typer.Option(
+    spec: Path = Argument(..., help="Campaign spec (TOML): [campaign] and [vary]."),
+    out: Path = Option(..., "-o", "--out", help="Campaign folder (the same command "
+                       "resumes into it)."),
+    workers: int = Option(0, "--workers", help="Embedded cluster: worker processes "
+                          "(0: one per CPU core)."),
+    scheduler: str | None = Option(None, "--scheduler", help="Run on an existing Dask "
+                                   "scheduler (HOST:PORT or tcp://HOST:PORT) instead."),
+    px4: Path | None = Option(None, "--px4", help="PX4 build folder on the workers "
+                              "(backend px4; overrides [campaign].px4)."),
+    require_success: float | None = Option(
         None, "--require-success", help="Exit 5 when the success rate's lower 95 % bound "
         "(Wilson) is under this fraction (0-1), e.g. 0.9 in CI."),
 ) -> None:
@@ -60,4 +60,4 @@ def campaign(
     parsed = load_spec(spec, px4)
     console = stderr_console()
     code = run_campaign(parsed, CampaignOptions(out, workers, scheduler, require_success), console)
-    raise typer.Exit(code)
+    raise SystemExit(code)

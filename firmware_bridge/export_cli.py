@@ -6,29 +6,28 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
 from flatuav import validate
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError
 
 
 def export(
-    plan_path: Path = typer.Argument(..., help="PLAN.json from `flatuav plan`."),
-    servo: Path | None = typer.Option(None, "--servo", help="Write the 3-channel servo pulse schedule CSV (µs, 50 Hz)."),
-    calibration: Path | None = typer.Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
-    mission: Path | None = typer.Option(None, "--mission", help="Write the QGroundControl .plan file."),
-    waypoints: Path | None = typer.Option(None, "--waypoints", help="Write the QGC WPL 110 text file."),
-    offboard: Path | None = typer.Option(None, "--offboard", help="Write the 50 Hz offboard setpoint CSV (local NED)."),
-    mission_json: Path | None = typer.Option(None, "--mission-json", help="Write the MAVSDK mission_raw items as JSON."),
-    fence: Path | None = typer.Option(None, "--fence", help="Geofence (.plan with geoFence): refuse a plan leaving it, and write it into the .plan."),
-    tolerance: float = typer.Option(0.10, "--tolerance", help="Waypoint decimation bound on cross-track deviation, m."),
-    acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
-    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
-    servo_number: int = typer.Option(3, "--servo-number", help="DO_SET_SERVO servo number of the gripper (built-in vehicle: FLAT_GRIP_SERVO = 3)."),
-    end: str = typer.Option("land", "--end", help="land (NAV_LAND) or rtl (NAV_RETURN_TO_LAUNCH)."),
-    projection: str = typer.Option("pymap3d", "--projection", help="NED -> WGS-84: pymap3d (ellipsoidal) or px4 (PX4's spherical AEQD)."),
-    vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML whose limits the plan is checked against (default: packaged)."),
-    home: str | None = typer.Option(None, "--home", help="LAT,LON,ALT (deg, deg, m AMSL, WGS-84) of the plan's NED origin, for a plan without task.home; a plan that has one must agree within 1 m."),
+    plan_path: Path = Argument(..., help="PLAN.json from `flatuav plan`."),
+    servo: Path | None = Option(None, "--servo", help="Write the 3-channel servo pulse schedule CSV (µs, 50 Hz)."),
+    calibration: Path | None = Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
+    mission: Path | None = Option(None, "--mission", help="Write the QGroundControl .plan file."),
+    waypoints: Path | None = Option(None, "--waypoints", help="Write the QGC WPL 110 text file."),
+    offboard: Path | None = Option(None, "--offboard", help="Write the 50 Hz offboard setpoint CSV (local NED)."),
+    mission_json: Path | None = Option(None, "--mission-json", help="Write the MAVSDK mission_raw items as JSON."),
+    fence: Path | None = Option(None, "--fence", help="Geofence (.plan with geoFence): refuse a plan leaving it, and write it into the .plan."),
+    tolerance: float = Option(0.10, "--tolerance", help="Waypoint decimation bound on cross-track deviation, m."),
+    acceptance_radius: float = Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
+    gripper_action: str = Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
+    servo_number: int = Option(3, "--servo-number", help="DO_SET_SERVO servo number of the gripper (built-in vehicle: FLAT_GRIP_SERVO = 3)."),
+    end: str = Option("land", "--end", help="land (NAV_LAND) or rtl (NAV_RETURN_TO_LAUNCH)."),
+    projection: str = Option("pymap3d", "--projection", help="NED -> WGS-84: pymap3d (ellipsoidal) or px4 (PX4's spherical AEQD)."),
+    vehicle: Path | None = Option(None, "--vehicle", help="Vehicle TOML whose limits the plan is checked against (default: packaged)."),
+    home: str | None = Option(None, "--home", help="LAT,LON,ALT (deg, deg, m AMSL, WGS-84) of the plan's NED origin, for a plan without task.home; a plan that has one must agree within 1 m."),
 ) -> None:
     """Export a plan as a mission (.plan, WPL 110, MISSION.json), an offboard stream and a servo schedule."""
     from rich.console import Console
@@ -177,7 +176,7 @@ def _export(out, plan_path: Path, targets: dict[str, Path], calibration: Path | 
     return written
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``flatuav export``.
 
     Notes

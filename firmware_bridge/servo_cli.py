@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:
@@ -58,15 +57,15 @@ def _report_table(rep: StreamReport, source: str) -> Table:
 
 
 def servo(
-    schedule: Path | None = typer.Argument(None, help="PLAN.json (or a schedule CSV from `flatuav export --servo`) to stream."),
-    port: str | None = typer.Option(None, "--port", help="Serial port of the arm MCU, e.g. /dev/ttyUSB0."),
-    baud: int = typer.Option(115200, "--baud", help="Baud rate (the firmware is built for 115200)."),
-    boot_wait: float = typer.Option(2.5, "--boot-wait", help="Seconds to keep saying hello while the MCU boots (an Arduino resets when the port opens)."),
-    calibration: Path | None = typer.Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
-    set_pulses: str | None = typer.Option(None, "--set", help="Bench test: hold tilt,yaw,gripper pulses in us, e.g. 1500,1500,1000."),
-    hold: float = typer.Option(0.0, "--hold", help="Keep the link alive this many seconds after --set or the schedule (else the MCU's watchdog moves to the safe pose 250 ms after we stop)."),
-    status: bool = typer.Option(False, "--status", help="Print the MCU's status and counters."),
-    simulate: bool = typer.Option(False, "--simulate", help="No hardware: play the schedule on the firmware running in simavr and print the measured pulse accuracy."),
+    schedule: Path | None = Argument(None, help="PLAN.json (or a schedule CSV from `flatuav export --servo`) to stream."),
+    port: str | None = Option(None, "--port", help="Serial port of the arm MCU, e.g. /dev/ttyUSB0."),
+    baud: int = Option(115200, "--baud", help="Baud rate (the firmware is built for 115200)."),
+    boot_wait: float = Option(2.5, "--boot-wait", help="Seconds to keep saying hello while the MCU boots (an Arduino resets when the port opens)."),
+    calibration: Path | None = Option(None, "--calibration", help="Servo calibration TOML (default: packaged)."),
+    set_pulses: str | None = Option(None, "--set", help="Bench test: hold tilt,yaw,gripper pulses in us, e.g. 1500,1500,1000."),
+    hold: float = Option(0.0, "--hold", help="Keep the link alive this many seconds after --set or the schedule (else the MCU's watchdog moves to the safe pose 250 ms after we stop)."),
+    status: bool = Option(False, "--status", help="Print the MCU's status and counters."),
+    simulate: bool = Option(False, "--simulate", help="No hardware: play the schedule on the firmware running in simavr and print the measured pulse accuracy."),
 ) -> None:
     """Stream a plan's servo schedule to the arm MCU on time, or set pulses for bench tests."""
     from rich.console import Console
@@ -135,7 +134,7 @@ def servo(
     out.print("link closed: the MCU moves to the safe pose "
               f"{', '.join(str(p) for p in cal.safe_pose_us)} us 250 ms after the last frame")  # fmt: skip
     if exit_code:
-        raise typer.Exit(exit_code)
+        raise SystemExit(exit_code)
 
 
 def _accuracy_table(pb: McuPlayback, source: str) -> Table:
@@ -200,10 +199,10 @@ def _simulate(out: Console, schedule: Path | None, port: str | None, set_pulses:
     clean = pb.report is not None and pb.report.clean
     if not (clean and pb.matches_schedule(2.0)):
         out.print("[yellow]some frames did not come out of the pins as scheduled (see above)[/]")
-        raise typer.Exit(1)
+        raise SystemExit(1)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``flatuav servo``.
 
     Notes

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:
@@ -20,22 +19,22 @@ MAX_SPEED = 1000.0  # --speed: the simulated vehicle's speed-up
 
 
 def upload(
-    plan_path: Path = typer.Argument(..., help="PLAN.json from `flatuav plan`."),
-    connect: str = typer.Option("udpin://0.0.0.0:14540", "--connect", help="MAVSDK connection URL."),
-    mode: str = typer.Option("mission", "--mode", help="mission (upload + read back) or offboard (50 Hz setpoints)."),
-    fly: bool = typer.Option(False, "--fly", help="Arm, take off, fly the plan and land."),
-    timeout: float = typer.Option(60.0, "--timeout", help="Limit of the connect and the upload (wall clock) and of the health wait, and slack of each flight wait (s of the vehicle's clock)."),
-    fence: Path | None = typer.Option(None, "--fence", help="Geofence (.plan with geoFence); default: the vehicle's own."),
-    vehicle: Path | None = typer.Option(None, "--vehicle", help="Vehicle TOML for the airframe limits (default: packaged)."),
-    speed: float = typer.Option(1.0, "--speed", help="Expected speed-up of a simulated vehicle that sends no attitude timestamps (every wait follows the vehicle's own clock when it does)."),
-    tolerance: float = typer.Option(0.10, "--tolerance", help="Waypoint decimation bound, m."),
-    acceptance_radius: float = typer.Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
-    gripper_action: str = typer.Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
-    projection: str = typer.Option("pymap3d", "--projection", help="pymap3d or px4."),
-    strict: bool = typer.Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
-    anchor: str = typer.Option("plan", "--anchor", help="plan: the plan's NED origin is its task.home (refused far from the vehicle); vehicle: it is the vehicle's home (shift printed, every check on the shifted plan)."),
-    anchored_plan: Path | None = typer.Option(None, "--anchored-plan", help="With --anchor vehicle: also write the plan as flown (task.home = the vehicle's home), for 'flatuav report LOG --plan'."),
-    param: list[str] = typer.Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
+    plan_path: Path = Argument(..., help="PLAN.json from `flatuav plan`."),
+    connect: str = Option("udpin://0.0.0.0:14540", "--connect", help="MAVSDK connection URL."),
+    mode: str = Option("mission", "--mode", help="mission (upload + read back) or offboard (50 Hz setpoints)."),
+    fly: bool = Option(False, "--fly", help="Arm, take off, fly the plan and land."),
+    timeout: float = Option(60.0, "--timeout", help="Limit of the connect and the upload (wall clock) and of the health wait, and slack of each flight wait (s of the vehicle's clock)."),
+    fence: Path | None = Option(None, "--fence", help="Geofence (.plan with geoFence); default: the vehicle's own."),
+    vehicle: Path | None = Option(None, "--vehicle", help="Vehicle TOML for the airframe limits (default: packaged)."),
+    speed: float = Option(1.0, "--speed", help="Expected speed-up of a simulated vehicle that sends no attitude timestamps (every wait follows the vehicle's own clock when it does)."),
+    tolerance: float = Option(0.10, "--tolerance", help="Waypoint decimation bound, m."),
+    acceptance_radius: float = Option(0.30, "--acceptance-radius", help="Waypoint acceptance radius, m."),
+    gripper_action: str = Option("gripper", "--gripper-action", help="gripper (DO_GRIPPER), servo (DO_SET_SERVO: built-in vehicle, ArduPilot), actuator (DO_SET_ACTUATOR: PX4) or none."),
+    projection: str = Option("pymap3d", "--projection", help="pymap3d or px4."),
+    strict: bool = Option(False, "--strict", help="Refuse plans faster than the autopilot's MPC_* limits (default: warn)."),
+    anchor: str = Option("plan", "--anchor", help="plan: the plan's NED origin is its task.home (refused far from the vehicle); vehicle: it is the vehicle's home (shift printed, every check on the shifted plan)."),
+    anchored_plan: Path | None = Option(None, "--anchored-plan", help="With --anchor vehicle: also write the plan as flown (task.home = the vehicle's home), for 'flatuav report LOG --plan'."),
+    param: list[str] = Option([], "--param", help="NAME=VALUE: set a REAL32 autopilot parameter before the checks (repeatable), e.g. MPC_Z_VEL_MAX_DN=4."),
 ) -> None:
     """Upload a plan to a vehicle (MAVSDK 4.x), verify it by reading it back, optionally fly it."""
     from rich.console import Console
@@ -119,7 +118,7 @@ def parse_params(pairs: list[str]) -> dict[str, float]:
     return out
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``flatuav upload``.
 
     Notes

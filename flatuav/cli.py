@@ -8,9 +8,7 @@ import signal
 import sys
 from importlib import import_module
 
-import typer
-import typer.main
-
+from .commandline import App, HelpShown, UsageError
 from .errors import (
     FlatuavError,
     Interrupted,
@@ -29,27 +27,14 @@ COMMAND_PACKAGES = ("flatuav.planning.cli", "flatuav.hil.cli", "flatuav.firmware
                     "flatuav.demo")
 
 
-def _root() -> None:
-    """Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED)."""
-
-
-def _new_app() -> typer.Typer:
+def _new_app() -> App:
     """The ``flatuav`` app with no subcommand yet."""
-    new = typer.Typer(
-        name="flatuav",
-        help="Plan, fly and analyse UAV aerial-manipulation experiments (frames: PX4 local NED).",
-        no_args_is_help=True,
-        add_completion=False,
-        context_settings={"max_content_width": 120},  # wide terminals show whole summaries
-        pretty_exceptions_enable=False,
-        rich_markup_mode=None,  # plain help: typer's rich help imports markdown-it + rich.traceback (~0.25 s)
-    )
-    new.callback()(_root)
-    return new
+    return App("flatuav", "Plan, fly and analyse UAV aerial-manipulation experiments (frames: "
+                          "PX4 local NED).")
 
 
 @functools.cache
-def whole_app() -> typer.Typer:
+def whole_app() -> App:
     """The ``flatuav`` app with every package's subcommands (also ``flatuav.cli.app``)."""
     whole = _new_app()
     for package in COMMAND_PACKAGES:
@@ -187,42 +172,34 @@ def main(argv: list[str] | None = None) -> int:
 
 
 @functools.cache
-def click_command() -> typer.main.TyperGroup:
-    """The click group of :func:`whole_app`, built once (typer rebuilds it on every ``app()`` call:
-    ~50 ms that tests calling :func:`main` many times in one process would pay each time)."""
-    return typer.main.get_command(whole_app())
-
-
-@functools.cache
-def _one_command(name: str) -> typer.main.TyperGroup | None:
-    """A click group holding only the command ``name`` (None if there is none): importing every
-    command's module and converting every signature is most of the start-up, so ``flatuav convert
-    ...`` imports and builds its own alone. The group's own help and unknown commands use the
-    whole one."""
+def _one_command(name: str) -> App | None:
+    """An app holding only the command ``name`` (None if there is none): importing every
+    command's module is most of the start-up, so ``flatuav convert ...`` imports its own alone.
+    The help and unknown commands use :func:`whole_app`."""
     for package in COMMAND_PACKAGES:
         module = import_module(package)
         if name in module.COMMANDS:
             alone = _new_app()
             module.register(alone, only=name)
-            return typer.main.get_command(alone)
+            return alone
     return None
 
 
-def _command_group(argv: list[str] | None) -> typer.main.TyperGroup:
-    args = sys.argv[1:] if argv is None else argv
-    if args and not args[0].startswith("-"):
-        group = _one_command(args[0])
-        if group is not None:
-            return group
-    return click_command()
+def _command_app(argv: list[str]) -> App:
+    if argv and not argv[0].startswith("-"):
+        alone = _one_command(argv[0])
+        if alone is not None:
+            return alone
+    return whole_app()
 
 
 def _run(argv: list[str] | None) -> int:
     from .outputs import begin_command
 
     begin_command()
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
-        result = _command_group(argv).main(args=argv, prog_name="flatuav", standalone_mode=False)
+        result = _command_app(args).run(args, whole=whole_app)
     except Interrupted as exc:
         mark_handled(exc)
         print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)
@@ -236,18 +213,14 @@ def _run(argv: list[str] | None) -> int:
         if tomllib is None or not isinstance(exc, tomllib.TOMLDecodeError):
             raise
         return _fail(f"malformed TOML: {exc}", 2)
-    except (KeyboardInterrupt, typer.Abort):
+    except KeyboardInterrupt:
         print("interrupted", file=sys.stderr, flush=True)
         return 130
-    except typer.Exit as exc:
-        return int(exc.exit_code)
-    except typer.TyperException as exc:  # click's usage errors (typer vendors click): one line too
-        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `flatuav` / `flatuav plan`: the help
-            exc.show()
-            return exc.exit_code
-        ctx = getattr(exc, "ctx", None)
-        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
-        return _fail(f"{exc.format_message()}{where}", exc.exit_code)
+    except HelpShown as shown:  # --help, or no command at all (exit 2, as click's groups)
+        print(shown.text, end="", flush=True)
+        return shown.exit_code
+    except UsageError as exc:  # one line, naming where the help is
+        return _fail(f"{exc} (see '{exc.command} --help')", exc.exit_code)
     except SystemExit as exc:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     return result if isinstance(result, int) else 0

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
+from flatuav.commandline import App, Option
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 COMMANDS = ("demo",)
 
 
-def register(app: typer.Typer, only: str | None = None) -> None:
+def register(app: App, only: str | None = None) -> None:
     """Add the ``demo`` command (``only``: only if it is ``demo``).
 
     Notes
@@ -50,16 +50,16 @@ def register(app: typer.Typer, only: str | None = None) -> None:
 
 
 def demo(
-    out: Path = typer.Option(Path("demo-out"), "--out", help="Output folder (reused between runs)."),
-    spec: Path | None = typer.Option(
+    out: Path = Option(Path("demo-out"), "--out", help="Output folder (reused between runs)."),
+    spec: Path | None = Option(
         None, "--spec", help="Task TOML to plan (NED); default: the shipped paper_grasp example."
     ),
-    speed: float | None = typer.Option(
+    speed: float | None = Option(
         None, "--speed", help="At most this many simulated seconds per wall second, to watch the built-in "
         "vehicle fly (default: as fast as the CPU allows; the flights are the same either way: they run on "
         "the vehicle's lockstep clock)."
     ),
-    px4: Path | None = typer.Option(
+    px4: Path | None = Option(
         None, "--px4", help="Also fly the plan on real PX4 SITL through 'flatuav hil': a "
         "px4_sitl_default build folder or a PX4-Autopilot tree."
     ),

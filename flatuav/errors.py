@@ -78,8 +78,8 @@ class OutputError(FlatuavError):
 class Interrupted(BaseException):
     """SIGINT or SIGTERM arrived: the command stops, keeps what it finished, exits 128 + signal.
 
-    A ``BaseException`` (like ``KeyboardInterrupt``), so ``except Exception`` never swallows it and
-    typer passes it through; the ``flatuav`` command's signal handlers raise it for both signals.
+    A ``BaseException`` (like ``KeyboardInterrupt``), so ``except Exception`` never swallows it (nor
+    the command line's own handling); the ``flatuav`` command's signal handlers raise it for both signals.
     Code that must clean up on an interrupt catches it (or uses ``finally``) and re-raises.
 
     Parameters

@@ -69,7 +69,7 @@ def add_commands(app: Any, package: str, commands: dict[str, str], only: str | N
     Parameters
     ----------
     app:
-        The ``typer.Typer`` app.
+        The ``flatuav`` app (:class:`flatuav.commandline.App`).
     package:
         The package's ``__name__`` (``flatuav.logs``).
     commands:

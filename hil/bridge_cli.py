@@ -7,9 +7,8 @@ import signal
 import time
 from pathlib import Path
 
-import typer
-
 from flatuav import validate as v
+from flatuav.commandline import App, Option
 from flatuav.errors import Interrupted, VehicleError
 from flatuav.outputs import (
     StagedOutput,
@@ -25,32 +24,32 @@ MAX_INSTANCE = 65535 - 18570
 
 
 def hil(
-    px4: Path | None = typer.Option(None, "--px4", help="PX4-Autopilot tree to start (built "
-                                    "with make px4_sitl_default); default: wait for a PX4"),
-    instance: int = typer.Option(0, help="PX4 instance: TCP port 4560 + instance"),
-    port: int | None = typer.Option(None, help="TCP port (default 4560 + instance)"),
-    host: str = typer.Option("127.0.0.1", help="address to listen on"),
-    connect_timeout: float = typer.Option(60.0, help="seconds to wait for PX4 to connect"),
-    duration: float | None = typer.Option(None, help="stop after this many simulated seconds"),
-    speed: float = typer.Option(1.0, help="simulated s per wall s (0: as fast as PX4 answers)"),
-    home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
-    vehicle: Path | None = typer.Option(None, help="vehicle TOML (default: planning's)"),
-    arm_angle: float = typer.Option(0.0, help="arm angle held by the joint servo, rad"),
-    imu_rate: float = typer.Option(250.0, help="HIL_SENSOR rate, Hz (lockstep step)"),
-    gps_rate: float = typer.Option(10.0, help="HIL_GPS rate, Hz (>= 5 for PX4's EKF2)"),
-    accel_noise: float = typer.Option(0.02, help="accelerometer noise std, m/s^2"),
-    gyro_noise: float = typer.Option(0.002, help="gyro noise std, rad/s"),
-    accel_bias: str = typer.Option("0,0,0", help="accelerometer bias X,Y,Z, m/s^2 FRD"),
-    gyro_bias: str = typer.Option("0,0,0", help="gyro bias X,Y,Z, rad/s FRD"),
-    mag: str | None = typer.Option(None, help="Earth magnetic field N,E,D in gauss (default: "
-                                   "PX4's default home, Zurich; give your home's WMM field)"),
-    seed: int = typer.Option(0, help="noise seed"),
-    record: Path | None = typer.Option(None, "--record", "-o",
-                                       help="MCAP log (default flatuav-hil-<time>.mcap)"),
-    rerun: bool = typer.Option(False, "--rerun", help="stream the flight live to a Rerun "
-                               "viewer (with --spawn or --connect)"),
-    rerun_spawn: bool = typer.Option(False, "--spawn", help="with --rerun: start a viewer"),
-    rerun_connect: str | None = typer.Option(
+    px4: Path | None = Option(None, "--px4", help="PX4-Autopilot tree to start (built "
+                              "with make px4_sitl_default); default: wait for a PX4"),
+    instance: int = Option(0, help="PX4 instance: TCP port 4560 + instance"),
+    port: int | None = Option(None, help="TCP port (default 4560 + instance)"),
+    host: str = Option("127.0.0.1", help="address to listen on"),
+    connect_timeout: float = Option(60.0, help="seconds to wait for PX4 to connect"),
+    duration: float | None = Option(None, help="stop after this many simulated seconds"),
+    speed: float = Option(1.0, help="simulated s per wall s (0: as fast as PX4 answers)"),
+    home: str = Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
+    vehicle: Path | None = Option(None, help="vehicle TOML (default: planning's)"),
+    arm_angle: float = Option(0.0, help="arm angle held by the joint servo, rad"),
+    imu_rate: float = Option(250.0, help="HIL_SENSOR rate, Hz (lockstep step)"),
+    gps_rate: float = Option(10.0, help="HIL_GPS rate, Hz (>= 5 for PX4's EKF2)"),
+    accel_noise: float = Option(0.02, help="accelerometer noise std, m/s^2"),
+    gyro_noise: float = Option(0.002, help="gyro noise std, rad/s"),
+    accel_bias: str = Option("0,0,0", help="accelerometer bias X,Y,Z, m/s^2 FRD"),
+    gyro_bias: str = Option("0,0,0", help="gyro bias X,Y,Z, rad/s FRD"),
+    mag: str | None = Option(None, help="Earth magnetic field N,E,D in gauss (default: "
+                             "PX4's default home, Zurich; give your home's WMM field)"),
+    seed: int = Option(0, help="noise seed"),
+    record: Path | None = Option(None, "--record", "-o",
+                                 help="MCAP log (default flatuav-hil-<time>.mcap)"),
+    rerun: bool = Option(False, "--rerun", help="stream the flight live to a Rerun "
+                         "viewer (with --spawn or --connect)"),
+    rerun_spawn: bool = Option(False, "--spawn", help="with --rerun: start a viewer"),
+    rerun_connect: str | None = Option(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the PX4 SITL bridge: PX4's simulator_mavlink flies our quadrotor + arm plant."""
@@ -164,7 +163,7 @@ def px4_links_line(instance: int) -> str:
             f"udpin://0.0.0.0:{api_remote} (PX4 listens on UDP {api_local})")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``flatuav hil``.
 
     Notes

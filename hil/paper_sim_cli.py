@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
+from flatuav.commandline import App, Option
 
 if TYPE_CHECKING:  # the simulation stack loads only when the command runs (fast `flatuav --help`)
     from rich.table import Table
@@ -142,11 +142,11 @@ def settling_table(summary: dict) -> Table:
 
 
 def paper_sim(
-    out: Path = typer.Option(..., "--out", help="Output folder (figures, summary.json, logs/)."),
-    vehicle: Path = typer.Option(None, "--vehicle", help="Vehicle TOML (default: 1.5 kg + 0.2 kg arm)."),
-    gains: Path = typer.Option(None, "--gains", help="Gains TOML (default: hil/data/default_gains.toml)."),
-    plan: Path = typer.Option(None, "--plan", help="PLAN.json for Figure 13 (default: the paper's control points)."),
-    no_logs: bool = typer.Option(False, "--no-logs", help="Do not write the MCAP logs."),
+    out: Path = Option(..., "--out", help="Output folder (figures, summary.json, logs/)."),
+    vehicle: Path = Option(None, "--vehicle", help="Vehicle TOML (default: 1.5 kg + 0.2 kg arm)."),
+    gains: Path = Option(None, "--gains", help="Gains TOML (default: hil/data/default_gains.toml)."),
+    plan: Path = Option(None, "--plan", help="PLAN.json for Figure 13 (default: the paper's control points)."),
+    no_logs: bool = Option(False, "--no-logs", help="Do not write the MCAP logs."),
 ) -> None:
     """Reproduce the paper's simulations (Figures 10-13) with SM-PID and PID on our plant."""
     from rich.console import Console
@@ -175,7 +175,7 @@ def paper_sim(
     console.print(f"wrote {out}/summary.json, 4 figures and {len(summary['logs'])} MCAP logs")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``paper-sim`` to the ``flatuav`` app.
 
     Notes

@@ -8,9 +8,8 @@ import signal
 import time
 from pathlib import Path
 
-import typer
-
 from flatuav import validate
+from flatuav.commandline import App, Option
 from flatuav.errors import InputError, Interrupted, VehicleError
 from flatuav.outputs import (
     StagedOutput,
@@ -46,29 +45,29 @@ def attach_live_replay(recorder, rerun: bool, spawn: bool, connect: str | None):
 
 
 def sim(
-    api_port: int = typer.Option(14580, help="local UDP port of the API link (PX4: 14580)"),
-    api_remote: str = typer.Option("127.0.0.1:14540", help="where the API link sends first"),
-    gcs_port: int = typer.Option(18570, help="local UDP port of the GCS link (PX4: 18570)"),
-    gcs_remote: str = typer.Option("127.0.0.1:14550", help="where the GCS link sends first"),
-    no_gcs: bool = typer.Option(False, "--no-gcs", help="run without the GCS link"),
-    speed: float = typer.Option(1.0, help="simulated seconds per wall second"),
-    lockstep: bool = typer.Option(False, help="the vehicle's own clock, as fast as the CPU allows; a "
-                                  "client that drives it (flatuav upload) holds it between its steps"),
-    wait_for_client: bool = typer.Option(False, "--wait-for-client", help="with --lockstep: the clock "
-                                         "starts only when a client drives it (the same flight every run)"),
-    duration: float | None = typer.Option(None, help="stop after this many simulated seconds"),
-    home: str = typer.Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
-    vehicle: Path | None = typer.Option(None, help="vehicle TOML (default: planning's)"),
-    gains: Path | None = typer.Option(None, help="controller gains TOML"),
-    controller: str = typer.Option("smpid", help="smpid (the paper's) or pid"),
-    record: Path | None = typer.Option(None, "--record", "-o",
-                                       help="MCAP log path (default flatuav-sim-<time>.mcap)"),
-    loss: float = typer.Option(0.0, help="fraction of datagrams dropped each way (fault test)"),
-    loss_model: str = typer.Option("random", help="random (Bernoulli) or even (spread evenly)"),
-    rerun: bool = typer.Option(False, "--rerun", help="stream the flight live to a Rerun "
-                               "viewer (with --spawn or --connect)"),
-    rerun_spawn: bool = typer.Option(False, "--spawn", help="with --rerun: start a viewer"),
-    rerun_connect: str | None = typer.Option(
+    api_port: int = Option(14580, help="local UDP port of the API link (PX4: 14580)"),
+    api_remote: str = Option("127.0.0.1:14540", help="where the API link sends first"),
+    gcs_port: int = Option(18570, help="local UDP port of the GCS link (PX4: 18570)"),
+    gcs_remote: str = Option("127.0.0.1:14550", help="where the GCS link sends first"),
+    no_gcs: bool = Option(False, "--no-gcs", help="run without the GCS link"),
+    speed: float = Option(1.0, help="simulated seconds per wall second"),
+    lockstep: bool = Option(False, help="the vehicle's own clock, as fast as the CPU allows; a "
+                            "client that drives it (flatuav upload) holds it between its steps"),
+    wait_for_client: bool = Option(False, "--wait-for-client", help="with --lockstep: the clock "
+                                   "starts only when a client drives it (the same flight every run)"),
+    duration: float | None = Option(None, help="stop after this many simulated seconds"),
+    home: str = Option("47.397742,8.545594,488.0", help="home LAT,LON,ALT_AMSL"),
+    vehicle: Path | None = Option(None, help="vehicle TOML (default: planning's)"),
+    gains: Path | None = Option(None, help="controller gains TOML"),
+    controller: str = Option("smpid", help="smpid (the paper's) or pid"),
+    record: Path | None = Option(None, "--record", "-o",
+                                 help="MCAP log path (default flatuav-sim-<time>.mcap)"),
+    loss: float = Option(0.0, help="fraction of datagrams dropped each way (fault test)"),
+    loss_model: str = Option("random", help="random (Bernoulli) or even (spread evenly)"),
+    rerun: bool = Option(False, "--rerun", help="stream the flight live to a Rerun "
+                         "viewer (with --spawn or --connect)"),
+    rerun_spawn: bool = Option(False, "--spawn", help="with --rerun: start a viewer"),
+    rerun_connect: str | None = Option(
         None, "--connect", help="with --rerun: viewer URL, e.g. rerun+http://127.0.0.1:9876/proxy"),
 ) -> None:
     """Run the built-in vehicle: a PX4-like quadrotor with the arm, on PX4's UDP ports."""
@@ -153,7 +152,7 @@ def sim(
                   f"log written to {out}")
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``flatuav sim``.
 
     Notes

@@ -7,20 +7,19 @@ import contextlib
 import sys
 from pathlib import Path
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError
 
 
 def convert(
-    log: Path = typer.Argument(..., help="Input log: .ulg (PX4 ULog), .tlog (MAVLink), .bin or "
-                               ".log (ArduPilot DataFlash)."),
-    output: Path = typer.Option(..., "-o", "--output", help="Output .mcap file."),
-    utc: bool = typer.Option(False, "--utc", help="ULog: shift MCAP log_time to UTC via GPS time."),
-    system: int | None = typer.Option(
+    log: Path = Argument(..., help="Input log: .ulg (PX4 ULog), .tlog (MAVLink), .bin or "
+                         ".log (ArduPilot DataFlash)."),
+    output: Path = Option(..., "-o", "--output", help="Output .mcap file."),
+    utc: bool = Option(False, "--utc", help="ULog: shift MCAP log_time to UTC via GPS time."),
+    system: int | None = Option(
         None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
         "lowest system id whose HEARTBEAT names an autopilot)."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    quiet: bool = Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Convert a flight log to MCAP (ros2msg schemas, CDR) losing nothing."""
     from flatuav.outputs import atomic_output, printable
@@ -90,6 +89,6 @@ def _progress(log: Path, shown: bool):
         yield progress
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``convert`` to the ``flatuav`` app."""
     app.command("convert")(convert)

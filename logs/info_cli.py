@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.text_table import render_table
 
 if TYPE_CHECKING:
@@ -76,9 +75,9 @@ def _role(log: FlightLog, source) -> str:
     return prefix
 
 
-def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or "
-                                    ".log."),
-         system: Annotated[int | None, typer.Option(
+def info(log: Path = Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or "
+                              ".log."),
+         system: Annotated[int | None, Option(
              "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
              "lowest system id whose HEARTBEAT names an autopilot).")] = None) -> None:
     """Print a summary of a flight log: vehicle, topics with rates, messages, damage."""
@@ -91,6 +90,6 @@ def info(log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, D
     print(summary_text(open_log(log, system)), flush=True)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``info`` to the ``flatuav`` app."""
     app.command("info")(info)

@@ -4,31 +4,30 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError
 
 
 def replay(
-    log: Path = typer.Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or .log."),
-    plan: Path | None = typer.Option(None, "--plan", help="PLAN.json to overlay (NED)."),
-    save: Path | None = typer.Option(None, "--save", help="Write a Rerun .rrd file."),
-    spawn: bool = typer.Option(False, "--spawn", help="Open a Rerun viewer."),
-    plan_start: float | None = typer.Option(
+    log: Path = Argument(..., help="Flight log: .ulg, .mcap, .tlog, DataFlash .bin or .log."),
+    plan: Path | None = Option(None, "--plan", help="PLAN.json to overlay (NED)."),
+    save: Path | None = Option(None, "--save", help="Write a Rerun .rrd file."),
+    spawn: bool = Option(False, "--spawn", help="Open a Rerun viewer."),
+    plan_start: float | None = Option(
         None, "--plan-start", help="Seconds since boot of the plan's t=0 (default: OFFBOARD "
         "start, else first trajectory_setpoint)."),
-    blueprint: Path | None = typer.Option(
+    blueprint: Path | None = Option(
         None, "--blueprint", help="Also save the layout as a Rerun blueprint (.rbl) to edit and "
         "reopen (rerun OUT.rrd LAYOUT.rbl)."),
-    screenshot_to: Path | None = typer.Option(
+    screenshot_to: Path | None = Option(
         None, "--screenshot-to", help="Also render the replay in a headless viewer and save the "
         "window as a PNG (needs --save; Xvfb + mesa-vulkan-drivers)."),
-    at: float | None = typer.Option(
+    at: float | None = Option(
         None, "--at", help="Time of the screenshot, s since boot (default: the plan's grip time, "
         "else mid-flight)."),
-    follow: bool = typer.Option(False, "--follow", help="Start with the 3D camera following "
-                                "the vehicle."),
-    system: int | None = typer.Option(
+    follow: bool = Option(False, "--follow", help="Start with the 3D camera following "
+                          "the vehicle."),
+    system: int | None = Option(
         None, "--system", help="tlog: the MAVLink system id read as the vehicle (default: the "
         "lowest system id whose HEARTBEAT names an autopilot)."),
 ) -> None:
@@ -112,6 +111,6 @@ def replay(
                   if when is not None else f"wrote {printable(screenshot_to)}", markup=False)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``replay`` to the ``flatuav`` app."""
     app.command("replay")(replay)

@@ -8,8 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import typer
-
+from flatuav.commandline import App, Argument, Option
 from flatuav.errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -60,15 +59,15 @@ def constraints_table(constraints: Mapping[str, ConstraintCheck]) -> Table:
 
 
 def plan_command(
-    spec: Path | None = typer.Argument(
+    spec: Path | None = Argument(
         None, help="Task TOML (frame: PX4 local NED), e.g. examples/paper_grasp.toml"
     ),
-    output: Path = typer.Option(..., "-o", "--output", help="PLAN.json to write"),
-    csv_path: Path | None = typer.Option(None, "--csv", help="Also write the 50 Hz samples as CSV"),
-    plot: Path | None = typer.Option(
+    output: Path = Option(..., "-o", "--output", help="PLAN.json to write"),
+    csv_path: Path | None = Option(None, "--csv", help="Also write the 50 Hz samples as CSV"),
+    plot: Path | None = Option(
         None, "--plot", help="Folder for plan_path.png and plan_speed.png"
     ),
-    example: str | None = typer.Option(
+    example: str | None = Option(
         None, "--example", help="Plan a shipped example instead of SPEC: paper_grasp, obstacle_grasp"
     ),
 ) -> None:
@@ -209,7 +208,7 @@ def _print_summary(result, console, written: list[str]) -> None:
     )
 
 
-def register(app: typer.Typer) -> None:
+def register(app: App) -> None:
     """Add ``flatuav plan``.
 
     Notes

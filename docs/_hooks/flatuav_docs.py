@@ -1,4 +1,4 @@
-"""MkDocs hooks of the flatuav site: the CLI reference generated from the typer app, the API
+"""MkDocs hooks of the flatuav site: the CLI reference generated from the app's own declarations, the API
 reference's source tree, and the check that every public module has an API page.
 
 Loaded by ``mkdocs.yml`` (``hooks:``); ``make docs`` builds with ``mkdocs build --strict``, so a
@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[2]
 API_SOURCE_TREE = REPO / "build" / "docs-api-src"
 #: The API reference pages: every public module must be named in one ``::: module`` line there.
 API_PAGES = "reference/api/"
-#: The placeholder of ``reference/cli.md`` that the typer app's own docs replace.
+#: The placeholder of ``reference/cli.md`` that the commands' generated reference replaces.
 CLI_PLACEHOLDER = "<!-- flatuav-cli-reference -->"
 _DIRECTIVE = re.compile(r"^:::\s+([\w.]+)\s*$", re.MULTILINE)
 #: Sphinx roles in the numpydoc docstrings (``:class:`Task```), which mkdocstrings leaves as text.
@@ -103,20 +103,13 @@ def lay_out_api_sources(target: Path = API_SOURCE_TREE) -> Path:
 
 
 def cli_reference_markdown() -> str:
-    """Markdown for every ``flatuav`` subcommand, made by typer's own docs generator
-    (``typer ... utils docs``) from the app itself, so it cannot drift from the code."""
-    import typer
-    import typer.main
-    from typer.cli import get_docs_for_click
-
+    """Markdown for every ``flatuav`` subcommand (:func:`flatuav.commandline.reference_markdown`),
+    made from the app's own declarations, so it cannot drift from the code or from ``--help``."""
     from flatuav.cli import app
+    from flatuav.commandline import reference_markdown
 
-    command = typer.main.get_command(app)
-    ctx = typer.Context(command, info_name="flatuav")
-    text = get_docs_for_click(obj=command, ctx=ctx, name="flatuav", indent=1)
-    # typer writes "* `--opt`: help  [default: x]"; keep it, but let MkDocs see a blank line
-    # before each list so that Python-Markdown renders it as one
-    return re.sub(r"\n(\*\*(?:Usage|Arguments|Options|Commands)\*\*:)\n", r"\n\1\n\n", text)
+    text = reference_markdown(app)
+    return text[text.index("## "):]  # the page has its own title and introduction
 
 
 # --- MkDocs events ------------------------------------------------------------------------

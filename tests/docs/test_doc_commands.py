@@ -102,15 +102,11 @@ def test_covered_by_files_run_those_commands(block: db.Block) -> None:
 
 
 def _parse_with_the_cli(argv: list[str]) -> None:
-    import typer.main
-
     from flatuav.cli import app
 
-    root = typer.main.get_command(app)
-    with root.make_context("flatuav", list(argv[:1])) as ctx:
-        command = root.get_command(ctx, argv[0])
-        assert command is not None, f"no command flatuav {argv[0]}"
-        command.make_context(argv[0], list(argv[1:]), parent=ctx)
+    command = app.commands.get(argv[0])
+    assert command is not None, f"no command flatuav {argv[0]}"
+    command.parse(list(argv[1:]))
 
 
 @pytest.mark.parametrize("block", [b for b in BLOCKS if b.kind == "parse-only"],
@@ -121,7 +117,7 @@ def test_parse_only_commands_parse(block: db.Block) -> None:
         if argv is not None:
             try:
                 _parse_with_the_cli(argv)
-            except Exception as exc:  # typer's bundled click raises its own UsageError types
+            except Exception as exc:  # a UsageError, or HelpShown for --help
                 pytest.fail(f"{block.where}: {line!r} does not parse: {exc}")
         elif line.startswith("make "):
             _make_recipe(shlex.split(line)[1])
@@ -190,12 +186,10 @@ def test_a_module_missing_from_the_api_pages_is_named(tmp_path: Path) -> None:
 
 
 def test_the_cli_reference_comes_from_the_app() -> None:
-    import typer.main
-
     from flatuav.cli import app
 
     text = _hook().cli_reference_markdown()
-    for name in typer.main.get_command(app).commands:
+    for name in app.commands:
         assert f"## `flatuav {name}`" in text, name
     assert "`--plot" in text and "`--connect" in text
 

@@ -56,16 +56,13 @@ def test_every_page_of_the_nav_is_built(site: Path) -> None:
 
 
 def test_the_cli_page_is_the_app(site: Path) -> None:
-    import typer.main
-
     from flatuav.cli import app
 
     text = _text(site / "reference" / "cli.html")
-    root = typer.main.get_command(app)
-    for name, command in root.commands.items():
+    for name, command in app.commands.items():
         assert f"flatuav {name}" in text, name
         for param in command.params:
-            for opt in getattr(param, "opts", []):
+            for opt in param.opts + param.off:
                 if opt.startswith("--"):
                     assert opt in text, f"flatuav {name} {opt}"
 

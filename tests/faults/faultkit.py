@@ -387,13 +387,13 @@ VALUES = ("nan", "inf", "-inf", "0", "-1", "1e300")
 
 
 def numeric_options(command) -> list[tuple[str, str]]:
-    """(flag, "int"|"float") of every numeric option of a click command (discovered, not listed)."""
+    """(flag, "int"|"float") of every numeric option of a command (discovered from its
+    declarations, :class:`flatuav.commandline.Command`, not listed)."""
     found = []
     for param in command.params:
-        kind = type(param.type).__name__   # click's IntParamType / IntRange / FloatParamType / FloatRange
-        if kind.startswith(("Int", "Float")) and param.opts and param.opts[0].startswith("-"):
+        if param.kind in ("int", "float") and not param.is_argument:
             long = [o for o in param.opts if o.startswith("--")]
-            found.append(((long or param.opts)[0], "int" if kind.startswith("Int") else "float"))
+            found.append(((long or param.opts)[0], param.kind))
     return found
 
 

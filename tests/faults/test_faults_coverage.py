@@ -8,8 +8,6 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-import typer.main
-
 sys.path.insert(0, str(Path(__file__).parent))
 
 import faultkit  # noqa: E402
@@ -17,7 +15,7 @@ import test_faults_signals  # noqa: E402
 
 from flatuav.cli import app  # noqa: E402
 
-COMMANDS = typer.main.get_command(app).commands
+COMMANDS = app.commands
 #: the whole matrix (CI runs its refusals and a seeded sample of the rest; the sweep runs it all)
 MATRIX = faultkit.all_cases(COMMANDS, sweep=True)
 
@@ -33,7 +31,7 @@ def test_every_path_parameter_is_an_input_or_an_output() -> None:
     for name, command in COMMANDS.items():
         known = faultkit.path_params(faultkit.PROFILES[name])
         for param in command.params:
-            if getattr(param.type, "name", "") != "path":
+            if param.kind != "path":
                 continue
             flags = [o for o in param.opts if o.startswith("-")] or ["<arg>"]
             if not any(f in known for f in flags):
@@ -48,7 +46,7 @@ def test_every_numeric_option_meets_every_absurd_value() -> None:
                if f"{name}:value:{opt}={v}" not in ids]
     assert not missing, missing
     numeric = {(name, p.name) for name, c in COMMANDS.items() for p in c.params
-               if type(p.type).__name__.startswith(("Int", "Float"))}
+               if p.kind in ("int", "float")}
     assert len(numeric) == sum(len(faultkit.numeric_options(c)) for c in COMMANDS.values()) >= 25, numeric
     assert ("hil", "port") in numeric and ("export", "servo_number") in numeric  # ints are found too
 

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-import typer.main
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -46,7 +45,7 @@ import faultkit  # noqa: E402
 
 from flatuav.cli import app  # noqa: E402
 
-COMMANDS = typer.main.get_command(app).commands
+COMMANDS = app.commands
 
 
 @dataclass(frozen=True)

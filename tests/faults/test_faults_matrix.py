@@ -39,7 +39,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import typer.main
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -47,7 +46,7 @@ import faultkit  # noqa: E402
 
 from flatuav.cli import app  # noqa: E402
 
-SUBCOMMANDS = typer.main.get_command(app).commands
+SUBCOMMANDS = app.commands
 CASES = faultkit.all_cases(SUBCOMMANDS)
 
 
