@@ -60,6 +60,8 @@ _OPS = {
 
 
 RUNS = 5  # interleaved whole-process runs per sample log
+#: runs of the one-hour log and its reference (one was noise: 0.52x-0.62x for the same code)
+SYNTHETIC_RUNS = 3
 REPLAY_RUNS = 3  # interleaved runs of the replay and its reference (one run is noise on 2 shared cores)
 
 
@@ -125,13 +127,15 @@ def run() -> str:
         times = whole_processes({
             "flatuav": [*flatuav, "convert", str(path), "-o", str(out), "--quiet"],
             "pyulog": [sys.executable, "-c", PYULOG_PARSE, str(path)],
-        }, 1 if path == synthetic else RUNS)
+        }, SYNTHETIC_RUNS if path == synthetic else RUNS)
         memory = measure("flatuav", path, out, tiny)
         csv = None
         if path.name in csv_for or path == synthetic:
             csv_dir = tmp / (path.stem + "_csv")
             csv_dir.mkdir(exist_ok=True)
             csv = measure("ulog2csv", path, csv_dir, tiny)
+        if path == synthetic:
+            hour_times = times
         name = "synthetic one-hour log" if path == synthetic else path.name
         rows.append(_row(name, size, times, memory, csv))
         if path != synthetic:
@@ -152,12 +156,13 @@ def run() -> str:
     rrd_size = rrd.stat().st_size
     mcap_size = (tmp / "synthetic_1h.mcap").stat().st_size
     worst = max(in_range, key=lambda r: r[1])
+    hour_ratio = hour_times["flatuav"][0] / hour_times["pyulog"][0]
     met = "**met**" if worst[1] <= 1.5 else "**not met**"
     replay_met = "met" if replay_times["flatuav"][0] <= 3.0 else "not met"
     lines = [
         "`flatuav convert LOG -o OUT.mcap` against pyulog 1.3.0's parse (`python -c \"from pyulog "
         "import ULog; ULog(path)\"`), both as whole processes (start-up counts), the median of "
-        f"{RUNS} interleaved runs (one run for the synthetic log): wall s (child CPU s, user + sys); "
+        f"{RUNS} interleaved runs ({SYNTHETIC_RUNS} for the synthetic log): wall s (child CPU s, user + sys); "
         "pyulog's `ulog2csv` once, in-process. Peak memory from a separate fresh interpreter: "
         "extra RSS over the interpreter after imports (and as a multiple of the log size); "
         f"absolute peak RSS in the last column. Load average {load0:.1f} -> {load1:.1f} on 2 "
@@ -175,6 +180,8 @@ def run() -> str:
         f"median {statistics.median(r[1] for r in in_range):.2f}x; CPU ratios "
         f"{min(r[2] for r in in_range):.2f}-{max(r[2] for r in in_range):.2f}x. Target (issue 20) "
         f"<= 1.5x: {met}.",
+        f"- one-hour log: {hour_ratio:.2f}x; target (issue 20) no worse than 0.58x: "
+        f"**{'met' if hour_ratio <= 0.58 else 'not met'}**.",
         "",
         f"Synthetic log: {3600 * hours:.0f} s, 11 topics at PX4-like rates (592 msg/s), written "
         f"in {write_s:.1f} s by `flatuav.logs.ulog_writer.synthetic_flight`; its MCAP is "
