@@ -125,11 +125,15 @@ def test_two_runs_at_once_above_instance_9_do_not_cross_and_a_strong_wind_is_a_r
     ports_b = _mavlink_remote_ports(b.console.read_text())
     assert ports_a and ports_b and not ports_a & ports_b and 14549 not in ports_a | ports_b
     grip = np.asarray(grasp_plan.task.grip_point_ned_m, dtype=float)
-    assert _closest_approach_m(a, grip) < 0.15  # flew its own plan on its own plant
-    # the gale: a result, never an error; the grasp is missed (or the flight did not finish)
+    calm_miss_m = _closest_approach_m(a, grip)
+    assert calm_miss_m < 0.15  # flew its own plan on its own plant
+    # the gale: a result, never an error, and one the wind shows in. Not always a missed grasp:
+    # the plan starts after a settle check on MAVSDK's telemetry, which trails PX4's clock by a
+    # varying number of steps, so in gusts the start moves by whole settle windows and the same
+    # gale gave 0.035 m and 0.138 m (issue 20's note)
     assert b.status in ("ok", "failed"), b
     if b.status == "ok":
-        assert _closest_approach_m(b, grip) > grasp_plan.task.grip_tolerance_m
+        assert _closest_approach_m(b, grip) > calm_miss_m
     else:
         assert b.message and not b.retryable
     for out in (a, b):
