@@ -186,6 +186,8 @@ def _one_command(name: str) -> App | None:
 
 
 def _command_app(argv: list[str]) -> App:
+    """The app of ``argv``'s command alone when it names one, else :func:`whole_app` (for the
+    help, no command, or an unknown one)."""
     if argv and not argv[0].startswith("-"):
         alone = _one_command(argv[0])
         if alone is not None:
@@ -199,7 +201,7 @@ def _run(argv: list[str] | None) -> int:
     begin_command()
     args = sys.argv[1:] if argv is None else list(argv)
     try:
-        result = _command_app(args).run(args, whole=whole_app)
+        result = _command_app(args).run(args)
     except Interrupted as exc:
         mark_handled(exc)
         print(f"error: {_interrupted_message(exc)}", file=sys.stderr, flush=True)

@@ -15,6 +15,8 @@ from typing import Any
 KINDS = {str: "str", int: "int", float: "float", Path: "path", bool: "bool"}
 _KIND_WORDS = {"int": "integer", "float": "float"}
 _METAVARS = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "path": "PATH"}
+#: The ``--help`` option's row, in every help page and the reference.
+_HELP_ROW = ("--help", "Show this message and exit.")
 
 
 class UsageError(Exception):
@@ -40,7 +42,7 @@ class HelpShown(Exception):
 class Parameter:
     """One declared option or argument (made by :func:`Option` / :func:`Argument`).
 
-    Once its command is read (:meth:`Command.parameters`), ``name`` is the function parameter,
+    Once its command is read (:attr:`Command.params`), ``name`` is the function parameter,
     ``opts`` its names on the command line (an argument's is its metavar), ``kind`` one of
     :data:`KINDS`' values (``"list"`` for a repeatable ``list[str]``), ``off`` the names that set
     a ``bool`` pair's ``False``.
@@ -91,12 +93,11 @@ class Parameter:
             self.opts = [name.upper()]
             return
         dashed = "--" + name.replace("_", "-")
-        if self.kind == "bool":
-            on = [d for part in self.declared for d in part.split("/")[:1] if d]
+        if self.kind == "bool" and not self.declared:
+            self.opts, self.off = [dashed], ["--no-" + name.replace("_", "-")]
+        elif self.kind == "bool":  # "--x", "-x" or a pair "--x/--no-x"
+            self.opts = [part.split("/", 1)[0] for part in self.declared]
             self.off = [part.split("/", 1)[1] for part in self.declared if "/" in part]
-            if not self.declared:
-                on, self.off = [dashed], ["--no-" + name.replace("_", "-")]
-            self.opts = on
         else:
             self.opts = list(self.declared) or [dashed]
 
@@ -262,7 +263,7 @@ class Command:
         if arguments:
             out += ["Arguments:", *_rows(arguments, width), ""]
         options = [(_option_names(p), _help_of(p)) for p in self.params if not p.is_argument]
-        options.append(("--help", "Show this message and exit."))
+        options.append(_HELP_ROW)
         out += ["Options:", *_rows(options, width)]
         return "\n".join(out) + "\n"
 
@@ -372,39 +373,36 @@ class App:
         rows = [(name, command.short_help) for name, command in self.commands.items()]
         return "\n".join([f"Usage: {self.name} [OPTIONS] COMMAND [ARGS]...", "",
                           *_indent(self.help_line, width, 2), "", "Options:",
-                          *_rows([("--help", "Show this message and exit.")], width), "",
+                          *_rows([_HELP_ROW], width), "",
                           "Commands:", *_rows(rows, width)]) + "\n"
 
-    def run(self, argv: list[str], whole: Callable[[], App] | None = None) -> Any:
+    def run(self, argv: list[str]) -> Any:
         """Parse ``argv`` (``["convert", "LOG", ...]``) and call the command's function.
 
-        ``whole`` returns the app with every command (for the help and unknown names when this
-        one holds only the command being run). Raises :class:`UsageError` or :class:`HelpShown`.
+        Raises :class:`UsageError` or :class:`HelpShown` (no command at all: exit 2).
         """
         if not argv:
-            raise HelpShown((whole() if whole else self).help_text(), exit_code=2)
+            raise HelpShown(self.help_text(), exit_code=2)
         first = argv[0]
         if first == "--help":
-            raise HelpShown((whole() if whole else self).help_text())
+            raise HelpShown(self.help_text())
         if first.startswith("-"):
             raise UsageError(f"No such option: {first}")
         command = self.commands.get(first)
         if command is None:
-            every = whole() if whole else self
-            command = every.commands.get(first)
-            if command is None:
-                import difflib
+            import difflib
 
-                close = difflib.get_close_matches(first, list(every.commands), n=1)
-                hint = f" Did you mean '{close[0]}'?" if close else ""
-                raise UsageError(f"No such command '{first}'.{hint}")
+            close = difflib.get_close_matches(first, list(self.commands), n=1)
+            hint = f" Did you mean '{close[0]}'?" if close else ""
+            raise UsageError(f"No such command '{first}'.{hint}")
         return command.function(**command.parse(argv[1:]))
 
 
 def reference_markdown(app: App) -> str:
     """Markdown of every subcommand (``## `flatuav NAME```, usage, arguments, options) for the
-    site's command line reference, from the same declarations as the help."""
-    out = [f"# `{app.name}`", "", app.help_line, ""]
+    site's command line reference (the page has its own title), from the same declarations as
+    the help."""
+    out: list[str] = []
     for name, command in app.commands.items():
         out += [f"## `{app.name} {name}`", "", command.help, "", "**Usage**:", "", "```console",
                 f"$ {command.usage()[len('Usage: '):]}", "```", ""]
@@ -416,5 +414,5 @@ def reference_markdown(app: App) -> str:
         out += ["**Options**:", ""]
         out += [f"* `{_option_names(p)}`: {_help_of(p)}" for p in command.params
                 if not p.is_argument]
-        out += ["* `--help`: Show this message and exit.", ""]
+        out += [f"* `{_HELP_ROW[0]}`: {_HELP_ROW[1]}", ""]
     return "\n".join(out)

@@ -173,7 +173,7 @@ def convert_ulog(source: str | Path, output: str | Path | BinaryIO, utc: bool = 
             except (ValueError, KeyError, RecursionError) as exc:
                 report.problems.append(_unusable(dataset, exc))
                 continue
-            known = set(handle.flat_names) | set(handle.renames)
+            known = handle.field_names | handle.renames.keys()
             keep = [n for n in dataset.subscription.dtype.names if n in known]
             if handle.dtype is None or not keep:
                 report.problems.append(_unusable(dataset, ValueError("no fixed CDR layout")))

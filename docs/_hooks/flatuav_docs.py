@@ -108,8 +108,7 @@ def cli_reference_markdown() -> str:
     from flatuav.cli import app
     from flatuav.commandline import reference_markdown
 
-    text = reference_markdown(app)
-    return text[text.index("## "):]  # the page has its own title and introduction
+    return reference_markdown(app)
 
 
 # --- MkDocs events ------------------------------------------------------------------------
