@@ -20,14 +20,19 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def wait_until(pred: Callable[[], bool], timeout_s: float, period_s: float = 0.02) -> bool:
-    """Poll ``pred`` every ``period_s`` (wall clock) until it is true or ``timeout_s`` passes."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+def _poll(pred: Callable[[], bool], going: Callable[[], bool], period_s: float) -> bool:
+    """Look at ``pred`` every ``period_s`` (wall clock) while ``going()``; once more at the end."""
+    while going():
         if pred():
             return True
         time.sleep(period_s)
-    return False
+    return bool(pred())
+
+
+def wait_until(pred: Callable[[], bool], timeout_s: float, period_s: float = 0.02) -> bool:
+    """Poll ``pred`` every ``period_s`` (wall clock) until it is true or ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    return _poll(pred, lambda: time.monotonic() < deadline, period_s)
 
 
 def wait_simulated(vehicle: BuiltinVehicle, pred: Callable[[], bool], simulated_s: float,
@@ -41,11 +46,7 @@ def wait_simulated(vehicle: BuiltinVehicle, pred: Callable[[], bool], simulated_
     """
     until_s = vehicle.t_s + simulated_s
     wall_deadline = time.monotonic() + simulated_s * 2.0 + 30.0
-    while vehicle.t_s < until_s and time.monotonic() < wall_deadline:
-        if pred():
-            return True
-        time.sleep(period_s)
-    return bool(pred())
+    return _poll(pred, lambda: vehicle.t_s < until_s and time.monotonic() < wall_deadline, period_s)
 
 
 def start_vehicle(client_port: int | None = None, **overrides) -> BuiltinVehicle:
