@@ -200,7 +200,9 @@ class Px4RunOutcome:
     status:
         ``ok``: the plan was flown (the grasp may still be a miss; ``landed`` says whether PX4
         landed after it); ``failed``: the flight did not finish (a failsafe: PX4 left OFFBOARD or
-        disarmed in the air; the take-off did not reach and settle on the plan's first point;
+        disarmed in the air; PX4 refused to arm, or was farther than 0.5 m from the plan's first
+        point when the plan's clock started (:func:`~flatuav.campaign.px4_flight.climb_duration_s`,
+        ``SETTLE_HOLD_S``);
         the simulated-time budget ran out in flight); ``error``: the infrastructure failed (PX4
         or our processes exited, PX4 stopped answering, the wall-clock watchdog, PX4 SITL's own
         sensor fault after arming, cancelled, the budget used up before the take-off).
@@ -224,9 +226,9 @@ class Px4RunOutcome:
     stage:
         How far the run got (``health``, ``take-off``, ``plan``, ... ``done``).
     notes:
-        What the pilot noticed without ending the run (e.g. a take-off that settled only
-        roughly before the plan started), and ``settle_error_m``: how far PX4's estimate was
-        from the plan's first point when the plan's clock started, m.
+        What the pilot noticed without ending the run (e.g. that the plan started before PX4 had
+        settled on its first point), and ``settle_error_m``: how far PX4's estimate was from the
+        plan's first point when the plan's clock started (averaged over the hold's last second), m.
     instance:
         The PX4 instance number it had.
     drag_feedforward:

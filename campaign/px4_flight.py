@@ -32,29 +32,33 @@ PX4_TUNING: dict[str, float] = {
     "MC_ROLL_P": 9.0, "MC_PITCH_P": 9.0,
 }
 CLIMB_SPEED_M_S = 1.5  # take-off ramp to the plan's first point, m/s
-SETTLE_M = 0.05  # the first point is reached when within this (and slower than SETTLE_SPEED)
-SETTLE_SPEED_M_S = 0.1
-SETTLE_WINDOW_S = 1.0  # ... on average over this long (PX4's estimate is noisy under GPS noise)
-SETTLE_SPREAD_M = 0.2  # ... never farther than this in that window
-SETTLE_GIVE_UP_S = 30.0  # simulated s after the climb: then the plan starts anyway ...
-SETTLE_GIVE_UP_M = 0.5  # ... when this close on average (a note says so); farther, it failed
-#: Simulated s the pilot holds the first point after the climb before the first settle check: a
-#: fixed time on PX4's clock, and the check is made there and every SETTLE_WINDOW_S after it only,
-#: so the plan starts on the same step at any speed (a check every 20 ms against MAVSDK's
-#: telemetry, which trails PX4's clock by more steps the faster it runs, did not).
+#: Simulated s the pilot holds the first point after the climb; the plan's clock starts there,
+#: always (a fixed step of PX4's clock: the same flight at any speed and any load). A rule that
+#: waited until PX4's estimate had settled, checked on MAVSDK's telemetry, started the same gale
+#: 11 s apart in two flights (43.6 s and 54.6 s simulated): that telemetry trails PX4's clock by a
+#: varying number of steps, so a check near its threshold passed or failed by chance.
 SETTLE_HOLD_S = 2.5
+SETTLE_WINDOW_S = 1.0  # the settle error: PX4's estimate averaged over the hold's last second ...
+SETTLE_M = 0.05  # ... beyond this from the first point (or faster than SETTLE_SPEED_M_S), a note
+SETTLE_SPEED_M_S = 0.1
+SETTLE_GIVE_UP_M = 0.5  # ... beyond this, the take-off failed (the plan is not flown)
 #: Simulated s after lockstep began (PX4's outputs running) before which the pilot does not start
-#: the take-off: a fixed step, however long PX4's boot, health checks and parameters took in wall
-#: time. It must come after them: EKF2 is healthy on our sensors about 6 s after lockstep
-#: begins (noticed on the wall clock while the clock runs freely, so a little later the faster it
-#: runs), then the EKF origin and each parameter take REQUEST_ALLOW_S: the grasp's 13 parameters
-#: ended at 12.7 s, past the 12 s first chosen, which made the take-off's step depend on speed.
+#: the take-off; it starts on the next whole second of PX4's clock after that (lockstep begins a
+#: few steps later or earlier from one PX4 boot to the next): a fixed step, however long PX4's
+#: boot, health checks and parameters took in wall time. It must come after them: EKF2 is
+#: healthy on our sensors about 6 s after lockstep begins (noticed on the wall clock while the
+#: clock runs freely, so a little later the faster it runs), then the EKF origin and each
+#: parameter take REQUEST_ALLOW_S: the grasp's 13 parameters ended at 12.7 s, past the 12 s first
+#: chosen, which made the take-off's step depend on speed.
 TAKE_OFF_AFTER_LOCKSTEP_S = 20.0
 #: Simulated s PX4 gets to answer a command or a parameter set (it answers within a few of its
 #: 4 ms steps; MAVSDK retries after 1 s of wall time, which PX4's frozen clock would not see).
 REQUEST_ALLOW_S = 0.5
-ARM_ATTEMPTS = 3  # ARM commands before giving up, ARM_RETRY_S simulated apart
+#: A DENIED arm is asked again ARM_RETRY_S simulated later, until ARM_GIVE_UP_S after the first:
+#: PX4 decides on its own clock, so the arm's step is PX4's answer, never how soon MAVSDK's
+#: telemetry said "armable" (with 1.5 m of GPS noise, 1.2 s after OFFBOARD began).
 ARM_RETRY_S = 0.5
+ARM_GIVE_UP_S = 10.0
 
 
 class Px4FlightFailed(VehicleError):
@@ -83,7 +87,7 @@ class Px4Flight:
     sim_s: float  # simulated time of the whole run
     wall_s: float
     landed: bool
-    settle_error_m: float  # distance to the first point when the plan's clock started
+    settle_error_m: float  # PX4's estimate's distance to the first point when the plan started (m)
     params: dict[str, float] = field(default_factory=dict)
     #: Where the plan's home sits in PX4's local frame (its EKF origin, GPS_GLOBAL_ORIGIN), NED m:
     #: every setpoint was shifted by it. EKF2 takes its origin's altitude from its height estimate
@@ -258,9 +262,11 @@ def run_px4_flight(
     receiver take to pass a setpoint on, so without the hold the setpoints land steps late by an
     amount that depends on the machine's load (:attr:`Px4Flight.setpoint_lateness_s` measures it).
     Blocking MAVSDK calls (commands, parameters, the EKF origin) are read by PX4 on a known step
-    and answered within REQUEST_ALLOW_S simulated; the take-off starts TAKE_OFF_AFTER_LOCKSTEP_S
-    after lockstep began and the plan on a fixed step of the settle rule
-    (:meth:`_Pilot.take_off_to`), so the same flight is flown at any speed.
+    and answered within REQUEST_ALLOW_S simulated; the take-off starts on the whole second of
+    PX4's clock after TAKE_OFF_AFTER_LOCKSTEP_S from when lockstep began, the arm on PX4's answer
+    and the plan SETTLE_HOLD_S after the climb (:meth:`_Pilot.take_off_to`): no step of the flight
+    follows MAVSDK's telemetry, which trails PX4's clock by a varying number of steps, so the same
+    flight is flown at any speed and any load.
 
     Drag feed-forward: PX4 v1.14 adds the offboard acceleration to its velocity PID's output
     (``src/modules/mc_pos_control/PositionControl/PositionControl.cpp``, ``_velocityControl``:
@@ -354,10 +360,10 @@ def run_px4_flight(
         flight.stage = "take-off"
         # the flight starts at the same step of PX4's clock however fast the bridge ran until
         # here (health and parameters took wall time): same estimator state, same flight
-        pilot.wait_sim_until(bridge.stats.lockstep_started_s + TAKE_OFF_AFTER_LOCKSTEP_S,
+        pilot.wait_sim_until(math.ceil(bridge.stats.lockstep_started_s + TAKE_OFF_AFTER_LOCKSTEP_S),
                              "waiting for the take-off time")
-        pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]))
-        flight.settle_error_m = pilot.distance_to(stream.position_ned_m[0])
+        flight.settle_error_m = pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]),
+                                                  climb_duration_s(stream.position_ned_m[0] - flight.plan_offset_ned_m))
         flight.notes.extend(pilot.notes)
         if arm_trajectory is not None:
             bridge.follow_arm(arm_trajectory)
@@ -419,6 +425,18 @@ def run_px4_flight(
     if flight.failure is None and errors and not isinstance(errors[0], SystemExit):
         flight.failure = VehicleError(f"flatuav hil: {errors[0]}".splitlines()[0])
     return flight
+
+
+def climb_duration_s(first_point_ned_m: np.ndarray) -> float:
+    """Simulated s of the take-off's minimum-jerk climb from the ground at home to the plan's
+    first point (NED m about home): its peak speed is CLIMB_SPEED_M_S (a minimum-jerk ramp peaks
+    at 1.875 times its mean speed), at least 3 s, in whole 20 ms setpoint steps.
+
+    From the plan, not from PX4's estimate of where the vehicle stands: the climb then takes the
+    same steps in every flight of the plan (under GPS noise the estimate on the ground is off by
+    up to metres, and a millimetre's change of it added or removed a setpoint step)."""
+    distance_m = float(np.linalg.norm(np.asarray(first_point_ned_m, dtype=float)))
+    return max(3.0, math.ceil(1.875 * distance_m / CLIMB_SPEED_M_S / 0.02 - 1e-9) * 0.02)
 
 
 def plan_drag_acceleration(plan: Any, stream: Any) -> np.ndarray:
@@ -550,20 +568,17 @@ class _Pilot:
             raise Px4FlightFailed(f"PX4 left OFFBOARD for {FlightMode(mode).name} while {doing} "
                                   f"(t = {self.bridge.t_s:.1f} s simulated; a failsafe)")
 
-    def wait_armable(self, mode: str, timeout_sim_s: float,
-                     hold_at: tuple[np.ndarray, float] | None = None) -> None:
+    def wait_armable(self, mode: str, timeout_sim_s: float) -> None:
         """Until PX4 says it would arm in its current mode (SYS_STATUS MAV_SYS_STATUS_PREARM_CHECK,
         MAVSDK ``Health.is_armable``; see :meth:`VehicleLink.wait_armable` for PX4's rule and its
-        1 s probation of a new position estimate), sending ``hold_at`` (position NED m, yaw rad)
-        as the setpoint meanwhile in OFFBOARD."""
+        1 s probation of a new position estimate), at most ``timeout_sim_s`` simulated. Before the
+        take-off time only: its step follows MAVSDK's telemetry."""
         limit = self.bridge.t_s + timeout_sim_s
         while not self.link.telemetry.health().is_armable:
             self._wait_sim(self.bridge.t_s + 0.02, f"waiting for PX4's pre-arm checks in {mode}")
             if self.bridge.t_s > limit:
                 raise VehicleError(f"PX4 would not arm in {mode} after {timeout_sim_s:.0f} s simulated "
                                    f"(its pre-arm checks fail; px4_console.log and the ULog's events say which)")
-            if hold_at is not None:
-                self.send(hold_at[0], np.zeros(3), np.zeros(3), hold_at[1])
 
     def _wait_sim(self, t_s: float, doing: str) -> None:
         """Until the bridge's clock reaches ``t_s``; with the hold, the bridge stops there (and
@@ -641,9 +656,6 @@ class _Pilot:
         return np.array([p.position.north_m, p.position.east_m, p.position.down_m,
                          p.velocity.north_m_s, p.velocity.east_m_s, p.velocity.down_m_s])
 
-    def distance_to(self, point: np.ndarray) -> float:
-        return float(np.linalg.norm(self.position()[:3] - point))
-
     def send(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, yaw_rad: float) -> None:
         from mavsdk.plugins.offboard.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
 
@@ -669,45 +681,48 @@ class _Pilot:
                 if self.progress is not None:
                     self.progress(stage, float(t[k]), float(t[-1]))
 
-    def take_off_to(self, point: np.ndarray, yaw_rad: float) -> None:
+    def take_off_to(self, point: np.ndarray, yaw_rad: float, climb_s: float) -> float:
         """Offboard from the ground: a smooth climb (minimum jerk, velocity/acceleration
-        feed-forward) to ``point``, then hold it (simulated time throughout).
+        feed-forward) to ``point`` (PX4 local NED m) in ``climb_s`` (:func:`climb_duration_s`),
+        then hold it SETTLE_HOLD_S (simulated time throughout); returns the settle error (m).
 
-        The settle rule: the point is held SETTLE_HOLD_S, then checked there and every
-        SETTLE_WINDOW_S after it (and only there): settled when, on average over the last
-        SETTLE_WINDOW_S of PX4's estimate, within SETTLE_M and slower than SETTLE_SPEED_M_S, and
-        never farther than SETTLE_SPREAD_M in it. An average, so that a noisy estimate (GPS noise)
-        settles too, where an instantaneous check never passed; checked on fixed steps of PX4's
-        clock, so that the plan starts on the same step at any speed, where a check every 20 ms
-        of MAVSDK's telemetry (which trails PX4's clock by more steps the faster it runs) moved
-        it. Not settled by SETTLE_GIVE_UP_S: the plan starts anyway within SETTLE_GIVE_UP_M on
-        average (a note says so); farther, the take-off failed."""
+        Every step is fixed on PX4's clock: OFFBOARD after 0.5 s of ground setpoints, ARM at once
+        (a DENIED asked again every ARM_RETRY_S for ARM_GIVE_UP_S), the climb as soon as PX4 has
+        armed, the plan's clock SETTLE_HOLD_S after the climb. The settle error is PX4's estimate's
+        distance from ``point``, averaged over the hold's last SETTLE_WINDOW_S (an average: under
+        GPS noise the estimate jumps): beyond SETTLE_GIVE_UP_M the take-off failed
+        (:class:`Px4FlightFailed`); beyond SETTLE_M, or faster than SETTLE_SPEED_M_S, a note says
+        where the plan started. Nothing waits for a check on MAVSDK's telemetry to pass, as a rule
+        "until settled" did: that telemetry trails PX4's clock by a varying number of steps, so in
+        gusts such a check passed or failed by chance and the plan started whole seconds apart."""
         from mavsdk.plugins.action.action import ActionError
         from mavsdk.plugins.offboard.offboard import OffboardError
 
-        start = self.position()[:3]
-        here = np.array([start[0], start[1], 0.0])
+        ground: list[np.ndarray] = []
         for _ in range(25):  # PX4 wants setpoints before it accepts OFFBOARD (COM_OF_LOSS_T)
+            ground.append(self.position()[:2])
+            here = np.array([*np.mean(ground, axis=0), 0.0])  # averaged: GPS noise moves the estimate
             self.send(here, np.zeros(3), np.zeros(3), yaw_rad)
             self._wait_sim(self.bridge.t_s + 0.02, "priming offboard")
         try:
             self.request(self.link.offboard.start, "starting OFFBOARD")
         except OffboardError as exc:
             raise VehicleError(f"PX4 refused OFFBOARD mode: {exc}") from None
-        for attempt in range(ARM_ATTEMPTS):
-            # SYS_STATUS follows the mode change only on PX4's next vehicle_status, so a Hold-mode
-            # "armable" can still be in flight: a DENIED is retried after ARM_RETRY_S simulated.
-            self.wait_armable("OFFBOARD", 10.0, hold_at=(here, yaw_rad))
+        give_up_s = self.bridge.t_s + ARM_GIVE_UP_S
+        while True:
+            # SYS_STATUS follows the mode change only on PX4's next vehicle_status and PX4 keeps a
+            # newly valid position estimate on probation: PX4 may deny the first ARM
             try:
                 self.request(self.link.action.arm, "arming")
                 break
             except ActionError as exc:
-                if attempt == ARM_ATTEMPTS - 1:
-                    raise VehicleError(f"PX4 refused to arm {ARM_ATTEMPTS} times: {exc}".split("; origin")[0]
+                if self.bridge.t_s + ARM_RETRY_S > give_up_s:
+                    raise VehicleError(f"PX4 refused to arm for {ARM_GIVE_UP_S:g} s simulated: {exc}"
+                                       .split("; origin")[0]
                                        + " (px4_console.log and the ULog's events say why)") from None
                 self.hold(here, yaw_rad, ARM_RETRY_S, "waiting to arm again")
         span = np.asarray(point, float) - here
-        duration = max(3.0, 1.875 * float(np.linalg.norm(span)) / CLIMB_SPEED_M_S)
+        duration = float(climb_s)
         t = np.arange(0.0, duration + 1e-9, 0.02)
         s = t / duration  # minimum-jerk blend 10s^3 - 15s^4 + 6s^5 and its derivatives
         blend = 10 * s**3 - 15 * s**4 + 6 * s**5
@@ -716,35 +731,28 @@ class _Pilot:
         self._play(t, here + np.outer(blend, span), np.outer(rate, span), np.outer(accel, span),
                    np.full(len(t), yaw_rad), "take-off")
         poll_s = 0.02
-        window_polls = int(round(SETTLE_WINDOW_S / poll_s))
         hold_polls = int(round(SETTLE_HOLD_S / poll_s))
-        window: collections.deque = collections.deque(maxlen=window_polls)
+        window: collections.deque = collections.deque(maxlen=int(round(SETTLE_WINDOW_S / poll_s)))
         start = self.bridge.t_s
-        for polls in itertools.count(1):
+        for polls in range(1, hold_polls + 1):
             self.send(point, np.zeros(3), np.zeros(3), yaw_rad)
-            self._wait_sim(start + poll_s * polls, "settling on the plan's first point")
+            self._wait_sim(start + poll_s * polls, "holding the plan's first point")
             state = self.position()
             window.append(np.concatenate([state[:3] - point, state[3:]]))
             if polls % 25 == 0:  # every 0.5 s simulated
-                self.check_flying("settling on the plan's first point")
-            if polls < hold_polls or (polls - hold_polls) % window_polls:
-                continue  # decided on fixed steps only: the end of the hold, then each window
-            recent = np.array(window)
-            error = float(np.linalg.norm(recent[:, :3].mean(axis=0)))
-            speed = float(np.linalg.norm(recent[:, 3:].mean(axis=0)))
-            spread = float(np.linalg.norm(recent[:, :3], axis=1).max())
-            if error < SETTLE_M and speed < SETTLE_SPEED_M_S and spread < SETTLE_SPREAD_M:
-                return
-            if poll_s * polls >= SETTLE_GIVE_UP_S:
-                if error < SETTLE_GIVE_UP_M:
-                    self.notes.append(f"did not settle within {SETTLE_M} m of the plan's first point "
-                                      f"in {SETTLE_GIVE_UP_S:g} s simulated ({error:.2f} m and "
-                                      f"{speed:.2f} m/s on average over {SETTLE_WINDOW_S:g} s): "
-                                      f"the plan started there")
-                    return
-                raise Px4FlightFailed(f"take-off not completed: PX4 did not reach the plan's first "
-                                      f"point in {SETTLE_GIVE_UP_S:g} s simulated: {error:.2f} m away, "
-                                      f"{speed:.2f} m/s on average over {SETTLE_WINDOW_S:g} s")
+                self.check_flying("holding the plan's first point")
+        recent = np.array(window)
+        error = float(np.linalg.norm(recent[:, :3].mean(axis=0)))
+        speed = float(np.linalg.norm(recent[:, 3:].mean(axis=0)))
+        said = f"{error:.2f} m away and {speed:.2f} m/s on average over its last {SETTLE_WINDOW_S:g} s"
+        if error > SETTLE_GIVE_UP_M:
+            raise Px4FlightFailed(f"take-off not completed: {SETTLE_HOLD_S:g} s simulated after the climb "
+                                  f"PX4 was {said} (more than {SETTLE_GIVE_UP_M:g} m from the plan's "
+                                  f"first point)")
+        if error > SETTLE_M or speed > SETTLE_SPEED_M_S:
+            self.notes.append(f"the plan started before PX4 had settled on its first point: "
+                              f"{SETTLE_HOLD_S:g} s simulated after the climb PX4 was {said}")
+        return error
 
     def stream(self, stream: Any, accel_lead_s: float = 0.0, drag_ned_m_s2: np.ndarray | None = None) -> None:
         """Send the plan's setpoints; the acceleration minus ``drag_ned_m_s2`` (the predicted drag
@@ -793,4 +801,4 @@ class _Pilot:
 
 
 __all__ = ["PX4_TUNING", "Px4Flight", "Px4FlightFailed", "Px4SimBudgetExceeded", "autopilot_limits",
-           "fly_on_px4", "free_px4_instance", "plan_drag_acceleration", "run_px4_flight"]
+           "climb_duration_s", "fly_on_px4", "free_px4_instance", "plan_drag_acceleration", "run_px4_flight"]

@@ -299,8 +299,8 @@ def fly_px4(plan_json: Path, out: Path, px4_dir: Path, console: Console,
     offset = flight.plan_offset_ned_m
     console.print(f"  PX4's EKF origin: the plan's home is at N {offset[0]:.3f}, E {offset[1]:.3f}, "
                   f"D {offset[2]:.3f} m in its local frame; the setpoints are shifted by that")
-    console.print(f"  PX4 flew the plan: settled {flight.settle_error_m * 100:.1f} cm from its first "
-                  f"point, plan t = 0 at {flight.plan_start_s:.2f} s PX4 time, "
+    console.print(f"  PX4 flew the plan: {flight.settle_error_m * 100:.1f} cm from its first "
+                  f"point when it started, plan t = 0 at {flight.plan_start_s:.2f} s PX4 time, "
                   f"{'landed and disarmed' if flight.landed else 'NOT landed'}; "
                   f"{flight.sim_s:.1f} s simulated in {flight.wall_s:.1f} s "
                   f"({flight.rate:.2f}x real time)")

@@ -1,8 +1,10 @@
 """The ``px4`` backend's single run on the real PX4 v1.14 SITL build (none_iris through ``flatuav
 hil`` in lockstep): the build's parameter list, PX4 killed mid-run, two runs at once on instances
-above 9 with their own ports, and a strong wind that spoils the grasp (a result, not an error).
+above 9 with their own ports, and a strong wind that spoils the grasp (a result, not an error)
+and is the same flight when flown again alone.
 Runs wherever the PX4 build is (``FLATUAV_PX4_BUILD``); loopback only, temporary folders.
-CI cost: about 2-3 min of wall clock on 2 cores (two paper-grasp flights at once, two cut short).
+CI cost: about 2-3 min of wall clock on 2 cores (two paper-grasp flights at once, one alone, two
+cut short).
 """
 
 from __future__ import annotations
@@ -127,16 +129,22 @@ def test_two_runs_at_once_above_instance_9_do_not_cross_and_a_strong_wind_is_a_r
     grip = np.asarray(grasp_plan.task.grip_point_ned_m, dtype=float)
     calm_miss_m = _closest_approach_m(a, grip)
     assert calm_miss_m < 0.15  # flew its own plan on its own plant
-    # the gale: a result, never an error, and one the wind shows in. Not always a missed grasp:
-    # the plan starts after a settle check on MAVSDK's telemetry, which trails PX4's clock by a
-    # varying number of steps, so in gusts the start moves by whole settle windows and the same
-    # gale gave 0.035 m and 0.138 m (issue 20's note)
-    assert b.status in ("ok", "failed"), b
-    if b.status == "ok":
-        assert _closest_approach_m(b, grip) > calm_miss_m
-    else:
-        assert b.message and not b.retryable
-    for out in (a, b):
+    # the gale: a result, never an error, and one the wind shows in
+    assert b.status == "ok", b
+    gale_miss_m = _closest_approach_m(b, grip)
+    assert gale_miss_m > calm_miss_m + 0.03
+    # ... and the same flight flown alone, on a quieter machine: every step of the pilot is on
+    # PX4's clock, none follows MAVSDK's telemetry (a rule "start once settled", checked on it,
+    # started this gale 11 s apart and gave 0.035 m against 0.138 m). What is left differs by
+    # PX4 SITL's own run-to-run spread (0.0815-0.0855 m in 6 flights of this gale)
+    alone = fly_px4_run(grasp_plan, px4_build, tmp_path / "alone", gale, {"COM_RC_IN_MODE": 1})
+    assert alone.status == "ok", alone
+    assert alone.plan_start_s == b.plan_start_s and alone.plan_end_s == b.plan_end_s
+    assert abs(_closest_approach_m(alone, grip) - gale_miss_m) < 0.01
+    assert abs(alone.settle_error_m - b.settle_error_m) < 0.01
+    for out in (b, alone):  # 13 cm off the first point when the plan started: the run says so
+        assert any("the plan started before PX4 had settled on its first point" in n for n in out.notes)
+    for out in (a, b, alone):
         assert out.ulog is not None and out.ulog.stat().st_size > 100_000
         assert out.sim_s > 20 and out.wall_s > 0
         assert processes_in(out.console.parent) == []
