@@ -6,7 +6,7 @@ the issue's uncertainty; raising ``runs`` keeps the earlier ones, so these are t
 campaign's own first runs). The sequential loop calls
 :func:`flatuav.campaign.worker.run_task` on each run's request in one process (the same flight and
 the same analysis of PX4's ULog with the MCAP's truth as a campaign run, no Dask, no report pages);
-no warm-up run is left out (one PX4 flight is about a minute: a numba cache load is lost in it).
+no warm-up run is left out (one PX4 flight is 10-25 s of wall clock: a numba cache load is lost in it).
 The campaign's flight phase is from the first attempt's start to the last attempt's end in
 ``attempts.jsonl``; its whole command (cluster start, nominal plan, report pages of the worst runs)
 is given too. The load average is recorded before each configuration and at the end.
@@ -47,7 +47,8 @@ for i in range(spec.runs):
     t = time.perf_counter()
     result = run_task(build_request(spec, inputs, "bench", i, 1))
     runs.append({"wall_s": time.perf_counter() - t, "sim_s": result.outcome.sim_s,
-                 "status": result.outcome.status, "grasp": result.metrics.get("grasp")})
+                 "status": result.outcome.status, "grasp": result.metrics.get("grasp"),
+                 "tip_m": result.metrics.get("tip_closest_approach_m")})
 print(json.dumps({"wall_s": time.perf_counter() - start, "runs": runs}))
 """
 
@@ -95,7 +96,8 @@ def _px4_campaign(spec: Path, out: Path, workers: int) -> dict:
     ends = [e["time"] for e in events if e["event"] != "started"]
     frame = pd.read_parquet(out / "runs.parquet")
     runs = [{"wall_s": float(r.wall_s), "sim_s": float(r.sim_s), "status": r.status,
-             "grasp": bool(r.grasp)} for r in frame.itertuples()]
+             "grasp": bool(r.grasp), "tip_m": r.tip_closest_approach_m}
+            for r in frame.sort_values("run").itertuples()]
     errors = [e.get("message", "") for e in events if e["event"] == "error"]
     return {"flight_s": max(ends) - min(starts), "command_s": command_s, "runs": runs,
             "cpu_s": cpu_s, "attempts": len(starts), "errors": errors}
@@ -105,6 +107,19 @@ def _span(values: list[float]) -> str:
     """``"62-64"``, or ``"63"`` when every value rounds alike."""
     low, high = f"{min(values):.0f}", f"{max(values):.0f}"
     return low if low == high else f"{low}-{high}"
+
+
+def _tip_spread(configurations: list[dict]) -> str:
+    """How far apart each run's gripper-tip closest approach came in the configurations (mm): the
+    flights are on PX4's clock, so only PX4 SITL's own run-to-run spread should be left."""
+    spreads = []
+    for k in range(PX4_RUNS):
+        tips = [m["runs"][k]["tip_m"] for m in configurations]
+        if any(t is None or t != t for t in tips):
+            return "not all runs were judged"
+        spreads.append(1000 * (max(tips) - min(tips)))
+    return (f"each run's gripper-tip closest approach within {max(spreads):.1f} mm across the three "
+            f"(per run {', '.join(f'{x:.1f}' for x in spreads)} mm)")
 
 
 def _error_kinds(messages: list[str]) -> str:
@@ -174,6 +189,8 @@ def run() -> str:
         "A run keeps about one core busy (PX4, the bridge and the pilot wait on each other in "
         "lockstep), so 2 workers on 2 shared cores cannot reach 2x; the simulated clock keeps "
         "each flight's result independent of that.",
+        f"- The same flights in each configuration: {_tip_spread([m for _, m in rows])}; "
+        "the grasp verdicts are the table's.",
         f"- Infrastructure errors (each flown again; an attempt that ends so costs its wall time "
         f"and a re-flight): 1 worker {_error_kinds(one['errors'])}; 2 workers "
         f"{_error_kinds(two['errors'])}; the loop: "
