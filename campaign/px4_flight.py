@@ -360,8 +360,12 @@ def run_px4_flight(
         flight.stage = "take-off"
         # the flight starts at the same step of PX4's clock however fast the bridge ran until
         # here (health and parameters took wall time): same estimator state, same flight
-        pilot.wait_sim_until(math.ceil(bridge.stats.lockstep_started_s + TAKE_OFF_AFTER_LOCKSTEP_S),
-                             "waiting for the take-off time")
+        take_off_s = math.ceil(bridge.stats.lockstep_started_s + TAKE_OFF_AFTER_LOCKSTEP_S)
+        if bridge.t_s > take_off_s:  # the flight then starts on another step than its others
+            flight.notes.append(f"PX4's health checks and parameters took until {bridge.t_s:.2f} s "
+                                f"simulated, past the take-off time ({take_off_s:g} s): the take-off "
+                                f"started late, and flights of the same run may differ")
+        pilot.wait_sim_until(take_off_s, "waiting for the take-off time")
         flight.settle_error_m = pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]),
                                                   climb_duration_s(stream.position_ned_m[0] - flight.plan_offset_ned_m))
         flight.notes.extend(pilot.notes)

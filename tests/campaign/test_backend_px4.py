@@ -3,7 +3,7 @@ hil`` in lockstep): the build's parameter list, PX4 killed mid-run, two runs at 
 above 9 with their own ports, and a strong wind that spoils the grasp (a result, not an error)
 and is the same flight when flown again alone.
 Runs wherever the PX4 build is (``FLATUAV_PX4_BUILD``); loopback only, temporary folders.
-CI cost: about 2-3 min of wall clock on 2 cores (two paper-grasp flights at once, one alone, two
+CI cost: about 2-3 min of wall clock on 2 cores (two paper-grasp flights at once, one alone, three
 cut short).
 """
 
@@ -87,6 +87,20 @@ def test_px4_killed_mid_run_is_a_retryable_error_and_leaves_nothing_running(px4_
     assert out.mcap is not None and out.console is not None and out.console.exists()
     assert processes_in(run) == []  # PX4's clients and shells gone too
     assert not Path(f"/tmp/px4-sock-{out.instance}").exists()
+
+
+@pytest.mark.timeout(180)
+def test_a_take_off_time_already_past_is_said(px4_build, grasp_plan, tmp_path, monkeypatch):
+    # the take-off is a fixed step of PX4's clock; when PX4's health checks and parameters end past
+    # it (here: asked for 2 s after lockstep, where they take about 13 s), the run must say so
+    from flatuav.campaign import px4_flight
+
+    monkeypatch.setattr(px4_flight, "TAKE_OFF_AFTER_LOCKSTEP_S", 2.0)
+    out = fly_px4_run(grasp_plan, px4_build, tmp_path / "late", sim_timeout_s=20.0)
+    late = [n for n in out.notes if "past the take-off time (3 s): the take-off started late" in n]
+    assert len(late) == 1, out.notes
+    assert float(re.search(r"took until ([\d.]+) s simulated", late[0]).group(1)) > 3.0
+    assert out.status == "failed" and "20 s of simulated time" in out.message, out  # cut short
 
 
 def _mavlink_remote_ports(console: str) -> set[int]:
