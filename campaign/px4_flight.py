@@ -351,6 +351,7 @@ def run_px4_flight(
         # as `flatuav upload` does (firmware_bridge/upload_flight.py fly_offboard)
         origin, _ = pilot.request(link.local_origin, "asking PX4 for its EKF origin")
         flight.plan_offset_ned_m = geodetic_to_ned(geo.lat_deg, geo.lon_deg, geo.alt_m, origin, "px4")
+        climb_s = climb_duration_s(stream.position_ned_m[0])  # from the plan's home, not PX4's origin
         stream = stream.shifted(flight.plan_offset_ned_m)
         flight.stage = "parameters"
         for name, value in (params or {}).items():
@@ -366,8 +367,7 @@ def run_px4_flight(
                                 f"simulated, past the take-off time ({take_off_s:g} s): the take-off "
                                 f"started late, and flights of the same run may differ")
         pilot.wait_sim_until(take_off_s, "waiting for the take-off time")
-        flight.settle_error_m = pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]),
-                                                  climb_duration_s(stream.position_ned_m[0] - flight.plan_offset_ned_m))
+        flight.settle_error_m = pilot.take_off_to(stream.position_ned_m[0], float(stream.yaw_rad[0]), climb_s)
         flight.notes.extend(pilot.notes)
         if arm_trajectory is not None:
             bridge.follow_arm(arm_trajectory)
