@@ -20,6 +20,7 @@ Run: ``.venv/bin/python -m benchmarks.run --only campaign_px4 --write BENCHMARKS
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import resource
@@ -115,7 +116,7 @@ def _tip_spread(configurations: list[dict]) -> str:
     spreads = []
     for k in range(PX4_RUNS):
         tips = [m["runs"][k]["tip_m"] for m in configurations]
-        if any(t is None or t != t for t in tips):
+        if any(t is None or math.isnan(t) for t in tips):
             return "not all runs were judged"
         spreads.append(1000 * (max(tips) - min(tips)))
     return (f"each run's gripper-tip closest approach within {max(spreads):.1f} mm across the three "
